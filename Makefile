@@ -1,0 +1,30 @@
+# The two commands a newcomer runs: `make demo` and `make test`.
+# Both create .venv (Python 3.11) when it is missing and install every pinned
+# dependency, so nothing relies on what an earlier session installed by hand.
+
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv test demo bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip==24.3.1
+	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	@touch $@
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(PY) examples/demo.py
+
+bench: $(STAMP)
+	$(PY) -m bench
+
+clean:
+	rm -rf out build dist .pytest_cache

@@ -1,0 +1,9 @@
+"""Blender-side state and UI: properties, sidebar panels, preferences, overlays."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass

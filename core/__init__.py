@@ -1,0 +1,62 @@
+"""Trapeze's solver: cameras and shapes from marked photos. numpy and scipy only.
+
+Typical use::
+
+    from trapeze import core
+    project = core.load_project("house.json")
+    result = core.solve(project)
+    core.write_json_atomic("house.result.json", core.result_to_dict(result))
+
+Everything here is importable without Blender; nothing here imports bpy,
+mathutils or gpu (a test checks it).
+"""
+
+from .errors import DegenerateInputError, ProjectFormatError, TrapezeError, UnderdeterminedError
+from .project import (
+    BOX_FACES,
+    BOX_LABELS,
+    CameraBody,
+    Parallelepiped,
+    Photo,
+    Project,
+    Trapezium,
+    load_project,
+    parse_project,
+    parse_project_text,
+    project_to_dict,
+    save_project,
+    trapezium_from_cyclic,
+    trapezium_to_cyclic,
+    write_json_atomic,
+)
+from .result import PhotoResult, Result, ShapeResult, result_from_dict, result_to_dict, result_to_json
+from .solver import solve
+
+__all__ = [
+    "BOX_FACES",
+    "BOX_LABELS",
+    "CameraBody",
+    "DegenerateInputError",
+    "Parallelepiped",
+    "Photo",
+    "PhotoResult",
+    "Project",
+    "ProjectFormatError",
+    "Result",
+    "ShapeResult",
+    "Trapezium",
+    "TrapezeError",
+    "UnderdeterminedError",
+    "load_project",
+    "parse_project",
+    "parse_project_text",
+    "project_to_dict",
+    "result_from_dict",
+    "result_to_dict",
+    "result_to_json",
+    "save_project",
+    "solve",
+    "trapezium_from_cyclic",
+    "trapezium_to_cyclic",
+    "write_json_atomic",
+]

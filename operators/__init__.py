@@ -1,0 +1,9 @@
+"""Blender operators: thin translators between Blender state and trapeze.core."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass
