@@ -174,9 +174,6 @@ def dlt_calibrate(X_world, uv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     R = D @ R  # D @ D = I, so K @ R is unchanged
     t = np.linalg.solve(K, P[:, 3])
     K = K / K[2, 2]
-    if np.linalg.det(R) < 0:  # cannot happen when det(M) > 0; kept as a guard
-        R = -R
-        t = -t
     return K, R, t
 
 
