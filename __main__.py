@@ -1,0 +1,8 @@
+"""`python -m trapeze ...`: the same command line as the `trapeze` script."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

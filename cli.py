@@ -1,0 +1,337 @@
+"""The ``trapeze`` command line (``trapeze ...`` or ``python -m trapeze ...``).
+
+Subcommands are argparse subparsers, each added by one function listed in
+:data:`SUBCOMMANDS`. A subcommand that needs Blender (``trapeze build``) must
+import bpy inside its run function, never at the top of this module, so that
+``trapeze solve`` keeps working without Blender::
+
+    def _add_build(sub):
+        p = sub.add_parser("build", help="...")
+        p.add_argument("project")
+        p.set_defaults(run=_run_build)
+
+    def _run_build(args, parser) -> int:
+        from .addon import scene_builder  # imports bpy: only here
+        ...
+
+    SUBCOMMANDS = (_add_solve, _add_build)
+
+Exit status (every subcommand): 0 success; 2 the input or the command line was
+refused (one line on stderr per refused project, nothing written); 1 an
+internal error, i.e. a bug (a traceback is shown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import traceback
+
+from . import core
+
+EXIT_OK = 0
+EXIT_BUG = 1
+EXIT_REFUSED = 2
+
+PROG = "trapeze"
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("trapeze")
+    except Exception:  # not installed (run from a copied folder)
+        return "unknown"
+
+
+def _one_line(text: str) -> str:
+    """A message as one line: newlines and runs of spaces become single spaces."""
+    return " ".join(str(text).split())
+
+
+def _refuse(message: str) -> None:
+    """The one stderr line for a refused project or a bad command line."""
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- solve
+
+SOLVE_DESCRIPTION = """\
+Solve one or more Trapeze project files (format trapeze.project, version 1)
+and write their results (format trapeze.result).
+
+Where the result goes:
+  trapeze solve P.json -o R.json        write R.json
+  trapeze solve P.json                  print the result JSON on stdout
+  trapeze solve P.json -o -             the same
+  trapeze solve A.json B.json --out-dir DIR
+                                        write DIR/A.result.json, DIR/B.result.json
+                                        (DIR is created if needed; also works
+                                        with a single project)
+
+A short summary of each solution (focal length ± one standard deviation,
+principal point, RMS reprojection error per photo, warnings) goes to stderr,
+unless --quiet. Stdout carries only result JSON, so `trapeze solve P.json | jq`
+works; prefer -o to a shell redirect, since `> R.json` empties R.json even
+when the project is refused.
+
+A project that cannot be solved (not JSON, not this format, a malformed or
+degenerate mark, an under-determined project, ...) is refused with ONE line
+on stderr that names the field or the cause and what to do; its result file is
+not written, and an existing one is left untouched (results are written
+atomically, and only after a successful solve). In a batch, one refused
+project does not stop the others.
+
+Exit status: 0 every project solved; 2 a project or the command line was
+refused; 1 an internal error (a bug in Trapeze: a traceback is shown, please
+report it with the project file).
+"""
+
+
+def _add_solve(sub) -> None:
+    p = sub.add_parser(
+        "solve",
+        help="solve project files into result files",
+        description=SOLVE_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("projects", nargs="+", metavar="PROJECT.json", help="project file(s) to solve")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "-o",
+        "--output",
+        metavar="RESULT.json",
+        help="result file for a single project ('-' for stdout, the default for a single project)",
+    )
+    where.add_argument(
+        "--out-dir",
+        metavar="DIR",
+        help="write DIR/<stem>.result.json for each project (needed for several projects)",
+    )
+    p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="linear solution only: skip the maximum-likelihood refinement",
+    )
+    p.add_argument(
+        "--no-uncertainty",
+        action="store_true",
+        help="skip the covariance: no standard deviations in the result (faster)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr (errors are still shown)")
+    p.set_defaults(run=_run_solve)
+
+
+def _result_path(out_dir: str, project_path: str) -> str:
+    stem = os.path.basename(project_path)
+    if stem.lower().endswith(".json"):
+        stem = stem[: -len(".json")]
+    return os.path.join(out_dir, f"{stem}.result.json")
+
+
+def _same_file(a: str, b: str) -> bool:
+    if os.path.abspath(a) == os.path.abspath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _plan_outputs(args, parser) -> list[tuple[str, str | None]] | None:
+    """(project, output path or None for stdout) per project, or None after
+    refusing the command line (the error line is already printed)."""
+    projects = args.projects
+    if len(projects) > 1 and args.out_dir is None:
+        if args.output is not None:
+            parser.error("-o names one result file: for several projects use --out-dir DIR")
+        parser.error("several projects need --out-dir DIR (each result goes to DIR/<stem>.result.json)")
+    if args.out_dir is not None:
+        out_dir = args.out_dir
+        if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+            _refuse(f"--out-dir {out_dir}: is a file, not a folder: choose a folder for the results")
+            return None
+        plan = [(p, _result_path(out_dir, p)) for p in projects]
+        seen: dict[str, str] = {}
+        for p, out in plan:
+            key = os.path.normcase(os.path.abspath(out))
+            if key in seen:
+                _refuse(
+                    f"{seen[key]} and {p} would both be written to {out}: "
+                    "rename one of them or solve them in separate batches"
+                )
+                return None
+            seen[key] = p
+    else:
+        out = None if args.output in (None, "-") else args.output
+        if out is not None:
+            folder = os.path.dirname(os.path.abspath(out))
+            if not os.path.isdir(folder):
+                _refuse(f"-o {out}: the folder {folder} does not exist: create it or choose another path")
+                return None
+            if os.path.isdir(out):
+                _refuse(f"-o {out}: is a folder: give a file name, or use --out-dir {out}")
+                return None
+        plan = [(projects[0], out)]
+    for p, out in plan:
+        for q in projects:
+            if out is not None and _same_file(out, q):
+                _refuse(f"the result for {p} would overwrite the project {q}: choose another output path")
+                return None
+    if args.out_dir is not None:
+        try:
+            os.makedirs(args.out_dir, exist_ok=True)
+        except OSError as e:
+            _refuse(f"--out-dir {args.out_dir}: cannot create it ({e.strerror or e}): choose another folder")
+            return None
+    return plan
+
+
+def _run_solve(args, parser) -> int:
+    plan = _plan_outputs(args, parser)
+    if plan is None:
+        return EXIT_REFUSED
+    statuses = [_solve_one(path, out, args) for path, out in plan]
+    failed = sum(s != EXIT_OK for s in statuses)
+    if len(plan) > 1 and not args.quiet:
+        print(
+            f"{PROG}: {len(plan) - failed} of {len(plan)} projects solved"
+            + (f", {failed} failed" if failed else ""),
+            file=sys.stderr,
+        )
+    if EXIT_BUG in statuses:
+        return EXIT_BUG
+    return EXIT_REFUSED if failed else EXIT_OK
+
+
+def _with_source(path: str, message: str) -> str:
+    """Messages from load_project start with the path; others get it in front."""
+    return message if message.startswith(f"{path}:") else f"{path}: {message}"
+
+
+def _solve_one(path: str, out: str | None, args) -> int:
+    """Load, solve and write one project; returns its exit status."""
+    try:
+        t0 = time.perf_counter()
+        try:
+            project = core.load_project(path)
+            result = core.solve(project, refine=not args.no_refine, uncertainty=not args.no_uncertainty)
+        except core.TrapezeError as e:
+            _refuse(_with_source(path, str(e)))
+            return EXIT_REFUSED
+        elapsed = time.perf_counter() - t0
+        data = core.result_to_dict(result)
+        if out is None:
+            text = json.dumps(data, indent=1, allow_nan=False)  # all of it, before printing any
+            sys.stdout.write(text + "\n")
+            sys.stdout.flush()
+        else:
+            try:
+                core.write_json_atomic(out, data)
+            except OSError as e:
+                _refuse(f"{path}: cannot write {out} ({e.strerror or e}): check the folder's permissions or choose another path")
+                return EXIT_REFUSED
+        if not args.quiet:
+            _print_summary(path, out, project, result, elapsed)
+        return EXIT_OK
+    except Exception:
+        traceback.print_exc()
+        print(
+            f"{PROG}: internal error while solving {path}: this is a bug in Trapeze; "
+            "please report it with the project file",
+            file=sys.stderr,
+            flush=True,
+        )
+        return EXIT_BUG
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def _pm(value: float, std, fmt: str, std_fmt: str) -> str:
+    """'value ± std', or 'value (known)' when the std is 0, or 'value' when unknown."""
+    s = format(value, fmt)
+    if std is None:
+        return s
+    if std == 0:
+        return s + " (known)"
+    return f"{s} ± {format(std, std_fmt)}"
+
+
+def _print_summary(path, out, project, result, elapsed) -> None:
+    err = sys.stderr
+    dest = "stdout" if out is None else out
+    n_ph, n_sh = len(result.photos), len(result.shapes)
+    print(
+        f"{path} -> {dest}: {n_ph} photo{'s' * (n_ph != 1)}, {n_sh} shape{'s' * (n_sh != 1)}, "
+        f"{result.method}, RMS {result.rms_px:.3g} px, {elapsed * 1e3:.0f} ms",
+        file=err,
+    )
+    for pid, ph in result.photos.items():
+        K = ph.K
+        std = ph.std
+        fu, fv, s = float(K[0, 0]), float(K[1, 1]), float(K[0, 1])
+        if abs(fu - fv) <= 1e-9 * abs(fu):
+            focal = "f " + _pm(fu, std.get("fu"), ".1f", ".2g") + " px"
+        else:
+            focal = f"fu {_pm(fu, std.get('fu'), '.1f', '.2g')}, fv {_pm(fv, std.get('fv'), '.1f', '.2g')} px"
+        pp = f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f})"
+        su, sv = std.get("u0"), std.get("v0")
+        if su or sv:
+            pp += f" ± ({su or 0:.2g}, {sv or 0:.2g})"
+        skew = f", skew {_pm(s, std.get('s'), '.3g', '.2g')}" if s != 0 else ""
+        print(f"  photo {pid}: {focal}, {pp}{skew}, RMS {ph.rms_px:.3g} px", file=err)
+    units = project.units
+    for sid, sh in result.shapes.items():
+        lstd = sh.std.get("lengths", {}) if isinstance(sh.std, dict) else {}
+        astd = sh.std.get("angles_deg", {}) if isinstance(sh.std, dict) else {}
+        parts = [f"{k} {_pm(v, lstd.get(k), '.4g', '.2g')}" for k, v in sh.lengths.items()]
+        line = f"  shape {sid} ({sh.kind}): " + (", ".join(parts) + f" {units}" if parts else "")
+        angles = [f"{k} {_pm(v, astd.get(k), '.2f', '.2g')}" for k, v in sh.angles_deg.items()]
+        if angles:
+            line += ("; " if parts else "") + "angles " + ", ".join(angles) + " deg"
+        print(line, file=err)
+    for w in dict.fromkeys(list(project.warnings) + list(result.warnings)):  # ordered, no duplicates
+        print(f"  warning: {_one_line(w)}", file=err)
+
+
+# --------------------------------------------------------------------------- main
+
+#: One function per subcommand: adds its parser and sets ``run``.
+SUBCOMMANDS = (_add_solve,)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Trapeze: camera calibration and 3D reconstruction from parallel lines in photos.",
+        epilog="Run `trapeze COMMAND --help` for a command's options.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (argparse exits with 2 on usage errors)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    run = getattr(args, "run", None)
+    if run is None:
+        parser.print_help(sys.stderr)
+        return EXIT_REFUSED
+    try:
+        return run(args, parser)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m trapeze` goes through __main__.py
+    sys.exit(main())
