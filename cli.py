@@ -289,12 +289,20 @@ def _print_summary(path, out, project, result, elapsed) -> None:
     for sid, sh in result.shapes.items():
         lstd = sh.std.get("lengths", {}) if isinstance(sh.std, dict) else {}
         astd = sh.std.get("angles_deg", {}) if isinstance(sh.std, dict) else {}
-        parts = [f"{k} {_pm(v, lstd.get(k), '.4g', '.2g')}" for k, v in sh.lengths.items()]
-        line = f"  shape {sid} ({sh.kind}): " + (", ".join(parts) + f" {units}" if parts else "")
+        items = []
+        lengths = [f"{k} {_pm(v, lstd.get(k), '.4g', '.2g')}" for k, v in sh.lengths.items()]
+        if lengths:
+            items.append(", ".join(lengths) + f" {units}")
+        if sh.kind == "trapezium":
+            inv = [f"{n} {v:.4g}" for n, v in (("r", sh.r), ("t", sh.t)) if v is not None]
+            if sh.angle_deg is not None:
+                inv.append(f"angle {sh.angle_deg:.2f} deg")
+            if inv:
+                items.append(", ".join(inv))
         angles = [f"{k} {_pm(v, astd.get(k), '.2f', '.2g')}" for k, v in sh.angles_deg.items()]
         if angles:
-            line += ("; " if parts else "") + "angles " + ", ".join(angles) + " deg"
-        print(line, file=err)
+            items.append("angles " + ", ".join(angles) + " deg")
+        print(f"  shape {sid} ({sh.kind}): " + "; ".join(items), file=err)
     for w in dict.fromkeys(list(project.warnings) + list(result.warnings)):  # ordered, no duplicates
         print(f"  warning: {_one_line(w)}", file=err)
 
