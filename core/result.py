@@ -35,6 +35,7 @@ class PhotoResult:
     rms_px: float
     std: dict[str, float | None] = field(default_factory=dict)  # fu, fv, u0, v0, s
     group: int = 0
+    position_std: list[float] | None = None  # std of the camera centre (world units)
 
     @property
     def position(self) -> np.ndarray:
@@ -97,6 +98,7 @@ def result_to_dict(result: Result) -> dict:
             "rms_px": float(p.rms_px),
             "std": {k: _f(v) for k, v in p.std.items()},
             "position": [float(v) for v in p.position],
+            "position_std": None if p.position_std is None else [float(v) for v in p.position_std],
             "group": p.group,
         }
     shapes = {}
@@ -150,6 +152,7 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
                 rms_px=float(p.get("rms_px", 0.0)),
                 std={k: (None if v is None else float(v)) for k, v in p.get("std", {}).items()},
                 group=int(p.get("group", 0)),
+                position_std=p.get("position_std"),
             )
             for pid, p in data["photos"].items()
         }

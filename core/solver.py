@@ -1,9 +1,465 @@
-"""Top-level solve: linear start, refinement, uncertainty (being written)."""
+"""Solve a project: linear start, maximum-likelihood refinement, uncertainty.
+
+Stages (OpenCV-calib3d style): the paper's linear calibration of every body
+(`linear`), poses and shapes from the marks (`poses`), a bundle adjustment
+of everything (`bundle`), then the covariance at the solution for a standard
+deviation of every intrinsic, length and angle. When the linear start is
+unusable (omega not positive definite, too few linear equations, an
+implausible camera) a sweep over the focal length with the principal point
+at its prior or the centre finds a start for the bundle adjustment, which
+finishes the job where a solution exists.
+
+A project the marks do not determine raises `UnderdeterminedError` naming
+the parameter that is free and the prior or marks that would fix it.
+"""
 
 from __future__ import annotations
 
-from .errors import TrapezeError
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .bundle import DENSE_LIMIT, Bundle, column_scaled_rank
+from .errors import TrapezeError, UnderdeterminedError
+from .geometry import matrix_to_rotvec, nearest_rotation
+from .linear import calibrate, enforce_priors, principal_point_px
+from .poses import Placement, place
+from .problem import Problem, build_problem
+from .result import PhotoResult, Result, ShapeResult
+from .shapes import BoxModel
+
+RANK_TOL = 1e-8  # smallest / largest singular value of the column-scaled Jacobian
 
 
-def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start=None):
-    raise TrapezeError("the solver is not written yet")
+@dataclass
+class Solution:
+    """Everything a solve produced, for callers that want more than the Result."""
+
+    problem: Problem
+    bundle: Bundle
+    x: np.ndarray
+    result: Result
+
+
+def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start: Result | None = None,
+          sigma_px: float | None = None) -> Result:
+    """Cameras and shapes of a project. See the module docstring.
+
+    Args:
+        project: a validated `Project` (from `load_project` / `parse_project`).
+        refine: run the bundle adjustment (False: the linear solution alone).
+        uncertainty: compute standard deviations from the covariance.
+        warm_start: a previous `Result` of the same project (e.g. while a mark
+            is dragged): its cameras and shapes start the refinement.
+        sigma_px: the marking noise (pixels, per coordinate) if known; by
+            default it is estimated from the residuals.
+    """
+    return solve_full(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start, sigma_px=sigma_px).result
+
+
+def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None) -> Solution:
+    problem = build_problem(project)
+    if not problem.observations:
+        raise UnderdeterminedError(
+            "nothing is marked: mark a box (six corners or more) or a trapezium in at least one photo"
+        )
+    warnings = list(problem.warnings)
+    method = "linear+bundle" if refine else "linear"
+    cal = calibrate(problem)
+    K = dict(cal.K)
+    failed = [b for b in problem.bodies if b.id not in K]
+    if failed and warm_start is None:
+        if not refine:
+            b = failed[0]
+            raise UnderdeterminedError(
+                f"camera {_body_name(b)}: {cal.failures[b.id]}, and the linear method has no other start: "
+                "solve with refinement, or add priors (principal_point \"center\", right angles, known ratios)"
+            )
+        K = _fallback_start(problem, K, failed)
+        method = "sweep+bundle"
+    if warm_start is not None:
+        for b in problem.bodies:
+            ps = [p for p in problem.photos if p.camera == b.id and p.id in warm_start.photos]
+            if ps:
+                K[b.id] = enforce_priors(warm_start.photos[ps[0].id].K, b, ps[0].size)
+    placement = place(problem, K)
+    warnings += placement.warnings
+    for pid in placement.unplaced_photos:
+        warnings.append(f"photo {pid!r} could not be placed: it was not solved")
+    bundle = Bundle(problem, K, placement)
+    x = bundle.x0()
+    if warm_start is not None:
+        x = _warm_x(bundle, x, warm_start)
+    n, m = bundle.layout.n, bundle.m
+    if refine and m < n:
+        _raise_underdetermined(bundle, x, f"the marks give {m} coordinates for {n} unknowns")
+    iterations = 0
+    if refine:
+        x, info = bundle.solve(x)
+        iterations = int(info["nfev"])
+        _check_solution(bundle, x)
+    result, J = _result(bundle, x, method, warnings, iterations)
+    if refine:
+        _check_rank(bundle, x, J)
+    if uncertainty and refine:
+        _uncertainty(bundle, x, J, result, sigma_px)
+    return Solution(problem=problem, bundle=bundle, x=x, result=result)
+
+
+def _body_name(body) -> str:
+    return f"of photo {body.id[len('@photo:'):]!r}" if body.implicit else repr(body.id)
+
+
+# --------------------------------------------------------------------------- starts
+
+
+def _fallback_start(problem: Problem, K: dict, failed) -> dict:
+    """A start for bodies the linear method could not calibrate.
+
+    Sweeps a focal length (in image sizes) common to the failed bodies, with
+    their principal point, aspect and skew at the priors (or centre, 1, 0),
+    and keeps the one whose short refinement fits the marks best.
+    """
+    best, best_cost = None, np.inf
+    for k in np.geomspace(0.35, 6.0, 11):
+        trial = dict(K)
+        for b in failed:
+            size = next(p.size for p in problem.photos if p.camera == b.id)
+            f = b.focal_px if b.focal_px is not None else k * max(size)
+            aspect = b.aspect if b.aspect is not None else 1.0
+            pp = principal_point_px(b, np.eye(3)) if isinstance(b.principal_point, tuple) else None
+            u0, v0 = pp if pp is not None else (size[0] / 2, size[1] / 2)
+            trial[b.id] = np.array([[f, b.skew or 0.0, u0], [0, aspect * f, v0], [0, 0, 1.0]])
+        try:
+            placement = place(problem, trial)
+            bundle = Bundle(problem, trial, placement)
+            if bundle.m < bundle.layout.n:
+                return trial  # under-determined: let the caller's rank analysis say so
+            x, info = bundle.solve(bundle.x0(), max_nfev=40, tol=1e-6)
+            cost = info["cost"]
+            if np.all(bundle.depths(x) > 0) and cost < best_cost:
+                best, best_cost = bundle, cost
+                best_x = x
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            continue
+    if best is None:
+        b = failed[0]
+        raise UnderdeterminedError(
+            f"camera {_body_name(b)}: no camera explains the marks (the linear method failed and no focal length "
+            "fits): check the marks and the priors"
+        )
+    return {b.id: best.K(best_x, b.id) for b in best.layout.bodies} | {
+        k: v for k, v in K.items() if k not in {b.id for b in best.layout.bodies}
+    }
+
+
+def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
+    """Start from a previous solution where it covers the same photos and shapes."""
+    x = x.copy()
+    L = bundle.layout
+    for i, pid in enumerate(L.photos):
+        if pid in warm.photos:
+            o = L.offsets[("photo", pid)]
+            R = warm.photos[pid].R
+            x[o : o + 3] = matrix_to_rotvec(R @ bundle.R0_photo[i].T)
+            x[o + 3 : o + 6] = warm.photos[pid].t
+    for i, sid in enumerate(L.shapes):
+        if sid not in warm.shapes:
+            continue
+        model = bundle.models[sid]
+        ws = warm.shapes[sid]
+        if model.kind == "parallelepiped":
+            P = np.array([ws.corners[lab] for lab in model.labels])
+            o_s = P[0]
+            E = np.column_stack([P[4] - P[0], P[2] - P[0], P[1] - P[0]])  # a, b, c
+            Q, U = np.linalg.qr(E)
+            D = np.diag(np.sign(np.diag(U)) + (np.diag(U) == 0))
+            Q, U = Q @ D, D @ U
+            if np.linalg.det(Q) < 0:
+                Q[:, 1] *= -1
+                U[1, :] *= -1
+            form = {"lengths": dict(ws.lengths), "angles": {k: math.radians(v) for k, v in ws.angles_deg.items()}}
+            xf = model.set_values(form["lengths"], form["angles"], model.hand)
+            Rs = Q
+        else:
+            P = np.asarray(ws.corners)
+            o_s = P[0]
+            ex = (P[1] - P[0]) / np.linalg.norm(P[1] - P[0])
+            z = (P[2] - P[0]) - ((P[2] - P[0]) @ ex) * ex
+            ez = z / np.linalg.norm(z)
+            Rs = np.column_stack([ex, np.cross(ez, ex), ez])
+            xf = model.set_values(np.linalg.norm(P[1] - P[0]), ws.t or 1.0, math.radians(ws.angle_deg or 90.0))
+        if sid not in L.fixed_pose:
+            o = L.offsets[("pose", sid)]
+            x[o : o + 3] = matrix_to_rotvec(nearest_rotation(Rs) @ bundle.R0_shape[i].T)
+            x[o + 3 : o + 6] = o_s
+        o = L.offsets[("form", sid)]
+        x[o : o + len(xf)] = xf
+    return x
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def _check_solution(bundle: Bundle, x: np.ndarray) -> None:
+    z = bundle.depths(x)
+    if np.any(z <= 0):
+        i = int(np.argmin(z))
+        o = bundle.observations[np.searchsorted([s.stop for s in bundle.obs_slices], i, side="right")]
+        raise TrapezeError(
+            f"no consistent solution: the best fit puts shape {o.shape.id!r} behind photo {o.photo.id!r}: "
+            "check its corner labels and order, and the priors"
+        )
+
+
+def _describe_param(bundle: Bundle, col: int) -> str:
+    L = bundle.layout
+    for (block, oid), start in sorted(L.offsets.items(), key=lambda kv: kv[1], reverse=True):
+        if col < start:
+            continue
+        k = col - start
+        if block == "body":
+            b = next(b for b in L.bodies if b.id == oid)
+            if k >= len(b.free):
+                continue
+            name = b.free[k]
+            body = bundle.problem.project.camera(oid)
+            who = _body_name(body)
+            return {
+                "f": f"camera {who}: the focal length is not fixed by these marks: give focal_px, or mark a box "
+                "with right angles or the same shapes in another photo",
+                "fv": f"camera {who}: the aspect ratio fv/fu is not fixed: set aspect (1.0 for square pixels)",
+                "s": f"camera {who}: the skew is not fixed: set skew to 0",
+                "u0": f"camera {who}: the principal point is not fixed: set principal_point to \"center\" (or "
+                "[u0, v0]), or mark more shapes or photos",
+                "v0": f"camera {who}: the principal point is not fixed: set principal_point to \"center\" (or "
+                "[u0, v0]), or mark more shapes or photos",
+            }[name]
+        if block == "photo":
+            if k >= 6:
+                continue
+            return f"photo {oid!r}: its pose is not fixed: mark more corners of the shapes in it"
+        if block == "pose":
+            if k >= 6:
+                continue
+            return (
+                f"shape {oid!r}: its position is not fixed: mark it in another photo together with a shape "
+                "already placed"
+            )
+        if block == "form":
+            model = bundle.models[oid]
+            if k >= len(model.free):
+                continue
+            name = model.free[k]
+            if model.kind == "parallelepiped":
+                what = {"len": "the length of edge " + name[4:] if name.startswith("len") else ""}.get(name[:3])
+                if name.startswith("ang"):
+                    what = f"the angle {name[4:]}"
+                return (
+                    f"shape {oid!r}: {what} is not fixed: give it in known (angles_deg, lengths or ratios), "
+                    "or mark the box in another photo"
+                )
+            what = {"len:L": "the size", "p": "the shape", "q": "the shape", "t": "the ratio t", "theta": "the angle"}[name]
+            return (
+                f"shape {oid!r}: {what} of the trapezium is not fixed: give known t or angle_deg, or mark it in "
+                "another photo"
+            )
+    return "the marks do not fix every unknown: add priors or marks"
+
+
+def _raise_underdetermined(bundle: Bundle, x: np.ndarray, why: str | None = None, s=None, Vt=None) -> None:
+    if Vt is None:
+        s, Vt = column_scaled_rank(bundle.jacobian(x, sparse=False))
+        if Vt.shape[0] < bundle.layout.n:  # fewer rows than unknowns: complete the null space
+            _, _, Vt = np.linalg.svd(np.vstack([Vt, np.zeros((bundle.layout.n - Vt.shape[0], bundle.layout.n))]))
+    null = np.abs(Vt[-1])
+    col = int(np.argmax(null))
+    msg = _describe_param(bundle, col)
+    if why:
+        msg = f"{msg} ({why})"
+    raise UnderdeterminedError(msg)
+
+
+def _check_rank(bundle: Bundle, x: np.ndarray, J) -> None:
+    n = bundle.layout.n
+    if n == 0:
+        return
+    if n <= 3 * DENSE_LIMIT:
+        s, Vt = column_scaled_rank(J)
+        if s[-1] < RANK_TOL * s[0]:
+            _raise_underdetermined(bundle, x, s=s, Vt=Vt)
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int):
+    L = bundle.layout
+    uv = bundle.project_marks(x)
+    res = uv - bundle.uv
+    dist2 = (res**2).sum(axis=1)
+    rho, Rp, tp = bundle.photo_poses(x)
+    delta, Rs, os_ = bundle.shape_poses(x)
+    group_of_photo, group_of_shape = {}, {}
+    groups = []
+    for g in bundle.problem.groups:
+        for p in g.photos:
+            group_of_photo[p.id] = g.index
+        for s in g.shapes:
+            group_of_shape[s.id] = g.index
+        groups.append(
+            {
+                "photos": [p.id for p in g.photos if p.id in bundle.photo_index],
+                "shapes": [s.id for s in g.shapes if s.id in bundle.shape_index],
+                "frame": g.shapes[0].id,
+            }
+        )
+    photos = {}
+    for i, pid in enumerate(L.photos):
+        sel = bundle.m_photo == i
+        photo = bundle.problem.project.photo(pid)
+        photos[pid] = PhotoResult(
+            K=bundle.K(x, photo.camera),
+            R=Rp[i],
+            t=tp[i],
+            rms_px=float(np.sqrt(dist2[sel].mean())) if sel.any() else 0.0,
+            group=group_of_photo[pid],
+        )
+    shapes = {}
+    for i, sid in enumerate(L.shapes):
+        model = bundle.models[sid]
+        xf = bundle.form(x, sid)
+        W = model.points(xf) @ Rs[i].T + os_[i]
+        d = model.describe(xf)
+        sr = ShapeResult(kind=model.kind, corners=None, group=group_of_shape[sid])
+        if model.kind == "parallelepiped":
+            sr.corners = {lab: W[j] for j, lab in enumerate(model.labels)}
+        else:
+            sr.corners = W
+            inv = d["invariants"]
+            sr.r, sr.t, sr.angle_deg = inv["r"], inv["t"], inv["angle_deg"]
+        sr.lengths, sr.angles_deg = d["lengths"], d["angles_deg"]
+        shapes[sid] = sr
+    for o, sl in zip(bundle.observations, bundle.obs_slices):
+        r = res[sl]
+        if o.shape.kind == "parallelepiped":
+            shapes[o.shape.id].residuals_px[o.photo.id] = {lab: r[j] for j, lab in enumerate(o.labels)}
+        else:
+            shapes[o.shape.id].residuals_px[o.photo.id] = r
+    dof = bundle.m - L.n
+    result = Result(
+        photos=photos,
+        shapes=shapes,
+        warnings=warnings,
+        method=method,
+        rms_px=float(np.sqrt(dist2.mean())) if len(dist2) else 0.0,
+        sigma_px=float(np.sqrt((res**2).sum() / dof)) if dof > 0 else None,
+        dof=int(dof),
+        iterations=iterations,
+        groups=groups,
+    )
+    J = bundle.jacobian(x) if L.n else None
+    return result, J
+
+
+def _uncertainty(bundle: Bundle, x: np.ndarray, J, result: Result, sigma_px: float | None) -> None:
+    """Standard deviations from sigma^2 (J^T J)^-1 for intrinsics, lengths, angles, positions."""
+    L = bundle.layout
+    n = L.n
+    sigma = sigma_px if sigma_px is not None else result.sigma_px
+    if sigma is None or n == 0:
+        result.warnings.append(
+            "the marks have no redundancy (as many coordinates as unknowns): no uncertainty can be given; "
+            "mark more corners, shapes or photos"
+        )
+        for p in result.photos.values():
+            p.std = {k: None for k in ("fu", "fv", "u0", "v0", "s")}
+        return
+    grads, keys = [], []
+    for b in L.bodies:
+        o = L.offsets[("body", b.id)]
+        for q, name in (("fu", "f"), ("fv", "fv"), ("s", "s"), ("u0", "u0"), ("v0", "v0")):
+            g = np.zeros(n)
+            if name in b.free:
+                g[o + b.free.index(name)] = b.S
+            elif q == "fv" and "f" in b.free:
+                g[o + b.free.index("f")] = b.S * b.aspect
+            grads.append(g)
+            keys.append(("body", b.id, q))
+    for sid in L.shapes:
+        model = bundle.models[sid]
+        o = L.offsets[("form", sid)]
+        xf = bundle.form(x, sid)
+        base = _flatten(model.describe(xf))
+        G = np.zeros((len(base), n))
+        for j in range(len(xf)):
+            h = 1e-6 * max(1.0, abs(xf[j]))
+            xp, xm = xf.copy(), xf.copy()
+            xp[j] += h
+            xm[j] -= h
+            G[:, o + j] = (_flatten(model.describe(xp)) - _flatten(model.describe(xm))) / (2 * h)
+        for k, key in enumerate(_flat_keys(model.describe(xf))):
+            grads.append(G[k])
+            keys.append(("shape", sid, key))
+    for i, pid in enumerate(L.photos):
+        o = L.offsets[("photo", pid)]
+        xp0 = x[o : o + 6]
+
+        def centre(v, i=i):
+            from .geometry import rotvec_to_matrix
+
+            R = rotvec_to_matrix(v[:3]) @ bundle.R0_photo[i]
+            return -R.T @ v[3:]
+
+        G = np.zeros((3, n))
+        for j in range(6):
+            h = 1e-7 * max(1.0, abs(xp0[j]))
+            a, b = xp0.copy(), xp0.copy()
+            a[j] += h
+            b[j] -= h
+            G[:, o + j] = (centre(a) - centre(b)) / (2 * h)
+        for k in range(3):
+            grads.append(G[k])
+            keys.append(("position", pid, k))
+    Gm = np.array(grads).T  # n x q
+    try:
+        if scipy.sparse.issparse(J):
+            A = (J.T @ J).tocsc()
+            lu = scipy.sparse.linalg.splu(A)
+            Y = lu.solve(Gm)
+        else:
+            A = J.T @ J
+            c = scipy.linalg.cho_factor(A)
+            Y = scipy.linalg.cho_solve(c, Gm)
+        var = sigma**2 * np.einsum("ij,ij->j", Gm, Y)
+    except (np.linalg.LinAlgError, RuntimeError):
+        result.warnings.append("the covariance is singular: no uncertainty can be given")
+        return
+    std = np.sqrt(np.clip(var, 0, None))
+    body_std: dict[str, dict] = {}
+    for (kind, oid, key), v in zip(keys, std):
+        if kind == "body":
+            body_std.setdefault(oid, {})[key] = float(v)
+        elif kind == "shape":
+            group, name = key
+            result.shapes[oid].std.setdefault(group, {})[name] = float(v)
+        else:
+            result.photos[oid].std.setdefault("position", [0.0, 0.0, 0.0])[key] = float(v)
+    for pid, p in result.photos.items():
+        cam = bundle.problem.project.photo(pid).camera
+        pos = p.std.pop("position", None)
+        p.std = dict(body_std[cam])
+        if pos is not None:
+            p.position_std = pos
+
+
+def _flatten(d: dict) -> np.ndarray:
+    return np.array([v for group in d.values() for v in group.values()], float)
+
+
+def _flat_keys(d: dict) -> list[tuple[str, str]]:
+    return [(g, k) for g, sub in d.items() for k in sub]

@@ -1,0 +1,365 @@
+"""Maximum-likelihood refinement of everything, and the covariance at the solution.
+
+Minimises the reprojection error of every mark over the intrinsics of each
+camera body, the pose of each photo, and the pose and form of each shape
+(`scipy.optimize.least_squares`). Priors are not penalties: a known value is
+simply not a parameter (bodies: focal, aspect, skew, principal point; shapes:
+see `shapes`). Each group's first shape is the world frame; the scales the
+photos leave free are fixed by the placement's rigid clusters.
+
+The Jacobian is analytic and sparse: a mark depends on its body (<= 5
+parameters), its photo (6), its shape's pose (6) and its shape's form (<= 6),
+so cost grows linearly with photos and marks. Small problems use a dense
+Jacobian and an exact trust-region solver; large ones a sparse Jacobian
+with LSMR.
+
+Parameters are scaled so that all are of order one: intrinsics in units of
+the image size ``max(W, H)``, rotations as rotation vectors relative to the
+starting rotation (so they stay far from the pi singularity).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .geometry import left_jacobian, rotvec_to_matrix, skew
+from .linear import enforce_priors
+from .poses import Placement
+from .problem import Problem
+
+DENSE_LIMIT = 400  # parameters; above this the Jacobian is sparse
+
+
+@dataclass
+class BodyLayout:
+    id: str
+    size: tuple[int, int]
+    S: float
+    free: list[str]  # subset of f, fv, s, u0, v0
+    K0: np.ndarray  # pixel K with priors enforced; fixed entries come from here
+    aspect: float | None
+
+
+def _body_layout(body, size, K0) -> BodyLayout:
+    free = []
+    if body.focal_px is None:
+        free.append("f")
+    if body.aspect is None:
+        free.append("fv")
+    if body.skew is None:
+        free.append("s")
+    if body.principal_point is None:
+        free += ["u0", "v0"]
+    return BodyLayout(body.id, size, float(max(size)), free, enforce_priors(K0, body, size), body.aspect)
+
+
+@dataclass
+class Layout:
+    bodies: list[BodyLayout]
+    photos: list[str]
+    shapes: list[str]
+    fixed_pose: set[str]  # shapes that are a group's frame
+    offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # (block, id) -> first column
+    n: int = 0
+
+
+class Bundle:
+    """The least-squares problem of one project (all groups at once)."""
+
+    def __init__(self, problem: Problem, K: dict[str, np.ndarray], placement: Placement):
+        self.problem = problem
+        self.placement = placement
+        self.models = placement.models
+        photos = [p for p in problem.photos if p.id in placement.R_photo]
+        bodies = []
+        for b in problem.bodies:
+            ps = [p for p in photos if p.camera == b.id]
+            if ps:
+                bodies.append(_body_layout(b, ps[0].size, K[b.id]))
+        shapes = [s.id for s in problem.shapes if s.id in placement.R_shape]
+        fixed = {g.shapes[0].id for g in problem.groups}
+        L = Layout(bodies=bodies, photos=[p.id for p in photos], shapes=shapes, fixed_pose=fixed)
+        n = 0
+        for b in bodies:
+            L.offsets[("body", b.id)] = n
+            n += len(b.free)
+        for pid in L.photos:
+            L.offsets[("photo", pid)] = n
+            n += 6
+        for sid in shapes:
+            if sid not in fixed:
+                L.offsets[("pose", sid)] = n
+                n += 6
+            L.offsets[("form", sid)] = n
+            n += len(self.models[sid].free)
+        L.n = n
+        self.layout = L
+        self.body_index = {b.id: i for i, b in enumerate(bodies)}
+        self.photo_index = {pid: i for i, pid in enumerate(L.photos)}
+        self.shape_index = {sid: i for i, sid in enumerate(shapes)}
+        self.R0_photo = np.array([placement.R_photo[pid] for pid in L.photos]).reshape(-1, 3, 3)
+        self.R0_shape = np.array([placement.R_shape[sid] for sid in shapes]).reshape(-1, 3, 3)
+        # Shape points are concatenated; a mark refers to one of them.
+        self.point_offset = {}
+        k = 0
+        for sid in shapes:
+            self.point_offset[sid] = k
+            k += len(self.models[sid].labels)
+        self.n_points = k
+        mb, mp, ms, mpt, uv, obs_slices = [], [], [], [], [], []
+        row = 0
+        self.observations = [
+            o for o in problem.observations if o.photo.id in self.photo_index and o.shape.id in self.shape_index
+        ]
+        for o in self.observations:
+            n_m = len(o.labels)
+            mb += [self.body_index[o.photo.camera]] * n_m
+            mp += [self.photo_index[o.photo.id]] * n_m
+            ms += [self.shape_index[o.shape.id]] * n_m
+            mpt += list(self.point_offset[o.shape.id] + o.point_index)
+            uv.append(o.uv)
+            obs_slices.append(slice(row, row + n_m))
+            row += n_m
+        self.m_body, self.m_photo, self.m_shape = np.array(mb), np.array(mp), np.array(ms)
+        self.m_point = np.array(mpt)
+        self.uv = np.vstack(uv) if uv else np.zeros((0, 2))
+        self.obs_slices = obs_slices
+        self.m = 2 * len(self.uv)
+        self._columns()
+
+    # ------------------------------------------------------------------ parameters
+    def x0(self) -> np.ndarray:
+        x = np.zeros(self.layout.n)
+        for b in self.layout.bodies:
+            o = self.layout.offsets[("body", b.id)]
+            K = b.K0
+            vals = {
+                "f": K[0, 0] / b.S,
+                "fv": K[1, 1] / b.S,
+                "s": K[0, 1] / b.S,
+                "u0": (K[0, 2] - b.size[0] / 2) / b.S,
+                "v0": (K[1, 2] - b.size[1] / 2) / b.S,
+            }
+            x[o : o + len(b.free)] = [vals[k] for k in b.free]
+        for pid in self.layout.photos:
+            o = self.layout.offsets[("photo", pid)]
+            x[o + 3 : o + 6] = self.placement.t_photo[pid]
+        for sid in self.layout.shapes:
+            if sid not in self.layout.fixed_pose:
+                o = self.layout.offsets[("pose", sid)]
+                x[o + 3 : o + 6] = self.placement.o_shape[sid]
+            o = self.layout.offsets[("form", sid)]
+            x[o : o + len(self.models[sid].free)] = self.placement.x_shape[sid]
+        return x
+
+    def intrinsics(self, x) -> np.ndarray:
+        """Per body (fu, fv, s, u0, v0) in pixels: nb x 5."""
+        out = np.zeros((len(self.layout.bodies), 5))
+        for i, b in enumerate(self.layout.bodies):
+            o = self.layout.offsets[("body", b.id)]
+            v = dict(zip(b.free, x[o : o + len(b.free)]))
+            K = b.K0
+            fu = b.S * v["f"] if "f" in v else K[0, 0]
+            fv = b.S * v["fv"] if "fv" in v else b.aspect * fu
+            s = b.S * v["s"] if "s" in v else K[0, 1]
+            u0 = b.size[0] / 2 + b.S * v["u0"] if "u0" in v else K[0, 2]
+            v0 = b.size[1] / 2 + b.S * v["v0"] if "v0" in v else K[1, 2]
+            out[i] = fu, fv, s, u0, v0
+        return out
+
+    def K(self, x, body_id) -> np.ndarray:
+        fu, fv, s, u0, v0 = self.intrinsics(x)[self.body_index[body_id]]
+        return np.array([[fu, s, u0], [0.0, fv, v0], [0.0, 0.0, 1.0]])
+
+    def photo_poses(self, x):
+        o = np.array([self.layout.offsets[("photo", pid)] for pid in self.layout.photos], int).reshape(-1, 1)
+        rho = x[o + np.arange(3)]
+        t = x[o + 3 + np.arange(3)]
+        return rho, rotvec_to_matrix(rho) @ self.R0_photo, t
+
+    def shape_poses(self, x):
+        ns = len(self.layout.shapes)
+        delta, o_s = np.zeros((ns, 3)), np.zeros((ns, 3))
+        for i, sid in enumerate(self.layout.shapes):
+            if sid not in self.layout.fixed_pose:
+                o = self.layout.offsets[("pose", sid)]
+                delta[i], o_s[i] = x[o : o + 3], x[o + 3 : o + 6]
+        return delta, rotvec_to_matrix(delta) @ self.R0_shape, o_s
+
+    def form(self, x, sid) -> np.ndarray:
+        o = self.layout.offsets[("form", sid)]
+        return x[o : o + len(self.models[sid].free)]
+
+    def local_points(self, x) -> np.ndarray:
+        return np.vstack([self.models[sid].points(self.form(x, sid)) for sid in self.layout.shapes])
+
+    # ------------------------------------------------------------------ model
+    def _forward(self, x):
+        intr = self.intrinsics(x)
+        rho, Rp, tp = self.photo_poses(x)
+        delta, Rs, os_ = self.shape_poses(x)
+        P = self.local_points(x)[self.m_point]
+        q = np.einsum("mij,mj->mi", Rs[self.m_shape], P)  # shape-rotated local point
+        Xw = q + os_[self.m_shape]
+        xc = np.einsum("mij,mj->mi", Rp[self.m_photo], Xw) + tp[self.m_photo]
+        return intr, rho, Rp, tp, delta, Rs, P, q, Xw, xc
+
+    def project_marks(self, x) -> np.ndarray:
+        intr, *_, xc = self._forward(x)
+        k = intr[self.m_body]
+        a, b = xc[:, 0] / xc[:, 2], xc[:, 1] / xc[:, 2]
+        return np.column_stack([k[:, 0] * a + k[:, 2] * b + k[:, 3], k[:, 1] * b + k[:, 4]])
+
+    def residuals(self, x) -> np.ndarray:
+        return (self.project_marks(x) - self.uv).ravel()
+
+    def depths(self, x) -> np.ndarray:
+        return self._forward(x)[-1][:, 2]
+
+    def _columns(self):
+        """Column indices of every block of the Jacobian, per mark."""
+        L = self.layout
+        nm = len(self.uv)
+        maxb = max((len(b.free) for b in L.bodies), default=0)
+        self.cb = -np.ones((nm, maxb), int)
+        self.body_free = []
+        for i, b in enumerate(L.bodies):
+            o = L.offsets[("body", b.id)]
+            self.cb[self.m_body == i, : len(b.free)] = o + np.arange(len(b.free))
+        self.cp = np.array([L.offsets[("photo", pid)] for pid in L.photos], int)[self.m_photo][:, None] + np.arange(6)
+        self.cs = -np.ones((nm, 6), int)
+        maxf = max((len(self.models[s].free) for s in L.shapes), default=0)
+        self.cf = -np.ones((nm, max(maxf, 1)), int)
+        for i, sid in enumerate(L.shapes):
+            sel = self.m_shape == i
+            if sid not in L.fixed_pose:
+                self.cs[sel] = L.offsets[("pose", sid)] + np.arange(6)
+            nf = len(self.models[sid].free)
+            self.cf[sel, :nf] = L.offsets[("form", sid)] + np.arange(nf)
+
+    def jacobian_blocks(self, x):
+        """(values, rows, cols) of the non-zero entries."""
+        L = self.layout
+        intr, rho, Rp, tp, delta, Rs, P, q, Xw, xc = self._forward(x)
+        nm = len(self.uv)
+        k = intr[self.m_body]
+        z = xc[:, 2]
+        a, b = xc[:, 0] / z, xc[:, 1] / z
+        Jpi = np.zeros((nm, 2, 3))
+        Jpi[:, 0, 0] = k[:, 0] / z
+        Jpi[:, 0, 1] = k[:, 2] / z
+        Jpi[:, 0, 2] = -(k[:, 0] * a + k[:, 2] * b) / z
+        Jpi[:, 1, 1] = k[:, 1] / z
+        Jpi[:, 1, 2] = -k[:, 1] * b / z
+        vals, cols = [], []
+        # intrinsics
+        Jb = np.zeros((nm, 2, self.cb.shape[1]))
+        for i, bl in enumerate(L.bodies):
+            sel = self.m_body == i
+            for j, name in enumerate(bl.free):
+                if name == "f":
+                    Jb[sel, 0, j] = bl.S * a[sel]
+                    if "fv" not in bl.free:
+                        Jb[sel, 1, j] = bl.S * bl.aspect * b[sel]
+                elif name == "fv":
+                    Jb[sel, 1, j] = bl.S * b[sel]
+                elif name == "s":
+                    Jb[sel, 0, j] = bl.S * b[sel]
+                elif name == "u0":
+                    Jb[sel, 0, j] = bl.S
+                else:
+                    Jb[sel, 1, j] = bl.S
+        vals.append(Jb)
+        cols.append(self.cb)
+        # photo pose
+        Jl_p = left_jacobian(rho)[self.m_photo]
+        d_rho = -skew(xc - tp[self.m_photo]) @ Jl_p
+        vals.append(np.concatenate([Jpi @ d_rho, Jpi], axis=2))
+        cols.append(self.cp)
+        # shape pose
+        JR = Jpi @ Rp[self.m_photo]
+        Jl_s = left_jacobian(delta)[self.m_shape]
+        d_delta = -skew(q) @ Jl_s
+        vals.append(np.concatenate([JR @ d_delta, JR], axis=2))
+        cols.append(self.cs)
+        # shape form
+        maxf = self.cf.shape[1]
+        D = np.zeros((self.n_points, 3, maxf))
+        for sid in L.shapes:
+            nf = len(self.models[sid].free)
+            if nf:
+                o = self.point_offset[sid]
+                Jm = self.models[sid].jacobian(self.form(x, sid))
+                D[o : o + Jm.shape[0], :, :nf] = Jm
+        JRs = JR @ Rs[self.m_shape]
+        vals.append(JRs @ D[self.m_point])
+        cols.append(self.cf)
+        V = np.concatenate(vals, axis=2)  # nm x 2 x ncols
+        C = np.concatenate(cols, axis=1)  # nm x ncols
+        rows = (2 * np.arange(nm))[:, None, None] + np.arange(2)[None, :, None]
+        rows = np.broadcast_to(rows, V.shape)
+        Cb = np.broadcast_to(C[:, None, :], V.shape)
+        keep = Cb >= 0
+        return V[keep], rows[keep], Cb[keep]
+
+    def jacobian(self, x, sparse: bool | None = None):
+        v, r, c = self.jacobian_blocks(x)
+        sparse = self.layout.n > DENSE_LIMIT if sparse is None else sparse
+        if sparse:
+            return scipy.sparse.csr_matrix((v, (r, c)), shape=(self.m, self.layout.n))
+        J = np.zeros((self.m, self.layout.n))
+        np.add.at(J, (r, c), v)
+        return J
+
+    # ------------------------------------------------------------------ solving
+    def solve(self, x0=None, max_nfev=None, tol=1e-12):
+        x0 = self.x0() if x0 is None else x0
+        n = self.layout.n
+        if n == 0:
+            return x0, {"nfev": 0, "status": 1, "message": "nothing to refine"}
+        sparse = n > DENSE_LIMIT
+        if not sparse and self.m >= n:
+            res = scipy.optimize.least_squares(
+                self.residuals,
+                x0,
+                jac=lambda x: self.jacobian(x, sparse=False),
+                method="lm",
+                xtol=tol,
+                ftol=tol,
+                gtol=tol,
+                x_scale="jac",
+                max_nfev=max_nfev or 100 * (n + 1),
+            )
+        else:
+            res = scipy.optimize.least_squares(
+                self.residuals,
+                x0,
+                jac=lambda x: self.jacobian(x, sparse=sparse),
+                method="trf",
+                tr_solver="lsmr" if sparse else "exact",
+                xtol=tol,
+                ftol=tol,
+                gtol=tol,
+                x_scale="jac",
+                max_nfev=max_nfev or 200,
+            )
+        return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
+
+    # ------------------------------------------------------------------ covariance
+    def normal_matrix(self, x):
+        J = self.jacobian(x)
+        return J, (J.T @ J)
+
+
+def column_scaled_rank(J) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values and right singular vectors of J with unit columns (dense)."""
+    J = J.toarray() if scipy.sparse.issparse(J) else J
+    norms = np.linalg.norm(J, axis=0)
+    norms[norms == 0] = 1.0
+    _, s, Vt = np.linalg.svd(J / norms, full_matrices=False)
+    return s, Vt

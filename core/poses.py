@@ -1,0 +1,344 @@
+"""Poses and shapes from the marks once K is known: the paper's §2.2.2, generalised.
+
+Given each body's K, every observation of a box (six corners or more) or a
+trapezium gives that shape in the camera's frame up to one scale
+(``[a b c] = mu K^-1 M``; ``X_j = c K^-1 scaled_j``, eq. 47): a rotation
+camera_from_shape and the shape's origin for a unit reference length (box
+edge a, trapezium side X1X2). The placement then grows each group from its
+first shape, which fixes the world frame:
+
+- a photo seeing a placed shape gets its pose from that observation (eq. 42),
+  or, for a box seen by one face only, from the known corners (a PnP);
+- a shape seen by two placed photos gets its origin and size by triangulating
+  (the translations and depths of eq. 46);
+- a shape seen from one place only has no size the photos can tell: it
+  starts a *rigid cluster* of its own, whose scale is fixed by a known length
+  if one is in it, and otherwise by placing it at the distance of the shapes
+  already seen in that photo, with a warning.
+
+Everything here is a starting point for the bundle adjustment, which also
+uses the clusters to fix the scales the photos leave free.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import nearest_rotation, pose_from_points
+from .problem import Group, Observation, Problem
+from .shapes import BoxModel, TrapeziumModel, has_known_length, make_model, reference_length
+
+
+@dataclass
+class RelativePose:
+    """camera_from_shape for a unit reference length."""
+
+    R: np.ndarray
+    origin: np.ndarray  # the shape's origin in camera coordinates
+
+
+@dataclass
+class Cluster:
+    index: int
+    shapes: list[str] = field(default_factory=list)
+    parent: int | None = None
+    pivot: str | None = None  # the photo that links it to its parent
+    scale_known: bool = False
+
+
+@dataclass
+class Placement:
+    R_photo: dict[str, np.ndarray] = field(default_factory=dict)  # camera_from_world
+    t_photo: dict[str, np.ndarray] = field(default_factory=dict)
+    R_shape: dict[str, np.ndarray] = field(default_factory=dict)  # world_from_shape
+    o_shape: dict[str, np.ndarray] = field(default_factory=dict)
+    models: dict[str, object] = field(default_factory=dict)  # shape id -> ShapeModel (scale gauge set)
+    x_shape: dict[str, np.ndarray] = field(default_factory=dict)  # free parameters of each model
+    clusters: list[Cluster] = field(default_factory=list)
+    cluster_of: dict[str, int] = field(default_factory=dict)  # shape id -> cluster
+    warnings: list[str] = field(default_factory=list)
+    unplaced_photos: list[str] = field(default_factory=list)
+
+
+def relative_pose(obs: Observation, K: np.ndarray) -> tuple[RelativePose, dict] | None:
+    """The shape in the camera's frame (unit reference length) and its estimated form."""
+    Kn_inv = np.linalg.inv(obs.N @ K)
+    if obs.box is not None:
+        A = Kn_inv @ obs.box.M
+        Q, U = np.linalg.qr(A)
+        D = np.diag([np.sign(U[0, 0]) or 1.0, 1.0, np.sign(U[2, 2]) or 1.0])
+        Q, U = Q @ D, D @ U
+        if np.linalg.det(Q) < 0:  # a left-handed labelling: b on the -Y side
+            Q[:, 1] *= -1
+            U[1, :] *= -1
+        scale = U[0, 0]
+        if scale <= 0:
+            return None
+        origin = Kn_inv @ obs.box.origin / scale
+        a, b, c = (U[:, i] / scale for i in range(3))
+        form = {
+            "lengths": {"a": 1.0, "b": float(np.linalg.norm(b)), "c": float(np.linalg.norm(c))},
+            "angles": {"ab": _angle(a, b), "bc": _angle(b, c), "ca": _angle(c, a)},
+            "hand": float(np.sign(U[1, 1]) or 1.0),
+        }
+        return RelativePose(R=Q, origin=origin), form
+    if obs.shape.kind == "trapezium":
+        Y = obs.planar.scaled @ Kn_inv.T  # X_j up to one positive factor
+        x12, x13 = Y[1] - Y[0], Y[2] - Y[0]
+        L = np.linalg.norm(x12)
+        ex = x12 / L
+        z = x13 - (x13 @ ex) * ex
+        if np.linalg.norm(z) < 1e-12 * L:
+            return None
+        ez = z / np.linalg.norm(z)
+        ey = np.cross(ez, ex)
+        form = {"t": float(np.linalg.norm(x13) / L), "theta": _angle(x12, x13)}
+        return RelativePose(R=np.column_stack([ex, ey, ez]), origin=Y[0] / L), form
+    return None  # a box seen by one face: placed by its corners once its form is known
+
+
+def _angle(u, v) -> float:
+    return float(math.acos(np.clip(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)), -1.0, 1.0)))
+
+
+def shape_models(problem: Problem, forms: dict[str, list[dict]]) -> tuple[dict, dict]:
+    """A model per shape and its free parameters from the observed forms (unit reference length)."""
+    models, xs = {}, {}
+    for shape in problem.shapes:
+        model = make_model(shape)
+        fs = forms.get(shape.id, [])
+        if isinstance(model, BoxModel):
+            if fs:
+                lengths = {n: float(np.median([f["lengths"][n] for f in fs])) for n in "abc"}
+                angles = {k: float(np.median([f["angles"][k] for f in fs])) for k in ("ab", "bc", "ca")}
+                hand = float(np.sign(sum(f["hand"] for f in fs)) or 1.0)
+            else:
+                lengths, angles, hand = {"a": 1.0, "b": 1.0, "c": 1.0}, {k: math.pi / 2 for k in ("ab", "bc", "ca")}, 1.0
+            # The form is for a = 1; where a prior fixes a length, scale the form to it.
+            fixed = [n for n in "abc" if model.len.is_fixed(n)]
+            if fixed:
+                k = float(np.mean([model.len.coef[n] * model.len.fixed[model.len.cls[n]] / lengths[n] for n in fixed]))
+                lengths = {n: k * v for n, v in lengths.items()}
+            xs[shape.id] = model.set_values(lengths, angles, hand)
+        else:
+            t = float(np.median([f["t"] for f in fs])) if fs else 1.0
+            th = float(np.median([f["theta"] for f in fs])) if fs else math.pi / 2
+            xs[shape.id] = model.set_values(1.0, t, th)
+        models[shape.id] = model
+    return models, xs
+
+
+def place(problem: Problem, K: dict[str, np.ndarray]) -> Placement:
+    """Place every photo and shape of every group (see the module docstring)."""
+    out = Placement()
+    rel: dict[tuple[str, str], RelativePose] = {}
+    forms: dict[str, list[dict]] = {}
+    for obs in problem.observations:
+        r = relative_pose(obs, K[obs.photo.camera])
+        if r is not None:
+            rel[(obs.photo.id, obs.shape.id)] = r[0]
+            forms.setdefault(obs.shape.id, []).append(r[1])
+    models, xs = shape_models(problem, forms)
+    # Corners for a unit reference length, whatever the priors fix.
+    unit_points = {sid: models[sid].points(xs[sid]) / reference_length(models[sid], xs[sid]) for sid in models}
+    size: dict[str, float] = {}  # provisional reference length of each placed shape
+    for group in problem.groups:
+        _place_group(problem, group, K, rel, unit_points, models, xs, size, out)
+    out.models, out.x_shape = models, xs
+    return out
+
+
+def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, out: Placement) -> None:
+    obs_of_photo: dict[str, list[Observation]] = {}
+    obs_of_shape: dict[str, list[Observation]] = {}
+    for o in group.observations:
+        obs_of_photo.setdefault(o.photo.id, []).append(o)
+        obs_of_shape.setdefault(o.shape.id, []).append(o)
+    photo_cluster: dict[str, int] = {}
+
+    def new_cluster(sid, parent=None, pivot=None):
+        c = Cluster(index=len(out.clusters), shapes=[sid], parent=parent, pivot=pivot)
+        c.scale_known = has_known_length(problem.project.shape(sid))
+        out.clusters.append(c)
+        out.cluster_of[sid] = c.index
+        return c.index
+
+    s0 = group.shapes[0].id
+    out.R_shape[s0], out.o_shape[s0], size[s0] = np.eye(3), np.zeros(3), 1.0
+    new_cluster(s0)
+
+    def world_points(sid):
+        return out.o_shape[sid] + size[sid] * unit_points[sid] @ out.R_shape[sid].T
+
+    pending_photos = [p.id for p in group.photos]
+    pending_shapes = [s.id for s in group.shapes if s.id != s0]
+    while True:
+        progress = True
+        while progress:
+            progress = False
+            for pid in list(pending_photos):
+                placed = [o for o in obs_of_photo[pid] if o.shape.id in out.R_shape]
+                selfcal = [o for o in placed if (pid, o.shape.id) in rel]
+                if selfcal:
+                    o = selfcal[0]
+                    r, sid = rel[(pid, o.shape.id)], o.shape.id
+                    R = r.R @ out.R_shape[sid].T
+                    out.R_photo[pid] = R
+                    out.t_photo[pid] = size[sid] * r.origin - R @ out.o_shape[sid]
+                elif placed:
+                    X = np.vstack([world_points(o.shape.id)[o.point_index] for o in placed])
+                    uv = np.vstack([o.uv for o in placed])
+                    out.R_photo[pid], out.t_photo[pid] = pose_from_points(K[placed[0].photo.camera], X, uv)
+                    o = placed[0]
+                else:
+                    continue
+                photo_cluster[pid] = out.cluster_of[o.shape.id]
+                pending_photos.remove(pid)
+                progress = True
+            for sid in list(pending_shapes):
+                by_cluster: dict[int, list[str]] = {}
+                for o in obs_of_shape[sid]:
+                    if o.photo.id in out.R_photo and (o.photo.id, sid) in rel:
+                        by_cluster.setdefault(photo_cluster[o.photo.id], []).append(o.photo.id)
+                for c, pids in by_cluster.items():
+                    tri = _triangulate(sid, pids, rel, out)
+                    if tri is not None:
+                        out.R_shape[sid], out.o_shape[sid], size[sid] = tri
+                        out.cluster_of[sid] = c
+                        out.clusters[c].shapes.append(sid)
+                        out.clusters[c].scale_known |= has_known_length(problem.project.shape(sid))
+                        pending_shapes.remove(sid)
+                        progress = True
+                        break
+        # No more progress by triangulation: start a cluster with the first shape seen from one place.
+        started = False
+        for sid in pending_shapes:
+            seen = [o for o in obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in rel]
+            if seen:
+                pid = seen[0].photo.id
+                r = rel[(pid, sid)]
+                R = out.R_photo[pid]
+                out.R_shape[sid] = R.T @ r.R
+                out.o_shape[sid] = R.T @ (r.origin - out.t_photo[pid])  # provisional size 1
+                size[sid] = 1.0
+                new_cluster(sid, parent=photo_cluster[pid], pivot=pid)
+                pending_shapes.remove(sid)
+                started = True
+                break
+        if not started:
+            break
+    out.unplaced_photos += pending_photos
+    for sid in pending_shapes:  # seen only by photos that could not be placed
+        out.warnings.append(f"shape {sid!r} could not be placed: mark it in a photo that also shows a placed shape")
+    _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out)
+
+
+def _triangulate(sid, pids, rel, out: Placement):
+    """Origin, rotation and reference length of a shape seen by >= 2 placed photos."""
+    if len(pids) < 2:
+        return None
+    rows, rhs, Rs = [], [], []
+    for pid in pids:
+        R, t = out.R_photo[pid], out.t_photo[pid]
+        r = rel[(pid, sid)]
+        C = -R.T @ t
+        d = R.T @ r.origin  # o = C + L d
+        rows.append(np.column_stack([np.eye(3), -d]))
+        rhs.append(C)
+        Rs.append(R.T @ r.R)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    s = np.linalg.svd(A, compute_uv=False)
+    if s[-1] < 1e-3 * s[0]:  # the photos see it from (almost) one place: no parallax
+        return None
+    sol = np.linalg.lstsq(A, b, rcond=None)[0]
+    if sol[3] <= 0:
+        return None
+    return nearest_rotation(sum(Rs)), sol[:3], float(sol[3])
+
+
+def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out: Placement) -> None:
+    """Give each rigid cluster its scale, then fix the gauge of the models."""
+    known_anywhere = any(has_known_length(s) for s in group.shapes)
+    clusters = [c for c in out.clusters if c.shapes[0] in {s.id for s in group.shapes}]
+    final_pivot: dict[str, np.ndarray] = {}
+    prov_pivot: dict[str, np.ndarray] = {}
+    factor: dict[int, float] = {}
+    for pid in out.R_photo:
+        if pid in photo_cluster:
+            prov_pivot[pid] = -out.R_photo[pid].T @ out.t_photo[pid]
+    for c in clusters:
+        if c.scale_known:
+            ratios = []
+            for sid in c.shapes:
+                shape = problem.project.shape(sid)
+                if has_known_length(shape):
+                    lengths = models[sid].describe(xs[sid])["lengths"]
+                    if shape.kind == "parallelepiped":
+                        ratios += [v / (size[sid] * lengths[n]) for n, v in shape.lengths.items()]
+                    else:
+                        ratios.append(shape.length / size[sid])
+            lam = float(np.exp(np.mean(np.log(ratios))))
+        elif c.parent is None:
+            lam = 1.0
+            if known_anywhere:
+                out.warnings.append(
+                    f"shape {c.shapes[0]!r} (the frame of group {group.index + 1}) is not tied to the known "
+                    "lengths: its size is arbitrary. Mark it in a second photo together with a shape of known size"
+                )
+        else:
+            # Floating: put it at the distance of what its pivot photo already sees.
+            pid = c.pivot
+            R, t = out.R_photo[pid], out.t_photo[pid]
+            mine = [sid for sid in c.shapes if (pid, sid) in rel]
+            others = [o.shape.id for o in problem.observations if o.photo.id == pid and o.shape.id not in c.shapes and o.shape.id in out.R_shape and out.cluster_of[o.shape.id] != c.index]
+            d_mine = np.median([(R @ out.o_shape[s] + t)[2] for s in mine]) if mine else 1.0
+            d_other = np.median([(R @ out.o_shape[s] + t)[2] for s in others]) if others else d_mine
+            lam = float(d_other / d_mine) if d_mine > 0 else 1.0
+            names = ", ".join(repr(s) for s in c.shapes)
+            out.warnings.append(
+                f"shape {names}: its size is not fixed by the photos (seen from one place only); it was placed "
+                f"at the distance of the other shapes in photo {pid!r}. Give it a known length or mark it in a "
+                "second photo"
+            )
+        factor[c.index] = lam
+    # Apply the scales from the root down: each cluster scales about its pivot photo's centre.
+    for c in clusters:
+        lam = factor[c.index]
+        if c.parent is None:
+            centre_prov, centre_final = np.zeros(3), np.zeros(3)
+        else:
+            centre_prov = prov_pivot[c.pivot]
+            centre_final = final_pivot.get(c.pivot, centre_prov)
+        for sid in c.shapes:
+            out.o_shape[sid] = centre_final + lam * (out.o_shape[sid] - centre_prov)
+            size[sid] *= lam
+        for pid, cl in photo_cluster.items():
+            if cl == c.index:
+                C = prov_pivot[pid]
+                Cf = centre_final + lam * (C - centre_prov)
+                final_pivot[pid] = Cf
+                out.t_photo[pid] = -out.R_photo[pid] @ Cf
+    # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
+    for c in clusters:
+        for n, sid in enumerate(c.shapes):
+            model = models[sid]
+            x_unit = xs[sid]
+            if isinstance(model, BoxModel):
+                form = model.describe(x_unit)
+                lengths = {k: v * size[sid] / form["lengths"]["a"] for k, v in form["lengths"].items()}
+                for name in "abc":
+                    if model.len.is_fixed(name):
+                        lengths[name] = model.len.coef[name] * model.len.fixed[model.len.cls[name]]
+                angles = {k: math.radians(v) for k, v in form["angles_deg"].items()}
+                if n == 0 and not c.scale_known and model.scale_is_free():
+                    model.fix_scale(lengths["a"])
+                xs[sid] = model.set_values(lengths, angles, model.hand)
+            else:
+                inv = model.describe(x_unit)["invariants"]
+                L = size[sid] if model.scale_is_free() else model.scale_fixed
+                if n == 0 and not c.scale_known and model.scale_is_free():
+                    model.fix_scale(L)
+                xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))

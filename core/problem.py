@@ -1,0 +1,146 @@
+"""A project as the solver sees it: observations, groups, and what each photo says.
+
+An observation is one shape marked in one photo. Photos and shapes linked by
+observations form groups (connected components); each group has its own world
+frame, fixed by its first shape in the project's order (the file format's
+rule). Camera bodies may span groups.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DegenerateInputError
+from .geometry import homogeneous, normalizer
+from .invariants import BoxView, PlanarView, box_face_view, box_view_dlt, planar_view
+from .project import CameraBody, Photo, Project
+
+
+@dataclass
+class Observation:
+    photo: Photo
+    shape: object  # Trapezium | Parallelepiped
+    labels: list[str]
+    uv: np.ndarray  # n x 2 pixels
+    point_index: np.ndarray  # indices into the shape model's labels
+    N: np.ndarray  # the photo's normaliser
+    box: BoxView | None = None  # a box with >= 6 corners (normalised coordinates)
+    planar: PlanarView | None = None  # a trapezium, or a box seen by one face
+    planar_edges: str | None = None  # for a box face: "ab", "ac" or "bc"
+
+    @property
+    def where(self) -> str:
+        return f"shapes[{self.shape.id!r}].marks[{self.photo.id!r}]"
+
+
+@dataclass
+class Group:
+    index: int
+    photos: list[Photo]
+    shapes: list  # in project order; shapes[0] fixes the frame
+    observations: list[Observation] = field(default_factory=list)
+
+
+@dataclass
+class Problem:
+    project: Project
+    observations: list[Observation]
+    groups: list[Group]
+    bodies: list[CameraBody]  # bodies of solvable photos, project order
+    photos: list[Photo]  # photos with at least one observation
+    shapes: list  # shapes with at least one observation
+    warnings: list[str]
+
+    def body_of(self, photo: Photo) -> CameraBody:
+        return self.project.camera(photo.camera)
+
+
+def build_problem(project: Project) -> Problem:
+    warnings = list(project.warnings)
+    observations: list[Observation] = []
+    norms = {p.id: normalizer(p.size) for p in project.photos}
+    photos_by_id = {p.id: p for p in project.photos}
+    for shape in project.shapes:
+        if not shape.marks:
+            warnings.append(f"shape {shape.id!r} is not marked in any photo: it was not placed")
+            continue
+        for pid in shape.marks:
+            photo = photos_by_id[pid]
+            labels, uv = shape.marked_points(pid)
+            index = np.array([shape.labels().index(lab) for lab in labels])
+            obs = Observation(photo=photo, shape=shape, labels=labels, uv=uv, point_index=index, N=norms[pid])
+            m = homogeneous(uv) @ obs.N.T
+            if shape.kind == "trapezium":
+                obs.planar = planar_view(m, shape.r)
+                if obs.planar is None:
+                    raise DegenerateInputError(
+                        f"{obs.where}: these four corners cannot be a trapezium with r = {shape.r:g} seen from "
+                        "the front: check the order (X1->X2 and X3->X4 are the parallel sides, pointing the same "
+                        "way; X1X3 and X2X4 are the legs) and the ratio r",
+                        field=obs.where,
+                    )
+            elif len(labels) >= 6:
+                obs.box = box_view_dlt(labels, m, where=obs.where)
+            else:
+                face = box_face_view(labels, m)
+                if face is None:
+                    raise DegenerateInputError(
+                        f"{obs.where}: the four corners of one face do not form a parallelogram seen from the "
+                        "front: check the corner labels",
+                        field=obs.where,
+                    )
+                obs.planar_edges, obs.planar = face
+            observations.append(obs)
+
+    # Groups: connected components of the photo-shape graph, in project order.
+    parent: dict[str, str] = {}
+
+    def find(k):
+        while parent.setdefault(k, k) != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for obs in observations:
+        a, b = find("p:" + obs.photo.id), find("s:" + obs.shape.id)
+        if a != b:
+            parent[b] = a
+    seen_photos = {o.photo.id for o in observations}
+    seen_shapes = {o.shape.id for o in observations}
+    photos = [p for p in project.photos if p.id in seen_photos]
+    shapes = [s for s in project.shapes if s.id in seen_shapes]
+    for p in project.photos:
+        if p.id not in seen_photos:
+            warnings.append(f"photo {p.id!r} has no marks: it was not solved")
+    roots: dict[str, Group] = {}
+    groups: list[Group] = []
+    for s in shapes:  # order groups by their first shape, as the format's frame rule reads
+        root = find("s:" + s.id)
+        if root not in roots:
+            roots[root] = Group(index=len(groups), photos=[], shapes=[])
+            groups.append(roots[root])
+        roots[root].shapes.append(s)
+    for p in photos:
+        roots[find("p:" + p.id)].photos.append(p)
+    for obs in observations:
+        roots[find("s:" + obs.shape.id)].observations.append(obs)
+    if len(groups) > 1:
+        for g in groups[1:]:
+            warnings.append(
+                f"photos {', '.join(repr(p.id) for p in g.photos)} share no shape with the photos of "
+                f"{groups[0].shapes[0].id!r}: their poses are in the frame of their own first shape "
+                f"{g.shapes[0].id!r} (group {g.index + 1})"
+            )
+    body_ids = {p.camera for p in photos}
+    bodies = [c for c in project.cameras if c.id in body_ids]
+    return Problem(
+        project=project,
+        observations=observations,
+        groups=groups,
+        bodies=bodies,
+        photos=photos,
+        shapes=shapes,
+        warnings=warnings,
+    )

@@ -1,0 +1,448 @@
+"""Seeded synthetic scenes with known cameras and shapes.
+
+Tests, benchmarks and the demo all build their ground truth here: a `Scene`
+holds camera bodies (K), photos (poses) and shapes in a world frame of its
+own; `Scene.project` marks the shapes in the photos (optionally with Gaussian
+noise) and returns the Trapeze project together with the `Truth`, expressed
+in the frames the file format prescribes (each group's first shape), so a
+solver's result can be compared field by field.
+
+Presets: `paper_simulation` (the paper's Fig. 3 setting), `box_scene`
+(boxes standing on the ground, cameras around them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .project import BOX_FACES, BOX_LABELS, CameraBody, Parallelepiped, Photo, Project, Trapezium
+
+_IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
+
+
+def look_at(center, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """camera_from_world (R, t) for a camera at `center` looking at `target` (OpenCV axes)."""
+    c, f = np.asarray(center, float), np.asarray(target, float) - np.asarray(center, float)
+    f = f / np.linalg.norm(f)
+    right = np.cross(f, up)
+    right = right / np.linalg.norm(right)
+    down = np.cross(f, right)
+    R = np.vstack([right, down, f])
+    return R, -R @ c
+
+
+def K_matrix(fu, fv=None, u0=0.0, v0=0.0, s=0.0) -> np.ndarray:
+    fv = fu if fv is None else fv
+    return np.array([[fu, s, u0], [0.0, fv, v0], [0.0, 0.0, 1.0]])
+
+
+def box_edges(lengths, angles_deg) -> np.ndarray:
+    """Edge vectors a, b, c (rows) in the box's own frame (the format's frame)."""
+    La, Lb, Lc = lengths
+    g, al, be = (math.radians(x) for x in angles_deg)  # ab, bc, ca
+    cy = (math.cos(al) - math.cos(be) * math.cos(g)) / math.sin(g)
+    cz = math.sqrt(1.0 - math.cos(be) ** 2 - cy**2)
+    return np.array(
+        [[La, 0.0, 0.0], [Lb * math.cos(g), Lb * math.sin(g), 0.0], [Lc * math.cos(be), Lc * cy, Lc * cz]]
+    )
+
+
+@dataclass
+class SynBody:
+    id: str
+    K: np.ndarray
+    size: tuple[int, int]
+    priors: dict = field(default_factory=dict)  # CameraBody fields: skew, aspect, principal_point, focal_px
+    implicit: bool = False
+
+
+@dataclass
+class SynPhoto:
+    id: str
+    body: str
+    R: np.ndarray
+    t: np.ndarray
+
+
+@dataclass
+class SynShape:
+    id: str
+    kind: str
+    points: np.ndarray  # corners in the scene's world (box: 8 x 3 in label order; trapezium: X1..X4)
+    frame: tuple[np.ndarray, np.ndarray]  # (R, origin): shape frame -> world
+    known: dict
+    params: dict  # true lengths / angles / invariants
+    corners: dict | None = None  # photo id -> which labels to mark (None: the visible ones)
+
+
+@dataclass
+class Truth:
+    """Ground truth in the format's frames (see module docstring)."""
+
+    K: dict[str, np.ndarray]  # photo id -> K
+    R: dict[str, np.ndarray]
+    t: dict[str, np.ndarray]
+    corners: dict[str, np.ndarray]  # shape id -> corners (box: 8 x 3 label order)
+    params: dict[str, dict]
+    body_K: dict[str, np.ndarray]
+    scale: dict[str, float]  # shape id -> factor from scene units to its group's units
+
+
+class Scene:
+    def __init__(self):
+        self.bodies: list[SynBody] = []
+        self.photos: list[SynPhoto] = []
+        self.shapes: list[SynShape] = []
+
+    # ----------------------------------------------------------------- building
+    def add_body(self, id, K, size, implicit=False, **priors) -> SynBody:
+        b = SynBody(id=id, K=np.asarray(K, float), size=tuple(size), priors=priors, implicit=implicit)
+        self.bodies.append(b)
+        return b
+
+    def add_photo(self, id, body, R, t) -> SynPhoto:
+        p = SynPhoto(id=id, body=body if isinstance(body, str) else body.id, R=np.asarray(R, float), t=np.asarray(t, float))
+        self.photos.append(p)
+        return p
+
+    def add_box(self, id, lengths, angles_deg=(90, 90, 90), R=np.eye(3), origin=(0, 0, 0), known=None, corners=None):
+        edges = box_edges(lengths, angles_deg)
+        R = np.asarray(R, float)
+        origin = np.asarray(origin, float)
+        pts = origin + (_IJK @ edges) @ R.T
+        if known is None:
+            known = {"angles_deg": {"ab": angles_deg[0], "bc": angles_deg[1], "ca": angles_deg[2]}}
+        params = {
+            "lengths": dict(zip("abc", map(float, lengths))),
+            "angles_deg": dict(zip(("ab", "bc", "ca"), map(float, angles_deg))),
+        }
+        s = SynShape(id, "parallelepiped", pts, (R, origin), known, params, corners)
+        self.shapes.append(s)
+        return s
+
+    def add_trapezium(self, id, origin, u, v, L, r, t, angle_deg, known=None, corners=None):
+        """X1 = origin, X2 = X1 + L u, X3 = X1 + L t (cos u + sin v), X4 = X3 + r L u."""
+        o, u, v = (np.asarray(x, float) for x in (origin, u, v))
+        u = u / np.linalg.norm(u)
+        v = v - (v @ u) * u
+        v = v / np.linalg.norm(v)
+        th = math.radians(angle_deg)
+        X1, X2 = o, o + L * u
+        X3 = o + L * t * (math.cos(th) * u + math.sin(th) * v)
+        X4 = X3 + r * L * u
+        if known is None:
+            known = {"r": r}
+        R = np.column_stack([u, np.cross(v, u), v])
+        params = {"r": r, "t": t, "angle_deg": angle_deg, "length": L}
+        s = SynShape(id, "trapezium", np.array([X1, X2, X3, X4]), (R, o), known, params, corners)
+        self.shapes.append(s)
+        return s
+
+    # ----------------------------------------------------------------- viewing
+    def body(self, id) -> SynBody:
+        return next(b for b in self.bodies if b.id == id)
+
+    def pixels(self, photo: SynPhoto, X: np.ndarray) -> np.ndarray:
+        K = self.body(photo.body).K
+        x = X @ photo.R.T + photo.t
+        uvw = x @ K.T
+        return uvw[:, :2] / uvw[:, 2:3]
+
+    def visible_labels(self, photo: SynPhoto, shape: SynShape) -> list[str]:
+        """Box corners on at least one face turned towards the camera."""
+        C = -photo.R.T @ photo.t
+        centre = shape.points.mean(axis=0)
+        vis = set()
+        pts = dict(zip(BOX_LABELS, shape.points))
+        for face in BOX_FACES.values():
+            P = np.array([pts[lab] for lab in face])
+            n = np.cross(P[1] - P[0], P[3] - P[0])
+            if n @ (P.mean(axis=0) - centre) < 0:
+                n = -n
+            if n @ (C - P.mean(axis=0)) > 0:
+                vis.update(face)
+        return [lab for lab in BOX_LABELS if lab in vis]
+
+    def project(self, noise_px: float = 0.0, rng=None, visible_only=True, margin=1.0) -> tuple[Project, Truth]:
+        rng = np.random.default_rng(rng)
+        cams = [
+            CameraBody(id=b.id, implicit=b.implicit, **{k: v for k, v in b.priors.items()}) for b in self.bodies
+        ]
+        photos = [Photo(id=p.id, size=self.body(p.body).size, camera=p.body) for p in self.photos]
+        shapes = []
+        for s in self.shapes:
+            marks = {}
+            for p in self.photos:
+                if s.corners is not None and p.id not in s.corners:
+                    continue
+                x = p.R @ (s.points.mean(axis=0)) + p.t
+                if x[2] <= 0:
+                    continue
+                if s.kind == "parallelepiped":
+                    labels = s.corners[p.id] if s.corners else (self.visible_labels(p, s) if visible_only else BOX_LABELS)
+                    idx = [BOX_LABELS.index(lab) for lab in labels]
+                else:
+                    labels, idx = ["X1", "X2", "X3", "X4"], [0, 1, 2, 3]
+                uv = self.pixels(p, s.points[idx])
+                uv = uv + noise_px * rng.standard_normal(uv.shape)
+                w, h = self.body(p.body).size
+                if np.any(uv < margin) or np.any(uv[:, 0] > w - margin) or np.any(uv[:, 1] > h - margin):
+                    raise ValueError(f"synthetic scene: shape {s.id} leaves photo {p.id}; move the camera")
+                if s.kind == "parallelepiped":
+                    marks[p.id] = {lab: uv[i] for i, lab in enumerate(labels)}
+                else:
+                    marks[p.id] = uv
+            if s.kind == "parallelepiped":
+                k = s.known
+                shape = Parallelepiped(
+                    id=s.id,
+                    angles_deg=dict(k.get("angles_deg", {})),
+                    lengths=dict(k.get("lengths", {})),
+                    ratios=dict(k.get("ratios", {})),
+                    marks=marks,
+                )
+            else:
+                k = s.known
+                shape = Trapezium(
+                    id=s.id,
+                    r=k.get("r"),
+                    angle_deg=k.get("angle_deg"),
+                    t=k.get("t"),
+                    isosceles=bool(k.get("isosceles", False)),
+                    length=k.get("length"),
+                    marks=marks,
+                )
+            shapes.append(shape)
+        project = Project(photos=photos, cameras=cams, shapes=shapes)
+        return project, self._truth(project)
+
+    def _truth(self, project: Project) -> Truth:
+        """Cameras and corners in each group's frame (the format's rule)."""
+        from .problem import build_problem  # late import: problem imports project only
+
+        problem = build_problem(project)
+        shape_by_id = {s.id: s for s in self.shapes}
+        photo_by_id = {p.id: p for p in self.photos}
+        truth = Truth(K={}, R={}, t={}, corners={}, params={}, body_K={b.id: b.K for b in self.bodies}, scale={})
+        for g in problem.groups:
+            first = shape_by_id[g.shapes[0].id]
+            Rf, of = first.frame
+            known_len = any(
+                (shape_by_id[s.id].kind == "parallelepiped" and shape_by_id[s.id].known.get("lengths"))
+                or (shape_by_id[s.id].kind == "trapezium" and shape_by_id[s.id].known.get("length"))
+                for s in g.shapes
+            )
+            if known_len:
+                k = 1.0
+            elif first.kind == "parallelepiped":
+                k = 1.0 / first.params["lengths"]["a"]
+            else:
+                k = 1.0 / first.params["length"]
+            for p in g.photos:
+                sp = photo_by_id[p.id]
+                truth.K[p.id] = self.body(sp.body).K
+                truth.R[p.id] = sp.R @ Rf
+                truth.t[p.id] = k * (sp.R @ of + sp.t)
+            for s in g.shapes:
+                ss = shape_by_id[s.id]
+                truth.corners[s.id] = k * (ss.points - of) @ Rf
+                truth.scale[s.id] = k
+                prm = {key: (dict(val) if isinstance(val, dict) else val) for key, val in ss.params.items()}
+                if ss.kind == "parallelepiped":
+                    prm["lengths"] = {n: k * v for n, v in prm["lengths"].items()}
+                else:
+                    prm["length"] = k * prm["length"]
+                truth.params[s.id] = prm
+        return truth
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def random_rotation(rng) -> np.ndarray:
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def orbit_camera(rng, target, distance, azimuth_deg=None, elevation_deg=None, jitter=0.1):
+    az = math.radians(rng.uniform(0, 360) if azimuth_deg is None else azimuth_deg)
+    el = math.radians(rng.uniform(15, 40) if elevation_deg is None else elevation_deg)
+    target = np.asarray(target, float)
+    C = target + distance * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    aim = target + jitter * distance * rng.uniform(-0.1, 0.1, 3)
+    return look_at(C, aim)
+
+
+def box_scene(
+    seed: int,
+    n_photos: int = 1,
+    n_boxes: int = 1,
+    size=(1024, 768),
+    K=None,
+    priors=None,
+    shared_body: bool = True,
+    known=None,
+    distance: float = 4.0,
+    spread: float = 3.0,
+    every_box_in_every_photo: bool = True,
+) -> Scene:
+    """Boxes standing on the ground (edge c up), cameras orbiting them.
+
+    Each camera is placed so that every box is in the picture with a margin
+    (retrying the random pose). Box `i` has random lengths 0.6-1.6 and a random
+    heading; cuboids unless `known` says otherwise.
+    """
+    rng = np.random.default_rng(seed)
+    w, h = size
+    K = K_matrix(1.1 * max(w, h), u0=w / 2, v0=h / 2) if K is None else np.asarray(K, float)
+    priors = {"principal_point": None} if priors is None else priors
+    scene = Scene()
+    if shared_body:
+        scene.add_body("cam", K, size, **priors)
+    centres = []
+    for i in range(n_boxes):
+        for _ in range(100):
+            c = rng.uniform(-spread / 2, spread / 2, 2) if n_boxes > 1 else np.zeros(2)
+            if all(np.linalg.norm(c - d) > 1.6 for d in centres):
+                break
+        centres.append(c)
+        lengths = rng.uniform(0.6, 1.6, 3)
+        yaw = rng.uniform(0, 2 * np.pi)
+        R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        origin = np.array([c[0], c[1], 0.0]) - R @ np.array([lengths[0] / 2, lengths[1] / 2, 0])
+        scene.add_box(f"box{i}", lengths, R=R, origin=origin, known=known)
+    target = np.array([0.0, 0.0, 0.5])
+    for j in range(n_photos):
+        body = "cam" if shared_body else f"cam{j}"
+        if not shared_body:
+            scene.add_body(body, K, size, **priors)
+        for _ in range(200):
+            R, t = orbit_camera(rng, target, distance * (1 + 0.3 * max(0, n_boxes - 1) ** 0.5) * rng.uniform(0.9, 1.2))
+            photo = SynPhoto(f"photo{j}", body, R, t)
+            ok = True
+            for s in scene.shapes:
+                uv = scene.pixels(photo, s.points)
+                x = s.points @ R.T + t
+                if np.any(x[:, 2] <= 0.1) or np.any(uv < 0.04 * w) or np.any(uv[:, 0] > 0.96 * w) or np.any(
+                    uv[:, 1] > h - 0.04 * w
+                ):
+                    ok = False
+                    break
+            if ok:
+                break
+        else:
+            raise ValueError("box_scene: could not place a camera that sees every box; lower spread")
+        scene.photos.append(photo)
+    return scene
+
+
+def paper_simulation(seed: int) -> Scene:
+    """The paper's Fig. 3 setting.
+
+    K = (1000, 1000, 0, 512, 384), 1024 x 768; a parallelepiped (cuboid), with
+    two random right trapezia on each of two adjacent faces, about 100-150 px
+    on the image; prior: zero skew only (aspect and principal point unknown).
+    """
+    rng = np.random.default_rng(seed)
+    K = K_matrix(1000.0, 1000.0, 512.0, 384.0)
+    for _ in range(1000):
+        scene = Scene()
+        scene.add_body("cam", K, (1024, 768), skew=0.0, aspect=None, principal_point=None)
+        L = rng.uniform(1.5, 2.5, 3)
+        yaw = rng.uniform(0, 2 * np.pi)
+        Rb = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        origin = -Rb @ (L / 2)
+        ex, ey, ez = Rb[:, 0], Rb[:, 1], Rb[:, 2]
+        faces = [(origin, ex, ez, L[0], L[2]), (origin, ey, ez, L[1], L[2])]  # two adjacent faces
+        n = 0
+        for fo, u, v, lu, lv in faces:
+            for _k in range(2):
+                # A random in-plane direction, or all trapezia of a face would
+                # give the same right-angle equation.
+                phi = rng.uniform(0, 2 * np.pi)
+                uu, vv = math.cos(phi) * u + math.sin(phi) * v, -math.sin(phi) * u + math.cos(phi) * v
+                Lx = rng.uniform(0.25, 0.35) * min(lu, lv)
+                r = rng.uniform(0.5, 1.5)
+                height = rng.uniform(0.7, 1.0) * Lx
+                centre = fo + rng.uniform(0.35, 0.65) * lu * u + rng.uniform(0.35, 0.65) * lv * v
+                X1 = centre - 0.5 * Lx * uu - 0.5 * height * vv
+                scene.add_trapezium(f"trap{n}", X1, uu, vv, Lx, r, height / Lx, 90.0, known={"r": r, "angle_deg": 90})
+                n += 1
+        d = rng.uniform(7, 9)
+        R, t = orbit_camera(rng, np.zeros(3), d, azimuth_deg=math.degrees(yaw) + rng.uniform(-80, -10) + 225, elevation_deg=rng.uniform(10, 35), jitter=0.05)
+        photo = SynPhoto("photo0", "cam", R, t)
+        uv = np.vstack([scene.pixels(photo, s.points) for s in scene.shapes])
+        x = np.vstack([s.points for s in scene.shapes]) @ R.T + t
+        if np.all(x[:, 2] > 0) and uv[:, 0].min() > 20 and uv[:, 0].max() < 1004 and uv[:, 1].min() > 20 and uv[:, 1].max() < 748:
+            sizes = [np.ptp(scene.pixels(photo, s.points), axis=0).max() for s in scene.shapes]
+            if min(sizes) > 60:
+                scene.photos.append(photo)
+                return scene
+    raise ValueError("paper_simulation: no valid view found")
+
+
+def facade_scene(
+    seed: int,
+    n_photos: int = 1,
+    shapes=(("rect", dict(r=1.0, t=0.7, angle_deg=90.0), {"r": 1.0, "angle_deg": 90}),),
+    size=(1024, 768),
+    K=None,
+    priors=None,
+    shared_body: bool = True,
+    distance: float = 3.5,
+    max_angle_deg: float = 55.0,
+) -> Scene:
+    """Planar shapes on a facade (the XZ plane, +Z up), cameras in front of it.
+
+    `shapes` holds (id, dict(r, t, angle_deg), known) per trapezium; each is
+    placed at a random spot of the facade with a random in-plane heading, side
+    X1X2 about 1 unit long. Cameras look at the facade from angles up to
+    `max_angle_deg` off its normal (a rectangle seen head-on says nothing about
+    the focal length).
+    """
+    rng = np.random.default_rng(seed)
+    w, h = size
+    K = K_matrix(1.1 * max(w, h), u0=w / 2, v0=h / 2) if K is None else np.asarray(K, float)
+    priors = {"principal_point": "center"} if priors is None else priors
+    scene = Scene()
+    if shared_body:
+        scene.add_body("cam", K, size, **priors)
+    n = len(shapes)
+    for i, (sid, prm, known) in enumerate(shapes):
+        phi = rng.uniform(-0.4, 0.4)
+        u = np.array([math.cos(phi), 0.0, math.sin(phi)])
+        v = np.array([-math.sin(phi), 0.0, math.cos(phi)])
+        x0 = (i - (n - 1) / 2) * 1.5 + rng.uniform(-0.1, 0.1)
+        origin = np.array([x0 - 0.5, 0.0, rng.uniform(-0.6, -0.2)])
+        scene.add_trapezium(sid, origin, u, v, 1.0, prm["r"], prm["t"], prm["angle_deg"], known=known)
+    target = np.array([0.0, 0.0, 0.0])
+    for j in range(n_photos):
+        body = "cam" if shared_body else f"cam{j}"
+        if not shared_body:
+            scene.add_body(body, K, size, **priors)
+        for _ in range(500):
+            off = math.radians(rng.uniform(20, max_angle_deg))
+            az = rng.uniform(0, 2 * np.pi)
+            d = distance * (1 + 0.25 * (n - 1)) * rng.uniform(0.9, 1.2)
+            direction = np.array([math.sin(off) * math.cos(az), -math.cos(off), math.sin(off) * math.sin(az)])
+            R, t = look_at(target + d * direction, target + rng.uniform(-0.1, 0.1, 3))
+            photo = SynPhoto(f"photo{j}", body, R, t)
+            pts = np.vstack([s.points for s in scene.shapes])
+            uv = scene.pixels(photo, pts)
+            if np.all(pts @ R.T[:, 2] + t[2] > 0.1) and uv.min() > 0.04 * w and uv[:, 0].max() < 0.96 * w and uv[:, 1].max() < h - 0.04 * w:
+                scene.photos.append(photo)
+                break
+        else:
+            raise ValueError("facade_scene: no camera sees every shape")
+    return scene
