@@ -276,8 +276,9 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 shape = problem.project.shape(sid)
                 if has_known_length(shape):
                     lengths = models[sid].describe(xs[sid])["lengths"]
+                    ref = reference_length(models[sid], xs[sid])
                     if shape.kind == "parallelepiped":
-                        ratios += [v / (size[sid] * lengths[n]) for n, v in shape.lengths.items()]
+                        ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
                     else:
                         ratios.append(shape.length / size[sid])
             lam = float(np.exp(np.mean(np.log(ratios))))

@@ -203,13 +203,30 @@ def load_project(path: str) -> Project:
 
 def parse_project_text(text: str, source: str = "project", base_dir: str | None = None) -> Project:
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_no_duplicate_keys)
+    except _DuplicateKey as e:
+        raise ProjectFormatError(
+            f"{source}: the key {e.args[0]!r} appears twice in one object: keep only one of them"
+        ) from None
     except json.JSONDecodeError as e:
         raise ProjectFormatError(
             f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg}): "
             "fix the syntax or re-export the project"
         ) from None
     return parse_project(data, source=source, base_dir=base_dir)
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _no_duplicate_keys(pairs):
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
 
 
 class _Reader:
@@ -328,6 +345,8 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
         item = rd.obj(where, item)
         cid = rd.string(f"{where}.id", item.get("id"))
         where = f"cameras[{cid!r}]"
+        if cid.startswith("@"):
+            rd.fail(f"{where}.id", "ids starting with '@' are reserved", "rename the camera body")
         if cid in seen:
             rd.fail(f"{where}.id", f"{cid!r} is used by two cameras", "give each camera body its own id")
         seen.add(cid)
@@ -445,6 +464,9 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
         else:
             shape = _read_box(rd, where, sid, known, marks, photos)
         shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks"})
+        from .shapes import make_model  # late: shapes builds on this module
+
+        make_model(shape)  # refuses priors that contradict each other
         shapes.append(shape)
     return shapes
 
@@ -484,6 +506,13 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
         # Any three of the four corners on one line leave [-m1, m2, m3] singular.
         for tri in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
             _check_not_collinear(w, arr, [f"X{i + 1}" for i in tri], tri)
+        if not _convex(arr[[0, 1, 3, 2]]):
+            raise DegenerateInputError(
+                f"{w}: X1 X2 X4 X3 is not a convex quadrilateral, so these are not the corners of a trapezium "
+                "in the file's order: X1->X2 and X3->X4 are the parallel sides pointing the same way (the four "
+                "points go X1, X2, X4, X3 around the shape)",
+                field=w,
+            )
         tz.marks[pid] = arr
     return tz
 
@@ -535,6 +564,12 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         arr = np.array([corners[lab] for lab in labels])
         _check_separated(w, arr, labels)
         for face_name, face in BOX_FACES.items():
+            if all(lab in corners for lab in face) and not _convex(np.array([corners[lab] for lab in face])):
+                raise DegenerateInputError(
+                    f"{w}: face {face_name} ({' '.join(face)} around it) crosses itself in the photo: two corner "
+                    "labels are swapped; check which corner is which",
+                    field=w,
+                )
             present = [lab for lab in face if lab in corners]
             if len(present) >= 3:
                 idx = [labels.index(lab) for lab in present]
@@ -564,6 +599,13 @@ def _check_box_lengths(rd: _Reader, where: str, box: Parallelepiped) -> None:
         num, den = name.split("/")
         if num in lens and den in lens and abs(lens[num] / lens[den] - val) > 1e-6 * val:
             rd.fail(f"{where}.known.ratios.{name}", f"contradicts the known lengths {num} and {den}", "drop one of them")
+
+
+def _convex(quad: np.ndarray) -> bool:
+    """Whether four points in cyclic order make a convex, non-self-intersecting quadrilateral."""
+    d = np.roll(quad, -1, axis=0) - quad
+    cross = d[:, 0] * np.roll(d, -1, axis=0)[:, 1] - d[:, 1] * np.roll(d, -1, axis=0)[:, 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
 
 
 def _triples(idx):

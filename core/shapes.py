@@ -54,7 +54,7 @@ class _Lengths:
             cn, cd = rel(num), rel(den)
             if rn == rd:
                 if abs(cn / cd - value) > 1e-6 * value:
-                    raise ProjectFormatError(f"{where}: the known ratios contradict each other: drop one", field=where)
+                    raise ProjectFormatError(f"{where}.ratios: the known ratios contradict each other: drop one", field=where)
                 continue
             # num = value * den  ->  root_n * cn = value * root_d * cd
             parent[rn] = rd

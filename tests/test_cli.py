@@ -62,7 +62,9 @@ WINDOW = np.array([[0.5, 0.0, 0.3], [1.5, 0.0, 0.3], [0.5, 0.0, 0.9], [1.5, 0.0,
 def good_project() -> dict:
     """One photo of a cuboid (7 corners, edge a = 2 known) with a rectangular
     window on its j = 0 face. The box is the world frame of the contract
-    (000 at the origin, a along +X, c up), so the truth is (K_TRUE, R_TRUE, T_TRUE)."""
+    (000 at the origin, a along +X, c up), so the truth is (K_TRUE, R_TRUE, T_TRUE).
+    One photo cannot tell how far the window is (its size and depth trade
+    off), so the window's width is given: that fixes where it is."""
     uv = dict(zip(VISIBLE, _pixels(R_TRUE, T_TRUE, [BOX_CORNERS[lab] for lab in VISIBLE])))
     return {
         "format": "trapeze.project",
@@ -80,7 +82,7 @@ def good_project() -> dict:
             {
                 "id": "window",
                 "kind": "trapezium",
-                "known": {"r": 1.0, "angle_deg": 90, "t": None, "isosceles": False},
+                "known": {"r": 1.0, "angle_deg": 90, "t": None, "isosceles": False, "length": 1.0},
                 "marks": {"front": [[float(u), float(v)] for u, v in _pixels(R_TRUE, T_TRUE, WINDOW)]},
             },
         ],
@@ -668,7 +670,7 @@ def test_batch_with_the_real_solver_linear_only(tmp_path, real_solver, good_file
     assert "Traceback" not in proc.stderr
 
 
-# --------------------------------------------------------------------------- validation gaps in core/project.py
+# --------------------------------------------------------------------------- validation (once gaps in core/project.py)
 
 
 def _load(d_or_text):
@@ -676,8 +678,7 @@ def _load(d_or_text):
     return core.parse_project_text(text, source="p.json")
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: json.loads keeps the last of duplicate keys silently")
-def test_gap_duplicate_keys_in_an_object_are_refused():
+def test_refuses_duplicate_keys_in_an_object():
     d = good_project()
     m = d["shapes"][0]["marks"]["front"]
     text = json.dumps(d).replace(f'"000": {json.dumps(m["000"])}', f'"000": {json.dumps(m["000"])}, "000": [10.0, 10.0]')
@@ -686,8 +687,7 @@ def test_gap_duplicate_keys_in_an_object_are_refused():
         _load(text)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: trapezium corners in cyclic order (X3X4 against X1X2) accepted")
-def test_gap_trapezium_marked_in_cyclic_order_is_refused():
+def test_refuses_trapezium_marked_in_cyclic_order():
     """X1 X2 X4 X3 must be a convex quadrilateral (all depths q positive); marks
     given around the shape (X1 X2 X3 X4 cyclic) make X3->X4 point against X1->X2."""
     d = good_project()
@@ -697,8 +697,7 @@ def test_gap_trapezium_marked_in_cyclic_order_is_refused():
         _load(d)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: box labels swapped (a face's image is not convex) accepted")
-def test_gap_box_with_two_corner_labels_swapped_is_refused():
+def test_refuses_box_with_two_corner_labels_swapped():
     """The image of a face (a parallelogram in front of the camera) is a convex
     quadrilateral in cyclic label order; swapping 100 and 101 makes the face
     ac (j=0), 000 100 101 001, self-intersecting."""
@@ -709,8 +708,7 @@ def test_gap_box_with_two_corner_labels_swapped_is_refused():
         _load(d)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: ratios b/a, c/b, c/a that contradict each other accepted")
-def test_gap_contradicting_ratios_are_refused():
+def test_refuses_contradicting_ratios():
     d = good_project()
     d["shapes"][0]["known"]["lengths"] = {}
     d["shapes"][0]["known"]["ratios"] = {"b/a": 2.0, "c/b": 3.0, "c/a": 5.0}  # c/a must be 6
@@ -718,8 +716,7 @@ def test_gap_contradicting_ratios_are_refused():
         _load(d)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: lengths and ratios contradicting through a chain accepted")
-def test_gap_lengths_contradicting_ratios_through_a_chain_are_refused():
+def test_refuses_lengths_contradicting_ratios_through_a_chain():
     d = good_project()
     d["shapes"][0]["known"]["lengths"] = {"a": 2.0, "c": 7.0}
     d["shapes"][0]["known"]["ratios"] = {"b/a": 0.75, "c/b": 2.0}  # b = 1.5, so c must be 3
@@ -727,8 +724,7 @@ def test_gap_lengths_contradicting_ratios_through_a_chain_are_refused():
         _load(d)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: an isosceles trapezium with r < 1 and an obtuse angle accepted")
-def test_gap_impossible_isosceles_angle_is_refused():
+def test_refuses_impossible_isosceles_angle():
     """Isosceles with r < 1 puts X3 above the inside of X1X2: the angle at X1 is acute."""
     d = good_project()
     d["shapes"][1]["known"] = {"r": 0.5, "angle_deg": 100.0, "isosceles": True}
@@ -736,8 +732,7 @@ def test_gap_impossible_isosceles_angle_is_refused():
         _load(d)
 
 
-@pytest.mark.xfail(strict=True, reason="project.py: a camera id starting with '@photo:' clashes with implicit bodies")
-def test_gap_reserved_camera_ids_are_refused():
+def test_refuses_reserved_camera_ids():
     """'@photo:<id>' names the implicit body of a photo without a camera; a user
     body of that name silently merges with it."""
     d = good_project()
@@ -745,17 +740,3 @@ def test_gap_reserved_camera_ids_are_refused():
     d["photos"].append({"id": "side", "size": [W, H]})  # gets the implicit body '@photo:side'
     with pytest.raises(TrapezeError, match=r"cameras\['@photo:side'\]"):
         _load(d)
-
-
-def test_gap_tests_are_about_inputs_that_pass_validation_today():
-    """The xfails above must fail because of project.py, not because of a typo:
-    their inputs are accepted now, and are well-formed otherwise."""
-    d = good_project()
-    w = d["shapes"][1]["marks"]["front"]
-    w[2], w[3] = w[3], w[2]
-    _load(d)
-    d = good_project()
-    d["cameras"].append({"id": "@photo:side", "focal_px": 500.0})
-    d["photos"].append({"id": "side", "size": [W, H]})
-    p = _load(d)
-    assert [c.id for c in p.cameras].count("@photo:side") == 2  # the clash itself
