@@ -28,3 +28,13 @@ bench: $(STAMP)
 
 clean:
 	rm -rf out build dist .pytest_cache
+
+# --- Blender extension ------------------------------------------------------
+# `make extension`: fetch the scipy wheels into wheels/ (git-ignored), stage a
+# build copy of the source whose manifest lists them, run Blender's own
+# blender_ext.py validate + build --split-platforms: one zip per platform in dist/.
+EXT_PLATFORMS ?= linux-x64,windows-x64,macos-x64,macos-arm64
+
+.PHONY: extension
+extension: $(STAMP)
+	$(PY) tests/blender/build_extension.py --platforms $(EXT_PLATFORMS) --out dist --wheels wheels

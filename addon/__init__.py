@@ -1,9 +1,71 @@
-"""Blender-side state and UI: properties, sidebar panels, preferences, overlays."""
+"""Blender-side state and UI of Trapeze: properties, sidebar panels, preferences, overlays.
+
+Data (all survive save and reopen; marks are in the project file's image pixels)
+-------------------------------------------------------------------------------
+``scene.trapeze`` (:class:`properties.TRAPEZE_PG_scene`):
+    ``photos``        collection of TRAPEZE_PG_photo; ``name`` = photo id,
+                      ``object`` (the camera object, named after the id),
+                      ``image`` (path as in the project file), ``filepath``
+                      (resolved), ``size`` (W, H), ``camera`` (body id),
+                      ``pixel_aspect`` (x, y set by a solve), ``solved``
+    ``active_photo``  index; setting it makes that photo's camera the scene
+                      camera and sets render resolution (100 %) and pixel aspect
+    ``cameras``       collection of TRAPEZE_PG_camera (bodies); ``name`` = id;
+                      priors ``focal_known``/``focal_px``, ``principal_point``
+                      ('CENTER' | 'KNOWN' | 'FREE') and ``principal_point_px``,
+                      ``aspect_known``/``aspect`` (fv/fu), ``skew_known``/``skew``;
+                      ``implicit`` for a photo's own camera ("@photo:<id>")
+    ``active_camera`` index
+    ``shapes``        collection of TRAPEZE_PG_shape; ``name`` = id, ``kind``
+                      ('TRAPEZIUM' | 'PARALLELEPIPED'), ``preset``, trapezium
+                      priors ``use_r/r``, ``use_angle/angle_deg``, ``use_t/t``,
+                      ``isosceles``, ``use_length/length``; box priors
+                      ``use_angle_ab/angle_ab`` (bc, ca), ``use_length_a/length_a``
+                      (b, c), ``use_ratio_b_a/ratio_b_a`` (c_a, c_b); ``marks``:
+                      collection of TRAPEZE_PG_mark (``photo``, ``label`` X1..X4
+                      or 000..111, ``co`` = (u, v) image pixels)
+    ``active_shape``  index
+    ``units``, ``project_dir`` (image paths are relative to it)
+    ``result``        the last solve as a trapeze.result JSON document
+                      (``core.result_from_dict(json.loads(...))`` reads it)
+    ``result_stale``  marks or priors changed since
+    ``live_solve``, ``show_overlay``, ``show_residuals``  UI toggles
+``object.trapeze.photo_id``: the photo a camera object shows ('' otherwise).
+
+Exact numbers: Blender keeps float properties in single precision; every group
+also stores the project file's doubles (``exact``), read with
+``properties.get_exact(pg, name)``; unknown project-file fields are kept as JSON
+in ``extra``/``known_extra`` and written back on export.
+
+Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,
+_shapes, _solve, _file. Preferences: grab radius, precision factor, magnifier.
+The overlay (``overlay.overlay_items`` computes, ``draw_gpu`` draws) shows the
+active photo's marks in camera view: parallel sides in orange, box edges by
+axis (a red, b green, c blue), corner labels, residuals coloured by size.
+"""
+
+from . import overlay, panels, preferences, properties
+
+_MODULES = (properties, preferences, panels)
 
 
 def register():
-    pass
+    import bpy
+
+    for mod in _MODULES:
+        if hasattr(mod, "register"):
+            mod.register()
+        for cls in getattr(mod, "CLASSES", ()) if not hasattr(mod, "register") else ():
+            bpy.utils.register_class(cls)
+    overlay.register()
 
 
 def unregister():
-    pass
+    import bpy
+
+    overlay.unregister()
+    for mod in reversed(_MODULES):
+        if hasattr(mod, "unregister"):
+            mod.unregister()
+        for cls in reversed(getattr(mod, "CLASSES", ())) if not hasattr(mod, "unregister") else ():
+            bpy.utils.unregister_class(cls)

@@ -1,9 +1,76 @@
-"""Blender operators: thin translators between Blender state and trapeze.core."""
+"""Blender operators: thin translators between Blender state and trapeze.core.
+
+Operators (all report a core.TrapezeError as one ERROR line and return
+CANCELLED with the scene unchanged; those that change the scene have
+``bl_options = {'REGISTER', 'UNDO'}``):
+
+``trapeze.import_project(filepath)``    read a project file into the scene
+                                        (replaces its Trapeze data; images
+                                        relative to the file; a missing image is
+                                        a WARNING, the photo is kept). Also in
+                                        File > Import.
+``trapeze.export_project(filepath)``    write the scene as a project file
+                                        (lossless; image paths made relative to
+                                        the new file). Also in File > Export.
+``trapeze.load_result(filepath)``       apply a trapeze.result file (e.g. from
+                                        the command line) to the photo cameras
+``trapeze.add_photo(filepath, photo_id='', camera='')``
+                                        a camera object named after the photo,
+                                        the image as a STRETCH background,
+                                        render size = the image's; a new camera
+                                        body unless ``camera`` names one
+``trapeze.remove_photo(photo_id='')``   the photo, its camera object, its marks
+``trapeze.activate_photo(photo_id='', view=True)``
+                                        scene camera, render size, pixel aspect
+                                        follow the photo; camera view in the 3D view
+``trapeze.add_camera(name='camera', assign=False)``, ``trapeze.remove_camera(name='')``
+``trapeze.add_shape(kind='PARALLELEPIPED'|'TRAPEZIUM', preset='NONE'|'RECTANGLE'|
+                    'PARALLELOGRAM'|'RHOMBUS'|'SQUARE', name='')``
+``trapeze.remove_shape(name='')``, ``trapeze.clear_marks(name='', photo_id='')``
+``trapeze.solve()``                     marks + priors -> core.solve -> every
+                                        solved photo camera: lens, sensor
+                                        (HORIZONTAL fit), shift, pose; pixel
+                                        aspect on the render settings of the
+                                        active photo; result in scene.trapeze.result.
+                                        Scene units are never changed.
+``trapeze.mark(shape_type='BOX'|'TRAPEZIUM'|'RECTANGLE'|'PARALLELOGRAM'|'RHOMBUS'|
+               'SQUARE'|'EDIT', shape='')``
+                                        the modal marking tool in camera view;
+                                        ``shape`` marks an existing shape in the
+                                        active photo. Keys: left click corner or
+                                        drag a mark, Shift precision, S skip a
+                                        hidden box corner, Backspace undo corner,
+                                        Enter finish shape / leave, N new shape,
+                                        Esc/right-click cancel shape / put a
+                                        dragged mark back / leave. Each finished
+                                        shape or drag is one undo step.
+
+Modules: ``bridge`` (scene <-> core.Project/Result), ``common`` (reporting),
+``project_io``, ``edit``, ``solve``, ``mark`` (tool logic: ``start``,
+``handle``, ``finish`` take the operator, context and event, so tests drive
+them with stand-ins).
+"""
+
+from . import edit, mark, project_io, solve
+
+_MODULES = (project_io, edit, solve, mark)
 
 
 def register():
-    pass
+    import bpy
+
+    for mod in _MODULES:
+        for cls in mod.CLASSES:
+            bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_import.append(project_io.menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(project_io.menu_export)
 
 
 def unregister():
-    pass
+    import bpy
+
+    bpy.types.TOPBAR_MT_file_export.remove(project_io.menu_export)
+    bpy.types.TOPBAR_MT_file_import.remove(project_io.menu_import)
+    for mod in reversed(_MODULES):
+        for cls in reversed(mod.CLASSES):
+            bpy.utils.unregister_class(cls)

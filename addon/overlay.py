@@ -1,0 +1,149 @@
+"""What the camera-view overlay shows, computed without the GPU (testable headless).
+
+:func:`overlay_items` turns the scene's marks (and the marking tool's state)
+into lines, points and labels in region pixels; ``draw_gpu`` draws them. The
+draw handler is added on register and removed on unregister; in background
+mode it is never called.
+"""
+
+from __future__ import annotations
+
+import json
+
+import bpy
+
+from ..core import marking
+
+#: The marking tool's session (``operators.mark.Session``) while it runs.
+_STATE = {"session": None, "handler": None}
+
+COL_EDGE = (0.1, 0.8, 1.0, 0.9)
+COL_PARALLEL = (1.0, 0.55, 0.1, 1.0)
+COL_LEG = (0.1, 0.8, 1.0, 0.9)
+COL_GUIDE = (1.0, 1.0, 1.0, 0.5)
+COL_ACTIVE = (1.0, 1.0, 0.2, 1.0)
+COL_MARK = (1.0, 1.0, 1.0, 1.0)
+COL_HOVER = (1.0, 0.3, 1.0, 1.0)
+AXIS_COL = {"a": (1.0, 0.3, 0.3, 0.9), "b": (0.4, 1.0, 0.4, 0.9), "c": (0.4, 0.6, 1.0, 0.9)}
+
+
+def set_session(session) -> None:
+    _STATE["session"] = session
+
+
+def current_session():
+    return _STATE["session"]
+
+
+def _residuals(scene) -> dict:
+    """{(shape, photo, label): residual in px} from the stored result ('' when none)."""
+    text = scene.trapeze.result
+    if not text:
+        return {}
+    try:
+        data = json.loads(text)
+    except ValueError:
+        return {}
+    out = {}
+    for sid, s in data.get("shapes", {}).items():
+        for pid, r in (s.get("residuals_px") or {}).items():
+            if isinstance(r, dict):
+                for lab, d in r.items():
+                    out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
+            else:
+                for lab, d in zip(("X1", "X2", "X3", "X4"), r):
+                    out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
+    return out
+
+
+def overlay_items(scene, region, rv3d, session=None) -> dict:
+    """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
+    in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy)`` while dragging."""
+    from ..operators import bridge
+
+    tz = scene.trapeze
+    photo = tz.active()
+    out = {"lines": [], "points": [], "labels": [], "magnifier": None, "photo": None}
+    if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
+        return out
+    out["photo"] = photo.name
+    m = bridge.image_region_map(scene, region, rv3d, photo)
+    res = _residuals(scene) if tz.show_residuals and not tz.result_stale else {}
+    active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
+    hover = session.hover if session is not None else None
+    for s in tz.shapes:
+        pts = {mk.label: (mk.co[0], mk.co[1]) for mk in s.marks if mk.photo == photo.name}
+        if not pts:
+            continue
+        xy = {lab: m.image_to_region(uv) for lab, uv in pts.items()}
+        width = 2.5 if s.name == active_shape else 1.5
+        if s.kind == "TRAPEZIUM" and len(xy) == 4:
+            for p, q, kind in marking.trapezium_sides([xy[k] for k in ("X1", "X2", "X3", "X4")]):
+                out["lines"].append((p, q, COL_PARALLEL if kind == "parallel" else COL_LEG, width))
+        elif s.kind == "PARALLELEPIPED":
+            for a, b in marking.BOX_EDGES:
+                if a in xy and b in xy:
+                    out["lines"].append((xy[a], xy[b], AXIS_COL[marking.BOX_EDGE_AXIS[(a, b)]], width))
+        for i, mk in enumerate(s.marks):
+            if mk.photo != photo.name:
+                continue
+            p = xy[mk.label]
+            r = res.get((s.name, photo.name, mk.label))
+            col = marking.residual_colour(r) if r is not None else COL_MARK
+            if hover == (s.name, i):
+                col = COL_HOVER
+            out["points"].append((p, col, 7.0))
+            text = f"{s.name} {mk.label}" if mk.label in ("000", "X1") else mk.label
+            if r is not None:
+                text += f" {r:.2f}px"
+            out["labels"].append(((p[0] + 6, p[1] + 6), text, col))
+    if session is not None and session.state == "MARK" and session.marking is not None:
+        mk = session.marking
+        placed = mk.placed()
+        pxy = {lab: m.image_to_region(uv) for lab, uv in placed}
+        if mk.kind == "trapezium":
+            seq = [pxy[lab] for lab, _ in placed] + [m.image_to_region(m.region_to_image(session.mouse))]
+            for p, q in zip(seq, seq[1:]):
+                out["lines"].append((p, q, COL_ACTIVE, 2.0))
+        else:
+            guide = marking.box_guide(dict(placed))
+            gxy = {lab: m.image_to_region(uv) for lab, uv in guide.items()}
+            for a, b in marking.BOX_EDGES:
+                if a in gxy and b in gxy:
+                    solid = a in pxy and b in pxy
+                    out["lines"].append((gxy[a], gxy[b], COL_ACTIVE if solid else COL_GUIDE, 2.0 if solid else 1.0))
+            nxt = mk.next_corner()
+            if nxt in gxy:
+                out["labels"].append(((gxy[nxt][0] + 6, gxy[nxt][1] - 14), f"next: {nxt}?", COL_GUIDE))
+        for lab, p in pxy.items():
+            out["points"].append((p, COL_ACTIVE, 8.0))
+            out["labels"].append(((p[0] + 6, p[1] + 6), lab, COL_ACTIVE))
+    if session is not None and session.drag is not None:
+        out["magnifier"] = (tuple(session.drag["uv"]), session.mouse)
+    return out
+
+
+def _draw_callback():
+    ctx = bpy.context
+    scene, region = ctx.scene, ctx.region
+    space = ctx.space_data
+    if scene is None or region is None or space is None or not hasattr(scene, "trapeze"):
+        return
+    if not scene.trapeze.show_overlay:
+        return
+    from . import draw_gpu
+
+    items = overlay_items(scene, region, space.region_3d, current_session())
+    if items["photo"] is not None:
+        draw_gpu.draw(items, scene, region, space.region_3d)
+
+
+def register():
+    _STATE["handler"] = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_PIXEL")
+
+
+def unregister():
+    if _STATE["handler"] is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_STATE["handler"], "WINDOW")
+        _STATE["handler"] = None
+    _STATE["session"] = None

@@ -1,0 +1,264 @@
+"""The sidebar: View3D > Sidebar > Trapeze."""
+
+from __future__ import annotations
+
+import json
+
+import bpy
+from bpy.types import Panel, UIList
+
+from ..core.camera_conversion import focal_mm
+
+
+class TrapezePanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Trapeze"
+
+
+_RESULT_CACHE = {"text": None, "data": None}
+
+
+def result_data(scene):
+    text = scene.trapeze.result
+    if text != _RESULT_CACHE["text"]:
+        try:
+            _RESULT_CACHE["data"] = json.loads(text) if text else None
+        except ValueError:
+            _RESULT_CACHE["data"] = None
+        _RESULT_CACHE["text"] = text
+    return _RESULT_CACHE["data"]
+
+
+def _pm(value, std, fmt="{:.1f}"):
+    s = fmt.format(value)
+    if std:
+        s += " ± " + fmt.format(std)
+    return s
+
+
+class TRAPEZE_UL_photos(UIList):
+    def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_prop, _index=0):
+        row = layout.row(align=True)
+        row.label(text=item.name, icon="OUTLINER_OB_CAMERA" if item.object else "ERROR")
+        row.label(text=f"{item.size[0]}x{item.size[1]}")
+        row.label(text="", icon="CHECKMARK" if item.solved else "BLANK1")
+
+
+class TRAPEZE_UL_cameras(UIList):
+    def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_prop, _index=0):
+        users = sum(1 for p in context.scene.trapeze.photos if p.camera == item.name)
+        name = item.name
+        if item.implicit:
+            name = f"{name[len('@photo:'):]} (own camera)"
+        layout.label(text=f"{name}  [{users} photo{'s' if users != 1 else ''}]", icon="CAMERA_DATA")
+
+
+class TRAPEZE_UL_shapes(UIList):
+    def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_prop, _index=0):
+        icon = "MESH_CUBE" if item.kind == "PARALLELEPIPED" else "MESH_PLANE"
+        photos = item.photos_marked()
+        active = context.scene.trapeze.active()
+        row = layout.row(align=True)
+        row.label(text=item.name, icon=icon)
+        here = active is not None and active.name in photos
+        row.label(text=f"{len(photos)} photo{'s' if len(photos) != 1 else ''}", icon="CHECKMARK" if here else "BLANK1")
+
+
+class TRAPEZE_PT_photos(TrapezePanel, Panel):
+    bl_label = "Photos"
+    bl_idname = "TRAPEZE_PT_photos"
+
+    def draw(self, context):
+        layout = self.layout
+        tz = context.scene.trapeze
+        row = layout.row()
+        row.template_list("TRAPEZE_UL_photos", "", tz, "photos", tz, "active_photo", rows=3)
+        col = row.column(align=True)
+        col.operator("trapeze.add_photo", icon="ADD", text="")
+        col.operator("trapeze.remove_photo", icon="REMOVE", text="")
+        p = tz.active()
+        if p is None:
+            layout.label(text="Add a photo or import a project", icon="INFO")
+            row = layout.row(align=True)
+            row.operator("trapeze.import_project", icon="IMPORT")
+            return
+        op = layout.operator("trapeze.activate_photo", text="Look Through Photo", icon="VIEW_CAMERA")
+        op.photo_id = p.name
+        layout.prop_search(p, "camera", tz, "cameras", text="Body")
+        if not p.filepath:
+            layout.label(text="No image file", icon="ERROR")
+        layout.label(text="Mark on this photo:")
+        grid = layout.grid_flow(columns=3, align=True)
+        for t, icon in (("BOX", "MESH_CUBE"), ("RECTANGLE", "MESH_PLANE"), ("TRAPEZIUM", "MOD_LATTICE"),
+                        ("SQUARE", "MESH_PLANE"), ("PARALLELOGRAM", "MOD_LATTICE"), ("EDIT", "HAND")):
+            op = grid.operator("trapeze.mark", text=t.title(), icon=icon)
+            op.shape_type = t
+
+
+class TRAPEZE_PT_cameras(TrapezePanel, Panel):
+    bl_label = "Camera Bodies"
+    bl_idname = "TRAPEZE_PT_cameras"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        tz = context.scene.trapeze
+        row = layout.row()
+        row.template_list("TRAPEZE_UL_cameras", "", tz, "cameras", tz, "active_camera", rows=2)
+        col = row.column(align=True)
+        col.operator("trapeze.add_camera", icon="ADD", text="")
+        col.operator("trapeze.remove_camera", icon="REMOVE", text="")
+        if not 0 <= tz.active_camera < len(tz.cameras):
+            return
+        c = tz.cameras[tz.active_camera]
+        col = layout.column()
+        row = col.row(align=True)
+        row.prop(c, "focal_known", text="")
+        sub = row.row()
+        sub.enabled = c.focal_known
+        sub.prop(c, "focal_px")
+        col.prop(c, "principal_point")
+        if c.principal_point == "KNOWN":
+            col.prop(c, "principal_point_px", text="")
+        row = col.row(align=True)
+        row.prop(c, "aspect_known", text="")
+        sub = row.row()
+        sub.enabled = c.aspect_known
+        sub.prop(c, "aspect")
+        row = col.row(align=True)
+        row.prop(c, "skew_known", text="")
+        sub = row.row()
+        sub.enabled = c.skew_known
+        sub.prop(c, "skew")
+
+
+def _prior(layout, pg, flag, prop, text=None):
+    row = layout.row(align=True)
+    row.prop(pg, flag, text="")
+    sub = row.row()
+    sub.enabled = getattr(pg, flag)
+    sub.prop(pg, prop, text=text) if text else sub.prop(pg, prop)
+
+
+class TRAPEZE_PT_shapes(TrapezePanel, Panel):
+    bl_label = "Shapes"
+    bl_idname = "TRAPEZE_PT_shapes"
+
+    def draw(self, context):
+        layout = self.layout
+        tz = context.scene.trapeze
+        row = layout.row()
+        row.template_list("TRAPEZE_UL_shapes", "", tz, "shapes", tz, "active_shape", rows=3)
+        col = row.column(align=True)
+        op = col.operator("trapeze.add_shape", icon="MESH_CUBE", text="")
+        op.kind = "PARALLELEPIPED"
+        op = col.operator("trapeze.add_shape", icon="MESH_PLANE", text="")
+        op.kind, op.preset = "TRAPEZIUM", "RECTANGLE"
+        col.operator("trapeze.remove_shape", icon="REMOVE", text="")
+        if not 0 <= tz.active_shape < len(tz.shapes):
+            return
+        s = tz.shapes[tz.active_shape]
+        p = tz.active()
+        if p is not None:
+            row = layout.row(align=True)
+            marked = bool(s.marks_in(p.name))
+            op = row.operator("trapeze.mark", text=("Mark Again" if marked else "Mark in This Photo"), icon="RESTRICT_SELECT_OFF")
+            op.shape = s.name
+            if marked:
+                op = row.operator("trapeze.clear_marks", text="", icon="X")
+                op.name, op.photo_id = s.name, p.name
+        layout.label(text="Marked in: " + (", ".join(s.photos_marked()) or "no photo yet"))
+        col = layout.column()
+        if s.kind == "TRAPEZIUM":
+            col.prop(s, "preset")
+            _prior(col, s, "use_r", "r")
+            _prior(col, s, "use_angle", "angle_deg")
+            _prior(col, s, "use_t", "t")
+            col.prop(s, "isosceles")
+            _prior(col, s, "use_length", "length")
+        else:
+            col.label(text="Angles between edges (deg)")
+            for k in ("ab", "bc", "ca"):
+                _prior(col, s, f"use_angle_{k}", f"angle_{k}")
+            col.label(text=f"Lengths ({tz.units})")
+            for k in "abc":
+                _prior(col, s, f"use_length_{k}", f"length_{k}")
+            col.label(text="Ratios")
+            for k in ("b_a", "c_a", "c_b"):
+                _prior(col, s, f"use_ratio_{k}", f"ratio_{k}")
+
+
+class TRAPEZE_PT_solve(TrapezePanel, Panel):
+    bl_label = "Solve"
+    bl_idname = "TRAPEZE_PT_solve"
+
+    def draw(self, context):
+        layout = self.layout
+        tz = context.scene.trapeze
+        row = layout.row(align=True)
+        row.scale_y = 1.4
+        row.operator("trapeze.solve", icon="PLAY")
+        row = layout.row(align=True)
+        row.prop(tz, "live_solve", toggle=True)
+        row.prop(tz, "show_overlay", toggle=True)
+        row.prop(tz, "show_residuals", toggle=True)
+        data = result_data(context.scene)
+        if not data:
+            layout.label(text="Not solved yet")
+            return
+        if tz.result_stale:
+            layout.label(text="Marks changed since this solve", icon="ERROR")
+        layout.label(text=f"RMS {data.get('rms_px', 0):.3f} px")
+        box = layout.box()
+        for pid, ph in data.get("photos", {}).items():
+            p = tz.photos.get(pid)
+            K = ph["K"]
+            std = ph.get("std", {}) or {}
+            col = box.column(align=True)
+            col.label(text=f"{pid}: RMS {ph.get('rms_px', 0):.3f} px", icon="OUTLINER_OB_CAMERA")
+            col.label(text=f"  focal {_pm(K[0][0], std.get('fu'))} px")
+            if p is not None:
+                w = int(p.size[0])
+                fstd = std.get("fu")
+                col.label(text=f"  = {_pm(focal_mm(K[0][0], w), focal_mm(fstd, w) if fstd else None, '{:.2f}')} mm (36 mm sensor)")
+            if abs(K[1][1] - K[0][0]) > 1e-9 * K[0][0]:
+                col.label(text=f"  fv {_pm(K[1][1], std.get('fv'))} px")
+            col.label(text=f"  principal point {_pm(K[0][2], std.get('u0'))}, {_pm(K[1][2], std.get('v0'))}")
+        shapes = data.get("shapes", {})
+        if shapes:
+            box = layout.box()
+            for sid, s in shapes.items():
+                col = box.column(align=True)
+                col.label(text=sid, icon="MESH_CUBE" if s.get("kind") == "parallelepiped" else "MESH_PLANE")
+                sstd = s.get("std", {}) or {}
+                for k, v in s.get("lengths", {}).items():
+                    col.label(text=f"  {k} = {_pm(v, (sstd.get('lengths') or {}).get(k), '{:.4g}')} {tz.units}")
+                for k, v in s.get("angles_deg", {}).items():
+                    col.label(text=f"  angle {k} = {_pm(v, (sstd.get('angles_deg') or {}).get(k), '{:.2f}')}°")
+        for w in data.get("warnings", []):
+            layout.label(text=w, icon="ERROR")
+
+
+class TRAPEZE_PT_file(TrapezePanel, Panel):
+    bl_label = "Project File"
+    bl_idname = "TRAPEZE_PT_file"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        col = self.layout.column(align=True)
+        col.operator("trapeze.import_project", icon="IMPORT")
+        col.operator("trapeze.export_project", icon="EXPORT")
+        col.operator("trapeze.load_result", icon="FILE_TICK")
+
+
+CLASSES = (
+    TRAPEZE_UL_photos,
+    TRAPEZE_UL_cameras,
+    TRAPEZE_UL_shapes,
+    TRAPEZE_PT_photos,
+    TRAPEZE_PT_cameras,
+    TRAPEZE_PT_shapes,
+    TRAPEZE_PT_solve,
+    TRAPEZE_PT_file,
+)

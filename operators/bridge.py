@@ -1,0 +1,434 @@
+"""Blender state <-> trapeze.core: the translation the operators share.
+
+No geometry here: the camera maths is ``core.camera_conversion``, the camera
+view maths ``core.marking``. This module turns ``scene.trapeze`` into a
+project-file document (and so a validated :class:`core.Project`), a Project
+into scene data, and a :class:`core.Result` onto the photo cameras.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import bpy
+from mathutils import Matrix
+
+from .. import core
+from ..addon.properties import BOX_PRIORS, get_exact, json_get, preset_of, set_exact
+from ..core import camera_conversion as cc
+from ..core import marking
+
+PROJECT_FORMAT = "trapeze.project"
+IMPLICIT_PREFIX = "@photo:"
+
+
+# ----------------------------------------------------------------------------- scene -> project
+
+
+def _opt(pg, flag: str, name: str):
+    return get_exact(pg, name) if getattr(pg, flag) else None
+
+
+def project_dict_from_scene(scene, export_dir: str | None = None) -> dict:
+    """The scene's Trapeze data as a project-file document (format version 1).
+
+    ``export_dir``: the folder the document will be written to; image paths are
+    made relative to it (they stay as imported when it is the project's folder).
+    """
+    tz = scene.trapeze
+    body_ids = {c.name for c in tz.cameras}
+    cameras = []
+    implicit_written = {}
+    for c in tz.cameras:
+        d = {
+            "id": c.name,
+            "skew": _opt(c, "skew_known", "skew"),
+            "aspect": _opt(c, "aspect_known", "aspect"),
+            "principal_point": {
+                "CENTER": "center",
+                "FREE": None,
+                "KNOWN": get_exact(c, "principal_point_px") if c.principal_point == "KNOWN" else None,
+            }[c.principal_point],
+            "focal_px": _opt(c, "focal_known", "focal_px"),
+        }
+        d.update(json_get(c, "extra"))
+        if c.implicit:
+            if _is_default_body(d):
+                continue
+            # A photo's own camera that the user gave priors: write it as a body of its own.
+            new_id = c.name[len(IMPLICIT_PREFIX):] + "-camera"
+            while new_id in body_ids:
+                new_id += "_"
+            body_ids.add(new_id)
+            implicit_written[c.name] = new_id
+            d["id"] = new_id
+        cameras.append(d)
+    photos = []
+    for p in tz.photos:
+        d = {"id": p.name}
+        image = _image_for_export(p, tz.project_dir, export_dir)
+        if image is not None:
+            d["image"] = image
+        d["size"] = [int(p.size[0]), int(p.size[1])]
+        cam = p.camera
+        if cam.startswith(IMPLICIT_PREFIX) and cam not in implicit_written:
+            pass  # the photo's own camera at defaults: no "camera" field
+        elif cam:
+            d["camera"] = implicit_written.get(cam, cam)
+        d.update(json_get(p, "extra"))
+        photos.append(d)
+    shapes = [_shape_dict(s) for s in tz.shapes]
+    out = {"format": PROJECT_FORMAT, "version": 1, "units": tz.units or "m"}
+    out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
+    out.update(json_get(tz, "extra"))
+    return out
+
+
+def _is_default_body(d: dict) -> bool:
+    return (
+        d.get("skew") == 0
+        and d.get("aspect") == 1
+        and d.get("principal_point") is None
+        and d.get("focal_px") is None
+        and set(d) == {"id", "skew", "aspect", "principal_point", "focal_px"}
+    )
+
+
+def _image_for_export(p, project_dir: str, export_dir: str | None):
+    if not p.image and not p.filepath:
+        return None
+    if export_dir is None or (project_dir and os.path.normpath(project_dir) == os.path.normpath(export_dir)):
+        return p.image or bpy.path.abspath(p.filepath)
+    path = bpy.path.abspath(p.filepath) if p.filepath else p.image
+    if not os.path.isabs(path):
+        return path
+    try:
+        return os.path.relpath(path, export_dir).replace(os.sep, "/")
+    except ValueError:  # another drive on Windows
+        return path
+
+
+def mark_uv(m) -> list:
+    return get_exact(m, "co")
+
+
+def _shape_dict(s) -> dict:
+    marks: dict = {}
+    if s.kind == "TRAPEZIUM":
+        known = {
+            "r": _opt(s, "use_r", "r"),
+            "angle_deg": _opt(s, "use_angle", "angle_deg"),
+            "t": _opt(s, "use_t", "t"),
+            "isosceles": bool(s.isosceles),
+        }
+        if s.use_length:
+            known["length"] = get_exact(s, "length")
+        by_photo: dict = {}
+        for m in s.marks:
+            by_photo.setdefault(m.photo, {})[m.label] = mark_uv(m)
+        for pid, pts in by_photo.items():
+            if all(k in pts for k in ("X1", "X2", "X3", "X4")):
+                marks[pid] = [pts[k] for k in ("X1", "X2", "X3", "X4")]
+        kind = "trapezium"
+    else:
+        known = {"angles_deg": {}, "lengths": {}, "ratios": {}}
+        for (group, key), (flag, prop) in BOX_PRIORS.items():
+            if getattr(s, flag):
+                known[group][key] = get_exact(s, prop)
+        for m in s.marks:
+            marks.setdefault(m.photo, {})[m.label] = mark_uv(m)
+        marks = {pid: {lab: c[lab] for lab in core.BOX_LABELS if lab in c} for pid, c in marks.items()}
+        kind = "parallelepiped"
+    known.update(json_get(s, "known_extra"))
+    d = {"id": s.name, "kind": kind, "known": known, "marks": marks}
+    d.update(json_get(s, "extra"))
+    return d
+
+
+def project_from_scene(scene) -> core.Project:
+    """A validated Project from the scene (raises core.TrapezeError with the field named)."""
+    tz = scene.trapeze
+    if not len(tz.photos):
+        raise core.ProjectFormatError("the scene has no Trapeze photos: add a photo or import a project first")
+    return core.parse_project(project_dict_from_scene(scene), source="scene", base_dir=tz.project_dir or None)
+
+
+# ----------------------------------------------------------------------------- project -> scene
+
+
+def clear_scene_data(scene) -> None:
+    """Remove the scene's Trapeze data and the camera objects that showed its photos."""
+    tz = scene.trapeze
+    for p in tz.photos:
+        ob = p.object
+        if ob is not None and ob.trapeze.photo_id == p.name:
+            data = ob.data
+            bpy.data.objects.remove(ob)
+            if data is not None and data.users == 0:
+                bpy.data.cameras.remove(data)
+    tz.photos.clear()
+    tz.cameras.clear()
+    tz.shapes.clear()
+    tz.active_camera = -1
+    tz.active_shape = -1
+    tz["active_photo"] = -1  # no update callback: nothing to activate
+    tz.result = ""
+    tz.result_stale = False
+    tz.extra = ""
+
+
+def _set_body(c, body: core.CameraBody) -> None:
+    c.skew_known = body.skew is not None
+    if body.skew is not None:
+        set_exact(c, "skew", body.skew)
+    c.aspect_known = body.aspect is not None
+    if body.aspect is not None:
+        set_exact(c, "aspect", body.aspect)
+    pp = body.principal_point
+    if pp is None:
+        c.principal_point = "FREE"
+    elif pp == "center":
+        c.principal_point = "CENTER"
+    else:
+        c.principal_point = "KNOWN"
+        set_exact(c, "principal_point_px", (float(pp[0]), float(pp[1])))
+    c.focal_known = body.focal_px is not None
+    if body.focal_px is not None:
+        set_exact(c, "focal_px", body.focal_px)
+    c.implicit = bool(body.implicit)
+    c.extra = json.dumps(body.extra) if body.extra else ""
+
+
+def set_shape_priors(s, shape) -> None:
+    if shape.kind == "trapezium":
+        s.kind = "TRAPEZIUM"
+        s.use_r = shape.r is not None
+        if shape.r is not None:
+            set_exact(s, "r", shape.r)
+        s.use_angle = shape.angle_deg is not None
+        if shape.angle_deg is not None:
+            set_exact(s, "angle_deg", shape.angle_deg)
+        s.use_t = shape.t is not None
+        if shape.t is not None:
+            set_exact(s, "t", shape.t)
+        s.isosceles = bool(shape.isosceles)
+        s.use_length = shape.length is not None
+        if shape.length is not None:
+            set_exact(s, "length", shape.length)
+        s["preset"] = [k for k, *_ in _preset_items()].index(preset_of(s))
+    else:
+        s.kind = "PARALLELEPIPED"
+        for (group, key), (flag, prop) in BOX_PRIORS.items():
+            value = getattr(shape, group).get(key)
+            setattr(s, flag, value is not None)
+            if value is not None:
+                set_exact(s, prop, value)
+
+
+def _preset_items():
+    from ..addon.properties import TRAPEZIUM_PRESETS
+
+    return TRAPEZIUM_PRESETS
+
+
+def set_marks(s, photo_id: str, marks) -> None:
+    """Replace the shape's marks in one photo (trapezium: 4x2 X1..X4; box: {label: uv})."""
+    for i in reversed(range(len(s.marks))):
+        if s.marks[i].photo == photo_id:
+            s.marks.remove(i)
+    if isinstance(marks, dict):
+        items = [(lab, marks[lab]) for lab in core.BOX_LABELS if lab in marks]
+    else:
+        items = list(zip(("X1", "X2", "X3", "X4"), marks))
+    for lab, uv in items:
+        m = s.marks.add()
+        m.photo, m.label = photo_id, lab
+        set_exact(m, "co", (float(uv[0]), float(uv[1])))
+
+
+def new_photo_object(scene, photo_id: str, size, image_path: str | None):
+    """A camera object named after the photo, its image as a STRETCH background. Returns (object, warning)."""
+    cam = bpy.data.cameras.new(photo_id)
+    cam.sensor_fit = "HORIZONTAL"
+    cam.sensor_width = cc.DEFAULT_SENSOR_WIDTH
+    ob = bpy.data.objects.new(photo_id, cam)
+    scene.collection.objects.link(ob)
+    ob.trapeze.photo_id = photo_id
+    warning = None
+    if ob.name != photo_id:
+        warning = f"photo {photo_id!r}: an object of that name exists, its camera is called {ob.name!r}"
+    # A first guess until a solve: centre principal point, 50 mm-ish focal, at the origin looking along +Y.
+    ob.matrix_world = Matrix(cc.matrix_world_from_pose(
+        [[1, 0, 0], [0, 0, -1], [0, 1, 0]], [0, 0, 0]).tolist())
+    cam.show_background_images = True
+    bg = cam.background_images.new()
+    bg.frame_method = "STRETCH"
+    bg.alpha = 1.0
+    bg.display_depth = "BACK"
+    if image_path:
+        try:
+            bg.image = bpy.data.images.load(image_path, check_existing=True)
+        except RuntimeError:
+            warning = (
+                f"photo {photo_id!r}: image {image_path} not found or unreadable: the photo is kept without its "
+                "picture; fix the path and import again"
+            )
+    return ob, warning
+
+
+def load_project_into_scene(scene, project: core.Project) -> list:
+    """Put a validated project into the scene (replacing its Trapeze data). Returns warnings."""
+    warnings = list(project.warnings)
+    clear_scene_data(scene)
+    tz = scene.trapeze
+    tz.units = project.units
+    tz.project_dir = project.base_dir or ""
+    tz.extra = json.dumps(project.extra) if project.extra else ""
+    for body in project.cameras:
+        c = tz.cameras.add()
+        c.name = body.id
+        _set_body(c, body)
+    for photo in project.photos:
+        p = tz.photos.add()
+        p.name = photo.id
+        p.image = photo.image or ""
+        path = project.image_path(photo)
+        p.filepath = path or ""
+        p.size = photo.size
+        p.camera = photo.camera
+        p.extra = json.dumps(photo.extra) if photo.extra else ""
+        if path and not os.path.isfile(path):
+            warnings.append(f"photo {photo.id!r}: image {photo.image} not found (looked in {path}): kept without its picture")
+            path = None
+        ob, w = new_photo_object(scene, photo.id, photo.size, path)
+        if w:
+            warnings.append(w)
+        p.object = ob
+    for shape in project.shapes:
+        s = tz.shapes.add()
+        s.name = shape.id
+        set_shape_priors(s, shape)
+        for pid, marks in shape.marks.items():
+            set_marks(s, pid, marks)
+        s.extra = json.dumps(shape.extra) if shape.extra else ""
+        s.known_extra = json.dumps(shape.known_extra) if shape.known_extra else ""
+    tz.active_shape = 0 if len(tz.shapes) else -1
+    tz.active_camera = 0 if len(tz.cameras) else -1
+    tz.active_photo = 0
+    return warnings
+
+
+# ----------------------------------------------------------------------------- result -> scene
+
+
+def stored_result(scene):
+    """The scene's last core.Result, or None."""
+    text = scene.trapeze.result
+    if not text:
+        return None
+    try:
+        return core.result_from_dict(json.loads(text), source="scene result")
+    except (ValueError, core.TrapezeError):
+        return None
+
+
+def check_result_fits(scene, result) -> None:
+    """Raise a TrapezeError if the result names photos the scene does not have."""
+    tz = scene.trapeze
+    missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
+    if missing:
+        raise core.ProjectFormatError(
+            f"the result names photos {', '.join(missing)} that this scene does not have: "
+            "import the project it was solved from first"
+        )
+    for pid in result.photos:
+        p = tz.photos[pid]
+        if p.object is None or p.object.type != "CAMERA":
+            raise core.ProjectFormatError(f"photo {pid!r} has no camera object: import the project again")
+
+
+def apply_result(scene, result, *, store: bool = True) -> None:
+    """Set each solved photo's camera (lens, sensor, shift, pose) and pixel aspect from the result.
+
+    Never touches the scene's units. Call :func:`check_result_fits` first.
+    """
+    tz = scene.trapeze
+    for p in tz.photos:
+        pr = result.photos.get(p.name)
+        p.solved = pr is not None
+        if pr is None:
+            continue
+        ob = p.object
+        bc = cc.blender_camera_from_opencv(pr.K, pr.R, pr.t, tuple(p.size), sensor_width=cc.DEFAULT_SENSOR_WIDTH)
+        cam = ob.data
+        cam.type = "PERSP"
+        cam.sensor_fit = bc.sensor_fit
+        cam.sensor_width = bc.sensor_width
+        cam.lens_unit = "MILLIMETERS"
+        cam.lens = bc.lens
+        cam.shift_x = bc.shift_x
+        cam.shift_y = bc.shift_y
+        p.pixel_aspect = (bc.pixel_aspect_x, bc.pixel_aspect_y)
+        ob.matrix_world = Matrix(bc.matrix_world.tolist())
+    if store:
+        tz.result = json.dumps(core.result_to_dict(result))
+        tz.result_stale = False
+    active = tz.active()
+    if active is not None:
+        set_render_for_photo(scene, active)
+
+
+# ----------------------------------------------------------------------------- the active photo
+
+
+def set_render_for_photo(scene, p) -> None:
+    r = scene.render
+    r.resolution_x, r.resolution_y = int(p.size[0]), int(p.size[1])
+    r.resolution_percentage = 100
+    r.pixel_aspect_x, r.pixel_aspect_y = float(p.pixel_aspect[0]), float(p.pixel_aspect[1])
+
+
+def activate_photo(scene, index: int) -> None:
+    """Make photo ``index`` current: scene camera, render resolution and pixel aspect follow it."""
+    tz = scene.trapeze
+    if not 0 <= index < len(tz.photos):
+        return
+    p = tz.photos[index]
+    if p.object is not None:
+        scene.camera = p.object
+    set_render_for_photo(scene, p)
+
+
+def photo_for_camera(scene, ob):
+    if ob is None:
+        return None
+    return scene.trapeze.photos.get(ob.trapeze.photo_id) if ob.trapeze.photo_id else None
+
+
+def camera_settings(scene, ob) -> marking.CameraSettings:
+    cam = ob.data
+    r = scene.render
+    return marking.CameraSettings(
+        lens=cam.lens,
+        sensor_width=cam.sensor_width,
+        sensor_height=cam.sensor_height,
+        sensor_fit=cam.sensor_fit,
+        shift_x=cam.shift_x,
+        shift_y=cam.shift_y,
+        resolution_x=r.resolution_x,
+        resolution_y=r.resolution_y,
+        pixel_aspect_x=r.pixel_aspect_x,
+        pixel_aspect_y=r.pixel_aspect_y,
+    )
+
+
+def image_region_map(scene, region, rv3d, photo) -> marking.ImageRegionMap:
+    """Image pixels <-> region pixels of ``photo`` in a camera view (the view's real zoom and offset)."""
+    border = marking.camera_border(
+        camera_settings(scene, photo.object),
+        (region.width, region.height),
+        rv3d.view_camera_zoom,
+        tuple(rv3d.view_camera_offset),
+    )
+    return marking.ImageRegionMap(border=border, image_size=(int(photo.size[0]), int(photo.size[1])))

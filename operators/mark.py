@@ -1,0 +1,415 @@
+"""The marking tool (``trapeze.mark``): a modal operator in the 3D view's camera view.
+
+Everything here is plain logic on the scene's data, driven by events; the
+maths (camera view <-> image pixels, hit testing, which corner next, box
+guide) is ``core.marking`` and the drawing is ``addon.overlay`` /
+``addon.draw_gpu``. The operator's ``invoke``/``modal``/``cancel`` only call
+:func:`start`, :func:`handle` and :func:`finish`, which take the operator
+(or any object with its properties), the context and the event, so tests
+drive the tool with stand-in objects.
+
+States: ``MARK`` (clicking the corners of one shape), ``IDLE`` (the tool is
+on; drag marks, N for another shape, Esc to leave) and ``DRAG`` (a mark
+follows the mouse; Shift slows it down for precision). Each finished shape
+and each finished drag is one undo step (``ed.undo_push``); the operator
+itself has no UNDO flag so that a session of several edits is not one step.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty, StringProperty
+
+from .. import core
+from ..addon import overlay
+from ..addon.properties import PRESET_VALUES, get_exact, set_exact
+from ..core import marking
+from . import bridge
+from .common import unique_id
+
+#: Shape types the tool creates; EDIT only drags existing marks.
+TOOL_TYPES = [
+    ("BOX", "Box", "Mark a new box (parallelepiped) by its visible corners"),
+    ("TRAPEZIUM", "Trapezium", "Mark a new trapezium: four corners in order round the shape"),
+    ("RECTANGLE", "Rectangle", "Mark a new rectangle: four corners in order round it"),
+    ("PARALLELOGRAM", "Parallelogram", "Mark a new parallelogram"),
+    ("RHOMBUS", "Rhombus", "Mark a new rhombus"),
+    ("SQUARE", "Square", "Mark a new square"),
+    ("EDIT", "Edit Marks", "Only drag existing marks"),
+]
+
+#: Events that move the view: always handed on to Blender (the user's own keys).
+NAVIGATION = {
+    "MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "WHEELINMOUSE", "WHEELOUTMOUSE",
+    "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE", "MOUSESMARTZOOM",
+    "NUMPAD_PLUS", "NUMPAD_MINUS", "NUMPAD_PERIOD", "HOME",
+    "NUMPAD_0", "NUMPAD_1", "NUMPAD_2", "NUMPAD_3", "NUMPAD_4", "NUMPAD_5", "NUMPAD_6",
+    "NUMPAD_7", "NUMPAD_8", "NUMPAD_9",
+    "TIMER", "TIMER_REPORT", "TIMERREGION", "WINDOW_DEACTIVATE",
+}
+
+#: Undo steps the tool pushed (message per step); tests read it.
+UNDO_LOG: list = []
+
+
+def push_undo(message: str) -> None:
+    UNDO_LOG.append(message)
+    try:
+        bpy.ops.ed.undo_push(message=message)
+    except RuntimeError:  # no window (a test's stand-in context): the step is still logged
+        pass
+
+
+def _prefs(context):
+    from ..addon.preferences import get_prefs
+
+    return get_prefs(context)
+
+
+class Session:
+    """The tool's state between events."""
+
+    def __init__(self, scene, photo_id: str, tool_type: str):
+        self.scene_name = scene.name
+        self.photo_id = photo_id
+        self.tool_type = tool_type  # the kind of new shape N makes
+        self.state = "IDLE"
+        self.marking: marking.ShapeMarking | None = None
+        self.shape_id = ""  # the existing shape being marked ('' for a new one)
+        self.drag: dict | None = None
+        self.hover = None  # (shape id, mark index)
+        self.mouse = (0.0, 0.0)
+        self.message = ""
+        self.edits = 0
+        self.live_error = ""
+
+    # what the overlay and tests look at
+    def header(self) -> str:
+        if self.state == "MARK" and self.marking is not None:
+            text = self.marking.prompt()
+        elif self.state == "DRAG":
+            text = f"Moving {self.drag['label']} of '{self.drag['shape']}': Shift precision, release to drop, Esc/right-click put back"
+        else:
+            text = (
+                f"Trapeze, photo '{self.photo_id}': drag a mark to move it (Shift: precision); "
+                f"N new {self.tool_type.lower() if self.tool_type != 'EDIT' else 'shape'}; Esc/right-click leave"
+            )
+        if self.message:
+            text = f"{self.message} | {text}"
+        if self.live_error:
+            text = f"{text} | live solve: {self.live_error}"
+        return text
+
+
+def _scene(context):
+    return context.scene
+
+
+def _photo(context, session):
+    return _scene(context).trapeze.photos.get(session.photo_id)
+
+
+def region_map(context, session) -> marking.ImageRegionMap:
+    return bridge.image_region_map(_scene(context), context.region, context.space_data.region_3d, _photo(context, session))
+
+
+def _event_xy(event):
+    return float(event.mouse_region_x), float(event.mouse_region_y)
+
+
+def _kind_of(tool_type: str) -> str:
+    return "parallelepiped" if tool_type == "BOX" else "trapezium"
+
+
+def _new_marking(context, session, tool_type: str, shape_id: str = ""):
+    tz = _scene(context).trapeze
+    if shape_id:
+        s = tz.shapes[shape_id]
+        kind = "parallelepiped" if s.kind == "PARALLELEPIPED" else "trapezium"
+        others = [p for p in s.photos_marked() if p != session.photo_id]
+        six = any(len(s.marks_in(p)) >= 6 for p in others)
+        session.marking = marking.ShapeMarking(
+            kind=kind, name=shape_id, photo=session.photo_id, existing=bool(others), other_photo_has_six=six
+        )
+    else:
+        base = "box" if tool_type == "BOX" else tool_type.lower()
+        session.marking = marking.ShapeMarking(
+            kind=_kind_of(tool_type), name=unique_id(base, {s.name for s in tz.shapes}), photo=session.photo_id
+        )
+    session.shape_id = shape_id
+    session.state = "MARK"
+
+
+def _set_header(context, session) -> None:
+    area = getattr(context, "area", None)
+    if area is not None:
+        area.header_text_set(session.header())
+        area.tag_redraw()
+
+
+# ----------------------------------------------------------------------------- entry points
+
+
+def start(op, context, event) -> set[str]:
+    area = getattr(context, "area", None)
+    if area is None or area.type != "VIEW_3D" or context.region is None:
+        op.report({"ERROR"}, "the Mark tool works in a 3D view: run it from the 3D view's Trapeze sidebar")
+        return {"CANCELLED"}
+    scene = _scene(context)
+    tz = scene.trapeze
+    p = tz.active()
+    if p is None or p.object is None:
+        op.report({"ERROR"}, "no active photo: add a photo or pick one in the Trapeze sidebar")
+        return {"CANCELLED"}
+    if op.shape and tz.shapes.get(op.shape) is None:
+        op.report({"ERROR"}, f"no shape {op.shape!r} to mark: pick one in the sidebar")
+        return {"CANCELLED"}
+    # Look through the photo's camera (the tool works in camera view).
+    bridge.activate_photo(scene, tz.active_photo)
+    rv3d = context.space_data.region_3d
+    if rv3d.view_perspective != "CAMERA":
+        rv3d.view_perspective = "CAMERA"
+    session = Session(scene, p.name, op.shape_type)
+    if op.shape:
+        _new_marking(context, session, op.shape_type, op.shape)
+    elif op.shape_type != "EDIT":
+        _new_marking(context, session, op.shape_type)
+    op._session = session
+    overlay.set_session(session)
+    context.window_manager.modal_handler_add(op)
+    _set_header(context, session)
+    return {"RUNNING_MODAL"}
+
+
+def finish(op, context) -> set[str]:
+    session = getattr(op, "_session", None)
+    if session is not None and session.drag is not None:
+        _drag_cancel(context, session)
+    overlay.set_session(None)
+    area = getattr(context, "area", None)
+    if area is not None:
+        area.header_text_set(None)
+        area.tag_redraw()
+    return {"FINISHED"} if session is not None and session.edits else {"CANCELLED"}
+
+
+def handle(op, context, event) -> set[str]:
+    session: Session = op._session
+    etype, value = event.type, event.value
+    if etype in NAVIGATION or etype.startswith("NDOF_"):
+        return {"PASS_THROUGH"}
+    if _photo(context, session) is None:  # the photo was removed (e.g. by undo)
+        return finish(op, context)
+    xy = _event_xy(event)
+    region = context.region
+    inside = 0 <= xy[0] <= region.width and 0 <= xy[1] <= region.height
+    session.mouse = xy
+    if etype in {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE"}:
+        if session.state == "DRAG":
+            _drag_move(context, session, xy, bool(event.shift))
+        else:
+            session.hover = _hit(context, session, xy) if session.state == "IDLE" else None
+        _set_header(context, session)
+        return {"RUNNING_MODAL"}
+    if not inside and session.state != "DRAG" and etype in {"LEFTMOUSE", "RIGHTMOUSE"}:
+        return {"PASS_THROUGH"}  # the sidebar, the header: Blender's
+    session.message = ""
+    if etype == "LEFTMOUSE":
+        if value == "PRESS":
+            if session.state == "MARK":
+                _click(context, session, xy)
+            elif session.state == "IDLE":
+                hit = _hit(context, session, xy)
+                if hit is not None:
+                    _drag_start(context, session, hit, xy)
+        elif value == "RELEASE" and session.state == "DRAG":
+            _drag_commit(context, session)
+    elif value != "PRESS":
+        pass
+    elif etype in {"ESC", "RIGHTMOUSE"}:
+        if session.state == "DRAG":
+            _drag_cancel(context, session)
+        elif session.state == "MARK":
+            name = session.marking.name
+            session.marking, session.state = None, "IDLE"
+            session.message = f"cancelled '{name}'"
+        else:
+            return finish(op, context)
+    elif etype in {"RET", "NUMPAD_ENTER"}:
+        if session.state == "MARK":
+            if session.marking.can_finish():
+                _commit_shape(context, session)
+            else:
+                session.message = "not enough corners yet"
+        elif session.state == "IDLE":
+            return finish(op, context)
+    elif etype == "S" and session.state == "MARK":
+        if session.marking.skip() is None:
+            session.message = "this corner cannot be skipped"
+        elif session.marking.is_complete():
+            _commit_shape(context, session)
+    elif etype == "BACK_SPACE" and session.state == "MARK":
+        session.marking.undo_last()
+    elif etype == "N" and session.state == "IDLE":
+        _new_marking(context, session, session.tool_type if session.tool_type != "EDIT" else "BOX")
+    _set_header(context, session)
+    return {"RUNNING_MODAL"}
+
+
+# ----------------------------------------------------------------------------- marking
+
+
+def _click(context, session, xy) -> None:
+    m = region_map(context, session)
+    uv = m.region_to_image(xy)
+    if not m.inside_image(uv):
+        session.message = "click inside the photo"
+        return
+    session.marking.click(uv)
+    if session.marking.is_complete():
+        _commit_shape(context, session)
+
+
+def _commit_shape(context, session) -> None:
+    tz = _scene(context).trapeze
+    mk = session.marking
+    marks = mk.result()
+    if session.shape_id:
+        s = tz.shapes[session.shape_id]
+    else:
+        s = tz.shapes.add()
+        s.name = mk.name
+        tool = session.tool_type
+        if tool == "BOX":
+            s.kind = "PARALLELEPIPED"
+            s.use_angle_ab = s.use_angle_bc = s.use_angle_ca = True  # a cuboid until told otherwise
+        else:
+            s.kind = "TRAPEZIUM"
+            if tool in PRESET_VALUES:
+                s.preset = tool
+        tz.active_shape = len(tz.shapes) - 1
+    bridge.set_marks(s, session.photo_id, marks)
+    if tz.result:
+        tz.result_stale = True
+    push_undo(f"Trapeze: mark {s.name} in {session.photo_id}")
+    session.edits += 1
+    session.message = f"marked '{s.name}' in '{session.photo_id}' (mark it in another photo to tie them)"
+    session.marking, session.state, session.shape_id = None, "IDLE", ""
+
+
+# ----------------------------------------------------------------------------- dragging
+
+
+def marks_in_photo(context, session):
+    """``[(shape id, mark index, (u, v))]`` of every mark in the session's photo."""
+    out = []
+    for s in _scene(context).trapeze.shapes:
+        for i, m in enumerate(s.marks):
+            if m.photo == session.photo_id:
+                out.append((s.name, i, (m.co[0], m.co[1])))
+    return out
+
+
+def _hit(context, session, xy):
+    items = marks_in_photo(context, session)
+    if not items:
+        return None
+    m = region_map(context, session)
+    pts = m.image_to_region([uv for _, _, uv in items])
+    i = marking.nearest_within(pts, xy, _prefs(context).hit_radius_px)
+    return None if i is None else items[i][:2]
+
+
+def _drag_start(context, session, hit, xy) -> None:
+    shape_id, index = hit
+    mk = _scene(context).trapeze.shapes[shape_id].marks[index]
+    session.drag = {
+        "shape": shape_id,
+        "index": index,
+        "label": mk.label,
+        "uv": list(get_exact(mk, "co")),
+        "last_xy": xy,
+        "orig_co": tuple(mk.co),
+        "orig_exact": mk.exact,
+    }
+    session.state = "DRAG"
+
+
+def _drag_move(context, session, xy, precision: bool) -> None:
+    d = session.drag
+    m = region_map(context, session)
+    uv = marking.drag_position(d["uv"], d["last_xy"], xy, m.scale, precision, _prefs(context).precision_factor)
+    uv = m.clamp(uv)
+    d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
+    mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
+    set_exact(mk, "co", (d["uv"][0], d["uv"][1]))
+    tz = _scene(context).trapeze
+    if tz.live_solve:
+        _live_solve(context, session)
+
+
+def _live_solve(context, session) -> None:
+    from .solve import solve_scene
+
+    try:
+        solve_scene(_scene(context), refine=True, uncertainty=False, warm=True)
+        session.live_error = ""
+    except core.TrapezeError as err:
+        session.live_error = str(err)
+
+
+def _drag_commit(context, session) -> None:
+    d = session.drag
+    session.drag, session.state = None, "IDLE"
+    tz = _scene(context).trapeze
+    if tz.result:
+        tz.result_stale = True
+    push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
+    session.edits += 1
+
+
+def _drag_cancel(context, session) -> None:
+    d = session.drag
+    mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
+    mk.co = d["orig_co"]
+    mk.exact = d["orig_exact"]
+    session.drag, session.state = None, "IDLE"
+    session.message = "put back"
+
+
+# ----------------------------------------------------------------------------- the operator
+
+
+class TRAPEZE_OT_mark(bpy.types.Operator):
+    """Mark shapes on the active photo in camera view: click corners, drag marks (Shift: precision)"""
+
+    bl_idname = "trapeze.mark"
+    bl_label = "Mark"
+    bl_options = {"REGISTER", "BLOCKING"}
+
+    shape_type: EnumProperty(name="New shape", items=TOOL_TYPES, default="BOX")
+    shape: StringProperty(name="Existing shape", description="Mark this existing shape in the active photo")
+
+    @classmethod
+    def poll(cls, context):
+        area = context.area
+        if area is None or area.type != "VIEW_3D":
+            cls.poll_message_set("Works in a 3D view")
+            return False
+        p = context.scene.trapeze.active()
+        if p is None or p.object is None:
+            cls.poll_message_set("Add a photo or pick one first")
+            return False
+        return True
+
+    def invoke(self, context, event) -> set[str]:
+        return start(self, context, event)
+
+    def modal(self, context, event) -> set[str]:
+        return handle(self, context, event)
+
+    def cancel(self, context) -> None:
+        finish(self, context)
+
+
+CLASSES = (TRAPEZE_OT_mark,)

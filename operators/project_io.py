@@ -1,0 +1,119 @@
+"""Import and export Trapeze project files; load a result file solved elsewhere."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import bpy
+from bpy.props import StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
+
+from .. import core
+from . import bridge
+from .common import fail, reports_errors
+
+
+class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
+    """Read a Trapeze project file: photos become cameras with their images, shapes and priors their data"""
+
+    bl_idname = "trapeze.import_project"
+    bl_label = "Import Trapeze Project"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+    @reports_errors
+    def execute(self, context) -> set[str]:
+        path = bpy.path.abspath(self.filepath)
+        if not path:
+            fail("no file given: pick a Trapeze project file (.json)")
+        project = core.load_project(path)  # validates everything before the scene changes
+        warnings = bridge.load_project_into_scene(context.scene, project)
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        tz = context.scene.trapeze
+        self.report(
+            {"INFO"},
+            f"imported {os.path.basename(path)}: {len(tz.photos)} photos, {len(tz.shapes)} shapes",
+        )
+        return {"FINISHED"}
+
+
+class TRAPEZE_OT_export_project(bpy.types.Operator, ExportHelper):
+    """Write the scene's photos, camera bodies, shapes, priors and marks as a Trapeze project file"""
+
+    bl_idname = "trapeze.export_project"
+    bl_label = "Export Trapeze Project"
+    bl_options = {"REGISTER"}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        if not len(context.scene.trapeze.photos):
+            cls.poll_message_set("The scene has no Trapeze photos to export")
+            return False
+        return True
+
+    @reports_errors
+    def execute(self, context) -> set[str]:
+        path = bpy.path.abspath(self.filepath)
+        if not path or os.path.isdir(path):
+            fail(f"{path or 'no file'}: not a file name: give the project file's name")
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            fail(f"{folder}: no such folder: create it or pick another")
+        doc = bridge.project_dict_from_scene(context.scene, export_dir=folder)
+        # Validate with the core's reader so the file written is one it accepts.
+        core.parse_project(json.loads(json.dumps(doc)), source="scene", base_dir=folder)
+        core.write_json_atomic(path, doc)
+        self.report({"INFO"}, f"wrote {path}")
+        return {"FINISHED"}
+
+
+class TRAPEZE_OT_load_result(bpy.types.Operator, ImportHelper):
+    """Apply a Trapeze result file (from the command line) to this scene's photo cameras"""
+
+    bl_idname = "trapeze.load_result"
+    bl_label = "Load Trapeze Result"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        if not len(context.scene.trapeze.photos):
+            cls.poll_message_set("Import the project first: the result is applied to its photos")
+            return False
+        return True
+
+    @reports_errors
+    def execute(self, context) -> set[str]:
+        path = bpy.path.abspath(self.filepath)
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = json.load(f)
+        except FileNotFoundError:
+            fail(f"{path}: no such file: check the path")
+        except ValueError as e:
+            fail(f"{path}: not valid JSON ({e}): solve the project again")
+        result = core.result_from_dict(data, source=path)
+        bridge.check_result_fits(context.scene, result)
+        bridge.apply_result(context.scene, result)
+        self.report({"INFO"}, f"applied {os.path.basename(path)}: {len(result.photos)} cameras")
+        return {"FINISHED"}
+
+
+def menu_import(self, _context):
+    self.layout.operator(TRAPEZE_OT_import_project.bl_idname, text="Trapeze Project (.json)")
+
+
+def menu_export(self, _context):
+    self.layout.operator(TRAPEZE_OT_export_project.bl_idname, text="Trapeze Project (.json)")
+
+
+CLASSES = (TRAPEZE_OT_import_project, TRAPEZE_OT_export_project, TRAPEZE_OT_load_result)

@@ -1,0 +1,53 @@
+"""Solve: gather marks and priors, call the core, set the photo cameras."""
+
+from __future__ import annotations
+
+import bpy
+
+from .. import core
+from . import bridge
+from .common import reports_errors
+
+
+def solve_scene(scene, *, refine: bool = True, uncertainty: bool = True, warm: bool = False):
+    """Solve the scene's project and apply the result; returns it. Raises core.TrapezeError
+    before changing anything when the project cannot be solved."""
+    project = bridge.project_from_scene(scene)
+    warm_start = bridge.stored_result(scene) if warm else None
+    result = core.solve(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start)
+    bridge.check_result_fits(scene, result)
+    bridge.apply_result(scene, result)
+    return result
+
+
+class TRAPEZE_OT_solve(bpy.types.Operator):
+    """Solve cameras and shapes from the marks and priors, and set every solved photo's camera"""
+
+    bl_idname = "trapeze.solve"
+    bl_label = "Solve"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        tz = context.scene.trapeze
+        if not len(tz.photos):
+            cls.poll_message_set("Add a photo (or import a project) first")
+            return False
+        if not any(len(s.marks) for s in tz.shapes):
+            cls.poll_message_set("Mark a shape in a photo first")
+            return False
+        return True
+
+    @reports_errors
+    def execute(self, context) -> set[str]:
+        result = solve_scene(context.scene)
+        for w in result.warnings:
+            self.report({"WARNING"}, w)
+        self.report(
+            {"INFO"},
+            f"solved {len(result.photos)} of {len(context.scene.trapeze.photos)} photos, RMS {result.rms_px:.3g} px",
+        )
+        return {"FINISHED"}
+
+
+CLASSES = (TRAPEZE_OT_solve,)
