@@ -11,6 +11,7 @@
 #       --ro-bind HOST:GUEST  same, read-only
 #       --env NAME=VALUE      set a variable for CMD (the environment is cleared)
 #       --chdir DIR           working directory inside the root
+#       --network             keep the host's network (default: loopback only)
 #   tools/blender-root.sh clean-mounts  unmount whatever a killed run left
 #   tools/blender-root.sh path          print the root's location
 #   tools/blender-root.sh destroy       remove the root
@@ -40,12 +41,14 @@ SUITE=trixie
 VARIANT=minbase
 # blender, xvfb, xauth, imagemagick: the tier itself. libegl1, libegl-mesa0,
 # libgl1-mesa-dri, libglx-mesa0: Mesa's software OpenGL/EGL (llvmpipe) for the
-# UI under Xvfb and for Workbench/EEVEE renders. ca-certificates: apt over https
-# mirrors. procps: ps/pkill-free process listing inside, for debugging.
+# UI under Xvfb and for Workbench/EEVEE renders. python3-numpy: Debian's
+# blender neither depends on nor recommends it, but Blender's own scripts and
+# ours need it (numpy 2.2). ca-certificates: apt over https mirrors. procps:
+# ps, for looking inside while debugging.
 PACKAGES=(blender xvfb xauth imagemagick
           libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0
-          ca-certificates procps)
-FORMAT=1
+          python3-numpy ca-certificates procps)
+FORMAT=2
 STAMP_NAME=.trapeze-root-stamp
 
 log() { printf 'blender-root: %s\n' "$*" >&2; }
@@ -113,11 +116,39 @@ remove_tree() {
 
 # Run "$@" chrooted into root $1 inside fresh mount+PID namespaces.
 # Options before "--": --bind/--ro-bind/--env/--chdir (see the header).
+# The network stays the host's only with --network (the build's apt-get needs
+# it); otherwise the command gets its own network namespace with only a
+# loopback, so parallel runs' X servers (whose abstract sockets are per
+# network namespace) never collide and tests cannot reach the network.
 in_root() {
     local root=$1; shift
-    unshare --mount --pid --fork --kill-child=SIGKILL --propagation private \
+    local net=--net
+    if [ "${1:-}" = --network ]; then net=; shift; fi
+    in_child unshare --mount --pid --fork --kill-child=SIGKILL --propagation private $net \
         -- "$0" __inner "$root" "$@"
 }
+
+# Run "$@" as a background child and wait for it, so that a signal reaches
+# the trap below at once (bash defers traps while a foreground child runs);
+# the trap kills the child, whose namespace dies with it.
+CHILD=
+in_child() {
+    "$@" 0<&0 &
+    CHILD=$!
+    local rc=0
+    wait "$CHILD" || rc=$?
+    CHILD=
+    return $rc
+}
+on_signal() {
+    trap - INT TERM HUP
+    if [ -n "$CHILD" ]; then kill -TERM "$CHILD" 2>/dev/null || true; wait "$CHILD" 2>/dev/null || true; fi
+    log "interrupted by SIG$1"
+    exit $((128 + $2))
+}
+trap 'on_signal INT 2' INT
+trap 'on_signal TERM 15' TERM
+trap 'on_signal HUP 1' HUP
 
 # Inside the new namespaces (PID 1 there). Mounts, then chroots.
 inner() {
@@ -135,6 +166,7 @@ inner() {
     done
     [ $# -gt 0 ] || die "no command given"
     mount --make-rprivate /
+    if command -v ip >/dev/null; then ip link set lo up 2>/dev/null || true; fi
     mkdir -p "$root/proc" "$root/dev" "$root/sys" "$root/tmp"
     mount -t proc -o nosuid,nodev,noexec proc "$root/proc"
     mount --bind /dev "$root/dev"
@@ -165,7 +197,7 @@ inner() {
 healthy() {
     local root=$1
     [ -f "$root/$STAMP_NAME" ] || { log "no stamp in $root"; return 1; }
-    [ "$(cat "$root/$STAMP_NAME")" = "$(expected_stamp)" ] || { log "stamp of $root differs (package list changed)"; return 1; }
+    [ "$(cat "$root/$STAMP_NAME")" = "$(expected_stamp)" ] || { log "stamp of $root differs from this script's (package list or format changed)"; return 1; }
     [ -x "$root/usr/bin/blender" ] || { log "no blender in $root"; return 1; }
     in_root "$root" -- blender --version >/dev/null 2>&1 || { log "blender --version fails in $root"; return 1; }
 }
@@ -186,17 +218,19 @@ build() {
     log "debootstrap --variant=$VARIANT $SUITE $new $mirror"
     # In a private mount namespace too: debootstrap mounts /proc and /sys in
     # the target, and an interrupted run must not leave them behind.
-    unshare --mount --propagation private -- \
-        debootstrap --variant="$VARIANT" "$SUITE" "$new" "$mirror" >"$(dirname "$ROOT")/debootstrap.log" 2>&1 ||
-        { tail -n 30 "$(dirname "$ROOT")/debootstrap.log" >&2; die "debootstrap failed (log: $(dirname "$ROOT")/debootstrap.log)"; }
+    in_child unshare --mount --pid --fork --kill-child=SIGKILL --propagation private -- \
+        debootstrap --variant="$VARIANT" "$SUITE" "$new" "$mirror" >"$ROOT.debootstrap.log" 2>&1 ||
+        { tail -n 30 "$ROOT.debootstrap.log" >&2; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
     # No daemon may start inside the root while packages install.
     printf '#!/bin/sh\nexit 101\n' >"$new/usr/sbin/policy-rc.d"
     chmod 755 "$new/usr/sbin/policy-rc.d"
+    # minbase has no /etc/mtab; Blender's file browser reads it.
+    ln -sfn ../proc/self/mounts "$new/etc/mtab"
     printf 'APT::Install-Recommends "false";\nAPT::Install-Suggests "false";\n' >"$new/etc/apt/apt.conf.d/90trapeze"
     log "apt-get install ${PACKAGES[*]}"
-    in_root "$new" -- sh -c 'apt-get update -qq && apt-get install -y -qq --no-install-recommends "$@" && apt-get clean' \
-        sh "${PACKAGES[@]}" >"$(dirname "$ROOT")/apt.log" 2>&1 ||
-        { tail -n 30 "$(dirname "$ROOT")/apt.log" >&2; die "apt-get install failed (log: $(dirname "$ROOT")/apt.log)"; }
+    in_root "$new" --network -- sh -c 'apt-get update -qq && apt-get install -y -qq --no-install-recommends "$@" && apt-get clean' \
+        sh "${PACKAGES[@]}" >"$ROOT.apt.log" 2>&1 ||
+        { tail -n 30 "$ROOT.apt.log" >&2; die "apt-get install failed (log: $ROOT.apt.log)"; }
     in_root "$new" -- blender --version >/dev/null 2>&1 || die "blender --version fails in the new root"
     expected_stamp >"$new/$STAMP_NAME"
     remove_tree "$ROOT"
@@ -216,12 +250,19 @@ cmd=${1:-}; shift || true
 case "$cmd" in
     __inner) inner "$@";;
     ensure)
-        lock -x; clean_mounts
+        # Check under a shared lock (other runs may go on); rebuild under an
+        # exclusive one, checking again once it is held.
+        lock -s
+        if [ ! -e "$ROOT.new" ] && [ -z "$(mounts_under "$ROOT")" ] && healthy "$ROOT"; then
+            log "root $ROOT is healthy"; exit 0
+        fi
+        flock -u 9; lock -x; clean_mounts
         if [ -e "$ROOT.new" ]; then log "removing half-built $ROOT.new"; remove_tree "$ROOT.new"; fi
         if healthy "$ROOT"; then log "root $ROOT is healthy"; else build; fi;;
-    check) lock -s; clean_mounts; healthy "$ROOT";;
+    check) lock -s; healthy "$ROOT";;
     run)
-        lock -s; clean_mounts
+        lock -s
+        [ -z "$(mounts_under "$ROOT")" ] || { flock -u 9; lock -x; clean_mounts; flock -u 9; lock -s; }
         [ -f "$ROOT/$STAMP_NAME" ] || die "no root at $ROOT: run '$0 ensure' first"
         in_root "$ROOT" "$@";;
     clean-mounts) lock -x; clean_mounts;;
