@@ -27,6 +27,10 @@ except ValueError:
     HAVE_BPY = False
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "nobpy: a test in tests/blender that needs no bpy")
+
+
 def pytest_collection_modifyitems(session, config, items):
     """Blender tests last: once bpy is imported it stays in sys.modules for the whole run."""
     here = os.path.normcase(HERE + os.sep)

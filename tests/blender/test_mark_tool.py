@@ -1,0 +1,274 @@
+"""The marking tool's logic, driven by stand-in events and context (background mode draws nothing).
+
+The tool runs on the real scene data of the loaded extension; only the window
+parts (area, region, region_3d, window manager, events) are stand-ins. Clicks
+are placed where the camera view shows the ground-truth image points, by the
+camera-view maths that test_camera_view_border_matches_blender checks against
+Blender's own view_center_camera.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import scenes
+from conftest import view3d_override
+
+
+class Area:
+    type = "VIEW_3D"
+
+    def __init__(self):
+        self.headers = []
+
+    def header_text_set(self, text):
+        self.headers.append(text)
+
+    def tag_redraw(self):
+        pass
+
+
+class WM:
+    def __init__(self):
+        self.handlers = []
+
+    def modal_handler_add(self, op):
+        self.handlers.append(op)
+        return True
+
+
+def make_context(scene, zoom=12.0, offset=(0.03, -0.02), size=(1300, 900)):
+    import bpy
+
+    rv3d = SimpleNamespace(view_perspective="PERSP", view_camera_zoom=zoom, view_camera_offset=offset)
+    return SimpleNamespace(
+        area=Area(),
+        region=SimpleNamespace(type="WINDOW", width=size[0], height=size[1]),
+        space_data=SimpleNamespace(type="VIEW_3D", region_3d=rv3d),
+        scene=scene,
+        window_manager=WM(),
+        preferences=bpy.context.preferences,
+    )
+
+
+def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False):
+    return SimpleNamespace(type=type, value=value, mouse_region_x=xy[0], mouse_region_y=xy[1],
+                           shift=shift, ctrl=False, alt=False)
+
+
+class Tool:
+    """Runs TRAPEZE_OT_mark's invoke/modal on a stand-in operator."""
+
+    def __init__(self, extmod, ctx, shape_type="EDIT", shape=""):
+        self.mod = extmod("operators.mark")
+        self.bridge = extmod("operators.bridge")
+        self.ctx = ctx
+        self.reports = []
+        self.op = SimpleNamespace(shape_type=shape_type, shape=shape,
+                                  report=lambda kinds, msg: self.reports.append((kinds, msg)))
+        self.undo_before = len(self.mod.UNDO_LOG)
+        self.last = self.mod.TRAPEZE_OT_mark.invoke(self.op, ctx, ev("MOUSEMOVE"))
+
+    @property
+    def session(self):
+        return self.op._session
+
+    @property
+    def undo_steps(self):
+        return self.mod.UNDO_LOG[self.undo_before:]
+
+    def map(self):
+        return self.mod.region_map(self.ctx, self.session)
+
+    def send(self, *a, **k):
+        self.last = self.mod.TRAPEZE_OT_mark.modal(self.op, self.ctx, ev(*a, **k))
+        return self.last
+
+    def click_image(self, uv):
+        xy = tuple(self.map().image_to_region(uv))
+        self.send("MOUSEMOVE", "NOTHING", xy)
+        return self.send("LEFTMOUSE", "PRESS", xy), self.send("LEFTMOUSE", "RELEASE", xy)
+
+
+@pytest.fixture
+def project(bscene, tmp_path):
+    import bpy
+
+    path, project, truth = scenes.write_project(str(tmp_path), images=True)
+    bpy.ops.trapeze.import_project(filepath=path)
+    return project
+
+
+def test_invoke_sets_camera_view_and_header(bscene, extmod, project):
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "BOX")
+    assert tool.last == {"RUNNING_MODAL"} and ctx.window_manager.handlers == [tool.op]
+    assert ctx.space_data.region_3d.view_perspective == "CAMERA"
+    assert bscene.camera.name == "land"
+    assert "click corner 000" in ctx.area.headers[-1]
+    assert tool.send("ESC") == {"RUNNING_MODAL"}  # cancels the shape
+    assert tool.send("ESC") == {"CANCELLED"}  # leaves; nothing was edited
+    assert ctx.area.headers[-1] is None and tool.undo_steps == []
+
+
+def test_mark_existing_box_in_photo(bscene, extmod, project):
+    """Clear the box's marks in one photo, mark them again with the tool: the same marks come back."""
+    import bpy
+
+    want = {lab: tuple(uv) for lab, uv in project.shape("house").marks["land"].items()}
+    bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, shape="house")
+    order = extmod("core.marking").BOX_CLICK_ORDER
+    for lab in order:
+        header = ctx.area.headers[-1]
+        assert f"click corner {lab}" in header, header
+        if lab in want:
+            tool.click_image(want[lab])
+        else:
+            assert "S skip" in header
+            tool.send("S")
+        if tool.session.state == "IDLE":
+            break
+    s = bscene.trapeze.shapes["house"]
+    got = {m.label: tuple(m.co) for m in s.marks if m.photo == "land"}
+    assert set(got) == set(want)
+    for lab in want:
+        assert np.allclose(got[lab], want[lab], atol=1e-3)  # float32 storage of the region<->image round trip
+    assert len(tool.undo_steps) == 1 and "house" in tool.undo_steps[0]
+    assert tool.send("RET") == {"FINISHED"}
+
+
+def test_new_rectangle_clicked_cyclically(bscene, extmod, project):
+    X = project.shape("window").marks["port"]  # X1..X4
+    bscene.trapeze.active_photo = 1
+    ctx = make_context(bscene, zoom=-5.0, offset=(-0.05, 0.04), size=(900, 1200))
+    tool = Tool(extmod, ctx, "RECTANGLE")
+    for i, p in enumerate((X[0], X[1], X[3], X[2])):  # round the shape: X1, X2, X4, X3
+        assert f"click corner {i + 1} of 4" in ctx.area.headers[-1]
+        tool.click_image(p)
+    s = bscene.trapeze.shapes[-1]
+    assert s.name == "rectangle" and s.kind == "TRAPEZIUM" and s.preset == "RECTANGLE"
+    got = [tuple(m.co) for m in sorted(s.marks_in("port"), key=lambda m: m.label)]
+    assert np.allclose(got, X, atol=1e-3)
+    assert len(tool.undo_steps) == 1
+
+
+def test_cancel_and_backspace(bscene, extmod, project):
+    ctx = make_context(bscene)
+    n = len(bscene.trapeze.shapes)
+    tool = Tool(extmod, ctx, "TRAPEZIUM")
+    tool.click_image((100, 100))
+    tool.click_image((300, 110))
+    tool.send("BACK_SPACE")
+    assert len(tool.session.marking.cyclic) == 1
+    tool.send("RIGHTMOUSE")
+    assert tool.session.state == "IDLE" and len(bscene.trapeze.shapes) == n and tool.undo_steps == []
+    tool.send("N")
+    assert tool.session.state == "MARK"
+    tool.send("LEFTMOUSE", "PRESS", (-50, -50))  # outside the region: Blender's
+    assert tool.last == {"PASS_THROUGH"}
+    xy = tuple(tool.map().image_to_region((-40, 10)))  # inside the region, outside the photo
+    tool.send("LEFTMOUSE", "PRESS", xy)
+    assert "inside the photo" in ctx.area.headers[-1] and tool.session.marking.cyclic == []
+
+
+def test_navigation_passes_through(bscene, extmod, project):
+    tool = Tool(extmod, make_context(bscene), "BOX")
+    for t in ("WHEELUPMOUSE", "WHEELDOWNMOUSE", "MIDDLEMOUSE", "NUMPAD_PLUS", "TRACKPADPAN", "NDOF_MOTION"):
+        assert tool.send(t) == {"PASS_THROUGH"}, t
+    assert tool.session.state == "MARK"
+
+
+def test_drag_precision_cancel_and_undo(bscene, extmod, project):
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "EDIT")
+    s = bscene.trapeze.shapes["house"]
+    mk = next(m for m in s.marks if m.photo == "land" and m.label == "100")
+    start = np.array(mk.co)
+    m = tool.map()
+    sx, sy = m.scale
+    xy = m.image_to_region(start) + 3.0  # within the grab radius
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy))
+    assert tool.session.hover is not None
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    assert tool.session.state == "DRAG" and "Moving 100" in ctx.area.headers[-1]
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + (30, -20)))
+    assert np.allclose(np.array(mk.co), start + (30 / sx, 20 / sy), atol=1e-3)
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + (130, -20)), shift=True)  # 100 px with Shift: 10 px worth
+    assert np.allclose(np.array(mk.co), start + (40 / sx, 20 / sy), atol=1e-3)
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy + (130, -20)))
+    assert tool.session.state == "IDLE" and len(tool.undo_steps) == 1
+    moved = np.array(mk.co)
+    # a second drag, put back with Esc: no undo step, the mark where it was
+    xy2 = m.image_to_region(moved)
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy2))
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy2 + (50, 50)))
+    tool.send("ESC")
+    assert np.allclose(np.array(mk.co), moved) and len(tool.undo_steps) == 1
+    assert tool.send("ESC") == {"FINISHED"}
+    # the exported project has the moved mark (a double again)
+    doc = extmod("operators.bridge").project_dict_from_scene(bscene)
+    u, v = next(x for x in doc["shapes"] if x["id"] == "house")["marks"]["land"]["100"]
+    assert (u, v) == pytest.approx(tuple(moved), abs=1e-3)
+
+
+def test_live_solve_while_dragging(bscene, extmod, project):
+    import bpy
+
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    bscene.trapeze.live_solve = True
+    lens0 = bscene.trapeze.photos["land"].object.data.lens
+    tool = Tool(extmod, make_context(bscene), "EDIT")
+    mk = next(m for m in bscene.trapeze.shapes["house"].marks if m.photo == "land" and m.label == "111")
+    xy = tool.map().image_to_region(np.array(mk.co))
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + (15, 10)))
+    assert tool.session.live_error == ""
+    assert bscene.trapeze.photos["land"].object.data.lens != lens0  # the camera followed the mark
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy + (15, 10)))
+
+
+def test_overlay_items_during_box_marking(bscene, extmod, project):
+    import bpy
+
+    bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, shape="house")
+    want = project.shape("house").marks["land"]
+    for lab in ("000", "100", "010", "001"):
+        tool.click_image(want[lab])
+    items = extmod("addon.overlay").overlay_items(bscene, ctx.region, ctx.space_data.region_3d, tool.session)
+    assert items["photo"] == "land"
+    guide = [ln for ln in items["lines"] if ln[2] == extmod("addon.overlay").COL_GUIDE]
+    assert len(guide) == 12 - 3  # three edges are clicked, the other nine are guessed
+    assert any("next: 110" in lab[1] for lab in items["labels"])
+
+
+def test_camera_view_border_matches_blender(bscene, extmod, project):
+    """Blender's view_center_camera zooms so the frame fills the region less 4 px: check our border maths."""
+    import bpy
+
+    marking = extmod("core.marking")
+    bridge = extmod("operators.bridge")
+    ui = view3d_override()
+    rv3d = ui["area"].spaces.active.region_3d
+    rv3d.view_perspective = "CAMERA"
+    cam = bscene.trapeze.photos["aniso"].object
+    bscene.trapeze.active_photo = 2
+    cam.data.shift_x = cam.data.shift_y = 0.0
+    with bpy.context.temp_override(**ui):
+        bpy.ops.view3d.view_center_camera()
+    region = ui["region"]
+    cs = bridge.camera_settings(bscene, cam)
+    size = (region.width, region.height)
+    x0, y0, x1, y1 = marking.camera_border(cs, size, rv3d.view_camera_zoom, tuple(rv3d.view_camera_offset))
+    b1 = marking.camera_border(cs, size, marking.zoom_from_fac(1.0), (0, 0))
+    w1, h1 = b1[2] - b1[0], b1[3] - b1[1]
+    fac = min(size[0] / (w1 + 4), size[1] / (h1 + 4))
+    assert (x1 - x0, y1 - y0) == pytest.approx((w1 * fac, h1 * fac), rel=1e-4)
+    assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((size[0] / 2, size[1] / 2), abs=1e-3)
+    assert min(size[0] - (x1 - x0), size[1] - (y1 - y0)) == pytest.approx(4 * fac, rel=1e-3)
