@@ -82,6 +82,7 @@ class Session:
         self.message = ""
         self.edits = 0
         self.live_error = ""
+        self.region = None  # the 3D view's WINDOW region, where marks are
 
     # what the overlay and tests look at
     def header(self) -> str:
@@ -110,10 +111,25 @@ def _photo(context, session):
 
 
 def region_map(context, session) -> marking.ImageRegionMap:
-    return bridge.image_region_map(_scene(context), context.region, context.space_data.region_3d, _photo(context, session))
+    region = session.region or context.region
+    return bridge.image_region_map(_scene(context), region, context.space_data.region_3d, _photo(context, session))
 
 
-def _event_xy(event):
+def _main_region(context):
+    """The 3D view's WINDOW region (the tool may be started from the sidebar, another region)."""
+    region = context.region
+    if getattr(region, "type", "WINDOW") == "WINDOW":
+        return region
+    for r in context.area.regions:
+        if r.type == "WINDOW":
+            return r
+    return region
+
+
+def _event_xy(event, region):
+    """Mouse position in ``region``'s pixels, whichever region the event came through."""
+    if hasattr(event, "mouse_x") and hasattr(region, "x"):
+        return float(event.mouse_x - region.x), float(event.mouse_y - region.y)
     return float(event.mouse_region_x), float(event.mouse_region_y)
 
 
@@ -170,6 +186,7 @@ def start(op, context, event) -> set[str]:
     if rv3d.view_perspective != "CAMERA":
         rv3d.view_perspective = "CAMERA"
     session = Session(scene, p.name, op.shape_type)
+    session.region = _main_region(context)
     if op.shape:
         _new_marking(context, session, op.shape_type, op.shape)
     elif op.shape_type != "EDIT":
@@ -200,8 +217,8 @@ def handle(op, context, event) -> set[str]:
         return {"PASS_THROUGH"}
     if _photo(context, session) is None:  # the photo was removed (e.g. by undo)
         return finish(op, context)
-    xy = _event_xy(event)
-    region = context.region
+    region = session.region or context.region
+    xy = _event_xy(event, region)
     inside = 0 <= xy[0] <= region.width and 0 <= xy[1] <= region.height
     session.mouse = xy
     if etype in {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE"}:

@@ -21,8 +21,9 @@ from conftest import view3d_override
 class Area:
     type = "VIEW_3D"
 
-    def __init__(self):
+    def __init__(self, regions=()):
         self.headers = []
+        self.regions = list(regions)
 
     def header_text_set(self, text):
         self.headers.append(text)
@@ -41,12 +42,17 @@ class WM:
 
 
 def make_context(scene, zoom=12.0, offset=(0.03, -0.02), size=(1300, 900)):
+    """As when the tool is started from the sidebar: context.region is the UI region,
+    the photo is in the area's WINDOW region (at x=0, y=0 in the window here)."""
     import bpy
+
+    window_region = SimpleNamespace(type="WINDOW", width=size[0], height=size[1], x=0, y=0)
 
     rv3d = SimpleNamespace(view_perspective="PERSP", view_camera_zoom=zoom, view_camera_offset=offset)
     return SimpleNamespace(
-        area=Area(),
-        region=SimpleNamespace(type="WINDOW", width=size[0], height=size[1]),
+        area=Area([window_region]),
+        region=SimpleNamespace(type="UI", width=300, height=size[1], x=size[0] - 300, y=0),  # the sidebar
+
         space_data=SimpleNamespace(type="VIEW_3D", region_3d=rv3d),
         scene=scene,
         window_manager=WM(),
@@ -55,8 +61,9 @@ def make_context(scene, zoom=12.0, offset=(0.03, -0.02), size=(1300, 900)):
 
 
 def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False):
-    return SimpleNamespace(type=type, value=value, mouse_region_x=xy[0], mouse_region_y=xy[1],
-                           shift=shift, ctrl=False, alt=False)
+    # window coordinates; the WINDOW region sits at the window's origin in make_context
+    return SimpleNamespace(type=type, value=value, mouse_x=xy[0], mouse_y=xy[1],
+                           mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=False, alt=False)
 
 
 class Tool:
@@ -241,7 +248,7 @@ def test_overlay_items_during_box_marking(bscene, extmod, project):
     want = project.shape("house").marks["land"]
     for lab in ("000", "100", "010", "001"):
         tool.click_image(want[lab])
-    items = extmod("addon.overlay").overlay_items(bscene, ctx.region, ctx.space_data.region_3d, tool.session)
+    items = extmod("addon.overlay").overlay_items(bscene, tool.session.region, ctx.space_data.region_3d, tool.session)
     assert items["photo"] == "land"
     guide = [ln for ln in items["lines"] if ln[2] == extmod("addon.overlay").COL_GUIDE]
     assert len(guide) == 12 - 3  # three edges are clicked, the other nine are guessed
