@@ -38,3 +38,14 @@ EXT_PLATFORMS ?= linux-x64,windows-x64,macos-x64,macos-arm64
 .PHONY: extension
 extension: $(STAMP)
 	$(PY) tests/blender/build_extension.py --platforms $(EXT_PLATFORMS) --out dist --wheels wheels
+
+# --- Blender 4.3 test tier --------------------------------------------------
+# `make test-blender`: a real Blender (Debian 13's 4.3.2, Python 3.13) in a
+# Debian 13 root built once with debootstrap and cached outside the repository
+# ($TRAPEZE_BLENDER_ROOT, default /var/cache/trapeze/trixie-root). Needs root.
+# Builds the extension zip (make extension, Linux only), then runs the scripts
+# in tests/blender_background/ under `blender --background` and those in
+# tests/blender_ui/ in the real UI under Xvfb. See docs/testing-blender.md.
+.PHONY: test-blender
+test-blender:
+	python3 tools/blender_tier.py all

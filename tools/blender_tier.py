@@ -184,12 +184,12 @@ def run_script(mode: str, script: str | Path, zip_path: str | Path | None = None
     if zip_path:
         script_args += ["--zip", paths.guest(zip_path)]
     script_args += args or []
-    blender = ["blender", "--factory-startup", "--python-exit-code", "1", "--python", paths.guest(script)]
+    python = ["--python-exit-code", "1", "--python", paths.guest(script), "--", *script_args]
     if mode == "background":
-        cmd = ["blender", "--background", *blender[1:]]
+        cmd = ["blender", "--background", "--factory-startup", *python]
     else:
-        cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {SCREEN}", *blender, "--enable-event-simulate"]
-    cmd += ["--", *script_args]
+        cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {SCREEN}",
+               "blender", "--factory-startup", "--enable-event-simulate", *python]
     env = ["--env", "BLENDER_USER_RESOURCES=/tmp/blender-user", "--env", "HOME=/tmp/home"]
     LOGS.mkdir(parents=True, exist_ok=True)
     logfile = LOGS / f"{name}.log"

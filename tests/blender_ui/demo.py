@@ -5,11 +5,13 @@
 Closes the splash, enters the camera view with numpad 0, clicks on empty
 space (nothing selected) and on the cube (the cube selected), grabs it with
 G, types ``x1`` and Enter (moved to x = 1), undoes with Ctrl+Z (back to 0),
-duplicates with Shift+D and cancels the move with Esc (4 objects), and saves
-a screenshot into ``--out`` (``out/ui/``). Each check is made on Blender's
+duplicates with Shift+D and cancels the move with Esc (4 objects),
+box-selects both cubes with a drag (a screenshot while the button is down),
+and saves a screenshot into ``--out`` (``out/ui/``). Each check is made on Blender's
 data, so the events' coordinates, modifiers and typed characters are all
 proved to arrive. With ``--zip`` it first installs the extension in the UI
-and checks that the Trapeze sidebar tab is registered.
+and at the end opens the sidebar (N) on its Trapeze tab for a second
+screenshot.
 """
 
 import os
@@ -75,9 +77,33 @@ def scenario(ui):
     yield from ui.press("ESC")
     yield until(lambda: len(bpy.context.scene.objects) == n + 1, what="a duplicate")
 
+    # A drag from empty space draws a selection box: both cubes inside it.
+    yield from ui.click(*ui.to_window(region, 30, 30))
+    yield until(lambda: selected_names() == [], what="nothing selected again")
+
+    def mid_drag():
+        yield 0.2
+        ui.screenshot("demo-drag.png")
+
+    yield from ui.drag(*ui.to_window(region, co.x - 150, co.y - 150),
+                       *ui.to_window(region, co.x + 150, co.y + 150), hold=mid_drag)
+    # (The camera is selected too: in its own view, it is inside every box.)
+    yield until(lambda: {"Cube", "Cube.001"} <= set(selected_names()), what="both cubes box-selected")
+
     yield 0.3
     ui.screenshot("demo-camera-view.png")
-    print(f"selected: {selected_names()}; objects: {sorted(o.name for o in bpy.context.scene.objects)}")
+    ui.log(f"selected: {selected_names()}; objects: {sorted(o.name for o in bpy.context.scene.objects)}")
+
+    if ARGS.zip:
+        # N opens the sidebar; its Trapeze tab shows the add-on's panels.
+        yield from ui.press("N", at=ui.center(region))
+        yield until(lambda: area.spaces.active.show_region_ui, what="the sidebar")
+        sidebar = ui.region(area, "UI")
+        sidebar.active_panel_category = "Trapeze"
+        ui.redraw()
+        yield 0.5
+        check(sidebar.active_panel_category == "Trapeze", "the Trapeze tab is not active")
+        ui.screenshot("demo-sidebar.png")
 
 
 run(scenario)

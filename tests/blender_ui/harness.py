@@ -144,13 +144,18 @@ def _key_for(char: str) -> tuple[str, bool]:
 class UI:
     """Helpers for one scenario: finding areas, simulating input, screenshots."""
 
-    def __init__(self, out_dir: str, event_wait: float = 0.02):
+    def __init__(self, out_dir: str):
         self.out_dir = out_dir
-        self.event_wait = event_wait  # seconds between the events of a gesture
         self.errors: list[str] = []  # Python errors Blender caught and printed
         self.screenshots: list[str] = []
         self.mouse = (0, 0)  # last simulated position, window coordinates
+        self.started = time.monotonic()
+        self.steps = 0  # event-loop passes the scenario has had
         os.makedirs(out_dir, exist_ok=True)
+
+    def log(self, message: str) -> None:
+        """Print ``message`` with the time since the scenario started."""
+        print(f"[{time.monotonic() - self.started:7.2f} s] {message}", flush=True)
 
     # -- where things are ------------------------------------------------
     @property
@@ -243,71 +248,92 @@ class UI:
             self.event(names[k], value, **{m: m in held for m in ("shift", "ctrl", "alt")})
 
     # -- gestures (generators: use ``yield from``) -------------------------
+    # Every event-loop pass redraws the window, which under Xvfb's software
+    # OpenGL takes about 0.3 s at 1280x800. So a click, a key press and typed
+    # text queue all their events at once and yield once at the end (Blender
+    # handles queued events in order, modal operators included); a drag yields
+    # after each move, so that a modal tool sees, and draws, every step.
+    # ``wait`` (seconds) paces the events of any gesture one pass apart.
+
+    def _pause(self, wait: float | None) -> Step:
+        if wait is not None:
+            yield wait
+
     def move(self, x: int, y: int, steps: int = 1, shift: bool = False,
-             ctrl: bool = False, alt: bool = False) -> Step:
-        """Move the mouse to window (x, y), in ``steps`` straight-line moves."""
+             ctrl: bool = False, alt: bool = False, wait: float | None = 0.0) -> Step:
+        """Move the mouse to window (x, y) in ``steps`` straight-line moves,
+        yielding ``wait`` after each (None: queue them all, no yield)."""
         x0, y0 = self.mouse
         for i in range(1, steps + 1):
             t = i / steps
             self.event("MOUSEMOVE", "NOTHING", round(x0 + (x - x0) * t), round(y0 + (y - y0) * t),
                        shift=shift, ctrl=ctrl, alt=alt)
-            yield self.event_wait
+            yield from self._pause(wait)
 
     def click(self, x: int, y: int, button: str = "LEFTMOUSE", shift: bool = False,
-              ctrl: bool = False, alt: bool = False, double: bool = False) -> Step:
-        """Move to window (x, y), press and release ``button`` there."""
-        yield from self.move(x, y)
+              ctrl: bool = False, alt: bool = False, double: bool = False,
+              wait: float | None = None) -> Step:
+        """Move to window (x, y), press and release ``button`` there (twice
+        for ``double``), holding the given modifiers."""
+        yield from self.move(x, y, wait=wait)
         self._modifiers("PRESS", shift, ctrl, alt)
         for _ in range(2 if double else 1):
             self.event(button, "PRESS", x, y, shift=shift, ctrl=ctrl, alt=alt)
-            yield self.event_wait
+            yield from self._pause(wait)
             self.event(button, "RELEASE", x, y, shift=shift, ctrl=ctrl, alt=alt)
-            yield self.event_wait
+            yield from self._pause(wait)
         self._modifiers("RELEASE", shift, ctrl, alt)
-        yield self.event_wait
+        yield 0.0
 
-    def drag(self, x0: int, y0: int, x1: int, y1: int, steps: int = 10,
+    def drag(self, x0: int, y0: int, x1: int, y1: int, steps: int = 8,
              button: str = "LEFTMOUSE", shift: bool = False, ctrl: bool = False,
-             alt: bool = False, hold: Callable[[], Step] | None = None) -> Step:
+             alt: bool = False, hold: Callable[[], Step] | None = None,
+             wait: float | None = 0.0) -> Step:
         """Press at window (x0, y0), move in ``steps`` to (x1, y1), release.
 
         ``hold``, if given, is a generator function run (``yield from``) just
         before the release, with the button still down: for a screenshot of
-        what a drag shows (a magnifier, a live solve)."""
-        yield from self.move(x0, y0)
+        what a drag shows (a magnifier, a live solve). Modifiers are held from
+        before the press to after the release."""
+        yield from self.move(x0, y0, wait=None)
         self._modifiers("PRESS", shift, ctrl, alt)
         self.event(button, "PRESS", x0, y0, shift=shift, ctrl=ctrl, alt=alt)
-        yield self.event_wait
-        yield from self.move(x1, y1, steps=steps, shift=shift, ctrl=ctrl, alt=alt)
+        yield from self._pause(wait)
+        yield from self.move(x1, y1, steps=steps, shift=shift, ctrl=ctrl, alt=alt, wait=wait)
         if hold is not None:
             yield from hold()
         self.event(button, "RELEASE", x1, y1, shift=shift, ctrl=ctrl, alt=alt)
-        yield self.event_wait
         self._modifiers("RELEASE", shift, ctrl, alt)
-        yield self.event_wait
+        yield 0.0
 
     def press(self, key: str, shift: bool = False, ctrl: bool = False, alt: bool = False,
-              at: tuple[int, int] | None = None, unicode: str | None = None) -> Step:
+              at: tuple[int, int] | None = None, unicode: str | None = None,
+              wait: float | None = None) -> Step:
         """Press and release ``key`` (an event type: 'ESC', 'NUMPAD_0', 'Z', ...)
         with modifiers, after moving the mouse to ``at`` (keys go to the area
         under the mouse)."""
         if at is not None:
-            yield from self.move(*at)
+            yield from self.move(*at, wait=wait)
         self._modifiers("PRESS", shift, ctrl, alt)
         self.event(key, "PRESS", shift=shift, ctrl=ctrl, alt=alt, unicode=unicode)
-        yield self.event_wait
+        yield from self._pause(wait)
         self.event(key, "RELEASE", shift=shift, ctrl=ctrl, alt=alt)
-        yield self.event_wait
         self._modifiers("RELEASE", shift, ctrl, alt)
-        yield self.event_wait
+        yield 0.0
 
-    def type_text(self, text: str) -> Step:
+    def type_text(self, text: str, wait: float | None = None) -> Step:
         """Type ``text`` into whatever has the keyboard (a text field being
-        edited): each character as a key press carrying its unicode."""
+        edited, a modal operator's numeric input): each character a key press
+        carrying its unicode, Shift held for capitals."""
         for char in text:
             key, shift = _key_for(char)
             uni = char if char.isprintable() else None
-            yield from self.press(key, shift=shift, unicode=uni)
+            self._modifiers("PRESS", shift, False, False)
+            self.event(key, "PRESS", shift=shift, unicode=uni)
+            self.event(key, "RELEASE", shift=shift)
+            self._modifiers("RELEASE", shift, False, False)
+            yield from self._pause(wait)
+        yield 0.0
 
     def close_splash(self, settle: float = 0.5) -> Step:
         """Close the splash screen (Esc with the mouse in the middle of the
@@ -341,7 +367,7 @@ class UI:
         check(proc.returncode == 0 and os.path.exists(path),
               f"import -window root {path} failed: {proc.stderr.strip()}")
         self.screenshots.append(path)
-        print(f"screenshot: {path}", flush=True)
+        self.log(f"screenshot: {path}")
         return path
 
 
@@ -402,7 +428,8 @@ def run(scenario: Callable[[UI], Iterator[Any]], out_dir: str | None = None,
             failure = f"{len(ui.errors)} Python error(s) were printed:\n" + "\n".join(ui.errors)
         took = time.monotonic() - started
         if failure is None:
-            print(f"{RESULT_PREFIX} PASS ({took:.1f} s, {len(ui.screenshots)} screenshot(s))", flush=True)
+            print(f"{RESULT_PREFIX} PASS ({took:.1f} s, {ui.steps} steps, {len(ui.screenshots)} screenshot(s))",
+                  flush=True)
             if clean_quit:
                 # Exit after this timer returns; a shutdown that hangs still
                 # meets a fresh watchdog.
@@ -423,10 +450,12 @@ def run(scenario: Callable[[UI], Iterator[Any]], out_dir: str | None = None,
                 now = time.monotonic()
                 if pending.condition():
                     state["until"] = None
+                    ui.log(f"{pending.what}: after {pending.timeout - (pending.deadline - now):.2f} s")
                 elif now > pending.deadline:
                     raise ScenarioFailure(f"timed out after {pending.timeout} s waiting for {pending.what}")
                 else:
                     return pending.interval
+            ui.steps += 1
             try:
                 value = next(gen)
             except StopIteration:
