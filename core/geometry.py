@@ -92,46 +92,55 @@ def K_from_omega(omega: np.ndarray) -> np.ndarray | None:
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices of ... x 3 vectors (... x 3 x 3)."""
     v = np.asarray(v, float)
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], z, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
 
 
 def _rot_coeffs(theta: np.ndarray):
-    """sin(t)/t, (1-cos t)/t^2, (t-sin t)/t^3 with series near zero."""
+    """sin(t)/t, (1-cos t)/t^2, (t-sin t)/t^3, with their series near zero."""
+    theta = np.asarray(theta, float)
     t2 = theta * theta
     small = theta < 1e-4
     ts = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - t2 / 6.0, np.sin(ts) / ts)
-    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(ts)) / (ts * ts))
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (ts - np.sin(ts)) / (ts * ts * ts))
+    sn, cs = np.sin(ts), np.cos(ts)
+    a = np.where(small, 1.0 - t2 / 6.0, sn / ts)
+    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - cs) / (ts * ts))
+    c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (ts - sn) / (ts * ts * ts))
     return a, b, c
 
 
 def rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula for ... x 3 rotation vectors."""
+    """Rodrigues' formula for ... x 3 rotation vectors: I + a [r]x + b [r]x^2."""
     r = np.asarray(r, float)
-    theta = np.linalg.norm(r, axis=-1)
-    a, b, _ = _rot_coeffs(theta)
+    a, b, _ = _rot_coeffs(np.sqrt((r * r).sum(axis=-1)))
     S = skew(r)
-    eye = np.broadcast_to(np.eye(3), S.shape)
-    return eye + a[..., None, None] * S + b[..., None, None] * (S @ S)
+    # [r]x^2 = r r^T - |r|^2 I
+    S2 = r[..., :, None] * r[..., None, :]
+    n2 = (r * r).sum(axis=-1)
+    R = a[..., None, None] * S + b[..., None, None] * S2
+    diag = 1.0 - b * n2
+    R[..., 0, 0] += diag
+    R[..., 1, 1] += diag
+    R[..., 2, 2] += diag
+    return R
 
 
 def left_jacobian(r: np.ndarray) -> np.ndarray:
     """J_l(r) with exp(r + dr) ~ exp(J_l(r) dr) exp(r); d(exp(r) q)/dr = -[exp(r) q]x J_l(r)."""
     r = np.asarray(r, float)
-    theta = np.linalg.norm(r, axis=-1)
-    _, b, c = _rot_coeffs(theta)
+    _, b, c = _rot_coeffs(np.sqrt((r * r).sum(axis=-1)))
     S = skew(r)
-    eye = np.broadcast_to(np.eye(3), S.shape)
-    return eye + b[..., None, None] * S + c[..., None, None] * (S @ S)
+    S2 = r[..., :, None] * r[..., None, :]
+    n2 = (r * r).sum(axis=-1)
+    J = b[..., None, None] * S + c[..., None, None] * S2
+    diag = 1.0 - c * n2
+    J[..., 0, 0] += diag
+    J[..., 1, 1] += diag
+    J[..., 2, 2] += diag
+    return J
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:

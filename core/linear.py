@@ -1,17 +1,17 @@
 """The paper's linear calibration: every prior as a linear equation in omega.
 
 Paper §2.1-§2.2.1, generalised to any mix of photos, bodies, boxes and
-trapezia. Per photo i the image of the absolute conic is written through a
-transfer H_i as ``omega_i = H_i^T w H_i`` where w is one unknown 6-vector per
-*calibration component*:
+trapezia. The unknowns are one 6-vector w_b per camera body: the image of
+the absolute conic normalised to unit determinant, ``omega^ = omega /
+det(omega)^(1/3)``, which every photo of the body shares exactly.
 
-- Photos that share a box with >= 6 corners are tied by the infinite
-  homography ``H = M~_k1 M~_kj^-1`` (eq. 36, ``M~ = M / det(M)^(1/3)``); the
-  determinant normalisation makes ``omega^ = omega / det(omega)^(1/3)``
-  transfer exactly, whatever the bodies (eq. 37).
-- Photos of one camera body have the same omega^; a body seen in two such
-  box-linked components merges them into one unknown (substitution), and a
-  body seen twice within one component adds ``H_i^T w H_i = H_j^T w H_j``.
+- Two photos that see one box with >= 6 corners are tied by the infinite
+  homography ``H = M~_ka M~_kb^-1`` (eq. 36, ``M~ = M / det(M)^(1/3)``):
+  ``omega^_b = H^T omega^_a H`` (eq. 37). The determinant normalisation makes
+  the scale exact, so across bodies this is a linear equation between w_a and
+  w_b, and within one body it is the paper's ``H^T w H = w`` (five equations
+  that a body shared by two photos adds). Each photo is tied to the box's
+  first photo directly, never through a chain of photos.
 
 Equations: Table 1 priors of boxes (right angles, known ratios, angle with
 ratio), eqs. (20)-(23) for trapezia (right angle, known t, angle with t,
@@ -59,44 +59,6 @@ def _fit_transfer(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     S_bb = sum(B @ B.T for _, B in pairs)
     H = S_ab @ np.linalg.inv(S_bb)
     return H / np.cbrt(np.linalg.det(H))
-
-
-def transfers(problem: Problem) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-    """Infinite homographies H_i (photo i -> its component's reference) and component ids."""
-    Mt: dict[str, dict[str, np.ndarray]] = {}  # shape -> photo -> M~
-    for obs in problem.observations:
-        if obs.box is not None:
-            m = _det_normalised(obs.box.M)
-            if m is not None:
-                Mt.setdefault(obs.shape.id, {})[obs.photo.id] = m
-    links: dict[str, dict[str, list[str]]] = {}
-    for sid, per_photo in Mt.items():
-        pids = list(per_photo)
-        for a in pids:
-            for b in pids:
-                if a != b:
-                    links.setdefault(a, {}).setdefault(b, []).append(sid)
-    H: dict[str, np.ndarray] = {}
-    comp: dict[str, int] = {}
-    n = 0
-    for photo in problem.photos:
-        if photo.id in H:
-            continue
-        H[photo.id] = np.eye(3)
-        comp[photo.id] = n
-        queue = [photo.id]
-        while queue:
-            p = queue.pop(0)
-            for j, sids in links.get(p, {}).items():
-                if j in H:
-                    continue
-                # M~_kp = G M~_kj with G: photo j -> photo p
-                G = _fit_transfer([(Mt[s][p], Mt[s][j]) for s in sids])
-                H[j] = H[p] @ G
-                comp[j] = n
-                queue.append(j)
-        n += 1
-    return H, comp
 
 
 def _known_ratio(lengths: _Lengths, x: str, y: str) -> float | None:
@@ -216,80 +178,97 @@ def plausible(K: np.ndarray, size) -> bool:
     return -w < K[0, 2] < 2 * w and -h < K[1, 2] < 2 * h
 
 
+def box_links(problem: Problem) -> list[tuple[str, str, np.ndarray]]:
+    """Pairs of photos seeing one box (>= 6 corners), with H mapping photo b's vectors into photo a's.
+
+    ``omega^_b = H^T omega^_a H`` with ``H = M~_ka M~_kb^-1`` (eqs. 36-37).
+    Each photo is paired with the box's first photo only: no chains, so no
+    error accumulates along a street of photos.
+    """
+    first: dict[str, tuple[str, np.ndarray]] = {}
+    links = []
+    for obs in problem.observations:
+        if obs.box is None:
+            continue
+        Mt = _det_normalised(obs.box.M)
+        if Mt is None:
+            continue
+        if obs.shape.id not in first:
+            first[obs.shape.id] = (obs.photo.id, Mt)
+            continue
+        pa, Ma = first[obs.shape.id]
+        H = Ma @ np.linalg.inv(Mt)
+        links.append((pa, obs.photo.id, H / np.cbrt(np.linalg.det(H))))
+    return links
+
+
+def _transfer_rows(Ha: np.ndarray, Hb: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Rows of Ha^T w_a Ha - Hb^T w_b Hb = 0 (six entries), as (coeffs on w_a, coeffs on w_b)."""
+    return [
+        (sym_row(Ha[:, i], Ha[:, j]), -sym_row(Hb[:, i], Hb[:, j]))
+        for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    ]
+
+
 def calibrate(problem: Problem) -> LinearCalibration:
-    H, comp = transfers(problem)
+    """One unknown omega^ (det-normalised, in normalised coordinates) per camera body."""
     photos = problem.photos
     body_of = {p.id: problem.body_of(p) for p in photos}
     N = {p.id: normalizer(p.size) for p in photos}
-
-    # Merge box-linked components that share a body: substitute w_c' in terms of w_c.
-    first_of_body: dict[tuple[int, str], str] = {}
-    for p in photos:
-        first_of_body.setdefault((comp[p.id], body_of[p.id].id), p.id)
-    parent = list(range(max(comp.values(), default=-1) + 1))
-    members: dict[int, list[str]] = {}
-    for p in photos:
-        members.setdefault(comp[p.id], []).append(p.id)
-    body_home: dict[str, str] = {}  # body -> a photo already in a merged component
-    for p in photos:
-        b = body_of[p.id].id
-        c = comp[p.id]
-        if b not in body_home:
-            body_home[b] = p.id
-            continue
-        home = body_home[b]
-        ch = _root(parent, comp[home])
-        cp = _root(parent, c)
-        if ch == cp:
-            continue
-        # omega^_p = omega^_home: re-base every photo of component cp onto ch.
-        G = H[home] @ np.linalg.inv(H[p.id])
-        for q in photos:
-            if _root(parent, comp[q.id]) == cp:
-                H[q.id] = G @ H[q.id]
-        parent[cp] = ch
-    groups: dict[int, list[str]] = {}
-    for p in photos:
-        groups.setdefault(_root(parent, comp[p.id]), []).append(p.id)
-
-    out = LinearCalibration()
-    photo_by_id = {p.id: p for p in photos}
-    obs_by_photo: dict[str, list[Observation]] = {}
+    bodies = [b.id for b in problem.bodies]
+    index = {b: i for i, b in enumerate(bodies)}
+    I3 = np.eye(3)
+    # rows as (list of (body index, 6 coefficients))
+    rows: list[list[tuple[int, np.ndarray]]] = []
     for o in problem.observations:
-        obs_by_photo.setdefault(o.photo.id, []).append(o)
-    for pids in groups.values():
-        out.components.append(pids)
-        rows: list[np.ndarray] = []
-        for pid in pids:
-            for o in obs_by_photo.get(pid, []):
-                rows += shape_rows(o, H[pid])
-        seen_body: dict[str, str] = {}
-        for pid in pids:
-            b = body_of[pid]
-            if b.id not in seen_body:
-                seen_body[b.id] = pid
-                rows += body_rows(b, N[pid], H[pid])
+        bi = index[body_of[o.photo.id].id]
+        rows += [[(bi, r)] for r in shape_rows(o, I3)]
+    for b in problem.bodies:
+        pid = next(p.id for p in photos if p.camera == b.id)
+        rows += [[(index[b.id], r)] for r in body_rows(b, N[pid], I3)]
+    for pa, pb, H in box_links(problem):
+        ba, bb = index[body_of[pa].id], index[body_of[pb].id]
+        # omega^_pb = H^T omega^_pa H: rows in w_bb minus transferred w_ba.
+        for ra, rb in _transfer_rows(I3, H):
+            # ra acts on omega^_pb (= w_bb), rb on omega^_pa (= w_ba) through H
+            if ba == bb:
+                rows.append([(bb, ra + rb)])
             else:
-                Ha, Hb = H[seen_body[b.id]], H[pid]
-                if np.abs(Ha - Hb).max() > 1e-9 * np.abs(Ha).max():
-                    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
-                        rows.append(sym_row(Ha[:, i], Ha[:, j]) - sym_row(Hb[:, i], Hb[:, j]))
-        bodies = list(seen_body)
-        w, reason = _null_vector(rows)
-        if w is None:
-            for b in bodies:
-                out.failures[b] = reason
-            continue
-        omega_sum: dict[str, np.ndarray] = {}
-        for pid in pids:
-            om = H[pid].T @ omega_from_vec(w) @ H[pid]
+                rows.append([(bb, ra), (ba, rb)])
+    # Independent systems: bodies connected by transfer rows.
+    parent = list(range(len(bodies)))
+    for row in rows:
+        for (i, _), (j, _) in zip(row, row[1:]):
+            ri, rj = _root(parent, i), _root(parent, j)
+            if ri != rj:
+                parent[rj] = ri
+    comps: dict[int, list[int]] = {}
+    for i in range(len(bodies)):
+        comps.setdefault(_root(parent, i), []).append(i)
+    out = LinearCalibration()
+    for members in comps.values():
+        local = {b: k for k, b in enumerate(members)}
+        A = []
+        for row in rows:
+            if _root(parent, row[0][0]) != _root(parent, members[0]):
+                continue
+            a = np.zeros(6 * len(members))
+            for bi, coeff in row:
+                a[6 * local[bi] : 6 * local[bi] + 6] += coeff
+            A.append(a)
+        out.components.append([p.id for p in photos if index[body_of[p.id].id] in local])
+        w, reason = _null_vector(A, 6 * len(members))
+        for bi in members:
+            b_id = bodies[bi]
+            if w is None:
+                out.failures[b_id] = reason
+                continue
+            om = omega_from_vec(w[6 * local[bi] : 6 * local[bi] + 6])
             om = om if np.trace(om) > 0 else -om
-            out.omega[pid] = om
-            omega_sum[body_of[pid].id] = omega_sum.get(body_of[pid].id, 0) + om
-        for b_id in bodies:
-            pid = seen_body[b_id]
-            photo = photo_by_id[pid]
-            Kn = K_from_omega(omega_sum[b_id])
+            pid = next(p.id for p in photos if p.camera == b_id)
+            photo = next(p for p in photos if p.id == pid)
+            out.omega[b_id] = om
+            Kn = K_from_omega(om)
             if Kn is None:
                 out.failures[b_id] = "the linear estimate of omega is not positive definite"
                 continue
@@ -307,12 +286,13 @@ def _root(parent, c):
     return c
 
 
-def _null_vector(rows: list[np.ndarray]) -> tuple[np.ndarray | None, str]:
-    if len(rows) < 5:
-        return None, f"only {len(rows)} linear equations for the 5 unknowns of omega"
+def _null_vector(rows: list[np.ndarray], n: int) -> tuple[np.ndarray | None, str]:
+    """The null vector of the stacked rows, or why there is no unique one."""
+    if len(rows) < n - 1:
+        return None, f"only {len(rows)} linear equations for the {n - 1} unknowns of omega"
     A = np.array(rows)
     A = A / np.linalg.norm(A, axis=1, keepdims=True).clip(1e-300)
     _, s, Vt = np.linalg.svd(A, full_matrices=True)
-    if len(s) < 5 or s[4] < 1e-8 * s[0]:
+    if len(s) < n - 1 or s[n - 2] < 1e-8 * s[0]:
         return None, "the linear equations leave omega under-determined"
     return Vt[-1], ""

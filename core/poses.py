@@ -26,6 +26,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 from .geometry import nearest_rotation, pose_from_points
 from .problem import Group, Observation, Problem
@@ -322,6 +324,7 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 Cf = centre_final + lam * (C - centre_prov)
                 final_pivot[pid] = Cf
                 out.t_photo[pid] = -out.R_photo[pid] @ Cf
+    _refine_globally(group, rel, size, photo_cluster, clusters, problem, out)
     # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
     for c in clusters:
         for n, sid in enumerate(c.shapes):
@@ -343,3 +346,103 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 if n == 0 and not c.scale_known and model.scale_is_free():
                     model.fix_scale(L)
                 xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))
+
+
+def _refine_globally(group, rel, size, photo_cluster, clusters, problem, out: Placement) -> None:
+    """All rotations, then all translations and sizes, from every observation at once.
+
+    The incremental placement chains photo to shape to photo, so its errors
+    accumulate along a street of photos. Here (paper eqs. 42 and 46,
+    generalised) every observation counts equally:
+
+    - rotations: ``R_photo = R_rel R_shape^T`` is linear in R_photo and
+      R_shape^T; the least-squares solution (the first shape's rotation held)
+      projected onto rotations is the linear chordal average;
+    - translations and depths: ``R_photo o_shape + t_photo = L_shape origin_rel``
+      is linear in t and o once rotations and sizes are known; the gauge holds
+      the first shape's origin.
+    """
+    s0 = group.shapes[0].id
+    pairs = [(pid, sid) for (pid, sid) in rel if pid in photo_cluster and sid in out.R_shape
+             and out.cluster_of.get(sid) is not None and sid in {s.id for s in group.shapes}]
+    photos = sorted({p for p, _ in pairs}, key=[p.id for p in group.photos].index)
+    shapes = [s.id for s in group.shapes if s.id != s0 and any(s.id == q for _, q in pairs)]
+    if not pairs or len(pairs) <= len(photos):
+        return  # a tree: nothing to average
+    ip = {p: i for i, p in enumerate(photos)}
+    is_ = {s: len(photos) + i for i, s in enumerate(shapes)}
+    nu = len(photos) + len(shapes)
+    # --- rotations: unknown 3x3 blocks X_j (photos) and Y_s = R_s^T (shapes), column by column
+    rows, cols, vals, rhs = [], [], [], []
+    r = 0
+    for pid, sid in pairs:
+        Rr = rel[(pid, sid)].R
+        for a in range(3):  # X_j[:, c] - Rr Y_s[:, c] = 0  (rows a of the 3-vector equation)
+            rows.append(r)
+            cols.append(ip[pid] * 3 + a)
+            vals.append(1.0)
+            if sid == s0:
+                rhs.append(Rr[a])  # Y_s0 = I: move Rr I to the right side
+            else:
+                for b in range(3):
+                    rows.append(r)
+                    cols.append(is_[sid] * 3 + b)
+                    vals.append(-Rr[a, b])
+                rhs.append(np.zeros(3))
+            r += 1
+    A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, 3 * nu))
+    B = np.array(rhs)  # r x 3: one right-hand side per column of the unknown matrices
+    N = (A.T @ A).tocsc()
+    try:
+        sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ B))
+    except RuntimeError:
+        return
+    for pid in photos:
+        out.R_photo[pid] = nearest_rotation(sol[3 * ip[pid] : 3 * ip[pid] + 3])
+    for sid in shapes:
+        out.R_shape[sid] = nearest_rotation(sol[3 * is_[sid] : 3 * is_[sid] + 3].T)
+    # --- translations, with the sizes of the incremental placement held: with
+    # free sizes the homogeneous system's least squares shrinks every size
+    # along a chain of photos (errors in variables; measured: to 1 % of the
+    # truth 90 boxes down a street), while triangulated sizes are unbiased.
+    free_L: list[str] = []
+    col_t = {p: 3 * i for i, p in enumerate(photos)}
+    col_o = {s: 3 * len(photos) + 3 * i for i, s in enumerate(shapes)}
+    col_L = {s: 3 * (len(photos) + len(shapes)) + i for i, s in enumerate(free_L)}
+    n = 3 * (len(photos) + len(shapes)) + len(free_L)
+    rows, cols, vals, rhs = [], [], [], []
+    r = 0
+    for pid, sid in pairs:
+        R = out.R_photo[pid]
+        d = rel[(pid, sid)].origin
+        for a in range(3):
+            rows.append(r)
+            cols.append(col_t[pid] + a)
+            vals.append(1.0)
+            if sid != s0:
+                for b in range(3):
+                    rows.append(r)
+                    cols.append(col_o[sid] + b)
+                    vals.append(R[a, b])
+            if sid in col_L:
+                rows.append(r)
+                cols.append(col_L[sid])
+                vals.append(-d[a])
+                rhs.append(0.0)
+            else:
+                rhs.append(size[sid] * d[a])
+            r += 1
+    A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, n))
+    N = (A.T @ A).tocsc()
+    try:
+        sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ np.array(rhs)))
+    except RuntimeError:
+        return
+    if any(sol[col_L[s]] <= 0 for s in free_L):
+        return  # inconsistent: keep the incremental placement
+    for pid in photos:
+        out.t_photo[pid] = sol[col_t[pid] : col_t[pid] + 3]
+    for sid in shapes:
+        out.o_shape[sid] = sol[col_o[sid] : col_o[sid] + 3]
+    for sid in free_L:
+        size[sid] = float(sol[col_L[sid]])

@@ -19,11 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.sparse
-import scipy.sparse.linalg
-
-from .bundle import DENSE_LIMIT, Bundle, column_scaled_rank
+from .bundle import Bundle
+from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation
 from .linear import calibrate, enforce_priors, principal_point_px
@@ -32,7 +29,6 @@ from .problem import Problem, build_problem
 from .result import PhotoResult, Result, ShapeResult
 from .shapes import BoxModel
 
-RANK_TOL = 1e-8  # smallest / largest singular value of the column-scaled Jacobian
 
 
 @dataclass
@@ -104,9 +100,13 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         _check_solution(bundle, x)
     result, J = _result(bundle, x, method, warnings, iterations)
     if refine:
-        _check_rank(bundle, x, J)
-    if uncertainty and refine:
-        _uncertainty(bundle, x, J, result, sigma_px)
+        try:
+            cov = _covariance(bundle, J)
+        except SingularNormalMatrix as e:
+            null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
+            _raise_underdetermined(bundle, x, null=null)
+        if uncertainty:
+            _uncertainty(bundle, x, cov, result, sigma_px)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -166,7 +166,7 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             o = L.offsets[("photo", pid)]
             R = warm.photos[pid].R
             x[o : o + 3] = matrix_to_rotvec(R @ bundle.R0_photo[i].T)
-            x[o + 3 : o + 6] = warm.photos[pid].t
+            x[o + 3 : o + 6] = warm.photos[pid].position
     for i, sid in enumerate(L.shapes):
         if sid not in warm.shapes:
             continue
@@ -271,27 +271,51 @@ def _describe_param(bundle: Bundle, col: int) -> str:
     return "the marks do not fix every unknown: add priors or marks"
 
 
-def _raise_underdetermined(bundle: Bundle, x: np.ndarray, why: str | None = None, s=None, Vt=None) -> None:
-    if Vt is None:
-        s, Vt = column_scaled_rank(bundle.jacobian(x, sparse=False))
-        if Vt.shape[0] < bundle.layout.n:  # fewer rows than unknowns: complete the null space
-            _, _, Vt = np.linalg.svd(np.vstack([Vt, np.zeros((bundle.layout.n - Vt.shape[0], bundle.layout.n))]))
-    null = np.abs(Vt[-1])
-    col = int(np.argmax(null))
-    msg = _describe_param(bundle, col)
+def _null_space(bundle: Bundle, x: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (n x k) of the directions the marks leave free."""
+    J = bundle.jacobian(x, sparse=False)
+    norms = np.linalg.norm(J, axis=0)
+    norms[norms == 0] = 1.0
+    Js = J / norms
+    n = Js.shape[1]
+    _, s, Vt = np.linalg.svd(np.vstack([Js, np.zeros((max(0, n - Js.shape[0]), n))]), full_matrices=True)
+    s = np.concatenate([s, np.zeros(n - len(s))])
+    free = s <= 1e-8 * s[0]
+    return Vt[free].T if free.any() else Vt[-1:].T
+
+
+def _most_free(bundle: Bundle, null: np.ndarray) -> int:
+    """The parameter to name: the freest one, preferring what the user can fix with a prior."""
+    score = np.linalg.norm(null, axis=1)
+    order = np.argsort(-score)
+    blocks = {}
+    for (block, _oid), start in bundle.layout.offsets.items():
+        blocks[start] = block
+    starts = sorted(blocks)
+    for col in order:
+        if score[col] < 0.5 * score[order[0]]:
+            break
+        block = blocks[starts[np.searchsorted(starts, col, side="right") - 1]]
+        if block in ("body", "form"):
+            return int(col)
+    return int(order[0])
+
+
+def _raise_underdetermined(bundle: Bundle, x: np.ndarray, why: str | None = None, null=None) -> None:
+    null = _null_space(bundle, x) if null is None else null
+    msg = _describe_param(bundle, _most_free(bundle, null))
     if why:
         msg = f"{msg} ({why})"
     raise UnderdeterminedError(msg)
 
 
-def _check_rank(bundle: Bundle, x: np.ndarray, J) -> None:
-    n = bundle.layout.n
-    if n == 0:
-        return
-    if n <= 3 * DENSE_LIMIT:
-        s, Vt = column_scaled_rank(J)
-        if s[-1] < RANK_TOL * s[0]:
-            _raise_underdetermined(bundle, x, s=s, Vt=Vt)
+def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
+    """Factorise J^T J; a singular one means an unknown the marks leave free."""
+    L = bundle.layout
+    if L.n == 0:
+        return None
+    photo_blocks = [L.offsets[("photo", pid)] + np.arange(6) for pid in L.photos]
+    return MarginalCovariance(J.T @ J, photo_blocks)
 
 
 # --------------------------------------------------------------------------- results
@@ -302,7 +326,8 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
     dist2 = (res**2).sum(axis=1)
-    rho, Rp, tp = bundle.photo_poses(x)
+    rho, Rp, _ = bundle.photo_poses(x)
+    tp = bundle.photo_translations(x)
     delta, Rs, os_ = bundle.shape_poses(x)
     group_of_photo, group_of_shape = {}, {}
     groups = []
@@ -366,12 +391,12 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
     return result, J
 
 
-def _uncertainty(bundle: Bundle, x: np.ndarray, J, result: Result, sigma_px: float | None) -> None:
+def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, result: Result,
+                 sigma_px: float | None) -> None:
     """Standard deviations from sigma^2 (J^T J)^-1 for intrinsics, lengths, angles, positions."""
     L = bundle.layout
-    n = L.n
     sigma = sigma_px if sigma_px is not None else result.sigma_px
-    if sigma is None or n == 0:
+    if sigma is None or cov is None:
         result.warnings.append(
             "the marks have no redundancy (as many coordinates as unknowns): no uncertainty can be given; "
             "mark more corners, shapes or photos"
@@ -379,82 +404,41 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, J, result: Result, sigma_px: flo
         for p in result.photos.values():
             p.std = {k: None for k in ("fu", "fv", "u0", "v0", "s")}
         return
-    grads, keys = [], []
+    body_std: dict[str, dict[str, float]] = {}
     for b in L.bodies:
         o = L.offsets[("body", b.id)]
+        C = cov.block(o + np.arange(len(b.free)))
+        std = {}
         for q, name in (("fu", "f"), ("fv", "fv"), ("s", "s"), ("u0", "u0"), ("v0", "v0")):
-            g = np.zeros(n)
+            g = np.zeros(len(b.free))
             if name in b.free:
-                g[o + b.free.index(name)] = b.S
+                g[b.free.index(name)] = b.S
             elif q == "fv" and "f" in b.free:
-                g[o + b.free.index("f")] = b.S * b.aspect
-            grads.append(g)
-            keys.append(("body", b.id, q))
+                g[b.free.index("f")] = b.S * b.aspect
+            std[q] = float(sigma * np.sqrt(max(g @ C @ g, 0.0)))
+        body_std[b.id] = std
     for sid in L.shapes:
         model = bundle.models[sid]
         o = L.offsets[("form", sid)]
         xf = bundle.form(x, sid)
-        base = _flatten(model.describe(xf))
-        G = np.zeros((len(base), n))
-        for j in range(len(xf)):
+        keys = _flat_keys(model.describe(xf))
+        G = np.zeros((len(keys), len(xf)))
+        for j in range(len(xf)):  # derivatives of the described lengths and angles
             h = 1e-6 * max(1.0, abs(xf[j]))
             xp, xm = xf.copy(), xf.copy()
             xp[j] += h
             xm[j] -= h
-            G[:, o + j] = (_flatten(model.describe(xp)) - _flatten(model.describe(xm))) / (2 * h)
-        for k, key in enumerate(_flat_keys(model.describe(xf))):
-            grads.append(G[k])
-            keys.append(("shape", sid, key))
-    for i, pid in enumerate(L.photos):
+            G[:, j] = (_flatten(model.describe(xp)) - _flatten(model.describe(xm))) / (2 * h)
+        C = cov.block(o + np.arange(len(xf))) if len(xf) else np.zeros((0, 0))
+        var = np.einsum("ij,jk,ik->i", G, C, G) if len(xf) else np.zeros(len(keys))
+        for (group, name), v in zip(keys, var):
+            result.shapes[sid].std.setdefault(group, {})[name] = float(sigma * np.sqrt(max(v, 0.0)))
+    for pid in L.photos:
         o = L.offsets[("photo", pid)]
-        xp0 = x[o : o + 6]
-
-        def centre(v, i=i):
-            from .geometry import rotvec_to_matrix
-
-            R = rotvec_to_matrix(v[:3]) @ bundle.R0_photo[i]
-            return -R.T @ v[3:]
-
-        G = np.zeros((3, n))
-        for j in range(6):
-            h = 1e-7 * max(1.0, abs(xp0[j]))
-            a, b = xp0.copy(), xp0.copy()
-            a[j] += h
-            b[j] -= h
-            G[:, o + j] = (centre(a) - centre(b)) / (2 * h)
-        for k in range(3):
-            grads.append(G[k])
-            keys.append(("position", pid, k))
-    Gm = np.array(grads).T  # n x q
-    try:
-        if scipy.sparse.issparse(J):
-            A = (J.T @ J).tocsc()
-            lu = scipy.sparse.linalg.splu(A)
-            Y = lu.solve(Gm)
-        else:
-            A = J.T @ J
-            c = scipy.linalg.cho_factor(A)
-            Y = scipy.linalg.cho_solve(c, Gm)
-        var = sigma**2 * np.einsum("ij,ij->j", Gm, Y)
-    except (np.linalg.LinAlgError, RuntimeError):
-        result.warnings.append("the covariance is singular: no uncertainty can be given")
-        return
-    std = np.sqrt(np.clip(var, 0, None))
-    body_std: dict[str, dict] = {}
-    for (kind, oid, key), v in zip(keys, std):
-        if kind == "body":
-            body_std.setdefault(oid, {})[key] = float(v)
-        elif kind == "shape":
-            group, name = key
-            result.shapes[oid].std.setdefault(group, {})[name] = float(v)
-        else:
-            result.photos[oid].std.setdefault("position", [0.0, 0.0, 0.0])[key] = float(v)
-    for pid, p in result.photos.items():
-        cam = bundle.problem.project.photo(pid).camera
-        pos = p.std.pop("position", None)
-        p.std = dict(body_std[cam])
-        if pos is not None:
-            p.position_std = pos
+        C = cov.block(o + 3 + np.arange(3))  # the camera centre is a parameter
+        p = result.photos[pid]
+        p.std = dict(body_std[bundle.problem.project.photo(pid).camera])
+        p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
 
 
 def _flatten(d: dict) -> np.ndarray:

@@ -182,7 +182,7 @@ class Scene:
                 if x[2] <= 0:
                     continue
                 if s.kind == "parallelepiped":
-                    labels = s.corners[p.id] if s.corners else (self.visible_labels(p, s) if visible_only else BOX_LABELS)
+                    labels = (s.corners or {}).get(p.id) or (self.visible_labels(p, s) if visible_only else BOX_LABELS)
                     idx = [BOX_LABELS.index(lab) for lab in labels]
                 else:
                     labels, idx = ["X1", "X2", "X3", "X4"], [0, 1, 2, 3]
@@ -445,4 +445,49 @@ def facade_scene(
                 break
         else:
             raise ValueError("facade_scene: no camera sees every shape")
+    return scene
+
+
+def street_scene(seed: int, n_photos: int = 20, n_boxes: int = 10, size=(1024, 768), K=None, priors=None,
+                 per_photo: int = 2) -> Scene:
+    """Boxes in a row along +X, each photo seeing `per_photo` neighbouring boxes.
+
+    Photo j looks at boxes k .. k + per_photo - 1 with k running along the
+    street, so every box is seen in several photos and the whole scene is one
+    group: the scaling test of the solver (hundreds of photos, one body).
+    """
+    rng = np.random.default_rng(seed)
+    w, h = size
+    K = K_matrix(1.0 * max(w, h), u0=w / 2, v0=h / 2) if K is None else np.asarray(K, float)
+    priors = {"principal_point": "center"} if priors is None else priors
+    scene = Scene()
+    scene.add_body("cam", K, size, **priors)
+    spacing = 2.5
+    for i in range(n_boxes):
+        lengths = rng.uniform(0.8, 1.4, 3)
+        yaw = rng.uniform(-0.3, 0.3)
+        R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        origin = np.array([i * spacing, 0.0, 0.0]) - R @ np.array([lengths[0] / 2, lengths[1] / 2, 0])
+        scene.add_box(f"box{i}", lengths, R=R, origin=origin, corners={})
+    per_photo = min(per_photo, n_boxes)
+    for j in range(n_photos):
+        k = int(round(j * (n_boxes - per_photo) / max(1, n_photos - 1)))
+        seen = scene.shapes[k : k + per_photo]
+        pts = np.vstack([s.points for s in seen])
+        target = pts.mean(axis=0)
+        for _ in range(500):
+            az = math.radians(rng.uniform(-150, -30))
+            el = math.radians(rng.uniform(15, 35))
+            d = (2.2 + 1.6 * per_photo) * rng.uniform(0.95, 1.15)
+            C = target + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+            R, t = look_at(C, target)
+            photo = SynPhoto(f"photo{j}", "cam", R, t)
+            uv = scene.pixels(photo, pts)
+            if np.all(pts @ R.T[:, 2] + t[2] > 0.1) and uv.min() > 0.03 * w and uv[:, 0].max() < 0.97 * w and uv[:, 1].max() < h - 0.03 * w:
+                break
+        else:
+            raise ValueError("street_scene: could not frame the boxes")
+        scene.photos.append(photo)
+        for s in seen:
+            s.corners[photo.id] = None
     return scene

@@ -1,0 +1,123 @@
+"""Marginal covariances of a bundle adjustment without inverting its normal matrix.
+
+The covariance of the refined parameters is ``sigma^2 (J^T J)^-1``; the user
+needs only small diagonal blocks of it (each body's intrinsics, each shape's
+form, each photo's centre). Photos never share a row of J, so their blocks of
+``A = J^T J`` are independent: eliminating them (the Schur complement, as in
+the reduced camera system of bundle adjustment) leaves a small dense system
+for everything else. Its inverse holds the bodies' and shapes' covariances,
+and each photo's own block follows in a few small products. The same
+factorisation tells whether A is singular (some unknown not determined).
+
+A is Jacobi-scaled first (unit diagonal), so "singular" means the same as a
+tiny singular value of the column-scaled Jacobian.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.linalg.lapack
+import scipy.sparse
+
+#: reciprocal condition number of the scaled normal matrix below which it is singular
+#: (a singular value ratio of 1e-8 of the column-scaled Jacobian).
+RCOND_SINGULAR = 1e-16
+
+
+class SingularNormalMatrix(np.linalg.LinAlgError):
+    """J^T J is singular: some parameter is not determined by the marks."""
+
+    def __init__(self, null_vector: np.ndarray):
+        super().__init__("the normal matrix is singular")
+        self.null_vector = null_vector
+
+
+class MarginalCovariance:
+    """Factorisation of A for queries of diagonal blocks of inv(A).
+
+    Args:
+        A: symmetric positive semi-definite n x n (sparse or dense).
+        eliminate: disjoint index blocks with no coupling between them in A
+            (the six parameters of each photo).
+    Raises:
+        SingularNormalMatrix, with an approximate null vector, when A is singular.
+    """
+
+    def __init__(self, A, eliminate: list[np.ndarray]):
+        A = scipy.sparse.csr_matrix(A)
+        n = A.shape[0]
+        self.n = n
+        diag = A.diagonal().copy()
+        diag[diag <= 0] = 1.0
+        self.d = 1.0 / np.sqrt(diag)
+        Dm = scipy.sparse.diags(self.d)
+        As = (Dm @ A @ Dm).tocsr()
+        self.eliminate = [np.asarray(b, int) for b in eliminate]
+        elim = np.concatenate(self.eliminate) if self.eliminate else np.zeros(0, int)
+        self.rest = np.setdiff1d(np.arange(n), elim)
+        self.pos_rest = -np.ones(n, int)
+        self.pos_rest[self.rest] = np.arange(len(self.rest))
+        self.block_of = {}
+        for bi, blk in enumerate(self.eliminate):
+            for j, idx in enumerate(blk):
+                self.block_of[int(idx)] = (bi, j)
+        # Eliminated blocks, inverted all at once (they share a size in practice).
+        self.inv_blocks = []
+        for blk in self.eliminate:
+            Ab = As[blk][:, blk].toarray()
+            w, V = np.linalg.eigh(Ab)
+            if w[0] <= RCOND_SINGULAR * max(w[-1], 1e-300):
+                v = np.zeros(n)
+                v[blk] = V[:, 0]
+                raise SingularNormalMatrix(v)
+            self.inv_blocks.append((V / w) @ V.T)
+        A_rr = As[self.rest][:, self.rest].toarray()
+        if len(elim):
+            Einv = scipy.sparse.block_diag(self.inv_blocks, format="csr")
+            A_er = As[elim][:, self.rest]
+            self.B = (Einv @ A_er).toarray()  # inv(A_ee) A_er, |E| x |R|
+            S = A_rr - (A_er.T @ self.B)
+        else:
+            self.B = np.zeros((0, len(self.rest)))
+            S = A_rr
+        S = 0.5 * (S + S.T)
+        self.elim_rows = {}
+        k = 0
+        for bi, blk in enumerate(self.eliminate):
+            self.elim_rows[bi] = np.arange(k, k + len(blk))
+            k += len(blk)
+        if len(self.rest):
+            c, info = scipy.linalg.lapack.dpotrf(S, lower=False)
+            if info != 0:
+                raise SingularNormalMatrix(self._null_of_rest(S))
+            anorm = np.abs(S).sum(axis=0).max()
+            rcond, _ = scipy.linalg.lapack.dpocon(c, anorm)
+            if rcond < RCOND_SINGULAR:
+                raise SingularNormalMatrix(self._null_of_rest(S))
+            self.Sigma_rr = scipy.linalg.cho_solve((np.triu(c), False), np.eye(len(S)))
+        else:
+            self.Sigma_rr = np.zeros((0, 0))
+
+    def _null_of_rest(self, S) -> np.ndarray:
+        w = np.linalg.eigh(S)[1][:, 0]
+        v = np.zeros(self.n)
+        v[self.rest] = w
+        return v
+
+    def block(self, idx) -> np.ndarray:
+        """inv(A)[idx][:, idx] for indices inside one eliminated block or inside the rest."""
+        idx = np.asarray(idx, int)
+        if len(idx) == 0:
+            return np.zeros((0, 0))
+        if self.pos_rest[idx[0]] >= 0:
+            p = self.pos_rest[idx]
+            S = self.Sigma_rr[np.ix_(p, p)]
+        else:
+            bi, _ = self.block_of[int(idx[0])]
+            local = [self.block_of[int(i)][1] for i in idx]
+            Bj = self.B[self.elim_rows[bi]]
+            full = self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T
+            S = full[np.ix_(local, local)]
+        d = self.d[idx]
+        return d[:, None] * S * d[None, :]
