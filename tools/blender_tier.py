@@ -46,6 +46,10 @@ GUEST_OUT = "/trapeze/out"
 GUEST_EXTRA = "/trapeze/extra"
 SCREEN = "1280x800x24"
 
+#: What `all` (make test-blender) runs, in tests/blender_background/ and tests/blender_ui/.
+BACKGROUND_SCRIPTS = ["smoke.py"]
+UI_SCRIPTS = ["demo.py", "marking.py"]
+
 #: Lines of Blender's output that fail a run.
 ERROR_PATTERNS = [
     r"Traceback \(most recent call last\)",
@@ -236,12 +240,11 @@ def cmd_all() -> int:
     timings["zip"] = time.monotonic() - t
     log(f"extension zip: {zip_path.relative_to(REPO) if REPO in zip_path.parents else zip_path}"
         f" ({zip_path.stat().st_size / 1e6:.1f} MB)")
-    for stale in (OUT / "ui").glob("demo-*.png"):
+    for stale in list((OUT / "ui").glob("*.png")):
         stale.unlink()
-    results = [
-        run_script("background", REPO / "tests" / "blender_background" / "smoke.py", zip_path),
-        run_script("ui", REPO / "tests" / "blender_ui" / "demo.py", zip_path),
-    ]
+    results = [run_script("background", REPO / "tests" / "blender_background" / name, zip_path)
+               for name in BACKGROUND_SCRIPTS]
+    results += [run_script("ui", REPO / "tests" / "blender_ui" / name, zip_path) for name in UI_SCRIPTS]
     for r in results:
         report(r)
     total = time.monotonic() - t0

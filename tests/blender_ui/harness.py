@@ -344,6 +344,113 @@ class UI:
         yield from self.press("ESC", at=(self.window.width // 2, self.window.height // 2))
         yield settle
 
+    # -- buttons -------------------------------------------------------------
+    def hovered_command(self, area: bpy.types.Area, region: bpy.types.Region) -> str:
+        """The Python command of the button under the mouse in ``region``
+        ('' if none): what Blender's "Copy Python Command" would copy."""
+        wm = bpy.context.window_manager
+        wm.clipboard = ""
+        try:
+            with self.override(area, region):
+                bpy.ops.ui.copy_python_command_button()
+        except RuntimeError:  # poll failed: no button (or not an operator button) here
+            return ""
+        return wm.clipboard
+
+    def find_button(self, area: bpy.types.Area, region: bpy.types.Region, command: str,
+                    step: int = 6, columns: tuple[float, ...] = (0.5, 0.25, 0.75, 0.12, 0.88),
+                    scroll: int = 12) -> Step:
+        """Find the operator button whose Python command contains ``command``
+        (e.g. ``"bpy.ops.trapeze.solve("``) by hovering over ``region``
+        (scanning down each column); ``pos = yield from ui.find_button(...)``
+        gives the window coordinates of the middle of the button. When it is
+        not in view, the region is scrolled down with the mouse wheel (up to
+        ``scroll`` times, 3 notches each) and scanned again.
+
+        Python cannot ask where Blender laid out a button, but the button under
+        the mouse is the region's active one, whose command
+        ``ui.copy_python_command_button`` copies. A probe is one event-loop
+        pass that redraws only the region: a few ms. The region takes the
+        move one pass late (read at once, the active button lags a few
+        pixels behind the mouse), so each probe waits two passes."""
+        def probe(x: int, y: int) -> Step:
+            yield from self.move(x, y)
+            yield 0.0
+            return command in self.hovered_command(area, region)
+
+        def wheel(event_type: str) -> Step:  # 3 notches; True when the view moved
+            before = tuple(region.view2d.region_to_view(0, 0))
+            yield from self.move(*self.center(region))
+            for _ in range(3):
+                self.event(event_type, "PRESS")
+            yield 0.0
+            yield 0.0
+            return tuple(region.view2d.region_to_view(0, 0)) != before
+
+        # The middle column first, scrolling down; then the other columns.
+        first = tuple(c for c in columns if c == columns[0])
+        for cols in (first, tuple(c for c in columns if c not in first)):
+            if not cols:
+                continue
+            for attempt in range(scroll + 1):
+                for fraction in cols:
+                    x = region.x + round(region.width * fraction)
+                    for y in range(region.y + region.height - step // 2, region.y, -step):
+                        hit = yield from probe(x, y)
+                        if not hit:
+                            continue
+                        # Refine: the extent of the button along this column and row.
+                        top, bottom = y, y
+                        while top + 1 < region.y + region.height and (yield from probe(x, top + 1)):
+                            top += 1
+                        while bottom - 1 > region.y and (yield from probe(x, bottom - 1)):
+                            bottom -= 1
+                        yc = (top + bottom) // 2
+                        left, right = x, x
+                        while left - 2 > region.x and (yield from probe(left - 2, yc)):
+                            left -= 2
+                        while right + 2 < region.x + region.width and (yield from probe(right + 2, yc)):
+                            right += 2
+                        pos = ((left + right) // 2, yc)
+                        self.log(f"button {command!r} at window {pos} ({right - left + 1}x{top - bottom + 1} px)")
+                        return pos
+                if attempt == scroll or not (yield from wheel("WHEELDOWNMOUSE")):
+                    break
+            for _ in range(4 * scroll):  # back to the top
+                if not (yield from wheel("WHEELUPMOUSE")):
+                    break
+        raise ScenarioFailure(f"no button {command!r} in the {area.type} area's {region.type} region")
+
+    def scroll(self, region: bpy.types.Region, notches: int) -> Step:
+        """Turn the mouse wheel over ``region``: ``notches`` > 0 scrolls down."""
+        yield from self.move(*self.center(region))
+        for _ in range(abs(notches)):
+            self.event("WHEELDOWNMOUSE" if notches > 0 else "WHEELUPMOUSE", "PRESS")
+        yield 0.0
+
+    def click_button(self, area: bpy.types.Area, region: bpy.types.Region, command: str) -> Step:
+        """Find the button (:meth:`find_button`) and click it, one event a
+        pass (a press queued with the move that activates the button can be
+        lost)."""
+        pos = yield from self.find_button(area, region, command)
+        yield from self.click(*pos, wait=0.05)
+        return pos
+
+    def sidebar(self, area: bpy.types.Area, tab: str | None = None) -> Step:
+        """Open the area's sidebar (N, with the mouse over the area) if closed,
+        switch it to ``tab``; ``region = yield from ui.sidebar(area, "Trapeze")``."""
+        space = area.spaces.active
+        if not space.show_region_ui:
+            yield from self.press("N", at=self.center(self.region(area)))
+            yield until(lambda: space.show_region_ui, what="the sidebar open")
+        region = self.region(area, "UI")
+        if tab is not None and region.active_panel_category != tab:
+            region.active_panel_category = tab
+            region.tag_redraw()
+            yield 0.1
+            check(region.active_panel_category == tab, f"no sidebar tab {tab!r}")
+        return region
+
     # -- extension -----------------------------------------------------------
     def install_extension(self, zip_path: str, module: str = "bl_ext.user_default.trapeze") -> None:
         """Install and enable an extension zip the way Blender's
@@ -441,6 +548,11 @@ def run(scenario: Callable[[UI], Iterator[Any]], out_dir: str | None = None,
                 return
             hard_exit(0)
         print(f"{RESULT_PREFIX} FAIL: {failure}", flush=True)
+        try:  # what the screen showed when it failed
+            name = os.path.splitext(os.path.basename(sys.argv[sys.argv.index("--python") + 1]))[0]
+            ui.screenshot(f"FAILED-{name}.png")
+        except Exception as err:
+            print(f"no failure screenshot: {err}", flush=True)
         hard_exit(1)
 
     def tick() -> float | None:
