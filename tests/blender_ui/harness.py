@@ -428,11 +428,11 @@ class UI:
             self.event("WHEELDOWNMOUSE" if notches > 0 else "WHEELUPMOUSE", "PRESS")
         yield 0.0
 
-    def click_button(self, area: bpy.types.Area, region: bpy.types.Region, command: str) -> Step:
+    def click_button(self, area: bpy.types.Area, region: bpy.types.Region, command: str, **find: Any) -> Step:
         """Find the button (:meth:`find_button`) and click it, one event a
         pass (a press queued with the move that activates the button can be
         lost)."""
-        pos = yield from self.find_button(area, region, command)
+        pos = yield from self.find_button(area, region, command, **find)
         yield from self.click(*pos, wait=0.05)
         return pos
 

@@ -195,7 +195,8 @@ def scenario(ui):
     yield until(lambda: ui.region_3d(area).view_perspective == "CAMERA", what="camera view")
     sidebar = yield from ui.sidebar(area, "Trapeze")
     yield 0.3
-    yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')")
+    # (The Box button is the first of a row of three: scan the left quarter.)
+    yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')", columns=(0.25, 0.12, 0.5))
     yield until(lambda: session() is not None and session().state == "MARK", what="the Mark tool")
 
     # Click the visible corners in the tool's order; S skips a hidden one.
