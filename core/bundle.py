@@ -105,6 +105,7 @@ class Bundle:
         self.shape_index = {sid: i for i, sid in enumerate(shapes)}
         self.R0_photo = np.array([placement.R_photo[pid] for pid in L.photos]).reshape(-1, 3, 3)
         self.R0_shape = np.array([placement.R_shape[sid] for sid in shapes]).reshape(-1, 3, 3)
+        self.movable_shapes = any(sid not in fixed for sid in shapes)
         # Shape points are concatenated; a mark refers to one of them.
         self.point_offset = {}
         k = 0
@@ -191,6 +192,8 @@ class Bundle:
 
     def shape_poses(self, x):
         ns = len(self.layout.shapes)
+        if not self.movable_shapes:  # every shape is a group's frame
+            return np.zeros((ns, 3)), self.R0_shape, np.zeros((ns, 3))
         delta, o_s = np.zeros((ns, 3)), np.zeros((ns, 3))
         for i, sid in enumerate(self.layout.shapes):
             if sid not in self.layout.fixed_pose:
@@ -300,10 +303,11 @@ class Bundle:
         vals.append(np.concatenate([Jpi @ d_rho, -JR], axis=2))
         cols.append(self.cp)
         # shape pose
-        Jl_s = left_jacobian(delta)[self.m_shape]
-        d_delta = -skew(q) @ Jl_s
-        vals.append(np.concatenate([JR @ d_delta, JR], axis=2))
-        cols.append(self.cs)
+        if self.movable_shapes:
+            Jl_s = left_jacobian(delta)[self.m_shape]
+            d_delta = -skew(q) @ Jl_s
+            vals.append(np.concatenate([JR @ d_delta, JR], axis=2))
+            cols.append(self.cs)
         # shape form
         maxf = self.cf.shape[1]
         D = np.zeros((self.n_points, 3, maxf))
@@ -334,7 +338,7 @@ class Bundle:
         return J
 
     # ------------------------------------------------------------------ solving
-    def solve(self, x0=None, max_nfev=None, tol=1e-12):
+    def solve(self, x0=None, max_nfev=None, tol=1e-10):
         """Refine from x0; returns (x, info) with info nfev, status, message, cost."""
         x0 = self.x0() if x0 is None else x0
         n = self.layout.n
@@ -377,7 +381,7 @@ class Bundle:
         return J, (J.T @ J)
 
 
-def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-12):
+def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):
     """Damped Gauss-Newton on sparse normal equations, for large bundle problems.
 
     `least_squares` offers sparse Jacobians only with its iterative LSMR

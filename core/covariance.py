@@ -44,10 +44,15 @@ class MarginalCovariance:
         SingularNormalMatrix, with an approximate null vector, when A is singular.
     """
 
+    DENSE_LIMIT = 300  # parameters; below this inv(A) is formed directly
+
     def __init__(self, A, eliminate: list[np.ndarray]):
-        A = scipy.sparse.csr_matrix(A)
         n = A.shape[0]
         self.n = n
+        if n <= self.DENSE_LIMIT:
+            self._init_dense(A.toarray() if scipy.sparse.issparse(A) else np.asarray(A))
+            return
+        A = scipy.sparse.csr_matrix(A)
         diag = A.diagonal().copy()
         diag[diag <= 0] = 1.0
         self.d = 1.0 / np.sqrt(diag)
@@ -62,24 +67,34 @@ class MarginalCovariance:
         for bi, blk in enumerate(self.eliminate):
             for j, idx in enumerate(blk):
                 self.block_of[int(idx)] = (bi, j)
-        # Eliminated blocks, inverted all at once (they share a size in practice).
+        # Eliminated blocks, inverted all at once (photo blocks all have six entries).
         self.inv_blocks = []
-        for blk in self.eliminate:
-            Ab = As[blk][:, blk].toarray()
-            w, V = np.linalg.eigh(Ab)
-            if w[0] <= RCOND_SINGULAR * max(w[-1], 1e-300):
-                v = np.zeros(n)
-                v[blk] = V[:, 0]
-                raise SingularNormalMatrix(v)
-            self.inv_blocks.append((V / w) @ V.T)
+        if self.eliminate:
+            A_ee = As[elim][:, elim].toarray()
+            starts = np.cumsum([0] + [len(b) for b in self.eliminate])
+            blocks = [A_ee[a:b, a:b] for a, b in zip(starts[:-1], starts[1:])]
+            sizes = {len(b) for b in blocks}
+            for size in sizes:
+                idx = [i for i, b in enumerate(blocks) if len(b) == size]
+                w, V = np.linalg.eigh(np.array([blocks[i] for i in idx]))
+                bad = w[:, 0] <= RCOND_SINGULAR * np.maximum(w[:, -1], 1e-300)
+                if bad.any():
+                    k = idx[int(np.argmax(bad))]
+                    v = np.zeros(n)
+                    v[self.eliminate[k]] = V[int(np.argmax(bad)), :, 0]
+                    raise SingularNormalMatrix(v)
+                inv = np.einsum("bij,bj,bkj->bik", V, 1.0 / w, V)
+                for j, i in enumerate(idx):
+                    blocks[i] = inv[j]
+            self.inv_blocks = blocks
         A_rr = As[self.rest][:, self.rest].toarray()
         if len(elim):
             Einv = scipy.sparse.block_diag(self.inv_blocks, format="csr")
-            A_er = As[elim][:, self.rest]
-            self.B = (Einv @ A_er).toarray()  # inv(A_ee) A_er, |E| x |R|
-            S = A_rr - (A_er.T @ self.B)
+            A_er = As[elim][:, self.rest].tocsr()
+            self.B = (Einv @ A_er).tocsr()  # inv(A_ee) A_er, sparse like A_er
+            S = A_rr - (A_er.T @ self.B).toarray()
         else:
-            self.B = np.zeros((0, len(self.rest)))
+            self.B = scipy.sparse.csr_matrix((0, len(self.rest)))
             S = A_rr
         S = 0.5 * (S + S.T)
         self.elim_rows = {}
@@ -87,17 +102,26 @@ class MarginalCovariance:
         for bi, blk in enumerate(self.eliminate):
             self.elim_rows[bi] = np.arange(k, k + len(blk))
             k += len(blk)
-        if len(self.rest):
-            c, info = scipy.linalg.lapack.dpotrf(S, lower=False)
-            if info != 0:
-                raise SingularNormalMatrix(self._null_of_rest(S))
-            anorm = np.abs(S).sum(axis=0).max()
-            rcond, _ = scipy.linalg.lapack.dpocon(c, anorm)
-            if rcond < RCOND_SINGULAR:
-                raise SingularNormalMatrix(self._null_of_rest(S))
-            self.Sigma_rr = scipy.linalg.cho_solve((np.triu(c), False), np.eye(len(S)))
-        else:
-            self.Sigma_rr = np.zeros((0, 0))
+        self.Sigma_rr = self._spd_inverse(S) if len(self.rest) else np.zeros((0, 0))
+
+    def _init_dense(self, A: np.ndarray) -> None:
+        diag = np.diag(A).copy()
+        diag[diag <= 0] = 1.0
+        self.d = 1.0 / np.sqrt(diag)
+        As = self.d[:, None] * A * self.d[None, :]
+        self.rest = np.arange(self.n)
+        self.pos_rest = np.arange(self.n)
+        self.eliminate = []
+        self.Sigma_rr = self._spd_inverse(0.5 * (As + As.T))
+
+    def _spd_inverse(self, S: np.ndarray) -> np.ndarray:
+        c, info = scipy.linalg.lapack.dpotrf(S, lower=False)
+        if info != 0:
+            raise SingularNormalMatrix(self._null_of_rest(S))
+        rcond, _ = scipy.linalg.lapack.dpocon(c, np.abs(S).sum(axis=0).max())
+        if rcond < RCOND_SINGULAR:
+            raise SingularNormalMatrix(self._null_of_rest(S))
+        return scipy.linalg.cho_solve((np.triu(c), False), np.eye(len(S)))
 
     def _null_of_rest(self, S) -> np.ndarray:
         w = np.linalg.eigh(S)[1][:, 0]
@@ -116,8 +140,10 @@ class MarginalCovariance:
         else:
             bi, _ = self.block_of[int(idx[0])]
             local = [self.block_of[int(i)][1] for i in idx]
-            Bj = self.B[self.elim_rows[bi]]
-            full = self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T
+            Bj = self.B[self.elim_rows[bi]]  # a photo couples only to what it sees
+            nz = np.unique(Bj.indices)
+            Bd = Bj[:, nz].toarray()
+            full = self.inv_blocks[bi] + Bd @ self.Sigma_rr[np.ix_(nz, nz)] @ Bd.T
             S = full[np.ix_(local, local)]
         d = self.d[idx]
         return d[:, None] * S * d[None, :]

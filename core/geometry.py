@@ -8,6 +8,8 @@ is ``omega = K^-T K^-1``, stored as the 6-vector
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # --------------------------------------------------------------------------- images
@@ -102,6 +104,17 @@ def skew(v: np.ndarray) -> np.ndarray:
 def _rot_coeffs(theta: np.ndarray):
     """sin(t)/t, (1-cos t)/t^2, (t-sin t)/t^3, with their series near zero."""
     theta = np.asarray(theta, float)
+    if theta.size <= 4:  # a few rotations: scalar maths beats numpy's per-call cost
+        out = np.empty((3,) + theta.shape)
+        for i, t in np.ndenumerate(theta):
+            t = float(t)
+            if t < 1e-4:
+                t2 = t * t
+                out[(slice(None),) + i] = (1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+            else:
+                sn, cs = math.sin(t), math.cos(t)
+                out[(slice(None),) + i] = (sn / t, (1.0 - cs) / (t * t), (t - sn) / (t * t * t))
+        return out[0], out[1], out[2]
     t2 = theta * theta
     small = theta < 1e-4
     ts = np.where(small, 1.0, theta)

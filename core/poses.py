@@ -239,26 +239,39 @@ def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, o
 
 
 def _triangulate(sid, pids, rel, out: Placement):
-    """Origin, rotation and reference length of a shape seen by >= 2 placed photos."""
+    """Origin, rotation and reference length of a shape seen by >= 2 placed photos.
+
+    The origin is triangulated from the directions of the rays to it (accurate
+    to about a pixel's angle), never from the depths one photo suggests (a few
+    per cent off); the size is then the geometric mean over the photos of the
+    distance along each ray over the depth the photo sees for a unit size.
+    Sizes passed from box to box down a street of photos so stay unbiased
+    (a least-squares fit of ``o - L d = C`` shrinks them at every step).
+    """
     if len(pids) < 2:
         return None
-    rows, rhs, Rs = [], [], []
+    P_sum, b = np.zeros((3, 3)), np.zeros(3)
+    rays, Rs = [], []
     for pid in pids:
         R, t = out.R_photo[pid], out.t_photo[pid]
         r = rel[(pid, sid)]
         C = -R.T @ t
-        d = R.T @ r.origin  # o = C + L d
-        rows.append(np.column_stack([np.eye(3), -d]))
-        rhs.append(C)
+        d = R.T @ r.origin  # world direction to the origin, length = depth at unit size
+        u = d / np.linalg.norm(d)
+        P = np.eye(3) - np.outer(u, u)
+        P_sum += P
+        b += P @ C
+        rays.append((C, u, np.linalg.norm(d)))
         Rs.append(R.T @ r.R)
-    A, b = np.vstack(rows), np.concatenate(rhs)
-    s = np.linalg.svd(A, compute_uv=False)
-    if s[-1] < 1e-3 * s[0]:  # the photos see it from (almost) one place: no parallax
+    w = np.linalg.eigvalsh(P_sum)
+    if w[0] < 1e-4 * w[-1]:  # the photos see it from (almost) one place: no parallax
         return None
-    sol = np.linalg.lstsq(A, b, rcond=None)[0]
-    if sol[3] <= 0:
+    o = np.linalg.solve(P_sum, b)
+    depths = [(u @ (o - C)) / n for C, u, n in rays]
+    if min(depths) <= 0:
         return None
-    return nearest_rotation(sum(Rs)), sol[:3], float(sol[3])
+    L = float(np.exp(np.mean(np.log(depths))))
+    return nearest_rotation(sum(Rs)), o, L
 
 
 def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out: Placement) -> None:
@@ -358,9 +371,9 @@ def _refine_globally(group, rel, size, photo_cluster, clusters, problem, out: Pl
     - rotations: ``R_photo = R_rel R_shape^T`` is linear in R_photo and
       R_shape^T; the least-squares solution (the first shape's rotation held)
       projected onto rotations is the linear chordal average;
-    - translations and depths: ``R_photo o_shape + t_photo = L_shape origin_rel``
-      is linear in t and o once rotations and sizes are known; the gauge holds
-      the first shape's origin.
+    - translations: ``R_photo o_shape + t_photo = L_shape origin_rel`` is linear
+      in t and o once rotations and sizes are known; the gauge holds the first
+      shape's origin.
     """
     s0 = group.shapes[0].id
     pairs = [(pid, sid) for (pid, sid) in rel if pid in photo_cluster and sid in out.R_shape
@@ -401,36 +414,29 @@ def _refine_globally(group, rel, size, photo_cluster, clusters, problem, out: Pl
         out.R_photo[pid] = nearest_rotation(sol[3 * ip[pid] : 3 * ip[pid] + 3])
     for sid in shapes:
         out.R_shape[sid] = nearest_rotation(sol[3 * is_[sid] : 3 * is_[sid] + 3].T)
-    # --- translations, with the sizes of the incremental placement held: with
-    # free sizes the homogeneous system's least squares shrinks every size
-    # along a chain of photos (errors in variables; measured: to 1 % of the
-    # truth 90 boxes down a street), while triangulated sizes are unbiased.
-    free_L: list[str] = []
+    # --- translations, sizes held. With sizes free, this homogeneous least
+    # squares shrinks every size down a chain of photos (errors in variables;
+    # measured: to 1 % of the truth 90 boxes down a street); the sizes from
+    # the triangulation are unbiased.
     col_t = {p: 3 * i for i, p in enumerate(photos)}
     col_o = {s: 3 * len(photos) + 3 * i for i, s in enumerate(shapes)}
-    col_L = {s: 3 * (len(photos) + len(shapes)) + i for i, s in enumerate(free_L)}
-    n = 3 * (len(photos) + len(shapes)) + len(free_L)
+    n = 3 * (len(photos) + len(shapes))
     rows, cols, vals, rhs = [], [], [], []
     r = 0
     for pid, sid in pairs:
         R = out.R_photo[pid]
         d = rel[(pid, sid)].origin
+        w = 1.0 / size[sid]  # errors relative to the shape's size
         for a in range(3):
             rows.append(r)
             cols.append(col_t[pid] + a)
-            vals.append(1.0)
+            vals.append(w)
             if sid != s0:
                 for b in range(3):
                     rows.append(r)
                     cols.append(col_o[sid] + b)
-                    vals.append(R[a, b])
-            if sid in col_L:
-                rows.append(r)
-                cols.append(col_L[sid])
-                vals.append(-d[a])
-                rhs.append(0.0)
-            else:
-                rhs.append(size[sid] * d[a])
+                    vals.append(w * R[a, b])
+            rhs.append(d[a])  # w * size * d
             r += 1
     A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, n))
     N = (A.T @ A).tocsc()
@@ -438,11 +444,7 @@ def _refine_globally(group, rel, size, photo_cluster, clusters, problem, out: Pl
         sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ np.array(rhs)))
     except RuntimeError:
         return
-    if any(sol[col_L[s]] <= 0 for s in free_L):
-        return  # inconsistent: keep the incremental placement
     for pid in photos:
         out.t_photo[pid] = sol[col_t[pid] : col_t[pid] + 3]
     for sid in shapes:
         out.o_shape[sid] = sol[col_o[sid] : col_o[sid] + 3]
-    for sid in free_L:
-        size[sid] = float(sol[col_L[sid]])
