@@ -210,6 +210,24 @@ def finish(op, context) -> set[str]:
     return {"FINISHED"} if session is not None and session.edits else {"CANCELLED"}
 
 
+def is_action(session, etype: str, value: str) -> bool:
+    """Whether an event does something in the tool's current state (and so
+    replaces its last message). A key's or button's own release (Esc's, after
+    "cancelled 'box'"), a modifier, an unbound key or a mouse move do not:
+    a message stays on screen until the next meaningful action."""
+    if etype == "LEFTMOUSE":
+        return value == "PRESS" or (value == "RELEASE" and session.state == "DRAG")
+    if value != "PRESS":
+        return False
+    if etype in {"ESC", "RIGHTMOUSE", "RET", "NUMPAD_ENTER"}:
+        return True
+    if etype in {"S", "BACK_SPACE"}:
+        return session.state == "MARK"
+    if etype == "N":
+        return session.state == "IDLE"
+    return False
+
+
 def handle(op, context, event) -> set[str]:
     session: Session = op._session
     etype, value = event.type, event.value
@@ -230,7 +248,8 @@ def handle(op, context, event) -> set[str]:
         return {"RUNNING_MODAL"}
     if not inside and session.state != "DRAG" and etype in {"LEFTMOUSE", "RIGHTMOUSE"}:
         return {"PASS_THROUGH"}  # the sidebar, the header: Blender's
-    session.message = ""
+    if is_action(session, etype, value):
+        session.message = ""  # the last message stays until the user does something
     if etype == "LEFTMOUSE":
         if value == "PRESS":
             if session.state == "MARK":

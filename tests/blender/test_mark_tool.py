@@ -279,3 +279,52 @@ def test_camera_view_border_matches_blender(bscene, extmod, project):
     assert (x1 - x0, y1 - y0) == pytest.approx((w1 * fac, h1 * fac), rel=1e-4)
     assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((size[0] / 2, size[1] / 2), abs=1e-3)
     assert min(size[0] - (x1 - x0), size[1] - (y1 - y0)) == pytest.approx(4 * fac, rel=1e-3)
+
+
+def test_messages_stay_until_the_next_action(bscene, extmod, project):
+    """A message ("cancelled 'box'", "marked ...") is not wiped by the key's own
+    release, a mouse move, a modifier or an unbound key; the next action replaces it."""
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "BOX")
+    marks = project.shape("house").marks["land"]
+    tool.click_image(marks["000"])
+    tool.click_image(marks["100"])
+    tool.send("ESC", "PRESS")
+    assert tool.session.state == "IDLE"
+    name = tool.session.message.split("'")[1]
+    for event in [("ESC", "RELEASE"), ("MOUSEMOVE", "NOTHING", (400.0, 300.0)), ("LEFT_SHIFT", "PRESS"),
+                  ("LEFT_SHIFT", "RELEASE"), ("S", "PRESS"), ("S", "RELEASE"), ("BACK_SPACE", "PRESS"), ("A", "PRESS"),
+                  ("LEFTMOUSE", "RELEASE", (400.0, 300.0))]:
+        assert tool.send(*event) == {"RUNNING_MODAL"}
+        assert ctx.area.headers[-1].startswith(f"cancelled '{name}' | "), (event, ctx.area.headers[-1])
+    tool.send("N")  # the next action: a new box, and its prompt alone
+    assert tool.session.state == "MARK" and "cancelled" not in ctx.area.headers[-1]
+    assert "click corner 000" in ctx.area.headers[-1]
+
+    # The message after committing a shape survives the last click's release.
+    bscene.trapeze.shapes.remove(bscene.trapeze.shapes.find("house"))
+    tool.send("ESC")
+    tool.send("N")
+    for lab in extmod("core.marking").BOX_CLICK_ORDER:
+        if tool.session.state != "MARK":
+            break
+        if lab in marks:
+            tool.click_image(marks[lab])  # press and release
+        else:
+            tool.send("S")
+            tool.send("S", "RELEASE")
+    assert tool.session.state == "IDLE"
+    tool.send("MOUSEMOVE", "NOTHING", (10.0, 10.0))
+    assert ctx.area.headers[-1].startswith("marked 'box"), ctx.area.headers[-1]
+    # "put back" after Esc during a drag stays too; a click replaces it.
+    mk = next(m for m in bscene.trapeze.shapes[-1].marks if m.label == "100")
+    xy = tuple(tool.map().image_to_region((mk.co[0], mk.co[1])))
+    tool.send("LEFTMOUSE", "PRESS", xy)
+    assert tool.session.state == "DRAG" and not tool.session.message
+    tool.send("MOUSEMOVE", "NOTHING", (xy[0] + 20, xy[1]))
+    tool.send("ESC")
+    tool.send("ESC", "RELEASE")
+    tool.send("LEFTMOUSE", "RELEASE", (xy[0] + 20, xy[1]))
+    assert ctx.area.headers[-1].startswith("put back | ")
+    tool.send("LEFTMOUSE", "PRESS", (5.0, 5.0))  # a click on nothing: an action all the same
+    assert not ctx.area.headers[-1].startswith("put back")
