@@ -11,13 +11,15 @@ repository is bound read-only at ``/trapeze/repo`` and ``out/`` read-write at
     tools/blender_tier.py zip                   build the extension zip, print its path
     tools/blender_tier.py background SCRIPT [--zip ZIP] [-- ARGS]
         blender --background --factory-startup --python SCRIPT -- [--zip Z] [--out D] ARGS
+    tools/blender_tier.py batch SCRIPT [--zip ZIP]
+        python3 SCRIPT --out D --zip Z    (the root's Python: runs Blender command lines)
     tools/blender_tier.py ui SCRIPT [--zip ZIP] [-- ARGS]
         xvfb-run -a -s "-screen 0 1280x800x24" blender --factory-startup
             --enable-event-simulate --python SCRIPT -- [--zip Z] [--out D] ARGS
     tools/blender_tier.py all                   what `make test-blender` runs
 
 A run passes when Blender exits 0, its output holds the script's PASS line
-(``TRAPEZE-BG: PASS`` / ``TRAPEZE-UI: PASS``) and no line of the output
+(``TRAPEZE-BG: PASS`` / ``TRAPEZE-BATCH: PASS`` / ``TRAPEZE-UI: PASS``) and no line of the output
 looks like an error (a Python traceback, an ``Error:`` report, a GPU/shader
 error, a crash). The output of each run is kept in ``out/blender/logs/``.
 Paths given to the scripts (``--zip``, ``--out``) are translated to where
@@ -46,9 +48,19 @@ GUEST_OUT = "/trapeze/out"
 GUEST_EXTRA = "/trapeze/extra"
 SCREEN = "1280x800x24"
 
-#: What `all` (make test-blender) runs, in tests/blender_background/ and tests/blender_ui/.
-BACKGROUND_SCRIPTS = ["smoke.py"]
+#: What `all` (make test-blender) runs, in this order: scripts of
+#: tests/blender_background/ under `blender --background` (render.py makes the
+#: synthetic project the others use), batch drivers there (the root's python3
+#: running user-level Blender command lines), then tests/blender_ui/ in the UI.
+BACKGROUND_SCRIPTS = ["smoke.py", "render.py"]
+BATCH_SCRIPTS = ["batch.py"]
 UI_SCRIPTS = ["demo.py", "marking.py"]
+#: Scripts that use the rendered synthetic project (``--synthetic DIR``);
+#: run on their own, they get render.py run first when it is missing.
+NEEDS_SYNTHETIC = {"batch.py", "marking.py"}
+SYNTHETIC = OUT / "blender" / "synthetic"
+MARKERS = {"background": "TRAPEZE-BG: PASS", "batch": "TRAPEZE-BATCH: PASS", "ui": "TRAPEZE-UI: PASS"}
+SKIP_PREFIX = "TRAPEZE-SKIP:"
 
 #: Lines of Blender's output that fail a run.
 ERROR_PATTERNS = [
@@ -164,6 +176,7 @@ class RunResult:
     seconds: float
     log: Path
     why: str
+    skipped: list[str] | None = None  # TRAPEZE-SKIP: lines (parts not run yet, and why)
 
 
 def scan(text: str) -> list[str]:
@@ -177,19 +190,24 @@ def scan(text: str) -> list[str]:
 def run_script(mode: str, script: str | Path, zip_path: str | Path | None = None,
                out_dir: str | Path | None = None, args: list[str] | None = None,
                name: str | None = None, timeout: float = 900) -> RunResult:
-    """Run a script inside Blender (``mode``: 'background' or 'ui')."""
+    """Run a script inside the root (``mode``: 'background' or 'ui': in
+    Blender; 'batch': with the root's python3, a driver of Blender command lines)."""
     paths = Paths()
     script = Path(script).resolve()
     name = name or f"{mode}-{script.stem}"
-    marker = "TRAPEZE-BG: PASS" if mode == "background" else "TRAPEZE-UI: PASS"
+    marker = MARKERS[mode]
     out_dir = Path(out_dir) if out_dir else (OUT / ("ui" if mode == "ui" else "blender"))
     out_dir.mkdir(parents=True, exist_ok=True)
     script_args = ["--out", paths.guest(out_dir, writable=True)]
     if zip_path:
         script_args += ["--zip", paths.guest(zip_path)]
+    if script.name in NEEDS_SYNTHETIC and mode != "batch":
+        script_args += ["--synthetic", paths.guest(SYNTHETIC)]
     script_args += args or []
     python = ["--python-exit-code", "1", "--python", paths.guest(script), "--", *script_args]
-    if mode == "background":
+    if mode == "batch":
+        cmd = ["python3", paths.guest(script), *script_args]
+    elif mode == "background":
         cmd = ["blender", "--background", "--factory-startup", *python]
     else:
         cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {SCREEN}",
@@ -219,13 +237,16 @@ def run_script(mode: str, script: str | Path, zip_path: str | Path | None = None
     bad = scan(text)
     if bad:
         problems.append(f"{len(bad)} error line(s) in the log, first: {bad[0].strip()!r}")
-    return RunResult(name, not problems, seconds, logfile, "; ".join(problems))
+    skipped = [line.split(SKIP_PREFIX, 1)[1].strip() for line in text.splitlines() if SKIP_PREFIX in line]
+    return RunResult(name, not problems, seconds, logfile, "; ".join(problems), skipped)
 
 
 def report(result: RunResult, verbose_fail: bool = True) -> None:
     status = "PASS" if result.ok else "FAIL"
     log(f"{status} {result.name} ({result.seconds:.1f} s) log: {result.log.relative_to(REPO)}"
         + ("" if result.ok else f": {result.why}"))
+    for why in result.skipped or ():
+        log(f"  SKIPPED in {result.name}: {why}")
     if not result.ok and verbose_fail:
         tail = result.log.read_text(errors="replace").splitlines()[-40:]
         print("\n".join("    " + line for line in tail), flush=True)
@@ -242,8 +263,9 @@ def cmd_all() -> int:
         f" ({zip_path.stat().st_size / 1e6:.1f} MB)")
     for stale in list((OUT / "ui").glob("*.png")):
         stale.unlink()
-    results = [run_script("background", REPO / "tests" / "blender_background" / name, zip_path)
-               for name in BACKGROUND_SCRIPTS]
+    bg = REPO / "tests" / "blender_background"
+    results = [run_script("background", bg / name, zip_path) for name in BACKGROUND_SCRIPTS]
+    results += [run_script("batch", bg / name, zip_path) for name in BATCH_SCRIPTS]
     results += [run_script("ui", REPO / "tests" / "blender_ui" / name, zip_path) for name in UI_SCRIPTS]
     for r in results:
         report(r)
@@ -256,6 +278,9 @@ def cmd_all() -> int:
     print(f"  root {timings['root']:.1f} s, zip {timings['zip']:.1f} s, "
           + ", ".join(f"{r.name} {r.seconds:.1f} s" for r in results) + f"; total {total:.1f} s")
     print(f"  screenshots: {', '.join(shots) if shots else 'none'}")
+    for r in results:
+        for why in r.skipped or ():
+            print(f"  skipped in {r.name}: {why}")
     print(f"blender: {passed} passed, {failed} failed", flush=True)
     return 0 if failed == 0 else 1
 
@@ -273,8 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("root", help="build the Debian 13 root unless it is healthy")
     sub.add_parser("zip", help="build the extension zip and print its path")
     sub.add_parser("all", help="root, zip, background and UI smoke tests (make test-blender)")
-    for mode in ("background", "ui"):
-        p = sub.add_parser(mode, help=f"run a script in Blender ({mode})")
+    for mode in ("background", "batch", "ui"):
+        p = sub.add_parser(mode, help=f"run a script in the root ({mode})")
         p.add_argument("script")
         p.add_argument("--zip", help="extension zip to hand to the script ('build': build it first)")
         p.add_argument("--out", help="output folder for the script (default out/ui or out/blender)")
@@ -290,6 +315,12 @@ def main(argv: list[str] | None = None) -> int:
         return cmd_all()
     ensure_root()
     zip_path = build_zip() if a.zip == "build" else a.zip
+    if Path(a.script).name in NEEDS_SYNTHETIC and not (SYNTHETIC / "truth.json").exists():
+        log(f"{a.script} needs the synthetic project: running render.py first")
+        first = run_script("background", REPO / "tests" / "blender_background" / "render.py", zip_path)
+        report(first)
+        if not first.ok:
+            return 1
     result = run_script(a.cmd, a.script, zip_path, a.out, extra, timeout=a.timeout)
     report(result)
     return 0 if result.ok else 1
