@@ -12,8 +12,11 @@ command and output go to stdout (the host keeps them in
 ``out/blender/logs/batch-batch.log`` and fails the run on any error line).
 
 Input: the rendered synthetic project of ``render.py`` (``OUT/synthetic``:
-``project.json``, ``images/``, ``truth.json``), copied to ``OUT/batch/project/``,
-the user's folder.
+``project.json``, ``images/``, ``truth.json``; three photos, landscape,
+portrait and non-square pixels, two boxes and a trapezium) and, when the
+checkout has it, the shipped example (``examples/synthetic/``, issue 4).
+Each is copied to ``OUT/batch/<name>/project/``, the user's folder, and goes
+through steps 2 to 4 (step 1 once).
 
 1. ``blender --command extension install-file -r user_default -e ZIP``:
    Blender's own command line installs and enables the zip (Python 3.13,
@@ -145,7 +148,7 @@ def fill_in(command: str, project: str, blend: str, render_dir: str | None) -> l
             continue
         if i > 0 and argv[i - 1] == "--python" and not os.path.isabs(a):
             a = os.path.join(REPO, a)
-        if "PROJECT.json" in a or "SCENE.blend" in a:  # inside a --python-expr
+        if "PROJECT.json" in a or "SCENE.blend" in a:  # placeholders, e.g. inside a --python-expr
             a = a.replace("PROJECT.json", project).replace("SCENE.blend", blend)
             seen_json = True
         out.append(a)
@@ -155,19 +158,19 @@ def fill_in(command: str, project: str, blend: str, render_dir: str | None) -> l
     return out
 
 
-def build_steps(args: argparse.Namespace, work: str) -> None:
+def build_steps(args: argparse.Namespace, work: str, name: str) -> None:
     readme_path = os.path.join(REPO, "README.md")
     readme = open(readme_path, encoding="utf-8").read() if os.path.isfile(readme_path) else ""
     commands = documented_build_commands(readme)
     if not commands:
-        print(f"{SKIP} build: README.md documents no `blender --background ... -- PROJECT.json -o SCENE.blend`"
+        print(f"{SKIP} build ({name}): README.md documents no `blender --background ... -- PROJECT.json -o SCENE.blend`"
               " command line in a 'Building the scene' section yet (issue 4)", flush=True)
         return
     probe = run("does the add-on have trapeze.build_scene?",
                 ["blender", "--background", "--python-expr",
                  "import bpy; print('BUILD-OPERATOR', hasattr(bpy.types, 'TRAPEZE_OT_build_scene'))"])
     if "BUILD-OPERATOR True" not in probe.stdout:
-        print(f"{SKIP} build: the installed add-on has no trapeze.build_scene operator yet (issue 4)", flush=True)
+        print(f"{SKIP} build ({name}): the installed add-on has no trapeze.build_scene operator yet (issue 4)", flush=True)
         return
     for n, command in enumerate(commands, 1):
         blend = os.path.join(work, f"built-{n}.blend")
@@ -177,7 +180,7 @@ def build_steps(args: argparse.Namespace, work: str) -> None:
             say(f"README build command {n} names no PROJECT.json and -o SCENE.blend: not run: {command}")
             continue
         say(f"README command {n}: {command}")
-        run(f"build {n} (README)", argv)
+        run(f"{name}: build {n} (README)", argv)
         if not os.path.isfile(blend):
             raise Failure(f"build {n}: no {blend} written")
         if "--render" in argv:
@@ -185,7 +188,7 @@ def build_steps(args: argparse.Namespace, work: str) -> None:
             if not pngs:
                 raise Failure(f"build {n}: --render {render_dir} wrote no PNG")
             say(f"build {n}: side-by-side renders {', '.join(pngs)}")
-        check_step(f"check build {n} (fresh Blender)", blend, "built", args)
+        check_step(f"{name}: check build {n} (fresh Blender)", blend, "built", args)
     # Bad input: the first command on a broken project exits 2 with one clear line.
     broken = os.path.join(work, "broken.json")
     with open(broken, "w") as f:
@@ -193,7 +196,7 @@ def build_steps(args: argparse.Namespace, work: str) -> None:
     blend = os.path.join(work, "broken.blend")
     argv = fill_in(commands[0], broken, blend, None)
     if argv is not None:
-        proc = run("build a broken project (README command 1)", argv, expect_rc=2)
+        proc = run(f"{name}: build a broken project (README command 1)", argv, expect_rc=2)
         errors = [ln for ln in (proc.stderr + proc.stdout).splitlines() if "error:" in ln.lower()]
         if len(errors) != 1:
             raise Failure(f"a broken project gave {len(errors)} 'error:' lines, not one: {errors}")
@@ -204,42 +207,60 @@ def build_steps(args: argparse.Namespace, work: str) -> None:
 
 # -- main ---------------------------------------------------------------------------
 
+def projects(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """(name, folder) of each synthetic project to run: render.py's, and the
+    shipped example when the checkout has one with its truth."""
+    found = [("synthetic", os.path.join(args.out, "synthetic"))]
+    example = os.path.join(REPO, "examples", "synthetic")
+    if all(os.path.exists(os.path.join(example, f)) for f in ("project.json", "truth.json", "images")):
+        found.append(("example", example))
+    else:
+        print(f"{SKIP} example: no examples/synthetic/ with project.json, truth.json and images/ yet (issue 4)",
+              flush=True)
+    return found
+
+
+def one_project(name: str, source: str, args: argparse.Namespace) -> None:
+    """Import, solve, save, reopen + check + export, build: one project."""
+    for f in ("project.json", "truth.json", "images"):
+        if not os.path.exists(os.path.join(source, f)):
+            raise Failure(f"no {source}/{f}: run tests/blender_background/render.py first "
+                          "(tools/blender_tier.py all does)")
+    work = os.path.join(args.out, "batch", name)
+    folder = os.path.join(work, "project")
+    os.makedirs(folder)
+    shutil.copy(os.path.join(source, "project.json"), folder)
+    shutil.copytree(os.path.join(source, "images"), os.path.join(folder, "images"))
+    args.project = os.path.join(folder, "project.json")
+    args.truth = os.path.join(source, "truth.json")
+    solved = os.path.join(work, "solved.blend")
+    exported = os.path.join(folder, "exported.json")
+    say(f"=== project {name!r}: {source}")
+    expr = ("import bpy; "
+            f"bpy.ops.trapeze.import_project(filepath={args.project!r}); "
+            "bpy.ops.trapeze.solve(); "
+            f"bpy.ops.wm.save_as_mainfile(filepath={solved!r})")
+    run(f"{name}: import, solve, save", ["blender", "--background", "--python-exit-code", "1", "--python-expr", expr])
+    if not os.path.isfile(solved):
+        raise Failure(f"no {solved} written")
+    check_step(f"{name}: reopen, check against the truth, export (fresh Blender)", solved, "solved", args,
+               "--export", exported)
+    build_steps(args, work, name)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(prog="python3 batch.py")
     ap.add_argument("--out", required=True, help="out/blender as the root sees it")
     ap.add_argument("--zip", required=True, help="the extension zip")
     args = ap.parse_args()
     t0 = time.monotonic()
-    source = os.path.join(args.out, "synthetic")
-    work = os.path.join(args.out, "batch")
     try:
-        for f in ("project.json", "truth.json", "images"):
-            if not os.path.exists(os.path.join(source, f)):
-                raise Failure(f"no {source}/{f}: run tests/blender_background/render.py first "
-                              "(tools/blender_tier.py all does)")
-        if os.path.isdir(work):
-            shutil.rmtree(work)
-        folder = os.path.join(work, "project")
-        os.makedirs(folder)
-        shutil.copy(os.path.join(source, "project.json"), folder)
-        shutil.copytree(os.path.join(source, "images"), os.path.join(folder, "images"))
-        args.project = os.path.join(folder, "project.json")
-        args.truth = os.path.join(source, "truth.json")
-        solved = os.path.join(work, "solved.blend")
-        exported = os.path.join(folder, "exported.json")
-
+        if os.path.isdir(os.path.join(args.out, "batch")):
+            shutil.rmtree(os.path.join(args.out, "batch"))
         run("install the extension", ["blender", "--command", "extension", "install-file",
                                       "-r", "user_default", "-e", args.zip])
-        expr = ("import bpy; "
-                f"bpy.ops.trapeze.import_project(filepath={args.project!r}); "
-                "bpy.ops.trapeze.solve(); "
-                f"bpy.ops.wm.save_as_mainfile(filepath={solved!r})")
-        run("import, solve, save", ["blender", "--background", "--python-exit-code", "1", "--python-expr", expr])
-        if not os.path.isfile(solved):
-            raise Failure(f"no {solved} written")
-        check_step("reopen, check against the truth, export (fresh Blender)", solved, "solved", args,
-                   "--export", exported)
-        build_steps(args, work)
+        for name, source in projects(args):
+            one_project(name, source, args)
     except (Failure, subprocess.TimeoutExpired) as err:
         print(f"{PREFIX} FAIL: {err}", flush=True)
         return 1

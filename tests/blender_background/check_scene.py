@@ -38,6 +38,7 @@ from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 import bgtest  # noqa: E402
+import truth as truth_file  # noqa: E402
 from bgtest import MODULE, check  # noqa: E402
 
 TOL_PX = 0.01  # camera projection vs truth (float32 camera settings: about 1e-4)
@@ -175,7 +176,7 @@ def canonical(doc):
 
 def solved(args):
     require_addon()
-    truth, project_doc = load(args.truth), load(args.project)
+    truth, project_doc = truth_file.load(args.truth), load(args.project)
     print(f"opened {bpy.data.filepath}")
     check_data(project_doc)
     check_result(truth)
@@ -194,7 +195,7 @@ def solved(args):
 
 def built(args):
     require_addon()
-    truth, project_doc = load(args.truth), load(args.project)
+    truth = truth_file.load(args.truth)
     print(f"opened {bpy.data.filepath}")
     coll = bpy.data.collections.get("Trapeze")
     check(coll is not None, "no 'Trapeze' collection in the built scene")
