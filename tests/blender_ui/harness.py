@@ -107,16 +107,20 @@ def script_args(argv: list[str] | None = None) -> list[str]:
     return argv[argv.index("--") + 1:] if "--" in argv else []
 
 
-def parse_args(argv: list[str] | None = None, **extra: dict[str, Any]) -> argparse.Namespace:
+def parse_args(argv: list[str] | None = None, known_only: bool = False,
+               **extra: dict[str, Any]) -> argparse.Namespace:
     """``--out DIR`` (screenshots; default ``./out/ui``), ``--zip FILE`` (the
     extension to install), ``--timeout S``, plus ``extra`` options given as
-    ``name=dict(argparse keyword arguments)``."""
+    ``name=dict(argparse keyword arguments)``; ``known_only``: ignore the
+    options of the scenario's own (what :func:`run` does)."""
     p = argparse.ArgumentParser(prog="blender ... --python SCRIPT --")
     p.add_argument("--out", default=os.path.join(os.getcwd(), "out", "ui"))
     p.add_argument("--zip", default=None)
     p.add_argument("--timeout", type=float, default=300.0)
     for name, kwargs in extra.items():
         p.add_argument("--" + name.replace("_", "-"), **kwargs)
+    if known_only:
+        return p.parse_known_args(script_args(argv))[0]
     return p.parse_args(script_args(argv))
 
 
@@ -503,7 +507,7 @@ def run(scenario: Callable[[UI], Iterator[Any]], out_dir: str | None = None,
         clean_quit: bool = True) -> UI:
     """Run ``scenario(ui)`` step by step from ``bpy.app.timers``; exit Blender
     with 0 when it finished with no error, else 1 (124 on time-out)."""
-    args = parse_args() if out_dir is None or timeout is None else None
+    args = parse_args(known_only=True) if out_dir is None or timeout is None else None
     out_dir = out_dir or args.out
     timeout = timeout or args.timeout
     check(bpy.app.background is False, "harness.run needs the UI (not --background)")

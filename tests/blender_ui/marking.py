@@ -1,35 +1,50 @@
-"""UI scenario: mark a box on a synthetic photo with simulated clicks, drag,
-cancel, undo/redo, solve from the sidebar, compare with the truth.
+"""UI scenario: mark a box on a rendered synthetic photo with simulated clicks,
+drag, cancel, undo/redo, solve from the sidebar, compare with the truth.
 
     tools/blender_tier.py ui tests/blender_ui/marking.py --zip build
 
-1. Installs the extension zip in the real UI; builds a one-photo, one-box
-   synthetic scene with the extension's own ``core.synthetic`` (a 2 x 1.5 x 1
-   cuboid seen by a 1100 px camera, 1024 x 768) and draws the photo (the
-   visible faces filled, so its corners are known exactly); adds it with
-   ``trapeze.add_photo``.
-2. Enters the camera view with numpad 0, opens the sidebar's Trapeze tab and
-   starts the Mark tool with the sidebar's **Box** button (found by hovering,
-   clicked with the mouse).
+The photo is a Cycles render of a synthetic scene with known cameras and
+corners: the shipped example's (``examples/synthetic/``, issue 4) when the
+checkout has one, else the tier's own (``--synthetic DIR``, made by
+``tests/blender_background/render.py``). The first photo of its project is
+used, and the box with the most marked corners in it. The truth
+(``truth.json``, read by ``tests/blender_background/truth.py``) gives every
+corner's image position.
+
+1. Installs the extension zip in the real UI, turns Region Overlap off (the
+   sidebar then takes its own room, so the photo is not under it), removes
+   the startup scene's objects and adds the photo with ``trapeze.add_photo``;
+   when the truth's principal point is not the image centre, the photo's
+   camera body gets a free principal point (the prior a user sets in the
+   sidebar).
+2. Enters the camera view with numpad 0, opens the sidebar's Trapeze tab,
+   frames the camera with Home, and starts the Mark tool with the sidebar's
+   **Box** button (found by hovering, clicked with the mouse).
 3. Clicks the box's visible corners in the tool's order (S skips the hidden
    one) at the window pixels nearest to where the photo shows them, computed
    independently of the add-on (Blender's own ``view_frame`` projected into
-   the region, so through the view's real zoom). Every mark must be within
-   0.5 image px of its click.
+   the region, so through the view's real zoom); after the first four, with
+   the mouse near the next corner, the live wireframe guide is on screen
+   (screenshot) and in the overlay's items. Every mark must be within 0.5
+   image px of its click; the "marked" message must outlast the last click's
+   release.
 4. Drags one mark (it follows the mouse 1:1), then with Shift (slowed down by
    the preference's precision factor), taking a screenshot of the magnifier
    while the button is down; starts a new box, clicks two corners and cancels
-   it with Esc (no shape added); leaves the tool with Esc.
+   it with Esc (no shape added, and "cancelled 'box.001'" stays in the
+   header after Esc's release and a mouse move: screenshot); leaves the tool
+   with Esc.
 5. Ctrl+Z twice (both drags undone), Ctrl+Shift+Z (the first drag redone),
    Ctrl+Z (undone again): the marks are back where they were clicked.
-6. Clicks the sidebar's **Solve** button; the solved focal length and pose
-   must match the truth (the marks are the truth quantised to the view's
-   pixels) and every corner reproject within 1.5 px.
+6. Clicks the sidebar's **Solve** button; the solved focal length, principal
+   point and pose must match the truth (the marks are the truth quantised to
+   the view's pixels) and the RMS be under 1.5 px.
 
-Screenshots in ``out/ui/``: ``marking-marks.png`` (camera view, photo and
-marks), ``marking-magnifier.png`` (a Shift-drag), ``marking-solved.png``
-(the overlay with residuals after the solve), ``marking-sidebar.png`` (the
-sidebar scrolled to the solve's results).
+Screenshots in ``out/ui/``: ``marking-guide.png`` (the box half placed, its
+wireframe guide), ``marking-marks.png`` (camera view, photo and marks),
+``marking-magnifier.png`` (a Shift-drag), ``marking-cancelled.png`` (the
+header after Esc), ``marking-solved.png`` (the overlay with residuals after
+the solve), ``marking-sidebar.png`` (the sidebar scrolled to the results).
 """
 
 import json
@@ -37,19 +52,21 @@ import math
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+sys.path.insert(1, os.path.join(REPO, "tests", "blender_background"))
 
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 from bpy_extras.view3d_utils import location_3d_to_region_2d  # noqa: E402
 
+import truth as truth_file  # noqa: E402
 from harness import check, parse_args, run, until  # noqa: E402
 
-ARGS = parse_args()
+ARGS = parse_args(synthetic=dict(default=None, help="render.py's output folder (used without examples/synthetic)"))
 MODULE = "bl_ext.user_default.trapeze"
-W, H = 1024, 768
-F_TRUE = 1100.0
-PHOTO = "synthetic"  # the photo's id: add_photo names it after the file
+EXAMPLE = os.path.join(REPO, "examples", "synthetic")
 
 
 def ext(name):
@@ -59,64 +76,27 @@ def ext(name):
     return importlib.import_module(f"{MODULE}.{name}")
 
 
-# -- the synthetic photo ---------------------------------------------------------
+# -- the photo and its truth ---------------------------------------------------------
 
-def make_scene():
-    syn = ext("core.synthetic")
-    sc = syn.Scene()
-    sc.add_body("body", syn.K_matrix(F_TRUE, u0=W / 2, v0=H / 2), (W, H), principal_point="center")
-    R, t = syn.look_at((-2.5, -5.5, 3.0), (1.0, 0.75, 0.5))
-    sc.add_photo(PHOTO, "body", R, t)
-    sc.add_box("house", (2.0, 1.5, 1.0),
-               known={"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "lengths": {"a": 2.0}})
-    project, truth = sc.project(noise_px=0.0)
-    return project, truth
-
-
-def project_corners(truth, shape="house", photo=PHOTO):
-    """label -> (u, v) of all eight corners, and the camera centre (format frame)."""
-    labels = ext("core.project").BOX_LABELS
-    K, R, t = truth.K[photo], truth.R[photo], truth.t[photo]
-    X = np.asarray(truth.corners[shape], float)
-    x = (K @ (R @ X.T + t.reshape(3, 1))).T
-    uv = x[:, :2] / x[:, 2:3]
-    return dict(zip(labels, map(tuple, uv))), dict(zip(labels, X)), -R.T @ t
-
-
-def draw_photo(path, truth):
-    """The photo: sky/ground background, the visible faces filled in three greys."""
-    faces = ext("core.project").BOX_FACES
-    uv, X, centre = project_corners(truth)
-    centroid = np.mean(list(X.values()), axis=0)
-    img = np.zeros((H, W, 3), np.float32)
-    img[: H // 2] = (0.55, 0.65, 0.8)
-    img[H // 2:] = (0.35, 0.4, 0.3)
-    vv, uu = np.mgrid[0:H, 0:W] + 0.5  # pixel centres, v down
-    shades = [0.85, 0.6, 0.4]
-    visible = []
-    for name, labs in faces.items():
-        fc = np.mean([X[lab] for lab in labs], axis=0)
-        if np.dot(fc - centroid, centre - fc) <= 0:
-            continue  # faces away from the camera
-        poly = np.array([uv[lab] for lab in labs])
-        # Inside a convex polygon: the same side of every edge.
-        sides = []
-        for i in range(4):
-            (u0, v0), (u1, v1) = poly[i], poly[(i + 1) % 4]
-            sides.append((u1 - u0) * (vv - v0) - (v1 - v0) * (uu - u0))
-        inside = np.all(np.array(sides) >= 0, axis=0) | np.all(np.array(sides) <= 0, axis=0)
-        g = shades[len(visible) % 3]
-        img[inside] = (g, g * 0.95, g * 0.9)
-        visible.append(name)
-    rgba = np.ones((H, W, 4), np.float32)
-    rgba[..., :3] = img[::-1]  # Blender's rows go bottom-up
-    im = bpy.data.images.new("trapeze-synthetic", W, H, alpha=False)
-    im.pixels.foreach_set(rgba.ravel())
-    im.filepath_raw = path
-    im.file_format = "PNG"
-    im.save()
-    bpy.data.images.remove(im)
-    return visible
+def photo_set():
+    """(folder, project document, truth, photo id, box id, image path)."""
+    folder = None
+    for cand in (EXAMPLE, ARGS.synthetic):
+        if cand and all(os.path.exists(os.path.join(cand, f)) for f in ("project.json", "truth.json")):
+            folder = cand
+            break
+    check(folder, f"no rendered synthetic project: neither {EXAMPLE} nor --synthetic {ARGS.synthetic} has "
+                  "project.json and truth.json (tools/blender_tier.py runs tests/blender_background/render.py)")
+    with open(os.path.join(folder, "project.json"), encoding="utf-8") as f:
+        doc = json.load(f)
+    truth = truth_file.load(os.path.join(folder, "truth.json"))
+    photo = doc["photos"][0]
+    boxes = [s for s in doc["shapes"] if s["kind"] == "parallelepiped" and photo["id"] in s["marks"]]
+    check(boxes, f"no box is marked in photo {photo['id']} of {folder}")
+    box = max(boxes, key=lambda s: len(s["marks"][photo["id"]]))
+    image = os.path.join(folder, photo["image"])
+    check(os.path.isfile(image), f"no photo {image}")
+    return folder, doc, truth, photo["id"], box["id"], image
 
 
 # -- an independent map: image pixels <-> region pixels -----------------------------
@@ -125,15 +105,16 @@ class ViewMap:
     """From Blender's own camera frame in the region (``view_frame`` projected
     with ``location_3d_to_region_2d``), not from the add-on's maths."""
 
-    def __init__(self, ui, area, region):
+    def __init__(self, ui, area, region, size):
         scene = bpy.context.scene
         cam = scene.camera
         rv3d = ui.region_3d(area)
         pts = [location_3d_to_region_2d(region, rv3d, cam.matrix_world @ v)
                for v in cam.data.view_frame(scene=scene)]
         xs, ys = [p.x for p in pts], [p.y for p in pts]
+        self.W, self.H = size
         self.x0, self.x1, self.y0, self.y1 = min(xs), max(xs), min(ys), max(ys)
-        self.sx, self.sy = (self.x1 - self.x0) / W, (self.y1 - self.y0) / H  # region px per image px
+        self.sx, self.sy = (self.x1 - self.x0) / self.W, (self.y1 - self.y0) / self.H  # region px per image px
         self.region = region
 
     def to_region(self, uv):
@@ -160,7 +141,7 @@ def session():
     return ext("addon.overlay").current_session()
 
 
-def marks_of(shape_id, photo=PHOTO):
+def marks_of(shape_id, photo):
     get_exact = ext("addon.properties").get_exact
     s = tz().shapes.get(shape_id)
     if s is None:
@@ -172,44 +153,91 @@ def dist(a, b):
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
+def rotation_angle_deg(Ra, Rb):
+    c = (np.trace(np.asarray(Ra) @ np.asarray(Rb).T) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def pose_in_box_frame(R, t, corners):
+    """(rotation, camera centre / |a|) of a camera x = R X + t in a box's own
+    frame: corner 000 at the origin, edge a along x, b in the xy plane."""
+    X = {k: np.asarray(corners[k], float) for k in ("000", "100", "010")}
+    a, b = X["100"] - X["000"], X["010"] - X["000"]
+    e1 = a / np.linalg.norm(a)
+    e2 = b - (b @ e1) * e1
+    e2 /= np.linalg.norm(e2)
+    F = np.column_stack([e1, e2, np.cross(e1, e2)])  # box frame -> world
+    R = np.asarray(R, float)
+    centre = -R.T @ np.asarray(t, float).reshape(3)
+    return R @ F, F.T @ (centre - X["000"]) / np.linalg.norm(a)
+
+
 def scenario(ui):
     check(ARGS.zip, "this scenario needs --zip (the extension)")
+    folder, doc, truth, PHOTO, BOX, image = photo_set()
+    tp, tb = truth["photos"][PHOTO], truth["shapes"][BOX]
+    true_uv = tb["uv"][PHOTO]
+    visible = set(next(s for s in doc["shapes"] if s["id"] == BOX)["marks"][PHOTO])
+    W, H = tp["size"]
+    K = tp["K"]
+    ui.log(f"photo {image} ({W}x{H}, truth fu {K[0, 0]:g} fv {K[1, 1]:g} u0 {K[0, 2]:g} v0 {K[1, 2]:g}); "
+           f"box {BOX!r}, visible corners {sorted(visible)}")
+
     yield from ui.close_splash()
+    bpy.context.preferences.system.use_region_overlap = False
     ui.install_extension(ARGS.zip)
     area, region = ui.view3d()
     for ob in list(bpy.data.objects):  # the default cube, light and camera
         bpy.data.objects.remove(ob)
-    project, truth = make_scene()
-    true_uv, _, _ = project_corners(truth)
-    photo_path = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"{PHOTO}.png")
-    faces = draw_photo(photo_path, truth)
-    ui.log(f"photo {photo_path}: visible faces {faces}")
-
     with ui.override(area):
-        check(bpy.ops.trapeze.add_photo(filepath=photo_path) == {"FINISHED"}, "add_photo failed")
+        check(bpy.ops.trapeze.add_photo(filepath=image) == {"FINISHED"}, "add_photo failed")
     check(tz().photos.get(PHOTO) is not None, f"no photo {PHOTO!r} after add_photo")
     check(bpy.context.scene.camera == tz().photos[PHOTO].object, "the photo's camera is not the scene camera")
+    pp_free = abs(K[0, 2] - W / 2) > 1e-6 or abs(K[1, 2] - H / 2) > 1e-6
+    if pp_free:
+        body = tz().cameras[tz().photos[PHOTO].camera]
+        body.principal_point = "FREE"
+        ui.log(f"camera body {body.name!r}: principal point free (the truth's is not the image centre)")
 
-    # Camera view (numpad 0 over the viewport), then the Box button of the sidebar.
+    # Camera view (numpad 0 over the viewport), the sidebar, Home: the camera framed.
     yield from ui.press("NUMPAD_0", at=ui.center(region))
     yield until(lambda: ui.region_3d(area).view_perspective == "CAMERA", what="camera view")
     sidebar = yield from ui.sidebar(area, "Trapeze")
     yield 0.3
+    region = ui.region(area)  # without region overlap the sidebar narrowed the viewport
+    zoom0 = ui.region_3d(area).view_camera_zoom
+    yield from ui.press("HOME", at=ui.center(region))
+    yield until(lambda: ui.region_3d(area).view_camera_zoom != zoom0, what="the camera framed (Home)")
+    yield 0.2
     # (The Box button is the first of a row of three: scan the left quarter.)
     yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')", columns=(0.25, 0.12, 0.5))
     yield until(lambda: session() is not None and session().state == "MARK", what="the Mark tool")
 
     # Click the visible corners in the tool's order; S skips a hidden one.
-    vm = ViewMap(ui, area, region)
+    vm = ViewMap(ui, area, region, (W, H))
     ui.log(f"camera frame in the region: x {vm.x0:.2f}..{vm.x1:.2f}, y {vm.y0:.2f}..{vm.y1:.2f}; "
            f"{vm.sx:.4f} region px per image px")
-    visible = set(project.shapes[0].marks[PHOTO])
+    check(vm.x0 >= 0 and vm.x1 <= region.width and vm.y0 >= 0 and vm.y1 <= region.height,
+          "the photo does not fit the viewport")
     clicked = {}
     shape_id = session().marking.name
     order = ext("core.marking").BOX_CLICK_ORDER
-    for lab in order:
+    overlay = ext("addon.overlay")
+    for n, lab in enumerate(order):
         check(session().marking is not None and session().marking.next_corner() == lab,
               f"the tool asks for {session().marking and session().marking.next_corner()}, expected {lab}")
+        if n == 4:
+            # Four corners fix the live wireframe guide: the rest are guessed, drawn thin,
+            # and the next one is labelled. The mouse near it, as a user's would be.
+            pix, _ = vm.window_pixel((true_uv[lab][0] + 8, true_uv[lab][1] - 8))
+            yield from ui.move(*pix, steps=3)
+            yield 0.3
+            items = overlay.overlay_items(bpy.context.scene, region, ui.region_3d(area), session())
+            guide = [ln for ln in items["lines"] if ln[2] == overlay.COL_GUIDE]
+            ui.log(f"guide: {len(guide)} guessed edges, labels {[t for _, t, _ in items['labels'] if 'next' in t]}")
+            check(len(guide) == 9 and any(f"next: {lab}" in t for _, t, _ in items["labels"]),
+                  "no live wireframe guide after four corners")
+            ui.screenshot("marking-guide.png")
         if lab in visible:
             pix, uv_click = vm.window_pixel(true_uv[lab])
             clicked[lab] = uv_click
@@ -219,14 +247,16 @@ def scenario(ui):
         if lab != order[-1]:
             yield until(lambda: session().marking is None or session().marking.next_corner() != lab,
                         what=f"corner {lab} taken")
-    yield until(lambda: session().state == "IDLE" and len(marks_of(shape_id)) == len(visible),
+    yield until(lambda: session().state == "IDLE" and len(marks_of(shape_id, PHOTO)) == len(visible),
                 what="the box committed")
-    marks = marks_of(shape_id)
+    marks = marks_of(shape_id, PHOTO)
     errors = {lab: dist(marks[lab], clicked[lab]) for lab in clicked}
     ui.log("mark - click (image px): " + ", ".join(f"{k} {v:.3f}" for k, v in errors.items()))
     ui.log("mark - truth (image px): " + ", ".join(f"{k} {dist(marks[k], true_uv[k]):.3f}" for k in marks))
     check(max(errors.values()) < 0.5, f"a mark is {max(errors.values()):.3f} px from its click")
     yield 0.3
+    check(session().message.startswith(f"marked '{shape_id}'"),
+          f"the 'marked' message did not outlast the click's release: {session().header()!r}")
     ui.screenshot("marking-marks.png")
 
     # Drag 001 by (+24, +12) region px: it follows the mouse 1:1.
@@ -235,7 +265,7 @@ def scenario(ui):
     (x, y), _ = vm.window_pixel(before)
     yield from ui.drag(x, y, x + 24, y + 12, steps=6)
     yield until(lambda: session().state == "IDLE", what="drag finished")
-    after1 = marks_of(shape_id)[lab]
+    after1 = marks_of(shape_id, PHOTO)[lab]
     expect = (before[0] + 24 / vm.sx, before[1] - 12 / vm.sy)
     ui.log(f"drag: {before} -> {after1}, expected {expect}")
     check(dist(after1, expect) < 0.5, f"the dragged mark is {dist(after1, expect):.3f} px off")
@@ -251,25 +281,31 @@ def scenario(ui):
 
     yield from ui.drag(x, y, x + 60, y, steps=6, shift=True, hold=magnifier)
     yield until(lambda: session().state == "IDLE", what="shift-drag finished")
-    after2 = marks_of(shape_id)[lab]
+    after2 = marks_of(shape_id, PHOTO)[lab]
     moved = after2[0] - after1[0]
     ui.log(f"shift-drag: moved {moved:.3f} image px for {60 / vm.sx:.3f} (precision factor {factor})")
     check(abs(moved - 60 / vm.sx * factor) < 0.5 and abs(after2[1] - after1[1]) < 0.5,
           f"a Shift-drag of 60 region px moved the mark {moved:.3f} image px")
 
-    # A new box, two corners, Esc: cancelled, nothing added.
+    # A new box, two corners, Esc: cancelled, nothing added, and the message stays.
     n_shapes = len(tz().shapes)
     yield from ui.press("N")
     yield until(lambda: session().state == "MARK", what="a new box")
+    new_name = session().marking.name
     for lab in ("000", "100"):
         pix, _ = vm.window_pixel((true_uv[lab][0] + 30, true_uv[lab][1] + 30))
         yield from ui.click(*pix)
     yield until(lambda: len(session().marking.placed()) == 2, what="two corners of the new box")
-    yield from ui.press("ESC")
+    yield from ui.press("ESC")  # press and release
     yield until(lambda: session().state == "IDLE", what="the new box cancelled")
     check(len(tz().shapes) == n_shapes, "Esc did not cancel the new shape")
-    # (The tool's "cancelled" message is cleared by the next event, Esc's own
-    # release included, so it is not checked here.)
+    yield from ui.move(*ui.center(region), steps=2)
+    yield 0.3
+    want = f"cancelled '{new_name}'"
+    check(session().header().startswith(want + " | "),
+          f"the header lost {want!r} after Esc's release and a move: {session().header()!r}")
+    ui.log(f"header after Esc, its release and a move: {session().header()!r}")
+    ui.screenshot("marking-cancelled.png")
 
     # Esc again leaves the tool.
     yield from ui.press("ESC")
@@ -277,39 +313,62 @@ def scenario(ui):
 
     # Undo both drags, redo one, undo it again.
     at = ui.center(region)
-    for key, shift, want, what in [
+    for key, shift, want_uv, what in [
         ("Z", False, after1, "undo the Shift-drag"),
         ("Z", False, before, "undo the drag"),
         ("Z", True, after1, "redo the drag"),
         ("Z", False, before, "undo the drag again"),
     ]:
         yield from ui.press(key, ctrl=True, shift=shift, at=at)
-        yield until(lambda: dragged in marks_of(shape_id) and dist(marks_of(shape_id)[dragged], want) < 1e-3,
-                    what=what)
-    marks = marks_of(shape_id)
+        yield until(lambda: dragged in marks_of(shape_id, PHOTO)
+                    and dist(marks_of(shape_id, PHOTO)[dragged], want_uv) < 1e-3, what=what)
+    marks = marks_of(shape_id, PHOTO)
     check(max(dist(marks[k], clicked[k]) for k in clicked) < 0.5, "the marks are not back at the clicks")
 
-    # Solve with the sidebar's button.
+    # Solve with the sidebar's button (the Solve panel is near the end: scroll there first).
     sidebar = ui.region(area, "UI")
-    yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.solve(")
+    yield from ui.scroll(sidebar, 30)
+    yield 0.2
+    # (Solve may share its row with another button: scan the left quarter first.)
+    yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.solve(", columns=(0.25, 0.12, 0.5))
     yield until(lambda: bool(tz().result) and not tz().result_stale, what="a solve result", timeout=60)
     core = ext("core")
     result = core.result_from_dict(json.loads(tz().result))
     ph = result.photos[PHOTO]
-    fu, fv = ph.K[0, 0], ph.K[1, 1]
-    ui.log(f"solved: fu {fu:.2f} fv {fv:.2f} (truth {F_TRUE}), rms {ph.rms_px:.3f} px")
-    check(abs(fu - F_TRUE) / F_TRUE < 0.02, f"solved focal {fu:.1f} px, truth {F_TRUE}")
-    # The pose, up to the format's frame and the scale (no length is known):
-    # the camera's distance to corner 000 in units of edge a.
-    corners = result.shapes[shape_id].corners
-    X = {lab: np.asarray(corners[lab], float) for lab in ("000", "100")}
-    R, t = np.asarray(ph.R), np.asarray(ph.t)
-    rel_solved = np.linalg.norm(-R.T @ t - X["000"]) / np.linalg.norm(X["100"] - X["000"])
-    Xt = np.asarray(truth.corners["house"], float)
-    c_true = -truth.R[PHOTO].T @ truth.t[PHOTO]
-    rel_true = np.linalg.norm(c_true - Xt[0]) / np.linalg.norm(Xt[4] - Xt[0])  # label order 000, 001, .., 100
-    ui.log(f"camera to corner 000 in edges a: solved {rel_solved:.4f}, truth {rel_true:.4f}")
-    check(abs(rel_solved - rel_true) / rel_true < 0.02, "the solved camera distance differs from the truth")
+    fu, fv, u0, v0 = ph.K[0, 0], ph.K[1, 1], ph.K[0, 2], ph.K[1, 2]
+    ui.log(f"solved: fu {fu:.2f} fv {fv:.2f} (truth {K[0, 0]:g}), principal point ({u0:.1f}, {v0:.1f}) "
+           f"(truth ({K[0, 2]:g}, {K[1, 2]:g})), rms {ph.rms_px:.3f} px")
+    # Within the solve's own uncertainty (3 sigma: the clicks are the truth
+    # rounded to the view's pixels), and 3 %.
+    sd = {k: ph.std.get(k) for k in ("fu", "u0", "v0")}
+    ui.log("standard deviations: " + ", ".join(f"{k} {v:.2f} px" for k, v in sd.items() if v is not None))
+    check(sd["fu"] is not None and abs(fu - K[0, 0]) < 3 * sd["fu"] and abs(fu - K[0, 0]) / K[0, 0] < 0.03,
+          f"solved focal {fu:.1f} +- {sd['fu']} px, truth {K[0, 0]:g}")
+    if pp_free:
+        check(all(sd[k] is not None for k in ("u0", "v0")) and abs(u0 - K[0, 2]) < 3 * sd["u0"]
+              and abs(v0 - K[1, 2]) < 3 * sd["v0"], f"solved principal point ({u0:.1f}, {v0:.1f}) +- "
+              f"({sd['u0']}, {sd['v0']}), truth ({K[0, 2]:g}, {K[1, 2]:g})")
+    # The box's shape: b / a and c / a against the truth's.
+    sr = result.shapes[shape_id]
+    T = {k: np.asarray(tb["corners"][k], float) for k in ("000", "100", "010", "001")}
+    ta = np.linalg.norm(T["100"] - T["000"])
+    for edge, lab in (("b", "010"), ("c", "001")):
+        want_ratio = np.linalg.norm(T[lab] - T["000"]) / ta
+        got, sdl = sr.lengths[edge] / sr.lengths["a"], (sr.std.get("lengths") or {}).get(edge)
+        ui.log(f"box {edge}/a: solved {got:.4f} (+- {sdl}), truth {want_ratio:.4f}")
+        check(abs(got - want_ratio) / want_ratio < 0.03, f"box {edge}/a {got:.4f}, truth {want_ratio:.4f}")
+    # The pose, up to the scale (the tool's box has no known length) and the
+    # frame (the truth's may be another shape's): in the box's own frame
+    # (000 at the origin, a along x, b in the xy plane), the camera's rotation
+    # and its distance to corner 000 in units of edge a.
+    solved_pose = pose_in_box_frame(ph.R, ph.t, result.shapes[shape_id].corners)
+    true_pose = pose_in_box_frame(tp["R"], tp["t"], tb["corners"])
+    angle = rotation_angle_deg(solved_pose[0], true_pose[0])
+    rel_solved, rel_true = np.linalg.norm(solved_pose[1]), np.linalg.norm(true_pose[1])
+    ui.log(f"camera to corner 000 in edges a: solved {rel_solved:.4f}, truth {rel_true:.4f}; "
+           f"rotation off by {angle:.3f} deg")
+    check(abs(rel_solved - rel_true) / rel_true < 0.03, "the solved camera distance differs from the truth")
+    check(angle < 1.0, f"the solved camera rotation is {angle:.2f} deg off")
     check(ph.rms_px < 1.5, f"RMS reprojection error {ph.rms_px:.3f} px")
     ui.redraw()
     yield 0.5
