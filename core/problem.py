@@ -94,38 +94,12 @@ def build_problem(project: Project) -> Problem:
                 obs.planar_edges, obs.planar = face
             observations.append(obs)
 
-    # Groups: connected components of the photo-shape graph, in project order.
-    parent: dict[str, str] = {}
-
-    def find(k):
-        while parent.setdefault(k, k) != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
+    groups, photos, shapes = group_structure(project, [(o.photo.id, o.shape.id) for o in observations])
     for obs in observations:
-        a, b = find("p:" + obs.photo.id), find("s:" + obs.shape.id)
-        if a != b:
-            parent[b] = a
-    seen_photos = {o.photo.id for o in observations}
-    seen_shapes = {o.shape.id for o in observations}
-    photos = [p for p in project.photos if p.id in seen_photos]
-    shapes = [s for s in project.shapes if s.id in seen_shapes]
+        next(g for g in groups if obs.shape in g.shapes).observations.append(obs)
     for p in project.photos:
-        if p.id not in seen_photos:
+        if p.id not in {q.id for q in photos}:
             warnings.append(f"photo {p.id!r} has no marks: it was not solved")
-    roots: dict[str, Group] = {}
-    groups: list[Group] = []
-    for s in shapes:  # order groups by their first shape, as the format's frame rule reads
-        root = find("s:" + s.id)
-        if root not in roots:
-            roots[root] = Group(index=len(groups), photos=[], shapes=[])
-            groups.append(roots[root])
-        roots[root].shapes.append(s)
-    for p in photos:
-        roots[find("p:" + p.id)].photos.append(p)
-    for obs in observations:
-        roots[find("s:" + obs.shape.id)].observations.append(obs)
     if len(groups) > 1:
         for g in groups[1:]:
             warnings.append(
@@ -144,3 +118,38 @@ def build_problem(project: Project) -> Problem:
         shapes=shapes,
         warnings=warnings,
     )
+
+
+def group_structure(project: Project, links: list[tuple[str, str]]) -> tuple[list[Group], list[Photo], list]:
+    """Groups (connected components of photos and shapes linked by marks), in project order.
+
+    Groups are ordered by their first shape, as the format's frame rule reads;
+    returns the groups, the photos and the shapes that take part.
+    """
+    parent: dict[str, str] = {}
+
+    def find(k):
+        while parent.setdefault(k, k) != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for pid, sid in links:
+        a, b = find("p:" + pid), find("s:" + sid)
+        if a != b:
+            parent[b] = a
+    seen_photos = {p for p, _ in links}
+    seen_shapes = {s for _, s in links}
+    photos = [p for p in project.photos if p.id in seen_photos]
+    shapes = [s for s in project.shapes if s.id in seen_shapes]
+    roots: dict[str, Group] = {}
+    groups: list[Group] = []
+    for s in shapes:
+        root = find("s:" + s.id)
+        if root not in roots:
+            roots[root] = Group(index=len(groups), photos=[], shapes=[])
+            groups.append(roots[root])
+        roots[root].shapes.append(s)
+    for p in photos:
+        roots[find("p:" + p.id)].photos.append(p)
+    return groups, photos, shapes

@@ -564,12 +564,6 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         arr = np.array([corners[lab] for lab in labels])
         _check_separated(w, arr, labels)
         for face_name, face in BOX_FACES.items():
-            if all(lab in corners for lab in face) and not _convex(np.array([corners[lab] for lab in face])):
-                raise DegenerateInputError(
-                    f"{w}: face {face_name} ({' '.join(face)} around it) crosses itself in the photo: two corner "
-                    "labels are swapped; check which corner is which",
-                    field=w,
-                )
             present = [lab for lab in face if lab in corners]
             if len(present) >= 3:
                 idx = [labels.index(lab) for lab in present]
@@ -582,6 +576,12 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
                         why=f"face {face_name} is seen edge-on",
                         fix="use a photo that shows the face at an angle, or leave one of its corners unmarked",
                     )
+            if len(present) == 4 and not _convex(np.array([corners[lab] for lab in face])):
+                raise DegenerateInputError(
+                    f"{w}: face {face_name} ({' '.join(face)} around it) crosses itself in the photo: two corner "
+                    "labels are swapped; check which corner is which",
+                    field=w,
+                )
         box.marks[pid] = corners
     if box.marks and not any(len(c) >= 6 for c in box.marks.values()):
         rd.fail(

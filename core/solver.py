@@ -23,7 +23,7 @@ from .bundle import Bundle
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation
-from .linear import calibrate, enforce_priors, principal_point_px
+from .linear import calibrate, enforce_priors, plausible, principal_point_px
 from .poses import Placement, place
 from .problem import Problem, build_problem
 from .result import PhotoResult, Result, ShapeResult
@@ -75,19 +75,38 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 f"camera {_body_name(b)}: {cal.failures[b.id]}, and the linear method has no other start: "
                 "solve with refinement, or add priors (principal_point \"center\", right angles, known ratios)"
             )
-        K = _fallback_start(problem, K, failed)
+        start = _fallback_start(problem, K, failed, cal.failures)
+        if start == "minimal":
+            b = failed[0]
+            raise UnderdeterminedError(
+                f"camera {_body_name(b)}: {cal.failures[b.id]}, and with as many unknowns as marked coordinates "
+                "no camera fits the marks exactly: check the marks, or add priors that the camera or shapes "
+                "satisfy (aspect 1.0, principal_point \"center\", known angles or ratios), or mark more"
+            )
+        if start is None:
+            b = failed[0]
+            raise UnderdeterminedError(
+                f"camera {_body_name(b)}: {cal.failures[b.id]}, and no plausible camera fits the marks: check the "
+                "marks, or add priors that the camera or shapes satisfy (aspect 1.0, principal_point \"center\", "
+                "known angles or ratios)"
+            )
         method = "sweep+bundle"
     if warm_start is not None:
         for b in problem.bodies:
             ps = [p for p in problem.photos if p.camera == b.id and p.id in warm_start.photos]
             if ps:
                 K[b.id] = enforce_priors(warm_start.photos[ps[0].id].K, b, ps[0].size)
-    placement = place(problem, K)
+    if method == "sweep+bundle":
+        placement, bundle, x = start  # already refined
+        refined = True
+    else:
+        placement = place(problem, K)
+        bundle = Bundle(problem, K, placement)
+        x = bundle.x0()
+        refined = False
     warnings += placement.warnings
     for pid in placement.unplaced_photos:
         warnings.append(f"photo {pid!r} could not be placed: it was not solved")
-    bundle = Bundle(problem, K, placement)
-    x = bundle.x0()
     if warm_start is not None:
         x = _warm_x(bundle, x, warm_start)
     n, m = bundle.layout.n, bundle.m
@@ -95,8 +114,9 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         _raise_underdetermined(bundle, x, f"the marks give {m} coordinates for {n} unknowns")
     iterations = 0
     if refine:
-        x, info = bundle.solve(x)
-        iterations = int(info["nfev"])
+        if not refined:
+            x, info = bundle.solve(x)
+            iterations = int(info["nfev"])
         _check_solution(bundle, x)
     result, J = _result(bundle, x, method, warnings, iterations)
     if refine:
@@ -104,6 +124,16 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             cov = _covariance(bundle, J)
         except SingularNormalMatrix as e:
             null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
+            if method == "sweep+bundle":
+                # The linear method had no solution and the best fit is degenerate:
+                # the marks and priors admit no good camera.
+                b = failed[0]
+                free = _describe_param(bundle, _most_free(bundle, null)).split(":")[1].split(" is not fixed")[0].strip()
+                raise UnderdeterminedError(
+                    f"camera {_body_name(b)}: {cal.failures[b.id]}, and the best fit leaves {free} free: check the marks, "
+                    "or add priors that the camera or shapes satisfy (aspect 1.0, principal_point \"center\", "
+                    "known angles or ratios)"
+                ) from None
             _raise_underdetermined(bundle, x, null=null)
         if uncertainty:
             _uncertainty(bundle, x, cov, result, sigma_px)
@@ -117,18 +147,27 @@ def _body_name(body) -> str:
 # --------------------------------------------------------------------------- starts
 
 
-def _fallback_start(problem: Problem, K: dict, failed) -> dict:
-    """A start for bodies the linear method could not calibrate.
+def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
+    """A refined solution for bodies the linear method could not calibrate.
 
     Sweeps a focal length (in image sizes) common to the failed bodies, with
     their principal point, aspect and skew at the priors (or centre, 1, 0),
-    and keeps the one whose short refinement fits the marks best.
+    refines each start briefly and the three best to convergence (the cost can
+    be flat in the focal length, so a short refinement alone may rank the
+    basins wrongly), and keeps the plausible camera (focal length and
+    principal point within reason, every shape in front) that fits best. The
+    starts include the focal length the linear equations give once the other
+    intrinsics are held at their priors (`reduced_focal`). Returns (placement, bundle, x)
+    or None when no start gives a plausible camera.
     """
-    best, best_cost = None, np.inf
-    for k in np.geomspace(0.35, 6.0, 11):
+    reduced = reduced_focal(problem, failed)
+    starts = ([reduced] if reduced else []) + list(np.geomspace(0.35, 6.0, 11))
+    sizes = {p.camera: p.size for p in problem.photos}
+    trials = []
+    for k in starts:  # a short refinement of every start...
         trial = dict(K)
         for b in failed:
-            size = next(p.size for p in problem.photos if p.camera == b.id)
+            size = sizes[b.id]
             f = b.focal_px if b.focal_px is not None else k * max(size)
             aspect = b.aspect if b.aspect is not None else 1.0
             pp = principal_point_px(b, np.eye(3)) if isinstance(b.principal_point, tuple) else None
@@ -138,23 +177,60 @@ def _fallback_start(problem: Problem, K: dict, failed) -> dict:
             placement = place(problem, trial)
             bundle = Bundle(problem, trial, placement)
             if bundle.m < bundle.layout.n:
-                return trial  # under-determined: let the caller's rank analysis say so
-            x, info = bundle.solve(bundle.x0(), max_nfev=40, tol=1e-6)
-            cost = info["cost"]
-            if np.all(bundle.depths(x) > 0) and cost < best_cost:
-                best, best_cost = bundle, cost
-                best_x = x
+                return placement, bundle, bundle.x0()  # under-determined: the rank analysis says so
+            if bundle.m == bundle.layout.n and any("positive definite" in failures.get(b.id, "") for b in failed):
+                # As many unknowns as coordinates: an exact fit would satisfy every
+                # linear equation, so its omega would be the (indefinite) linear one;
+                # none exists, and a minimum that fits inexactly has a singular
+                # Jacobian (J^T r = 0 with J square). Every best fit is degenerate.
+                return "minimal"
+            x, info = bundle.solve(bundle.x0(), max_nfev=10 * (bundle.layout.n + 1))
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             continue
-    if best is None:
-        b = failed[0]
-        raise UnderdeterminedError(
-            f"camera {_body_name(b)}: no camera explains the marks (the linear method failed and no focal length "
-            "fits): check the marks and the priors"
-        )
-    return {b.id: best.K(best_x, b.id) for b in best.layout.bodies} | {
-        k: v for k, v in K.items() if k not in {b.id for b in best.layout.bodies}
-    }
+        trials.append((info["cost"], placement, bundle, x))
+    best, best_cost = None, np.inf
+    for _, placement, bundle, x in sorted(trials, key=lambda t: t[0])[:3]:  # ...then the best three in full
+        x, info = bundle.solve(x, max_nfev=50 * (bundle.layout.n + 1))
+        ok = np.all(bundle.depths(x) > 0) and all(plausible(bundle.K(x, b.id), sizes[b.id]) for b in failed)
+        if ok and info["cost"] < best_cost:
+            best, best_cost = (placement, bundle, x), info["cost"]
+    return best
+
+
+def reduced_focal(problem: Problem, failed) -> float | None:
+    """The focal length (in image sizes) the linear equations give with the other intrinsics at their priors.
+
+    With the principal point p, the aspect tau and zero skew fixed (at the
+    priors, or the centre and 1), omega = A / f^2 + e3 e3^T in normalised
+    coordinates, linear in 1 / f^2: each linear equation r gives
+    (r . A) / f^2 + r . e3e3 = 0, solved in least squares. None when the
+    equations leave it free or ask for a negative 1 / f^2.
+    """
+    from .geometry import normalizer
+    from .linear import shape_rows
+
+    num = den = 0.0
+    for o in problem.observations:
+        b = problem.body_of(o.photo)
+        if b not in failed:
+            continue
+        N = normalizer(o.photo.size)
+        pp = principal_point_px(b, N) or (o.photo.size[0] / 2, o.photo.size[1] / 2)
+        p = N @ np.array([pp[0], pp[1], 1.0])
+        tau = b.aspect or 1.0
+        A = np.array([[1.0, 0, -p[0]], [0, 1 / tau**2, -p[1] / tau**2], [-p[0], -p[1] / tau**2, p[0] ** 2 + p[1] ** 2 / tau**2]])
+        a_vec = A[np.triu_indices(3)]
+        e_vec = np.array([0, 0, 0, 0, 0, 1.0])
+        for r in shape_rows(o, np.eye(3)):
+            r = r / np.linalg.norm(r)
+            num += (r @ a_vec) * (r @ e_vec)
+            den += (r @ a_vec) ** 2
+    if den <= 0:
+        return None
+    u = -num / den
+    if u <= 0:
+        return None
+    return float(1.0 / np.sqrt(u))  # in units of the normaliser's scale, max(W, H)
 
 
 def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:

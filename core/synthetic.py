@@ -23,14 +23,23 @@ from .project import BOX_FACES, BOX_LABELS, CameraBody, Parallelepiped, Photo, P
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
 
-def look_at(center, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """camera_from_world (R, t) for a camera at `center` looking at `target` (OpenCV axes)."""
+def look_at(center, target, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """camera_from_world (R, t) for a camera at `center` looking at `target` (OpenCV axes).
+
+    `roll_deg` turns the camera about its optical axis. Held level (no roll),
+    every horizontal vanishing line is horizontal in the image, a special
+    position that makes some priors (zero skew with a box's right angles)
+    carry no information; hand-held photos are never exactly level.
+    """
     c, f = np.asarray(center, float), np.asarray(target, float) - np.asarray(center, float)
     f = f / np.linalg.norm(f)
     right = np.cross(f, up)
     right = right / np.linalg.norm(right)
     down = np.cross(f, right)
     R = np.vstack([right, down, f])
+    if roll_deg:
+        a = math.radians(roll_deg)
+        R = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]]) @ R
     return R, -R @ c
 
 
@@ -221,13 +230,14 @@ class Scene:
 
     def _truth(self, project: Project) -> Truth:
         """Cameras and corners in each group's frame (the format's rule)."""
-        from .problem import build_problem  # late import: problem imports project only
+        from .problem import group_structure  # late import: problem imports project only
 
-        problem = build_problem(project)
+        links = [(pid, s.id) for s in project.shapes for pid in s.marks]
+        groups = group_structure(project, links)[0]
         shape_by_id = {s.id: s for s in self.shapes}
         photo_by_id = {p.id: p for p in self.photos}
         truth = Truth(K={}, R={}, t={}, corners={}, params={}, body_K={b.id: b.K for b in self.bodies}, scale={})
-        for g in problem.groups:
+        for g in groups:
             first = shape_by_id[g.shapes[0].id]
             Rf, of = first.frame
             known_len = any(
@@ -281,7 +291,7 @@ def orbit_camera(rng, target, distance, azimuth_deg=None, elevation_deg=None, ji
     target = np.asarray(target, float)
     C = target + distance * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     aim = target + jitter * distance * rng.uniform(-0.1, 0.1, 3)
-    return look_at(C, aim)
+    return look_at(C, aim, roll_deg=rng.uniform(-8.0, 8.0))
 
 
 def box_scene(
@@ -372,10 +382,10 @@ def paper_simulation(seed: int) -> Scene:
                 # give the same right-angle equation.
                 phi = rng.uniform(0, 2 * np.pi)
                 uu, vv = math.cos(phi) * u + math.sin(phi) * v, -math.sin(phi) * u + math.cos(phi) * v
-                Lx = rng.uniform(0.25, 0.35) * min(lu, lv)
+                Lx = rng.uniform(0.4, 0.55) * min(lu, lv)  # 100-150 px in the image, as in the paper
                 r = rng.uniform(0.5, 1.5)
                 height = rng.uniform(0.7, 1.0) * Lx
-                centre = fo + rng.uniform(0.35, 0.65) * lu * u + rng.uniform(0.35, 0.65) * lv * v
+                centre = fo + rng.uniform(0.4, 0.6) * lu * u + rng.uniform(0.4, 0.6) * lv * v
                 X1 = centre - 0.5 * Lx * uu - 0.5 * height * vv
                 scene.add_trapezium(f"trap{n}", X1, uu, vv, Lx, r, height / Lx, 90.0, known={"r": r, "angle_deg": 90})
                 n += 1
@@ -386,7 +396,7 @@ def paper_simulation(seed: int) -> Scene:
         x = np.vstack([s.points for s in scene.shapes]) @ R.T + t
         if np.all(x[:, 2] > 0) and uv[:, 0].min() > 20 and uv[:, 0].max() < 1004 and uv[:, 1].min() > 20 and uv[:, 1].max() < 748:
             sizes = [np.ptp(scene.pixels(photo, s.points), axis=0).max() for s in scene.shapes]
-            if min(sizes) > 60:
+            if min(sizes) > 90:
                 scene.photos.append(photo)
                 return scene
     raise ValueError("paper_simulation: no valid view found")
@@ -436,7 +446,7 @@ def facade_scene(
             az = rng.uniform(0, 2 * np.pi)
             d = distance * (1 + 0.25 * (n - 1)) * rng.uniform(0.9, 1.2)
             direction = np.array([math.sin(off) * math.cos(az), -math.cos(off), math.sin(off) * math.sin(az)])
-            R, t = look_at(target + d * direction, target + rng.uniform(-0.1, 0.1, 3))
+            R, t = look_at(target + d * direction, target + rng.uniform(-0.1, 0.1, 3), roll_deg=rng.uniform(-8.0, 8.0))
             photo = SynPhoto(f"photo{j}", body, R, t)
             pts = np.vstack([s.points for s in scene.shapes])
             uv = scene.pixels(photo, pts)
@@ -480,7 +490,7 @@ def street_scene(seed: int, n_photos: int = 20, n_boxes: int = 10, size=(1024, 7
             el = math.radians(rng.uniform(15, 35))
             d = (2.2 + 1.6 * per_photo) * rng.uniform(0.95, 1.15)
             C = target + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-            R, t = look_at(C, target)
+            R, t = look_at(C, target, roll_deg=rng.uniform(-8.0, 8.0))
             photo = SynPhoto(f"photo{j}", "cam", R, t)
             uv = scene.pixels(photo, pts)
             if np.all(pts @ R.T[:, 2] + t[2] > 0.1) and uv.min() > 0.03 * w and uv[:, 0].max() < 0.97 * w and uv[:, 1].max() < h - 0.03 * w:

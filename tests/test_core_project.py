@@ -1,0 +1,132 @@
+"""The project file: reading, validation messages, lossless writing."""
+
+import json
+
+import numpy as np
+import pytest
+
+from trapeze import core
+from trapeze.core import synthetic as syn
+
+
+def _text(d):
+    return json.dumps(d)
+
+
+def _example():
+    return {
+        "format": "trapeze.project",
+        "version": 1,
+        "units": "m",
+        "photos": [
+            {"id": "front", "image": "images/front.jpg", "size": [1024, 768], "camera": "body"},
+            {"id": "side", "size": [1024, 768]},
+        ],
+        "cameras": [{"id": "body", "skew": 0, "aspect": 1.0, "principal_point": "center", "focal_px": None}],
+        "shapes": [
+            {
+                "id": "house",
+                "kind": "parallelepiped",
+                "known": {"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "lengths": {"c": 6.5}, "ratios": {"b/a": 0.7}},
+                "marks": {
+                    "front": {
+                        "000": [412.3, 530.1], "100": [702.8, 545.0], "010": [301.2, 498.7], "001": [410.9, 210.4],
+                        "101": [705.1, 230.2], "011": [298.8, 188.0], "110": [590.0, 515.2],
+                    }
+                },
+            },
+            {
+                "id": "window",
+                "kind": "trapezium",
+                "known": {"r": 1.0, "angle_deg": 90, "t": None, "isosceles": False},
+                "marks": {"front": [[450.0, 300.0], [520.0, 302.0], [451.0, 380.0], [519.0, 381.0]]},
+            },
+        ],
+    }
+
+
+def test_the_contract_example_reads_with_every_field():
+    p = core.parse_project(_example(), source="x.json", base_dir="/data/proj")
+    assert [ph.id for ph in p.photos] == ["front", "side"]
+    body = p.camera("body")
+    assert (body.skew, body.aspect, body.principal_point, body.focal_px) == (0.0, 1.0, "center", None)
+    # a photo without a camera gets a camera of its own with the defaults
+    side = p.camera(p.photo("side").camera)
+    assert side.implicit and (side.skew, side.aspect, side.principal_point, side.focal_px) == (0.0, 1.0, None, None)
+    house = p.shape("house")
+    assert house.lengths == {"c": 6.5} and house.ratios == {"b/a": 0.7} and len(house.marks["front"]) == 7
+    win = p.shape("window")
+    assert win.r == 1.0 and win.angle_deg == 90.0 and win.t is None and win.marks["front"].shape == (4, 2)
+    assert p.image_path(p.photo("front")) == "/data/proj/images/front.jpg"
+    assert p.warnings == []
+
+
+def test_writing_is_lossless():
+    d = _example()
+    d["photos"][0]["exif"] = {"make": "x"}  # unknown fields survive a round trip
+    p = core.parse_project(d)
+    assert p.warnings == ["photos['front'].exif: unknown field ignored"]
+    out = core.project_to_dict(p)
+    again = core.project_to_dict(core.parse_project(out))
+    assert out == again
+    assert out["photos"][0]["exif"] == {"make": "x"} and "camera" not in out["photos"][1]
+    for a, b in zip(out["shapes"], d["shapes"]):
+        assert a["marks"] == json.loads(json.dumps(b["marks"]))
+
+
+def test_save_is_atomic_and_reads_back(tmp_path):
+    proj, _ = syn.box_scene(3, n_photos=2, n_boxes=1).project(noise_px=0.3, rng=1)
+    path = tmp_path / "p.json"
+    core.save_project(proj, str(path))
+    back = core.load_project(str(path))
+    for s, t in zip(proj.shapes, back.shapes):
+        for pid in s.marks:
+            for lab in s.marks[pid]:
+                assert np.array_equal(s.marks[pid][lab], t.marks[pid][lab])  # exact doubles
+    assert [f.name for f in tmp_path.iterdir()] == ["p.json"]  # no temporary left behind
+
+
+def test_cyclic_corners_map_to_the_papers_order():
+    cyc = np.array([[0, 0], [10, 0], [10, 5], [0, 5]], float)  # around the shape
+    X = core.trapezium_from_cyclic(cyc)
+    assert np.array_equal(X, [[0, 0], [10, 0], [0, 5], [10, 5]])  # X1X2 || X3X4, same way
+    assert np.array_equal(core.trapezium_to_cyclic(X), cyc)
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda d: d.update(format="other"), "format"),
+        (lambda d: d.update(version=2), "version"),
+        (lambda d: d["photos"].append(dict(d["photos"][0])), "photos['front'].id"),
+        (lambda d: d["photos"][0].update(camera="nope"), "photos['front'].camera"),
+        (lambda d: d["photos"][0].update(size=[0, 768]), "photos['front'].size"),
+        (lambda d: d["shapes"][1].update(kind="circle"), "shapes['window'].kind"),
+        (lambda d: d["shapes"][1]["marks"].update(ghost=[[1, 1]] * 4), "shapes['window'].marks['ghost']"),
+        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [float("nan"), 3.0]), "shapes['window'].marks['front'][0]"),
+        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [2000.0, 3.0]), "shapes['window'].marks['front'][0]"),
+        (lambda d: d["shapes"][0]["marks"]["front"].pop("110"), None),  # 6 corners: still fine
+    ],
+)
+def test_bad_fields_are_named(mutate, field):
+    d = _example()
+    mutate(d)
+    if field is None:
+        core.parse_project(d)
+        return
+    with pytest.raises(core.TrapezeError) as e:
+        core.parse_project(d, source="p.json")
+    assert e.value.field.startswith(field) or field in str(e.value)
+    assert "\n" not in str(e.value) and ": " in str(e.value)
+
+
+def test_too_few_box_corners_and_coincident_marks():
+    d = _example()
+    for lab in ("110", "011", "101"):
+        d["shapes"][0]["marks"]["front"].pop(lab)
+    with pytest.raises(core.ProjectFormatError, match="at least six corners"):
+        core.parse_project(d)
+    d = _example()
+    d["shapes"][1]["marks"]["front"][1] = [450.3, 300.2]
+    with pytest.raises(core.DegenerateInputError, match="same point"):
+        core.parse_project(d)

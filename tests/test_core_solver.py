@@ -1,0 +1,429 @@
+"""The solver on seeded synthetic scenes: every case of the paper, exact without noise.
+
+Without noise every recovered quantity must match the truth to 1e-6 relative
+(the solver works in double precision; 1e-6 leaves room for the
+conditioning of each scene). The truth from `core.synthetic` is expressed in
+the format's frames, so results compare field by field.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from trapeze import core
+from trapeze.core import synthetic as syn
+from trapeze.core.geometry import normalizer, omega_from_K
+from trapeze.core.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view, trapezium_invariants
+from trapeze.core.problem import build_problem
+
+EXACT = 1e-6
+
+
+def assert_matches_truth(result, truth, tol=EXACT, shapes=True):
+    assert set(result.photos) == set(truth.K)
+    for pid, p in result.photos.items():
+        K = truth.K[pid]
+        assert np.abs(p.K - K).max() / K[0, 0] < tol, (pid, p.K, K)
+        assert np.abs(p.R - truth.R[pid]).max() < tol, pid
+        scale = max(1.0, np.linalg.norm(truth.t[pid]))
+        assert np.abs(p.t - truth.t[pid]).max() / scale < tol, pid
+    if shapes:
+        for sid, s in result.shapes.items():
+            P = np.array([s.corners[lab] for lab in core.BOX_LABELS]) if s.kind == "parallelepiped" else np.asarray(s.corners)
+            T = truth.corners[sid]
+            assert np.abs(P - T).max() / max(1.0, np.abs(T).max()) < tol, sid
+
+
+# --------------------------------------------------------------------------- 1. trapezia (§1.2, §2.1)
+
+
+def test_trapezium_invariants_from_omega_use_the_corrected_eq_5():
+    sc = syn.facade_scene(0, shapes=(("t", dict(r=0.55, t=0.9, angle_deg=70.0), {"r": 0.55}),))
+    proj, truth = sc.project()
+    obs = build_problem(proj).observations[0]
+    N = obs.N
+    m = np.column_stack([obs.uv, np.ones(4)]) @ N.T
+    view = planar_view(m, 0.55)
+    omega = omega_from_K(N @ truth.body_K["cam"])
+    t, theta = trapezium_invariants(omega, view)
+    assert t == pytest.approx(0.9, rel=1e-9) and theta == pytest.approx(70.0, rel=1e-9)
+    # The printed eq. (5), with (r q2 m2 - q1 m1), gets the angle wrong when r != 1.
+    q = np.linalg.solve(np.column_stack([-m[0], m[1], m[2]]), m[3])
+    a, b = 0.55 * q[2] * m[2] - q[0] * m[0], 0.55 * q[1] * m[1] - q[0] * m[0]
+    printed_cos_over_t = (a @ omega @ b) / (a @ omega @ a)
+    assert abs(printed_cos_over_t * t - math.cos(math.radians(70.0))) > 0.05
+
+
+TRAPEZIUM_CASES = {
+    "right trapezium": (dict(r=0.6, t=0.8, angle_deg=90.0), {"r": 0.6, "angle_deg": 90}),
+    "isosceles, known t": (dict(r=0.6, t=0.8, angle_deg=math.degrees(math.acos(0.2 / 0.8))), {"r": 0.6, "isosceles": True, "t": 0.8}),
+    "known t and angle": (dict(r=0.7, t=0.9, angle_deg=65.0), {"r": 0.7, "t": 0.9, "angle_deg": 65}),
+    "rectangle": (dict(r=1.0, t=0.7, angle_deg=90.0), {"r": 1, "angle_deg": 90}),
+    "parallelogram, known t and angle": (dict(r=1.0, t=0.8, angle_deg=60.0), {"r": 1, "t": 0.8, "angle_deg": 60}),
+    "rhombus, known angle": (dict(r=1.0, t=1.0, angle_deg=70.0), {"r": 1, "t": 1, "angle_deg": 70}),
+    "square": (dict(r=1.0, t=1.0, angle_deg=90.0), {"r": 1, "t": 1, "angle_deg": 90}),
+}
+
+
+@pytest.mark.parametrize("refine", [False, True])
+@pytest.mark.parametrize("case", list(TRAPEZIUM_CASES))
+def test_one_trapezium_in_one_photo_calibrates_the_focal_length(case, refine):
+    prm, known = TRAPEZIUM_CASES[case]
+    sc = syn.facade_scene(11, shapes=(("t", prm, known),))
+    proj, truth = sc.project()
+    res = core.solve(proj, refine=refine)
+    assert_matches_truth(res, truth)
+    assert res.shapes["t"].t == pytest.approx(prm["t"], rel=EXACT)
+    assert res.shapes["t"].angle_deg == pytest.approx(prm["angle_deg"], rel=EXACT)
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_rectangles_in_three_photos_give_the_principal_point(refine):
+    # Zhang-like: one right angle a photo, square pixels, zero skew; three photos fix f, u0, v0.
+    sc = syn.facade_scene(1, n_photos=3, priors={"principal_point": None}, K=syn.K_matrix(1150.0, u0=530.0, v0=371.0))
+    proj, truth = sc.project()
+    assert_matches_truth(core.solve(proj, refine=refine), truth)
+
+
+def test_a_square_in_two_photos_gives_the_principal_point():
+    shapes = (("sq", dict(r=1.0, t=1.0, angle_deg=90.0), {"r": 1, "t": 1, "angle_deg": 90}),)
+    sc = syn.facade_scene(2, n_photos=2, priors={"principal_point": None}, shapes=shapes, K=syn.K_matrix(1000.0, u0=500.0, v0=400.0))
+    proj, truth = sc.project()
+    assert_matches_truth(core.solve(proj, refine=False), truth)
+
+
+def test_a_trapezium_with_only_quadratic_priors_is_solved_by_the_fallback():
+    # A known angle alone is quadratic in omega: the linear method has nothing,
+    # the focal sweep starts the bundle adjustment, which finds the solution.
+    shapes = (("t", dict(r=0.8, t=0.9, angle_deg=72.0), {"r": 0.8, "angle_deg": 72}),)
+    sc = syn.facade_scene(4, n_photos=2, shapes=shapes)
+    proj, truth = sc.project()
+    res = core.solve(proj)
+    assert res.method == "sweep+bundle"
+    assert_matches_truth(res, truth)
+
+
+# --------------------------------------------------------------------------- 2. boxes (§1.3, §2.2)
+
+
+def test_M_from_six_corners_by_the_paper_equals_the_dlt():
+    proj, _ = syn.box_scene(0).project(visible_only=False)
+    obs = build_problem(proj).observations[0]
+    marks = proj.shapes[0].marks["photo0"]
+    labels = list(COHEMLINE_LABELS)
+    m = np.column_stack([np.array([marks[lab] for lab in labels]), np.ones(6)]) @ obs.N.T
+    M_paper = cohemline_M(m)
+    M_dlt = box_view_dlt(labels, m).M
+    k = np.sum(M_paper * M_dlt) / np.sum(M_dlt * M_dlt)
+    assert np.abs(M_paper - k * M_dlt).max() / np.abs(M_paper).max() < 1e-9
+
+
+@pytest.mark.parametrize("refine", [False, True])
+@pytest.mark.parametrize(
+    "priors",
+    [{"principal_point": "center"}, {"principal_point": None}, {"principal_point": None, "aspect": None}],
+)
+def test_one_photo_of_a_cuboid(priors, refine):
+    K = syn.K_matrix(1100.0, 1100.0 * (1.07 if priors.get("aspect", 1) is None else 1.0), 530.0, 371.0)
+    if priors["principal_point"] == "center":
+        K = syn.K_matrix(1100.0, u0=512.0, v0=384.0)
+    proj, truth = syn.box_scene(2, priors=priors, K=K).project()
+    if priors.get("aspect", 1) is None:
+        # three vanishing points give four equations on omega: not five
+        with pytest.raises(core.UnderdeterminedError, match="aspect|focal|principal"):
+            core.solve(proj, refine=refine)
+        return
+    assert_matches_truth(core.solve(proj, refine=refine), truth)
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_photos_sharing_a_body_and_boxes(refine):
+    proj, truth = syn.box_scene(5, n_photos=3, n_boxes=2, priors={"principal_point": None}).project()
+    res = core.solve(proj, refine=refine)
+    assert_matches_truth(res, truth)
+    for sid in ("box0", "box1"):
+        for n, v in truth.params[sid]["lengths"].items():
+            assert res.shapes[sid].lengths[n] == pytest.approx(v, rel=EXACT)
+
+
+def test_infinite_homographies_tie_photos_of_different_bodies():
+    # Each photo its own body: the only link is the boxes (eq. 37 across bodies).
+    proj, truth = syn.box_scene(8, n_photos=3, n_boxes=2, shared_body=False, priors={"principal_point": "center"}).project()
+    assert_matches_truth(core.solve(proj, refine=False), truth)
+
+
+def test_a_box_with_unknown_angles_is_self_calibrated_from_a_shared_body():
+    # No prior on the box at all: the infinite homographies between photos of
+    # one body (H^T w H = w) and the camera priors calibrate, then the box's
+    # angles come out.
+    sc = syn.Scene()
+    K = syn.K_matrix(1000.0, u0=512, v0=384)
+    sc.add_body("cam", K, (1024, 768), principal_point="center")
+    sc.add_box("b", (1.0, 0.8, 0.6), angles_deg=(80.0, 75.0, 95.0), origin=(-0.5, -0.4, 0.0), known={})
+    rng = np.random.default_rng(3)
+    for j, az in enumerate((200.0, 250.0, 300.0)):
+        R, t = syn.look_at(4.0 * np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.6]), (0, 0, 0.3))
+        sc.add_photo(f"p{j}", "cam", R, t)
+    proj, truth = sc.project()
+    res = core.solve(proj)
+    assert_matches_truth(res, truth)
+    for k, v in (("ab", 80.0), ("bc", 75.0), ("ca", 95.0)):
+        assert res.shapes["b"].angles_deg[k] == pytest.approx(v, rel=EXACT)
+    del rng
+
+
+def test_known_ratios_and_angles_other_than_right():
+    known = {"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "ratios": {"b/a": None}}
+    sc = syn.box_scene(6, priors={"principal_point": None, "aspect": None}, K=syn.K_matrix(1050.0, 1120.0, 520.0, 380.0))
+    true = sc.shapes[0].params["lengths"]
+    sc.shapes[0].known = {"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "ratios": {"b/a": true["b"] / true["a"]}}
+    proj, truth = sc.project()
+    assert_matches_truth(core.solve(proj, refine=False), truth)  # the ratio is the fifth equation
+    del known
+
+
+# --------------------------------------------------------------------------- 3. mixed projects
+
+
+def _mixed_scene():
+    """Two boxes, a window on box 0, two bodies, and a photo tied to the rest by its body only."""
+    sc = syn.Scene()
+    Ka, Kb = syn.K_matrix(1100.0, u0=512, v0=384), syn.K_matrix(800.0, u0=320, v0=240)
+    sc.add_body("a", Ka, (1024, 768), principal_point="center")
+    sc.add_body("b", Kb, (640, 480), principal_point="center")
+    sc.add_box("house", (1.2, 0.9, 0.8), origin=(-1.4, -0.45, 0.0))
+    sc.add_box("shed", (0.7, 0.6, 0.5), origin=(0.6, -0.3, 0.0))
+    sc.add_trapezium("window", (-1.1, -0.45, 0.3), (1, 0, 0), (0, 0, 1), 0.4, 1.0, 0.8, 90.0, known={"r": 1, "angle_deg": 90})
+    # a sign far away, seen by one photo of body a only
+    sc.add_trapezium("sign", (10.0, 5.0, 0.5), (0, 1, 0), (0, 0, 1), 0.8, 1.0, 0.5, 90.0, known={"r": 1, "angle_deg": 90})
+    sc.shapes[-1].corners = {"p3": None}
+    for j, (az, body) in enumerate(((230.0, "a"), (270.0, "a"), (300.0, "b"))):
+        R, t = syn.look_at(6.0 * np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.5]), (-0.3, 0, 0.3))
+        sc.add_photo(f"p{j}", body, R, t)
+        for s in sc.shapes[:3]:
+            s.corners = (s.corners or {}) | {f"p{j}": None}
+    R, t = syn.look_at((10.0 - 3.0, 5.0 + 0.7, 1.5), (10.0, 5.4, 0.7))
+    sc.add_photo("p3", "a", R, t)
+    return sc
+
+
+def test_mixed_project_groups_bodies_and_frames():
+    proj, truth = _mixed_scene().project()
+    res = core.solve(proj)
+    assert_matches_truth(res, truth)
+    assert [g["frame"] for g in res.groups] == ["house", "sign"]
+    assert res.photos["p3"].group == 1 and res.photos["p0"].group == 0
+    assert any("share no shape" in w and "'p3'" in w and "'sign'" in w for w in res.warnings)
+    # the window, seen in several photos, is placed in the house's frame
+    assert res.shapes["window"].group == 0
+
+
+def test_photos_tied_by_a_body_only_share_its_intrinsics_under_noise():
+    proj, truth = _mixed_scene().project(noise_px=0.3, rng=4)
+    res = core.solve(proj)
+    assert np.array_equal(res.photos["p3"].K, res.photos["p0"].K)
+
+
+# --------------------------------------------------------------------------- 4. frames and scale
+
+
+def test_the_world_frame_follows_the_format():
+    proj, _ = syn.box_scene(7, n_photos=2).project(noise_px=0.5, rng=1)
+    res = core.solve(proj)
+    c = res.shapes["box0"].corners
+    a, b, cc = c["100"] - c["000"], c["010"] - c["000"], c["001"] - c["000"]
+    assert np.allclose(c["000"], 0) and abs(a[1]) < 1e-12 and abs(a[2]) < 1e-12 and a[0] > 0
+    assert abs(b[2]) < 1e-12 and cc[2] > 0
+    assert np.linalg.norm(a) == pytest.approx(1.0)  # no known length: edge a is the unit
+    proj, _ = syn.facade_scene(3).project(noise_px=0.5, rng=1)
+    X = np.asarray(core.solve(proj).shapes["rect"].corners)
+    assert np.allclose(X[0], 0) and np.allclose(X[:, 1], 0, atol=1e-12) and X[1, 0] > 0 and X[2, 2] > 0
+    assert np.linalg.norm(X[1] - X[0]) == pytest.approx(1.0)
+
+
+def test_a_known_length_fixes_the_scale_in_units():
+    sc = syn.box_scene(9, n_photos=2)
+    true = sc.shapes[0].params["lengths"]
+    sc.shapes[0].known = {"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "lengths": {"c": true["c"]}}
+    proj, truth = sc.project()
+    for refine in (False, True):
+        res = core.solve(proj, refine=refine)
+        assert_matches_truth(res, truth)
+        for n in "abc":
+            assert res.shapes["box0"].lengths[n] == pytest.approx(true[n], rel=EXACT)
+
+
+def test_a_shape_seen_from_one_place_only_is_placed_with_a_warning():
+    shapes = (("r1", dict(r=1, t=0.7, angle_deg=90), {"r": 1, "angle_deg": 90}), ("r2", dict(r=1, t=1.2, angle_deg=90), {"r": 1, "angle_deg": 90}))
+    proj, truth = syn.facade_scene(5, shapes=shapes).project()
+    res = core.solve(proj)
+    assert_matches_truth(res, truth, shapes=False)
+    assert any("'r2'" in w and "size is not fixed" in w for w in res.warnings)
+    assert res.shapes["r2"].t == pytest.approx(1.2, rel=EXACT)  # its form is still exact
+
+
+# --------------------------------------------------------------------------- 5, 6. refinement, uncertainty
+
+
+def test_the_refinement_lowers_the_error_of_the_linear_start():
+    errs = {False: [], True: []}
+    for seed in range(8):
+        proj, truth = syn.box_scene(seed, n_photos=3, n_boxes=2, priors={"principal_point": None}).project(noise_px=1.0, rng=seed)
+        for refine in (False, True):
+            f = core.solve(proj, refine=refine, uncertainty=False).photos["photo0"].K[0, 0]
+            errs[refine].append(abs(f / truth.body_K["cam"][0, 0] - 1))
+    assert np.sqrt(np.mean(np.square(errs[True]))) < 0.7 * np.sqrt(np.mean(np.square(errs[False])))
+
+
+def test_noisy_paper_simulation_is_solved_or_refused_in_words():
+    # The paper's minimal setting: four equations for four intrinsics. With
+    # noise the linear omega is often not positive definite, and then no camera
+    # fits exactly: the best fit may sit where the aspect is free. The solver
+    # must then say which prior to add, never fail otherwise.
+    outcomes = {"linear failed": 0, "solved": 0, "refused": 0}
+    for seed in range(10):
+        proj, truth = syn.paper_simulation(seed).project(noise_px=0.5, rng=seed)
+        try:
+            core.solve(proj, refine=False)
+        except core.UnderdeterminedError:
+            outcomes["linear failed"] += 1
+        try:
+            core.solve(proj)
+            outcomes["solved"] += 1
+        except core.UnderdeterminedError as e:
+            assert str(e).startswith("camera 'cam': the linear estimate of omega is not positive definite")
+            assert "add priors" in str(e)
+            outcomes["refused"] += 1
+    assert outcomes["linear failed"] >= 2 and outcomes["solved"] >= 5
+
+
+def test_the_fallback_finds_the_solution_where_the_linear_method_has_none():
+    # Known angles of 70, 80 and 100 degrees with no known ratio are quadratic
+    # in omega: the linear method has no equation from the box, yet one photo
+    # of it fixes the focal length. The focal sweep must find that solution.
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1300.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    sc.add_box("b", (1.0, 0.8, 0.6), angles_deg=(70.0, 80.0, 100.0), origin=(-0.5, -0.4, 0.0),
+               known={"angles_deg": {"ab": 70, "bc": 80, "ca": 100}})
+    R, t = syn.look_at(4.5 * np.array([math.cos(math.radians(230)), math.sin(math.radians(230)), 0.6]), (0, 0, 0.3), roll_deg=3.0)
+    sc.add_photo("p0", "cam", R, t)
+    proj, truth = sc.project()
+    res = core.solve(proj)
+    assert res.method == "sweep+bundle"
+    assert_matches_truth(res, truth)
+    proj, truth = sc.project(noise_px=0.5, rng=1)
+    res = core.solve(proj)
+    f, std = res.photos["p0"].K[0, 0], res.photos["p0"].std["fu"]
+    assert abs(f - 1300.0) < 5 * std and std < 0.05 * 1300.0
+
+
+def test_std_is_reported_and_scales_with_the_noise():
+    stds = []
+    for sigma in (0.25, 1.0):
+        proj, _ = syn.box_scene(3, n_photos=3, n_boxes=2, priors={"principal_point": None}).project(noise_px=sigma, rng=2)
+        res = core.solve(proj, sigma_px=sigma)
+        p = res.photos["photo0"]
+        assert p.std["s"] == 0.0 and p.std["fu"] == p.std["fv"] > 0 and p.std["u0"] > 0
+        assert all(v > 0 for v in res.shapes["box1"].std["lengths"].values())
+        assert res.shapes["box0"].std["lengths"]["a"] == 0.0  # the unit of length
+        stds.append(p.std["fu"])
+    assert stds[1] / stds[0] == pytest.approx(4.0, rel=0.1)
+
+
+def test_residuals_point_at_a_bad_mark():
+    proj, _ = syn.box_scene(4, n_photos=3, n_boxes=2).project(noise_px=0.2, rng=0)
+    proj.shapes[0].marks["photo1"]["100"] = proj.shapes[0].marks["photo1"]["100"] + np.array([12.0, -9.0])
+    res = core.solve(proj)
+    r = res.shapes["box0"].residuals_px["photo1"]
+    size = {lab: np.linalg.norm(v) for lab, v in r.items()}
+    # Least squares spreads an outlier over its neighbours (leverage), but it stands out.
+    assert max(size, key=size.get) == "100" and size["100"] > 2 * np.median(list(size.values()))
+    assert res.photos["photo1"].rms_px > 3 * res.photos["photo0"].rms_px
+
+
+def test_a_warm_start_gives_the_same_solution():
+    proj, _ = syn.box_scene(2, n_photos=2, n_boxes=2).project(noise_px=0.5, rng=3)
+    cold = core.solve(proj)
+    lab = next(iter(proj.shapes[1].marks["photo0"]))
+    proj.shapes[1].marks["photo0"][lab] = proj.shapes[1].marks["photo0"][lab] + 0.8
+    warm, again = core.solve(proj, warm_start=cold), core.solve(proj)
+    for pid in again.photos:  # both converged to the same minimum (to the solver's tolerance)
+        assert np.abs(warm.photos[pid].K - again.photos[pid].K).max() / again.photos[pid].K[0, 0] < 1e-8
+        assert np.abs(warm.photos[pid].t - again.photos[pid].t).max() < 1e-7
+
+
+def test_the_result_file_round_trips():
+    proj, _ = _mixed_scene().project(noise_px=0.4, rng=2)
+    res = core.solve(proj)
+    back = core.result_from_dict(json.loads(core.result_to_json(res)))
+    assert back.warnings == res.warnings and back.groups == res.groups
+    for pid in res.photos:
+        assert np.array_equal(back.photos[pid].K, res.photos[pid].K) and back.photos[pid].std == res.photos[pid].std
+    for sid in res.shapes:
+        assert back.shapes[sid].lengths == res.shapes[sid].lengths
+
+
+def test_large_problems_take_the_sparse_path_and_agree_with_the_dense_one(monkeypatch):
+    from trapeze.core import bundle
+
+    proj, truth = syn.street_scene(1, n_photos=12, n_boxes=6).project(noise_px=0.5, rng=1)
+    dense = core.solve(proj)
+    monkeypatch.setattr(bundle, "DENSE_LIMIT", 10)
+    sparse = core.solve(proj)
+    for pid in dense.photos:
+        assert np.abs(dense.photos[pid].K - sparse.photos[pid].K).max() < 1e-6
+        assert np.abs(dense.photos[pid].t - sparse.photos[pid].t).max() < 1e-7
+    assert sparse.photos["photo3"].std["fu"] == pytest.approx(dense.photos["photo3"].std["fu"], rel=1e-6)
+    del truth
+
+
+def test_a_long_street_is_solved_exactly_and_with_noise():
+    proj, truth = syn.street_scene(0, n_photos=60, n_boxes=30).project()
+    assert_matches_truth(core.solve(proj, uncertainty=False), truth)
+    proj, truth = syn.street_scene(0, n_photos=60, n_boxes=30, per_photo=4).project(noise_px=0.5, rng=0)
+    res = core.solve(proj, uncertainty=False)
+    assert abs(res.photos["photo0"].K[0, 0] / truth.body_K["cam"][0, 0] - 1) < 0.01
+
+
+# --------------------------------------------------------------------------- degenerate inputs
+
+
+def test_an_under_determined_project_names_what_to_add():
+    proj, _ = syn.facade_scene(12, priors={"principal_point": None}).project()
+    with pytest.raises(core.UnderdeterminedError, match=r"camera 'cam'.*(focal|principal).*principal_point|focal_px"):
+        core.solve(proj)
+    sc = syn.box_scene(1)
+    sc.shapes[0].known = {}  # a box with no prior at all, one photo
+    proj, _ = sc.project()
+    with pytest.raises(core.UnderdeterminedError) as e:
+        core.solve(proj)
+    assert "shape 'box0'" in str(e.value) or "camera 'cam'" in str(e.value)
+
+
+def test_nothing_marked_is_refused():
+    proj, _ = syn.box_scene(1).project()
+    proj.shapes[0].marks = {}
+    with pytest.raises(core.UnderdeterminedError, match="nothing is marked"):
+        core.solve(proj)
+
+
+def test_a_trapezium_whose_corners_cannot_be_one_is_refused():
+    proj, _ = syn.facade_scene(0).project()
+    m = proj.shapes[0].marks["photo0"]
+    proj.shapes[0].marks["photo0"] = m[[0, 1, 3, 2]]  # X3 and X4 swapped
+    with pytest.raises(core.DegenerateInputError, match="order"):
+        core.solve(proj)
+
+
+def test_a_box_face_seen_edge_on_is_refused():
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1000.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    sc.add_box("b", (1.0, 1.0, 1.0), origin=(-0.5, -0.5, -0.5))
+    R, t = syn.look_at((3.0, -0.5, 2.0), (0.0, 0.0, 0.0))  # the camera lies in the plane y = -0.5 of face j=0
+    sc.add_photo("p", "cam", R, t)
+    sc.shapes[0].corners = {"p": list(core.BOX_LABELS)}
+    proj, _ = sc.project(visible_only=False)
+    with pytest.raises(core.DegenerateInputError, match="edge-on|one line|one plane"):
+        core.parse_project(core.project_to_dict(proj))
