@@ -49,3 +49,11 @@ extension: $(STAMP)
 .PHONY: test-blender
 test-blender:
 	python3 tools/blender_tier.py all
+
+# --- README screenshots -------------------------------------------------------
+# `make screenshots`: runs the marking scenario of the Blender tier (needs root,
+# like test-blender) and crops its screenshots into docs/img/ (ImageMagick in
+# the Debian 13 root), the ones the README shows. Commit the result.
+.PHONY: screenshots
+screenshots:
+	python3 tools/blender_tier.py screenshots

@@ -17,6 +17,8 @@ repository is bound read-only at ``/trapeze/repo`` and ``out/`` read-write at
         xvfb-run -a -s "-screen 0 1280x800x24" blender --factory-startup
             --enable-event-simulate --python SCRIPT -- [--zip Z] [--out D] ARGS
     tools/blender_tier.py all                   what `make test-blender` runs
+    tools/blender_tier.py screenshots           what `make screenshots` runs: the marking
+                                                scenario, its shots cropped into docs/img/
 
 A run passes when Blender exits 0, its output holds the script's PASS line
 (``TRAPEZE-BG: PASS`` / ``TRAPEZE-BATCH: PASS`` / ``TRAPEZE-UI: PASS``) and no line of the output
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+import json
 import os
 import re
 import shutil
@@ -61,6 +64,17 @@ NEEDS_SYNTHETIC = {"batch.py", "marking.py"}
 SYNTHETIC = OUT / "blender" / "synthetic"
 MARKERS = {"background": "TRAPEZE-BG: PASS", "batch": "TRAPEZE-BATCH: PASS", "ui": "TRAPEZE-UI: PASS"}
 SKIP_PREFIX = "TRAPEZE-SKIP:"
+
+#: The README's screenshots (`make screenshots`): docs/img/NAME <- out/ui/SHOT
+#: (from tests/blender_ui/marking.py) cropped to a rectangle of
+#: out/ui/marking-layout.json, scaled (per cent), 256 colours.
+README_SHOTS = [
+    ("marking-guide.png", "marking-guide.png", "area", 70),
+    ("marking-magnifier.png", "marking-magnifier.png", "viewport", 70),
+    ("marking-solved.png", "marking-solved.png", "marks", 100),
+    ("marking-sidebar.png", "marking-sidebar.png", "sidebar", 100),
+]
+DOCS_IMG = REPO / "docs" / "img"
 
 #: Lines of Blender's output that fail a run.
 ERROR_PATTERNS = [
@@ -285,6 +299,41 @@ def cmd_all() -> int:
     return 0 if failed == 0 else 1
 
 
+def cmd_screenshots() -> int:
+    """Run the marking scenario and crop its screenshots into docs/img/
+    (ImageMagick inside the root)."""
+    ensure_root()
+    zip_path = build_zip()
+    marking = REPO / "tests" / "blender_ui" / "marking.py"
+    if not (REPO / "examples" / "synthetic" / "truth.json").exists() and not (SYNTHETIC / "truth.json").exists():
+        first = run_script("background", REPO / "tests" / "blender_background" / "render.py", zip_path)
+        report(first)
+        if not first.ok:
+            return 1
+    for stale in (OUT / "ui").glob("marking-*"):
+        stale.unlink()
+    result = run_script("ui", marking, zip_path)
+    report(result)
+    if not result.ok:
+        return 1
+    layout = json.loads((OUT / "ui" / "marking-layout.json").read_text())
+    DOCS_IMG.mkdir(parents=True, exist_ok=True)
+    script = []
+    for name, shot, rect, scale in README_SHOTS:
+        x, y, w, h = layout["rects"][rect]
+        script.append(f"convert {GUEST_OUT}/ui/{shot} -crop {w}x{h}+{x}+{y} +repage -resize {scale}% "
+                      f"-strip +dither -colors 256 -define png:compression-level=9 PNG8:/trapeze/img/{name}")
+    rc = root_sh("run", "--ro-bind", f"{REPO}:{GUEST_REPO}", "--bind", f"{OUT.resolve()}:{GUEST_OUT}",
+                 "--bind", f"{DOCS_IMG}:/trapeze/img", "--", "sh", "-ec", "\n".join(script)).returncode
+    if rc != 0:
+        log(f"cropping the screenshots failed (exit {rc})")
+        return 1
+    for name, *_ in README_SHOTS:
+        p = DOCS_IMG / name
+        log(f"{p.relative_to(REPO)} ({p.stat().st_size / 1e3:.0f} kB)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     if os.geteuid() != 0:
         raise SystemExit("the Blender tier needs root (debootstrap, chroot, mount)")
@@ -298,6 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("root", help="build the Debian 13 root unless it is healthy")
     sub.add_parser("zip", help="build the extension zip and print its path")
     sub.add_parser("all", help="root, zip, background and UI smoke tests (make test-blender)")
+    sub.add_parser("screenshots", help="the marking scenario, its screenshots cropped into docs/img (make screenshots)")
     for mode in ("background", "batch", "ui"):
         p = sub.add_parser(mode, help=f"run a script in the root ({mode})")
         p.add_argument("script")
@@ -313,6 +363,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.cmd == "all":
         return cmd_all()
+    if a.cmd == "screenshots":
+        return cmd_screenshots()
     ensure_root()
     zip_path = build_zip() if a.zip == "build" else a.zip
     if Path(a.script).name in NEEDS_SYNTHETIC and not (SYNTHETIC / "truth.json").exists():

@@ -209,6 +209,29 @@ class UI:
         (x, H - 1 - y)."""
         return x, self.window.height - 1 - y
 
+    def screenshot_rect(self, *parts: Any) -> tuple[int, int, int, int]:
+        """The screenshot pixels (x, y, width, height; origin top left) that
+        the areas or regions ``parts`` cover together: for cropping."""
+        x0 = min(p.x for p in parts)
+        x1 = max(p.x + p.width for p in parts)
+        y0 = min(p.y for p in parts)
+        y1 = max(p.y + p.height for p in parts)
+        H = self.window.height
+        return int(x0), int(H - y1), int(x1 - x0), int(y1 - y0)
+
+    def save_layout(self, name: str, **rects: tuple[int, int, int, int]) -> str:
+        """Write ``out_dir/name`` (JSON): named screenshot rectangles
+        (:meth:`screenshot_rect`) and the screen size, for tools that crop
+        the screenshots (``tools/blender_tier.py screenshots``)."""
+        import json
+
+        path = os.path.join(self.out_dir, name)
+        doc = {"screen": [self.window.width, self.window.height],
+               "rects": {k: list(v) for k, v in rects.items()}}
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=1)
+        return path
+
     def override(self, area: bpy.types.Area | None = None,
                  region: bpy.types.Region | None = None, **kw: Any):
         """``with ui.override(area, region): bpy.ops....`` (the context a

@@ -40,7 +40,8 @@ corner's image position.
    point and pose must match the truth (the marks are the truth quantised to
    the view's pixels) and the RMS be under 1.5 px.
 
-Screenshots in ``out/ui/``: ``marking-guide.png`` (the box half placed, its
+``out/ui/marking-layout.json`` says where the viewport and the sidebar are
+on them (``make screenshots`` crops the README's from it). Screenshots in ``out/ui/``: ``marking-guide.png`` (the box half placed, its
 wireframe guide), ``marking-marks.png`` (camera view, photo and marks),
 ``marking-magnifier.png`` (a Shift-drag), ``marking-cancelled.png`` (the
 header after Esc), ``marking-solved.png`` (the overlay with residuals after
@@ -213,6 +214,14 @@ def scenario(ui):
     yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')", columns=(0.25, 0.12, 0.5))
     yield until(lambda: session() is not None and session().state == "MARK", what="the Mark tool")
 
+    # Where things are on the screenshots, for cropping them (make screenshots).
+    header = ui.region(area, "HEADER")
+    tool_header = [r for r in area.regions if r.type == "TOOL_HEADER" and r.height > 1]
+    layout = dict(area=ui.screenshot_rect(area), viewport=ui.screenshot_rect(region),
+                  viewport_header=ui.screenshot_rect(region, header, *tool_header),
+                  sidebar=ui.screenshot_rect(sidebar))
+    ui.save_layout("marking-layout.json", **layout)
+
     # Click the visible corners in the tool's order; S skips a hidden one.
     vm = ViewMap(ui, area, region, (W, H))
     ui.log(f"camera frame in the region: x {vm.x0:.2f}..{vm.x1:.2f}, y {vm.y0:.2f}..{vm.y1:.2f}; "
@@ -254,6 +263,15 @@ def scenario(ui):
     ui.log("mark - click (image px): " + ", ".join(f"{k} {v:.3f}" for k, v in errors.items()))
     ui.log("mark - truth (image px): " + ", ".join(f"{k} {dist(marks[k], true_uv[k]):.3f}" for k in marks))
     check(max(errors.values()) < 0.5, f"a mark is {max(errors.values()):.3f} px from its click")
+    # The box on the screenshots, with a margin for the labels ("marks" in the layout).
+    xy = [vm.to_region(uv) for uv in true_uv.values()]
+    vx, vy, vw, vh = layout["viewport"]
+    x0 = max(vx, int(vx + min(x for x, _ in xy)) - 70)
+    x1 = min(vx + vw, int(vx + max(x for x, _ in xy)) + 110)
+    y0 = max(vy, int(vy + vh - max(y for _, y in xy)) - 70)
+    y1 = min(vy + vh, int(vy + vh - min(y for _, y in xy)) + 50)
+    layout["marks"] = (x0, y0, x1 - x0, y1 - y0)
+    ui.save_layout("marking-layout.json", **layout)
     yield 0.3
     check(session().message.startswith(f"marked '{shape_id}'"),
           f"the 'marked' message did not outlast the click's release: {session().header()!r}")
