@@ -151,6 +151,23 @@ def cohemline_M(m: np.ndarray, r1: float = 1.0, r2: float = 1.0) -> np.ndarray:
     return np.column_stack([q2 * m[1] - q1 * m[0], r1 * q3 * m[2] - q1 * m[0], r2 * q5 * m[4] - q1 * m[0]]) / r1
 
 
+def cohemline_view(m: np.ndarray, r1: float, r2: float) -> BoxView | None:
+    """The projective camera of a co-hemline pair: P = [M(r1, r2) | q1 m1 / r1].
+
+    By eqs. (11) and (14), X_j - X1 = alpha4 K^-1 M[:, .] and X1 = alpha4 q1 / r1
+    K^-1 m1 with one depth alpha4 > 0, so P plays the role of a box's. None
+    when a depth would be negative (corners in the wrong order, wrong r1, r2).
+    """
+    z = np.zeros(3)
+    A = np.vstack([np.column_stack([-m[0], m[1], m[2], z, z]), np.column_stack([z, z, m[2], -m[4], m[5]])])
+    q1, q2, q3, q5, q6 = np.linalg.lstsq(A, np.concatenate([m[3], m[3]]), rcond=None)[0]
+    depths = np.array([q1 / r1, q2 / r1, q3, 1.0, r2 * q5 / r1, r2 * q6 / r1])  # of X1..X6, times alpha4
+    if np.any(depths <= 0):
+        return None
+    M = np.column_stack([q2 * m[1] - q1 * m[0], r1 * q3 * m[2] - q1 * m[0], r2 * q5 * m[4] - q1 * m[0]]) / r1
+    return BoxView(P=np.column_stack([M, q1 * m[0] / r1]))
+
+
 def box_face_view(labels: list[str], m: np.ndarray) -> tuple[str, PlanarView] | None:
     """A box seen only by one face: that face as a parallelogram (r = 1).
 

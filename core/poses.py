@@ -292,7 +292,7 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 if has_known_length(shape):
                     lengths = models[sid].describe(xs[sid])["lengths"]
                     ref = reference_length(models[sid], xs[sid])
-                    if shape.kind == "parallelepiped":
+                    if shape.kind != "trapezium":
                         ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
                     else:
                         ratios.append(shape.length / size[sid])

@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import DegenerateInputError
 from .geometry import homogeneous, normalizer
-from .invariants import BoxView, PlanarView, box_face_view, box_view_dlt, planar_view
+from .invariants import BoxView, PlanarView, box_face_view, box_view_dlt, cohemline_view, planar_view
 from .project import CameraBody, Photo, Project
 
 
@@ -79,6 +79,15 @@ def build_problem(project: Project) -> Problem:
                         f"{obs.where}: these four corners cannot be a trapezium with r = {shape.r:g} seen from "
                         "the front: check the order (X1->X2 and X3->X4 are the parallel sides, pointing the same "
                         "way; X1X3 and X2X4 are the legs) and the ratio r",
+                        field=obs.where,
+                    )
+            elif shape.kind == "cohemline":
+                obs.box = cohemline_view(m, shape.r1, shape.r2)
+                if obs.box is None:
+                    raise DegenerateInputError(
+                        f"{obs.where}: these six corners cannot be two trapezia with r1 = {shape.r1:g}, "
+                        f"r2 = {shape.r2:g} seen from the front: check the order (X1->X2, X3->X4 and X5->X6 are the "
+                        "parallel sides, pointing the same way) and the ratios",
                         field=obs.where,
                     )
             elif len(labels) >= 6:

@@ -144,8 +144,39 @@ class Parallelepiped:
         return labels, np.array([marks[lab] for lab in labels], dtype=float).reshape(-1, 2)
 
 
-Shape = Union[Trapezium, Parallelepiped]
-SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped}
+@dataclass
+class CoHemline:
+    """Two trapezia sharing the side X1X2, not in one plane (paper §1.3).
+
+    X1X2 || X3X4 || X5X6, all pointing the same way, X4 - X3 = r1 (X2 - X1),
+    X6 - X5 = r2 (X2 - X1); X1 X2 X3 X4 is one trapezium, X1 X2 X5 X6 the
+    other. With r1 = r2 = 1 it is two adjacent faces of a parallelepiped.
+    The edges from X1 are named like a box's: a = X1X2, b = X1X3, c = X1X5,
+    so the priors read as a box's (angles ab, bc, ca; lengths; ratios b/a = t1,
+    c/a = t2).
+    """
+
+    id: str
+    r1: float | None = None
+    r2: float | None = None
+    angles_deg: dict[str, float] = field(default_factory=dict)
+    lengths: dict[str, float] = field(default_factory=dict)
+    ratios: dict[str, float] = field(default_factory=dict)
+    marks: dict[str, np.ndarray] = field(default_factory=dict)  # photo -> (6, 2), X1..X6
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "cohemline"
+
+    def labels(self) -> tuple[str, ...]:
+        return ("X1", "X2", "X3", "X4", "X5", "X6")
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        return list(self.labels()), self.marks[photo_id]
+
+
+Shape = Union[Trapezium, Parallelepiped, CoHemline]
+SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
 
 
 @dataclass
@@ -449,7 +480,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
         seen.add(sid)
         kind = item.get("kind")
         if kind not in SHAPE_KINDS:
-            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium' or 'parallelepiped'")
+            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")
         known = rd.obj(f"{where}.known", item.get("known", {}))
         marks = rd.obj(f"{where}.marks", item.get("marks", {}))
         for pid in marks:
@@ -461,6 +492,8 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
                 )
         if kind == "trapezium":
             shape: Shape = _read_trapezium(rd, where, sid, known, marks, photos)
+        elif kind == "cohemline":
+            shape = _read_cohemline(rd, where, sid, known, marks, photos)
         else:
             shape = _read_box(rd, where, sid, known, marks, photos)
         shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks"})
@@ -517,8 +550,9 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
     return tz
 
 
-def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
-    box = Parallelepiped(id=sid)
+def _read_edge_priors(rd, where, shape, known) -> None:
+    """angles_deg, lengths, ratios of a box (or of a co-hemline pair, named alike)."""
+    box = shape
     for key, names, positive in (
         ("angles_deg", BOX_ANGLES, True),
         ("lengths", BOX_LENGTHS, True),
@@ -543,6 +577,43 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         if gram <= 0:
             rd.fail(f"{where}.known.angles_deg", "no box has these three angles", "check the values")
     _check_box_lengths(rd, where, box)
+
+
+def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
+    ch = CoHemline(id=sid)
+    _read_edge_priors(rd, where, ch, known)
+    for name in ("r1", "r2"):
+        setattr(ch, name, rd.number(f"{where}.known.{name}", known.get(name), positive=True))
+        if getattr(ch, name) is None:
+            rd.fail(
+                f"{where}.known.{name}",
+                f"is missing: the ratio |X{'34' if name == 'r1' else '56'}| / |X1X2| of the parallel sides is needed",
+                "give it (1 for two faces of a box)",
+            )
+    ch.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios", "r1", "r2"})
+    labels = list(ch.labels())
+    for pid, pts in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if not isinstance(pts, list) or len(pts) != 6:
+            rd.fail(w, f"expected 6 points X1 ... X6, got {_short(pts)}", "mark all six corners")
+        arr = np.array([rd.point(f"{w}[{i}]", p, photos[pid].size) for i, p in enumerate(pts)])
+        _check_separated(w, arr, labels)
+        for quad, name in (([0, 1, 3, 2], "X1 X2 X4 X3"), ([0, 1, 5, 4], "X1 X2 X6 X5")):
+            for tri in ((quad[0], quad[1], quad[2]), (quad[0], quad[1], quad[3]), (quad[0], quad[2], quad[3]), (quad[1], quad[2], quad[3])):
+                _check_not_collinear(w, arr, [labels[i] for i in tri], tri)
+            if not _convex(arr[quad]):
+                raise DegenerateInputError(
+                    f"{w}: {name} is not a convex quadrilateral: X1->X2, X3->X4 and X5->X6 are the parallel sides, "
+                    "pointing the same way",
+                    field=w,
+                )
+        ch.marks[pid] = arr
+    return ch
+
+
+def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
+    box = Parallelepiped(id=sid)
+    _read_edge_priors(rd, where, box, known)
     box.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios"})
     for pid, pts in marks.items():
         w = f"{where}.marks[{pid!r}]"
@@ -673,6 +744,9 @@ def project_to_dict(project: Project) -> dict:
             if s.length is not None:
                 known["length"] = s.length
             marks: dict[str, Any] = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
+        elif isinstance(s, CoHemline):
+            known = {"r1": s.r1, "r2": s.r2, "angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
+            marks = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
         else:
             known = {"angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
             marks = {

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from .errors import ProjectFormatError
-from .project import BOX_LABELS, Parallelepiped, Trapezium
+from .project import BOX_LABELS, CoHemline, Parallelepiped, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)  # 8 x 3
 
@@ -108,8 +108,12 @@ class ShapeModel:
 
 
 class BoxModel(ShapeModel):
+    """A lattice O + i a + j b + k c; `coeffs` holds (i, j, k) per corner."""
+
     kind = "parallelepiped"
     labels = BOX_LABELS
+    coeffs = _IJK
+    edge_index = (0, 4, 2, 1)  # corners 000, 100, 010, 001: origin, ends of a, b, c
 
     def __init__(self, shape: Parallelepiped):
         self.shape = shape
@@ -176,15 +180,15 @@ class BoxModel(ShapeModel):
     def points(self, x: np.ndarray) -> np.ndarray:
         L, ang, _ = self._geometry(x)
         a, b, c, _ = self._edges(L, ang)
-        return _IJK @ np.vstack([a, b, c])
+        return self.coeffs @ np.vstack([a, b, c])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         L, ang, _ = self._geometry(x)
         _, _, _, (bu, cu, cx, cy, cz, cg, sg) = self._edges(L, ang)
         h = self.hand
         al, be = ang["bc"], ang["ca"]
-        J = np.zeros((8, 3, len(self.free)))
-        i, j, k = _IJK[:, 0:1], _IJK[:, 1:2], _IJK[:, 2:3]
+        J = np.zeros((len(self.coeffs), 3, len(self.free)))
+        i, j, k = self.coeffs[:, 0:1], self.coeffs[:, 1:2], self.coeffs[:, 2:3]
         for col, name in enumerate(self.free):
             kind, key = name.split(":")
             if kind == "len":
@@ -343,17 +347,38 @@ class TrapeziumModel(ShapeModel):
         }
 
 
+class CoHemlineModel(BoxModel):
+    """Two trapezia sharing X1X2: X1 = 0, X2 = a, X3 = b, X4 = b + r1 a, X5 = c, X6 = c + r2 a.
+
+    In the box's frame (a along +X, b in the XY plane, c on the +Z side).
+    """
+
+    kind = "cohemline"
+    labels = ("X1", "X2", "X3", "X4", "X5", "X6")
+    edge_index = (0, 1, 2, 4)
+
+    def __init__(self, shape: CoHemline):
+        super().__init__(shape)
+        self.coeffs = np.array(
+            [[0, 0, 0], [1, 0, 0], [0, 1, 0], [shape.r1, 1, 0], [0, 0, 1], [shape.r2, 0, 1]], float
+        )
+
+
 def make_model(shape) -> ShapeModel:
-    return BoxModel(shape) if shape.kind == "parallelepiped" else TrapeziumModel(shape)
+    if shape.kind == "parallelepiped":
+        return BoxModel(shape)
+    if shape.kind == "cohemline":
+        return CoHemlineModel(shape)
+    return TrapeziumModel(shape)
 
 
 def reference_length(model: ShapeModel, x: np.ndarray) -> float:
-    """The length that `fix_scale` fixes: box edge a, trapezium X1X2."""
+    """The length that `fix_scale` fixes: box (or co-hemline) edge a, trapezium X1X2."""
     d = model.describe(x)["lengths"]
-    return d["a"] if model.kind == "parallelepiped" else d["X1X2"]
+    return d["X1X2"] if model.kind == "trapezium" else d["a"]
 
 
 def has_known_length(shape) -> bool:
-    if shape.kind == "parallelepiped":
-        return bool(shape.lengths)
-    return shape.length is not None
+    if shape.kind == "trapezium":
+        return shape.length is not None
+    return bool(shape.lengths)

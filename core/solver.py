@@ -248,10 +248,11 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             continue
         model = bundle.models[sid]
         ws = warm.shapes[sid]
-        if model.kind == "parallelepiped":
-            P = np.array([ws.corners[lab] for lab in model.labels])
-            o_s = P[0]
-            E = np.column_stack([P[4] - P[0], P[2] - P[0], P[1] - P[0]])  # a, b, c
+        if model.kind != "trapezium":
+            P = np.array([ws.corners[lab] for lab in model.labels]) if isinstance(ws.corners, dict) else np.asarray(ws.corners)
+            i0, ia, ib, ic = model.edge_index
+            o_s = P[i0]
+            E = np.column_stack([P[ia] - P[i0], P[ib] - P[i0], P[ic] - P[i0]])  # a, b, c
             Q, U = np.linalg.qr(E)
             D = np.diag(np.sign(np.diag(U)) + (np.diag(U) == 0))
             Q, U = Q @ D, D @ U
@@ -331,7 +332,7 @@ def _describe_param(bundle: Bundle, col: int) -> str:
             if k >= len(model.free):
                 continue
             name = model.free[k]
-            if model.kind == "parallelepiped":
+            if model.kind != "trapezium":
                 what = {"len": "the length of edge " + name[4:] if name.startswith("len") else ""}.get(name[:3])
                 if name.startswith("ang"):
                     what = f"the angle {name[4:]}"
@@ -441,6 +442,7 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
             sr.corners = {lab: W[j] for j, lab in enumerate(model.labels)}
         else:
             sr.corners = W
+        if model.kind == "trapezium":
             inv = d["invariants"]
             sr.r, sr.t, sr.angle_deg = inv["r"], inv["t"], inv["angle_deg"]
         sr.lengths, sr.angles_deg = d["lengths"], d["angles_deg"]

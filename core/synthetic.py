@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .project import BOX_FACES, BOX_LABELS, CameraBody, Parallelepiped, Photo, Project, Trapezium
+from .project import BOX_FACES, BOX_LABELS, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
@@ -132,6 +132,21 @@ class Scene:
         self.shapes.append(s)
         return s
 
+    def add_cohemline(self, id, lengths, angles_deg=(90, 90, 90), r1=1.0, r2=1.0, R=np.eye(3), origin=(0, 0, 0), known=None):
+        """Two trapezia sharing X1X2: edges a, b, c from X1 as a box's, X4 = X3 + r1 a, X6 = X5 + r2 a."""
+        a, b, c = box_edges(lengths, angles_deg)
+        R, origin = np.asarray(R, float), np.asarray(origin, float)
+        local = np.array([0 * a, a, b, b + r1 * a, c, c + r2 * a])
+        if known is None:
+            known = {"r1": r1, "r2": r2, "angles_deg": {"ab": angles_deg[0], "bc": angles_deg[1], "ca": angles_deg[2]}}
+        params = {
+            "lengths": dict(zip("abc", map(float, lengths))),
+            "angles_deg": dict(zip(("ab", "bc", "ca"), map(float, angles_deg))),
+        }
+        s = SynShape(id, "cohemline", origin + local @ R.T, (R, origin), known, params, None)
+        self.shapes.append(s)
+        return s
+
     def add_trapezium(self, id, origin, u, v, L, r, t, angle_deg, known=None, corners=None):
         """X1 = origin, X2 = X1 + L u, X3 = X1 + L t (cos u + sin v), X4 = X3 + r L u."""
         o, u, v = (np.asarray(x, float) for x in (origin, u, v))
@@ -194,7 +209,8 @@ class Scene:
                     labels = (s.corners or {}).get(p.id) or (self.visible_labels(p, s) if visible_only else BOX_LABELS)
                     idx = [BOX_LABELS.index(lab) for lab in labels]
                 else:
-                    labels, idx = ["X1", "X2", "X3", "X4"], [0, 1, 2, 3]
+                    idx = list(range(len(s.points)))
+                    labels = [f"X{i + 1}" for i in idx]
                 uv = self.pixels(p, s.points[idx])
                 uv = uv + noise_px * rng.standard_normal(uv.shape)
                 w, h = self.body(p.body).size
@@ -208,6 +224,17 @@ class Scene:
                 k = s.known
                 shape = Parallelepiped(
                     id=s.id,
+                    angles_deg=dict(k.get("angles_deg", {})),
+                    lengths=dict(k.get("lengths", {})),
+                    ratios=dict(k.get("ratios", {})),
+                    marks=marks,
+                )
+            elif s.kind == "cohemline":
+                k = s.known
+                shape = CoHemline(
+                    id=s.id,
+                    r1=k.get("r1"),
+                    r2=k.get("r2"),
                     angles_deg=dict(k.get("angles_deg", {})),
                     lengths=dict(k.get("lengths", {})),
                     ratios=dict(k.get("ratios", {})),
@@ -241,13 +268,12 @@ class Scene:
             first = shape_by_id[g.shapes[0].id]
             Rf, of = first.frame
             known_len = any(
-                (shape_by_id[s.id].kind == "parallelepiped" and shape_by_id[s.id].known.get("lengths"))
-                or (shape_by_id[s.id].kind == "trapezium" and shape_by_id[s.id].known.get("length"))
+                shape_by_id[s.id].known.get("length" if shape_by_id[s.id].kind == "trapezium" else "lengths")
                 for s in g.shapes
             )
             if known_len:
                 k = 1.0
-            elif first.kind == "parallelepiped":
+            elif "lengths" in first.params:
                 k = 1.0 / first.params["lengths"]["a"]
             else:
                 k = 1.0 / first.params["length"]
@@ -261,7 +287,7 @@ class Scene:
                 truth.corners[s.id] = k * (ss.points - of) @ Rf
                 truth.scale[s.id] = k
                 prm = {key: (dict(val) if isinstance(val, dict) else val) for key, val in ss.params.items()}
-                if ss.kind == "parallelepiped":
+                if "lengths" in prm:
                     prm["lengths"] = {n: k * v for n, v in prm["lengths"].items()}
                 else:
                     prm["length"] = k * prm["length"]

@@ -279,6 +279,13 @@ def new_photo_object(scene, photo_id: str, size, image_path: str | None):
 
 def load_project_into_scene(scene, project: core.Project) -> list:
     """Put a validated project into the scene (replacing its Trapeze data). Returns warnings."""
+    for shape in project.shapes:
+        if shape.kind not in ("trapezium", "parallelepiped"):
+            # Checked before anything changes: the scene stays as it was.
+            raise core.ProjectFormatError(
+                f"shapes[{shape.id!r}].kind: {shape.kind!r} shapes cannot be edited in Blender yet: solve this "
+                "project with `trapeze solve` and load the result, or remove the shape"
+            )
     warnings = list(project.warnings)
     clear_scene_data(scene)
     tz = scene.trapeze

@@ -427,3 +427,37 @@ def test_a_box_face_seen_edge_on_is_refused():
     proj, _ = sc.project(visible_only=False)
     with pytest.raises(core.DegenerateInputError, match="edge-on|one line|one plane"):
         core.parse_project(core.project_to_dict(proj))
+
+
+# --------------------------------------------------------------------------- co-hemline trapezia (§1.3)
+
+
+def _cohemline_scene(priors):
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1000.0, u0=530, v0=370), (1024, 768), **priors)
+    sc.add_cohemline("ch", (1.2, 0.8, 0.7), angles_deg=(90, 90, 90), r1=0.6, r2=1.4, origin=(-0.6, -0.4, 0.0))
+    for j, az in enumerate((215.0, 250.0, 290.0)):
+        R, t = syn.look_at(4.0 * np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.5]), (0, 0, 0.3), roll_deg=3.0 * j - 3)
+        sc.add_photo(f"p{j}", "cam", R, t)
+    return sc
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_cohemline_trapezia_calibrate_like_a_box(refine):
+    # Eqs. (9)-(17): M(r1, r2) from the six points, its columns the edges; three
+    # photos of one body with three right angles give omega with the principal point free.
+    proj, truth = _cohemline_scene({"principal_point": None}).project()
+    proj = core.parse_project(core.project_to_dict(proj))  # through the file format
+    res = core.solve(proj, refine=refine)
+    assert_matches_truth(res, truth)
+    for n, v in truth.params["ch"]["lengths"].items():
+        assert res.shapes["ch"].lengths[n] == pytest.approx(v, rel=EXACT)
+
+
+def test_cohemline_marks_in_the_wrong_order_are_refused():
+    proj, _ = _cohemline_scene({"principal_point": "center"}).project()
+    d = core.project_to_dict(proj)
+    m = d["shapes"][0]["marks"]["p0"]
+    m[2], m[3] = m[3], m[2]
+    with pytest.raises(core.DegenerateInputError, match="X1 X2 X4 X3"):
+        core.parse_project(d)

@@ -237,3 +237,19 @@ def test_undo_restores_import(bscene, ui, tmp_path):
         assert "land" not in bpy.data.objects
         bpy.ops.ed.redo()
         assert len(bpy.context.scene.trapeze.photos) == 3
+
+
+def test_import_refuses_shapes_the_add_on_cannot_edit_and_keeps_scene(bscene, tmp_path):
+    import bpy
+
+    good, _, _ = scenes.write_project(str(tmp_path), images=True)
+    bpy.ops.trapeze.import_project(filepath=good)
+    before = snapshot(bscene)
+    d = json.loads(open(good).read())
+    pts = [[100.0, 100.0], [300.0, 110.0], [120.0, 300.0], [280.0, 320.0], [60.0, 60.0], [400.0, 70.0]]
+    d["shapes"].append({"id": "pair", "kind": "cohemline", "known": {"r1": 1.0, "r2": 1.0}, "marks": {"land": pts}})
+    bad = tmp_path / "cohemline.json"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(RuntimeError, match=r"shapes\['pair'\]\.kind.*trapeze solve"):
+        bpy.ops.trapeze.import_project(filepath=str(bad))
+    assert snapshot(bscene) == before
