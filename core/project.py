@@ -366,21 +366,26 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
     )
 
 
+def _items(rd: _Reader, value: Any, plural: str, what: str):
+    """(where, item, id) for each object of a list field, refusing duplicate ids."""
+    seen: set[str] = set()
+    for n, item in enumerate(value):
+        item = rd.obj(f"{plural}[{n}]", item)
+        iid = rd.string(f"{plural}[{n}].id", item.get("id"))
+        where = f"{plural}[{iid!r}]"
+        if iid in seen:
+            rd.fail(f"{where}.id", f"{iid!r} is used by two {plural}", f"give each {what} its own id")
+        seen.add(iid)
+        yield where, item, iid
+
+
 def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
     if not isinstance(value, list):
         rd.fail("cameras", f"expected a list, got {_kind(value)}", "give a list of camera bodies (or leave it out)")
     bodies: list[CameraBody] = []
-    seen: set[str] = set()
-    for n, item in enumerate(value):
-        where = f"cameras[{n}]"
-        item = rd.obj(where, item)
-        cid = rd.string(f"{where}.id", item.get("id"))
-        where = f"cameras[{cid!r}]"
+    for where, item, cid in _items(rd, value, "cameras", "camera body"):
         if cid.startswith("@"):
             rd.fail(f"{where}.id", "ids starting with '@' are reserved", "rename the camera body")
-        if cid in seen:
-            rd.fail(f"{where}.id", f"{cid!r} is used by two cameras", "give each camera body its own id")
-        seen.add(cid)
         body = CameraBody(id=cid)
         if "skew" in item:
             body.skew = rd.number(f"{where}.skew", item["skew"])
@@ -414,15 +419,7 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
         rd.fail("photos", f"expected a non-empty list, got {_kind(value)}", "add at least one photo")
     bodies = {c.id: c for c in cameras}
     photos: list[Photo] = []
-    seen: set[str] = set()
-    for n, item in enumerate(value):
-        where = f"photos[{n}]"
-        item = rd.obj(where, item)
-        pid = rd.string(f"{where}.id", item.get("id"))
-        where = f"photos[{pid!r}]"
-        if pid in seen:
-            rd.fail(f"{where}.id", f"{pid!r} is used by two photos", "give each photo its own id")
-        seen.add(pid)
+    for where, item, pid in _items(rd, value, "photos", "photo"):
         size = item.get("size")
         if (
             not isinstance(size, list)
@@ -469,15 +466,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     if not isinstance(value, list):
         rd.fail("shapes", f"expected a list, got {_kind(value)}", "give a list of shapes")
     shapes: list[Shape] = []
-    seen: set[str] = set()
-    for n, item in enumerate(value):
-        where = f"shapes[{n}]"
-        item = rd.obj(where, item)
-        sid = rd.string(f"{where}.id", item.get("id"))
-        where = f"shapes[{sid!r}]"
-        if sid in seen:
-            rd.fail(f"{where}.id", f"{sid!r} is used by two shapes", "give each shape its own id")
-        seen.add(sid)
+    for where, item, sid in _items(rd, value, "shapes", "shape"):
         kind = item.get("kind")
         if kind not in SHAPE_KINDS:
             rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")

@@ -175,6 +175,16 @@ class Scene:
         uvw = x @ K.T
         return uvw[:, :2] / uvw[:, 2:3]
 
+    def frames(self, photo: SynPhoto, points: np.ndarray, margin: float) -> bool:
+        """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo."""
+        w, h = self.body(photo.body).size
+        x = points @ photo.R.T + photo.t
+        if np.any(x[:, 2] <= 0.1):
+            return False
+        uv = self.pixels(photo, points)
+        m = margin * w
+        return bool(uv.min() > m and uv[:, 0].max() < w - m and uv[:, 1].max() < h - m)
+
     def visible_labels(self, photo: SynPhoto, shape: SynShape) -> list[str]:
         """Box corners on at least one face turned towards the camera."""
         C = -photo.R.T @ photo.t
@@ -366,16 +376,7 @@ def box_scene(
         for _ in range(200):
             R, t = orbit_camera(rng, target, distance * (1 + 0.3 * max(0, n_boxes - 1) ** 0.5) * rng.uniform(0.9, 1.2))
             photo = SynPhoto(f"photo{j}", body, R, t)
-            ok = True
-            for s in scene.shapes:
-                uv = scene.pixels(photo, s.points)
-                x = s.points @ R.T + t
-                if np.any(x[:, 2] <= 0.1) or np.any(uv < 0.04 * w) or np.any(uv[:, 0] > 0.96 * w) or np.any(
-                    uv[:, 1] > h - 0.04 * w
-                ):
-                    ok = False
-                    break
-            if ok:
+            if scene.frames(photo, np.vstack([s.points for s in scene.shapes]), 0.04):
                 break
         else:
             raise ValueError("box_scene: could not place a camera that sees every box; lower spread")
@@ -474,9 +475,7 @@ def facade_scene(
             direction = np.array([math.sin(off) * math.cos(az), -math.cos(off), math.sin(off) * math.sin(az)])
             R, t = look_at(target + d * direction, target + rng.uniform(-0.1, 0.1, 3), roll_deg=rng.uniform(-8.0, 8.0))
             photo = SynPhoto(f"photo{j}", body, R, t)
-            pts = np.vstack([s.points for s in scene.shapes])
-            uv = scene.pixels(photo, pts)
-            if np.all(pts @ R.T[:, 2] + t[2] > 0.1) and uv.min() > 0.04 * w and uv[:, 0].max() < 0.96 * w and uv[:, 1].max() < h - 0.04 * w:
+            if scene.frames(photo, np.vstack([s.points for s in scene.shapes]), 0.04):
                 scene.photos.append(photo)
                 break
         else:
@@ -518,8 +517,7 @@ def street_scene(seed: int, n_photos: int = 20, n_boxes: int = 10, size=(1024, 7
             C = target + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
             R, t = look_at(C, target, roll_deg=rng.uniform(-8.0, 8.0))
             photo = SynPhoto(f"photo{j}", "cam", R, t)
-            uv = scene.pixels(photo, pts)
-            if np.all(pts @ R.T[:, 2] + t[2] > 0.1) and uv.min() > 0.03 * w and uv[:, 0].max() < 0.97 * w and uv[:, 1].max() < h - 0.03 * w:
+            if scene.frames(photo, pts, 0.03):
                 break
         else:
             raise ValueError("street_scene: could not frame the boxes")
