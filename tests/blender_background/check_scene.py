@@ -10,18 +10,23 @@ command saved (so each check is also a save-and-reopen check)::
 
 ``solved``: the Trapeze data survived the save (photos, bodies, shapes, every
 mark as the exact double of the project file), the stored result is fresh
-and matches the truth (K, R, t per photo, every corner; noise-free marks, so
-to 1e-6), and each photo camera, through Blender's own
-``world_to_camera_view`` (the render size and pixel aspect of that photo),
-images every true corner, hidden ones included, within 0.01 px of where the
-truth puts it. Then ``trapeze.export_project`` writes EXPORT.json, which
+and matches the truth (K, R, t per photo, every corner), and each photo
+camera, through Blender's own ``world_to_camera_view`` (the render size and
+pixel aspect of that photo), images the corners where it should. Then ``trapeze.export_project`` writes EXPORT.json, which
 must equal the project file (marks and priors, image paths relative to it).
 
 ``built``: what ``trapeze.build_scene`` made (issue 4): a ``Trapeze``
 collection with a camera per photo and a mesh per shape, the box meshes'
-vertex ``i + 2j + 4k`` at the true corner ``"ijk"`` and the trapezium quad
-at X1, X2, X4, X3 (1e-4 m), every face with a material, and the photo
-cameras as above.
+vertex ``i + 2j + 4k`` at the solved corner ``"ijk"`` and the trapezium
+quad at X1, X2, X4, X3 (1e-4), outward normals, every face with a
+material; the solution and the photo cameras as above.
+
+With noise-free marks the solution must be the truth to 1e-6 and each
+camera must image every true corner within 0.01 px of the truth; with noisy
+marks (the shipped example's) the intrinsics must be within 3 of the
+solver's standard deviations of the truth, rotations within 1 degree,
+camera centres and corners within 3 %; either way every camera must image
+the solved corners within 0.01 px of the solution's own K [R | t].
 """
 
 from __future__ import annotations
@@ -68,61 +73,113 @@ def require_addon():
           "should have enabled it for every later Blender")
 
 
-def check_cameras(truth, who):
-    """Every photo camera images every true corner where the truth puts it
-    (Blender's own world_to_camera_view, the photo's render size and aspect)."""
+def corners_of(shape_result) -> dict:
+    c = shape_result.corners
+    return {k: np.asarray(v, float) for k, v in (c.items() if isinstance(c, dict) else zip(TRAPEZIUM, c))}
+
+
+def is_exact(result) -> bool:
+    """Noise-free marks: the solve is the truth (up to rounding)."""
+    return max(ph.rms_px for ph in result.photos.values()) < 1e-6
+
+
+def check_cameras(result, truth, who):
+    """Every photo camera, through Blender's own world_to_camera_view (the
+    photo's render size and pixel aspect), images every solved corner where
+    the solution's K [R | t] puts it; with noise-free marks also every true
+    corner, hidden ones included, where the truth puts it."""
     scene = bpy.context.scene
     tz = scene.trapeze
-    worst = {}
+    worst, worst_truth = {}, {}
+    shapes = {sid: corners_of(sr) for sid, sr in result.shapes.items()}
     for i, p in enumerate(tz.photos):
         tz.active_photo = i  # scene camera, render size and pixel aspect follow the photo
-        tp = truth["photos"][p.name]
-        W, H = tp["size"]
+        W, H = truth["photos"][p.name]["size"]
         check((scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage) == (W, H, 100),
               f"{who}: photo {p.name}: render size {scene.render.resolution_x}x{scene.render.resolution_y}"
               f" at {scene.render.resolution_percentage} %, expected {W}x{H}")
         check(scene.camera == p.object, f"{who}: activating {p.name} did not make its camera the scene camera")
-        err = 0.0
-        for sid, ts in truth["shapes"].items():
-            for lab, X in ts["corners"].items():
-                c = world_to_camera_view(scene, p.object, Vector(X))
-                uv = (c.x * W, (1.0 - c.y) * H)
-                err = max(err, dist(uv, ts["uv"][p.name][lab]))
-        worst[p.name] = err
-    print(f"{who}: world_to_camera_view of the true corners vs truth (px): "
+
+        def blender_uv(X):
+            c = world_to_camera_view(scene, p.object, Vector(X))
+            return (c.x * W, (1.0 - c.y) * H)
+
+        ph = result.photos[p.name]
+        worst[p.name] = max(dist(blender_uv(X), ph.project(np.asarray([X]))[0])
+                            for corners in shapes.values() for X in corners.values())
+        if is_exact(result):
+            worst_truth[p.name] = max(dist(blender_uv(X), ts["uv"][p.name][lab])
+                                      for ts in truth["shapes"].values() for lab, X in ts["corners"].items())
+    print(f"{who}: world_to_camera_view of the solved corners vs the solution's K[R|t] (px): "
           + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
     check(max(worst.values()) < TOL_PX, f"{who}: a camera images a corner {max(worst.values()):.3g} px off")
-    return worst
+    if worst_truth:
+        print(f"{who}: world_to_camera_view of the true corners vs truth (px): "
+              + ", ".join(f"{k} {v:.1e}" for k, v in worst_truth.items()))
+        check(max(worst_truth.values()) < TOL_PX,
+              f"{who}: a camera images a true corner {max(worst_truth.values()):.3g} px off")
 
 
-def check_result(truth):
+def rotation_deg(Ra, Rb) -> float:
+    c = (np.trace(np.asarray(Ra) @ np.asarray(Rb).T) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def stored_result():
     core = ext("core")
     tz = bpy.context.scene.trapeze
     check(tz.result, "no solve result stored in the scene")
     check(not tz.result_stale, "the stored result is marked stale")
-    result = core.result_from_dict(json.loads(tz.result))
-    lines = []
+    return core.result_from_dict(json.loads(tz.result))
+
+
+def check_result(truth):
+    """The stored solution against the truth: to 1e-6 with noise-free marks;
+    with noisy marks, the intrinsics within 3 standard deviations (the
+    solver's own), rotations within 1 degree, camera centres and corners
+    within 3 % of the camera's distance."""
+    result = stored_result()
+    exact = is_exact(result)
+    lines = [f"marks {'noise-free: exact comparison' if exact else 'noisy: within the uncertainty'}"]
     for pid, tp in truth["photos"].items():
         ph = result.photos.get(pid)
         check(ph is not None, f"photo {pid} was not solved")
         K, Kt = np.asarray(ph.K), np.asarray(tp["K"])
-        eK = float(np.abs(K - Kt).max() / Kt[0, 0])
-        eR = float(np.abs(np.asarray(ph.R) - np.asarray(tp["R"])).max())
-        et = dist(ph.t, tp["t"])
-        lines.append(f"{pid}: fu {K[0, 0]:.6f} fv {K[1, 1]:.6f} (truth {Kt[0, 0]:g}, {Kt[1, 1]:g}), "
-                     f"|dR| {eR:.1e}, |dt| {et:.1e} m, rms {ph.rms_px:.1e} px")
-        check(eK < TOL_REL and eR < TOL_REL and et < TOL_REL,
-              f"photo {pid}: K, R, t differ from the truth (K {eK:.2g}, R {eR:.2g}, t {et:.2g})")
+        C, Ct = -ph.R.T @ ph.t, -tp["R"].T @ tp["t"]
+        eR, eC = rotation_deg(ph.R, tp["R"]), dist(C, Ct)
+        scale = float(np.linalg.norm(tp["t"]))  # the camera's distance to the origin
+        sd = {k: ph.std.get(k) for k in ("fu", "fv", "u0", "v0")}
+        got = {"fu": K[0, 0], "fv": K[1, 1], "u0": K[0, 2], "v0": K[1, 2]}
+        want = {"fu": Kt[0, 0], "fv": Kt[1, 1], "u0": Kt[0, 2], "v0": Kt[1, 2]}
+        lines.append(f"{pid}: " + ", ".join(
+            f"{k} {got[k]:.3f}" + (f" +- {sd[k]:.2f}" if sd[k] else "") + f" (truth {want[k]:g})" for k in got)
+            + f"; rotation off {eR:.1e} deg, centre off {eC:.1e} m; rms {ph.rms_px:.2g} px")
+        if exact:
+            check(float(np.abs(K - Kt).max()) / Kt[0, 0] < TOL_REL and eR < TOL_REL and eC < TOL_REL,
+                  f"photo {pid}: K, R, t differ from the truth (K {np.abs(K - Kt).max():.2g}, R {eR:.2g} deg, "
+                  f"centre {eC:.2g})")
+            continue
+        for k in got:
+            if sd[k]:  # solved (not a known prior): within 3 sigma
+                check(abs(got[k] - want[k]) < 3 * sd[k], f"photo {pid}: {k} {got[k]:.2f} +- {sd[k]:.2f}, "
+                                                         f"truth {want[k]:g}")
+            else:
+                check(abs(got[k] - want[k]) < 1e-6 * Kt[0, 0], f"photo {pid}: the prior {k} = {want[k]:g} "
+                                                               f"was not kept: {got[k]}")
+        check(eR < 1.0, f"photo {pid}: rotation {eR:.2f} deg off")
+        check(eC < 0.03 * scale, f"photo {pid}: centre {eC:.3f} off at {scale:.2f}")
     worst = 0.0
+    size = max(dist(a, b) for ts in truth["shapes"].values()
+               for a in ts["corners"].values() for b in ts["corners"].values())
     for sid, ts in truth["shapes"].items():
         sr = result.shapes.get(sid)
         check(sr is not None, f"shape {sid} was not solved")
-        corners = sr.corners if isinstance(sr.corners, dict) else dict(zip(TRAPEZIUM, np.asarray(sr.corners)))
+        corners = corners_of(sr)
         for lab, X in ts["corners"].items():
             worst = max(worst, dist(corners[lab], X))
-    lines.append(f"corners vs truth: worst {worst:.1e} m")
+    lines.append(f"corners vs truth: worst {worst:.1e} (largest shape {size:.2f})")
     print("solved vs truth:\n  " + "\n  ".join(lines))
-    check(worst < TOL_REL, f"a solved corner is {worst:.3g} m from the truth")
+    check(worst < (TOL_REL if exact else 0.03 * size), f"a solved corner is {worst:.3g} from the truth")
     return result
 
 
@@ -179,8 +236,8 @@ def solved(args):
     truth, project_doc = truth_file.load(args.truth), load(args.project)
     print(f"opened {bpy.data.filepath}")
     check_data(project_doc)
-    check_result(truth)
-    check_cameras(truth, "solved cameras")
+    result = check_result(truth)
+    check_cameras(result, truth, "solved cameras")
     if args.export:
         result = bpy.ops.trapeze.export_project(filepath=args.export)
         check(result == {"FINISHED"}, f"export_project returned {result}")
@@ -194,6 +251,9 @@ def solved(args):
 
 
 def built(args):
+    """The built scene: meshes at the solution's corners (1e-4, float32
+    vertices), the solution against the truth (as for ``solved``), cameras
+    reproducing the solution."""
     require_addon()
     truth = truth_file.load(args.truth)
     print(f"opened {bpy.data.filepath}")
@@ -203,15 +263,17 @@ def built(args):
     print("built: " + ", ".join(f"{n} ({ob.type})" for n, ob in sorted(objects.items())))
     for pid in truth["photos"]:
         check(pid in objects and objects[pid].type == "CAMERA", f"no camera {pid!r} in the Trapeze collection")
+    result = check_result(truth)
     worst = 0.0
     for sid, ts in truth["shapes"].items():
         ob = objects.get(sid)
         check(ob is not None and ob.type == "MESH", f"no mesh {sid!r} in the Trapeze collection")
         me = ob.data
         V = [ob.matrix_world @ v.co for v in me.vertices]
+        solved = corners_of(result.shapes[sid])
         if ts["kind"] == "parallelepiped":
             check(len(V) == 8 and len(me.polygons) == 6, f"{sid}: {len(V)} vertices, {len(me.polygons)} faces")
-            for lab, X in ts["corners"].items():
+            for lab, X in solved.items():
                 i, j, k = (int(c) for c in lab)
                 worst = max(worst, dist(V[i + 2 * j + 4 * k], X))
             # Outward normals: each face's normal points away from the box's centre.
@@ -223,13 +285,12 @@ def built(args):
         else:
             check(len(V) == 4 and len(me.polygons) == 1, f"{sid}: {len(V)} vertices, {len(me.polygons)} faces")
             for v, lab in zip(V, ("X1", "X2", "X4", "X3")):
-                worst = max(worst, dist(v, ts["corners"][lab]))
+                worst = max(worst, dist(v, solved[lab]))
         check(all(len(me.materials) and me.materials[p.material_index] is not None for p in me.polygons),
               f"{sid}: a face has no material")
-    print(f"built meshes vs truth: worst vertex {worst:.1e} m")
-    check(worst < TOL_M, f"a built vertex is {worst:.3g} m from the truth")
-    if bpy.context.scene.trapeze.photos:
-        check_cameras(truth, "built cameras")
+    print(f"built meshes vs the solution: worst vertex {worst:.1e}")
+    check(worst < TOL_M, f"a built vertex is {worst:.3g} from the solved corner")
+    check_cameras(result, truth, "built cameras")
 
 
 def scenario(args):
