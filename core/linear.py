@@ -53,14 +53,6 @@ def _det_normalised(M: np.ndarray) -> np.ndarray | None:
     return M / np.cbrt(d)
 
 
-def _fit_transfer(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """H minimising sum ||H B - A||^2 over pairs (A, B), then det(H) = 1."""
-    S_ab = sum(A @ B.T for A, B in pairs)
-    S_bb = sum(B @ B.T for _, B in pairs)
-    H = S_ab @ np.linalg.inv(S_bb)
-    return H / np.cbrt(np.linalg.det(H))
-
-
 def _known_ratio(lengths: _Lengths, x: str, y: str) -> float | None:
     """|y| / |x| when the priors fix it."""
     if lengths.cls[x] == lengths.cls[y]:
@@ -86,13 +78,13 @@ def _angle_rows(x, y, angle_deg, ratio):
     return []  # quadratic in omega: left to the bundle adjustment
 
 
-def shape_rows(obs: Observation, H: np.ndarray) -> list[np.ndarray]:
-    """Linear equations on w that one observation's priors give."""
+def shape_rows(obs: Observation) -> list[np.ndarray]:
+    """Linear equations on the omega of the observation's photo that its shape's priors give."""
     shape = obs.shape
     rows: list[np.ndarray] = []
     if shape.kind == "trapezium":
         v = obs.planar
-        v12, v13, v24 = H @ v.v12, H @ v.v13, H @ v.v24
+        v12, v13, v24 = v.v12, v.v13, v.v24
         rows += _angle_rows(v12, v13, shape.angle_deg, shape.t)
         if shape.t is not None:
             rows.append(sym_row(v13, v13) - shape.t**2 * sym_row(v12, v12))  # eq. (4) with t known
@@ -101,11 +93,11 @@ def shape_rows(obs: Observation, H: np.ndarray) -> list[np.ndarray]:
         return rows
     lengths = _Lengths("abc", shape.lengths, shape.ratios, f"shapes[{shape.id!r}].known")
     if obs.box is not None:
-        cols = {"a": H @ obs.box.M[:, 0], "b": H @ obs.box.M[:, 1], "c": H @ obs.box.M[:, 2]}
+        cols = {"a": obs.box.M[:, 0], "b": obs.box.M[:, 1], "c": obs.box.M[:, 2]}
         pairs = _BOX_PAIRS
     else:
         e1, e2 = obs.planar_edges
-        cols = {e1: H @ obs.planar.v12, e2: H @ obs.planar.v13}
+        cols = {e1: obs.planar.v12, e2: obs.planar.v13}
         pairs = [p for p in _BOX_PAIRS if p[1] in cols and p[2] in cols]
     for name, x, y in pairs:
         ratio = _known_ratio(lengths, x, y)
@@ -119,9 +111,9 @@ def shape_rows(obs: Observation, H: np.ndarray) -> list[np.ndarray]:
     return rows
 
 
-def body_rows(body, N: np.ndarray, H: np.ndarray) -> list[np.ndarray]:
-    """Table 2: the camera priors as linear equations on w (through transfer H)."""
-    h1, h2, h3 = H[:, 0], H[:, 1], H[:, 2]
+def body_rows(body, N: np.ndarray) -> list[np.ndarray]:
+    """Table 2: the camera priors as linear equations on omega (normalised coordinates N)."""
+    h1, h2 = E1, E2
     rows = []
     zero_skew = body.skew is not None and abs(body.skew) < 1e-12
     if zero_skew:
@@ -130,8 +122,7 @@ def body_rows(body, N: np.ndarray, H: np.ndarray) -> list[np.ndarray]:
             rows.append(sym_row(h1, h1) - body.aspect**2 * sym_row(h2, h2))
     pp = principal_point_px(body, N)
     if pp is not None:
-        p = N @ np.array([pp[0], pp[1], 1.0])
-        hp = H @ p
+        hp = N @ np.array([pp[0], pp[1], 1.0])
         rows += [sym_row(h1, hp), sym_row(h2, hp)]
         if body.focal_px is not None:
             f = body.focal_px * N[0, 0]
@@ -222,10 +213,10 @@ def calibrate(problem: Problem) -> LinearCalibration:
     rows: list[list[tuple[int, np.ndarray]]] = []
     for o in problem.observations:
         bi = index[body_of[o.photo.id].id]
-        rows += [[(bi, r)] for r in shape_rows(o, I3)]
+        rows += [[(bi, r)] for r in shape_rows(o)]
     for b in problem.bodies:
         pid = next(p.id for p in photos if p.camera == b.id)
-        rows += [[(index[b.id], r)] for r in body_rows(b, N[pid], I3)]
+        rows += [[(index[b.id], r)] for r in body_rows(b, N[pid])]
     for pa, pb, H in box_links(problem):
         ba, bb = index[body_of[pa].id], index[body_of[pb].id]
         # omega^_pb = H^T omega^_pa H: rows in w_bb minus transferred w_ba.

@@ -31,7 +31,7 @@ import scipy.sparse.linalg
 
 from .geometry import nearest_rotation, pose_from_points
 from .problem import Group, Observation, Problem
-from .shapes import BoxModel, TrapeziumModel, has_known_length, make_model, reference_length
+from .shapes import BoxModel, has_known_length, make_model, reference_length
 
 
 @dataclass

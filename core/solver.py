@@ -19,16 +19,21 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from .bundle import Bundle
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation
 from .linear import calibrate, enforce_priors, plausible, principal_point_px
-from .poses import Placement, place
+from .poses import place
 from .problem import Problem, build_problem
 from .result import PhotoResult, Result, ShapeResult
-from .shapes import BoxModel
 
+
+PRIOR_ADVICE = (
+    "check the marks, or add priors that the camera or shapes satisfy (aspect 1.0, principal_point \"center\", "
+    "known angles or ratios)"
+)
 
 
 @dataclass
@@ -69,27 +74,19 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     K = dict(cal.K)
     failed = [b for b in problem.bodies if b.id not in K]
     if failed and warm_start is None:
-        if not refine:
+
+        def no_camera(why: str, fix: str = PRIOR_ADVICE) -> UnderdeterminedError:
             b = failed[0]
-            raise UnderdeterminedError(
-                f"camera {_body_name(b)}: {cal.failures[b.id]}, and the linear method has no other start: "
-                "solve with refinement, or add priors (principal_point \"center\", right angles, known ratios)"
-            )
+            return UnderdeterminedError(f"camera {_body_name(b)}: {cal.failures[b.id]}, and {why}: {fix}")
+
+        if not refine:
+            raise no_camera("the linear method has no other start", "solve with refinement, or " + PRIOR_ADVICE[10:])
         start = _fallback_start(problem, K, failed, cal.failures)
         if start == "minimal":
-            b = failed[0]
-            raise UnderdeterminedError(
-                f"camera {_body_name(b)}: {cal.failures[b.id]}, and with as many unknowns as marked coordinates "
-                "no camera fits the marks exactly: check the marks, or add priors that the camera or shapes "
-                "satisfy (aspect 1.0, principal_point \"center\", known angles or ratios), or mark more"
-            )
+            raise no_camera("with as many unknowns as marked coordinates no camera fits the marks exactly",
+                            PRIOR_ADVICE + ", or mark more")
         if start is None:
-            b = failed[0]
-            raise UnderdeterminedError(
-                f"camera {_body_name(b)}: {cal.failures[b.id]}, and no plausible camera fits the marks: check the "
-                "marks, or add priors that the camera or shapes satisfy (aspect 1.0, principal_point \"center\", "
-                "known angles or ratios)"
-            )
+            raise no_camera("no plausible camera fits the marks")
         method = "sweep+bundle"
     if warm_start is not None:
         for b in problem.bodies:
@@ -127,13 +124,8 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             if method == "sweep+bundle":
                 # The linear method had no solution and the best fit is degenerate:
                 # the marks and priors admit no good camera.
-                b = failed[0]
-                free = _describe_param(bundle, _most_free(bundle, null)).split(":")[1].split(" is not fixed")[0].strip()
-                raise UnderdeterminedError(
-                    f"camera {_body_name(b)}: {cal.failures[b.id]}, and the best fit leaves {free} free: check the marks, "
-                    "or add priors that the camera or shapes satisfy (aspect 1.0, principal_point \"center\", "
-                    "known angles or ratios)"
-                ) from None
+                _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
+                raise no_camera(f"the best fit leaves {subject} free") from None
             _raise_underdetermined(bundle, x, null=null)
         if uncertainty:
             _uncertainty(bundle, x, cov, result, sigma_px)
@@ -221,7 +213,7 @@ def reduced_focal(problem: Problem, failed) -> float | None:
         A = np.array([[1.0, 0, -p[0]], [0, 1 / tau**2, -p[1] / tau**2], [-p[0], -p[1] / tau**2, p[0] ** 2 + p[1] ** 2 / tau**2]])
         a_vec = A[np.triu_indices(3)]
         e_vec = np.array([0, 0, 0, 0, 0, 1.0])
-        for r in shape_rows(o, np.eye(3)):
+        for r in shape_rows(o):
             r = r / np.linalg.norm(r)
             num += (r @ a_vec) * (r @ e_vec)
             den += (r @ a_vec) ** 2
@@ -293,59 +285,37 @@ def _check_solution(bundle: Bundle, x: np.ndarray) -> None:
         )
 
 
-def _describe_param(bundle: Bundle, col: int) -> str:
-    L = bundle.layout
-    for (block, oid), start in sorted(L.offsets.items(), key=lambda kv: kv[1], reverse=True):
-        if col < start:
-            continue
-        k = col - start
-        if block == "body":
-            b = next(b for b in L.bodies if b.id == oid)
-            if k >= len(b.free):
-                continue
-            name = b.free[k]
-            body = bundle.problem.project.camera(oid)
-            who = _body_name(body)
-            return {
-                "f": f"camera {who}: the focal length is not fixed by these marks: give focal_px, or mark a box "
-                "with right angles or the same shapes in another photo",
-                "fv": f"camera {who}: the aspect ratio fv/fu is not fixed: set aspect (1.0 for square pixels)",
-                "s": f"camera {who}: the skew is not fixed: set skew to 0",
-                "u0": f"camera {who}: the principal point is not fixed: set principal_point to \"center\" (or "
-                "[u0, v0]), or mark more shapes or photos",
-                "v0": f"camera {who}: the principal point is not fixed: set principal_point to \"center\" (or "
-                "[u0, v0]), or mark more shapes or photos",
-            }[name]
-        if block == "photo":
-            if k >= 6:
-                continue
-            return f"photo {oid!r}: its pose is not fixed: mark more corners of the shapes in it"
-        if block == "pose":
-            if k >= 6:
-                continue
-            return (
-                f"shape {oid!r}: its position is not fixed: mark it in another photo together with a shape "
-                "already placed"
-            )
-        if block == "form":
-            model = bundle.models[oid]
-            if k >= len(model.free):
-                continue
-            name = model.free[k]
-            if model.kind != "trapezium":
-                what = {"len": "the length of edge " + name[4:] if name.startswith("len") else ""}.get(name[:3])
-                if name.startswith("ang"):
-                    what = f"the angle {name[4:]}"
-                return (
-                    f"shape {oid!r}: {what} is not fixed: give it in known (angles_deg, lengths or ratios), "
-                    "or mark the box in another photo"
-                )
-            what = {"len:L": "the size", "p": "the shape", "q": "the shape", "t": "the ratio t", "theta": "the angle"}[name]
-            return (
-                f"shape {oid!r}: {what} of the trapezium is not fixed: give known t or angle_deg, or mark it in "
-                "another photo"
-            )
-    return "the marks do not fix every unknown: add priors or marks"
+def _block_of(bundle: Bundle, col: int) -> tuple[str, str, int]:
+    """(block kind, id, index within the block) of a parameter column."""
+    start, (block, oid) = max((o, key) for key, o in bundle.layout.offsets.items() if o <= col)
+    return block, oid, col - start
+
+
+def _describe_param(bundle: Bundle, col: int) -> tuple[str, str, str]:
+    """(who, what, how to fix it) for a parameter the marks leave free."""
+    block, oid, k = _block_of(bundle, col)
+    if block == "body":
+        who = f"camera {_body_name(bundle.problem.project.camera(oid))}"
+        name = next(b for b in bundle.layout.bodies if b.id == oid).free[k]
+        pp = ("the principal point", 'set principal_point to "center" (or [u0, v0]), or mark more shapes or photos')
+        return (who,) + {
+            "f": ("the focal length", "give focal_px, or mark a box with right angles or the same shapes in another photo"),
+            "fv": ("the aspect ratio fv/fu", "set aspect (1.0 for square pixels)"),
+            "s": ("the skew", "set skew to 0"),
+            "u0": pp,
+            "v0": pp,
+        }[name]
+    if block == "photo":
+        return f"photo {oid!r}", "its pose", "mark more corners of the shapes in it"
+    if block == "pose":
+        return f"shape {oid!r}", "its position", "mark it in another photo together with a shape already placed"
+    name = bundle.models[oid].free[k]
+    kind, _, key = name.partition(":")
+    if bundle.models[oid].kind != "trapezium":
+        what = f"the length of edge {key}" if kind == "len" else f"the angle {key}"
+        return f"shape {oid!r}", what, "give it in known (angles_deg, lengths or ratios), or mark the shape in another photo"
+    what = {"len:L": "the size", "p": "the shape", "q": "the shape", "t": "the ratio t", "theta": "the angle"}[name]
+    return f"shape {oid!r}", f"{what} of the trapezium", "give known t or angle_deg, or mark it in another photo"
 
 
 def _null_space(bundle: Bundle, x: np.ndarray) -> np.ndarray:
@@ -365,22 +335,18 @@ def _most_free(bundle: Bundle, null: np.ndarray) -> int:
     """The parameter to name: the freest one, preferring what the user can fix with a prior."""
     score = np.linalg.norm(null, axis=1)
     order = np.argsort(-score)
-    blocks = {}
-    for (block, _oid), start in bundle.layout.offsets.items():
-        blocks[start] = block
-    starts = sorted(blocks)
     for col in order:
         if score[col] < 0.5 * score[order[0]]:
             break
-        block = blocks[starts[np.searchsorted(starts, col, side="right") - 1]]
-        if block in ("body", "form"):
+        if _block_of(bundle, int(col))[0] in ("body", "form"):
             return int(col)
     return int(order[0])
 
 
 def _raise_underdetermined(bundle: Bundle, x: np.ndarray, why: str | None = None, null=None) -> None:
     null = _null_space(bundle, x) if null is None else null
-    msg = _describe_param(bundle, _most_free(bundle, null))
+    who, what, fix = _describe_param(bundle, _most_free(bundle, null))
+    msg = f"{who}: {what} is not fixed by these marks: {fix}"
     if why:
         msg = f"{msg} ({why})"
     raise UnderdeterminedError(msg)
