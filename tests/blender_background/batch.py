@@ -159,7 +159,7 @@ def fill_in(command: str, project: str, blend: str, render_dir: str | None) -> l
 
 
 def build_steps(args: argparse.Namespace, work: str, name: str) -> None:
-    readme_path = os.path.join(REPO, "README.md")
+    readme_path = args.readme or os.path.join(REPO, "README.md")
     readme = open(readme_path, encoding="utf-8").read() if os.path.isfile(readme_path) else ""
     commands = documented_build_commands(readme)
     if not commands:
@@ -168,7 +168,7 @@ def build_steps(args: argparse.Namespace, work: str, name: str) -> None:
         return
     probe = run("does the add-on have trapeze.build_scene?",
                 ["blender", "--background", "--python-expr",
-                 "import bpy; print('BUILD-OPERATOR', hasattr(bpy.types, 'TRAPEZE_OT_build_scene'))"])
+                 "import bpy; print('BUILD-OPERATOR', 'build_scene' in dir(bpy.ops.trapeze))"])
     if "BUILD-OPERATOR True" not in probe.stdout:
         print(f"{SKIP} build ({name}): the installed add-on has no trapeze.build_scene operator yet (issue 4)", flush=True)
         return
@@ -252,6 +252,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(prog="python3 batch.py")
     ap.add_argument("--out", required=True, help="out/blender as the root sees it")
     ap.add_argument("--zip", required=True, help="the extension zip")
+    ap.add_argument("--readme", default=None, help="take the build command lines from this file, not README.md")
     args = ap.parse_args()
     t0 = time.monotonic()
     try:
