@@ -31,7 +31,9 @@ through steps 2 to 4 (step 1 once).
    section documents (``blender --background --python SCRIPT -- PROJECT.json
    -o SCENE.blend``, ``--python-expr``), run as written with this project's
    paths put in; a fresh Blender checks the built file (``check_scene.py
-   built``); the same command on a broken project must exit 2 with one
+   built``); with ``--render`` the side-by-side PNGs must be written and the
+   build's own "render vs photo" differences be under 3/255 (issue 4's
+   criterion, here in Blender 4.3); the same command on a broken project must exit 2 with one
    ``error:`` line and leave no .blend. Until the README documents such a
    command and the add-on has ``trapeze.build_scene``, these steps are
    skipped with a ``TRAPEZE-SKIP:`` line saying why.
@@ -180,7 +182,11 @@ def build_steps(args: argparse.Namespace, work: str, name: str) -> None:
             say(f"README build command {n} names no PROJECT.json and -o SCENE.blend: not run: {command}")
             continue
         say(f"README command {n}: {command}")
-        run(f"{name}: build {n} (README)", argv)
+        proc = run(f"{name}: build {n} (README)", argv)
+        # The build's own render check (issue 4: under 3/255 over the meshes), here in Blender 4.3.
+        mads = [float(m) for m in re.findall(r"render vs photo ([0-9.]+)/255", proc.stdout + proc.stderr)]
+        if any(m >= 3.0 for m in mads):
+            raise Failure(f"build {n}: render vs photo {max(mads):.2f}/255, not under 3/255")
         if not os.path.isfile(blend):
             raise Failure(f"build {n}: no {blend} written")
         if "--render" in argv:
