@@ -38,7 +38,11 @@ also stores the project file's doubles (``exact``), read with
 in ``extra``/``known_extra`` and written back on export.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,
-_shapes, _solve, _file. Preferences: grab radius, precision factor, magnifier.
+_shapes, _solve (Solve, Build Scene), _file. Preferences: grab radius, precision factor, magnifier.
+Building the scene (no classes to register): ``scene_builder`` (the Trapeze
+collection: cameras, meshes, projected or baked textures; ``plan_build`` then
+``apply_build``), ``scene_render`` (check renders, side-by-side PNGs) and
+``batch`` (``trapeze build``: project file -> .blend).
 The overlay (``overlay.overlay_items`` computes, ``draw_gpu`` draws) shows the
 active photo's marks in camera view: parallel sides in orange, box edges by
 axis (a red, b green, c blue), corner labels, residuals coloured by size.

@@ -199,6 +199,7 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
         row = layout.row(align=True)
         row.scale_y = 1.4
         row.operator("trapeze.solve", icon="PLAY")
+        row.operator("trapeze.build_scene", icon="SCENE_DATA")
         row = layout.row(align=True)
         row.prop(tz, "live_solve", toggle=True)
         row.prop(tz, "show_overlay", toggle=True)

@@ -33,6 +33,17 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         aspect on the render settings of the
                                         active photo; result in scene.trapeze.result.
                                         Scene units are never changed.
+``trapeze.build_scene(solve=False, bake=False, bake_size=1024)``
+                                        the ``Trapeze`` collection: photo cameras,
+                                        a mesh per solved shape (named after
+                                        it), each face textured by projecting
+                                        the photo that sees it best (neutral
+                                        where none does); ``bake``: one image
+                                        per object with UVs instead. Updates in
+                                        place on a second run; solves first when
+                                        the scene has no up-to-date result; a
+                                        missing image is a WARNING. See
+                                        ``addon/scene_builder.py``.
 ``trapeze.mark(shape_type='BOX'|'TRAPEZIUM'|'RECTANGLE'|'PARALLELOGRAM'|'RHOMBUS'|
                'SQUARE'|'EDIT', shape='')``
                                         the modal marking tool in camera view;
@@ -46,14 +57,14 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         shape or drag is one undo step.
 
 Modules: ``bridge`` (scene <-> core.Project/Result), ``common`` (reporting),
-``project_io``, ``edit``, ``solve``, ``mark`` (tool logic: ``start``,
+``project_io``, ``edit``, ``solve``, ``build``, ``mark`` (tool logic: ``start``,
 ``handle``, ``finish`` take the operator, context and event, so tests drive
 them with stand-ins).
 """
 
-from . import edit, mark, project_io, solve
+from . import build, edit, mark, project_io, solve
 
-_MODULES = (project_io, edit, solve, mark)
+_MODULES = (project_io, edit, solve, build, mark)
 
 
 def register():

@@ -1,0 +1,134 @@
+"""``trapeze build`` inside bpy: project file -> solved, built scene -> .blend (and side-by-side PNGs).
+
+One code path for the three ways in (all end in :func:`build_project`):
+
+- ``trapeze build P.json -o S.blend`` with the ``bpy`` module (cli.py imports
+  this module only when the subcommand runs);
+- ``blender --background --python-expr "import bl_ext.user_default.trapeze.cli as t, sys;
+  sys.exit(t.blender_main())" -- P.json -o S.blend`` with the extension installed;
+- ``blender --background --python examples/blender_build.py -- P.json -o S.blend``.
+
+The steps are the add-on's own: ``bridge.load_project_into_scene`` (as File >
+Import does), ``core.solve``, ``scene_builder.plan_build`` / ``apply_build``
+(as the Build Scene button does), then the file is saved to a temporary
+name in the destination folder and moved over the destination, so a failure
+never leaves a half-written .blend. Progress goes to ``progress(stage, i, n,
+name)``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+
+import bpy
+
+from .. import core
+from ..operators import bridge
+from . import scene_builder, scene_render
+from ..core import texturing as tx
+
+
+@dataclass
+class PhotoCheck:
+    photo: str
+    mad_255: float | None  # mean |render - photo| over the meshes' area (x 255), None without a photo
+    coverage: float  # fraction of the image the meshes cover
+    path: str
+
+
+@dataclass
+class BatchReport:
+    project: str
+    blend: str
+    result: core.Result
+    build: scene_builder.BuildReport
+    warnings: list
+    renders: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+def ensure_registered() -> None:
+    """Register the add-on's classes unless Blender already has them (the extension is enabled)."""
+    if hasattr(bpy.types.Scene, "trapeze"):
+        return
+    from .. import register
+
+    register()
+
+
+def _no_progress(*_a):
+    pass
+
+
+def build_project(project_path: str, blend_path: str, *, render_dir: str | None = None, bake: bool = False,
+                  bake_size: int = 1024, render_prefix: str = "", progress=_no_progress,
+                  fresh: bool = True) -> BatchReport:
+    """Load, solve, build, save. Raises core.TrapezeError (nothing is written) on bad input."""
+    t0 = time.perf_counter()
+    project = core.load_project(project_path)
+    ensure_registered()
+    if fresh:
+        with scene_render.quiet_stdout():
+            bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    progress("loading", 1, 1, os.path.basename(project_path))
+    warnings = bridge.load_project_into_scene(scene, project)
+    t1 = time.perf_counter()
+    progress("solving", 1, 1, "")
+    result = core.solve(project)
+    warnings += list(result.warnings)
+    bridge.check_result_fits(scene, result)
+    t2 = time.perf_counter()
+    options = scene_builder.BuildOptions(bake=bake, bake_size=bake_size)
+    plan = scene_builder.plan_build(scene, result, options, progress)
+    report = scene_builder.apply_build(scene, plan, progress)
+    warnings += [w for w in report.warnings if w not in warnings]
+    t3 = time.perf_counter()
+    progress("saving", 1, 1, blend_path)
+    save_blend_atomic(blend_path)
+    t4 = time.perf_counter()
+    out = BatchReport(project_path, blend_path, result, report, warnings)
+    if render_dir is not None:
+        os.makedirs(render_dir, exist_ok=True)
+        photos = [p for p in scene.trapeze.photos if p.name in result.photos]
+        for i, p in enumerate(photos):
+            progress("rendering", i + 1, len(photos), p.name)
+            out.renders.append(render_side_by_side(scene, p, os.path.join(render_dir, f"{render_prefix}{p.name}.png")))
+    out.timings = {"load": t1 - t0, "solve": t2 - t1, "build": t3 - t2, "save": t4 - t3,
+                   "render": time.perf_counter() - t4}
+    return out
+
+
+def save_blend_atomic(path: str) -> None:
+    """Save the open file as ``path``: written beside it under a temporary name, then moved over it."""
+    path = os.path.abspath(path)
+    folder = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=".blend", dir=folder)
+    os.close(fd)
+    try:
+        with scene_render.quiet_stdout():
+            bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True, relative_remap=True)
+        os.replace(tmp, path)
+    finally:
+        for leftover in (tmp, tmp + "1", tmp + "@"):
+            if os.path.exists(leftover):
+                try:
+                    os.remove(leftover)
+                except OSError:
+                    pass
+
+
+def render_side_by_side(scene, p, path: str) -> PhotoCheck:
+    """Render from photo ``p``'s camera; write the photo and the render side by side to ``path``."""
+    render = scene_render.render_photo(scene, p.name)
+    photo = scene_render.photo_pixels(p)
+    cover = render[..., 3] > 0.5
+    mad = None
+    if photo is not None and photo.shape[:2] == render.shape[:2]:
+        m, n = tx.masked_mean_abs_diff(render[..., :3], photo[..., :3], cover, erode_px=2)
+        mad = m * 255 if n else None
+    scene_render.save_png(scene_render.side_by_side(photo, render), path)
+    return PhotoCheck(p.name, mad, float(cover.mean()), path)

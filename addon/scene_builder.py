@@ -1,0 +1,527 @@
+"""Build the solved scene: the ``Trapeze`` collection of photo cameras, shape meshes and projected textures.
+
+The operator ``trapeze.build_scene`` and the batch command ``trapeze build``
+(:mod:`.batch`) both call :func:`plan_build` then :func:`apply_build`. The
+plan does everything that can fail (reading the result, the images, the
+geometry and which photo textures each face: ``core.texturing``) without
+touching the scene; applying it only writes Blender data. So a refused build
+leaves the scene as it was.
+
+What the collection holds (found again by the ID property ``trapeze_build``
+on everything the builder made, so a second build updates in place and never
+duplicates; whatever else is in the collection or the file is left alone):
+
+- each photo's camera object (the one the solve sets), linked into the
+  collection (and out of the scene's top collection, where import put it);
+- ``<shape id>``: a mesh object per solved shape (``"shape:<id>"``), in world
+  units of the solution; boxes have 8 vertices (``i + 2j + 4k`` at corner
+  ``"ijk"``) and 6 outward quads, trapezia one quad X1, X2, X4, X3;
+- materials ``Trapeze Photo <id>`` (``"photo:<id>"``): emission of the photo,
+  projected in the shader from the photo's camera object (Texture Coordinate
+  node, ``object`` = the camera; ``core.texturing.projection_constants``),
+  transparent outside the photo's frame and behind the camera, where the
+  neutral colour shows; ``Trapeze Neutral`` (``"neutral"``) for faces no photo
+  sees. Each face's material is the photo ``core.texturing.assign_faces``
+  picks for it;
+- with ``bake``: an image ``Trapeze Baked <id>`` per object (packed into the
+  .blend) with a ``UVMap`` and a material ``Trapeze Baked <id>`` made the way
+  the glTF exporter reads an unlit material (and a Principled BSDF on a
+  second, inactive output for FBX/OBJ exporters), instead of the projections.
+
+Scene units are never changed.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from .. import core
+from ..core import texturing as tx
+from ..operators import bridge
+
+COLLECTION = "Trapeze"
+PROP = "trapeze_build"
+UV_NAME = "UVMap"
+NEUTRAL_NAME = "Trapeze Neutral"
+
+
+@dataclass
+class BuildOptions:
+    bake: bool = False
+    bake_size: int = 1024
+    samples: int = 16  # per face side, for the visibility scoring
+    skip_photos: tuple = ()  # photos that texture nothing (their cameras are still built)
+
+
+@dataclass
+class BuildPlan:
+    project: core.Project
+    result: core.Result
+    meshes: list
+    views: dict
+    assignment: tx.Assignment
+    images: dict  # photo id -> bpy Image (loaded) for usable photos
+    options: BuildOptions
+    warnings: list = field(default_factory=list)
+    baked: dict = field(default_factory=dict)  # shape id -> (cells, atlas array)
+    timings: dict = field(default_factory=dict)
+
+
+@dataclass
+class BuildReport:
+    warnings: list
+    objects: list  # shape object names
+    cameras: list
+    neutral_faces: dict  # shape id -> face names left neutral
+    photo_faces: dict  # photo id -> number of faces it textures
+    timings: dict
+
+
+def _noop(*_args, **_kw):
+    pass
+
+
+# ----------------------------------------------------------------------------- images
+
+
+def photo_image(p, load: bool = True):
+    """The photo's image datablock with pixels, or None (missing/unreadable file)."""
+    ob = p.object
+    img = None
+    if ob is not None and ob.type == "CAMERA" and len(ob.data.background_images):
+        img = ob.data.background_images[0].image
+    if img is None and load and p.filepath:
+        path = bpy.path.abspath(p.filepath)
+        if os.path.isfile(path):
+            try:
+                img = bpy.data.images.load(path, check_existing=True)
+            except RuntimeError:
+                img = None
+    if img is None:
+        return None
+    try:
+        w, h = img.size
+    except (ReferenceError, AttributeError):
+        return None
+    if w <= 0 or h <= 0:
+        return None
+    return img
+
+
+def image_pixels(img) -> np.ndarray:
+    """The image as an (H, W, 4) float array, row 0 at the TOP (Blender stores rows bottom-up)."""
+    w, h = img.size
+    a = np.empty(w * h * 4, np.float32)
+    img.pixels.foreach_get(a)
+    return a.reshape(h, w, 4)[::-1]
+
+
+def set_image_pixels(img, array: np.ndarray) -> None:
+    """Write an (H, W, 4) array (row 0 at the top) into an image of that size."""
+    a = np.ascontiguousarray(np.asarray(array, np.float32)[::-1]).ravel()
+    img.pixels.foreach_set(a)
+
+
+# ----------------------------------------------------------------------------- plan
+
+
+def plan_build(scene, result=None, options: BuildOptions | None = None, progress=_noop) -> BuildPlan:
+    """Everything the build needs, computed without changing the scene; raises core.TrapezeError.
+
+    ``result``: a core.Result (default: the scene's stored one).
+    """
+    options = options or BuildOptions()
+    t0 = time.perf_counter()
+    tz = scene.trapeze
+    project = bridge.project_from_scene(scene)
+    if result is None:
+        result = bridge.stored_result(scene)
+        if result is None:
+            raise core.TrapezeError("the scene is not solved yet: press Solve (or build with solve=True) first")
+    bridge.check_result_fits(scene, result)
+    if not result.shapes:
+        raise core.TrapezeError("the solution places no shape, so there is nothing to build: mark a box or a trapezium")
+    if not 16 <= int(options.bake_size) <= 16384:
+        raise core.TrapezeError(f"bake size {options.bake_size}: use 16 to 16384 pixels")
+    for sid, s in result.shapes.items():
+        X = np.array(list(s.corners.values()) if isinstance(s.corners, dict) else s.corners, float)
+        if not np.all(np.isfinite(X)):
+            raise core.TrapezeError(f"shape {sid!r}: the solution has non-finite corners: solve again")
+    warnings = []
+    images = {}
+    n = len(tz.photos)
+    for i, p in enumerate(tz.photos):
+        progress("checking images", i + 1, n, p.name)
+        if p.name not in result.photos:
+            continue
+        img = photo_image(p)
+        if img is None:
+            where = bpy.path.abspath(p.filepath) if p.filepath else "(no image file given)"
+            warnings.append(
+                f"photo {p.name!r}: image {where} is missing or unreadable: the faces only it sees stay neutral; "
+                "fix the path and build again"
+            )
+            continue
+        if tuple(img.size) != tuple(p.size):
+            warnings.append(
+                f"photo {p.name!r}: the image is {img.size[0]}x{img.size[1]} but the project says "
+                f"{p.size[0]}x{p.size[1]}: it is stretched to the project's size"
+            )
+        images[p.name] = img
+    t1 = time.perf_counter()
+    meshes = tx.meshes_from_result(result)
+    skip = set(options.skip_photos)
+    views = tx.views_from_result(result, project, usable={pid: pid not in skip for pid in images})
+    progress("choosing the photo for each face", 1, 1, "")
+    assignment = tx.assign_faces(meshes, views, samples=int(options.samples))
+    t2 = time.perf_counter()
+    plan = BuildPlan(project, result, meshes, {v.id: v for v in views}, assignment, images, options, warnings)
+    if options.bake:
+        pixels = {}
+        order = [p.name for p in tz.photos]
+        used = sorted(assignment.used_photos(), key=order.index)
+        for i, pid in enumerate(used):
+            progress("reading photos", i + 1, len(used), pid)
+            pixels[pid] = image_pixels(images[pid])
+        for i, m in enumerate(meshes):
+            progress("baking", i + 1, len(meshes), m.id)
+            try:
+                cells = tx.atlas_layout(m, int(options.bake_size))
+            except ValueError as e:
+                raise core.TrapezeError(str(e)) from None
+            atlas = tx.bake_atlas(m, cells, int(options.bake_size), assignment.photos[m.id], plan.views, pixels)
+            plan.baked[m.id] = (cells, atlas)
+    plan.timings = {"images": t1 - t0, "visibility": t2 - t1, "bake": time.perf_counter() - t2}
+    return plan
+
+
+# ----------------------------------------------------------------------------- apply
+
+
+def _ours(idblock, tag: str) -> bool:
+    return idblock.get(PROP) == tag
+
+
+def _find(collection, tag: str):
+    for idb in collection:
+        if idb.get(PROP) == tag:
+            return idb
+    return None
+
+
+def ensure_collection(scene):
+    coll = None
+    for c in bpy.data.collections:
+        if c.get(PROP) == "collection" and c.name == COLLECTION:
+            coll = c
+            break
+    if coll is None:
+        coll = next((c for c in bpy.data.collections if c.get(PROP) == "collection"), None)
+    if coll is None:
+        coll = bpy.data.collections.new(COLLECTION)
+        coll[PROP] = "collection"
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    return coll
+
+
+def _new_material(name: str, tag: str):
+    mat = _find(bpy.data.materials, tag)
+    if mat is None:
+        mat = bpy.data.materials.new(name)
+        mat[PROP] = tag
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    mat.node_tree.nodes.clear()
+    return mat
+
+
+def _neutral_rgb():
+    # the neutral colour is sRGB-encoded (like the photos' pixels); shader colours are linear
+    def lin(c):
+        return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+    return tuple(lin(c) for c in tx.NEUTRAL_RGBA[:3]) + (1.0,)
+
+
+def neutral_material():
+    mat = _new_material(NEUTRAL_NAME, "neutral")
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    out.location = (400, 0)
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.location = (0, 0)
+    em.inputs["Color"].default_value = _neutral_rgb()
+    _unlit_output(nt, em, out)
+    mat.diffuse_color = _neutral_rgb()
+    return mat
+
+
+def _unlit_output(nt, emission, out):
+    """Emission seen by camera rays only (the glTF exporter's unlit pattern)."""
+    lp = nt.nodes.new("ShaderNodeLightPath")
+    lp.location = (emission.location[0], emission.location[1] + 300)
+    tr = nt.nodes.new("ShaderNodeBsdfTransparent")
+    tr.location = (emission.location[0], emission.location[1] + 120)
+    mix = nt.nodes.new("ShaderNodeMixShader")
+    mix.location = (emission.location[0] + 200, emission.location[1] + 50)
+    nt.links.new(lp.outputs["Is Camera Ray"], mix.inputs[0])
+    nt.links.new(tr.outputs[0], mix.inputs[1])
+    nt.links.new(emission.outputs[0], mix.inputs[2])
+    nt.links.new(mix.outputs[0], out.inputs["Surface"])
+
+
+def _socket(sockets, name: str, kind: str):
+    """The Mix node's sockets share names across its modes: pick by name and type."""
+    return next(s for s in sockets if s.name == name and s.type == kind)
+
+
+def _math(nt, op, a, b, c=None, loc=(0, 0)):
+    n = nt.nodes.new("ShaderNodeMath")
+    n.operation = op
+    n.location = loc
+    for i, v in enumerate((a, b, c)):
+        if v is None:
+            continue
+        if isinstance(v, (int, float)):
+            n.inputs[i].default_value = float(v)
+        else:
+            nt.links.new(v, n.inputs[i])
+    return n.outputs[0]
+
+
+def photo_material(pid: str, camera_ob, image, K, size):
+    """Emission of the photo, projected per pixel from ``camera_ob`` (see core.texturing.projection_constants)."""
+    mat = _new_material(f"Trapeze Photo {pid}", f"photo:{pid}")
+    nt = mat.node_tree
+    c = tx.projection_constants(K, size)
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    tc.object = camera_ob
+    tc.location = (-1200, 0)
+    sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+    sep.location = (-1000, 0)
+    nt.links.new(tc.outputs["Object"], sep.inputs[0])
+    x, y, z = sep.outputs[0], sep.outputs[1], sep.outputs[2]
+    negz = _math(nt, "MULTIPLY", z, -1.0, loc=(-800, -200))
+    xp = _math(nt, "DIVIDE", x, negz, loc=(-600, 100))  # x / -z
+    yp = _math(nt, "DIVIDE", y, z, loc=(-600, -100))  # (-y) / (-z)
+    u1 = _math(nt, "MULTIPLY_ADD", yp, c["u_y"], c["u_c"], loc=(-400, 150))
+    u = _math(nt, "MULTIPLY_ADD", xp, c["u_x"], u1, loc=(-200, 150))
+    v = _math(nt, "MULTIPLY_ADD", yp, c["v_y"], c["v_c"], loc=(-200, -50))
+    front = _math(nt, "GREATER_THAN", negz, 0.0, loc=(-200, -250))
+    comb = nt.nodes.new("ShaderNodeCombineXYZ")
+    comb.location = (0, 50)
+    nt.links.new(u, comb.inputs[0])
+    nt.links.new(v, comb.inputs[1])
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.location = (200, 100)
+    tex.image = image
+    tex.extension = "CLIP"
+    tex.interpolation = "Linear"
+    nt.links.new(comb.outputs[0], tex.inputs["Vector"])
+    alpha = _math(nt, "MULTIPLY", tex.outputs["Alpha"], front, loc=(450, -150))
+    mix = nt.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.location = (650, 50)
+    nt.links.new(alpha, mix.inputs["Factor"])
+    _socket(mix.inputs, "A", "RGBA").default_value = _neutral_rgb()
+    nt.links.new(tex.outputs["Color"], _socket(mix.inputs, "B", "RGBA"))
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.location = (850, 50)
+    nt.links.new(_socket(mix.outputs, "Result", "RGBA"), em.inputs["Color"])
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    out.location = (1300, 50)
+    _unlit_output(nt, em, out)
+    mat.diffuse_color = _neutral_rgb()
+    return mat
+
+
+def baked_material(sid: str, image):
+    """The baked image through UVs: unlit for glTF, plus a Principled BSDF on an inactive output."""
+    mat = _new_material(f"Trapeze Baked {sid}", f"baked:{sid}")
+    nt = mat.node_tree
+    uvn = nt.nodes.new("ShaderNodeUVMap")
+    uvn.uv_map = UV_NAME
+    uvn.location = (-500, 0)
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = "Linear"
+    tex.extension = "EXTEND"
+    tex.location = (-300, 0)
+    nt.links.new(uvn.outputs["UV"], tex.inputs["Vector"])
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.location = (0, 0)
+    nt.links.new(tex.outputs["Color"], em.inputs["Color"])
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    out.location = (400, 0)
+    _unlit_output(nt, em, out)
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.location = (0, -400)
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    out2 = nt.nodes.new("ShaderNodeOutputMaterial")
+    out2.location = (400, -400)
+    out2.label = "For exporters that read a Principled BSDF (FBX, OBJ)"
+    nt.links.new(bsdf.outputs[0], out2.inputs["Surface"])
+    out.is_active_output = True
+    nt.nodes.active = tex
+    return mat
+
+
+def _baked_image(sid: str, atlas: np.ndarray):
+    tag = f"baked:{sid}"
+    size = atlas.shape[0]
+    img = _find(bpy.data.images, tag)
+    if img is not None and tuple(img.size) != (size, size):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new(f"Trapeze Baked {sid}", size, size, alpha=False)
+        img[PROP] = tag
+    set_image_pixels(img, atlas)
+    img.pack()
+    return img
+
+
+def _shape_object(coll, sid: str, warnings: list):
+    tag = f"shape:{sid}"
+    ob = next((o for o in coll.objects if o.get(PROP) == tag), None)
+    if ob is not None and ob.type != "MESH":
+        ob = None
+    if ob is None:
+        me = bpy.data.meshes.new(sid)
+        me[PROP] = tag
+        ob = bpy.data.objects.new(sid, me)
+        ob[PROP] = tag
+        coll.objects.link(ob)
+        if ob.name != sid:
+            warnings.append(f"shape {sid!r}: an object of that name exists outside the Trapeze collection; its mesh is called {ob.name!r}")
+    return ob
+
+
+def _set_mesh(ob, m: tx.Mesh, materials: list, face_slots: list, uvs=None) -> None:
+    me = ob.data
+    me.clear_geometry()
+    me.from_pydata([tuple(map(float, v)) for v in m.vertices], [], [tuple(f) for f in m.faces])
+    me.materials.clear()
+    for mat in materials:
+        me.materials.append(mat)
+    me.polygons.foreach_set("material_index", [int(s) for s in face_slots])
+    while len(me.uv_layers):
+        me.uv_layers.remove(me.uv_layers[0])
+    if uvs is not None:
+        layer = me.uv_layers.new(name=UV_NAME)
+        flat = np.concatenate([np.asarray(uv, float) for uv in uvs]).ravel()
+        layer.data.foreach_set("uv", flat.astype(np.float32))
+    me.update()
+    ob.matrix_world = Matrix.Identity(4)
+
+
+def _move_camera_into(coll, scene, ob) -> None:
+    if ob.name not in coll.objects:
+        coll.objects.link(ob)
+    if ob.name in scene.collection.objects:
+        scene.collection.objects.unlink(ob)
+
+
+def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = True) -> BuildReport:
+    """Write the planned build into the scene (see the module docstring)."""
+    t0 = time.perf_counter()
+    tz = scene.trapeze
+    warnings = list(plan.warnings)
+    if apply_result:
+        bridge.apply_result(scene, plan.result)
+    coll = ensure_collection(scene)
+    cameras = []
+    photos = [p for p in tz.photos if p.name in plan.result.photos]
+    for i, p in enumerate(photos):
+        progress("cameras", i + 1, len(photos), p.name)
+        ob = p.object
+        img = plan.images.get(p.name)
+        cam = ob.data
+        if img is not None and len(cam.background_images) and cam.background_images[0].image is None:
+            cam.background_images[0].image = img
+        _move_camera_into(coll, scene, ob)
+        cameras.append(ob.name)
+    t1 = time.perf_counter()
+    neutral = None if plan.options.bake else neutral_material()
+    order = [p.name for p in tz.photos]
+    used = sorted(plan.assignment.used_photos(), key=order.index)
+    photo_mats = {}
+    if not plan.options.bake:
+        for i, pid in enumerate(used):
+            progress("materials", i + 1, len(used), pid)
+            pr = plan.result.photos[pid]
+            photo_mats[pid] = photo_material(pid, tz.photos[pid].object, plan.images[pid], pr.K, tuple(tz.photos[pid].size))
+    t2 = time.perf_counter()
+    objects = []
+    neutral_faces = {}
+    photo_faces = {pid: 0 for pid in used}
+    keep = set()
+    for i, m in enumerate(plan.meshes):
+        progress("shapes", i + 1, len(plan.meshes), m.id)
+        ob = _shape_object(coll, m.id, warnings)
+        chosen = plan.assignment.photos[m.id]
+        neutral_faces[m.id] = [m.face_names[f] for f, pid in enumerate(chosen) if pid is None]
+        for pid in chosen:
+            if pid is not None:
+                photo_faces[pid] += 1
+        if plan.options.bake:
+            cells, atlas = plan.baked[m.id]
+            img = _baked_image(m.id, atlas)
+            mat = baked_material(m.id, img)
+            keep.add(f"baked:{m.id}")
+            _set_mesh(ob, m, [mat], [0] * len(m.faces), uvs=tx.face_uvs(m, cells, atlas.shape[0]))
+        else:
+            keep.add("neutral")
+            mats = [neutral]
+            slot = {}
+            for pid in chosen:
+                if pid is not None and pid not in slot:
+                    slot[pid] = len(mats)
+                    mats.append(photo_mats[pid])
+            _set_mesh(ob, m, mats, [0 if pid is None else slot[pid] for pid in chosen])
+        objects.append(ob.name)
+        keep.add(f"shape:{m.id}")
+    t3 = time.perf_counter()
+    _remove_stale(coll, keep, set(used) if not plan.options.bake else set())
+    timings = dict(plan.timings)
+    timings.update({"cameras": t1 - t0, "materials": t2 - t1, "meshes": t3 - t2, "cleanup": time.perf_counter() - t3})
+    return BuildReport(warnings, objects, cameras, neutral_faces, photo_faces, timings)
+
+
+def _remove_stale(coll, keep: set, photos_used: set) -> None:
+    """Remove what an earlier build made and this one does not use (only ours)."""
+    for ob in list(coll.objects):
+        tag = ob.get(PROP)
+        if isinstance(tag, str) and tag.startswith("shape:") and tag not in keep:
+            data = ob.data
+            bpy.data.objects.remove(ob)
+            if data is not None and data.users == 0:
+                bpy.data.meshes.remove(data)
+    for mat in list(bpy.data.materials):
+        tag = mat.get(PROP)
+        if not isinstance(tag, str):
+            continue
+        stale = (
+            (tag.startswith("photo:") and tag[len("photo:"):] not in photos_used)
+            or (tag.startswith("baked:") and tag not in keep)
+            or (tag == "neutral" and "neutral" not in keep)
+        )
+        if stale and mat.users == 0:
+            bpy.data.materials.remove(mat)
+    for img in list(bpy.data.images):
+        tag = img.get(PROP)
+        if isinstance(tag, str) and tag.startswith("baked:") and tag not in keep and img.users == 0:
+            bpy.data.images.remove(img)
+
+
+def build_scene(scene, result=None, options: BuildOptions | None = None, progress=_noop) -> BuildReport:
+    """Plan and apply in one call (the result is applied to the cameras first)."""
+    plan = plan_build(scene, result, options, progress)
+    return apply_build(scene, plan, progress)

@@ -1,0 +1,705 @@
+"""Meshes of the solved shapes, which photo textures each face, and texture baking. numpy only.
+
+The add-on's scene builder (``addon/scene_builder.py``) turns a solve into
+Blender objects; every decision with geometry in it is made here, so it is
+tested without Blender.
+
+Conventions (the project format's): ``x_cam = R @ X + t``,
+``[u, v, 1] ~ K @ x_cam``, OpenCV camera axes (x right, y down, z forward),
+image pixels with the centre of the top-left pixel at (0.5, 0.5), so an image
+of W x H pixels spans ``[0, W] x [0, H]``. Image arrays here are
+``(H, W, channels)`` with row 0 at the TOP (Blender's ``Image.pixels`` runs
+bottom-up: the add-on flips).
+
+Meshes
+------
+:func:`box_mesh`: 8 vertices, vertex ``i + 2j + 4k`` at corner ``"ijk"``, six
+quads wound so that their normals point out of the box (whichever the
+handedness of the edges a, b, c). :func:`trapezium_mesh`: one quad with the
+vertices X1, X2, X4, X3 (cyclic order round the shape), seen from both sides.
+
+Which photo textures a face (:func:`assign_faces`)
+--------------------------------------------------
+Each face is sampled on an ``n x n`` grid. For each photo (camera centre C),
+a sample counts as *seen* when the face is turned towards C, the sample is in
+front of the camera and inside the image, and the segment from C to it
+crosses no face of another shape of the same group (shapes of one group share
+a frame; a photo never textures another group's shapes). From those samples:
+
+- ``area_px``: the image area (pixels^2) the seen part covers, the sum over
+  samples of ``w_s fu fv |n . (X_s - C)| / z_s^3`` (the projection's area
+  element on the face's plane: closer and more frontal is larger);
+- ``cos``: the cosine between the face normal and the direction to C at the
+  face centre (frontal is 1, grazing 0);
+- ``hidden``: the fraction of the face's in-frame area that another shape
+  hides from C.
+
+``score = area_px * cos * exp(-40 hidden)``; the face takes the usable photo
+(one whose image could be loaded) of highest score among those that see at
+least ``min_area_px`` of it, hide at most half of it and are not more than
+about 87 degrees off its normal; none (the neutral material) when no photo
+qualifies. The exponential makes a photo that sees a face partly through
+another shape lose to one that sees it whole unless the first is far better
+(1 % hidden costs a third of the score, 5 % six sevenths): a face textured
+from a photo in which it is partly hidden shows the hiding shape painted on
+it. Hidden slivers are found by the sampling (16 x 16 by default, so down
+to about a 250th of a face). Parts of a face
+outside the chosen photo's frame stay neutral (per pixel, in the material).
+
+Baking (:func:`atlas_layout`, :func:`bake_atlas`)
+-------------------------------------------------
+For export, each object gets one square image and ordinary UVs: every face
+is laid flat (its own plane, true proportions, one scale for the whole
+object) in a cell of a shelf-packed atlas. The UVs are an affine image of the
+planar face, so however a renderer splits a quad into triangles the texture
+lands where the projection put it. :func:`bake_atlas` fills each texel with
+the chosen photo's colour at the texel's 3D point (bilinear, the photo's
+pixel centres at half-integers, as Blender's Linear interpolation samples),
+the neutral colour where the face has no photo or the point is outside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .project import BOX_LABELS
+
+#: The six box faces as corner labels, wound so that the normal points OUT of
+#: a box whose edges (a, b, c) are right-handed (det [a b c] > 0); for a
+#: left-handed box :func:`box_mesh` reverses them.
+BOX_QUADS = {
+    "k0": ("000", "010", "110", "100"),  # face ab at the origin (bottom of a box standing on the ground)
+    "k1": ("001", "101", "111", "011"),  # face ab opposite (top)
+    "j0": ("000", "100", "101", "001"),  # face ac at the origin
+    "j1": ("010", "011", "111", "110"),
+    "i0": ("000", "001", "011", "010"),  # face bc at the origin
+    "i1": ("100", "110", "111", "101"),
+}
+
+#: How hard a photo that sees a face partly through another shape is marked down:
+#: its score is multiplied by ``exp(-HIDDEN_PENALTY * hidden)`` (1 % hidden: x 0.67,
+#: 5 %: x 0.14, 10 %: x 0.02).
+HIDDEN_PENALTY = 40.0
+
+#: Neutral colour (sRGB-encoded, RGBA) of faces no photo sees.
+NEUTRAL_RGBA = (0.5, 0.5, 0.5, 1.0)
+
+
+def vertex_index(label: str) -> int:
+    """Mesh vertex of box corner ``"ijk"``: ``i + 2j + 4k``."""
+    return int(label[0]) + 2 * int(label[1]) + 4 * int(label[2])
+
+
+@dataclass
+class Mesh:
+    """One shape as a polygon mesh: ``vertices`` (N x 3, world), ``faces`` (index tuples)."""
+
+    id: str
+    kind: str  # "parallelepiped" | "trapezium"
+    vertices: np.ndarray
+    faces: tuple[tuple[int, ...], ...]
+    face_names: tuple[str, ...]
+    two_sided: bool = False  # a lone quad is seen from both sides
+    group: int = 0
+
+    def face_points(self, f: int) -> np.ndarray:
+        return self.vertices[list(self.faces[f])]
+
+    def normal(self, f: int) -> np.ndarray:
+        """Unit normal of face f (Newell's method: right for any planar polygon, by its winding)."""
+        return polygon_normal(self.face_points(f))
+
+
+def polygon_normal(P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, float)
+    n = np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+    norm = np.linalg.norm(n)
+    return n / norm if norm > 0 else n
+
+
+def box_mesh(sid: str, corners, group: int = 0) -> Mesh:
+    """The box of corners ``{"ijk": xyz}`` (all eight): vertex ``i + 2j + 4k`` at ``"ijk"``,
+    six quads with outward normals."""
+    V = np.zeros((8, 3))
+    for lab in BOX_LABELS:
+        V[vertex_index(lab)] = np.asarray(corners[lab], float)
+    a, b, c = V[1] - V[0], V[2] - V[0], V[4] - V[0]
+    right_handed = np.linalg.det(np.array([a, b, c])) > 0
+    faces = []
+    for labels in BOX_QUADS.values():
+        idx = tuple(vertex_index(lab) for lab in labels)
+        faces.append(idx if right_handed else idx[::-1])
+    return Mesh(sid, "parallelepiped", V, tuple(faces), tuple(BOX_QUADS), two_sided=False, group=group)
+
+
+def trapezium_mesh(sid: str, corners, group: int = 0) -> Mesh:
+    """The trapezium of corners X1..X4 (4 x 3) as one quad X1, X2, X4, X3."""
+    X = np.asarray(corners, float).reshape(4, 3)
+    return Mesh(sid, "trapezium", X[[0, 1, 3, 2]].copy(), ((0, 1, 2, 3),), ("quad",), two_sided=True, group=group)
+
+
+def meshes_from_result(result) -> list[Mesh]:
+    """A :class:`Mesh` for every shape of a ``core.Result`` (in the result's order)."""
+    out = []
+    for sid, s in result.shapes.items():
+        if s.kind == "parallelepiped":
+            out.append(box_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
+        else:
+            out.append(trapezium_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
+    return out
+
+
+# --------------------------------------------------------------------------- views
+
+
+@dataclass
+class View:
+    """A solved photo: intrinsics K, pose (R, t), image ``size = (W, H)``.
+
+    ``usable`` is False for a photo whose image could not be loaded: it is
+    still an occluder-free viewpoint, but it textures nothing.
+    """
+
+    id: str
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    size: tuple[int, int]
+    group: int = 0
+    usable: bool = True
+
+    @property
+    def center(self) -> np.ndarray:
+        return -np.asarray(self.R, float).T @ np.asarray(self.t, float)
+
+    def camera_points(self, X: np.ndarray) -> np.ndarray:
+        return np.asarray(X, float) @ np.asarray(self.R, float).T + np.asarray(self.t, float)
+
+    def project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels ... x 2, depth z ...) of world points ``X`` (... x 3)."""
+        x = self.camera_points(X)
+        z = x[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uvw = x @ np.asarray(self.K, float).T
+            uv = uvw[..., :2] / uvw[..., 2:3]
+        return uv, z
+
+
+def views_from_result(result, project, usable=None) -> list[View]:
+    """A :class:`View` for every solved photo (``usable``: photo id -> bool, default all)."""
+    out = []
+    for p in project.photos:
+        pr = result.photos.get(p.id)
+        if pr is None:
+            continue
+        ok = True if usable is None else bool(usable.get(p.id, False))
+        out.append(View(p.id, np.asarray(pr.K, float), np.asarray(pr.R, float), np.asarray(pr.t, float),
+                        tuple(p.size), group=int(getattr(pr, "group", 0)), usable=ok))
+    return out
+
+
+# --------------------------------------------------------------------------- sampling and rays
+
+
+def quad_samples(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points (n*n x 3) at the cell centres of a bilinear n x n grid on quad P (4 x 3, cyclic),
+    and the area each stands for (n*n,; they sum to the quad's area for a planar quad)."""
+    P = np.asarray(P, float)
+    g = (np.arange(n) + 0.5) / n
+    u, v = np.meshgrid(g, g, indexing="ij")
+    u, v = u.ravel()[:, None], v.ravel()[:, None]
+    X = (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3]
+    du = (1 - v) * (P[1] - P[0]) + v * (P[2] - P[3])
+    dv = (1 - u) * (P[3] - P[0]) + u * (P[2] - P[1])
+    w = np.linalg.norm(np.cross(du, dv), axis=1) / (n * n)
+    return X, w
+
+
+def mesh_triangles(meshes) -> tuple[np.ndarray, np.ndarray]:
+    """All faces as triangles (T x 3 x 3, fan from the first vertex) and the mesh index of each."""
+    tris, owner = [], []
+    for m_i, m in enumerate(meshes):
+        for f in m.faces:
+            P = m.vertices[list(f)]
+            for k in range(1, len(f) - 1):
+                tris.append([P[0], P[k], P[k + 1]])
+                owner.append(m_i)
+    if not tris:
+        return np.zeros((0, 3, 3)), np.zeros(0, int)
+    return np.array(tris, float), np.array(owner, int)
+
+
+def ray_hits(origin, targets, triangles, t_max=1.0 - 1e-4, t_min=1e-6) -> np.ndarray:
+    """For segments ``origin + s (target - origin)``: does any triangle cross them at
+    ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, vectorised over P x T.
+
+    ``t_max`` just under 1 lets a point on a face not be hidden by the face
+    itself or by a coplanar shape lying on it (a window on a wall).
+    """
+    O = np.asarray(origin, float)
+    Tp = np.asarray(targets, float).reshape(-1, 3)
+    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
+    if len(Tp) == 0 or len(tri) == 0:
+        return np.zeros(len(Tp), bool)
+    D = Tp - O  # P x 3
+    e1 = tri[:, 1] - tri[:, 0]  # T x 3
+    e2 = tri[:, 2] - tri[:, 0]
+    s = O - tri[:, 0]  # T x 3
+    q = np.cross(s, e1)  # T x 3 (independent of the ray)
+    hit = np.zeros(len(Tp), bool)
+    # chunks of rays keep the P x T arrays small
+    step = max(1, 200_000 // max(1, len(tri)))
+    for lo in range(0, len(Tp), step):
+        d = D[lo:lo + step]  # p x 3
+        pvec = np.cross(d[:, None, :], e2[None, :, :])  # p x T x 3
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok, 1.0 / det, 0.0)
+            u = np.einsum("ptk,tk->pt", pvec, s) * inv
+            v = np.einsum("pk,tk->pt", d, q) * inv
+            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
+        good = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > t_min) & (tt < t_max)
+        hit[lo:lo + step] = good.any(axis=1)
+    return hit
+
+
+def first_hits(origin, directions, triangles, cull=None) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest triangle (index, or -1) and ray parameter along each ray ``origin + s d``.
+
+    ``cull`` (T,) bool: triangles seen from behind (winding clockwise from the
+    origin) are skipped where it is True - the faces of a closed mesh, so a
+    ray through an edge lands on the face turned towards it.
+    """
+    O = np.asarray(origin, float)
+    Dall = np.asarray(directions, float).reshape(-1, 3)
+    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
+    best = np.full(len(Dall), -1, int)
+    best_t = np.full(len(Dall), np.inf)
+    if len(tri) == 0:
+        return best, best_t
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    s = O - tri[:, 0]
+    q = np.cross(s, e1)
+    step = max(1, 200_000 // len(tri))
+    for lo in range(0, len(Dall), step):
+        d = Dall[lo:lo + step]
+        pvec = np.cross(d[:, None, :], e2[None, :, :])
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok, 1.0 / det, 0.0)
+            u = np.einsum("ptk,tk->pt", pvec, s) * inv
+            v = np.einsum("pk,tk->pt", d, q) * inv
+            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
+        good = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > 1e-9)
+        if cull is not None:
+            # det = d . (e1 x e2) up to sign: > 0 when the ray meets the triangle's back
+            back = np.einsum("pk,tk->pt", d, np.cross(e1, e2)) > 0
+            good &= ~(back & np.asarray(cull, bool)[None, :])
+        tt = np.where(good, tt, np.inf)
+        k = np.argmin(tt, axis=1)
+        kt = tt[np.arange(len(d)), k]
+        best[lo:lo + step] = np.where(np.isfinite(kt), k, -1)
+        best_t[lo:lo + step] = kt
+    return best, best_t
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+@dataclass
+class FaceView:
+    """How one photo sees one face (see the module docstring)."""
+
+    area_px: float
+    cos: float
+    hidden: float
+    in_frame: float  # fraction of the face's area inside the photo's frame, in front of the camera
+    facing: bool
+
+    @property
+    def score(self) -> float:
+        return self.area_px * max(self.cos, 0.0) * float(np.exp(-HIDDEN_PENALTY * self.hidden))
+
+
+@dataclass
+class Assignment:
+    """Per mesh id: per face, the photo id that textures it (None: neutral)."""
+
+    photos: dict[str, list[str | None]]
+    scores: dict[str, list[dict[str, FaceView]]] = field(default_factory=dict)
+
+    def used_photos(self) -> list[str]:
+        seen: list[str] = []
+        for faces in self.photos.values():
+            for p in faces:
+                if p is not None and p not in seen:
+                    seen.append(p)
+        return seen
+
+
+def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
+    """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group."""
+    out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
+    groups = sorted({m.group for m in meshes})
+    for g in groups:
+        gm = [m for m in meshes if m.group == g]
+        tris, owner = mesh_triangles(gm)
+        # samples of every face of the group, once
+        face_list = []  # (mesh index in gm, face index, X, w, normal, centre, a corner)
+        for mi, m in enumerate(gm):
+            for fi in range(len(m.faces)):
+                P = m.face_points(fi)
+                X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
+                face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
+        for v in views:
+            if v.group != g:
+                continue
+            C = v.center
+            K = np.asarray(v.K, float)
+            W, H = v.size
+            jac = abs(K[0, 0] * K[1, 1])
+            tri_box = _image_boxes(v, tris)
+            for mi, fi, X, w, n, centre, P0 in face_list:
+                m = gm[mi]
+                side = float(n @ (C - P0))
+                facing = side > 0 or (m.two_sided and side != 0)
+                nn = n if side >= 0 else -n
+                dist = np.linalg.norm(C - centre)
+                cos = float(abs(n @ (C - centre)) / dist) if dist > 0 else 0.0
+                if facing:  # quick rejection: the whole face in front of the camera and off one side of the frame
+                    cuv, cz = v.project(m.face_points(fi))
+                    if np.all(cz > 1e-9) and (np.all(cuv[:, 0] < 0) or np.all(cuv[:, 0] > W)
+                                              or np.all(cuv[:, 1] < 0) or np.all(cuv[:, 1] > H)):
+                        facing_out = True
+                    else:
+                        facing_out = False
+                else:
+                    facing_out = False
+                if not facing or facing_out:
+                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, 0.0, facing)
+                    continue
+                uv, z = v.project(X)
+                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1)
+                inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
+                total = float(w.sum())
+                frame_w = float(w[inside].sum())
+                if not facing or not inside.any():
+                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, frame_w / total if total else 0.0, facing)
+                    continue
+                # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
+                lo, hi = uv[inside].min(axis=0), uv[inside].max(axis=0)
+                near = (owner != mi) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
+                near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[inside].max())
+                blocked = np.zeros(len(X), bool)
+                if near.any():
+                    blocked[inside] = ray_hits(C, X[inside], tris[near])
+                seen = inside & ~blocked
+                d = X - C
+                J = jac * np.abs(d @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
+                area = float((w * J)[seen].sum())
+                hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
+                out[m.id][fi][v.id] = FaceView(area, cos, hidden, frame_w / total if total else 0.0, True)
+    return out
+
+
+def _image_boxes(view: View, tris: np.ndarray) -> np.ndarray:
+    """Per triangle: image bounding box (umin, vmin, umax, vmax) and nearest depth; a triangle
+    reaching behind the camera gets an unbounded box (it may hide anything)."""
+    if len(tris) == 0:
+        return np.zeros((0, 5))
+    uv, z = view.project(tris.reshape(-1, 3))
+    uv = uv.reshape(-1, 3, 2)
+    z = z.reshape(-1, 3)
+    box = np.concatenate([uv.min(axis=1), uv.max(axis=1), z.min(axis=1)[:, None]], axis=1)
+    behind = np.any(z <= 1e-9, axis=1) | ~np.all(np.isfinite(box[:, :4]), axis=1)
+    box[behind, :2] = -np.inf
+    box[behind, 2:4] = np.inf
+    box[behind, 4] = -np.inf
+    return box
+
+
+def _poly_samples(P, n):
+    """Samples of a planar polygon with other than 4 corners: fan triangles, each as a degenerate quad."""
+    Xs, ws = [], []
+    for k in range(1, len(P) - 1):
+        X, w = quad_samples(np.array([P[0], P[k], P[k + 1], P[k + 1]]), n)
+        Xs.append(X)
+        ws.append(w)
+    return np.vstack(Xs), np.concatenate(ws)
+
+
+def assign_faces(meshes, views, samples: int = 16, min_area_px: float = 4.0, max_hidden: float = 0.5,
+                 min_cos: float = 0.05) -> Assignment:
+    """The photo that textures each face: the usable view of highest score (see module docstring)."""
+    fv = face_views(meshes, views, samples=samples)
+    usable = {v.id for v in views if v.usable}
+    photos: dict[str, list[str | None]] = {}
+    for m in meshes:
+        chosen = []
+        for per_view in fv[m.id]:
+            best, best_score = None, 0.0
+            for vid, s in per_view.items():
+                if vid not in usable or s.area_px < min_area_px or s.hidden > max_hidden or s.cos < min_cos:
+                    continue
+                if s.score > best_score:
+                    best, best_score = vid, s.score
+            chosen.append(best)
+        photos[m.id] = chosen
+    return Assignment(photos=photos, scores=fv)
+
+
+# --------------------------------------------------------------------------- projection constants
+
+
+def projection_constants(K, size) -> dict[str, float]:
+    """Coefficients of the shader-side projection of a photo (Blender camera-local x, y, z).
+
+    With ``xp = x / -z`` and ``yp = y / z`` (OpenCV's normalised coordinates:
+    Blender's camera looks down -Z with +Y up), the photo's texture coordinate
+    is ``U = xp * fu/W + yp * s/W + u0/W`` and ``V = yp * (-fv/H) + 1 - v0/H``
+    (Blender images have V = 0 at the bottom; pixel centres at half-integers
+    in both conventions, so no half-pixel term). Skew, which a Blender camera
+    cannot show, is kept here: the texture is right even if the camera view
+    is not.
+    """
+    K = np.asarray(K, float)
+    W, H = float(size[0]), float(size[1])
+    return {
+        "u_x": K[0, 0] / W,
+        "u_y": K[0, 1] / W,
+        "u_c": K[0, 2] / W,
+        "v_y": -K[1, 1] / H,
+        "v_c": 1.0 - K[1, 2] / H,
+    }
+
+
+def texture_uv(K, size, x_blender_cam) -> np.ndarray:
+    """The shader's (U, V) for points in Blender camera-local coordinates (... x 3): the
+    node tree's arithmetic, for tests."""
+    c = projection_constants(K, size)
+    x = np.asarray(x_blender_cam, float)
+    xp = x[..., 0] / -x[..., 2]
+    yp = x[..., 1] / x[..., 2]
+    return np.stack([xp * c["u_x"] + (yp * c["u_y"] + c["u_c"]), yp * c["v_y"] + c["v_c"]], axis=-1)
+
+
+# --------------------------------------------------------------------------- baking
+
+
+@dataclass
+class FaceCell:
+    """Where one face lies in an object's atlas.
+
+    A face point ``P0 + q[0] e1 + q[1] e2`` (q in the face's plane, units) is at
+    atlas pixel ``origin_px + (q - q_min) * scale`` (x right, y UP, as UVs).
+    """
+
+    P0: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    q_min: np.ndarray
+    q_size: np.ndarray
+    origin_px: np.ndarray
+    scale: float  # atlas pixels per world unit
+
+    def uv(self, X: np.ndarray, size: int) -> np.ndarray:
+        q = np.stack([(X - self.P0) @ self.e1, (X - self.P0) @ self.e2], axis=-1)
+        return (self.origin_px + (q - self.q_min) * self.scale) / size
+
+    def world(self, px: np.ndarray) -> np.ndarray:
+        """3D points of atlas pixel positions (... x 2, y up)."""
+        q = (np.asarray(px, float) - self.origin_px) / self.scale + self.q_min
+        return self.P0 + q[..., :1] * self.e1 + q[..., 1:2] * self.e2
+
+
+def _face_frame(P: np.ndarray):
+    n = polygon_normal(P)
+    e1 = P[1] - P[0]
+    e1 = e1 - (e1 @ n) * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    q = np.stack([(P - P[0]) @ e1, (P - P[0]) @ e2], axis=1)
+    return P[0].copy(), e1, e2, q.min(axis=0), q.max(axis=0) - q.min(axis=0)
+
+
+def _shelf_pack(sizes_px: np.ndarray, size: int, margin: int):
+    """Lower-left corners (px, y up) of rectangles packed in shelves, or None if they do not fit."""
+    order = np.argsort(-sizes_px[:, 1], kind="stable")
+    pos = np.zeros_like(sizes_px)
+    x = y = float(margin)
+    shelf_h = 0.0
+    for i in order:
+        w, h = sizes_px[i]
+        if x + w + margin > size:
+            x, y = float(margin), y + shelf_h + margin
+            shelf_h = 0.0
+        if x + w + margin > size or y + h + margin > size:
+            return None
+        pos[i] = (x, y)
+        x += w + margin
+        shelf_h = max(shelf_h, h)
+    return pos
+
+
+def atlas_layout(mesh: Mesh, size: int, margin_px: int = 4) -> list[FaceCell]:
+    """One cell per face of ``mesh`` in a ``size`` x ``size`` atlas: true proportions, one scale
+    (the largest that fits), ``margin_px`` between cells and round the edge."""
+    frames = [_face_frame(mesh.face_points(f)) for f in range(len(mesh.faces))]
+    dims = np.array([fr[4] for fr in frames], float)
+    dims = np.maximum(dims, 1e-12)
+    lo, hi = 0.0, size / max(dims.max(), 1e-12)
+    best = None
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        pos = _shelf_pack(dims * mid, size, margin_px)
+        if pos is None:
+            hi = mid
+        else:
+            lo, best = mid, pos
+    if best is None:  # more faces than pixels
+        raise ValueError(f"{mesh.id}: its faces do not fit a {size}x{size} texture: use a larger bake size")
+    return [FaceCell(P0, e1, e2, qmin, qsize, best[i], lo) for i, (P0, e1, e2, qmin, qsize) in enumerate(frames)]
+
+
+def face_uvs(mesh: Mesh, cells: list[FaceCell], size: int) -> list[np.ndarray]:
+    """Per face, the UV (k x 2) of each of its corners, in face order."""
+    return [cells[f].uv(mesh.face_points(f), size) for f in range(len(mesh.faces))]
+
+
+def sample_bilinear(image: np.ndarray, uv_px: np.ndarray, fill) -> np.ndarray:
+    """Colours of ``image`` (H x W x C, row 0 at the top) at pixel positions ``uv_px`` (N x 2,
+    project convention), bilinear between pixel centres, clamped at the edge inside the
+    image; ``fill`` outside ``[0, W] x [0, H]`` or at non-finite positions."""
+    img = np.asarray(image)
+    H, W = img.shape[:2]
+    uv = np.asarray(uv_px, float).reshape(-1, 2)
+    out = np.empty((len(uv), img.shape[2]), float)
+    out[:] = np.asarray(fill, float)[: img.shape[2]]
+    ok = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
+    if not ok.any():
+        return out
+    x = np.clip(uv[ok, 0] - 0.5, 0, W - 1)
+    y = np.clip(uv[ok, 1] - 0.5, 0, H - 1)
+    x0 = np.minimum(np.floor(x).astype(int), W - 2) if W > 1 else np.zeros(len(x), int)
+    y0 = np.minimum(np.floor(y).astype(int), H - 2) if H > 1 else np.zeros(len(y), int)
+    fx = (x - x0)[:, None] if W > 1 else np.zeros((len(x), 1))
+    fy = (y - y0)[:, None] if H > 1 else np.zeros((len(y), 1))
+    x1 = np.minimum(x0 + 1, W - 1)
+    y1 = np.minimum(y0 + 1, H - 1)
+    c = (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x1] * fx * (1 - fy)
+         + img[y1, x0] * (1 - fx) * fy + img[y1, x1] * fx * fy)
+    out[ok] = c
+    return out
+
+
+def bake_atlas(mesh: Mesh, cells: list[FaceCell], size: int, face_photos, views, images,
+               neutral=NEUTRAL_RGBA, margin_px: int = 4) -> np.ndarray:
+    """The object's atlas (size x size x 4, row 0 at the TOP, values as the photos' pixels).
+
+    ``face_photos``: per face, the photo id or None; ``views``: {id: View};
+    ``images``: {id: H x W x C array, row 0 at the top}. Each face fills its
+    cell grown by half the margin (texture filtering near a seam reads the
+    face's own colours).
+    """
+    atlas = np.empty((size, size, 4), float)
+    atlas[:] = np.asarray(neutral, float)
+    grow = margin_px / 2.0
+    for f, cell in enumerate(cells):
+        pid = face_photos[f]
+        x0 = int(np.floor(cell.origin_px[0] - grow))
+        y0 = int(np.floor(cell.origin_px[1] - grow))
+        x1 = int(np.ceil(cell.origin_px[0] + cell.q_size[0] * cell.scale + grow))
+        y1 = int(np.ceil(cell.origin_px[1] + cell.q_size[1] * cell.scale + grow))
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, size), min(y1, size)
+        if x1 <= x0 or y1 <= y0 or pid is None or pid not in images:
+            continue
+        xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
+        X = cell.world(np.stack([xs, ys], axis=-1).reshape(-1, 2))
+        uv, z = views[pid].project(X)
+        uv = np.where((z > 1e-9)[:, None], uv, np.nan)
+        img = images[pid]
+        fill = np.asarray(neutral, float)
+        col = sample_bilinear(img, uv, fill)
+        if col.shape[1] == 3:
+            col = np.concatenate([col, np.ones((len(col), 1))], axis=1)
+        elif col.shape[1] == 1:
+            col = np.concatenate([np.repeat(col, 3, axis=1), np.ones((len(col), 1))], axis=1)
+        col[:, 3] = 1.0
+        block = col.reshape(y1 - y0, x1 - x0, 4)
+        # atlas rows: y up -> row index size - 1 - y
+        atlas[size - y1:size - y0, x0:x1] = block[::-1]
+    return atlas
+
+
+# --------------------------------------------------------------------------- render checks
+
+
+def erode(mask: np.ndarray, px: int) -> np.ndarray:
+    """Binary erosion by ``px`` pixels (3 x 3 square element, repeated); outside counts as False."""
+    m = np.asarray(mask, bool).copy()
+    for _ in range(int(px)):
+        p = np.pad(m, 1, constant_values=False)
+        out = p[1:-1, 1:-1].copy()
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                out &= p[1 + dy:p.shape[0] - 1 + dy, 1 + dx:p.shape[1] - 1 + dx]
+        m = out
+    return m
+
+
+def masked_mean_abs_diff(a: np.ndarray, b: np.ndarray, mask: np.ndarray, erode_px: int = 2) -> tuple[float, int]:
+    """Mean absolute difference of images ``a`` and ``b`` (H x W x C, same scale) over ``mask``
+    eroded by ``erode_px`` pixels (silhouettes are anti-aliased in a photo); and the pixel count."""
+    m = erode(mask, erode_px)
+    n = int(m.sum())
+    if n == 0:
+        return float("nan"), 0
+    d = np.abs(np.asarray(a, float) - np.asarray(b, float))[m]
+    return float(d.mean()), n
+
+
+def pixel_rays(view: View) -> np.ndarray:
+    """World directions (H*W x 3, row-major from the top-left) through every pixel centre."""
+    W, H = view.size
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    m = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    d_cam = m @ np.linalg.inv(np.asarray(view.K, float)).T
+    return d_cam @ np.asarray(view.R, float)  # R^T d, as rows
+
+
+def pixel_surface(view: View, meshes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What each pixel centre of ``view`` sees: mesh index and face index (-1: background) and the
+    3D point (H x W each, and H x W x 3; NaN for background)."""
+    tris, owner = mesh_triangles(meshes)
+    face_of = []
+    for m in meshes:
+        for fi, f in enumerate(m.faces):
+            face_of.extend([fi] * (len(f) - 2))
+    face_of = np.array(face_of, int)
+    cull = np.array([not meshes[k].two_sided for k in owner], bool)
+    d = pixel_rays(view)
+    hit, s = first_hits(view.center, d, tris, cull=cull)
+    W, H = view.size
+    ok = hit >= 0
+    mesh_i = np.where(ok, owner[np.maximum(hit, 0)] if len(owner) else -1, -1)
+    face_i = np.where(ok, face_of[np.maximum(hit, 0)] if len(face_of) else -1, -1)
+    X = np.full((H * W, 3), np.nan)
+    X[ok] = view.center + s[ok, None] * d[ok]
+    return mesh_i.reshape(H, W), face_i.reshape(H, W), X.reshape(H, W, 3)
+
+
+def texturing_map(view: View, meshes, assignment: Assignment) -> np.ndarray:
+    """Per pixel of ``view`` (H x W): the photo that textures what the pixel sees ('' for
+    background, None for a neutral face) - what a render from this view is made of."""
+    mesh_i, face_i, _ = pixel_surface(view, meshes)
+    out = np.empty(mesh_i.shape, object)
+    out[:] = ""
+    for mi, m in enumerate(meshes):
+        for fi in range(len(m.faces)):
+            out[(mesh_i == mi) & (face_i == fi)] = assignment.photos[m.id][fi]
+    return out

@@ -1,0 +1,104 @@
+"""`make demo`: solve and build the two shipped examples, and show what was recovered.
+
+1. ``examples/synthetic/``: two boxes in three photos rendered from known
+   cameras (``synthetic_render.py``); the recovered intrinsics and box sizes
+   are printed against ``truth.json``.
+2. ``examples/chessboard/``: four of OpenCV's chessboard photos; the
+   recovered intrinsics against OpenCV's own calibration (``reference.json``).
+
+Each is built the way ``trapeze build --render`` builds it, writing
+``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend`` and
+``out/demo/<example>-<photo>.png`` (the photo and a render from its solved
+camera, side by side), and the mean absolute difference between render and
+photo over the meshes is printed per photo. Needs the bpy module (the dev
+extra that ``make demo`` installs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+
+
+def _table(rows, header):
+    widths = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
+    line = "  ".join(f"{{:>{w}}}" for w in widths)
+    print("  " + line.format(*header))
+    for r in rows:
+        print("  " + line.format(*r))
+
+
+def _intrinsics_rows(report, ref_K):
+    checks = {c.photo: c for c in report.renders}
+    rows = []
+    for pid, ph in report.result.photos.items():
+        K = ph.K
+        T = ref_K(pid)
+        mad = checks[pid].mad_255 if pid in checks else None
+        rows.append((
+            pid,
+            f"{T[0][0]:.2f}", f"{K[0, 0]:.2f}" + (f" ± {ph.std['fu']:.2f}" if ph.std.get("fu") else ""),
+            f"{100 * (K[0, 0] - T[0][0]) / T[0][0]:+.3f} %",
+            f"({T[0][2]:.1f}, {T[1][2]:.1f})", f"({K[0, 2]:.1f}, {K[1, 2]:.1f})",
+            "-" if mad is None else f"{mad:.2f}",
+        ))
+    return rows
+
+
+HEADER = ("photo", "f ref", "f solved (± 1 std)", "f error", "pp ref", "pp solved", "render MAD /255")
+
+
+def main() -> int:
+
+    from trapeze import cli
+
+    if cli._import_bpy() is None:
+        print("make demo needs the bpy module: .venv/bin/pip install -e '.[dev]' (make venv does it)", file=sys.stderr)
+        return 2
+    from trapeze.addon import batch
+
+    t0 = time.perf_counter()
+    out = os.path.join(REPO, "out")
+    renders = os.path.join(out, "demo")
+    os.makedirs(renders, exist_ok=True)
+
+    # 1. synthetic: the truth is known exactly
+    project = os.path.join(HERE, "synthetic", "project.json")
+    truth = json.load(open(os.path.join(HERE, "synthetic", "truth.json"), encoding="utf-8"))
+    rep = batch.build_project(project, os.path.join(out, "demo.blend"), render_dir=renders, render_prefix="synthetic-")
+    print(f"synthetic example ({os.path.relpath(project, REPO)}): {len(rep.result.photos)} photos, "
+          f"{len(rep.result.shapes)} boxes, RMS {rep.result.rms_px:.2g} px; ref = the truth the photos were rendered with")
+    _table(_intrinsics_rows(rep, lambda pid: truth["photos"][pid]["K"]), HEADER)
+    rows = []
+    for sid, sh in rep.result.shapes.items():
+        true_len = truth["shapes"][sid]["params"]["lengths"]
+        rows.append((sid, *(f"{true_len[k]:.4f} / {sh.lengths[k]:.4f}" for k in "abc")))
+    _table(rows, ("box", "a true / solved (m)", "b", "c"))
+
+    # 2. chessboard: real photos, OpenCV's calibration as the reference
+    project = os.path.join(HERE, "chessboard", "project.json")
+    ref = json.load(open(os.path.join(HERE, "chessboard", "reference.json"), encoding="utf-8"))
+    rep2 = batch.build_project(project, os.path.join(out, "demo-chessboard.blend"), render_dir=renders,
+                               render_prefix="chessboard-")
+    print(f"\nchessboard example ({os.path.relpath(project, REPO)}): {len(rep2.result.photos)} photos, "
+          f"{len(rep2.result.shapes)} rectangles, RMS {rep2.result.rms_px:.2g} px; ref = OpenCV calibrateCamera "
+          "(54 corners x 13 photos, with lens distortion)")
+    _table(_intrinsics_rows(rep2, lambda pid: ref["K"]), HEADER)
+    print("  (the photos keep their lens distortion and exposure differs between them, so renders from the\n"
+          "   other photos' textures differ from each photo more than in the synthetic example)")
+    for w in dict.fromkeys(rep.warnings + rep2.warnings):
+        print(f"warning: {w}")
+    print(f"\nwrote {os.path.relpath(os.path.join(out, 'demo.blend'), REPO)}, "
+          f"{os.path.relpath(os.path.join(out, 'demo-chessboard.blend'), REPO)} and "
+          f"{len(rep.renders) + len(rep2.renders)} side-by-side PNGs in {os.path.relpath(renders, REPO)}/ "
+          f"in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

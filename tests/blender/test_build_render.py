@@ -1,0 +1,188 @@
+"""The built scene, rendered from each solved camera, reproduces the photo.
+
+Photos: ``examples/synthetic_render.py`` renders two textured boxes (smooth
+3D colour noise, features ~15 px) on a checkered ground from three known
+cameras (480 x 360, Cycles, 16 samples, 1.5 px filter: anti-aliased like a
+photo). Marks: the exact projections of the corners. Then, in the add-on:
+import, Build Scene (it solves first), and for each photo a check render
+(``addon/scene_render.render_photo``: Cycles CPU, emission shading, Standard
+view transform, dither 0, one sample at each pixel centre, transparent film)
+compared with the photo over the meshes' area (the render's alpha, eroded by
+2 px at the silhouettes): mean absolute difference under 3/255.
+
+What the comparison can see. A face textured from the photo being rendered
+gives back that photo's pixels whatever the camera (the projection comes
+from the same camera object, so every pixel maps to itself): that part is
+exact by construction, and the render tests geometry and cameras only
+through (a) the faces textured from OTHER photos and (b) the silhouettes.
+So the test also requires that part of each render (at least 10 %) be faces
+textured from other photos and that those pixels alone meet the threshold,
+and a leave-one-out build (the rendered photo textures nothing, so every
+face it sees that another photo sees comes from that other photo: most of
+the render) must meet it too. The negative control perturbs one solved
+camera by 0.5 degrees (about 4 px) and must fail the threshold.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+THRESHOLD = 3.0 / 255
+PERTURB_DEG = 0.5  # the negative control's camera error: about 4.4 px at f = 504 px
+EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "examples")
+SIZE = (480, 360)
+DETAIL = 0.75  # texture features in pixels as in the 640 x 480 example
+
+
+@pytest.fixture(scope="module")
+def rendered_project(ext, tmp_path_factory):
+    """(project path, truth): the example's two boxes and three cameras, rendered at 480 x 360."""
+    if EXAMPLES not in sys.path:
+        sys.path.insert(0, EXAMPLES)
+    import synthetic_render as sr
+
+    folder = str(tmp_path_factory.mktemp("synthetic"))
+    path, project, truth = sr.write_synthetic_project(sr.example_scene(SIZE), folder, samples=16, detail=DETAIL)
+    return path, project, truth
+
+
+@pytest.fixture
+def mods(ext):
+    base = "bl_ext.user_default.trapeze"
+    return {name: importlib.import_module(f"{base}.{name}") for name in
+            ("addon.scene_builder", "addon.scene_render", "core.texturing", "operators.bridge")}
+
+
+def _compare(mods, scene, pid, meshes=None, assignment=None, view=None):
+    """(MAD over the eroded mesh area, MAD over the pixels textured from other photos, their fraction)."""
+    rn, tx = mods["addon.scene_render"], mods["core.texturing"]
+    p = scene.trapeze.photos[pid]
+    render = rn.render_photo(scene, pid)
+    photo = rn.photo_pixels(p)
+    cover = render[..., 3] > 0.5
+    mad, n = tx.masked_mean_abs_diff(render[..., :3], photo[..., :3], cover, erode_px=2)
+    assert n > 0.1 * cover.size / 2  # the boxes fill a fair part of the picture
+    if meshes is None:
+        return mad, None, None
+    m = tx.erode(cover, 2)
+    other = m & ~np.isin(tx.texturing_map(view, meshes, assignment), [pid, ""])
+    mad_other = float(np.abs(render[..., :3] - photo[..., :3])[other].mean()) if other.any() else float("nan")
+    return mad, mad_other, float(other.sum() / m.sum())
+
+
+def _plan(mods, scene):
+    tx, bridge = mods["core.texturing"], mods["operators.bridge"]
+    result = bridge.stored_result(scene)
+    project = bridge.project_from_scene(scene)
+    meshes = tx.meshes_from_result(result)
+    views = {v.id: v for v in tx.views_from_result(result, project)}
+    return result, meshes, views, tx.assign_faces(meshes, list(views.values()))
+
+
+def test_renders_from_the_solved_cameras_match_the_photos(bscene, rendered_project, mods):
+    import bpy
+
+    path, project, truth = rendered_project
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+    result, meshes, views, assignment = _plan(mods, bscene)
+    for pid in truth.K:  # the solve recovered the cameras the photos were rendered with
+        assert np.allclose(result.photos[pid].K, truth.K[pid], rtol=1e-6)
+    lines = []
+    for pid in truth.K:
+        mad, mad_other, frac = _compare(mods, bscene, pid, meshes, assignment, views[pid])
+        lines.append(f"{pid}: MAD {mad * 255:.2f}/255; from other photos {100 * frac:.0f} % of it, MAD {mad_other * 255:.2f}/255")
+        assert mad < THRESHOLD, lines[-1]
+        assert frac > 0.1, lines[-1]
+        assert mad_other < THRESHOLD, lines[-1]
+    print("render vs photo:", "; ".join(lines))
+
+
+def test_leave_one_out_renders_match_the_photos(bscene, rendered_project, mods):
+    """Each photo rendered from textures of the OTHER photos only.
+
+    Faces only the rendered photo sees are left out, and so are the points
+    the texturing photo itself sees through another shape (a face is
+    textured from one photo, and where a box hides part of it in that photo
+    the box is painted on it: the per-face choice keeps that small, it cannot
+    make it vanish). Everything else must match.
+    """
+    import bpy
+
+    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.texturing"]
+    path, project, truth = rendered_project
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    lines = []
+    for pid in truth.K:
+        report = sb.build_scene(bscene, options=sb.BuildOptions(skip_photos=(pid,)))
+        assert report.photo_faces.get(pid, 0) == 0
+        result, meshes, views, _ = _plan(mods, bscene)
+        assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
+                                              for v in views.values()])
+        render = rn.render_photo(bscene, pid)
+        photo = rn.photo_pixels(bscene.trapeze.photos[pid])
+        m = tx.erode(render[..., 3] > 0.5, 2)
+        tm = tx.texturing_map(views[pid], meshes, assignment)
+        mesh_i, _, X = tx.pixel_surface(views[pid], meshes)
+        tris, owner = tx.mesh_triangles(meshes)
+        other = np.zeros(m.shape, bool)
+        hidden = np.zeros(m.shape, bool)
+        for q in set(assignment.used_photos()) - {pid}:
+            sel = m & (tm == q)
+            for mi in np.unique(mesh_i[sel]):
+                here = sel & (mesh_i == mi)
+                blocked = tx.ray_hits(views[q].center, X[here], tris[owner != mi])
+                hidden[np.nonzero(here)] = blocked
+                other[np.nonzero(here)] = ~blocked
+        frac = other.sum() / m.sum()
+        mad = float(np.abs(render[..., :3] - photo[..., :3])[other].mean())
+        lines.append(f"{pid}: {100 * frac:.0f} % of the meshes' area from other photos, MAD {mad * 255:.2f}/255 "
+                     f"({100 * hidden.sum() / m.sum():.1f} % left out: hidden in the texturing photo)")
+        assert frac > 0.4, lines[-1]
+        assert mad < THRESHOLD, lines[-1]
+    print("leave one out:", "; ".join(lines))
+
+
+def test_a_perturbed_camera_fails(bscene, rendered_project, mods):
+    """Negative control: the same build from a result with one camera turned by PERTURB_DEG."""
+    import bpy
+
+    sb = mods["addon.scene_builder"]
+    path, project, truth = rendered_project
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    good = mods["operators.bridge"].stored_result(bscene)
+    lines = []
+    for pid in truth.K:
+        result = mods["operators.bridge"].stored_result(bscene)
+        a = np.radians(PERTURB_DEG)
+        tilt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # about the camera's y
+        result.photos[pid].R = tilt @ good.photos[pid].R
+        result.photos[pid].t = tilt @ good.photos[pid].t  # turned about its own centre
+        sb.build_scene(bscene, result)
+        mad, _, _ = _compare(mods, bscene, pid)
+        lines.append(f"{pid}: MAD {mad * 255:.2f}/255")
+        assert mad > THRESHOLD, lines[-1]
+    print("perturbed cameras, render vs photo:", "; ".join(lines))
+
+
+def test_baked_textures_render_like_the_photos(bscene, rendered_project, mods):
+    """The baked images (UVs) render close to the photos too: one more resampling, so a looser bound."""
+    import bpy
+
+    path, project, truth = rendered_project
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.build_scene(bake=True, bake_size=1024) == {"FINISHED"}
+    lines = []
+    for pid in truth.K:
+        mad, _, _ = _compare(mods, bscene, pid)
+        lines.append(f"{pid}: MAD {mad * 255:.2f}/255")
+        assert mad < 2 * THRESHOLD, lines[-1]
+    print("baked, render vs photo:", "; ".join(lines))

@@ -1,0 +1,329 @@
+"""core.texturing without Blender: meshes, the shader's projection, which photo textures a face, baking.
+
+Ground truth comes from independent routes: the projection through
+``core.camera_conversion.project_blender`` (Blender's view plane), polygon
+areas by the shoelace formula, and for baking a "photo" made by ray casting
+an analytic colour field, so the baked texel can be compared with the colour
+of the 3D point it stands for.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from trapeze import core
+from trapeze.core import camera_conversion as cc
+from trapeze.core import synthetic as syn
+from trapeze.core import texturing as tx
+
+LABELS = core.BOX_LABELS
+
+
+def box_corners(lengths=(2.0, 1.5, 1.0), origin=(0.0, 0.0, 0.0), R=np.eye(3), flip_b=False):
+    a, b, c = (np.asarray(R, float) @ np.diag(lengths)).T
+    if flip_b:
+        b = -b
+    O = np.asarray(origin, float)
+    return {lab: O + int(lab[0]) * a + int(lab[1]) * b + int(lab[2]) * c for lab in LABELS}
+
+
+def view(pid, centre, target, f=800.0, size=(800, 600), group=0, usable=True, K=None):
+    R, t = syn.look_at(np.asarray(centre, float), np.asarray(target, float))
+    K = syn.K_matrix(f, u0=size[0] / 2, v0=size[1] / 2) if K is None else K
+    return tx.View(pid, K, R, t, size, group=group, usable=usable)
+
+
+# --------------------------------------------------------------------------- meshes
+
+
+@pytest.mark.parametrize("flip_b", [False, True], ids=["right-handed", "left-handed"])
+def test_box_mesh_vertices_and_outward_closed_faces(flip_b):
+    corners = box_corners(flip_b=flip_b, R=syn.random_rotation(np.random.default_rng(3)))
+    m = tx.box_mesh("b", corners)
+    assert m.vertices.shape == (8, 3) and len(m.faces) == 6
+    for lab in LABELS:
+        i, j, k = map(int, lab)
+        assert np.allclose(m.vertices[i + 2 * j + 4 * k], corners[lab])
+    centre = m.vertices.mean(axis=0)
+    for f in range(6):
+        P = m.face_points(f)
+        assert m.normal(f) @ (P.mean(axis=0) - centre) > 0.1  # outward
+    # closed and consistently wound: every edge used once in each direction
+    edges = [(f[i], f[(i + 1) % 4]) for f in m.faces for i in range(4)]
+    assert len(set(edges)) == 24 and all((b, a) in edges for a, b in edges)
+
+
+def test_trapezium_mesh_is_the_cyclic_quad_x1_x2_x4_x3():
+    X = np.array([[0, 0, 0], [2, 0, 0], [0.3, 0, 1], [1.5, 0, 1.0]], float)  # X1..X4 (X3X4 parallel to X1X2)
+    m = tx.trapezium_mesh("t", X)
+    assert np.allclose(m.vertices, X[[0, 1, 3, 2]]) and m.faces == ((0, 1, 2, 3),) and m.two_sided
+    # cyclic: the quad's edges do not cross (its Newell area equals the shoelace area of the trapezium)
+    area = 0.5 * (2.0 + 1.2) * 1.0
+    P = m.face_points(0)
+    newell = 0.5 * np.linalg.norm(np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0))
+    assert newell == pytest.approx(area)
+
+
+def test_meshes_from_result_follow_the_result():
+    sc = syn.box_scene(5, n_photos=2, n_boxes=2)
+    project, truth = sc.project()
+    result = core.solve(project, uncertainty=False)
+    meshes = tx.meshes_from_result(result)
+    assert [m.id for m in meshes] == list(result.shapes)
+    for m in meshes:
+        assert np.allclose(m.vertices[1], result.shapes[m.id].corners["100"])
+        assert np.allclose(m.vertices, tx.box_mesh(m.id, dict(zip(LABELS, truth.corners[m.id]))).vertices, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- the shader's projection
+
+
+@pytest.mark.parametrize(
+    "K,size",
+    [
+        (syn.K_matrix(1100.0, u0=530.0, v0=370.0), (1024, 768)),  # landscape, off-centre
+        (syn.K_matrix(1000.0, u0=370.0, v0=530.0), (768, 1024)),  # portrait
+        (syn.K_matrix(950.0, fv=1140.0, u0=512.0, v0=384.0), (1024, 768)),  # fv != fu
+    ],
+    ids=["landscape", "portrait", "aniso"],
+)
+def test_texture_uv_is_the_blender_cameras_pixel(K, size):
+    """The shader's (U, V) of a point = where the Blender camera (view plane) images it, in texture units."""
+    rng = np.random.default_rng(0)
+    R, t = syn.look_at((3.0, -4.0, 2.0), (0.2, 0.1, 0.4))
+    bc = cc.blender_camera_from_opencv(K, R, t, size)
+    X = rng.uniform(-1, 1, (50, 3))
+    uv_px = cc.project_blender(bc, X)  # Blender's route: matrix_world + view plane
+    M = np.linalg.inv(bc.matrix_world)
+    local = X @ M[:3, :3].T + M[:3, 3]  # what the Texture Coordinate node's Object output gives
+    UV = tx.texture_uv(K, size, local)
+    W, H = size
+    assert np.allclose(UV[:, 0] * W, uv_px[:, 0], atol=1e-8)
+    assert np.allclose((1 - UV[:, 1]) * H, uv_px[:, 1], atol=1e-8)
+
+
+def test_texture_uv_keeps_skew():
+    """Skew has no Blender camera, but the texture lookup has it: U, V are K's projection."""
+    K = np.array([[900.0, 12.0, 500.0], [0.0, 910.0, 380.0], [0, 0, 1]])
+    x_cv = np.array([[0.3, -0.2, 4.0], [-1.0, 0.5, 6.0]])
+    local = x_cv * np.array([1.0, -1.0, -1.0])  # OpenCV camera axes -> Blender camera's
+    UV = tx.texture_uv(K, (1000, 760), local)
+    uvw = x_cv @ K.T
+    assert np.allclose(UV[:, 0] * 1000, uvw[:, 0] / uvw[:, 2])
+    assert np.allclose((1 - UV[:, 1]) * 760, uvw[:, 1] / uvw[:, 2])
+
+
+# --------------------------------------------------------------------------- visibility and scores
+
+
+def test_area_px_is_the_projected_area():
+    m = tx.box_mesh("b", box_corners())
+    v = view("p", (4.0, -5.0, 3.0), (1.0, 0.75, 0.5))
+    fv = tx.face_views([m], [v])["b"]
+    for f in range(6):
+        s = fv[f]["p"]
+        uv, _ = v.project(m.face_points(f))
+        x, y = uv[:, 0], uv[:, 1]
+        shoelace = 0.5 * abs(x @ np.roll(y, -1) - y @ np.roll(x, -1))
+        if s.facing:
+            assert s.area_px == pytest.approx(shoelace, rel=2e-3) and s.in_frame == 1.0 and s.hidden == 0.0
+        else:
+            assert s.area_px == 0.0
+    assert sum(fv[f]["p"].facing for f in range(6)) == 3
+
+
+def test_frontal_and_near_beats_oblique_and_far():
+    m = tx.box_mesh("b", box_corners())
+    j0 = m.face_names.index("j0")  # the face y = 0, normal -y
+    frontal = view("frontal", (1.0, -6.0, 0.5), (1.0, 0.0, 0.5))
+    oblique = view("oblique", (-5.0, -1.2, 0.5), (1.0, 0.0, 0.5))  # nearer than "far", but grazing (79 deg)
+    far = view("far", (1.0, -12.0, 0.5), (1.0, 0.0, 0.5))
+    a = tx.assign_faces([m], [oblique, far, frontal])
+    assert a.photos["b"][j0] == "frontal"
+    assert tx.assign_faces([m], [oblique, far]).photos["b"][j0] == "far"  # frontal beats nearer-but-grazing
+    s = a.scores["b"][j0]
+    assert s["frontal"].cos > 0.99 > s["oblique"].cos
+    assert s["frontal"].area_px == pytest.approx(4 * s["far"].area_px, rel=0.05)  # area ~ 1/distance^2
+
+
+def test_a_photo_that_sees_a_face_through_another_shape_loses():
+    wall = tx.box_mesh("wall", box_corners((3.0, 0.5, 2.0)))
+    j0 = wall.face_names.index("j0")
+    pillar = tx.box_mesh("pillar", box_corners((0.4, 0.4, 2.5), origin=(1.3, -1.5, 0.0)))
+    near = view("near", (1.5, -4.0, 1.0), (1.5, 0.0, 1.0))  # close, head-on, but the pillar is in the way
+    aside = view("aside", (-6.0, -3.0, 1.0), (1.5, 0.0, 1.0))  # farther and oblique: the pillar hides none of it
+    a = tx.assign_faces([wall, pillar], [near, aside])
+    s = a.scores["wall"][j0]
+    assert 0.05 < s["near"].hidden < 0.5 and s["aside"].hidden == 0.0
+    assert s["near"].area_px * s["near"].cos > s["aside"].area_px * s["aside"].cos  # near would win unhidden
+    assert a.photos["wall"][j0] == "aside"
+    # control: without the pillar the near photo wins
+    assert tx.assign_faces([wall], [near, aside]).photos["wall"][j0] == "near"
+    # the pillar's own face towards the camera is not hidden by the wall behind it
+    assert a.scores["pillar"][pillar.face_names.index("j0")]["near"].hidden == 0.0
+
+
+def test_a_window_on_a_wall_does_not_hide_it():
+    wall = tx.box_mesh("wall", box_corners((3.0, 0.5, 2.0)))
+    window = tx.trapezium_mesh("window", np.array([[1, 0, 0.5], [2, 0, 0.5], [1, 0, 1.5], [2, 0, 1.5]], float))
+    v = view("p", (1.5, -5.0, 1.0), (1.5, 0.0, 1.0))
+    a = tx.assign_faces([wall, window], [v])
+    assert a.scores["wall"][wall.face_names.index("j0")]["p"].hidden == 0.0
+    assert a.photos["window"] == ["p"] and a.photos["wall"][wall.face_names.index("j0")] == "p"
+
+
+def test_unseen_faces_and_unusable_photos_stay_neutral():
+    m = tx.box_mesh("b", box_corners())
+    front = view("front", (1.0, -6.0, 3.0), (1.0, 0.75, 0.5))
+    back = view("back", (1.0, 7.5, 3.0), (1.0, 0.75, 0.5))
+    names = m.face_names
+    a = tx.assign_faces([m], [front, back])
+    assert a.photos["b"][names.index("k0")] is None  # the bottom: no camera below the ground
+    assert a.photos["b"][names.index("j0")] == "front" and a.photos["b"][names.index("j1")] == "back"
+    missing = tx.View(back.id, back.K, back.R, back.t, back.size, usable=False)
+    b = tx.assign_faces([m], [front, missing])
+    assert b.photos["b"][names.index("j1")] is None  # only the missing photo sees it
+    assert b.photos["b"][names.index("k1")] == "front"  # seen by both: the usable one
+    assert "back" not in b.used_photos()
+
+
+def test_faces_outside_the_frame_or_behind_the_camera_are_not_seen():
+    m = tx.box_mesh("b", box_corners())
+    behind = view("behind", (1.0, -3.0, 0.5), (1.0, -10.0, 0.5))  # looking away
+    a = tx.assign_faces([m], [behind])
+    assert a.photos["b"] == [None] * 6
+    assert all(s["behind"].in_frame == 0.0 for s in a.scores["b"])
+
+
+def test_photos_texture_only_their_own_group():
+    m0 = tx.box_mesh("b0", box_corners())
+    m1 = tx.box_mesh("b1", box_corners(), group=1)  # same place, another frame
+    v0 = view("v0", (4.0, -5.0, 3.0), (1.0, 0.75, 0.5), group=0)
+    a = tx.assign_faces([m0, m1], [v0])
+    assert a.photos["b1"] == [None] * 6 and any(a.photos["b0"])
+    assert a.scores["b0"][1]["v0"].hidden == 0.0  # b1 (another group) hides nothing
+
+
+def test_ray_hits():
+    tri = np.array([[[0, -1, -1], [0, 1, -1], [0, 0, 1]]], float)  # the plane x = 0
+    O = np.array([-1.0, 0.0, 0.0])
+    assert tx.ray_hits(O, [[1.0, 0.0, 0.0]], tri).tolist() == [True]
+    assert tx.ray_hits(O, [[0.0, 0.0, 0.0]], tri).tolist() == [False]  # ends on the triangle: not hidden
+    assert tx.ray_hits(O, [[1.0, 5.0, 0.0]], tri).tolist() == [False]  # misses it
+    assert tx.ray_hits(O, [[-0.5, 0.0, 0.0]], tri).tolist() == [False]  # stops before it
+
+
+# --------------------------------------------------------------------------- baking
+
+
+def _colour(X):
+    """A smooth colour field on 3D points (values in 0.1..0.9)."""
+    return np.stack([0.5 + 0.4 * np.sin(3 * X[:, 0]), 0.5 + 0.4 * np.sin(2.5 * X[:, 1] + 1),
+                     0.5 + 0.4 * np.cos(2 * X[:, 2]), np.ones(len(X))], axis=1)
+
+
+def _ray_cast_photo(v, meshes):
+    """The photo a pinhole camera takes of the meshes painted with _colour (H x W x 4, row 0 at top)."""
+    tris, _ = tx.mesh_triangles(meshes)
+    d = tx.pixel_rays(v)
+    hit, s = tx.first_hits(v.center, d, tris)
+    W, H = v.size
+    img = np.zeros((H * W, 4))
+    ok = hit >= 0
+    img[ok] = _colour(v.center + s[ok, None] * d[ok])
+    return img.reshape(H, W, 4)
+
+
+def test_bake_gives_each_texel_the_colour_of_its_3d_point():
+    m = tx.box_mesh("b", box_corners((1.2, 0.8, 1.0), R=syn.look_at((0, 0, 0), (1, 0.3, 0))[0].T @ syn.look_at((0, 0, 0), (1, 0, 0))[0]))
+    v = view("p", (3.5, -4.0, 3.0), (0.6, 0.4, 0.5), f=700.0, size=(640, 480))
+    photo = _ray_cast_photo(v, [m])
+    a = tx.assign_faces([m], [v])
+    size = 256
+    cells = tx.atlas_layout(m, size)
+    atlas = tx.bake_atlas(m, cells, size, a.photos["b"], {"p": v}, {"p": photo})
+    checked = 0
+    for f, cell in enumerate(cells):
+        # texel centres well inside the face's cell
+        xs, ys = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+        px = np.stack([xs.ravel(), ys.ravel()], axis=1)
+        q = (px - cell.origin_px) / cell.scale + cell.q_min
+        inside = np.all((q > cell.q_min + 0.05) & (q < cell.q_min + cell.q_size - 0.05), axis=1)
+        texels = atlas[::-1].reshape(-1, 4)[inside]  # atlas rows run top-down; px has y up
+        if a.photos["b"][f] is None:
+            assert np.allclose(texels, tx.NEUTRAL_RGBA)
+            continue
+        X = cell.world(px[inside])
+        err = np.abs(texels[:, :3] - _colour(X)[:, :3])
+        assert err.mean() < 2e-3 and np.percentile(err, 99) < 1.5e-2  # bilinear on a ray-cast photo
+        checked += 1
+    assert checked == 3  # the three faces the photo sees
+
+
+def test_atlas_cells_keep_proportions_and_do_not_overlap():
+    m = tx.box_mesh("b", box_corners((3.0, 0.5, 1.2)))
+    size, margin = 512, 4
+    cells = tx.atlas_layout(m, size, margin_px=margin)
+    uvs = tx.face_uvs(m, cells, size)
+    scale = cells[0].scale
+    rects = []
+    for f, uv in enumerate(uvs):
+        assert np.all((uv >= 0) & (uv <= 1))
+        P = m.face_points(f)
+        # one scale for the whole object: UV distances are 3D distances times it
+        for i in range(4):
+            d3 = np.linalg.norm(P[(i + 1) % 4] - P[i])
+            assert np.linalg.norm((uv[(i + 1) % 4] - uv[i]) * size) == pytest.approx(d3 * scale, rel=1e-9)
+        rects.append(np.concatenate([uv.min(axis=0), uv.max(axis=0)]) * size)
+    for i in range(6):
+        for j in range(i + 1, 6):
+            a, b = rects[i], rects[j]
+            gap = max(b[0] - a[2], a[0] - b[2], b[1] - a[3], a[1] - b[3])
+            assert gap >= margin - 1e-9
+    area = sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects)
+    assert area > 0.4 * size * size  # the packing uses the texture
+
+
+def test_sample_bilinear_at_pixel_centres_and_outside():
+    img = np.random.default_rng(1).uniform(size=(4, 5, 3))
+    centres = np.array([[c + 0.5, r + 0.5] for r in range(4) for c in range(5)])
+    assert np.allclose(tx.sample_bilinear(img, centres, (9, 9, 9)), img.reshape(-1, 3))
+    assert np.allclose(tx.sample_bilinear(img, [[1.0, 0.5]], (9, 9, 9)), 0.5 * (img[0, 0] + img[0, 1]))
+    assert np.allclose(tx.sample_bilinear(img, [[-0.1, 1.0], [2.0, 4.01], [np.nan, 1.0]], (9, 9, 9)), 9)
+
+
+# --------------------------------------------------------------------------- render comparison helpers
+
+
+def test_erode_and_masked_difference():
+    mask = np.zeros((20, 20), bool)
+    mask[5:15, 5:15] = True
+    assert tx.erode(mask, 2).sum() == 36 and tx.erode(mask, 0).sum() == 100
+    a = np.zeros((20, 20, 3))
+    b = np.zeros((20, 20, 3))
+    b[5, 5:15] = 1.0  # a bad silhouette row: eroded away
+    b[10, 10] = 0.3
+    mad, n = tx.masked_mean_abs_diff(a, b, mask, erode_px=2)
+    assert n == 36 and mad == pytest.approx(0.3 / 36)
+
+
+def test_texturing_map_names_the_photo_behind_each_pixel():
+    m = tx.box_mesh("b", box_corners())
+    front = view("front", (1.0, -6.0, 3.0), (1.0, 0.75, 0.5), size=(160, 120), f=160.0)
+    side = view("side", (8.0, 0.75, 2.0), (1.0, 0.75, 0.5), size=(160, 120), f=160.0)
+    a = tx.assign_faces([m], [front, side])
+    tm = tx.texturing_map(front, [m], a)
+    assert tm.shape == (120, 160) and tm[0, 0] == ""  # background in the corner
+    seen = set(tm[tm != ""].tolist())
+    assert seen == {a.photos["b"][m.face_names.index(n)] for n in ("j0", "k1")} | (
+        {a.photos["b"][m.face_names.index("i1")]} if front.center[0] > 2.0 else set())
+
+
+def test_texturing_imports_no_blender():
+    code = "import sys, trapeze.core.texturing; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
