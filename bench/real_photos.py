@@ -1,0 +1,326 @@
+"""Section 4: real photos against someone else's calibration.
+
+- OpenCV's 13 chessboard photos (``opencv-chessboard-left``): Trapeze from
+  rectangles alone (the board's outer rectangle and five disjoint sub-grids,
+  each a rectangle of known aspect and size, ``bench.datasets.CHESSBOARD_RECTANGLES``)
+  in all 13 photos sharing one body, on the undistorted corners, against
+  OpenCV's ``calibrateCamera`` from all 54 corners with its 5-coefficient
+  distortion model (``reference_calibration.json``, ``default_5dist``).
+  Expected: focal within 1 %, principal point within 5 px.
+- VGG's Merton College I (``vgg-merton-college-1``): the building's corner
+  (the two derived rectangles sharing the edge of 3D points 21 and 143, as two
+  adjacent faces of a cuboid) calibrates photo 001 alone; the derived
+  rectangles seen in two or three photos tie all three photos together for a
+  joint calibration. Against VGG's metric cameras (fitted per view: their own
+  spread is about 2-3 % on f).
+
+All pixels are converted to the project's convention (+0.5 px for both
+datasets) before anything is compared.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from trapeze import core
+from trapeze.core import baselines
+
+from . import datasets as ds
+from .common import Config, Report, fmt, pyplot, savefig
+from .peers import opencv_calibrate
+
+
+def _k_row(name, K, ref_K, rms=None, std=None, seconds=None, extra=""):
+    df = 100 * (K[0, 0] / ref_K[0, 0] - 1)
+    dpp = float(np.hypot(K[0, 2] - ref_K[0, 2], K[1, 2] - ref_K[1, 2]))
+    return [name, fmt(K[0, 0], 5), fmt(K[1, 1], 5), fmt(K[0, 2], 4), fmt(K[1, 2], 4), f"{df:+.2f}", fmt(dpp),
+            fmt(rms) if rms is not None else "–", fmt(std) if std is not None else "–",
+            fmt(1e3 * seconds) if seconds is not None else "–"] + ([extra] if extra is not None else [])
+
+
+K_HEAD = ["method", "fu", "fv", "u0", "v0", "Δf %", "Δpp px", "rms px", "std fu px", "ms"]
+
+
+def _solve(project, **kw):
+    t = time.perf_counter()
+    r = core.solve(project, **kw)
+    return r, time.perf_counter() - t
+
+
+# --------------------------------------------------------------------------- chessboard
+
+
+def chessboard(cfg: Config, rep: Report) -> dict:
+    ref = ds.chessboard_reference("default_5dist")
+    rows, out = [], {}
+    variants = [
+        ("Trapeze, 6 rectangles, square pixels", dict()),
+        ("Trapeze, 6 rectangles, aspect free", dict(aspect=None)),
+        ("Trapeze, outer rectangle only", dict(rectangles=ds.CHESSBOARD_RECTANGLES[:1])),
+    ]
+    for name, kw in variants:
+        r, sec = _solve(ds.chessboard_project(**kw))
+        p = r.photos["01"]
+        rows.append(_k_row(name, p.K, ref.K, r.rms_px, p.std["fu"], sec, extra=None))
+        out[name] = p.K
+    lin, sec = _solve(ds.chessboard_project(), refine=False)
+    rows.append(_k_row("paper's linear, 6 rectangles", lin.photos["01"].K, ref.K, lin.rms_px, None, sec, extra=None))
+    out["linear"] = lin.photos["01"].K
+    # OpenCV on the same 24 corners, and on all 54 (pinhole, undistorted corners)
+    pts = ds.chessboard_corners("undistorted")
+    pids = ds.chessboard_photo_ids()
+    obj = ds.chessboard_object_points()
+    project = ds.chessboard_project()
+    X = np.vstack([obj[s.id] for s in project.shapes])
+    t = time.perf_counter()
+    K_cv, rms_cv = opencv_calibrate([X] * len(pids), [np.vstack([s.marks[p] for s in project.shapes]) for p in pids],
+                                    ds.CB_SIZE)
+    rows.append(_k_row("OpenCV calibrateCamera, same 24 corners (pinhole)", K_cv, ref.K, rms_cv, None,
+                       time.perf_counter() - t, extra=None))
+    Xall = np.array([[c * ds.CB_SQUARE_M, r * ds.CB_SQUARE_M, 0.0] for r in range(ds.CB_ROWS) for c in range(ds.CB_COLS)])
+    t = time.perf_counter()
+    K_all, rms_all = opencv_calibrate([Xall] * len(pids), [pts[p] for p in pids], ds.CB_SIZE)
+    rows.append(_k_row("OpenCV calibrateCamera, all 54 corners (pinhole)", K_all, ref.K, rms_all, None,
+                       time.perf_counter() - t, extra=None))
+    raw, sec = _solve(ds.chessboard_project(corners="raw"))
+    rows.append(_k_row("Trapeze on the raw (distorted) corners", raw.photos["01"].K, ref.K, raw.rms_px,
+                       raw.photos["01"].std["fu"], sec, extra=None))
+    out["raw"] = raw.photos["01"].K
+    rows.append(["reference: OpenCV default_5dist, 54 corners", fmt(ref.K[0, 0], 5), fmt(ref.K[1, 1], 5),
+                 fmt(ref.K[0, 2], 4), fmt(ref.K[1, 2], 4), "0", "0", fmt(ref.rms), "–", "–"])
+    rep.table(K_HEAD, rows, caption="Chessboard, 13 photos, one shared body (pixels: project convention)")
+    main = out["Trapeze, 6 rectangles, square pixels"]
+    df = 100 * (main[0, 0] / ref.K[0, 0] - 1)
+    dpp = float(np.hypot(*(main[:2, 2] - ref.K[:2, 2])))
+    rep.text(
+        f"Trapeze from rectangles alone: focal {df:+.2f} % and principal point {dpp:.1f} px from OpenCV's "
+        f"54-corner calibration (expected within 1 % and 5 px: {'met' if abs(df) < 1 and dpp < 5 else '**missed**'}). "
+        "**Where Trapeze loses:** it has no lens-distortion model: on the raw corners its focal is "
+        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % off (OpenCV's own pinhole fit to the raw corners "
+        "is biased the same way, f about 554-558: `pinhole_no_dist_on_raw_corners`), so strongly distorted "
+        "photos must be undistorted first."
+    )
+    rep.point(
+        f"Chessboard (13 photos, rectangles only, undistorted corners): focal {df:+.2f} %, principal point "
+        f"{dpp:.1f} px from OpenCV's 54-corner reference (expected ±1 %, 5 px: "
+        f"{'met' if abs(df) < 1 and dpp < 5 else '**missed**'}); on the raw, distorted corners "
+        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % (**no lens-distortion model**)."
+    )
+    _chessboard_plot(cfg, rep, project)
+    return out
+
+
+def _chessboard_plot(cfg, rep, project):
+    """Photo 01 (undistorted with the reference's model; an OpenCV sample image) with the rectangles used."""
+    try:
+        import cv2
+    except ImportError:
+        return
+    import os
+
+    ref = ds.chessboard_reference("default_5dist")
+    K_cv = ref.K.copy()
+    K_cv[:2, 2] -= 0.5
+    img = cv2.imread(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", "left01.jpg"), cv2.IMREAD_GRAYSCALE)
+    img = cv2.undistort(img, K_cv, ref.dist)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    ax.imshow(img, cmap="gray", extent=(0, img.shape[1], img.shape[0], 0))
+    for s in project.shapes:
+        uv = core.trapezium_to_cyclic(s.marks["01"])
+        uv = np.vstack([uv, uv[:1]])
+        ax.plot(uv[:, 0], uv[:, 1], "-", lw=1.2, label=s.id)
+    ax.set_axis_off()
+    ax.legend(fontsize=6, loc="lower right")
+    ax.set_title("left01 (undistorted): the six rectangles of known aspect")
+    rep.plot(savefig(fig, cfg, "chessboard_rectangles.png"), "the six chessboard rectangles on photo 01", cfg.out_dir)
+
+
+# --------------------------------------------------------------------------- Merton
+
+
+def _with(project, **camera):
+    d = core.project_to_dict(project)
+    for c in d["cameras"]:
+        c.update(camera)
+    return core.parse_project(d)
+
+
+def merton(cfg: Config, rep: Report) -> dict:
+    ref = ds.merton_reference()
+    K1 = ref["001"].K
+    rows, out = [], {}
+    box = ds.merton_box_project()
+    for name, project, kw in [
+        ("Trapeze, cuboid, pp free", box, {}),
+        ("Trapeze, cuboid, pp at centre", _with(box, principal_point="center"), {}),
+    ]:
+        r, sec = _solve(project, **kw)
+        rows.append(_k_row(name, r.photos["001"].K, K1, r.rms_px, r.photos["001"].std["fu"], sec, extra=None))
+        out[name] = r.photos["001"].K
+    try:
+        lin, sec = _solve(box, refine=False)
+        rows.append(_k_row("paper's linear, cuboid, pp free", lin.photos["001"].K, K1, lin.rms_px, None, sec, extra=None))
+    except core.TrapezeError as e:
+        rows.append(["paper's linear, cuboid, pp free", f"failed: {e}"] + ["–"] * 8)
+    marks = box.shapes[0].marks["001"]
+    t = time.perf_counter()
+    K_fspy, _ = baselines.two_vp_from_box(marks, ds.MERTON_SIZE)
+    rows.append(_k_row("fSpy (2 VPs, pp at centre)", K_fspy, K1, None, None, time.perf_counter() - t, extra=None))
+    # The same marks with the corner's actual angles (from VGG's 3D points) instead of 90°.
+    d = core.project_to_dict(box)
+    labels = ds.merton_box_labels()
+    p3d = np.loadtxt(f"{ds.dataset_dir(ds.MERTON)}/3D/p3d")
+    X = {lab: p3d[pid] for lab, pid in labels.items()}
+    a, b, c = X["100"] - X["000"], X["010"] - X["000"], X["001"] - X["000"]
+
+    def ang(u, v):
+        return float(np.degrees(np.arccos(u @ v / np.linalg.norm(u) / np.linalg.norm(v))))
+
+    angles = {"ab": ang(a, b), "bc": ang(b, c), "ca": ang(c, a)}
+    d["shapes"][0]["known"]["angles_deg"] = angles
+    r, sec = _solve(core.parse_project(d))
+    rows.append(_k_row("Trapeze, the corner's measured angles, pp free", r.photos["001"].K, K1, r.rms_px,
+                       r.photos["001"].std["fu"], sec, extra=None))
+    out["measured angles"] = r.photos["001"].K
+    rows.append(["reference: VGG view 001", fmt(K1[0, 0], 5), fmt(K1[1, 1], 5), fmt(K1[0, 2], 4), fmt(K1[1, 2], 4),
+                 "0", "0", "–", "–", "–"])
+    rep.table(K_HEAD, rows, caption="Merton College, photo 001 from the building's corner alone (six corners)")
+    fr = out["Trapeze, cuboid, pp free"]
+    rep.text(
+        "The building's corner is not a cuboid: VGG's 3D points of its six corners make angles "
+        + ", ".join(f"{k} {v:.2f}°" for k, v in angles.items())
+        + ", and the faces close to within about 2 %. Six corners of one box in one photo give exactly the "
+        "three right angles the focal length and principal point need, with one coordinate to spare, so "
+        f"the 2.5° error goes straight into the camera: focal {100 * (fr[0, 0] / K1[0, 0] - 1):+.1f} %, "
+        f"principal point {np.hypot(*(fr[:2, 2] - K1[:2, 2])):.0f} px off with the principal point free "
+        "(**a loss, caused by the data, not the solver**: with the measured angles the same marks give "
+        f"{100 * (out['measured angles'][0, 0] / K1[0, 0] - 1):+.1f} %). With the principal point at the "
+        f"centre (76 px from VGG's) the focal is {100 * (out['Trapeze, cuboid, pp at centre'][0, 0] / K1[0, 0] - 1):+.1f} % off."
+    )
+
+    # --- joint
+    Km = ds.merton_mean_K()
+    rows = []
+    joint = {}
+    for name, project in [
+        ("rectangles in 2-3 photos + corner, pp free", ds.merton_joint_project()),
+        ("rectangles in 2-3 photos, pp free", ds.merton_joint_project(include_box=False)),
+        ("rectangles in 2-3 photos + corner, pp at centre", _with(ds.merton_joint_project(), principal_point="center")),
+    ]:
+        try:
+            r, sec = _solve(project)
+        except core.TrapezeError as e:
+            rows.append([name, f"failed: {e}"] + ["–"] * 9)
+            continue
+        joint[name] = r
+        K = r.photos["001"].K
+        rel = ds.relative_pose_errors(r.photos)
+        rows.append([name, len(project.shapes), fmt(K[0, 0], 5), fmt(K[0, 2], 4), fmt(K[1, 2], 4),
+                     f"{100 * (K[0, 0] / Km[0, 0] - 1):+.2f}", fmt(np.hypot(*(K[:2, 2] - Km[:2, 2]))),
+                     " / ".join(fmt(e[0], 2) for e in rel.values()), " / ".join(fmt(e[1], 2) for e in rel.values()),
+                     fmt(r.rms_px), fmt(1e3 * sec)])
+    rep.table(
+        ["joint solve (3 photos, one body, square pixels)", "shapes", "f", "u0", "v0", "Δf % vs VGG mean",
+         "Δpp px vs VGG mean", "rotation error ° (001-002 / 001-003 / 002-003)", "baseline direction error °",
+         "rms px", "ms"],
+        rows,
+        caption=f"Merton College, all three photos jointly; VGG's mean K (square pixels): f {Km[0, 0]:.1f}, "
+        f"pp ({Km[0, 2]:.1f}, {Km[1, 2]:.1f}); VGG's per-view f " + ", ".join(
+            f"{v} {ref[v].K[0, 0]:.0f}" for v in ds.MERTON_VIEWS),
+    )
+    # --- the replica: ideal shapes projected by VGG's cameras, no noise
+    replica, K_true, _ = ds.merton_replica_project()
+    try:
+        r, sec = _solve(replica)
+        K = r.photos["001"].K
+        rel = ds.relative_pose_errors(r.photos)
+        out["replica"] = (r.rms_px, K[0, 0] / K_true[0, 0] - 1)
+        rep.table(
+            ["noise-free replica", "f", "true f", "u0", "v0", "true pp", "rms px", "rotation error °", "ms"],
+            [["Trapeze", fmt(K[0, 0], 5), fmt(K_true[0, 0], 5), fmt(K[0, 2], 4), fmt(K[1, 2], 4),
+              f"({K_true[0, 2]:.1f}, {K_true[1, 2]:.1f})", fmt(r.rms_px),
+              " / ".join(fmt(e[0], 2) for e in rel.values()), fmt(1e3 * sec)]],
+            caption="The joint project with every mark replaced by an exact projection of ideal shapes "
+            "through VGG's poses and one square-pixel K (`bench.datasets.merton_replica_project`): "
+            "a correct solver returns rms 0 and the true K",
+        )
+        warn = sum(1 for w in r.warnings if "seen from one place only" in w)
+        rep.text(
+            f"**Where Trapeze loses (a solver bug, reported).** On exact, noise-free marks the joint solve "
+            f"ends at rms {r.rms_px:.2f} px with the focal {100 * (K[0, 0] / K_true[0, 0] - 1):+.1f} % off, and "
+            f"{warn} shapes are reported as \"seen from one place only\" although each is seen from two or "
+            "three photos metres apart. The placement (core/poses.py) triangulates a shape only from photos "
+            "of one rigid cluster; photo 002 joins the cluster of the first rectangle it shares with 001, so "
+            "no later rectangle seen by 001 and 002 is triangulated: each starts a cluster of its own whose "
+            "size the bundle adjustment then holds fixed at a guess. The bundle is over-constrained by one "
+            "wrong size per rectangle, which is why the joint real-data solves above miss VGG's principal "
+            "point and relative rotations by far more than the data's own errors."
+        )
+    except core.TrapezeError as e:
+        rep.text(f"noise-free replica: failed ({e})")
+    jn = joint.get("rectangles in 2-3 photos + corner, pp free")
+    if jn is not None:
+        Kj = jn.photos["001"].K
+        rel = ds.relative_pose_errors(jn.photos)
+        rep.point(
+            f"Merton, photo 001 from the building's corner alone: focal {100 * (fr[0, 0] / K1[0, 0] - 1):+.1f} % "
+            f"with the principal point free (**loses**: the corner is not a cuboid, bc = {angles['bc']:.1f}°), "
+            f"{100 * (out['Trapeze, cuboid, pp at centre'][0, 0] / K1[0, 0] - 1):+.1f} % with it at the centre, "
+            f"{100 * (out['measured angles'][0, 0] / K1[0, 0] - 1):+.1f} % given the measured angles. Joint, 3 photos: "
+            f"focal {100 * (Kj[0, 0] / Km[0, 0] - 1):+.1f} % vs VGG's mean, principal point "
+            f"{np.hypot(*(Kj[:2, 2] - Km[:2, 2])):.0f} px off, relative rotations off by up to "
+            f"{max(e[0] for e in rel.values()):.1f}° (**a solver bug**: on a noise-free replica the joint solve "
+            + (f"ends at rms {out['replica'][0]:.2f} px, focal {100 * out['replica'][1]:+.1f} %)." if "replica" in out else "fails).")
+        )
+    _merton_plot(cfg, rep, box, joint)
+    return out
+
+
+def _merton_plot(cfg, rep, box, joint):
+    """Marks and reprojections in photo 001's pixel frame (no photo: VGG's images stay out of the repository)."""
+    name = "rectangles in 2-3 photos + corner, pp free"
+    if name not in joint:
+        return
+    r = joint[name]
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for ax, v in zip(axes, ds.MERTON_VIEWS):
+        proj = ds.merton_joint_project()
+        for s in proj.shapes:
+            if v not in s.marks:
+                continue
+            if s.kind == "parallelepiped":
+                m = np.array(list(s.marks[v].values()))
+                res = np.array(list(r.shapes[s.id].residuals_px[v].values()))
+            else:
+                m = np.asarray(s.marks[v])
+                res = np.asarray(r.shapes[s.id].residuals_px[v])
+            ax.plot(m[:, 0], m[:, 1], "k.", ms=3)
+            ax.quiver(m[:, 0], m[:, 1], res[:, 0], res[:, 1], angles="xy", scale_units="xy", scale=0.1, color="tab:red", width=0.003)
+        ax.set_xlim(0, 1024)
+        ax.set_ylim(768, 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"view {v}: marks and residuals x10 (rms {r.photos[v].rms_px:.1f} px)")
+    fig.suptitle("Merton College, joint solve: reprojection residuals (the photos themselves are not reproduced)")
+    fig.tight_layout()
+    rep.plot(savefig(fig, cfg, "merton_residuals.png"), "Merton joint solve residuals", cfg.out_dir)
+
+
+def run(cfg: Config) -> Report:
+    rep = Report("real", "4. Real photos")
+    rep.text(__doc__.split("\n\n", 1)[1])
+    ok, why = ds.available(ds.CHESSBOARD)
+    if ok:
+        chessboard(cfg, rep)
+    else:
+        rep.text(f"Chessboard skipped: {why}")
+    ok, why = ds.available(ds.MERTON)
+    if ok:
+        merton(cfg, rep)
+    else:
+        rep.text(f"Merton skipped: {why}")
+    return rep
