@@ -390,9 +390,9 @@ def _baked_image(sid: str, atlas: np.ndarray):
 
 def _shape_object(coll, sid: str, warnings: list):
     tag = f"shape:{sid}"
-    ob = next((o for o in coll.objects if o.get(PROP) == tag), None)
-    if ob is not None and ob.type != "MESH":
-        ob = None
+    # the builder's own object; a copy the user made of it (Shift+D copies the tag) comes second
+    mine = sorted((o for o in coll.objects if o.get(PROP) == tag and o.type == "MESH"), key=lambda o: o.name != sid)
+    ob = mine[0] if mine else None
     if ob is None:
         me = bpy.data.meshes.new(sid)
         me[PROP] = tag

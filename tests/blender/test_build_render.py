@@ -20,7 +20,10 @@ textured from other photos and that those pixels alone meet the threshold,
 and a leave-one-out build (the rendered photo textures nothing, so every
 face it sees that another photo sees comes from that other photo: most of
 the render) must meet it too. The negative control perturbs one solved
-camera by 0.5 degrees (about 4 px) and must fail the threshold.
+camera by 0.5 degrees (about 4 px) and must fail the threshold. A last
+scene has a photo with non-square pixels (fv = 1.2 fu) and an off-centre
+principal point and a portrait photo, each rendered from the other's
+texture.
 """
 
 from __future__ import annotations
@@ -186,3 +189,58 @@ def test_baked_textures_render_like_the_photos(bscene, rendered_project, mods):
         lines.append(f"{pid}: MAD {mad * 255:.2f}/255")
         assert mad < 2 * THRESHOLD, lines[-1]
     print("baked, render vs photo:", "; ".join(lines))
+
+
+def _odd_cameras_scene():
+    """One box, a photo with non-square pixels (fv = 1.2 fu) and an off-centre principal point, and a portrait one."""
+    import math
+
+    from trapeze.core import synthetic as syn
+
+    sc = syn.Scene()
+    sc.add_body("aniso", syn.K_matrix(400.0, fv=480.0, u0=172.0, v0=113.0), (320, 240), aspect=1.2, principal_point=None)
+    sc.add_body("port", syn.K_matrix(330.0, u0=120.0, v0=160.0), (240, 320), principal_point="center")
+    sc.add_box("box", (1.2, 0.9, 0.8), known={"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "lengths": {"a": 1.2}})
+    target = (0.6, 0.45, 0.4)
+    for pid, body, az, el, d in (("a", "aniso", -125, 28, 4.2), ("p", "port", -50, 33, 4.4)):
+        a, e = math.radians(az), math.radians(el)
+        C = np.array(target) + d * np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+        sc.add_photo(pid, body, *syn.look_at(C, target))
+    return sc
+
+
+def test_non_square_pixels_shifted_principal_point_and_portrait(bscene, ext, mods, tmp_path):
+    """Pixel aspect and shift on both sides: each photo rendered with the other's texture only.
+
+    Photo ``a`` has fv = 1.2 fu and its principal point off the centre, ``p``
+    is portrait: the view through ``a`` of ``p``'s projected texture (and the
+    other way round) must match the photo where both see the box.
+    """
+    import bpy
+
+    if EXAMPLES not in sys.path:
+        sys.path.insert(0, EXAMPLES)
+    import synthetic_render as sr
+
+    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.texturing"]
+    path, project, truth = sr.write_synthetic_project(_odd_cameras_scene(), str(tmp_path), samples=16, detail=0.5)
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    assert tuple(bscene.trapeze.photos["a"].pixel_aspect) == pytest.approx((1.2, 1.0))
+    lines = []
+    for pid, other in (("a", "p"), ("p", "a")):
+        sb.build_scene(bscene, options=sb.BuildOptions(skip_photos=(pid,)))
+        result, meshes, views, _ = _plan(mods, bscene)
+        assert np.allclose(result.photos[pid].K, truth.K[pid], rtol=1e-6)
+        assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
+                                              for v in views.values()])
+        render = rn.render_photo(bscene, pid)
+        photo = rn.photo_pixels(bscene.trapeze.photos[pid])
+        assert render.shape[:2] == photo.shape[:2] == tuple(reversed(views[pid].size))
+        m = tx.erode(render[..., 3] > 0.5, 2)
+        sel = m & (tx.texturing_map(views[pid], meshes, assignment) == other)
+        frac = sel.sum() / m.sum()
+        mad = float(np.abs(render[..., :3] - photo[..., :3])[sel].mean())
+        lines.append(f"{pid} from {other}: {100 * frac:.0f} % of the box, MAD {mad * 255:.2f}/255")
+        assert frac > 0.3 and mad < THRESHOLD, lines[-1]
+    print("fv != fu and portrait:", "; ".join(lines))
