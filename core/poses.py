@@ -49,6 +49,7 @@ class Cluster:
     parent: int | None = None
     pivot: str | None = None  # the photo that links it to its parent
     scale_known: bool = False
+    merged: bool = False  # merged into another cluster once their relative scale was found
 
 
 @dataclass
@@ -201,20 +202,32 @@ def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, o
                 pending_photos.remove(pid)
                 progress = True
             for sid in list(pending_shapes):
+                seen = [o.photo.id for o in obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in rel]
+                # A cluster's pivot photo is a fixed point of its free scale, so it counts as one of its photos.
                 by_cluster: dict[int, list[str]] = {}
-                for o in obs_of_shape[sid]:
-                    if o.photo.id in out.R_photo and (o.photo.id, sid) in rel:
-                        by_cluster.setdefault(photo_cluster[o.photo.id], []).append(o.photo.id)
+                for pid in seen:
+                    by_cluster.setdefault(photo_cluster[pid], []).append(pid)
+                    for c in out.clusters:
+                        if c.pivot == pid and not c.merged:
+                            by_cluster.setdefault(c.index, []).append(pid)
+                placed_here = False
                 for c, pids in by_cluster.items():
                     tri = _triangulate(sid, pids, rel, out)
                     if tri is not None:
                         out.R_shape[sid], out.o_shape[sid], size[sid] = tri
-                        out.cluster_of[sid] = c
-                        out.clusters[c].shapes.append(sid)
-                        out.clusters[c].scale_known |= has_known_length(problem.project.shape(sid))
-                        pending_shapes.remove(sid)
-                        progress = True
+                        placed_here = True
                         break
+                if not placed_here and len(by_cluster) >= 2:
+                    # Seen from two clusters with no photo in common: the shape fixes their
+                    # relative scale. Triangulate with that scale as an unknown, then merge.
+                    c = _merge_by_triangulation(sid, by_cluster, rel, size, photo_cluster, out)
+                    placed_here = c is not None
+                if placed_here:
+                    out.cluster_of[sid] = c
+                    out.clusters[c].shapes.append(sid)
+                    out.clusters[c].scale_known |= has_known_length(problem.project.shape(sid))
+                    pending_shapes.remove(sid)
+                    progress = True
         # No more progress by triangulation: start a cluster with the first shape seen from one place.
         started = False
         for sid in pending_shapes:
@@ -236,6 +249,84 @@ def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, o
     for sid in pending_shapes:  # seen only by photos that could not be placed
         out.warnings.append(f"shape {sid!r} could not be placed: mark it in a photo that also shows a placed shape")
     _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out)
+
+
+def _subtree(out: Placement, root: int) -> list[int]:
+    found, todo = [], [root]
+    while todo:
+        c = todo.pop()
+        found.append(c)
+        todo += [d.index for d in out.clusters if d.parent == c and not d.merged]
+    return found
+
+
+def _merge_by_triangulation(sid, by_cluster, rel, size, photo_cluster, out: Placement) -> int | None:
+    """Place a shape seen from two clusters, finding cluster b's scale mu about its pivot; merge b into a.
+
+    Unknowns: the shape's origin o, its size L and mu, with photo k of b at
+    P_b + mu (C_k - P_b): ``o - L d_j = C_j`` for photos of a, and
+    ``o - L d_k - mu (C_k - P_b) = P_b`` for photos of b (linear).
+    """
+    (a, pa), (b, pb) = sorted(by_cluster.items())[:2]
+    if b in _ancestors(out, a):
+        (a, pa), (b, pb) = (b, pb), (a, pa)
+    if out.clusters[b].pivot is None:
+        return None
+    P_b = -out.R_photo[out.clusters[b].pivot].T @ out.t_photo[out.clusters[b].pivot]
+    rows, rhs = [], []
+    for pid, in_b in [(p, False) for p in pa] + [(p, True) for p in pb]:
+        R, t = out.R_photo[pid], out.t_photo[pid]
+        C = -R.T @ t
+        d = R.T @ rel[(pid, sid)].origin
+        block = np.zeros((3, 5))
+        block[:, :3] = np.eye(3)
+        block[:, 3] = -d
+        if in_b:
+            block[:, 4] = -(C - P_b)
+            rhs.append(P_b)
+        else:
+            rhs.append(C)
+        rows.append(block)
+    A, y = np.vstack(rows), np.concatenate(rhs)
+    sv = np.linalg.svd(A, compute_uv=False)
+    if sv[-1] < 1e-4 * sv[0]:
+        return None
+    o, L, mu = np.split(np.linalg.lstsq(A, y, rcond=None)[0], [3, 4])
+    L, mu = float(L[0]), float(mu[0])
+    if L <= 0 or mu <= 0:
+        return None
+    moved = _subtree(out, b)
+    for c in moved:
+        for s in out.clusters[c].shapes:
+            out.o_shape[s] = P_b + mu * (out.o_shape[s] - P_b)
+            size[s] *= mu
+    for pid, c in photo_cluster.items():
+        if c in moved and pid != out.clusters[b].pivot:
+            C = -out.R_photo[pid].T @ out.t_photo[pid]
+            out.t_photo[pid] = -out.R_photo[pid] @ (P_b + mu * (C - P_b))
+    for pid, c in list(photo_cluster.items()):
+        if c == b:
+            photo_cluster[pid] = a
+    cb = out.clusters[b]
+    for s in cb.shapes:
+        out.cluster_of[s] = a
+    out.clusters[a].shapes += cb.shapes
+    out.clusters[a].scale_known |= cb.scale_known
+    for d in out.clusters:
+        if d.parent == b:
+            d.parent = a
+    cb.shapes, cb.merged = [], True
+    Rs = [out.R_photo[p].T @ rel[(p, sid)].R for p in pa + pb]
+    out.R_shape[sid], out.o_shape[sid], size[sid] = nearest_rotation(sum(Rs)), o, L
+    return a
+
+
+def _ancestors(out: Placement, c: int) -> set[int]:
+    found = set()
+    while out.clusters[c].parent is not None:
+        c = out.clusters[c].parent
+        found.add(c)
+    return found
 
 
 def _triangulate(sid, pids, rel, out: Placement):
@@ -277,7 +368,7 @@ def _triangulate(sid, pids, rel, out: Placement):
 def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out: Placement) -> None:
     """Give each rigid cluster its scale, then fix the gauge of the models."""
     known_anywhere = any(has_known_length(s) for s in group.shapes)
-    clusters = [c for c in out.clusters if c.shapes[0] in {s.id for s in group.shapes}]
+    clusters = [c for c in out.clusters if not c.merged and c.shapes[0] in {s.id for s in group.shapes}]
     final_pivot: dict[str, np.ndarray] = {}
     prov_pivot: dict[str, np.ndarray] = {}
     factor: dict[int, float] = {}

@@ -175,15 +175,35 @@ class Scene:
         uvw = x @ K.T
         return uvw[:, :2] / uvw[:, 2:3]
 
-    def frames(self, photo: SynPhoto, points: np.ndarray, margin: float) -> bool:
-        """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo."""
+    def frames(self, photo: SynPhoto, points: np.ndarray, margin: float, shapes=None) -> bool:
+        """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo,
+        and no box face that gets three or more marks is seen (nearly) edge-on."""
         w, h = self.body(photo.body).size
         x = points @ photo.R.T + photo.t
         if np.any(x[:, 2] <= 0.1):
             return False
         uv = self.pixels(photo, points)
         m = margin * w
-        return bool(uv.min() > m and uv[:, 0].max() < w - m and uv[:, 1].max() < h - m)
+        if not (uv.min() > m and uv[:, 0].max() < w - m and uv[:, 1].max() < h - m):
+            return False
+        shapes = self.shapes if shapes is None else shapes
+        return all(self._faces_open(photo, s) for s in shapes if s.kind == "parallelepiped")
+
+    def _faces_open(self, photo: SynPhoto, shape: SynShape, min_height_px: float = 6.0) -> bool:
+        """Every face with three or more visible corners spans a triangle at least `min_height_px` high."""
+        labels = set(self.visible_labels(photo, shape))
+        uv = dict(zip(BOX_LABELS, self.pixels(photo, shape.points)))
+        for face in BOX_FACES.values():
+            present = [uv[lab] for lab in face if lab in labels]
+            for i in range(len(present)):
+                for j in range(i + 1, len(present)):
+                    for k in range(j + 1, len(present)):
+                        p, q, r = present[i], present[j], present[k]
+                        area2 = abs((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+                        longest = max(np.linalg.norm(q - p), np.linalg.norm(r - q), np.linalg.norm(p - r))
+                        if area2 / longest < min_height_px:
+                            return False
+        return True
 
     def visible_labels(self, photo: SynPhoto, shape: SynShape) -> list[str]:
         """Box corners on at least one face turned towards the camera."""
@@ -517,7 +537,7 @@ def street_scene(seed: int, n_photos: int = 20, n_boxes: int = 10, size=(1024, 7
             C = target + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
             R, t = look_at(C, target, roll_deg=rng.uniform(-8.0, 8.0))
             photo = SynPhoto(f"photo{j}", "cam", R, t)
-            if scene.frames(photo, pts, 0.03):
+            if scene.frames(photo, pts, 0.03, shapes=seen):
                 break
         else:
             raise ValueError("street_scene: could not frame the boxes")

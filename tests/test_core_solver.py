@@ -461,3 +461,45 @@ def test_cohemline_marks_in_the_wrong_order_are_refused():
     m[2], m[3] = m[3], m[2]
     with pytest.raises(core.DegenerateInputError, match="X1 X2 X4 X3"):
         core.parse_project(d)
+
+
+# --------------------------------------------------------------------------- rigid clusters
+
+
+def _rect_chain_scene():
+    """Rectangles tying photos in a loop: A sees r1, r2, r3; B sees r2, r4; C sees r3, r4.
+
+    r1 (the frame) is seen from A only, so the rest's size is free relative to
+    it; but r2, r3, r4 are tied to one another through B and C. Placement
+    meets both rules: A, the pivot of r2's cluster, counts in it; r4 joins the
+    clusters of B and C, fixing their relative scale.
+    """
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1000.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    rect = {"r": 1, "angle_deg": 90}
+    sc.add_trapezium("r1", (-2.0, 0.0, 0.0), (1, 0, 0), (0, 0, 1), 0.8, 1.0, 0.7, 90.0, known=rect)
+    sc.add_trapezium("r2", (-0.6, 0.3, 0.0), (1, 0.2, 0), (0, 0, 1), 0.7, 1.0, 0.9, 90.0, known=rect)
+    sc.add_trapezium("r3", (0.8, 0.0, 0.1), (0.9, -0.4, 0), (0, 0, 1), 0.9, 1.0, 0.6, 90.0, known=rect)
+    sc.add_trapezium("r4", (0.2, 1.5, 0.2), (1, 0.5, 0), (0, 0.1, 1), 0.8, 1.0, 0.8, 90.0, known=rect)
+    seen = {"A": ("r1", "r2", "r3"), "B": ("r2", "r4"), "C": ("r3", "r4")}
+    views = {"A": ((-0.3, -6.0, 1.5), (-0.4, 0.2, 0.3)), "B": ((-2.5, -4.5, 1.8), (-0.2, 0.8, 0.4)), "C": ((3.0, -4.0, 1.2), (0.5, 0.7, 0.4))}
+    for pid, (C, target) in views.items():
+        R, t = syn.look_at(C, target, roll_deg=2.0)
+        sc.add_photo(pid, "cam", R, t)
+    for s in sc.shapes:
+        s.corners = {pid: None for pid, ids in seen.items() if s.id in ids}
+    return sc
+
+
+def test_shapes_seen_from_two_rigid_clusters_are_placed_not_held():
+    proj, truth = _rect_chain_scene().project()
+    res = core.solve(proj)
+    assert res.rms_px < 1e-6  # nothing over-constrained
+    for pid, p in res.photos.items():
+        assert np.abs(p.K - truth.K[pid]).max() / 1000.0 < EXACT
+        assert np.abs(p.R - truth.R[pid]).max() < EXACT
+    size = {s: np.linalg.norm(np.asarray(res.shapes[s].corners)[1] - np.asarray(res.shapes[s].corners)[0]) for s in ("r2", "r3", "r4")}
+    true = {"r2": 0.7, "r3": 0.9, "r4": 0.8}
+    for s in ("r3", "r4"):  # sizes relative to r2 are fixed by the loop A-B-C
+        assert size[s] / size["r2"] == pytest.approx(true[s] / true["r2"], rel=EXACT)
+    assert any("size is not fixed" in w and "'r2'" in w for w in res.warnings)
