@@ -102,6 +102,7 @@ def run(cfg: Config) -> Report:
         ax.axhspan(lo, hi, color="0.85", label="efficient (95 %)")
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xscale("log")
+        ax.minorticks_off()
         ax.set_xticks(SIGMAS)
         ax.set_xticklabels([f"{s:g}" for s in SIGMAS])
         ax.set_xlabel("noise σ (px)")

@@ -66,10 +66,11 @@ def run_trial(scene, sigma: float, rng) -> dict[str, dict]:
     try:
         r = core.solve(project, refine=False)
         out["linear"] = {"ok": True, "K": r.photos["photo0"].K}
-    except core.UnderdeterminedError as e:
-        out["linear"] = {"ok": False, "why": "no positive-definite ω" if "positive definite" in str(e) else "implausible / other"}
-    except core.TrapezeError:
-        out["linear"] = {"ok": False, "why": "implausible / other"}
+    except core.TrapezeError as e:
+        msg = str(e)
+        why = ("ω not positive definite" if "positive definite" in msg else
+               "implausible camera" if "implausible" in msg else type(e).__name__)
+        out["linear"] = {"ok": False, "why": why}
     out["linear"]["seconds"] = time.perf_counter() - t
     t = time.perf_counter()
     try:
@@ -101,6 +102,7 @@ def run(cfg: Config) -> Report:
     scenes = [syn.paper_simulation(i) for i in range(n_trials)]
     crb = [_crb_rel(sc) for sc in scenes]
     rep.text(__doc__.split("\n\n", 1)[1].split("The paper plots")[0].strip())
+    run_trial(scenes[0], 0.0, noise_rng(0))  # warm-up: first-call costs stay out of the timings
     stats = {}  # (sigma, method) -> dict
     t0 = time.perf_counter()
     for sigma in levels:
@@ -139,7 +141,10 @@ def run(cfg: Config) -> Report:
         + (f"; singular (no bound) in {crb_singular} scenes" if crb_singular else "")
         + ". Four right trapezia and zero skew give exactly the five equations ω needs (math-notes): the "
         "configuration is minimal, so the bound is large — at 1 px noise an efficient estimator would still "
-        "err by about its median relative std on the median scene."
+        "err by about its median relative std on the median scene. Where the methods' median errors fall "
+        "below the bound's curve, nothing is beating the physical limit: the medians are over the trials "
+        "that succeeded (where ω happened to be positive definite, a selected subset), far outside the "
+        "small-noise regime in which the bound is a statement about the error."
     )
     rows = []
     for sigma in levels:
@@ -179,7 +184,8 @@ def run(cfg: Config) -> Report:
         for m in METHODS:
             y = [100 * stats[(float(s), m)][f"med_{p}"] for s in levels]
             ym = [100 * stats[(float(s), m)][f"mean_{p}"] for s in levels]
-            ax.plot(levels, y, "o-", color=colours[m], label=f"{m} (median)")
+            style = dict(marker="s", ms=9, fillstyle="none", lw=2.5, alpha=0.7) if m == "linear" else dict(marker="o", ms=4)
+            ax.plot(levels, y, "-", color=colours[m], label=f"{m} (median)", **style)
             ax.plot(levels, ym, ":", color=colours[m], alpha=0.6, label=f"{m} (mean)")
         ax.plot(levels, [100 * MEDIAN_ABS_OF_NORMAL * crb_med[p] * s for s in levels], "k--", label="CRB (median |err| of an efficient estimator)")
         ax.set_title(f"relative error of {p}")
@@ -190,7 +196,8 @@ def run(cfg: Config) -> Report:
     axes.flat[0].legend(fontsize=7)
     ax = axes.flat[4]
     for m in METHODS:
-        ax.plot(levels, [100 * stats[(float(s), m)]["fail"] for s in levels], "o-", color=colours[m], label=m)
+        style = dict(marker="s", ms=9, fillstyle="none", lw=2.5, alpha=0.7) if m == "linear" else dict(marker="o", ms=4)
+        ax.plot(levels, [100 * stats[(float(s), m)]["fail"] for s in levels], "-", color=colours[m], label=m, **style)
     ax.plot(levels, [100 * stats[(float(s), "refined")]["sweep"] for s in levels], "s--", color="tab:purple", label="refined, started by the focal sweep")
     ax.set_title("failures (no positive-definite ω / no solution)")
     ax.set_xlabel("noise σ (px)")
@@ -198,9 +205,12 @@ def run(cfg: Config) -> Report:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax = axes.flat[5]
-    ax.hist([100 * c["fu"] for c in crb if math.isfinite(c["fu"])], bins=30, color="0.5")
+    finite = [100 * c["fu"] for c in crb if math.isfinite(c["fu"])]
+    ax.hist(finite, bins=np.geomspace(max(1e-1, min(finite)), max(finite) * 1.01, 25), color="0.5")
+    ax.set_xscale("log")
     ax.set_title("CRB relative std of fu at σ = 1 px, per scene")
-    ax.set_xlabel("%")
+    ax.set_xlabel("% (log scale)")
+    ax.set_ylabel("scenes")
     fig.suptitle(f"The paper's simulation: {n} random scenes a level (paper_simulation seeds 0-{n - 1})")
     fig.tight_layout()
     path = savefig(fig, cfg, "paper_simulation.png")

@@ -20,7 +20,6 @@ datasets) before anything is compared.
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
@@ -33,12 +32,12 @@ from .common import Config, Report, fmt, pyplot, savefig
 from .peers import opencv_calibrate
 
 
-def _k_row(name, K, ref_K, rms=None, std=None, seconds=None, extra=""):
+def _k_row(name, K, ref_K, rms=None, std=None, seconds=None):
     df = 100 * (K[0, 0] / ref_K[0, 0] - 1)
     dpp = float(np.hypot(K[0, 2] - ref_K[0, 2], K[1, 2] - ref_K[1, 2]))
     return [name, fmt(K[0, 0], 5), fmt(K[1, 1], 5), fmt(K[0, 2], 4), fmt(K[1, 2], 4), f"{df:+.2f}", fmt(dpp),
             fmt(rms) if rms is not None else "–", fmt(std) if std is not None else "–",
-            fmt(1e3 * seconds) if seconds is not None else "–"] + ([extra] if extra is not None else [])
+            fmt(1e3 * seconds) if seconds is not None else "–"]
 
 
 K_HEAD = ["method", "fu", "fv", "u0", "v0", "Δf %", "Δpp px", "rms px", "std fu px", "ms"]
@@ -64,10 +63,10 @@ def chessboard(cfg: Config, rep: Report) -> dict:
     for name, kw in variants:
         r, sec = _solve(ds.chessboard_project(**kw))
         p = r.photos["01"]
-        rows.append(_k_row(name, p.K, ref.K, r.rms_px, p.std["fu"], sec, extra=None))
+        rows.append(_k_row(name, p.K, ref.K, r.rms_px, p.std["fu"], sec))
         out[name] = p.K
     lin, sec = _solve(ds.chessboard_project(), refine=False)
-    rows.append(_k_row("paper's linear, 6 rectangles", lin.photos["01"].K, ref.K, lin.rms_px, None, sec, extra=None))
+    rows.append(_k_row("paper's linear, 6 rectangles", lin.photos["01"].K, ref.K, lin.rms_px, None, sec))
     out["linear"] = lin.photos["01"].K
     # OpenCV on the same 24 corners, and on all 54 (pinhole, undistorted corners)
     pts = ds.chessboard_corners("undistorted")
@@ -79,15 +78,15 @@ def chessboard(cfg: Config, rep: Report) -> dict:
     K_cv, rms_cv = opencv_calibrate([X] * len(pids), [np.vstack([s.marks[p] for s in project.shapes]) for p in pids],
                                     ds.CB_SIZE)
     rows.append(_k_row("OpenCV calibrateCamera, same 24 corners (pinhole)", K_cv, ref.K, rms_cv, None,
-                       time.perf_counter() - t, extra=None))
+                       time.perf_counter() - t))
     Xall = np.array([[c * ds.CB_SQUARE_M, r * ds.CB_SQUARE_M, 0.0] for r in range(ds.CB_ROWS) for c in range(ds.CB_COLS)])
     t = time.perf_counter()
     K_all, rms_all = opencv_calibrate([Xall] * len(pids), [pts[p] for p in pids], ds.CB_SIZE)
     rows.append(_k_row("OpenCV calibrateCamera, all 54 corners (pinhole)", K_all, ref.K, rms_all, None,
-                       time.perf_counter() - t, extra=None))
+                       time.perf_counter() - t))
     raw, sec = _solve(ds.chessboard_project(corners="raw"))
     rows.append(_k_row("Trapeze on the raw (distorted) corners", raw.photos["01"].K, ref.K, raw.rms_px,
-                       raw.photos["01"].std["fu"], sec, extra=None))
+                       raw.photos["01"].std["fu"], sec))
     out["raw"] = raw.photos["01"].K
     rows.append(["reference: OpenCV default_5dist, 54 corners", fmt(ref.K[0, 0], 5), fmt(ref.K[1, 1], 5),
                  fmt(ref.K[0, 2], 4), fmt(ref.K[1, 2], 4), "0", "0", fmt(ref.rms), "–", "–"])
@@ -159,17 +158,17 @@ def merton(cfg: Config, rep: Report) -> dict:
         ("Trapeze, cuboid, pp at centre", _with(box, principal_point="center"), {}),
     ]:
         r, sec = _solve(project, **kw)
-        rows.append(_k_row(name, r.photos["001"].K, K1, r.rms_px, r.photos["001"].std["fu"], sec, extra=None))
+        rows.append(_k_row(name, r.photos["001"].K, K1, r.rms_px, r.photos["001"].std["fu"], sec))
         out[name] = r.photos["001"].K
     try:
         lin, sec = _solve(box, refine=False)
-        rows.append(_k_row("paper's linear, cuboid, pp free", lin.photos["001"].K, K1, lin.rms_px, None, sec, extra=None))
+        rows.append(_k_row("paper's linear, cuboid, pp free", lin.photos["001"].K, K1, lin.rms_px, None, sec))
     except core.TrapezeError as e:
         rows.append(["paper's linear, cuboid, pp free", f"failed: {e}"] + ["–"] * 8)
     marks = box.shapes[0].marks["001"]
     t = time.perf_counter()
     K_fspy, _ = baselines.two_vp_from_box(marks, ds.MERTON_SIZE)
-    rows.append(_k_row("fSpy (2 VPs, pp at centre)", K_fspy, K1, None, None, time.perf_counter() - t, extra=None))
+    rows.append(_k_row("fSpy (2 VPs, pp at centre)", K_fspy, K1, None, None, time.perf_counter() - t))
     # The same marks with the corner's actual angles (from VGG's 3D points) instead of 90°.
     d = core.project_to_dict(box)
     labels = ds.merton_box_labels()
@@ -184,7 +183,7 @@ def merton(cfg: Config, rep: Report) -> dict:
     d["shapes"][0]["known"]["angles_deg"] = angles
     r, sec = _solve(core.parse_project(d))
     rows.append(_k_row("Trapeze, the corner's measured angles, pp free", r.photos["001"].K, K1, r.rms_px,
-                       r.photos["001"].std["fu"], sec, extra=None))
+                       r.photos["001"].std["fu"], sec))
     out["measured angles"] = r.photos["001"].K
     rows.append(["reference: VGG view 001", fmt(K1[0, 0], 5), fmt(K1[1, 1], 5), fmt(K1[0, 2], 4), fmt(K1[1, 2], 4),
                  "0", "0", "–", "–", "–"])

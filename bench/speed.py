@@ -8,8 +8,8 @@ uncertainty), single process. Stages are timed by running the chain that
   (omega from every prior) and ``core.poses.place`` (poses and shapes), plus
   building the ``core.bundle.Bundle``;
 - *refinement*: ``Bundle.solve`` from the linear start;
-- *uncertainty and result*: what the full ``core.solve`` takes beyond the two
-  (the covariance by Schur complement, the standard deviations, the Result).
+- *uncertainty and result*: the Result, the covariance (Schur complement) and
+  the standard deviations, through solve_full's own helpers.
 
 Scenes: ``core.synthetic.street_scene`` (boxes along a street, every photo
 seeing two neighbouring boxes, one body, principal point prior at the centre)
@@ -54,10 +54,22 @@ def stage_times(project) -> dict[str, float]:
     placement = place(problem, dict(cal.K))
     bundle = Bundle(problem, dict(cal.K), placement)
     t3 = time.perf_counter()
-    _, info = bundle.solve(bundle.x0())
+    x, info = bundle.solve(bundle.x0())
     t4 = time.perf_counter()
-    return {"problem": t1 - t0, "calibrate": t2 - t1, "place": t3 - t2, "linear": t3 - t0, "refine": t4 - t3,
-            "nfev": info["nfev"], "n": bundle.layout.n, "m": bundle.m}
+    out = {"problem": t1 - t0, "calibrate": t2 - t1, "place": t3 - t2, "linear": t3 - t0, "refine": t4 - t3,
+           "nfev": info["nfev"], "n": bundle.layout.n, "m": bundle.m, "uncertainty": None}
+    # The result and uncertainty stages through solve_full's own (private) helpers; if their
+    # signatures change, the stage is reported as the difference to a full solve instead.
+    try:
+        from trapeze.core import solver
+
+        result, J = solver._result(bundle, x, "linear+bundle", [], int(info["nfev"]))
+        cov = solver._covariance(bundle, J)
+        solver._uncertainty(bundle, x, cov, result, None)
+        out["uncertainty"] = time.perf_counter() - t4
+    except Exception:  # noqa: BLE001 - a private API: fall back, never fail the benchmark
+        pass
+    return out
 
 
 def full_time(project, repeat: int) -> list[float]:
@@ -104,11 +116,15 @@ def issue2(cfg: Config, rep: Report) -> None:
         if not times:
             rows.append([name, "–", "–", "–", "–", fmt(TARGETS_MS[name]), "not run (--quick)"])
             continue
-        med = 1e3 * float(np.median(times))
+        med, best = 1e3 * float(np.median(times)), 1e3 * min(times)
+        target = TARGETS_MS[name]
+        verdict = ("met" if med <= target else
+                   f"met by the best run only (median {med / target:.1f}x the target)" if best <= target else
+                   f"**missed** ({med / target:.1f}x)")
         rows.append([
-            name, fmt(med), fmt(1e3 * min(times)),
+            name, fmt(med), fmt(best),
             fmt(1e3 * np.median([s["linear"] for s in stages])), fmt(1e3 * np.median([s["refine"] for s in stages])),
-            fmt(TARGETS_MS[name]), "met" if med <= TARGETS_MS[name] else f"**missed** ({med / TARGETS_MS[name]:.1f}x)",
+            fmt(target), verdict,
         ])
     rep.table(
         ["case", "median ms (full solve)", "best ms", "linear start ms", "refinement ms", "target ms", "target"],
@@ -135,7 +151,8 @@ def scaling(cfg: Config, rep: Report) -> dict:
             **{k: float(np.min([s[k] for s in st])) for k in ("problem", "calibrate", "place", "linear", "refine")},
             "nfev": st[0]["nfev"], "n": st[0]["n"], "m": st[0]["m"], "mem": mem,
         }
-        d["rest"] = max(0.0, d["full"] - d["linear"] - d["refine"])
+        unc = [s["uncertainty"] for s in st if s["uncertainty"] is not None]
+        d["rest"] = float(np.min(unc)) if unc else max(1e-6, d["full"] - d["linear"] - d["refine"])
         data[n] = d
         rows.append([n, d["boxes"], d["marks"], d["n"], fmt(1e3 * d["full"]), fmt(1e3 * d["full_median"]),
                      fmt(1e3 * d["calibrate"]), fmt(1e3 * d["place"]), fmt(1e3 * d["linear"]),
@@ -145,8 +162,8 @@ def scaling(cfg: Config, rep: Report) -> dict:
          "linear ω ms", "placement ms", "linear start ms (all)", "refinement ms", "evaluations",
          "uncertainty + result ms", "peak memory MiB"],
         rows,
-        caption="Scaling on street scenes (best of 2-5 runs; stage times are the best of their own runs, so "
-        "\"uncertainty + result\" = full − linear − refinement is approximate)",
+        caption="Scaling on street scenes (best of 2-5 runs; each stage timed on its own, through the "
+        "functions solve_full chains, so the stages need not add up to the full solve exactly)",
     )
     big = [n for n in ns if n >= 10]
     exps = {}
@@ -231,8 +248,17 @@ def build_benchmark(cfg: Config, rep: Report) -> None:
                   [[k, fmt(growth_exponent(n, [r[k] for r in rows]))] for k in ("build", "rebuild", "visibility")
                    if all(r.get(k, 0) > 0 for r in rows)],
                   caption="`trapeze build`: fitted growth, time ∝ photos^exponent")
+        vis = ""
+        if all(r.get("visibility", 0) > 0 for r in rows):
+            ev = growth_exponent(n, [r["visibility"] for r in rows])
+            last = rows[-1]
+            if ev > 1.3:
+                vis = (f" **Where it loses:** the visibility stage (which photo textures each face) grows as "
+                       f"photos^{ev:.1f} and takes {last['visibility']:.2f} s of the {last['build']:.2f} s build at "
+                       f"{int(last['photos'])} photos.")
+                rep.text(vis.strip())
         rep.point(f"`trapeze build`: {fmt(rows[-1]['build'])} s for {int(rows[-1]['photos'])} photos, growth exponent "
-                  f"{fmt(growth_exponent(n, [r['build'] for r in rows]))} ({int(n[0])}-{int(n[-1])} photos).")
+                  f"{fmt(growth_exponent(n, [r['build'] for r in rows]))} ({int(n[0])}-{int(n[-1])} photos).{vis}")
 
 
 def run(cfg: Config) -> Report:
