@@ -247,18 +247,27 @@ def merton(cfg: Config, rep: Report) -> dict:
             "through VGG's poses and one square-pixel K (`bench.datasets.merton_replica_project`): "
             "a correct solver returns rms 0 and the true K",
         )
-        warn = sum(1 for w in r.warnings if "seen from one place only" in w)
-        rep.text(
-            f"**Where Trapeze loses (a solver bug, reported).** On exact, noise-free marks the joint solve "
-            f"ends at rms {r.rms_px:.2f} px with the focal {100 * (K[0, 0] / K_true[0, 0] - 1):+.1f} % off, and "
-            f"{warn} shapes are reported as \"seen from one place only\" although each is seen from two or "
-            "three photos metres apart. The placement (core/poses.py) triangulates a shape only from photos "
-            "of one rigid cluster; photo 002 joins the cluster of the first rectangle it shares with 001, so "
-            "no later rectangle seen by 001 and 002 is triangulated: each starts a cluster of its own whose "
-            "size the bundle adjustment then holds fixed at a guess. The bundle is over-constrained by one "
-            "wrong size per rectangle, which is why the joint real-data solves above miss VGG's principal "
-            "point and relative rotations by far more than the data's own errors."
-        )
+        exact = r.rms_px < 1e-6 and abs(K[0, 0] / K_true[0, 0] - 1) < 1e-6
+        out["replica_exact"] = exact
+        if exact:
+            rep.text(
+                "The replica is recovered exactly (rms "
+                f"{r.rms_px:.1e} px, K and relative rotations to rounding): what separates the joint solves "
+                "above from VGG is the data's, not the solver's — derived \"rectangles\" whose corners are off "
+                "a true rectangle by up to 2.8° and 2.6 % out of plane in VGG's own 3D points, a corner that is "
+                "not a cuboid, and a camera VGG fitted per view with fy/fx = 0.98-1.0 against Trapeze's one "
+                "square-pixel body. (This replica found a placement bug, fixed since: rectangles seen by two "
+                "photos of different rigid clusters kept a guessed size in the bundle, over-constraining it: "
+                "rms 3.2 px and f +5.7 % on these exact marks.)"
+            )
+        else:
+            warn = sum(1 for w in r.warnings if "seen from one place only" in w)
+            rep.text(
+                f"**Where Trapeze loses (a solver bug).** On exact, noise-free marks the joint solve ends at rms "
+                f"{r.rms_px:.2f} px with the focal {100 * (K[0, 0] / K_true[0, 0] - 1):+.1f} % off ({warn} shapes "
+                "reported as \"seen from one place only\"): a correct solver returns rms 0 and the true K here, "
+                "so the joint real-data solves above are off by more than the data's own errors."
+            )
     except core.TrapezeError as e:
         rep.text(f"noise-free replica: failed ({e})")
     jn = joint.get("rectangles in 2-3 photos + corner, pp free")
@@ -272,8 +281,10 @@ def merton(cfg: Config, rep: Report) -> dict:
             f"{100 * (out['measured angles'][0, 0] / K1[0, 0] - 1):+.1f} % given the measured angles. Joint, 3 photos: "
             f"focal {100 * (Kj[0, 0] / Km[0, 0] - 1):+.1f} % vs VGG's mean, principal point "
             f"{np.hypot(*(Kj[:2, 2] - Km[:2, 2])):.0f} px off, relative rotations off by up to "
-            f"{max(e[0] for e in rel.values()):.1f}° (**a solver bug**: on a noise-free replica the joint solve "
-            + (f"ends at rms {out['replica'][0]:.2f} px, focal {100 * out['replica'][1]:+.1f} %)." if "replica" in out else "fails).")
+            f"{max(e[0] for e in rel.values()):.1f}°; "
+            + ("a noise-free replica is recovered exactly." if out.get("replica_exact") else
+               (f"**a solver bug**: a noise-free replica ends at rms {out['replica'][0]:.2f} px, focal "
+                f"{100 * out['replica'][1]:+.1f} %." if "replica" in out else "**the noise-free replica fails**."))
         )
     _merton_plot(cfg, rep, box, joint)
     return out

@@ -142,15 +142,9 @@ def test_merton_corner_alone_with_its_measured_angles_matches_vgg(merton_ref):
     assert _dpp(K, merton_ref["001"].K) < 50.0, K
 
 
-BUG = (
-    "core bug (core/poses.py placement): rectangles seen by photos 001 and 002 are never triangulated because "
-    "002 joins a rigid cluster of its own; each becomes a cluster whose size the bundle holds fixed "
-    "(over-constrained: noise-free replica ends at rms 3.2 px, f +5.7 %)"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=BUG)
 def test_merton_noise_free_replica_is_recovered_exactly(merton_ref):
+    """Regression: rectangles seen by photos of different rigid clusters were never triangulated; each got a
+    cluster of its own whose size the bundle held fixed (over-constrained: rms 3.2 px, f +5.7 % on exact marks)."""
     project, K, _ = ds.merton_replica_project()
     r = core.solve(project)
     assert r.rms_px < 1e-6
@@ -159,7 +153,6 @@ def test_merton_noise_free_replica_is_recovered_exactly(merton_ref):
     assert max(e[0] for e in ds.relative_pose_errors(r.photos).values()) < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason=BUG)
 def test_merton_three_photos_jointly_match_vgg(merton_ref):
     """Rectangles seen in 2-3 photos tie the photos; one body, square pixels: VGG's mean K and relative poses."""
     r = core.solve(ds.merton_joint_project())

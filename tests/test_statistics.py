@@ -128,13 +128,9 @@ def two_photo_scene():
     return sc
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug (core/poses.py placement): a shape seen by two photos of different rigid clusters is never "
-    "triangulated; each starts a cluster of its own whose size the bundle holds fixed, over-constraining it "
-    "(noise-free: rms 1.1 px, fu 1313 instead of 1100)",
-)
 def test_noise_free_two_photo_scene_tied_by_rectangles_is_recovered_exactly():
+    """Regression: a shape seen by two photos of different rigid clusters was never triangulated and kept a
+    fixed size in the bundle (noise-free: rms 1.1 px, fu 1313 instead of 1100)."""
     project, truth = two_photo_scene().project(noise_px=0.0)
     r = core.solve(project)
     assert r.rms_px < 1e-6
