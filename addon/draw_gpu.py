@@ -37,10 +37,15 @@ def _points(points):
 def _labels(labels):
     font = 0
     blf.size(font, 12)
+    # A dark outline keeps the labels legible on any photo.
+    blf.enable(font, blf.SHADOW)
+    blf.shadow(font, 6, 0.0, 0.0, 0.0, 0.85)
+    blf.shadow_offset(font, 0, 0)
     for p, text, col in labels:
         blf.color(font, *col)
         blf.position(font, p[0], p[1], 0)
         blf.draw(font, text)
+    blf.disable(font, blf.SHADOW)
 
 
 def _magnifier(mag, region, photo_ob, photo_size):
