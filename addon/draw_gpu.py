@@ -37,10 +37,11 @@ def _points(points):
 def _labels(labels):
     font = 0
     blf.size(font, 12)
-    # A dark outline keeps the labels legible on any photo.
+    # A dark shadow keeps the labels legible on any photo (blur level 3 exists
+    # in every Blender from 4.2; the outline level 6 is newer).
     blf.enable(font, blf.SHADOW)
-    blf.shadow(font, 6, 0.0, 0.0, 0.0, 0.85)
-    blf.shadow_offset(font, 0, 0)
+    blf.shadow(font, 3, 0.0, 0.0, 0.0, 0.9)
+    blf.shadow_offset(font, 1, -1)
     for p, text, col in labels:
         blf.color(font, *col)
         blf.position(font, p[0], p[1], 0)
