@@ -17,11 +17,14 @@ with n photos and n/2 boxes; 7 corners of each box marked per photo. Memory:
 the peak of Python allocations (``tracemalloc``) during one full solve. The
 growth exponent is the slope of log(time) against log(photos) from 10 photos
 up. This is a shared 2-core machine: the load average is printed with the
-tables, and medians of several runs are given.
+tables, medians and best runs are given, and everything is measured twice:
+in this process with numpy's default BLAS threading, and in a fresh process
+with one BLAS thread (``OPENBLAS_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -94,111 +97,187 @@ def street(n_photos: int, seed: int = 0):
     return syn.street_scene(seed, n_photos=n_photos, n_boxes=max(1, n_photos // 2)).project(noise_px=0.5, rng=seed)[0]
 
 
-def issue2(cfg: Config, rep: Report) -> None:
-    cases = [
-        ("one photo, one box", lambda s: syn.box_scene(s, 1, 1), cfg.n(40, 10), cfg.n(3, 2)),
-        ("three photos, two boxes", lambda s: syn.box_scene(s, 3, 2), cfg.n(15, 5), cfg.n(3, 2)),
-        ("200 photos, 100 boxes", None, cfg.n(3, 1), 1),
-    ]
-    rows = []
-    for name, make, repeat, n_scenes in cases:
-        times, stages = [], []
+ISSUE2_CASES = ("one photo, one box", "three photos, two boxes", "200 photos, 100 boxes")
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def measure_issue2(quick: bool) -> dict:
+    """case -> {"times": [s], "linear": [s], "refine": [s]}: full solves of 1-3 seeded scenes, repeated."""
+    makers = {
+        "one photo, one box": (lambda s: syn.box_scene(s, 1, 1).project(noise_px=0.5, rng=s)[0], 10 if quick else 40,
+                               2 if quick else 3),
+        "three photos, two boxes": (lambda s: syn.box_scene(s, 3, 2).project(noise_px=0.5, rng=s)[0],
+                                    5 if quick else 15, 2 if quick else 3),
+        "200 photos, 100 boxes": (lambda s: street(200, s), 3, 1),
+    }
+    out = {}
+    for name in ISSUE2_CASES:
+        make, repeat, n_scenes = makers[name]
+        if quick and name.startswith("200"):
+            continue
+        times, lin, ref = [], [], []
         for seed in range(n_scenes):
-            if make is None:
-                if cfg.quick:
-                    continue
-                project = street(200, seed)
-            else:
-                project = make(seed).project(noise_px=0.5, rng=seed)[0]
+            project = make(seed)
             core.solve(project)  # warm caches (imports, first-call overheads)
             times += full_time(project, repeat)
-            stages.append(stage_times(project))
-        if not times:
-            rows.append([name, "–", "–", "–", "–", fmt(TARGETS_MS[name]), "not run (--quick)"])
-            continue
-        med, best = 1e3 * float(np.median(times)), 1e3 * min(times)
-        target = TARGETS_MS[name]
-        verdict = ("met" if med <= target else
-                   f"met by the best run only (median {med / target:.1f}x the target)" if best <= target else
-                   f"**missed** ({med / target:.1f}x)")
-        rows.append([
-            name, fmt(med), fmt(best),
-            fmt(1e3 * np.median([s["linear"] for s in stages])), fmt(1e3 * np.median([s["refine"] for s in stages])),
-            fmt(target), verdict,
-        ])
-    rep.table(
-        ["case", "median ms (full solve)", "best ms", "linear start ms", "refinement ms", "target ms", "target"],
-        rows,
-        caption="Issue 2's speed targets: full core.solve (linear start + refinement + uncertainty), in-process",
-    )
-    rep.point("Speed (median full solve, in-process): " + "; ".join(f"{r[0]} {r[1]} ms (target {r[5]} ms: {r[6]})" for r in rows) + ".")
+            st = stage_times(project)
+            lin.append(st["linear"])
+            ref.append(st["refine"])
+        out[name] = {"times": times, "linear": lin, "refine": ref}
+    return out
 
 
-def scaling(cfg: Config, rep: Report) -> dict:
-    ns = [1, 2, 5, 10, 20, 50, 100, 200] if not cfg.quick else [1, 2, 5, 10, 20, 50]
-    rows, data = [], {}
+def measure_scaling(quick: bool) -> dict:
+    """photos -> timings and memory of street scenes (best of 2-5 runs: the least disturbed by other processes)."""
+    ns = [1, 2, 5, 10, 20, 50, 100, 200] if not quick else [1, 2, 5, 10, 20, 50]
+    data = {}
     for n in ns:
         project = street(n)
-        repeat = (5 if n <= 20 else 3 if n <= 100 else 2) if not cfg.quick else 2
+        repeat = (5 if n <= 20 else 3 if n <= 100 else 2) if not quick else 2
         core.solve(project)
         full = full_time(project, repeat)
         st = [stage_times(project) for _ in range(repeat)]
-        mem = peak_memory(project)
-        # best of the runs: the least disturbed by other processes on a shared machine
         d = {
             "photos": n, "boxes": max(1, n // 2), "marks": sum(len(v) for s in project.shapes for v in s.marks.values()),
             "full": float(np.min(full)), "full_median": float(np.median(full)),
             **{k: float(np.min([s[k] for s in st])) for k in ("problem", "calibrate", "place", "linear", "refine")},
-            "nfev": st[0]["nfev"], "n": st[0]["n"], "m": st[0]["m"], "mem": mem,
+            "nfev": st[0]["nfev"], "n": st[0]["n"], "m": st[0]["m"], "mem": peak_memory(project),
         }
         unc = [s["uncertainty"] for s in st if s["uncertainty"] is not None]
         d["rest"] = float(np.min(unc)) if unc else max(1e-6, d["full"] - d["linear"] - d["refine"])
         data[n] = d
-        rows.append([n, d["boxes"], d["marks"], d["n"], fmt(1e3 * d["full"]), fmt(1e3 * d["full_median"]),
+    return data
+
+
+def _child(quick: bool) -> None:
+    """Entry of the single-threaded-BLAS subprocess: the measurements as one JSON line on stdout."""
+    out = {"issue2": measure_issue2(quick), "scaling": {str(k): v for k, v in measure_scaling(quick).items()}}
+    print("BENCH-JSON " + json.dumps(out))
+
+
+def measure_single_thread(quick: bool) -> dict | None:
+    """The same measurements in a fresh process whose BLAS runs one thread (None if that fails)."""
+    env = dict(os.environ, **SINGLE_THREAD_ENV)
+    args = [sys.executable, "-m", __name__, "--child"] + (["--quick"] if quick else [])
+    try:
+        p = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    except subprocess.TimeoutExpired:
+        return None
+    for line in p.stdout.splitlines():
+        if line.startswith("BENCH-JSON "):
+            d = json.loads(line[len("BENCH-JSON "):])
+            d["scaling"] = {int(k): v for k, v in d["scaling"].items()}
+            return d
+    print(p.stderr[-2000:], file=sys.stderr)
+    return None
+
+
+def _verdict(med: float, best: float, target: float) -> str:
+    if med <= target:
+        return "met"
+    if best <= target:
+        return f"best run only ({med / target:.1f}x at the median)"
+    return f"**missed** ({med / target:.1f}x)"
+
+
+def issue2(cfg: Config, rep: Report, default: dict, single: dict | None) -> None:
+    rows, verdicts = [], []
+    for name in ISSUE2_CASES:
+        target = TARGETS_MS[name]
+        row = [name]
+        for m in (default, single):
+            if m is None or name not in m:
+                row += ["–", "–", "not run" + (" (--quick)" if cfg.quick else "")]
+                continue
+            t = np.asarray(m[name]["times"]) * 1e3
+            med, best = float(np.median(t)), float(t.min())
+            row += [fmt(med), fmt(best), _verdict(med, best, target)]
+        src = single if single is not None and name in single else default
+        if name in src:
+            row += [fmt(1e3 * np.median(src[name]["linear"])), fmt(1e3 * np.median(src[name]["refine"]))]
+        else:
+            row += ["–", "–"]
+        row.append(fmt(target))
+        rows.append(row)
+        verdicts.append(f"{name} {row[1]} / {row[4]} ms (target {fmt(target)} ms: {row[3]} / {row[6]})")
+    rep.table(
+        ["case", "median ms, BLAS threads (default)", "best ms", "target", "median ms, one BLAS thread", "best ms",
+         "target", "linear start ms (one thread)", "refinement ms (one thread)", "target ms"],
+        rows,
+        caption="Issue 2's speed targets: full core.solve (linear start + refinement + uncertainty), in-process",
+    )
+    ratios = [np.median(default[k]["times"]) / np.median(single[k]["times"]) for k in ISSUE2_CASES
+              if single is not None and k in default and k in single]
+    rep.text(
+        "Why two measurements: numpy's OpenBLAS runs two threads by default on this 2-core machine, and "
+        "while another process holds a core those threads wait for each other, which can make the small "
+        "dense algebra of a few-photo solve several times slower than with one thread "
+        "(`OPENBLAS_NUM_THREADS=1`, the second measurement, in a fresh process). A user solving while "
+        "something else runs sees the first. "
+        + ("" if not ratios else
+           f"In this run the default threading was up to {max(ratios):.1f}x slower than one thread." if max(ratios) >= 1.2
+           else f"In this run the two agree within {100 * max(abs(r - 1) for r in ratios):.0f} %: no contention.")
+    )
+    rep.point("Speed (median full solve, in-process; default BLAS threads / one BLAS thread): "
+              + "; ".join(verdicts) + ".")
+
+
+def scaling(cfg: Config, rep: Report, data: dict, single: dict | None) -> dict:
+    ns = sorted(data)
+    src = single if single else data
+    which = "one BLAS thread" if single else "default BLAS threads"
+    rows = []
+    for n in ns:
+        d = src[n]
+        rows.append([n, d["boxes"], d["marks"], d["n"], fmt(1e3 * data[n]["full"]),
+                     fmt(1e3 * single[n]["full"]) if single and n in single else "–",
                      fmt(1e3 * d["calibrate"]), fmt(1e3 * d["place"]), fmt(1e3 * d["linear"]),
                      fmt(1e3 * d["refine"]), d["nfev"], fmt(1e3 * d["rest"]), fmt(d["mem"] / 2**20)])
     rep.table(
-        ["photos", "boxes", "marked corners", "unknowns", "full solve ms (best)", "full solve ms (median)",
-         "linear ω ms", "placement ms", "linear start ms (all)", "refinement ms", "evaluations",
-         "uncertainty + result ms", "peak memory MiB"],
+        ["photos", "boxes", "marked corners", "unknowns", "full solve ms (default threads)",
+         "full solve ms (one BLAS thread)", "linear ω ms", "placement ms", "linear start ms (all)",
+         "refinement ms", "evaluations", "uncertainty + result ms", "peak memory MiB"],
         rows,
-        caption="Scaling on street scenes (best of 2-5 runs; each stage timed on its own, through the "
-        "functions solve_full chains, so the stages need not add up to the full solve exactly)",
+        caption=f"Scaling on street scenes (best of 2-5 runs; the stages are from the {which} run, each timed "
+        "on its own through the functions solve_full chains, so they need not add up to the full solve exactly)",
     )
     big = [n for n in ns if n >= 10]
     exps = {}
-    for key, label in (("full", "full solve"), ("linear", "linear start"), ("refine", "refinement"),
-                       ("rest", "uncertainty + result"), ("mem", "peak memory")):
-        y = [data[n][key] for n in big]
+    for key, label, d in (("full", "full solve (default threads)", data), ("full", f"full solve ({which})", src),
+                          ("linear", "linear start", src), ("refine", "refinement", src),
+                          ("rest", "uncertainty + result", src), ("mem", "peak memory", src)):
+        y = [d[n][key] for n in big]
         if all(v > 0 for v in y):
             exps[label] = growth_exponent(big, y)
     rep.table(["quantity", f"growth exponent ({big[0]}-{big[-1]} photos)"], [[k, fmt(v)] for k, v in exps.items()],
               caption="Fitted growth: time ∝ photos^exponent (1 = linear)")
     rep.point(f"Scaling {big[0]}-{big[-1]} photos (street scenes): growth exponents " + ", ".join(
-        f"{k} {fmt(v)}" for k, v in exps.items()) + f"; {ns[-1]} photos solve in {1e3 * data[ns[-1]]['full']:.0f} ms "
-        f"(best run), peak memory {data[ns[-1]]['mem'] / 2**20:.0f} MiB.")
+        f"{k} {fmt(v)}" for k, v in exps.items()) + f"; {ns[-1]} photos solve in {1e3 * src[ns[-1]]['full']:.0f} ms "
+        f"(best run, {which}), peak memory {src[ns[-1]]['mem'] / 2**20:.0f} MiB.")
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     ax = axes[0]
     x = np.array(ns)
-    for key, label, style in (("full", "full solve", "ko-"), ("linear", "linear start", "s-"),
+    for key, label, style in (("full", f"full solve ({which})", "ko-"), ("linear", "linear start", "s-"),
                               ("refine", "refinement", "^-"), ("rest", "uncertainty + result", "v-")):
-        ax.loglog(x, [max(data[n][key], 1e-5) for n in ns], style, label=label)
-    ax.loglog(x, data[10]["full"] * x / 10, "k:", alpha=0.5, label="∝ photos (reference)")
+        ax.loglog(x, [max(src[n][key], 1e-5) for n in ns], style, label=label)
+    if single:
+        ax.loglog(x, [data[n]["full"] for n in ns], "o--", color="0.5", label="full solve (default threads)")
+    ax.loglog(x, src[10]["full"] * x / 10, "k:", alpha=0.5, label="∝ photos (reference)")
     ax.set_xlabel("photos (boxes = photos / 2)")
     ax.set_ylabel("seconds")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     ax.set_title("solve time on street scenes")
     ax = axes[1]
-    ax.loglog(x, [data[n]["mem"] / 2**20 for n in ns], "o-")
+    ax.loglog(x, [src[n]["mem"] / 2**20 for n in ns], "o-")
     ax.set_xlabel("photos")
     ax.set_ylabel("MiB")
     ax.grid(alpha=0.3, which="both")
     ax.set_title("peak memory (tracemalloc) of one solve")
     fig.tight_layout()
     rep.plot(savefig(fig, cfg, "scaling.png"), "solve time and memory against the number of photos", cfg.out_dir)
-    return {"data": data, "exps": exps}
+    return {"data": data, "single": single, "exps": exps}
 
 
 def _parse_build_table(text: str) -> list[dict[str, float]]:
@@ -265,8 +344,17 @@ def run(cfg: Config) -> Report:
     rep = Report("speed", "5. Speed and scaling")
     rep.text(__doc__.split("\n\n", 1)[1])
     rep.text(f"Machine at the start of this section: {machine()}.")
-    issue2(cfg, rep)
-    scaling(cfg, rep)
+    default = {"issue2": measure_issue2(cfg.quick), "scaling": measure_scaling(cfg.quick)}
+    single = measure_single_thread(cfg.quick)
+    if single is None:
+        rep.text("(The one-BLAS-thread measurement failed; only the in-process one is shown.)")
+    issue2(cfg, rep, default["issue2"], single and single["issue2"])
+    scaling(cfg, rep, default["scaling"], single and single["scaling"])
     build_benchmark(cfg, rep)
     rep.text(f"Machine at the end of this section: {machine()}.")
     return rep
+
+
+if __name__ == "__main__":
+    if "--child" in sys.argv:
+        _child("--quick" in sys.argv)
