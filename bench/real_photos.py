@@ -136,6 +136,13 @@ def _chessboard_plot(cfg, rep, project):
     ax.legend(fontsize=6, loc="lower right")
     ax.set_title("left01 (undistorted): the six rectangles of known aspect")
     rep.plot(savefig(fig, cfg, "chessboard_rectangles.png"), "the six chessboard rectangles on photo 01", cfg.out_dir)
+    # The plot shows an OpenCV sample image: its licence goes beside it (the data rules).
+    import shutil
+
+    shutil.copyfile(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "LICENSE-opencv-debian-copyright.txt"),
+                    os.path.join(cfg.plot_dir, "LICENSE-opencv.txt"))
+    rep.text("The photo in this plot is OpenCV's sample `left01.jpg` (Apache-2.0 / BSD-3-Clause; licence in "
+             "`docs/bench/LICENSE-opencv.txt`). The Merton photos are not reproduced anywhere here.")
 
 
 # --------------------------------------------------------------------------- Merton
