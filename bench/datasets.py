@@ -1,7 +1,8 @@
 """Real photographs with reference calibrations, as Trapeze projects.
 
-The data live outside the repository, in ``<repo>/../shared/data`` (override
-with the environment variable ``TRAPEZE_SHARED_DATA``); see that folder's
+The data live outside the repository, in ``<repo>/../shared/data`` or a
+``shared/data`` further up (override with the environment variable
+``TRAPEZE_SHARED_DATA``); see that folder's
 README.md and each dataset's NOTES.md. Only the OpenCV chessboard images may
 be copied into the repository (:func:`write_chessboard_example` does, with
 their licence beside them); the VGG photos stay where they are.
@@ -42,8 +43,22 @@ class DataMissing(RuntimeError):
 
 
 def data_root() -> str:
-    """The shared data folder: ``$TRAPEZE_SHARED_DATA`` or ``<repo>/../shared/data``."""
-    return os.environ.get(ENV_VAR) or os.path.normpath(os.path.join(REPO, "..", "shared", "data"))
+    """The shared data folder: ``$TRAPEZE_SHARED_DATA``, else ``shared/data`` beside the repository.
+
+    "Beside" is looked for in the repository's parent first and then further
+    up, so a clone one folder deeper (as a CI checkout may be) still finds it.
+    """
+    if os.environ.get(ENV_VAR):
+        return os.environ[ENV_VAR]
+    here = os.path.dirname(REPO)
+    while True:
+        candidate = os.path.join(here, "shared", "data")
+        if os.path.isdir(candidate):
+            return candidate
+        up = os.path.dirname(here)
+        if up == here:
+            return os.path.normpath(os.path.join(REPO, "..", "shared", "data"))
+        here = up
 
 
 def dataset_dir(name: str) -> str:
