@@ -29,7 +29,8 @@ _SETTINGS = [
     ("render", "dither_intensity"), ("render", "film_transparent"), ("render", "filepath"),
     ("render", "use_compositing"), ("render", "use_sequencer"),
     ("render.image_settings", "file_format"), ("render.image_settings", "color_mode"),
-    ("render.image_settings", "color_depth"),
+    ("render.image_settings", "color_depth"), ("render.image_settings", "compression"),
+    ("display_settings", "display_device"),
     ("view_settings", "view_transform"), ("view_settings", "look"), ("view_settings", "exposure"),
     ("view_settings", "gamma"),
     ("cycles", "device"), ("cycles", "samples"), ("cycles", "use_denoising"), ("cycles", "use_adaptive_sampling"),
@@ -69,6 +70,35 @@ class quiet_stdout:
         return False
 
 
+def set_exact_render(scene, samples: int, filter_width: float | None = None, transparent: bool = False) -> None:
+    """Cycles on the CPU, no denoising, Standard view transform, no dither: pixels as shaded."""
+    r = scene.render
+    r.engine = "CYCLES"
+    cy = scene.cycles
+    cy.device = "CPU"
+    cy.samples = int(samples)
+    cy.use_denoising = False
+    cy.use_adaptive_sampling = False
+    cy.seed = 0
+    if filter_width is not None:
+        cy.filter_width = float(filter_width)
+    cy.max_bounces = 0
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    scene.display_settings.display_device = "sRGB"
+    r.dither_intensity = 0.0
+    r.film_transparent = transparent
+    r.resolution_percentage = 100
+    r.use_compositing = False
+    r.use_sequencer = False
+    r.image_settings.file_format = "PNG"
+    r.image_settings.color_mode = "RGBA" if transparent else "RGB"
+    r.image_settings.color_depth = "8"
+    r.image_settings.compression = 90
+
+
 def render_photo(scene, photo_id: str, samples: int = 1, filter_width: float = 0.01) -> np.ndarray:
     """Render the scene from photo ``photo_id``'s camera: an (H, W, 4) float array, row 0 at the top.
 
@@ -83,27 +113,8 @@ def render_photo(scene, photo_id: str, samples: int = 1, filter_width: float = 0
     fd, path = tempfile.mkstemp(suffix=".png", prefix="trapeze-render-")
     os.close(fd)
     try:
+        set_exact_render(scene, samples, filter_width=filter_width, transparent=True)
         r = scene.render
-        r.engine = "CYCLES"
-        cy = scene.cycles
-        cy.device = "CPU"
-        cy.samples = int(samples)
-        cy.use_denoising = False
-        cy.use_adaptive_sampling = False
-        cy.filter_width = float(filter_width)
-        cy.max_bounces = 0
-        cy.seed = 0
-        scene.view_settings.view_transform = "Standard"
-        scene.view_settings.look = "None"
-        scene.view_settings.exposure = 0.0
-        scene.view_settings.gamma = 1.0
-        r.dither_intensity = 0.0
-        r.film_transparent = True
-        r.use_compositing = False
-        r.use_sequencer = False
-        r.image_settings.file_format = "PNG"
-        r.image_settings.color_mode = "RGBA"
-        r.image_settings.color_depth = "8"
         scene.camera = p.object
         bridge.set_render_for_photo(scene, p)
         r.filepath = path

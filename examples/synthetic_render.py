@@ -39,6 +39,7 @@ except ImportError:  # run from a checkout without `pip install -e .`
 from trapeze.core import camera_conversion as cc  # noqa: E402
 from trapeze.core import synthetic as syn  # noqa: E402
 from trapeze.core import texturing as tx  # noqa: E402
+from trapeze.addon.scene_render import quiet_stdout, set_exact_render  # noqa: E402
 
 SKY = (0.55, 0.62, 0.70)
 #: The shipped example's marks: the true corners plus this much noise (pixels), like careful clicks.
@@ -140,35 +141,6 @@ def _ground_material(bpy):
     return mat
 
 
-def set_exact_render(scene, samples: int, filter_width: float | None = None, transparent: bool = False) -> None:
-    """Cycles on the CPU, no denoising, Standard view transform, no dither: pixels as shaded."""
-    r = scene.render
-    r.engine = "CYCLES"
-    cy = scene.cycles
-    cy.device = "CPU"
-    cy.samples = int(samples)
-    cy.use_denoising = False
-    cy.use_adaptive_sampling = False
-    cy.seed = 0
-    if filter_width is not None:
-        cy.filter_width = filter_width
-    cy.max_bounces = 0
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 0.0
-    scene.view_settings.gamma = 1.0
-    scene.display_settings.display_device = "sRGB"
-    r.dither_intensity = 0.0
-    r.film_transparent = transparent
-    r.resolution_percentage = 100
-    r.use_compositing = False
-    r.use_sequencer = False
-    r.image_settings.file_format = "PNG"
-    r.image_settings.color_mode = "RGBA" if transparent else "RGB"
-    r.image_settings.color_depth = "8"
-    r.image_settings.compression = 90
-
-
 def render_photos(scene_def: syn.Scene, out_dir: str, *, samples: int = 16, ground: bool = True,
                   names: dict | None = None, detail: float = 1.0) -> dict:
     """Render every photo of ``scene_def`` to ``out_dir/<photo id>.png``; returns {photo id: path}.
@@ -264,31 +236,6 @@ def render_photos(scene_def: syn.Scene, out_dir: str, *, samples: int = 16, grou
         for w in made["worlds"]:
             bpy.data.worlds.remove(w)
         bpy.data.scenes.remove(sc)
-
-
-class quiet_stdout:
-    """Send the C-level stdout (Cycles' progress lines) to /dev/null for a while."""
-
-    def __enter__(self):
-        try:
-            sys.stdout.flush()
-            self.fd = os.dup(1)
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, 1)
-            os.close(null)
-        except OSError:
-            self.fd = None
-        return self
-
-    def __exit__(self, *exc):
-        if self.fd is not None:
-            sys.stdout.flush()
-            os.dup2(self.fd, 1)
-            os.close(self.fd)
-        return False
-
-
-# --------------------------------------------------------------------------- project + truth
 
 
 def truth_to_dict(project: core.Project, truth: syn.Truth, scene_def: syn.Scene) -> dict:
