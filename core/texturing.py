@@ -231,6 +231,31 @@ def mesh_triangles(meshes) -> tuple[np.ndarray, np.ndarray]:
     return np.array(tris, float), np.array(owner, int)
 
 
+def _ray_triangle_chunks(origin, directions, tri):
+    """Möller-Trumbore for rays ``origin + s d`` against triangles, in chunks of rays.
+
+    Yields (first ray index, d, hit mask, s) per chunk; ``hit`` (p x T) says the
+    ray crosses the triangle's interior, ``s`` (p x T) where along the ray.
+    Chunks keep the p x T arrays small.
+    """
+    e1 = tri[:, 1] - tri[:, 0]  # T x 3
+    e2 = tri[:, 2] - tri[:, 0]
+    s0 = origin - tri[:, 0]  # T x 3
+    q = np.cross(s0, e1)  # T x 3 (independent of the ray)
+    step = max(1, 200_000 // len(tri))
+    for lo in range(0, len(directions), step):
+        d = directions[lo:lo + step]  # p x 3
+        pvec = np.cross(d[:, None, :], e2[None, :, :])  # p x T x 3
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok, 1.0 / det, 0.0)
+            u = np.einsum("ptk,tk->pt", pvec, s0) * inv
+            v = np.einsum("pk,tk->pt", d, q) * inv
+            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
+        yield lo, d, ok & (u >= 0) & (v >= 0) & (u + v <= 1), tt
+
+
 def ray_hits(origin, targets, triangles, t_max=1.0 - 1e-4, t_min=1e-6) -> np.ndarray:
     """For segments ``origin + s (target - origin)``: does any triangle cross them at
     ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, vectorised over P x T.
@@ -241,28 +266,11 @@ def ray_hits(origin, targets, triangles, t_max=1.0 - 1e-4, t_min=1e-6) -> np.nda
     O = np.asarray(origin, float)
     Tp = np.asarray(targets, float).reshape(-1, 3)
     tri = np.asarray(triangles, float).reshape(-1, 3, 3)
-    if len(Tp) == 0 or len(tri) == 0:
-        return np.zeros(len(Tp), bool)
-    D = Tp - O  # P x 3
-    e1 = tri[:, 1] - tri[:, 0]  # T x 3
-    e2 = tri[:, 2] - tri[:, 0]
-    s = O - tri[:, 0]  # T x 3
-    q = np.cross(s, e1)  # T x 3 (independent of the ray)
     hit = np.zeros(len(Tp), bool)
-    # chunks of rays keep the P x T arrays small
-    step = max(1, 200_000 // max(1, len(tri)))
-    for lo in range(0, len(Tp), step):
-        d = D[lo:lo + step]  # p x 3
-        pvec = np.cross(d[:, None, :], e2[None, :, :])  # p x T x 3
-        det = np.einsum("ptk,tk->pt", pvec, e1)
-        ok = np.abs(det) > 1e-14
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(ok, 1.0 / det, 0.0)
-            u = np.einsum("ptk,tk->pt", pvec, s) * inv
-            v = np.einsum("pk,tk->pt", d, q) * inv
-            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
-        good = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > t_min) & (tt < t_max)
-        hit[lo:lo + step] = good.any(axis=1)
+    if len(Tp) == 0 or len(tri) == 0:
+        return hit
+    for lo, d, good, tt in _ray_triangle_chunks(O, Tp - O, tri):
+        hit[lo:lo + len(d)] = (good & (tt > t_min) & (tt < t_max)).any(axis=1)
     return hit
 
 
@@ -280,31 +288,18 @@ def first_hits(origin, directions, triangles, cull=None) -> tuple[np.ndarray, np
     best_t = np.full(len(Dall), np.inf)
     if len(tri) == 0:
         return best, best_t
-    e1 = tri[:, 1] - tri[:, 0]
-    e2 = tri[:, 2] - tri[:, 0]
-    s = O - tri[:, 0]
-    q = np.cross(s, e1)
-    step = max(1, 200_000 // len(tri))
-    for lo in range(0, len(Dall), step):
-        d = Dall[lo:lo + step]
-        pvec = np.cross(d[:, None, :], e2[None, :, :])
-        det = np.einsum("ptk,tk->pt", pvec, e1)
-        ok = np.abs(det) > 1e-14
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(ok, 1.0 / det, 0.0)
-            u = np.einsum("ptk,tk->pt", pvec, s) * inv
-            v = np.einsum("pk,tk->pt", d, q) * inv
-            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
-        good = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > 1e-9)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    for lo, d, good, tt in _ray_triangle_chunks(O, Dall, tri):
+        good = good & (tt > 1e-9)
         if cull is not None:
-            # det = d . (e1 x e2) up to sign: > 0 when the ray meets the triangle's back
-            back = np.einsum("pk,tk->pt", d, np.cross(e1, e2)) > 0
+            # d . (e1 x e2) > 0 when the ray meets the triangle's back
+            back = np.einsum("pk,tk->pt", d, normal) > 0
             good &= ~(back & np.asarray(cull, bool)[None, :])
         tt = np.where(good, tt, np.inf)
         k = np.argmin(tt, axis=1)
         kt = tt[np.arange(len(d)), k]
-        best[lo:lo + step] = np.where(np.isfinite(kt), k, -1)
-        best_t[lo:lo + step] = kt
+        best[lo:lo + len(d)] = np.where(np.isfinite(kt), k, -1)
+        best_t[lo:lo + len(d)] = kt
     return best, best_t
 
 
