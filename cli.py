@@ -30,7 +30,14 @@ import sys
 import time
 import traceback
 
-from . import core
+# Solves are many small matrix operations: numpy's multi-threaded BLAS only
+# adds contention, several times slower on a busy machine and never faster
+# here (docs/benchmarks.md, "Speed"). Set before numpy loads; a user's own
+# setting wins. Inside Blender numpy is already loaded and this does nothing.
+if "numpy" not in sys.modules:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from . import core  # noqa: E402
 
 EXIT_OK = 0
 EXIT_BUG = 1
