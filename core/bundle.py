@@ -247,7 +247,6 @@ class Bundle:
         nm = len(self.uv)
         maxb = max((len(b.free) for b in L.bodies), default=0)
         self.cb = -np.ones((nm, maxb), int)
-        self.body_free = []
         for i, b in enumerate(L.bodies):
             o = L.offsets[("body", b.id)]
             self.cb[self.m_body == i, : len(b.free)] = o + np.arange(len(b.free))
@@ -375,10 +374,6 @@ class Bundle:
             )
         return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
 
-    # ------------------------------------------------------------------ covariance
-    def normal_matrix(self, x):
-        J = self.jacobian(x)
-        return J, (J.T @ J)
 
 
 def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):

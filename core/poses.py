@@ -248,7 +248,7 @@ def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, o
     out.unplaced_photos += pending_photos
     for sid in pending_shapes:  # seen only by photos that could not be placed
         out.warnings.append(f"shape {sid!r} could not be placed: mark it in a photo that also shows a placed shape")
-    _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out)
+    _resolve_scales(problem, group, rel, models, xs, size, photo_cluster, out)
 
 
 def _subtree(out: Placement, root: int) -> list[int]:
@@ -365,7 +365,7 @@ def _triangulate(sid, pids, rel, out: Placement):
     return nearest_rotation(sum(Rs)), o, L
 
 
-def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out: Placement) -> None:
+def _resolve_scales(problem, group, rel, models, xs, size, photo_cluster, out: Placement) -> None:
     """Give each rigid cluster its scale, then fix the gauge of the models."""
     known_anywhere = any(has_known_length(s) for s in group.shapes)
     clusters = [c for c in out.clusters if not c.merged and c.shapes[0] in {s.id for s in group.shapes}]
@@ -428,7 +428,7 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 Cf = centre_final + lam * (C - centre_prov)
                 final_pivot[pid] = Cf
                 out.t_photo[pid] = -out.R_photo[pid] @ Cf
-    _refine_globally(group, rel, size, photo_cluster, clusters, problem, out)
+    _refine_globally(group, rel, size, photo_cluster, out)
     # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
     for c in clusters:
         for n, sid in enumerate(c.shapes):
@@ -452,7 +452,7 @@ def _resolve_scales(problem, group, K, rel, models, xs, size, photo_cluster, out
                 xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))
 
 
-def _refine_globally(group, rel, size, photo_cluster, clusters, problem, out: Placement) -> None:
+def _refine_globally(group, rel, size, photo_cluster, out: Placement) -> None:
     """All rotations, then all translations and sizes, from every observation at once.
 
     The incremental placement chains photo to shape to photo, so its errors

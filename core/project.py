@@ -45,10 +45,6 @@ BOX_FACES = {
 MIN_SEPARATION_PX = 1.0
 
 
-def corner_ijk(label: str) -> tuple[int, int, int]:
-    return int(label[0]), int(label[1]), int(label[2])
-
-
 def trapezium_from_cyclic(points):
     """Paper order X1, X2, X3, X4 from four corners clicked in cyclic order.
 
@@ -696,11 +692,6 @@ def _check_not_collinear(where, arr, names, tri, why=None, fix=None) -> None:
 
 
 # --------------------------------------------------------------------------- writing
-
-
-def _num(x: float):
-    x = float(x)
-    return int(x) if x.is_integer() and abs(x) < 2**53 else x
 
 
 def project_to_dict(project: Project) -> dict:

@@ -361,7 +361,6 @@ def box_scene(
     known=None,
     distance: float = 4.0,
     spread: float = 3.0,
-    every_box_in_every_photo: bool = True,
 ) -> Scene:
     """Boxes standing on the ground (edge c up), cameras orbiting them.
 
