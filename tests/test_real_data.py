@@ -150,7 +150,14 @@ def test_merton_noise_free_replica_is_recovered_exactly(merton_ref):
     assert r.rms_px < 1e-6
     for v in ds.MERTON_VIEWS:
         assert np.abs(r.photos[v].K - K).max() < 1e-6 * K[0, 0]
-    assert max(e[0] for e in ds.relative_pose_errors(r.photos).values()) < 1e-6
+    # Compare matrices and unit vectors, not angles: arccos near 1 resolves only about 1e-6 degrees.
+    ref = ds.merton_reference()
+    for i, a in enumerate(ds.MERTON_VIEWS):
+        for b in ds.MERTON_VIEWS[i + 1 :]:
+            Rr, dr = ds.relative_pose(ref[a].R, ref[a].t, ref[b].R, ref[b].t)
+            Rt, dt = ds.relative_pose(r.photos[a].R, r.photos[a].t, r.photos[b].R, r.photos[b].t)
+            assert np.abs(Rt - Rr).max() < 1e-6, (a, b)
+            assert np.abs(dt - dr).max() < 1e-6, (a, b)
 
 
 def test_merton_three_photos_jointly_match_vgg(merton_ref):
