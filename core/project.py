@@ -621,18 +621,27 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         _check_separated(w, arr, labels)
         for face_name, face in BOX_FACES.items():
             present = [lab for lab in face if lab in corners]
-            if len(present) >= 3:
-                idx = [labels.index(lab) for lab in present]
-                for tri in _triples(idx):
-                    _check_not_collinear(
-                        w,
-                        arr,
-                        [labels[i] for i in tri],
-                        tri,
-                        why=f"face {face_name} is seen edge-on",
-                        fix="use a photo that shows the face at an angle, or leave one of its corners unmarked",
-                    )
-            if len(present) == 4 and not _convex(np.array([corners[lab] for lab in face])):
+            idx = [labels.index(lab) for lab in present]
+            flat = [tri for tri in _triples(idx) if _triangle_height(arr, tri) < MIN_SEPARATION_PX]
+            if flat and len(labels) < 6:
+                names = " ".join(labels[i] for i in flat[0])
+                raise DegenerateInputError(
+                    f"{w}: face {face_name} is seen edge-on ({names} on one line) and it is all that is marked: "
+                    "use a photo that shows the face at an angle, or mark two adjacent faces (six corners)",
+                    field=w,
+                )
+            if flat:
+                # Marks are data: with six corners or more the box's projective camera comes from all of them
+                # (a DLT, which itself refuses corners that fix no camera), and the bundle weighs each mark by
+                # what it says. A face seen at a grazing angle says little, but not nothing.
+                names = " ".join(labels[i] for i in flat[0])
+                rd.warnings.append(
+                    f"{w}: face {face_name} is seen nearly edge-on ({names} within {MIN_SEPARATION_PX:g} px of "
+                    "a line): its corners are used, but they say little about that face; a photo that shows it "
+                    "at an angle would fix it better"
+                )
+            # A face seen at a grazing angle may look crossed by a pixel of noise: only an open face's order tells.
+            elif len(present) == 4 and not _convex(np.array([corners[lab] for lab in face])):
                 raise DegenerateInputError(
                     f"{w}: face {face_name} ({' '.join(face)} around it) crosses itself in the photo: two corner "
                     "labels are swapped; check which corner is which",
@@ -680,12 +689,16 @@ def _check_separated(where: str, arr: np.ndarray, labels: list[str]) -> None:
                 )
 
 
-def _check_not_collinear(where, arr, names, tri, why=None, fix=None) -> None:
+def _triangle_height(arr, tri) -> float:
+    """The smallest height of the triangle of three marked points (pixels)."""
     p, q, s = (arr[i] for i in tri)
     d = [np.hypot(*(q - p)), np.hypot(*(s - q)), np.hypot(*(p - s))]
     area2 = abs((q[0] - p[0]) * (s[1] - p[1]) - (q[1] - p[1]) * (s[0] - p[0]))
-    height = area2 / max(d)  # the smallest height of the triangle
-    if height < MIN_SEPARATION_PX:
+    return area2 / max(d)
+
+
+def _check_not_collinear(where, arr, names, tri, why=None, fix=None) -> None:
+    if _triangle_height(arr, tri) < MIN_SEPARATION_PX:
         why = why or f"corners {' '.join(names)} lie on one line"
         fix = fix or "no three corners of a trapezium may be collinear: check the marks"
         raise DegenerateInputError(f"{where}: {why} ({' '.join(names)}): {fix}", field=where)

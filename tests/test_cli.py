@@ -141,13 +141,6 @@ def _second_photo(d, size, camera="body"):
     d["photos"].append({"id": "side", "size": size, "camera": camera})
 
 
-def _edge_on(d):
-    # Face bc (i=1) seen edge-on: 100, 101, 111 marked on one image line.
-    m = _box(d)["marks"]["front"]
-    p, q = np.array(m["100"]), np.array(m["101"])
-    m["111"] = list(map(float, p + 1.4 * (q - p)))
-
-
 def _collinear_window(d):
     w = _win(d)["marks"]["front"]
     p, q = np.array(w[0]), np.array(w[1])
@@ -219,7 +212,6 @@ BAD_CASES = [
     ),
     ("collinear-marks", _mut(_collinear_window), ["shapes['window'].marks['front']", "lie on one line"]),
     ("coincident-marks", _mut(_coincident), ["shapes['house'].marks['front']", "100 and 101", "same point"]),
-    ("face-edge-on", _mut(_edge_on), ["shapes['house'].marks['front']", "bc (i=1)", "edge-on"]),
     ("trapezium-without-r", _mut(lambda d: _win(d)["known"].pop("r")), ["shapes['window'].known.r", "missing"]),
     (
         "impossible-angles",
@@ -364,14 +356,14 @@ def test_batch_of_bad_projects_through_the_entry_point(tmp_path):
 
 
 def test_one_bad_project_gives_exactly_one_line_and_keeps_the_old_result(tmp_path):
-    bad = _write_case(str(tmp_path), "edge-on", _mut(_edge_on))
+    bad = _write_case(str(tmp_path), "coincident", _mut(_coincident))
     result = tmp_path / "house.result.json"
     result.write_bytes(SENTINEL)
     proc = run_cli("solve", bad, "-o", str(result), cwd=tmp_path)
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
-    _assert_one_refusal_line(proc.stderr.strip(), bad, ["shapes['house'].marks['front']", "edge-on"])
+    _assert_one_refusal_line(proc.stderr.strip(), bad, ["shapes['house'].marks['front']", "same point"])
     assert result.read_bytes() == SENTINEL
 
 
@@ -658,7 +650,7 @@ def test_batch_with_the_real_solver_linear_only(tmp_path, real_solver, good_file
     bad project in the middle of the batch changes nothing for the others."""
     other = tmp_path / "copy.json"
     other.write_text(good_file.read_text())
-    bad = _write_case(str(tmp_path), "bad", _mut(_edge_on))
+    bad = _write_case(str(tmp_path), "bad", _mut(_coincident))
     out = tmp_path / "out"
     proc = run_cli("solve", str(good_file), bad, str(other), "--out-dir", str(out), "--no-refine", cwd=tmp_path)
     assert proc.returncode == 2
@@ -666,7 +658,7 @@ def test_batch_with_the_real_solver_linear_only(tmp_path, real_solver, good_file
     for name in ("copy.result.json", "house.result.json"):
         _assert_matches_truth(json.loads((out / name).read_text()))
     errors = [line for line in proc.stderr.splitlines() if line.startswith("trapeze: error:")]
-    assert len(errors) == 1 and bad in errors[0] and "edge-on" in errors[0]
+    assert len(errors) == 1 and bad in errors[0] and "same point" in errors[0]
     assert "Traceback" not in proc.stderr
 
 

@@ -417,15 +417,56 @@ def test_a_trapezium_whose_corners_cannot_be_one_is_refused():
         core.solve(proj)
 
 
-def test_a_box_face_seen_edge_on_is_refused():
+def _edge_on_face_scene():
     sc = syn.Scene()
     sc.add_body("cam", syn.K_matrix(1000.0, u0=512, v0=384), (1024, 768), principal_point="center")
     sc.add_box("b", (1.0, 1.0, 1.0), origin=(-0.5, -0.5, -0.5))
     R, t = syn.look_at((3.0, -0.5, 2.0), (0.0, 0.0, 0.0))  # the camera lies in the plane y = -0.5 of face j=0
     sc.add_photo("p", "cam", R, t)
+    return sc
+
+
+def test_a_box_face_seen_edge_on_is_used_with_a_warning():
+    """Issue 9: marks are data. Face j=0 projects onto one line, but the eight corners still fix the box's
+    projective camera (a DLT over all of them): the solve is exact, with a warning naming the face."""
+    sc = _edge_on_face_scene()
     sc.shapes[0].corners = {"p": list(core.BOX_LABELS)}
+    proj, truth = sc.project(visible_only=False)
+    proj = core.parse_project(core.project_to_dict(proj))
+    assert any("edge-on" in w and "ac (j=0)" in w for w in proj.warnings), proj.warnings
+    r = core.solve(proj)
+    assert r.rms_px < 1e-6
+    assert np.allclose(r.photos["p"].K, truth.K["p"], atol=1e-6 * 1000)
+    assert any("edge-on" in w for w in r.warnings)
+
+
+def test_noisy_photos_of_a_box_top_seen_at_a_grazing_angle_are_solved():
+    """Issue 9: 18 of 120 noisy replicas of well-posed scenes were refused as "edge-on". A camera 0.05-0.4
+    degrees above the box's top face sees it within a pixel of a line; every replica is read and solved."""
+    rng = np.random.default_rng(5)
+    grazing = 0
+    for _ in range(12):
+        sc = syn.Scene()
+        sc.add_body("cam", syn.K_matrix(1100.0, u0=512, v0=384), (1024, 768), principal_point="center")
+        sc.add_box("box", (1.0, 0.8, 0.6), origin=(-0.5, -0.4, 0))
+        az, el = np.radians(rng.uniform(25, 65)), np.radians(rng.uniform(0.05, 0.4))
+        target = np.array([0, 0, 0.6])
+        R, t = syn.look_at(target + 4.0 * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]), target)
+        sc.add_photo("p", "cam", R, t)
+        proj, _ = sc.project(noise_px=0.5, rng=rng)
+        proj = core.parse_project(json.loads(json.dumps(core.project_to_dict(proj), default=lambda a: a.tolist())))
+        grazing += any("edge-on" in w for w in proj.warnings)
+        r = core.solve(proj)
+        assert abs(r.photos["p"].K[0, 0] / 1100.0 - 1) < 0.2
+    assert grazing >= 6  # the replicas do test what they say
+
+
+def test_a_box_seen_only_by_one_face_edge_on_is_refused():
+    """Four corners on one image line carry nothing about the face: refused, saying what to mark."""
+    sc = _edge_on_face_scene()
+    sc.shapes[0].corners = {"p": ["000", "100", "001", "101"]}  # face j=0 alone
     proj, _ = sc.project(visible_only=False)
-    with pytest.raises(core.DegenerateInputError, match="edge-on|one line|one plane"):
+    with pytest.raises(core.DegenerateInputError, match="edge-on.*six corners"):
         core.parse_project(core.project_to_dict(proj))
 
 
