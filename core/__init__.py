@@ -11,7 +11,7 @@ Everything here is importable without Blender; nothing here imports bpy,
 mathutils or gpu (a test checks it).
 """
 
-from .errors import DegenerateInputError, ProjectFormatError, TrapezeError, UnderdeterminedError
+from .errors import DegenerateInputError, NoSolutionError, ProjectFormatError, TrapezeError, UnderdeterminedError
 from .project import (
     BOX_FACES,
     BOX_LABELS,
@@ -37,6 +37,7 @@ __all__ = [
     "BOX_LABELS",
     "CameraBody",
     "DegenerateInputError",
+    "NoSolutionError",
     "Parallelepiped",
     "Photo",
     "PhotoResult",

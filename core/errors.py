@@ -31,3 +31,8 @@ class DegenerateInputError(TrapezeError):
 
 class UnderdeterminedError(TrapezeError):
     """The marks and priors do not fix every unknown; the message says what to add."""
+
+
+class NoSolutionError(TrapezeError):
+    """No camera fits the marks and priors: they contradict each other (a misplaced or mislabelled mark, a
+    wrong prior). Not under-determined: adding priors does not help; the message says what to check."""

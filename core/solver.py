@@ -20,9 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import checks
 from .bundle import Bundle
 from .covariance import MarginalCovariance, SingularNormalMatrix
-from .errors import TrapezeError, UnderdeterminedError
+from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation
 from .linear import calibrate, enforce_priors, plausible, principal_point_px
 from .poses import place
@@ -75,18 +76,26 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     failed = [b for b in problem.bodies if b.id not in K]
     if failed and warm_start is None:
 
-        def no_camera(why: str, fix: str = PRIOR_ADVICE) -> UnderdeterminedError:
+        def no_camera(why: str, fix: str = PRIOR_ADVICE, error=UnderdeterminedError) -> TrapezeError:
             b = failed[0]
-            return UnderdeterminedError(f"camera {_body_name(b)}: {cal.failures[b.id]}, and {why}: {fix}")
+            hints = checks.prior_hints(b, next(p.size for p in problem.photos if p.camera == b.id))
+            if hints:  # a prior no camera has is the likelier cause than a missing one
+                fix = f"check the priors ({', '.join(hints)}); or {fix}"
+            return error(f"camera {_body_name(b)}: {cal.failures[b.id]}, and {why}: {fix}")
 
         if not refine:
-            raise no_camera("the linear method has no other start", "solve with refinement, or " + PRIOR_ADVICE[10:])
+            raise no_camera("the linear method has no other start", "solve with refinement (without --no-refine), or " + PRIOR_ADVICE)
         start = _fallback_start(problem, K, failed, cal.failures)
         if start == "minimal":
-            raise no_camera("with as many unknowns as marked coordinates no camera fits the marks exactly",
-                            PRIOR_ADVICE + ", or mark more")
+            b = failed[0]
+            raise NoSolutionError(
+                f"camera {_body_name(b)}: no camera fits these marks: they give as many coordinates as there are "
+                f"unknowns, so only an exact fit would do, and none exists ({cal.failures[b.id]}): check the marks "
+                "(a swapped corner label, a misplaced corner) and the priors; marking more corners, shapes or "
+                "photos lets a best fit stand in for the exact one"
+            )
         if start is None:
-            raise no_camera("no plausible camera fits the marks")
+            raise no_camera("no camera puts every shape in front of the photos", "check the marks and their labels, and the priors", NoSolutionError)
         method = "sweep+bundle"
     if warm_start is not None:
         for b in problem.bodies:
@@ -129,7 +138,17 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             _raise_underdetermined(bundle, x, null=null)
         if uncertainty:
             _uncertainty(bundle, x, cov, result, sigma_px)
+    _judge(problem, result, sigma_px)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
+
+
+def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
+    """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`)."""
+    verdict = checks.camera_plausibility(result, problem, _body_name)
+    if verdict.refusal:
+        raise NoSolutionError(verdict.refusal)
+    result.warnings += verdict.warnings
+    result.warnings += checks.fit_quality(result, sigma_px if sigma_px is not None else checks.DEFAULT_MARKING_SIGMA_PX)
 
 
 def _body_name(body) -> str:
@@ -153,7 +172,7 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
     or None when no start gives a plausible camera.
     """
     reduced = reduced_focal(problem, failed)
-    starts = ([reduced] if reduced else []) + list(np.geomspace(0.35, 6.0, 11))
+    starts = ([reduced] if reduced else []) + list(np.geomspace(0.35, 40.0, 15))
     sizes = {p.camera: p.size for p in problem.photos}
     trials = []
     for k in starts:  # a short refinement of every start...
@@ -180,12 +199,17 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             continue
         trials.append((info["cost"], placement, bundle, x))
-    best, best_cost = None, np.inf
+    best, best_cost = None, (True, np.inf)
     for _, placement, bundle, x in sorted(trials, key=lambda t: t[0])[:3]:  # ...then the best three in full
         x, info = bundle.solve(x, max_nfev=50 * (bundle.layout.n + 1))
-        ok = np.all(bundle.depths(x) > 0) and all(plausible(bundle.K(x, b.id), sizes[b.id]) for b in failed)
-        if ok and info["cost"] < best_cost:
-            best, best_cost = (placement, bundle, x), info["cost"]
+        if not np.all(bundle.depths(x) > 0):
+            continue
+        # A plausible camera wins over a better fit that is not; an implausible best fit is still returned:
+        # its uncertainty may reach plausible values (a telephoto photo leaves the principal point loose), and
+        # `checks.camera_plausibility` then decides between a warning and a refusal.
+        rank = (not all(plausible(bundle.K(x, b.id), sizes[b.id]) for b in failed), info["cost"])
+        if rank < best_cost:
+            best, best_cost = (placement, bundle, x), rank
     return best
 
 

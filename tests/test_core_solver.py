@@ -292,6 +292,11 @@ def test_noisy_paper_simulation_is_solved_or_refused_in_words():
         try:
             core.solve(proj)
             outcomes["solved"] += 1
+        except core.NoSolutionError as e:
+            # As many coordinates as unknowns and an indefinite linear omega: no camera fits, not "add priors".
+            assert str(e).startswith("camera 'cam': no camera fits these marks")
+            assert "as many coordinates as there are unknowns" in str(e) and "check the marks" in str(e)
+            outcomes["refused"] += 1
         except core.UnderdeterminedError as e:
             assert str(e).startswith("camera 'cam': the linear estimate of omega is not positive definite")
             assert "add priors" in str(e)
