@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks
+from . import checks, profile
 from .bundle import Bundle
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
@@ -123,23 +123,106 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         if not refined:
             x, info = bundle.solve(x)
             iterations = int(info["nfev"])
+        x = _turn_negative_focal(bundle, x)
         _check_solution(bundle, x)
-    result, J = _result(bundle, x, method, warnings, iterations)
-    if refine:
-        try:
-            cov = _covariance(bundle, J)
-        except SingularNormalMatrix as e:
-            null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
-            if method == "sweep+bundle":
-                # The linear method had no solution and the best fit is degenerate:
-                # the marks and priors admit no good camera.
-                _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
-                raise no_camera(f"the best fit leaves {subject} free") from None
-            _raise_underdetermined(bundle, x, null=null)
-        if uncertainty:
-            _uncertainty(bundle, x, cov, result, sigma_px)
+    for attempt in range(2):
+        result, J = _result(bundle, x, method, list(warnings), iterations)
+        better = None
+        if refine:
+            try:
+                cov = _covariance(bundle, J)
+            except SingularNormalMatrix as e:
+                _refuse_if_affine(bundle, x)
+                null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
+                if method == "sweep+bundle":
+                    # The linear method had no solution and the best fit is degenerate:
+                    # the marks and priors admit no good camera.
+                    _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
+                    raise no_camera(f"the best fit leaves {subject} free") from None
+                _raise_underdetermined(bundle, x, null=null)
+            if uncertainty:
+                _uncertainty(bundle, x, cov, result, sigma_px)
+                better = _profile_focal(bundle, x, result, sigma_px)
+        if better is None or attempt:
+            break
+        # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
+        x, info = bundle.solve(better)
+        iterations += int(info["nfev"])
+        x = _turn_negative_focal(bundle, x)
+        _check_solution(bundle, x)
     _judge(problem, result, sigma_px)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
+
+
+#: The focal length is profiled when its linear std exceeds this fraction of it (below, the cost is
+#: quadratic enough over +-2 std for the covariance to be the answer).
+PROFILE_MIN_RELATIVE_STD = 0.03
+#: The profile interval replaces the linear one when it is wider than this factor on either side.
+PROFILE_WIDER = 1.5
+
+
+def _profile_focal(bundle: Bundle, x: np.ndarray, result: Result, sigma_px: float | None):
+    """Widen the focal length's std where the profile likelihood says the linear one is too narrow.
+
+    Sets std fu (and fv, in proportion) to a quarter of the 95 % profile interval and warns with the range.
+    Returns a parameter vector that fits better than x if the profile met one (the refinement stopped in a
+    local minimum), else None.
+    """
+    sigma = sigma_px if sigma_px is not None else result.sigma_px
+    if not sigma:
+        sigma = checks.DEFAULT_MARKING_SIGMA_PX
+    for b in bundle.layout.bodies:
+        pids = [pid for pid in result.photos if bundle.problem.project.photo(pid).camera == b.id]
+        if "f" not in b.free or not pids:
+            continue
+        p0 = result.photos[pids[0]]
+        f, s = p0.K[0, 0], (p0.std or {}).get("fu")
+        if not s or s < PROFILE_MIN_RELATIVE_STD * f:
+            continue
+        S = b.S
+        iv = profile.focal_interval(bundle, x, b, sigma, s, (checks.FOCAL_RANGE[0] * S, checks.FOCAL_RANGE[1] * S))
+        if iv is None:
+            continue
+        if iv.better_x is not None:
+            return iv.better_x
+        reach = profile.Z * s
+        if f - iv.lo <= PROFILE_WIDER * reach and iv.hi - f <= PROFILE_WIDER * reach:
+            continue
+        hi = min(iv.hi, checks.FOCAL_RANGE[1] * S)
+        wide = max(s, (hi - iv.lo) / (2 * profile.Z))
+        for pid in pids:
+            std = result.photos[pid].std
+            factor = wide / std["fu"]
+            std["fu"] = wide
+            if std.get("fv"):
+                std["fv"] *= factor
+        if iv.lo > 0 and math.isfinite(iv.hi):
+            span = f"anything from {iv.lo:.4g} to {iv.hi:.4g} px"
+        elif iv.lo > 0:
+            span = f"anything above {iv.lo:.4g} px"
+        elif math.isfinite(iv.hi):
+            span = f"anything below {iv.hi:.4g} px"
+        else:
+            span = "the focal length of any real lens"
+        body = bundle.problem.project.camera(b.id)
+        result.warnings.append(
+            f"camera {_body_name(body)}: the focal length is poorly determined: {f:.4g} px, but {span} fits the "
+            f"marks about as well (95 %; the marks show little perspective), so its std is given as {wide:.3g} "
+            "px: mark larger shapes, more shapes or more photos, or give focal_px"
+        )
+    return None
+
+
+def _refuse_if_affine(bundle: Bundle, x: np.ndarray) -> None:
+    """A degenerate best fit with a focal length beyond any lens is a camera at infinity: say that."""
+    for b in bundle.layout.bodies:
+        if "f" in b.free and bundle.K(x, b.id)[0, 0] > checks.FOCAL_RANGE[1] * b.S:
+            body = bundle.problem.project.camera(b.id)
+            raise UnderdeterminedError(
+                f"camera {_body_name(body)}: the focal length is not fixed by these marks: they show no "
+                "measurable perspective (they fit a camera infinitely far away about as well as any): give "
+                "focal_px, or mark larger shapes, more shapes or more photos"
+            )
 
 
 def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
@@ -202,6 +285,7 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
     best, best_cost = None, (True, np.inf)
     for _, placement, bundle, x in sorted(trials, key=lambda t: t[0])[:3]:  # ...then the best three in full
         x, info = bundle.solve(x, max_nfev=50 * (bundle.layout.n + 1))
+        x = _turn_negative_focal(bundle, x)
         if not np.all(bundle.depths(x) > 0):
             continue
         # A plausible camera wins over a better fit that is not; an implausible best fit is still returned:
@@ -296,6 +380,38 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- checks
+
+
+#: Turning a camera half a turn about its optical axis: K F, F R, F t give the same image.
+_HALF_TURN = np.diag([-1.0, -1.0, 1.0])
+
+
+def _turn_negative_focal(bundle: Bundle, x: np.ndarray) -> np.ndarray:
+    """The same solution with positive focal lengths where a body ended with fu, fv both negative.
+
+    K diag(-1, -1, 1) = [[-fu, -s, u0], [0, -fv, v0], [0, 0, 1]], and diag(-1, -1, 1) is a half turn
+    about the optical axis: a camera with both focal lengths negative is the camera turned upside down,
+    the same image, not a mirror. The refinement may end there from a start with the camera the wrong way
+    up; turn it back (the body's f, fv, s change sign; each of its photos turns by the half turn, kept
+    as rotation vector F rho about a start rotation F R0, so no rotation vector nears pi).
+    """
+    x = x.copy()
+    L = bundle.layout
+    for i, b in enumerate(L.bodies):
+        fu, fv = bundle.intrinsics(x)[i, :2]
+        if not (fu < 0 and fv < 0) or ("s" not in b.free and b.K0[0, 1] != 0.0):
+            continue  # (a known non-zero skew would change sign: that camera is not the same one)
+        o = L.offsets[("body", b.id)]
+        for k, name in enumerate(b.free):
+            if name in ("f", "fv", "s"):
+                x[o + k] = -x[o + k]
+        for j, pid in enumerate(L.photos):
+            if bundle.problem.project.photo(pid).camera == b.id:
+                op = L.offsets[("photo", pid)]
+                x[op : op + 3] = _HALF_TURN @ x[op : op + 3]
+                bundle.R0_photo[j] = _HALF_TURN @ bundle.R0_photo[j]
+        bundle._memo = None
+    return x
 
 
 def _check_solution(bundle: Bundle, x: np.ndarray) -> None:
