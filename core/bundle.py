@@ -261,20 +261,38 @@ class Bundle:
             nf = len(self.models[sid].free)
             self.cf[sel, :nf] = L.offsets[("form", sid)] + np.arange(nf)
 
-    def jacobian_blocks(self, x):
-        """(values, rows, cols) of the non-zero entries."""
-        L = self.layout
-        intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
-        nm = len(self.uv)
+    def _projection_jacobian(self, intr, xc):
+        """d(u, v)/d(camera point) per mark (nm x 2 x 3), and the normalised coordinates a, b."""
         k = intr[self.m_body]
         z = xc[:, 2]
         a, b = xc[:, 0] / z, xc[:, 1] / z
-        Jpi = np.zeros((nm, 2, 3))
+        Jpi = np.zeros((len(xc), 2, 3))
         Jpi[:, 0, 0] = k[:, 0] / z
         Jpi[:, 0, 1] = k[:, 2] / z
         Jpi[:, 0, 2] = -(k[:, 0] * a + k[:, 2] * b) / z
         Jpi[:, 1, 1] = k[:, 1] / z
         Jpi[:, 1, 2] = -k[:, 1] * b / z
+        return Jpi, a, b
+
+    def scale_column(self, x, sid: str) -> np.ndarray:
+        """d residuals / d log(size) of shape `sid`, scaled about its origin with its pose kept (length m).
+
+        Not a parameter when the size is held; the solver uses it to ask whether holding it is free.
+        """
+        intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
+        Jpi, _, _ = self._projection_jacobian(intr, xc)
+        sel = self.m_shape == self.shape_index[sid]
+        col = np.zeros((len(self.uv), 2))
+        d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
+        col[sel] = np.einsum("mij,mj->mi", Jpi[sel], d_cam)
+        return col.ravel()
+
+    def jacobian_blocks(self, x):
+        """(values, rows, cols) of the non-zero entries."""
+        L = self.layout
+        intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
+        nm = len(self.uv)
+        Jpi, a, b = self._projection_jacobian(intr, xc)
         vals, cols = [], []
         # intrinsics
         Jb = np.zeros((nm, 2, self.cb.shape[1]))

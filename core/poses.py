@@ -64,6 +64,7 @@ class Placement:
     cluster_of: dict[str, int] = field(default_factory=dict)  # shape id -> cluster
     warnings: list[str] = field(default_factory=list)
     unplaced_photos: list[str] = field(default_factory=list)
+    gauge_shapes: list[str] = field(default_factory=list)  # shapes whose size was held to fix a free scale
 
 
 def relative_pose(obs: Observation, K: np.ndarray) -> tuple[RelativePose, dict] | None:
@@ -443,12 +444,14 @@ def _resolve_scales(problem, group, rel, models, xs, size, photo_cluster, out: P
                 angles = {k: math.radians(v) for k, v in form["angles_deg"].items()}
                 if n == 0 and not c.scale_known and model.scale_is_free():
                     model.fix_scale(lengths["a"])
+                    out.gauge_shapes.append(sid)
                 xs[sid] = model.set_values(lengths, angles, model.hand)
             else:
                 inv = model.describe(x_unit)["invariants"]
                 L = size[sid] if model.scale_is_free() else model.scale_fixed
                 if n == 0 and not c.scale_known and model.scale_is_free():
                     model.fix_scale(L)
+                    out.gauge_shapes.append(sid)
                 xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))
 
 

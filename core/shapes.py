@@ -106,6 +106,10 @@ class ShapeModel:
         """Fix the reference length (box edge a, trapezium X1X2) to `value`."""
         raise NotImplementedError
 
+    def release_scale(self) -> tuple[str, float]:
+        """Undo `fix_scale`: the reference length becomes a parameter again; returns its (name, value)."""
+        raise NotImplementedError
+
 
 class BoxModel(ShapeModel):
     """A lattice O + i a + j b + k c; `coeffs` holds (i, j, k) per corner."""
@@ -135,6 +139,12 @@ class BoxModel(ShapeModel):
     def fix_scale(self, value: float) -> None:
         self.len.fix("a", value)
         self._layout()
+
+    def release_scale(self) -> tuple[str, float]:
+        root = self.len.cls["a"]
+        value = self.len.fixed.pop(root)
+        self._layout()
+        return f"len:{root}", value
 
     def set_values(self, lengths: dict[str, float], angles_rad: dict[str, float], hand: float) -> np.ndarray:
         """Free-parameter vector closest to an estimate (priors override it)."""
@@ -287,6 +297,11 @@ class TrapeziumModel(ShapeModel):
     def fix_scale(self, value: float) -> None:
         self.scale_fixed = value
         self._layout()
+
+    def release_scale(self) -> tuple[str, float]:
+        value, self.scale_fixed = self.scale_fixed, None
+        self._layout()
+        return "len:L", value
 
     def set_values(self, L: float, t: float, theta: float) -> np.ndarray:
         x = []

@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 from . import checks, profile
 from .bundle import Bundle
@@ -27,6 +29,7 @@ from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation
 from .linear import calibrate, enforce_priors, plausible, principal_point_px
 from .poses import place
+from .shapes import has_known_length
 from .problem import Problem, build_problem
 from .result import PhotoResult, Result, ShapeResult
 
@@ -125,6 +128,13 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             iterations = int(info["nfev"])
         x = _turn_negative_focal(bundle, x)
         _check_solution(bundle, x)
+        freed = _free_held_sizes(bundle, x)
+        if freed is not None:
+            bundle, x = freed
+            x, info = bundle.solve(x)
+            iterations += int(info["nfev"])
+            x = _turn_negative_focal(bundle, x)
+            _check_solution(bundle, x)
     for attempt in range(2):
         result, J = _result(bundle, x, method, list(warnings), iterations)
         better = None
@@ -133,6 +143,9 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 cov = _covariance(bundle, J)
             except SingularNormalMatrix as e:
                 _refuse_if_affine(bundle, x)
+                misfit = checks.fit_quality(result, _marking_sigma(sigma_px))
+                if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
+                    raise NoSolutionError(f"no consistent solution: {misfit[0]}") from None
                 null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
                 if method == "sweep+bundle":
                     # The linear method had no solution and the best fit is degenerate:
@@ -231,7 +244,12 @@ def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
-    result.warnings += checks.fit_quality(result, sigma_px if sigma_px is not None else checks.DEFAULT_MARKING_SIGMA_PX)
+    result.warnings += checks.fit_quality(result, _marking_sigma(sigma_px))
+
+
+def _marking_sigma(sigma_px: float | None) -> float:
+    """The marking noise to judge the residuals by: the caller's, else careful hand clicks'."""
+    return sigma_px if sigma_px is not None else checks.DEFAULT_MARKING_SIGMA_PX
 
 
 def _body_name(body) -> str:
@@ -384,6 +402,79 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
 
 #: Turning a camera half a turn about its optical axis: K F, F R, F t give the same image.
 _HALF_TURN = np.diag([-1.0, -1.0, 1.0])
+
+
+def _held_sizes_the_photos_fix(bundle: Bundle, x: np.ndarray) -> list[str]:
+    """Shapes whose size the placement held to fix a free scale, but which the photos determine.
+
+    Holding a size is harmless only when it is a gauge freedom: scaling that shape (with whatever the
+    photos let move with it) changes no residual, i.e. d residuals / d log(size) lies in the span of the
+    Jacobian's columns. Otherwise the held size over-constrains the fit and biases everything.
+    """
+    held = [sid for sid in bundle.placement.gauge_shapes if sid in bundle.shape_index]
+    for g in bundle.problem.groups:
+        mine = [s.id for s in g.shapes if s.id in held]
+        if len(mine) == 1 and not any(has_known_length(s) for s in g.shapes):
+            held.remove(mine[0])  # the group's one free scale: scaling its whole world is free by construction
+    if not held or bundle.layout.n == 0:
+        return []
+    J = bundle.jacobian(x)
+    norms = np.sqrt(np.asarray(J.multiply(J).sum(axis=0)).ravel()) if scipy.sparse.issparse(J) else np.linalg.norm(J, axis=0)
+    norms[norms == 0] = 1.0
+    Js = J @ scipy.sparse.diags(1.0 / norms) if scipy.sparse.issparse(J) else J / norms
+    out = []
+    # The group's own gauge is held first; test it last, against the sizes already found to be parameters
+    # (with a wrongly held size beside it, the true gauge would look fixed too).
+    for sid in reversed(held):
+        g = bundle.scale_column(x, sid)
+        gn = np.linalg.norm(g)
+        if gn == 0:
+            continue
+        g = g / gn
+        if scipy.sparse.issparse(Js):
+            y = scipy.sparse.linalg.lsqr(Js, g, atol=1e-12, btol=1e-12, iter_lim=20 * Js.shape[1])[0]
+        else:
+            y = np.linalg.lstsq(Js, g, rcond=None)[0]
+        if np.linalg.norm(g - Js @ y) > HELD_SIZE_TOLERANCE:
+            out.append(sid)
+            Js = scipy.sparse.hstack([Js, g[:, None]]).tocsr() if scipy.sparse.issparse(Js) else np.column_stack([Js, g])
+    return out
+
+
+#: Relative part of d residuals / d log(size) outside the Jacobian's span above which a held size is fixed
+#: by the photos (a true gauge leaves round-off only).
+HELD_SIZE_TOLERANCE = 1e-6
+
+
+def _free_held_sizes(bundle: Bundle, x: np.ndarray):
+    """A bundle (and start) with the sizes `_held_sizes_the_photos_fix` finds made parameters again, or None.
+
+    The placement holds one size per cluster of shapes whose relative scale the photos leave free; if the
+    clusters were in fact tied, that size over-constrains the fit. Rather than trust the clustering, each
+    held size is tested at the solution, and any the photos determine is released and the fit redone.
+    """
+    over = _held_sizes_the_photos_fix(bundle, x)
+    if not over:
+        return None
+    placement = bundle.placement
+    L = bundle.layout
+    _, Rp, _ = bundle.photo_poses(x)
+    tp = bundle.photo_translations(x)
+    for i, pid in enumerate(L.photos):
+        placement.R_photo[pid], placement.t_photo[pid] = Rp[i], tp[i]
+    _, Rs, os_ = bundle.shape_poses(x)
+    for i, sid in enumerate(L.shapes):
+        placement.R_shape[sid], placement.o_shape[sid] = Rs[i], os_[i]
+        model = bundle.models[sid]
+        values = dict(zip(model.free, bundle.form(x, sid)))
+        if sid in over:
+            name, value = model.release_scale()
+            values[name] = value
+            placement.gauge_shapes.remove(sid)
+        placement.x_shape[sid] = np.array([values[name] for name in model.free], float)
+    K = {b.id: bundle.K(x, b.id) for b in L.bodies}
+    new = Bundle(bundle.problem, K, placement)
+    return new, new.x0()
 
 
 def _turn_negative_focal(bundle: Bundle, x: np.ndarray) -> np.ndarray:

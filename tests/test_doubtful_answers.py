@@ -175,3 +175,53 @@ def test_copy_of_project_is_untouched_by_solving():
     before = copy.deepcopy(proj)
     core.solve(proj)
     assert core.project_to_dict(proj) == core.project_to_dict(before)
+
+
+# --------------------------------------------------------------------------- sizes held that the photos fix
+
+
+def test_a_held_size_that_the_photos_determine_is_released(monkeypatch):
+    """Issue 9: a size held fixed that the photos determine over-constrained the fit silently (rms 3.2 px on
+    exact marks, f +5.7 %). Whatever the placement holds, a held size is tested at the solution: if scaling
+    that shape is not a free direction of the fit, it becomes a parameter again and the fit is redone."""
+    from trapeze.core import poses, solver
+
+    proj, truth = syn.box_scene(4, n_photos=2, n_boxes=2).project()
+    real_place = poses.place
+
+    def place_holding_box1_too(problem, K):
+        out = real_place(problem, K)
+        model = out.models["box1"]
+        if model.scale_is_free():  # hold box1 at a wrong size, as a wrong clustering would
+            lengths = model.describe(out.x_shape["box1"])["lengths"]
+            model.fix_scale(1.3 * lengths["a"])
+            values = dict(zip(model.free, out.x_shape["box1"]))
+            out.x_shape["box1"] = np.array([values.get(n, 1.0) for n in model.free])
+            out.gauge_shapes.append("box1")
+        return out
+
+    monkeypatch.setattr(solver, "place", place_holding_box1_too)
+    assert "box1" in place_holding_box1_too(solver.build_problem(proj), {"cam": truth.body_K["cam"]}).gauge_shapes
+    r = core.solve(proj)
+    assert r.rms_px < 1e-6
+    assert np.abs(r.photos["photo0"].K - truth.body_K["cam"]).max() < 1e-6 * truth.body_K["cam"][0, 0]
+
+
+def test_sizes_the_photos_leave_free_stay_held():
+    """box1 is seen from one photo only: its size is as free as the world's scale. Both held sizes pass the
+    test (scaling either is a free direction of the fit), nothing is released, and the fit is exact."""
+    from trapeze.core import solver
+    from trapeze.core.poses import place
+
+    sc = syn.box_scene(4, n_photos=2, n_boxes=2)
+    sc.shapes[1].corners = {"photo1": sc.visible_labels(sc.photos[1], sc.shapes[1])}
+    proj, truth = sc.project()
+    problem = solver.build_problem(proj)
+    K = {"cam": truth.body_K["cam"]}
+    placement = place(problem, K)
+    bundle = solver.Bundle(problem, K, placement)
+    x, _ = bundle.solve(bundle.x0())
+    assert sorted(placement.gauge_shapes) == ["box0", "box1"]
+    assert solver._held_sizes_the_photos_fix(bundle, x) == []
+    r = core.solve(proj)
+    assert r.rms_px < 1e-6
