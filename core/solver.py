@@ -145,7 +145,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 _refuse_if_affine(bundle, x)
                 misfit = checks.fit_quality(result, _marking_sigma(sigma_px))
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
-                    raise NoSolutionError(f"no consistent solution: {misfit[0]}") from None
+                    raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
                 null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
                 if method == "sweep+bundle":
                     # The linear method had no solution and the best fit is degenerate:
@@ -245,6 +245,15 @@ def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
     result.warnings += checks.fit_quality(result, _marking_sigma(sigma_px))
+
+
+def _prior_hint_text(problem: Problem) -> str:
+    """"check the priors (...); " naming priors no camera has, or "" (they lead a refusal's advice)."""
+    hints = []
+    for b in problem.bodies:
+        size = next(p.size for p in problem.photos if p.camera == b.id)
+        hints += [f"camera {_body_name(b)}: {h}" for h in checks.prior_hints(b, size)]
+    return f"check the priors ({'; '.join(hints)}); " if hints else ""
 
 
 def _marking_sigma(sigma_px: float | None) -> float:

@@ -159,7 +159,7 @@ def test_the_refusal_without_refinement_reads_as_one_sentence():
 
 def test_skew_prior_hints_lead_refusals():
     proj = _box_with_skew(0, 5000.0)
-    with pytest.raises(core.TrapezeError, match=r"check the priors \(skew 5000 px"):
+    with pytest.raises(core.TrapezeError, match=r"check the priors \((camera .cam.: )?skew 5000 px"):
         core.solve(proj)
 
 
