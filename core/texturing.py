@@ -24,7 +24,11 @@ Each face is sampled on an ``n x n`` grid. For each photo (camera centre C),
 a sample counts as *seen* when the face is turned towards C, the sample is in
 front of the camera and inside the image, and the segment from C to it
 crosses no face of another shape of the same group (shapes of one group share
-a frame; a photo never textures another group's shapes). From those samples:
+a frame; a photo never textures another group's shapes). Samples of a box face
+that lie inside another box of the group, or touch it (within
+``CONTACT_TOLERANCE`` of its shortest edge), are seen from nowhere and left
+out altogether: a frieze whose box reaches into the wall it hangs on is judged
+by its part outside the wall, not called hidden by the wall. From those samples:
 
 - ``area_px``: the image area (pixels^2) the seen part covers, the sum over
   samples of ``w_s fu fv |n . (X_s - C)| / z_s^3`` (the projection's area
@@ -82,6 +86,11 @@ BOX_QUADS = {
 #: its score is multiplied by ``exp(-HIDDEN_PENALTY * hidden)`` (1 % hidden: x 0.67,
 #: 5 %: x 0.14, 10 %: x 0.02).
 HIDDEN_PENALTY = 40.0
+
+#: A box face's point closer to another box than this fraction of that box's shortest edge (or inside
+#: it) is in contact with it: no photo can see it, so it is left out of the face's visible area and
+#: of its hidden fraction (solved boxes that rest on each other touch only up to the solve's error).
+CONTACT_TOLERANCE = 0.01
 
 #: Neutral colour (sRGB-encoded, RGBA) of faces no photo sees.
 NEUTRAL_RGBA = (0.5, 0.5, 0.5, 1.0)
@@ -346,10 +355,16 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
         tris, owner = mesh_triangles(gm)
         # samples of every face of the group, once
         face_list = []  # (mesh index in gm, face index, X, w, normal, centre, a corner)
+        solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
         for mi, m in enumerate(gm):
             for fi in range(len(m.faces)):
                 P = m.face_points(fi)
                 X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
+                # Samples inside (or touching) another box of the group are seen from nowhere: they do not
+                # count towards the face, so a cornice resting on a building is textured where it overhangs.
+                # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
+                if not m.two_sided:
+                    w = np.where(_buried(X, [sl for oi, sl in solids if oi != mi]), 0.0, w)
                 face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
         for v in views:
             if v.group != g:
@@ -379,7 +394,7 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
                     out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, 0.0, facing)
                     continue
                 uv, z = v.project(X)
-                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1)
+                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
                 inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
                 total = float(w.sum())
                 frame_w = float(w[inside].sum())
@@ -399,6 +414,27 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
                 area = float((w * J)[seen].sum())
                 hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
                 out[m.id][fi][v.id] = FaceView(area, cos, hidden, frame_w / total if total else 0.0, True)
+    return out
+
+
+def _solid_slabs(m: Mesh):
+    """A closed convex mesh (a box) as outward unit normals (F x 3), plane offsets (F,), its bounding
+    box (2 x 3) and the contact tolerance: ``CONTACT_TOLERANCE`` of its shortest edge."""
+    normals = np.array([m.normal(f) for f in range(len(m.faces))])
+    offsets = np.array([normals[f] @ m.face_points(f).mean(axis=0) for f in range(len(m.faces))])
+    edges = [np.linalg.norm(m.vertices[f[i]] - m.vertices[f[i - 1]]) for f in m.faces for i in range(len(f))]
+    eps = CONTACT_TOLERANCE * min(edges)
+    return normals, offsets, np.array([m.vertices.min(axis=0) - eps, m.vertices.max(axis=0) + eps]), eps
+
+
+def _buried(X: np.ndarray, slabs) -> np.ndarray:
+    """(N,) bool: the point is inside, or within the contact tolerance of, one of the solids."""
+    out = np.zeros(len(X), bool)
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    for normals, offsets, box, eps in slabs:
+        if np.any(box[0] > hi) or np.any(box[1] < lo):
+            continue
+        out |= np.all(X @ normals.T - offsets <= eps, axis=1)
     return out
 
 

@@ -327,3 +327,41 @@ def test_texturing_imports_no_blender():
     code = "import sys, trapeze.core.texturing; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_box_seen_from_below_textures_its_underside():
+    """A frieze above the camera: its underside (k0, normal -z) is the face the photo sees best."""
+    frieze = tx.box_mesh("frieze", box_corners((4.0, 0.6, 0.4), origin=(0.0, -0.6, 3.0)))
+    k0 = frieze.face_names.index("k0")
+    below = view("below", (2.0, -2.5, 1.6), (2.0, 0.0, 3.2))
+    straight_up = tx.View("up", below.K, *syn.look_at((2.0, -0.3, 1.0), (2.0, -0.3, 3.0), up=(0.0, 1.0, 0.0)),
+                          below.size)
+    for v in (below, straight_up):
+        a = tx.assign_faces([frieze], [v])
+        s = a.scores["frieze"][k0][v.id]
+        assert s.facing and s.hidden == 0.0 and s.in_frame >= 0.5
+        assert a.photos["frieze"][k0] == v.id
+    assert tx.assign_faces([frieze], [straight_up]).scores["frieze"][k0]["up"].cos == pytest.approx(1.0)
+
+
+def test_the_part_of_a_face_inside_another_box_is_not_hidden_but_left_out():
+    """A frieze box reaching into the wall it hangs on (its back corners are unseen, so a solve may
+    put them inside): the underside's part inside the wall is seen from nowhere, so it neither
+    counts as hidden (which left the whole underside neutral) nor as visible area."""
+    wall = tx.box_mesh("wall", box_corners((6.0, 0.5, 4.0), origin=(-1.0, 0.0, 0.0)))
+    # 0.6 deep, 0.4 of it inside the wall (y from -0.2 to 0.4; the wall's front is y = 0)
+    frieze = tx.box_mesh("frieze", box_corners((4.0, 0.6, 0.4), origin=(0.0, -0.2, 3.0)))
+    out_front = tx.box_mesh("front", box_corners((4.0, 0.2, 0.4), origin=(0.0, -0.2, 3.0)))  # the part outside
+    k0 = frieze.face_names.index("k0")
+    v = view("below", (2.0, -3.0, 1.6), (2.0, 0.0, 2.5))
+    a = tx.assign_faces([wall, frieze], [v])
+    s = a.scores["frieze"][k0]["below"]
+    assert s.hidden == 0.0 and a.photos["frieze"][k0] == "below"
+    # the visible area is that of the part outside the wall (the sampling grid puts 5 of 16 rows
+    # there against the true 1/3 of the depth: the areas agree to the grid's resolution)
+    alone = tx.face_views([out_front], [v])["front"][k0]["below"]
+    assert s.area_px == pytest.approx(alone.area_px, rel=0.1)
+    # the wall's own front face is not buried in the frieze where they meet: only the samples inside
+    # the frieze are left out, and the wall's front is still seen and textured
+    j0 = wall.face_names.index("j0")
+    assert a.photos["wall"][j0] == "below"
