@@ -85,6 +85,9 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
             return
         op = layout.operator("trapeze.activate_photo", text="Look Through Photo", icon="VIEW_CAMERA")
         op.photo_id = p.name
+        if p.object is None or not p.object.users_scene:  # the user deleted the photo's camera
+            op = layout.operator("trapeze.restore_photo_camera", icon="OUTLINER_OB_CAMERA")
+            op.photo_id = p.name
         layout.prop_search(p, "camera", tz, "cameras", text="Body")
         if not p.filepath:
             layout.label(text="No image file", icon="ERROR")

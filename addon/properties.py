@@ -116,6 +116,13 @@ PRESET_VALUES = {
 }
 
 
+def _prior_changed(self, _context):
+    """Any prior edited (or a photo given another body): the stored solve no longer answers the project."""
+    tz = self.id_data.trapeze
+    if tz.result and not tz.result_stale:
+        tz.result_stale = True
+
+
 def _apply_preset(self, _context):
     vals = PRESET_VALUES.get(self.preset)
     if vals is None:
@@ -150,40 +157,40 @@ def preset_of(shape) -> str:
 class TRAPEZE_PG_shape(PropertyGroup):
     """A marked shape: ``name`` is its id; priors; marks per photo; exact numbers and unknown fields."""
 
-    kind: EnumProperty(name="Kind", items=SHAPE_KINDS, default="TRAPEZIUM")
+    kind: EnumProperty(name="Kind", items=SHAPE_KINDS, default="TRAPEZIUM", update=_prior_changed)
     preset: EnumProperty(
         name="Preset", items=TRAPEZIUM_PRESETS, default="NONE", update=_apply_preset,
         description="Set the trapezium's priors for a common shape",
     )
     # trapezium priors (X1X2 parallel to X3X4)
-    use_r: BoolProperty(name="Ratio r known", default=True)
-    r: FloatProperty(name="r", description="|X3X4| / |X1X2| (1 for a parallelogram)", default=1.0, min=1e-6)
-    use_angle: BoolProperty(name="Angle known", default=False)
-    angle_deg: FloatProperty(name="Angle", description="Angle between X1->X3 and X1->X2, degrees", default=90.0, min=0.001, max=179.999)
-    use_t: BoolProperty(name="t known", default=False)
-    t: FloatProperty(name="t", description="|X1X3| / |X1X2|", default=1.0, min=1e-6)
-    isosceles: BoolProperty(name="Isosceles", description="|X1X3| = |X2X4|", default=False)
-    use_length: BoolProperty(name="Length known", default=False)
-    length: FloatProperty(name="Length X1X2", description="|X1X2| in the project's units (fixes the scale)", default=1.0, min=1e-9)
+    use_r: BoolProperty(name="Ratio r known", default=True, update=_prior_changed)
+    r: FloatProperty(name="r", description="|X3X4| / |X1X2| (1 for a parallelogram)", default=1.0, min=1e-6, update=_prior_changed)
+    use_angle: BoolProperty(name="Angle known", default=False, update=_prior_changed)
+    angle_deg: FloatProperty(name="Angle", description="Angle between X1->X3 and X1->X2, degrees", default=90.0, min=0.001, max=179.999, update=_prior_changed)
+    use_t: BoolProperty(name="t known", default=False, update=_prior_changed)
+    t: FloatProperty(name="t", description="|X1X3| / |X1X2|", default=1.0, min=1e-6, update=_prior_changed)
+    isosceles: BoolProperty(name="Isosceles", description="|X1X3| = |X2X4|", default=False, update=_prior_changed)
+    use_length: BoolProperty(name="Length known", default=False, update=_prior_changed)
+    length: FloatProperty(name="Length X1X2", description="|X1X2| in the project's units (fixes the scale)", default=1.0, min=1e-9, update=_prior_changed)
     # box priors
-    use_angle_ab: BoolProperty(name="ab known", default=False)
-    angle_ab: FloatProperty(name="Angle ab", default=90.0, min=0.001, max=179.999)
-    use_angle_bc: BoolProperty(name="bc known", default=False)
-    angle_bc: FloatProperty(name="Angle bc", default=90.0, min=0.001, max=179.999)
-    use_angle_ca: BoolProperty(name="ca known", default=False)
-    angle_ca: FloatProperty(name="Angle ca", default=90.0, min=0.001, max=179.999)
-    use_length_a: BoolProperty(name="a known", default=False)
-    length_a: FloatProperty(name="Length a", default=1.0, min=1e-9)
-    use_length_b: BoolProperty(name="b known", default=False)
-    length_b: FloatProperty(name="Length b", default=1.0, min=1e-9)
-    use_length_c: BoolProperty(name="c known", default=False)
-    length_c: FloatProperty(name="Length c", default=1.0, min=1e-9)
-    use_ratio_b_a: BoolProperty(name="b/a known", default=False)
-    ratio_b_a: FloatProperty(name="b/a", default=1.0, min=1e-9)
-    use_ratio_c_a: BoolProperty(name="c/a known", default=False)
-    ratio_c_a: FloatProperty(name="c/a", default=1.0, min=1e-9)
-    use_ratio_c_b: BoolProperty(name="c/b known", default=False)
-    ratio_c_b: FloatProperty(name="c/b", default=1.0, min=1e-9)
+    use_angle_ab: BoolProperty(name="ab known", default=False, update=_prior_changed)
+    angle_ab: FloatProperty(name="Angle ab", default=90.0, min=0.001, max=179.999, update=_prior_changed)
+    use_angle_bc: BoolProperty(name="bc known", default=False, update=_prior_changed)
+    angle_bc: FloatProperty(name="Angle bc", default=90.0, min=0.001, max=179.999, update=_prior_changed)
+    use_angle_ca: BoolProperty(name="ca known", default=False, update=_prior_changed)
+    angle_ca: FloatProperty(name="Angle ca", default=90.0, min=0.001, max=179.999, update=_prior_changed)
+    use_length_a: BoolProperty(name="a known", default=False, update=_prior_changed)
+    length_a: FloatProperty(name="Length a", default=1.0, min=1e-9, update=_prior_changed)
+    use_length_b: BoolProperty(name="b known", default=False, update=_prior_changed)
+    length_b: FloatProperty(name="Length b", default=1.0, min=1e-9, update=_prior_changed)
+    use_length_c: BoolProperty(name="c known", default=False, update=_prior_changed)
+    length_c: FloatProperty(name="Length c", default=1.0, min=1e-9, update=_prior_changed)
+    use_ratio_b_a: BoolProperty(name="b/a known", default=False, update=_prior_changed)
+    ratio_b_a: FloatProperty(name="b/a", default=1.0, min=1e-9, update=_prior_changed)
+    use_ratio_c_a: BoolProperty(name="c/a known", default=False, update=_prior_changed)
+    ratio_c_a: FloatProperty(name="c/a", default=1.0, min=1e-9, update=_prior_changed)
+    use_ratio_c_b: BoolProperty(name="c/b known", default=False, update=_prior_changed)
+    ratio_c_b: FloatProperty(name="c/b", default=1.0, min=1e-9, update=_prior_changed)
 
     marks: CollectionProperty(type=TRAPEZE_PG_mark)
     exact: StringProperty(options={"HIDDEN"})
@@ -224,14 +231,14 @@ PRINCIPAL_POINT_MODES = [
 class TRAPEZE_PG_camera(PropertyGroup):
     """A camera body (intrinsics shared by the photos naming it); ``name`` is its id."""
 
-    skew_known: BoolProperty(name="Skew known", default=True)
-    skew: FloatProperty(name="Skew", description="K[0][1] in pixels (almost always 0)", default=0.0)
-    aspect_known: BoolProperty(name="Aspect known", default=True)
-    aspect: FloatProperty(name="Aspect fv/fu", description="Pixel aspect fv / fu (1: square pixels)", default=1.0, min=1e-6)
-    principal_point: EnumProperty(name="Principal point", items=PRINCIPAL_POINT_MODES, default="CENTER")
-    principal_point_px: FloatVectorProperty(name="Principal point", size=2, description="u0, v0 in pixels")
-    focal_known: BoolProperty(name="Focal known", default=False)
-    focal_px: FloatProperty(name="Focal (px)", description="fu in pixels", default=1000.0, min=1e-6)
+    skew_known: BoolProperty(name="Skew known", default=True, update=_prior_changed)
+    skew: FloatProperty(name="Skew", description="K[0][1] in pixels (almost always 0)", default=0.0, update=_prior_changed)
+    aspect_known: BoolProperty(name="Aspect known", default=True, update=_prior_changed)
+    aspect: FloatProperty(name="Aspect fv/fu", description="Pixel aspect fv / fu (1: square pixels)", default=1.0, min=1e-6, update=_prior_changed)
+    principal_point: EnumProperty(name="Principal point", items=PRINCIPAL_POINT_MODES, default="CENTER", update=_prior_changed)
+    principal_point_px: FloatVectorProperty(name="Principal point", size=2, description="u0, v0 in pixels", update=_prior_changed)
+    focal_known: BoolProperty(name="Focal known", default=False, update=_prior_changed)
+    focal_px: FloatProperty(name="Focal (px)", description="fu in pixels", default=1000.0, min=1e-6, update=_prior_changed)
     implicit: BoolProperty(
         name="Photo's own camera", default=False,
         description="Made for a photo that names no camera body (not written to the file while at defaults)",
@@ -253,7 +260,9 @@ class TRAPEZE_PG_photo(PropertyGroup):
     image: StringProperty(name="Image", description="Path as written in the project file (relative to it)")
     filepath: StringProperty(name="Image file", subtype="FILE_PATH", description="The image file, resolved")
     size: IntVectorProperty(name="Size", size=2, min=1, default=(1, 1), description="Width, height in pixels")
-    camera: StringProperty(name="Camera body", description="Id of the camera body (intrinsics) of this photo")
+    camera: StringProperty(
+        name="Camera body", description="Id of the camera body (intrinsics) of this photo", update=_prior_changed
+    )
     pixel_aspect: FloatVectorProperty(
         name="Pixel aspect", size=2, default=(1.0, 1.0), min=1.0,
         description="Render pixel aspect x, y this photo's camera needs (set by a solve)",

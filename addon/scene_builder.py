@@ -400,8 +400,24 @@ def _shape_object(coll, sid: str, warnings: list):
         ob[PROP] = tag
         coll.objects.link(ob)
         if ob.name != sid:
-            warnings.append(f"shape {sid!r}: an object of that name exists outside the Trapeze collection; its mesh is called {ob.name!r}")
+            warnings.append(_name_clash(coll, sid, ob.name))
     return ob
+
+
+def _name_clash(coll, sid: str, got: str) -> str:
+    """Why the shape's new object is not called ``sid``: say what really holds the name."""
+    other = bpy.data.objects.get(sid)
+    if other is None:  # no object has the name: Blender cut it (63 bytes before 5.0, 255 since)
+        return f"shape {sid!r}: the id is longer than a Blender name; its mesh is called {got!r}"
+    where = "in the Trapeze collection" if other.name in coll.objects else "outside the Trapeze collection"
+    tag = other.get(PROP)
+    if other.type == "CAMERA" and getattr(other, "trapeze", None) is not None and other.trapeze.photo_id:
+        what = f"the camera of photo {other.trapeze.photo_id!r}"
+    elif isinstance(tag, str) and tag.startswith("shape:"):
+        what = f"the mesh of shape {tag[len('shape:'):]!r}"
+    else:
+        what = f"an object of yours ({other.type.lower()})"
+    return f"shape {sid!r}: {what}, {where}, is already called {sid!r}; the shape's mesh is called {got!r}"
 
 
 def _set_mesh(ob, m: tx.Mesh, materials: list, face_slots: list, uvs=None) -> None:
@@ -435,7 +451,13 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     tz = scene.trapeze
     warnings = list(plan.warnings)
     if apply_result:
-        bridge.apply_result(scene, plan.result)
+        restored = bridge.apply_result(scene, plan.result)
+    else:
+        restored = [p.name for p in tz.photos if p.name in plan.result.photos and bridge.camera_missing(p)]
+        for p in tz.photos:
+            if p.name in restored:
+                bridge.restore_photo_camera(scene, p)
+    warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)
     cameras = []
     photos = [p for p in tz.photos if p.name in plan.result.photos]

@@ -8,12 +8,25 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         (replaces its Trapeze data; images
                                         relative to the file; a missing image is
                                         a WARNING, the photo is kept). Also in
-                                        File > Import.
+                                        File > Import. Refused before the scene
+                                        changes: any file the core cannot read
+                                        ("could not read FILE: reason"), an id
+                                        with a NUL or a lone surrogate, a photo
+                                        size outside Blender's 4 to 65536
+                                        pixels, an image path over 1023 bytes, a
+                                        prior beyond its property's range. An id
+                                        longer than a Blender name (63 bytes
+                                        before 5.0, 255 since) is kept whole in
+                                        the Trapeze data; only the object named
+                                        after it is cut (a WARNING).
 ``trapeze.export_project(filepath)``    write the scene as a project file
                                         (lossless; image paths made relative to
                                         the new file). Also in File > Export.
 ``trapeze.load_result(filepath)``       apply a trapeze.result file (e.g. from
-                                        the command line) to the photo cameras
+                                        the command line) to the photo cameras:
+                                        all or nothing (finite numbers, R a
+                                        rotation to 1e-6, K upper triangular with
+                                        positive focal lengths, known photo ids)
 ``trapeze.add_photo(filepath, photo_id='', camera='')``
                                         a camera object named after the photo,
                                         the image as a STRETCH background,
@@ -23,6 +36,12 @@ CANCELLED with the scene unchanged; those that change the scene have
 ``trapeze.activate_photo(photo_id='', view=True)``
                                         scene camera, render size, pixel aspect
                                         follow the photo; camera view in the 3D view
+``trapeze.restore_photo_camera(photo_id='')``
+                                        a photo whose camera object was deleted
+                                        gets it back (image, render settings,
+                                        the stored solve's camera); marks and
+                                        priors are kept. Solve, Load Result and
+                                        Build Scene do this too (a WARNING).
 ``trapeze.add_camera(name='camera', assign=False)``, ``trapeze.remove_camera(name='')``
 ``trapeze.add_shape(kind='PARALLELEPIPED'|'TRAPEZIUM', preset='NONE'|'RECTANGLE'|
                     'PARALLELOGRAM'|'RHOMBUS'|'SQUARE', name='')``

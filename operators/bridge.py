@@ -12,6 +12,7 @@ import json
 import os
 
 import bpy
+import numpy as np
 from mathutils import Matrix
 
 from .. import core
@@ -178,7 +179,7 @@ def clear_scene_data(scene) -> None:
     tz.extra = ""
 
 
-def _set_body(c, body: core.CameraBody) -> None:
+def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
     c.skew_known = body.skew is not None
     if body.skew is not None:
         set_exact(c, "skew", body.skew)
@@ -197,7 +198,7 @@ def _set_body(c, body: core.CameraBody) -> None:
     if body.focal_px is not None:
         set_exact(c, "focal_px", body.focal_px)
     c.implicit = bool(body.implicit)
-    c.extra = json.dumps(body.extra) if body.extra else ""
+    c.extra = _dumps_extra(body.extra) if extra is None else extra
 
 
 def set_shape_priors(s, shape) -> None:
@@ -257,7 +258,10 @@ def new_photo_object(scene, photo_id: str, size, image_path: str | None):
     ob.trapeze.photo_id = photo_id
     warning = None
     if ob.name != photo_id:
-        warning = f"photo {photo_id!r}: an object of that name exists, its camera is called {ob.name!r}"
+        if bpy.data.objects.get(photo_id) is None:  # Blender cut the name (63 bytes before 5.0, 255 since)
+            warning = f"photo {photo_id!r}: the id is longer than a Blender name, its camera is called {ob.name!r}"
+        else:
+            warning = f"photo {photo_id!r}: an object of that name exists, its camera is called {ob.name!r}"
     # A first guess until a solve: centre principal point, 50 mm-ish focal, at the origin looking along +Y.
     ob.matrix_world = Matrix(cc.matrix_world_from_pose(
         [[1, 0, 0], [0, 0, -1], [0, 1, 0]], [0, 0, 0]).tolist())
@@ -277,25 +281,150 @@ def new_photo_object(scene, photo_id: str, size, image_path: str | None):
     return ob, warning
 
 
-def load_project_into_scene(scene, project: core.Project) -> list:
-    """Put a validated project into the scene (replacing its Trapeze data). Returns warnings."""
+# ----------------------------------------------------------------------------- what Blender can hold
+
+#: Render resolution Blender accepts per side (``RenderSettings.resolution_x``'s hard range).
+MIN_RESOLUTION, MAX_RESOLUTION = 4, 65536
+#: Bytes of a file path Blender keeps (``FILE_MAX`` less the terminating NUL).
+MAX_PATH_BYTES = 1023
+#: Blender's largest pixel aspect (``RenderSettings.pixel_aspect_x``): fv / fu must lie within its inverse and it.
+MAX_PIXEL_ASPECT = 200.0
+
+
+def check_blender_text(where: str, text: str, fix: str) -> None:
+    """Refuse a string Blender would fail on (a lone surrogate) or silently cut (a NUL): raises ProjectFormatError.
+
+    Length is not refused: ids are kept whole in the Trapeze properties (which
+    have no length limit); only an object named after one is cut to Blender's
+    name limit (63 bytes before Blender 5.0, 255 since), with a warning.
+    """
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise core.ProjectFormatError(
+            f"{where}: {text!r} holds a lone surrogate (a \\ud800-\\udfff escape without its pair), which Blender "
+            f"cannot store: {fix}",
+            field=where,
+        ) from None
+    if "\x00" in text:
+        raise core.ProjectFormatError(
+            f"{where}: {text!r} contains a NUL character, at which Blender would cut it: {fix}", field=where
+        )
+
+
+def _check_stored_number(where: str, group, prop: str, value: float) -> None:
+    """A number kept in a (single precision) Blender property must fit its range, or Blender clamps it silently."""
+    rna = group.bl_rna.properties[prop]
+    lo, hi = rna.hard_min, rna.hard_max
+    if not lo <= value <= hi:
+        raise core.ProjectFormatError(
+            f"{where}: {value:g} is outside what the add-on can store ({lo:g} to {hi:g}): "
+            + ("check the angle" if "angle" in prop else "check the value" if group.__name__ == "TRAPEZE_PG_camera"
+               else "express the project in other units, or solve it with `trapeze solve` and load the result"),
+            field=where,
+        )
+
+
+def _check_priors(project: core.Project) -> None:
+    from ..addon.properties import TRAPEZE_PG_camera, TRAPEZE_PG_shape
+
+    for body in project.cameras:
+        where = f"cameras[{body.id!r}]"
+        for prop, value in (("skew", body.skew), ("aspect", body.aspect), ("focal_px", body.focal_px)):
+            if value is not None:
+                _check_stored_number(f"{where}.{prop}", TRAPEZE_PG_camera, prop, value)
+        if isinstance(body.principal_point, tuple):
+            for x in body.principal_point:
+                _check_stored_number(f"{where}.principal_point", TRAPEZE_PG_camera, "principal_point_px", x)
+    for shape in project.shapes:
+        where = f"shapes[{shape.id!r}].known"
+        if shape.kind == "trapezium":
+            for prop, value in (("r", shape.r), ("angle_deg", shape.angle_deg), ("t", shape.t),
+                                ("length", shape.length)):
+                if value is not None:
+                    _check_stored_number(f"{where}.{prop}", TRAPEZE_PG_shape, prop, value)
+        else:
+            for (group, key), (_flag, prop) in BOX_PRIORS.items():
+                value = getattr(shape, group).get(key)
+                if value is not None:
+                    _check_stored_number(f"{where}.{group}.{key}", TRAPEZE_PG_shape, prop, value)
+
+
+def _dumps_extra(extra) -> str:
+    return json.dumps(extra) if extra else ""
+
+
+def prepare_project_for_scene(project: core.Project, source: str = "project") -> dict:
+    """Everything of :func:`load_project_into_scene` that can fail, done before the scene changes.
+
+    Raises core.ProjectFormatError (``source: field: problem: fix``); returns
+    the serialised unknown fields (which can fail on their own: a deeply nested one).
+    """
+    try:
+        return _prepare(project)
+    except core.ProjectFormatError as e:
+        raise core.ProjectFormatError(f"{source}: {e}", field=e.field) from None
+
+
+def _prepare(project: core.Project) -> dict:
     for shape in project.shapes:
         if shape.kind not in ("trapezium", "parallelepiped"):
-            # Checked before anything changes: the scene stays as it was.
             raise core.ProjectFormatError(
                 f"shapes[{shape.id!r}].kind: {shape.kind!r} shapes cannot be edited in Blender yet: solve this "
                 "project with `trapeze solve` and load the result, or remove the shape"
             )
+    check_blender_text("units", project.units, "give a plain unit name such as \"m\"")
+    for body in project.cameras:
+        check_blender_text(f"cameras[{body.id!r}].id", body.id, "rename the camera body")
+    for photo in project.photos:
+        where = f"photos[{photo.id!r}]"
+        check_blender_text(f"{where}.id", photo.id, "rename the photo (and its marks' keys)")
+        w, h = photo.size
+        if not (MIN_RESOLUTION <= w <= MAX_RESOLUTION and MIN_RESOLUTION <= h <= MAX_RESOLUTION):
+            raise core.ProjectFormatError(
+                f"{where}.size: {w}x{h} is outside what Blender renders ({MIN_RESOLUTION} to {MAX_RESOLUTION} "
+                "pixels a side): check the photo's size",
+                field=f"{where}.size",
+            )
+        if photo.image is not None:
+            check_blender_text(f"{where}.image", photo.image, "fix the image path")
+            path = project.image_path(photo) or ""
+            check_blender_text(f"{where}.image", path, "move the project and its images to a plainer folder")
+            if len(path.encode("utf-8")) > MAX_PATH_BYTES:
+                raise core.ProjectFormatError(
+                    f"{where}.image: the path {path[:40]}... is {len(path.encode('utf-8'))} bytes, longer than "
+                    f"Blender's {MAX_PATH_BYTES}: move the project and its images to a shorter path",
+                    field=f"{where}.image",
+                )
+    for shape in project.shapes:
+        check_blender_text(f"shapes[{shape.id!r}].id", shape.id, "rename the shape")
+    _check_priors(project)
+    return {
+        "project": _dumps_extra(project.extra),
+        "photos": {p.id: _dumps_extra(p.extra) for p in project.photos},
+        "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(s.known_extra)) for s in project.shapes},
+        "cameras": {c.id: _dumps_extra(c.extra) for c in project.cameras},
+    }
+
+
+def load_project_into_scene(scene, project: core.Project, prepared: dict | None = None) -> list:
+    """Put a validated project into the scene (replacing its Trapeze data). Returns warnings.
+
+    Everything that can fail (:func:`prepare_project_for_scene`) runs before
+    the old data is cleared, so a refusal leaves the scene as it was.
+    """
+    if prepared is None:
+        prepared = prepare_project_for_scene(project)
     warnings = list(project.warnings)
     clear_scene_data(scene)
     tz = scene.trapeze
     tz.units = project.units
     tz.project_dir = project.base_dir or ""
-    tz.extra = json.dumps(project.extra) if project.extra else ""
+    tz.extra = prepared["project"]
     for body in project.cameras:
         c = tz.cameras.add()
         c.name = body.id
-        _set_body(c, body)
+        _set_body(c, body, prepared["cameras"][body.id])
     for photo in project.photos:
         p = tz.photos.add()
         p.name = photo.id
@@ -304,7 +433,7 @@ def load_project_into_scene(scene, project: core.Project) -> list:
         p.filepath = path or ""
         p.size = photo.size
         p.camera = photo.camera
-        p.extra = json.dumps(photo.extra) if photo.extra else ""
+        p.extra = prepared["photos"][photo.id]
         if path and not os.path.isfile(path):
             warnings.append(f"photo {photo.id!r}: image {photo.image} not found (looked in {path}): kept without its picture")
             path = None
@@ -318,8 +447,7 @@ def load_project_into_scene(scene, project: core.Project) -> list:
         set_shape_priors(s, shape)
         for pid, marks in shape.marks.items():
             set_marks(s, pid, marks)
-        s.extra = json.dumps(shape.extra) if shape.extra else ""
-        s.known_extra = json.dumps(shape.known_extra) if shape.known_extra else ""
+        s.extra, s.known_extra = prepared["shapes"][shape.id]
     tz.active_shape = 0 if len(tz.shapes) else -1
     tz.active_camera = 0 if len(tz.cameras) else -1
     tz.active_photo = 0
@@ -340,50 +468,158 @@ def stored_result(scene):
         return None
 
 
-def check_result_fits(scene, result) -> None:
-    """Raise a TrapezeError if the result names photos the scene does not have."""
+def check_result_fits(scene, result, source: str = "result") -> None:
+    """Raise a TrapezeError unless the whole result can be applied to this scene.
+
+    The result must name only the scene's photos and hold, for each, a camera
+    Blender can show: finite numbers, R a rotation (orthonormal, det +1, to
+    1e-6), K upper triangular with K[2][2] = 1 and positive focal lengths
+    within Blender's range; every shape's corners finite. A photo whose camera
+    object was deleted is not refused: :func:`apply_result` makes it again.
+    """
     tz = scene.trapeze
     missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
     if missing:
         raise core.ProjectFormatError(
-            f"the result names photos {', '.join(missing)} that this scene does not have: "
+            f"{source}: the result names photos {', '.join(map(repr, missing))} that this scene does not have: "
             "import the project it was solved from first"
         )
-    for pid in result.photos:
-        p = tz.photos[pid]
-        if p.object is None or p.object.type != "CAMERA":
-            raise core.ProjectFormatError(f"photo {pid!r} has no camera object: import the project again")
+    for pid, pr in result.photos.items():
+        _check_photo_result(f"{source}: photos[{pid!r}]", pr, tuple(tz.photos[pid].size))
+    for sid, sr in result.shapes.items():
+        where = f"{source}: shapes[{sid!r}].corners"
+        try:
+            X = np.array(list(sr.corners.values()) if isinstance(sr.corners, dict) else sr.corners, float)
+        except (TypeError, ValueError):
+            X = np.array([np.nan])
+        want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)
+        if X.shape != want or not np.all(np.isfinite(X)):
+            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: solve the project again")
 
 
-def apply_result(scene, result, *, store: bool = True) -> None:
+def _matrix(where: str, value, shape) -> np.ndarray:
+    try:
+        a = np.array(value, float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != shape:
+        raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: solve the project again")
+    if not np.all(np.isfinite(a)):
+        raise core.ProjectFormatError(f"{where}: holds a number that is not finite: solve the project again")
+    return a
+
+
+def _check_photo_result(where: str, pr, size) -> None:
+    K = _matrix(f"{where}.K", pr.K, (3, 3))
+    R = _matrix(f"{where}.R", pr.R, (3, 3))
+    _matrix(f"{where}.t", pr.t, (3,))
+    if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
+        raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: solve the project again")
+    # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
+    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    det = float(np.linalg.det(R))
+    if off > 1e-6 or abs(det - 1.0) > 1e-6:
+        raise core.ProjectFormatError(
+            f"{where}.R: not a rotation (|R R^T - I| = {off:.2g}, det {det:.6g}; "
+            "a rotation has 0 and 1 to 1e-6): solve the project again"
+        )
+    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1.0) > 1e-9:
+        raise core.ProjectFormatError(
+            f"{where}.K: not [[fu, s, u0], [0, fv, v0], [0, 0, 1]]: solve the project again"
+        )
+    fu, fv = K[0, 0], K[1, 1]
+    if not (fu > 0 and fv > 0):
+        raise core.ProjectFormatError(f"{where}.K: focal lengths fu = {fu:g}, fv = {fv:g} px must be positive: "
+                                      "solve the project again")
+    if not 1.0 / MAX_PIXEL_ASPECT <= fv / fu <= MAX_PIXEL_ASPECT:
+        raise core.ProjectFormatError(
+            f"{where}.K: fv / fu = {fv / fu:.4g} is beyond Blender's pixel aspect (1/{MAX_PIXEL_ASPECT:g} to "
+            f"{MAX_PIXEL_ASPECT:g}): check the aspect prior and solve again"
+        )
+    # Blender's lens is at least 1 mm: with the 36 mm sensor that is fu >= W / 36 (a view over 173 degrees wide)
+    if fu * cc.DEFAULT_SENSOR_WIDTH / size[0] < 1.0:
+        raise core.ProjectFormatError(
+            f"{where}.K: fu = {fu:g} px is a view wider than a Blender camera shows (at least {size[0] / 36:.3g} "
+            f"px for this {size[0]} px wide photo): check the focal prior and solve again"
+        )
+
+
+def restore_photo_camera(scene, p):
+    """Give photo ``p`` its camera object again (after the user deleted it): returns (object, warning).
+
+    An object still held by the photo but in no scene (``object.delete`` keeps
+    it while the photo refers to it) is linked back; otherwise a new one is
+    made with the image and, when the scene's result solved the photo, its
+    camera. Marks, priors and the result are untouched.
+    """
+    ob = p.object
+    warning = None
+    if ob is not None and ob.type == "CAMERA":
+        if not ob.users_scene:
+            scene.collection.objects.link(ob)
+    else:
+        path = bpy.path.abspath(p.filepath) if p.filepath else None
+        ob, warning = new_photo_object(scene, p.name, tuple(p.size), path if path and os.path.isfile(path) else None)
+        p.object = ob
+        pr = stored_result_photo(scene, p.name)
+        if pr is not None:
+            _set_camera(p, pr)
+    if scene.trapeze.active() == p:
+        activate_photo(scene, scene.trapeze.active_photo)
+    return ob, warning
+
+
+def stored_result_photo(scene, pid: str):
+    res = stored_result(scene)
+    return None if res is None else res.photos.get(pid)
+
+
+def camera_missing(p) -> bool:
+    ob = p.object
+    return ob is None or ob.type != "CAMERA" or not ob.users_scene
+
+
+def _set_camera(p, pr) -> None:
+    ob = p.object
+    bc = cc.blender_camera_from_opencv(pr.K, pr.R, pr.t, tuple(p.size), sensor_width=cc.DEFAULT_SENSOR_WIDTH)
+    cam = ob.data
+    cam.type = "PERSP"
+    cam.sensor_fit = bc.sensor_fit
+    cam.sensor_width = bc.sensor_width
+    cam.lens_unit = "MILLIMETERS"
+    cam.lens = bc.lens
+    cam.shift_x = bc.shift_x
+    cam.shift_y = bc.shift_y
+    p.pixel_aspect = (bc.pixel_aspect_x, bc.pixel_aspect_y)
+    ob.matrix_world = Matrix(bc.matrix_world.tolist())
+
+
+def apply_result(scene, result, *, store: bool = True) -> list:
     """Set each solved photo's camera (lens, sensor, shift, pose) and pixel aspect from the result.
 
-    Never touches the scene's units. Call :func:`check_result_fits` first.
+    Checks the whole result first (:func:`check_result_fits`), so a bad one
+    moves no camera. A solved photo whose camera object was deleted gets a new
+    one; returns the ids of those photos. Never touches the scene's units.
     """
+    check_result_fits(scene, result)
     tz = scene.trapeze
+    restored = []
+    for p in tz.photos:
+        if p.name in result.photos and camera_missing(p):
+            restore_photo_camera(scene, p)
+            restored.append(p.name)
     for p in tz.photos:
         pr = result.photos.get(p.name)
         p.solved = pr is not None
-        if pr is None:
-            continue
-        ob = p.object
-        bc = cc.blender_camera_from_opencv(pr.K, pr.R, pr.t, tuple(p.size), sensor_width=cc.DEFAULT_SENSOR_WIDTH)
-        cam = ob.data
-        cam.type = "PERSP"
-        cam.sensor_fit = bc.sensor_fit
-        cam.sensor_width = bc.sensor_width
-        cam.lens_unit = "MILLIMETERS"
-        cam.lens = bc.lens
-        cam.shift_x = bc.shift_x
-        cam.shift_y = bc.shift_y
-        p.pixel_aspect = (bc.pixel_aspect_x, bc.pixel_aspect_y)
-        ob.matrix_world = Matrix(bc.matrix_world.tolist())
+        if pr is not None:
+            _set_camera(p, pr)
     if store:
         tz.result = json.dumps(core.result_to_dict(result))
         tz.result_stale = False
     active = tz.active()
     if active is not None:
         set_render_for_photo(scene, active)
+    return restored
 
 
 # ----------------------------------------------------------------------------- the active photo

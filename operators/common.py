@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import functools
+import os
+import stat
 
 from .. import core
+
+#: Project and result files above this size are refused unread (a project of a thousand photos is a few MB).
+MAX_INPUT_BYTES = 64 * 2**20
 
 
 def reports_errors(execute):
@@ -30,6 +35,41 @@ def reports_errors(execute):
 
 def fail(message: str):
     raise core.TrapezeError(message)
+
+
+def check_input_file(path: str) -> None:
+    """Refuse, before opening it, a path that is not a readable-sized regular file (a FIFO would block, /dev/zero never end)."""
+    if not path:
+        fail("no file given: pick a Trapeze file (.json)")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        fail(f"{path}: no such file: check the path")
+    except (OSError, ValueError) as e:
+        fail(f"{path}: cannot be read ({getattr(e, 'strerror', None) or e}): check the path")
+    if not stat.S_ISREG(st.st_mode):
+        fail(f"{path}: not a regular file: pick the .json file itself")
+    if st.st_size > MAX_INPUT_BYTES:
+        fail(f"{path}: {st.st_size / 2**20:.0f} MB is too large for a Trapeze file "
+             f"(at most {MAX_INPUT_BYTES // 2**20} MB): is this the right file?")
+
+
+def unreadable(path: str, err: BaseException) -> core.TrapezeError:
+    """The one line for a file the core could not read for a reason it did not foresee.
+
+    Only for the file-input boundary: there any failure is the file's, so it
+    becomes a refusal rather than a traceback.
+    """
+    reason = str(err).strip()
+    if isinstance(err, RecursionError):
+        reason = "it is nested too deeply"
+    elif isinstance(err, MemoryError):
+        reason = "it does not fit in memory"
+    name = type(err).__name__
+    reason = f"{name}: {reason}" if reason and not isinstance(err, (RecursionError, MemoryError)) else reason or name
+    if len(reason) > 160:
+        reason = reason[:157] + "..."
+    return core.ProjectFormatError(f"could not read {path}: {reason}: check the file or write it again")
 
 
 def tz_of(context):

@@ -153,6 +153,30 @@ class TRAPEZE_OT_activate_photo(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class TRAPEZE_OT_restore_photo_camera(bpy.types.Operator):
+    """Make the photo's camera object again (after it was deleted): its image, and its solved camera if any.
+    Marks, priors and the solve are kept"""
+
+    bl_idname = "trapeze.restore_photo_camera"
+    bl_label = "Restore Photo Camera"
+    bl_options = {"REGISTER", "UNDO"}
+
+    photo_id: StringProperty(name="Photo", description="Id of the photo (default: the active one)")
+
+    @reports_errors
+    def execute(self, context) -> set[str]:
+        p = photo_or_active(context, self.photo_id)
+        if not bridge.camera_missing(p):
+            fail(f"photo {p.name!r} has its camera object {p.object.name!r}: nothing to restore")
+        ob, warning = bridge.restore_photo_camera(context.scene, p)
+        if warning:
+            self.report({"WARNING"}, warning)
+        solved = bridge.stored_result_photo(context.scene, p.name) is not None
+        self.report({"INFO"}, f"photo {p.name!r}: camera {ob.name!r} "
+                    + ("restored with its solved camera" if solved else "restored (not solved yet)"))
+        return {"FINISHED"}
+
+
 # ----------------------------------------------------------------------------- camera bodies
 
 
@@ -298,6 +322,7 @@ CLASSES = (
     TRAPEZE_OT_add_photo,
     TRAPEZE_OT_remove_photo,
     TRAPEZE_OT_activate_photo,
+    TRAPEZE_OT_restore_photo_camera,
     TRAPEZE_OT_add_camera,
     TRAPEZE_OT_remove_camera,
     TRAPEZE_OT_add_shape,

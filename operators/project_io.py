@@ -11,7 +11,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
 from . import bridge
-from .common import fail, reports_errors
+from .common import check_input_file, fail, reports_errors, unreadable
 
 
 class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
@@ -27,10 +27,17 @@ class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
     @reports_errors
     def execute(self, context) -> set[str]:
         path = bpy.path.abspath(self.filepath)
-        if not path:
-            fail("no file given: pick a Trapeze project file (.json)")
-        project = core.load_project(path)  # validates everything before the scene changes
-        warnings = bridge.load_project_into_scene(context.scene, project)
+        check_input_file(path)
+        # Everything that can fail runs before the scene changes: reading, the
+        # core's validation, and what Blender itself cannot hold.
+        try:
+            project = core.load_project(path)
+            prepared = bridge.prepare_project_for_scene(project, source=path)
+        except core.TrapezeError:
+            raise
+        except Exception as e:  # the file-input boundary: whatever the file makes fail is the file's
+            raise unreadable(path, e) from None
+        warnings = bridge.load_project_into_scene(context.scene, project, prepared)
         for w in warnings:
             self.report({"WARNING"}, w)
         tz = context.scene.trapeze
@@ -94,16 +101,22 @@ class TRAPEZE_OT_load_result(bpy.types.Operator, ImportHelper):
     @reports_errors
     def execute(self, context) -> set[str]:
         path = bpy.path.abspath(self.filepath)
+        check_input_file(path)
         try:
             with open(path, encoding="utf-8") as f:
                 data = json.load(f)
-        except FileNotFoundError:
-            fail(f"{path}: no such file: check the path")
-        except ValueError as e:
+            result = core.result_from_dict(data, source=path)
+        except core.TrapezeError:
+            raise
+        except ValueError as e:  # also a bad encoding (UnicodeDecodeError)
             fail(f"{path}: not valid JSON ({e}): solve the project again")
-        result = core.result_from_dict(data, source=path)
-        bridge.check_result_fits(context.scene, result)
-        bridge.apply_result(context.scene, result)
+        except Exception as e:  # the file-input boundary, as for Import
+            raise unreadable(path, e) from None
+        # The whole result is checked before any camera moves: applied all or nothing.
+        bridge.check_result_fits(context.scene, result, source=path)
+        restored = bridge.apply_result(context.scene, result)
+        for pid in restored:
+            self.report({"WARNING"}, f"photo {pid!r}: its camera object was missing and was made again")
         self.report({"INFO"}, f"applied {os.path.basename(path)}: {len(result.photos)} cameras")
         return {"FINISHED"}
 
