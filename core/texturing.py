@@ -356,6 +356,7 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
         # samples of every face of the group, once
         face_list = []  # (mesh index in gm, face index, X, w, normal, centre, a corner)
         solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
+        solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
         for mi, m in enumerate(gm):
             for fi in range(len(m.faces)):
                 P = m.face_points(fi)
@@ -364,7 +365,9 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
                 # count towards the face, so a cornice resting on a building is textured where it overhangs.
                 # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
                 if not m.two_sided:
-                    w = np.where(_buried(X, [sl for oi, sl in solids if oi != mi]), 0.0, w)
+                    lo, hi = X.min(axis=0), X.max(axis=0)
+                    near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
+                    w = np.where(_buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
                 face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
         for v in views:
             if v.group != g:
@@ -430,10 +433,7 @@ def _solid_slabs(m: Mesh):
 def _buried(X: np.ndarray, slabs) -> np.ndarray:
     """(N,) bool: the point is inside, or within the contact tolerance of, one of the solids."""
     out = np.zeros(len(X), bool)
-    lo, hi = X.min(axis=0), X.max(axis=0)
-    for normals, offsets, box, eps in slabs:
-        if np.any(box[0] > hi) or np.any(box[1] < lo):
-            continue
+    for normals, offsets, _box, eps in slabs:
         out |= np.all(X @ normals.T - offsets <= eps, axis=1)
     return out
 

@@ -515,6 +515,9 @@ def _check_photo_result(where: str, pr, size) -> None:
     _matrix(f"{where}.t", pr.t, (3,))
     if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
         raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: solve the project again")
+    for k, v in pr.std.items():  # shown in the sidebar: a std is a finite number >= 0, or null (unknown)
+        if v is not None and not (np.isfinite(v) and v >= 0):
+            raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: solve the project again")
     # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
     off = float(np.max(np.abs(R @ R.T - np.eye(3))))
     det = float(np.linalg.det(R))

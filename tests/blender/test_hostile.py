@@ -222,6 +222,7 @@ def _bad_results(good: dict):
     variant("K-lower", ["photos['aniso'].K", "[0, 0, 1]"], lambda ph: ph["aniso"]["K"][2].__setitem__(0, 0.5))
     variant("K-negative-focal", ["photos['aniso'].K", "positive"], lambda ph: ph["aniso"]["K"][1].__setitem__(1, -950.0))
     variant("K-infinite", ["photos['aniso'].K", "not finite"], lambda ph: ph["aniso"]["K"][0].__setitem__(2, float("inf")))
+    variant("nan-std", ["photos['aniso'].std.fu", "nan"], lambda ph: ph["aniso"]["std"].update(fu=float("nan")))
     variant("stranger", ["stranger", "does not have"], lambda ph: ph.update(stranger=ph["aniso"]))
     variant("huge-number", ["bad.result.json"], lambda ph: None)  # replaced by raw text below
     return out
