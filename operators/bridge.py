@@ -641,7 +641,7 @@ def activate_photo(scene, index: int) -> None:
     if not 0 <= index < len(tz.photos):
         return
     p = tz.photos[index]
-    if p.object is not None:
+    if not camera_missing(p):  # a deleted camera is not made the scene's (Restore Photo Camera brings it back)
         scene.camera = p.object
     set_render_for_photo(scene, p)
 

@@ -370,8 +370,6 @@ def _prior_edits():
 
 def test_every_prior_edit_marks_the_solve_stale(solved, bscene):
     tz = bscene.trapeze
-    from trapeze.addon import properties  # noqa: F401  (only the names are compared)
-
     edits = _prior_edits()
     for coll, item, prop, value in edits:
         pg = getattr(tz, coll)[item]
