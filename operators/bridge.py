@@ -468,7 +468,7 @@ def stored_result(scene):
         return None
 
 
-def check_result_fits(scene, result, source: str = "result") -> None:
+def check_result_fits(scene, result, source: str | None = None) -> None:
     """Raise a TrapezeError unless the whole result can be applied to this scene.
 
     The result must name only the scene's photos and hold, for each, a camera
@@ -477,6 +477,9 @@ def check_result_fits(scene, result, source: str = "result") -> None:
     within Blender's range; every shape's corners finite. A photo whose camera
     object was deleted is not refused: :func:`apply_result` makes it again.
     """
+    # a result file (Load Result) or the solver's own answer (Solve, Build Scene)
+    fix = "solve the project again" if source else "check the priors and marks, and solve again"
+    source = source or "the solution"
     tz = scene.trapeze
     missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
     if missing:
@@ -485,7 +488,7 @@ def check_result_fits(scene, result, source: str = "result") -> None:
             "import the project it was solved from first"
         )
     for pid, pr in result.photos.items():
-        _check_photo_result(f"{source}: photos[{pid!r}]", pr, tuple(tz.photos[pid].size))
+        _check_photo_result(f"{source}: photos[{pid!r}]", pr, tuple(tz.photos[pid].size), fix)
     for sid, sr in result.shapes.items():
         where = f"{source}: shapes[{sid!r}].corners"
         try:
@@ -494,46 +497,46 @@ def check_result_fits(scene, result, source: str = "result") -> None:
             X = np.array([np.nan])
         want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)
         if X.shape != want or not np.all(np.isfinite(X)):
-            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: solve the project again")
+            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: {fix}")
 
 
-def _matrix(where: str, value, shape) -> np.ndarray:
+def _matrix(where: str, value, shape, fix: str) -> np.ndarray:
     try:
         a = np.array(value, float)
     except (TypeError, ValueError):
         a = None
     if a is None or a.shape != shape:
-        raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: solve the project again")
+        raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: {fix}")
     if not np.all(np.isfinite(a)):
-        raise core.ProjectFormatError(f"{where}: holds a number that is not finite: solve the project again")
+        raise core.ProjectFormatError(f"{where}: holds a number that is not finite: {fix}")
     return a
 
 
-def _check_photo_result(where: str, pr, size) -> None:
-    K = _matrix(f"{where}.K", pr.K, (3, 3))
-    R = _matrix(f"{where}.R", pr.R, (3, 3))
-    _matrix(f"{where}.t", pr.t, (3,))
+def _check_photo_result(where: str, pr, size, fix: str) -> None:
+    K = _matrix(f"{where}.K", pr.K, (3, 3), fix)
+    R = _matrix(f"{where}.R", pr.R, (3, 3), fix)
+    _matrix(f"{where}.t", pr.t, (3,), fix)
     if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
-        raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: solve the project again")
+        raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: {fix}")
     for k, v in pr.std.items():  # shown in the sidebar: a std is a finite number >= 0, or null (unknown)
         if v is not None and not (np.isfinite(v) and v >= 0):
-            raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: solve the project again")
+            raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: {fix}")
     # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
     off = float(np.max(np.abs(R @ R.T - np.eye(3))))
     det = float(np.linalg.det(R))
     if off > 1e-6 or abs(det - 1.0) > 1e-6:
         raise core.ProjectFormatError(
             f"{where}.R: not a rotation (|R R^T - I| = {off:.2g}, det {det:.6g}; "
-            "a rotation has 0 and 1 to 1e-6): solve the project again"
+            f"a rotation has 0 and 1 to 1e-6): {fix}"
         )
     if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1.0) > 1e-9:
         raise core.ProjectFormatError(
-            f"{where}.K: not [[fu, s, u0], [0, fv, v0], [0, 0, 1]]: solve the project again"
+            f"{where}.K: not [[fu, s, u0], [0, fv, v0], [0, 0, 1]]: {fix}"
         )
     fu, fv = K[0, 0], K[1, 1]
     if not (fu > 0 and fv > 0):
         raise core.ProjectFormatError(f"{where}.K: focal lengths fu = {fu:g}, fv = {fv:g} px must be positive: "
-                                      "solve the project again")
+                                      f"{fix}")
     if not 1.0 / MAX_PIXEL_ASPECT <= fv / fu <= MAX_PIXEL_ASPECT:
         raise core.ProjectFormatError(
             f"{where}.K: fv / fu = {fv / fu:.4g} is beyond Blender's pixel aspect (1/{MAX_PIXEL_ASPECT:g} to "

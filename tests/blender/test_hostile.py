@@ -110,6 +110,8 @@ def _bad_projects(doc):
     variant("tiny-length", ["lengths.a", "units"],
             lambda d: d["shapes"][0]["known"]["lengths"].update(a=1e-12))
     variant("huge-focal", ["focal_px", "outside what the add-on can store", "check the value"], lambda d: d["cameras"][0].update(focal_px=1e39))
+    variant("huge-principal-point", ["cameras['land-body'].principal_point", "check the value"],
+            lambda d: d["cameras"][0].update(principal_point=[1e39, 384.0]))
     variant("kind-object", ["bad.json"], lambda d: d["shapes"][0].update(kind={}))
     variant("400-digit-mark", ["bad.json"], lambda d: None)  # replaced below by raw text
     nested = "[" * 1000 + "]" * 1000
@@ -177,6 +179,21 @@ def test_files_that_are_not_regular_files_are_refused_unread(solved, bscene, tmp
         with pytest.raises(RuntimeError, match="not a regular file"):
             op(filepath=str(tmp_path))
     assert full_snapshot(bscene) == before
+
+
+def test_priors_within_range_are_imported_exactly(bscene, tmp_path):
+    """The range checks refuse only what Blender would clamp: a known principal point and tiny skew pass."""
+    import bpy
+
+    path, _, _ = scenes.write_project(str(tmp_path), images=True)
+    doc = scenes.load_json(path)
+    doc["cameras"][0].update(principal_point=[512.125, 383.0625], skew=1e-300, focal_px=1e30)
+    p2 = _write(tmp_path, "ok.json", doc)
+    assert bpy.ops.trapeze.import_project(filepath=p2) == {"FINISHED"}
+    out = str(tmp_path / "again.json")
+    assert bpy.ops.trapeze.export_project(filepath=out) == {"FINISHED"}
+    assert scenes.load_json(out)["cameras"][0]["principal_point"] == [512.125, 383.0625]
+    assert core.project_to_dict(core.load_project(out)) == core.project_to_dict(core.load_project(p2))
 
 
 def test_an_id_longer_than_a_blender_name_is_kept_whole(bscene, tmp_path):
@@ -417,3 +434,19 @@ def test_a_shape_named_like_a_photo_says_what_clashes(bscene, tmp_path, extmod):
     user = [w for w in report.warnings if w.startswith("shape 'house'")]
     assert user == ["shape 'house': an object of yours (empty), outside the Trapeze collection, is already called "
                     "'house'; the shape's mesh is called 'house.001'"]
+
+
+def test_an_implausible_solution_moves_no_camera(solved, bscene, monkeypatch):
+    """Solve and Build apply the solver's answer through the same checks as Load Result."""
+    import bpy
+
+    path, project, truth = solved
+    bad = scenes.truth_result(project, truth)
+    bad.photos["aniso"].K = bad.photos["aniso"].K @ np.diag([-1.0, 1.0, 1.0])  # f = -950: a solve gone wrong
+    monkeypatch.setattr(sys.modules[f"{EXT}.core"], "solve", lambda *a, **k: bad)
+    before = full_snapshot(bscene)
+    for op in (bpy.ops.trapeze.solve, lambda: bpy.ops.trapeze.build_scene(solve=True)):
+        with pytest.raises(RuntimeError, match=r"the solution: photos\['aniso'\]\.K: focal lengths .* must be "
+                                               r"positive: check the priors and marks, and solve again"):
+            op()
+        assert full_snapshot(bscene) == before
