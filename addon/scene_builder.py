@@ -451,12 +451,13 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     tz = scene.trapeze
     warnings = list(plan.warnings)
     if apply_result:
-        restored = bridge.apply_result(scene, plan.result)
+        restored = bridge.apply_result(scene, plan.result)  # remakes deleted photo cameras too
     else:
-        restored = [p.name for p in tz.photos if p.name in plan.result.photos and bridge.camera_missing(p)]
+        restored = []
         for p in tz.photos:
-            if p.name in restored:
+            if p.name in plan.result.photos and bridge.camera_missing(p):
                 bridge.restore_photo_camera(scene, p)
+                restored.append(p.name)
     warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)
     cameras = []

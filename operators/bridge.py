@@ -564,10 +564,12 @@ def restore_photo_camera(scene, p):
         if not ob.users_scene:
             scene.collection.objects.link(ob)
     else:
+        pr = stored_result_photo(scene, p.name)
+        if pr is not None:  # checked before anything is made (a .blend may hold a result of an older version)
+            _check_photo_result(f"the stored solution: photos[{p.name!r}]", pr, tuple(p.size), "solve again")
         path = bpy.path.abspath(p.filepath) if p.filepath else None
         ob, warning = new_photo_object(scene, p.name, tuple(p.size), path if path and os.path.isfile(path) else None)
         p.object = ob
-        pr = stored_result_photo(scene, p.name)
         if pr is not None:
             _set_camera(p, pr)
     if scene.trapeze.active() == p:

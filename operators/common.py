@@ -60,13 +60,13 @@ def unreadable(path: str, err: BaseException) -> core.TrapezeError:
     Only for the file-input boundary: there any failure is the file's, so it
     becomes a refusal rather than a traceback.
     """
-    reason = str(err).strip()
     if isinstance(err, RecursionError):
         reason = "it is nested too deeply"
     elif isinstance(err, MemoryError):
         reason = "it does not fit in memory"
-    name = type(err).__name__
-    reason = f"{name}: {reason}" if reason and not isinstance(err, (RecursionError, MemoryError)) else reason or name
+    else:
+        text = str(err).strip()
+        reason = f"{type(err).__name__}: {text}" if text else type(err).__name__
     if len(reason) > 160:
         reason = reason[:157] + "..."
     return core.ProjectFormatError(f"could not read {path}: {reason}: check the file or write it again")
