@@ -35,7 +35,7 @@ def full_snapshot(scene):
     tz = scene.trapeze
     cams = {}
     for ob in bpy.data.objects:
-        d = [ob.name, [list(r) for r in ob.matrix_world], list(ob.users_collection and [c.name for c in ob.users_collection])]
+        d = [ob.name, [list(r) for r in ob.matrix_world], [c.name for c in ob.users_collection]]
         if ob.type == "CAMERA":
             c = ob.data
             d += [c.lens, c.sensor_width, c.shift_x, c.shift_y, c.sensor_fit,
@@ -113,14 +113,14 @@ def _bad_projects(doc):
     variant("huge-principal-point", ["cameras['land-body'].principal_point", "check the value"],
             lambda d: d["cameras"][0].update(principal_point=[1e39, 384.0]))
     variant("kind-object", ["bad.json"], lambda d: d["shapes"][0].update(kind={}))
-    variant("400-digit-mark", ["bad.json"], lambda d: None)  # replaced below by raw text
+    # raw texts: what json.dumps cannot write (the refusal's wording is the core's; the file is named either way)
     nested = "[" * 1000 + "]" * 1000
     raw = json.dumps(doc).replace('"units": "m"', f'"units": "m", "deep": {nested}', 1)
     out.append(("deeply-nested-extra", raw, ["bad.json"]))
-    big = json.dumps(doc)
     first = doc["shapes"][0]["marks"]["land"]["000"]
-    big = big.replace(json.dumps(first), "[" + "9" * 400 + ", 10.0]", 1)
-    out[[n for n, *_ in out].index("400-digit-mark")] = ("400-digit-mark", big, ["bad.json"])
+    big = json.dumps(doc).replace(json.dumps(first), "[" + "9" * 400 + ", 10.0]", 1)
+    assert big != json.dumps(doc)
+    out.append(("400-digit-mark", big, ["bad.json"]))
     return out
 
 
@@ -241,7 +241,6 @@ def _bad_results(good: dict):
     variant("K-infinite", ["photos['aniso'].K", "not finite"], lambda ph: ph["aniso"]["K"][0].__setitem__(2, float("inf")))
     variant("nan-std", ["photos['aniso'].std.fu", "nan"], lambda ph: ph["aniso"]["std"].update(fu=float("nan")))
     variant("stranger", ["stranger", "does not have"], lambda ph: ph.update(stranger=ph["aniso"]))
-    variant("huge-number", ["bad.result.json"], lambda ph: None)  # replaced by raw text below
     return out
 
 
@@ -256,10 +255,10 @@ def test_a_bad_result_moves_no_camera(solved, bscene, tmp_path):
         ob.location.x += 0.25
     bpy.context.view_layer.update()  # matrix_world follows the location only after an update
     before = full_snapshot(bscene)
-    for name, doc, words in _bad_results(good):
-        text = json.dumps(doc)
-        if name == "huge-number":
-            text = text.replace('"rms_px": 0.0', '"rms_px": 1' + "0" * 400, 1)
+    huge = json.dumps(good).replace('"rms_px": 0.0', '"rms_px": 1' + "0" * 400, 1)  # float() overflows
+    assert huge != json.dumps(good)
+    for name, text, words in [(n, json.dumps(d), w) for n, d, w in _bad_results(good)] + [
+            ("huge-number", huge, ["bad.result.json"])]:
         bad = _write(tmp_path, "bad.result.json", text=text)
         with pytest.raises(RuntimeError) as err:
             bpy.ops.trapeze.load_result(filepath=bad)
