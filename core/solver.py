@@ -177,7 +177,8 @@ PROFILE_WIDER = 1.5
 def _profile_focal(bundle: Bundle, x: np.ndarray, result: Result, sigma_px: float | None):
     """Widen the focal length's std where the profile likelihood says the linear one is too narrow.
 
-    Sets std fu (and fv, in proportion) to a quarter of the 95 % profile interval and warns with the range.
+    Sets std fu (and fv, in proportion) so that f +- 2 std covers the 95 % profile interval, and warns with
+    the interval.
     Returns a parameter vector that fits better than x if the profile met one (the refinement stopped in a
     local minimum), else None.
     """
@@ -201,8 +202,9 @@ def _profile_focal(bundle: Bundle, x: np.ndarray, result: Result, sigma_px: floa
         reach = profile.Z * s
         if f - iv.lo <= PROFILE_WIDER * reach and iv.hi - f <= PROFILE_WIDER * reach:
             continue
+        # f +- Z std covers the whole profile range, so "within 2 std" keeps its meaning for the user.
         hi = min(iv.hi, checks.FOCAL_RANGE[1] * S)
-        wide = max(s, (hi - iv.lo) / (2 * profile.Z))
+        wide = max(s, max(f - iv.lo, hi - f) / profile.Z)
         for pid in pids:
             std = result.photos[pid].std
             factor = wide / std["fu"]

@@ -225,3 +225,73 @@ def test_sizes_the_photos_leave_free_stay_held():
     assert solver._held_sizes_the_photos_fix(bundle, x) == []
     r = core.solve(proj)
     assert r.rms_px < 1e-6
+
+
+# --------------------------------------------------------------------------- little perspective
+
+
+def _tiny_box_scene(seed, n_photos, distance=100.0):
+    """A box about 10-25 px across: at 100 m a 1100 px lens shows almost no perspective."""
+    rng = np.random.default_rng(seed)
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1100.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    sc.add_box("box", rng.uniform(0.6, 1.6, 3), origin=(-0.5, -0.4, 0))
+    for j in range(n_photos):
+        R, t = syn.orbit_camera(rng, (0, 0, 0.4), distance)
+        sc.add_photo(f"photo{j}", "cam", R, t)
+    return sc
+
+
+@pytest.mark.parametrize("n_photos", [1, 3])
+def test_a_tiny_box_gives_a_focal_range_that_holds_the_truth(n_photos):
+    """A 10-25 px box gave f = 110 against 1100 with a 10-13 % std. With the marking noise known (so that
+    only the linearisation is on trial), f +- 2 std holds the truth in >= 85 % of the solved replicas; each
+    widened std says so in a warning with the range; a refusal says the marks show no perspective."""
+    inside, solved, widened = 0, 0, 0
+    for seed in range(24):
+        proj, _ = _tiny_box_scene(seed, n_photos).project(noise_px=0.5, rng=seed)
+        try:
+            r = core.solve(proj, sigma_px=0.5)
+        except core.UnderdeterminedError as e:
+            assert "no measurable perspective" in str(e) or "not fixed" in str(e)
+            continue
+        p = r.photos["photo0"]
+        solved += 1
+        inside += abs(p.K[0, 0] - 1100.0) <= 2 * p.std["fu"]
+        widened += any("poorly determined" in w and "fits the marks about as well" in w for w in r.warnings)
+    assert solved >= 16
+    assert inside >= 0.85 * solved
+    assert widened >= solved // 2  # the linear std alone is what was wrong
+
+
+def test_the_profile_leaves_a_well_determined_focal_length_alone():
+    for seed in range(3):
+        proj, _ = syn.box_scene(seed, n_photos=2).project(noise_px=0.5, rng=seed)
+        r = core.solve(proj, sigma_px=0.5)
+        assert not any("poorly determined" in w for w in r.warnings)
+
+
+def test_a_camera_turned_upside_down_is_the_same_camera():
+    """Both focal lengths negative is the camera turned half a turn about its axis: the same image. The
+    solution is reported with positive focal lengths and the half-turned rotation, and reprojects the same."""
+    from trapeze.core import solver
+    from trapeze.core.poses import place
+
+    proj, truth = syn.box_scene(2, n_photos=2).project()
+    problem = solver.build_problem(proj)
+    K = {"cam": truth.body_K["cam"]}
+    bundle = solver.Bundle(problem, K, place(problem, K))
+    x, _ = bundle.solve(bundle.x0())
+    o = bundle.layout.offsets[("body", "cam")]
+    flipped = x.copy()
+    flipped[o + bundle.layout.bodies[0].free.index("f")] *= -1
+    for j, pid in enumerate(bundle.layout.photos):  # turn every photo half a turn: the same images
+        op = bundle.layout.offsets[("photo", pid)]
+        flipped[op : op + 3] = solver._HALF_TURN @ flipped[op : op + 3]
+        bundle.R0_photo[j] = solver._HALF_TURN @ bundle.R0_photo[j]
+    bundle._memo = None
+    assert np.abs(bundle.residuals(flipped)).max() < 1e-6
+    assert bundle.K(flipped, "cam")[0, 0] < 0
+    back = solver._turn_negative_focal(bundle, flipped)
+    assert bundle.K(back, "cam")[0, 0] > 0 and np.abs(bundle.residuals(back)).max() < 1e-6
+    assert np.allclose(bundle.K(back, "cam"), truth.body_K["cam"], atol=1e-6 * 1100)

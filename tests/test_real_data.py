@@ -24,19 +24,27 @@ from trapeze import core
 from trapeze.bench import datasets as ds
 
 
+#: CI sets this where the shared data lies beside the clone: a missing dataset then fails instead of skipping.
+REQUIRE_ENV = "TRAPEZE_REQUIRE_SHARED_DATA"
+
+
+def _need(name: str) -> None:
+    ok, why = ds.available(name)
+    if not ok:
+        if os.environ.get(REQUIRE_ENV):
+            pytest.fail(f"{why} ({REQUIRE_ENV} is set: the real-data tests must run here)")
+        pytest.skip(why)
+
+
 @pytest.fixture(scope="module")
 def chessboard_ref():
-    ok, why = ds.available(ds.CHESSBOARD)
-    if not ok:
-        pytest.skip(why)
+    _need(ds.CHESSBOARD)
     return ds.chessboard_reference("default_5dist")
 
 
 @pytest.fixture(scope="module")
 def merton_ref():
-    ok, why = ds.available(ds.MERTON)
-    if not ok:
-        pytest.skip(why)
+    _need(ds.MERTON)
     return ds.merton_reference()
 
 
