@@ -24,6 +24,7 @@ internal error, i.e. a bug (a traceback is shown).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -85,6 +86,16 @@ principal point, RMS reprojection error per photo, warnings) goes to stderr,
 unless --quiet. Stdout carries only result JSON, so `trapeze solve P.json | jq`
 works; prefer -o to a shell redirect, since `> R.json` empties R.json even
 when the project is refused.
+
+Result files are written under a temporary name beside them and moved into
+place, so a result is never half-written (an interrupted or killed solve
+leaves no temporary file). If R.json is a symbolic link, the link stays and
+the file it points to gets the result, as with a shell redirect. A device,
+pipe or folder is not a result file: use -o - for stdout.
+
+Project files must be regular files of at most 64 MiB; results of projects
+whose names clash in --out-dir (x/a.json and y/a.json) are refused, naming
+both, and the other projects are still solved.
 
 A project that cannot be solved (not JSON, not this format, a malformed or
 degenerate mark, an under-determined project, ...) is refused with ONE line
@@ -149,52 +160,111 @@ def _same_file(a: str, b: str) -> bool:
         return False
 
 
-def _plan_outputs(args, parser) -> list[tuple[str, str | None]] | None:
-    """(project, output path or None for stdout) per project, or None after
-    refusing the command line (the error line is already printed)."""
+def _output_problem(out: str, flag: str = "-o") -> str | None:
+    """Why a result cannot be written to `out`, or None.
+
+    Checked before solving, so that a solve is not wasted on a path that
+    cannot take its result. A symbolic link is written through (the link
+    stays, its target gets the result), so the checks are on the target.
+    """
+    target = os.path.realpath(out)
+    via = "" if target == os.path.abspath(out) else f" (a link to {target})"
+    if os.path.isdir(target):
+        fix = f"give a file name, or use --out-dir {out}" if flag == "-o" else "rename or remove that folder"
+        return f"{flag} {out}{via}: is a folder: {fix}"
+    if os.path.exists(target) and not os.path.isfile(target):
+        return (
+            f"{flag} {out}{via}: is not a regular file (a device, pipe or socket): give a file name "
+            "(results are written to a temporary file and moved into place; `-o -` prints to stdout)"
+        )
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        return f"{flag} {out}{via}: the folder {folder} does not exist: create it or choose another path"
+    problem = _folder_problem(folder)
+    if problem:
+        return f"{flag} {out}{via}: cannot create files in {folder} ({problem}): choose another path"
+    if os.path.exists(target) and not os.access(target, os.W_OK):
+        return f"{flag} {out}{via}: is read-only: make it writable or choose another path"
+    return None
+
+
+def _folder_problem(folder: str) -> str | None:
+    """Why no file can be created in `folder` (which exists), or None; found
+    by creating and removing a temporary file, the one test that cannot lie."""
+    import errno
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".trapeze-probe-", dir=folder)
+    except OSError as e:
+        reasons = {
+            errno.EACCES: "no permission to write there",
+            errno.EPERM: "no permission to write there",
+            errno.EROFS: "a read-only file system",
+            errno.ENOSPC: "the disk is full",
+            errno.EDQUOT: "the disk quota is used up",
+            # A folder that exists but refuses new names: a virtual file system.
+            errno.ENOENT: "it does not accept new files",
+        }
+        return reasons.get(e.errno, e.strerror or str(e))
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | None:
+    """(project, output path or None for stdout, refusal or None) per project,
+    or None after refusing the command line (the error line is already printed).
+
+    A refusal here concerns one project only (its result would overwrite a
+    project, or clash with another project's); the others are still solved.
+    """
     projects = args.projects
     if len(projects) > 1 and args.out_dir is None:
         if args.output is not None:
             parser.error("-o names one result file: for several projects use --out-dir DIR")
         parser.error("several projects need --out-dir DIR (each result goes to DIR/<stem>.result.json)")
-    if args.out_dir is not None:
-        out_dir = args.out_dir
-        if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-            _refuse(f"--out-dir {out_dir}: is a file, not a folder: choose a folder for the results")
-            return None
-        plan = [(p, _result_path(out_dir, p)) for p in projects]
-        seen: dict[str, str] = {}
-        for p, out in plan:
-            key = os.path.normcase(os.path.abspath(out))
-            if key in seen:
-                _refuse(
-                    f"{seen[key]} and {p} would both be written to {out}: "
-                    "rename one of them or solve them in separate batches"
-                )
-                return None
-            seen[key] = p
-    else:
+    if args.out_dir is None:
         out = None if args.output in (None, "-") else args.output
-        if out is not None:
-            folder = os.path.dirname(os.path.abspath(out))
-            if not os.path.isdir(folder):
-                _refuse(f"-o {out}: the folder {folder} does not exist: create it or choose another path")
-                return None
-            if os.path.isdir(out):
-                _refuse(f"-o {out}: is a folder: give a file name, or use --out-dir {out}")
-                return None
-        plan = [(projects[0], out)]
-    for p, out in plan:
-        for q in projects:
-            if out is not None and _same_file(out, q):
-                _refuse(f"the result for {p} would overwrite the project {q}: choose another output path")
-                return None
-    if args.out_dir is not None:
-        try:
-            os.makedirs(args.out_dir, exist_ok=True)
-        except OSError as e:
-            _refuse(f"--out-dir {args.out_dir}: cannot create it ({e.strerror or e}): choose another folder")
+        problem = None if out is None else _output_problem(out)
+        if problem is None and out is not None and _same_file(out, projects[0]):
+            problem = f"-o {out} would overwrite the project {projects[0]}: choose another output path"
+        if problem:
+            _refuse(problem)
             return None
+        return [(projects[0], out, None)]
+    out_dir = args.out_dir
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        _refuse(f"--out-dir {out_dir}: is a file, not a folder: choose a folder for the results")
+        return None
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        _refuse(f"--out-dir {out_dir}: cannot create it ({e.strerror or e}): choose another folder")
+        return None
+    problem = _folder_problem(out_dir)
+    if problem:
+        _refuse(f"--out-dir {out_dir}: cannot create files in it ({problem}): choose another folder")
+        return None
+    outs = [_result_path(out_dir, p) for p in projects]
+    by_name: dict[str, list[str]] = {}
+    for p, out in zip(projects, outs):
+        by_name.setdefault(os.path.normcase(os.path.abspath(out)), []).append(p)
+    plan = []
+    for p, out in zip(projects, outs):
+        problem = None
+        others = [q for q in by_name[os.path.normcase(os.path.abspath(out))] if q != p]
+        overwritten = [q for q in projects if _same_file(out, q)]
+        if others:
+            problem = (
+                f"{p}: its result {out} would also be the result of {' and '.join(others)}: "
+                "rename one of them or solve them in separate batches"
+            )
+        elif overwritten:
+            problem = f"{p}: its result {out} would overwrite the project {overwritten[0]}: rename one of them"
+        else:
+            problem = _output_problem(out, "--out-dir result")
+        plan.append((p, out, problem))
     return plan
 
 
@@ -202,7 +272,13 @@ def _run_solve(args, parser) -> int:
     plan = _plan_outputs(args, parser)
     if plan is None:
         return EXIT_REFUSED
-    statuses = [_solve_one(path, out, args) for path, out in plan]
+    statuses = []
+    for path, out, problem in plan:
+        if problem:
+            _refuse(problem)
+            statuses.append(EXIT_REFUSED)
+        else:
+            statuses.append(_solve_one(path, out, args))
     failed = sum(s != EXIT_OK for s in statuses)
     if len(plan) > 1 and not args.quiet:
         print(
@@ -542,10 +618,53 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_REFUSED
     try:
-        return run(args, parser)
+        with _terminate_as_exception():
+            return run(args, parser)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except _Terminated as e:
+        print(f"{PROG}: terminated", file=sys.stderr)
+        return 128 + e.signum
+
+
+class _Terminated(BaseException):
+    """SIGTERM or SIGHUP, raised where the program is, like KeyboardInterrupt
+    for SIGINT: cleanup runs (the atomic writer removes its temporary file)
+    instead of the process vanishing. A BaseException, so that the solve's
+    `except Exception` does not report it as a bug."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _terminate_as_exception():
+    """Turn SIGTERM/SIGHUP into :class:`_Terminated` while the command runs.
+
+    Only where the default action (die at once) is in force, and only in the
+    main thread (the only one Python lets set handlers): a host program's
+    own handlers (Blender's) are left alone. The old handlers come back
+    afterwards, so calling main() in-process changes nothing for the caller.
+    """
+    import signal
+    import threading
+
+    def raise_terminated(signum, frame):
+        raise _Terminated(signum)
+
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) == signal.SIG_DFL:
+                old[sig] = signal.signal(sig, raise_terminated)
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover - `python -m trapeze` goes through __main__.py

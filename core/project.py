@@ -11,9 +11,12 @@ of the image, u right, v down, the centre of the top-left pixel at (0.5, 0.5).
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import re
+import stat
 import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Union
@@ -218,29 +221,184 @@ class Project:
 
 def load_project(path: str) -> Project:
     """Read and validate a project file; raises :class:`ProjectFormatError`."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except FileNotFoundError:
-        raise ProjectFormatError(f"{path}: no such file: check the path") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ProjectFormatError(f"{path}: cannot be read ({e}): check the file") from None
+    text = read_text_file(path, "project")
     return parse_project_text(text, source=path, base_dir=os.path.dirname(os.path.abspath(path)))
 
 
-def parse_project_text(text: str, source: str = "project", base_dir: str | None = None) -> Project:
+#: The largest file read as a project or result. A project of a hundred photos
+#: with a thousand marks each is a few MiB; the cap only stops a device or a
+#: runaway file from filling the memory.
+MAX_FILE_BYTES = 64 * 1024 * 1024
+#: JSON nested deeper than this is refused before it is decoded. A project is
+#: at most six levels deep (shapes, a shape, marks, a photo's marks, a corner,
+#: its coordinates); the limit leaves room for nested unknown fields while
+#: staying far from Python's recursion limit, which the decoder (and every
+#: walk over the tree) would otherwise hit with a RecursionError.
+MAX_JSON_DEPTH = 64
+
+
+def read_text_file(path: str, what: str = "project") -> str:
+    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES`.
+
+    Opened without blocking (a FIFO would otherwise wait forever for a
+    writer) and checked to be a regular file before anything is read, so a
+    device such as /dev/zero cannot fill the memory.
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
     try:
-        data = json.loads(text, object_pairs_hook=_no_duplicate_keys)
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise ProjectFormatError(f"{path}: no such file: check the path") from None
+    except IsADirectoryError:
+        raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give the .json file in it") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL in the path
+        raise ProjectFormatError(f"{path}: cannot be opened ({_os_reason(e)}): check the path") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give the .json file in it")
+        if not stat.S_ISREG(st.st_mode):
+            raise ProjectFormatError(
+                f"{path}: is not a regular file ({_file_type(st.st_mode)}): save the {what} to a file and give its path"
+            )
+        if st.st_size > MAX_FILE_BYTES:
+            raise ProjectFormatError(
+                f"{path}: is {st.st_size / 2**20:.0f} MiB, more than the {MAX_FILE_BYTES // 2**20} MiB a {what} "
+                "file may have: check that this is the right file"
+            )
+        chunks, n = [], 0
+        while n <= MAX_FILE_BYTES:  # the file may grow while it is read
+            try:
+                chunk = os.read(fd, min(1 << 20, MAX_FILE_BYTES + 1 - n))
+            except OSError as e:
+                raise ProjectFormatError(f"{path}: cannot be read ({_os_reason(e)}): check the file") from None
+            if not chunk:
+                break
+            chunks.append(chunk)
+            n += len(chunk)
+        if n > MAX_FILE_BYTES:
+            raise ProjectFormatError(
+                f"{path}: is more than the {MAX_FILE_BYTES // 2**20} MiB a {what} file may have: "
+                "check that this is the right file"
+            )
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ProjectFormatError(
+            f"{path}: is not UTF-8 text (byte {e.start}): save the {what} as UTF-8 or re-export it"
+        ) from None
+
+
+def _os_reason(e: Exception) -> str:
+    return getattr(e, "strerror", None) or str(e)
+
+
+def _file_type(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a pipe"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a plain file"
+
+
+class BadNumber:
+    """A JSON number that no double holds (NaN, Infinity, 1e999, a 400-digit
+    integer), kept in the decoded tree so the reader can name its field."""
+
+    __slots__ = ("text",)
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def describe(self) -> str:
+        t = self.text.lstrip("+-")
+        if t in ("NaN", "Infinity"):
+            return f"{self.text}, not a finite number"
+        digits = sum(c.isdigit() for c in t)
+        shown = self.text if len(self.text) <= 24 else f"a number of {digits} digits"
+        return f"{shown}, too large for a floating-point number"
+
+    def __repr__(self) -> str:
+        return self.text if len(self.text) <= 24 else f"<{len(self.text)}-character number>"
+
+
+def _parse_int(s: str):
+    # Python refuses to convert integers of more than 4300 digits (a guard
+    # against slow conversions), and floats end near 1.8e308: anything past
+    # 309 digits cannot be a coordinate, size or prior.
+    if len(s.lstrip("-")) > 309:
+        return BadNumber(s)
+    i = int(s)
+    try:
+        float(i)
+    except OverflowError:
+        return BadNumber(s)
+    return i
+
+
+def _parse_float(s: str):
+    f = float(s)
+    return f if math.isfinite(f) else BadNumber(s)
+
+
+def json_depth(text: str) -> int:
+    """How deeply arrays and objects nest in JSON text (brackets in strings not counted)."""
+    stripped = _JSON_STRING.sub("", text)
+    brackets = stripped.encode("utf-8", "surrogatepass").translate(None, _NOT_BRACKETS)
+    if not brackets:
+        return 0
+    steps = np.frombuffer(brackets, dtype=np.uint8)
+    opens = (steps == ord("[")) | (steps == ord("{"))
+    return int(np.cumsum(np.where(opens, 1, -1), dtype=np.int64).max())
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+
+
+def decode_json(text: str, source: str):
+    """JSON text as Python values, refusing what would crash or hang later.
+
+    Raises :class:`ProjectFormatError` for invalid JSON, a key given twice in
+    one object and nesting deeper than :data:`MAX_JSON_DEPTH`. Numbers no
+    double holds become :class:`BadNumber` so the reader names their field.
+    """
+    if not isinstance(text, str):
+        raise ProjectFormatError(f"{source}: expected JSON text, got {type(text).__name__}: give the file's text")
+    depth = json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise ProjectFormatError(
+            f"{source}: arrays and objects are nested {depth} levels deep, more than the {MAX_JSON_DEPTH} "
+            "this format allows: remove the deeply nested field"
+        )
+    try:
+        return json.loads(
+            text,
+            object_pairs_hook=_no_duplicate_keys,
+            parse_int=_parse_int,
+            parse_float=_parse_float,
+            parse_constant=BadNumber,
+        )
     except _DuplicateKey as e:
         raise ProjectFormatError(
-            f"{source}: the key {e.args[0]!r} appears twice in one object: keep only one of them"
+            f"{source}: the key {_short(e.args[0])} appears twice in one object: keep only one of them"
         ) from None
     except json.JSONDecodeError as e:
         raise ProjectFormatError(
             f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg}): "
             "fix the syntax or re-export the project"
         ) from None
-    return parse_project(data, source=source, base_dir=base_dir)
+    except RecursionError:  # the depth check above should make this unreachable
+        raise ProjectFormatError(
+            f"{source}: nested too deeply to read: remove the deeply nested field"
+        ) from None
+
+
+def parse_project_text(text: str, source: str = "project", base_dir: str | None = None) -> Project:
+    return parse_project(decode_json(text, source), source=source, base_dir=base_dir)
 
 
 class _DuplicateKey(ValueError):
@@ -256,6 +414,47 @@ def _no_duplicate_keys(pairs):
     return out
 
 
+def check_json_tree(data: Any, source: str, root: str = "project", *, numbers: bool = True) -> None:
+    """Refuse a decoded tree that is nested too deeply, holds something JSON
+    cannot (a non-string key, a set...) or, with `numbers`, a number that is
+    not finite.
+
+    Iterative, so a tree built in Python (the add-on's) that is nested
+    thousands deep is refused rather than overflowing the stack. The reader
+    checks the numbers of the fields it knows itself (to name them the way
+    the format does); unknown fields are checked here, since they are
+    written back as they came.
+    """
+    stack = [(data, root, 0)]
+    while stack:
+        value, where, depth = stack.pop()
+        if isinstance(value, (dict, list, tuple)):
+            if depth >= MAX_JSON_DEPTH:
+                raise ProjectFormatError(
+                    f"{source}: {where}: nested more than {MAX_JSON_DEPTH} levels deep: remove the deeply nested field",
+                    field=where,
+                )
+            if isinstance(value, dict):
+                for k, v in value.items():
+                    if not isinstance(k, str):
+                        raise ProjectFormatError(
+                            f"{source}: {where}: has the key {k!r}, which is not a string: use string keys", field=where
+                        )
+                    stack.append((v, f"{where}.{k}", depth + 1))
+            else:
+                stack.extend((v, f"{where}[{n}]", depth + 1) for n, v in enumerate(value))
+        elif not (value is None or isinstance(value, (str, int, float, BadNumber))):  # bool is an int
+            raise ProjectFormatError(
+                f"{source}: {where}: holds a {type(value).__name__}, which a JSON file cannot: "
+                "give a string, number, true/false, null, list or object",
+                field=where,
+            )
+        elif numbers and isinstance(value, BadNumber):
+            raise ProjectFormatError(f"{source}: {where}: is {value.describe()}: give a finite number", field=where)
+        elif numbers and isinstance(value, float) and not math.isfinite(value):
+            raise ProjectFormatError(f"{source}: {where}: is {value}: give a finite number", field=where)
+
+
 class _Reader:
     """Walks the JSON tree, naming each field by its path for messages."""
 
@@ -268,7 +467,9 @@ class _Reader:
 
     def unknown(self, where: str, obj: dict, known: set[str]) -> dict:
         extra = {k: v for k, v in obj.items() if k not in known}
-        for k in extra:
+        for k, v in extra.items():
+            # Kept and written back as they came, so they must be valid JSON.
+            check_json_tree(v, self.source, f"{where}.{k}")
             self.warnings.append(f"{where}.{k}: unknown field ignored")
         return extra
 
@@ -277,9 +478,10 @@ class _Reader:
             self.fail(where, f"expected an object, got {_kind(value)}", "see the project format")
         return value
 
-    def string(self, where: str, value: Any) -> str:
+    def string(self, where: str, value: Any, fix: str = "give it a name") -> str:
         if not isinstance(value, str) or not value:
-            self.fail(where, f"expected a non-empty string, got {_kind(value)}", "give it a name")
+            self.fail(where, f"expected a non-empty string, got {_kind(value)}", fix)
+        _check_text(self, where, value)
         return value
 
     def number(self, where: str, value: Any, *, positive: bool = False, nullable: bool = True):
@@ -287,25 +489,33 @@ class _Reader:
             if nullable:
                 return None
             self.fail(where, "is required", "give a number")
+        if isinstance(value, BadNumber):
+            self.fail(where, f"is {value.describe()}", "give a finite number")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(where, f"expected a number, got {_kind(value)}", "give a number or null")
-        value = float(value)
+        value = float(value)  # ints past a double's range came as BadNumber
         if not math.isfinite(value):
             self.fail(where, f"is {value}", "give a finite number")
         if positive and value <= 0:
             self.fail(where, f"is {value:g}", "it must be positive")
+        if abs(value) > MAX_PRIOR or (positive and value < 1 / MAX_PRIOR):
+            self.fail(
+                where,
+                f"is {value:g}, beyond what a photo can determine",
+                f"give a value between {1 / MAX_PRIOR:g} and {MAX_PRIOR:g} in magnitude (change the units if needed)",
+            )
         return value
 
     def point(self, where: str, value: Any, size: tuple[int, int]) -> np.ndarray:
-        if (
-            not isinstance(value, (list, tuple))
-            or len(value) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in value)
-        ):
+        if not isinstance(value, (list, tuple)) or len(value) != 2 or any(isinstance(x, bool) for x in value):
+            self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
+        bad = [x for x in value if isinstance(x, BadNumber) or (isinstance(x, float) and not math.isfinite(x))]
+        if bad:
+            why = bad[0].describe() if isinstance(bad[0], BadNumber) else f"{bad[0]}, not a finite number"
+            self.fail(where, f"is {_short(value)} ({why})", "mark the point again: its coordinates are not numbers")
+        if not all(isinstance(x, (int, float)) for x in value):
             self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
         u, v = float(value[0]), float(value[1])
-        if not (math.isfinite(u) and math.isfinite(v)):
-            self.fail(where, f"is [{u}, {v}]", "mark the point again: its coordinates are not numbers")
         w, h = size
         if not (0.0 <= u <= w and 0.0 <= v <= h):
             self.fail(
@@ -316,16 +526,53 @@ class _Reader:
         return np.array([u, v])
 
 
+#: The largest photo side, in pixels: what Blender's render resolution takes
+#: (a 32-bit int), and far past any camera.
+MAX_IMAGE_PX = 2**31 - 1
+#: The largest magnitude of a prior (and the reciprocal of the smallest
+#: positive one): sixteen orders of magnitude from 1 leave a double no digits
+#: to solve with, so such values are typing mistakes, not measurements.
+MAX_PRIOR = 1e15
+
+
+def _check_text(rd: _Reader, where: str, value: str) -> None:
+    """Refuse text that cannot be stored in a file name or a Blender name."""
+    if "\0" in value:
+        rd.fail(where, f"{_short(value)} contains a NUL character", "remove it: names and paths cannot hold one")
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        rd.fail(
+            where,
+            f"{_short(value)} contains a lone surrogate (half of a UTF-16 pair), which is not text",
+            "retype it or re-export the project",
+        )
+
+
 def _kind(value: Any) -> str:
     if value is None:
         return "null"
+    if isinstance(value, BadNumber):
+        return value.describe()
     return {dict: "an object", list: "a list", str: "a string", bool: "a boolean"}.get(
         type(value), f"{type(value).__name__} {_short(value)}"
     )
 
 
-def _short(value: Any) -> str:
-    s = json.dumps(value) if not isinstance(value, float) else repr(value)
+def _short(value: Any, depth: int = 0) -> str:
+    """A value as it reads in the file, cut to 40 characters (only its first
+    levels are looked at: a large tree is not rendered to be cut)."""
+    small = depth < 2 and isinstance(value, (list, tuple, dict)) and len(value) <= 8
+    if isinstance(value, dict):
+        s = "{" + ", ".join(f"{_short(k, 2)}: {_short(v, depth + 1)}" for k, v in value.items()) + "}" if small else "{...}"
+    elif isinstance(value, (list, tuple)):
+        s = "[" + ", ".join(_short(x, depth + 1) for x in value) + "]" if small else "[...]"
+    elif isinstance(value, (float, BadNumber)):
+        s = repr(value)
+    elif isinstance(value, (str, int, type(None))):  # bool is an int
+        s = json.dumps(value[:41] if isinstance(value, str) else value)
+    else:
+        s = type(value).__name__
     return s if len(s) <= 40 else s[:37] + "..."
 
 
@@ -333,9 +580,14 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
     """Validate a decoded project (a dict) and build a :class:`Project`."""
     rd = _Reader(source)
     top = rd.obj("project", data)
+    check_json_tree(top, source, numbers=False)  # the reader below recurses, and names bad numbers itself
+    if "format" not in top:
+        rd.fail("format", "is missing", f'add "format": "{FORMAT}" (is this a Trapeze project file?)')
     fmt = top.get("format")
     if fmt != FORMAT:
         rd.fail("format", f"is {_short(fmt)}, expected {FORMAT!r}", "is this a Trapeze project file?")
+    if "version" not in top:
+        rd.fail("version", "is missing", f'add "version": {VERSION}')
     version = top.get("version")
     if isinstance(version, bool) or not isinstance(version, int):
         rd.fail("version", f"expected an integer, got {_kind(version)}", f"set it to {VERSION}")
@@ -424,9 +676,17 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
             or any(not math.isfinite(x) or x <= 0 or x != int(x) for x in size)
         ):
             rd.fail(f"{where}.size", f"is {_short(size)}", "give [width, height] in whole pixels")
+        if max(size) > MAX_IMAGE_PX:
+            rd.fail(
+                f"{where}.size",
+                f"is {_short(size)}, more than {MAX_IMAGE_PX} pixels on a side",
+                "give the photo's real [width, height] in pixels",
+            )
         image = item.get("image")
         if image is not None and not isinstance(image, str):
             rd.fail(f"{where}.image", f"expected a path, got {_kind(image)}", "give the image path or leave it out")
+        if image is not None:
+            _check_text(rd, f"{where}.image", image)
         cam = item.get("camera")
         if cam is None:
             # A camera of its own with every default; its id cannot clash with a
@@ -464,7 +724,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     shapes: list[Shape] = []
     for where, item, sid in _items(rd, value, "shapes", "shape"):
         kind = item.get("kind")
-        if kind not in SHAPE_KINDS:
+        if not isinstance(kind, str) or kind not in SHAPE_KINDS:
             rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")
         known = rd.obj(f"{where}.known", item.get("known", {}))
         marks = rd.obj(f"{where}.marks", item.get("marks", {}))
@@ -543,7 +803,8 @@ def _read_edge_priors(rd, where, shape, known) -> None:
         ("lengths", BOX_LENGTHS, True),
         ("ratios", BOX_RATIOS, True),
     ):
-        sub = rd.obj(f"{where}.known.{key}", known.get(key, {}) or {})
+        sub = known.get(key)
+        sub = {} if sub is None else rd.obj(f"{where}.known.{key}", sub)
         out = {}
         for name, v in sub.items():
             if name not in names:
@@ -744,24 +1005,41 @@ def project_to_dict(project: Project) -> dict:
 
 
 def write_json_atomic(path: str, data: Any) -> None:
-    """Write JSON next to `path` and move it into place: never a half-written file."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=".json.tmp", dir=folder)
+    """Write JSON next to `path` and move it into place: never a half-written file.
+
+    A symbolic link is written through: its target gets the new content and
+    the link stays (what ``>`` in a shell does). Only a regular file (or a
+    new name) is replaced; anything else raises OSError. The temporary file
+    is removed on any exception, KeyboardInterrupt included; the command
+    line turns SIGTERM into an exception too, so that it is removed then.
+    """
+    target = os.path.realpath(path)
+    if os.path.exists(target) and not os.path.isfile(target):
+        raise OSError(errno.EEXIST, "not a regular file", path)
+    text = json.dumps(data, indent=1, allow_nan=False) + "\n"  # before any file exists
+    folder = os.path.dirname(target)
+    tmp = None
     try:
-        # mkstemp makes the file private (0600); give it the mode a plain open would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
+        fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=".json.tmp", dir=folder)
+        # mkstemp makes the file private (0600); give it the mode of the file
+        # it replaces, or the mode a plain open would.
         try:
-            os.unlink(tmp)
+            mode = stat.S_IMODE(os.stat(target).st_mode)
         except OSError:
-            pass
-        raise
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, target)
+        tmp = None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def save_project(project: Project, path: str) -> None:

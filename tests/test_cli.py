@@ -559,24 +559,40 @@ def test_refuses_to_overwrite_the_project(tmp_path, capsys, fake_solver, good_fi
     assert code == 2 and len(err.splitlines()) == 1
     assert "would overwrite the project" in err
     assert good_file.read_bytes() == before and fake_solver == []
-    # the same through --out-dir: x.result.json given as a project next to x.json
+    # the same through --out-dir: x.result.json given as a project next to x.json;
+    # only the project whose result would overwrite the other is refused
     other = tmp_path / "house.result.json"
-    other.write_bytes(SENTINEL)
-    code, _, err = run_main(capsys, "solve", str(good_file), str(other), "--out-dir", str(tmp_path))
-    assert code == 2 and "would overwrite the project" in err
-    assert other.read_bytes() == SENTINEL and fake_solver == []
+    other.write_text(json.dumps(good_project()))
+    code, _, err = run_main(capsys, "solve", str(good_file), str(other), "--out-dir", str(tmp_path), "-q")
+    assert code == 2
+    assert err == (
+        f"trapeze: error: {good_file}: its result {other} would overwrite the project {other}: rename one of them\n"
+    )
+    assert json.loads(other.read_text()) == good_project()
+    assert len(fake_solver) == 1 and (tmp_path / "house.result.result.json").exists()
 
 
-def test_refuses_two_projects_with_one_result_name(tmp_path, capsys, fake_solver):
+def test_refuses_only_the_projects_whose_results_clash(tmp_path, capsys, fake_solver):
+    """--out-dir DIR maps x/house.json and y/house.json to DIR/house.result.json:
+    both are refused, each naming the other; a third project is still solved."""
     (tmp_path / "x").mkdir()
     (tmp_path / "y").mkdir()
-    a, b = tmp_path / "x" / "house.json", tmp_path / "y" / "house.json"
-    a.write_text(json.dumps(good_project()))
-    b.write_text(json.dumps(good_project()))
-    code, _, err = run_main(capsys, "solve", str(a), str(b), "--out-dir", str(tmp_path / "out"))
-    assert code == 2 and len(err.splitlines()) == 1
-    assert str(a) in err and str(b) in err and "house.result.json" in err
-    assert fake_solver == [] and not (tmp_path / "out").exists()
+    a, b, c = tmp_path / "x" / "house.json", tmp_path / "y" / "house.json", tmp_path / "shed.json"
+    for p in (a, b, c):
+        p.write_text(json.dumps(good_project()))
+    out = tmp_path / "out"
+    code, _, err = run_main(capsys, "solve", str(a), str(c), str(b), "--out-dir", str(out))
+    assert code == 2
+    errors = [line for line in err.splitlines() if line.startswith("trapeze: error:")]
+    assert errors == [
+        f"trapeze: error: {a}: its result {out / 'house.result.json'} would also be the result of {b}: "
+        "rename one of them or solve them in separate batches",
+        f"trapeze: error: {b}: its result {out / 'house.result.json'} would also be the result of {a}: "
+        "rename one of them or solve them in separate batches",
+    ]
+    assert err.splitlines()[-1] == "trapeze: 1 of 3 projects solved, 2 failed"
+    assert sorted(os.listdir(out)) == ["shed.result.json"]
+    assert len(fake_solver) == 1
 
 
 def test_refuses_unusable_output_paths(tmp_path, capsys, fake_solver, good_file):
