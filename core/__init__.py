@@ -29,7 +29,16 @@ from .project import (
     trapezium_to_cyclic,
     write_json_atomic,
 )
-from .result import PhotoResult, Result, ShapeResult, result_from_dict, result_to_dict, result_to_json
+from .result import (
+    PhotoResult,
+    Result,
+    ShapeResult,
+    load_result,
+    result_from_dict,
+    result_from_text,
+    result_to_dict,
+    result_to_json,
+)
 from .solver import solve
 
 __all__ = [
@@ -48,10 +57,12 @@ __all__ = [
     "TrapezeError",
     "UnderdeterminedError",
     "load_project",
+    "load_result",
     "parse_project",
     "parse_project_text",
     "project_to_dict",
     "result_from_dict",
+    "result_from_text",
     "result_to_dict",
     "result_to_json",
     "save_project",

@@ -4,6 +4,26 @@ Every failure that the user's input causes is a :class:`TrapezeError` whose
 message names the field or the cause and says what to do about it. Front ends
 (the command line, the Blender operators) show ``str(error)`` as one line and
 never a traceback; anything else escaping the core is a bug.
+
+The contract front ends rely on: for ANY input, these raise nothing but a
+:class:`TrapezeError` (or a subclass) when they refuse it:
+
+* ``load_project(path)`` / ``load_result(path)``: any path (missing, a folder,
+  a FIFO, a device, a file over 64 MiB, not UTF-8);
+* ``parse_project_text(text)`` / ``result_from_text(text)``: any text (not
+  JSON, a key twice, nesting deeper than 64, numbers no double holds such as
+  NaN, 1e999 or a 400-digit integer);
+* ``parse_project(data)`` / ``result_from_dict(data)``: any Python value
+  (wrong JSON types anywhere, booleans where numbers belong, a non-string
+  key, a tree nested thousands deep, ids with a NUL or a lone surrogate,
+  photo sizes of 2^31 pixels or more, a K that is not a camera matrix, an R
+  that is not a rotation);
+* ``solve(project)`` for a project those returned.
+
+So a caller can validate first and change its state (a scene, a file) only
+afterwards: a refusal leaves everything as it was. ``tests/test_hostile_input.py``
+mutates the shipped examples field by field to hold the core to this. No numpy
+RuntimeWarning reaches the user from a solve either (same test).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ProjectFormatError
-from .project import BOX_LABELS
+from .project import BOX_LABELS, SHAPE_KINDS, BadNumber, check_json_tree, decode_json, read_text_file
 
 FORMAT = "trapeze.result"
 VERSION = 1
@@ -137,12 +137,26 @@ def result_to_dict(result: Result) -> dict:
     }
 
 
+def result_from_text(text: str, source: str = "result") -> Result:
+    """A result from the text of a result file (the same guards as a project's:
+    nesting depth, numbers no double holds, duplicate keys)."""
+    return result_from_dict(decode_json(text, source), source=source)
+
+
+def load_result(path: str) -> Result:
+    """Read a result file (a regular file of at most 64 MiB)."""
+    return result_from_text(read_text_file(path, "result"), source=path)
+
+
 def result_from_dict(data: Any, source: str = "result") -> Result:
-    """Read a result file back (the add-on keeps results this way)."""
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ProjectFormatError(f"{source}: not a {FORMAT} file: solve the project again")
-    if data.get("version") != VERSION:
-        raise ProjectFormatError(f"{source}: version {data.get('version')!r} is not {VERSION}: solve again")
+    """Read a result file back (the add-on keeps results this way).
+
+    Raises :class:`ProjectFormatError` naming the field for anything that is
+    not a result this version writes: a missing or mistyped field, a number
+    that is not finite, K not an upper-triangular camera matrix with positive
+    focal lengths, R not a rotation. So a caller can use every number.
+    """
+    _check_result(data, source)
     try:
         photos = {
             pid: PhotoResult(
@@ -194,3 +208,150 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
 
 def result_to_json(result: Result) -> str:
     return json.dumps(result_to_dict(result), indent=1, allow_nan=False)
+
+
+#: How far R R^T may be from the identity (and K's fixed entries from 0 and 1):
+#: a result writes 17 significant digits, so anything past rounding is not a
+#: rotation. Loose enough for a file rounded to 7 digits by another tool.
+_ROTATION_TOL = 1e-6
+
+
+def _check_result(data: Any, source: str) -> None:
+    """Refuse a result dict that is not what :func:`result_to_dict` writes."""
+
+    def fail(where: str, what: str) -> None:
+        raise ProjectFormatError(f"{source}: {where}: {what}: solve the project again", field=where)
+
+    def obj(where, value) -> dict:
+        if not isinstance(value, dict):
+            fail(where, f"expected an object, got {_what(value)}")
+        return value
+
+    def number(where, value, *, nullable=False, minimum=None) -> None:
+        if value is None and nullable:
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(float(value)):
+            fail(where, f"expected a finite number, got {_what(value)}")
+        if minimum is not None and value < minimum:
+            fail(where, f"is {value:g}, less than {minimum:g}")
+
+    def integer(where, value) -> None:
+        if isinstance(value, bool) or not isinstance(value, int):
+            fail(where, f"expected an integer, got {_what(value)}")
+
+    def array(where, value, shape) -> np.ndarray:
+        arr, why = _nested_numbers(value, shape)
+        if arr is None:
+            fail(where, f"expected {' x '.join(map(str, shape))} finite numbers: {why}")
+        return arr
+
+    if not isinstance(data, dict):
+        raise ProjectFormatError(f"{source}: not a {FORMAT} file (expected an object): solve the project again")
+    check_json_tree(data, source, "result", numbers=False)
+    if data.get("format") != FORMAT:
+        got = "it is missing" if "format" not in data else f"it is {_what(data.get('format'))}"
+        raise ProjectFormatError(f"{source}: not a {FORMAT} file (format: {got}): solve the project again", field="format")
+    if isinstance(data.get("version"), bool) or data.get("version") != VERSION:
+        raise ProjectFormatError(
+            f"{source}: version {_what(data.get('version'))} is not {VERSION}: solve again", field="version"
+        )
+    for key in ("rms_px", "sigma_px"):
+        if key in data:
+            number(key, data[key], nullable=key == "sigma_px", minimum=0.0)
+    for key in ("dof", "iterations"):
+        if key in data:
+            integer(key, data[key])
+    if "method" in data and not isinstance(data["method"], str):
+        fail("method", f"expected a string, got {_what(data['method'])}")
+    warnings = data.get("warnings", [])
+    if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
+        fail("warnings", f"expected a list of strings, got {_what(warnings)}")
+    if not isinstance(data.get("groups", []), list):
+        fail("groups", f"expected a list, got {_what(data.get('groups'))}")
+    for pid, p in obj("photos", data.get("photos")).items():
+        w = f"photos[{pid!r}]"
+        p = obj(w, p)
+        K = array(f"{w}.K", p.get("K"), (3, 3))
+        if not (K[0, 0] > 0 and K[1, 1] > 0):
+            fail(f"{w}.K", f"the focal lengths are {K[0, 0]:g} and {K[1, 1]:g}, not positive")
+        lower = np.array([K[1, 0], K[2, 0], K[2, 1], K[2, 2] - 1.0])
+        if np.abs(lower).max() > _ROTATION_TOL * max(1.0, abs(K[0, 0])):
+            fail(f"{w}.K", "is not a camera matrix [[fu, s, u0], [0, fv, v0], [0, 0, 1]]")
+        R = array(f"{w}.R", p.get("R"), (3, 3))
+        # Entries past 1 cannot be a rotation's (and would overflow R R^T).
+        err = float(np.abs(R @ R.T - np.eye(3)).max()) if np.abs(R).max() <= 1.0 + _ROTATION_TOL else np.inf
+        if err > _ROTATION_TOL or np.linalg.det(R) <= 0:
+            why = "a reflection" if err <= _ROTATION_TOL else "entries past 1" if err == np.inf else f"R R^T differs from I by {err:.2g}"
+            fail(f"{w}.R", f"is not a rotation ({why})")
+        array(f"{w}.t", p.get("t"), (3,))
+        if "rms_px" in p:
+            number(f"{w}.rms_px", p["rms_px"], minimum=0.0)
+        for k, v in obj(f"{w}.std", p.get("std", {})).items():
+            number(f"{w}.std.{k}", v, nullable=True, minimum=0.0)
+        if "group" in p:
+            integer(f"{w}.group", p["group"])
+        if p.get("position_std") is not None:
+            array(f"{w}.position_std", p["position_std"], (3,))
+    for sid, sh in obj("shapes", data.get("shapes")).items():
+        w = f"shapes[{sid!r}]"
+        sh = obj(w, sh)
+        kind = sh.get("kind")
+        if not isinstance(kind, str) or kind not in SHAPE_KINDS:
+            fail(f"{w}.kind", f"unknown kind {_what(kind)}")
+        corners = sh.get("corners")
+        if kind == "parallelepiped":
+            corners = obj(f"{w}.corners", corners)
+            for lab in BOX_LABELS:
+                array(f"{w}.corners.{lab}", corners.get(lab), (3,))
+        else:
+            array(f"{w}.corners", corners, (4 if kind == "trapezium" else 6, 3))
+        for key in ("lengths", "angles_deg"):
+            for k, v in obj(f"{w}.{key}", sh.get(key, {})).items():
+                number(f"{w}.{key}.{k}", v)
+        for key in ("r", "t", "angle_deg"):
+            if key in sh:
+                number(f"{w}.{key}", sh[key], nullable=True)
+        for key, sub in obj(f"{w}.std", sh.get("std", {})).items():
+            for k, v in obj(f"{w}.std.{key}", sub).items():
+                number(f"{w}.std.{key}.{k}", v, nullable=True, minimum=0.0)
+        for pid, r in obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
+            if isinstance(r, dict):
+                for lab, v in r.items():
+                    array(f"{w}.residuals_px[{pid!r}].{lab}", v, (2,))
+            else:
+                array(f"{w}.residuals_px[{pid!r}]", r, (len(r) if isinstance(r, list) else 1, 2))
+        if "group" in sh:
+            integer(f"{w}.group", sh["group"])
+
+
+def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:
+    """(`value` as a float array of `shape`, "") if it is nested lists of
+    finite numbers (booleans are not numbers), else (None, what is wrong)."""
+
+    def problem(v, dims, at) -> str:
+        if not dims:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(float(v)):
+                return f"{at or 'it'} is {_what(v)}, not a finite number"
+            return ""
+        if not isinstance(v, list) or len(v) != dims[0]:
+            return f"{at or 'it'} is {_what(v)}, not a list of {dims[0]}"
+        for n, x in enumerate(v):
+            why = problem(x, dims[1:], f"{at}[{n}]")
+            if why:
+                return why
+        return ""
+
+    why = problem(value, shape, "")
+    return (None, why) if why else (np.array(value, dtype=float), "")
+
+
+def _what(value: Any) -> str:
+    """A value in a message: its type, or a short rendering of a scalar."""
+    if value is None:
+        return "null"
+    if isinstance(value, BadNumber):
+        return value.describe()
+    if isinstance(value, (dict, list)):
+        return {dict: "an object", list: f"a list of {len(value)}"}[type(value)]
+    text = repr(value)
+    return text if len(text) <= 30 else text[:27] + "..."
