@@ -263,7 +263,8 @@ def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | No
         elif overwritten:
             problem = f"{p}: its result {out} would overwrite the project {overwritten[0]}: rename one of them"
         else:
-            problem = _output_problem(out, "--out-dir result")
+            problem = _output_problem(out, "result")
+            problem = problem and f"{p}: {problem}"
         plan.append((p, out, problem))
     return plan
 
@@ -310,8 +311,15 @@ def _solve_one(path: str, out: str | None, args) -> int:
         data = core.result_to_dict(result)
         if out is None:
             text = json.dumps(data, indent=1, allow_nan=False)  # all of it, before printing any
-            sys.stdout.write(text + "\n")
-            sys.stdout.flush()
+            try:
+                sys.stdout.write(text + "\n")
+                sys.stdout.flush()
+            except BrokenPipeError:
+                # The reader went away (`| head`): say so once, and point stdout
+                # at nothing so that the exit's own flush does not fail again.
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+                _refuse(f"{path}: stdout was closed before the whole result was written: use -o RESULT.json")
+                return EXIT_REFUSED
         else:
             try:
                 core.write_json_atomic(out, data)

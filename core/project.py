@@ -355,7 +355,8 @@ def json_depth(text: str) -> int:
     return int(np.cumsum(np.where(opens, 1, -1), dtype=np.int64).max())
 
 
-_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+# A JSON string: the "unrolled loop" form, one step per run of plain characters.
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
 _NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
 
 

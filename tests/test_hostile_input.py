@@ -355,6 +355,9 @@ def test_out_dir_that_refuses_files_is_refused_before_solving(capsys, monkeypatc
 SIGNAL_SCRIPT = """
 import os, signal, sys
 from trapeze import cli
+# As in a terminal, whatever this test's parent ignores (a background job ignores SIGINT).
+signal.signal(signal.SIGINT, signal.default_int_handler)
+signal.signal(signal.SIGTERM, signal.SIG_DFL)
 real_replace = os.replace
 
 def replace(src, dst):
@@ -635,3 +638,16 @@ def test_degenerate_input_gives_no_numpy_warning(name, refine):
         except TrapezeError:
             pass
     assert [f"{w.filename}:{w.lineno}: {w.message}" for w in caught if issubclass(w.category, RuntimeWarning)] == []
+
+
+def test_a_closed_stdout_is_one_line_not_a_traceback(project_file):
+    # The reading end is closed long before the child has solved (a fresh
+    # interpreter and a solve take a tenth of a second at least).
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "trapeze", "solve", str(project_file), "-q", "--no-refine"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 2
+    assert err == f"trapeze: error: {project_file}: stdout was closed before the whole result was written: use -o RESULT.json\n"
