@@ -266,8 +266,22 @@ def _check_result(data: Any, source: str) -> None:
     warnings = data.get("warnings", [])
     if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
         fail("warnings", f"expected a list of strings, got {_what(warnings)}")
-    if not isinstance(data.get("groups", []), list):
-        fail("groups", f"expected a list, got {_what(data.get('groups'))}")
+    groups = data.get("groups", [])
+    if not isinstance(groups, list):
+        fail("groups", f"expected a list, got {_what(groups)}")
+    for n, g in enumerate(groups):
+        g = obj(f"groups[{n}]", g)
+        for key in ("photos", "shapes"):
+            ids = g.get(key, [])
+            if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+                fail(f"groups[{n}].{key}", f"expected a list of ids, got {_what(ids)}")
+        if g.get("frame") is not None and not isinstance(g["frame"], str):
+            fail(f"groups[{n}].frame", f"expected a shape id, got {_what(g['frame'])}")
+
+    def group(where, value) -> None:
+        integer(where, value)
+        if groups and not 0 <= value < len(groups):
+            fail(where, f"is {value}, but there are {len(groups)} groups")
     for pid, p in obj("photos", data.get("photos")).items():
         w = f"photos[{pid!r}]"
         p = obj(w, p)
@@ -289,7 +303,7 @@ def _check_result(data: Any, source: str) -> None:
         for k, v in obj(f"{w}.std", p.get("std", {})).items():
             number(f"{w}.std.{k}", v, nullable=True, minimum=0.0)
         if "group" in p:
-            integer(f"{w}.group", p["group"])
+            group(f"{w}.group", p["group"])
         if p.get("position_std") is not None:
             array(f"{w}.position_std", p["position_std"], (3,))
     for sid, sh in obj("shapes", data.get("shapes")).items():
@@ -321,7 +335,7 @@ def _check_result(data: Any, source: str) -> None:
             else:
                 array(f"{w}.residuals_px[{pid!r}]", r, (len(r) if isinstance(r, list) else 1, 2))
         if "group" in sh:
-            integer(f"{w}.group", sh["group"])
+            group(f"{w}.group", sh["group"])
 
 
 def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:

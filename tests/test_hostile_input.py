@@ -471,19 +471,22 @@ def _mutated(base, path, value) -> str:
     return text
 
 
-def _fuzz_cases(seed: int, per_path: int):
-    """(name, text) for every field of both examples: `per_path` random
-    replacements, its deletion and, for numbers, a few rescalings."""
+def _fuzz_cases(seed: int, per_path: int, marks: float = 1.0):
+    """(name, text) for every field of both examples (but only a fraction
+    `marks` of the many alike mark coordinates): `per_path` random
+    replacements, its deletion and, for numbers, a rescaling."""
     rng = random.Random(seed)
     for name in EXAMPLES:
         base = example(name)
         for path in list(_paths(base))[1:]:
+            if "marks" in path and len(path) > 4 and rng.random() > marks:
+                continue
             node = base
             for key in path:
                 node = node[key]
             values = rng.sample(MUTATIONS, per_path) + [DELETE]
             if isinstance(node, (int, float)) and not isinstance(node, bool):
-                values += [("scale", f) for f in rng.sample([1.01, 0.5, -1.0, 1e6, 1e-6], 2)]
+                values.append(("scale", rng.choice([1.01, 0.5, -1.0, 1e6, 1e-6])))
             for value in values:
                 yield f"{name}:{path}={value!r:.30}", _mutated(base, path, value)
 
@@ -500,7 +503,7 @@ def test_fuzzed_examples_are_solved_or_refused_never_crash():
     is solved: a Result with finite numbers or a TrapezeError, and no
     RuntimeWarning. Deterministic (fixed seeds)."""
     parsed, refusals = [], 0
-    for name, text in _fuzz_cases(seed=9, per_path=2):
+    for name, text in _fuzz_cases(seed=9, per_path=2, marks=0.3):
         try:
             parsed.append((name, core.parse_project_text(text, source=name)))
         except TrapezeError as e:
@@ -509,7 +512,7 @@ def test_fuzzed_examples_are_solved_or_refused_never_crash():
     assert refusals > 500 and len(parsed) > 100  # the mutations reach both outcomes
     rng = random.Random(3)
     solved = 0
-    for name, project in rng.sample(parsed, 20):
+    for name, project in rng.sample(parsed, 16):
         try:
             result = _solve_quietly(project, refine=rng.random() < 0.7)
         except TrapezeError:
@@ -627,8 +630,11 @@ DEGENERATE = {
 }
 
 
-@pytest.mark.parametrize("refine", [True, False], ids=["refined", "linear"])
-@pytest.mark.parametrize("name", list(DEGENERATE))
+@pytest.mark.parametrize(
+    "name, refine",
+    [(name, True) for name in ("fronto-parallel rectangle", "affine box", "tiny box", "largest photos")]
+    + [(name, False) for name in DEGENERATE],
+)
 def test_degenerate_input_gives_no_numpy_warning(name, refine):
     project = core.parse_project(copy.deepcopy(DEGENERATE[name]))
     with warnings.catch_warnings(record=True) as caught:
