@@ -593,9 +593,9 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
     if isinstance(version, bool) or not isinstance(version, int):
         rd.fail("version", f"expected an integer, got {_kind(version)}", f"set it to {VERSION}")
     if version > VERSION:
-        rd.fail("version", f"is {version}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
+        rd.fail("version", f"is {_short(version)}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
     if version < 1:
-        rd.fail("version", f"is {version}", f"set it to {VERSION}")
+        rd.fail("version", f"is {_short(version)}", f"set it to {VERSION}")
     units = top.get("units", "m")
     units = rd.string("units", units)
     extra = rd.unknown("project", top, {"format", "version", "units", "photos", "cameras", "shapes"})

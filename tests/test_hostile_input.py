@@ -657,3 +657,15 @@ def test_a_closed_stdout_is_one_line_not_a_traceback(project_file):
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == 2
     assert err == f"trapeze: error: {project_file}: stdout was closed before the whole result was written: use -o RESULT.json\n"
+
+
+def test_the_atomic_writer_replaces_only_regular_files(tmp_path):
+    if os.path.exists("/dev/null"):
+        with pytest.raises(OSError, match="not a regular file"):
+            core.write_json_atomic("/dev/null", {"a": 1})
+        assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    with pytest.raises(OSError, match="not a regular file"):
+        core.write_json_atomic(str(tmp_path), {"a": 1})
+    with pytest.raises(ValueError):  # NaN is not JSON: nothing is created
+        core.write_json_atomic(str(tmp_path / "r.json"), {"a": float("nan")})
+    assert os.listdir(tmp_path) == []
