@@ -207,8 +207,10 @@ def _folder_problem(folder: str) -> str | None:
             errno.ENOENT: "it does not accept new files",
         }
         return reasons.get(e.errno, e.strerror or str(e))
-    os.close(fd)
-    os.unlink(probe)
+    try:
+        os.close(fd)
+    finally:  # even when a signal arrives here
+        os.unlink(probe)
     return None
 
 
