@@ -33,7 +33,7 @@ class TrapezeError(Exception):
     """A problem with the user's input, described in words the user can act on."""
 
     def __init__(self, message: str, *, field: str | None = None):
-        super().__init__(message)
+        super().__init__(printable(message))
         self.field = field
 
     @property
@@ -51,3 +51,21 @@ class DegenerateInputError(TrapezeError):
 
 class UnderdeterminedError(TrapezeError):
     """The marks and priors do not fix every unknown; the message says what to add."""
+
+
+def printable(text: str) -> str:
+    """`text` with what a terminal or a Blender report cannot show escaped:
+    control characters other than newline and tab (a NUL would cut a C
+    string short) and lone surrogates (which no encoder takes). Messages
+    quote the user's keys and ids, which may hold either."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    out = []
+    for ch in text:
+        code = ord(ch)
+        if ch in "\n\t" or not (code < 0x20 or code == 0x7F or 0xD800 <= code <= 0xDFFF):
+            out.append(ch)
+        else:
+            out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}")
+    return "".join(out)

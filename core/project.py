@@ -23,7 +23,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from .errors import DegenerateInputError, ProjectFormatError
+from .errors import DegenerateInputError, ProjectFormatError, printable
 
 FORMAT = "trapeze.project"
 VERSION = 1
@@ -471,7 +471,7 @@ class _Reader:
         for k, v in extra.items():
             # Kept and written back as they came, so they must be valid JSON.
             check_json_tree(v, self.source, f"{where}.{k}")
-            self.warnings.append(f"{where}.{k}: unknown field ignored")
+            self.warnings.append(printable(f"{where}.{k}: unknown field ignored"))
         return extra
 
     def obj(self, where: str, value: Any) -> dict:

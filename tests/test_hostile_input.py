@@ -669,3 +669,16 @@ def test_the_atomic_writer_replaces_only_regular_files(tmp_path):
     with pytest.raises(ValueError):  # NaN is not JSON: nothing is created
         core.write_json_atomic(str(tmp_path / "r.json"), {"a": float("nan")})
     assert os.listdir(tmp_path) == []
+
+
+def test_keys_with_control_characters_are_quoted_printably():
+    """Messages and warnings quote the file's keys; a NUL would cut a Blender
+    report short and a lone surrogate cannot be printed at all."""
+    d = example()
+    d["photos"][0]["lens\x00\ud800"] = "50mm"
+    warning = [w for w in core.parse_project(d).warnings if w.startswith("photos['left'].lens")]
+    assert warning == ["photos['left'].lens\\x00\\ud800: unknown field ignored"]
+    d = example()
+    d["shapes"][0]["marks"]["left"]["0\x1b1"] = [1.0, 1.0]
+    message = refused(d, "is not a corner label")
+    assert "0\\x1b1" in message and message.isprintable()
