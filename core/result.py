@@ -295,7 +295,10 @@ def _check_result(data: Any, source: str) -> None:
         # Entries past 1 cannot be a rotation's (and would overflow R R^T).
         err = float(np.abs(R @ R.T - np.eye(3)).max()) if np.abs(R).max() <= 1.0 + _ROTATION_TOL else np.inf
         if err > _ROTATION_TOL or np.linalg.det(R) <= 0:
-            why = "a reflection" if err <= _ROTATION_TOL else "entries past 1" if err == np.inf else f"R R^T differs from I by {err:.2g}"
+            if err <= _ROTATION_TOL:
+                why = "a reflection"
+            else:
+                why = "entries past 1" if err == np.inf else f"R R^T differs from I by {err:.2g}"
             fail(f"{w}.R", f"is not a rotation ({why})")
         array(f"{w}.t", p.get("t"), (3,))
         if "rms_px" in p:

@@ -614,7 +614,9 @@ _FRONTO_RECT = [[100.0, 100.0], [500.0, 100.0], [100.0, 400.0], [500.0, 400.0]]
 RIGHT = {"ab": 90, "bc": 90, "ca": 90}
 
 DEGENERATE = {
-    "fronto-parallel rectangle": _one_photo([{"id": "r", "kind": "trapezium", "known": {"r": 1, "angle_deg": 90}, "marks": {"p": _FRONTO_RECT}}]),
+    "fronto-parallel rectangle": _one_photo(
+        [{"id": "r", "kind": "trapezium", "known": {"r": 1, "angle_deg": 90}, "marks": {"p": _FRONTO_RECT}}]
+    ),
     "affine box": _one_photo([{"id": "b", "kind": "parallelepiped", "known": {"angles_deg": RIGHT}, "marks": {"p": _AFFINE_BOX}}]),
     "affine box, principal point free": _one_photo(
         [{"id": "b", "kind": "parallelepiped", "known": {"angles_deg": RIGHT}, "marks": {"p": _AFFINE_BOX}}], camera={"id": "c"}
@@ -624,6 +626,11 @@ DEGENERATE = {
           "marks": {"p": {k: [500 + (u - 400) / 40, 400 + (v - 500) / 40] for k, (u, v) in _AFFINE_BOX.items()}}}]
     ),
     "largest photos": _scaled_to_the_largest_photo(),
+    # 2^63 px high once raised LinAlgError; the tallest valid photo must not.
+    "tallest photos": {
+        **example("chessboard"),
+        "photos": [{**p, "size": [640, 2**31 - 1]} for p in example("chessboard")["photos"]],
+    },
     "skew 5000": {**example(), "cameras": [{**example()["cameras"][0], "skew": 5000}]},
     "focal 1e-10": {**example(), "cameras": [{**example()["cameras"][0], "focal_px": 1e-10}]},
     "aspect 1e12": {**example(), "cameras": [{**example()["cameras"][0], "aspect": 1e12}]},
@@ -632,7 +639,7 @@ DEGENERATE = {
 
 @pytest.mark.parametrize(
     "name, refine",
-    [(name, True) for name in ("fronto-parallel rectangle", "affine box", "tiny box", "largest photos")]
+    [(name, True) for name in ("fronto-parallel rectangle", "affine box", "tiny box", "largest photos", "tallest photos")]
     + [(name, False) for name in DEGENERATE],
 )
 def test_degenerate_input_gives_no_numpy_warning(name, refine):
