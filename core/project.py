@@ -263,8 +263,8 @@ def read_text_file(path: str, what: str = "project") -> str:
             )
         if st.st_size > MAX_FILE_BYTES:
             raise ProjectFormatError(
-                f"{path}: is {st.st_size / 2**20:.0f} MiB, more than the {MAX_FILE_BYTES // 2**20} MiB a {what} "
-                "file may have: check that this is the right file"
+                f"{path}: is {st.st_size:,} bytes, more than the {MAX_FILE_BYTES // 2**20} MiB "
+                f"({MAX_FILE_BYTES:,} bytes) a {what} file may have: check that this is the right file"
             )
         chunks, n = [], 0
         while n <= MAX_FILE_BYTES:  # the file may grow while it is read
@@ -479,9 +479,9 @@ class _Reader:
             self.fail(where, f"expected an object, got {_kind(value)}", "see the project format")
         return value
 
-    def string(self, where: str, value: Any, fix: str = "give it a name") -> str:
+    def string(self, where: str, value: Any) -> str:
         if not isinstance(value, str) or not value:
-            self.fail(where, f"expected a non-empty string, got {_kind(value)}", fix)
+            self.fail(where, f"expected a non-empty string, got {_kind(value)}", "give it a name")
         _check_text(self, where, value)
         return value
 
@@ -531,8 +531,11 @@ class _Reader:
 #: (a 32-bit int), and far past any camera.
 MAX_IMAGE_PX = 2**31 - 1
 #: The largest magnitude of a prior (and the reciprocal of the smallest
-#: positive one): sixteen orders of magnitude from 1 leave a double no digits
-#: to solve with, so such values are typing mistakes, not measurements.
+#: positive one). Focal lengths and skews are pixels (photos end below 2^31),
+#: aspects, ratios, r and t compare sizes seen in one photo, and the lengths
+#: of a scene are compared with each other: no photo measures fifteen orders
+#: of magnitude, so such a value is a typing mistake, and in the solver it
+#: would sit at the edge of a double's range (1e15 squared is 1e30).
 MAX_PRIOR = 1e15
 
 

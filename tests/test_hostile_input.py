@@ -263,7 +263,7 @@ def test_a_file_over_the_cap_is_refused_without_reading_it(tmp_path):
     big = tmp_path / "big.json"
     with open(big, "wb") as f:
         f.truncate(MAX_FILE_BYTES + 1)  # sparse: nothing is written
-    with pytest.raises(TrapezeError, match=r"big.json: is 64 MiB, more than the 64 MiB a project file may have"):
+    with pytest.raises(TrapezeError, match=r"big.json: is 67,108,865 bytes, more than the 64 MiB \(67,108,864 bytes\) a project file may have"):
         core.load_project(str(big))
 
 
