@@ -198,15 +198,15 @@ def _folder_problem(folder: str) -> str | None:
         fd, probe = tempfile.mkstemp(prefix=".trapeze-probe-", dir=folder)
     except OSError as e:
         reasons = {
-            errno.EACCES: "no permission to write there",
-            errno.EPERM: "no permission to write there",
-            errno.EROFS: "a read-only file system",
-            errno.ENOSPC: "the disk is full",
-            errno.EDQUOT: "the disk quota is used up",
+            "EACCES": "no permission to write there",
+            "EPERM": "no permission to write there",
+            "EROFS": "a read-only file system",
+            "ENOSPC": "the disk is full",
+            "EDQUOT": "the disk quota is used up",
             # A folder that exists but refuses new names: a virtual file system.
-            errno.ENOENT: "it does not accept new files",
+            "ENOENT": "it does not accept new files",
         }
-        return reasons.get(e.errno, e.strerror or str(e))
+        return reasons.get(errno.errorcode.get(e.errno, ""), e.strerror or str(e))
     try:
         os.close(fd)
     finally:  # even when a signal arrives here

@@ -689,3 +689,21 @@ def test_keys_with_control_characters_are_quoted_printably():
     d["shapes"][0]["marks"]["left"]["0\x1b1"] = [1.0, 1.0]
     message = refused(d, "is not a corner label")
     assert "0\\x1b1" in message and message.isprintable()
+
+
+@pytest.mark.parametrize("code, reason", [("EACCES", "no permission to write there"), ("EROFS", "a read-only file system")])
+def test_an_unwritable_folder_is_named_before_solving(tmp_path, capsys, monkeypatch, project_file, code, reason):
+    """(Simulated: these tests may run as root, whom permissions do not stop.)"""
+    import errno
+    import tempfile
+
+    def mkstemp(*args, **kwargs):
+        raise OSError(getattr(errno, code), os.strerror(getattr(errno, code)))
+
+    calls = []
+    monkeypatch.setattr(core, "solve", lambda project, **kw: calls.append(project))
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    out = tmp_path / "r.json"
+    code_, _, err = run_main(capsys, "solve", str(project_file), "-o", str(out))
+    assert code_ == 2 and calls == []
+    assert err == f"trapeze: error: -o {out}: cannot create files in {tmp_path} ({reason}): choose another path\n"
