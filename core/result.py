@@ -347,6 +347,8 @@ def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | No
 
     def problem(v, dims, at) -> str:
         if not dims:
+            if isinstance(v, BadNumber):  # its description already says it is not finite
+                return f"{at or 'it'} is {v.describe()}"
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(float(v)):
                 return f"{at or 'it'} is {_what(v)}, not a finite number"
             return ""

@@ -246,7 +246,8 @@ def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
-    result.warnings += checks.fit_quality(result, _marking_sigma(sigma_px))
+    # A misfit comes first: with a wrong mark, every other doubt follows from it.
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(sigma_px))
 
 
 def _prior_hint_text(problem: Problem) -> str:

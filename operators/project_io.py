@@ -103,13 +103,9 @@ class TRAPEZE_OT_load_result(bpy.types.Operator, ImportHelper):
         path = bpy.path.abspath(self.filepath)
         check_input_file(path)
         try:
-            with open(path, encoding="utf-8") as f:
-                data = json.load(f)
-            result = core.result_from_dict(data, source=path)
+            result = core.load_result(path)  # size cap, nesting depth, numbers, K, R: all checked there
         except core.TrapezeError:
             raise
-        except ValueError as e:  # also a bad encoding (UnicodeDecodeError)
-            fail(f"{path}: not valid JSON ({e}): solve the project again")
         except Exception as e:  # the file-input boundary, as for Import
             raise unreadable(path, e) from None
         # The whole result is checked before any camera moves: applied all or nothing.

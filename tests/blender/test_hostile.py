@@ -98,18 +98,19 @@ def _bad_projects(doc):
             if old in s["marks"]:
                 s["marks"][new] = s["marks"].pop(old)
 
-    variant("lone-surrogate-photo-id", ["lone surrogate", "rename the photo"], lambda d: rename_photo(d, "la\ud800nd"))
-    variant("nul-photo-id", ["NUL", "la\\x00nd", "rename the photo"], lambda d: rename_photo(d, "la\x00nd"))
-    variant("nul-shape-id", ["NUL", "shapes", "rename the shape"], lambda d: d["shapes"][0].update(id="ho\x00use"))
-    variant("nul-body-id", ["NUL", "cameras", "rename the camera body"],
+    variant("lone-surrogate-photo-id", ["lone surrogate", "photos[0].id", "retype it"], lambda d: rename_photo(d, "la\ud800nd"))
+    variant("nul-photo-id", ["NUL", "photos[0].id", "remove it"], lambda d: rename_photo(d, "la\x00nd"))
+    variant("nul-shape-id", ["NUL", "shapes[0].id", "remove it"], lambda d: d["shapes"][0].update(id="ho\x00use"))
+    variant("nul-body-id", ["NUL", "cameras[0].id", "remove it"],
             lambda d: (d["cameras"][0].update(id="b\x00"), d["photos"][0].update(camera="b\x00")))
     variant("surrogate-image", ["image", "lone surrogate"], lambda d: d["photos"][1].update(image="images/\udc80.png"))
-    variant("huge-size", ["size", "65536"], lambda d: d["photos"][2].update(size=[2**31, 768]))
+    variant("huge-size", ["size", "pixels on a side"], lambda d: d["photos"][2].update(size=[2**31, 768]))
+    variant("size-beyond-blender", ["size", "65536"], lambda d: d["photos"][2].update(size=[70000, 768]))
     variant("tiny-size", ["size", "4 to 65536"], lambda d: (d["photos"].append({"id": "dot", "size": [3, 3]})))
     variant("long-path", ["image", "1023"], lambda d: d["photos"][0].update(image="x" * 1100 + ".png"))
     variant("tiny-length", ["lengths.a", "units"],
             lambda d: d["shapes"][0]["known"]["lengths"].update(a=1e-12))
-    variant("huge-focal", ["focal_px", "outside what the add-on can store", "check the value"], lambda d: d["cameras"][0].update(focal_px=1e39))
+    variant("huge-focal", ["focal_px", "give a value between"], lambda d: d["cameras"][0].update(focal_px=1e39))
     variant("huge-principal-point", ["cameras['land-body'].principal_point", "check the value"],
             lambda d: d["cameras"][0].update(principal_point=[1e39, 384.0]))
     variant("kind-object", ["bad.json"], lambda d: d["shapes"][0].update(kind={}))
@@ -187,7 +188,7 @@ def test_priors_within_range_are_imported_exactly(bscene, tmp_path):
 
     path, _, _ = scenes.write_project(str(tmp_path), images=True)
     doc = scenes.load_json(path)
-    doc["cameras"][0].update(principal_point=[512.125, 383.0625], skew=1e-300, focal_px=1e30)
+    doc["cameras"][0].update(principal_point=[512.125, 383.0625], skew=1e-14, focal_px=1e14)
     p2 = _write(tmp_path, "ok.json", doc)
     assert bpy.ops.trapeze.import_project(filepath=p2) == {"FINISHED"}
     out = str(tmp_path / "again.json")
@@ -230,16 +231,16 @@ def _bad_results(good: dict):
         out.append((name, d, words))
 
     # the LAST photo is the bad one: a half-applied result would already have moved the others
-    variant("nan-translation", ["photos['aniso'].t", "not finite"], lambda ph: ph["aniso"]["t"].__setitem__(1, float("nan")))
+    variant("nan-translation", ["photos['aniso'].t", "finite"], lambda ph: ph["aniso"]["t"].__setitem__(1, float("nan")))
     variant("scaled-R", ["photos['aniso'].R", "not a rotation"],
             lambda ph: ph["aniso"].update(R=(2 * np.array(ph["aniso"]["R"])).tolist()))
-    variant("reflection-R", ["photos['aniso'].R", "det -1"],
+    variant("reflection-R", ["photos['aniso'].R", "reflection"],
             lambda ph: ph["aniso"].update(R=(np.diag([1, 1, -1]) @ np.array(ph["aniso"]["R"])).tolist()))
-    variant("K-2x2", ["photos['aniso'].K", "3x3"], lambda ph: ph["aniso"].update(K=[[1000, 0], [0, 1000]]))
+    variant("K-2x2", ["photos['aniso'].K", "3 x 3"], lambda ph: ph["aniso"].update(K=[[1000, 0], [0, 1000]]))
     variant("K-lower", ["photos['aniso'].K", "[0, 0, 1]"], lambda ph: ph["aniso"]["K"][2].__setitem__(0, 0.5))
     variant("K-negative-focal", ["photos['aniso'].K", "positive"], lambda ph: ph["aniso"]["K"][1].__setitem__(1, -950.0))
-    variant("K-infinite", ["photos['aniso'].K", "not finite"], lambda ph: ph["aniso"]["K"][0].__setitem__(2, float("inf")))
-    variant("nan-std", ["photos['aniso'].std.fu", "nan"], lambda ph: ph["aniso"]["std"].update(fu=float("nan")))
+    variant("K-infinite", ["photos['aniso'].K", "not a finite number"], lambda ph: ph["aniso"]["K"][0].__setitem__(2, float("inf")))
+    variant("nan-std", ["photos['aniso'].std.fu", "NaN"], lambda ph: ph["aniso"]["std"].update(fu=float("nan")))
     variant("stranger", ["stranger", "does not have"], lambda ph: ph.update(stranger=ph["aniso"]))
     return out
 
