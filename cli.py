@@ -275,7 +275,7 @@ def _print_summary(path, out, project, result, elapsed) -> None:
     n_ph, n_sh = len(result.photos), len(result.shapes)
     print(
         f"{path} -> {dest}: {n_ph} photo{'s' * (n_ph != 1)}, {n_sh} shape{'s' * (n_sh != 1)}, "
-        f"{result.method}, RMS {result.rms_px:.3g} px, {elapsed * 1e3:.0f} ms",
+        f"{result.method}, RMS {result.rms_px:.3g} px, {elapsed * 1e3:.0f} ms; {core.result.describe_sigma(result)}",
         file=err,
     )
     for pid, ph in result.photos.items():

@@ -8,6 +8,7 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
+from ..core.result import describe_sigma
 
 
 class TrapezePanel:
@@ -211,6 +212,8 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
         if tz.result_stale:
             layout.label(text="Marks changed since this solve", icon="ERROR")
         layout.label(text=f"RMS {data.get('rms_px', 0):.3f} px")
+        # The dof and the noise behind every ± below; too few dof also add a warning at the end.
+        layout.label(text=describe_sigma(data))
         box = layout.box()
         for pid, ph in data.get("photos", {}).items():
             p = tz.photos.get(pid)

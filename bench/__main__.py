@@ -7,7 +7,8 @@
 
 Sections: paper (the paper's simulation), efficiency (against the
 Cramér-Rao bound), peers (fSpy, OpenCV, the paper's linear method), real
-(real photos against reference calibrations), speed (speed and scaling).
+(real photos against reference calibrations), speed (speed and scaling),
+honesty (whether the reported standard deviations match the errors).
 Each section writes its Markdown to ``<out>/bench/<section>.md`` and its
 plots beside it; ``<out>/benchmarks.md`` is then assembled from every
 section's latest fragment, so running one section refreshes only its part.
@@ -27,8 +28,8 @@ if __package__ in (None, ""):  # run as a script: make the repository root's par
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = "bench"
 
-from . import efficiency, paper_sim, peers, real_photos, speed  # noqa: E402
-from .common import REPO, Config, machine  # noqa: E402
+from . import efficiency, honesty, paper_sim, peers, real_photos, speed  # noqa: E402
+from .common import REPO, Config, Skipped, machine  # noqa: E402
 
 SECTIONS = {
     "paper": paper_sim,
@@ -36,6 +37,7 @@ SECTIONS = {
     "peers": peers,
     "real": real_photos,
     "speed": speed,
+    "honesty": honesty,
 }
 
 INTRO = """# Benchmarks
@@ -110,10 +112,16 @@ def main(argv=None) -> int:
     cfg = Config(quick=args.quick, out_dir=out, plot_dir=os.path.join(out, "bench"), command=cmd)
     os.makedirs(cfg.plot_dir, exist_ok=True)
     t_all = time.perf_counter()
+    skipped = []
     for key in args.section or list(SECTIONS):
         print(f"\n===== {key} =====\n", flush=True)
         t = time.perf_counter()
-        rep = SECTIONS[key].run(cfg)
+        try:
+            rep = SECTIONS[key].run(cfg)
+        except Skipped as e:
+            print(f"[{key}: not measured here ({e}); its committed results are left as they were]", flush=True)
+            skipped.append(key)
+            continue
         rep.seconds = time.perf_counter() - t
         stamp = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
         footer = (
@@ -129,7 +137,8 @@ def main(argv=None) -> int:
     if not args.section:
         with open(os.path.join(cfg.plot_dir, "summary.md"), "w", encoding="utf-8") as f:
             f.write(f"*Last full run: `{cmd}`, {total / 60:.1f} minutes in all"
-                    f"{' (quick mode)' if cfg.quick else ''}.*\n")
+                    f"{' (quick mode)' if cfg.quick else ''}"
+                    f"{''.join(f'; {k} not measured in this run (its section is from an earlier one)' for k in skipped)}.*\n")
     path = assemble(cfg)
     print(f"\nwrote {path} ({total:.0f} s)")
     return 0

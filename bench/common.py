@@ -25,6 +25,10 @@ class Config:
         return quick if self.quick else full
 
 
+class Skipped(Exception):
+    """A section that cannot measure here (its data is missing): its committed results stay as they are."""
+
+
 @dataclass
 class Report:
     """One section's output: Markdown blocks (tables, text, plots) in order."""

@@ -28,7 +28,7 @@ from trapeze import core
 from trapeze.core import baselines
 
 from . import datasets as ds
-from .common import Config, Report, fmt, pyplot, savefig
+from .common import Config, Report, Skipped, fmt, pyplot, savefig
 from .peers import opencv_calibrate
 
 
@@ -328,16 +328,14 @@ def _merton_plot(cfg, rep, box, joint):
 
 
 def run(cfg: Config) -> Report:
+    # Both datasets or nothing: a page with one of them "skipped" would replace
+    # the committed measurements of a machine that had the data.
+    for name in (ds.CHESSBOARD, ds.MERTON):
+        ok, why = ds.available(name)
+        if not ok:
+            raise Skipped(why)
     rep = Report("real", "4. Real photos")
     rep.text(__doc__.split("\n\n", 1)[1])
-    ok, why = ds.available(ds.CHESSBOARD)
-    if ok:
-        chessboard(cfg, rep)
-    else:
-        rep.text(f"Chessboard skipped: {why}")
-    ok, why = ds.available(ds.MERTON)
-    if ok:
-        merton(cfg, rep)
-    else:
-        rep.text(f"Merton skipped: {why}")
+    chessboard(cfg, rep)
+    merton(cfg, rep)
     return rep

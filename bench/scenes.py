@@ -20,6 +20,7 @@ import numpy as np
 
 from trapeze import core
 from trapeze.core import synthetic as syn
+from trapeze.core.project import BOX_LABELS
 
 RECT_T = 0.7  # the rectangle's known aspect |X1X3| / |X1X2|
 
@@ -35,8 +36,30 @@ WELL_POSED = {
 PP_OFFSET = (40.0, -30.0)
 
 
+#: scene kinds with few residual degrees of freedom, for the honesty of the reported std (bench/honesty.py)
+FEW_DOF = {
+    "cuboid-6": "one photo of a cuboid, 6 corners (two faces): 1 residual dof",
+    "cuboid-1": "one photo of a cuboid, 7 corners (three faces): 3 residual dof",
+    "cuboid-8": "one photo of a cuboid, all 8 corners marked (the hidden one too): 5 residual dof",
+    "rect-1": "one photo of a rectangle of unknown aspect, principal point at the centre: 0 dof",
+    "paper": "the paper's scene: four right trapezia of known r on two faces, zero skew only: 0 dof",
+}
+
+
 def make_scene(kind: str, seed: int) -> syn.Scene | None:
     """One scene of `kind`, or None when this seed does not give the wanted view (cuboid-1: 7 corners)."""
+    if kind in ("cuboid-6", "cuboid-8"):
+        sc = syn.box_scene(seed, n_photos=1, n_boxes=1)
+        pr, _ = sc.project()
+        if kind == "cuboid-8":
+            sc.shapes[0].corners = {"photo0": list(BOX_LABELS)}
+            return sc
+        return sc if len(pr.shapes[0].marks["photo0"]) == 6 else None
+    if kind == "paper":
+        return syn.paper_simulation(seed)
+    if kind == "rect-1":
+        return syn.facade_scene(seed, n_photos=1, shapes=(("rect", dict(r=1.0, t=RECT_T, angle_deg=90.0),
+                                                           {"r": 1.0, "angle_deg": 90.0}),))
     if kind in ("cuboid-1", "cuboid-1-offset"):
         K = None
         if kind == "cuboid-1-offset":
@@ -133,6 +156,9 @@ class Trials:
     methods: dict[str, int] = field(default_factory=dict)
     seconds: list[float] = field(default_factory=list)
     n: int = 0
+    dof: list[int] = field(default_factory=list)  # per solved trial: residual degrees of freedom
+    sigma_used: list[float] = field(default_factory=list)  # the sigma its std were computed with
+    sigma_res: list[float] = field(default_factory=list)  # sqrt(RSS / dof) (nan without redundancy)
 
     def add(self, q, bound: dict[str, float]):
         for k in self.names:
@@ -153,6 +179,11 @@ class Trials:
         e, s = np.asarray(self.err[k]), np.asarray(self.std[k])
         ok = np.isfinite(s) & (s > 0)
         return float(np.sqrt(np.mean((e[ok] / s[ok]) ** 2))) if ok.any() else float("nan")
+
+    def coverage(self, k, m: float = 2.0) -> float:
+        """Fraction of the trials with |error| <= m reported std (a missing std covers nothing)."""
+        e, s = np.asarray(self.err[k]), np.asarray(self.std[k])
+        return float(np.mean(np.abs(e) <= m * np.nan_to_num(s, nan=0.0)))
 
     def rms_err(self, k) -> float:
         return float(np.sqrt(np.mean(np.asarray(self.err[k]) ** 2)))
@@ -200,5 +231,9 @@ def monte_carlo(
             tr.seconds.append(time.perf_counter() - t)
             tr.methods[result.method] = tr.methods.get(result.method, 0) + 1
             tr.add(quantities(result, truth), bound)
+            tr.dof.append(result.dof)
+            tr.sigma_used.append(np.nan if result.sigma_px is None else result.sigma_px)
+            res = getattr(result, "sigma_residuals_px", result.sigma_px)
+            tr.sigma_res.append(np.nan if res is None else res)
             tr.n += 1
     return tr

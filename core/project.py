@@ -172,6 +172,11 @@ class CoHemline:
 
 
 Shape = Union[Trapezium, Parallelepiped, CoHemline]
+#: the a-priori marking noise (px per coordinate) when a project gives none: careful hand clicks
+DEFAULT_MARKING_SIGMA_PX = 1.0
+#: the marking_sigma_px a project may give (below: sub-pixel detectors at best; above: not marks)
+MARKING_SIGMA_RANGE = (0.01, 100.0)
+
 SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
 
 
@@ -181,6 +186,7 @@ class Project:
     cameras: list[CameraBody]  # every body, implicit ones included
     shapes: list[Shape]
     units: str = "m"
+    marking_sigma_px: float | None = None  # a-priori marking noise (px per coordinate); None: the default
     version: int = VERSION
     warnings: list[str] = field(default_factory=list)  # unknown fields that were ignored
     base_dir: str | None = None  # folder the image paths are relative to
@@ -345,7 +351,14 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
         rd.fail("version", f"is {version}", f"set it to {VERSION}")
     units = top.get("units", "m")
     units = rd.string("units", units)
-    extra = rd.unknown("project", top, {"format", "version", "units", "photos", "cameras", "shapes"})
+    # How precisely the marks were placed (px, per coordinate): the prior the
+    # standard deviations pool with the residuals (core.solver.marking_sigma).
+    marking_sigma = rd.number("marking_sigma_px", top.get("marking_sigma_px"), positive=True)
+    if marking_sigma is not None and not MARKING_SIGMA_RANGE[0] <= marking_sigma <= MARKING_SIGMA_RANGE[1]:
+        rd.fail("marking_sigma_px", f"is {marking_sigma:g}",
+                f"give the marking noise in pixels, {MARKING_SIGMA_RANGE[0]:g} to {MARKING_SIGMA_RANGE[1]:g} "
+                f"(about {DEFAULT_MARKING_SIGMA_PX:g} for hand clicks), or leave it out")
+    extra = rd.unknown("project", top, {"format", "version", "units", "marking_sigma_px", "photos", "cameras", "shapes"})
 
     cameras = _read_cameras(rd, top.get("cameras", []))
     photos = _read_photos(rd, top.get("photos"), cameras)
@@ -355,6 +368,7 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
         cameras=cameras,
         shapes=shapes,
         units=units,
+        marking_sigma_px=marking_sigma,
         version=version,
         warnings=rd.warnings,
         base_dir=base_dir,
@@ -738,6 +752,8 @@ def project_to_dict(project: Project) -> dict:
         d.update(s.extra)
         shapes.append(d)
     out: dict[str, Any] = {"format": FORMAT, "version": VERSION, "units": project.units}
+    if project.marking_sigma_px is not None:
+        out["marking_sigma_px"] = project.marking_sigma_px
     out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
     out.update(project.extra)
     return out

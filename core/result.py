@@ -8,8 +8,10 @@ Fields beyond the contract (allowed: readers ignore unknown fields):
 per photo ``group``, ``position`` (camera centre in the world) and
 ``residuals_px``-based statistics; per shape ``std`` (of lengths and angles),
 ``residuals_px`` (per photo, per mark) and ``group``; top level ``groups``,
-``sigma_px`` (the noise level the residuals imply), ``dof`` and
-``iterations``.
+``sigma_px`` (the marking noise the standard deviations use),
+``sigma_source`` (where it comes from), ``sigma_residuals_px`` (what the
+residuals alone imply), ``sigma_prior_px`` (the a-priori noise), ``dof`` and
+``iterations``. Files without the newer fields still read (as None).
 """
 
 from __future__ import annotations
@@ -71,10 +73,30 @@ class Result:
     warnings: list[str] = field(default_factory=list)
     method: str = "linear+bundle"
     rms_px: float = 0.0
-    sigma_px: float | None = None
-    dof: int = 0
+    sigma_px: float | None = None  # the marking noise the std use (see core.solver.marking_sigma)
+    dof: int = 0  # residual degrees of freedom: marked coordinates minus unknowns
+    sigma_source: str | None = None  # "given", "prior+residuals" or "prior" (None: an older file)
+    sigma_residuals_px: float | None = None  # sqrt(RSS / dof); None without redundancy
+    sigma_prior_px: float | None = None  # the a-priori marking noise pooled in
     iterations: int = 0
     groups: list[dict] = field(default_factory=list)  # {"photos": [...], "shapes": [...], "frame": id}
+
+
+def describe_sigma(result) -> str:
+    """One line: the residual degrees of freedom and the marking noise the std use (a Result or its dict)."""
+    get = result.get if isinstance(result, dict) else lambda k: getattr(result, k, None)
+    dof, sigma, source = get("dof"), get("sigma_px"), get("sigma_source")
+    res, prior = get("sigma_residuals_px"), get("sigma_prior_px")
+    head = f"{dof} residual dof"
+    if sigma is None:
+        return f"{head}, no redundancy: no marking noise estimate"
+    if source == "given":
+        return f"{head}, marking noise {sigma:.2g} px (given)"
+    if source == "prior":
+        return f"{head}, marking noise {sigma:.2g} px assumed (a-priori; the residuals cannot check it)"
+    if source == "prior+residuals" and res is not None and prior is not None:
+        return f"{head}, marking noise {sigma:.2g} px (residuals {res:.2g} px pooled with the a-priori {prior:.3g} px)"
+    return f"{head}, marking noise {sigma:.2g} px (from the residuals)"  # files from before the a-priori noise
 
 
 def _f(x) -> float | None:
@@ -128,6 +150,9 @@ def result_to_dict(result: Result) -> dict:
         "method": result.method,
         "rms_px": float(result.rms_px),
         "sigma_px": _f(result.sigma_px),
+        "sigma_source": result.sigma_source,
+        "sigma_residuals_px": _f(result.sigma_residuals_px),
+        "sigma_prior_px": _f(result.sigma_prior_px),
         "dof": int(result.dof),
         "iterations": int(result.iterations),
         "photos": photos,
@@ -187,6 +212,9 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
         rms_px=float(data.get("rms_px", 0.0)),
         sigma_px=data.get("sigma_px"),
         dof=int(data.get("dof", 0)),
+        sigma_source=data.get("sigma_source"),
+        sigma_residuals_px=data.get("sigma_residuals_px"),
+        sigma_prior_px=data.get("sigma_prior_px"),
         iterations=int(data.get("iterations", 0)),
         groups=list(data.get("groups", [])),
     )

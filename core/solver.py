@@ -27,6 +27,7 @@ from .geometry import matrix_to_rotvec, nearest_rotation
 from .linear import calibrate, enforce_priors, plausible, principal_point_px
 from .poses import place
 from .problem import Problem, build_problem
+from .project import DEFAULT_MARKING_SIGMA_PX
 from .result import PhotoResult, Result, ShapeResult
 
 
@@ -57,7 +58,8 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
         warm_start: a previous `Result` of the same project (e.g. while a mark
             is dragged): its cameras and shapes start the refinement.
         sigma_px: the marking noise (pixels, per coordinate) if known; by
-            default it is estimated from the residuals.
+            default it is estimated from the residuals pooled with the
+            project's a-priori `marking_sigma_px` (see `marking_sigma`).
     """
     return solve_full(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start, sigma_px=sigma_px).result
 
@@ -115,7 +117,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             x, info = bundle.solve(x)
             iterations = int(info["nfev"])
         _check_solution(bundle, x)
-    result, J = _result(bundle, x, method, warnings, iterations)
+    result, J = _result(bundle, x, method, warnings, iterations, sigma_px)
     if refine:
         try:
             cov = _covariance(bundle, J)
@@ -128,7 +130,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 raise no_camera(f"the best fit leaves {subject} free") from None
             _raise_underdetermined(bundle, x, null=null)
         if uncertainty:
-            _uncertainty(bundle, x, cov, result, sigma_px)
+            _uncertainty(bundle, x, cov, result)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -364,7 +366,37 @@ def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
 # --------------------------------------------------------------------------- results
 
 
-def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int):
+#: Weight of the a-priori marking noise, in residual degrees of freedom: the
+#: prior counts as much as one redundant coordinate. docs/benchmarks.md
+#: (section 6) argues the value from the trials: enough to keep a 1-3 dof
+#: estimate from collapsing towards 0, too little to move a well-determined one.
+PRIOR_DOF = 1.0
+#: Below this many residual degrees of freedom the residuals alone cannot
+#: estimate sigma (its relative std 1 / sqrt(2 dof) is above 22 %): say so.
+FEW_DOF = 10
+
+
+def marking_sigma(rss: float, dof: int, prior_px: float, given_px: float | None = None) -> tuple[float, str]:
+    """(sigma in px, its source) for the standard deviations.
+
+    `given_px` (the caller knows the noise) wins: "given". Otherwise the
+    residual sum of squares over `dof` degrees of freedom is pooled with the
+    a-priori `prior_px` weighted as PRIOR_DOF degrees of freedom:
+    sigma^2 = (PRIOR_DOF prior^2 + RSS) / (PRIOR_DOF + dof), the posterior
+    scale of sigma^2 under a scaled inverse chi-square prior. It is the
+    residual estimate RSS / dof when dof is large, the prior alone when there
+    is no redundancy ("prior"), and never collapses to 0 when a few residuals
+    happen to be tiny ("prior+residuals").
+    """
+    if given_px is not None:
+        return float(given_px), "given"
+    if dof <= 0:
+        return float(prior_px), "prior"
+    return float(math.sqrt((PRIOR_DOF * prior_px**2 + rss) / (PRIOR_DOF + dof))), "prior+residuals"
+
+
+def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int,
+            sigma_px: float | None = None):
     L = bundle.layout
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
@@ -420,13 +452,20 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
         else:
             shapes[o.shape.id].residuals_px[o.photo.id] = r
     dof = bundle.m - L.n
+    rss = float((res**2).sum())
+    prior = bundle.problem.project.marking_sigma_px
+    prior = DEFAULT_MARKING_SIGMA_PX if prior is None else prior
+    sigma, source = marking_sigma(rss, dof, prior, sigma_px)
     result = Result(
         photos=photos,
         shapes=shapes,
         warnings=warnings,
         method=method,
         rms_px=float(np.sqrt(dist2.mean())) if len(dist2) else 0.0,
-        sigma_px=float(np.sqrt((res**2).sum() / dof)) if dof > 0 else None,
+        sigma_px=sigma,
+        sigma_source=source,
+        sigma_residuals_px=float(np.sqrt(rss / dof)) if dof > 0 else None,
+        sigma_prior_px=float(prior),
         dof=int(dof),
         iterations=iterations,
         groups=groups,
@@ -435,18 +474,20 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
     return result, J
 
 
-def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, result: Result,
-                 sigma_px: float | None) -> None:
-    """Standard deviations from sigma^2 (J^T J)^-1 for intrinsics, lengths, angles, positions."""
+def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, result: Result) -> None:
+    """Standard deviations from sigma^2 (J^T J)^-1 for intrinsics, lengths, angles, positions.
+
+    sigma is the result's `sigma_px` (see `marking_sigma`); with too few
+    residual degrees of freedom to check it, a warning says what it rests on.
+    """
     L = bundle.layout
-    sigma = sigma_px if sigma_px is not None else result.sigma_px
-    if sigma is None or cov is None:
-        result.warnings.append(
-            "the marks have no redundancy (as many coordinates as unknowns): no uncertainty can be given; "
-            "mark more corners, shapes or photos"
-        )
+    sigma = result.sigma_px
+    warning = _sigma_warning(result)
+    if warning:
+        result.warnings.append(warning)
+    if cov is None:  # nothing is unknown
         for p in result.photos.values():
-            p.std = {k: None for k in ("fu", "fv", "u0", "v0", "s")}
+            p.std = {k: 0.0 for k in ("fu", "fv", "u0", "v0", "s")}
         return
     body_std: dict[str, dict[str, float]] = {}
     for b in L.bodies:
@@ -483,6 +524,21 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
         p = result.photos[pid]
         p.std = dict(body_std[bundle.problem.project.photo(pid).camera])
         p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
+
+
+def _sigma_warning(result: Result) -> str | None:
+    """What the standard deviations rest on, when the residuals cannot tell sigma (None when they can)."""
+    if result.sigma_source == "given" or result.dof >= FEW_DOF:
+        return None
+    prior = f"an a-priori marking noise of {result.sigma_prior_px:.3g} px (the project's marking_sigma_px)"
+    fix = "mark more corners, shapes or photos, or set marking_sigma_px to how precisely the marks were placed"
+    if result.dof <= 0:
+        return (f"the marks have no redundancy (as many coordinates as unknowns): the residuals cannot tell the "
+                f"marking noise, so the standard deviations assume {prior}: {fix}")
+    plural = "s" * (result.dof != 1)
+    return (f"only {result.dof} residual degree{plural} of freedom: too few to estimate the marking noise from the "
+            f"residuals ({result.sigma_residuals_px:.2g} px), so the standard deviations use "
+            f"{result.sigma_px:.2g} px, pooled with {prior}: {fix}")
 
 
 def _flatten(d: dict) -> np.ndarray:

@@ -1,18 +1,19 @@
-"""Statistical accuracy of the refined solution on seeded synthetic scenes with noise.
+"""Statistical accuracy of the refined solution, and honesty of its standard deviations, on seeded synthetic scenes.
 
 The scenes, their Cramér-Rao bounds and the Monte-Carlo runner are the
 benchmarks' (``bench/scenes.py``): the bound of the solver's own model is
 what ``core.solve(noise-free project, sigma_px=sigma)`` reports at the truth.
 
-How the bounds were chosen. Over N independent trials, the RMS of N standard
-normals is sqrt(chi2_N / N), whose standard deviation is about 1 / sqrt(2N)
-(0.049 for N = 210, 0.05 for N = 200). An estimator that reaches the bound
-therefore gives an efficiency ratio (RMS error / bound) of 1 within
-+- 3 / sqrt(2N) in 99.7 % of seeds; issue 2's criterion (within 15 % of the
-bound) is 3 such standard deviations at N = 210. The reported standard
-deviations are checked the same way, with 0.05 more for what a first-order
-(linearised) covariance cannot know. Every trial is seeded, so the tests are
-deterministic; they assert accuracy, never time. About 20 s in all.
+How the bands are chosen. Over N independent trials of a standard normal z,
+N * mean(z^2) is chi-square with N degrees of freedom, so RMS(z) falls
+between sqrt(chi2.ppf(p/2, N) / N) and sqrt(chi2.ppf(1 - p/2, N) / N) with
+probability 1 - p; ``rms_band`` uses p = 0.27 % (the two-sided 3-sigma
+probability) and adds an allowance for what a first-order (linearised)
+covariance cannot know. At N = 1200 that band is 1 +- 0.062; a reported std
+off by the factor sqrt(1.25) = 1.118 (every variance 25 % too large) moves
+RMS(z) to 0.894 and fails: the last test checks that on the same trials.
+Every trial is seeded, so the tests are deterministic; they assert accuracy,
+never time. About 30 s in all.
 """
 
 from __future__ import annotations
@@ -21,30 +22,43 @@ import math
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from trapeze import core
+from trapeze.bench.honesty import GOAL_COVERAGE, GOAL_RMS, pooled_z_moments, rescaled
 from trapeze.bench.scenes import crb, monte_carlo, scenes
 from trapeze.core import synthetic as syn
+from trapeze.core.project import DEFAULT_MARKING_SIGMA_PX
 
 pytestmark = pytest.mark.slow
 
-N_SCENES, N_TRIALS = 3, 70  # 210 trials per scene kind
+N_SCENES, N_TRIALS = 3, 70  # 210 trials of three photos of two cuboids
+CUBOID_SCENES, CUBOID_TRIALS = 12, 100  # 1200 trials of one photo of a cuboid (5 ms each)
 SIGMA = 0.5
+P_OUTSIDE = 0.0027  # probability that a correct statistic falls outside its band (per quantity)
+LINEARISED = 0.01  # the first-order covariance with the true sigma: RMS(z) within 0.025 of 1 over 2 x 1200 trials
 
 
-def _band(n: int, k: float = 3.0, model: float = 0.0) -> float:
-    return k / math.sqrt(2 * n) + model
+def rms_band(n: int, model: float = 0.0, p: float = P_OUTSIDE) -> tuple[float, float]:
+    """Where the RMS of n standard normals falls with probability 1 - p (chi-square quantiles), widened by model."""
+    lo = math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n)
+    hi = math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
+    return lo - model, hi + model
+
+
+def outside(values: dict[str, float], band: tuple[float, float]) -> dict[str, float]:
+    return {k: round(v, 3) for k, v in values.items() if not band[0] <= v <= band[1]}
 
 
 @pytest.fixture(scope="module")
 def cuboid_trials():
     """One photo of a cuboid, 7 corners, square pixels, zero skew, principal point free; true sigma given."""
-    return monte_carlo("cuboid-1", SIGMA, N_SCENES, N_TRIALS, uncertainty=True, sigma_known=True, seed=11)
+    return monte_carlo("cuboid-1", SIGMA, CUBOID_SCENES, CUBOID_TRIALS, uncertainty=True, sigma_known=True, seed=11)
 
 
 @pytest.fixture(scope="module")
 def two_cuboid_trials():
-    """Three photos of two cuboids sharing a body; sigma estimated from the residuals (about 50 dof)."""
+    """Three photos of two cuboids sharing a body; the default sigma (about 50 dof pooled with the prior)."""
     return monte_carlo("cuboids-3x2", SIGMA, N_SCENES, N_TRIALS, uncertainty=True, sigma_known=False, seed=12)
 
 
@@ -53,8 +67,6 @@ def test_focal_error_at_half_a_pixel_is_within_15_percent_of_the_cramer_rao_boun
     """Issue 2: the refinement is statistically efficient on the two well-posed scenes."""
     tr = request.getfixturevalue(which)
     assert tr.failures == 0, f"{tr.failures} of {tr.n} noisy solves failed"
-    n = len(tr.err["fu"])
-    assert n == N_SCENES * N_TRIALS
     ratio = tr.ratio("fu")
     print(f"{which}: RMS fu error {tr.rms_err('fu'):.3f} px, bound {tr.rms_crb('fu'):.3f} px, ratio {ratio:.3f}")
     assert abs(ratio - 1.0) <= 0.15, (tr.rms_err("fu"), tr.rms_crb("fu"))
@@ -62,32 +74,87 @@ def test_focal_error_at_half_a_pixel_is_within_15_percent_of_the_cramer_rao_boun
 
 @pytest.mark.parametrize("which", ["cuboid_trials", "two_cuboid_trials"])
 def test_every_intrinsic_and_length_is_efficient(which, request):
-    """Principal point and box lengths too, within the spread N trials allow (3 sigma + 5 %)."""
+    """Principal point and box lengths too, within the spread N trials allow (p = 0.27 %, + 5 % of inefficiency)."""
     tr = request.getfixturevalue(which)
-    band = _band(N_SCENES * N_TRIALS, model=0.05)
+    assert len(tr.err["fu"]) == tr.n
     ratios = {k: tr.ratio(k) for k in tr.names}
     assert set(ratios) >= {"fu", "u0", "v0"}
     assert any("." in k for k in ratios), "no box length was tested"
-    bad = {k: round(r, 3) for k, r in ratios.items() if abs(r - 1.0) > band}
-    assert not bad, f"efficiency ratios outside 1 +- {band:.3f}: {bad}"
+    band = rms_band(tr.n, model=0.05)
+    assert not outside(ratios, band), f"efficiency ratios outside {band}: {outside(ratios, band)}"
 
 
 def test_reported_std_matches_the_spread_when_sigma_is_known(cuboid_trials):
     """RMS of error / reported std near 1 for every quantity (the covariance at the estimate, true sigma)."""
-    band = _band(N_SCENES * N_TRIALS, model=0.05)
+    band = rms_band(cuboid_trials.n, model=LINEARISED)
     z = {k: cuboid_trials.z_rms(k) for k in cuboid_trials.names}
-    bad = {k: round(v, 3) for k, v in z.items() if abs(v - 1.0) > band}
-    assert not bad, f"RMS(error / std) outside 1 +- {band:.3f}: {bad}"
+    assert not outside(z, band), f"RMS(error / std) outside {band}: {outside(z, band)}"
 
 
-def test_reported_std_matches_the_spread_with_sigma_from_the_residuals(two_cuboid_trials):
-    """The default: sigma estimated from about 50 residual degrees of freedom (Student t: RMS ~ 1.02)."""
+def pooled_band(tr, sigma: float, model: float, k: float = 3.0) -> tuple[float, float]:
+    """The band of RMS(error / std) the default sigma gives (`pooled_z_moments`), for these trials' dof.
+
+    mean(z^2) over N trials has mean m2 and variance (m4 - m2^2) / N (its
+    terms are independent; each trial's moments from its own dof); the band
+    is m2 +- k of its standard deviations, as an RMS, widened by `model`
+    relative to the centre (what the first-order covariance cannot know).
+    """
+    moments = [pooled_z_moments(sigma, DEFAULT_MARKING_SIGMA_PX, d) for d in tr.dof]
+    m2 = float(np.mean([m for m, _ in moments]))
+    var = float(np.mean([m4 - m**2 for m, m4 in moments]))
+    sd = math.sqrt(var / len(moments))
+    centre = math.sqrt(m2)
+    return math.sqrt(max(m2 - k * sd, 0.0)) - model * centre, math.sqrt(m2 + k * sd) + model * centre
+
+
+def test_reported_std_matches_the_spread_with_the_default_sigma(two_cuboid_trials):
+    """The default with about 50 dof: the residuals dominate the 1 px prior (expected RMS 0.99 at 0.5 px)."""
     tr = two_cuboid_trials
-    dof_inflation = math.sqrt(50 / 48)
-    band = _band(N_SCENES * N_TRIALS, model=0.05)
+    assert min(tr.dof) >= 50
+    band = pooled_band(tr, SIGMA, model=LINEARISED)
     z = {k: tr.z_rms(k) for k in tr.names}
-    bad = {k: round(v, 3) for k, v in z.items() if abs(v - dof_inflation) > band}
-    assert not bad, f"RMS(error / std) outside {dof_inflation:.3f} +- {band:.3f}: {bad}"
+    assert not outside(z, band), f"RMS(error / std) outside {band}: {outside(z, band)}"
+
+
+def test_the_bands_reject_variances_25_percent_off(cuboid_trials, two_cuboid_trials):
+    """The tests above have the power they claim: every std x sqrt(1.25) (or / sqrt(1.25)) fails them."""
+    for factor in (math.sqrt(1.25), 1 / math.sqrt(1.25)):
+        tr = rescaled(cuboid_trials, np.full(cuboid_trials.n, factor))
+        z = {k: tr.z_rms(k) for k in tr.names}
+        assert len(outside(z, rms_band(tr.n, model=LINEARISED))) >= 3, (factor, z)
+
+
+# --------------------------------------------------------------------------- few residual degrees of freedom
+
+#: (kind, scenes, trials, first seed): one photo with 1, 3, 5 and 0 residual dof. Scenes from seed 5 on for
+#: cuboid-6: seed 4 is a near-degenerate view where the fallback runs (2 s a solve); it is in bench/honesty.py.
+FEW_DOF_CASES = [("cuboid-6", 4, 20, 5), ("cuboid-1", 4, 50, 0), ("cuboid-8", 4, 40, 0), ("rect-1", 4, 40, 0)]
+
+
+@pytest.mark.parametrize("kind, n_scenes, n_trials, start", FEW_DOF_CASES, ids=[c[0] for c in FEW_DOF_CASES])
+def test_std_are_honest_with_few_residual_degrees_of_freedom(kind, n_scenes, n_trials, start):
+    """Issue 9: at 0.5 px (not told to the solver) RMS(error / std) <= 1.3 and |error| <= 2 std in >= 85 %.
+
+    Also no more cautious than the statistics say: with the 1 px prior the std
+    are too large by a known factor (RMS(z) 0.65 with 1 dof, 0.79 with 3,
+    0.86 with 5, 0.5 with none), checked within its sampling band and the
+    first-order covariance's accuracy on these views (12 %: bench section 6).
+    """
+    tr = monte_carlo(kind, SIGMA, n_scenes, n_trials, uncertainty=True, seed=31,
+                     scene_list=scenes(kind, n_scenes, start=start))
+    assert tr.failures <= 0.05 * tr.n
+    z = {k: tr.z_rms(k) for k in tr.names}
+    cover = {k: tr.coverage(k) for k in tr.names}
+    assert max(z.values()) <= GOAL_RMS, z
+    assert min(cover.values()) >= GOAL_COVERAGE, cover
+    band = pooled_band(tr, SIGMA, model=0.12)
+    assert not outside(z, band), f"RMS(error / std) outside {band}: {outside(z, band)}"
+
+
+def test_several_photos_meet_the_goal_too(two_cuboid_trials):
+    tr = two_cuboid_trials
+    assert max(tr.z_rms(k) for k in tr.names) <= GOAL_RMS
+    assert min(tr.coverage(k) for k in tr.names) >= GOAL_COVERAGE
 
 
 @pytest.mark.parametrize("kind", ["cuboid-1", "rect-5"])

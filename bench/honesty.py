@@ -1,0 +1,161 @@
+"""Section 6: are the reported standard deviations honest, even with few residual degrees of freedom?
+
+A standard deviation is honest when the error it comes with is about that
+size: over many noisy trials the RMS of error / std is near 1 and
+|error| <= 2 std holds in about 95 % of them (a Gaussian's 95.4 %). The goal
+(issue 9) is RMS <= 1.3 and coverage >= 85 % in every scene kind, at a
+marking noise of 0.5 px that the solver is NOT told: it gets what a user
+gets, the default a-priori marking noise of 1 px (`marking_sigma_px`).
+
+Scene kinds (``bench/scenes.py``), from the fewest residual degrees of
+freedom (dof = marked coordinates minus unknowns) to many: one photo of a
+cuboid with 6, 7 or 8 corners marked (1, 3, 5 dof; square pixels, zero skew,
+principal point free), three photos of two cuboids, five photos of a
+rectangle of known aspect, and the paper's scene (four right trapezia of
+known r, zero skew only: 0 dof). Each quantity (focal length fu, principal
+point u0, v0, the box lengths) is divided by its own reported std.
+
+"before" is what the solver reported until now, sigma = sqrt(RSS / dof)
+from the residuals alone (nothing at all without redundancy); it is
+reconstructed exactly from the same trials, since a std is proportional to
+the sigma it was computed with (``Result.sigma_residuals_px`` against
+``Result.sigma_px``). "sigma known" gives the solver the true noise
+(``solve(sigma_px=0.5)``): it shows how good the first-order covariance
+itself is, apart from the estimate of sigma.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import numpy as np
+import scipy.integrate
+import scipy.stats
+
+from trapeze.core.solver import PRIOR_DOF
+
+from .common import Config, Report, fmt
+from .scenes import FEW_DOF, WELL_POSED, Trials, monte_carlo, scenes
+
+KINDS = ("cuboid-6", "cuboid-1", "cuboid-8", "rect-1", "paper", "rect-5", "cuboids-3x2")
+GOAL_SIGMA = 0.5
+SIGMAS = (0.5, 1.0, 2.0)
+GOAL_RMS, GOAL_COVERAGE = 1.3, 0.85
+#: (scenes, trials per scene) per kind: full run, quick run
+COUNTS = {
+    "cuboid-6": ((6, 25), (2, 5)),
+    "cuboid-1": ((8, 40), (2, 10)),
+    "cuboid-8": ((8, 40), (2, 10)),
+    "cuboids-3x2": ((4, 25), (2, 4)),
+    "rect-5": ((4, 40), (2, 5)),
+    "rect-1": ((8, 40), (2, 10)),
+    "paper": ((10, 20), (3, 5)),
+}
+
+
+@functools.lru_cache(maxsize=None)  # one integral per dof, not per trial
+def pooled_z_moments(sigma: float, prior: float, dof: int, prior_dof: float = PRIOR_DOF) -> tuple[float, float]:
+    """(E[z^2], E[z^4]) of z = error / std under the linear model, with the pooled sigma of `marking_sigma`.
+
+    The error is N(0, sigma^2 c) and the std is s sqrt(c) with
+    s^2 = (prior_dof prior^2 + sigma^2 chi2_dof) / (prior_dof + dof), independent
+    of the error (least squares: residuals and estimate are independent). So
+    E[z^2] = sigma^2 E[1/s^2] and E[z^4] = 3 sigma^4 E[1/s^4], one integral over
+    the chi-square density each (dof = 0: s = prior).
+    """
+    w = prior_dof + dof
+    if dof == 0:
+        return (sigma / prior) ** 2, 3 * (sigma / prior) ** 4
+
+    def moment(k):
+        f = lambda q: (w / (prior_dof * prior**2 + sigma**2 * q)) ** k * scipy.stats.chi2.pdf(q, dof)  # noqa: E731
+        return scipy.integrate.quad(f, 0, np.inf, limit=200)[0]
+
+    return sigma**2 * moment(1), 3 * sigma**4 * moment(2)
+
+
+def describe(kind: str) -> str:
+    return {**WELL_POSED, **FEW_DOF}[kind]
+
+
+def rescaled(tr: Trials, factor) -> Trials:
+    """The same trials with every std multiplied by factor[i] (per trial; nan: no std)."""
+    out = Trials(names=tr.names, err=tr.err, crb=tr.crb, failures=tr.failures, n=tr.n, dof=tr.dof)
+    f = np.asarray(factor, float)
+    out.std = {k: list(np.asarray(v, float) * f) for k, v in tr.std.items()}
+    return out
+
+
+def before(tr: Trials) -> Trials:
+    """The std the residuals alone gave: std x sigma_res / sigma_used."""
+    return rescaled(tr, np.asarray(tr.sigma_res, float) / np.asarray(tr.sigma_used, float))
+
+
+def stats(tr: Trials) -> dict[str, tuple[float, float]]:
+    """quantity -> (RMS of error / std, coverage of |error| <= 2 std)."""
+    return {k: (tr.z_rms(k), tr.coverage(k)) for k in tr.names if k in tr.err}
+
+
+def worst(st: dict[str, tuple[float, float]]) -> tuple[str, float, float, float]:
+    """(the least honest quantity: the largest RMS, that RMS, the smallest RMS, the lowest coverage)."""
+    k = max(st, key=lambda q: st[q][0] if math.isfinite(st[q][0]) else math.inf)
+    return k, st[k][0], min(r for r, _ in st.values()), min(c for _, c in st.values())
+
+
+def measure(kind: str, sigma: float, n_scenes: int, n_trials: int, known: bool = False, scene_list=None) -> Trials:
+    return monte_carlo(kind, sigma, n_scenes, n_trials, uncertainty=True, sigma_known=known, seed=29,
+                       scene_list=scene_list)
+
+
+def passes(st) -> bool:
+    return all(math.isfinite(r) and r <= GOAL_RMS and c >= GOAL_COVERAGE for r, c in st.values())
+
+
+def _row(kind: str, tr: Trials, st) -> list:
+    q, r, r_min, c = worst(st)
+    fu = st.get("fu", (math.nan, math.nan))
+    dof = sorted(set(tr.dof))
+    return [kind, "/".join(map(str, dof)) if dof else "–", f"{tr.n - tr.failures} ({tr.failures})",
+            fmt(fu[0]), fmt(100 * fu[1], 3), f"{fmt(r)} ({q})", fmt(r_min), fmt(100 * c, 3),
+            "yes" if passes(st) else "**no**"]
+
+
+HEAD = ["scene", "dof", "solved (refused)", "RMS z fu", "cover fu %", "largest RMS z (which)", "smallest RMS z",
+        "lowest cover %", "goal met"]
+
+
+def run(cfg: Config) -> Report:
+    rep = Report("honesty", "6. Honest standard deviations")
+    rep.text(__doc__.split("\n\n", 1)[1])
+    rep.text("\n".join(f"- `{k}`: {describe(k)}" for k in KINDS))
+    t0 = time.perf_counter()
+    after_rows, before_rows, known_rows, other_rows = [], [], [], []
+    total = 0
+    for kind in KINDS:
+        n_scenes, n_trials = COUNTS[kind][1 if cfg.quick else 0]
+        sl = scenes(kind, n_scenes)
+        for sigma in SIGMAS:
+            tr = measure(kind, sigma, n_scenes, n_trials, scene_list=sl)
+            total += tr.n
+            if sigma == GOAL_SIGMA:
+                after_rows.append(_row(kind, tr, stats(tr)))
+                before_rows.append(_row(kind, tr, stats(before(tr))))
+                trk = measure(kind, sigma, n_scenes, n_trials, known=True, scene_list=sl)
+                total += trk.n
+                known_rows.append(_row(kind, trk, stats(trk)))
+            else:
+                other_rows.append([f"{sigma:g}"] + _row(kind, tr, stats(tr)))
+                other_rows.append([f"{sigma:g} before"] + _row(kind, tr, stats(before(tr))))
+    rep.text(f"{total} noisy solves in all ({time.perf_counter() - t0:.0f} s). z = error / reported std; "
+             "cover = share of trials with |z| <= 2; a refused solve counts in neither.")
+    rep.table(HEAD, before_rows, caption=f"Before: sigma from the residuals alone, noise {GOAL_SIGMA} px")
+    rep.table(HEAD, after_rows, caption=f"After: the default (1 px prior pooled with the residuals), noise {GOAL_SIGMA} px")
+    rep.table(HEAD, known_rows, caption=f"Reference: the true sigma {GOAL_SIGMA} px given to the solver")
+    rep.table(["noise px"] + HEAD, other_rows, caption="Other noise levels, before and after (the prior stays 1 px)")
+    met = sum(r[-1] == "yes" for r in after_rows)
+    rep.point(f"Honest std: with the default 1 px prior, {met} of {len(after_rows)} scene kinds meet RMS(error/std) "
+              f"<= {GOAL_RMS} and 2-std coverage >= {100 * GOAL_COVERAGE:.0f} % at {GOAL_SIGMA} px noise "
+              f"(before: {sum(r[-1] == 'yes' for r in before_rows)} of {len(before_rows)}).")
+    return rep
