@@ -11,11 +11,14 @@ a ratio within about 1 +- 2 / sqrt(2N) (the RMS of N standard normals), so
 the tables give that interval too.
 
 The same trials also check the reported standard deviation: the RMS of
-error / reported std should be near 1. Trapeze estimates sigma from the
-residuals by default; with few residual degrees of freedom (one photo of a
-box: 14 coordinates, 11 unknowns, 3 left) that estimate is itself very noisy
-and error / std follows a Student t with 3 degrees of freedom, whose RMS is
-sqrt(3) = 1.73 and not 1; with the true sigma given (``sigma_px``) it is 1.
+error / reported std, near 1 when the std is right. By default sigma is the
+residuals' estimate pooled with the a-priori marking noise of 1 px
+(``core.solver.marking_sigma``, section 6). With many residual degrees of
+freedom (three photos of two cuboids: about 50) the residuals decide and the
+RMS is about 1; with few (one photo of a box: 14 coordinates, 11 unknowns, 3
+left) the prior weighs in, and at 0.5 px of noise the std are cautious (RMS
+about 0.8, as section 6 predicts); with the true sigma given
+(``sigma_px``) it is 1.
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.integrate
 import scipy.stats
 
+from trapeze.core.project import DEFAULT_MARKING_SIGMA_PX
 from trapeze.core.solver import PRIOR_DOF
 
 from .common import Config, Report, fmt
@@ -113,17 +114,84 @@ def passes(st) -> bool:
     return all(math.isfinite(r) and r <= GOAL_RMS and c >= GOAL_COVERAGE for r, c in st.values())
 
 
-def _row(kind: str, tr: Trials, st) -> list:
+def predicted_rms(tr: Trials, sigma: float, prior: float = DEFAULT_MARKING_SIGMA_PX) -> float:
+    """RMS(error / std) the linear model predicts for these trials' dof (`pooled_z_moments`)."""
+    if not tr.dof:
+        return math.nan
+    return math.sqrt(float(np.mean([pooled_z_moments(sigma, prior, d)[0] for d in tr.dof])))
+
+
+def _row(kind: str, tr: Trials, st, predicted: float | None = None) -> list:
     q, r, r_min, c = worst(st)
     fu = st.get("fu", (math.nan, math.nan))
     dof = sorted(set(tr.dof))
-    return [kind, "/".join(map(str, dof)) if dof else "–", f"{tr.n - tr.failures} ({tr.failures})",
-            fmt(fu[0]), fmt(100 * fu[1], 3), f"{fmt(r)} ({q})", fmt(r_min), fmt(100 * c, 3),
-            "yes" if passes(st) else "**no**"]
+    row = [kind, "/".join(map(str, dof)) if dof else "–", f"{tr.n - tr.failures} ({tr.failures})",
+           fmt(fu[0]), fmt(100 * fu[1], 3), f"{fmt(r)} ({q})", fmt(r_min), fmt(100 * c, 3)]
+    if predicted is not None:
+        row.append(fmt(predicted))
+    return row + ["yes" if passes(st) else "**no**"]
 
 
 HEAD = ["scene", "dof", "solved (refused)", "RMS z fu", "cover fu %", "largest RMS z (which)", "smallest RMS z",
         "lowest cover %", "goal met"]
+HEAD_PREDICTED = HEAD[:-1] + ["predicted RMS z"] + HEAD[-1:]
+
+WHY = """**The statistics, and why.** The std are sigma sqrt(diag (J^T J)^-1) at the solution;
+what changed is sigma. It is now
+sigma^2 = (nu0 sigma0^2 + RSS) / (nu0 + dof) with sigma0 the project's
+`marking_sigma_px` (default 1 px, careful hand clicks) and nu0 = 1
+(`core.solver.marking_sigma`): the posterior scale of sigma^2 under a scaled
+inverse chi-square prior worth nu0 residual degrees of freedom. It becomes
+RSS / dof as the dof grow, is sigma0 with no redundancy at all (so a minimal
+solve still gets a std, and a wildly uncertain one shows it: the paper's scene),
+and never falls below sigma0 sqrt(nu0 / (nu0 + dof)) however small the
+residuals happen to be. The alternatives, measured against the same goal:
+
+- RSS / dof alone (before): error / std is Student's t with dof degrees, whose
+  RMS is infinite for dof <= 2 and sqrt(3) = 1.73 for 3 (the "before" table).
+- Student's t quantiles for the printed interval: right in principle, but the
+  std itself is what users read, and with 1 dof the 95 % interval would be
+  12.7 std wide; the cause is the estimate of sigma, which t does not fix.
+- a floor, max(sigma0, sqrt(RSS / dof)): at 0.5 px it is the 1 px prior even
+  with 50 dof, so well-determined std would be twice too large; and when the
+  residuals exceed sigma0 it is the residual estimate again, t-tailed.
+
+The weight nu0 is the smallest that meets the goal from 0.5 to 1 px of noise
+with 1-7 dof while leaving the 50-dof scenes as the residuals say (predicted
+RMS below, linear model, `pooled_z_moments`; the measured tables agree with it
+within the first-order covariance's own accuracy, the "sigma known" table).
+A larger weight buys little: it is more cautious at 0.5 px and hardly less
+optimistic at 2 px."""
+
+
+def predicted_table(rep: Report) -> None:
+    dofs = (0, 1, 3, 5, 7, 50)
+    rows = []
+    for nu0 in (1.0, 2.0, 3.0, 5.0):
+        for sigma in SIGMAS:
+            rows.append([fmt(nu0), f"{sigma:g}"] + [
+                fmt(math.sqrt(pooled_z_moments(sigma, DEFAULT_MARKING_SIGMA_PX, d, nu0)[0])) for d in dofs])
+    rep.table(["prior weight nu0", "noise px"] + [f"dof {d}" for d in dofs], rows,
+              caption="Predicted RMS(error / std) with a 1 px prior, by prior weight, noise and dof (linear model)")
+
+
+def cautious_text(after: dict, other: dict) -> str:
+    """How cautious the default is, and where it is not honest, from the measured statistics."""
+    def rms_range(kinds, st):
+        r = [v[0] for k in kinds if k in st for v in st[k].values()]
+        return f"{fmt(min(r))}-{fmt(max(r))}" if r else "–"
+
+    redundant = [k for k in ("cuboid-6", "cuboid-1", "cuboid-8") if k in after]
+    minimal = [k for k in ("rect-1", "paper") if k in after]
+    many = [k for k in ("cuboids-3x2",) if k in after]
+    worse = {k: st for (k, sigma), st in other.items() if sigma == max(SIGMAS) and k in ("cuboid-6", "cuboid-1")}
+    return (f"How cautious it is (measured above): at {GOAL_SIGMA} px, half the assumed 1 px, RMS z of the one-photo "
+            f"boxes with 1-5 dof is {rms_range(redundant, after)} (std up to 1 / that too large), with no redundancy "
+            f"({', '.join(minimal)}) {rms_range(minimal, after)} (the assumed sigma is twice the true one), and with "
+            f"50 dof ({', '.join(many)}) {rms_range(many, after)}: right. Where it is not honest: marks worse than the "
+            f"prior ({max(SIGMAS):g} px) with 3 dof or fewer give RMS z {rms_range(list(worse), worse)}; every such "
+            "result carries the warning that the residuals cannot check sigma and that `marking_sigma_px` should be "
+            "set to how precisely the marks were placed.")
 
 
 def run(cfg: Config) -> Report:
@@ -132,6 +200,7 @@ def run(cfg: Config) -> Report:
     rep.text("\n".join(f"- `{k}`: {describe(k)}" for k in KINDS))
     t0 = time.perf_counter()
     after_rows, before_rows, known_rows, other_rows = [], [], [], []
+    after, other = {}, {}
     total = 0
     for kind in KINDS:
         n_scenes, n_trials = COUNTS[kind][1 if cfg.quick else 0]
@@ -140,20 +209,30 @@ def run(cfg: Config) -> Report:
             tr = measure(kind, sigma, n_scenes, n_trials, scene_list=sl)
             total += tr.n
             if sigma == GOAL_SIGMA:
-                after_rows.append(_row(kind, tr, stats(tr)))
+                after[kind] = stats(tr)
+            else:
+                other[(kind, sigma)] = stats(tr)
+            if sigma == GOAL_SIGMA:
+                after_rows.append(_row(kind, tr, stats(tr), predicted_rms(tr, sigma)))
                 before_rows.append(_row(kind, tr, stats(before(tr))))
                 trk = measure(kind, sigma, n_scenes, n_trials, known=True, scene_list=sl)
                 total += trk.n
                 known_rows.append(_row(kind, trk, stats(trk)))
             else:
-                other_rows.append([f"{sigma:g}"] + _row(kind, tr, stats(tr)))
-                other_rows.append([f"{sigma:g} before"] + _row(kind, tr, stats(before(tr))))
-    rep.text(f"{total} noisy solves in all ({time.perf_counter() - t0:.0f} s). z = error / reported std; "
-             "cover = share of trials with |z| <= 2; a refused solve counts in neither.")
+                other_rows.append([f"{sigma:g}"] + _row(kind, tr, stats(tr), predicted_rms(tr, sigma)))
+                other_rows.append([f"{sigma:g} before"] + _row(kind, tr, stats(before(tr)), math.nan))
+    rep.text(f"{total} noisy solves in all ({time.perf_counter() - t0:.0f} s). z = error / reported std, per "
+             "quantity; cover = share of trials with |z| <= 2; a refused solve counts in neither (refusals are "
+             "the solver's, section 2 of issue 9). Goal: largest RMS z <= 1.3 and lowest cover >= 85 %.")
     rep.table(HEAD, before_rows, caption=f"Before: sigma from the residuals alone, noise {GOAL_SIGMA} px")
-    rep.table(HEAD, after_rows, caption=f"After: the default (1 px prior pooled with the residuals), noise {GOAL_SIGMA} px")
+    rep.table(HEAD_PREDICTED, after_rows,
+              caption=f"After: the default (1 px prior pooled with the residuals), noise {GOAL_SIGMA} px")
     rep.table(HEAD, known_rows, caption=f"Reference: the true sigma {GOAL_SIGMA} px given to the solver")
-    rep.table(["noise px"] + HEAD, other_rows, caption="Other noise levels, before and after (the prior stays 1 px)")
+    rep.table(["noise px"] + HEAD_PREDICTED, other_rows,
+              caption="Other noise levels, after and before (the prior stays 1 px)")
+    rep.text(WHY)
+    predicted_table(rep)
+    rep.text(cautious_text(after, other))
     met = sum(r[-1] == "yes" for r in after_rows)
     rep.point(f"Honest std: with the default 1 px prior, {met} of {len(after_rows)} scene kinds meet RMS(error/std) "
               f"<= {GOAL_RMS} and 2-std coverage >= {100 * GOAL_COVERAGE:.0f} % at {GOAL_SIGMA} px noise "

@@ -530,7 +530,7 @@ def _sigma_warning(result: Result) -> str | None:
     """What the standard deviations rest on, when the residuals cannot tell sigma (None when they can)."""
     if result.sigma_source == "given" or result.dof >= FEW_DOF:
         return None
-    prior = f"an a-priori marking noise of {result.sigma_prior_px:.3g} px (the project's marking_sigma_px)"
+    prior = f"an a-priori marking noise of {result.sigma_prior_px:.3g} px (the project's marking_sigma_px, 1 px unless it is set)"
     fix = "mark more corners, shapes or photos, or set marking_sigma_px to how precisely the marks were placed"
     if result.dof <= 0:
         return (f"the marks have no redundancy (as many coordinates as unknowns): the residuals cannot tell the "

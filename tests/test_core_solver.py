@@ -503,3 +503,129 @@ def test_shapes_seen_from_two_rigid_clusters_are_placed_not_held():
     for s in ("r3", "r4"):  # sizes relative to r2 are fixed by the loop A-B-C
         assert size[s] / size["r2"] == pytest.approx(true[s] / true["r2"], rel=EXACT)
     assert any("size is not fixed" in w and "'r2'" in w for w in res.warnings)
+
+
+# --------------------------------------------------------------------------- sigma: residuals pooled with a prior
+
+
+def _rss(result) -> float:
+    total = 0.0
+    for s in result.shapes.values():
+        for r in s.residuals_px.values():
+            vals = np.array(list(r.values())) if isinstance(r, dict) else np.asarray(r)
+            total += float((vals**2).sum())
+    return total
+
+
+def _one_photo_cuboid(noise=0.5, seed=3):
+    proj, truth = syn.box_scene(2, priors={"principal_point": None}).project(noise_px=noise, rng=seed)
+    return proj, truth
+
+
+def test_sigma_pools_the_residuals_with_the_a_priori_marking_noise():
+    proj, _ = _one_photo_cuboid()
+    res = core.solve(proj)
+    assert res.dof == 3 and res.sigma_source == "prior+residuals" and res.sigma_prior_px == 1.0
+    rss = _rss(res)
+    assert res.sigma_residuals_px == pytest.approx(math.sqrt(rss / 3), rel=1e-9)
+    assert res.sigma_px == pytest.approx(math.sqrt((1.0 + rss) / (1 + 3)), rel=1e-9)
+    warning = [w for w in res.warnings if "residual degrees of freedom" in w]
+    assert len(warning) == 1 and "only 3 residual degrees of freedom" in warning[0]
+    assert "marking_sigma_px" in warning[0]
+    # Every std is proportional to the sigma it was computed with.
+    given = core.solve(proj, sigma_px=0.25)
+    assert given.sigma_source == "given" and given.sigma_px == 0.25
+    assert not any("residual degree" in w for w in given.warnings)
+    ratio = res.sigma_px / 0.25
+    assert res.photos["photo0"].std["fu"] == pytest.approx(ratio * given.photos["photo0"].std["fu"], rel=1e-9)
+    assert res.shapes["box0"].std["lengths"]["b"] == pytest.approx(ratio * given.shapes["box0"].std["lengths"]["b"],
+                                                                   rel=1e-9)
+
+
+def test_the_project_sets_the_a_priori_marking_noise():
+    proj, _ = _one_photo_cuboid()
+    d = core.project_to_dict(proj)
+    d["marking_sigma_px"] = 3.0
+    proj3 = core.parse_project(d)
+    assert proj3.marking_sigma_px == 3.0
+    assert core.project_to_dict(proj3)["marking_sigma_px"] == 3.0  # written back
+    res = core.solve(proj3)
+    assert res.sigma_prior_px == 3.0
+    assert res.sigma_px == pytest.approx(math.sqrt((9.0 + _rss(res)) / 4), rel=1e-9)
+    assert "3 px" in next(w for w in res.warnings if "residual degrees" in w)
+
+
+def test_an_old_project_without_the_field_stays_valid_and_is_written_as_it_was():
+    proj, _ = _one_photo_cuboid()
+    d = core.project_to_dict(proj)
+    assert "marking_sigma_px" not in d
+    again = core.parse_project(d)
+    assert again.marking_sigma_px is None and not again.warnings
+
+
+@pytest.mark.parametrize("value", [0, -1.0, 0.001, 1e3, "1", True, [1.0], float("inf")])
+def test_a_bad_marking_noise_is_refused_in_one_line(value):
+    proj, _ = _one_photo_cuboid()
+    d = core.project_to_dict(proj)
+    d["marking_sigma_px"] = value
+    with pytest.raises(core.ProjectFormatError) as e:
+        core.parse_project(d)
+    msg = str(e.value)
+    assert "marking_sigma_px" in msg and "\n" not in msg
+
+
+def test_without_redundancy_the_std_rest_on_the_prior_and_say_so():
+    shapes = (("rect", dict(r=1.0, t=0.7, angle_deg=90.0), {"r": 1.0, "angle_deg": 90.0}),)
+    proj, truth = syn.facade_scene(2, n_photos=1, shapes=shapes).project(noise_px=0.5, rng=1)
+    res = core.solve(proj)
+    assert res.dof == 0 and res.sigma_source == "prior" and res.sigma_px == 1.0 and res.sigma_residuals_px is None
+    std = res.photos["photo0"].std["fu"]
+    assert std > 0
+    assert any("no redundancy" in w and "assume" in w for w in res.warnings)
+    d = core.project_to_dict(proj)
+    d["marking_sigma_px"] = 2.0
+    res2 = core.solve(core.parse_project(d))
+    assert res2.photos["photo0"].std["fu"] == pytest.approx(2.0 * std, rel=1e-9)
+    # The std is what sigma = 1 px gives: the solve with that sigma known reports the same.
+    assert core.solve(proj, sigma_px=1.0).photos["photo0"].std["fu"] == pytest.approx(std, rel=1e-12)
+
+
+def test_many_residual_degrees_of_freedom_follow_the_residuals_without_a_warning():
+    proj, _ = syn.box_scene(5, n_photos=3, n_boxes=2, priors={"principal_point": None}).project(noise_px=0.5, rng=4)
+    res = core.solve(proj)
+    d, s = res.dof, res.sigma_residuals_px
+    assert d >= 40
+    assert not any("residual degree" in w or "no redundancy" in w for w in res.warnings)
+    assert res.sigma_px == pytest.approx(math.sqrt((1.0 + d * s**2) / (1 + d)), rel=1e-9)
+    # the prior moves sigma by (1 - s^2) / (2 s^2 (1 + d)) relative: 3 % here, at s ~ 0.5 px
+    assert res.sigma_px == pytest.approx(s, rel=0.05)
+
+
+def test_the_sigma_fields_round_trip_and_old_results_still_read():
+    proj, _ = _one_photo_cuboid()
+    res = core.solve(proj)
+    d = json.loads(core.result_to_json(res))
+    assert {d[k] for k in ("sigma_source",)} == {"prior+residuals"}
+    back = core.result_from_dict(d)
+    for k in ("dof", "sigma_px", "sigma_source", "sigma_residuals_px", "sigma_prior_px"):
+        assert getattr(back, k) == getattr(res, k), k
+    for k in ("sigma_source", "sigma_residuals_px", "sigma_prior_px"):
+        del d[k]
+    old = core.result_from_dict(d)
+    assert old.sigma_source is None and old.sigma_px == res.sigma_px
+    assert "from the residuals" in core.result.describe_sigma(old)
+
+
+def test_the_command_line_summary_shows_the_dof_and_the_warning(tmp_path, capsys):
+    from trapeze import cli
+
+    proj, _ = _one_photo_cuboid()
+    path = tmp_path / "box.json"
+    path.write_text(json.dumps(core.project_to_dict(proj)))
+    assert cli.main(["solve", str(path), "-o", str(tmp_path / "box.result.json")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert "; 3 residual dof, marking noise " in err[0] and "pooled with the a-priori 1 px" in err[0]
+    assert any(line.startswith("  warning: only 3 residual degrees of freedom") for line in err)
+    saved = json.loads((tmp_path / "box.result.json").read_text())
+    assert saved["dof"] == 3 and saved["sigma_source"] == "prior+residuals"
+    assert any("residual degrees of freedom" in w for w in saved["warnings"])
