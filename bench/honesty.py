@@ -122,11 +122,14 @@ def predicted_rms(tr: Trials, sigma: float, prior: float = DEFAULT_MARKING_SIGMA
 
 
 def _row(kind: str, tr: Trials, st, predicted: float | None = None) -> list:
-    q, r, r_min, c = worst(st)
-    fu = st.get("fu", (math.nan, math.nan))
     dof = sorted(set(tr.dof))
-    row = [kind, "/".join(map(str, dof)) if dof else "–", f"{tr.n - tr.failures} ({tr.failures})",
-           fmt(fu[0]), fmt(100 * fu[1], 3), f"{fmt(r)} ({q})", fmt(r_min), fmt(100 * c, 3)]
+    row = [kind, "/".join(map(str, dof)) if dof else "–", f"{tr.n - tr.failures} ({tr.failures})"]
+    if all(not math.isfinite(r) for r, _ in st.values()):  # no std at all (before, without redundancy)
+        row += ["no std", "0", "no std", "no std", "0"]
+    else:
+        q, r, r_min, c = worst(st)
+        fu = st.get("fu", (math.nan, math.nan))
+        row += [fmt(fu[0]), fmt(100 * fu[1], 3), f"{fmt(r)} ({q})", fmt(r_min), fmt(100 * c, 3)]
     if predicted is not None:
         row.append(fmt(predicted))
     return row + ["yes" if passes(st) else "**no**"]
@@ -177,17 +180,26 @@ def predicted_table(rep: Report) -> None:
 
 def cautious_text(after: dict, other: dict) -> str:
     """How cautious the default is, and where it is not honest, from the measured statistics."""
+    def values(kinds, st):
+        return [v[0] for k in kinds if k in st for v in st[k].values()] or [math.nan]
+
     def rms_range(kinds, st):
-        r = [v[0] for k in kinds if k in st for v in st[k].values()]
-        return f"{fmt(min(r))}-{fmt(max(r))}" if r else "–"
+        r = values(kinds, st)
+        return f"{fmt(min(r))}-{fmt(max(r))}"
+
+    def factor(kinds, st):
+        r = values(kinds, st)
+        return f"{fmt(1 / max(r))}-{fmt(1 / min(r))}"
 
     redundant = [k for k in ("cuboid-6", "cuboid-1", "cuboid-8") if k in after]
     minimal = [k for k in ("rect-1", "paper") if k in after]
     many = [k for k in ("cuboids-3x2",) if k in after]
     worse = {k: st for (k, sigma), st in other.items() if sigma == max(SIGMAS) and k in ("cuboid-6", "cuboid-1")}
     return (f"How cautious it is (measured above): at {GOAL_SIGMA} px, half the assumed 1 px, RMS z of the one-photo "
-            f"boxes with 1-5 dof is {rms_range(redundant, after)} (std up to 1 / that too large), with no redundancy "
-            f"({', '.join(minimal)}) {rms_range(minimal, after)} (the assumed sigma is twice the true one), and with "
+            f"boxes with 1-5 dof is {rms_range(redundant, after)} (the std are {factor(redundant, after)} times the "
+            f"spread of the errors), with no redundancy ({', '.join(minimal)}) {rms_range(minimal, after)} (the "
+            f"assumed sigma is twice the true one; part of the rest is the first-order covariance, see the "
+            f"\"sigma known\" table), and with "
             f"50 dof ({', '.join(many)}) {rms_range(many, after)}: right. Where it is not honest: marks worse than the "
             f"prior ({max(SIGMAS):g} px) with 3 dof or fewer give RMS z {rms_range(list(worse), worse)}; every such "
             "result carries the warning that the residuals cannot check sigma and that `marking_sigma_px` should be "

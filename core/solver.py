@@ -530,14 +530,15 @@ def _sigma_warning(result: Result) -> str | None:
     """What the standard deviations rest on, when the residuals cannot tell sigma (None when they can)."""
     if result.sigma_source == "given" or result.dof >= FEW_DOF:
         return None
-    prior = f"an a-priori marking noise of {result.sigma_prior_px:.3g} px (the project's marking_sigma_px, 1 px unless it is set)"
-    fix = "mark more corners, shapes or photos, or set marking_sigma_px to how precisely the marks were placed"
+    prior = f"the a-priori {result.sigma_prior_px:.3g} px"
+    fix = ("mark more corners, shapes or photos, or set the project's marking_sigma_px to how precisely the marks "
+           "were placed")
     if result.dof <= 0:
-        return (f"the marks have no redundancy (as many coordinates as unknowns): the residuals cannot tell the "
+        return (f"the marks have no redundancy (as many coordinates as unknowns): the residuals cannot check the "
                 f"marking noise, so the standard deviations assume {prior}: {fix}")
     plural = "s" * (result.dof != 1)
-    return (f"only {result.dof} residual degree{plural} of freedom: too few to estimate the marking noise from the "
-            f"residuals ({result.sigma_residuals_px:.2g} px), so the standard deviations use "
+    return (f"only {result.dof} residual degree{plural} of freedom: too few to estimate the marking noise (the "
+            f"residuals say {result.sigma_residuals_px:.2g} px), so the standard deviations use "
             f"{result.sigma_px:.2g} px, pooled with {prior}: {fix}")
 
 
