@@ -291,7 +291,12 @@ def load_project_into_scene(scene, project: core.Project) -> list:
     tz = scene.trapeze
     tz.units = project.units
     tz.project_dir = project.base_dir or ""
-    tz.extra = json.dumps(project.extra) if project.extra else ""
+    # Top-level fields the sidebar does not edit ride along with the unknown
+    # ones, so the add-on's solve and export keep them (marking_sigma_px).
+    top = dict(project.extra)
+    if project.marking_sigma_px is not None:
+        top["marking_sigma_px"] = project.marking_sigma_px
+    tz.extra = json.dumps(top) if top else ""
     for body in project.cameras:
         c = tz.cameras.add()
         c.name = body.id
