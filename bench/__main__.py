@@ -1,6 +1,6 @@
 """Run Trapeze's benchmarks and write docs/benchmarks.md.
 
-    .venv/bin/python -m bench                      # everything (make bench), about 10 minutes
+    .venv/bin/python -m bench                      # everything (make bench), about 15 minutes
     .venv/bin/python -m bench --section efficiency # one section (repeatable: --section a --section b)
     .venv/bin/python -m bench --quick              # small trial counts, written to out/bench-quick/
     .venv/bin/python -m bench --list

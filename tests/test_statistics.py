@@ -9,9 +9,15 @@ N * mean(z^2) is chi-square with N degrees of freedom, so RMS(z) falls
 between sqrt(chi2.ppf(p/2, N) / N) and sqrt(chi2.ppf(1 - p/2, N) / N) with
 probability 1 - p; ``rms_band`` uses p = 0.27 % (the two-sided 3-sigma
 probability) and adds an allowance for what a first-order (linearised)
-covariance cannot know. At N = 1200 that band is 1 +- 0.062; a reported std
-off by the factor sqrt(1.25) = 1.118 (every variance 25 % too large) moves
-RMS(z) to 0.894 and fails: the last test checks that on the same trials.
+covariance cannot know. At N = 1200 that band is 0.939-1.062, with the
+allowance 0.929-1.072. A reported std off by the factor sqrt(1.25) = 1.118
+(every variance 25 % too large) moves RMS(z) to 0.894: it passes only if a
+quantity's RMS sat 1.9 of its standard deviations (1 / sqrt(2N) = 0.020)
+high, p < 3 %, and for all five quantities at once far less.
+`test_the_bands_reject_variances_25_percent_off` checks that on the same
+trials; running this file once with `MarginalCovariance.block` scaled by
+1.25 (and by 0.8) failed 3 (and 4) of its tests. The 210 trials of three
+photos alone (band about +- 0.16) could not tell a 12 % error in the std.
 Every trial is seeded, so the tests are deterministic; they assert accuracy,
 never time. About 30 s in all.
 """
