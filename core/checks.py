@@ -34,8 +34,6 @@ ASPECT_RANGE = (0.2, 5.0)
 SKEW_MAX = 0.5
 #: A known skew above this fraction of the image size is almost certainly a mistake in the project.
 SKEW_PRIOR_MAX = 0.05
-#: The marking noise assumed when the project gives none (pixels per coordinate: careful hand clicks).
-DEFAULT_MARKING_SIGMA_PX = 1.0
 #: Outside the plausible range by more than this many standard deviations is a refusal.
 Z_REFUSE = 3.0
 #: A fit is suspect when its residual noise estimate exceeds both of these (pixels; times the marking noise)

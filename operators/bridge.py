@@ -400,7 +400,11 @@ def _prepare(project: core.Project) -> dict:
         check_blender_text(f"shapes[{shape.id!r}].id", shape.id, "rename the shape")
     _check_priors(project)
     return {
-        "project": _dumps_extra(project.extra),
+        # Top-level fields the sidebar does not edit ride along with the unknown ones, so the add-on's
+        # solve and export keep them (marking_sigma_px).
+        "project": _dumps_extra(
+            dict(project.extra, **({} if project.marking_sigma_px is None else {"marking_sigma_px": project.marking_sigma_px}))
+        ),
         "photos": {p.id: _dumps_extra(p.extra) for p in project.photos},
         "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(s.known_extra)) for s in project.shapes},
         "cameras": {c.id: _dumps_extra(c.extra) for c in project.cameras},
