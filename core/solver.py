@@ -144,10 +144,10 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             try:
                 cov = _covariance(bundle, J)
             except SingularNormalMatrix as e:
-                _refuse_if_affine(bundle, x)
                 misfit = checks.fit_quality(result, _marking_sigma(problem, sigma_px))
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
                     raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
+                _refuse_if_affine(bundle, x)
                 null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
                 if method == "sweep+bundle":
                     # The linear method had no solution and the best fit is degenerate:

@@ -1,0 +1,219 @@
+"""Section 7: hard input. Are valid marks solved, doubtful answers flagged, impossible ones refused?
+
+Each case is a family of synthetic scenes whose truth is known (issue 9,
+section 2), solved with the noise the user would not know (0.5 px) and the
+default a-priori marking noise. A solve ends one of three ways: answered
+without a word ("quiet"), answered with a warning about the camera or the fit
+("warned"), or refused with a message. For the focal length, "f in 2 std" is
+the share of answered solves whose error is within twice the reported std.
+
+- `grazing`: one photo of a box whose top face is seen 0.05-0.4 degrees from
+  edge-on (three corners within a pixel of a line), principal point centred.
+  Valid marks: none should be refused.
+- `telephoto`: three photos at f = 20000 px (20 image sizes), principal point
+  free: nearly affine views, the principal point is loose.
+- `tiny-1`, `tiny-3`: a box 10-25 px across in one or three photos, principal
+  point centred: the marks show almost no perspective.
+- `yaw-rect`: one rectangle of unknown aspect turned 0.5-2 degrees about the
+  vertical: the focal length is not determined at all.
+- `skew-prior`: one photo of a box with a known skew of 2000 or 5000 px (no
+  camera has that).
+- `spoiled`: two photos of two boxes with one of: two corner labels swapped, a
+  mark moved to the image border, a known length 6 times too long, one mark
+  27 px off.
+
+The same script runs on any version of the solver (it uses only
+`core.solve`, `core.synthetic` and `TrapezeError`), so "before" is this file
+run on the commit before issue 9 (`docs/bench/doubt.before.md`, written by
+``python bench/doubt.py --before-table`` with that commit's tree first on
+``PYTHONPATH``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script (also against another checkout of the solver)
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from trapeze import core  # noqa: E402
+from trapeze.core import synthetic as syn  # noqa: E402
+
+CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew")
+HEAD = ["case", "solves", "quiet", "warned", "refused", "f in 2 std", "refusals say"]
+
+
+def _grazing(seed):
+    rng = np.random.default_rng(seed)
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1100.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    sc.add_box("box", (1.0, 0.8, 0.6), origin=(-0.5, -0.4, 0))
+    az, el = math.radians(rng.uniform(25, 65)), math.radians(rng.uniform(0.05, 0.4))
+    target = np.array([0, 0, 0.6])
+    C = target + 4.0 * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    sc.add_photo("photo0", "cam", *syn.look_at(C, target))
+    proj, truth = sc.project(noise_px=0.5, rng=rng)
+    # through the file format, as a user's project is read
+    return core.parse_project(_plain(core.project_to_dict(proj))), 1100.0
+
+
+def _plain(d):
+    import json
+
+    return json.loads(json.dumps(d, default=lambda a: a.tolist()))
+
+
+def _telephoto(seed):
+    K = syn.K_matrix(20000.0, u0=512, v0=384)
+    proj, _ = syn.box_scene(seed, n_photos=3, K=K, distance=70.0).project(noise_px=0.5, rng=seed)
+    return proj, 20000.0
+
+
+def _tiny(n_photos):
+    def make(seed):
+        rng = np.random.default_rng(seed)
+        sc = syn.Scene()
+        sc.add_body("cam", syn.K_matrix(1100.0, u0=512, v0=384), (1024, 768), principal_point="center")
+        sc.add_box("box", rng.uniform(0.6, 1.6, 3), origin=(-0.5, -0.4, 0))
+        for j in range(n_photos):
+            sc.add_photo(f"photo{j}", "cam", *syn.orbit_camera(rng, (0, 0, 0.4), 100.0))
+        return sc.project(noise_px=0.5, rng=seed)[0], 1100.0
+
+    return make
+
+
+def _yaw_rect(seed):
+    tilt = math.radians((0.5, 1.0, 2.0)[seed % 3])
+    sc = syn.Scene()
+    sc.add_body("cam", syn.K_matrix(1100.0, u0=512, v0=384), (1024, 768), principal_point="center")
+    u, v = np.array([math.cos(tilt), 0, math.sin(tilt)]), np.array([0, 1.0, 0])
+    sc.add_trapezium("rect", origin=-u - 0.75 * v, u=u, v=v, L=2.0, r=1.0, t=0.75, angle_deg=90,
+                     known={"r": 1.0, "angle_deg": 90})
+    sc.add_photo("photo0", "cam", np.eye(3), np.array([0, 0, 3.0]))
+    return sc.project(noise_px=0.5, rng=seed)[0], 1100.0
+
+
+def _skew(seed):
+    proj, truth = syn.box_scene(seed // 2, n_photos=1).project(noise_px=0.5, rng=seed)
+    proj.cameras[0].skew = (2000.0, 5000.0)[seed % 2]
+    return proj, None
+
+
+def _spoiled(seed):
+    proj = syn.box_scene(seed // 4, n_photos=2, n_boxes=2).project(noise_px=0.5, rng=seed // 4)[0]
+    kind = seed % 4
+    m = proj.shapes[0].marks["photo0"]
+    labs = list(m)
+    if kind == 0:
+        m[labs[0]], m[labs[-1]] = m[labs[-1]].copy(), m[labs[0]].copy()
+    elif kind == 1:
+        m[labs[1]] = np.array([0.5, m[labs[1]][1]])
+    elif kind == 2:
+        proj.shapes[0].lengths = {"a": 1.0, "b": 3.0}
+    else:
+        m1 = proj.shapes[1].marks["photo1"]
+        lab = list(m1)[2]
+        m1[lab] = m1[lab] + np.array([25.0, -10.0])
+    return proj, None
+
+
+CASES = {
+    "grazing": (_grazing, 30, 10),
+    "telephoto": (_telephoto, 8, 3),
+    "tiny-1": (_tiny(1), 24, 6),
+    "tiny-3": (_tiny(3), 24, 6),
+    "yaw-rect": (_yaw_rect, 9, 3),
+    "skew-prior": (_skew, 6, 2),
+    "spoiled": (_spoiled, 12, 4),
+}
+
+
+def _reason(message: str) -> str:
+    """A refusal's gist, for the table."""
+    for key, gist in (
+        ("edge-on", "edge-on"),
+        ("no measurable perspective", "no perspective"),
+        ("no camera fits", "no camera fits"),
+        ("do not fit one consistent scene", "marks do not fit"),
+        ("skew", "skew prior"),
+        ("behind photo", "shape behind photo"),
+        ("is not fixed", "something not fixed"),
+        ("not positive definite", "omega indefinite"),
+        ("linear equations for", "too few equations"),
+        ("implausible", "implausible"),
+    ):
+        if key in message:
+            return gist
+    return message[:30]
+
+
+def measure(case: str, quick: bool = False) -> list:
+    make, n_full, n_quick = CASES[case]
+    n = n_quick if quick else n_full
+    quiet = warned = refused = inside = answered_with_truth = 0
+    reasons: dict[str, int] = {}
+    for seed in range(n):
+        try:
+            proj, f_true = make(seed)
+            r = core.solve(proj)
+        except core.TrapezeError as e:
+            refused += 1
+            gist = _reason(str(e))
+            reasons[gist] = reasons.get(gist, 0) + 1
+            continue
+        doubts = [w for w in r.warnings if any(word in w for word in CAMERA_WORDS)]
+        warned += bool(doubts)
+        quiet += not doubts
+        if f_true is not None:
+            p = r.photos["photo0"]
+            sd = (p.std or {}).get("fu")
+            answered_with_truth += 1
+            inside += sd is not None and abs(p.K[0, 0] - f_true) <= 2 * sd
+    cover = f"{inside}/{answered_with_truth}" if answered_with_truth else "-"
+    said = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])) or "-"
+    return [case, str(n), str(quiet), str(warned), str(refused), cover, said]
+
+
+def table(quick: bool = False) -> list[list[str]]:
+    return [measure(case, quick) for case in CASES]
+
+
+def markdown(rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def run(cfg):
+    from .common import REPO, Report
+
+    rep = Report("doubt", "7. Hard input: valid marks solved, doubtful answers flagged")
+    rep.text(__doc__.split("\n\n", 1)[1])
+    t0 = time.perf_counter()
+    rows = table(cfg.quick)
+    before = os.path.join(REPO, "docs", "bench", "doubt.before.md")
+    if os.path.exists(before):
+        with open(before, encoding="utf-8") as f:
+            rep.text("Before (the solver of commit 0778fc4, same cases):\n\n" + f.read())
+    rep.table(HEAD, rows, caption=f"After: this solver ({time.perf_counter() - t0:.0f} s)")
+    by = {r[0]: r for r in rows}
+    rep.point(f"Hard input (section 7): {by['grazing'][4]} of {by['grazing'][1]} grazing-face photos refused; "
+              f"telephoto f within 2 std in {by['telephoto'][5]}; tiny boxes within 2 std in {by['tiny-1'][5]} "
+              f"(one photo) and {by['tiny-3'][5]} (three)")
+    return rep
+
+
+if __name__ == "__main__":
+    rows = table(quick="--quick" in sys.argv)
+    text = markdown(rows)
+    if "--before-table" in sys.argv:
+        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "bench", "doubt.before.md")
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(text)
+    print(text)
