@@ -48,7 +48,7 @@ active photo's marks in camera view: parallel sides in orange, box edges by
 axis (a red, b green, c blue), corner labels, residuals coloured by size.
 """
 
-from . import overlay, panels, preferences, properties
+from . import compat, overlay, panels, preferences, properties
 
 _MODULES = (properties, preferences, panels)
 
@@ -62,6 +62,7 @@ def register():
         for cls in getattr(mod, "CLASSES", ()) if not hasattr(mod, "register") else ():
             bpy.utils.register_class(cls)
     overlay.register()
+    compat.install_exit_fix(__package__.rpartition(".")[0])
 
 
 def unregister():

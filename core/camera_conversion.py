@@ -160,18 +160,30 @@ def blender_viewplane(
     offset_x: float = 0.0,
     offset_y: float = 0.0,
     clip_start: float = 1.0,
+    frame_aspect: float | None = None,
 ) -> tuple[float, float, float, float]:
     """Blender's view plane ``(xmin, xmax, ymin, ymax)`` at depth ``clip_start``.
 
     A transcription of ``BKE_camera_params_compute_viewplane``: the rectangle,
     in camera coordinates on the plane ``z = -clip_start``, that the window of
     ``winx`` x ``winy`` pixels (pixel aspect ``aspx`` : ``aspy``) shows.
+
+    ``frame_aspect`` is Blender 5.3's ``aspect_override`` (height / width of
+    the frame that the sensor maps to, fitted inside the window by
+    ``BKE_camera_frame_size``); Blender 5.3 sets it, to the render aspect, only
+    for the 3D view's camera view. ``None`` is the window's own aspect, which
+    is every older release's rule and 5.3's rule everywhere else.
     """
     ycor = aspy / aspx
     size = _sensor_size(sensor_fit, sensor_width, sensor_height)
     pixsize = size * clip_start / lens
-    fit = _sensor_fit(sensor_fit, aspx * winx, aspy * winy)
-    viewfac = winx if fit == "HORIZONTAL" else ycor * winy
+    if frame_aspect is None:
+        fit = _sensor_fit(sensor_fit, aspx * winx, aspy * winy)
+        viewfac = winx if fit == "HORIZONTAL" else ycor * winy
+    else:
+        frame_x = min(winx, ycor * winy / frame_aspect)
+        fit = _sensor_fit(sensor_fit, 1.0, frame_aspect)
+        viewfac = frame_x if fit == "HORIZONTAL" else frame_x * frame_aspect
     pixsize = pixsize / viewfac * zoom
     dx = shift_x * viewfac + winx * offset_x
     dy = shift_y * viewfac + winy * offset_y

@@ -12,7 +12,11 @@ render size, placed inside the region's view plane, which Blender computes for
 the camera view from the camera itself zoomed by
 ``BKE_screen_view3d_zoom_to_fac(rv3d.view_camera_zoom)`` and offset by
 ``rv3d.view_camera_offset`` (``BKE_camera_params_from_view3d``).
-:func:`camera_border` repeats exactly that computation.
+:func:`camera_border` repeats exactly that computation. Blender 5.3 changed
+the region's view plane: the sensor maps to the render frame fitted inside
+the region (the render aspect overrides the region's), not to the region's
+width or height; ``fit_render_aspect`` selects that rule (the add-on's
+``addon.compat`` says which one the running Blender uses).
 """
 
 from __future__ import annotations
@@ -92,11 +96,19 @@ class CameraSettings:
     pixel_aspect_y: float = 1.0
 
 
-def camera_border(cam: CameraSettings, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0)):
+def render_aspect(cam: CameraSettings) -> float:
+    """Height / width of the rendered frame, pixel aspect included (Blender 5.3's ``aspect_override``)."""
+    return (cam.resolution_y * cam.pixel_aspect_y) / (cam.resolution_x * cam.pixel_aspect_x)
+
+
+def camera_border(cam: CameraSettings, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0),
+                  fit_render_aspect: bool = False):
     """The camera frame in region pixels: ``(xmin, ymin, xmax, ymax)``.
 
     ``region_size`` is ``(region.width, region.height)``; ``camzoom`` and
     ``camoffset`` are ``rv3d.view_camera_zoom`` and ``rv3d.view_camera_offset``.
+    ``fit_render_aspect``: Blender 5.3's rule (at zoom factor 1 the frame fits
+    the region), else the rule of 4.2 to 5.2.
     """
     winx, winy = float(region_size[0]), float(region_size[1])
     fac = zoom_to_fac(camzoom)
@@ -117,6 +129,7 @@ def camera_border(cam: CameraSettings, region_size, camzoom: float = 0.0, camoff
         zoom=1.0 / fac,
         offset_x=2.0 * camoffset[0] * fac,
         offset_y=2.0 * camoffset[1] * fac,
+        frame_aspect=render_aspect(cam) if fit_render_aspect else None,
     )
     # The camera's own view plane for the render size.
     cx0, cx1, cy0, cy1 = blender_viewplane(

@@ -15,6 +15,7 @@ import bpy
 from mathutils import Matrix
 
 from .. import core
+from ..addon import compat
 from ..addon.properties import BOX_PRIORS, get_exact, json_get, preset_of, set_exact
 from ..core import camera_conversion as cc
 from ..core import marking
@@ -437,5 +438,6 @@ def image_region_map(scene, region, rv3d, photo) -> marking.ImageRegionMap:
         (region.width, region.height),
         rv3d.view_camera_zoom,
         tuple(rv3d.view_camera_offset),
+        fit_render_aspect=compat.camera_view_fits_render_aspect(),
     )
     return marking.ImageRegionMap(border=border, image_size=(int(photo.size[0]), int(photo.size[1])))

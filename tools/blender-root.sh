@@ -62,7 +62,8 @@ expected_stamp() {
 }
 
 # The Debian mirror named by the host's apt sources (deb822 .sources files
-# first, then one-line .list files); deb.debian.org when none is found.
+# first, then one-line .list files), or $TRAPEZE_DEBIAN_MIRROR. No mirror is
+# written here: a host without one must say which to use.
 host_mirror() {
     if [ -n "${TRAPEZE_DEBIAN_MIRROR:-}" ]; then
         echo "$TRAPEZE_DEBIAN_MIRROR"; return
@@ -80,7 +81,7 @@ host_mirror() {
               grep -E '/debian/?$' | head -n1 || true)
         if [ -n "$uri" ]; then echo "${uri%/}"; return; fi
     done
-    echo http://deb.debian.org/debian
+    die "no Debian mirror found: the host's apt sources (/etc/apt/sources.list, /etc/apt/sources.list.d/*.list or *.sources) name none ending in /debian; set TRAPEZE_DEBIAN_MIRROR to the mirror's URL"
 }
 
 # Mount points at or under $1 in this namespace, deepest first.

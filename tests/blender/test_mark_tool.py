@@ -255,30 +255,55 @@ def test_overlay_items_during_box_marking(bscene, extmod, project):
     assert any("next: 110" in lab[1] for lab in items["labels"])
 
 
-def test_camera_view_border_matches_blender(bscene, extmod, project):
-    """Blender's view_center_camera zooms so the frame fills the region less 4 px: check our border maths."""
+def _camera_view(bscene, extmod, photo, operator):
+    """Camera view of ``photo`` in the file's 3D view after ``view3d.<operator>``: (settings, region size, border)."""
     import bpy
 
-    marking = extmod("core.marking")
-    bridge = extmod("operators.bridge")
+    marking, bridge, compat = extmod("core.marking"), extmod("operators.bridge"), extmod("addon.compat")
     ui = view3d_override()
     rv3d = ui["area"].spaces.active.region_3d
     rv3d.view_perspective = "CAMERA"
-    cam = bscene.trapeze.photos["aniso"].object
-    bscene.trapeze.active_photo = 2
+    bscene.trapeze.active_photo = list(bscene.trapeze.photos.keys()).index(photo)
+    cam = bscene.trapeze.photos[photo].object
     cam.data.shift_x = cam.data.shift_y = 0.0
     with bpy.context.temp_override(**ui):
-        bpy.ops.view3d.view_center_camera()
-    region = ui["region"]
+        getattr(bpy.ops.view3d, operator)()
     cs = bridge.camera_settings(bscene, cam)
-    size = (region.width, region.height)
-    x0, y0, x1, y1 = marking.camera_border(cs, size, rv3d.view_camera_zoom, tuple(rv3d.view_camera_offset))
-    b1 = marking.camera_border(cs, size, marking.zoom_from_fac(1.0), (0, 0))
+    size = (ui["region"].width, ui["region"].height)
+    fit = compat.camera_view_fits_render_aspect()
+    border = marking.camera_border(cs, size, rv3d.view_camera_zoom, tuple(rv3d.view_camera_offset), fit)
+    return cs, size, border, fit
+
+
+@pytest.mark.parametrize("photo", ["land", "port", "aniso"])
+def test_camera_view_border_matches_blender(bscene, extmod, project, photo):
+    """Blender's view_center_camera zooms so the frame fills the region less 4 px: check our border maths."""
+    marking = extmod("core.marking")
+    cs, size, (x0, y0, x1, y1), fit = _camera_view(bscene, extmod, photo, "view_center_camera")
+    b1 = marking.camera_border(cs, size, marking.zoom_from_fac(1.0), (0, 0), fit)
     w1, h1 = b1[2] - b1[0], b1[3] - b1[1]
     fac = min(size[0] / (w1 + 4), size[1] / (h1 + 4))
     assert (x1 - x0, y1 - y0) == pytest.approx((w1 * fac, h1 * fac), rel=1e-4)
     assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((size[0] / 2, size[1] / 2), abs=1e-3)
     assert min(size[0] - (x1 - x0), size[1] - (y1 - y0)) == pytest.approx(4 * fac, rel=1e-3)
+
+
+@pytest.mark.parametrize("photo", ["land", "port", "aniso"])
+def test_camera_view_one_to_one_matches_blender(bscene, extmod, project, photo):
+    """view3d.zoom_camera_1_to_1 zooms so that one render pixel is one region pixel (width-wise):
+    the border we compute at Blender's resulting zoom is the render's width, and the other
+    Blender rule (4.2 to 5.2 against 5.3) gives another width."""
+    marking = extmod("core.marking")
+    cs, size, (x0, y0, x1, y1), fit = _camera_view(bscene, extmod, photo, "zoom_camera_1_to_1")
+    # Blender clamps the zoom to RV3D_CAMZOOM_MIN..MAX; the photos here stay inside.
+    assert x1 - x0 == pytest.approx(cs.resolution_x, rel=1e-5)
+    ui = view3d_override()
+    rv3d = ui["area"].spaces.active.region_3d
+    other = marking.camera_border(cs, size, rv3d.view_camera_zoom, tuple(rv3d.view_camera_offset), not fit)
+    # The rules differ where the render frame fitted in the region is narrower than the region
+    # (all three photos in the default file's landscape 3D view): the test tells them apart.
+    narrower = size[1] / marking.render_aspect(cs) < 0.95 * size[0]
+    assert narrower == (abs((other[2] - other[0]) / cs.resolution_x - 1.0) > 0.05)
 
 
 def test_messages_stay_until_the_next_action(bscene, extmod, project):

@@ -76,3 +76,44 @@ def test_hit_and_drag():
     assert marking.drag_position((5, 5), (0, 0), (10, -20), (2.0, 2.0), False).tolist() == [10, 15]
     assert marking.drag_position((5, 5), (0, 0), (10, -20), (2.0, 2.0), True).tolist() == [5.5, 6.0]
     assert marking.residual_colour(0.1)[1] > 0.8 and marking.residual_colour(10)[0] == 1.0
+
+
+@pytest.mark.parametrize("fit", ["AUTO", "HORIZONTAL", "VERTICAL"])
+@pytest.mark.parametrize("render, aspect", [((1024, 768), (1, 1)), ((768, 1024), (1, 1)), ((1024, 768), (1, 1.2)),
+                                            ((1920, 800), (1, 1))])
+@pytest.mark.parametrize("region", [(1574, 954), (700, 1100), (800, 800)])
+def test_camera_border_blender_5_3_fits_the_render_frame(fit, render, aspect, region):
+    """Blender 5.3's camera view: at zoom factor 1 the render frame (its aspect with the pixel
+    aspect) is the largest that fits the region, centred; at factor f it is f times that."""
+    cam = marking.CameraSettings(lens=35.0, sensor_width=36.0, sensor_height=24.0, sensor_fit=fit, shift_x=0.0,
+                                 shift_y=0.0, resolution_x=render[0], resolution_y=render[1],
+                                 pixel_aspect_x=aspect[0], pixel_aspect_y=aspect[1])
+    a = render[1] * aspect[1] / (render[0] * aspect[0])
+    w = min(region[0], region[1] / a)
+    for f in (1.0, 0.6, 2.5):
+        x0, y0, x1, y1 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (0, 0), fit_render_aspect=True)
+        assert (x1 - x0, y1 - y0) == pytest.approx((f * w, f * w * a), rel=1e-12)
+        assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((region[0] / 2, region[1] / 2), abs=1e-9)
+    # 4.2 to 5.2: at factor 1 the sensor spans the region's width or height (by the fit), so a
+    # frame whose aspect is not the region's fills it only where the two fits agree.
+    x0, y0, x1, y1 = marking.camera_border(cam, region, marking.zoom_from_fac(1.0), (0, 0))
+    old_fit = fit if fit != "AUTO" else ("HORIZONTAL" if region[0] >= region[1] else "VERTICAL")
+    cam_fit = fit if fit != "AUTO" else ("HORIZONTAL" if render[0] * aspect[0] >= render[1] * aspect[1] else "VERTICAL")
+    if old_fit == cam_fit == "HORIZONTAL":
+        assert x1 - x0 == pytest.approx(region[0], rel=1e-12)
+    elif old_fit == cam_fit == "VERTICAL":
+        assert y1 - y0 == pytest.approx(region[1], rel=1e-12)
+
+
+def test_camera_border_offset_moves_the_frame_by_region_fractions():
+    """view_camera_offset (camdx, camdy) shifts the region's view plane by 2 * offset * zoom factor of
+    its own width and height (BKE_camera_params_from_view3d): the frame moves the opposite way, by
+    that many region pixels, in both rules, and keeps its size."""
+    cam = marking.CameraSettings(lens=50.0, sensor_width=36.0, sensor_height=24.0, sensor_fit="HORIZONTAL",
+                                 shift_x=0.0, shift_y=0.0, resolution_x=768, resolution_y=1024)
+    region, f, (dx, dy) = (1574, 954), 1.7, (0.05, -0.02)
+    for fitted in (False, True):
+        b0 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (0.0, 0.0), fitted)
+        b1 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (dx, dy), fitted)
+        mx, my = -2 * dx * f * region[0], -2 * dy * f * region[1]
+        assert np.allclose(np.subtract(b1, b0), [mx, my, mx, my], rtol=0, atol=1e-9)
