@@ -39,6 +39,17 @@ EXT_PLATFORMS ?= linux-x64,windows-x64,macos-x64,macos-arm64
 extension: $(STAMP)
 	$(PY) tests/blender/build_extension.py --platforms $(EXT_PLATFORMS) --out dist --wheels wheels
 
+# --- Blender versions ---------------------------------------------------------
+# `make test-versions`: the add-on tier (tests/blender) under the bpy wheel of
+# each supported Blender (4.2 LTS, 4.5 LTS, 5.0, 5.3), each with the Python and
+# NumPy that Blender bundles, in its own virtual environment cached outside the
+# repository (${XDG_CACHE_HOME:-~/.cache}/trapeze/versions/), re-created when its
+# pins change. Needs python3.11 and python3.13 (on PATH or from pyenv). Prints a
+# table; fails if any release fails. See docs/testing-blender.md.
+.PHONY: test-versions
+test-versions:
+	python3 tools/test_versions.py
+
 # --- Blender 4.3 test tier --------------------------------------------------
 # `make test-blender`: a real Blender (Debian 13's 4.3.2, Python 3.13) in a
 # Debian 13 root built once with debootstrap and cached outside the repository

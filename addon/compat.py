@@ -22,10 +22,12 @@ then never freed, so the exit that Blender runs when it is freed
 (``bpy_module_free``) never runs, and at process exit Blender's static
 space-type list frees Python classes after Python is gone: a segmentation
 fault after all work is done (``trapeze build`` exiting -11 after writing its
-.blend). :func:`install_exit_fix` disables the extension at interpreter exit,
-while Python still runs, and then drops the ``bpy`` name from the extension's
-own module globals, so the leaked callbacks no longer hold bpy and Blender's
-exit runs as it should.
+.blend; in 4.5 a hang instead, in the sound thread's static destructor).
+:func:`install_exit_fix` disables the extension at interpreter exit, while
+Python still runs, then drops the ``bpy`` name from the extension's own module
+globals and empties typing's generic-alias caches (which pin bpy the same way,
+measured after scipy's import and a glTF export), so nothing keeps bpy and
+Blender's exit runs as it should.
 """
 
 from __future__ import annotations
@@ -88,3 +90,10 @@ def _release_at_exit(package: str) -> None:
     for name, mod in list(sys.modules.items()):
         if mod is not None and (name == package or name.startswith(package + ".")):
             getattr(mod, "__dict__", {}).pop("bpy", None)
+    # typing's caches of parametrised generics hold classes, their methods'
+    # globals and so bpy: after scipy is imported, a glTF export (Blender's own
+    # exporter) leaves such an entry and the bpy module outlives Python, and
+    # 4.5 then hangs at exit in its sound thread's static destructor.
+    typing = sys.modules.get("typing")
+    for clear in getattr(typing, "_cleanups", ()):
+        clear()

@@ -136,13 +136,14 @@ def link_repo(venv: str) -> None:
         f.write(src + "\n")
 
 
+_CLOSING = re.compile(r"\b\d+ (passed|failed|skipped|errors?|deselected)\b.* in \d+(\.\d+)?s\b|no tests ran")
 _COUNT = re.compile(r"(\d+) (passed|failed|skipped|errors?|xfailed|xpassed)")
 
 
 def summary_counts(output: str) -> dict:
     """pytest's closing line (``3 failed, 62 passed, 1 skipped in 80.1s``) as counts."""
     counts = {"passed": 0, "failed": 0, "skipped": 0, "errors": 0}
-    lines = [ln for ln in output.splitlines() if re.search(r"\b(passed|failed|skipped|error|no tests ran)\b", ln)]
+    lines = [ln for ln in output.splitlines() if _CLOSING.search(ln)]
     if lines:
         for n, word in _COUNT.findall(lines[-1]):
             key = "errors" if word.startswith("error") else word
