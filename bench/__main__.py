@@ -25,7 +25,7 @@ import os
 import sys
 import time
 
-if __package__ in (None, ""):  # run as a script: make the repository root's parent importable
+if __package__ in (None, ""):  # run as a script (python bench/__main__.py): make `bench` importable from the repository root
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = "bench"
 

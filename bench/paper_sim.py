@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import baselines
+from . import baselines
 from trapeze.core import synthetic as syn
 
 from .common import Config, Report, fmt, pyplot, savefig

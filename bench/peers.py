@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import baselines
+from . import baselines
 
 from .common import Config, Report, fmt
 from .scenes import PP_OFFSET, RECT_T, crb, noise_rng, scenes

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import baselines
+from . import baselines
 
 from . import datasets as ds
 from .common import Config, Report, Skipped, fmt, pyplot, savefig

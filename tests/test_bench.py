@@ -1,12 +1,12 @@
-"""The benchmark runner leaves committed results alone where it cannot measure (issue 9, section 4)."""
+"""The benchmark runner leaves committed results alone where it cannot measure."""
 
 from __future__ import annotations
 
 import importlib
 
-from trapeze.bench import datasets, real_photos
+from bench import datasets, real_photos
 
-bench_main = importlib.import_module("trapeze.bench.__main__")
+bench_main = importlib.import_module("bench.__main__")
 
 COMMITTED = "## 4. Real photos\n\nmeasured on a machine that had the data\n"
 

@@ -20,7 +20,6 @@ CORE_MODULES = [
     "trapeze.core.covariance",
     "trapeze.core.solver",
     "trapeze.core.synthetic",
-    "trapeze.core.baselines",
     "trapeze.core.camera_conversion",
 ]
 

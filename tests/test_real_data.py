@@ -1,4 +1,4 @@
-"""Real photos against someone else's calibration (issue 5, section 4).
+"""Real photos against someone else's calibration.
 
 The data are not in the repository: they are read from ``<repo>/../shared/data``
 (or ``$TRAPEZE_SHARED_DATA``) by ``bench/datasets.py``, and every test here
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.bench import datasets as ds
+from bench import datasets as ds
 
 
 #: CI sets this where the shared data lies beside the clone: a missing dataset then fails instead of skipping.

@@ -31,8 +31,8 @@ import pytest
 import scipy.stats
 
 from trapeze import core
-from trapeze.bench.honesty import GOAL_COVERAGE, GOAL_RMS, pooled_z_moments, rescaled
-from trapeze.bench.scenes import crb, monte_carlo, scenes
+from bench.honesty import GOAL_COVERAGE, GOAL_RMS, pooled_z_moments, rescaled
+from bench.scenes import crb, monte_carlo, scenes
 from trapeze.core import synthetic as syn
 from trapeze.core.project import DEFAULT_MARKING_SIGMA_PX
 

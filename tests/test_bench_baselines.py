@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trapeze.core import baselines
+from bench import baselines
 from trapeze.core.errors import DegenerateInputError, TrapezeError
 
 LABELS = [f"{i}{j}{k}" for i in (0, 1) for j in (0, 1) for k in (0, 1)]

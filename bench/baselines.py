@@ -11,7 +11,7 @@ path, so that an error in one cannot hide the same error in the other.
   vanishing points of orthogonal directions with the principal point at the
   image centre, square pixels and zero skew: what fSpy computes.
 
-Camera model (the project's contract, ``shared/design/project-format.md``)::
+Camera model (the project format's contract, docs/project-format.md)::
 
     x_cam = R @ X_world + t          # R, t: camera-from-world
     [u, v, 1] ~ K @ x_cam            # K = [[fu, s, u0], [0, fv, v0], [0, 0, 1]]
@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from .errors import DegenerateInputError
+from trapeze.core import DegenerateInputError
 
 __all__ = [
     "MAX_VP_DISTANCE",
