@@ -55,9 +55,9 @@ HEADER = ("photo", "f ref", "f solved (± 1 std)", "f error", "pp ref", "pp solv
 
 def main() -> int:
 
-    from trapeze import cli
+    from trapeze.cli.build import import_bpy
 
-    if cli._import_bpy() is None:
+    if import_bpy() is None:
         print("make demo needs the bpy module: .venv/bin/pip install -e '.[dev]' (make venv does it)", file=sys.stderr)
         return 2
     from trapeze.addon import batch

@@ -409,14 +409,10 @@ def test_solver_refusal_is_one_line_too(tmp_path, capsys, monkeypatch, good_file
     assert out.read_bytes() == SENTINEL
 
 
-# --------------------------------------------------------------------------- bugs are not hidden
+# --------------------------------------------------------------------------- bugs: one line, exit 70
 
 
-def test_a_bug_shows_a_traceback_exits_1_and_the_batch_goes_on(tmp_path, capsys, monkeypatch):
-    a, b = tmp_path / "a.json", tmp_path / "b.json"
-    a.write_text(json.dumps(good_project()))
-    b.write_text(json.dumps(good_project()))
-
+def _boom_once(monkeypatch):
     def solve(project, **kwargs):
         if not solve.called:
             solve.called = True
@@ -425,17 +421,49 @@ def test_a_bug_shows_a_traceback_exits_1_and_the_batch_goes_on(tmp_path, capsys,
 
     solve.called = False
     monkeypatch.setattr(core, "solve", solve)
-    code, _, err = run_main(capsys, "solve", str(a), str(b), "--out-dir", str(tmp_path / "out"))
-    assert code == 1
-    assert "Traceback (most recent call last)" in err and "ZeroDivisionError: boom" in err
-    assert f"internal error while solving {a}" in err and "bug in Trapeze" in err
+
+
+def test_a_bug_is_one_line_exits_70_and_the_batch_goes_on(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("TRAPEZE_DEBUG", raising=False)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(good_project()))
+    b.write_text(json.dumps(good_project()))
+    _boom_once(monkeypatch)
+    code, _, err = run_main(capsys, "solve", str(a), str(b), "-q", "--out-dir", str(tmp_path / "out"))
+    assert code == cli.EXIT_BUG == 70
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith(f"trapeze: internal error while solving {a}: ZeroDivisionError: boom: this is a bug in Trapeze")
+    assert "TRAPEZE_DEBUG=1" in err
     assert not (tmp_path / "out" / "a.result.json").exists()
     assert (tmp_path / "out" / "b.result.json").exists()
 
 
+def test_trapeze_debug_adds_the_traceback(tmp_path, capsys, monkeypatch, good_file):
+    monkeypatch.setenv("TRAPEZE_DEBUG", "1")
+    _boom_once(monkeypatch)
+    code, _, err = run_main(capsys, "solve", str(good_file), "-o", str(tmp_path / "r.json"))
+    assert code == 70
+    assert "Traceback (most recent call last)" in err and "ZeroDivisionError: boom" in err
+    assert f"internal error while solving {good_file}: ZeroDivisionError: boom" in err.splitlines()[-1]
+
+
+def test_a_bug_outside_a_project_is_one_line_too(capsys, monkeypatch, good_file):
+    """An exception before any project's own guard (here: planning the outputs) is still a bug, not a traceback."""
+    monkeypatch.delenv("TRAPEZE_DEBUG", raising=False)
+
+    def broken(*args):
+        raise RuntimeError("no plan")
+
+    monkeypatch.setattr(cli.solve, "_plan_outputs", broken)
+    code, _, err = run_main(capsys, "solve", str(good_file))
+    assert code == 70 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith(f"trapeze: internal error while running trapeze solve {good_file}: RuntimeError: no plan")
+
+
 def test_a_result_that_cannot_be_written_leaves_the_old_file(tmp_path, capsys, monkeypatch, good_file):
-    """A NaN in a result is a bug (exit 1); the atomic write leaves the old file
+    """A NaN in a result is a bug (exit 70); the atomic write leaves the old file
     and no temporary file behind."""
+    monkeypatch.delenv("TRAPEZE_DEBUG", raising=False)
 
     def solve(project, **kwargs):
         r = fake_result(project)
@@ -446,7 +474,7 @@ def test_a_result_that_cannot_be_written_leaves_the_old_file(tmp_path, capsys, m
     out = tmp_path / "r.json"
     out.write_bytes(SENTINEL)
     code, _, err = run_main(capsys, "solve", str(good_file), "-o", str(out))
-    assert code == 1 and "Traceback" in err
+    assert code == 70 and "Traceback" not in err and "internal error" in err and "ValueError" in err
     assert out.read_bytes() == SENTINEL
     assert sorted(os.listdir(tmp_path)) == ["house.json", "r.json"]
 
@@ -748,3 +776,4 @@ def test_refuses_reserved_camera_ids():
     d["photos"].append({"id": "side", "size": [W, H]})  # gets the implicit body '@photo:side'
     with pytest.raises(TrapezeError, match=r"cameras\['@photo:side'\]"):
         _load(d)
+

@@ -90,7 +90,7 @@ def test_bad_projects_are_refused_before_blender_starts(tmp_path, capsys, conten
 
 @pytest.mark.nobpy
 def test_without_bpy_the_refusal_says_how_to_run_it(example, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "_import_bpy", lambda: None)
+    monkeypatch.setattr(cli.build, "import_bpy", lambda: None)
     code, err = _refused(capsys, ["build", str(example / "project.json"), "-o", str(example / "s.blend")])
     assert code == cli.EXIT_REFUSED and len(err) == 1
     assert "pip install bpy==5.0.1" in err[0] and "blender --background --python-expr" in err[0]

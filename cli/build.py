@@ -1,0 +1,181 @@
+"""``trapeze build``: solve a project and build the Blender scene (.blend); needs the bpy module or Blender.
+
+bpy is imported only when a build runs (:func:`import_bpy`), never when this
+module loads, so that ``trapeze solve`` keeps working without Blender.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from .. import core
+from ..core.summary import warning_lines
+from .common import EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, refuse, same_file
+
+BUILD_DESCRIPTION = """\
+Solve a Trapeze project and build the Blender scene: the "Trapeze"
+collection with each photo's camera (photo as background), a mesh per solved
+shape and the photos projected onto the faces (each face from the photo that
+sees it best; faces no photo sees are neutral grey). Needs Blender's Python
+module (pip install bpy==5.0.1, Python 3.11), or run it inside Blender:
+
+  blender --background --python-expr \\
+    "import bl_ext.user_default.trapeze.cli as t, sys; sys.exit(t.blender_main())" \\
+    -- PROJECT.json -o SCENE.blend
+
+  trapeze build P.json -o S.blend              solve, build, save S.blend
+  trapeze build P.json -o S.blend --render D   and write D/<photo>.png: the photo
+                                               and a render from its camera, side by side
+  trapeze build P.json -o S.blend --bake       bake each object's texture into an image
+                                               with UVs (exports to glTF/FBX)
+
+Progress goes to stderr. The .blend is written under a temporary name beside
+S.blend and moved into place at the end, so a failure never leaves a
+half-written file and an existing S.blend is replaced only by a complete one.
+A missing photo is a warning (its faces are textured from other photos or
+left neutral).
+
+Exit status: 0 built; 2 the project or the command line was refused (one line
+on stderr, nothing written); 70 an internal error (a bug: one line names the
+exception, TRAPEZE_DEBUG=1 adds the traceback).
+"""
+
+
+def add(sub) -> None:
+    help = "solve a project and build the Blender scene (.blend); needs bpy or Blender"
+    p = add_subcommand(sub, "build", run, help=help, description=BUILD_DESCRIPTION)
+    p.add_argument("project", metavar="PROJECT.json", help="the project file")
+    p.add_argument("-o", "--output", metavar="SCENE.blend", required=True, help="the .blend file to write")
+    p.add_argument("--render", metavar="DIR", help="write DIR/<photo>.png: photo and render side by side")
+    p.add_argument("--bake", action="store_true", help="bake textures into one image per object (UVs)")
+    p.add_argument("--bake-size", type=int, default=1024, metavar="PX", help="side of each baked image (default 1024)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary on stderr (errors are still shown)")
+
+
+def _check_build_args(args) -> str | None:
+    """The refusal message for a bad build command line, or None."""
+    out = args.output
+    if not out.lower().endswith(".blend"):
+        return f"-o {out}: not a .blend file name: give a name ending in .blend"
+    if os.path.isdir(out):
+        return f"-o {out}: is a folder: give a .blend file name"
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        return f"-o {out}: the folder {folder} does not exist: create it or choose another path"
+    if same_file(out, args.project):
+        return f"-o {out} would overwrite the project {args.project}: choose another output path"
+    if args.render is not None and os.path.exists(args.render) and not os.path.isdir(args.render):
+        return f"--render {args.render}: is a file, not a folder: choose a folder for the renders"
+    if not 16 <= args.bake_size <= 16384:
+        return f"--bake-size {args.bake_size}: use 16 to 16384 pixels"
+    return None
+
+
+def import_bpy():
+    """bpy, or None when it is not installed.
+
+    The bpy module reads BLENDER_USER_RESOURCES once, when imported: it is
+    pointed at a temporary folder (removed at exit) so that a batch run never
+    writes into the user's own Blender configuration.
+    """
+    if "bpy" in sys.modules:
+        return sys.modules["bpy"]
+    import importlib.util
+
+    try:
+        if importlib.util.find_spec("bpy") is None:
+            return None
+    except (ImportError, ValueError):
+        return None
+    if "BLENDER_USER_RESOURCES" not in os.environ:
+        import atexit
+        import shutil
+        import tempfile
+
+        folder = tempfile.mkdtemp(prefix="trapeze-blender-")
+        os.environ["BLENDER_USER_RESOURCES"] = folder
+        atexit.register(shutil.rmtree, folder, True)
+    import bpy
+
+    return bpy
+
+
+#: What each build stage counts: ``trapeze: <stage>: <unit> i of n (name)``.
+_UNITS = {"checking images": "photo", "reading photos": "photo", "cameras": "photo", "materials": "photo",
+          "rendering": "photo", "shapes": "shape", "baking": "shape"}
+
+
+def _progress_printer(quiet: bool):
+    last = {"stage": None}
+
+    def progress(stage: str, i: int, n: int, name: str) -> None:
+        if quiet:
+            return
+        unit = _UNITS.get(stage)
+        if unit is not None:
+            print(f"{PROG}: {stage}: {unit} {i} of {n}" + (f" ({name})" if name else ""), file=sys.stderr, flush=True)
+        elif stage != last["stage"]:
+            print(f"{PROG}: {stage}" + (f" {name}" if name else ""), file=sys.stderr, flush=True)
+        last["stage"] = stage
+
+    return progress
+
+
+def run(args, parser) -> int:
+    message = _check_build_args(args)
+    if message:
+        refuse(message)
+        return EXIT_REFUSED
+    path = args.project
+
+    def body() -> int:
+        core.load_project(path)  # refuse a bad project before the (slow) bpy import
+        if import_bpy() is None:
+            refuse(
+                "trapeze build needs Blender's Python module: pip install bpy==5.0.1 (Python 3.11), or run it in "
+                'Blender: blender --background --python-expr "import bl_ext.user_default.trapeze.cli as t, sys; '
+                f'sys.exit(t.blender_main())" -- {path} -o {args.output}'
+            )
+            return EXIT_REFUSED
+        # Imported here, not at the top: addon imports bpy, which `trapeze solve` must not need.
+        from ..addon import batch
+
+        t0 = time.perf_counter()
+        try:
+            report = batch.build_project(
+                path, args.output, render_dir=args.render, bake=args.bake, bake_size=args.bake_size,
+                progress=_progress_printer(args.quiet),
+            )
+        except OSError as e:
+            return cannot_write(path, args.output, e)
+        if not args.quiet:
+            _print_build_summary(report, time.perf_counter() - t0)
+        return EXIT_OK
+
+    return guarded("building", path, body)
+
+
+def _print_build_summary(report, elapsed: float) -> None:
+    err = sys.stderr
+    b = report.build
+    print(
+        f"{report.project} -> {report.blend}: {len(b.cameras)} cameras, {len(b.objects)} shapes, "
+        f"RMS {report.result.rms_px:.3g} px, {elapsed:.1f} s",
+        file=err,
+    )
+    for pid, ph in report.result.photos.items():
+        K = ph.K
+        print(f"  photo {pid}: f {K[0, 0]:.1f} px, principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}), "
+              f"textures {b.photo_faces.get(pid, 0)} faces", file=err)
+    if any(b.neutral_faces.values()):
+        faces = "; ".join(f"{sid}: {', '.join(v)}" for sid, v in b.neutral_faces.items() if v)
+        print(f"  neutral (no photo sees them): {faces}", file=err)
+    for r in report.renders:
+        fit = "no photo to compare" if r.mad_255 is None else f"render vs photo {r.mad_255:.2f}/255 mean abs difference"
+        print(f"  {r.path}: {fit} over the {100 * r.coverage:.0f} % of the image the meshes cover", file=err)
+    for line in warning_lines(report.warnings):
+        print("  " + line, file=err)
+
+

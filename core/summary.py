@@ -1,0 +1,88 @@
+"""A Result as text for people: the lines the command line prints and the add-on's panel can show.
+
+One formatter, so that both front ends state the same numbers the same way:
+a value with its standard deviation (``950.3 ± 2.1``), ``(known)`` for a
+value the project fixed (standard deviation 0), the bare value where no
+standard deviation was computed. Pure Python: strings only, no printing, no bpy.
+"""
+
+from __future__ import annotations
+
+from .result import describe_sigma
+
+__all__ = ["describe_sigma", "headline", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+           "warning_lines"]
+
+
+def one_line(text) -> str:
+    """A message as one line: newlines and runs of spaces become single spaces."""
+    return " ".join(str(text).split())
+
+
+def plus_minus(value: float, std, fmt: str, std_fmt: str) -> str:
+    """'value ± std', or 'value (known)' when the std is 0, or 'value' when unknown."""
+    s = format(value, fmt)
+    if std is None:
+        return s
+    if std == 0:
+        return s + " (known)"
+    return f"{s} ± {format(std, std_fmt)}"
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' * (n != 1)}"
+
+
+def headline(result) -> str:
+    """'2 photos, 1 shape, <method>, RMS 0.312 px'."""
+    return (f"{_plural(len(result.photos), 'photo')}, {_plural(len(result.shapes), 'shape')}, "
+            f"{result.method}, RMS {result.rms_px:.3g} px")
+
+
+def photo_line(pid: str, ph) -> str:
+    """'photo front: f 950.3 ± 2.1 px, principal point (512.0, 384.0), RMS 0.31 px' (a PhotoResult)."""
+    K, std = ph.K, ph.std
+    fu, fv, s = float(K[0, 0]), float(K[1, 1]), float(K[0, 1])
+    if abs(fu - fv) <= 1e-9 * abs(fu):
+        focal = "f " + plus_minus(fu, std.get("fu"), ".1f", ".2g") + " px"
+    else:
+        focal = f"fu {plus_minus(fu, std.get('fu'), '.1f', '.2g')}, fv {plus_minus(fv, std.get('fv'), '.1f', '.2g')} px"
+    pp = f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f})"
+    su, sv = std.get("u0"), std.get("v0")
+    if su or sv:
+        pp += f" ± ({su or 0:.2g}, {sv or 0:.2g})"
+    skew = f", skew {plus_minus(s, std.get('s'), '.3g', '.2g')}" if s != 0 else ""
+    return f"photo {pid}: {focal}, {pp}{skew}, RMS {ph.rms_px:.3g} px"
+
+
+def shape_line(sid: str, sh, units: str) -> str:
+    """'shape house (parallelepiped): a 4.02 ± 0.03, ... m; angles ab 90.00 ± 0.4, ... deg' (a ShapeResult)."""
+    lstd = sh.std.get("lengths", {}) if isinstance(sh.std, dict) else {}
+    astd = sh.std.get("angles_deg", {}) if isinstance(sh.std, dict) else {}
+    items = []
+    lengths = [f"{k} {plus_minus(v, lstd.get(k), '.4g', '.2g')}" for k, v in sh.lengths.items()]
+    if lengths:
+        items.append(", ".join(lengths) + f" {units}")
+    if sh.kind == "trapezium":
+        inv = [f"{n} {v:.4g}" for n, v in (("r", sh.r), ("t", sh.t)) if v is not None]
+        if sh.angle_deg is not None:
+            inv.append(f"angle {sh.angle_deg:.2f} deg")
+        if inv:
+            items.append(", ".join(inv))
+    angles = [f"{k} {plus_minus(v, astd.get(k), '.2f', '.2g')}" for k, v in sh.angles_deg.items()]
+    if angles:
+        items.append("angles " + ", ".join(angles) + " deg")
+    return f"shape {sid} ({sh.kind}): " + "; ".join(items)
+
+
+def warning_lines(*warnings) -> list[str]:
+    """'warning: ...' for each warning of the given lists, in order, each once, each on one line."""
+    return [f"warning: {one_line(w)}" for w in dict.fromkeys(w for ws in warnings for w in ws)]
+
+
+def summary_lines(result, units: str, warnings=()) -> list[str]:
+    """Every photo's line, every shape's line, then the warnings (`warnings` first, e.g. the project's,
+    then the result's). The headline and :func:`describe_sigma` are separate: front ends place them."""
+    return ([photo_line(pid, ph) for pid, ph in result.photos.items()]
+            + [shape_line(sid, sh, units) for sid, sh in result.shapes.items()]
+            + warning_lines(warnings, result.warnings))
