@@ -1,8 +1,7 @@
 """Section 7: hard input. Are valid marks solved, doubtful answers flagged, impossible ones refused?
 
-Each case is a family of synthetic scenes whose truth is known (issue 9,
-section 2), solved with the noise the user would not know (0.5 px) and the
-default a-priori marking noise. A solve ends one of three ways: answered
+Each case is a family of synthetic scenes whose truth is known, solved with the noise the user would not know (0.5 px)
+and the default a-priori marking noise. A solve ends one of three ways: answered
 without a word ("quiet"), answered with a warning about the camera or the fit
 ("warned"), or refused with a message. For the focal length, "f in 2 std" is
 the share of answered solves whose error is within twice the reported std.
@@ -24,7 +23,7 @@ the share of answered solves whose error is within twice the reported std.
 
 The same script runs on any version of the solver (it uses only
 `core.solve`, `core.synthetic` and `TrapezeError`), so "before" is this file
-run on the commit before issue 9 (`docs/bench/doubt.before.md`, written by
+run on the solver before its hard-input handling (`docs/bench/doubt.before.md`, written by
 ``python bench/doubt.py --before-table`` with that commit's tree first on
 ``PYTHONPATH``).
 """

@@ -31,7 +31,7 @@ from .common import Config, Report, fmt, pyplot, rms_ratio_interval, savefig
 from .scenes import WELL_POSED, monte_carlo, scenes
 
 SIGMAS = (0.25, 0.5, 1.0, 2.0)
-ISSUE2_TOLERANCE = 0.15  # issue 2: RMS focal error at 0.5 px within 15 % of the bound
+TARGET_TOLERANCE = 0.15  # the target: RMS focal error at 0.5 px within 15 % of the bound
 
 
 def _label(name: str) -> str:
@@ -83,17 +83,17 @@ def run(cfg: Config) -> Report:
             + f"; median {ms:.1f} ms per solve (with uncertainty)",
         )
 
-    # Issue 2's check: RMS focal error at 0.5 px within 15 % of the bound on two scenes.
+    # The target's check: RMS focal error at 0.5 px within 15 % of the bound on two scenes.
     rows = []
     for kind in ("cuboid-1", "cuboids-3x2"):
         tr = results[(kind, 0.5)]
         r = tr.ratio("fu")
         rows.append([kind, fmt(tr.rms_err("fu")), fmt(tr.rms_crb("fu")), fmt(r),
-                     "yes" if abs(r - 1.0) <= ISSUE2_TOLERANCE else "**no**"])
+                     "yes" if abs(r - 1.0) <= TARGET_TOLERANCE else "**no**"])
     rep.table(
         ["scene", "RMS fu error px", "CRB fu px (RMS over scenes)", "ratio", "within 15 %"],
         rows,
-        caption="Issue 2: the refinement's RMS focal error at σ = 0.5 px against the bound",
+        caption="Target: the refinement's RMS focal error at σ = 0.5 px within 15 % of the bound",
     )
 
     plt = pyplot()
@@ -129,7 +129,7 @@ def run(cfg: Config) -> Report:
     rep.point(
         "Efficiency (RMS error / Cramér-Rao bound, 1 = the limit) of the focal length at σ = 0.5 px: "
         + ", ".join(f"{k} {fmt(results[(k, 0.5)].ratio('fu'))}" for k in WELL_POSED)
-        + f"; issue 2's 15 % criterion {'met' if all(abs(results[(k, 0.5)].ratio('fu') - 1) <= ISSUE2_TOLERANCE for k in ('cuboid-1', 'cuboids-3x2')) else '**missed**'}; "
+        + f"; the 15 % target {'met' if all(abs(results[(k, 0.5)].ratio('fu') - 1) <= TARGET_TOLERANCE for k in ('cuboid-1', 'cuboids-3x2')) else '**missed**'}; "
         f"largest departure over all quantities and noise levels {fmt(worst[3])} ({worst[0]}, {_label(worst[1])}, σ = {worst[2]:g})."
     )
     return rep

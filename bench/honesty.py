@@ -3,7 +3,7 @@
 A standard deviation is honest when the error it comes with is about that
 size: over many noisy trials the RMS of error / std is near 1 and
 |error| <= 2 std holds in about 95 % of them (a Gaussian's 95.4 %). The goal
-(issue 9) is RMS <= 1.3 and coverage >= 85 % in every scene kind, at a
+is RMS <= 1.3 and coverage >= 85 % in every scene kind, at a
 marking noise of 0.5 px that the solver is NOT told: it gets what a user
 gets, the default a-priori marking noise of 1 px (`marking_sigma_px`).
 
@@ -234,8 +234,7 @@ def run(cfg: Config) -> Report:
                 other_rows.append([f"{sigma:g}"] + _row(kind, tr, stats(tr), predicted_rms(tr, sigma)))
                 other_rows.append([f"{sigma:g} before"] + _row(kind, tr, stats(before(tr)), math.nan))
     rep.text(f"{total} noisy solves in all ({time.perf_counter() - t0:.0f} s). z = error / reported std, per "
-             "quantity; cover = share of trials with |z| <= 2; a refused solve counts in neither (refusals are "
-             "the solver's, section 2 of issue 9). Goal: largest RMS z <= 1.3 and lowest cover >= 85 %.")
+             "quantity; cover = share of trials with |z| <= 2; a refused solve counts in neither. Goal: largest RMS z <= 1.3 and lowest cover >= 85 %.")
     rep.table(HEAD, before_rows, caption=f"Before: sigma from the residuals alone, noise {GOAL_SIGMA} px")
     rep.table(HEAD_PREDICTED, after_rows,
               caption=f"After: the default (1 px prior pooled with the residuals), noise {GOAL_SIGMA} px")

@@ -97,11 +97,11 @@ def street(n_photos: int, seed: int = 0):
     return syn.street_scene(seed, n_photos=n_photos, n_boxes=max(1, n_photos // 2)).project(noise_px=0.5, rng=seed)[0]
 
 
-ISSUE2_CASES = ("one photo, one box", "three photos, two boxes", "200 photos, 100 boxes")
+TARGET_CASES = ("one photo, one box", "three photos, two boxes", "200 photos, 100 boxes")
 SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def measure_issue2(quick: bool) -> dict:
+def measure_targets(quick: bool) -> dict:
     """case -> {"times": [s], "linear": [s], "refine": [s]}: full solves of 1-3 seeded scenes, repeated."""
     makers = {
         "one photo, one box": (lambda s: syn.box_scene(s, 1, 1).project(noise_px=0.5, rng=s)[0], 10 if quick else 40,
@@ -111,7 +111,7 @@ def measure_issue2(quick: bool) -> dict:
         "200 photos, 100 boxes": (lambda s: street(200, s), 3, 1),
     }
     out = {}
-    for name in ISSUE2_CASES:
+    for name in TARGET_CASES:
         make, repeat, n_scenes = makers[name]
         if quick and name.startswith("200"):
             continue
@@ -151,7 +151,7 @@ def measure_scaling(quick: bool) -> dict:
 
 def _child(quick: bool) -> None:
     """Entry of the single-threaded-BLAS subprocess: the measurements as one JSON line on stdout."""
-    out = {"issue2": measure_issue2(quick), "scaling": {str(k): v for k, v in measure_scaling(quick).items()}}
+    out = {"targets": measure_targets(quick), "scaling": {str(k): v for k, v in measure_scaling(quick).items()}}
     print("BENCH-JSON " + json.dumps(out))
 
 
@@ -180,9 +180,9 @@ def _verdict(med: float, best: float, target: float) -> str:
     return f"**missed** ({med / target:.1f}x)"
 
 
-def issue2(cfg: Config, rep: Report, default: dict, single: dict | None) -> None:
+def targets(cfg: Config, rep: Report, default: dict, single: dict | None) -> None:
     rows, verdicts = [], []
-    for name in ISSUE2_CASES:
+    for name in TARGET_CASES:
         target = TARGETS_MS[name]
         row = [name]
         for m in (default, single):
@@ -204,9 +204,9 @@ def issue2(cfg: Config, rep: Report, default: dict, single: dict | None) -> None
         ["case", "median ms, BLAS threads (default)", "best ms", "target", "median ms, one BLAS thread", "best ms",
          "target", "linear start ms (one thread)", "refinement ms (one thread)", "target ms"],
         rows,
-        caption="Issue 2's speed targets: full core.solve (linear start + refinement + uncertainty), in-process",
+        caption="Speed targets: full core.solve (linear start + refinement + uncertainty), in-process",
     )
-    ratios = [np.median(default[k]["times"]) / np.median(single[k]["times"]) for k in ISSUE2_CASES
+    ratios = [np.median(default[k]["times"]) / np.median(single[k]["times"]) for k in TARGET_CASES
               if single is not None and k in default and k in single]
     rep.text(
         "Why two measurements: numpy's OpenBLAS runs two threads by default on this 2-core machine, and "
@@ -344,11 +344,11 @@ def run(cfg: Config) -> Report:
     rep = Report("speed", "5. Speed and scaling")
     rep.text(__doc__.split("\n\n", 1)[1])
     rep.text(f"Machine at the start of this section: {machine()}.")
-    default = {"issue2": measure_issue2(cfg.quick), "scaling": measure_scaling(cfg.quick)}
+    default = {"targets": measure_targets(cfg.quick), "scaling": measure_scaling(cfg.quick)}
     single = measure_single_thread(cfg.quick)
     if single is None:
         rep.text("(The one-BLAS-thread measurement failed; only the in-process one is shown.)")
-    issue2(cfg, rep, default["issue2"], single and single["issue2"])
+    targets(cfg, rep, default["targets"], single and single["targets"])
     scaling(cfg, rep, default["scaling"], single and single["scaling"])
     build_benchmark(cfg, rep)
     rep.text(f"Machine at the end of this section: {machine()}.")

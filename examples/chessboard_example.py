@@ -1,6 +1,6 @@
 """Write ``examples/chessboard/``: four of OpenCV's sample chessboard photos as a Trapeze project.
 
-    python examples/chessboard_example.py     # needs ../shared/data (see bench/datasets.py)
+    python examples/chessboard_example.py     # needs the shared data: README, "Testing" (TRAPEZE_SHARED_DATA)
 
 The conversion (corner ids, +0.5 px for the project's pixel convention, the
 rectangles of known aspect and size) is ``bench/datasets.py``'s

@@ -777,3 +777,33 @@ def test_refuses_reserved_camera_ids():
     with pytest.raises(TrapezeError, match=r"cameras\['@photo:side'\]"):
         _load(d)
 
+
+# --------------------------------------------------------------------------- the README's minimal example
+
+EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+
+
+def test_the_minimal_example_recovers_the_rendered_camera_and_box(tmp_path, capsys):
+    """examples/minimal: one photo of the synthetic render (marks with 0.3 px of
+    noise), one cuboid with one known length. The truth it was rendered from is
+    examples/synthetic/truth.json; every recovered number is within three of its
+    own standard deviations of it (the std use 0.54 px, above the marks' 0.3 px:
+    they can only be cautious), and the summary says the std rest on few dof."""
+    project = os.path.join(EXAMPLES, "minimal", "project.json")
+    with open(os.path.join(EXAMPLES, "synthetic", "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    assert os.path.isfile(os.path.join(EXAMPLES, "minimal", core.load_project(project).photos[0].image))
+    out = tmp_path / "minimal.result.json"
+    code, _, err = run_main(capsys, "solve", project, "-o", str(out))
+    assert code == 0, err
+    result = core.load_result(str(out))
+    ph = result.photos["front"]
+    K_true = np.array(truth["photos"]["front"]["K"])
+    for key, (i, j) in {"fu": (0, 0), "u0": (0, 2), "v0": (1, 2)}.items():
+        assert 0 < ph.std[key] and abs(ph.K[i, j] - K_true[i, j]) <= 3 * ph.std[key], key
+    assert ph.rms_px < 0.5  # 0.3 px of noise per coordinate, 14 coordinates, 11 unknowns
+    box, box_true = result.shapes["long"], truth["shapes"]["long"]["params"]["lengths"]
+    assert box.lengths["a"] == pytest.approx(1.6) and box.std["lengths"]["a"] == 0
+    for edge in "bc":
+        assert abs(box.lengths[edge] - box_true[edge]) <= 3 * box.std["lengths"][edge], edge
+    assert "3 residual dof" in err and "residual degrees of freedom" in err
