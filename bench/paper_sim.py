@@ -11,7 +11,7 @@ the same noisy marks:
 - the refined solution (``core.solve``; its own fallback starts the bundle
   when the linear start fails): a failure is any ``TrapezeError``;
 - the normalised DLT given the 16 vertices' true 3D coordinates
-  (``core.baselines.dlt_calibrate``, the paper's comparison): a failure is a
+  (``bench.baselines.dlt_calibrate``, the paper's comparison): a failure is a
   ``DegenerateInputError`` or a K with a non-positive diagonal.
 
 The paper plots the mean relative error over 100 trials; with a failure rate

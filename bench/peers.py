@@ -2,7 +2,7 @@
 
 - One photo of a box (``cuboid-1`` scenes: principal point at the image
   centre in the truth): fSpy's method (two vanishing points from the box's
-  edges a and b, principal point at the centre, ``core.baselines.two_vp_from_box``),
+  edges a and b, principal point at the centre, ``bench.baselines.two_vp_from_box``),
   the paper's linear solution, and Trapeze refined, with the principal point
   free and with it at the centre (the prior fSpy assumes).
 - One rectangle of known aspect in five photos (``rect-5``): OpenCV's
