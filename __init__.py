@@ -8,6 +8,7 @@ inside :func:`register` and :func:`unregister`.
 
 
 def register():
+    # late import: this file must import without Blender (`import trapeze.core` runs it)
     from . import addon, operators
 
     addon.register()
@@ -15,6 +16,7 @@ def register():
 
 
 def unregister():
+    # late import: as in register()
     from . import addon, operators
 
     operators.unregister()

@@ -50,27 +50,17 @@ axis (a red, b green, c blue), corner labels, residuals coloured by size.
 
 from . import compat, overlay, panels, preferences, properties
 
-_MODULES = (properties, preferences, panels)
+# Each module owns its classes and its register()/unregister(); this file only
+# calls them in order and undoes them in reverse.
+_MODULES = (properties, preferences, panels, overlay)
 
 
 def register():
-    import bpy
-
     for mod in _MODULES:
-        if hasattr(mod, "register"):
-            mod.register()
-        for cls in getattr(mod, "CLASSES", ()) if not hasattr(mod, "register") else ():
-            bpy.utils.register_class(cls)
-    overlay.register()
+        mod.register()
     compat.install_exit_fix(__package__.rpartition(".")[0])
 
 
 def unregister():
-    import bpy
-
-    overlay.unregister()
     for mod in reversed(_MODULES):
-        if hasattr(mod, "unregister"):
-            mod.unregister()
-        for cls in reversed(getattr(mod, "CLASSES", ())) if not hasattr(mod, "unregister") else ():
-            bpy.utils.unregister_class(cls)
+        mod.unregister()

@@ -8,7 +8,7 @@ One code path for the three ways in (all end in :func:`build_project`):
   sys.exit(t.blender_main())" -- P.json -o S.blend`` with the extension installed;
 - ``blender --background --python examples/blender_build.py -- P.json -o S.blend``.
 
-The steps are the add-on's own: ``bridge.load_project_into_scene`` (as File >
+The steps are the add-on's own: ``scene_io.load_project_into_scene`` (as File >
 Import does), ``core.solve``, ``scene_builder.plan_build`` / ``apply_build``
 (as the Build Scene button does), then the file is saved to a temporary
 name in the destination folder and moved over the destination, so a failure
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import bpy
 
 from .. import core
-from ..operators import bridge
+from . import result_io, scene_io
 from . import scene_builder, scene_render
 from ..core import texturing as tx
 
@@ -54,6 +54,7 @@ def ensure_registered() -> None:
     """Register the add-on's classes unless Blender already has them (the extension is enabled)."""
     if hasattr(bpy.types.Scene, "trapeze"):
         return
+    # late import: the root's register() is the whole add-on's (operators too), as Blender enables it
     from .. import register
 
     register()
@@ -75,12 +76,12 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
             bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     progress("loading", 1, 1, os.path.basename(project_path))
-    warnings = bridge.load_project_into_scene(scene, project)
+    warnings = scene_io.load_project_into_scene(scene, project)
     t1 = time.perf_counter()
     progress("solving", 1, 1, "")
     result = core.solve(project)
     warnings += list(result.warnings)
-    bridge.check_result_fits(scene, result)
+    result_io.check_result_fits(scene, result)
     t2 = time.perf_counter()
     options = scene_builder.BuildOptions(bake=bake, bake_size=bake_size)
     plan = scene_builder.plan_build(scene, result, options, progress)

@@ -32,6 +32,7 @@ Blender's exit runs as it should.
 
 from __future__ import annotations
 
+import atexit
 import sys
 
 #: The first release whose camera view fits the render frame by the render aspect.
@@ -41,6 +42,7 @@ PROPS_CALLBACKS_RELEASED_SINCE = (5, 0, 0)
 
 
 def blender_version() -> tuple:
+    # late import: this module releases bpy at exit (below) and holds no bpy name of its own
     import bpy
 
     return tuple(bpy.app.version)
@@ -66,8 +68,6 @@ def install_exit_fix(package: str) -> None:
     """
     if _EXIT_FIX["installed"] or not needs_exit_fix():
         return
-    import atexit
-
     atexit.register(_release_at_exit, package)
     _EXIT_FIX["installed"] = True
 
@@ -76,10 +76,12 @@ def _release_at_exit(package: str) -> None:
     # First unregister, while Python fully runs, so that nothing of ours is left
     # for Blender's own exit to call; then drop the names that pin bpy.
     try:
+        # late import: as in blender_version()
         import bpy
 
         root = sys.modules.get(package)
         if package in bpy.context.preferences.addons:
+            # late import: addon_utils exists only in Blender itself, which enabled the extension here
             import addon_utils
 
             addon_utils.disable(package, default_set=False)

@@ -8,16 +8,14 @@ mode it is never called.
 
 from __future__ import annotations
 
-import json
-
 import bpy
 
 from ..core import marking
+from . import camera_view, result_io, scene_io
 
 #: The marking tool's session (``operators.mark.Session``) while it runs.
 _STATE = {"session": None, "handler": None}
 
-COL_EDGE = (0.1, 0.8, 1.0, 0.9)
 COL_PARALLEL = (1.0, 0.55, 0.1, 1.0)
 COL_LEG = (0.1, 0.8, 1.0, 0.9)
 COL_GUIDE = (1.0, 1.0, 1.0, 0.5)
@@ -36,38 +34,27 @@ def current_session():
 
 
 def _residuals(scene) -> dict:
-    """{(shape, photo, label): residual in px} from the stored result ('' when none)."""
-    text = scene.trapeze.result
-    if not text:
-        return {}
-    try:
-        data = json.loads(text)
-    except ValueError:
-        return {}
+    """{(shape, photo, label): residual in px} from the stored result (empty when none)."""
+    result = result_io.stored_result(scene)
     out = {}
-    for sid, s in data.get("shapes", {}).items():
-        for pid, r in (s.get("residuals_px") or {}).items():
-            if isinstance(r, dict):
-                for lab, d in r.items():
-                    out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
-            else:
-                for lab, d in zip(("X1", "X2", "X3", "X4"), r):
-                    out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
+    for sid, s in (result.shapes.items() if result is not None else ()):
+        for pid, r in s.residuals_px.items():
+            pairs = r.items() if isinstance(r, dict) else zip(scene_io.TRAPEZIUM_LABELS, r)
+            for lab, d in pairs:
+                out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
     return out
 
 
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy)`` while dragging."""
-    from ..operators import bridge
-
     tz = scene.trapeze
     photo = tz.active()
     out = {"lines": [], "points": [], "labels": [], "magnifier": None, "photo": None}
     if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
         return out
     out["photo"] = photo.name
-    m = bridge.image_region_map(scene, region, rv3d, photo)
+    m = camera_view.image_region_map(scene, region, rv3d, photo)
     res = _residuals(scene) if tz.show_residuals and not tz.result_stale else {}
     active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
     hover = session.hover if session is not None else None
@@ -131,6 +118,7 @@ def _draw_callback():
         return
     if not scene.trapeze.show_overlay:
         return
+    # late import: gpu and blf draw; background Blender (the bpy module of `trapeze build`) never gets here
     from . import draw_gpu
 
     items = overlay_items(scene, region, space.region_3d, current_session())

@@ -2,33 +2,18 @@
 
 from __future__ import annotations
 
-import json
-
 import bpy
 from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
 from ..core.result import describe_sigma
+from . import result_io
 
 
 class TrapezePanel:
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Trapeze"
-
-
-_RESULT_CACHE = {"text": None, "data": None}
-
-
-def result_data(scene):
-    text = scene.trapeze.result
-    if text != _RESULT_CACHE["text"]:
-        try:
-            _RESULT_CACHE["data"] = json.loads(text) if text else None
-        except ValueError:
-            _RESULT_CACHE["data"] = None
-        _RESULT_CACHE["text"] = text
-    return _RESULT_CACHE["data"]
 
 
 def _pm(value, std, fmt="{:.1f}"):
@@ -208,22 +193,22 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
         row.prop(tz, "live_solve", toggle=True)
         row.prop(tz, "show_overlay", toggle=True)
         row.prop(tz, "show_residuals", toggle=True)
-        data = result_data(context.scene)
-        if not data:
+        data = result_io.stored_result(context.scene)
+        if data is None:
             layout.label(text="Not solved yet")
             return
         if tz.result_stale:
             layout.label(text="Marks changed since this solve", icon="ERROR")
-        layout.label(text=f"RMS {data.get('rms_px', 0):.3f} px")
+        layout.label(text=f"RMS {data.rms_px:.3f} px")
         # The dof and the noise behind every ± below; too few dof also add a warning at the end.
         layout.label(text=describe_sigma(data))
         box = layout.box()
-        for pid, ph in data.get("photos", {}).items():
+        for pid, ph in data.photos.items():
             p = tz.photos.get(pid)
-            K = ph["K"]
-            std = ph.get("std", {}) or {}
+            K = ph.K
+            std = ph.std or {}
             col = box.column(align=True)
-            col.label(text=f"{pid}: RMS {ph.get('rms_px', 0):.3f} px", icon="OUTLINER_OB_CAMERA")
+            col.label(text=f"{pid}: RMS {ph.rms_px:.3f} px", icon="OUTLINER_OB_CAMERA")
             col.label(text=f"  focal {_pm(K[0][0], std.get('fu'))} px")
             if p is not None:
                 w = int(p.size[0])
@@ -232,18 +217,18 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
             if abs(K[1][1] - K[0][0]) > 1e-9 * K[0][0]:
                 col.label(text=f"  fv {_pm(K[1][1], std.get('fv'))} px")
             col.label(text=f"  principal point {_pm(K[0][2], std.get('u0'))}, {_pm(K[1][2], std.get('v0'))}")
-        shapes = data.get("shapes", {})
+        shapes = data.shapes
         if shapes:
             box = layout.box()
             for sid, s in shapes.items():
                 col = box.column(align=True)
-                col.label(text=sid, icon="MESH_CUBE" if s.get("kind") == "parallelepiped" else "MESH_PLANE")
-                sstd = s.get("std", {}) or {}
-                for k, v in s.get("lengths", {}).items():
+                col.label(text=sid, icon="MESH_CUBE" if s.kind == "parallelepiped" else "MESH_PLANE")
+                sstd = s.std or {}
+                for k, v in s.lengths.items():
                     col.label(text=f"  {k} = {_pm(v, (sstd.get('lengths') or {}).get(k), '{:.4g}')} {tz.units}")
-                for k, v in s.get("angles_deg", {}).items():
+                for k, v in s.angles_deg.items():
                     col.label(text=f"  angle {k} = {_pm(v, (sstd.get('angles_deg') or {}).get(k), '{:.2f}')}°")
-        for w in data.get("warnings", []):
+        for w in data.warnings:
             layout.label(text=w, icon="ERROR")
 
 
@@ -269,3 +254,6 @@ CLASSES = (
     TRAPEZE_PT_solve,
     TRAPEZE_PT_file,
 )
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

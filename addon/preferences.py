@@ -52,3 +52,6 @@ def get_prefs(context=None):
 
 
 CLASSES = (TRAPEZE_AP_preferences,)
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 
 import bpy
+import numpy as np
 from bpy.props import (
     BoolProperty,
     CollectionProperty,
@@ -26,12 +27,12 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+from . import camera_view
+
 # ----------------------------------------------------------------------------- exact numbers
 
 
 def _f32(x: float) -> float:
-    import numpy as np
-
     return float(np.float32(x))
 
 
@@ -116,11 +117,15 @@ PRESET_VALUES = {
 }
 
 
-def _prior_changed(self, _context):
-    """Any prior edited (or a photo given another body): the stored solve no longer answers the project."""
-    tz = self.id_data.trapeze
+def invalidate(tz) -> None:
+    """Marks or priors changed: the stored solve no longer answers the project (it is kept, marked stale)."""
     if tz.result and not tz.result_stale:
         tz.result_stale = True
+
+
+def _prior_changed(self, _context):
+    """Any prior edited (or a photo given another body)."""
+    invalidate(self.id_data.trapeze)
 
 
 def _apply_preset(self, _context):
@@ -248,9 +253,7 @@ class TRAPEZE_PG_camera(PropertyGroup):
 
 
 def _active_photo_changed(self, context):
-    from ..operators import bridge  # relative: the extension's own copy
-
-    bridge.activate_photo(context.scene if context else self.id_data, self.active_photo)
+    camera_view.activate_photo(context.scene if context else self.id_data, self.active_photo)
 
 
 class TRAPEZE_PG_photo(PropertyGroup):

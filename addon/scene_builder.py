@@ -43,7 +43,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import texturing as tx
-from ..operators import bridge
+from . import camera_view, result_io, scene_io
 
 COLLECTION = "Trapeze"
 PROP = "trapeze_build"
@@ -139,12 +139,12 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
     options = options or BuildOptions()
     t0 = time.perf_counter()
     tz = scene.trapeze
-    project = bridge.project_from_scene(scene)
+    project = scene_io.project_from_scene(scene)
     if result is None:
-        result = bridge.stored_result(scene)
+        result = result_io.stored_result(scene)
         if result is None:
             raise core.TrapezeError("the scene is not solved yet: press Solve (or build with solve=True) first")
-    bridge.check_result_fits(scene, result)
+    result_io.check_result_fits(scene, result)
     if not result.shapes:
         raise core.TrapezeError("the solution places no shape, so there is nothing to build: mark a box or a trapezium")
     if not 16 <= int(options.bake_size) <= 16384:
@@ -202,10 +202,6 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
 
 
 # ----------------------------------------------------------------------------- apply
-
-
-def _ours(idblock, tag: str) -> bool:
-    return idblock.get(PROP) == tag
 
 
 def _find(collection, tag: str):
@@ -451,12 +447,12 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     tz = scene.trapeze
     warnings = list(plan.warnings)
     if apply_result:
-        restored = bridge.apply_result(scene, plan.result)  # remakes deleted photo cameras too
+        restored = result_io.apply_result(scene, plan.result)  # remakes deleted photo cameras too
     else:
         restored = []
         for p in tz.photos:
-            if p.name in plan.result.photos and bridge.camera_missing(p):
-                bridge.restore_photo_camera(scene, p)
+            if p.name in plan.result.photos and camera_view.camera_missing(p):
+                result_io.restore_photo_camera(scene, p)
                 restored.append(p.name)
     warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)

@@ -19,7 +19,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from ..operators import bridge
+from . import camera_view
 from .scene_builder import image_pixels, photo_image, set_image_pixels
 
 #: Settings a check render changes (restored afterwards): (owner path, attribute).
@@ -116,7 +116,7 @@ def render_photo(scene, photo_id: str, samples: int = 1, filter_width: float = 0
         set_exact_render(scene, samples, filter_width=filter_width, transparent=True)
         r = scene.render
         scene.camera = p.object
-        bridge.set_render_for_photo(scene, p)
+        camera_view.set_render_for_photo(scene, p)
         r.filepath = path
         with quiet_stdout():
             bpy.ops.render.render(write_still=True, scene=scene.name)

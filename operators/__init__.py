@@ -75,10 +75,12 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         dragged mark back / leave. Each finished
                                         shape or drag is one undo step.
 
-Modules: ``bridge`` (scene <-> core.Project/Result), ``common`` (reporting),
-``project_io``, ``edit``, ``solve``, ``build``, ``mark`` (tool logic: ``start``,
-``handle``, ``finish`` take the operator, context and event, so tests drive
-them with stand-ins).
+Modules: ``common`` (reporting), ``project_io``, ``edit``, ``solve``,
+``build``, ``mark`` (tool logic: ``start``, ``handle``, ``finish`` take the
+operator, context and event, so tests drive them with stand-ins). Operators
+only translate: the scene changes go through ``addon.scene_io`` and
+``addon.result_io``; the maths is ``core``'s. Each module registers its own
+classes; this file only calls them in order and in reverse.
 """
 
 from . import build, edit, mark, project_io, solve
@@ -87,20 +89,10 @@ _MODULES = (project_io, edit, solve, build, mark)
 
 
 def register():
-    import bpy
-
     for mod in _MODULES:
-        for cls in mod.CLASSES:
-            bpy.utils.register_class(cls)
-    bpy.types.TOPBAR_MT_file_import.append(project_io.menu_import)
-    bpy.types.TOPBAR_MT_file_export.append(project_io.menu_export)
+        mod.register()
 
 
 def unregister():
-    import bpy
-
-    bpy.types.TOPBAR_MT_file_export.remove(project_io.menu_export)
-    bpy.types.TOPBAR_MT_file_import.remove(project_io.menu_import)
     for mod in reversed(_MODULES):
-        for cls in reversed(mod.CLASSES):
-            bpy.utils.unregister_class(cls)
+        mod.unregister()

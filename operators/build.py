@@ -7,7 +7,7 @@ from bpy.props import BoolProperty, IntProperty
 
 from .. import core
 from ..addon import scene_builder
-from . import bridge
+from ..addon import result_io, scene_io
 from .common import reports_errors
 
 
@@ -20,11 +20,11 @@ def build_from_scene(scene, *, solve: bool = False, options=None, progress=None)
     """
     progress = progress or scene_builder._noop
     tz = scene.trapeze
-    result = None if (solve or tz.result_stale) else bridge.stored_result(scene)
+    result = None if (solve or tz.result_stale) else result_io.stored_result(scene)
     solved = result is None
     if solved:
         progress("solving", 1, 1, "")
-        project = bridge.project_from_scene(scene)
+        project = scene_io.project_from_scene(scene)
         result = core.solve(project)
     plan = scene_builder.plan_build(scene, result, options, progress)
     report = scene_builder.apply_build(scene, plan, progress)
@@ -94,3 +94,6 @@ class TRAPEZE_OT_build_scene(bpy.types.Operator):
 
 
 CLASSES = (TRAPEZE_OT_build_scene,)
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

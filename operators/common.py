@@ -101,13 +101,3 @@ def shape_or_active(context, shape_id: str):
     if not 0 <= i < len(tz.shapes):
         fail("no active shape: add a shape or pick one in the Trapeze sidebar")
     return tz.shapes[i]
-
-
-def unique_id(base: str, taken) -> str:
-    base = base or "item"
-    if base not in taken:
-        return base
-    n = 2
-    while f"{base}.{n}" in taken:
-        n += 1
-    return f"{base}.{n}"

@@ -8,17 +8,11 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
+from ..addon import camera_view, result_io, scene_io
 from ..addon.properties import SHAPE_KINDS, TRAPEZIUM_PRESETS
-from . import bridge
-from .common import fail, photo_or_active, reports_errors, shape_or_active, tz_of, unique_id
+from .common import fail, photo_or_active, reports_errors, shape_or_active, tz_of
 
 IMAGE_EXTS = "*.jpg;*.jpeg;*.png;*.tif;*.tiff;*.bmp;*.webp;*.exr;*.hdr;*.tga"
-
-
-def _mark_stale(context):
-    tz = tz_of(context)
-    if tz.result:
-        tz.result_stale = True
 
 
 # ----------------------------------------------------------------------------- photos
@@ -62,10 +56,10 @@ class TRAPEZE_OT_add_photo(bpy.types.Operator, ImportHelper):
                     f"camera body {body.name!r} is used by photos of size "
                     f"{'x'.join(map(str, next(iter(sizes))))}, this photo is {w}x{h}: give it its own body"
                 )
-        pid = unique_id(self.photo_id or os.path.splitext(os.path.basename(path))[0], {p.name for p in tz.photos})
+        pid = scene_io.unique_id(self.photo_id or os.path.splitext(os.path.basename(path))[0], {p.name for p in tz.photos})
         if body is None:
             body = tz.cameras.add()
-            body.name = unique_id(pid, {c.name for c in tz.cameras if c != body})
+            body.name = scene_io.unique_id(pid, {c.name for c in tz.cameras if c != body})
         if not tz.project_dir:
             tz.project_dir = os.path.dirname(path)
         p = tz.photos.add()
@@ -77,13 +71,13 @@ class TRAPEZE_OT_add_photo(bpy.types.Operator, ImportHelper):
         p.filepath = path
         p.size = (w, h)
         p.camera = body.name
-        ob, warning = bridge.new_photo_object(context.scene, pid, (w, h), None)
+        ob, warning = scene_io.new_photo_object(context.scene, pid, (w, h), None)
         ob.data.background_images[0].image = img
         p.object = ob
         if warning:
             self.report({"WARNING"}, warning)
         tz.active_photo = len(tz.photos) - 1
-        _mark_stale(context)
+        scene_io.invalidate(tz_of(context))
         self.report({"INFO"}, f"added photo {pid!r} ({w}x{h})")
         return {"FINISHED"}
 
@@ -107,27 +101,7 @@ class TRAPEZE_OT_remove_photo(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        p = photo_or_active(context, self.photo_id)
-        pid = p.name
-        for s in tz.shapes:
-            for i in reversed(range(len(s.marks))):
-                if s.marks[i].photo == pid:
-                    s.marks.remove(i)
-        ob = p.object
-        if ob is not None and ob.trapeze.photo_id == pid:
-            data = ob.data
-            bpy.data.objects.remove(ob)
-            if data is not None and data.users == 0:
-                bpy.data.cameras.remove(data)
-        body = p.camera
-        index = list(tz.photos).index(p)
-        tz.photos.remove(index)
-        c = tz.cameras.get(body)
-        if c is not None and c.implicit and not any(x.camera == body for x in tz.photos):
-            tz.cameras.remove(list(tz.cameras).index(c))
-            tz.active_camera = min(tz.active_camera, len(tz.cameras) - 1)
-        tz.active_photo = min(index, len(tz.photos) - 1)
-        _mark_stale(context)
+        scene_io.remove_photo(tz, photo_or_active(context, self.photo_id))
         return {"FINISHED"}
 
 
@@ -146,7 +120,7 @@ class TRAPEZE_OT_activate_photo(bpy.types.Operator):
         tz = tz_of(context)
         p = photo_or_active(context, self.photo_id)
         tz.active_photo = list(tz.photos).index(p)
-        bridge.activate_photo(context.scene, tz.active_photo)  # also when the index did not change
+        camera_view.activate_photo(context.scene, tz.active_photo)  # also when the index did not change
         space = getattr(context, "space_data", None)
         if self.view and space is not None and getattr(space, "type", "") == "VIEW_3D":
             space.region_3d.view_perspective = "CAMERA"
@@ -166,12 +140,12 @@ class TRAPEZE_OT_restore_photo_camera(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         p = photo_or_active(context, self.photo_id)
-        if not bridge.camera_missing(p):
+        if not camera_view.camera_missing(p):
             fail(f"photo {p.name!r} has its camera object {p.object.name!r}: nothing to restore")
-        ob, warning = bridge.restore_photo_camera(context.scene, p)
+        ob, warning = result_io.restore_photo_camera(context.scene, p)
         if warning:
             self.report({"WARNING"}, warning)
-        solved = bridge.stored_result_photo(context.scene, p.name) is not None
+        solved = result_io.stored_result_photo(context.scene, p.name) is not None
         self.report({"INFO"}, f"photo {p.name!r}: camera {ob.name!r} "
                     + ("restored with its solved camera" if solved else "restored (not solved yet)"))
         return {"FINISHED"}
@@ -193,17 +167,17 @@ class TRAPEZE_OT_add_camera(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        if self.name.startswith(bridge.IMPLICIT_PREFIX):
-            fail(f"camera ids may not start with {bridge.IMPLICIT_PREFIX!r}: pick another id")
+        if self.name.startswith(scene_io.IMPLICIT_PREFIX):
+            fail(f"camera ids may not start with {scene_io.IMPLICIT_PREFIX!r}: pick another id")
         active = tz.active() if self.assign else None
         if self.assign and active is None:
             fail("no active photo to assign the body to: pick a photo first")
         c = tz.cameras.add()
-        c.name = unique_id(self.name.strip() or "camera", {x.name for x in tz.cameras if x != c})
+        c.name = scene_io.unique_id(self.name.strip() or "camera", {x.name for x in tz.cameras if x != c})
         tz.active_camera = len(tz.cameras) - 1
         if active is not None:
             active.camera = c.name
-        _mark_stale(context)
+        scene_io.invalidate(tz_of(context))
         return {"FINISHED"}
 
 
@@ -260,14 +234,7 @@ class TRAPEZE_OT_add_shape(bpy.types.Operator):
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
         base = self.name.strip() or ("box" if self.kind == "PARALLELEPIPED" else self.preset.lower().replace("none", "trapezium"))
-        s = tz.shapes.add()
-        s.name = unique_id(base, {x.name for x in tz.shapes if x != s})
-        s.kind = self.kind
-        if self.kind == "PARALLELEPIPED":
-            s.use_angle_ab = s.use_angle_bc = s.use_angle_ca = True  # a cuboid unless the user says otherwise
-        else:
-            s.preset = self.preset
-        tz.active_shape = len(tz.shapes) - 1
+        scene_io.add_shape(tz, self.kind, base, self.preset)
         return {"FINISHED"}
 
 
@@ -290,10 +257,7 @@ class TRAPEZE_OT_remove_shape(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        s = shape_or_active(context, self.name)
-        tz.shapes.remove(list(tz.shapes).index(s))
-        tz.active_shape = min(tz.active_shape, len(tz.shapes) - 1)
-        _mark_stale(context)
+        scene_io.remove_shape(tz, shape_or_active(context, self.name))
         return {"FINISHED"}
 
 
@@ -313,8 +277,8 @@ class TRAPEZE_OT_clear_marks(bpy.types.Operator):
         p = photo_or_active(context, self.photo_id)
         if not s.marks_in(p.name):
             fail(f"shape {s.name!r} has no marks in photo {p.name!r}: nothing to clear")
-        bridge.set_marks(s, p.name, {})
-        _mark_stale(context)
+        scene_io.set_marks(s, p.name, {})
+        scene_io.invalidate(tz_of(context))
         return {"FINISHED"}
 
 
@@ -329,3 +293,6 @@ CLASSES = (
     TRAPEZE_OT_remove_shape,
     TRAPEZE_OT_clear_marks,
 )
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

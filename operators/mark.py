@@ -22,10 +22,11 @@ from bpy.props import EnumProperty, StringProperty
 
 from .. import core
 from ..addon import overlay
-from ..addon.properties import PRESET_VALUES, get_exact, set_exact
+from ..addon.preferences import get_prefs
+from ..addon.properties import get_exact, set_exact
 from ..core import marking
-from . import bridge
-from .common import unique_id
+from ..addon import camera_view, scene_io
+from .solve import solve_scene
 
 #: Shape types the tool creates; EDIT only drags existing marks.
 TOOL_TYPES = [
@@ -48,22 +49,12 @@ NAVIGATION = {
     "TIMER", "TIMER_REPORT", "TIMERREGION", "WINDOW_DEACTIVATE",
 }
 
-#: Undo steps the tool pushed (message per step); tests read it.
-UNDO_LOG: list = []
-
-
 def push_undo(message: str) -> None:
-    UNDO_LOG.append(message)
+    """One undo step (a finished shape or drag)."""
     try:
         bpy.ops.ed.undo_push(message=message)
-    except RuntimeError:  # no window (a test's stand-in context): the step is still logged
+    except RuntimeError:  # no window (a test's stand-in context): nothing to push to
         pass
-
-
-def _prefs(context):
-    from ..addon.preferences import get_prefs
-
-    return get_prefs(context)
 
 
 class Session:
@@ -112,7 +103,7 @@ def _photo(context, session):
 
 def region_map(context, session) -> marking.ImageRegionMap:
     region = session.region or context.region
-    return bridge.image_region_map(_scene(context), region, context.space_data.region_3d, _photo(context, session))
+    return camera_view.image_region_map(_scene(context), region, context.space_data.region_3d, _photo(context, session))
 
 
 def _main_region(context):
@@ -150,7 +141,7 @@ def _new_marking(context, session, tool_type: str, shape_id: str = ""):
     else:
         base = "box" if tool_type == "BOX" else tool_type.lower()
         session.marking = marking.ShapeMarking(
-            kind=_kind_of(tool_type), name=unique_id(base, {s.name for s in tz.shapes}), photo=session.photo_id
+            kind=_kind_of(tool_type), name=scene_io.unique_id(base, {s.name for s in tz.shapes}), photo=session.photo_id
         )
     session.shape_id = shape_id
     session.state = "MARK"
@@ -181,7 +172,7 @@ def start(op, context, event) -> set[str]:
         op.report({"ERROR"}, f"no shape {op.shape!r} to mark: pick one in the sidebar")
         return {"CANCELLED"}
     # Look through the photo's camera (the tool works in camera view).
-    bridge.activate_photo(scene, tz.active_photo)
+    camera_view.activate_photo(scene, tz.active_photo)
     rv3d = context.space_data.region_3d
     if rv3d.view_perspective != "CAMERA":
         rv3d.view_perspective = "CAMERA"
@@ -313,20 +304,10 @@ def _commit_shape(context, session) -> None:
     if session.shape_id:
         s = tz.shapes[session.shape_id]
     else:
-        s = tz.shapes.add()
-        s.name = mk.name
-        tool = session.tool_type
-        if tool == "BOX":
-            s.kind = "PARALLELEPIPED"
-            s.use_angle_ab = s.use_angle_bc = s.use_angle_ca = True  # a cuboid until told otherwise
-        else:
-            s.kind = "TRAPEZIUM"
-            if tool in PRESET_VALUES:
-                s.preset = tool
-        tz.active_shape = len(tz.shapes) - 1
-    bridge.set_marks(s, session.photo_id, marks)
-    if tz.result:
-        tz.result_stale = True
+        kind = "PARALLELEPIPED" if session.tool_type == "BOX" else "TRAPEZIUM"
+        s = scene_io.add_shape(tz, kind, mk.name, session.tool_type)
+    scene_io.set_marks(s, session.photo_id, marks)
+    scene_io.invalidate(tz)
     push_undo(f"Trapeze: mark {s.name} in {session.photo_id}")
     session.edits += 1
     session.message = f"marked '{s.name}' in '{session.photo_id}' (mark it in another photo to tie them)"
@@ -352,7 +333,7 @@ def _hit(context, session, xy):
         return None
     m = region_map(context, session)
     pts = m.image_to_region([uv for _, _, uv in items])
-    i = marking.nearest_within(pts, xy, _prefs(context).hit_radius_px)
+    i = marking.nearest_within(pts, xy, get_prefs(context).hit_radius_px)
     return None if i is None else items[i][:2]
 
 
@@ -374,7 +355,7 @@ def _drag_start(context, session, hit, xy) -> None:
 def _drag_move(context, session, xy, precision: bool) -> None:
     d = session.drag
     m = region_map(context, session)
-    uv = marking.drag_position(d["uv"], d["last_xy"], xy, m.scale, precision, _prefs(context).precision_factor)
+    uv = marking.drag_position(d["uv"], d["last_xy"], xy, m.scale, precision, get_prefs(context).precision_factor)
     uv = m.clamp(uv)
     d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
     mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
@@ -385,8 +366,6 @@ def _drag_move(context, session, xy, precision: bool) -> None:
 
 
 def _live_solve(context, session) -> None:
-    from .solve import solve_scene
-
     try:
         solve_scene(_scene(context), refine=True, uncertainty=False, warm=True)
         session.live_error = ""
@@ -397,9 +376,7 @@ def _live_solve(context, session) -> None:
 def _drag_commit(context, session) -> None:
     d = session.drag
     session.drag, session.state = None, "IDLE"
-    tz = _scene(context).trapeze
-    if tz.result:
-        tz.result_stale = True
+    scene_io.invalidate(_scene(context).trapeze)
     push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
     session.edits += 1
 
@@ -449,3 +426,6 @@ class TRAPEZE_OT_mark(bpy.types.Operator):
 
 
 CLASSES = (TRAPEZE_OT_mark,)
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

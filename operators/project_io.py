@@ -10,7 +10,7 @@ from bpy.props import StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
-from . import bridge
+from ..addon import result_io, scene_io
 from .common import check_input_file, fail, reports_errors, unreadable
 
 
@@ -32,12 +32,12 @@ class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
         # core's validation, and what Blender itself cannot hold.
         try:
             project = core.load_project(path)
-            prepared = bridge.prepare_project_for_scene(project, source=path)
+            prepared = scene_io.prepare_project_for_scene(project, source=path)
         except core.TrapezeError:
             raise
         except Exception as e:  # the file-input boundary: whatever the file makes fail is the file's
             raise unreadable(path, e) from None
-        warnings = bridge.load_project_into_scene(context.scene, project, prepared)
+        warnings = scene_io.load_project_into_scene(context.scene, project, prepared)
         for w in warnings:
             self.report({"WARNING"}, w)
         tz = context.scene.trapeze
@@ -73,7 +73,7 @@ class TRAPEZE_OT_export_project(bpy.types.Operator, ExportHelper):
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder):
             fail(f"{folder}: no such folder: create it or pick another")
-        doc = bridge.project_dict_from_scene(context.scene, export_dir=folder)
+        doc = scene_io.project_dict_from_scene(context.scene, export_dir=folder)
         # Validate with the core's reader so the file written is one it accepts.
         core.parse_project(json.loads(json.dumps(doc)), source="scene", base_dir=folder)
         core.write_json_atomic(path, doc)
@@ -109,8 +109,8 @@ class TRAPEZE_OT_load_result(bpy.types.Operator, ImportHelper):
         except Exception as e:  # the file-input boundary, as for Import
             raise unreadable(path, e) from None
         # The whole result is checked before any camera moves: applied all or nothing.
-        bridge.check_result_fits(context.scene, result, source=path)
-        restored = bridge.apply_result(context.scene, result)
+        result_io.check_result_fits(context.scene, result, source=path)
+        restored = result_io.apply_result(context.scene, result)
         for pid in restored:
             self.report({"WARNING"}, f"photo {pid!r}: its camera object was missing and was made again")
         self.report({"INFO"}, f"applied {os.path.basename(path)}: {len(result.photos)} cameras")
@@ -126,3 +126,16 @@ def menu_export(self, _context):
 
 
 CLASSES = (TRAPEZE_OT_import_project, TRAPEZE_OT_export_project, TRAPEZE_OT_load_result)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(CLASSES)
+
+
+def register():
+    _register_classes()
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(menu_export)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(menu_export)
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    _unregister_classes()

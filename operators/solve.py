@@ -5,18 +5,18 @@ from __future__ import annotations
 import bpy
 
 from .. import core
-from . import bridge
+from ..addon import result_io, scene_io
 from .common import reports_errors
 
 
 def solve_scene(scene, *, refine: bool = True, uncertainty: bool = True, warm: bool = False):
     """Solve the scene's project and apply the result; returns it. Raises core.TrapezeError
     before changing anything when the project cannot be solved."""
-    project = bridge.project_from_scene(scene)
-    warm_start = bridge.stored_result(scene) if warm else None
+    project = scene_io.project_from_scene(scene)
+    warm_start = result_io.stored_result(scene) if warm else None
     result = core.solve(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start)
-    bridge.check_result_fits(scene, result)
-    bridge.apply_result(scene, result)
+    result_io.check_result_fits(scene, result)
+    result_io.apply_result(scene, result)
     return result
 
 
@@ -51,3 +51,6 @@ class TRAPEZE_OT_solve(bpy.types.Operator):
 
 
 CLASSES = (TRAPEZE_OT_solve,)
+
+# Each module registers its own classes (in order; unregistered in reverse).
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

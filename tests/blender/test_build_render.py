@@ -59,7 +59,7 @@ def rendered_project(ext, tmp_path_factory):
 def mods(ext):
     base = "bl_ext.user_default.trapeze"
     return {name: importlib.import_module(f"{base}.{name}") for name in
-            ("addon.scene_builder", "addon.scene_render", "core.texturing", "operators.bridge")}
+            ("addon.scene_builder", "addon.scene_render", "core.texturing", "addon.scene_io", "addon.result_io")}
 
 
 def _compare(mods, scene, pid, meshes=None, assignment=None, view=None):
@@ -80,9 +80,9 @@ def _compare(mods, scene, pid, meshes=None, assignment=None, view=None):
 
 
 def _plan(mods, scene):
-    tx, bridge = mods["core.texturing"], mods["operators.bridge"]
-    result = bridge.stored_result(scene)
-    project = bridge.project_from_scene(scene)
+    tx, scene_io, result_io = mods["core.texturing"], mods["addon.scene_io"], mods["addon.result_io"]
+    result = result_io.stored_result(scene)
+    project = scene_io.project_from_scene(scene)
     meshes = tx.meshes_from_result(result)
     views = {v.id: v for v in tx.views_from_result(result, project)}
     return result, meshes, views, tx.assign_faces(meshes, list(views.values()))
@@ -161,10 +161,10 @@ def test_a_perturbed_camera_fails(bscene, rendered_project, mods):
     path, project, truth = rendered_project
     assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
-    good = mods["operators.bridge"].stored_result(bscene)
+    good = mods["addon.result_io"].stored_result(bscene)
     lines = []
     for pid in truth.K:
-        result = mods["operators.bridge"].stored_result(bscene)
+        result = mods["addon.result_io"].stored_result(bscene)
         a = np.radians(PERTURB_DEG)
         tilt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # about the camera's y
         result.photos[pid].R = tilt @ good.photos[pid].R

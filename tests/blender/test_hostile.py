@@ -42,7 +42,7 @@ def full_snapshot(scene):
                   [bg.image.name if bg.image else None for bg in c.background_images]]
         cams[ob.name] = d
     return {
-        "doc": json.dumps(_mod("operators.bridge").project_dict_from_scene(scene), sort_keys=True)
+        "doc": json.dumps(_mod("addon.scene_io").project_dict_from_scene(scene), sort_keys=True)
         if len(tz.photos) else None,
         "objects": cams,
         "pixel_aspect": {p.name: tuple(p.pixel_aspect) for p in tz.photos},
@@ -310,7 +310,7 @@ def test_a_deleted_photo_camera_is_restored_with_its_solve(solved, bscene, ui, t
 
     path, project, truth = solved
     tz = bscene.trapeze
-    marks = scenes.marks_of(_mod("operators.bridge").project_dict_from_scene(bscene))
+    marks = scenes.marks_of(_mod("addon.scene_io").project_dict_from_scene(bscene))
     result = tz.result
     ob = tz.photos["port"].object
     with bpy.context.temp_override(**ui):
@@ -335,7 +335,7 @@ def test_a_deleted_photo_camera_is_restored_with_its_solve(solved, bscene, ui, t
         # float32 camera settings: K to 1e-3 px, the pose to 1e-6
         assert np.allclose(K, truth.K["port"], atol=1e-3)
         assert np.allclose(R, truth.R["port"], atol=1e-6) and np.allclose(t, truth.t["port"], atol=1e-5)
-        assert scenes.marks_of(_mod("operators.bridge").project_dict_from_scene(bpy.context.scene)) == marks
+        assert scenes.marks_of(_mod("addon.scene_io").project_dict_from_scene(bpy.context.scene)) == marks
         assert bpy.context.scene.trapeze.result == result and not bpy.context.scene.trapeze.result_stale
         # activating it gives the render settings of the photo
         assert bpy.ops.trapeze.activate_photo(photo_id="port", view=False) == {"FINISHED"}

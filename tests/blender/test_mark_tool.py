@@ -66,17 +66,35 @@ def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False):
                            mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=False, alt=False)
 
 
+@pytest.fixture(autouse=True)
+def undo_log(request, monkeypatch):
+    """The undo steps the tool pushes, recorded by wrapping ``operators.mark.push_undo`` (Blender's own
+    undo stack has no window here to push to)."""
+    log: list = []
+    if "extmod" in request.fixturenames:
+        mod = request.getfixturevalue("extmod")("operators.mark")
+        real = mod.push_undo
+
+        def record(message):
+            log.append(message)
+            real(message)
+
+        record.log = log
+        monkeypatch.setattr(mod, "push_undo", record)
+    return log
+
+
 class Tool:
     """Runs TRAPEZE_OT_mark's invoke/modal on a stand-in operator."""
 
     def __init__(self, extmod, ctx, shape_type="EDIT", shape=""):
         self.mod = extmod("operators.mark")
-        self.bridge = extmod("operators.bridge")
         self.ctx = ctx
         self.reports = []
         self.op = SimpleNamespace(shape_type=shape_type, shape=shape,
                                   report=lambda kinds, msg: self.reports.append((kinds, msg)))
-        self.undo_before = len(self.mod.UNDO_LOG)
+        self.log = self.mod.push_undo.log  # the undo_log fixture's recorder
+        self.undo_before = len(self.log)
         self.last = self.mod.TRAPEZE_OT_mark.invoke(self.op, ctx, ev("MOUSEMOVE"))
 
     @property
@@ -85,7 +103,7 @@ class Tool:
 
     @property
     def undo_steps(self):
-        return self.mod.UNDO_LOG[self.undo_before:]
+        return self.log[self.undo_before:]
 
     def map(self):
         return self.mod.region_map(self.ctx, self.session)
@@ -218,7 +236,7 @@ def test_drag_precision_cancel_and_undo(bscene, extmod, project):
     assert np.allclose(np.array(mk.co), moved) and len(tool.undo_steps) == 1
     assert tool.send("ESC") == {"FINISHED"}
     # the exported project has the moved mark (a double again)
-    doc = extmod("operators.bridge").project_dict_from_scene(bscene)
+    doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
     u, v = next(x for x in doc["shapes"] if x["id"] == "house")["marks"]["land"]["100"]
     assert (u, v) == pytest.approx(tuple(moved), abs=1e-3)
 
@@ -259,7 +277,7 @@ def _camera_view(bscene, extmod, photo, operator):
     """Camera view of ``photo`` in the file's 3D view after ``view3d.<operator>``: (settings, region size, border)."""
     import bpy
 
-    marking, bridge, compat = extmod("core.marking"), extmod("operators.bridge"), extmod("addon.compat")
+    marking, camera_view, compat = extmod("core.marking"), extmod("addon.camera_view"), extmod("addon.compat")
     ui = view3d_override()
     rv3d = ui["area"].spaces.active.region_3d
     rv3d.view_perspective = "CAMERA"
@@ -268,7 +286,7 @@ def _camera_view(bscene, extmod, photo, operator):
     cam.data.shift_x = cam.data.shift_y = 0.0
     with bpy.context.temp_override(**ui):
         getattr(bpy.ops.view3d, operator)()
-    cs = bridge.camera_settings(bscene, cam)
+    cs = camera_view.camera_settings(bscene, cam)
     size = (ui["region"].width, ui["region"].height)
     fit = compat.camera_view_fits_render_aspect()
     border = marking.camera_border(cs, size, rv3d.view_camera_zoom, tuple(rv3d.view_camera_offset), fit)

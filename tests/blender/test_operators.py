@@ -31,8 +31,8 @@ def snapshot(scene):
 def scene_doc(scene):
     import sys
 
-    bridge = sys.modules["bl_ext.user_default.trapeze.operators.bridge"]
-    return bridge.project_dict_from_scene(scene)
+    scene_io = sys.modules["bl_ext.user_default.trapeze.addon.scene_io"]
+    return scene_io.project_dict_from_scene(scene)
 
 
 def test_import_builds_cameras_and_data(bscene, tmp_path):

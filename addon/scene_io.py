@@ -1,9 +1,13 @@
-"""Blender state <-> trapeze.core: the translation the operators share.
+"""The scene's Trapeze data <-> a core.Project, and the one way operators change that data.
 
 No geometry here: the camera maths is ``core.camera_conversion``, the camera
-view maths ``core.marking``. This module turns ``scene.trapeze`` into a
-project-file document (and so a validated :class:`core.Project`), a Project
-into scene data, and a :class:`core.Result` onto the photo cameras.
+view maths ``core.marking``. :func:`project_from_scene` builds a
+:class:`core.Project` from ``scene.trapeze`` (written by the core's one
+writer, ``core.project_to_dict``, and read back by its reader, so the scene is
+validated as a file is); :func:`load_project_into_scene` puts a Project into
+the scene. The scene-change API (:func:`add_shape`, :func:`remove_photo`,
+:func:`set_marks`, :func:`invalidate`, :func:`unique_id`) is what every
+operator uses to change photos, shapes and marks.
 """
 
 from __future__ import annotations
@@ -16,13 +20,25 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
-from ..addon import compat
-from ..addon.properties import BOX_PRIORS, get_exact, json_get, preset_of, set_exact
 from ..core import camera_conversion as cc
-from ..core import marking
+from .properties import (
+    BOX_PRIORS,
+    PRESET_VALUES,
+    TRAPEZE_PG_camera,
+    TRAPEZE_PG_shape,
+    TRAPEZIUM_PRESETS,
+    get_exact,
+    invalidate,
+    json_get,
+    preset_of,
+    set_exact,
+)
 
-PROJECT_FORMAT = "trapeze.project"
+#: A photo's own camera body (one the file does not name) is "@photo:<photo id>".
 IMPLICIT_PREFIX = "@photo:"
+TRAPEZIUM_LABELS = ("X1", "X2", "X3", "X4")
+
+__all__ = ["invalidate"]  # re-exported: the scene-change API is this module's; properties' callbacks use it too
 
 
 # ----------------------------------------------------------------------------- scene -> project
@@ -32,69 +48,69 @@ def _opt(pg, flag: str, name: str):
     return get_exact(pg, name) if getattr(pg, flag) else None
 
 
-def project_dict_from_scene(scene, export_dir: str | None = None) -> dict:
-    """The scene's Trapeze data as a project-file document (format version 1).
+def _body_from_scene(c) -> core.CameraBody:
+    pp = {
+        "CENTER": "center",
+        "FREE": None,
+        "KNOWN": tuple(get_exact(c, "principal_point_px")) if c.principal_point == "KNOWN" else None,
+    }[c.principal_point]
+    return core.CameraBody(
+        id=c.name, skew=_opt(c, "skew_known", "skew"), aspect=_opt(c, "aspect_known", "aspect"),
+        principal_point=pp, focal_px=_opt(c, "focal_known", "focal_px"), implicit=bool(c.implicit),
+        extra=json_get(c, "extra"),
+    )
 
-    ``export_dir``: the folder the document will be written to; image paths are
+
+def _is_default_body(b: core.CameraBody) -> bool:
+    return b.skew == 0 and b.aspect == 1 and b.principal_point is None and b.focal_px is None and not b.extra
+
+
+def project_model_from_scene(scene, export_dir: str | None = None) -> core.Project:
+    """The scene's Trapeze data as a :class:`core.Project`, not yet validated (see :func:`project_from_scene`).
+
+    ``export_dir``: the folder the project will be written to; image paths are
     made relative to it (they stay as imported when it is the project's folder).
+    A photo's own camera ("@photo:<id>") at defaults stays implicit (the file
+    names no camera for the photo); given priors, it becomes a body of its own.
     """
     tz = scene.trapeze
     body_ids = {c.name for c in tz.cameras}
     cameras = []
-    implicit_written = {}
+    renamed = {}
     for c in tz.cameras:
-        d = {
-            "id": c.name,
-            "skew": _opt(c, "skew_known", "skew"),
-            "aspect": _opt(c, "aspect_known", "aspect"),
-            "principal_point": {
-                "CENTER": "center",
-                "FREE": None,
-                "KNOWN": get_exact(c, "principal_point_px") if c.principal_point == "KNOWN" else None,
-            }[c.principal_point],
-            "focal_px": _opt(c, "focal_known", "focal_px"),
-        }
-        d.update(json_get(c, "extra"))
-        if c.implicit:
-            if _is_default_body(d):
-                continue
-            # A photo's own camera that the user gave priors: write it as a body of its own.
-            new_id = c.name[len(IMPLICIT_PREFIX):] + "-camera"
-            while new_id in body_ids:
-                new_id += "_"
-            body_ids.add(new_id)
-            implicit_written[c.name] = new_id
-            d["id"] = new_id
-        cameras.append(d)
+        body = _body_from_scene(c)
+        if body.implicit:
+            if not _is_default_body(body):
+                # A photo's own camera that the user gave priors: written as a body of its own.
+                new_id = c.name[len(IMPLICIT_PREFIX):] + "-camera"
+                while new_id in body_ids:
+                    new_id += "_"
+                body_ids.add(new_id)
+                renamed[c.name] = new_id
+                body.id, body.implicit = new_id, False
+        cameras.append(body)
+    implicit = {b.id for b in cameras if b.implicit}
     photos = []
     for p in tz.photos:
-        d = {"id": p.name}
-        image = _image_for_export(p, tz.project_dir, export_dir)
-        if image is not None:
-            d["image"] = image
-        d["size"] = [int(p.size[0]), int(p.size[1])]
-        cam = p.camera
-        if cam.startswith(IMPLICIT_PREFIX) and cam not in implicit_written:
-            pass  # the photo's own camera at defaults: no "camera" field
-        elif cam:
-            d["camera"] = implicit_written.get(cam, cam)
-        d.update(json_get(p, "extra"))
-        photos.append(d)
-    shapes = [_shape_dict(s) for s in tz.shapes]
-    out = {"format": PROJECT_FORMAT, "version": 1, "units": tz.units or "m"}
-    out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
-    out.update(json_get(tz, "extra"))
-    return out
+        cam = renamed.get(p.camera, p.camera)
+        if not cam or (cam.startswith(IMPLICIT_PREFIX) and cam not in implicit):
+            # no body (or a lost implicit one): the photo's own camera at defaults, as the reader makes it
+            cam = cam or IMPLICIT_PREFIX + p.name
+            cameras.append(core.CameraBody(id=cam, implicit=True))
+            implicit.add(cam)
+        photos.append(core.Photo(
+            id=p.name, size=(int(p.size[0]), int(p.size[1])), camera=cam,
+            image=_image_for_export(p, tz.project_dir, export_dir), extra=json_get(p, "extra"),
+        ))
+    shapes = [_shape_from_scene(s) for s in tz.shapes]
+    # marking_sigma_px rides in the project's extra fields (see _prepare), in the place it always had
+    return core.Project(photos=photos, cameras=cameras, shapes=shapes, units=tz.units or "m",
+                        extra=json_get(tz, "extra"), base_dir=tz.project_dir or None)
 
 
-def _is_default_body(d: dict) -> bool:
-    return (
-        d.get("skew") == 0
-        and d.get("aspect") == 1
-        and d.get("principal_point") is None
-        and d.get("focal_px") is None
-        and set(d) == {"id", "skew", "aspect", "principal_point", "focal_px"}
-    )
+def project_dict_from_scene(scene, export_dir: str | None = None) -> dict:
+    """The scene's Trapeze data as a project-file document, written by the core's one writer."""
+    return core.project_to_dict(project_model_from_scene(scene, export_dir))
 
 
 def _image_for_export(p, project_dir: str, export_dir: str | None):
@@ -111,41 +127,25 @@ def _image_for_export(p, project_dir: str, export_dir: str | None):
         return path
 
 
-def mark_uv(m) -> list:
-    return get_exact(m, "co")
-
-
-def _shape_dict(s) -> dict:
+def _shape_from_scene(s):
     marks: dict = {}
+    for m in s.marks:
+        marks.setdefault(m.photo, {})[m.label] = get_exact(m, "co")
     if s.kind == "TRAPEZIUM":
-        known = {
-            "r": _opt(s, "use_r", "r"),
-            "angle_deg": _opt(s, "use_angle", "angle_deg"),
-            "t": _opt(s, "use_t", "t"),
-            "isosceles": bool(s.isosceles),
-        }
-        if s.use_length:
-            known["length"] = get_exact(s, "length")
-        by_photo: dict = {}
-        for m in s.marks:
-            by_photo.setdefault(m.photo, {})[m.label] = mark_uv(m)
-        for pid, pts in by_photo.items():
-            if all(k in pts for k in ("X1", "X2", "X3", "X4")):
-                marks[pid] = [pts[k] for k in ("X1", "X2", "X3", "X4")]
-        kind = "trapezium"
-    else:
-        known = {"angles_deg": {}, "lengths": {}, "ratios": {}}
-        for (group, key), (flag, prop) in BOX_PRIORS.items():
-            if getattr(s, flag):
-                known[group][key] = get_exact(s, prop)
-        for m in s.marks:
-            marks.setdefault(m.photo, {})[m.label] = mark_uv(m)
-        marks = {pid: {lab: c[lab] for lab in core.BOX_LABELS if lab in c} for pid, c in marks.items()}
-        kind = "parallelepiped"
-    known.update(json_get(s, "known_extra"))
-    d = {"id": s.name, "kind": kind, "known": known, "marks": marks}
-    d.update(json_get(s, "extra"))
-    return d
+        return core.Trapezium(
+            id=s.name, r=_opt(s, "use_r", "r"), angle_deg=_opt(s, "use_angle", "angle_deg"), t=_opt(s, "use_t", "t"),
+            isosceles=bool(s.isosceles), length=_opt(s, "use_length", "length"),
+            # a photo with fewer than four corners is not yet marked there
+            marks={pid: np.array([pts[k] for k in TRAPEZIUM_LABELS], float)
+                   for pid, pts in marks.items() if all(k in pts for k in TRAPEZIUM_LABELS)},
+            extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"),
+        )
+    box = core.Parallelepiped(id=s.name, extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
+    for (group, key), (flag, prop) in BOX_PRIORS.items():
+        if getattr(s, flag):
+            getattr(box, group)[key] = get_exact(s, prop)
+    box.marks = {pid: {lab: np.array(c[lab], float) for lab in core.BOX_LABELS if lab in c} for pid, c in marks.items()}
+    return box
 
 
 def project_from_scene(scene) -> core.Project:
@@ -163,12 +163,7 @@ def clear_scene_data(scene) -> None:
     """Remove the scene's Trapeze data and the camera objects that showed its photos."""
     tz = scene.trapeze
     for p in tz.photos:
-        ob = p.object
-        if ob is not None and ob.trapeze.photo_id == p.name:
-            data = ob.data
-            bpy.data.objects.remove(ob)
-            if data is not None and data.users == 0:
-                bpy.data.cameras.remove(data)
+        _remove_photo_object(p)
     tz.photos.clear()
     tz.cameras.clear()
     tz.shapes.clear()
@@ -218,7 +213,7 @@ def set_shape_priors(s, shape) -> None:
         s.use_length = shape.length is not None
         if shape.length is not None:
             set_exact(s, "length", shape.length)
-        s["preset"] = [k for k, *_ in _preset_items()].index(preset_of(s))
+        s["preset"] = [k for k, *_ in TRAPEZIUM_PRESETS].index(preset_of(s))
     else:
         s.kind = "PARALLELEPIPED"
         for (group, key), (flag, prop) in BOX_PRIORS.items():
@@ -226,12 +221,6 @@ def set_shape_priors(s, shape) -> None:
             setattr(s, flag, value is not None)
             if value is not None:
                 set_exact(s, prop, value)
-
-
-def _preset_items():
-    from ..addon.properties import TRAPEZIUM_PRESETS
-
-    return TRAPEZIUM_PRESETS
 
 
 def set_marks(s, photo_id: str, marks) -> None:
@@ -288,8 +277,6 @@ def new_photo_object(scene, photo_id: str, size, image_path: str | None):
 MIN_RESOLUTION, MAX_RESOLUTION = 4, 65536
 #: Bytes of a file path Blender keeps (``FILE_MAX`` less the terminating NUL).
 MAX_PATH_BYTES = 1023
-#: Blender's largest pixel aspect (``RenderSettings.pixel_aspect_x``): fv / fu must lie within its inverse and it.
-MAX_PIXEL_ASPECT = 200.0
 
 
 def check_blender_text(where: str, text: str, fix: str) -> None:
@@ -327,8 +314,6 @@ def _check_stored_number(where: str, group, prop: str, value: float) -> None:
 
 
 def _check_priors(project: core.Project) -> None:
-    from ..addon.properties import TRAPEZE_PG_camera, TRAPEZE_PG_shape
-
     for body in project.cameras:
         where = f"cameras[{body.id!r}]"
         for prop, value in (("skew", body.skew), ("aspect", body.aspect), ("focal_px", body.focal_px)):
@@ -459,233 +444,67 @@ def load_project_into_scene(scene, project: core.Project, prepared: dict | None 
     return warnings
 
 
-# ----------------------------------------------------------------------------- result -> scene
+# ----------------------------------------------------------------------------- the scene-change API
 
 
-def stored_result(scene):
-    """The scene's last core.Result, or None."""
-    text = scene.trapeze.result
-    if not text:
-        return None
-    try:
-        return core.result_from_dict(json.loads(text), source="scene result")
-    except (ValueError, core.TrapezeError):
-        return None
+def unique_id(base: str, taken) -> str:
+    """``base``, or ``base.2``, ``base.3``... the first not in ``taken``."""
+    base = base or "item"
+    if base not in taken:
+        return base
+    n = 2
+    while f"{base}.{n}" in taken:
+        n += 1
+    return f"{base}.{n}"
 
 
-def check_result_fits(scene, result, source: str | None = None) -> None:
-    """Raise a TrapezeError unless the whole result can be applied to this scene.
+def add_shape(tz, kind: str, name: str, preset: str = "NONE"):
+    """A new shape without marks ('TRAPEZIUM' | 'PARALLELEPIPED'), made the active one.
 
-    The result must name only the scene's photos and hold, for each, a camera
-    Blender can show: finite numbers, R a rotation (orthonormal, det +1, to
-    1e-6), K upper triangular with K[2][2] = 1 and positive focal lengths
-    within Blender's range; every shape's corners finite. A photo whose camera
-    object was deleted is not refused: :func:`apply_result` makes it again.
+    ``name`` is made unique; a box starts as a cuboid (its three angles known)
+    unless the user says otherwise; a trapezium ``preset`` sets its priors.
+    A shape without marks does not change the result: nothing is invalidated.
     """
-    # a result file (Load Result) or the solver's own answer (Solve, Build Scene)
-    fix = "solve the project again" if source else "check the priors and marks, and solve again"
-    source = source or "the solution"
-    tz = scene.trapeze
-    missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
-    if missing:
-        raise core.ProjectFormatError(
-            f"{source}: the result names photos {', '.join(map(repr, missing))} that this scene does not have: "
-            "import the project it was solved from first"
-        )
-    for pid, pr in result.photos.items():
-        _check_photo_result(f"{source}: photos[{pid!r}]", pr, tuple(tz.photos[pid].size), fix)
-    for sid, sr in result.shapes.items():
-        where = f"{source}: shapes[{sid!r}].corners"
-        try:
-            X = np.array(list(sr.corners.values()) if isinstance(sr.corners, dict) else sr.corners, float)
-        except (TypeError, ValueError):
-            X = np.array([np.nan])
-        want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)
-        if X.shape != want or not np.all(np.isfinite(X)):
-            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: {fix}")
+    s = tz.shapes.add()
+    s.name = unique_id(name, {x.name for x in tz.shapes if x != s})
+    s.kind = kind
+    if kind == "PARALLELEPIPED":
+        s.use_angle_ab = s.use_angle_bc = s.use_angle_ca = True
+    elif preset in PRESET_VALUES:
+        s.preset = preset
+    tz.active_shape = len(tz.shapes) - 1
+    return s
 
 
-def _matrix(where: str, value, shape, fix: str) -> np.ndarray:
-    try:
-        a = np.array(value, float)
-    except (TypeError, ValueError):
-        a = None
-    if a is None or a.shape != shape:
-        raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: {fix}")
-    if not np.all(np.isfinite(a)):
-        raise core.ProjectFormatError(f"{where}: holds a number that is not finite: {fix}")
-    return a
+def remove_shape(tz, s) -> None:
+    """Remove shape ``s`` and its marks."""
+    tz.shapes.remove(list(tz.shapes).index(s))
+    tz.active_shape = min(tz.active_shape, len(tz.shapes) - 1)
+    invalidate(tz)
 
 
-def _check_photo_result(where: str, pr, size, fix: str) -> None:
-    K = _matrix(f"{where}.K", pr.K, (3, 3), fix)
-    R = _matrix(f"{where}.R", pr.R, (3, 3), fix)
-    _matrix(f"{where}.t", pr.t, (3,), fix)
-    if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
-        raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: {fix}")
-    for k, v in pr.std.items():  # shown in the sidebar: a std is a finite number >= 0, or null (unknown)
-        if v is not None and not (np.isfinite(v) and v >= 0):
-            raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: {fix}")
-    # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
-    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
-    det = float(np.linalg.det(R))
-    if off > 1e-6 or abs(det - 1.0) > 1e-6:
-        raise core.ProjectFormatError(
-            f"{where}.R: not a rotation (|R R^T - I| = {off:.2g}, det {det:.6g}; "
-            f"a rotation has 0 and 1 to 1e-6): {fix}"
-        )
-    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1.0) > 1e-9:
-        raise core.ProjectFormatError(
-            f"{where}.K: not [[fu, s, u0], [0, fv, v0], [0, 0, 1]]: {fix}"
-        )
-    fu, fv = K[0, 0], K[1, 1]
-    if not (fu > 0 and fv > 0):
-        raise core.ProjectFormatError(f"{where}.K: focal lengths fu = {fu:g}, fv = {fv:g} px must be positive: "
-                                      f"{fix}")
-    if not 1.0 / MAX_PIXEL_ASPECT <= fv / fu <= MAX_PIXEL_ASPECT:
-        raise core.ProjectFormatError(
-            f"{where}.K: fv / fu = {fv / fu:.4g} is beyond Blender's pixel aspect (1/{MAX_PIXEL_ASPECT:g} to "
-            f"{MAX_PIXEL_ASPECT:g}): check the aspect prior and solve again"
-        )
-    # Blender's lens is at least 1 mm: with the 36 mm sensor that is fu >= W / 36 (a view over 173 degrees wide)
-    if fu * cc.DEFAULT_SENSOR_WIDTH / size[0] < 1.0:
-        raise core.ProjectFormatError(
-            f"{where}.K: fu = {fu:g} px is a view wider than a Blender camera shows (at least {size[0] / 36:.3g} "
-            f"px for this {size[0]} px wide photo): check the focal prior and solve again"
-        )
-
-
-def restore_photo_camera(scene, p):
-    """Give photo ``p`` its camera object again (after the user deleted it): returns (object, warning).
-
-    An object still held by the photo but in no scene (``object.delete`` keeps
-    it while the photo refers to it) is linked back; otherwise a new one is
-    made with the image and, when the scene's result solved the photo, its
-    camera. Marks, priors and the result are untouched.
-    """
+def _remove_photo_object(p) -> None:
+    # only the camera object that shows this photo (the user may have pointed the photo at another object)
     ob = p.object
-    warning = None
-    if ob is not None and ob.type == "CAMERA":
-        if not ob.users_scene:
-            scene.collection.objects.link(ob)
-    else:
-        pr = stored_result_photo(scene, p.name)
-        if pr is not None:  # checked before anything is made (a .blend may hold a result of an older version)
-            _check_photo_result(f"the stored solution: photos[{p.name!r}]", pr, tuple(p.size), "solve again")
-        path = bpy.path.abspath(p.filepath) if p.filepath else None
-        ob, warning = new_photo_object(scene, p.name, tuple(p.size), path if path and os.path.isfile(path) else None)
-        p.object = ob
-        if pr is not None:
-            _set_camera(p, pr)
-    if scene.trapeze.active() == p:
-        activate_photo(scene, scene.trapeze.active_photo)
-    return ob, warning
+    if ob is not None and ob.trapeze.photo_id == p.name:
+        data = ob.data
+        bpy.data.objects.remove(ob)
+        if data is not None and data.users == 0:
+            bpy.data.cameras.remove(data)
 
 
-def stored_result_photo(scene, pid: str):
-    res = stored_result(scene)
-    return None if res is None else res.photos.get(pid)
-
-
-def camera_missing(p) -> bool:
-    ob = p.object
-    return ob is None or ob.type != "CAMERA" or not ob.users_scene
-
-
-def _set_camera(p, pr) -> None:
-    ob = p.object
-    bc = cc.blender_camera_from_opencv(pr.K, pr.R, pr.t, tuple(p.size), sensor_width=cc.DEFAULT_SENSOR_WIDTH)
-    cam = ob.data
-    cam.type = "PERSP"
-    cam.sensor_fit = bc.sensor_fit
-    cam.sensor_width = bc.sensor_width
-    cam.lens_unit = "MILLIMETERS"
-    cam.lens = bc.lens
-    cam.shift_x = bc.shift_x
-    cam.shift_y = bc.shift_y
-    p.pixel_aspect = (bc.pixel_aspect_x, bc.pixel_aspect_y)
-    ob.matrix_world = Matrix(bc.matrix_world.tolist())
-
-
-def apply_result(scene, result, *, store: bool = True) -> list:
-    """Set each solved photo's camera (lens, sensor, shift, pose) and pixel aspect from the result.
-
-    Checks the whole result first (:func:`check_result_fits`), so a bad one
-    moves no camera. A solved photo whose camera object was deleted gets a new
-    one; returns the ids of those photos. Never touches the scene's units.
-    """
-    check_result_fits(scene, result)
-    tz = scene.trapeze
-    restored = []
-    for p in tz.photos:
-        if p.name in result.photos and camera_missing(p):
-            restore_photo_camera(scene, p)
-            restored.append(p.name)
-    for p in tz.photos:
-        pr = result.photos.get(p.name)
-        p.solved = pr is not None
-        if pr is not None:
-            _set_camera(p, pr)
-    if store:
-        tz.result = json.dumps(core.result_to_dict(result))
-        tz.result_stale = False
-    active = tz.active()
-    if active is not None:
-        set_render_for_photo(scene, active)
-    return restored
-
-
-# ----------------------------------------------------------------------------- the active photo
-
-
-def set_render_for_photo(scene, p) -> None:
-    r = scene.render
-    r.resolution_x, r.resolution_y = int(p.size[0]), int(p.size[1])
-    r.resolution_percentage = 100
-    r.pixel_aspect_x, r.pixel_aspect_y = float(p.pixel_aspect[0]), float(p.pixel_aspect[1])
-
-
-def activate_photo(scene, index: int) -> None:
-    """Make photo ``index`` current: scene camera, render resolution and pixel aspect follow it."""
-    tz = scene.trapeze
-    if not 0 <= index < len(tz.photos):
-        return
-    p = tz.photos[index]
-    if not camera_missing(p):  # a deleted camera is not made the scene's (Restore Photo Camera brings it back)
-        scene.camera = p.object
-    set_render_for_photo(scene, p)
-
-
-def photo_for_camera(scene, ob):
-    if ob is None:
-        return None
-    return scene.trapeze.photos.get(ob.trapeze.photo_id) if ob.trapeze.photo_id else None
-
-
-def camera_settings(scene, ob) -> marking.CameraSettings:
-    cam = ob.data
-    r = scene.render
-    return marking.CameraSettings(
-        lens=cam.lens,
-        sensor_width=cam.sensor_width,
-        sensor_height=cam.sensor_height,
-        sensor_fit=cam.sensor_fit,
-        shift_x=cam.shift_x,
-        shift_y=cam.shift_y,
-        resolution_x=r.resolution_x,
-        resolution_y=r.resolution_y,
-        pixel_aspect_x=r.pixel_aspect_x,
-        pixel_aspect_y=r.pixel_aspect_y,
-    )
-
-
-def image_region_map(scene, region, rv3d, photo) -> marking.ImageRegionMap:
-    """Image pixels <-> region pixels of ``photo`` in a camera view (the view's real zoom and offset)."""
-    border = marking.camera_border(
-        camera_settings(scene, photo.object),
-        (region.width, region.height),
-        rv3d.view_camera_zoom,
-        tuple(rv3d.view_camera_offset),
-        fit_render_aspect=compat.camera_view_fits_render_aspect(),
-    )
-    return marking.ImageRegionMap(border=border, image_size=(int(photo.size[0]), int(photo.size[1])))
+def remove_photo(tz, p) -> None:
+    """Remove photo ``p``, its marks, its camera object and its own (implicit) camera body."""
+    pid = p.name
+    for s in tz.shapes:
+        set_marks(s, pid, {})
+    _remove_photo_object(p)
+    body = p.camera
+    index = list(tz.photos).index(p)
+    tz.photos.remove(index)
+    c = tz.cameras.get(body)
+    if c is not None and c.implicit and not any(x.camera == body for x in tz.photos):
+        tz.cameras.remove(list(tz.cameras).index(c))
+        tz.active_camera = min(tz.active_camera, len(tz.cameras) - 1)
+    tz.active_photo = min(index, len(tz.photos) - 1)
+    invalidate(tz)

@@ -1,0 +1,201 @@
+"""The solve's result <-> the scene: the stored result (typed, cached) and the photo cameras it sets.
+
+``scene.trapeze.result`` holds the last solve as a trapeze.result JSON
+document; :func:`stored_result` is the one reader of it (the panel, the
+overlay, the operators and the scene builder all use it), parsing it once per
+change of the stored text. :func:`apply_result` checks a whole result before
+it moves any camera.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from .. import core
+from ..core import camera_conversion as cc
+from .camera_view import activate_photo, camera_missing, set_render_for_photo
+from .scene_io import new_photo_object
+
+#: Blender's largest pixel aspect (``RenderSettings.pixel_aspect_x``): fv / fu must lie within its inverse and it.
+MAX_PIXEL_ASPECT = 200.0
+
+# The last stored text read and its Result: the sidebar and the overlay ask on
+# every redraw, and parsing (with its checks) is too slow for that. Keyed on the
+# text itself, so any change (a solve, undo, a reloaded file) is a new parse.
+_CACHE = {"text": None, "result": None}
+
+
+def stored_result(scene):
+    """The scene's last core.Result, or None (none stored, or one this version cannot read)."""
+    text = scene.trapeze.result
+    if text != _CACHE["text"]:
+        result = None
+        if text:
+            try:
+                result = core.result_from_dict(json.loads(text), source="scene result")
+            except (ValueError, core.TrapezeError):
+                result = None
+        _CACHE["text"], _CACHE["result"] = text, result
+    return _CACHE["result"]
+
+
+def check_result_fits(scene, result, source: str | None = None) -> None:
+    """Raise a TrapezeError unless the whole result can be applied to this scene.
+
+    The result must name only the scene's photos and hold, for each, a camera
+    Blender can show: finite numbers, R a rotation (orthonormal, det +1, to
+    1e-6), K upper triangular with K[2][2] = 1 and positive focal lengths
+    within Blender's range; every shape's corners finite. A photo whose camera
+    object was deleted is not refused: :func:`apply_result` makes it again.
+    """
+    # a result file (Load Result) or the solver's own answer (Solve, Build Scene)
+    fix = "solve the project again" if source else "check the priors and marks, and solve again"
+    source = source or "the solution"
+    tz = scene.trapeze
+    missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
+    if missing:
+        raise core.ProjectFormatError(
+            f"{source}: the result names photos {', '.join(map(repr, missing))} that this scene does not have: "
+            "import the project it was solved from first"
+        )
+    for pid, pr in result.photos.items():
+        _check_photo_result(f"{source}: photos[{pid!r}]", pr, tuple(tz.photos[pid].size), fix)
+    for sid, sr in result.shapes.items():
+        where = f"{source}: shapes[{sid!r}].corners"
+        try:
+            X = np.array(list(sr.corners.values()) if isinstance(sr.corners, dict) else sr.corners, float)
+        except (TypeError, ValueError):
+            X = np.array([np.nan])
+        want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)
+        if X.shape != want or not np.all(np.isfinite(X)):
+            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: {fix}")
+
+
+def _matrix(where: str, value, shape, fix: str) -> np.ndarray:
+    try:
+        a = np.array(value, float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != shape:
+        raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: {fix}")
+    if not np.all(np.isfinite(a)):
+        raise core.ProjectFormatError(f"{where}: holds a number that is not finite: {fix}")
+    return a
+
+
+def _check_photo_result(where: str, pr, size, fix: str) -> None:
+    K = _matrix(f"{where}.K", pr.K, (3, 3), fix)
+    R = _matrix(f"{where}.R", pr.R, (3, 3), fix)
+    _matrix(f"{where}.t", pr.t, (3,), fix)
+    if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
+        raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: {fix}")
+    for k, v in pr.std.items():  # shown in the sidebar: a std is a finite number >= 0, or null (unknown)
+        if v is not None and not (np.isfinite(v) and v >= 0):
+            raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: {fix}")
+    # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
+    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    det = float(np.linalg.det(R))
+    if off > 1e-6 or abs(det - 1.0) > 1e-6:
+        raise core.ProjectFormatError(
+            f"{where}.R: not a rotation (|R R^T - I| = {off:.2g}, det {det:.6g}; "
+            f"a rotation has 0 and 1 to 1e-6): {fix}"
+        )
+    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1.0) > 1e-9:
+        raise core.ProjectFormatError(
+            f"{where}.K: not [[fu, s, u0], [0, fv, v0], [0, 0, 1]]: {fix}"
+        )
+    fu, fv = K[0, 0], K[1, 1]
+    if not (fu > 0 and fv > 0):
+        raise core.ProjectFormatError(f"{where}.K: focal lengths fu = {fu:g}, fv = {fv:g} px must be positive: "
+                                      f"{fix}")
+    if not 1.0 / MAX_PIXEL_ASPECT <= fv / fu <= MAX_PIXEL_ASPECT:
+        raise core.ProjectFormatError(
+            f"{where}.K: fv / fu = {fv / fu:.4g} is beyond Blender's pixel aspect (1/{MAX_PIXEL_ASPECT:g} to "
+            f"{MAX_PIXEL_ASPECT:g}): check the aspect prior and solve again"
+        )
+    # Blender's lens is at least 1 mm: with the 36 mm sensor that is fu >= W / 36 (a view over 173 degrees wide)
+    if fu * cc.DEFAULT_SENSOR_WIDTH / size[0] < 1.0:
+        raise core.ProjectFormatError(
+            f"{where}.K: fu = {fu:g} px is a view wider than a Blender camera shows (at least {size[0] / 36:.3g} "
+            f"px for this {size[0]} px wide photo): check the focal prior and solve again"
+        )
+
+
+def restore_photo_camera(scene, p):
+    """Give photo ``p`` its camera object again (after the user deleted it): returns (object, warning).
+
+    An object still held by the photo but in no scene (``object.delete`` keeps
+    it while the photo refers to it) is linked back; otherwise a new one is
+    made with the image and, when the scene's result solved the photo, its
+    camera. Marks, priors and the result are untouched.
+    """
+    ob = p.object
+    warning = None
+    if ob is not None and ob.type == "CAMERA":
+        if not ob.users_scene:
+            scene.collection.objects.link(ob)
+    else:
+        pr = stored_result_photo(scene, p.name)
+        if pr is not None:  # checked before anything is made (a .blend may hold a result of an older version)
+            _check_photo_result(f"the stored solution: photos[{p.name!r}]", pr, tuple(p.size), "solve again")
+        path = bpy.path.abspath(p.filepath) if p.filepath else None
+        ob, warning = new_photo_object(scene, p.name, tuple(p.size), path if path and os.path.isfile(path) else None)
+        p.object = ob
+        if pr is not None:
+            _set_camera(p, pr)
+    if scene.trapeze.active() == p:
+        activate_photo(scene, scene.trapeze.active_photo)
+    return ob, warning
+
+
+def stored_result_photo(scene, pid: str):
+    res = stored_result(scene)
+    return None if res is None else res.photos.get(pid)
+
+
+def _set_camera(p, pr) -> None:
+    ob = p.object
+    bc = cc.blender_camera_from_opencv(pr.K, pr.R, pr.t, tuple(p.size), sensor_width=cc.DEFAULT_SENSOR_WIDTH)
+    cam = ob.data
+    cam.type = "PERSP"
+    cam.sensor_fit = bc.sensor_fit
+    cam.sensor_width = bc.sensor_width
+    cam.lens_unit = "MILLIMETERS"
+    cam.lens = bc.lens
+    cam.shift_x = bc.shift_x
+    cam.shift_y = bc.shift_y
+    p.pixel_aspect = (bc.pixel_aspect_x, bc.pixel_aspect_y)
+    ob.matrix_world = Matrix(bc.matrix_world.tolist())
+
+
+def apply_result(scene, result, *, store: bool = True) -> list:
+    """Set each solved photo's camera (lens, sensor, shift, pose) and pixel aspect from the result.
+
+    Checks the whole result first (:func:`check_result_fits`), so a bad one
+    moves no camera. A solved photo whose camera object was deleted gets a new
+    one; returns the ids of those photos. Never touches the scene's units.
+    """
+    check_result_fits(scene, result)
+    tz = scene.trapeze
+    restored = []
+    for p in tz.photos:
+        if p.name in result.photos and camera_missing(p):
+            restore_photo_camera(scene, p)
+            restored.append(p.name)
+    for p in tz.photos:
+        pr = result.photos.get(p.name)
+        p.solved = pr is not None
+        if pr is not None:
+            _set_camera(p, pr)
+    if store:
+        tz.result = json.dumps(core.result_to_dict(result))
+        tz.result_stale = False
+    active = tz.active()
+    if active is not None:
+        set_render_for_photo(scene, active)
+    return restored
