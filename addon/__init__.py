@@ -27,7 +27,7 @@ Data (all survive save and reopen; marks are in the project file's image pixels)
     ``active_shape``  index
     ``units``, ``project_dir`` (image paths are relative to it)
     ``result``        the last solve as a trapeze.result JSON document
-                      (``core.result_from_dict(json.loads(...))`` reads it)
+                      (``result_io.stored_result(scene)`` reads it, cached)
     ``result_stale``  marks or priors changed since
     ``live_solve``, ``show_overlay``, ``show_residuals``  UI toggles
 ``object.trapeze.photo_id``: the photo a camera object shows ('' otherwise).
@@ -36,6 +36,14 @@ Exact numbers: Blender keeps float properties in single precision; every group
 also stores the project file's doubles (``exact``), read with
 ``properties.get_exact(pg, name)``; unknown project-file fields are kept as JSON
 in ``extra``/``known_extra`` and written back on export.
+
+Modules, each importing only those above it and core (operators/ sits on top):
+``camera_view`` (the active photo's camera, render settings, camera view map),
+``properties``, ``preferences``, ``scene_io`` (scene <-> core.Project; the
+scene-change API every operator uses: ``add_shape``, ``remove_shape``,
+``remove_photo``, ``set_marks``, ``invalidate``, ``unique_id``), ``result_io``
+(the stored result, typed and cached; a Result onto the photo cameras),
+``draw_gpu``/``overlay``, ``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,
 _shapes, _solve (Solve, Build Scene), _file. Preferences: grab radius, precision factor, magnifier.

@@ -38,7 +38,8 @@ from .properties import (
 IMPLICIT_PREFIX = "@photo:"
 TRAPEZIUM_LABELS = ("X1", "X2", "X3", "X4")
 
-__all__ = ["invalidate"]  # re-exported: the scene-change API is this module's; properties' callbacks use it too
+# invalidate (imported above) belongs to the scene-change API too: it lives in properties because the
+# priors' update callbacks there call it, and operators reach it as scene_io.invalidate.
 
 
 # ----------------------------------------------------------------------------- scene -> project
