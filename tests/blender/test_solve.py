@@ -185,3 +185,83 @@ def test_save_reopen_in_fresh_process(bscene, tmp_path):
     assert child["result"] == bscene.trapeze.result
     assert scenes.marks_of(scenes.load_json(out)) == scenes.marks_of(scenes.load_json(path))
     assert core.project_to_dict(core.load_project(out)) == core.project_to_dict(core.load_project(path))
+
+
+def test_stored_result_is_one_cached_typed_reader(bscene, tmp_path, extmod):
+    """The panel and the overlay read ``result_io.stored_result``: parsed once per stored text, re-read
+    when the text changes (a solve, undo, a reloaded file), None for none or one it cannot read."""
+    import bpy
+
+    result_io, overlay = extmod("addon.result_io"), extmod("addon.overlay")
+    path, project, truth = scenes.write_project(str(tmp_path), images=True)
+    bpy.ops.trapeze.import_project(filepath=path)
+    truth_res = scenes.truth_result(project, truth)
+    res = str(tmp_path / "truth.result.json")
+    scenes.write_result(res, truth_res)
+    assert bpy.ops.trapeze.load_result(filepath=res) == {"FINISHED"}
+    first = result_io.stored_result(bscene)
+    assert isinstance(first, extmod("core").Result) and result_io.stored_result(bscene) is first
+    assert first.rms_px == pytest.approx(truth_res.rms_px)
+    # a changed text is a new parse, with the new numbers
+    doc = json.loads(bscene.trapeze.result)
+    doc["rms_px"] = 7.5
+    sid = next(s for s, d in doc["shapes"].items() if d["kind"] == "parallelepiped")
+    pid, label = bscene.trapeze.photos[0].name, "000"
+    doc["shapes"][sid]["residuals_px"] = {pid: {label: [3.0, 4.0]}}
+    bscene.trapeze.result = json.dumps(doc)
+    second = result_io.stored_result(bscene)
+    assert second is not first and second.rms_px == 7.5
+    # the overlay's residuals come from the same typed result: |(3, 4)| = 5 px
+    assert overlay._residuals(bscene)[(sid, pid, label)] == pytest.approx(5.0)
+    bscene.trapeze.result = "{not json"
+    assert result_io.stored_result(bscene) is None and overlay._residuals(bscene) == {}
+    bscene.trapeze.result = ""
+    assert result_io.stored_result(bscene) is None
+
+
+class _Layout:
+    """A stand-in for a panel's layout that keeps the labels it is given."""
+
+    def __init__(self, labels):
+        self.labels = labels
+
+    def row(self, **_k):
+        return self
+
+    column = box = row
+
+    def label(self, text="", **_k):
+        self.labels.append(text)
+
+    def operator(self, *_a, **_k):
+        return None
+
+    def prop(self, *_a, **_k):
+        return None
+
+
+def test_solve_panel_reads_the_typed_result(bscene, tmp_path, extmod):
+    """The Solve panel's numbers are the stored result's (a truth result loaded from a file)."""
+    import bpy
+    from types import SimpleNamespace
+
+    panels = extmod("addon.panels")
+    path, project, truth = scenes.write_project(str(tmp_path), images=True)
+    bpy.ops.trapeze.import_project(filepath=path)
+    res = str(tmp_path / "truth.result.json")
+    truth_res = scenes.truth_result(project, truth)
+    box = next(s for s in truth_res.shapes.values() if s.kind == "parallelepiped")
+    box.lengths["a"] = float(np.linalg.norm(np.subtract(box.corners["100"], box.corners["000"])))
+    scenes.write_result(res, truth_res)
+    assert bpy.ops.trapeze.load_result(filepath=res) == {"FINISHED"}
+    labels: list = []
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
+    assert f"RMS {truth_res.rms_px:.3f} px" in labels
+    for pid, pr in truth_res.photos.items():
+        assert f"{pid}: RMS {pr.rms_px:.3f} px" in labels
+        assert f"  focal {pr.K[0][0]:.1f} px" in labels
+    assert f"  a = {box.lengths['a']:.4g} {bscene.trapeze.units}" in labels
+    bscene.trapeze.result = ""
+    labels.clear()
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
+    assert labels[-1] == "Not solved yet"
