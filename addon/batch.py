@@ -26,9 +26,8 @@ from dataclasses import dataclass, field
 import bpy
 
 from .. import core
-from . import result_io, scene_io
-from . import scene_builder, scene_render
 from ..core import texturing as tx
+from . import result_io, scene_builder, scene_io, scene_render
 
 
 @dataclass

@@ -21,11 +21,10 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import core
-from ..addon import overlay
+from ..addon import camera_view, overlay, scene_io
 from ..addon.preferences import get_prefs
 from ..addon.properties import get_exact, set_exact
 from ..core import marking
-from ..addon import camera_view, scene_io
 from .solve import solve_scene
 
 #: Shape types the tool creates; EDIT only drags existing marks.
