@@ -6,7 +6,7 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
-from ..core.result import describe_sigma
+from ..core.summary import describe_sigma, plus_minus
 from . import result_io
 
 
@@ -16,11 +16,9 @@ class TrapezePanel:
     bl_category = "Trapeze"
 
 
-def _pm(value, std, fmt="{:.1f}"):
-    s = fmt.format(value)
-    if std:
-        s += " ± " + fmt.format(std)
-    return s
+def _pm(value, std, fmt=".1f"):
+    """A value and its std as the command line writes them (core.summary), narrower lines for the sidebar."""
+    return plus_minus(value, std, fmt, ".2g")
 
 
 class TRAPEZE_UL_photos(UIList):
@@ -213,7 +211,7 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
             if p is not None:
                 w = int(p.size[0])
                 fstd = std.get("fu")
-                col.label(text=f"  = {_pm(focal_mm(K[0][0], w), focal_mm(fstd, w) if fstd else None, '{:.2f}')} mm (36 mm sensor)")
+                col.label(text=f"  = {_pm(focal_mm(K[0][0], w), focal_mm(fstd, w) if fstd else None, '.2f')} mm (36 mm sensor)")
             if abs(K[1][1] - K[0][0]) > 1e-9 * K[0][0]:
                 col.label(text=f"  fv {_pm(K[1][1], std.get('fv'))} px")
             col.label(text=f"  principal point {_pm(K[0][2], std.get('u0'))}, {_pm(K[1][2], std.get('v0'))}")
@@ -225,9 +223,9 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
                 col.label(text=sid, icon="MESH_CUBE" if s.kind == "parallelepiped" else "MESH_PLANE")
                 sstd = s.std or {}
                 for k, v in s.lengths.items():
-                    col.label(text=f"  {k} = {_pm(v, (sstd.get('lengths') or {}).get(k), '{:.4g}')} {tz.units}")
+                    col.label(text=f"  {k} = {_pm(v, (sstd.get('lengths') or {}).get(k), '.4g')} {tz.units}")
                 for k, v in s.angles_deg.items():
-                    col.label(text=f"  angle {k} = {_pm(v, (sstd.get('angles_deg') or {}).get(k), '{:.2f}')}°")
+                    col.label(text=f"  angle {k} = {_pm(v, (sstd.get('angles_deg') or {}).get(k), '.2f')}°")
         for w in data.warnings:
             layout.label(text=w, icon="ERROR")
 
