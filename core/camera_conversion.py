@@ -3,10 +3,9 @@
 This is the one place where Trapeze's camera model meets Blender's; the
 add-on's operators call it and never redo the maths.
 
-Trapeze's model (the project format): ``x_cam = R @ X_world + t``,
-``[u, v, 1] ~ K @ x_cam``, ``K = [[fu, s, u0], [0, fv, v0], [0, 0, 1]]``, camera
-axes x right, y down, z forward, pixels with the centre of the top-left pixel at
-(0.5, 0.5), so the image spans [0, W] x [0, H].
+Trapeze's camera model and axes are :mod:`trapeze.core.conventions`'s
+(``x_cam = R @ X_world + t``, ``[u, v, 1] ~ K @ x_cam``, OpenCV axes, the
+image spanning [0, W] x [0, H]).
 
 Blender's camera looks down its local -Z with +Y up. Its image plane is the
 "view plane" of ``BKE_camera_params_compute_viewplane`` (Blender's
@@ -35,13 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import CV_TO_BLENDER
+
 #: Sensor width Trapeze gives new cameras (mm); only ``lens / sensor_width``
 #: matters for the image, so any value is right.
 DEFAULT_SENSOR_WIDTH = 36.0
 
-#: OpenCV camera axes (x right, y down, z forward) to Blender's (x right, y up,
-#: z backward) and back (its own inverse).
-CV_TO_BLENDER = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass

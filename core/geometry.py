@@ -1,6 +1,6 @@
 """Small geometric building blocks shared by the linear method and the bundle.
 
-Conventions: ``x_cam = R @ X + t``, ``[u, v, 1] ~ K @ x_cam``; image points are
+Conventions: :mod:`trapeze.core.conventions`; image points are
 homogeneous column vectors ``m = [u, v, 1]``. The image of the absolute conic
 is ``omega = K^-T K^-1``, stored as the 6-vector
 ``(w11, w12, w13, w22, w23, w33)`` when it is an unknown of a linear system.
@@ -215,6 +215,31 @@ def dlt_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return np.linalg.inv(Td) @ H @ Ts
 
 
+def dlt(X: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 3x4 projection P with ``x ~ P [X; 1]`` by the direct linear transform.
+
+    Args:
+        X: N x 3 points (condition them, e.g. centre them, before the call).
+        x: N x 2 image points, or N x 3 homogeneous ones.
+
+    Returns:
+        P (unit Frobenius norm, sign arbitrary: the caller knows which side is
+        in front) and the singular values of the 2N x 12 system, largest
+        first, so the caller can refuse a degenerate configuration (with N >= 6
+        points not on one plane, ``s[-2]`` is well away from zero).
+    """
+    Xh = homogeneous(X)
+    x = np.asarray(x, float)
+    w = x[:, 2:3] if x.shape[1] == 3 else np.ones((len(x), 1))
+    A = np.zeros((2 * len(Xh), 12))
+    A[0::2, 0:4] = Xh * w
+    A[0::2, 8:12] = -Xh * x[:, 0:1]
+    A[1::2, 4:8] = Xh * w
+    A[1::2, 8:12] = -Xh * x[:, 1:2]
+    _, s, Vt = np.linalg.svd(A)
+    return Vt[-1].reshape(3, 4), s
+
+
 def _similarity_normalizer(p: np.ndarray) -> np.ndarray:
     c = p.mean(axis=0)
     d = np.sqrt(((p - c) ** 2).sum(axis=1)).mean()
@@ -248,14 +273,7 @@ def pose_from_points(K: np.ndarray, X: np.ndarray, uv: np.ndarray) -> tuple[np.n
         R = Rp @ Vt
         t = tp - R @ c
         return R, t
-    Xh = homogeneous(X - c)
-    n = len(X)
-    A = np.zeros((2 * n, 12))
-    A[0::2, 0:4] = Xh
-    A[0::2, 8:12] = -xn[:, :1] * Xh
-    A[1::2, 4:8] = Xh
-    A[1::2, 8:12] = -xn[:, 1:2] * Xh
-    P = np.linalg.svd(A)[2][-1].reshape(3, 4)
+    P, _ = dlt(X - c, xn)
     # P ~ lambda [R | t]; the real cube root of det carries lambda's sign.
     P = P / np.cbrt(np.linalg.det(P[:, :3]))
     R = nearest_rotation(P[:, :3])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DegenerateInputError
-from .geometry import homogeneous
+from .geometry import dlt
 
 
 def trapezium_qs(m: np.ndarray) -> np.ndarray:
@@ -107,21 +107,13 @@ def box_view_dlt(labels: list[str], m: np.ndarray, where: str = "box") -> BoxVie
     corner. The cube coordinates are centred for conditioning.
     """
     ijk = np.array([[int(c) for c in lab] for lab in labels], float) - 0.5
-    X = homogeneous(ijk)
-    n = len(labels)
-    A = np.zeros((2 * n, 12))
-    A[0::2, 0:4] = X * m[:, 2:3]
-    A[0::2, 8:12] = -X * m[:, 0:1]
-    A[1::2, 4:8] = X * m[:, 2:3]
-    A[1::2, 8:12] = -X * m[:, 1:2]
-    _, s, Vt = np.linalg.svd(A)
+    Pc, s = dlt(ijk, m)
     if s[-2] < 1e-9 * s[0]:
         raise DegenerateInputError(
             f"{where}: the marked corners do not determine the box (they lie on one plane or one line "
             "in the photo): mark corners of two adjacent faces",
             field=where,
         )
-    Pc = Vt[-1].reshape(3, 4)
     P = np.column_stack([Pc[:, :3], Pc[:, 3] - 0.5 * Pc[:, :3].sum(axis=1)])
     if P[2, 3] < 0:  # mu > 0: corner 000 in front of the camera
         P = -P

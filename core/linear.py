@@ -32,6 +32,7 @@ import numpy as np
 from .geometry import K_from_omega, normalizer, omega_from_vec, sym_row
 from .problem import Observation, Problem
 from .shapes import _Lengths
+from .unionfind import UnionFind
 
 E1, E2, E3 = np.eye(3)
 
@@ -227,21 +228,16 @@ def calibrate(problem: Problem) -> LinearCalibration:
             else:
                 rows.append([(bb, ra), (ba, rb)])
     # Independent systems: bodies connected by transfer rows.
-    parent = list(range(len(bodies)))
+    uf = UnionFind(range(len(bodies)))
     for row in rows:
         for (i, _), (j, _) in zip(row, row[1:]):
-            ri, rj = _root(parent, i), _root(parent, j)
-            if ri != rj:
-                parent[rj] = ri
-    comps: dict[int, list[int]] = {}
-    for i in range(len(bodies)):
-        comps.setdefault(_root(parent, i), []).append(i)
+            uf.union(j, i)
     out = LinearCalibration()
-    for members in comps.values():
+    for members in uf.groups().values():
         local = {b: k for k, b in enumerate(members)}
         A = []
         for row in rows:
-            if _root(parent, row[0][0]) != _root(parent, members[0]):
+            if uf.find(row[0][0]) != uf.find(members[0]):
                 continue
             a = np.zeros(6 * len(members))
             for bi, coeff in row:
@@ -269,12 +265,6 @@ def calibrate(problem: Problem) -> LinearCalibration:
                 continue
             out.K[b_id] = K
     return out
-
-
-def _root(parent, c):
-    while parent[c] != c:
-        c = parent[c]
-    return c
 
 
 def _null_vector(rows: list[np.ndarray], n: int) -> tuple[np.ndarray | None, str]:

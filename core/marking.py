@@ -1,8 +1,7 @@
 """The marking tool's maths: camera view <-> image pixels, hit testing, which corner next,
 the box wireframe guide. numpy only (the Blender tool calls these; tests call them directly).
 
-Image pixels are the project file's (origin at the image's top-left corner, v
-down, the centre of the top-left pixel at (0.5, 0.5)). Region pixels are
+Image pixels are the project file's (:mod:`trapeze.core.conventions`). Region pixels are
 Blender's (origin at the region's bottom-left corner, y up), as in
 ``event.mouse_region_x / mouse_region_y``.
 
@@ -27,7 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera_conversion import blender_viewplane
-from .project import BOX_FACES, BOX_LABELS, trapezium_from_cyclic
+from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS
+from .geometry import dlt
+from .project_model import BOX_FACES, trapezium_from_cyclic
 
 #: ``RV3D_CAMZOOM_MIN`` / ``RV3D_CAMZOOM_MAX`` (Blender's limits for view_camera_zoom).
 CAMZOOM_MIN = -30.0
@@ -57,8 +58,6 @@ _BOX_HINTS = {
     "111": "the top corner across from 001 (a + b + c)",
 }
 
-#: Cyclic click i of a trapezium is paper corner X1, X2, X4, X3 (see trapezium_from_cyclic).
-TRAPEZIUM_CYCLIC_LABELS = ("X1", "X2", "X4", "X3")
 _TRAPEZIUM_HINTS = (
     "any corner",
     "the next corner along one of the two parallel sides",
@@ -349,17 +348,11 @@ class ShapeMarking:
 
 def _dlt_cube(labels, uv):
     """3x4 projective map from canonical cube coordinates (i, j, k) to the image, or None."""
-    A = []
-    for lab, (u, v) in zip(labels, uv):
-        X = [float(lab[0]), float(lab[1]), float(lab[2]), 1.0]
-        A.append([*X, 0, 0, 0, 0, *(-u * x for x in X)])
-        A.append([0, 0, 0, 0, *X, *(-v * x for x in X)])
-    A = np.asarray(A)
-    # Normalise for conditioning.
-    _, s, Vt = np.linalg.svd(A)
-    if len(s) < 12 or s[-2] < 1e-9 * s[0]:
+    ijk = np.array([[float(c) for c in lab] for lab in labels])
+    P, s = dlt(ijk, uv)
+    if len(s) < 12 or s[-2] < 1e-9 * s[0]:  # fewer than six corners, or all on one plane
         return None
-    return Vt[-1].reshape(3, 4)
+    return P
 
 
 def box_guide(corners: dict) -> dict:

@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import DegenerateInputError
+from .unionfind import UnionFind
 from .geometry import homogeneous, normalizer
 from .invariants import BoxView, PlanarView, box_face_view, box_view_dlt, cohemline_view, planar_view
-from .project import CameraBody, Photo, Project
+from .project_model import CameraBody, Photo, Project
 
 
 @dataclass
@@ -135,18 +136,10 @@ def group_structure(project: Project, links: list[tuple[str, str]]) -> tuple[lis
     Groups are ordered by their first shape, as the format's frame rule reads;
     returns the groups, the photos and the shapes that take part.
     """
-    parent: dict[str, str] = {}
-
-    def find(k):
-        while parent.setdefault(k, k) != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
+    uf = UnionFind()
     for pid, sid in links:
-        a, b = find("p:" + pid), find("s:" + sid)
-        if a != b:
-            parent[b] = a
+        uf.union("s:" + sid, "p:" + pid)
+    find = uf.find
     seen_photos = {p for p, _ in links}
     seen_shapes = {s for _, s in links}
     photos = [p for p in project.photos if p.id in seen_photos]

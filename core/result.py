@@ -1,8 +1,6 @@
 """The result of a solve, and its file form (``trapeze.result`` version 1).
 
-Camera model (from the contract): ``x_cam = R @ X_world + t``,
-``[u, v, 1] ~ K @ x_cam``, OpenCV camera axes (x right, y down, z forward),
-pixels with the centre of the top-left pixel at (0.5, 0.5).
+Cameras and pixels follow :mod:`trapeze.core.conventions`.
 
 Fields beyond the contract (allowed: readers ignore unknown fields):
 per photo ``group``, ``position`` (camera centre in the world) and
@@ -22,11 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from .conventions import BOX_LABELS
+from .conventions import RESULT_FORMAT as FORMAT
+from .conventions import RESULT_VERSION as VERSION
 from .errors import ProjectFormatError
-from .project import BOX_LABELS, SHAPE_KINDS, BadNumber, check_json_tree, decode_json, read_text_file
-
-FORMAT = "trapeze.result"
-VERSION = 1
+from .jsonio import BadNumber, check_json_tree, decode_json, read_text_file
+from .project_model import SHAPE_KINDS
 
 
 @dataclass

@@ -18,8 +18,10 @@ import math
 
 import numpy as np
 
+from .conventions import BOX_LABELS, COHEMLINE_LABELS, TRAPEZIUM_LABELS
 from .errors import ProjectFormatError
-from .project import BOX_LABELS, CoHemline, Parallelepiped, Trapezium
+from .unionfind import UnionFind
+from .project_model import CoHemline, Parallelepiped, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)  # 8 x 3
 
@@ -33,34 +35,14 @@ class _Lengths:
 
     def __init__(self, names, known: dict, ratios: dict, where: str):
         self.names = list(names)
-        parent = {n: n for n in self.names}
-        coef = {n: 1.0 for n in self.names}  # relative to the class root
-
-        def find(n):
-            while parent[n] != n:
-                n = parent[n]
-            return n
-
-        def rel(n):  # coef of n relative to its root
-            c = 1.0
-            while parent[n] != n:
-                c *= coef[n]
-                n = parent[n]
-            return c
-
+        uf = UnionFind(self.names)  # length = uf.ratio(name) * length of the class root
         for key, value in ratios.items():
             num, den = key.split("/")
-            rn, rd = find(num), find(den)
-            cn, cd = rel(num), rel(den)
-            if rn == rd:
-                if abs(cn / cd - value) > 1e-6 * value:
+            if not uf.union(num, den, value):  # already tied: the ratio must agree
+                if abs(uf.ratio(num) / uf.ratio(den) - value) > 1e-6 * value:
                     raise ProjectFormatError(f"{where}.ratios: the known ratios contradict each other: drop one", field=where)
-                continue
-            # num = value * den  ->  root_n * cn = value * root_d * cd
-            parent[rn] = rd
-            coef[rn] = value * cd / cn
-        self.cls = {n: find(n) for n in self.names}
-        self.coef = {n: rel(n) for n in self.names}
+        self.cls = {n: uf.find(n) for n in self.names}
+        self.coef = {n: uf.ratio(n) for n in self.names}
         self.fixed: dict[str, float] = {}  # class root -> base value
         for n, v in known.items():
             root = self.cls[n]
@@ -237,7 +219,7 @@ class TrapeziumModel(ShapeModel):
     """X1 = 0, X2 = L e_x, X3 = L (p, 0, q), X4 = X3 + r L e_x, with (p, q) = t (cos, sin) theta."""
 
     kind = "trapezium"
-    labels = ("X1", "X2", "X3", "X4")
+    labels = TRAPEZIUM_LABELS
 
     def __init__(self, shape: Trapezium):
         self.shape = shape
@@ -369,7 +351,7 @@ class CoHemlineModel(BoxModel):
     """
 
     kind = "cohemline"
-    labels = ("X1", "X2", "X3", "X4", "X5", "X6")
+    labels = COHEMLINE_LABELS
     edge_index = (0, 1, 2, 4)
 
     def __init__(self, shape: CoHemline):

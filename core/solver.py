@@ -24,14 +24,15 @@ import scipy.sparse.linalg
 
 from . import checks, profile
 from .bundle import Bundle
+from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
-from .geometry import matrix_to_rotvec, nearest_rotation
-from .linear import calibrate, enforce_priors, plausible, principal_point_px
+from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
+from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
-from .project import DEFAULT_MARKING_SIGMA_PX
+from .project_model import DEFAULT_MARKING_SIGMA_PX
 from .result import PhotoResult, Result, ShapeResult
 
 
@@ -268,7 +269,7 @@ def _marking_sigma(problem: Problem, sigma_px: float | None) -> float:
 
 
 def _body_name(body) -> str:
-    return f"of photo {body.id[len('@photo:'):]!r}" if body.implicit else repr(body.id)
+    return f"of photo {photo_of_implicit_body(body.id)!r}" if body.implicit else repr(body.id)
 
 
 # --------------------------------------------------------------------------- starts
@@ -339,9 +340,6 @@ def reduced_focal(problem: Problem, failed) -> float | None:
     (r . A) / f^2 + r . e3e3 = 0, solved in least squares. None when the
     equations leave it free or ask for a negative 1 / f^2.
     """
-    from .geometry import normalizer
-    from .linear import shape_rows
-
     num = den = 0.0
     for o in problem.observations:
         b = problem.body_of(o.photo)

@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .project import BOX_FACES, BOX_LABELS, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
+from .conventions import BOX_LABELS
+from .problem import group_structure
+from .project_model import BOX_FACES, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
@@ -287,8 +289,6 @@ class Scene:
 
     def _truth(self, project: Project) -> Truth:
         """Cameras and corners in each group's frame (the format's rule)."""
-        from .problem import group_structure  # late import: problem imports project only
-
         links = [(pid, s.id) for s in project.shapes for pid in s.marks]
         groups = group_structure(project, links)[0]
         shape_by_id = {s.id: s for s in self.shapes}

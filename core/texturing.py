@@ -4,10 +4,8 @@ The add-on's scene builder (``addon/scene_builder.py``) turns a solve into
 Blender objects; every decision with geometry in it is made here, so it is
 tested without Blender.
 
-Conventions (the project format's): ``x_cam = R @ X + t``,
-``[u, v, 1] ~ K @ x_cam``, OpenCV camera axes (x right, y down, z forward),
-image pixels with the centre of the top-left pixel at (0.5, 0.5), so an image
-of W x H pixels spans ``[0, W] x [0, H]``. Image arrays here are
+Cameras and pixels follow :mod:`trapeze.core.conventions` (an image of W x H
+pixels spans ``[0, W] x [0, H]``). Image arrays here are
 ``(H, W, channels)`` with row 0 at the TOP (Blender's ``Image.pixels`` runs
 bottom-up: the add-on flips).
 
@@ -68,7 +66,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .project import BOX_LABELS
+from .conventions import BOX_LABELS
 
 #: The six box faces as corner labels, wound so that the normal points OUT of
 #: a box whose edges (a, b, c) are right-handed (det [a b c] > 0); for a

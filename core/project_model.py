@@ -1,0 +1,209 @@
+"""The project model: photos, camera bodies and marked shapes (format version 1).
+
+Plain dataclasses, no reading or writing: :mod:`.project_reader` builds them
+from a file and validates it, :mod:`.project_writer` writes them back, and
+:mod:`.project` gathers the three. Marks are image pixels in the conventions
+of :mod:`.conventions`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Union
+
+import numpy as np
+
+from .conventions import BOX_LABELS, COHEMLINE_LABELS, TRAPEZIUM_LABELS
+from .conventions import PROJECT_VERSION as VERSION
+
+BOX_ANGLES = ("ab", "bc", "ca")
+BOX_LENGTHS = ("a", "b", "c")
+BOX_RATIOS = ("b/a", "c/a", "c/b")
+#: The six faces of a box, each as its four corner labels in cyclic order.
+BOX_FACES = {
+    "ab (k=0)": ("000", "100", "110", "010"),
+    "ab (k=1)": ("001", "101", "111", "011"),
+    "ac (j=0)": ("000", "100", "101", "001"),
+    "ac (j=1)": ("010", "110", "111", "011"),
+    "bc (i=0)": ("000", "010", "011", "001"),
+    "bc (i=1)": ("100", "110", "111", "101"),
+}
+
+#: Marks closer than this (pixels) are the same point; a corner closer than
+#: this to the line through two others makes the three collinear.
+MIN_SEPARATION_PX = 1.0
+
+
+def trapezium_from_cyclic(points):
+    """Paper order X1, X2, X3, X4 from four corners clicked in cyclic order.
+
+    The user clicks P0, P1, P2, P3 around the shape with P0P1 parallel to P3P2;
+    the paper wants X1X2 and X3X4 as the parallel sides pointing the same way,
+    so X1, X2, X3, X4 = P0, P1, P3, P2.
+    """
+    p = np.asarray(points, dtype=float)
+    return p[[0, 1, 3, 2]]
+
+
+def trapezium_to_cyclic(points):
+    """Inverse of :func:`trapezium_from_cyclic` (the same permutation)."""
+    return trapezium_from_cyclic(points)
+
+
+@dataclass
+class CameraBody:
+    """One intrinsic matrix K shared by the photos that name it, and its priors.
+
+    A value means known, ``None`` means unknown (to be solved).
+    """
+
+    id: str
+    skew: float | None = 0.0
+    aspect: float | None = 1.0  # fv / fu
+    principal_point: Union[str, tuple[float, float], None] = None  # "center" | (u0, v0) | None
+    focal_px: float | None = None  # fu
+    implicit: bool = False  # made for a photo that names no camera; not written back
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class Photo:
+    id: str
+    size: tuple[int, int]  # (width, height) in pixels
+    camera: str  # id of a CameraBody (an implicit one when the file names none)
+    image: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def width(self) -> int:
+        return self.size[0]
+
+    @property
+    def height(self) -> int:
+        return self.size[1]
+
+
+@dataclass
+class Trapezium:
+    """X1X2 parallel to X3X4, same direction, X4 - X3 = r (X2 - X1)."""
+
+    id: str
+    r: float | None = None
+    angle_deg: float | None = None  # angle between X1->X3 and X1->X2
+    t: float | None = None  # |X1X3| / |X1X2|
+    isosceles: bool = False  # |X1X3| = |X2X4|
+    length: float | None = None  # |X1X2|
+    marks: dict[str, np.ndarray] = field(default_factory=dict)  # photo -> (4, 2)
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "trapezium"
+
+    def labels(self) -> tuple[str, ...]:
+        return TRAPEZIUM_LABELS
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        return list(self.labels()), self.marks[photo_id]
+
+
+@dataclass
+class Parallelepiped:
+    """A box with corners X_ijk = O + i a + j b + k c."""
+
+    id: str
+    angles_deg: dict[str, float] = field(default_factory=dict)  # "ab", "bc", "ca"
+    lengths: dict[str, float] = field(default_factory=dict)  # "a", "b", "c"
+    ratios: dict[str, float] = field(default_factory=dict)  # "b/a", "c/a", "c/b"
+    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,)
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "parallelepiped"
+
+    def labels(self) -> tuple[str, ...]:
+        return BOX_LABELS
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        marks = self.marks[photo_id]
+        labels = [lab for lab in BOX_LABELS if lab in marks]
+        return labels, np.array([marks[lab] for lab in labels], dtype=float).reshape(-1, 2)
+
+
+@dataclass
+class CoHemline:
+    """Two trapezia sharing the side X1X2, not in one plane (paper §1.3).
+
+    X1X2 || X3X4 || X5X6, all pointing the same way, X4 - X3 = r1 (X2 - X1),
+    X6 - X5 = r2 (X2 - X1); X1 X2 X3 X4 is one trapezium, X1 X2 X5 X6 the
+    other. With r1 = r2 = 1 it is two adjacent faces of a parallelepiped.
+    The edges from X1 are named like a box's: a = X1X2, b = X1X3, c = X1X5,
+    so the priors read as a box's (angles ab, bc, ca; lengths; ratios b/a = t1,
+    c/a = t2).
+    """
+
+    id: str
+    r1: float | None = None
+    r2: float | None = None
+    angles_deg: dict[str, float] = field(default_factory=dict)
+    lengths: dict[str, float] = field(default_factory=dict)
+    ratios: dict[str, float] = field(default_factory=dict)
+    marks: dict[str, np.ndarray] = field(default_factory=dict)  # photo -> (6, 2), X1..X6
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "cohemline"
+
+    def labels(self) -> tuple[str, ...]:
+        return COHEMLINE_LABELS
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        return list(self.labels()), self.marks[photo_id]
+
+
+Shape = Union[Trapezium, Parallelepiped, CoHemline]
+#: the a-priori marking noise (px per coordinate) when a project gives none: careful hand clicks
+DEFAULT_MARKING_SIGMA_PX = 1.0
+#: the marking_sigma_px a project may give (below: sub-pixel detectors at best; above: not marks)
+MARKING_SIGMA_RANGE = (0.01, 100.0)
+
+SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
+
+
+@dataclass
+class Project:
+    photos: list[Photo]
+    cameras: list[CameraBody]  # every body, implicit ones included
+    shapes: list[Shape]
+    units: str = "m"
+    marking_sigma_px: float | None = None  # a-priori marking noise (px per coordinate); None: the default
+    version: int = VERSION
+    warnings: list[str] = field(default_factory=list)  # unknown fields that were ignored
+    base_dir: str | None = None  # folder the image paths are relative to
+    extra: dict = field(default_factory=dict)
+
+    def photo(self, photo_id: str) -> Photo:
+        for p in self.photos:
+            if p.id == photo_id:
+                return p
+        raise KeyError(photo_id)
+
+    def camera(self, camera_id: str) -> CameraBody:
+        for c in self.cameras:
+            if c.id == camera_id:
+                return c
+        raise KeyError(camera_id)
+
+    def shape(self, shape_id: str) -> Shape:
+        for s in self.shapes:
+            if s.id == shape_id:
+                return s
+        raise KeyError(shape_id)
+
+    def image_path(self, photo: Photo) -> str | None:
+        """The photo's image file, resolved against the project's folder."""
+        if not photo.image:
+            return None
+        if os.path.isabs(photo.image) or self.base_dir is None:
+            return photo.image
+        return os.path.normpath(os.path.join(self.base_dir, photo.image))

@@ -1,0 +1,540 @@
+"""The project file's reader: :func:`load_project` / :func:`parse_project`.
+
+The contract is the project format page; this module is its only reader, so
+every message about a malformed file comes from here and names the offending
+field. It builds the dataclasses of :mod:`.project_model`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from .conventions import BOX_LABELS, TRAPEZIUM_LABELS, implicit_body_id
+from .conventions import PROJECT_FORMAT as FORMAT
+from .conventions import PROJECT_VERSION as VERSION
+from .errors import DegenerateInputError, ProjectFormatError, printable
+from .jsonio import BadNumber, _kind, _short, check_json_tree, decode_json, read_text_file
+from .project_model import (
+    BOX_ANGLES,
+    BOX_FACES,
+    BOX_LENGTHS,
+    BOX_RATIOS,
+    DEFAULT_MARKING_SIGMA_PX,
+    MARKING_SIGMA_RANGE,
+    MIN_SEPARATION_PX,
+    SHAPE_KINDS,
+    CameraBody,
+    CoHemline,
+    Parallelepiped,
+    Photo,
+    Project,
+    Shape,
+    Trapezium,
+)
+from .shapes import make_model
+
+
+def load_project(path: str) -> Project:
+    """Read and validate a project file; raises :class:`ProjectFormatError`."""
+    text = read_text_file(path, "project")
+    return parse_project_text(text, source=path, base_dir=os.path.dirname(os.path.abspath(path)))
+
+
+def parse_project_text(text: str, source: str = "project", base_dir: str | None = None) -> Project:
+    return parse_project(decode_json(text, source), source=source, base_dir=base_dir)
+
+
+class _Reader:
+    """Walks the JSON tree, naming each field by its path for messages."""
+
+    def __init__(self, source: str):
+        self.source = source
+        self.warnings: list[str] = []
+
+    def fail(self, where: str, what: str, fix: str) -> None:
+        raise ProjectFormatError(f"{self.source}: {where}: {what}: {fix}", field=where)
+
+    def unknown(self, where: str, obj: dict, known: set[str]) -> dict:
+        extra = {k: v for k, v in obj.items() if k not in known}
+        for k, v in extra.items():
+            # Kept and written back as they came, so they must be valid JSON.
+            check_json_tree(v, self.source, f"{where}.{k}")
+            self.warnings.append(printable(f"{where}.{k}: unknown field ignored"))
+        return extra
+
+    def obj(self, where: str, value: Any) -> dict:
+        if not isinstance(value, dict):
+            self.fail(where, f"expected an object, got {_kind(value)}", "see the project format")
+        return value
+
+    def string(self, where: str, value: Any) -> str:
+        if not isinstance(value, str) or not value:
+            self.fail(where, f"expected a non-empty string, got {_kind(value)}", "give it a name")
+        _check_text(self, where, value)
+        return value
+
+    def number(self, where: str, value: Any, *, positive: bool = False, nullable: bool = True):
+        if value is None:
+            if nullable:
+                return None
+            self.fail(where, "is required", "give a number")
+        if isinstance(value, BadNumber):
+            self.fail(where, f"is {value.describe()}", "give a finite number")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(where, f"expected a number, got {_kind(value)}", "give a number or null")
+        value = float(value)  # ints past a double's range came as BadNumber
+        if not math.isfinite(value):
+            self.fail(where, f"is {value}", "give a finite number")
+        if positive and value <= 0:
+            self.fail(where, f"is {value:g}", "it must be positive")
+        if abs(value) > MAX_PRIOR or (positive and value < 1 / MAX_PRIOR):
+            self.fail(
+                where,
+                f"is {value:g}, beyond what a photo can determine",
+                f"give a value between {1 / MAX_PRIOR:g} and {MAX_PRIOR:g} in magnitude (change the units if needed)",
+            )
+        return value
+
+    def point(self, where: str, value: Any, size: tuple[int, int]) -> np.ndarray:
+        if not isinstance(value, (list, tuple)) or len(value) != 2 or any(isinstance(x, bool) for x in value):
+            self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
+        bad = [x for x in value if isinstance(x, BadNumber) or (isinstance(x, float) and not math.isfinite(x))]
+        if bad:
+            why = bad[0].describe() if isinstance(bad[0], BadNumber) else f"{bad[0]}, not a finite number"
+            self.fail(where, f"is {_short(value)} ({why})", "mark the point again: its coordinates are not numbers")
+        if not all(isinstance(x, (int, float)) for x in value):
+            self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
+        u, v = float(value[0]), float(value[1])
+        w, h = size
+        if not (0.0 <= u <= w and 0.0 <= v <= h):
+            self.fail(
+                where,
+                f"[{u:g}, {v:g}] is outside the {w}x{h} image",
+                "mark it inside the photo (pixels from the top-left corner) or check the photo's size",
+            )
+        return np.array([u, v])
+
+
+#: The largest photo side, in pixels: what Blender's render resolution takes
+#: (a 32-bit int), and far past any camera.
+MAX_IMAGE_PX = 2**31 - 1
+#: The largest magnitude of a prior (and the reciprocal of the smallest
+#: positive one). Focal lengths and skews are pixels (photos end below 2^31),
+#: aspects, ratios, r and t compare sizes seen in one photo, and the lengths
+#: of a scene are compared with each other: no photo measures fifteen orders
+#: of magnitude, so such a value is a typing mistake, and in the solver it
+#: would sit at the edge of a double's range (1e15 squared is 1e30).
+MAX_PRIOR = 1e15
+
+
+def _check_text(rd: _Reader, where: str, value: str) -> None:
+    """Refuse text that cannot be stored in a file name or a Blender name."""
+    if "\0" in value:
+        rd.fail(where, f"{_short(value)} contains a NUL character", "remove it: names and paths cannot hold one")
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        rd.fail(
+            where,
+            f"{_short(value)} contains a lone surrogate (half of a UTF-16 pair), which is not text",
+            "retype it or re-export the project",
+        )
+
+
+def parse_project(data: Any, source: str = "project", base_dir: str | None = None) -> Project:
+    """Validate a decoded project (a dict) and build a :class:`Project`."""
+    rd = _Reader(source)
+    top = rd.obj("project", data)
+    check_json_tree(top, source, numbers=False)  # the reader below recurses, and names bad numbers itself
+    if "format" not in top:
+        rd.fail("format", "is missing", f'add "format": "{FORMAT}" (is this a Trapeze project file?)')
+    fmt = top.get("format")
+    if fmt != FORMAT:
+        rd.fail("format", f"is {_short(fmt)}, expected {FORMAT!r}", "is this a Trapeze project file?")
+    if "version" not in top:
+        rd.fail("version", "is missing", f'add "version": {VERSION}')
+    version = top.get("version")
+    if isinstance(version, bool) or not isinstance(version, int):
+        rd.fail("version", f"expected an integer, got {_kind(version)}", f"set it to {VERSION}")
+    if version > VERSION:
+        rd.fail("version", f"is {_short(version)}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
+    if version < 1:
+        rd.fail("version", f"is {_short(version)}", f"set it to {VERSION}")
+    units = top.get("units", "m")
+    units = rd.string("units", units)
+    # How precisely the marks were placed (px, per coordinate): the prior the
+    # standard deviations pool with the residuals (core.solver.marking_sigma).
+    marking_sigma = rd.number("marking_sigma_px", top.get("marking_sigma_px"), positive=True)
+    if marking_sigma is not None and not MARKING_SIGMA_RANGE[0] <= marking_sigma <= MARKING_SIGMA_RANGE[1]:
+        rd.fail("marking_sigma_px", f"is {marking_sigma:g}",
+                f"give the marking noise in pixels, {MARKING_SIGMA_RANGE[0]:g} to {MARKING_SIGMA_RANGE[1]:g} "
+                f"(about {DEFAULT_MARKING_SIGMA_PX:g} for hand clicks), or leave it out")
+    extra = rd.unknown("project", top, {"format", "version", "units", "marking_sigma_px", "photos", "cameras", "shapes"})
+
+    cameras = _read_cameras(rd, top.get("cameras", []))
+    photos = _read_photos(rd, top.get("photos"), cameras)
+    shapes = _read_shapes(rd, top.get("shapes", []), {p.id: p for p in photos})
+    return Project(
+        photos=photos,
+        cameras=cameras,
+        shapes=shapes,
+        units=units,
+        marking_sigma_px=marking_sigma,
+        version=version,
+        warnings=rd.warnings,
+        base_dir=base_dir,
+        extra=extra,
+    )
+
+
+def _items(rd: _Reader, value: Any, plural: str, what: str):
+    """(where, item, id) for each object of a list field, refusing duplicate ids."""
+    seen: set[str] = set()
+    for n, item in enumerate(value):
+        item = rd.obj(f"{plural}[{n}]", item)
+        iid = rd.string(f"{plural}[{n}].id", item.get("id"))
+        where = f"{plural}[{iid!r}]"
+        if iid in seen:
+            rd.fail(f"{where}.id", f"{iid!r} is used by two {plural}", f"give each {what} its own id")
+        seen.add(iid)
+        yield where, item, iid
+
+
+def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
+    if not isinstance(value, list):
+        rd.fail("cameras", f"expected a list, got {_kind(value)}", "give a list of camera bodies (or leave it out)")
+    bodies: list[CameraBody] = []
+    for where, item, cid in _items(rd, value, "cameras", "camera body"):
+        if cid.startswith("@"):
+            rd.fail(f"{where}.id", "ids starting with '@' are reserved", "rename the camera body")
+        body = CameraBody(id=cid)
+        if "skew" in item:
+            body.skew = rd.number(f"{where}.skew", item["skew"])
+        if "aspect" in item:
+            body.aspect = rd.number(f"{where}.aspect", item["aspect"], positive=True)
+        if "focal_px" in item:
+            body.focal_px = rd.number(f"{where}.focal_px", item["focal_px"], positive=True)
+        if "principal_point" in item:
+            pp = item["principal_point"]
+            if pp is None or pp == "center":
+                body.principal_point = pp
+            elif (
+                isinstance(pp, list)
+                and len(pp) == 2
+                and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in pp)
+            ):
+                body.principal_point = (float(pp[0]), float(pp[1]))
+            else:
+                rd.fail(
+                    f"{where}.principal_point",
+                    f"is {_short(pp)}",
+                    'use "center", [u0, v0] in pixels, or null (unknown)',
+                )
+        body.extra = rd.unknown(where, item, {"id", "skew", "aspect", "principal_point", "focal_px"})
+        bodies.append(body)
+    return bodies
+
+
+def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Photo]:
+    if not isinstance(value, list) or not value:
+        rd.fail("photos", f"expected a non-empty list, got {_kind(value)}", "add at least one photo")
+    bodies = {c.id: c for c in cameras}
+    photos: list[Photo] = []
+    for where, item, pid in _items(rd, value, "photos", "photo"):
+        size = item.get("size")
+        if (
+            not isinstance(size, list)
+            or len(size) != 2
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in size)
+            or any(not math.isfinite(x) or x <= 0 or x != int(x) for x in size)
+        ):
+            rd.fail(f"{where}.size", f"is {_short(size)}", "give [width, height] in whole pixels")
+        if max(size) > MAX_IMAGE_PX:
+            rd.fail(
+                f"{where}.size",
+                f"is {_short(size)}, more than {MAX_IMAGE_PX} pixels on a side",
+                "give the photo's real [width, height] in pixels",
+            )
+        image = item.get("image")
+        if image is not None and not isinstance(image, str):
+            rd.fail(f"{where}.image", f"expected a path, got {_kind(image)}", "give the image path or leave it out")
+        if image is not None:
+            _check_text(rd, f"{where}.image", image)
+        cam = item.get("camera")
+        if cam is None:
+            # A camera of its own with every default; its id cannot clash with a
+            # user's because user ids never start with IMPLICIT_BODY_PREFIX.
+            body = CameraBody(id=implicit_body_id(pid), implicit=True)
+            cameras.append(body)
+            bodies[body.id] = body
+            cam = body.id
+        elif not isinstance(cam, str) or cam not in bodies:
+            rd.fail(
+                f"{where}.camera",
+                f"names camera {_short(cam)}, which `cameras` does not define",
+                "add that camera body to `cameras` or remove the field",
+            )
+        photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image)
+        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera"})
+        photos.append(photo)
+    # Photos sharing a body share K in pixels, so they must be the same size.
+    first_size: dict[str, Photo] = {}
+    for p in photos:
+        other = first_size.setdefault(p.camera, p)
+        if other.size != p.size:
+            rd.fail(
+                f"photos[{p.id!r}].camera",
+                f"shares camera {p.camera!r} with photo {other.id!r} but is {p.width}x{p.height}, not "
+                f"{other.width}x{other.height}",
+                "photos of one camera body must have the same size: give this photo its own camera",
+            )
+    return photos
+
+
+def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shape]:
+    if not isinstance(value, list):
+        rd.fail("shapes", f"expected a list, got {_kind(value)}", "give a list of shapes")
+    shapes: list[Shape] = []
+    for where, item, sid in _items(rd, value, "shapes", "shape"):
+        kind = item.get("kind")
+        if not isinstance(kind, str) or kind not in SHAPE_KINDS:
+            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")
+        known = rd.obj(f"{where}.known", item.get("known", {}))
+        marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+        for pid in marks:
+            if pid not in photos:
+                rd.fail(
+                    f"{where}.marks[{pid!r}]",
+                    f"names photo {pid!r}, which `photos` does not define",
+                    "add the photo or remove these marks",
+                )
+        if kind == "trapezium":
+            shape: Shape = _read_trapezium(rd, where, sid, known, marks, photos)
+        elif kind == "cohemline":
+            shape = _read_cohemline(rd, where, sid, known, marks, photos)
+        else:
+            shape = _read_box(rd, where, sid, known, marks, photos)
+        shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks"})
+        make_model(shape)  # refuses priors that contradict each other
+        shapes.append(shape)
+    return shapes
+
+
+def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
+    tz = Trapezium(id=sid)
+    tz.r = rd.number(f"{where}.known.r", known.get("r"), positive=True)
+    tz.angle_deg = rd.number(f"{where}.known.angle_deg", known.get("angle_deg"))
+    if tz.angle_deg is not None and not 0.0 < tz.angle_deg < 180.0:
+        rd.fail(f"{where}.known.angle_deg", f"is {tz.angle_deg:g}", "an angle between the sides is between 0 and 180")
+    tz.t = rd.number(f"{where}.known.t", known.get("t"), positive=True)
+    iso = known.get("isosceles", False)
+    if iso is None:
+        iso = False
+    if not isinstance(iso, bool):
+        rd.fail(f"{where}.known.isosceles", f"is {_short(iso)}", "use true or false")
+    tz.isosceles = iso
+    tz.length = rd.number(f"{where}.known.length", known.get("length"), positive=True)
+    tz.known_extra = rd.unknown(f"{where}.known", known, {"r", "angle_deg", "t", "isosceles", "length"})
+    if tz.r is None:
+        rd.fail(
+            f"{where}.known.r",
+            "is missing: the ratio |X3X4| / |X1X2| of the parallel sides is needed",
+            "give it (1 for a rectangle, parallelogram, rhombus or square)",
+        )
+    if tz.isosceles and tz.angle_deg is not None and tz.t is not None:
+        # Over-specified shapes are fine as long as they agree.
+        x = tz.t * math.cos(math.radians(tz.angle_deg))
+        if abs(x - (1.0 - tz.r) / 2.0) > 1e-6 * max(1.0, tz.t) and abs(tz.r - 1.0) > 1e-12:
+            rd.fail(f"{where}.known", "isosceles, t and angle_deg contradict each other", "drop one of them")
+    for pid, pts in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if not isinstance(pts, list) or len(pts) != 4:
+            rd.fail(w, f"expected 4 points X1, X2, X3, X4, got {_short(pts)}", "mark all four corners")
+        arr = np.array([rd.point(f"{w}[{i}]", p, photos[pid].size) for i, p in enumerate(pts)])
+        _check_separated(w, arr, list(TRAPEZIUM_LABELS))
+        # Any three of the four corners on one line leave [-m1, m2, m3] singular.
+        for tri in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
+            _check_not_collinear(w, arr, [f"X{i + 1}" for i in tri], tri)
+        if not _convex(arr[[0, 1, 3, 2]]):
+            raise DegenerateInputError(
+                f"{w}: X1 X2 X4 X3 is not a convex quadrilateral, so these are not the corners of a trapezium "
+                "in the file's order: X1->X2 and X3->X4 are the parallel sides pointing the same way (the four "
+                "points go X1, X2, X4, X3 around the shape)",
+                field=w,
+            )
+        tz.marks[pid] = arr
+    return tz
+
+
+def _read_edge_priors(rd, where, shape, known) -> None:
+    """angles_deg, lengths, ratios of a box (or of a co-hemline pair, named alike)."""
+    box = shape
+    for key, names, positive in (
+        ("angles_deg", BOX_ANGLES, True),
+        ("lengths", BOX_LENGTHS, True),
+        ("ratios", BOX_RATIOS, True),
+    ):
+        sub = known.get(key)
+        sub = {} if sub is None else rd.obj(f"{where}.known.{key}", sub)
+        out = {}
+        for name, v in sub.items():
+            if name not in names:
+                rd.fail(f"{where}.known.{key}.{name}", "is not a known name", f"use one of {', '.join(names)}")
+            val = rd.number(f"{where}.known.{key}.{name}", v, positive=positive)
+            if val is not None:
+                out[name] = val
+        setattr(box, key, out)
+    for name, ang in box.angles_deg.items():
+        if not 0.0 < ang < 180.0:
+            rd.fail(f"{where}.known.angles_deg.{name}", f"is {ang:g}", "an angle between edges is between 0 and 180")
+    if len(box.angles_deg) == 3:
+        g = [math.radians(box.angles_deg[k]) for k in BOX_ANGLES]
+        c = [math.cos(x) for x in g]
+        gram = 1 - c[0] ** 2 - c[1] ** 2 - c[2] ** 2 + 2 * c[0] * c[1] * c[2]
+        if gram <= 0:
+            rd.fail(f"{where}.known.angles_deg", "no box has these three angles", "check the values")
+    _check_box_lengths(rd, where, box)
+
+
+def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
+    ch = CoHemline(id=sid)
+    _read_edge_priors(rd, where, ch, known)
+    for name in ("r1", "r2"):
+        setattr(ch, name, rd.number(f"{where}.known.{name}", known.get(name), positive=True))
+        if getattr(ch, name) is None:
+            rd.fail(
+                f"{where}.known.{name}",
+                f"is missing: the ratio |X{'34' if name == 'r1' else '56'}| / |X1X2| of the parallel sides is needed",
+                "give it (1 for two faces of a box)",
+            )
+    ch.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios", "r1", "r2"})
+    labels = list(ch.labels())
+    for pid, pts in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if not isinstance(pts, list) or len(pts) != 6:
+            rd.fail(w, f"expected 6 points X1 ... X6, got {_short(pts)}", "mark all six corners")
+        arr = np.array([rd.point(f"{w}[{i}]", p, photos[pid].size) for i, p in enumerate(pts)])
+        _check_separated(w, arr, labels)
+        for quad, name in (([0, 1, 3, 2], "X1 X2 X4 X3"), ([0, 1, 5, 4], "X1 X2 X6 X5")):
+            for tri in ((quad[0], quad[1], quad[2]), (quad[0], quad[1], quad[3]), (quad[0], quad[2], quad[3]), (quad[1], quad[2], quad[3])):
+                _check_not_collinear(w, arr, [labels[i] for i in tri], tri)
+            if not _convex(arr[quad]):
+                raise DegenerateInputError(
+                    f"{w}: {name} is not a convex quadrilateral: X1->X2, X3->X4 and X5->X6 are the parallel sides, "
+                    "pointing the same way",
+                    field=w,
+                )
+        ch.marks[pid] = arr
+    return ch
+
+
+def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
+    box = Parallelepiped(id=sid)
+    _read_edge_priors(rd, where, box, known)
+    box.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios"})
+    for pid, pts in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        pts = rd.obj(w, pts)
+        corners: dict[str, np.ndarray] = {}
+        for lab, p in pts.items():
+            if lab not in BOX_LABELS:
+                rd.fail(f"{w}.{lab}", "is not a corner label", 'use "000" ... "111" (i, j, k of O + i a + j b + k c)')
+            corners[lab] = rd.point(f"{w}.{lab}", p, photos[pid].size)
+        labels = [lab for lab in BOX_LABELS if lab in corners]
+        full_face = any(all(lab in corners for lab in face) for face in BOX_FACES.values())
+        if len(labels) < 6 and not full_face:
+            rd.fail(
+                w,
+                f"{len(labels)} corners marked ({' '.join(labels) or 'none'})",
+                "mark at least six corners covering two adjacent faces (e.g. 000 100 010 110 001 101), "
+                "or the four corners of one face",
+            )
+        arr = np.array([corners[lab] for lab in labels])
+        _check_separated(w, arr, labels)
+        for face_name, face in BOX_FACES.items():
+            present = [lab for lab in face if lab in corners]
+            idx = [labels.index(lab) for lab in present]
+            flat = [tri for tri in _triples(idx) if _triangle_height(arr, tri) < MIN_SEPARATION_PX]
+            if flat and len(labels) < 6:
+                names = " ".join(labels[i] for i in flat[0])
+                raise DegenerateInputError(
+                    f"{w}: face {face_name} is seen edge-on ({names} on one line) and it is all that is marked: "
+                    "use a photo that shows the face at an angle, or mark two adjacent faces (six corners)",
+                    field=w,
+                )
+            if flat:
+                # Marks are data: with six corners or more the box's projective camera comes from all of them
+                # (a DLT, which itself refuses corners that fix no camera), and the bundle weighs each mark by
+                # what it says. A face seen at a grazing angle says little, but not nothing.
+                names = " ".join(labels[i] for i in flat[0])
+                rd.warnings.append(
+                    f"{w}: face {face_name} is seen nearly edge-on ({names} within {MIN_SEPARATION_PX:g} px of "
+                    "a line): its corners are used, but they say little about that face; a photo that shows it "
+                    "at an angle would fix it better"
+                )
+            # A face seen at a grazing angle may look crossed by a pixel of noise: only an open face's order tells.
+            elif len(present) == 4 and not _convex(np.array([corners[lab] for lab in face])):
+                raise DegenerateInputError(
+                    f"{w}: face {face_name} ({' '.join(face)} around it) crosses itself in the photo: two corner "
+                    "labels are swapped; check which corner is which",
+                    field=w,
+                )
+        box.marks[pid] = corners
+    if box.marks and not any(len(c) >= 6 for c in box.marks.values()):
+        rd.fail(
+            f"{where}.marks",
+            "no photo shows six corners of this box",
+            "mark six or more corners (two adjacent faces) in at least one photo",
+        )
+    return box
+
+
+def _check_box_lengths(rd: _Reader, where: str, box: Parallelepiped) -> None:
+    """Known lengths and ratios must agree where they overlap."""
+    lens = dict(box.lengths)
+    for name, val in box.ratios.items():
+        num, den = name.split("/")
+        if num in lens and den in lens and abs(lens[num] / lens[den] - val) > 1e-6 * val:
+            rd.fail(f"{where}.known.ratios.{name}", f"contradicts the known lengths {num} and {den}", "drop one of them")
+
+
+def _convex(quad: np.ndarray) -> bool:
+    """Whether four points in cyclic order make a convex, non-self-intersecting quadrilateral."""
+    d = np.roll(quad, -1, axis=0) - quad
+    cross = d[:, 0] * np.roll(d, -1, axis=0)[:, 1] - d[:, 1] * np.roll(d, -1, axis=0)[:, 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
+
+
+def _triples(idx):
+    n = len(idx)
+    return [(idx[a], idx[b], idx[c]) for a in range(n) for b in range(a + 1, n) for c in range(b + 1, n)]
+
+
+def _check_separated(where: str, arr: np.ndarray, labels: list[str]) -> None:
+    for a in range(len(arr)):
+        for b in range(a + 1, len(arr)):
+            if np.hypot(*(arr[a] - arr[b])) < MIN_SEPARATION_PX:
+                raise DegenerateInputError(
+                    f"{where}: corners {labels[a]} and {labels[b]} are at the same point: mark each corner "
+                    "where it is in the photo",
+                    field=where,
+                )
+
+
+def _triangle_height(arr, tri) -> float:
+    """The smallest height of the triangle of three marked points (pixels)."""
+    p, q, s = (arr[i] for i in tri)
+    d = [np.hypot(*(q - p)), np.hypot(*(s - q)), np.hypot(*(p - s))]
+    area2 = abs((q[0] - p[0]) * (s[1] - p[1]) - (q[1] - p[1]) * (s[0] - p[0]))
+    return area2 / max(d)
+
+
+def _check_not_collinear(where, arr, names, tri, why=None, fix=None) -> None:
+    if _triangle_height(arr, tri) < MIN_SEPARATION_PX:
+        why = why or f"corners {' '.join(names)} lie on one line"
+        fix = fix or "no three corners of a trapezium may be collinear: check the marks"
+        raise DegenerateInputError(f"{where}: {why} ({' '.join(names)}): {fix}", field=where)

@@ -1,0 +1,65 @@
+"""The project file's writer: :func:`project_to_dict` and :func:`save_project`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .conventions import BOX_LABELS
+from .conventions import PROJECT_FORMAT as FORMAT
+from .conventions import PROJECT_VERSION as VERSION
+from .jsonio import write_json_atomic
+from .project_model import CoHemline, Project, Trapezium
+
+def project_to_dict(project: Project) -> dict:
+    """The project as the JSON object of the file format (implicit bodies omitted)."""
+    cameras = []
+    for c in project.cameras:
+        if c.implicit:
+            continue
+        d: dict[str, Any] = {"id": c.id, "skew": c.skew, "aspect": c.aspect}
+        pp = c.principal_point
+        d["principal_point"] = [pp[0], pp[1]] if isinstance(pp, tuple) else pp
+        d["focal_px"] = c.focal_px
+        d.update(c.extra)
+        cameras.append(d)
+    implicit = {c.id for c in project.cameras if c.implicit}
+    photos = []
+    for p in project.photos:
+        d = {"id": p.id}
+        if p.image is not None:
+            d["image"] = p.image
+        d["size"] = [p.width, p.height]
+        if p.camera not in implicit:
+            d["camera"] = p.camera
+        d.update(p.extra)
+        photos.append(d)
+    shapes = []
+    for s in project.shapes:
+        if isinstance(s, Trapezium):
+            known: dict[str, Any] = {"r": s.r, "angle_deg": s.angle_deg, "t": s.t, "isosceles": s.isosceles}
+            if s.length is not None:
+                known["length"] = s.length
+            marks: dict[str, Any] = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
+        elif isinstance(s, CoHemline):
+            known = {"r1": s.r1, "r2": s.r2, "angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
+            marks = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
+        else:
+            known = {"angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
+            marks = {
+                pid: {lab: [float(c[lab][0]), float(c[lab][1])] for lab in BOX_LABELS if lab in c}
+                for pid, c in s.marks.items()
+            }
+        known.update(s.known_extra)
+        d = {"id": s.id, "kind": s.kind, "known": known, "marks": marks}
+        d.update(s.extra)
+        shapes.append(d)
+    out: dict[str, Any] = {"format": FORMAT, "version": VERSION, "units": project.units}
+    if project.marking_sigma_px is not None:
+        out["marking_sigma_px"] = project.marking_sigma_px
+    out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
+    out.update(project.extra)
+    return out
+
+
+def save_project(project: Project, path: str) -> None:
+    write_json_atomic(path, project_to_dict(project))
