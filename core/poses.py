@@ -137,119 +137,330 @@ def shape_models(problem: Problem, forms: dict[str, list[dict]]) -> tuple[dict, 
 
 def place(problem: Problem, K: dict[str, np.ndarray]) -> Placement:
     """Place every photo and shape of every group (see the module docstring)."""
-    out = Placement()
-    rel: dict[tuple[str, str], RelativePose] = {}
-    forms: dict[str, list[dict]] = {}
-    for obs in problem.observations:
-        r = relative_pose(obs, K[obs.photo.camera])
-        if r is not None:
-            rel[(obs.photo.id, obs.shape.id)] = r[0]
-            forms.setdefault(obs.shape.id, []).append(r[1])
-    models, xs = shape_models(problem, forms)
-    # Corners for a unit reference length, whatever the priors fix.
-    unit_points = {sid: models[sid].points(xs[sid]) / reference_length(models[sid], xs[sid]) for sid in models}
-    size: dict[str, float] = {}  # provisional reference length of each placed shape
+    placer = _Placer(problem, K)
     for group in problem.groups:
-        _place_group(problem, group, K, rel, unit_points, models, xs, size, out)
-    out.models, out.x_shape = models, xs
+        placer.place_group(group)
+    out = placer.out
+    out.models, out.x_shape = placer.models, placer.xs
     return out
 
 
-def _place_group(problem, group: Group, K, rel, unit_points, models, xs, size, out: Placement) -> None:
-    obs_of_photo: dict[str, list[Observation]] = {}
-    obs_of_shape: dict[str, list[Observation]] = {}
-    for o in group.observations:
-        obs_of_photo.setdefault(o.photo.id, []).append(o)
-        obs_of_shape.setdefault(o.shape.id, []).append(o)
-    photo_cluster: dict[str, int] = {}
+class _Placer:
+    """The placement's state in one object: what it reads (the observations'
+    relative poses, the shapes' unit forms) and what it grows (the poses, sizes
+    and clusters in ``out``), group after group."""
 
-    def new_cluster(sid, parent=None, pivot=None):
+    def __init__(self, problem: Problem, K: dict[str, np.ndarray]):
+        self.problem, self.K = problem, K
+        self.out = Placement()
+        self.rel: dict[tuple[str, str], RelativePose] = {}  # (photo, shape) -> camera_from_shape, unit size
+        forms: dict[str, list[dict]] = {}
+        for obs in problem.observations:
+            r = relative_pose(obs, K[obs.photo.camera])
+            if r is not None:
+                self.rel[(obs.photo.id, obs.shape.id)] = r[0]
+                forms.setdefault(obs.shape.id, []).append(r[1])
+        self.models, self.xs = shape_models(problem, forms)
+        # Corners for a unit reference length, whatever the priors fix.
+        self.unit_points = {
+            sid: m.points(self.xs[sid]) / reference_length(m, self.xs[sid]) for sid, m in self.models.items()
+        }
+        self.size: dict[str, float] = {}  # provisional reference length of each placed shape
+        # the group being placed
+        self.group: Group | None = None
+        self.photo_cluster: dict[str, int] = {}  # placed photo -> the cluster it was placed from
+        self.obs_of_photo: dict[str, list[Observation]] = {}
+        self.obs_of_shape: dict[str, list[Observation]] = {}
+
+    def place_group(self, group: Group) -> None:
+        self.group, self.photo_cluster, self.obs_of_photo, self.obs_of_shape = group, {}, {}, {}
+        for o in group.observations:
+            self.obs_of_photo.setdefault(o.photo.id, []).append(o)
+            self.obs_of_shape.setdefault(o.shape.id, []).append(o)
+        out, size = self.out, self.size
+        s0 = self.group.shapes[0].id
+        out.R_shape[s0], out.o_shape[s0], size[s0] = np.eye(3), np.zeros(3), 1.0
+        self.new_cluster(s0)
+        pending_photos = [p.id for p in self.group.photos]
+        pending_shapes = [s.id for s in self.group.shapes if s.id != s0]
+        while True:
+            progress = True
+            while progress:
+                progress = False
+                for pid in list(pending_photos):
+                    if self.place_photo(pid):
+                        pending_photos.remove(pid)
+                        progress = True
+                for sid in list(pending_shapes):
+                    if self.place_shape(sid):
+                        pending_shapes.remove(sid)
+                        progress = True
+            # No more progress by triangulation: start a cluster with the first shape seen from one place.
+            started = next((sid for sid in pending_shapes if self.start_cluster(sid)), None)
+            if started is None:
+                break
+            pending_shapes.remove(started)
+        out.unplaced_photos += pending_photos
+        for sid in pending_shapes:  # seen only by photos that could not be placed
+            out.warnings.append(f"shape {sid!r} could not be placed: mark it in a photo that also shows a placed shape")
+        self.resolve_scales()
+
+    def new_cluster(self, sid, parent=None, pivot=None) -> int:
+        out = self.out
         c = Cluster(index=len(out.clusters), shapes=[sid], parent=parent, pivot=pivot)
-        c.scale_known = has_known_length(problem.project.shape(sid))
+        c.scale_known = has_known_length(self.problem.project.shape(sid))
         out.clusters.append(c)
         out.cluster_of[sid] = c.index
         return c.index
 
-    s0 = group.shapes[0].id
-    out.R_shape[s0], out.o_shape[s0], size[s0] = np.eye(3), np.zeros(3), 1.0
-    new_cluster(s0)
+    def world_points(self, sid) -> np.ndarray:
+        out = self.out
+        return out.o_shape[sid] + self.size[sid] * self.unit_points[sid] @ out.R_shape[sid].T
 
-    def world_points(sid):
-        return out.o_shape[sid] + size[sid] * unit_points[sid] @ out.R_shape[sid].T
+    def place_photo(self, pid) -> bool:
+        """Pose a photo from a placed shape it sees (its relative pose, else a PnP of the corners)."""
+        out, rel = self.out, self.rel
+        placed = [o for o in self.obs_of_photo[pid] if o.shape.id in out.R_shape]
+        selfcal = [o for o in placed if (pid, o.shape.id) in rel]
+        if selfcal:
+            o = selfcal[0]
+            r, sid = rel[(pid, o.shape.id)], o.shape.id
+            R = r.R @ out.R_shape[sid].T
+            out.R_photo[pid] = R
+            out.t_photo[pid] = self.size[sid] * r.origin - R @ out.o_shape[sid]
+        elif placed:
+            X = np.vstack([self.world_points(o.shape.id)[o.point_index] for o in placed])
+            uv = np.vstack([o.uv for o in placed])
+            out.R_photo[pid], out.t_photo[pid] = pose_from_points(self.K[placed[0].photo.camera], X, uv)
+            o = placed[0]
+        else:
+            return False
+        self.photo_cluster[pid] = out.cluster_of[o.shape.id]
+        return True
 
-    pending_photos = [p.id for p in group.photos]
-    pending_shapes = [s.id for s in group.shapes if s.id != s0]
-    while True:
-        progress = True
-        while progress:
-            progress = False
-            for pid in list(pending_photos):
-                placed = [o for o in obs_of_photo[pid] if o.shape.id in out.R_shape]
-                selfcal = [o for o in placed if (pid, o.shape.id) in rel]
-                if selfcal:
-                    o = selfcal[0]
-                    r, sid = rel[(pid, o.shape.id)], o.shape.id
-                    R = r.R @ out.R_shape[sid].T
-                    out.R_photo[pid] = R
-                    out.t_photo[pid] = size[sid] * r.origin - R @ out.o_shape[sid]
-                elif placed:
-                    X = np.vstack([world_points(o.shape.id)[o.point_index] for o in placed])
-                    uv = np.vstack([o.uv for o in placed])
-                    out.R_photo[pid], out.t_photo[pid] = pose_from_points(K[placed[0].photo.camera], X, uv)
-                    o = placed[0]
-                else:
-                    continue
-                photo_cluster[pid] = out.cluster_of[o.shape.id]
-                pending_photos.remove(pid)
-                progress = True
-            for sid in list(pending_shapes):
-                seen = [o.photo.id for o in obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in rel]
-                # A cluster's pivot photo is a fixed point of its free scale, so it counts as one of its photos.
-                by_cluster: dict[int, list[str]] = {}
-                for pid in seen:
-                    by_cluster.setdefault(photo_cluster[pid], []).append(pid)
-                    for c in out.clusters:
-                        if c.pivot == pid and not c.merged:
-                            by_cluster.setdefault(c.index, []).append(pid)
-                placed_here = False
-                for c, pids in by_cluster.items():
-                    tri = _triangulate(sid, pids, rel, out)
-                    if tri is not None:
-                        out.R_shape[sid], out.o_shape[sid], size[sid] = tri
-                        placed_here = True
-                        break
-                if not placed_here and len(by_cluster) >= 2:
-                    # Seen from two clusters with no photo in common: the shape fixes their
-                    # relative scale. Triangulate with that scale as an unknown, then merge.
-                    c = _merge_by_triangulation(sid, by_cluster, rel, size, photo_cluster, out)
-                    placed_here = c is not None
-                if placed_here:
-                    out.cluster_of[sid] = c
-                    out.clusters[c].shapes.append(sid)
-                    out.clusters[c].scale_known |= has_known_length(problem.project.shape(sid))
-                    pending_shapes.remove(sid)
-                    progress = True
-        # No more progress by triangulation: start a cluster with the first shape seen from one place.
-        started = False
-        for sid in pending_shapes:
-            seen = [o for o in obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in rel]
-            if seen:
-                pid = seen[0].photo.id
-                r = rel[(pid, sid)]
-                R = out.R_photo[pid]
-                out.R_shape[sid] = R.T @ r.R
-                out.o_shape[sid] = R.T @ (r.origin - out.t_photo[pid])  # provisional size 1
-                size[sid] = 1.0
-                new_cluster(sid, parent=photo_cluster[pid], pivot=pid)
-                pending_shapes.remove(sid)
-                started = True
+    def place_shape(self, sid) -> bool:
+        """Place a shape by triangulation from the placed photos that see it."""
+        out, rel = self.out, self.rel
+        seen = [o.photo.id for o in self.obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in rel]
+        # A cluster's pivot photo is a fixed point of its free scale, so it counts as one of its photos.
+        by_cluster: dict[int, list[str]] = {}
+        for pid in seen:
+            by_cluster.setdefault(self.photo_cluster[pid], []).append(pid)
+            for c in out.clusters:
+                if c.pivot == pid and not c.merged:
+                    by_cluster.setdefault(c.index, []).append(pid)
+        placed_here = False
+        for c, pids in by_cluster.items():
+            tri = _triangulate(sid, pids, rel, out)
+            if tri is not None:
+                out.R_shape[sid], out.o_shape[sid], self.size[sid] = tri
+                placed_here = True
                 break
-        if not started:
-            break
-    out.unplaced_photos += pending_photos
-    for sid in pending_shapes:  # seen only by photos that could not be placed
-        out.warnings.append(f"shape {sid!r} could not be placed: mark it in a photo that also shows a placed shape")
-    _resolve_scales(problem, group, rel, models, xs, size, photo_cluster, out)
+        if not placed_here and len(by_cluster) >= 2:
+            # Seen from two clusters with no photo in common: the shape fixes their
+            # relative scale. Triangulate with that scale as an unknown, then merge.
+            c = _merge_by_triangulation(sid, by_cluster, rel, self.size, self.photo_cluster, out)
+            placed_here = c is not None
+        if placed_here:
+            out.cluster_of[sid] = c
+            out.clusters[c].shapes.append(sid)
+            out.clusters[c].scale_known |= has_known_length(self.problem.project.shape(sid))
+        return placed_here
+
+    def start_cluster(self, sid) -> bool:
+        """Place a shape seen from one place only, at a provisional size 1, as a new cluster."""
+        out = self.out
+        seen = [o for o in self.obs_of_shape[sid] if o.photo.id in out.R_photo and (o.photo.id, sid) in self.rel]
+        if not seen:
+            return False
+        pid = seen[0].photo.id
+        r = self.rel[(pid, sid)]
+        R = out.R_photo[pid]
+        out.R_shape[sid] = R.T @ r.R
+        out.o_shape[sid] = R.T @ (r.origin - out.t_photo[pid])  # provisional size 1
+        self.size[sid] = 1.0
+        self.new_cluster(sid, parent=self.photo_cluster[pid], pivot=pid)
+        return True
+
+
+    def resolve_scales(self) -> None:
+        """Give each rigid cluster its scale, then fix the gauge of the models."""
+        problem, group, rel, models, xs = self.problem, self.group, self.rel, self.models, self.xs
+        size, photo_cluster, out = self.size, self.photo_cluster, self.out
+        known_anywhere = any(has_known_length(s) for s in group.shapes)
+        clusters = [c for c in out.clusters if not c.merged and c.shapes[0] in {s.id for s in group.shapes}]
+        final_pivot: dict[str, np.ndarray] = {}
+        prov_pivot: dict[str, np.ndarray] = {}
+        factor: dict[int, float] = {}
+        for pid in out.R_photo:
+            if pid in photo_cluster:
+                prov_pivot[pid] = -out.R_photo[pid].T @ out.t_photo[pid]
+        for c in clusters:
+            if c.scale_known:
+                ratios = []
+                for sid in c.shapes:
+                    shape = problem.project.shape(sid)
+                    if has_known_length(shape):
+                        lengths = models[sid].describe(xs[sid])["lengths"]
+                        ref = reference_length(models[sid], xs[sid])
+                        if shape.kind != "trapezium":
+                            ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
+                        else:
+                            ratios.append(shape.length / size[sid])
+                lam = float(np.exp(np.mean(np.log(ratios))))
+            elif c.parent is None:
+                lam = 1.0
+                if known_anywhere:
+                    out.warnings.append(
+                        f"shape {c.shapes[0]!r} (the frame of group {group.index + 1}) is not tied to the known "
+                        "lengths: its size is arbitrary. Mark it in a second photo together with a shape of known size"
+                    )
+            else:
+                # Floating: put it at the distance of what its pivot photo already sees.
+                pid = c.pivot
+                R, t = out.R_photo[pid], out.t_photo[pid]
+                mine = [sid for sid in c.shapes if (pid, sid) in rel]
+                others = [o.shape.id for o in problem.observations if o.photo.id == pid and o.shape.id not in c.shapes and o.shape.id in out.R_shape and out.cluster_of[o.shape.id] != c.index]
+                d_mine = np.median([(R @ out.o_shape[s] + t)[2] for s in mine]) if mine else 1.0
+                d_other = np.median([(R @ out.o_shape[s] + t)[2] for s in others]) if others else d_mine
+                lam = float(d_other / d_mine) if d_mine > 0 else 1.0
+                names = ", ".join(repr(s) for s in c.shapes)
+                out.warnings.append(
+                    f"shape {names}: its size is not fixed by the photos (seen from one place only); it was placed "
+                    f"at the distance of the other shapes in photo {pid!r}. Give it a known length or mark it in a "
+                    "second photo"
+                )
+            factor[c.index] = lam
+        # Apply the scales from the root down: each cluster scales about its pivot photo's centre.
+        for c in clusters:
+            lam = factor[c.index]
+            if c.parent is None:
+                centre_prov, centre_final = np.zeros(3), np.zeros(3)
+            else:
+                centre_prov = prov_pivot[c.pivot]
+                centre_final = final_pivot.get(c.pivot, centre_prov)
+            for sid in c.shapes:
+                out.o_shape[sid] = centre_final + lam * (out.o_shape[sid] - centre_prov)
+                size[sid] *= lam
+            for pid, cl in photo_cluster.items():
+                if cl == c.index:
+                    C = prov_pivot[pid]
+                    Cf = centre_final + lam * (C - centre_prov)
+                    final_pivot[pid] = Cf
+                    out.t_photo[pid] = -out.R_photo[pid] @ Cf
+        self.refine_globally()
+        # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
+        for c in clusters:
+            for n, sid in enumerate(c.shapes):
+                model = models[sid]
+                x_unit = xs[sid]
+                if isinstance(model, BoxModel):
+                    form = model.describe(x_unit)
+                    lengths = {k: v * size[sid] / form["lengths"]["a"] for k, v in form["lengths"].items()}
+                    for name in "abc":
+                        if model.len.is_fixed(name):
+                            lengths[name] = model.len.coef[name] * model.len.fixed[model.len.cls[name]]
+                    angles = {k: math.radians(v) for k, v in form["angles_deg"].items()}
+                    if n == 0 and not c.scale_known and model.scale_is_free():
+                        model.fix_scale(lengths["a"])
+                        out.gauge_shapes.append(sid)
+                    xs[sid] = model.set_values(lengths, angles, model.hand)
+                else:
+                    inv = model.describe(x_unit)["invariants"]
+                    L = size[sid] if model.scale_is_free() else model.scale_fixed
+                    if n == 0 and not c.scale_known and model.scale_is_free():
+                        model.fix_scale(L)
+                        out.gauge_shapes.append(sid)
+                    xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))
+
+    def refine_globally(self) -> None:
+        """All rotations, then all translations and sizes, from every observation at once.
+
+        The incremental placement chains photo to shape to photo, so its errors
+        accumulate along a street of photos. Here (paper eqs. 42 and 46,
+        generalised) every observation counts equally:
+
+        - rotations: ``R_photo = R_rel R_shape^T`` is linear in R_photo and
+          R_shape^T; the least-squares solution (the first shape's rotation held)
+          projected onto rotations is the linear chordal average;
+        - translations: ``R_photo o_shape + t_photo = L_shape origin_rel`` is linear
+          in t and o once rotations and sizes are known; the gauge holds the first
+          shape's origin.
+        """
+        group, rel, size, photo_cluster, out = self.group, self.rel, self.size, self.photo_cluster, self.out
+        s0 = group.shapes[0].id
+        pairs = [(pid, sid) for (pid, sid) in rel if pid in photo_cluster and sid in out.R_shape
+                 and out.cluster_of.get(sid) is not None and sid in {s.id for s in group.shapes}]
+        photos = sorted({p for p, _ in pairs}, key=[p.id for p in group.photos].index)
+        shapes = [s.id for s in group.shapes if s.id != s0 and any(s.id == q for _, q in pairs)]
+        if not pairs or len(pairs) <= len(photos):
+            return  # a tree: nothing to average
+        ip = {p: i for i, p in enumerate(photos)}
+        is_ = {s: len(photos) + i for i, s in enumerate(shapes)}
+        nu = len(photos) + len(shapes)
+        # --- rotations: unknown 3x3 blocks X_j (photos) and Y_s = R_s^T (shapes), column by column
+        rows, cols, vals, rhs = [], [], [], []
+        r = 0
+        for pid, sid in pairs:
+            Rr = rel[(pid, sid)].R
+            for a in range(3):  # X_j[:, c] - Rr Y_s[:, c] = 0  (rows a of the 3-vector equation)
+                rows.append(r)
+                cols.append(ip[pid] * 3 + a)
+                vals.append(1.0)
+                if sid == s0:
+                    rhs.append(Rr[a])  # Y_s0 = I: move Rr I to the right side
+                else:
+                    for b in range(3):
+                        rows.append(r)
+                        cols.append(is_[sid] * 3 + b)
+                        vals.append(-Rr[a, b])
+                    rhs.append(np.zeros(3))
+                r += 1
+        A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, 3 * nu))
+        B = np.array(rhs)  # r x 3: one right-hand side per column of the unknown matrices
+        N = (A.T @ A).tocsc()
+        try:
+            sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ B))
+        except RuntimeError:
+            return
+        for pid in photos:
+            out.R_photo[pid] = nearest_rotation(sol[3 * ip[pid] : 3 * ip[pid] + 3])
+        for sid in shapes:
+            out.R_shape[sid] = nearest_rotation(sol[3 * is_[sid] : 3 * is_[sid] + 3].T)
+        # --- translations, sizes held. With sizes free, this homogeneous least
+        # squares shrinks every size down a chain of photos (errors in variables;
+        # measured: to 1 % of the truth 90 boxes down a street); the sizes from
+        # the triangulation are unbiased.
+        col_t = {p: 3 * i for i, p in enumerate(photos)}
+        col_o = {s: 3 * len(photos) + 3 * i for i, s in enumerate(shapes)}
+        n = 3 * (len(photos) + len(shapes))
+        rows, cols, vals, rhs = [], [], [], []
+        r = 0
+        for pid, sid in pairs:
+            R = out.R_photo[pid]
+            d = rel[(pid, sid)].origin
+            w = 1.0 / size[sid]  # errors relative to the shape's size
+            for a in range(3):
+                rows.append(r)
+                cols.append(col_t[pid] + a)
+                vals.append(w)
+                if sid != s0:
+                    for b in range(3):
+                        rows.append(r)
+                        cols.append(col_o[sid] + b)
+                        vals.append(w * R[a, b])
+                rhs.append(d[a])  # w * size * d
+                r += 1
+        A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, n))
+        N = (A.T @ A).tocsc()
+        try:
+            sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ np.array(rhs)))
+        except RuntimeError:
+            return
+        for pid in photos:
+            out.t_photo[pid] = sol[col_t[pid] : col_t[pid] + 3]
+        for sid in shapes:
+            out.o_shape[sid] = sol[col_o[sid] : col_o[sid] + 3]
 
 
 def _subtree(out: Placement, root: int) -> list[int]:
@@ -364,181 +575,3 @@ def _triangulate(sid, pids, rel, out: Placement):
         return None
     L = float(np.exp(np.mean(np.log(depths))))
     return nearest_rotation(sum(Rs)), o, L
-
-
-def _resolve_scales(problem, group, rel, models, xs, size, photo_cluster, out: Placement) -> None:
-    """Give each rigid cluster its scale, then fix the gauge of the models."""
-    known_anywhere = any(has_known_length(s) for s in group.shapes)
-    clusters = [c for c in out.clusters if not c.merged and c.shapes[0] in {s.id for s in group.shapes}]
-    final_pivot: dict[str, np.ndarray] = {}
-    prov_pivot: dict[str, np.ndarray] = {}
-    factor: dict[int, float] = {}
-    for pid in out.R_photo:
-        if pid in photo_cluster:
-            prov_pivot[pid] = -out.R_photo[pid].T @ out.t_photo[pid]
-    for c in clusters:
-        if c.scale_known:
-            ratios = []
-            for sid in c.shapes:
-                shape = problem.project.shape(sid)
-                if has_known_length(shape):
-                    lengths = models[sid].describe(xs[sid])["lengths"]
-                    ref = reference_length(models[sid], xs[sid])
-                    if shape.kind != "trapezium":
-                        ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
-                    else:
-                        ratios.append(shape.length / size[sid])
-            lam = float(np.exp(np.mean(np.log(ratios))))
-        elif c.parent is None:
-            lam = 1.0
-            if known_anywhere:
-                out.warnings.append(
-                    f"shape {c.shapes[0]!r} (the frame of group {group.index + 1}) is not tied to the known "
-                    "lengths: its size is arbitrary. Mark it in a second photo together with a shape of known size"
-                )
-        else:
-            # Floating: put it at the distance of what its pivot photo already sees.
-            pid = c.pivot
-            R, t = out.R_photo[pid], out.t_photo[pid]
-            mine = [sid for sid in c.shapes if (pid, sid) in rel]
-            others = [o.shape.id for o in problem.observations if o.photo.id == pid and o.shape.id not in c.shapes and o.shape.id in out.R_shape and out.cluster_of[o.shape.id] != c.index]
-            d_mine = np.median([(R @ out.o_shape[s] + t)[2] for s in mine]) if mine else 1.0
-            d_other = np.median([(R @ out.o_shape[s] + t)[2] for s in others]) if others else d_mine
-            lam = float(d_other / d_mine) if d_mine > 0 else 1.0
-            names = ", ".join(repr(s) for s in c.shapes)
-            out.warnings.append(
-                f"shape {names}: its size is not fixed by the photos (seen from one place only); it was placed "
-                f"at the distance of the other shapes in photo {pid!r}. Give it a known length or mark it in a "
-                "second photo"
-            )
-        factor[c.index] = lam
-    # Apply the scales from the root down: each cluster scales about its pivot photo's centre.
-    for c in clusters:
-        lam = factor[c.index]
-        if c.parent is None:
-            centre_prov, centre_final = np.zeros(3), np.zeros(3)
-        else:
-            centre_prov = prov_pivot[c.pivot]
-            centre_final = final_pivot.get(c.pivot, centre_prov)
-        for sid in c.shapes:
-            out.o_shape[sid] = centre_final + lam * (out.o_shape[sid] - centre_prov)
-            size[sid] *= lam
-        for pid, cl in photo_cluster.items():
-            if cl == c.index:
-                C = prov_pivot[pid]
-                Cf = centre_final + lam * (C - centre_prov)
-                final_pivot[pid] = Cf
-                out.t_photo[pid] = -out.R_photo[pid] @ Cf
-    _refine_globally(group, rel, size, photo_cluster, out)
-    # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
-    for c in clusters:
-        for n, sid in enumerate(c.shapes):
-            model = models[sid]
-            x_unit = xs[sid]
-            if isinstance(model, BoxModel):
-                form = model.describe(x_unit)
-                lengths = {k: v * size[sid] / form["lengths"]["a"] for k, v in form["lengths"].items()}
-                for name in "abc":
-                    if model.len.is_fixed(name):
-                        lengths[name] = model.len.coef[name] * model.len.fixed[model.len.cls[name]]
-                angles = {k: math.radians(v) for k, v in form["angles_deg"].items()}
-                if n == 0 and not c.scale_known and model.scale_is_free():
-                    model.fix_scale(lengths["a"])
-                    out.gauge_shapes.append(sid)
-                xs[sid] = model.set_values(lengths, angles, model.hand)
-            else:
-                inv = model.describe(x_unit)["invariants"]
-                L = size[sid] if model.scale_is_free() else model.scale_fixed
-                if n == 0 and not c.scale_known and model.scale_is_free():
-                    model.fix_scale(L)
-                    out.gauge_shapes.append(sid)
-                xs[sid] = model.set_values(L, inv["t"], math.radians(inv["angle_deg"]))
-
-
-def _refine_globally(group, rel, size, photo_cluster, out: Placement) -> None:
-    """All rotations, then all translations and sizes, from every observation at once.
-
-    The incremental placement chains photo to shape to photo, so its errors
-    accumulate along a street of photos. Here (paper eqs. 42 and 46,
-    generalised) every observation counts equally:
-
-    - rotations: ``R_photo = R_rel R_shape^T`` is linear in R_photo and
-      R_shape^T; the least-squares solution (the first shape's rotation held)
-      projected onto rotations is the linear chordal average;
-    - translations: ``R_photo o_shape + t_photo = L_shape origin_rel`` is linear
-      in t and o once rotations and sizes are known; the gauge holds the first
-      shape's origin.
-    """
-    s0 = group.shapes[0].id
-    pairs = [(pid, sid) for (pid, sid) in rel if pid in photo_cluster and sid in out.R_shape
-             and out.cluster_of.get(sid) is not None and sid in {s.id for s in group.shapes}]
-    photos = sorted({p for p, _ in pairs}, key=[p.id for p in group.photos].index)
-    shapes = [s.id for s in group.shapes if s.id != s0 and any(s.id == q for _, q in pairs)]
-    if not pairs or len(pairs) <= len(photos):
-        return  # a tree: nothing to average
-    ip = {p: i for i, p in enumerate(photos)}
-    is_ = {s: len(photos) + i for i, s in enumerate(shapes)}
-    nu = len(photos) + len(shapes)
-    # --- rotations: unknown 3x3 blocks X_j (photos) and Y_s = R_s^T (shapes), column by column
-    rows, cols, vals, rhs = [], [], [], []
-    r = 0
-    for pid, sid in pairs:
-        Rr = rel[(pid, sid)].R
-        for a in range(3):  # X_j[:, c] - Rr Y_s[:, c] = 0  (rows a of the 3-vector equation)
-            rows.append(r)
-            cols.append(ip[pid] * 3 + a)
-            vals.append(1.0)
-            if sid == s0:
-                rhs.append(Rr[a])  # Y_s0 = I: move Rr I to the right side
-            else:
-                for b in range(3):
-                    rows.append(r)
-                    cols.append(is_[sid] * 3 + b)
-                    vals.append(-Rr[a, b])
-                rhs.append(np.zeros(3))
-            r += 1
-    A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, 3 * nu))
-    B = np.array(rhs)  # r x 3: one right-hand side per column of the unknown matrices
-    N = (A.T @ A).tocsc()
-    try:
-        sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ B))
-    except RuntimeError:
-        return
-    for pid in photos:
-        out.R_photo[pid] = nearest_rotation(sol[3 * ip[pid] : 3 * ip[pid] + 3])
-    for sid in shapes:
-        out.R_shape[sid] = nearest_rotation(sol[3 * is_[sid] : 3 * is_[sid] + 3].T)
-    # --- translations, sizes held. With sizes free, this homogeneous least
-    # squares shrinks every size down a chain of photos (errors in variables;
-    # measured: to 1 % of the truth 90 boxes down a street); the sizes from
-    # the triangulation are unbiased.
-    col_t = {p: 3 * i for i, p in enumerate(photos)}
-    col_o = {s: 3 * len(photos) + 3 * i for i, s in enumerate(shapes)}
-    n = 3 * (len(photos) + len(shapes))
-    rows, cols, vals, rhs = [], [], [], []
-    r = 0
-    for pid, sid in pairs:
-        R = out.R_photo[pid]
-        d = rel[(pid, sid)].origin
-        w = 1.0 / size[sid]  # errors relative to the shape's size
-        for a in range(3):
-            rows.append(r)
-            cols.append(col_t[pid] + a)
-            vals.append(w)
-            if sid != s0:
-                for b in range(3):
-                    rows.append(r)
-                    cols.append(col_o[sid] + b)
-                    vals.append(w * R[a, b])
-            rhs.append(d[a])  # w * size * d
-            r += 1
-    A = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(r, n))
-    N = (A.T @ A).tocsc()
-    try:
-        sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ np.array(rhs)))
-    except RuntimeError:
-        return
-    for pid in photos:
-        out.t_photo[pid] = sol[col_t[pid] : col_t[pid] + 3]
-    for sid in shapes:
-        out.o_shape[sid] = sol[col_o[sid] : col_o[sid] + 3]

@@ -139,11 +139,11 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             x = _turn_negative_focal(bundle, x)
             _check_solution(bundle, x)
     for attempt in range(2):
-        result, J = _result(bundle, x, method, list(warnings), iterations, sigma_px)
+        result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
         if refine:
             try:
-                cov = _covariance(bundle, J)
+                cov = _covariance(bundle, _jacobian(bundle, x))
             except SingularNormalMatrix as e:
                 misfit = checks.fit_quality(result, _marking_sigma(problem, sigma_px))
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
@@ -637,8 +637,20 @@ def marking_sigma(rss: float, dof: int, prior_px: float, given_px: float | None 
     return float(math.sqrt((PRIOR_DOF * prior_px**2 + rss) / (PRIOR_DOF + dof))), "prior+residuals"
 
 
+def _jacobian(bundle: Bundle, x: np.ndarray):
+    """The residuals' Jacobian at x (None when nothing is free)."""
+    return bundle.jacobian(x) if bundle.layout.n else None
+
+
 def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int,
             sigma_px: float | None = None):
+    """(:func:`_summary`, :func:`_jacobian`): the pair bench/speed.py times."""
+    return _summary(bundle, x, method, warnings, iterations, sigma_px), _jacobian(bundle, x)
+
+
+def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int,
+             sigma_px: float | None = None) -> Result:
+    """The Result at x: cameras, shapes, residuals and the marking noise they imply."""
     L = bundle.layout
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
@@ -712,8 +724,7 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
         iterations=iterations,
         groups=groups,
     )
-    J = bundle.jacobian(x) if L.n else None
-    return result, J
+    return result
 
 
 def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, result: Result) -> None:
