@@ -42,12 +42,16 @@ DEFAULT_SENSOR_WIDTH = 36.0
 
 
 
-@dataclass
+@dataclass(kw_only=True)
 class BlenderCamera:
-    """The Blender settings that reproduce one photo's camera.
+    """One Blender camera with the render settings it is seen through: the
+    settings that reproduce a photo's camera (:func:`blender_camera_from_opencv`),
+    or those the marking tool's camera view depends on (read from the scene).
 
     ``matrix_world`` is a 4x4 numpy array (assign it with
-    ``mathutils.Matrix(m.tolist())``); lengths in the world's units.
+    ``mathutils.Matrix(m.tolist())``); lengths in the world's units. It is
+    None where only the view matters (the camera view's frame does not depend
+    on where the camera stands).
     """
 
     lens: float  # mm
@@ -55,12 +59,12 @@ class BlenderCamera:
     sensor_fit: str  # always "HORIZONTAL" when made by blender_camera_from_opencv
     shift_x: float
     shift_y: float
-    pixel_aspect_x: float
-    pixel_aspect_y: float
-    resolution_x: int
+    resolution_x: int  # scene.render.resolution_x (the percentage does not matter)
     resolution_y: int
-    matrix_world: np.ndarray  # 4x4
+    pixel_aspect_x: float = 1.0
+    pixel_aspect_y: float = 1.0
     sensor_height: float = 24.0  # unused with HORIZONTAL fit, kept for round trips
+    matrix_world: np.ndarray | None = None  # 4x4
     skew_dropped_px: float = 0.0  # largest image shift caused by ignoring K's skew
 
 
@@ -241,6 +245,8 @@ def opencv_from_blender_camera(cam: BlenderCamera) -> tuple[np.ndarray, np.ndarr
         resolution_x=cam.resolution_x,
         resolution_y=cam.resolution_y,
     )
+    if cam.matrix_world is None:
+        raise ValueError("the camera has no matrix_world: give its pose to get (K, R, t)")
     R, t = pose_from_matrix_world(cam.matrix_world)
     return K, R, t
 

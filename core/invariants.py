@@ -62,19 +62,6 @@ def planar_view(m: np.ndarray, r: float) -> PlanarView | None:
     return PlanarView(scaled=s[:, None] * m)
 
 
-def trapezium_invariants(omega: np.ndarray, view: PlanarView) -> tuple[float, float]:
-    """The similarity invariants t = |X1X3|/|X1X2| and theta (degrees) from omega.
-
-    Eqs. (4) and (5) of the paper, with the erratum of eq. (5) corrected: the
-    angle is between X1->X3 and X1->X2, so the second factor is (q2 m2 - q1 m1).
-    """
-    a, b = view.v13, view.v12
-    aa, bb, ab = a @ omega @ a, b @ omega @ b, a @ omega @ b
-    t = float(np.sqrt(aa / bb))
-    cos = ab / np.sqrt(aa * bb)
-    return t, float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
-
-
 # --------------------------------------------------------------------------- boxes
 
 
@@ -125,21 +112,21 @@ def box_view_dlt(labels: list[str], m: np.ndarray, where: str = "box") -> BoxVie
 COHEMLINE_LABELS = ("000", "100", "010", "110", "001", "101")
 
 
-def cohemline_M(m: np.ndarray, r1: float = 1.0, r2: float = 1.0) -> np.ndarray:
+def _cohemline_qs(m: np.ndarray) -> np.ndarray:
+    """q1, q2, q3, q5, q6 of the least-squares system (9)-(10), from X1..X6 (6 x 3 homogeneous)."""
+    z = np.zeros(3)
+    A = np.vstack([np.column_stack([-m[0], m[1], m[2], z, z]), np.column_stack([z, z, m[2], -m[4], m[5]])])
+    return np.linalg.lstsq(A, np.concatenate([m[3], m[3]]), rcond=None)[0]
+
+
+def cohemline_M(m: np.ndarray, r1: float = 1.0, r2: float = 1.0, qs: np.ndarray | None = None) -> np.ndarray:
     """M(r1, r2) of eq. (13) from the six points X1..X6 (6 x 3 homogeneous).
 
-    q1, q2, q3, q5, q6 come from the least-squares system (9)-(10). The
-    columns are the images of X2 - X1, X3 - X1 and X5 - X1, up to one common
-    factor; for a parallelepiped (r1 = r2 = 1) they are the edges a, b, c.
+    The columns are the images of X2 - X1, X3 - X1 and X5 - X1, up to one
+    common factor; for a parallelepiped (r1 = r2 = 1) they are the edges a,
+    b, c. ``qs``: the system's solution if already at hand.
     """
-    z = np.zeros(3)
-    A = np.vstack(
-        [
-            np.column_stack([-m[0], m[1], m[2], z, z]),
-            np.column_stack([z, z, m[2], -m[4], m[5]]),
-        ]
-    )
-    q1, q2, q3, q5, _q6 = np.linalg.lstsq(A, np.concatenate([m[3], m[3]]), rcond=None)[0]
+    q1, q2, q3, q5, _q6 = _cohemline_qs(m) if qs is None else qs
     return np.column_stack([q2 * m[1] - q1 * m[0], r1 * q3 * m[2] - q1 * m[0], r2 * q5 * m[4] - q1 * m[0]]) / r1
 
 
@@ -150,13 +137,12 @@ def cohemline_view(m: np.ndarray, r1: float, r2: float) -> BoxView | None:
     K^-1 m1 with one depth alpha4 > 0, so P plays the role of a box's. None
     when a depth would be negative (corners in the wrong order, wrong r1, r2).
     """
-    z = np.zeros(3)
-    A = np.vstack([np.column_stack([-m[0], m[1], m[2], z, z]), np.column_stack([z, z, m[2], -m[4], m[5]])])
-    q1, q2, q3, q5, q6 = np.linalg.lstsq(A, np.concatenate([m[3], m[3]]), rcond=None)[0]
+    qs = _cohemline_qs(m)
+    q1, q2, q3, q5, q6 = qs
     depths = np.array([q1 / r1, q2 / r1, q3, 1.0, r2 * q5 / r1, r2 * q6 / r1])  # of X1..X6, times alpha4
     if np.any(depths <= 0):
         return None
-    M = np.column_stack([q2 * m[1] - q1 * m[0], r1 * q3 * m[2] - q1 * m[0], r2 * q5 * m[4] - q1 * m[0]]) / r1
+    M = cohemline_M(m, r1, r2, qs)
     return BoxView(P=np.column_stack([M, q1 * m[0] / r1]))
 
 

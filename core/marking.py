@@ -25,14 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera_conversion import blender_viewplane
+from .camera_conversion import BlenderCamera, blender_viewplane
 from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS
 from .geometry import dlt
 from .project_model import BOX_FACES, trapezium_from_cyclic
-
-#: ``RV3D_CAMZOOM_MIN`` / ``RV3D_CAMZOOM_MAX`` (Blender's limits for view_camera_zoom).
-CAMZOOM_MIN = -30.0
-CAMZOOM_MAX = 600.0
 
 #: The twelve edges of a box, as pairs of corner labels.
 BOX_EDGES = tuple(
@@ -79,28 +75,17 @@ def zoom_from_fac(fac: float) -> float:
     return (math.sqrt(4.0 * fac) - math.sqrt(2.0)) * 50.0
 
 
-@dataclass
-class CameraSettings:
-    """What of a Blender camera and the scene's render settings the camera view depends on."""
-
-    lens: float
-    sensor_width: float
-    sensor_height: float
-    sensor_fit: str
-    shift_x: float
-    shift_y: float
-    resolution_x: int  # scene.render.resolution_x (the percentage does not matter)
-    resolution_y: int
-    pixel_aspect_x: float = 1.0
-    pixel_aspect_y: float = 1.0
+#: The camera view depends on a Blender camera and the scene's render settings:
+#: :class:`~.camera_conversion.BlenderCamera` without its pose (the name the add-on uses).
+CameraSettings = BlenderCamera
 
 
-def render_aspect(cam: CameraSettings) -> float:
+def render_aspect(cam: BlenderCamera) -> float:
     """Height / width of the rendered frame, pixel aspect included (Blender 5.3's ``aspect_override``)."""
     return (cam.resolution_y * cam.pixel_aspect_y) / (cam.resolution_x * cam.pixel_aspect_x)
 
 
-def camera_border(cam: CameraSettings, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0),
+def camera_border(cam: BlenderCamera, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0),
                   fit_render_aspect: bool = False):
     """The camera frame in region pixels: ``(xmin, ymin, xmax, ymax)``.
 

@@ -22,25 +22,9 @@ from .jsonio import (
     read_text_file,
     write_json_atomic,
 )
-from .project_model import (
-    BOX_ANGLES,
-    BOX_FACES,
-    BOX_LENGTHS,
-    BOX_RATIOS,
-    DEFAULT_MARKING_SIGMA_PX,
-    MARKING_SIGMA_RANGE,
-    MIN_SEPARATION_PX,
-    SHAPE_KINDS,
-    CameraBody,
-    CoHemline,
-    Parallelepiped,
-    Photo,
-    Project,
-    Shape,
-    Trapezium,
-    trapezium_from_cyclic,
-    trapezium_to_cyclic,
-)
+from .project_model import BOX_ANGLES, BOX_FACES, BOX_LENGTHS, BOX_RATIOS, DEFAULT_MARKING_SIGMA_PX, MARKING_SIGMA_RANGE
+from .project_model import MIN_SEPARATION_PX, SHAPE_KINDS, CameraBody, CoHemline, Parallelepiped, Photo, Project
+from .project_model import Shape, Trapezium, trapezium_from_cyclic, trapezium_to_cyclic
 from .project_reader import MAX_IMAGE_PX, MAX_PRIOR, load_project, parse_project, parse_project_text
 from .project_writer import project_to_dict, save_project
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .conventions import BOX_LABELS
+from .geometry import project
 from .problem import group_structure
 from .project_model import BOX_FACES, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
 
@@ -172,10 +173,7 @@ class Scene:
         return next(b for b in self.bodies if b.id == id)
 
     def pixels(self, photo: SynPhoto, X: np.ndarray) -> np.ndarray:
-        K = self.body(photo.body).K
-        x = X @ photo.R.T + photo.t
-        uvw = x @ K.T
-        return uvw[:, :2] / uvw[:, 2:3]
+        return project(self.body(photo.body).K, photo.R, photo.t, X)
 
     def frames(self, photo: SynPhoto, points: np.ndarray, margin: float, shapes=None) -> bool:
         """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo,

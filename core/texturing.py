@@ -507,16 +507,6 @@ def projection_constants(K, size) -> dict[str, float]:
     }
 
 
-def texture_uv(K, size, x_blender_cam) -> np.ndarray:
-    """The shader's (U, V) for points in Blender camera-local coordinates (... x 3): the
-    node tree's arithmetic, for tests."""
-    c = projection_constants(K, size)
-    x = np.asarray(x_blender_cam, float)
-    xp = x[..., 0] / -x[..., 2]
-    yp = x[..., 1] / x[..., 2]
-    return np.stack([xp * c["u_x"] + (yp * c["u_y"] + c["u_c"]), yp * c["v_y"] + c["v_c"]], axis=-1)
-
-
 # --------------------------------------------------------------------------- baking
 
 

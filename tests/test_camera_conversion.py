@@ -129,3 +129,19 @@ def test_imports_no_blender():
 
     code = "import sys, trapeze.core.camera_conversion, trapeze.core.marking; " "assert 'bpy' not in sys.modules and 'mathutils' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_one_camera_dataclass_for_the_conversion_and_the_marking_view():
+    """The marking tool's camera view reads the same dataclass the conversion writes."""
+    from trapeze.core import marking
+
+    assert marking.CameraSettings is cc.BlenderCamera
+    K = np.array([[1100.0, 0.0, 530.0], [0.0, 1177.0, 371.0], [0.0, 0.0, 1.0]])
+    bc = cc.blender_camera_from_opencv(K, np.eye(3), np.zeros(3), (1024, 768))
+    # fv / fu = 1.07 makes the pixels 1.07 times wider than tall: the frame is 768 / (1024 * 1.07) high per width
+    assert marking.render_aspect(bc) == pytest.approx(768 / (1024 * 1177.0 / 1100.0), rel=1e-12)
+    view_only = cc.BlenderCamera(lens=35.0, sensor_width=36.0, sensor_fit="HORIZONTAL", shift_x=0.0, shift_y=0.0,
+                                 resolution_x=1024, resolution_y=768)
+    assert view_only.matrix_world is None and view_only.pixel_aspect_x == view_only.pixel_aspect_y == 1.0
+    with pytest.raises(ValueError, match="matrix_world"):
+        cc.opencv_from_blender_camera(view_only)

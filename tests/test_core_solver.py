@@ -15,7 +15,7 @@ import pytest
 from trapeze import core
 from trapeze.core import synthetic as syn
 from trapeze.core.geometry import normalizer, omega_from_K
-from trapeze.core.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view, trapezium_invariants
+from trapeze.core.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view
 from trapeze.core.problem import build_problem
 
 EXACT = 1e-6
@@ -37,6 +37,21 @@ def assert_matches_truth(result, truth, tol=EXACT, shapes=True):
 
 
 # --------------------------------------------------------------------------- 1. trapezia (§1.2, §2.1)
+
+
+def trapezium_invariants(omega: np.ndarray, view) -> tuple[float, float]:
+    """The paper's similarity invariants t = |X1X3|/|X1X2| and theta (degrees) from omega.
+
+    Eqs. (4) and (5), with the erratum of eq. (5) corrected: the angle is
+    between X1->X3 and X1->X2, so the second factor is (q2 m2 - q1 m1). The
+    solver reaches t and theta through the poses; this is the paper's route,
+    an independent check of the same invariants.
+    """
+    a, b = view.v13, view.v12
+    aa, bb, ab = a @ omega @ a, b @ omega @ b, a @ omega @ b
+    t = float(np.sqrt(aa / bb))
+    cos = ab / np.sqrt(aa * bb)
+    return t, float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
 
 
 def test_trapezium_invariants_from_omega_use_the_corrected_eq_5():

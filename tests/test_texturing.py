@@ -82,6 +82,16 @@ def test_meshes_from_result_follow_the_result():
 # --------------------------------------------------------------------------- the shader's projection
 
 
+def texture_uv(K, size, x_blender_cam) -> np.ndarray:
+    """The shader's (U, V) for points in Blender camera-local coordinates (... x 3): the
+    add-on's node tree's arithmetic on :func:`texturing.projection_constants`, restated."""
+    c = tx.projection_constants(K, size)
+    x = np.asarray(x_blender_cam, float)
+    xp = x[..., 0] / -x[..., 2]
+    yp = x[..., 1] / x[..., 2]
+    return np.stack([xp * c["u_x"] + (yp * c["u_y"] + c["u_c"]), yp * c["v_y"] + c["v_c"]], axis=-1)
+
+
 @pytest.mark.parametrize(
     "K,size",
     [
@@ -100,7 +110,7 @@ def test_texture_uv_is_the_blender_cameras_pixel(K, size):
     uv_px = cc.project_blender(bc, X)  # Blender's route: matrix_world + view plane
     M = np.linalg.inv(bc.matrix_world)
     local = X @ M[:3, :3].T + M[:3, 3]  # what the Texture Coordinate node's Object output gives
-    UV = tx.texture_uv(K, size, local)
+    UV = texture_uv(K, size, local)
     W, H = size
     assert np.allclose(UV[:, 0] * W, uv_px[:, 0], atol=1e-8)
     assert np.allclose((1 - UV[:, 1]) * H, uv_px[:, 1], atol=1e-8)
@@ -111,7 +121,7 @@ def test_texture_uv_keeps_skew():
     K = np.array([[900.0, 12.0, 500.0], [0.0, 910.0, 380.0], [0, 0, 1]])
     x_cv = np.array([[0.3, -0.2, 4.0], [-1.0, 0.5, 6.0]])
     local = x_cv * np.array([1.0, -1.0, -1.0])  # OpenCV camera axes -> Blender camera's
-    UV = tx.texture_uv(K, (1000, 760), local)
+    UV = texture_uv(K, (1000, 760), local)
     uvw = x_cv @ K.T
     assert np.allclose(UV[:, 0] * 1000, uvw[:, 0] / uvw[:, 2])
     assert np.allclose((1 - UV[:, 1]) * 760, uvw[:, 1] / uvw[:, 2])
