@@ -1,0 +1,94 @@
+"""Meshes of the solved shapes (numpy only); see :mod:`.texturing` for the conventions.
+
+Meshes
+------
+:func:`box_mesh`: 8 vertices, vertex ``i + 2j + 4k`` at corner ``"ijk"``, six
+quads wound so that their normals point out of the box (whichever the
+handedness of the edges a, b, c). :func:`trapezium_mesh`: one quad with the
+vertices X1, X2, X4, X3 (cyclic order round the shape), seen from both sides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import BOX_LABELS
+
+
+#: The six box faces as corner labels, wound so that the normal points OUT of
+#: a box whose edges (a, b, c) are right-handed (det [a b c] > 0); for a
+#: left-handed box :func:`box_mesh` reverses them.
+BOX_QUADS = {
+    "k0": ("000", "010", "110", "100"),  # face ab at the origin (bottom of a box standing on the ground)
+    "k1": ("001", "101", "111", "011"),  # face ab opposite (top)
+    "j0": ("000", "100", "101", "001"),  # face ac at the origin
+    "j1": ("010", "011", "111", "110"),
+    "i0": ("000", "001", "011", "010"),  # face bc at the origin
+    "i1": ("100", "110", "111", "101"),
+}
+
+
+def vertex_index(label: str) -> int:
+    """Mesh vertex of box corner ``"ijk"``: ``i + 2j + 4k``."""
+    return int(label[0]) + 2 * int(label[1]) + 4 * int(label[2])
+
+
+@dataclass
+class Mesh:
+    """One shape as a polygon mesh: ``vertices`` (N x 3, world), ``faces`` (index tuples)."""
+
+    id: str
+    kind: str  # "parallelepiped" | "trapezium"
+    vertices: np.ndarray
+    faces: tuple[tuple[int, ...], ...]
+    face_names: tuple[str, ...]
+    two_sided: bool = False  # a lone quad is seen from both sides
+    group: int = 0
+
+    def face_points(self, f: int) -> np.ndarray:
+        return self.vertices[list(self.faces[f])]
+
+    def normal(self, f: int) -> np.ndarray:
+        """Unit normal of face f (Newell's method: right for any planar polygon, by its winding)."""
+        return polygon_normal(self.face_points(f))
+
+
+def polygon_normal(P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, float)
+    n = np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+    norm = np.linalg.norm(n)
+    return n / norm if norm > 0 else n
+
+
+def box_mesh(sid: str, corners, group: int = 0) -> Mesh:
+    """The box of corners ``{"ijk": xyz}`` (all eight): vertex ``i + 2j + 4k`` at ``"ijk"``,
+    six quads with outward normals."""
+    V = np.zeros((8, 3))
+    for lab in BOX_LABELS:
+        V[vertex_index(lab)] = np.asarray(corners[lab], float)
+    a, b, c = V[1] - V[0], V[2] - V[0], V[4] - V[0]
+    right_handed = np.linalg.det(np.array([a, b, c])) > 0
+    faces = []
+    for labels in BOX_QUADS.values():
+        idx = tuple(vertex_index(lab) for lab in labels)
+        faces.append(idx if right_handed else idx[::-1])
+    return Mesh(sid, "parallelepiped", V, tuple(faces), tuple(BOX_QUADS), two_sided=False, group=group)
+
+
+def trapezium_mesh(sid: str, corners, group: int = 0) -> Mesh:
+    """The trapezium of corners X1..X4 (4 x 3) as one quad X1, X2, X4, X3."""
+    X = np.asarray(corners, float).reshape(4, 3)
+    return Mesh(sid, "trapezium", X[[0, 1, 3, 2]].copy(), ((0, 1, 2, 3),), ("quad",), two_sided=True, group=group)
+
+
+def meshes_from_result(result) -> list[Mesh]:
+    """A :class:`Mesh` for every shape of a ``core.Result`` (in the result's order)."""
+    out = []
+    for sid, s in result.shapes.items():
+        if s.kind == "parallelepiped":
+            out.append(box_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
+        else:
+            out.append(trapezium_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
+    return out

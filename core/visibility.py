@@ -1,0 +1,471 @@
+"""Which photo sees which face of which mesh, and which photo textures it (numpy only).
+
+Which photo textures a face (:func:`assign_faces`)
+--------------------------------------------------
+Each face is sampled on an ``n x n`` grid. For each photo (camera centre C),
+a sample counts as *seen* when the face is turned towards C, the sample is in
+front of the camera and inside the image, and the segment from C to it
+crosses no face of another shape of the same group (shapes of one group share
+a frame; a photo never textures another group's shapes). Samples of a box face
+that lie inside another box of the group, or touch it (within
+``CONTACT_TOLERANCE`` of its shortest edge), are seen from nowhere and left
+out altogether: a frieze whose box reaches into the wall it hangs on is judged
+by its part outside the wall, not called hidden by the wall. From those samples:
+
+- ``area_px``: the image area (pixels^2) the seen part covers, the sum over
+  samples of ``w_s fu fv |n . (X_s - C)| / z_s^3`` (the projection's area
+  element on the face's plane: closer and more frontal is larger);
+- ``cos``: the cosine between the face normal and the direction to C at the
+  face centre (frontal is 1, grazing 0);
+- ``hidden``: the fraction of the face's in-frame area that another shape
+  hides from C.
+
+``score = area_px * cos * exp(-40 hidden)``; the face takes the usable photo
+(one whose image could be loaded) of highest score among those that see at
+least ``min_area_px`` of it, hide at most half of it and are not more than
+about 87 degrees off its normal; none (the neutral material) when no photo
+qualifies. The exponential makes a photo that sees a face partly through
+another shape lose to one that sees it whole unless the first is far better
+(1 % hidden costs a third of the score, 5 % six sevenths): a face textured
+from a photo in which it is partly hidden shows the hiding shape painted on
+it. Hidden slivers are found by the sampling (16 x 16 by default, so down
+to about a 250th of a face). Parts of a face
+outside the chosen photo's frame stay neutral (per pixel, in the material).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .meshes import Mesh
+
+
+#: How hard a photo that sees a face partly through another shape is marked down:
+#: its score is multiplied by ``exp(-HIDDEN_PENALTY * hidden)`` (1 % hidden: x 0.67,
+#: 5 %: x 0.14, 10 %: x 0.02).
+HIDDEN_PENALTY = 40.0
+
+#: A box face's point closer to another box than this fraction of that box's shortest edge (or inside
+#: it) is in contact with it: no photo can see it, so it is left out of the face's visible area and
+#: of its hidden fraction (solved boxes that rest on each other touch only up to the solve's error).
+CONTACT_TOLERANCE = 0.01
+
+
+# --------------------------------------------------------------------------- views
+
+
+@dataclass
+class View:
+    """A solved photo: intrinsics K, pose (R, t), image ``size = (W, H)``.
+
+    ``usable`` is False for a photo whose image could not be loaded: it is
+    still an occluder-free viewpoint, but it textures nothing.
+    """
+
+    id: str
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    size: tuple[int, int]
+    group: int = 0
+    usable: bool = True
+
+    @property
+    def center(self) -> np.ndarray:
+        return -np.asarray(self.R, float).T @ np.asarray(self.t, float)
+
+    def camera_points(self, X: np.ndarray) -> np.ndarray:
+        return np.asarray(X, float) @ np.asarray(self.R, float).T + np.asarray(self.t, float)
+
+    def project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels ... x 2, depth z ...) of world points ``X`` (... x 3)."""
+        x = self.camera_points(X)
+        z = x[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uvw = x @ np.asarray(self.K, float).T
+            uv = uvw[..., :2] / uvw[..., 2:3]
+        return uv, z
+
+
+def views_from_result(result, project, usable=None) -> list[View]:
+    """A :class:`View` for every solved photo (``usable``: photo id -> bool, default all)."""
+    out = []
+    for p in project.photos:
+        pr = result.photos.get(p.id)
+        if pr is None:
+            continue
+        ok = True if usable is None else bool(usable.get(p.id, False))
+        out.append(View(p.id, np.asarray(pr.K, float), np.asarray(pr.R, float), np.asarray(pr.t, float),
+                        tuple(p.size), group=int(getattr(pr, "group", 0)), usable=ok))
+    return out
+
+
+# --------------------------------------------------------------------------- sampling and rays
+
+
+def quad_samples(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points (n*n x 3) at the cell centres of a bilinear n x n grid on quad P (4 x 3, cyclic),
+    and the area each stands for (n*n,; they sum to the quad's area for a planar quad)."""
+    P = np.asarray(P, float)
+    g = (np.arange(n) + 0.5) / n
+    u, v = np.meshgrid(g, g, indexing="ij")
+    u, v = u.ravel()[:, None], v.ravel()[:, None]
+    X = (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3]
+    du = (1 - v) * (P[1] - P[0]) + v * (P[2] - P[3])
+    dv = (1 - u) * (P[3] - P[0]) + u * (P[2] - P[1])
+    w = np.linalg.norm(np.cross(du, dv), axis=1) / (n * n)
+    return X, w
+
+
+def mesh_triangles(meshes) -> tuple[np.ndarray, np.ndarray]:
+    """All faces as triangles (T x 3 x 3, fan from the first vertex) and the mesh index of each."""
+    tris, owner = [], []
+    for m_i, m in enumerate(meshes):
+        for f in m.faces:
+            P = m.vertices[list(f)]
+            for k in range(1, len(f) - 1):
+                tris.append([P[0], P[k], P[k + 1]])
+                owner.append(m_i)
+    if not tris:
+        return np.zeros((0, 3, 3)), np.zeros(0, int)
+    return np.array(tris, float), np.array(owner, int)
+
+
+def _ray_triangle_chunks(origin, directions, tri):
+    """Möller-Trumbore for rays ``origin + s d`` against triangles, in chunks of rays.
+
+    Yields (first ray index, d, hit mask, s) per chunk; ``hit`` (p x T) says the
+    ray crosses the triangle's interior, ``s`` (p x T) where along the ray.
+    Chunks keep the p x T arrays small.
+    """
+    e1 = tri[:, 1] - tri[:, 0]  # T x 3
+    e2 = tri[:, 2] - tri[:, 0]
+    s0 = origin - tri[:, 0]  # T x 3
+    q = np.cross(s0, e1)  # T x 3 (independent of the ray)
+    step = max(1, 200_000 // len(tri))
+    for lo in range(0, len(directions), step):
+        d = directions[lo:lo + step]  # p x 3
+        pvec = np.cross(d[:, None, :], e2[None, :, :])  # p x T x 3
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok, 1.0 / det, 0.0)
+            u = np.einsum("ptk,tk->pt", pvec, s0) * inv
+            v = np.einsum("pk,tk->pt", d, q) * inv
+            tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
+        yield lo, d, ok & (u >= 0) & (v >= 0) & (u + v <= 1), tt
+
+
+def ray_hits(origin, targets, triangles, t_max=1.0 - 1e-4, t_min=1e-6) -> np.ndarray:
+    """For segments ``origin + s (target - origin)``: does any triangle cross them at
+    ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, vectorised over P x T.
+
+    ``t_max`` just under 1 lets a point on a face not be hidden by the face
+    itself or by a coplanar shape lying on it (a window on a wall).
+    """
+    O = np.asarray(origin, float)
+    Tp = np.asarray(targets, float).reshape(-1, 3)
+    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
+    hit = np.zeros(len(Tp), bool)
+    if len(Tp) == 0 or len(tri) == 0:
+        return hit
+    for lo, d, good, tt in _ray_triangle_chunks(O, Tp - O, tri):
+        hit[lo:lo + len(d)] = (good & (tt > t_min) & (tt < t_max)).any(axis=1)
+    return hit
+
+
+def first_hits(origin, directions, triangles, cull=None) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest triangle (index, or -1) and ray parameter along each ray ``origin + s d``.
+
+    ``cull`` (T,) bool: triangles seen from behind (winding clockwise from the
+    origin) are skipped where it is True - the faces of a closed mesh, so a
+    ray through an edge lands on the face turned towards it.
+    """
+    O = np.asarray(origin, float)
+    Dall = np.asarray(directions, float).reshape(-1, 3)
+    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
+    best = np.full(len(Dall), -1, int)
+    best_t = np.full(len(Dall), np.inf)
+    if len(tri) == 0:
+        return best, best_t
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    for lo, d, good, tt in _ray_triangle_chunks(O, Dall, tri):
+        good = good & (tt > 1e-9)
+        if cull is not None:
+            # d . (e1 x e2) > 0 when the ray meets the triangle's back
+            back = np.einsum("pk,tk->pt", d, normal) > 0
+            good &= ~(back & np.asarray(cull, bool)[None, :])
+        tt = np.where(good, tt, np.inf)
+        k = np.argmin(tt, axis=1)
+        kt = tt[np.arange(len(d)), k]
+        best[lo:lo + len(d)] = np.where(np.isfinite(kt), k, -1)
+        best_t[lo:lo + len(d)] = kt
+    return best, best_t
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+@dataclass
+class FaceView:
+    """How one photo sees one face (see the module docstring)."""
+
+    area_px: float
+    cos: float
+    hidden: float
+    in_frame: float  # fraction of the face's area inside the photo's frame, in front of the camera
+    facing: bool
+
+    @property
+    def score(self) -> float:
+        return self.area_px * max(self.cos, 0.0) * float(np.exp(-HIDDEN_PENALTY * self.hidden))
+
+
+@dataclass
+class Assignment:
+    """Per mesh id: per face, the photo id that textures it (None: neutral)."""
+
+    photos: dict[str, list[str | None]]
+    scores: dict[str, list[dict[str, FaceView]]] = field(default_factory=dict)
+
+    def used_photos(self) -> list[str]:
+        seen: list[str] = []
+        for faces in self.photos.values():
+            for p in faces:
+                if p is not None and p not in seen:
+                    seen.append(p)
+        return seen
+
+
+def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
+    """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group."""
+    out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
+    groups = sorted({m.group for m in meshes})
+    for g in groups:
+        gm = [m for m in meshes if m.group == g]
+        tris, owner = mesh_triangles(gm)
+        # samples of every face of the group, once
+        face_list = []  # (mesh index in gm, face index, X, w, normal, centre, a corner)
+        solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
+        solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
+        for mi, m in enumerate(gm):
+            for fi in range(len(m.faces)):
+                P = m.face_points(fi)
+                X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
+                # Samples inside (or touching) another box of the group are seen from nowhere: they do not
+                # count towards the face, so a cornice resting on a building is textured where it overhangs.
+                # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
+                if not m.two_sided:
+                    lo, hi = X.min(axis=0), X.max(axis=0)
+                    near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
+                    w = np.where(_buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
+                face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
+        for v in views:
+            if v.group != g:
+                continue
+            C = v.center
+            K = np.asarray(v.K, float)
+            W, H = v.size
+            jac = abs(K[0, 0] * K[1, 1])
+            tri_box = _image_boxes(v, tris)
+            for mi, fi, X, w, n, centre, P0 in face_list:
+                m = gm[mi]
+                side = float(n @ (C - P0))
+                facing = side > 0 or (m.two_sided and side != 0)
+                nn = n if side >= 0 else -n
+                dist = np.linalg.norm(C - centre)
+                cos = float(abs(n @ (C - centre)) / dist) if dist > 0 else 0.0
+                if facing:  # quick rejection: the whole face in front of the camera and off one side of the frame
+                    cuv, cz = v.project(m.face_points(fi))
+                    if np.all(cz > 1e-9) and (np.all(cuv[:, 0] < 0) or np.all(cuv[:, 0] > W)
+                                              or np.all(cuv[:, 1] < 0) or np.all(cuv[:, 1] > H)):
+                        facing_out = True
+                    else:
+                        facing_out = False
+                else:
+                    facing_out = False
+                if not facing or facing_out:
+                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, 0.0, facing)
+                    continue
+                uv, z = v.project(X)
+                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
+                inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
+                total = float(w.sum())
+                frame_w = float(w[inside].sum())
+                if not facing or not inside.any():
+                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, frame_w / total if total else 0.0, facing)
+                    continue
+                # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
+                lo, hi = uv[inside].min(axis=0), uv[inside].max(axis=0)
+                near = (owner != mi) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
+                near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[inside].max())
+                blocked = np.zeros(len(X), bool)
+                if near.any():
+                    blocked[inside] = ray_hits(C, X[inside], tris[near])
+                seen = inside & ~blocked
+                d = X - C
+                J = jac * np.abs(d @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
+                area = float((w * J)[seen].sum())
+                hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
+                out[m.id][fi][v.id] = FaceView(area, cos, hidden, frame_w / total if total else 0.0, True)
+    return out
+
+
+def _solid_slabs(m: Mesh):
+    """A closed convex mesh (a box) as outward unit normals (F x 3), plane offsets (F,), its bounding
+    box (2 x 3) and the contact tolerance: ``CONTACT_TOLERANCE`` of its shortest edge."""
+    normals = np.array([m.normal(f) for f in range(len(m.faces))])
+    offsets = np.array([normals[f] @ m.face_points(f).mean(axis=0) for f in range(len(m.faces))])
+    edges = [np.linalg.norm(m.vertices[f[i]] - m.vertices[f[i - 1]]) for f in m.faces for i in range(len(f))]
+    eps = CONTACT_TOLERANCE * min(edges)
+    return normals, offsets, np.array([m.vertices.min(axis=0) - eps, m.vertices.max(axis=0) + eps]), eps
+
+
+def _buried(X: np.ndarray, slabs) -> np.ndarray:
+    """(N,) bool: the point is inside, or within the contact tolerance of, one of the solids."""
+    out = np.zeros(len(X), bool)
+    for normals, offsets, _box, eps in slabs:
+        out |= np.all(X @ normals.T - offsets <= eps, axis=1)
+    return out
+
+
+def _image_boxes(view: View, tris: np.ndarray) -> np.ndarray:
+    """Per triangle: image bounding box (umin, vmin, umax, vmax) and nearest depth; a triangle
+    reaching behind the camera gets an unbounded box (it may hide anything)."""
+    if len(tris) == 0:
+        return np.zeros((0, 5))
+    uv, z = view.project(tris.reshape(-1, 3))
+    uv = uv.reshape(-1, 3, 2)
+    z = z.reshape(-1, 3)
+    box = np.concatenate([uv.min(axis=1), uv.max(axis=1), z.min(axis=1)[:, None]], axis=1)
+    behind = np.any(z <= 1e-9, axis=1) | ~np.all(np.isfinite(box[:, :4]), axis=1)
+    box[behind, :2] = -np.inf
+    box[behind, 2:4] = np.inf
+    box[behind, 4] = -np.inf
+    return box
+
+
+def _poly_samples(P, n):
+    """Samples of a planar polygon with other than 4 corners: fan triangles, each as a degenerate quad."""
+    Xs, ws = [], []
+    for k in range(1, len(P) - 1):
+        X, w = quad_samples(np.array([P[0], P[k], P[k + 1], P[k + 1]]), n)
+        Xs.append(X)
+        ws.append(w)
+    return np.vstack(Xs), np.concatenate(ws)
+
+
+def assign_faces(meshes, views, samples: int = 16, min_area_px: float = 4.0, max_hidden: float = 0.5,
+                 min_cos: float = 0.05) -> Assignment:
+    """The photo that textures each face: the usable view of highest score (see module docstring)."""
+    fv = face_views(meshes, views, samples=samples)
+    usable = {v.id for v in views if v.usable}
+    photos: dict[str, list[str | None]] = {}
+    for m in meshes:
+        chosen = []
+        for per_view in fv[m.id]:
+            best, best_score = None, 0.0
+            for vid, s in per_view.items():
+                if vid not in usable or s.area_px < min_area_px or s.hidden > max_hidden or s.cos < min_cos:
+                    continue
+                if s.score > best_score:
+                    best, best_score = vid, s.score
+            chosen.append(best)
+        photos[m.id] = chosen
+    return Assignment(photos=photos, scores=fv)
+
+
+# --------------------------------------------------------------------------- projection constants
+
+
+def projection_constants(K, size) -> dict[str, float]:
+    """Coefficients of the shader-side projection of a photo (Blender camera-local x, y, z).
+
+    With ``xp = x / -z`` and ``yp = y / z`` (OpenCV's normalised coordinates:
+    Blender's camera looks down -Z with +Y up), the photo's texture coordinate
+    is ``U = xp * fu/W + yp * s/W + u0/W`` and ``V = yp * (-fv/H) + 1 - v0/H``
+    (Blender images have V = 0 at the bottom; pixel centres at half-integers
+    in both conventions, so no half-pixel term). Skew, which a Blender camera
+    cannot show, is kept here: the texture is right even if the camera view
+    is not.
+    """
+    K = np.asarray(K, float)
+    W, H = float(size[0]), float(size[1])
+    return {
+        "u_x": K[0, 0] / W,
+        "u_y": K[0, 1] / W,
+        "u_c": K[0, 2] / W,
+        "v_y": -K[1, 1] / H,
+        "v_c": 1.0 - K[1, 2] / H,
+    }
+
+
+# --------------------------------------------------------------------------- render checks
+
+
+def erode(mask: np.ndarray, px: int) -> np.ndarray:
+    """Binary erosion by ``px`` pixels (3 x 3 square element, repeated); outside counts as False."""
+    m = np.asarray(mask, bool).copy()
+    for _ in range(int(px)):
+        p = np.pad(m, 1, constant_values=False)
+        out = p[1:-1, 1:-1].copy()
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                out &= p[1 + dy:p.shape[0] - 1 + dy, 1 + dx:p.shape[1] - 1 + dx]
+        m = out
+    return m
+
+
+def masked_mean_abs_diff(a: np.ndarray, b: np.ndarray, mask: np.ndarray, erode_px: int = 2) -> tuple[float, int]:
+    """Mean absolute difference of images ``a`` and ``b`` (H x W x C, same scale) over ``mask``
+    eroded by ``erode_px`` pixels (silhouettes are anti-aliased in a photo); and the pixel count."""
+    m = erode(mask, erode_px)
+    n = int(m.sum())
+    if n == 0:
+        return float("nan"), 0
+    d = np.abs(np.asarray(a, float) - np.asarray(b, float))[m]
+    return float(d.mean()), n
+
+
+def pixel_rays(view: View) -> np.ndarray:
+    """World directions (H*W x 3, row-major from the top-left) through every pixel centre."""
+    W, H = view.size
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    m = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    d_cam = m @ np.linalg.inv(np.asarray(view.K, float)).T
+    return d_cam @ np.asarray(view.R, float)  # R^T d, as rows
+
+
+def pixel_surface(view: View, meshes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What each pixel centre of ``view`` sees: mesh index and face index (-1: background) and the
+    3D point (H x W each, and H x W x 3; NaN for background)."""
+    tris, owner = mesh_triangles(meshes)
+    face_of = []
+    for m in meshes:
+        for fi, f in enumerate(m.faces):
+            face_of.extend([fi] * (len(f) - 2))
+    face_of = np.array(face_of, int)
+    cull = np.array([not meshes[k].two_sided for k in owner], bool)
+    d = pixel_rays(view)
+    hit, s = first_hits(view.center, d, tris, cull=cull)
+    W, H = view.size
+    ok = hit >= 0
+    mesh_i = np.where(ok, owner[np.maximum(hit, 0)] if len(owner) else -1, -1)
+    face_i = np.where(ok, face_of[np.maximum(hit, 0)] if len(face_of) else -1, -1)
+    X = np.full((H * W, 3), np.nan)
+    X[ok] = view.center + s[ok, None] * d[ok]
+    return mesh_i.reshape(H, W), face_i.reshape(H, W), X.reshape(H, W, 3)
+
+
+def texturing_map(view: View, meshes, assignment: Assignment) -> np.ndarray:
+    """Per pixel of ``view`` (H x W): the photo that textures what the pixel sees ('' for
+    background, None for a neutral face) - what a render from this view is made of."""
+    mesh_i, face_i, _ = pixel_surface(view, meshes)
+    out = np.empty(mesh_i.shape, object)
+    out[:] = ""
+    for mi, m in enumerate(meshes):
+        for fi in range(len(m.faces)):
+            out[(mesh_i == mi) & (face_i == fi)] = assignment.photos[m.id][fi]
+    return out
