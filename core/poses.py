@@ -285,53 +285,59 @@ class _Placer:
 
     def resolve_scales(self) -> None:
         """Give each rigid cluster its scale, then fix the gauge of the models."""
-        problem, group, rel, models, xs = self.problem, self.group, self.rel, self.models, self.xs
-        size, photo_cluster, out = self.size, self.photo_cluster, self.out
-        known_anywhere = any(has_known_length(s) for s in group.shapes)
-        clusters = [c for c in out.clusters if not c.merged and c.shapes[0] in {s.id for s in group.shapes}]
-        final_pivot: dict[str, np.ndarray] = {}
-        prov_pivot: dict[str, np.ndarray] = {}
-        factor: dict[int, float] = {}
-        for pid in out.R_photo:
-            if pid in photo_cluster:
-                prov_pivot[pid] = -out.R_photo[pid].T @ out.t_photo[pid]
-        for c in clusters:
-            if c.scale_known:
-                ratios = []
-                for sid in c.shapes:
-                    shape = problem.project.shape(sid)
-                    if has_known_length(shape):
-                        lengths = models[sid].describe(xs[sid])["lengths"]
-                        ref = reference_length(models[sid], xs[sid])
-                        if shape.kind != "trapezium":
-                            ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
-                        else:
-                            ratios.append(shape.length / size[sid])
-                lam = float(np.exp(np.mean(np.log(ratios))))
-            elif c.parent is None:
-                lam = 1.0
-                if known_anywhere:
-                    out.warnings.append(
-                        f"shape {c.shapes[0]!r} (the frame of group {group.index + 1}) is not tied to the known "
-                        "lengths: its size is arbitrary. Mark it in a second photo together with a shape of known size"
-                    )
-            else:
-                # Floating: put it at the distance of what its pivot photo already sees.
-                pid = c.pivot
-                R, t = out.R_photo[pid], out.t_photo[pid]
-                mine = [sid for sid in c.shapes if (pid, sid) in rel]
-                others = [o.shape.id for o in problem.observations if o.photo.id == pid and o.shape.id not in c.shapes and o.shape.id in out.R_shape and out.cluster_of[o.shape.id] != c.index]
-                d_mine = np.median([(R @ out.o_shape[s] + t)[2] for s in mine]) if mine else 1.0
-                d_other = np.median([(R @ out.o_shape[s] + t)[2] for s in others]) if others else d_mine
-                lam = float(d_other / d_mine) if d_mine > 0 else 1.0
-                names = ", ".join(repr(s) for s in c.shapes)
+        group_ids = {s.id for s in self.group.shapes}
+        clusters = [c for c in self.out.clusters if not c.merged and c.shapes[0] in group_ids]
+        known_anywhere = any(has_known_length(s) for s in self.group.shapes)
+        # Every scale is judged on the provisional placement before any is applied.
+        factor = {c.index: self._cluster_scale(c, known_anywhere) for c in clusters}
+        self._apply_scales(clusters, factor)
+        self.refine_globally()
+        self._set_model_sizes(clusters)
+
+    def _cluster_scale(self, c: Cluster, known_anywhere: bool) -> float:
+        """The factor a cluster's provisional size takes: from its known lengths, 1 for the group's
+        frame, else the distance of what its pivot photo already sees (with a warning)."""
+        problem, out, size = self.problem, self.out, self.size
+        if c.scale_known:
+            ratios = []
+            for sid in c.shapes:
+                shape = problem.project.shape(sid)
+                if has_known_length(shape):
+                    lengths = self.models[sid].describe(self.xs[sid])["lengths"]
+                    ref = reference_length(self.models[sid], self.xs[sid])
+                    if shape.kind != "trapezium":
+                        ratios += [v / (size[sid] * lengths[n] / ref) for n, v in shape.lengths.items()]
+                    else:
+                        ratios.append(shape.length / size[sid])
+            return float(np.exp(np.mean(np.log(ratios))))
+        if c.parent is None:
+            if known_anywhere:
                 out.warnings.append(
-                    f"shape {names}: its size is not fixed by the photos (seen from one place only); it was placed "
-                    f"at the distance of the other shapes in photo {pid!r}. Give it a known length or mark it in a "
-                    "second photo"
+                    f"shape {c.shapes[0]!r} (the frame of group {self.group.index + 1}) is not tied to the known "
+                    "lengths: its size is arbitrary. Mark it in a second photo together with a shape of known size"
                 )
-            factor[c.index] = lam
-        # Apply the scales from the root down: each cluster scales about its pivot photo's centre.
+            return 1.0
+        # Floating: put it at the distance of what its pivot photo already sees.
+        pid = c.pivot
+        R, t = out.R_photo[pid], out.t_photo[pid]
+        mine = [sid for sid in c.shapes if (pid, sid) in self.rel]
+        others = [o.shape.id for o in problem.observations if o.photo.id == pid and o.shape.id not in c.shapes
+                  and o.shape.id in out.R_shape and out.cluster_of[o.shape.id] != c.index]
+        d_mine = np.median([(R @ out.o_shape[s] + t)[2] for s in mine]) if mine else 1.0
+        d_other = np.median([(R @ out.o_shape[s] + t)[2] for s in others]) if others else d_mine
+        names = ", ".join(repr(s) for s in c.shapes)
+        out.warnings.append(
+            f"shape {names}: its size is not fixed by the photos (seen from one place only); it was placed "
+            f"at the distance of the other shapes in photo {pid!r}. Give it a known length or mark it in a "
+            "second photo"
+        )
+        return float(d_other / d_mine) if d_mine > 0 else 1.0
+
+    def _apply_scales(self, clusters: list[Cluster], factor: dict[int, float]) -> None:
+        """Scale the clusters from the root down: each about its pivot photo's centre."""
+        out, size = self.out, self.size
+        prov_pivot = {pid: -out.R_photo[pid].T @ out.t_photo[pid] for pid in out.R_photo if pid in self.photo_cluster}
+        final_pivot: dict[str, np.ndarray] = {}
         for c in clusters:
             lam = factor[c.index]
             if c.parent is None:
@@ -342,14 +348,15 @@ class _Placer:
             for sid in c.shapes:
                 out.o_shape[sid] = centre_final + lam * (out.o_shape[sid] - centre_prov)
                 size[sid] *= lam
-            for pid, cl in photo_cluster.items():
+            for pid, cl in self.photo_cluster.items():
                 if cl == c.index:
-                    C = prov_pivot[pid]
-                    Cf = centre_final + lam * (C - centre_prov)
+                    Cf = centre_final + lam * (prov_pivot[pid] - centre_prov)
                     final_pivot[pid] = Cf
                     out.t_photo[pid] = -out.R_photo[pid] @ Cf
-        self.refine_globally()
-        # Models: absolute sizes, and a fixed reference length for clusters the photos leave free.
+
+    def _set_model_sizes(self, clusters: list[Cluster]) -> None:
+        """Models: absolute sizes, and a fixed reference length for clusters the photos leave free."""
+        models, xs, size, out = self.models, self.xs, self.size, self.out
         for c in clusters:
             for n, sid in enumerate(c.shapes):
                 model = models[sid]
@@ -387,14 +394,20 @@ class _Placer:
           in t and o once rotations and sizes are known; the gauge holds the first
           shape's origin.
         """
-        group, rel, size, photo_cluster, out = self.group, self.rel, self.size, self.photo_cluster, self.out
+        group, photo_cluster, out = self.group, self.photo_cluster, self.out
         s0 = group.shapes[0].id
-        pairs = [(pid, sid) for (pid, sid) in rel if pid in photo_cluster and sid in out.R_shape
+        pairs = [(pid, sid) for (pid, sid) in self.rel if pid in photo_cluster and sid in out.R_shape
                  and out.cluster_of.get(sid) is not None and sid in {s.id for s in group.shapes}]
         photos = sorted({p for p, _ in pairs}, key=[p.id for p in group.photos].index)
         shapes = [s.id for s in group.shapes if s.id != s0 and any(s.id == q for _, q in pairs)]
         if not pairs or len(pairs) <= len(photos):
             return  # a tree: nothing to average
+        if self._average_rotations(pairs, photos, shapes, s0):
+            self._solve_translations(pairs, photos, shapes, s0)
+
+    def _average_rotations(self, pairs, photos, shapes, s0) -> bool:
+        """Every photo's and shape's rotation from all relative rotations at once; False if singular."""
+        rel, out = self.rel, self.out
         ip = {p: i for i, p in enumerate(photos)}
         is_ = {s: len(photos) + i for i, s in enumerate(shapes)}
         nu = len(photos) + len(shapes)
@@ -422,11 +435,16 @@ class _Placer:
         try:
             sol = scipy.sparse.linalg.splu(N).solve(np.asarray(A.T @ B))
         except RuntimeError:
-            return
+            return False
         for pid in photos:
             out.R_photo[pid] = nearest_rotation(sol[3 * ip[pid] : 3 * ip[pid] + 3])
         for sid in shapes:
             out.R_shape[sid] = nearest_rotation(sol[3 * is_[sid] : 3 * is_[sid] + 3].T)
+        return True
+
+    def _solve_translations(self, pairs, photos, shapes, s0) -> None:
+        """Every translation and shape origin at once, rotations and sizes held."""
+        rel, size, out = self.rel, self.size, self.out
         # --- translations, sizes held. With sizes free, this homogeneous least
         # squares shrinks every size down a chain of photos (errors in variables;
         # measured: to 1 % of the truth 90 boxes down a street); the sizes from
