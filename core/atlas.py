@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import PIXEL_CENTRE
 from .meshes import Mesh, polygon_normal
 
 
@@ -120,8 +121,8 @@ def sample_bilinear(image: np.ndarray, uv_px: np.ndarray, fill) -> np.ndarray:
     ok = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
     if not ok.any():
         return out
-    x = np.clip(uv[ok, 0] - 0.5, 0, W - 1)
-    y = np.clip(uv[ok, 1] - 0.5, 0, H - 1)
+    x = np.clip(uv[ok, 0] - PIXEL_CENTRE, 0, W - 1)  # in pixel indices: pixel i's centre is at i + 1/2
+    y = np.clip(uv[ok, 1] - PIXEL_CENTRE, 0, H - 1)
     x0 = np.minimum(np.floor(x).astype(int), W - 2) if W > 1 else np.zeros(len(x), int)
     y0 = np.minimum(np.floor(y).astype(int), H - 2) if H > 1 else np.zeros(len(y), int)
     fx = (x - x0)[:, None] if W > 1 else np.zeros((len(x), 1))

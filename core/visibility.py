@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .conventions import PIXEL_CENTRE
 from .meshes import Mesh
 
 
@@ -432,7 +433,7 @@ def masked_mean_abs_diff(a: np.ndarray, b: np.ndarray, mask: np.ndarray, erode_p
 def pixel_rays(view: View) -> np.ndarray:
     """World directions (H*W x 3, row-major from the top-left) through every pixel centre."""
     W, H = view.size
-    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    u, v = np.meshgrid(np.arange(W) + PIXEL_CENTRE, np.arange(H) + PIXEL_CENTRE)
     m = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
     d_cam = m @ np.linalg.inv(np.asarray(view.K, float)).T
     return d_cam @ np.asarray(view.R, float)  # R^T d, as rows

@@ -130,3 +130,24 @@ def test_too_few_box_corners_and_coincident_marks():
     d["shapes"][1]["marks"]["front"][1] = [450.3, 300.2]
     with pytest.raises(core.DegenerateInputError, match="same point"):
         core.parse_project(d)
+
+
+def test_the_reader_and_writer_use_the_stated_conventions():
+    """The implicit body, the format's name and version and the corner labels come from core.conventions."""
+    from trapeze.core import conventions as cv
+
+    p = core.parse_project(_example())
+    side = p.photo("side")
+    body = p.camera(side.camera)
+    assert body.implicit and body.id == cv.implicit_body_id("side") == "@photo:side"
+    assert cv.photo_of_implicit_body(body.id) == "side"
+    d = core.project_to_dict(p)
+    assert (d["format"], d["version"]) == (cv.PROJECT_FORMAT, cv.PROJECT_VERSION) == ("trapeze.project", 1)
+    assert "camera" not in d["photos"][1] and [c["id"] for c in d["cameras"]] == ["body"]  # implicit: not written
+    assert p.shape("window").labels() == cv.TRAPEZIUM_LABELS == ("X1", "X2", "X3", "X4")
+    assert core.BOX_LABELS == cv.BOX_LABELS and len(set(cv.BOX_LABELS)) == 8
+    # clicked round the shape, X1 X2 X4 X3, is the paper's order after trapezium_from_cyclic
+    clicked = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    paper = core.trapezium_from_cyclic(clicked)
+    by_label = dict(zip(cv.TRAPEZIUM_CYCLIC_LABELS, clicked))
+    assert np.array_equal(paper, np.array([by_label[lab] for lab in cv.TRAPEZIUM_LABELS]))
