@@ -3,10 +3,9 @@
 This is the one place where Trapeze's camera model meets Blender's; the
 add-on's operators call it and never redo the maths.
 
-Trapeze's model (the project format): ``x_cam = R @ X_world + t``,
-``[u, v, 1] ~ K @ x_cam``, ``K = [[fu, s, u0], [0, fv, v0], [0, 0, 1]]``, camera
-axes x right, y down, z forward, pixels with the centre of the top-left pixel at
-(0.5, 0.5), so the image spans [0, W] x [0, H].
+Trapeze's camera model and axes are :mod:`trapeze.core.conventions`'s
+(``x_cam = R @ X_world + t``, ``[u, v, 1] ~ K @ x_cam``, OpenCV axes, the
+image spanning [0, W] x [0, H]).
 
 Blender's camera looks down its local -Z with +Y up. Its image plane is the
 "view plane" of ``BKE_camera_params_compute_viewplane`` (Blender's
@@ -35,21 +34,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import CV_TO_BLENDER
+
 #: Sensor width Trapeze gives new cameras (mm); only ``lens / sensor_width``
 #: matters for the image, so any value is right.
 DEFAULT_SENSOR_WIDTH = 36.0
 
-#: OpenCV camera axes (x right, y down, z forward) to Blender's (x right, y up,
-#: z backward) and back (its own inverse).
-CV_TO_BLENDER = np.diag([1.0, -1.0, -1.0])
 
 
-@dataclass
+@dataclass(kw_only=True)
 class BlenderCamera:
-    """The Blender settings that reproduce one photo's camera.
+    """One Blender camera with the render settings it is seen through: the
+    settings that reproduce a photo's camera (:func:`blender_camera_from_opencv`),
+    or those the marking tool's camera view depends on (read from the scene).
 
     ``matrix_world`` is a 4x4 numpy array (assign it with
-    ``mathutils.Matrix(m.tolist())``); lengths in the world's units.
+    ``mathutils.Matrix(m.tolist())``); lengths in the world's units. It is
+    None where only the view matters (the camera view's frame does not depend
+    on where the camera stands).
     """
 
     lens: float  # mm
@@ -57,12 +59,12 @@ class BlenderCamera:
     sensor_fit: str  # always "HORIZONTAL" when made by blender_camera_from_opencv
     shift_x: float
     shift_y: float
-    pixel_aspect_x: float
-    pixel_aspect_y: float
-    resolution_x: int
+    resolution_x: int  # scene.render.resolution_x (the percentage does not matter)
     resolution_y: int
-    matrix_world: np.ndarray  # 4x4
+    pixel_aspect_x: float = 1.0
+    pixel_aspect_y: float = 1.0
     sensor_height: float = 24.0  # unused with HORIZONTAL fit, kept for round trips
+    matrix_world: np.ndarray | None = None  # 4x4
     skew_dropped_px: float = 0.0  # largest image shift caused by ignoring K's skew
 
 
@@ -243,6 +245,8 @@ def opencv_from_blender_camera(cam: BlenderCamera) -> tuple[np.ndarray, np.ndarr
         resolution_x=cam.resolution_x,
         resolution_y=cam.resolution_y,
     )
+    if cam.matrix_world is None:
+        raise ValueError("the camera has no matrix_world: give its pose to get (K, R, t)")
     R, t = pose_from_matrix_world(cam.matrix_world)
     return K, R, t
 

@@ -1,8 +1,7 @@
 """The marking tool's maths: camera view <-> image pixels, hit testing, which corner next,
 the box wireframe guide. numpy only (the Blender tool calls these; tests call them directly).
 
-Image pixels are the project file's (origin at the image's top-left corner, v
-down, the centre of the top-left pixel at (0.5, 0.5)). Region pixels are
+Image pixels are the project file's (:mod:`trapeze.core.conventions`). Region pixels are
 Blender's (origin at the region's bottom-left corner, y up), as in
 ``event.mouse_region_x / mouse_region_y``.
 
@@ -26,12 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera_conversion import blender_viewplane
-from .project import BOX_FACES, BOX_LABELS, trapezium_from_cyclic
-
-#: ``RV3D_CAMZOOM_MIN`` / ``RV3D_CAMZOOM_MAX`` (Blender's limits for view_camera_zoom).
-CAMZOOM_MIN = -30.0
-CAMZOOM_MAX = 600.0
+from .camera_conversion import BlenderCamera, blender_viewplane
+from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS
+from .geometry import dlt
+from .project_model import BOX_FACES, trapezium_from_cyclic
 
 #: The twelve edges of a box, as pairs of corner labels.
 BOX_EDGES = tuple(
@@ -57,8 +54,6 @@ _BOX_HINTS = {
     "111": "the top corner across from 001 (a + b + c)",
 }
 
-#: Cyclic click i of a trapezium is paper corner X1, X2, X4, X3 (see trapezium_from_cyclic).
-TRAPEZIUM_CYCLIC_LABELS = ("X1", "X2", "X4", "X3")
 _TRAPEZIUM_HINTS = (
     "any corner",
     "the next corner along one of the two parallel sides",
@@ -80,28 +75,17 @@ def zoom_from_fac(fac: float) -> float:
     return (math.sqrt(4.0 * fac) - math.sqrt(2.0)) * 50.0
 
 
-@dataclass
-class CameraSettings:
-    """What of a Blender camera and the scene's render settings the camera view depends on."""
-
-    lens: float
-    sensor_width: float
-    sensor_height: float
-    sensor_fit: str
-    shift_x: float
-    shift_y: float
-    resolution_x: int  # scene.render.resolution_x (the percentage does not matter)
-    resolution_y: int
-    pixel_aspect_x: float = 1.0
-    pixel_aspect_y: float = 1.0
+#: The camera view depends on a Blender camera and the scene's render settings:
+#: :class:`~.camera_conversion.BlenderCamera` without its pose (the name the add-on uses).
+CameraSettings = BlenderCamera
 
 
-def render_aspect(cam: CameraSettings) -> float:
+def render_aspect(cam: BlenderCamera) -> float:
     """Height / width of the rendered frame, pixel aspect included (Blender 5.3's ``aspect_override``)."""
     return (cam.resolution_y * cam.pixel_aspect_y) / (cam.resolution_x * cam.pixel_aspect_x)
 
 
-def camera_border(cam: CameraSettings, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0),
+def camera_border(cam: BlenderCamera, region_size, camzoom: float = 0.0, camoffset=(0.0, 0.0),
                   fit_render_aspect: bool = False):
     """The camera frame in region pixels: ``(xmin, ymin, xmax, ymax)``.
 
@@ -349,17 +333,11 @@ class ShapeMarking:
 
 def _dlt_cube(labels, uv):
     """3x4 projective map from canonical cube coordinates (i, j, k) to the image, or None."""
-    A = []
-    for lab, (u, v) in zip(labels, uv):
-        X = [float(lab[0]), float(lab[1]), float(lab[2]), 1.0]
-        A.append([*X, 0, 0, 0, 0, *(-u * x for x in X)])
-        A.append([0, 0, 0, 0, *X, *(-v * x for x in X)])
-    A = np.asarray(A)
-    # Normalise for conditioning.
-    _, s, Vt = np.linalg.svd(A)
-    if len(s) < 12 or s[-2] < 1e-9 * s[0]:
+    ijk = np.array([[float(c) for c in lab] for lab in labels])
+    P, s = dlt(ijk, uv)
+    if len(s) < 12 or s[-2] < 1e-9 * s[0]:  # fewer than six corners, or all on one plane
         return None
-    return Vt[-1].reshape(3, 4)
+    return P
 
 
 def box_guide(corners: dict) -> dict:

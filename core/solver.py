@@ -24,14 +24,15 @@ import scipy.sparse.linalg
 
 from . import checks, profile
 from .bundle import Bundle
+from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
-from .geometry import matrix_to_rotvec, nearest_rotation
-from .linear import calibrate, enforce_priors, plausible, principal_point_px
+from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
+from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
-from .project import DEFAULT_MARKING_SIGMA_PX
+from .project_model import DEFAULT_MARKING_SIGMA_PX
 from .result import PhotoResult, Result, ShapeResult
 
 
@@ -138,11 +139,11 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             x = _turn_negative_focal(bundle, x)
             _check_solution(bundle, x)
     for attempt in range(2):
-        result, J = _result(bundle, x, method, list(warnings), iterations, sigma_px)
+        result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
         if refine:
             try:
-                cov = _covariance(bundle, J)
+                cov = _covariance(bundle, _jacobian(bundle, x))
             except SingularNormalMatrix as e:
                 misfit = checks.fit_quality(result, _marking_sigma(problem, sigma_px))
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
@@ -268,7 +269,7 @@ def _marking_sigma(problem: Problem, sigma_px: float | None) -> float:
 
 
 def _body_name(body) -> str:
-    return f"of photo {body.id[len('@photo:'):]!r}" if body.implicit else repr(body.id)
+    return f"of photo {photo_of_implicit_body(body.id)!r}" if body.implicit else repr(body.id)
 
 
 # --------------------------------------------------------------------------- starts
@@ -339,9 +340,6 @@ def reduced_focal(problem: Problem, failed) -> float | None:
     (r . A) / f^2 + r . e3e3 = 0, solved in least squares. None when the
     equations leave it free or ask for a negative 1 / f^2.
     """
-    from .geometry import normalizer
-    from .linear import shape_rows
-
     num = den = 0.0
     for o in problem.observations:
         b = problem.body_of(o.photo)
@@ -639,8 +637,20 @@ def marking_sigma(rss: float, dof: int, prior_px: float, given_px: float | None 
     return float(math.sqrt((PRIOR_DOF * prior_px**2 + rss) / (PRIOR_DOF + dof))), "prior+residuals"
 
 
+def _jacobian(bundle: Bundle, x: np.ndarray):
+    """The residuals' Jacobian at x (None when nothing is free)."""
+    return bundle.jacobian(x) if bundle.layout.n else None
+
+
 def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int,
             sigma_px: float | None = None):
+    """(:func:`_summary`, :func:`_jacobian`): the pair bench/speed.py times."""
+    return _summary(bundle, x, method, warnings, iterations, sigma_px), _jacobian(bundle, x)
+
+
+def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], iterations: int,
+             sigma_px: float | None = None) -> Result:
+    """The Result at x: cameras, shapes, residuals and the marking noise they imply."""
     L = bundle.layout
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
@@ -714,8 +724,7 @@ def _result(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], ite
         iterations=iterations,
         groups=groups,
     )
-    J = bundle.jacobian(x) if L.n else None
-    return result, J
+    return result
 
 
 def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, result: Result) -> None:

@@ -18,7 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .project import BOX_FACES, BOX_LABELS, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
+from .conventions import BOX_LABELS
+from .geometry import project
+from .problem import group_structure
+from .project_model import BOX_FACES, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
@@ -170,10 +173,7 @@ class Scene:
         return next(b for b in self.bodies if b.id == id)
 
     def pixels(self, photo: SynPhoto, X: np.ndarray) -> np.ndarray:
-        K = self.body(photo.body).K
-        x = X @ photo.R.T + photo.t
-        uvw = x @ K.T
-        return uvw[:, :2] / uvw[:, 2:3]
+        return project(self.body(photo.body).K, photo.R, photo.t, X)
 
     def frames(self, photo: SynPhoto, points: np.ndarray, margin: float, shapes=None) -> bool:
         """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo,
@@ -287,8 +287,6 @@ class Scene:
 
     def _truth(self, project: Project) -> Truth:
         """Cameras and corners in each group's frame (the format's rule)."""
-        from .problem import group_structure  # late import: problem imports project only
-
         links = [(pid, s.id) for s in project.shapes for pid in s.marks]
         groups = group_structure(project, links)[0]
         shape_by_id = {s.id: s for s in self.shapes}
