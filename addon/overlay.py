@@ -65,7 +65,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
         xy = {lab: m.image_to_region(uv) for lab, uv in pts.items()}
         width = 2.5 if s.name == active_shape else 1.5
         if s.kind == "TRAPEZIUM" and len(xy) == 4:
-            for p, q, kind in marking.trapezium_sides([xy[k] for k in ("X1", "X2", "X3", "X4")]):
+            for p, q, kind in marking.trapezium_sides([xy[k] for k in scene_io.TRAPEZIUM_LABELS]):
                 out["lines"].append((p, q, COL_PARALLEL if kind == "parallel" else COL_LEG, width))
         elif s.kind == "PARALLELEPIPED":
             for a, b in marking.BOX_EDGES:

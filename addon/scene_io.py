@@ -21,6 +21,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import camera_conversion as cc
+from ..core import conventions
 from .properties import (
     BOX_PRIORS,
     PRESET_VALUES,
@@ -35,8 +36,8 @@ from .properties import (
 )
 
 #: A photo's own camera body (one the file does not name) is "@photo:<photo id>".
-IMPLICIT_PREFIX = "@photo:"
-TRAPEZIUM_LABELS = ("X1", "X2", "X3", "X4")
+IMPLICIT_PREFIX = conventions.IMPLICIT_BODY_PREFIX
+TRAPEZIUM_LABELS = conventions.TRAPEZIUM_LABELS
 
 # invalidate (imported above) belongs to the scene-change API too: it lives in properties because the
 # priors' update callbacks there call it, and operators reach it as scene_io.invalidate.
@@ -232,7 +233,7 @@ def set_marks(s, photo_id: str, marks) -> None:
     if isinstance(marks, dict):
         items = [(lab, marks[lab]) for lab in core.BOX_LABELS if lab in marks]
     else:
-        items = list(zip(("X1", "X2", "X3", "X4"), marks))
+        items = list(zip(TRAPEZIUM_LABELS, marks))
     for lab, uv in items:
         m = s.marks.add()
         m.photo, m.label = photo_id, lab
