@@ -30,6 +30,9 @@ import scipy.stats
 FOCAL_RANGE = (0.05, 50.0)
 #: fv / fu of real sensors (anamorphic 2x at most; 0.2-5 leaves room).
 ASPECT_RANGE = (0.2, 5.0)
+#: The principal point of a real photo, in image widths (u0) and heights (v0): a crop moves it off centre,
+#: but not by more than the photo's own size.
+PRINCIPAL_POINT_RANGE = (-1.0, 2.0)
 #: |skew| / fu above this is no camera made (film scanned at an angle is a few per cent).
 SKEW_MAX = 0.5
 #: A known skew above this fraction of the image size is almost certainly a mistake in the project.
@@ -115,8 +118,10 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
         lo, hi = FOCAL_RANGE[0] * S, FOCAL_RANGE[1] * S
         checks = [
             ("the focal length", fu, std.get("fu"), lo, hi, f"{fu:.4g} px ({fu / S:.3g} image sizes)"),
-            ("the principal point's u0", u0, std.get("u0"), -w, 2.0 * w, f"u0 = {u0:.4g} px (the photo is {w} px wide)"),
-            ("the principal point's v0", v0, std.get("v0"), -h, 2.0 * h, f"v0 = {v0:.4g} px (the photo is {h} px high)"),
+            ("the principal point's u0", u0, std.get("u0"), *(w * np.array(PRINCIPAL_POINT_RANGE)),
+             f"u0 = {u0:.4g} px (the photo is {w} px wide)"),
+            ("the principal point's v0", v0, std.get("v0"), *(h * np.array(PRINCIPAL_POINT_RANGE)),
+             f"v0 = {v0:.4g} px (the photo is {h} px high)"),
         ]
         if body.aspect is None:
             checks.append(("the aspect fv/fu", fv / fu, None, *ASPECT_RANGE, f"fv/fu = {fv / fu:.3g}"))

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .checks import ASPECT_RANGE, FOCAL_RANGE, PRINCIPAL_POINT_RANGE
 from .geometry import K_from_omega, normalizer, omega_from_vec, sym_row
 from .problem import Observation, Problem
 from .shapes import _Lengths
@@ -159,15 +160,17 @@ def enforce_priors(K: np.ndarray, body, size) -> np.ndarray:
 
 
 def plausible(K: np.ndarray, size) -> bool:
-    """A focal length between 0.05 and 50 image sizes, the principal point near the image."""
+    """A camera a real lens could be: the ranges of `checks` (focal length, aspect, principal point)."""
     w, h = size
     S = max(w, h)
     fu, fv = K[0, 0], K[1, 1]
-    if not (0.05 * S < fu < 50 * S and 0.05 * S < fv < 50 * S):
+    lo, hi = FOCAL_RANGE[0] * S, FOCAL_RANGE[1] * S
+    if not (lo < fu < hi and lo < fv < hi):
         return False
-    if not 0.2 < fv / fu < 5:
+    if not ASPECT_RANGE[0] < fv / fu < ASPECT_RANGE[1]:
         return False
-    return -w < K[0, 2] < 2 * w and -h < K[1, 2] < 2 * h
+    a, b = PRINCIPAL_POINT_RANGE
+    return a * w < K[0, 2] < b * w and a * h < K[1, 2] < b * h
 
 
 def box_links(problem: Problem) -> list[tuple[str, str, np.ndarray]]:

@@ -127,17 +127,12 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     iterations = 0
     if refine:
         if not refined:
-            x, info = bundle.solve(x)
-            iterations = int(info["nfev"])
-        x = _turn_negative_focal(bundle, x)
-        _check_solution(bundle, x)
+            x, iterations = _refine(bundle, x)
         freed = _free_held_sizes(bundle, x)
         if freed is not None:
             bundle, x = freed
-            x, info = bundle.solve(x)
-            iterations += int(info["nfev"])
-            x = _turn_negative_focal(bundle, x)
-            _check_solution(bundle, x)
+            x, n_eval = _refine(bundle, x)
+            iterations += n_eval
     for attempt in range(2):
         result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
@@ -145,7 +140,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             try:
                 cov = _covariance(bundle, _jacobian(bundle, x))
             except SingularNormalMatrix as e:
-                misfit = checks.fit_quality(result, _marking_sigma(problem, sigma_px))
+                misfit = checks.fit_quality(result, _marking_sigma(result))
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
                     raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
                 _refuse_if_affine(bundle, x)
@@ -162,11 +157,9 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         if better is None or attempt:
             break
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
-        x, info = bundle.solve(better)
-        iterations += int(info["nfev"])
-        x = _turn_negative_focal(bundle, x)
-        _check_solution(bundle, x)
-    _judge(problem, result, sigma_px)
+        x, n_eval = _refine(bundle, better)
+        iterations += n_eval
+    _judge(problem, result)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -241,14 +234,14 @@ def _refuse_if_affine(bundle: Bundle, x: np.ndarray) -> None:
             )
 
 
-def _judge(problem: Problem, result: Result, sigma_px: float | None) -> None:
+def _judge(problem: Problem, result: Result) -> None:
     """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`)."""
     verdict = checks.camera_plausibility(result, problem, _body_name)
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
     # A misfit comes first: with a wrong mark, every other doubt follows from it.
-    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(problem, sigma_px))
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result))
 
 
 def _prior_hint_text(problem: Problem) -> str:
@@ -260,12 +253,10 @@ def _prior_hint_text(problem: Problem) -> str:
     return f"check the priors ({'; '.join(hints)}); " if hints else ""
 
 
-def _marking_sigma(problem: Problem, sigma_px: float | None) -> float:
-    """The marking noise to judge the residuals by: the caller's, else the project's a-priori one."""
-    if sigma_px is not None:
-        return sigma_px
-    prior = problem.project.marking_sigma_px
-    return DEFAULT_MARKING_SIGMA_PX if prior is None else prior
+def _marking_sigma(result: Result) -> float:
+    """The marking noise to judge the residuals by: the caller's when given, else the a-priori one (never the
+    residuals' own estimate, which is what is being judged)."""
+    return result.sigma_px if result.sigma_source == "given" else result.sigma_prior_px
 
 
 def _body_name(body) -> str:
@@ -411,6 +402,14 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- checks
+
+
+def _refine(bundle: Bundle, x: np.ndarray) -> tuple[np.ndarray, int]:
+    """The refinement from x, the right way up and checked: (solution, function evaluations)."""
+    x, info = bundle.solve(x)
+    x = _turn_negative_focal(bundle, x)
+    _check_solution(bundle, x)
+    return x, int(info["nfev"])
 
 
 #: Turning a camera half a turn about its optical axis: K F, F R, F t give the same image.
