@@ -50,6 +50,13 @@ def _opt(pg, flag: str, name: str):
     return get_exact(pg, name) if getattr(pg, flag) else None
 
 
+def _put_opt(pg, flag: str, name: str, value) -> None:
+    """The inverse of `_opt`: a known value sets its flag and the exact value; None clears the flag."""
+    setattr(pg, flag, value is not None)
+    if value is not None:
+        set_exact(pg, name, value)
+
+
 def _body_from_scene(c) -> core.CameraBody:
     pp = {
         "CENTER": "center",
@@ -178,12 +185,8 @@ def clear_scene_data(scene) -> None:
 
 
 def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
-    c.skew_known = body.skew is not None
-    if body.skew is not None:
-        set_exact(c, "skew", body.skew)
-    c.aspect_known = body.aspect is not None
-    if body.aspect is not None:
-        set_exact(c, "aspect", body.aspect)
+    _put_opt(c, "skew_known", "skew", body.skew)
+    _put_opt(c, "aspect_known", "aspect", body.aspect)
     pp = body.principal_point
     if pp is None:
         c.principal_point = "FREE"
@@ -192,9 +195,7 @@ def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
     else:
         c.principal_point = "KNOWN"
         set_exact(c, "principal_point_px", (float(pp[0]), float(pp[1])))
-    c.focal_known = body.focal_px is not None
-    if body.focal_px is not None:
-        set_exact(c, "focal_px", body.focal_px)
+    _put_opt(c, "focal_known", "focal_px", body.focal_px)
     c.implicit = bool(body.implicit)
     c.extra = _dumps_extra(body.extra) if extra is None else extra
 
@@ -202,27 +203,16 @@ def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
 def set_shape_priors(s, shape) -> None:
     if shape.kind == "trapezium":
         s.kind = "TRAPEZIUM"
-        s.use_r = shape.r is not None
-        if shape.r is not None:
-            set_exact(s, "r", shape.r)
-        s.use_angle = shape.angle_deg is not None
-        if shape.angle_deg is not None:
-            set_exact(s, "angle_deg", shape.angle_deg)
-        s.use_t = shape.t is not None
-        if shape.t is not None:
-            set_exact(s, "t", shape.t)
+        _put_opt(s, "use_r", "r", shape.r)
+        _put_opt(s, "use_angle", "angle_deg", shape.angle_deg)
+        _put_opt(s, "use_t", "t", shape.t)
         s.isosceles = bool(shape.isosceles)
-        s.use_length = shape.length is not None
-        if shape.length is not None:
-            set_exact(s, "length", shape.length)
+        _put_opt(s, "use_length", "length", shape.length)
         s["preset"] = [k for k, *_ in TRAPEZIUM_PRESETS].index(preset_of(s))
     else:
         s.kind = "PARALLELEPIPED"
         for (group, key), (flag, prop) in BOX_PRIORS.items():
-            value = getattr(shape, group).get(key)
-            setattr(s, flag, value is not None)
-            if value is not None:
-                set_exact(s, prop, value)
+            _put_opt(s, flag, prop, getattr(shape, group).get(key))
 
 
 def set_marks(s, photo_id: str, marks) -> None:
