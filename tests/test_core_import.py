@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from import_graph import find_cycle  # tests/import_graph.py, on sys.path through tests/conftest.py
 
 CORE_DIR = pathlib.Path(__file__).resolve().parents[1] / "core"
 # Every module of the package, found rather than listed, so a new one is covered.
@@ -59,22 +60,6 @@ def _import_graph():
     return {p.stem: sorted({m for m, _, _ in _core_imports(p)}) for p in CORE_DIR.glob("*.py") if p.stem != "__init__"}
 
 
-def _cycle(graph):
-    """One import cycle as a list of modules, or None."""
-    state: dict[str, int] = {}  # 1: on the current path, 2: done
-
-    def visit(node, path):
-        state[node] = 1
-        for nxt in graph.get(node, []):
-            if state.get(nxt) == 1:
-                return path[path.index(nxt):] + [nxt]
-            if nxt not in state:
-                found = visit(nxt, path + [nxt])
-                if found:
-                    return found
-        state[node] = 2
-        return None
-
     for start in sorted(graph):
         if start not in state:
             found = visit(start, [start])
@@ -85,15 +70,15 @@ def _cycle(graph):
 
 def test_the_cycle_finder_finds_a_cycle():
     # negative control: the check below could otherwise pass by never looking
-    assert _cycle({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a", "b", "c", "a"]
-    assert _cycle({"a": ["b"], "b": [], "c": ["a", "b"]}) is None
+    assert find_cycle({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": ["b"], "b": [], "c": ["a", "b"]}) is None
     graph = _import_graph()
     assert "project_model" in graph["shapes"] and "shapes" in graph["project_reader"]  # it reads the real imports
 
 
 def test_core_modules_import_one_way():
     """The modules of core/ form an acyclic import graph (late imports included)."""
-    assert _cycle(_import_graph()) is None, f"import cycle: {' -> '.join(_cycle(_import_graph()))}"
+    assert find_cycle(_import_graph()) is None, f"import cycle: {' -> '.join(find_cycle(_import_graph()))}"
 
 
 def test_every_late_import_states_its_reason():

@@ -14,6 +14,7 @@ import ast
 import os
 
 import pytest
+from import_graph import find_cycle  # tests/import_graph.py, on sys.path through tests/conftest.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PACKAGES = ("addon", "operators", "core")
@@ -110,22 +111,6 @@ def _graph(pkg: str) -> dict:
     return graph
 
 
-def _cycle(graph: dict):
-    """One cycle of the graph as a list of modules, or None."""
-    state = {}
-
-    def visit(node, stack):
-        state[node] = "open"
-        for nxt in sorted(graph.get(node, ())):
-            if state.get(nxt) == "open":
-                return stack[stack.index(nxt):] + [nxt]
-            if nxt not in state:
-                found = visit(nxt, stack + [nxt])
-                if found:
-                    return found
-        state[node] = "done"
-        return None
-
     for node in sorted(graph):
         if node not in state:
             found = visit(node, [node])
@@ -137,14 +122,14 @@ def _cycle(graph: dict):
 @pytest.mark.nobpy
 @pytest.mark.parametrize("pkg", ["addon", "operators"])
 def test_no_cycle_inside_a_package(pkg):
-    assert _cycle(_graph(pkg)) is None, f"import cycle in {pkg}/: {' -> '.join(_cycle(_graph(pkg)))}"
+    assert find_cycle(_graph(pkg)) is None, f"import cycle in {pkg}/: {' -> '.join(find_cycle(_graph(pkg)))}"
 
 
 @pytest.mark.nobpy
 def test_the_checks_catch_a_cycle_and_an_upward_import():
     # negative control: the checks above must be able to fail
-    assert _cycle({"a.x": {"a.y"}, "a.y": {"a.z"}, "a.z": {"a.x"}}) == ["a.x", "a.y", "a.z", "a.x"]
-    assert _cycle({"a.x": {"a.y"}, "a.y": set()}) is None
+    assert find_cycle({"a.x": {"a.y"}, "a.y": {"a.z"}, "a.z": {"a.x"}}) == ["a.x", "a.y", "a.z", "a.x"]
+    assert find_cycle({"a.x": {"a.y"}, "a.y": set()}) is None
     node = ast.parse("from ..operators import bridge").body[0]
     assert _resolve("addon.overlay", False, node) == ["operators", "operators.bridge"]
     assert _layer("operators.bridge") > _layer("addon.overlay")
