@@ -60,14 +60,6 @@ def _import_graph():
     return {p.stem: sorted({m for m, _, _ in _core_imports(p)}) for p in CORE_DIR.glob("*.py") if p.stem != "__init__"}
 
 
-    for start in sorted(graph):
-        if start not in state:
-            found = visit(start, [start])
-            if found:
-                return found
-    return None
-
-
 def test_the_cycle_finder_finds_a_cycle():
     # negative control: the check below could otherwise pass by never looking
     assert find_cycle({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a", "b", "c", "a"]

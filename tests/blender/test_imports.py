@@ -111,14 +111,6 @@ def _graph(pkg: str) -> dict:
     return graph
 
 
-    for node in sorted(graph):
-        if node not in state:
-            found = visit(node, [node])
-            if found:
-                return found
-    return None
-
-
 @pytest.mark.nobpy
 @pytest.mark.parametrize("pkg", ["addon", "operators"])
 def test_no_cycle_inside_a_package(pkg):
