@@ -116,25 +116,29 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
                 "set skew to 0 unless you measured it"
             )
         lo, hi = FOCAL_RANGE[0] * S, FOCAL_RANGE[1] * S
+        pp_fix = 'set principal_point to "center" (most photos are not cropped) for a firmer focal length'
+        # (what, value, its std or None, plausible range, the value as shown, the fix when it is merely loose)
         checks = [
-            ("the focal length", fu, std.get("fu"), lo, hi, f"{fu:.4g} px ({fu / S:.3g} image sizes)"),
+            ("the focal length", fu, std.get("fu"), lo, hi, f"{fu:.4g} px ({fu / S:.3g} image sizes)",
+             "give focal_px, or mark larger shapes or more photos"),
             ("the principal point's u0", u0, std.get("u0"), *(w * np.array(PRINCIPAL_POINT_RANGE)),
-             f"u0 = {u0:.4g} px (the photo is {w} px wide)"),
+             f"u0 = {u0:.4g} px (the photo is {w} px wide)", pp_fix),
             ("the principal point's v0", v0, std.get("v0"), *(h * np.array(PRINCIPAL_POINT_RANGE)),
-             f"v0 = {v0:.4g} px (the photo is {h} px high)"),
+             f"v0 = {v0:.4g} px (the photo is {h} px high)", pp_fix),
         ]
         if body.aspect is None:
-            checks.append(("the aspect fv/fu", fv / fu, None, *ASPECT_RANGE, f"fv/fu = {fv / fu:.3g}"))
+            checks.append(("the aspect fv/fu", fv / fu, None, *ASPECT_RANGE, f"fv/fu = {fv / fu:.3g}", None))
         skew_ratio = abs(s) / fu
-        checks.append(("the skew", skew_ratio, None, 0.0, SKEW_MAX, f"skew = {s:.4g} px ({skew_ratio:.2g} of the focal length)"))
-        for what, value, sd, a, b, shown in checks:
+        checks.append(("the skew", skew_ratio, None, 0.0, SKEW_MAX,
+                       f"skew = {s:.4g} px ({skew_ratio:.2g} of the focal length)", None))
+        for what, value, sd, a, b, shown, fix in checks:
             gap = _outside(value, a, b)
             if gap == 0.0:
                 continue
             if sd is not None and math.isfinite(sd) and sd > 0 and gap <= Z_REFUSE * sd:
                 verdict.warnings.append(
                     f"{who}: {what} is outside what real cameras have ({shown}), but within its uncertainty "
-                    f"(± {sd:.3g}): these marks fix it loosely; {_loose_fix(what)}"
+                    f"(± {sd:.3g}): these marks fix it loosely; {fix}"
                 )
                 continue
             verdict.refusal = (
@@ -143,14 +147,6 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
             )
             return verdict
     return verdict
-
-
-def _loose_fix(what: str) -> str:
-    if "principal" in what:
-        return 'set principal_point to "center" (most photos are not cropped) for a firmer focal length'
-    if "focal" in what:
-        return "give focal_px, or mark larger shapes or more photos"
-    return "add the prior that the camera satisfies"
 
 
 def _marks(result):
