@@ -39,8 +39,7 @@ def _residuals(scene) -> dict:
     out = {}
     for sid, s in (result.shapes.items() if result is not None else ()):
         for pid, r in s.residuals_px.items():
-            pairs = r.items() if isinstance(r, dict) else zip(scene_io.TRAPEZIUM_LABELS, r)
-            for lab, d in pairs:
+            for lab, d in r.items():
                 out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
     return out
 

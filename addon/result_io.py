@@ -68,7 +68,7 @@ def check_result_fits(scene, result, source: str | None = None) -> None:
     for sid, sr in result.shapes.items():
         where = f"{source}: shapes[{sid!r}].corners"
         try:
-            X = np.array(list(sr.corners.values()) if isinstance(sr.corners, dict) else sr.corners, float)
+            X = sr.points()
         except (TypeError, ValueError):
             X = np.array([np.nan])
         want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)

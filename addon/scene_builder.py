@@ -150,8 +150,7 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
     if not 16 <= int(options.bake_size) <= 16384:
         raise core.TrapezeError(f"bake size {options.bake_size}: use 16 to 16384 pixels")
     for sid, s in result.shapes.items():
-        X = np.array(list(s.corners.values()) if isinstance(s.corners, dict) else s.corners, float)
-        if not np.all(np.isfinite(X)):
+        if not np.all(np.isfinite(s.points())):
             raise core.TrapezeError(f"shape {sid!r}: the solution has non-finite corners: solve again")
     warnings = []
     images = {}

@@ -145,7 +145,7 @@ def _shape_from_scene(s):
             id=s.name, r=_opt(s, "use_r", "r"), angle_deg=_opt(s, "use_angle", "angle_deg"), t=_opt(s, "use_t", "t"),
             isosceles=bool(s.isosceles), length=_opt(s, "use_length", "length"),
             # a photo with fewer than four corners is not yet marked there
-            marks={pid: np.array([pts[k] for k in TRAPEZIUM_LABELS], float)
+            marks={pid: {k: np.array(pts[k], float) for k in TRAPEZIUM_LABELS}
                    for pid, pts in marks.items() if all(k in pts for k in TRAPEZIUM_LABELS)},
             extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"),
         )
@@ -216,15 +216,11 @@ def set_shape_priors(s, shape) -> None:
 
 
 def set_marks(s, photo_id: str, marks) -> None:
-    """Replace the shape's marks in one photo (trapezium: 4x2 X1..X4; box: {label: uv})."""
+    """Replace the shape's marks in one photo ({label: uv}, as ``core`` shapes hold them)."""
     for i in reversed(range(len(s.marks))):
         if s.marks[i].photo == photo_id:
             s.marks.remove(i)
-    if isinstance(marks, dict):
-        items = [(lab, marks[lab]) for lab in core.BOX_LABELS if lab in marks]
-    else:
-        items = list(zip(TRAPEZIUM_LABELS, marks))
-    for lab, uv in items:
+    for lab, uv in marks.items():
         m = s.marks.add()
         m.photo, m.label = photo_id, lab
         set_exact(m, "co", (float(uv[0]), float(uv[1])))

@@ -80,7 +80,7 @@ def run_trial(scene, sigma: float, rng) -> dict[str, dict]:
         out["refined"] = {"ok": False, "why": type(e).__name__}
     out["refined"]["seconds"] = time.perf_counter() - t
     X = np.vstack([s.points for s in scene.shapes])
-    uv = np.vstack([project.shape(s.id).marks["photo0"] for s in scene.shapes])
+    uv = np.vstack([project.shape(s.id).marked_points("photo0")[1] for s in scene.shapes])
     t = time.perf_counter()
     try:
         K, _, _ = baselines.dlt_calibrate(X, uv)

@@ -137,7 +137,7 @@ def rect_peers(sigma, n_scenes, n_trials):
             pids = [p.id for p in project.photos]
             size = project.photos[0].size
             _timed(accs["OpenCV calibrateCamera"],
-                   lambda: opencv_calibrate([X] * len(pids), [shape.marks[p] for p in pids], size)[0], Kt)
+                   lambda: opencv_calibrate([X] * len(pids), [shape.marked_points(p)[1] for p in pids], size)[0], Kt)
             _timed(accs["paper's linear"], lambda: core.solve(project, refine=False).photos[pid].K, Kt)
             _timed(accs["Trapeze refined"], lambda: core.solve(project, uncertainty=False).photos[pid].K, Kt)
             n += 1

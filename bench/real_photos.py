@@ -75,7 +75,7 @@ def chessboard(cfg: Config, rep: Report) -> dict:
     project = ds.chessboard_project()
     X = np.vstack([obj[s.id] for s in project.shapes])
     t = time.perf_counter()
-    K_cv, rms_cv = opencv_calibrate([X] * len(pids), [np.vstack([s.marks[p] for s in project.shapes]) for p in pids],
+    K_cv, rms_cv = opencv_calibrate([X] * len(pids), [np.vstack([s.marked_points(p)[1] for s in project.shapes]) for p in pids],
                                     ds.CB_SIZE)
     rows.append(_k_row("OpenCV calibrateCamera, same 24 corners (pinhole)", K_cv, ref.K, rms_cv, None,
                        time.perf_counter() - t))
@@ -129,7 +129,7 @@ def _chessboard_plot(cfg, rep, project):
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     ax.imshow(img, cmap="gray", extent=(0, img.shape[1], img.shape[0], 0))
     for s in project.shapes:
-        uv = core.trapezium_to_cyclic(s.marks["01"])
+        uv = core.trapezium_to_cyclic(s.marked_points("01")[1])
         uv = np.vstack([uv, uv[:1]])
         ax.plot(uv[:, 0], uv[:, 1], "-", lw=1.2, label=s.id)
     ax.set_axis_off()
@@ -310,12 +310,8 @@ def _merton_plot(cfg, rep, box, joint):
         for s in proj.shapes:
             if v not in s.marks:
                 continue
-            if s.kind == "parallelepiped":
-                m = np.array(list(s.marks[v].values()))
-                res = np.array(list(r.shapes[s.id].residuals_px[v].values()))
-            else:
-                m = np.asarray(s.marks[v])
-                res = np.asarray(r.shapes[s.id].residuals_px[v])
+            m = s.marked_points(v)[1]
+            res = np.array(list(r.shapes[s.id].residuals_px[v].values()))  # in the same (label) order
             ax.plot(m[:, 0], m[:, 1], "k.", ms=3)
             ax.quiver(m[:, 0], m[:, 1], res[:, 0], res[:, 1], angles="xy", scale_units="xy", scale=0.1, color="tab:red", width=0.003)
         ax.set_xlim(0, 1024)

@@ -153,8 +153,7 @@ def _marks(result):
     """(residual vector, photo, shape, mark label) of every mark of the result."""
     for sid, sr in result.shapes.items():
         for pid, res in sr.residuals_px.items():
-            items = res.items() if isinstance(res, dict) else ((f"X{i + 1}", r) for i, r in enumerate(res))
-            for lab, r in items:
+            for lab, r in res.items():
                 yield np.asarray(r, float), pid, sid, lab
 
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera_conversion import BlenderCamera, blender_viewplane
-from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS
+from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS, TRAPEZIUM_LABELS
 from .geometry import dlt
-from .project_model import BOX_FACES, trapezium_from_cyclic
+from .project_model import BOX_FACES, labelled, trapezium_from_cyclic
 
 #: The twelve edges of a box, as pairs of corner labels.
 BOX_EDGES = tuple(
@@ -296,12 +296,12 @@ class ShapeMarking:
         return [(lab, self.corners[lab]) for lab in BOX_CLICK_ORDER if lab in self.corners]
 
     def result(self):
-        """The marks in project form: trapezium 4x2 in X1..X4 order; box {label: (u, v)}."""
+        """The marks in project form, {label: (u, v)} in label order (a trapezium's X1..X4)."""
         if not self.can_finish():
             raise ValueError("not enough corners yet")
         if self.kind == "trapezium":
-            return trapezium_from_cyclic(self.cyclic)
-        return {lab: np.asarray(p, dtype=float) for lab, p in self.corners.items()}
+            return labelled(TRAPEZIUM_LABELS, trapezium_from_cyclic(self.cyclic))
+        return {lab: np.asarray(self.corners[lab], dtype=float) for lab in BOX_LABELS if lab in self.corners}
 
     # the header
     def prompt(self) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .conventions import BOX_LABELS
+from .conventions import BOX_LABELS, TRAPEZIUM_LABELS
 
 
 #: The six box faces as corner labels, wound so that the normal points OUT of
@@ -78,8 +78,8 @@ def box_mesh(sid: str, corners, group: int = 0) -> Mesh:
 
 
 def trapezium_mesh(sid: str, corners, group: int = 0) -> Mesh:
-    """The trapezium of corners X1..X4 (4 x 3) as one quad X1, X2, X4, X3."""
-    X = np.asarray(corners, float).reshape(4, 3)
+    """The trapezium of corners ``{"X1": xyz, ...}`` (all four) as one quad X1, X2, X4, X3."""
+    X = np.array([corners[lab] for lab in TRAPEZIUM_LABELS], float)
     return Mesh(sid, "trapezium", X[[0, 1, 3, 2]].copy(), ((0, 1, 2, 3),), ("quad",), two_sided=True, group=group)
 
 
@@ -89,6 +89,8 @@ def meshes_from_result(result) -> list[Mesh]:
     for sid, s in result.shapes.items():
         if s.kind == "parallelepiped":
             out.append(box_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
-        else:
+        elif s.kind == "trapezium":
             out.append(trapezium_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
+        else:  # a co-hemline pair: no mesh yet (its corners are not one quad)
+            raise ValueError(f"shape {sid!r}: no mesh for a {s.kind}")
     return out

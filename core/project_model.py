@@ -84,8 +84,36 @@ class Photo:
         return self.size[1]
 
 
+class CornerShape:
+    """A shape marked by labelled corners, the same way for every kind.
+
+    ``marks[photo]`` is ``{label: (u, v) array}`` in the kind's label order
+    (:attr:`corner_labels`); a trapezium or co-hemline pair has all its
+    corners in every photo that marks it, a box those that are seen. The
+    file forms differ (a trapezium's marks are a list there): the reader and
+    writer convert.
+    """
+
+    corner_labels: tuple[str, ...] = ()
+
+    @classmethod
+    def labels(cls) -> tuple[str, ...]:
+        return cls.corner_labels
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        """The labels marked in a photo (in label order) and their pixels, n x 2."""
+        marks = self.marks[photo_id]
+        labels = [lab for lab in self.corner_labels if lab in marks]
+        return labels, np.array([marks[lab] for lab in labels], dtype=float).reshape(-1, 2)
+
+
+def labelled(labels, points) -> dict[str, np.ndarray]:
+    """``{label: point}`` from points listed in the order of ``labels`` (a file's list form)."""
+    return {lab: np.asarray(p, dtype=float) for lab, p in zip(labels, points)}
+
+
 @dataclass
-class Trapezium:
+class Trapezium(CornerShape):
     """X1X2 parallel to X3X4, same direction, X4 - X3 = r (X2 - X1)."""
 
     id: str
@@ -94,21 +122,16 @@ class Trapezium:
     t: float | None = None  # |X1X3| / |X1X2|
     isosceles: bool = False  # |X1X3| = |X2X4|
     length: float | None = None  # |X1X2|
-    marks: dict[str, np.ndarray] = field(default_factory=dict)  # photo -> (4, 2)
+    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,), X1..X4
     extra: dict = field(default_factory=dict)
     known_extra: dict = field(default_factory=dict)
 
     kind = "trapezium"
-
-    def labels(self) -> tuple[str, ...]:
-        return TRAPEZIUM_LABELS
-
-    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
-        return list(self.labels()), self.marks[photo_id]
+    corner_labels = TRAPEZIUM_LABELS
 
 
 @dataclass
-class Parallelepiped:
+class Parallelepiped(CornerShape):
     """A box with corners X_ijk = O + i a + j b + k c."""
 
     id: str
@@ -120,18 +143,11 @@ class Parallelepiped:
     known_extra: dict = field(default_factory=dict)
 
     kind = "parallelepiped"
-
-    def labels(self) -> tuple[str, ...]:
-        return BOX_LABELS
-
-    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
-        marks = self.marks[photo_id]
-        labels = [lab for lab in BOX_LABELS if lab in marks]
-        return labels, np.array([marks[lab] for lab in labels], dtype=float).reshape(-1, 2)
+    corner_labels = BOX_LABELS
 
 
 @dataclass
-class CoHemline:
+class CoHemline(CornerShape):
     """Two trapezia sharing the side X1X2, not in one plane (paper §1.3).
 
     X1X2 || X3X4 || X5X6, all pointing the same way, X4 - X3 = r1 (X2 - X1),
@@ -148,17 +164,12 @@ class CoHemline:
     angles_deg: dict[str, float] = field(default_factory=dict)
     lengths: dict[str, float] = field(default_factory=dict)
     ratios: dict[str, float] = field(default_factory=dict)
-    marks: dict[str, np.ndarray] = field(default_factory=dict)  # photo -> (6, 2), X1..X6
+    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,), X1..X6
     extra: dict = field(default_factory=dict)
     known_extra: dict = field(default_factory=dict)
 
     kind = "cohemline"
-
-    def labels(self) -> tuple[str, ...]:
-        return COHEMLINE_LABELS
-
-    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
-        return list(self.labels()), self.marks[photo_id]
+    corner_labels = COHEMLINE_LABELS
 
 
 Shape = Union[Trapezium, Parallelepiped, CoHemline]
@@ -168,6 +179,23 @@ DEFAULT_MARKING_SIGMA_PX = 1.0
 MARKING_SIGMA_RANGE = (0.01, 100.0)
 
 SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
+#: Kinds whose files give marks, corners and residuals as an object by label; the others' files list
+#: them in label order (a trapezium's X1..X4).
+LABELLED_IN_FILES = ("parallelepiped",)
+
+
+def points_to_file(kind: str, points: dict) -> list | dict:
+    """A shape's labelled points (marks, corners or residuals) in its file form, in label order."""
+    rows = {lab: [float(v) for v in points[lab]] for lab in SHAPE_KINDS[kind].labels() if lab in points}
+    return rows if kind in LABELLED_IN_FILES else list(rows.values())
+
+
+def points_from_file(kind: str, value) -> dict[str, np.ndarray]:
+    """The inverse of :func:`points_to_file` (of a value already checked)."""
+    labels = SHAPE_KINDS[kind].labels()
+    if kind in LABELLED_IN_FILES:
+        return {lab: np.array(value[lab], dtype=float) for lab in labels if lab in value}
+    return labelled(labels, value)
 
 
 @dataclass

@@ -34,6 +34,7 @@ from .project_model import (
     Project,
     Shape,
     Trapezium,
+    labelled,
 )
 from .shapes import make_model
 
@@ -366,7 +367,7 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
                 "points go X1, X2, X4, X3 around the shape)",
                 field=w,
             )
-        tz.marks[pid] = arr
+        tz.marks[pid] = labelled(TRAPEZIUM_LABELS, arr)
     return tz
 
 
@@ -428,7 +429,7 @@ def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
                     "pointing the same way",
                     field=w,
                 )
-        ch.marks[pid] = arr
+        ch.marks[pid] = labelled(labels, arr)
     return ch
 
 
@@ -483,7 +484,7 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
                     "labels are swapped; check which corner is which",
                     field=w,
                 )
-        box.marks[pid] = corners
+        box.marks[pid] = {lab: corners[lab] for lab in labels}  # in label order, like every kind's
     if box.marks and not any(len(c) >= 6 for c in box.marks.values()):
         rd.fail(
             f"{where}.marks",

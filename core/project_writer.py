@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from .conventions import BOX_LABELS
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .jsonio import write_json_atomic
-from .project_model import CoHemline, Project, Trapezium
+from .project_model import CoHemline, Project, Trapezium, points_to_file
 
 def project_to_dict(project: Project) -> dict:
     """The project as the JSON object of the file format (implicit bodies omitted)."""
@@ -39,16 +38,11 @@ def project_to_dict(project: Project) -> dict:
             known: dict[str, Any] = {"r": s.r, "angle_deg": s.angle_deg, "t": s.t, "isosceles": s.isosceles}
             if s.length is not None:
                 known["length"] = s.length
-            marks: dict[str, Any] = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
         elif isinstance(s, CoHemline):
             known = {"r1": s.r1, "r2": s.r2, "angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
-            marks = {pid: [[float(u), float(v)] for u, v in pts] for pid, pts in s.marks.items()}
         else:
             known = {"angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
-            marks = {
-                pid: {lab: [float(c[lab][0]), float(c[lab][1])] for lab in BOX_LABELS if lab in c}
-                for pid, c in s.marks.items()
-            }
+        marks = {pid: points_to_file(s.kind, pts) for pid, pts in s.marks.items()}
         known.update(s.known_extra)
         d = {"id": s.id, "kind": s.kind, "known": known, "marks": marks}
         d.update(s.extra)

@@ -20,12 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from .conventions import BOX_LABELS
 from .conventions import RESULT_FORMAT as FORMAT
 from .conventions import RESULT_VERSION as VERSION
 from .errors import ProjectFormatError
 from .jsonio import BadNumber, check_json_tree, decode_json, read_text_file
-from .project_model import SHAPE_KINDS
+from .project_model import LABELLED_IN_FILES, SHAPE_KINDS, points_from_file, points_to_file
 
 
 @dataclass
@@ -53,16 +52,20 @@ class PhotoResult:
 @dataclass
 class ShapeResult:
     kind: str
-    corners: Any  # box: {label: xyz}; trapezium: 4 x 3 (X1..X4)
+    corners: dict[str, np.ndarray]  # label -> (3,), every corner in the kind's label order
     lengths: dict[str, float] = field(default_factory=dict)  # box a, b, c; trapezium "X1X2" ...
     angles_deg: dict[str, float] = field(default_factory=dict)
     std: dict[str, dict[str, float | None]] = field(default_factory=dict)  # "lengths"/"angles_deg"/...
-    residuals_px: dict[str, Any] = field(default_factory=dict)  # photo -> marks like the project's
+    residuals_px: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,), as marked
     group: int = 0
     # trapezium similarity invariants
     r: float | None = None
     t: float | None = None
     angle_deg: float | None = None
+
+    def points(self) -> np.ndarray:
+        """The corners, n x 3, in the kind's label order."""
+        return np.array(list(self.corners.values()), dtype=float)
 
 
 @dataclass
@@ -124,23 +127,13 @@ def result_to_dict(result: Result) -> dict:
         }
     shapes = {}
     for sid, s in result.shapes.items():
-        if s.kind == "parallelepiped":
-            corners: Any = {lab: [float(v) for v in s.corners[lab]] for lab in BOX_LABELS}
-        else:
-            corners = _mat(s.corners)
-        d: dict[str, Any] = {"kind": s.kind, "corners": corners}
+        d: dict[str, Any] = {"kind": s.kind, "corners": points_to_file(s.kind, s.corners)}
         if s.kind == "trapezium":
             d.update({"r": _f(s.r), "t": _f(s.t), "angle_deg": _f(s.angle_deg)})
         d["lengths"] = {k: float(v) for k, v in s.lengths.items()}
         d["angles_deg"] = {k: float(v) for k, v in s.angles_deg.items()}
         d["std"] = {k: {n: _f(v) for n, v in sub.items()} for k, sub in s.std.items()}
-        res: dict[str, Any] = {}
-        for pid, r in s.residuals_px.items():
-            if isinstance(r, dict):
-                res[pid] = {lab: [float(r[lab][0]), float(r[lab][1])] for lab in r}
-            else:
-                res[pid] = _mat(r)
-        d["residuals_px"] = res
+        d["residuals_px"] = {pid: points_to_file(s.kind, r) for pid, r in s.residuals_px.items()}
         d["group"] = s.group
         shapes[sid] = d
     return {
@@ -196,20 +189,13 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
         }
         shapes = {}
         for sid, s in data["shapes"].items():
-            if s["kind"] == "parallelepiped":
-                corners: Any = {lab: np.array(s["corners"][lab], float) for lab in BOX_LABELS}
-            else:
-                corners = np.array(s["corners"], float)
-            res = {}
-            for pid, r in s.get("residuals_px", {}).items():
-                res[pid] = {k: np.array(v, float) for k, v in r.items()} if isinstance(r, dict) else np.array(r, float)
             shapes[sid] = ShapeResult(
                 kind=s["kind"],
-                corners=corners,
+                corners=points_from_file(s["kind"], s["corners"]),
                 lengths={k: float(v) for k, v in s.get("lengths", {}).items()},
                 angles_deg={k: float(v) for k, v in s.get("angles_deg", {}).items()},
                 std=s.get("std", {}),
-                residuals_px=res,
+                residuals_px={pid: points_from_file(s["kind"], r) for pid, r in s.get("residuals_px", {}).items()},
                 group=int(s.get("group", 0)),
                 r=s.get("r"),
                 t=s.get("t"),
@@ -342,13 +328,13 @@ def _check_result(data: Any, source: str) -> None:
         kind = sh.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
             fail(f"{w}.kind", f"unknown kind {_what(kind)}")
-        corners = sh.get("corners")
-        if kind == "parallelepiped":
-            corners = obj(f"{w}.corners", corners)
-            for lab in BOX_LABELS:
+        labels = SHAPE_KINDS[kind].labels()
+        if kind in LABELLED_IN_FILES:
+            corners = obj(f"{w}.corners", sh.get("corners"))
+            for lab in labels:
                 array(f"{w}.corners.{lab}", corners.get(lab), (3,))
         else:
-            array(f"{w}.corners", corners, (4 if kind == "trapezium" else 6, 3))
+            array(f"{w}.corners", sh.get("corners"), (len(labels), 3))
         for key in ("lengths", "angles_deg"):
             for k, v in obj(f"{w}.{key}", sh.get(key, {})).items():
                 number(f"{w}.{key}.{k}", v)
@@ -359,11 +345,13 @@ def _check_result(data: Any, source: str) -> None:
             for k, v in obj(f"{w}.std.{key}", sub).items():
                 number(f"{w}.std.{key}.{k}", v, nullable=True, minimum=0.0)
         for pid, r in obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
-            if isinstance(r, dict):
-                for lab, v in r.items():
+            if kind in LABELLED_IN_FILES:
+                for lab, v in obj(f"{w}.residuals_px[{pid!r}]", r).items():
+                    if lab not in labels:
+                        fail(f"{w}.residuals_px[{pid!r}].{lab}", "is not a corner label")
                     array(f"{w}.residuals_px[{pid!r}].{lab}", v, (2,))
             else:
-                array(f"{w}.residuals_px[{pid!r}]", r, (len(r) if isinstance(r, list) else 1, 2))
+                array(f"{w}.residuals_px[{pid!r}]", r, (len(labels), 2))
         if "group" in sh:
             group(f"{w}.group", sh["group"])
 

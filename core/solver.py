@@ -370,8 +370,8 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             continue
         model = bundle.models[sid]
         ws = warm.shapes[sid]
+        P = np.array([ws.corners[lab] for lab in model.labels])
         if model.kind != "trapezium":
-            P = np.array([ws.corners[lab] for lab in model.labels]) if isinstance(ws.corners, dict) else np.asarray(ws.corners)
             i0, ia, ib, ic = model.edge_index
             o_s = P[i0]
             E = np.column_stack([P[ia] - P[i0], P[ib] - P[i0], P[ic] - P[i0]])  # a, b, c
@@ -385,7 +385,6 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             xf = model.set_values(form["lengths"], form["angles"], model.hand)
             Rs = Q
         else:
-            P = np.asarray(ws.corners)
             o_s = P[0]
             ex = (P[1] - P[0]) / np.linalg.norm(P[1] - P[0])
             z = (P[2] - P[0]) - ((P[2] - P[0]) @ ex) * ex
@@ -688,22 +687,14 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         xf = bundle.form(x, sid)
         W = model.points(xf) @ Rs[i].T + os_[i]
         d = model.describe(xf)
-        sr = ShapeResult(kind=model.kind, corners=None, group=group_of_shape[sid])
-        if model.kind == "parallelepiped":
-            sr.corners = {lab: W[j] for j, lab in enumerate(model.labels)}
-        else:
-            sr.corners = W
+        sr = ShapeResult(kind=model.kind, corners=dict(zip(model.labels, W)), group=group_of_shape[sid])
         if model.kind == "trapezium":
             inv = d["invariants"]
             sr.r, sr.t, sr.angle_deg = inv["r"], inv["t"], inv["angle_deg"]
         sr.lengths, sr.angles_deg = d["lengths"], d["angles_deg"]
         shapes[sid] = sr
     for o, sl in zip(bundle.observations, bundle.obs_slices):
-        r = res[sl]
-        if o.shape.kind == "parallelepiped":
-            shapes[o.shape.id].residuals_px[o.photo.id] = {lab: r[j] for j, lab in enumerate(o.labels)}
-        else:
-            shapes[o.shape.id].residuals_px[o.photo.id] = r
+        shapes[o.shape.id].residuals_px[o.photo.id] = dict(zip(o.labels, res[sl]))
     dof = bundle.m - L.n
     rss = float((res**2).sum())
     prior = bundle.problem.project.marking_sigma_px

@@ -246,10 +246,7 @@ class Scene:
                 w, h = self.body(p.body).size
                 if np.any(uv < margin) or np.any(uv[:, 0] > w - margin) or np.any(uv[:, 1] > h - margin):
                     raise ValueError(f"synthetic scene: shape {s.id} leaves photo {p.id}; move the camera")
-                if s.kind == "parallelepiped":
-                    marks[p.id] = {lab: uv[i] for i, lab in enumerate(labels)}
-                else:
-                    marks[p.id] = uv
+                marks[p.id] = {lab: uv[i] for i, lab in enumerate(labels)}
             if s.kind == "parallelepiped":
                 k = s.known
                 shape = Parallelepiped(

@@ -37,6 +37,7 @@ except ImportError:  # run from a checkout without `pip install -e .`
     sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
     from trapeze import core  # noqa: E402
 from trapeze.core import camera_conversion as cc  # noqa: E402
+from trapeze.core.conventions import TRAPEZIUM_LABELS  # noqa: E402
 from trapeze.core import synthetic as syn  # noqa: E402
 from trapeze.core import texturing as tx  # noqa: E402
 from trapeze.addon.scene_render import quiet_stdout, set_exact_render  # noqa: E402
@@ -174,7 +175,7 @@ def render_photos(scene_def: syn.Scene, out_dir: str, *, samples: int = 16, grou
             if s.kind == "parallelepiped":
                 m = tx.box_mesh(s.id, dict(zip(core.BOX_LABELS, s.points)))
             else:
-                m = tx.trapezium_mesh(s.id, s.points)
+                m = tx.trapezium_mesh(s.id, dict(zip(TRAPEZIUM_LABELS, s.points)))
             me = bpy.data.meshes.new(f"synthetic {s.id}")
             me.from_pydata([tuple(map(float, v)) for v in m.vertices], [], [tuple(f) for f in m.faces])
             me.update()

@@ -667,7 +667,7 @@ def _assert_matches_truth(result_dict, rtol=1e-6):
         assert np.linalg.norm(box.corners[lab] - BOX_CORNERS[lab]) < rtol * 3.0
     for name, value in BOX_LEN.items():
         assert box.lengths[name] == pytest.approx(value, rel=rtol)
-    assert np.abs(np.asarray(res.shapes["window"].corners) - WINDOW).max() < rtol * 3.0
+    assert np.abs(res.shapes["window"].points() - WINDOW).max() < rtol * 3.0
 
 
 def test_solve_writes_the_true_solution(tmp_path, real_solver, good_file):

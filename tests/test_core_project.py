@@ -56,7 +56,7 @@ def test_the_contract_example_reads_with_every_field():
     house = p.shape("house")
     assert house.lengths == {"c": 6.5} and house.ratios == {"b/a": 0.7} and len(house.marks["front"]) == 7
     win = p.shape("window")
-    assert win.r == 1.0 and win.angle_deg == 90.0 and win.t is None and win.marks["front"].shape == (4, 2)
+    assert win.r == 1.0 and win.angle_deg == 90.0 and win.t is None and list(win.marks["front"]) == ["X1", "X2", "X3", "X4"]
     assert p.image_path(p.photo("front")) == "/data/proj/images/front.jpg"
     assert p.warnings == []
 

@@ -31,7 +31,7 @@ def assert_matches_truth(result, truth, tol=EXACT, shapes=True):
         assert np.abs(p.t - truth.t[pid]).max() / scale < tol, pid
     if shapes:
         for sid, s in result.shapes.items():
-            P = np.array([s.corners[lab] for lab in core.BOX_LABELS]) if s.kind == "parallelepiped" else np.asarray(s.corners)
+            P = s.points()  # in label order, like the truth
             T = truth.corners[sid]
             assert np.abs(P - T).max() / max(1.0, np.abs(T).max()) < tol, sid
 
@@ -253,7 +253,7 @@ def test_the_world_frame_follows_the_format():
     assert abs(b[2]) < 1e-12 and cc[2] > 0
     assert np.linalg.norm(a) == pytest.approx(1.0)  # no known length: edge a is the unit
     proj, _ = syn.facade_scene(3).project(noise_px=0.5, rng=1)
-    X = np.asarray(core.solve(proj).shapes["rect"].corners)
+    X = core.solve(proj).shapes["rect"].points()
     assert np.allclose(X[0], 0) and np.allclose(X[:, 1], 0, atol=1e-12) and X[1, 0] > 0 and X[2, 2] > 0
     assert np.linalg.norm(X[1] - X[0]) == pytest.approx(1.0)
 
@@ -377,12 +377,26 @@ def test_a_warm_start_gives_the_same_solution():
 def test_the_result_file_round_trips():
     proj, _ = _mixed_scene().project(noise_px=0.4, rng=2)
     res = core.solve(proj)
-    back = core.result_from_dict(json.loads(core.result_to_json(res)))
+    d = json.loads(core.result_to_json(res))
+    back = core.result_from_dict(d)
     assert back.warnings == res.warnings and back.groups == res.groups
     for pid in res.photos:
         assert np.array_equal(back.photos[pid].K, res.photos[pid].K) and back.photos[pid].std == res.photos[pid].std
-    for sid in res.shapes:
-        assert back.shapes[sid].lengths == res.shapes[sid].lengths
+    assert {s.kind for s in res.shapes.values()} == {"parallelepiped", "trapezium"}
+    for sid, sr in res.shapes.items():
+        assert back.shapes[sid].lengths == sr.lengths
+        # in memory every kind is labelled; the file keeps its forms: a box's by label, a trapezium's a list X1..X4
+        assert list(back.shapes[sid].corners) == list(sr.corners) == list(proj.shape(sid).labels())
+        assert all(np.array_equal(back.shapes[sid].corners[lab], X) for lab, X in sr.corners.items())
+        for pid, r in sr.residuals_px.items():
+            assert list(r) == proj.shape(sid).marked_points(pid)[0]
+            assert all(np.array_equal(back.shapes[sid].residuals_px[pid][lab], v) for lab, v in r.items())
+            file_form = d["shapes"][sid]["residuals_px"][pid]
+            if sr.kind == "trapezium":
+                assert np.array_equal(np.array(file_form), np.array(list(r.values())))
+                assert np.array_equal(np.array(d["shapes"][sid]["corners"]), sr.points())
+            else:
+                assert list(file_form) == list(r) and list(d["shapes"][sid]["corners"]) == list(core.BOX_LABELS)
 
 
 def test_large_problems_take_the_sparse_path_and_agree_with_the_dense_one(monkeypatch):
@@ -432,7 +446,7 @@ def test_nothing_marked_is_refused():
 def test_a_trapezium_whose_corners_cannot_be_one_is_refused():
     proj, _ = syn.facade_scene(0).project()
     m = proj.shapes[0].marks["photo0"]
-    proj.shapes[0].marks["photo0"] = m[[0, 1, 3, 2]]  # X3 and X4 swapped
+    proj.shapes[0].marks["photo0"] = {**m, "X3": m["X4"], "X4": m["X3"]}  # X3 and X4 swapped
     with pytest.raises(core.DegenerateInputError, match="order"):
         core.solve(proj)
 
@@ -559,7 +573,7 @@ def test_shapes_seen_from_two_rigid_clusters_are_placed_not_held():
     for pid, p in res.photos.items():
         assert np.abs(p.K - truth.K[pid]).max() / 1000.0 < EXACT
         assert np.abs(p.R - truth.R[pid]).max() < EXACT
-    size = {s: np.linalg.norm(np.asarray(res.shapes[s].corners)[1] - np.asarray(res.shapes[s].corners)[0]) for s in ("r2", "r3", "r4")}
+    size = {s: np.linalg.norm(res.shapes[s].corners["X2"] - res.shapes[s].corners["X1"]) for s in ("r2", "r3", "r4")}
     true = {"r2": 0.7, "r3": 0.9, "r4": 0.8}
     for s in ("r3", "r4"):  # sizes relative to r2 are fixed by the loop A-B-C
         assert size[s] / size["r2"] == pytest.approx(true[s] / true["r2"], rel=EXACT)
@@ -573,7 +587,7 @@ def _rss(result) -> float:
     total = 0.0
     for s in result.shapes.values():
         for r in s.residuals_px.values():
-            vals = np.array(list(r.values())) if isinstance(r, dict) else np.asarray(r)
+            vals = np.array(list(r.values()))
             total += float((vals**2).sum())
     return total
 

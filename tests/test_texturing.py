@@ -17,6 +17,7 @@ import pytest
 
 from trapeze import core
 from trapeze.core import camera_conversion as cc
+from trapeze.core.conventions import TRAPEZIUM_LABELS
 from trapeze.core import synthetic as syn
 from trapeze.core import texturing as tx
 
@@ -59,7 +60,7 @@ def test_box_mesh_vertices_and_outward_closed_faces(flip_b):
 
 def test_trapezium_mesh_is_the_cyclic_quad_x1_x2_x4_x3():
     X = np.array([[0, 0, 0], [2, 0, 0], [0.3, 0, 1], [1.5, 0, 1.0]], float)  # X1..X4 (X3X4 parallel to X1X2)
-    m = tx.trapezium_mesh("t", X)
+    m = tx.trapezium_mesh("t", dict(zip(TRAPEZIUM_LABELS, X)))
     assert np.allclose(m.vertices, X[[0, 1, 3, 2]]) and m.faces == ((0, 1, 2, 3),) and m.two_sided
     # cyclic: the quad's edges do not cross (its Newell area equals the shoelace area of the trapezium)
     area = 0.5 * (2.0 + 1.2) * 1.0
@@ -179,7 +180,7 @@ def test_a_photo_that_sees_a_face_through_another_shape_loses():
 
 def test_a_window_on_a_wall_does_not_hide_it():
     wall = tx.box_mesh("wall", box_corners((3.0, 0.5, 2.0)))
-    window = tx.trapezium_mesh("window", np.array([[1, 0, 0.5], [2, 0, 0.5], [1, 0, 1.5], [2, 0, 1.5]], float))
+    window = tx.trapezium_mesh("window", dict(zip(TRAPEZIUM_LABELS, np.array([[1, 0, 0.5], [2, 0, 0.5], [1, 0, 1.5], [2, 0, 1.5]], float))))
     v = view("p", (1.5, -5.0, 1.0), (1.5, 0.0, 1.0))
     a = tx.assign_faces([wall, window], [v])
     assert a.scores["wall"][wall.face_names.index("j0")]["p"].hidden == 0.0

@@ -69,12 +69,7 @@ def truth_result(project, truth) -> core.Result:
     }
     shapes = {}
     for s in project.shapes:
-        X = truth.corners[s.id]
-        if s.kind == "parallelepiped":
-            corners = dict(zip(core.BOX_LABELS, X))
-        else:
-            corners = np.asarray(X)
-        shapes[s.id] = core.ShapeResult(kind=s.kind, corners=corners)
+        shapes[s.id] = core.ShapeResult(kind=s.kind, corners=dict(zip(s.labels(), truth.corners[s.id])))
     return core.Result(photos=photos, shapes=shapes)
 
 

@@ -72,7 +72,7 @@ def test_build_makes_the_collection(bscene, tmp_path):
     assert house.matrix_world == house.matrix_world.Identity(4)
     # the window: X1, X2, X4, X3
     win = np.array([np.array(v.co) for v in coll.objects["window"].data.vertices])
-    assert np.allclose(win, result.shapes["window"].corners[[0, 1, 3, 2]], atol=1e-5)
+    assert np.allclose(win, result.shapes["window"].points()[[0, 1, 3, 2]], atol=1e-5)
     # materials: each face's photo is one that sees it; the projection is from that photo's camera
     for ob in (house, coll.objects["window"]):
         for f, poly in enumerate(ob.data.polygons):

@@ -168,7 +168,7 @@ def test_mark_existing_box_in_photo(bscene, extmod, project):
 
 
 def test_new_rectangle_clicked_cyclically(bscene, extmod, project):
-    X = project.shape("window").marks["port"]  # X1..X4
+    X = project.shape("window").marked_points("port")[1]  # X1..X4
     bscene.trapeze.active_photo = 1
     ctx = make_context(bscene, zoom=-5.0, offset=(-0.05, 0.04), size=(900, 1200))
     tool = Tool(extmod, ctx, "RECTANGLE")

@@ -55,7 +55,8 @@ def test_trapezium_cyclic_to_paper_order():
     for p in [(0, 0), (10, 0), (10, 5), (0, 5)]:
         mk.click(p)
     X = mk.result()
-    assert X.tolist() == [[0, 0], [10, 0], [0, 5], [10, 5]]  # X3X4 runs the same way as X1X2
+    assert {lab: uv.tolist() for lab, uv in X.items()} == {"X1": [0, 0], "X2": [10, 0], "X3": [0, 5], "X4": [10, 5]}  # X3X4 runs the same way as X1X2
+    assert list(X) == ["X1", "X2", "X3", "X4"]
     assert "corner 1 of 4" in marking.ShapeMarking("trapezium").prompt()
 
 

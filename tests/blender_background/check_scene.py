@@ -74,8 +74,7 @@ def require_addon():
 
 
 def corners_of(shape_result) -> dict:
-    c = shape_result.corners
-    return {k: np.asarray(v, float) for k, v in (c.items() if isinstance(c, dict) else zip(TRAPEZIUM, c))}
+    return {k: np.asarray(v, float) for k, v in shape_result.corners.items()}
 
 
 def is_exact(result) -> bool:

@@ -331,8 +331,7 @@ def truth_document(sc, project, truth):
         for p in project.photos:
             x = (truth.K[p.id] @ (truth.R[p.id] @ X.T + truth.t[p.id].reshape(3, 1))).T
             uv[p.id] = dict(zip(labels, _list(x[:, :2] / x[:, 2:3])))
-        marks = {pid: ({lab: _list(v) for lab, v in m.items()} if isinstance(m, dict) else dict(zip(labels, _list(m))))
-                 for pid, m in s.marks.items()}
+        marks = {pid: {lab: _list(v) for lab, v in m.items()} for pid, m in s.marks.items()}
         doc["shapes"][s.id] = {"kind": s.kind, "corners": dict(zip(labels, _list(X))),
                                "params": truth.params[s.id], "uv": uv, "marks": marks}
         doc["world"]["shapes"][s.id] = dict(zip(labels, _list(shapes[s.id].points)))
