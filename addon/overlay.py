@@ -13,8 +13,14 @@ import bpy
 from ..core import marking
 from . import camera_view, result_io, scene_io
 
-#: The marking tool's session (``operators.mark.Session``) while it runs.
-_STATE = {"session": None, "handler": None}
+# Module state, as Blender's draw handlers need it: the handler is added once, on register(), and
+# Blender calls it with no arguments of ours, so what it draws beyond the scene reaches it through
+# this module (the idiom of Blender's own templates and add-ons). Two things: the handler's handle,
+# to remove it on unregister, and the running marking tool's session (operators.mark.Session), whose
+# clicks and hover are drawn on top of the marks. The tool owns the session: begin_session when it
+# starts, end_session when it ends; current_session() is how the draw callback reads it.
+_handler = None
+_session = None
 
 COL_PARALLEL = (1.0, 0.55, 0.1, 1.0)
 COL_LEG = (0.1, 0.8, 1.0, 0.9)
@@ -25,12 +31,22 @@ COL_HOVER = (1.0, 0.3, 1.0, 1.0)
 AXIS_COL = {"a": (1.0, 0.3, 0.3, 0.9), "b": (0.4, 1.0, 0.4, 0.9), "c": (0.4, 0.6, 1.0, 0.9)}
 
 
-def set_session(session) -> None:
-    _STATE["session"] = session
+def begin_session(session) -> None:
+    """Draw this marking tool's state (the one a modal tool started) until `end_session`."""
+    global _session
+    _session = session
+
+
+def end_session(session) -> None:
+    """Stop drawing `session` (a no-op when another tool's session has replaced it since)."""
+    global _session
+    if _session is session:
+        _session = None
 
 
 def current_session():
-    return _STATE["session"]
+    """The running marking tool's session, or None."""
+    return _session
 
 
 def _residuals(scene) -> dict:
@@ -126,11 +142,13 @@ def _draw_callback():
 
 
 def register():
-    _STATE["handler"] = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_PIXEL")
+    global _handler
+    _handler = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_PIXEL")
 
 
 def unregister():
-    if _STATE["handler"] is not None:
-        bpy.types.SpaceView3D.draw_handler_remove(_STATE["handler"], "WINDOW")
-        _STATE["handler"] = None
-    _STATE["session"] = None
+    global _handler, _session
+    if _handler is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handler, "WINDOW")
+        _handler = None
+    _session = None

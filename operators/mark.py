@@ -182,7 +182,7 @@ def start(op, context, event) -> set[str]:
     elif op.shape_type != "EDIT":
         _new_marking(context, session, op.shape_type)
     op._session = session
-    overlay.set_session(session)
+    overlay.begin_session(session)
     context.window_manager.modal_handler_add(op)
     _set_header(context, session)
     return {"RUNNING_MODAL"}
@@ -192,7 +192,8 @@ def finish(op, context) -> set[str]:
     session = getattr(op, "_session", None)
     if session is not None and session.drag is not None:
         _drag_cancel(context, session)
-    overlay.set_session(None)
+    if session is not None:
+        overlay.end_session(session)
     area = getattr(context, "area", None)
     if area is not None:
         area.header_text_set(None)

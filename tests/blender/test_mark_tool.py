@@ -139,6 +139,20 @@ def test_invoke_sets_camera_view_and_header(bscene, extmod, project):
     assert ctx.area.headers[-1] is None and tool.undo_steps == []
 
 
+def test_the_overlay_draws_the_running_tool_and_only_it(bscene, extmod, project):
+    """The tool owns its session: the overlay draws it from invoke to finish, and a tool that ends
+    after another has started (two 3D views) does not take the other's session away."""
+    overlay = extmod("addon.overlay")
+    first = Tool(extmod, make_context(bscene), "BOX")
+    assert overlay.current_session() is first.session
+    second = Tool(extmod, make_context(bscene), "BOX")
+    assert overlay.current_session() is second.session
+    assert first.send("ESC") == {"RUNNING_MODAL"} and first.send("ESC") == {"CANCELLED"}  # the shape, then the tool
+    assert overlay.current_session() is second.session
+    assert second.send("ESC") == {"RUNNING_MODAL"} and second.send("ESC") == {"CANCELLED"}
+    assert overlay.current_session() is None
+
+
 def test_mark_existing_box_in_photo(bscene, extmod, project):
     """Clear the box's marks in one photo, mark them again with the tool: the same marks come back."""
     import bpy
