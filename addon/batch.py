@@ -103,8 +103,9 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
 
 
 def save_blend_atomic(path: str) -> None:
-    """Save the open file as ``path``: written beside it under a temporary name, then moved over it."""
-    path = os.path.abspath(path)
+    """Save the open file as ``path``: written beside it under a temporary name, then moved over it
+    (over a symbolic link's target, as ``trapeze solve`` writes a result: the link stays)."""
+    path = os.path.realpath(path)
     folder = os.path.dirname(path)
     fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=".blend", dir=folder)
     os.close(fd)

@@ -12,7 +12,7 @@ import time
 
 from .. import core
 from ..core.summary import warning_lines
-from .common import EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, refuse, same_file
+from .common import EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 BUILD_DESCRIPTION = """\
 Solve a Trapeze project and build the Blender scene: the "Trapeze"
@@ -34,6 +34,8 @@ module (pip install bpy==5.0.1, Python 3.11), or run it inside Blender:
 Progress goes to stderr. The .blend is written under a temporary name beside
 S.blend and moved into place at the end, so a failure never leaves a
 half-written file and an existing S.blend is replaced only by a complete one.
+A symbolic link is written through (its target gets the scene); a folder, a
+device, a pipe, or a link to one, is refused.
 A missing photo is a warning (its faces are textured from other photos or
 left neutral).
 
@@ -59,11 +61,10 @@ def _check_build_args(args) -> str | None:
     out = args.output
     if not out.lower().endswith(".blend"):
         return f"-o {out}: not a .blend file name: give a name ending in .blend"
-    if os.path.isdir(out):
-        return f"-o {out}: is a folder: give a .blend file name"
-    folder = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(folder):
-        return f"-o {out}: the folder {folder} does not exist: create it or choose another path"
+    problem = output_problem(out, "-o", folder_fix="give a .blend file name", device_fix=(
+        "give a .blend file name (the scene is written to a temporary file and moved into place)"))
+    if problem:
+        return problem
     if same_file(out, args.project):
         return f"-o {out} would overwrite the project {args.project}: choose another output path"
     if args.render is not None and os.path.exists(args.render) and not os.path.isdir(args.render):

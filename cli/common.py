@@ -11,8 +11,10 @@ a user sees one line and a developer can still see where it came from.
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import sys
+import tempfile
 import traceback
 
 from .. import core
@@ -75,6 +77,54 @@ def same_file(a: str, b: str) -> bool:
         return os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def output_problem(out: str, flag: str, folder_fix: str, device_fix: str) -> str | None:
+    """Why a file (a result, a .blend) cannot be written to `out`, or None; `flag` names it in the message.
+
+    Checked before the work, so that a solve or a build is not wasted on a
+    path that cannot take its output. A symbolic link is written through (the
+    link stays, its target gets the file), so the checks are on the target: a
+    link to a folder or a device is refused like the folder or the device.
+    """
+    target = os.path.realpath(out)
+    via = "" if target == os.path.abspath(out) else f" (a link to {target})"
+    if os.path.isdir(target):
+        return f"{flag} {out}{via}: is a folder: {folder_fix}"
+    if os.path.exists(target) and not os.path.isfile(target):
+        return f"{flag} {out}{via}: is not a regular file (a device, pipe or socket): {device_fix}"
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        return f"{flag} {out}{via}: the folder {folder} does not exist: create it or choose another path"
+    problem = folder_problem(folder)
+    if problem:
+        return f"{flag} {out}{via}: cannot create files in {folder} ({problem}): choose another path"
+    if os.path.exists(target) and not os.access(target, os.W_OK):
+        return f"{flag} {out}{via}: is read-only: make it writable or choose another path"
+    return None
+
+
+def folder_problem(folder: str) -> str | None:
+    """Why no file can be created in `folder` (which exists), or None; found
+    by creating and removing a temporary file, the one test that cannot lie."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".trapeze-probe-", dir=folder)
+    except OSError as e:
+        reasons = {
+            "EACCES": "no permission to write there",
+            "EPERM": "no permission to write there",
+            "EROFS": "a read-only file system",
+            "ENOSPC": "the disk is full",
+            "EDQUOT": "the disk quota is used up",
+            # A folder that exists but refuses new names: a virtual file system.
+            "ENOENT": "it does not accept new files",
+        }
+        return reasons.get(errno.errorcode.get(e.errno, ""), e.strerror or str(e))
+    try:
+        os.close(fd)
+    finally:  # even when a signal arrives here
+        os.unlink(probe)
+    return None
 
 
 def cannot_write(path: str, out: str, e: OSError) -> int:

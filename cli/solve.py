@@ -9,7 +9,8 @@ import time
 
 from .. import core
 from ..core import summary
-from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, refuse, same_file
+from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, folder_problem, guarded, output_problem
+from .common import refuse, same_file
 
 SOLVE_DESCRIPTION = """\
 Solve one or more Trapeze project files (format trapeze.project, version 1)
@@ -89,58 +90,7 @@ def _result_path(out_dir: str, project_path: str) -> str:
     return os.path.join(out_dir, f"{stem}.result.json")
 
 
-def _output_problem(out: str, flag: str = "-o") -> str | None:
-    """Why a result cannot be written to `out`, or None.
-
-    Checked before solving, so that a solve is not wasted on a path that
-    cannot take its result. A symbolic link is written through (the link
-    stays, its target gets the result), so the checks are on the target.
-    """
-    target = os.path.realpath(out)
-    via = "" if target == os.path.abspath(out) else f" (a link to {target})"
-    if os.path.isdir(target):
-        fix = f"give a file name, or use --out-dir {out}" if flag == "-o" else "rename or remove that folder"
-        return f"{flag} {out}{via}: is a folder: {fix}"
-    if os.path.exists(target) and not os.path.isfile(target):
-        return (
-            f"{flag} {out}{via}: is not a regular file (a device, pipe or socket): give a file name "
-            "(results are written to a temporary file and moved into place; `-o -` prints to stdout)"
-        )
-    folder = os.path.dirname(target)
-    if not os.path.isdir(folder):
-        return f"{flag} {out}{via}: the folder {folder} does not exist: create it or choose another path"
-    problem = _folder_problem(folder)
-    if problem:
-        return f"{flag} {out}{via}: cannot create files in {folder} ({problem}): choose another path"
-    if os.path.exists(target) and not os.access(target, os.W_OK):
-        return f"{flag} {out}{via}: is read-only: make it writable or choose another path"
-    return None
-
-
-def _folder_problem(folder: str) -> str | None:
-    """Why no file can be created in `folder` (which exists), or None; found
-    by creating and removing a temporary file, the one test that cannot lie."""
-    import errno
-    import tempfile
-
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".trapeze-probe-", dir=folder)
-    except OSError as e:
-        reasons = {
-            "EACCES": "no permission to write there",
-            "EPERM": "no permission to write there",
-            "EROFS": "a read-only file system",
-            "ENOSPC": "the disk is full",
-            "EDQUOT": "the disk quota is used up",
-            # A folder that exists but refuses new names: a virtual file system.
-            "ENOENT": "it does not accept new files",
-        }
-        return reasons.get(errno.errorcode.get(e.errno, ""), e.strerror or str(e))
-    try:
-        os.close(fd)
-    finally:  # even when a signal arrives here
-        os.unlink(probe)
-    return None
+_DEVICE_FIX = "give a file name (results are written to a temporary file and moved into place; `-o -` prints to stdout)"
 
 
 def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | None:
@@ -157,7 +107,8 @@ def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | No
         parser.error("several projects need --out-dir DIR (each result goes to DIR/<stem>.result.json)")
     if args.out_dir is None:
         out = None if args.output in (None, "-") else args.output
-        problem = None if out is None else _output_problem(out)
+        problem = None if out is None else output_problem(out, "-o", folder_fix=f"give a file name, or use --out-dir {out}",
+                                                          device_fix=_DEVICE_FIX)
         if problem is None and out is not None and same_file(out, projects[0]):
             problem = f"-o {out} would overwrite the project {projects[0]}: choose another output path"
         if problem:
@@ -173,7 +124,7 @@ def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | No
     except OSError as e:
         refuse(f"--out-dir {out_dir}: cannot create it ({e.strerror or e}): choose another folder")
         return None
-    problem = _folder_problem(out_dir)
+    problem = folder_problem(out_dir)
     if problem:
         refuse(f"--out-dir {out_dir}: cannot create files in it ({problem}): choose another folder")
         return None
@@ -194,7 +145,7 @@ def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | No
         elif overwritten:
             problem = f"{p}: its result {out} would overwrite the project {overwritten[0]}: rename one of them"
         else:
-            problem = _output_problem(out, "result")
+            problem = output_problem(out, "result", folder_fix="rename or remove that folder", device_fix=_DEVICE_FIX)
             problem = problem and f"{p}: {problem}"
         plan.append((p, out, problem))
     return plan

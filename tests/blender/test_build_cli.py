@@ -89,6 +89,36 @@ def test_bad_projects_are_refused_before_blender_starts(tmp_path, capsys, conten
 
 
 @pytest.mark.nobpy
+@pytest.mark.parametrize("what", ["folder", "link to a folder", "link to a device"])
+def test_outputs_that_cannot_take_a_scene_are_refused_as_by_solve(example, tmp_path, capsys, what):
+    """-o is checked by the same rule as `trapeze solve -o` (through a link, on its target)."""
+    out = tmp_path / "scene.blend"
+    if what == "folder":
+        out.mkdir()
+    else:
+        out.symlink_to(tmp_path / "proj" if what == "link to a folder" else os.devnull)
+    code, err = _refused(capsys, ["build", str(example / "project.json"), "-o", str(out)])
+    assert code == cli.EXIT_REFUSED and len(err) == 1 and err[0].startswith(f"trapeze: error: -o {out}")
+    assert ("is a folder" if "folder" in what else "is not a regular file") in err[0]
+    assert ("a link to" in err[0]) == what.startswith("link")
+    assert out.is_dir() if what == "folder" else out.is_symlink()
+    assert sorted(os.listdir(tmp_path)) == ["proj", "scene.blend"]
+
+
+def test_a_scene_saved_through_a_link_goes_to_its_target(bscene, ext, tmp_path):
+    """As `trapeze solve` writes a result: the link stays, its target gets the file."""
+    import importlib
+
+    target, link = tmp_path / "real.blend", tmp_path / "scene.blend"
+    target.write_bytes(SENTINEL)
+    link.symlink_to(target)
+    importlib.import_module(f"{ext.__name__}.addon.batch").save_blend_atomic(str(link))
+    assert link.is_symlink() and os.readlink(link) == str(target)
+    assert target.read_bytes() != SENTINEL and target.read_bytes()[:4] in (b"BLEN", b"\x28\xb5\x2f\xfd")
+    assert sorted(os.listdir(tmp_path)) == ["real.blend", "scene.blend"]
+
+
+@pytest.mark.nobpy
 def test_without_bpy_the_refusal_says_how_to_run_it(example, capsys, monkeypatch):
     monkeypatch.setattr(cli.build, "import_bpy", lambda: None)
     code, err = _refused(capsys, ["build", str(example / "project.json"), "-o", str(example / "s.blend")])
