@@ -67,6 +67,17 @@ class BlenderCamera:
     matrix_world: np.ndarray | None = None  # 4x4
     skew_dropped_px: float = 0.0  # largest image shift caused by ignoring K's skew
 
+    def viewplane(self, **view) -> tuple[float, float, float, float]:
+        """:func:`blender_viewplane` of this camera rendering its resolution; `view` overrides
+        any of its arguments (a 3D view's window, zoom and offset for the camera view)."""
+        args = dict(
+            lens=self.lens, sensor_width=self.sensor_width, sensor_height=self.sensor_height,
+            sensor_fit=self.sensor_fit, shift_x=self.shift_x, shift_y=self.shift_y,
+            winx=float(self.resolution_x), winy=float(self.resolution_y),
+            aspx=self.pixel_aspect_x, aspy=self.pixel_aspect_y,
+        )
+        return blender_viewplane(**(args | view))
+
 
 def pixel_aspect_from_ratio(fv_over_fu: float) -> tuple[float, float]:
     """Blender's (pixel_aspect_x, pixel_aspect_y) for ``fv / fu``: both >= 1."""
@@ -194,33 +205,10 @@ def blender_viewplane(
     return xmin * pixsize, xmax * pixsize, ymin * pixsize, ymax * pixsize
 
 
-def intrinsics_from_blender(
-    *,
-    lens: float,
-    sensor_width: float,
-    sensor_height: float = 24.0,
-    sensor_fit: str = "HORIZONTAL",
-    shift_x: float = 0.0,
-    shift_y: float = 0.0,
-    pixel_aspect_x: float = 1.0,
-    pixel_aspect_y: float = 1.0,
-    resolution_x: int,
-    resolution_y: int,
-) -> np.ndarray:
+def intrinsics_from_blender(cam: BlenderCamera) -> np.ndarray:
     """K (3x3, zero skew) of a Blender camera rendering ``resolution_x`` x ``resolution_y``."""
-    W, H = float(resolution_x), float(resolution_y)
-    xmin, xmax, ymin, ymax = blender_viewplane(
-        lens=lens,
-        sensor_width=sensor_width,
-        sensor_height=sensor_height,
-        sensor_fit=sensor_fit,
-        shift_x=shift_x,
-        shift_y=shift_y,
-        winx=W,
-        winy=H,
-        aspx=pixel_aspect_x,
-        aspy=pixel_aspect_y,
-    )
+    W, H = float(cam.resolution_x), float(cam.resolution_y)
+    xmin, xmax, ymin, ymax = cam.viewplane()
     # Pixel u runs from xmin (u = 0) to xmax (u = W) on the plane z = -1;
     # v runs downwards from ymax (v = 0) to ymin (v = H). In OpenCV axes
     # x/z = X/1 and y/z = -Y/1 with (X, Y) on that plane.
@@ -233,18 +221,7 @@ def intrinsics_from_blender(
 
 def opencv_from_blender_camera(cam: BlenderCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(K, R, t)`` of a :class:`BlenderCamera` (the inverse of :func:`blender_camera_from_opencv`)."""
-    K = intrinsics_from_blender(
-        lens=cam.lens,
-        sensor_width=cam.sensor_width,
-        sensor_height=cam.sensor_height,
-        sensor_fit=cam.sensor_fit,
-        shift_x=cam.shift_x,
-        shift_y=cam.shift_y,
-        pixel_aspect_x=cam.pixel_aspect_x,
-        pixel_aspect_y=cam.pixel_aspect_y,
-        resolution_x=cam.resolution_x,
-        resolution_y=cam.resolution_y,
-    )
+    K = intrinsics_from_blender(cam)
     if cam.matrix_world is None:
         raise ValueError("the camera has no matrix_world: give its pose to get (K, R, t)")
     R, t = pose_from_matrix_world(cam.matrix_world)
@@ -266,18 +243,7 @@ def project_blender(cam: BlenderCamera, X) -> np.ndarray:
     M = np.asarray(cam.matrix_world, dtype=float)
     Minv = np.linalg.inv(M)
     local = (Minv[:3, :3] @ X.T).T + Minv[:3, 3]
-    xmin, xmax, ymin, ymax = blender_viewplane(
-        lens=cam.lens,
-        sensor_width=cam.sensor_width,
-        sensor_height=cam.sensor_height,
-        sensor_fit=cam.sensor_fit,
-        shift_x=cam.shift_x,
-        shift_y=cam.shift_y,
-        winx=cam.resolution_x,
-        winy=cam.resolution_y,
-        aspx=cam.pixel_aspect_x,
-        aspy=cam.pixel_aspect_y,
-    )
+    xmin, xmax, ymin, ymax = cam.viewplane()
     depth = -local[:, 2]
     px, py = local[:, 0] / depth, local[:, 1] / depth
     u = (px - xmin) / (xmax - xmin) * cam.resolution_x

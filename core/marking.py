@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera_conversion import BlenderCamera, blender_viewplane
+from .camera_conversion import BlenderCamera
 from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS, TRAPEZIUM_LABELS
 from .geometry import dlt
 from .project_model import BOX_FACES, labelled, trapezium_from_cyclic
@@ -96,35 +96,21 @@ def camera_border(cam: BlenderCamera, region_size, camzoom: float = 0.0, camoffs
     """
     winx, winy = float(region_size[0]), float(region_size[1])
     fac = zoom_to_fac(camzoom)
-    common = dict(
-        lens=cam.lens,
-        sensor_width=cam.sensor_width,
-        sensor_height=cam.sensor_height,
-        sensor_fit=cam.sensor_fit,
-        clip_start=1.0,
-    )
-    # The region's view plane in camera view (BKE_camera_params_from_view3d, RV3D_CAMOB).
-    vx0, vx1, vy0, vy1 = blender_viewplane(
-        **common,
+    # The region's view plane in camera view (BKE_camera_params_from_view3d, RV3D_CAMOB): square pixels.
+    vx0, vx1, vy0, vy1 = cam.viewplane(
         shift_x=cam.shift_x * fac,
         shift_y=cam.shift_y * fac,
         winx=winx,
         winy=winy,
+        aspx=1.0,
+        aspy=1.0,
         zoom=1.0 / fac,
         offset_x=2.0 * camoffset[0] * fac,
         offset_y=2.0 * camoffset[1] * fac,
         frame_aspect=render_aspect(cam) if fit_render_aspect else None,
     )
     # The camera's own view plane for the render size.
-    cx0, cx1, cy0, cy1 = blender_viewplane(
-        **common,
-        shift_x=cam.shift_x,
-        shift_y=cam.shift_y,
-        winx=float(cam.resolution_x),
-        winy=float(cam.resolution_y),
-        aspx=cam.pixel_aspect_x,
-        aspy=cam.pixel_aspect_y,
-    )
+    cx0, cx1, cy0, cy1 = cam.viewplane()
     sx, sy = vx1 - vx0, vy1 - vy0
     return (
         (cx0 - vx0) / sx * winx,

@@ -295,11 +295,11 @@ def _camera_of(scene, p):
     """K, R, t of the photo's Blender camera (through Blender's own view-plane rules)."""
     ob = p.object
     c = ob.data
-    K = cc.intrinsics_from_blender(
+    K = cc.intrinsics_from_blender(cc.BlenderCamera(
         lens=c.lens, sensor_width=c.sensor_width, sensor_height=c.sensor_height, sensor_fit=c.sensor_fit,
         shift_x=c.shift_x, shift_y=c.shift_y, pixel_aspect_x=p.pixel_aspect[0], pixel_aspect_y=p.pixel_aspect[1],
         resolution_x=int(p.size[0]), resolution_y=int(p.size[1]),
-    )
+    ))
     R, t = cc.pose_from_matrix_world(np.array(ob.matrix_world))
     return K, R, t
 
