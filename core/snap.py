@@ -1,0 +1,521 @@
+"""Sub-pixel snapping: a mark clicked near a corner (or on an edge) moves onto it.
+
+A corner is where straight edges meet: two of them at an L (a box's outline
+against the background), three at a Y (three faces of a box), two crossing
+lines at an X (a chessboard, a window grid). :func:`snap_corner` finds those
+edges around the click and returns their least-squares intersection with its
+covariance; :func:`snap_line_points` moves the points of a marked segment
+perpendicularly onto the edge they lie on.
+
+The method, for one corner:
+
+1. Gradients of a small patch (Gaussian derivatives, scipy.ndimage), kept as
+   each pixel's structure tensor ``J = sum over channels of g g^T`` so colour
+   edges of equal brightness count too.
+2. A start: the Förstner / OpenCV ``cornerSubPix`` point, where every
+   gradient is orthogonal to (p - x), i.e. ``p = (sum w J)^-1 sum w J x``,
+   iterated from the click. Its tensor also says whether there is a corner
+   at all (two strong, different gradient directions) or one edge, or none.
+3. The edges: the gradient directions of the window around p, pooled in a
+   histogram of the doubled angle (an edge's two sides have opposite
+   gradients), give 2 or 3 dominant directions; each direction's pixels that
+   lie near a line through p are fitted by gradient-weighted total least
+   squares (pixels next to the corner, where two edges blur into each other,
+   are left out). A chessboard's X gives two lines, each through both of its
+   half-edges; a Y gives three.
+4. The corner: the weighted least-squares intersection of those lines, each
+   weighted by how well its position at the corner is known (its offset's
+   and its angle's spread). Its covariance is the Cramér-Rao bound of the
+   corner's position from the edge pixels, sigma^2 (sum g g^T)^-1, with the
+   image noise sigma measured in the window itself.
+
+Never moves a mark more than ``max_move_px``; when there is no clear corner
+the mark stays where it was, ``ok`` is False and ``note`` says why.
+
+Pixel convention (core.conventions): the centre of the top-left pixel is
+(0.5, 0.5), so array element ``image[i, j]`` is at ``(u, v) = (j + 0.5, i + 0.5)``.
+Images are float arrays, ``(H, W)`` grey or ``(H, W, C)``, any scale (edge
+strength is judged relative to the image's own range).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.ndimage
+
+from .conventions import PIXEL_CENTRE
+from .errors import TrapezeError
+
+#: Half-size (px) of the window whose edges define a corner: big enough for a
+#: few pixels of each edge beyond the blur at the corner, small against a
+#: chessboard square (20-50 px in a 640 x 480 photo).
+DEFAULT_RADIUS_PX = 8.0
+#: A snap never moves a mark further than this (px): a careful click is 1-3 px off.
+DEFAULT_MAX_MOVE_PX = 3.0
+#: Gaussian derivative scale (px): enough to smooth JPEG noise, small enough
+#: that edges a few pixels apart stay apart.
+GRADIENT_SIGMA_PX = 1.0
+#: Edges whose directions differ by less than this are one edge (degrees).
+MIN_EDGE_ANGLE_DEG = 20.0
+#: A pixel belongs to a direction when its gradient is within this of it (degrees).
+DIRECTION_TOLERANCE_DEG = 14.0
+#: Pixels closer than this to the corner are left out of the line fits (px):
+#: there the edges blur into each other and their gradients point in between.
+CORNER_EXCLUSION_PX = 2.5
+#: Pixels within this distance of an edge line belong to it (px): the edge's blurred profile.
+EDGE_BAND_PX = 2.2
+#: The weakest gradient, relative to the strongest in the window, that still counts as an edge pixel.
+MIN_EDGE_STRENGTH = 0.2
+#: Below this gradient (per pixel, relative to the image's range) the window is flat.
+MIN_CONTRAST = 0.01
+
+
+#: The line-fit corner is not the bound's efficient estimator (it uses each
+#: edge's pixels away from the corner only, smoothed): its variance under noise
+#: is about this many times the Cramér-Rao bound (measured: bench/snapping.py).
+EFFICIENCY_FACTOR = 3.0
+#: The method's own error on noise-free anti-aliased renders (px, per coordinate):
+#: the floor of every covariance (bench/snapping.py measures it).
+MODEL_SIGMA_PX = 0.05
+
+
+@dataclass(frozen=True)
+class SnapResult:
+    """Where a mark went, how well that is known, and why when it stayed.
+
+    ``uv``: the refined mark (or the original one when ``ok`` is False);
+    ``cov``: its 2x2 covariance in px^2 (None when it stayed); ``moved_px``:
+    the distance moved; ``note``: empty when ``ok``, else one line saying why
+    the mark stayed.
+    """
+
+    uv: np.ndarray
+    cov: np.ndarray | None
+    moved_px: float
+    ok: bool
+    note: str = ""
+
+    @property
+    def sigma_px(self) -> float | None:
+        """The larger standard deviation of the snapped position (px), or None."""
+        if self.cov is None:
+            return None
+        return float(math.sqrt(max(np.linalg.eigvalsh(self.cov)[-1], 0.0)))
+
+
+def _kept(uv: np.ndarray, note: str) -> SnapResult:
+    return SnapResult(uv=uv.copy(), cov=None, moved_px=0.0, ok=False, note=note)
+
+
+def as_image(image) -> np.ndarray:
+    """The image as a float ``(H, W, C)`` array; a TrapezeError if it is not one."""
+    a = np.asarray(image)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or a.shape[0] < 3 or a.shape[1] < 3 or a.shape[2] < 1:
+        raise TrapezeError(
+            f"an image to snap to must be H x W or H x W x channels with at least 3 x 3 pixels, got shape {a.shape}: "
+            "pass the photo's pixels as a numpy array"
+        )
+    if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
+        raise TrapezeError(f"an image to snap to must hold real numbers, got {a.dtype}: pass its pixel values")
+    return a.astype(np.float64, copy=False)
+
+
+def _image_range(img: np.ndarray) -> float:
+    lo, hi = float(np.min(img)), float(np.max(img))
+    return hi - lo if math.isfinite(hi - lo) else 0.0
+
+
+@dataclass
+class _Patch:
+    """Pixel centres and structure tensors of the part of the image around a point."""
+
+    x: np.ndarray  # (N, 2) pixel centres (u, v)
+    J: np.ndarray  # (N, 3): Jxx, Jxy, Jyy per pixel
+
+
+def _patch(img: np.ndarray, centre: np.ndarray, half: int) -> _Patch:
+    """Gradients of the window of `half` pixels around `centre` (clipped at the image border).
+
+    The derivatives are taken on a slightly larger crop and its margin
+    dropped, so the filter's border handling never invents an edge, except
+    at the image's own border (replicated: no gradient across it).
+    """
+    H, W = img.shape[:2]
+    margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
+    cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
+    j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
+    i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
+    crop = img[i0:i1, j0:j1]
+    Jxx = np.zeros(crop.shape[:2])
+    Jxy = np.zeros_like(Jxx)
+    Jyy = np.zeros_like(Jxx)
+    for c in range(crop.shape[2]):
+        ch = crop[:, :, c]
+        gx = scipy.ndimage.gaussian_filter(ch, GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
+        gy = scipy.ndimage.gaussian_filter(ch, GRADIENT_SIGMA_PX, order=(1, 0), mode="nearest")
+        Jxx += gx * gx
+        Jxy += gx * gy
+        Jyy += gy * gy
+    # Keep the inner part: the requested window (clipped at the image).
+    ki0, ki1 = max(ci - half, 0) - i0, min(ci + half + 1, H) - i0
+    kj0, kj1 = max(cj - half, 0) - j0, min(cj + half + 1, W) - j0
+    ii, jj = np.mgrid[ki0:ki1, kj0:kj1]
+    x = np.column_stack([(jj + j0).ravel() + PIXEL_CENTRE, (ii + i0).ravel() + PIXEL_CENTRE])
+    J = np.column_stack([Jxx[ii, jj].ravel(), Jxy[ii, jj].ravel(), Jyy[ii, jj].ravel()])
+    return _Patch(x=x, J=J)
+
+
+def _forstner(patch: _Patch, start: np.ndarray, radius: float, iterations: int = 12):
+    """The point where the window's gradients are orthogonal to (p - x), iterated from `start`.
+
+    Returns (p, A): A is the summed tensor of the last window (its eigenvalues
+    say whether the window holds a corner), or (None, None) when it is singular.
+    """
+    p = start.copy()
+    A = None
+    s2 = (radius / 2.0) ** 2
+    for _ in range(iterations):
+        d2 = np.sum((patch.x - p) ** 2, axis=1)
+        w = np.where(d2 <= radius * radius, np.exp(-d2 / (2 * s2)), 0.0)
+        Jw = patch.J * w[:, None]
+        A = np.array([[Jw[:, 0].sum(), Jw[:, 1].sum()], [Jw[:, 1].sum(), Jw[:, 2].sum()]])
+        b = np.array([
+            (Jw[:, 0] * patch.x[:, 0] + Jw[:, 1] * patch.x[:, 1]).sum(),
+            (Jw[:, 1] * patch.x[:, 0] + Jw[:, 2] * patch.x[:, 1]).sum(),
+        ])
+        if np.linalg.cond(A) > 1e8:
+            return None, None
+        q = np.linalg.solve(A, b)
+        step = float(np.hypot(*(q - p)))
+        p = q
+        if step < 1e-3:
+            break
+    return p, A
+
+
+def _directions(theta: np.ndarray, weight: np.ndarray) -> list[float]:
+    """The dominant gradient directions (radians, modulo pi), strongest first, at most three.
+
+    A weighted histogram of the doubled angle (so a gradient and its opposite
+    are one direction), smoothed round the circle; its peaks above a fraction
+    of the highest, no two closer than MIN_EDGE_ANGLE_DEG.
+    """
+    bins = 90  # 2 degrees of theta a bin
+    hist, _ = np.histogram(np.mod(2 * theta, 2 * np.pi), bins=bins, range=(0, 2 * np.pi), weights=weight)
+    hist = scipy.ndimage.gaussian_filter1d(hist, 1.5, mode="wrap")
+    peaks = [k for k in range(bins) if hist[k] >= hist[k - 1] and hist[k] > hist[(k + 1) % bins]]
+    peaks.sort(key=lambda k: -hist[k])
+    if not peaks:
+        return []
+    top = hist[peaks[0]]
+    chosen: list[float] = []
+    for k in peaks:
+        if hist[k] < 0.1 * top or len(chosen) == 3:
+            break
+        t = (k + 0.5) * np.pi / bins  # back to theta, in [0, pi)
+        if all(_angle_between(t, c) >= math.radians(MIN_EDGE_ANGLE_DEG) for c in chosen):
+            chosen.append(t)
+    return chosen
+
+
+def _angle_between(a, b):
+    """The angle between two directions modulo pi (radians, in [0, pi/2])."""
+    d = np.mod(np.asarray(a) - b, np.pi)
+    return np.minimum(d, np.pi - d)
+
+
+@dataclass
+class _Line:
+    n: np.ndarray  # unit normal
+    d: float  # n . x = d
+    centroid: np.ndarray  # weighted centre of its pixels
+    var_offset: float  # relative variance of d
+    var_angle: float  # relative variance of the line's angle
+    members: np.ndarray  # indices (into the pixels given to the fit) of its pixels
+
+    def var_at(self, p: np.ndarray) -> float:
+        """Relative variance of the line's position across itself at the point p (weights the intersection)."""
+        t = np.array([-self.n[1], self.n[0]])
+        along = float(t @ (p - self.centroid))
+        return self.var_offset + along * along * self.var_angle
+
+
+def _fit_line(x: np.ndarray, J: np.ndarray, n0: np.ndarray, p: np.ndarray, radius: float, *,
+              exclude: float = CORNER_EXCLUSION_PX, band: float = EDGE_BAND_PX) -> _Line | None:
+    """The straight edge near the line through `p` with normal `n0`, from the pixels `x` and their tensors `J`.
+
+    The edge's pixels are those within `band` of the line (its blurred
+    profile) and between `exclude` and `radius` from p along it: a region
+    symmetric across the line, so the profile's centre is not pulled to one
+    side. Its normal is the principal direction of their summed gradient
+    tensors (exact on a straight edge, whatever the region's shape) and its
+    offset the gradient-energy-weighted mean of n . x across the profile.
+    Three passes, each gathering the pixels round the previous fit (an edge
+    the start missed by a pixel is still found; a parallel edge further away
+    is left out).
+    """
+    n, d = n0, float(n0 @ p)
+    energy = J[:, 0] + J[:, 2]
+    members = None
+    for _ in range(3):
+        t = np.array([-n[1], n[0]])
+        along = np.abs((x - p) @ t)
+        near = (np.abs(x @ n - d) <= band) & (along <= radius) & (along >= exclude)
+        if np.count_nonzero(near) < 6:
+            return None
+        Js = J[near].sum(0)
+        evals, evecs = np.linalg.eigh(np.array([[Js[0], Js[1]], [Js[1], Js[2]]]))
+        n_new = evecs[:, 1]
+        if n_new @ n0 < 0:
+            n_new = -n_new
+        # Turned far from the starting direction: these pixels are not one edge of that direction.
+        if math.degrees(math.acos(min(1.0, abs(float(n_new @ n0))))) > DIRECTION_TOLERANCE_DEG:
+            return None
+        # Tapered across the band, so the profile's centre does not depend on
+        # where the band's edge falls between pixel centres.
+        w = energy[near] * np.exp(-0.5 * ((x[near] @ n - d) / (0.6 * band)) ** 2)
+        n, d = n_new, float((w * (x[near] @ n_new)).sum() / w.sum())
+        members = np.flatnonzero(near)
+    w = energy[members]
+    c = (w[:, None] * x[members]).sum(0) / w.sum()
+    t = np.array([-n[1], n[0]])
+    along = (x[members] - c) @ t
+    spread = (w * along * along).sum() / w.sum()
+    if spread < 1.0:  # the pixels are a blob, not a stretch of edge
+        return None
+    return _Line(n=n, d=d, centroid=c, var_offset=1.0 / w.sum(), var_angle=1.0 / (w * along * along).sum(),
+                 members=members)
+
+
+def _intersect(lines: list[_Line], p_ref: np.ndarray) -> np.ndarray | None:
+    """Weighted least-squares intersection of the lines (None if they do not cross)."""
+    p = p_ref
+    for _ in range(2):  # the weights depend (a little) on where the corner is
+        inv_var = np.array([1.0 / ln.var_at(p) for ln in lines])
+        N = np.array([ln.n for ln in lines])
+        dvec = np.array([ln.d for ln in lines])
+        A = (N.T * inv_var) @ N
+        if np.linalg.cond(A) > 1e6:
+            return None
+        p = np.linalg.solve(A, (N.T * inv_var) @ dvec)
+    return p
+
+
+def _noise_variance(img: np.ndarray, value_range: float, centre: np.ndarray, half: int) -> float:
+    """The image noise (variance of one pixel value, channels averaged) in the window round `centre`.
+
+    Immerkaer's estimator: the window convolved with a kernel that cancels
+    every plane and every straight edge's linear part, whose output on pure
+    noise has standard deviation 6 sigma; the median of its magnitude keeps
+    the edges themselves (a minority of the window) out. Never below the
+    rounding of an 8-bit image of the same range (a noise-free render still
+    has that).
+    """
+    H, W = img.shape[:2]
+    cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
+    crop = img[max(ci - half, 0):min(ci + half + 1, H), max(cj - half, 0):min(cj + half + 1, W)]
+    kernel = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
+    floor = (value_range / 255.0) ** 2 / 12.0
+    if min(crop.shape[:2]) < 3:
+        return floor
+    var = []
+    for c in range(crop.shape[2]):
+        r = scipy.ndimage.convolve(crop[:, :, c], kernel, mode="nearest")[1:-1, 1:-1]
+        var.append((float(np.median(np.abs(r))) / 0.6745 / 6.0) ** 2)
+    return max(float(np.mean(var)), floor)
+
+
+def _corner_covariance(J: np.ndarray, noise_sq: float) -> np.ndarray | None:
+    """The covariance (px^2) of a corner located from edge pixels with tensors `J` under image noise.
+
+    A shift delta of the corner changes each pixel's value by -g . delta, so
+    with pixel noise of variance sigma^2 the least-squares shift has
+    covariance sigma^2 (sum g g^T)^-1: the Cramér-Rao bound of the corner's
+    position from those pixels, which the line fits approach. (The fits' own
+    residuals are not used: across an edge they measure its blur, not noise.)
+    """
+    Js = J.sum(0)
+    N = np.array([[Js[0], Js[1]], [Js[1], Js[2]]])
+    if len(J) < 4 or np.linalg.cond(N) > 1e8:
+        return None
+    return EFFICIENCY_FACTOR * noise_sq * np.linalg.inv(N) + MODEL_SIGMA_PX**2 * np.eye(2)
+
+
+def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
+    """Refine the mark `uv` (pixels) to the corner of the image near it.
+
+    See the module's docstring for the method. Returns the intersection of
+    the 2 or 3 edges that meet near the click, with its covariance; or the
+    mark unchanged with a note when the window shows no edges, one edge only,
+    edges that do not meet in one point, or a corner further than
+    `max_move_px` from the click.
+    """
+    img = as_image(image)
+    return _snap_corner(img, _image_range(img), uv, radius_px, max_move_px)
+
+
+def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
+    uv = np.asarray(uv, dtype=float).reshape(2)
+    H, W = img.shape[:2]
+    if not (np.all(np.isfinite(uv)) and 0.0 <= uv[0] <= W and 0.0 <= uv[1] <= H):
+        return _kept(uv, f"outside the image ({W} x {H} px)")
+    if value_range <= 0.0:
+        return _kept(uv, "the image is blank: no edges to snap to")
+    half = int(math.ceil(radius_px + max_move_px)) + 2
+    patch = _patch(img, uv, half)
+    strength = patch.J[:, 0] + patch.J[:, 2]
+    if math.sqrt(float(strength.max()) / img.shape[2]) < MIN_CONTRAST * value_range:
+        return _kept(uv, "no edges near the mark (a flat part of the image)")
+    p0, A = _forstner(patch, uv, radius_px)
+    if p0 is None:
+        return _kept(uv, "no corner near the mark (one edge only)")
+    ev = np.linalg.eigvalsh(A)
+    if ev[0] < 0.05 * ev[1]:
+        return _kept(uv, "no corner near the mark (one edge only)")
+    if float(np.hypot(*(p0 - uv))) > max_move_px + radius_px / 2:
+        return _kept(uv, f"no corner within {max_move_px:g} px of the mark")
+    p = p0
+    lines: list[_Line] = []
+    for _ in range(2):  # the second pass centres the window on the first pass's corner
+        lines, edge_x, edge_J = _edge_lines(patch, p, radius_px)
+        if len(lines) < 2:
+            return _kept(uv, "no corner near the mark (fewer than two straight edges meet there)")
+        q = _intersect(lines, p)
+        if q is None:
+            return _kept(uv, "no corner near the mark (the edges found are nearly parallel)")
+        if float(np.hypot(*(q - p))) > radius_px / 2:
+            return _kept(uv, "no corner near the mark (the edges found do not meet there)")
+        p = q
+    moved = float(np.hypot(*(p - uv)))
+    if moved > max_move_px:
+        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+    used = np.unique(np.concatenate([ln.members for ln in lines]))
+    cov = _corner_covariance(edge_J[used], _noise_variance(img, value_range, p, int(math.ceil(radius_px))))
+    if cov is None:
+        return _kept(uv, "no corner near the mark (its edges are too short to measure)")
+    return SnapResult(uv=p, cov=cov, moved_px=moved, ok=True)
+
+
+def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):
+    """The straight edges of the window of `radius_px` around p that pass near p.
+
+    Returns (lines, x, J): the lines, and the edge pixels and tensors their
+    ``members`` index.
+    """
+    d = np.hypot(*(patch.x - p).T)
+    ring = (d <= radius_px + EDGE_BAND_PX) & (d >= CORNER_EXCLUSION_PX)
+    J, x = patch.J[ring], patch.x[ring]
+    strength = J[:, 0] + J[:, 2]
+    if strength.size == 0 or strength.max() <= 0:
+        return [], x, J
+    strong = strength >= MIN_EDGE_STRENGTH**2 * strength.max()
+    J, x, strength = J[strong], x[strong], strength[strong]
+    theta = 0.5 * np.arctan2(2 * J[:, 1], J[:, 0] - J[:, 2])  # gradient direction, modulo pi
+    lines = []
+    for t in _directions(theta, np.sqrt(strength)):
+        member = np.flatnonzero(_angle_between(theta, t) <= math.radians(DIRECTION_TOLERANCE_DEG))
+        n0 = np.array([math.cos(t), math.sin(t)])
+        line = _fit_line(x[member], J[member], n0, p, radius_px)
+        if line is None:
+            continue
+        line.members = member[line.members]
+        # Two directions may have converged on one edge (one split in two by noise): keep the first.
+        angle = math.atan2(line.n[1], line.n[0])
+        if all(_angle_between(angle, math.atan2(o.n[1], o.n[0])) >= math.radians(MIN_EDGE_ANGLE_DEG) for o in lines):
+            lines.append(line)
+    return lines, x, J
+
+
+def snap_corners(image, points, **kw) -> list[SnapResult]:
+    """:func:`snap_corner` for each of `points` ((N, 2) pixels) on one image (its range computed once)."""
+    img = as_image(image)
+    rng = _image_range(img)
+    radius = kw.get("radius_px", DEFAULT_RADIUS_PX)
+    max_move = kw.get("max_move_px", DEFAULT_MAX_MOVE_PX)
+    return [_snap_corner(img, rng, p, radius, max_move) for p in np.asarray(points, float).reshape(-1, 2)]
+
+
+# --------------------------------------------------------------------------- points on an edge
+
+
+def snap_line_points(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
+                     max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
+    """Move each point of one marked line ((N, 2) pixels, N >= 2) perpendicularly onto the edge it lies on.
+
+    The line through the points gives the edge's direction; around each point
+    the pixels whose gradient is across that direction are fitted by a
+    gradient-weighted line (as a corner's edges are), and the point moves to
+    its foot on that line. The covariance is the fitted line's variance
+    across the edge; along the edge the point is where it was clicked (a
+    line's residual is its distance across, so that direction carries no
+    information), given 1 px^2 there.
+    """
+    img = as_image(image)
+    rng = _image_range(img)
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    H, W = img.shape[:2]
+    if len(pts) < 2:
+        return [_kept(p, "a line needs two or more points") for p in pts]
+    c = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - c)
+    direction = vt[0]
+    if float(np.ptp((pts - c) @ direction)) < 2.0:
+        return [_kept(p, "the line's points are too close together to give its direction") for p in pts]
+    n0 = np.array([-direction[1], direction[0]])
+    out = []
+    for p in pts:
+        if not (np.all(np.isfinite(p)) and 0.0 <= p[0] <= W and 0.0 <= p[1] <= H):
+            out.append(_kept(p, f"outside the image ({W} x {H} px)"))
+            continue
+        if rng <= 0.0:
+            out.append(_kept(p, "the image is blank: no edges to snap to"))
+            continue
+        out.append(_snap_onto_edge(img, rng, p, n0, radius_px, max_move_px))
+    return out
+
+
+def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResult:
+    half = int(math.ceil(radius_px + max_move_px)) + 2
+    patch = _patch(img, p, half)
+    # Pixels along the line near p, and across it as far as the point may move.
+    rel = patch.x - p
+    along = rel @ np.array([-n0[1], n0[0]])
+    across = rel @ n0
+    window = (np.abs(along) <= radius_px) & (np.abs(across) <= max_move_px + EDGE_BAND_PX)
+    J, x = patch.J[window], patch.x[window]
+    strength = J[:, 0] + J[:, 2]
+    if strength.size == 0 or math.sqrt(float(strength.max()) / img.shape[2]) < MIN_CONTRAST * value_range:
+        return _kept(p, "no edge near the point (a flat part of the image)")
+    theta = 0.5 * np.arctan2(2 * J[:, 1], J[:, 0] - J[:, 2])
+    t0 = math.atan2(n0[1], n0[0])
+    member = (strength >= MIN_EDGE_STRENGTH**2 * strength.max()) & (
+        _angle_between(theta, t0) <= math.radians(DIRECTION_TOLERANCE_DEG))
+    if np.count_nonzero(member) < 6:
+        return _kept(p, "no edge along the line near the point")
+    # Start from the strongest band of aligned gradients across the line, then fit.
+    xs, Js = x[member], J[member]
+    offsets = (xs - p) @ n0
+    bins = np.arange(-max_move_px - EDGE_BAND_PX, max_move_px + EDGE_BAND_PX + 1.0, 1.0)
+    hist, edges = np.histogram(offsets, bins=bins, weights=strength[member])
+    k = int(np.argmax(hist))
+    start = p + n0 * 0.5 * (edges[k] + edges[k + 1])
+    line = _fit_line(xs, Js, n0, start, radius_px, exclude=0.0)
+    if line is None:
+        return _kept(p, "no straight edge along the line near the point")
+    q = p - line.n * (line.n @ p - line.d)
+    moved = float(np.hypot(*(q - p)))
+    if moved > max_move_px:
+        return _kept(p, f"the nearest edge is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+    # The variance across the edge as a corner's (_corner_covariance); along it the click stands, at 1 px^2.
+    Jm = Js[line.members]
+    n = line.n
+    nNn = float((Jm[:, 0] * n[0] ** 2 + 2 * Jm[:, 1] * n[0] * n[1] + Jm[:, 2] * n[1] ** 2).sum())
+    var_across = _noise_variance(img, value_range, q, int(math.ceil(radius_px))) / nNn
+    t = np.array([-n[1], n[0]])
+    cov = var_across * np.outer(n, n) + 1.0 * np.outer(t, t)
+    return SnapResult(uv=q, cov=cov, moved_px=moved, ok=True)
