@@ -27,7 +27,7 @@ import sys
 if "numpy" not in sys.modules:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from . import build, solve  # noqa: E402  (after the BLAS setting: they import numpy)
+from . import build, snap, solve  # noqa: E402  (after the BLAS setting: they import numpy)
 from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, internal_error  # noqa: E402
 
 __all__ = ["EXIT_BUG", "EXIT_OK", "EXIT_REFUSED", "SUBCOMMANDS", "blender_main", "build_parser", "main"]
@@ -61,7 +61,7 @@ def blender_main(argv: list[str] | None = None) -> int:
 # --------------------------------------------------------------------------- main
 
 #: One function per subcommand: adds its parser and sets ``run``.
-SUBCOMMANDS = (solve.add, build.add)
+SUBCOMMANDS = (solve.add, build.add, snap.add)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -56,6 +56,8 @@ PROJECT_FORMAT = "trapeze.project"
 PROJECT_VERSION = 1
 RESULT_FORMAT = "trapeze.result"
 RESULT_VERSION = 1
+#: A shape's optional field of snapped marks' covariances, {photo: {label: [c_uu, c_uv, c_vv]}} in px^2.
+MARK_COV_FIELD = "mark_cov_px2"
 
 
 def implicit_body_id(photo_id: str) -> str:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .conventions import BOX_LABELS, TRAPEZIUM_LABELS, implicit_body_id
+from .conventions import BOX_LABELS, MARK_COV_FIELD, TRAPEZIUM_LABELS, implicit_body_id
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .errors import DegenerateInputError, ProjectFormatError, printable
@@ -319,10 +319,34 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
             shape = _read_cohemline(rd, where, sid, known, marks, photos)
         else:
             shape = _read_box(rd, where, sid, known, marks, photos)
-        shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks"})
+        shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks", MARK_COV_FIELD})
+        if MARK_COV_FIELD in item:
+            shape.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], shape)
         make_model(shape)  # refuses priors that contradict each other
         shapes.append(shape)
     return shapes
+
+
+def _read_mark_cov(rd: _Reader, where: str, value: Any, shape: Shape) -> dict:
+    """The optional per-mark covariances (px^2) of snapped marks: {photo: {label: [c_uu, c_uv, c_vv]}}."""
+    value = rd.obj(where, value)
+    out: dict[str, dict[str, list[float]]] = {}
+    for pid, per_mark in value.items():
+        w = f"{where}[{pid!r}]"
+        if pid not in shape.marks:
+            rd.fail(w, f"names photo {pid!r}, in which the shape has no marks", "remove this entry or mark the shape there")
+        labels, _ = shape.marked_points(pid)
+        out[pid] = {}
+        for lab, c in rd.obj(w, per_mark).items():
+            if lab not in labels:
+                rd.fail(f"{w}.{lab}", "is not one of the shape's marks in that photo", f"use one of {' '.join(labels)}")
+            ok = isinstance(c, list) and len(c) == 3 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in c)
+            if not ok or not (c[0] > 0 and c[2] > 0 and c[0] * c[2] > c[1] * c[1]):
+                rd.fail(f"{w}.{lab}", f"is {_short(c)}, not a covariance [c_uu, c_uv, c_vv]",
+                        "give three numbers in px^2 with c_uu > 0, c_vv > 0 and c_uu c_vv > c_uv^2, or remove the entry")
+            out[pid][lab] = [float(x) for x in c]
+    return out
 
 
 def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:

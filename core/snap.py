@@ -59,12 +59,16 @@ DEFAULT_MAX_MOVE_PX = 3.0
 #: that edges a few pixels apart stay apart.
 GRADIENT_SIGMA_PX = 1.0
 #: Edges whose directions differ by less than this are one edge (degrees).
-MIN_EDGE_ANGLE_DEG = 20.0
+MIN_EDGE_ANGLE_DEG = 10.0
 #: A pixel belongs to a direction when its gradient is within this of it (degrees).
 DIRECTION_TOLERANCE_DEG = 14.0
 #: Pixels closer than this to the corner are left out of the line fits (px):
 #: there the edges blur into each other and their gradients point in between.
 CORNER_EXCLUSION_PX = 2.5
+#: A corner's window must have gradients in two directions: the smaller
+#: eigenvalue of its summed structure tensor at least this fraction of the
+#: larger (0.01: two equal edges through a Gaussian window meeting at about 170 degrees).
+MIN_CORNERNESS = 0.01
 #: Pixels within this distance of an edge line belong to it (px): the edge's blurred profile.
 EDGE_BAND_PX = 2.2
 #: The weakest gradient, relative to the strongest in the window, that still counts as an edge pixel.
@@ -375,8 +379,8 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     if p0 is None:
         return _kept(uv, "no corner near the mark (one edge only)")
     ev = np.linalg.eigvalsh(A)
-    if ev[0] < 0.05 * ev[1]:
-        return _kept(uv, "no corner near the mark (one edge only)")
+    if ev[0] < MIN_CORNERNESS * ev[1]:
+        return _kept(uv, "no corner near the mark (one edge only, or two meeting almost in a straight line)")
     if float(np.hypot(*(p0 - uv))) > max_move_px + radius_px / 2:
         return _kept(uv, f"no corner within {max_move_px:g} px of the mark")
     p = p0
@@ -417,8 +421,12 @@ def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):
     J, x, strength = J[strong], x[strong], strength[strong]
     theta = 0.5 * np.arctan2(2 * J[:, 1], J[:, 0] - J[:, 2])  # gradient direction, modulo pi
     lines = []
-    for t in _directions(theta, np.sqrt(strength)):
-        member = np.flatnonzero(_angle_between(theta, t) <= math.radians(DIRECTION_TOLERANCE_DEG))
+    directions = _directions(theta, np.sqrt(strength))
+    for t in directions:
+        # Each pixel goes to one direction only: the tolerance shrinks when two directions are close.
+        gaps = [float(_angle_between(t, o)) for o in directions if o != t]
+        tolerance = min([math.radians(DIRECTION_TOLERANCE_DEG)] + [0.5 * g for g in gaps])
+        member = np.flatnonzero(_angle_between(theta, t) <= tolerance)
         n0 = np.array([math.cos(t), math.sin(t)])
         line = _fit_line(x[member], J[member], n0, p, radius_px)
         if line is None:

@@ -1,0 +1,347 @@
+"""Section 8: sub-pixel snapping (core/snap.py, `trapeze snap`).
+
+Marks are moved from the true corners by up to 2.5 px (a seeded random
+direction and distance, like a careful click), snapped, and compared with
+the truth:
+
+- Rendered boxes: cuboids drawn with numpy (three grey levels for the three
+  faces seen, exact 8 x 8 supersampled anti-aliasing, so the true projection
+  of every corner is known exactly), with and without image noise. Each seen
+  corner is a Y (three edges meet: three faces, or two faces and the outline)
+  or an L (two outline edges).
+- The shipped synthetic example's Cycles renders (examples/synthetic/images:
+  textured boxes on a checkered ground, some corners hidden behind the other
+  box), against the exact projections of truth.json.
+- OpenCV's 13 left chessboard photos (raw JPEG, lens distortion and all)
+  against OpenCV's own sub-pixel corners (findChessboardCorners +
+  cornerSubPix, window 5), which are a measurement, not the truth.
+
+Then the solver's focal error before and after snapping the same moved marks,
+and the speed of one snap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from trapeze import core
+from trapeze.core import snap
+from trapeze.core.conventions import BOX_LABELS
+from trapeze.core.geometry import project as project_points
+from trapeze.core.project_model import BOX_FACES
+from trapeze.core.snap_project import snap_project
+from trapeze.core.synthetic import box_edges, look_at
+
+from . import datasets as ds
+from .common import REPO, Config, Report, fmt, median, rms
+
+#: How far a simulated click lands from the corner (px, at most; uniform in the disc).
+CLICK_ERROR_PX = 2.5
+SIZE = (640, 480)
+BOX_GREYS = (0.85, 0.35, 0.6)  # the three faces seen, lightest first
+BACKGROUND = 0.1
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def render_polygons(size, polygons, background=BACKGROUND, supersample=8) -> np.ndarray:
+    """A grey image (H, W) of convex polygons ((N, 2) pixels, grey) over a background, anti-aliased.
+
+    Each of the supersample^2 samples of a pixel takes the value of the last
+    polygon that covers it and the pixel is their mean: exact area coverage
+    (to 1 / supersample^2), and no background bleeding between two polygons
+    that share an edge (painting coverage-blended polygons one over another
+    would leave a seam of background along it, biasing the edge).
+    """
+    W, H = size
+    img = np.full((H, W), float(background))
+    pts_all = np.concatenate([np.asarray(p, float) for p, _ in polygons])
+    j0, j1 = max(int(np.floor(pts_all[:, 0].min())) - 1, 0), min(int(np.ceil(pts_all[:, 0].max())) + 1, W)
+    i0, i1 = max(int(np.floor(pts_all[:, 1].min())) - 1, 0), min(int(np.ceil(pts_all[:, 1].max())) + 1, H)
+    if j1 <= j0 or i1 <= i0:
+        return img
+    us = j0 + (np.arange((j1 - j0) * supersample) + 0.5) / supersample
+    vs = i0 + (np.arange((i1 - i0) * supersample) + 0.5) / supersample
+    U, V = np.meshgrid(us, vs)
+    val = np.full(U.shape, float(background))
+    for pts, grey in polygons:
+        pts = np.asarray(pts, float)
+        area2 = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+        if area2 < 0:
+            pts = pts[::-1]
+        inside = np.ones(U.shape, bool)
+        for k in range(len(pts)):
+            p, q = pts[k], pts[(k + 1) % len(pts)]
+            inside &= (q[0] - p[0]) * (V - p[1]) - (q[1] - p[1]) * (U - p[0]) >= 0
+        val[inside] = grey
+    img[i0:i1, j0:j1] = val.reshape(i1 - i0, supersample, j1 - j0, supersample).mean(axis=(1, 3))
+    return img
+
+
+class BoxView:
+    """One photo of a cuboid: the image, the camera, and every seen corner's true pixel and junction kind."""
+
+    def __init__(self, K, R, t, lengths, noise=0.0, seed=0, size=SIZE):
+        self.K, self.R, self.t, self.size, self.lengths = K, R, t, size, tuple(lengths)
+        edges = box_edges(lengths, (90.0, 90.0, 90.0))
+        X = {lab: np.array([int(c) for c in lab], float) @ edges for lab in BOX_LABELS}
+        centre_cam = -R.T @ t
+        box_centre = sum(X.values()) / 8
+        seen_faces = []
+        for face in BOX_FACES.values():
+            P = np.array([X[lab] for lab in face])
+            normal = np.cross(P[1] - P[0], P[3] - P[0])
+            if normal @ (P.mean(0) - box_centre) < 0:
+                normal = -normal
+            if normal @ (centre_cam - P.mean(0)) > 1e-9:
+                seen_faces.append(face)
+        uv = {lab: project_points(K, R, t, X[lab][None])[0] for lab in BOX_LABELS}
+        # One grey a seen face (at most three are seen), in BOX_FACES's order.
+        polys = [([uv[lab] for lab in face], BOX_GREYS[k % 3]) for k, face in enumerate(seen_faces)]
+        self.image = render_polygons(size, polys)
+        if noise:
+            self.image = self.image + np.random.default_rng(seed).normal(0.0, noise, self.image.shape)
+        self.noise = noise
+        counts = {lab: sum(lab in face for face in seen_faces) for lab in BOX_LABELS}
+        self.corners = {lab: uv[lab] for lab in BOX_LABELS if counts[lab] > 0}
+        # 3 faces or 2 faces (plus the outline): three edges meet (Y); 1 face: two outline edges (L).
+        self.kind = {lab: ("Y" if counts[lab] >= 2 else "L") for lab in self.corners}
+
+    def project_dict(self, marks: dict) -> dict:
+        """A one-photo project of this box with the given marks (label -> (u, v)); principal point at the centre."""
+        return {
+            "format": "trapeze.project", "version": 1, "units": "m",
+            "photos": [{"id": "photo", "size": list(self.size), "camera": "camera"}],
+            "cameras": [{"id": "camera", "skew": 0.0, "aspect": 1.0, "principal_point": "center", "focal_px": None}],
+            "shapes": [{"id": "box", "kind": "parallelepiped",
+                        "known": {"angles_deg": {"ab": 90, "bc": 90, "ca": 90}, "lengths": {"a": self.lengths[0]},
+                                  "ratios": {}},
+                        "marks": {"photo": {lab: [float(u), float(v)] for lab, (u, v) in marks.items()}}}],
+        }
+
+
+def box_views(noise=0.0, n=6) -> list[BoxView]:
+    """`n` seeded photos of a 1.6 x 1.0 x 0.8 cuboid from around and above, f = 700 px, principal point centred."""
+    W, H = SIZE
+    K = np.array([[700.0, 0.0, W / 2], [0.0, 700.0, H / 2], [0.0, 0.0, 1.0]])
+    lengths = (1.6, 1.0, 0.8)
+    centre = np.array([0.8, 0.5, 0.4])
+    views = []
+    for k in range(n):
+        rng = np.random.default_rng(100 + k)
+        az = math.radians(20 + 55 * k + rng.uniform(-10, 10))
+        el = math.radians(rng.uniform(20, 40))
+        dist = rng.uniform(4.0, 5.5)
+        eye = centre + dist * np.array([math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)])
+        R, t = look_at(eye, centre + rng.uniform(-0.1, 0.1, 3), roll_deg=rng.uniform(-8, 8))
+        views.append(BoxView(K, R, t, lengths, noise=noise, seed=k))
+    return views
+
+
+def click_near(rng, uv) -> np.ndarray:
+    """A click up to CLICK_ERROR_PX from uv, uniform over the disc."""
+    a = rng.uniform(0, 2 * math.pi)
+    r = CLICK_ERROR_PX * math.sqrt(rng.uniform())
+    return np.asarray(uv, float) + r * np.array([math.cos(a), math.sin(a)])
+
+
+def read_image(path: str) -> np.ndarray:
+    from PIL import Image  # late import: Pillow reads the photos; only this section needs it
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("L" if im.mode in ("L", "1") else "RGB"), dtype=np.float64)
+
+
+# --------------------------------------------------------------------------- measurements
+
+
+def _errors(image, truths: dict, rng, trials: int):
+    """(errors px, chi2 of each error under its covariance, notes of marks kept) over `trials` clicks per corner."""
+    errs, chi2, notes = [], [], []
+    for _ in range(trials):
+        for T in truths.values():
+            r = snap.snap_corner(image, click_near(rng, T))
+            if r.ok:
+                e = r.uv - T
+                errs.append(float(np.hypot(*e)))
+                chi2.append(float(e @ np.linalg.solve(r.cov, e)))
+            else:
+                notes.append(r.note)
+    return np.array(errs), np.array(chi2), notes
+
+
+def boxes(cfg: Config, rep: Report) -> None:
+    trials = cfg.n(20, 3)
+    rows = []
+    for noise in (0.0, 0.01, 0.03):
+        rng = np.random.default_rng(7)
+        for kind in ("Y", "L"):
+            errs, chi2, notes = [], [], []
+            for view in box_views(noise=noise):
+                truths = {lab: uv for lab, uv in view.corners.items() if view.kind[lab] == kind}
+                e, c, n = _errors(view.image, truths, rng, trials)
+                errs += list(e)
+                chi2 += list(c)
+                notes += n
+            errs = np.array(errs)
+            rows.append([f"{noise:g}", kind, len(errs) + len(notes), len(notes), rms(errs),
+                         float(np.percentile(errs, 95)), float(errs.max()), float(np.mean(chi2) / 2)])
+    rep.table(["noise (of contrast 0.25-0.75)", "junction", "snaps", "kept", "RMS error px", "95 % px", "max px",
+               "mean χ²/2"], rows,
+              caption=f"Rendered boxes: 6 photos, every seen corner, {trials} clicks each up to {CLICK_ERROR_PX} px off")
+    rep.text("χ²/2 is the mean of eᵀ C⁻¹ e / 2 over the snapped marks (error e, reported covariance C): "
+             "1 when the covariance is right, above 1 when it is too small.")
+    worst = max(r[6] for r in rows if r[0] == "0")
+    rep.point(f"snapping, rendered boxes: noise-free Y and L corners within {worst:.2f} px of the truth after clicks "
+              f"up to {CLICK_ERROR_PX} px off")
+
+
+def example_renders(cfg: Config, rep: Report) -> None:
+    base = os.path.join(REPO, "examples", "synthetic")
+    with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    project = core.load_project(os.path.join(base, "project.json"))
+    rng = np.random.default_rng(11)
+    trials = cfg.n(10, 2)
+    errs, notes = [], []
+    for photo in project.photos:
+        P = truth["photos"][photo.id]
+        K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
+        image = read_image(project.image_path(photo))
+        truths = {}
+        for shape in project.shapes:
+            if photo.id in shape.marks:
+                for lab in shape.marked_points(photo.id)[0]:
+                    X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
+                    truths[(shape.id, lab)] = project_points(K, R, t, X[None])[0]
+        e, _, n = _errors(image, truths, rng, trials)
+        errs += list(e)
+        notes += n
+    errs = np.array(errs)
+    rep.table(["snaps", "kept", "RMS error px", "median px", "95 % px", "max px"],
+              [[len(errs) + len(notes), len(notes), rms(errs), median(errs), float(np.percentile(errs, 95)),
+                float(errs.max())]],
+              caption=f"The synthetic example's Cycles renders: 41 marked corners, {trials} clicks each")
+    reasons = {}
+    for n in notes:
+        key = n.split(" (")[0] if "away" not in n else "the nearest corner is too far"
+        reasons[key] = reasons.get(key, 0) + 1
+    rep.text("Marks kept, by reason: " + "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
+             + ". These renders are hard on purpose: random-coloured cells and a fine checker on every face, a "
+               "checkered ground, Cycles' 1.5 px filter, and corners of the long box hidden behind the tall one.")
+
+
+def chessboard(cfg: Config, rep: Report) -> None:
+    raw = ds.chessboard_corners("raw")
+    rng = np.random.default_rng(3)
+    trials = cfg.n(3, 1)
+    rows, all_err, all_notes = [], [], []
+    for pid in ds.chessboard_photo_ids():
+        image = read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
+        e, _, n = _errors(image, dict(enumerate(raw[pid])), rng, trials)
+        all_err += list(e)
+        all_notes += n
+        rows.append([pid, len(e) + len(n), len(n), rms(e), float(e.max()) if len(e) else None])
+    rows.append(["all", len(all_err) + len(all_notes), len(all_notes), rms(all_err), float(np.max(all_err))])
+    rep.table(["photo", "snaps", "kept", "RMS px", "max px"], rows,
+              caption=f"OpenCV's chessboards: all 54 corners of each photo, {trials} clicks each, against OpenCV's "
+                      "cornerSubPix corners")
+    rep.point(f"snapping, OpenCV chessboards: clicks up to {CLICK_ERROR_PX} px off snap to {rms(all_err):.3f} px RMS "
+              f"of OpenCV's sub-pixel corners ({len(all_notes)} of {len(all_err) + len(all_notes)} kept)")
+
+
+def _focal_after(doc: dict, images: dict):
+    project = core.parse_project(doc)
+    snapped, snaps = snap_project(project, images)
+    return project, snapped, sum(s.result.ok for s in snaps), len(snaps)
+
+
+def focal(cfg: Config, rep: Report, have_chessboard: bool) -> None:
+    rows = []
+    trials = cfg.n(10, 2)
+    for noise in (0.0, 0.01):
+        before, after = [], []
+        for k, view in enumerate(box_views(noise=noise)):
+            f_true = view.K[0, 0]
+            for trial in range(trials):
+                rng = np.random.default_rng(1000 * k + trial)
+                marks = {lab: click_near(rng, uv) for lab, uv in view.corners.items()}
+                project, snapped, _, _ = _focal_after(view.project_dict(marks), {"photo": view.image})
+                for target, p in ((before, project), (after, snapped)):
+                    try:
+                        target.append(core.solve(p, uncertainty=False).photos["photo"].K[0, 0] / f_true - 1)
+                    except core.TrapezeError:
+                        target.append(float("nan"))
+        rows.append([f"rendered boxes, noise {noise:g}", f"{6 * trials} solves, 1 photo, 7 corners",
+                     _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+    if have_chessboard:
+        raw = ds.chessboard_corners("raw")
+        ref_doc = ds.chessboard_project_dict(corners="raw")
+        f_ref = core.solve(core.parse_project(ref_doc), uncertainty=False).photos["01"].K[0, 0]
+        images = {pid: read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
+                  for pid in raw}
+        before, after = [], []
+        for trial in range(cfg.n(5, 1)):
+            rng = np.random.default_rng(trial)
+            doc = json.loads(json.dumps(ref_doc))
+            for shape in doc["shapes"]:
+                for pid, pts in shape["marks"].items():
+                    shape["marks"][pid] = [[float(c) for c in click_near(rng, p)] for p in pts]
+            project, snapped, _, _ = _focal_after(doc, images)
+            before.append(core.solve(project, uncertainty=False).photos["01"].K[0, 0] / f_ref - 1)
+            after.append(core.solve(snapped, uncertainty=False).photos["01"].K[0, 0] / f_ref - 1)
+        rows.append(["OpenCV chessboards (raw corners)", f"{len(before)} solves, 13 photos, 6 rectangles",
+                     _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+    rep.table(["project", "solves", "median |Δf| before %", "median |Δf| after %", "refused before", "refused after"],
+              rows, caption=f"The solver's focal error with marks up to {CLICK_ERROR_PX} px off, before and after "
+                            "`trapeze snap`'s snapping")
+    rep.text("Rendered boxes: against the true f = 700 px (principal point known: at the centre). Chessboards: "
+             "against the focal length the same solver gets from OpenCV's own raw corners (a pinhole fit of "
+             "distorted corners, f about 555 px: the comparison isolates the marking error from the lens's).")
+    rep.point(f"snapping, focal error (median |Δf|, clicks up to {CLICK_ERROR_PX} px off): "
+              + "; ".join(f"{r[0]} {fmt(r[2])} % before, {fmt(r[3])} % after" for r in rows))
+
+
+def _pct_median(x) -> float:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return 100 * float(np.median(np.abs(x))) if x.size else float("nan")
+
+
+def _pct_fail(x) -> str:
+    x = np.asarray(x, float)
+    return f"{int(np.sum(~np.isfinite(x)))} of {x.size}"
+
+
+def speed(cfg: Config, rep: Report) -> None:
+    view = box_views(noise=0.01, n=1)[0]
+    rng = np.random.default_rng(5)
+    clicks = [click_near(rng, uv) for uv in view.corners.values() for _ in range(cfg.n(30, 5))]
+    snap.snap_corner(view.image, clicks[0])  # warm up
+    t = time.perf_counter()
+    for c in clicks:
+        snap.snap_corner(view.image, c)
+    ms = (time.perf_counter() - t) / len(clicks) * 1e3
+    rep.table(["image", "marks", "ms a mark"], [["640 x 480 grey", len(clicks), ms]], caption="Speed of one snap")
+    rep.point(f"snapping speed: {ms:.2f} ms a mark on a 640 x 480 image")
+
+
+def run(cfg: Config) -> Report:
+    rep = Report("snapping", "8. Sub-pixel snapping")
+    rep.text(__doc__.split("\n\n", 1)[1])
+    boxes(cfg, rep)
+    example_renders(cfg, rep)
+    have_chessboard, why = ds.available(ds.CHESSBOARD)
+    if have_chessboard:
+        chessboard(cfg, rep)
+    else:
+        rep.text(f"Chessboards not measured here: {why}.")
+    focal(cfg, rep, have_chessboard)
+    speed(cfg, rep)
+    return rep

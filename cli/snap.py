@@ -1,0 +1,118 @@
+"""``trapeze snap``: a project in, the same project with every mark snapped to its photo's corner out."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+from .. import core
+from ..core import snap as snapping
+from ..core.snap_project import snap_project
+from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
+from .solve import _output_problem
+
+SNAP_DESCRIPTION = """\
+Refine every mark of a Trapeze project to the corner it was meant to be on
+(where the photo's edges meet: an L, a Y of three box faces, a chessboard's
+X), and write the refined project to a new file:
+
+  trapeze snap P.json -o P.snapped.json
+
+Each photo's `image` (relative to the project file) is read; a mark moves at
+most --max-move pixels. A table on stdout says how far each mark moved and
+how precisely its corner is known; a mark that stays where it was (no image,
+an unreadable image, an image of another size than the photo, no clear
+corner near it) gets one line saying why. The written project holds each
+snapped mark's covariance in its shape's `mark_cov_px2` field.
+
+The project file is never changed, and -o may not name it. The output is
+written under a temporary name and moved into place.
+
+Reading JPEG and PNG images needs Pillow (pip install pillow).
+
+Exit status: 0 the project was written (marks that stayed are noted, not
+errors); 2 the project or the command line was refused (nothing written);
+70 an internal error (a bug in Trapeze).
+"""
+
+
+def add(sub) -> None:
+    p = add_subcommand(sub, "snap", run, help="snap a project's marks to the corners in its photos",
+                       description=SNAP_DESCRIPTION)
+    p.add_argument("project", metavar="PROJECT.json", help="project file whose marks to snap")
+    p.add_argument("-o", "--output", metavar="SNAPPED.json", required=True, help="the snapped project to write")
+    p.add_argument("--max-move", type=float, default=snapping.DEFAULT_MAX_MOVE_PX, metavar="PX",
+                   help=f"the farthest a mark may move, in pixels (default {snapping.DEFAULT_MAX_MOVE_PX:g})")
+    p.add_argument("--radius", type=float, default=snapping.DEFAULT_RADIUS_PX, metavar="PX",
+                   help=f"half-size of the window whose edges define a corner (default {snapping.DEFAULT_RADIUS_PX:g})")
+    p.add_argument("-q", "--quiet", action="store_true", help="no table, only the summary line")
+
+
+def read_image(path: str):
+    """The image file as a float array (H x W grey, or H x W x 3), or a string saying why it cannot be read."""
+    try:
+        # late import: Pillow is optional, needed only to read image files for `trapeze snap`
+        from PIL import Image, UnidentifiedImageError
+    except ImportError:
+        return "reading images needs Pillow, which is not installed: pip install pillow"
+    if not os.path.isfile(path):
+        return f"its image {path} does not exist: check the photo's `image` path"
+    try:
+        with Image.open(path) as im:
+            im.load()
+            grey = im.mode in ("1", "L", "LA", "I", "I;16", "F")
+            arr = np.asarray(im.convert("F" if grey else "RGB"), dtype=np.float64)
+    except (OSError, UnidentifiedImageError, ValueError) as e:
+        return f"its image {path} cannot be read ({type(e).__name__}: {e}): give a PNG or JPEG file"
+    return arr
+
+
+def run(args, parser) -> int:
+    path, out = args.project, args.output
+    if not (0 < args.max_move <= 50) or not (2 <= args.radius <= 50):
+        refuse("--max-move must be above 0 and at most 50 px, --radius from 2 to 50 px")
+        return EXIT_REFUSED
+    problem = _output_problem(out)
+    if problem is None and same_file(out, path):
+        problem = f"-o {out} would overwrite the project {path}: choose another output path"
+    if problem:
+        refuse(problem)
+        return EXIT_REFUSED
+
+    def body() -> int:
+        project = core.load_project(path)
+        images = {}
+        for photo in project.photos:
+            image_path = project.image_path(photo)
+            if image_path is not None:
+                images[photo.id] = read_image(image_path)
+        snapped, snaps = snap_project(project, images, radius_px=args.radius, max_move_px=args.max_move)
+        data = core.project_to_dict(snapped)
+        try:
+            core.write_json_atomic(out, data)
+        except OSError as e:
+            return cannot_write(path, out, e)
+        if not args.quiet:
+            _print_table(snaps)
+        moved = [s.result.moved_px for s in snaps if s.result.ok]
+        kept = len(snaps) - len(moved)
+        median = f" (median move {np.median(moved):.2f} px)" if moved else ""
+        print(f"{path} -> {out}: {len(moved)} of {len(snaps)} marks snapped{median}, {kept} kept", file=sys.stderr)
+        return EXIT_OK
+
+    return guarded("snapping", path, body)
+
+
+def _print_table(snaps) -> None:
+    rows = [("photo", "shape", "mark", "moved px", "sigma px", "")]
+    for s in snaps:
+        r = s.result
+        if r.ok:
+            rows.append((s.photo, s.shape, s.label, f"{r.moved_px:.2f}", f"{r.sigma_px:.2f}", ""))
+        else:
+            rows.append((s.photo, s.shape, s.label, "-", "-", f"kept: {r.note}"))
+    widths = [max(len(row[i]) for row in rows) for i in range(5)]
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row[:5], widths)) + ("  " + row[5] if row[5] else ""))

@@ -1,0 +1,95 @@
+"""Snapping every mark of a project to its photo's corners (what ``trapeze snap`` does).
+
+:func:`snap_project` takes a Project and the photos' pixels (arrays: core
+reads no image files) and returns a new Project whose marks are the snapped
+ones, with their covariances in each shape's optional ``mark_cov_px2`` field
+(docs/project-format.md), and one :class:`MarkSnap` per mark saying where it
+went or why it stayed. The input Project is not changed.
+
+Marks are read through each shape's ``marked_points(photo)`` and written back
+by :func:`set_mark`, so a shape whose marks are a (N, 2) array (trapezium,
+co-hemline) and one whose marks are a dict label -> (2,) (parallelepiped)
+are handled alike.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import MARK_COV_FIELD
+from .project_model import Project
+from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corners
+
+__all__ = ["MARK_COV_FIELD", "MarkSnap", "set_mark", "snap_project"]
+
+
+@dataclass(frozen=True)
+class MarkSnap:
+    """One mark's snap: which mark, where it was, and the result."""
+
+    shape: str
+    photo: str
+    label: str
+    before: np.ndarray
+    result: SnapResult
+
+
+def set_mark(shape, photo_id: str, label: str, uv) -> None:
+    """Write one mark back into `shape`, whatever the in-memory form of its marks."""
+    marks = shape.marks[photo_id]
+    point = np.asarray(uv, dtype=float).reshape(2).copy()
+    if isinstance(marks, dict):
+        marks[label] = point
+    else:
+        labels, _ = shape.marked_points(photo_id)
+        marks[labels.index(label)] = point
+
+
+def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_RADIUS_PX,
+                 max_move_px: float = DEFAULT_MAX_MOVE_PX) -> tuple[Project, list[MarkSnap]]:
+    """Snap every mark of every photo that has pixels in `images` (photo id -> array or a reason string).
+
+    A photo absent from `images` keeps its marks with the note "no image";
+    a string in place of an array is the reason the image could not be had
+    (unreadable, ...), noted on each of its marks; an image whose size is not
+    the photo's keeps its marks too (their pixels would not be the image's).
+    """
+    out = copy.deepcopy(project)
+    snaps: list[MarkSnap] = []
+    for shape in out.shapes:
+        covs = {}
+        for photo_id in list(shape.marks):
+            labels, points = shape.marked_points(photo_id)
+            results = _snap_photo(out, photo_id, images.get(photo_id), points, radius_px, max_move_px)
+            for label, before, res in zip(labels, points, results):
+                snaps.append(MarkSnap(shape.id, photo_id, label, np.array(before, float), res))
+                if res.ok:
+                    set_mark(shape, photo_id, label, res.uv)
+                    covs.setdefault(photo_id, {})[label] = [float(res.cov[0, 0]), float(res.cov[0, 1]),
+                                                            float(res.cov[1, 1])]
+        # Covariances describe these marks as snapped now: an older entry for a mark that stayed is dropped.
+        if covs:
+            shape.extra[MARK_COV_FIELD] = covs
+        else:
+            shape.extra.pop(MARK_COV_FIELD, None)
+    return out, snaps
+
+
+def _snap_photo(project: Project, photo_id: str, image, points, radius_px, max_move_px) -> list[SnapResult]:
+    def kept(note: str) -> list[SnapResult]:
+        return [SnapResult(uv=np.array(p, float), cov=None, moved_px=0.0, ok=False, note=note) for p in points]
+
+    photo = project.photo(photo_id)
+    if image is None:
+        return kept("the photo has no image to snap to")
+    if isinstance(image, str):
+        return kept(image)
+    img = as_image(image)
+    h, w = img.shape[:2]
+    if (w, h) != tuple(photo.size):
+        return kept(f"the image is {w} x {h} px but the photo's size is {photo.width} x {photo.height}: "
+                    "check the photo's size or its image")
+    return snap_corners(img, points, radius_px=radius_px, max_move_px=max_move_px)

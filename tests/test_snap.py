@@ -1,0 +1,377 @@
+"""Sub-pixel snapping (core/snap.py, core/snap_project.py, `trapeze snap`) against known corners.
+
+Ground truth: images drawn with numpy (bench/snapping.py: exact supersampled
+coverage, so every corner's true pixel is known), and OpenCV's sub-pixel
+corners of its chessboard photos (shared data; skipped, saying why, when
+absent). Clicks are seeded, up to 2.5 px from the corner.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from trapeze import core
+from trapeze.cli import main
+from trapeze.core import snap
+from trapeze.core.conventions import MARK_COV_FIELD
+from trapeze.core.geometry import dlt_homography
+from trapeze.core.snap_project import set_mark, snap_project
+from bench import datasets as ds
+from bench import snapping as bs
+
+REQUIRE_ENV = "TRAPEZE_REQUIRE_SHARED_DATA"
+
+
+@pytest.fixture(scope="module")
+def views():
+    return bs.box_views()
+
+
+def _clicks(seed, uv, n):
+    rng = np.random.default_rng(seed)
+    return [bs.click_near(rng, uv) for _ in range(n)]
+
+
+# --------------------------------------------------------------------------- corners
+
+
+@pytest.mark.parametrize("kind", ["Y", "L"])
+def test_box_corners_snap_to_the_true_projection_within_0_3_px(views, kind):
+    """Every seen corner of six rendered boxes, clicked up to 2.5 px off, lands within 0.3 px of its projection."""
+    worst, count = 0.0, 0
+    for k, view in enumerate(views):
+        for lab, uv in view.corners.items():
+            if view.kind[lab] != kind:
+                continue
+            for click in _clicks(k * 10 + int(lab, 2), uv, 5):
+                r = snap.snap_corner(view.image, click)
+                assert r.ok, (k, lab, r.note)
+                assert r.moved_px == pytest.approx(np.hypot(*(r.uv - click)))
+                worst = max(worst, float(np.hypot(*(r.uv - uv))))
+                count += 1
+    assert count >= 60
+    assert worst < 0.3
+
+
+def test_covariance_matches_the_errors_under_image_noise():
+    """With noise, eᵀC⁻¹e/2 averages about 1 (0.3 to 3: the covariance is neither far too small nor far too large)."""
+    chi2 = []
+    for view in bs.box_views(noise=0.02, n=3):
+        for lab, uv in view.corners.items():
+            for click in _clicks(int(lab, 2), uv, 4):
+                r = snap.snap_corner(view.image, click)
+                if r.ok:
+                    e = r.uv - uv
+                    chi2.append(float(e @ np.linalg.solve(r.cov, e)))
+    assert len(chi2) >= 60
+    assert 0.3 < np.mean(chi2) / 2 < 3.0
+    # and the covariance is a covariance: symmetric, positive definite
+    assert np.allclose(r.cov, r.cov.T) and np.all(np.linalg.eigvalsh(r.cov) > 0)
+
+
+def _checkerboard(H_board_to_image, squares=(6, 5), size=(320, 240), background=0.5):
+    """A perspective chessboard of unit squares, and its inner corners' true pixels."""
+    def to_image(p):
+        x = H_board_to_image @ np.array([p[0], p[1], 1.0])
+        return x[:2] / x[2]
+
+    polys = []
+    for i in range(squares[0]):
+        for j in range(squares[1]):
+            quad = [to_image(p) for p in ((i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1))]
+            polys.append((quad, 0.9 if (i + j) % 2 else 0.1))
+    corners = [to_image((i, j)) for i in range(1, squares[0]) for j in range(1, squares[1])]
+    return bs.render_polygons(size, polys, background=background), corners
+
+
+def test_x_junctions_of_a_perspective_chessboard_snap_within_0_1_px():
+    src = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
+    dst = np.array([[40.3, 30.1], [270.8, 52.4], [250.2, 205.7], [60.6, 190.2]])
+    image, corners = _checkerboard(dlt_homography(src, dst))
+    worst = 0.0
+    for k, uv in enumerate(corners):
+        for click in _clicks(k, uv, 3):
+            r = snap.snap_corner(image, click)
+            assert r.ok, r.note
+            worst = max(worst, float(np.hypot(*(r.uv - uv))))
+    assert worst < 0.1
+
+
+def test_colour_images_snap_like_grey_ones(views):
+    """An (H, W, 3) image whose channels differ in contrast gives the corner a grey image gives."""
+    view = views[0]
+    colour = np.stack([view.image, 0.5 * view.image, 1.0 - view.image], axis=2)
+    for lab, uv in view.corners.items():
+        click = _clicks(3, uv, 1)[0]
+        a, b = snap.snap_corner(view.image, click), snap.snap_corner(colour, click)
+        assert a.ok and b.ok
+        assert np.hypot(*(a.uv - b.uv)) < 0.05
+
+
+def _need_chessboard():
+    ok, why = ds.available(ds.CHESSBOARD)
+    if not ok:
+        if os.environ.get(REQUIRE_ENV):
+            pytest.fail(f"{why} ({REQUIRE_ENV} is set: the real-data tests must run here)")
+        pytest.skip(why)
+
+
+def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
+    """Corners of grid rectangles moved up to 2.5 px from OpenCV's sub-pixel corners snap back to 0.25 px RMS."""
+    _need_chessboard()
+    raw = ds.chessboard_corners("raw")
+    errors = []
+    for pid in ds.chessboard_photo_ids():
+        image = bs.read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
+        rng = np.random.default_rng(int(pid))
+        for _, c0, r0, c1, r1 in ds.CHESSBOARD_RECTANGLES:
+            for c, r in ((c0, r0), (c1, r0), (c1, r1), (c0, r1)):
+                uv = raw[pid][ds.chessboard_corner_index(c, r)]
+                res = snap.snap_corner(image, bs.click_near(rng, uv))
+                assert res.ok, (pid, c, r, res.note)
+                errors.append(np.hypot(*(res.uv - uv)))
+    assert len(errors) == 13 * 24
+    assert math.sqrt(np.mean(np.square(errors))) < 0.25
+
+
+# --------------------------------------------------------------------------- marks that stay
+
+
+def test_a_flat_window_keeps_the_mark_with_a_note():
+    image = np.full((100, 100), 0.4)
+    image[:, 80:] = 0.9  # an edge, but far from the click
+    r = snap.snap_corner(image, (30.2, 40.7))
+    assert not r.ok and r.cov is None and r.moved_px == 0.0
+    np.testing.assert_array_equal(r.uv, [30.2, 40.7])
+    assert "flat" in r.note
+
+
+def test_a_single_edge_is_no_corner():
+    image = bs.render_polygons((100, 100), [([(0, 0), (100, 0), (100, 47.3), (0, 52.1)], 0.9)])
+    r = snap.snap_corner(image, (50.0, 49.0))
+    assert not r.ok and "one edge" in r.note
+    np.testing.assert_array_equal(r.uv, [50.0, 49.0])
+
+
+def test_a_blank_image_keeps_the_mark():
+    r = snap.snap_corner(np.zeros((50, 50)), (20.0, 20.0))
+    assert not r.ok and "blank" in r.note
+
+
+@pytest.mark.parametrize("uv", [(-0.5, 10.0), (10.0, 100.5), (float("nan"), 3.0)])
+def test_a_mark_outside_the_image_is_kept(views, uv):
+    r = snap.snap_corner(np.zeros((100, 80)), uv)
+    assert not r.ok and "outside the image (80 x 100 px)" in r.note
+
+
+def test_a_corner_further_than_max_move_is_not_reached(views):
+    view = views[0]
+    lab, uv = next(iter(view.corners.items()))
+    click = uv + np.array([2.0, 1.5])  # 2.5 px away
+    far = snap.snap_corner(view.image, click, max_move_px=1.5)
+    assert not far.ok and "more than the 1.5 px" in far.note
+    np.testing.assert_array_equal(far.uv, click)
+    near = snap.snap_corner(view.image, click, max_move_px=3.0)
+    assert near.ok and np.hypot(*(near.uv - uv)) < 0.3
+
+
+def test_snapping_never_moves_a_mark_further_than_max_move():
+    """On pure noise (edges everywhere, corners nowhere in particular) every snap stays within max_move_px."""
+    image = np.random.default_rng(0).uniform(size=(120, 120))
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        click = rng.uniform(10, 110, 2)
+        r = snap.snap_corner(image, click, max_move_px=2.0)
+        assert r.moved_px <= 2.0
+        assert np.hypot(*(r.uv - click)) <= 2.0 + 1e-12
+
+
+def test_an_image_that_is_not_an_image_is_refused():
+    with pytest.raises(core.TrapezeError, match="H x W"):
+        snap.snap_corner(np.zeros(10), (1.0, 1.0))
+    with pytest.raises(core.TrapezeError, match="real numbers"):
+        snap.snap_corner(np.zeros((10, 10), dtype=complex), (1.0, 1.0))
+
+
+# --------------------------------------------------------------------------- points on an edge
+
+
+def test_line_points_move_across_onto_their_edge():
+    """Points 1-2 px off a rendered edge move onto it along its normal; along it they stay where they were."""
+    a, b = np.array([20.3, 30.2]), np.array([180.6, 75.9])  # the edge, from a to b
+    image = bs.render_polygons((200, 120), [([a, b, (200, 120), (0, 120)], 0.8)], background=0.2)
+    direction = (b - a) / np.linalg.norm(b - a)
+    normal = np.array([-direction[1], direction[0]])
+    offsets = [1.5, -1.0, 2.0]
+    points = [a + s * (b - a) + off * normal for s, off in zip((0.2, 0.5, 0.8), offsets)]
+    results = snap.snap_line_points(image, points)
+    for p, r in zip(points, results):
+        assert r.ok, r.note
+        assert abs(normal @ (r.uv - a)) < 0.05  # on the edge
+        assert abs(direction @ (r.uv - p)) < 0.05  # not moved along it
+        assert r.cov.shape == (2, 2) and normal @ r.cov @ normal < direction @ r.cov @ direction
+
+
+def test_line_points_need_a_line():
+    image = np.zeros((50, 50))
+    assert not snap.snap_line_points(image, [(10.0, 10.0)])[0].ok
+    kept = snap.snap_line_points(image, [(10.0, 10.0), (10.5, 10.2)])
+    assert all(not r.ok and "too close" in r.note for r in kept)
+
+
+# --------------------------------------------------------------------------- projects
+
+
+def _box_project(view, tmp_path=None, image_name="box.png"):
+    rng = np.random.default_rng(42)
+    marks = {lab: bs.click_near(rng, uv) for lab, uv in view.corners.items()}
+    doc = view.project_dict(marks)
+    # a trapezium on one face too: its marks are an array, the box's a dict
+    face = next(f for f in core.BOX_FACES.values() if all(lab in view.corners for lab in f))
+    doc["shapes"].append({"id": "face", "kind": "trapezium", "known": {"r": 1.0, "angle_deg": 90.0},
+                          "marks": {"photo": core.trapezium_from_cyclic([marks[lab] for lab in face]).tolist()}})
+    if tmp_path is not None:
+        from PIL import Image
+
+        Image.fromarray(np.clip(view.image * 255 + 0.5, 0, 255).astype(np.uint8)).save(tmp_path / image_name)
+        doc["photos"][0]["image"] = image_name
+    return doc, face
+
+
+def test_snap_project_writes_back_both_mark_forms_and_leaves_the_input_alone(views):
+    view = views[0]
+    doc, face = _box_project(view)
+    project = core.parse_project(doc)
+    before = core.project_to_dict(project)
+    snapped, snaps = snap_project(project, {"photo": view.image})
+    assert core.project_to_dict(project) == before
+    assert len(snaps) == len(view.corners) + 4 and all(s.result.ok for s in snaps)
+    box, trap = snapped.shape("box"), snapped.shape("face")
+    for lab, uv in view.corners.items():
+        assert np.hypot(*(box.marks["photo"][lab] - uv)) < 0.3
+    for lab, uv in zip(core.conventions.TRAPEZIUM_LABELS, core.trapezium_from_cyclic([view.corners[f] for f in face])):
+        assert np.hypot(*(trap.marked_points("photo")[1][core.conventions.TRAPEZIUM_LABELS.index(lab)] - uv)) < 0.3
+    # the covariances go into the file and come back through the reader, without a warning
+    data = core.project_to_dict(snapped)
+    assert set(data["shapes"][0][MARK_COV_FIELD]["photo"]) == set(view.corners)
+    again = core.parse_project(json.loads(json.dumps(data)))
+    assert again.warnings == []
+    assert again.shape("box").extra[MARK_COV_FIELD] == data["shapes"][0][MARK_COV_FIELD]
+
+
+def test_set_mark_writes_arrays_and_dicts():
+    tz = core.Trapezium(id="t", marks={"p": np.zeros((4, 2))})
+    set_mark(tz, "p", "X3", (1.0, 2.0))
+    np.testing.assert_array_equal(tz.marks["p"][2], [1.0, 2.0])
+    box = core.Parallelepiped(id="b", marks={"p": {"000": np.zeros(2)}})
+    set_mark(box, "p", "000", (3.0, 4.0))
+    np.testing.assert_array_equal(box.marks["p"]["000"], [3.0, 4.0])
+
+
+def test_photos_without_a_usable_image_keep_their_marks_with_a_reason(views):
+    view = views[0]
+    doc, _ = _box_project(view)
+    project = core.parse_project(doc)
+    for images, reason in (({}, "has no image"), ({"photo": "its image x.png does not exist"}, "x.png does not exist"),
+                           ({"photo": np.zeros((10, 10))}, "the image is 10 x 10 px but the photo's size is 640 x 480")):
+        snapped, snaps = snap_project(project, images)
+        assert all(not s.result.ok and reason in s.result.note for s in snaps)
+        assert core.project_to_dict(snapped) == core.project_to_dict(project)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"photo": {"111": [1.0, 0.0]}}, "not a covariance"),
+    ({"photo": {"111": [1.0, 2.0, 1.0]}}, "not a covariance"),
+    ({"photo": {"111": [1.0, 0.0, True]}}, "not a covariance"),
+    ({"photo": {"999": [1.0, 0.0, 1.0]}}, "not one of the shape's marks"),
+    ({"other": {}}, "in which the shape has no marks"),
+    ([], "expected"),
+])
+def test_the_reader_refuses_a_malformed_covariance(views, bad, message):
+    doc, _ = _box_project(views[0])
+    doc["shapes"][0][MARK_COV_FIELD] = bad
+    with pytest.raises(core.ProjectFormatError, match=message):
+        core.parse_project(doc)
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def test_cli_snaps_a_project_and_prints_each_move(views, tmp_path, capsys):
+    view = views[0]
+    doc, _ = _box_project(view, tmp_path)
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(doc))
+    text_before = src.read_text()
+    out = tmp_path / "snapped.json"
+    assert main(["snap", str(src), "-o", str(out)]) == 0
+    assert src.read_text() == text_before
+    snapped = core.load_project(str(out))
+    for lab, uv in view.corners.items():
+        assert np.hypot(*(snapped.shape("box").marks["photo"][lab] - uv)) < 0.3
+    printed = capsys.readouterr()
+    header, *rows = printed.out.splitlines()
+    assert header.split() == ["photo", "shape", "mark", "moved", "px", "sigma", "px"]
+    assert len(rows) == len(view.corners) + 4 and all("kept" not in row for row in rows)
+    assert f"{len(view.corners) + 4} of {len(view.corners) + 4} marks snapped" in printed.err
+    # the snapped project solves, nearer the true focal length than the clicks
+    f_clicks = core.solve(core.parse_project(view.project_dict({lab: doc["shapes"][0]["marks"]["photo"][lab]
+                                                                for lab in view.corners})), uncertainty=False)
+    f_snapped = core.solve(snapped, uncertainty=False)
+    assert abs(f_snapped.photos["photo"].K[0, 0] - 700) < abs(f_clicks.photos["photo"].K[0, 0] - 700)
+
+
+@pytest.mark.parametrize("case, note", [
+    ("no image", "kept: the photo has no image to snap to"),
+    ("missing file", "does not exist"),
+    ("unreadable", "cannot be read"),
+    ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
+])
+def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tmp_path, capsys, case, note):
+    doc, _ = _box_project(views[0], tmp_path)
+    if case == "no image":
+        del doc["photos"][0]["image"]
+    elif case == "missing file":
+        doc["photos"][0]["image"] = "nowhere.png"
+    elif case == "unreadable":
+        (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n this is not a PNG")
+        doc["photos"][0]["image"] = "bad.png"
+    else:
+        from PIL import Image
+
+        Image.fromarray(np.zeros((48, 64), np.uint8)).save(tmp_path / "small.png")
+        doc["photos"][0]["image"] = "small.png"
+    src, out = tmp_path / "p.json", tmp_path / "s.json"
+    src.write_text(json.dumps(doc))
+    assert main(["snap", str(src), "-o", str(out)]) == 0
+    marks = capsys.readouterr().out.splitlines()[1:]
+    assert len(marks) == len(views[0].corners) + 4 and all(note in line for line in marks)
+    written = core.project_to_dict(core.load_project(str(out)))["shapes"]
+    assert [s["marks"] for s in written] == [s["marks"] for s in doc["shapes"]]
+    assert all(MARK_COV_FIELD not in s for s in written)
+
+
+def test_cli_refuses_to_overwrite_the_project_or_write_into_a_folder(views, tmp_path, capsys):
+    doc, _ = _box_project(views[0], tmp_path)
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(doc))
+    before = src.read_text()
+    assert main(["snap", str(src), "-o", str(src)]) == 2
+    assert "would overwrite the project" in capsys.readouterr().err
+    assert src.read_text() == before
+    assert main(["snap", str(src), "-o", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_cli_refuses_an_unreadable_project_and_writes_nothing(tmp_path, capsys):
+    src, out = tmp_path / "p.json", tmp_path / "s.json"
+    src.write_text("{not json")
+    assert main(["snap", str(src), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("trapeze: error:")
+    assert not out.exists()
