@@ -107,11 +107,34 @@ class SnapResult:
         """The larger standard deviation of the snapped position (px), or None."""
         if self.cov is None:
             return None
-        return float(math.sqrt(max(np.linalg.eigvalsh(self.cov)[-1], 0.0)))
+        return float(math.sqrt(max(_eig2(self.cov[0, 0], self.cov[0, 1], self.cov[1, 1])[0][1], 0.0)))
 
 
 def _kept(uv: np.ndarray, note: str) -> SnapResult:
     return SnapResult(uv=uv.copy(), cov=None, moved_px=0.0, ok=False, note=note)
+
+
+# 2 x 2 symmetric algebra in closed form: LAPACK's per-call overhead (and a
+# multi-threaded BLAS waking its threads) would cost more than the whole snap.
+
+
+def _eig2(a: float, b: float, c: float):
+    """Eigenvalues (ascending) and the unit eigenvector of the larger one of [[a, b], [b, c]]."""
+    mean, half_diff = 0.5 * (a + c), 0.5 * (a - c)
+    r = math.hypot(half_diff, b)
+    angle = 0.5 * math.atan2(2.0 * b, a - c)
+    return (mean - r, mean + r), np.array([math.cos(angle), math.sin(angle)])
+
+
+def _cond2(a: float, b: float, c: float) -> float:
+    """Condition number of the symmetric positive semi-definite [[a, b], [b, c]] (inf when singular)."""
+    (lo, hi) = _eig2(a, b, c)[0]
+    return hi / lo if lo > 0 else math.inf
+
+
+def _inv2(a: float, b: float, c: float) -> np.ndarray:
+    det = a * c - b * b
+    return np.array([[c, -b], [-b, a]]) / det
 
 
 def as_image(image) -> np.ndarray:
@@ -192,9 +215,9 @@ def _forstner(patch: _Patch, start: np.ndarray, radius: float, iterations: int =
             (Jw[:, 0] * patch.x[:, 0] + Jw[:, 1] * patch.x[:, 1]).sum(),
             (Jw[:, 1] * patch.x[:, 0] + Jw[:, 2] * patch.x[:, 1]).sum(),
         ])
-        if np.linalg.cond(A) > 1e8:
+        if _cond2(A[0, 0], A[0, 1], A[1, 1]) > 1e8:
             return None, None
-        q = np.linalg.solve(A, b)
+        q = _inv2(A[0, 0], A[0, 1], A[1, 1]) @ b
         step = float(np.hypot(*(q - p)))
         p = q
         if step < 1e-3:
@@ -273,8 +296,7 @@ def _fit_line(x: np.ndarray, J: np.ndarray, n0: np.ndarray, p: np.ndarray, radiu
         if np.count_nonzero(near) < 6:
             return None
         Js = J[near].sum(0)
-        evals, evecs = np.linalg.eigh(np.array([[Js[0], Js[1]], [Js[1], Js[2]]]))
-        n_new = evecs[:, 1]
+        n_new = _eig2(Js[0], Js[1], Js[2])[1]
         if n_new @ n0 < 0:
             n_new = -n_new
         # Turned far from the starting direction: these pixels are not one edge of that direction.
@@ -304,9 +326,9 @@ def _intersect(lines: list[_Line], p_ref: np.ndarray) -> np.ndarray | None:
         N = np.array([ln.n for ln in lines])
         dvec = np.array([ln.d for ln in lines])
         A = (N.T * inv_var) @ N
-        if np.linalg.cond(A) > 1e6:
+        if _cond2(A[0, 0], A[0, 1], A[1, 1]) > 1e6:
             return None
-        p = np.linalg.solve(A, (N.T * inv_var) @ dvec)
+        p = _inv2(A[0, 0], A[0, 1], A[1, 1]) @ ((N.T * inv_var) @ dvec)
     return p
 
 
@@ -344,10 +366,9 @@ def _corner_covariance(J: np.ndarray, noise_sq: float) -> np.ndarray | None:
     residuals are not used: across an edge they measure its blur, not noise.)
     """
     Js = J.sum(0)
-    N = np.array([[Js[0], Js[1]], [Js[1], Js[2]]])
-    if len(J) < 4 or np.linalg.cond(N) > 1e8:
+    if len(J) < 4 or _cond2(Js[0], Js[1], Js[2]) > 1e8:
         return None
-    return EFFICIENCY_FACTOR * noise_sq * np.linalg.inv(N) + MODEL_SIGMA_PX**2 * np.eye(2)
+    return EFFICIENCY_FACTOR * noise_sq * _inv2(Js[0], Js[1], Js[2]) + MODEL_SIGMA_PX**2 * np.eye(2)
 
 
 def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
@@ -378,7 +399,7 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     p0, A = _forstner(patch, uv, radius_px)
     if p0 is None:
         return _kept(uv, "no corner near the mark (one edge only)")
-    ev = np.linalg.eigvalsh(A)
+    ev = _eig2(A[0, 0], A[0, 1], A[1, 1])[0]
     if ev[0] < MIN_CORNERNESS * ev[1]:
         return _kept(uv, "no corner near the mark (one edge only, or two meeting almost in a straight line)")
     if float(np.hypot(*(p0 - uv))) > max_move_px + radius_px / 2:
