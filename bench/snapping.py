@@ -38,7 +38,7 @@ from trapeze.core.snap_project import snap_project
 from trapeze.core.synthetic import box_edges, look_at
 
 from . import datasets as ds
-from .common import REPO, Config, Report, fmt, median, rms
+from .common import REPO, Config, Report, Skipped, fmt, median, rms
 
 #: How far a simulated click lands from the corner (px, at most; uniform in the disc).
 CLICK_ERROR_PX = 2.5
@@ -256,13 +256,21 @@ def chessboard(cfg: Config, rep: Report) -> None:
               f"of OpenCV's sub-pixel corners ({len(all_notes)} of {len(all_err) + len(all_notes)} kept)")
 
 
-def _focal_after(doc: dict, images: dict):
+def _snapped(doc: dict, images: dict):
+    """The project of `doc` and the same project with its marks snapped on `images`."""
     project = core.parse_project(doc)
-    snapped, snaps = snap_project(project, images)
-    return project, snapped, sum(s.result.ok for s in snaps), len(snaps)
+    return project, snap_project(project, images)[0]
 
 
-def focal(cfg: Config, rep: Report, have_chessboard: bool) -> None:
+def _focal(project, photo_id: str) -> float:
+    """The solved focal length of a photo (NaN when the solve is refused)."""
+    try:
+        return core.solve(project, uncertainty=False).photos[photo_id].K[0, 0]
+    except core.TrapezeError:
+        return float("nan")
+
+
+def focal(cfg: Config, rep: Report) -> None:
     rows = []
     trials = cfg.n(10, 2)
     for noise in (0.0, 0.01):
@@ -272,36 +280,57 @@ def focal(cfg: Config, rep: Report, have_chessboard: bool) -> None:
             for trial in range(trials):
                 rng = np.random.default_rng(1000 * k + trial)
                 marks = {lab: click_near(rng, uv) for lab, uv in view.corners.items()}
-                project, snapped, _, _ = _focal_after(view.project_dict(marks), {"photo": view.image})
-                for target, p in ((before, project), (after, snapped)):
-                    try:
-                        target.append(core.solve(p, uncertainty=False).photos["photo"].K[0, 0] / f_true - 1)
-                    except core.TrapezeError:
-                        target.append(float("nan"))
-        rows.append([f"rendered boxes, noise {noise:g}", f"{6 * trials} solves, 1 photo, 7 corners",
+                project, snapped = _snapped(view.project_dict(marks), {"photo": view.image})
+                before.append(_focal(project, "photo") / f_true - 1)
+                after.append(_focal(snapped, "photo") / f_true - 1)
+        rows.append([f"rendered boxes, noise {noise:g}", f"{len(before)} solves, 1 photo, 6-7 corners",
                      _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
-    if have_chessboard:
-        raw = ds.chessboard_corners("raw")
-        ref_doc = ds.chessboard_project_dict(corners="raw")
-        f_ref = core.solve(core.parse_project(ref_doc), uncertainty=False).photos["01"].K[0, 0]
-        images = {pid: read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
-                  for pid in raw}
-        before, after = [], []
-        for trial in range(cfg.n(5, 1)):
-            rng = np.random.default_rng(trial)
-            doc = json.loads(json.dumps(ref_doc))
-            for shape in doc["shapes"]:
-                for pid, pts in shape["marks"].items():
-                    shape["marks"][pid] = [[float(c) for c in click_near(rng, p)] for p in pts]
-            project, snapped, _, _ = _focal_after(doc, images)
-            before.append(core.solve(project, uncertainty=False).photos["01"].K[0, 0] / f_ref - 1)
-            after.append(core.solve(snapped, uncertainty=False).photos["01"].K[0, 0] / f_ref - 1)
-        rows.append(["OpenCV chessboards (raw corners)", f"{len(before)} solves, 13 photos, 6 rectangles",
-                     _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+    # The shipped example: its Cycles renders, marks at the true projections moved like clicks.
+    base = os.path.join(REPO, "examples", "synthetic")
+    with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    with open(os.path.join(base, "project.json"), encoding="utf-8") as f:
+        example = json.load(f)
+    example_images = {p["id"]: read_image(os.path.join(base, p["image"])) for p in example["photos"]}
+    f_true = truth["cameras"]["camera"]["K"][0][0]
+    before, after = [], []
+    for trial in range(cfg.n(5, 1)):
+        rng = np.random.default_rng(500 + trial)
+        doc = json.loads(json.dumps(example))
+        for shape in doc["shapes"]:
+            for pid, marks in shape["marks"].items():
+                P = truth["photos"][pid]
+                K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
+                for lab in marks:
+                    X = np.array(truth["shapes"][shape["id"]]["corners"][lab], float)
+                    marks[lab] = [float(c) for c in click_near(rng, project_points(K, R, t, X[None])[0])]
+        project, snapped = _snapped(doc, example_images)
+        before.append(_focal(project, "front") / f_true - 1)
+        after.append(_focal(snapped, "front") / f_true - 1)
+    rows.append(["the synthetic example (Cycles renders)", f"{len(before)} solves, 3 photos, 2 boxes",
+                 _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+    raw = ds.chessboard_corners("raw")
+    ref_doc = ds.chessboard_project_dict(corners="raw")
+    f_ref = core.solve(core.parse_project(ref_doc), uncertainty=False).photos["01"].K[0, 0]
+    images = {pid: read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
+              for pid in raw}
+    before, after = [], []
+    for trial in range(cfg.n(5, 1)):
+        rng = np.random.default_rng(trial)
+        doc = json.loads(json.dumps(ref_doc))
+        for shape in doc["shapes"]:
+            for pid, pts in shape["marks"].items():
+                shape["marks"][pid] = [[float(c) for c in click_near(rng, p)] for p in pts]
+        project, snapped = _snapped(doc, images)
+        before.append(_focal(project, "01") / f_ref - 1)
+        after.append(_focal(snapped, "01") / f_ref - 1)
+    rows.append(["OpenCV chessboards (raw corners)", f"{len(before)} solves, 13 photos, 6 rectangles",
+                 _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
     rep.table(["project", "solves", "median |Δf| before %", "median |Δf| after %", "refused before", "refused after"],
               rows, caption=f"The solver's focal error with marks up to {CLICK_ERROR_PX} px off, before and after "
                             "`trapeze snap`'s snapping")
-    rep.text("Rendered boxes: against the true f = 700 px (principal point known: at the centre). Chessboards: "
+    rep.text("Rendered boxes: against the true f = 700 px (principal point known: at the centre). The synthetic "
+             "example: against its true f = 672 px (principal point free). Chessboards: "
              "against the focal length the same solver gets from OpenCV's own raw corners (a pinhole fit of "
              "distorted corners, f about 555 px: the comparison isolates the marking error from the lens's).")
     rep.point(f"snapping, focal error (median |Δf|, clicks up to {CLICK_ERROR_PX} px off): "
@@ -333,15 +362,16 @@ def speed(cfg: Config, rep: Report) -> None:
 
 
 def run(cfg: Config) -> Report:
+    # The chessboards or nothing: a page without them would replace the
+    # committed measurements of a machine that had the data.
+    ok, why = ds.available(ds.CHESSBOARD)
+    if not ok:
+        raise Skipped(why)
     rep = Report("snapping", "8. Sub-pixel snapping")
     rep.text(__doc__.split("\n\n", 1)[1])
     boxes(cfg, rep)
     example_renders(cfg, rep)
-    have_chessboard, why = ds.available(ds.CHESSBOARD)
-    if have_chessboard:
-        chessboard(cfg, rep)
-    else:
-        rep.text(f"Chessboards not measured here: {why}.")
-    focal(cfg, rep, have_chessboard)
+    chessboard(cfg, rep)
+    focal(cfg, rep)
     speed(cfg, rep)
     return rep

@@ -69,6 +69,10 @@ CORNER_EXCLUSION_PX = 2.5
 #: eigenvalue of its summed structure tensor at least this fraction of the
 #: larger (0.01: two equal edges through a Gaussian window meeting at about 170 degrees).
 MIN_CORNERNESS = 0.01
+#: The edges' intersection and the gradients' corner (Förstner's) may differ
+#: by this much (px); more means the window holds more than one corner's edges.
+#: (Measured on clean corners: at most 0.36 px; a blurred L pulls Förstner's inwards.)
+MAX_DISAGREEMENT_PX = 0.5
 #: Pixels within this distance of an edge line belong to it (px): the edge's blurred profile.
 EDGE_BAND_PX = 2.2
 #: The weakest gradient, relative to the strongest in the window, that still counts as an edge pixel.
@@ -419,6 +423,12 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     moved = float(np.hypot(*(p - uv)))
     if moved > max_move_px:
         return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+    # Two estimates of one corner must agree: the edges' intersection, and the
+    # point where the gradients round it are orthogonal to (p - x). Where
+    # texture or a hidden corner crowds the window they part.
+    check, _ = _forstner(patch, p, radius_px, iterations=3)
+    if check is None or float(np.hypot(*(check - p))) > MAX_DISAGREEMENT_PX:
+        return _kept(uv, "no clear corner near the mark (its edges and its gradients disagree: texture or clutter)")
     used = np.unique(np.concatenate([ln.members for ln in lines]))
     cov = _corner_covariance(edge_J[used], _noise_variance(img, value_range, p, int(math.ceil(radius_px))))
     if cov is None:
