@@ -10,8 +10,8 @@ the truth:
   corner is a Y (three edges meet: three faces, or two faces and the outline)
   or an L (two outline edges).
 - The shipped synthetic example's Cycles renders (examples/synthetic/images:
-  textured boxes on a checkered ground, some corners hidden behind the other
-  box), against the exact projections of truth.json.
+  boxes under a random colour field on a checkered ground, some corners
+  hidden behind the other box), against the exact projections of truth.json.
 - OpenCV's 13 left chessboard photos (raw JPEG, lens distortion and all)
   against OpenCV's own sub-pixel corners (findChessboardCorners +
   cornerSubPix, window 5), which are a measurement, not the truth.
@@ -233,8 +233,11 @@ def example_renders(cfg: Config, rep: Report) -> None:
         key = n.split(" (")[0] if "away" not in n else "the nearest corner is too far"
         reasons[key] = reasons.get(key, 0) + 1
     rep.text("Marks kept, by reason: " + "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
-             + ". These renders are hard on purpose: random-coloured cells and a fine checker on every face, a "
-               "checkered ground, Cycles' 1.5 px filter, and corners of the long box hidden behind the tall one.")
+             + ". These renders are hard on purpose: a saturated random colour field on every face (two faces "
+               "meeting at an edge may differ less than the colours within one face), a checkered ground whose "
+               "lines meet the boxes' bottom edges, Cycles' 1.5 px filter, and corners of the long box hidden "
+               "behind the tall one. Most marks stay where they were clicked; the ones that move land 0.4 px "
+               "(median) from the truth: on photos like these, place marks without snapping.")
 
 
 def chessboard(cfg: Config, rep: Report) -> None:
