@@ -10,8 +10,7 @@ import numpy as np
 from .. import core
 from ..core import snap as snapping
 from ..core.snap_project import snap_project
-from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
-from .solve import _output_problem
+from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 SNAP_DESCRIPTION = """\
 Refine every mark of a Trapeze project to the corner it was meant to be on
@@ -74,7 +73,8 @@ def run(args, parser) -> int:
     if not (0 < args.max_move <= 50) or not (2 <= args.radius <= 50):
         refuse("--max-move must be above 0 and at most 50 px, --radius from 2 to 50 px")
         return EXIT_REFUSED
-    problem = _output_problem(out)
+    problem = output_problem(out, "-o", folder_fix="give a file name for the snapped project",
+                             device_fix="give a file name (the project is written to a temporary file and moved into place)")
     if problem is None and same_file(out, path):
         problem = f"-o {out} would overwrite the project {path}: choose another output path"
     if problem:

@@ -7,9 +7,8 @@ ones, with their covariances in each shape's optional ``mark_cov_px2`` field
 went or why it stayed. The input Project is not changed.
 
 Marks are read through each shape's ``marked_points(photo)`` and written back
-by :func:`set_mark`, so a shape whose marks are a (N, 2) array (trapezium,
-co-hemline) and one whose marks are a dict label -> (2,) (parallelepiped)
-are handled alike.
+by :func:`set_mark`, the same way for every kind (``marks[photo]`` is
+``{label: (u, v)}``).
 """
 
 from __future__ import annotations
@@ -38,14 +37,8 @@ class MarkSnap:
 
 
 def set_mark(shape, photo_id: str, label: str, uv) -> None:
-    """Write one mark back into `shape`, whatever the in-memory form of its marks."""
-    marks = shape.marks[photo_id]
-    point = np.asarray(uv, dtype=float).reshape(2).copy()
-    if isinstance(marks, dict):
-        marks[label] = point
-    else:
-        labels, _ = shape.marked_points(photo_id)
-        marks[labels.index(label)] = point
+    """Move one mark of `shape` (the counterpart of ``marked_points``)."""
+    shape.marks[photo_id][label] = np.asarray(uv, dtype=float).reshape(2).copy()
 
 
 def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_RADIUS_PX,

@@ -231,7 +231,7 @@ def _box_project(view, tmp_path=None, image_name="box.png"):
     rng = np.random.default_rng(42)
     marks = {lab: bs.click_near(rng, uv) for lab, uv in view.corners.items()}
     doc = view.project_dict(marks)
-    # a trapezium on one face too: its marks are an array, the box's a dict
+    # a trapezium on one face too (a list of marks in the file, labelled X1..X4 in memory)
     face = next(f for f in core.BOX_FACES.values() if all(lab in view.corners for lab in f))
     doc["shapes"].append({"id": "face", "kind": "trapezium", "known": {"r": 1.0, "angle_deg": 90.0},
                           "marks": {"photo": core.trapezium_from_cyclic([marks[lab] for lab in face]).tolist()}})
@@ -243,7 +243,7 @@ def _box_project(view, tmp_path=None, image_name="box.png"):
     return doc, face
 
 
-def test_snap_project_writes_back_both_mark_forms_and_leaves_the_input_alone(views):
+def test_snap_project_writes_back_every_kind_and_leaves_the_input_alone(views):
     view = views[0]
     doc, face = _box_project(view)
     project = core.parse_project(doc)
@@ -264,10 +264,11 @@ def test_snap_project_writes_back_both_mark_forms_and_leaves_the_input_alone(vie
     assert again.shape("box").extra[MARK_COV_FIELD] == data["shapes"][0][MARK_COV_FIELD]
 
 
-def test_set_mark_writes_arrays_and_dicts():
-    tz = core.Trapezium(id="t", marks={"p": np.zeros((4, 2))})
+def test_set_mark_moves_one_mark_of_any_kind():
+    tz = core.Trapezium(id="t", marks={"p": {lab: np.zeros(2) for lab in core.conventions.TRAPEZIUM_LABELS}})
     set_mark(tz, "p", "X3", (1.0, 2.0))
-    np.testing.assert_array_equal(tz.marks["p"][2], [1.0, 2.0])
+    labels, points = tz.marked_points("p")
+    np.testing.assert_array_equal(points, [[0, 0], [0, 0], [1, 2], [0, 0]])
     box = core.Parallelepiped(id="b", marks={"p": {"000": np.zeros(2)}})
     set_mark(box, "p", "000", (3.0, 4.0))
     np.testing.assert_array_equal(box.marks["p"]["000"], [3.0, 4.0])
