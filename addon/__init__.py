@@ -29,7 +29,7 @@ Data (all survive save and reopen; marks are in the project file's image pixels)
     ``result``        the last solve as a trapeze.result JSON document
                       (``result_io.stored_result(scene)`` reads it, cached)
     ``result_stale``  marks or priors changed since
-    ``live_solve``, ``show_overlay``, ``show_residuals``  UI toggles
+    ``live_solve``, ``show_overlay``, ``show_residuals``, ``snap_marks``  UI toggles
 ``object.trapeze.photo_id``: the photo a camera object shows ('' otherwise).
 
 Exact numbers: Blender keeps float properties in single precision; every group
@@ -43,7 +43,8 @@ Modules, each importing only those above it and core (operators/ sits on top):
 scene-change API every operator uses: ``add_shape``, ``remove_shape``,
 ``remove_photo``, ``set_marks``, ``invalidate``, ``unique_id``), ``result_io``
 (the stored result, typed and cached; a Result onto the photo cameras),
-``draw_gpu``/``overlay``, ``panels``, ``scene_builder``/``scene_render``/``batch``.
+``draw_gpu``/``overlay``, ``snapping`` (a photo's pixels for ``core.snap``),
+``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,
 _shapes, _solve (Solve, Build Scene), _file. Preferences: grab radius, precision factor, magnifier.

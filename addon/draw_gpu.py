@@ -58,7 +58,7 @@ def _magnifier(mag, region, photo_ob, photo_size):
     prefs = get_prefs()
     side = float(prefs.magnifier_px)
     half_src = side / (2.0 * prefs.magnifier_zoom)
-    uv, mouse = mag
+    uv, mouse, snap = mag
     W, H = photo_size
     u0, v0, u1, v1 = marking.magnifier_source(uv, (W, H), half_src)
     x0, y0 = mouse[0] + 20, mouse[1] + 20
@@ -75,6 +75,11 @@ def _magnifier(mag, region, photo_ob, photo_size):
     cy = y0 + (v1 - uv[1]) / (v1 - v0) * side
     _lines([((cx - 8, cy), (cx + 8, cy), (1, 0.2, 0.2, 1), 1.5), ((cx, cy - 8), (cx, cy + 8), (1, 0.2, 0.2, 1), 1.5)],
            region)
+    if snap is not None:  # where the mark goes when dropped: a green cross-hair
+        sx = x0 + (snap[0] - u0) / (u1 - u0) * side
+        sy = y0 + (v1 - snap[1]) / (v1 - v0) * side
+        green = (0.2, 1.0, 0.4, 1.0)
+        _lines([((sx - 8, sy), (sx + 8, sy), green, 1.5), ((sx, sy - 8), (sx, sy + 8), green, 1.5)], region)
     outline = [(coords[i], coords[(i + 1) % 4], (1, 1, 1, 1), 1.0) for i in range(4)]
     _lines(outline, region)
 

@@ -28,6 +28,7 @@ COL_GUIDE = (1.0, 1.0, 1.0, 0.5)
 COL_ACTIVE = (1.0, 1.0, 0.2, 1.0)
 COL_MARK = (1.0, 1.0, 1.0, 1.0)
 COL_HOVER = (1.0, 0.3, 1.0, 1.0)
+COL_SNAP = (0.2, 1.0, 0.4, 1.0)  # where a dragged mark snaps to
 AXIS_COL = {"a": (1.0, 0.3, 0.3, 0.9), "b": (0.4, 1.0, 0.4, 0.9), "c": (0.4, 0.6, 1.0, 0.9)}
 
 
@@ -62,7 +63,8 @@ def _residuals(scene) -> dict:
 
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
-    in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy)`` while dragging."""
+    in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy, snapped uv or None)``
+    while dragging (the snapped uv: where the mark goes when dropped, if snapping moves it)."""
     tz = scene.trapeze
     photo = tz.active()
     out = {"lines": [], "points": [], "labels": [], "magnifier": None, "photo": None}
@@ -121,7 +123,10 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             out["points"].append((p, COL_ACTIVE, 8.0))
             out["labels"].append(((p[0] + 6, p[1] + 6), lab, COL_ACTIVE))
     if session is not None and session.drag is not None:
-        out["magnifier"] = (tuple(session.drag["uv"]), session.mouse)
+        snap = session.drag.get("snap")
+        out["magnifier"] = (tuple(session.drag["uv"]), session.mouse, snap)
+        if snap is not None:
+            out["points"].append((m.image_to_region(snap), COL_SNAP, 9.0))
     return out
 
 

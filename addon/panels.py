@@ -81,6 +81,7 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
                         ("SQUARE", "MESH_PLANE"), ("PARALLELOGRAM", "MOD_LATTICE"), ("EDIT", "HAND")):
             op = grid.operator("trapeze.mark", text=t.title(), icon=icon)
             op.shape_type = t
+        layout.prop(tz, "snap_marks", icon="SNAP_ON" if tz.snap_marks else "SNAP_OFF")
 
 
 class TRAPEZE_PT_cameras(TrapezePanel, Panel):

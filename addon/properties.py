@@ -292,6 +292,11 @@ class TRAPEZE_PG_scene(PropertyGroup):
     result: StringProperty(options={"HIDDEN"}, description="The last solve (a trapeze.result document, JSON)")
     result_stale: BoolProperty(name="Result out of date", default=False)
     live_solve: BoolProperty(name="Live solve", default=False, description="Solve again while a mark is dragged")
+    snap_marks: BoolProperty(
+        name="Snap to corners", default=True,
+        description="The marking tool moves a click or a dropped mark onto the photo's corner near it "
+                    "(at most 3 px; hold Alt to place a mark without snapping; Ctrl+Z puts back the click)",
+    )
     show_overlay: BoolProperty(name="Show marks", default=True)
     show_residuals: BoolProperty(name="Show residuals", default=True)
 

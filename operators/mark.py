@@ -13,6 +13,12 @@ on; drag marks, N for another shape, Esc to leave) and ``DRAG`` (a mark
 follows the mouse; Shift slows it down for precision). Each finished shape
 and each finished drag is one undo step (``ed.undo_push``); the operator
 itself has no UNDO flag so that a session of several edits is not one step.
+
+Snapping (``addon.snapping``, on by default when the photo's image is
+loaded): a click, and a dragged mark when it is dropped, moves onto the
+photo's corner near it; Alt places it where it is. The magnifier shows the
+snapped position while dragging. Snapping is an undo step of its own after
+the clicks' (or the drop's), so Ctrl+Z puts back where the mouse was.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import core
-from ..addon import camera_view, overlay, scene_io
+from ..addon import camera_view, overlay, scene_io, snapping
 from ..addon.preferences import get_prefs
 from ..addon.properties import get_exact, set_exact
 from ..core import marking
@@ -67,6 +73,7 @@ class Session:
         self.marking: marking.ShapeMarking | None = None
         self.shape_id = ""  # the existing shape being marked ('' for a new one)
         self.drag: dict | None = None
+        self.clicks: dict = {}  # label -> where a corner of the shape being marked was clicked, when it snapped
         self.hover = None  # (shape id, mark index)
         self.mouse = (0.0, 0.0)
         self.message = ""
@@ -232,7 +239,7 @@ def handle(op, context, event) -> set[str]:
     session.mouse = xy
     if etype in {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE"}:
         if session.state == "DRAG":
-            _drag_move(context, session, xy, bool(event.shift))
+            _drag_move(context, session, xy, bool(event.shift), _free(event))
         else:
             session.hover = _hit(context, session, xy) if session.state == "IDLE" else None
         _set_header(context, session)
@@ -244,13 +251,13 @@ def handle(op, context, event) -> set[str]:
     if etype == "LEFTMOUSE":
         if value == "PRESS":
             if session.state == "MARK":
-                _click(context, session, xy)
+                _click(context, session, xy, _free(event))
             elif session.state == "IDLE":
                 hit = _hit(context, session, xy)
                 if hit is not None:
                     _drag_start(context, session, hit, xy)
         elif value == "RELEASE" and session.state == "DRAG":
-            _drag_commit(context, session)
+            _drag_commit(context, session, _free(event))
     elif value != "PRESS":
         pass
     elif etype in {"ESC", "RIGHTMOUSE"}:
@@ -286,13 +293,23 @@ def handle(op, context, event) -> set[str]:
 # ----------------------------------------------------------------------------- marking
 
 
-def _click(context, session, xy) -> None:
+def _free(event) -> bool:
+    """Alt held: place the mark where the mouse is, without snapping."""
+    return bool(getattr(event, "alt", False))
+
+
+def _click(context, session, xy, free: bool = False) -> None:
     m = region_map(context, session)
     uv = m.region_to_image(xy)
     if not m.inside_image(uv):
         session.message = "click inside the photo"
         return
-    session.marking.click(uv)
+    snap = snapping.snapped(_scene(context), _photo(context, session), uv, free)
+    label = session.marking.click(snap.uv if snap is not None else uv)
+    if snap is not None:
+        session.clicks[label] = (float(uv[0]), float(uv[1]))
+    else:
+        session.clicks.pop(label, None)
     if session.marking.is_complete():
         _commit_shape(context, session)
 
@@ -306,9 +323,16 @@ def _commit_shape(context, session) -> None:
     else:
         kind = "PARALLELEPIPED" if session.tool_type == "BOX" else "TRAPEZIUM"
         s = scene_io.add_shape(tz, kind, mk.name, session.tool_type)
-    scene_io.set_marks(s, session.photo_id, marks)
+    # The clicks first, then (a step of its own, so that undo puts back the clicks) the snapped corners.
+    clicked = {lab: session.clicks.get(lab, uv) for lab, uv in marks.items()}
+    scene_io.set_marks(s, session.photo_id, clicked)
     scene_io.invalidate(tz)
     push_undo(f"Trapeze: mark {s.name} in {session.photo_id}")
+    if any(lab in session.clicks for lab in marks):
+        scene_io.set_marks(s, session.photo_id, marks)
+        scene_io.invalidate(tz)
+        push_undo(f"Trapeze: snap {s.name} to the corners in {session.photo_id}")
+    session.clicks = {}
     session.edits += 1
     session.message = f"marked '{s.name}' in '{session.photo_id}' (mark it in another photo to tie them)"
     session.marking, session.state, session.shape_id = None, "IDLE", ""
@@ -348,11 +372,12 @@ def _drag_start(context, session, hit, xy) -> None:
         "last_xy": xy,
         "orig_co": tuple(mk.co),
         "orig_exact": mk.exact,
+        "snap": None,  # where a drop here would snap to (image pixels), or None
     }
     session.state = "DRAG"
 
 
-def _drag_move(context, session, xy, precision: bool) -> None:
+def _drag_move(context, session, xy, precision: bool, free: bool = False) -> None:
     d = session.drag
     m = region_map(context, session)
     uv = marking.drag_position(d["uv"], d["last_xy"], xy, m.scale, precision, get_prefs(context).precision_factor)
@@ -360,6 +385,9 @@ def _drag_move(context, session, xy, precision: bool) -> None:
     d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
     mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
     set_exact(mk, "co", (d["uv"][0], d["uv"][1]))
+    # Where the mark would land if dropped here (the magnifier shows it); under 5 ms, so every move.
+    snap = snapping.snapped(_scene(context), _photo(context, session), d["uv"], free)
+    d["snap"] = None if snap is None else (float(snap.uv[0]), float(snap.uv[1]))
     tz = _scene(context).trapeze
     if tz.live_solve:
         _live_solve(context, session)
@@ -373,11 +401,18 @@ def _live_solve(context, session) -> None:
         session.live_error = str(err)
 
 
-def _drag_commit(context, session) -> None:
+def _drag_commit(context, session, free: bool = False) -> None:
     d = session.drag
     session.drag, session.state = None, "IDLE"
     scene_io.invalidate(_scene(context).trapeze)
     push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
+    # The drop first, then the snap as an undo step of its own (Ctrl+Z puts the mark back where it was dropped).
+    snap = snapping.snapped(_scene(context), _photo(context, session), d["uv"], free)
+    if snap is not None:
+        mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
+        set_exact(mk, "co", (float(snap.uv[0]), float(snap.uv[1])))
+        scene_io.invalidate(_scene(context).trapeze)
+        push_undo(f"Trapeze: snap {d['label']} of {d['shape']} to the corner")
     session.edits += 1
 
 

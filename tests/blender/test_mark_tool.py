@@ -60,10 +60,10 @@ def make_context(scene, zoom=12.0, offset=(0.03, -0.02), size=(1300, 900)):
     )
 
 
-def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False):
+def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False, alt=False):
     # window coordinates; the WINDOW region sits at the window's origin in make_context
     return SimpleNamespace(type=type, value=value, mouse_x=xy[0], mouse_y=xy[1],
-                           mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=False, alt=False)
+                           mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=False, alt=alt)
 
 
 @pytest.fixture(autouse=True)
@@ -112,10 +112,10 @@ class Tool:
         self.last = self.mod.TRAPEZE_OT_mark.modal(self.op, self.ctx, ev(*a, **k))
         return self.last
 
-    def click_image(self, uv):
+    def click_image(self, uv, alt=False):
         xy = tuple(self.map().image_to_region(uv))
         self.send("MOUSEMOVE", "NOTHING", xy)
-        return self.send("LEFTMOUSE", "PRESS", xy), self.send("LEFTMOUSE", "RELEASE", xy)
+        return self.send("LEFTMOUSE", "PRESS", xy, alt=alt), self.send("LEFTMOUSE", "RELEASE", xy, alt=alt)
 
 
 @pytest.fixture
@@ -385,3 +385,121 @@ def test_messages_stay_until_the_next_action(bscene, extmod, project):
     assert ctx.area.headers[-1].startswith("put back | ")
     tool.send("LEFTMOUSE", "PRESS", (5.0, 5.0))  # a click on nothing: an action all the same
     assert not ctx.area.headers[-1].startswith("put back")
+
+
+# ----------------------------------------------------------------------------- snapping
+
+
+@pytest.fixture
+def rendered(bscene, tmp_path):
+    """The box project with photo 'land' showing the box (numpy-rendered, exact anti-aliasing) instead of grey."""
+    import bpy
+    from PIL import Image
+
+    from bench.snapping import BoxView
+
+    path, project, truth = scenes.write_project(str(tmp_path), images=True)
+    view = BoxView(truth.K["land"], truth.R["land"], truth.t["land"], (2.0, 1.5, 1.0), size=(1024, 768))
+    # the render's corners are the project's (exact) marks: one truth for both
+    for lab, uv in view.corners.items():
+        assert np.allclose(project.shape("house").marks["land"][lab], uv, atol=1e-6)
+    Image.fromarray(np.clip(view.image * 255 + 0.5, 0, 255).astype(np.uint8)).save(tmp_path / "images" / "land.png")
+    bpy.ops.trapeze.import_project(filepath=path)
+    return view
+
+
+def _marks_at_each_undo_step(monkeypatch, extmod, scene, shape):
+    """[(message, {label: (u, v)} of `shape` in 'land' when the step was pushed)]: what each undo restores."""
+    mod = extmod("operators.mark")
+    steps = []
+    recorder = mod.push_undo
+
+    def record(message):
+        s = scene.trapeze.shapes[shape]
+        steps.append((message, {m.label: np.array(m.co) for m in s.marks if m.photo == "land"}))
+        recorder(message)
+
+    record.log = recorder.log  # Tool reads the undo_log fixture's recorder through it
+    monkeypatch.setattr(mod, "push_undo", record)
+    return steps
+
+
+def _remark_house(bscene, extmod, clicks, alt=False):
+    """Mark the box again in 'land' by clicking `clicks` ({label: uv}), skipping the corners it lacks."""
+    import bpy
+
+    bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
+    tool = Tool(extmod, make_context(bscene), shape="house")
+    for lab in extmod("core.marking").BOX_CLICK_ORDER:
+        if tool.session.state != "MARK":
+            break
+        if lab in clicks:
+            tool.click_image(clicks[lab], alt=alt)
+        else:
+            tool.send("S")
+    return tool
+
+
+def test_clicks_snap_to_the_photo_corners_and_undo_puts_back_the_clicks(bscene, extmod, rendered, monkeypatch):
+    rng = np.random.default_rng(0)
+    clicks = {lab: uv + rng.uniform(-1.5, 1.5, 2) for lab, uv in rendered.corners.items()}
+    steps = _marks_at_each_undo_step(monkeypatch, extmod, bscene, "house")
+    _remark_house(bscene, extmod, clicks)
+    assert [m.split(":")[1].split()[0] for m, _ in steps] == ["mark", "snap"]
+    (_, clicked), (_, snapped) = steps
+    for lab, uv in rendered.corners.items():
+        assert np.allclose(clicked[lab], clicks[lab], atol=1e-3)  # the step before the snap: the clicks
+        assert np.hypot(*(snapped[lab] - uv)) < 0.3  # the snap: the corners
+
+
+def test_alt_or_the_sidebar_toggle_places_marks_without_snapping(bscene, extmod, rendered, monkeypatch):
+    rng = np.random.default_rng(1)
+    clicks = {lab: uv + rng.uniform(-1.5, 1.5, 2) for lab, uv in rendered.corners.items()}
+    for alt, toggle in ((True, True), (False, False)):
+        bscene.trapeze.snap_marks = toggle
+        steps = _marks_at_each_undo_step(monkeypatch, extmod, bscene, "house")
+        _remark_house(bscene, extmod, clicks, alt=alt)
+        assert len(steps) == 1
+        for lab in clicks:
+            assert np.allclose(steps[0][1][lab], clicks[lab], atol=1e-3)
+
+
+def test_the_magnifier_shows_where_a_dragged_mark_snaps_before_it_is_dropped(bscene, extmod, rendered, monkeypatch):
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "EDIT")
+    steps = _marks_at_each_undo_step(monkeypatch, extmod, bscene, "house")
+    mk = next(m for m in bscene.trapeze.shapes["house"].marks if m.photo == "land" and m.label == "111")
+    truth = rendered.corners["111"]
+    m = tool.map()
+    xy = m.image_to_region(truth)
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    offset = np.array([2.0 * m.scale[0], -1.0 * m.scale[1]])  # 2 px right, 1 px down in the image
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + offset))
+    dropped = np.array(mk.co)
+    assert np.hypot(*(dropped - truth - (2.0, 1.0))) < 1e-3
+    items = extmod("addon.overlay").overlay_items(bscene, tool.session.region, ctx.space_data.region_3d, tool.session)
+    uv, _, snap = items["magnifier"]
+    assert np.allclose(uv, dropped, atol=1e-3) and np.hypot(*(np.array(snap) - truth)) < 0.3
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy + offset))
+    assert np.hypot(*(np.array(mk.co) - truth)) < 0.3
+    assert [msg.split(":")[1].split()[0] for msg, _ in steps] == ["move", "snap"]
+    assert np.allclose(steps[0][1]["111"], dropped, atol=1e-3)  # undo puts the mark back where it was dropped
+    # Alt held when dropping: no snap, one undo step
+    xy2 = m.image_to_region(np.array(mk.co))
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy2))
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy2 + offset), alt=True)
+    items = extmod("addon.overlay").overlay_items(bscene, tool.session.region, ctx.space_data.region_3d, tool.session)
+    assert items["magnifier"][2] is None
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy2 + offset), alt=True)
+    assert len(steps) == 3 and np.allclose(np.array(mk.co), steps[2][1]["111"])
+
+
+def test_photos_without_pixels_are_not_snapped(bscene, extmod, project):
+    """The grey placeholder photos of the other tests: a click stays where it was (no corner there)."""
+    snapping = extmod("addon.snapping")
+    photo = bscene.trapeze.photos["land"]
+    pixels = snapping.photo_pixels(photo)
+    assert pixels is not None and pixels.shape == (768, 1024, 3)
+    assert snapping.snapped(bscene, photo, (500.0, 400.0)) is None
+    photo.object.data.background_images[0].image = None
+    assert snapping.photo_pixels(photo) is None

@@ -1,0 +1,71 @@
+"""Snapping in Blender: the photo's pixels for ``core.snap``, and whether to snap.
+
+The marking tool snaps a click (or a dropped mark) to the corner near it
+when the sidebar's "Snap to corners" is on (``scene.trapeze.snap_marks``,
+the default) and the photo's image is loaded in its camera's background;
+Alt places a mark without snapping. The maths is ``core.snap``; this module
+only turns a Blender image into the array it takes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core import snap
+
+# Module state: the pixels of the last images snapped on, as a float array each,
+# so that a drag (a snap every mouse move) reads an image once and not 60 times a
+# second. Keyed by the image's name, checked against its size and file path (an
+# image reloaded from another file, or resized, is read again).
+_pixels: dict[str, tuple[tuple, np.ndarray]] = {}
+_MAX_CACHED = 4
+
+
+def photo_image(photo):
+    """The image shown behind a photo's camera (what the tool marks on), or None."""
+    ob = photo.object
+    if ob is None or ob.type != "CAMERA" or not len(ob.data.background_images):
+        return None
+    return ob.data.background_images[0].image
+
+
+def photo_pixels(photo) -> np.ndarray | None:
+    """The photo's image as an (H, W, 3) float array, top row first (image pixels), or None.
+
+    None when the photo has no image, its image has no pixels (not found on
+    disk), or its size is not the photo's (marks are in the photo's pixels).
+    """
+    image = photo_image(photo)
+    if image is None:
+        return None
+    w, h = (int(x) for x in image.size)
+    if (w, h) != (int(photo.size[0]), int(photo.size[1])) or image.channels < 1:
+        return None
+    key = (w, h, image.filepath, image.channels)
+    cached = _pixels.get(image.name)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    flat = np.empty(w * h * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(flat)
+    # Blender's rows run bottom to top; image pixels (v down) top to bottom. Alpha is not an edge.
+    arr = np.ascontiguousarray(flat.reshape(h, w, image.channels)[::-1, :, : min(image.channels, 3)])
+    if len(_pixels) >= _MAX_CACHED:
+        _pixels.pop(next(iter(_pixels)))
+    _pixels[image.name] = (key, arr)
+    return arr
+
+
+def snapped(scene, photo, uv, free: bool = False) -> snap.SnapResult | None:
+    """`uv` snapped to the photo's corner near it, or None when snapping is off, `free` (Alt), or impossible."""
+    if free or not scene.trapeze.snap_marks:
+        return None
+    pixels = photo_pixels(photo)
+    if pixels is None:
+        return None
+    result = snap.snap_corner(pixels, uv)
+    return result if result.ok else None
+
+
+def forget_pixels() -> None:
+    """Drop the cached pixels (for a caller that changed an image in place)."""
+    _pixels.clear()
