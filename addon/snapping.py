@@ -13,11 +13,11 @@ import numpy as np
 
 from ..core import snap
 
-# Module state: the pixels of the last images snapped on, as a float array each,
+# Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
 # so that a drag (a snap every mouse move) reads an image once and not 60 times a
 # second. Keyed by the image's name, checked against its size and file path (an
 # image reloaded from another file, or resized, is read again).
-_pixels: dict[str, tuple[tuple, np.ndarray]] = {}
+_pixels: dict[str, tuple[tuple, snap.SnapImage]] = {}
 _MAX_CACHED = 4
 
 
@@ -29,8 +29,8 @@ def photo_image(photo):
     return ob.data.background_images[0].image
 
 
-def photo_pixels(photo) -> np.ndarray | None:
-    """The photo's image as an (H, W, 3) float array, top row first (image pixels), or None.
+def photo_pixels(photo) -> snap.SnapImage | None:
+    """The photo's image ready for snapping (its pixels (H, W, 3), top row first, as image pixels), or None.
 
     None when the photo has no image, its image has no pixels (not found on
     disk), or its size is not the photo's (marks are in the photo's pixels).
@@ -48,7 +48,7 @@ def photo_pixels(photo) -> np.ndarray | None:
     flat = np.empty(w * h * image.channels, dtype=np.float32)
     image.pixels.foreach_get(flat)
     # Blender's rows run bottom to top; image pixels (v down) top to bottom. Alpha is not an edge.
-    arr = np.ascontiguousarray(flat.reshape(h, w, image.channels)[::-1, :, : min(image.channels, 3)])
+    arr = snap.as_image(np.ascontiguousarray(flat.reshape(h, w, image.channels)[::-1, :, : min(image.channels, 3)]))
     if len(_pixels) >= _MAX_CACHED:
         _pixels.pop(next(iter(_pixels)))
     _pixels[image.name] = (key, arr)

@@ -18,11 +18,12 @@ The method, for one corner:
    at all (two strong, different gradient directions) or one edge, or none.
 3. The edges: the gradient directions of the window around p, pooled in a
    histogram of the doubled angle (an edge's two sides have opposite
-   gradients), give 2 or 3 dominant directions; each direction's pixels that
-   lie near a line through p are fitted by gradient-weighted total least
-   squares (pixels next to the corner, where two edges blur into each other,
-   are left out). A chessboard's X gives two lines, each through both of its
-   half-edges; a Y gives three.
+   gradients), give 2 or 3 dominant directions. Each direction's pixels in a
+   band along a line through p make one edge: its normal is the principal
+   direction of their summed tensors, its offset their gradient-weighted
+   mean position across the band (pixels next to the corner, where two
+   edges blur into each other, are left out). A chessboard's X gives two
+   lines, each through both of its half-edges; a Y gives three.
 4. The corner: the weighted least-squares intersection of those lines, each
    weighted by how well its position at the corner is known (its offset's
    and its angle's spread). Its covariance is the Cramér-Rao bound of the
@@ -71,7 +72,8 @@ CORNER_EXCLUSION_PX = 2.5
 MIN_CORNERNESS = 0.01
 #: The edges' intersection and the gradients' corner (Förstner's) may differ
 #: by this much (px); more means the window holds more than one corner's edges.
-#: (Measured on clean corners: at most 0.36 px; a blurred L pulls Förstner's inwards.)
+#: (On the clean corners of bench/snapping.py's renders and chessboards they differ
+#: by at most about 0.35 px: a blurred L pulls Förstner's point inwards.)
 MAX_DISAGREEMENT_PX = 0.5
 #: Pixels within this distance of an edge line belong to it (px): the edge's blurred profile.
 EDGE_BAND_PX = 2.2
@@ -85,9 +87,9 @@ MIN_CONTRAST = 0.01
 #: edge's pixels away from the corner only, smoothed): its variance under noise
 #: is about this many times the Cramér-Rao bound (measured: bench/snapping.py).
 EFFICIENCY_FACTOR = 3.0
-#: The method's own error on noise-free anti-aliased renders (px, per coordinate):
-#: the floor of every covariance (bench/snapping.py measures it).
-MODEL_SIGMA_PX = 0.05
+#: The method's own error on noise-free anti-aliased renders (px, per coordinate;
+#: bench/snapping.py measures it): the floor of every covariance.
+MODEL_SIGMA_PX = 0.06
 
 
 @dataclass(frozen=True)
@@ -141,8 +143,28 @@ def _inv2(a: float, b: float, c: float) -> np.ndarray:
     return np.array([[c, -b], [-b, a]]) / det
 
 
-def as_image(image) -> np.ndarray:
-    """The image as a float ``(H, W, C)`` array; a TrapezeError if it is not one."""
+@dataclass(frozen=True)
+class SnapImage:
+    """An image ready for snapping: its pixels as ``(H, W, C)`` (any real dtype, not copied) and its value range.
+
+    Made once per photo by :func:`as_image`; every snap function takes one in
+    place of an array, so a caller that snaps often on one photo (the marking
+    tool, while a mark is dragged) does the whole-image work once.
+    """
+
+    pixels: np.ndarray
+    value_range: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.pixels.shape[:2]
+
+
+def as_image(image) -> SnapImage:
+    """`image` (an ``(H, W)`` or ``(H, W, C)`` array, or a SnapImage) ready for snapping; a TrapezeError if it is
+    not an image."""
+    if isinstance(image, SnapImage):
+        return image
     a = np.asarray(image)
     if a.ndim == 2:
         a = a[:, :, None]
@@ -151,14 +173,11 @@ def as_image(image) -> np.ndarray:
             f"an image to snap to must be H x W or H x W x channels with at least 3 x 3 pixels, got shape {a.shape}: "
             "pass the photo's pixels as a numpy array"
         )
-    if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
         raise TrapezeError(f"an image to snap to must hold real numbers, got {a.dtype}: pass its pixel values")
-    return a.astype(np.float64, copy=False)
-
-
-def _image_range(img: np.ndarray) -> float:
-    lo, hi = float(np.min(img)), float(np.max(img))
-    return hi - lo if math.isfinite(hi - lo) else 0.0
+    lo, hi = float(np.min(a)), float(np.max(a))
+    span = hi - lo
+    return SnapImage(pixels=a, value_range=span if math.isfinite(span) else 0.0)
 
 
 @dataclass
@@ -181,7 +200,7 @@ def _patch(img: np.ndarray, centre: np.ndarray, half: int) -> _Patch:
     cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
     j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
     i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
-    crop = img[i0:i1, j0:j1]
+    crop = img[i0:i1, j0:j1].astype(np.float64)
     Jxx = np.zeros(crop.shape[:2])
     Jxy = np.zeros_like(Jxx)
     Jyy = np.zeros_like(Jxx)
@@ -348,7 +367,7 @@ def _noise_variance(img: np.ndarray, value_range: float, centre: np.ndarray, hal
     """
     H, W = img.shape[:2]
     cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
-    crop = img[max(ci - half, 0):min(ci + half + 1, H), max(cj - half, 0):min(cj + half + 1, W)]
+    crop = img[max(ci - half, 0):min(ci + half + 1, H), max(cj - half, 0):min(cj + half + 1, W)].astype(np.float64)
     kernel = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
     floor = (value_range / 255.0) ** 2 / 12.0
     if min(crop.shape[:2]) < 3:
@@ -385,7 +404,7 @@ def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px:
     `max_move_px` from the click.
     """
     img = as_image(image)
-    return _snap_corner(img, _image_range(img), uv, radius_px, max_move_px)
+    return _snap_corner(img.pixels, img.value_range, uv, radius_px, max_move_px)
 
 
 def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
@@ -470,13 +489,12 @@ def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):
     return lines, x, J
 
 
-def snap_corners(image, points, **kw) -> list[SnapResult]:
-    """:func:`snap_corner` for each of `points` ((N, 2) pixels) on one image (its range computed once)."""
+def snap_corners(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
+                 max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
+    """:func:`snap_corner` for each of `points` ((N, 2) pixels) on one image (prepared once)."""
     img = as_image(image)
-    rng = _image_range(img)
-    radius = kw.get("radius_px", DEFAULT_RADIUS_PX)
-    max_move = kw.get("max_move_px", DEFAULT_MAX_MOVE_PX)
-    return [_snap_corner(img, rng, p, radius, max_move) for p in np.asarray(points, float).reshape(-1, 2)]
+    return [_snap_corner(img.pixels, img.value_range, p, radius_px, max_move_px)
+            for p in np.asarray(points, float).reshape(-1, 2)]
 
 
 # --------------------------------------------------------------------------- points on an edge
@@ -494,8 +512,8 @@ def snap_line_points(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
     line's residual is its distance across, so that direction carries no
     information), given 1 px^2 there.
     """
-    img = as_image(image)
-    rng = _image_range(img)
+    image = as_image(image)
+    img, rng = image.pixels, image.value_range
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
     H, W = img.shape[:2]
     if len(pts) < 2:

@@ -81,7 +81,7 @@ def _snap_photo(project: Project, photo_id: str, image, points, radius_px, max_m
     if isinstance(image, str):
         return kept(image)
     img = as_image(image)
-    h, w = img.shape[:2]
+    h, w = img.shape
     if (w, h) != tuple(photo.size):
         return kept(f"the image is {w} x {h} px but the photo's size is {photo.width} x {photo.height}: "
                     "check the photo's size or its image")

@@ -191,6 +191,17 @@ def test_snapping_never_moves_a_mark_further_than_max_move():
         assert np.hypot(*(r.uv - click)) <= 2.0 + 1e-12
 
 
+def test_a_prepared_image_snaps_like_its_array(views):
+    """SnapImage (the pixels and their range, made once) gives what the array gives, float32 pixels too."""
+    view = views[1]
+    prepared = snap.as_image(view.image.astype(np.float32))
+    assert prepared.shape == view.image.shape and snap.as_image(prepared) is prepared
+    for uv in view.corners.values():
+        click = _clicks(9, uv, 1)[0]
+        a, b = snap.snap_corner(view.image, click), snap.snap_corner(prepared, click)
+        assert a.ok and b.ok and np.hypot(*(a.uv - b.uv)) < 1e-4
+
+
 def test_an_image_that_is_not_an_image_is_refused():
     with pytest.raises(core.TrapezeError, match="H x W"):
         snap.snap_corner(np.zeros(10), (1.0, 1.0))

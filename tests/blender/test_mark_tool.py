@@ -499,7 +499,8 @@ def test_photos_without_pixels_are_not_snapped(bscene, extmod, project):
     snapping = extmod("addon.snapping")
     photo = bscene.trapeze.photos["land"]
     pixels = snapping.photo_pixels(photo)
-    assert pixels is not None and pixels.shape == (768, 1024, 3)
+    assert pixels is not None and pixels.pixels.shape == (768, 1024, 3)
+    assert np.allclose(pixels.pixels[0, 0], np.array([120, 130, 140]) / 255, atol=1e-6)  # the PNG's grey, as stored
     assert snapping.snapped(bscene, photo, (500.0, 400.0)) is None
     photo.object.data.background_images[0].image = None
     assert snapping.photo_pixels(photo) is None
