@@ -355,12 +355,17 @@ def speed(cfg: Config, rep: Report) -> None:
     view = box_views(noise=0.01, n=1)[0]
     rng = np.random.default_rng(5)
     clicks = [click_near(rng, uv) for uv in view.corners.values() for _ in range(cfg.n(30, 5))]
-    snap.snap_corner(view.image, clicks[0])  # warm up
-    t = time.perf_counter()
-    for c in clicks:
-        snap.snap_corner(view.image, c)
-    ms = (time.perf_counter() - t) / len(clicks) * 1e3
-    rep.table(["image", "marks", "ms a mark"], [["640 x 480 grey", len(clicks), ms]], caption="Speed of one snap")
+    rows = []
+    for name, pixels in (("640 x 480 grey", view.image), ("640 x 480 RGB", np.repeat(view.image[:, :, None], 3, 2))):
+        prepared = snap.as_image(pixels)  # once a photo, as the marking tool and `trapeze snap` do
+        snap.snap_corner(prepared, clicks[0])  # warm up
+        t = time.perf_counter()
+        for c in clicks:
+            snap.snap_corner(prepared, c)
+        rows.append([name, len(clicks), (time.perf_counter() - t) / len(clicks) * 1e3])
+    ms = rows[0][2]
+    rep.table(["image", "marks", "ms a mark"], rows,
+              caption="Speed of one snap (the image prepared once: core.snap.as_image)")
     rep.point(f"snapping speed: {ms:.2f} ms a mark on a 640 x 480 image")
 
 
