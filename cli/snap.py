@@ -54,6 +54,7 @@ def read_image(path: str):
     try:
         # late import: Pillow is optional, needed only to read image files for `trapeze snap`
         from PIL import Image, UnidentifiedImageError
+        from PIL.Image import DecompressionBombError
     except ImportError:
         return "reading images needs Pillow, which is not installed: pip install pillow"
     if not os.path.isfile(path):
@@ -63,7 +64,7 @@ def read_image(path: str):
             im.load()
             grey = im.mode in ("1", "L", "LA", "I", "I;16", "F")
             arr = np.asarray(im.convert("F" if grey else "RGB"), dtype=np.float64)
-    except (OSError, UnidentifiedImageError, ValueError) as e:
+    except (OSError, UnidentifiedImageError, ValueError, DecompressionBombError) as e:
         return f"its image {path} cannot be read ({type(e).__name__}: {e}): give a PNG or JPEG file"
     return arr
 
@@ -95,7 +96,8 @@ def run(args, parser) -> int:
         except OSError as e:
             return cannot_write(path, out, e)
         if not args.quiet:
-            _print_table(snaps)
+            order = {p.id: i for i, p in enumerate(project.photos)}
+            _print_table(sorted(snaps, key=lambda s: order[s.photo]))  # photo by photo, shapes in file order
         moved = [s.result.moved_px for s in snaps if s.result.ok]
         kept = len(snaps) - len(moved)
         median = f" (median move {np.median(moved):.2f} px)" if moved else ""

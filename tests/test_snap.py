@@ -342,6 +342,7 @@ def test_cli_snaps_a_project_and_prints_each_move(views, tmp_path, capsys):
     ("no image", "kept: the photo has no image to snap to"),
     ("missing file", "does not exist"),
     ("unreadable", "cannot be read"),
+    ("huge", "cannot be read (DecompressionBombError"),
     ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
 ])
 def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tmp_path, capsys, case, note):
@@ -353,6 +354,18 @@ def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tm
     elif case == "unreadable":
         (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n this is not a PNG")
         doc["photos"][0]["image"] = "bad.png"
+    elif case == "huge":
+        # a small file whose header claims 60000 x 60000 pixels (a decompression bomb)
+        import struct
+        import zlib
+
+        def chunk(kind, body):
+            return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+        data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 60000, 60000, 8, 0, 0, 0, 0))
+                + chunk(b"IDAT", zlib.compress(b"")) + chunk(b"IEND", b""))
+        (tmp_path / "huge.png").write_bytes(data)
+        doc["photos"][0]["image"] = "huge.png"
     else:
         from PIL import Image
 
