@@ -97,7 +97,13 @@ def run(args, parser) -> int:
             return cannot_write(path, out, e)
         if not args.quiet:
             order = {p.id: i for i, p in enumerate(project.photos)}
-            _print_table(sorted(snaps, key=lambda s: order[s.photo]))  # photo by photo, shapes in file order
+            try:
+                _print_table(sorted(snaps, key=lambda s: order[s.photo]))  # photo by photo, shapes in file order
+                sys.stdout.flush()
+            except BrokenPipeError:
+                # The reader went away (`| head`); the project is written all the same. Point stdout at
+                # nothing so that the exit's own flush does not fail again.
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         moved = [s.result.moved_px for s in snaps if s.result.ok]
         kept = len(snaps) - len(moved)
         median = f" (median move {np.median(moved):.2f} px)" if moved else ""

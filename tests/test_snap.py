@@ -400,3 +400,20 @@ def test_cli_refuses_an_unreadable_project_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("trapeze: error:")
     assert not out.exists()
+
+
+def test_cli_table_into_a_closed_pipe_still_writes_the_project(views, tmp_path):
+    """`trapeze snap P -o S | head -1`: the reader leaves early; the project is written, exit status 0."""
+    import subprocess
+    import sys
+
+    doc, _ = _box_project(views[0], tmp_path)
+    src, out = tmp_path / "p.json", tmp_path / "s.json"
+    src.write_text(json.dumps(doc))
+    proc = subprocess.Popen([sys.executable, "-m", "trapeze", "snap", str(src), "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc.stdout.close()  # nobody reads the table
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert b"internal error" not in err
+    assert core.load_project(str(out)).shape("box").marks["photo"]
