@@ -9,9 +9,13 @@ only turns a Blender image into the array it takes.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from ..core import snap
+from ..core.conventions import MARK_COV_FIELD
+from .properties import json_get
 
 # Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
 # so that a drag (a snap every mouse move) reads an image once and not 60 times a
@@ -64,6 +68,30 @@ def snapped(scene, photo, uv, free: bool = False) -> snap.SnapResult | None:
         return None
     result = snap.snap_corner(pixels, uv)
     return result if result.ok else None
+
+
+def record_covariance(shape, photo_id: str, label: str, cov) -> None:
+    """Keep a mark's snap covariance (2 x 2, px^2) in the shape's file field ``mark_cov_px2``, or drop it (None).
+
+    The field describes marks as snapped (docs/project-format.md): a mark the
+    tool places or moves without a snap loses its entry.
+    """
+    extra = json_get(shape, "extra")
+    covs = extra.get(MARK_COV_FIELD, {})
+    per_photo = covs.get(photo_id, {})
+    if cov is None:
+        per_photo.pop(label, None)
+    else:
+        per_photo[label] = [float(cov[0][0]), float(cov[0][1]), float(cov[1][1])]
+    if per_photo:
+        covs[photo_id] = per_photo
+    else:
+        covs.pop(photo_id, None)
+    if covs:
+        extra[MARK_COV_FIELD] = covs
+    else:
+        extra.pop(MARK_COV_FIELD, None)
+    shape.extra = json.dumps(extra) if extra else ""
 
 
 def forget_pixels() -> None:

@@ -74,6 +74,7 @@ class Session:
         self.shape_id = ""  # the existing shape being marked ('' for a new one)
         self.drag: dict | None = None
         self.clicks: dict = {}  # label -> where a corner of the shape being marked was clicked, when it snapped
+        self.covs: dict = {}  # label -> that snap's covariance
         self.hover = None  # (shape id, mark index)
         self.mouse = (0.0, 0.0)
         self.message = ""
@@ -308,8 +309,10 @@ def _click(context, session, xy, free: bool = False) -> None:
     label = session.marking.click(snap.uv if snap is not None else uv)
     if snap is not None:
         session.clicks[label] = (float(uv[0]), float(uv[1]))
+        session.covs[label] = snap.cov
     else:
         session.clicks.pop(label, None)
+        session.covs.pop(label, None)
     if session.marking.is_complete():
         _commit_shape(context, session)
 
@@ -326,13 +329,17 @@ def _commit_shape(context, session) -> None:
     # The clicks first, then (a step of its own, so that undo puts back the clicks) the snapped corners.
     clicked = {lab: session.clicks.get(lab, uv) for lab, uv in marks.items()}
     scene_io.set_marks(s, session.photo_id, clicked)
+    for lab in marks:
+        snapping.record_covariance(s, session.photo_id, lab, None)
     scene_io.invalidate(tz)
     push_undo(f"Trapeze: mark {s.name} in {session.photo_id}")
     if any(lab in session.clicks for lab in marks):
         scene_io.set_marks(s, session.photo_id, marks)
+        for lab in marks:
+            snapping.record_covariance(s, session.photo_id, lab, session.covs.get(lab))
         scene_io.invalidate(tz)
         push_undo(f"Trapeze: snap {s.name} to the corners in {session.photo_id}")
-    session.clicks = {}
+    session.clicks, session.covs = {}, {}
     session.edits += 1
     session.message = f"marked '{s.name}' in '{session.photo_id}' (mark it in another photo to tie them)"
     session.marking, session.state, session.shape_id = None, "IDLE", ""
@@ -404,13 +411,15 @@ def _live_solve(context, session) -> None:
 def _drag_commit(context, session, free: bool = False) -> None:
     d = session.drag
     session.drag, session.state = None, "IDLE"
+    shape = _scene(context).trapeze.shapes[d["shape"]]
+    snapping.record_covariance(shape, session.photo_id, d["label"], None)
     scene_io.invalidate(_scene(context).trapeze)
     push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
     # The drop first, then the snap as an undo step of its own (Ctrl+Z puts the mark back where it was dropped).
     snap = snapping.snapped(_scene(context), _photo(context, session), d["uv"], free)
     if snap is not None:
-        mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
-        set_exact(mk, "co", (float(snap.uv[0]), float(snap.uv[1])))
+        set_exact(shape.marks[d["index"]], "co", (float(snap.uv[0]), float(snap.uv[1])))
+        snapping.record_covariance(shape, session.photo_id, d["label"], snap.cov)
         scene_io.invalidate(_scene(context).trapeze)
         push_undo(f"Trapeze: snap {d['label']} of {d['shape']} to the corner")
     session.edits += 1

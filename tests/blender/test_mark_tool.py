@@ -408,6 +408,12 @@ def rendered(bscene, tmp_path):
     return view
 
 
+def core_parse(doc):
+    from trapeze import core
+
+    return core.parse_project(doc)
+
+
 def _marks_at_each_undo_step(monkeypatch, extmod, scene, shape):
     """[(message, {label: (u, v)} of `shape` in 'land' when the step was pushed)]: what each undo restores."""
     mod = extmod("operators.mark")
@@ -450,6 +456,11 @@ def test_clicks_snap_to_the_photo_corners_and_undo_puts_back_the_clicks(bscene, 
     for lab, uv in rendered.corners.items():
         assert np.allclose(clicked[lab], clicks[lab], atol=1e-3)  # the step before the snap: the clicks
         assert np.hypot(*(snapped[lab] - uv)) < 0.3  # the snap: the corners
+    # the snaps' covariances go to the project file, as `trapeze snap` writes them
+    doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
+    house = next(x for x in doc["shapes"] if x["id"] == "house")
+    assert set(house["mark_cov_px2"]["land"]) == set(rendered.corners)
+    assert core_parse(doc).shape("house").extra["mark_cov_px2"] == house["mark_cov_px2"]
 
 
 def test_alt_or_the_sidebar_toggle_places_marks_without_snapping(bscene, extmod, rendered, monkeypatch):
@@ -492,6 +503,10 @@ def test_the_magnifier_shows_where_a_dragged_mark_snaps_before_it_is_dropped(bsc
     assert items["magnifier"][2] is None
     tool.send("LEFTMOUSE", "RELEASE", tuple(xy2 + offset), alt=True)
     assert len(steps) == 3 and np.allclose(np.array(mk.co), steps[2][1]["111"])
+    # a mark moved without a snap has no snap covariance any more
+    doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
+    house = next(x for x in doc["shapes"] if x["id"] == "house")
+    assert "111" not in house.get("mark_cov_px2", {}).get("land", {})
 
 
 def test_photos_without_pixels_are_not_snapped(bscene, extmod, project):
