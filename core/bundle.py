@@ -30,6 +30,7 @@ import scipy.sparse.linalg
 
 from .geometry import left_jacobian, rotvec_to_matrix, skew
 from .linear import enforce_priors
+from .lines import LineTerms
 from .poses import Placement
 from .problem import Problem
 
@@ -65,6 +66,7 @@ class Layout:
     photos: list[str]
     shapes: list[str]
     fixed_pose: set[str]  # shapes that are a group's frame
+    photo_size: dict[str, int] = field(default_factory=dict)  # 6 (rotation, centre) or 3 (rotation: lines only)
     offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # (block, id) -> first column
     n: int = 0
 
@@ -83,21 +85,40 @@ class Bundle:
             if ps:
                 bodies.append(_body_layout(b, ps[0].size, K[b.id]))
         shapes = [s.id for s in problem.shapes if s.id in placement.R_shape]
-        fixed = {g.shapes[0].id for g in problem.groups}
+        fixed = {g.shapes[0].id for g in problem.groups if g.shapes}
         L = Layout(bodies=bodies, photos=[p.id for p in photos], shapes=shapes, fixed_pose=fixed)
+        placed = set(L.photos)
+        point_photos = {o.photo.id for o in problem.observations if o.photo.id in placed and o.shape.id in shapes}
+        # Lines whose photo is placed and whose set has a direction (a set along an edge: of a shape solved here).
+        self.line_observations = [
+            o for o in problem.line_observations
+            if o.photo.id in placed and o.shape.id in placement.line_directions
+            and (not isinstance(o.shape.direction, dict) or o.shape.direction["shape"] in shapes)
+        ]
+        # A photo's block: its rotation, its centre when corners are marked in it (lines measure no position),
+        # then one parameter per marked line; photos share no rows, so the covariance eliminates each block.
+        L.photo_size = {pid: 6 if pid in point_photos else 3 for pid in L.photos}
         n = 0
         for b in bodies:
             L.offsets[("body", b.id)] = n
             n += len(b.free)
         for pid in L.photos:
             L.offsets[("photo", pid)] = n
-            n += 6
+            n += L.photo_size[pid]
+            for o in self.line_observations:
+                if o.photo.id == pid:
+                    L.offsets[("line", (pid, o.shape.id))] = n
+                    n += len(o.fits)
         for sid in shapes:
             if sid not in fixed:
                 L.offsets[("pose", sid)] = n
                 n += 6
             L.offsets[("form", sid)] = n
             n += len(self.models[sid].free)
+        for o in self.line_observations:
+            if o.shape.direction is None and ("direction", o.shape.id) not in L.offsets:
+                L.offsets[("direction", o.shape.id)] = n
+                n += 2
         L.n = n
         self.layout = L
         self.body_index = {b.id: i for i, b in enumerate(bodies)}
@@ -127,11 +148,12 @@ class Bundle:
             uv.append(o.uv)
             obs_slices.append(slice(row, row + n_m))
             row += n_m
-        self.m_body, self.m_photo, self.m_shape = np.array(mb), np.array(mp), np.array(ms)
-        self.m_point = np.array(mpt)
+        self.m_body, self.m_photo, self.m_shape = np.array(mb, int), np.array(mp, int), np.array(ms, int)
+        self.m_point = np.array(mpt, int)
         self.uv = np.vstack(uv) if uv else np.zeros((0, 2))
         self.obs_slices = obs_slices
-        self.m = 2 * len(self.uv)
+        self.lines = LineTerms(self, self.line_observations, placement.line_directions)
+        self.m = 2 * len(self.uv) + self.lines.n_points
         self._memo = None
         self._columns()
 
@@ -151,7 +173,8 @@ class Bundle:
             x[o : o + len(b.free)] = [vals[k] for k in b.free]
         for pid in self.layout.photos:
             o = self.layout.offsets[("photo", pid)]
-            x[o + 3 : o + 6] = -self.placement.R_photo[pid].T @ self.placement.t_photo[pid]
+            if self.layout.photo_size[pid] == 6:
+                x[o + 3 : o + 6] = -self.placement.R_photo[pid].T @ self.placement.t_photo[pid]
         for sid in self.layout.shapes:
             if sid not in self.layout.fixed_pose:
                 o = self.layout.offsets[("pose", sid)]
@@ -181,10 +204,20 @@ class Bundle:
 
     def photo_poses(self, x):
         """Rotation vectors, camera_from_world rotations and camera centres (world)."""
-        o = np.array([self.layout.offsets[("photo", pid)] for pid in self.layout.photos], int).reshape(-1, 1)
+        L = self.layout
+        o = np.array([L.offsets[("photo", pid)] for pid in L.photos], int).reshape(-1, 1)
         rho = x[o + np.arange(3)]
-        C = x[o + 3 + np.arange(3)]
+        C = np.zeros_like(rho)  # a photo with lines only sits at the world origin (no position is measured)
+        has = np.array([L.photo_size[pid] == 6 for pid in L.photos], bool)
+        C[has] = x[o[has] + 3 + np.arange(3)]
         return rho, rotvec_to_matrix(rho) @ self.R0_photo, C
+
+    def photo_block(self, pid: str) -> np.ndarray:
+        """The columns of a photo's own parameters: its pose and its lines (no other photo shares their rows)."""
+        L = self.layout
+        o = L.offsets[("photo", pid)]
+        n = L.photo_size[pid] + sum(len(lo.fits) for lo in self.line_observations if lo.photo.id == pid)
+        return o + np.arange(n)
 
     def photo_translations(self, x) -> np.ndarray:
         _, R, C = self.photo_poses(x)
@@ -206,6 +239,8 @@ class Bundle:
         return x[o : o + len(self.models[sid].free)]
 
     def local_points(self, x) -> np.ndarray:
+        if not self.layout.shapes:
+            return np.zeros((0, 3))
         return np.vstack([self.models[sid].points(self.form(x, sid)) for sid in self.layout.shapes])
 
     # ------------------------------------------------------------------ model
@@ -236,7 +271,8 @@ class Bundle:
         return np.column_stack([k[:, 0] * a + k[:, 2] * b + k[:, 3], k[:, 1] * b + k[:, 4]])
 
     def residuals(self, x) -> np.ndarray:
-        return (self.project_marks(x) - self.uv).ravel()
+        """Corners: projected - marked (u, v per mark), then lines: signed distances (one per marked point)."""
+        return np.concatenate([(self.project_marks(x) - self.uv).ravel(), self.lines.residuals(x)])
 
     def depths(self, x) -> np.ndarray:
         return self._forward(x)[-1][:, 2]
@@ -285,7 +321,7 @@ class Bundle:
         col = np.zeros((len(self.uv), 2))
         d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
         col[sel] = np.einsum("mij,mj->mi", Jpi[sel], d_cam)
-        return col.ravel()
+        return np.concatenate([col.ravel(), np.zeros(self.lines.n_points)])  # scaling turns no direction
 
     def jacobian_blocks(self, x):
         """(values, rows, cols) of the non-zero entries."""
@@ -343,7 +379,10 @@ class Bundle:
         rows = np.broadcast_to(rows, V.shape)
         Cb = np.broadcast_to(C[:, None, :], V.shape)
         keep = Cb >= 0
-        return V[keep], rows[keep], Cb[keep]
+        if not self.lines.n_points:
+            return V[keep], rows[keep], Cb[keep]
+        lv, lr, lc = self.lines.jacobian_blocks(x, 2 * nm)
+        return np.concatenate([V[keep], lv]), np.concatenate([rows[keep], lr]), np.concatenate([Cb[keep], lc])
 
     def jacobian(self, x, sparse: bool | None = None):
         v, r, c = self.jacobian_blocks(x)

@@ -17,7 +17,9 @@ Equations: Table 1 priors of boxes (right angles, known ratios, angle with
 ratio), eqs. (20)-(23) for trapezia (right angle, known t, angle with t,
 isosceles), Table 2 priors of bodies (zero skew, known aspect, known
 principal point — written as ``omega p = lambda e3``, valid in any
-coordinates — and a known focal length when the principal point is known).
+coordinates — and a known focal length when the principal point is known),
+and ``v_i^T omega v_j = 0`` for the vanishing points of two world axes that
+lines sets show in one photo (`lines.omega_rows`).
 The null vector of each component's stacked, row-normalised system is w.
 
 Work is in each photo's normalised coordinates (``geometry.normalizer``).
@@ -32,6 +34,7 @@ import numpy as np
 from .checks import ASPECT_RANGE, FOCAL_RANGE, PRINCIPAL_POINT_RANGE
 from .geometry import K_from_omega, normalizer, omega_from_vec, sym_row
 from .problem import Observation, Problem
+from .lines import omega_rows
 from .shapes import _Lengths
 from .unionfind import UnionFind
 
@@ -218,6 +221,9 @@ def calibrate(problem: Problem) -> LinearCalibration:
     for o in problem.observations:
         bi = index[body_of[o.photo.id].id]
         rows += [[(bi, r)] for r in shape_rows(o)]
+    for p in photos:  # lines: orthogonal world axes with vanishing points in one photo
+        mine = [o for o in problem.line_observations if o.photo.id == p.id]
+        rows += [[(index[body_of[p.id].id], r)] for r in omega_rows(mine)]
     for b in problem.bodies:
         pid = next(p.id for p in photos if p.camera == b.id)
         rows += [[(index[b.id], r)] for r in body_rows(b, N[pid])]

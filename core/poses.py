@@ -30,6 +30,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .geometry import nearest_rotation, pose_from_points
+from .lines import place_lines
 from .problem import Group, Observation, Problem
 from .shapes import BoxModel, has_known_length, make_model, reference_length
 
@@ -65,6 +66,7 @@ class Placement:
     warnings: list[str] = field(default_factory=list)
     unplaced_photos: list[str] = field(default_factory=list)
     gauge_shapes: list[str] = field(default_factory=list)  # shapes whose size was held to fix a free scale
+    line_directions: dict[str, np.ndarray] = field(default_factory=dict)  # lines set id -> world direction (unit)
 
 
 def relative_pose(obs: Observation, K: np.ndarray) -> tuple[RelativePose, dict] | None:
@@ -139,9 +141,16 @@ def place(problem: Problem, K: dict[str, np.ndarray]) -> Placement:
     """Place every photo and shape of every group (see the module docstring)."""
     placer = _Placer(problem, K)
     for group in problem.groups:
-        placer.place_group(group)
+        if group.shapes:  # a group of lines sets only is placed by its lines
+            placer.place_group(group)
     out = placer.out
     out.models, out.x_shape = placer.models, placer.xs
+    line_photos = {o.photo.id for o in problem.line_observations}
+    out.unplaced_photos = [pid for pid in out.unplaced_photos if pid not in line_photos]
+    place_lines(problem, K, out)
+    for g in problem.groups:
+        out.unplaced_photos += [p.id for p in g.photos if p.id not in out.R_photo and p.id in line_photos
+                                and p.id not in out.unplaced_photos]
     return out
 
 

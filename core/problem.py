@@ -15,6 +15,7 @@ import numpy as np
 from .errors import DegenerateInputError
 from .unionfind import UnionFind
 from .geometry import homogeneous, normalizer
+from .lines import LineObservation, line_observation
 from .invariants import BoxView, PlanarView, box_face_view, box_view_dlt, cohemline_view, planar_view
 from .project_model import CameraBody, Photo, Project
 
@@ -40,8 +41,9 @@ class Observation:
 class Group:
     index: int
     photos: list[Photo]
-    shapes: list  # in project order; shapes[0] fixes the frame
+    shapes: list  # boxes and trapezia in project order; shapes[0] fixes the frame
     observations: list[Observation] = field(default_factory=list)
+    lines: list = field(default_factory=list)  # lines sets in project order
 
 
 @dataclass
@@ -51,8 +53,9 @@ class Problem:
     groups: list[Group]
     bodies: list[CameraBody]  # bodies of solvable photos, project order
     photos: list[Photo]  # photos with at least one observation
-    shapes: list  # shapes with at least one observation
+    shapes: list  # shapes with at least one observation (boxes and trapezia)
     warnings: list[str]
+    line_observations: list[LineObservation] = field(default_factory=list)
 
     def body_of(self, photo: Photo) -> CameraBody:
         return self.project.camera(photo.camera)
@@ -63,9 +66,13 @@ def build_problem(project: Project) -> Problem:
     observations: list[Observation] = []
     norms = {p.id: normalizer(p.size) for p in project.photos}
     photos_by_id = {p.id: p for p in project.photos}
+    line_observations: list[LineObservation] = []
     for shape in project.shapes:
         if not shape.marks:
             warnings.append(f"shape {shape.id!r} is not marked in any photo: it was not placed")
+            continue
+        if shape.kind == "lines":
+            line_observations += [line_observation(photos_by_id[pid], shape, norms[pid]) for pid in shape.marks]
             continue
         for pid in shape.marks:
             photo = photos_by_id[pid]
@@ -104,7 +111,8 @@ def build_problem(project: Project) -> Problem:
                 obs.planar_edges, obs.planar = face
             observations.append(obs)
 
-    groups, photos, shapes = group_structure(project, [(o.photo.id, o.shape.id) for o in observations])
+    links = [(o.photo.id, o.shape.id) for o in observations + line_observations]
+    groups, photos, shapes = group_structure(project, links)
     for obs in observations:
         next(g for g in groups if obs.shape in g.shapes).observations.append(obs)
     for p in project.photos:
@@ -114,8 +122,8 @@ def build_problem(project: Project) -> Problem:
         for g in groups[1:]:
             warnings.append(
                 f"photos {', '.join(repr(p.id) for p in g.photos)} share no shape with the photos of "
-                f"{groups[0].shapes[0].id!r}: their poses are in the frame of their own first shape "
-                f"{g.shapes[0].id!r} (group {g.index + 1})"
+                f"{_frame_name(groups[0])!r}: their poses are in the frame of their own first shape "
+                f"{_frame_name(g)!r} (group {g.index + 1})"
             )
     body_ids = {p.camera for p in photos}
     bodies = [c for c in project.cameras if c.id in body_ids]
@@ -125,20 +133,30 @@ def build_problem(project: Project) -> Problem:
         groups=groups,
         bodies=bodies,
         photos=photos,
-        shapes=shapes,
+        shapes=[s for s in shapes if s.kind != "lines"],
         warnings=warnings,
+        line_observations=line_observations,
     )
+
+
+def _frame_name(group: Group) -> str:
+    """The shape that fixes a group's frame: its first box or trapezium, else its first lines set."""
+    return (group.shapes or group.lines)[0].id
 
 
 def group_structure(project: Project, links: list[tuple[str, str]]) -> tuple[list[Group], list[Photo], list]:
     """Groups (connected components of photos and shapes linked by marks), in project order.
 
     Groups are ordered by their first shape, as the format's frame rule reads;
-    returns the groups, the photos and the shapes that take part.
+    returns the groups, the photos and the shapes that take part. A lines set
+    along another shape's edge is in that shape's group.
     """
     uf = UnionFind()
     for pid, sid in links:
         uf.union("s:" + sid, "p:" + pid)
+    for s in project.shapes:
+        if s.kind == "lines" and isinstance(s.direction, dict):
+            uf.union("s:" + s.id, "s:" + s.direction["shape"])
     find = uf.find
     seen_photos = {p for p, _ in links}
     seen_shapes = {s for _, s in links}
@@ -151,7 +169,7 @@ def group_structure(project: Project, links: list[tuple[str, str]]) -> tuple[lis
         if root not in roots:
             roots[root] = Group(index=len(groups), photos=[], shapes=[])
             groups.append(roots[root])
-        roots[root].shapes.append(s)
+        (roots[root].lines if s.kind == "lines" else roots[root].shapes).append(s)
     for p in photos:
         roots[find("p:" + p.id)].photos.append(p)
     return groups, photos, shapes

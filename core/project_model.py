@@ -161,13 +161,46 @@ class CoHemline:
         return list(self.labels()), self.marks[photo_id]
 
 
-Shape = Union[Trapezium, Parallelepiped, CoHemline]
+@dataclass
+class Lines:
+    """A family of parallel 3D lines (format: kind "lines"), marked as lines through points in photos.
+
+    ``direction``: "x", "y" or "z" (an axis of the group's world frame),
+    ``{"shape": id, "edge": e}`` (parallel to that shape's edge) or None (a
+    direction of its own, solved). Each marked line is two or more points on
+    the image of one 3D line of the set; lines are not matched across photos.
+    """
+
+    id: str
+    direction: Union[str, dict, None] = None
+    marks: dict[str, list[np.ndarray]] = field(default_factory=dict)  # photo -> lines, each (n_i, 2)
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "lines"
+
+    def labels(self) -> tuple[str, ...]:
+        """No fixed labels: a set's points are named per photo (see `marked_points`)."""
+        return ()
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        """Labels "i.j" (line i, point j, 1-based) and the stacked (n, 2) points of one photo."""
+        lines = self.marks[photo_id]
+        labels = [f"{i + 1}.{j + 1}" for i, line in enumerate(lines) for j in range(len(line))]
+        return labels, np.vstack(lines).reshape(-1, 2)
+
+
+Shape = Union[Trapezium, Parallelepiped, CoHemline, Lines]
 #: the a-priori marking noise (px per coordinate) when a project gives none: careful hand clicks
 DEFAULT_MARKING_SIGMA_PX = 1.0
 #: the marking_sigma_px a project may give (below: sub-pixel detectors at best; above: not marks)
 MARKING_SIGMA_RANGE = (0.01, 100.0)
 
-SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
+SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline, "lines": Lines}
+#: The directions a lines set may name by letter: the axes of its group's world frame.
+LINE_AXES = ("x", "y", "z")
+#: The edges a lines set may follow, by the kind of the shape it names.
+LINE_EDGES = {"parallelepiped": ("a", "b", "c"), "cohemline": ("a", "b", "c"), "trapezium": ("X1X2", "X1X3")}
 
 
 @dataclass

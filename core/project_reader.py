@@ -24,11 +24,14 @@ from .project_model import (
     BOX_LENGTHS,
     BOX_RATIOS,
     DEFAULT_MARKING_SIGMA_PX,
+    LINE_AXES,
+    LINE_EDGES,
     MARKING_SIGMA_RANGE,
     MIN_SEPARATION_PX,
     SHAPE_KINDS,
     CameraBody,
     CoHemline,
+    Lines,
     Parallelepiped,
     Photo,
     Project,
@@ -302,7 +305,10 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     for where, item, sid in _items(rd, value, "shapes", "shape"):
         kind = item.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")
+            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped', 'cohemline' or 'lines'")
+        if kind == "lines":
+            shapes.append(_read_lines(rd, where, sid, item, photos))
+            continue
         known = rd.obj(f"{where}.known", item.get("known", {}))
         marks = rd.obj(f"{where}.marks", item.get("marks", {}))
         for pid in marks:
@@ -321,7 +327,64 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
         shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks"})
         make_model(shape)  # refuses priors that contradict each other
         shapes.append(shape)
+    _check_line_directions(rd, shapes)
     return shapes
+
+
+def _read_lines(rd, where, sid, item, photos) -> Lines:
+    """A lines set: its direction (checked against the other shapes once all are read) and its lines."""
+    ls = Lines(id=sid)
+    direction = item.get("direction")
+    if isinstance(direction, str):
+        if direction not in LINE_AXES:
+            rd.fail(f"{where}.direction", f"is {_short(direction)}",
+                    'use "x", "y" or "z" (an axis of the world frame), {"shape": ID, "edge": E}, or null')
+    elif isinstance(direction, dict):
+        rd.string(f"{where}.direction.shape", direction.get("shape"))
+        rd.string(f"{where}.direction.edge", direction.get("edge"))
+        rd.unknown(f"{where}.direction", direction, {"shape", "edge"})
+        direction = {"shape": direction["shape"], "edge": direction["edge"]}
+    elif direction is not None:
+        rd.fail(f"{where}.direction", f"expected a string, an object or null, got {_kind(direction)}",
+                'use "x", "y" or "z", {"shape": ID, "edge": E}, or null')
+    ls.direction = direction
+    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    for pid, lines in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if pid not in photos:
+            rd.fail(w, f"names photo {pid!r}, which `photos` does not define", "add the photo or remove these marks")
+        if not isinstance(lines, list) or not lines:
+            rd.fail(w, f"expected a list of lines, got {_short(lines)}", "give each line as a list of two or more points")
+        arrs = []
+        for i, line in enumerate(lines):
+            wl = f"{w}[{i}]"
+            if not isinstance(line, list) or len(line) < 2:
+                rd.fail(wl, f"expected a line of two or more points [u, v], got {_short(line)}",
+                        "mark both ends of the segment (and any points along it)")
+            arr = np.array([rd.point(f"{wl}[{j}]", p, photos[pid].size) for j, p in enumerate(line)])
+            _check_separated(wl, arr, [f"{i + 1}.{j + 1}" for j in range(len(arr))], "points")
+            arrs.append(arr)
+        ls.marks[pid] = arrs
+    ls.extra = rd.unknown(where, item, {"id", "kind", "direction", "marks"})
+    return ls
+
+
+def _check_line_directions(rd, shapes) -> None:
+    """A direction {"shape", "edge"} must name another shape of the project, and an edge that shape has."""
+    by_id = {s.id: s for s in shapes}
+    for s in shapes:
+        if s.kind != "lines" or not isinstance(s.direction, dict):
+            continue
+        w = f"shapes[{s.id!r}].direction"
+        target = by_id.get(s.direction["shape"])
+        if target is None or target.kind == "lines":
+            what = "no shape" if target is None else "another lines set"
+            rd.fail(f"{w}.shape", f"names {s.direction['shape']!r}, which is {what}",
+                    "name a box or trapezium of `shapes`, or give the direction as \"x\", \"y\", \"z\" or null")
+        edges = LINE_EDGES[target.kind]
+        if s.direction["edge"] not in edges:
+            rd.fail(f"{w}.edge", f"is {_short(s.direction['edge'])}, not an edge of {target.kind} {target.id!r}",
+                    f"use one of {', '.join(edges)}")
 
 
 def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
@@ -514,13 +577,13 @@ def _triples(idx):
     return [(idx[a], idx[b], idx[c]) for a in range(n) for b in range(a + 1, n) for c in range(b + 1, n)]
 
 
-def _check_separated(where: str, arr: np.ndarray, labels: list[str]) -> None:
+def _check_separated(where: str, arr: np.ndarray, labels: list[str], what: str = "corners") -> None:
     for a in range(len(arr)):
         for b in range(a + 1, len(arr)):
             if np.hypot(*(arr[a] - arr[b])) < MIN_SEPARATION_PX:
                 raise DegenerateInputError(
-                    f"{where}: corners {labels[a]} and {labels[b]} are at the same point: mark each corner "
-                    "where it is in the photo",
+                    f"{where}: {what} {labels[a]} and {labels[b]} are at the same point: mark each "
+                    f"{what[:-1]} where it is in the photo",
                     field=where,
                 )
 

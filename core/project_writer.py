@@ -8,7 +8,7 @@ from .conventions import BOX_LABELS
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .jsonio import write_json_atomic
-from .project_model import CoHemline, Project, Trapezium
+from .project_model import CoHemline, Lines, Project, Trapezium
 
 def project_to_dict(project: Project) -> dict:
     """The project as the JSON object of the file format (implicit bodies omitted)."""
@@ -35,6 +35,12 @@ def project_to_dict(project: Project) -> dict:
         photos.append(d)
     shapes = []
     for s in project.shapes:
+        if isinstance(s, Lines):
+            d = {"id": s.id, "kind": s.kind, "direction": dict(s.direction) if isinstance(s.direction, dict) else s.direction,
+                 "marks": {pid: [[[float(u), float(v)] for u, v in line] for line in lines] for pid, lines in s.marks.items()}}
+            d.update(s.extra)
+            shapes.append(d)
+            continue
         if isinstance(s, Trapezium):
             known: dict[str, Any] = {"r": s.r, "angle_deg": s.angle_deg, "t": s.t, "isosceles": s.isosceles}
             if s.length is not None:

@@ -25,6 +25,7 @@ from .conventions import RESULT_FORMAT as FORMAT
 from .conventions import RESULT_VERSION as VERSION
 from .errors import ProjectFormatError
 from .jsonio import BadNumber, check_json_tree, decode_json, read_text_file
+from .lines import LinesResult
 from .project_model import SHAPE_KINDS
 
 
@@ -79,6 +80,7 @@ class Result:
     sigma_prior_px: float | None = None  # the a-priori marking noise pooled in
     iterations: int = 0
     groups: list[dict] = field(default_factory=list)  # {"photos": [...], "shapes": [...], "frame": id}
+    lines: dict[str, LinesResult] = field(default_factory=dict)  # lines set id -> its result (`lines_to_dict`)
 
 
 def describe_sigma(result) -> str:
@@ -157,8 +159,43 @@ def result_to_dict(result: Result) -> dict:
         "photos": photos,
         "shapes": shapes,
         "groups": result.groups,
+        **({"lines": {sid: lines_to_dict(r) for sid, r in result.lines.items()}} if result.lines else {}),
         "warnings": list(result.warnings),
     }
+
+
+def _vec(v) -> list | None:
+    return None if v is None else [float(a) for a in v]
+
+
+def lines_to_dict(r: LinesResult) -> dict:
+    """A lines set's result in the file: signed distances per line as nested lists mirroring the marks,
+    with each line's unit normal (a point's residual vector, mark to line, is -distance * normal)."""
+    return {
+        "direction": _vec(r.direction),
+        "direction_std": _vec(r.direction_std),
+        "vanishing_points": {pid: _vec(v) for pid, v in r.vanishing_points.items()},
+        "image_directions": {pid: _vec(v) for pid, v in r.image_directions.items()},
+        "residuals_px": {pid: [_vec(d) for d in ds] for pid, ds in r.distances_px.items()},
+        "line_normals": {pid: _mat(n) for pid, n in r.line_normals.items()},
+        "rms_px": float(r.rms_px),
+        "group": r.group,
+    }
+
+
+def lines_from_dict(d: dict) -> LinesResult:
+    r = LinesResult(direction=np.array(d["direction"], float), group=int(d.get("group", 0)),
+                    rms_px=float(d.get("rms_px", 0.0)))
+    std = d.get("direction_std")
+    r.direction_std = None if std is None else np.array(std, float)
+    r.vanishing_points = {pid: None if v is None else np.array(v, float) for pid, v in d.get("vanishing_points", {}).items()}
+    r.image_directions = {pid: np.array(v, float) for pid, v in d.get("image_directions", {}).items()}
+    for pid, ds in d.get("residuals_px", {}).items():
+        normals = np.array(d["line_normals"][pid], float).reshape(-1, 2)
+        r.line_normals[pid] = normals
+        r.distances_px[pid] = [np.array(x, float) for x in ds]
+        r.residuals_px[pid] = {f"{i + 1}.{j + 1}": -dist * normals[i] for i, x in enumerate(ds) for j, dist in enumerate(x)}
+    return r
 
 
 def result_from_text(text: str, source: str = "result") -> Result:
@@ -215,7 +252,8 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
                 t=s.get("t"),
                 angle_deg=s.get("angle_deg"),
             )
-    except (KeyError, TypeError, ValueError) as e:
+        lines = {sid: lines_from_dict(d) for sid, d in data.get("lines", {}).items()}
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise ProjectFormatError(f"{source}: malformed result ({e}): solve the project again") from None
     return Result(
         photos=photos,
@@ -230,6 +268,7 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
         sigma_prior_px=data.get("sigma_prior_px"),
         iterations=int(data.get("iterations", 0)),
         groups=list(data.get("groups", [])),
+        lines=lines,
     )
 
 

@@ -29,6 +29,7 @@ from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
+from .lines import refusal_for_body
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
@@ -71,7 +72,7 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
 
 def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None) -> Solution:
     problem = build_problem(project)
-    if not problem.observations:
+    if not problem.observations and not problem.line_observations:
         raise UnderdeterminedError(
             "nothing is marked: mark a box (six corners or more) or a trapezium in at least one photo"
         )
@@ -80,6 +81,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     cal = calibrate(problem)
     K = dict(cal.K)
     failed = [b for b in problem.bodies if b.id not in K]
+    _refuse_lines_only(problem, failed, cal)
     if failed and warm_start is None:
 
         def no_camera(why: str, fix: str = PRIOR_ADVICE, error=UnderdeterminedError) -> TrapezeError:
@@ -266,6 +268,17 @@ def _body_name(body) -> str:
 # --------------------------------------------------------------------------- starts
 
 
+def _refuse_lines_only(problem: Problem, failed, cal) -> None:
+    """A body seen through lines only has no sweep to fall back on: name the lines or prior it lacks."""
+    for b in failed:
+        pids = {p.id for p in problem.photos if p.camera == b.id}
+        if any(o.photo.id in pids for o in problem.observations) or "equations" not in cal.failures[b.id]:
+            continue  # corners too, or noise spoiled enough equations: the sweep may still find the camera
+        obs = [o for o in problem.line_observations if o.photo.id in pids]
+        raise UnderdeterminedError(
+            f"camera {_body_name(b)}: {cal.failures[b.id]}: {refusal_for_body(b, obs, cal.failures[b.id])}")
+
+
 def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
     """A refined solution for bodies the linear method could not calibrate.
 
@@ -364,7 +377,8 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             o = L.offsets[("photo", pid)]
             R = warm.photos[pid].R
             x[o : o + 3] = matrix_to_rotvec(R @ bundle.R0_photo[i].T)
-            x[o + 3 : o + 6] = warm.photos[pid].position
+            if L.photo_size[pid] == 6:
+                x[o + 3 : o + 6] = warm.photos[pid].position
     for i, sid in enumerate(L.shapes):
         if sid not in warm.shapes:
             continue
@@ -550,6 +564,10 @@ def _describe_param(bundle: Bundle, col: int) -> tuple[str, str, str]:
         }[name]
     if block == "photo":
         return f"photo {oid!r}", "its pose", "mark more corners of the shapes in it"
+    if block == "line":
+        return f"shapes[{oid[1]!r}].marks[{oid[0]!r}]", f"line {k + 1}", "mark it with two points apart"
+    if block == "direction":
+        return f"lines set {oid!r}", "its direction", "mark a second line of it, or give its direction"
     if block == "pose":
         return f"shape {oid!r}", "its position", "mark it in another photo together with a shape already placed"
     name = bundle.models[oid].free[k]
@@ -600,7 +618,7 @@ def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
     L = bundle.layout
     if L.n == 0:
         return None
-    photo_blocks = [L.offsets[("photo", pid)] + np.arange(6) for pid in L.photos]
+    photo_blocks = [bundle.photo_block(pid) for pid in L.photos]
     return MarginalCovariance(J.T @ J, photo_blocks)
 
 
@@ -654,6 +672,8 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
     dist2 = (res**2).sum(axis=1)
+    line_d = bundle.lines.residuals(x)  # lines: one signed distance a point
+    line_photo = bundle.lines.l_photo[bundle.lines.owner]
     rho, Rp, _ = bundle.photo_poses(x)
     tp = bundle.photo_translations(x)
     delta, Rs, os_ = bundle.shape_poses(x)
@@ -662,24 +682,25 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     for g in bundle.problem.groups:
         for p in g.photos:
             group_of_photo[p.id] = g.index
-        for s in g.shapes:
+        for s in g.shapes + g.lines:
             group_of_shape[s.id] = g.index
         groups.append(
             {
                 "photos": [p.id for p in g.photos if p.id in bundle.photo_index],
                 "shapes": [s.id for s in g.shapes if s.id in bundle.shape_index],
-                "frame": g.shapes[0].id,
+                "frame": (g.shapes or g.lines)[0].id,
             }
         )
     photos = {}
     for i, pid in enumerate(L.photos):
         sel = bundle.m_photo == i
         photo = bundle.problem.project.photo(pid)
+        errors2 = np.concatenate([dist2[sel], line_d[line_photo == i] ** 2])
         photos[pid] = PhotoResult(
             K=bundle.K(x, photo.camera),
             R=Rp[i],
             t=tp[i],
-            rms_px=float(np.sqrt(dist2[sel].mean())) if sel.any() else 0.0,
+            rms_px=float(np.sqrt(errors2.mean())) if len(errors2) else 0.0,
             group=group_of_photo[pid],
         )
     shapes = {}
@@ -705,7 +726,8 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         else:
             shapes[o.shape.id].residuals_px[o.photo.id] = r
     dof = bundle.m - L.n
-    rss = float((res**2).sum())
+    rss = float((res**2).sum() + (line_d**2).sum())
+    all2 = np.concatenate([dist2, line_d**2])
     prior = bundle.problem.project.marking_sigma_px
     prior = DEFAULT_MARKING_SIGMA_PX if prior is None else prior
     sigma, source = marking_sigma(rss, dof, prior, sigma_px)
@@ -714,7 +736,7 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         shapes=shapes,
         warnings=warnings,
         method=method,
-        rms_px=float(np.sqrt(dist2.mean())) if len(dist2) else 0.0,
+        rms_px=float(np.sqrt(all2.mean())) if len(all2) else 0.0,
         sigma_px=sigma,
         sigma_source=source,
         sigma_residuals_px=float(np.sqrt(rss / dof)) if dof > 0 else None,
@@ -722,6 +744,7 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         dof=int(dof),
         iterations=iterations,
         groups=groups,
+        lines=bundle.lines.results(x, group_of_shape),
     )
     return result
 
@@ -772,10 +795,12 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
             result.shapes[sid].std.setdefault(group, {})[name] = float(sigma * np.sqrt(max(v, 0.0)))
     for pid in L.photos:
         o = L.offsets[("photo", pid)]
-        C = cov.block(o + 3 + np.arange(3))  # the camera centre is a parameter
         p = result.photos[pid]
         p.std = dict(body_std[bundle.problem.project.photo(pid).camera])
-        p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
+        if L.photo_size[pid] == 6:  # the camera centre is a parameter (not for a photo with lines only)
+            C = cov.block(o + 3 + np.arange(3))
+            p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
+    bundle.lines.direction_std(x, cov, sigma, result.lines)
 
 
 def _sigma_warning(result: Result) -> str | None:

@@ -21,7 +21,7 @@ import numpy as np
 from .conventions import BOX_LABELS
 from .geometry import project
 from .problem import group_structure
-from .project_model import BOX_FACES, CameraBody, CoHemline, Parallelepiped, Photo, Project, Trapezium
+from .project_model import BOX_FACES, CameraBody, CoHemline, Lines, Parallelepiped, Photo, Project, Trapezium
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
@@ -91,6 +91,15 @@ class SynShape:
 
 
 @dataclass
+class SynLines:
+    id: str
+    direction: object  # as the file gives it: "x" | "y" | "z" | {"shape", "edge"} | None
+    d: np.ndarray  # the true unit direction in the scene's world
+    segments: list  # (start, end) 3D points, end - start along +d
+    photos: list | None = None  # the photos that mark it (None: every photo that sees a whole segment)
+
+
+@dataclass
 class Truth:
     """Ground truth in the format's frames (see module docstring)."""
 
@@ -101,6 +110,7 @@ class Truth:
     params: dict[str, dict]
     body_K: dict[str, np.ndarray]
     scale: dict[str, float]  # shape id -> factor from scene units to its group's units
+    directions: dict[str, np.ndarray] = field(default_factory=dict)  # lines set id -> unit direction (group frame)
 
 
 class Scene:
@@ -108,6 +118,7 @@ class Scene:
         self.bodies: list[SynBody] = []
         self.photos: list[SynPhoto] = []
         self.shapes: list[SynShape] = []
+        self.line_sets: list[SynLines] = []
 
     # ----------------------------------------------------------------- building
     def add_body(self, id, K, size, implicit=False, **priors) -> SynBody:
@@ -167,6 +178,42 @@ class Scene:
         s = SynShape(id, "trapezium", np.array([X1, X2, X3, X4]), (R, o), known, params, corners)
         self.shapes.append(s)
         return s
+
+    def add_lines(self, id, direction, segments, photos=None) -> SynLines:
+        """A lines set of 3D segments (start, end), all along one direction (end - start is +d)."""
+        segs = [(np.asarray(a, float), np.asarray(b, float)) for a, b in segments]
+        d = segs[0][1] - segs[0][0]
+        ls = SynLines(id, direction, d / np.linalg.norm(d), segs, photos)
+        self.line_sets.append(ls)
+        return ls
+
+    def segment_seen(self, photo: SynPhoto, a, b, margin_px: float = 10.0, min_length_px: float = 40.0) -> bool:
+        """Whether a whole segment is in front of the camera, inside the photo and long enough to mark."""
+        P = np.array([a, b])
+        if np.any((P @ photo.R.T + photo.t)[:, 2] <= 0.1):
+            return False
+        uv = self.pixels(photo, P)
+        w, h = self.body(photo.body).size
+        inside = uv.min() > margin_px and uv[:, 0].max() < w - margin_px and uv[:, 1].max() < h - margin_px
+        return bool(inside and np.linalg.norm(uv[1] - uv[0]) >= min_length_px)
+
+    def _line_marks(self, ls: SynLines, noise_px, rng) -> dict:
+        """2 to 5 points along each segment a photo sees whole, from its start to its end (the sign rule)."""
+        marks = {}
+        for p in self.photos:
+            if ls.photos is not None and p.id not in ls.photos:
+                continue
+            lines = []
+            for a, b in ls.segments:
+                if not self.segment_seen(p, a, b):
+                    continue
+                k = int(rng.integers(2, 6))
+                s = np.clip(np.linspace(0.0, 1.0, k) + rng.uniform(-0.05, 0.05, k) * (np.arange(k) % (k - 1) != 0), 0, 1)
+                uv = self.pixels(p, a + s[:, None] * (b - a))
+                lines.append(uv + noise_px * rng.standard_normal(uv.shape))
+            if lines:
+                marks[p.id] = lines
+        return marks
 
     # ----------------------------------------------------------------- viewing
     def body(self, id) -> SynBody:
@@ -282,6 +329,8 @@ class Scene:
                     marks=marks,
                 )
             shapes.append(shape)
+        for ls in self.line_sets:
+            shapes.append(Lines(id=ls.id, direction=ls.direction, marks=self._line_marks(ls, noise_px, rng)))
         project = Project(photos=photos, cameras=cams, shapes=shapes)
         return project, self._truth(project)
 
@@ -292,7 +341,22 @@ class Scene:
         shape_by_id = {s.id: s for s in self.shapes}
         photo_by_id = {p.id: p for p in self.photos}
         truth = Truth(K={}, R={}, t={}, corners={}, params={}, body_K={b.id: b.K for b in self.bodies}, scale={})
+        lines_by_id = {ls.id: ls for ls in self.line_sets}
         for g in groups:
+            if not g.shapes:  # lines only: the axes are the sets' x, y, z, the origin the first photo's centre
+                Rf, of, k = self._lines_frame([lines_by_id[s.id] for s in g.lines]), None, 1.0
+                sp = photo_by_id[g.photos[0].id]
+                of = -sp.R.T @ sp.t
+                for p in g.photos:
+                    sp = photo_by_id[p.id]
+                    truth.K[p.id] = self.body(sp.body).K
+                    truth.R[p.id] = sp.R @ Rf
+                    truth.t[p.id] = sp.R @ of + sp.t
+                for s in g.lines:
+                    truth.directions[s.id] = Rf.T @ lines_by_id[s.id].d
+                continue
+            for s in g.lines:
+                truth.directions[s.id] = first_frame_R(shape_by_id[g.shapes[0].id]).T @ lines_by_id[s.id].d
             first = shape_by_id[g.shapes[0].id]
             Rf, of = first.frame
             known_len = any(
@@ -321,6 +385,26 @@ class Scene:
                     prm["length"] = k * prm["length"]
                 truth.params[s.id] = prm
         return truth
+
+    @staticmethod
+    def _lines_frame(sets: list[SynLines]) -> np.ndarray:
+        """World axes (columns, scene frame) of a group of lines sets: x, y, z as marked, the third by the
+        right-hand rule from the first two."""
+        axes = {}
+        for ls in sets:
+            if isinstance(ls.direction, str):
+                axes.setdefault(ls.direction, ls.d)
+        names = [a for a in "xyz" if a in axes][:2]
+        i, j = ("xyz".index(n) for n in names)
+        cols = [None, None, None]
+        cols[i], cols[j] = axes[names[0]], axes[names[1]]
+        k = 3 - i - j
+        cols[k] = np.cross(cols[(k + 1) % 3], cols[(k + 2) % 3])
+        return np.column_stack(cols)
+
+
+def first_frame_R(shape: SynShape) -> np.ndarray:
+    return shape.frame[0]
 
 
 # --------------------------------------------------------------------------- presets
@@ -542,3 +626,44 @@ def street_scene(seed: int, n_photos: int = 20, n_boxes: int = 10, size=(1024, 7
         for s in seen:
             s.corners[photo.id] = None
     return scene
+
+
+def lines_scene(seed: int, counts: dict, n_photos: int = 1, K=None, size=(1024, 768), priors=None, box: bool = False,
+                distance: float = 7.0) -> Scene:
+    """Lines of the world axes (and of other directions) seen by photos of one body, optionally with a box.
+
+    `counts` maps a set's direction to how many lines it has: "x", "y", "z", None (a random direction of its
+    own; the set is named "free") or an edge name "a", "b", "c" of the box (which `box` adds, at the origin,
+    axes along x, y, z, first in the file so it fixes the frame). Every photo sees every line whole.
+    """
+    rng = np.random.default_rng(seed)
+    K = K_matrix(1000.0, u0=size[0] / 2, v0=size[1] / 2) if K is None else K
+    sc = Scene()
+    sc.add_body("cam", K, size, **(priors or {}))
+    for j in range(n_photos):
+        R, t = orbit_camera(rng, (0.0, 0.0, 0.3), distance, azimuth_deg=200.0 + 35.0 * j + rng.uniform(-10, 10))
+        sc.add_photo(f"p{j}", "cam", R, t)
+    if box:
+        sc.add_box("box", (1.2, 0.9, 0.7), origin=(-0.6, -0.45, 0.0))
+    free = rng.standard_normal(3)
+    free /= np.linalg.norm(free)
+    for key, n in counts.items():
+        if key in ("x", "y", "z"):
+            d, direction, sid = np.eye(3)["xyz".index(key)], key, f"lines_{key}"
+        elif key is None:
+            d, direction, sid = free, None, "free"
+        else:
+            d, direction, sid = np.eye(3)["abc".index(key)], {"shape": "box", "edge": key}, f"edge_{key}"
+        segments = []
+        for _ in range(500):
+            if len(segments) == n:
+                break
+            c = rng.uniform(-1.5, 1.5, 3) + np.array([0.0, 0.0, 0.5])
+            L = rng.uniform(0.8, 1.6)
+            a, b = c - 0.5 * L * d, c + 0.5 * L * d
+            if all(sc.segment_seen(p, a, b) for p in sc.photos):
+                segments.append((a, b))
+        if len(segments) < n:
+            raise ValueError(f"lines_scene: only {len(segments)} of {n} lines of {key!r} fit every photo")
+        sc.add_lines(sid, direction, segments)
+    return sc

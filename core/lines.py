@@ -1,0 +1,617 @@
+"""Lines sets (kind "lines"): fitted lines, vanishing points, their linear equations, starting rotations, bundle terms.
+
+A lines set is a family of parallel 3D lines of one direction d. In a photo
+with rotation R and intrinsics K, every line of the set passes through the
+vanishing point v = K R d (homogeneous pixels; at infinity when d is parallel
+to the image plane). A marked line says nothing about where its 3D line is,
+only which line through v it is, so each marked line has one parameter phi:
+its image is the line through v and c + phi n (c the centroid of its marked
+points, n the unit normal of their fit). The residual of a marked point is
+its signed perpendicular distance in pixels to that image line.
+
+The sign of a set's direction (a line has no orientation): the positive
+direction is the one from the first line's first point towards its last
+point in the first photo that marks the set. At a pixel x, the image of a
+3D line followed along +d moves along v[:2] - x v[2] (for a point in front of
+the camera), which is how the rule reads on a vanishing point. In every
+later photo whose rotation comes from lines alone, its own first lines say
+which way the set points there (lines cannot tell a direction from its
+opposite, so this choice changes no residual).
+
+Linear start: the vanishing point of a set with >= 2 lines in a photo is the
+least-squares intersection of its fitted lines (the smallest singular vector
+of the stacked, unit-normalised lines, in the photo's normalised
+coordinates); two orthogonal world axes x, y, z seen in one photo give
+``v_i^T omega v_j = 0``, linear in omega (math notes), stacked with the
+shapes' and priors' equations of `linear`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import UnderdeterminedError
+from .geometry import homogeneous, left_jacobian, nearest_rotation, skew, sym_row
+from .project_model import LINE_AXES, Lines, Photo
+
+AXIS_VECTORS = dict(zip(LINE_AXES, np.eye(3)))
+#: The corners an edge runs between, per shape kind (indices into the shape model's labels).
+EDGE_CORNERS = {
+    "parallelepiped": {"a": (0, 4), "b": (0, 2), "c": (0, 1)},  # BOX_LABELS order: 000 001 010 011 100 ...
+    "cohemline": {"a": (0, 1), "b": (0, 2), "c": (0, 4)},  # X1 X2 X3 X4 X5 X6
+    "trapezium": {"X1X2": (0, 1), "X1X3": (0, 2)},
+}
+#: Two directions closer than this (sine of their angle) count as one: they fix no rotation.
+PARALLEL_SINE = 1e-6
+
+
+@dataclass
+class FittedLine:
+    points: np.ndarray  # n x 2 pixels, in the order marked
+    centroid: np.ndarray  # 2
+    normal: np.ndarray  # 2, unit: the marked direction (first -> last point) turned by +90 degrees
+
+
+def fit_line(points: np.ndarray) -> FittedLine:
+    """Total least squares: the line through the centroid along the points' principal direction."""
+    c = points.mean(axis=0)
+    n = np.linalg.svd(points - c)[2][-1]
+    d = points[-1] - points[0]
+    if n @ np.array([-d[1], d[0]]) < 0:
+        n = -n
+    return FittedLine(points=points, centroid=c, normal=n)
+
+
+def homogeneous_line(fit: FittedLine, N: np.ndarray | None = None) -> np.ndarray:
+    """The fitted line as a homogeneous 3-vector (pixels, or the coordinates of normaliser N), unit length."""
+    line = np.array([fit.normal[0], fit.normal[1], -fit.normal @ fit.centroid])
+    if N is not None:
+        line = np.linalg.solve(N.T, line)  # lines map by N^-T
+    return line / np.linalg.norm(line)
+
+
+def direction_sign(v: np.ndarray, first: FittedLine, N: np.ndarray | None = None) -> float:
+    """+1 when the homogeneous vanishing point v is the set's positive direction by the marks' rule, else -1.
+
+    v is in pixels, or in the coordinates of normaliser N (a similarity: the sign is the same).
+    """
+    m0, m1 = first.points[0], first.points[-1]
+    if N is not None:
+        m0, m1 = (N @ np.append(m0, 1.0))[:2], (N @ np.append(m1, 1.0))[:2]
+    g = v[:2] - m0 * v[2]
+    return 1.0 if g @ (m1 - m0) >= 0 else -1.0
+
+
+def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
+    """The least-squares common point of >= 2 lines (normalised coordinates), signed by the rule; None for one."""
+    if len(fits) < 2:
+        return None
+    L = np.array([homogeneous_line(f, N) for f in fits])
+    v = np.linalg.svd(L)[2][-1]
+    return v * direction_sign(v, fits[0], N)
+
+
+@dataclass
+class LineObservation:
+    """One lines set marked in one photo."""
+
+    photo: Photo
+    shape: Lines
+    fits: list[FittedLine]
+    labels: list[str]  # "i.j": line i, point j (1-based)
+    uv: np.ndarray  # all points, n x 2 pixels
+    line_of_point: np.ndarray  # index into fits of each point
+    N: np.ndarray  # the photo's normaliser
+    vp: np.ndarray | None  # vanishing point in normalised coordinates, signed (None with one line)
+
+    @property
+    def where(self) -> str:
+        return f"shapes[{self.shape.id!r}].marks[{self.photo.id!r}]"
+
+
+def line_observation(photo: Photo, shape: Lines, N: np.ndarray) -> LineObservation:
+    lines = shape.marks[photo.id]
+    labels, uv = shape.marked_points(photo.id)
+    fits = [fit_line(np.asarray(p, float)) for p in lines]
+    owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(lines)])
+    return LineObservation(photo=photo, shape=shape, fits=fits, labels=labels, uv=uv, line_of_point=owner, N=N,
+                           vp=vanishing_point(fits, N))
+
+
+def omega_rows(observations: list[LineObservation]) -> list[np.ndarray]:
+    """``v_i^T omega v_j = 0`` for every two different world axes with vanishing points in one photo."""
+    rows = []
+    by_photo: dict[str, dict[str, np.ndarray]] = {}
+    for o in observations:
+        if isinstance(o.shape.direction, str) and o.vp is not None:
+            by_photo.setdefault(o.photo.id, {}).setdefault(o.shape.direction, o.vp)
+    for vps in by_photo.values():
+        for a, b in itertools.combinations(sorted(vps), 2):
+            rows.append(sym_row(vps[a], vps[b]))
+    return rows
+
+
+# --------------------------------------------------------------------------- starting rotations
+
+
+def _camera_direction(o: LineObservation, K: np.ndarray) -> np.ndarray:
+    d = np.linalg.solve(o.N @ K, o.vp)
+    return d / np.linalg.norm(d)
+
+
+def _plane_normal(fit: FittedLine, K: np.ndarray) -> np.ndarray:
+    """The normal (camera frame) of the plane through the camera centre and a marked line."""
+    n = K.T @ homogeneous_line(fit)
+    return n / np.linalg.norm(n)
+
+
+def _rotation_from_pairs(world: list[np.ndarray], cam: list[np.ndarray]) -> np.ndarray | None:
+    """camera_from_world R with R world_i ~ +-cam_i (Kabsch); None when the directions are all parallel.
+
+    The first pair keeps its sign; the others may turn over (lines cannot tell d from -d), and the signs that
+    fit best win, fewest and latest turns first on a tie (so the marks' own signs stand where they can).
+    """
+    W, C = np.array(world), np.array(cam)
+    if np.linalg.svd(W, compute_uv=False)[1] < PARALLEL_SINE or np.linalg.svd(C, compute_uv=False)[1] < PARALLEL_SINE:
+        return None
+    k = len(world)
+    combos = sorted(itertools.product((1.0, -1.0), repeat=k - 1),
+                    key=lambda s: (sum(x < 0 for x in s), [x < 0 for x in s]))
+    best, best_cost = None, np.inf
+    for signs in combos:
+        S = np.concatenate([[1.0], signs])[:, None]
+        R = nearest_rotation((S * C).T @ W)
+        cost = float(((W @ R.T - S * C) ** 2).sum())
+        if cost < best_cost - 1e-9:
+            best, best_cost = R, cost
+    return best
+
+
+def _known_pairs(obs: list[LineObservation], K: np.ndarray, world: dict[str, np.ndarray]):
+    """(world direction, camera direction) pairs one photo's lines give, for the sets of known direction.
+
+    A set with a vanishing point gives its direction; a set with one line only gives its direction as the
+    meet of that line's plane with the plane orthogonal to another known direction (the horizon: with K known
+    and a direction known, one line of a direction orthogonal to it fixes its vanishing point).
+    """
+    pairs = [(world[o.shape.id], _camera_direction(o, K)) for o in obs if o.shape.id in world and o.vp is not None]
+    for o in obs:
+        if o.shape.id not in world or o.vp is not None:
+            continue
+        d = world[o.shape.id]
+        partner = next(((w, c) for w, c in pairs if abs(w @ d) < PARALLEL_SINE), None)
+        if partner is None:
+            continue
+        c = np.cross(_plane_normal(o.fits[0], K), partner[1])
+        if np.linalg.norm(c) < PARALLEL_SINE:
+            continue
+        c /= np.linalg.norm(c)
+        pairs.append((d, c * direction_sign(K @ c, o.fits[0])))
+    return pairs
+
+
+def _free_direction(sid: str, obs: list[LineObservation], K: dict, R_photo: dict) -> np.ndarray | None:
+    """A set's world direction from every marked line of it in the placed photos: orthogonal to all their planes."""
+    mine = [o for o in obs if o.shape.id == sid and o.photo.id in R_photo]
+    normals = [R_photo[o.photo.id].T @ _plane_normal(f, K[o.photo.camera]) for o in mine for f in o.fits]
+    if len(normals) < 2:
+        return None
+    _, s, Vt = np.linalg.svd(np.array(normals))
+    if s[1] < PARALLEL_SINE * s[0]:
+        return None
+    d = Vt[-1]
+    o = mine[0]
+    return d * direction_sign(K[o.photo.camera] @ R_photo[o.photo.id] @ d, o.fits[0])
+
+
+def edge_direction(model, x_form: np.ndarray, R_shape: np.ndarray, edge: str) -> np.ndarray:
+    """The world direction of a shape's edge (unit), from its model's corners."""
+    i, j = EDGE_CORNERS[model.kind][edge]
+    P = model.points(x_form)
+    d = R_shape @ (P[j] - P[i])
+    return d / np.linalg.norm(d)
+
+
+def place_lines(problem, K: dict, placement) -> None:
+    """Rotations of the photos that only lines place, and the world directions of every lines set.
+
+    Fills ``placement.R_photo`` / ``t_photo`` (camera centre at the world origin: lines measure no position)
+    and ``placement.line_directions``; raises UnderdeterminedError naming the lines to add where a photo's
+    rotation or a set's direction is not fixed.
+    """
+    obs_all = problem.line_observations
+    for g in problem.groups:
+        gobs = [o for o in obs_all if o.shape in g.lines]
+        if not gobs:
+            continue
+        world: dict[str, np.ndarray] = {}
+        axis_sets = [s for s in g.lines if isinstance(s.direction, str)]
+        if g.shapes:
+            for s in axis_sets:
+                world[s.id] = AXIS_VECTORS[s.direction]
+        else:
+            if not axis_sets:
+                raise UnderdeterminedError(
+                    f"lines sets {', '.join(repr(s.id) for s in g.lines)}: none has a direction \"x\", \"y\" or "
+                    "\"z\", so nothing fixes the world's axes: give a set its axis, or mark a box or trapezium")
+            if not _fix_lines_frame(g, gobs, K, placement, world, axis_sets):
+                return _refuse_rotation(g.photos[0], gobs, K)
+        _grow(g, gobs, K, placement, world)
+
+
+def _fix_lines_frame(g, gobs, K, placement, world, axis_sets) -> bool:
+    """The axes of a group of lines sets only: its first photo's lines of two or three axes (signs: the rule)."""
+    trial = {s.id: AXIS_VECTORS[s.direction] for s in axis_sets}
+    p = g.photos[0]
+    mine = [o for o in gobs if o.photo.id == p.id]
+    pairs = _known_pairs(mine, K[p.camera], trial)
+    R = _rotation_from_pairs([w for w, _ in pairs], [c for _, c in pairs]) if pairs else None
+    if R is None:
+        return False
+    placement.R_photo[p.id], placement.t_photo[p.id] = R, np.zeros(3)
+    world.update(trial)
+    return True
+
+
+def _grow(g, gobs, K, placement, world) -> None:
+    R_photo = placement.R_photo
+    for s in g.lines:
+        if isinstance(s.direction, dict) and s.direction["shape"] in placement.R_shape:
+            sid = s.direction["shape"]
+            world[s.id] = edge_direction(placement.models[sid], placement.x_shape[sid], placement.R_shape[sid],
+                                         s.direction["edge"])
+    pending = [p for p in g.photos if p.id not in R_photo]
+    progress = True
+    while progress:
+        progress = False
+        for s in g.lines:
+            if s.direction is None and s.id not in world:
+                d = _free_direction(s.id, gobs, K, R_photo)
+                if d is not None:
+                    world[s.id], progress = d, True
+        for p in list(pending):
+            mine = [o for o in gobs if o.photo.id == p.id]
+            pairs = _known_pairs(mine, K[p.camera], world)
+            R = _rotation_from_pairs([w for w, _ in pairs], [c for _, c in pairs]) if pairs else None
+            if R is not None:
+                R_photo[p.id], placement.t_photo[p.id] = R, np.zeros(3)
+                pending.remove(p)
+                progress = True
+    line_only = {o.photo.id for o in gobs} - {o.photo.id for o in getattr(g, "observations", [])}
+    for p in pending:
+        if p.id in line_only:
+            _refuse_rotation(p, gobs, K)
+    for s in g.lines:
+        if s.id not in world and any(o.photo.id in R_photo for o in gobs if o.shape is s):
+            raise UnderdeterminedError(
+                f"shapes[{s.id!r}]: the direction of these lines is not fixed: mark a second line of it (or mark it "
+                "in another photo), or give its direction")
+        if s.id in world:
+            placement.line_directions[s.id] = world[s.id]
+
+
+def _refuse_rotation(photo, gobs, K) -> None:
+    mine = [o for o in gobs if o.photo.id == photo.id]
+    axes = sorted({o.shape.direction for o in mine if isinstance(o.shape.direction, str)})
+    single = [o for o in mine if o.vp is None]
+    if len(axes) >= 2 and single:
+        o = single[0]
+        raise UnderdeterminedError(
+            f"{o.where}: one line of direction {_name(o.shape)}, and photo {photo.id!r} has no other way to its "
+            f"rotation: mark a second line for direction {_name(o.shape)}")
+    have = f"only direction {axes[0]}" if axes else "no direction x, y or z"
+    raise UnderdeterminedError(
+        f"photo {photo.id!r}: its rotation is not fixed by its lines ({have}): mark lines of a second direction "
+        "(x, y or z), or mark a box or trapezium in it")
+
+
+def _name(shape: Lines) -> str:
+    return shape.direction if isinstance(shape.direction, str) else repr(shape.id)
+
+
+def refusal_for_body(body, observations: list[LineObservation], why: str) -> str:
+    """What a body calibrated by lines alone lacks, in words: which lines or priors to add."""
+    by_photo: dict[str, list[LineObservation]] = {}
+    for o in observations:
+        by_photo.setdefault(o.photo.id, []).append(o)
+    best = max(by_photo.values(), key=lambda obs: len({o.shape.direction for o in obs if o.vp is not None
+                                                       and isinstance(o.shape.direction, str)}))
+    with_vp = sorted({o.shape.direction for o in best if o.vp is not None and isinstance(o.shape.direction, str)})
+    single = [o for o in best if o.vp is None and isinstance(o.shape.direction, str)
+              and o.shape.direction not in with_vp]
+    pp = " or set principal_point \"center\"" if body.principal_point is None else ""
+    focal = " or give focal_px" if body.focal_px is None else ""
+    if len(with_vp) + len(single) < 2:
+        return "mark lines of a second direction (x, y or z)" + focal
+    if single:
+        o = single[0]
+        return f"mark a second line for direction {o.shape.direction} ({o.where} has one){focal}"
+    if len(with_vp) < 3 and body.principal_point is None:
+        return f"mark a third direction{pp}"
+    return f"mark another direction, or give focal_px ({why})"
+
+
+# --------------------------------------------------------------------------- bundle terms
+
+
+class LineTerms:
+    """The lines' residuals (one per marked point) and their Jacobian, for a `Bundle`.
+
+    Parameters: one phi per marked line (in the photo's block, after its pose), two per set of free
+    direction (a tangent-plane step d = d0 + B theta: lines ignore d's length, so no normalisation is
+    needed); sets along x, y, z have none (the group's axes) and sets along an edge use that shape's pose
+    and form. Everything else (intrinsics, photo rotations) is the bundle's own.
+    """
+
+    def __init__(self, bundle, observations: list[LineObservation], directions: dict[str, np.ndarray]):
+        L = bundle.layout
+        self.bundle = bundle
+        self.observations = observations
+        self.sets = []  # (id, kind, data) with kind "fixed" (d), "free" (d0, B, column) or "edge" (shape, i, j)
+        set_index = {}
+        for o in observations:
+            s = o.shape
+            if s.id in set_index:
+                continue
+            set_index[s.id] = len(self.sets)
+            d = directions[s.id]
+            if isinstance(s.direction, dict):
+                sid = s.direction["shape"]
+                i, j = EDGE_CORNERS[bundle.models[sid].kind][s.direction["edge"]]
+                self.sets.append((s.id, "edge", (sid, i, j)))
+            elif s.direction is None:
+                B = np.linalg.svd(d[None, :])[2][1:].T  # 3 x 2, orthonormal, orthogonal to d
+                self.sets.append((s.id, "free", (d, B, L.offsets[("direction", s.id)])))
+            else:
+                self.sets.append((s.id, "fixed", d))
+        self.set_index = set_index
+        # per line
+        c, n, lb, lp, ls, lcol = [], [], [], [], [], []
+        # per point
+        m, owner = [], []
+        self.slices = []
+        row = 0
+        for o in observations:
+            col0 = L.offsets[("line", (o.photo.id, o.shape.id))]
+            first = len(c)
+            for k, f in enumerate(o.fits):
+                c.append(f.centroid)
+                n.append(f.normal)
+                lb.append(bundle.body_index[o.photo.camera])
+                lp.append(bundle.photo_index[o.photo.id])
+                ls.append(set_index[o.shape.id])
+                lcol.append(col0 + k)
+            m.append(o.uv)
+            owner.append(first + o.line_of_point)
+            self.slices.append(slice(row, row + len(o.uv)))
+            row += len(o.uv)
+        self.c, self.n = np.array(c).reshape(-1, 2), np.array(n).reshape(-1, 2)
+        self.l_body, self.l_photo, self.l_set = np.array(lb, int), np.array(lp, int), np.array(ls, int)
+        self.l_col = np.array(lcol, int)
+        self.m = homogeneous(np.vstack(m)) if m else np.zeros((0, 3))
+        self.owner = np.concatenate(owner) if owner else np.zeros(0, int)
+        self.n_points = len(self.m)
+
+    # the model
+    def directions(self, x) -> np.ndarray:
+        """World directions of the sets (not normalised: lines ignore the length)."""
+        b = self.bundle
+        D = np.zeros((len(self.sets), 3))
+        for k, (_, kind, data) in enumerate(self.sets):
+            if kind == "fixed":
+                D[k] = data
+            elif kind == "free":
+                d0, B, col = data
+                D[k] = d0 + B @ x[col : col + 2]
+            else:
+                sid, i, j = data
+                _, Rs, _ = b.shape_poses(x)
+                P = b.models[sid].points(b.form(x, sid))
+                D[k] = Rs[b.shape_index[sid]] @ (P[j] - P[i])
+        return D
+
+    def _lines(self, x):
+        b = self.bundle
+        intr = b.intrinsics(x)
+        rho, Rp, _ = b.photo_poses(x)
+        K = np.zeros((len(intr), 3, 3))
+        K[:, 0, 0], K[:, 1, 1], K[:, 0, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = (
+            intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3], intr[:, 4], 1.0)
+        D = self.directions(x)
+        w = np.einsum("lij,lj->li", Rp[self.l_photo], D[self.l_set])  # camera-frame directions
+        Kl = K[self.l_body]
+        v = np.einsum("lij,lj->li", Kl, w)  # vanishing points
+        phi = x[self.l_col]
+        p = homogeneous(self.c + phi[:, None] * self.n)
+        line = np.cross(v, p)
+        sign = np.sign(np.einsum("li,li->l", line[:, :2], self.n))
+        sign[sign == 0] = 1.0
+        return intr, rho, Rp, D, w, Kl, v, p, line, sign
+
+    def image_lines(self, x) -> np.ndarray:
+        """Each marked line's model line, homogeneous pixels with (a, b) the unit normal along the fit's."""
+        *_, line, sign = self._lines(x)
+        return line * (sign / np.linalg.norm(line[:, :2], axis=1))[:, None]
+
+    def vanishing_points(self, x) -> np.ndarray:
+        """Per marked line (homogeneous pixels) the vanishing point of its set in its photo."""
+        return self._lines(x)[6]
+
+    def residuals(self, x) -> np.ndarray:
+        """Signed distances (pixels) of the points to their lines."""
+        lines = self.image_lines(x)
+        return np.einsum("pi,pi->p", self.m, lines[self.owner])
+
+    def jacobian_blocks(self, x, row0: int):
+        """(values, rows, cols) of the non-zero entries, rows from row0."""
+        b, L = self.bundle, self.bundle.layout
+        intr, rho, Rp, D, w, Kl, v, p, line, sign = self._lines(x)
+        o = self.owner
+        h = np.linalg.norm(line[:, :2], axis=1)
+        lp, hp, sp = line[o], h[o], sign[o]
+        dist = np.einsum("pi,pi->p", self.m, lp)
+        dr_dl = sp[:, None] * (self.m / hp[:, None]
+                               - (dist / hp**3)[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
+        dl_dv = -skew(p)[o]  # l = v x p
+        dr_dv = np.einsum("pi,pij->pj", dr_dl, dl_dv)
+        vals, cols = [], []
+        # intrinsics: v = K w
+        wl = w[o]
+        maxb = max((len(bl.free) for bl in L.bodies), default=0)
+        Vb, Cb = np.zeros((len(o), maxb)), -np.ones((len(o), maxb), int)
+        for i, bl in enumerate(L.bodies):
+            sel = self.l_body[o] == i
+            off = L.offsets[("body", bl.id)]
+            for j, name in enumerate(bl.free):
+                dv = np.zeros((sel.sum(), 3))
+                if name == "f":
+                    dv[:, 0] = wl[sel, 0]
+                    if "fv" not in bl.free:
+                        dv[:, 1] = bl.aspect * wl[sel, 1]
+                elif name == "fv":
+                    dv[:, 1] = wl[sel, 1]
+                elif name == "s":
+                    dv[:, 0] = wl[sel, 1]
+                elif name == "u0":
+                    dv[:, 0] = wl[sel, 2]
+                else:
+                    dv[:, 1] = wl[sel, 2]
+                Vb[sel, j] = bl.S * np.einsum("pi,pi->p", dr_dv[sel], dv)
+                Cb[sel, j] = off + j
+        vals.append(Vb)
+        cols.append(Cb)
+        # photo rotation: d(R d)/d rho = -[R d]x J_l(rho)
+        dr_dw = np.einsum("pi,pij->pj", dr_dv, Kl[o])
+        Jl = left_jacobian(rho)[self.l_photo[o]]
+        vals.append(np.einsum("pi,pij->pj", dr_dw, -skew(wl) @ Jl))
+        photo_off = np.array([L.offsets[("photo", pid)] for pid in L.photos], int)
+        cols.append(photo_off[self.l_photo[o]][:, None] + np.arange(3))
+        # phi: l = [v]x p, dp/dphi = (n, 0)
+        dl_dphi = np.einsum("pij,pj->pi", skew(v)[o], np.column_stack([self.n[o], np.zeros(len(o))]))
+        vals.append(np.einsum("pi,pi->p", dr_dl, dl_dphi)[:, None])
+        cols.append(self.l_col[o][:, None])
+        # direction
+        dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[self.l_photo[o]])
+        maxd = 2
+        for _, kind, data in self.sets:
+            if kind == "edge":
+                maxd = max(maxd, 3 + len(b.models[data[0]].free))
+        Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
+        pset = self.l_set[o]
+        for k, (_, kind, data) in enumerate(self.sets):
+            sel = pset == k
+            if kind == "fixed" or not sel.any():
+                continue
+            if kind == "free":
+                _, B, col = data
+                Vd[sel, :2] = dr_dD[sel] @ B
+                Cd[sel, :2] = col + np.arange(2)
+                continue
+            sid, i, j = data
+            si = b.shape_index[sid]
+            delta, Rs, _ = b.shape_poses(x)
+            xf = b.form(x, sid)
+            nf = len(xf)
+            if sid not in L.fixed_pose:
+                dD = -skew(D[k]) @ left_jacobian(delta[si])
+                Vd[sel, :3] = dr_dD[sel] @ dD
+                Cd[sel, :3] = L.offsets[("pose", sid)] + np.arange(3)
+            if nf:
+                Jm = b.models[sid].jacobian(xf)
+                dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
+                Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
+                Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
+        vals.append(Vd)
+        cols.append(Cd)
+        V = np.concatenate(vals, axis=1)
+        C = np.concatenate(cols, axis=1)
+        rows = np.broadcast_to((row0 + np.arange(len(o)))[:, None], V.shape)
+        keep = C >= 0
+        return V[keep], rows[keep], C[keep]
+
+    # the result
+    def results(self, x, group_of: dict[str, int]) -> dict:
+        """A `LinesResult` per set: direction, vanishing points, residuals (std: `direction_std`)."""
+        b = self.bundle
+        D = self.directions(x)
+        lines = self.image_lines(x)
+        vps = self.vanishing_points(x)
+        dist = self.residuals(x)
+        out = {}
+        for k, (sid, _, _) in enumerate(self.sets):
+            shape = b.problem.project.shape(sid)
+            out[sid] = LinesResult(direction=D[k] / np.linalg.norm(D[k]), axis=shape.direction, group=group_of.get(sid, 0))
+        line0 = 0
+        for o, sl in zip(self.observations, self.slices):
+            r = out[o.shape.id]
+            nl = len(o.fits)
+            own = self.owner[sl] - line0
+            v = vps[line0]
+            S = max(o.photo.size)
+            if abs(v[2]) * 1e9 <= S * np.linalg.norm(v[:2]):  # a point further than a billion photo widths
+                r.vanishing_points[o.photo.id] = None
+                r.image_directions[o.photo.id] = v[:2] / np.linalg.norm(v[:2])
+            else:
+                r.vanishing_points[o.photo.id] = v[:2] / v[2]
+            normals = lines[line0 : line0 + nl, :2]
+            r.line_normals[o.photo.id] = normals
+            r.distances_px[o.photo.id] = [dist[sl][own == i] for i in range(nl)]
+            r.residuals_px[o.photo.id] = {lab: -d * normals[i] for lab, d, i in zip(o.labels, dist[sl], own)}
+            line0 += nl
+        for r in out.values():
+            d = np.concatenate([np.concatenate(v) for v in r.distances_px.values()])
+            r.rms_px = float(np.sqrt(np.mean(d**2))) if len(d) else 0.0
+        return out
+
+    def direction_std(self, x, cov, sigma: float, results: dict) -> None:
+        """Per-axis std of each set's unit direction: 0 for an axis, from the covariance for the others."""
+        b, L = self.bundle, self.bundle.layout
+        D = self.directions(x)
+        for k, (sid, kind, data) in enumerate(self.sets):
+            r = results[sid]
+            if kind == "fixed":
+                r.direction_std = np.zeros(3)
+                continue
+            d = D[k]
+            P = (np.eye(3) - np.outer(d, d) / (d @ d)) / np.linalg.norm(d)  # d(d / |d|) / dd
+            if kind == "free":
+                _, B, col = data
+                G, idx = P @ B, col + np.arange(2)
+            else:
+                shape_id, i, j = data
+                si = b.shape_index[shape_id]
+                delta, Rs, _ = b.shape_poses(x)
+                xf = b.form(x, shape_id)
+                blocks, idx = [], []
+                if shape_id not in L.fixed_pose:
+                    blocks.append(-skew(d) @ left_jacobian(delta[si]))
+                    idx.append(L.offsets[("pose", shape_id)] + np.arange(3))
+                if len(xf):
+                    Jm = b.models[shape_id].jacobian(xf)
+                    blocks.append(Rs[si] @ (Jm[j] - Jm[i]))
+                    idx.append(L.offsets[("form", shape_id)] + np.arange(len(xf)))
+                if not blocks:
+                    r.direction_std = np.zeros(3)
+                    continue
+                G, idx = P @ np.hstack(blocks), np.concatenate(idx)
+            C = cov.block(idx)
+            r.direction_std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
+
+
+@dataclass
+class LinesResult:
+    """A lines set after a solve. File form: `result.lines_to_dict`."""
+
+    direction: np.ndarray  # unit world direction (its sign: the marks' rule)
+    axis: object = None  # the project's direction: "x" | "y" | "z" | {"shape", "edge"} | None
+    direction_std: np.ndarray | None = None  # per-axis std of the unit direction (0: an axis of the frame)
+    vanishing_points: dict = field(default_factory=dict)  # photo -> (u, v) pixels, or None at infinity
+    image_directions: dict = field(default_factory=dict)  # photo -> unit image direction, where at infinity
+    line_normals: dict = field(default_factory=dict)  # photo -> n_lines x 2: each model line's unit normal
+    distances_px: dict = field(default_factory=dict)  # photo -> per line, the points' signed distances
+    residuals_px: dict = field(default_factory=dict)  # photo -> label "i.j" -> mark-to-line 2-vector
+    rms_px: float = 0.0
+    group: int = 0
