@@ -155,6 +155,8 @@ def _rotation_from_pairs(world: list[np.ndarray], cam: list[np.ndarray]) -> np.n
     fit best win, fewest and latest turns first on a tie (so the marks' own signs stand where they can).
     """
     W, C = np.array(world), np.array(cam)
+    if len(W) < 2:
+        return None
     if np.linalg.svd(W, compute_uv=False)[1] < PARALLEL_SINE or np.linalg.svd(C, compute_uv=False)[1] < PARALLEL_SINE:
         return None
     k = len(world)

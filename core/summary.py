@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "headline", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["describe_sigma", "headline", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -75,6 +75,19 @@ def shape_line(sid: str, sh, units: str) -> str:
     return f"shape {sid} ({sh.kind}): " + "; ".join(items)
 
 
+def lines_line(sid: str, lr) -> str:
+    """'lines eaves (x): direction (1.000, 0.000, 0.000) (known axis), 3 lines in 2 photos, RMS 0.21 px'."""
+    d = "(" + ", ".join(f"{v:.3f}" for v in lr.direction) + ")"
+    if isinstance(lr.axis, str):
+        d += " (known axis)"
+    elif lr.direction_std is not None:
+        d += " ± (" + ", ".join(f"{v:.2g}" for v in lr.direction_std) + ")"
+    what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis else "own")
+    n = sum(len(v) for v in lr.distances_px.values())
+    return (f"lines {sid} ({what}): direction {d}, {_plural(n, 'line')} in {_plural(len(lr.distances_px), 'photo')}, "
+            f"RMS {lr.rms_px:.3g} px")
+
+
 def warning_lines(*warnings) -> list[str]:
     """'warning: ...' for each warning of the given lists, in order, each once, each on one line."""
     return [f"warning: {one_line(w)}" for w in dict.fromkeys(w for ws in warnings for w in ws)]
@@ -85,4 +98,5 @@ def summary_lines(result, units: str, warnings=()) -> list[str]:
     then the result's). The headline and :func:`describe_sigma` are separate: front ends place them."""
     return ([photo_line(pid, ph) for pid, ph in result.photos.items()]
             + [shape_line(sid, sh, units) for sid, sh in result.shapes.items()]
+            + [lines_line(sid, lr) for sid, lr in getattr(result, "lines", {}).items()]
             + warning_lines(warnings, result.warnings))

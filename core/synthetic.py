@@ -395,6 +395,8 @@ class Scene:
             if isinstance(ls.direction, str):
                 axes.setdefault(ls.direction, ls.d)
         names = [a for a in "xyz" if a in axes][:2]
+        if len(names) < 2:  # the lines fix no frame (the solver refuses): the scene's own axes
+            return np.eye(3)
         i, j = ("xyz".index(n) for n in names)
         cols = [None, None, None]
         cols[i], cols[j] = axes[names[0]], axes[names[1]]

@@ -75,7 +75,33 @@ def _trapezia(known_keys, priors, n_photos=3, isosceles=False):
     return syn.facade_scene(4, n_photos=n_photos, shapes=shapes, priors=priors)
 
 
+def _lines_on_two_boxes():
+    """Lines of x, of an angle-free frame box's edge c, and of a second (movable, tilted) box's edge b, in
+    three photos: every kind of direction a lines set has (an axis, an edge through form and pose, its own)."""
+    sc = syn.lines_scene(5, counts={"x": 3, "c": 2, None: 2}, box=True, n_photos=3, priors={"principal_point": None},
+                         K=syn.K_matrix(1000.0, u0=530, v0=370))
+    sc.shapes[0].known = {"angles_deg": {"ab": 90}}
+    a = math.radians(30.0)
+    R = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    box2 = sc.add_box("box2", (0.6, 0.4, 0.3), angles_deg=(80.0, 90.0, 90.0), R=R, origin=(0.9, 0.4, 0.0))
+    b = box2.points[2] - box2.points[0]  # corner 010 - 000: edge b
+    b /= np.linalg.norm(b)
+    rng = np.random.default_rng(3)
+    segs = []
+    while len(segs) < 2:
+        c = rng.uniform(-1.2, 1.2, 3) + [0, 0, 0.5]
+        if all(sc.segment_seen(p, c - 0.6 * b, c + 0.6 * b) for p in sc.photos):
+            segs.append((c - 0.6 * b, c + 0.6 * b))
+    sc.add_lines("edge_b2", {"shape": "box2", "edge": "b"}, segs)
+    return sc
+
+
 SCENES = {
+    "lines of three axes, principal point free, one photo": lambda: syn.lines_scene(
+        3, counts={"x": 3, "y": 3, "z": 3}, priors={"principal_point": None}, K=syn.K_matrix(1000.0, u0=530, v0=370)),
+    "lines of two axes and a direction of their own, aspect free, two photos": lambda: syn.lines_scene(
+        4, counts={"x": 3, "y": 3, None: 2}, n_photos=2, priors={"principal_point": "center", "aspect": None}),
+    "lines along edges of two boxes, three photos": _lines_on_two_boxes,
     "cuboid, principal point free, one photo": lambda: _cuboid({"principal_point": None}),
     "cuboid, focal known, principal point centre": lambda: _cuboid(
         {"principal_point": "center", "focal_px": 1126.4}),

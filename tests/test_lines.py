@@ -1,0 +1,278 @@
+"""Lines sets (kind "lines", issue 12): exact recovery, honest uncertainty, refusals, the file forms.
+
+Scenes come from `synthetic.lines_scene`: known 3D lines along the world axes (and a direction of their
+own, and a box's edges) projected through known cameras, 2 to 5 points along each segment. Without noise
+every quantity is recovered to round-off (1e-6 asserted); with 0.5 px of noise the errors, divided by the
+reported standard deviations, have an RMS near 1 (a chi-square band, as tests/test_statistics.py does for
+corners).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from trapeze import cli, core
+from trapeze.core import synthetic as syn
+from trapeze.core.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
+from trapeze.core.solver import solve_full
+
+SIZE = (1024, 768)
+K_OFF_CENTRE = syn.K_matrix(1000.0, u0=530.0, v0=370.0)
+
+EXACT = {
+    "one direction, focal and principal point known, one line of a second": dict(
+        counts={"z": 3, "x": 1}, priors={"principal_point": "center", "focal_px": 1000.0}),
+    "two directions, principal point centre": dict(counts={"x": 3, "y": 2}, priors={"principal_point": "center"}),
+    "three directions, principal point free": dict(counts={"x": 3, "y": 3, "z": 3}, K=K_OFF_CENTRE,
+                                                   priors={"principal_point": None}),
+    "lines and a box in one photo": dict(counts={"x": 3, "y": 2, "c": 2}, box=True, K=K_OFF_CENTRE,
+                                         priors={"principal_point": None}),
+    "lines across three photos of one body, a direction of its own": dict(
+        counts={"x": 3, "y": 3, "z": 2, None: 3}, n_photos=3, K=K_OFF_CENTRE, priors={"principal_point": None}),
+}
+
+
+@pytest.mark.parametrize("name", list(EXACT))
+def test_noise_free_lines_give_every_quantity_to_round_off(name):
+    sc = syn.lines_scene(3, **EXACT[name])
+    project, truth = sc.project(noise_px=0.0)
+    result = core.solve(project)
+    assert result.rms_px < 1e-6
+    for pid, ph in result.photos.items():
+        assert np.abs(ph.K - truth.K[pid]).max() < 1e-6 * truth.K[pid][0, 0], pid
+        assert np.abs(ph.R - truth.R[pid]).max() < 1e-6, pid
+    for sid, lr in result.lines.items():
+        assert np.abs(lr.direction - truth.directions[sid]).max() < 1e-6, sid
+        assert set(lr.vanishing_points) == {pid for pid in project.shape(sid).marks}
+    for sid, corners in truth.corners.items():  # the box of the mixed scene
+        got = np.array([result.shapes[sid].corners[lab] for lab in core.BOX_LABELS])
+        assert np.abs(got - corners).max() < 1e-6
+
+
+def test_a_lines_only_group_is_at_the_first_photos_centre_with_the_sets_as_axes():
+    sc = syn.lines_scene(5, counts={"x": 3, "y": 3}, n_photos=2, priors={"principal_point": "center"})
+    project, truth = sc.project()
+    result = core.solve(project)
+    for pid in ("p0", "p1"):
+        assert np.allclose(result.photos[pid].position, 0.0)  # lines measure no position
+        assert result.photos[pid].position_std is None
+    assert np.allclose(result.lines["lines_x"].direction, [1, 0, 0]) and np.allclose(result.photos["p0"].t, 0)
+    # the third axis by the right-hand rule: the camera's rotation is a rotation, equal to the truth
+    assert np.abs(result.photos["p1"].R - truth.R["p1"]).max() < 1e-6
+
+
+def test_the_vanishing_points_are_where_the_true_camera_sends_the_directions():
+    sc = syn.lines_scene(3, **EXACT["three directions, principal point free"])
+    project, truth = sc.project()
+    result = core.solve(project)
+    for axis, d in zip("xyz", np.eye(3)):
+        v = truth.K["p0"] @ truth.R["p0"] @ d
+        assert np.allclose(result.lines[f"lines_{axis}"].vanishing_points["p0"], v[:2] / v[2], atol=1e-6)
+
+
+def test_residuals_are_perpendicular_distances_to_the_model_lines():
+    """With noise, a point's residual vector (mark -> line) has the length of its signed distance and lands on
+    the image line of its 3D line; the result keeps them under the labels i.j of the marks."""
+    sc = syn.lines_scene(4, counts={"x": 3, "y": 3, "z": 3}, K=K_OFF_CENTRE, priors={"principal_point": None})
+    project, _ = sc.project(noise_px=0.5, rng=3)
+    sol = solve_full(project)
+    lr = sol.result.lines["lines_y"]
+    labels, uv = project.shape("lines_y").marked_points("p0")
+    assert list(lr.residuals_px["p0"]) == labels
+    vp = np.append(lr.vanishing_points["p0"], 1.0)
+    for lab, m in zip(labels, uv):
+        i, _ = (int(k) - 1 for k in lab.split("."))
+        foot = m + lr.residuals_px["p0"][lab]
+        n = lr.line_normals["p0"][i]
+        # the foot lies on the line through the vanishing point with normal n
+        assert abs(n @ (foot - vp[:2])) < 1e-6
+        assert np.isclose(np.linalg.norm(lr.residuals_px["p0"][lab]), abs(lr.distances_px["p0"][i][int(lab[-1]) - 1]))
+    assert 0.2 < sol.result.rms_px < 0.8
+
+
+# --------------------------------------------------------------------------- noise: honest std
+
+
+def _z_scores(counts, priors, n_trials, seed, K=None, sigma_known=True):
+    z, errors = [], []
+    for trial in range(n_trials):
+        sc = syn.lines_scene(seed + trial, counts=counts, priors=priors, K=K)
+        exact, truth = sc.project()
+        project, _ = sc.project(noise_px=0.5, rng=1000 + trial)
+        result = core.solve(project, sigma_px=0.5 if sigma_known else None)
+        ph = result.photos["p0"]
+        err = ph.K[0, 0] - truth.K["p0"][0, 0]
+        errors.append(err)
+        z.append(err / ph.std["fu"])
+    return np.array(z), np.array(errors)
+
+
+def _band(n, model=0.05, p=0.0027):
+    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
+            + model)
+
+
+@pytest.mark.parametrize("counts, priors, K, sigma_known", [
+    ({"x": 4, "y": 4, "z": 4}, {"principal_point": None}, K_OFF_CENTRE, True),
+    ({"x": 4, "y": 3}, {"principal_point": "center"}, None, False),
+], ids=["three directions, sigma given", "two directions, sigma estimated"])
+def test_with_half_a_pixel_of_noise_the_focal_std_is_honest(counts, priors, K, sigma_known):
+    n = 120
+    z, errors = _z_scores(counts, priors, n, 100, K=K, sigma_known=sigma_known)
+    rms_z = float(np.sqrt(np.mean(z**2)))
+    lo, hi = _band(n)
+    print(f"RMS z {rms_z:.3f} (band {lo:.3f}-{hi:.3f}), RMS focal error {np.sqrt(np.mean(errors**2)):.2f} px")
+    assert lo <= rms_z <= hi
+    assert np.abs(z).max() < 5.0  # errors bounded by a few std
+
+
+# --------------------------------------------------------------------------- the file forms
+
+
+def test_a_lines_project_round_trips_through_its_file():
+    sc = syn.lines_scene(3, **EXACT["lines and a box in one photo"])
+    project, _ = sc.project(noise_px=0.3, rng=2)
+    doc = core.project_to_dict(project)
+    lines = next(s for s in doc["shapes"] if s["id"] == "edge_c")
+    assert lines["direction"] == {"shape": "box", "edge": "c"}
+    assert isinstance(lines["marks"]["p0"][0][0], list)  # [[[u, v], ...], ...]: lines of points
+    again = core.parse_project(json.loads(json.dumps(doc)))
+    for s in project.shapes:
+        if s.kind == "lines":
+            t = again.shape(s.id)
+            assert t.direction == s.direction
+            assert all(np.array_equal(a, b) for a, b in zip(t.marks["p0"], s.marks["p0"]))
+    assert core.solve(again).rms_px == pytest.approx(core.solve(project).rms_px, rel=1e-9)
+
+
+def test_the_result_file_keeps_directions_vanishing_points_and_signed_distances():
+    sc = syn.lines_scene(4, counts={"x": 3, "y": 3, None: 2}, n_photos=2, priors={"principal_point": "center"})
+    project, _ = sc.project(noise_px=0.5, rng=5)
+    result = core.solve(project)
+    d = json.loads(core.result_to_json(result))
+    free = d["lines"]["free"]
+    assert len(free["direction_std"]) == 3 and max(free["direction_std"]) > 0
+    assert d["lines"]["lines_x"]["direction_std"] == [0.0, 0.0, 0.0]
+    assert [len(x) for x in free["residuals_px"]["p1"]] == [len(line) for line in project.shape("free").marks["p1"]]
+    back = core.result_from_dict(d)
+    for sid, lr in result.lines.items():
+        assert np.allclose(back.lines[sid].direction, lr.direction)
+        for pid, res in lr.residuals_px.items():
+            assert set(back.lines[sid].residuals_px[pid]) == set(res)
+            for lab, r in res.items():
+                assert np.allclose(back.lines[sid].residuals_px[pid][lab], r, atol=1e-12)
+    text = "\n".join(core.summary.summary_lines(result, "m"))
+    assert "lines free" in text and "lines lines_x" in text
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def _doc(counts=None, **kw):
+    sc = syn.lines_scene(3, counts=counts or {"x": 3, "y": 2}, priors={"principal_point": "center"}, **kw)
+    return json.loads(json.dumps(core.project_to_dict(sc.project()[0])))
+
+
+def _set(doc, sid):
+    return next(s for s in doc["shapes"] if s["id"] == sid)
+
+
+def test_a_line_of_one_point_is_refused_naming_it():
+    doc = _doc()
+    _set(doc, "lines_y")["marks"]["p0"][1] = _set(doc, "lines_y")["marks"]["p0"][1][:1]
+    with pytest.raises(ProjectFormatError, match=r"shapes\['lines_y'\]\.marks\['p0'\]\[1\]: expected a line of two or more"):
+        core.parse_project(doc)
+
+
+def test_coincident_points_on_a_line_are_refused():
+    doc = _doc()
+    line = _set(doc, "lines_x")["marks"]["p0"][0]
+    line[1] = [line[0][0] + 0.3, line[0][1]]
+    with pytest.raises(DegenerateInputError, match=r"points 1\.1 and 1\.2 are at the same point"):
+        core.parse_project(doc)
+
+
+def test_a_direction_naming_a_missing_shape_or_edge_is_refused():
+    doc = _doc()
+    _set(doc, "lines_x")["direction"] = {"shape": "roof", "edge": "a"}
+    with pytest.raises(ProjectFormatError, match=r"direction\.shape: names 'roof', which is no shape"):
+        core.parse_project(doc)
+    doc = _doc(box=True, counts={"x": 2, "c": 2})
+    _set(doc, "edge_c")["direction"]["edge"] = "X1X2"
+    with pytest.raises(ProjectFormatError, match=r"not an edge of parallelepiped 'box'"):
+        core.parse_project(doc)
+    doc = _doc()
+    _set(doc, "lines_x")["direction"] = "w"
+    with pytest.raises(ProjectFormatError, match=r'direction: is "w"'):
+        core.parse_project(doc)
+
+
+def test_one_line_where_two_are_needed_names_the_line_to_add():
+    doc = _doc(counts={"x": 3, "y": 1})  # principal point centre, focal free: y needs its vanishing point
+    with pytest.raises(UnderdeterminedError, match=r"mark a second line for direction y"):
+        core.solve(core.parse_project(doc))
+
+
+def test_two_directions_with_the_principal_point_free_ask_for_a_third_or_the_centre():
+    sc = syn.lines_scene(3, counts={"x": 3, "y": 3}, priors={"principal_point": None})
+    with pytest.raises(UnderdeterminedError, match=r'mark a third direction or set principal_point "center"'):
+        core.solve(sc.project()[0])
+
+
+def test_one_direction_only_asks_for_a_second():
+    sc = syn.lines_scene(3, counts={"z": 3}, priors={"principal_point": "center", "focal_px": 1000.0})
+    with pytest.raises(UnderdeterminedError, match=r"mark lines of a second direction"):
+        core.solve(sc.project()[0])
+
+
+BAD = {
+    "one line where two are needed": (lambda d: _set(d, "lines_y")["marks"]["p0"].__delitem__(slice(1, None)),
+                                      "mark a second line for direction y"),
+    "coincident points": (lambda d: _set(d, "lines_x")["marks"]["p0"][0].__setitem__(
+        1, list(_set(d, "lines_x")["marks"]["p0"][0][0])), "are at the same point"),
+    "a direction naming a missing shape": (lambda d: _set(d, "lines_x").__setitem__(
+        "direction", {"shape": "roof", "edge": "a"}), "which is no shape"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_the_command_line_refuses_bad_lines_in_one_line_and_writes_nothing(case, tmp_path, capsys):
+    doc = _doc()
+    BAD[case][0](doc)
+    path = tmp_path / "lines.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "lines.result.json"
+    code = cli.main(["solve", str(path), "-o", str(out)])
+    stdout, err = capsys.readouterr()
+    assert code == 2 and stdout == ""
+    assert len(err.strip().splitlines()) == 1 and BAD[case][1] in err, err
+    assert not out.exists() and sorted(os.listdir(tmp_path)) == ["lines.json"]
+
+
+def test_the_command_line_solves_a_lines_project(tmp_path, capsys):
+    path = tmp_path / "lines.json"
+    path.write_text(json.dumps(_doc()))
+    out = tmp_path / "lines.result.json"
+    assert cli.main(["solve", str(path), "-o", str(out)]) == 0
+    result = core.load_result(str(out))
+    assert result.photos["p0"].K[0, 0] == pytest.approx(1000.0, rel=1e-6)
+    assert set(result.lines) == {"lines_x", "lines_y"}
+    capsys.readouterr()
+
+
+def test_a_warm_re_solve_of_lines_gives_the_same_answer():
+    sc = syn.lines_scene(3, counts={"x": 4, "y": 3, "z": 3}, K=K_OFF_CENTRE, priors={"principal_point": None})
+    project, _ = sc.project(noise_px=0.5, rng=8)
+    cold = core.solve(project)
+    moved = copy.deepcopy(project)
+    moved.shape("lines_x").marks["p0"][0][0] += [0.4, -0.3]
+    warm = core.solve(moved, warm_start=cold)
+    again = core.solve(moved)
+    assert warm.photos["p0"].K == pytest.approx(again.photos["p0"].K, rel=1e-7, abs=1e-6)
