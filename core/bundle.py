@@ -212,12 +212,16 @@ class Bundle:
         C[has] = x[o[has] + 3 + np.arange(3)]
         return rho, rotvec_to_matrix(rho) @ self.R0_photo, C
 
-    def photo_block(self, pid: str) -> np.ndarray:
-        """The columns of a photo's own parameters: its pose and its lines (no other photo shares their rows)."""
+    def eliminable_blocks(self) -> list[np.ndarray]:
+        """Column blocks no residual couples to each other (for the covariance's Schur complement).
+
+        A photo's pose is one (photos share no rows); where lines are marked in the photo, its pose couples
+        to each of their parameters, so the pose stays with the rest and each line's phi is a block alone.
+        """
         L = self.layout
-        o = L.offsets[("photo", pid)]
-        n = L.photo_size[pid] + sum(len(lo.fits) for lo in self.line_observations if lo.photo.id == pid)
-        return o + np.arange(n)
+        lined = {o.photo.id for o in self.line_observations}
+        blocks = [L.offsets[("photo", pid)] + np.arange(L.photo_size[pid]) for pid in L.photos if pid not in lined]
+        return blocks + [np.array([c]) for c in self.lines.l_col]
 
     def photo_translations(self, x) -> np.ndarray:
         _, R, C = self.photo_poses(x)

@@ -55,14 +55,19 @@ class FittedLine:
     normal: np.ndarray  # 2, unit: the marked direction (first -> last point) turned by +90 degrees
 
 
-def fit_line(points: np.ndarray) -> FittedLine:
-    """Total least squares: the line through the centroid along the points' principal direction."""
-    c = points.mean(axis=0)
-    n = np.linalg.svd(points - c)[2][-1]
-    d = points[-1] - points[0]
-    if n @ np.array([-d[1], d[0]]) < 0:
-        n = -n
-    return FittedLine(points=points, centroid=c, normal=n)
+def fit_lines(lines: list[np.ndarray]) -> list[FittedLine]:
+    """Total least squares, all lines at once: each through its centroid along its points' principal direction."""
+    counts = np.array([len(p) for p in lines])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pts = np.vstack(lines)
+    c = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
+    d = pts - np.repeat(c, counts, axis=0)
+    scatter = np.add.reduceat((d[:, :, None] * d[:, None, :]).reshape(-1, 4), starts, axis=0).reshape(-1, 2, 2)
+    normals = np.linalg.eigh(scatter)[1][:, :, 0]  # the smallest eigenvalue's vector: across the line
+    marked = np.array([p[-1] - p[0] for p in lines])
+    flip = np.einsum("li,li->l", normals, np.column_stack([-marked[:, 1], marked[:, 0]])) < 0
+    normals[flip] *= -1
+    return [FittedLine(points=p, centroid=c[i], normal=normals[i]) for i, p in enumerate(lines)]
 
 
 def homogeneous_line(fit: FittedLine, N: np.ndarray | None = None) -> np.ndarray:
@@ -89,8 +94,9 @@ def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
     """The least-squares common point of >= 2 lines (normalised coordinates), signed by the rule; None for one."""
     if len(fits) < 2:
         return None
-    L = np.array([homogeneous_line(f, N) for f in fits])
-    v = np.linalg.svd(L)[2][-1]
+    L = np.array([[f.normal[0], f.normal[1], -f.normal @ f.centroid] for f in fits]) @ np.linalg.inv(N)  # N^-T l
+    L /= np.linalg.norm(L, axis=1, keepdims=True)
+    v = np.linalg.eigh(L.T @ L)[1][:, 0]  # the smallest singular vector of L (3 x 3 work for any count)
     return v * direction_sign(v, fits[0], N)
 
 
@@ -115,7 +121,7 @@ class LineObservation:
 def line_observation(photo: Photo, shape: Lines, N: np.ndarray) -> LineObservation:
     lines = shape.marks[photo.id]
     labels, uv = shape.marked_points(photo.id)
-    fits = [fit_line(np.asarray(p, float)) for p in lines]
+    fits = fit_lines([np.asarray(p, float) for p in lines])
     owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(lines)])
     return LineObservation(photo=photo, shape=shape, fits=fits, labels=labels, uv=uv, line_of_point=owner, N=N,
                            vp=vanishing_point(fits, N))

@@ -618,7 +618,7 @@ def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
     L = bundle.layout
     if L.n == 0:
         return None
-    photo_blocks = [bundle.photo_block(pid) for pid in L.photos]
+    photo_blocks = bundle.eliminable_blocks()
     return MarginalCovariance(J.T @ J, photo_blocks)
 
 

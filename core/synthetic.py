@@ -657,7 +657,7 @@ def lines_scene(seed: int, counts: dict, n_photos: int = 1, K=None, size=(1024, 
         else:
             d, direction, sid = np.eye(3)["abc".index(key)], {"shape": "box", "edge": key}, f"edge_{key}"
         segments = []
-        for _ in range(500):
+        for _ in range(max(500, 20 * n)):
             if len(segments) == n:
                 break
             c = rng.uniform(-1.5, 1.5, 3) + np.array([0.0, 0.0, 0.5])
