@@ -13,7 +13,11 @@ uncertainty), single process. Stages are timed by running the chain that
 
 Scenes: ``core.synthetic.street_scene`` (boxes along a street, every photo
 seeing two neighbouring boxes, one body, principal point prior at the centre)
-with n photos and n/2 boxes; 7 corners of each box marked per photo. Memory:
+with n photos and n/2 boxes; 7 corners of each box marked per photo. Lines
+(issue 12): one photo of 600 segments along the three world axes, 2 to 5
+points each (`core.synthetic.lines_scene`, principal point free), solved with
+its uncertainty; and a drag: 20 segments, one end point moved, re-solved from
+the previous result (the live solve's warm start). Memory:
 the peak of Python allocations (``tracemalloc``) during one full solve. The
 growth exponent is the slope of log(time) against log(photos) from 10 photos
 up. This is a shared 2-core machine: the load average is printed with the
@@ -24,6 +28,7 @@ with one BLAS thread (``OPENBLAS_NUM_THREADS=1``).
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import subprocess
@@ -42,7 +47,8 @@ from trapeze.core.problem import build_problem
 
 from .common import REPO, Config, Report, fmt, growth_exponent, machine, pyplot, savefig
 
-TARGETS_MS = {"one photo, one box": 5.0, "three photos, two boxes": 20.0, "200 photos, 100 boxes": 2000.0}
+TARGETS_MS = {"one photo, one box": 5.0, "three photos, two boxes": 20.0, "200 photos, 100 boxes": 2000.0,
+              "one photo, 600 line segments": 50.0, "one photo, 20 line segments, warm re-solve": 16.0}
 
 
 def stage_times(project) -> dict[str, float]:
@@ -75,13 +81,32 @@ def stage_times(project) -> dict[str, float]:
     return out
 
 
-def full_time(project, repeat: int) -> list[float]:
+def full_time(run, repeat: int) -> list[float]:
+    """Seconds of `run()` (a full solve), `repeat` times."""
     out = []
     for _ in range(repeat):
         t = time.perf_counter()
-        core.solve(project)
+        run()
         out.append(time.perf_counter() - t)
     return out
+
+
+def lines_photo(seed: int, n_segments: int):
+    """One photo of n segments along the three world axes (principal point free), 0.5 px of noise."""
+    n = n_segments // 3
+    counts = {"x": n_segments - 2 * n, "y": n, "z": n}
+    K = syn.K_matrix(1000.0, u0=530.0, v0=370.0)
+    return syn.lines_scene(seed, counts, K=K, priors={"principal_point": None}).project(noise_px=0.5, rng=seed)[0]
+
+
+def lines_drag(seed: int):
+    """(project, run): a drag of one end point of 20 segments by a fraction of a pixel, re-solved from the
+    previous result, as the add-on's live solve does."""
+    project = lines_photo(seed, 20)
+    previous = core.solve(project)
+    moved = copy.deepcopy(project)
+    moved.shape("lines_x").marks["p0"][0][0] += [0.3, -0.2]
+    return project, lambda: core.solve(moved, warm_start=previous)
 
 
 def peak_memory(project) -> float:
@@ -97,7 +122,8 @@ def street(n_photos: int, seed: int = 0):
     return syn.street_scene(seed, n_photos=n_photos, n_boxes=max(1, n_photos // 2)).project(noise_px=0.5, rng=seed)[0]
 
 
-TARGET_CASES = ("one photo, one box", "three photos, two boxes", "200 photos, 100 boxes")
+TARGET_CASES = ("one photo, one box", "three photos, two boxes", "200 photos, 100 boxes", "one photo, 600 line segments",
+                "one photo, 20 line segments, warm re-solve")
 SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -109,6 +135,8 @@ def measure_targets(quick: bool) -> dict:
         "three photos, two boxes": (lambda s: syn.box_scene(s, 3, 2).project(noise_px=0.5, rng=s)[0],
                                     5 if quick else 15, 2 if quick else 3),
         "200 photos, 100 boxes": (lambda s: street(200, s), 3, 1),
+        "one photo, 600 line segments": (lambda s: lines_photo(s, 600), 5 if quick else 20, 2 if quick else 3),
+        "one photo, 20 line segments, warm re-solve": (lines_drag, 10 if quick else 40, 2 if quick else 3),
     }
     out = {}
     for name in TARGET_CASES:
@@ -117,9 +145,10 @@ def measure_targets(quick: bool) -> dict:
             continue
         times, lin, ref = [], [], []
         for seed in range(n_scenes):
-            project = make(seed)
-            core.solve(project)  # warm caches (imports, first-call overheads)
-            times += full_time(project, repeat)
+            made = make(seed)
+            project, run = made if isinstance(made, tuple) else (made, lambda p=made: core.solve(p))
+            run()  # warm caches (imports, first-call overheads)
+            times += full_time(run, repeat)
             st = stage_times(project)
             lin.append(st["linear"])
             ref.append(st["refine"])
@@ -135,7 +164,7 @@ def measure_scaling(quick: bool) -> dict:
         project = street(n)
         repeat = (5 if n <= 20 else 3 if n <= 100 else 2) if not quick else 2
         core.solve(project)
-        full = full_time(project, repeat)
+        full = full_time(lambda: core.solve(project), repeat)
         st = [stage_times(project) for _ in range(repeat)]
         d = {
             "photos": n, "boxes": max(1, n // 2), "marks": sum(len(v) for s in project.shapes for v in s.marks.values()),

@@ -150,12 +150,16 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
 
 
 def _marks(result):
-    """(residual vector, photo, shape, mark label) of every mark of the result."""
+    """(residual vector, photo, shape, what the mark is) of every mark of the result (lines' points too)."""
     for sid, sr in result.shapes.items():
         for pid, res in sr.residuals_px.items():
             items = res.items() if isinstance(res, dict) else ((f"X{i + 1}", r) for i, r in enumerate(res))
             for lab, r in items:
-                yield np.asarray(r, float), pid, sid, lab
+                yield np.asarray(r, float), pid, sid, f"corner {lab}"
+    for sid, lr in getattr(result, "lines", {}).items():
+        for pid, res in lr.residuals_px.items():
+            for lab, r in res.items():
+                yield np.asarray(r, float), pid, sid, f"point {lab}"
 
 
 def fit_quality(result, marking_sigma_px: float) -> list[str]:
@@ -172,7 +176,7 @@ def fit_quality(result, marking_sigma_px: float) -> list[str]:
     sigma_hat = math.sqrt(rss / result.dof)
     r, pid, sid, lab = max(marks, key=lambda m: m[0] @ m[0])
     d = float(np.hypot(*r))
-    where = f"corner {lab} of {sid!r} in photo {pid!r} is {d:.3g} px from where the solution puts it"
+    where = f"{lab} of {sid!r} in photo {pid!r} is {d:.3g} px from where the solution puts it"
     improbable = scipy.stats.chi2.sf(rss / marking_sigma_px**2, result.dof) < FIT_P_VALUE
     if improbable and sigma_hat > max(SIGMA_WARN_PX, SIGMA_WARN_FACTOR * marking_sigma_px):
         return [

@@ -276,3 +276,15 @@ def test_a_warm_re_solve_of_lines_gives_the_same_answer():
     warm = core.solve(moved, warm_start=cold)
     again = core.solve(moved)
     assert warm.photos["p0"].K == pytest.approx(again.photos["p0"].K, rel=1e-7, abs=1e-6)
+
+
+def test_a_misplaced_point_on_a_line_is_named_in_a_warning():
+    sc = syn.lines_scene(3, counts={"x": 4, "y": 4, "z": 4}, K=K_OFF_CENTRE, priors={"principal_point": None})
+    project, _ = sc.project(noise_px=0.3, rng=4)
+    lines = project.shape("lines_x").marks["p0"]
+    i = next(k for k, line in enumerate(lines) if len(line) >= 4)  # a middle point: the fit moves little
+    line = lines[i]
+    d = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+    line[1] = line[1] + 30.0 * np.array([-d[1], d[0]])  # 30 px across the line
+    result = core.solve(project)
+    assert any(f"point {i + 1}.2 of 'lines_x' in photo 'p0'" in w for w in result.warnings), result.warnings
