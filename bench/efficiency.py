@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from .common import Config, Report, fmt, pyplot, rms_ratio_interval, savefig
-from .scenes import WELL_POSED, monte_carlo, scenes
+from .scenes import LINES_SCENES, WELL_POSED, monte_carlo, scenes
 
 SIGMAS = (0.25, 0.5, 1.0, 2.0)
 TARGET_TOLERANCE = 0.15  # the target: RMS focal error at 0.5 px within 15 % of the bound
@@ -96,6 +96,8 @@ def run(cfg: Config) -> Report:
         caption="Target: the refinement's RMS focal error at σ = 0.5 px within 15 % of the bound",
     )
 
+    lines_section(cfg, rep)
+
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
     for ax, kind in zip(axes, WELL_POSED):
@@ -133,3 +135,27 @@ def run(cfg: Config) -> Report:
         f"largest departure over all quantities and noise levels {fmt(worst[3])} ({worst[0]}, {_label(worst[1])}, σ = {worst[2]:g})."
     )
     return rep
+
+
+def lines_section(cfg: Config, rep: Report) -> None:
+    """Issue 12's target on lines: the RMS focal error at 0.5 px within 15 % of the bound, lines only and
+    lines with a box (the bound, as above, is the solver's own model at the truth)."""
+    n_scenes, n_trials = cfg.n(8, 2), cfg.n(50, 10)
+    rows, ratios = [], {}
+    for kind, desc in LINES_SCENES.items():
+        tr = monte_carlo(kind, 0.5, n_scenes, n_trials, uncertainty=True)
+        r = tr.ratio("fu")
+        ratios[kind] = r
+        rows.append([f"{kind}: {desc}", fmt(tr.rms_err("fu")), fmt(tr.rms_crb("fu")), fmt(r),
+                     "yes" if abs(r - 1.0) <= TARGET_TOLERANCE else "**no**", fmt(tr.z_rms("fu")),
+                     f"{tr.failures} of {tr.n}"])
+    lo, hi = rms_ratio_interval(n_scenes * n_trials)
+    rep.table(
+        ["scene", "RMS fu error px", "CRB fu px", "ratio", "within 15 %", "RMS(err / reported std)", "failures"],
+        rows,
+        caption=f"Lines (issue 12): σ = 0.5 px, {n_scenes} scenes x {n_trials} trials each; an efficient "
+                f"estimator's ratio falls in [{lo:.2f}, {hi:.2f}] (about 95 %)",
+    )
+    rep.point("Lines: RMS focal error / Cramér-Rao bound at σ = 0.5 px: "
+              + ", ".join(f"{k} {fmt(v)}" for k, v in ratios.items())
+              + f" (the 15 % target {'met' if all(abs(v - 1) <= TARGET_TOLERANCE for v in ratios.values()) else '**missed**'}).")

@@ -32,6 +32,14 @@ WELL_POSED = {
 }
 
 
+#: scenes with lines sets (issue 12), for the efficiency of lines against the bound
+LINES_SCENES = {
+    "lines-3dir": "one photo of 5 lines along each world axis, 2-5 points each (principal point free)",
+    "lines-box": "one photo of a cuboid (7 corners) and 3 lines along each of its edges' directions "
+                 "(principal point free)",
+}
+
+
 #: cuboid-1 with the true principal point off the image centre (for the fSpy comparison)
 PP_OFFSET = (40.0, -30.0)
 
@@ -67,6 +75,12 @@ def make_scene(kind: str, seed: int) -> syn.Scene | None:
         sc = syn.box_scene(seed, n_photos=1, n_boxes=1, K=K)
         pr, _ = sc.project()
         return sc if len(pr.shapes[0].marks["photo0"]) == 7 else None
+    if kind in LINES_SCENES:
+        K = syn.K_matrix(1000.0, u0=530.0, v0=370.0)
+        counts = {"x": 5, "y": 5, "z": 5} if kind == "lines-3dir" else {"x": 3, "y": 3, "z": 3}
+        sc = syn.lines_scene(seed, counts, K=K, priors={"principal_point": None}, box=kind == "lines-box")
+        pr, _ = sc.project()
+        return sc if kind == "lines-3dir" or len(pr.shapes[0].marks["p0"]) == 7 else None
     if kind == "cuboids-3x2":
         return syn.box_scene(seed, n_photos=3, n_boxes=2)
     if kind == "rect-5":
