@@ -31,7 +31,18 @@ MAX_JSON_DEPTH = 64
 
 
 def read_text_file(path: str, what: str = "project") -> str:
-    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES`.
+    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES` (see :func:`read_file_bytes`)."""
+    data = read_file_bytes(path, what, hint="the .json file in it")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ProjectFormatError(
+            f"{path}: is not UTF-8 text (byte {e.start}): save the {what} as UTF-8 or re-export it"
+        ) from None
+
+
+def read_file_bytes(path: str, what: str, *, max_bytes: int = MAX_FILE_BYTES, hint: str = "the file in it") -> bytes:
+    """The bytes of a regular file of at most `max_bytes`.
 
     Opened without blocking (a FIFO would otherwise wait forever for a
     writer) and checked to be a regular file before anything is read, so a
@@ -43,46 +54,40 @@ def read_text_file(path: str, what: str = "project") -> str:
     except FileNotFoundError:
         raise ProjectFormatError(f"{path}: no such file: check the path") from None
     except IsADirectoryError:
-        raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give the .json file in it") from None
+        raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give {hint}") from None
     except (OSError, ValueError) as e:  # ValueError: a NUL in the path
         raise ProjectFormatError(f"{path}: cannot be opened ({_os_reason(e)}): check the path") from None
     try:
         st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
-            raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give the .json file in it")
+            raise ProjectFormatError(f"{path}: is a folder, not a {what} file: give {hint}")
         if not stat.S_ISREG(st.st_mode):
             raise ProjectFormatError(
                 f"{path}: is not a regular file ({_file_type(st.st_mode)}): save the {what} to a file and give its path"
             )
-        if st.st_size > MAX_FILE_BYTES:
+        if st.st_size > max_bytes:
             raise ProjectFormatError(
-                f"{path}: is {st.st_size:,} bytes, more than the {MAX_FILE_BYTES // 2**20} MiB "
-                f"({MAX_FILE_BYTES:,} bytes) a {what} file may have: check that this is the right file"
+                f"{path}: is {st.st_size:,} bytes, more than the {max_bytes // 2**20} MiB "
+                f"({max_bytes:,} bytes) a {what} file may have: check that this is the right file"
             )
         chunks, n = [], 0
-        while n <= MAX_FILE_BYTES:  # the file may grow while it is read
+        while n <= max_bytes:  # the file may grow while it is read
             try:
-                chunk = os.read(fd, min(1 << 20, MAX_FILE_BYTES + 1 - n))
+                chunk = os.read(fd, min(1 << 20, max_bytes + 1 - n))
             except OSError as e:
                 raise ProjectFormatError(f"{path}: cannot be read ({_os_reason(e)}): check the file") from None
             if not chunk:
                 break
             chunks.append(chunk)
             n += len(chunk)
-        if n > MAX_FILE_BYTES:
+        if n > max_bytes:
             raise ProjectFormatError(
-                f"{path}: is more than the {MAX_FILE_BYTES // 2**20} MiB a {what} file may have: "
+                f"{path}: is more than the {max_bytes // 2**20} MiB a {what} file may have: "
                 "check that this is the right file"
             )
     finally:
         os.close(fd)
-    data = b"".join(chunks)
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ProjectFormatError(
-            f"{path}: is not UTF-8 text (byte {e.start}): save the {what} as UTF-8 or re-export it"
-        ) from None
+    return b"".join(chunks)
 
 
 def _os_reason(e: Exception) -> str:
@@ -276,7 +281,13 @@ def _short(value: Any, depth: int = 0) -> str:
 
 
 def write_json_atomic(path: str, data: Any) -> None:
-    """Write JSON next to `path` and move it into place: never a half-written file.
+    """Write JSON next to `path` and move it into place: never a half-written file (see :func:`write_bytes_atomic`)."""
+    text = json.dumps(data, indent=1, allow_nan=False) + "\n"  # before any file exists
+    write_bytes_atomic(path, text.encode("utf-8"), suffix=".json.tmp")
+
+
+def write_bytes_atomic(path: str, data: bytes, *, suffix: str = ".tmp") -> None:
+    """Write `data` next to `path` and move it into place: never a half-written file.
 
     A symbolic link is written through: its target gets the new content and
     the link stays (what ``>`` in a shell does). Only a regular file (or a
@@ -287,11 +298,10 @@ def write_json_atomic(path: str, data: Any) -> None:
     target = os.path.realpath(path)
     if os.path.exists(target) and not os.path.isfile(target):
         raise OSError(errno.EEXIST, "not a regular file", path)
-    text = json.dumps(data, indent=1, allow_nan=False) + "\n"  # before any file exists
     folder = os.path.dirname(target)
     tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=".json.tmp", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=".trapeze-", suffix=suffix, dir=folder)
         # mkstemp makes the file private (0600); give it the mode of the file
         # it replaces, or the mode a plain open would.
         try:
@@ -301,8 +311,8 @@ def write_json_atomic(path: str, data: Any) -> None:
             os.umask(umask)
             mode = 0o666 & ~umask
         os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
         os.replace(tmp, target)
         tmp = None
     finally:
