@@ -1,6 +1,6 @@
 """The ``trapeze`` command line (``trapeze ...`` or ``python -m trapeze ...``).
 
-One module per subcommand (:mod:`.solve`, :mod:`.build`), each with ``add(sub)``
+One module per subcommand (:mod:`.solve`, :mod:`.build`, :mod:`.import_fspy`), each with ``add(sub)``
 that adds its argparse subparser and sets ``run``, listed in
 :data:`SUBCOMMANDS`. A subcommand that needs Blender (``trapeze build``) imports
 bpy inside its run function, never at the top of its module, so that
@@ -27,7 +27,7 @@ import sys
 if "numpy" not in sys.modules:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from . import build, solve  # noqa: E402  (after the BLAS setting: they import numpy)
+from . import build, import_fspy, solve  # noqa: E402  (after the BLAS setting: they import numpy)
 from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, internal_error  # noqa: E402
 
 __all__ = ["EXIT_BUG", "EXIT_OK", "EXIT_REFUSED", "SUBCOMMANDS", "blender_main", "build_parser", "main"]
@@ -50,7 +50,7 @@ def blender_main(argv: list[str] | None = None) -> int:
     """
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
-    if not argv or argv[0] not in ("build", "solve", "-h", "--help", "--version"):
+    if not argv or argv[0] not in ("build", "solve", "import-fspy", "-h", "--help", "--version"):
         argv = ["build", *argv]
     try:
         return main(argv)
@@ -61,7 +61,7 @@ def blender_main(argv: list[str] | None = None) -> int:
 # --------------------------------------------------------------------------- main
 
 #: One function per subcommand: adds its parser and sets ``run``.
-SUBCOMMANDS = (solve.add, build.add)
+SUBCOMMANDS = (solve.add, build.add, import_fspy.add)
 
 
 def build_parser() -> argparse.ArgumentParser:

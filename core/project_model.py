@@ -68,12 +68,32 @@ class CameraBody:
 
 
 @dataclass
+class FrameReference:
+    """A known distance along a world axis, marked in a photo (fSpy's reference distance)."""
+
+    axis: str  # "x", "y" or "z"
+    anchor: np.ndarray  # (2,) pixels: a point of the plane through the origin perpendicular to the axis
+    handles: np.ndarray  # (2, 2) pixels: two points of the axis line through the anchor
+    distance: float  # between the two handles, in the project's units
+
+
+@dataclass
+class Frame:
+    """Where a lines-only group's world origin is and what its scale is, marked in one photo (see core.frame)."""
+
+    origin: np.ndarray  # (2,) pixels: the world origin lies on this photo's ray through it
+    reference: FrameReference | None = None  # None: the origin is DEFAULT_FRAME_DEPTH units in front of the camera
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
 class Photo:
     id: str
     size: tuple[int, int]  # (width, height) in pixels
     camera: str  # id of a CameraBody (an implicit one when the file names none)
     image: str | None = None
     extra: dict = field(default_factory=dict)
+    frame: Frame | None = None  # a lines-only group's origin and scale, when this photo states them
 
     @property
     def width(self) -> int:

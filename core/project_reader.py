@@ -29,6 +29,8 @@ from .project_model import (
     SHAPE_KINDS,
     CameraBody,
     CoHemline,
+    Frame,
+    FrameReference,
     Parallelepiped,
     Photo,
     Project,
@@ -279,7 +281,9 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
                 "add that camera body to `cameras` or remove the field",
             )
         photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image)
-        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera"})
+        if item.get("frame") is not None:
+            photo.frame = _read_frame(rd, f"{where}.frame", item["frame"], photo.size)
+        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera", "frame"})
         photos.append(photo)
     # Photos sharing a body share K in pixels, so they must be the same size.
     first_size: dict[str, Photo] = {}
@@ -293,6 +297,36 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
                 "photos of one camera body must have the same size: give this photo its own camera",
             )
     return photos
+
+
+def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> Frame:
+    """A photo's `frame`: the origin point and an optional reference distance along an axis."""
+    item = rd.obj(where, value)
+    if "origin" not in item:
+        rd.fail(f"{where}.origin", "is missing", "mark the world origin: [u, v] in pixels")
+    frame = Frame(origin=rd.point(f"{where}.origin", item["origin"], size))
+    ref = item.get("reference")
+    if ref is not None:
+        at = f"{where}.reference"
+        ref = rd.obj(at, ref)
+        axis = ref.get("axis")
+        if axis not in ("x", "y", "z"):
+            rd.fail(f"{at}.axis", f"is {_short(axis)}", 'give the axis the distance runs along: "x", "y" or "z"')
+        for key in ("anchor", "handles", "distance"):
+            if key not in ref:
+                rd.fail(f"{at}.{key}", "is missing", "give the anchor, the two handles and their distance")
+        handles = ref["handles"]
+        if not isinstance(handles, list) or len(handles) != 2:
+            rd.fail(f"{at}.handles", f"expected two points, got {_short(handles)}", "give [[u, v], [u, v]] in pixels")
+        pts = np.array([rd.point(f"{at}.handles[{i}]", h, size) for i, h in enumerate(handles)])
+        if np.linalg.norm(pts[1] - pts[0]) < MIN_SEPARATION_PX:
+            rd.fail(f"{at}.handles", "the two handles coincide", "place them at the two ends of the known distance")
+        distance = rd.number(f"{at}.distance", ref["distance"], positive=True, nullable=False)
+        frame.reference = FrameReference(axis=axis, anchor=rd.point(f"{at}.anchor", ref["anchor"], size),
+                                         handles=pts, distance=distance)
+        rd.unknown(at, ref, {"axis", "anchor", "handles", "distance"})
+    frame.extra = rd.unknown(where, item, {"origin", "reference"})
+    return frame
 
 
 def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shape]:

@@ -31,6 +31,8 @@ def project_to_dict(project: Project) -> dict:
         d["size"] = [p.width, p.height]
         if p.camera not in implicit:
             d["camera"] = p.camera
+        if p.frame is not None:
+            d["frame"] = _frame_to_dict(p.frame)
         d.update(p.extra)
         photos.append(d)
     shapes = []
@@ -59,6 +61,16 @@ def project_to_dict(project: Project) -> dict:
     out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
     out.update(project.extra)
     return out
+
+
+def _frame_to_dict(frame) -> dict:
+    d: dict[str, Any] = {"origin": [float(v) for v in frame.origin]}
+    ref = frame.reference
+    if ref is not None:
+        d["reference"] = {"axis": ref.axis, "anchor": [float(v) for v in ref.anchor],
+                          "handles": [[float(u), float(v)] for u, v in ref.handles], "distance": ref.distance}
+    d.update(frame.extra)
+    return d
 
 
 def save_project(project: Project, path: str) -> None:

@@ -76,25 +76,34 @@ class Scene:
         return {"x": float(uv[0] / self.size[0]), "y": float(uv[1] / self.size[1])}
 
 
-def camera(f=900.0, pp=(512.0, 384.0), size=(1024, 768), rotvec=(0.35, -0.6, 0.12), distance=10.0,
+def camera(f=900.0, pp=(512.0, 384.0), size=(1024, 768), axes=(("x", 1), ("y", 1)), roll=0.15, distance=10.0,
            origin_px=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """K, R, t of a camera `distance` in front of the world origin (its depth), the origin at `origin_px`."""
+    """K, R, t of a camera that sees fSpy's two axes recede (in front of it, as fSpy's solver assumes), the third
+    axis recede too (three finite vanishing points), and the world origin at `origin_px`, `distance` in front
+    (its depth)."""
+    (d1, s1), (d2, s2) = axes
+    w1, w2 = s1 * UNIT[d1], s2 * UNIT[d2]
+    w3 = np.cross(w1, w2)
+    forward = w1 + 0.8 * w2 - 0.7 * w3
+    forward /= np.linalg.norm(forward)
+    down = -w3 - (-w3 @ forward) * forward
+    down /= np.linalg.norm(down)
+    R = np.array([np.cross(down, forward), down, forward])  # rows: the camera's x, y, z axes in the world
+    R = rotvec_to_matrix(np.array([0.0, 0.0, roll])) @ R
     K = np.array([[f, 0, pp[0]], [0, f, pp[1]], [0, 0, 1.0]])
-    # A view from above and aside: the world's axes all recede (three finite vanishing points).
-    R = rotvec_to_matrix(np.array([1.9, 0.0, 0.0])) @ rotvec_to_matrix(np.asarray(rotvec, float))
     if origin_px is None:
-        origin_px = (size[0] * 0.55, size[1] * 0.6)
+        origin_px = (size[0] * 0.45, size[1] * 0.6)
     ray = np.linalg.solve(K, [origin_px[0], origin_px[1], 1.0])
     t = distance * ray  # the world origin, in camera coordinates, at depth `distance`
     return K, R, t
 
 
 def _segment_state(scene: Scene, pairs, rng) -> dict:
-    """fSpy's lineSegments of a vanishing point, each segment's two points in a random order."""
+    """fSpy's lineSegments of a vanishing point, each segment's two points in a random order (rng None: as given)."""
     out = []
     for A, B in pairs:
         pts = [scene.relative(A), scene.relative(B)]
-        if rng.random() < 0.5:
+        if rng is not None and rng.random() < 0.5:
             pts.reverse()
         out.append(pts)
     return {"lineSegments": out}
@@ -132,7 +141,8 @@ def make_state(scene: Scene, *, mode="2vp", pp_mode="Default", quad=False, refer
         "principalPoint": scene.rel_of_px(pp) if pp_mode != "Default" else {"x": 0.5, "y": 0.5},
         "origin": scene.relative(np.zeros(3)),
         "referenceDistanceAnchor": {"x": 0.5, "y": 0.6},
-        "firstVanishingPoint": _segment_state(scene, pairs1, rng),
+        # a quad's corners keep their order: fSpy joins them into the second vanishing point's segments
+        "firstVanishingPoint": _segment_state(scene, pairs1, None if quad else rng),
         "referenceDistanceHandleOffsets": [0.1, 0.05],
     }
     settings = {

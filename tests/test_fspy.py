@@ -1,0 +1,328 @@
+"""fSpy projects: the .fspy reader, the mapping to a Trapeze project, the world frame, parity with fSpy.
+
+Every .fspy file is written here (tests/fspy_files.py) from a KNOWN camera:
+its control points are projections of known 3D segments of the world axes,
+its stored solution is the known camera. So the imported marks, priors and
+frame are checked against projections of the truth, and Trapeze's solve of
+the imported project against fSpy's stored camera.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+
+import numpy as np
+import pytest
+
+import fspy_files as ff
+from trapeze import core
+from trapeze.core import fspy
+from trapeze.core.errors import DegenerateInputError, ProjectFormatError
+from trapeze.core.frame import DEFAULT_FRAME_DEPTH, centre_covariance, frame_points, new_centre, similarity, with_points
+from trapeze.core.geometry import rotvec_to_matrix
+from trapeze.core.project_model import Frame, FrameReference
+
+SIZE = (1024, 768)
+
+
+def scene(axes=(("x", 1), ("y", 1)), pp=(512.0, 384.0), size=SIZE, f=900.0, **kw) -> ff.Scene:
+    K, R, t = ff.camera(f=f, pp=pp, size=size, axes=axes, **kw)
+    return ff.Scene(K, R, t, size, axes=axes)
+
+
+def imported(sc: ff.Scene, **kw) -> fspy.Imported:
+    return fspy.import_fspy(fspy.read_fspy(ff.fspy_file(sc, **kw), "t.fspy"), "t.fspy", "t.png")
+
+
+def lines_sets(imp: fspy.Imported) -> dict:
+    return {s["direction"]: np.array(s["marks"][fspy.PHOTO_ID], float) for s in imp.document["shapes"]}
+
+
+def expected_segments(sc: ff.Scene, pairs, direction: str) -> np.ndarray:
+    """The projected segments, each from its point with the smaller to the larger coordinate along +direction."""
+    e = ff.UNIT[direction]
+    out = []
+    for A, B in pairs:
+        if (B - A) @ e < 0:
+            A, B = B, A
+        out.append([sc.project(A), sc.project(B)])
+    return np.array(out)
+
+
+# --------------------------------------------------------------------------- the file
+
+
+def test_the_file_reads_back_its_state_and_image():
+    sc = scene()
+    state = ff.make_state(sc)
+    png = ff.png_bytes(*SIZE)
+    f = fspy.read_fspy(ff.pack(state, png), "t.fspy")
+    assert f.state == json.loads(json.dumps(state))
+    assert f.image == png and f.image_ext == "png" and f.image_size == SIZE
+
+
+def test_image_types_and_sizes_come_from_the_header():
+    jpeg = (b"\xff\xd8" + b"\xff\xe0\x00\x10" + b"JFIF\x00" + b"\x00" * 9
+            + b"\xff\xc0\x00\x11\x08" + (480).to_bytes(2, "big") + (640).to_bytes(2, "big") + b"\x03" + b"\x00" * 9)
+    assert fspy.image_info(jpeg) == ("jpg", (640, 480))
+    assert fspy.image_info(b"GIF89a" + (300).to_bytes(2, "little") + (200).to_bytes(2, "little")) == ("gif", (300, 200))
+    assert fspy.image_info(b"not an image at all") == (None, None)
+
+
+def test_stored_camera_is_fspys_solution_in_opencv_conventions():
+    # off-centre principal point and a tall image: the long side is the height then
+    for size, pp in ((SIZE, (512.0, 384.0)), ((600, 900), (320.0, 430.0))):
+        sc = scene(size=size, pp=pp)
+        cam = fspy.stored_camera(ff.make_state(sc))
+        np.testing.assert_allclose(cam.K, sc.K, atol=1e-9)
+        np.testing.assert_allclose(cam.R, sc.R, atol=1e-12)
+        np.testing.assert_allclose(cam.t, sc.t, atol=1e-12)
+        assert cam.size == size
+    assert fspy.stored_camera(ff.make_state(scene(), stored=False)) is None
+
+
+# --------------------------------------------------------------------------- the mapping
+
+
+@pytest.mark.parametrize("axes", [(("x", 1), ("y", 1)), (("x", -1), ("z", 1)), (("y", 1), ("x", -1)), (("z", -1), ("y", -1))])
+def test_two_vp_segments_become_lines_sets_ordered_by_fspys_axis_signs(axes):
+    sc = scene(axes=axes)
+    imp = imported(sc, seed=3)
+    sets = lines_sets(imp)
+    (d1, _), (d2, _) = axes
+    assert sorted(sets) == sorted([d1, d2])
+    # Each segment runs from first to last point towards +axis: the sign rule the solver reads.
+    np.testing.assert_allclose(sets[d1], expected_segments(sc, sc.segments[1], d1), atol=1e-9)
+    np.testing.assert_allclose(sets[d2], expected_segments(sc, sc.segments[2], d2), atol=1e-9)
+    cam = imp.document["cameras"][0]
+    assert cam["principal_point"] == "center" and cam["focal_px"] is None
+    assert cam["skew"] == 0 and cam["aspect"] == 1
+
+
+def test_principal_point_modes_become_priors():
+    sc = scene(pp=(540.0, 360.0))
+    manual = imported(sc, pp_mode="Manual").document["cameras"][0]
+    np.testing.assert_allclose(manual["principal_point"], [540.0, 360.0], atol=1e-9)
+    third = imported(sc, pp_mode="FromThirdVanishingPoint")
+    assert third.document["cameras"][0]["principal_point"] is None
+    sets = lines_sets(third)
+    assert sorted(sets) == ["x", "y", "z"]
+    np.testing.assert_allclose(sets["z"], expected_segments(sc, sc.segments[3], "z"), atol=1e-9)
+
+
+@pytest.mark.parametrize("axes", [(("x", 1), ("y", -1)), (("y", -1), ("z", -1))])
+def test_the_third_set_follows_the_right_hand_rule(axes):
+    sc = scene(axes=axes)
+    sets = lines_sets(imported(sc, pp_mode="FromThirdVanishingPoint", seed=5))
+    d3 = ({"x", "y", "z"} - {axes[0][0], axes[1][0]}).pop()
+    np.testing.assert_allclose(sets[d3], expected_segments(sc, sc.segments[3], d3), atol=1e-9)
+
+
+def test_quad_mode_joins_the_first_vanishing_points_end_points():
+    sc = scene()
+    imp = imported(sc, quad=True)
+    sets = lines_sets(imp)
+    A, B = sc.segments[1][0]
+    D, C = sc.segments[1][1]
+    np.testing.assert_allclose(sets["y"], expected_segments(sc, [(A, D), (B, C)], "y"), atol=1e-9)
+    np.testing.assert_allclose(sets["x"], expected_segments(sc, sc.segments[1], "x"), atol=1e-9)
+
+
+@pytest.mark.parametrize("axes", [(("x", 1), ("y", 1)), (("z", -1), ("x", 1))])
+def test_one_vp_gives_the_focal_length_and_one_line_through_the_second_vanishing_point(axes):
+    for pp_mode, expected_pp in (("Default", None), ("Manual", [500.0, 400.0])):
+        sc = scene(axes=axes, pp=(512.0, 384.0) if expected_pp is None else expected_pp)
+        imp = imported(sc, mode="1vp", pp_mode=pp_mode)
+        cam = imp.document["cameras"][0]
+        assert cam["focal_px"] == pytest.approx(sc.K[0, 0], rel=1e-12)
+        assert cam["principal_point"] == ("center" if expected_pp is None else pytest.approx(expected_pp, abs=1e-9))
+        sets = lines_sets(imp)
+        (d2, s2) = axes[1]
+        (line,) = sets[d2]
+        v2 = sc.vanishing_point(ff.UNIT[d2])
+        n = np.array([line[1, 1] - line[0, 1], line[0, 0] - line[1, 0]])
+        n /= np.linalg.norm(n)
+        assert abs((v2 - line[0]) @ n) < 1e-6 * np.linalg.norm(v2 - line[0])  # the line passes through v2
+        # first -> last runs towards v2: +axis is in front of the camera (the truth's v2 has a positive depth)
+        depth = (sc.R @ ff.UNIT[d2])[2]
+        towards = np.linalg.norm(line[1] - v2) < np.linalg.norm(line[0] - v2)
+        assert towards == (depth > 0)
+        assert np.all((line >= 0) & (line <= np.array(sc.size)))
+
+
+def test_one_vp_focal_length_from_a_tall_sensor_and_image():
+    sc = scene(size=(600, 900), pp=(300.0, 450.0), f=1100.0)
+    cam = imported(sc, mode="1vp", sensor=(24.0, 36.0)).document["cameras"][0]
+    assert cam["focal_px"] == pytest.approx(1100.0, rel=1e-12)
+
+
+def test_origin_and_reference_distance_become_the_photos_frame():
+    sc = scene()
+    plain = imported(sc).document
+    assert plain["photos"][0]["frame"] == {"origin": pytest.approx(list(sc.project(np.zeros(3))), abs=1e-9)}
+    assert plain["units"] == "m"
+    anchor = np.array([1.0, 0.5, 0.0])
+    doc = imported(sc, reference=("z", (0.3, 1.3), anchor)).document
+    ref = doc["photos"][0]["frame"]["reference"]
+    assert ref["axis"] == "z" and ref["distance"] == pytest.approx(1.0)
+    np.testing.assert_allclose(ref["anchor"], sc.project(anchor), atol=1e-9)
+    np.testing.assert_allclose(ref["handles"], [sc.project(anchor + h * ff.UNIT["z"]) for h in (0.3, 1.3)], atol=1e-7)
+    assert doc["photos"][0]["image"] == "t.png" and doc["photos"][0]["size"] == list(SIZE)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def good_state():
+    return ff.make_state(scene())
+
+
+def refused(data: bytes, *words):
+    with pytest.raises(ProjectFormatError) as e:
+        fspy.import_fspy(fspy.read_fspy(data, "bad.fspy"), "bad.fspy")
+    message = str(e.value)
+    assert "\n" not in message and message.startswith("bad.fspy: ")
+    for w in words:
+        assert w in message, message
+    return message
+
+
+def test_other_versions_truncated_files_and_bad_json_are_refused_in_one_line():
+    good = ff.fspy_file(scene())
+    refused(ff.fspy_file(scene(), version=2), "version 2", "only version 1")
+    refused(good[:10], "truncated", "header")
+    refused(good[:-5], "truncated", f"the file has {len(good) - 5}")
+    refused(b"PK\x03\x04" + good[4:], "not an fSpy project")
+    text = json.dumps(good_state()).encode()
+    broken = text[:-1]
+    refused(b"fspy" + (1).to_bytes(4, "little") + len(broken).to_bytes(4, "little") + (0).to_bytes(4, "little") + broken,
+            "not valid JSON")
+    refused(ff.pack([1, 2], None), "not a JSON object")
+    refused(ff.pack(good_state(), b"no image type"), "embedded image")
+
+
+def test_unusable_axes_and_vanishing_points_are_refused_in_one_line():
+    state = good_state()
+    state["calibrationSettingsBase"]["secondVanishingPointAxis"] = "xNegative"
+    refused(ff.pack(state, None), "both have the x axis")
+    state = good_state()
+    state["calibrationSettingsBase"]["firstVanishingPointAxis"] = "wPositive"
+    refused(ff.pack(state, None), "firstVanishingPointAxis", "'wPositive'")
+    state = good_state()
+    segs = state["controlPointsStateBase"]["firstVanishingPoint"]["lineSegments"]
+    segs[1] = [{"x": p["x"] + 0.1, "y": p["y"]} for p in segs[0]]  # parallel to the first
+    refused(ff.pack(state, None), "first vanishing point", "parallel")
+    state = good_state()
+    del state["controlPointsStateBase"]["origin"]
+    refused(ff.pack(state, None), "controlPointsStateBase.origin", "missing")
+    state = good_state()
+    state["controlPointsStateBase"]["origin"] = {"x": 1.4, "y": 0.5}
+    refused(ff.pack(state, None), "outside the image")
+    state = good_state()
+    state["cameraParameters"] = None
+    refused(ff.pack(state, None), "image size is unknown")
+
+
+# --------------------------------------------------------------------------- the frame
+
+
+def _old_frame(sc: ff.Scene, scale: float, shift) -> tuple[np.ndarray, np.ndarray]:
+    """The truth's camera in another frame: X_old = X_true / scale + shift (what the solver has before the frame)."""
+    C_true = -sc.R.T @ sc.t
+    return sc.R, C_true / scale + np.asarray(shift, float)
+
+
+def test_the_frame_puts_the_origin_and_scale_where_fspy_does():
+    sc = scene()
+    origin_px = sc.project(np.zeros(3))
+    R, C_old = _old_frame(sc, 0.37, (2.0, -1.0, 0.5))
+    got = new_centre(Frame(origin=origin_px), sc.K, R, C_old, C_old)
+    # the truth's camera has the world origin DEFAULT_FRAME_DEPTH in front of it (ff.camera's distance)
+    np.testing.assert_allclose(got, -sc.R.T @ sc.t, atol=1e-9)
+    # with a reference distance the scale comes from the handles, whatever the depth
+    K, R0, t = ff.camera(distance=6.5)
+    sc = ff.Scene(K, R0, t, SIZE)
+    A = np.array([0.8, -0.4, 0.0])
+    ref = FrameReference(axis="z", anchor=sc.project(A), handles=np.array([sc.project(A + h * ff.UNIT["z"]) for h in (0.2, 1.7)]),
+                         distance=1.5)
+    R, C_old = _old_frame(sc, 2.9, (-3.0, 0.2, 1.0))
+    got = new_centre(Frame(origin=sc.project(np.zeros(3)), reference=ref), sc.K, R, C_old, C_old)
+    np.testing.assert_allclose(got, -sc.R.T @ sc.t, atol=1e-9)
+    sim = similarity(Frame(origin=sc.project(np.zeros(3)), reference=ref), sc.K, R, C_old)
+    # a similarity keeps every projection: the truth's world points, mapped to the old frame, project the same
+    X = np.array([0.3, 0.9, 0.4])
+    x_old = X / 2.9 + np.array([-3.0, 0.2, 1.0])
+    t_old = -R @ C_old
+    t_new = sim.translation(R, t_old)
+    p_old = sc.K @ (R @ x_old + t_old)
+    p_new = sc.K @ (R @ sim.point(x_old) + t_new)
+    np.testing.assert_allclose(p_old[:2] / p_old[2], p_new[:2] / p_new[2], atol=1e-9)
+    assert DEFAULT_FRAME_DEPTH == fspy.DEFAULT_CAMERA_DISTANCE
+
+
+def test_a_reference_whose_rays_miss_is_refused():
+    sc = scene()
+    R, C = _old_frame(sc, 1.0, (0, 0, 0))
+    on_horizon = sc.vanishing_point(ff.UNIT["x"])  # its ray runs parallel to the ground (z = 0)
+    far = Frame(origin=sc.project(np.zeros(3)),
+                reference=FrameReference(axis="z", anchor=on_horizon, handles=np.array([[100.0, 100.0], [200.0, 200.0]]),
+                                         distance=1.0))
+    with pytest.raises(DegenerateInputError, match="reference.anchor"):
+        similarity(far, sc.K, R, C, "photos['photo'].frame")
+
+
+def test_the_propagated_position_covariance_matches_monte_carlo():
+    """Intrinsics, rotation and the frame's clicks all noisy: first-order covariance vs 4000 samples."""
+    sc = scene()
+    A = np.array([0.8, -0.4, 0.0])
+    frame = Frame(origin=sc.project(np.zeros(3)),
+                  reference=FrameReference(axis="z", anchor=sc.project(A),
+                                           handles=np.array([sc.project(A + h * ff.UNIT["z"]) for h in (0.2, 1.7)]), distance=1.5))
+    R0, C0 = sc.R, np.zeros(3)
+
+    def centre_of(fr, theta):
+        f, u0, v0 = theta[:3]
+        K = np.array([[f, 0, u0], [0, f, v0], [0, 0, 1.0]])
+        R = rotvec_to_matrix(theta[3:6]) @ R0
+        return new_centre(fr, K, R, C0, C0)
+
+    theta0 = np.array([sc.K[0, 0], sc.K[0, 2], sc.K[1, 2], 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(11)
+    L = rng.normal(size=(6, 6)) * np.array([4.0, 2.0, 2.0, 2e-3, 2e-3, 2e-3])[:, None]
+    cov = L @ L.T * 0.25
+    sigma = 0.3
+    C = centre_covariance(frame, theta0, cov, centre_of, sigma)
+    p0 = frame_points(frame)
+    samples = []
+    for _ in range(4000):
+        th = rng.multivariate_normal(theta0, cov)
+        q = p0 + sigma * rng.normal(size=p0.shape)
+        samples.append(centre_of(with_points(frame, q), th))
+    emp = np.cov(np.array(samples).T)
+    np.testing.assert_allclose(np.sqrt(np.diag(emp)), np.sqrt(np.diag(C)), rtol=0.06)
+
+
+def test_the_frame_reads_and_writes_back_and_refuses_bad_fields():
+    with open(os.path.join(os.path.dirname(__file__), "..", "examples", "minimal", "project.json")) as fh:
+        doc = json.load(fh)
+    frame = {"origin": [320.0, 250.0],
+             "reference": {"axis": "z", "anchor": [300.0, 300.0], "handles": [[300.0, 280.0], [300.0, 180.0]], "distance": 2.0}}
+    doc["photos"][0]["frame"] = frame
+    project = core.parse_project(copy.deepcopy(doc))
+    assert not project.warnings
+    written = core.project_to_dict(project)
+    assert written["photos"][0]["frame"] == frame
+    for change, words in (
+        (lambda fr: fr.pop("origin"), "frame.origin: is missing"),
+        (lambda fr: fr["reference"].update(axis="w"), "frame.reference.axis"),
+        (lambda fr: fr["reference"].update(handles=[[300.0, 280.0], [300.2, 280.0]]), "handles: the two handles coincide"),
+        (lambda fr: fr["reference"].update(distance=-1), "frame.reference.distance"),
+        (lambda fr: fr.update(origin=[9000.0, 1.0]), "outside"),
+    ):
+        bad = copy.deepcopy(doc)
+        change(bad["photos"][0]["frame"])
+        with pytest.raises(ProjectFormatError, match=words.replace("[", r"\[")) as e:
+            core.parse_project(bad)
+        assert "\n" not in str(e.value)
