@@ -147,3 +147,29 @@ class MarginalCovariance:
             S = full[np.ix_(local, local)]
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
+
+    def joint_block(self, idx) -> np.ndarray:
+        """inv(A)[idx][:, idx] for indices in the rest and at most one eliminated block (a body and one photo).
+
+        With B = inv(A_ee) A_er and Sigma the inverse of the Schur complement,
+        inv(A) = [[inv(A_ee) + B Sigma B^T, -B Sigma], [-Sigma B^T, Sigma]].
+        """
+        idx = np.asarray(idx, int)
+        in_rest = self.pos_rest[idx] >= 0
+        if in_rest.all():
+            return self.block(idx)
+        blocks = {self.block_of[int(i)][0] for i in idx[~in_rest]}
+        if len(blocks) > 1:
+            raise ValueError("joint_block takes indices of one eliminated block at most")
+        bi = blocks.pop()
+        Bj = self.B[self.elim_rows[bi]].toarray()
+        local = [self.block_of[int(i)][1] for i in idx[~in_rest]]
+        pr = self.pos_rest[idx[in_rest]]
+        ee = (self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T)[np.ix_(local, local)]
+        er = -Bj[local] @ self.Sigma_rr[:, pr]
+        rr = self.Sigma_rr[np.ix_(pr, pr)]
+        order = np.concatenate([np.flatnonzero(~in_rest), np.flatnonzero(in_rest)])
+        S = np.empty((len(idx), len(idx)))
+        S[np.ix_(order, order)] = np.block([[ee, er], [er.T, rr]])
+        d = self.d[idx]
+        return d[:, None] * S * d[None, :]

@@ -162,3 +162,63 @@ def centre_covariance(frame: Frame, theta: np.ndarray, cov_theta: np.ndarray,
     pts = frame_points(frame)
     Gm = jac(lambda q: centre_of(with_points(frame, q), theta), pts)
     return G @ cov_theta @ G.T + sigma_px**2 * (Gm @ Gm.T)
+
+
+def apply_frames(bundle, x: np.ndarray, result, cov=None) -> None:
+    """Move every lines-only group with a framed photo to that frame, in `result` (after the bundle).
+
+    `bundle`, `x`: the solved bundle (its K, poses and layout give the frame
+    photo's camera as a function of the parameters); `cov`: its
+    MarginalCovariance (None: no standard deviations). A group with a box or
+    trapezium keeps the frame its first shape fixes, and a second framed photo
+    in one group is ignored; both with a warning.
+    """
+    for g in bundle.problem.groups:
+        framed = [p for p in g.photos if p.frame is not None and p.id in result.photos]
+        if not framed:
+            continue
+        if g.shapes:
+            result.warnings.append(
+                f"photo {framed[0].id!r}: its frame is ignored: shape {g.shapes[0].id!r} fixes the world frame of "
+                "its group (a frame is for photos with lines only): remove the frame or the shape"
+            )
+            continue
+        for p in framed[1:]:
+            result.warnings.append(
+                f"photo {p.id!r}: its frame is ignored: photo {framed[0].id!r} already frames its group: "
+                "keep one frame a group"
+            )
+        photo = framed[0]
+        where = f"photos[{photo.id!r}].frame"
+        i = bundle.layout.photos.index(photo.id)
+
+        def camera(xv):
+            _, R, C = bundle.photo_poses(xv)
+            return bundle.K(xv, photo.camera), R[i], C[i]
+
+        K, R, C = camera(x)
+        sim = similarity(photo.frame, K, R, C, where)
+        for q in g.photos:
+            if q.id in result.photos:
+                pr = result.photos[q.id]
+                pr.t = sim.translation(pr.R, pr.t)
+        if result.groups and g.index < len(result.groups):
+            result.groups[g.index]["frame_photo"] = photo.id
+        if cov is None or result.sigma_px is None:
+            continue
+        # The frame photo's centre follows its K, its rotation and the frame's clicks; the other photos of a
+        # lines-only group have no measured position (they stay at the frame photo's centre, std unknown).
+        L = bundle.layout
+        body = next(b for b in L.bodies if b.id == photo.camera)
+        ob, op = L.offsets[("body", body.id)], L.offsets[("photo", photo.id)]
+        idx = np.concatenate([ob + np.arange(len(body.free)), op + np.arange(L.photo_size[photo.id])])
+
+        def centre_of(fr, theta):
+            xv = x.copy()
+            xv[idx] = theta
+            Kv, Rv, Cv = camera(xv)
+            return new_centre(fr, Kv, Rv, Cv, Cv, where)
+
+        sigma = result.sigma_px
+        Sigma = centre_covariance(photo.frame, x[idx], sigma**2 * cov.joint_block(idx), centre_of, sigma)
+        result.photos[photo.id].position_std = [float(np.sqrt(max(v, 0.0))) for v in np.diag(Sigma)]

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import checks, profile
+from . import checks, frame, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
@@ -161,6 +161,8 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
         x, n_eval = _refine(bundle, better)
         iterations += n_eval
+    # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
+    frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
     _judge(problem, result)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 

@@ -15,9 +15,12 @@ import os
 
 import numpy as np
 import pytest
+import scipy.sparse
 
 import fspy_files as ff
 from trapeze import core
+from trapeze.cli import main
+from trapeze.core.covariance import MarginalCovariance
 from trapeze.core import fspy
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.frame import DEFAULT_FRAME_DEPTH, centre_covariance, frame_points, new_centre, similarity, with_points
@@ -326,3 +329,147 @@ def test_the_frame_reads_and_writes_back_and_refuses_bad_fields():
         with pytest.raises(ProjectFormatError, match=words.replace("[", r"\[")) as e:
             core.parse_project(bad)
         assert "\n" not in str(e.value)
+
+
+def test_the_joint_covariance_block_of_a_body_and_one_photo_is_the_inverse_normal_matrix():
+    rng = np.random.default_rng(0)
+    n_rest = 310  # past the dense limit: the Schur path
+    blocks = [np.arange(n_rest + 4 * i, n_rest + 4 * i + 4) for i in range(3)]
+    n = n_rest + 12
+    J = rng.normal(size=(2 * n, n))
+    for r in range(2 * n):  # each row sees one photo block only, as a mark does
+        for b in range(3):
+            if b != r % 3:
+                J[r, blocks[b]] = 0
+    A = J.T @ J
+    cov = MarginalCovariance(scipy.sparse.csr_matrix(A), blocks)
+    idx = np.array([5, blocks[1][2], 17, blocks[1][0], 200])
+    inv = np.linalg.inv(A)
+    np.testing.assert_allclose(cov.joint_block(idx), inv[np.ix_(idx, idx)], atol=1e-12 * np.abs(inv).max())
+    with pytest.raises(ValueError):
+        cov.joint_block([blocks[0][0], blocks[1][0]])
+
+
+# --------------------------------------------------------------------------- parity with fSpy (the lines solver)
+
+MODES = {
+    "2vp centre": dict(),
+    "2vp manual": dict(pp_mode="Manual"),
+    "2vp third": dict(pp_mode="FromThirdVanishingPoint"),
+    "2vp quad": dict(quad=True),
+    "1vp": dict(mode="1vp"),
+    "1vp manual": dict(mode="1vp", pp_mode="Manual"),
+    "2vp reference": dict(reference=("z", (0.3, 1.3), np.array([1.0, 0.5, 0.0]))),
+}
+
+
+@pytest.mark.parametrize("axes", [(("x", 1), ("y", -1)), (("z", -1), ("x", 1))])
+@pytest.mark.parametrize("mode", list(MODES))
+def test_trapeze_reproduces_fspys_stored_camera(mode, axes):
+    """fSpy's closed form is exactly determined: Trapeze's solve of the import is fSpy's camera to round-off,
+    and the frame puts the camera where fSpy does."""
+    kw = MODES[mode]
+    off_centre = kw.get("pp_mode") in ("Manual", "FromThirdVanishingPoint")
+    sc = scene(axes=axes, pp=(540.0, 360.0) if off_centre else (512.0, 384.0),
+               distance=7.3 if "reference" in kw else DEFAULT_FRAME_DEPTH)
+    imp = imported(sc, **kw)
+    result = core.solve(core.parse_project(imp.document))
+    got, fspys = result.photos[fspy.PHOTO_ID], imp.stored
+    np.testing.assert_allclose(got.K, fspys.K, atol=1e-7)
+    np.testing.assert_allclose(got.R, fspys.R, atol=1e-10)
+    np.testing.assert_allclose(got.position, fspys.position, atol=1e-9 * np.linalg.norm(fspys.position))
+    assert got.position_std is not None and all(s > 0 for s in got.position_std)
+    assert result.groups[got.group]["frame_photo"] == fspy.PHOTO_ID
+
+
+def test_the_position_std_after_the_frame_is_honest():
+    """Noisy marks and frame clicks (0.2 px): the position errors over 100 solves, in units of their std, have
+    an RMS near 1 on each axis (measured 0.90, 0.99, 0.92 over 150)."""
+    sigma = 0.2
+    sc = scene(axes=(("x", 1), ("y", -1)), distance=7.3)
+    exact = imported(sc, reference=("z", (0.3, 1.3), np.array([1.0, 0.5, 0.0]))).document
+    truth = -sc.R.T @ sc.t
+    rng = np.random.default_rng(1)
+
+    def jitter(p):
+        return [p[0] + sigma * rng.normal(), p[1] + sigma * rng.normal()]
+
+    z = []
+    for _ in range(100):
+        doc = copy.deepcopy(exact)
+        doc["marking_sigma_px"] = sigma
+        for s in doc["shapes"]:
+            s["marks"][fspy.PHOTO_ID] = [[jitter(p) for p in line] for line in s["marks"][fspy.PHOTO_ID]]
+        fr = doc["photos"][0]["frame"]
+        fr["origin"] = jitter(fr["origin"])
+        fr["reference"]["anchor"] = jitter(fr["reference"]["anchor"])
+        fr["reference"]["handles"] = [jitter(h) for h in fr["reference"]["handles"]]
+        photo = core.solve(core.parse_project(doc)).photos[fspy.PHOTO_ID]
+        z.append((photo.position - truth) / np.array(photo.position_std))
+    rms = np.sqrt(np.mean(np.square(z), axis=0))
+    assert np.all((rms > 0.7) & (rms < 1.3)), rms
+
+
+def test_a_frame_in_a_group_with_a_box_is_ignored_with_a_warning():
+    with open(os.path.join(os.path.dirname(__file__), "..", "examples", "minimal", "project.json")) as fh:
+        doc = json.load(fh)
+    plain = core.solve(core.parse_project(copy.deepcopy(doc)))
+    doc["photos"][0]["frame"] = {"origin": [320.0, 250.0]}
+    framed = core.solve(core.parse_project(doc))
+    np.testing.assert_allclose(framed.photos["front"].t, plain.photos["front"].t)
+    assert any("its frame is ignored" in w and "shape 'long'" in w for w in framed.warnings)
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def run_cli(*argv):
+    return main(["import-fspy", *map(str, argv)])
+
+
+def test_import_fspy_writes_the_project_and_the_photo_and_prints_fspys_camera(tmp_path, capsys):
+    sc = scene()
+    src = tmp_path / "room.fspy"
+    src.write_bytes(ff.fspy_file(sc))
+    out = tmp_path / "out" / "room.json"
+    out.parent.mkdir()
+    assert run_cli(src, "-o", out) == 0
+    project = core.load_project(str(out))
+    assert project.photos[0].image == "room.png"
+    assert (tmp_path / "out" / "room.png").read_bytes() == ff.png_bytes(*SIZE)
+    text = capsys.readouterr().out
+    assert "fSpy mode: 2 vanishing points (xPositive, yPositive), principal point Default" in text
+    assert "vanishing point 1 (x): 2 segments" in text and "principal point the image centre" in text
+    assert "fSpy's stored camera: f 900 px, principal point (512, 384) px" in text
+    result = core.solve(project)
+    np.testing.assert_allclose(result.photos[fspy.PHOTO_ID].K, sc.K, atol=1e-7)
+
+
+def test_import_fspy_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, capsys):
+    good = ff.fspy_file(scene())
+    state = good_state()
+    state["calibrationSettingsBase"]["secondVanishingPointAxis"] = "xNegative"
+    cases = {
+        "version.fspy": ff.fspy_file(scene(), version=2),
+        "short.fspy": good[: len(good) // 2],
+        "json.fspy": b"fspy" + (1).to_bytes(4, "little") + (5).to_bytes(4, "little") + (0).to_bytes(4, "little") + b"{oops",
+        "axes.fspy": ff.pack(state, ff.png_bytes(*SIZE)),
+    }
+    out = tmp_path / "project.json"
+    out.write_text("keep me")
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        before = sorted(os.listdir(tmp_path))
+        assert run_cli(tmp_path / name, "-o", out) == 2, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("trapeze: error: "), err
+        assert sorted(os.listdir(tmp_path)) == before and out.read_text() == "keep me"
+    (tmp_path / "good.fspy").write_bytes(good)
+    (tmp_path / "folder.json").mkdir()
+    for bad_out, words in ((tmp_path / "missing" / "p.json", "does not exist"), (tmp_path / "p.txt", "not a .json"),
+                           (tmp_path / "folder.json", "is a folder")):
+        before = sorted(os.listdir(tmp_path))
+        assert run_cli(tmp_path / "good.fspy", "-o", bad_out) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1
+        assert sorted(os.listdir(tmp_path)) == before
