@@ -9,7 +9,8 @@ Sections: paper (the paper's simulation), efficiency (against the
 Cramér-Rao bound), peers (fSpy, OpenCV, the paper's linear method), real
 (real photos against reference calibrations), speed (speed and scaling),
 honesty (whether the reported standard deviations match the errors), doubt
-(hard input: valid marks solved, doubtful answers flagged, impossible ones refused).
+(hard input: valid marks solved, doubtful answers flagged, impossible ones refused),
+fspy (parity with fSpy's stored cameras, and where Trapeze goes further).
 Each section writes its Markdown to ``<out>/bench/<section>.md`` and its
 plots beside it; ``<out>/benchmarks.md`` is then assembled from every
 section's latest fragment, so running one section refreshes only its part.
@@ -29,7 +30,7 @@ if __package__ in (None, ""):  # run as a script (python bench/__main__.py): mak
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = "bench"
 
-from . import doubt, efficiency, honesty, paper_sim, peers, real_photos, speed  # noqa: E402
+from . import doubt, efficiency, fspy_parity, honesty, paper_sim, peers, real_photos, speed  # noqa: E402
 from .common import REPO, Config, Skipped, machine  # noqa: E402
 
 SECTIONS = {
@@ -40,6 +41,7 @@ SECTIONS = {
     "speed": speed,
     "honesty": honesty,
     "doubt": doubt,
+    "fspy": fspy_parity,
 }
 
 INTRO = """# Benchmarks

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-import fspy_files as ff
+from bench import fspy_files as ff
 from trapeze import core
 from trapeze.cli import main
 from trapeze.core.covariance import MarginalCovariance

@@ -1,4 +1,4 @@
-"""Writes .fspy files from KNOWN cameras, for the importer's tests.
+"""Writes .fspy files from KNOWN cameras, for the importer's tests and the fSpy parity benchmark.
 
 Each file's control points are projections of known 3D segments of the world
 axes through a known camera (OpenCV K, R, t in Trapeze's pixels), put into
