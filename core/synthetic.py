@@ -395,6 +395,8 @@ class Scene:
             if isinstance(ls.direction, str):
                 axes.setdefault(ls.direction, ls.d)
         names = [a for a in "xyz" if a in axes][:2]
+        if len(names) < 2:  # the lines fix no frame (the solver refuses): the scene's own axes
+            return np.eye(3)
         i, j = ("xyz".index(n) for n in names)
         cols = [None, None, None]
         cols[i], cols[j] = axes[names[0]], axes[names[1]]
@@ -655,7 +657,7 @@ def lines_scene(seed: int, counts: dict, n_photos: int = 1, K=None, size=(1024, 
         else:
             d, direction, sid = np.eye(3)["abc".index(key)], {"shape": "box", "edge": key}, f"edge_{key}"
         segments = []
-        for _ in range(500):
+        for _ in range(max(500, 20 * n)):
             if len(segments) == n:
                 break
             c = rng.uniform(-1.5, 1.5, 3) + np.array([0.0, 0.0, 0.5])
