@@ -48,6 +48,7 @@ import numpy as np
 from .conventions import CV_TO_BLENDER
 from .errors import ProjectFormatError
 from .jsonio import BadNumber, decode_json
+from .project_reader import MAX_IMAGE_PX
 
 MAGIC = b"fspy"
 VERSION = 1
@@ -55,6 +56,9 @@ HEADER_BYTES = 16
 #: fSpy's Solver.DEFAULT_CAMERA_DISTANCE_SCALE: without a reference distance the
 #: origin is this many units in front of the camera (its depth).
 DEFAULT_CAMERA_DISTANCE = 10.0
+
+#: The largest magnitude of any number read from the state (see _State.number).
+MAX_NUMBER = 1e9
 
 #: fSpy's Axis enum -> (Trapeze direction, sign).
 AXES = {
@@ -245,7 +249,17 @@ class _State:
             self.fail(path, f"is {value!r}, not a finite number")
         if positive and value <= 0:
             self.fail(path, f"is {value!r}, not a positive number")
+        # fSpy's numbers are relative coordinates, pixels, millimetres and distances: none comes near this,
+        # and keeping below it keeps every product of them finite.
+        if abs(value) > MAX_NUMBER:
+            self.fail(path, f"is {value!r}, beyond any photo's numbers")
         return float(value)
+
+    def size(self, path: str) -> float:
+        value = self.number(path, positive=True)
+        if value != int(value) or value > MAX_IMAGE_PX:
+            self.fail(path, f"is {value!r}, not a photo's size in whole pixels")
+        return value
 
     def choice(self, path: str, allowed) -> str:
         value = self.get(path)
@@ -283,8 +297,8 @@ def stored_camera(state: dict, source: str = "fspy") -> StoredCamera | None:
     if state.get("cameraParameters") is None:
         return None
     st = _State(state, source)
-    W = st.number("cameraParameters.imageWidth", positive=True)
-    H = st.number("cameraParameters.imageHeight", positive=True)
+    W = st.size("cameraParameters.imageWidth")
+    H = st.size("cameraParameters.imageHeight")
     half_long = max(W, H) / 2
     f = st.number("cameraParameters.relativeFocalLength", positive=True) * half_long
     px = st.number("cameraParameters.principalPoint.x")
@@ -347,7 +361,7 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
     st = _State(fspy.state, source)
     stored = stored_camera(fspy.state, source)
     size = fspy.image_size or (stored.size if stored else None)
-    if size is None or min(size) <= 0:
+    if size is None or min(size) <= 0 or max(size) > MAX_IMAGE_PX:
         raise ProjectFormatError(
             f"{source}: the image size is unknown (no readable image and no stored fSpy solution): "
             "load the photo into the project in fSpy and save again"
@@ -556,7 +570,13 @@ def _frame(st: _State, size, vps: dict) -> tuple[dict, str, str]:
     # measured in relative coordinates (referenceDistanceHandlesRelativePositions).
     rel = np.array([W, H], float)
     a_rel, vp_rel = anchor / rel, vps[axis] / rel
-    toward = (vp_rel - a_rel) / np.linalg.norm(vp_rel - a_rel)
+    gap = np.linalg.norm(vp_rel - a_rel)
+    if not np.isfinite(gap) or gap < 1e-9:
+        raise ProjectFormatError(
+            f"{st.source}: fSpy's reference distance anchor lies on the {axis} axis's vanishing point (or that point "
+            "is undefined), so the handles have no direction: move the anchor in fSpy and save again"
+        )
+    toward = (vp_rel - a_rel) / gap
     handles = [(a_rel + o * toward) * rel for o in offsets]
     for h, i in zip(handles, (0, 1)):
         if not (0 <= h[0] <= W and 0 <= h[1] <= H):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -226,6 +227,44 @@ def test_unusable_axes_and_vanishing_points_are_refused_in_one_line():
     state = good_state()
     state["cameraParameters"] = None
     refused(ff.pack(state, None), "image size is unknown")
+
+
+def _paths(node, pre=()):
+    if isinstance(node, dict):
+        items = node.items()
+    elif isinstance(node, list):
+        items = enumerate(node)
+    else:
+        return
+    for k, v in items:
+        yield (*pre, k)
+        yield from _paths(v, (*pre, k))
+
+
+def test_any_field_of_the_state_changed_to_any_value_is_imported_or_refused_in_one_line():
+    """Hostile states: every field of a 1-VP and a 2-VP state with a reference, set to values of every JSON type
+    (and beyond a photo's numbers): a project the reader takes, or a one-line refusal; no other exception and no
+    numpy warning."""
+    bases = [ff.make_state(scene(), mode="1vp"),
+             ff.make_state(scene(), pp_mode="FromThirdVanishingPoint", reference=("z", (0.3, 1.3), np.array([1.0, 0.5, 0.0])))]
+    values = [None, True, -1, 0, 1e308, "xPositive", [], {}, {"x": 0.5}]
+    n = 0
+    for base in bases:
+        for path in _paths(base):
+            for value in values:
+                state = copy.deepcopy(base)
+                node = state
+                for key in path[:-1]:
+                    node = node[key]
+                node[path[-1]] = value
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")
+                    try:
+                        core.parse_project(fspy.import_fspy(fspy.read_fspy(ff.pack(state, None), "h.fspy"), "h.fspy").document)
+                    except core.TrapezeError as e:  # the fSpy reader's ProjectFormatError, or the project reader's
+                        assert "\n" not in str(e)
+                n += 1
+    assert n > 1000
 
 
 # --------------------------------------------------------------------------- the frame
