@@ -88,7 +88,7 @@ class TRAPEZE_PG_mark(PropertyGroup):
     """One marked point of a shape in one photo, in the photo's pixels (the project file's)."""
 
     photo: StringProperty(name="Photo", description="Id of the photo this mark is in")
-    label: StringProperty(name="Corner", description="X1..X4 (trapezium) or 000..111 (box)")
+    label: StringProperty(name="Corner", description="X1..X4 (trapezium), 000..111 (box) or i.j (lines set: line i, point j)")
     co: FloatVectorProperty(
         name="Position", size=2, description="Image pixels from the top-left corner (u right, v down)"
     )
@@ -98,6 +98,24 @@ class TRAPEZE_PG_mark(PropertyGroup):
 SHAPE_KINDS = [
     ("TRAPEZIUM", "Trapezium", "Four corners, two opposite sides parallel (rectangles and their presets too)"),
     ("PARALLELEPIPED", "Box", "A parallelepiped: corners O + i a + j b + k c"),
+    ("LINES", "Lines", "Parallel 3D lines: segments (or points along them) marked in photos"),
+]
+
+#: A lines set's direction (the file's "x" / "y" / "z" / {"shape", "edge"} / null).
+LINE_DIRECTIONS = [
+    ("X", "X", "Parallel to the world's x axis (drawn red, as Blender's)"),
+    ("Y", "Y", "Parallel to the world's y axis (drawn green)"),
+    ("Z", "Z", "Parallel to the world's z axis (drawn blue)"),
+    ("EDGE", "Edge of a shape", "Parallel to an edge of another shape (a box's a, b, c; a trapezium's X1X2, X1X3)"),
+    ("FREE", "Free", "A direction of its own, unknown, solved"),
+]
+#: The edges a lines set may follow (which ones a shape has: core's LINE_EDGES, checked when solving).
+LINE_EDGE_ITEMS = [
+    ("a", "a", "Edge a of a box (X1X2 of a cohemline)"),
+    ("b", "b", "Edge b of a box"),
+    ("c", "c", "Edge c of a box"),
+    ("X1X2", "X1X2", "A trapezium's parallel sides"),
+    ("X1X3", "X1X3", "A trapezium's leg X1X3"),
 ]
 
 TRAPEZIUM_PRESETS = [
@@ -197,6 +215,11 @@ class TRAPEZE_PG_shape(PropertyGroup):
     use_ratio_c_b: BoolProperty(name="c/b known", default=False, update=_prior_changed)
     ratio_c_b: FloatProperty(name="c/b", default=1.0, min=1e-9, update=_prior_changed)
 
+    # lines set: its direction (marks labelled "i.j", line i, point j)
+    line_direction: EnumProperty(name="Direction", items=LINE_DIRECTIONS, default="X", update=_prior_changed)
+    line_edge_shape: StringProperty(name="Shape", description="The shape whose edge the lines follow", update=_prior_changed)
+    line_edge: EnumProperty(name="Edge", items=LINE_EDGE_ITEMS, default="a", update=_prior_changed)
+
     marks: CollectionProperty(type=TRAPEZE_PG_mark)
     exact: StringProperty(options={"HIDDEN"})
     extra: StringProperty(options={"HIDDEN"}, description="Unknown fields of the shape (JSON), written back")
@@ -272,6 +295,10 @@ class TRAPEZE_PG_photo(PropertyGroup):
     )
     solved: BoolProperty(name="Solved", default=False)
     extra: StringProperty(options={"HIDDEN"})
+    frame: StringProperty(
+        options={"HIDDEN"}, update=_prior_changed,
+        description="The photo's frame (a lines-only group's origin and scale) in its file form (JSON), written back",
+    )
 
 
 class TRAPEZE_PG_scene(PropertyGroup):

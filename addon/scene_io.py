@@ -22,6 +22,7 @@ from mathutils import Matrix
 from .. import core
 from ..core import camera_conversion as cc
 from ..core import conventions
+from ..core.project_model import Frame, FrameReference, Lines
 from .properties import (
     BOX_PRIORS,
     PRESET_VALUES,
@@ -110,6 +111,7 @@ def project_model_from_scene(scene, export_dir: str | None = None) -> core.Proje
         photos.append(core.Photo(
             id=p.name, size=(int(p.size[0]), int(p.size[1])), camera=cam,
             image=_image_for_export(p, tz.project_dir, export_dir), extra=json_get(p, "extra"),
+            frame=_frame_from_file(json_get(p, "frame")),
         ))
     shapes = [_shape_from_scene(s) for s in tz.shapes]
     # marking_sigma_px rides in the project's extra fields (see _prepare), in the place it always had
@@ -136,10 +138,61 @@ def _image_for_export(p, project_dir: str, export_dir: str | None):
         return path
 
 
+def _frame_from_file(d: dict):
+    """A photo's frame from its file form as the scene keeps it (written by core's writer, so already checked)."""
+    if not d:
+        return None
+    ref = d.get("reference")
+    return Frame(
+        origin=np.array(d["origin"], float),
+        reference=None if ref is None else FrameReference(
+            axis=ref["axis"], anchor=np.array(ref["anchor"], float), handles=np.array(ref["handles"], float),
+            distance=float(ref["distance"])),
+        extra={k: v for k, v in d.items() if k not in ("origin", "reference")},
+    )
+
+
+#: A lines set's direction in the scene <-> in the file (an edge: {"shape", "edge"}; free: null).
+_AXIS_OF_DIRECTION = {"X": "x", "Y": "y", "Z": "z"}
+
+
+def _line_direction(s):
+    if s.line_direction == "EDGE":
+        return {"shape": s.line_edge_shape, "edge": s.line_edge}
+    return _AXIS_OF_DIRECTION.get(s.line_direction)  # FREE: None
+
+
+def line_label(line: int, point: int) -> str:
+    """The label of point ``point`` of line ``line`` (both from 1), as core's ``Lines.marked_points`` names them."""
+    return f"{line}.{point}"
+
+
+def parse_line_label(label: str) -> tuple[int, int]:
+    """(line, point) of an "i.j" label."""
+    i, j = label.split(".")
+    return int(i), int(j)
+
+
+def lines_from_marks(marks: dict) -> list:
+    """{"i.j": uv} of one photo -> the lines in order, each an (n, 2) array of its points in order.
+
+    The labels' numbers order lines and points; gaps (a line whose points were
+    all removed) close up, so the file's lists are always dense.
+    """
+    by_line: dict = {}
+    for lab, uv in marks.items():
+        i, j = parse_line_label(lab)
+        by_line.setdefault(i, {})[j] = uv
+    return [np.array([pts[j] for j in sorted(pts)], float).reshape(-1, 2) for _, pts in sorted(by_line.items())]
+
+
 def _shape_from_scene(s):
     marks: dict = {}
     for m in s.marks:
         marks.setdefault(m.photo, {})[m.label] = get_exact(m, "co")
+    if s.kind == "LINES":
+        return Lines(id=s.name, direction=_line_direction(s), marks={pid: lines_from_marks(pts) for pid, pts in marks.items()},
+                     extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
     if s.kind == "TRAPEZIUM":
         return core.Trapezium(
             id=s.name, r=_opt(s, "use_r", "r"), angle_deg=_opt(s, "use_angle", "angle_deg"), t=_opt(s, "use_t", "t"),
@@ -201,7 +254,14 @@ def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
 
 
 def set_shape_priors(s, shape) -> None:
-    if shape.kind == "trapezium":
+    if shape.kind == "lines":
+        s.kind = "LINES"
+        d = shape.direction
+        if isinstance(d, dict):
+            s.line_direction, s.line_edge_shape, s.line_edge = "EDGE", d["shape"], d["edge"]
+        else:
+            s.line_direction = {v: k for k, v in _AXIS_OF_DIRECTION.items()}.get(d, "FREE")
+    elif shape.kind == "trapezium":
         s.kind = "TRAPEZIUM"
         _put_opt(s, "use_r", "r", shape.r)
         _put_opt(s, "use_angle", "angle_deg", shape.angle_deg)
@@ -317,7 +377,7 @@ def _check_priors(project: core.Project) -> None:
                                 ("length", shape.length)):
                 if value is not None:
                     _check_stored_number(f"{where}.{prop}", TRAPEZE_PG_shape, prop, value)
-        else:
+        elif shape.kind == "parallelepiped":
             for (group, key), (_flag, prop) in BOX_PRIORS.items():
                 value = getattr(shape, group).get(key)
                 if value is not None:
@@ -342,7 +402,7 @@ def prepare_project_for_scene(project: core.Project, source: str = "project") ->
 
 def _prepare(project: core.Project) -> dict:
     for shape in project.shapes:
-        if shape.kind not in ("trapezium", "parallelepiped"):
+        if shape.kind not in ("trapezium", "parallelepiped", "lines"):
             raise core.ProjectFormatError(
                 f"shapes[{shape.id!r}].kind: {shape.kind!r} shapes cannot be edited in Blender yet: solve this "
                 "project with `trapeze solve` and load the result, or remove the shape"
@@ -373,6 +433,7 @@ def _prepare(project: core.Project) -> dict:
     for shape in project.shapes:
         check_blender_text(f"shapes[{shape.id!r}].id", shape.id, "rename the shape")
     _check_priors(project)
+    doc = core.project_to_dict(project)  # the photos' frames in their file form, kept so in the scene
     return {
         # Top-level fields the sidebar does not edit ride along with the unknown ones, so the add-on's
         # solve and export keep them (marking_sigma_px).
@@ -380,6 +441,7 @@ def _prepare(project: core.Project) -> dict:
             dict(project.extra, **({} if project.marking_sigma_px is None else {"marking_sigma_px": project.marking_sigma_px}))
         ),
         "photos": {p.id: _dumps_extra(p.extra) for p in project.photos},
+        "frames": {p["id"]: json.dumps(p["frame"]) if "frame" in p else "" for p in doc["photos"]},
         "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(s.known_extra)) for s in project.shapes},
         "cameras": {c.id: _dumps_extra(c.extra) for c in project.cameras},
     }
@@ -412,6 +474,7 @@ def load_project_into_scene(scene, project: core.Project, prepared: dict | None 
         p.size = photo.size
         p.camera = photo.camera
         p.extra = prepared["photos"][photo.id]
+        p.frame = prepared["frames"][photo.id]
         if path and not os.path.isfile(path):
             warnings.append(f"photo {photo.id!r}: image {photo.image} not found (looked in {path}): kept without its picture")
             path = None
@@ -423,8 +486,9 @@ def load_project_into_scene(scene, project: core.Project, prepared: dict | None 
         s = tz.shapes.add()
         s.name = shape.id
         set_shape_priors(s, shape)
-        for pid, marks in shape.marks.items():
-            set_marks(s, pid, marks)
+        for pid in shape.marks:
+            labels, points = shape.marked_points(pid)  # every kind's marks as {label: uv} ("i.j" for lines)
+            set_marks(s, pid, dict(zip(labels, points)))
         s.extra, s.known_extra = prepared["shapes"][shape.id]
     tz.active_shape = 0 if len(tz.shapes) else -1
     tz.active_camera = 0 if len(tz.cameras) else -1
@@ -446,17 +510,20 @@ def unique_id(base: str, taken) -> str:
     return f"{base}.{n}"
 
 
-def add_shape(tz, kind: str, name: str, preset: str = "NONE"):
-    """A new shape without marks ('TRAPEZIUM' | 'PARALLELEPIPED'), made the active one.
+def add_shape(tz, kind: str, name: str, preset: str = "NONE", direction: str = "X"):
+    """A new shape without marks ('TRAPEZIUM' | 'PARALLELEPIPED' | 'LINES'), made the active one.
 
     ``name`` is made unique; a box starts as a cuboid (its three angles known)
-    unless the user says otherwise; a trapezium ``preset`` sets its priors.
+    unless the user says otherwise; a trapezium ``preset`` sets its priors; a
+    lines set gets ``direction`` ('X' | 'Y' | 'Z' | 'EDGE' | 'FREE').
     A shape without marks does not change the result: nothing is invalidated.
     """
     s = tz.shapes.add()
     s.name = unique_id(name, {x.name for x in tz.shapes if x != s})
     s.kind = kind
-    if kind == "PARALLELEPIPED":
+    if kind == "LINES":
+        s.line_direction = direction
+    elif kind == "PARALLELEPIPED":
         s.use_angle_ab = s.use_angle_bc = s.use_angle_ca = True
     elif preset in PRESET_VALUES:
         s.preset = preset
