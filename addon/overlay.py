@@ -9,6 +9,7 @@ mode it is never called.
 from __future__ import annotations
 
 import bpy
+import numpy as np
 
 from ..core import marking
 from . import camera_view, result_io, scene_io
@@ -29,6 +30,13 @@ COL_ACTIVE = (1.0, 1.0, 0.2, 1.0)
 COL_MARK = (1.0, 1.0, 1.0, 1.0)
 COL_HOVER = (1.0, 0.3, 1.0, 1.0)
 AXIS_COL = {"a": (1.0, 0.3, 0.3, 0.9), "b": (0.4, 1.0, 0.4, 0.9), "c": (0.4, 0.6, 1.0, 0.9)}
+#: Lines sets of the world axes in Blender's axis colours (x red, y green, z blue) ...
+LINES_AXIS_COL = {"X": (1.0, 0.2, 0.25, 1.0), "Y": (0.45, 0.85, 0.1, 1.0), "Z": (0.2, 0.5, 1.0, 1.0)}
+#: ... and the other sets (free, or along a shape's edge) in colours none of the axes has, one a set in turn.
+LINES_OTHER_COLS = ((1.0, 0.6, 0.0, 1.0), (0.85, 0.35, 1.0, 1.0), (0.1, 0.9, 0.85, 1.0), (1.0, 0.95, 0.3, 1.0),
+                    (1.0, 0.5, 0.7, 1.0))
+#: How bright an extension towards a vanishing point is, against its line's own colour.
+EXTENSION_ALPHA = 0.45
 
 
 def begin_session(session) -> None:
@@ -49,14 +57,52 @@ def current_session():
     return _session
 
 
-def _residuals(scene) -> dict:
-    """{(shape, photo, label): residual in px} from the stored result (empty when none)."""
-    result = result_io.stored_result(scene)
+def _residuals(result) -> dict:
+    """{(shape, photo, label): residual in px} from a stored result, corners' and lines' points alike."""
     out = {}
-    for sid, s in (result.shapes.items() if result is not None else ()):
+    for sid, s in [*result.shapes.items(), *result.lines.items()]:
         for pid, r in s.residuals_px.items():
             for lab, d in r.items():
                 out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
+    return out
+
+
+def lines_colours(shapes) -> dict:
+    """{lines set name: rgba}: an axis set in its axis's colour, the others in LINES_OTHER_COLS in turn."""
+    out, n = {}, 0
+    for s in shapes:
+        if s.kind == "LINES":
+            out[s.name] = LINES_AXIS_COL.get(s.line_direction)
+            if out[s.name] is None:
+                out[s.name], n = LINES_OTHER_COLS[n % len(LINES_OTHER_COLS)], n + 1
+    return out
+
+
+def _marked_lines(pts: dict) -> dict:
+    """{line number: [label, ...] in point order} of a lines set's labels "i.j" in one photo."""
+    lines: dict = {}
+    for lab in sorted(pts, key=scene_io.parse_line_label):
+        lines.setdefault(scene_io.parse_line_label(lab)[0], []).append(lab)
+    return lines
+
+
+def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
+    """Each marked line's extension towards the set's vanishing point in the solve (region pixels, clipped)."""
+    if photo_id not in lr.vanishing_points:
+        return []
+    corners = m.region_to_image([(0.0, 0.0), (float(region.width), float(region.height))])
+    rect = (*corners.min(axis=0), *corners.max(axis=0))  # the region in image pixels
+    res = lr.residuals_px.get(photo_id, {})
+    vp, direction = lr.vanishing_points[photo_id], lr.image_directions.get(photo_id)
+    col = (*colour[:3], EXTENSION_ALPHA)
+    out = []
+    for labels in _marked_lines(pts).values():
+        if not all(lab in res for lab in labels) or (vp is None and direction is None):
+            continue  # marked since the solve
+        on_line = [np.add(pts[lab], res[lab]) for lab in labels]  # residual: from the mark to its solved line
+        seg = marking.line_extension(on_line, vp, direction, rect)
+        if seg is not None:
+            out.append((m.image_to_region(seg[0]), m.image_to_region(seg[1]), col, 1.0))
     return out
 
 
@@ -65,14 +111,16 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy)`` while dragging."""
     tz = scene.trapeze
     photo = tz.active()
-    out = {"lines": [], "points": [], "labels": [], "magnifier": None, "photo": None}
+    out = {"lines": [], "extensions": [], "points": [], "labels": [], "magnifier": None, "photo": None}
     if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
         return out
     out["photo"] = photo.name
     m = camera_view.image_region_map(scene, region, rv3d, photo)
-    res = _residuals(scene) if tz.show_residuals and not tz.result_stale else {}
+    result = result_io.stored_result(scene) if not tz.result_stale else None
+    res = _residuals(result) if result is not None and tz.show_residuals else {}
     active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
     hover = session.hover if session is not None else None
+    line_cols = lines_colours(tz.shapes)
     for s in tz.shapes:
         pts = {mk.label: (mk.co[0], mk.co[1]) for mk in s.marks if mk.photo == photo.name}
         if not pts:
@@ -86,6 +134,12 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             for a, b in marking.BOX_EDGES:
                 if a in xy and b in xy:
                     out["lines"].append((xy[a], xy[b], AXIS_COL[marking.BOX_EDGE_AXIS[(a, b)]], width))
+        elif s.kind == "LINES":
+            for labels in _marked_lines(pts).values():
+                for a, b in zip(labels, labels[1:]):
+                    out["lines"].append((xy[a], xy[b], line_cols[s.name], width))
+            if result is not None and s.name in result.lines:
+                out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
         for i, mk in enumerate(s.marks):
             if mk.photo != photo.name:
                 continue
@@ -95,7 +149,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             if hover == (s.name, i):
                 col = COL_HOVER
             out["points"].append((p, col, 7.0))
-            text = f"{s.name} {mk.label}" if mk.label in ("000", "X1") else mk.label
+            text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
             if r is not None:
                 text += f" {r:.2f}px"
             out["labels"].append(((p[0] + 6, p[1] + 6), text, col))

@@ -394,3 +394,68 @@ def residual_colour(residual_px: float, good: float = 0.5, bad: float = 3.0):
         return (1.0, 0.15, 0.1, 1.0)
     x = (r - good) / (bad - good)
     return (1.0, 0.9 * (1.0 - x) + 0.15 * x, 0.1, 1.0)
+
+
+# --------------------------------------------------------------------------- lines
+
+
+def clip_segment(p, q, rect):
+    """The part of segment p-q inside ``rect`` = (xmin, ymin, xmax, ymax), as (p', q'), or None (Liang-Barsky)."""
+    p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    d = q - p
+    t0, t1 = 0.0, 1.0
+    for delta, lo, hi, x in ((d[0], rect[0], rect[2], p[0]), (d[1], rect[1], rect[3], p[1])):
+        if delta == 0.0:
+            if not lo <= x <= hi:
+                return None
+            continue
+        a, b = (lo - x) / delta, (hi - x) / delta
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+        if t0 > t1:
+            return None
+    return p + t0 * d, p + t1 * d
+
+
+def line_extension(points, vanishing_point, image_direction, rect):
+    """Where a solved image line runs on towards its vanishing point, clipped to ``rect`` (xmin, ymin, xmax, ymax).
+
+    ``points`` are points of the solved line (the marks moved onto it). With a
+    vanishing point: from the point nearest it to the vanishing point. At
+    infinity (``vanishing_point`` None): the whole line through the points
+    along ``image_direction``, to the rectangle's edges both ways. Returns
+    (p, q) or None when nothing of it is inside.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if vanishing_point is not None:
+        v = np.asarray(vanishing_point, dtype=float)
+        near = pts[int(np.argmin(np.hypot(*(pts - v).T)))]
+        return clip_segment(near, v, rect)
+    d = np.asarray(image_direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    c = pts.mean(axis=0)
+    reach = np.hypot(rect[2] - rect[0], rect[3] - rect[1]) + float(np.hypot(*(c - (np.add(rect[:2], rect[2:]) / 2))))
+    return clip_segment(c - reach * d, c + reach * d, rect)
+
+
+def nearest_segment_within(segments, xy, radius: float):
+    """Index of the segment ``(p, q)`` nearest ``xy`` if its distance is within ``radius``, else None."""
+    best, best_d = None, radius
+    x = np.asarray(xy, dtype=float)
+    for i, (p, q) in enumerate(segments):
+        p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+        d = q - p
+        s = 0.0 if not d.any() else float(np.clip((x - p) @ d / (d @ d), 0.0, 1.0))
+        dist = float(np.hypot(*(p + s * d - x)))
+        if dist <= best_d:
+            best, best_d = i, dist
+    return best
+
+
+def insert_along(points, new) -> int:
+    """Where a new point goes among a line's points (n x 2, in order from its first to its last) so they stay
+    in order along the line: the index it takes. The first-to-last order is kept, so is the set's sign (the
+    format's rule: its first line's first point towards its last)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    d = pts[-1] - pts[0]
+    s = (pts - pts[0]) @ d
+    return int(np.searchsorted(s, (np.asarray(new, dtype=float) - pts[0]) @ d))

@@ -102,3 +102,62 @@ def test_scene_with_lines_solves_to_the_truth(bscene, extmod, tmp_path):
     assert np.allclose(res.photos["p0"].K, truth.K["p0"], rtol=1e-6, atol=1e-6)
     assert set(res.lines) == {"lines_x", "lines_y", "lines_z", "free", "edge_b"}
     assert np.allclose(res.lines["free"].direction, truth.directions["free"], atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- overlay
+
+
+def test_overlay_of_a_solved_lines_project(bscene, extmod, tmp_path):
+    """Each marked line in its direction's colour, its points with their residuals, and after the solve each
+    line's extension on the line to the set's vanishing point (clipped to the region); a stale solve shows none."""
+    import bpy
+
+    overlay, scene_io = extmod("addon.overlay"), extmod("addon.scene_io")
+    path, project, truth = write_lines_project(tmp_path)
+    _import(path)
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    ctx = make_context(bscene, zoom=-25.0, offset=(0.0, 0.0))
+    region, rv3d = ctx.area.regions[0], ctx.space_data.region_3d
+    rv3d.view_perspective = "CAMERA"
+    items = overlay.overlay_items(bscene, region, rv3d)
+    assert items["photo"] == "p0"
+    colours = overlay.lines_colours(bscene.trapeze.shapes)
+    assert colours["lines_x"] == overlay.LINES_AXIS_COL["X"] and colours["lines_y"] == overlay.LINES_AXIS_COL["Y"]
+    assert colours["lines_z"] == overlay.LINES_AXIS_COL["Z"]
+    assert len(set(colours.values())) == 5  # free and edge-tied sets: two more colours, none an axis's
+    result = extmod("addon.result_io").stored_result(bscene)
+    m = extmod("addon.camera_view").image_region_map(bscene, region, rv3d, bscene.trapeze.photos["p0"])
+    corners = m.region_to_image([(0.0, 0.0), (region.width, region.height)])
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    for s in project.shapes:
+        if s.kind != "lines":
+            continue
+        lines = s.marks["p0"]
+        drawn = [ln for ln in items["lines"] if ln[2] == colours[s.id]]
+        assert len(drawn) == sum(len(line) - 1 for line in lines), s.id
+        ext = [e for e in items["extensions"] if e[2][:3] == colours[s.id][:3]]
+        assert len(ext) == len(lines), s.id  # every vanishing point of these views is finite
+        vp = result.lines[s.id].vanishing_points["p0"]
+        for (p, q, _col, _w), line in zip(ext, lines):
+            p, q = m.region_to_image(p), m.region_to_image(q)
+            near = line[np.argmin(np.hypot(*(line - vp).T))]
+            assert np.allclose(p, near, atol=1e-3)  # from the mark nearest the vanishing point (no noise: on it)
+            if np.all((lo <= vp) & (vp <= hi)):
+                assert np.allclose(q, vp, atol=1e-3)
+            else:  # stops at the region's edge, on the way to the vanishing point
+                assert np.min(np.abs(np.concatenate([q - lo, q - hi]))) < 1e-3
+                t = (q - p) / np.linalg.norm(q - p)
+                assert abs(t[0] * (vp - p)[1] - t[1] * (vp - p)[0]) < 1e-6 * np.linalg.norm(vp - p)
+    # residual labels on every line point: no noise, so all zero and drawn in the good colour
+    labels = [text for _p, text, _c in items["labels"]]
+    n_points = sum(len(line) for s in project.shapes if s.kind == "lines" for line in s.marks["p0"])
+    line_labels = [t for t in labels if "." in t.split()[-2]]  # "[set ]i.j residual": the lines' points
+    assert len(line_labels) == n_points and all(t.endswith(" 0.00px") for t in line_labels)
+    assert "lines_x 1.1 0.00px" in labels
+    good = extmod("core.marking").residual_colour(0.0)
+    assert sum(1 for _p, c, _s in items["points"] if c == good) == n_points + len(project.shape("box").marks["p0"])
+    # a moved point makes the solve stale: no residuals, no extensions
+    scene_io.set_marks(bscene.trapeze.shapes["lines_y"], "p0", {"1.1": (300.0, 300.0), "1.2": (400.0, 310.0)})
+    scene_io.invalidate(bscene.trapeze)
+    items = overlay.overlay_items(bscene, region, rv3d)
+    assert items["extensions"] == [] and not any(t.endswith("px") for _p, t, _c in items["labels"])

@@ -118,3 +118,47 @@ def test_camera_border_offset_moves_the_frame_by_region_fractions():
         b1 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (dx, dy), fitted)
         mx, my = -2 * dx * f * region[0], -2 * dy * f * region[1]
         assert np.allclose(np.subtract(b1, b0), [mx, my, mx, my], rtol=0, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- lines
+
+
+def test_clip_segment_keeps_the_inside_part():
+    rect = (0.0, 0.0, 100.0, 50.0)
+    p, q = marking.clip_segment((-50.0, 25.0), (150.0, 25.0), rect)
+    assert np.allclose(p, (0.0, 25.0)) and np.allclose(q, (100.0, 25.0))
+    p, q = marking.clip_segment((10.0, 10.0), (20.0, 30.0), rect)  # inside: unchanged
+    assert np.allclose(p, (10.0, 10.0)) and np.allclose(q, (20.0, 30.0))
+    assert marking.clip_segment((-10.0, 60.0), (110.0, 60.0), rect) is None  # above it
+    assert marking.clip_segment((-10.0, 40.0), (20.0, 80.0), rect) is None  # misses the corner
+    p, q = marking.clip_segment((50.0, -10.0), (50.0, 1e12), rect)  # a far vanishing point
+    assert np.allclose(p, (50.0, 0.0)) and np.allclose(q, (50.0, 50.0))
+
+
+def test_line_extension_runs_to_the_vanishing_point_or_the_edge():
+    rect = (0.0, 0.0, 1000.0, 800.0)
+    vp = np.array([900.0, 100.0])
+    pts = [vp + s * np.array([-3.0, 2.0]) for s in (150.0, 100.0)]  # a line through vp, its near end at s=100
+    p, q = marking.line_extension(pts, vp, None, rect)
+    assert np.allclose(p, pts[1]) and np.allclose(q, vp)
+    far = np.array([2500.0, -700.0])  # off the rectangle: the extension stops at its edge, on the line to it
+    pts = [far + s * np.array([-1.0, 0.6]) for s in (2200.0, 2000.0)]
+    p, q = marking.line_extension(pts, far, None, rect)
+    assert np.allclose(p, pts[1])
+    assert abs(np.cross(q - far, pts[0] - far)) < 1e-6 * np.linalg.norm(pts[0] - far) ** 2
+    assert min(abs(q[0] - rect[2]), abs(q[1] - rect[1])) < 1e-9
+    # at infinity: the whole line through the points along the direction, edge to edge
+    d = np.array([1.0, 0.0])
+    p, q = marking.line_extension([(300.0, 200.0), (500.0, 200.0)], None, d, rect)
+    assert np.allclose(sorted([p[0], q[0]]), [0.0, 1000.0]) and np.allclose([p[1], q[1]], 200.0)
+
+
+def test_nearest_segment_and_insert_along():
+    segs = [((0.0, 0.0), (100.0, 0.0)), ((0.0, 50.0), (100.0, 50.0))]
+    assert marking.nearest_segment_within(segs, (50.0, 45.0), 8.0) == 1
+    assert marking.nearest_segment_within(segs, (50.0, 25.0), 8.0) is None
+    assert marking.nearest_segment_within(segs, (108.0, 1.0), 10.0) == 0  # past the end: its end point counts
+    line = np.array([[0.0, 0.0], [100.0, 10.0]])
+    assert marking.insert_along(line, (50.0, 5.0)) == 1
+    assert marking.insert_along(line, (-20.0, -2.0)) == 0  # before the first: it becomes the first, same order
+    assert marking.insert_along(line, (130.0, 13.0)) == 2
