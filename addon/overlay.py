@@ -174,8 +174,14 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
         for lab, p in pxy.items():
             out["points"].append((p, COL_ACTIVE, 8.0))
             out["labels"].append(((p[0] + 6, p[1] + 6), lab, COL_ACTIVE))
-    if session is not None and session.drag is not None:
-        out["magnifier"] = (tuple(session.drag["uv"]), session.mouse)
+    if session is not None and session.segment is not None:  # the Lines tool: the segment being drawn
+        seg = session.segment
+        a, b = m.image_to_region([seg["start"], seg["uv"]])
+        out["lines"].append((a, b, LINES_AXIS_COL.get(session.line_direction, COL_ACTIVE), 2.5))
+        out["points"] += [(a, COL_ACTIVE, 8.0), (b, COL_ACTIVE, 8.0)]
+    moving = session.drag or session.segment if session is not None else None
+    if moving is not None:
+        out["magnifier"] = (tuple(moving["uv"]), session.mouse)
     return out
 
 

@@ -21,7 +21,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import camera_conversion as cc
-from ..core import conventions
+from ..core import conventions, marking
 from ..core.project_model import Frame, FrameReference, Lines
 from .properties import (
     BOX_PRIORS,
@@ -284,6 +284,44 @@ def set_marks(s, photo_id: str, marks) -> None:
         m = s.marks.add()
         m.photo, m.label = photo_id, lab
         set_exact(m, "co", (float(uv[0]), float(uv[1])))
+
+
+def lines_in_photo(s, photo_id: str) -> dict:
+    """{line number: [(u, v), ...] in point order} of a lines set's marks in one photo (the stored floats)."""
+    marks = {m.label: (m.co[0], m.co[1]) for m in s.marks if m.photo == photo_id}
+    out: dict = {}
+    for lab in sorted(marks, key=parse_line_label):
+        out.setdefault(parse_line_label(lab)[0], []).append(marks[lab])
+    return out
+
+
+def _add_mark(s, photo_id: str, label: str, uv) -> None:
+    m = s.marks.add()
+    m.photo, m.label = photo_id, label
+    set_exact(m, "co", (float(uv[0]), float(uv[1])))
+
+
+def add_line(s, photo_id: str, points) -> int:
+    """A new line of lines set ``s`` in one photo, through ``points`` in order; returns its number (from 1)."""
+    line = 1 + max((parse_line_label(m.label)[0] for m in s.marks if m.photo == photo_id), default=0)
+    for j, uv in enumerate(points):
+        _add_mark(s, photo_id, line_label(line, j + 1), uv)
+    invalidate(s.id_data.trapeze)
+    return line
+
+
+def add_line_point(s, photo_id: str, line: int, uv) -> str:
+    """One more point on line ``line`` of ``s`` in a photo, put in order along the line (so its first and last
+    points, which give the set's sign, keep their order); the points after it are renumbered. Returns its label."""
+    marks = sorted((m for m in s.marks if m.photo == photo_id and parse_line_label(m.label)[0] == line),
+                   key=lambda m: parse_line_label(m.label)[1])
+    at = marking.insert_along([get_exact(m, "co") for m in marks], uv)
+    for j, m in enumerate(marks[at:], start=at + 2):  # relabelled in place: their exact doubles stay
+        m.label = line_label(line, j)
+    label = line_label(line, at + 1)
+    _add_mark(s, photo_id, label, uv)
+    invalidate(s.id_data.trapeze)
+    return label
 
 
 def new_photo_object(scene, photo_id: str, size, image_path: str | None):

@@ -9,21 +9,24 @@ guide) is ``core.marking`` and the drawing is ``addon.overlay`` /
 drive the tool with stand-in objects.
 
 States: ``MARK`` (clicking the corners of one shape), ``IDLE`` (the tool is
-on; drag marks, N for another shape, Esc to leave) and ``DRAG`` (a mark
-follows the mouse; Shift slows it down for precision). Each finished shape
-and each finished drag is one undo step (``ed.undo_push``); the operator
-itself has no UNDO flag so that a session of several edits is not one step.
+on; drag marks, N for another shape, Esc to leave), ``DRAG`` (a mark
+follows the mouse; Shift slows it down for precision) and, for the Lines
+tool, ``SEGMENT`` (a segment being drawn: pressed at one end, released at
+the other). Each finished shape, segment, added point and drag is one undo
+step (``ed.undo_push``); the operator itself has no UNDO flag so that a
+session of several edits is not one step.
 """
 
 from __future__ import annotations
 
 import bpy
+import numpy as np
 from bpy.props import EnumProperty, StringProperty
 
 from .. import core
 from ..addon import camera_view, overlay, scene_io
 from ..addon.preferences import get_prefs
-from ..addon.properties import get_exact, set_exact
+from ..addon.properties import LINE_DIRECTIONS, get_exact, set_exact
 from ..core import marking
 from .solve import solve_scene
 
@@ -35,8 +38,14 @@ TOOL_TYPES = [
     ("PARALLELOGRAM", "Parallelogram", "Mark a new parallelogram"),
     ("RHOMBUS", "Rhombus", "Mark a new rhombus"),
     ("SQUARE", "Square", "Mark a new square"),
+    ("LINES", "Lines", "Mark parallel lines: drag along an edge for a segment (the direction in the tool's settings)"),
     ("EDIT", "Edit Marks", "Only drag existing marks"),
 ]
+
+#: The directions the Lines tool marks (an edge-tied set is made in the sidebar, then marked with this tool).
+LINE_TOOL_DIRECTIONS = [item for item in LINE_DIRECTIONS if item[0] != "EDGE"]
+#: A segment shorter than this (region pixels) is a click, not a segment: nothing is marked.
+MIN_SEGMENT_PX = 4.0
 
 #: Events that move the view: always handed on to Blender (the user's own keys).
 NAVIGATION = {
@@ -73,6 +82,9 @@ class Session:
         self.edits = 0
         self.live_error = ""
         self.region = None  # the 3D view's WINDOW region, where marks are
+        self.line_direction = "X"  # the Lines tool: the direction of the sets it marks
+        self.lines_set = ""  # the Lines tool: the set new segments go to ('' : a new one at the next segment)
+        self.segment: dict | None = None  # the segment being drawn: {"start": uv, "uv": uv, "last_xy": xy}
 
     # what the overlay and tests look at
     def header(self) -> str:
@@ -80,6 +92,15 @@ class Session:
             text = self.marking.prompt()
         elif self.state == "DRAG":
             text = f"Moving {self.drag['label']} of '{self.drag['shape']}': Shift precision, release to drop, Esc/right-click put back"
+        elif self.state == "SEGMENT":
+            text = "Segment: release at the other end of the edge (Shift: precision), Esc/right-click cancel"
+        elif self.tool_type == "LINES":
+            into = f"'{self.lines_set}'" if self.lines_set else "a new set"
+            text = (
+                f"Lines {self.line_direction.lower()} into {into}, photo '{self.photo_id}': drag along an edge to mark "
+                "a segment (Shift: precision); Ctrl+click a marked line to add a point on it; drag a point to move "
+                "it; N new set; Esc/right-click leave"
+            )
         else:
             text = (
                 f"Trapeze, photo '{self.photo_id}': drag a mark to move it (Shift: precision); "
@@ -177,8 +198,13 @@ def start(op, context, event) -> set[str]:
         rv3d.view_perspective = "CAMERA"
     session = Session(scene, p.name, op.shape_type)
     session.region = _main_region(context)
-    if op.shape:
+    existing = tz.shapes.get(op.shape) if op.shape else None
+    if existing is not None and existing.kind == "LINES":
+        _start_lines(session, tz, existing.line_direction, existing.name)
+    elif op.shape:
         _new_marking(context, session, op.shape_type, op.shape)
+    elif op.shape_type == "LINES":
+        _start_lines(session, tz, getattr(op, "line_direction", "X"))
     elif op.shape_type != "EDIT":
         _new_marking(context, session, op.shape_type)
     op._session = session
@@ -193,6 +219,7 @@ def finish(op, context) -> set[str]:
     if session is not None and session.drag is not None:
         _drag_cancel(context, session)
     if session is not None:
+        session.segment = None
         overlay.end_session(session)
     area = getattr(context, "area", None)
     if area is not None:
@@ -207,7 +234,7 @@ def is_action(session, etype: str, value: str) -> bool:
     "cancelled 'box'"), a modifier, an unbound key or a mouse move do not:
     a message stays on screen until the next meaningful action."""
     if etype == "LEFTMOUSE":
-        return value == "PRESS" or (value == "RELEASE" and session.state == "DRAG")
+        return value == "PRESS" or (value == "RELEASE" and session.state in ("DRAG", "SEGMENT"))
     if value != "PRESS":
         return False
     if etype in {"ESC", "RIGHTMOUSE", "RET", "NUMPAD_ENTER"}:
@@ -233,11 +260,13 @@ def handle(op, context, event) -> set[str]:
     if etype in {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE"}:
         if session.state == "DRAG":
             _drag_move(context, session, xy, bool(event.shift))
+        elif session.state == "SEGMENT":
+            _segment_move(context, session, xy, bool(event.shift))
         else:
             session.hover = _hit(context, session, xy) if session.state == "IDLE" else None
         _set_header(context, session)
         return {"RUNNING_MODAL"}
-    if not inside and session.state != "DRAG" and etype in {"LEFTMOUSE", "RIGHTMOUSE"}:
+    if not inside and session.state not in ("DRAG", "SEGMENT") and etype in {"LEFTMOUSE", "RIGHTMOUSE"}:
         return {"PASS_THROUGH"}  # the sidebar, the header: Blender's
     if is_action(session, etype, value):
         session.message = ""  # the last message stays until the user does something
@@ -245,17 +274,27 @@ def handle(op, context, event) -> set[str]:
         if value == "PRESS":
             if session.state == "MARK":
                 _click(context, session, xy)
+            elif session.state == "IDLE" and session.tool_type == "LINES" and getattr(event, "ctrl", False):
+                _add_line_point(context, session, xy)
             elif session.state == "IDLE":
                 hit = _hit(context, session, xy)
                 if hit is not None:
                     _drag_start(context, session, hit, xy)
+                elif session.tool_type == "LINES":
+                    _segment_start(context, session, xy)
         elif value == "RELEASE" and session.state == "DRAG":
             _drag_commit(context, session)
+        elif value == "RELEASE" and session.state == "SEGMENT":
+            _segment_move(context, session, xy, bool(event.shift))
+            _segment_commit(context, session)
     elif value != "PRESS":
         pass
     elif etype in {"ESC", "RIGHTMOUSE"}:
         if session.state == "DRAG":
             _drag_cancel(context, session)
+        elif session.state == "SEGMENT":
+            session.segment, session.state = None, "IDLE"
+            session.message = "cancelled the segment"
         elif session.state == "MARK":
             name = session.marking.name
             session.marking, session.state = None, "IDLE"
@@ -277,6 +316,9 @@ def handle(op, context, event) -> set[str]:
             _commit_shape(context, session)
     elif etype == "BACK_SPACE" and session.state == "MARK":
         session.marking.undo_last()
+    elif etype == "N" and session.state == "IDLE" and session.tool_type == "LINES":
+        session.lines_set = ""
+        session.message = "the next segment starts a new set"
     elif etype == "N" and session.state == "IDLE":
         _new_marking(context, session, session.tool_type if session.tool_type != "EDIT" else "BOX")
     _set_header(context, session)
@@ -390,6 +432,97 @@ def _drag_cancel(context, session) -> None:
     session.message = "put back"
 
 
+# ----------------------------------------------------------------------------- lines
+
+
+def _start_lines(session, tz, direction: str, set_name: str = "") -> None:
+    """The Lines tool: segments go to ``set_name``, else to the first set of ``direction`` (an axis), else to a
+    new one made at the first segment (a free direction: always a new set, as each free set is its own)."""
+    session.tool_type, session.line_direction = "LINES", direction
+    if not set_name and direction not in ("FREE", "EDGE"):
+        set_name = next((s.name for s in tz.shapes if s.kind == "LINES" and s.line_direction == direction), "")
+    session.lines_set = set_name
+
+
+def _lines_set(context, session):
+    """The set the next segment goes to, made now when there is none."""
+    tz = _scene(context).trapeze
+    s = tz.shapes.get(session.lines_set) if session.lines_set else None
+    if s is None or s.kind != "LINES":
+        s = scene_io.add_shape(tz, "LINES", f"lines_{session.line_direction.lower()}", direction=session.line_direction)
+        session.lines_set = s.name
+    return s
+
+
+def _segment_start(context, session, xy) -> None:
+    m = region_map(context, session)
+    uv = m.region_to_image(xy)
+    if not m.inside_image(uv):
+        session.message = "start the segment inside the photo"
+        return
+    session.segment = {"start": [float(uv[0]), float(uv[1])], "uv": [float(uv[0]), float(uv[1])], "last_xy": xy}
+    session.state = "SEGMENT"
+
+
+def _segment_move(context, session, xy, precision: bool) -> None:
+    seg = session.segment
+    m = region_map(context, session)
+    uv = marking.drag_position(seg["uv"], seg["last_xy"], xy, m.scale, precision, get_prefs(context).precision_factor)
+    uv = m.clamp(uv)
+    seg["uv"], seg["last_xy"] = [float(uv[0]), float(uv[1])], xy
+
+
+def _after_lines_edit(context, session, message: str, undo: str) -> None:
+    """A finished segment or added point: the solve is out of date, one undo step, a live solve when on."""
+    tz = _scene(context).trapeze
+    scene_io.invalidate(tz)
+    push_undo(undo)
+    session.edits += 1
+    session.message = message
+    if tz.live_solve:
+        _live_solve(context, session)
+
+
+def _segment_commit(context, session) -> None:
+    seg = session.segment
+    session.segment, session.state = None, "IDLE"
+    m = region_map(context, session)
+    a, b = m.image_to_region([seg["start"], seg["uv"]])
+    if float(np.hypot(*(b - a))) < MIN_SEGMENT_PX:
+        session.message = "drag from one end of the edge to the other to mark a segment"
+        return
+    s = _lines_set(context, session)
+    line = scene_io.add_line(s, session.photo_id, [seg["start"], seg["uv"]])
+    _after_lines_edit(context, session, f"marked line {line} of '{s.name}' in '{session.photo_id}'",
+                      f"Trapeze: line {line} of {s.name}")
+
+
+def marked_lines_in_photo(context, session):
+    """``[(set name, line number, (p, q) in image pixels)]``: every piece between consecutive points of every marked
+    line in the session's photo."""
+    out = []
+    for s in _scene(context).trapeze.shapes:
+        if s.kind != "LINES":
+            continue
+        for line, pts in scene_io.lines_in_photo(s, session.photo_id).items():
+            out += [(s.name, line, (p, q)) for p, q in zip(pts, pts[1:])]
+    return out
+
+
+def _add_line_point(context, session, xy) -> None:
+    pieces = marked_lines_in_photo(context, session)
+    m = region_map(context, session)
+    i = marking.nearest_segment_within([m.image_to_region(pq) for _s, _l, pq in pieces], xy,
+                                       get_prefs(context).hit_radius_px)
+    if i is None:
+        session.message = "Ctrl+click on a marked line to add a point to it"
+        return
+    name, line, _ = pieces[i]
+    s = _scene(context).trapeze.shapes[name]
+    label = scene_io.add_line_point(s, session.photo_id, line, m.region_to_image(xy))
+    _after_lines_edit(context, session, f"added point {label} to '{name}'", f"Trapeze: point {label} of {name}")
+
+
 # ----------------------------------------------------------------------------- the operator
 
 
@@ -402,6 +535,8 @@ class TRAPEZE_OT_mark(bpy.types.Operator):
 
     shape_type: EnumProperty(name="New shape", items=TOOL_TYPES, default="BOX")
     shape: StringProperty(name="Existing shape", description="Mark this existing shape in the active photo")
+    line_direction: EnumProperty(name="Direction", items=LINE_TOOL_DIRECTIONS, default="X",
+                                 description="The Lines tool: the direction of the lines it marks")
 
     @classmethod
     def poll(cls, context):

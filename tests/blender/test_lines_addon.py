@@ -161,3 +161,136 @@ def test_overlay_of_a_solved_lines_project(bscene, extmod, tmp_path):
     scene_io.invalidate(bscene.trapeze)
     items = overlay.overlay_items(bscene, region, rv3d)
     assert items["extensions"] == [] and not any(t.endswith("px") for _p, t, _c in items["labels"])
+
+
+# ----------------------------------------------------------------------------- the Lines tool
+
+
+@pytest.fixture
+def axes_project(bscene, tmp_path):
+    """Lines of x, y and z in one photo (principal point at the centre), imported; lines_y then cleared."""
+    import bpy
+
+    path, project, truth = write_lines_project(tmp_path, counts={"x": 3, "y": 3, "z": 3}, box=False,
+                                               priors={"principal_point": "center"})
+    _import(path)
+    assert bpy.ops.trapeze.clear_marks(name="lines_y", photo_id="p0") == {"FINISHED"}
+    return project, truth
+
+
+def draw_segment(tool, a, b, shift_at=None):
+    """Press at image point a, move to b, release there."""
+    m = tool.map()
+    xa, xb = tuple(m.image_to_region(a)), tuple(m.image_to_region(b))
+    tool.send("MOUSEMOVE", "NOTHING", xa)
+    tool.send("LEFTMOUSE", "PRESS", xa)
+    assert tool.session.state == "SEGMENT"
+    tool.send("MOUSEMOVE", "NOTHING", ((xa[0] + xb[0]) / 2, (xa[1] + xb[1]) / 2))
+    tool.send("MOUSEMOVE", "NOTHING", xb)
+    return tool.send("LEFTMOUSE", "RELEASE", xb)
+
+
+def line_marks(scene, name, photo="p0"):
+    return {m.label: tuple(m.co) for m in scene.trapeze.shapes[name].marks if m.photo == photo}
+
+
+def test_lines_tool_marks_segments_with_live_solve_and_one_undo_step_each(bscene, extmod, axes_project, ui):
+    """Each segment (press, drag, release) is a line of the set of the tool's direction, one undo step, and
+    re-solves live: the camera follows, and undo takes the segment back."""
+    import bpy
+
+    project, truth = axes_project
+    tz = bscene.trapeze
+    tz.live_solve = True
+    tz.result = ""
+    cam = tz.photos["p0"].object.data
+    cam.lens = 10.0
+    want = project.shape("lines_y").marks["p0"]
+    with bpy.context.temp_override(**ui):
+        bpy.ops.ed.undo_push(message="before the tool")
+        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Y")
+        assert "Lines y into 'lines_y'" in tool.ctx.area.headers[-1]  # the set of that direction exists
+        for n, line in enumerate(want[:2], start=1):
+            draw_segment(tool, line[0], line[-1])
+            got = line_marks(bscene, "lines_y")
+            assert len(got) == 2 * n and np.allclose(got[f"{n}.1"], line[0], atol=1e-3)
+            assert np.allclose(got[f"{n}.2"], line[-1], atol=1e-3)
+            assert len(tool.undo_steps) == n and f"line {n} of lines_y" in tool.undo_steps[-1]
+            assert tool.session.live_error == "" and not tz.result_stale
+            res = extmod("addon.result_io").stored_result(bscene)
+            assert len(res.lines["lines_y"].distances_px["p0"]) == n  # the live solve has the new line
+        # the camera followed: the solve's focal length is the truth's (float32 marks: to 1e-3 px or so)
+        assert res.photos["p0"].K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-4)
+        assert cam.lens != 10.0
+        assert tool.send("RET") == {"FINISHED"}
+        bpy.ops.ed.undo()  # the second segment goes
+        assert sorted(line_marks(bpy.context.scene, "lines_y")) == ["1.1", "1.2"]
+
+
+def test_lines_tool_new_set_precision_short_click_and_cancel(bscene, extmod, axes_project):
+    tz = bscene.trapeze
+    n_sets = len(tz.shapes)
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="FREE")
+    assert "into a new set" in tool.ctx.area.headers[-1]
+    m = tool.map()
+    a, b = np.array([200.0, 300.0]), np.array([420.0, 330.0])
+    # a click without a drag marks nothing
+    xa = tuple(m.image_to_region(a))
+    tool.send("LEFTMOUSE", "PRESS", xa)
+    tool.send("LEFTMOUSE", "RELEASE", xa)
+    assert len(tz.shapes) == n_sets and "drag from one end" in tool.ctx.area.headers[-1]
+    # Esc while drawing: nothing
+    tool.send("LEFTMOUSE", "PRESS", xa)
+    tool.send("MOUSEMOVE", "NOTHING", (xa[0] + 50, xa[1]))
+    tool.send("ESC")
+    assert tool.session.state == "IDLE" and len(tz.shapes) == n_sets and tool.undo_steps == []
+    # Shift: the free end moves a tenth of the mouse's way, the magnifier shows it
+    tool.send("LEFTMOUSE", "PRESS", xa)
+    tool.send("MOUSEMOVE", "NOTHING", (xa[0] + 100, xa[1]))
+    items = extmod("addon.overlay").overlay_items(bscene, tool.session.region, tool.ctx.space_data.region_3d,
+                                                  tool.session)
+    assert items["magnifier"] is not None and len(items["lines"]) > 0
+    tool.send("MOUSEMOVE", "NOTHING", (xa[0] + 200, xa[1]), shift=True)
+    tool.send("LEFTMOUSE", "RELEASE", (xa[0] + 200, xa[1]), shift=True)
+    s = tz.shapes[-1]
+    assert s.kind == "LINES" and s.line_direction == "FREE" and s.name == "lines_free"
+    got = line_marks(bscene, s.name)
+    sx = m.scale[0]
+    assert np.allclose(got["1.2"], a + (110.0 / sx, 0.0), atol=1e-3)
+    # N: the next segment makes another free set
+    tool.send("N")
+    draw_segment(tool, (100.0, 600.0), (300.0, 500.0))
+    assert len(tz.shapes) == n_sets + 2 and tz.shapes[-1].name == "lines_free.2"
+    assert len(tool.undo_steps) == 2
+
+
+def test_lines_tool_ctrl_click_adds_a_point_in_order_and_points_drag(bscene, extmod, axes_project):
+    project, _ = axes_project
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="X")
+    line = project.shape("lines_x").marks["p0"][0]
+    before = line_marks(bscene, "lines_x")
+    first, last = np.array(before["1.1"]), np.array(before[f"1.{len(line)}"])
+    # Ctrl+click on the line between its first two points: the new point is 1.2, the others move up one
+    mid = first + 0.3 * (np.array(before["1.2"]) - first)
+    xy = tool.map().image_to_region(mid) + (0.0, 2.0)  # 2 px off the line: still on it for the hit test
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy), ctrl=True)
+    got = line_marks(bscene, "lines_x")
+    assert len(got) == len(before) + 1
+    assert np.allclose(got["1.2"], tool.map().region_to_image(xy), atol=1e-3)
+    assert np.allclose(got["1.1"], first) and np.allclose(got[f"1.{len(line) + 1}"], last)
+    assert len(tool.undo_steps) == 1 and "point 1.2 of lines_x" in tool.undo_steps[0]
+    # Ctrl+click away from every line: a message, nothing added
+    tool.send("LEFTMOUSE", "PRESS", (5.0, 5.0), ctrl=True)
+    assert len(line_marks(bscene, "lines_x")) == len(got) and "Ctrl+click on a marked line" in tool.ctx.area.headers[-1]
+    # a point drags as any mark does
+    xy = tool.map().image_to_region(last)
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    assert tool.session.state == "DRAG"
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + (10.0, 0.0)))
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy + (10.0, 0.0)))
+    moved = line_marks(bscene, "lines_x")[f"1.{len(line) + 1}"]
+    assert np.allclose(moved, last + (10.0 / tool.map().scale[0], 0.0), atol=1e-3)
+    # the project has the line with its new point, in order
+    doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
+    pts = next(s for s in doc["shapes"] if s["id"] == "lines_x")["marks"]["p0"][0]
+    assert len(pts) == len(line) + 1 and np.allclose(pts[1], got["1.2"])

@@ -60,10 +60,10 @@ def make_context(scene, zoom=12.0, offset=(0.03, -0.02), size=(1300, 900)):
     )
 
 
-def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False):
+def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False, ctrl=False):
     # window coordinates; the WINDOW region sits at the window's origin in make_context
     return SimpleNamespace(type=type, value=value, mouse_x=xy[0], mouse_y=xy[1],
-                           mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=False, alt=False)
+                           mouse_region_x=xy[0], mouse_region_y=xy[1], shift=shift, ctrl=ctrl, alt=False)
 
 
 @pytest.fixture(autouse=True)
@@ -87,11 +87,11 @@ def undo_log(request, monkeypatch):
 class Tool:
     """Runs TRAPEZE_OT_mark's invoke/modal on a stand-in operator."""
 
-    def __init__(self, extmod, ctx, shape_type="EDIT", shape=""):
+    def __init__(self, extmod, ctx, shape_type="EDIT", shape="", line_direction="X"):
         self.mod = extmod("operators.mark")
         self.ctx = ctx
         self.reports = []
-        self.op = SimpleNamespace(shape_type=shape_type, shape=shape,
+        self.op = SimpleNamespace(shape_type=shape_type, shape=shape, line_direction=line_direction,
                                   report=lambda kinds, msg: self.reports.append((kinds, msg)))
         self.log = self.mod.push_undo.log  # the undo_log fixture's recorder
         self.undo_before = len(self.log)
