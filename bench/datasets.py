@@ -531,3 +531,55 @@ def relative_pose(R1, t1, R2, t2) -> tuple[np.ndarray, np.ndarray]:
 def rotation_angle_deg(R) -> float:
     c = (np.trace(R) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+# --------------------------------------------------------------------------- York Urban (lines)
+
+YORK = "york-urban-subset"
+YORK_SIZE = (640, 480)
+#: MATLAB pixels (centre of the top-left pixel at (1, 1)) to the project's ((0.5, 0.5)).
+YORK_SHIFT = -0.5
+#: the labelled segments' three vanishing-point families, as the world axes of each photo's own frame
+YORK_AXES = ("x", "y", "z")
+
+
+def _inside(p) -> bool:
+    """A labelled end point inside the photo (a few lie half a pixel past its border)."""
+    u, v = p[0] + YORK_SHIFT, p[1] + YORK_SHIFT
+    return 0.0 <= u <= YORK_SIZE[0] and 0.0 <= v <= YORK_SIZE[1]
+
+
+def york_ids() -> list[str]:
+    return sorted(d for d in os.listdir(os.path.join(dataset_dir(YORK), "YorkUrbanDB")) if d.startswith("P"))
+
+
+def york_reference() -> np.ndarray:
+    """The calibrated camera of every York Urban photo, in the project's pixel convention."""
+    cam = _load(YORK, "reference_summary.json")["camera"]
+    K = np.array(cam["K_pixels_matlab_frame"], float)
+    K[0, 2] += YORK_SHIFT
+    K[1, 2] += YORK_SHIFT
+    return K
+
+
+def york_project(ids=None, principal_point=None, shared_body: bool = True) -> core.Project:
+    """Lines sets of the labelled segments (end points), one set per VP family and photo; each photo its
+    own group (no shape is seen twice), one camera body for all photos when `shared_body`."""
+    ids = york_ids() if ids is None else list(ids)
+    pp = principal_point.tolist() if isinstance(principal_point, np.ndarray) else principal_point
+    photos, cameras, shapes = [], [], []
+    for pid in ids:
+        body = "cam" if shared_body else f"cam_{pid}"
+        if not shared_body or not cameras:
+            cameras.append({"id": body, "skew": 0, "aspect": 1.0, "principal_point": pp, "focal_px": None})
+        photos.append({"id": pid, "size": list(YORK_SIZE), "camera": body})
+        segs = _load(YORK, "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
+        for family, axis in enumerate(YORK_AXES, start=1):
+            lines = [[[a + YORK_SHIFT for a in s["p0"]], [a + YORK_SHIFT for a in s["p1"]]] for s in segs
+                     if s["vp"] == family and np.hypot(*np.subtract(s["p0"], s["p1"])) >= 2.0
+                     and _inside(s["p0"]) and _inside(s["p1"])]
+            if lines:
+                shapes.append({"id": f"{pid}_{axis}", "kind": "lines", "direction": axis, "marks": {pid: lines}})
+    doc = {"format": "trapeze.project", "version": 1, "units": "m", "photos": photos, "cameras": cameras,
+           "shapes": shapes}
+    return core.parse_project(doc, source=YORK)

@@ -14,8 +14,15 @@
   joint calibration. Against VGG's metric cameras (fitted per view: their own
   spread is about 2-3 % on f).
 
-All pixels are converted to the project's convention (+0.5 px for both
-datasets) before anything is compared.
+- York Urban (``york-urban-subset``, lines, issue 12): 8 photos of Manhattan
+  scenes with hand-labelled segments of three vanishing-point families and one
+  calibrated camera (f = 674.9 px). Each family of a photo is a lines set
+  (x, y, z of that photo's own frame: the photos share no scene); each photo
+  alone with the principal point known, each alone with it free, and all 8
+  jointly, one body, principal point free.
+
+All pixels are converted to the project's convention (+0.5 px for the first
+two datasets, -0.5 px for York Urban's MATLAB pixels) before anything is compared.
 """
 
 from __future__ import annotations
@@ -327,6 +334,46 @@ def _merton_plot(cfg, rep, box, joint):
     rep.plot(savefig(fig, cfg, "merton_residuals.png"), "Merton joint solve residuals", cfg.out_dir)
 
 
+def york(cfg: Config, rep: Report) -> dict:
+    """York Urban: lines alone, photo by photo and jointly, against the calibrated camera."""
+    ref = ds.york_reference()
+    rows, out = [], {}
+    for pid in ds.york_ids():
+        n = sum(len(v) for sh in ds.york_project([pid]).shapes for v in sh.marks.values())
+        for name, pp in (("pp known", ref[:2, 2]), ("pp free", None)):
+            try:
+                r, sec = _solve(ds.york_project([pid], principal_point=pp))
+            except core.TrapezeError as e:
+                rows.append([f"{pid}, {n} segments, {name}", f"failed: {e}"] + ["–"] * 8)
+                continue
+            ph = r.photos[pid]
+            out[(pid, name)] = ph.K
+            rows.append(_k_row(f"{pid}, {n} segments, {name}", ph.K, ref, r.rms_px, ph.std["fu"], sec))
+    joint = ds.york_project()
+    r, sec = _solve(joint)
+    ph = r.photos[ds.york_ids()[0]]
+    n = sum(len(v) for sh in joint.shapes for v in sh.marks.values())
+    rows.append(_k_row(f"all 8 jointly, one body, {n} segments, pp free", ph.K, ref, r.rms_px, ph.std["fu"], sec))
+    rows.append(["reference: York Urban's calibration", fmt(ref[0, 0], 5), fmt(ref[1, 1], 5), fmt(ref[0, 2], 4),
+                 fmt(ref[1, 2], 4), "0", "0", "–", "–", "–"])
+    rep.table(K_HEAD, rows, caption="York Urban: the labelled segments as lines sets (zero skew, square pixels)")
+    alone = np.array([out[k][0, 0] for k in out if k[1] == "pp known"])
+    spread = 100 * (alone / ref[0, 0] - 1)
+    rep.text(
+        f"Photo by photo with the principal point known the focal length lands within {np.abs(spread).max():.1f} % "
+        f"of the calibration (RMS {np.sqrt(np.mean(spread**2)):.1f} %), though each photo's std is 2-4 px (0.3-0.5 %): "
+        "the labelled segments' errors are not independent pixel noise (hand-labelled end points, no lens "
+        "distortion model, Manhattan directions 86.7-89.9° apart in the reference itself, NOTES.md), so a "
+        "single photo's std understates its error. Jointly the eight photos share one body and their "
+        f"systematic errors average: focal {100 * (ph.K[0, 0] / ref[0, 0] - 1):+.2f} %, principal point "
+        f"{np.hypot(*(ph.K[:2, 2] - ref[:2, 2])):.1f} px off with the principal point free."
+    )
+    rep.point(f"York Urban (lines only): all 8 photos jointly, principal point free: focal "
+              f"{100 * (ph.K[0, 0] / ref[0, 0] - 1):+.2f} %, principal point {np.hypot(*(ph.K[:2, 2] - ref[:2, 2])):.1f} px "
+              f"from the calibration; photo by photo with it known, within {np.abs(spread).max():.1f} %.")
+    return out
+
+
 def run(cfg: Config) -> Report:
     # Both datasets or nothing: a page with one of them "skipped" would replace
     # the committed measurements of a machine that had the data.
@@ -338,4 +385,6 @@ def run(cfg: Config) -> Report:
     rep.text(__doc__.split("\n\n", 1)[1])
     chessboard(cfg, rep)
     merton(cfg, rep)
+    if ds.available(ds.YORK)[0]:
+        york(cfg, rep)
     return rep

@@ -35,6 +35,9 @@ from .poses import Placement
 from .problem import Problem
 
 DENSE_LIMIT = 400  # parameters; above this the Jacobian is sparse
+#: With lines, each marked line's own parameter makes J^T J an arrow (a diagonal plus a few dense rows), where
+#: the sparse path wins from a few dozen lines on (measured: 262 lines, 0.3 s dense against 30 ms sparse).
+LINES_DENSE_LIMIT = 60
 
 
 @dataclass
@@ -154,6 +157,7 @@ class Bundle:
         self.obs_slices = obs_slices
         self.lines = LineTerms(self, self.line_observations, placement.line_directions)
         self.m = 2 * len(self.uv) + self.lines.n_points
+        self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
         self._columns()
 
@@ -390,7 +394,7 @@ class Bundle:
 
     def jacobian(self, x, sparse: bool | None = None):
         v, r, c = self.jacobian_blocks(x)
-        sparse = self.layout.n > DENSE_LIMIT if sparse is None else sparse
+        sparse = self.layout.n > self.dense_limit if sparse is None else sparse
         if sparse:
             return scipy.sparse.csr_matrix((v, (r, c)), shape=(self.m, self.layout.n))
         J = np.zeros((self.m, self.layout.n))
@@ -404,7 +408,7 @@ class Bundle:
         n = self.layout.n
         if n == 0:
             return x0, {"nfev": 0, "status": 1, "message": "nothing to refine", "cost": 0.5 * float(self.residuals(x0) @ self.residuals(x0))}
-        if n > DENSE_LIMIT:
+        if n > self.dense_limit:
             return sparse_gauss_newton(
                 self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_nfev or 100, tol=tol
             )

@@ -40,16 +40,18 @@ class MarginalCovariance:
         A: symmetric positive semi-definite n x n (sparse or dense).
         eliminate: disjoint index blocks with no coupling between them in A
             (the six parameters of each photo).
+        dense_limit: below this size inv(A) is formed directly (default DENSE_LIMIT; lines, whose
+            parameters are blocks of one, eliminate cheaply from fewer).
     Raises:
         SingularNormalMatrix, with an approximate null vector, when A is singular.
     """
 
     DENSE_LIMIT = 300  # parameters; below this inv(A) is formed directly
 
-    def __init__(self, A, eliminate: list[np.ndarray]):
+    def __init__(self, A, eliminate: list[np.ndarray], dense_limit: int | None = None):
         n = A.shape[0]
         self.n = n
-        if n <= self.DENSE_LIMIT:
+        if n <= (self.DENSE_LIMIT if dense_limit is None else dense_limit):
             self._init_dense(A.toarray() if scipy.sparse.issparse(A) else np.asarray(A))
             return
         A = scipy.sparse.csr_matrix(A)

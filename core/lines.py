@@ -288,6 +288,10 @@ def _grow(g, gobs, K, placement, world) -> None:
                 R_photo[p.id], placement.t_photo[p.id] = R, np.zeros(3)
                 pending.remove(p)
                 progress = True
+                if g.shapes:
+                    placement.warnings.append(
+                        f"photo {p.id!r}: only lines place it, so its rotation is solved and its position is "
+                        "not (it is put at the world origin): mark a box or trapezium corner in it for a position")
     line_only = {o.photo.id for o in gobs} - {o.photo.id for o in getattr(g, "observations", [])}
     for p in pending:
         if p.id in line_only:

@@ -405,6 +405,26 @@ def _check_result(data: Any, source: str) -> None:
                 array(f"{w}.residuals_px[{pid!r}]", r, (len(r) if isinstance(r, list) else 1, 2))
         if "group" in sh:
             group(f"{w}.group", sh["group"])
+    for sid, lr in obj("lines", data.get("lines", {})).items():  # lines sets (`lines_to_dict`)
+        w = f"lines[{sid!r}]"
+        lr = obj(w, lr)
+        array(f"{w}.direction", lr.get("direction"), (3,))
+        if lr.get("direction_std") is not None:
+            array(f"{w}.direction_std", lr["direction_std"], (3,))
+        for pid, v in obj(f"{w}.vanishing_points", lr.get("vanishing_points", {})).items():
+            if v is not None:
+                array(f"{w}.vanishing_points[{pid!r}]", v, (2,))
+        for pid, v in obj(f"{w}.image_directions", lr.get("image_directions", {})).items():
+            array(f"{w}.image_directions[{pid!r}]", v, (2,))
+        normals = obj(f"{w}.line_normals", lr.get("line_normals", {}))
+        for pid, dists in obj(f"{w}.residuals_px", lr.get("residuals_px", {})).items():
+            if not isinstance(dists, list) or pid not in normals:
+                fail(f"{w}.residuals_px[{pid!r}]", "expected a list of lines with their line_normals")
+            array(f"{w}.line_normals[{pid!r}]", normals[pid], (len(dists), 2))
+            for i, d in enumerate(dists):
+                array(f"{w}.residuals_px[{pid!r}][{i}]", d, (len(d) if isinstance(d, list) else 1,))
+        if "group" in lr:
+            group(f"{w}.group", lr["group"])
 
 
 def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:

@@ -29,7 +29,7 @@ from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
-from .lines import refusal_for_body
+from .lines import omega_rows, refusal_for_body
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
@@ -345,18 +345,20 @@ def reduced_focal(problem: Problem, failed) -> float | None:
     equations leave it free or ask for a negative 1 / f^2.
     """
     num = den = 0.0
-    for o in problem.observations:
-        b = problem.body_of(o.photo)
+    equations = [(o.photo, shape_rows(o)) for o in problem.observations]
+    equations += [(p, omega_rows([o for o in problem.line_observations if o.photo.id == p.id])) for p in problem.photos]
+    for photo, rows in equations:
+        b = problem.body_of(photo)
         if b not in failed:
             continue
-        N = normalizer(o.photo.size)
-        pp = principal_point_px(b, N) or (o.photo.size[0] / 2, o.photo.size[1] / 2)
+        N = normalizer(photo.size)
+        pp = principal_point_px(b, N) or (photo.size[0] / 2, photo.size[1] / 2)
         p = N @ np.array([pp[0], pp[1], 1.0])
         tau = b.aspect or 1.0
         A = np.array([[1.0, 0, -p[0]], [0, 1 / tau**2, -p[1] / tau**2], [-p[0], -p[1] / tau**2, p[0] ** 2 + p[1] ** 2 / tau**2]])
         a_vec = A[np.triu_indices(3)]
         e_vec = np.array([0, 0, 0, 0, 0, 1.0])
-        for r in shape_rows(o):
+        for r in rows:
             r = r / np.linalg.norm(r)
             num += (r @ a_vec) * (r @ e_vec)
             den += (r @ a_vec) ** 2
@@ -619,7 +621,8 @@ def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
     if L.n == 0:
         return None
     photo_blocks = bundle.eliminable_blocks()
-    return MarginalCovariance(J.T @ J, photo_blocks)
+    limit = None if not bundle.lines.n_points else bundle.dense_limit
+    return MarginalCovariance(J.T @ J, photo_blocks, dense_limit=limit)
 
 
 # --------------------------------------------------------------------------- results

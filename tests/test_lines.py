@@ -288,3 +288,16 @@ def test_a_misplaced_point_on_a_line_is_named_in_a_warning():
     line[1] = line[1] + 30.0 * np.array([-d[1], d[0]])  # 30 px across the line
     result = core.solve(project)
     assert any(f"point {i + 1}.2 of 'lines_x' in photo 'p0'" in w for w in result.warnings), result.warnings
+
+
+def test_a_result_file_with_a_broken_lines_entry_is_refused_naming_it():
+    sc = syn.lines_scene(3, counts={"x": 3, "y": 2}, priors={"principal_point": "center"})
+    d = json.loads(core.result_to_json(core.solve(sc.project(noise_px=0.3, rng=1)[0])))
+    bad = copy.deepcopy(d)
+    bad["lines"]["lines_x"]["direction"] = [1.0, None, 0.0]
+    with pytest.raises(ProjectFormatError, match=r"lines\['lines_x'\]\.direction"):
+        core.result_from_dict(bad)
+    bad = copy.deepcopy(d)
+    bad["lines"]["lines_y"]["line_normals"]["p0"] = bad["lines"]["lines_y"]["line_normals"]["p0"][:1]
+    with pytest.raises(ProjectFormatError, match=r"lines\['lines_y'\]\.line_normals\['p0'\]"):
+        core.result_from_dict(bad)

@@ -179,3 +179,21 @@ def test_merton_three_photos_jointly_match_vgg(merton_ref):
         assert _dpp(K, Km) < 50.0, (v, K)
     rel = ds.relative_pose_errors(r.photos)
     assert max(e[0] for e in rel.values()) < 1.5, rel
+
+
+# --------------------------------------------------------------------------- York Urban: lines (issue 12)
+
+
+def test_york_urban_lines_alone_calibrate_the_camera():
+    """8 photos of labelled Manhattan segments, one calibrated camera (f = 674.9 px): each photo alone with the
+    principal point known within 3 % (hand-labelled segments, no distortion model: measured 2.3 % at worst),
+    all 8 jointly with it free within 1 % and 10 px (measured -0.4 %, 3.8 px)."""
+    _need(ds.YORK)
+    ref = ds.york_reference()
+    for pid in ds.york_ids():
+        K = core.solve(ds.york_project([pid], principal_point=ref[:2, 2])).photos[pid].K
+        assert abs(K[0, 0] / ref[0, 0] - 1) < 0.03, (pid, K[0, 0])
+    joint = core.solve(ds.york_project())
+    for ph in joint.photos.values():
+        assert abs(ph.K[0, 0] / ref[0, 0] - 1) < 0.01
+        assert np.hypot(*(ph.K[:2, 2] - ref[:2, 2])) < 10.0
