@@ -57,10 +57,12 @@ def current_session():
     return _session
 
 
-def _residuals(result) -> dict:
-    """{(shape, photo, label): residual in px} from a stored result, corners' and lines' points alike."""
+def _residuals(scene) -> dict:
+    """{(shape, photo, label): residual in px} from the stored result (empty when none), corners' and lines'
+    points alike."""
+    result = result_io.stored_result(scene)
     out = {}
-    for sid, s in [*result.shapes.items(), *result.lines.items()]:
+    for sid, s in ([*result.shapes.items(), *result.lines.items()] if result is not None else ()):
         for pid, r in s.residuals_px.items():
             for lab, d in r.items():
                 out[(sid, pid, lab)] = float((d[0] ** 2 + d[1] ** 2) ** 0.5)
@@ -117,7 +119,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     out["photo"] = photo.name
     m = camera_view.image_region_map(scene, region, rv3d, photo)
     result = result_io.stored_result(scene) if not tz.result_stale else None
-    res = _residuals(result) if result is not None and tz.show_residuals else {}
+    res = _residuals(scene) if result is not None and tz.show_residuals else {}
     active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
     hover = session.hover if session is not None else None
     line_cols = lines_colours(tz.shapes)

@@ -6,7 +6,7 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
-from ..core.summary import describe_sigma, plus_minus
+from ..core.summary import describe_sigma, lines_counts, lines_direction, lines_heading, plus_minus
 from . import result_io
 
 
@@ -38,9 +38,13 @@ class TRAPEZE_UL_cameras(UIList):
         layout.label(text=f"{name}  [{users} photo{'s' if users != 1 else ''}]", icon="CAMERA_DATA")
 
 
+#: The sidebar's icon of each shape kind.
+SHAPE_ICONS = {"PARALLELEPIPED": "MESH_CUBE", "TRAPEZIUM": "MESH_PLANE", "LINES": "IPO_LINEAR"}
+
+
 class TRAPEZE_UL_shapes(UIList):
     def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_prop, _index=0):
-        icon = "MESH_CUBE" if item.kind == "PARALLELEPIPED" else "MESH_PLANE"
+        icon = SHAPE_ICONS[item.kind]
         photos = item.photos_marked()
         active = context.scene.trapeze.active()
         row = layout.row(align=True)
@@ -81,6 +85,11 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
                         ("SQUARE", "MESH_PLANE"), ("PARALLELOGRAM", "MOD_LATTICE"), ("EDIT", "HAND")):
             op = grid.operator("trapeze.mark", text=t.title(), icon=icon)
             op.shape_type = t
+        row = layout.row(align=True)
+        row.label(text="Lines:", icon=SHAPE_ICONS["LINES"])
+        for direction in ("X", "Y", "Z", "FREE"):
+            op = row.operator("trapeze.mark", text=direction.title())
+            op.shape_type, op.line_direction = "LINES", direction
 
 
 class TRAPEZE_PT_cameras(TrapezePanel, Panel):
@@ -142,6 +151,8 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
         op.kind = "PARALLELEPIPED"
         op = col.operator("trapeze.add_shape", icon="MESH_PLANE", text="")
         op.kind, op.preset = "TRAPEZIUM", "RECTANGLE"
+        op = col.operator("trapeze.add_shape", icon=SHAPE_ICONS["LINES"], text="")
+        op.kind = "LINES"
         col.operator("trapeze.remove_shape", icon="REMOVE", text="")
         if not 0 <= tz.active_shape < len(tz.shapes):
             return
@@ -157,7 +168,15 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
                 op.name, op.photo_id = s.name, p.name
         layout.label(text="Marked in: " + (", ".join(s.photos_marked()) or "no photo yet"))
         col = layout.column()
-        if s.kind == "TRAPEZIUM":
+        if s.kind == "LINES":
+            col.prop(s, "line_direction")
+            if s.line_direction == "EDGE":
+                col.prop_search(s, "line_edge_shape", tz, "shapes")
+                col.prop(s, "line_edge")
+            if p is not None:
+                n = len({m.label.split(".")[0] for m in s.marks_in(p.name)})
+                col.label(text=f"{n} line{'s' if n != 1 else ''} in this photo (Ctrl+click a line: one more point)")
+        elif s.kind == "TRAPEZIUM":
             col.prop(s, "preset")
             _prior(col, s, "use_r", "r")
             _prior(col, s, "use_angle", "angle_deg")
@@ -226,6 +245,13 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
                     col.label(text=f"  {k} = {_pm(v, (sstd.get('lengths') or {}).get(k), '.4g')} {tz.units}")
                 for k, v in s.angles_deg.items():
                     col.label(text=f"  angle {k} = {_pm(v, (sstd.get('angles_deg') or {}).get(k), '.2f')}°")
+        if data.lines:
+            box = layout.box()
+            for sid, lr in data.lines.items():
+                col = box.column(align=True)
+                col.label(text=lines_heading(sid, lr), icon=SHAPE_ICONS["LINES"])
+                col.label(text=f"  {lines_direction(lr)}")
+                col.label(text=f"  {lines_counts(lr)}")
         for w in data.warnings:
             layout.label(text=w, icon="ERROR")
 

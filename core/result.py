@@ -173,12 +173,13 @@ def lines_to_dict(r: LinesResult) -> dict:
         "line_normals": {pid: _mat(n) for pid, n in r.line_normals.items()},
         "rms_px": float(r.rms_px),
         "group": r.group,
+        "axis": dict(r.axis) if isinstance(r.axis, dict) else r.axis,
     }
 
 
 def lines_from_dict(d: dict) -> LinesResult:
     r = LinesResult(direction=np.array(d["direction"], float), group=int(d.get("group", 0)),
-                    rms_px=float(d.get("rms_px", 0.0)))
+                    rms_px=float(d.get("rms_px", 0.0)), axis=d.get("axis"))
     std = d.get("direction_std")
     r.direction_std = None if std is None else np.array(std, float)
     r.vanishing_points = {pid: None if v is None else np.array(v, float) for pid, v in d.get("vanishing_points", {}).items()}
@@ -413,6 +414,10 @@ def _check_result(data: Any, source: str) -> None:
                 array(f"{w}.residuals_px[{pid!r}][{i}]", d, (len(d) if isinstance(d, list) else 1,))
         if "group" in lr:
             group(f"{w}.group", lr["group"])
+        axis = lr.get("axis")
+        if not (axis is None or axis in ("x", "y", "z") or (isinstance(axis, dict) and set(axis) == {"shape", "edge"}
+                                                             and all(isinstance(v, str) for v in axis.values()))):
+            fail(f"{w}.axis", f'expected "x", "y", "z", {{"shape", "edge"}} or null, got {_what(axis)}')
 
 
 def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:

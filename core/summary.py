@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "headline", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["describe_sigma", "headline", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -75,17 +75,31 @@ def shape_line(sid: str, sh, units: str) -> str:
     return f"shape {sid} ({sh.kind}): " + "; ".join(items)
 
 
-def lines_line(sid: str, lr) -> str:
-    """'lines eaves (x): direction (1.000, 0.000, 0.000) (known axis), 3 lines in 2 photos, RMS 0.21 px'."""
+def lines_direction(lr) -> str:
+    """'direction (1.000, 0.000, 0.000) (known axis)', or with its std '± (0.0012, ...)' (a LinesResult)."""
     d = "(" + ", ".join(f"{v:.3f}" for v in lr.direction) + ")"
     if isinstance(lr.axis, str):
         d += " (known axis)"
     elif lr.direction_std is not None:
         d += " ± (" + ", ".join(f"{v:.2g}" for v in lr.direction_std) + ")"
+    return f"direction {d}"
+
+
+def lines_heading(sid: str, lr) -> str:
+    """'lines eaves (x)': the set and what its direction is (an axis, an edge of a shape, its own)."""
     what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis else "own")
+    return f"lines {sid} ({what})"
+
+
+def lines_counts(lr) -> str:
+    """'3 lines in 2 photos, RMS 0.21 px'."""
     n = sum(len(v) for v in lr.distances_px.values())
-    return (f"lines {sid} ({what}): direction {d}, {_plural(n, 'line')} in {_plural(len(lr.distances_px), 'photo')}, "
-            f"RMS {lr.rms_px:.3g} px")
+    return f"{_plural(n, 'line')} in {_plural(len(lr.distances_px), 'photo')}, RMS {lr.rms_px:.3g} px"
+
+
+def lines_line(sid: str, lr) -> str:
+    """'lines eaves (x): direction (1.000, 0.000, 0.000) (known axis), 3 lines in 2 photos, RMS 0.21 px'."""
+    return f"{lines_heading(sid, lr)}: {lines_direction(lr)}, {lines_counts(lr)}"
 
 
 def warning_lines(*warnings) -> list[str]:

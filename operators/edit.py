@@ -233,7 +233,8 @@ class TRAPEZE_OT_add_shape(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        base = self.name.strip() or ("box" if self.kind == "PARALLELEPIPED" else self.preset.lower().replace("none", "trapezium"))
+        base = self.name.strip() or {"PARALLELEPIPED": "box", "LINES": "lines"}.get(
+            self.kind, self.preset.lower().replace("none", "trapezium"))
         scene_io.add_shape(tz, self.kind, base, self.preset)
         return {"FINISHED"}
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -294,3 +295,71 @@ def test_lines_tool_ctrl_click_adds_a_point_in_order_and_points_drag(bscene, ext
     doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
     pts = next(s for s in doc["shapes"] if s["id"] == "lines_x")["marks"]["p0"][0]
     assert len(pts) == len(line) + 1 and np.allclose(pts[1], got["1.2"])
+
+
+def test_sidebar_shows_each_set_with_its_direction_and_std(bscene, extmod, tmp_path):
+    """The Solve panel: a heading, the direction (with its std, or "known axis") and the counts per set, the
+    texts of core.summary; the Shapes panel: the set's direction and its lines in the photo."""
+    import bpy
+
+    from test_solve import _Layout
+
+    panels, summary = extmod("addon.panels"), extmod("core.summary")
+    path, *_ = write_lines_project(tmp_path)
+    _import(path)
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    res = extmod("addon.result_io").stored_result(bscene)
+    assert res.lines["edge_b"].axis == {"shape": "box", "edge": "b"} and res.lines["lines_x"].axis == "x"
+    labels: list = []
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
+    for sid, lr in res.lines.items():
+        assert summary.lines_heading(sid, lr) in labels and f"  {summary.lines_counts(lr)}" in labels
+        assert f"  {summary.lines_direction(lr)}" in labels
+    assert "lines edge_b (edge b of box)" in labels and "lines free (own)" in labels
+    free = next(t for t in labels if t.startswith("  direction") and "±" in t)  # the free set's std
+    assert "known axis" not in free
+    assert sum("(known axis)" in t for t in labels) == 3
+
+
+class _AnyLayout:
+    """A layout stand-in that takes every call; keeps the labels and the properties shown."""
+
+    def __init__(self):
+        self.labels, self.props = [], []
+
+    def label(self, text="", **_k):
+        self.labels.append(text)
+
+    def prop(self, _data, name, **_k):
+        self.props.append(name)
+
+    def prop_search(self, _data, name, *_a, **_k):
+        self.props.append(name)
+
+    def operator(self, *_a, **_k):
+        return SimpleNamespace()
+
+    def __getattr__(self, _name):  # row, column, box, grid_flow, template_list...
+        return lambda *_a, **_k: self
+
+
+def test_shapes_panel_edits_a_sets_direction(bscene, extmod, tmp_path):
+    panels = extmod("addon.panels")
+    path, project, _ = write_lines_project(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    tz.active_shape = list(tz.shapes.keys()).index("edge_b")
+    layout = _AnyLayout()
+    panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+    assert layout.props == ["line_direction", "line_edge_shape", "line_edge"]
+    n = len(project.shape("edge_b").marks["p0"])
+    assert any(t.startswith(f"{n} lines in this photo") for t in layout.labels)
+    tz.active_shape = list(tz.shapes.keys()).index("lines_x")
+    layout = _AnyLayout()
+    panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+    assert layout.props == ["line_direction"]  # an axis: no shape or edge to name
+    import bpy
+
+    assert bpy.ops.trapeze.add_shape(kind="LINES") == {"FINISHED"}
+    s = tz.shapes[tz.active_shape]
+    assert (s.name, s.kind, s.line_direction, len(s.marks)) == ("lines", "LINES", "X", 0)
