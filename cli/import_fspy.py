@@ -11,8 +11,7 @@ from ..core import fspy
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
 
-#: fSpy embeds the photo, so a project file is as large as its photo; this only stops a device or a runaway file.
-MAX_FSPY_BYTES = 1 << 30
+MAX_FSPY_BYTES = fspy.MAX_FSPY_BYTES
 
 IMPORT_DESCRIPTION = """\
 Turn an fSpy project file (.fspy, version 1) into a Trapeze project:

@@ -73,6 +73,8 @@ UNITS = {
     "Inches": "in", "Feet": "ft", "Miles": "mi",
 }
 
+#: fSpy embeds the photo, so a project file is as large as its photo; this only stops a device or a runaway file.
+MAX_FSPY_BYTES = 1 << 30
 PHOTO_ID = "photo"
 CAMERA_ID = "fspy camera"
 

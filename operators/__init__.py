@@ -22,6 +22,13 @@ CANCELLED with the scene unchanged; those that change the scene have
 ``trapeze.export_project(filepath)``    write the scene as a project file
                                         (lossless; image paths made relative to
                                         the new file). Also in File > Export.
+``trapeze.import_fspy(filepath)``      read an fSpy project (.fspy) into the scene
+                                        (core.fspy's mapping: lines sets, priors,
+                                        the photo's frame); the embedded photo is
+                                        written beside a saved .blend, else to a
+                                        temporary folder and packed into the
+                                        .blend. Also in File > Import. A refused
+                                        file changes nothing.
 ``trapeze.load_result(filepath)``       apply a trapeze.result file (e.g. from
                                         the command line) to the photo cameras:
                                         all or nothing (finite numbers, R a
@@ -64,7 +71,7 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         missing image is a WARNING. See
                                         ``addon/scene_builder.py``.
 ``trapeze.mark(shape_type='BOX'|'TRAPEZIUM'|'RECTANGLE'|'PARALLELOGRAM'|'RHOMBUS'|
-               'SQUARE'|'EDIT', shape='')``
+               'SQUARE'|'LINES'|'EDIT', shape='', line_direction='X'|'Y'|'Z'|'FREE')``
                                         the modal marking tool in camera view;
                                         ``shape`` marks an existing shape in the
                                         active photo. Keys: left click corner or
@@ -72,10 +79,15 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         hidden box corner, Backspace undo corner,
                                         Enter finish shape / leave, N new shape,
                                         Esc/right-click cancel shape / put a
-                                        dragged mark back / leave. Each finished
-                                        shape or drag is one undo step.
+                                        dragged mark back / leave. Lines: press,
+                                        drag and release along an edge for a
+                                        segment (into the set of
+                                        ``line_direction``, or ``shape``),
+                                        Ctrl+click a line for one more point on
+                                        it, N a new set. Each finished shape,
+                                        segment, point or drag is one undo step.
 
-Modules: ``common`` (reporting), ``project_io``, ``edit``, ``solve``,
+Modules: ``common`` (reporting), ``project_io``, ``import_fspy``, ``edit``, ``solve``,
 ``build``, ``mark`` (tool logic: ``start``, ``handle``, ``finish`` take the
 operator, context and event, so tests drive them with stand-ins). Operators
 only translate: the scene changes go through ``addon.scene_io`` and
@@ -83,9 +95,9 @@ only translate: the scene changes go through ``addon.scene_io`` and
 classes; this file only calls them in order and in reverse.
 """
 
-from . import build, edit, mark, project_io, solve
+from . import build, edit, import_fspy, mark, project_io, solve
 
-_MODULES = (project_io, edit, solve, build, mark)
+_MODULES = (project_io, import_fspy, edit, solve, build, mark)
 
 
 def register():

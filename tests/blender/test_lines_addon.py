@@ -363,3 +363,83 @@ def test_shapes_panel_edits_a_sets_direction(bscene, extmod, tmp_path):
     assert bpy.ops.trapeze.add_shape(kind="LINES") == {"FINISHED"}
     s = tz.shapes[tz.active_shape]
     assert (s.name, s.kind, s.line_direction, len(s.marks)) == ("lines", "LINES", "X", 0)
+
+
+# ----------------------------------------------------------------------------- File > Import > fSpy project
+
+
+def fspy_scene():
+    from bench import fspy_files as ff
+
+    K, R, t = ff.camera(f=900.0, pp=(512.0, 384.0), size=(1024, 768))
+    return ff, ff.Scene(K, R, t, (1024, 768))
+
+
+def test_fspy_import_into_an_unsaved_blend_packs_the_photo_and_solves_to_fspys_camera(bscene, extmod, tmp_path):
+    import bpy
+
+    from trapeze.core import fspy
+
+    ff, sc = fspy_scene()
+    src = tmp_path / "room.fspy"
+    src.write_bytes(ff.fspy_file(sc, reference=("z", (0.0, 1.5), (1.0, 1.0, 0.0))))
+    assert bpy.data.filepath == ""
+    assert bpy.ops.trapeze.import_fspy(filepath=str(src)) == {"FINISHED"}
+    assert sorted(os.listdir(tmp_path)) == ["room.fspy"]  # nothing beside the .fspy: the photo went to a temp folder
+    tz = bscene.trapeze
+    p = tz.photos[fspy.PHOTO_ID]
+    image = p.object.data.background_images[0].image
+    assert image.packed_file is not None and image.size[:] == (1024, 768)
+    assert os.path.basename(p.filepath) == "room.png" and p.frame  # the origin and reference distance kept
+    assert sorted(s.line_direction for s in tz.shapes) == ["X", "Y"] and all(s.kind == "LINES" for s in tz.shapes)
+    # the scene's project is the importer's document, and it solves to the camera fSpy stored (the truth here)
+    imported = fspy.import_fspy(fspy.read_fspy(src.read_bytes(), str(src)), str(src), "room.png")
+    want = core.project_to_dict(core.parse_project(imported.document, source="t"))
+    assert extmod("addon.scene_io").project_dict_from_scene(bscene) == want
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    res = extmod("addon.result_io").stored_result(bscene)
+    np.testing.assert_allclose(res.photos[fspy.PHOTO_ID].K, sc.K, atol=1e-6)
+    np.testing.assert_allclose(res.photos[fspy.PHOTO_ID].R, sc.R, atol=1e-9)
+    assert "UNDO" in extmod("operators.import_fspy").TRAPEZE_OT_import_fspy.bl_options
+
+
+def test_fspy_import_beside_a_saved_blend(bscene, extmod, tmp_path):
+    import bpy
+
+    ff, sc = fspy_scene()
+    blend = tmp_path / "work" / "scene.blend"
+    blend.parent.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    src = tmp_path / "room.fspy"
+    src.write_bytes(ff.fspy_file(sc))
+    (blend.parent / "room.png").write_bytes(b"another picture")  # not the photo: kept, the photo gets another name
+    assert bpy.ops.trapeze.import_fspy(filepath=str(src)) == {"FINISHED"}
+    assert (blend.parent / "room.png").read_bytes() == b"another picture"
+    assert (blend.parent / "room.2.png").read_bytes() == ff.png_bytes(1024, 768)
+    p = bpy.context.scene.trapeze.photos[0]
+    image = p.object.data.background_images[0].image
+    assert image.packed_file is None and os.path.samefile(bpy.path.abspath(image.filepath), blend.parent / "room.2.png")
+    assert bpy.ops.trapeze.import_fspy(filepath=str(src)) == {"FINISHED"}  # again: the same photo, used again
+    assert sorted(os.listdir(blend.parent)) == ["room.2.png", "room.png", "scene.blend"]
+
+
+@pytest.mark.parametrize("case", ["truncated", "version", "not fspy", "missing"])
+def test_a_refused_fspy_file_changes_nothing(bscene, extmod, tmp_path, case):
+    import bpy
+
+    ff, sc = fspy_scene()
+    (tmp_path / "before").mkdir()
+    path, *_ = write_lines_project(tmp_path / "before")
+    _import(path)
+    good = ff.fspy_file(sc)
+    data = {"truncated": good[:-20], "version": ff.fspy_file(sc, version=2), "not fspy": b"PK\x03\x04 a zip"}.get(case)
+    src = tmp_path / "bad.fspy"
+    if data is not None:
+        src.write_bytes(data)
+    before, files = snapshot(bscene), sorted(os.listdir(tmp_path))
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.trapeze.import_fspy(filepath=str(src))
+    message = str(e.value).strip().splitlines()[-1]
+    assert str(src) in message and {"truncated": "truncated", "version": "version 2", "not fspy": "fspy",
+                                    "missing": "no such file"}[case] in message
+    assert snapshot(bscene) == before and sorted(os.listdir(tmp_path)) == files
