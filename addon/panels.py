@@ -161,7 +161,8 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
         if p is not None:
             row = layout.row(align=True)
             marked = bool(s.marks_in(p.name))
-            op = row.operator("trapeze.mark", text=("Mark Again" if marked else "Mark in This Photo"), icon="RESTRICT_SELECT_OFF")
+            text = ("Add Lines" if s.kind == "LINES" else "Mark Again") if marked else "Mark in This Photo"
+            op = row.operator("trapeze.mark", text=text, icon="RESTRICT_SELECT_OFF")
             op.shape = s.name
             if marked:
                 op = row.operator("trapeze.clear_marks", text="", icon="X")
