@@ -154,28 +154,57 @@ def _plane_normal(fit: FittedLine, K: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
-def _rotation_from_pairs(world: list[np.ndarray], cam: list[np.ndarray]) -> np.ndarray | None:
+#: No turn and the half turns about the axes: turning a camera by one changes no axis's lines, only signs.
+_HALF_TURNS = [np.diag(d) for d in ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0))]
+
+
+#: How much better (sum of squared unit-vector misfits) other signs must fit before the marks' own are
+#: overruled: a wrong sign of a direction misfits by about (2 sin angle)^2, noise by (a few degrees)^2.
+SIGN_MARGIN = 0.1
+
+
+def _rotation_from_pairs(world: list[np.ndarray], cam: list[np.ndarray], axis: list[bool]) -> np.ndarray | None:
     """camera_from_world R with R world_i ~ +-cam_i (Kabsch); None when the directions are all parallel.
 
-    The first pair keeps its sign; the others may turn over (lines cannot tell d from -d), and the signs that
-    fit best win, fewest and latest turns first on a tie (so the marks' own signs stand where they can).
+    Lines cannot tell d from -d, and turning the camera half a turn about an axis of the frame changes no
+    axis's lines: with two axes or more their marked signs stand (with three, the last turns over if they
+    are left-handed: the right-hand rule), and another of the four half-turned rotations is taken only
+    when it fits the other directions (edges, directions of their own) clearly better. Without two axes,
+    the first pair keeps its sign and the others turn over only where that fits clearly better.
     """
-    W, C = np.array(world), np.array(cam)
-    if len(W) < 2:
+    W, C, A = np.array(world), np.array(cam), np.array(axis, bool)
+    if len(W) < 2 or np.linalg.svd(W, compute_uv=False)[1] < PARALLEL_SINE:
         return None
-    if np.linalg.svd(W, compute_uv=False)[1] < PARALLEL_SINE or np.linalg.svd(C, compute_uv=False)[1] < PARALLEL_SINE:
+    if np.linalg.svd(C, compute_uv=False)[1] < PARALLEL_SINE:
         return None
-    k = len(world)
+    if A.sum() < 2 or np.linalg.svd(W[A], compute_uv=False)[1] < PARALLEL_SINE:
+        return _signed_fit(W, C)
+    Ca = C[A].copy()
+    if np.linalg.det(Ca.T @ W[A]) < 0:  # left-handed as marked: the last axis follows the right-hand rule
+        last = np.argmax(W[A], axis=1) == np.argmax(W[A], axis=1).max()
+        Ca[last] *= -1
+    R0 = nearest_rotation(Ca.T @ W[A])
+    candidates = [R0 @ F for F in _HALF_TURNS]  # the marks' own first
+    misfit = [float(np.minimum(((W[~A] @ R.T - C[~A]) ** 2).sum(1), ((W[~A] @ R.T + C[~A]) ** 2).sum(1)).sum())
+              for R in candidates]
+    best = next(R for R, m in zip(candidates, misfit) if m <= min(misfit) + SIGN_MARGIN)
+    S = np.where(np.einsum("ij,ij->i", W @ best.T, C) >= 0, 1.0, -1.0)[:, None]
+    return nearest_rotation((S * C).T @ W)
+
+
+def _signed_fit(W: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Kabsch over the sign choices of all pairs but the first: the fewest (then latest) turns that fit within
+    SIGN_MARGIN of the best."""
+    k = len(W)
     combos = sorted(itertools.product((1.0, -1.0), repeat=k - 1),
                     key=lambda s: (sum(x < 0 for x in s), [x < 0 for x in s]))
-    best, best_cost = None, np.inf
+    fits = []
     for signs in combos:
         S = np.concatenate([[1.0], signs])[:, None]
         R = nearest_rotation((S * C).T @ W)
-        cost = float(((W @ R.T - S * C) ** 2).sum())
-        if cost < best_cost - 1e-9:
-            best, best_cost = R, cost
-    return best
+        fits.append((float(((W @ R.T - S * C) ** 2).sum()), R))
+    least = min(cost for cost, _ in fits)
+    return next(R for cost, R in fits if cost <= least + SIGN_MARGIN)
 
 
 def _known_pairs(obs: list[LineObservation], K: np.ndarray, world: dict[str, np.ndarray]):
@@ -185,20 +214,25 @@ def _known_pairs(obs: list[LineObservation], K: np.ndarray, world: dict[str, np.
     meet of that line's plane with the plane orthogonal to another known direction (the horizon: with K known
     and a direction known, one line of a direction orthogonal to it fixes its vanishing point).
     """
-    pairs = [(world[o.shape.id], _camera_direction(o, K)) for o in obs if o.shape.id in world and o.vp is not None]
+    pairs = [(world[o.shape.id], _camera_direction(o, K), isinstance(o.shape.direction, str))
+             for o in obs if o.shape.id in world and o.vp is not None]
     for o in obs:
         if o.shape.id not in world or o.vp is not None:
             continue
         d = world[o.shape.id]
-        partner = next(((w, c) for w, c in pairs if abs(w @ d) < PARALLEL_SINE), None)
+        partner = next(((w, c) for w, c, _ in pairs if abs(w @ d) < PARALLEL_SINE), None)
         if partner is None:
             continue
         c = np.cross(_plane_normal(o.fits[0], K), partner[1])
         if np.linalg.norm(c) < PARALLEL_SINE:
             continue
         c /= np.linalg.norm(c)
-        pairs.append((d, c * direction_sign(K @ c, o.fits[0])))
+        pairs.append((d, c * direction_sign(K @ c, o.fits[0]), isinstance(o.shape.direction, str)))
     return pairs
+
+
+def _rotation(pairs) -> np.ndarray | None:
+    return _rotation_from_pairs(*map(list, zip(*pairs))) if pairs else None
 
 
 def _free_direction(sid: str, obs: list[LineObservation], K: dict, R_photo: dict) -> np.ndarray | None:
@@ -255,8 +289,7 @@ def _fix_lines_frame(g, gobs, K, placement, world, axis_sets) -> bool:
     trial = {s.id: AXIS_VECTORS[s.direction] for s in axis_sets}
     p = g.photos[0]
     mine = [o for o in gobs if o.photo.id == p.id]
-    pairs = _known_pairs(mine, K[p.camera], trial)
-    R = _rotation_from_pairs([w for w, _ in pairs], [c for _, c in pairs]) if pairs else None
+    R = _rotation(_known_pairs(mine, K[p.camera], trial))
     if R is None:
         return False
     placement.R_photo[p.id], placement.t_photo[p.id] = R, np.zeros(3)
@@ -282,8 +315,7 @@ def _grow(g, gobs, K, placement, world) -> None:
                     world[s.id], progress = d, True
         for p in list(pending):
             mine = [o for o in gobs if o.photo.id == p.id]
-            pairs = _known_pairs(mine, K[p.camera], world)
-            R = _rotation_from_pairs([w for w, _ in pairs], [c for _, c in pairs]) if pairs else None
+            R = _rotation(_known_pairs(mine, K[p.camera], world))
             if R is not None:
                 R_photo[p.id], placement.t_photo[p.id] = R, np.zeros(3)
                 pending.remove(p)

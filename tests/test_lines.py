@@ -301,3 +301,37 @@ def test_a_result_file_with_a_broken_lines_entry_is_refused_naming_it():
     bad["lines"]["lines_y"]["line_normals"]["p0"] = bad["lines"]["lines_y"]["line_normals"]["p0"][:1]
     with pytest.raises(ProjectFormatError, match=r"lines\['lines_y'\]\.line_normals\['p0'\]"):
         core.result_from_dict(bad)
+
+
+def test_the_marks_order_signs_the_axes_and_the_right_hand_rule_the_third():
+    """Lines only, three axes: reversing z's lines changes nothing (z follows x and y by the right-hand rule);
+    reversing x's turns the frame half a turn about y (x and z change sign)."""
+    sc = syn.lines_scene(3, **EXACT["three directions, principal point free"])
+    project, truth = sc.project()
+    flipped_z = copy.deepcopy(project)
+    flipped_z.shape("lines_z").marks["p0"] = [line[::-1] for line in flipped_z.shape("lines_z").marks["p0"]]
+    assert np.abs(core.solve(flipped_z).photos["p0"].R - truth.R["p0"]).max() < 1e-6
+    flipped_x = copy.deepcopy(project)
+    flipped_x.shape("lines_x").marks["p0"] = [line[::-1] for line in flipped_x.shape("lines_x").marks["p0"]]
+    got = core.solve(flipped_x)
+    assert np.abs(got.photos["p0"].R - truth.R["p0"] @ np.diag([-1.0, 1.0, -1.0])).max() < 1e-6
+    assert np.allclose(got.lines["lines_x"].direction, [1, 0, 0])
+
+
+def test_a_direction_of_its_own_seen_in_two_photos_has_an_honest_std():
+    """Two photos of one body, three axes and a direction of their own, 0.5 px, sigma given: each component
+    of the unit direction's error over its reported std has an RMS near 1 (and no trial lands a half turn
+    away: lines cannot tell a direction from its opposite, the rotation must not take the wrong one)."""
+    z = []
+    for trial in range(80):
+        sc = syn.lines_scene(200 + trial, counts={"x": 3, "y": 3, "z": 3, None: 3}, n_photos=2, K=K_OFF_CENTRE,
+                             priors={"principal_point": None})
+        project, truth = sc.project(noise_px=0.5, rng=trial)
+        lr = core.solve(project, sigma_px=0.5).lines["free"]
+        z.append((lr.direction - truth.directions["free"]) / lr.direction_std)
+    z = np.array(z)
+    rms = np.sqrt((z**2).mean(axis=0))
+    lo, hi = _band(len(z))
+    print("RMS z of the direction's components", rms)
+    assert np.all((lo <= rms) & (rms <= hi)), rms
+    assert np.abs(z).max() < 5.0
