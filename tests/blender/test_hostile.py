@@ -375,6 +375,8 @@ def _prior_edits():
     box += [("house", "angle_" + n, 85.0) for n in ("ab", "bc", "ca")]
     box += [("house", "use_angle_" + n, False) for n in ("ab", "bc", "ca")]
     box += [("house", "use_length_a", False), ("house", "kind", "TRAPEZIUM")]
+    # a lines set's direction (every shape has the properties; only a lines set shows them)
+    box += [("house", "line_direction", "FREE"), ("house", "line_edge_shape", "window"), ("house", "line_edge", "c")]
     trap = [("window", "use_r", False), ("window", "r", 1.5), ("window", "use_angle", False), ("window", "angle_deg", 80.0),
             ("window", "use_t", True), ("window", "t", 0.5), ("window", "isosceles", True),
             ("window", "use_length", True), ("window", "length", 0.7), ("window", "preset", "SQUARE")]
