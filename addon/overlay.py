@@ -80,14 +80,6 @@ def lines_colours(shapes) -> dict:
     return out
 
 
-def _marked_lines(pts: dict) -> dict:
-    """{line number: [label, ...] in point order} of a lines set's labels "i.j" in one photo."""
-    lines: dict = {}
-    for lab in sorted(pts, key=scene_io.parse_line_label):
-        lines.setdefault(scene_io.parse_line_label(lab)[0], []).append(lab)
-    return lines
-
-
 def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
     """Each marked line's extension towards the set's vanishing point in the solve (region pixels, clipped)."""
     if photo_id not in lr.vanishing_points:
@@ -98,7 +90,7 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
     vp, direction = lr.vanishing_points[photo_id], lr.image_directions.get(photo_id)
     col = (*colour[:3], EXTENSION_ALPHA)
     out = []
-    for labels in _marked_lines(pts).values():
+    for labels in scene_io.lines_of_labels(pts).values():
         if not all(lab in res for lab in labels) or (vp is None and direction is None):
             continue  # marked since the solve
         on_line = [np.add(pts[lab], res[lab]) for lab in labels]  # residual: from the mark to its solved line
@@ -137,7 +129,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                 if a in xy and b in xy:
                     out["lines"].append((xy[a], xy[b], AXIS_COL[marking.BOX_EDGE_AXIS[(a, b)]], width))
         elif s.kind == "LINES":
-            for labels in _marked_lines(pts).values():
+            for labels in scene_io.lines_of_labels(pts).values():
                 for a, b in zip(labels, labels[1:]):
                     out["lines"].append((xy[a], xy[b], line_cols[s.name], width))
             if result is not None and s.name in result.lines:

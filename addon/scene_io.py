@@ -173,17 +173,21 @@ def parse_line_label(label: str) -> tuple[int, int]:
     return int(i), int(j)
 
 
+def lines_of_labels(labels) -> dict:
+    """{line number: [label, ...] in point order}, lines in order, of a lines set's "i.j" labels in one photo."""
+    out: dict = {}
+    for lab in sorted(labels, key=parse_line_label):
+        out.setdefault(parse_line_label(lab)[0], []).append(lab)
+    return out
+
+
 def lines_from_marks(marks: dict) -> list:
     """{"i.j": uv} of one photo -> the lines in order, each an (n, 2) array of its points in order.
 
     The labels' numbers order lines and points; gaps (a line whose points were
     all removed) close up, so the file's lists are always dense.
     """
-    by_line: dict = {}
-    for lab, uv in marks.items():
-        i, j = parse_line_label(lab)
-        by_line.setdefault(i, {})[j] = uv
-    return [np.array([pts[j] for j in sorted(pts)], float).reshape(-1, 2) for _, pts in sorted(by_line.items())]
+    return [np.array([marks[lab] for lab in labels], float).reshape(-1, 2) for labels in lines_of_labels(marks).values()]
 
 
 def _shape_from_scene(s):
@@ -289,10 +293,7 @@ def set_marks(s, photo_id: str, marks) -> None:
 def lines_in_photo(s, photo_id: str) -> dict:
     """{line number: [(u, v), ...] in point order} of a lines set's marks in one photo (the stored floats)."""
     marks = {m.label: (m.co[0], m.co[1]) for m in s.marks if m.photo == photo_id}
-    out: dict = {}
-    for lab in sorted(marks, key=parse_line_label):
-        out.setdefault(parse_line_label(lab)[0], []).append(marks[lab])
-    return out
+    return {line: [marks[lab] for lab in labels] for line, labels in lines_of_labels(marks).items()}
 
 
 def _add_mark(s, photo_id: str, label: str, uv) -> None:
