@@ -99,7 +99,7 @@ class Bundle:
             and (not isinstance(o.shape.direction, dict) or o.shape.direction["shape"] in shapes)
         ]
         # A photo's block: its rotation, its centre when corners are marked in it (lines measure no position),
-        # then one parameter per marked line; photos share no rows, so the covariance eliminates each block.
+        # then one parameter per line marked in it (see `eliminable_blocks` for how the covariance uses them).
         L.photo_size = {pid: 6 if pid in point_photos else 3 for pid in L.photos}
         n = 0
         for b in bodies:

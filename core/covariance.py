@@ -91,7 +91,7 @@ class MarginalCovariance:
             self.inv_blocks = blocks
         A_rr = As[self.rest][:, self.rest].toarray()
         if len(elim):
-            Einv = scipy.sparse.block_diag(self.inv_blocks, format="csr")
+            Einv = _block_diagonal(self.inv_blocks)
             A_er = As[elim][:, self.rest].tocsr()
             self.B = (Einv @ A_er).tocsr()  # inv(A_ee) A_er, sparse like A_er
             S = A_rr - (A_er.T @ self.B).toarray()
@@ -149,3 +149,21 @@ class MarginalCovariance:
             S = full[np.ix_(local, local)]
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
+
+
+def _block_diagonal(blocks: list[np.ndarray]) -> scipy.sparse.csr_matrix:
+    """scipy.sparse.block_diag of square blocks, built at once (block_diag converts each block: slow for the
+    hundreds of one-parameter blocks that lines give)."""
+    sizes = np.array([len(b) for b in blocks])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rows, cols, vals = [], [], []
+    for k in np.unique(sizes):
+        sel = np.flatnonzero(sizes == k)
+        B = np.array([blocks[i] for i in sel])  # nb x k x k
+        r = starts[sel][:, None, None] + np.arange(k)[None, :, None]
+        c = starts[sel][:, None, None] + np.arange(k)[None, None, :]
+        rows.append(np.broadcast_to(r, B.shape).ravel())
+        cols.append(np.broadcast_to(c, B.shape).ravel())
+        vals.append(B.ravel())
+    n = int(sizes.sum())
+    return scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))

@@ -145,12 +145,8 @@ def place(problem: Problem, K: dict[str, np.ndarray]) -> Placement:
             placer.place_group(group)
     out = placer.out
     out.models, out.x_shape = placer.models, placer.xs
-    line_photos = {o.photo.id for o in problem.line_observations}
-    out.unplaced_photos = [pid for pid in out.unplaced_photos if pid not in line_photos]
-    place_lines(problem, K, out)
-    for g in problem.groups:
-        out.unplaced_photos += [p.id for p in g.photos if p.id not in out.R_photo and p.id in line_photos
-                                and p.id not in out.unplaced_photos]
+    place_lines(problem, K, out)  # may place photos the shapes could not
+    out.unplaced_photos = [pid for pid in out.unplaced_photos if pid not in out.R_photo]
     return out
 
 

@@ -74,7 +74,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     problem = build_problem(project)
     if not problem.observations and not problem.line_observations:
         raise UnderdeterminedError(
-            "nothing is marked: mark a box (six corners or more) or a trapezium in at least one photo"
+            "nothing is marked: mark a box (six corners or more), a trapezium or lines in at least one photo"
         )
     warnings = list(problem.warnings)
     method = "linear+bundle" if refine else "linear"
