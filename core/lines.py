@@ -642,7 +642,8 @@ class LineTerms:
                     continue
                 G, idx = P @ np.hstack(blocks), np.concatenate(idx)
             C = cov.block(idx)
-            r.direction_std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
+            std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
+            r.direction_std = np.where(std < 1e-12, 0.0, std)  # round-off where priors fix it (a right angle)
 
 
 @dataclass

@@ -80,6 +80,8 @@ def lines_line(sid: str, lr) -> str:
     d = "(" + ", ".join(f"{v:.3f}" for v in lr.direction) + ")"
     if isinstance(lr.axis, str):
         d += " (known axis)"
+    elif lr.direction_std is not None and not any(lr.direction_std):
+        d += " (fixed by the shape's priors)"
     elif lr.direction_std is not None:
         d += " ± (" + ", ".join(f"{v:.2g}" for v in lr.direction_std) + ")"
     what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis else "own")

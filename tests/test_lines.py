@@ -335,3 +335,24 @@ def test_a_direction_of_its_own_seen_in_two_photos_has_an_honest_std():
     print("RMS z of the direction's components", rms)
     assert np.all((lo <= rms) & (rms <= hi)), rms
     assert np.abs(z).max() < 5.0
+
+
+def test_photos_that_share_only_a_body_calibrate_it_together():
+    """Three photos, each with lines of two axes of its own (no set shared: three groups), one body with the
+    principal point free: no photo alone fixes the camera (two directions need a known principal point), the
+    three together do, exactly; each photo's rotation in its own frame."""
+    sc = syn.lines_scene(6, counts={"x": 3, "y": 3}, n_photos=3, K=K_OFF_CENTRE, priors={"principal_point": None})
+    shared = list(sc.line_sets)
+    sc.line_sets = [syn.SynLines(f"{ls.id}_{p.id}", ls.direction, ls.d, ls.segments, [p.id])
+                    for p in sc.photos for ls in shared]
+    project, truth = sc.project()
+    result = core.solve(project)
+    assert len(result.groups) == 3
+    for pid, ph in result.photos.items():
+        assert np.abs(ph.K - K_OFF_CENTRE).max() < 1e-6 * 1000.0, pid
+        assert np.abs(ph.R - truth.R[pid]).max() < 1e-6, pid
+    alone = core.project_to_dict(project)
+    alone["photos"] = alone["photos"][:1]
+    alone["shapes"] = [s for s in alone["shapes"] if "p0" in s["marks"]]
+    with pytest.raises(UnderdeterminedError, match=r'mark a third direction or set principal_point "center"'):
+        core.solve(core.parse_project(alone))
