@@ -40,16 +40,18 @@ class MarginalCovariance:
         A: symmetric positive semi-definite n x n (sparse or dense).
         eliminate: disjoint index blocks with no coupling between them in A
             (the six parameters of each photo).
+        dense_limit: below this size inv(A) is formed directly (default DENSE_LIMIT; lines, whose
+            parameters are blocks of one, eliminate cheaply from fewer).
     Raises:
         SingularNormalMatrix, with an approximate null vector, when A is singular.
     """
 
     DENSE_LIMIT = 300  # parameters; below this inv(A) is formed directly
 
-    def __init__(self, A, eliminate: list[np.ndarray]):
+    def __init__(self, A, eliminate: list[np.ndarray], dense_limit: int | None = None):
         n = A.shape[0]
         self.n = n
-        if n <= self.DENSE_LIMIT:
+        if n <= (self.DENSE_LIMIT if dense_limit is None else dense_limit):
             self._init_dense(A.toarray() if scipy.sparse.issparse(A) else np.asarray(A))
             return
         A = scipy.sparse.csr_matrix(A)
@@ -89,7 +91,7 @@ class MarginalCovariance:
             self.inv_blocks = blocks
         A_rr = As[self.rest][:, self.rest].toarray()
         if len(elim):
-            Einv = scipy.sparse.block_diag(self.inv_blocks, format="csr")
+            Einv = _block_diagonal(self.inv_blocks)
             A_er = As[elim][:, self.rest].tocsr()
             self.B = (Einv @ A_er).tocsr()  # inv(A_ee) A_er, sparse like A_er
             S = A_rr - (A_er.T @ self.B).toarray()
@@ -147,3 +149,47 @@ class MarginalCovariance:
             S = full[np.ix_(local, local)]
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
+
+    def joint_block(self, idx) -> np.ndarray:
+        """inv(A)[idx][:, idx] for indices in the rest and at most one eliminated block (a body and one photo).
+
+        With B = inv(A_ee) A_er and Sigma the inverse of the Schur complement,
+        inv(A) = [[inv(A_ee) + B Sigma B^T, -B Sigma], [-Sigma B^T, Sigma]].
+        """
+        idx = np.asarray(idx, int)
+        in_rest = self.pos_rest[idx] >= 0
+        if in_rest.all():
+            return self.block(idx)
+        blocks = {self.block_of[int(i)][0] for i in idx[~in_rest]}
+        if len(blocks) > 1:
+            raise ValueError("joint_block takes indices of one eliminated block at most")
+        bi = blocks.pop()
+        Bj = self.B[self.elim_rows[bi]].toarray()
+        local = [self.block_of[int(i)][1] for i in idx[~in_rest]]
+        pr = self.pos_rest[idx[in_rest]]
+        ee = (self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T)[np.ix_(local, local)]
+        er = -Bj[local] @ self.Sigma_rr[:, pr]
+        rr = self.Sigma_rr[np.ix_(pr, pr)]
+        order = np.concatenate([np.flatnonzero(~in_rest), np.flatnonzero(in_rest)])
+        S = np.empty((len(idx), len(idx)))
+        S[np.ix_(order, order)] = np.block([[ee, er], [er.T, rr]])
+        d = self.d[idx]
+        return d[:, None] * S * d[None, :]
+
+
+def _block_diagonal(blocks: list[np.ndarray]) -> scipy.sparse.csr_matrix:
+    """scipy.sparse.block_diag of square blocks, built at once (block_diag converts each block: slow for the
+    hundreds of one-parameter blocks that lines give)."""
+    sizes = np.array([len(b) for b in blocks])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rows, cols, vals = [], [], []
+    for k in np.unique(sizes):
+        sel = np.flatnonzero(sizes == k)
+        B = np.array([blocks[i] for i in sel])  # nb x k x k
+        r = starts[sel][:, None, None] + np.arange(k)[None, :, None]
+        c = starts[sel][:, None, None] + np.arange(k)[None, None, :]
+        rows.append(np.broadcast_to(r, B.shape).ravel())
+        cols.append(np.broadcast_to(c, B.shape).ravel())
+        vals.append(B.ravel())
+    n = int(sizes.sum())
+    return scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))

@@ -68,12 +68,32 @@ class CameraBody:
 
 
 @dataclass
+class FrameReference:
+    """A known distance along a world axis, marked in a photo (fSpy's reference distance)."""
+
+    axis: str  # "x", "y" or "z"
+    anchor: np.ndarray  # (2,) pixels: a point of the plane through the origin perpendicular to the axis
+    handles: np.ndarray  # (2, 2) pixels: two points of the axis line through the anchor
+    distance: float  # between the two handles, in the project's units
+
+
+@dataclass
+class Frame:
+    """Where a lines-only group's world origin is and what its scale is, marked in one photo (see core.frame)."""
+
+    origin: np.ndarray  # (2,) pixels: the world origin lies on this photo's ray through it
+    reference: FrameReference | None = None  # None: the origin is DEFAULT_FRAME_DEPTH units in front of the camera
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
 class Photo:
     id: str
     size: tuple[int, int]  # (width, height) in pixels
     camera: str  # id of a CameraBody (an implicit one when the file names none)
     image: str | None = None
     extra: dict = field(default_factory=dict)
+    frame: Frame | None = None  # a lines-only group's origin and scale, when this photo states them
 
     @property
     def width(self) -> int:
@@ -172,13 +192,46 @@ class CoHemline(CornerShape):
     corner_labels = COHEMLINE_LABELS
 
 
-Shape = Union[Trapezium, Parallelepiped, CoHemline]
+@dataclass
+class Lines:
+    """A family of parallel 3D lines (format: kind "lines"), marked as lines through points in photos.
+
+    ``direction``: "x", "y" or "z" (an axis of the group's world frame),
+    ``{"shape": id, "edge": e}`` (parallel to that shape's edge) or None (a
+    direction of its own, solved). Each marked line is two or more points on
+    the image of one 3D line of the set; lines are not matched across photos.
+    """
+
+    id: str
+    direction: Union[str, dict, None] = None
+    marks: dict[str, list[np.ndarray]] = field(default_factory=dict)  # photo -> lines, each (n_i, 2)
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "lines"
+
+    def labels(self) -> tuple[str, ...]:
+        """No fixed labels: a set's points are named per photo (see `marked_points`)."""
+        return ()
+
+    def marked_points(self, photo_id: str) -> tuple[list[str], np.ndarray]:
+        """Labels "i.j" (line i, point j, 1-based) and the stacked (n, 2) points of one photo."""
+        lines = self.marks[photo_id]
+        labels = [f"{i + 1}.{j + 1}" for i, line in enumerate(lines) for j in range(len(line))]
+        return labels, np.vstack(lines).reshape(-1, 2)
+
+
+Shape = Union[Trapezium, Parallelepiped, CoHemline, Lines]
 #: the a-priori marking noise (px per coordinate) when a project gives none: careful hand clicks
 DEFAULT_MARKING_SIGMA_PX = 1.0
 #: the marking_sigma_px a project may give (below: sub-pixel detectors at best; above: not marks)
 MARKING_SIGMA_RANGE = (0.01, 100.0)
 
-SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline}
+SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline, "lines": Lines}
+#: The directions a lines set may name by letter: the axes of its group's world frame.
+LINE_AXES = ("x", "y", "z")
+#: The edges a lines set may follow, by the kind of the shape it names.
+LINE_EDGES = {"parallelepiped": ("a", "b", "c"), "cohemline": ("a", "b", "c"), "trapezium": ("X1X2", "X1X3")}
 #: Kinds whose files give marks, corners and residuals as an object by label; the others' files list
 #: them in label order (a trapezium's X1..X4).
 LABELLED_IN_FILES = ("parallelepiped",)

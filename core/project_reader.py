@@ -24,11 +24,16 @@ from .project_model import (
     BOX_LENGTHS,
     BOX_RATIOS,
     DEFAULT_MARKING_SIGMA_PX,
+    LINE_AXES,
+    LINE_EDGES,
     MARKING_SIGMA_RANGE,
     MIN_SEPARATION_PX,
     SHAPE_KINDS,
     CameraBody,
     CoHemline,
+    Frame,
+    FrameReference,
+    Lines,
     Parallelepiped,
     Photo,
     Project,
@@ -280,7 +285,9 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
                 "add that camera body to `cameras` or remove the field",
             )
         photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image)
-        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera"})
+        if item.get("frame") is not None:
+            photo.frame = _read_frame(rd, f"{where}.frame", item["frame"], photo.size)
+        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera", "frame"})
         photos.append(photo)
     # Photos sharing a body share K in pixels, so they must be the same size.
     first_size: dict[str, Photo] = {}
@@ -296,6 +303,36 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
     return photos
 
 
+def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> Frame:
+    """A photo's `frame`: the origin point and an optional reference distance along an axis."""
+    item = rd.obj(where, value)
+    if "origin" not in item:
+        rd.fail(f"{where}.origin", "is missing", "mark the world origin: [u, v] in pixels")
+    frame = Frame(origin=rd.point(f"{where}.origin", item["origin"], size))
+    ref = item.get("reference")
+    if ref is not None:
+        at = f"{where}.reference"
+        ref = rd.obj(at, ref)
+        axis = ref.get("axis")
+        if axis not in ("x", "y", "z"):
+            rd.fail(f"{at}.axis", f"is {_short(axis)}", 'give the axis the distance runs along: "x", "y" or "z"')
+        for key in ("anchor", "handles", "distance"):
+            if key not in ref:
+                rd.fail(f"{at}.{key}", "is missing", "give the anchor, the two handles and their distance")
+        handles = ref["handles"]
+        if not isinstance(handles, list) or len(handles) != 2:
+            rd.fail(f"{at}.handles", f"expected two points, got {_short(handles)}", "give [[u, v], [u, v]] in pixels")
+        pts = np.array([rd.point(f"{at}.handles[{i}]", h, size) for i, h in enumerate(handles)])
+        if np.linalg.norm(pts[1] - pts[0]) < MIN_SEPARATION_PX:
+            rd.fail(f"{at}.handles", "the two handles coincide", "place them at the two ends of the known distance")
+        distance = rd.number(f"{at}.distance", ref["distance"], positive=True, nullable=False)
+        frame.reference = FrameReference(axis=axis, anchor=rd.point(f"{at}.anchor", ref["anchor"], size),
+                                         handles=pts, distance=distance)
+        rd.unknown(at, ref, {"axis", "anchor", "handles", "distance"})
+    frame.extra = rd.unknown(where, item, {"origin", "reference"})
+    return frame
+
+
 def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shape]:
     if not isinstance(value, list):
         rd.fail("shapes", f"expected a list, got {_kind(value)}", "give a list of shapes")
@@ -303,7 +340,10 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     for where, item, sid in _items(rd, value, "shapes", "shape"):
         kind = item.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped' or 'cohemline'")
+            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped', 'cohemline' or 'lines'")
+        if kind == "lines":
+            shapes.append(_read_lines(rd, where, sid, item, photos))
+            continue
         known = rd.obj(f"{where}.known", item.get("known", {}))
         marks = rd.obj(f"{where}.marks", item.get("marks", {}))
         for pid in marks:
@@ -324,6 +364,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
             shape.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], shape)
         make_model(shape)  # refuses priors that contradict each other
         shapes.append(shape)
+    _check_line_directions(rd, shapes)
     return shapes
 
 
@@ -347,6 +388,62 @@ def _read_mark_cov(rd: _Reader, where: str, value: Any, shape: Shape) -> dict:
                         "give three numbers in px^2 with c_uu > 0, c_vv > 0 and c_uu c_vv > c_uv^2, or remove the entry")
             out[pid][lab] = [float(x) for x in c]
     return out
+
+
+def _read_lines(rd, where, sid, item, photos) -> Lines:
+    """A lines set: its direction (checked against the other shapes once all are read) and its lines."""
+    ls = Lines(id=sid)
+    direction = item.get("direction")
+    if isinstance(direction, str):
+        if direction not in LINE_AXES:
+            rd.fail(f"{where}.direction", f"is {_short(direction)}",
+                    'use "x", "y" or "z" (an axis of the world frame), {"shape": ID, "edge": E}, or null')
+    elif isinstance(direction, dict):
+        rd.string(f"{where}.direction.shape", direction.get("shape"))
+        rd.string(f"{where}.direction.edge", direction.get("edge"))
+        rd.unknown(f"{where}.direction", direction, {"shape", "edge"})
+        direction = {"shape": direction["shape"], "edge": direction["edge"]}
+    elif direction is not None:
+        rd.fail(f"{where}.direction", f"expected a string, an object or null, got {_kind(direction)}",
+                'use "x", "y" or "z", {"shape": ID, "edge": E}, or null')
+    ls.direction = direction
+    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    for pid, lines in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if pid not in photos:
+            rd.fail(w, f"names photo {pid!r}, which `photos` does not define", "add the photo or remove these marks")
+        if not isinstance(lines, list) or not lines:
+            rd.fail(w, f"expected a list of lines, got {_short(lines)}", "give each line as a list of two or more points")
+        arrs = []
+        for i, line in enumerate(lines):
+            wl = f"{w}[{i}]"
+            if not isinstance(line, list) or len(line) < 2:
+                rd.fail(wl, f"expected a line of two or more points [u, v], got {_short(line)}",
+                        "mark both ends of the segment (and any points along it)")
+            arr = np.array([rd.point(f"{wl}[{j}]", p, photos[pid].size) for j, p in enumerate(line)])
+            _check_separated(wl, arr, [f"{i + 1}.{j + 1}" for j in range(len(arr))], "points")
+            arrs.append(arr)
+        ls.marks[pid] = arrs
+    ls.extra = rd.unknown(where, item, {"id", "kind", "direction", "marks"})
+    return ls
+
+
+def _check_line_directions(rd, shapes) -> None:
+    """A direction {"shape", "edge"} must name another shape of the project, and an edge that shape has."""
+    by_id = {s.id: s for s in shapes}
+    for s in shapes:
+        if s.kind != "lines" or not isinstance(s.direction, dict):
+            continue
+        w = f"shapes[{s.id!r}].direction"
+        target = by_id.get(s.direction["shape"])
+        if target is None or target.kind == "lines":
+            what = "no shape" if target is None else "another lines set"
+            rd.fail(f"{w}.shape", f"names {s.direction['shape']!r}, which is {what}",
+                    "name a box or trapezium of `shapes`, or give the direction as \"x\", \"y\", \"z\" or null")
+        edges = LINE_EDGES[target.kind]
+        if s.direction["edge"] not in edges:
+            rd.fail(f"{w}.edge", f"is {_short(s.direction['edge'])}, not an edge of {target.kind} {target.id!r}",
+                    f"use one of {', '.join(edges)}")
 
 
 def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
@@ -539,13 +636,13 @@ def _triples(idx):
     return [(idx[a], idx[b], idx[c]) for a in range(n) for b in range(a + 1, n) for c in range(b + 1, n)]
 
 
-def _check_separated(where: str, arr: np.ndarray, labels: list[str]) -> None:
+def _check_separated(where: str, arr: np.ndarray, labels: list[str], what: str = "corners") -> None:
     for a in range(len(arr)):
         for b in range(a + 1, len(arr)):
             if np.hypot(*(arr[a] - arr[b])) < MIN_SEPARATION_PX:
                 raise DegenerateInputError(
-                    f"{where}: corners {labels[a]} and {labels[b]} are at the same point: mark each corner "
-                    "where it is in the photo",
+                    f"{where}: {what} {labels[a]} and {labels[b]} are at the same point: mark each "
+                    f"{what[:-1]} where it is in the photo",
                     field=where,
                 )
 

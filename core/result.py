@@ -24,6 +24,7 @@ from .conventions import RESULT_FORMAT as FORMAT
 from .conventions import RESULT_VERSION as VERSION
 from .errors import ProjectFormatError
 from .jsonio import BadNumber, check_json_tree, decode_json, read_text_file
+from .lines import LinesResult
 from .project_model import LABELLED_IN_FILES, SHAPE_KINDS, points_from_file, points_to_file
 
 
@@ -82,6 +83,7 @@ class Result:
     sigma_prior_px: float | None = None  # the a-priori marking noise pooled in
     iterations: int = 0
     groups: list[dict] = field(default_factory=list)  # {"photos": [...], "shapes": [...], "frame": id}
+    lines: dict[str, LinesResult] = field(default_factory=dict)  # lines set id -> its result (`lines_to_dict`)
 
 
 def describe_sigma(result) -> str:
@@ -150,8 +152,44 @@ def result_to_dict(result: Result) -> dict:
         "photos": photos,
         "shapes": shapes,
         "groups": result.groups,
+        **({"lines": {sid: lines_to_dict(r) for sid, r in result.lines.items()}} if result.lines else {}),
         "warnings": list(result.warnings),
     }
+
+
+def _vec(v) -> list | None:
+    return None if v is None else [float(a) for a in v]
+
+
+def lines_to_dict(r: LinesResult) -> dict:
+    """A lines set's result in the file: signed distances per line as nested lists mirroring the marks,
+    with each line's unit normal (a point's residual vector, mark to line, is -distance * normal)."""
+    return {
+        "direction": _vec(r.direction),
+        "direction_std": _vec(r.direction_std),
+        "vanishing_points": {pid: _vec(v) for pid, v in r.vanishing_points.items()},
+        "image_directions": {pid: _vec(v) for pid, v in r.image_directions.items()},
+        "residuals_px": {pid: [_vec(d) for d in ds] for pid, ds in r.distances_px.items()},
+        "line_normals": {pid: _mat(n) for pid, n in r.line_normals.items()},
+        "rms_px": float(r.rms_px),
+        "group": r.group,
+        "axis": dict(r.axis) if isinstance(r.axis, dict) else r.axis,
+    }
+
+
+def lines_from_dict(d: dict) -> LinesResult:
+    r = LinesResult(direction=np.array(d["direction"], float), group=int(d.get("group", 0)),
+                    rms_px=float(d.get("rms_px", 0.0)), axis=d.get("axis"))
+    std = d.get("direction_std")
+    r.direction_std = None if std is None else np.array(std, float)
+    r.vanishing_points = {pid: None if v is None else np.array(v, float) for pid, v in d.get("vanishing_points", {}).items()}
+    r.image_directions = {pid: np.array(v, float) for pid, v in d.get("image_directions", {}).items()}
+    for pid, ds in d.get("residuals_px", {}).items():
+        normals = np.array(d["line_normals"][pid], float).reshape(-1, 2)
+        r.line_normals[pid] = normals
+        r.distances_px[pid] = [np.array(x, float) for x in ds]
+        r.residuals_px[pid] = {f"{i + 1}.{j + 1}": -dist * normals[i] for i, x in enumerate(ds) for j, dist in enumerate(x)}
+    return r
 
 
 def result_from_text(text: str, source: str = "result") -> Result:
@@ -201,7 +239,8 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
                 t=s.get("t"),
                 angle_deg=s.get("angle_deg"),
             )
-    except (KeyError, TypeError, ValueError) as e:
+        lines = {sid: lines_from_dict(d) for sid, d in data.get("lines", {}).items()}
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise ProjectFormatError(f"{source}: malformed result ({e}): solve the project again") from None
     return Result(
         photos=photos,
@@ -216,6 +255,7 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
         sigma_prior_px=data.get("sigma_prior_px"),
         iterations=int(data.get("iterations", 0)),
         groups=list(data.get("groups", [])),
+        lines=lines,
     )
 
 
@@ -354,6 +394,30 @@ def _check_result(data: Any, source: str) -> None:
                 array(f"{w}.residuals_px[{pid!r}]", r, (len(labels), 2))
         if "group" in sh:
             group(f"{w}.group", sh["group"])
+    for sid, lr in obj("lines", data.get("lines", {})).items():  # lines sets (`lines_to_dict`)
+        w = f"lines[{sid!r}]"
+        lr = obj(w, lr)
+        array(f"{w}.direction", lr.get("direction"), (3,))
+        if lr.get("direction_std") is not None:
+            array(f"{w}.direction_std", lr["direction_std"], (3,))
+        for pid, v in obj(f"{w}.vanishing_points", lr.get("vanishing_points", {})).items():
+            if v is not None:
+                array(f"{w}.vanishing_points[{pid!r}]", v, (2,))
+        for pid, v in obj(f"{w}.image_directions", lr.get("image_directions", {})).items():
+            array(f"{w}.image_directions[{pid!r}]", v, (2,))
+        normals = obj(f"{w}.line_normals", lr.get("line_normals", {}))
+        for pid, dists in obj(f"{w}.residuals_px", lr.get("residuals_px", {})).items():
+            if not isinstance(dists, list) or pid not in normals:
+                fail(f"{w}.residuals_px[{pid!r}]", "expected a list of lines with their line_normals")
+            array(f"{w}.line_normals[{pid!r}]", normals[pid], (len(dists), 2))
+            for i, d in enumerate(dists):
+                array(f"{w}.residuals_px[{pid!r}][{i}]", d, (len(d) if isinstance(d, list) else 1,))
+        if "group" in lr:
+            group(f"{w}.group", lr["group"])
+        axis = lr.get("axis")
+        if not (axis is None or axis in ("x", "y", "z") or (isinstance(axis, dict) and set(axis) == {"shape", "edge"}
+                                                             and all(isinstance(v, str) for v in axis.values()))):
+            fail(f"{w}.axis", f'expected "x", "y", "z", {{"shape", "edge"}} or null, got {_what(axis)}')
 
 
 def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:

@@ -22,13 +22,14 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import checks, profile
+from . import checks, frame, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
 from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
+from .lines import omega_rows, refusal_for_body
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
@@ -71,15 +72,16 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
 
 def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None) -> Solution:
     problem = build_problem(project)
-    if not problem.observations:
+    if not problem.observations and not problem.line_observations:
         raise UnderdeterminedError(
-            "nothing is marked: mark a box (six corners or more) or a trapezium in at least one photo"
+            "nothing is marked: mark a box (six corners or more), a trapezium or lines in at least one photo"
         )
     warnings = list(problem.warnings)
     method = "linear+bundle" if refine else "linear"
     cal = calibrate(problem)
     K = dict(cal.K)
     failed = [b for b in problem.bodies if b.id not in K]
+    _refuse_lines_only(problem, failed, cal)
     if failed and warm_start is None:
 
         def no_camera(why: str, fix: str = PRIOR_ADVICE, error=UnderdeterminedError) -> TrapezeError:
@@ -159,6 +161,8 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
         x, n_eval = _refine(bundle, better)
         iterations += n_eval
+    # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
+    frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
     _judge(problem, result)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
@@ -266,6 +270,17 @@ def _body_name(body) -> str:
 # --------------------------------------------------------------------------- starts
 
 
+def _refuse_lines_only(problem: Problem, failed, cal) -> None:
+    """A body seen through lines only has no sweep to fall back on: name the lines or prior it lacks."""
+    for b in failed:
+        pids = {p.id for p in problem.photos if p.camera == b.id}
+        if any(o.photo.id in pids for o in problem.observations) or "equations" not in cal.failures[b.id]:
+            continue  # corners too, or noise spoiled enough equations: the sweep may still find the camera
+        obs = [o for o in problem.line_observations if o.photo.id in pids]
+        raise UnderdeterminedError(
+            f"camera {_body_name(b)}: {cal.failures[b.id]}: {refusal_for_body(b, obs, cal.failures[b.id])}")
+
+
 def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
     """A refined solution for bodies the linear method could not calibrate.
 
@@ -332,18 +347,20 @@ def reduced_focal(problem: Problem, failed) -> float | None:
     equations leave it free or ask for a negative 1 / f^2.
     """
     num = den = 0.0
-    for o in problem.observations:
-        b = problem.body_of(o.photo)
+    equations = [(o.photo, shape_rows(o)) for o in problem.observations]
+    equations += [(p, omega_rows([o for o in problem.line_observations if o.photo.id == p.id])) for p in problem.photos]
+    for photo, rows in equations:
+        b = problem.body_of(photo)
         if b not in failed:
             continue
-        N = normalizer(o.photo.size)
-        pp = principal_point_px(b, N) or (o.photo.size[0] / 2, o.photo.size[1] / 2)
+        N = normalizer(photo.size)
+        pp = principal_point_px(b, N) or (photo.size[0] / 2, photo.size[1] / 2)
         p = N @ np.array([pp[0], pp[1], 1.0])
         tau = b.aspect or 1.0
         A = np.array([[1.0, 0, -p[0]], [0, 1 / tau**2, -p[1] / tau**2], [-p[0], -p[1] / tau**2, p[0] ** 2 + p[1] ** 2 / tau**2]])
         a_vec = A[np.triu_indices(3)]
         e_vec = np.array([0, 0, 0, 0, 0, 1.0])
-        for r in shape_rows(o):
+        for r in rows:
             r = r / np.linalg.norm(r)
             num += (r @ a_vec) * (r @ e_vec)
             den += (r @ a_vec) ** 2
@@ -364,7 +381,8 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             o = L.offsets[("photo", pid)]
             R = warm.photos[pid].R
             x[o : o + 3] = matrix_to_rotvec(R @ bundle.R0_photo[i].T)
-            x[o + 3 : o + 6] = warm.photos[pid].position
+            if L.photo_size[pid] == 6:
+                x[o + 3 : o + 6] = warm.photos[pid].position
     for i, sid in enumerate(L.shapes):
         if sid not in warm.shapes:
             continue
@@ -549,6 +567,10 @@ def _describe_param(bundle: Bundle, col: int) -> tuple[str, str, str]:
         }[name]
     if block == "photo":
         return f"photo {oid!r}", "its pose", "mark more corners of the shapes in it"
+    if block == "line":
+        return f"shapes[{oid[1]!r}].marks[{oid[0]!r}]", f"line {k + 1}", "mark it with two points apart"
+    if block == "direction":
+        return f"lines set {oid!r}", "its direction", "mark a second line of it, or give its direction"
     if block == "pose":
         return f"shape {oid!r}", "its position", "mark it in another photo together with a shape already placed"
     name = bundle.models[oid].free[k]
@@ -599,8 +621,9 @@ def _covariance(bundle: Bundle, J) -> MarginalCovariance | None:
     L = bundle.layout
     if L.n == 0:
         return None
-    photo_blocks = [L.offsets[("photo", pid)] + np.arange(6) for pid in L.photos]
-    return MarginalCovariance(J.T @ J, photo_blocks)
+    photo_blocks = bundle.eliminable_blocks()
+    limit = None if not bundle.lines.n_points else bundle.dense_limit
+    return MarginalCovariance(J.T @ J, photo_blocks, dense_limit=limit)
 
 
 # --------------------------------------------------------------------------- results
@@ -653,6 +676,8 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     uv = bundle.project_marks(x)
     res = uv - bundle.uv
     dist2 = (res**2).sum(axis=1)
+    line_d = bundle.lines.residuals(x)  # lines: one signed distance a point
+    line_photo = bundle.lines.l_photo[bundle.lines.owner]
     rho, Rp, _ = bundle.photo_poses(x)
     tp = bundle.photo_translations(x)
     delta, Rs, os_ = bundle.shape_poses(x)
@@ -661,24 +686,25 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     for g in bundle.problem.groups:
         for p in g.photos:
             group_of_photo[p.id] = g.index
-        for s in g.shapes:
+        for s in g.shapes + g.lines:
             group_of_shape[s.id] = g.index
         groups.append(
             {
                 "photos": [p.id for p in g.photos if p.id in bundle.photo_index],
                 "shapes": [s.id for s in g.shapes if s.id in bundle.shape_index],
-                "frame": g.shapes[0].id,
+                "frame": (g.shapes or g.lines)[0].id,
             }
         )
     photos = {}
     for i, pid in enumerate(L.photos):
         sel = bundle.m_photo == i
         photo = bundle.problem.project.photo(pid)
+        errors2 = np.concatenate([dist2[sel], line_d[line_photo == i] ** 2])
         photos[pid] = PhotoResult(
             K=bundle.K(x, photo.camera),
             R=Rp[i],
             t=tp[i],
-            rms_px=float(np.sqrt(dist2[sel].mean())) if sel.any() else 0.0,
+            rms_px=float(np.sqrt(errors2.mean())) if len(errors2) else 0.0,
             group=group_of_photo[pid],
         )
     shapes = {}
@@ -696,7 +722,8 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     for o, sl in zip(bundle.observations, bundle.obs_slices):
         shapes[o.shape.id].residuals_px[o.photo.id] = dict(zip(o.labels, res[sl]))
     dof = bundle.m - L.n
-    rss = float((res**2).sum())
+    rss = float((res**2).sum() + (line_d**2).sum())
+    all2 = np.concatenate([dist2, line_d**2])
     prior = bundle.problem.project.marking_sigma_px
     prior = DEFAULT_MARKING_SIGMA_PX if prior is None else prior
     sigma, source = marking_sigma(rss, dof, prior, sigma_px)
@@ -705,7 +732,7 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         shapes=shapes,
         warnings=warnings,
         method=method,
-        rms_px=float(np.sqrt(dist2.mean())) if len(dist2) else 0.0,
+        rms_px=float(np.sqrt(all2.mean())) if len(all2) else 0.0,
         sigma_px=sigma,
         sigma_source=source,
         sigma_residuals_px=float(np.sqrt(rss / dof)) if dof > 0 else None,
@@ -713,6 +740,7 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         dof=int(dof),
         iterations=iterations,
         groups=groups,
+        lines=bundle.lines.results(x, group_of_shape),
     )
     return result
 
@@ -763,10 +791,12 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
             result.shapes[sid].std.setdefault(group, {})[name] = float(sigma * np.sqrt(max(v, 0.0)))
     for pid in L.photos:
         o = L.offsets[("photo", pid)]
-        C = cov.block(o + 3 + np.arange(3))  # the camera centre is a parameter
         p = result.photos[pid]
         p.std = dict(body_std[bundle.problem.project.photo(pid).camera])
-        p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
+        if L.photo_size[pid] == 6:  # the camera centre is a parameter (not for a photo with lines only)
+            C = cov.block(o + 3 + np.arange(3))
+            p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
+    bundle.lines.direction_std(x, cov, sigma, result.lines)
 
 
 def _sigma_warning(result: Result) -> str | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "headline", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["describe_sigma", "headline", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -75,6 +75,35 @@ def shape_line(sid: str, sh, units: str) -> str:
     return f"shape {sid} ({sh.kind}): " + "; ".join(items)
 
 
+def lines_direction(lr) -> str:
+    """'direction (1.000, 0.000, 0.000) (known axis)', or with its std '± (0.0012, ...)' (a LinesResult)."""
+    d = "(" + ", ".join(f"{v:.3f}" for v in lr.direction) + ")"
+    if isinstance(lr.axis, str):
+        d += " (known axis)"
+    elif lr.direction_std is not None and not any(lr.direction_std):
+        d += " (fixed by the shape's priors)"
+    elif lr.direction_std is not None:
+        d += " ± (" + ", ".join(f"{v:.2g}" for v in lr.direction_std) + ")"
+    return f"direction {d}"
+
+
+def lines_heading(sid: str, lr) -> str:
+    """'lines eaves (x)': the set and what its direction is (an axis, an edge of a shape, its own)."""
+    what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis else "own")
+    return f"lines {sid} ({what})"
+
+
+def lines_counts(lr) -> str:
+    """'3 lines in 2 photos, RMS 0.21 px'."""
+    n = sum(len(v) for v in lr.distances_px.values())
+    return f"{_plural(n, 'line')} in {_plural(len(lr.distances_px), 'photo')}, RMS {lr.rms_px:.3g} px"
+
+
+def lines_line(sid: str, lr) -> str:
+    """'lines eaves (x): direction (1.000, 0.000, 0.000) (known axis), 3 lines in 2 photos, RMS 0.21 px'."""
+    return f"{lines_heading(sid, lr)}: {lines_direction(lr)}, {lines_counts(lr)}"
+
+
 def warning_lines(*warnings) -> list[str]:
     """'warning: ...' for each warning of the given lists, in order, each once, each on one line."""
     return [f"warning: {one_line(w)}" for w in dict.fromkeys(w for ws in warnings for w in ws)]
@@ -85,4 +114,5 @@ def summary_lines(result, units: str, warnings=()) -> list[str]:
     then the result's). The headline and :func:`describe_sigma` are separate: front ends place them."""
     return ([photo_line(pid, ph) for pid, ph in result.photos.items()]
             + [shape_line(sid, sh, units) for sid, sh in result.shapes.items()]
+            + [lines_line(sid, lr) for sid, lr in getattr(result, "lines", {}).items()]
             + warning_lines(warnings, result.warnings))
