@@ -194,6 +194,11 @@ def scenario(ui):
         check(bpy.ops.trapeze.add_photo(filepath=image) == {"FINISHED"}, "add_photo failed")
     check(tz().photos.get(PHOTO) is not None, f"no photo {PHOTO!r} after add_photo")
     check(bpy.context.scene.camera == tz().photos[PHOTO].object, "the photo's camera is not the scene camera")
+    # This scenario measures where a click lands through the real UI, so marks must stay where they
+    # are clicked: snapping (on by default once the photo is loaded) moves them onto the render's
+    # corners, and is tested headless in tests/blender/test_mark_tool.py.
+    check(tz().snap_marks, "snapping is not on by default with the photo loaded")
+    tz().snap_marks = False
     pp_free = abs(K[0, 2] - W / 2) > 1e-6 or abs(K[1, 2] - H / 2) > 1e-6
     if pp_free:
         body = tz().cameras[tz().photos[PHOTO].camera]
