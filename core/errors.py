@@ -74,3 +74,8 @@ def printable(text: str) -> str:
         else:
             out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}")
     return "".join(out)
+
+
+class DistortionRangeError(TrapezeError):
+    """A lens distortion that folds the photo over: beyond some radius it would bend straight lines back
+    (d r_d / d r <= 0), so points there have no undistorted position; the message says which radius."""
