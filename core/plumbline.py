@@ -54,6 +54,9 @@ class PlumbLineFit:
 
     k1: float
     k2: float
+    #: standard deviations of k1, k2 from the lines' scatter about straightness (NaN without redundancy,
+    #: or when stage 2 did not run)
+    std: tuple[float, float]
     #: RMS distance of the undistorted points from their lines, in pixels (focal lengths x fu).
     rms_px: float
     #: the inverse model's coefficients, x = x_d (1 + a1 r_d^2 + a2 r_d^4) (stage 1)
@@ -102,9 +105,9 @@ def _forward_model(x_d: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return x, dx
 
 
-def _gauss_newton(curves, model, start: np.ndarray, advice: str) -> tuple[np.ndarray, np.ndarray, int]:
+def _gauss_newton(curves, model, start: np.ndarray, advice: str):
     """Minimise the lines' straightness residuals over the coefficients of `model` from `start`:
-    (coefficients, final residuals, iterations). Each step is one linear least-squares problem; a
+    (coefficients, final residuals, final (scaled Jacobian, column scales), iterations). Each step is one linear least-squares problem; a
     step that takes points beyond the model's fold (NaN) is halved."""
 
     def rows(theta):
@@ -137,7 +140,16 @@ def _gauss_newton(curves, model, start: np.ndarray, advice: str) -> tuple[np.nda
         residual, jacobian = new_residual, new_jacobian
         if np.abs(step).max() < _STEP_TOLERANCE:
             break
-    return theta, residual, iterations
+    return theta, residual, jacobian, iterations
+
+
+def _standard_deviations(residual: np.ndarray, jacobian, dof: int) -> np.ndarray:
+    """sigma^2 (J^T J)^-1's diagonal square roots, sigma^2 estimated from the residuals (NaN without redundancy)."""
+    scaled, scale = jacobian
+    if dof <= 0:
+        return np.full(scaled.shape[1], np.nan)
+    covariance = np.linalg.inv(scaled.T @ scaled) * (residual @ residual / dof) / np.outer(scale, scale)
+    return np.sqrt(np.diag(covariance))
 
 
 def plumb_line(lines: Sequence[np.ndarray], K: np.ndarray, *, estimate_k2: bool = True) -> PlumbLineFit:
@@ -160,17 +172,21 @@ def plumb_line(lines: Sequence[np.ndarray], K: np.ndarray, *, estimate_k2: bool 
     if not curves:
         raise UnderdeterminedError(advice)
     # 1. The inverse model, linear in its coefficients: Gauss-Newton from no distortion.
-    a, residual, _ = _gauss_newton(curves, _inverse_model, np.zeros(n_coefficients), advice)
+    a, residual, jacobian, _ = _gauss_newton(curves, _inverse_model, np.zeros(n_coefficients), advice)
     r_d_max = max(np.sqrt(np.sum(c * c, axis=1)).max() for c in curves)
     k = linear = _forward_from_inverse(a, r_d_max, n_coefficients)
     # 2. OpenCV's forward model itself from there (two terms of the inverse approximate the inverse of a
     #    strong k1 to a few percent only), unless that start already folds inside the points.
     iterations = 0
     if np.isfinite(_forward_model(np.array([[r_d_max, 0.0]]), k)[0]).all():
-        k, residual, iterations = _gauss_newton(curves, _forward_model, k, advice)
+        k, residual, jacobian, iterations = _gauss_newton(curves, _forward_model, k, advice)
+    # Each line's offset and direction are fitted too: two degrees of freedom a line.
+    dof = len(residual) - 2 * len(curves) - n_coefficients
+    std = _standard_deviations(residual, jacobian, dof) if iterations else np.full(n_coefficients, np.nan)
     return PlumbLineFit(
         k1=float(k[0]),
         k2=float(k[1]) if estimate_k2 else 0.0,
+        std=(float(std[0]), float(std[1]) if estimate_k2 else 0.0),
         rms_px=float(np.sqrt(np.mean(residual**2)) * K[0, 0]),
         inverse=(float(a[0]), float(a[1]) if estimate_k2 else 0.0),
         linear=(float(linear[0]), float(linear[1]) if estimate_k2 else 0.0),

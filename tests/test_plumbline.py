@@ -68,6 +68,27 @@ def test_a_wrong_focal_length_scales_k_as_the_maths_says():
     assert fit.k1 == pytest.approx(k1 * 1.05**2, rel=1e-8) and fit.k2 == pytest.approx(k2 * 1.05**4, rel=1e-8)
 
 
+@pytest.mark.parametrize("k1, k2", [(-0.3, 0.1), (-0.1, 0.0)])
+def test_with_noise_the_scatter_is_the_one_the_fit_predicts(k1, k2):
+    # 0.5 px of noise on every point, 40 trials: the spread of k1, k2 is the one the fit's own
+    # sigma^2 (J^T J)^-1 states (the sample std of 40 trials is within 0.76..1.27 of the true one 99 %
+    # of the time; the linearisation and the residuals' slightly anisotropic scaling add ~10 %).
+    rng = np.random.default_rng(11)
+    lines = _straight_lines(k1, k2)
+    fits = [plumb_line([p + rng.normal(scale=0.5, size=p.shape) for p in lines], K) for _ in range(40)]
+    estimates = np.array([(f.k1, f.k2) for f in fits])
+    predicted = np.array([f.std for f in fits]).mean(axis=0)
+    spread = estimates.std(axis=0, ddof=1)
+    assert np.all((spread > 0.7 * predicted) & (spread < 1.4 * predicted)), (spread, predicted)
+    # and the estimate is centred on the truth: a bias below half the scatter (measured 0.18-0.28)
+    assert np.all(np.abs(estimates.mean(axis=0) - [k1, k2]) < 0.5 * spread)
+    # The exact fit has no scatter to judge by; no redundancy, no std.
+    exact = plumb_line(lines, K)
+    assert exact.std[0] < 1e-9
+    line = lines[0][[0, 4, 9]]
+    assert np.isnan(plumb_line([line], K, estimate_k2=False).std[0])
+
+
 def test_lines_that_cannot_show_curvature_are_refused():
     centre = K[:2, 2]
     # Lines through the principal point stay straight under any radial distortion.
