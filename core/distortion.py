@@ -134,6 +134,19 @@ def distort_coefficient_jacobian(xy: np.ndarray) -> np.ndarray:
     return np.stack([xy * s[:, None], xy * (s * s)[:, None]], axis=-1)
 
 
+def undistort_jacobians(xy: np.ndarray, k1: float, k2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of :func:`undistort` at the undistorted points `xy` (N, 2) (its result, so no second
+    Newton iteration): d x / d x_d (N, 2, 2) and d x / d (k1, k2) (N, 2, 2).
+
+    By the implicit function theorem on x_d = distort(x, k): d x / d x_d = (d x_d / d x)^-1 and
+    d x / d k = -(d x_d / d x)^-1 d x_d / d k; for a mark measured in the photo (a point on a line)
+    whose residual lives in undistorted coordinates.
+    """
+    jacobian = distort_jacobian(xy, k1, k2)
+    inverse = np.linalg.inv(jacobian)
+    return inverse, -inverse @ distort_coefficient_jacobian(xy)
+
+
 def pixels_to_normalised(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Pixels (..., 2) to normalised coordinates, K^-1 [u, v, 1] (K in the same pixel convention)."""
     return apply_h(np.linalg.inv(K), uv)

@@ -36,7 +36,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .distortion import distort_coefficient_jacobian, distort_jacobian, pixels_to_normalised, undistort
+from .distortion import pixels_to_normalised, undistort, undistort_jacobians
 from .errors import UnderdeterminedError
 
 #: Gauss-Newton stops when a step changes (a1, a2) by less than this.
@@ -95,14 +95,13 @@ def _inverse_model(x_d: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _forward_model(x_d: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x = undistort(x_d; k1, k2) and dx / dk by the implicit function theorem (x_d = D(x, k) gives
-    dx/dk = -(dD/dx)^-1 dD/dk). NaN where x_d lies beyond k's fold."""
+    """x = undistort(x_d; k1, k2) and dx / dk (by the implicit function theorem). NaN where x_d lies
+    beyond k's fold."""
     k1, k2 = float(k[0]), (float(k[1]) if len(k) == 2 else 0.0)
     x = undistort(x_d, k1, k2, beyond_fold="nan")
     if not np.isfinite(x).all():
         return x, np.full(x.shape + (len(k),), np.nan)
-    dx = -np.linalg.solve(distort_jacobian(x, k1, k2), distort_coefficient_jacobian(x)[:, :, : len(k)])
-    return x, dx
+    return x, undistort_jacobians(x, k1, k2)[1][:, :, : len(k)]
 
 
 def _gauss_newton(curves, model, start: np.ndarray, advice: str):

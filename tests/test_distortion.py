@@ -106,6 +106,28 @@ def test_jacobians_match_finite_differences(k1, k2):
     assert np.abs(dist.distort_coefficient_jacobian(x) - numeric_k).max() < 1e-8
 
 
+@pytest.mark.parametrize("k1, k2", COEFFICIENTS)
+def test_undistort_jacobians_match_finite_differences(k1, k2):
+    rng = np.random.default_rng(4)
+    x_d = _points_within(0.6, 50, rng)  # inside every fold here
+    x = dist.undistort(x_d, k1, k2)
+    by_point, by_k = dist.undistort_jacobians(x, k1, k2)
+    h = 1e-6
+    numeric = np.stack(
+        [(dist.undistort(x_d + h * e, k1, k2) - dist.undistort(x_d - h * e, k1, k2)) / (2 * h) for e in np.eye(2)],
+        axis=-1,
+    )
+    assert np.abs(by_point - numeric).max() < 1e-8
+    numeric_k = np.stack(
+        [
+            (dist.undistort(x_d, k1 + h, k2) - dist.undistort(x_d, k1 - h, k2)) / (2 * h),
+            (dist.undistort(x_d, k1, k2 + h) - dist.undistort(x_d, k1, k2 - h)) / (2 * h),
+        ],
+        axis=-1,
+    )
+    assert np.abs(by_k - numeric_k).max() < 1e-8
+
+
 @pytest.mark.parametrize("k1", [-0.3, -0.2, -0.1, 0.0, 0.05, 0.1])
 @pytest.mark.parametrize("k2", [0.0, 0.03])
 def test_agrees_with_opencv(k1, k2):
