@@ -22,7 +22,8 @@ from mathutils import Matrix
 from .. import core
 from ..core import camera_conversion as cc
 from ..core import conventions, marking
-from ..core.project_model import Frame, FrameReference, Lines
+from ..core.project_model import NO_DISTORTION, Frame, FrameReference, Lines
+from ..core.project_writer import distortion_to_file
 from .properties import (
     BOX_PRIORS,
     PRESET_VALUES,
@@ -254,7 +255,16 @@ def _set_body(c, body: core.CameraBody, extra: str | None = None) -> None:
         set_exact(c, "principal_point_px", (float(pp[0]), float(pp[1])))
     _put_opt(c, "focal_known", "focal_px", body.focal_px)
     c.implicit = bool(body.implicit)
-    c.extra = _dumps_extra(body.extra) if extra is None else extra
+    c.extra = _dumps_extra(_body_extra(body)) if extra is None else extra
+
+
+def _body_extra(body: core.CameraBody) -> dict:
+    """The body's fields the sidebar does not edit. The scene has no distortion prior of its own yet
+    (issue 13): it rides with the unknown fields, which the writer puts back in the file as they came,
+    where the reader finds it again."""
+    if body.distortion == NO_DISTORTION:
+        return body.extra
+    return dict(body.extra, distortion=distortion_to_file(body.distortion))
 
 
 def set_shape_priors(s, shape) -> None:
@@ -482,7 +492,7 @@ def _prepare(project: core.Project) -> dict:
         "photos": {p.id: _dumps_extra(p.extra) for p in project.photos},
         "frames": {p["id"]: json.dumps(p["frame"]) if "frame" in p else "" for p in doc["photos"]},
         "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(s.known_extra)) for s in project.shapes},
-        "cameras": {c.id: _dumps_extra(c.extra) for c in project.cameras},
+        "cameras": {c.id: _dumps_extra(_body_extra(c)) for c in project.cameras},
     }
 
 

@@ -26,11 +26,13 @@ from .project_model import BOX_ANGLES, BOX_FACES, BOX_LENGTHS, BOX_RATIOS, DEFAU
 from .project_model import MIN_SEPARATION_PX, SHAPE_KINDS, CameraBody, CoHemline, Parallelepiped, Photo, Project
 from .project_model import LINE_AXES, LINE_EDGES, Lines, Shape, Trapezium, trapezium_from_cyclic, trapezium_to_cyclic
 from .project_reader import MAX_IMAGE_PX, MAX_PRIOR, load_project, parse_project, parse_project_text
-from .project_writer import project_to_dict, save_project
+from .project_model import NO_DISTORTION, RadialDistortion
+from .project_writer import distortion_to_file, project_to_dict, save_project
 
 __all__ = [
     "BOX_ANGLES", "BOX_FACES", "BOX_LABELS", "BOX_LENGTHS", "BOX_RATIOS", "DEFAULT_MARKING_SIGMA_PX", "FORMAT",
     "LINE_AXES", "LINE_EDGES", "Lines", "MARKING_SIGMA_RANGE", "MAX_FILE_BYTES", "MAX_IMAGE_PX", "MAX_JSON_DEPTH", "MAX_PRIOR", "MIN_SEPARATION_PX",
+    "NO_DISTORTION", "RadialDistortion", "distortion_to_file",
     "SHAPE_KINDS", "VERSION", "BadNumber", "CameraBody", "CoHemline", "Parallelepiped", "Photo", "Project", "Shape",
     "Trapezium", "check_json_tree", "decode_json", "json_depth", "load_project", "parse_project",
     "parse_project_text", "project_to_dict", "read_text_file", "save_project", "trapezium_from_cyclic",

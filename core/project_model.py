@@ -51,11 +51,29 @@ def trapezium_to_cyclic(points):
     return trapezium_from_cyclic(points)
 
 
+#: ``CameraBody.distortion`` when the file gives none: a pinhole camera, nothing to estimate.
+NO_DISTORTION = "none"
+#: The lens-distortion models the format knows; the first is the default of a value without ``model``.
+DISTORTION_MODELS = ("radial",)
+
+
+@dataclass
+class RadialDistortion:
+    """OpenCV's radial model on normalised coordinates, x_d = x (1 + k1 r^2 + k2 r^4) (see core.distortion)."""
+
+    k1: float
+    k2: float = 0.0
+    model: str = "radial"
+    extra: dict = field(default_factory=dict)
+
+
 @dataclass
 class CameraBody:
     """One intrinsic matrix K shared by the photos that name it, and its priors.
 
-    A value means known, ``None`` means unknown (to be solved).
+    A value means known, ``None`` means unknown (to be solved). ``distortion``
+    has a third state, :data:`NO_DISTORTION` (the field absent: a pinhole
+    camera), beside ``None`` (estimate it) and a :class:`RadialDistortion` (known).
     """
 
     id: str
@@ -63,6 +81,7 @@ class CameraBody:
     aspect: float | None = 1.0  # fv / fu
     principal_point: Union[str, tuple[float, float], None] = None  # "center" | (u0, v0) | None
     focal_px: float | None = None  # fu
+    distortion: Union[str, RadialDistortion, None] = NO_DISTORTION
     implicit: bool = False  # made for a photo that names no camera; not written back
     extra: dict = field(default_factory=dict)
 

@@ -16,6 +16,7 @@ import numpy as np
 from .conventions import BOX_LABELS, MARK_COV_FIELD, TRAPEZIUM_LABELS, implicit_body_id
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
+from .distortion import max_distorted_radius
 from .errors import DegenerateInputError, ProjectFormatError, printable
 from .jsonio import BadNumber, _kind, _short, check_json_tree, decode_json, read_text_file
 from .project_model import (
@@ -28,6 +29,7 @@ from .project_model import (
     LINE_EDGES,
     MARKING_SIGMA_RANGE,
     MIN_SEPARATION_PX,
+    DISTORTION_MODELS,
     SHAPE_KINDS,
     CameraBody,
     CoHemline,
@@ -37,6 +39,7 @@ from .project_model import (
     Parallelepiped,
     Photo,
     Project,
+    RadialDistortion,
     Shape,
     Trapezium,
     labelled,
@@ -183,6 +186,7 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
 
     cameras = _read_cameras(rd, top.get("cameras", []))
     photos = _read_photos(rd, top.get("photos"), cameras)
+    _check_distortion_reach(rd, cameras, photos)
     shapes = _read_shapes(rd, top.get("shapes", []), {p.id: p for p in photos})
     return Project(
         photos=photos,
@@ -240,9 +244,60 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
                     f"is {_short(pp)}",
                     'use "center", [u0, v0] in pixels, or null (unknown)',
                 )
-        body.extra = rd.unknown(where, item, {"id", "skew", "aspect", "principal_point", "focal_px"})
+        if "distortion" in item:
+            body.distortion = _read_distortion(rd, f"{where}.distortion", item["distortion"])
+            # Until the bundle models it (issue 13), say so rather than solve a pinhole camera in silence.
+            rd.warnings.append(printable(
+                f"{where}.distortion: lens distortion is not solved yet: the photos are solved as a pinhole camera"
+            ))
+        body.extra = rd.unknown(where, item, {"id", "skew", "aspect", "principal_point", "focal_px", "distortion"})
         bodies.append(body)
     return bodies
+
+
+def _read_distortion(rd: _Reader, where: str, value: Any) -> RadialDistortion | None:
+    """``null``: estimate it; an object: a known distortion of one of :data:`DISTORTION_MODELS`."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        rd.fail(where, f"expected an object or null, got {_kind(value)}",
+                'give {"model": "radial", "k1": ..., "k2": ...}, null to estimate it, or leave it out for none')
+    model = value.get("model", DISTORTION_MODELS[0])
+    if model not in DISTORTION_MODELS:
+        rd.fail(f"{where}.model", f"is {_short(model)}", f'use "radial" (OpenCV\'s k1, k2)')
+    if "k1" not in value:
+        rd.fail(f"{where}.k1", "is missing", "give k1 (and k2), or make the whole distortion null to estimate it")
+    coefficients = {}
+    for name in ("k1", "k2"):
+        if value.get(name, 0.0) is None:
+            rd.fail(f"{where}.{name}", "is null", "give both numbers, or make the whole distortion null to estimate it")
+        coefficients[name] = rd.number(f"{where}.{name}", value.get(name, 0.0), nullable=False)
+    extra = rd.unknown(where, value, {"model", "k1", "k2"})
+    return RadialDistortion(k1=coefficients["k1"], k2=coefficients["k2"], model=model, extra=extra)
+
+
+def _check_distortion_reach(rd: _Reader, cameras: list[CameraBody], photos: list[Photo]) -> None:
+    """A known distortion must not fold over inside the photos of its body; checked where the focal
+    length is known too (the principal point, when not given, taken at the image centre)."""
+    for body in cameras:
+        d = body.distortion
+        if not isinstance(d, RadialDistortion) or body.focal_px is None:
+            continue
+        reach = max_distorted_radius(d.k1, d.k2)
+        fu = body.focal_px
+        fv = fu * (body.aspect if body.aspect is not None else 1.0)
+        for photo in (p for p in photos if p.camera == body.id):
+            w, h = photo.size
+            u0, v0 = body.principal_point if isinstance(body.principal_point, tuple) else (w / 2, h / 2)
+            radius = max(math.hypot((u - u0) / fu, (v - v0) / fv) for u in (0, w) for v in (0, h))
+            if radius >= reach:
+                where = f"cameras[{body.id!r}].distortion"
+                rd.fail(
+                    where,
+                    f"k1={d.k1:g}, k2={d.k2:g} folds over {reach:.3g} focal lengths from the principal point, "
+                    f"inside photo {photo.id!r} (its corners are at {radius:.3g}): straight lines would bend back",
+                    "check k1 and k2 (a strong barrel distortion needs a positive k2), or make it null to estimate it",
+                )
 
 
 def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Photo]:

@@ -7,7 +7,14 @@ from typing import Any
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .jsonio import write_json_atomic
-from .project_model import CoHemline, Lines, Project, Trapezium, points_to_file
+from .project_model import NO_DISTORTION, CoHemline, Lines, Project, RadialDistortion, Trapezium, points_to_file
+
+def distortion_to_file(distortion: RadialDistortion | None) -> dict | None:
+    """A camera body's ``distortion`` as the file writes it (``None``: estimate it)."""
+    if distortion is None:
+        return None
+    return dict({"model": distortion.model, "k1": distortion.k1, "k2": distortion.k2}, **distortion.extra)
+
 
 def project_to_dict(project: Project) -> dict:
     """The project as the JSON object of the file format (implicit bodies omitted)."""
@@ -19,6 +26,8 @@ def project_to_dict(project: Project) -> dict:
         pp = c.principal_point
         d["principal_point"] = [pp[0], pp[1]] if isinstance(pp, tuple) else pp
         d["focal_px"] = c.focal_px
+        if c.distortion != NO_DISTORTION:
+            d["distortion"] = distortion_to_file(c.distortion)
         d.update(c.extra)
         cameras.append(d)
     implicit = {c.id for c in project.cameras if c.implicit}

@@ -93,6 +93,24 @@ def test_export_keeps_unknown_fields_and_moves_image_paths(bscene, tmp_path):
     assert os.path.isfile(sub / got["photos"][0]["image"])
 
 
+def test_export_keeps_the_distortion_prior(bscene, tmp_path):
+    import bpy
+
+    path, _, _ = scenes.write_project(str(tmp_path), images=True)
+    doc = scenes.load_json(path)
+    assert len(doc["cameras"]) >= 2
+    doc["cameras"][0]["distortion"] = None  # estimate it
+    doc["cameras"][1]["distortion"] = {"model": "radial", "k1": -0.1, "k2": 0.01}  # known
+    with open(path, "w") as f:
+        json.dump(doc, f)
+    bpy.ops.trapeze.import_project(filepath=path)
+    out = str(tmp_path / "again.json")
+    assert bpy.ops.trapeze.export_project(filepath=out) == {"FINISHED"}
+    got = scenes.load_json(out)["cameras"]
+    assert got[0]["distortion"] is None and got[1]["distortion"] == {"model": "radial", "k1": -0.1, "k2": 0.01}
+    assert all("distortion" not in c for c in got[2:])  # absent stays absent
+
+
 def test_missing_image_is_reported_not_fatal(bscene, tmp_path):
     import bpy
 
