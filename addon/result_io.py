@@ -71,7 +71,8 @@ def check_result_fits(scene, result, source: str | None = None) -> None:
             X = sr.points()
         except (TypeError, ValueError):
             X = np.array([np.nan])
-        want = (8, 3) if sr.kind == "parallelepiped" else (4, 3)
+        # a point has one "corner" (its position), a face one per vertex
+        want = {"parallelepiped": (8, 3), "point": (1, 3), "face": (max(len(sr.corners), 3), 3)}.get(sr.kind, (4, 3))
         if X.shape != want or not np.all(np.isfinite(X)):
             raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: {fix}")
 

@@ -31,6 +31,7 @@ import scipy.sparse.linalg
 from .geometry import left_jacobian, rotvec_to_matrix, skew
 from .linear import enforce_priors
 from .lines import LineTerms
+from .points import PointTerms
 from .poses import Placement
 from .problem import Problem
 
@@ -151,6 +152,13 @@ class Bundle:
             uv.append(o.uv)
             obs_slices.append(slice(row, row + n_m))
             row += n_m
+        # Points' marks follow the corners' (same projection, same rows per mark); their world positions come
+        # from `PointTerms`, which adds its own columns after the bundle's.
+        self.n_corner_marks = row
+        self.points = PointTerms(self, problem, placement)
+        mb += [self.body_index[problem.project.photo(pid).camera] for pid in self.points.mark_photo_id]
+        mp += [self.photo_index[pid] for pid in self.points.mark_photo_id]
+        uv.append(self.points.mark_uv)
         self.m_body, self.m_photo, self.m_shape = np.array(mb, int), np.array(mp, int), np.array(ms, int)
         self.m_point = np.array(mpt, int)
         self.uv = np.vstack(uv) if uv else np.zeros((0, 2))
@@ -185,6 +193,7 @@ class Bundle:
                 x[o + 3 : o + 6] = self.placement.o_shape[sid]
             o = self.layout.offsets[("form", sid)]
             x[o : o + len(self.models[sid].free)] = self.placement.x_shape[sid]
+        self.points.fill_x0(x)
         return x
 
     def intrinsics(self, x) -> np.ndarray:
@@ -267,6 +276,8 @@ class Bundle:
         P = self.local_points(x)[self.m_point]
         q = np.einsum("mij,mj->mi", Rs[self.m_shape], P)  # shape-rotated local point
         Xw = q + os_[self.m_shape]
+        if self.points.n_marks:
+            Xw = np.vstack([Xw, self.points.mark_positions(x)])
         # x_cam = R (X - C): a photo turns about its own centre, so far from the
         # origin its rotation and position stay decoupled (with t they are not).
         xc = np.einsum("mij,mj->mi", Rp[self.m_photo], Xw - Cp[self.m_photo])
@@ -299,7 +310,7 @@ class Bundle:
         maxf = max((len(self.models[s].free) for s in L.shapes), default=0)
         self.cf = -np.ones((nm, max(maxf, 1)), int)
         for i, sid in enumerate(L.shapes):
-            sel = self.m_shape == i
+            sel = np.flatnonzero(self.m_shape == i)  # corner marks only (points' marks follow them)
             if sid not in L.fixed_pose:
                 self.cs[sel] = L.offsets[("pose", sid)] + np.arange(6)
             nf = len(self.models[sid].free)
@@ -325,10 +336,14 @@ class Bundle:
         """
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
         Jpi, _, _ = self._projection_jacobian(intr, xc)
-        sel = self.m_shape == self.shape_index[sid]
+        sel = np.flatnonzero(self.m_shape == self.shape_index[sid])
         col = np.zeros((len(self.uv), 2))
         d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
         col[sel] = np.einsum("mij,mj->mi", Jpi[sel], d_cam)
+        if self.points.n_marks:  # points on the shape's faces scale with it
+            nc = self.n_corner_marks
+            d_pts = np.einsum("mij,mj->mi", Rp[self.m_photo[nc:]], self.points.scale_derivative(x, self.shape_index[sid]))
+            col[nc:] = np.einsum("mij,mj->mi", Jpi[nc:], d_pts)
         return np.concatenate([col.ravel(), np.zeros(self.lines.n_points)])  # scaling turns no direction
 
     def jacobian_blocks(self, x):
@@ -363,11 +378,12 @@ class Bundle:
         JR = Jpi @ Rp[self.m_photo]
         vals.append(np.concatenate([Jpi @ d_rho, -JR], axis=2))
         cols.append(self.cp)
-        # shape pose
+        # shape pose (corner marks; a point's rows are zero here and get theirs from `PointTerms`)
+        nc = self.n_corner_marks
         if self.movable_shapes:
             Jl_s = left_jacobian(delta)[self.m_shape]
             d_delta = -skew(q) @ Jl_s
-            vals.append(np.concatenate([JR @ d_delta, JR], axis=2))
+            vals.append(_pad_rows(np.concatenate([JR[:nc] @ d_delta, JR[:nc]], axis=2), nm))
             cols.append(self.cs)
         # shape form
         maxf = self.cf.shape[1]
@@ -378,8 +394,8 @@ class Bundle:
                 o = self.point_offset[sid]
                 Jm = self.models[sid].jacobian(self.form(x, sid))
                 D[o : o + Jm.shape[0], :, :nf] = Jm
-        JRs = JR @ Rs[self.m_shape]
-        vals.append(JRs @ D[self.m_point])
+        JRs = JR[:nc] @ Rs[self.m_shape]
+        vals.append(_pad_rows(JRs @ D[self.m_point], nm))
         cols.append(self.cf)
         V = np.concatenate(vals, axis=2)  # nm x 2 x ncols
         C = np.concatenate(cols, axis=1)  # nm x ncols
@@ -387,10 +403,12 @@ class Bundle:
         rows = np.broadcast_to(rows, V.shape)
         Cb = np.broadcast_to(C[:, None, :], V.shape)
         keep = Cb >= 0
-        if not self.lines.n_points:
+        pv, pr, pc = self.points.jacobian_blocks(x, JR[nc:], 2 * nc)
+        if not self.lines.n_points and not len(pv):
             return V[keep], rows[keep], Cb[keep]
         lv, lr, lc = self.lines.jacobian_blocks(x, 2 * nm)
-        return np.concatenate([V[keep], lv]), np.concatenate([rows[keep], lr]), np.concatenate([Cb[keep], lc])
+        return (np.concatenate([V[keep], pv, lv]), np.concatenate([rows[keep], pr, lr]),
+                np.concatenate([Cb[keep], pc, lc]))
 
     def jacobian(self, x, sparse: bool | None = None):
         v, r, c = self.jacobian_blocks(x)
@@ -439,6 +457,11 @@ class Bundle:
             )
         return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
 
+
+
+def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
+    """`a` with zero rows appended up to n rows (a block the points' marks do not touch)."""
+    return a if len(a) == n else np.concatenate([a, np.zeros((n - len(a),) + a.shape[1:])])
 
 
 def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):

@@ -6,6 +6,8 @@ Meshes
 quads wound so that their normals point out of the box (whichever the
 handedness of the edges a, b, c). :func:`trapezium_mesh`: one quad with the
 vertices X1, X2, X4, X3 (cyclic order round the shape), seen from both sides.
+:func:`face_mesh`: a face's polygon (its points in the project's order), seen
+from both sides like a trapezium (a roof slope, a gable, a window).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ class Mesh:
     """One shape as a polygon mesh: ``vertices`` (N x 3, world), ``faces`` (index tuples)."""
 
     id: str
-    kind: str  # "parallelepiped" | "trapezium"
+    kind: str  # "parallelepiped" | "trapezium" | "face"
     vertices: np.ndarray
     faces: tuple[tuple[int, ...], ...]
     face_names: tuple[str, ...]
@@ -83,11 +85,21 @@ def trapezium_mesh(sid: str, corners, group: int = 0) -> Mesh:
     return Mesh(sid, "trapezium", X[[0, 1, 3, 2]].copy(), ((0, 1, 2, 3),), ("quad",), two_sided=True, group=group)
 
 
+def face_mesh(sid: str, vertices, group: int = 0) -> Mesh:
+    """A face (kind "face") of vertices listed in order round it, as one polygon seen from both sides."""
+    V = np.array(list(vertices), float).reshape(-1, 3)
+    return Mesh(sid, "face", V, (tuple(range(len(V))),), ("polygon",), two_sided=True, group=group)
+
+
 def meshes_from_result(result) -> list[Mesh]:
-    """A :class:`Mesh` for every shape of a ``core.Result`` (in the result's order)."""
+    """A :class:`Mesh` for every shape of a ``core.Result`` (in the result's order); points have none."""
     out = []
     for sid, s in result.shapes.items():
-        if s.kind == "parallelepiped":
+        if s.kind == "point":
+            continue
+        if s.kind == "face":
+            out.append(face_mesh(sid, s.corners.values(), group=int(getattr(s, "group", 0))))
+        elif s.kind == "parallelepiped":
             out.append(box_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))
         elif s.kind == "trapezium":
             out.append(trapezium_mesh(sid, s.corners, group=int(getattr(s, "group", 0))))

@@ -56,6 +56,8 @@ class Problem:
     shapes: list  # shapes with at least one observation (boxes and trapezia)
     warnings: list[str]
     line_observations: list[LineObservation] = field(default_factory=list)
+    points: list = field(default_factory=list)  # kind "point", project order (placed after the cameras: core.points)
+    faces: list = field(default_factory=list)  # kind "face", project order
 
     def body_of(self, photo: Photo) -> CameraBody:
         return self.project.camera(photo.camera)
@@ -68,6 +70,8 @@ def build_problem(project: Project) -> Problem:
     photos_by_id = {p.id: p for p in project.photos}
     line_observations: list[LineObservation] = []
     for shape in project.shapes:
+        if shape.kind in ("point", "face"):
+            continue  # points place no photo, so they tie none into a group (core.points takes them)
         if not shape.marks:
             warnings.append(f"shape {shape.id!r} is not marked in any photo: it was not placed")
             continue
@@ -136,6 +140,8 @@ def build_problem(project: Project) -> Problem:
         shapes=[s for s in shapes if s.kind != "lines"],
         warnings=warnings,
         line_observations=line_observations,
+        points=[s for s in project.shapes if s.kind == "point"],
+        faces=[s for s in project.shapes if s.kind == "face"],
     )
 
 

@@ -221,13 +221,67 @@ class Lines:
         return labels, np.vstack(lines).reshape(-1, 2)
 
 
-Shape = Union[Trapezium, Parallelepiped, CoHemline, Lines]
+#: The label of a point's one mark (and its one "corner"), so that every front end handles a point as corners.
+POINT_LABEL = "P"
+#: The world axes a point may follow from another point (`on: {"point": ID, "direction": D}`).
+POINT_DIRECTIONS = ("x", "y", "z")
+
+
+@dataclass
+class Point(CornerShape):
+    """A point of the scene (format: kind "point"), marked once in each photo that shows it.
+
+    ``marks[photo]`` is ``{"P": (u, v)}``. ``position`` is its known world position (a control point) or None.
+    ``on`` constrains it (see core.points): ``{"shape": id, "face": F}`` (a box face, F as core.meshes.BOX_QUADS
+    names them), ``{"shape": id}`` (a trapezium's plane) or ``{"point": id, "direction": "x" | "y" | "z"}``
+    (on the line through another point along a world axis); None: free (triangulated).
+    """
+
+    id: str
+    position: np.ndarray | None = None
+    on: dict | None = None
+    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> {"P": (2,)}
+    extra: dict = field(default_factory=dict)
+    known_extra: dict = field(default_factory=dict)
+
+    kind = "point"
+    corner_labels = (POINT_LABEL,)
+
+
+@dataclass
+class Face:
+    """A polygon through points and box corners (format: kind "face"), in order; ``planar``: one plane.
+
+    ``points`` are point ids or ``"box:ijk"`` corner references (:func:`corner_reference`). A face has no
+    marks of its own (``marks`` stays empty, so code that walks every shape's marks passes over it).
+    """
+
+    id: str
+    points: list[str] = field(default_factory=list)
+    planar: bool = False
+    marks: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    kind = "face"
+
+    def labels(self) -> tuple[str, ...]:
+        return ()
+
+
+def corner_reference(ref: str) -> tuple[str, str] | None:
+    """("box", "ijk") for a face's corner reference "box:ijk", None for a point id (no colon and a label)."""
+    sid, sep, label = ref.rpartition(":")
+    return (sid, label) if sep and sid and label in BOX_LABELS else None
+
+
+Shape = Union[Trapezium, Parallelepiped, CoHemline, Lines, Point, Face]
 #: the a-priori marking noise (px per coordinate) when a project gives none: careful hand clicks
 DEFAULT_MARKING_SIGMA_PX = 1.0
 #: the marking_sigma_px a project may give (below: sub-pixel detectors at best; above: not marks)
 MARKING_SIGMA_RANGE = (0.01, 100.0)
 
-SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline, "lines": Lines}
+SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline, "lines": Lines,
+               "point": Point, "face": Face}
 #: The directions a lines set may name by letter: the axes of its group's world frame.
 LINE_AXES = ("x", "y", "z")
 #: The edges a lines set may follow, by the kind of the shape it names.
@@ -238,13 +292,20 @@ LABELLED_IN_FILES = ("parallelepiped",)
 
 
 def points_to_file(kind: str, points: dict) -> list | dict:
-    """A shape's labelled points (marks, corners or residuals) in its file form, in label order."""
+    """A shape's labelled points (marks, corners or residuals) in its file form, in label order.
+
+    A point's file form is its one row ([u, v], [du, dv] or [X, Y, Z]), not a list of one.
+    """
+    if kind == "point":
+        return [float(v) for v in points[POINT_LABEL]]
     rows = {lab: [float(v) for v in points[lab]] for lab in SHAPE_KINDS[kind].labels() if lab in points}
     return rows if kind in LABELLED_IN_FILES else list(rows.values())
 
 
 def points_from_file(kind: str, value) -> dict[str, np.ndarray]:
     """The inverse of :func:`points_to_file` (of a value already checked)."""
+    if kind == "point":
+        return {POINT_LABEL: np.array(value, dtype=float)}
     labels = SHAPE_KINDS[kind].labels()
     if kind in LABELLED_IN_FILES:
         return {lab: np.array(value[lab], dtype=float) for lab in labels if lab in value}

@@ -36,11 +36,17 @@ from .project_model import (
     Lines,
     Parallelepiped,
     Photo,
+    POINT_DIRECTIONS,
+    POINT_LABEL,
+    Face,
+    Point,
+    corner_reference,
     Project,
     Shape,
     Trapezium,
     labelled,
 )
+from .meshes import BOX_QUADS
 from .shapes import make_model
 
 
@@ -340,9 +346,16 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     for where, item, sid in _items(rd, value, "shapes", "shape"):
         kind = item.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}", "use 'trapezium', 'parallelepiped', 'cohemline' or 'lines'")
+            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}",
+                    "use 'trapezium', 'parallelepiped', 'cohemline', 'lines', 'point' or 'face'")
         if kind == "lines":
             shapes.append(_read_lines(rd, where, sid, item, photos))
+            continue
+        if kind == "point":
+            shapes.append(_read_point(rd, where, sid, item, photos))
+            continue
+        if kind == "face":
+            shapes.append(_read_face(rd, where, sid, item))
             continue
         known = rd.obj(f"{where}.known", item.get("known", {}))
         marks = rd.obj(f"{where}.marks", item.get("marks", {}))
@@ -365,7 +378,119 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
         make_model(shape)  # refuses priors that contradict each other
         shapes.append(shape)
     _check_line_directions(rd, shapes)
+    _check_points_and_faces(rd, shapes)
     return shapes
+
+
+def _read_point(rd, where, sid, item, photos) -> Point:
+    """A point: one mark per photo, an optional known position, an optional `on` (checked once all are read)."""
+    pt = Point(id=sid)
+    known = rd.obj(f"{where}.known", item.get("known", {}))
+    position = known.get("position")
+    if position is not None:
+        if not isinstance(position, list) or len(position) != 3:
+            rd.fail(f"{where}.known.position", f"expected [X, Y, Z], got {_short(position)}",
+                    "give the point's world position as three numbers, or null when it is unknown")
+        pt.position = np.array([rd.number(f"{where}.known.position[{i}]", v, nullable=False)
+                                for i, v in enumerate(position)])
+    pt.known_extra = rd.unknown(f"{where}.known", known, {"position"})
+    on = item.get("on")
+    if on is not None:
+        on = rd.obj(f"{where}.on", on)
+        if "point" in on:
+            rd.string(f"{where}.on.point", on["point"])
+            if on.get("direction") not in POINT_DIRECTIONS:
+                rd.fail(f"{where}.on.direction", f"is {_short(on.get('direction'))}",
+                        'use "x", "y" or "z": the world axis along which the point lies from the other point')
+            rd.unknown(f"{where}.on", on, {"point", "direction"})
+            on = {"point": on["point"], "direction": on["direction"]}
+        elif "shape" in on:
+            rd.string(f"{where}.on.shape", on["shape"])
+            if "face" in on:
+                rd.string(f"{where}.on.face", on["face"])
+            rd.unknown(f"{where}.on", on, {"shape", "face"})
+            on = {k: on[k] for k in ("shape", "face") if k in on}
+        else:
+            rd.fail(f"{where}.on", "names neither a shape nor a point",
+                    'give {"shape": ID, "face": F} (a box face), {"shape": ID} (a trapezium\'s plane) or '
+                    '{"point": ID, "direction": "z"}')
+        if pt.position is not None:
+            rd.fail(f"{where}.on", "is given for a point whose position is known",
+                    "remove `on` or the known position: a known point needs no constraint")
+    pt.on = on
+    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    for pid, uv in marks.items():
+        w = f"{where}.marks[{pid!r}]"
+        if pid not in photos:
+            rd.fail(w, f"names photo {pid!r}, which `photos` does not define", "add the photo or remove this mark")
+        pt.marks[pid] = {POINT_LABEL: rd.point(w, uv, photos[pid].size)}
+    pt.extra = rd.unknown(where, item, {"id", "kind", "known", "on", "marks", MARK_COV_FIELD})
+    if MARK_COV_FIELD in item:
+        pt.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], pt)
+    return pt
+
+
+def _read_face(rd, where, sid, item) -> Face:
+    """A face: three or more point ids and box corners ("box:ijk"), in order round it; optionally planar."""
+    refs = item.get("points")
+    if not isinstance(refs, list) or len(refs) < 3:
+        rd.fail(f"{where}.points", f"expected a list of three or more points, got {_short(refs)}",
+                'list the face\'s points and box corners ("house:011") in order round it')
+    refs = [rd.string(f"{where}.points[{i}]", r) for i, r in enumerate(refs)]
+    if len(set(refs)) < len(refs):
+        twice = next(r for r in refs if refs.count(r) > 1)
+        rd.fail(f"{where}.points", f"names {twice!r} twice", "list each corner of the face once")
+    planar = item.get("planar", False)
+    if not isinstance(planar, bool):
+        rd.fail(f"{where}.planar", f"expected true or false, got {_short(planar)}", "give true, false or leave it out")
+    face = Face(id=sid, points=refs, planar=planar)
+    face.extra = rd.unknown(where, item, {"id", "kind", "points", "planar"})
+    return face
+
+
+def _check_points_and_faces(rd, shapes) -> None:
+    """What points and faces name must exist: the shape and face a point is on, the points and corners of a face;
+    a point seen in one photo needs a constraint (`on`, a known position, or a planar face)."""
+    by_id = {s.id: s for s in shapes}
+    in_planar = {r for s in shapes if s.kind == "face" and s.planar for r in s.points}
+    for s in shapes:
+        if s.kind == "point" and s.on is not None:
+            w = f"shapes[{s.id!r}].on"
+            if "point" in s.on:
+                other = by_id.get(s.on["point"])
+                if other is None or other.kind != "point" or other is s:
+                    what = "no shape" if other is None else ("this point itself" if other is s else f"a {other.kind}")
+                    rd.fail(f"{w}.point", f"names {s.on['point']!r}, which is {what}", "name another point of `shapes`")
+                continue
+            target = by_id.get(s.on["shape"])
+            if target is None or target.kind not in ("parallelepiped", "trapezium"):
+                what = "no shape" if target is None else f"a {target.kind}"
+                rd.fail(f"{w}.shape", f"names {s.on['shape']!r}, which is {what}",
+                        "name a box (with its face) or a trapezium of `shapes`")
+            if target.kind == "parallelepiped" and s.on.get("face") not in BOX_QUADS:
+                rd.fail(f"{w}.face", f"is {_short(s.on.get('face'))}, not a face of box {target.id!r}",
+                        f"use one of {', '.join(BOX_QUADS)} (k0: the face ab at the origin, k1 opposite, ...)")
+            if target.kind == "trapezium" and "face" in s.on:
+                rd.fail(f"{w}.face", f"is given for trapezium {target.id!r}, which has one plane",
+                        'remove it: {"shape": ID} puts the point on the trapezium\'s plane')
+        if s.kind == "point" and len(s.marks) == 1 and s.on is None and s.position is None and s.id not in in_planar:
+            pid = next(iter(s.marks))
+            rd.fail(f"shapes[{s.id!r}].marks", f"the point is marked in one photo only ({pid!r}), which gives a ray, "
+                    "not a position", 'mark it in a second photo, or put it on a face ("on": {"shape": ID, "face": F}), '
+                    "or give its known position")
+        if s.kind == "face":
+            for i, ref in enumerate(s.points):
+                w = f"shapes[{s.id!r}].points[{i}]"
+                corner = corner_reference(ref)
+                target = by_id.get(corner[0]) if corner else by_id.get(ref)
+                if corner and (target is None or target.kind != "parallelepiped"):
+                    what = "no shape" if target is None else f"a {target.kind}"
+                    rd.fail(w, f"names corner {corner[1]} of {corner[0]!r}, which is {what}",
+                            'name a corner of a box of `shapes` ("house:011") or a point')
+                if not corner and (target is None or target.kind != "point"):
+                    what = "no shape" if target is None else f"a {target.kind}"
+                    rd.fail(w, f"names {ref!r}, which is {what}",
+                            'name a point of `shapes`, or a box corner as "box:ijk"')
 
 
 def _read_mark_cov(rd: _Reader, where: str, value: Any, shape: Shape) -> dict:

@@ -7,7 +7,7 @@ from typing import Any
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .jsonio import write_json_atomic
-from .project_model import CoHemline, Lines, Project, Trapezium, points_to_file
+from .project_model import CoHemline, Face, Lines, Point, Project, Trapezium, points_to_file
 
 def project_to_dict(project: Project) -> dict:
     """The project as the JSON object of the file format (implicit bodies omitted)."""
@@ -39,6 +39,23 @@ def project_to_dict(project: Project) -> dict:
         if isinstance(s, Lines):
             d = {"id": s.id, "kind": s.kind, "direction": dict(s.direction) if isinstance(s.direction, dict) else s.direction,
                  "marks": {pid: [[[float(u), float(v)] for u, v in line] for line in lines] for pid, lines in s.marks.items()}}
+            d.update(s.extra)
+            shapes.append(d)
+            continue
+        if isinstance(s, Face):
+            d = {"id": s.id, "kind": s.kind, "points": list(s.points)}
+            if s.planar:
+                d["planar"] = True
+            d.update(s.extra)
+            shapes.append(d)
+            continue
+        if isinstance(s, Point):
+            known = {"position": None if s.position is None else [float(v) for v in s.position]}
+            known.update(s.known_extra)
+            d = {"id": s.id, "kind": s.kind, "known": known}
+            if s.on is not None:
+                d["on"] = dict(s.on)
+            d["marks"] = {pid: points_to_file(s.kind, pts) for pid, pts in s.marks.items()}
             d.update(s.extra)
             shapes.append(d)
             continue

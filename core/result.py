@@ -63,6 +63,10 @@ class ShapeResult:
     r: float | None = None
     t: float | None = None
     angle_deg: float | None = None
+    # a point (kind "point"): its world position and per-axis std; a face (kind "face"): planar or not
+    position: np.ndarray | None = None
+    position_std: list[float] | None = None
+    planar: bool = False
 
     def points(self) -> np.ndarray:
         """The corners, n x 3, in the kind's label order."""
@@ -129,7 +133,14 @@ def result_to_dict(result: Result) -> dict:
         }
     shapes = {}
     for sid, s in result.shapes.items():
+        if s.kind == "face":  # its vertices, in order, named by the project's point ids and "box:ijk" corners
+            shapes[sid] = {"kind": "face", "points": list(s.corners), "corners": [_vec(v) for v in s.corners.values()],
+                           "planar": bool(s.planar), "group": s.group}
+            continue
         d: dict[str, Any] = {"kind": s.kind, "corners": points_to_file(s.kind, s.corners)}
+        if s.kind == "point":
+            d["position"] = _vec(s.position if s.position is not None else s.corners["P"])
+            d["position_std"] = _vec(s.position_std)
         if s.kind == "trapezium":
             d.update({"r": _f(s.r), "t": _f(s.t), "angle_deg": _f(s.angle_deg)})
         d["lengths"] = {k: float(v) for k, v in s.lengths.items()}
@@ -227,6 +238,10 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
         }
         shapes = {}
         for sid, s in data["shapes"].items():
+            if s["kind"] == "face":
+                shapes[sid] = ShapeResult(kind="face", corners=dict(zip(s["points"], np.array(s["corners"], float))),
+                                          group=int(s.get("group", 0)), planar=bool(s.get("planar", False)))
+                continue
             shapes[sid] = ShapeResult(
                 kind=s["kind"],
                 corners=points_from_file(s["kind"], s["corners"]),
@@ -239,6 +254,9 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
                 t=s.get("t"),
                 angle_deg=s.get("angle_deg"),
             )
+            if s["kind"] == "point":
+                shapes[sid].position = shapes[sid].corners["P"]
+                shapes[sid].position_std = s.get("position_std")
         lines = {sid: lines_from_dict(d) for sid, d in data.get("lines", {}).items()}
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise ProjectFormatError(f"{source}: malformed result ({e}): solve the project again") from None
@@ -368,6 +386,23 @@ def _check_result(data: Any, source: str) -> None:
         kind = sh.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
             fail(f"{w}.kind", f"unknown kind {_what(kind)}")
+        if kind == "face":
+            refs = sh.get("points")
+            if not isinstance(refs, list) or len(refs) < 3 or not all(isinstance(r, str) for r in refs):
+                fail(f"{w}.points", f"expected a list of three or more ids, got {_what(refs)}")
+            array(f"{w}.corners", sh.get("corners"), (len(refs), 3))
+            if "group" in sh:
+                group(f"{w}.group", sh["group"])
+            continue
+        if kind == "point":
+            array(f"{w}.corners", sh.get("corners"), (3,))
+            if sh.get("position_std") is not None:
+                array(f"{w}.position_std", sh["position_std"], (3,))
+            for pid, r in obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
+                array(f"{w}.residuals_px[{pid!r}]", r, (2,))
+            if "group" in sh:
+                group(f"{w}.group", sh["group"])
+            continue
         labels = SHAPE_KINDS[kind].labels()
         if kind in LABELLED_IN_FILES:
             corners = obj(f"{w}.corners", sh.get("corners"))

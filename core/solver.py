@@ -538,6 +538,12 @@ def _check_solution(bundle: Bundle, x: np.ndarray) -> None:
     z = bundle.depths(x)
     if np.any(z <= 0):
         i = int(np.argmin(z))
+        if i >= bundle.n_corner_marks:
+            k = i - bundle.n_corner_marks
+            raise TrapezeError(
+                f"no consistent solution: the best fit puts point {bundle.points.order[bundle.points.mark_point[k]].id!r} "
+                f"behind photo {bundle.points.mark_photo_id[k]!r}: check its marks (the same point in every photo?)"
+            )
         o = bundle.observations[np.searchsorted([s.stop for s in bundle.obs_slices], i, side="right")]
         raise TrapezeError(
             f"no consistent solution: the best fit puts shape {o.shape.id!r} behind photo {o.photo.id!r}: "
@@ -571,6 +577,8 @@ def _describe_param(bundle: Bundle, col: int) -> tuple[str, str, str]:
         return f"shapes[{oid[1]!r}].marks[{oid[0]!r}]", f"line {k + 1}", "mark it with two points apart"
     if block == "direction":
         return f"lines set {oid!r}", "its direction", "mark a second line of it, or give its direction"
+    if block == "point":
+        return f"point {oid!r}", "its position", "mark it in another photo, put it on a face (\"on\"), or give its position"
     if block == "pose":
         return f"shape {oid!r}", "its position", "mark it in another photo together with a shape already placed"
     name = bundle.models[oid].free[k]
@@ -721,6 +729,7 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         shapes[sid] = sr
     for o, sl in zip(bundle.observations, bundle.obs_slices):
         shapes[o.shape.id].residuals_px[o.photo.id] = dict(zip(o.labels, res[sl]))
+    shapes.update(bundle.points.results(x, res[bundle.n_corner_marks:], ShapeResult))
     dof = bundle.m - L.n
     rss = float((res**2).sum() + (line_d**2).sum())
     all2 = np.concatenate([dist2, line_d**2])
@@ -797,6 +806,7 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
             C = cov.block(o + 3 + np.arange(3))
             p.position_std = [float(sigma * np.sqrt(max(c, 0.0))) for c in np.diag(C)]
     bundle.lines.direction_std(x, cov, sigma, result.lines)
+    bundle.points.position_std(x, cov, sigma, result.shapes)
 
 
 def _sigma_warning(result: Result) -> str | None:

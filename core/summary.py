@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "headline", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["describe_sigma", "face_line", "headline", "point_line", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -55,8 +55,25 @@ def photo_line(pid: str, ph) -> str:
     return f"photo {pid}: {focal}, {pp}{skew}, RMS {ph.rms_px:.3g} px"
 
 
+def point_line(sid: str, sh, units: str) -> str:
+    """'point ridge_w: (0.000 ± 0.0021, 2.000 ± 0.0044, 4.500 ± 0.0026) m' (a ShapeResult of kind "point")."""
+    X = sh.position if sh.position is not None else sh.corners["P"]
+    std = sh.position_std if sh.position_std is not None else [None] * 3
+    return f"point {sid}: (" + ", ".join(plus_minus(float(v), s, ".4g", ".2g") for v, s in zip(X, std)) + f") {units}"
+
+
+def face_line(sid: str, sh) -> str:
+    """'face roof_s (planar): house:001, house:101, ridge_e, ridge_w' (a ShapeResult of kind "face")."""
+    return f"face {sid}{' (planar)' if sh.planar else ''}: " + ", ".join(sh.corners)
+
+
 def shape_line(sid: str, sh, units: str) -> str:
-    """'shape house (parallelepiped): a 4.02 ± 0.03, ... m; angles ab 90.00 ± 0.4, ... deg' (a ShapeResult)."""
+    """'shape house (parallelepiped): a 4.02 ± 0.03, ... m; angles ab 90.00 ± 0.4, ... deg' (a ShapeResult);
+    a point's or a face's line for those kinds."""
+    if sh.kind == "point":
+        return point_line(sid, sh, units)
+    if sh.kind == "face":
+        return face_line(sid, sh)
     lstd = sh.std.get("lengths", {}) if isinstance(sh.std, dict) else {}
     astd = sh.std.get("angles_deg", {}) if isinstance(sh.std, dict) else {}
     items = []

@@ -8,7 +8,8 @@ in the frames the file format prescribes (each group's first shape), so a
 solver's result can be compared field by field.
 
 Presets: `paper_simulation` (the paper's Fig. 3 setting), `box_scene`
-(boxes standing on the ground, cameras around them).
+(boxes standing on the ground, cameras around them), `house_scene` (a box
+with a gable roof's ridge points, windows on a wall, a pole: points and faces).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import numpy as np
 from .conventions import BOX_LABELS
 from .geometry import project
 from .problem import group_structure
-from .project_model import BOX_FACES, CameraBody, CoHemline, Lines, Parallelepiped, Photo, Project, Trapezium
+from .project_model import (POINT_LABEL, BOX_FACES, CameraBody, CoHemline, Face, Lines, Parallelepiped, Photo, Point,
+                            Project, Trapezium)
 
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)
 
@@ -100,6 +102,15 @@ class SynLines:
 
 
 @dataclass
+class SynPoint:
+    id: str
+    X: np.ndarray  # in the scene's world
+    photos: list  # the photos that mark it
+    known: bool = False  # its position is given (in the format's frame of its group)
+    on: dict | None = None  # as the file gives it
+
+
+@dataclass
 class Truth:
     """Ground truth in the format's frames (see module docstring)."""
 
@@ -111,6 +122,7 @@ class Truth:
     body_K: dict[str, np.ndarray]
     scale: dict[str, float]  # shape id -> factor from scene units to its group's units
     directions: dict[str, np.ndarray] = field(default_factory=dict)  # lines set id -> unit direction (group frame)
+    points: dict[str, np.ndarray] = field(default_factory=dict)  # point id -> position (group frame)
 
 
 class Scene:
@@ -119,6 +131,8 @@ class Scene:
         self.photos: list[SynPhoto] = []
         self.shapes: list[SynShape] = []
         self.line_sets: list[SynLines] = []
+        self.points: list[SynPoint] = []
+        self.faces: list[Face] = []
 
     # ----------------------------------------------------------------- building
     def add_body(self, id, K, size, implicit=False, **priors) -> SynBody:
@@ -186,6 +200,17 @@ class Scene:
         ls = SynLines(id, direction, d / np.linalg.norm(d), segs, photos)
         self.line_sets.append(ls)
         return ls
+
+    def add_point(self, id, X, photos, known=False, on=None) -> SynPoint:
+        """A point at X marked in `photos`; `known`: its position is given; `on` as the file's field."""
+        pt = SynPoint(id, np.asarray(X, float), list(photos), known, on)
+        self.points.append(pt)
+        return pt
+
+    def add_face(self, id, points, planar=False) -> Face:
+        face = Face(id=id, points=list(points), planar=planar)
+        self.faces.append(face)
+        return face
 
     def segment_seen(self, photo: SynPhoto, a, b, margin_px: float = 10.0, min_length_px: float = 40.0) -> bool:
         """Whether a whole segment is in front of the camera, inside the photo and long enough to mark."""
@@ -328,12 +353,24 @@ class Scene:
             shapes.append(shape)
         for ls in self.line_sets:
             shapes.append(Lines(id=ls.id, direction=ls.direction, marks=self._line_marks(ls, noise_px, rng)))
+        by_id = {p.id: p for p in self.photos}
+        for sp in self.points:
+            marks = {}
+            for pid in sp.photos:
+                uv = self.pixels(by_id[pid], sp.X[None])[0] + noise_px * rng.standard_normal(2)
+                marks[pid] = {POINT_LABEL: uv}
+            shapes.append(Point(id=sp.id, on=sp.on, marks=marks))
+        shapes += [Face(id=f.id, points=list(f.points), planar=f.planar) for f in self.faces]
         project = Project(photos=photos, cameras=cams, shapes=shapes)
-        return project, self._truth(project)
+        truth = self._truth(project)
+        for sp, shape in zip(self.points, [s for s in shapes if s.kind == "point"]):
+            if sp.known:
+                shape.position = truth.points[sp.id].copy()
+        return project, truth
 
     def _truth(self, project: Project) -> Truth:
         """Cameras and corners in each group's frame (the format's rule)."""
-        links = [(pid, s.id) for s in project.shapes for pid in s.marks]
+        links = [(pid, s.id) for s in project.shapes if s.kind != "point" for pid in s.marks]
         groups = group_structure(project, links)[0]
         shape_by_id = {s.id: s for s in self.shapes}
         photo_by_id = {p.id: p for p in self.photos}
@@ -371,6 +408,10 @@ class Scene:
                 truth.K[p.id] = self.body(sp.body).K
                 truth.R[p.id] = sp.R @ Rf
                 truth.t[p.id] = k * (sp.R @ of + sp.t)
+            photo_ids = {p.id for p in g.photos}
+            for sp in self.points:
+                if sp.photos and sp.photos[0] in photo_ids or not sp.photos and g.index == 0:
+                    truth.points[sp.id] = k * (sp.X - of) @ Rf
             for s in g.shapes:
                 ss = shape_by_id[s.id]
                 truth.corners[s.id] = k * (ss.points - of) @ Rf
@@ -481,6 +522,54 @@ def box_scene(
         else:
             raise ValueError("box_scene: could not place a camera that sees every box; lower spread")
         scene.photos.append(photo)
+    return scene
+
+
+#: The house of `house_scene`: a 6 x 4 x 3 box (a along x, b along y, c up), ridge 1.5 above its top.
+HOUSE_LENGTHS = (6.0, 4.0, 3.0)
+HOUSE_RIDGE = ((0.0, 2.0, 4.5), (6.0, 2.0, 4.5))
+#: Window corners on the wall y = 0 (face j0), in order round the window.
+HOUSE_WINDOW = ((1.0, 0.0, 1.2), (2.2, 0.0, 1.2), (2.2, 0.0, 2.2), (1.0, 0.0, 2.2))
+#: A pole standing on the ground (face k0's plane) in front of the house: its foot and top.
+HOUSE_POLE = ((7.5, -2.0, 0.0), (7.5, -2.0, 4.0))
+
+
+def house_scene(seed: int, size=(1024, 768), n_photos: int = 3, planar_roof: bool = True) -> Scene:
+    """A house: a cuboid (known a = 6, right angles), a gable roof's two ridge points seen in every photo,
+    four window corners on the front wall (on face j0) and a pole (foot on the ground, top above it along z)
+    seen in the first photo only. Faces: the two roof slopes (the south one planar, when asked), the two
+    gables, the window. Cameras in front of the house, above it, within about 60 degrees of each other."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    K = K_matrix(1.0 * max(w, h), u0=w / 2, v0=h / 2)
+    scene = Scene()
+    scene.add_body("cam", K, size, principal_point="center")
+    known = {"angles_deg": {"ab": 90.0, "bc": 90.0, "ca": 90.0}, "lengths": {"a": HOUSE_LENGTHS[0]}}
+    scene.add_box("house", HOUSE_LENGTHS, known=known)
+    everything = np.vstack([scene.shapes[0].points, HOUSE_RIDGE, HOUSE_WINDOW, HOUSE_POLE])
+    target = np.array([3.0, 1.0, 2.0])
+    for j in range(n_photos):
+        for _ in range(200):
+            az = -90.0 + (j - (n_photos - 1) / 2) * 28.0 + rng.uniform(-6, 6)
+            R, t = orbit_camera(rng, target, rng.uniform(14.0, 17.0), azimuth_deg=az, elevation_deg=rng.uniform(18, 32))
+            photo = SynPhoto(f"photo{j}", "cam", R, t)
+            if scene.frames(photo, everything, 0.04):
+                break
+        else:
+            raise ValueError("house_scene: no camera sees the whole house")
+        scene.photos.append(photo)
+    every = [p.id for p in scene.photos]
+    scene.add_point("ridge_w", HOUSE_RIDGE[0], every)
+    scene.add_point("ridge_e", HOUSE_RIDGE[1], every)
+    for i, X in enumerate(HOUSE_WINDOW):
+        scene.add_point(f"window{i + 1}", X, every[:1], on={"shape": "house", "face": "j0"})
+    scene.add_point("pole_foot", HOUSE_POLE[0], every[:1], on={"shape": "house", "face": "k0"})
+    scene.add_point("pole_top", HOUSE_POLE[1], every[:1], on={"point": "pole_foot", "direction": "z"})
+    scene.add_face("roof_s", ["house:001", "house:101", "ridge_e", "ridge_w"], planar=planar_roof)
+    scene.add_face("roof_n", ["house:111", "house:011", "ridge_w", "ridge_e"])
+    scene.add_face("gable_w", ["house:011", "house:001", "ridge_w"])
+    scene.add_face("gable_e", ["house:101", "house:111", "ridge_e"])
+    scene.add_face("window", [f"window{i + 1}" for i in range(4)])
     return scene
 
 
