@@ -34,8 +34,11 @@ def _plural(n: int, word: str) -> str:
 
 
 def headline(result) -> str:
-    """'2 photos, 1 shape, <method>, RMS 0.312 px'."""
-    return (f"{_plural(len(result.photos), 'photo')}, {_plural(len(result.shapes), 'shape')}, "
+    """'2 photos, 1 shape, <method>, RMS 0.312 px' ('..., 1 shape, 8 points, 5 faces, ...' with points and faces)."""
+    kinds = [s.kind for s in result.shapes.values()]
+    extra = "".join(f"{_plural(kinds.count(k), k)}, " for k in ("point", "face") if k in kinds)
+    shapes = len(kinds) - kinds.count("point") - kinds.count("face")
+    return (f"{_plural(len(result.photos), 'photo')}, {_plural(shapes, 'shape')}, {extra}"
             f"{result.method}, RMS {result.rms_px:.3g} px")
 
 
@@ -57,9 +60,12 @@ def photo_line(pid: str, ph) -> str:
 
 def point_line(sid: str, sh, units: str) -> str:
     """'point ridge_w: (0.000 ± 0.0021, 2.000 ± 0.0044, 4.500 ± 0.0026) m' (a ShapeResult of kind "point")."""
-    X = sh.position if sh.position is not None else sh.corners["P"]
+    X = [float(v) for v in (sh.position if sh.position is not None else sh.corners["P"])]
+    X = [0.0 if abs(v) <= 1e-12 * max(map(abs, X)) else v for v in X]  # round-off of a coordinate that is 0
     std = sh.position_std if sh.position_std is not None else [None] * 3
-    return f"point {sid}: (" + ", ".join(plus_minus(float(v), s, ".4g", ".2g") for v, s in zip(X, std)) + f") {units}"
+    # std 0: fixed by the point's constraint (on a face, along an axis) or its known position
+    axes = [f"{v:.4g} (fixed)" if s == 0 else plus_minus(v, s, ".4g", ".2g") for v, s in zip(X, std)]
+    return f"point {sid}: (" + ", ".join(axes) + f") {units}"
 
 
 def face_line(sid: str, sh) -> str:

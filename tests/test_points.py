@@ -1,0 +1,338 @@
+"""Points and faces (kinds "point" and "face", issue 15): exact recovery, honest uncertainty, constraints, refusals.
+
+The scene is `synthetic.house_scene`: a cuboid house (a = 6 known, right angles), a gable roof's two ridge
+points seen in three photos (triangulated), four window corners on the front wall seen in one photo (on face
+j0), a pole whose foot is on the ground (face k0's plane) and whose top is above it (along z), both seen in
+one photo. Without noise every point, camera and corner is recovered to round-off (1e-6 asserted); with
+0.5 px of noise the errors divided by the reported standard deviations have an RMS near 1.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from trapeze import cli, core
+from trapeze.core import synthetic as syn
+from trapeze.core.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
+from trapeze.core.meshes import meshes_from_result
+from trapeze.core.project import parse_project, project_to_dict
+from trapeze.core.result import result_from_dict, result_to_dict
+from trapeze.core.solver import solve_full
+from trapeze.core.summary import summary_lines
+
+
+def _house(seed=0, noise=0.0, rng=None, **kw):
+    return syn.house_scene(seed, **kw).project(noise_px=noise, rng=rng)
+
+
+def _coplanarity(P: np.ndarray) -> float:
+    """The smallest singular value of the centred points over the largest: 0 for points in one plane."""
+    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    return float(s[-1] / s[0])
+
+
+# --------------------------------------------------------------------------- exact
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_noise_free_the_house_gives_every_point_camera_and_corner_to_round_off(seed):
+    project, truth = _house(seed)
+    result = core.solve(project)
+    assert result.rms_px < 1e-6
+    for pid, ph in result.photos.items():
+        assert np.abs(ph.K - truth.K[pid]).max() < 1e-6 * truth.K[pid][0, 0]
+        assert np.abs(ph.R - truth.R[pid]).max() < 1e-6
+        assert np.abs(ph.t - truth.t[pid]).max() < 1e-6
+    got = np.array([result.shapes["house"].corners[lab] for lab in core.BOX_LABELS])
+    assert np.abs(got - truth.corners["house"]).max() < 1e-6
+    assert set(truth.points) == {s.id for s in project.shapes if s.kind == "point"}
+    for sid, X in truth.points.items():
+        assert np.abs(result.shapes[sid].position - X).max() < 1e-6, sid
+    # the faces' vertices are the points' and the corners' positions, in the project's order
+    roof = result.shapes["roof_s"]
+    assert list(roof.corners) == ["house:001", "house:101", "ridge_e", "ridge_w"]
+    assert np.allclose(roof.corners["ridge_e"], truth.points["ridge_e"], atol=1e-6)
+    assert np.allclose(roof.corners["house:101"], truth.corners["house"][core.BOX_LABELS.index("101")], atol=1e-6)
+
+
+def test_a_points_marks_refine_the_cameras_and_count_in_the_degrees_of_freedom():
+    project, _ = _house(0, noise=0.5, rng=3)
+    with_points = solve_full(project)
+    boxes_only = copy.deepcopy(project)
+    boxes_only.shapes = [s for s in boxes_only.shapes if s.kind not in ("point", "face")]
+    alone = solve_full(boxes_only)
+    # 6 coordinates each of the ridge points, less 3 unknowns (ridge_e) or 2 (ridge_w: in the planar roof's
+    # plane); a window corner or the pole's foot: 2 coordinates, 2 unknowns on its face; the pole's top: 1
+    assert with_points.result.dof - alone.result.dof == (6 - 3) + (6 - 2) + 4 * 0 + 0 + (2 - 1)
+    # with noise the points' marks move the cameras: the focal length is not the boxes-only one
+    assert abs(with_points.result.photos["photo0"].K[0, 0] - alone.result.photos["photo0"].K[0, 0]) > 1e-6
+
+
+def test_a_known_point_is_a_control_point_with_no_unknowns():
+    sc = syn.house_scene(4)
+    sc.points[0].known = True  # ridge_w: its position is given
+    project, truth = sc.project(noise_px=0.5, rng=8)
+    sol = solve_full(project)
+    assert ("point", "ridge_w") in sol.bundle.layout.offsets
+    assert sol.bundle.points.specs["ridge_w"].n == 0
+    r = sol.result.shapes["ridge_w"]
+    assert np.array_equal(r.position, truth.points["ridge_w"]) and r.position_std == [0.0, 0.0, 0.0]
+    assert set(r.residuals_px) == {"photo0", "photo1", "photo2"}  # its marks are residuals: they tie the cameras
+    project.shape("ridge_w").position = None  # the same marks, the position unknown: three more unknowns
+    assert sol.result.dof == solve_full(project).result.dof + 3
+
+
+# --------------------------------------------------------------------------- constraints
+
+
+def test_the_height_of_a_point_from_one_photo_is_along_the_axis_through_its_foot():
+    project, truth = _house(5, noise=0.5, rng=11)
+    result = core.solve(project)
+    foot, top = result.shapes["pole_foot"], result.shapes["pole_top"]
+    assert foot.position[2] == pytest.approx(0.0, abs=1e-12)  # on the ground face k0 (the frame's plane z = 0)
+    assert np.abs(top.position[:2] - foot.position[:2]).max() < 1e-12  # straight above it, with noise too
+    height = top.position[2] - foot.position[2]
+    std = top.position_std[2]
+    assert 0 < std < 0.05 and abs(height - 4.0) < 5 * std
+    assert foot.position_std[2] == 0.0  # fixed on the ground
+    lines = summary_lines(result, "m")
+    assert any(line.startswith("point pole_top: (") and "(fixed)" not in line for line in lines)
+    assert any(line.startswith("point pole_foot: (") and line.endswith("0 (fixed)) m") for line in lines)
+
+
+def test_points_on_a_face_stay_on_it_with_noise():
+    project, _ = _house(6, noise=0.5, rng=12)
+    result = core.solve(project)
+    for i in range(1, 5):
+        r = result.shapes[f"window{i}"]
+        assert abs(r.position[1]) < 1e-12 and r.position_std[1] == 0.0  # the wall y = 0 (face j0)
+        assert set(r.residuals_px) == {"photo0"} and r.residuals_px["photo0"]["P"].shape == (2,)
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_a_planar_face_is_exactly_planar_with_noise(planar):
+    project, _ = _house(7, noise=0.5, rng=13, planar_roof=planar)
+    result = core.solve(project)
+    roof = np.array(list(result.shapes["roof_s"].corners.values()))
+    if planar:
+        assert _coplanarity(roof) < 1e-12
+    else:  # the check can fail: without the constraint, noise takes the four points off one plane
+        assert _coplanarity(roof) > 1e-6
+
+
+def test_a_single_photo_point_of_a_planar_face_is_placed_in_its_plane():
+    """A planar face's plane fixes a point marked once, when three other members span it (here: the roof's
+    two eave corners and the east ridge point, seen in three photos)."""
+    sc = syn.house_scene(8)
+    sc.points[0].photos = ["photo1"]  # ridge_w, now in one photo only
+    project, truth = sc.project()
+    result = core.solve(project)
+    assert np.abs(result.shapes["ridge_w"].position - truth.points["ridge_w"]).max() < 1e-6
+    sc.faces[0].planar = False  # without the face's plane, one photo gives a ray: refused
+    with pytest.raises(ProjectFormatError, match="marked in one photo only"):
+        parse_project(project_to_dict(sc.project()[0]))
+
+
+def test_two_planar_faces_sharing_two_free_points_are_refused_naming_the_loop():
+    project, _ = _house(0)
+    project.shape("roof_n").planar = True
+    with pytest.raises(DegenerateInputError, match="placed from itself"):
+        core.solve(project)
+
+
+def test_a_planar_face_with_more_than_three_fixed_points_off_one_plane_is_refused():
+    doc = project_to_dict(_house(0)[0])
+    doc["shapes"].append({"id": "slab", "kind": "face", "planar": True,
+                          "points": ["house:000", "house:100", "house:111", "house:011", "ridge_w"]})
+    with pytest.raises(DegenerateInputError, match="need not lie in one plane"):
+        core.solve(parse_project(doc))
+    # four corners of one box face are in one plane by construction: accepted
+    doc["shapes"][-1]["points"] = ["house:000", "house:100", "house:101", "house:001", "window1"]
+    result = core.solve(parse_project(doc))
+    assert _coplanarity(np.array(list(result.shapes["slab"].corners.values()))) < 1e-12
+
+
+# --------------------------------------------------------------------------- honesty
+
+
+def _band(n, model=0.05, p=0.0027):
+    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
+            + model)
+
+
+def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
+    """One z-score per trial and point kind (the ridge's x, a window's z, the pole's height), so that the
+    scores of one trial are not the same error counted twice."""
+    n = 80
+    z = {"ridge_w": [], "window3": [], "pole_top": []}
+    axis = {"ridge_w": 0, "window3": 2, "pole_top": 2}
+    for trial in range(n):
+        project, truth = _house(100 + trial, noise=0.5, rng=5000 + trial)
+        result = core.solve(project)
+        for sid in z:
+            r = result.shapes[sid]
+            z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
+    lo, hi = _band(n)
+    for sid, scores in z.items():
+        rms = float(np.sqrt(np.mean(np.square(scores))))
+        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
+        assert lo <= rms <= hi, sid
+        assert np.abs(scores).max() < 5.0
+
+
+# --------------------------------------------------------------------------- the bundle
+
+
+def test_the_analytic_jacobian_of_points_matches_finite_differences():
+    project, _ = _house(2, noise=0.3, rng=1)
+    project.shape("roof_n").planar = False
+    sol = solve_full(project, uncertainty=False)
+    b = sol.bundle
+    x = sol.x + 1e-3 * np.random.default_rng(7).standard_normal(len(sol.x))
+    J = b.jacobian(x, sparse=False)
+    h = 1e-6
+    Jn = np.empty_like(J)
+    for j in range(len(x)):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        Jn[:, j] = (b.residuals(xp) - b.residuals(xm)) / (2 * h)
+    scale = np.abs(Jn).max(axis=0)
+    assert np.all(scale > 0)
+    assert np.all(np.abs(J - Jn) <= 1e-5 * scale[None, :] + 1e-7)
+    assert np.array_equal(J, b.jacobian(x, sparse=True).toarray())
+    # the points' columns are there: three for a ridge point, two on a plane, one along an axis
+    n = {sid: b.points.specs[sid].n for sid in ("ridge_e", "ridge_w", "window1", "pole_top")}
+    assert n == {"ridge_e": 3, "ridge_w": 2, "window1": 2, "pole_top": 1}
+
+
+def test_the_scale_column_moves_the_points_on_a_shape_with_it():
+    """Scaling the house about its origin (the world origin) with every parameter held moves a point on its
+    face to (1 + e) X, a point above such a foot by the foot's move, and a triangulated point not at all."""
+    project, _ = _house(3)
+    sol = solve_full(project, uncertainty=False)
+    b, x, result = sol.bundle, sol.x, sol.result
+    g = b.scale_column(x, "house")
+    pos = {sid: result.shapes[sid].position for sid in ("window2", "pole_foot", "pole_top", "ridge_e")}
+    moves = {"window2": pos["window2"], "pole_foot": pos["pole_foot"], "pole_top": pos["pole_foot"],
+             "ridge_e": np.zeros(3)}
+    e = 1e-6
+    for k, (pid, sid) in enumerate(zip(b.points.mark_photo_id, [b.points.order[i].id for i in b.points.mark_point])):
+        if sid not in moves:
+            continue
+        ph = result.photos[pid]
+        want = (ph.project((pos[sid] + e * moves[sid])[None]) - ph.project((pos[sid] - e * moves[sid])[None]))[0] / (2 * e)
+        row = 2 * (b.n_corner_marks + k)
+        assert np.allclose(g[row : row + 2], want, atol=1e-5 * max(1.0, np.abs(want).max())), sid
+
+
+# --------------------------------------------------------------------------- the files
+
+
+def test_a_points_project_round_trips_through_its_file():
+    project, _ = _house(0)
+    doc = project_to_dict(project)
+    again = project_to_dict(parse_project(json.loads(json.dumps(doc))))
+    assert again == doc
+    point = next(s for s in doc["shapes"] if s["id"] == "pole_top")
+    assert point["on"] == {"point": "pole_foot", "direction": "z"} and len(point["marks"]["photo0"]) == 2
+    face = next(s for s in doc["shapes"] if s["id"] == "roof_s")
+    assert face == {"id": "roof_s", "kind": "face", "points": ["house:001", "house:101", "ridge_e", "ridge_w"],
+                    "planar": True}
+
+
+def test_the_result_file_keeps_positions_stds_residuals_and_faces():
+    project, _ = _house(0, noise=0.5, rng=2)
+    result = core.solve(project)
+    d = json.loads(json.dumps(result_to_dict(result)))
+    p = d["shapes"]["ridge_w"]
+    assert p["kind"] == "point" and len(p["position"]) == 3 and len(p["position_std"]) == 3
+    assert set(p["residuals_px"]) == {"photo0", "photo1", "photo2"} and len(p["residuals_px"]["photo0"]) == 2
+    back = result_from_dict(d)
+    assert np.allclose(back.shapes["ridge_w"].position, result.shapes["ridge_w"].position)
+    assert back.shapes["ridge_w"].position_std == pytest.approx(result.shapes["ridge_w"].position_std)
+    assert list(back.shapes["gable_w"].corners) == ["house:011", "house:001", "ridge_w"]
+    broken = copy.deepcopy(d)
+    broken["shapes"]["ridge_w"]["corners"] = [1.0, 2.0]
+    with pytest.raises(ProjectFormatError, match=r"shapes\['ridge_w'\].corners"):
+        result_from_dict(broken)
+
+
+def test_faces_become_two_sided_meshes_and_points_none():
+    project, _ = _house(0)
+    result = core.solve(project)
+    meshes = {m.id: m for m in meshes_from_result(result)}
+    assert set(meshes) == {"house", "roof_s", "roof_n", "gable_w", "gable_e", "window"}
+    roof = meshes["roof_s"]
+    assert roof.kind == "face" and roof.two_sided and roof.faces == ((0, 1, 2, 3),)
+    assert np.allclose(roof.vertices, list(result.shapes["roof_s"].corners.values()))
+    assert len(meshes["gable_w"].vertices) == 3
+
+
+# --------------------------------------------------------------------------- refusals
+
+
+def _doc():
+    return project_to_dict(_house(0)[0])
+
+
+def _shape(doc, sid):
+    return next(s for s in doc["shapes"] if s["id"] == sid)
+
+
+BAD = {
+    "a point in one photo with no on": (
+        lambda d: _shape(d, "pole_foot").pop("on"), "shapes['pole_foot'].marks: the point is marked in one photo only"),
+    "a face of two points": (
+        lambda d: _shape(d, "window").__setitem__("points", ["window1", "window2"]), "three or more points"),
+    "a point on a missing shape": (
+        lambda d: _shape(d, "window1").__setitem__("on", {"shape": "barn", "face": "j0"}), "names 'barn', which is no shape"),
+    "a point on a missing face": (
+        lambda d: _shape(d, "window1").__setitem__("on", {"shape": "house", "face": "front"}), "not a face of box 'house'"),
+    "a point on a point that is no point": (
+        lambda d: _shape(d, "pole_top").__setitem__("on", {"point": "house", "direction": "z"}), "which is a parallelepiped"),
+    "a point along no axis": (
+        lambda d: _shape(d, "pole_top").__setitem__("on", {"point": "pole_foot", "direction": "up"}), "on.direction"),
+    "a face naming a missing point": (
+        lambda d: _shape(d, "window").__setitem__("points", ["window1", "window2", "chimney"]),
+        "names 'chimney', which is no shape"),
+    "a face naming a corner of a missing box": (
+        lambda d: _shape(d, "roof_s").__setitem__("points", ["barn:001", "house:101", "ridge_e"]),
+        "names corner 001 of 'barn', which is no shape"),
+    "a known point with a constraint": (
+        lambda d: _shape(d, "window1").__setitem__("known", {"position": [1.0, 0.0, 1.2]}), "whose position is known"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_the_command_line_refuses_bad_points_and_faces_in_one_line_and_writes_nothing(case, tmp_path, capsys):
+    doc = _doc()
+    BAD[case][0](doc)
+    path = tmp_path / "house.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "house.result.json"
+    code = cli.main(["solve", str(path), "-o", str(out)])
+    stdout, err = capsys.readouterr()
+    assert code == 2 and stdout == ""
+    assert len(err.strip().splitlines()) == 1 and BAD[case][1] in err, err
+    assert not out.exists() and sorted(os.listdir(tmp_path)) == ["house.json"]
+
+
+def test_the_command_line_solves_the_house_and_prints_a_line_per_point(tmp_path, capsys):
+    path = tmp_path / "house.json"
+    path.write_text(json.dumps(_doc()))
+    code = cli.main(["solve", str(path), "-o", str(tmp_path / "r.json")])
+    _, summary = capsys.readouterr()
+    assert code == 0
+    lines = [line.strip() for line in summary.splitlines()]
+    assert "3 photos, 1 shape, 8 points, 5 faces, linear+bundle" in lines[0]
+    assert sum(line.startswith("point ") for line in lines) == 8, summary
+    assert "point pole_foot: (7.5 ± " in summary and "0 (fixed)) m" in summary
+    assert json.loads((tmp_path / "r.json").read_text())["shapes"]["pole_top"]["position"][2] == pytest.approx(4.0)
