@@ -153,8 +153,8 @@ def _marks(result):
     """(residual vector, photo, shape, what the mark is) of every mark of the result (lines' points too)."""
     for sid, sr in result.shapes.items():
         for pid, res in sr.residuals_px.items():
-            for lab, r in res.items():
-                yield np.asarray(r, float), pid, sid, f"corner {lab}"
+            for lab, r in res.items():  # a point's one mark is the point itself
+                yield np.asarray(r, float), pid, sid, "the mark" if sr.kind == "point" else f"corner {lab}"
     for sid, lr in getattr(result, "lines", {}).items():
         for pid, res in lr.residuals_px.items():
             for lab, r in res.items():

@@ -298,6 +298,14 @@ class PointTerms:
         for spec in self.order:
             x[spec.col : spec.col + spec.n] = self.start[spec.id]
 
+    def warm(self, x: np.ndarray, result) -> None:
+        """Start the free points where a previous result (of the same project) put them; the others' few
+        parameters start from the triangulation, already close once the cameras are warm."""
+        for spec in self.order:
+            sr = result.shapes.get(spec.id)
+            if spec.mode == "free" and sr is not None and sr.kind == "point":
+                x[spec.col : spec.col + 3] = sr.corners[POINT_LABEL]
+
     # ------------------------------------------------------------------ the model
     def _corner(self, x, poses, ref, with_jacobian: bool):
         """A shape corner's world position, and (cols, 3 x k) derivative when asked."""

@@ -415,6 +415,7 @@ def _warm_x(bundle: Bundle, x: np.ndarray, warm: Result) -> np.ndarray:
             x[o + 3 : o + 6] = o_s
         o = L.offsets[("form", sid)]
         x[o : o + len(xf)] = xf
+    bundle.points.warm(x, warm)
     return x
 
 

@@ -233,6 +233,24 @@ def test_the_scale_column_moves_the_points_on_a_shape_with_it():
         assert np.allclose(g[row : row + 2], want, atol=1e-5 * max(1.0, np.abs(want).max())), sid
 
 
+def test_a_warm_re_solve_with_a_moved_mark_gives_the_cold_answer():
+    project, _ = _house(9, noise=0.5, rng=4)
+    cold = core.solve(project)
+    moved = copy.deepcopy(project)
+    moved.shape("ridge_w").marks["photo1"]["P"] += [1.5, -0.7]  # a mark dragged a little
+    warm, again = core.solve(moved, warm_start=cold), core.solve(moved)
+    for sid in ("ridge_w", "ridge_e", "pole_top"):
+        assert np.allclose(warm.shapes[sid].position, again.shapes[sid].position, atol=1e-8)
+    assert not np.allclose(warm.shapes["ridge_w"].position, cold.shapes["ridge_w"].position, atol=1e-6)
+
+
+def test_a_badly_misplaced_point_mark_is_named_in_a_warning():
+    project, _ = _house(10, noise=0.3, rng=6)
+    project.shape("ridge_e").marks["photo2"]["P"] += [60.0, 0.0]
+    result = core.solve(project)
+    assert any("the mark of 'ridge_e' in photo 'photo2'" in w for w in result.warnings), result.warnings
+
+
 # --------------------------------------------------------------------------- the files
 
 
