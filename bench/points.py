@@ -69,18 +69,23 @@ def run(cfg: Config) -> Report:
                      float(np.sqrt(np.mean(s**2))), rms_z, 100.0 * float(np.mean(np.abs(z) <= 2.0))])
     rep.table(["point", "free axes", "RMS error (m)", "RMS std (m)", "RMS z", "within 2 std (%)"], rows,
               caption=f"The house at σ = {NOISE_PX} px, {n} trials")
-    lo = math.sqrt(_chi2_ppf(0.00135, n) / n)
-    hi = math.sqrt(_chi2_ppf(1 - 0.00135, n) / n)
-    honest = lo <= min(worst) and max(worst) <= hi
+    # The std use the marking noise pooled with the a-priori 1 px (section 6), a little above the true noise:
+    # an honest std then gives RMS z = NOISE_PX / sigma_px, not 1, and chance spreads it by chi-square.
+    expected = NOISE_PX / median(sigmas)
+    lo = expected * math.sqrt(_chi2_ppf(0.00135, n) / n)
+    hi = expected * math.sqrt(_chi2_ppf(1 - 0.00135, n) / n)
+    outside = [f"`{sid}` ({z:.3g}: its std {'too small' if z > hi else 'too wide'})"
+               for (sid, _, _), z in zip(ROWS, worst) if not lo <= z <= hi]
+    verdict = ("all five are inside that band: the reported std matches the error" if not outside else
+               f"outside the band: {', '.join(outside)}; the others' are inside")
     rep.text(
         f"Without noise every point comes back to {exact:.1e} m or better (5 houses; tests/test_points.py "
-        f"asserts 1e-6). With {NOISE_PX} px of noise the RMS z of the five points lies between {min(worst):.3g} "
-        f"and {max(worst):.3g}, where chance alone over {n} trials puts it between {lo:.3g} and {hi:.3g} "
-        f"(99.7 %): {'the reported std matches the error' if honest else '**outside that band**'}. The std "
-        f"use the marking noise pooled with the a-priori 1 px (section 6), here {fmt(median(sigmas))} px at the "
-        f"median for the true {NOISE_PX} px with {dof} residual dof, so an RMS z a few % below 1 is expected. "
-        "A point marked in one photo is as certain as its plane or its foot and the camera that sees it: its "
-        "std includes both (the pole's height from one photo, to about a centimetre in 4 m here). "
+        f"asserts 1e-6). With {NOISE_PX} px of noise the std use the marking noise pooled with the a-priori "
+        f"1 px (section 6), here {fmt(median(sigmas))} px at the median with {dof} residual dof, so an honest "
+        f"std gives an RMS z of {expected:.3g}, and chance alone over {n} trials puts it between {lo:.3g} and "
+        f"{hi:.3g} (99.7 %). The five points' RMS z lie between {min(worst):.3g} and {max(worst):.3g}: "
+        f"{verdict}. A point marked in one photo is as certain as its plane or its foot and the camera that sees "
+        "it: its std includes both (the pole's height from one photo, to about a centimetre in 4 m here). "
         f"One solve of the house: median {fmt(1e3 * median(times))} ms."
     )
     rep.point(f"Points (the house, σ = {NOISE_PX} px, {n} trials): exact to {exact:.1e} m without noise; RMS of "

@@ -12,6 +12,7 @@ aspect, pose), rendered at 16 samples with Cycles' default 1.5 px filter, so
 edges are anti-aliased like a photo's.
 
     python examples/synthetic_render.py          # regenerate examples/synthetic/
+    python examples/synthetic_render.py house    # regenerate examples/house/ (points and faces)
 
 writes ``examples/synthetic/``: ``project.json`` (marks = the exact
 projections of the corners plus 0.3 px of seeded noise, like careful
@@ -40,11 +41,14 @@ from trapeze.core import camera_conversion as cc  # noqa: E402
 from trapeze.core.conventions import TRAPEZIUM_LABELS  # noqa: E402
 from trapeze.core import synthetic as syn  # noqa: E402
 from trapeze.core import texturing as tx  # noqa: E402
+from trapeze.core.meshes import face_mesh  # noqa: E402
 from trapeze.addon.scene_render import quiet_stdout, set_exact_render  # noqa: E402
 
 SKY = (0.55, 0.62, 0.70)
 #: The shipped example's marks: the true corners plus this much noise (pixels), like careful clicks.
 EXAMPLE_NOISE_PX = 0.3
+#: The seed of the shipped house example's cameras (core.synthetic.house_scene).
+HOUSE_SEED = 2
 
 
 # --------------------------------------------------------------------------- the example scene
@@ -171,17 +175,20 @@ def render_photos(scene_def: syn.Scene, out_dir: str, *, samples: int = 16, grou
             bg.inputs["Color"].default_value = SKY + (1.0,)
             bg.inputs["Strength"].default_value = 1.0
         sc.world = world
-        for i, s in enumerate(scene_def.shapes):
+        meshes = []
+        for s in scene_def.shapes:
             if s.kind == "parallelepiped":
-                m = tx.box_mesh(s.id, dict(zip(core.BOX_LABELS, s.points)))
+                meshes.append(tx.box_mesh(s.id, dict(zip(core.BOX_LABELS, s.points))))
             else:
-                m = tx.trapezium_mesh(s.id, dict(zip(TRAPEZIUM_LABELS, s.points)))
-            me = bpy.data.meshes.new(f"synthetic {s.id}")
+                meshes.append(tx.trapezium_mesh(s.id, dict(zip(TRAPEZIUM_LABELS, s.points))))
+        meshes += [face_mesh(f.id, [_scene_position(scene_def, ref) for ref in f.points]) for f in scene_def.faces]
+        for i, m in enumerate(meshes):
+            me = bpy.data.meshes.new(f"synthetic {m.id}")
             me.from_pydata([tuple(map(float, v)) for v in m.vertices], [], [tuple(f) for f in m.faces])
             me.update()
-            mat = _nodes_material(bpy, f"synthetic {s.id}", i + 1, detail)
+            mat = _nodes_material(bpy, f"synthetic {m.id}", i + 1, detail)
             me.materials.append(mat)
-            ob = bpy.data.objects.new(f"synthetic {s.id}", me)
+            ob = bpy.data.objects.new(f"synthetic {m.id}", me)
             sc.collection.objects.link(ob)
             made["objects"].append(ob)
             made["meshes"].append(me)
@@ -239,6 +246,15 @@ def render_photos(scene_def: syn.Scene, out_dir: str, *, samples: int = 16, grou
         bpy.data.scenes.remove(sc)
 
 
+def _scene_position(scene_def: syn.Scene, ref: str) -> np.ndarray:
+    """A face member's position in the scene: a point's, or a box corner's ("house:011")."""
+    sid, sep, label = ref.rpartition(":")
+    if sep and label in core.BOX_LABELS:
+        box = next(s for s in scene_def.shapes if s.id == sid)
+        return box.points[core.BOX_LABELS.index(label)]
+    return next(p for p in scene_def.points if p.id == ref).X
+
+
 def truth_to_dict(project: core.Project, truth: syn.Truth, scene_def: syn.Scene) -> dict:
     """The ground truth in the format's frame, as JSON."""
     body_of = {p.id: p.camera for p in project.photos}
@@ -256,6 +272,7 @@ def truth_to_dict(project: core.Project, truth: syn.Truth, scene_def: syn.Scene)
                   "params": truth.params[sid]}
             for sid, X in truth.corners.items()
         },
+        **({"points": {pid: X.tolist() for pid, X in truth.points.items()}} if truth.points else {}),
     }
 
 
@@ -284,6 +301,12 @@ def _main() -> int:
         os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="trapeze-blender-"))
     import bpy  # noqa: F401
 
+    if sys.argv[1:] == ["house"]:  # a house with a gable roof: points and faces (issue 15)
+        folder = os.path.join(HERE, "house")
+        scene = syn.house_scene(HOUSE_SEED, size=(640, 480))
+        path, project, _ = write_synthetic_project(scene, folder, noise_px=EXAMPLE_NOISE_PX, seed=4)
+        print(f"wrote {path} and {len(project.photos)} photos in {os.path.join(folder, 'images')}")
+        return 0
     folder = os.path.join(HERE, "synthetic")
     path, project, _ = write_synthetic_project(example_scene(), folder, noise_px=EXAMPLE_NOISE_PX, seed=4)
     print(f"wrote {path} and {len(project.photos)} photos in {os.path.join(folder, 'images')}")
