@@ -5,6 +5,9 @@
    are printed against ``truth.json``.
 2. ``examples/chessboard/``: four of OpenCV's chessboard photos; the
    recovered intrinsics against OpenCV's own calibration (``reference.json``).
+3. ``examples/house/``: a house with a gable roof (points and faces, rendered
+   like the synthetic example); the recovered points against ``truth.json``,
+   then its build and render check once the add-on stores points.
 
 Each is built the way ``trapeze build --render`` builds it, writing
 ``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend`` and
@@ -91,13 +94,44 @@ def main() -> int:
     _table(_intrinsics_rows(rep2, lambda pid: ref["K"]), HEADER)
     print("  (the photos keep their lens distortion and exposure differs between them, so renders from the\n"
           "   other photos' textures differ from each photo more than in the synthetic example)")
-    for w in dict.fromkeys(rep.warnings + rep2.warnings):
+    house_warnings, house_renders = _house(out, renders)
+    for w in dict.fromkeys(rep.warnings + rep2.warnings + house_warnings):
         print(f"warning: {w}")
     print(f"\nwrote {os.path.relpath(os.path.join(out, 'demo.blend'), REPO)}, "
           f"{os.path.relpath(os.path.join(out, 'demo-chessboard.blend'), REPO)} and "
-          f"{len(rep.renders) + len(rep2.renders)} side-by-side PNGs in {os.path.relpath(renders, REPO)}/ "
+          f"{len(rep.renders) + len(rep2.renders) + house_renders} side-by-side PNGs in {os.path.relpath(renders, REPO)}/ "
           f"in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _house(out: str, renders: str) -> tuple[list[str], int]:
+    """3. the house: every point against the truth; built and render-checked where the add-on can load points."""
+    from trapeze import core
+    from trapeze.addon import batch
+
+    project_path = os.path.join(HERE, "house", "project.json")
+    truth = json.load(open(os.path.join(HERE, "house", "truth.json"), encoding="utf-8"))
+    result = core.solve(core.load_project(project_path))
+    kinds = [s.kind for s in result.shapes.values()]
+    print(f"\nhouse example ({os.path.relpath(project_path, REPO)}): {len(result.photos)} photos, "
+          f"{kinds.count('parallelepiped')} box, {kinds.count('point')} points, {kinds.count('face')} faces, "
+          f"RMS {result.rms_px:.2g} px")
+    rows = []
+    for pid, X in truth["points"].items():
+        sh = result.shapes[pid]
+        std = " ".join("fixed" if s == 0 else f"{s:.3f}" for s in sh.position_std)
+        rows.append((pid, "(" + ", ".join(f"{v:.3f}" for v in X) + ")",
+                     "(" + ", ".join(f"{v:.3f}" for v in sh.position) + ")", std,
+                     f"{1000 * max(abs(a - b) for a, b in zip(sh.position, X)):.1f}"))
+    _table(rows, ("point", "true (m)", "solved (m)", "std x y z (m)", "max error (mm)"))
+    try:
+        rep = batch.build_project(project_path, os.path.join(out, "demo-house.blend"), render_dir=renders,
+                                  render_prefix="house-")
+    except core.ProjectFormatError as e:  # the add-on keeps no points yet: the build waits for it
+        print(f"  not built: {e}")
+        return [], 0
+    _table(_intrinsics_rows(rep, lambda pid: truth["photos"][pid]["K"]), HEADER)
+    return rep.warnings, len(rep.renders)
 
 
 if __name__ == "__main__":

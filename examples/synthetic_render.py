@@ -304,7 +304,8 @@ def _main() -> int:
     if sys.argv[1:] == ["house"]:  # a house with a gable roof: points and faces (issue 15)
         folder = os.path.join(HERE, "house")
         scene = syn.house_scene(HOUSE_SEED, size=(640, 480))
-        path, project, _ = write_synthetic_project(scene, folder, noise_px=EXAMPLE_NOISE_PX, seed=4)
+        # colour features about 0.5 units across: some 20 px at the house's distance, like the boxes' example
+        path, project, _ = write_synthetic_project(scene, folder, noise_px=EXAMPLE_NOISE_PX, seed=4, detail=0.3)
         print(f"wrote {path} and {len(project.photos)} photos in {os.path.join(folder, 'images')}")
         return 0
     folder = os.path.join(HERE, "synthetic")

@@ -20,7 +20,8 @@ import scipy.stats
 
 from trapeze import cli, core
 from trapeze.core import synthetic as syn
-from trapeze.core.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
+from trapeze.core import texturing as tx
+from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.meshes import meshes_from_result
 from trapeze.core.project import parse_project, project_to_dict
 from trapeze.core.result import result_from_dict, result_to_dict
@@ -292,6 +293,31 @@ def test_faces_become_two_sided_meshes_and_points_none():
     assert roof.kind == "face" and roof.two_sided and roof.faces == ((0, 1, 2, 3),)
     assert np.allclose(roof.vertices, list(result.shapes["roof_s"].corners.values()))
     assert len(meshes["gable_w"].vertices) == 3
+
+
+def test_the_texturing_stage_takes_faces_and_hides_the_far_roof_slope():
+    """Faces go through the same per-pixel photo choice as the boxes' faces: the south slope, the gables and the
+    window get a photo; the north slope (turned away from every camera, its back hidden by the south slope,
+    though faces are two-sided) and the box's top (under the roof) get none."""
+    project, _ = _house(0)
+    result = core.solve(project)
+    assignment = tx.assign_faces(tx.meshes_from_result(result), tx.views_from_result(result, project))
+    for face in ("roof_s", "gable_w", "gable_e", "window"):
+        assert assignment.photos[face][0] is not None, face
+    assert assignment.photos["roof_n"] == [None]
+    assert assignment.photos["house"][1] is None  # k1, the top
+
+
+def test_the_shipped_house_example_solves_to_its_truth():
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "house")
+    with open(os.path.join(folder, "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    result = core.solve(core.load_project(os.path.join(folder, "project.json")))  # marks with 0.3 px of noise
+    assert set(truth["points"]) <= set(result.shapes)
+    for sid, X in truth["points"].items():
+        r = result.shapes[sid]
+        err, std = np.abs(r.position - X), np.array(r.position_std)
+        assert np.all((err <= 5 * std) | (std == 0)) and np.all(err[std == 0] < 1e-9), sid
 
 
 # --------------------------------------------------------------------------- refusals
