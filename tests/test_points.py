@@ -24,6 +24,7 @@ from trapeze.core import texturing as tx
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.meshes import meshes_from_result
 from trapeze.core.project import parse_project, project_to_dict
+from trapeze.core.project_model import Point
 from trapeze.core.result import result_from_dict, result_to_dict
 from trapeze.core.solver import solve_full
 from trapeze.core.summary import summary_lines
@@ -139,6 +140,29 @@ def test_a_single_photo_point_of_a_planar_face_is_placed_in_its_plane():
     sc.faces[0].planar = False  # without the face's plane, one photo gives a ray: refused
     with pytest.raises(ProjectFormatError, match="marked in one photo only"):
         parse_project(project_to_dict(sc.project()[0]))
+
+
+def test_a_point_on_a_trapeziums_plane_from_one_photo():
+    sc = syn.house_scene(0)
+    sc.add_trapezium("door", (3.5, 0.0, 0.0), (1, 0, 0), (0, 0, 1), 1.0, 1.0, 2.0, 90.0,
+                     known={"r": 1.0, "angle_deg": 90.0})
+    sc.add_point("handle", (4.3, 0.0, 1.0), ["photo2"], on={"shape": "door"})
+    project, truth = sc.project()
+    result = core.solve(project)
+    handle = result.shapes["handle"]
+    assert np.abs(handle.position - truth.points["handle"]).max() < 1e-6
+    assert min(handle.position_std) > 0  # the door is a shape of its own: its plane is solved, not the frame's
+
+
+def test_marks_in_photos_no_box_or_trapezium_places_are_left_out_with_a_warning():
+    sc = syn.lines_scene(5, counts={"x": 3, "y": 3}, n_photos=2, priors={"principal_point": "center"})
+    project, _ = sc.project()
+    project.shapes.append(Point(id="lamp", marks={"p0": {"P": np.array([500.0, 300.0])},
+                                                               "p1": {"P": np.array([520.0, 310.0])}}))
+    result = core.solve(project)
+    assert "lamp" not in result.shapes
+    assert any("point 'lamp': its marks in 'p0', 'p1' are not used" in w for w in result.warnings)
+    assert any("point 'lamp' is not marked in any placed photo" in w for w in result.warnings)
 
 
 def test_two_planar_faces_sharing_two_free_points_are_refused_naming_the_loop():
