@@ -276,6 +276,22 @@ def test_a_badly_misplaced_point_mark_is_named_in_a_warning():
     assert any("the mark of 'ridge_e' in photo 'photo2'" in w for w in result.warnings), result.warnings
 
 
+def test_a_point_on_a_box_of_unknown_size_keeps_that_size_a_gauge():
+    """One photo of two boxes: the second box's size is a gauge (held, with a warning). A point on its face
+    adds no information on that size (it scales with the box: see the scale column's test), so the size stays
+    held, the solve goes on, and the point is on the face of the box as solved."""
+    sc = syn.box_scene(0, n_photos=1, n_boxes=2)
+    P = sc.shapes[1].points
+    sc.add_point("q", 0.5 * P[0] + 0.3 * P[4] + 0.2 * P[1], ["photo0"], on={"shape": "box1", "face": "j0"})
+    project, _ = sc.project()
+    sol = solve_full(project)
+    assert "box1" in sol.bundle.placement.gauge_shapes
+    assert any("shape 'box1': its size is not fixed" in w for w in sol.result.warnings)
+    box = sol.result.shapes["box1"].corners
+    face = np.array([box["000"], box["100"], box["001"], sol.result.shapes["q"].position])
+    assert _coplanarity(face) < 1e-9
+
+
 # --------------------------------------------------------------------------- the files
 
 
