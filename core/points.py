@@ -73,7 +73,9 @@ def _face_corner_refs(model, shape_index: int, face: str | None) -> list:
 
 
 def _identities(ref, specs, bundle) -> set:
-    """The planes a member lies on by construction: (shape, face) of a box corner or a point on it, ..."""
+    """The planes a face member lies on by construction: (box, face) for a box corner (three of them) or a
+    point on that face, (trapezium, None) for a point on a trapezium, ("face", id) for the members of a planar
+    face already imposed; empty for the others. Members that share one are coplanar whatever the solution."""
     if ref[0] == "corner":
         sid = bundle.layout.shapes[ref[1]]
         label = bundle.models[sid].labels[ref[2]]
@@ -85,7 +87,8 @@ class PointTerms:
     """Points' positions, their start, their parameters' Jacobians and their results, for a `Bundle`.
 
     Built inside the bundle's constructor (after its layout's own blocks): adds the ("point", id) columns
-    and gives the bundle the points' marks (``mark_body``, ``mark_photo``, ``mark_uv``).
+    (none for a known point) and gives the bundle the points' marks (``mark_photo_id``, ``mark_uv``; their
+    rows follow the corners').
     """
 
     def __init__(self, bundle, problem, placement):
@@ -132,8 +135,9 @@ class PointTerms:
         self.order = self._topological_order()
         for spec in self.order:
             spec.col = L.n
-            L.offsets[("point", spec.id)] = L.n
-            L.n += spec.n
+            if spec.n:  # a block of no columns would share its offset with the next one (see solver._block_of)
+                L.offsets[("point", spec.id)] = L.n
+                L.n += spec.n
         self.index = {s.id: k for k, s in enumerate(self.order)}
         self.mark_point = np.array([self.index[s.id] for s in self.order for _ in s.marks], int)
         self.mark_photo_id = [pid for s in self.order for pid, _ in s.marks]

@@ -82,8 +82,7 @@ def test_a_known_point_is_a_control_point_with_no_unknowns():
     sc.points[0].known = True  # ridge_w: its position is given
     project, truth = sc.project(noise_px=0.5, rng=8)
     sol = solve_full(project)
-    assert ("point", "ridge_w") in sol.bundle.layout.offsets
-    assert sol.bundle.points.specs["ridge_w"].n == 0
+    assert ("point", "ridge_w") not in sol.bundle.layout.offsets and sol.bundle.points.specs["ridge_w"].n == 0
     r = sol.result.shapes["ridge_w"]
     assert np.array_equal(r.position, truth.points["ridge_w"]) and r.position_std == [0.0, 0.0, 0.0]
     assert set(r.residuals_px) == {"photo0", "photo1", "photo2"}  # its marks are residuals: they tie the cameras
