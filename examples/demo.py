@@ -7,7 +7,7 @@
    recovered intrinsics against OpenCV's own calibration (``reference.json``).
 3. ``examples/house/``: a house with a gable roof (points and faces, rendered
    like the synthetic example); the recovered points against ``truth.json``,
-   then its build and render check once the add-on stores points.
+   then its build (``out/demo-house.blend``) and render check.
 
 Each is built the way ``trapeze build --render`` builds it, writing
 ``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend`` and
@@ -98,20 +98,27 @@ def main() -> int:
     for w in dict.fromkeys(rep.warnings + rep2.warnings + house_warnings):
         print(f"warning: {w}")
     print(f"\nwrote {os.path.relpath(os.path.join(out, 'demo.blend'), REPO)}, "
-          f"{os.path.relpath(os.path.join(out, 'demo-chessboard.blend'), REPO)} and "
+          f"{os.path.relpath(os.path.join(out, 'demo-chessboard.blend'), REPO)}, "
+          f"{os.path.relpath(os.path.join(out, 'demo-house.blend'), REPO)} and "
           f"{len(rep.renders) + len(rep2.renders) + house_renders} side-by-side PNGs in {os.path.relpath(renders, REPO)}/ "
           f"in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
 def _house(out: str, renders: str) -> tuple[list[str], int]:
-    """3. the house: every point against the truth; built and render-checked where the add-on can load points."""
+    """3. the house: every point against the truth, then built and each photo rendered from its solved camera."""
+    import copy
+
+    import bpy
+
     from trapeze import core
-    from trapeze.addon import batch
+    from trapeze.addon import batch, scene_builder, scene_io
+    from trapeze.addon.scene_render import quiet_stdout
 
     project_path = os.path.join(HERE, "house", "project.json")
     truth = json.load(open(os.path.join(HERE, "house", "truth.json"), encoding="utf-8"))
-    result = core.solve(core.load_project(project_path))
+    project = core.load_project(project_path)
+    result = core.solve(project)
     kinds = [s.kind for s in result.shapes.values()]
     print(f"\nhouse example ({os.path.relpath(project_path, REPO)}): {len(result.photos)} photos, "
           f"{kinds.count('parallelepiped')} box, {kinds.count('point')} points, {kinds.count('face')} faces, "
@@ -124,14 +131,21 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
                      "(" + ", ".join(f"{v:.3f}" for v in sh.position) + ")", std,
                      f"{1000 * max(abs(a - b) for a, b in zip(sh.position, X)):.1f}"))
     _table(rows, ("point", "true (m)", "solved (m)", "std x y z (m)", "max error (mm)"))
-    try:
-        rep = batch.build_project(project_path, os.path.join(out, "demo-house.blend"), render_dir=renders,
-                                  render_prefix="house-")
-    except core.ProjectFormatError as e:  # the add-on keeps no points yet: the build waits for it
-        print(f"  not built: {e}")
-        return [], 0
-    _table(_intrinsics_rows(rep, lambda pid: truth["photos"][pid]["K"]), HEADER)
-    return rep.warnings, len(rep.renders)
+    # The add-on keeps no points yet: the scene holds the photos and the box (its one loading path), and the
+    # build takes the points and faces from the solve of the whole project.
+    with quiet_stdout():
+        bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    shapes_only = copy.deepcopy(project)
+    shapes_only.shapes = [s for s in project.shapes if s.kind not in ("point", "face")]
+    scene_io.load_project_into_scene(scene, shapes_only)
+    report = scene_builder.build_scene(scene, result)
+    batch.save_blend_atomic(os.path.join(out, "demo-house.blend"))
+    checks = [batch.render_side_by_side(scene, p, os.path.join(renders, f"house-{p.name}.png"))
+              for p in scene.trapeze.photos]
+    print("  built with its roof (4 faces) and window; render vs photo, MAD /255: "
+          + ", ".join(f"{c.photo} {c.mad_255:.2f}" for c in checks if c.mad_255 is not None))
+    return list(report.warnings), len(checks)
 
 
 if __name__ == "__main__":
