@@ -240,63 +240,124 @@ class Assignment:
         return seen
 
 
+@dataclass
+class _GroupFaces:
+    """The faces of one group's meshes, sampled once for every view: per face its mesh (index in the
+    group), face index, samples and weights, normal, centre and first corner; and all corners stacked
+    (``corners``, with ``corner_start`` where each face's run begins) for the per-view culling."""
+
+    mesh: np.ndarray  # (F,) index into the group's meshes
+    face: np.ndarray  # (F,) face index within its mesh
+    two_sided: np.ndarray  # (F,) bool
+    normal: np.ndarray  # (F, 3)
+    centre: np.ndarray  # (F, 3)
+    first: np.ndarray  # (F, 3) the face's first corner (which side of the face a camera is on)
+    corners: np.ndarray  # (sum of corner counts, 3)
+    corner_start: np.ndarray  # (F,)
+    X: list  # per face: samples (n x 3)
+    w: list  # per face: the area each sample stands for (0: buried in another box)
+
+
+def _group_faces(gm, samples: int) -> _GroupFaces:
+    mesh, face, X_all, w_all, normal, centre, first, corners, start = [], [], [], [], [], [], [], [], []
+    solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
+    solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
+    n_corners = 0
+    for mi, m in enumerate(gm):
+        for fi in range(len(m.faces)):
+            P = m.face_points(fi)
+            X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
+            # Samples inside (or touching) another box of the group are seen from nowhere: they do not
+            # count towards the face, so a cornice resting on a building is textured where it overhangs.
+            # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
+            if not m.two_sided:
+                lo, hi = X.min(axis=0), X.max(axis=0)
+                near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
+                w = np.where(_buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
+            mesh.append(mi)
+            face.append(fi)
+            X_all.append(X)
+            w_all.append(w)
+            normal.append(m.normal(fi))
+            centre.append(P.mean(axis=0))
+            first.append(P[0])
+            corners.append(P)
+            start.append(n_corners)
+            n_corners += len(P)
+    return _GroupFaces(np.array(mesh, int), np.array(face, int), np.array([gm[k].two_sided for k in mesh], bool),
+                       np.array(normal).reshape(-1, 3), np.array(centre).reshape(-1, 3),
+                       np.array(first).reshape(-1, 3), np.vstack(corners) if corners else np.zeros((0, 3)),
+                       np.array(start, int), X_all, w_all)
+
+
+def _frame_candidates(v: View, faces: _GroupFaces):
+    """Which faces view ``v`` may see any sample of, for all faces at once: ``(facing, side, cos,
+    candidate)`` (F,) each. A face is no candidate when it is turned away, or when its corners (so all
+    its samples, which are convex combinations of them) are all behind the camera or all beyond one
+    side of the frame: the half-spaces ``u < 0``, ``u > W``, ``v < 0``, ``v > H`` in front of the camera
+    are linear in camera coordinates (``u < 0`` is ``(K x)_0 < 0``), so the test holds for a face that
+    reaches behind the camera too. What remains is the few faces near the photo's field of view."""
+    C = v.center
+    K = np.asarray(v.K, float)
+    W, H = v.size
+    side = np.einsum("fk,fk->f", faces.normal, C - faces.first)
+    facing = (side > 0) | (faces.two_sided & (side != 0))
+    to_c = C - faces.centre
+    dist = np.linalg.norm(to_c, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.where(dist > 0, np.abs(np.einsum("fk,fk->f", faces.normal, to_c)) / dist, 0.0)
+    h = v.camera_points(faces.corners) @ K.T  # (u z, v z, z) per corner
+    # a margin of a billionth of the corner's size keeps a corner exactly on a plane a candidate
+    tol = 1e-9 * np.abs(h).max(axis=1)
+    z, hu, hv = h[:, 2], h[:, 0], h[:, 1]
+    out_of = [z <= 0, hu < -tol, hu - W * z > tol, hv < -tol, hv - H * z > tol]
+    outside = np.zeros(len(faces.mesh), bool)
+    if len(z):
+        for o in out_of:
+            outside |= np.logical_and.reduceat(o, faces.corner_start)
+    return facing, side, cos, facing & ~outside
+
+
 def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
-    """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group."""
+    """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group.
+
+    Each face is sampled once; per view, the faces it cannot see (turned away, behind the camera or
+    beyond the frame) are told apart for all faces at once (:func:`_frame_candidates`), and only the
+    rest cast rays, against the triangles in front of the camera whose image box meets theirs: the
+    work grows with the faces each photo shows, not photos x faces x triangles.
+    """
     out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
     groups = sorted({m.group for m in meshes})
     for g in groups:
         gm = [m for m in meshes if m.group == g]
         tris, owner = mesh_triangles(gm)
-        # samples of every face of the group, once
-        face_list = []  # (mesh index in gm, face index, X, w, normal, centre, a corner)
-        solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
-        solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
-        for mi, m in enumerate(gm):
-            for fi in range(len(m.faces)):
-                P = m.face_points(fi)
-                X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
-                # Samples inside (or touching) another box of the group are seen from nowhere: they do not
-                # count towards the face, so a cornice resting on a building is textured where it overhangs.
-                # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
-                if not m.two_sided:
-                    lo, hi = X.min(axis=0), X.max(axis=0)
-                    near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
-                    w = np.where(_buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
-                face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
+        faces = _group_faces(gm, samples)
+        ids = [gm[mi].id for mi in faces.mesh]
         for v in views:
             if v.group != g:
+                continue
+            facing, side, cos, candidate = _frame_candidates(v, faces)
+            for k in np.flatnonzero(~candidate):
+                out[ids[k]][faces.face[k]][v.id] = FaceView(0.0, float(cos[k]), 0.0, 0.0, bool(facing[k]))
+            cand = np.flatnonzero(candidate)
+            if len(cand) == 0:
                 continue
             C = v.center
             K = np.asarray(v.K, float)
             W, H = v.size
             jac = abs(K[0, 0] * K[1, 1])
             tri_box = _image_boxes(v, tris)
-            for mi, fi, X, w, n, centre, P0 in face_list:
-                m = gm[mi]
-                side = float(n @ (C - P0))
-                facing = side > 0 or (m.two_sided and side != 0)
-                nn = n if side >= 0 else -n
-                dist = np.linalg.norm(C - centre)
-                cos = float(abs(n @ (C - centre)) / dist) if dist > 0 else 0.0
-                if facing:  # quick rejection: the whole face in front of the camera and off one side of the frame
-                    cuv, cz = v.project(m.face_points(fi))
-                    if np.all(cz > 1e-9) and (np.all(cuv[:, 0] < 0) or np.all(cuv[:, 0] > W)
-                                              or np.all(cuv[:, 1] < 0) or np.all(cuv[:, 1] > H)):
-                        facing_out = True
-                    else:
-                        facing_out = False
-                else:
-                    facing_out = False
-                if not facing or facing_out:
-                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, 0.0, facing)
-                    continue
+            for k in cand:
+                mi, X, w = faces.mesh[k], faces.X[k], faces.w[k]
+                nn = faces.normal[k] if side[k] >= 0 else -faces.normal[k]
                 uv, z = v.project(X)
                 inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
                 inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
                 total = float(w.sum())
                 frame_w = float(w[inside].sum())
-                if not facing or not inside.any():
-                    out[m.id][fi][v.id] = FaceView(0.0, cos, 0.0, frame_w / total if total else 0.0, facing)
+                in_frame = frame_w / total if total else 0.0
+                if not inside.any():
+                    out[ids[k]][faces.face[k]][v.id] = FaceView(0.0, float(cos[k]), 0.0, in_frame, True)
                     continue
                 # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
                 lo, hi = uv[inside].min(axis=0), uv[inside].max(axis=0)
@@ -306,11 +367,10 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
                 if near.any():
                     blocked[inside] = ray_hits(C, X[inside], tris[near])
                 seen = inside & ~blocked
-                d = X - C
-                J = jac * np.abs(d @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
+                J = jac * np.abs((X - C) @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
                 area = float((w * J)[seen].sum())
                 hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
-                out[m.id][fi][v.id] = FaceView(area, cos, hidden, frame_w / total if total else 0.0, True)
+                out[ids[k]][faces.face[k]][v.id] = FaceView(area, float(cos[k]), hidden, in_frame, True)
     return out
 
 
@@ -334,7 +394,8 @@ def _buried(X: np.ndarray, slabs) -> np.ndarray:
 
 def _image_boxes(view: View, tris: np.ndarray) -> np.ndarray:
     """Per triangle: image bounding box (umin, vmin, umax, vmax) and nearest depth; a triangle
-    reaching behind the camera gets an unbounded box (it may hide anything)."""
+    reaching behind the camera gets an unbounded box (it may hide anything), one wholly behind it an
+    empty box (it hides nothing)."""
     if len(tris) == 0:
         return np.zeros((0, 5))
     uv, z = view.project(tris.reshape(-1, 3))
@@ -345,6 +406,12 @@ def _image_boxes(view: View, tris: np.ndarray) -> np.ndarray:
     box[behind, :2] = -np.inf
     box[behind, 2:4] = np.inf
     box[behind, 4] = -np.inf
+    # wholly behind the camera (z <= 0 at every corner, so everywhere): no segment from the camera to a
+    # point in front of it (z > 0 but at its start) meets it: an empty box, it hides nothing
+    away = np.all(z <= 0, axis=1)
+    box[away, :2] = np.inf
+    box[away, 2:4] = -np.inf
+    box[away, 4] = np.inf
     return box
 
 

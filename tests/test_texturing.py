@@ -376,3 +376,204 @@ def test_the_part_of_a_face_inside_another_box_is_not_hidden_but_left_out():
     # the frieze are left out, and the wall's front is still seen and textured
     j0 = wall.face_names.index("j0")
     assert a.photos["wall"][j0] == "below"
+
+
+# --------------------------------------------------------------------------- the visibility stage's culling
+
+
+def _reference_image_boxes(view, tris):
+    """The image boxes as before the culling (issue 15): every triangle reaching behind the camera unbounded."""
+    uv, z = view.project(tris.reshape(-1, 3))
+    uv, z = uv.reshape(-1, 3, 2), z.reshape(-1, 3)
+    box = np.concatenate([uv.min(axis=1), uv.max(axis=1), z.min(axis=1)[:, None]], axis=1)
+    behind = np.any(z <= 1e-9, axis=1) | ~np.all(np.isfinite(box[:, :4]), axis=1)
+    box[behind, :2], box[behind, 2:4], box[behind, 4] = -np.inf, np.inf, -np.inf
+    return box
+
+
+def _reference_ray_hits(O, targets, tri, t_max=1.0 - 1e-4, t_min=1e-6):
+    """Möller-Trumbore, every segment against every triangle at once (the kernel before issue 15)."""
+    d = targets - O
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    s0 = O - tri[:, 0]
+    q = np.cross(s0, e1)
+    pvec = np.cross(d[:, None, :], e2[None, :, :])
+    det = np.einsum("ptk,tk->pt", pvec, e1)
+    ok = np.abs(det) > 1e-14
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(ok, 1.0 / det, 0.0)
+        u = np.einsum("ptk,tk->pt", pvec, s0) * inv
+        v = np.einsum("pk,tk->pt", d, q) * inv
+        tt = np.einsum("tk,tk->t", e2, q)[None, :] * inv
+    return (ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > t_min) & (tt < t_max)).any(axis=1)
+
+
+def _reference_face_views(meshes, views, samples=16):
+    """``face_views`` as it was before issue 15 (every view x every face, rays against every triangle
+    reaching behind the camera): the reference the culled one must agree with exactly."""
+    from trapeze.core import visibility as vis  # late import: the private sampling helpers, shared with the reference
+
+    out = {m.id: [dict() for _ in m.faces] for m in meshes}
+    for g in sorted({m.group for m in meshes}):
+        gm = [m for m in meshes if m.group == g]
+        tris, owner = tx.mesh_triangles(gm)
+        face_list = []
+        solids = [(mi, vis._solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
+        solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
+        for mi, m in enumerate(gm):
+            for fi in range(len(m.faces)):
+                P = m.face_points(fi)
+                X, w = tx.quad_samples(P, samples) if len(P) == 4 else vis._poly_samples(P, samples)
+                if not m.two_sided:
+                    lo, hi = X.min(axis=0), X.max(axis=0)
+                    near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
+                    w = np.where(vis._buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
+                face_list.append((mi, fi, X, w, m.normal(fi), P.mean(axis=0), P[0]))
+        for v in (v for v in views if v.group == g):
+            C, K, (W, H) = v.center, np.asarray(v.K, float), v.size
+            jac = abs(K[0, 0] * K[1, 1])
+            tri_box = _reference_image_boxes(v, tris)
+            for mi, fi, X, w, n, centre, P0 in face_list:
+                m = gm[mi]
+                side = float(n @ (C - P0))
+                facing = side > 0 or (m.two_sided and side != 0)
+                nn = n if side >= 0 else -n
+                dist = np.linalg.norm(C - centre)
+                cos = float(abs(n @ (C - centre)) / dist) if dist > 0 else 0.0
+                facing_out = False
+                if facing:
+                    cuv, cz = v.project(m.face_points(fi))
+                    facing_out = bool(np.all(cz > 1e-9) and (np.all(cuv[:, 0] < 0) or np.all(cuv[:, 0] > W)
+                                                              or np.all(cuv[:, 1] < 0) or np.all(cuv[:, 1] > H)))
+                if not facing or facing_out:
+                    out[m.id][fi][v.id] = tx.FaceView(0.0, cos, 0.0, 0.0, facing)
+                    continue
+                uv, z = v.project(X)
+                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
+                inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
+                total, frame_w = float(w.sum()), float(w[inside].sum())
+                if not inside.any():
+                    out[m.id][fi][v.id] = tx.FaceView(0.0, cos, 0.0, frame_w / total if total else 0.0, facing)
+                    continue
+                lo, hi = uv[inside].min(axis=0), uv[inside].max(axis=0)
+                near = (owner != mi) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
+                near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[inside].max())
+                blocked = np.zeros(len(X), bool)
+                if near.any():
+                    blocked[inside] = _reference_ray_hits(C, X[inside], tris[near])
+                seen = inside & ~blocked
+                J = jac * np.abs((X - C) @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
+                area = float((w * J)[seen].sum())
+                hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
+                out[m.id][fi][v.id] = tx.FaceView(area, cos, hidden, frame_w / total if total else 0.0, True)
+    return out
+
+
+def _reference_choice(meshes, views, fv, min_area_px=4.0, max_hidden=0.5, min_cos=0.05):
+    """``assign_faces``' rule on the reference scores, written out: per face the usable photo of highest score."""
+    usable = {v.id for v in views if v.usable}
+    out = {}
+    for m in meshes:
+        out[m.id] = []
+        for per_view in fv[m.id]:
+            ok = {vid: s.score for vid, s in per_view.items() if vid in usable and s.area_px >= min_area_px
+                  and s.hidden <= max_hidden and s.cos >= min_cos}
+            out[m.id].append(max(ok, key=ok.get) if ok and max(ok.values()) > 0 else None)
+    return out
+
+
+def _street(seed, n_photos, n_boxes, per_photo=2):
+    sc = syn.street_scene(seed, n_photos=n_photos, n_boxes=n_boxes, per_photo=per_photo)
+    body = sc.bodies[0]
+    meshes = [tx.box_mesh(s.id, dict(zip(LABELS, s.points))) for s in sc.shapes]
+    return meshes, [tx.View(p.id, body.K, p.R, p.t, body.size, usable=(j % 7 != 3)) for j, p in enumerate(sc.photos)]
+
+
+def _town(seed):
+    """Boxes on a 4 x 4 grid of plots with windows on their walls, free-standing panels, and photos taken
+    from the streets between them, wide-angle and looking every way: most of the town is behind or
+    beside each camera, boxes cross the camera's plane, walls hide walls. Two groups (a second, smaller
+    town in its own frame), one photo unusable."""
+    rng = np.random.default_rng(seed)
+    meshes, views = [], []
+    for group, plots in ((0, 4), (1, 2)):
+        for i in range(plots):
+            for j in range(plots):
+                lengths = rng.uniform([1.5, 1.5, 1.5], [3.0, 3.0, 5.0])
+                yaw = rng.uniform(-0.2, 0.2)
+                R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+                origin = np.array([6.0 * i, 6.0 * j, 0.0])
+                b = tx.box_mesh(f"g{group}b{i}{j}", box_corners(lengths, origin=origin, R=R), group=group)
+                meshes.append(b)
+                # a window on the box's j0 wall (in its plane: not hidden by it) and a panel in the street
+                a_, c_ = R @ np.array([lengths[0], 0, 0]), np.array([0, 0, lengths[2]])
+                win = origin + 0.3 * a_ + 0.3 * c_, origin + 0.6 * a_ + 0.3 * c_, origin + 0.3 * a_ + 0.6 * c_, origin + 0.6 * a_ + 0.6 * c_
+                meshes.append(tx.trapezium_mesh(f"g{group}w{i}{j}", dict(zip(TRAPEZIUM_LABELS, win)), group=group))
+                if (i + j) % 2 == 0:
+                    p0 = origin + np.array([-1.2, -1.2, 0.0])
+                    panel = p0, p0 + [1.0, 0.3, 0.0], p0 + [0.0, 0.0, 1.8], p0 + [1.0, 0.3, 1.8]
+                    meshes.append(tx.trapezium_mesh(f"g{group}p{i}{j}", dict(zip(TRAPEZIUM_LABELS, panel)), group=group))
+        for k in range(12 if group == 0 else 4):
+            C = np.array([rng.uniform(-2, 6.0 * plots), rng.uniform(-2, 6.0 * plots), rng.uniform(1.2, 8.0)])
+            C[rng.integers(2)] = 6.0 * rng.integers(plots) - 1.0  # on a street, not inside a box
+            az, el = rng.uniform(0, 2 * np.pi), rng.uniform(-0.5, 0.3)
+            target = C + [np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)]
+            views.append(view(f"g{group}v{k}", C, target, f=rng.uniform(300, 900), group=group,
+                              usable=(group, k) != (0, 5)))
+    return meshes, views
+
+
+def _occlusion_cases():
+    wall = tx.box_mesh("wall", box_corners((3.0, 0.5, 2.0)))
+    pillar = tx.box_mesh("pillar", box_corners((0.4, 0.4, 2.5), origin=(1.3, -1.5, 0.0)))
+    window = tx.trapezium_mesh("window", dict(zip(TRAPEZIUM_LABELS, np.array(
+        [[1, 0, 0.5], [2, 0, 0.5], [1, 0, 1.5], [2, 0, 1.5]], float))))
+    frieze = tx.box_mesh("frieze", box_corners((2.0, 0.6, 0.4), origin=(0.5, -0.2, 2.2)))  # half inside the wall
+    views = [view("near", (1.5, -4.0, 1.0), (1.5, 0.0, 1.0)), view("aside", (-6.0, -3.0, 1.0), (1.5, 0.0, 1.0)),
+             view("below", (1.5, -2.5, 1.2), (1.5, 0.0, 2.4)), view("inside", (1.45, -1.3, 1.0), (1.5, 5.0, 1.0)),
+             view("back", (1.5, 6.0, 2.5), (1.5, 0.0, 1.0)), view("wide", (1.5, -1.0, 1.5), (-3.0, -1.0, 1.0), f=200.0)]
+    return [wall, pillar, window, frieze], views
+
+
+def _alley():
+    """A photo taken beside a long block (x from -3 to -0.5, y from -2 to 4) that reaches behind the
+    camera: the block's sides cross the camera's plane, and they alone hide the far wall's left part
+    (a ray to x < -6 on the wall enters and leaves the block through its sides)."""
+    block = tx.box_mesh("block", box_corners((2.5, 6.0, 3.0), origin=(-3.0, -2.0, 0.0)))
+    far = tx.box_mesh("far", box_corners((13.0, 1.0, 3.0), origin=(-10.0, 8.0, 0.0)))
+    views = [view("alley", (0.0, 0.0, 1.0), (-3.0, 8.0, 1.2), f=300.0),
+             view("street", (2.0, -1.0, 1.5), (-2.0, 8.0, 1.5), f=300.0),
+             view("above", (-4.0, 1.0, 9.0), (-4.0, 8.0, 1.0), f=400.0)]
+    return [block, far], views
+
+
+@pytest.mark.parametrize("scene", ["street-0", "street-1-x3", "town-0", "town-1", "occlusion", "alley"])
+def test_culled_visibility_agrees_with_the_reference(scene):
+    """The culling (faces out of view skipped before any ray, triangles behind the camera hiding nothing)
+    changes no score and no photo choice: compared with the old every-face-every-triangle algorithm."""
+    if scene.startswith("street"):
+        _, seed, *x = scene.split("-")
+        meshes, views = _street(int(seed), 24, 12, per_photo=3 if x else 2)
+    elif scene.startswith("town"):
+        meshes, views = _town(int(scene.split("-")[1]))
+    elif scene == "alley":
+        meshes, views = _alley()
+    else:
+        meshes, views = _occlusion_cases()
+    ref = _reference_face_views(meshes, views)
+    a = tx.assign_faces(meshes, views)
+    for m in meshes:
+        for fi in range(len(m.faces)):
+            assert a.scores[m.id][fi].keys() == ref[m.id][fi].keys()
+            for vid, r in ref[m.id][fi].items():
+                s = a.scores[m.id][fi][vid]
+                assert (s.facing, s.in_frame, s.hidden) == (r.facing, r.in_frame, r.hidden), (m.id, fi, vid)
+                assert s.area_px == pytest.approx(r.area_px, rel=1e-12, abs=1e-9)
+                assert s.cos == pytest.approx(r.cos, rel=1e-12, abs=1e-15)
+    assert a.photos == _reference_choice(meshes, views, ref)
+    # the scenes exercise what the culling must not change: photos that see faces partly hidden,
+    # faces textured, and faces left neutral
+    pairs = [s for m in meshes for per in ref[m.id] for s in per.values()]
+    assert sum(0 < s.hidden < 1 for s in pairs) >= 2
+    chosen = [p for faces in a.photos.values() for p in faces]
+    assert sum(p is not None for p in chosen) >= 5 and None in chosen
