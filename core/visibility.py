@@ -134,6 +134,14 @@ def mesh_triangles(meshes) -> tuple[np.ndarray, np.ndarray]:
     return np.array(tris, float), np.array(owner, int)
 
 
+def _cross(a, b):
+    """``np.cross(a, b)`` over the last axis (length 3), broadcast: the same products and differences,
+    without np.cross's axis bookkeeping, which costs more than the arithmetic on the small arrays here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _ray_triangle_chunks(origin, directions, tri):
     """Möller-Trumbore for rays ``origin + s d`` against triangles, in chunks of rays.
 
@@ -144,11 +152,11 @@ def _ray_triangle_chunks(origin, directions, tri):
     e1 = tri[:, 1] - tri[:, 0]  # T x 3
     e2 = tri[:, 2] - tri[:, 0]
     s0 = origin - tri[:, 0]  # T x 3
-    q = np.cross(s0, e1)  # T x 3 (independent of the ray)
+    q = _cross(s0, e1)  # T x 3 (independent of the ray)
     step = max(1, 200_000 // len(tri))
     for lo in range(0, len(directions), step):
         d = directions[lo:lo + step]  # p x 3
-        pvec = np.cross(d[:, None, :], e2[None, :, :])  # p x T x 3
+        pvec = _cross(d[:, None, :], e2[None, :, :])  # p x T x 3
         det = np.einsum("ptk,tk->pt", pvec, e1)
         ok = np.abs(det) > 1e-14
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -159,21 +167,68 @@ def _ray_triangle_chunks(origin, directions, tri):
         yield lo, d, ok & (u >= 0) & (v >= 0) & (u + v <= 1), tt
 
 
-def ray_hits(origin, targets, triangles, t_max=1.0 - 1e-4, t_min=1e-6) -> np.ndarray:
-    """For segments ``origin + s (target - origin)``: does any triangle cross them at
-    ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, vectorised over P x T.
+def _dot(a, b):
+    """Row-wise dot products of two (N, 3) arrays."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
-    ``t_max`` just under 1 lets a point on a face not be hidden by the face
-    itself or by a coplanar shape lying on it (a window on a wall).
+
+#: A segment from a camera to a point meets a triangle at parameter s from 0 (the camera) to 1 (the
+#: point) when ``RAY_T_MIN < s < RAY_T_MAX``: just under 1, so that a point is hidden neither by its own
+#: face nor by a coplanar shape lying on it (a window on a wall).
+RAY_T_MIN, RAY_T_MAX = 1e-6, 1.0 - 1e-4
+
+#: (segment, triangle) pairs tested at once by :func:`segment_pair_hits` (bounds its temporary arrays)
+PAIR_CHUNK = 200_000
+
+
+def segment_pair_hits(origin, targets, triangles, pair_target, pair_tri, t_max=RAY_T_MAX,
+                      t_min=RAY_T_MIN) -> np.ndarray:
+    """For listed pairs (segment ``origin + s (targets[i] - origin)``, triangle ``triangles[j]``):
+    does the triangle cross the segment at ``t_min < s < t_max``? (pairs,) bool. Möller-Trumbore
+    on the pairs themselves, so a caller tests each target only against the triangles that may hide
+    it (for :func:`face_views`, those whose image box meets the face's) with one call for many faces.
     """
     O = np.asarray(origin, float)
     Tp = np.asarray(targets, float).reshape(-1, 3)
     tri = np.asarray(triangles, float).reshape(-1, 3, 3)
-    hit = np.zeros(len(Tp), bool)
-    if len(Tp) == 0 or len(tri) == 0:
+    pair_target = np.asarray(pair_target, int)
+    pair_tri = np.asarray(pair_tri, int)
+    hit = np.zeros(len(pair_target), bool)
+    if len(hit) == 0:
         return hit
-    for lo, d, good, tt in _ray_triangle_chunks(O, Tp - O, tri):
-        hit[lo:lo + len(d)] = (good & (tt > t_min) & (tt < t_max)).any(axis=1)
+    e1 = tri[:, 1] - tri[:, 0]  # T x 3
+    e2 = tri[:, 2] - tri[:, 0]
+    s0 = O - tri[:, 0]
+    q = _cross(s0, e1)  # T x 3, independent of the segment
+    e2q = _dot(e2, q)
+    for lo in range(0, len(hit), PAIR_CHUNK):
+        r, t = pair_target[lo:lo + PAIR_CHUNK], pair_tri[lo:lo + PAIR_CHUNK]
+        d = Tp[r] - O
+        pvec = _cross(d, e2[t])
+        det = _dot(pvec, e1[t])
+        ok = np.abs(det) > 1e-14
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(ok, 1.0 / det, 0.0)
+            u = _dot(pvec, s0[t]) * inv
+            v = _dot(d, q[t]) * inv
+            tt = e2q[t] * inv
+        hit[lo:lo + len(r)] = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (tt > t_min) & (tt < t_max)
+    return hit
+
+
+def ray_hits(origin, targets, triangles, t_max=RAY_T_MAX, t_min=RAY_T_MIN) -> np.ndarray:
+    """For segments ``origin + s (target - origin)``: does any triangle cross them at
+    ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, every segment against every triangle.
+
+    ``t_max`` just under 1 lets a point on a face not be hidden by the face
+    itself or by a coplanar shape lying on it (a window on a wall).
+    """
+    Tp = np.asarray(targets, float).reshape(-1, 3)
+    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
+    pair_target = np.repeat(np.arange(len(Tp)), len(tri))
+    pair_tri = np.tile(np.arange(len(tri)), len(Tp))
+    hit = np.zeros(len(Tp), bool)
+    hit[pair_target[segment_pair_hits(origin, Tp, tri, pair_target, pair_tri, t_max, t_min)]] = True
     return hit
 
 
@@ -242,9 +297,10 @@ class Assignment:
 
 @dataclass
 class _GroupFaces:
-    """The faces of one group's meshes, sampled once for every view: per face its mesh (index in the
-    group), face index, samples and weights, normal, centre and first corner; and all corners stacked
-    (``corners``, with ``corner_start`` where each face's run begins) for the per-view culling."""
+    """The faces of one group's meshes, sampled once for every view. Per face (F): its mesh (index in
+    the group), face index, sidedness, normal, centre, first corner and sample weight total; the samples
+    of all faces stacked (``X``, ``w``; face f's are ``sample_start[f]:sample_start[f + 1]``) and their
+    corners (``corners``, from ``corner_start[f]``) for the per-view culling."""
 
     mesh: np.ndarray  # (F,) index into the group's meshes
     face: np.ndarray  # (F,) face index within its mesh
@@ -252,17 +308,18 @@ class _GroupFaces:
     normal: np.ndarray  # (F, 3)
     centre: np.ndarray  # (F, 3)
     first: np.ndarray  # (F, 3) the face's first corner (which side of the face a camera is on)
+    total: list  # (F,) the face's summed sample weights (its area, less the buried part)
     corners: np.ndarray  # (sum of corner counts, 3)
     corner_start: np.ndarray  # (F,)
-    X: list  # per face: samples (n x 3)
-    w: list  # per face: the area each sample stands for (0: buried in another box)
+    X: np.ndarray  # (S, 3) samples
+    w: np.ndarray  # (S,) the area each sample stands for (0: buried in another box)
+    sample_start: np.ndarray  # (F + 1,)
 
 
 def _group_faces(gm, samples: int) -> _GroupFaces:
-    mesh, face, X_all, w_all, normal, centre, first, corners, start = [], [], [], [], [], [], [], [], []
+    mesh, face, X_all, w_all, normal, centre, first, corners = [], [], [], [], [], [], [], []
     solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
     solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
-    n_corners = 0
     for mi, m in enumerate(gm):
         for fi in range(len(m.faces)):
             P = m.face_points(fi)
@@ -282,12 +339,18 @@ def _group_faces(gm, samples: int) -> _GroupFaces:
             centre.append(P.mean(axis=0))
             first.append(P[0])
             corners.append(P)
-            start.append(n_corners)
-            n_corners += len(P)
+
+    def starts(arrays):
+        return np.concatenate([[0], np.cumsum([len(a) for a in arrays])]).astype(int)
+
+    def stack(arrays, shape):
+        return np.concatenate(arrays) if arrays else np.zeros(shape)
+
     return _GroupFaces(np.array(mesh, int), np.array(face, int), np.array([gm[k].two_sided for k in mesh], bool),
                        np.array(normal).reshape(-1, 3), np.array(centre).reshape(-1, 3),
-                       np.array(first).reshape(-1, 3), np.vstack(corners) if corners else np.zeros((0, 3)),
-                       np.array(start, int), X_all, w_all)
+                       np.array(first).reshape(-1, 3), [float(w.sum()) for w in w_all],
+                       stack(corners, (0, 3)), starts(corners)[:-1], stack(X_all, (0, 3)), stack(w_all, (0,)),
+                       starts(X_all))
 
 
 def _frame_candidates(v: View, faces: _GroupFaces):
@@ -300,31 +363,32 @@ def _frame_candidates(v: View, faces: _GroupFaces):
     C = v.center
     K = np.asarray(v.K, float)
     W, H = v.size
-    side = np.einsum("fk,fk->f", faces.normal, C - faces.first)
+    side = _dot(faces.normal, C - faces.first)
     facing = (side > 0) | (faces.two_sided & (side != 0))
     to_c = C - faces.centre
     dist = np.linalg.norm(to_c, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        cos = np.where(dist > 0, np.abs(np.einsum("fk,fk->f", faces.normal, to_c)) / dist, 0.0)
+        cos = np.where(dist > 0, np.abs(_dot(faces.normal, to_c)) / dist, 0.0)
     h = v.camera_points(faces.corners) @ K.T  # (u z, v z, z) per corner
     # a margin of a billionth of the corner's size keeps a corner exactly on a plane a candidate
     tol = 1e-9 * np.abs(h).max(axis=1)
     z, hu, hv = h[:, 2], h[:, 0], h[:, 1]
-    out_of = [z <= 0, hu < -tol, hu - W * z > tol, hv < -tol, hv - H * z > tol]
     outside = np.zeros(len(faces.mesh), bool)
     if len(z):
-        for o in out_of:
-            outside |= np.logical_and.reduceat(o, faces.corner_start)
+        for out_of in (z <= 0, hu < -tol, hu - W * z > tol, hv < -tol, hv - H * z > tol):
+            outside |= np.logical_and.reduceat(out_of, faces.corner_start)
     return facing, side, cos, facing & ~outside
 
 
 def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
     """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group.
 
-    Each face is sampled once; per view, the faces it cannot see (turned away, behind the camera or
-    beyond the frame) are told apart for all faces at once (:func:`_frame_candidates`), and only the
-    rest cast rays, against the triangles in front of the camera whose image box meets theirs: the
-    work grows with the faces each photo shows, not photos x faces x triangles.
+    Each face is sampled once. Per view, the faces it cannot see (turned away, behind the camera or
+    beyond the frame) are told apart for all faces at once (:func:`_frame_candidates`); the samples of
+    the rest are projected together, each is tested only against the triangles in front of the camera
+    whose image box meets its face's and which are nearer than it, and all those (sample, triangle)
+    pairs of the view go through one ray test (:func:`segment_pair_hits`). The work grows with the
+    faces each photo shows, not with photos x faces x triangles.
     """
     out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
     groups = sorted({m.group for m in meshes})
@@ -332,46 +396,88 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
         gm = [m for m in meshes if m.group == g]
         tris, owner = mesh_triangles(gm)
         faces = _group_faces(gm, samples)
-        ids = [gm[mi].id for mi in faces.mesh]
+        slots = [out[gm[mi].id][fi] for mi, fi in zip(faces.mesh, faces.face)]  # per face: {view id: FaceView}
         for v in views:
-            if v.group != g:
-                continue
-            facing, side, cos, candidate = _frame_candidates(v, faces)
-            for k in np.flatnonzero(~candidate):
-                out[ids[k]][faces.face[k]][v.id] = FaceView(0.0, float(cos[k]), 0.0, 0.0, bool(facing[k]))
-            cand = np.flatnonzero(candidate)
-            if len(cand) == 0:
-                continue
-            C = v.center
-            K = np.asarray(v.K, float)
-            W, H = v.size
-            jac = abs(K[0, 0] * K[1, 1])
-            tri_box = _image_boxes(v, tris)
-            for k in cand:
-                mi, X, w = faces.mesh[k], faces.X[k], faces.w[k]
-                nn = faces.normal[k] if side[k] >= 0 else -faces.normal[k]
-                uv, z = v.project(X)
-                inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
-                inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
-                total = float(w.sum())
-                frame_w = float(w[inside].sum())
-                in_frame = frame_w / total if total else 0.0
-                if not inside.any():
-                    out[ids[k]][faces.face[k]][v.id] = FaceView(0.0, float(cos[k]), 0.0, in_frame, True)
-                    continue
-                # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
-                lo, hi = uv[inside].min(axis=0), uv[inside].max(axis=0)
-                near = (owner != mi) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
-                near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[inside].max())
-                blocked = np.zeros(len(X), bool)
-                if near.any():
-                    blocked[inside] = ray_hits(C, X[inside], tris[near])
-                seen = inside & ~blocked
-                J = jac * np.abs((X - C) @ nn) / np.where(z > 1e-9, z, np.inf) ** 3
-                area = float((w * J)[seen].sum())
-                hidden = float(w[inside & blocked].sum() / frame_w) if frame_w > 0 else 0.0
-                out[ids[k]][faces.face[k]][v.id] = FaceView(area, float(cos[k]), hidden, in_frame, True)
+            if v.group == g:
+                _score_view(v, faces, slots, tris, owner)
     return out
+
+
+def _score_view(v: View, faces: _GroupFaces, slots, tris, owner) -> None:
+    """Fill ``slots[f][v.id]`` with how view ``v`` sees every face f of a group (see :func:`face_views`)."""
+    facing, side, cos, candidate = _frame_candidates(v, faces)
+    rest = np.flatnonzero(~candidate)
+    for k, c, f in zip(rest.tolist(), cos[rest].tolist(), facing[rest].tolist()):
+        slots[k][v.id] = FaceView(0.0, c, 0.0, 0.0, f)
+    cand = np.flatnonzero(candidate)
+    if len(cand) == 0:
+        return
+    C = v.center
+    K = np.asarray(v.K, float)
+    W, H = v.size
+    # the candidates' samples, stacked: face cand[i]'s are at bounds[i]:bounds[i + 1]
+    lo_s, hi_s = faces.sample_start[cand], faces.sample_start[cand + 1]
+    idx = np.concatenate([np.arange(a, b) for a, b in zip(lo_s.tolist(), hi_s.tolist())])
+    bounds = np.concatenate([[0], np.cumsum(hi_s - lo_s)]).tolist()
+    X, w = faces.X[idx], faces.w[idx]
+    uv, z = v.project(X)
+    inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
+    inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
+    # the least depth at which a segment to a sample can meet a triangle, halved for rounding
+    z_near = 0.5 * RAY_T_MIN * float(z[inside].min()) if inside.any() else 1.0
+    tri_box = _image_boxes(v, tris, z_near)
+    # the boxes padded by a millionth of a pixel and a billionth of the depth, so that a sample a
+    # rounding error off a box still goes to the ray test, which decides
+    box = tri_box.copy()
+    pad = 1e-6 + 1e-9 * np.abs(np.where(np.isfinite(box), box, 0.0))
+    box[:, :2] -= pad[:, :2]
+    box[:, 2:4] += pad[:, 2:4]
+    box[:, 4] -= pad[:, 4]
+    seen_faces, frame_ws, pair_target, pair_tri = [], [], [], []
+    for i, k in enumerate(cand.tolist()):
+        sl = slice(bounds[i], bounds[i + 1])
+        ins = inside[sl]
+        frame_w = float(w[sl][ins].sum())
+        if not ins.any():
+            total = faces.total[k]
+            slots[k][v.id] = FaceView(0.0, float(cos[k]), 0.0, frame_w / total if total else 0.0, True)
+            continue
+        seen_faces.append(i)
+        frame_ws.append(frame_w)
+        # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
+        uv_in = uv[sl][ins]
+        lo, hi = uv_in.min(axis=0), uv_in.max(axis=0)
+        near = (owner != faces.mesh[k]) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
+        near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[sl][ins].max())
+        t = np.flatnonzero(near)
+        if len(t):
+            # a triangle in front of the camera can hide a sample only if its image box holds the
+            # sample's pixel (the segment from the camera projects to that one pixel) and it reaches
+            # nearer than the sample: only those pairs go to the ray test
+            r = np.flatnonzero(ins)
+            ur, vr, zr, b = uv[sl][r, 0][:, None], uv[sl][r, 1][:, None], z[sl][r][:, None], box[t][None]
+            may = (ur >= b[..., 0]) & (ur <= b[..., 2]) & (vr >= b[..., 1]) & (vr <= b[..., 3]) & (zr > b[..., 4])
+            pr, pt = np.nonzero(may)
+            pair_target.append(bounds[i] + r[pr])
+            pair_tri.append(t[pt])
+    blocked = np.zeros(len(X), bool)
+    if pair_target:
+        pt, ptri = np.concatenate(pair_target), np.concatenate(pair_tri)
+        blocked[pt[segment_pair_hits(C, X, tris, pt, ptri)]] = True
+    jac = abs(K[0, 0] * K[1, 1])
+    depth3 = np.where(z > 1e-9, z, np.inf) ** 3
+    d = X - C
+    for i, frame_w in zip(seen_faces, frame_ws):
+        k = int(cand[i])
+        sl = slice(bounds[i], bounds[i + 1])
+        nn = faces.normal[k] if side[k] >= 0 else -faces.normal[k]
+        ins, blk, wf = inside[sl], blocked[sl], w[sl]
+        seen = ins & ~blk
+        J = jac * np.abs(d[sl] @ nn) / depth3[sl]
+        area = float((wf * J)[seen].sum())
+        hidden = float(wf[ins & blk].sum() / frame_w) if frame_w > 0 else 0.0
+        total = faces.total[k]
+        slots[k][v.id] = FaceView(area, float(cos[k]), hidden, frame_w / total if total else 0.0, True)
 
 
 def _solid_slabs(m: Mesh):
@@ -392,26 +498,36 @@ def _buried(X: np.ndarray, slabs) -> np.ndarray:
     return out
 
 
-def _image_boxes(view: View, tris: np.ndarray) -> np.ndarray:
-    """Per triangle: image bounding box (umin, vmin, umax, vmax) and nearest depth; a triangle
-    reaching behind the camera gets an unbounded box (it may hide anything), one wholly behind it an
-    empty box (it hides nothing)."""
+def _image_boxes(view: View, tris: np.ndarray, z_near: float) -> np.ndarray:
+    """Per triangle: the image bounding box (umin, vmin, umax, vmax) and nearest depth of its part at
+    depth ``z_near`` or more (the triangle clipped by that plane: its corners there and the points
+    where its edges cross it). A segment from the camera to a point X in front of it meets the triangle,
+    if at all, at a point of depth above ``z_near`` (when ``z_near`` is below the segment's least
+    parameter times X's depth), which projects to X's own pixel: only a triangle whose box holds that
+    pixel can hide X. A triangle reaching behind the camera gets the box of its part in front (large
+    but bounded: a wall beside the camera covers one side of the image); one wholly nearer than
+    ``z_near`` an empty box (it hides nothing)."""
     if len(tris) == 0:
         return np.zeros((0, 5))
-    uv, z = view.project(tris.reshape(-1, 3))
-    uv = uv.reshape(-1, 3, 2)
-    z = z.reshape(-1, 3)
-    box = np.concatenate([uv.min(axis=1), uv.max(axis=1), z.min(axis=1)[:, None]], axis=1)
-    behind = np.any(z <= 1e-9, axis=1) | ~np.all(np.isfinite(box[:, :4]), axis=1)
-    box[behind, :2] = -np.inf
-    box[behind, 2:4] = np.inf
-    box[behind, 4] = -np.inf
-    # wholly behind the camera (z <= 0 at every corner, so everywhere): no segment from the camera to a
-    # point in front of it (z > 0 but at its start) meets it: an empty box, it hides nothing
-    away = np.all(z <= 0, axis=1)
-    box[away, :2] = np.inf
-    box[away, 2:4] = -np.inf
-    box[away, 4] = np.inf
+    x = view.camera_points(tris.reshape(-1, 3)).reshape(-1, 3, 3)
+    z = x[..., 2]
+    A, B = x, np.roll(x, -1, axis=1)  # the edges (0 1), (1 2), (2 0)
+    zA, zB = A[..., 2], B[..., 2]
+    crosses = (zA - z_near) * (zB - z_near) < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(crosses, (z_near - zA) / (zB - zA), np.nan)
+    pts = np.concatenate([np.where((z >= z_near)[..., None], x, np.nan), A + f[..., None] * (B - A)], axis=1)
+    pts[:, 3:, 2] = np.where(crosses, z_near, np.nan)  # on the plane exactly
+    K = np.asarray(view.K, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = pts @ K.T
+        uv = h[..., :2] / h[..., 2:3]
+    box = np.full((len(x), 5), np.nan)
+    keep = np.any(np.isfinite(uv[..., 0]), axis=1)
+    box[keep, :2] = np.nanmin(uv[keep], axis=1)
+    box[keep, 2:4] = np.nanmax(uv[keep], axis=1)
+    box[keep, 4] = np.nanmin(pts[keep, :, 2], axis=1)
+    box[~keep, :2], box[~keep, 2:4], box[~keep, 4] = np.inf, -np.inf, np.inf
     return box
 
 
