@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .conventions import PIXEL_CENTRE
-from .meshes import Mesh
+from .meshes import Mesh, polygon_normal
 
 
 #: How hard a photo that sees a face partly through another shape is marked down:
@@ -109,14 +109,20 @@ def views_from_result(result, project, usable=None) -> list[View]:
 def quad_samples(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Points (n*n x 3) at the cell centres of a bilinear n x n grid on quad P (4 x 3, cyclic),
     and the area each stands for (n*n,; they sum to the quad's area for a planar quad)."""
-    P = np.asarray(P, float)
+    X, w = _quads_samples(np.asarray(P, float)[None], n)
+    return X[0], w[0]
+
+
+def _quads_samples(P: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`quad_samples` of many quads P (Q x 4 x 3) at once: (Q x n*n x 3, Q x n*n)."""
     g = (np.arange(n) + 0.5) / n
     u, v = np.meshgrid(g, g, indexing="ij")
-    u, v = u.ravel()[:, None], v.ravel()[:, None]
-    X = (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3]
-    du = (1 - v) * (P[1] - P[0]) + v * (P[2] - P[3])
-    dv = (1 - u) * (P[3] - P[0]) + u * (P[2] - P[1])
-    w = np.linalg.norm(np.cross(du, dv), axis=1) / (n * n)
+    u, v = u.ravel()[None, :, None], v.ravel()[None, :, None]
+    P0, P1, P2, P3 = (P[:, None, k] for k in range(4))
+    X = (1 - u) * (1 - v) * P0 + u * (1 - v) * P1 + u * v * P2 + (1 - u) * v * P3
+    du = (1 - v) * (P1 - P0) + v * (P2 - P3)
+    dv = (1 - u) * (P3 - P0) + u * (P2 - P1)
+    w = np.linalg.norm(_cross(du, dv), axis=-1) / (n * n)
     return X, w
 
 
@@ -317,28 +323,42 @@ class _GroupFaces:
 
 
 def _group_faces(gm, samples: int) -> _GroupFaces:
-    mesh, face, X_all, w_all, normal, centre, first, corners = [], [], [], [], [], [], [], []
-    solids = [(mi, _solid_slabs(m)) for mi, m in enumerate(gm) if not m.two_sided]
-    solid_boxes = np.array([sl[2] for _, sl in solids]).reshape(-1, 2, 3)
+    mesh, face, corners = [], [], []
     for mi, m in enumerate(gm):
         for fi in range(len(m.faces)):
-            P = m.face_points(fi)
-            X, w = quad_samples(P, samples) if len(P) == 4 else _poly_samples(P, samples)
-            # Samples inside (or touching) another box of the group are seen from nowhere: they do not
-            # count towards the face, so a cornice resting on a building is textured where it overhangs.
-            # (A flat shape lying on a box's face, a window on a wall, is not buried: it is seen.)
-            if not m.two_sided:
-                lo, hi = X.min(axis=0), X.max(axis=0)
-                near = np.all(solid_boxes[:, 0] <= hi, axis=1) & np.all(solid_boxes[:, 1] >= lo, axis=1)
-                w = np.where(_buried(X, [solids[k][1] for k in np.flatnonzero(near) if solids[k][0] != mi]), 0.0, w)
             mesh.append(mi)
             face.append(fi)
-            X_all.append(X)
-            w_all.append(w)
-            normal.append(m.normal(fi))
-            centre.append(P.mean(axis=0))
-            first.append(P[0])
-            corners.append(P)
+            corners.append(m.face_points(fi))
+    mesh, face = np.array(mesh, int), np.array(face, int)
+    F = len(corners)
+    normal = np.array([polygon_normal(P) for P in corners]).reshape(-1, 3)
+    # samples: the quads (every face of a box or a trapezium) in one batch, other polygons one by one
+    X_all, w_all = [None] * F, [None] * F
+    quads = [f for f in range(F) if len(corners[f]) == 4]
+    if quads:
+        Xq, wq = _quads_samples(np.array([corners[f] for f in quads]), samples)
+        for j, f in enumerate(quads):
+            X_all[f], w_all[f] = Xq[j], wq[j]
+    for f in range(F):
+        if X_all[f] is None:
+            X_all[f], w_all[f] = _poly_samples(corners[f], samples)
+    # Samples inside (or touching) another box of the group are seen from nowhere: they do not count
+    # towards the face, so a cornice resting on a building is textured where it overhangs. (A flat
+    # shape lying on a box's face, a window on a wall, is not buried: it is seen.) Only the boxes
+    # whose bounding box meets the face's are tested.
+    at = np.concatenate([[0], np.cumsum([len(m.faces) for m in gm])]).astype(int)
+    solid = [mi for mi, m in enumerate(gm) if not m.two_sided]
+    slabs = {mi: _solid_slabs(gm[mi], normal[at[mi]:at[mi + 1]]) for mi in solid}
+    if solid:
+        solid_boxes = np.array([slabs[mi][2] for mi in solid])  # B x 2 x 3
+        lo = np.array([X.min(axis=0) for X in X_all])
+        hi = np.array([X.max(axis=0) for X in X_all])
+        meets = np.all(solid_boxes[None, :, 0] <= hi[:, None], axis=2) & np.all(solid_boxes[None, :, 1] >= lo[:, None], axis=2)
+        meets &= np.array(solid)[None, :] != mesh[:, None]  # not its own box
+        meets &= ~np.array([gm[mi].two_sided for mi in mesh])[:, None]
+        for f in np.flatnonzero(meets.any(axis=1)):
+            buried = _buried(X_all[f], [slabs[solid[b]] for b in np.flatnonzero(meets[f])])
+            w_all[f] = np.where(buried, 0.0, w_all[f])
 
     def starts(arrays):
         return np.concatenate([[0], np.cumsum([len(a) for a in arrays])]).astype(int)
@@ -346,20 +366,22 @@ def _group_faces(gm, samples: int) -> _GroupFaces:
     def stack(arrays, shape):
         return np.concatenate(arrays) if arrays else np.zeros(shape)
 
-    return _GroupFaces(np.array(mesh, int), np.array(face, int), np.array([gm[k].two_sided for k in mesh], bool),
-                       np.array(normal).reshape(-1, 3), np.array(centre).reshape(-1, 3),
-                       np.array(first).reshape(-1, 3), [float(w.sum()) for w in w_all],
+    return _GroupFaces(mesh, face, np.array([gm[k].two_sided for k in mesh], bool), normal,
+                       np.array([P.mean(axis=0) for P in corners]).reshape(-1, 3),
+                       np.array([P[0] for P in corners]).reshape(-1, 3), [float(w.sum()) for w in w_all],
                        stack(corners, (0, 3)), starts(corners)[:-1], stack(X_all, (0, 3)), stack(w_all, (0,)),
                        starts(X_all))
 
 
 def _frame_candidates(v: View, faces: _GroupFaces):
-    """Which faces view ``v`` may see any sample of, for all faces at once: ``(facing, side, cos,
-    candidate)`` (F,) each. A face is no candidate when it is turned away, or when its corners (so all
-    its samples, which are convex combinations of them) are all behind the camera or all beyond one
-    side of the frame: the half-spaces ``u < 0``, ``u > W``, ``v < 0``, ``v > H`` in front of the camera
-    are linear in camera coordinates (``u < 0`` is ``(K x)_0 < 0``), so the test holds for a face that
-    reaches behind the camera too. What remains is the few faces near the photo's field of view."""
+    """How view ``v`` stands to every face at once: ``(facing, side, cos, outside)`` (F,) each.
+    ``outside``: the face's corners (so all its samples, which are convex combinations of them, and
+    its triangles) are all behind the camera or all beyond one side of the frame: the half-spaces
+    ``u < 0``, ``u > W``, ``v < 0``, ``v > H`` in front of the camera are linear in camera coordinates
+    (``u < 0`` is ``(K x)_0 < 0``), so the test holds for a face that reaches behind the camera too.
+    Such a face is seen nowhere in the photo, and hides nothing there: the segment from the camera to
+    a point in the frame stays inside the frame's pyramid. A face not turned away and not outside is
+    a candidate: the few near the photo's field of view."""
     C = v.center
     K = np.asarray(v.K, float)
     W, H = v.size
@@ -370,25 +392,26 @@ def _frame_candidates(v: View, faces: _GroupFaces):
     with np.errstate(divide="ignore", invalid="ignore"):
         cos = np.where(dist > 0, np.abs(_dot(faces.normal, to_c)) / dist, 0.0)
     h = v.camera_points(faces.corners) @ K.T  # (u z, v z, z) per corner
-    # a margin of a billionth of the corner's size keeps a corner exactly on a plane a candidate
+    # a margin of a billionth of the corner's size keeps a corner exactly on a plane inside
     tol = 1e-9 * np.abs(h).max(axis=1)
     z, hu, hv = h[:, 2], h[:, 0], h[:, 1]
     outside = np.zeros(len(faces.mesh), bool)
     if len(z):
         for out_of in (z <= 0, hu < -tol, hu - W * z > tol, hv < -tol, hv - H * z > tol):
             outside |= np.logical_and.reduceat(out_of, faces.corner_start)
-    return facing, side, cos, facing & ~outside
+    return facing, side, cos, outside
 
 
 def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
     """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group.
 
     Each face is sampled once. Per view, the faces it cannot see (turned away, behind the camera or
-    beyond the frame) are told apart for all faces at once (:func:`_frame_candidates`); the samples of
-    the rest are projected together, each is tested only against the triangles in front of the camera
-    whose image box meets its face's and which are nearer than it, and all those (sample, triangle)
-    pairs of the view go through one ray test (:func:`segment_pair_hits`). The work grows with the
-    faces each photo shows, not with photos x faces x triangles.
+    beyond the frame) are told apart for all faces at once (:func:`_frame_candidates`), and the
+    triangles of faces outside the frame are dropped as occluders; the samples of the rest are
+    projected together, each is tested only against the triangles whose image box holds its pixel and
+    which reach nearer than it, and all those (sample, triangle) pairs of the view go through one ray
+    test (:func:`segment_pair_hits`). The work grows with what each photo shows, not with
+    photos x faces x triangles (a few vector operations over all faces per photo remain).
     """
     out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
     groups = sorted({m.group for m in meshes})
@@ -396,16 +419,20 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
         gm = [m for m in meshes if m.group == g]
         tris, owner = mesh_triangles(gm)
         faces = _group_faces(gm, samples)
+        # the face of each triangle (mesh_triangles fans every face, in order)
+        tri_face = np.repeat(np.arange(len(faces.mesh)), [max(len(gm[mi].faces[fi]) - 2, 0)
+                                                          for mi, fi in zip(faces.mesh, faces.face)])
         slots = [out[gm[mi].id][fi] for mi, fi in zip(faces.mesh, faces.face)]  # per face: {view id: FaceView}
         for v in views:
             if v.group == g:
-                _score_view(v, faces, slots, tris, owner)
+                _score_view(v, faces, slots, tris, owner, tri_face)
     return out
 
 
-def _score_view(v: View, faces: _GroupFaces, slots, tris, owner) -> None:
+def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face) -> None:
     """Fill ``slots[f][v.id]`` with how view ``v`` sees every face f of a group (see :func:`face_views`)."""
-    facing, side, cos, candidate = _frame_candidates(v, faces)
+    facing, side, cos, outside = _frame_candidates(v, faces)
+    candidate = facing & ~outside
     rest = np.flatnonzero(~candidate)
     for k, c, f in zip(rest.tolist(), cos[rest].tolist(), facing[rest].tolist()):
         slots[k][v.id] = FaceView(0.0, c, 0.0, 0.0, f)
@@ -418,48 +445,52 @@ def _score_view(v: View, faces: _GroupFaces, slots, tris, owner) -> None:
     # the candidates' samples, stacked: face cand[i]'s are at bounds[i]:bounds[i + 1]
     lo_s, hi_s = faces.sample_start[cand], faces.sample_start[cand + 1]
     idx = np.concatenate([np.arange(a, b) for a, b in zip(lo_s.tolist(), hi_s.tolist())])
-    bounds = np.concatenate([[0], np.cumsum(hi_s - lo_s)]).tolist()
+    bounds = np.concatenate([[0], np.cumsum(hi_s - lo_s)]).astype(int)
     X, w = faces.X[idx], faces.w[idx]
     uv, z = v.project(X)
     inside = (z > 1e-9) & np.all(np.isfinite(uv), axis=1) & (w > 0)
     inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
-    # the least depth at which a segment to a sample can meet a triangle, halved for rounding
-    z_near = 0.5 * RAY_T_MIN * float(z[inside].min()) if inside.any() else 1.0
-    tri_box = _image_boxes(v, tris, z_near)
-    # the boxes padded by a millionth of a pixel and a billionth of the depth, so that a sample a
-    # rounding error off a box still goes to the ray test, which decides
-    box = tri_box.copy()
+    if not inside.any():
+        for k, c in zip(cand.tolist(), cos[cand].tolist()):
+            slots[k][v.id] = FaceView(0.0, c, 0.0, 0.0, True)
+        return
+    # per candidate: the image box and farthest depth of its samples in the frame
+    starts = bounds[:-1]
+    has = np.logical_or.reduceat(inside, starts)
+    u_lo = np.minimum.reduceat(np.where(inside, uv[:, 0], np.inf), starts)
+    u_hi = np.maximum.reduceat(np.where(inside, uv[:, 0], -np.inf), starts)
+    v_lo = np.minimum.reduceat(np.where(inside, uv[:, 1], np.inf), starts)
+    v_hi = np.maximum.reduceat(np.where(inside, uv[:, 1], -np.inf), starts)
+    z_hi = np.maximum.reduceat(np.where(inside, z, -np.inf), starts)
+    # the occluders that may matter: triangles of faces not outside the frame, boxed in the image
+    # (padded by a millionth of a pixel and a billionth of the depth, so that a sample a rounding
+    # error off a box still goes to the ray test, which decides); the least depth at which a segment
+    # to a sample can meet a triangle, halved for rounding, is where a triangle reaching behind the
+    # camera is cut
+    occ = np.flatnonzero(~outside[tri_face])
+    z_near = 0.5 * RAY_T_MIN * float(z[inside].min())
+    box = _image_boxes(v, tris[occ], z_near)
     pad = 1e-6 + 1e-9 * np.abs(np.where(np.isfinite(box), box, 0.0))
     box[:, :2] -= pad[:, :2]
     box[:, 2:4] += pad[:, 2:4]
     box[:, 4] -= pad[:, 4]
-    seen_faces, frame_ws, pair_target, pair_tri = [], [], [], []
-    for i, k in enumerate(cand.tolist()):
-        sl = slice(bounds[i], bounds[i + 1])
-        ins = inside[sl]
-        frame_w = float(w[sl][ins].sum())
-        if not ins.any():
-            total = faces.total[k]
-            slots[k][v.id] = FaceView(0.0, float(cos[k]), 0.0, frame_w / total if total else 0.0, True)
-            continue
-        seen_faces.append(i)
-        frame_ws.append(frame_w)
-        # occluders: triangles of other shapes whose image box meets this face's, and nearer than it
-        uv_in = uv[sl][ins]
-        lo, hi = uv_in.min(axis=0), uv_in.max(axis=0)
-        near = (owner != faces.mesh[k]) & (tri_box[:, 0] <= hi[0]) & (tri_box[:, 2] >= lo[0])
-        near &= (tri_box[:, 1] <= hi[1]) & (tri_box[:, 3] >= lo[1]) & (tri_box[:, 4] < z[sl][ins].max())
-        t = np.flatnonzero(near)
-        if len(t):
-            # a triangle in front of the camera can hide a sample only if its image box holds the
-            # sample's pixel (the segment from the camera projects to that one pixel) and it reaches
-            # nearer than the sample: only those pairs go to the ray test
-            r = np.flatnonzero(ins)
-            ur, vr, zr, b = uv[sl][r, 0][:, None], uv[sl][r, 1][:, None], z[sl][r][:, None], box[t][None]
-            may = (ur >= b[..., 0]) & (ur <= b[..., 2]) & (vr >= b[..., 1]) & (vr <= b[..., 3]) & (zr > b[..., 4])
-            pr, pt = np.nonzero(may)
-            pair_target.append(bounds[i] + r[pr])
-            pair_tri.append(t[pt])
+    # per candidate x occluder: another shape's, image boxes meeting, nearer than the face's farthest
+    near = (owner[occ][None, :] != faces.mesh[cand][:, None]) & has[:, None]
+    near &= (box[None, :, 0] <= u_hi[:, None]) & (box[None, :, 2] >= u_lo[:, None])
+    near &= (box[None, :, 1] <= v_hi[:, None]) & (box[None, :, 3] >= v_lo[:, None])
+    near &= box[None, :, 4] < z_hi[:, None]
+    pair_target, pair_tri = [], []
+    for i in np.flatnonzero(near.any(axis=1)).tolist():
+        # a triangle in front of the camera can hide a sample only if its image box holds the
+        # sample's pixel (the segment from the camera projects to that one pixel) and it reaches
+        # nearer than the sample: only those pairs go to the ray test
+        t = np.flatnonzero(near[i])
+        r = bounds[i] + np.flatnonzero(inside[bounds[i]:bounds[i + 1]])
+        ur, vr, zr, b = uv[r, 0][:, None], uv[r, 1][:, None], z[r][:, None], box[t][None]
+        may = (ur >= b[..., 0]) & (ur <= b[..., 2]) & (vr >= b[..., 1]) & (vr <= b[..., 3]) & (zr > b[..., 4])
+        pr, pt = np.nonzero(may)
+        pair_target.append(r[pr])
+        pair_tri.append(occ[t[pt]])
     blocked = np.zeros(len(X), bool)
     if pair_target:
         pt, ptri = np.concatenate(pair_target), np.concatenate(pair_tri)
@@ -467,23 +498,28 @@ def _score_view(v: View, faces: _GroupFaces, slots, tris, owner) -> None:
     jac = abs(K[0, 0] * K[1, 1])
     depth3 = np.where(z > 1e-9, z, np.inf) ** 3
     d = X - C
-    for i, frame_w in zip(seen_faces, frame_ws):
-        k = int(cand[i])
+    for i, k in enumerate(cand.tolist()):
         sl = slice(bounds[i], bounds[i + 1])
+        ins, wf = inside[sl], w[sl]
+        frame_w = float(wf[ins].sum())
+        total = faces.total[k]
+        in_frame = frame_w / total if total else 0.0
+        if not has[i]:
+            slots[k][v.id] = FaceView(0.0, float(cos[k]), 0.0, in_frame, True)
+            continue
         nn = faces.normal[k] if side[k] >= 0 else -faces.normal[k]
-        ins, blk, wf = inside[sl], blocked[sl], w[sl]
+        blk = blocked[sl]
         seen = ins & ~blk
         J = jac * np.abs(d[sl] @ nn) / depth3[sl]
         area = float((wf * J)[seen].sum())
         hidden = float(wf[ins & blk].sum() / frame_w) if frame_w > 0 else 0.0
-        total = faces.total[k]
-        slots[k][v.id] = FaceView(area, float(cos[k]), hidden, frame_w / total if total else 0.0, True)
+        slots[k][v.id] = FaceView(area, float(cos[k]), hidden, in_frame, True)
 
 
-def _solid_slabs(m: Mesh):
-    """A closed convex mesh (a box) as outward unit normals (F x 3), plane offsets (F,), its bounding
-    box (2 x 3) and the contact tolerance: ``CONTACT_TOLERANCE`` of its shortest edge."""
-    normals = np.array([m.normal(f) for f in range(len(m.faces))])
+def _solid_slabs(m: Mesh, normals=None):
+    """A closed convex mesh (a box) as outward unit normals (F x 3; given, or computed), plane offsets
+    (F,), its bounding box (2 x 3) and the contact tolerance: ``CONTACT_TOLERANCE`` of its shortest edge."""
+    normals = np.array([m.normal(f) for f in range(len(m.faces))]) if normals is None else np.asarray(normals)
     offsets = np.array([normals[f] @ m.face_points(f).mean(axis=0) for f in range(len(m.faces))])
     edges = [np.linalg.norm(m.vertices[f[i]] - m.vertices[f[i - 1]]) for f in m.faces for i in range(len(f))]
     eps = CONTACT_TOLERANCE * min(edges)
@@ -507,27 +543,30 @@ def _image_boxes(view: View, tris: np.ndarray, z_near: float) -> np.ndarray:
     pixel can hide X. A triangle reaching behind the camera gets the box of its part in front (large
     but bounded: a wall beside the camera covers one side of the image); one wholly nearer than
     ``z_near`` an empty box (it hides nothing)."""
+    box = np.empty((len(tris), 5))
+    box[:, :2], box[:, 2:4], box[:, 4] = np.inf, -np.inf, np.inf  # empty
     if len(tris) == 0:
-        return np.zeros((0, 5))
+        return box
+    K = np.asarray(view.K, float)
     x = view.camera_points(tris.reshape(-1, 3)).reshape(-1, 3, 3)
     z = x[..., 2]
-    A, B = x, np.roll(x, -1, axis=1)  # the edges (0 1), (1 2), (2 0)
-    zA, zB = A[..., 2], B[..., 2]
-    crosses = (zA - z_near) * (zB - z_near) < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(crosses, (z_near - zA) / (zB - zA), np.nan)
-    pts = np.concatenate([np.where((z >= z_near)[..., None], x, np.nan), A + f[..., None] * (B - A)], axis=1)
-    pts[:, 3:, 2] = np.where(crosses, z_near, np.nan)  # on the plane exactly
-    K = np.asarray(view.K, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    front = np.all(z >= z_near, axis=1)  # most: the box of the three corners
+    h = x[front] @ K.T
+    uv = h[..., :2] / h[..., 2:3]
+    box[front, :2], box[front, 2:4], box[front, 4] = uv.min(axis=1), uv.max(axis=1), z[front].min(axis=1)
+    cut = ~front & np.any(z >= z_near, axis=1)  # across the plane: clipped
+    if cut.any():
+        A = x[cut]
+        B = np.roll(A, -1, axis=1)  # the edges (0 1), (1 2), (2 0)
+        zA, zB = A[..., 2], B[..., 2]
+        crosses = (zA - z_near) * (zB - z_near) < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(crosses, (z_near - zA) / (zB - zA), np.nan)
+        pts = np.concatenate([np.where((zA >= z_near)[..., None], A, np.nan), A + f[..., None] * (B - A)], axis=1)
+        pts[:, 3:, 2] = np.where(crosses, z_near, np.nan)  # on the plane exactly
         h = pts @ K.T
         uv = h[..., :2] / h[..., 2:3]
-    box = np.full((len(x), 5), np.nan)
-    keep = np.any(np.isfinite(uv[..., 0]), axis=1)
-    box[keep, :2] = np.nanmin(uv[keep], axis=1)
-    box[keep, 2:4] = np.nanmax(uv[keep], axis=1)
-    box[keep, 4] = np.nanmin(pts[keep, :, 2], axis=1)
-    box[~keep, :2], box[~keep, 2:4], box[~keep, 4] = np.inf, -np.inf, np.inf
+        box[cut, :2], box[cut, 2:4], box[cut, 4] = np.nanmin(uv, axis=1), np.nanmax(uv, axis=1), z_near
     return box
 
 
