@@ -305,7 +305,7 @@ def build_benchmark(cfg: Config, rep: Report) -> None:
     if not os.path.exists(script):
         rep.text("`trapeze build`: not measured: `bench/build_scene.py` (its benchmark) does not exist yet.")
         return
-    sizes = "1x1,2x1,5x2,10x5,20x10,50x25" + ("" if cfg.quick else ",100x50")
+    sizes = "1x1,2x1,5x2,10x5,20x10,50x25" + ("" if cfg.quick else ",100x50,200x100")
     args = [sys.executable, script, "--sizes", sizes, "--repeat", "1"]
     cmd = "python bench/build_scene.py " + " ".join(args[2:])
     t = time.perf_counter()
@@ -328,15 +328,19 @@ def build_benchmark(cfg: Config, rep: Report) -> None:
                    if all(r.get(k, 0) > 0 for r in rows)],
                   caption="`trapeze build`: fitted growth, time ∝ photos^exponent")
         vis = ""
+        last = rows[-1]
         if all(r.get("visibility", 0) > 0 for r in rows):
             ev = growth_exponent(n, [r["visibility"] for r in rows])
-            last = rows[-1]
+            stage = (f"the visibility stage (which photo textures each face) grows as photos^{ev:.2f} and takes "
+                     f"{last['visibility']:.2f} s of the {last['build']:.2f} s build at {int(last['photos'])} photos")
             if ev > 1.3:
-                vis = (f" **Where it loses:** the visibility stage (which photo textures each face) grows as "
-                       f"photos^{ev:.1f} and takes {last['visibility']:.2f} s of the {last['build']:.2f} s build at "
-                       f"{int(last['photos'])} photos.")
+                vis = f" **Where it loses:** {stage}."
                 rep.text(vis.strip())
-        rep.point(f"`trapeze build`: {fmt(rows[-1]['build'])} s for {int(rows[-1]['photos'])} photos, growth exponent "
+            else:
+                vis = f" Of it, {stage}."
+        at = [r for r in rows if r["photos"] == 100 and r is not last]
+        also = f" ({fmt(at[0]['build'])} s for 100)" if at else ""
+        rep.point(f"`trapeze build`: {fmt(last['build'])} s for {int(last['photos'])} photos{also}, growth exponent "
                   f"{fmt(growth_exponent(n, [r['build'] for r in rows]))} ({int(n[0])}-{int(n[-1])} photos).{vis}")
 
 

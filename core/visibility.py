@@ -31,6 +31,20 @@ from a photo in which it is partly hidden shows the hiding shape painted on
 it. Hidden slivers are found by the sampling (16 x 16 by default, so down
 to about a 250th of a face). Parts of a face
 outside the chosen photo's frame stay neutral (per pixel, in the material).
+
+What it costs
+-------------
+Per photo, a few vector operations over every face of its group tell the
+faces it cannot see (turned away, behind it, beyond a side of its frame) from
+the few it may; only those are projected, and each of their samples is tested
+only against the triangles whose image box holds its pixel and which reach
+nearer than it (a triangle reaching behind the camera is boxed by its part in
+front of it; the triangles of a face beyond the frame hide nothing in it), all
+of one photo's (sample, triangle) pairs in one ray test. So the time grows
+with what each photo shows, not with photos x faces x triangles (about
+linearly in the photos of a street: docs/benchmarks.md). The culling is exact
+geometry: tests/test_texturing.py keeps the every-face, every-triangle
+algorithm it replaced and checks that the scores and the choices agree.
 """
 
 from __future__ import annotations
