@@ -20,6 +20,7 @@ from trapeze.core import camera_conversion as cc
 from trapeze.core.conventions import TRAPEZIUM_LABELS
 from trapeze.core import synthetic as syn
 from trapeze.core import texturing as tx
+from trapeze.core import visibility as vis  # its private sampling helpers, shared with the reference
 
 LABELS = core.BOX_LABELS
 
@@ -411,8 +412,6 @@ def _reference_ray_hits(O, targets, tri, t_max=1.0 - 1e-4, t_min=1e-6):
 def _reference_face_views(meshes, views, samples=16):
     """``face_views`` as it was before issue 15 (every view x every face, rays against every triangle
     reaching behind the camera): the reference the culled one must agree with exactly."""
-    from trapeze.core import visibility as vis  # late import: the private sampling helpers, shared with the reference
-
     out = {m.id: [dict() for _ in m.faces] for m in meshes}
     for g in sorted({m.group for m in meshes}):
         gm = [m for m in meshes if m.group == g]
@@ -577,3 +576,46 @@ def test_culled_visibility_agrees_with_the_reference(scene):
     assert sum(0 < s.hidden < 1 for s in pairs) >= 2
     chosen = [p for faces in a.photos.values() for p in faces]
     assert sum(p is not None for p in chosen) >= 5 and None in chosen
+
+
+def test_segment_pair_hits_agree_with_every_segment_against_every_triangle():
+    rng = np.random.default_rng(7)
+    tris = rng.normal(size=(40, 3, 3)) * 2.0
+    O = np.array([0.3, -0.2, 0.1])
+    targets = rng.normal(size=(300, 3)) * 4.0
+    dense = np.array([[_reference_ray_hits(O, targets[i:i + 1], tris[j:j + 1])[0] for j in range(len(tris))]
+                      for i in range(len(targets))])
+    assert 50 < dense.sum() < dense.size - 50  # hits and misses both
+    pr, pt = np.meshgrid(np.arange(len(targets)), np.arange(len(tris)), indexing="ij")
+    got = vis.segment_pair_hits(O, targets, tris, pr.ravel(), pt.ravel())
+    assert np.array_equal(got.reshape(dense.shape), dense)
+    assert np.array_equal(tx.ray_hits(O, targets, tris), dense.any(axis=1))
+    some = rng.choice(pr.size, 500, replace=False)  # any subset of pairs, in any order
+    assert np.array_equal(vis.segment_pair_hits(O, targets, tris, pr.ravel()[some], pt.ravel()[some]), dense.ravel()[some])
+
+
+def test_image_box_of_a_triangle_reaching_behind_the_camera_holds_its_part_in_front():
+    v = view("p", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))  # looking along +y: depth is y
+    rng = np.random.default_rng(3)
+    tris = rng.uniform(-3, 3, size=(200, 3, 3))
+    z_near = 0.05
+    box = vis._image_boxes(v, tris, z_near)
+    bary = rng.dirichlet(np.ones(3), size=2000)
+    crossing = 0
+    for T, b in zip(tris, box):
+        corner_z = v.camera_points(T)[:, 2]
+        if np.all(corner_z < z_near):
+            assert b[0] > b[2] and b[4] == np.inf  # nothing at that depth or more: an empty box
+            continue
+        crossing += bool(corner_z.min() < z_near)
+        P = np.vstack([T, bary @ T])
+        uv, z = v.project(P)
+        front = z >= z_near
+        u, w = uv[front, 0], uv[front, 1]
+        tol = 1e-9 * (1 + np.abs(uv[front]).max())
+        assert np.all(u >= b[0] - tol) and np.all(u <= b[2] + tol) and np.all(w >= b[1] - tol) and np.all(w <= b[3] + tol)
+        assert np.all(z[front] >= b[4] - 1e-12)
+        assert b[4] == pytest.approx(max(z_near, corner_z.min()), abs=1e-12)  # its nearest depth
+        if corner_z.min() >= z_near:  # wholly at that depth or more: the box of its corners' pixels
+            assert np.allclose(b[:4], [*uv[:3].min(axis=0), *uv[:3].max(axis=0)], rtol=1e-12, atol=1e-9)
+    assert crossing >= 50
