@@ -57,7 +57,11 @@ class Mesh:
 
 def polygon_normal(P: np.ndarray) -> np.ndarray:
     P = np.asarray(P, float)
-    n = np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+    # Newell: the sum of P_i x P_(i+1), the cross product written out (np.cross's axis handling costs
+    # more than the arithmetic on one face, and the texturing takes the normal of every face)
+    Q = P[np.r_[1:len(P), 0]]
+    n = np.stack([P[:, 1] * Q[:, 2] - P[:, 2] * Q[:, 1], P[:, 2] * Q[:, 0] - P[:, 0] * Q[:, 2],
+                  P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]], axis=1).sum(axis=0)
     norm = np.linalg.norm(n)
     return n / norm if norm > 0 else n
 

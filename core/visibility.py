@@ -49,6 +49,7 @@ algorithm it replaced and checks that the scores and the choices agree.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -304,7 +305,7 @@ class Assignment:
     """Per mesh id: per face, the photo id that textures it (None: neutral)."""
 
     photos: dict[str, list[str | None]]
-    scores: dict[str, list[dict[str, FaceView]]] = field(default_factory=dict)
+    scores: dict[str, list[Mapping[str, FaceView]]] = field(default_factory=dict)  # face_views' answer
 
     def used_photos(self) -> list[str]:
         seen: list[str] = []
@@ -313,6 +314,50 @@ class Assignment:
                 if p is not None and p not in seen:
                     seen.append(p)
         return seen
+
+
+class _GroupViews:
+    """The views of one group as :func:`face_views` goes through them: their ids (in order, each once),
+    and per view the cosine and facing of every face of the group, (F,) arrays."""
+
+    def __init__(self):
+        self.ids: list[str] = []
+        self.index: dict[str, int] = {}
+        self.cos: list[np.ndarray] = []
+        self.facing: list[np.ndarray] = []
+
+    def add(self, vid: str, cos: np.ndarray, facing: np.ndarray) -> None:
+        self.index[vid] = len(self.ids)
+        self.ids.append(vid)
+        self.cos.append(cos)
+        self.facing.append(facing)
+
+
+class _FaceScores(Mapping):
+    """One face's ``{view id: FaceView}``, read-only, in the views' order. Only the views that may see
+    the face are stored (``stored``); the entry of any other view (nothing seen: its cosine, and
+    whether the face is turned towards it) is made when asked for from the group's per-view arrays, so
+    that a large scene does not make photos x faces objects that say nothing."""
+
+    __slots__ = ("_views", "_face", "stored")
+
+    def __init__(self, views: _GroupViews, face: int):
+        self._views = views
+        self._face = face
+        self.stored: dict[str, FaceView] = {}
+
+    def __getitem__(self, vid: str) -> FaceView:
+        s = self.stored.get(vid)
+        if s is not None:
+            return s
+        j = self._views.index[vid]
+        return FaceView(0.0, float(self._views.cos[j][self._face]), 0.0, 0.0, bool(self._views.facing[j][self._face]))
+
+    def __iter__(self):
+        return iter(self._views.ids)
+
+    def __len__(self) -> int:
+        return len(self._views.ids)
 
 
 @dataclass
@@ -346,12 +391,13 @@ def _group_faces(gm, samples: int) -> _GroupFaces:
     mesh, face = np.array(mesh, int), np.array(face, int)
     F = len(corners)
     normal = np.array([polygon_normal(P) for P in corners]).reshape(-1, 3)
-    # samples: the quads (every face of a box or a trapezium) in one batch, other polygons one by one
+    # samples: the quads (every face of a box or a trapezium) in batches, other polygons one by one
     X_all, w_all = [None] * F, [None] * F
     quads = [f for f in range(F) if len(corners[f]) == 4]
-    if quads:
-        Xq, wq = _quads_samples(np.array([corners[f] for f in quads]), samples)
-        for j, f in enumerate(quads):
+    for lo in range(0, len(quads), 32):  # batches small enough for the cache
+        batch = quads[lo:lo + 32]
+        Xq, wq = _quads_samples(np.array([corners[f] for f in batch]), samples)
+        for j, f in enumerate(batch):
             X_all[f], w_all[f] = Xq[j], wq[j]
     for f in range(F):
         if X_all[f] is None:
@@ -365,8 +411,9 @@ def _group_faces(gm, samples: int) -> _GroupFaces:
     slabs = {mi: _solid_slabs(gm[mi], normal[at[mi]:at[mi + 1]]) for mi in solid}
     if solid:
         solid_boxes = np.array([slabs[mi][2] for mi in solid])  # B x 2 x 3
-        lo = np.array([X.min(axis=0) for X in X_all])
-        hi = np.array([X.max(axis=0) for X in X_all])
+        at_s = np.concatenate([[0], np.cumsum([len(X) for X in X_all])[:-1]]).astype(int)
+        lo = np.minimum.reduceat(np.concatenate(X_all), at_s, axis=0)
+        hi = np.maximum.reduceat(np.concatenate(X_all), at_s, axis=0)
         meets = np.all(solid_boxes[None, :, 0] <= hi[:, None], axis=2) & np.all(solid_boxes[None, :, 1] >= lo[:, None], axis=2)
         meets &= np.array(solid)[None, :] != mesh[:, None]  # not its own box
         meets &= ~np.array([gm[mi].two_sided for mi in mesh])[:, None]
@@ -381,7 +428,8 @@ def _group_faces(gm, samples: int) -> _GroupFaces:
         return np.concatenate(arrays) if arrays else np.zeros(shape)
 
     return _GroupFaces(mesh, face, np.array([gm[k].two_sided for k in mesh], bool), normal,
-                       np.array([P.mean(axis=0) for P in corners]).reshape(-1, 3),
+                       np.add.reduceat(stack(corners, (0, 3)), starts(corners)[:-1], axis=0)
+                       / np.array([len(P) for P in corners], float)[:, None] if F else np.zeros((0, 3)),
                        np.array([P[0] for P in corners]).reshape(-1, 3), [float(w.sum()) for w in w_all],
                        stack(corners, (0, 3)), starts(corners)[:-1], stack(X_all, (0, 3)), stack(w_all, (0,)),
                        starts(X_all))
@@ -416,7 +464,7 @@ def _frame_candidates(v: View, faces: _GroupFaces):
     return facing, side, cos, outside
 
 
-def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, FaceView]]]:
+def face_views(meshes, views, samples: int = 16) -> dict[str, list[Mapping[str, FaceView]]]:
     """``{mesh id: [ {view id: FaceView} per face ]}`` for the views of the mesh's group.
 
     Each face is sampled once. Per view, the faces it cannot see (turned away, behind the camera or
@@ -427,30 +475,32 @@ def face_views(meshes, views, samples: int = 16) -> dict[str, list[dict[str, Fac
     test (:func:`segment_pair_hits`). The work grows with what each photo shows, not with
     photos x faces x triangles (a few vector operations over all faces per photo remain).
     """
-    out: dict[str, list[dict[str, FaceView]]] = {m.id: [dict() for _ in m.faces] for m in meshes}
-    groups = sorted({m.group for m in meshes})
-    for g in groups:
+    out: dict[str, list[_FaceScores]] = {m.id: [] for m in meshes}
+    for g in sorted({m.group for m in meshes}):
         gm = [m for m in meshes if m.group == g]
         tris, owner = mesh_triangles(gm)
         faces = _group_faces(gm, samples)
         # the face of each triangle (mesh_triangles fans every face, in order)
         tri_face = np.repeat(np.arange(len(faces.mesh)), [max(len(gm[mi].faces[fi]) - 2, 0)
                                                           for mi, fi in zip(faces.mesh, faces.face)])
-        slots = [out[gm[mi].id][fi] for mi, fi in zip(faces.mesh, faces.face)]  # per face: {view id: FaceView}
-        for v in views:
-            if v.group == g:
-                _score_view(v, faces, slots, tris, owner, tri_face)
+        seen_by = _GroupViews()
+        slots = [_FaceScores(seen_by, f) for f in range(len(faces.mesh))]
+        first = 0
+        for m in gm:  # the group's faces, mesh after mesh
+            out[m.id] = slots[first:first + len(m.faces)]
+            first += len(m.faces)
+        # a view id given twice counts once, as its last view (the entries of the first are replaced)
+        for v in {v.id: v for v in views if v.group == g}.values():
+            _score_view(v, faces, slots, tris, owner, tri_face, seen_by)
     return out
 
 
-def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face) -> None:
-    """Fill ``slots[f][v.id]`` with how view ``v`` sees every face f of a group (see :func:`face_views`)."""
+def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face, seen_by: _GroupViews) -> None:
+    """How view ``v`` sees every face f of a group (see :func:`face_views`): its cosines and facings
+    into ``seen_by``, the faces it may see into ``slots[f].stored``."""
     facing, side, cos, outside = _frame_candidates(v, faces)
-    candidate = facing & ~outside
-    rest = np.flatnonzero(~candidate)
-    for k, c, f in zip(rest.tolist(), cos[rest].tolist(), facing[rest].tolist()):
-        slots[k][v.id] = FaceView(0.0, c, 0.0, 0.0, f)
-    cand = np.flatnonzero(candidate)
+    seen_by.add(v.id, cos, facing)
+    cand = np.flatnonzero(facing & ~outside)
     if len(cand) == 0:
         return
     C = v.center
@@ -466,7 +516,7 @@ def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face) -> No
     inside &= (uv[:, 0] >= 0) & (uv[:, 0] <= W) & (uv[:, 1] >= 0) & (uv[:, 1] <= H)
     if not inside.any():
         for k, c in zip(cand.tolist(), cos[cand].tolist()):
-            slots[k][v.id] = FaceView(0.0, c, 0.0, 0.0, True)
+            slots[k].stored[v.id] = FaceView(0.0, c, 0.0, 0.0, True)
         return
     # per candidate: the image box and farthest depth of its samples in the frame
     starts = bounds[:-1]
@@ -519,7 +569,7 @@ def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face) -> No
         total = faces.total[k]
         in_frame = frame_w / total if total else 0.0
         if not has[i]:
-            slots[k][v.id] = FaceView(0.0, float(cos[k]), 0.0, in_frame, True)
+            slots[k].stored[v.id] = FaceView(0.0, float(cos[k]), 0.0, in_frame, True)
             continue
         nn = faces.normal[k] if side[k] >= 0 else -faces.normal[k]
         blk = blocked[sl]
@@ -527,16 +577,19 @@ def _score_view(v: View, faces: _GroupFaces, slots, tris, owner, tri_face) -> No
         J = jac * np.abs(d[sl] @ nn) / depth3[sl]
         area = float((wf * J)[seen].sum())
         hidden = float(wf[ins & blk].sum() / frame_w) if frame_w > 0 else 0.0
-        slots[k][v.id] = FaceView(area, float(cos[k]), hidden, in_frame, True)
+        slots[k].stored[v.id] = FaceView(area, float(cos[k]), hidden, in_frame, True)
 
 
 def _solid_slabs(m: Mesh, normals=None):
     """A closed convex mesh (a box) as outward unit normals (F x 3; given, or computed), plane offsets
     (F,), its bounding box (2 x 3) and the contact tolerance: ``CONTACT_TOLERANCE`` of its shortest edge."""
     normals = np.array([m.normal(f) for f in range(len(m.faces))]) if normals is None else np.asarray(normals)
-    offsets = np.array([normals[f] @ m.face_points(f).mean(axis=0) for f in range(len(m.faces))])
-    edges = [np.linalg.norm(m.vertices[f[i]] - m.vertices[f[i - 1]]) for f in m.faces for i in range(len(f))]
-    eps = CONTACT_TOLERANCE * min(edges)
+    counts = [len(f) for f in m.faces]
+    centres = np.add.reduceat(m.vertices[np.concatenate(m.faces)], np.cumsum([0] + counts[:-1]), axis=0)
+    offsets = _dot(normals, centres / np.array(counts, float)[:, None])
+    head = [f[i] for f in m.faces for i in range(len(f))]
+    tail = [f[i - 1] for f in m.faces for i in range(len(f))]
+    eps = CONTACT_TOLERANCE * float(np.linalg.norm(m.vertices[head] - m.vertices[tail], axis=1).min())
     return normals, offsets, np.array([m.vertices.min(axis=0) - eps, m.vertices.max(axis=0) + eps]), eps
 
 
@@ -604,7 +657,7 @@ def assign_faces(meshes, views, samples: int = 16, min_area_px: float = 4.0, max
         chosen = []
         for per_view in fv[m.id]:
             best, best_score = None, 0.0
-            for vid, s in per_view.items():
+            for vid, s in per_view.stored.items():  # the others see none of the face: no score
                 if vid not in usable or s.area_px < min_area_px or s.hidden > max_hidden or s.cos < min_cos:
                     continue
                 if s.score > best_score:
