@@ -7,7 +7,14 @@ simply not a parameter (bodies: focal, aspect, skew, principal point; shapes:
 see `shapes`). Each group's first shape is the world frame; the scales the
 photos leave free are fixed by the placement's rigid clusters.
 
-The Jacobian is analytic and sparse: a mark depends on its body (<= 5
+A body whose lens distortion is estimated (its prior ``distortion`` null)
+has OpenCV's radial k1, k2 as two more parameters; a known distortion is
+applied with its values, and a body without one is a pinhole camera. Marks
+stay where the photo shows them: every camera point reaches pixels through
+:meth:`Bundle.project_camera_points`, the one projection (pinhole, then the
+body's distortion, then K), so every residual is in the distorted photo.
+
+The Jacobian is analytic and sparse: a mark depends on its body (<= 7
 parameters), its photo (6), its shape's pose (6) and its shape's form (<= 6),
 so cost grows linearly with photos and marks. A photo's pose is its rotation
 and its centre in the world, a shape's its rotation and origin. Small problems use a dense
@@ -28,7 +35,9 @@ import scipy.optimize
 import scipy.sparse
 import scipy.sparse.linalg
 
+from .distortion import distort_jacobian
 from .geometry import left_jacobian, rotvec_to_matrix, skew
+from .project_model import RadialDistortion
 from .linear import enforce_priors
 from .lines import LineTerms
 from .poses import Placement
@@ -45,12 +54,15 @@ class BodyLayout:
     id: str
     size: tuple[int, int]
     S: float
-    free: list[str]  # subset of f, fv, s, u0, v0
+    free: list[str]  # subset of f, fv, s, u0, v0, k1, k2
     K0: np.ndarray  # pixel K with priors enforced; fixed entries come from here
     aspect: float | None
+    #: the lens distortion (k1, k2): its known values, or the start of free ones; None: a pinhole camera
+    distortion0: tuple[float, float] | None = None
 
 
-def _body_layout(body, size, K0) -> BodyLayout:
+def _body_layout(body, size, K0, distortion0=None) -> BodyLayout:
+    """`distortion0`: the start (k1, k2) of a distortion the body estimates (default none)."""
     free = []
     if body.focal_px is None:
         free.append("f")
@@ -60,7 +72,14 @@ def _body_layout(body, size, K0) -> BodyLayout:
         free.append("s")
     if body.principal_point is None:
         free += ["u0", "v0"]
-    return BodyLayout(body.id, size, float(max(size)), free, enforce_priors(K0, body, size), body.aspect)
+    if body.distortion is None:
+        free += ["k1", "k2"]
+        k0 = tuple(float(v) for v in (distortion0 if distortion0 is not None else (0.0, 0.0)))
+    elif isinstance(body.distortion, RadialDistortion):
+        k0 = (float(body.distortion.k1), float(body.distortion.k2))
+    else:
+        k0 = None
+    return BodyLayout(body.id, size, float(max(size)), free, enforce_priors(K0, body, size), body.aspect, k0)
 
 
 @dataclass
@@ -77,7 +96,9 @@ class Layout:
 class Bundle:
     """The least-squares problem of one project (all groups at once)."""
 
-    def __init__(self, problem: Problem, K: dict[str, np.ndarray], placement: Placement):
+    def __init__(self, problem: Problem, K: dict[str, np.ndarray], placement: Placement,
+                 distortion: dict[str, tuple[float, float]] | None = None):
+        """`distortion`: per body that estimates its lens distortion, the start (k1, k2) (default 0, 0)."""
         self.problem = problem
         self.placement = placement
         self.models = placement.models
@@ -86,7 +107,7 @@ class Bundle:
         for b in problem.bodies:
             ps = [p for p in photos if p.camera == b.id]
             if ps:
-                bodies.append(_body_layout(b, ps[0].size, K[b.id]))
+                bodies.append(_body_layout(b, ps[0].size, K[b.id], (distortion or {}).get(b.id)))
         shapes = [s.id for s in problem.shapes if s.id in placement.R_shape]
         fixed = {g.shapes[0].id for g in problem.groups if g.shapes}
         L = Layout(bodies=bodies, photos=[p.id for p in photos], shapes=shapes, fixed_pose=fixed)
@@ -125,6 +146,8 @@ class Bundle:
         L.n = n
         self.layout = L
         self.body_index = {b.id: i for i, b in enumerate(bodies)}
+        #: whether any body has a lens distortion (else every projection is a pinhole's, as before distortion)
+        self.distorted = any(b.distortion0 is not None for b in bodies)
         self.photo_index = {pid: i for i, pid in enumerate(L.photos)}
         self.shape_index = {sid: i for i, sid in enumerate(shapes)}
         self.R0_photo = np.array([placement.R_photo[pid] for pid in L.photos]).reshape(-1, 3, 3)
@@ -173,6 +196,7 @@ class Bundle:
                 "s": K[0, 1] / b.S,
                 "u0": (K[0, 2] - b.size[0] / 2) / b.S,
                 "v0": (K[1, 2] - b.size[1] / 2) / b.S,
+                **(dict(zip(("k1", "k2"), b.distortion0)) if b.distortion0 is not None else {}),
             }
             x[o : o + len(b.free)] = [vals[k] for k in b.free]
         for pid in self.layout.photos:
@@ -201,6 +225,24 @@ class Bundle:
             v0 = b.size[1] / 2 + b.S * v["v0"] if "v0" in v else K[1, 2]
             out[i] = fu, fv, s, u0, v0
         return out
+
+    def distortion(self, x) -> np.ndarray:
+        """Per body (k1, k2): nb x 2 (zeros for a pinhole camera)."""
+        out = np.zeros((len(self.layout.bodies), 2))
+        for i, b in enumerate(self.layout.bodies):
+            if b.distortion0 is None:
+                continue
+            out[i] = b.distortion0
+            o = self.layout.offsets[("body", b.id)]
+            for j, name in enumerate(b.free):
+                if name in ("k1", "k2"):
+                    out[i, ("k1", "k2").index(name)] = x[o + j]
+        return out
+
+    def body_distortion(self, x, body_id) -> tuple[float, float] | None:
+        """(k1, k2) of a body, or None for a pinhole camera."""
+        i = self.body_index[body_id]
+        return None if self.layout.bodies[i].distortion0 is None else tuple(float(v) for v in self.distortion(x)[i])
 
     def K(self, x, body_id) -> np.ndarray:
         fu, fv, s, u0, v0 = self.intrinsics(x)[self.body_index[body_id]]
@@ -274,9 +316,59 @@ class Bundle:
 
     def project_marks(self, x) -> np.ndarray:
         intr, *_, xc = self._forward(x)
-        k = intr[self.m_body]
-        a, b = xc[:, 0] / xc[:, 2], xc[:, 1] / xc[:, 2]
-        return np.column_stack([k[:, 0] * a + k[:, 2] * b + k[:, 3], k[:, 1] * b + k[:, 4]])
+        return self.project_camera_points(intr, self.distortion(x), xc, self.m_body)
+
+    def project_camera_points(self, intr, dist, xc, body, jacobian: bool = False):
+        """Pixels where the photo shows camera-frame points `xc` (n x 3) of bodies `body` (n indices):
+        pinhole x = (X/Z, Y/Z), the body's radial distortion x_d = x (1 + k1 r^2 + k2 r^4), then K.
+
+        `intr`: `intrinsics(x)`, `dist`: `distortion(x)`. With `jacobian`, also returns d uv / d xc
+        (n x 2 x 3) and d uv / d (the body's free parameters, in its `free` order, padded to the widest
+        body) (n x 2 x maxb): the one place a camera point becomes pixels, so every term shares it.
+        """
+        k = intr[body]
+        z = xc[:, 2]
+        a, b = xc[:, 0] / z, xc[:, 1] / z
+        kd = dist[body]
+        s2 = a * a + b * b
+        factor = 1.0 + kd[:, 0] * s2 + kd[:, 1] * s2 * s2
+        ad, bd = a * factor, b * factor
+        uv = np.column_stack([k[:, 0] * ad + k[:, 2] * bd + k[:, 3], k[:, 1] * bd + k[:, 4]])
+        if not jacobian:
+            return uv
+        n = len(xc)
+        K2 = np.zeros((n, 2, 2))
+        K2[:, 0, 0], K2[:, 0, 1], K2[:, 1, 1] = k[:, 0], k[:, 2], k[:, 1]
+        # d uv / d xc = K2 (d x_d / d x) (d x / d xc)
+        Jn = np.zeros((n, 2, 3))
+        Jn[:, 0, 0] = Jn[:, 1, 1] = 1.0 / z
+        Jn[:, 0, 2], Jn[:, 1, 2] = -a / z, -b / z
+        ab = np.column_stack([a, b])
+        Jpi = K2 @ distort_jacobian(ab, kd[:, 0], kd[:, 1]) @ Jn  # (each point's own k1, k2 broadcast)
+        L = self.layout
+        maxb = max((len(bl.free) for bl in L.bodies), default=0)
+        Jb = np.zeros((n, 2, maxb))
+        for i, bl in enumerate(L.bodies):
+            sel = body == i
+            if not sel.any():
+                continue
+            for j, name in enumerate(bl.free):
+                if name == "f":
+                    Jb[sel, 0, j] = bl.S * ad[sel]
+                    if "fv" not in bl.free:
+                        Jb[sel, 1, j] = bl.S * bl.aspect * bd[sel]
+                elif name == "fv":
+                    Jb[sel, 1, j] = bl.S * bd[sel]
+                elif name == "s":
+                    Jb[sel, 0, j] = bl.S * bd[sel]
+                elif name == "u0":
+                    Jb[sel, 0, j] = bl.S
+                elif name == "v0":
+                    Jb[sel, 1, j] = bl.S
+                else:  # k1, k2: d x_d / d k = x r^2, x r^4, through K
+                    power = s2[sel] if name == "k1" else s2[sel] ** 2
+                    Jb[sel, :, j] = np.einsum("nij,nj->ni", K2[sel], ab[sel] * power[:, None])
+        return uv, Jpi, Jb
 
     def residuals(self, x) -> np.ndarray:
         """Corners: projected - marked (u, v per mark), then lines: signed distances (one per marked point)."""
@@ -305,26 +397,13 @@ class Bundle:
             nf = len(self.models[sid].free)
             self.cf[sel, :nf] = L.offsets[("form", sid)] + np.arange(nf)
 
-    def _projection_jacobian(self, intr, xc):
-        """d(u, v)/d(camera point) per mark (nm x 2 x 3), and the normalised coordinates a, b."""
-        k = intr[self.m_body]
-        z = xc[:, 2]
-        a, b = xc[:, 0] / z, xc[:, 1] / z
-        Jpi = np.zeros((len(xc), 2, 3))
-        Jpi[:, 0, 0] = k[:, 0] / z
-        Jpi[:, 0, 1] = k[:, 2] / z
-        Jpi[:, 0, 2] = -(k[:, 0] * a + k[:, 2] * b) / z
-        Jpi[:, 1, 1] = k[:, 1] / z
-        Jpi[:, 1, 2] = -k[:, 1] * b / z
-        return Jpi, a, b
-
     def scale_column(self, x, sid: str) -> np.ndarray:
         """d residuals / d log(size) of shape `sid`, scaled about its origin with its pose kept (length m).
 
         Not a parameter when the size is held; the solver uses it to ask whether holding it is free.
         """
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
-        Jpi, _, _ = self._projection_jacobian(intr, xc)
+        _, Jpi, _ = self.project_camera_points(intr, self.distortion(x), xc, self.m_body, jacobian=True)
         sel = self.m_shape == self.shape_index[sid]
         col = np.zeros((len(self.uv), 2))
         d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
@@ -336,25 +415,9 @@ class Bundle:
         L = self.layout
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
         nm = len(self.uv)
-        Jpi, a, b = self._projection_jacobian(intr, xc)
+        _, Jpi, Jb = self.project_camera_points(intr, self.distortion(x), xc, self.m_body, jacobian=True)
         vals, cols = [], []
-        # intrinsics
-        Jb = np.zeros((nm, 2, self.cb.shape[1]))
-        for i, bl in enumerate(L.bodies):
-            sel = self.m_body == i
-            for j, name in enumerate(bl.free):
-                if name == "f":
-                    Jb[sel, 0, j] = bl.S * a[sel]
-                    if "fv" not in bl.free:
-                        Jb[sel, 1, j] = bl.S * bl.aspect * b[sel]
-                elif name == "fv":
-                    Jb[sel, 1, j] = bl.S * b[sel]
-                elif name == "s":
-                    Jb[sel, 0, j] = bl.S * b[sel]
-                elif name == "u0":
-                    Jb[sel, 0, j] = bl.S
-                else:
-                    Jb[sel, 1, j] = bl.S
+        # intrinsics (and the lens distortion)
         vals.append(Jb)
         cols.append(self.cb)
         # photo pose: d(R (X - C))/d rho = -[x_cam]x J_l(rho), d/dC = -R

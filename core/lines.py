@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .distortion import distort_jacobian, undistort  # (k1, k2 broadcast: one pair a point)
 from .errors import UnderdeterminedError
 from .geometry import homogeneous, left_jacobian, nearest_rotation, skew, sym_row
 from .project_model import LINE_AXES, Lines, Photo
@@ -44,6 +45,9 @@ EDGE_CORNERS = {
     "cohemline": {"a": (0, 1), "b": (0, 2), "c": (0, 4)},  # X1 X2 X3 X4 X5 X6
     "trapezium": {"X1X2": (0, 1), "X1X3": (0, 2)},
 }
+#: The residual (pixels) of a line's point with no undistorted position (beyond the lens distortion's fold):
+#: large enough that the refinement rejects any step that takes a mark there.
+BEYOND_FOLD_PX = 1e6
 #: Two directions closer than this (sine of their angle) count as one: they fix no rotation.
 PARALLEL_SINE = 1e-6
 
@@ -485,20 +489,119 @@ class LineTerms:
         return self._lines(x)[6]
 
     def residuals(self, x) -> np.ndarray:
-        """Signed distances (pixels) of the points to their lines."""
+        """Signed distances (pixels) of the points to their lines (through the lens: `_through_lens`)."""
+        if self.bundle.distorted and self.n_points:
+            return self._through_lens(x, *self._lines(x)[-2:])[0]
         lines = self.image_lines(x)
         return np.einsum("pi,pi->p", self.m, lines[self.owner])
+
+    def _through_lens(self, x, line, sign, jacobian: bool = False):
+        """The residuals of a bundle whose bodies have lens distortion, in the photo's distorted pixels.
+
+        The model line is straight in the ideal (undistorted) pixels of K; the photo shows it as a curve.
+        Each mark m_d is undistorted to m_u (K, the body's k1, k2), m_u is dropped perpendicularly onto the
+        line at p, p is distorted back to q, and the residual is n . (m_d - q), n the line's unit normal:
+        zero exactly when the mark lies on the curve, and to first order the mark's distance from the curve
+        (q is the curve's point next to the mark, n its normal up to the small turn the lens gives it), so
+        the residual is in the photo's pixels like a corner's. Without distortion it is the pinhole's
+        perpendicular distance exactly. A mark beyond the distortion's fold (no undistorted position, only
+        while the refinement tries a step) gets the residual `BEYOND_FOLD_PX`, which no step accepts.
+
+        Returns (r, and with `jacobian`: dr/d line (P x 3), dr/d body parameters (P x maxb)).
+        """
+        b = self.bundle
+        o = self.owner
+        body = self.l_body[o]
+        intr, dist = b.intrinsics(x)[body], b.distortion(x)[body]
+        n = len(o)
+        K2 = np.zeros((n, 2, 2))
+        K2[:, 0, 0], K2[:, 0, 1], K2[:, 1, 1] = intr[:, 0], intr[:, 2], intr[:, 1]
+        K2inv = np.linalg.inv(K2)
+        c = intr[:, 3:5]
+        md = self.m[:, :2]
+        xd = np.einsum("pij,pj->pi", K2inv, md - c)
+        xu = xd.copy()
+        for i, bl in enumerate(b.layout.bodies):
+            sel = body == i
+            if bl.distortion0 is not None and sel.any():
+                k1, k2 = b.distortion(x)[i]
+                xu[sel] = undistort(xd[sel], k1, k2, beyond_fold="nan")
+        mu = np.einsum("pij,pj->pi", K2, xu) + c
+        lp = line[o]
+        h = np.linalg.norm(lp[:, :2], axis=1)
+        nl = lp[:, :2] / h[:, None]
+        e = (np.einsum("pi,pi->p", lp[:, :2], mu) + lp[:, 2]) / h
+        foot = mu - e[:, None] * nl
+        y = np.einsum("pij,pj->pi", K2inv, foot - c)
+        s2 = np.sum(y * y, axis=1)
+        yd = y * (1.0 + dist[:, 0] * s2 + dist[:, 1] * s2 * s2)[:, None]
+        q = np.einsum("pij,pj->pi", K2, yd) + c
+        sp = sign[o]
+        r = sp * np.einsum("pi,pi->p", nl, md - q)
+        beyond = ~np.isfinite(r)
+        r[beyond] = BEYOND_FOLD_PX
+        if not jacobian:
+            return (r,)
+        # dq / dp = K2 Jd(y) K2^-1; d m_u / d m_d = K2 Jd(x_u)^-1 K2^-1 (implicit function theorem)
+        xu_safe = np.where(beyond[:, None], xd, xu)
+        Qp = K2 @ distort_jacobian(y, dist[:, 0], dist[:, 1]) @ K2inv
+        A = np.linalg.inv(distort_jacobian(xu_safe, dist[:, 0], dist[:, 1]))
+        M = K2 @ A @ K2inv
+        eye = np.eye(2)
+        P_perp = eye - nl[:, :, None] * nl[:, None, :]
+        dn_dl = np.concatenate([P_perp / h[:, None, None], np.zeros((n, 2, 1))], axis=2)
+        de_dl = (np.column_stack([mu, np.ones(n)]) - e[:, None] * np.column_stack([nl, np.zeros(n)])) / h[:, None]
+        dp_dl = -nl[:, :, None] * de_dl[:, None, :] - e[:, None, None] * dn_dl
+        dr_dl = sp[:, None] * (np.einsum("pi,pij->pj", md - q, dn_dl) - np.einsum("pi,pij->pj", nl, Qp @ dp_dl))
+        L = b.layout
+        maxb = max((len(bl.free) for bl in L.bodies), default=0)
+        dr_db = np.zeros((n, maxb))
+        for i, bl in enumerate(L.bodies):
+            sel = body == i
+            if not sel.any():
+                continue
+            for j, name in enumerate(bl.free):
+                dK2, dc = np.zeros((2, 2)), np.zeros(2)
+                if name in ("k1", "k2"):
+                    power = 1 if name == "k1" else 2
+                    dmu = -np.einsum("pij,pj->pi", K2[sel] @ A[sel], xu_safe[sel] * (np.sum(xu_safe[sel] ** 2, axis=1) ** power)[:, None])
+                    dq_direct = np.einsum("pij,pj->pi", K2[sel], y[sel] * (s2[sel] ** power)[:, None])
+                else:
+                    if name == "f":
+                        dK2[0, 0] = bl.S
+                        if "fv" not in bl.free:
+                            dK2[1, 1] = bl.S * bl.aspect
+                    elif name == "fv":
+                        dK2[1, 1] = bl.S
+                    elif name == "s":
+                        dK2[0, 1] = bl.S
+                    elif name == "u0":
+                        dc[0] = bl.S
+                    else:
+                        dc[1] = bl.S
+                    dmu = (xu_safe[sel] @ dK2.T + dc) - np.einsum("pij,pj->pi", M[sel], xd[sel] @ dK2.T + dc)
+                    dq_direct = (yd[sel] @ dK2.T + dc) - np.einsum("pij,pj->pi", Qp[sel], y[sel] @ dK2.T + dc)
+                dp = np.einsum("pij,pj->pi", P_perp[sel], dmu)
+                dq = np.einsum("pij,pj->pi", Qp[sel], dp) + dq_direct
+                dr_db[sel, j] = -sp[sel] * np.einsum("pi,pi->p", nl[sel], dq)
+        dr_dl[beyond] = 0.0
+        dr_db[beyond] = 0.0
+        return r, dr_dl, dr_db
 
     def jacobian_blocks(self, x, row0: int):
         """(values, rows, cols) of the non-zero entries, rows from row0."""
         b, L = self.bundle, self.bundle.layout
         intr, rho, Rp, D, w, Kl, v, p, line, sign = self._lines(x)
         o = self.owner
-        h = np.linalg.norm(line[:, :2], axis=1)
-        lp, hp, sp = line[o], h[o], sign[o]
-        dist = np.einsum("pi,pi->p", self.m, lp)
-        dr_dl = sp[:, None] * (self.m / hp[:, None]
-                               - (dist / hp**3)[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
+        if b.distorted:
+            _, dr_dl, dr_db = self._through_lens(x, line, sign, jacobian=True)
+        else:
+            h = np.linalg.norm(line[:, :2], axis=1)
+            lp, hp, sp = line[o], h[o], sign[o]
+            dist = np.einsum("pi,pi->p", self.m, lp)
+            dr_dl = sp[:, None] * (self.m / hp[:, None]
+                                   - (dist / hp**3)[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
+            dr_db = None
         dl_dv = -skew(p)[o]  # l = v x p
         dr_dv = np.einsum("pi,pij->pj", dr_dl, dl_dv)
         vals, cols = [], []
@@ -521,9 +624,12 @@ class LineTerms:
                     dv[:, 0] = wl[sel, 1]
                 elif name == "u0":
                     dv[:, 0] = wl[sel, 2]
-                else:
+                elif name == "v0":
                     dv[:, 1] = wl[sel, 2]
+                # (k1, k2 do not move the vanishing point, only where the marks' curve runs)
                 Vb[sel, j] = bl.S * np.einsum("pi,pi->p", dr_dv[sel], dv)
+                if dr_db is not None:
+                    Vb[sel, j] += dr_db[sel, j]
                 Cb[sel, j] = off + j
         vals.append(Vb)
         cols.append(Cb)

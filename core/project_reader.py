@@ -246,10 +246,6 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
                 )
         if "distortion" in item:
             body.distortion = _read_distortion(rd, f"{where}.distortion", item["distortion"])
-            # Until the bundle models it (issue 13), say so rather than solve a pinhole camera in silence.
-            rd.warnings.append(printable(
-                f"{where}.distortion: lens distortion is not solved yet: the photos are solved as a pinhole camera"
-            ))
         body.extra = rd.unknown(where, item, {"id", "skew", "aspect", "principal_point", "focal_px", "distortion"})
         bodies.append(body)
     return bodies

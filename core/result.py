@@ -24,8 +24,9 @@ from .conventions import RESULT_FORMAT as FORMAT
 from .conventions import RESULT_VERSION as VERSION
 from .errors import ProjectFormatError
 from .jsonio import BadNumber, check_json_tree, decode_json, read_text_file
+from .distortion import distort_pixels
 from .lines import LinesResult
-from .project_model import LABELLED_IN_FILES, SHAPE_KINDS, points_from_file, points_to_file
+from .project_model import LABELLED_IN_FILES, SHAPE_KINDS, RadialDistortion, points_from_file, points_to_file
 
 
 @dataclass
@@ -37,6 +38,8 @@ class PhotoResult:
     std: dict[str, float | None] = field(default_factory=dict)  # fu, fv, u0, v0, s
     group: int = 0
     position_std: list[float] | None = None  # std of the camera centre (world units)
+    #: the lens distortion (radial k1, k2; std in `std` as k1, k2), None for a pinhole camera
+    distortion: RadialDistortion | None = None
 
     @property
     def position(self) -> np.ndarray:
@@ -44,7 +47,14 @@ class PhotoResult:
         return -self.R.T @ self.t
 
     def project(self, X: np.ndarray) -> np.ndarray:
-        """Pixels of world points X (N x 3)."""
+        """Pixels where the photo shows world points X (N x 3): through its lens distortion, if any."""
+        uv = self.project_pinhole(X)
+        if self.distortion is None:
+            return uv
+        return distort_pixels(uv, self.K, self.distortion.k1, self.distortion.k2)
+
+    def project_pinhole(self, X: np.ndarray) -> np.ndarray:
+        """Pixels of world points X (N x 3) in the ideal pinhole camera K (the photo's undistorted copy)."""
         x = (self.R @ np.asarray(X, float).T).T + self.t
         uvw = (self.K @ x.T).T
         return uvw[:, :2] / uvw[:, 2:3]
@@ -127,6 +137,9 @@ def result_to_dict(result: Result) -> dict:
             "position_std": None if p.position_std is None else [float(v) for v in p.position_std],
             "group": p.group,
         }
+        if p.distortion is not None:
+            photos[pid]["distortion"] = {"model": p.distortion.model, "k1": float(p.distortion.k1),
+                                         "k2": float(p.distortion.k2)}
     shapes = {}
     for sid, s in result.shapes.items():
         d: dict[str, Any] = {"kind": s.kind, "corners": points_to_file(s.kind, s.corners)}
@@ -222,6 +235,9 @@ def result_from_dict(data: Any, source: str = "result") -> Result:
                 std={k: (None if v is None else float(v)) for k, v in p.get("std", {}).items()},
                 group=int(p.get("group", 0)),
                 position_std=p.get("position_std"),
+                distortion=(None if p.get("distortion") is None else
+                            RadialDistortion(k1=float(p["distortion"]["k1"]), k2=float(p["distortion"]["k2"]),
+                                             model=p["distortion"].get("model", "radial"))),
             )
             for pid, p in data["photos"].items()
         }
@@ -362,6 +378,12 @@ def _check_result(data: Any, source: str) -> None:
             group(f"{w}.group", p["group"])
         if p.get("position_std") is not None:
             array(f"{w}.position_std", p["position_std"], (3,))
+        if p.get("distortion") is not None:
+            d = obj(f"{w}.distortion", p["distortion"])
+            if d.get("model", "radial") != "radial":
+                fail(f"{w}.distortion.model", f'expected "radial", got {_what(d.get("model"))}')
+            for k in ("k1", "k2"):
+                number(f"{w}.distortion.{k}", d.get(k))
     for sid, sh in obj("shapes", data.get("shapes")).items():
         w = f"shapes[{sid!r}]"
         sh = obj(w, sh)

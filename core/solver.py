@@ -26,14 +26,17 @@ from . import checks, frame, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
-from .errors import NoSolutionError, TrapezeError, UnderdeterminedError
+from .distortion import check_distortion_covers, max_distorted_radius, pixels_to_normalised
+from .distortion_start import (DISTORTION_ADVICE, check_distortion_measured, has_distortion, plumb_line_start,
+                               rescale, undistorted_project)
+from .errors import DistortionRangeError, NoSolutionError, TrapezeError, UnderdeterminedError
 from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
 from .lines import omega_rows, refusal_for_body
 from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
-from .project_model import DEFAULT_MARKING_SIGMA_PX
+from .project_model import DEFAULT_MARKING_SIGMA_PX, RadialDistortion
 from .result import PhotoResult, Result, ShapeResult
 
 
@@ -78,8 +81,13 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         )
     warnings = list(problem.warnings)
     method = "linear+bundle" if refine else "linear"
+    check_distortion_measured(problem, _body_name)
     cal = calibrate(problem)
     K = dict(cal.K)
+    # With lens distortion the linear start and the placement take undistorted marks (`distortion_start`).
+    start_problem, distortion0 = problem, {}
+    if any(has_distortion(b) for b in problem.bodies):
+        start_problem, K, distortion0 = _distortion_start(problem, K)
     failed = [b for b in problem.bodies if b.id not in K]
     _refuse_lines_only(problem, failed, cal)
     if failed and warm_start is None:
@@ -110,12 +118,15 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             ps = [p for p in problem.photos if p.camera == b.id and p.id in warm_start.photos]
             if ps:
                 K[b.id] = enforce_priors(warm_start.photos[ps[0].id].K, b, ps[0].size)
+                warm_k = warm_start.photos[ps[0].id].distortion
+                if b.distortion is None and warm_k is not None:
+                    distortion0[b.id] = (warm_k.k1, warm_k.k2)
     if method == "sweep+bundle":
         placement, bundle, x = start  # already refined
         refined = True
     else:
-        placement = place(problem, K)
-        bundle = Bundle(problem, K, placement)
+        placement = place(start_problem, K)
+        bundle = Bundle(problem, K, placement, distortion0)
         x = bundle.x0()
         refined = False
     warnings += placement.warnings
@@ -163,6 +174,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         iterations += n_eval
     # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
     frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
+    _check_distortions(problem, result)
     _judge(problem, result)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
@@ -236,6 +248,45 @@ def _refuse_if_affine(bundle: Bundle, x: np.ndarray) -> None:
                 "measurable perspective (they fit a camera infinitely far away about as well as any): give "
                 "focal_px, or mark larger shapes, more shapes or more photos"
             )
+
+
+def _distortion_start(problem: Problem, K: dict):
+    """(the problem the linear start and the placement take, K, the distortion's start per body): the
+    pinhole K, the plumb-line k1, k2 on it, then the marks undistorted and K calibrated again from them."""
+    distortion = plumb_line_start(problem, K)
+    project = undistorted_project(problem.project, K, distortion)
+    if project is None:  # a mark beyond the start's fold: start from the distorted marks
+        return problem, K, distortion
+    undistorted = build_problem(project)
+    K_new = dict(K)
+    K_new.update(calibrate(undistorted).K)
+    return undistorted, K_new, rescale(distortion, problem, K, K_new)
+
+
+def _check_distortions(problem: Problem, result: Result) -> None:
+    """Refuse a solved distortion that folds over among the marks (no lens does: the fit is wrong); warn
+    where it folds inside the photo beyond them (the corners of the undistorted copy stay black there)."""
+    for b in problem.bodies:
+        for p in problem.photos:
+            r = result.photos.get(p.id)
+            if p.camera != b.id or r is None or r.distortion is None:
+                continue
+            k1, k2 = r.distortion.k1, r.distortion.k2
+            marks = [uv for s in problem.project.shapes if p.id in s.marks for uv in [s.marked_points(p.id)[1]]]
+            reach = max_distorted_radius(k1, k2)
+            if marks and np.sqrt(np.sum(pixels_to_normalised(np.vstack(marks), r.K) ** 2, axis=1)).max() >= reach:
+                raise DistortionRangeError(
+                    f"camera {_body_name(b)}: the solved lens distortion k1={k1:.4g}, k2={k2:.4g} folds over "
+                    f"among the marks of photo {p.id!r} (straight lines would bend back there): "
+                    f"{DISTORTION_ADVICE}, or give the distortion as known")
+            try:
+                check_distortion_covers(r.K, p.size, k1, k2)
+            except DistortionRangeError:
+                result.warnings.append(
+                    f"camera {_body_name(b)}: the solved lens distortion k1={k1:.4g}, k2={k2:.4g} folds over "
+                    f"inside photo {p.id!r} beyond its marks, {reach:.3g} focal lengths from the principal point: "
+                    f"its undistorted copy is black past there; {DISTORTION_ADVICE}")
+                break
 
 
 def _judge(problem: Problem, result: Result) -> None:
@@ -502,7 +553,8 @@ def _free_held_sizes(bundle: Bundle, x: np.ndarray):
             placement.gauge_shapes.remove(sid)
         placement.x_shape[sid] = np.array([values[name] for name in model.free], float)
     K = {b.id: bundle.K(x, b.id) for b in L.bodies}
-    new = Bundle(bundle.problem, K, placement)
+    distortion = {b.id: bundle.body_distortion(x, b.id) for b in L.bodies if b.distortion0 is not None}
+    new = Bundle(bundle.problem, K, placement, distortion)
     return new, new.x0()
 
 
@@ -564,6 +616,8 @@ def _describe_param(bundle: Bundle, col: int) -> tuple[str, str, str]:
             "s": ("the skew", "set skew to 0"),
             "u0": pp,
             "v0": pp,
+            "k1": ("the lens distortion", DISTORTION_ADVICE),
+            "k2": ("the lens distortion", DISTORTION_ADVICE),
         }[name]
     if block == "photo":
         return f"photo {oid!r}", "its pose", "mark more corners of the shapes in it"
@@ -700,8 +754,10 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
         sel = bundle.m_photo == i
         photo = bundle.problem.project.photo(pid)
         errors2 = np.concatenate([dist2[sel], line_d[line_photo == i] ** 2])
+        k = bundle.body_distortion(x, photo.camera)
         photos[pid] = PhotoResult(
             K=bundle.K(x, photo.camera),
+            distortion=None if k is None else RadialDistortion(k1=k[0], k2=k[1]),
             R=Rp[i],
             t=tp[i],
             rms_px=float(np.sqrt(errors2.mean())) if len(errors2) else 0.0,
@@ -758,7 +814,7 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
         result.warnings.append(warning)
     if cov is None:  # nothing is unknown
         for p in result.photos.values():
-            p.std = {k: 0.0 for k in ("fu", "fv", "u0", "v0", "s")}
+            p.std = {k: 0.0 for k in ("fu", "fv", "u0", "v0", "s") + (("k1", "k2") if p.distortion else ())}
         return
     body_std: dict[str, dict[str, float]] = {}
     for b in L.bodies:
@@ -772,6 +828,10 @@ def _uncertainty(bundle: Bundle, x: np.ndarray, cov: MarginalCovariance | None, 
             elif q == "fv" and "f" in b.free:
                 g[b.free.index("f")] = b.S * b.aspect
             std[q] = float(sigma * np.sqrt(max(g @ C @ g, 0.0)))
+        if b.distortion0 is not None:  # a known distortion: std 0, as for any known intrinsic
+            for name in ("k1", "k2"):
+                j = b.free.index(name) if name in b.free else None
+                std[name] = 0.0 if j is None else float(sigma * np.sqrt(max(C[j, j], 0.0)))
         body_std[b.id] = std
     for sid in L.shapes:
         model = bundle.models[sid]

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .conventions import BOX_LABELS
+from .distortion import distort_pixels
 from .geometry import project
 from .problem import group_structure
 from .project_model import BOX_FACES, CameraBody, CoHemline, Lines, Parallelepiped, Photo, Project, Trapezium
@@ -69,6 +70,8 @@ class SynBody:
     size: tuple[int, int]
     priors: dict = field(default_factory=dict)  # CameraBody fields: skew, aspect, principal_point, focal_px
     implicit: bool = False
+    #: the lens's true radial distortion (k1, k2): every mark is where it shows a point (None: a pinhole)
+    lens: tuple[float, float] | None = None
 
 
 @dataclass
@@ -121,8 +124,10 @@ class Scene:
         self.line_sets: list[SynLines] = []
 
     # ----------------------------------------------------------------- building
-    def add_body(self, id, K, size, implicit=False, **priors) -> SynBody:
-        b = SynBody(id=id, K=np.asarray(K, float), size=tuple(size), priors=priors, implicit=implicit)
+    def add_body(self, id, K, size, implicit=False, lens=None, **priors) -> SynBody:
+        """`lens`: the true radial (k1, k2) the marks go through (the prior `distortion` is among `priors`)."""
+        b = SynBody(id=id, K=np.asarray(K, float), size=tuple(size), priors=priors, implicit=implicit,
+                    lens=None if lens is None else tuple(map(float, lens)))
         self.bodies.append(b)
         return b
 
@@ -220,7 +225,10 @@ class Scene:
         return next(b for b in self.bodies if b.id == id)
 
     def pixels(self, photo: SynPhoto, X: np.ndarray) -> np.ndarray:
-        return project(self.body(photo.body).K, photo.R, photo.t, X)
+        """Where the photo shows world points X: the pinhole projection, through the body's lens distortion."""
+        body = self.body(photo.body)
+        uv = project(body.K, photo.R, photo.t, X)
+        return uv if body.lens is None else distort_pixels(uv, body.K, *body.lens)
 
     def frames(self, photo: SynPhoto, points: np.ndarray, margin: float, shapes=None) -> bool:
         """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo,

@@ -36,8 +36,7 @@ def test_null_means_estimate_it_and_survives_a_round_trip():
     written = core.project_to_dict(project)
     assert "distortion" in written["cameras"][0] and written["cameras"][0]["distortion"] is None
     assert core.parse_project(written).cameras[0].distortion is None
-    # Not solved yet: said, rather than a pinhole solve in silence.
-    assert any("cameras['camera'].distortion: lens distortion is not solved yet" in w for w in project.warnings)
+    assert not any("distortion" in w for w in project.warnings)  # the solver estimates it: nothing to warn of
 
 
 def test_a_value_is_known_and_round_trips_exactly():

@@ -24,6 +24,7 @@ import math
 import numpy as np
 import pytest
 
+from trapeze.core.project import RadialDistortion
 from trapeze.core import synthetic as syn
 from trapeze.core.solver import solve_full
 
@@ -96,7 +97,25 @@ def _lines_on_two_boxes():
     return sc
 
 
+def _with_lens(scene, k1, k2, **priors):
+    """The scene's photos taken through a radial distortion (k1, k2) that its body estimates (or knows)."""
+    scene.bodies[0].lens = (k1, k2)
+    scene.bodies[0].priors.update({"distortion": None}, **priors)
+    return scene
+
+
 SCENES = {
+    "boxes through a barrel distortion, k1, k2 free, three photos": lambda: _with_lens(
+        syn.box_scene(2, n_photos=3, n_boxes=2, priors={"principal_point": None}), -0.2, 0.05),
+    "lines and boxes through a pincushion distortion, every intrinsic free": lambda: _with_lens(
+        syn.lines_scene(5, counts={"x": 3, "c": 2, None: 2}, box=True, n_photos=3,
+                        priors={"principal_point": None, "aspect": None, "skew": None},
+                        K=syn.K_matrix(1000.0, u0=530, v0=370)), 0.1, -0.02),
+    "lines through a known distortion": lambda: _with_lens(
+        syn.lines_scene(3, counts={"x": 3, "y": 3, "z": 3}, priors={"principal_point": None},
+                        K=syn.K_matrix(1000.0, u0=530, v0=370)), -0.25, 0.04,
+        distortion=RadialDistortion(k1=-0.25, k2=0.04)),
+
     "lines of three axes, principal point free, one photo": lambda: syn.lines_scene(
         3, counts={"x": 3, "y": 3, "z": 3}, priors={"principal_point": None}, K=syn.K_matrix(1000.0, u0=530, v0=370)),
     "lines of two axes and a direction of their own, aspect free, two photos": lambda: syn.lines_scene(
