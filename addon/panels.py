@@ -6,7 +6,7 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
-from ..core.summary import describe_sigma, lines_counts, lines_direction, lines_heading, plus_minus
+from ..core.summary import describe_sigma, distortion_text, lines_counts, lines_direction, lines_heading, plus_minus
 from . import result_io
 
 
@@ -236,6 +236,8 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
             if abs(K[1][1] - K[0][0]) > 1e-9 * K[0][0]:
                 col.label(text=f"  fv {_pm(K[1][1], std.get('fv'))} px")
             col.label(text=f"  principal point {_pm(K[0][2], std.get('u0'))}, {_pm(K[1][2], std.get('v0'))}")
+            if ph.distortion is not None:
+                col.label(text=f"  lens {distortion_text(ph)}")
         shapes = data.shapes
         if shapes:
             box = layout.box()

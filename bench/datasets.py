@@ -164,8 +164,12 @@ def chessboard_project_dict(
     principal_point=None,
     known_size: bool = True,
     image_dir: str | None = None,
+    grid_lines: bool = False,
 ) -> dict:
     """The chessboard as a Trapeze project (a dict in the file format).
+
+    With `grid_lines`, also its rows and columns as lines (:func:`chessboard_grid_lines`) and the camera's
+    lens distortion estimated (the prior ``distortion`` null): the raw, distorted corners' project.
 
     Every rectangle of `rectangles` is one trapezium (r = 1, angle 90°, its
     aspect t = rows / cols known, and, with `known_size`, its side X1X2 in
@@ -195,14 +199,30 @@ def chessboard_project_dict(
             d["image"] = f"{image_dir}/left{pid}.{'png' if corners == 'undistorted' else 'jpg'}"
         photo_list.append(d)
     pp = list(principal_point) if isinstance(principal_point, (tuple, list)) else principal_point
+    camera = {"id": "left", "skew": 0.0, "aspect": aspect, "principal_point": pp, "focal_px": None}
+    if grid_lines:
+        shapes += chessboard_grid_lines(pts, photos, rectangles[0][0])
+        camera["distortion"] = None  # the lines measure it: estimate it
     return {
         "format": "trapeze.project",
         "version": 1,
         "units": "m",
         "photos": photo_list,
-        "cameras": [{"id": "left", "skew": 0.0, "aspect": aspect, "principal_point": pp, "focal_px": None}],
+        "cameras": [camera],
         "shapes": shapes,
     }
+
+
+def chessboard_grid_lines(pts: dict, photos, along: str) -> list[dict]:
+    """The board's rows (9 corners each) and columns (6) as two lines sets along the edges X1X2 and X1X3 of
+    the rectangle `along` (as a user marks a tiled wall: every straight run of corners, which measures the
+    lens distortion by its curvature)."""
+    rows = {pid: [[[float(u), float(v)] for u, v in (pts[pid][chessboard_corner_index(c, r)] for c in range(CB_COLS))]
+                  for r in range(CB_ROWS)] for pid in photos}
+    cols = {pid: [[[float(u), float(v)] for u, v in (pts[pid][chessboard_corner_index(c, r)] for r in range(CB_ROWS))]
+                  for c in range(CB_COLS)] for pid in photos}
+    return [{"id": "rows", "kind": "lines", "direction": {"shape": along, "edge": "X1X2"}, "marks": rows},
+            {"id": "columns", "kind": "lines", "direction": {"shape": along, "edge": "X1X3"}, "marks": cols}]
 
 
 def chessboard_project(**kw) -> core.Project:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "headline", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["describe_sigma", "distortion_text", "headline", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -52,7 +52,17 @@ def photo_line(pid: str, ph) -> str:
     if su or sv:
         pp += f" ± ({su or 0:.2g}, {sv or 0:.2g})"
     skew = f", skew {plus_minus(s, std.get('s'), '.3g', '.2g')}" if s != 0 else ""
-    return f"photo {pid}: {focal}, {pp}{skew}, RMS {ph.rms_px:.3g} px"
+    lens = f", {distortion_text(ph)}" if getattr(ph, "distortion", None) is not None else ""
+    return f"photo {pid}: {focal}, {pp}{skew}{lens}, RMS {ph.rms_px:.3g} px"
+
+
+def distortion_text(ph) -> str:
+    """'k1 -0.2812 ± 0.0031, k2 0.091 ± 0.012': the lens distortion of a PhotoResult ('' for a pinhole camera)."""
+    d = getattr(ph, "distortion", None)
+    if d is None:
+        return ""
+    std = ph.std or {}
+    return ", ".join(f"{name} {plus_minus(getattr(d, name), std.get(name), '.4g', '.2g')}" for name in ("k1", "k2"))
 
 
 def shape_line(sid: str, sh, units: str) -> str:
