@@ -23,6 +23,15 @@ duplicates; whatever else is in the collection or the file is left alone):
   neutral colour shows; ``Trapeze Neutral`` (``"neutral"``) for faces no photo
   sees. Each face's material is the photo ``core.texturing.assign_faces``
   picks for it;
+- for a photo solved with lens distortion (``result.photos[id].distortion``):
+  an image ``Trapeze Undistorted <id>`` (``"undistorted:<id>"``), the photo
+  as the solved pinhole camera sees it (same size and K,
+  ``core.undistort_image``; black and transparent past the photo's edge),
+  packed into the .blend (it is derived: a saved .blend carries it, and
+  nothing is written beside the photos). It is the photo camera's background
+  and what that photo's projected material (or the bake) samples, so the
+  pinhole cameras and textures line up with it; the original stays the
+  photo's file, which marks refer to and the next build reads again;
 - with ``bake``: an image ``Trapeze Baked <id>`` per object (packed into the
   .blend) with a ``UVMap`` and a material ``Trapeze Baked <id>`` made the way
   the glTF exporter reads an unlit material (and a Principled BSDF on a
@@ -43,6 +52,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import texturing as tx
+from ..core.undistort_image import undistort_image
 from . import camera_view, result_io, scene_io
 
 COLLECTION = "Trapeze"
@@ -71,6 +81,7 @@ class BuildPlan:
     warnings: list = field(default_factory=list)
     baked: dict = field(default_factory=dict)  # shape id -> (cells, atlas array)
     timings: dict = field(default_factory=dict)
+    undistorted: dict = field(default_factory=dict)  # photo id -> (H, W, 4) pixels, photos with lens distortion
 
 
 @dataclass
@@ -96,6 +107,8 @@ def photo_image(p, load: bool = True):
     img = None
     if ob is not None and ob.type == "CAMERA" and len(ob.data.background_images):
         img = ob.data.background_images[0].image
+        if img is not None and str(img.get(PROP, "")).startswith("undistorted:"):
+            img = None  # a build's undistorted copy shows there: the photo is its file
     if img is None and load and p.filepath:
         path = bpy.path.abspath(p.filepath)
         if os.path.isfile(path):
@@ -126,6 +139,32 @@ def set_image_pixels(img, array: np.ndarray) -> None:
     """Write an (H, W, 4) array (row 0 at the top) into an image of that size."""
     a = np.ascontiguousarray(np.asarray(array, np.float32)[::-1]).ravel()
     img.pixels.foreach_set(a)
+
+
+def undistorted_pixels(img, photo_result, size) -> np.ndarray:
+    """The photo's pixels (H, W, 4, row 0 at the top) as its solved pinhole camera sees them: the lens
+    distortion removed, same size and K (K scaled to the image where its size is not the project's)."""
+    array = image_pixels(img)
+    h, w = array.shape[:2]
+    K = np.diag([w / size[0], h / size[1], 1.0]) @ photo_result.K
+    d = photo_result.distortion
+    return undistort_image(array, K, d.k1, d.k2)
+
+
+def _undistorted_image(pid: str, array: np.ndarray):
+    """The packed image ``Trapeze Undistorted <pid>`` holding `array` (made, or updated in place)."""
+    tag = f"undistorted:{pid}"
+    h, w = array.shape[:2]
+    img = _find(bpy.data.images, tag)
+    if img is not None and tuple(img.size) != (w, h):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new(f"Trapeze Undistorted {pid}", w, h, alpha=True)
+        img[PROP] = tag
+    set_image_pixels(img, array)
+    img.pack()
+    return img
 
 
 # ----------------------------------------------------------------------------- plan
@@ -173,6 +212,11 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
                 f"{p.size[0]}x{p.size[1]}: it is stretched to the project's size"
             )
         images[p.name] = img
+    undistorted = {}
+    lensed = [pid for pid in images if result.photos[pid].distortion is not None]
+    for i, pid in enumerate(lensed):
+        progress("undistorting photos", i + 1, len(lensed), pid)
+        undistorted[pid] = undistorted_pixels(images[pid], result.photos[pid], tuple(tz.photos[pid].size))
     t1 = time.perf_counter()
     meshes = tx.meshes_from_result(result)
     skip = set(options.skip_photos)
@@ -180,14 +224,15 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
     progress("choosing the photo for each face", 1, 1, "")
     assignment = tx.assign_faces(meshes, views, samples=int(options.samples))
     t2 = time.perf_counter()
-    plan = BuildPlan(project, result, meshes, {v.id: v for v in views}, assignment, images, options, warnings)
+    plan = BuildPlan(project, result, meshes, {v.id: v for v in views}, assignment, images, options, warnings,
+                     undistorted=undistorted)
     if options.bake:
         pixels = {}
         order = [p.name for p in tz.photos]
         used = sorted(assignment.used_photos(), key=order.index)
         for i, pid in enumerate(used):
             progress("reading photos", i + 1, len(used), pid)
-            pixels[pid] = image_pixels(images[pid])
+            pixels[pid] = undistorted[pid] if pid in undistorted else image_pixels(images[pid])
         for i, m in enumerate(meshes):
             progress("baking", i + 1, len(meshes), m.id)
             try:
@@ -455,6 +500,7 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
                 restored.append(p.name)
     warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)
+    copies = {pid: _undistorted_image(pid, a) for pid, a in plan.undistorted.items()}
     cameras = []
     photos = [p for p in tz.photos if p.name in plan.result.photos]
     for i, p in enumerate(photos):
@@ -462,7 +508,11 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
         ob = p.object
         img = plan.images.get(p.name)
         cam = ob.data
-        if img is not None and len(cam.background_images) and cam.background_images[0].image is None:
+        if p.name in copies and len(cam.background_images):
+            cam.background_images[0].image = copies[p.name]  # the pinhole camera's view of the photo
+        elif img is not None and len(cam.background_images) and (
+                cam.background_images[0].image is None
+                or str(cam.background_images[0].image.get(PROP, "")).startswith("undistorted:")):
             cam.background_images[0].image = img
         _move_camera_into(coll, scene, ob)
         cameras.append(ob.name)
@@ -475,7 +525,8 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
         for i, pid in enumerate(used):
             progress("materials", i + 1, len(used), pid)
             pr = plan.result.photos[pid]
-            photo_mats[pid] = photo_material(pid, tz.photos[pid].object, plan.images[pid], pr.K, tuple(tz.photos[pid].size))
+            image = copies.get(pid, plan.images[pid])
+            photo_mats[pid] = photo_material(pid, tz.photos[pid].object, image, pr.K, tuple(tz.photos[pid].size))
     t2 = time.perf_counter()
     objects = []
     neutral_faces = {}
@@ -507,6 +558,7 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
         objects.append(ob.name)
         keep.add(f"shape:{m.id}")
     t3 = time.perf_counter()
+    keep.update(f"undistorted:{pid}" for pid in copies)
     _remove_stale(coll, keep, set(used) if not plan.options.bake else set())
     timings = dict(plan.timings)
     timings.update({"cameras": t1 - t0, "materials": t2 - t1, "meshes": t3 - t2, "cleanup": time.perf_counter() - t3})
@@ -535,7 +587,7 @@ def _remove_stale(coll, keep: set, photos_used: set) -> None:
             bpy.data.materials.remove(mat)
     for img in list(bpy.data.images):
         tag = img.get(PROP)
-        if isinstance(tag, str) and tag.startswith("baked:") and tag not in keep and img.users == 0:
+        if isinstance(tag, str) and tag.startswith(("baked:", "undistorted:")) and tag not in keep and img.users == 0:
             bpy.data.images.remove(img)
 
 

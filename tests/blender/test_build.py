@@ -17,6 +17,7 @@ import pytest
 import scenes
 from trapeze import core
 from trapeze.core import synthetic as syn
+from trapeze.core.undistort_image import undistort_image
 
 PROP = "trapeze_build"
 
@@ -264,3 +265,55 @@ def test_bake_gives_uvs_one_image_per_object_and_exports(bscene, tmp_path):
     data = open(fbx, "rb").read()
     for name in (b"Trapeze Baked house", b"Trapeze Baked window"):  # the exporter found each image (Principled BSDF)
         assert name + b"\x00\x01Material" in data and name + b"\x00\x01Video" in data
+
+
+def test_a_photo_solved_with_lens_distortion_is_built_from_its_undistorted_copy(bscene, tmp_path):
+    """The photos go through a barrel lens the solve estimates: each camera's background and its projected
+    material are a packed undistorted copy (core.undistort_image of the photo, same size and K); the photo's
+    file stays the original, and a second build undistorts the original again, not the copy."""
+    import bpy
+
+    sc = scenes.box_scene(photos=("land", "port"))
+    for b in sc.bodies:
+        b.priors["distortion"] = None
+        b.lens = (-0.15, 0.02)
+    path, project, _ = scenes.write_project(str(tmp_path), sc, images=True)
+    from PIL import Image
+
+    for p in project.photos:  # a pattern, so that undistorting moves pixels visibly
+        u, v = np.meshgrid(np.arange(p.size[0]), np.arange(p.size[1]))
+        rgb = np.stack([(u * 7) % 256, (v * 5) % 256, ((u + v) * 3) % 256], axis=-1).astype(np.uint8)
+        Image.fromarray(rgb).save(os.path.join(str(tmp_path), "images", f"{p.id}.png"))
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    tz = bscene.trapeze
+    assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+    result = core.result_from_dict(json.loads(tz.result))
+    for p in tz.photos:
+        d = result.photos[p.name].distortion
+        assert abs(d.k1 + 0.15) < 1e-5 and abs(d.k2 - 0.02) < 1e-4, d
+        copy = p.object.data.background_images[0].image
+        assert copy[PROP] == f"undistorted:{p.name}" and copy.packed_file is not None
+        assert tuple(copy.size) == tuple(p.size) and p.filepath.endswith(f"{p.name}.png")
+        w, h = copy.size
+        pixels = np.empty(w * h * 4, np.float32)
+        copy.pixels.foreach_get(pixels)
+        pixels = pixels.reshape(h, w, 4)[::-1]
+        original = bpy.data.images.load(bpy.path.abspath(p.filepath), check_existing=True)
+        o = np.empty(w * h * 4, np.float32)
+        original.pixels.foreach_get(o)
+        expected = undistort_image(o.reshape(h, w, 4)[::-1], result.photos[p.name].K, d.k1, d.k2)
+        np.testing.assert_allclose(pixels, np.clip(expected, 0, 1), atol=1 / 255)  # (stored in 8 bits)
+        assert np.abs(pixels - o.reshape(h, w, 4)[::-1]).max() > 0.5  # and it is not the photo
+        assert pixels[..., 3].min() > 0.99  # a barrel lens: every undistorted pixel comes from inside the photo
+    coll = bpy.data.collections["Trapeze"]
+    for ob in (coll.objects["house"], coll.objects["window"]):
+        for f in range(len(ob.data.polygons)):
+            pid = _face_photo(ob, f)
+            if pid:
+                mat = ob.data.materials[ob.data.polygons[f].material_index]
+                img = next(n for n in mat.node_tree.nodes if n.type == "TEX_IMAGE").image
+                assert img[PROP] == f"undistorted:{pid}"
+    before = {p.name: p.object.data.background_images[0].image.name for p in tz.photos}
+    assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+    assert {p.name: p.object.data.background_images[0].image.name for p in tz.photos} == before
+    assert sum(1 for img in bpy.data.images if str(img.get(PROP, "")).startswith("undistorted:")) == 2
