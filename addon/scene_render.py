@@ -20,7 +20,7 @@ import bpy
 import numpy as np
 
 from . import camera_view
-from .scene_builder import image_pixels, photo_image, set_image_pixels
+from .scene_builder import PROP, image_pixels, photo_image, set_image_pixels
 
 #: Settings a check render changes (restored afterwards): (owner path, attribute).
 _SETTINGS = [
@@ -139,8 +139,16 @@ def render_photo(scene, photo_id: str, samples: int = 1, filter_width: float = 0
 
 
 def photo_pixels(p, size=None) -> np.ndarray | None:
-    """The photo's pixels (H, W, 4), row 0 at the top, or None when its image is missing."""
-    img = photo_image(p)
+    """The photo's pixels (H, W, 4), row 0 at the top, or None when its image is missing: as the solved
+    pinhole camera sees it, i.e. the build's undistorted copy for a photo solved with lens distortion (what
+    a render from that camera must match), else the photo itself."""
+    img = None
+    ob = p.object
+    if ob is not None and ob.type == "CAMERA" and len(ob.data.background_images):
+        img = ob.data.background_images[0].image
+        if img is not None and not str(img.get(PROP, "")).startswith("undistorted:"):
+            img = None
+    img = img or photo_image(p)
     if img is None:
         return None
     a = image_pixels(img)

@@ -246,6 +246,7 @@ def write_chessboard_example(
     rectangles=CHESSBOARD_RECTANGLES,
     images: str = "undistorted",
     name: str = "chessboard.json",
+    grid_lines: bool = False,
 ) -> str:
     """Write a ready-to-open chessboard project with its images; returns the project's path.
 
@@ -300,7 +301,8 @@ def write_chessboard_example(
             "Marks: the inner corners found by cv2.findChessboardCorners + cornerSubPix, "
             f"{'undistorted' if corners == 'undistorted' else 'raw'}, +0.5 px (project pixel convention).\n"
         )
-    doc = chessboard_project_dict(photos=photos, rectangles=rectangles, corners=corners, image_dir="images")
+    doc = chessboard_project_dict(photos=photos, rectangles=rectangles, corners=corners, image_dir="images",
+                                  grid_lines=grid_lines)
     core.parse_project(doc, source="chessboard example")  # the file we write is valid
     path = os.path.join(dest, name)
     core.write_json_atomic(path, doc)
