@@ -99,6 +99,30 @@ SHAPE_KINDS = [
     ("TRAPEZIUM", "Trapezium", "Four corners, two opposite sides parallel (rectangles and their presets too)"),
     ("PARALLELEPIPED", "Box", "A parallelepiped: corners O + i a + j b + k c"),
     ("LINES", "Lines", "Parallel 3D lines: segments (or points along them) marked in photos"),
+    ("POINT", "Point", "A point of the scene: marked once in each photo that shows it"),
+    ("FACE", "Face", "A polygon through points and box corners, in order (no marks of its own)"),
+]
+
+#: What a point is constrained to (the file's `on`: absent / {"shape", "face"} / {"shape"} / {"point", "direction"}).
+POINT_ON = [
+    ("NONE", "Free", "No constraint: triangulated from two photos or more (or a known position)"),
+    ("BOX_FACE", "Face of a box", "On the plane of one face of a box (the plane goes on past the face's edges)"),
+    ("PLANE", "Trapezium's plane", "On the plane of a trapezium"),
+    ("AXIS", "Along an axis", "On the line through another point along a world axis (a height from one photo)"),
+]
+#: The six faces of a box as the build names them (core.meshes.BOX_QUADS).
+BOX_FACE_ITEMS = [
+    ("k0", "k0", "Face ab at the box's origin (the ground of a box standing on it)"),
+    ("k1", "k1", "Face ab opposite k0 (the top)"),
+    ("j0", "j0", "Face ac through the origin"),
+    ("j1", "j1", "Face ac opposite j0"),
+    ("i0", "i0", "Face bc through the origin"),
+    ("i1", "i1", "Face bc opposite i0"),
+]
+POINT_AXIS_ITEMS = [
+    ("x", "x", "Along the world's x axis from the other point"),
+    ("y", "y", "Along the world's y axis from the other point"),
+    ("z", "z", "Along the world's z axis (up, for a box standing on the ground)"),
 ]
 
 #: A lines set's direction (the file's "x" / "y" / "z" / {"shape", "edge"} / null).
@@ -219,6 +243,22 @@ class TRAPEZE_PG_shape(PropertyGroup):
     line_direction: EnumProperty(name="Direction", items=LINE_DIRECTIONS, default="X", update=_prior_changed)
     line_edge_shape: StringProperty(name="Shape", description="The shape whose edge the lines follow", update=_prior_changed)
     line_edge: EnumProperty(name="Edge", items=LINE_EDGE_ITEMS, default="a", update=_prior_changed)
+
+    # point (one mark labelled "P" per photo): its constraint and its known position (a control point)
+    point_on: EnumProperty(name="On", items=POINT_ON, default="NONE", update=_prior_changed)
+    point_on_shape: StringProperty(name="Shape", description="The box or trapezium the point lies on", update=_prior_changed)
+    point_on_face: EnumProperty(name="Face", items=BOX_FACE_ITEMS, default="k0", update=_prior_changed)
+    point_on_point: StringProperty(name="From point", description="The point the axis goes through", update=_prior_changed)
+    point_on_direction: EnumProperty(name="Axis", items=POINT_AXIS_ITEMS, default="z", update=_prior_changed)
+    use_position: BoolProperty(name="Position known", default=False, update=_prior_changed)
+    position: FloatVectorProperty(name="Position", size=3, description="World position (the project's units)",
+                                  update=_prior_changed)
+
+    # face: its corners in order, point ids or "box:ijk" (a JSON list, since an id may hold any character)
+    face_points: StringProperty(name="Points", description="The face's points and box corners in order (JSON list)",
+                                update=_prior_changed)
+    face_planar: BoolProperty(name="Planar", description="Constrain the face's points to one plane in the solve",
+                              default=False, update=_prior_changed)
 
     marks: CollectionProperty(type=TRAPEZE_PG_mark)
     exact: StringProperty(options={"HIDDEN"})

@@ -22,7 +22,7 @@ from mathutils import Matrix
 from .. import core
 from ..core import camera_conversion as cc
 from ..core import conventions, marking
-from ..core.project_model import NO_DISTORTION, Frame, FrameReference, Lines
+from ..core.project_model import NO_DISTORTION, POINT_LABEL, Face, Frame, FrameReference, Lines, Point
 from ..core.project_writer import distortion_to_file
 from .properties import (
     BOX_PRIORS,
@@ -191,10 +191,49 @@ def lines_from_marks(marks: dict) -> list:
     return [np.array([marks[lab] for lab in labels], float).reshape(-1, 2) for labels in lines_of_labels(marks).values()]
 
 
+def face_points(s) -> list:
+    """A face's point ids and "box:ijk" corners, in order."""
+    return [str(r) for r in json_get(s, "face_points", [])]
+
+
+def set_face_points(s, refs) -> None:
+    s.face_points = json.dumps([str(r) for r in refs])
+
+
+def _point_on(s):
+    """A point's `on` in its file form (None: free)."""
+    if s.point_on == "BOX_FACE":
+        return {"shape": s.point_on_shape, "face": s.point_on_face}
+    if s.point_on == "PLANE":
+        return {"shape": s.point_on_shape}
+    if s.point_on == "AXIS":
+        return {"point": s.point_on_point, "direction": s.point_on_direction}
+    return None
+
+
+def _set_point_on(s, on) -> None:
+    if on is None:
+        s.point_on = "NONE"
+    elif "point" in on:
+        s.point_on, s.point_on_point, s.point_on_direction = "AXIS", on["point"], on["direction"]
+    elif "face" in on:
+        s.point_on, s.point_on_shape, s.point_on_face = "BOX_FACE", on["shape"], on["face"]
+    else:
+        s.point_on, s.point_on_shape = "PLANE", on["shape"]
+
+
 def _shape_from_scene(s):
     marks: dict = {}
     for m in s.marks:
         marks.setdefault(m.photo, {})[m.label] = get_exact(m, "co")
+    if s.kind == "FACE":
+        return Face(id=s.name, points=face_points(s), planar=bool(s.face_planar), extra=json_get(s, "extra"))
+    if s.kind == "POINT":
+        return Point(id=s.name, position=np.array(get_exact(s, "position"), float) if s.use_position else None,
+                     on=_point_on(s),
+                     marks={pid: {POINT_LABEL: np.array(pts[POINT_LABEL], float)}
+                            for pid, pts in marks.items() if POINT_LABEL in pts},
+                     extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
     if s.kind == "LINES":
         return Lines(id=s.name, direction=_line_direction(s), marks={pid: lines_from_marks(pts) for pid, pts in marks.items()},
                      extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
@@ -268,7 +307,15 @@ def _body_extra(body: core.CameraBody) -> dict:
 
 
 def set_shape_priors(s, shape) -> None:
-    if shape.kind == "lines":
+    if shape.kind == "point":
+        s.kind = "POINT"
+        _set_point_on(s, shape.on)
+        _put_opt(s, "use_position", "position", None if shape.position is None else [float(v) for v in shape.position])
+    elif shape.kind == "face":
+        s.kind = "FACE"
+        set_face_points(s, shape.points)
+        s.face_planar = bool(shape.planar)
+    elif shape.kind == "lines":
         s.kind = "LINES"
         d = shape.direction
         if isinstance(d, dict):
@@ -451,7 +498,7 @@ def prepare_project_for_scene(project: core.Project, source: str = "project") ->
 
 def _prepare(project: core.Project) -> dict:
     for shape in project.shapes:
-        if shape.kind not in ("trapezium", "parallelepiped", "lines"):
+        if shape.kind not in ("trapezium", "parallelepiped", "lines", "point", "face"):
             raise core.ProjectFormatError(
                 f"shapes[{shape.id!r}].kind: {shape.kind!r} shapes cannot be edited in Blender yet: solve this "
                 "project with `trapeze solve` and load the result, or remove the shape"
@@ -491,7 +538,7 @@ def _prepare(project: core.Project) -> dict:
         ),
         "photos": {p.id: _dumps_extra(p.extra) for p in project.photos},
         "frames": {p["id"]: json.dumps(p["frame"]) if "frame" in p else "" for p in doc["photos"]},
-        "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(s.known_extra)) for s in project.shapes},
+        "shapes": {s.id: (_dumps_extra(s.extra), _dumps_extra(getattr(s, "known_extra", {}))) for s in project.shapes},  # a face has no `known`
         "cameras": {c.id: _dumps_extra(_body_extra(c)) for c in project.cameras},
     }
 

@@ -1,0 +1,129 @@
+"""Points and faces in Blender (issue 15): the scene's storage and the project round trip, Solve and Build Scene
+of the house, the Point tool (stand-in events, as test_mark_tool.py) and its epipolar guide."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import scenes
+from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
+from trapeze import core
+from trapeze.core import synthetic as syn
+from trapeze.core.project_model import Point
+
+
+def write_house(folder, seed=5):
+    """The synthetic house (a cuboid, ridge points in every photo, window and pole in the first) with images."""
+    return scenes.write_project(str(folder), syn.house_scene(seed), images=True)
+
+
+def _import(path):
+    import bpy
+
+    assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
+
+
+# ----------------------------------------------------------------------------- storage and round trip
+
+
+def test_house_round_trip_is_the_same_document(bscene, extmod, tmp_path):
+    """Every point constraint (free, box face, along an axis), a known position and the faces load into the scene
+    and export as the same document, bit for bit."""
+    import bpy
+
+    sc = syn.house_scene(5)
+    project, _ = sc.project(noise_px=0.0)
+    project.shapes.append(Point(id="control", position=np.array([1.0 / 3, 2.5, 1e-9]),
+                                     marks={"photo0": {"P": np.array([100.125, 200.5])}}))
+    path, _, _ = scenes.write_project(str(tmp_path), _Written(project), images=True)
+    _import(path)
+    tz = bscene.trapeze
+    kinds = {s.name: s.kind for s in tz.shapes}
+    assert kinds["house"] == "PARALLELEPIPED" and kinds["ridge_w"] == "POINT" and kinds["roof_s"] == "FACE"
+    w1, top, ridge = tz.shapes["window1"], tz.shapes["pole_top"], tz.shapes["ridge_w"]
+    assert (w1.point_on, w1.point_on_shape, w1.point_on_face) == ("BOX_FACE", "house", "j0")
+    assert (top.point_on, top.point_on_point, top.point_on_direction) == ("AXIS", "pole_foot", "z")
+    assert ridge.point_on == "NONE" and not ridge.use_position
+    assert [m.label for m in ridge.marks] == ["P"] * 3
+    assert tz.shapes["control"].use_position
+    assert extmod("addon.scene_io").face_points(tz.shapes["roof_s"]) == ["house:001", "house:101", "ridge_e", "ridge_w"]
+    assert tz.shapes["roof_s"].face_planar and not tz.shapes["roof_n"].face_planar
+    out = tmp_path / "again.json"
+    assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
+    assert scenes.load_json(out) == scenes.load_json(path)
+
+
+class _Written:
+    """scenes.write_project takes a synthetic scene; this hands it a project already made."""
+
+    def __init__(self, project):
+        self._project = project
+
+    def project(self, noise_px=0.0):
+        return self._project, None
+
+
+def test_a_trapezium_plane_round_trips(bscene, extmod, tmp_path):
+    """`on: {"shape": trapezium}` (no face) is the PLANE constraint, and goes back to the file as it came."""
+    import bpy
+
+    sc = scenes.box_scene()
+    project, truth = sc.project(noise_px=0.0)
+    project.shapes.append(Point(id="on_window", on={"shape": "window"},
+                                     marks={"land": {"P": np.array([321.5, 222.25])}}))
+    path, _, _ = scenes.write_project(str(tmp_path), _Written(project), images=True)
+    _import(path)
+    s = bscene.trapeze.shapes["on_window"]
+    assert (s.point_on, s.point_on_shape) == ("PLANE", "window")
+    out = tmp_path / "again.json"
+    assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
+    assert scenes.load_json(out) == scenes.load_json(path)
+
+
+def test_every_point_and_face_property_invalidates_the_result(bscene, extmod, tmp_path):
+    import bpy
+
+    path, *_ = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
+    point, face = tz.shapes["window1"], tz.shapes["roof_n"]
+    changes = [(point, "point_on", "PLANE"), (point, "point_on_shape", "other"), (point, "point_on_face", "k1"),
+               (point, "point_on_point", "ridge_w"), (point, "point_on_direction", "x"),
+               (point, "use_position", True), (point, "position", (1.0, 2.0, 3.0)),
+               (face, "face_points", json.dumps(["ridge_w", "ridge_e", "house:011"])), (face, "face_planar", True)]
+    for owner, prop, value in changes:
+        tz.result_stale = False
+        setattr(owner, prop, value)
+        assert tz.result_stale, prop
+
+
+def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
+    """Import, Solve and Build Scene on the house: every point at the truth (1e-6, no noise), each face a mesh
+    through its points and corners as core.meshes.face_mesh gives (one polygon, vertices in order)."""
+    import bpy
+
+    path, project, truth = write_house(tmp_path)
+    _import(path)
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    res = extmod("addon.result_io").stored_result(bscene)
+    for s in project.shapes:
+        if s.kind == "point":
+            assert np.allclose(res.shapes[s.id].points()[0], truth.points[s.id], atol=1e-6), s.id
+    assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+    meshes = extmod("core.meshes")
+    for s in project.shapes:
+        if s.kind != "face":
+            continue
+        ob = bpy.data.objects[s.id]
+        want = meshes.face_mesh(s.id, res.shapes[s.id].corners.values())
+        got = np.array([np.array(ob.matrix_world @ v.co) for v in ob.data.vertices])
+        assert np.allclose(got, want.vertices, atol=1e-5), s.id
+        assert [list(p.vertices) for p in ob.data.polygons] == [list(f) for f in want.faces], s.id
+        # the face's corners are the truth's: points and box corners in the face's order
+        at = {**dict(truth.points),
+              **{f"house:{lab}": X for lab, X in zip(core.BOX_LABELS, truth.corners["house"])}}
+        assert np.allclose(got, [at[r] for r in s.points], atol=1e-5), s.id
