@@ -459,3 +459,33 @@ def insert_along(points, new) -> int:
     d = pts[-1] - pts[0]
     s = (pts - pts[0]) @ d
     return int(np.searchsorted(s, (np.asarray(new, dtype=float) - pts[0]) @ d))
+
+
+# --------------------------------------------------------------------------- points: the epipolar guide
+
+
+def fundamental_matrix(K1, R1, t1, K2, R2, t2) -> np.ndarray:
+    """F with x2^T F x1 = 0 for the images x1, x2 (homogeneous pixels) of one world point in two cameras
+    x = K (R X + t). From camera 1's frame to camera 2's, R = R2 R1^T and t = t2 - R t1, so the essential
+    matrix is [t]x R and F = K2^-T [t]x R K1^-1 (Hartley & Zisserman, 9.6), scaled to unit norm."""
+    R = np.asarray(R2, float) @ np.asarray(R1, float).T
+    t = np.asarray(t2, float) - R @ np.asarray(t1, float)
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    F = np.linalg.inv(np.asarray(K2, float)).T @ tx @ R @ np.linalg.inv(np.asarray(K1, float))
+    return F / np.linalg.norm(F)
+
+
+def epipolar_segment(F, uv1, rect):
+    """The epipolar line in image 2 of pixel ``uv1`` of image 1 (l = F x1), clipped to ``rect`` (xmin, ymin,
+    xmax, ymax) of image 2: (p, q) or None when it misses the rectangle (or the line is undefined: ``uv1``
+    is the epipole, the two centres coincide)."""
+    a, b, c = np.asarray(F, float) @ np.array([uv1[0], uv1[1], 1.0])
+    n = float(np.hypot(a, b))
+    if n == 0.0 or not np.isfinite(n):
+        return None
+    normal = np.array([a, b]) / n
+    centre = np.array([(rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2])
+    foot = centre - (normal @ centre + c / n) * normal  # the line's point nearest the rectangle's centre
+    reach = float(np.hypot(rect[2] - rect[0], rect[3] - rect[1]))
+    d = np.array([-normal[1], normal[0]])
+    return clip_segment(foot - reach * d, foot + reach * d, rect)

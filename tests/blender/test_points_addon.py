@@ -127,3 +127,55 @@ def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
         at = {**dict(truth.points),
               **{f"house:{lab}": X for lab, X in zip(core.BOX_LABELS, truth.corners["house"])}}
         assert np.allclose(got, [at[r] for r in s.points], atol=1e-5), s.id
+
+
+# ----------------------------------------------------------------------------- the epipolar guide's maths
+
+
+def _two_cameras():
+    K1, K2 = syn.K_matrix(900.0, u0=500, v0=380), syn.K_matrix(1300.0, u0=640, v0=470)
+    R1, t1 = syn.look_at((-3.0, -6.0, 2.5), (0.6, 0.5, 0.4))
+    R2, t2 = syn.look_at((4.0, -5.0, 3.0), (0.6, 0.5, 0.4))
+    return (K1, R1, t1), (K2, R2, t2)
+
+
+def _project(cam, X):
+    K, R, t = cam
+    x = (np.atleast_2d(X) @ R.T + t) @ K.T
+    return x[:, :2] / x[:, 2:3]
+
+
+@pytest.mark.nobpy
+def test_epipolar_line_passes_through_the_point_in_the_other_photo():
+    """Each world point's image in photo 2 lies on the epipolar line of its image in photo 1 (to 1e-6 px), and
+    the segment reaches the rectangle's edges; a different point's image is off the line."""
+    from trapeze.core import marking
+
+    c1, c2 = _two_cameras()
+    F = marking.fundamental_matrix(*c1, *c2)
+    X = np.random.default_rng(4).uniform(-1.0, 2.0, (20, 3))
+    uv1, uv2 = _project(c1, X), _project(c2, X)
+    rect = (-2000.0, -2000.0, 3000.0, 3000.0)
+    for a, b in zip(uv1, uv2):
+        p, q = marking.epipolar_segment(F, a, rect)
+        d = q - p
+        off = abs(d[0] * (b[1] - p[1]) - d[1] * (b[0] - p[0])) / np.hypot(*d)
+        assert off < 1e-6
+        for e in (p, q):  # clipped at the rectangle, not short of it
+            assert min(abs(e[0] - rect[0]), abs(e[0] - rect[2]), abs(e[1] - rect[1]), abs(e[1] - rect[3])) < 1e-6
+    p, q = marking.epipolar_segment(F, uv1[0], rect)
+    d = q - p
+    others = [abs(d[0] * (b[1] - p[1]) - d[1] * (b[0] - p[0])) / np.hypot(*d) for b in uv2[1:]]
+    assert max(others) > 1.0  # the line is specific to the point
+
+
+@pytest.mark.nobpy
+def test_epipolar_line_outside_the_rectangle_is_none():
+    from trapeze.core import marking
+
+    c1, c2 = _two_cameras()
+    F = marking.fundamental_matrix(*c1, *c2)
+    uv1 = _project(c1, np.array([0.5, 0.5, 0.5]))[0]
+    p, q = marking.epipolar_segment(F, uv1, (-1e4, -1e4, 1e4, 1e4))
+    far = (p + q) / 2 + 1e5 * np.array([-(q - p)[1], (q - p)[0]]) / np.hypot(*(q - p))  # well off the line
+    assert marking.epipolar_segment(F, uv1, (far[0] - 10, far[1] - 10, far[0] + 10, far[1] + 10)) is None
