@@ -87,6 +87,7 @@ def _magnifier(mag, region, photo_ob, photo_size):
 def draw(items, scene, region, _rv3d):
     gpu.state.blend_set("ALPHA")
     _lines(items["extensions"], region)  # under the marks: they run on from the marked lines
+    _lines(items["epipolar"], region)  # the Point tool's guide, under the marks too
     _lines(items["lines"], region)
     _points(items["points"])
     _labels(items["labels"])

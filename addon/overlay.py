@@ -38,6 +38,8 @@ LINES_OTHER_COLS = ((1.0, 0.6, 0.0, 1.0), (0.85, 0.35, 1.0, 1.0), (0.1, 0.9, 0.8
                     (1.0, 0.5, 0.7, 1.0))
 #: How bright an extension towards a vanishing point is, against its line's own colour.
 EXTENSION_ALPHA = 0.45
+#: A point's epipolar line (where its marks in other solved photos say it is in this one).
+COL_EPIPOLAR = (1.0, 0.4, 0.9, 0.8)
 
 
 def begin_session(session) -> None:
@@ -101,13 +103,36 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
     return out
 
 
+def epipolar_lines(scene, photo, m, point_id: str) -> list:
+    """The epipolar lines in ``photo`` of point ``point_id``'s marks in the other photos, as lines ``(p, q, rgba,
+    width)`` in region pixels, clipped to the photo. The cameras are the stored solve's, stale or not: the
+    mark that made it stale is this point's own, which does not move the cameras it is guided by. A straight
+    line: where the solve has lens distortion it is the undistorted geometry's, off by the distortion."""
+    result = result_io.stored_result(scene)
+    s = scene.trapeze.shapes.get(point_id) if point_id else None
+    if result is None or s is None or s.kind != "POINT" or photo.name not in result.photos:
+        return []
+    here = result.photos[photo.name]
+    rect = (0.0, 0.0, float(photo.size[0]), float(photo.size[1]))
+    out = []
+    for mk in s.marks:
+        there = result.photos.get(mk.photo)
+        if mk.photo == photo.name or there is None:
+            continue
+        F = marking.fundamental_matrix(there.K, there.R, there.t, here.K, here.R, here.t)
+        seg = marking.epipolar_segment(F, (mk.co[0], mk.co[1]), rect)
+        if seg is not None:
+            out.append((m.image_to_region(seg[0]), m.image_to_region(seg[1]), COL_EPIPOLAR, 1.5))
+    return out
+
+
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy, snapped uv or None)``
     while dragging (the snapped uv: where the mark goes when dropped, if snapping moves it)."""
     tz = scene.trapeze
     photo = tz.active()
-    out = {"lines": [], "extensions": [], "points": [], "labels": [], "magnifier": None, "photo": None}
+    out = {"lines": [], "extensions": [], "epipolar": [], "points": [], "labels": [], "magnifier": None, "photo": None}
     if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
         return out
     out["photo"] = photo.name
@@ -146,9 +171,12 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                 col = COL_HOVER
             out["points"].append((p, col, 7.0))
             text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
+            text = s.name if s.kind == "POINT" else text
             if r is not None:
                 text += f" {r:.2f}px"
             out["labels"].append(((p[0] + 6, p[1] + 6), text, col))
+    point_id = session.point_id if session is not None and session.point_id else active_shape
+    out["epipolar"] = epipolar_lines(scene, photo, m, point_id)
     if session is not None and session.state == "MARK" and session.marking is not None:
         mk = session.marking
         placed = mk.placed()

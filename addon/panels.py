@@ -39,7 +39,8 @@ class TRAPEZE_UL_cameras(UIList):
 
 
 #: The sidebar's icon of each shape kind.
-SHAPE_ICONS = {"PARALLELEPIPED": "MESH_CUBE", "TRAPEZIUM": "MESH_PLANE", "LINES": "IPO_LINEAR"}
+SHAPE_ICONS = {"PARALLELEPIPED": "MESH_CUBE", "TRAPEZIUM": "MESH_PLANE", "LINES": "IPO_LINEAR", "POINT": "EMPTY_AXIS",
+               "FACE": "FACESEL"}
 
 
 class TRAPEZE_UL_shapes(UIList):

@@ -35,6 +35,7 @@ from ..addon import camera_view, overlay, scene_io, snapping
 from ..addon.preferences import get_prefs
 from ..addon.properties import LINE_DIRECTIONS, get_exact, set_exact
 from ..core import marking
+from ..core.project_model import POINT_LABEL
 from .solve import solve_scene
 
 #: Shape types the tool creates; EDIT only drags existing marks.
@@ -46,6 +47,7 @@ TOOL_TYPES = [
     ("RHOMBUS", "Rhombus", "Mark a new rhombus"),
     ("SQUARE", "Square", "Mark a new square"),
     ("LINES", "Lines", "Mark parallel lines: drag along an edge for a segment (the direction in the tool's settings)"),
+    ("POINT", "Point", "Mark points: click one in a photo, then in others (its epipolar line there guides the click)"),
     ("EDIT", "Edit Marks", "Only drag existing marks"),
 ]
 
@@ -94,6 +96,7 @@ class Session:
         self.line_direction = "X"  # the Lines tool: the direction of the sets it marks
         self.lines_set = ""  # the Lines tool: the set new segments go to ('' : a new one at the next segment)
         self.segment: dict | None = None  # the segment being drawn: {"start": uv, "uv": uv, "last_xy": xy}
+        self.point_id = ""  # the Point tool: the point a click marks when it is not yet marked in this photo
 
     # what the overlay and tests look at
     def header(self) -> str:
@@ -109,6 +112,12 @@ class Session:
                 f"Lines {self.line_direction.lower()} into {into}, photo '{self.photo_id}': drag along an edge to mark "
                 "a segment (Shift: precision); Ctrl+click a marked line to add a point on it; drag a point to move "
                 "it; N new set; Esc/right-click leave"
+            )
+        elif self.tool_type == "POINT":
+            into = f"point '{self.point_id}'" if self.point_id else "a new point"
+            text = (
+                f"Point, photo '{self.photo_id}': click to mark {into} (on its epipolar line when it is marked in a "
+                "solved photo; Alt: no snapping); drag a mark to move it; N new point; Esc/right-click leave"
             )
         else:
             text = (
@@ -210,6 +219,10 @@ def start(op, context, event) -> set[str]:
     existing = tz.shapes.get(op.shape) if op.shape else None
     if existing is not None and existing.kind == "LINES":
         _start_lines(session, tz, existing.line_direction, existing.name)
+    elif existing is not None and existing.kind == "POINT":
+        _start_point(session, tz, existing.name)
+    elif op.shape_type == "POINT":
+        _start_point(session, tz)
     elif op.shape:
         _new_marking(context, session, op.shape_type, op.shape)
     elif op.shape_type == "LINES":
@@ -291,6 +304,8 @@ def handle(op, context, event) -> set[str]:
                     _drag_start(context, session, hit, xy)
                 elif session.tool_type == "LINES":
                     _segment_start(context, session, xy)
+                elif session.tool_type == "POINT":
+                    _point_click(context, session, xy, _free(event))
         elif value == "RELEASE" and session.state == "DRAG":
             _drag_commit(context, session, _free(event))
         elif value == "RELEASE" and session.state == "SEGMENT":
@@ -325,6 +340,9 @@ def handle(op, context, event) -> set[str]:
             _commit_shape(context, session)
     elif etype == "BACK_SPACE" and session.state == "MARK":
         session.marking.undo_last()
+    elif etype == "N" and session.state == "IDLE" and session.tool_type == "POINT":
+        session.point_id = ""
+        session.message = "the next click marks a new point"
     elif etype == "N" and session.state == "IDLE" and session.tool_type == "LINES":
         session.lines_set = ""
         session.message = "the next segment starts a new set"
@@ -568,6 +586,59 @@ def _add_line_point(context, session, xy) -> None:
     s = _scene(context).trapeze.shapes[name]
     label = scene_io.add_line_point(s, session.photo_id, line, m.region_to_image(xy))
     _after_lines_edit(context, session, f"added point {label} to '{name}'", f"Trapeze: point {label} of {name}")
+
+
+# ----------------------------------------------------------------------------- points
+
+
+def _start_point(session, tz, point_id: str = "") -> None:
+    """The Point tool: a click marks ``point_id``, else the active point when it is marked in other photos but
+    not in this one (its second photo, guided by its epipolar line), else a new point."""
+    session.tool_type = "POINT"
+    if not point_id and 0 <= tz.active_shape < len(tz.shapes):
+        point_id = tz.shapes[tz.active_shape].name
+    session.point_id = point_id if _point_to_mark(tz, session, point_id) is not None else ""
+
+
+def _point_to_mark(tz, session, point_id: str):
+    """The point ``point_id`` when a click in the session's photo should mark it (a point not marked there)."""
+    s = tz.shapes.get(point_id) if point_id else None
+    if s is None or s.kind != "POINT" or s.marks_in(session.photo_id):
+        return None
+    return s
+
+
+def _point_click(context, session, xy, free: bool = False) -> None:
+    m = region_map(context, session)
+    uv = m.region_to_image(xy)
+    if not m.inside_image(uv):
+        session.message = "click inside the photo"
+        return
+    tz = _scene(context).trapeze
+    s = _point_to_mark(tz, session, session.point_id)
+    if s is None:
+        s = scene_io.add_shape(tz, "POINT", "point")
+    else:
+        tz.active_shape = list(tz.shapes).index(s)
+    session.point_id = s.name
+    label = POINT_LABEL
+    # The click first, then (a step of its own, so that undo puts back the click) the snapped position.
+    scene_io.set_marks(s, session.photo_id, {label: (float(uv[0]), float(uv[1]))})
+    snapping.record_covariance(s, session.photo_id, label, None)
+    scene_io.invalidate(tz)
+    push_undo(f"Trapeze: mark {s.name} in {session.photo_id}")
+    snap = snapping.snapped(_scene(context), _photo(context, session), uv, free)
+    if snap is not None:
+        scene_io.set_marks(s, session.photo_id, {label: (float(snap.uv[0]), float(snap.uv[1]))})
+        snapping.record_covariance(s, session.photo_id, label, snap.cov)
+        scene_io.invalidate(tz)
+        push_undo(f"Trapeze: snap {s.name} to the corner in {session.photo_id}")
+    session.edits += 1
+    n = len(s.photos_marked())
+    session.message = (f"marked '{s.name}' in '{session.photo_id}' ({n} photo{'s' if n != 1 else ''}"
+                       + ("; mark it in another photo, or put it on a face in the sidebar)" if n == 1 else ")"))
+    if tz.live_solve:
+        _live_solve(context, session)
 
 
 # ----------------------------------------------------------------------------- the operator

@@ -179,3 +179,98 @@ def test_epipolar_line_outside_the_rectangle_is_none():
     p, q = marking.epipolar_segment(F, uv1, (-1e4, -1e4, 1e4, 1e4))
     far = (p + q) / 2 + 1e5 * np.array([-(q - p)[1], (q - p)[0]]) / np.hypot(*(q - p))  # well off the line
     assert marking.epipolar_segment(F, uv1, (far[0] - 10, far[1] - 10, far[0] + 10, far[1] + 10)) is None
+
+
+# ----------------------------------------------------------------------------- the Point tool
+
+
+def _pixels(truth, pid, X):
+    x = truth.K[pid] @ (truth.R[pid] @ X + truth.t[pid])
+    return x[:2] / x[2]
+
+
+def _distance_to_line(p, q, x):
+    d = np.subtract(q, p)
+    return abs(d[0] * (x[1] - p[1]) - d[1] * (x[0] - p[0])) / np.hypot(*d)
+
+
+def test_point_tool_marks_a_point_in_two_photos_guided_by_its_epipolar_line(bscene, extmod, tmp_path):
+    """A click in photo0 makes a new point (one undo step); the live solve says why one photo is not enough;
+    in photo1 the overlay draws the point's epipolar line through the point's true image there; the click
+    there marks the same point, and the live solve puts it at the truth. A click in a photo where the active
+    point is marked makes a new point; N does too."""
+    import bpy
+
+    overlay = extmod("addon.overlay")
+    path, project, truth = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    tz.snap_marks = False  # the test images are flat grey: nothing to snap to, and the clicks are the truth's
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    tz.live_solve = True
+    X = 0.5 * (truth.points["ridge_w"] + truth.corners["house"][core.BOX_LABELS.index("001")])  # on the roof
+    uv0, uv1 = _pixels(truth, "photo0", X), _pixels(truth, "photo1", X)
+    n_shapes = len(tz.shapes)
+
+    tool = Tool(extmod, make_context(bscene), "POINT")
+    assert "a new point" in tool.ctx.area.headers[-1]
+    tool.click_image(uv0)
+    s = tz.shapes[tz.active_shape]
+    assert len(tz.shapes) == n_shapes + 1 and s.kind == "POINT" and s.name == "point"
+    assert [(m.photo, m.label) for m in s.marks] == [("photo0", "P")]
+    assert np.allclose(extmod("addon.properties").get_exact(s.marks[0], "co"), uv0, atol=1e-6)
+    assert tool.undo_steps == ["Trapeze: mark point in photo0"]
+    assert "one photo only" in tool.session.live_error and tz.result_stale  # the reader's refusal, named
+    assert tool.send("ESC") == {"FINISHED"}
+
+    tz.active_photo = 1
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "POINT")
+    assert tool.session.point_id == "point" and "point 'point'" in ctx.area.headers[-1]
+    region, rv3d = ctx.area.regions[0], ctx.space_data.region_3d
+    items = overlay.overlay_items(bscene, region, rv3d, tool.session)
+    assert items["photo"] == "photo1" and len(items["epipolar"]) == 1
+    p, q, *_ = items["epipolar"][0]
+    m = tool.map()
+    assert _distance_to_line(p, q, m.image_to_region(uv1)) < 1e-3  # region pixels
+    ridge = m.image_to_region(_pixels(truth, "photo1", truth.points["ridge_w"]))
+    assert _distance_to_line(p, q, ridge) > 5.0  # the line is this point's, not any point's
+    tool.click_image(uv1)
+    assert sorted(m.photo for m in s.marks) == ["photo0", "photo1"] and len(tz.shapes) == n_shapes + 1
+    assert tool.undo_steps == ["Trapeze: mark point in photo1"]
+    assert tool.session.live_error == "" and not tz.result_stale
+    res = extmod("addon.result_io").stored_result(bscene)
+    assert np.allclose(res.shapes["point"].points()[0], X, atol=1e-5)
+    # marked here already: the next click is a new point; N as well
+    tool.click_image(uv1 + 40.0)
+    assert tz.shapes[tz.active_shape].name == "point.2" and len(tz.shapes) == n_shapes + 2
+    tool.send("N")
+    assert tool.session.point_id == "" and "a new point" in ctx.area.headers[-1]
+    # a point's mark is dragged like any other (the drag path is the corner tools')
+    xy = tuple(m.image_to_region(uv1))
+    tool.send("LEFTMOUSE", "PRESS", xy)
+    assert tool.session.state == "DRAG" and tool.session.drag["shape"] == "point"
+    tool.send("ESC")
+    assert tool.send("ESC") == {"FINISHED"}
+
+
+def test_epipolar_guide_needs_a_solved_other_photo(bscene, extmod, tmp_path):
+    """Without a stored solve, or for a point marked only in this photo, the overlay draws no epipolar line."""
+    overlay = extmod("addon.overlay")
+    path, *_ = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    tz.active_shape = list(tz.shapes).index(tz.shapes["window1"])  # marked in photo0 only
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "EDIT")
+    region, rv3d = ctx.area.regions[0], ctx.space_data.region_3d
+    assert overlay.overlay_items(bscene, region, rv3d, tool.session)["epipolar"] == []  # no solve yet
+    tool.send("ESC")
+    import bpy
+
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    assert overlay.overlay_items(bscene, region, rv3d)["epipolar"] == []  # photo0: its own photo
+    tz.active_photo = 1
+    ctx = make_context(bscene)
+    Tool(extmod, ctx, "EDIT").send("ESC")
+    assert len(overlay.overlay_items(bscene, ctx.area.regions[0], ctx.space_data.region_3d)["epipolar"]) == 1
