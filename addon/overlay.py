@@ -175,7 +175,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             if r is not None:
                 text += f" {r:.2f}px"
             out["labels"].append(((p[0] + 6, p[1] + 6), text, col))
-    point_id = session.point_id if session is not None and session.point_id else active_shape
+    point_id = getattr(session, "point_id", "") or active_shape  # the Point tool's point, else the active one
     out["epipolar"] = epipolar_lines(scene, photo, m, point_id)
     if session is not None and session.state == "MARK" and session.marking is not None:
         mk = session.marking
@@ -203,6 +203,12 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
         a, b = m.image_to_region([seg["start"], seg["uv"]])
         out["lines"].append((a, b, LINES_AXIS_COL.get(session.line_direction, COL_ACTIVE), 2.5))
         out["points"] += [(a, COL_ACTIVE, 8.0), (b, COL_ACTIVE, 8.0)]
+    if session is not None and getattr(session, "face_refs", None):  # the Face tool: the corners clicked so far
+        at = [scene_io.face_ref_mark(tz, ref, photo.name) for ref in session.face_refs]
+        seq = [m.image_to_region(uv) for uv in at if uv is not None]
+        seq.append(m.image_to_region(m.region_to_image(session.mouse)))
+        out["lines"] += [(p, q, COL_ACTIVE, 2.0) for p, q in zip(seq, seq[1:])]
+        out["points"] += [(p, COL_ACTIVE, 8.0) for p in seq[:-1]]
     moving = session.drag or session.segment if session is not None else None
     if moving is not None:
         snap = moving.get("snap")

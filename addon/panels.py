@@ -7,7 +7,7 @@ from bpy.types import Panel, UIList
 
 from ..core.camera_conversion import focal_mm
 from ..core.summary import describe_sigma, distortion_text, lines_counts, lines_direction, lines_heading, plus_minus
-from . import result_io
+from . import result_io, scene_io
 
 
 class TrapezePanel:
@@ -92,6 +92,10 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
         for direction in ("X", "Y", "Z", "FREE"):
             op = row.operator("trapeze.mark", text=direction.title())
             op.shape_type, op.line_direction = "LINES", direction
+        row = layout.row(align=True)
+        for t in ("POINT", "FACE"):
+            op = row.operator("trapeze.mark", text=t.title(), icon=SHAPE_ICONS[t])
+            op.shape_type = t
 
 
 class TRAPEZE_PT_cameras(TrapezePanel, Panel):
@@ -160,7 +164,7 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
             return
         s = tz.shapes[tz.active_shape]
         p = tz.active()
-        if p is not None:
+        if p is not None and s.kind != "FACE":  # a face has no marks: its corners are points' and boxes'
             row = layout.row(align=True)
             marked = bool(s.marks_in(p.name))
             text = ("Add Lines" if s.kind == "LINES" else "Mark Again") if marked else "Mark in This Photo"
@@ -179,6 +183,23 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
             if p is not None:
                 n = len({m.label.split(".")[0] for m in s.marks_in(p.name)})
                 col.label(text=f"{n} line{'s' if n != 1 else ''} in this photo (Ctrl+click a line: one more point)")
+        elif s.kind == "POINT":
+            col.prop(s, "point_on")
+            if s.point_on in ("BOX_FACE", "PLANE"):
+                col.prop_search(s, "point_on_shape", tz, "shapes")
+            if s.point_on == "BOX_FACE":
+                col.prop(s, "point_on_face")
+            if s.point_on == "AXIS":
+                col.prop_search(s, "point_on_point", tz, "shapes")
+                col.prop(s, "point_on_direction")
+            row = col.row(align=True)
+            row.prop(s, "use_position", text="")
+            sub = row.row()
+            sub.enabled = s.use_position
+            sub.prop(s, "position")
+        elif s.kind == "FACE":
+            col.label(text="Corners: " + ", ".join(scene_io.face_points(s)))
+            col.prop(s, "face_planar")
         elif s.kind == "TRAPEZIUM":
             col.prop(s, "preset")
             _prior(col, s, "use_r", "r")

@@ -22,7 +22,7 @@ from mathutils import Matrix
 from .. import core
 from ..core import camera_conversion as cc
 from ..core import conventions, marking
-from ..core.project_model import NO_DISTORTION, POINT_LABEL, Face, Frame, FrameReference, Lines, Point
+from ..core.project_model import NO_DISTORTION, POINT_LABEL, Face, Frame, FrameReference, Lines, Point, corner_reference
 from ..core.project_writer import distortion_to_file
 from .properties import (
     BOX_PRIORS,
@@ -198,6 +198,15 @@ def face_points(s) -> list:
 
 def set_face_points(s, refs) -> None:
     s.face_points = json.dumps([str(r) for r in refs])
+
+
+def face_ref_mark(tz, ref: str, photo_id: str):
+    """Where a face's corner ``ref`` (a point id or "box:ijk") is marked in a photo, (u, v), or None."""
+    corner = corner_reference(ref)
+    sid, label = corner if corner else (ref, POINT_LABEL)
+    s = tz.shapes.get(sid)
+    mk = next((m for m in s.marks if m.photo == photo_id and m.label == label), None) if s is not None else None
+    return None if mk is None else (mk.co[0], mk.co[1])
 
 
 def _point_on(s):

@@ -48,6 +48,7 @@ TOOL_TYPES = [
     ("SQUARE", "Square", "Mark a new square"),
     ("LINES", "Lines", "Mark parallel lines: drag along an edge for a segment (the direction in the tool's settings)"),
     ("POINT", "Point", "Mark points: click one in a photo, then in others (its epipolar line there guides the click)"),
+    ("FACE", "Face", "Join points and box corners into a face: click their marks in order, Enter to close"),
     ("EDIT", "Edit Marks", "Only drag existing marks"),
 ]
 
@@ -97,6 +98,7 @@ class Session:
         self.lines_set = ""  # the Lines tool: the set new segments go to ('' : a new one at the next segment)
         self.segment: dict | None = None  # the segment being drawn: {"start": uv, "uv": uv, "last_xy": xy}
         self.point_id = ""  # the Point tool: the point a click marks when it is not yet marked in this photo
+        self.face_refs: list = []  # the Face tool: the corners clicked so far (point ids, "box:ijk")
 
     # what the overlay and tests look at
     def header(self) -> str:
@@ -112,6 +114,12 @@ class Session:
                 f"Lines {self.line_direction.lower()} into {into}, photo '{self.photo_id}': drag along an edge to mark "
                 "a segment (Shift: precision); Ctrl+click a marked line to add a point on it; drag a point to move "
                 "it; N new set; Esc/right-click leave"
+            )
+        elif self.tool_type == "FACE":
+            text = (
+                f"Face, photo '{self.photo_id}': click the marks of points and box corners in order round the face "
+                f"({len(self.face_refs)} so far); Enter or a click on the first closes it (three or more); "
+                "Backspace takes back the last; Esc cancels, again leaves"
             )
         elif self.tool_type == "POINT":
             into = f"point '{self.point_id}'" if self.point_id else "a new point"
@@ -223,6 +231,8 @@ def start(op, context, event) -> set[str]:
         _start_point(session, tz, existing.name)
     elif op.shape_type == "POINT":
         _start_point(session, tz)
+    elif op.shape_type == "FACE":
+        session.tool_type = "FACE"
     elif op.shape:
         _new_marking(context, session, op.shape_type, op.shape)
     elif op.shape_type == "LINES":
@@ -262,7 +272,7 @@ def is_action(session, etype: str, value: str) -> bool:
     if etype in {"ESC", "RIGHTMOUSE", "RET", "NUMPAD_ENTER"}:
         return True
     if etype in {"S", "BACK_SPACE"}:
-        return session.state == "MARK"
+        return session.state == "MARK" or (etype == "BACK_SPACE" and session.tool_type == "FACE")
     if etype == "N":
         return session.state == "IDLE"
     return False
@@ -296,6 +306,8 @@ def handle(op, context, event) -> set[str]:
         if value == "PRESS":
             if session.state == "MARK":
                 _click(context, session, xy, _free(event))
+            elif session.state == "IDLE" and session.tool_type == "FACE":
+                _face_click(context, session, xy)
             elif session.state == "IDLE" and session.tool_type == "LINES" and getattr(event, "ctrl", False):
                 _add_line_point(context, session, xy)
             elif session.state == "IDLE":
@@ -323,6 +335,9 @@ def handle(op, context, event) -> set[str]:
             name = session.marking.name
             session.marking, session.state = None, "IDLE"
             session.message = f"cancelled '{name}'"
+        elif session.face_refs:
+            session.face_refs = []
+            session.message = "cancelled the face"
         else:
             return finish(op, context)
     elif etype in {"RET", "NUMPAD_ENTER"}:
@@ -331,6 +346,8 @@ def handle(op, context, event) -> set[str]:
                 _commit_shape(context, session)
             else:
                 session.message = "not enough corners yet"
+        elif session.face_refs:
+            _face_commit(context, session)
         elif session.state == "IDLE":
             return finish(op, context)
     elif etype == "S" and session.state == "MARK":
@@ -340,6 +357,8 @@ def handle(op, context, event) -> set[str]:
             _commit_shape(context, session)
     elif etype == "BACK_SPACE" and session.state == "MARK":
         session.marking.undo_last()
+    elif etype == "BACK_SPACE" and session.tool_type == "FACE" and session.face_refs:
+        session.face_refs.pop()
     elif etype == "N" and session.state == "IDLE" and session.tool_type == "POINT":
         session.point_id = ""
         session.message = "the next click marks a new point"
@@ -637,6 +656,52 @@ def _point_click(context, session, xy, free: bool = False) -> None:
     n = len(s.photos_marked())
     session.message = (f"marked '{s.name}' in '{session.photo_id}' ({n} photo{'s' if n != 1 else ''}"
                        + ("; mark it in another photo, or put it on a face in the sidebar)" if n == 1 else ")"))
+    if tz.live_solve:
+        _live_solve(context, session)
+
+
+# ----------------------------------------------------------------------------- faces
+
+
+def face_ref_of_mark(shape, label: str) -> str | None:
+    """What a face names a clicked mark by: a point's id, a box corner's "box:ijk"; None for other marks."""
+    if shape.kind == "POINT":
+        return shape.name
+    if shape.kind == "PARALLELEPIPED":
+        return f"{shape.name}:{label}"
+    return None
+
+
+def _face_click(context, session, xy) -> None:
+    hit = _hit(context, session, xy)
+    if hit is None:
+        session.message = "click the mark of a point or of a box corner"
+        return
+    s = _scene(context).trapeze.shapes[hit[0]]
+    ref = face_ref_of_mark(s, s.marks[hit[1]].label)
+    if ref is None:
+        session.message = f"'{s.name}' is a {s.kind.lower()}: a face joins points and box corners"
+    elif len(session.face_refs) >= 3 and ref == session.face_refs[0]:
+        _face_commit(context, session)  # back at the first corner: the face is closed
+    elif ref in session.face_refs:
+        session.message = f"{ref} is in the face already"
+    else:
+        session.face_refs.append(ref)
+
+
+def _face_commit(context, session) -> None:
+    refs = session.face_refs
+    if len(refs) < 3:
+        session.message = f"a face needs three corners or more ({len(refs)} so far)"
+        return
+    tz = _scene(context).trapeze
+    s = scene_io.add_shape(tz, "FACE", "face")
+    scene_io.set_face_points(s, refs)
+    scene_io.invalidate(tz)
+    push_undo(f"Trapeze: face {s.name}")
+    session.face_refs = []
+    session.edits += 1
+    session.message = f"made face '{s.name}' of {len(refs)} corners (Build Scene makes it a mesh)"
     if tz.live_solve:
         _live_solve(context, session)
 

@@ -4,6 +4,7 @@ of the house, the Point tool (stand-in events, as test_mark_tool.py) and its epi
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -274,3 +275,87 @@ def test_epipolar_guide_needs_a_solved_other_photo(bscene, extmod, tmp_path):
     ctx = make_context(bscene)
     Tool(extmod, ctx, "EDIT").send("ESC")
     assert len(overlay.overlay_items(bscene, ctx.area.regions[0], ctx.space_data.region_3d)["epipolar"]) == 1
+
+
+# ----------------------------------------------------------------------------- the Face tool and the sidebar
+
+
+def _click_mark(tool, tz, shape, label):
+    mk = next(m for m in tz.shapes[shape].marks if m.photo == tool.session.photo_id and m.label == label)
+    return tool.click_image((mk.co[0], mk.co[1]))
+
+
+def test_face_tool_joins_points_and_corners_into_a_face_that_builds(bscene, extmod, tmp_path):
+    """Clicks on two ridge points' marks and two box corners' make, at Enter, a face of them in click order
+    (one undo step); Build Scene makes it a mesh through the true positions. A click off the marks, a repeat,
+    Backspace, too few corners and Esc are each refused or undone without a face."""
+    import bpy
+
+    path, project, truth = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    for name in ("roof_s", "roof_n", "gable_w", "gable_e", "window"):  # the house's own faces go: ours is new
+        tz.shapes.remove(list(tz.shapes).index(tz.shapes[name]))
+    n_shapes = len(tz.shapes)
+    tool = Tool(extmod, make_context(bscene), "FACE")
+    assert "0 so far" in tool.ctx.area.headers[-1]
+    tool.click_image((3.0, 3.0))  # nowhere near a mark
+    assert tool.session.face_refs == [] and "click the mark" in tool.ctx.area.headers[-1]
+    _click_mark(tool, tz, "house", "001")
+    _click_mark(tool, tz, "house", "001")
+    assert tool.session.face_refs == ["house:001"] and "in the face already" in tool.ctx.area.headers[-1]
+    _click_mark(tool, tz, "house", "101")
+    tool.send("RET")
+    assert len(tz.shapes) == n_shapes and "three corners or more (2 so far)" in tool.ctx.area.headers[-1]
+    _click_mark(tool, tz, "ridge_e", "P")
+    tool.send("BACK_SPACE")
+    assert tool.session.face_refs == ["house:001", "house:101"]
+    tool.send("ESC")
+    assert tool.session.face_refs == [] and "cancelled the face" in tool.ctx.area.headers[-1]
+    for shape, label in (("house", "001"), ("house", "101"), ("ridge_e", "P"), ("ridge_w", "P")):
+        _click_mark(tool, tz, shape, label)
+    overlay = extmod("addon.overlay")
+    items = overlay.overlay_items(bscene, tool.ctx.area.regions[0], tool.ctx.space_data.region_3d, tool.session)
+    assert sum(1 for ln in items["lines"] if ln[2] == overlay.COL_ACTIVE) == 4  # three joins and the rubber band
+    _click_mark(tool, tz, "house", "001")  # back at the first: closed
+    s = tz.shapes[tz.active_shape]
+    assert s.kind == "FACE" and len(tz.shapes) == n_shapes + 1
+    refs = ["house:001", "house:101", "ridge_e", "ridge_w"]
+    assert extmod("addon.scene_io").face_points(s) == refs
+    assert tool.undo_steps == [f"Trapeze: face {s.name}"]
+    assert tool.send("ESC") == {"FINISHED"}
+    assert bpy.ops.trapeze.build_scene(solve=True) == {"FINISHED"}
+    ob = bpy.data.objects[s.name]
+    got = np.array([np.array(ob.matrix_world @ v.co) for v in ob.data.vertices])
+    at = {**truth.points, **{f"house:{lab}": X for lab, X in zip(core.BOX_LABELS, truth.corners["house"])}}
+    assert np.allclose(got, [at[r] for r in refs], atol=1e-5) and len(ob.data.polygons) == 1
+
+
+def test_face_tool_refuses_marks_of_other_shapes(bscene, extmod, tmp_path):
+    path, *_ = scenes.write_project(str(tmp_path), scenes.box_scene(), images=True)
+    _import(path)
+    tz = bscene.trapeze
+    tool = Tool(extmod, make_context(bscene), "FACE")
+    _click_mark(tool, tz, "window", "X1")
+    assert tool.session.face_refs == [] and "'window' is a trapezium" in tool.ctx.area.headers[-1]
+
+
+def test_shapes_panel_shows_a_points_constraint_and_a_faces_corners(bscene, extmod, tmp_path):
+    from test_lines_addon import _AnyLayout
+
+    panels = extmod("addon.panels")
+    path, *_ = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+
+    def shown(name):
+        tz.active_shape = list(tz.shapes.keys()).index(name)
+        layout = _AnyLayout()
+        panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+        return layout
+
+    assert shown("window1").props == ["point_on", "point_on_shape", "point_on_face", "use_position", "position"]
+    assert shown("pole_top").props == ["point_on", "point_on_point", "point_on_direction", "use_position", "position"]
+    assert shown("ridge_w").props == ["point_on", "use_position", "position"]
+    face = shown("roof_s")
+    assert face.props == ["face_planar"] and "Corners: house:001, house:101, ridge_e, ridge_w" in face.labels
