@@ -377,6 +377,11 @@ def _prior_edits():
     box += [("house", "use_length_a", False), ("house", "kind", "TRAPEZIUM")]
     # a lines set's direction (every shape has the properties; only a lines set shows them)
     box += [("house", "line_direction", "FREE"), ("house", "line_edge_shape", "window"), ("house", "line_edge", "c")]
+    # a point's constraint and known position, a face's corners (as above: only a point or a face shows them)
+    box += [("house", "point_on", "AXIS"), ("house", "point_on_shape", "window"), ("house", "point_on_face", "k1"),
+            ("house", "point_on_point", "window"), ("house", "point_on_direction", "x"), ("house", "use_position", True),
+            ("house", "position", (1.0, 2.0, 3.0)), ("house", "face_points", '["a", "b", "c"]'),
+            ("house", "face_planar", True)]
     trap = [("window", "use_r", False), ("window", "r", 1.5), ("window", "use_angle", False), ("window", "angle_deg", 80.0),
             ("window", "use_t", True), ("window", "t", 0.5), ("window", "isosceles", True),
             ("window", "use_length", True), ("window", "length", 0.7), ("window", "preset", "SQUARE")]
