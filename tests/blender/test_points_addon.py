@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import scenes
+from test_lines_addon import _AnyLayout, _Written
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
 from trapeze import core
 from trapeze.core import synthetic as syn
@@ -55,16 +56,6 @@ def test_house_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     out = tmp_path / "again.json"
     assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
     assert scenes.load_json(out) == scenes.load_json(path)
-
-
-class _Written:
-    """scenes.write_project takes a synthetic scene; this hands it a project already made."""
-
-    def __init__(self, project):
-        self._project = project
-
-    def project(self, noise_px=0.0):
-        return self._project, None
 
 
 def test_a_trapezium_plane_round_trips(bscene, extmod, tmp_path):
@@ -341,8 +332,6 @@ def test_face_tool_refuses_marks_of_other_shapes(bscene, extmod, tmp_path):
 
 
 def test_shapes_panel_shows_a_points_constraint_and_a_faces_corners(bscene, extmod, tmp_path):
-    from test_lines_addon import _AnyLayout
-
     panels = extmod("addon.panels")
     path, *_ = write_house(tmp_path)
     _import(path)
@@ -359,3 +348,31 @@ def test_shapes_panel_shows_a_points_constraint_and_a_faces_corners(bscene, extm
     assert shown("ridge_w").props == ["point_on", "use_position", "position"]
     face = shown("roof_s")
     assert face.props == ["face_planar"] and "Corners: house:001, house:101, ridge_e, ridge_w" in face.labels
+
+
+def test_undo_takes_back_a_point_click_and_a_face(bscene, extmod, tmp_path, ui):
+    """Blender's own undo: each Point tool click and each Face tool face is one step."""
+    import bpy
+
+    path, *_ = write_house(tmp_path)
+    _import(path)
+    tz = bscene.trapeze
+    tz.snap_marks = False
+    n_shapes = len(tz.shapes)
+    with bpy.context.temp_override(**ui):
+        bpy.ops.ed.undo_push(message="before the tools")
+        tool = Tool(extmod, make_context(bscene), "POINT")
+        tool.click_image((300.0, 200.0))
+        tool.click_image((340.0, 220.0))
+        assert tool.send("ESC") == {"FINISHED"}
+        tool = Tool(extmod, make_context(bpy.context.scene), "FACE")
+        for shape, label in (("point", "P"), ("point.2", "P"), ("house", "000")):
+            mk = next(m for m in tz.shapes[shape].marks if m.photo == "photo0" and m.label == label)
+            tool.click_image((mk.co[0], mk.co[1]))
+        tool.send("RET")
+        assert tool.send("ESC") == {"FINISHED"}
+        assert [s.kind for s in bpy.context.scene.trapeze.shapes][n_shapes:] == ["POINT", "POINT", "FACE"]
+        bpy.ops.ed.undo()  # the face goes
+        assert [s.name for s in bpy.context.scene.trapeze.shapes][n_shapes:] == ["point", "point.2"]
+        bpy.ops.ed.undo()  # the second point goes
+        assert [s.name for s in bpy.context.scene.trapeze.shapes][n_shapes:] == ["point"]
