@@ -106,7 +106,7 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
 def epipolar_lines(scene, photo, m, point_id: str) -> list:
     """The epipolar lines in ``photo`` of point ``point_id``'s marks in the other photos, as lines ``(p, q, rgba,
     width)`` in region pixels, clipped to the photo. The cameras are the stored solve's, stale or not: the
-    mark that made it stale is this point's own, which does not move the cameras it is guided by. A straight
+    point's first click is what makes it stale, and those cameras are still the best guess at hand. A straight
     line: where the solve has lens distortion it is the undistorted geometry's, off by the distortion."""
     result = result_io.stored_result(scene)
     s = scene.trapeze.shapes.get(point_id) if point_id else None
