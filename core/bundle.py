@@ -28,6 +28,7 @@ import scipy.optimize
 import scipy.sparse
 import scipy.sparse.linalg
 
+from . import mark_weights
 from .geometry import left_jacobian, rotvec_to_matrix, skew
 from .linear import enforce_priors
 from .lines import LineTerms
@@ -157,9 +158,40 @@ class Bundle:
         self.obs_slices = obs_slices
         self.lines = LineTerms(self, self.line_observations, placement.line_directions)
         self.m = 2 * len(self.uv) + self.lines.n_points
+        self._weigh_marks()
         self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
         self._columns()
+
+    def _weigh_marks(self) -> None:
+        """The marks' whitening (core.mark_weights): ``self.W`` (nm, 2, 2) for the corners and ``self.line_w``
+        (one a point) for the lines, each None when no mark has a covariance (then nothing is weighted).
+
+        Every residual and Jacobian row goes through it, so the solve, its covariance and the marking noise
+        estimate all see residuals in units of a clicked mark; results report residuals in pixels.
+        """
+        sigma0 = mark_weights.scale_px(self.problem.project)
+        blocks = [mark_weights.corner_whiteners(o.shape, o.photo.id, o.labels, sigma0) for o in self.observations]
+        self.W = None
+        if any(b is not None for b in blocks):
+            self.W = np.concatenate([np.tile(np.eye(2), (len(o.labels), 1, 1)) if b is None else b
+                                     for o, b in zip(self.observations, blocks)])
+        # A line point's weight is across its marked line (the fit's normal: its model line's, to first order).
+        line_blocks = [mark_weights.line_weights(o.shape, o.photo.id, o.labels,
+                                                 [o.fits[i].normal for i in o.line_of_point], sigma0)
+                       for o in self.line_observations]
+        self.line_w = None
+        if any(b is not None for b in line_blocks):
+            self.line_w = np.concatenate([np.ones(len(o.labels)) if b is None else b
+                                          for o, b in zip(self.line_observations, line_blocks)])
+
+    def _whiten(self, corner: np.ndarray, line: np.ndarray) -> np.ndarray:
+        """Corner rows (nm, 2, ...) and line rows (np, ...) of residuals or Jacobian columns, weighted."""
+        if self.W is not None:
+            corner = np.einsum("mij,mj...->mi...", self.W, corner)
+        if self.line_w is not None:
+            line = line * self.line_w.reshape((-1,) + (1,) * (line.ndim - 1))
+        return corner, line
 
     # ------------------------------------------------------------------ parameters
     def x0(self) -> np.ndarray:
@@ -280,7 +312,8 @@ class Bundle:
 
     def residuals(self, x) -> np.ndarray:
         """Corners: projected - marked (u, v per mark), then lines: signed distances (one per marked point)."""
-        return np.concatenate([(self.project_marks(x) - self.uv).ravel(), self.lines.residuals(x)])
+        corner, line = self._whiten(self.project_marks(x) - self.uv, self.lines.residuals(x))
+        return np.concatenate([corner.ravel(), line])
 
     def depths(self, x) -> np.ndarray:
         return self._forward(x)[-1][:, 2]
@@ -329,6 +362,7 @@ class Bundle:
         col = np.zeros((len(self.uv), 2))
         d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
         col[sel] = np.einsum("mij,mj->mi", Jpi[sel], d_cam)
+        col, _ = self._whiten(col, np.zeros(0))
         return np.concatenate([col.ravel(), np.zeros(self.lines.n_points)])  # scaling turns no direction
 
     def jacobian_blocks(self, x):
@@ -383,6 +417,8 @@ class Bundle:
         cols.append(self.cf)
         V = np.concatenate(vals, axis=2)  # nm x 2 x ncols
         C = np.concatenate(cols, axis=1)  # nm x ncols
+        if self.W is not None:  # a mark's two rows mix, over the same columns
+            V, _ = self._whiten(V, np.zeros(0))
         rows = (2 * np.arange(nm))[:, None, None] + np.arange(2)[None, :, None]
         rows = np.broadcast_to(rows, V.shape)
         Cb = np.broadcast_to(C[:, None, :], V.shape)
@@ -390,6 +426,8 @@ class Bundle:
         if not self.lines.n_points:
             return V[keep], rows[keep], Cb[keep]
         lv, lr, lc = self.lines.jacobian_blocks(x, 2 * nm)
+        if self.line_w is not None:
+            lv = lv * self.line_w[lr - 2 * nm]
         return np.concatenate([V[keep], lv]), np.concatenate([rows[keep], lr]), np.concatenate([Cb[keep], lc])
 
     def jacobian(self, x, sparse: bool | None = None):

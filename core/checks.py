@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
+from . import mark_weights
+
 #: Real lenses: a focal length between 0.05 and 50 image sizes (a fisheye to a long telephoto).
 FOCAL_RANGE = (0.05, 50.0)
 #: fv / fu of real sensors (anamorphic 2x at most; 0.2-5 leaves room).
@@ -149,33 +151,55 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
     return verdict
 
 
-def _marks(result):
-    """(residual vector, photo, shape, what the mark is) of every mark of the result (lines' points too)."""
+def _marks(result, project=None):
+    """(residual vector, photo, shape, what the mark is, whitened residual) of every mark of the result (lines'
+    points too). The whitened residual is in units of a clicked mark (core.mark_weights), as the solver fitted
+    it: the residual itself for a mark without a covariance, or when no project is given."""
+    sigma0 = mark_weights.scale_px(project) if project is not None else 1.0
+
+    def cov_of(sid, pid):
+        if project is None:
+            return {}
+        try:
+            return mark_weights.covariances(project.shape(sid), pid)
+        except KeyError:
+            return {}
+
     for sid, sr in result.shapes.items():
         for pid, res in sr.residuals_px.items():
+            covs = cov_of(sid, pid)
             for lab, r in res.items():
-                yield np.asarray(r, float), pid, sid, f"corner {lab}"
+                r = np.asarray(r, float)
+                yield r, pid, sid, f"corner {lab}", mark_weights.whitened(sr.kind, covs.get(lab), r, sigma0)
     for sid, lr in getattr(result, "lines", {}).items():
         for pid, res in lr.residuals_px.items():
+            covs = cov_of(sid, pid)
             for lab, r in res.items():
-                yield np.asarray(r, float), pid, sid, f"point {lab}"
+                r = np.asarray(r, float)
+                yield r, pid, sid, f"point {lab}", mark_weights.whitened("lines", covs.get(lab), r, sigma0)
 
 
-def fit_quality(result, marking_sigma_px: float) -> list[str]:
+def fit_quality(result, marking_sigma_px: float, project=None) -> list[str]:
     """Warnings when the residuals are far above the marking noise (`marking_sigma_px`, pixels).
 
     The residual noise estimate sigma^ = sqrt(RSS / dof) is compared with the marking noise twice: it must
     be well above it (a misplaced mark, not sloppy clicks), and RSS / sigma0^2 must be improbable for a
-    chi-square with dof degrees of freedom (so a few dof of chance do not raise an alarm).
+    chi-square with dof degrees of freedom (so a few dof of chance do not raise an alarm). With `project`,
+    snapped marks are judged by their covariance (``mark_cov_px2``) as the solver weighed them: RSS and the
+    worst mark are of the whitened residuals (core.mark_weights), the distance named is in pixels.
     """
-    marks = list(_marks(result))
+    marks = list(_marks(result, project))
     if not marks or result.dof <= 0:
         return []  # an exact fit says nothing about the marks
-    rss = float(sum(r @ r for r, *_ in marks))
+    rss = float(sum(w @ w for *_, w in marks))
     sigma_hat = math.sqrt(rss / result.dof)
-    r, pid, sid, lab = max(marks, key=lambda m: m[0] @ m[0])
+    r, pid, sid, lab, w = max(marks, key=lambda m: m[4] @ m[4])
     d = float(np.hypot(*r))
+    snapped = not np.array_equal(w, r)
     where = f"{lab} of {sid!r} in photo {pid!r} is {d:.3g} px from where the solution puts it"
+    if snapped:
+        sigma0 = mark_weights.scale_px(project)  # a snapped mark's precision along its residual, px
+        where += f" (snapped, known to {d / float(np.hypot(*w)) * sigma0:.2g} px)"
     improbable = scipy.stats.chi2.sf(rss / marking_sigma_px**2, result.dof) < FIT_P_VALUE
     if improbable and sigma_hat > max(SIGMA_WARN_PX, SIGMA_WARN_FACTOR * marking_sigma_px):
         return [
@@ -183,6 +207,6 @@ def fit_quality(result, marking_sigma_px: float) -> list[str]:
             f"{marking_sigma_px:g} px for careful clicks; the worst, {where}: check that mark and its label, "
             "and any known lengths, ratios or angles"
         ]
-    if d > max(WORST_WARN_PX, WORST_WARN_SIGMAS * marking_sigma_px):
+    if float(np.hypot(*w)) > max(WORST_WARN_PX, WORST_WARN_SIGMAS * marking_sigma_px):
         return [f"one mark does not fit: {where}: check that mark and its label"]
     return []

@@ -142,7 +142,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             try:
                 cov = _covariance(bundle, _jacobian(bundle, x))
             except SingularNormalMatrix as e:
-                misfit = checks.fit_quality(result, _marking_sigma(result))
+                misfit = checks.fit_quality(result, _marking_sigma(result), problem.project)
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
                     raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
                 _refuse_if_affine(bundle, x)
@@ -245,7 +245,7 @@ def _judge(problem: Problem, result: Result) -> None:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
     # A misfit comes first: with a wrong mark, every other doubt follows from it.
-    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result))
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project)
 
 
 def _prior_hint_text(problem: Problem) -> str:
@@ -722,7 +722,10 @@ def _summary(bundle: Bundle, x: np.ndarray, method: str, warnings: list[str], it
     for o, sl in zip(bundle.observations, bundle.obs_slices):
         shapes[o.shape.id].residuals_px[o.photo.id] = dict(zip(o.labels, res[sl]))
     dof = bundle.m - L.n
-    rss = float((res**2).sum() + (line_d**2).sum())
+    # The noise is estimated from the whitened residuals (core.mark_weights: in units of a clicked mark's);
+    # the residuals and RMS reported stay in pixels.
+    whitened = bundle.residuals(x)
+    rss = float(whitened @ whitened)
     all2 = np.concatenate([dist2, line_d**2])
     prior = bundle.problem.project.marking_sigma_px
     prior = DEFAULT_MARKING_SIGMA_PX if prior is None else prior
