@@ -15,13 +15,14 @@ from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded
 SNAP_DESCRIPTION = """\
 Refine every mark of a Trapeze project to the corner it was meant to be on
 (where the photo's edges meet: an L, a Y of three box faces, a chessboard's
-X), and write the refined project to a new file:
+X), and the points of every marked line onto the edge it lies on (they move
+across it only), and write the refined project to a new file:
 
   trapeze snap P.json -o P.snapped.json
 
 Each photo's `image` (relative to the project file) is read; a mark moves at
 most --max-move pixels. A table on stdout says how far each mark moved and
-how precisely its corner is known; a mark that stays where it was (no image,
+how precisely its corner is known (a line's point: across its edge); a mark that stays where it was (no image,
 an unreadable image, an image of another size than the photo, no clear
 corner near it) gets one line saying why. The written project holds each
 snapped mark's covariance in its shape's `mark_cov_px2` field.
@@ -38,7 +39,7 @@ errors); 2 the project or the command line was refused (nothing written);
 
 
 def add(sub) -> None:
-    p = add_subcommand(sub, "snap", run, help="snap a project's marks to the corners in its photos",
+    p = add_subcommand(sub, "snap", run, help="snap a project's marks to the corners (and lines to the edges) in its photos",
                        description=SNAP_DESCRIPTION)
     p.add_argument("project", metavar="PROJECT.json", help="project file whose marks to snap")
     p.add_argument("-o", "--output", metavar="SNAPPED.json", required=True, help="the snapped project to write")
@@ -118,7 +119,7 @@ def _print_table(snaps) -> None:
     for s in snaps:
         r = s.result
         if r.ok:
-            rows.append((s.photo, s.shape, s.label, f"{r.moved_px:.2f}", f"{r.sigma_px:.2f}", ""))
+            rows.append((s.photo, s.shape, s.label, f"{r.moved_px:.2f}", f"{s.sigma_px:.2f}", ""))
         else:
             rows.append((s.photo, s.shape, s.label, "-", "-", f"kept: {r.note}"))
     widths = [max(len(row[i]) for row in rows) for i in range(5)]

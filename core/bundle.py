@@ -185,11 +185,12 @@ class Bundle:
             self.line_w = np.concatenate([np.ones(len(o.labels)) if b is None else b
                                           for o, b in zip(self.line_observations, line_blocks)])
 
-    def _whiten(self, corner: np.ndarray, line: np.ndarray) -> np.ndarray:
-        """Corner rows (nm, 2, ...) and line rows (np, ...) of residuals or Jacobian columns, weighted."""
+    def _whiten(self, corner: np.ndarray, line: np.ndarray | None = None):
+        """Corner rows (nm, 2, ...) and line rows (np, ...; None: none given) of residuals or Jacobian columns,
+        weighted."""
         if self.W is not None:
             corner = np.einsum("mij,mj...->mi...", self.W, corner)
-        if self.line_w is not None:
+        if self.line_w is not None and line is not None:
             line = line * self.line_w.reshape((-1,) + (1,) * (line.ndim - 1))
         return corner, line
 
@@ -362,7 +363,7 @@ class Bundle:
         col = np.zeros((len(self.uv), 2))
         d_cam = np.einsum("mij,mj->mi", Rp[self.m_photo[sel]], q[sel])  # d x_cam = R_photo R_shape P
         col[sel] = np.einsum("mij,mj->mi", Jpi[sel], d_cam)
-        col, _ = self._whiten(col, np.zeros(0))
+        col, _ = self._whiten(col)
         return np.concatenate([col.ravel(), np.zeros(self.lines.n_points)])  # scaling turns no direction
 
     def jacobian_blocks(self, x):
@@ -418,7 +419,7 @@ class Bundle:
         V = np.concatenate(vals, axis=2)  # nm x 2 x ncols
         C = np.concatenate(cols, axis=1)  # nm x ncols
         if self.W is not None:  # a mark's two rows mix, over the same columns
-            V, _ = self._whiten(V, np.zeros(0))
+            V, _ = self._whiten(V)
         rows = (2 * np.arange(nm))[:, None, None] + np.arange(2)[None, :, None]
         rows = np.broadcast_to(rows, V.shape)
         Cb = np.broadcast_to(C[:, None, :], V.shape)

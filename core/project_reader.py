@@ -424,7 +424,9 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
             _check_separated(wl, arr, [f"{i + 1}.{j + 1}" for j in range(len(arr))], "points")
             arrs.append(arr)
         ls.marks[pid] = arrs
-    ls.extra = rd.unknown(where, item, {"id", "kind", "direction", "marks"})
+    ls.extra = rd.unknown(where, item, {"id", "kind", "direction", "marks", MARK_COV_FIELD})
+    if MARK_COV_FIELD in item:  # a snapped point's covariance, labelled "i.j" as its marked_points
+        ls.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], ls)
     return ls
 
 

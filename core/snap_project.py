@@ -8,7 +8,10 @@ went or why it stayed. The input Project is not changed.
 
 Marks are read through each shape's ``marked_points(photo)`` and written back
 by :func:`set_mark`, the same way for every kind (``marks[photo]`` is
-``{label: (u, v)}``).
+``{label: (u, v)}``, or for a lines set a list of lines, labels "i.j"). A
+corner snaps to the corner near it (core.snap.snap_corner); a line's points
+snap perpendicularly onto the edge the line lies on
+(core.snap.snap_line_points), each line of a photo on its own.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 
 from .conventions import MARK_COV_FIELD
 from .project_model import Project
-from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corners
+from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corners, snap_line_points
 
 __all__ = ["MARK_COV_FIELD", "MarkSnap", "set_mark", "snap_project"]
 
@@ -34,11 +37,25 @@ class MarkSnap:
     label: str
     before: np.ndarray
     result: SnapResult
+    on_edge: bool = False  # a line's point: it moved across its edge only, and only that direction is known
+
+    @property
+    def sigma_px(self) -> float | None:
+        """The std that matters (px): a corner's larger one; a line point's across its edge (its smaller)."""
+        cov = self.result.cov
+        if cov is None:
+            return None
+        return float(np.sqrt(np.linalg.eigvalsh(cov)[0])) if self.on_edge else self.result.sigma_px
 
 
 def set_mark(shape, photo_id: str, label: str, uv) -> None:
-    """Move one mark of `shape` (the counterpart of ``marked_points``)."""
-    shape.marks[photo_id][label] = np.asarray(uv, dtype=float).reshape(2).copy()
+    """Move one mark of `shape` (the counterpart of ``marked_points``: a lines set's "i.j" is line i, point j)."""
+    uv = np.asarray(uv, dtype=float).reshape(2).copy()
+    if shape.kind == "lines":
+        i, j = (int(k) - 1 for k in label.split("."))
+        shape.marks[photo_id][i][j] = uv
+    else:
+        shape.marks[photo_id][label] = uv
 
 
 def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_RADIUS_PX,
@@ -52,13 +69,21 @@ def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_R
     """
     out = copy.deepcopy(project)
     snaps: list[MarkSnap] = []
+    ready: dict = {}  # photo id -> its image prepared once (core.snap.as_image), or the reason there is none
+
+    def image_of(photo_id):
+        if photo_id not in ready:
+            v = images.get(photo_id)
+            ready[photo_id] = v if v is None or isinstance(v, str) else as_image(v)
+        return ready[photo_id]
+
     for shape in out.shapes:
         covs = {}
         for photo_id in list(shape.marks):
             labels, points = shape.marked_points(photo_id)
-            results = _snap_photo(out, photo_id, images.get(photo_id), points, radius_px, max_move_px)
+            results = _snap_photo(out, shape, photo_id, image_of(photo_id), points, radius_px, max_move_px)
             for label, before, res in zip(labels, points, results):
-                snaps.append(MarkSnap(shape.id, photo_id, label, np.array(before, float), res))
+                snaps.append(MarkSnap(shape.id, photo_id, label, np.array(before, float), res, shape.kind == "lines"))
                 if res.ok:
                     set_mark(shape, photo_id, label, res.uv)
                     covs.setdefault(photo_id, {})[label] = [float(res.cov[0, 0]), float(res.cov[0, 1]),
@@ -71,7 +96,7 @@ def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_R
     return out, snaps
 
 
-def _snap_photo(project: Project, photo_id: str, image, points, radius_px, max_move_px) -> list[SnapResult]:
+def _snap_photo(project: Project, shape, photo_id: str, image, points, radius_px, max_move_px) -> list[SnapResult]:
     def kept(note: str) -> list[SnapResult]:
         return [SnapResult(uv=np.array(p, float), cov=None, moved_px=0.0, ok=False, note=note) for p in points]
 
@@ -85,4 +110,7 @@ def _snap_photo(project: Project, photo_id: str, image, points, radius_px, max_m
     if (w, h) != tuple(photo.size):
         return kept(f"the image is {w} x {h} px but the photo's size is {photo.width} x {photo.height}: "
                     "check the photo's size or its image")
+    if shape.kind == "lines":  # each line onto its own edge, in the order marked_points lists them
+        return [r for line in shape.marks[photo_id]
+                for r in snap_line_points(img, line, radius_px=radius_px, max_move_px=max_move_px)]
     return snap_corners(img, points, radius_px=radius_px, max_move_px=max_move_px)

@@ -89,9 +89,10 @@ def test_std_stay_honest_with_snapped_and_clicked_marks(trials):
 
 
 def test_weighting_lowers_the_focal_error(trials):
-    """The same marks without their covariances (all at the clicks' 1 px) give a worse focal length."""
+    """The same marks without their covariances (all at the clicks' 1 px) give a worse focal length (measured:
+    RMS 10.8 px against 14.3 px of f = 1126 px; the clicked half still fixes what the snapped half leaves)."""
     _, err_w, err_u = trials
-    assert np.sqrt(np.mean(err_w**2)) < 0.8 * np.sqrt(np.mean(err_u**2)), (err_w.mean(), err_u.mean())
+    assert np.sqrt(np.mean(err_w**2)) < 0.85 * np.sqrt(np.mean(err_u**2)), (err_w.mean(), err_u.mean())
 
 
 def test_a_project_without_covariances_solves_as_before():

@@ -20,7 +20,9 @@ from trapeze.cli import main
 from trapeze.core import snap
 from trapeze.core.conventions import MARK_COV_FIELD
 from trapeze.core.geometry import dlt_homography
+from trapeze.core.project_model import Lines
 from trapeze.core.snap_project import set_mark, snap_project
+from trapeze.core.solver import solve_full
 from bench import datasets as ds
 from bench import snapping as bs
 
@@ -309,6 +311,64 @@ def test_the_reader_refuses_a_malformed_covariance(views, bad, message):
     doc["shapes"][0][MARK_COV_FIELD] = bad
     with pytest.raises(core.ProjectFormatError, match=message):
         core.parse_project(doc)
+
+
+def _with_lines(doc, view, face, offsets=(1.5, -1.2, 2.0)):
+    """`doc` with a lines set along the two parallel edges face[0]-face[1] and face[3]-face[2] of the box, each
+    marked by three points pushed `offsets` px off the edge; returns the doc and the edges' true end points."""
+    edges = [(view.corners[face[0]], view.corners[face[1]]), (view.corners[face[3]], view.corners[face[2]])]
+    letter = "abc"[next(k for k in range(3) if face[0][k] != face[1][k])]
+    lines = []
+    for a, b in edges:
+        d = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-d[1], d[0]])
+        lines.append([[float(c) for c in a + s * (b - a) + off * n] for s, off in zip((0.3, 0.5, 0.7), offsets)])
+    doc["shapes"].append({"id": "edges", "kind": "lines", "direction": {"shape": "box", "edge": letter},
+                          "marks": {"photo": lines}})
+    return doc, edges
+
+
+def test_snap_project_moves_line_points_across_onto_their_edges(views):
+    """A lines set's points, 1-2 px off the box's edges, move onto them (perpendicularly), with a covariance known
+    across the edge that the file keeps and the solver reads back."""
+    view = views[0]
+    doc, face = _box_project(view)
+    doc, edges = _with_lines(doc, view, face)
+    project = core.parse_project(doc)
+    snapped, snaps = snap_project(project, {"photo": view.image})
+    on_edge = [s for s in snaps if s.shape == "edges"]
+    assert [s.label for s in on_edge] == ["1.1", "1.2", "1.3", "2.1", "2.2", "2.3"]
+    assert all(s.on_edge and s.result.ok for s in on_edge), [s.result.note for s in on_edge]
+    lines = snapped.shape("edges").marks["photo"]
+    for (a, b), before, after in zip(edges, project.shape("edges").marks["photo"], lines):
+        d = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-d[1], d[0]])
+        assert np.all(np.abs((after - a) @ n) < 0.1)  # on the edge
+        assert np.all(np.abs((after - before) @ d) < 0.05)  # moved across it only
+    for s in on_edge:  # the std that matters is across the edge, well under a pixel
+        assert s.sigma_px < 0.2 < s.result.sigma_px
+    data = core.project_to_dict(snapped)
+    entry = next(sh for sh in data["shapes"] if sh["id"] == "edges")
+    assert set(entry[MARK_COV_FIELD]["photo"]) == {s.label for s in on_edge}
+    again = core.parse_project(json.loads(json.dumps(data)))
+    assert again.warnings == [] and again.shape("edges").extra[MARK_COV_FIELD] == entry[MARK_COV_FIELD]
+    weights = solve_full(again).bundle.line_w
+    assert weights is not None and np.all(weights > 5.0)  # known to under 0.2 px against 1 px clicks
+
+
+def test_the_reader_refuses_a_line_covariance_for_a_point_not_marked(views):
+    doc, face = _box_project(views[0])
+    doc, _ = _with_lines(doc, views[0], face)
+    doc["shapes"][-1][MARK_COV_FIELD] = {"photo": {"3.1": [0.01, 0.0, 1.0]}}
+    with pytest.raises(core.ProjectFormatError, match="not one of the shape's marks"):
+        core.parse_project(doc)
+
+
+def test_set_mark_moves_a_point_of_a_marked_line():
+    ls = Lines(id="l", marks={"p": [np.zeros((2, 2)), np.zeros((3, 2))]})
+    set_mark(ls, "p", "2.3", (5.0, 6.0))
+    labels, points = ls.marked_points("p")
+    assert labels[-1] == "2.3" and points[-1].tolist() == [5.0, 6.0] and np.count_nonzero(points) == 2
 
 
 # --------------------------------------------------------------------------- the command line
