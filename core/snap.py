@@ -572,7 +572,8 @@ def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResu
     Jm = Js[line.members]
     n = line.n
     nNn = float((Jm[:, 0] * n[0] ** 2 + 2 * Jm[:, 1] * n[0] * n[1] + Jm[:, 2] * n[1] ** 2).sum())
-    var_across = _noise_variance(img, value_range, q, int(math.ceil(radius_px))) / nNn
+    # The method's own floor as a corner's (MODEL_SIGMA_PX): without it a noise-free render claims 0.00 px.
+    var_across = _noise_variance(img, value_range, q, int(math.ceil(radius_px))) / nNn + MODEL_SIGMA_PX**2
     t = np.array([-n[1], n[0]])
     cov = var_across * np.outer(n, n) + 1.0 * np.outer(t, t)
     return SnapResult(uv=q, cov=cov, moved_px=moved, ok=True)
