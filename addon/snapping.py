@@ -1,9 +1,10 @@
 """Snapping in Blender: the photo's pixels for ``core.snap``, and whether to snap.
 
-The marking tool snaps a click (or a dropped mark) to the corner near it
-when the sidebar's "Snap to corners" is on (``scene.trapeze.snap_marks``,
-the default) and the photo's image is loaded in its camera's background;
-Alt places a mark without snapping. The maths is ``core.snap``; this module
+The marking tool snaps a click (or a dropped mark) to the corner near it,
+and a line's point across onto the edge the line lies on, when the
+sidebar's "Snap to corners" is on (``scene.trapeze.snap_marks``, the
+default) and the photo's image is loaded in its camera's background; Alt
+places a mark without snapping. The maths is ``core.snap``; this module
 only turns a Blender image into the array it takes.
 """
 
@@ -70,6 +71,18 @@ def snapped(scene, photo, uv, free: bool = False) -> snap.SnapResult | None:
     return result if result.ok else None
 
 
+def snapped_on_line(scene, photo, points, index: int, free: bool = False) -> snap.SnapResult | None:
+    """Point `index` of a marked line through `points` (image pixels, in order) snapped across onto the edge the line
+    lies on (never to a corner: it moves along the line's normal only), or None as :func:`snapped`."""
+    if free or not scene.trapeze.snap_marks:
+        return None
+    pixels = photo_pixels(photo)
+    if pixels is None:
+        return None
+    result = snap.snap_line_point(pixels, points, index)
+    return result if result.ok else None
+
+
 def record_covariance(shape, photo_id: str, label: str, cov) -> None:
     """Keep a mark's snap covariance (2 x 2, px^2) in the shape's file field ``mark_cov_px2``, or drop it (None).
 
@@ -92,6 +105,22 @@ def record_covariance(shape, photo_id: str, label: str, cov) -> None:
     else:
         extra.pop(MARK_COV_FIELD, None)
     shape.extra = json.dumps(extra) if extra else ""
+
+
+def shift_covariances(shape, photo_id: str, line: int, from_point: int) -> None:
+    """A point was put into line `line` at number `from_point`: the covariances of the points numbered from there
+    on follow their points' new labels (one number up), as ``scene_io.add_line_point`` renumbers them."""
+    extra = json_get(shape, "extra")
+    per_photo = extra.get(MARK_COV_FIELD, {}).get(photo_id)
+    if not per_photo:
+        return
+    moved = {}
+    for lab in list(per_photo):
+        i, j = (int(k) for k in lab.split("."))
+        if i == line and j >= from_point:
+            moved[f"{i}.{j + 1}"] = per_photo.pop(lab)
+    per_photo.update(moved)
+    shape.extra = json.dumps(extra)
 
 
 def forget_pixels() -> None:

@@ -513,27 +513,45 @@ def snap_line_points(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
     information), given 1 px^2 there.
     """
     image = as_image(image)
-    img, rng = image.pixels, image.value_range
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    H, W = img.shape[:2]
+    n0, why = _line_normal(pts)
+    if n0 is None:
+        return [_kept(p, why) for p in pts]
+    return [_snap_line_point(image, p, n0, radius_px, max_move_px) for p in pts]
+
+
+def snap_line_point(image, points, index: int, *, radius_px: float = DEFAULT_RADIUS_PX,
+                    max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
+    """Point `index` of a marked line through `points` snapped as :func:`snap_line_points` would, the others left
+    alone (the marking tool, as one point of a line is dragged)."""
+    image = as_image(image)
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    n0, why = _line_normal(pts)
+    if n0 is None:
+        return _kept(pts[index], why)
+    return _snap_line_point(image, pts[index], n0, radius_px, max_move_px)
+
+
+def _line_normal(pts: np.ndarray):
+    """(the unit normal of the line through the points, None) or (None, why there is no line)."""
     if len(pts) < 2:
-        return [_kept(p, "a line needs two or more points") for p in pts]
+        return None, "a line needs two or more points"
     c = pts.mean(0)
     _, _, vt = np.linalg.svd(pts - c)
     direction = vt[0]
     if float(np.ptp((pts - c) @ direction)) < 2.0:
-        return [_kept(p, "the line's points are too close together to give its direction") for p in pts]
-    n0 = np.array([-direction[1], direction[0]])
-    out = []
-    for p in pts:
-        if not (np.all(np.isfinite(p)) and 0.0 <= p[0] <= W and 0.0 <= p[1] <= H):
-            out.append(_kept(p, f"outside the image ({W} x {H} px)"))
-            continue
-        if rng <= 0.0:
-            out.append(_kept(p, "the image is blank: no edges to snap to"))
-            continue
-        out.append(_snap_onto_edge(img, rng, p, n0, radius_px, max_move_px))
-    return out
+        return None, "the line's points are too close together to give its direction"
+    return np.array([-direction[1], direction[0]]), None
+
+
+def _snap_line_point(image: SnapImage, p, n0, radius_px, max_move_px) -> SnapResult:
+    img, rng = image.pixels, image.value_range
+    H, W = img.shape[:2]
+    if not (np.all(np.isfinite(p)) and 0.0 <= p[0] <= W and 0.0 <= p[1] <= H):
+        return _kept(p, f"outside the image ({W} x {H} px)")
+    if rng <= 0.0:
+        return _kept(p, "the image is blank: no edges to snap to")
+    return _snap_onto_edge(img, rng, p, n0, radius_px, max_move_px)
 
 
 def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResult:

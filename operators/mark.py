@@ -21,7 +21,10 @@ loaded): a click, and a dragged mark when it is dropped, moves onto the
 photo's corner near it; Alt places it where it is. The magnifier shows the
 snapped position while dragging. Snapping is an undo step of its own after
 the clicks' (or the drop's), so Ctrl+Z puts back where the mouse was.
-A Lines segment's points are placed where the mouse is (not snapped).
+A Lines segment's end points, a point added to a line and a dragged point
+of a line snap across onto the edge the line lies on (along its normal
+only: never to a corner), as their own undo step too; Alt places them where
+the mouse is.
 """
 
 from __future__ import annotations
@@ -284,7 +287,7 @@ def handle(op, context, event) -> set[str]:
             if session.state == "MARK":
                 _click(context, session, xy, _free(event))
             elif session.state == "IDLE" and session.tool_type == "LINES" and getattr(event, "ctrl", False):
-                _add_line_point(context, session, xy)
+                _add_line_point(context, session, xy, _free(event))
             elif session.state == "IDLE":
                 hit = _hit(context, session, xy)
                 if hit is not None:
@@ -295,7 +298,7 @@ def handle(op, context, event) -> set[str]:
             _drag_commit(context, session, _free(event))
         elif value == "RELEASE" and session.state == "SEGMENT":
             _segment_move(context, session, xy, bool(event.shift))
-            _segment_commit(context, session)
+            _segment_commit(context, session, _free(event))
     elif value != "PRESS":
         pass
     elif etype in {"ESC", "RIGHTMOUSE"}:
@@ -435,9 +438,8 @@ def _drag_move(context, session, xy, precision: bool, free: bool = False) -> Non
     d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
     shape = _scene(context).trapeze.shapes[d["shape"]]
     set_exact(shape.marks[d["index"]], "co", (d["uv"][0], d["uv"][1]))
-    free = free or shape.kind == "LINES"  # a line's point lies on an edge, not at a corner: never snapped to one
     # Where the mark would land if dropped here (the magnifier shows it); under 5 ms, so every move.
-    snap = snapping.snapped(_scene(context), _photo(context, session), d["uv"], free)
+    snap = _drop_snap(context, session, shape, d, free)
     d["snap"] = None if snap is None else (float(snap.uv[0]), float(snap.uv[1]))
     tz = _scene(context).trapeze
     if tz.live_solve:
@@ -459,15 +461,27 @@ def _drag_commit(context, session, free: bool = False) -> None:
     snapping.record_covariance(shape, session.photo_id, d["label"], None)
     scene_io.invalidate(_scene(context).trapeze)
     push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
-    free = free or shape.kind == "LINES"  # as in _drag_move
     # The drop first, then the snap as an undo step of its own (Ctrl+Z puts the mark back where it was dropped).
-    snap = snapping.snapped(_scene(context), _photo(context, session), d["uv"], free)
+    snap = _drop_snap(context, session, shape, d, free)
     if snap is not None:
         set_exact(shape.marks[d["index"]], "co", (float(snap.uv[0]), float(snap.uv[1])))
         snapping.record_covariance(shape, session.photo_id, d["label"], snap.cov)
         scene_io.invalidate(_scene(context).trapeze)
-        push_undo(f"Trapeze: snap {d['label']} of {d['shape']} to the corner")
+        onto = "the edge" if shape.kind == "LINES" else "the corner"
+        push_undo(f"Trapeze: snap {d['label']} of {d['shape']} to {onto}")
     session.edits += 1
+
+
+def _drop_snap(context, session, shape, d, free: bool):
+    """Where the dragged mark `d` would snap if dropped now: a corner's onto the corner near it, a line's point
+    across onto its line's edge (the line's direction from all its points, the dragged one where it is now)."""
+    scene, photo = _scene(context), _photo(context, session)
+    if shape.kind != "LINES":
+        return snapping.snapped(scene, photo, d["uv"], free)
+    line, point = scene_io.parse_line_label(d["label"])
+    points = [list(p) for p in scene_io.lines_in_photo(shape, session.photo_id)[line]]
+    points[point - 1] = d["uv"]
+    return snapping.snapped_on_line(scene, photo, points, point - 1, free)
 
 
 def _drag_cancel(context, session) -> None:
@@ -530,7 +544,7 @@ def _after_lines_edit(context, session, message: str, undo: str) -> None:
         _live_solve(context, session)
 
 
-def _segment_commit(context, session) -> None:
+def _segment_commit(context, session, free: bool = False) -> None:
     seg = session.segment
     session.segment, session.state = None, "IDLE"
     m = region_map(context, session)
@@ -540,8 +554,30 @@ def _segment_commit(context, session) -> None:
         return
     s = _lines_set(context, session)
     line = scene_io.add_line(s, session.photo_id, [seg["start"], seg["uv"]])
-    _after_lines_edit(context, session, f"marked line {line} of '{s.name}' in '{session.photo_id}'",
-                      f"Trapeze: line {line} of {s.name}")
+    message = f"marked line {line} of '{s.name}' in '{session.photo_id}'"
+    _snap_line_points(context, session, s, line, [1, 2], free, message, f"Trapeze: line {line} of {s.name}")
+
+
+def _snap_line_points(context, session, s, line: int, numbers, free: bool, message: str, undo: str) -> None:
+    """Finish a lines edit: the points `numbers` of line `line` of `s` snapped across onto the line's edge, as an
+    undo step after the edit's own (Ctrl+Z puts them back where they were placed); each from the line as placed."""
+    points = scene_io.lines_in_photo(s, session.photo_id)[line]
+    snaps = {j: snapping.snapped_on_line(_scene(context), _photo(context, session), points, j - 1, free)
+             for j in numbers}
+    snaps = {j: r for j, r in snaps.items() if r is not None}
+    if not snaps:
+        _after_lines_edit(context, session, message, undo)
+        return
+    scene_io.invalidate(_scene(context).trapeze)
+    push_undo(undo)
+    for mk in s.marks:
+        if mk.photo == session.photo_id and scene_io.parse_line_label(mk.label)[0] == line:
+            r = snaps.get(scene_io.parse_line_label(mk.label)[1])
+            if r is not None:
+                set_exact(mk, "co", (float(r.uv[0]), float(r.uv[1])))
+                snapping.record_covariance(s, session.photo_id, mk.label, r.cov)
+    _after_lines_edit(context, session, message + " (snapped onto the edge)",
+                      f"Trapeze: snap line {line} of {s.name} onto the edge")
 
 
 def marked_lines_in_photo(context, session):
@@ -556,7 +592,7 @@ def marked_lines_in_photo(context, session):
     return out
 
 
-def _add_line_point(context, session, xy) -> None:
+def _add_line_point(context, session, xy, free: bool = False) -> None:
     pieces = marked_lines_in_photo(context, session)
     m = region_map(context, session)
     i = marking.nearest_segment_within([m.image_to_region(pq) for _s, _l, pq in pieces], xy,
@@ -567,7 +603,10 @@ def _add_line_point(context, session, xy) -> None:
     name, line, _ = pieces[i]
     s = _scene(context).trapeze.shapes[name]
     label = scene_io.add_line_point(s, session.photo_id, line, m.region_to_image(xy))
-    _after_lines_edit(context, session, f"added point {label} to '{name}'", f"Trapeze: point {label} of {name}")
+    point = scene_io.parse_line_label(label)[1]
+    snapping.shift_covariances(s, session.photo_id, line, point)  # the points after it were renumbered
+    _snap_line_points(context, session, s, line, [point], free, f"added point {label} to '{name}'",
+                      f"Trapeze: point {label} of {name}")
 
 
 # ----------------------------------------------------------------------------- the operator

@@ -519,3 +519,83 @@ def test_photos_without_pixels_are_not_snapped(bscene, extmod, project):
     assert snapping.snapped(bscene, photo, (500.0, 400.0)) is None
     photo.object.data.background_images[0].image = None
     assert snapping.photo_pixels(photo) is None
+
+
+def _house_edge(rendered, frac=(0.25, 0.75), off=(1.5, 1.5)):
+    """Points at fractions `frac` along an edge of the house both of whose faces' corners are seen, pushed `off` px
+    off it (along its normal); and the edge's end points and unit normal."""
+    from bench.snapping import BOX_FACES
+
+    face = next(f for f in BOX_FACES.values() if all(lab in rendered.corners for lab in f))
+    a, b = rendered.corners[face[0]], rendered.corners[face[1]]
+    d = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-d[1], d[0]])
+    return [a + f * (b - a) + o * n for f, o in zip(frac, off)], (a, b, n)
+
+
+def test_a_segment_and_an_added_point_snap_across_onto_the_edge(bscene, extmod, rendered, monkeypatch):
+    """Lines: a segment drawn 1.5 px off an edge of the photo lands on it (its ends moved along the edge's normal
+    only), as an undo step after the segment's own; a point added with Ctrl+click lands on it too, and the
+    covariances follow the points' labels; Alt draws without snapping."""
+    from test_lines_addon import draw_segment, line_marks
+
+    (p, q), (a, b, n) = _house_edge(rendered)
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="FREE")
+    draw_segment(tool, p, q)
+    name = tool.session.lines_set
+    assert [m.split(":")[1].split()[:2] for m in tool.undo_steps] == [["line", "1"], ["snap", "line"]]
+    got = line_marks(bscene, name, "land")
+    for lab, placed in (("1.1", p), ("1.2", q)):
+        assert abs((np.array(got[lab]) - a) @ n) < 0.1  # on the edge
+        assert abs((np.array(got[lab]) - placed) @ (b - a) / np.linalg.norm(b - a)) < 0.05  # moved across only
+    # Ctrl+click between them, 1 px off: the new 1.2 is on the edge, the old 1.2 is 1.3 with its covariance
+    covs_before = json_extra(bscene, name)["mark_cov_px2"]["land"]
+    mid = a + 0.5 * (b - a) - 1.0 * n
+    tool.send("LEFTMOUSE", "PRESS", tuple(tool.map().image_to_region(mid)), ctrl=True)
+    got = line_marks(bscene, name, "land")
+    assert abs((np.array(got["1.2"]) - a) @ n) < 0.1
+    covs = json_extra(bscene, name)["mark_cov_px2"]["land"]
+    assert sorted(covs) == ["1.1", "1.2", "1.3"] and covs["1.3"] == covs_before["1.2"]
+    # the file takes them, and the solver's reader with it
+    doc = extmod("addon.scene_io").project_dict_from_scene(bscene)
+    core_parse(doc)
+    # Alt: the segment stays where it was drawn, one undo step
+    n_steps = len(tool.undo_steps)
+    (p2, q2), _ = _house_edge(rendered, frac=(0.38, 0.62), off=(-1.5, -1.5))  # away from the marked points
+    m = tool.map()
+    xa, xb = tuple(m.image_to_region(p2)), tuple(m.image_to_region(q2))
+    tool.send("N")
+    tool.send("LEFTMOUSE", "PRESS", xa, alt=True)
+    tool.send("MOUSEMOVE", "NOTHING", xb, alt=True)
+    tool.send("LEFTMOUSE", "RELEASE", xb, alt=True)
+    assert len(tool.undo_steps) == n_steps + 1
+    got = line_marks(bscene, tool.session.lines_set, "land")
+    assert np.allclose(got["1.1"], p2, atol=1e-3) and np.allclose(got["1.2"], q2, atol=1e-3)
+
+
+def test_a_dragged_line_point_snaps_across_onto_the_edge(bscene, extmod, rendered, monkeypatch):
+    from test_lines_addon import draw_segment, line_marks
+
+    (p, q), (a, b, n) = _house_edge(rendered, off=(0.0, 0.0))
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="FREE")
+    draw_segment(tool, p, q)
+    name = tool.session.lines_set
+    m = tool.map()
+    start = np.array(line_marks(bscene, name, "land")["1.2"])
+    xy = m.image_to_region(start)
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    assert tool.session.state == "DRAG"
+    target = start + 2.0 * n + 3.0 * (b - a) / np.linalg.norm(b - a)
+    tool.send("MOUSEMOVE", "NOTHING", tuple(m.image_to_region(target)))
+    tool.send("LEFTMOUSE", "RELEASE", tuple(m.image_to_region(target)))
+    got = np.array(line_marks(bscene, name, "land")["1.2"])
+    assert abs((got - a) @ n) < 0.1  # on the edge
+    assert abs((got - target) @ (b - a) / np.linalg.norm(b - a)) < 0.05
+    assert "to the edge" in tool.undo_steps[-1]
+
+
+def json_extra(scene, name):
+    import json
+
+    raw = scene.trapeze.shapes[name].extra
+    return json.loads(raw) if raw else {}
