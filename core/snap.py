@@ -29,6 +29,17 @@ The method, for one corner:
    and its angle's spread). Its covariance is the Cramér-Rao bound of the
    corner's position from the edge pixels, sigma^2 (sum g g^T)^-1, with the
    image noise sigma measured in the window itself.
+5. The check along the edges: each edge is followed from the corner for
+   LONG_EDGE_PX, its position across found slice by slice (the centroid of
+   the gradient energy along its normal only), and a robust straight line
+   fitted to where it ends; the half-edges' intersection is the corner
+   again. A texture's stripes along an edge, or a ground's lines running
+   into a corner, pull the window's fit but are not one straight line over
+   that length: where the two corners part by more than
+   MAX_LONG_DISAGREEMENT_PX the mark stays. Otherwise the answer is their
+   mean, and their difference goes into the covariance (the error beyond
+   the image noise that the textured faces of the synthetic example's
+   Cycles renders show).
 
 Never moves a mark more than ``max_move_px``; when there is no clear corner
 the mark stays where it was, ``ok`` is False and ``note`` says why.
@@ -82,6 +93,26 @@ MIN_EDGE_STRENGTH = 0.2
 #: Below this gradient (per pixel, relative to the image's range) the window is flat.
 MIN_CONTRAST = 0.01
 
+
+#: The check along the edges (:func:`_long_edges`): each half-edge is followed from LONG_EDGE_START_PX to
+#: LONG_EDGE_PX from the corner, one slice a pixel, and its position across found in each slice within
+#: LONG_EDGE_ACROSS_PX of the window's line; a texture's stripes along an edge and a ground's lines running
+#: into a corner pull the window's fit but are not straight over that length (measured on the synthetic
+#: example's Cycles renders, bench/snapping.py).
+LONG_EDGE_PX = 16.0
+LONG_EDGE_START_PX = 4.0
+LONG_EDGE_ACROSS_PX = 3.5
+#: A slice's edge position is the centroid of n^T J n within this of its peak (px): a centroid of bilinear
+#: samples is not pulled to pixel centres as a peak's parabola is.
+LONG_EDGE_CENTROID_PX = 1.5
+#: A slice is of the edge when its gradient is within this of the edge's normal (degrees).
+LONG_EDGE_ALIGN_DEG = 15.0
+#: The window's corner and the one along the edges may differ by this much (px): on clean renders and
+#: chessboards they differ by under 0.25 px (90 %), on textured faces by up to 1.4 px.
+MAX_LONG_DISAGREEMENT_PX = 0.5
+#: Neighbouring slices share pixels (the gradients' smoothing) and texture: their residuals count as
+#: 1 / LONG_EDGE_CORRELATION independent ones.
+LONG_EDGE_CORRELATION = 2.0
 
 #: The line-fit corner is not the bound's efficient estimator (it uses each
 #: edge's pixels away from the corner only, smoothed): its variance under noise
@@ -452,7 +483,160 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     cov = _corner_covariance(edge_J[used], _noise_variance(img, value_range, p, int(math.ceil(radius_px))))
     if cov is None:
         return _kept(uv, "no corner near the mark (its edges are too short to measure)")
+    # The same corner again, from each edge followed along its length: where they part, the window's fit was
+    # texture's or clutter's. Both are estimates of one corner (the window's is the more precise on a clean
+    # edge, the long one the more robust): the answer is their mean, and their difference is evidence of the
+    # error beyond the image noise, so it goes into the covariance.
+    along = _long_edges(img, p, lines)
+    if along is None:
+        return _kept(uv, "no clear corner near the mark (its edges are not straight along their length: texture "
+                         "or clutter)")
+    q, cov_along = along
+    d = q - p
+    if float(np.hypot(*d)) > MAX_LONG_DISAGREEMENT_PX:
+        return _kept(uv, "no clear corner near the mark (its edges near it and along their length disagree: "
+                         "texture or clutter)")
+    p = 0.5 * (p + q)
+    moved = float(np.hypot(*(p - uv)))
+    if moved > max_move_px:
+        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+    # The noise parts of two estimates averaged, and the disagreement as the evidence of their errors beyond
+    # the noise (a mean of two independent errors has a quarter of their difference's square; doubled, as one
+    # difference is often small by chance). Measured (bench/snapping.py): mean chi^2/2 0.2-0.5 on clean and
+    # noisy numpy renders (conservative), 2.2 on the Cycles renders' textured boxes.
+    cov = 0.25 * (cov + cov_along) + 0.5 * np.outer(d, d)
     return SnapResult(uv=p, cov=cov, moved_px=moved, ok=True)
+
+
+def _tensor_images(img: np.ndarray, centre: np.ndarray, half: int):
+    """(Jxx, Jxy, Jyy) images of the crop of `half` px round `centre` and the crop's first row and column."""
+    H, W = img.shape[:2]
+    margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
+    cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
+    j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
+    i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
+    crop = img[i0:i1, j0:j1].astype(np.float64)
+    J = np.zeros((3,) + crop.shape[:2])
+    for c in range(crop.shape[2]):
+        gx = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
+        gy = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(1, 0), mode="nearest")
+        J[0] += gx * gx
+        J[1] += gx * gy
+        J[2] += gy * gy
+    return J, i0, j0
+
+
+def _bilinear(J: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The images J (k, H, W) at the fractional array positions (rows, cols), bilinear (edge values outside):
+    map_coordinates's order 1, for the k images at once."""
+    H, W = J.shape[1:]
+    rows, cols = np.clip(rows, 0, H - 1), np.clip(cols, 0, W - 1)
+    r0 = np.minimum(np.floor(rows).astype(int), max(H - 2, 0))
+    c0 = np.minimum(np.floor(cols).astype(int), max(W - 2, 0))
+    fr, fc = rows - r0, cols - c0
+    r1, c1 = np.minimum(r0 + 1, H - 1), np.minimum(c0 + 1, W - 1)
+    return (J[:, r0, c0] * ((1 - fr) * (1 - fc)) + J[:, r0, c1] * ((1 - fr) * fc)
+            + J[:, r1, c0] * (fr * (1 - fc)) + J[:, r1, c1] * (fr * fc))
+
+
+def _edge_slices(J, i0, j0, p, n, side, ref: float):
+    """Along the half-edge from p in direction ``side * t`` (t the tangent of normal n): per slice (one a pixel,
+    from LONG_EDGE_START_PX to LONG_EDGE_PX), its distance s from p, the edge's offset across (along n), whether
+    that slice shows one edge aligned with n at least MIN_EDGE_STRENGTH as strong as `ref` (a gradient energy;
+    0: the strongest slice's), and the strongest slice's energy."""
+    t = side * np.array([-n[1], n[0]])
+    s = np.arange(LONG_EDGE_START_PX, LONG_EDGE_PX + 1e-9, 1.0)
+    o = np.arange(-LONG_EDGE_ACROSS_PX, LONG_EDGE_ACROSS_PX + 1e-9, 0.25)
+    pts = p + s[:, None, None] * t + o[None, :, None] * n
+    Jxx, Jxy, Jyy = _bilinear(J, pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0)
+    nJn = Jxx * n[0] ** 2 + 2 * Jxy * n[0] * n[1] + Jyy * n[1] ** 2  # the gradient's energy along the normal only
+    rows = np.arange(len(s))
+    k = np.argmax(nJn, axis=1)
+    window = np.abs(o[None, :] - o[k][:, None]) <= LONG_EDGE_CENTROID_PX
+    w = np.where(window, nJn, 0.0)
+    offset = (w * o).sum(1) / np.maximum(w.sum(1), 1e-300)
+    peak = nJn[rows, k]
+    inside = (o[k] - LONG_EDGE_CENTROID_PX >= o[0]) & (o[k] + LONG_EDGE_CENTROID_PX <= o[-1])
+    aligned = peak >= math.cos(math.radians(LONG_EDGE_ALIGN_DEG)) ** 2 * (Jxx + Jyy)[rows, k]
+    ref = ref or float(peak.max())
+    strong = (peak >= MIN_EDGE_STRENGTH**2 * ref) & (peak > 0)
+    return s, offset, inside & aligned & strong, float(peak.max())
+
+
+def _straight_fit(s, y, ok):
+    """A line y = a + b s through the slices' offsets, the slices off it by more than 3 robust std left out.
+
+    Returns (a, b, var of a) or None when fewer than 5 slices or under 60 % of them are on one straight line.
+    """
+    keep = ok.copy()
+    for _ in range(5):
+        if np.count_nonzero(keep) < 5:
+            return None
+        A = np.column_stack([np.ones(np.count_nonzero(keep)), s[keep]])
+        (a, b), *_ = np.linalg.lstsq(A, y[keep], rcond=None)
+        r = y - (a + b * s)
+        scale = max(1.4826 * float(np.median(np.abs(r[keep]))), 0.05)
+        new = ok & (np.abs(r) <= 3 * scale)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    n = np.count_nonzero(keep)
+    if n < 5 or n < 0.6 * len(s):
+        return None
+    r = y[keep] - (a + b * s[keep])
+    var_r = float(r @ r) / max(n - 2, 1)
+    mean = float(s[keep].mean())
+    sxx = float(((s[keep] - mean) ** 2).sum())
+    return a, b, LONG_EDGE_CORRELATION * var_r * (1.0 / n + mean * mean / sxx)
+
+
+def _long_edges(img, p, lines: list[_Line], iterations: int = 2):
+    """The corner again from its edges followed along their length (see LONG_EDGE_PX), and its covariance.
+
+    Each edge of the window's fit is followed on the side(s) of p where it is (an X's lines on both): in each
+    slice across it, the centroid of the gradient energy along its normal; a robust straight line through
+    those, to where the edge ends (three slices in a row of no edge: the next corner); the corner is the
+    weighted least-squares intersection of the half-edges, its covariance from their scatter about their
+    lines. None when an edge is not one straight line along its length.
+    """
+    J, i0, j0 = _tensor_images(img, p, int(math.ceil(LONG_EDGE_PX + LONG_EDGE_ACROSS_PX)) + 2)
+    half_edges, slices = [], []
+    for ln in lines:
+        n = ln.n / np.linalg.norm(ln.n)
+        # Strong against the edge's own strength, whichever side it is on: beyond an L's corner the
+        # line's continuation has only faint gradients, which must not count as an edge of their own.
+        ref = max(_edge_slices(J, i0, j0, p, n, side, 0.0)[3] for side in (1, -1))
+        both = [(side, _edge_slices(J, i0, j0, p, n, side, ref)) for side in (1, -1)]
+        sides = [(side, sl) for side, sl in both if sl[2].mean() >= 0.5]
+        if not sides:
+            return None
+        half_edges += [(n, side, ref) for side, _ in sides]
+        slices += [sl for _, sl in sides]
+    q = p
+    for it in range(iterations):
+        N, dvec, inv_var = [], [], []
+        for k, (n, side, ref) in enumerate(half_edges):
+            s, offset, ok, _ = slices[k] if it == 0 else _edge_slices(J, i0, j0, q, n, side, ref)
+            first = int(np.argmax(ok))  # next to the corner a stronger edge may hide this one
+            gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
+            end = first + (int(np.argmax(gap)) if gap.any() else len(s) - first)
+            fit = _straight_fit(s[first:end], offset[first:end], ok[first:end])
+            if fit is None:
+                return None
+            a, b, var_a = fit
+            t = side * np.array([-n[1], n[0]])
+            direction = (t + b * n) / math.hypot(1.0, b)
+            normal = np.array([-direction[1], direction[0]])
+            N.append(normal)
+            dvec.append(float(normal @ (q + a * n)))
+            inv_var.append(1.0 / max(var_a, 1e-8))
+        N, dvec, inv_var = np.array(N), np.array(dvec), np.array(inv_var)
+        A = (N.T * inv_var) @ N
+        if _cond2(A[0, 0], A[0, 1], A[1, 1]) > 1e6:
+            return None
+        cov = _inv2(A[0, 0], A[0, 1], A[1, 1])
+        q = cov @ ((N.T * inv_var) @ dvec)
+    return q, cov + MODEL_SIGMA_PX**2 * np.eye(2)
 
 
 def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):

@@ -44,20 +44,54 @@ def _clicks(seed, uv, n):
 
 @pytest.mark.parametrize("kind", ["Y", "L"])
 def test_box_corners_snap_to_the_true_projection_within_0_3_px(views, kind):
-    """Every seen corner of six rendered boxes, clicked up to 2.5 px off, lands within 0.3 px of its projection."""
-    worst, count = 0.0, 0
+    """Every seen corner of six rendered boxes, clicked up to 2.5 px off, lands within 0.3 px of its projection,
+    or stays where it was clicked because its edges near it and along their length part: two Y corners of faces
+    seen almost edge-on (two edges a pixel or two apart), at most one snap in ten, never an L."""
+    worst, count, kept = 0.0, 0, 0
     for k, view in enumerate(views):
         for lab, uv in view.corners.items():
             if view.kind[lab] != kind:
                 continue
             for click in _clicks(k * 10 + int(lab, 2), uv, 5):
                 r = snap.snap_corner(view.image, click)
-                assert r.ok, (k, lab, r.note)
+                count += 1
+                if not r.ok:
+                    assert kind == "Y" and "along their length" in r.note, (k, lab, r.note)
+                    assert np.array_equal(r.uv, click)
+                    kept += 1
+                    continue
                 assert r.moved_px == pytest.approx(np.hypot(*(r.uv - click)))
                 worst = max(worst, float(np.hypot(*(r.uv - uv))))
-                count += 1
-    assert count >= 60
+    assert count >= 60 and kept <= 0.1 * count
     assert worst < 0.3
+
+
+def test_the_cycles_renders_corners_snap_within_0_3_px_or_stay():
+    """The synthetic example's Cycles renders (textured boxes on a checkered ground): the snapped marks are within
+    0.3 px RMS of the true projections (0.5 px at worst); the others stay where they were clicked, with a note."""
+    base = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "synthetic")
+    with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    project = core.load_project(os.path.join(base, "project.json"))
+    rng = np.random.default_rng(5)
+    errors, kept = [], 0
+    for photo in project.photos:
+        P = truth["photos"][photo.id]
+        K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
+        image = snap.as_image(bs.read_image(project.image_path(photo)))
+        for shape in project.shapes:
+            for lab in shape.marked_points(photo.id)[0]:
+                X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
+                uv = core.geometry.project(K, R, t, X[None])[0]
+                for click in (bs.click_near(rng, uv) for _ in range(3)):
+                    r = snap.snap_corner(image, click)
+                    if r.ok:
+                        errors.append(float(np.hypot(*(r.uv - uv))))
+                    else:
+                        assert r.note and np.array_equal(r.uv, click)
+                        kept += 1
+    assert len(errors) >= 8, (len(errors), kept)  # measured: 12 of 123 clicks snapped, 0.20 px RMS
+    assert math.sqrt(np.mean(np.square(errors))) < 0.3 and max(errors) < 0.5, errors
 
 
 def test_covariance_matches_the_errors_under_image_noise():
@@ -135,9 +169,11 @@ def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
             for c, r in ((c0, r0), (c1, r0), (c1, r1), (c0, r1)):
                 uv = raw[pid][ds.chessboard_corner_index(c, r)]
                 res = snap.snap_corner(image, bs.click_near(rng, uv))
-                assert res.ok, (pid, c, r, res.note)
-                errors.append(np.hypot(*(res.uv - uv)))
-    assert len(errors) == 13 * 24
+                if res.ok:
+                    errors.append(np.hypot(*(res.uv - uv)))
+                else:  # the check along the edges may keep a click (measured: 7 of 2106 in bench/snapping.py)
+                    assert "along their length" in res.note, (pid, c, r, res.note)
+    assert len(errors) >= 0.98 * 13 * 24
     assert math.sqrt(np.mean(np.square(errors))) < 0.25
 
 
