@@ -22,6 +22,7 @@ and the speed of one snap.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -31,7 +32,7 @@ import numpy as np
 
 from trapeze import core
 from trapeze.core import snap
-from trapeze.core.conventions import BOX_LABELS
+from trapeze.core.conventions import BOX_LABELS, MARK_COV_FIELD
 from trapeze.core.geometry import project as project_points
 from trapeze.core.project_model import BOX_FACES
 from trapeze.core.snap_project import snap_project
@@ -202,6 +203,43 @@ def boxes(cfg: Config, rep: Report) -> None:
               f"up to {CLICK_ERROR_PX} px off")
 
 
+def lines(cfg: Config, rep: Report) -> None:
+    """Points of lines marked along the rendered boxes' edges, pushed off them, snapped back across."""
+    trials = cfg.n(5, 1)
+    rows = []
+    for noise in (0.0, 0.01, 0.03):
+        rng = np.random.default_rng(9)
+        errs, chi2, kept = [], [], 0
+        for view in box_views(noise=noise):
+            faces = [f for f in BOX_FACES.values() if all(lab in view.corners for lab in f)]
+            edges = {tuple(sorted((f[k], f[(k + 1) % 4]))) for f in faces for k in range(4)}
+            for a_lab, b_lab in sorted(edges):
+                a, b = view.corners[a_lab], view.corners[b_lab]
+                if np.linalg.norm(b - a) < 30:  # too short for three points between the corners' windows
+                    continue
+                d = (b - a) / np.linalg.norm(b - a)
+                n = np.array([-d[1], d[0]])
+                for _ in range(trials):
+                    pts = [a + f * (b - a) + rng.uniform(-2, 2) * n for f in (0.3, 0.5, 0.7)]
+                    for r in snap.snap_line_points(view.image, pts):
+                        if not r.ok:
+                            kept += 1
+                            continue
+                        e = float(n @ (r.uv - a))
+                        errs.append(abs(e))
+                        chi2.append(e * e / float(n @ r.cov @ n))
+        errs = np.array(errs)
+        rows.append([f"{noise:g}", len(errs) + kept, kept, rms(errs), float(np.percentile(errs, 95)),
+                     float(errs.max()), float(np.mean(chi2))])
+    rep.table(["noise", "points", "kept", "RMS across px", "95 % px", "max px", "mean χ² across"], rows,
+              caption=f"Lines: three points on each seen edge of the 6 rendered boxes (30 px or longer), pushed up to "
+                      f"2 px off it, {trials} times each, snapped back onto it (core.snap.snap_line_points)")
+    rep.text("The error is the distance across the edge (a line's residual); along it a point stays where it was. "
+             "χ² across is e² over the covariance across (nᵀ C n): 1 when it is right.")
+    rep.point(f"snapping, lines: points up to 2 px off a rendered edge land {rows[0][3]:.3f} px RMS across it "
+              f"(noise-free), {rows[2][3]:.3f} px at noise 0.03")
+
+
 def example_renders(cfg: Config, rep: Report) -> None:
     base = os.path.join(REPO, "examples", "synthetic")
     with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
@@ -265,6 +303,14 @@ def _snapped(doc: dict, images: dict):
     return project, snap_project(project, images)[0]
 
 
+def _unweighted(project):
+    """The project with its marks' covariances dropped: the snapped marks solved as if clicked."""
+    out = copy.deepcopy(project)
+    for shape in out.shapes:
+        shape.extra.pop(MARK_COV_FIELD, None)
+    return out
+
+
 def _focal(project, photo_id: str) -> float:
     """The solved focal length of a photo (NaN when the solve is refused)."""
     try:
@@ -277,7 +323,7 @@ def focal(cfg: Config, rep: Report) -> None:
     rows = []
     trials = cfg.n(10, 2)
     for noise in (0.0, 0.01):
-        before, after = [], []
+        before, after, plain = [], [], []
         for k, view in enumerate(box_views(noise=noise)):
             f_true = view.K[0, 0]
             for trial in range(trials):
@@ -286,8 +332,9 @@ def focal(cfg: Config, rep: Report) -> None:
                 project, snapped = _snapped(view.project_dict(marks), {"photo": view.image})
                 before.append(_focal(project, "photo") / f_true - 1)
                 after.append(_focal(snapped, "photo") / f_true - 1)
+                plain.append(_focal(_unweighted(snapped), "photo") / f_true - 1)
         rows.append([f"rendered boxes, noise {noise:g}", f"{len(before)} solves, 1 photo, 6-7 corners",
-                     _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+                     _pct_median(before), _pct_median(after), _pct_median(plain), _pct_fail(before), _pct_fail(after)])
     # The shipped example: its Cycles renders, marks at the true projections moved like clicks.
     base = os.path.join(REPO, "examples", "synthetic")
     with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
@@ -296,7 +343,7 @@ def focal(cfg: Config, rep: Report) -> None:
         example = json.load(f)
     example_images = {p["id"]: read_image(os.path.join(base, p["image"])) for p in example["photos"]}
     f_true = truth["cameras"]["camera"]["K"][0][0]
-    before, after = [], []
+    before, after, plain = [], [], []
     for trial in range(cfg.n(5, 1)):
         rng = np.random.default_rng(500 + trial)
         doc = json.loads(json.dumps(example))
@@ -310,14 +357,15 @@ def focal(cfg: Config, rep: Report) -> None:
         project, snapped = _snapped(doc, example_images)
         before.append(_focal(project, "front") / f_true - 1)
         after.append(_focal(snapped, "front") / f_true - 1)
+        plain.append(_focal(_unweighted(snapped), "front") / f_true - 1)
     rows.append(["the synthetic example (Cycles renders)", f"{len(before)} solves, 3 photos, 2 boxes",
-                 _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
+                 _pct_median(before), _pct_median(after), _pct_median(plain), _pct_fail(before), _pct_fail(after)])
     raw = ds.chessboard_corners("raw")
     ref_doc = ds.chessboard_project_dict(corners="raw")
     f_ref = core.solve(core.parse_project(ref_doc), uncertainty=False).photos["01"].K[0, 0]
     images = {pid: read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
               for pid in raw}
-    before, after = [], []
+    before, after, plain = [], [], []
     for trial in range(cfg.n(5, 1)):
         rng = np.random.default_rng(trial)
         doc = json.loads(json.dumps(ref_doc))
@@ -327,9 +375,11 @@ def focal(cfg: Config, rep: Report) -> None:
         project, snapped = _snapped(doc, images)
         before.append(_focal(project, "01") / f_ref - 1)
         after.append(_focal(snapped, "01") / f_ref - 1)
+        plain.append(_focal(_unweighted(snapped), "01") / f_ref - 1)
     rows.append(["OpenCV chessboards (raw corners)", f"{len(before)} solves, 13 photos, 6 rectangles",
-                 _pct_median(before), _pct_median(after), _pct_fail(before), _pct_fail(after)])
-    rep.table(["project", "solves", "median |Δf| before %", "median |Δf| after %", "refused before", "refused after"],
+                 _pct_median(before), _pct_median(after), _pct_median(plain), _pct_fail(before), _pct_fail(after)])
+    rep.table(["project", "solves", "median |Δf| before %", "median |Δf| after %", "after, unweighted %",
+               "refused before", "refused after"],
               rows, caption=f"The solver's focal error with marks up to {CLICK_ERROR_PX} px off, before and after "
                             "`trapeze snap`'s snapping")
     rep.text("Rendered boxes: against the true f = 700 px (principal point known: at the centre). The synthetic "
@@ -378,6 +428,7 @@ def run(cfg: Config) -> Report:
     rep = Report("snapping", "8. Sub-pixel snapping")
     rep.text(__doc__.split("\n\n", 1)[1])
     boxes(cfg, rep)
+    lines(cfg, rep)
     example_renders(cfg, rep)
     chessboard(cfg, rep)
     focal(cfg, rep)

@@ -110,6 +110,8 @@ LONG_EDGE_ALIGN_DEG = 15.0
 #: The window's corner and the one along the edges may differ by this much (px): on clean renders and
 #: chessboards they differ by under 0.25 px (90 %), on textured faces by up to 1.4 px.
 MAX_LONG_DISAGREEMENT_PX = 0.5
+#: ... plus this many std of the image noise's share of their difference, so that noise alone seldom parts them.
+NOISE_DISAGREEMENT_SIGMAS = 3.0
 #: Neighbouring slices share pixels (the gradients' smoothing) and texture: their residuals count as
 #: 1 / LONG_EDGE_CORRELATION independent ones.
 LONG_EDGE_CORRELATION = 2.0
@@ -226,29 +228,19 @@ def _patch(img: np.ndarray, centre: np.ndarray, half: int) -> _Patch:
     dropped, so the filter's border handling never invents an edge, except
     at the image's own border (replicated: no gradient across it).
     """
-    H, W = img.shape[:2]
-    margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
+    return _window(_tensor_images(img, centre, half), img.shape[:2], centre, half)
+
+
+def _window(tensors, shape, centre: np.ndarray, half: int) -> _Patch:
+    """The window of `half` pixels round `centre` (clipped at the image) of tensor images (J, i0, j0) that hold it."""
+    J, i0, j0 = tensors
+    H, W = shape
     cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
-    j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
-    i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
-    crop = img[i0:i1, j0:j1].astype(np.float64)
-    Jxx = np.zeros(crop.shape[:2])
-    Jxy = np.zeros_like(Jxx)
-    Jyy = np.zeros_like(Jxx)
-    for c in range(crop.shape[2]):
-        ch = crop[:, :, c]
-        gx = scipy.ndimage.gaussian_filter(ch, GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
-        gy = scipy.ndimage.gaussian_filter(ch, GRADIENT_SIGMA_PX, order=(1, 0), mode="nearest")
-        Jxx += gx * gx
-        Jxy += gx * gy
-        Jyy += gy * gy
-    # Keep the inner part: the requested window (clipped at the image).
     ki0, ki1 = max(ci - half, 0) - i0, min(ci + half + 1, H) - i0
     kj0, kj1 = max(cj - half, 0) - j0, min(cj + half + 1, W) - j0
     ii, jj = np.mgrid[ki0:ki1, kj0:kj1]
     x = np.column_stack([(jj + j0).ravel() + PIXEL_CENTRE, (ii + i0).ravel() + PIXEL_CENTRE])
-    J = np.column_stack([Jxx[ii, jj].ravel(), Jxy[ii, jj].ravel(), Jyy[ii, jj].ravel()])
-    return _Patch(x=x, J=J)
+    return _Patch(x=x, J=J[:, ii, jj].reshape(3, -1).T)
 
 
 def _forstner(patch: _Patch, start: np.ndarray, radius: float, iterations: int = 12):
@@ -446,7 +438,9 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     if value_range <= 0.0:
         return _kept(uv, "the image is blank: no edges to snap to")
     half = int(math.ceil(radius_px + max_move_px)) + 2
-    patch = _patch(img, uv, half)
+    # One set of gradients for the window and for the check along the edges (which reaches further).
+    tensors = _tensor_images(img, uv, max(half, _LONG_HALF + int(math.ceil(max_move_px))))
+    patch = _window(tensors, img.shape[:2], uv, half)
     strength = patch.J[:, 0] + patch.J[:, 2]
     if math.sqrt(float(strength.max()) / img.shape[2]) < MIN_CONTRAST * value_range:
         return _kept(uv, "no edges near the mark (a flat part of the image)")
@@ -487,13 +481,18 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     # texture's or clutter's. Both are estimates of one corner (the window's is the more precise on a clean
     # edge, the long one the more robust): the answer is their mean, and their difference is evidence of the
     # error beyond the image noise, so it goes into the covariance.
-    along = _long_edges(img, p, lines)
+    along = _long_edges(tensors, p, lines)
     if along is None:
         return _kept(uv, "no clear corner near the mark (its edges are not straight along their length: texture "
                          "or clutter)")
     q, cov_along = along
     d = q - p
-    if float(np.hypot(*d)) > MAX_LONG_DISAGREEMENT_PX:
+    # Under image noise the two part by chance too: allowed NOISE_DISAGREEMENT_SIGMAS std of the image noise's
+    # share on top (the window's covariance, from the noise measured in the window, counted for both; not the
+    # along-edge fit's scatter, which a texture inflates).
+    both = 2.0 * (cov - MODEL_SIGMA_PX**2 * np.eye(2))  # (without the model floor: it is no noise)
+    noise_px = math.sqrt(max(_eig2(both[0, 0], both[0, 1], both[1, 1])[0][1], 0.0))
+    if float(np.hypot(*d)) > MAX_LONG_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * noise_px:
         return _kept(uv, "no clear corner near the mark (its edges near it and along their length disagree: "
                          "texture or clutter)")
     p = 0.5 * (p + q)
@@ -539,18 +538,19 @@ def _bilinear(J: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
             + J[:, r1, c0] * (fr * (1 - fc)) + J[:, r1, c1] * (fr * fc))
 
 
-def _edge_slices(J, i0, j0, p, n, side, ref: float):
-    """Along the half-edge from p in direction ``side * t`` (t the tangent of normal n): per slice (one a pixel,
-    from LONG_EDGE_START_PX to LONG_EDGE_PX), its distance s from p, the edge's offset across (along n), whether
-    that slice shows one edge aligned with n at least MIN_EDGE_STRENGTH as strong as `ref` (a gradient energy;
-    0: the strongest slice's), and the strongest slice's energy."""
-    t = side * np.array([-n[1], n[0]])
+def _edge_slices(J, i0, j0, p, n, sides=(1, -1)) -> list[tuple]:
+    """Along the half-edges from p in directions ``side * t`` (t the tangent of normal n), one tuple a side: per
+    slice (one a pixel, from LONG_EDGE_START_PX to LONG_EDGE_PX), its distance s from p, the edge's offset across
+    (along n), whether that slice shows one edge aligned with n, the strongest slice's gradient energy and each
+    slice's (whether a slice is strong enough is :func:`_strong`'s to say)."""
+    t = np.array([-n[1], n[0]])
     s = np.arange(LONG_EDGE_START_PX, LONG_EDGE_PX + 1e-9, 1.0)
+    signed = np.concatenate([side * s for side in sides])  # every side's slices in one pass
     o = np.arange(-LONG_EDGE_ACROSS_PX, LONG_EDGE_ACROSS_PX + 1e-9, 0.25)
-    pts = p + s[:, None, None] * t + o[None, :, None] * n
+    pts = p + signed[:, None, None] * t + o[None, :, None] * n
     Jxx, Jxy, Jyy = _bilinear(J, pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0)
     nJn = Jxx * n[0] ** 2 + 2 * Jxy * n[0] * n[1] + Jyy * n[1] ** 2  # the gradient's energy along the normal only
-    rows = np.arange(len(s))
+    rows = np.arange(len(signed))
     k = np.argmax(nJn, axis=1)
     window = np.abs(o[None, :] - o[k][:, None]) <= LONG_EDGE_CENTROID_PX
     w = np.where(window, nJn, 0.0)
@@ -558,9 +558,18 @@ def _edge_slices(J, i0, j0, p, n, side, ref: float):
     peak = nJn[rows, k]
     inside = (o[k] - LONG_EDGE_CENTROID_PX >= o[0]) & (o[k] + LONG_EDGE_CENTROID_PX <= o[-1])
     aligned = peak >= math.cos(math.radians(LONG_EDGE_ALIGN_DEG)) ** 2 * (Jxx + Jyy)[rows, k]
-    ref = ref or float(peak.max())
-    strong = (peak >= MIN_EDGE_STRENGTH**2 * ref) & (peak > 0)
-    return s, offset, inside & aligned & strong, float(peak.max())
+    ok = inside & aligned
+    out = []
+    for i in range(len(sides)):
+        part = slice(i * len(s), (i + 1) * len(s))
+        out.append((s, offset[part], ok[part], float(peak[part].max()), peak[part]))
+    return out
+
+
+def _strong(slices, ref: float):
+    """:func:`_edge_slices`'s slices, those weaker than MIN_EDGE_STRENGTH of `ref` (a gradient energy) no edge."""
+    s, offset, ok, top, peak = slices
+    return s, offset, ok & (peak >= MIN_EDGE_STRENGTH**2 * ref) & (peak > 0), top, peak
 
 
 def _straight_fit(s, y, ok):
@@ -572,8 +581,9 @@ def _straight_fit(s, y, ok):
     for _ in range(5):
         if np.count_nonzero(keep) < 5:
             return None
-        A = np.column_stack([np.ones(np.count_nonzero(keep)), s[keep]])
-        (a, b), *_ = np.linalg.lstsq(A, y[keep], rcond=None)
+        sk, yk = s[keep], y[keep]
+        b = float(((sk - sk.mean()) * (yk - yk.mean())).sum() / ((sk - sk.mean()) ** 2).sum())
+        a = float(yk.mean() - b * sk.mean())
         r = y - (a + b * s)
         scale = max(1.4826 * float(np.median(np.abs(r[keep]))), 0.05)
         new = ok & (np.abs(r) <= 3 * scale)
@@ -590,7 +600,11 @@ def _straight_fit(s, y, ok):
     return a, b, LONG_EDGE_CORRELATION * var_r * (1.0 / n + mean * mean / sxx)
 
 
-def _long_edges(img, p, lines: list[_Line], iterations: int = 2):
+#: How far round the corner the check along the edges reads the gradients (px).
+_LONG_HALF = int(math.ceil(LONG_EDGE_PX + LONG_EDGE_ACROSS_PX)) + 2
+
+
+def _long_edges(tensors, p, lines: list[_Line], iterations: int = 1):
     """The corner again from its edges followed along their length (see LONG_EDGE_PX), and its covariance.
 
     Each edge of the window's fit is followed on the side(s) of p where it is (an X's lines on both): in each
@@ -599,14 +613,15 @@ def _long_edges(img, p, lines: list[_Line], iterations: int = 2):
     weighted least-squares intersection of the half-edges, its covariance from their scatter about their
     lines. None when an edge is not one straight line along its length.
     """
-    J, i0, j0 = _tensor_images(img, p, int(math.ceil(LONG_EDGE_PX + LONG_EDGE_ACROSS_PX)) + 2)
+    J, i0, j0 = tensors  # (round the click: they reach _LONG_HALF round p, within max_move of it)
     half_edges, slices = [], []
     for ln in lines:
         n = ln.n / np.linalg.norm(ln.n)
         # Strong against the edge's own strength, whichever side it is on: beyond an L's corner the
         # line's continuation has only faint gradients, which must not count as an edge of their own.
-        ref = max(_edge_slices(J, i0, j0, p, n, side, 0.0)[3] for side in (1, -1))
-        both = [(side, _edge_slices(J, i0, j0, p, n, side, ref)) for side in (1, -1)]
+        both = _edge_slices(J, i0, j0, p, n)
+        ref = max(sl[3] for sl in both)
+        both = [(side, _strong(sl, ref)) for side, sl in zip((1, -1), both)]
         sides = [(side, sl) for side, sl in both if sl[2].mean() >= 0.5]
         if not sides:
             return None
@@ -616,7 +631,7 @@ def _long_edges(img, p, lines: list[_Line], iterations: int = 2):
     for it in range(iterations):
         N, dvec, inv_var = [], [], []
         for k, (n, side, ref) in enumerate(half_edges):
-            s, offset, ok, _ = slices[k] if it == 0 else _edge_slices(J, i0, j0, q, n, side, ref)
+            s, offset, ok, *_ = slices[k] if it == 0 else _strong(_edge_slices(J, i0, j0, q, n, (side,))[0], ref)
             first = int(np.argmax(ok))  # next to the corner a stronger edge may hide this one
             gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
             end = first + (int(np.argmax(gap)) if gap.any() else len(s) - first)
