@@ -9,6 +9,8 @@ the truth:
   of every corner is known exactly), with and without image noise. Each seen
   corner is a Y (three edges meet: three faces, or two faces and the outline)
   or an L (two outline edges).
+- Lines: points of segments marked along the rendered boxes' edges, pushed
+  up to 2 px off them, snapped back across (core.snap.snap_line_points).
 - The shipped synthetic example's Cycles renders (examples/synthetic/images:
   boxes under a random colour field on a checkered ground, some corners
   hidden behind the other box), against the exact projections of truth.json.
@@ -16,8 +18,9 @@ the truth:
   against OpenCV's own sub-pixel corners (findChessboardCorners +
   cornerSubPix, window 5), which are a measurement, not the truth.
 
-Then the solver's focal error before and after snapping the same moved marks,
-and the speed of one snap.
+Then the solver's focal error before and after snapping the same moved marks
+(the snapped marks weighted by their covariances, and for comparison with
+the weights ignored), and the speed of one snap.
 """
 
 from __future__ import annotations
@@ -268,14 +271,22 @@ def example_renders(cfg: Config, rep: Report) -> None:
               caption=f"The synthetic example's Cycles renders: 41 marked corners, {trials} clicks each")
     reasons = {}
     for n in notes:
-        key = n.split(" (")[0] if "away" not in n else "the nearest corner is too far"
+        if "along their length" in n:
+            key = "the check along its edges failed"
+        else:
+            key = n.split(" (")[0] if "away" not in n else "the nearest corner is too far"
         reasons[key] = reasons.get(key, 0) + 1
     rep.text("Marks kept, by reason: " + "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
              + ". These renders are hard on purpose: a saturated random colour field on every face (two faces "
-               "meeting at an edge may differ less than the colours within one face), a checkered ground whose "
-               "lines meet the boxes' bottom edges, Cycles' 1.5 px filter, and corners of the long box hidden "
-               "behind the tall one. Most marks stay where they were clicked; the ones that move land 0.4 px "
-               "(median) from the truth: on photos like these, place marks without snapping.")
+               "meeting at an edge may differ less than the colours within one face, and the field is stretched "
+               "into stripes along the edges), a checkered ground whose lines meet the boxes' bottom edges, Cycles' "
+               "1.5 px filter, and corners of the long box hidden behind the tall one. A corner is snapped only "
+               "where the window's edges and the same edges followed 16 px along their length agree "
+               "(core.snap, step 5): most marks stay where they were clicked, and the ones that move land "
+               f"{median(errs):.2f} px (median) from the truth, {rms(errs):.2f} px RMS.")
+    rep.point(f"snapping, the synthetic example's Cycles renders: {len(errs)} of {len(errs) + len(notes)} clicks "
+              f"snapped, {rms(errs):.3f} px RMS from the true projections (max {float(errs.max()):.2f} px); the "
+              "others kept where clicked")
 
 
 def chessboard(cfg: Config, rep: Report) -> None:

@@ -90,7 +90,7 @@ def test_the_cycles_renders_corners_snap_within_0_3_px_or_stay():
                     else:
                         assert r.note and np.array_equal(r.uv, click)
                         kept += 1
-    assert len(errors) >= 8, (len(errors), kept)  # measured: 15 of 123 clicks snapped, 0.23 px RMS
+    assert len(errors) >= 8, (len(errors), kept)  # measured: 13 of 123 clicks snapped, 0.23 px RMS
     assert math.sqrt(np.mean(np.square(errors))) < 0.3 and max(errors) < 0.6, errors
 
 
