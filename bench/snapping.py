@@ -420,14 +420,16 @@ def speed(cfg: Config, rep: Report) -> None:
     for name, pixels in (("640 x 480 grey", view.image), ("640 x 480 RGB", np.repeat(view.image[:, :, None], 3, 2))):
         prepared = snap.as_image(pixels)  # once a photo, as the marking tool and `trapeze snap` do
         snap.snap_corner(prepared, clicks[0])  # warm up
-        t = time.perf_counter()
+        # CPU time of this process: on a machine shared with other work, wall time measures the others too
+        t, wall = time.process_time(), time.perf_counter()
         for c in clicks:
             snap.snap_corner(prepared, c)
-        rows.append([name, len(clicks), (time.perf_counter() - t) / len(clicks) * 1e3])
+        rows.append([name, len(clicks), (time.process_time() - t) / len(clicks) * 1e3,
+                     (time.perf_counter() - wall) / len(clicks) * 1e3])
     ms = rows[0][2]
-    rep.table(["image", "marks", "ms a mark"], rows,
+    rep.table(["image", "marks", "ms a mark (CPU)", "ms a mark (wall)"], rows,
               caption="Speed of one snap (the image prepared once: core.snap.as_image)")
-    rep.point(f"snapping speed: {ms:.2f} ms a mark on a 640 x 480 image")
+    rep.point(f"snapping speed: {ms:.2f} ms a mark (CPU time) on a 640 x 480 image")
 
 
 def run(cfg: Config) -> Report:
