@@ -159,3 +159,23 @@ def test_the_fit_is_judged_by_the_whitened_residuals():
     assert misfit and "(snapped, known to 0.05 px)" in misfit[0], snapped.warnings
     # The same result judged without the project (every mark a click) passes: the weights make the difference.
     assert not fit_quality(snapped, 1.0)
+
+
+def test_snapped_box_marks_beside_points_keep_the_house_exact():
+    """Points' marks follow the corners' rows in the bundle: weighting the box's snapped marks must still
+    line the rows up (points unweighted, as clicked marks), and the noise-free house stays exact."""
+    from trapeze.core.project_model import Parallelepiped
+
+    project, truth = syn.house_scene(0).project(noise_px=0.0)
+    rng = np.random.default_rng(3)
+    for shape in project.shapes:
+        if isinstance(shape, Parallelepiped):
+            shape.extra[MARK_COV_FIELD] = {
+                pid: {lab: [float(v) for v in random_cov(rng)[[0, 0, 1], [0, 1, 1]]] for lab in marks}
+                for pid, marks in shape.marks.items()}
+    assert any(MARK_COV_FIELD in s.extra for s in project.shapes)
+    result = core.solve(project)
+    for pid, ph in result.photos.items():
+        assert np.abs(ph.K - truth.K[pid]).max() < 1e-6 * truth.K[pid][0, 0]
+    for sid, X in truth.points.items():
+        assert np.abs(result.shapes[sid].position - X).max() < 1e-6, sid
