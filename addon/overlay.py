@@ -104,6 +104,7 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy, snapped uv or None)``
+    (uv in the pixels of the image the camera view shows)
     while dragging (the snapped uv: where the mark goes when dropped, if snapping moves it)."""
     tz = scene.trapeze
     photo = tz.active()
@@ -178,7 +179,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     moving = session.drag or session.segment if session is not None else None
     if moving is not None:
         snap = moving.get("snap")
-        out["magnifier"] = (tuple(moving["uv"]), session.mouse, snap)
+        # the magnifier samples the shown image (an undistorted copy, or the photo): its pixels, not the photo's
+        out["magnifier"] = (tuple(m.shown(moving["uv"])), session.mouse, None if snap is None else tuple(m.shown(snap)))
         if snap is not None:
             out["points"].append((m.image_to_region(snap), COL_SNAP, 9.0))
     return out

@@ -151,8 +151,9 @@ def undistorted_pixels(img, photo_result, size) -> np.ndarray:
     return undistort_image(array, K, d.k1, d.k2)
 
 
-def _undistorted_image(pid: str, array: np.ndarray):
-    """The packed image ``Trapeze Undistorted <pid>`` holding `array` (made, or updated in place)."""
+def _undistorted_image(pid: str, array: np.ndarray, photo_result):
+    """The packed image ``Trapeze Undistorted <pid>`` holding `array` (made, or updated in place), with the
+    lens it removed recorded on it (the camera view draws and clicks marks through it)."""
     tag = f"undistorted:{pid}"
     h, w = array.shape[:2]
     img = _find(bpy.data.images, tag)
@@ -164,6 +165,8 @@ def _undistorted_image(pid: str, array: np.ndarray):
         img[PROP] = tag
     set_image_pixels(img, array)
     img.pack()
+    d = photo_result.distortion
+    camera_view.record_shown_lens(img, photo_result.K, d.k1, d.k2)
     return img
 
 
@@ -500,7 +503,7 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
                 restored.append(p.name)
     warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)
-    copies = {pid: _undistorted_image(pid, a) for pid, a in plan.undistorted.items()}
+    copies = {pid: _undistorted_image(pid, a, plan.result.photos[pid]) for pid, a in plan.undistorted.items()}
     cameras = []
     photos = [p for p in tz.photos if p.name in plan.result.photos]
     for i, p in enumerate(photos):

@@ -27,6 +27,7 @@ import numpy as np
 
 from .camera_conversion import BlenderCamera
 from .conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS, TRAPEZIUM_LABELS
+from .distortion import distort_pixels, undistort_pixels
 from .geometry import dlt
 from .project_model import BOX_FACES, labelled, trapezium_from_cyclic
 
@@ -120,21 +121,53 @@ def camera_border(cam: BlenderCamera, region_size, camzoom: float = 0.0, camoffs
     )
 
 
+@dataclass(frozen=True)
+class ShownLens:
+    """The lens distortion between the photo and the image the camera view shows.
+
+    When the camera's background is a build's undistorted copy (same size and
+    K, the distortion removed), a mark at photo pixel ``uv`` shows at
+    ``undistort(uv)``; a click on the copy lands on the photo at ``distort``
+    of it. Marks stay in the photo's pixels (the file's).
+    """
+
+    K: np.ndarray  # 3x3, project pixels (the marks')
+    k1: float
+    k2: float
+
+    def photo_to_shown(self, uv) -> np.ndarray:
+        # NaN (not an error) past the model's fold: the draw callback must never raise
+        return undistort_pixels(np.asarray(uv, dtype=float), self.K, self.k1, self.k2, beyond_fold="nan")
+
+    def shown_to_photo(self, uv) -> np.ndarray:
+        return distort_pixels(np.asarray(uv, dtype=float), self.K, self.k1, self.k2)
+
+
 @dataclass
 class ImageRegionMap:
-    """Image pixels <-> region pixels for one camera frame (an axis-aligned rectangle)."""
+    """Photo pixels <-> region pixels for one camera frame (an axis-aligned rectangle).
+
+    The frame shows the camera background: the photo itself, or, with ``lens``,
+    its undistorted copy, through which both directions go so that marks are
+    drawn and clicked where the shown image has them.
+    """
 
     border: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax in region pixels
     image_size: tuple[int, int]  # W, H of the photo (project-file pixels)
+    lens: ShownLens | None = None
 
     @property
     def scale(self) -> tuple[float, float]:
-        """Region pixels per image pixel, along u and v."""
+        """Region pixels per pixel of the shown image, along u and v."""
         x0, y0, x1, y1 = self.border
         return (x1 - x0) / self.image_size[0], (y1 - y0) / self.image_size[1]
 
+    def shown(self, uv) -> np.ndarray:
+        """Where photo pixel ``uv`` is in the image the frame shows (the magnifier samples there)."""
+        return np.asarray(uv, dtype=float) if self.lens is None else self.lens.photo_to_shown(uv)
+
     def image_to_region(self, uv) -> np.ndarray:
-        uv = np.asarray(uv, dtype=float)
+        uv = self.shown(uv)
         x0, y0, x1, y1 = self.border
         W, H = self.image_size
         x = x0 + uv[..., 0] / W * (x1 - x0)
@@ -147,7 +180,18 @@ class ImageRegionMap:
         W, H = self.image_size
         u = (xy[..., 0] - x0) / (x1 - x0) * W
         v = (y1 - xy[..., 1]) / (y1 - y0) * H
-        return np.stack([u, v], axis=-1)
+        uv = np.stack([u, v], axis=-1)
+        return uv if self.lens is None else self.lens.shown_to_photo(uv)
+
+    def dragged(self, uv, last_xy, xy, precision: bool, factor: float = 0.1) -> np.ndarray:
+        """Where a mark at photo pixel ``uv`` goes when the mouse moves from ``last_xy`` to ``xy``: it moves
+        with the mouse on the shown image (slowed by ``factor`` with precision), so it stays under the cursor
+        on an undistorted copy too."""
+        if self.lens is None:
+            return drag_position(uv, last_xy, xy, self.scale, precision, factor)
+        k = factor if precision else 1.0
+        at = self.image_to_region(uv)
+        return self.region_to_image(at + k * (np.asarray(xy, dtype=float) - np.asarray(last_xy, dtype=float)))
 
     def inside_image(self, uv) -> bool:
         u, v = float(uv[0]), float(uv[1])

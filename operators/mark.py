@@ -430,7 +430,7 @@ def _drag_start(context, session, hit, xy) -> None:
 def _drag_move(context, session, xy, precision: bool, free: bool = False) -> None:
     d = session.drag
     m = region_map(context, session)
-    uv = marking.drag_position(d["uv"], d["last_xy"], xy, m.scale, precision, get_prefs(context).precision_factor)
+    uv = m.dragged(d["uv"], d["last_xy"], xy, precision, get_prefs(context).precision_factor)
     uv = m.clamp(uv)
     d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
     shape = _scene(context).trapeze.shapes[d["shape"]]
@@ -514,7 +514,7 @@ def _segment_start(context, session, xy) -> None:
 def _segment_move(context, session, xy, precision: bool) -> None:
     seg = session.segment
     m = region_map(context, session)
-    uv = marking.drag_position(seg["uv"], seg["last_xy"], xy, m.scale, precision, get_prefs(context).precision_factor)
+    uv = m.dragged(seg["uv"], seg["last_xy"], xy, precision, get_prefs(context).precision_factor)
     uv = m.clamp(uv)
     seg["uv"], seg["last_xy"] = [float(uv[0]), float(uv[1])], xy
 

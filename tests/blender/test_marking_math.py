@@ -162,3 +162,26 @@ def test_nearest_segment_and_insert_along():
     assert marking.insert_along(line, (50.0, 5.0)) == 1
     assert marking.insert_along(line, (-20.0, -2.0)) == 0  # before the first: it becomes the first, same order
     assert marking.insert_along(line, (130.0, 13.0)) == 2
+
+
+def test_region_map_through_a_shown_lens_round_trips_and_drags_with_the_cursor():
+    """With an undistorted copy shown, photo pixels go through undistort to the region and back through distort."""
+    from trapeze.core.distortion import undistort_pixels
+
+    K = syn.K_matrix(900.0, u0=810, v0=590)
+    lens = marking.ShownLens(K=K, k1=-0.3, k2=0.08)
+    m = marking.ImageRegionMap(border=(100.0, 50.0, 900.0, 650.0), image_size=(1600, 1200), lens=lens)
+    plain = marking.ImageRegionMap(border=m.border, image_size=m.image_size)
+    uv = np.array([[10.0, 20.0], [1590.0, 1180.0], [123.4, 987.6], [810.0, 590.0]])
+    xy = m.image_to_region(uv)
+    assert np.allclose(xy, plain.image_to_region(undistort_pixels(uv, K, -0.3, 0.08)), atol=1e-9)
+    assert np.abs(xy - plain.image_to_region(uv)).max() > 20  # a corner moves visibly
+    assert np.allclose(m.region_to_image(xy), uv, atol=1e-9)
+    assert np.allclose(m.shown(uv), undistort_pixels(uv, K, -0.3, 0.08))
+    moved = m.dragged(uv[2], xy[2], xy[2] + (30.0, -20.0), precision=False)
+    assert np.allclose(m.image_to_region(moved), xy[2] + (30.0, -20.0), atol=1e-9)
+    slow = m.dragged(uv[2], xy[2], xy[2] + (30.0, -20.0), precision=True, factor=0.1)
+    assert np.allclose(m.image_to_region(slow), xy[2] + (3.0, -2.0), atol=1e-9)
+    # without a lens, dragged is drag_position
+    assert plain.dragged((5, 5), (0, 0), (10, -20), False).tolist() == marking.drag_position(
+        (5, 5), (0, 0), (10, -20), plain.scale, False).tolist()
