@@ -32,6 +32,9 @@ duplicates; whatever else is in the collection or the file is left alone):
   and what that photo's projected material (or the bake) samples, so the
   pinhole cameras and textures line up with it; the original stays the
   photo's file, which marks refer to and the next build reads again;
+  and a movie clip ``Trapeze Clip <id>`` (``"clip:<id>"``) of the photo's
+  file whose tracking camera has the solved focal length, principal point
+  and k1, k2 (``addon.movie_clips``), for a user who tracks with the lens;
 - with ``bake``: an image ``Trapeze Baked <id>`` per object (packed into the
   .blend) with a ``UVMap`` and a material ``Trapeze Baked <id>`` made the way
   the glTF exporter reads an unlit material (and a Principled BSDF on a
@@ -53,7 +56,7 @@ from mathutils import Matrix
 from .. import core
 from ..core import texturing as tx
 from ..core.undistort_image import undistort_image
-from . import camera_view, result_io, scene_io
+from . import camera_view, movie_clips, result_io, scene_io
 
 COLLECTION = "Trapeze"
 PROP = "trapeze_build"
@@ -504,6 +507,8 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
     coll = ensure_collection(scene)
     copies = {pid: _undistorted_image(pid, a, plan.result.photos[pid]) for pid, a in plan.undistorted.items()}
+    clips = {pid: movie_clips.lens_clip(pid, tz.photos[pid], plan.result.photos[pid],
+                                        tz.photos[pid].object.data.sensor_width) for pid in copies}
     cameras = []
     photos = [p for p in tz.photos if p.name in plan.result.photos]
     for i, p in enumerate(photos):
@@ -563,6 +568,7 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     t3 = time.perf_counter()
     keep.update(f"undistorted:{pid}" for pid in copies)
     _remove_stale(coll, keep, set(used) if not plan.options.bake else set())
+    movie_clips.remove_stale_clips({f"clip:{pid}" for pid, clip in clips.items() if clip is not None})
     timings = dict(plan.timings)
     timings.update({"cameras": t1 - t0, "materials": t2 - t1, "meshes": t3 - t2, "cleanup": time.perf_counter() - t3})
     return BuildReport(warnings, objects, cameras, neutral_faces, photo_faces, timings)
