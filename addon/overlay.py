@@ -85,8 +85,11 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
     """Each marked line's extension towards the set's vanishing point in the solve (region pixels, clipped)."""
     if photo_id not in lr.vanishing_points:
         return []
-    corners = m.region_to_image([(0.0, 0.0), (float(region.width), float(region.height))])
-    rect = (*corners.min(axis=0), *corners.max(axis=0))  # the region in image pixels
+    # The vanishing point is the solved pinhole camera's, so the extension is straight in the shown image's
+    # pixels (the photo's, or its undistorted copy's): draw it there.
+    frame = m.frame
+    corners = frame.region_to_image([(0.0, 0.0), (float(region.width), float(region.height))])
+    rect = (*corners.min(axis=0), *corners.max(axis=0))  # the region in shown-image pixels
     res = lr.residuals_px.get(photo_id, {})
     vp, direction = lr.vanishing_points[photo_id], lr.image_directions.get(photo_id)
     col = (*colour[:3], EXTENSION_ALPHA)
@@ -95,9 +98,9 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
         if not all(lab in res for lab in labels) or (vp is None and direction is None):
             continue  # marked since the solve
         on_line = [np.add(pts[lab], res[lab]) for lab in labels]  # residual: from the mark to its solved line
-        seg = marking.line_extension(on_line, vp, direction, rect)
+        seg = marking.line_extension(list(m.shown(on_line)), vp, direction, rect)
         if seg is not None:
-            out.append((m.image_to_region(seg[0]), m.image_to_region(seg[1]), col, 1.0))
+            out.append((frame.image_to_region(seg[0]), frame.image_to_region(seg[1]), col, 1.0))
     return out
 
 

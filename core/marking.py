@@ -162,6 +162,11 @@ class ImageRegionMap:
         x0, y0, x1, y1 = self.border
         return (x1 - x0) / self.image_size[0], (y1 - y0) / self.image_size[1]
 
+    @property
+    def frame(self) -> "ImageRegionMap":
+        """The shown image's pixels <-> region pixels (no lens): straight in the pinhole view stays straight."""
+        return ImageRegionMap(border=self.border, image_size=self.image_size)
+
     def shown(self, uv) -> np.ndarray:
         """Where photo pixel ``uv`` is in the image the frame shows (the magnifier samples there)."""
         return np.asarray(uv, dtype=float) if self.lens is None else self.lens.photo_to_shown(uv)

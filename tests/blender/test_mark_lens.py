@@ -105,3 +105,45 @@ def test_a_dragged_mark_stays_under_the_cursor_on_the_copy(bscene, extmod, lense
     moved = np.array(exact_marks(extmod, bscene, "house", "land")["100"])
     np.testing.assert_allclose(plain_region(tool, lens, moved), xy + (40, -20), atol=1e-6)
     assert np.hypot(*(moved - start)) > 1.0
+
+
+def test_line_extensions_run_straight_on_the_copy_to_the_vanishing_point(bscene, extmod, tmp_path):
+    """The solved vanishing point is the pinhole camera's: on the undistorted copy a marked line's extension
+    starts at its point nearest the vanishing point, undistorted, and runs straight towards it."""
+    import bpy
+    from test_lines_addon import _Written
+
+    from trapeze.core import synthetic as syn
+
+    sc = syn.lines_scene(5, counts={"x": 3, "c": 2, None: 2}, box=True, n_photos=3,
+                         priors={"principal_point": None, "distortion": None}, K=syn.K_matrix(1000.0, u0=530, v0=370))
+    sc.bodies[0].lens = (-0.2, 0.03)
+    path, project, _ = scenes.write_project(str(tmp_path), _Written(sc.project(noise_px=0.0, rng=1)[0]), images=True)
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+    ctx = make_context(bscene, zoom=-25.0, offset=(0.0, 0.0))
+    region, rv3d = ctx.area.regions[0], ctx.space_data.region_3d
+    rv3d.view_perspective = "CAMERA"
+    overlay = extmod("addon.overlay")
+    items = overlay.overlay_items(bscene, region, rv3d)
+    photo = bscene.trapeze.photos[items["photo"]]
+    m = extmod("addon.camera_view").image_region_map(bscene, region, rv3d, photo)
+    assert m.lens is not None
+    result = extmod("addon.result_io").stored_result(bscene)
+    colours = overlay.lines_colours(bscene.trapeze.shapes)
+    checked = 0
+    for s in project.shapes:
+        if s.kind != "lines" or photo.name not in s.marks:
+            continue
+        vp = result.lines[s.id].vanishing_points[photo.name]
+        ext = [e for e in items["extensions"] if e[2][:3] == colours[s.id][:3]]
+        assert len(ext) == len(s.marks[photo.name]) and vp is not None
+        for (p, q, _col, _w), line in zip(ext, s.marks[photo.name]):
+            shown = m.shown(np.asarray(line, float))  # no noise: the marks lie on the solved lines
+            near = shown[np.argmin(np.hypot(*(shown - vp).T))]
+            p, q = m.frame.region_to_image(p), m.frame.region_to_image(q)
+            assert np.allclose(p, near, atol=1e-3)
+            t = (q - p) / np.linalg.norm(q - p)
+            assert abs(t[0] * (vp - p)[1] - t[1] * (vp - p)[0]) < 1e-6 * np.linalg.norm(vp - p)
+            checked += 1
+    assert checked >= 7

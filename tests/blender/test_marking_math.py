@@ -185,3 +185,4 @@ def test_region_map_through_a_shown_lens_round_trips_and_drags_with_the_cursor()
     # without a lens, dragged is drag_position
     assert plain.dragged((5, 5), (0, 0), (10, -20), False).tolist() == marking.drag_position(
         (5, 5), (0, 0), (10, -20), plain.scale, False).tolist()
+    assert plain.frame == plain and m.frame == plain  # the shown image's own map: no lens
