@@ -87,8 +87,11 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
     """Each marked line's extension towards the set's vanishing point in the solve (region pixels, clipped)."""
     if photo_id not in lr.vanishing_points:
         return []
-    corners = m.region_to_image([(0.0, 0.0), (float(region.width), float(region.height))])
-    rect = (*corners.min(axis=0), *corners.max(axis=0))  # the region in image pixels
+    # The vanishing point is the solved pinhole camera's, so the extension is straight in the shown image's
+    # pixels (the photo's, or its undistorted copy's): draw it there.
+    frame = m.frame
+    corners = frame.region_to_image([(0.0, 0.0), (float(region.width), float(region.height))])
+    rect = (*corners.min(axis=0), *corners.max(axis=0))  # the region in shown-image pixels
     res = lr.residuals_px.get(photo_id, {})
     vp, direction = lr.vanishing_points[photo_id], lr.image_directions.get(photo_id)
     col = (*colour[:3], EXTENSION_ALPHA)
@@ -97,9 +100,9 @@ def _extensions(lr, photo_id, pts: dict, m, region, colour) -> list:
         if not all(lab in res for lab in labels) or (vp is None and direction is None):
             continue  # marked since the solve
         on_line = [np.add(pts[lab], res[lab]) for lab in labels]  # residual: from the mark to its solved line
-        seg = marking.line_extension(on_line, vp, direction, rect)
+        seg = marking.line_extension(list(m.shown(on_line)), vp, direction, rect)
         if seg is not None:
-            out.append((m.image_to_region(seg[0]), m.image_to_region(seg[1]), col, 1.0))
+            out.append((frame.image_to_region(seg[0]), frame.image_to_region(seg[1]), col, 1.0))
     return out
 
 
@@ -129,6 +132,7 @@ def epipolar_lines(scene, photo, m, point_id: str) -> list:
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy, snapped uv or None)``
+    (uv in the pixels of the image the camera view shows)
     while dragging (the snapped uv: where the mark goes when dropped, if snapping moves it)."""
     tz = scene.trapeze
     photo = tz.active()
@@ -212,7 +216,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     moving = session.drag or session.segment if session is not None else None
     if moving is not None:
         snap = moving.get("snap")
-        out["magnifier"] = (tuple(moving["uv"]), session.mouse, snap)
+        # the magnifier samples the shown image (an undistorted copy, or the photo): its pixels, not the photo's
+        out["magnifier"] = (tuple(m.shown(moving["uv"])), session.mouse, None if snap is None else tuple(m.shown(snap)))
         if snap is not None:
             out["points"].append((m.image_to_region(snap), COL_SNAP, 9.0))
     return out
