@@ -12,7 +12,9 @@ on everything the builder made, so a second build updates in place and never
 duplicates; whatever else is in the collection or the file is left alone):
 
 - each photo's camera object (the one the solve sets), linked into the
-  collection (and out of the scene's top collection, where import put it);
+  collection (and out of the scene's top collection, where import put it),
+  with its photo as background: all a lines-only project (an imported fSpy
+  file, whose lines measure no shape) builds;
 - ``<shape id>``: a mesh object per solved shape (``"shape:<id>"``), in world
   units of the solution; boxes have 8 vertices (``i + 2j + 4k`` at corner
   ``"ijk"``) and 6 outward quads, trapezia one quad X1, X2, X4, X3;
@@ -145,8 +147,10 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
         if result is None:
             raise core.TrapezeError("the scene is not solved yet: press Solve (or build with solve=True) first")
     result_io.check_result_fits(scene, result)
-    if not result.shapes:
-        raise core.TrapezeError("the solution places no shape, so there is nothing to build: mark a box or a trapezium")
+    if not result.photos:
+        raise core.TrapezeError("the solution places no photo, so there is nothing to build: mark a box, a trapezium "
+                                "or lines in a photo and solve again")
+    # A lines-only project (an imported fSpy file) places no shape: its build is the cameras with their photos.
     if not 16 <= int(options.bake_size) <= 16384:
         raise core.TrapezeError(f"bake size {options.bake_size}: use 16 to 16384 pixels")
     for sid, s in result.shapes.items():

@@ -18,7 +18,8 @@ BUILD_DESCRIPTION = """\
 Solve a Trapeze project and build the Blender scene: the "Trapeze"
 collection with each photo's camera (photo as background), a mesh per solved
 shape and the photos projected onto the faces (each face from the photo that
-sees it best; faces no photo sees are neutral grey). Needs Blender's Python
+sees it best; faces no photo sees are neutral grey). A project of lines
+only (an imported fSpy file) builds its cameras alone. Needs Blender's Python
 module (pip install bpy==5.0.1, Python 3.11), or run it inside Blender:
 
   blender --background --python-expr \\

@@ -3,6 +3,7 @@ the marking tool's Lines mode (stand-in events, as test_mark_tool.py), and File 
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 from types import SimpleNamespace
@@ -443,3 +444,57 @@ def test_a_refused_fspy_file_changes_nothing(bscene, extmod, tmp_path, case):
     assert str(src) in message and {"truncated": "truncated", "version": "version 2", "not fspy": "fspy",
                                     "missing": "no such file"}[case] in message
     assert snapshot(bscene) == before and sorted(os.listdir(tmp_path)) == files
+
+
+# ----------------------------------------------------------------------------- Build Scene of a lines-only project
+
+
+def test_build_scene_of_an_imported_fspy_file_gives_fspys_camera_with_its_photo_and_nothing_else(bscene, extmod,
+                                                                                                  tmp_path):
+    """Lines measure no shape: Build Scene on an imported .fspy (solving first) builds the photo's camera where
+    fSpy's stored solution has it (pose and lens to round-off), the photo as its background, and no mesh; a
+    second build updates it in place."""
+    import bpy
+
+    from trapeze.core import camera_conversion as cc
+    from trapeze.core import fspy
+
+    ff, sc = fspy_scene()
+    src = tmp_path / "room.fspy"
+    src.write_bytes(ff.fspy_file(sc, reference=("z", (0.0, 1.5), (1.0, 1.0, 0.0))))
+    assert bpy.ops.trapeze.import_fspy(filepath=str(src)) == {"FINISHED"}
+    stored = fspy.import_fspy(fspy.read_fspy(src.read_bytes(), str(src)), str(src), "room.png").stored
+    for _ in range(2):
+        assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
+        coll = bpy.data.collections["Trapeze"]
+        p = bscene.trapeze.photos[fspy.PHOTO_ID]
+        assert [o.name for o in coll.objects] == [p.object.name] and p.object.name not in bscene.collection.objects
+        assert not [o for o in bpy.data.objects if o.type == "MESH"]
+        # (Blender keeps matrices and lenses in single precision)
+        np.testing.assert_allclose(np.array(p.object.matrix_world), cc.matrix_world_from_pose(stored.R, stored.t),
+                                   rtol=0, atol=1e-5)
+        want = cc.blender_camera_from_opencv(stored.K, stored.R, stored.t, (1024, 768), p.object.data.sensor_width)
+        assert p.object.data.lens == pytest.approx(want.lens, rel=1e-6)
+        assert p.object.data.background_images[0].image.size[:] == (1024, 768)
+
+
+def test_trapeze_build_of_a_lines_only_project_writes_the_cameras(bscene, extmod, tmp_path):
+    """`trapeze build` (its in-Blender code path, addon.batch) of a lines-only project: a .blend with a camera
+    a photo at the solved pose (the true camera: lines fix its rotation, not its position), and no shape."""
+    from trapeze.core import camera_conversion as cc
+
+    path, project, truth = write_lines_project(tmp_path, counts={"x": 3, "y": 3, "z": 2}, box=False, n_photos=2,
+                                               priors={"principal_point": "center"})
+    blend = tmp_path / "lines.blend"
+    batch = importlib.import_module(extmod("addon").__name__ + ".batch")  # what `trapeze build` runs in bpy
+    report = batch.build_project(str(path), str(blend))
+    assert blend.is_file() and report.build.objects == [] and sorted(report.build.cameras) == ["p0", "p1"]
+    import bpy
+
+    for pid in ("p0", "p1"):
+        ob = bpy.data.objects[pid]
+        got = report.result.photos[pid]
+        np.testing.assert_allclose(got.K, truth.body_K["cam"], atol=1e-6)
+        np.testing.assert_allclose(np.array(ob.matrix_world), cc.matrix_world_from_pose(got.R, got.t), rtol=0, atol=1e-5)
+        np.testing.assert_allclose(got.R, truth.R[pid], atol=1e-8)  # the axes are the lines' own
+        assert ob.data.background_images[0].image is not None
