@@ -278,7 +278,8 @@ def place_lines(problem, K: dict, placement) -> None:
             if not axis_sets:
                 raise UnderdeterminedError(
                     f"lines sets {', '.join(repr(s.id) for s in g.lines)}: none has a direction \"x\", \"y\" or "
-                    "\"z\", so nothing fixes the world's axes: give a set its axis, or mark a box or trapezium")
+                    "\"z\", so nothing fixes the world's axes: set the direction of one set to \"x\", \"y\" or "
+                    "\"z\" (the axis it runs along), or mark a box or trapezium")
             if not _fix_lines_frame(g, gobs, K, placement, world, axis_sets):
                 return _refuse_rotation(g.photos[0], gobs, K)
         _grow(g, gobs, K, placement, world)
@@ -347,9 +348,11 @@ def _refuse_rotation(photo, gobs, K) -> None:
             f"{o.where}: one line of direction {_name(o.shape)}, and photo {photo.id!r} has no other way to its "
             f"rotation: mark a second line for direction {_name(o.shape)}")
     have = f"only direction {axes[0]}" if axes else "no direction x, y or z"
+    own = sorted({o.shape.id for o in mine if o.shape.direction is None})
+    axis = f", or set the direction of {', '.join(map(repr, own))} to its axis if it runs along one" if own else ""
     raise UnderdeterminedError(
         f"photo {photo.id!r}: its rotation is not fixed by its lines ({have}): mark lines of a second direction "
-        "(x, y or z), or mark a box or trapezium in it")
+        f"(x, y or z){axis}, or mark a box or trapezium in it")
 
 
 def _name(shape: Lines) -> str:
@@ -368,6 +371,16 @@ def refusal_for_body(body, observations: list[LineObservation], why: str) -> str
               and o.shape.direction not in with_vp]
     pp = " or set principal_point \"center\"" if body.principal_point is None else ""
     focal = " or give focal_px" if body.focal_px is None else ""
+    own = [o.shape.id for o in best if o.shape.direction is None and o.vp is not None]
+    if len(with_vp) + len(single) < 2 and own:
+        # Lines of a direction of their own give no equation for the camera: the likelier fix is their axis.
+        sets = ", ".join(repr(sid) for sid in own)
+        if not with_vp and not single:
+            return (f"no lines set has a direction x, y or z ({sets}: directions of their own): set the direction "
+                    f"of one set to \"x\", \"y\" or \"z\" and of another to a second axis, where they run along "
+                    f"the axes{',' * bool(focal)}{focal}")
+        return (f"set the direction of {sets} to a second axis (x, y or z) if it runs along one, or mark lines of a "
+                f"second direction{',' * bool(focal)}{focal}")
     if len(with_vp) + len(single) < 2:
         return "mark lines of a second direction (x, y or z)" + focal
     if single:

@@ -15,6 +15,7 @@ the parameter that is free and the prior or marks that would fix it.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -70,7 +71,9 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
     return solve_full(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start, sigma_px=sigma_px).result
 
 
-def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None) -> Solution:
+def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None, diagnose=True) -> Solution:
+    """`solve`, keeping the problem, bundle and parameters. `diagnose`: look for the line that spoils a refused
+    lines solve by solving without each (False inside that search)."""
     problem = build_problem(project)
     if not problem.observations and not problem.line_observations:
         raise UnderdeterminedError(
@@ -150,6 +153,15 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 if method == "sweep+bundle":
                     # The linear method had no solution and the best fit is degenerate:
                     # the marks and priors admit no good camera.
+                    worst = _worst_line_point(result)
+                    if worst is not None and diagnose:
+                        worst = _suspect_line(project, sigma_px) or worst
+                    if worst is not None:  # with lines, a misplaced point is the likelier cause than a prior
+                        raise no_camera(
+                            "no real camera puts the lines' vanishing points where they meet (the best fit "
+                            "degenerates)", f"the worst, {worst}: check that line's points (one end off its edge "
+                            "moves a vanishing point), mark more lines, or add priors (principal_point \"center\", "
+                            "aspect 1.0)", NoSolutionError) from None
                     _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
                     raise no_camera(f"the best fit leaves {subject} free") from None
                 _raise_underdetermined(bundle, x, null=null)
@@ -192,11 +204,30 @@ def _profile_focal(bundle: Bundle, x: np.ndarray, result: Result):
         if not s or s < PROFILE_MIN_RELATIVE_STD * f:
             continue
         S = b.S
-        iv = profile.focal_interval(bundle, x, b, sigma, s, (checks.FOCAL_RANGE[0] * S, checks.FOCAL_RANGE[1] * S))
+        w, h = bundle.problem.project.photo(pids[0]).size
+        pp_lo, pp_hi = checks.PRINCIPAL_POINT_RANGE
+
+        def plausible(xv, body_id=b.id, w=w, h=h):
+            K = bundle.K(xv, body_id)
+            return pp_lo * w <= K[0, 2] <= pp_hi * w and pp_lo * h <= K[1, 2] <= pp_hi * h
+
+        iv = profile.focal_interval(bundle, x, b, sigma, s, (checks.FOCAL_RANGE[0] * S, checks.FOCAL_RANGE[1] * S),
+                                    plausible if {"u0", "v0"} & set(b.free) else None)
         if iv is None:
             continue
         if iv.better_x is not None:
             return iv.better_x
+        if f > checks.FOCAL_RANGE[1] * S and math.isinf(iv.hi):
+            # The cost falls all the way to the affine limit: the best fit is no lens, only a bound below is
+            # measured. A long-lens number with a std of 1e10 px would be a warning; it is a refusal.
+            body = bundle.problem.project.camera(b.id)
+            above = f", only that it is above {iv.lo:.4g} px" if iv.lo > 0 else ""
+            raise UnderdeterminedError(
+                f"camera {_body_name(body)}: the focal length is not fixed by these marks: the best fit is a "
+                f"camera infinitely far away ({f:.4g} px, {f / S:.3g} image sizes, and longer fits better still), "
+                f"so they show no measurable perspective{above}: give focal_px, or mark larger shapes, more "
+                "shapes or more photos"
+            )
         reach = profile.Z * s
         if f - iv.lo <= PROFILE_WIDER * reach and iv.hi - f <= PROFILE_WIDER * reach:
             continue
@@ -261,6 +292,62 @@ def _marking_sigma(result: Result) -> float:
     """The marking noise to judge the residuals by: the caller's when given, else the a-priori one (never the
     residuals' own estimate, which is what is being judged)."""
     return result.sigma_px if result.sigma_source == "given" else result.sigma_prior_px
+
+
+def _worst_line_point(result: Result) -> str | None:
+    """"point i.j of 'set' in photo 'p' is d px from its line" for the lines' point farthest from its line."""
+    worst = None
+    for sid, lr in result.lines.items():
+        for pid, res in lr.residuals_px.items():
+            for lab, r in res.items():
+                d = float(np.hypot(*r))
+                if worst is None or d > worst[0]:
+                    worst = (d, f"point {lab} of {sid!r} in photo {pid!r} is {d:.3g} px from its line")
+    return None if worst is None else worst[1]
+
+
+#: At most this many lines are left out in turn to find the one that spoils a refused lines solve.
+MAX_SUSPECTS = 40
+#: A left-out line is named only when it misses the others' camera by more than this many marking sigmas.
+SUSPECT_SIGMAS = 3.0
+
+
+def _suspect_line(project, sigma_px) -> str | None:
+    """The marked line whose points fit worst the camera the other lines give, worded, or None.
+
+    A misplaced end point of a short line turns its set's vanishing point enough that no real camera fits
+    the three directions; the degenerate best fit spreads that error over every line, so the residuals do
+    not show it. Left out, the line's set keeps a vanishing point (sets of three lines or more), the others
+    give the camera, and the left-out line's distance from that camera's vanishing point names it.
+    """
+    candidates = [(s, pid, k) for s in project.shapes if s.kind == "lines" for pid, lines in s.marks.items()
+                  if len(lines) >= 3 for k in range(len(lines))][:MAX_SUSPECTS]
+    noise = sigma_px or project.marking_sigma_px or DEFAULT_MARKING_SIGMA_PX
+    best = None
+    for s, pid, k in candidates:
+        trial = copy.deepcopy(project)
+        line = trial.shape(s.id).marks[pid].pop(k)
+        try:
+            r = solve_full(trial, uncertainty=False, sigma_px=sigma_px, diagnose=False).result
+        except TrapezeError:
+            continue
+        lr = r.lines[s.id]
+        v = lr.vanishing_points.get(pid)
+        toward = (np.asarray(v, float) - line.mean(axis=0)) if v is not None else np.asarray(lr.image_directions[pid])
+        n = np.array([-toward[1], toward[0]]) / np.linalg.norm(toward)  # across the line from v through the centroid
+        d = float(np.sqrt(np.mean(((line - line.mean(axis=0)) @ n) ** 2)))
+        rest = sum(float((np.concatenate(v) ** 2).sum()) for o in r.lines.values() for v in o.distances_px.values())
+        rest += sum(float(np.sum(np.square(list(res.values())))) for sr in r.shapes.values()
+                    for res in sr.residuals_px.values())
+        if d <= SUSPECT_SIGMAS * noise or any("do not fit" in w or "does not fit" in w for w in r.warnings):
+            continue  # the line fits as well as clicks do, or the rest does not fit either: not the culprit
+        if best is None or rest < best[0]:  # the line whose leaving out lets the rest fit best
+            best = (rest, d, s.id, pid, k, r.photos[pid].K[0, 0])
+    if best is None:
+        return None
+    _, d, sid, pid, k, f = best
+    return (f"line {k + 1} of {sid!r} in photo {pid!r}: without it the other lines fit a camera (f = {f:.4g} px) "
+            f"whose vanishing point it misses by {d:.3g} px (RMS over its points)")
 
 
 def _body_name(body) -> str:

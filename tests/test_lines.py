@@ -356,3 +356,144 @@ def test_photos_that_share_only_a_body_calibrate_it_together():
     alone["shapes"] = [s for s in alone["shapes"] if "p0" in s["marks"]]
     with pytest.raises(UnderdeterminedError, match=r'mark a third direction or set principal_point "center"'):
         core.solve(core.parse_project(alone))
+
+
+# --------------------------------------------------------------------------- doubtful answers of lines (issue 12's loose ends)
+
+
+def _fspy_two_vp(pp_mode, axes_index):
+    """An exact fSpy 2-VP project (two segments a vanishing point, 0 residual dof), f = 900 px."""
+    from bench import fspy_files as ff
+    from bench.fspy_parity import AXES
+    from trapeze.core import fspy
+
+    axes = AXES[axes_index]
+    kw = {"pp_mode": pp_mode} if pp_mode else {}
+    K, R, t = ff.camera(axes=axes, pp=(540.0, 360.0) if pp_mode else (512.0, 384.0))
+    data = ff.fspy_file(ff.Scene(K, R, t, SIZE, axes=axes), **kw)
+    return fspy.import_fspy(fspy.read_fspy(data, "t.fspy"), "t.fspy", "t.png").document, K[0, 0]
+
+
+def _closed_form_focal(doc, rng, sigma):
+    """fSpy's 2-VP focal length from the document's two segments a direction, noise `sigma` on every end point
+    (None where the vanishing points admit no real focal length)."""
+    cam = doc["cameras"][0]
+    pp = np.array(cam["principal_point"] if isinstance(cam["principal_point"], list) else [SIZE[0] / 2, SIZE[1] / 2])
+    vps = []
+    for s in doc["shapes"][:2]:
+        (a0, a1), (b0, b1) = (np.array(line) + rng.normal(0, sigma, (2, 2)) for line in list(s["marks"].values())[0])
+        x = np.cross(np.cross([*a0, 1], [*a1, 1]), np.cross([*b0, 1], [*b1, 1]))
+        vps.append(x[:2] / x[2])
+    f2 = -np.dot(vps[0] - pp, vps[1] - pp)
+    return math.sqrt(f2) if f2 > 0 else None
+
+
+@pytest.mark.parametrize("pp_mode,axes_index", [("Manual", 0), (None, 0)])
+def test_an_exact_two_vanishing_point_focal_range_is_what_the_spread_of_noisy_marks_shows(pp_mode, axes_index):
+    """Two segments a vanishing point, no redundancy, the a-priori 1 px: the profile likelihood's 95 % range
+    is "anything above lo". Monte Carlo (1 px on every end point; the closed form, which is the exact fit these
+    projects have): the fraction of focal lengths below lo is the 2.3 % a 2-sigma bound leaves out, and so
+    many noisy photos admit no real focal length at all (f^2 < 0, a focal length beyond infinity) that no
+    finite upper bound holds 95 %. The std is then the plausible lenses' reach (f + 2 std = 50 image sizes).
+    (The walk once interpolated the bound linearly in the cost, giving lo = 844 px here against the 572 px
+    of the profile, and a refit thrown into another basin stopped it at a false upper bound.)"""
+    doc, f_true = _fspy_two_vp(pp_mode, axes_index)
+    result = core.solve(core.parse_project(doc))
+    f = result.photos["photo"].K[0, 0]
+    assert f == pytest.approx(f_true, abs=1e-6)
+    warning = next(w for w in result.warnings if "poorly determined" in w)
+    lo = float(warning.split("anything above ")[1].split(" px")[0])
+    assert result.photos["photo"].std["fu"] == pytest.approx((50 * SIZE[0] - f) / 2, rel=1e-9)
+    rng = np.random.default_rng(7)
+    n = 400
+    fs = [_closed_form_focal(doc, rng, 1.0) for _ in range(n)]
+    below = sum(x is not None and x < lo for x in fs)
+    lo_band = scipy.stats.binom.ppf([0.001, 0.999], n, scipy.stats.norm.sf(2.0))
+    assert lo_band[0] <= below <= lo_band[1], (below, lo_band, lo)
+    unreal = sum(x is None for x in fs)
+    assert unreal > scipy.stats.binom.ppf(0.999, n, 0.025), unreal  # beyond any finite 97.5 % upper bound
+
+
+def test_a_noisy_three_photo_fit_that_falls_towards_a_camera_at_infinity_is_refused():
+    """bench fspy parity, "3 photos of one body, 2 lines a VP", seed 9116: two of the three photos' vanishing
+    points admit no real focal length (f^2 < 0 in fSpy's closed form), and together the cost falls all the
+    way to the affine limit; the fit stopped at f = 5.4e5 px with a std of 9e10 px, which the plausibility
+    check could only warn about. It is refused, saying what the marks do measure: a lower bound below the
+    true 1000 px."""
+    K = syn.K_matrix(1000.0, u0=512.0, v0=384.0)
+    sc = syn.lines_scene(9116, K=K, priors={"principal_point": "center"}, counts={"x": 2, "y": 2}, n_photos=3)
+    project, _ = sc.project(0.5, np.random.default_rng(9116))
+    for shape in project.shapes:  # end points only, as fSpy's segments
+        shape.marks = {pid: [line[[0, -1]] for line in lines] for pid, lines in shape.marks.items()}
+    with pytest.raises(UnderdeterminedError, match="camera infinitely far away") as e:
+        core.solve(project, sigma_px=0.5)
+    assert float(str(e.value).split("above ")[1].split(" px")[0]) < 1000.0
+    assert "give focal_px" in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("axes_index", [0, 1])
+def test_the_profile_of_a_third_vanishing_point_solve_takes_few_refits(axes_index, monkeypatch):
+    """fSpy's FromThirdVanishingPoint mode (three directions, principal point free): refits started a
+    doubling step away wandered off (a 600-evaluation refit each, 0.5-1 s a solve) and, towards long
+    lenses, followed the principal point thousands of image sizes out. Steps are capped, a wandering refit
+    is cut short and retried closer, and the walk stops where the principal point leaves the photo."""
+    from trapeze.core import profile
+
+    evaluations = []
+    real = profile.scipy.optimize.least_squares
+
+    def counted(*a, **kw):
+        res = real(*a, **kw)
+        evaluations.append(res.nfev)
+        return res
+
+    monkeypatch.setattr(profile.scipy.optimize, "least_squares", counted)
+    doc, f_true = _fspy_two_vp("FromThirdVanishingPoint", axes_index)
+    result = core.solve(core.parse_project(doc))
+    assert result.photos["photo"].K[0, 0] == pytest.approx(f_true, abs=1e-6)
+    assert sum(evaluations) <= 400, evaluations
+
+
+def test_a_misplaced_end_of_a_short_line_is_named_when_no_camera_fits():
+    """Three directions, principal point free, three two-point lines a direction: 12 px at the end of the
+    shortest line leaves no real camera for the three vanishing points. The degenerate best fit spreads the
+    error over every line, so the refusal names the line the others' camera misses, not the focal length."""
+    sc = syn.lines_scene(0, counts={"x": 3, "y": 3, "z": 3}, K=K_OFF_CENTRE, priors={"principal_point": None})
+    project, _ = sc.project()
+    for shape in project.shapes:
+        shape.marks = {pid: [line[[0, -1]] for line in lines] for pid, lines in shape.marks.items()}
+    lines = project.shape("lines_x").marks["p0"]
+    assert min(np.linalg.norm(line[-1] - line[0]) for line in lines) == np.linalg.norm(lines[2][-1] - lines[2][0])
+    named = 0
+    for a in np.radians([30.0, 75.0, 160.0, 250.0, 300.0]):
+        moved = copy.deepcopy(project)
+        moved.shape("lines_x").marks["p0"][2][-1] += 12.0 * np.array([math.cos(a), math.sin(a)])
+        try:
+            core.solve(moved)
+        except core.NoSolutionError as e:
+            msg = str(e)
+            assert "line 3 of 'lines_x' in photo 'p0'" in msg and "check that line's points" in msg, msg
+            assert "leaves the focal length free" not in msg and "\n" not in msg
+            named += 1
+    assert named >= 2  # the directions that leave no real camera (the others solve, with a misfit warning)
+
+
+@pytest.mark.parametrize("priors,free", [({"principal_point": "center"}, ("lines_x", "lines_y")),
+                                         ({"principal_point": "center", "focal_px": 1000.0}, ("lines_x", "lines_y")),
+                                         ({"principal_point": None}, ("lines_x", "lines_y")),
+                                         ({"principal_point": "center"}, ("lines_y",))])
+def test_lines_of_directions_of_their_own_ask_for_an_axis(priors, free):
+    """Sets marked along the axes but given no axis (direction null): the refusal names the fix, setting a
+    set's direction to x, y or z, not "mark lines of a second direction" (two are marked)."""
+    sc = syn.lines_scene(3, counts={"x": 3, "y": 3}, priors=priors)
+    project, _ = sc.project()
+    for s in project.shapes:
+        if s.id in free:
+            s.direction = None
+    with pytest.raises(UnderdeterminedError) as e:
+        core.solve(project)
+    msg = str(e.value)
+    if len(free) == 2:
+        assert 'set the direction of one set to "x", "y" or "z"' in msg, msg
+    else:
+        assert "set the direction of 'lines_y' to a second axis" in msg, msg
