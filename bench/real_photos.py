@@ -104,16 +104,16 @@ def chessboard(cfg: Config, rep: Report) -> dict:
     rep.text(
         f"Trapeze from rectangles alone: focal {df:+.2f} % and principal point {dpp:.1f} px from OpenCV's "
         f"54-corner calibration (expected within 1 % and 5 px: {'met' if abs(df) < 1 and dpp < 5 else '**missed**'}). "
-        "**Where Trapeze loses:** it has no lens-distortion model: on the raw corners its focal is "
+        "Solved as a pinhole camera (no `distortion` prior), the raw corners put its focal "
         f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % off (OpenCV's own pinhole fit to the raw corners "
-        "is biased the same way, f about 554-558: `pinhole_no_dist_on_raw_corners`), so strongly distorted "
-        "photos must be undistorted first."
+        "is biased the same way, f about 554-558: `pinhole_no_dist_on_raw_corners`): give such photos "
+        "`distortion: null` (the paragraph above: -0.06 % with the lens estimated)."
     )
     rep.point(
         f"Chessboard (13 photos, rectangles only, undistorted corners): focal {df:+.2f} %, principal point "
         f"{dpp:.1f} px from OpenCV's 54-corner reference (expected ±1 %, 5 px: "
         f"{'met' if abs(df) < 1 and dpp < 5 else '**missed**'}); on the raw, distorted corners "
-        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % (**no lens-distortion model**)."
+        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % as a pinhole camera, -0.06 % with the lens estimated."
     )
     _chessboard_plot(cfg, rep, project)
     return out
