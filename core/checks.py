@@ -171,13 +171,13 @@ def _marks(result, project=None):
             for lab, r in res.items():  # a point's one mark is the point itself
                 r = np.asarray(r, float)
                 what = "the mark" if sr.kind == "point" else f"corner {lab}"
-                yield r, pid, sid, what, mark_weights.whitened(sr.kind, covs.get(lab), r, sigma0)
+                yield r, pid, sid, what, (mark_weights.whitened(sr.kind, covs[lab], r, sigma0) if lab in covs else r)
     for sid, lr in getattr(result, "lines", {}).items():
         for pid, res in lr.residuals_px.items():
             covs = cov_of(sid, pid)
             for lab, r in res.items():
                 r = np.asarray(r, float)
-                yield r, pid, sid, f"point {lab}", mark_weights.whitened("lines", covs.get(lab), r, sigma0)
+                yield r, pid, sid, f"point {lab}", (mark_weights.whitened("lines", covs[lab], r, sigma0) if lab in covs else r)
 
 
 def fit_quality(result, marking_sigma_px: float, project=None) -> list[str]:
@@ -192,9 +192,10 @@ def fit_quality(result, marking_sigma_px: float, project=None) -> list[str]:
     marks = list(_marks(result, project))
     if not marks or result.dof <= 0:
         return []  # an exact fit says nothing about the marks
-    rss = float(sum(w @ w for *_, w in marks))
+    w2 = np.einsum("ij,ij->i", *(np.array([m[4] for m in marks], float),) * 2)  # each whitened residual squared
+    rss = float(w2.sum())
     sigma_hat = math.sqrt(rss / result.dof)
-    r, pid, sid, lab, w = max(marks, key=lambda m: m[4] @ m[4])
+    r, pid, sid, lab, w = marks[int(np.argmax(w2))]
     d = float(np.hypot(*r))
     snapped = not np.array_equal(w, r)
     where = f"{lab} of {sid!r} in photo {pid!r} is {d:.3g} px from where the solution puts it"
