@@ -2,9 +2,10 @@
 
 The photos are the shipped ``examples/house`` (``examples/synthetic_render.py house``: a cuboid and its gable
 roof's four faces and a window face, smooth 3D colour noise, Cycles, 640 x 480), the marks the exact
-projections plus 0.3 px of noise. The add-on does not keep points yet, so the scene gets the photos and the
-box by the one loading path (``scene_io.load_project_into_scene``) and the build takes the points and faces
-from a solve of the whole project (a result the scene's photos and box fit, as ``check_result_fits`` checks).
+projections plus 0.3 px of noise. The scene gets the photos and the box by the one loading path
+(``scene_io.load_project_into_scene``) and the build takes the points and faces from a solve of the whole
+project: a stored result the scene's photos and box fit (``check_result_fits``), the path of a result file
+loaded into a scene. (Points and faces kept in the scene itself are tests/blender/test_points_addon.py's.)
 
 Each photo is rendered from a build that leaves it out (it textures nothing), so the render is the other
 photos' pixels through the solved geometry and cameras: the check of ``test_build_render.py``'s leave-one-out
