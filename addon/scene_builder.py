@@ -159,17 +159,7 @@ def undistorted_pixels(img, photo_result, size) -> np.ndarray:
 def _undistorted_image(pid: str, array: np.ndarray, photo_result):
     """The packed image ``Trapeze Undistorted <pid>`` holding `array` (made, or updated in place), with the
     lens it removed recorded on it (the camera view draws and clicks marks through it)."""
-    tag = f"undistorted:{pid}"
-    h, w = array.shape[:2]
-    img = _find(bpy.data.images, tag)
-    if img is not None and tuple(img.size) != (w, h):
-        bpy.data.images.remove(img)
-        img = None
-    if img is None:
-        img = bpy.data.images.new(f"Trapeze Undistorted {pid}", w, h, alpha=True)
-        img[PROP] = tag
-    set_image_pixels(img, array)
-    img.pack()
+    img = _packed_image(f"undistorted:{pid}", f"Trapeze Undistorted {pid}", array, alpha=True)
     d = photo_result.distortion
     camera_view.record_shown_lens(img, photo_result.K, d.k1, d.k2)
     return img
@@ -424,16 +414,21 @@ def baked_material(sid: str, image):
 
 
 def _baked_image(sid: str, atlas: np.ndarray):
-    tag = f"baked:{sid}"
-    size = atlas.shape[0]
+    return _packed_image(f"baked:{sid}", f"Trapeze Baked {sid}", atlas, alpha=False)
+
+
+def _packed_image(tag: str, name: str, array: np.ndarray, alpha: bool):
+    """The packed image tagged `tag` holding `array` (H, W, 4): updated in place, or made anew (`name`)
+    where there is none of that size, so a rebuild reuses what the last build made."""
+    h, w = array.shape[:2]
     img = _find(bpy.data.images, tag)
-    if img is not None and tuple(img.size) != (size, size):
+    if img is not None and tuple(img.size) != (w, h):
         bpy.data.images.remove(img)
         img = None
     if img is None:
-        img = bpy.data.images.new(f"Trapeze Baked {sid}", size, size, alpha=False)
+        img = bpy.data.images.new(name, w, h, alpha=alpha)
         img[PROP] = tag
-    set_image_pixels(img, atlas)
+    set_image_pixels(img, array)
     img.pack()
     return img
 
