@@ -409,14 +409,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
             shapes.append(_read_face(rd, where, sid, item))
             continue
         known = rd.obj(f"{where}.known", item.get("known", {}))
-        marks = rd.obj(f"{where}.marks", item.get("marks", {}))
-        for pid in marks:
-            if pid not in photos:
-                rd.fail(
-                    f"{where}.marks[{pid!r}]",
-                    f"names photo {pid!r}, which `photos` does not define",
-                    "add the photo or remove these marks",
-                )
+        marks = _marks_by_photo(rd, where, item, photos)
         if kind == "trapezium":
             shape: Shape = _read_trapezium(rd, where, sid, known, marks, photos)
         elif kind == "cohemline":
@@ -431,6 +424,16 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
     _check_line_directions(rd, shapes)
     _check_points_and_faces(rd, shapes)
     return shapes
+
+
+def _marks_by_photo(rd: _Reader, where: str, item: dict, photos, remove: str = "remove these marks") -> dict:
+    """A shape's ``marks`` object, each key checked to be a photo of the project (every kind's marks are by photo)."""
+    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    for pid in marks:
+        if pid not in photos:
+            rd.fail(f"{where}.marks[{pid!r}]", f"names photo {pid!r}, which `photos` does not define",
+                    f"add the photo or {remove}")
+    return marks
 
 
 def _read_point(rd, where, sid, item, photos) -> Point:
@@ -469,11 +472,9 @@ def _read_point(rd, where, sid, item, photos) -> Point:
             rd.fail(f"{where}.on", "is given for a point whose position is known",
                     "remove `on` or the known position: a known point needs no constraint")
     pt.on = on
-    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    marks = _marks_by_photo(rd, where, item, photos, "remove this mark")
     for pid, uv in marks.items():
         w = f"{where}.marks[{pid!r}]"
-        if pid not in photos:
-            rd.fail(w, f"names photo {pid!r}, which `photos` does not define", "add the photo or remove this mark")
         pt.marks[pid] = {POINT_LABEL: rd.point(w, uv, photos[pid].size)}
     pt.extra = rd.unknown(where, item, {"id", "kind", "known", "on", "marks", MARK_COV_FIELD})
     if MARK_COV_FIELD in item:
@@ -583,11 +584,9 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
         rd.fail(f"{where}.direction", f"expected a string, an object or null, got {_kind(direction)}",
                 'use "x", "y" or "z", {"shape": ID, "edge": E}, or null')
     ls.direction = direction
-    marks = rd.obj(f"{where}.marks", item.get("marks", {}))
+    marks = _marks_by_photo(rd, where, item, photos)
     for pid, lines in marks.items():
         w = f"{where}.marks[{pid!r}]"
-        if pid not in photos:
-            rd.fail(w, f"names photo {pid!r}, which `photos` does not define", "add the photo or remove these marks")
         if not isinstance(lines, list) or not lines:
             rd.fail(w, f"expected a list of lines, got {_short(lines)}", "give each line as a list of two or more points")
         arrs = []
