@@ -15,49 +15,61 @@ copy must give back the photo.
 
 What is compared. A dot at photo pixel q lands where the lens mapping sends
 it, so each dot's displacement between the two images measures the two
-mappings' difference there. It is fitted, by least squares over the ~260
-dots, as a translation s of the whole image plus a principal point error
-delta (the mapping's own sensitivity to the principal point, (I - U) delta
-for the undistortion's Jacobian U: zero at the centre, largest at the
-corners, so the two are told apart):
+mappings' difference there. It is fitted, by least squares over the 220 to
+270 dots, as ``d_i = s + S_i delta``: a translation s of the whole image plus
+a principal point error delta, S_i being the mapping's derivative with
+respect to the principal point at dot i (I - U_i for an undistortion of
+Jacobian U_i: zero at the principal point, largest at the corners, so s and
+delta are told apart; the fit's own precision is about 0.003 px).
 
-- delta must be under 0.1 px. A mismatch in the pixel-centre convention (a
+- |delta| must be under 0.15 px. A mismatch in the pixel-centre convention (a
   mapping evaluated at pixel indices where ours uses centres at
-  core.conventions.PIXEL_CENTRE) is exactly a principal point error of half a
-  pixel, and a principal point measured from the other edge (Blender's y is
-  up, the project's v down) an error of 2 (v0 - H / 2) = 17 px here.
-- s must be a whole or a half pixel (within 0.05 px): it is where Blender's
-  compositor puts the node's output on the render canvas, not a property of
-  the lens. The node's output is the input enlarged or shrunk by the
-  distortion's bounds, rounded to whole pixels
+  core.conventions.PIXEL_CENTRE, 0.5) is exactly a principal point error of
+  half a pixel each way (0.71 px), and a principal point measured from the
+  other edge (Blender's y is up, the project's v down) an error of
+  2 (v0 - H / 2), 16 to 17 px here. Measured: under 0.04 px against
+  core.undistort_image, under 0.07 px against the positions the lens predicts
+  (the dots' own centroids move a little with the warp's change of scale).
+- s must be a multiple of half a pixel (within 0.02 px): it is where
+  Blender's compositor puts the node's output on the render canvas, not a
+  property of the lens. The node's output is the input enlarged or shrunk by
+  the distortion's bounds, rounded to whole pixels
   (``BKE_tracking_distortion_bounds_deltas``), and each version places that
-  canvas its own way: measured here, 4.2 places it exactly (s = 0), 4.5 and
-  5.0 shift it by whole pixels (5, -2 for this lens), 5.3 by half a pixel
-  where the growth is odd. A user who composites the node's output over a
-  render sees that shift; the tracker itself (markers, solve) never sees it.
+  canvas its own way. Measured: 4.2 places it exactly (s = 0); 4.5 and 5.0
+  shift it by whole pixels when the principal point is off-centre ((5, -2)
+  for the barrel lens undistorted, (-3, 2) distorted); 5.3 by half a pixel
+  ((0, 0.5), (-0.5, 0)). A user who lays the node's output over a render of
+  the same size sees that shift; the tracker itself (markers, solve) never
+  sees it. Measured off the half-pixel grid: at most 0.003 px.
 - What remains, the residual, must be under 0.05 px on average and 0.15 px
-  at any dot. Why so small: both images resample the same smooth content
-  (dots far wider than a pixel) through the same mapping. The centroid of a
-  dot under a resampling whose filter is symmetric (Blender's bilinear or
-  bicubic, scipy's cubic spline) moves exactly with the mapping where the
-  mapping is locally a translation; what is left comes from the mapping's
-  scale change across a dot (up to 1.5x at the corners here) and the
-  filters' interpolation error on a dot of sigma 1.2 px, measured at 0.006 px
-  (mean) for the spline against the ideal grid and 0.017 px (mean, 0.04 max)
-  for Blender. Float32 coordinates in Blender add 1e-4 px.
+  at any dot. Why that small: both images resample the same smooth content
+  (dots wider than a pixel) through the same mapping, and the centroid of a
+  dot under a resampling with a symmetric filter (Blender's, scipy's cubic
+  spline) moves exactly with the mapping where the mapping is locally a
+  translation; what is left comes from the mapping's change of scale across
+  a dot (up to 1.5x at the corners here) with the filters' interpolation
+  error on a dot of sigma 1.2 px: 0.006 px (mean, 0.015 max) for the spline
+  against the ideal grid. Float32 coordinates in Blender add 1e-4 px.
+  Measured, Blender against core, in 4.2, 4.5, 5.0 and 5.3: mean 0.013 to
+  0.024 px, max 0.031 to 0.062 px.
 
-Each wrong reading of the lens the brief names must fail those criteria:
-k1 of the other sign, normalising by half the image width instead of the
-focal length, the principal point's v not flipped, the pixel-centre
-convention off by half a pixel, and Distort in place of Undistort. Those are
-checked on Blender's own dots against the positions each wrong lens
-predicts.
+Each wrong reading of the lens must fail those criteria: k1 of the other
+sign (residual 5 to 10 px), normalising by half the image width instead of
+the focal length (3.5 to 18 px), the principal point's v not flipped (delta
+16 px), pixel centres at integers (delta 0.7 px), and Distort in place of
+Undistort (5 to 10 px). Those are checked on Blender's own dots against the
+positions each wrong lens predicts.
 
-The compositor's Python API differs by version: 4.2 to 4.5 ``scene.use_nodes``
-+ ``scene.node_tree`` ending in a Composite node, 5.0 to 5.2
-``scene.compositing_node_group`` (a node group ending in a Group Output), 5.3
-``scene.compositor_effects`` holding that node group; the Movie Distortion
-node's direction is a property up to 4.5 and a menu socket from 5.0.
+Non-square pixels (fv != fu) are a case of their own
+(:func:`test_non_square_pixels_in_the_compositor`): the clip's pixel aspect
+fv / fu is applied as we do by 4.2's compositor only.
+
+The compositor's Python API differs by version: 4.2 and 4.5
+``scene.use_nodes`` + ``scene.node_tree`` ending in a Composite node; 5.0
+``scene.compositing_node_group`` (a node group ending in a Group Output);
+5.3, where that is deprecated, ``scene.compositor_effects`` holding the node
+group. The Movie Distortion node's direction is a property in 4.x and a menu
+socket from 5.0. Each branch is chosen by what the scene has, not by version.
 """
 
 from __future__ import annotations
@@ -357,11 +369,11 @@ def test_a_wrong_reading_of_the_lens_fails_the_comparison(bscene, lens_photo, tm
 def test_non_square_pixels_in_the_compositor(bscene, extmod, tmp_path):
     """fv = 1.1 fu: the clip's pixel aspect is fv / fu, which Blender 4.2's compositor applies as we do.
 
-    From 4.5 (the compositor rewritten on its GPU code) the Movie Distortion node normalises y by the
-    focal length alone and divides the principal point's y (from the bottom) by the pixel aspect: a
-    lens with non-square pixels cannot be set so that it undistorts as the solve does (one focal
-    length serves both axes). Measured, it is that model to 0.015 px rms, up to 1.6 px from ours;
-    this test fails when a Blender changes it, so that the add-on's docs can follow.
+    From 4.5 on (measured in 4.5, 5.0 and 5.3) the Movie Distortion node normalises y by the focal
+    length alone and divides the principal point's y (from the bottom) by the pixel aspect, so no
+    tracking camera undistorts a photo with non-square pixels as the solve does in the compositor
+    (one focal length serves both axes). Measured, Blender follows that model to 0.015 px rms, and is
+    up to 1.6 px from ours. The test fails when a Blender changes either, so the docs can follow.
     """
     import bpy
 
