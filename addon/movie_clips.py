@@ -9,6 +9,16 @@ tracking frame has its origin at the bottom-left corner, y up (the project's
 pixels: top-left, v down), and the principal point is set normalised to the
 frame ([-1, 1] across it), so a photo file of another size than the project's
 still gets the right one.
+
+Checked through Blender's own code (tests/blender/test_movie_clip_lens.py):
+with this clip, the compositor's Movie Distortion node undistorts a photo as
+``core.undistort_image`` does, and distorts the copy back, to 0.02 px on
+average in Blender 4.2 to 5.3. From 4.5 on the node's output lands on the
+render canvas shifted by a few whole pixels (5.3: by half a pixel or
+none), depending on the lens: Blender's placement of the node's resized
+canvas, not the lens. With non-square pixels only 4.2's compositor applies the pixel aspect
+as the solve does; later ones normalise y by the focal length alone, which
+no setting here can undo.
 """
 
 from __future__ import annotations

@@ -36,9 +36,10 @@ delta are told apart; the fit's own precision is about 0.003 px).
   the distortion's bounds, rounded to whole pixels
   (``BKE_tracking_distortion_bounds_deltas``), and each version places that
   canvas its own way. Measured: 4.2 places it exactly (s = 0); 4.5 and 5.0
-  shift it by whole pixels when the principal point is off-centre ((5, -2)
-  for the barrel lens undistorted, (-3, 2) distorted); 5.3 by half a pixel
-  ((0, 0.5), (-0.5, 0)). A user who lays the node's output over a render of
+  shift it by whole pixels, depending on the lens ((5, -2) for the barrel
+  lens undistorted, (-3, 2) distorted, (-2, 2) for the pincushion lens
+  distorted; (-1, 1) for the barrel lens with the principal point at the
+  centre); 5.3 by half a pixel or none ((0, 0.5), (-0.5, 0)). A user who lays the node's output over a render of
   the same size sees that shift; the tracker itself (markers, solve) never
   sees it. Measured off the half-pixel grid: at most 0.003 px.
 - What remains, the residual, must be under 0.05 px on average and 0.15 px
