@@ -417,7 +417,8 @@ def _corner_covariance(J: np.ndarray, noise_sq: float) -> np.ndarray | None:
     return EFFICIENCY_FACTOR * noise_sq * _inv2(Js[0], Js[1], Js[2]) + MODEL_SIGMA_PX**2 * np.eye(2)
 
 
-def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
+def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px: float = DEFAULT_MAX_MOVE_PX,
+                neighbours=None) -> SnapResult:
     """Refine the mark `uv` (pixels) to the corner of the image near it.
 
     See the module's docstring for the method. Returns the intersection of
@@ -427,6 +428,9 @@ def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px:
     `max_move_px` from the click.
     """
     img = as_image(image)
+    if neighbours is not None and len(neighbours):
+        return _snap_hinted(img.pixels, img.value_range, np.asarray(uv, float).reshape(2),
+                            np.asarray(neighbours, float).reshape(-1, 2), max_move_px)
     return _snap_corner(img.pixels, img.value_range, uv, radius_px, max_move_px)
 
 
@@ -794,3 +798,210 @@ def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResu
     t = np.array([-n[1], n[0]])
     cov = var_across * np.outer(n, n) + 1.0 * np.outer(t, t)
     return SnapResult(uv=q, cov=cov, moved_px=moved, ok=True)
+
+
+# --------------------------------------------------------------------------- corners of a known shape
+
+
+#: Shape-aware snapping (:func:`snap_corner`'s ``neighbours``): each edge from the corner toward a neighbouring
+#: mark of its shape is fitted along a strip from HINT_START_PX to HINT_FRACTION of the way (at most
+#: HINT_MAX_PX), away from the neighbour's own corner; a neighbour so close that the strip would be shorter
+#: than HINT_MIN_PX gives no edge.
+HINT_START_PX = 4.0
+HINT_FRACTION = 0.4
+HINT_MAX_PX = 60.0
+HINT_MIN_PX = 10.0
+#: The edge's direction is known from two clicks each up to this far off (px): the search's angular range.
+HINT_CLICK_PX = 3.0
+#: A hinted edge is present when at least this fraction of its slices lie on one straight line ...
+HINT_MIN_INLIERS = 0.7
+#: ... and at least this many of its first HINT_START_SLICES slices: an edge that starts further out (a
+#: hidden corner's edge, emerging from behind what hides the corner) is not this corner's.
+HINT_START_SLICES = 6
+HINT_START_INLIERS = 4
+#: The robust scatter of the slices about the fitted line (px) beyond which the strip is not one edge.
+HINT_MAX_SCATTER_PX = 0.4
+#: The edge's anisotropic energy on its line against the strip's beside it (a stretch of texture is not an edge).
+HINT_MIN_CONTRAST = 4.0
+#: Two accepted edges must cross at this angle at least (degrees).
+HINT_MIN_CROSSING_DEG = 12.0
+
+
+def _strip(J, i0, j0, p, t, n, s, o):
+    """nJn and tJt of the tensor images at p + s t + o n (arrays (len(s), len(o)))."""
+    o = np.broadcast_to(o, (len(s),) + o.shape[-1:])
+    pts = p + s[:, None, None] * t + o[..., None] * n
+    Jxx, Jxy, Jyy = _bilinear(J, pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0)
+    nJn = Jxx * n[0] ** 2 + 2 * Jxy * n[0] * n[1] + Jyy * n[1] ** 2
+    return nJn, Jxx + Jyy - nJn
+
+
+def _spline_crop(img: np.ndarray, centre: np.ndarray, half: int):
+    """Cubic-spline coefficients (C, h, w) of the crop of `half` px round `centre` (as :func:`_tensor_images` crops)
+    and the crop's first row and column: the image between pixel centres, smooth enough to find a peak on."""
+    H, W = img.shape[:2]
+    margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
+    cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
+    j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
+    i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
+    crop = img[i0:i1, j0:j1].astype(np.float64)
+    return np.stack([scipy.ndimage.spline_filter(crop[:, :, c], order=3, mode="nearest")
+                     for c in range(crop.shape[2])]), i0, j0
+
+
+#: Across a hinted edge its position in a slice is the peak of the colour's derivative across (sampled this
+#: finely from the cubic spline, smoothed by PROFILE_SIGMA_PX) within PROFILE_HALF_PX of the line.
+PROFILE_STEP_PX = 0.125
+PROFILE_SIGMA_PX = 0.5
+PROFILE_HALF_PX = 2.0
+
+
+def _profile_peaks(spline, p, t, n, s, centre):
+    """Per slice p + s t, the offset (along n, from `centre`) of the strongest colour step across."""
+    coeffs, i0, j0 = spline
+    pad = 4 * PROFILE_SIGMA_PX
+    o = np.arange(-PROFILE_HALF_PX - pad, PROFILE_HALF_PX + pad + 1e-9, PROFILE_STEP_PX)
+    pts = p + s[:, None, None] * t + (centre[:, None] + o[None, :])[..., None] * n
+    rows, cols = pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0
+    energy = np.zeros(rows.shape)
+    for c in coeffs:
+        v = scipy.ndimage.map_coordinates(c, [rows.ravel(), cols.ravel()], order=3, mode="nearest",
+                                          prefilter=False).reshape(rows.shape)
+        energy += scipy.ndimage.gaussian_filter1d(v, PROFILE_SIGMA_PX / PROFILE_STEP_PX, axis=1, order=1) ** 2
+    inner = np.abs(o) <= PROFILE_HALF_PX
+    e = np.where(inner[None, :], energy, -1.0)
+    k = np.clip(np.argmax(e, axis=1), 1, len(o) - 2)
+    r = np.arange(len(s))
+    y0, y1, y2 = energy[r, k - 1], energy[r, k], energy[r, k + 1]
+    den = y0 - 2 * y1 + y2
+    frac = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+    return o[k] + np.clip(frac, -1.0, 1.0) * PROFILE_STEP_PX
+
+
+def _hinted_edge(tensors, spline, p, toward, max_move_px):
+    """The edge from corner p (near it) toward the neighbouring mark `toward`, fitted along a strip, or a reason.
+
+    Returns ((normal, d, var_d), None) with the edge as the line normal . x = d and var_d the variance of
+    its position across itself at p, or (None, why it is not there).
+    """
+    J, i0, j0 = tensors
+    v = np.asarray(toward, float) - p
+    length = float(np.hypot(*v))
+    s1 = min(HINT_FRACTION * length, HINT_MAX_PX)
+    if s1 < HINT_MIN_PX:
+        return None, "too short"
+    t = v / length
+    n = np.array([-t[1], t[0]])
+    s = np.arange(HINT_START_PX, s1 + 1e-9, 1.0)
+    # 1. Search: the straight line through the strip that most slices' anisotropic energy (along the normal,
+    # less along the edge: an edge's gradients are all across it, a texture's and a crossing line's are not)
+    # votes for, each slice's vote normalised (one strong blob of texture is one vote).
+    slope_max = math.tan(math.atan(2 * HINT_CLICK_PX / length) + math.radians(1.0))
+    reach = max_move_px + 1.0
+    o = np.arange(-reach - slope_max * s1 - 1.0, reach + slope_max * s1 + 1.0 + 1e-9, 0.25)
+    nJn, tJt = _strip(J, i0, j0, p, t, n, s, o)
+    e = np.maximum(nJn - tJt, 0.0)
+    vote = e / np.maximum(e.max(1, keepdims=True), 1e-300)
+    a_grid = np.arange(-reach, reach + 1e-9, 0.25)
+    b_grid = np.linspace(-slope_max, slope_max, max(3, int(math.ceil(2 * slope_max * s1 / 0.25)) + 1))
+    pos = (a_grid[None, :, None] + b_grid[:, None, None] * s[None, None, :] - o[0]) / 0.25  # (nb, na, ns)
+    k0 = np.clip(np.floor(pos).astype(int), 0, len(o) - 2)
+    f = np.clip(pos - k0, 0.0, 1.0)
+    rows = np.arange(len(s))[None, None, :]
+    score = ((1 - f) * vote[rows, k0] + f * vote[rows, k0 + 1]).sum(-1)
+    ib, ia = np.unravel_index(int(np.argmax(score)), score.shape)
+    a, b = float(a_grid[ia]), float(b_grid[ib])
+    # 2. Refine: in each slice the centroid of the energy round its peak near the line; a robust straight fit.
+    # (Across is measured along n, not the line's own normal: they differ by under a degree or two.)
+    o2 = np.arange(-2.0, 2.0 + 1e-9, 0.25)
+    r = np.arange(len(s))
+    for _ in range(3):
+        nJn, tJt = _strip(J, i0, j0, p, t, n, s, (a + b * s)[:, None] + o2[None, :])
+        e = np.maximum(nJn - tJt, 0.0)
+        k = np.argmax(e, axis=1)
+        offset = a + b * s + _profile_peaks(spline, p, t, n, s, a + b * s)
+        peak = e[r, k]
+        inside = (k > 0) & (k < len(o2) - 1)
+        aligned = nJn[r, k] >= math.cos(math.radians(LONG_EDGE_ALIGN_DEG)) ** 2 * (nJn + tJt)[r, k]
+        strong = peak >= MIN_EDGE_STRENGTH**2 * float(np.median(peak))
+        ok = inside & aligned & strong & (peak > 0)
+        fit = _robust_line(s, offset, ok)
+        if fit is None:
+            return None, "not straight"
+        a_new, b_new, var_a, inliers, scatter = fit
+        done = abs(a_new - a) < 0.01 and abs(b_new - b) * s[-1] < 0.01
+        a, b = a_new, b_new
+        if done:
+            break
+    if np.count_nonzero(inliers) < HINT_MIN_INLIERS * len(s):
+        return None, "gaps"
+    if np.count_nonzero(inliers[:HINT_START_SLICES]) < HINT_START_INLIERS:
+        return None, "starts late"
+    if scatter > HINT_MAX_SCATTER_PX:
+        return None, "scatter"
+    on = float(np.median(peak[inliers]))
+    beside = float(np.median(e[:, (np.abs(o2) >= 1.75)]))
+    contrast = on / max(beside, 1e-300)
+    if contrast < HINT_MIN_CONTRAST:
+        return None, f"contrast {contrast:.1f}"
+    direction = (t + b * n) / math.hypot(1.0, b)
+    normal = np.array([-direction[1], direction[0]])
+    return (normal, float(normal @ (p + a * n)), var_a), None
+
+
+def _robust_line(s, y, ok):
+    """y = a + b s through the ok slices, outliers (over 3 robust std) left out: (a, b, var of a, inliers, scatter)."""
+    keep = ok.copy()
+    for _ in range(6):
+        if np.count_nonzero(keep) < 5:
+            return None
+        sk, yk = s[keep], y[keep]
+        b = float(((sk - sk.mean()) * (yk - yk.mean())).sum() / ((sk - sk.mean()) ** 2).sum())
+        a = float(yk.mean() - b * sk.mean())
+        r = y - (a + b * s)
+        scale = max(1.4826 * float(np.median(np.abs(r[keep]))), 0.05)
+        new = ok & (np.abs(r) <= 3 * scale)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    n = np.count_nonzero(keep)
+    if n < 5:
+        return None
+    r = y[keep] - (a + b * s[keep])
+    var_r = float(r @ r) / max(n - 2, 1)
+    mean = float(s[keep].mean())
+    sxx = float(((s[keep] - mean) ** 2).sum())
+    return a, b, LONG_EDGE_CORRELATION * var_r * (1.0 / n + mean * mean / sxx), keep, 1.4826 * float(np.median(np.abs(r)))
+
+
+def _snap_hinted(img, value_range, uv, neighbours, max_move_px):
+    """The corner at uv from the edges toward its shape's neighbouring marks (see snap_corner), or a SnapResult kept."""
+    reach = min(max((HINT_FRACTION * float(np.hypot(*(np.asarray(nb) - uv))) for nb in neighbours), default=0.0),
+                HINT_MAX_PX)
+    half = int(math.ceil(reach + 2 * HINT_CLICK_PX + max_move_px + 4))
+    tensors = _tensor_images(img, uv, half)
+    spline = _spline_crop(img, uv, half)
+    lines, why = [], []
+    for nb in neighbours:
+        edge, reason = _hinted_edge(tensors, spline, uv, nb, max_move_px)
+        if edge is None:
+            why.append(reason)
+        else:
+            lines.append(edge)
+    if len(lines) < 2:
+        return _kept(uv, "no corner near the mark (fewer than two of its shape's edges toward its neighbours are "
+                         f"clear straight edges in the photo: {', '.join(why)})")
+    N = np.array([ln[0] for ln in lines])
+    dvec = np.array([ln[1] for ln in lines])
+    inv_var = np.array([1.0 / max(ln[2], 1e-8) for ln in lines])
+    A = (N.T * inv_var) @ N
+    crossing = max(float(_angle_between(math.atan2(*N[i][::-1]), math.atan2(*N[j][::-1])))
+                   for i in range(len(N)) for j in range(i + 1, len(N)))
+    if crossing < math.radians(HINT_MIN_CROSSING_DEG):
+        return _kept(uv, "no corner near the mark (its clear edges are nearly parallel)")
+    cov = _inv2(A[0, 0], A[0, 1], A[1, 1])
+    p = cov @ ((N.T * inv_var) @ dvec)
+    moved = float(np.hypot(*(p - uv)))
+    if moved > max_move_px:
+        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+    return SnapResult(uv=p, cov=cov + MODEL_SIGMA_PX**2 * np.eye(2), moved_px=moved, ok=True)
