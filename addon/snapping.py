@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core import snap
 from ..core.conventions import MARK_COV_FIELD
+from ..core.snap_project import corner_neighbours
 from .properties import json_get
 
 # Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
@@ -60,14 +61,24 @@ def photo_pixels(photo) -> snap.SnapImage | None:
     return arr
 
 
-def snapped(scene, photo, uv, free: bool = False) -> snap.SnapResult | None:
-    """`uv` snapped to the photo's corner near it, or None when snapping is off, `free` (Alt), or impossible."""
+def snapped(scene, photo, uv, free: bool = False, shape=None, photo_id: str = "",
+            label: str = "") -> snap.SnapResult | None:
+    """`uv` snapped to the photo's corner near it, or None when snapping is off, `free` (Alt), or impossible.
+
+    With the corner's `shape`, `photo_id` and `label` (a mark being moved), the shape's other marks there say where
+    the corner's edges go, and it snaps along them (core.snap.snap_corner's ``neighbours``); without them, or
+    when none of its neighbours is marked there, by the window round it alone.
+    """
     if free or not scene.trapeze.snap_marks:
         return None
     pixels = photo_pixels(photo)
     if pixels is None:
         return None
-    result = snap.snap_corner(pixels, uv)
+    neighbours = None
+    if shape is not None and label:
+        marks = {m.label: (m.co[0], m.co[1]) for m in shape.marks_in(photo_id) if m.label != label}
+        neighbours = corner_neighbours(shape.kind.lower(), label, marks) or None
+    result = snap.snap_corner(pixels, uv, neighbours=neighbours)
     return result if result.ok else None
 
 

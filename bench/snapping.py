@@ -38,7 +38,7 @@ from trapeze.core import snap
 from trapeze.core.conventions import BOX_LABELS, MARK_COV_FIELD
 from trapeze.core.geometry import project as project_points
 from trapeze.core.project_model import BOX_FACES
-from trapeze.core.snap_project import snap_project
+from trapeze.core.snap_project import corner_neighbours, snap_project
 from trapeze.core.synthetic import box_edges, look_at
 
 from . import datasets as ds
@@ -243,50 +243,100 @@ def lines(cfg: Config, rep: Report) -> None:
               f"(noise-free), {rows[2][3]:.3f} px at noise 0.03")
 
 
-def example_renders(cfg: Config, rep: Report) -> None:
+def hidden_by(X, camera_centre, box_corners: dict) -> bool:
+    """Whether the box of `box_corners` (label -> world point, O + i a + j b + k c) is in front of the world point
+    X as seen from `camera_centre`: the segment between them passes through the box."""
+    O = np.asarray(box_corners["000"], float)
+    A = np.column_stack([np.asarray(box_corners[lab], float) - O for lab in ("100", "010", "001")])
+    c0, c1 = np.linalg.solve(A, np.asarray(camera_centre, float) - O), np.linalg.solve(A, np.asarray(X, float) - O)
+    lo, hi = 0.0, 1.0 - 1e-9  # along the segment, camera (0) to X (1): where it is inside every slab
+    for k in range(3):
+        d = c1[k] - c0[k]
+        if abs(d) < 1e-12:
+            if not 0.0 <= c0[k] <= 1.0:
+                return False
+            continue
+        lo, hi = max(lo, min(-c0[k] / d, (1 - c0[k]) / d)), min(hi, max(-c0[k] / d, (1 - c0[k]) / d))
+    return lo < hi
+
+
+def example_corners():
+    """The synthetic example's marked corners: per (photo, shape), its image, the shape's kind, and per label the
+    true projection and whether the other box hides it (from truth.json)."""
     base = os.path.join(REPO, "examples", "synthetic")
     with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
         truth = json.load(f)
     project = core.load_project(os.path.join(base, "project.json"))
-    rng = np.random.default_rng(11)
-    trials = cfg.n(10, 2)
-    errs, notes = [], []
+    out = []
     for photo in project.photos:
         P = truth["photos"][photo.id]
         K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
-        image = read_image(project.image_path(photo))
-        truths = {}
+        image = snap.as_image(read_image(project.image_path(photo)))
         for shape in project.shapes:
-            if photo.id in shape.marks:
-                for lab in shape.marked_points(photo.id)[0]:
-                    X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
-                    truths[(shape.id, lab)] = project_points(K, R, t, X[None])[0]
-        e, _, n = _errors(image, truths, rng, trials)
-        errs += list(e)
-        notes += n
-    errs = np.array(errs)
-    rep.table(["snaps", "kept", "RMS error px", "median px", "95 % px", "max px"],
-              [[len(errs) + len(notes), len(notes), rms(errs), median(errs), float(np.percentile(errs, 95)),
-                float(errs.max())]],
-              caption=f"The synthetic example's Cycles renders: 41 marked corners, {trials} clicks each")
-    reasons = {}
-    for n in notes:
-        if "along their length" in n:
-            key = "the check along its edges failed"
-        else:
-            key = n.split(" (")[0] if "away" not in n else "the nearest corner is too far"
-        reasons[key] = reasons.get(key, 0) + 1
-    rep.text("Marks kept, by reason: " + "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
-             + ". These renders are hard on purpose: a saturated random colour field on every face (two faces "
-               "meeting at an edge may differ less than the colours within one face, and the field is stretched "
-               "into stripes along the edges), a checkered ground whose lines meet the boxes' bottom edges, Cycles' "
-               "1.5 px filter, and corners of the long box hidden behind the tall one. A corner is snapped only "
-               "where the window's edges and the same edges followed 16 px along their length agree "
-               "(core.snap, step 5): most marks stay where they were clicked, and the ones that move land "
-               f"{median(errs):.2f} px (median) from the truth, {rms(errs):.2f} px RMS.")
-    rep.point(f"snapping, the synthetic example's Cycles renders: {len(errs)} of {len(errs) + len(notes)} clicks "
-              f"snapped, {rms(errs):.3f} px RMS from the true projections (max {float(errs.max()):.2f} px); the "
-              "others kept where clicked")
+            if photo.id not in shape.marks:
+                continue
+            others = [s for s in project.shapes if s.id != shape.id and s.kind == "parallelepiped"]
+            corners = {}
+            for lab in shape.marked_points(photo.id)[0]:
+                X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
+                hidden = any(hidden_by(X, -R.T @ t, truth["shapes"][o.id]["corners"]) for o in others)
+                corners[lab] = (project_points(K, R, t, X[None])[0], hidden)
+            out.append((photo.id, shape, image, corners))
+    return out
+
+
+def example_snaps(trials: int, seed: int, shape_aware: bool = True):
+    """Every marked corner of the synthetic example clicked `trials` times (the shape's other corners clicked too),
+    snapped: a list of (hidden, true uv, click, SnapResult)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _, shape, image, corners in example_corners():
+        for _ in range(trials):
+            clicks = {lab: click_near(rng, uv) for lab, (uv, _) in corners.items()}
+            for lab, (uv, hidden) in corners.items():
+                neighbours = corner_neighbours(shape.kind, lab, clicks) if shape_aware else None
+                out.append((hidden, uv, clicks[lab], snap.snap_corner(image, clicks[lab], neighbours=neighbours or None)))
+    return out
+
+
+def example_renders(cfg: Config, rep: Report) -> None:
+    trials = cfg.n(10, 2)
+    rows, reasons, summary = [], {}, None
+    for name, aware in (("shape-aware (the shape's other marks give its edges)", True),
+                        ("generic (the window round the click alone)", False)):
+        snaps = example_snaps(trials, 11, aware)
+        visible = [(uv, c, r) for hidden, uv, c, r in snaps if not hidden]
+        errs = np.array([float(np.hypot(*(r.uv - uv))) for uv, _, r in visible if r.ok])
+        # Never worse: a snapped mark no farther from the truth than its click, give or take 3 of its std.
+        worse = sum(1 for uv, c, r in visible if r.ok and np.hypot(*(r.uv - uv)) > np.hypot(*(c - uv)) + 3 * r.sigma_px)
+        hidden_kept = sum(1 for hidden, _, _, r in snaps if hidden and not r.ok)
+        n_hidden = sum(1 for hidden, *_ in snaps if hidden)
+        rows.append([name, len(visible), len(errs), rms(errs), float(np.percentile(errs, 95)), float(errs.max()), worse,
+                     f"{hidden_kept} of {n_hidden}"])
+        if aware:
+            summary = (len(visible), len(errs), rms(errs), float(errs.max()), hidden_kept, n_hidden)
+            for _, _, r in visible:
+                if not r.ok:
+                    key = r.note.split(" (")[0] if "away" not in r.note else "the nearest corner is too far"
+                    reasons[key] = reasons.get(key, 0) + 1
+    n_corners = len({(pid, shape.id, lab) for pid, shape, _, corners in example_corners() for lab in corners})
+    rep.table(["snapping", "visible clicks", "snapped", "RMS error px", "95 % px", "max px",
+               "worse than the click (by 3 std)", "hidden kept"], rows,
+              caption=f"The synthetic example's Cycles renders: {n_corners} marked corners, {trials} clicks each "
+                      f"(up to {CLICK_ERROR_PX} px off; every corner of the shape clicked)")
+    rep.text("Visible clicks kept, by reason: "
+             + "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
+             + ". These renders are hard on purpose: a saturated random colour field on every face (emission: two "
+               "faces meeting at an edge differ only by the field, so a box's own edges between two of its faces "
+               "hardly show, and a Y of three faces has no edge to see), a checkered ground whose lines meet the "
+               "boxes' bottom edges, Cycles' 1.5 px filter, and corners of the long box hidden behind the tall one "
+               "(hidden: the other box is in front of the corner, from truth.json). The shape-aware snap fits each "
+               "edge toward a neighbouring mark along a strip up to 40 % of the way (core.snap, `neighbours`) and "
+               "moves a corner only where two or more of those edges are clear straight edges from the corner on; "
+               "a hidden corner's edges start further out, behind what hides it, and it stays where clicked.")
+    rep.point(f"snapping, the synthetic example's Cycles renders (shape-aware): {summary[1]} of {summary[0]} clicks on "
+              f"visible corners snapped, {summary[2]:.3f} px RMS from the true projections (max {summary[3]:.2f} px); "
+              f"{summary[4]} of {summary[5]} clicks on hidden corners kept where clicked")
 
 
 def chessboard(cfg: Config, rep: Report) -> None:

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.ndimage
+import scipy.special
 
 from .conventions import PIXEL_CENTRE
 from .errors import TrapezeError
@@ -814,7 +815,7 @@ HINT_MIN_PX = 10.0
 #: The edge's direction is known from two clicks each up to this far off (px): the search's angular range.
 HINT_CLICK_PX = 3.0
 #: A hinted edge is present when at least this fraction of its slices lie on one straight line ...
-HINT_MIN_INLIERS = 0.7
+HINT_MIN_INLIERS = 0.5
 #: ... and at least this many of its first HINT_START_SLICES slices: an edge that starts further out (a
 #: hidden corner's edge, emerging from behind what hides the corner) is not this corner's.
 HINT_START_SLICES = 6
@@ -822,7 +823,12 @@ HINT_START_INLIERS = 4
 #: The robust scatter of the slices about the fitted line (px) beyond which the strip is not one edge.
 HINT_MAX_SCATTER_PX = 0.4
 #: The edge's anisotropic energy on its line against the strip's beside it (a stretch of texture is not an edge).
-HINT_MIN_CONTRAST = 4.0
+HINT_MIN_CONTRAST = 3.0
+#: A slice is of the edge when its gradient is within this of the edge's normal (degrees).
+HINT_ALIGN_DEG = 30.0
+#: A corner from its edges is kept only when its larger std is under this (px): two edges crossing at a
+#: shallow angle, or short and ragged ones, place it too loosely to be worth a move.
+HINT_MAX_SIGMA_PX = 0.15
 #: Two accepted edges must cross at this angle at least (degrees).
 HINT_MIN_CROSSING_DEG = 12.0
 
@@ -854,6 +860,8 @@ def _spline_crop(img: np.ndarray, centre: np.ndarray, half: int):
 PROFILE_STEP_PX = 0.125
 PROFILE_SIGMA_PX = 0.5
 PROFILE_HALF_PX = 2.0
+#: The photo's own blur of an edge (px, std): Cycles' 1.5 px filter and the pixel's area.
+PROFILE_EDGE_BLUR_PX = 0.5
 
 
 def _profile_peaks(spline, p, t, n, s, centre):
@@ -863,19 +871,30 @@ def _profile_peaks(spline, p, t, n, s, centre):
     o = np.arange(-PROFILE_HALF_PX - pad, PROFILE_HALF_PX + pad + 1e-9, PROFILE_STEP_PX)
     pts = p + s[:, None, None] * t + (centre[:, None] + o[None, :])[..., None] * n
     rows, cols = pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0
-    energy = np.zeros(rows.shape)
+    derivs = []
     for c in coeffs:
         v = scipy.ndimage.map_coordinates(c, [rows.ravel(), cols.ravel()], order=3, mode="nearest",
                                           prefilter=False).reshape(rows.shape)
-        energy += scipy.ndimage.gaussian_filter1d(v, PROFILE_SIGMA_PX / PROFILE_STEP_PX, axis=1, order=1) ** 2
-    inner = np.abs(o) <= PROFILE_HALF_PX
-    e = np.where(inner[None, :], energy, -1.0)
-    k = np.clip(np.argmax(e, axis=1), 1, len(o) - 2)
+        derivs.append(scipy.ndimage.gaussian_filter1d(v, PROFILE_SIGMA_PX / PROFILE_STEP_PX, axis=1, order=1))
+    # Each channel's derivative across as a blurred step's (a Gaussian) plus the two sides' own slopes (a
+    # texture's, smoothed: a ramp on each side of the step): the step's position is where that model fits
+    # best, the slopes not pulling it as they pull the derivative's peak.
+    centres = np.arange(-PROFILE_HALF_PX, PROFILE_HALF_PX + 1e-9, PROFILE_STEP_PX)
+    width = math.hypot(PROFILE_SIGMA_PX, PROFILE_EDGE_BLUR_PX)
+    z = (o[None, :] - centres[:, None]) / width
+    cdf = 0.5 * (1.0 + scipy.special.erf(z / math.sqrt(2.0)))
+    basis = np.stack([np.exp(-0.5 * z * z), 1.0 - cdf, cdf], axis=1)  # (centres, 3, len(o))
+    q, _ = np.linalg.qr(np.transpose(basis, (0, 2, 1)))  # orthonormal bases (centres, len(o), 3)
+    fit = np.zeros((len(s), len(centres)))
+    for d in derivs:  # the energy the model explains, summed over channels
+        fit += (np.einsum("so,cok->sck", d, q) ** 2).sum(-1)
+    k = np.clip(np.argmax(fit, axis=1), 1, len(centres) - 2)
     r = np.arange(len(s))
-    y0, y1, y2 = energy[r, k - 1], energy[r, k], energy[r, k + 1]
+    y0, y1, y2 = fit[r, k - 1], fit[r, k], fit[r, k + 1]
     den = y0 - 2 * y1 + y2
     frac = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
-    return o[k] + np.clip(frac, -1.0, 1.0) * PROFILE_STEP_PX
+    inside = (centres[k] > -PROFILE_HALF_PX + PROFILE_STEP_PX) & (centres[k] < PROFILE_HALF_PX - PROFILE_STEP_PX)
+    return centres[k] + np.clip(frac, -1.0, 1.0) * PROFILE_STEP_PX, inside
 
 
 def _hinted_edge(tensors, spline, p, toward, max_move_px):
@@ -916,13 +935,12 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     o2 = np.arange(-2.0, 2.0 + 1e-9, 0.25)
     r = np.arange(len(s))
     for _ in range(3):
-        nJn, tJt = _strip(J, i0, j0, p, t, n, s, (a + b * s)[:, None] + o2[None, :])
-        e = np.maximum(nJn - tJt, 0.0)
-        k = np.argmax(e, axis=1)
-        offset = a + b * s + _profile_peaks(spline, p, t, n, s, a + b * s)
-        peak = e[r, k]
-        inside = (k > 0) & (k < len(o2) - 1)
-        aligned = nJn[r, k] >= math.cos(math.radians(LONG_EDGE_ALIGN_DEG)) ** 2 * (nJn + tJt)[r, k]
+        across, inside = _profile_peaks(spline, p, t, n, s, a + b * s)
+        offset = a + b * s + across
+        nJn, tJt = _strip(J, i0, j0, p, t, n, s, offset[:, None])
+        nJn, tJt = nJn[:, 0], tJt[:, 0]
+        peak = np.maximum(nJn - tJt, 0.0)
+        aligned = nJn >= math.cos(math.radians(HINT_ALIGN_DEG)) ** 2 * (nJn + tJt)
         strong = peak >= MIN_EDGE_STRENGTH**2 * float(np.median(peak))
         ok = inside & aligned & strong & (peak > 0)
         fit = _robust_line(s, offset, ok)
@@ -940,7 +958,8 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     if scatter > HINT_MAX_SCATTER_PX:
         return None, "scatter"
     on = float(np.median(peak[inliers]))
-    beside = float(np.median(e[:, (np.abs(o2) >= 1.75)]))
+    nJn, tJt = _strip(J, i0, j0, p, t, n, s, (a + b * s)[:, None] + o2[None, np.abs(o2) >= 1.75])
+    beside = float(np.median(np.maximum(nJn - tJt, 0.0)))
     contrast = on / max(beside, 1e-300)
     if contrast < HINT_MIN_CONTRAST:
         return None, f"contrast {contrast:.1f}"
@@ -999,9 +1018,13 @@ def _snap_hinted(img, value_range, uv, neighbours, max_move_px):
                    for i in range(len(N)) for j in range(i + 1, len(N)))
     if crossing < math.radians(HINT_MIN_CROSSING_DEG):
         return _kept(uv, "no corner near the mark (its clear edges are nearly parallel)")
-    cov = _inv2(A[0, 0], A[0, 1], A[1, 1])
-    p = cov @ ((N.T * inv_var) @ dvec)
+    inv_A = _inv2(A[0, 0], A[0, 1], A[1, 1])
+    p = inv_A @ ((N.T * inv_var) @ dvec)
+    cov = inv_A + MODEL_SIGMA_PX**2 * np.eye(2)
     moved = float(np.hypot(*(p - uv)))
     if moved > max_move_px:
         return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
-    return SnapResult(uv=p, cov=cov + MODEL_SIGMA_PX**2 * np.eye(2), moved_px=moved, ok=True)
+    result = SnapResult(uv=p, cov=cov, moved_px=moved, ok=True)
+    if result.sigma_px > HINT_MAX_SIGMA_PX:
+        return _kept(uv, f"no clear corner near the mark (its edges place it only to {result.sigma_px:.2f} px)")
+    return result

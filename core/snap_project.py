@@ -21,11 +21,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .conventions import MARK_COV_FIELD
+from .conventions import BOX_LABELS, MARK_COV_FIELD
 from .project_model import Project
-from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corners, snap_line_points
+from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corner, snap_line_points
 
-__all__ = ["MARK_COV_FIELD", "MarkSnap", "set_mark", "snap_project"]
+__all__ = ["MARK_COV_FIELD", "MarkSnap", "corner_neighbours", "set_mark", "snap_project"]
+
+#: The edges of each corner shape between its corner labels (a box's 12: labels differing in one digit; a
+#: trapezium's 4 sides, X1X2 and X3X4 the parallel ones; a co-hemline's two trapezia sharing X1X2).
+_TRAPEZIUM_SIDES = (("X1", "X2"), ("X2", "X4"), ("X4", "X3"), ("X3", "X1"))
+SHAPE_EDGES = {
+    "parallelepiped": tuple((a, b) for a in BOX_LABELS for b in BOX_LABELS
+                            if a < b and sum(x != y for x, y in zip(a, b)) == 1),
+    "trapezium": _TRAPEZIUM_SIDES,
+    "cohemline": _TRAPEZIUM_SIDES + (("X2", "X6"), ("X6", "X5"), ("X5", "X1")),
+}
+
+
+def corner_neighbours(kind: str, label: str, marks: dict) -> list:
+    """The marked corners (pixels) a corner `label` of a shape of `kind` has an edge to, from `marks` (label ->
+    (u, v), the shape's marks in one photo): where its edges go in the photo (core.snap.snap_corner's
+    ``neighbours``). Empty for a kind without edges (a point) or when none of its neighbours is marked."""
+    out = []
+    for a, b in SHAPE_EDGES.get(kind, ()):
+        other = b if a == label else a if b == label else None
+        if other is not None and other in marks:
+            out.append(np.asarray(marks[other], float))
+    return out
 
 
 @dataclass(frozen=True)
@@ -113,4 +135,9 @@ def _snap_photo(project: Project, shape, photo_id: str, image, points, radius_px
     if shape.kind == "lines":  # each line onto its own edge, in the order marked_points lists them
         return [r for line in shape.marks[photo_id]
                 for r in snap_line_points(img, line, radius_px=radius_px, max_move_px=max_move_px)]
-    return snap_corners(img, points, radius_px=radius_px, max_move_px=max_move_px)
+    # A corner of a shape snaps along the shape's edges toward its marked neighbours (the shape-aware snap);
+    # one without marked neighbours by the window round it alone.
+    marks = dict(zip(shape.marked_points(photo_id)[0], points))
+    return [snap_corner(img, p, radius_px=radius_px, max_move_px=max_move_px,
+                        neighbours=corner_neighbours(shape.kind, label, marks) or None)
+            for label, p in marks.items()]

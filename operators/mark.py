@@ -513,8 +513,8 @@ def _drop_snap(context, session, shape, d, free: bool):
     """Where the dragged mark `d` would snap if dropped now: a corner's onto the corner near it, a line's point
     across onto its line's edge (the line's direction from all its points, the dragged one where it is now)."""
     scene, photo = _scene(context), _photo(context, session)
-    if shape.kind != "LINES":
-        return snapping.snapped(scene, photo, d["uv"], free)
+    if shape.kind != "LINES":  # along its edges toward the shape's other marks in the photo, when it has any
+        return snapping.snapped(scene, photo, d["uv"], free, shape, session.photo_id, d["label"])
     line, point = scene_io.parse_line_label(d["label"])
     points = [list(p) for p in scene_io.lines_in_photo(shape, session.photo_id)[line]]
     points[point - 1] = d["uv"]
