@@ -828,7 +828,7 @@ HINT_MIN_CONTRAST = 3.0
 HINT_ALIGN_DEG = 30.0
 #: A corner from its edges is kept only when its larger std is under this (px): two edges crossing at a
 #: shallow angle, or short and ragged ones, place it too loosely to be worth a move.
-HINT_MAX_SIGMA_PX = 0.15
+HINT_MAX_SIGMA_PX = 0.12
 #: Two accepted edges must cross at this angle at least (degrees).
 HINT_MIN_CROSSING_DEG = 12.0
 

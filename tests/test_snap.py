@@ -94,6 +94,63 @@ def test_the_cycles_renders_corners_snap_within_0_3_px_or_stay():
     assert math.sqrt(np.mean(np.square(errors))) < 0.3 and max(errors) < 0.6, errors
 
 
+def test_shape_aware_snapping_on_the_cycles_renders_within_0_3_px_and_keeps_hidden_corners():
+    """The synthetic example's Cycles renders, every corner of each shape clicked up to 2.5 px off and snapped along
+    the edges toward its clicked neighbours: each snapped visible corner within the issue's 0.3 px of its true
+    projection, never farther from it than its click by more than 3 of its std, most visible corners snapped more
+    often than by the generic snap; every corner the other box hides stays where it was clicked, with a note."""
+    snaps = bs.example_snaps(2, 5)
+    visible = [(uv, c, r) for hidden, uv, c, r in snaps if not hidden]
+    hidden = [(c, r) for h, uv, c, r in snaps if h]
+    assert len(hidden) >= 6  # the long box's corners behind the tall one, in the front and right photos
+    for click, r in hidden:
+        assert not r.ok and r.note and np.array_equal(r.uv, click)
+    errors = []
+    for uv, click, r in visible:
+        if r.ok:
+            e = float(np.hypot(*(r.uv - uv)))
+            assert e < 0.3, (uv, e)
+            assert e <= float(np.hypot(*(click - uv))) + 3 * r.sigma_px
+            errors.append(e)
+    generic = sum(r.ok for h, _, _, r in bs.example_snaps(2, 5, shape_aware=False) if not h)
+    # measured: 34 of 74 visible clicks snapped (0.12 px RMS), the generic snap 10
+    assert len(errors) >= 0.3 * len(visible) and len(errors) >= 2 * generic, (len(errors), len(visible), generic)
+
+
+def test_shape_aware_snapping_on_rendered_boxes_lands_on_the_truth():
+    """The numpy-rendered boxes (flat faces): corners snapped along the edges toward their clicked neighbours land
+    within 0.1 px of the true projection, and a corner's edges toward neighbours closer than the strip needs give
+    no corner (the mark stays)."""
+    worst, count = 0.0, 0
+    for k, view in enumerate(bs.box_views()):
+        rng = np.random.default_rng(k)
+        clicks = {lab: bs.click_near(rng, uv) for lab, uv in view.corners.items()}
+        for lab, uv in view.corners.items():
+            nbs = core.snap_project.corner_neighbours("parallelepiped", lab, clicks)
+            r = snap.snap_corner(view.image, clicks[lab], neighbours=nbs)
+            if r.ok:
+                count += 1
+                worst = max(worst, float(np.hypot(*(r.uv - uv))))
+    assert count >= 30 and worst < 0.1, (count, worst)
+    view = bs.box_views(n=1)[0]
+    lab, uv = next(iter(view.corners.items()))
+    r = snap.snap_corner(view.image, uv + 1.0, neighbours=[uv + (5.0, 0.0), uv + (0.0, 5.0)])
+    assert not r.ok and "edges toward its neighbours" in r.note
+
+
+def test_corner_neighbours_follow_each_shapes_edges():
+    """A box corner's neighbours are the three labels one digit away, a trapezium corner's its two sides' ends;
+    only marked ones count, and a point has none."""
+    marks = {lab: (float(i), 0.0) for i, lab in enumerate(core.conventions.BOX_LABELS)}
+    got = core.snap_project.corner_neighbours("parallelepiped", "000", marks)
+    assert sorted(float(p[0]) for p in got) == [1.0, 2.0, 4.0]  # 001, 010, 100
+    trap = {"X1": (0.0, 0.0), "X2": (1.0, 0.0), "X3": (0.0, 1.0), "X4": (1.0, 1.0)}
+    assert sorted(tuple(p) for p in core.snap_project.corner_neighbours("trapezium", "X1", trap)) == [(0.0, 1.0), (1.0, 0.0)]
+    del trap["X3"]
+    assert len(core.snap_project.corner_neighbours("trapezium", "X1", trap)) == 1
+    assert core.snap_project.corner_neighbours("point", "P", {"P": (0.0, 0.0)}) == []
+
+
 def test_covariance_matches_the_errors_under_image_noise():
     """With noise, eᵀC⁻¹e/2 averages about 1 (0.3 to 3: the covariance is neither far too small nor far too large)."""
     chi2 = []
