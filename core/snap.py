@@ -818,7 +818,7 @@ HINT_CLICK_PX = 3.0
 HINT_MIN_INLIERS = 0.5
 #: ... and at least this many of its first HINT_START_SLICES slices: an edge that starts further out (a
 #: hidden corner's edge, emerging from behind what hides the corner) is not this corner's.
-HINT_START_SLICES = 6
+HINT_START_SLICES = 10
 HINT_START_INLIERS = 4
 #: The robust scatter of the slices about the fitted line (px) beyond which the strip is not one edge.
 HINT_MAX_SCATTER_PX = 0.4
