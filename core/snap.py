@@ -41,6 +41,18 @@ The method, for one corner:
    the image noise that the textured faces of the synthetic example's
    Cycles renders show).
 
+Shape-aware snapping (``snap_corner(..., neighbours=...)``): a mark that is a
+corner of a known shape has its edges' directions from the shape's other
+marks. Each is followed along a strip from the corner toward its neighbour
+(HINT_START_PX to HINT_FRACTION of the way): a search for the straight line
+most slices' anisotropic gradient energy votes for, then, slice by slice, the
+step's position across from a blurred-step model of the colour's derivative
+(which a texture's slope on one side does not pull), and a robust straight
+fit. An edge counts when it is straight, present from near the corner on and
+along most of the strip, and stands out from the strip beside it; two or more
+such edges (not near-parallel) are intersected, with the covariance of their
+fits. The window's method above is kept for marks without neighbours.
+
 Never moves a mark more than ``max_move_px``; when there is no clear corner
 the mark stays where it was, ``ok`` is False and ``note`` says why.
 
@@ -427,6 +439,15 @@ def snap_corner(image, uv, *, radius_px: float = DEFAULT_RADIUS_PX, max_move_px:
     mark unchanged with a note when the window shows no edges, one edge only,
     edges that do not meet in one point, or a corner further than
     `max_move_px` from the click.
+
+    `neighbours` ((N, 2) pixels, optional): the marks the corner has an edge
+    to in its shape (a box corner's three, a trapezium corner's two; see
+    core.snap_project.corner_neighbours). Then each edge is fitted along a
+    strip toward its neighbour instead (:func:`_hinted_edge`: far longer than
+    the window, its direction known to a degree or two), only edges present
+    from the corner on are kept, and two or more of them are intersected; the
+    mark stays when fewer are clear (a corner hidden behind something: its
+    edges start beyond what hides it).
     """
     img = as_image(image)
     if neighbours is not None and len(neighbours):
@@ -930,10 +951,9 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     score = ((1 - f) * vote[rows, k0] + f * vote[rows, k0 + 1]).sum(-1)
     ib, ia = np.unravel_index(int(np.argmax(score)), score.shape)
     a, b = float(a_grid[ia]), float(b_grid[ib])
-    # 2. Refine: in each slice the centroid of the energy round its peak near the line; a robust straight fit.
+    # 2. Refine: in each slice the step's position near the line (_profile_peaks); a robust straight fit.
     # (Across is measured along n, not the line's own normal: they differ by under a degree or two.)
-    o2 = np.arange(-2.0, 2.0 + 1e-9, 0.25)
-    r = np.arange(len(s))
+    o2 = np.arange(-2.0, 2.0 + 1e-9, 0.25)  # across, for the contrast beside the line
     for _ in range(3):
         across, inside = _profile_peaks(spline, p, t, n, s, a + b * s)
         offset = a + b * s + across
