@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core import snap
 from ..core.conventions import MARK_COV_FIELD
-from ..core.snap_project import corner_neighbours
+from ..core.snap_project import SHAPE_AWARE_KINDS, corner_neighbours
 from .properties import json_get
 
 # Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
@@ -75,7 +75,7 @@ def snapped(scene, photo, uv, free: bool = False, shape=None, photo_id: str = ""
     if pixels is None:
         return None
     neighbours = None
-    if shape is not None and label:
+    if shape is not None and label and shape.kind.lower() in SHAPE_AWARE_KINDS:
         marks = {m.label: (m.co[0], m.co[1]) for m in shape.marks_in(photo_id) if m.label != label}
         neighbours = corner_neighbours(shape.kind.lower(), label, marks) or None
     result = snap.snap_corner(pixels, uv, neighbours=neighbours)

@@ -36,6 +36,10 @@ SHAPE_EDGES = {
     "trapezium": _TRAPEZIUM_SIDES,
     "cohemline": _TRAPEZIUM_SIDES + (("X2", "X6"), ("X6", "X5"), ("X5", "X1")),
 }
+#: The kinds whose corners snap along their edges: a box's. (A trapezium's sides on a chessboard run through
+#: the grid's X junctions and bend with the lens: there the strips' fits claimed a precision they did not
+#: have, and weighted by it the solve got worse, bench section 8; those corners keep the window's snap.)
+SHAPE_AWARE_KINDS = ("parallelepiped",)
 
 
 def corner_neighbours(kind: str, label: str, marks: dict) -> list:
@@ -139,5 +143,6 @@ def _snap_photo(project: Project, shape, photo_id: str, image, points, radius_px
     # one without marked neighbours by the window round it alone.
     marks = dict(zip(shape.marked_points(photo_id)[0], points))
     return [snap_corner(img, p, radius_px=radius_px, max_move_px=max_move_px,
-                        neighbours=corner_neighbours(shape.kind, label, marks) or None)
+                        neighbours=(corner_neighbours(shape.kind, label, marks) or None)
+                        if shape.kind in SHAPE_AWARE_KINDS else None)
             for label, p in marks.items()]
