@@ -8,7 +8,7 @@ from bpy.props import BoolProperty, IntProperty
 from .. import core
 from ..addon import scene_builder
 from ..addon import result_io, scene_io
-from .common import reports_errors
+from .common import poll_requires, reports_errors
 
 
 def build_from_scene(scene, *, solve: bool = False, options=None, progress=None):
@@ -58,13 +58,8 @@ class TRAPEZE_OT_build_scene(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         tz = context.scene.trapeze
-        if not len(tz.photos):
-            cls.poll_message_set("Add a photo (or import a project) first")
-            return False
-        if not tz.result and not any(len(s.marks) for s in tz.shapes):
-            cls.poll_message_set("Mark a shape and solve first")
-            return False
-        return True
+        return poll_requires(cls, (len(tz.photos), "Add a photo (or import a project) first"),
+                             (tz.result or any(len(s.marks) for s in tz.shapes), "Mark a shape and solve first"))
 
     @reports_errors
     def execute(self, context) -> set[str]:

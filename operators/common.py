@@ -1,7 +1,8 @@
-"""Helpers every Trapeze operator shares: one-line error reports, lookups by id."""
+"""Helpers every Trapeze operator shares: one-line error reports, the file-input boundary, polls, lookups by id."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import stat
@@ -72,32 +73,63 @@ def unreadable(path: str, err: BaseException) -> core.TrapezeError:
     return core.ProjectFormatError(f"could not read {path}: {reason}: check the file or write it again")
 
 
+@contextlib.contextmanager
+def reading_input(path: str):
+    """The file-input boundary around reading a file and preparing it for the scene.
+
+    A core.TrapezeError passes as it is; any other failure is the file's and
+    becomes :func:`unreadable`'s one line. The scene must not change inside.
+    """
+    try:
+        yield
+    except core.TrapezeError:
+        raise
+    except Exception as e:  # whatever the file makes fail is the file's
+        raise unreadable(path, e) from None
+
+
+def poll_requires(cls, *requirements: tuple[bool, str]) -> bool:
+    """An operator's poll: True when every (condition, message) holds, else False with the first failing
+    message shown as the reason the button is greyed out."""
+    for condition, message in requirements:
+        if not condition:
+            cls.poll_message_set(message)
+            return False
+    return True
+
+
 def tz_of(context):
     return context.scene.trapeze
+
+
+def named_or_active(collection, name: str, active_index: int, what: str):
+    """The item ``name`` of a scene collection, or its active one (at ``active_index``) when ``name`` is empty.
+
+    ``what`` names the item in the messages ("photo", "camera body"); raises TrapezeError.
+    """
+    if name:
+        item = collection.get(name)
+        if item is None:
+            fail(f"no {what} {name!r} in this scene: use one of {', '.join(x.name for x in collection) or '(none)'}")
+        return item
+    if not 0 <= active_index < len(collection):
+        fail(f"no active {what}: add a {what} or pick one in the Trapeze sidebar")
+    return collection[active_index]
 
 
 def photo_or_active(context, photo_id: str):
     """The named photo, or the active one when ``photo_id`` is empty; raises TrapezeError."""
     tz = tz_of(context)
-    if photo_id:
-        p = tz.photos.get(photo_id)
-        if p is None:
-            fail(f"no photo {photo_id!r} in this scene: use one of {', '.join(x.name for x in tz.photos) or '(none)'}")
-        return p
-    p = tz.active()
-    if p is None:
-        fail("no active photo: add a photo or pick one in the Trapeze sidebar")
-    return p
+    return named_or_active(tz.photos, photo_id, tz.active_photo, "photo")
 
 
 def shape_or_active(context, shape_id: str):
+    """The named shape, or the active one when ``shape_id`` is empty; raises TrapezeError."""
     tz = tz_of(context)
-    if shape_id:
-        s = tz.shapes.get(shape_id)
-        if s is None:
-            fail(f"no shape {shape_id!r} in this scene: use one of {', '.join(x.name for x in tz.shapes) or '(none)'}")
-        return s
-    i = tz.active_shape
-    if not 0 <= i < len(tz.shapes):
-        fail("no active shape: add a shape or pick one in the Trapeze sidebar")
-    return tz.shapes[i]
+    return named_or_active(tz.shapes, shape_id, tz.active_shape, "shape")
+
+
+def camera_or_active(context, name: str):
+    """The named camera body, or the active one when ``name`` is empty; raises TrapezeError."""
+    tz = tz_of(context)
+    return named_or_active(tz.cameras, name, tz.active_camera, "camera body")

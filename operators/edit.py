@@ -10,7 +10,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..addon import camera_view, result_io, scene_io
 from ..addon.properties import SHAPE_KINDS, TRAPEZIUM_PRESETS
-from .common import fail, photo_or_active, reports_errors, shape_or_active, tz_of
+from .common import camera_or_active, fail, photo_or_active, poll_requires, reports_errors, shape_or_active, tz_of
 
 IMAGE_EXTS = "*.jpg;*.jpeg;*.png;*.tif;*.tiff;*.bmp;*.webp;*.exr;*.hdr;*.tga"
 
@@ -93,10 +93,7 @@ class TRAPEZE_OT_remove_photo(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.trapeze.photos):
-            cls.poll_message_set("There is no photo to remove")
-            return False
-        return True
+        return poll_requires(cls, (len(context.scene.trapeze.photos), "There is no photo to remove"))
 
     @reports_errors
     def execute(self, context) -> set[str]:
@@ -192,22 +189,12 @@ class TRAPEZE_OT_remove_camera(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.trapeze.cameras):
-            cls.poll_message_set("There is no camera body to remove")
-            return False
-        return True
+        return poll_requires(cls, (len(context.scene.trapeze.cameras), "There is no camera body to remove"))
 
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        if self.name:
-            c = tz.cameras.get(self.name)
-            if c is None:
-                fail(f"no camera body {self.name!r}: use one of {', '.join(x.name for x in tz.cameras)}")
-        else:
-            if not 0 <= tz.active_camera < len(tz.cameras):
-                fail("no active camera body: pick one in the sidebar")
-            c = tz.cameras[tz.active_camera]
+        c = camera_or_active(context, self.name)
         users = [p.name for p in tz.photos if p.camera == c.name]
         if users:
             fail(f"camera body {c.name!r} is used by photos {', '.join(users)}: give them another body first")
@@ -250,10 +237,7 @@ class TRAPEZE_OT_remove_shape(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.trapeze.shapes):
-            cls.poll_message_set("There is no shape to remove")
-            return False
-        return True
+        return poll_requires(cls, (len(context.scene.trapeze.shapes), "There is no shape to remove"))
 
     @reports_errors
     def execute(self, context) -> set[str]:

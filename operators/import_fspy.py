@@ -23,7 +23,7 @@ from .. import core
 from ..addon import scene_io
 from ..core import fspy
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
-from .common import reports_errors, unreadable
+from .common import reading_input, reports_errors
 
 
 def photo_destination(blend_path: str, fspy_path: str, ext: str, image: bytes) -> tuple[str | None, str]:
@@ -64,7 +64,7 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
     @reports_errors
     def execute(self, context) -> set[str]:
         path = bpy.path.abspath(self.filepath)
-        try:
+        with reading_input(path):
             data = read_file_bytes(path, "fSpy project", max_bytes=fspy.MAX_FSPY_BYTES, hint="the .fspy file in it")
             parsed = fspy.read_fspy(data, path)
             folder, name = (photo_destination(bpy.data.filepath, path, parsed.image_ext, parsed.image)
@@ -72,10 +72,6 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
             imported = fspy.import_fspy(parsed, path, name)
             project = core.parse_project(imported.document, source=path, base_dir=folder)
             prepared = scene_io.prepare_project_for_scene(project, source=path)
-        except core.TrapezeError:
-            raise
-        except Exception as e:  # the file-input boundary: whatever the file makes fail is the file's
-            raise unreadable(path, e) from None
         packed = name is not None and folder is None
         image_path = None
         if name is not None:

@@ -382,11 +382,19 @@ def _free(event) -> bool:
     return bool(getattr(event, "alt", False))
 
 
-def _click(context, session, xy, free: bool = False) -> None:
+def _photo_uv(context, session, xy):
+    """The photo pixel under a click at region point ``xy``, or None (and the session says so) outside the photo."""
     m = region_map(context, session)
     uv = m.region_to_image(xy)
     if not m.inside_image(uv):
         session.message = "click inside the photo"
+        return None
+    return uv
+
+
+def _click(context, session, xy, free: bool = False) -> None:
+    uv = _photo_uv(context, session, xy)
+    if uv is None:
         return
     snap = snapping.snapped(_scene(context), _photo(context, session), uv, free)
     label = session.marking.click(snap.uv if snap is not None else uv)
@@ -667,10 +675,8 @@ def _point_to_mark(tz, session, point_id: str):
 
 
 def _point_click(context, session, xy, free: bool = False) -> None:
-    m = region_map(context, session)
-    uv = m.region_to_image(xy)
-    if not m.inside_image(uv):
-        session.message = "click inside the photo"
+    uv = _photo_uv(context, session, xy)
+    if uv is None:
         return
     tz = _scene(context).trapeze
     s = _point_to_mark(tz, session, session.point_id)

@@ -11,18 +11,22 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
 from ..addon import result_io, scene_io
-from .common import check_input_file, fail, reports_errors, unreadable
+from .common import check_input_file, fail, poll_requires, reading_input, reports_errors
 
 
-class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
+class TrapezeJsonFile:
+    """The file browser of a Trapeze project or result file: .json, the others hidden."""
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+
+class TRAPEZE_OT_import_project(TrapezeJsonFile, bpy.types.Operator, ImportHelper):
     """Read a Trapeze project file: photos become cameras with their images, shapes and priors their data"""
 
     bl_idname = "trapeze.import_project"
     bl_label = "Import Trapeze Project"
     bl_options = {"REGISTER", "UNDO"}
-
-    filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
 
     @reports_errors
     def execute(self, context) -> set[str]:
@@ -30,13 +34,9 @@ class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
         check_input_file(path)
         # Everything that can fail runs before the scene changes: reading, the
         # core's validation, and what Blender itself cannot hold.
-        try:
+        with reading_input(path):
             project = core.load_project(path)
             prepared = scene_io.prepare_project_for_scene(project, source=path)
-        except core.TrapezeError:
-            raise
-        except Exception as e:  # the file-input boundary: whatever the file makes fail is the file's
-            raise unreadable(path, e) from None
         warnings = scene_io.load_project_into_scene(context.scene, project, prepared)
         for w in warnings:
             self.report({"WARNING"}, w)
@@ -48,22 +48,16 @@ class TRAPEZE_OT_import_project(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class TRAPEZE_OT_export_project(bpy.types.Operator, ExportHelper):
+class TRAPEZE_OT_export_project(TrapezeJsonFile, bpy.types.Operator, ExportHelper):
     """Write the scene's photos, camera bodies, shapes, priors and marks as a Trapeze project file"""
 
     bl_idname = "trapeze.export_project"
     bl_label = "Export Trapeze Project"
     bl_options = {"REGISTER"}
 
-    filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
-
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.trapeze.photos):
-            cls.poll_message_set("The scene has no Trapeze photos to export")
-            return False
-        return True
+        return poll_requires(cls, (len(context.scene.trapeze.photos), "The scene has no Trapeze photos to export"))
 
     @reports_errors
     def execute(self, context) -> set[str]:
@@ -81,33 +75,24 @@ class TRAPEZE_OT_export_project(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
-class TRAPEZE_OT_load_result(bpy.types.Operator, ImportHelper):
+class TRAPEZE_OT_load_result(TrapezeJsonFile, bpy.types.Operator, ImportHelper):
     """Apply a Trapeze result file (from the command line) to this scene's photo cameras"""
 
     bl_idname = "trapeze.load_result"
     bl_label = "Load Trapeze Result"
     bl_options = {"REGISTER", "UNDO"}
 
-    filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
-
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.trapeze.photos):
-            cls.poll_message_set("Import the project first: the result is applied to its photos")
-            return False
-        return True
+        return poll_requires(
+            cls, (len(context.scene.trapeze.photos), "Import the project first: the result is applied to its photos"))
 
     @reports_errors
     def execute(self, context) -> set[str]:
         path = bpy.path.abspath(self.filepath)
         check_input_file(path)
-        try:
+        with reading_input(path):
             result = core.load_result(path)  # size cap, nesting depth, numbers, K, R: all checked there
-        except core.TrapezeError:
-            raise
-        except Exception as e:  # the file-input boundary, as for Import
-            raise unreadable(path, e) from None
         # The whole result is checked before any camera moves: applied all or nothing.
         result_io.check_result_fits(context.scene, result, source=path)
         restored = result_io.apply_result(context.scene, result)

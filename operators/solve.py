@@ -6,7 +6,7 @@ import bpy
 
 from .. import core
 from ..addon import result_io, scene_io
-from .common import reports_errors
+from .common import poll_requires, reports_errors
 
 
 def solve_scene(scene, *, refine: bool = True, uncertainty: bool = True, warm: bool = False):
@@ -30,13 +30,8 @@ class TRAPEZE_OT_solve(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         tz = context.scene.trapeze
-        if not len(tz.photos):
-            cls.poll_message_set("Add a photo (or import a project) first")
-            return False
-        if not any(len(s.marks) for s in tz.shapes):
-            cls.poll_message_set("Mark a shape in a photo first")
-            return False
-        return True
+        return poll_requires(cls, (len(tz.photos), "Add a photo (or import a project) first"),
+                             (any(len(s.marks) for s in tz.shapes), "Mark a shape in a photo first"))
 
     @reports_errors
     def execute(self, context) -> set[str]:
