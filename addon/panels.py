@@ -54,6 +54,22 @@ class TRAPEZE_UL_shapes(UIList):
         row.label(text=f"{len(photos)} photo{'s' if len(photos) != 1 else ''}", icon="CHECKMARK" if here else "BLANK1")
 
 
+def _prior(layout, pg, flag, prop, text=None):
+    """A value the user may give: its checkbox, then the value, greyed out while the box is unticked."""
+    row = layout.row(align=True)
+    row.prop(pg, flag, text="")
+    sub = row.row()
+    sub.enabled = getattr(pg, flag)
+    sub.prop(pg, prop, text=text) if text else sub.prop(pg, prop)
+
+
+def _list_with_buttons(layout, tz, list_type: str, collection: str, active: str, rows: int):
+    """A scene collection's list with, at its right, the column that takes its add and remove buttons."""
+    row = layout.row()
+    row.template_list(list_type, "", tz, collection, tz, active, rows=rows)
+    return row.column(align=True)
+
+
 class TRAPEZE_PT_photos(TrapezePanel, Panel):
     bl_label = "Photos"
     bl_idname = "TRAPEZE_PT_photos"
@@ -61,9 +77,7 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
     def draw(self, context):
         layout = self.layout
         tz = context.scene.trapeze
-        row = layout.row()
-        row.template_list("TRAPEZE_UL_photos", "", tz, "photos", tz, "active_photo", rows=3)
-        col = row.column(align=True)
+        col = _list_with_buttons(layout, tz, "TRAPEZE_UL_photos", "photos", "active_photo", rows=3)
         col.operator("trapeze.add_photo", icon="ADD", text="")
         col.operator("trapeze.remove_photo", icon="REMOVE", text="")
         p = tz.active()
@@ -106,41 +120,19 @@ class TRAPEZE_PT_cameras(TrapezePanel, Panel):
     def draw(self, context):
         layout = self.layout
         tz = context.scene.trapeze
-        row = layout.row()
-        row.template_list("TRAPEZE_UL_cameras", "", tz, "cameras", tz, "active_camera", rows=2)
-        col = row.column(align=True)
+        col = _list_with_buttons(layout, tz, "TRAPEZE_UL_cameras", "cameras", "active_camera", rows=2)
         col.operator("trapeze.add_camera", icon="ADD", text="")
         col.operator("trapeze.remove_camera", icon="REMOVE", text="")
         if not 0 <= tz.active_camera < len(tz.cameras):
             return
         c = tz.cameras[tz.active_camera]
         col = layout.column()
-        row = col.row(align=True)
-        row.prop(c, "focal_known", text="")
-        sub = row.row()
-        sub.enabled = c.focal_known
-        sub.prop(c, "focal_px")
+        _prior(col, c, "focal_known", "focal_px")
         col.prop(c, "principal_point")
         if c.principal_point == "KNOWN":
             col.prop(c, "principal_point_px", text="")
-        row = col.row(align=True)
-        row.prop(c, "aspect_known", text="")
-        sub = row.row()
-        sub.enabled = c.aspect_known
-        sub.prop(c, "aspect")
-        row = col.row(align=True)
-        row.prop(c, "skew_known", text="")
-        sub = row.row()
-        sub.enabled = c.skew_known
-        sub.prop(c, "skew")
-
-
-def _prior(layout, pg, flag, prop, text=None):
-    row = layout.row(align=True)
-    row.prop(pg, flag, text="")
-    sub = row.row()
-    sub.enabled = getattr(pg, flag)
-    sub.prop(pg, prop, text=text) if text else sub.prop(pg, prop)
+        _prior(col, c, "aspect_known", "aspect")
+        _prior(col, c, "skew_known", "skew")
 
 
 class TRAPEZE_PT_shapes(TrapezePanel, Panel):
@@ -150,9 +142,7 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
     def draw(self, context):
         layout = self.layout
         tz = context.scene.trapeze
-        row = layout.row()
-        row.template_list("TRAPEZE_UL_shapes", "", tz, "shapes", tz, "active_shape", rows=3)
-        col = row.column(align=True)
+        col = _list_with_buttons(layout, tz, "TRAPEZE_UL_shapes", "shapes", "active_shape", rows=3)
         op = col.operator("trapeze.add_shape", icon="MESH_CUBE", text="")
         op.kind = "PARALLELEPIPED"
         op = col.operator("trapeze.add_shape", icon="MESH_PLANE", text="")
@@ -192,11 +182,7 @@ class TRAPEZE_PT_shapes(TrapezePanel, Panel):
             if s.point_on == "AXIS":
                 col.prop_search(s, "point_on_point", tz, "shapes")
                 col.prop(s, "point_on_direction")
-            row = col.row(align=True)
-            row.prop(s, "use_position", text="")
-            sub = row.row()
-            sub.enabled = s.use_position
-            sub.prop(s, "position")
+            _prior(col, s, "use_position", "position")
         elif s.kind == "FACE":
             col.label(text="Corners: " + ", ".join(scene_io.face_points(s)))
             col.prop(s, "face_planar")

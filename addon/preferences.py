@@ -35,10 +35,8 @@ class TRAPEZE_AP_preferences(bpy.types.AddonPreferences):
 
     def draw(self, _context):
         col = self.layout.column()
-        col.prop(self, "hit_radius_px")
-        col.prop(self, "precision_factor")
-        col.prop(self, "magnifier_px")
-        col.prop(self, "magnifier_zoom")
+        for name in vars(DEFAULTS):  # every preference, in the order DEFAULTS lists them
+            col.prop(self, name)
 
 
 def get_prefs(context=None):

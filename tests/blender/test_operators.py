@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+from types import SimpleNamespace
 
 import pytest
 
@@ -231,12 +233,102 @@ def test_bodies_and_shapes(bscene, tmp_path):
         bpy.ops.trapeze.clear_marks(name="box", photo_id="p")
 
 
-def test_poll_messages(bscene):
+def test_poll_messages(bscene, tmp_path):
+    """Each greyed-out operator says why (the first requirement it misses), and is enabled once it is met."""
     import bpy
 
-    assert not bpy.ops.trapeze.solve.poll()
-    assert not bpy.ops.trapeze.export_project.poll()
-    assert not bpy.ops.trapeze.remove_photo.poll()
+    empty = {"solve": "Add a photo (or import a project) first", "build_scene": "Add a photo (or import a project) first",
+             "export_project": "The scene has no Trapeze photos to export",
+             "load_result": "Import the project first: the result is applied to its photos",
+             "remove_photo": "There is no photo to remove", "remove_camera": "There is no camera body to remove",
+             "remove_shape": "There is no shape to remove"}
+    for name, message in empty.items():
+        op = getattr(bpy.ops.trapeze, name)
+        assert not op.poll(), name
+        with pytest.raises(RuntimeError, match=re.escape(message)):
+            op()
+    bpy.ops.trapeze.add_photo(filepath=_png(tmp_path / "p.png", (64, 48)))
+    with pytest.raises(RuntimeError, match="Mark a shape in a photo first"):
+        bpy.ops.trapeze.solve()
+    with pytest.raises(RuntimeError, match="Mark a shape and solve first"):
+        bpy.ops.trapeze.build_scene()
+    for name in ("export_project", "load_result", "remove_photo", "remove_camera"):
+        assert getattr(bpy.ops.trapeze, name).poll(), name
+    assert not bpy.ops.trapeze.remove_shape.poll()
+
+
+def test_remove_camera_names_the_body_or_takes_the_active_one(bscene, tmp_path):
+    """Remove Camera Body looks its body up as Remove Photo and Remove Shape do (by id, else the active one)."""
+    import bpy
+
+    bpy.ops.trapeze.add_photo(filepath=_png(tmp_path / "p.png", (64, 48)))
+    tz = bscene.trapeze
+    with pytest.raises(RuntimeError, match=r"no camera body 'nope' in this scene: use one of p"):
+        bpy.ops.trapeze.remove_camera(name="nope")
+    tz.active_camera = -1
+    with pytest.raises(RuntimeError, match="no active camera body: add a camera body or pick one in the Trapeze sidebar"):
+        bpy.ops.trapeze.remove_camera()
+    assert bpy.ops.trapeze.add_camera(name="spare") == {"FINISHED"}
+    assert tz.cameras[tz.active_camera].name == "spare"
+    assert bpy.ops.trapeze.remove_camera() == {"FINISHED"}
+    assert [c.name for c in tz.cameras] == ["p"]
+
+
+class _ShownLayout:
+    """A panel layout stand-in that keeps, in order, each list drawn and each property with whether it is
+    editable (a row's ``enabled`` set to False greys out what is drawn in it)."""
+
+    def __init__(self, shown, enabled=True):
+        self.shown, self.enabled = shown, enabled
+
+    def row(self, **_k):
+        return _ShownLayout(self.shown, self.enabled)
+
+    column = box = grid_flow = row
+
+    def prop(self, _data, name, *_search, **_k):
+        self.shown.append((name, bool(self.enabled)))
+
+    prop_search = prop
+
+    def template_list(self, list_type, _list_id, _data, collection, _active_data, active, **_k):
+        self.shown.append((list_type, collection, active))
+
+    def label(self, **_k):
+        pass
+
+    def operator(self, *_a, **_k):
+        return SimpleNamespace()
+
+
+def test_sidebar_lists_and_given_values_greyed_until_ticked(bscene, tmp_path, extmod):
+    """The Photos, Camera Bodies and Shapes panels each draw their list; a body's focal, aspect and skew are
+    editable only while their box is ticked; the preferences show every preference the add-on declares."""
+    import bpy
+
+    path, _, _ = scenes.write_project(str(tmp_path), images=True)
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    panels, tz = extmod("addon.panels"), bscene.trapeze
+
+    def shown(panel, context=SimpleNamespace(scene=bscene)):
+        items: list = []
+        panel.draw(SimpleNamespace(layout=_ShownLayout(items)), context)
+        return items
+
+    assert shown(panels.TRAPEZE_PT_photos)[0] == ("TRAPEZE_UL_photos", "photos", "active_photo")
+    assert shown(panels.TRAPEZE_PT_shapes)[0] == ("TRAPEZE_UL_shapes", "shapes", "active_shape")
+    body = tz.cameras[tz.active_camera]
+    for flags in ((True, False, True), (False, True, False)):
+        body.focal_known, body.aspect_known, body.skew_known = flags
+        items = shown(panels.TRAPEZE_PT_cameras)
+        assert items[0] == ("TRAPEZE_UL_cameras", "cameras", "active_camera")
+        assert [x for x in items if x[0] in ("focal_px", "aspect", "skew")] == list(
+            zip(("focal_px", "aspect", "skew"), flags))
+        assert ("focal_known", True) in items and ("principal_point", True) in items
+    prefs = extmod("addon.preferences")
+    items: list = []
+    prefs.TRAPEZE_AP_preferences.draw(SimpleNamespace(layout=_ShownLayout(items)), None)
+    assert [name for name, _ in items] == list(prefs.TRAPEZE_AP_preferences.__annotations__)
 
 
 def test_undo_restores_import(bscene, ui, tmp_path):
