@@ -123,7 +123,23 @@ class Photo:
         return self.size[1]
 
 
-class CornerShape:
+@dataclass
+class MarkedShape:
+    """What every marked shape holds besides its kind's own fields: its id, its marks by photo (each kind says
+    their form) and, kept to be written back, the fields of the file's item (``extra``) and of its ``known``
+    (``known_extra``) that this version does not know.
+
+    ``marks``, ``extra`` and ``known_extra`` are keyword-only: in each kind's constructor its own fields
+    follow ``id`` in their order (``Trapezium("t", 1.0)`` has r = 1.0).
+    """
+
+    id: str
+    marks: dict = field(default_factory=dict, kw_only=True)
+    extra: dict = field(default_factory=dict, kw_only=True)
+    known_extra: dict = field(default_factory=dict, kw_only=True)
+
+
+class CornerShape(MarkedShape):
     """A shape marked by labelled corners, the same way for every kind.
 
     ``marks[photo]`` is ``{label: (u, v) array}`` in the kind's label order
@@ -155,15 +171,11 @@ def labelled(labels, points) -> dict[str, np.ndarray]:
 class Trapezium(CornerShape):
     """X1X2 parallel to X3X4, same direction, X4 - X3 = r (X2 - X1)."""
 
-    id: str
     r: float | None = None
     angle_deg: float | None = None  # angle between X1->X3 and X1->X2
     t: float | None = None  # |X1X3| / |X1X2|
     isosceles: bool = False  # |X1X3| = |X2X4|
     length: float | None = None  # |X1X2|
-    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,), X1..X4
-    extra: dict = field(default_factory=dict)
-    known_extra: dict = field(default_factory=dict)
 
     kind = "trapezium"
     corner_labels = TRAPEZIUM_LABELS
@@ -173,13 +185,9 @@ class Trapezium(CornerShape):
 class Parallelepiped(CornerShape):
     """A box with corners X_ijk = O + i a + j b + k c."""
 
-    id: str
     angles_deg: dict[str, float] = field(default_factory=dict)  # "ab", "bc", "ca"
     lengths: dict[str, float] = field(default_factory=dict)  # "a", "b", "c"
     ratios: dict[str, float] = field(default_factory=dict)  # "b/a", "c/a", "c/b"
-    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,)
-    extra: dict = field(default_factory=dict)
-    known_extra: dict = field(default_factory=dict)
 
     kind = "parallelepiped"
     corner_labels = BOX_LABELS
@@ -197,35 +205,28 @@ class CoHemline(CornerShape):
     c/a = t2).
     """
 
-    id: str
     r1: float | None = None
     r2: float | None = None
     angles_deg: dict[str, float] = field(default_factory=dict)
     lengths: dict[str, float] = field(default_factory=dict)
     ratios: dict[str, float] = field(default_factory=dict)
-    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> label -> (2,), X1..X6
-    extra: dict = field(default_factory=dict)
-    known_extra: dict = field(default_factory=dict)
 
     kind = "cohemline"
     corner_labels = COHEMLINE_LABELS
 
 
 @dataclass
-class Lines:
+class Lines(MarkedShape):
     """A family of parallel 3D lines (format: kind "lines"), marked as lines through points in photos.
 
     ``direction``: "x", "y" or "z" (an axis of the group's world frame),
     ``{"shape": id, "edge": e}`` (parallel to that shape's edge) or None (a
     direction of its own, solved). Each marked line is two or more points on
-    the image of one 3D line of the set; lines are not matched across photos.
+    the image of one 3D line of the set; lines are not matched across photos:
+    ``marks[photo]`` is that photo's lines, each an (n_i, 2) array.
     """
 
-    id: str
     direction: Union[str, dict, None] = None
-    marks: dict[str, list[np.ndarray]] = field(default_factory=dict)  # photo -> lines, each (n_i, 2)
-    extra: dict = field(default_factory=dict)
-    known_extra: dict = field(default_factory=dict)
 
     kind = "lines"
 
@@ -256,12 +257,8 @@ class Point(CornerShape):
     (on the line through another point along a world axis); None: free (triangulated).
     """
 
-    id: str
     position: np.ndarray | None = None
     on: dict | None = None
-    marks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # photo -> {"P": (2,)}
-    extra: dict = field(default_factory=dict)
-    known_extra: dict = field(default_factory=dict)
 
     kind = "point"
     corner_labels = (POINT_LABEL,)

@@ -151,3 +151,21 @@ def test_the_reader_and_writer_use_the_stated_conventions():
     paper = core.trapezium_from_cyclic(clicked)
     by_label = dict(zip(cv.TRAPEZIUM_CYCLIC_LABELS, clicked))
     assert np.array_equal(paper, np.array([by_label[lab] for lab in cv.TRAPEZIUM_LABELS]))
+
+
+def test_marked_shapes_share_their_marks_and_kept_fields_and_keep_their_own_fields_order():
+    """Every marked kind takes marks, extra and known_extra from one base: keyword-only (a kind's own fields
+    follow the id positionally, as they always did) and a fresh dict for each shape."""
+    from trapeze.core import project_model as pm
+
+    assert pm.Trapezium("t", 1.5, 80.0).r == 1.5 and pm.Trapezium("t", 1.5, 80.0).angle_deg == 80.0
+    assert pm.CoHemline("c", 1.0, 2.0).r2 == 2.0 and pm.Lines("l", "z").direction == "z"
+    assert pm.Point("p", np.zeros(3), {"shape": "t"}).on == {"shape": "t"}
+    for kind in (pm.Trapezium, pm.Parallelepiped, pm.CoHemline, pm.Lines, pm.Point):
+        a, b = kind("a"), kind("b", marks={"p0": {}}, extra={"x": 1}, known_extra={"y": 2})
+        assert (a.marks, a.extra, a.known_extra) == ({}, {}, {}) and (b.marks, b.extra, b.known_extra) == (
+            {"p0": {}}, {"x": 1}, {"y": 2})
+        a.marks["p1"] = {}
+        assert kind("c").marks == {}  # not one dict shared by every shape
+    with pytest.raises(TypeError):
+        pm.Lines("l", "z", {"p0": []})  # marks only by name: no kind's own field can be taken for them
