@@ -12,12 +12,12 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 
 import numpy as np
 import pytest
 import scipy.stats
 
+from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
 from trapeze.core import synthetic as syn
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
@@ -246,14 +246,7 @@ BAD = {
 def test_the_command_line_refuses_bad_lines_in_one_line_and_writes_nothing(case, tmp_path, capsys):
     doc = _doc()
     BAD[case][0](doc)
-    path = tmp_path / "lines.json"
-    path.write_text(json.dumps(doc))
-    out = tmp_path / "lines.result.json"
-    code = cli.main(["solve", str(path), "-o", str(out)])
-    stdout, err = capsys.readouterr()
-    assert code == 2 and stdout == ""
-    assert len(err.strip().splitlines()) == 1 and BAD[case][1] in err, err
-    assert not out.exists() and sorted(os.listdir(tmp_path)) == ["lines.json"]
+    assert_solve_refuses(doc, tmp_path, "lines.json", BAD[case][1], capsys)
 
 
 def test_the_command_line_solves_a_lines_project(tmp_path, capsys):

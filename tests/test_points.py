@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
 from trapeze.core import synthetic as syn
 from trapeze.core import texturing as tx
@@ -398,14 +399,7 @@ BAD = {
 def test_the_command_line_refuses_bad_points_and_faces_in_one_line_and_writes_nothing(case, tmp_path, capsys):
     doc = _doc()
     BAD[case][0](doc)
-    path = tmp_path / "house.json"
-    path.write_text(json.dumps(doc))
-    out = tmp_path / "house.result.json"
-    code = cli.main(["solve", str(path), "-o", str(out)])
-    stdout, err = capsys.readouterr()
-    assert code == 2 and stdout == ""
-    assert len(err.strip().splitlines()) == 1 and BAD[case][1] in err, err
-    assert not out.exists() and sorted(os.listdir(tmp_path)) == ["house.json"]
+    assert_solve_refuses(doc, tmp_path, "house.json", BAD[case][1], capsys)
 
 
 def test_the_command_line_solves_the_house_and_prints_a_line_per_point(tmp_path, capsys):

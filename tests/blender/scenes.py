@@ -61,6 +61,40 @@ def write_project(folder: str, sc: syn.Scene | None = None, images: bool = False
     return path, core.load_project(path), truth
 
 
+class AsScene:
+    """A project already made, in the place of the synthetic scene :func:`write_project` takes."""
+
+    def __init__(self, project):
+        self._project = project
+
+    def project(self, noise_px=0.0):
+        return self._project, None
+
+
+def import_project(path) -> None:
+    """File > Import > Trapeze Project of ``path`` into the current scene; it must succeed."""
+    import bpy
+
+    assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
+
+
+def assert_exports_the_same(path, folder) -> None:
+    """File > Export > Trapeze Project of the current scene (into ``folder``) writes the document at ``path``."""
+    import bpy
+
+    out = os.path.join(str(folder), "again.json")
+    assert bpy.ops.trapeze.export_project(filepath=out) == {"FINISHED"}
+    assert load_json(out) == load_json(path)
+
+
+def assert_each_change_invalidates(tz, changes) -> None:
+    """Each ``(owner, property, value)`` set, one at a time, marks the scene's result as stale."""
+    for owner, prop, value in changes:
+        tz.result_stale = False
+        setattr(owner, prop, value)
+        assert tz.result_stale, prop
+
+
 def truth_result(project, truth) -> core.Result:
     """The exact answer as a core Result (what a perfect solver returns)."""
     photos = {

@@ -29,12 +29,13 @@ texture.
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import sys
 
 import numpy as np
 import pytest
+
+from leave_one_out import render_left_out, turned_about_y
 
 THRESHOLD = 3.0 / 255
 PERTURB_DEG = 0.5  # the negative control's camera error: about 4.4 px at f = 504 px
@@ -127,29 +128,11 @@ def test_leave_one_out_renders_match_the_photos(bscene, rendered_project, mods):
         report = sb.build_scene(bscene, options=sb.BuildOptions(skip_photos=(pid,)))
         assert report.photo_faces.get(pid, 0) == 0
         result, meshes, views, _ = _plan(mods, bscene)
-        assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
-                                              for v in views.values()])
-        render = rn.render_photo(bscene, pid)
-        photo = rn.photo_pixels(bscene.trapeze.photos[pid])
-        m = tx.erode(render[..., 3] > 0.5, 2)
-        tm = tx.texturing_map(views[pid], meshes, assignment)
-        mesh_i, _, X = tx.pixel_surface(views[pid], meshes)
-        tris, owner = tx.mesh_triangles(meshes)
-        other = np.zeros(m.shape, bool)
-        hidden = np.zeros(m.shape, bool)
-        for q in set(assignment.used_photos()) - {pid}:
-            sel = m & (tm == q)
-            for mi in np.unique(mesh_i[sel]):
-                here = sel & (mesh_i == mi)
-                blocked = tx.ray_hits(views[q].center, X[here], tris[owner != mi])
-                hidden[np.nonzero(here)] = blocked
-                other[np.nonzero(here)] = ~blocked
-        frac = other.sum() / m.sum()
-        mad = float(np.abs(render[..., :3] - photo[..., :3])[other].mean())
-        lines.append(f"{pid}: {100 * frac:.0f} % of the meshes' area from other photos, MAD {mad * 255:.2f}/255 "
-                     f"({100 * hidden.sum() / m.sum():.1f} % left out: hidden in the texturing photo)")
-        assert frac > 0.4, lines[-1]
-        assert mad < THRESHOLD, lines[-1]
+        out = render_left_out(tx, rn, bscene, pid, meshes, views)
+        lines.append(f"{pid}: {100 * out.fraction:.0f} % of the meshes' area from other photos, MAD {out.mad * 255:.2f}/255 "
+                     f"({100 * out.hidden.sum() / out.area.sum():.1f} % left out: hidden in the texturing photo)")
+        assert out.fraction > 0.4, lines[-1]
+        assert out.mad < THRESHOLD, lines[-1]
     print("leave one out:", "; ".join(lines))
 
 
@@ -165,8 +148,7 @@ def test_a_perturbed_camera_fails(bscene, rendered_project, mods):
     lines = []
     for pid in truth.K:
         result = mods["addon.result_io"].stored_result(bscene)
-        a = np.radians(PERTURB_DEG)
-        tilt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # about the camera's y
+        tilt = turned_about_y(PERTURB_DEG)
         result.photos[pid].R = tilt @ good.photos[pid].R
         result.photos[pid].t = tilt @ good.photos[pid].t  # turned about its own centre
         sb.build_scene(bscene, result)

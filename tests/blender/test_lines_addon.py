@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import scenes
+from panel_layout import PanelLayout
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
 from test_operators import snapshot
 from trapeze import core
@@ -27,24 +28,8 @@ def write_lines_project(folder, counts=ALL_DIRECTIONS, box=True, seed=3, n_photo
     project, truth = sc.project(noise_px=0.0)
     if frame is not None:
         project.photos[0].frame = frame
-    path, loaded, _ = scenes.write_project(str(folder), _Written(project), images=True)
+    path, loaded, _ = scenes.write_project(str(folder), scenes.AsScene(project), images=True)
     return path, loaded, truth
-
-
-class _Written:
-    """scenes.write_project takes a synthetic scene; this hands it a project already made."""
-
-    def __init__(self, project):
-        self._project = project
-
-    def project(self, noise_px=0.0):
-        return self._project, None
-
-
-def _import(path):
-    import bpy
-
-    assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
 
 
 # ----------------------------------------------------------------------------- storage and round trip
@@ -53,15 +38,13 @@ def _import(path):
 def test_lines_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     """A project with lines sets of every direction kind (and a photo frame) loads into the scene and exports as
     the same document, bit for bit: labels "i.j", the directions, the exact doubles."""
-    import bpy
-
     from trapeze.core.project_model import Frame, FrameReference
 
     frame = Frame(origin=np.array([400.25, 300.125]),
                   reference=FrameReference(axis="z", anchor=np.array([400.25, 300.125]),
                                            handles=np.array([[400.0, 300.0], [401.5, 200.0 + 1e-9]]), distance=2.5))
     path, project, _ = write_lines_project(tmp_path, frame=frame)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     kinds = {s.name: (s.kind, s.line_direction) for s in tz.shapes}
     assert kinds == {"box": ("PARALLELEPIPED", "X"), "lines_x": ("LINES", "X"), "lines_y": ("LINES", "Y"),
@@ -71,26 +54,20 @@ def test_lines_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     labels = [m.label for m in tz.shapes["lines_x"].marks]
     n = [len(line) for line in project.shape("lines_x").marks["p0"]]
     assert labels == [f"{i + 1}.{j + 1}" for i, k in enumerate(n) for j in range(k)]
-    out = tmp_path / "again.json"
-    assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
-    assert scenes.load_json(out) == scenes.load_json(path)
+    scenes.assert_exports_the_same(path, tmp_path)
 
 
 def test_every_lines_property_invalidates_the_result(bscene, extmod, tmp_path):
     import bpy
 
     path, *_ = write_lines_project(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
     s = tz.shapes["edge_b"]
-    for prop, value in (("line_direction", "FREE"), ("line_edge_shape", "other"), ("line_edge", "c")):
-        tz.result_stale = False
-        setattr(s, prop, value)
-        assert tz.result_stale, prop
-    tz.result_stale = False
-    tz.photos[0].frame = json.dumps({"origin": [10.0, 20.0]})
-    assert tz.result_stale
+    scenes.assert_each_change_invalidates(tz, [(s, "line_direction", "FREE"), (s, "line_edge_shape", "other"),
+                                               (s, "line_edge", "c"),
+                                               (tz.photos[0], "frame", json.dumps({"origin": [10.0, 20.0]}))])
 
 
 def test_scene_with_lines_solves_to_the_truth(bscene, extmod, tmp_path):
@@ -98,7 +75,7 @@ def test_scene_with_lines_solves_to_the_truth(bscene, extmod, tmp_path):
     import bpy
 
     path, project, truth = write_lines_project(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
     res = extmod("addon.result_io").stored_result(bscene)
     assert np.allclose(res.photos["p0"].K, truth.K["p0"], rtol=1e-6, atol=1e-6)
@@ -116,7 +93,7 @@ def test_overlay_of_a_solved_lines_project(bscene, extmod, tmp_path):
 
     overlay, scene_io = extmod("addon.overlay"), extmod("addon.scene_io")
     path, project, truth = write_lines_project(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
     ctx = make_context(bscene, zoom=-25.0, offset=(0.0, 0.0))
     region, rv3d = ctx.area.regions[0], ctx.space_data.region_3d
@@ -175,7 +152,7 @@ def axes_project(bscene, tmp_path):
 
     path, project, truth = write_lines_project(tmp_path, counts={"x": 3, "y": 3, "z": 3}, box=False,
                                                priors={"principal_point": "center"})
-    _import(path)
+    scenes.import_project(path)
     assert bpy.ops.trapeze.clear_marks(name="lines_y", photo_id="p0") == {"FINISHED"}
     return project, truth
 
@@ -303,16 +280,15 @@ def test_sidebar_shows_each_set_with_its_direction_and_std(bscene, extmod, tmp_p
     texts of core.summary; the Shapes panel: the set's direction and its lines in the photo."""
     import bpy
 
-    from test_solve import _Layout
-
     panels, summary = extmod("addon.panels"), extmod("core.summary")
     path, *_ = write_lines_project(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
     res = extmod("addon.result_io").stored_result(bscene)
     assert res.lines["edge_b"].axis == {"shape": "box", "edge": "b"} and res.lines["lines_x"].axis == "x"
-    labels: list = []
-    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
+    layout = PanelLayout()
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+    labels = layout.labels
     for sid, lr in res.lines.items():
         assert summary.lines_heading(sid, lr) in labels and f"  {summary.lines_counts(lr)}" in labels
         assert f"  {summary.lines_direction(lr)}" in labels
@@ -322,41 +298,19 @@ def test_sidebar_shows_each_set_with_its_direction_and_std(bscene, extmod, tmp_p
     assert sum("(known axis)" in t for t in labels) == 3
 
 
-class _AnyLayout:
-    """A layout stand-in that takes every call; keeps the labels and the properties shown."""
-
-    def __init__(self):
-        self.labels, self.props = [], []
-
-    def label(self, text="", **_k):
-        self.labels.append(text)
-
-    def prop(self, _data, name, **_k):
-        self.props.append(name)
-
-    def prop_search(self, _data, name, *_a, **_k):
-        self.props.append(name)
-
-    def operator(self, *_a, **_k):
-        return SimpleNamespace()
-
-    def __getattr__(self, _name):  # row, column, box, grid_flow, template_list...
-        return lambda *_a, **_k: self
-
-
 def test_shapes_panel_edits_a_sets_direction(bscene, extmod, tmp_path):
     panels = extmod("addon.panels")
     path, project, _ = write_lines_project(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     tz.active_shape = list(tz.shapes.keys()).index("edge_b")
-    layout = _AnyLayout()
+    layout = PanelLayout()
     panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
     assert layout.props == ["line_direction", "line_edge_shape", "line_edge"]
     n = len(project.shape("edge_b").marks["p0"])
     assert any(t.startswith(f"{n} lines in this photo") for t in layout.labels)
     tz.active_shape = list(tz.shapes.keys()).index("lines_x")
-    layout = _AnyLayout()
+    layout = PanelLayout()
     panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
     assert layout.props == ["line_direction"]  # an axis: no shape or edge to name
     import bpy
@@ -431,7 +385,7 @@ def test_a_refused_fspy_file_changes_nothing(bscene, extmod, tmp_path, case):
     ff, sc = fspy_scene()
     (tmp_path / "before").mkdir()
     path, *_ = write_lines_project(tmp_path / "before")
-    _import(path)
+    scenes.import_project(path)
     good = ff.fspy_file(sc)
     data = {"truncated": good[:-20], "version": ff.fspy_file(sc, version=2), "not fspy": b"PK\x03\x04 a zip"}.get(case)
     src = tmp_path / "bad.fspy"

@@ -111,14 +111,13 @@ def test_line_extensions_run_straight_on_the_copy_to_the_vanishing_point(bscene,
     """The solved vanishing point is the pinhole camera's: on the undistorted copy a marked line's extension
     starts at its point nearest the vanishing point, undistorted, and runs straight towards it."""
     import bpy
-    from test_lines_addon import _Written
 
     from trapeze.core import synthetic as syn
 
     sc = syn.lines_scene(5, counts={"x": 3, "c": 2, None: 2}, box=True, n_photos=3,
                          priors={"principal_point": None, "distortion": None}, K=syn.K_matrix(1000.0, u0=530, v0=370))
     sc.bodies[0].lens = (-0.2, 0.03)
-    path, project, _ = scenes.write_project(str(tmp_path), _Written(sc.project(noise_px=0.0, rng=1)[0]), images=True)
+    path, project, _ = scenes.write_project(str(tmp_path), scenes.AsScene(sc.project(noise_px=0.0, rng=1)[0]), images=True)
     assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
     assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
     ctx = make_context(bscene, zoom=-25.0, offset=(0.0, 0.0))

@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import pytest
 
 import scenes
+from panel_layout import PanelLayout
 from trapeze import core
 
 
@@ -274,33 +275,6 @@ def test_remove_camera_names_the_body_or_takes_the_active_one(bscene, tmp_path):
     assert [c.name for c in tz.cameras] == ["p"]
 
 
-class _ShownLayout:
-    """A panel layout stand-in that keeps, in order, each list drawn and each property with whether it is
-    editable (a row's ``enabled`` set to False greys out what is drawn in it)."""
-
-    def __init__(self, shown, enabled=True):
-        self.shown, self.enabled = shown, enabled
-
-    def row(self, **_k):
-        return _ShownLayout(self.shown, self.enabled)
-
-    column = box = grid_flow = row
-
-    def prop(self, _data, name, *_search, **_k):
-        self.shown.append((name, bool(self.enabled)))
-
-    prop_search = prop
-
-    def template_list(self, list_type, _list_id, _data, collection, _active_data, active, **_k):
-        self.shown.append((list_type, collection, active))
-
-    def label(self, **_k):
-        pass
-
-    def operator(self, *_a, **_k):
-        return SimpleNamespace()
-
-
 def test_sidebar_lists_and_given_values_greyed_until_ticked(bscene, tmp_path, extmod):
     """The Photos, Camera Bodies and Shapes panels each draw their list; a body's focal, aspect and skew are
     editable only while their box is ticked; the preferences show every preference the add-on declares."""
@@ -310,25 +284,25 @@ def test_sidebar_lists_and_given_values_greyed_until_ticked(bscene, tmp_path, ex
     assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
     panels, tz = extmod("addon.panels"), bscene.trapeze
 
-    def shown(panel, context=SimpleNamespace(scene=bscene)):
-        items: list = []
-        panel.draw(SimpleNamespace(layout=_ShownLayout(items)), context)
-        return items
+    def shown(panel):
+        layout = PanelLayout()
+        panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+        return layout
 
-    assert shown(panels.TRAPEZE_PT_photos)[0] == ("TRAPEZE_UL_photos", "photos", "active_photo")
-    assert shown(panels.TRAPEZE_PT_shapes)[0] == ("TRAPEZE_UL_shapes", "shapes", "active_shape")
+    assert shown(panels.TRAPEZE_PT_photos).lists == [("TRAPEZE_UL_photos", "photos", "active_photo")]
+    assert shown(panels.TRAPEZE_PT_shapes).lists == [("TRAPEZE_UL_shapes", "shapes", "active_shape")]
     body = tz.cameras[tz.active_camera]
     for flags in ((True, False, True), (False, True, False)):
         body.focal_known, body.aspect_known, body.skew_known = flags
-        items = shown(panels.TRAPEZE_PT_cameras)
-        assert items[0] == ("TRAPEZE_UL_cameras", "cameras", "active_camera")
-        assert [x for x in items if x[0] in ("focal_px", "aspect", "skew")] == list(
-            zip(("focal_px", "aspect", "skew"), flags))
-        assert ("focal_known", True) in items and ("principal_point", True) in items
+        layout = shown(panels.TRAPEZE_PT_cameras)
+        assert layout.lists == [("TRAPEZE_UL_cameras", "cameras", "active_camera")]
+        editable = dict(zip(layout.props, layout.editable))
+        assert [editable[name] for name in ("focal_px", "aspect", "skew")] == list(flags)
+        assert editable["focal_known"] and editable["principal_point"]
     prefs = extmod("addon.preferences")
-    items: list = []
-    prefs.TRAPEZE_AP_preferences.draw(SimpleNamespace(layout=_ShownLayout(items)), None)
-    assert [name for name, _ in items] == list(prefs.TRAPEZE_AP_preferences.__annotations__)
+    layout = PanelLayout()
+    prefs.TRAPEZE_AP_preferences.draw(SimpleNamespace(layout=layout), None)
+    assert layout.props == list(prefs.TRAPEZE_AP_preferences.__annotations__)
 
 
 def test_undo_restores_import(bscene, ui, tmp_path):

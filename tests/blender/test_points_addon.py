@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import scenes
-from test_lines_addon import _AnyLayout, _Written
+from panel_layout import PanelLayout
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
 from trapeze import core
 from trapeze.core import synthetic as syn
@@ -22,26 +22,18 @@ def write_house(folder, seed=5):
     return scenes.write_project(str(folder), syn.house_scene(seed), images=True)
 
 
-def _import(path):
-    import bpy
-
-    assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
-
-
 # ----------------------------------------------------------------------------- storage and round trip
 
 
 def test_house_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     """Every point constraint (free, box face, along an axis), a known position and the faces load into the scene
     and export as the same document, bit for bit."""
-    import bpy
-
     sc = syn.house_scene(5)
     project, _ = sc.project(noise_px=0.0)
     project.shapes.append(Point(id="control", position=np.array([1.0 / 3, 2.5, 1e-9]),
                                      marks={"photo0": {"P": np.array([100.125, 200.5])}}))
-    path, _, _ = scenes.write_project(str(tmp_path), _Written(project), images=True)
-    _import(path)
+    path, _, _ = scenes.write_project(str(tmp_path), scenes.AsScene(project), images=True)
+    scenes.import_project(path)
     tz = bscene.trapeze
     kinds = {s.name: s.kind for s in tz.shapes}
     assert kinds["house"] == "PARALLELEPIPED" and kinds["ridge_w"] == "POINT" and kinds["roof_s"] == "FACE"
@@ -53,33 +45,27 @@ def test_house_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     assert tz.shapes["control"].use_position
     assert extmod("addon.scene_io").face_points(tz.shapes["roof_s"]) == ["house:001", "house:101", "ridge_e", "ridge_w"]
     assert tz.shapes["roof_s"].face_planar and not tz.shapes["roof_n"].face_planar
-    out = tmp_path / "again.json"
-    assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
-    assert scenes.load_json(out) == scenes.load_json(path)
+    scenes.assert_exports_the_same(path, tmp_path)
 
 
 def test_a_trapezium_plane_round_trips(bscene, extmod, tmp_path):
     """`on: {"shape": trapezium}` (no face) is the PLANE constraint, and goes back to the file as it came."""
-    import bpy
-
     sc = scenes.box_scene()
     project, truth = sc.project(noise_px=0.0)
     project.shapes.append(Point(id="on_window", on={"shape": "window"},
                                      marks={"land": {"P": np.array([321.5, 222.25])}}))
-    path, _, _ = scenes.write_project(str(tmp_path), _Written(project), images=True)
-    _import(path)
+    path, _, _ = scenes.write_project(str(tmp_path), scenes.AsScene(project), images=True)
+    scenes.import_project(path)
     s = bscene.trapeze.shapes["on_window"]
     assert (s.point_on, s.point_on_shape) == ("PLANE", "window")
-    out = tmp_path / "again.json"
-    assert bpy.ops.trapeze.export_project(filepath=str(out)) == {"FINISHED"}
-    assert scenes.load_json(out) == scenes.load_json(path)
+    scenes.assert_exports_the_same(path, tmp_path)
 
 
 def test_every_point_and_face_property_invalidates_the_result(bscene, extmod, tmp_path):
     import bpy
 
     path, *_ = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
     point, face = tz.shapes["window1"], tz.shapes["roof_n"]
@@ -87,10 +73,7 @@ def test_every_point_and_face_property_invalidates_the_result(bscene, extmod, tm
                (point, "point_on_point", "ridge_w"), (point, "point_on_direction", "x"),
                (point, "use_position", True), (point, "position", (1.0, 2.0, 3.0)),
                (face, "face_points", json.dumps(["ridge_w", "ridge_e", "house:011"])), (face, "face_planar", True)]
-    for owner, prop, value in changes:
-        tz.result_stale = False
-        setattr(owner, prop, value)
-        assert tz.result_stale, prop
+    scenes.assert_each_change_invalidates(tz, changes)
 
 
 def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
@@ -99,7 +82,7 @@ def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
     import bpy
 
     path, project, truth = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
     res = extmod("addon.result_io").stored_result(bscene)
     for s in project.shapes:
@@ -195,7 +178,7 @@ def test_point_tool_marks_a_point_in_two_photos_guided_by_its_epipolar_line(bsce
 
     overlay = extmod("addon.overlay")
     path, project, truth = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     tz.snap_marks = False  # the test images are flat grey: nothing to snap to, and the clicks are the truth's
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
@@ -250,7 +233,7 @@ def test_epipolar_guide_needs_a_solved_other_photo(bscene, extmod, tmp_path):
     """Without a stored solve, or for a point marked only in this photo, the overlay draws no epipolar line."""
     overlay = extmod("addon.overlay")
     path, *_ = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     tz.active_shape = list(tz.shapes).index(tz.shapes["window1"])  # marked in photo0 only
     ctx = make_context(bscene)
@@ -283,7 +266,7 @@ def test_face_tool_joins_points_and_corners_into_a_face_that_builds(bscene, extm
     import bpy
 
     path, project, truth = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     for name in ("roof_s", "roof_n", "gable_w", "gable_e", "window"):  # the house's own faces go: ours is new
         tz.shapes.remove(list(tz.shapes).index(tz.shapes[name]))
@@ -324,7 +307,7 @@ def test_face_tool_joins_points_and_corners_into_a_face_that_builds(bscene, extm
 
 def test_face_tool_refuses_marks_of_other_shapes(bscene, extmod, tmp_path):
     path, *_ = scenes.write_project(str(tmp_path), scenes.box_scene(), images=True)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     tool = Tool(extmod, make_context(bscene), "FACE")
     _click_mark(tool, tz, "window", "X1")
@@ -334,12 +317,12 @@ def test_face_tool_refuses_marks_of_other_shapes(bscene, extmod, tmp_path):
 def test_shapes_panel_shows_a_points_constraint_and_a_faces_corners(bscene, extmod, tmp_path):
     panels = extmod("addon.panels")
     path, *_ = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
 
     def shown(name):
         tz.active_shape = list(tz.shapes.keys()).index(name)
-        layout = _AnyLayout()
+        layout = PanelLayout()
         panels.TRAPEZE_PT_shapes.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
         return layout
 
@@ -355,7 +338,7 @@ def test_undo_takes_back_a_point_click_and_a_face(bscene, extmod, tmp_path, ui):
     import bpy
 
     path, *_ = write_house(tmp_path)
-    _import(path)
+    scenes.import_project(path)
     tz = bscene.trapeze
     tz.snap_marks = False
     n_shapes = len(tz.shapes)

@@ -22,6 +22,8 @@ import os
 import numpy as np
 import pytest
 
+from leave_one_out import render_left_out, turned_about_y
+
 THRESHOLD = 3.0 / 255
 PERTURB_DEG = 0.5
 HOUSE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "examples",
@@ -48,24 +50,10 @@ def _leave_one_out(scene, project, result, pid):
     sb, rn, tx = (_ext(n) for n in ("addon.scene_builder", "addon.scene_render", "core.texturing"))
     meshes = tx.meshes_from_result(result)
     views = {v.id: v for v in tx.views_from_result(result, project)}
-    tris, owner = tx.mesh_triangles(meshes)
     sb.build_scene(scene, result, options=sb.BuildOptions(skip_photos=(pid,)))
-    assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
-                                          for v in views.values()])
-    render = rn.render_photo(scene, pid)
-    photo = rn.photo_pixels(scene.trapeze.photos[pid])
-    m = tx.erode(render[..., 3] > 0.5, 2)
-    tm = tx.texturing_map(views[pid], meshes, assignment)
-    mesh_i, _, X = tx.pixel_surface(views[pid], meshes)
-    other = np.zeros(m.shape, bool)
-    for q in set(assignment.used_photos()) - {pid}:  # pixels the texturing photo sees unhidden
-        sel = m & (tm == q)
-        for mi in np.unique(mesh_i[sel]):
-            here = sel & (mesh_i == mi)
-            other[np.nonzero(here)] = ~tx.ray_hits(views[q].center, X[here], tris[owner != mi])
+    out = render_left_out(tx, rn, scene, pid, meshes, views)
     faces = [i for i, mesh in enumerate(meshes) if mesh.kind == "face"]
-    mad = float(np.abs(render[..., :3] - photo[..., :3])[other].mean())
-    return float(other.sum() / m.sum()), mad, int((other & np.isin(mesh_i, faces)).sum())
+    return out.fraction, out.mad, int((out.unhidden & np.isin(out.mesh, faces)).sum())
 
 
 def test_the_built_house_with_its_roof_renders_like_its_photos(bscene, house):
@@ -85,8 +73,7 @@ def test_the_built_house_with_its_roof_renders_like_its_photos(bscene, house):
 
 def test_a_perturbed_camera_fails_the_house(bscene, house):
     project, result = house
-    a = np.radians(PERTURB_DEG)
-    tilt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # about the camera's y
+    tilt = turned_about_y(PERTURB_DEG)
     lines = []
     for pid in result.photos:
         bad = copy.deepcopy(result)

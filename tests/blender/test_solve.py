@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import scenes
+from panel_layout import PanelLayout
 from trapeze import core
 
 TOL_PX = 0.01
@@ -219,27 +220,6 @@ def test_stored_result_is_one_cached_typed_reader(bscene, tmp_path, extmod):
     assert result_io.stored_result(bscene) is None
 
 
-class _Layout:
-    """A stand-in for a panel's layout that keeps the labels it is given."""
-
-    def __init__(self, labels):
-        self.labels = labels
-
-    def row(self, **_k):
-        return self
-
-    column = box = row
-
-    def label(self, text="", **_k):
-        self.labels.append(text)
-
-    def operator(self, *_a, **_k):
-        return None
-
-    def prop(self, *_a, **_k):
-        return None
-
-
 def test_solve_panel_reads_the_typed_result(bscene, tmp_path, extmod):
     """The Solve panel's numbers are the stored result's (a truth result loaded from a file)."""
     import bpy
@@ -254,14 +234,15 @@ def test_solve_panel_reads_the_typed_result(bscene, tmp_path, extmod):
     box.lengths["a"] = float(np.linalg.norm(np.subtract(box.corners["100"], box.corners["000"])))
     scenes.write_result(res, truth_res)
     assert bpy.ops.trapeze.load_result(filepath=res) == {"FINISHED"}
-    labels: list = []
-    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
+    layout = PanelLayout()
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+    labels = layout.labels
     assert f"RMS {truth_res.rms_px:.3f} px" in labels
     for pid, pr in truth_res.photos.items():
         assert f"{pid}: RMS {pr.rms_px:.3f} px" in labels
         assert f"  focal {pr.K[0][0]:.1f} px" in labels
     assert f"  a = {box.lengths['a']:.4g} {bscene.trapeze.units}" in labels
     bscene.trapeze.result = ""
-    labels.clear()
-    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=_Layout(labels)), SimpleNamespace(scene=bscene))
-    assert labels[-1] == "Not solved yet"
+    layout = PanelLayout()
+    panels.TRAPEZE_PT_solve.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+    assert layout.labels[-1] == "Not solved yet"
