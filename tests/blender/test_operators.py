@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
+from types import SimpleNamespace
 
 import pytest
 
 import scenes
+from panel_layout import PanelLayout
 from trapeze import core
 
 
@@ -231,12 +234,75 @@ def test_bodies_and_shapes(bscene, tmp_path):
         bpy.ops.trapeze.clear_marks(name="box", photo_id="p")
 
 
-def test_poll_messages(bscene):
+def test_poll_messages(bscene, tmp_path):
+    """Each greyed-out operator says why (the first requirement it misses), and is enabled once it is met."""
     import bpy
 
-    assert not bpy.ops.trapeze.solve.poll()
-    assert not bpy.ops.trapeze.export_project.poll()
-    assert not bpy.ops.trapeze.remove_photo.poll()
+    empty = {"solve": "Add a photo (or import a project) first", "build_scene": "Add a photo (or import a project) first",
+             "export_project": "The scene has no Trapeze photos to export",
+             "load_result": "Import the project first: the result is applied to its photos",
+             "remove_photo": "There is no photo to remove", "remove_camera": "There is no camera body to remove",
+             "remove_shape": "There is no shape to remove"}
+    for name, message in empty.items():
+        op = getattr(bpy.ops.trapeze, name)
+        assert not op.poll(), name
+        with pytest.raises(RuntimeError, match=re.escape(message)):
+            op()
+    bpy.ops.trapeze.add_photo(filepath=_png(tmp_path / "p.png", (64, 48)))
+    with pytest.raises(RuntimeError, match="Mark a shape in a photo first"):
+        bpy.ops.trapeze.solve()
+    with pytest.raises(RuntimeError, match="Mark a shape and solve first"):
+        bpy.ops.trapeze.build_scene()
+    for name in ("export_project", "load_result", "remove_photo", "remove_camera"):
+        assert getattr(bpy.ops.trapeze, name).poll(), name
+    assert not bpy.ops.trapeze.remove_shape.poll()
+
+
+def test_remove_camera_names_the_body_or_takes_the_active_one(bscene, tmp_path):
+    """Remove Camera Body looks its body up as Remove Photo and Remove Shape do (by id, else the active one)."""
+    import bpy
+
+    bpy.ops.trapeze.add_photo(filepath=_png(tmp_path / "p.png", (64, 48)))
+    tz = bscene.trapeze
+    with pytest.raises(RuntimeError, match=r"no camera body 'nope' in this scene: use one of p"):
+        bpy.ops.trapeze.remove_camera(name="nope")
+    tz.active_camera = -1
+    with pytest.raises(RuntimeError, match="no active camera body: add a camera body or pick one in the Trapeze sidebar"):
+        bpy.ops.trapeze.remove_camera()
+    assert bpy.ops.trapeze.add_camera(name="spare") == {"FINISHED"}
+    assert tz.cameras[tz.active_camera].name == "spare"
+    assert bpy.ops.trapeze.remove_camera() == {"FINISHED"}
+    assert [c.name for c in tz.cameras] == ["p"]
+
+
+def test_sidebar_lists_and_given_values_greyed_until_ticked(bscene, tmp_path, extmod):
+    """The Photos, Camera Bodies and Shapes panels each draw their list; a body's focal, aspect and skew are
+    editable only while their box is ticked; the preferences show every preference the add-on declares."""
+    import bpy
+
+    path, _, _ = scenes.write_project(str(tmp_path), images=True)
+    assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
+    panels, tz = extmod("addon.panels"), bscene.trapeze
+
+    def shown(panel):
+        layout = PanelLayout()
+        panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=bscene))
+        return layout
+
+    assert shown(panels.TRAPEZE_PT_photos).lists == [("TRAPEZE_UL_photos", "photos", "active_photo")]
+    assert shown(panels.TRAPEZE_PT_shapes).lists == [("TRAPEZE_UL_shapes", "shapes", "active_shape")]
+    body = tz.cameras[tz.active_camera]
+    for flags in ((True, False, True), (False, True, False)):
+        body.focal_known, body.aspect_known, body.skew_known = flags
+        layout = shown(panels.TRAPEZE_PT_cameras)
+        assert layout.lists == [("TRAPEZE_UL_cameras", "cameras", "active_camera")]
+        editable = dict(zip(layout.props, layout.editable))
+        assert [editable[name] for name in ("focal_px", "aspect", "skew")] == list(flags)
+        assert editable["focal_known"] and editable["principal_point"]
+    prefs = extmod("addon.preferences")
+    layout = PanelLayout()
+    prefs.TRAPEZE_AP_preferences.draw(SimpleNamespace(layout=layout), None)
+    assert layout.props == list(prefs.TRAPEZE_AP_preferences.__annotations__)
 
 
 def test_undo_restores_import(bscene, ui, tmp_path):
