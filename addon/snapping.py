@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core import snap
 from ..core.conventions import MARK_COV_FIELD
-from ..core.snap_project import SHAPE_AWARE_KINDS, corner_neighbours
+from ..core.snap_project import SHAPE_AWARE_KINDS, snap_shape_corner
 from .properties import json_get
 
 # Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
@@ -74,12 +74,32 @@ def snapped(scene, photo, uv, free: bool = False, shape=None, photo_id: str = ""
     pixels = photo_pixels(photo)
     if pixels is None:
         return None
-    neighbours = None
-    if shape is not None and label and shape.kind.lower() in SHAPE_AWARE_KINDS:
+    if shape is not None and label:
         marks = {m.label: (m.co[0], m.co[1]) for m in shape.marks_in(photo_id) if m.label != label}
-        neighbours = corner_neighbours(shape.kind.lower(), label, marks) or None
-    result = snap.snap_corner(pixels, uv, neighbours=neighbours)
+        result = snap_shape_corner(pixels, shape.kind.lower(), label, uv, marks)
+    else:
+        result = snap.snap_corner(pixels, uv)
     return result if result.ok else None
+
+
+def snapped_shape(scene, photo, kind: str, clicks: dict, free=()) -> dict | None:
+    """A just-marked shape's corners snapped as ``trapeze snap`` snaps a whole shape: each clicked corner
+    (`clicks`, label -> (u, v), the clicks where the mouse was) along its edges toward the others' clicks where
+    the kind snaps along its edges (a box). {label: SnapResult} of those that snapped; None when snapping is off,
+    the photo has no pixels, or `kind` is not snapped along its edges (the clicks' own snaps stand). Labels in
+    `free` (placed with Alt) are left out, and so are corners whose edges are unclear: they stay clicked."""
+    if not scene.trapeze.snap_marks or kind not in SHAPE_AWARE_KINDS:
+        return None
+    pixels = photo_pixels(photo)
+    if pixels is None:
+        return None
+    out = {}
+    for label, uv in clicks.items():
+        if label not in free:
+            result = snap_shape_corner(pixels, kind, label, uv, clicks)
+            if result.ok:
+                out[label] = result
+    return out
 
 
 def snapped_on_line(scene, photo, points, index: int, free: bool = False) -> snap.SnapResult | None:

@@ -405,7 +405,8 @@ def focal(cfg: Config, rep: Report) -> None:
     example_images = {p["id"]: read_image(os.path.join(base, p["image"])) for p in example["photos"]}
     f_true = truth["cameras"]["camera"]["K"][0][0]
     before, after, plain = [], [], []
-    for trial in range(cfg.n(5, 1)):
+    # 20 solves: the median of 5 moved by half a percent from one seed set to the next (most marks stay clicks).
+    for trial in range(cfg.n(20, 1)):
         rng = np.random.default_rng(500 + trial)
         doc = json.loads(json.dumps(example))
         for shape in doc["shapes"]:

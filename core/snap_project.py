@@ -25,7 +25,7 @@ from .conventions import BOX_LABELS, MARK_COV_FIELD
 from .project_model import Project
 from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corner, snap_line_points
 
-__all__ = ["MARK_COV_FIELD", "MarkSnap", "corner_neighbours", "set_mark", "snap_project"]
+__all__ = ["MARK_COV_FIELD", "MarkSnap", "corner_neighbours", "set_mark", "snap_project", "snap_shape_corner"]
 
 #: The edges of each corner shape between its corner labels (a box's 12: labels differing in one digit; a
 #: trapezium's 4 sides, X1X2 and X3X4 the parallel ones; a co-hemline's two trapezia sharing X1X2).
@@ -52,6 +52,15 @@ def corner_neighbours(kind: str, label: str, marks: dict) -> list:
         if other is not None and other in marks:
             out.append(np.asarray(marks[other], float))
     return out
+
+
+def snap_shape_corner(image, kind: str, label: str, uv, marks: dict, *, radius_px: float = DEFAULT_RADIUS_PX,
+                      max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
+    """Corner `label` (clicked at `uv`) of a shape of `kind` snapped as ``trapeze snap`` snaps it: along its edges
+    toward the shape's other marks in the photo (`marks`, label -> (u, v)) for a kind in SHAPE_AWARE_KINDS with a
+    marked neighbour, else by the window round it alone (core.snap.snap_corner)."""
+    neighbours = corner_neighbours(kind, label, marks) if kind in SHAPE_AWARE_KINDS else []
+    return snap_corner(image, uv, radius_px=radius_px, max_move_px=max_move_px, neighbours=neighbours or None)
 
 
 @dataclass(frozen=True)
@@ -142,7 +151,5 @@ def _snap_photo(project: Project, shape, photo_id: str, image, points, radius_px
     # A corner of a shape snaps along the shape's edges toward its marked neighbours (the shape-aware snap);
     # one without marked neighbours by the window round it alone.
     marks = dict(zip(shape.marked_points(photo_id)[0], points))
-    return [snap_corner(img, p, radius_px=radius_px, max_move_px=max_move_px,
-                        neighbours=(corner_neighbours(shape.kind, label, marks) or None)
-                        if shape.kind in SHAPE_AWARE_KINDS else None)
+    return [snap_shape_corner(img, shape.kind, label, p, marks, radius_px=radius_px, max_move_px=max_move_px)
             for label, p in marks.items()]

@@ -91,6 +91,7 @@ class Session:
         self.drag: dict | None = None
         self.clicks: dict = {}  # label -> where a corner of the shape being marked was clicked, when it snapped
         self.covs: dict = {}  # label -> that snap's covariance
+        self.free: set = set()  # labels of the shape being marked placed with Alt (never snapped)
         self.hover = None  # (shape id, mark index)
         self.mouse = (0.0, 0.0)
         self.message = ""
@@ -404,6 +405,10 @@ def _click(context, session, xy, free: bool = False) -> None:
     else:
         session.clicks.pop(label, None)
         session.covs.pop(label, None)
+    if free:
+        session.free.add(label)
+    else:
+        session.free.discard(label)
     if session.marking.is_complete():
         _commit_shape(context, session)
 
@@ -419,6 +424,17 @@ def _commit_shape(context, session) -> None:
         s = scene_io.add_shape(tz, kind, mk.name, session.tool_type)
     # The clicks first, then (a step of its own, so that undo puts back the clicks) the snapped corners.
     clicked = {lab: session.clicks.get(lab, uv) for lab, uv in marks.items()}
+    # A whole box is known now: its corners snap along its edges toward each other's clicks, as `trapeze snap`
+    # snaps them, in place of each click's snap by its window alone.
+    along = snapping.snapped_shape(_scene(context), _photo(context, session), s.kind.lower(), clicked, session.free)
+    if along is not None:
+        for lab in clicked:
+            if lab in along:
+                marks[lab], session.clicks[lab], session.covs[lab] = along[lab].uv, clicked[lab], along[lab].cov
+            elif lab in session.clicks:  # its edges are unclear from the whole shape: it stays where clicked
+                marks[lab] = clicked[lab]
+                session.clicks.pop(lab)
+                session.covs.pop(lab, None)
     scene_io.set_marks(s, session.photo_id, clicked)
     for lab in marks:
         snapping.record_covariance(s, session.photo_id, lab, None)
@@ -430,7 +446,7 @@ def _commit_shape(context, session) -> None:
             snapping.record_covariance(s, session.photo_id, lab, session.covs.get(lab))
         scene_io.invalidate(tz)
         push_undo(f"Trapeze: snap {s.name} to the corners in {session.photo_id}")
-    session.clicks, session.covs = {}, {}
+    session.clicks, session.covs, session.free = {}, {}, set()
     session.edits += 1
     session.message = f"marked '{s.name}' in '{session.photo_id}' (mark it in another photo to tie them)"
     session.marking, session.state, session.shape_id = None, "IDLE", ""
