@@ -509,6 +509,60 @@ def test_the_magnifier_shows_where_a_dragged_mark_snaps_before_it_is_dropped(bsc
     assert "111" not in house.get("mark_cov_px2", {}).get("land", {})
 
 
+def test_a_marked_box_snaps_along_its_edges_as_trapeze_snap_does(bscene, extmod):
+    """The shipped example's Cycles render (textured faces, a checkered ground): a box marked by clicks 1.5 px off
+    ends where `trapeze snap` puts the same clicks (its corners snapped along the box's edges, once all are
+    clicked), each moved corner within the issue's 0.3 px of its true projection, the others where clicked."""
+    import json
+    import os
+
+    import bpy
+
+    from bench.snapping import project_points, read_image
+
+    core = extmod("core")
+    marking = extmod("core.marking")
+    snap_project = extmod("core.snap_project").snap_project
+    base = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "examples", "synthetic")
+    bpy.ops.trapeze.import_project(filepath=os.path.join(base, "project.json"))
+    tz = bscene.trapeze
+    tz.active_photo = list(tz.photos.keys()).index("front")
+    with open(os.path.join(base, "truth.json"), encoding="utf-8") as f:
+        truth = json.load(f)
+    K, R, t = (np.array(truth["photos"]["front"][k], float) for k in ("K", "R", "t"))
+    project = core.load_project(os.path.join(base, "project.json"))
+    rng = np.random.default_rng(4)
+    true_uv, clicks = {}, {}
+    for shape in project.shapes:
+        # The example's marks, and a guess at a hidden corner the tool cannot skip (one of the first four).
+        for lab in marking.BOX_CLICK_ORDER:
+            if lab in shape.marks["front"] or marking.BOX_CLICK_ORDER.index(lab) < marking.BOX_REQUIRED:
+                X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
+                true_uv[shape.id, lab] = project_points(K, R, t, X[None])[0]
+                clicks[shape.id, lab] = true_uv[shape.id, lab] + rng.uniform(-1.5, 1.5, 2)
+        shape.marks["front"] = {lab: uv for (sid, lab), uv in clicks.items() if sid == shape.id}
+    expected, _ = snap_project(project, {"front": read_image(os.path.join(base, "images", "front.png"))})
+    moved = 0
+    for shape in project.shapes:
+        bpy.ops.trapeze.clear_marks(name=shape.id, photo_id="front")
+        tool = Tool(extmod, make_context(bscene), shape=shape.id)
+        while tool.session.state == "MARK":
+            lab = tool.session.marking.next_corner()
+            if (shape.id, lab) in clicks:
+                tool.click_image(clicks[shape.id, lab])
+            else:
+                tool.send("S")
+        marks = {m.label: np.array(m.co) for m in tz.shapes[shape.id].marks if m.photo == "front"}
+        assert set(marks) == set(shape.marks["front"])
+        for lab, uv in marks.items():
+            assert np.allclose(uv, expected.shape(shape.id).marks["front"][lab], atol=1e-3), (shape.id, lab)
+            if np.hypot(*(uv - clicks[shape.id, lab])) > 1e-3:  # m.co is float32
+                moved += 1
+                assert np.hypot(*(uv - true_uv[shape.id, lab])) < 0.3, (shape.id, lab)
+    assert moved >= 3  # the render shows some of its corners clearly (bench section 8: about 4 in 10)
+
+
 def test_photos_without_pixels_are_not_snapped(bscene, extmod, project):
     """The grey placeholder photos of the other tests: a click stays where it was (no corner there)."""
     snapping = extmod("addon.snapping")
