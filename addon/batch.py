@@ -24,8 +24,10 @@ import time
 from dataclasses import dataclass, field
 
 import bpy
+import numpy as np
 
 from .. import core
+from ..core import alignment
 from ..core import texturing as tx
 from . import result_io, scene_builder, scene_io, scene_render
 
@@ -36,6 +38,14 @@ class PhotoCheck:
     mad_255: float | None  # mean |render - photo| over the meshes' area (x 255), None without a photo
     coverage: float  # fraction of the image the meshes cover
     path: str
+    # How far the render's texture sits from the photo, in pixels, blind to exposure (core.alignment): the
+    # median and 95th percentile of the tiles' shifts, and how many textured tiles were measured (0: none,
+    # then the two are None), over the pixels textured from OTHER photos when the build's plan is known (a
+    # face textured from this photo gives its pixels back whatever the geometry: it would measure 0 px).
+    # The MAD above also counts the exposure differences between the photos.
+    align_median_px: float | None = None
+    align_p95_px: float | None = None
+    align_tiles: int = 0
 
 
 @dataclass
@@ -96,7 +106,12 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
         photos = [p for p in scene.trapeze.photos if p.name in result.photos]
         for i, p in enumerate(photos):
             progress("rendering", i + 1, len(photos), p.name)
-            out.renders.append(render_side_by_side(scene, p, os.path.join(render_dir, f"{render_prefix}{p.name}.png")))
+            others = None
+            if p.name in plan.views:
+                made_of = tx.texturing_map(plan.views[p.name], plan.meshes, plan.assignment)
+                others = ~np.isin(made_of, [p.name, "", None])
+            out.renders.append(render_side_by_side(scene, p, os.path.join(render_dir, f"{render_prefix}{p.name}.png"),
+                                                   compare_only=others))
     out.timings = {"load": t1 - t0, "solve": t2 - t1, "build": t3 - t2, "save": t4 - t3,
                    "render": time.perf_counter() - t4}
     return out
@@ -122,14 +137,21 @@ def save_blend_atomic(path: str) -> None:
                     pass
 
 
-def render_side_by_side(scene, p, path: str) -> PhotoCheck:
-    """Render from photo ``p``'s camera; write the photo and the render side by side to ``path``."""
+def render_side_by_side(scene, p, path: str, compare_only=None) -> PhotoCheck:
+    """Render from photo ``p``'s camera; write the photo and the render side by side to ``path``.
+
+    ``compare_only``: an (H, W) bool mask (row 0 at the top) the alignment is measured within, else the
+    whole area the meshes cover; the MAD is always over that whole area."""
     render = scene_render.render_photo(scene, p.name)
     photo = scene_render.photo_pixels(p)
     cover = render[..., 3] > 0.5
-    mad = None
+    check = PhotoCheck(p.name, None, float(cover.mean()), path)
     if photo is not None and photo.shape[:2] == render.shape[:2]:
         m, n = tx.masked_mean_abs_diff(render[..., :3], photo[..., :3], cover, erode_px=2)
-        mad = m * 255 if n else None
+        check.mad_255 = m * 255 if n else None
+        where = tx.erode(cover, 2) if compare_only is None else tx.erode(cover & compare_only, 2)
+        a = alignment.measure_alignment(render[..., :3], photo[..., :3], where)
+        if a.tiles:
+            check.align_median_px, check.align_p95_px, check.align_tiles = a.median_px, a.p95_px, a.tiles
     scene_render.save_png(scene_render.side_by_side(photo, render), path)
-    return PhotoCheck(p.name, mad, float(cover.mean()), path)
+    return check

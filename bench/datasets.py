@@ -201,7 +201,7 @@ def chessboard_project_dict(
     pp = list(principal_point) if isinstance(principal_point, (tuple, list)) else principal_point
     camera = {"id": "left", "skew": 0.0, "aspect": aspect, "principal_point": pp, "focal_px": None}
     if grid_lines:
-        shapes += chessboard_grid_lines(pts, photos, rectangles[0][0])
+        shapes += chessboard_grid_lines(pts, photos, rectangles[0][0], rectangles)
         camera["distortion"] = None  # the lines measure it: estimate it
     return {
         "format": "trapeze.project",
@@ -213,14 +213,25 @@ def chessboard_project_dict(
     }
 
 
-def chessboard_grid_lines(pts: dict, photos, along: str) -> list[dict]:
+def chessboard_grid_lines(pts: dict, photos, along: str, rectangles=()) -> list[dict]:
     """The board's rows (9 corners each) and columns (6) as two lines sets along the edges X1X2 and X1X3 of
     the rectangle `along` (as a user marks a tiled wall: every straight run of corners, which measures the
-    lens distortion by its curvature)."""
-    rows = {pid: [[[float(u), float(v)] for u, v in (pts[pid][chessboard_corner_index(c, r)] for c in range(CB_COLS))]
-                  for r in range(CB_ROWS)] for pid in photos}
-    cols = {pid: [[[float(u), float(v)] for u, v in (pts[pid][chessboard_corner_index(c, r)] for r in range(CB_ROWS))]
-                  for c in range(CB_COLS)] for pid in photos}
+    lens distortion by its curvature).
+
+    The corners of `rectangles` are left out of the lines: a corner already marked as a rectangle's corner
+    is one measurement, and marking it again as a line point would count its detection error twice (the
+    std would come out optimistic). A row or column left with fewer than two points is dropped."""
+    taken = {(c, r) for _sid, c0, r0, c1, r1 in rectangles for c in (c0, c1) for r in (r0, r1)}
+
+    def lines(uv, runs):
+        kept = ([[float(u), float(v)] for u, v in (uv[chessboard_corner_index(c, r)] for c, r in run if (c, r) not in taken)]
+                for run in runs)
+        return [pl for pl in kept if len(pl) >= 2]
+
+    row_runs = [[(c, r) for c in range(CB_COLS)] for r in range(CB_ROWS)]
+    col_runs = [[(c, r) for r in range(CB_ROWS)] for c in range(CB_COLS)]
+    rows = {pid: lines(pts[pid], row_runs) for pid in photos}
+    cols = {pid: lines(pts[pid], col_runs) for pid in photos}
     return [{"id": "rows", "kind": "lines", "direction": {"shape": along, "edge": "X1X2"}, "marks": rows},
             {"id": "columns", "kind": "lines", "direction": {"shape": along, "edge": "X1X3"}, "marks": cols}]
 

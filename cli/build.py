@@ -176,6 +176,9 @@ def _print_build_summary(report, elapsed: float) -> None:
         print(f"  neutral (no photo sees them): {faces}", file=err)
     for r in report.renders:
         fit = "no photo to compare" if r.mad_255 is None else f"render vs photo {r.mad_255:.2f}/255 mean abs difference"
+        if r.align_tiles:
+            fit += (f", textures {r.align_median_px:.2f} px from the photo (median; 95 % within "
+                    f"{r.align_p95_px:.2f} px, {r.align_tiles} tiles)")
         print(f"  {r.path}: {fit} over the {100 * r.coverage:.0f} % of the image the meshes cover", file=err)
     for line in warning_lines(report.warnings):
         print("  " + line, file=err)

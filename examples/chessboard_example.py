@@ -3,18 +3,23 @@
     python examples/chessboard_example.py     # needs the shared data: README, "Testing" (TRAPEZE_SHARED_DATA)
 
 The conversion (corner ids, +0.5 px for the project's pixel convention, the
-rectangles of known aspect and size) is ``bench/datasets.py``'s
-``chessboard_project_dict``, so the benchmarks and this example read the data
-the same way. Marks: the UNDISTORTED corners (``undistorted_default_model``:
-OpenCV's lens model removed, ideal pinhole pixels for the reference K). The
-photos are copied unchanged (the JPEGs, with OpenCV's licence file beside
-them), and so they are still distorted (k1 about -0.28): the solved pinhole
-cameras agree with the marks, not with every pixel of the photos, and the
-projected textures are off by up to a few pixels towards the photos' edges.
+rectangles of known aspect and size, the rows and columns as lines) is
+``bench/datasets.py``'s ``chessboard_project_dict``, so the benchmarks and
+this example read the data the same way. The photos are OpenCV's JPEGs,
+unchanged (OpenCV's licence file beside them), and the marks are the RAW
+corners where the photos show them (cv2.findChessboardCorners +
+cornerSubPix): the lens's barrel distortion (k1 about -0.29) is in both, and
+the camera's ``distortion`` prior is null, so the solve estimates it from the
+rows and columns, which the lens bends. Build Scene then writes undistorted
+copies of the photos and textures the meshes from them, so renders line up
+with the photos (``make demo`` measures by how many pixels).
 
 Shapes: the board's outer rectangle (8 x 5 squares of 25 mm: aspect 5/8,
 side 0.2 m) and two sub-grids (``middle``, 4 x 1 squares; ``column``, 2 x 5),
-all rectangles of known aspect and size, marked in photos 03, 06, 11 and 12,
+all rectangles of known aspect and size, and two lines sets, the board's 6
+rows and 9 columns along the outer rectangle's edges (as a user with a photo
+of a tiled wall would mark them; the rectangles' own corners are left out of
+the lines, so no corner is counted twice), marked in photos 03, 06, 11 and 12,
 which share one camera body (zero skew, square pixels, principal point
 solved). The reference (``reference.json``) is OpenCV's ``calibrateCamera``
 on all 54 corners of all 13 photos, ``default_5dist`` model, +0.5 px.
@@ -43,9 +48,8 @@ def write(dest: str = os.path.join(HERE, "chessboard")) -> str:
     from trapeze import core
 
     rects = tuple(r for r in ds.CHESSBOARD_RECTANGLES if r[0] in RECTANGLES)
-    doc = ds.chessboard_project_dict(photos=PHOTOS, rectangles=rects, corners="undistorted", image_dir="images")
-    for p in doc["photos"]:  # the photos as shipped (JPEG), not undistorted copies
-        p["image"] = f"images/left{p['id']}.jpg"
+    doc = ds.chessboard_project_dict(photos=PHOTOS, rectangles=rects, corners="raw", image_dir="images",
+                                     grid_lines=True)
     core.parse_project(doc, source="chessboard example")
     src = ds.dataset_dir(ds.CHESSBOARD)
     img_dir = os.path.join(dest, "images")
@@ -59,8 +63,8 @@ def write(dest: str = os.path.join(HERE, "chessboard")) -> str:
             "`left03.jpg`, `left06.jpg`, `left11.jpg`, `left12.jpg`: OpenCV's `samples/data/` photos (from Debian's\n"
             "`opencv-doc` 4.6.0 package), unchanged. Licence: OpenCV's (Apache-2.0 and BSD-3-Clause), see\n"
             f"`{LICENCE}` beside this file.\n\n"
-            "The photos show the lens's barrel distortion; the project's marks are the corners with that\n"
-            "distortion removed (see `../../chessboard_example.py`).\n"
+            "The photos show the lens's barrel distortion, and so do the project's marks (the raw corners);\n"
+            "the solve estimates the distortion (see `../../chessboard_example.py`).\n"
         )
     ref = ds.chessboard_reference("default_5dist")
     with open(os.path.join(dest, "reference.json"), "w", encoding="utf-8") as f:
