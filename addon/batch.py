@@ -57,6 +57,7 @@ class BatchReport:
     warnings: list
     renders: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    face_photos: dict = field(default_factory=dict)  # shape id -> the photo texturing each face (None: neutral)
 
 
 def ensure_registered() -> None:
@@ -100,7 +101,8 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
     progress("saving", 1, 1, blend_path)
     save_blend_atomic(blend_path)
     t4 = time.perf_counter()
-    out = BatchReport(project_path, blend_path, result, report, warnings)
+    out = BatchReport(project_path, blend_path, result, report, warnings,
+                      face_photos={sid: list(v) for sid, v in plan.assignment.photos.items()})
     if render_dir is not None:
         os.makedirs(render_dir, exist_ok=True)
         photos = [p for p in scene.trapeze.photos if p.name in result.photos]

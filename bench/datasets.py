@@ -112,6 +112,12 @@ CHESSBOARD_RECTANGLES = (
 )
 
 
+#: The shipped example (``examples/chessboard/``, written by ``examples/chessboard_example.py``): four photos
+#: of one body and three of the rectangles, with the rows and columns as lines.
+CHESSBOARD_EXAMPLE_PHOTOS = ("03", "06", "11", "12")
+CHESSBOARD_EXAMPLE_RECTANGLES = tuple(r for r in CHESSBOARD_RECTANGLES if r[0] in ("outer", "middle", "column"))
+
+
 def chessboard_corner_index(col: int, row: int) -> int:
     """Corner k of OpenCV's order: (col, row) = (k % 9, k // 9)."""
     return row * CB_COLS + col

@@ -27,11 +27,14 @@ two datasets, -0.5 px for York Urban's MATLAB pixels) before anything is compare
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 
 import numpy as np
 
 from trapeze import core
+from trapeze.core import distortion, texturing
 from . import baselines
 
 from . import datasets as ds
@@ -125,7 +128,6 @@ def _chessboard_plot(cfg, rep, project):
         import cv2
     except ImportError:
         return
-    import os
 
     ref = ds.chessboard_reference("default_5dist")
     K_cv = ref.K.copy()
@@ -150,6 +152,134 @@ def _chessboard_plot(cfg, rep, project):
                     os.path.join(cfg.plot_dir, "LICENSE-opencv.txt"))
     rep.text("The photo in this plot is OpenCV's sample `left01.jpg` (Apache-2.0 / BSD-3-Clause; licence in "
              "`docs/bench/LICENSE-opencv.txt`). The Merton photos are not reproduced anywhere here.")
+
+
+def chessboard_lens(cfg: Config, rep: Report) -> None:
+    """The raw, distorted corners with the lens estimated (issue 13), the std's honesty, and the example's
+    renders against the photometric floor of its photos."""
+    import cv2  # late import: the bench extra, OpenCV's undistortion is the reference's own
+
+    ref = ds.chessboard_reference("default_5dist")
+    K_cv = ref.K.copy()
+    K_cv[:2, 2] -= ds.HALF_PIXEL
+    r, sec = _solve(ds.chessboard_project(corners="raw", grid_lines=True))
+    p = r.photos["01"]
+    ours, theirs = [], []
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    for pid, uv in ds.chessboard_corners("raw").items():
+        q = r.photos[pid]
+        ours.append(uv - distortion.undistort_pixels(uv, q.K, q.distortion.k1, q.distortion.k2))
+        und = cv2.undistortPointsIter((uv - ds.HALF_PIXEL).reshape(-1, 1, 2), K_cv, ref.dist, None, K_cv, criteria)
+        theirs.append(uv - (und.reshape(-1, 2) + ds.HALF_PIXEL))
+    ours, theirs = np.vstack(ours), np.vstack(theirs)
+    gap = np.linalg.norm(ours - theirs, axis=1)
+    disp = np.linalg.norm(theirs, axis=1)
+    df = 100 * (p.K[0, 0] / ref.K[0, 0] - 1)
+    rep.text(
+        "**The raw, distorted corners with the lens estimated** (issue 13; "
+        "`bench.datasets.chessboard_project(corners=\"raw\", grid_lines=True)`: the 13 photos, the six rectangles "
+        "plus the board's rows and columns as two lines sets along the outer rectangle's edges, the rectangles' "
+        "corners left out of the lines so that no corner is counted twice, the prior `distortion` null): "
+        f"f {p.K[0, 0]:.2f} ± {p.std['fu']:.2f} px against OpenCV's {ref.K[0, 0]:.2f} ({df:+.2f} %), principal "
+        f"point ({p.K[0, 2]:.2f}, {p.K[1, 2]:.2f}) against ({ref.K[0, 2]:.2f}, {ref.K[1, 2]:.2f}) "
+        f"({np.hypot(*(p.K[:2, 2] - ref.K[:2, 2])):.2f} px), k1 {p.distortion.k1:.4f} ± {p.std['k1']:.4f}, "
+        f"k2 {p.distortion.k2:.3f} ± {p.std['k2']:.3f} against OpenCV's five coefficients (k1 {ref.dist[0]:.3f}, "
+        f"k2 {ref.dist[1]:.3f}, k3 {ref.dist[4]:.3f}, small tangential terms: the two models trade k2 against k3). "
+        f"The displacement each model predicts at the {len(disp)} observed corners (raw minus undistorted): "
+        f"OpenCV's reaches {disp.max():.1f} px (mean {disp.mean():.1f} px); Trapeze's differs from it by "
+        f"{np.sqrt(np.mean(gap ** 2)):.2f} px RMS, {gap.max():.2f} px at most. RMS residual {r.rms_px:.2f} px; "
+        f"{sec:.1f} s."
+    )
+    # Is the std honest? The error against OpenCV's reference in units of the reported std, over random subsets
+    # of four photos with the example's three rectangles (the reference's own error, about 0.2 px on f, is
+    # small beside these stds).
+    rng = np.random.default_rng(0)
+    ids = ds.chessboard_photo_ids()
+    z = []
+    for _ in range(cfg.n(20, 4)):
+        sub = sorted(rng.choice(ids, 4, replace=False))
+        rs = core.solve(ds.chessboard_project(corners="raw", grid_lines=True, photos=sub,
+                                              rectangles=ds.CHESSBOARD_EXAMPLE_RECTANGLES))
+        q = rs.photos[sub[0]]
+        z.append((q.K[0, 0] - ref.K[0, 0]) / q.std["fu"])
+    z = np.array(z)
+    rep.text(
+        f"Honesty of the std of f: over {len(z)} random sets of four photos (the example's three rectangles, rows "
+        f"and columns), (f - OpenCV's f) / std has RMS {np.sqrt(np.mean(z ** 2)):.2f}, mean {z.mean():+.2f}, "
+        f"largest {np.abs(z).max():.1f}: an honest std would give an RMS near 1, so the reported std is "
+        f"about {np.sqrt(np.mean(z ** 2)):.1f} times too small here (the corners' errors are not independent "
+        "pixel noise, and the radial k1, k2 model leaves OpenCV's k3 and tangential terms in the residuals)."
+    )
+    _chessboard_floor(cfg, rep, cv2, ref, K_cv)
+
+
+def _board_mask(uv_outer_cv, size):
+    """The board's outer rectangle of inner corners (the example's mesh) in one photo, eroded by 2 px."""
+    import cv2  # late import: the bench extra
+
+    m = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillConvexPoly(m, np.round(uv_outer_cv * 16).astype(np.int32), 1, shift=4)
+    return texturing.erode(m.astype(bool), 2)
+
+
+def _chessboard_floor(cfg, rep, cv2, ref, K_cv) -> None:
+    """MAD(photo X, photo Y warped onto X) over the board: the best any geometry can do with a texture from Y."""
+    photos = ds.CHESSBOARD_EXAMPLE_PHOTOS
+    und = {}
+    for pid in photos:
+        img = cv2.imread(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"), cv2.IMREAD_GRAYSCALE)
+        und[pid] = cv2.undistort(img, K_cv, ref.dist).astype(float)
+    corners = {pid: uv - ds.HALF_PIXEL for pid, uv in ds.chessboard_corners("undistorted").items()}
+    outer = [ds.chessboard_corner_index(c, r) for c, r in ((0, 0), (8, 0), (8, 5), (0, 5))]
+    floor = {}
+    for x in photos:
+        mask = _board_mask(corners[x][outer], ds.CB_SIZE)
+        for y in photos:
+            H, _ = cv2.findHomography(corners[x], corners[y])  # X's pixels -> Y's, the board plane
+            warped = cv2.warpPerspective(und[y], H, ds.CB_SIZE, flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP)
+            floor[x, y] = float(np.abs(und[x] - warped)[mask].mean())
+    renders, face_photos = _example_renders()
+    rows = []
+    for x in photos:
+        row = [x] + [fmt(floor[x, y]) if x != y else "0" for y in photos]
+        if renders is not None:
+            c = renders[x]
+            row += [fmt(c.mad_255), "–" if not c.align_tiles else f"{c.align_median_px:.2f} / {c.align_p95_px:.2f}"]
+        rows.append(row)
+    head = ["photo X"] + [f"texture from {y}" for y in photos]
+    if renders is not None:
+        head += ["example's render MAD", "alignment px (median / 95 %)"]
+        sources = "; ".join(f"{sid} from {', '.join(sorted(set(p for p in v if p)))}" for sid, v in face_photos.items())
+    rep.table(head, rows, caption="Chessboard example: photometric floor, MAD /255 of photo X and photo Y "
+                                  "warped onto it over the board (both undistorted with OpenCV's calibration)")
+    rep.text(
+        "The floor is the best any geometry can do with a texture from Y: the board-plane homography from "
+        "OpenCV's undistorted corners puts every square where X shows it, and what is left is exposure and "
+        "lighting, which differ between the photos and across the board. The example's build (`make demo`) "
+        f"textures each rectangle from one photo ({sources}), so compare each render with the column of the "
+        "photo that textures most of the board: the renders' MAD sits at that floor while their textures are a "
+        "fraction of a pixel from the photos (the alignment, `core.alignment`, over the pixels textured from the other "
+        "photos; 06 shows its own texture almost everywhere, so it has no such tiles). A MAD of 6/255 is out of "
+        "reach for these photos whatever the geometry."
+        if renders is not None else
+        "The floor is the best any geometry can do with a texture from Y: what is left is exposure and lighting, "
+        "which differ between the photos and across the board (the example's renders: `make demo`, needs bpy)."
+    )
+
+
+def _example_renders():
+    """The shipped chessboard example built and rendered (needs bpy): (photo id -> its PhotoCheck, shape id ->
+    the photo of each face), or (None, None) without bpy."""
+    from trapeze.cli.build import import_bpy
+
+    if import_bpy() is None:
+        return None, None
+    from trapeze.addon import batch  # late import: the add-on side needs bpy, which only this table uses
+
+    project = os.path.join(ds.REPO, "examples", "chessboard", "project.json")
+    with tempfile.TemporaryDirectory() as tmp:
+        rep = batch.build_project(project, os.path.join(tmp, "chessboard.blend"), render_dir=tmp)
+    return {c.photo: c for c in rep.renders}, rep.face_photos
 
 
 # --------------------------------------------------------------------------- Merton
@@ -380,6 +510,7 @@ def run(cfg: Config) -> Report:
     rep = Report("real", "4. Real photos")
     rep.text(__doc__.split("\n\n", 1)[1])
     chessboard(cfg, rep)
+    chessboard_lens(cfg, rep)
     merton(cfg, rep)
     if ds.available(ds.YORK)[0]:
         york(cfg, rep)

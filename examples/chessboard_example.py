@@ -37,8 +37,6 @@ REPO = os.path.dirname(HERE)
 if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
-PHOTOS = ("03", "06", "11", "12")
-RECTANGLES = ("outer", "middle", "column")
 LICENCE = "LICENSE-opencv-debian-copyright.txt"
 
 
@@ -47,14 +45,13 @@ def write(dest: str = os.path.join(HERE, "chessboard")) -> str:
 
     from trapeze import core
 
-    rects = tuple(r for r in ds.CHESSBOARD_RECTANGLES if r[0] in RECTANGLES)
-    doc = ds.chessboard_project_dict(photos=PHOTOS, rectangles=rects, corners="raw", image_dir="images",
-                                     grid_lines=True)
+    doc = ds.chessboard_project_dict(photos=ds.CHESSBOARD_EXAMPLE_PHOTOS, rectangles=ds.CHESSBOARD_EXAMPLE_RECTANGLES,
+                                     corners="raw", image_dir="images", grid_lines=True)
     core.parse_project(doc, source="chessboard example")
     src = ds.dataset_dir(ds.CHESSBOARD)
     img_dir = os.path.join(dest, "images")
     os.makedirs(img_dir, exist_ok=True)
-    for pid in PHOTOS:
+    for pid in ds.CHESSBOARD_EXAMPLE_PHOTOS:
         shutil.copyfile(os.path.join(src, "images", f"left{pid}.jpg"), os.path.join(img_dir, f"left{pid}.jpg"))
     shutil.copyfile(os.path.join(src, LICENCE), os.path.join(img_dir, LICENCE))
     with open(os.path.join(img_dir, "README.md"), "w", encoding="utf-8") as f:
@@ -73,6 +70,9 @@ def write(dest: str = os.path.join(HERE, "chessboard")) -> str:
             "note": "OpenCV calibrateCamera on all 54 corners of all 13 photos (default_5dist model), "
                     "principal point +0.5 px (project pixel convention); a measurement, trusted to about 1 % on f",
             "K": ref.K.tolist(),
+            "dist": ref.dist.tolist(),
+            "dist_note": "OpenCV's order (k1, k2, p1, p2, k3): k3 and the tangential p1, p2 are not in Trapeze's "
+                         "radial model, so its k2 absorbs part of k3 and differs from OpenCV's",
             "rms_px": ref.rms,
         }, f, indent=1)
         f.write("\n")
