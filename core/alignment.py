@@ -27,7 +27,8 @@ Method, per tile (all tiles at once, vectorised):
    ``noise / sqrt(smallest eigenvalue of the structure tensor)``.
 
 A tile is kept when its structure tensor's smaller eigenvalue reaches
-``min_gradient**2`` per pixel (texture in both directions), its integer peak is
+``min_gradient**2`` per pixel and ``min_isotropy`` times the larger one
+(texture in both directions, not an edge over faint shading), its integer peak is
 not on the search window's border (the true peak may lie beyond it) and the
 final correlation reaches ``min_correlation`` (the tile shows the same thing
 in both images, not an occluder or a different face).
@@ -48,7 +49,10 @@ from scipy import ndimage
 TILE_PX = 24
 SEARCH_PX = 4
 #: Smallest gradient (in image units per pixel, images in 0..1) the weaker direction of a tile must have.
-MIN_GRADIENT = 0.02
+MIN_GRADIENT = 0.006
+#: Smallest ratio of the structure tensor's eigenvalues: below it the tile is an edge with a little noise or
+#: shading across it, and the shift along the edge follows the shading rather than the texture.
+MIN_ISOTROPY = 0.1
 MIN_CORRELATION = 0.6
 ITERATIONS = 12
 
@@ -81,7 +85,7 @@ def _zncc(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def measure_alignment(render: np.ndarray, photo: np.ndarray, mask: np.ndarray, *, tile_px: int = TILE_PX,
                       search_px: int = SEARCH_PX, min_gradient: float = MIN_GRADIENT,
-                      min_correlation: float = MIN_CORRELATION) -> Alignment:
+                      min_isotropy: float = MIN_ISOTROPY, min_correlation: float = MIN_CORRELATION) -> Alignment:
     """The photo's shift against the render in each textured tile that lies wholly inside ``mask``.
 
     ``render`` and ``photo``: (H, W) or (H, W, C) images of one scale (colour is averaged to grey);
@@ -106,8 +110,9 @@ def measure_alignment(render: np.ndarray, photo: np.ndarray, mask: np.ndarray, *
     # Texture in two directions: the smaller eigenvalue of the mean structure tensor.
     gy, gx = np.gradient(R)
     jxx, jyy, jxy = ((g[rows, cols]).mean(axis=(1, 2)) for g in (gx * gx, gy * gy, gx * gy))
-    lam_min = 0.5 * (jxx + jyy) - np.sqrt(0.25 * (jxx - jyy) ** 2 + jxy**2)
-    keep = lam_min >= min_gradient**2
+    half_gap = np.sqrt(0.25 * (jxx - jyy) ** 2 + jxy**2)
+    lam_min, lam_max = 0.5 * (jxx + jyy) - half_gap, 0.5 * (jxx + jyy) + half_gap
+    keep = (lam_min >= min_gradient**2) & (lam_min >= min_isotropy * lam_max)
     ys, xs, rows, cols, r_tiles = ys[keep], xs[keep], rows[keep], cols[keep], r_tiles[keep]
     empty = Alignment(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), float("nan"), float("nan"), 0)
     if len(ys) == 0:

@@ -3,8 +3,10 @@
 1. ``examples/synthetic/``: two boxes in three photos rendered from known
    cameras (``synthetic_render.py``); the recovered intrinsics and box sizes
    are printed against ``truth.json``.
-2. ``examples/chessboard/``: four of OpenCV's chessboard photos; the
-   recovered intrinsics against OpenCV's own calibration (``reference.json``).
+2. ``examples/chessboard/``: four of OpenCV's chessboard photos as taken
+   (barrel distortion included), the raw corners as marks, the lens
+   estimated; the recovered intrinsics and k1, k2 against OpenCV's own
+   calibration (``reference.json``).
 3. ``examples/house/``: a house with a gable roof (points and faces, rendered
    like the synthetic example); the recovered points against ``truth.json``,
    then its build (``out/demo-house.blend``) and render check.
@@ -13,8 +15,10 @@ Each is built the way ``trapeze build --render`` builds it, writing
 ``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend`` and
 ``out/demo/<example>-<photo>.png`` (the photo and a render from its solved
 camera, side by side), and the mean absolute difference between render and
-photo over the meshes is printed per photo. Needs the bpy module (the dev
-extra that ``make demo`` installs).
+photo over the meshes is printed per photo, with the alignment (how many
+pixels the textures from the other photos sit from the photo, blind to
+exposure: ``core.alignment``). Needs the bpy module (the dev extra that
+``make demo`` installs).
 """
 
 from __future__ import annotations
@@ -36,6 +40,12 @@ def _table(rows, header):
         print("  " + line.format(*r))
 
 
+def _alignment(check) -> str:
+    if check is None or not check.align_tiles:
+        return "-"
+    return f"{check.align_median_px:.2f} / {check.align_p95_px:.2f} ({check.align_tiles})"
+
+
 def _intrinsics_rows(report, ref_K):
     checks = {c.photo: c for c in report.renders}
     rows = []
@@ -48,12 +58,13 @@ def _intrinsics_rows(report, ref_K):
             f"{T[0][0]:.2f}", f"{K[0, 0]:.2f}" + (f" ± {ph.std['fu']:.2f}" if ph.std.get("fu") else ""),
             f"{100 * (K[0, 0] - T[0][0]) / T[0][0]:+.3f} %",
             f"({T[0][2]:.1f}, {T[1][2]:.1f})", f"({K[0, 2]:.1f}, {K[1, 2]:.1f})",
-            "-" if mad is None else f"{mad:.2f}",
+            "-" if mad is None else f"{mad:.2f}", _alignment(checks.get(pid)),
         ))
     return rows
 
 
-HEADER = ("photo", "f ref", "f solved (± 1 std)", "f error", "pp ref", "pp solved", "render MAD /255")
+HEADER = ("photo", "f ref", "f solved (± 1 std)", "f error", "pp ref", "pp solved", "render MAD /255",
+          "alignment px: median / 95 % (tiles)")
 
 
 def main() -> int:
@@ -92,8 +103,16 @@ def main() -> int:
           f"{len(rep2.result.shapes)} rectangles, RMS {rep2.result.rms_px:.2g} px; ref = OpenCV calibrateCamera "
           "(54 corners x 13 photos, with lens distortion)")
     _table(_intrinsics_rows(rep2, lambda pid: ref["K"]), HEADER)
-    print("  (the photos keep their lens distortion and exposure differs between them, so renders from the\n"
-          "   other photos' textures differ from each photo more than in the synthetic example)")
+    lens = next(iter(rep2.result.photos.values()))
+    print(f"  lens (radial, one body): k1 {lens.distortion.k1:.4f} ± {lens.std['k1']:.4f}, "
+          f"k2 {lens.distortion.k2:.3f} ± {lens.std['k2']:.3f}; OpenCV's k1 {ref['dist'][0]:.4f}, k2 {ref['dist'][1]:.3f} "
+          f"(and k3 {ref['dist'][4]:.3f}, which Trapeze's k2 partly absorbs)")
+    sources = "; ".join(f"{sid} from {', '.join(sorted(set(p for p in v if p)))}" for sid, v in rep2.face_photos.items())
+    print("  the marks are the raw corners on the raw photos; the build textures the meshes from undistorted copies\n"
+          f"  ({sources}). Alignment: how far the textures from the other photos sit from each photo (core.alignment,\n"
+          "  blind to exposure; '-': the photo shows its own texture almost everywhere). The MAD stays high because the\n"
+          "  photos differ in exposure and in the light across the board, not in geometry: photo 06's pixels warped\n"
+          "  exactly onto 03, 11 and 12 differ from them by 13-25/255 (docs/bench/real.md, the photometric floor).")
     house_warnings, house_renders = _house(out, renders)
     for w in dict.fromkeys(rep.warnings + rep2.warnings + house_warnings):
         print(f"warning: {w}")
@@ -143,8 +162,8 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
     batch.save_blend_atomic(os.path.join(out, "demo-house.blend"))
     checks = [batch.render_side_by_side(scene, p, os.path.join(renders, f"house-{p.name}.png"))
               for p in scene.trapeze.photos]
-    print("  built with its roof (4 faces) and window; render vs photo, MAD /255: "
-          + ", ".join(f"{c.photo} {c.mad_255:.2f}" for c in checks if c.mad_255 is not None))
+    print("  built with its roof (4 faces) and window; render vs photo, MAD /255 (alignment px, median / 95 %): "
+          + ", ".join(f"{c.photo} {c.mad_255:.2f} ({_alignment(c)})" for c in checks if c.mad_255 is not None))
     return list(report.warnings), len(checks)
 
 

@@ -109,6 +109,12 @@ def test_flat_areas_edges_and_tiles_outside_the_mask_are_not_measured():
     edge[:, 160:] = 1.0
     edge = ndimage.gaussian_filter(edge, 1.0)
     assert al.measure_alignment(edge, edge, np.ones(tex.shape, bool)).tiles == 0
+    # the edge over faint texture (gradients about 0.01 per pixel: above MIN_GRADIENT, so the tiles away
+    # from the edge are measured) is still an edge where it crosses a tile: those tiles are dropped
+    faint = 0.3 * (_texture(seed=5) - 0.5)
+    a = al.measure_alignment(edge + faint, edge + faint, np.ones(tex.shape, bool))
+    assert a.tiles > 20
+    assert np.all(np.abs(a.centres[:, 0] - 160) > al.TILE_PX / 2 - 3), a.centres
     m = np.zeros(tex.shape, bool)
     m[:, :100] = True
     a = al.measure_alignment(tex, tex, m)
