@@ -7,6 +7,12 @@
   OpenCV's ``calibrateCamera`` from all 54 corners with its 5-coefficient
   distortion model (``reference_calibration.json``, ``default_5dist``).
   Expected: focal within 1 %, principal point within 5 px.
+- The same 13 photos' RAW, distorted corners with the lens estimated (issue
+  13): the rows and columns as lines, the prior ``distortion`` null; the std's
+  honesty over subsets of four photos; and the shipped example
+  (``examples/chessboard/``, four raw photos) rendered against the
+  photometric floor of its photos (MAD of one photo warped exactly onto
+  another: exposure and lighting, which no geometry removes).
 - VGG's Merton College I (``vgg-merton-college-1``): the building's corner
   (the two derived rectangles sharing the edge of 3D points 21 and 143, as two
   adjacent faces of a cuboid) calibrates photo 001 alone; the derived
@@ -110,13 +116,13 @@ def chessboard(cfg: Config, rep: Report) -> dict:
         "Solved as a pinhole camera (no `distortion` prior), the raw corners put its focal "
         f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % off (OpenCV's own pinhole fit to the raw corners "
         "is biased the same way, f about 554-558: `pinhole_no_dist_on_raw_corners`): give such photos "
-        "`distortion: null` (the paragraph above: -0.06 % with the lens estimated)."
+        "`distortion: null` (below: the lens estimated)."
     )
     rep.point(
         f"Chessboard (13 photos, rectangles only, undistorted corners): focal {df:+.2f} %, principal point "
         f"{dpp:.1f} px from OpenCV's 54-corner reference (expected ±1 %, 5 px: "
         f"{'met' if abs(df) < 1 and dpp < 5 else '**missed**'}); on the raw, distorted corners "
-        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % as a pinhole camera, -0.06 % with the lens estimated."
+        f"{100 * (out['raw'][0, 0] / ref.K[0, 0] - 1):+.1f} % as a pinhole camera."
     )
     _chessboard_plot(cfg, rep, project)
     return out
@@ -209,6 +215,11 @@ def chessboard_lens(cfg: Config, rep: Report) -> None:
         f"largest {np.abs(z).max():.1f}: an honest std would give an RMS near 1, so the reported std is "
         f"about {np.sqrt(np.mean(z ** 2)):.1f} times too small here (the corners' errors are not independent "
         "pixel noise, and the radial k1, k2 model leaves OpenCV's k3 and tangential terms in the residuals)."
+    )
+    rep.point(
+        f"Chessboard, raw corners with the lens estimated (13 photos, rows and columns as lines): focal {df:+.2f} %, "
+        f"k1 {p.distortion.k1:.3f}; its displacement within {np.sqrt(np.mean(gap ** 2)):.2f} px RMS of OpenCV's; "
+        f"the std of f {np.sqrt(np.mean(z ** 2)):.1f} times too small over four-photo subsets."
     )
     _chessboard_floor(cfg, rep, cv2, ref, K_cv)
 

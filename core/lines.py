@@ -495,7 +495,7 @@ class LineTerms:
     def image_lines(self, x) -> np.ndarray:
         """Each marked line's model line, homogeneous pixels with (a, b) the unit normal along the fit's."""
         *_, line, sign = self._lines(x)
-        return line * (sign / np.linalg.norm(line[:, :2], axis=1))[:, None]
+        return line * (sign / np.hypot(line[:, 0], line[:, 1]))[:, None]
 
     def vanishing_points(self, x) -> np.ndarray:
         """Per marked line (homogeneous pixels) the vanishing point of its set in its photo."""
@@ -541,7 +541,7 @@ class LineTerms:
                 xu[sel] = undistort(xd[sel], k1, k2, beyond_fold="nan")
         mu = np.einsum("pij,pj->pi", K2, xu) + c
         lp = line[o]
-        h = np.linalg.norm(lp[:, :2], axis=1)
+        h = np.hypot(lp[:, 0], lp[:, 1])  # not norm: its squares overflow for the lines of a 2^31 px photo
         nl = lp[:, :2] / h[:, None]
         e = (np.einsum("pi,pi->p", lp[:, :2], mu) + lp[:, 2]) / h
         foot = mu - e[:, None] * nl

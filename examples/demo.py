@@ -108,11 +108,12 @@ def main() -> int:
           f"k2 {lens.distortion.k2:.3f} ± {lens.std['k2']:.3f}; OpenCV's k1 {ref['dist'][0]:.4f}, k2 {ref['dist'][1]:.3f} "
           f"(and k3 {ref['dist'][4]:.3f}, which Trapeze's k2 partly absorbs)")
     sources = "; ".join(f"{sid} from {', '.join(sorted(set(p for p in v if p)))}" for sid, v in rep2.face_photos.items())
-    print("  the marks are the raw corners on the raw photos; the build textures the meshes from undistorted copies\n"
-          f"  ({sources}). Alignment: how far the textures from the other photos sit from each photo (core.alignment,\n"
-          "  blind to exposure; '-': the photo shows its own texture almost everywhere). The MAD stays high because the\n"
-          "  photos differ in exposure and in the light across the board, not in geometry: photo 06's pixels warped\n"
-          "  exactly onto 03, 11 and 12 differ from them by 13-25/255 (docs/bench/real.md, the photometric floor).")
+    print(f"  marks: the raw corners on the raw photos; the build textures the meshes from undistorted copies\n"
+          f"  ({sources}). Alignment: how far the textures from the other photos sit from each photo\n"
+          "  (core.alignment, blind to exposure; '-': the photo shows its own texture almost everywhere).\n"
+          "  The MAD stays high because the photos differ in exposure and in the light across the board, not in\n"
+          "  geometry: photo 06's pixels warped exactly onto 03, 11 and 12 differ from them by 13-25/255 already\n"
+          "  (the photometric floor, docs/bench/real.md).")
     house_warnings, house_renders = _house(out, renders)
     for w in dict.fromkeys(rep.warnings + rep2.warnings + house_warnings):
         print(f"warning: {w}")
