@@ -108,10 +108,7 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
         photos = [p for p in scene.trapeze.photos if p.name in result.photos]
         for i, p in enumerate(photos):
             progress("rendering", i + 1, len(photos), p.name)
-            others = None
-            if p.name in plan.views:
-                made_of = tx.texturing_map(plan.views[p.name], plan.meshes, plan.assignment)
-                others = ~np.isin(made_of, [p.name, "", None])
+            others = textured_by_others(plan.views[p.name], plan.meshes, plan.assignment) if p.name in plan.views else None
             out.renders.append(render_side_by_side(scene, p, os.path.join(render_dir, f"{render_prefix}{p.name}.png"),
                                                    compare_only=others))
     out.timings = {"load": t1 - t0, "solve": t2 - t1, "build": t3 - t2, "save": t4 - t3,
@@ -137,6 +134,12 @@ def save_blend_atomic(path: str) -> None:
                     os.remove(leftover)
                 except OSError:
                     pass
+
+
+def textured_by_others(view, meshes, assignment) -> np.ndarray:
+    """(H, W) bool, row 0 at the top: the pixels of ``view`` showing a face textured from another photo (what a
+    render from that view can be checked against; its own photo's faces give its pixels back)."""
+    return ~np.isin(tx.texturing_map(view, meshes, assignment), [view.id, "", None])
 
 
 def render_side_by_side(scene, p, path: str, compare_only=None) -> PhotoCheck:

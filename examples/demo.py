@@ -134,6 +134,7 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
     from trapeze import core
     from trapeze.addon import batch, scene_builder, scene_io
     from trapeze.addon.scene_render import quiet_stdout
+    from trapeze.core import texturing as tx
 
     project_path = os.path.join(HERE, "house", "project.json")
     truth = json.load(open(os.path.join(HERE, "house", "truth.json"), encoding="utf-8"))
@@ -161,7 +162,12 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
     scene_io.load_project_into_scene(scene, shapes_only)
     report = scene_builder.build_scene(scene, result)
     batch.save_blend_atomic(os.path.join(out, "demo-house.blend"))
-    checks = [batch.render_side_by_side(scene, p, os.path.join(renders, f"house-{p.name}.png"))
+    # the alignment over what each photo sees textured from the others (as batch.build_project measures it)
+    meshes = tx.meshes_from_result(result)
+    views = {v.id: v for v in tx.views_from_result(result, project)}
+    assignment = tx.assign_faces(meshes, list(views.values()))
+    checks = [batch.render_side_by_side(scene, p, os.path.join(renders, f"house-{p.name}.png"),
+                                        compare_only=batch.textured_by_others(views[p.name], meshes, assignment))
               for p in scene.trapeze.photos]
     print("  built with its roof (4 faces) and window; render vs photo, MAD /255 (alignment px, median / 95 %): "
           + ", ".join(f"{c.photo} {c.mad_255:.2f} ({_alignment(c)})" for c in checks if c.mad_255 is not None))
