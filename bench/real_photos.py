@@ -196,32 +196,67 @@ def chessboard_lens(cfg: Config, rep: Report) -> None:
         f"{np.sqrt(np.mean(gap ** 2)):.2f} px RMS, {gap.max():.2f} px at most. RMS residual {r.rms_px:.2f} px; "
         f"{sec:.1f} s."
     )
-    # Is the std honest? The error against OpenCV's reference in units of the reported std, over random subsets
-    # of four photos with the example's three rectangles (the reference's own error, about 0.2 px on f, is
-    # small beside these stds).
+    # Is the std honest? Two disjoint sets of four photos each (the example's three rectangles, rows and columns):
+    # their focal lengths differ by (f_A - f_B) / sqrt(std_A^2 + std_B^2), which is about N(0, 1) when the stds are
+    # right, whatever reference one trusts. OpenCV's own calibrateCameraExtended std on the same pairs (all 54
+    # corners, k1, k2 with and without k3) says whether the over-dispersion is Trapeze's or the data's.
     rng = np.random.default_rng(0)
     ids = ds.chessboard_photo_ids()
-    z = []
-    for _ in range(cfg.n(20, 4)):
-        sub = sorted(rng.choice(ids, 4, replace=False))
-        rs = core.solve(ds.chessboard_project(corners="raw", grid_lines=True, photos=sub,
-                                              rectangles=ds.CHESSBOARD_EXAMPLE_RECTANGLES))
-        q = rs.photos[sub[0]]
-        z.append((q.K[0, 0] - ref.K[0, 0]) / q.std["fu"])
-    z = np.array(z)
+    pairs = [tuple(sorted(x) for x in np.split(rng.permutation(ids)[:8], 2)) for _ in range(cfg.n(12, 3))]
+    z, z_ref = [], []
+    for pair in pairs:
+        f_std = []
+        for sub in pair:
+            rs = core.solve(ds.chessboard_project(corners="raw", grid_lines=True, photos=sub,
+                                                  rectangles=ds.CHESSBOARD_EXAMPLE_RECTANGLES))
+            f_std.append((rs.photos[sub[0]].K[0, 0], rs.photos[sub[0]].std["fu"]))
+            z_ref.append((f_std[-1][0] - ref.K[0, 0]) / f_std[-1][1])
+        (fa, sa), (fb, sb) = f_std
+        z.append((fa - fb) / np.hypot(sa, sb))
+    z, z_ref = np.array(z), np.array(z_ref)
+    z_cv = {name: _opencv_pair_z(cv2, pairs, flags) for name, flags in (
+        ("k1, k2", cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST),
+        ("k1, k2, k3", cv2.CALIB_ZERO_TANGENT_DIST))}
+    rms_z = float(np.sqrt(np.mean(z ** 2)))
     rep.text(
-        f"Honesty of the std of f: over {len(z)} random sets of four photos (the example's three rectangles, rows "
-        f"and columns), (f - OpenCV's f) / std has RMS {np.sqrt(np.mean(z ** 2)):.2f}, mean {z.mean():+.2f}, "
-        f"largest {np.abs(z).max():.1f}: an honest std would give an RMS near 1, so the reported std is "
-        f"about {np.sqrt(np.mean(z ** 2)):.1f} times too small here (the corners' errors are not independent "
-        "pixel noise, and the radial k1, k2 model leaves OpenCV's k3 and tangential terms in the residuals)."
+        f"Honesty of the std of f: over {len(z)} pairs of disjoint sets of four photos, (f_A - f_B) / "
+        f"sqrt(std_A² + std_B²) has RMS {rms_z:.2f} (an honest std gives about 1; against OpenCV's 13-photo f, "
+        f"(f - f_ref) / std has RMS {np.sqrt(np.mean(z_ref ** 2)):.2f}). OpenCV's own std "
+        "(calibrateCameraExtended, all 54 corners of each photo) on the same pairs: "
+        + ", ".join(f"RMS {v:.2f} with {k}" for k, v in z_cv.items())
+        + ". Both report stds about that many times too small on these photos: the corners' errors are not "
+        "independent pixel noise (a board that is not quite flat or printed true, the detector's bias at each "
+        "corner), which neither solver's noise model holds; a k3 does not change it. A Trapeze std is the "
+        "spread that independent marking errors of the residuals' size would give."
     )
     rep.point(
         f"Chessboard, raw corners with the lens estimated (13 photos, rows and columns as lines): focal {df:+.2f} %, "
         f"k1 {p.distortion.k1:.3f}; its displacement within {np.sqrt(np.mean(gap ** 2)):.2f} px RMS of OpenCV's; "
-        f"the std of f {np.sqrt(np.mean(z ** 2)):.1f} times too small over four-photo subsets."
+        f"the std of f {rms_z:.1f} times too small between disjoint four-photo sets "
+        f"(OpenCV's own {z_cv['k1, k2']:.1f} times on the same sets)."
     )
     _chessboard_floor(cfg, rep, cv2, ref, K_cv)
+
+
+def _opencv_pair_z(cv2, pairs, flags) -> float:
+    """RMS of (f_A - f_B) / sqrt(std_A² + std_B²) of OpenCV's calibrateCameraExtended on each pair of photo sets
+    (all 54 raw corners of each photo, OpenCV's pixel convention), with the model `flags`."""
+    raw = ds.chessboard_corners("raw")
+    board = np.zeros((54, 3), np.float32)
+    for r in range(6):
+        for c in range(9):
+            board[ds.chessboard_corner_index(c, r)] = (c * ds.CB_SQUARE_M, r * ds.CB_SQUARE_M, 0.0)
+
+    def focal(sub):
+        pts = [(raw[p] - ds.HALF_PIXEL).astype(np.float32).reshape(-1, 1, 2) for p in sub]
+        out = cv2.calibrateCameraExtended([board] * len(sub), pts, ds.CB_SIZE, None, None, flags=flags)
+        return out[1][0, 0], float(out[5].ravel()[0])
+
+    z = []
+    for a, b in pairs:
+        (fa, sa), (fb, sb) = focal(a), focal(b)
+        z.append((fa - fb) / np.hypot(sa, sb))
+    return float(np.sqrt(np.mean(np.square(z))))
 
 
 def _board_mask(uv_outer_cv, size):
