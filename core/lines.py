@@ -329,6 +329,11 @@ def _grow(g, gobs, K, placement, world) -> None:
                     placement.warnings.append(
                         f"photo {p.id!r}: only lines place it, so its rotation is solved and its position is "
                         "not (it is put at the world origin): mark a box or trapezium corner in it for a position")
+                else:  # a group of lines only: its first photo's centre is the origin (a gauge), the others unknown
+                    placement.warnings.append(
+                        f"photo {p.id!r}: lines fix its rotation but not its position (it is put where photo "
+                        f"{g.photos[0].id!r} is): mark a box or trapezium in it and in {g.photos[0].id!r} "
+                        "for a position")
     line_only = {o.photo.id for o in gobs} - {o.photo.id for o in getattr(g, "observations", [])}
     for p in pending:
         if p.id in line_only:

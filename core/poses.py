@@ -225,7 +225,7 @@ class _Placer:
     def place_photo(self, pid) -> bool:
         """Pose a photo from a placed shape it sees (its relative pose, else a PnP of the corners)."""
         out, rel = self.out, self.rel
-        placed = [o for o in self.obs_of_photo[pid] if o.shape.id in out.R_shape]
+        placed = [o for o in self.obs_of_photo.get(pid, ()) if o.shape.id in out.R_shape]  # none: lines only
         selfcal = [o for o in placed if (pid, o.shape.id) in rel]
         if selfcal:
             o = selfcal[0]

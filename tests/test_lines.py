@@ -66,6 +66,23 @@ def test_a_lines_only_group_is_at_the_first_photos_centre_with_the_sets_as_axes(
     assert np.allclose(result.lines["lines_x"].direction, [1, 0, 0]) and np.allclose(result.photos["p0"].t, 0)
     # the third axis by the right-hand rule: the camera's rotation is a rotation, equal to the truth
     assert np.abs(result.photos["p1"].R - truth.R["p1"]).max() < 1e-6
+    # p0's centre is the origin by choice; p1's is not measured, and the user is told
+    assert [w for w in result.warnings if "position" in w] == [
+        "photo 'p1': lines fix its rotation but not its position (it is put where photo 'p0' is): mark a box or "
+        "trapezium in it and in 'p0' for a position"]
+
+
+def test_a_photo_with_only_lines_beside_a_box_gets_its_rotation_and_a_warning_for_its_position():
+    """p0 sees the box and the lines, p1 the lines only: the box places p0, the shared sets rotate p1 (exactly,
+    without noise); p1 has no measured position (no std) and a warning says what to mark."""
+    sc = syn.lines_scene(0, {"x": 4, "y": 4, "z": 4}, n_photos=2, box=True)
+    project, truth = sc.project()
+    project.shape("box").marks.pop("p1")
+    result = core.solve(project)
+    assert np.abs(result.photos["p1"].R - truth.R["p1"]).max() < 1e-6
+    assert np.abs(result.photos["p0"].K - truth.K["p0"]).max() < 1e-6 * 1000.0
+    assert result.photos["p1"].position_std is None and result.photos["p0"].position_std is not None
+    assert any(w.startswith("photo 'p1': only lines place it") for w in result.warnings)
 
 
 def test_the_vanishing_points_are_where_the_true_camera_sends_the_directions():
