@@ -146,11 +146,12 @@ def measure_alignment(render: np.ndarray, photo: np.ndarray, mask: np.ndarray, *
         J = np.stack([pu, pv, -r_tiles, -ones], axis=-1).reshape(len(ys), -1, 4)
         # residual at the best gain and offset for this shift (solved jointly below)
         A = np.stack([r_tiles, ones], axis=-1).reshape(len(ys), -1, 2)
+        # Stacked right-hand sides as (n, m, 1): NumPy 2 reads an (n, m) b as a stack of matrices, not vectors.
         go = np.linalg.solve(np.einsum("nki,nkj->nij", A, A) + 1e-12 * np.eye(2),
-                             np.einsum("nki,nk->ni", A, p.reshape(len(ys), -1)))
+                             np.einsum("nki,nk->ni", A, p.reshape(len(ys), -1))[..., None])[..., 0]
         e = p.reshape(len(ys), -1) - np.einsum("nki,ni->nk", A, go)
         JtJ = np.einsum("nki,nkj->nij", J, J) + 1e-12 * np.eye(4)
-        step = np.linalg.solve(JtJ, -np.einsum("nki,nk->ni", J, e))
+        step = np.linalg.solve(JtJ, -np.einsum("nki,nk->ni", J, e)[..., None])[..., 0]
         # a step of more than a pixel means the linearisation has left its range: clip it
         d += np.clip(step[:, :2], -1.0, 1.0)
         if np.abs(step[:, :2]).max() < 1e-4:

@@ -145,7 +145,8 @@ def test_line_extension_runs_to_the_vanishing_point_or_the_edge():
     pts = [far + s * np.array([-1.0, 0.6]) for s in (2200.0, 2000.0)]
     p, q = marking.line_extension(pts, far, None, rect)
     assert np.allclose(p, pts[1])
-    assert abs(np.cross(q - far, pts[0] - far)) < 1e-6 * np.linalg.norm(pts[0] - far) ** 2
+    a, b = q - far, pts[0] - far
+    assert abs(a[0] * b[1] - a[1] * b[0]) < 1e-6 * np.linalg.norm(pts[0] - far) ** 2  # 2-D cross product
     assert min(abs(q[0] - rect[2]), abs(q[1] - rect[1])) < 1e-9
     # at infinity: the whole line through the points along the direction, edge to edge
     d = np.array([1.0, 0.0])
