@@ -88,6 +88,49 @@ def render_polygons(size, polygons, background=BACKGROUND, supersample=8) -> np.
     return img
 
 
+def render_distracted_edge(rng, distractor: str, size=(160, 120), noise=0.0, supersample=8):
+    """A straight edge (grey 0.75 on 0.25) with a distraction next to one point of a line marked on it.
+
+    `distractor` "texture": a short stripe parallel to the edge, 2-4 px off it on either side, 8-14 px long and
+    of a darker or lighter grey than what it lies on (its edge nearer the true one as strong as that or
+    stronger); "crossing": a second edge crossing the true one at 25-90 degrees within 3 px (along) of the
+    point, the grey of one side of it scaled by 0.5-0.8 (a shadow's boundary). Exact area coverage by
+    supersampling. Returns (image, a point of the true edge, its unit normal, the line's three points: the
+    distracted one first, then two 25 px either side of it, each 0-2 px off the edge)."""
+    W, H = size
+    centre = np.array([W / 2, H / 2]) + rng.uniform(-5, 5, 2)
+    angle = rng.uniform(0, math.pi)
+    t = np.array([math.cos(angle), math.sin(angle)])
+    n = np.array([-t[1], t[0]])
+    us = (np.arange(W * supersample) + 0.5) / supersample
+    vs = (np.arange(H * supersample) + 0.5) / supersample
+    U, V = np.meshgrid(us, vs)
+    across = (U - centre[0]) * n[0] + (V - centre[1]) * n[1]
+    along = (U - centre[0]) * t[0] + (V - centre[1]) * t[1]
+    val = np.where(across >= 0, 0.75, 0.25)
+    point_along = rng.uniform(-3, 3)
+    if distractor == "texture":
+        side = rng.choice([-1.0, 1.0])
+        gap, width, length = rng.uniform(2.0, 3.5), rng.uniform(2.0, 4.0), rng.uniform(10.0, 16.0)
+        grey = (0.75 - rng.uniform(0.5, 0.7)) if side > 0 else (0.25 + rng.uniform(0.5, 0.7))
+        o = side * across
+        stripe = (o >= gap) & (o <= gap + width) & (np.abs(along - point_along - rng.uniform(-3, 3)) <= length / 2)
+        val = np.where(stripe, grey, val)
+    elif distractor == "crossing":
+        a = rng.choice([-1.0, 1.0]) * math.radians(rng.uniform(20, 90))
+        c = np.array([math.cos(angle + a), math.sin(angle + a)])  # the crossing edge's direction
+        cn = np.array([-c[1], c[0]])
+        x0 = centre + (point_along + rng.uniform(-3, 3)) * t
+        val = np.where((U - x0[0]) * cn[0] + (V - x0[1]) * cn[1] >= 0, val * rng.uniform(0.3, 0.7), val)
+    else:
+        raise ValueError(distractor)
+    img = val.reshape(H, supersample, W, supersample).mean(axis=(1, 3))
+    if noise:
+        img = img + rng.normal(0.0, noise, img.shape)
+    points = [centre + (point_along + s) * t + rng.uniform(-2, 2) * n for s in (0.0, -25.0, 25.0)]
+    return img, centre, n, points
+
+
 class BoxView:
     """One photo of a cuboid: the image, the camera, and every seen corner's true pixel and junction kind."""
 
@@ -232,15 +275,62 @@ def lines(cfg: Config, rep: Report) -> None:
                         errs.append(abs(e))
                         chi2.append(e * e / float(n @ r.cov @ n))
         errs = np.array(errs)
-        rows.append([f"{noise:g}", len(errs) + kept, kept, rms(errs), float(np.percentile(errs, 95)),
-                     float(errs.max()), float(np.mean(chi2))])
-    rep.table(["noise", "points", "kept", "RMS across px", "95 % px", "max px", "mean χ² across"], rows,
+        rows.append(["the boxes' edges", f"{noise:g}", len(errs) + kept, kept, rms(errs),
+                     float(np.percentile(errs, 95)), float(errs.max()), float(np.mean(chi2))])
+    distracted = {"texture": "beside a texture's edge", "crossing": "by a crossing edge"}
+    for name, what in distracted.items():
+        for noise in (0.0, 0.02):
+            errs, chi2, kept = _distracted(name, noise, cfg.n(100, 20))
+            rows.append([what, f"{noise:g}", len(errs) + kept, kept, rms(errs),
+                         float(np.percentile(errs, 95)) if len(errs) else math.nan,
+                         float(errs.max()) if len(errs) else math.nan, float(np.mean(chi2))])
+    # The same texture-distracted points with the check along the line switched off (the window's fit alone).
+    along = snap._along_line
+    try:
+        snap._along_line = lambda tensors, q, n: (0.0, 0.0)
+        blind = [_distracted("texture", noise, cfg.n(100, 20)) for noise in (0.0, 0.02)]
+    finally:
+        snap._along_line = along
+    blind_errs = np.concatenate([b[0] for b in blind])
+    blind_off = int(sum(np.count_nonzero(b[1] > CHI2_1_999) for b in blind))
+    rep.table(["edges", "noise", "points", "kept", "RMS across px", "95 % px", "max px", "mean χ² across"], rows,
               caption=f"Lines: three points on each seen edge of the 6 rendered boxes (30 px or longer), pushed up to "
-                      f"2 px off it, {trials} times each, snapped back onto it (core.snap.snap_line_points)")
+                      f"2 px off it, {trials} times each, snapped back onto it (core.snap.snap_line_points); and a "
+                      f"line's point by a distraction ({cfg.n(100, 20)} images each)")
     rep.text("The error is the distance across the edge (a line's residual); along it a point stays where it was. "
-             "χ² across is e² over the covariance across (nᵀ C n): 1 when it is right.")
-    rep.point(f"snapping, lines: points up to 2 px off a rendered edge land {rows[0][3]:.3f} px RMS across it "
-              f"(noise-free), {rows[2][3]:.3f} px at noise 0.03")
+             "χ² across is e² over the covariance across (nᵀ C n): 1 when it is right. The distractions "
+             "(bench.snapping.render_distracted_edge): a stripe 10-16 px long parallel to the edge, 2-3.5 px off it, "
+             "at least as strong as the edge; or a shadow's edge crossing it at 20-90 degrees within 3 px of the "
+             "point. A point snaps only when the edge found round it runs straight along the line (its slices from 4 "
+             "to 16 px either side, 8 or more of them on one straight line) and agrees there (core.snap, `_along_line`); "
+             "else it stays. With that check switched off, "
+             f"{blind_off} of {len(blind_errs)} texture-distracted points land outside their covariance (χ² over "
+             f"{CHI2_1_999:g}), up to {float(blind_errs.max()):.1f} px off the edge.")
+    rep.point(f"snapping, lines: points up to 2 px off a rendered edge land {rows[0][4]:.3f} px RMS across it "
+              f"(noise-free), {rows[2][4]:.3f} px at noise 0.03; beside a texture's edge "
+              f"{rows[3][3] + rows[4][3]} of {rows[3][2] + rows[4][2]} stay, the others within "
+              f"{max(rows[3][6], rows[4][6]):.2f} px (without the check along the line {blind_off} land off the edge, "
+              f"up to {float(blind_errs.max()):.1f} px)")
+
+
+#: chi-square of one degree of freedom, 99.9 %: an error beyond this is outside the covariance claimed.
+CHI2_1_999 = 10.83
+
+
+def _distracted(name: str, noise: float, trials: int):
+    """(errors across px, chi2 across, kept) of the distracted point of `trials` render_distracted_edge images."""
+    rng = np.random.default_rng(5)
+    errs, chi2, kept = [], [], 0
+    for _ in range(trials):
+        img, on_edge, normal, pts = render_distracted_edge(rng, name, noise=noise)
+        r = snap.snap_line_points(img, pts)[0]
+        if not r.ok:
+            kept += 1
+            continue
+        e = float(normal @ (r.uv - on_edge))
+        errs.append(abs(e))
+        chi2.append(e * e / float(normal @ r.cov @ normal))
+    return np.array(errs), np.array(chi2), kept
 
 
 def hidden_by(X, camera_centre, box_corners: dict) -> bool:

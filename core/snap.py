@@ -5,7 +5,10 @@ against the background), three at a Y (three faces of a box), two crossing
 lines at an X (a chessboard, a window grid). :func:`snap_corner` finds those
 edges around the click and returns their least-squares intersection with its
 covariance; :func:`snap_line_points` moves the points of a marked segment
-perpendicularly onto the edge they lie on.
+perpendicularly onto the edge they lie on, when that edge runs straight along
+the line beyond the window round the point too (:func:`_along_line`: a
+texture's edge or a crossing edge next to the point pulls the window's fit
+but does not continue along the line; such a point stays, with a note).
 
 The method, for one corner:
 
@@ -732,7 +735,9 @@ def snap_line_points(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
     The line through the points gives the edge's direction; around each point
     the pixels whose gradient is across that direction are fitted by a
     gradient-weighted line (as a corner's edges are), and the point moves to
-    its foot on that line. The covariance is the fitted line's variance
+    its foot on that line, if that edge, followed slice by slice along the
+    line on either side beyond the window, is one straight edge through the
+    same place (:func:`_along_line`); else the point stays, with a note. The covariance is the fitted line's variance
     across the edge; along the edge the point is where it was clicked (a
     line's residual is its distance across, so that direction carries no
     information), given 1 px^2 there.
@@ -781,7 +786,9 @@ def _snap_line_point(image: SnapImage, p, n0, radius_px, max_move_px) -> SnapRes
 
 def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResult:
     half = int(math.ceil(radius_px + max_move_px)) + 2
-    patch = _patch(img, p, half)
+    # One set of gradients for the window and for the check along the edge (which reaches further).
+    tensors = _tensor_images(img, p, max(half, _LONG_HALF + int(math.ceil(max_move_px))))
+    patch = _window(tensors, img.shape[:2], p, half)
     # Pixels along the line near p, and across it as far as the point may move.
     rel = patch.x - p
     along = rel @ np.array([-n0[1], n0[0]])
@@ -817,9 +824,71 @@ def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResu
     nNn = float((Jm[:, 0] * n[0] ** 2 + 2 * Jm[:, 1] * n[0] * n[1] + Jm[:, 2] * n[1] ** 2).sum())
     # The method's own floor as a corner's (MODEL_SIGMA_PX): without it a noise-free render claims 0.00 px.
     var_across = _noise_variance(img, value_range, q, int(math.ceil(radius_px))) / nNn + MODEL_SIGMA_PX**2
+    # The same edge again, followed along the line beyond the window (_along_line): a texture's edge or a
+    # crossing edge near the point pulls the window's fit but is not one straight edge over that length.
+    along = _along_line(tensors, q, n)
+    if along is None:
+        return _kept(p, "no clear edge at the point (the edge there does not run straight along the line: texture "
+                        "or a crossing edge)")
+    d, _ = along
+    # Under image noise the two part by chance too: NOISE_DISAGREEMENT_SIGMAS std of the noise's share on top
+    # (the window's variance from the noise measured in the window, counted for both; not the along-edge fit's
+    # scatter, which a texture's edge in some of its slices inflates).
+    noise_px = math.sqrt(2.0 * max(var_across - MODEL_SIGMA_PX**2, 0.0))
+    if abs(d) > LINE_MAX_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * noise_px:
+        return _kept(p, "no clear edge at the point (the edge near it and along the line disagree by "
+                        f"{abs(d):.2f} px: texture or a crossing edge)")
+    # The window's estimate is kept (the more precise on a clean edge); the two's difference is evidence of
+    # its error beyond the noise, so it goes into the variance across.
+    var_across += d * d
     t = np.array([-n[1], n[0]])
     cov = var_across * np.outer(n, n) + 1.0 * np.outer(t, t)
     return SnapResult(uv=q, cov=cov, moved_px=moved, ok=True)
+
+
+#: The check along a line's edge (:func:`_along_line`): the edge found in the window round a point, followed
+#: slice by slice along the line on both sides (LONG_EDGE_START_PX to LONG_EDGE_PX, as a corner's edges are),
+#: must be one straight edge whose position at the point agrees with the window's within this (px) plus
+#: NOISE_DISAGREEMENT_SIGMAS std of the noise (on the clean renders of bench/snapping.py they agree to
+#: under 0.05 px; a texture's edge or a crossing edge near the point parts them by a pixel or more).
+LINE_MAX_DISAGREEMENT_PX = 0.25
+#: ... and the slices on one straight line must number at least this many (of the two sides' 26).
+LINE_MIN_SLICES = 8
+
+
+def _along_line(tensors, q, n):
+    """The edge through q (normal n, from the window's fit) followed along the line on both sides of q.
+
+    Per slice across the edge, the centroid of the gradient energy along n (:func:`_edge_slices`); each side's
+    run from the first slice of edge to the first three in a row without one (the edge's end: a corner, or
+    where it leaves the photo's evidence); one robust straight line through both sides' runs. Returns (its
+    signed offset across at q from the window's line, its variance) or None when there is no straight edge
+    along the line there.
+    """
+    J, i0, j0 = tensors
+    both = _edge_slices(J, i0, j0, q, n)
+    ref = max(sl[3] for sl in both)
+    ss, ys, oks = [], [], []
+    for side, sl in zip((1, -1), both):
+        s, offset, ok, *_ = _strong(sl, ref)
+        if not ok.any():
+            continue
+        first = int(np.argmax(ok))
+        gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
+        end = first + (int(np.argmax(gap)) if gap.any() else len(s) - first)
+        ss.append(side * s[first:end])
+        ys.append(offset[first:end])
+        oks.append(ok[first:end])
+    if not ss:
+        return None
+    s, y, ok = np.concatenate(ss), np.concatenate(ys), np.concatenate(oks)
+    if np.count_nonzero(ok) < LINE_MIN_SLICES:
+        return None
+    fit = _straight_fit(s, y, ok)
+    if fit is None:
+        return None
+    a, _, var_a = fit
+    return a, var_a
 
 
 # --------------------------------------------------------------------------- corners of a known shape

@@ -323,6 +323,42 @@ def test_line_points_move_across_onto_their_edge():
         assert r.cov.shape == (2, 2) and normal @ r.cov @ normal < direction @ r.cov @ direction
 
 
+@pytest.mark.parametrize("distractor", ["texture", "crossing"])
+def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor, monkeypatch):
+    """A line's point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's edge crossing
+    it (bench.snapping.render_distracted_edge), either lands on the true edge within what its covariance claims
+    across (chi-square of one degree: each point under the 1 % family-wise bound, and on average at most 1 within
+    what the number of points allows) or stays where it was clicked, with a note. Most of them snap. The window's
+    fit alone (the check along the line switched off) lands texture-distracted points on the texture's edge, far
+    outside their covariance: the check is what keeps them."""
+    import scipy.stats
+
+    def run():
+        rng = np.random.default_rng(5)
+        chi2, kept, total = [], 0, 0
+        for noise in (0.0, 0.02):
+            for _ in range(40):
+                img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
+                r = snap.snap_line_points(img, pts)[0]
+                total += 1
+                if not r.ok:
+                    assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
+                    kept += 1
+                    continue
+                e = float(normal @ (r.uv - on_edge))
+                chi2.append(e * e / float(normal @ r.cov @ normal))
+        return np.array(chi2), kept, total
+
+    chi2, kept, total = run()
+    bound = scipy.stats.chi2.ppf(1 - 0.01 / total, 1)
+    assert chi2.max() <= bound, (chi2.max(), bound)
+    assert chi2.mean() <= 1 + 3 * math.sqrt(2 / len(chi2)), chi2.mean()
+    assert len(chi2) >= total / 2, (len(chi2), kept)
+    if distractor == "texture":  # without the check the same points land on the texture's edge
+        monkeypatch.setattr(snap, "_along_line", lambda tensors, q, n: (0.0, 0.0))
+        assert np.count_nonzero(run()[0] > bound) >= 3
+
+
 def test_line_points_need_a_line():
     image = np.zeros((50, 50))
     assert not snap.snap_line_points(image, [(10.0, 10.0)])[0].ok
