@@ -203,12 +203,15 @@ class Bundle:
         """
         sigma0 = mark_weights.scale_px(self.problem.project)
         blocks = [mark_weights.corner_whiteners(o.shape, o.photo.id, o.labels, sigma0) for o in self.observations]
+        # The points' marks follow the corners' rows, weighted the same way (`PointTerms.mark_W`, which also
+        # whitens the points' own Jacobian columns).
+        points_W = self.points.mark_W
         self.W = None
-        if any(b is not None for b in blocks):
+        if any(b is not None for b in blocks) or points_W is not None:
             self.W = np.concatenate([np.tile(np.eye(2), (len(o.labels), 1, 1)) if b is None else b
                                      for o, b in zip(self.observations, blocks)]
-                                    # the points' marks follow the corners' rows, unweighted (a clicked mark's)
-                                    + [np.tile(np.eye(2), (len(self.uv) - self.n_corner_marks, 1, 1))])
+                                    + [np.tile(np.eye(2), (self.points.n_marks, 1, 1)) if points_W is None
+                                       else points_W])
         # A line point's weight is across its marked line (the fit's normal: its model line's, to first order).
         line_blocks = [mark_weights.line_weights(o.shape, o.photo.id, o.labels,
                                                  [o.fits[i].normal for i in o.line_of_point], sigma0)

@@ -12,6 +12,8 @@ residuals with the prior, core.solver.marking_sigma) is then the noise of a
 clicked mark, and a snapped mark's noise is ``sigma / sigma0`` times its C:
 when clicks scatter more than sigma0 says, every mark's std grows with them.
 
+A point's (kind "point") mark, labelled "P", is whitened as a corner's
+(core.points: ``PointTerms.mark_W``, its rows and its own Jacobian columns).
 A line's point has one residual, its distance across the line, so only its
 covariance across counts: its weight is ``sigma0 / sqrt(n^T C n)`` along the
 line's normal n.

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import mark_weights
 from .errors import UnderdeterminedError, DegenerateInputError
 from .geometry import left_jacobian, skew
 from .meshes import BOX_QUADS
@@ -143,7 +144,20 @@ class PointTerms:
         self.mark_photo_id = [pid for s in self.order for pid, _ in s.marks]
         self.mark_uv = np.array([uv for s in self.order for _, uv in s.marks], float).reshape(-1, 2)
         self.n_marks = len(self.mark_uv)
+        self.mark_W = self._whiteners(problem)
         self.start = self._start(placement)
+
+    def _whiteners(self, problem) -> np.ndarray | None:
+        """(n_marks, 2, 2) whitening of the points' marks, in the order of ``mark_uv``, as a corner's
+        (core.mark_weights: a snapped mark's ``mark_cov_px2`` under label "P", I for a clicked one), or None when
+        no mark of a point has a covariance (then nothing is weighted)."""
+        sigma0 = mark_weights.scale_px(problem.project)
+        point_of = {pt.id: pt for pt in problem.points}
+        blocks = [mark_weights.corner_whiteners(point_of[s.id], pid, [POINT_LABEL], sigma0)
+                  for s in self.order for pid, _ in s.marks]
+        if all(b is None for b in blocks):
+            return None
+        return np.concatenate([np.eye(2)[None] if b is None else b for b in blocks]).reshape(-1, 2, 2)
 
     def _warn(self, text: str) -> None:
         if text not in self.warnings:
@@ -372,7 +386,8 @@ class PointTerms:
         return self.evaluate(x, with_jacobian=False)[0][self.mark_point]
 
     def jacobian_blocks(self, x, JR: np.ndarray, row0: int):
-        """(values, rows, cols) of d(marks)/d(what positions depend on); JR: d(u, v)/dX per mark (n x 2 x 3)."""
+        """(values, rows, cols) of d(marks)/d(what positions depend on), whitened (``mark_W``); JR: d(u, v)/dX per
+        mark (n x 2 x 3)."""
         _, jac = self.evaluate(x)
         vals, rows, cols = [], [], []
         for k in range(len(self.order)):
@@ -381,6 +396,8 @@ class PointTerms:
                 continue
             marks = np.flatnonzero(self.mark_point == k)
             V = JR[marks] @ M  # m x 2 x len(c)
+            if self.mark_W is not None:  # a snapped mark's two rows mix, as the bundle's own columns' do
+                V = self.mark_W[marks] @ V
             r = row0 + 2 * marks[:, None, None] + np.arange(2)[None, :, None]
             vals.append(V.ravel())
             rows.append(np.broadcast_to(r, V.shape).ravel())

@@ -9,7 +9,8 @@ went or why it stayed. The input Project is not changed.
 Marks are read through each shape's ``marked_points(photo)`` and written back
 by :func:`set_mark`, the same way for every kind (``marks[photo]`` is
 ``{label: (u, v)}``, or for a lines set a list of lines, labels "i.j"). A
-corner snaps to the corner near it (core.snap.snap_corner); a line's points
+corner snaps to the corner near it (core.snap.snap_corner), as does a point's
+(kind "point") mark, by the window round it alone; a line's points
 snap perpendicularly onto the edge the line lies on
 (core.snap.snap_line_points), each line of a photo on its own.
 """

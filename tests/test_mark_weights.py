@@ -179,3 +179,108 @@ def test_snapped_box_marks_beside_points_keep_the_house_exact():
         assert np.abs(ph.K - truth.K[pid]).max() < 1e-6 * truth.K[pid][0, 0]
     for sid, X in truth.points.items():
         assert np.abs(result.shapes[sid].position - X).max() < 1e-6, sid
+
+
+POINT_TRIALS = 60
+
+
+@pytest.fixture(scope="module")
+def house_trials():
+    """Over POINT_TRIALS noisy copies of the house (core.synthetic.house_scene: the box's corners snapped, each
+    point's marks snapped or clicked at random, half and half): per trial the points' position errors / their
+    reported std (every axis with a std), and per point the position error with the points' covariances used and
+    with them dropped (the points' marks as clicks: how the bundle treated them before)."""
+    from trapeze.core.project_model import Point
+
+    project, truth = syn.house_scene(0).project(noise_px=0.0)
+    rng = np.random.default_rng(11)
+    z, err_w, err_u = [], [], []
+    for _ in range(POINT_TRIALS):
+        p = copy.deepcopy(project)
+        for shape in p.shapes:
+            covs = {}
+            for pid, marks in shape.marks.items():
+                for lab in marks:
+                    if not isinstance(shape, Point) or rng.uniform() < 0.5:
+                        C = random_cov(rng)
+                        marks[lab] = marks[lab] + np.linalg.cholesky(C) @ rng.normal(size=2)
+                        covs.setdefault(pid, {})[lab] = [float(C[0, 0]), float(C[0, 1]), float(C[1, 1])]
+                    else:
+                        marks[lab] = marks[lab] + CLICK_SIGMA_PX * rng.normal(size=2)
+            if covs:
+                shape.extra[MARK_COV_FIELD] = covs
+        unweighted = copy.deepcopy(p)
+        for shape in unweighted.shapes:
+            if isinstance(shape, Point):
+                shape.extra.pop(MARK_COV_FIELD, None)
+        rw, ru = core.solve(p), core.solve(unweighted, uncertainty=False)
+        zt = []
+        for sid, X in truth.points.items():
+            e, std = rw.shapes[sid].position - X, np.array(rw.shapes[sid].position_std)
+            zt += list(e[std > 0] / std[std > 0])
+            err_w.append(float(np.linalg.norm(e)))
+            err_u.append(float(np.linalg.norm(ru.shapes[sid].position - X)))
+        z.append(zt)
+    n = len(truth.points)
+    return (np.array(z), np.array(err_w).reshape(-1, n), np.array(err_u).reshape(-1, n), list(truth.points))
+
+
+def test_snapped_points_marks_are_weighted_and_lower_the_points_error(house_trials):
+    """The ridge's two points, marked in all three photos (half their marks snapped), land nearer the truth with
+    their marks weighted (measured: RMS 0.011 against 0.018 world units, the box 6 long); a point marked once (a
+    window's corner on a wall: two parameters, two residuals) is where its one mark puts it either way."""
+    _, err_w, err_u, names = house_trials
+    rms_w, rms_u = np.sqrt(np.mean(err_w**2, axis=0)), np.sqrt(np.mean(err_u**2, axis=0))
+    for k, sid in enumerate(names):
+        if sid.startswith("ridge"):
+            assert rms_w[k] < 0.8 * rms_u[k], (sid, rms_w[k], rms_u[k])
+        if sid.startswith("window"):
+            assert rms_w[k] == pytest.approx(rms_u[k], rel=0.05), (sid, rms_w[k], rms_u[k])
+
+
+def test_weighted_points_std_stay_honest(house_trials):
+    """RMS(error / std) of the points' coordinates is 1 within what POINT_TRIALS trials allow (chi-square, p about
+    0.3 %; a trial's errors are correlated through its cameras, so the band counts one value a trial)."""
+    z = house_trials[0]
+    rms = float(np.sqrt(np.mean(z**2)))
+    lo, hi = math.sqrt(1 - 3 * math.sqrt(2 / POINT_TRIALS)), math.sqrt(1 + 3 * math.sqrt(2 / POINT_TRIALS))
+    assert lo <= rms <= hi, (rms, lo, hi)
+
+
+def test_a_points_covariance_alone_weights_the_bundle_and_sigma0_squared_changes_nothing():
+    """Only the points' marks snapped: the bundle weighs them (its W no longer None; the points' own Jacobian
+    columns whitened alike, so the noise-free house stays exact); a covariance of sigma0^2 I on every point's
+    mark gives the unweighted solution."""
+    from trapeze.core.project_model import Point
+
+    project, truth = syn.house_scene(0).project(noise_px=0.0)
+    rng = np.random.default_rng(6)
+    exact = copy.deepcopy(project)
+    for shape in exact.shapes:
+        if isinstance(shape, Point):
+            shape.extra[MARK_COV_FIELD] = {pid: {lab: [float(v) for v in random_cov(rng)[[0, 0, 1], [0, 1, 1]]]
+                                                 for lab in marks} for pid, marks in shape.marks.items()}
+    sol = solve_full(exact)
+    assert sol.bundle.W is not None and sol.bundle.points.mark_W is not None
+    for sid, X in truth.points.items():
+        assert np.abs(sol.result.shapes[sid].position - X).max() < 1e-6, sid
+    # The Jacobian is the residuals' (whitened alike): a finite-difference check on the weighted rows.
+    x = sol.x + 1e-3 * rng.normal(size=len(sol.x))
+    J = sol.bundle.jacobian(x, sparse=False)
+    k = sol.bundle.layout.offsets[("point", "ridge_w")]
+    h = 1e-6
+    dx = np.zeros_like(x)
+    dx[k] = h
+    fd = (sol.bundle.residuals(x + dx) - sol.bundle.residuals(x - dx)) / (2 * h)
+    assert np.allclose(J[:, k], fd, atol=1e-5 * np.abs(fd).max())
+    noisy_p = noisy(project, np.random.default_rng(9), snapped_fraction=0.0)
+    same = copy.deepcopy(noisy_p)
+    sigma0 = mark_weights.scale_px(same)
+    for shape in same.shapes:
+        if isinstance(shape, Point):
+            shape.extra[MARK_COV_FIELD] = {pid: {lab: [sigma0**2, 0.0, sigma0**2] for lab in marks}
+                                           for pid, marks in shape.marks.items()}
+    r0, r1 = core.solve(noisy_p), core.solve(same)
+    for sid in truth.points:
+        assert np.allclose(r1.shapes[sid].position, r0.shapes[sid].position, atol=1e-9)
+        assert r1.shapes[sid].position_std == pytest.approx(r0.shapes[sid].position_std, rel=1e-6)

@@ -406,6 +406,40 @@ def test_snap_project_writes_back_every_kind_and_leaves_the_input_alone(views):
     assert again.shape("box").extra[MARK_COV_FIELD] == data["shapes"][0][MARK_COV_FIELD]
 
 
+def test_snap_project_snaps_a_points_mark_as_a_corner_and_the_file_keeps_its_covariance(views):
+    """A point (kind "point", a control point at the box's corner) clicked near a corner of the rendered box snaps
+    there by its window alone (a point has no shape edges), within 0.3 px of the truth; its covariance is written under the label "P", read back
+    without a warning, and whitens the mark as a corner's (core.mark_weights)."""
+    view = views[0]
+    doc, _ = _box_project(view)
+    rng = np.random.default_rng(3)
+    pins = [lab for lab in view.corners if view.kind[lab] == "L"][:1] + [lab for lab in view.corners
+                                                                          if view.kind[lab] == "Y"][:1]
+    for lab in pins:
+        X = np.array([int(c) for c in lab], float) @ core.synthetic.box_edges(view.lengths, (90.0, 90.0, 90.0))
+        doc["shapes"].append({"id": f"pin{lab}", "kind": "point", "known": {"position": [float(c) for c in X]},
+                              "marks": {"photo": [float(c) for c in bs.click_near(rng, view.corners[lab])]}})
+    snapped, snaps = snap_project(core.parse_project(doc), {"photo": view.image})
+    data = core.project_to_dict(snapped)
+    again = core.parse_project(json.loads(json.dumps(data)))
+    assert again.warnings == []
+    moved = 0
+    for lab in pins:
+        (s,) = [s for s in snaps if s.shape == f"pin{lab}"]
+        assert s.label == "P" and not s.on_edge
+        if not s.result.ok:  # a Y whose edges near it and along them part stays, as any corner
+            assert "along their length" in s.result.note and np.array_equal(s.result.uv, s.before)
+            continue
+        moved += 1
+        uv = again.shape(f"pin{lab}").marks["photo"]["P"]
+        assert np.hypot(*(uv - view.corners[lab])) < 0.3
+        c = again.shape(f"pin{lab}").extra[MARK_COV_FIELD]["photo"]["P"]
+        assert c == pytest.approx([s.result.cov[0, 0], s.result.cov[0, 1], s.result.cov[1, 1]])
+        W = core.mark_weights.corner_whiteners(again.shape(f"pin{lab}"), "photo", ["P"], 1.0)
+        assert W is not None and np.linalg.norm(W[0], 2) > 3  # a snapped mark counts many clicks
+    assert moved >= 1
+
+
 def test_set_mark_moves_one_mark_of_any_kind():
     tz = core.Trapezium(id="t", marks={"p": {lab: np.zeros(2) for lab in core.conventions.TRAPEZIUM_LABELS}})
     set_mark(tz, "p", "X3", (1.0, 2.0))
