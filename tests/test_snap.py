@@ -323,6 +323,42 @@ def test_line_points_move_across_onto_their_edge():
         assert r.cov.shape == (2, 2) and normal @ r.cov @ normal < direction @ r.cov @ direction
 
 
+@pytest.mark.parametrize("distractor", ["texture", "crossing"])
+def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor, monkeypatch):
+    """A line's point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's edge crossing
+    it (bench.snapping.render_distracted_edge), either lands on the true edge within what its covariance claims
+    across (chi-square of one degree: each point under the 1 % family-wise bound, and on average at most 1 within
+    what the number of points allows) or stays where it was clicked, with a note. Most of them snap. The window's
+    fit alone (the check along the line switched off) lands texture-distracted points on the texture's edge, far
+    outside their covariance: the check is what keeps them."""
+    import scipy.stats
+
+    def run():
+        rng = np.random.default_rng(5)
+        chi2, kept, total = [], 0, 0
+        for noise in (0.0, 0.02):
+            for _ in range(40):
+                img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
+                r = snap.snap_line_points(img, pts)[0]
+                total += 1
+                if not r.ok:
+                    assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
+                    kept += 1
+                    continue
+                e = float(normal @ (r.uv - on_edge))
+                chi2.append(e * e / float(normal @ r.cov @ normal))
+        return np.array(chi2), kept, total
+
+    chi2, kept, total = run()
+    bound = scipy.stats.chi2.ppf(1 - 0.01 / total, 1)
+    assert chi2.max() <= bound, (chi2.max(), bound)
+    assert chi2.mean() <= 1 + 3 * math.sqrt(2 / len(chi2)), chi2.mean()
+    assert len(chi2) >= total / 2, (len(chi2), kept)
+    if distractor == "texture":  # without the check the same points land on the texture's edge
+        monkeypatch.setattr(snap, "_along_line", lambda tensors, q, n: (0.0, 0.0))
+        assert np.count_nonzero(run()[0] > bound) >= 3
+
+
 def test_line_points_need_a_line():
     image = np.zeros((50, 50))
     assert not snap.snap_line_points(image, [(10.0, 10.0)])[0].ok
@@ -368,6 +404,40 @@ def test_snap_project_writes_back_every_kind_and_leaves_the_input_alone(views):
     again = core.parse_project(json.loads(json.dumps(data)))
     assert again.warnings == []
     assert again.shape("box").extra[MARK_COV_FIELD] == data["shapes"][0][MARK_COV_FIELD]
+
+
+def test_snap_project_snaps_a_points_mark_as_a_corner_and_the_file_keeps_its_covariance(views):
+    """A point (kind "point", a control point at the box's corner) clicked near a corner of the rendered box snaps
+    there by its window alone (a point has no shape edges), within 0.3 px of the truth; its covariance is written under the label "P", read back
+    without a warning, and whitens the mark as a corner's (core.mark_weights)."""
+    view = views[0]
+    doc, _ = _box_project(view)
+    rng = np.random.default_rng(3)
+    pins = [lab for lab in view.corners if view.kind[lab] == "L"][:1] + [lab for lab in view.corners
+                                                                          if view.kind[lab] == "Y"][:1]
+    for lab in pins:
+        X = np.array([int(c) for c in lab], float) @ core.synthetic.box_edges(view.lengths, (90.0, 90.0, 90.0))
+        doc["shapes"].append({"id": f"pin{lab}", "kind": "point", "known": {"position": [float(c) for c in X]},
+                              "marks": {"photo": [float(c) for c in bs.click_near(rng, view.corners[lab])]}})
+    snapped, snaps = snap_project(core.parse_project(doc), {"photo": view.image})
+    data = core.project_to_dict(snapped)
+    again = core.parse_project(json.loads(json.dumps(data)))
+    assert again.warnings == []
+    moved = 0
+    for lab in pins:
+        (s,) = [s for s in snaps if s.shape == f"pin{lab}"]
+        assert s.label == "P" and not s.on_edge
+        if not s.result.ok:  # a Y whose edges near it and along them part stays, as any corner
+            assert "along their length" in s.result.note and np.array_equal(s.result.uv, s.before)
+            continue
+        moved += 1
+        uv = again.shape(f"pin{lab}").marks["photo"]["P"]
+        assert np.hypot(*(uv - view.corners[lab])) < 0.3
+        c = again.shape(f"pin{lab}").extra[MARK_COV_FIELD]["photo"]["P"]
+        assert c == pytest.approx([s.result.cov[0, 0], s.result.cov[0, 1], s.result.cov[1, 1]])
+        W = core.mark_weights.corner_whiteners(again.shape(f"pin{lab}"), "photo", ["P"], 1.0)
+        assert W is not None and np.linalg.norm(W[0], 2) > 3  # a snapped mark counts many clicks
+    assert moved >= 1
 
 
 def test_set_mark_moves_one_mark_of_any_kind():
