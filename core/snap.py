@@ -606,27 +606,10 @@ def _straight_fit(s, y, ok):
 
     Returns (a, b, var of a) or None when fewer than 5 slices or under 60 % of them are on one straight line.
     """
-    keep = ok.copy()
-    for _ in range(5):
-        if np.count_nonzero(keep) < 5:
-            return None
-        sk, yk = s[keep], y[keep]
-        b = float(((sk - sk.mean()) * (yk - yk.mean())).sum() / ((sk - sk.mean()) ** 2).sum())
-        a = float(yk.mean() - b * sk.mean())
-        r = y - (a + b * s)
-        scale = max(1.4826 * float(np.median(np.abs(r[keep]))), 0.05)
-        new = ok & (np.abs(r) <= 3 * scale)
-        if np.array_equal(new, keep):
-            break
-        keep = new
-    n = np.count_nonzero(keep)
-    if n < 5 or n < 0.6 * len(s):
+    fit = _robust_line(s, y, ok, iterations=5)
+    if fit is None or np.count_nonzero(fit[3]) < 0.6 * len(s):
         return None
-    r = y[keep] - (a + b * s[keep])
-    var_r = float(r @ r) / max(n - 2, 1)
-    mean = float(s[keep].mean())
-    sxx = float(((s[keep] - mean) ** 2).sum())
-    return a, b, LONG_EDGE_CORRELATION * var_r * (1.0 / n + mean * mean / sxx)
+    return fit[:3]
 
 
 #: How far round the corner the check along the edges reads the gradients (px).
@@ -1057,10 +1040,11 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     return (normal, float(normal @ (p + a * n)), var_a), None
 
 
-def _robust_line(s, y, ok):
-    """y = a + b s through the ok slices, outliers (over 3 robust std) left out: (a, b, var of a, inliers, scatter)."""
+def _robust_line(s, y, ok, iterations: int = 6):
+    """y = a + b s through the ok slices, outliers (over 3 robust std) left out: (a, b, var of a, inliers, scatter),
+    or None when fewer than 5 slices are left."""
     keep = ok.copy()
-    for _ in range(6):
+    for _ in range(iterations):
         if np.count_nonzero(keep) < 5:
             return None
         sk, yk = s[keep], y[keep]
