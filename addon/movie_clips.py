@@ -44,6 +44,21 @@ def tracking_camera(K, size, k1: float, k2: float, clip_width: float) -> dict:
     }
 
 
+#: The first Blender whose compositor (Movie Distortion node) reads a clip's pixel aspect otherwise than the solve
+#: (tests/blender/test_movie_clip_lens.py, test_non_square_pixels_in_the_compositor).
+COMPOSITOR_ASPECT_CHANGED = (4, 5, 0)
+
+
+def compositor_caveat(pid: str, K) -> str | None:
+    """A build warning for photo `pid` (camera K) when this Blender's compositor would undistort its clip otherwise
+    than the solve: non-square pixels from 4.5 on. None where the clip and the solve agree."""
+    if bpy.app.version < COMPOSITOR_ASPECT_CHANGED or abs(float(K[1][1]) / float(K[0][0]) - 1.0) < 1e-9:
+        return None
+    return (f"photo {pid!r}: its pixels are not square (fv/fu {float(K[1][1]) / float(K[0][0]):.4f}), which Blender "
+            f"{bpy.app.version_string}'s Movie Distortion node reads otherwise than the solve: undistort with the "
+            "build's undistorted copy (the camera background), not the compositor, or fix the aspect to 1")
+
+
 def lens_clip(pid: str, photo, photo_result, sensor_width: float):
     """The clip ``Trapeze Clip <pid>`` of the photo's file (made, or updated in place) with the solved lens;
     None when the photo's file is missing (nothing to track)."""

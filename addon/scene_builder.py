@@ -508,6 +508,8 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
     copies = {pid: _undistorted_image(pid, a, plan.result.photos[pid]) for pid, a in plan.undistorted.items()}
     clips = {pid: movie_clips.lens_clip(pid, tz.photos[pid], plan.result.photos[pid],
                                         tz.photos[pid].object.data.sensor_width) for pid in copies}
+    warnings += [w for pid, clip in clips.items() if clip is not None
+                 for w in [movie_clips.compositor_caveat(pid, plan.result.photos[pid].K)] if w]
     cameras = []
     photos = [p for p in tz.photos if p.name in plan.result.photos]
     for i, p in enumerate(photos):

@@ -52,3 +52,19 @@ def test_clips_of_photos_no_longer_lensed_are_removed(bscene, extmod, lensed):
     clips.remove_stale_clips({"clip:port"})  # as a build where only 'port' has a lens
     tags = [c.get(PROP) for c in bpy.data.movieclips]
     assert sorted(tags, key=str) == sorted(["clip:port", None], key=str)
+
+
+def test_non_square_pixels_warn_where_blenders_compositor_reads_them_otherwise(extmod):
+    """From Blender 4.5 the Movie Distortion node reads a clip's pixel aspect otherwise than the solve
+    (test_movie_clip_lens.test_non_square_pixels_in_the_compositor): the build says so for such a photo only."""
+    import bpy
+
+    caveat = extmod("addon.movie_clips").compositor_caveat
+    square = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    tall = np.array([[500.0, 0, 320], [0, 550.0, 240], [0, 0, 1]])
+    assert caveat("p", square) is None
+    warning = caveat("p", tall)
+    if bpy.app.version < (4, 5, 0):
+        assert warning is None
+    else:
+        assert warning.startswith("photo 'p': its pixels are not square (fv/fu 1.1000)") and "compositor" in warning
