@@ -630,7 +630,9 @@ def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):
             status, message = 3, "no step decreases the cost"
             break
         step = alpha * step
-        small_step = np.linalg.norm(step) <= tol * (np.linalg.norm(x) + tol)
+        # hypot.reduce, not linalg.norm: a runaway step on absurd input (photos 2^31 px high) overflows a sum of
+        # squares (NumPy 2's norm warns there), its length does not
+        small_step = np.hypot.reduce(step) <= tol * (np.hypot.reduce(x) + tol)
         small_gain = cost - cost_new <= tol * cost
         x, r, cost = x + step, r_new, cost_new
         lam = 0.0 if lam <= 1e-6 else lam / 10.0
