@@ -40,7 +40,8 @@ extension: $(STAMP)
 	$(PY) tests/blender/build_extension.py --platforms $(EXT_PLATFORMS) --out dist --wheels wheels
 
 # --- Blender versions ---------------------------------------------------------
-# `make test-versions`: the add-on tier (tests/blender) under the bpy wheel of
+# `make test-versions`: the add-on tier (tests/blender; under 5.3, NumPy 2, the
+# whole suite) under the bpy wheel of
 # each supported Blender (4.2 LTS, 4.5 LTS, 5.0, 5.3), each with the Python and
 # NumPy that Blender bundles, in its own virtual environment cached outside the
 # repository (${XDG_CACHE_HOME:-~/.cache}/trapeze/versions/), re-created when its

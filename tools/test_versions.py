@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""``make test-versions``: the add-on tier (tests/blender) under every supported Blender.
+"""``make test-versions``: the add-on tier (tests/blender) under every supported Blender, the whole suite under 5.3.
 
 Each supported release runs in its own virtual environment holding that
 release's bpy wheel (Blender as a Python module) with the Python and the NumPy
 that Blender bundles, and the scipy that the extension zip bundles for that
 Python (``build_extension.SCIPY_FOR_PYTHON``), so the tests see what a user's
-Blender sees. The environments are cached outside the repository, in
+Blender sees. Under 5.3, whose NumPy is 2.x (``make test`` runs on 1.26), the
+core's tests run too (``Release.core``), with OpenCV for their references. The environments are cached outside the repository, in
 ``${XDG_CACHE_HOME:-~/.cache}/trapeze/versions/<release>/``, and re-created when
 their pinned requirements change. The repository itself is put on each
 environment's path (a ``.pth`` file and a link named ``trapeze``), re-made on
@@ -39,6 +40,8 @@ import build_extension  # noqa: E402  (the bundled scipy per Python lives there)
 
 #: Test tools every environment gets (the same pins as pyproject.toml's dev extra).
 COMMON = ["pytest==9.2.0", "pillow==12.0.0"]
+#: What the core tests need besides (OpenCV, a reference in tests only: pyproject.toml's bench extra's pin).
+CORE_TESTS = ["opencv-python-headless==4.10.0.84"]
 
 
 @dataclass(frozen=True)
@@ -47,10 +50,17 @@ class Release:
     python: str  # major.minor Blender bundles
     bpy: str
     numpy: str  # the NumPy Blender bundles (build_files/build_environment/cmake/versions.cmake)
+    # Also the core's tests (tests/, not only tests/blender): the core runs inside Blender on its NumPy, and
+    # `make test` sees one NumPy only (1.26). Where the NumPy differs most (a new major), a core bug hides.
+    core: bool = False
 
     def requirements(self) -> list[str]:
         scipy = build_extension.SCIPY_FOR_PYTHON[self.python]
-        return [f"bpy=={self.bpy}", f"numpy=={self.numpy}", f"scipy=={scipy}", *COMMON]
+        return [f"bpy=={self.bpy}", f"numpy=={self.numpy}", f"scipy=={scipy}", *COMMON,
+                *(CORE_TESTS if self.core else [])]
+
+    def test_paths(self) -> list[str]:
+        return ["tests"] if self.core else ["tests/blender"]
 
 
 #: The supported releases, oldest first: the two LTS lines, 5.0 and the current one.
@@ -58,7 +68,7 @@ RELEASES = (
     Release("4.2", "3.11", "4.2.23", "1.24.3"),
     Release("4.5", "3.11", "4.5.17", "1.26.4"),
     Release("5.0", "3.11", "5.0.1", "1.26.4"),
-    Release("5.3", "3.13", "5.3.1", "2.3.4"),
+    Release("5.3", "3.13", "5.3.1", "2.3.4", core=True),  # NumPy 2: the whole suite
 )
 
 
@@ -167,7 +177,7 @@ def run_release(rel: Release, pytest_args, log, timeout: float) -> dict:
         return row
     link_repo(venv)
     env = {k: v for k, v in os.environ.items() if k not in {"BLENDER_USER_RESOURCES", "PYTHONPATH", "VIRTUAL_ENV"}}
-    cmd = [venv_python(venv), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/blender", *pytest_args]
+    cmd = [venv_python(venv), "-m", "pytest", "-q", "-p", "no:cacheprovider", *rel.test_paths(), *pytest_args]
     log(f"[{rel.name}] bpy {rel.bpy}, Python {rel.python}, numpy {rel.numpy}: {' '.join(cmd[1:])}")
     # Its own session, so that a hung run (a Blender that never exits) is ended whole.
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
