@@ -536,14 +536,20 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     return SnapResult(uv=p, cov=cov, moved_px=moved, ok=True)
 
 
-def _tensor_images(img: np.ndarray, centre: np.ndarray, half: int):
-    """(Jxx, Jxy, Jyy) images of the crop of `half` px round `centre` and the crop's first row and column."""
+def _crop(img: np.ndarray, centre: np.ndarray, half: int):
+    """The image round `centre`, `half` px each way plus the derivative filters' margin (clipped to the image), as
+    float64, and its first row and column."""
     H, W = img.shape[:2]
     margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
     cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
     j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
     i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
-    crop = img[i0:i1, j0:j1].astype(np.float64)
+    return img[i0:i1, j0:j1].astype(np.float64), i0, j0
+
+
+def _tensor_images(img: np.ndarray, centre: np.ndarray, half: int):
+    """(Jxx, Jxy, Jyy) images of the crop of `half` px round `centre` and the crop's first row and column."""
+    crop, i0, j0 = _crop(img, centre, half)
     J = np.zeros((3,) + crop.shape[:2])
     for c in range(crop.shape[2]):
         gx = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
@@ -918,12 +924,7 @@ def _strip(J, i0, j0, p, t, n, s, o):
 def _spline_crop(img: np.ndarray, centre: np.ndarray, half: int):
     """Cubic-spline coefficients (C, h, w) of the crop of `half` px round `centre` (as :func:`_tensor_images` crops)
     and the crop's first row and column: the image between pixel centres, smooth enough to find a peak on."""
-    H, W = img.shape[:2]
-    margin = int(math.ceil(3 * GRADIENT_SIGMA_PX)) + 1
-    cj, ci = int(math.floor(centre[0])), int(math.floor(centre[1]))
-    j0, j1 = max(cj - half - margin, 0), min(cj + half + margin + 1, W)
-    i0, i1 = max(ci - half - margin, 0), min(ci + half + margin + 1, H)
-    crop = img[i0:i1, j0:j1].astype(np.float64)
+    crop, i0, j0 = _crop(img, centre, half)
     return np.stack([scipy.ndimage.spline_filter(crop[:, :, c], order=3, mode="nearest")
                      for c in range(crop.shape[2])]), i0, j0
 
