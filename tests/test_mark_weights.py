@@ -36,15 +36,16 @@ def random_cov(rng) -> np.ndarray:
     return e @ np.diag([major**2, minor**2]) @ e.T
 
 
-def noisy(project, rng, snapped_fraction=0.5):
+def noisy(project, rng, snapped_fraction=0.5, snapped=None):
     """A copy of the noise-free `project` with its marks moved: snapped ones by their covariance (recorded),
-    clicked ones by CLICK_SIGMA_PX."""
+    clicked ones by CLICK_SIGMA_PX. A mark is snapped with probability `snapped_fraction`, or where
+    `snapped(shape)` says so when given (it may draw from `rng` itself)."""
     out = copy.deepcopy(project)
     for shape in out.shapes:
         covs = {}
         for pid, marks in shape.marks.items():
             for lab in marks:
-                if rng.uniform() < snapped_fraction:
+                if snapped(shape) if snapped is not None else rng.uniform() < snapped_fraction:
                     C = random_cov(rng)
                     marks[lab] = marks[lab] + np.linalg.cholesky(C) @ rng.normal(size=2)
                     covs.setdefault(pid, {})[lab] = [float(C[0, 0]), float(C[0, 1]), float(C[1, 1])]
@@ -196,19 +197,8 @@ def house_trials():
     rng = np.random.default_rng(11)
     z, err_w, err_u = [], [], []
     for _ in range(POINT_TRIALS):
-        p = copy.deepcopy(project)
-        for shape in p.shapes:
-            covs = {}
-            for pid, marks in shape.marks.items():
-                for lab in marks:
-                    if not isinstance(shape, Point) or rng.uniform() < 0.5:
-                        C = random_cov(rng)
-                        marks[lab] = marks[lab] + np.linalg.cholesky(C) @ rng.normal(size=2)
-                        covs.setdefault(pid, {})[lab] = [float(C[0, 0]), float(C[0, 1]), float(C[1, 1])]
-                    else:
-                        marks[lab] = marks[lab] + CLICK_SIGMA_PX * rng.normal(size=2)
-            if covs:
-                shape.extra[MARK_COV_FIELD] = covs
+        # the box's corners snapped, each point's marks half snapped, half clicked
+        p = noisy(project, rng, snapped=lambda shape: not isinstance(shape, Point) or rng.uniform() < 0.5)
         unweighted = copy.deepcopy(p)
         for shape in unweighted.shapes:
             if isinstance(shape, Point):
