@@ -271,22 +271,12 @@ def lines(cfg: Config, rep: Report) -> None:
                 for _ in range(trials):
                     pts = [a + f * (b - a) + rng.uniform(-2, 2) * n for f in (0.3, 0.5, 0.7)]
                     for r in snap.snap_line_points(view.image, pts):
-                        if not r.ok:
-                            kept += 1
-                            continue
-                        e = float(n @ (r.uv - a))
-                        errs.append(abs(e))
-                        chi2.append(e * e / float(n @ r.cov @ n))
-        errs = np.array(errs)
-        rows.append(["the boxes' edges", f"{noise:g}", len(errs) + kept, kept, rms(errs),
-                     float(np.percentile(errs, 95)), float(errs.max()), float(np.mean(chi2))])
+                        kept += _tally_across(r, a, n, errs, chi2)
+        rows.append(_lines_row("the boxes' edges", noise, np.array(errs), chi2, kept))
     distracted = {"texture": "beside a texture's edge", "crossing": "by a crossing edge"}
     for name, what in distracted.items():
         for noise in (0.0, 0.02):
-            errs, chi2, kept = _distracted(name, noise, cfg.n(100, 20))
-            rows.append([what, f"{noise:g}", len(errs) + kept, kept, rms(errs),
-                         float(np.percentile(errs, 95)) if len(errs) else math.nan,
-                         float(errs.max()) if len(errs) else math.nan, float(np.mean(chi2))])
+            rows.append(_lines_row(what, noise, *_distracted(name, noise, cfg.n(100, 20))))
     # The same texture-distracted points with the check along the line switched off (the window's fit alone).
     along = snap._along_line
     try:
@@ -326,14 +316,26 @@ def _distracted(name: str, noise: float, trials: int):
     errs, chi2, kept = [], [], 0
     for _ in range(trials):
         img, on_edge, normal, pts = render_distracted_edge(rng, name, noise=noise)
-        r = snap.snap_line_points(img, pts)[0]
-        if not r.ok:
-            kept += 1
-            continue
-        e = float(normal @ (r.uv - on_edge))
-        errs.append(abs(e))
-        chi2.append(e * e / float(normal @ r.cov @ normal))
+        kept += _tally_across(snap.snap_line_points(img, pts)[0], on_edge, normal, errs, chi2)
     return np.array(errs), np.array(chi2), kept
+
+
+def _tally_across(r, on_edge, normal, errs: list, chi2: list) -> int:
+    """Add a line point's snap `r` to `errs` (its distance across the edge through `on_edge` with unit `normal`)
+    and `chi2` (that distance squared over the covariance across); 1 when it was kept instead, else 0."""
+    if not r.ok:
+        return 1
+    e = float(normal @ (r.uv - on_edge))
+    errs.append(abs(e))
+    chi2.append(e * e / float(normal @ r.cov @ normal))
+    return 0
+
+
+def _lines_row(what: str, noise: float, errs: np.ndarray, chi2, kept: int) -> list:
+    """A row of the lines table: points, kept, RMS, 95 %, max across (px) and mean chi2."""
+    return [what, f"{noise:g}", len(errs) + kept, kept, rms(errs),
+            float(np.percentile(errs, 95)) if len(errs) else math.nan,
+            float(errs.max()) if len(errs) else math.nan, float(np.mean(chi2))]
 
 
 def hidden_by(X, camera_centre, box_corners: dict) -> bool:
