@@ -78,6 +78,16 @@ def import_project(path) -> None:
     assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
 
 
+def import_and_solve(scene, path):
+    """Import ``path`` into ``scene`` and solve it (both must succeed, the result fresh); the scene's Trapeze state."""
+    import bpy
+
+    import_project(path)
+    tz = scene.trapeze
+    assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
+    return tz
+
+
 def assert_exports_the_same(path, folder) -> None:
     """File > Export > Trapeze Project of the current scene (into ``folder``) writes the document at ``path``."""
     import bpy

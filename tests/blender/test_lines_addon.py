@@ -58,12 +58,8 @@ def test_lines_round_trip_is_the_same_document(bscene, extmod, tmp_path):
 
 
 def test_every_lines_property_invalidates_the_result(bscene, extmod, tmp_path):
-    import bpy
-
     path, *_ = write_lines_project(tmp_path)
-    scenes.import_project(path)
-    tz = bscene.trapeze
-    assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
+    tz = scenes.import_and_solve(bscene, path)
     s = tz.shapes["edge_b"]
     scenes.assert_each_change_invalidates(tz, [(s, "line_direction", "FREE"), (s, "line_edge_shape", "other"),
                                                (s, "line_edge", "c"),

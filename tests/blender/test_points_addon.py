@@ -62,12 +62,8 @@ def test_a_trapezium_plane_round_trips(bscene, extmod, tmp_path):
 
 
 def test_every_point_and_face_property_invalidates_the_result(bscene, extmod, tmp_path):
-    import bpy
-
     path, *_ = write_house(tmp_path)
-    scenes.import_project(path)
-    tz = bscene.trapeze
-    assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
+    tz = scenes.import_and_solve(bscene, path)
     point, face = tz.shapes["window1"], tz.shapes["roof_n"]
     changes = [(point, "point_on", "PLANE"), (point, "point_on_shape", "other"), (point, "point_on_face", "k1"),
                (point, "point_on_point", "ridge_w"), (point, "point_on_direction", "x"),
