@@ -11,13 +11,20 @@ Every point's world position X is one of four forms, chosen from the project:
   so the point stays on the face exactly.
 - axis: ``X = F + h e``, one parameter h, on the line through another point F along a world axis e
   (``on: {"point", "direction"}``): a top above a foot point, so a height from one photo.
+- crease: ``X = X0 + h u``, one parameter h, on the line where two planes meet (each spanned by three
+  anchors, six in all): X0 is the line's point nearest the first plane's first anchor, u its direction.
+  A gable's ridge: the point is in both roof slopes.
 
 A planar face (``"planar": true``) is a hard constraint, by the same plane form: its plane is spanned
 by three of its members (first those already fixed by something else: box corners, known points,
-points ``on`` a shape or axis; then free points marked in two photos or more), and every other free
-member is put in that plane with two parameters. A face whose fixed members are more than three and
-not on one face of a shape cannot be imposed that way and is refused, as is a chain of planar faces
-that would make a point depend on itself (two planar faces sharing two free points).
+points ``on`` a shape or axis; then free points that already span another planar face's plane; then
+free points marked in two photos or more), and every other free member is put in that plane with two
+parameters, or, when it is a member of a second planar face too, on the crease of the two planes with
+one. Two faces that share free points (a gable roof: both slopes through the ridge) so span their planes
+with the same shared point, and the other shared points lie on both planes exactly. A face whose fixed
+members are more than three and not on one face of a shape cannot be imposed that way and is refused, as
+is a free point in three planar faces (no line holds it) and a chain that would make a point depend on
+itself.
 
 The marks of points are marks like the corners' (core.bundle projects both the same way); this module
 gives their world positions and the derivatives of those positions: the bundle chains them with the
@@ -38,9 +45,11 @@ from .project_model import POINT_LABEL, corner_reference
 
 AXES = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 #: Parameters per form.
-N_PARAMS = {"known": 0, "free": 3, "plane": 2, "axis": 1}
+N_PARAMS = {"known": 0, "free": 3, "plane": 2, "crease": 1, "axis": 1}
 #: Three anchors closer to a line than this (triangle height over its longest side) fix no plane.
 COLLINEAR = 1e-6
+#: Two planes closer to parallel than this (sine of their angle) meet in no line a point can be placed on.
+PARALLEL = 1e-6
 
 
 @dataclass
@@ -48,13 +57,14 @@ class PointSpec:
     """How one point's position is built (see the module docstring)."""
 
     id: str
-    mode: str  # "known" | "free" | "plane" | "axis"
+    mode: str  # "known" | "free" | "plane" | "crease" | "axis"
     anchors: list = field(default_factory=list)  # refs ("corner", shape index, label index) or ("point", id)
     axis: np.ndarray | None = None
     known: np.ndarray | None = None
     marks: list = field(default_factory=list)  # (photo id, (2,) pixels), placed photos only
     col: int = -1
-    face: str | None = None  # the planar face that put it in a plane
+    face: str | None = None  # the planar face that put it in a plane (the first of two, for a crease)
+    faces: list = field(default_factory=list)  # every planar face that put it in its plane (two for a crease)
     group: int = 0
     planes: set = field(default_factory=set)  # planes it lies on by construction: (shape, face) or ("face", id)
 
@@ -175,19 +185,18 @@ class PointTerms:
         return ("point", ref) if ref in self.specs else None
 
     def _planar_faces(self, faces, bundle) -> None:
-        """Put the free members of each planar face in the plane of three of its members (module docstring)."""
+        """Put the free members of each planar face in the plane of three of its members, and a free member of two
+        planar faces on the crease of their planes (module docstring)."""
+        spanning = []  # free points chosen to span a face's plane, in the order chosen
+        put_in: dict[str, list] = {}  # free point -> [(face id, the face's anchors)] of the planes it is put in
         for face in faces:
             if not face.planar or len(face.points) < 4:  # three points are always in one plane
                 continue
             refs = [self._member(r, bundle) for r in face.points]
             if any(r is None for r in refs):
                 continue  # a member was not solved: the face is dropped with a warning (`face_results`)
-            fixed, free = [], []
-            for ref in refs:
-                if ref[0] == "point" and self.specs[ref[1]].mode == "free":
-                    free.append(ref)
-                else:
-                    fixed.append(ref)
+            free = [r for r in refs if r[0] == "point" and self.specs[r[1]].mode == "free"]
+            fixed = [r for r in refs if r not in free]
             if len(fixed) > 3:
                 common = set.intersection(*(_identities(r, self.specs, bundle) for r in fixed))
                 if not common:
@@ -198,20 +207,36 @@ class PointTerms:
                         "plane: drop \"planar\", or leave at most three of its points fixed elsewhere",
                         field=f"shapes[{face.id!r}].planar")
             seen = [r for r in free if len(self.specs[r[1]].marks) >= 2]
-            anchors = (fixed + seen)[:3]
+            # A free point that spans another face's plane spans this one too (a gable's ridge point spans both
+            # slopes), so that the faces' other shared points go on the crease, not each into a plane of a point
+            # placed from them; a point marked once that an earlier face placed can span it last.
+            placed_once = [r for r in free if r not in seen and r[1] in put_in]
+            pool = fixed + [r for r in spanning if r in seen] + [r for r in seen if r not in spanning] + placed_once
+            anchors = pool[:3]
             if len(anchors) < 3:
                 lone = next(r for r in free if r not in seen)
                 raise UnderdeterminedError(
                     f"point {lone[1]!r} is marked in one photo only, and face {face.id!r} has too few other points "
                     "to fix its plane: mark the point in a second photo, or put it on a face (\"on\")")
             for ref in free:
-                if ref in anchors:
-                    continue
-                spec = self.specs[ref[1]]
-                spec.mode, spec.anchors, spec.face = "plane", list(anchors), face.id
+                if ref not in anchors:
+                    put_in.setdefault(ref[1], []).append((face.id, list(anchors)))
+                elif ref not in spanning:
+                    spanning.append(ref)
             for ref in refs:
                 if ref[0] == "point":
                     self.specs[ref[1]].planes.add(("face", face.id))
+        for pid, planes in put_in.items():
+            spec = self.specs[pid]
+            spec.faces = [fid for fid, _ in planes]
+            if len(planes) > 2:
+                raise DegenerateInputError(
+                    f"point {pid!r} is in {len(planes)} planar faces ({', '.join(spec.faces)}): two planes hold a "
+                    "point on the line where they meet, three fix it outright, which leaves its marks nothing to "
+                    "place: drop \"planar\" on all but two of them", field=f"shapes[{spec.faces[-1]!r}].planar")
+            spec.face = spec.faces[0]
+            spec.mode = "plane" if len(planes) == 1 else "crease"
+            spec.anchors = [a for _, anchors in planes for a in anchors]
 
     def _drop_unplaceable(self) -> None:
         """Points with too few marks for their form: refused (one photo) or left out with a warning (none)."""
@@ -245,9 +270,9 @@ class PointTerms:
             if spec.id in visiting:
                 loop = visiting[visiting.index(spec.id):] + [spec.id]
                 raise DegenerateInputError(
-                    f"point {spec.id!r} is placed from itself ({' -> '.join(loop)}): planar faces that share two "
-                    "free points, or points on each other, cannot all hold: drop \"planar\" on one of the faces, "
-                    "or an \"on\"", field=f"shapes[{spec.id!r}]")
+                    f"point {spec.id!r} is placed from itself ({' -> '.join(loop)}): its planar faces and the points "
+                    "it is \"on\" cannot all hold: drop \"planar\" on one of the faces, or an \"on\"",
+                    field=f"shapes[{spec.id!r}]")
             visiting.append(spec.id)
             for a in spec.anchors:
                 if a[0] == "point":
@@ -277,40 +302,11 @@ class PointTerms:
             return pos[ref[1]]
 
         for spec in self.order:
-            rows = []
-            for pid, uv in spec.marks:
-                photo = b.problem.project.photo(pid)
-                P = np.column_stack([placement.R_photo[pid], placement.t_photo[pid]])
-                m = np.linalg.solve(K[photo.camera], np.array([uv[0], uv[1], 1.0]))
-                rows += [m[0] * P[2] - P[0], m[1] * P[2] - P[1]]
-            A = np.array(rows).reshape(-1, 4)
-            if spec.mode == "known":
-                y, X = np.zeros(0), spec.known
-            elif spec.mode == "free":
-                h = np.linalg.svd(A)[2][-1]
-                X = h[:3] / h[3] if abs(h[3]) > 1e-12 * np.linalg.norm(h) else h[:3] * 1e6
-                y = X
-            else:
-                if spec.mode == "plane":
-                    A0, A1, A2 = (anchor(r) for r in spec.anchors)
-                    self._check_plane(spec, A0, A1, A2)
-                    X0, E = A0, np.column_stack([A1 - A0, A2 - A0])
-                else:
-                    X0, E = anchor(spec.anchors[0]), spec.axis[:, None]
-                y = np.linalg.lstsq(A[:, :3] @ E, -(A[:, :3] @ X0 + A[:, 3]), rcond=None)[0]
-                X = X0 + E @ y
-            pos[spec.id], start[spec.id] = X, y
+            rows = [dlt_rows(K[b.problem.project.photo(pid).camera], placement.R_photo[pid], placement.t_photo[pid], uv)
+                    for pid, uv in spec.marks]
+            pos[spec.id], start[spec.id] = start_position(spec, np.array(rows).reshape(-1, 4),
+                                                          [anchor(r) for r in spec.anchors])
         return start
-
-    def _check_plane(self, spec, A0, A1, A2) -> None:
-        longest = max(np.linalg.norm(A1 - A0), np.linalg.norm(A2 - A0), np.linalg.norm(A2 - A1))
-        height = np.linalg.norm(np.cross(A1 - A0, A2 - A0)) / max(longest, 1e-300)
-        if height <= COLLINEAR * longest:
-            where = f"face {spec.face!r}" if spec.face else f"point {spec.id!r}"
-            raise DegenerateInputError(
-                f"{where}: the three points that fix the plane of point {spec.id!r} are on one line, so they fix no "
-                "plane: list the face's points in another order (three that span it first), or mark a third point",
-                field=f"shapes[{spec.face or spec.id!r}]")
 
     def fill_x0(self, x: np.ndarray) -> None:
         for spec in self.order:
@@ -365,18 +361,14 @@ class PointTerms:
                 X, parts = spec.known, [own]
             elif spec.mode == "free":
                 X, parts = y.copy(), [(spec.col + np.arange(3), np.eye(3))]
-            elif spec.mode == "plane":
-                (A0, J0), (A1, J1), (A2, J2) = (anchor(r) for r in spec.anchors)
-                s, t = y
-                X = A0 + s * (A1 - A0) + t * (A2 - A0)
+            else:  # plane, crease, axis: X = X0 + E y through the anchors' positions
+                got = [anchor(r) for r in spec.anchors]
+                A = [X for X, _ in got]
+                X0, E = affine_form(spec, A)
+                X = X0 + E @ y
                 if with_jacobian:
-                    parts = [(J0[0], (1 - s - t) * J0[1]), (J1[0], s * J1[1]), (J2[0], t * J2[1]),
-                             (spec.col + np.arange(2), np.column_stack([A1 - A0, A2 - A0]))]
-            else:
-                F, JF = anchor(spec.anchors[0])
-                X = F + y[0] * spec.axis
-                if with_jacobian:
-                    parts = [JF, (np.array([spec.col]), spec.axis[:, None])]
+                    parts = [(J[0], M @ J[1]) for (_, J), M in zip(got, anchor_derivatives(spec, A, y))]
+                    parts.append((spec.col + np.arange(spec.n), E))
             pos.append(X)
             jac.append(_sum_columns(parts) if with_jacobian else None)
         return (np.array(pos).reshape(-1, 3), jac)
@@ -409,23 +401,25 @@ class PointTerms:
     def scale_derivative(self, x, shape_index: int) -> np.ndarray:
         """d(mark positions)/d log(size) of one shape scaled about its origin (n_marks x 3), parameters held."""
         b = self.bundle
-        _, Rs, _ = b.shape_poses(x)
+        poses = b.shape_poses(x)
         sid = b.layout.shapes[shape_index]
         local = b.models[sid].points(b.form(x, sid))
+        pos = self.evaluate(x, with_jacobian=False)[0]
         d = []
         for spec in self.order:
             def dA(ref):
                 if ref[0] == "corner":
-                    return Rs[ref[1]] @ local[ref[2]] if ref[1] == shape_index else np.zeros(3)
+                    return poses[1][ref[1]] @ local[ref[2]] if ref[1] == shape_index else np.zeros(3)
                 return d[self.index[ref[1]]]
+
+            def A(ref):
+                return self._corner(x, poses, ref, False)[0] if ref[0] == "corner" else pos[self.index[ref[1]]]
+
             if spec.mode in ("known", "free"):
                 d.append(np.zeros(3))
-            elif spec.mode == "plane":
-                s, t = x[spec.col : spec.col + 2]
-                D0, D1, D2 = (dA(r) for r in spec.anchors)
-                d.append(D0 + s * (D1 - D0) + t * (D2 - D0))
-            else:
-                d.append(dA(spec.anchors[0]))
+                continue
+            M = anchor_derivatives(spec, [A(r) for r in spec.anchors], x[spec.col : spec.col + spec.n])
+            d.append(sum(Mk @ dA(r) for Mk, r in zip(M, spec.anchors)))
         return np.array(d).reshape(-1, 3)[self.mark_point]
 
     # ------------------------------------------------------------------ the result
@@ -473,6 +467,105 @@ class PointTerms:
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", M, C, M), 0.0, None))
             # round-off where the constraint fixes an axis (a point on a face of the frame's box: 0 across it)
             shapes[spec.id].position_std = [float(v) if v > 1e-9 * std.max() else 0.0 for v in std]
+
+
+def dlt_rows(K: np.ndarray, R: np.ndarray, t: np.ndarray, uv) -> np.ndarray:
+    """The two linear triangulation rows (2 x 4, on [X, 1]) of one mark seen by the camera K [R | t]."""
+    P = np.column_stack([R, t])
+    m = np.linalg.solve(K, np.array([uv[0], uv[1], 1.0]))
+    return np.array([m[0] * P[2] - P[0], m[1] * P[2] - P[1]])
+
+
+def start_position(spec: PointSpec, rows: np.ndarray, anchors: list) -> tuple[np.ndarray, np.ndarray]:
+    """(X, its parameters) from the triangulation rows (n x 4) and the anchors' positions: the free point's null
+    vector, or the form's constraint substituted (X = X0 + E y, y in least squares)."""
+    if spec.mode == "known":
+        return spec.known, np.zeros(0)
+    if spec.mode == "free":
+        h = np.linalg.svd(rows)[2][-1]
+        X = h[:3] / h[3] if abs(h[3]) > 1e-12 * np.linalg.norm(h) else h[:3] * 1e6
+        return X, X
+    check_planes(spec, anchors)
+    X0, E = affine_form(spec, anchors)
+    y = np.linalg.lstsq(rows[:, :3] @ E, -(rows[:, :3] @ X0 + rows[:, 3]), rcond=None)[0]
+    return X0 + E @ y, y
+
+
+def check_planes(spec: PointSpec, anchors: list) -> None:
+    """Refuse anchors that fix no plane (three on one line), or two planes that meet in no line (a crease)."""
+    planes = [anchors[:3], anchors[3:]] if spec.mode == "crease" else [anchors] if spec.mode == "plane" else []
+    normals = []
+    for k, (A0, A1, A2) in enumerate(planes):
+        where = f"face {spec.faces[k]!r}" if spec.faces else f"point {spec.id!r}"
+        longest = max(np.linalg.norm(A1 - A0), np.linalg.norm(A2 - A0), np.linalg.norm(A2 - A1))
+        n = np.cross(A1 - A0, A2 - A0)
+        if np.linalg.norm(n) / max(longest, 1e-300) <= COLLINEAR * longest:
+            raise DegenerateInputError(
+                f"{where}: the three points that fix the plane of point {spec.id!r} are on one line, so they fix no "
+                "plane: list the face's points in another order (three that span it first), or mark a third point",
+                field=f"shapes[{spec.faces[k] if spec.faces else spec.id!r}]")
+        normals.append(n / np.linalg.norm(n))
+    if len(normals) == 2 and np.linalg.norm(np.cross(*normals)) <= PARALLEL:
+        raise DegenerateInputError(
+            f"point {spec.id!r} is in planar faces {spec.faces[0]!r} and {spec.faces[1]!r}, whose planes are parallel, "
+            "so no line is in both: drop \"planar\" on one of them, or check their points",
+            field=f"shapes[{spec.faces[1]!r}].planar")
+
+
+def affine_form(spec: PointSpec, anchors: list) -> tuple[np.ndarray, np.ndarray]:
+    """(X0, E) with X = X0 + E y, for a point on a plane, a crease or an axis through its anchors' positions."""
+    if spec.mode == "plane":
+        A0, A1, A2 = anchors
+        return A0, np.column_stack([A1 - A0, A2 - A0])
+    if spec.mode == "axis":
+        return anchors[0], spec.axis[:, None]
+    X0, u = _crease_line(anchors)
+    return X0, u[:, None]
+
+
+def anchor_derivatives(spec: PointSpec, anchors: list, y: np.ndarray) -> list[np.ndarray]:
+    """dX / d(anchor k), 3 x 3 each, at parameters y (the anchors' positions `anchors`)."""
+    I3 = np.eye(3)
+    if spec.mode == "plane":
+        s, t = y
+        return [(1 - s - t) * I3, s * I3, t * I3]
+    if spec.mode == "axis":
+        return [I3]
+    return _crease_derivatives(anchors, float(y[0]))
+
+
+def _crease_line(anchors: list) -> tuple[np.ndarray, np.ndarray]:
+    """The line where two planes meet, each through three anchors (A0, A1, A2, B0, B1, B2): (X0, u), X0 its point
+    nearest A0 (A0 + lam w, w = d x n1 in the first plane across the line, n2 . w = |d|^2), u = d / |d|."""
+    A0, A1, A2, B0, B1, B2 = anchors
+    n1, n2 = np.cross(A1 - A0, A2 - A0), np.cross(B1 - B0, B2 - B0)
+    d = np.cross(n1, n2)
+    d2 = float(d @ d)
+    return A0 + (n2 @ (B0 - A0)) / d2 * np.cross(d, n1), d / np.sqrt(d2)
+
+
+def _crease_derivatives(anchors: list, h: float) -> list[np.ndarray]:
+    """d(X0 + h u) / d(anchor k) for the six anchors of `_crease_line`, by the chain rule through n1, n2, d, w."""
+    A0, A1, A2, B0, B1, B2 = anchors
+    e1, e2, f1, f2 = A1 - A0, A2 - A0, B1 - B0, B2 - B0
+    n1, n2 = np.cross(e1, e2), np.cross(f1, f2)
+    d = np.cross(n1, n2)
+    d2 = float(d @ d)
+    u = d / np.sqrt(d2)
+    w, b = np.cross(d, n1), B0 - A0
+    lam = (n2 @ b) / d2
+    I3, Z = np.eye(3), np.zeros((3, 3))
+    Dn1 = [skew(e2) - skew(e1), -skew(e2), skew(e1), Z, Z, Z]  # n1 = e1 x e2, e1 = A1 - A0, e2 = A2 - A0
+    Dn2 = [Z, Z, Z, skew(f2) - skew(f1), -skew(f2), skew(f1)]
+    Db = [-I3, Z, Z, I3, Z, Z]
+    across = (I3 - np.outer(u, u)) / np.sqrt(d2)  # du = across dd
+    out = []
+    for k in range(6):
+        Dd = skew(n1) @ Dn2[k] - skew(n2) @ Dn1[k]
+        Dw = skew(d) @ Dn1[k] - skew(n1) @ Dd
+        Dlam = (b @ Dn2[k] + n2 @ Db[k]) / d2 - 2.0 * lam * (d @ Dd) / d2
+        out.append((I3 if k == 0 else Z) + lam * Dw + np.outer(w, Dlam) + h * across @ Dd)
+    return out
 
 
 def _sum_columns(parts):

@@ -542,11 +542,12 @@ HOUSE_WINDOW = ((1.0, 0.0, 1.2), (2.2, 0.0, 1.2), (2.2, 0.0, 2.2), (1.0, 0.0, 2.
 HOUSE_POLE = ((7.5, -2.0, 0.0), (7.5, -2.0, 4.0))
 
 
-def house_scene(seed: int, size=(1024, 768), n_photos: int = 3, planar_roof: bool = True) -> Scene:
+def house_scene(seed: int, size=(1024, 768), n_photos: int = 3, planar_roof: bool = True, gable: bool = False) -> Scene:
     """A house: a cuboid (known a = 6, right angles), a gable roof's two ridge points seen in every photo,
     four window corners on the front wall (on face j0) and a pole (foot on the ground, top above it along z)
-    seen in the first photo only. Faces: the two roof slopes (the south one planar, when asked), the two
-    gables, the window. Cameras in front of the house, above it, within about 60 degrees of each other."""
+    seen in the first photo only. Faces: the two roof slopes (the south one planar, when asked; both, meeting
+    at the ridge, with `gable`), the two gables, the window. Cameras in front of the house, above it, within
+    about 60 degrees of each other."""
     rng = np.random.default_rng(seed)
     w, h = size
     K = K_matrix(1.0 * max(w, h), u0=w / 2, v0=h / 2)
@@ -574,7 +575,7 @@ def house_scene(seed: int, size=(1024, 768), n_photos: int = 3, planar_roof: boo
     scene.add_point("pole_foot", HOUSE_POLE[0], every[:1], on={"shape": "house", "face": "k0"})
     scene.add_point("pole_top", HOUSE_POLE[1], every[:1], on={"point": "pole_foot", "direction": "z"})
     scene.add_face("roof_s", ["house:001", "house:101", "ridge_e", "ridge_w"], planar=planar_roof)
-    scene.add_face("roof_n", ["house:111", "house:011", "ridge_w", "ridge_e"])
+    scene.add_face("roof_n", ["house:111", "house:011", "ridge_w", "ridge_e"], planar=gable)
     scene.add_face("gable_w", ["house:011", "house:001", "ridge_w"])
     scene.add_face("gable_e", ["house:101", "house:111", "ridge_e"])
     scene.add_face("window", [f"window{i + 1}" for i in range(4)])

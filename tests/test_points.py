@@ -21,6 +21,7 @@ import scipy.stats
 from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
 from trapeze.core import synthetic as syn
+from trapeze.core import points
 from trapeze.core import texturing as tx
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.meshes import meshes_from_result
@@ -165,11 +166,60 @@ def test_marks_in_photos_no_box_or_trapezium_places_are_left_out_with_a_warning(
     assert any("point 'lamp' is not marked in any placed photo" in w for w in result.warnings)
 
 
-def test_two_planar_faces_sharing_two_free_points_are_refused_naming_the_loop():
-    project, _ = _house(0)
-    project.shape("roof_n").planar = True
-    with pytest.raises(DegenerateInputError, match="placed from itself"):
-        core.solve(project)
+def _slopes(result):
+    return [np.array(list(result.shapes[f].corners.values())) for f in ("roof_s", "roof_n")]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_gable_roof_of_two_planar_slopes_sharing_the_ridge_is_solved_exactly(seed):
+    """Both roof slopes planar: they share the two ridge points. One spans both planes (three unknowns), the other
+    lies on the line where they meet (one unknown): both slopes are exactly planar and the ridge is in both."""
+    project, truth = _house(seed, gable=True)
+    sol = solve_full(project)
+    result = sol.result
+    assert result.rms_px < 1e-6
+    for sid, X in truth.points.items():
+        assert np.abs(result.shapes[sid].position - X).max() < 1e-6, sid
+    for roof in _slopes(result):
+        assert _coplanarity(roof) < 1e-12
+    specs = sol.bundle.points.specs
+    assert {specs["ridge_e"].mode, specs["ridge_w"].mode} == {"free", "crease"}
+    # against one planar slope, the second slope's plane leaves the ridge one unknown fewer
+    one_slope = solve_full(_house(seed)[0])
+    assert result.dof == one_slope.result.dof + 1  # ridge_e 3 + ridge_w 1 unknowns, against 3 + 2
+
+
+def test_a_gable_roof_stays_exact_with_noise_and_its_ridge_std_is_honest():
+    """With 0.5 px of noise both slopes stay exactly planar, and the ridge points' errors over their std have an
+    RMS within the band that 80 trials allow (one score a trial and point: the ridge's height at ridge_e, and
+    ridge_w's place along the ridge, its own unknown; the eaves run along x, so the ridge is level and both
+    points have the same height error)."""
+    n = 80
+    z = {"ridge_w": [], "ridge_e": []}
+    axis = {"ridge_w": 0, "ridge_e": 2}
+    for trial in range(n):
+        project, truth = _house(300 + trial, noise=0.5, rng=7000 + trial, gable=True)
+        result = core.solve(project)
+        if trial < 5:
+            for roof in _slopes(result):
+                assert _coplanarity(roof) < 1e-12
+        for sid in z:
+            r = result.shapes[sid]
+            z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
+    lo, hi = _band(n)
+    for sid, scores in z.items():
+        rms = float(np.sqrt(np.mean(np.square(scores))))
+        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
+        assert lo <= rms <= hi, sid
+        assert np.abs(scores).max() < 5.0
+
+
+def test_a_point_in_three_planar_faces_is_refused_naming_them():
+    doc = project_to_dict(_house(0, gable=True)[0])
+    doc["shapes"].append({"id": "dormer", "kind": "face", "planar": True,
+                          "points": ["house:000", "house:100", "house:110", "ridge_w"]})
+    with pytest.raises(DegenerateInputError, match="ridge_w' is in 3 planar faces"):
+        core.solve(parse_project(doc))
 
 
 def test_a_planar_face_with_more_than_three_fixed_points_off_one_plane_is_refused():
@@ -215,9 +265,9 @@ def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
 # --------------------------------------------------------------------------- the bundle
 
 
-def test_the_analytic_jacobian_of_points_matches_finite_differences():
-    project, _ = _house(2, noise=0.3, rng=1)
-    project.shape("roof_n").planar = False
+@pytest.mark.parametrize("gable", [False, True])
+def test_the_analytic_jacobian_of_points_matches_finite_differences(gable):
+    project, _ = _house(2, noise=0.3, rng=1, gable=gable)
     sol = solve_full(project, uncertainty=False)
     b = sol.bundle
     x = sol.x + 1e-3 * np.random.default_rng(7).standard_normal(len(sol.x))
@@ -233,21 +283,42 @@ def test_the_analytic_jacobian_of_points_matches_finite_differences():
     assert np.all(scale > 0)
     assert np.all(np.abs(J - Jn) <= 1e-5 * scale[None, :] + 1e-7)
     assert np.array_equal(J, b.jacobian(x, sparse=True).toarray())
-    # the points' columns are there: three for a ridge point, two on a plane, one along an axis
+    # the points' columns are there: three for a ridge point, two on a plane (one on the gable's ridge), one along
+    # an axis
     n = {sid: b.points.specs[sid].n for sid in ("ridge_e", "ridge_w", "window1", "pole_top")}
-    assert n == {"ridge_e": 3, "ridge_w": 2, "window1": 2, "pole_top": 1}
+    assert n == {"ridge_e": 3, "ridge_w": 1 if gable else 2, "window1": 2, "pole_top": 1}
 
 
-def test_the_scale_column_moves_the_points_on_a_shape_with_it():
+def _crease_move(sol, sid):
+    """d X / d log(size of the house) of a point on the gable's ridge: the crease of the two slopes, their corners
+    scaled about the world origin (the house's), the other ridge point and the point's own parameter held."""
+    spec = sol.bundle.points.specs[sid]
+    h = sol.x[spec.col : spec.col + 1]
+    corners, shapes = sol.result.shapes["house"].corners, sol.result.shapes
+
+    def at(e):
+        A = [(1 + e) * corners[sol.bundle.models["house"].labels[r[2]]] if r[0] == "corner" else shapes[r[1]].position
+             for r in spec.anchors]
+        X0, E = points.affine_form(spec, A)
+        return X0 + E @ h
+
+    return (at(1e-6) - at(-1e-6)) / 2e-6
+
+
+@pytest.mark.parametrize("gable", [False, True])
+def test_the_scale_column_moves_the_points_on_a_shape_with_it(gable):
     """Scaling the house about its origin (the world origin) with every parameter held moves a point on its
-    face to (1 + e) X, a point above such a foot by the foot's move, and a triangulated point not at all."""
-    project, _ = _house(3)
+    face to (1 + e) X, a point above such a foot by the foot's move, a triangulated point not at all, and a point
+    on the gable's ridge (the crease of two slopes through the house's eaves) along the crease as it moves."""
+    project, _ = _house(3, gable=gable)
     sol = solve_full(project, uncertainty=False)
     b, x, result = sol.bundle, sol.x, sol.result
     g = b.scale_column(x, "house")
-    pos = {sid: result.shapes[sid].position for sid in ("window2", "pole_foot", "pole_top", "ridge_e")}
+    pos = {sid: result.shapes[sid].position for sid in ("window2", "pole_foot", "pole_top", "ridge_e", "ridge_w")}
     moves = {"window2": pos["window2"], "pole_foot": pos["pole_foot"], "pole_top": pos["pole_foot"],
              "ridge_e": np.zeros(3)}
+    if gable:  # the eaves run along x, so the crease stays the line through ridge_e along x: a sum of six
+        moves["ridge_w"] = _crease_move(sol, "ridge_w")  # anchors' moves that cancel
     e = 1e-6
     for k, (pid, sid) in enumerate(zip(b.points.mark_photo_id, [b.points.order[i].id for i in b.points.mark_point])):
         if sid not in moves:
