@@ -38,7 +38,7 @@ import scipy.sparse.linalg
 from . import mark_weights
 from .distortion import distort_jacobian
 from .geometry import left_jacobian, rotvec_to_matrix, skew
-from .project_model import RadialDistortion
+from .project_model import POINT_LABEL, RadialDistortion
 from .linear import enforce_priors
 from .lines import LineTerms
 from .points import PointTerms
@@ -93,6 +93,17 @@ class Layout:
     photo_size: dict[str, int] = field(default_factory=dict)  # 6 (rotation, centre) or 3 (rotation: lines only)
     offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # (block, id) -> first column
     n: int = 0
+
+
+@dataclass
+class MarkRows:
+    """One mark as the user placed it, and its rows of the residual vector (`Bundle.residuals`)."""
+
+    kind: str  # "corner", "point" (a point's mark) or "line" (a lines set's line, all its points)
+    shape: str
+    photo: str
+    label: str  # the corner's label, "P" for a point, the line's number from 1 (its points are "i.j")
+    rows: np.ndarray
 
 
 class Bundle:
@@ -423,6 +434,21 @@ class Bundle:
         """Corners: projected - marked (u, v per mark), then lines: signed distances (one per marked point)."""
         corner, line = self._whiten(self.project_marks(x) - self.uv, self.lines.residuals(x))
         return np.concatenate([corner.ravel(), line])
+
+    def mark_rows(self) -> list[MarkRows]:
+        """Every mark with its rows: a corner's or a point's two (u, v), a line's one a point (its distances)."""
+        out = []
+        for o, sl in zip(self.observations, self.obs_slices):
+            out += [MarkRows("corner", o.shape.id, o.photo.id, lab, 2 * k + np.arange(2))
+                    for k, lab in zip(range(sl.start, sl.stop), o.labels)]
+        nc = self.n_corner_marks
+        for k, (pid, i) in enumerate(zip(self.points.mark_photo_id, self.points.mark_point)):
+            out.append(MarkRows("point", self.points.order[i].id, pid, POINT_LABEL, 2 * (nc + k) + np.arange(2)))
+        row0 = 2 * len(self.uv)
+        for o, sl in zip(self.lines.observations, self.lines.slices):
+            out += [MarkRows("line", o.shape.id, o.photo.id, str(i + 1), row0 + sl.start + np.flatnonzero(o.line_of_point == i))
+                    for i in range(len(o.fits))]
+        return out
 
     def depths(self, x) -> np.ndarray:
         return self._forward(x)[-1][:, 2]

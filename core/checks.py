@@ -13,6 +13,9 @@ about them before a user sees them:
 - `fit_quality`: residuals far above the marking noise mean a misplaced or
   mislabelled mark, or priors that contradict the photos; the warning names
   the worst mark.
+- `mark_outliers`: each mark against the others' noise (its normalised
+  residual), so that one mark far off among many good ones is named even
+  when the fit as a whole looks fine.
 
 Both return plain strings; the solver decides which become warnings and
 which a `NoSolutionError`.
@@ -46,6 +49,21 @@ Z_REFUSE = 3.0
 SIGMA_WARN_PX, SIGMA_WARN_FACTOR, FIT_P_VALUE = 2.0, 2.5, 1e-3
 #: One mark this far from its solved position is suspect (pixels, and units of the marking noise).
 WORST_WARN_PX, WORST_WARN_SIGMAS = 10.0, 8.0
+#: The chance that a project whose marks are all good gets one named as not fitting the others, over all its
+#: marks: each mark is tested at this level divided by the number of marks tested (Bonferroni), so the chance
+#: of any false alarm in the project is at most this (measured on clean trials: tests/test_outliers.py).
+OUTLIER_FALSE_ALARM = 0.01
+#: A mark is named only when it misses where the other marks put it by this much at least (pixels of a clicked
+#: mark): marks that fit to round-off (exact synthetic ones) make any difference significant, not meaningful.
+OUTLIER_MIN_PX = 0.5
+#: ... and by this many times the others' noise at least. Gaussian noise alone would put the bar at the level
+#: above (about 4 sigma for tens of marks), but real marks have heavier tails: over York Urban's 54 labelled
+#: photos, the largest normalised residual of each photo's clean segments has a median of 3.8 and reaches 8.0
+#: (bench/doubt.py), where a line end moved 15 px scores 13 to 41. At 10, no clean York photo is named.
+OUTLIER_MIN_SIGMAS = 10.0
+#: At most this many marks are named as outliers, and only while they are at most this share of the marks
+#: tested; beyond, the marks disagree as a whole (a wrong prior, a wrong known length): `fit_quality` says so.
+OUTLIERS_NAMED, OUTLIERS_SHARE = 3, 0.1
 
 
 @dataclass
@@ -151,6 +169,63 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
     return verdict
 
 
+@dataclass
+class MarkTest:
+    """One mark tested against the others (`mark_outliers`)."""
+
+    index: int  # into the marks tested
+    miss: float  # how far it is from where the other marks put it (its deletion residual, px of a clicked mark)
+    sigmas: float  # that, per coordinate, over the others' noise: its normalised residual
+    others_px: float  # the others' noise estimate (px of a clicked mark), or the given noise
+    p: float  # the chance of a normalised residual this large for a good mark
+    flagged: bool = False
+
+
+def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: float, dof: int,
+                  sigma_given: float | None = None, alpha: float = OUTLIER_FALSE_ALARM) -> list[MarkTest]:
+    """Each mark's residual against the noise of the other marks; the tests, flagged where a good mark would be
+    that far off with a chance below alpha over all the marks.
+
+    Args:
+        residuals: per mark, its whitened residual rows r (k of them: a corner's u, v; a line's points).
+        hats: per mark, its k x k block H of the hat matrix J (J^T J)^-1 J^T (its leverage).
+        rss, dof: the whitened residuals' sum of squares and residual degrees of freedom of the fit.
+        sigma_given: the marking noise when the caller knows it (px); else it is estimated from the others.
+
+    Left out of the fit, the mark would miss by ``e = (I - H)^-1 r``, and the others' residual sum of squares
+    would be ``RSS - q`` with ``q = r^T (I - H)^-1 r`` over ``dof - k'`` degrees of freedom (k' the rank of
+    I - H: the coordinates of the mark the others predict). For good marks with Gaussian noise (to first
+    order) ``(q / k') / ((RSS - q) / (dof - k'))`` follows Fisher's F(k', dof - k') (with a given noise,
+    ``q / sigma^2`` a chi-square of k'), so a mark is flagged where that tail probability is below
+    ``alpha / n``, n the marks tested: the chance that any good mark of the project is flagged is at most
+    alpha; and, for the heavier tails of real marks, where its normalised residual (the square root of that
+    ratio, in the others' sigmas) is OUTLIER_MIN_SIGMAS at least. A mark whose rows the others do not predict at all (a point marked once on a face: I - H = 0)
+    cannot be tested, nor any where no other degree of freedom is left to estimate the noise.
+    """
+    tests = []
+    for i, (r, H) in enumerate(zip(residuals, hats)):
+        lam, V = np.linalg.eigh(np.eye(len(r)) - H)
+        keep = lam > 1e-8
+        k = int(keep.sum())
+        if k == 0:
+            continue
+        z = V[:, keep].T @ r
+        q = float(np.sum(z**2 / lam[keep]))
+        miss = float(np.linalg.norm(V[:, keep] @ (z / lam[keep])))
+        if sigma_given is not None:
+            s2, p = sigma_given**2, float(scipy.stats.chi2.sf(q / sigma_given**2, k))
+        elif dof - k >= 1:
+            s2 = max(rss - q, 0.0) / (dof - k)
+            p = float(scipy.stats.f.sf(q / k / s2, k, dof - k)) if s2 > 0 else 0.0
+        else:
+            continue
+        sigmas = math.sqrt(q / k / s2) if s2 > 0 else math.inf
+        tests.append(MarkTest(index=i, miss=miss, sigmas=sigmas, others_px=math.sqrt(s2), p=p))
+    for t in tests:
+        t.flagged = t.p < alpha / len(tests) and t.miss >= OUTLIER_MIN_PX and t.sigmas >= OUTLIER_MIN_SIGMAS
+    return tests
+
+
 def _marks(result, project=None):
     """(residual vector, photo, shape, what the mark is, whitened residual) of every mark of the result (lines'
     points too). The whitened residual is in units of a clicked mark (core.mark_weights), as the solver fitted
@@ -180,18 +255,39 @@ def _marks(result, project=None):
                 yield r, pid, sid, f"point {lab}", (mark_weights.whitened("lines", covs[lab], r, sigma0) if lab in covs else r)
 
 
-def fit_quality(result, marking_sigma_px: float, project=None) -> list[str]:
+def outlier_warning(named: list[tuple[str, MarkTest]], n_tested: int) -> str | None:
+    """The warning naming the marks `mark_outliers` flagged ((what the mark is, its test), worst first), or None
+    when there are none, or too many to be single wrong marks (then the marks disagree as a whole)."""
+    if not named or len(named) > max(OUTLIERS_NAMED, OUTLIERS_SHARE * n_tested):
+        return None
+    words = [f"{what} is {t.miss:.3g} px from where the other marks put it, {t.sigmas:.3g} times their noise "
+             f"({t.others_px:.2g} px)" for what, t in named]
+    if len(named) == 1:
+        return (f"one mark does not fit the others: {words[0]}: check it, or drop it (a good mark is that far off "
+                f"by chance once in {_odds(named[0][1].p * n_tested)} projects of {n_tested} marks)")
+    return (f"{len(named)} marks do not fit the others: {'; '.join(words)}: check them, or drop them (each that far "
+            "off by chance less than once in a hundred projects)")
+
+
+def _odds(p: float) -> str:
+    return "more than a billion" if p < 1e-9 else f"{1 / max(p, 1e-300):.2g}"
+
+
+def fit_quality(result, marking_sigma_px: float, project=None, outliers: str | None = None) -> list[str]:
     """Warnings when the residuals are far above the marking noise (`marking_sigma_px`, pixels).
 
     The residual noise estimate sigma^ = sqrt(RSS / dof) is compared with the marking noise twice: it must
     be well above it (a misplaced mark, not sloppy clicks), and RSS / sigma0^2 must be improbable for a
     chi-square with dof degrees of freedom (so a few dof of chance do not raise an alarm). With `project`,
     snapped marks are judged by their covariance (``mark_cov_px2``) as the solver weighed them: RSS and the
-    worst mark are of the whitened residuals (core.mark_weights), the distance named is in pixels.
+    worst mark are of the whitened residuals (core.mark_weights), the distance named is in pixels. `outliers`:
+    the warning of `outlier_warning`, when some marks do not fit the others: it comes first, and stands for
+    the one-mark check.
     """
     marks = list(_marks(result, project))
     if not marks or result.dof <= 0:
         return []  # an exact fit says nothing about the marks
+    found = [outliers] if outliers else []
     w2 = np.einsum("ij,ij->i", *(np.array([m[4] for m in marks], float),) * 2)  # each whitened residual squared
     rss = float(w2.sum())
     sigma_hat = math.sqrt(rss / result.dof)
@@ -204,11 +300,11 @@ def fit_quality(result, marking_sigma_px: float, project=None) -> list[str]:
         where += f" (snapped, known to {d / float(np.hypot(*w)) * sigma0:.2g} px)"
     improbable = scipy.stats.chi2.sf(rss / marking_sigma_px**2, result.dof) < FIT_P_VALUE
     if improbable and sigma_hat > max(SIGMA_WARN_PX, SIGMA_WARN_FACTOR * marking_sigma_px):
-        return [
+        return found + [
             f"the marks do not fit one consistent scene: they scatter by {sigma_hat:.3g} px against about "
             f"{marking_sigma_px:g} px for careful clicks; the worst, {where}: check that mark and its label, "
             "and any known lengths, ratios or angles"
         ]
-    if float(np.hypot(*w)) > max(WORST_WARN_PX, WORST_WARN_SIGMAS * marking_sigma_px):
+    if not found and float(np.hypot(*w)) > max(WORST_WARN_PX, WORST_WARN_SIGMAS * marking_sigma_px):
         return [f"one mark does not fit: {where}: check that mark and its label"]
-    return []
+    return found

@@ -105,6 +105,7 @@ class MarginalCovariance:
             self.elim_rows[bi] = np.arange(k, k + len(blk))
             k += len(blk)
         self.Sigma_rr = self._spd_inverse(S) if len(self.rest) else np.zeros((0, 0))
+        self.elim = elim
 
     def _init_dense(self, A: np.ndarray) -> None:
         diag = np.diag(A).copy()
@@ -114,6 +115,7 @@ class MarginalCovariance:
         self.rest = np.arange(self.n)
         self.pos_rest = np.arange(self.n)
         self.eliminate = []
+        self.elim = np.zeros(0, int)
         self.Sigma_rr = self._spd_inverse(0.5 * (As + As.T))
 
     def _spd_inverse(self, S: np.ndarray) -> np.ndarray:
@@ -175,6 +177,71 @@ class MarginalCovariance:
         S[np.ix_(order, order)] = np.block([[ee, er], [er.T, rr]])
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
+
+
+    #: rows of J whose hat blocks are formed together (their columns' union bounds the work)
+    HAT_CHUNK = 256
+
+    def hat_blocks(self, J, groups: list[np.ndarray]) -> list[np.ndarray]:
+        """The diagonal blocks ``(J inv(A) J^T)[g][:, g]`` of the hat matrix, one for each group g of rows of J
+        (the Jacobian A = J^T J was formed from): how much each mark's own residual is pulled towards it (its
+        leverage). The rows of one group may touch one eliminated block at most (a mark's rows: its photo's pose,
+        or its line's parameter).
+
+        With the eliminated columns e and the rest r of the scaled Jacobian Js = J D, inv(As) =
+        [[Einv + B S B^T, -B S], [-S B^T, S]] gives ``j inv(As) j'^T = je Einv je'^T + w S w'^T`` with
+        ``w = jr - je B``: the photo blocks' own part and a product over the rest's few columns a row touches.
+        """
+        dense = not scipy.sparse.issparse(J) and not len(self.elim)
+        Js = np.asarray(J) * self.d[None, :] if dense else scipy.sparse.csr_matrix(J) @ scipy.sparse.diags(self.d)
+        Js = Js if dense else scipy.sparse.csr_matrix(Js)
+        if dense:  # a small problem: inv(As) is Sigma_rr whole
+            W, Je, Pe = Js, None, None
+        elif len(self.elim):
+            Je = Js[:, self.elim]
+            W = (Js[:, self.rest] - Je @ self.B).tocsr()
+            Pe = (Je @ _block_diagonal(self.inv_blocks)).tocsr()
+        else:
+            W, Je, Pe = Js[:, self.rest], None, None
+        sizes = np.array([len(g) for g in groups], int)
+        # every (group, i, j) entry as a pair of rows (a, b), in group order
+        squares = sizes**2
+        gi = np.repeat(np.arange(len(groups)), squares)
+        local = np.arange(len(gi)) - np.repeat(np.cumsum(squares) - squares, squares)
+        ii, jj = local // sizes[gi], local % sizes[gi]
+        first = (np.cumsum(sizes) - sizes).astype(int)
+        rows = np.concatenate(groups).astype(int) if len(groups) else np.zeros(0, int)
+        ra, rb = rows[first[gi] + ii], rows[first[gi] + jj]
+        vals = np.zeros(len(ra))
+        if Je is not None:
+            vals += np.asarray(Pe[ra].multiply(Je[rb]).sum(axis=1)).ravel()
+        if dense:
+            vals += np.einsum("ij,ij->i", (Js @ self.Sigma_rr)[ra], Js[rb])
+            start = len(groups)
+        else:  # the rest's part, a chunk of rows at a time over the union of the columns they touch
+            start = 0
+        while start < len(groups):
+            stop = start + 1
+            while stop < len(groups) and sizes[start : stop + 1].sum() <= self.HAT_CHUNK:
+                stop += 1
+            chunk = rows[first[start] : first[start] + sizes[start:stop].sum()]
+            Wc = W[chunk]
+            nz = np.unique(Wc.indices)
+            Wd = Wc[:, nz].toarray()
+            T = Wd @ self.Sigma_rr[np.ix_(nz, nz)]
+            sel = (gi >= start) & (gi < stop)
+            la, lb = first[gi[sel]] + ii[sel] - first[start], first[gi[sel]] + jj[sel] - first[start]
+            vals[sel] += np.einsum("ij,ij->i", T[la], Wd[lb])
+            start = stop
+        out = [None] * len(groups)
+        starts = np.cumsum(squares) - squares
+        for size in np.unique(sizes):  # the blocks of one size at once
+            which = np.flatnonzero(sizes == size)
+            H = vals[starts[which][:, None] + np.arange(size * size)].reshape(-1, size, size)
+            H = 0.5 * (H + H.transpose(0, 2, 1))
+            for g, h in zip(which, H):
+                out[g] = h
+        return out
 
 
 def _block_diagonal(blocks: list[np.ndarray]) -> scipy.sparse.csr_matrix:

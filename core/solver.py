@@ -149,12 +149,14 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             bundle, x = freed
             x, n_eval = _refine(bundle, x)
             iterations += n_eval
+    outliers = None
     for attempt in range(2):
         result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
         if refine:
             try:
-                cov = _covariance(bundle, _jacobian(bundle, x))
+                J = _jacobian(bundle, x)
+                cov = _covariance(bundle, J)
             except SingularNormalMatrix as e:
                 misfit = checks.fit_quality(result, _marking_sigma(result), problem.project)
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
@@ -179,6 +181,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             if uncertainty:
                 _uncertainty(bundle, x, cov, result)
                 better = _profile_focal(bundle, x, result)
+                outliers = _outliers(bundle, x, J, cov, result) if better is None else None
         if better is None or attempt:
             break
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
@@ -187,7 +190,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
     frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
     _check_distortions(problem, result)
-    _judge(problem, result)
+    _judge(problem, result, outliers)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -320,14 +323,41 @@ def _check_distortions(problem: Problem, result: Result) -> None:
                 break
 
 
-def _judge(problem: Problem, result: Result) -> None:
-    """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`)."""
+def _judge(problem: Problem, result: Result, outliers: str | None = None) -> None:
+    """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`). `outliers`: the warning
+    naming marks that do not fit the others (`_outliers`)."""
     verdict = checks.camera_plausibility(result, problem, _body_name)
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
     # A misfit comes first: with a wrong mark, every other doubt follows from it.
-    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project)
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project, outliers)
+
+
+def _outliers(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result) -> str | None:
+    """The warning naming the marks whose residuals are far above the other marks' noise (`checks.mark_outliers`),
+    each as the sidebar names it, or None."""
+    if cov is None or result.dof <= 0:
+        return None
+    tested = mark_tests(bundle, x, J, cov, result)
+    named = sorted(((m, t) for m, t in tested if t.flagged), key=lambda mt: mt[1].p)
+    return checks.outlier_warning([(_mark_name(m), t) for m, t in named], len(tested))
+
+
+def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance, result: Result) -> list:
+    """(mark, test) for every mark that can be tested against the others (`checks.mark_outliers`)."""
+    marks = bundle.mark_rows()
+    r = bundle.residuals(x)
+    hats = cov.hat_blocks(J, [m.rows for m in marks])
+    given = result.sigma_px if result.sigma_source == "given" else None
+    tests = checks.mark_outliers([r[m.rows] for m in marks], hats, float(r @ r), result.dof, given)
+    return [(marks[t.index], t) for t in tests]
+
+
+def _mark_name(mark) -> str:
+    """A mark as the sidebar shows it: corner 010, a point's mark, line 3 (its points are 3.1, 3.2, ...)."""
+    what = {"corner": f"corner {mark.label} of", "point": "the mark of", "line": f"line {mark.label} of"}[mark.kind]
+    return f"{what} {mark.shape!r} in photo {mark.photo!r}"
 
 
 def _prior_hint_text(problem: Problem) -> str:
