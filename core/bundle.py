@@ -553,16 +553,18 @@ class Bundle:
         return J
 
     # ------------------------------------------------------------------ solving
-    def solve(self, x0=None, max_nfev=None, tol=1e-10):
-        """Refine from x0; returns (x, info) with info nfev, status, message, cost."""
+    def solve(self, x0=None, max_nfev=None, tol=1e-10, max_iter=None):
+        """Refine from x0; returns (x, info) with info nfev, status, message, cost. `max_nfev` bounds the residual
+        evaluations of the dense solvers, `max_iter` the iterations of the sparse one (default: `max_nfev`, else
+        100): with an analytic Jacobian an iteration costs the same whatever the number of parameters."""
         x0 = self.x0() if x0 is None else x0
         n = self.layout.n
         if n == 0:
             return x0, {"nfev": 0, "status": 1, "message": "nothing to refine", "cost": 0.5 * float(self.residuals(x0) @ self.residuals(x0))}
         if n > self.dense_limit:
             return sparse_gauss_newton(
-                self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_nfev or 100, tol=tol
-            )
+                self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_iter or max_nfev or 100,
+                tol=tol)
         if self.m >= n:
             res = scipy.optimize.least_squares(
                 self.residuals,

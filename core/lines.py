@@ -94,14 +94,53 @@ def direction_sign(v: np.ndarray, first: FittedLine, N: np.ndarray | None = None
     return 1.0 if g @ (m1 - m0) >= 0 else -1.0
 
 
+#: A line is left out of its set's vanishing point when the others' point (it left out) fits them this many times
+#: better than the point of all (in their median miss), and it misses that point by this many times the others'
+#: typical miss (a robust std, 1.4826 median) and by this many pixels at least: a mislabelled line.
+VP_OUTLIER_GAIN, VP_OUTLIER_FACTOR, VP_OUTLIER_PX = 2.0, 5.0, 3.0
+
+
 def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
-    """The least-squares common point of >= 2 lines (normalised coordinates), signed by the rule; None for one."""
+    """The least-squares common point of >= 2 lines (normalised coordinates), signed by the rule; None for one.
+
+    Of four lines or more, a line that the others' point misses by far is left out of it, one at a time while
+    three remain (at most a quarter of the set): one mislabelled line moves a least-squares point enough for the
+    linear calibration to find no camera (a line across a set of near-parallel ones pulls their point into the
+    photo), where the others' point gives the camera that the bundle then refines with every line (and names
+    the one that does not fit).
+    """
     if len(fits) < 2:
         return None
     L = np.array([[f.normal[0], f.normal[1], -f.normal @ f.centroid] for f in fits]) @ np.linalg.inv(N)  # N^-T l
     L /= np.linalg.norm(L, axis=1, keepdims=True)
+    keep = np.ones(len(fits), bool)
     v = np.linalg.eigh(L.T @ L)[1][:, 0]  # the smallest singular vector of L (3 x 3 work for any count)
+    while keep.sum() >= 5 and (~keep).sum() < len(fits) // 4:
+        idx = np.flatnonzero(keep)
+        M = L[keep].T @ L[keep]
+        V = np.linalg.eigh(M[None] - np.einsum("ni,nj->nij", L[idx], L[idx]))[1][:, :, 0]  # each line left out
+        miss = _miss_px(fits, V, N)[:, idx]  # (left out, line)
+        others = np.where(np.eye(len(idx), dtype=bool), np.nan, miss)
+        typical = np.nanmedian(others, axis=1)
+        best = int(np.argmin(typical))
+        now = np.median(_miss_px(fits, v[None], N)[0, idx])
+        if not (typical[best] * VP_OUTLIER_GAIN < now
+                and miss[best, best] > max(VP_OUTLIER_FACTOR * 1.4826 * typical[best], VP_OUTLIER_PX)):
+            break
+        keep[idx[best]] = False
+        v = V[best]
     return v * direction_sign(v, fits[0], N)
+
+
+def _miss_px(fits: list[FittedLine], V: np.ndarray, N: np.ndarray) -> np.ndarray:
+    """(points, lines): how far each line's end points lie from the line through its centroid and each vanishing
+    point of V (rows, normalised coordinates): half its length times the sine of the angle between the two, px."""
+    vp = np.linalg.solve(N, V.T).T  # to pixels
+    C = np.array([f.centroid for f in fits])
+    normal = np.array([f.normal for f in fits])
+    half = 0.5 * np.array([np.linalg.norm(f.points[-1] - f.points[0]) for f in fits])
+    towards = vp[:, None, :2] - C[None] * vp[:, None, 2:3]
+    return half * np.abs(np.einsum("li,pli->pl", normal, towards)) / np.maximum(np.linalg.norm(towards, axis=2), 1e-300)
 
 
 @dataclass
