@@ -151,6 +151,7 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
         skew_ratio = abs(s) / fu
         checks.append(("the skew", skew_ratio, None, 0.0, SKEW_MAX,
                        f"skew = {s:.4g} px ({skew_ratio:.2g} of the focal length)", None))
+        warned = len(verdict.warnings)
         for what, value, sd, a, b, shown, fix in checks:
             gap = _outside(value, a, b)
             if gap == 0.0:
@@ -166,7 +167,29 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
                 f"{_advice(body, photo.size)}"
             )
             return verdict
+        loose = _loose_principal_point(body, photo.size, u0, v0, std)
+        if loose and not any("principal point" in w for w in verdict.warnings[warned:]):
+            verdict.warnings.append(f"{who}: {loose}; {pp_fix}")
     return verdict
+
+
+#: A free principal point whose std exceeds this share of the photo's width (u0) or height (v0) is barely fixed.
+PRINCIPAL_POINT_LOOSE = 0.25
+
+
+def _loose_principal_point(body, size, u0, v0, std) -> str | None:
+    """Why a free principal point is doubtful, in words: outside the photo (a crop moves it, but rarely out of the
+    photo), or so loosely fixed that its std is a quarter of the photo; None when neither (or when it is a prior)."""
+    if body.principal_point is not None:
+        return None
+    w, h = size
+    su, sv = std.get("u0"), std.get("v0")
+    shown = f"({u0:.4g}, {v0:.4g})" + (f" ± ({su:.3g}, {sv:.3g})" if su is not None and sv is not None else "") + " px"
+    if _outside(u0, 0.0, w) or _outside(v0, 0.0, h):
+        return f"the principal point {shown} is outside the photo ({w} x {h} px)"
+    if (su or 0.0) > PRINCIPAL_POINT_LOOSE * w or (sv or 0.0) > PRINCIPAL_POINT_LOOSE * h:
+        return f"the principal point {shown} is barely fixed by these marks (its std is a quarter of the photo or more)"
+    return None
 
 
 @dataclass
@@ -215,7 +238,10 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
         if sigma_given is not None:
             s2, p = sigma_given**2, float(scipy.stats.chi2.sf(q / sigma_given**2, k))
         elif dof - k >= 1:
-            s2 = max(rss - q, 0.0) / (dof - k)
+            # Where the first-order deletion takes off more than the whole sum (a gross outlier pulling a fit far
+            # off), the others' residuals as they stand bound their noise from above.
+            rest = rss - q if rss - q > 0 else rss - float(r @ r)
+            s2 = max(rest, 0.0) / (dof - k)
             p = float(scipy.stats.f.sf(q / k / s2, k, dof - k)) if s2 > 0 else 0.0
         else:
             continue

@@ -24,6 +24,8 @@ from typing import Callable
 import numpy as np
 import scipy.optimize
 
+from .bundle import sparse_gauss_newton
+
 #: The interval is the likelihood-ratio interval at this many sigma (95 %).
 Z = 2.0
 #: Refits per side: steps doubling in log focal length from the first, halved where one overshoots.
@@ -39,8 +41,10 @@ MAX_STEP = 0.5
 SHIFT = 1.0
 #: Refits that place a bracketed crossing (regula falsi in the root of the cost rise).
 CROSSING_REFITS = 2
-#: A refit's evaluations per free parameter before it counts as unconverged.
-REFIT_NFEV = 10
+#: A refit's evaluations per free parameter before it counts as unconverged (the dense solver), and its iterations
+#: (the sparse one, lines: a parameter a line): dense Levenberg-Marquardt on a York photo of 300 lines with one
+#: mislabelled took 446 s for the profile's refits (each iteration a 400-column QR, up to 4000 evaluations).
+REFIT_NFEV, REFIT_ITERATIONS = 10, 30
 #: Problems larger than this (parameters) are not profiled (photos of large scenes fix f well).
 MAX_PARAMETERS = 400
 
@@ -76,6 +80,14 @@ def _refit_with_fixed(bundle, x: np.ndarray, col: int, value: float) -> tuple[np
 
     def fun(w):
         return bundle.residuals(expand(w))
+
+    if bundle.layout.n > bundle.dense_limit:  # the bundle's own sparse solver, as its refinement runs
+
+        def sparse_jac(w):
+            return bundle.jacobian(expand(w), sparse=True)[:, free]
+
+        w, info = sparse_gauss_newton(fun, sparse_jac, x[free] + SHIFT, max_iter=REFIT_ITERATIONS)
+        return expand(w), 2.0 * info["cost"], info["status"] in (1, 2)
 
     def jac(w):
         return bundle.jacobian(expand(w), sparse=False)[:, free]

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import checks, frame, profile
+from . import checks, contradiction, frame, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
@@ -149,7 +149,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             bundle, x = freed
             x, n_eval = _refine(bundle, x)
             iterations += n_eval
-    outliers = None
+    outliers, contradicted = None, []
     for attempt in range(2):
         result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
@@ -181,7 +181,9 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             if uncertainty:
                 _uncertainty(bundle, x, cov, result)
                 better = _profile_focal(bundle, x, result)
-                outliers = _outliers(bundle, x, J, cov, result) if better is None else None
+                if better is None:
+                    outliers = _outliers(bundle, x, J, cov, result)
+                    contradicted = _contradicted_priors(bundle, x, result)
         if better is None or attempt:
             break
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
@@ -190,7 +192,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
     # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
     frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
     _check_distortions(problem, result)
-    _judge(problem, result, outliers)
+    _judge(problem, result, outliers, contradicted)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -323,15 +325,32 @@ def _check_distortions(problem: Problem, result: Result) -> None:
                 break
 
 
-def _judge(problem: Problem, result: Result, outliers: str | None = None) -> None:
+def _judge(problem: Problem, result: Result, outliers: str | None = None, contradicted=()) -> None:
     """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`). `outliers`: the warning
-    naming marks that do not fit the others (`_outliers`)."""
+    naming marks that do not fit the others (`_outliers`); `contradicted`: the priors the marks contradict."""
     verdict = checks.camera_plausibility(result, problem, _body_name)
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
-    # A misfit comes first: with a wrong mark, every other doubt follows from it.
-    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project, outliers)
+    # A misfit comes first: with a wrong mark or prior, every other doubt follows from it.
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project, outliers) + list(contradicted)
+
+
+def _contradicted_priors(bundle: Bundle, x: np.ndarray, result: Result) -> list[str]:
+    """A warning for each camera prior the marks contradict (`contradiction.test_priors`)."""
+    if result.dof <= 0 or not result.sigma_px:
+        return []
+    given = result.sigma_px if result.sigma_source == "given" else None
+
+    def sigma_of(rss, dof):
+        return marking_sigma(rss, dof, result.sigma_prior_px, given)[0]
+
+    size = {p.camera: p.size for p in bundle.problem.photos}
+    worst = None  # the prior the marks contradict most: freeing it may well explain the others
+    for t in contradiction.test_priors(bundle, x, sigma_of):
+        if t.flagged and (worst is None or t.p < worst.p):
+            worst = t
+    return [] if worst is None else [contradiction.prior_words(worst, size.get(worst.owner.id), _body_name)]
 
 
 def _outliers(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result) -> str | None:
@@ -344,8 +363,11 @@ def _outliers(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, 
     return checks.outlier_warning([(_mark_name(m), t) for m, t in named], len(tested))
 
 
-def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance, result: Result) -> list:
-    """(mark, test) for every mark that can be tested against the others (`checks.mark_outliers`)."""
+def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result) -> list:
+    """(mark, test) for every mark that can be tested against the others (`checks.mark_outliers`); J and cov: the
+    Jacobian at x and its covariance (None: computed here)."""
+    J = _jacobian(bundle, x) if J is None else J
+    cov = _covariance(bundle, J) if cov is None else cov
     marks = bundle.mark_rows()
     r = bundle.residuals(x)
     hats = cov.hat_blocks(J, [m.rows for m in marks])
