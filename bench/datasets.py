@@ -588,8 +588,20 @@ def _inside(p) -> bool:
     return 0.0 <= u <= YORK_SIZE[0] and 0.0 <= v <= YORK_SIZE[1]
 
 
-def york_ids() -> list[str]:
-    return sorted(d for d in os.listdir(os.path.join(dataset_dir(YORK), "YorkUrbanDB")) if d.startswith("P"))
+#: the database's training split less the subset's photos: 46 more photos of the same camera
+YORK_TRAIN = "york-urban-train"
+
+
+def york_ids(name: str = YORK) -> list[str]:
+    return sorted(d for d in os.listdir(os.path.join(dataset_dir(name), "YorkUrbanDB")) if d.startswith("P"))
+
+
+def _york_dataset(pid: str) -> str:
+    """The York folder that holds photo `pid` (the subset's, else the training split's)."""
+    for name in (YORK, YORK_TRAIN):
+        if available(name)[0] and os.path.isdir(os.path.join(dataset_dir(name), "YorkUrbanDB", pid)):
+            return name
+    return YORK
 
 
 def york_reference() -> np.ndarray:
@@ -612,7 +624,7 @@ def york_project(ids=None, principal_point=None, shared_body: bool = True) -> co
         if not shared_body or not cameras:
             cameras.append({"id": body, "skew": 0, "aspect": 1.0, "principal_point": pp, "focal_px": None})
         photos.append({"id": pid, "size": list(YORK_SIZE), "camera": body})
-        segs = _load(YORK, "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
+        segs = _load(_york_dataset(pid), "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
         for family, axis in enumerate(YORK_AXES, start=1):
             lines = [[[a + YORK_SHIFT for a in s["p0"]], [a + YORK_SHIFT for a in s["p1"]]] for s in segs
                      if s["vp"] == family and np.hypot(*np.subtract(s["p0"], s["p1"])) >= 2.0

@@ -144,7 +144,8 @@ def _reason(message: str) -> str:
         ("behind photo", "shape behind photo"),
         ("is not fixed", "something not fixed"),
         ("not positive definite", "omega indefinite"),
-        ("linear equations for", "too few equations"),
+        ("linear equations for", "too few equations"),  # the wording before issue 21
+        ("conditions the camera", "too few equations"),
         ("implausible", "implausible"),
     ):
         if key in message:
@@ -189,6 +190,141 @@ def markdown(rows: list[list[str]]) -> str:
     return "\n".join(out) + "\n"
 
 
+# --------------------------------------------------------------------------- marks and priors that do not fit
+
+#: Line ends moved across their line by these many pixels (York), corners by these many times the noise (synthetic).
+MOVES_PX = (3, 5, 8, 10, 15, 25)
+MOVES_SIGMA = (5, 10, 15, 20, 30)
+
+
+def moved_across(line, by: float) -> np.ndarray:
+    """A marked line with its last point moved `by` pixels across it (to the left of its marked direction)."""
+    out = np.array(line, float)
+    a, b = out[0], out[-1]
+    out[-1] = b + by * np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    return out
+
+
+def relabelled(project, pid: str, src: str = "z", dst: str = "y", k: int = 0):
+    """The project with line k of photo pid's `src` set moved to its `dst` set (a mislabelled segment); the moved
+    line's number in its new set (from 1, as the sidebar shows it)."""
+    project = copy.deepcopy(project)
+    moved = project.shape(f"{pid}_{src}").marks[pid].pop(k)
+    project.shape(f"{pid}_{dst}").marks[pid].append(moved)
+    return project, len(project.shape(f"{pid}_{dst}").marks[pid])
+
+
+def named_outliers(result) -> list[str]:
+    """The warnings that name marks not fitting the others."""
+    return [w for w in result.warnings if "not fit the others" in w]
+
+
+def _york_photo(pid, ref, rng):
+    """One York photo's row of counts: clean (principal point known / free) named anything; one line end moved by
+    each of MOVES_PX named that line; a z line labelled y named with the principal point's advice, and its time;
+    principal_point "center" or the reference's said to be contradicted."""
+    from . import datasets as ds
+
+    out = {}
+    known = ds.york_project([pid], principal_point=ref[:2, 2])
+    out["clean"] = bool(named_outliers(core.solve(known)))
+    out["clean free"] = bool(named_outliers(core.solve(ds.york_project([pid]))))
+    sets = [s for s in known.shapes if s.marks[pid]]
+    for by in MOVES_PX:
+        trial = copy.deepcopy(known)
+        s = trial.shape(sets[int(rng.integers(len(sets)))].id)
+        k = int(rng.integers(len(s.marks[pid])))
+        s.marks[pid][k] = moved_across(s.marks[pid][k], by)
+        out[by] = any(f"line {k + 1} of {s.id!r}" in w for w in named_outliers(core.solve(trial)))
+    if {f"{pid}_z", f"{pid}_y"} <= {s.id for s in sets}:
+        wrong, line = relabelled(ds.york_project([pid]), pid)
+        t = time.perf_counter()
+        try:
+            r = core.solve(wrong)
+            out["relabel"] = (any(f"line {line} of '{pid}_y'" in w for w in named_outliers(r)),
+                              any("set principal_point to \"center\"" in w for w in r.warnings),
+                              any("principal point" in w and ("outside" in w or "barely" in w) for w in r.warnings))
+        except core.TrapezeError:
+            out["relabel"] = None
+        out["relabel s"] = time.perf_counter() - t
+    for name, pp in (("center", "center"), ("reference", ref[:2, 2])):
+        try:
+            r = core.solve(ds.york_project([pid], principal_point=pp))
+            out[name] = any("the marks contradict principal_point" in w for w in r.warnings)
+        except core.TrapezeError:
+            out[name] = None
+    return out
+
+
+def york_table(quick: bool):
+    """Rows of the York table, or None when the photos are absent."""
+    from . import datasets as ds
+
+    if not ds.available(ds.YORK)[0]:
+        return None
+    ids = ds.york_ids() + (ds.york_ids(ds.YORK_TRAIN) if ds.available(ds.YORK_TRAIN)[0] else [])
+    ids = ids[:8] if quick else ids
+    ref = ds.york_reference()
+    rng = np.random.default_rng(0)
+    per = [_york_photo(pid, ref, rng) for pid in ids]
+    n = len(per)
+
+    def share(key):
+        vals = [p[key] for p in per if p.get(key) is not None]
+        return f"{sum(map(bool, vals))}/{len(vals)}"
+
+    rows = [["clean, principal point known", share("clean")], ["clean, principal point free", share("clean free")]]
+    rows += [[f"one line end moved {by} px (named that line)", share(by)] for by in MOVES_PX]
+    rel = [p["relabel"] for p in per if "relabel" in p]
+    solved = [r for r in rel if r is not None]
+    times = sorted(p["relabel s"] for p in per if "relabel s" in p)
+    rows += [["a z line labelled y: named that line", f"{sum(r[0] for r in solved)}/{len(solved)} "
+              f"({len(rel) - len(solved)} refused)"],
+             ["... principal point outside the photo or loose, with the advice",
+              f"{sum(r[1] for r in solved)}/{sum(r[2] for r in solved)}"],
+             ["... solve time, median / slowest (s)", f"{times[len(times) // 2]:.2f} / {times[-1]:.2f}"],
+             ["principal_point \"center\" said to be contradicted", share("center")],
+             ["principal_point the reference's said to be contradicted", share("reference")]]
+    return rows, n
+
+
+def _synthetic_rows(quick: bool):
+    """Detection of a corner moved by k sigma, false alarms on clean trials; priors the same way."""
+    n = 8 if quick else 40
+    rows = []
+    for k in (0,) + MOVES_SIGMA:
+        named = 0
+        for trial in range(n):
+            proj = syn.box_scene(100 + trial, n_photos=3, n_boxes=2).project(noise_px=0.5, rng=trial)[0]
+            marks = proj.shape("box0").marks["photo0"]
+            label = sorted(marks)[trial % len(marks)]
+            marks[label] = marks[label] + 0.5 * k * np.array([math.cos(trial), math.sin(trial)])
+            warned = named_outliers(core.solve(proj))
+            named += bool(warned) and (k == 0 or f"corner {label} of 'box0' in photo 'photo0'" in warned[0])
+        rows.append([f"a corner moved {k} sigma" if k else "clean (a false alarm)", f"{named}/{n}"])
+    for dx in (0, 20, 40, 60):
+        said = 0
+        for trial in range(n):
+            K = syn.K_matrix(1126.4, u0=512 + dx, v0=384 - 0.75 * dx)
+            proj = syn.box_scene(600 + trial, n_photos=3, n_boxes=2, K=K, priors={"principal_point": "center"})
+            r = core.solve(proj.project(noise_px=0.5, rng=trial)[0])
+            said += any("contradict principal_point" in w for w in r.warnings)
+        what = f"principal point {1.25 * dx:g} px off the centre" if dx else "principal point at the centre (a false alarm)"
+        rows.append([f"principal_point \"center\", {what}", f"{said}/{n}"])
+    return rows
+
+
+MISFIT_TEXT = """**Marks and priors that do not fit.** Each mark is tested against the other marks' noise (its
+residual over the std its leverage leaves it, the noise estimated from the others: an externally studentized
+residual, `core.checks.mark_outliers`), named where a good mark would be that far off by chance in less than 1 %
+of projects (Bonferroni over its marks) and 10 sigma at least; each principal point or focal length given (and a
+known box angle or ratio) is freed one Gauss-Newton step from the solution and named where the marks put it
+further than chance allows (`core.contradiction`, 1 % a project). Synthetic: three photos of two boxes, 0.5 px
+of noise; a corner moved by k times the noise in a random direction; the true principal point moved (dx, -0.75 dx)
+off the centre. York: every photo of `../shared/data/` (subset and train), its labelled segments as lines sets;
+a line end moved across its line in a random line; the first z line put in the y set."""
+
+
 def run(cfg):
     from .common import REPO, Report
 
@@ -205,6 +341,19 @@ def run(cfg):
     rep.point(f"Hard input (section 7): {by['grazing'][4]} of {by['grazing'][1]} grazing-face photos refused; "
               f"telephoto f within 2 std in {by['telephoto'][5]}; tiny boxes within 2 std in {by['tiny-1'][5]} "
               f"(one photo) and {by['tiny-3'][5]} (three)")
+    rep.text(MISFIT_TEXT)
+    t0 = time.perf_counter()
+    rows = _synthetic_rows(cfg.quick)
+    rep.table(["synthetic case", "named"], rows, caption=f"Synthetic marks and priors ({time.perf_counter() - t0:.0f} s)")
+    t0 = time.perf_counter()
+    york = york_table(cfg.quick)
+    if york is not None:
+        rows, n = york
+        rep.table(["York case", "photos"], rows, caption=f"York Urban, {n} photos ({time.perf_counter() - t0:.0f} s)")
+        found = dict(rows)
+        rep.point(f"Marks that do not fit (section 7): a York line end moved 15 px is named in "
+                  f"{found['one line end moved 15 px (named that line)']} photos, a clean one in "
+                  f"{found['clean, principal point known']}")
     return rep
 
 

@@ -198,7 +198,7 @@ class MarkTest:
 
     index: int  # into the marks tested
     miss: float  # how far it is from where the other marks put it (its deletion residual, px of a clicked mark)
-    sigmas: float  # that, per coordinate, over the others' noise: its normalised residual
+    sigmas: float  # its normalised residual: sqrt(q) over the others' noise (q: see `mark_outliers`)
     others_px: float  # the others' noise estimate (px of a clicked mark), or the given noise
     p: float  # the chance of a normalised residual this large for a good mark
     flagged: bool = False
@@ -221,8 +221,9 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
     order) ``(q / k') / ((RSS - q) / (dof - k'))`` follows Fisher's F(k', dof - k') (with a given noise,
     ``q / sigma^2`` a chi-square of k'), so a mark is flagged where that tail probability is below
     ``alpha / n``, n the marks tested: the chance that any good mark of the project is flagged is at most
-    alpha; and, for the heavier tails of real marks, where its normalised residual (the square root of that
-    ratio, in the others' sigmas) is OUTLIER_MIN_SIGMAS at least. A mark whose rows the others do not predict at all (a point marked once on a face: I - H = 0)
+    alpha; and, for the heavier tails of real marks, where its normalised residual ``sqrt(q)`` in the others'
+    sigmas is OUTLIER_MIN_SIGMAS at least (for a mark moved by e, q is about ``e^T (I - H) e``: a mark the others
+    pin down little, of high leverage, shows less of its move). A mark whose rows the others do not predict at all (a point marked once on a face: I - H = 0)
     cannot be tested, nor any where no other degree of freedom is left to estimate the noise.
     """
     tests = []
@@ -245,7 +246,7 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
             p = float(scipy.stats.f.sf(q / k / s2, k, dof - k)) if s2 > 0 else 0.0
         else:
             continue
-        sigmas = math.sqrt(q / k / s2) if s2 > 0 else math.inf
+        sigmas = math.sqrt(q / s2) if s2 > 0 else math.inf  # the whole miss, leverage-corrected, in sigmas
         tests.append(MarkTest(index=i, miss=miss, sigmas=sigmas, others_px=math.sqrt(s2), p=p))
     for t in tests:
         t.flagged = t.p < alpha / len(tests) and t.miss >= OUTLIER_MIN_PX and t.sigmas >= OUTLIER_MIN_SIGMAS

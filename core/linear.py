@@ -47,6 +47,8 @@ class LinearCalibration:
 
     K: dict[str, np.ndarray] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
+    #: bodies whose marks and priors give too few independent conditions (rather than conditions no camera meets)
+    too_few: set = field(default_factory=set)
     omega: dict[str, np.ndarray] = field(default_factory=dict)  # photo id -> normalised omega^
     components: list[list[str]] = field(default_factory=list)  # photo ids per calibration component
 
@@ -258,6 +260,7 @@ def calibrate(problem: Problem) -> LinearCalibration:
             b_id = bodies[bi]
             if w is None:
                 out.failures[b_id] = reason
+                out.too_few.add(b_id)
                 continue
             om = omega_from_vec(w[6 * local[bi] : 6 * local[bi] + 6])
             om = om if np.trace(om) > 0 else -om
@@ -277,12 +280,18 @@ def calibrate(problem: Problem) -> LinearCalibration:
 
 
 def _null_vector(rows: list[np.ndarray], n: int) -> tuple[np.ndarray | None, str]:
-    """The null vector of the stacked rows, or why there is no unique one."""
+    """The null vector of the stacked rows, or why there is no unique one, in the user's terms: each row is one
+    condition on the camera (a right angle between two marked directions, a box, a prior), and a camera has five
+    intrinsics to fix (focal length, aspect, skew, the principal point's two coordinates)."""
+    cameras = ("the camera needs for its focal length, aspect, skew and principal point" if n == 6 else
+               f"the {n // 6} cameras tied by these marks need for their focal lengths, aspects, skews and principal "
+               "points")
     if len(rows) < n - 1:
-        return None, f"only {len(rows)} linear equations for the {n - 1} unknowns of omega"
+        return None, f"these marks and priors give {len(rows)} of the {n - 1} conditions {cameras}"
     A = np.array(rows)
     A = A / np.linalg.norm(A, axis=1, keepdims=True).clip(1e-300)
     _, s, Vt = np.linalg.svd(A, full_matrices=True)
     if len(s) < n - 1 or s[n - 2] < 1e-8 * s[0]:
-        return None, "the linear equations leave omega under-determined"
+        return None, (f"these marks and priors repeat one another: they give fewer than the {n - 1} independent "
+                      f"conditions {cameras}")
     return Vt[-1], ""

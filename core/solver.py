@@ -464,7 +464,7 @@ def _refuse_lines_only(problem: Problem, failed, cal) -> None:
     """A body seen through lines only has no sweep to fall back on: name the lines or prior it lacks."""
     for b in failed:
         pids = {p.id for p in problem.photos if p.camera == b.id}
-        if any(o.photo.id in pids for o in problem.observations) or "equations" not in cal.failures[b.id]:
+        if any(o.photo.id in pids for o in problem.observations) or b.id not in cal.too_few:
             continue  # corners too, or noise spoiled enough equations: the sweep may still find the camera
         obs = [o for o in problem.line_observations if o.photo.id in pids]
         raise UnderdeterminedError(
