@@ -144,23 +144,29 @@ def centre_covariance(frame: Frame, theta: np.ndarray, cov_theta: np.ndarray,
     `centre_of(frame, theta)` is the new centre as a function of the solved
     parameters theta (the bundle's, whose covariance is `cov_theta`, already
     in world units squared) and the frame's marked points; those carry
-    `sigma_px` per coordinate, independently of theta. Central differences,
-    steps relative to each value.
+    `sigma_px` per coordinate, independently of theta (`propagate`).
     """
-    def jac(f, x0):
+    return propagate(lambda th, q: centre_of(with_points(frame, q), th), theta, cov_theta, frame_points(frame),
+                     sigma_px)
+
+
+def propagate(f: Callable[[np.ndarray, np.ndarray], np.ndarray], theta: np.ndarray, cov_theta: np.ndarray,
+              pixels: np.ndarray, sigma_px: float) -> np.ndarray:
+    """First-order covariance of f(theta, pixels): theta with covariance `cov_theta`, the clicked pixels (flat)
+    with `sigma_px` per coordinate, independent of theta. Central differences, steps relative to each value."""
+    def jac(g, x0):
         cols = []
         for j in range(len(x0)):
             h = 1e-6 * max(1.0, abs(x0[j]))
             xp, xm = x0.copy(), x0.copy()
             xp[j] += h
             xm[j] -= h
-            cols.append((f(xp) - f(xm)) / (2 * h))
-        return np.column_stack(cols) if cols else np.zeros((3, 0))
+            cols.append((g(xp) - g(xm)) / (2 * h))
+        return np.column_stack(cols) if cols else np.zeros((len(g(x0)), 0))
 
-    theta = np.asarray(theta, float)
-    G = jac(lambda th: centre_of(frame, th), theta)
-    pts = frame_points(frame)
-    Gm = jac(lambda q: centre_of(with_points(frame, q), theta), pts)
+    theta, pixels = np.asarray(theta, float), np.asarray(pixels, float)
+    G = jac(lambda th: f(th, pixels), theta)
+    Gm = jac(lambda q: f(theta, q), pixels)
     return G @ cov_theta @ G.T + sigma_px**2 * (Gm @ Gm.T)
 
 

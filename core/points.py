@@ -110,10 +110,22 @@ class PointTerms:
         placed = {pid for pid in L.photos if L.photo_size[pid] == 6}  # photos whose centre is a parameter
         group_of_photo = {p.id: g.index for g in problem.groups for p in g.photos}
         group_of_shape = {s.id: g.index for g in problem.groups for s in g.shapes}
+        lines_only = {p.id: g for g in problem.groups if not g.shapes for p in g.photos}
+        #: points marked only in photos that lines alone place, marked in their group's frame photo: placed once the
+        #: frame fixes that photo's position (core.frame_points); point id -> the frame photo
+        self.framed: dict[str, str] = {}
+        unframed: dict[str, list[str]] = {}  # point -> the photos it is marked in, none of them framed
         self.specs: dict[str, PointSpec] = {}
         for pt in problem.points:
             marks = [(pid, pt.marks[pid][POINT_LABEL]) for pid in pt.marks if pid in placed]
             lost = [pid for pid in pt.marks if pid not in placed]
+            if lost and not marks and all(pid in lines_only for pid in lost):
+                frames = [pid for pid in lost if lines_only[pid].photos and _frame_photo(lines_only[pid]) == pid]
+                if frames:
+                    self.framed[pt.id] = frames[0]
+                else:
+                    unframed[pt.id] = lost
+                continue
             if lost:
                 self._warn(f"point {pt.id!r}: its marks in {', '.join(map(repr, lost))} are not used: those photos are "
                            "not placed by a box or trapezium")
@@ -141,6 +153,8 @@ class PointTerms:
                 spec.anchors = _face_corner_refs(bundle.models[sid], bundle.shape_index[sid], pt.on.get("face"))
                 spec.planes = {(sid, pt.on.get("face"))}
             self.specs[pt.id] = spec
+        if unframed:
+            self._warn_unframed(unframed, lines_only)
         self._planar_faces(problem.faces, bundle)
         self._drop_unplaceable()
         self.order = self._topological_order()
@@ -172,6 +186,19 @@ class PointTerms:
     def _warn(self, text: str) -> None:
         if text not in self.warnings:
             self.warnings.append(text)
+
+    def _warn_unframed(self, unframed: dict, lines_only: dict) -> None:
+        """One warning for the points left out because only lines place their photos: what would place them."""
+        names = ", ".join(map(repr, unframed))
+        photos = sorted({pid for v in unframed.values() for pid in v})
+        framing = sorted({f for pid in photos for f in [_frame_photo(lines_only[pid])] if f is not None})
+        fix = (f"mark them in photo {framing[0]!r}, whose frame places its group (lines measure the other photos' "
+               "rotations, not their positions)" if framing else
+               f"give photo {photos[0]!r} a frame (its origin and a reference distance: docs/project-format.md) and "
+               "mark them there, or mark a box or trapezium in those photos")
+        self._warn(f"point{'s' * (len(unframed) > 1)} {names}: marked only in photos that lines alone place "
+                   f"({', '.join(map(repr, photos))}), which have no position or scale to place a point from, so "
+                   f"{'they were' if len(unframed) > 1 else 'it was'} not placed: {fix}")
 
     # ------------------------------------------------------------------ the plan
     def _member(self, ref: str, bundle):
@@ -442,7 +469,8 @@ class PointTerms:
             refs = [self._member(r, self.bundle) for r in face.points]
             if any(r is None for r in refs):
                 lost = next(name for name, r in zip(face.points, refs) if r is None)
-                self._warn(f"face {face.id!r}: {lost!r} was not placed, so neither was the face")
+                if lost not in self.framed:  # a framed group's face is placed with its points (core.frame_points)
+                    self._warn(f"face {face.id!r}: {lost!r} was not placed, so neither was the face")
                 continue
             V = {name: (self._corner(x, poses, r, False)[0] if r[0] == "corner" else pos[self.index[r[1]]])
                  for name, r in zip(face.points, refs)}
@@ -467,6 +495,11 @@ class PointTerms:
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", M, C, M), 0.0, None))
             # round-off where the constraint fixes an axis (a point on a face of the frame's box: 0 across it)
             shapes[spec.id].position_std = [float(v) if v > 1e-9 * std.max() else 0.0 for v in std]
+
+
+def _frame_photo(group) -> str | None:
+    """The photo whose frame fixes a lines-only group's origin and scale (its first framed photo: core.frame)."""
+    return next((p.id for p in group.photos if p.frame is not None), None)
 
 
 def dlt_rows(K: np.ndarray, R: np.ndarray, t: np.ndarray, uv) -> np.ndarray:

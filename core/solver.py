@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import checks, contradiction, frame, profile
+from . import checks, contradiction, frame, frame_points, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
@@ -191,6 +191,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
         iterations += n_eval
     # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
     frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
+    frame_points.place_framed_points(bundle, x, result, cov if refine and uncertainty else None)
     _check_distortions(problem, result)
     _judge(problem, result, outliers, contradicted)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)

@@ -26,7 +26,7 @@ from trapeze.core import texturing as tx
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.meshes import meshes_from_result
 from trapeze.core.project import parse_project, project_to_dict
-from trapeze.core.project_model import Point
+from trapeze.core.project_model import Face, Frame, FrameReference, Point
 from trapeze.core.result import result_from_dict, result_to_dict
 from trapeze.core.solver import solve_full
 from trapeze.core.summary import summary_lines
@@ -155,15 +155,85 @@ def test_a_point_on_a_trapeziums_plane_from_one_photo():
     assert min(handle.position_std) > 0  # the door is a shape of its own: its plane is solved, not the frame's
 
 
-def test_marks_in_photos_no_box_or_trapezium_places_are_left_out_with_a_warning():
+def test_points_marked_only_where_lines_alone_place_the_photos_are_left_out_with_one_warning_saying_what_to_add():
     sc = syn.lines_scene(5, counts={"x": 3, "y": 3}, n_photos=2, priors={"principal_point": "center"})
     project, _ = sc.project()
     project.shapes.append(Point(id="lamp", marks={"p0": {"P": np.array([500.0, 300.0])},
                                                                "p1": {"P": np.array([520.0, 310.0])}}))
+    project.shapes.append(Point(id="sign", marks={"p1": {"P": np.array([400.0, 200.0])}}))
     result = core.solve(project)
+    assert "lamp" not in result.shapes and "sign" not in result.shapes
+    said = [w for w in result.warnings if "marked only in photos that lines alone place" in w]
+    assert len(said) == 1 and said[0].startswith("points 'lamp', 'sign':") and "give photo 'p0' a frame" in said[0]
+    # with a frame on p1, they are told to mark the points there (p0's position is not measured)
+    project.photos[1].frame = Frame(origin=np.array([512.0, 384.0]))
+    project.shapes = [s for s in project.shapes if s.id != "sign"]
+    project.shape("lamp").marks.pop("p1")
+    said = [w for w in core.solve(project).warnings if "marked only in photos that lines alone place" in w]
+    assert len(said) == 1 and "mark them in photo 'p1', whose frame places its group" in said[0]
+
+
+#: Points of the framed lines photo (`_framed_lines`), in the world its lines and frame fix (the scene's own).
+FRAMED_POINTS = {"foot": (0.8, -0.6, 0.0), "top": (0.8, -0.6, 1.2), "beacon": (0.2, 0.3, 0.9), "lamp": (-0.5, 0.4, 0.7)}
+
+
+def _framed_lines(seed, noise=0.0, rng=None):
+    """One photo of lines along x, y, z (`synthetic.lines_scene`) with a frame: the origin at the scene's, 1 unit
+    up along z from (0.5, 0.5, 0) as the reference, so the world is the scene's. Three known points span the ground
+    (unmarked); a foot on it (a planar face with them), a top above the foot, a known beacon (a control point) and
+    a lamp with no form, each marked once, with `noise` px like every click of the frame."""
+    rng = np.random.default_rng(rng)
+    sc = syn.lines_scene(seed, counts={"x": 6, "y": 6, "z": 6})
+    project, _ = sc.project(noise_px=noise, rng=rng)
+
+    def click(X):
+        return sc.pixels(sc.photos[0], np.atleast_2d(np.asarray(X, float)))[0] + noise * rng.standard_normal(2)
+
+    A = np.array([0.5, 0.5, 0.0])
+    project.photos[0].frame = Frame(origin=click((0, 0, 0)), reference=FrameReference(
+        axis="z", anchor=click(A), handles=np.array([click(A), click(A + [0, 0, 1.0])]), distance=1.0))
+    for pid, X in (("o", (0, 0, 0)), ("ex", (1, 0, 0)), ("ey", (0, 1, 0))):
+        project.shapes.append(Point(id=pid, position=np.array(X, float), marks={}))
+    project.shapes.append(Point(id="foot", marks={"p0": {"P": click(FRAMED_POINTS["foot"])}}))
+    project.shapes.append(Point(id="top", on={"point": "foot", "direction": "z"},
+                                marks={"p0": {"P": click(FRAMED_POINTS["top"])}}))
+    project.shapes.append(Point(id="beacon", position=np.array(FRAMED_POINTS["beacon"]),
+                                marks={"p0": {"P": click(FRAMED_POINTS["beacon"])}}))
+    project.shapes.append(Point(id="lamp", marks={"p0": {"P": click(FRAMED_POINTS["lamp"])}}))
+    project.shapes.append(Face(id="ground", points=["o", "ex", "ey", "foot"], planar=True))
+    return project
+
+
+def test_points_of_a_framed_lines_photo_are_placed_exactly_from_it():
+    """The frame fixes the lines photo's camera; a point on the ground (a planar face through known points) and a
+    top above it are placed from one mark each, a known point's mark is its residual, and a point with nothing to
+    put it at a depth is named with what to add."""
+    result = core.solve(_framed_lines(0))
+    for sid in ("foot", "top", "beacon"):
+        assert np.abs(result.shapes[sid].position - FRAMED_POINTS[sid]).max() < 1e-6, sid
+    assert result.shapes["foot"].position_std[2] == 0.0 and result.shapes["beacon"].position_std == [0.0] * 3
+    assert np.abs(result.shapes["beacon"].residuals_px["p0"]["P"]).max() < 1e-6
+    assert list(result.shapes["ground"].corners) == ["o", "ex", "ey", "foot"]
     assert "lamp" not in result.shapes
-    assert any("point 'lamp': its marks in 'p0', 'p1' are not used" in w for w in result.warnings)
-    assert any("point 'lamp' is not marked in any placed photo" in w for w in result.warnings)
+    assert any(w.startswith("point 'lamp' in photo 'p0': a frame photo gives a point's ray") for w in result.warnings)
+
+
+def test_the_std_of_points_placed_from_a_frame_photo_is_honest():
+    """With 0.5 px on every mark and click (the lines, the frame, the points), the errors of the foot's x and the
+    top's height over their std have an RMS within the band of 60 trials: the std carry the camera's uncertainty,
+    the frame's clicks and the points' own marks."""
+    n = 60
+    z = {"foot": [], "top": []}
+    for trial in range(n):
+        result = core.solve(_framed_lines(trial % 10, noise=0.5, rng=100 + trial))
+        for sid, axis in (("foot", 0), ("top", 2)):
+            r = result.shapes[sid]
+            z[sid].append((r.position[axis] - FRAMED_POINTS[sid][axis]) / r.position_std[axis])
+    lo, hi = _band(n)
+    for sid, scores in z.items():
+        rms = float(np.sqrt(np.mean(np.square(scores))))
+        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
+        assert lo <= rms <= hi, sid
 
 
 def _slopes(result):
