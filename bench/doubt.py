@@ -223,7 +223,7 @@ def _york_photo(pid, ref, rng):
     """One York photo's row of counts: clean (principal point known / free) named anything; one line end moved by
     each of MOVES_PX named that line; a z line labelled y named with the principal point's advice, and its time;
     principal_point "center" or the reference's said to be contradicted."""
-    from . import datasets as ds
+    from bench import datasets as ds
 
     out = {}
     known = ds.york_project([pid], principal_point=ref[:2, 2])
@@ -258,7 +258,7 @@ def _york_photo(pid, ref, rng):
 
 def york_table(quick: bool):
     """Rows of the York table, or None when the photos are absent."""
-    from . import datasets as ds
+    from bench import datasets as ds
 
     if not ds.available(ds.YORK)[0]:
         return None
@@ -349,7 +349,11 @@ def run(cfg):
     york = york_table(cfg.quick)
     if york is not None:
         rows, n = york
-        rep.table(["York case", "photos"], rows, caption=f"York Urban, {n} photos ({time.perf_counter() - t0:.0f} s)")
+        before = os.path.join(REPO, "docs", "bench", "doubt.york.before.md")
+        if os.path.exists(before):
+            with open(before, encoding="utf-8") as f:
+                rep.text("Before (the solver of commit b6d3a6b, York's subset of 8 photos, the same cases):\n\n" + f.read())
+        rep.table(["York case", "photos"], rows, caption=f"After: York Urban, {n} photos ({time.perf_counter() - t0:.0f} s)")
         found = dict(rows)
         rep.point(f"Marks that do not fit (section 7): a York line end moved 15 px is named in "
                   f"{found['one line end moved 15 px (named that line)']} photos, a clean one in "
@@ -358,6 +362,13 @@ def run(cfg):
 
 
 if __name__ == "__main__":
+    if "--before-york" in sys.argv:  # the York table of the subset's 8 photos, on whatever solver is first on the path
+        rows, _ = york_table(quick=True)
+        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "bench",
+                            "doubt.york.before.md")
+        with open(path, "w", encoding="utf-8") as f:
+            f.write("| York case | photos |\n|---|---|\n" + "".join(f"| {a} | {b} |\n" for a, b in rows))
+        sys.exit(0)
     rows = table(quick="--quick" in sys.argv)
     text = markdown(rows)
     if "--before-table" in sys.argv:

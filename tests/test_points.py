@@ -36,6 +36,21 @@ def _house(seed=0, noise=0.0, rng=None, **kw):
     return syn.house_scene(seed, **kw).project(noise_px=noise, rng=rng)
 
 
+def _band(n, model=0.05, p=0.0027):
+    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
+            + model)
+
+
+def _assert_honest(z: dict, n: int) -> None:
+    """Each point's z-scores (error / std, one a trial) have an RMS inside the band of n trials, none beyond 5."""
+    lo, hi = _band(n)
+    for sid, scores in z.items():
+        rms = float(np.sqrt(np.mean(np.square(scores))))
+        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
+        assert lo <= rms <= hi, sid
+        assert np.abs(scores).max() < 5.0
+
+
 def _coplanarity(P: np.ndarray) -> float:
     """The smallest singular value of the centred points over the largest: 0 for points in one plane."""
     s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
@@ -229,11 +244,7 @@ def test_the_std_of_points_placed_from_a_frame_photo_is_honest():
         for sid, axis in (("foot", 0), ("top", 2)):
             r = result.shapes[sid]
             z[sid].append((r.position[axis] - FRAMED_POINTS[sid][axis]) / r.position_std[axis])
-    lo, hi = _band(n)
-    for sid, scores in z.items():
-        rms = float(np.sqrt(np.mean(np.square(scores))))
-        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
-        assert lo <= rms <= hi, sid
+    _assert_honest(z, n)
 
 
 def _slopes(result):
@@ -276,12 +287,7 @@ def test_a_gable_roof_stays_exact_with_noise_and_its_ridge_std_is_honest():
         for sid in z:
             r = result.shapes[sid]
             z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
-    lo, hi = _band(n)
-    for sid, scores in z.items():
-        rms = float(np.sqrt(np.mean(np.square(scores))))
-        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
-        assert lo <= rms <= hi, sid
-        assert np.abs(scores).max() < 5.0
+    _assert_honest(z, n)
 
 
 def test_a_point_in_three_planar_faces_is_refused_naming_them():
@@ -307,11 +313,6 @@ def test_a_planar_face_with_more_than_three_fixed_points_off_one_plane_is_refuse
 # --------------------------------------------------------------------------- honesty
 
 
-def _band(n, model=0.05, p=0.0027):
-    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
-            + model)
-
-
 def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
     """One z-score per trial and point kind (the ridge's x, a window's z, the pole's height), so that the
     scores of one trial are not the same error counted twice."""
@@ -324,12 +325,7 @@ def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
         for sid in z:
             r = result.shapes[sid]
             z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
-    lo, hi = _band(n)
-    for sid, scores in z.items():
-        rms = float(np.sqrt(np.mean(np.square(scores))))
-        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
-        assert lo <= rms <= hi, sid
-        assert np.abs(scores).max() < 5.0
+    _assert_honest(z, n)
 
 
 # --------------------------------------------------------------------------- the bundle
