@@ -446,8 +446,10 @@ class Bundle:
             out.append(MarkRows("point", self.points.order[i].id, pid, POINT_LABEL, 2 * (nc + k) + np.arange(2)))
         row0 = 2 * len(self.uv)
         for o, sl in zip(self.lines.observations, self.lines.slices):
-            out += [MarkRows("line", o.shape.id, o.photo.id, str(i + 1), row0 + sl.start + np.flatnonzero(o.line_of_point == i))
-                    for i in range(len(o.fits))]
+            order = np.argsort(o.line_of_point, kind="stable")  # each line's points, in the order marked
+            ends = np.cumsum(np.bincount(o.line_of_point, minlength=len(o.fits)))[:-1]
+            out += [MarkRows("line", o.shape.id, o.photo.id, str(i + 1), rows)
+                    for i, rows in enumerate(np.split(row0 + sl.start + order, ends))]
         return out
 
     def depths(self, x) -> np.ndarray:

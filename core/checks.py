@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.special
 import scipy.stats
 
 from . import mark_weights
@@ -227,27 +228,35 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
     cannot be tested, nor any where no other degree of freedom is left to estimate the noise.
     """
     tests = []
-    for i, (r, H) in enumerate(zip(residuals, hats)):
-        lam, V = np.linalg.eigh(np.eye(len(r)) - H)
+    sizes = np.array([len(r) for r in residuals], int)
+    for k_rows in np.unique(sizes):  # the marks of one size at once (a corner's two rows, a line's points)
+        which = np.flatnonzero(sizes == k_rows)
+        r = np.array([residuals[i] for i in which], float).reshape(len(which), k_rows)
+        lam, V = np.linalg.eigh(np.eye(k_rows)[None] - np.array([hats[i] for i in which]).reshape(-1, k_rows, k_rows))
         keep = lam > 1e-8
-        k = int(keep.sum())
-        if k == 0:
-            continue
-        z = V[:, keep].T @ r
-        q = float(np.sum(z**2 / lam[keep]))
-        miss = float(np.linalg.norm(V[:, keep] @ (z / lam[keep])))
+        z = np.einsum("mji,mj->mi", V, r)  # r in the eigenvectors of I - H
+        inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
+        q = np.sum(z**2 * inv, axis=1)
+        miss = np.linalg.norm(np.einsum("mij,mj->mi", V, z * inv), axis=1)
+        k = keep.sum(axis=1)
         if sigma_given is not None:
-            s2, p = sigma_given**2, float(scipy.stats.chi2.sf(q / sigma_given**2, k))
-        elif dof - k >= 1:
+            s2 = np.full(len(which), float(sigma_given) ** 2)
+            p = scipy.special.chdtrc(np.maximum(k, 1), q / s2)
+            testable = k > 0
+        else:
             # Where the first-order deletion takes off more than the whole sum (a gross outlier pulling a fit far
             # off), the others' residuals as they stand bound their noise from above.
-            rest = rss - q if rss - q > 0 else rss - float(r @ r)
-            s2 = max(rest, 0.0) / (dof - k)
-            p = float(scipy.stats.f.sf(q / k / s2, k, dof - k)) if s2 > 0 else 0.0
-        else:
-            continue
-        sigmas = math.sqrt(q / s2) if s2 > 0 else math.inf  # the whole miss, leverage-corrected, in sigmas
-        tests.append(MarkTest(index=i, miss=miss, sigmas=sigmas, others_px=math.sqrt(s2), p=p))
+            rest = np.where(rss - q > 0, rss - q, rss - np.sum(r**2, axis=1))
+            s2 = np.maximum(rest, 0.0) / np.maximum(dof - k, 1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.where(s2 > 0, scipy.special.fdtrc(np.maximum(k, 1), np.maximum(dof - k, 1),
+                                                         q / np.maximum(k, 1) / np.where(s2 > 0, s2, 1.0)), 0.0)
+            testable = (k > 0) & (dof - k >= 1)
+        with np.errstate(divide="ignore"):
+            sigmas = np.where(s2 > 0, np.sqrt(q / np.where(s2 > 0, s2, 1.0)), np.inf)  # leverage-corrected, in sigmas
+        tests += [MarkTest(index=int(i), miss=float(miss[j]), sigmas=float(sigmas[j]), others_px=float(np.sqrt(s2[j])),
+                           p=float(p[j])) for j, i in enumerate(which) if testable[j]]
+    tests.sort(key=lambda t: t.index)
     for t in tests:
         t.flagged = t.p < alpha / len(tests) and t.miss >= OUTLIER_MIN_PX and t.sigmas >= OUTLIER_MIN_SIGMAS
     return tests

@@ -1,221 +1,206 @@
-"""Priors the marks contradict: each fixable camera prior freed, the marks' own estimate compared with it.
+"""Priors the marks contradict: each fixable prior freed one Gauss-Newton step from the solution.
 
-A prior (``principal_point``, ``aspect``, ``skew``, ``focal_px``) is not a
-residual: it removes parameters, so a wrong one shows only as a camera that
-fits the marks worse, spread over every mark (a principal point put at the
-centre 3.5 std from where the marks put it moves the focal length 5 std). To
-test one, the same solution is taken into a bundle with that prior freed (its
-parameters at the prior's values, every other parameter as solved: the
-residuals are the same), and one Gauss-Newton step from there gives the freed
-estimate ``theta = prior + delta`` with its covariance ``sigma^2 C``: at the
-constrained optimum the gradient is ``(g_theta, 0)``, so ``delta = -C g_theta``
-and ``d^2 = delta^T C^-1 delta / sigma^2`` (the Wald statistic, equal there
-to the score test's drop of the sum of squares) follows a chi-square of as
-many degrees of freedom as the prior fixes when the prior is true. A prior is
-named where that tail probability is below ``ALPHA / n``, n the priors
-tested, so that a project whose priors all hold is told otherwise with a
-chance of ALPHA at most (measured on clean trials: tests/test_outliers.py).
+A prior (``principal_point``, ``aspect``, ``skew``, ``focal_px``, a box's
+known angle or length ratio) is not a residual: it removes parameters, so a
+wrong one shows only as a fit worse for every mark (a principal point put at
+the centre 3.5 std from where the marks put it moves the focal length 5
+std). To test one, its value becomes a parameter theta at the solution: the
+residuals' derivative there, ``j`` (finite differences of the bundle with the
+prior moved), beside the bundle's own Jacobian J. At the constrained optimum
+``J^T r = 0``, so one Gauss-Newton step of the freed fit moves theta by
+``delta = -M^-1 j^T r`` with ``M = j^T (I - H) j`` (H the hat matrix, through
+the covariance the solve already factorised: `MarginalCovariance.solve`), and
+takes ``j^T r M^-1 r^T j`` off the sum of squares: over sigma^2 that is the
+score (and Wald) statistic, a chi-square of as many degrees of freedom as the
+prior fixes when the prior is true. A prior is named where its tail
+probability is below ``ALPHA / n``, n the priors tested, so that a project
+whose priors all hold is told otherwise with a chance of ALPHA at most
+(measured on clean trials: tests/test_outliers.py).
 
-A prior the marks cannot measure at all (a principal point from one
-rectangle) makes the freed normal matrix singular: it is not tested, as the
-marks cannot contradict what they do not see.
+A prior the marks do not measure (a principal point from one rectangle:
+``M`` = 0) is not tested: the marks cannot contradict what they do not see.
+Square pixels and no skew are what every digital camera has: marks that
+disagree with them are wrong marks (the outlier and misfit checks' business),
+so only other values of those two are tested.
 """
 
 from __future__ import annotations
 
-import copy
+import contextlib
 import dataclasses
 import math
 
 import numpy as np
 import scipy.stats
 
-from .bundle import Bundle
-from .covariance import MarginalCovariance, SingularNormalMatrix
-from .shapes import BoxModel, _Lengths
+from .shapes import BoxModel
 
 #: The chance that a project whose every prior holds gets one named as contradicted (over all priors tested).
 ALPHA = 0.01
-#: The camera priors tested: the body's field, the bundle's parameters it fixes, and the value that is not tested:
-#: square pixels and no skew are what every digital camera has, so marks that disagree with them are wrong marks
-#: (the outlier and misfit checks' business), not a wrong prior; a principal point or a focal length is a guess
-#: (the centre of a photo that was cropped, a focal length from the wrong lens) that may be wrong.
-FIXABLE = (("principal_point", ("u0", "v0"), None), ("aspect", ("fv",), 1.0), ("skew", ("s",), 0.0),
-           ("focal_px", ("f",), None))
+#: The camera priors tested: the body's field, and the value that is not tested (what every digital camera has).
+CAMERA_PRIORS = (("principal_point", None), ("aspect", 1.0), ("skew", 0.0), ("focal_px", None))
+#: The finite-difference step of each kind of prior (pixels; fv / fu; degrees; a ratio, relative to its value).
+STEPS = {"pixels": 1e-3, "aspect": 1e-6, "angle": 1e-5, "ratio": 1e-6}
 
 
 @dataclasses.dataclass
 class PriorTest:
-    """One prior of one camera body, tested against the marks."""
+    """One prior tested against the marks."""
 
     owner: object  # the CameraBody, or the shape (a box)
     prior: str  # the body's field ("principal_point", "aspect", "skew", "focal_px"), or a box's angle or ratio
     d: float  # the freed estimate's distance from the prior, in its own std (Mahalanobis)
     p: float  # the chance of a distance this large when the prior is true
-    freed: dict  # what the freed camera would be: fu, fv, s, u0, v0 (px) and their std
+    freed: np.ndarray  # the freed estimate of the prior's values (pixels, a ratio, degrees)
+    std: np.ndarray  # and its std
+    focal: float | None = None  # the focal length the step gives with the prior freed (camera priors), px
     flagged: bool = False
 
 
-def test_priors(bundle: Bundle, x: np.ndarray, sigma_of, alpha: float = ALPHA) -> list[PriorTest]:
-    """Every fixable prior of every body of `bundle` (solved at x), and the known angles and length ratios of up to
-    MAX_SHAPE_PRIORS of its boxes' priors, tested; `sigma_of(rss, dof)`: the marking noise the standard deviations
-    of a fit with that sum of squares and residual degrees of freedom use (the solver's pooled estimate), taken
-    for the fit with the prior freed."""
+def test_priors(bundle, x: np.ndarray, J, cov, sigma_of, alpha: float = ALPHA) -> list[PriorTest]:
+    """Every fixable prior of `bundle` (solved at x, Jacobian J, its covariance `cov`) tested; `sigma_of(rss, dof)`:
+    the marking noise the standard deviations of a fit with that sum of squares and residual degrees of freedom
+    use (the solver's pooled estimate), taken for the fit with the prior freed."""
+    r = bundle.residuals(x)
     tests = []
-    for b in bundle.problem.bodies:
-        for name, params, physical in FIXABLE:
-            if getattr(b, name) in (None, physical):
-                continue
-            problem = dataclasses.replace(bundle.problem, bodies=[dataclasses.replace(c, **{name: None}) if c is b else c
-                                                                  for c in bundle.problem.bodies])
-            freed = _freed_bundle(bundle, x, problem, bundle.placement)
-            t = _test(bundle, x, freed, ("body", b.id), params, sigma_of)
-            if t is not None:
-                tests.append(PriorTest(owner=b, prior=name, **t))
-    for sid, name, model in _shape_priors(bundle)[:MAX_SHAPE_PRIORS]:
-        placement = dataclasses.replace(bundle.placement, models=dict(bundle.placement.models),
-                                        x_shape=dict(bundle.placement.x_shape))
-        old = bundle.models[sid]
-        values = old.describe(bundle.form(x, sid))
-        placement.models[sid] = model
-        placement.x_shape[sid] = model.set_values(values["lengths"],
-                                                  {k: math.radians(v) for k, v in values["angles_deg"].items()},
-                                                  old.hand)
-        freed = _freed_bundle(bundle, x, bundle.problem, placement)
-        param = f"ang:{name}" if name in ("ab", "bc", "ca") else f"len:{model.len.cls[name.split('/')[0]]}"
-        t = _test(bundle, x, freed, ("form", sid), (param,), sigma_of)
+    for owner, prior, values, move in _candidates(bundle):
+        t = _test(bundle, x, J, cov, r, values, move, sigma_of, owner.id if hasattr(owner, "skew") else None)
         if t is not None:
-            t["freed"]["value"] = freed.models[sid].describe(t.pop("form"))
-            tests.append(PriorTest(owner=bundle.problem.project.shape(sid), prior=name, **t))
+            tests.append(PriorTest(owner=owner, prior=prior, **t))
     for t in tests:
         t.flagged = t.p < alpha / len(tests)
     return tests
 
 
-#: At most this many priors of shapes are tested (three a box of right angles): each costs a factorisation.
-MAX_SHAPE_PRIORS = 6
-
-
-def _shape_priors(bundle: Bundle) -> list[tuple[str, str, object]]:
-    """(shape id, prior, its model with that prior freed) for each known angle and length ratio of the boxes."""
-    out = []
+def _candidates(bundle):
+    """(owner, prior, its values, a context manager moving them by a vector) for every prior to test."""
+    for body in bundle.problem.bodies:
+        layout = next((b for b in bundle.layout.bodies if b.id == body.id), None)
+        if layout is None:
+            continue
+        for prior, physical in CAMERA_PRIORS:
+            if getattr(body, prior) in (None, physical):
+                continue
+            entries = {"principal_point": [(0, 2), (1, 2)], "skew": [(0, 1)], "focal_px": [(0, 0)]}.get(prior)
+            if entries is None:  # aspect: fv = aspect * fu
+                yield body, prior, np.array([layout.aspect]), _moving_attribute(bundle, layout, "aspect")
+            else:
+                yield body, prior, np.array([layout.K0[e] for e in entries]), _moving_entries(bundle, layout.K0, entries)
     for sid in bundle.layout.shapes:
         model = bundle.models[sid]
         if not isinstance(model, BoxModel):
             continue
-        for key in model.known_angles:
-            freed = copy.deepcopy(model)
-            del freed.known_angles[key]
-            freed._layout()
-            out.append((sid, key, freed))
+        for key, value in model.known_angles.items():
+            yield model.shape, key, np.array([math.degrees(value)]), _moving_angle(bundle, model, key)
         for key in model.shape.ratios:
-            freed = copy.deepcopy(model)
-            ratios = {k: v for k, v in model.shape.ratios.items() if k != key}
-            known = dict(model.shape.lengths)
-            root = model.len.cls["a"]
-            if root in model.len.fixed and not any(model.len.cls[n] == root for n in known):
-                known["a"] = model.len.coef["a"] * model.len.fixed[root]  # the size held for the scale stays held
-            freed.len = _Lengths("abc", known, ratios, model.where)
-            freed._layout()
-            if f"len:{freed.len.cls[key.split('/')[0]]}" in freed.free:
-                out.append((sid, key, freed))
-    return out
+            num, den = key.split("/")
+            members = [n for n in "abc" if model.len.cls[n] == model.len.cls[num]]
+            if len(members) == 2:  # one ratio ties the two: moving one coefficient moves that ratio alone
+                yield (model.shape, key, np.array([model.len.coef[num] / model.len.coef[den]]),
+                       _moving_ratio(bundle, model, num, den))
 
 
-def _freed_bundle(bundle: Bundle, x: np.ndarray, problem, placement) -> Bundle:
-    K = {b.id: bundle.K(x, b.id) for b in bundle.layout.bodies}
-    distortion = {b.id: bundle.body_distortion(x, b.id) for b in bundle.layout.bodies if b.distortion0 is not None}
-    return Bundle(problem, K, placement, distortion)
+def _moving(bundle, get, put):
+    @contextlib.contextmanager
+    def move(step):
+        old = get()
+        put(old + step)
+        bundle._memo = None
+        try:
+            yield
+        finally:
+            put(old)
+            bundle._memo = None
+
+    return move
 
 
-def _test(bundle: Bundle, x: np.ndarray, freed: Bundle, block: tuple, params, sigma_of) -> dict | None:
-    """The freed estimate of `params` (names in `block` of the freed bundle) one Gauss-Newton step from the
-    solution, its distance from the prior and that distance's chance (module docstring), or None when the marks
-    do not measure them."""
-    y = same_solution(bundle, x, freed)
-    J = freed.jacobian(y)
-    r = freed.residuals(y)
-    try:
-        cov = MarginalCovariance(J.T @ J, freed.eliminable_blocks(),
-                                 dense_limit=None if not freed.lines.n_points else freed.dense_limit)
-    except SingularNormalMatrix:
-        return None  # the marks do not measure what the prior fixes: nothing to contradict
-    if block[0] == "body":
-        names = next(bl for bl in freed.layout.bodies if bl.id == block[1]).free
-    else:
-        names = freed.models[block[1]].free
-    cols = freed.layout.offsets[block] + np.arange(len(names))
-    theta = np.array([names.index(p) for p in params])
-    g = np.asarray(J.T @ r).ravel()[cols]
-    C = cov.block(cols)
-    step = -C[:, theta] @ g[theta]  # the block's move: at the solution the gradient is the freed parameters' only
-    C_tt = C[np.ix_(theta, theta)]
-    drop = float(step[theta] @ np.linalg.solve(C_tt, step[theta]))  # the sum of squares the step takes off
-    sigma_px = sigma_of(max(float(r @ r) - drop, 0.0), freed.m - freed.layout.n)
-    d2 = drop / sigma_px**2
-    out = {"d": math.sqrt(max(d2, 0.0)), "p": float(scipy.stats.chi2.sf(d2, len(params)))}
-    moved = y.copy()
-    moved[cols] += step
-    if block[0] == "form":
-        # the freed value's std: of the model's described lengths and angles, to first order
-        out["form"] = moved[cols]
-        out["freed"] = {"std": sigma_px * np.sqrt(max(C_tt[0, 0], 0.0))}
-        return out
-    layout = next(bl for bl in freed.layout.bodies if bl.id == block[1])
-    Kf = freed.K(moved, block[1])
-    std = dict(zip(names, layout.S * sigma_px * np.sqrt(np.clip(np.diag(C), 0.0, None))))
-    out["freed"] = {"fu": Kf[0, 0], "fv": Kf[1, 1], "s": Kf[0, 1], "u0": Kf[0, 2], "v0": Kf[1, 2],
-                    **{f"std_{k}": std.get(n) for k, n in (("fu", "f"), ("fv", "fv"), ("s", "s"), ("u0", "u0"),
-                                                          ("v0", "v0"))}}
-    return out
+def _moving_entries(bundle, K0, entries):
+    def put(v):
+        for e, value in zip(entries, v):
+            K0[e] = value
+
+    return _moving(bundle, lambda: np.array([K0[e] for e in entries]), put), "pixels"
 
 
-def same_solution(old: Bundle, x: np.ndarray, new: Bundle) -> np.ndarray:
-    """x in the parameters of `new`, a bundle of the same placement with one body or one shape freer: every block
-    of the same size copied by its key, the others (the freed one's) from `new.x0()`, which starts from the solved
-    K and the freed shape's solved form."""
-    y = new.x0()
-    old_size, new_size = _block_sizes(old.layout), _block_sizes(new.layout)
-    for key, o in new.layout.offsets.items():
-        if key in old.layout.offsets and key[0] != "body" and old_size[key] == new_size[key]:
-            a = old.layout.offsets[key]
-            y[o : o + new_size[key]] = x[a : a + new_size[key]]
-    return y
+def _moving_attribute(bundle, layout, name):
+    return _moving(bundle, lambda: np.array([getattr(layout, name)]), lambda v: setattr(layout, name, float(v[0]))), \
+        "aspect"
 
 
-def _block_sizes(layout) -> dict:
-    starts = sorted((o, key) for key, o in layout.offsets.items())
-    return {key: (starts[i + 1][0] if i + 1 < len(starts) else layout.n) - o for i, (o, key) in enumerate(starts)}
+def _moving_angle(bundle, model, key):
+    def put(v):
+        model.known_angles[key] = math.radians(float(v[0]))
+
+    return _moving(bundle, lambda: np.array([math.degrees(model.known_angles[key])]), put), "angle"
+
+
+def _moving_ratio(bundle, model, num, den):
+    def put(v):
+        model.len.coef[num] = float(v[0]) * model.len.coef[den]
+
+    return _moving(bundle, lambda: np.array([model.len.coef[num] / model.len.coef[den]]), put), "ratio"
+
+
+def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id) -> dict | None:
+    """The freed estimate of a prior one Gauss-Newton step from the solution, its distance from the prior and that
+    distance's chance (module docstring), or None when the marks do not measure it."""
+    mover, kind = move
+    h = STEPS[kind] * (float(values[0]) if kind == "ratio" else 1.0)
+    cols = []
+    for k in range(len(values)):  # forward differences: a test statistic needs no more than a few digits
+        e = np.zeros(len(values))
+        e[k] = h
+        with mover(e):
+            cols.append((bundle.residuals(x) - r) / h)
+    j = np.column_stack(cols)
+    U = np.asarray(J.T @ j)
+    CU = cov.solve(U) if cov is not None else np.zeros_like(U)
+    M = j.T @ j - U.T @ CU
+    scale = float(np.trace(j.T @ j))
+    if scale <= 0 or np.linalg.eigvalsh(M).min() <= 1e-9 * scale:
+        return None  # the marks do not measure it (or it is already a parameter's direction)
+    g = j.T @ r
+    delta = -np.linalg.solve(M, g)
+    drop = float(-g @ delta)
+    sigma = sigma_of(max(float(r @ r) - drop, 0.0), bundle.m - bundle.layout.n - len(values))
+    d2 = drop / sigma**2
+    std = sigma * np.sqrt(np.clip(np.diag(np.linalg.inv(M)), 0.0, None))
+    step = -CU @ delta  # every parameter's move with it (the camera's focal length among them)
+    return {"d": math.sqrt(max(d2, 0.0)), "p": float(scipy.stats.chi2.sf(d2, len(values))), "freed": values + delta,
+            "std": std, "focal": _focal_after(bundle, x, step, body_id)}
+
+
+def _focal_after(bundle, x, step, body_id) -> float | None:
+    """The body's focal length after the freed step, when it is a parameter (px); None for a shape's prior."""
+    b = next((b for b in bundle.layout.bodies if b.id == body_id), None)
+    if b is None or "f" not in b.free:
+        return None
+    o = bundle.layout.offsets[("body", b.id)] + b.free.index("f")
+    return float(b.S * (x[o] + step[o]))
 
 
 def prior_words(t: PriorTest, size, name_of) -> str:
     """The warning for a contradicted prior, naming it as the project file does, with what the marks say."""
-    f = t.freed
+    v, s = t.freed, t.std
     if not hasattr(t.owner, "skew"):  # a box's known angle or ratio
-        who, what = f"shape {t.owner.id!r}", f"its known {'angle' if '/' not in t.prior else 'ratio'} {t.prior}"
-        if "/" in t.prior:
-            num, den = t.prior.split("/")
-            L = f["value"]["lengths"]
-            known = t.owner.ratios[t.prior]
-            said = f"{t.prior} at {L[num] / L[den]:.4g} (known {known:g})"
-        else:
-            said = f"{t.prior} at {f['value']['angles_deg'][t.prior]:.4g} deg (known {t.owner.angles_deg[t.prior]:g})"
-        return (f"{who}: the marks contradict {what}: freed, they put {said}, {t.d:.2g} std from it: a real shape "
-                "need not be what its priors say (a building's corner is rarely exactly square): leave it unknown if "
-                "in doubt, or check the marks")
+        known = t.owner.ratios[t.prior] if "/" in t.prior else t.owner.angles_deg[t.prior]
+        unit = "" if "/" in t.prior else " deg"
+        return (f"shape {t.owner.id!r}: the marks contradict its known {'ratio' if '/' in t.prior else 'angle'} "
+                f"{t.prior} {known:g}{unit}: freed, they put it at {v[0]:.4g} ± {s[0]:.2g}{unit}, {t.d:.2g} std from "
+                "it: a real shape need not be what its priors say (a building's corner is rarely exactly square): "
+                "leave it unknown if in doubt, or check the marks")
     b = t.owner
-    who = f"camera {name_of(b)}"
-    fix = f"drop the prior ({t.prior}: null) if it is not known, or check the marks"
     if t.prior == "principal_point":
-        given = (f"\"center\" ({size[0] / 2:g}, {size[1] / 2:g})" if b.principal_point == "center"
-                 else f"[{b.principal_point[0]:g}, {b.principal_point[1]:g}]")
-        said = f"the principal point at ({f['u0']:.4g}, {f['v0']:.4g}) ± ({f['std_u0']:.2g}, {f['std_v0']:.2g}) px"
-        what = f"principal_point {given}"
+        what = (f"principal_point \"center\" ({size[0] / 2:g}, {size[1] / 2:g})" if b.principal_point == "center"
+                else f"principal_point [{b.principal_point[0]:g}, {b.principal_point[1]:g}]")
+        said = f"the principal point at ({v[0]:.4g}, {v[1]:.4g}) ± ({s[0]:.2g}, {s[1]:.2g}) px"
     elif t.prior == "aspect":
-        said, what = f"fv/fu at {f['fv'] / f['fu']:.4g} ± {f['std_fv'] / f['fu']:.2g}", f"aspect {b.aspect:g}"
+        what, said = f"aspect {b.aspect:g}", f"fv/fu at {v[0]:.4g} ± {s[0]:.2g}"
     elif t.prior == "skew":
-        said, what = f"the skew at {f['s']:.3g} ± {f['std_s']:.2g} px", f"skew {b.skew:g}"
+        what, said = f"skew {b.skew:g}", f"the skew at {v[0]:.3g} ± {s[0]:.2g} px"
     else:
-        said, what = f"the focal length at {f['fu']:.5g} ± {f['std_fu']:.3g} px", f"focal_px {b.focal_px:g}"
-    focal = "" if t.prior == "focal_px" else f", and the focal length at {f['fu']:.5g} px"
-    return f"{who}: the marks contradict {what}: freed, they put {said}, {t.d:.2g} std from it{focal}: {fix}"
+        what, said = f"focal_px {b.focal_px:g}", f"the focal length at {v[0]:.5g} ± {s[0]:.3g} px"
+    focal = f", and the focal length at {t.focal:.5g} px" if t.focal is not None and t.prior != "focal_px" else ""
+    return (f"camera {name_of(b)}: the marks contradict {what}: freed, they put {said}, {t.d:.2g} std from it{focal}: "
+            f"drop the prior ({t.prior}: null) if it is not known, or check the marks")

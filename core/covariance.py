@@ -179,6 +179,20 @@ class MarginalCovariance:
         return d[:, None] * S * d[None, :]
 
 
+    def solve(self, V: np.ndarray) -> np.ndarray:
+        """inv(A) V for a matrix V (n x k): with the scaled blocks, ``t = S (v_r - B^T v_e)``, then
+        ``[Einv v_e - B t, t]``."""
+        Vs = self.d[:, None] * np.asarray(V, float).reshape(self.n, -1)
+        out = np.zeros_like(Vs)
+        if not len(self.elim):
+            out[self.rest] = self.Sigma_rr @ Vs[self.rest]
+        else:
+            ve = Vs[self.elim]
+            t = self.Sigma_rr @ (Vs[self.rest] - self.B.T @ ve)
+            out[self.rest] = t
+            out[self.elim] = _block_diagonal(self.inv_blocks) @ ve - self.B @ t
+        return self.d[:, None] * out
+
     #: rows of J whose hat blocks are formed together (their columns' union bounds the work)
     HAT_CHUNK = 256
 
@@ -193,16 +207,15 @@ class MarginalCovariance:
         ``w = jr - je B``: the photo blocks' own part and a product over the rest's few columns a row touches.
         """
         dense = not scipy.sparse.issparse(J) and not len(self.elim)
-        Js = np.asarray(J) * self.d[None, :] if dense else scipy.sparse.csr_matrix(J) @ scipy.sparse.diags(self.d)
-        Js = Js if dense else scipy.sparse.csr_matrix(Js)
         if dense:  # a small problem: inv(As) is Sigma_rr whole
-            W, Je, Pe = Js, None, None
-        elif len(self.elim):
-            Je = Js[:, self.elim]
-            W = (Js[:, self.rest] - Je @ self.B).tocsr()
-            Pe = (Je @ _block_diagonal(self.inv_blocks)).tocsr()
+            W = np.asarray(J) * self.d[None, :]
         else:
-            W, Je, Pe = Js[:, self.rest], None, None
+            Js = scipy.sparse.csr_matrix(J, copy=True)
+            Js.data *= self.d[Js.indices]  # the columns scaled as A was
+            W = Js[:, self.rest]
+            if len(self.elim):
+                Je = Js[:, self.elim].tocsr()
+                W = (W - Je @ self.B).tocsr()
         sizes = np.array([len(g) for g in groups], int)
         # every (group, i, j) entry as a pair of rows (a, b), in group order
         squares = sizes**2
@@ -212,27 +225,11 @@ class MarginalCovariance:
         first = (np.cumsum(sizes) - sizes).astype(int)
         rows = np.concatenate(groups).astype(int) if len(groups) else np.zeros(0, int)
         ra, rb = rows[first[gi] + ii], rows[first[gi] + jj]
-        vals = np.zeros(len(ra))
-        if Je is not None:
-            vals += np.asarray(Pe[ra].multiply(Je[rb]).sum(axis=1)).ravel()
         if dense:
-            vals += np.einsum("ij,ij->i", (Js @ self.Sigma_rr)[ra], Js[rb])
-            start = len(groups)
-        else:  # the rest's part, a chunk of rows at a time over the union of the columns they touch
-            start = 0
-        while start < len(groups):
-            stop = start + 1
-            while stop < len(groups) and sizes[start : stop + 1].sum() <= self.HAT_CHUNK:
-                stop += 1
-            chunk = rows[first[start] : first[start] + sizes[start:stop].sum()]
-            Wc = W[chunk]
-            nz = np.unique(Wc.indices)
-            Wd = Wc[:, nz].toarray()
-            T = Wd @ self.Sigma_rr[np.ix_(nz, nz)]
-            sel = (gi >= start) & (gi < stop)
-            la, lb = first[gi[sel]] + ii[sel] - first[start], first[gi[sel]] + jj[sel] - first[start]
-            vals[sel] += np.einsum("ij,ij->i", T[la], Wd[lb])
-            start = stop
+            vals = np.einsum("ij,ij->i", (W @ self.Sigma_rr)[ra], W[rb])
+        else:
+            vals = self._eliminated_part(Je, ra, rb) if len(self.elim) else np.zeros(len(ra))
+            vals += self._rest_part(W, sizes, gi, ii, jj, first, rows)
         out = [None] * len(groups)
         starts = np.cumsum(squares) - squares
         for size in np.unique(sizes):  # the blocks of one size at once
@@ -241,6 +238,50 @@ class MarginalCovariance:
             H = 0.5 * (H + H.transpose(0, 2, 1))
             for g, h in zip(which, H):
                 out[g] = h
+        return out
+
+    def _rest_part(self, W, sizes, gi, ii, jj, first, rows) -> np.ndarray:
+        """``w_a S w_b^T`` for every entry (group gi, i, j): a chunk of up to HAT_CHUNK rows at a time, over the
+        union of the rest's columns they touch (a photo's rows touch its shapes' and its body's only)."""
+        vals = np.zeros(len(gi))
+        ends = np.cumsum(sizes)
+        entry_ends = np.cumsum(sizes**2)
+        start = 0
+        while start < len(sizes):
+            stop = max(start + 1, int(np.searchsorted(ends, ends[start] - sizes[start] + self.HAT_CHUNK, "right")))
+            chunk = rows[first[start] : ends[stop - 1]]
+            Wc = W[chunk]
+            nz = np.unique(Wc.indices)
+            Wd = Wc[:, nz].toarray()
+            T = Wd @ self.Sigma_rr[np.ix_(nz, nz)]
+            sel = slice(entry_ends[start] - sizes[start] ** 2, entry_ends[stop - 1])
+            la = first[gi[sel]] + ii[sel] - first[start]
+            lb = first[gi[sel]] + jj[sel] - first[start]
+            vals[sel] = np.einsum("ij,ij->i", T[la], Wd[lb])
+            start = stop
+        return vals
+
+    def _eliminated_part(self, Je, ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+        """``je_a Einv je_b^T`` for the row pairs (ra, rb) of Je (the eliminated columns, in their blocks' order):
+        each row touches one block at most, so each is a short dense vector in its block, and a pair in two blocks
+        gives 0."""
+        sizes = np.array([len(b) for b in self.eliminate], int)
+        width = int(sizes.max())
+        block_of = np.repeat(np.arange(len(sizes)), sizes)
+        local_of = np.arange(len(block_of)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        row_of = np.repeat(np.arange(Je.shape[0]), np.diff(Je.indptr))
+        dense = np.zeros((Je.shape[0], width))
+        dense[row_of, local_of[Je.indices]] = Je.data
+        row_block = -np.ones(Je.shape[0], int)
+        row_block[row_of] = block_of[Je.indices]
+        inv = np.zeros((len(sizes), width, width))
+        for size in np.unique(sizes):
+            which = np.flatnonzero(sizes == size)
+            inv[which, :size, :size] = np.array([self.inv_blocks[k] for k in which])
+        same = (row_block[ra] == row_block[rb]) & (row_block[ra] >= 0)
+        out = np.zeros(len(ra))
+        a, b = ra[same], rb[same]
+        out[same] = np.einsum("pi,pij,pj->p", dense[a], inv[row_block[a]], dense[b])
         return out
 
 

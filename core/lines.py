@@ -115,6 +115,8 @@ def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
     L /= np.linalg.norm(L, axis=1, keepdims=True)
     keep = np.ones(len(fits), bool)
     v = np.linalg.eigh(L.T @ L)[1][:, 0]  # the smallest singular vector of L (3 x 3 work for any count)
+    if len(fits) < 5 or _miss_px(fits, v[None], N).max() <= VP_OUTLIER_PX:
+        return v * direction_sign(v, fits[0], N)  # every line meets the point: none to leave out
     while keep.sum() >= 5 and (~keep).sum() < len(fits) // 4:
         idx = np.flatnonzero(keep)
         M = L[keep].T @ L[keep]

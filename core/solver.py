@@ -183,7 +183,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
                 better = _profile_focal(bundle, x, result)
                 if better is None:
                     outliers = _outliers(bundle, x, J, cov, result)
-                    contradicted = _contradicted_priors(bundle, x, result)
+                    contradicted = _contradicted_priors(bundle, x, J, cov, result)
         if better is None or attempt:
             break
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
@@ -337,7 +337,7 @@ def _judge(problem: Problem, result: Result, outliers: str | None = None, contra
     result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project, outliers) + list(contradicted)
 
 
-def _contradicted_priors(bundle: Bundle, x: np.ndarray, result: Result) -> list[str]:
+def _contradicted_priors(bundle: Bundle, x: np.ndarray, J, cov, result: Result) -> list[str]:
     """A warning for each camera prior the marks contradict (`contradiction.test_priors`)."""
     if result.dof <= 0 or not result.sigma_px:
         return []
@@ -348,7 +348,7 @@ def _contradicted_priors(bundle: Bundle, x: np.ndarray, result: Result) -> list[
 
     size = {p.camera: p.size for p in bundle.problem.photos}
     worst = None  # the prior the marks contradict most: freeing it may well explain the others
-    for t in contradiction.test_priors(bundle, x, sigma_of):
+    for t in contradiction.test_priors(bundle, x, J, cov, sigma_of):
         if t.flagged and (worst is None or t.p < worst.p):
             worst = t
     return [] if worst is None else [contradiction.prior_words(worst, size.get(worst.owner.id), _body_name)]

@@ -37,7 +37,9 @@ _outlier_warnings = named_outliers
 
 
 def _prior_tests(sol):
-    return contradiction.test_priors(sol.bundle, sol.x, lambda rss, dof: marking_sigma(rss, dof, 1.0)[0])
+    J = _jacobian(sol.bundle, sol.x)
+    return contradiction.test_priors(sol.bundle, sol.x, J, _covariance(sol.bundle, J),
+                                     lambda rss, dof: marking_sigma(rss, dof, 1.0)[0])
 
 
 # --------------------------------------------------------------------------- the hat matrix
@@ -323,4 +325,4 @@ def test_york_a_centred_principal_point_the_marks_contradict_is_named():
     assert any('the marks contradict principal_point "center"' in w for w in sol.result.warnings), sol.result.warnings
     pp = next(t for t in _prior_tests(sol) if t.prior == "principal_point")
     ref = ds.york_reference()
-    assert abs(pp.freed["v0"] - ref[1, 2]) < abs(240.0 - ref[1, 2])
+    assert abs(pp.freed[1] - ref[1, 2]) < abs(240.0 - ref[1, 2])
