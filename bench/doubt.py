@@ -241,9 +241,12 @@ def _york_photo(pid, ref, rng):
         t = time.perf_counter()
         try:
             r = core.solve(wrong)
+            ph = r.photos[pid]
+            (width, height), std = ds.YORK_SIZE, ph.std or {}
+            doubtful = (not (0 <= ph.K[0, 2] <= width and 0 <= ph.K[1, 2] <= height)  # outside the photo, or loose
+                        or std.get("u0", 0) > 0.25 * width or std.get("v0", 0) > 0.25 * height)
             out["relabel"] = (any(f"line {line} of '{pid}_y'" in w for w in named_outliers(r)),
-                              any("set principal_point to \"center\"" in w for w in r.warnings),
-                              any("principal point" in w and ("outside" in w or "barely" in w) for w in r.warnings))
+                              doubtful and any("set principal_point to \"center\"" in w for w in r.warnings), doubtful)
         except core.TrapezeError:
             out["relabel"] = None
         out["relabel s"] = time.perf_counter() - t

@@ -452,6 +452,14 @@ class Bundle:
                     for i, rows in enumerate(np.split(row0 + sl.start + order, ends))]
         return out
 
+    def unwhiten(self, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Whitened residual `values` of a mark's `rows` back in pixels (a snapped mark's weight undone)."""
+        values = np.asarray(values, float)
+        nc = 2 * len(self.uv)
+        if rows[0] < nc:  # a corner's or a point's two rows
+            return values if self.W is None else np.linalg.solve(self.W[rows[0] // 2], values)
+        return values if self.line_w is None else values / self.line_w[rows - nc]
+
     def depths(self, x) -> np.ndarray:
         return self._forward(x)[-1][:, 2]
 

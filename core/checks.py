@@ -198,15 +198,36 @@ class MarkTest:
     """One mark tested against the others (`mark_outliers`)."""
 
     index: int  # into the marks tested
-    miss: float  # how far it is from where the other marks put it (its deletion residual, px of a clicked mark)
+    miss: float  # how far it is from where the other marks put it (its deletion residual's length, whitened)
     sigmas: float  # its normalised residual: sqrt(q) over the others' noise (q: see `mark_outliers`)
     others_px: float  # the others' noise estimate (px of a clicked mark), or the given noise
     p: float  # the chance of a normalised residual this large for a good mark
     flagged: bool = False
+    deleted: np.ndarray | None = None  # the deletion residual itself (whitened, the mark's rows)
+
+
+@dataclass
+class MarkTests:
+    """The marks tested against the others, one entry of each array a mark (`mark_outliers`)."""
+
+    index: np.ndarray  # into the marks given
+    miss: np.ndarray
+    sigmas: np.ndarray
+    others_px: np.ndarray
+    p: np.ndarray
+    flagged: np.ndarray  # bool
+    deleted: list  # per mark, its deletion residual (whitened)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int) -> MarkTest:
+        return MarkTest(int(self.index[k]), float(self.miss[k]), float(self.sigmas[k]), float(self.others_px[k]),
+                        float(self.p[k]), bool(self.flagged[k]), self.deleted[k])
 
 
 def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: float, dof: int,
-                  sigma_given: float | None = None, alpha: float = OUTLIER_FALSE_ALARM) -> list[MarkTest]:
+                  sigma_given: float | None = None, alpha: float = OUTLIER_FALSE_ALARM) -> MarkTests:
     """Each mark's residual against the noise of the other marks; the tests, flagged where a good mark would be
     that far off with a chance below alpha over all the marks.
 
@@ -224,11 +245,12 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
     ``alpha / n``, n the marks tested: the chance that any good mark of the project is flagged is at most
     alpha; and, for the heavier tails of real marks, where its normalised residual ``sqrt(q)`` in the others'
     sigmas is OUTLIER_MIN_SIGMAS at least (for a mark moved by e, q is about ``e^T (I - H) e``: a mark the others
-    pin down little, of high leverage, shows less of its move). A mark whose rows the others do not predict at all (a point marked once on a face: I - H = 0)
-    cannot be tested, nor any where no other degree of freedom is left to estimate the noise.
+    pin down little, of high leverage, shows less of its move). A mark whose rows the others do not predict at
+    all (a point marked once on a face: I - H = 0) cannot be tested, nor any where no other degree of freedom is
+    left to estimate the noise.
     """
-    tests = []
     sizes = np.array([len(r) for r in residuals], int)
+    index, rows, deleted = [], [], []
     for k_rows in np.unique(sizes):  # the marks of one size at once (a corner's two rows, a line's points)
         which = np.flatnonzero(sizes == k_rows)
         r = np.array([residuals[i] for i in which], float).reshape(len(which), k_rows)
@@ -237,7 +259,7 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
         z = np.einsum("mji,mj->mi", V, r)  # r in the eigenvectors of I - H
         inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
         q = np.sum(z**2 * inv, axis=1)
-        miss = np.linalg.norm(np.einsum("mij,mj->mi", V, z * inv), axis=1)
+        e = np.einsum("mij,mj->mi", V, z * inv)  # the deletion residual, (I - H)^+ r
         k = keep.sum(axis=1)
         if sigma_given is not None:
             s2 = np.full(len(which), float(sigma_given) ** 2)
@@ -248,18 +270,21 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
             # off), the others' residuals as they stand bound their noise from above.
             rest = np.where(rss - q > 0, rss - q, rss - np.sum(r**2, axis=1))
             s2 = np.maximum(rest, 0.0) / np.maximum(dof - k, 1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                p = np.where(s2 > 0, scipy.special.fdtrc(np.maximum(k, 1), np.maximum(dof - k, 1),
-                                                         q / np.maximum(k, 1) / np.where(s2 > 0, s2, 1.0)), 0.0)
+            safe = np.where(s2 > 0, s2, 1.0)
+            p = np.where(s2 > 0, scipy.special.fdtrc(np.maximum(k, 1), np.maximum(dof - k, 1),
+                                                     q / np.maximum(k, 1) / safe), 0.0)
             testable = (k > 0) & (dof - k >= 1)
-        with np.errstate(divide="ignore"):
-            sigmas = np.where(s2 > 0, np.sqrt(q / np.where(s2 > 0, s2, 1.0)), np.inf)  # leverage-corrected, in sigmas
-        tests += [MarkTest(index=int(i), miss=float(miss[j]), sigmas=float(sigmas[j]), others_px=float(np.sqrt(s2[j])),
-                           p=float(p[j])) for j, i in enumerate(which) if testable[j]]
-    tests.sort(key=lambda t: t.index)
-    for t in tests:
-        t.flagged = t.p < alpha / len(tests) and t.miss >= OUTLIER_MIN_PX and t.sigmas >= OUTLIER_MIN_SIGMAS
-    return tests
+        sigmas = np.where(s2 > 0, np.sqrt(q / np.where(s2 > 0, s2, 1.0)), np.inf)  # leverage-corrected, in sigmas
+        index.append(which[testable])
+        rows.append(np.column_stack([np.linalg.norm(e, axis=1), sigmas, np.sqrt(s2), p])[testable])
+        deleted += list(e[testable])
+    index = np.concatenate(index) if index else np.zeros(0, int)
+    table = np.vstack(rows) if rows else np.zeros((0, 4))
+    order = np.argsort(index, kind="stable")
+    index, table, deleted = index[order], table[order], [deleted[i] for i in order]
+    flagged = (table[:, 3] < alpha / max(len(index), 1)) & (table[:, 0] >= OUTLIER_MIN_PX) & (table[:, 1] >= OUTLIER_MIN_SIGMAS)
+    return MarkTests(index=index.astype(int), miss=table[:, 0], sigmas=table[:, 1], others_px=table[:, 2], p=table[:, 3],
+                     flagged=flagged, deleted=deleted)
 
 
 def _marks(result, project=None):

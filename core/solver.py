@@ -359,22 +359,23 @@ def _outliers(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, 
     each as the sidebar names it, or None."""
     if cov is None or result.dof <= 0:
         return None
-    tested = mark_tests(bundle, x, J, cov, result)
-    named = sorted(((m, t) for m, t in tested if t.flagged), key=lambda mt: mt[1].p)
-    return checks.outlier_warning([(_mark_name(m), t) for m, t in named], len(tested))
+    marks, tests = mark_tests(bundle, x, J, cov, result)
+    named = sorted((tests[k] for k in np.flatnonzero(tests.flagged)), key=lambda t: t.p)
+    for t in named:  # the miss in pixels: a snapped mark's whitened residual is in units of a clicked one
+        t.miss = float(np.linalg.norm(bundle.unwhiten(marks[t.index].rows, t.deleted)))
+    return checks.outlier_warning([(_mark_name(marks[t.index]), t) for t in named], len(tests))
 
 
-def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result) -> list:
-    """(mark, test) for every mark that can be tested against the others (`checks.mark_outliers`); J and cov: the
-    Jacobian at x and its covariance (None: computed here)."""
+def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result):
+    """(every mark, the tests of those that can be tested against the others: `checks.mark_outliers`, indices into
+    the marks); J and cov: the Jacobian at x and its covariance (None: computed here)."""
     J = _jacobian(bundle, x) if J is None else J
     cov = _covariance(bundle, J) if cov is None else cov
     marks = bundle.mark_rows()
     r = bundle.residuals(x)
     hats = cov.hat_blocks(J, [m.rows for m in marks])
     given = result.sigma_px if result.sigma_source == "given" else None
-    tests = checks.mark_outliers([r[m.rows] for m in marks], hats, float(r @ r), result.dof, given)
-    return [(marks[t.index], t) for t in tests]
+    return marks, checks.mark_outliers([r[m.rows] for m in marks], hats, float(r @ r), result.dof, given)
 
 
 def _mark_name(mark) -> str:

@@ -24,6 +24,7 @@ from trapeze import core
 from trapeze.core import checks, contradiction
 from trapeze.core import lines as lines_mod
 from trapeze.core import synthetic as syn
+from trapeze.core.conventions import MARK_COV_FIELD
 from trapeze.core.geometry import normalizer
 from trapeze.core.solver import _covariance, _jacobian, marking_sigma, mark_tests, solve_full
 
@@ -73,7 +74,7 @@ def _clean_trials(n_trials: int, make):
     for trial in range(n_trials):
         sol = solve_full(make(trial))
         assert not _outlier_warnings(sol.result), sol.result.warnings
-        out.append(np.array([t.p for _, t in mark_tests(sol.bundle, sol.x, None, None, sol.result)]))
+        out.append(mark_tests(sol.bundle, sol.x, None, None, sol.result)[1].p)
     return out
 
 
@@ -135,6 +136,19 @@ def test_a_mark_far_off_is_named_as_the_sidebar_names_it_with_the_advice_to_drop
     assert result.warnings[0] == warned[0]  # a wrong mark comes first: the other doubts may follow from it
 
 
+def test_a_snapped_mark_far_off_is_named_with_its_miss_in_pixels():
+    """A snapped mark (known to 0.1 px: its covariance) weighs ten clicks; moved 6 px, the warning gives the 6 px
+    it misses by, not the 60 of its whitened residual."""
+    project, name = _moved_corner()
+    marks = project.shape("box1").marks["photo1"]
+    label = name.split()[1]
+    project.shape("box1").extra[MARK_COV_FIELD] = {"photo1": {lab: [0.01, 0.0, 0.01] for lab in marks}}
+    warned = _outlier_warnings(core.solve(project))
+    assert len(warned) == 1 and name in warned[0], warned
+    miss = float(warned[0].split(f"corner {label} of 'box1' in photo 'photo1' is ")[1].split(" px")[0])
+    assert 5.0 < miss < 9.0  # the 7.8 px it was moved, less what the fit gave it
+
+
 def test_a_mark_twenty_sigma_off_is_named_in_nearly_every_trial():
     """A corner moved by 20 times the noise (0.5 px) is named in at least 95 % of 40 trials: its normalised
     residual is about 20 times the square root of one less its leverage, which for a corner seen in three photos
@@ -154,8 +168,8 @@ def test_a_given_marking_noise_judges_each_mark_by_a_chi_square():
     """With the caller's sigma the others' noise is not estimated: the test is against that sigma."""
     project, name = _moved_corner()
     sol = solve_full(project, sigma_px=0.3)
-    tests = mark_tests(sol.bundle, sol.x, None, None, sol.result)
-    assert all(t.others_px == 0.3 for _, t in tests)
+    tests = mark_tests(sol.bundle, sol.x, None, None, sol.result)[1]
+    assert np.all(tests.others_px == 0.3)
     assert any(name in w for w in _outlier_warnings(sol.result))
 
 
