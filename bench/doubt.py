@@ -44,7 +44,8 @@ if __package__ in (None, ""):  # run as a script (also against another checkout 
 from trapeze import core  # noqa: E402
 from trapeze.core import synthetic as syn  # noqa: E402
 
-CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew")
+CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew",
+                "contradict", "outside the photo", "barely fixed")
 HEAD = ["case", "solves", "quiet", "warned", "refused", "f in 2 std", "refusals say"]
 
 
