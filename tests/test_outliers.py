@@ -20,6 +20,7 @@ import scipy.stats
 
 from bench import datasets as ds
 from bench.doubt import moved_across, named_outliers, relabelled
+from test_real_data import _need  # tests/, on sys.path through tests/conftest.py
 from trapeze import core
 from trapeze.core import checks, contradiction
 from trapeze.core import lines as lines_mod
@@ -306,15 +307,13 @@ def test_a_mislabelled_line_is_named_and_its_solve_stays_short(seed):
 
 
 def _york(pid, pp):
-    ok, why = ds.available(ds.YORK)
-    if not ok:
-        pytest.skip(why)
+    _need(ds.YORK)  # skips saying where it looked (fails where TRAPEZE_REQUIRE_SHARED_DATA is set)
     return ds.york_project([pid], principal_point=pp)
 
 
 def test_york_a_line_end_moved_15_px_is_named_and_the_clean_photo_is_not():
-    ref = ds.york_reference() if ds.available(ds.YORK)[0] else None
-    project = _york("P1080018", None if ref is None else ref[:2, 2])
+    _need(ds.YORK)
+    project = _york("P1080018", ds.york_reference()[:2, 2])
     assert not _outlier_warnings(core.solve(project))
     lines = project.shape("P1080018_y").marks["P1080018"]
     lines[4] = moved_across(lines[4], 15.0)
