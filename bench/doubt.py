@@ -216,27 +216,41 @@ def relabelled(project, pid: str, src: str = "z", dst: str = "y", k: int = 0):
 
 
 def named_outliers(result) -> list[str]:
-    """The warnings that name marks not fitting the others."""
-    return [w for w in result.warnings if "not fit the others" in w]
+    """The warnings (of a Result, or a list of them) that name marks not fitting the others."""
+    return [w for w in getattr(result, "warnings", result) if "not fit the others" in w]
+
+
+def _warnings_or_none(project):
+    """The solve's warnings, or None where it is refused (a photo whose lines fix no camera)."""
+    try:
+        return core.solve(project).warnings
+    except core.TrapezeError:
+        return None
 
 
 def _york_photo(pid, ref, rng):
     """One York photo's row of counts: clean (principal point known / free) named anything; one line end moved by
     each of MOVES_PX named that line; a z line labelled y named with the principal point's advice, and its time;
-    principal_point "center" or the reference's said to be contradicted."""
+    principal_point "center" or the reference's said to be contradicted. None where a solve is refused."""
     from bench import datasets as ds
+
+    def named(warnings, words=None):
+        if warnings is None:
+            return None
+        found = named_outliers(warnings)
+        return any(words in w for w in found) if words else bool(found)
 
     out = {}
     known = ds.york_project([pid], principal_point=ref[:2, 2])
-    out["clean"] = bool(named_outliers(core.solve(known)))
-    out["clean free"] = bool(named_outliers(core.solve(ds.york_project([pid]))))
+    out["clean"] = named(_warnings_or_none(known))
+    out["clean free"] = named(_warnings_or_none(ds.york_project([pid])))
     sets = [s for s in known.shapes if s.marks[pid]]
     for by in MOVES_PX:
         trial = copy.deepcopy(known)
         s = trial.shape(sets[int(rng.integers(len(sets)))].id)
         k = int(rng.integers(len(s.marks[pid])))
         s.marks[pid][k] = moved_across(s.marks[pid][k], by)
-        out[by] = any(f"line {k + 1} of {s.id!r}" in w for w in named_outliers(core.solve(trial)))
+        out[by] = named(_warnings_or_none(trial), f"line {k + 1} of {s.id!r}")
     if {f"{pid}_z", f"{pid}_y"} <= {s.id for s in sets}:
         wrong, line = relabelled(ds.york_project([pid]), pid)
         t = time.perf_counter()
@@ -246,17 +260,14 @@ def _york_photo(pid, ref, rng):
             (width, height), std = ds.YORK_SIZE, ph.std or {}
             doubtful = (not (0 <= ph.K[0, 2] <= width and 0 <= ph.K[1, 2] <= height)  # outside the photo, or loose
                         or std.get("u0", 0) > 0.25 * width or std.get("v0", 0) > 0.25 * height)
-            out["relabel"] = (any(f"line {line} of '{pid}_y'" in w for w in named_outliers(r)),
+            out["relabel"] = (named(r.warnings, f"line {line} of '{pid}_y'"),
                               doubtful and any("set principal_point to \"center\"" in w for w in r.warnings), doubtful)
         except core.TrapezeError:
             out["relabel"] = None
         out["relabel s"] = time.perf_counter() - t
     for name, pp in (("center", "center"), ("reference", ref[:2, 2])):
-        try:
-            r = core.solve(ds.york_project([pid], principal_point=pp))
-            out[name] = any("the marks contradict principal_point" in w for w in r.warnings)
-        except core.TrapezeError:
-            out[name] = None
+        warnings = _warnings_or_none(ds.york_project([pid], principal_point=pp))
+        out[name] = None if warnings is None else any("the marks contradict principal_point" in w for w in warnings)
     return out
 
 
@@ -274,8 +285,10 @@ def york_table(quick: bool):
     n = len(per)
 
     def share(key):
-        vals = [p[key] for p in per if p.get(key) is not None]
-        return f"{sum(map(bool, vals))}/{len(vals)}"
+        vals = [p[key] for p in per if key in p]
+        said = [v for v in vals if v is not None]
+        refused = f" ({len(vals) - len(said)} refused)" if len(said) < len(vals) else ""
+        return f"{sum(map(bool, said))}/{len(said)}{refused}"
 
     rows = [["clean, principal point known", share("clean")], ["clean, principal point free", share("clean free")]]
     rows += [[f"one line end moved {by} px (named that line)", share(by)] for by in MOVES_PX]
