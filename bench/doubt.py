@@ -271,6 +271,10 @@ def _york_photo(pid, ref, rng):
     return out
 
 
+ROW_CENTRE = "principal_point \"center\" said to be contradicted"
+ROW_REFERENCE = "principal_point the reference's said to be contradicted"
+
+
 def york_table(quick: bool):
     """Rows of the York table, or None when the photos are absent."""
     from bench import datasets as ds
@@ -300,8 +304,7 @@ def york_table(quick: bool):
              ["... principal point outside the photo or loose, with the advice",
               f"{sum(r[1] for r in solved)}/{sum(r[2] for r in solved)}"],
              ["... solve time, median / slowest (s)", f"{times[len(times) // 2]:.2f} / {times[-1]:.2f}"],
-             ["principal_point \"center\" said to be contradicted", share("center")],
-             ["principal_point the reference's said to be contradicted", share("reference")]]
+             [ROW_CENTRE, share("center")], [ROW_REFERENCE, share("reference")]]
     return rows, n
 
 
@@ -372,9 +375,21 @@ def run(cfg):
                 rep.text("Before (the solver of commit b6d3a6b, York's subset of 8 photos, the same cases):\n\n" + f.read())
         rep.table(["York case", "photos"], rows, caption=f"After: York Urban, {n} photos ({time.perf_counter() - t0:.0f} s)")
         found = dict(rows)
+        centre, reference = found[ROW_CENTRE], found[ROW_REFERENCE]
+        rep.text(
+            f"On York a line end moved 15 px is named in {found['one line end moved 15 px (named that line)']} "
+            f"photos and 10 px in {found['one line end moved 10 px (named that line)']}, a clean photo in "
+            f"{found['clean, principal point known']}: the 10 sigma bar is set by York's clean labels (their "
+            "largest normalised residual reaches 8). The principal point's test says \"contradicted\" as often "
+            f"with the reference's principal point ({reference}) as with the centre ({centre}), 13 px from it: "
+            "the labels' errors are not independent noise (hand-drawn segments, no lens distortion modelled), so a "
+            "photo's principal point scatters by more than its std, and the test, right about the marks, cannot "
+            "tell a good prior from a wrong one there; on the synthetic scenes, whose noise is what the model says, "
+            "it names a centre 25 px off in most trials and a true one in none.")
         rep.point(f"Marks that do not fit (section 7): a York line end moved 15 px is named in "
                   f"{found['one line end moved 15 px (named that line)']} photos, a clean one in "
-                  f"{found['clean, principal point known']}")
+                  f"{found['clean, principal point known']}; a relabelled line takes "
+                  f"{found['... solve time, median / slowest (s)']} s (median / slowest)")
     return rep
 
 

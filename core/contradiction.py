@@ -162,6 +162,8 @@ def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id) -> dict | None:
         return None  # the marks do not measure it (or it is already a parameter's direction)
     g = j.T @ r
     delta = -np.linalg.solve(M, g)
+    if kind in ("angle", "ratio") and not 0 < float(values[0] + delta[0]) < (180.0 if kind == "angle" else math.inf):
+        return None  # a step to no shape at all: the fit is too far from linear there to say anything
     drop = float(-g @ delta)
     sigma = sigma_of(max(float(r @ r) - drop, 0.0), bundle.m - bundle.layout.n - len(values))
     d2 = drop / sigma**2

@@ -473,12 +473,12 @@ def _refuse_lines_only(problem: Problem, failed, cal) -> None:
             f"camera {_body_name(b)}: {cal.failures[b.id]}: {refusal_for_body(b, obs, cal.failures[b.id])}")
 
 
-#: The sweep's short refinement of every start: at most 10 evaluations a parameter, and at most SHORT_NFEV (the
-#: dense solver) or SHORT_ITERATIONS (the sparse one, lines: a parameter a line); the full one of the best three:
-#: 50 a parameter, and at most FULL_ITERATIONS sparse. The short one only ranks the starts; budgets that grow
-#: with the parameters let every start creep along the degenerate valley of a mislabelled line for hundreds of
-#: evaluations: measured 45 s on a York photo with one z line labelled y (P1020833), 12 s on another (P1020839).
-SHORT_NFEV, SHORT_ITERATIONS, FULL_ITERATIONS = 60, 15, 100
+#: The sweep's short refinement of every start: 10 evaluations a parameter (the dense solver), or SHORT_ITERATIONS
+#: (the sparse one); the full one of the best three: 50 a parameter, or FULL_ITERATIONS. A line's own offset is not
+#: counted as a parameter there: it is one near-linear unknown that converges with the rest, and budgets that grew
+#: with the lines let every start creep along the degenerate valley of a mislabelled line for hundreds of
+#: evaluations (measured 45 s on a York photo with one z line labelled y, P1020833; 12 s on P1020839).
+SHORT_ITERATIONS, FULL_ITERATIONS = 15, 100
 
 
 def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
@@ -518,14 +518,13 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
                 # none exists, and a minimum that fits inexactly has a singular
                 # Jacobian (J^T r = 0 with J square). Every best fit is degenerate.
                 return "minimal"
-            x, info = bundle.solve(bundle.x0(), max_nfev=min(10 * (bundle.layout.n + 1), SHORT_NFEV),
-                                   max_iter=SHORT_ITERATIONS)
+            x, info = bundle.solve(bundle.x0(), max_nfev=10 * (_sweep_parameters(bundle) + 1), max_iter=SHORT_ITERATIONS)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             continue
         trials.append((info["cost"], placement, bundle, x))
     best, best_cost = None, (True, np.inf)
     for _, placement, bundle, x in sorted(trials, key=lambda t: t[0])[:3]:  # ...then the best three in full
-        x, info = bundle.solve(x, max_nfev=50 * (bundle.layout.n + 1), max_iter=FULL_ITERATIONS)
+        x, info = bundle.solve(x, max_nfev=50 * (_sweep_parameters(bundle) + 1), max_iter=FULL_ITERATIONS)
         x = _turn_negative_focal(bundle, x)
         if not np.all(bundle.depths(x) > 0):
             continue
@@ -536,6 +535,11 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
         if rank < best_cost:
             best, best_cost = (placement, bundle, x), rank
     return best
+
+
+def _sweep_parameters(bundle: Bundle) -> int:
+    """The parameters the sweep's budgets count: all but the lines' offsets (see SHORT_ITERATIONS)."""
+    return bundle.layout.n - len(bundle.lines.l_col)
 
 
 def reduced_focal(problem: Problem, failed) -> float | None:
