@@ -22,6 +22,7 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) examples/demo.py
+	@echo "trapeze is installed in $(VENV), not on the PATH: run $(VENV)/bin/trapeze --help, or activate the environment first: . $(VENV)/bin/activate"
 
 bench: $(STAMP)
 	$(PY) -m bench

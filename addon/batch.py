@@ -46,6 +46,10 @@ class PhotoCheck:
     align_median_px: float | None = None
     align_p95_px: float | None = None
     align_tiles: int = 0
+    # (W, H) of the photo's pixels (None: its image is missing or unreadable) and of the render: the MAD and the
+    # alignment are measured only where both exist and agree
+    photo_size: tuple | None = None
+    render_size: tuple | None = None
 
 
 @dataclass
@@ -86,16 +90,16 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
             bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     progress("loading", 1, 1, os.path.basename(project_path))
-    warnings = scene_io.load_project_into_scene(scene, project)
+    loading = scene_io.load_project_into_scene(scene, project)
     t1 = time.perf_counter()
     progress("solving", 1, 1, "")
     result = core.solve(project)
-    warnings += list(result.warnings)
     result_io.check_result_fits(scene, result)
     t2 = time.perf_counter()
     options = scene_builder.BuildOptions(bake=bake, bake_size=bake_size)
     plan = scene_builder.plan_build(scene, result, options, progress)
     report = scene_builder.apply_build(scene, plan, progress)
+    warnings = _once_a_photo(loading, report.warnings) + list(result.warnings)
     warnings += [w for w in report.warnings if w not in warnings]
     t3 = time.perf_counter()
     progress("saving", 1, 1, blend_path)
@@ -114,6 +118,13 @@ def build_project(project_path: str, blend_path: str, *, render_dir: str | None 
     out.timings = {"load": t1 - t0, "solve": t2 - t1, "build": t3 - t2, "save": t4 - t3,
                    "render": time.perf_counter() - t4}
     return out
+
+
+def _once_a_photo(loading: list, building: list) -> list:
+    """The loader's warnings without those about a photo's image that the build warns about too (the build
+    checks every photo's image again and says what a missing one means for the scene)."""
+    told = {w.split(": image ", 1)[0] for w in building if w.startswith("photo ") and ": image " in w}
+    return [w for w in loading if not (w.startswith("photo ") and w.split(": image ", 1)[0] in told)]
 
 
 def save_blend_atomic(path: str) -> None:
@@ -150,7 +161,9 @@ def render_side_by_side(scene, p, path: str, compare_only=None) -> PhotoCheck:
     render = scene_render.render_photo(scene, p.name)
     photo = scene_render.photo_pixels(p)
     cover = render[..., 3] > 0.5
-    check = PhotoCheck(p.name, None, float(cover.mean()), path)
+    check = PhotoCheck(p.name, None, float(cover.mean()), path,
+                       photo_size=None if photo is None else (photo.shape[1], photo.shape[0]),
+                       render_size=(render.shape[1], render.shape[0]))
     if photo is not None and photo.shape[:2] == render.shape[:2]:
         m, n = tx.masked_mean_abs_diff(render[..., :3], photo[..., :3], cover, erode_px=2)
         check.mad_255 = m * 255 if n else None

@@ -11,7 +11,7 @@ import sys
 import time
 
 from .. import core
-from ..core.summary import warning_lines
+from ..core.summary import contents, photo_line, plural, warning_lines
 from .common import EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 BUILD_DESCRIPTION = """\
@@ -161,26 +161,37 @@ def run(args, parser) -> int:
 
 def _print_build_summary(report, elapsed: float) -> None:
     err = sys.stderr
-    b = report.build
-    print(
-        f"{report.project} -> {report.blend}: {len(b.cameras)} cameras, {len(b.objects)} shapes, "
-        f"RMS {report.result.rms_px:.3g} px, {elapsed:.1f} s",
-        file=err,
-    )
-    for pid, ph in report.result.photos.items():
-        K = ph.K
-        print(f"  photo {pid}: f {K[0, 0]:.1f} px, principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}), "
-              f"textures {b.photo_faces.get(pid, 0)} faces", file=err)
+    b, result = report.build, report.result
+    meshes = plural(len(b.objects), "mesh", "meshes") if b.objects else "no meshes (no box, trapezium or face to make one of)"
+    print(f"{report.project} -> {report.blend}: {contents(result)}; built {plural(len(b.cameras), 'camera')} and "
+          f"{meshes}, RMS {result.rms_px:.3g} px, {elapsed:.1f} s", file=err)
+    for pid, ph in result.photos.items():
+        faces = b.photo_faces.get(pid, 0)
+        textures = f"; textures {plural(faces, 'face') if faces else 'no faces'}" if b.objects else ""
+        print(f"  {photo_line(pid, ph)}{textures}", file=err)
     if any(b.neutral_faces.values()):
         faces = "; ".join(f"{sid}: {', '.join(v)}" for sid, v in b.neutral_faces.items() if v)
-        print(f"  neutral (no photo sees them): {faces}", file=err)
+        print(f"  left neutral grey (no photo with a readable image sees them): {faces}", file=err)
     for r in report.renders:
-        fit = "no photo to compare" if r.mad_255 is None else f"render vs photo {r.mad_255:.2f}/255 mean abs difference"
-        if r.align_tiles:
-            fit += (f", textures {r.align_median_px:.2f} px from the photo (median; 95 % within "
-                    f"{r.align_p95_px:.2f} px, {r.align_tiles} tiles)")
-        print(f"  {r.path}: {fit} over the {100 * r.coverage:.0f} % of the image the meshes cover", file=err)
+        print(f"  {r.path}: {_render_check(r)}", file=err)
     for line in warning_lines(report.warnings):
         print("  " + line, file=err)
 
 
+def _render_check(r) -> str:
+    """What the render check of one photo found (a PhotoCheck of addon.batch), or why it compared nothing."""
+    if r.photo_size is None:
+        return "the render alone: the photo's image is missing or unreadable, so nothing was compared"
+    if r.render_size is not None and tuple(r.photo_size) != tuple(r.render_size):
+        return (f"not compared: the photo's image is {r.photo_size[0]}x{r.photo_size[1]}, the render from its camera "
+                f"{r.render_size[0]}x{r.render_size[1]} (the photo's size in the project)")
+    if r.mad_255 is None:
+        return ("the photo beside the render from its camera: no mesh is in view, so nothing was compared"
+                if r.coverage == 0 else f"not compared: the meshes cover only {100 * r.coverage:.2g} % of the image")
+    fit = (f"render vs photo {r.mad_255:.2f}/255 mean absolute difference over the {100 * r.coverage:.0f} % of the "
+           "image the meshes cover")
+    if r.align_tiles:
+        return fit + (f"; the other photos' textures {r.align_median_px:.2f} px from the photo (median; 95 % within "
+                      f"{r.align_p95_px:.2f} px, {plural(r.align_tiles, 'tile')})")
+    # A face textured from this photo gives its pixels back whatever the geometry: only the others' test it.
+    return fit + "; too little of it is textured from the other photos to measure how well they align"

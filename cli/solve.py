@@ -1,4 +1,4 @@
-"""``trapeze solve``: project files in, result files (or stdout) out, a summary on stderr."""
+"""``trapeze solve``: project files in, a summary on stderr, result files (or stdout) out where asked."""
 
 from __future__ import annotations
 
@@ -17,19 +17,22 @@ Solve one or more Trapeze project files (format trapeze.project, version 1)
 and write their results (format trapeze.result).
 
 Where the result goes:
+  trapeze solve P.json                  solve and print the summary only:
+                                        no result is written
   trapeze solve P.json -o R.json        write R.json
-  trapeze solve P.json                  print the result JSON on stdout
-  trapeze solve P.json -o -             the same
+  trapeze solve P.json -o -             print the result JSON on stdout
   trapeze solve A.json B.json --out-dir DIR
                                         write DIR/A.result.json, DIR/B.result.json
                                         (DIR is created if needed; also works
                                         with a single project)
+  trapeze solve A.json B.json           solve both, print their summaries
 
-A short summary of each solution (focal length ± one standard deviation,
-principal point, RMS reprojection error per photo, warnings) goes to stderr,
-unless --quiet. Stdout carries only result JSON, so `trapeze solve P.json | jq`
-works; prefer -o to a shell redirect, since `> R.json` empties R.json even
-when the project is refused.
+A short summary of each solution (what was solved, focal length ± one
+standard deviation, principal point, RMS reprojection error per photo,
+warnings) goes to stderr, unless --quiet. Stdout carries only result JSON,
+and only with -o -, so `trapeze solve P.json -o - | jq` works; prefer -o R.json
+to a shell redirect, since `> R.json` empties R.json even when the project is
+refused.
 
 Result files are written under a temporary name beside them and moved into
 place, so a result is never half-written (an interrupted or killed solve
@@ -63,12 +66,12 @@ def add(sub) -> None:
         "-o",
         "--output",
         metavar="RESULT.json",
-        help="result file for a single project ('-' for stdout, the default for a single project)",
+        help="result file for a single project ('-' for stdout; without -o or --out-dir no result is written)",
     )
     where.add_argument(
         "--out-dir",
         metavar="DIR",
-        help="write DIR/<stem>.result.json for each project (needed for several projects)",
+        help="write DIR/<stem>.result.json for each project (how several projects' results are written)",
     )
     p.add_argument(
         "--no-refine",
@@ -93,23 +96,27 @@ def _result_path(out_dir: str, project_path: str) -> str:
 _DEVICE_FIX = "give a file name (results are written to a temporary file and moved into place; `-o -` prints to stdout)"
 
 
+#: The output "path" of a result printed on stdout (``-o -``).
+STDOUT = "-"
+
+
 def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | None:
-    """(project, output path or None for stdout, refusal or None) per project,
+    """(project, output path, STDOUT or None for no output, refusal or None) per project,
     or None after refusing the command line (the error line is already printed).
 
     A refusal here concerns one project only (its result would overwrite a
     project, or clash with another project's); the others are still solved.
     """
     projects = args.projects
+    if args.out_dir is None and args.output is None:
+        return [(p, None, None) for p in projects]  # solved and summarised, nothing written
     if len(projects) > 1 and args.out_dir is None:
-        if args.output is not None:
-            parser.error("-o names one result file: for several projects use --out-dir DIR")
-        parser.error("several projects need --out-dir DIR (each result goes to DIR/<stem>.result.json)")
+        parser.error("-o names one result file: for several projects use --out-dir DIR")
     if args.out_dir is None:
-        out = None if args.output in (None, "-") else args.output
-        problem = None if out is None else output_problem(out, "-o", folder_fix=f"give a file name, or use --out-dir {out}",
-                                                          device_fix=_DEVICE_FIX)
-        if problem is None and out is not None and same_file(out, projects[0]):
+        out = args.output
+        problem = None if out == STDOUT else output_problem(out, "-o", folder_fix=f"give a file name, or use --out-dir {out}",
+                                                            device_fix=_DEVICE_FIX)
+        if problem is None and out != STDOUT and same_file(out, projects[0]):
             problem = f"-o {out} would overwrite the project {projects[0]}: choose another output path"
         if problem:
             refuse(problem)
@@ -164,11 +171,12 @@ def run(args, parser) -> int:
             statuses.append(_solve_one(path, out, args))
     failed = sum(s != EXIT_OK for s in statuses)
     if len(plan) > 1 and not args.quiet:
-        print(
-            f"{PROG}: {len(plan) - failed} of {len(plan)} projects solved"
-            + (f", {failed} failed" if failed else ""),
-            file=sys.stderr,
-        )
+        print(f"{PROG}: {len(plan) - failed} of {len(plan)} projects solved" + (f", {failed} failed" if failed else ""),
+              file=sys.stderr)
+    if args.output is None and args.out_dir is None and not args.quiet and failed < len(plan):
+        several = "--out-dir DIR for several projects, " if len(plan) > 1 else ""
+        print(f"{PROG}: no result file written: -o RESULT.json writes one ({several}-o - prints it on stdout)",
+              file=sys.stderr)
     if EXIT_BUG in statuses:
         return EXIT_BUG
     return EXIT_REFUSED if failed else EXIT_OK
@@ -183,7 +191,7 @@ def _solve_one(path: str, out: str | None, args) -> int:
         result = core.solve(project, refine=not args.no_refine, uncertainty=not args.no_uncertainty)
         elapsed = time.perf_counter() - t0
         data = core.result_to_dict(result)
-        if out is None:
+        if out == STDOUT:
             text = json.dumps(data, indent=1, allow_nan=False)  # all of it, before printing any
             try:
                 sys.stdout.write(text + "\n")
@@ -194,7 +202,7 @@ def _solve_one(path: str, out: str | None, args) -> int:
                 os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
                 refuse(f"{path}: stdout was closed before the whole result was written: use -o RESULT.json")
                 return EXIT_REFUSED
-        else:
+        elif out is not None:
             try:
                 core.write_json_atomic(out, data)
             except OSError as e:
@@ -207,8 +215,8 @@ def _solve_one(path: str, out: str | None, args) -> int:
 
 
 def _print_summary(path, out, project, result, elapsed) -> None:
-    dest = "stdout" if out is None else out
-    print(f"{path} -> {dest}: {summary.headline(result)}, {elapsed * 1e3:.0f} ms; {summary.describe_sigma(result)}",
+    dest = "" if out is None else " -> stdout" if out == STDOUT else f" -> {out}"
+    print(f"{path}{dest}: {summary.headline(result)}, {elapsed * 1e3:.0f} ms; {summary.describe_sigma(result)}",
           file=sys.stderr)
     for line in summary.summary_lines(result, project.units, project.warnings):
         print("  " + line, file=sys.stderr)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["describe_sigma", "distortion_text", "face_line", "headline", "point_line", "lines_counts", "lines_direction", "lines_heading", "lines_line", "one_line", "photo_line", "plus_minus", "shape_line", "summary_lines",
+__all__ = ["KIND_WORDS", "contents", "describe_sigma", "distortion_text", "face_line", "headline", "point_line", "lines_counts", "lines_direction", "lines_heading", "lines_line", "number", "one_line", "photo_line", "plural", "plus_minus", "shape_line", "summary_lines",
            "warning_lines"]
 
 
@@ -19,27 +19,49 @@ def one_line(text) -> str:
     return " ".join(str(text).split())
 
 
+def number(value: float, fmt: str) -> str:
+    """`value` in `fmt`, but '120' where a 'g' format would write '1.2e+02' (a std of 120 px is no exponent)."""
+    s = format(value, fmt)
+    if "e+" in s and abs(value) < 1e15:
+        s = format(float(s), ".0f")
+    return s
+
+
 def plus_minus(value: float, std, fmt: str, std_fmt: str) -> str:
     """'value ± std', or 'value (known)' when the std is 0, or 'value' when unknown."""
-    s = format(value, fmt)
+    s = number(value, fmt)
     if std is None:
         return s
     if std == 0:
         return s + " (known)"
-    return f"{s} ± {format(std, std_fmt)}"
+    return f"{s} ± {number(std, std_fmt)}"
 
 
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'s' * (n != 1)}"
+def plural(n: int, word: str, words: str | None = None) -> str:
+    """'1 photo', '2 photos', '0 photos'; `words` where the plural is not `word` + 's' ('1 box', '2 boxes')."""
+    return f"{n} {word if n == 1 else (words or word + 's')}"
+
+
+#: What each kind of shape is called in a count, (one, several), in the order the counts are given
+#: ("lines": a lines set, which a Result keeps apart from its shapes).
+KIND_WORDS = {"parallelepiped": ("box", "boxes"), "trapezium": ("trapezium", "trapezia"),
+              "lines": ("lines set", "lines sets"), "point": ("point", "points"), "face": ("face", "faces")}
+
+
+def contents(result) -> str:
+    """'2 photos, 1 box, 2 lines sets, 8 points, 5 faces': what a Result holds, counted by kind (the kinds it
+    has none of left out; 'no shapes' when it has nothing but photos)."""
+    kinds = [s.kind for s in result.shapes.values()] + ["lines"] * len(getattr(result, "lines", None) or {})
+    counts = [plural(kinds.count(k), *words) for k, words in KIND_WORDS.items() if k in kinds]
+    newer = sum(k not in KIND_WORDS for k in kinds)  # a kind this list does not know yet is still counted
+    if newer:
+        counts.append(plural(newer, "other shape"))
+    return ", ".join([plural(len(result.photos), "photo")] + (counts or ["no shapes"]))
 
 
 def headline(result) -> str:
-    """'2 photos, 1 shape, <method>, RMS 0.312 px' ('..., 1 shape, 8 points, 5 faces, ...' with points and faces)."""
-    kinds = [s.kind for s in result.shapes.values()]
-    extra = "".join(f"{_plural(kinds.count(k), k)}, " for k in ("point", "face") if k in kinds)
-    shapes = len(kinds) - kinds.count("point") - kinds.count("face")
-    return (f"{_plural(len(result.photos), 'photo')}, {_plural(shapes, 'shape')}, {extra}"
-            f"{result.method}, RMS {result.rms_px:.3g} px")
+    """'2 photos, 1 box, 8 points, 5 faces, <method>, RMS 0.312 px' (:func:`contents`, the method, the RMS)."""
+    return f"{contents(result)}, {result.method}, RMS {result.rms_px:.3g} px"
 
 
 def photo_line(pid: str, ph) -> str:
@@ -53,7 +75,9 @@ def photo_line(pid: str, ph) -> str:
     pp = f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f})"
     su, sv = std.get("u0"), std.get("v0")
     if su or sv:
-        pp += f" ± ({su or 0:.2g}, {sv or 0:.2g})"
+        pp += f" ± ({number(su or 0, '.2g')}, {number(sv or 0, '.2g')})"
+    elif su == 0 and sv == 0:
+        pp += " (known)"
     skew = f", skew {plus_minus(s, std.get('s'), '.3g', '.2g')}" if s != 0 else ""
     lens = f", {distortion_text(ph)}" if getattr(ph, "distortion", None) is not None else ""
     return f"photo {pid}: {focal}, {pp}{skew}{lens}, RMS {ph.rms_px:.3g} px"
@@ -121,15 +145,16 @@ def lines_direction(lr) -> str:
 
 
 def lines_heading(sid: str, lr) -> str:
-    """'lines eaves (x)': the set and what its direction is (an axis, an edge of a shape, its own)."""
-    what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis else "own")
+    """'lines eaves (x)': the set and what its direction is (an axis, an edge of a shape, or free)."""
+    what = lr.axis if isinstance(lr.axis, str) else (f"edge {lr.axis['edge']} of {lr.axis['shape']}" if lr.axis
+                                                     else "free direction")
     return f"lines {sid} ({what})"
 
 
 def lines_counts(lr) -> str:
     """'3 lines in 2 photos, RMS 0.21 px'."""
     n = sum(len(v) for v in lr.distances_px.values())
-    return f"{_plural(n, 'line')} in {_plural(len(lr.distances_px), 'photo')}, RMS {lr.rms_px:.3g} px"
+    return f"{plural(n, 'line')} in {plural(len(lr.distances_px), 'photo')}, RMS {lr.rms_px:.3g} px"
 
 
 def lines_line(sid: str, lr) -> str:

@@ -1,4 +1,4 @@
-"""`make demo`: solve and build the two shipped examples, and show what was recovered.
+"""`make demo`: solve and build the three shipped examples, and show what was recovered.
 
 1. ``examples/synthetic/``: two boxes in three photos rendered from known
    cameras (``synthetic_render.py``); the recovered intrinsics and box sizes
@@ -12,7 +12,7 @@
    then its build (``out/demo-house.blend``) and render check.
 
 Each is built the way ``trapeze build --render`` builds it, writing
-``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend`` and
+``out/demo.blend`` (synthetic), ``out/demo-chessboard.blend``, ``out/demo-house.blend`` and
 ``out/demo/<example>-<photo>.png`` (the photo and a render from its solved
 camera, side by side), and the mean absolute difference between render and
 photo over the meshes is printed per photo, with the alignment (how many
@@ -27,6 +27,8 @@ import json
 import os
 import sys
 import time
+
+from trapeze.core.summary import contents
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
@@ -85,8 +87,8 @@ def main() -> int:
     project = os.path.join(HERE, "synthetic", "project.json")
     truth = json.load(open(os.path.join(HERE, "synthetic", "truth.json"), encoding="utf-8"))
     rep = batch.build_project(project, os.path.join(out, "demo.blend"), render_dir=renders, render_prefix="synthetic-")
-    print(f"synthetic example ({os.path.relpath(project, REPO)}): {len(rep.result.photos)} photos, "
-          f"{len(rep.result.shapes)} boxes, RMS {rep.result.rms_px:.2g} px; ref = the truth the photos were rendered with")
+    print(f"synthetic example ({os.path.relpath(project, REPO)}): {contents(rep.result)}, "
+          f"RMS {rep.result.rms_px:.2g} px; ref = the truth the photos were rendered with")
     _table(_intrinsics_rows(rep, lambda pid: truth["photos"][pid]["K"]), HEADER)
     rows = []
     for sid, sh in rep.result.shapes.items():
@@ -99,8 +101,8 @@ def main() -> int:
     ref = json.load(open(os.path.join(HERE, "chessboard", "reference.json"), encoding="utf-8"))
     rep2 = batch.build_project(project, os.path.join(out, "demo-chessboard.blend"), render_dir=renders,
                                render_prefix="chessboard-")
-    print(f"\nchessboard example ({os.path.relpath(project, REPO)}): {len(rep2.result.photos)} photos, "
-          f"{len(rep2.result.shapes)} rectangles, RMS {rep2.result.rms_px:.2g} px; ref = OpenCV calibrateCamera "
+    print(f"\nchessboard example ({os.path.relpath(project, REPO)}): {contents(rep2.result)} (the trapezia are "
+          f"rectangles), RMS {rep2.result.rms_px:.2g} px; ref = OpenCV calibrateCamera "
           "(54 corners x 13 photos, with lens distortion)")
     _table(_intrinsics_rows(rep2, lambda pid: ref["K"]), HEADER)
     lens = next(iter(rep2.result.photos.values()))
@@ -140,10 +142,7 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
     truth = json.load(open(os.path.join(HERE, "house", "truth.json"), encoding="utf-8"))
     project = core.load_project(project_path)
     result = core.solve(project)
-    kinds = [s.kind for s in result.shapes.values()]
-    print(f"\nhouse example ({os.path.relpath(project_path, REPO)}): {len(result.photos)} photos, "
-          f"{kinds.count('parallelepiped')} box, {kinds.count('point')} points, {kinds.count('face')} faces, "
-          f"RMS {result.rms_px:.2g} px")
+    print(f"\nhouse example ({os.path.relpath(project_path, REPO)}): {contents(result)}, RMS {result.rms_px:.2g} px")
     rows = []
     for pid, X in truth["points"].items():
         sh = result.shapes[pid]

@@ -493,7 +493,7 @@ def test_writes_the_result_and_a_summary(tmp_path, capsys, fake_solver, good_fil
     back = core.result_from_dict(json.loads(out.read_text()))
     assert np.allclose(back.photos["front"].K, K_TRUE)
     lines = err.splitlines()
-    assert lines[0].startswith(f"{good_file} -> {out}: 1 photo, 1 shape, linear+bundle, RMS 0 px")
+    assert lines[0].startswith(f"{good_file} -> {out}: 1 photo, 1 box, linear+bundle, RMS 0 px")
     assert lines[1] == "  photo front: f 1100.0 ± 2.5 px, principal point (520.0, 380.0) ± (1.5, 1.2), RMS 0.25 px"
     assert lines[2] == (
         "  shape house (parallelepiped): a 2 (known), b 1.5 ± 0.01, c 1.2 ± 0.02 m; "
@@ -510,13 +510,37 @@ def test_quiet_prints_nothing(tmp_path, capsys, fake_solver, good_file):
     assert (tmp_path / "r.json").exists()
 
 
-@pytest.mark.parametrize("extra", [[], ["-o", "-"]])
-def test_without_output_the_result_goes_to_stdout(tmp_path, capsys, fake_solver, good_file, extra):
-    code, stdout, err = run_main(capsys, "solve", str(good_file), *extra)
+def test_dash_o_dash_prints_the_result_on_stdout(tmp_path, capsys, fake_solver, good_file):
+    code, stdout, err = run_main(capsys, "solve", str(good_file), "-o", "-")
     assert code == 0
     assert json.loads(stdout) == core.result_to_dict(fake_result())
-    assert err.startswith(f"{good_file} -> stdout: ")
+    assert err.startswith(f"{good_file} -> stdout: ") and "no result file written" not in err
     assert os.listdir(tmp_path) == ["house.json"]
+
+
+def test_without_output_only_the_summary_is_printed(tmp_path, capsys, fake_solver, good_file):
+    """No -o and no --out-dir: the summary on stderr, no JSON anywhere, nothing written, and the last line
+    says how to write the result."""
+    code, stdout, err = run_main(capsys, "solve", str(good_file))
+    lines = err.splitlines()
+    assert code == 0 and stdout == ""
+    assert lines[0].startswith(f"{good_file}: 1 photo, 1 box, linear+bundle, RMS ")
+    assert lines[1].startswith("  photo front: f 1100.0 ± 2.5 px")
+    assert lines[-1] == "trapeze: no result file written: -o RESULT.json writes one (-o - prints it on stdout)"
+    assert os.listdir(tmp_path) == ["house.json"]
+    assert run_main(capsys, "solve", str(good_file), "-q") == (0, "", "")
+
+
+def test_several_projects_without_output_are_each_summarised(tmp_path, capsys, fake_solver, good_file):
+    other = tmp_path / "other.json"
+    other.write_text(good_file.read_text())
+    code, stdout, err = run_main(capsys, "solve", str(good_file), str(other))
+    heads = [line for line in err.splitlines() if not line.startswith("  ")]
+    assert code == 0 and stdout == "" and len(fake_solver) == 2
+    assert heads[0].startswith(f"{good_file}: 1 photo") and heads[1].startswith(f"{other}: 1 photo")
+    assert heads[2:] == ["trapeze: 2 of 2 projects solved", "trapeze: no result file written: -o RESULT.json writes "
+                         "one (--out-dir DIR for several projects, -o - prints it on stdout)"]
+    assert sorted(os.listdir(tmp_path)) == ["house.json", "other.json"]
 
 
 def test_options_reach_the_solver(tmp_path, capsys, fake_solver, good_file):
@@ -560,8 +584,8 @@ def test_batch_goes_on_past_a_bad_project(tmp_path, capsys, fake_solver):
 # --------------------------------------------------------------------------- the command line itself
 
 
-def test_several_projects_need_out_dir(tmp_path, capsys, fake_solver, good_file):
-    for extra in ([], ["-o", str(tmp_path / "r.json")]):
+def test_several_projects_need_out_dir_for_their_results(tmp_path, capsys, fake_solver, good_file):
+    for extra in (["-o", str(tmp_path / "r.json")], ["-o", "-"]):
         with pytest.raises(SystemExit) as exc:
             cli.main(["solve", str(good_file), str(good_file), *extra])
         assert exc.value.code == 2
@@ -682,7 +706,7 @@ def test_solve_writes_the_true_solution(tmp_path, real_solver, good_file):
 
 
 def test_solve_to_stdout_with_the_real_solver(tmp_path, real_solver, good_file):
-    proc = run_cli("solve", str(good_file), "-q", cwd=tmp_path)
+    proc = run_cli("solve", str(good_file), "-q", "-o", "-", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     _assert_matches_truth(json.loads(proc.stdout))
@@ -807,3 +831,113 @@ def test_the_minimal_example_recovers_the_rendered_camera_and_box(tmp_path, caps
     for edge in "bc":
         assert abs(box.lengths[edge] - box_true[edge]) <= 3 * box.std["lengths"][edge], edge
     assert "3 residual dof" in err and "residual degrees of freedom" in err
+
+
+# --------------------------------------------------------------------------- what the summaries count and say
+
+
+def _counted(kinds, photos=1, lines=0) -> core.Result:
+    shapes = {f"s{i}": core.ShapeResult(kind=k, corners={}, lengths={}, angles_deg={}) for i, k in enumerate(kinds)}
+    line_sets = {f"l{i}": core.lines.LinesResult(direction=np.array([1.0, 0, 0]), axis="x") for i in range(lines)}
+    return core.Result(photos={f"p{i}": fake_result().photos["front"] for i in range(photos)}, shapes=shapes,
+                       lines=line_sets)
+
+
+@pytest.mark.parametrize("kinds, photos, lines, said", [
+    ([], 1, 2, "1 photo, 2 lines sets"),  # an imported fSpy file: no "0 shapes"
+    ([], 1, 1, "1 photo, 1 lines set"),
+    (["parallelepiped"], 1, 0, "1 photo, 1 box"),
+    (["parallelepiped", "parallelepiped", "trapezium"], 2, 0, "2 photos, 2 boxes, 1 trapezium"),
+    (["trapezium"] * 3, 4, 2, "4 photos, 3 trapezia, 2 lines sets"),
+    (["parallelepiped"] + ["point"] * 8 + ["face"] * 5, 3, 0, "3 photos, 1 box, 8 points, 5 faces"),
+    (["point", "face"], 2, 1, "2 photos, 1 lines set, 1 point, 1 face"),
+    ([], 0, 0, "0 photos, no shapes"),
+])
+def test_the_summary_counts_what_the_project_has_by_kind(kinds, photos, lines, said):
+    result = _counted(kinds, photos, lines)
+    assert core.summary.contents(result) == said
+    assert core.summary.headline(result).startswith(said + ", linear+bundle, RMS ")
+
+
+def test_the_summary_writes_no_exponent_for_a_wide_std_and_says_a_known_principal_point():
+    ph = copy.deepcopy(fake_result().photos["front"])
+    ph.std.update(fu=102.4, fv=102.4, u0=0.0, v0=0.0)
+    assert core.summary.photo_line("p", ph) == "photo p: f 1100.0 ± 100 px, principal point (520.0, 380.0) (known), RMS 0.25 px"
+    ph.std.update(u0=130.0, v0=1.25)
+    assert "principal point (520.0, 380.0) ± (130, 1.2)" in core.summary.photo_line("p", ph)
+    assert core.summary.plus_minus(0.5, 0.012, ".4g", ".2g") == "0.5 ± 0.012"
+
+
+def _build_report(objects=(), photo_faces=None, renders=(), lines=2, kinds=(), warnings=()):
+    from types import SimpleNamespace
+
+    result = _counted(list(kinds), 1, lines)
+    result.photos = {"photo": result.photos["p0"]}
+    build = SimpleNamespace(objects=list(objects), cameras=["photo"], photo_faces=photo_faces or {},
+                            neutral_faces={})
+    return SimpleNamespace(project="P.json", blend="S.blend", result=result, build=build, renders=list(renders),
+                           warnings=list(warnings))
+
+
+def _check(**kw):
+    from types import SimpleNamespace
+
+    fields = dict(photo="photo", mad_255=None, coverage=0.0, path="r/photo.png", align_median_px=None,
+                  align_p95_px=None, align_tiles=0, photo_size=(1024, 768), render_size=(1024, 768))
+    return SimpleNamespace(**{**fields, **kw})
+
+
+def test_the_build_summary_of_a_lines_project(capsys):
+    """An imported fSpy file builds a camera and no mesh: the summary says so in words, not "0 shapes", "1
+    cameras" or "no photo to compare over the 0 % of the image" (the photo is there; there is no mesh)."""
+    cli.build._print_build_summary(_build_report(renders=[_check()]), 1.5)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == ("P.json -> S.blend: 1 photo, 2 lines sets; built 1 camera and no meshes (no box, trapezium or "
+                      "face to make one of), RMS 0 px, 1.5 s")
+    assert err[1].startswith("  photo photo: f 1100.0 ± 2.5 px") and "textures" not in err[1]
+    assert err[2] == "  r/photo.png: the photo beside the render from its camera: no mesh is in view, so nothing was compared"
+    assert len(err) == 3
+
+
+@pytest.mark.parametrize("check, said", [
+    (dict(photo_size=None, coverage=0.11), "the render alone: the photo's image is missing or unreadable, so nothing was compared"),
+    (dict(photo_size=(800, 600), coverage=0.11), "not compared: the photo's image is 800x600, the render from its camera "
+                                                 "1024x768 (the photo's size in the project)"),
+    (dict(coverage=0.00004), "not compared: the meshes cover only 0.004 % of the image"),
+    (dict(mad_255=1.234, coverage=0.19, align_median_px=0.26, align_p95_px=0.53, align_tiles=62),
+     "render vs photo 1.23/255 mean absolute difference over the 19 % of the image the meshes cover; the other "
+     "photos' textures 0.26 px from the photo (median; 95 % within 0.53 px, 62 tiles)"),
+    (dict(mad_255=0.0, coverage=0.19), "render vs photo 0.00/255 mean absolute difference over the 19 % of the image "
+                                       "the meshes cover; too little of it is textured from the other photos to measure "
+                                       "how well they align"),
+])
+def test_the_build_summary_says_what_each_render_check_compared(capsys, check, said):
+    report = _build_report(objects=["house"], photo_faces={"photo": 1}, kinds=["parallelepiped"], lines=0,
+                           renders=[_check(**check)])
+    cli.build._print_build_summary(report, 2.0)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("P.json -> S.blend: 1 photo, 1 box; built 1 camera and 1 mesh, RMS ")
+    assert err[1].endswith("; textures 1 face")
+    assert err[2] == f"  r/photo.png: {said}"
+
+
+def _has_bpy() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bpy") is not None
+
+
+@pytest.mark.blender
+@pytest.mark.skipif(not _has_bpy(), reason="trapeze build needs the bpy module (the dev extra installs it)")
+def test_trapeze_build_warns_once_for_a_missing_image(tmp_path):
+    """The minimal example copied without its photo: the build says once that the image is missing (the loader
+    and the builder each used to), and its render check says it compared nothing."""
+    shutil.copy(os.path.join(EXAMPLES, "minimal", "project.json"), tmp_path / "project.json")
+    proc = run_cli("build", "project.json", "-o", "s.blend", "--render", "renders", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    about = [line for line in proc.stderr.splitlines() if "front.png" in line and line.lstrip().startswith("warning:")]
+    assert len(about) == 1 and "missing or unreadable" in about[0], proc.stderr
+    assert "project.json -> s.blend: 1 photo, 1 box; built 1 camera and 1 mesh, RMS " in proc.stderr
+    assert "renders/front.png: the render alone: the photo's image is missing or unreadable" in proc.stderr
+    assert "left neutral grey (no photo with a readable image sees them): long: " in proc.stderr
+    assert "no photo to compare" not in proc.stderr and "1 cameras" not in proc.stderr

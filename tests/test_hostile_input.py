@@ -657,7 +657,7 @@ def test_a_closed_stdout_is_one_line_not_a_traceback(project_file):
     # The reading end is closed long before the child has solved (a fresh
     # interpreter and a solve take a tenth of a second at least).
     proc = subprocess.Popen(
-        [sys.executable, "-m", "trapeze", "solve", str(project_file), "-q", "--no-refine"],
+        [sys.executable, "-m", "trapeze", "solve", str(project_file), "-q", "--no-refine", "-o", "-"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     proc.stdout.close()

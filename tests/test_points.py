@@ -409,7 +409,7 @@ def test_the_command_line_solves_the_house_and_prints_a_line_per_point(tmp_path,
     _, summary = capsys.readouterr()
     assert code == 0
     lines = [line.strip() for line in summary.splitlines()]
-    assert "3 photos, 1 shape, 8 points, 5 faces, linear+bundle" in lines[0]
+    assert "3 photos, 1 box, 8 points, 5 faces, linear+bundle" in lines[0]
     assert sum(line.startswith("point ") for line in lines) == 8, summary
     assert "point pole_foot: (7.5 ± " in summary and "0 (fixed)) m" in summary
     assert json.loads((tmp_path / "r.json").read_text())["shapes"]["pole_top"]["position"][2] == pytest.approx(4.0)

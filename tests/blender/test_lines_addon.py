@@ -288,7 +288,7 @@ def test_sidebar_shows_each_set_with_its_direction_and_std(bscene, extmod, tmp_p
     for sid, lr in res.lines.items():
         assert summary.lines_heading(sid, lr) in labels and f"  {summary.lines_counts(lr)}" in labels
         assert f"  {summary.lines_direction(lr)}" in labels
-    assert "lines edge_b (edge b of box)" in labels and "lines free (own)" in labels
+    assert "lines edge_b (edge b of box)" in labels and "lines free (free direction)" in labels
     free = next(t for t in labels if t.startswith("  direction") and "±" in t)  # the free set's std
     assert "known axis" not in free
     assert sum("(known axis)" in t for t in labels) == 3
