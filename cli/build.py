@@ -162,7 +162,8 @@ def run(args, parser) -> int:
 def _print_build_summary(report, elapsed: float) -> None:
     err = sys.stderr
     b, result = report.build, report.result
-    meshes = plural(len(b.objects), "mesh", "meshes") if b.objects else "no meshes (no box, trapezium or face to make one of)"
+    meshes = (plural(len(b.objects), "mesh", "meshes") if b.objects
+              else "no meshes (no box, trapezium or face to make one of)")
     print(f"{report.project} -> {report.blend}: {contents(result)}; built {plural(len(b.cameras), 'camera')} and "
           f"{meshes}, RMS {result.rms_px:.3g} px, {elapsed:.1f} s", file=err)
     for pid, ph in result.photos.items():

@@ -13,8 +13,9 @@ from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, canno
 from .common import refuse, same_file
 
 SOLVE_DESCRIPTION = """\
-Solve one or more Trapeze project files (format trapeze.project, version 1)
-and write their results (format trapeze.result).
+Solve one or more Trapeze project files (format trapeze.project, version 1),
+print a summary of each, and write their results (format trapeze.result)
+where asked.
 
 Where the result goes:
   trapeze solve P.json                  solve and print the summary only:
@@ -59,7 +60,8 @@ project file).
 
 
 def add(sub) -> None:
-    p = add_subcommand(sub, "solve", run, help="solve project files into result files", description=SOLVE_DESCRIPTION)
+    p = add_subcommand(sub, "solve", run, description=SOLVE_DESCRIPTION,
+                       help="solve project files: a summary of each, and its result file with -o or --out-dir")
     p.add_argument("projects", nargs="+", metavar="PROJECT.json", help="project file(s) to solve")
     where = p.add_mutually_exclusive_group()
     where.add_argument(
@@ -114,8 +116,8 @@ def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | No
         parser.error("-o names one result file: for several projects use --out-dir DIR")
     if args.out_dir is None:
         out = args.output
-        problem = None if out == STDOUT else output_problem(out, "-o", folder_fix=f"give a file name, or use --out-dir {out}",
-                                                            device_fix=_DEVICE_FIX)
+        problem = None if out == STDOUT else output_problem(
+            out, "-o", folder_fix=f"give a file name, or use --out-dir {out}", device_fix=_DEVICE_FIX)
         if problem is None and out != STDOUT and same_file(out, projects[0]):
             problem = f"-o {out} would overwrite the project {projects[0]}: choose another output path"
         if problem:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from .result import describe_sigma
 
-__all__ = ["KIND_WORDS", "contents", "describe_sigma", "distortion_text", "face_line", "headline", "point_line", "lines_counts", "lines_direction", "lines_heading", "lines_line", "number", "one_line", "photo_line", "plural", "plus_minus", "shape_line", "summary_lines",
-           "warning_lines"]
+__all__ = ["contents", "describe_sigma", "distortion_text", "face_line", "headline", "KIND_WORDS", "lines_counts",
+           "lines_direction", "lines_heading", "lines_line", "number", "one_line", "photo_line", "plural",
+           "plus_minus", "point_line", "shape_line", "summary_lines", "warning_lines"]
 
 
 def one_line(text) -> str:

@@ -862,7 +862,8 @@ def test_the_summary_counts_what_the_project_has_by_kind(kinds, photos, lines, s
 def test_the_summary_writes_no_exponent_for_a_wide_std_and_says_a_known_principal_point():
     ph = copy.deepcopy(fake_result().photos["front"])
     ph.std.update(fu=102.4, fv=102.4, u0=0.0, v0=0.0)
-    assert core.summary.photo_line("p", ph) == "photo p: f 1100.0 ± 100 px, principal point (520.0, 380.0) (known), RMS 0.25 px"
+    assert core.summary.photo_line("p", ph) == (
+        "photo p: f 1100.0 ± 100 px, principal point (520.0, 380.0) (known), RMS 0.25 px")
     ph.std.update(u0=130.0, v0=1.25)
     assert "principal point (520.0, 380.0) ± (130, 1.2)" in core.summary.photo_line("p", ph)
     assert core.summary.plus_minus(0.5, 0.012, ".4g", ".2g") == "0.5 ± 0.012"
@@ -895,21 +896,23 @@ def test_the_build_summary_of_a_lines_project(capsys):
     assert err[0] == ("P.json -> S.blend: 1 photo, 2 lines sets; built 1 camera and no meshes (no box, trapezium or "
                       "face to make one of), RMS 0 px, 1.5 s")
     assert err[1].startswith("  photo photo: f 1100.0 ± 2.5 px") and "textures" not in err[1]
-    assert err[2] == "  r/photo.png: the photo beside the render from its camera: no mesh is in view, so nothing was compared"
+    assert err[2] == ("  r/photo.png: the photo beside the render from its camera: no mesh is in view, so nothing was "
+                      "compared")
     assert len(err) == 3
 
 
 @pytest.mark.parametrize("check, said", [
-    (dict(photo_size=None, coverage=0.11), "the render alone: the photo's image is missing or unreadable, so nothing was compared"),
-    (dict(photo_size=(800, 600), coverage=0.11), "not compared: the photo's image is 800x600, the render from its camera "
-                                                 "1024x768 (the photo's size in the project)"),
+    (dict(photo_size=None, coverage=0.11),
+     "the render alone: the photo's image is missing or unreadable, so nothing was compared"),
+    (dict(photo_size=(800, 600), coverage=0.11),
+     "not compared: the photo's image is 800x600, the render from its camera 1024x768 (the photo's size in the project)"),
     (dict(coverage=0.00004), "not compared: the meshes cover only 0.004 % of the image"),
     (dict(mad_255=1.234, coverage=0.19, align_median_px=0.26, align_p95_px=0.53, align_tiles=62),
      "render vs photo 1.23/255 mean absolute difference over the 19 % of the image the meshes cover; the other "
      "photos' textures 0.26 px from the photo (median; 95 % within 0.53 px, 62 tiles)"),
-    (dict(mad_255=0.0, coverage=0.19), "render vs photo 0.00/255 mean absolute difference over the 19 % of the image "
-                                       "the meshes cover; too little of it is textured from the other photos to measure "
-                                       "how well they align"),
+    (dict(mad_255=0.0, coverage=0.19),
+     "render vs photo 0.00/255 mean absolute difference over the 19 % of the image the meshes cover; too little of it "
+     "is textured from the other photos to measure how well they align"),
 ])
 def test_the_build_summary_says_what_each_render_check_compared(capsys, check, said):
     report = _build_report(objects=["house"], photo_faces={"photo": 1}, kinds=["parallelepiped"], lines=0,

@@ -80,8 +80,8 @@ def test_building_the_imported_sample_says_it_has_no_meshes(tmp_path, capsys):
     import subprocess
 
     _import_and_solve(tmp_path, capsys)
-    proc = subprocess.run([sys.executable, "-m", "trapeze", "build", "house.json", "-o", "house.blend", "--render", "r"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    argv = [sys.executable, "-m", "trapeze", "build", "house.json", "-o", "house.blend", "--render", "r"]
+    proc = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert ("house.json -> house.blend: 1 photo, 2 lines sets; built 1 camera and no meshes (no box, trapezium or face "
             "to make one of), RMS ") in proc.stderr

@@ -31,7 +31,8 @@ RUN = {"solve", "import-fspy", "snap"}
 
 def shell_blocks(text: str) -> list[tuple[int, str]]:
     """(line number, body) of every ```sh block."""
-    return [(text.count("\n", 0, m.start()) + 2, m.group(1)) for m in re.finditer(r"^```sh\n(.*?)^```", text, re.M | re.S)]
+    found = re.finditer(r"^```sh\n(.*?)^```", text, re.M | re.S)
+    return [(text.count("\n", 0, m.start()) + 2, m.group(1)) for m in found]
 
 
 def commands(body: str) -> list[tuple[list[str], list[str]]]:
@@ -116,7 +117,7 @@ def _assert_images_found(project_path: str, where: str) -> None:
     project = core.load_project(project_path)
     for photo in project.photos:
         image = project.image_path(photo)
-        assert image is None or os.path.isfile(image), f"{where}: {project_path}'s photo {photo.id} has no image {image}"
+        assert image is None or os.path.isfile(image), f"{where}: {project_path}'s photo {photo.id}: no image {image}"
 
 
 @pytest.mark.parametrize("line, cmds", [b for b in BLOCKS if any(argv[0] in RUN for argv, _ in b[1])],
