@@ -1,6 +1,6 @@
 """The ``trapeze`` command line (``trapeze ...`` or ``python -m trapeze ...``).
 
-One module per subcommand (:mod:`.solve`, :mod:`.build`, :mod:`.import_fspy`), each with ``add(sub)``
+One module per subcommand (:mod:`.solve`, :mod:`.build`, :mod:`.snap`, :mod:`.import_fspy`), each with ``add(sub)``
 that adds its argparse subparser and sets ``run``, listed in
 :data:`SUBCOMMANDS`. A subcommand that needs Blender (``trapeze build``) imports
 bpy inside its run function, never at the top of its module, so that
@@ -50,7 +50,7 @@ def blender_main(argv: list[str] | None = None) -> int:
     """
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
-    if not argv or argv[0] not in ("build", "solve", "import-fspy", "-h", "--help", "--version"):
+    if not argv or argv[0] not in (*COMMANDS, "-h", "--help", "--version"):
         argv = ["build", *argv]
     try:
         return main(argv)
@@ -62,6 +62,8 @@ def blender_main(argv: list[str] | None = None) -> int:
 
 #: One function per subcommand: adds its parser and sets ``run``.
 SUBCOMMANDS = (solve.add, build.add, snap.add, import_fspy.add)
+#: Their names, as typed after ``trapeze``.
+COMMANDS = ("solve", "build", "snap", "import-fspy")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -123,7 +123,7 @@ def shape_line(sid: str, sh, units: str) -> str:
         items.append(", ".join(lengths) + f" {units}")
     if sh.kind == "trapezium":
         inv = [f"{n} {v:.4g}" for n, v in (("r", sh.r), ("t", sh.t)) if v is not None]
-        if sh.angle_deg is not None:
+        if sh.angle_deg is not None and "X1" not in sh.angles_deg:  # the angle at X1, given below with its std
             inv.append(f"angle {sh.angle_deg:.2f} deg")
         if inv:
             items.append(", ".join(inv))

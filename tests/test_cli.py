@@ -944,3 +944,18 @@ def test_trapeze_build_warns_once_for_a_missing_image(tmp_path):
     assert "renders/front.png: the render alone: the photo's image is missing or unreadable" in proc.stderr
     assert "left neutral grey (no photo with a readable image sees them): long: " in proc.stderr
     assert "no photo to compare" not in proc.stderr and "1 cameras" not in proc.stderr
+
+
+def test_inside_blender_every_subcommand_is_taken_by_its_name(monkeypatch):
+    """`blender ... -- snap P.json -o S.json` runs snap (it used to become `build snap ...`); a bare project
+    is a build."""
+    import argparse
+
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(cli.COMMANDS) == set(sub.choices)
+    seen = []
+    monkeypatch.setattr(cli, "main", lambda argv: seen.append(argv) or 0)
+    for command in cli.COMMANDS:
+        assert cli.blender_main([command, "P.json"]) == 0 and seen[-1] == [command, "P.json"]
+    cli.blender_main(["P.json", "-o", "S.blend"])
+    assert seen[-1] == ["build", "P.json", "-o", "S.blend"]
