@@ -103,7 +103,7 @@ STDOUT = "-"
 
 
 def _plan_outputs(args, parser) -> list[tuple[str, str | None, str | None]] | None:
-    """(project, output path, STDOUT or None for no output, refusal or None) per project,
+    """(project, where its result goes: a path, STDOUT or None for nowhere, refusal or None) per project,
     or None after refusing the command line (the error line is already printed).
 
     A refusal here concerns one project only (its result would overwrite a
