@@ -2,7 +2,8 @@
 
 A subcommand's work on one project runs inside :func:`guarded`: a
 :class:`~trapeze.core.TrapezeError` (bad input) becomes one refusal line and
-exit status 2; any other exception is a bug in Trapeze and becomes one line
+exit status 2, after a line for each warning gathered before it (an unknown
+field, a mark outside the photo: often the refusal's real cause); any other exception is a bug in Trapeze and becomes one line
 naming it, exit status 70. A traceback is printed too only when the
 environment variable TRAPEZE_DEBUG is set (to anything but "" or "0"), so that
 a user sees one line and a developer can still see where it came from.
@@ -18,7 +19,7 @@ import tempfile
 import traceback
 
 from .. import core
-from ..core.summary import one_line
+from ..core.summary import one_line, warning_lines
 
 PROG = "trapeze"
 
@@ -28,8 +29,11 @@ EXIT_REFUSED = 2
 EXIT_BUG = 70
 
 
-def refuse(message: str) -> None:
-    """The one stderr line for a refused project or a bad command line."""
+def refuse(message: str, warnings=()) -> None:
+    """The one stderr line for a refused project or a bad command line, after one for each of `warnings`
+    (those gathered before the refusal)."""
+    for line in warning_lines(warnings):
+        print(f"{PROG}: {line}", file=sys.stderr)
     print(f"{PROG}: error: {one_line(message)}", file=sys.stderr, flush=True)
 
 
@@ -64,7 +68,7 @@ def guarded(doing: str, path: str, body) -> int:
     try:
         return body()
     except core.TrapezeError as e:
-        refuse(with_source(path, str(e)))
+        refuse(with_source(path, str(e)), e.warnings)
         return EXIT_REFUSED
     except Exception as e:
         return internal_error(f"{doing} {path}", e)

@@ -8,7 +8,9 @@ import numpy as np
 
 from .. import core
 from ..core import fspy
+from ..core.errors import carry_warnings
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
+from ..core.summary import warning_lines
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
 
 MAX_FSPY_BYTES = fspy.MAX_FSPY_BYTES
@@ -23,7 +25,9 @@ writes PROJECT.json and the photo embedded in the .fspy beside it
 imported: fSpy's mode, the vanishing-point segments (as lines sets of the
 axes fSpy assigned), the priors (principal point, focal length), the origin
 and reference distance (the photo's frame), and the camera fSpy stored, to
-compare with `trapeze solve PROJECT.json`.
+compare with `trapeze solve PROJECT.json`, and a warning for what it had to
+assume (a camera preset it does not know) or doubts (a mark more than a pixel
+off the photo, a reference handle past its axis's vanishing point).
 
 A file that is not an fSpy project, of another version, truncated, with a
 damaged state, or whose vanishing points or axes fSpy could not have used is
@@ -77,7 +81,8 @@ def run(args, parser) -> int:
         image_name = os.path.basename(image_path) if image_path else None
         imported = fspy.import_fspy(parsed, args.fspy, image_name)
         # The reader that `trapeze solve` uses checks the document before anything is written.
-        core.parse_project(imported.document, source=args.output)
+        with carry_warnings(imported.warnings):
+            project = core.parse_project(imported.document, source=args.output)
         existed = image_path is not None and os.path.exists(image_path)
         try:
             if image_path is not None:
@@ -91,17 +96,23 @@ def run(args, parser) -> int:
         except OSError as e:
             return cannot_write(args.fspy, args.output, e)
         if not args.quiet:
-            _print_summary(args, image_path, imported)
+            _print_summary(args, image_path, imported, project.warnings)
         return EXIT_OK
 
     return guarded("importing", args.fspy, body)
 
 
-def _print_summary(args, image_path, imported: fspy.Imported) -> None:
+def _print_summary(args, image_path, imported: fspy.Imported, reader_warnings) -> None:
     also = f" and {image_path}" if image_path else " (the .fspy holds no photo)"
     print(f"{args.fspy} -> {args.output}{also}")
     for line in imported.description:
         print(f"  {line}")
+    _print_stored_camera(imported)
+    for line in warning_lines(imported.warnings, reader_warnings):
+        print(f"  {line}")
+
+
+def _print_stored_camera(imported: fspy.Imported) -> None:
     cam = imported.stored
     if cam is None:
         print("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")

@@ -16,10 +16,11 @@ distortion (estimated or known):
    fixes the distortion in pixels, k1 / f^2 and k2 / f^4.
 
 Four corners of a planar shape are fitted exactly by a homography of the
-photo, whatever the distortion, so a body whose photos show nothing else
-(no line of three or more points, no shape of more than four corners) leaves
-its distortion free: :func:`check_distortion_measured` refuses it up front
-with the advice that fixes it.
+photo, whatever the distortion, and a line's two points by a straight line,
+so a body whose photos show nothing else (no line of three or more points,
+no shape of more than four corners) leaves its distortion free:
+:func:`check_distortion_measured` refuses it up front with the advice that
+fixes it, in the terms of what the body's photos show (lines, corners).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ from .project_model import NO_DISTORTION, RadialDistortion
 
 #: The advice of a refusal of an estimated distortion the marks do not measure.
 DISTORTION_ADVICE = "mark lines with 3+ points along them, or more corners near the image's edges"
+#: The same for photos marked with lines only.
+LINES_DISTORTION_ADVICE = ("mark 3 or more points along lines (a curved edge bends between its ends), on lines "
+                           "near the image's edges, where the lens bends them most")
 
 
 def has_distortion(body) -> bool:
@@ -48,13 +52,17 @@ def check_distortion_measured(problem, body_name) -> None:
         if b.distortion is not None:
             continue
         pids = {p.id for p in problem.photos if p.camera == b.id}
-        curved = any(len(points) >= 3 for o in problem.line_observations if o.photo.id in pids
-                     for points in o.shape.marks[o.photo.id])
-        beyond_homography = any(len(o.labels) > 4 for o in problem.observations if o.photo.id in pids)
+        lines = [points for o in problem.line_observations if o.photo.id in pids for points in o.shape.marks[o.photo.id]]
+        corners = [o for o in problem.observations if o.photo.id in pids]
+        curved = any(len(points) >= 3 for points in lines)
+        beyond_homography = any(len(o.labels) > 4 for o in corners)
         if not (curved or beyond_homography):
+            why = (["four corners a photo fit any distortion"] if corners else []) + (
+                ["a line's two points fit a straight line under any distortion"] if lines else [])
+            advice = LINES_DISTORTION_ADVICE if lines and not corners else DISTORTION_ADVICE
             raise UnderdeterminedError(
                 f"camera {body_name(b)}: the lens distortion (distortion null) is not measured by these marks: "
-                f"four corners a photo fit any distortion: {DISTORTION_ADVICE}, or remove the distortion prior"
+                f"{' and '.join(why)}: {advice}, or remove the distortion prior"
             )
 
 

@@ -21,12 +21,17 @@ The contract front ends rely on: for ANY input, these raise nothing but a
 * ``solve(project)`` for a project those returned.
 
 So a caller can validate first and change its state (a scene, a file) only
-afterwards: a refusal leaves everything as it was. ``tests/test_hostile_input.py``
+afterwards: a refusal leaves everything as it was. A refusal also carries, in
+``error.warnings``, the warnings gathered before it (the reader's, then the
+solver's), which front ends show before the refusal: a warning such as an
+unknown field is often the refusal's real cause. ``tests/test_hostile_input.py``
 mutates the shipped examples field by field to hold the core to this. No numpy
 RuntimeWarning reaches the user from a solve either (same test).
 """
 
 from __future__ import annotations
+
+import contextlib
 
 
 class TrapezeError(Exception):
@@ -35,10 +40,27 @@ class TrapezeError(Exception):
     def __init__(self, message: str, *, field: str | None = None):
         super().__init__(printable(message))
         self.field = field
+        #: The warnings gathered before this refusal, in order (see :func:`carry_warnings`).
+        self.warnings: list[str] = []
 
     @property
     def message(self) -> str:
         return str(self)
+
+
+@contextlib.contextmanager
+def carry_warnings(warnings):
+    """Attach `warnings` to a :class:`TrapezeError` raised inside, ahead of those it already carries.
+
+    `warnings` is a list, or a function returning one; either is read when the
+    error passes, so what the body has gathered by then is carried.
+    """
+    try:
+        yield
+    except TrapezeError as e:
+        gathered = warnings() if callable(warnings) else warnings
+        e.warnings[:0] = [w for w in gathered if w not in e.warnings]
+        raise
 
 
 class ProjectFormatError(TrapezeError):

@@ -27,13 +27,20 @@ What an fSpy project becomes (:func:`import_fspy`):
   FromThirdVanishingPoint -> a third set and the principal point free;
 - quad mode: the second vanishing point's segments join the first's end points;
 - 1 vanishing point: the focal length from fSpy's absolute focal length and
-  sensor is a prior, and the horizon becomes one line of the second axis
+  sensor (a camera preset's, looked up by its id in :data:`CAMERA_PRESETS` as
+  fSpy does) is a prior, and the horizon becomes one line of the second axis
   through the second vanishing point fSpy derives from it
   (``computeSecondVanishingPoint``): with the focal length, principal point
   and first vanishing point known, that one line fixes the second vanishing
   point where fSpy puts it;
 - the origin and the reference distance -> the photo's ``frame``
-  (:mod:`.frame`).
+  (:mod:`.frame`); the reference handles are points of the axis's line
+  through the anchor and may lie off the photo, as in fSpy.
+
+Control points that become marks (the segments' ends, the origin, the
+anchor) follow the format's border rule (:mod:`.image_border`): one that no
+photo of the image's size could hold is refused here, naming fSpy's field;
+the project reader warns of those a pixel or more outside.
 """
 
 from __future__ import annotations
@@ -41,12 +48,13 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .conventions import CV_TO_BLENDER
-from .errors import ProjectFormatError
+from .errors import ProjectFormatError, carry_warnings
+from .image_border import border_verdict
 from .jsonio import BadNumber, decode_json
 from .project_reader import MAX_IMAGE_PX
 
@@ -71,6 +79,48 @@ _UNIT_VECTORS = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np
 UNITS = {
     "No unit": "m", "Millimeters": "mm", "Centimeters": "cm", "Meters": "m", "Kilometers": "km",
     "Inches": "in", "Feet": "ft", "Miles": "mi",
+}
+
+class CameraPreset(NamedTuple):
+    """One of fSpy's built-in cameras: its sensor (mm) and, for a fixed lens, its focal length (mm)."""
+
+    name: str
+    sensor_width: float
+    sensor_height: float
+    focal_length: float | None = None
+
+
+#: fSpy's built-in camera presets by id, as fSpy's src/gui/solver/camera-presets.ts (stuffmatic/fSpy, commit
+#: 2a4707a86a34d9503f41b14876711ec6cf5a2161) lists them. fSpy's 1-VP solver takes a preset's sensor from this
+#: list by ``cameraData.presetId`` (its ``presetData`` is a copy it writes for importers and never reads) and
+#: the focal length from ``absoluteFocalLength``; a preset's own focal length only names its fixed lens.
+CAMERA_PRESETS = {
+    "aps-c": CameraPreset("APS-C DSLR", 22.3, 14.9),
+    "canon_1d": CameraPreset("Canon 1D", 27.9, 18.6),
+    "canon_1ds": CameraPreset("Canon 1DS", 36, 24),
+    "canon_5d": CameraPreset("Canon 5D", 36, 24),
+    "canon_7d": CameraPreset("Canon 7D", 22.3, 14.9),
+    "canon_60d": CameraPreset("Canon 60D", 22.3, 14.9),
+    "canon_500d": CameraPreset("Canon 500D", 22.3, 14.9),
+    "canon_550d": CameraPreset("Canon 550D", 22.3, 14.9),
+    "canon_600d": CameraPreset("Canon 600D", 22.3, 14.9),
+    "canon_1100d": CameraPreset("Canon 1100D", 22.2, 14.7),
+    "canon_g7x_mk2": CameraPreset("Canon G7X Mark II", 13.2, 8.8),
+    "35_mm_film": CameraPreset("35 mm film", 36, 24),
+    "micro_4_3rds": CameraPreset("Micro four thirds", 17.3, 14),
+    "nikon_d3s": CameraPreset("Nikon D3S", 36, 23.9),
+    "nikon_d90": CameraPreset("Nikon D90", 23.6, 15.8),
+    "nikon_d300s": CameraPreset("Nikon D300S", 23.6, 15.8),
+    "nikon_d3100": CameraPreset("Nikon D3100", 23.1, 15.4),
+    "nikon_d5000": CameraPreset("Nikon D5000", 23.6, 15.8),
+    "nikon_d5100": CameraPreset("Nikon D5100", 23.6, 15.6),
+    "nikon_d7000": CameraPreset("Nikon D7000", 23.6, 15.6),
+    "red_epic": CameraPreset("Red Epic", 30, 15),
+    "red_epic_2k": CameraPreset("Red Epic 2k", 11.1, 6.24),
+    "red_epic_3k": CameraPreset("Red Epic 3k", 16.65, 9.36),
+    "red_epic_4k": CameraPreset("Red Epic 4k", 22.2, 12.6),
+    "sony_a55": CameraPreset("Sony A55", 23.4, 15.6),
+    "iphone_6s": CameraPreset("iPhone 6S", 4.8, 3.6, 4.15),
 }
 
 #: fSpy embeds the photo, so a project file is as large as its photo; this only stops a device or a runaway file.
@@ -112,6 +162,7 @@ class Imported:
     image_ext: str | None
     stored: StoredCamera | None  # fSpy's own solution, when the file has one
     description: list[str] = field(default_factory=list)  # one line each: mode, segments, priors, frame
+    warnings: list[str] = field(default_factory=list)  # what the import had to assume, or a doubtful frame
 
 
 # --------------------------------------------------------------------------- the file
@@ -226,6 +277,7 @@ class _State:
     def __init__(self, state: dict, source: str):
         self.state = state
         self.source = source
+        self.warnings: list[str] = []
 
     def fail(self, path: str, what: str) -> None:
         raise ProjectFormatError(
@@ -269,15 +321,18 @@ class _State:
             self.fail(path, f"is {value!r}, none of {', '.join(map(repr, allowed))}")
         return value
 
-    def point(self, path: str, size: tuple[int, int]) -> np.ndarray:
-        """A control point (relative coordinates) in pixels."""
+    def point(self, path: str, size: tuple[int, int], mark: bool = True) -> np.ndarray:
+        """A control point (relative coordinates) in pixels; one that becomes a `mark` follows the border rule
+        (the project reader warns of it; refused here when no photo of the size could hold it)."""
         x, y = self.number(f"{path}.x"), self.number(f"{path}.y")
-        if not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0):
+        uv = np.array([x * size[0], y * size[1]])
+        refusal = border_verdict(uv, size).refusal if mark else None
+        if refusal:
             raise ProjectFormatError(
-                f"{self.source}: fSpy control point {path} ({x:g}, {y:g}) lies outside the image: "
-                "move it into the image in fSpy and save again"
+                f"{self.source}: fSpy control point {path} ({x:g}, {y:g} of the image) {refusal}: "
+                "the file is damaged or was made for another photo; move the point onto the photo in fSpy and save again"
             )
-        return np.array([x * size[0], y * size[1]])
+        return uv
 
     def segments(self, path: str, size) -> list[np.ndarray]:
         return [np.array([self.point(f"{path}.lineSegments.{i}.{j}", size) for j in (0, 1)]) for i in (0, 1)]
@@ -358,9 +413,15 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
 
     `image_name` is the photo's ``image`` path to write in the project (the
     caller writes the image there); None leaves the photo without one.
-    Raises :class:`ProjectFormatError` with one line naming the fSpy field.
+    Raises :class:`ProjectFormatError` with one line naming the fSpy field (carrying the import's warnings).
     """
     st = _State(fspy.state, source)
+    with carry_warnings(st.warnings):
+        return _import(st, fspy, image_name)
+
+
+def _import(st: _State, fspy: FspyFile, image_name: str | None) -> Imported:
+    source = st.source
     stored = stored_camera(fspy.state, source)
     size = fspy.image_size or (stored.size if stored else None)
     if size is None or min(size) <= 0 or max(size) > MAX_IMAGE_PX:
@@ -401,7 +462,7 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
         if pp_mode == "Default":
             p, camera["principal_point"] = centre, "center"
         elif pp_mode == "Manual":
-            p = st.point("controlPointsStateBase.principalPoint", size)
+            p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
             camera["principal_point"] = [float(p[0]), float(p[1])]
         else:
             seg3 = st.segments("controlPointsState2VP.thirdVanishingPoint", size)
@@ -424,11 +485,12 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
         if pp_mode == "Default":
             p, camera["principal_point"] = centre, "center"
         else:
-            p = st.point("controlPointsStateBase.principalPoint", size)
+            p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
             camera["principal_point"] = [float(p[0]), float(p[1])]
-        f = _focal_1vp(st, fspy.state, stored, W, H)
+        f, focal_source = _focal_1vp(st, W, H)
         camera["focal_px"] = f
-        horizon = np.array([st.point(f"controlPointsState1VP.horizon.{j}", size) for j in (0, 1)])
+        # only the horizon's direction is used: its points are no marks
+        horizon = np.array([st.point(f"controlPointsState1VP.horizon.{j}", size, mark=False) for j in (0, 1)])
         direction = horizon[1] - horizon[0]
         if np.linalg.norm(direction) < 1e-9 * max(W, H):
             raise ProjectFormatError(
@@ -443,8 +505,8 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
             )
         seg2 = [_horizon_line(v2, centre, direction, min(W, H))]
         description.append(
-            f"fSpy mode: 1 vanishing point ({a1}), principal point {pp_mode}, focal length {f:.6g} px from the "
-            f"absolute focal length and the sensor; the horizon as one {d2} line through fSpy's second vanishing point"
+            f"fSpy mode: 1 vanishing point ({a1}), principal point {pp_mode}, focal length {f:.6g} px ({focal_source}); "
+            f"the horizon as one {d2} line through fSpy's second vanishing point"
         )
 
     # Signs: the world axis fSpy assigns a vanishing point runs towards it (in front of the camera), so a
@@ -487,7 +549,7 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
         "shapes": shapes,
     }
     return Imported(document=document, image=fspy.image, image_ext=fspy.image_ext, stored=stored,
-                    description=description)
+                    description=description, warnings=st.warnings)
 
 
 def _require_vp(st: _State, segments, scale: float, which: str) -> np.ndarray:
@@ -500,23 +562,41 @@ def _require_vp(st: _State, segments, scale: float, which: str) -> np.ndarray:
     return v
 
 
-def _focal_1vp(st: _State, state: dict, stored: StoredCamera | None, W: float, H: float) -> float:
-    """The 1-VP mode's known focal length in pixels: fSpy's absolute focal length over its sensor's long side."""
+def _focal_1vp(st: _State, W: float, H: float) -> tuple[float, str]:
+    """The 1-VP mode's known focal length in pixels (fSpy's absolute focal length over its sensor's long side),
+    and the words that say where it came from.
+
+    The sensor is fSpy's: a preset's from fSpy's list by its id (as fSpy's solve1VP does), else the custom one.
+    An id fSpy's list lacks (a newer fSpy's, or none) takes the sensor fSpy copied into ``presetData`` when it
+    holds one, else the custom sensor, with a warning.
+    """
     absolute = st.number("calibrationSettings1VP.absoluteFocalLength", positive=True)
     camera = "calibrationSettingsBase.cameraData"
-    if st.get(f"{camera}.presetId", optional=True):
-        if not isinstance(st.get(f"{camera}.presetData", optional=True), dict):
-            if stored is None:
-                st.fail(f"{camera}.presetData", "is missing (a camera preset without its sensor size)")
-            return float(stored.K[0, 0])  # fSpy's own focal length for that preset
+    preset_id = st.get(f"{camera}.presetId", optional=True)
+    if preset_id is not None and not isinstance(preset_id, str):
+        st.fail(f"{camera}.presetId", f"is {preset_id!r}, not a camera preset's id")
+    preset = CAMERA_PRESETS.get(preset_id) if preset_id else None
+    if preset is not None:
+        sw, sh = preset.sensor_width, preset.sensor_height
+        whose = f"fSpy's {preset.name} preset"
+    elif preset_id and isinstance(st.get(f"{camera}.presetData", optional=True), dict):
         sw = st.number(f"{camera}.presetData.sensorWidth", positive=True)
         sh = st.number(f"{camera}.presetData.sensorHeight", positive=True)
+        whose = f"preset {preset_id!r}"
+        st.warnings.append(f"fSpy camera preset {preset_id!r} is not one this Trapeze knows: its sensor is taken from "
+                           f"the file's presetData ({sw:g} x {sh:g} mm)")
     else:
         sw = st.number(f"{camera}.customSensorWidth", positive=True)
         sh = st.number(f"{camera}.customSensorHeight", positive=True)
+        whose = "the custom"
+        if preset_id:
+            st.warnings.append(
+                f"fSpy camera preset {preset_id!r} is not one this Trapeze knows, and the file does not say its "
+                f"sensor: the custom sensor size ({sw:g} x {sh:g} mm) is used, so the focal length is only as right "
+                "as that size: check it, or choose the preset again in fSpy and save")
     # fSpy: relativeFocalLength = 2 f / (the sensor's long side), and f_px = relative * (the image's long side) / 2.
     sensor_long = sw if sw / sh > 1 else sh
-    return absolute / sensor_long * max(W, H)
+    return absolute / sensor_long * max(W, H), f"{absolute:g} mm on {whose} {sw:g} x {sh:g} mm sensor"
 
 
 def _second_vanishing_point(v1, f, p, direction) -> np.ndarray | None:
@@ -579,13 +659,14 @@ def _frame(st: _State, size, vps: dict) -> tuple[dict, str, str]:
             "is undefined), so the handles have no direction: move the anchor in fSpy and save again"
         )
     toward = (vp_rel - a_rel) / gap
+    # The handles may lie off the photo, as fSpy lets them: they are points of the axis's line, used where they are.
     handles = [(a_rel + o * toward) * rel for o in offsets]
-    for h, i in zip(handles, (0, 1)):
-        if not (0 <= h[0] <= W and 0 <= h[1] <= H):
-            raise ProjectFormatError(
-                f"{st.source}: fSpy's reference distance handle {i + 1} lies outside the image: "
-                "move it into the image in fSpy and save again"
-            )
+    for i, o in enumerate(offsets):
+        if o >= gap:  # the image of the axis's points in front of the camera ends at the vanishing point
+            st.warnings.append(
+                f"fSpy's reference distance handle {i + 1} lies {'on' if o == gap else 'beyond'} the {axis} axis's "
+                "vanishing point, where the axis has no point in front of the camera: the scale it gives (fSpy's "
+                "too) means nothing; drag the handle back towards the anchor in fSpy")
     frame["reference"] = {
         "axis": axis,
         "anchor": [float(anchor[0]), float(anchor[1])],

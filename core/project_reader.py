@@ -7,6 +7,7 @@ field. It builds the dataclasses of :mod:`.project_model`.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 from typing import Any
@@ -17,7 +18,8 @@ from .conventions import BOX_LABELS, MARK_COV_FIELD, TRAPEZIUM_LABELS, implicit_
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
 from .distortion import max_distorted_radius
-from .errors import DegenerateInputError, ProjectFormatError, printable
+from .errors import DegenerateInputError, ProjectFormatError, carry_warnings, printable
+from .image_border import SIZE_OR_CONVENTION, border_verdict
 from .jsonio import BadNumber, _kind, _short, check_json_tree, decode_json, read_text_file
 from .project_model import (
     BOX_ANGLES,
@@ -74,12 +76,29 @@ class _Reader:
         raise ProjectFormatError(f"{self.source}: {where}: {what}: {fix}", field=where)
 
     def unknown(self, where: str, obj: dict, known: set[str]) -> dict:
+        """The fields of `obj` not in `known`: refused when the name is a misspelt known one, else kept
+        (written back as they came) with a warning. Called before the known fields are read, so that a
+        misspelt one is named before anything its absence leads to."""
         extra = {k: v for k, v in obj.items() if k not in known}
         for k, v in extra.items():
+            meant = misspelt(k, known)
+            if meant is not None:
+                self.fail(f"{where}.{k}", f"is not a field of this object (its fields: {', '.join(sorted(known))})",
+                          f"did you mean {meant!r}?")
             # Kept and written back as they came, so they must be valid JSON.
             check_json_tree(v, self.source, f"{where}.{k}")
             self.warnings.append(printable(f"{where}.{k}: unknown field ignored"))
         return extra
+
+    def misspelling_of(self, where: str, obj: dict, name: str) -> None:
+        """Refuse a field of `obj` that misspells the required `name` when `name` itself is absent (before
+        "is missing" names the wrong cause)."""
+        if name in obj:
+            return
+        for k in obj:
+            if misspelt(k, {name}):
+                self.fail(f"{where}.{k}" if where else k, f"is not a field of this object, and {name!r} is missing",
+                          f"did you mean {name!r}?")
 
     def obj(self, where: str, value: Any) -> dict:
         if not isinstance(value, dict):
@@ -114,7 +133,9 @@ class _Reader:
             )
         return value
 
-    def point(self, where: str, value: Any, size: tuple[int, int]) -> np.ndarray:
+    def point(self, where: str, value: Any, size: tuple[int, int], *, mark: bool = True) -> np.ndarray:
+        """[u, v] in pixels. A `mark` follows the border rule (core.image_border); a point that only lies on a
+        line (a frame's handles) may be anywhere a prior may."""
         if not isinstance(value, (list, tuple)) or len(value) != 2 or any(isinstance(x, bool) for x in value):
             self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
         bad = [x for x in value if isinstance(x, BadNumber) or (isinstance(x, float) and not math.isfinite(x))]
@@ -124,14 +145,41 @@ class _Reader:
         if not all(isinstance(x, (int, float)) for x in value):
             self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
         u, v = float(value[0]), float(value[1])
-        w, h = size
-        if not (0.0 <= u <= w and 0.0 <= v <= h):
-            self.fail(
-                where,
-                f"[{u:g}, {v:g}] is outside the {w}x{h} image",
-                "mark it inside the photo (pixels from the top-left corner) or check the photo's size",
-            )
+        if not mark:
+            for x in (u, v):
+                self.number(where, x)  # within what a photo can determine
+            return np.array([u, v])
+        verdict = border_verdict((u, v), size)
+        if verdict.refusal:
+            self.fail(where, f"[{u:g}, {v:g}] {verdict.refusal}", SIZE_OR_CONVENTION)
+        if verdict.warning:
+            self.warnings.append(printable(f"{where}: [{u:g}, {v:g}] {verdict.warning}; check it if it belongs on the photo"))
         return np.array([u, v])
+
+
+#: How alike a field's name and a known one of its object must be to be taken for a misspelling of it
+#: (difflib's ratio, 2 x matches / total length): one or two letters dropped, added, swapped or changed in a
+#: name of five letters or more ("principle_point", "directon", "mark", "know", "ancher" are 0.83 to 0.94),
+#: while names of a tool's own ("lens", "exif", "focal_length") stay below (0.6 at most).
+MISSPELLING_CUTOFF = 0.8
+#: Unit suffixes of known names: a name without one ("angle", "focal") is compared with the name's stem too.
+_UNIT_SUFFIXES = ("_deg", "_px2", "_px")
+#: A prefix that marks a tool's own field: never taken for a misspelling.
+TOOL_PREFIX = "x_"
+
+
+def misspelt(name: str, known) -> str | None:
+    """The known field `name` is a misspelling of, or None (see :data:`MISSPELLING_CUTOFF`)."""
+    if name.startswith(TOOL_PREFIX):
+        return None
+    candidates = {k.lower(): k for k in known}  # "ID" and "Size" are misspellings too
+    for k in known:
+        for suffix in _UNIT_SUFFIXES:
+            if k.endswith(suffix) and len(k) > len(suffix):
+                candidates.setdefault(k[: -len(suffix)].lower(), k)
+                break
+    close = difflib.get_close_matches(name.lower(), list(candidates), n=1, cutoff=MISSPELLING_CUTOFF)
+    return candidates[close[0]] if close else None
 
 
 #: The largest photo side, in pixels: what Blender's render resolution takes
@@ -160,16 +208,31 @@ def _check_text(rd: _Reader, where: str, value: str) -> None:
         )
 
 
+#: The fields of the project object.
+PROJECT_FIELDS = {"format", "version", "units", "marking_sigma_px", "photos", "cameras", "shapes"}
+
+
 def parse_project(data: Any, source: str = "project", base_dir: str | None = None) -> Project:
-    """Validate a decoded project (a dict) and build a :class:`Project`."""
+    """Validate a decoded project (a dict) and build a :class:`Project`.
+
+    A refusal carries the warnings read before it (``error.warnings``).
+    """
     rd = _Reader(source)
+    with carry_warnings(rd.warnings):
+        return _parse_project(rd, data, base_dir)
+
+
+def _parse_project(rd: _Reader, data: Any, base_dir: str | None) -> Project:
+    source = rd.source
     top = rd.obj("project", data)
     check_json_tree(top, source, numbers=False)  # the reader below recurses, and names bad numbers itself
+    rd.misspelling_of("", top, "format")
     if "format" not in top:
         rd.fail("format", "is missing", f'add "format": "{FORMAT}" (is this a Trapeze project file?)')
     fmt = top.get("format")
     if fmt != FORMAT:
         rd.fail("format", f"is {_short(fmt)}, expected {FORMAT!r}", "is this a Trapeze project file?")
+    rd.misspelling_of("", top, "version")
     if "version" not in top:
         rd.fail("version", "is missing", f'add "version": {VERSION}')
     version = top.get("version")
@@ -179,6 +242,7 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
         rd.fail("version", f"is {_short(version)}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
     if version < 1:
         rd.fail("version", f"is {_short(version)}", f"set it to {VERSION}")
+    extra = rd.unknown("project", top, PROJECT_FIELDS)
     units = top.get("units", "m")
     units = rd.string("units", units)
     # How precisely the marks were placed (px, per coordinate): the prior the
@@ -188,7 +252,6 @@ def parse_project(data: Any, source: str = "project", base_dir: str | None = Non
         rd.fail("marking_sigma_px", f"is {marking_sigma:g}",
                 f"give the marking noise in pixels, {MARKING_SIGMA_RANGE[0]:g} to {MARKING_SIGMA_RANGE[1]:g} "
                 f"(about {DEFAULT_MARKING_SIGMA_PX:g} for hand clicks), or leave it out")
-    extra = rd.unknown("project", top, {"format", "version", "units", "marking_sigma_px", "photos", "cameras", "shapes"})
 
     cameras = _read_cameras(rd, top.get("cameras", []))
     photos = _read_photos(rd, top.get("photos"), cameras)
@@ -212,12 +275,16 @@ def _items(rd: _Reader, value: Any, plural: str, what: str):
     seen: set[str] = set()
     for n, item in enumerate(value):
         item = rd.obj(f"{plural}[{n}]", item)
+        rd.misspelling_of(f"{plural}[{n}]", item, "id")
         iid = rd.string(f"{plural}[{n}].id", item.get("id"))
         where = f"{plural}[{iid!r}]"
         if iid in seen:
             rd.fail(f"{where}.id", f"{iid!r} is used by two {plural}", f"give each {what} its own id")
         seen.add(iid)
         yield where, item, iid
+
+
+CAMERA_FIELDS = {"id", "skew", "aspect", "principal_point", "focal_px", "distortion"}
 
 
 def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
@@ -228,6 +295,7 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
         if cid.startswith("@"):
             rd.fail(f"{where}.id", "ids starting with '@' are reserved", "rename the camera body")
         body = CameraBody(id=cid)
+        body.extra = rd.unknown(where, item, CAMERA_FIELDS)
         if "skew" in item:
             body.skew = rd.number(f"{where}.skew", item["skew"])
         if "aspect" in item:
@@ -252,7 +320,6 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
                 )
         if "distortion" in item:
             body.distortion = _read_distortion(rd, f"{where}.distortion", item["distortion"])
-        body.extra = rd.unknown(where, item, {"id", "skew", "aspect", "principal_point", "focal_px", "distortion"})
         bodies.append(body)
     return bodies
 
@@ -264,6 +331,7 @@ def _read_distortion(rd: _Reader, where: str, value: Any) -> RadialDistortion | 
     if not isinstance(value, dict):
         rd.fail(where, f"expected an object or null, got {_kind(value)}",
                 'give {"model": "radial", "k1": ..., "k2": ...}, null to estimate it, or leave it out for none')
+    extra = rd.unknown(where, value, {"model", "k1", "k2"})
     model = value.get("model", DISTORTION_MODELS[0])
     if model not in DISTORTION_MODELS:
         rd.fail(f"{where}.model", f"is {_short(model)}", f'use "radial" (OpenCV\'s k1, k2)')
@@ -274,7 +342,6 @@ def _read_distortion(rd: _Reader, where: str, value: Any) -> RadialDistortion | 
         if value.get(name, 0.0) is None:
             rd.fail(f"{where}.{name}", "is null", "give both numbers, or make the whole distortion null to estimate it")
         coefficients[name] = rd.number(f"{where}.{name}", value.get(name, 0.0), nullable=False)
-    extra = rd.unknown(where, value, {"model", "k1", "k2"})
     return RadialDistortion(k1=coefficients["k1"], k2=coefficients["k2"], model=model, extra=extra)
 
 
@@ -308,6 +375,7 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
     bodies = {c.id: c for c in cameras}
     photos: list[Photo] = []
     for where, item, pid in _items(rd, value, "photos", "photo"):
+        extra = rd.unknown(where, item, {"id", "size", "image", "camera", "frame"})
         size = item.get("size")
         if (
             not isinstance(size, list)
@@ -341,10 +409,9 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
                 f"names camera {_short(cam)}, which `cameras` does not define",
                 "add that camera body to `cameras` or remove the field",
             )
-        photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image)
+        photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image, extra=extra)
         if item.get("frame") is not None:
             photo.frame = _read_frame(rd, f"{where}.frame", item["frame"], photo.size)
-        photo.extra = rd.unknown(where, item, {"id", "size", "image", "camera", "frame"})
         photos.append(photo)
     # Photos sharing a body share K in pixels, so they must be the same size.
     first_size: dict[str, Photo] = {}
@@ -361,15 +428,21 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
 
 
 def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> Frame:
-    """A photo's `frame`: the origin point and an optional reference distance along an axis."""
+    """A photo's `frame`: the origin point and an optional reference distance along an axis.
+
+    The origin and the anchor are marks (the border rule); the handles are points of the axis's line
+    through the anchor, which may run off the photo (fSpy's do): anywhere a number may be.
+    """
     item = rd.obj(where, value)
+    extra = rd.unknown(where, item, {"origin", "reference"})
     if "origin" not in item:
         rd.fail(f"{where}.origin", "is missing", "mark the world origin: [u, v] in pixels")
-    frame = Frame(origin=rd.point(f"{where}.origin", item["origin"], size))
+    frame = Frame(origin=rd.point(f"{where}.origin", item["origin"], size), extra=extra)
     ref = item.get("reference")
     if ref is not None:
         at = f"{where}.reference"
         ref = rd.obj(at, ref)
+        rd.unknown(at, ref, {"axis", "anchor", "handles", "distance"})
         axis = ref.get("axis")
         if axis not in ("x", "y", "z"):
             rd.fail(f"{at}.axis", f"is {_short(axis)}", 'give the axis the distance runs along: "x", "y" or "z"')
@@ -379,14 +452,12 @@ def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> F
         handles = ref["handles"]
         if not isinstance(handles, list) or len(handles) != 2:
             rd.fail(f"{at}.handles", f"expected two points, got {_short(handles)}", "give [[u, v], [u, v]] in pixels")
-        pts = np.array([rd.point(f"{at}.handles[{i}]", h, size) for i, h in enumerate(handles)])
+        pts = np.array([rd.point(f"{at} handle {i + 1}", h, size, mark=False) for i, h in enumerate(handles)])
         if np.linalg.norm(pts[1] - pts[0]) < MIN_SEPARATION_PX:
             rd.fail(f"{at}.handles", "the two handles coincide", "place them at the two ends of the known distance")
         distance = rd.number(f"{at}.distance", ref["distance"], positive=True, nullable=False)
         frame.reference = FrameReference(axis=axis, anchor=rd.point(f"{at}.anchor", ref["anchor"], size),
                                          handles=pts, distance=distance)
-        rd.unknown(at, ref, {"axis", "anchor", "handles", "distance"})
-    frame.extra = rd.unknown(where, item, {"origin", "reference"})
     return frame
 
 
@@ -395,35 +466,49 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
         rd.fail("shapes", f"expected a list, got {_kind(value)}", "give a list of shapes")
     shapes: list[Shape] = []
     for where, item, sid in _items(rd, value, "shapes", "shape"):
+        rd.misspelling_of(where, item, "kind")
         kind = item.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
             rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}",
                     "use 'trapezium', 'parallelepiped', 'cohemline', 'lines', 'point' or 'face'")
+        extra = rd.unknown(where, item, SHAPE_FIELDS.get(kind, SHAPE_FIELDS[None]))
         if kind == "lines":
-            shapes.append(_read_lines(rd, where, sid, item, photos))
-            continue
-        if kind == "point":
-            shapes.append(_read_point(rd, where, sid, item, photos))
-            continue
-        if kind == "face":
-            shapes.append(_read_face(rd, where, sid, item))
-            continue
-        known = rd.obj(f"{where}.known", item.get("known", {}))
-        marks = _marks_by_photo(rd, where, item, photos)
-        if kind == "trapezium":
-            shape: Shape = _read_trapezium(rd, where, sid, known, marks, photos)
-        elif kind == "cohemline":
-            shape = _read_cohemline(rd, where, sid, known, marks, photos)
+            shape: Shape = _read_lines(rd, where, sid, item, photos)
+        elif kind == "point":
+            shape = _read_point(rd, where, sid, item, photos)
+        elif kind == "face":
+            shape = _read_face(rd, where, sid, item)
         else:
-            shape = _read_box(rd, where, sid, known, marks, photos)
-        shape.extra = rd.unknown(where, item, {"id", "kind", "known", "marks", MARK_COV_FIELD})
-        if MARK_COV_FIELD in item:
-            shape.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], shape)
-        make_model(shape)  # refuses priors that contradict each other
+            shape = _read_corners_shape(rd, where, sid, kind, item, photos)
+        shape.extra = {**extra, **shape.extra}  # the unknown fields, then the snapped marks' covariances
         shapes.append(shape)
     _check_line_directions(rd, shapes)
     _check_points_and_faces(rd, shapes)
     return shapes
+
+
+#: The fields of a shape object, by kind (None: the kinds with corners).
+SHAPE_FIELDS = {
+    None: {"id", "kind", "known", "marks", MARK_COV_FIELD},
+    "lines": {"id", "kind", "direction", "marks", MARK_COV_FIELD},
+    "point": {"id", "kind", "known", "on", "marks", MARK_COV_FIELD},
+    "face": {"id", "kind", "points", "planar"},
+}
+
+
+def _read_corners_shape(rd, where, sid, kind, item, photos) -> Shape:
+    """A trapezium, co-hemline or box: its known priors, its corners' marks, their covariances."""
+    known = rd.obj(f"{where}.known", item.get("known", {}))
+    marks = _marks_by_photo(rd, where, item, photos)
+    if kind == "trapezium":
+        shape: Shape = _read_trapezium(rd, where, sid, known, marks, photos)
+    elif kind == "cohemline":
+        shape = _read_cohemline(rd, where, sid, known, marks, photos)
+    else:
+        shape = _read_box(rd, where, sid, known, marks, photos)
+    _read_mark_cov(rd, where, item, shape)
+    make_model(shape)  # refuses priors that contradict each other
+    return shape
 
 
 def _marks_by_photo(rd: _Reader, where: str, item: dict, photos, remove: str = "remove these marks") -> dict:
@@ -440,6 +525,7 @@ def _read_point(rd, where, sid, item, photos) -> Point:
     """A point: one mark per photo, an optional known position, an optional `on` (checked once all are read)."""
     pt = Point(id=sid)
     known = rd.obj(f"{where}.known", item.get("known", {}))
+    pt.known_extra = rd.unknown(f"{where}.known", known, {"position"})
     position = known.get("position")
     if position is not None:
         if not isinstance(position, list) or len(position) != 3:
@@ -447,22 +533,20 @@ def _read_point(rd, where, sid, item, photos) -> Point:
                     "give the point's world position as three numbers, or null when it is unknown")
         pt.position = np.array([rd.number(f"{where}.known.position[{i}]", v, nullable=False)
                                 for i, v in enumerate(position)])
-    pt.known_extra = rd.unknown(f"{where}.known", known, {"position"})
     on = item.get("on")
     if on is not None:
         on = rd.obj(f"{where}.on", on)
+        rd.unknown(f"{where}.on", on, {"point", "direction"} if "point" in on else {"shape", "face"})
         if "point" in on:
             rd.string(f"{where}.on.point", on["point"])
             if on.get("direction") not in POINT_DIRECTIONS:
                 rd.fail(f"{where}.on.direction", f"is {_short(on.get('direction'))}",
                         'use "x", "y" or "z": the world axis along which the point lies from the other point')
-            rd.unknown(f"{where}.on", on, {"point", "direction"})
             on = {"point": on["point"], "direction": on["direction"]}
         elif "shape" in on:
             rd.string(f"{where}.on.shape", on["shape"])
             if "face" in on:
                 rd.string(f"{where}.on.face", on["face"])
-            rd.unknown(f"{where}.on", on, {"shape", "face"})
             on = {k: on[k] for k in ("shape", "face") if k in on}
         else:
             rd.fail(f"{where}.on", "names neither a shape nor a point",
@@ -476,9 +560,7 @@ def _read_point(rd, where, sid, item, photos) -> Point:
     for pid, uv in marks.items():
         w = f"{where}.marks[{pid!r}]"
         pt.marks[pid] = {POINT_LABEL: rd.point(w, uv, photos[pid].size)}
-    pt.extra = rd.unknown(where, item, {"id", "kind", "known", "on", "marks", MARK_COV_FIELD})
-    if MARK_COV_FIELD in item:
-        pt.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], pt)
+    _read_mark_cov(rd, where, item, pt)
     return pt
 
 
@@ -495,9 +577,7 @@ def _read_face(rd, where, sid, item) -> Face:
     planar = item.get("planar", False)
     if not isinstance(planar, bool):
         rd.fail(f"{where}.planar", f"expected true or false, got {_short(planar)}", "give true, false or leave it out")
-    face = Face(id=sid, points=refs, planar=planar)
-    face.extra = rd.unknown(where, item, {"id", "kind", "points", "planar"})
-    return face
+    return Face(id=sid, points=refs, planar=planar)
 
 
 def _check_points_and_faces(rd, shapes) -> None:
@@ -545,9 +625,13 @@ def _check_points_and_faces(rd, shapes) -> None:
                             'name a point of `shapes`, or a box corner as "box:ijk"')
 
 
-def _read_mark_cov(rd: _Reader, where: str, value: Any, shape: Shape) -> dict:
-    """The optional per-mark covariances (px^2) of snapped marks: {photo: {label: [c_uu, c_uv, c_vv]}}."""
-    value = rd.obj(where, value)
+def _read_mark_cov(rd: _Reader, where: str, item: dict, shape: Shape) -> None:
+    """The optional per-mark covariances (px^2) of snapped marks, {photo: {label: [c_uu, c_uv, c_vv]}}, into
+    the shape's extra fields (where the writer and core.mark_weights find them)."""
+    if MARK_COV_FIELD not in item:
+        return
+    where = f"{where}.{MARK_COV_FIELD}"
+    value = rd.obj(where, item[MARK_COV_FIELD])
     out: dict[str, dict[str, list[float]]] = {}
     for pid, per_mark in value.items():
         w = f"{where}[{pid!r}]"
@@ -564,7 +648,7 @@ def _read_mark_cov(rd: _Reader, where: str, value: Any, shape: Shape) -> dict:
                 rd.fail(f"{w}.{lab}", f"is {_short(c)}, not a covariance [c_uu, c_uv, c_vv]",
                         "give three numbers in px^2 with c_uu > 0, c_vv > 0 and c_uu c_vv > c_uv^2, or remove the entry")
             out[pid][lab] = [float(x) for x in c]
-    return out
+    shape.extra[MARK_COV_FIELD] = out
 
 
 def _read_lines(rd, where, sid, item, photos) -> Lines:
@@ -576,9 +660,9 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
             rd.fail(f"{where}.direction", f"is {_short(direction)}",
                     'use "x", "y" or "z" (an axis of the world frame), {"shape": ID, "edge": E}, or null')
     elif isinstance(direction, dict):
+        rd.unknown(f"{where}.direction", direction, {"shape", "edge"})
         rd.string(f"{where}.direction.shape", direction.get("shape"))
         rd.string(f"{where}.direction.edge", direction.get("edge"))
-        rd.unknown(f"{where}.direction", direction, {"shape", "edge"})
         direction = {"shape": direction["shape"], "edge": direction["edge"]}
     elif direction is not None:
         rd.fail(f"{where}.direction", f"expected a string, an object or null, got {_kind(direction)}",
@@ -591,17 +675,17 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
             rd.fail(w, f"expected a list of lines, got {_short(lines)}", "give each line as a list of two or more points")
         arrs = []
         for i, line in enumerate(lines):
-            wl = f"{w}[{i}]"
+            # Lines and their points are named as the sidebar and the solver name them: "line 3", "point 3.2", from 1.
+            wl = f"{w} line {i + 1}"
             if not isinstance(line, list) or len(line) < 2:
                 rd.fail(wl, f"expected a line of two or more points [u, v], got {_short(line)}",
                         "mark both ends of the segment (and any points along it)")
-            arr = np.array([rd.point(f"{wl}[{j}]", p, photos[pid].size) for j, p in enumerate(line)])
-            _check_separated(wl, arr, [f"{i + 1}.{j + 1}" for j in range(len(arr))], "points")
+            labels = [f"{i + 1}.{j + 1}" for j in range(len(line))]
+            arr = np.array([rd.point(f"{w} point {lab}", p, photos[pid].size) for lab, p in zip(labels, line)])
+            _check_separated(w, arr, labels, "points")
             arrs.append(arr)
         ls.marks[pid] = arrs
-    ls.extra = rd.unknown(where, item, {"id", "kind", "direction", "marks", MARK_COV_FIELD})
-    if MARK_COV_FIELD in item:  # a snapped point's covariance, labelled "i.j" as its marked_points
-        ls.extra[MARK_COV_FIELD] = _read_mark_cov(rd, f"{where}.{MARK_COV_FIELD}", item[MARK_COV_FIELD], ls)
+    _read_mark_cov(rd, where, item, ls)  # a snapped point's covariance, labelled "i.j" as its marked_points
     return ls
 
 
@@ -625,6 +709,7 @@ def _check_line_directions(rd, shapes) -> None:
 
 def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
     tz = Trapezium(id=sid)
+    tz.known_extra = rd.unknown(f"{where}.known", known, {"r", "angle_deg", "t", "isosceles", "length"})
     tz.r = rd.number(f"{where}.known.r", known.get("r"), positive=True)
     tz.angle_deg = rd.number(f"{where}.known.angle_deg", known.get("angle_deg"))
     if tz.angle_deg is not None and not 0.0 < tz.angle_deg < 180.0:
@@ -637,7 +722,6 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
         rd.fail(f"{where}.known.isosceles", f"is {_short(iso)}", "use true or false")
     tz.isosceles = iso
     tz.length = rd.number(f"{where}.known.length", known.get("length"), positive=True)
-    tz.known_extra = rd.unknown(f"{where}.known", known, {"r", "angle_deg", "t", "isosceles", "length"})
     if tz.r is None:
         rd.fail(
             f"{where}.known.r",
@@ -653,7 +737,7 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
         w = f"{where}.marks[{pid!r}]"
         if not isinstance(pts, list) or len(pts) != 4:
             rd.fail(w, f"expected 4 points X1, X2, X3, X4, got {_short(pts)}", "mark all four corners")
-        arr = np.array([rd.point(f"{w}[{i}]", p, photos[pid].size) for i, p in enumerate(pts)])
+        arr = np.array([rd.point(f"{w} corner {lab}", p, photos[pid].size) for lab, p in zip(TRAPEZIUM_LABELS, pts)])
         _check_separated(w, arr, list(TRAPEZIUM_LABELS))
         # Any three of the four corners on one line leave [-m1, m2, m3] singular.
         for tri in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
@@ -701,6 +785,7 @@ def _read_edge_priors(rd, where, shape, known) -> None:
 
 def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
     ch = CoHemline(id=sid)
+    ch.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios", "r1", "r2"})
     _read_edge_priors(rd, where, ch, known)
     for name in ("r1", "r2"):
         setattr(ch, name, rd.number(f"{where}.known.{name}", known.get(name), positive=True))
@@ -710,13 +795,12 @@ def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
                 f"is missing: the ratio |X{'34' if name == 'r1' else '56'}| / |X1X2| of the parallel sides is needed",
                 "give it (1 for two faces of a box)",
             )
-    ch.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios", "r1", "r2"})
     labels = list(ch.labels())
     for pid, pts in marks.items():
         w = f"{where}.marks[{pid!r}]"
         if not isinstance(pts, list) or len(pts) != 6:
             rd.fail(w, f"expected 6 points X1 ... X6, got {_short(pts)}", "mark all six corners")
-        arr = np.array([rd.point(f"{w}[{i}]", p, photos[pid].size) for i, p in enumerate(pts)])
+        arr = np.array([rd.point(f"{w} corner {lab}", p, photos[pid].size) for lab, p in zip(labels, pts)])
         _check_separated(w, arr, labels)
         for quad, name in (([0, 1, 3, 2], "X1 X2 X4 X3"), ([0, 1, 5, 4], "X1 X2 X6 X5")):
             for tri in ((quad[0], quad[1], quad[2]), (quad[0], quad[1], quad[3]), (quad[0], quad[2], quad[3]), (quad[1], quad[2], quad[3])):
@@ -733,8 +817,8 @@ def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
 
 def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
     box = Parallelepiped(id=sid)
-    _read_edge_priors(rd, where, box, known)
     box.known_extra = rd.unknown(f"{where}.known", known, {"angles_deg", "lengths", "ratios"})
+    _read_edge_priors(rd, where, box, known)
     for pid, pts in marks.items():
         w = f"{where}.marks[{pid!r}]"
         pts = rd.obj(w, pts)
@@ -742,7 +826,7 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         for lab, p in pts.items():
             if lab not in BOX_LABELS:
                 rd.fail(f"{w}.{lab}", "is not a corner label", 'use "000" ... "111" (i, j, k of O + i a + j b + k c)')
-            corners[lab] = rd.point(f"{w}.{lab}", p, photos[pid].size)
+            corners[lab] = rd.point(f"{w} corner {lab}", p, photos[pid].size)
         labels = [lab for lab in BOX_LABELS if lab in corners]
         full_face = any(all(lab in corners for lab in face) for face in BOX_FACES.values())
         if len(labels) < 6 and not full_face:

@@ -30,7 +30,7 @@ from .covariance import MarginalCovariance, SingularNormalMatrix
 from .distortion import check_distortion_covers, max_distorted_radius, pixels_to_normalised
 from .distortion_start import (DISTORTION_ADVICE, check_distortion_measured, has_distortion, plumb_line_start,
                                rescale, undistorted_project)
-from .errors import DistortionRangeError, NoSolutionError, TrapezeError, UnderdeterminedError
+from .errors import DistortionRangeError, NoSolutionError, TrapezeError, UnderdeterminedError, carry_warnings
 from .geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
 from .lines import omega_rows, refusal_for_body
@@ -76,13 +76,28 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
 
 def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma_px=None, diagnose=True) -> Solution:
     """`solve`, keeping the problem, bundle and parameters. `diagnose`: look for the line that spoils a refused
-    lines solve by solving without each (False inside that search)."""
+    lines solve by solving without each (False inside that search). A refusal carries the warnings gathered
+    before it (``error.warnings``: the project's, the problem's, the placement's, the result's)."""
+    progress = _Progress(list(project.warnings))
+    with carry_warnings(lambda: progress.result.warnings if progress.result else progress.warnings):
+        return _solve_full(project, progress, refine, uncertainty, warm_start, sigma_px, diagnose)
+
+
+@dataclass
+class _Progress:
+    """What a solve has gathered so far, for its refusal to carry."""
+
+    warnings: list[str]
+    result: Result | None = None
+
+
+def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, sigma_px, diagnose) -> Solution:
     problem = build_problem(project)
     if not problem.observations and not problem.line_observations:
         raise UnderdeterminedError(
             "nothing is marked: mark a box (six corners or more), a trapezium or lines in at least one photo"
         )
-    warnings = list(problem.warnings)
+    warnings = progress.warnings = list(problem.warnings)
     method = "linear+bundle" if refine else "linear"
     check_distortion_measured(problem, _body_name)
     cal = calibrate(problem)
@@ -150,7 +165,7 @@ def solve_full(project, *, refine=True, uncertainty=True, warm_start=None, sigma
             x, n_eval = _refine(bundle, x)
             iterations += n_eval
     for attempt in range(2):
-        result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
+        result = progress.result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
         if refine:
             try:

@@ -182,17 +182,17 @@ BAD_CASES = [
         _mut(lambda d: d["cameras"].append({"id": "body"})),
         ["cameras['body'].id", "used by two cameras"],
     ),
-    ("nan-mark", NAN_TEXT, ["shapes['house'].marks['front'].100", "not numbers"]),
-    ("infinite-mark", INF_TEXT, ["shapes['house'].marks['front'].001", "not numbers"]),
-    (
+    ("nan-mark", NAN_TEXT, ["shapes['house'].marks['front'] corner 100", "not numbers"]),
+    ("infinite-mark", INF_TEXT, ["shapes['house'].marks['front'] corner 001", "not numbers"]),
+    (  # farther out than the image is wide: no photo of that size holds it (nearer, it is a warning)
         "mark-outside-image",
-        _mut(lambda d: _set(_box(d)["marks"]["front"], "000", [1100.0, 200.0])),
-        ["shapes['house'].marks['front'].000", "outside the 1024x768 image"],
+        _mut(lambda d: _set(_box(d)["marks"]["front"], "000", [2100.0, 200.0])),
+        ["shapes['house'].marks['front'] corner 000", "right of the 1024x768 image", "check the photo's size"],
     ),
     (
         "negative-mark",
-        _mut(lambda d: _set(_win(d)["marks"]["front"], 1, [-3.0, 200.0])),
-        ["shapes['window'].marks['front'][1]", "outside"],
+        _mut(lambda d: _set(_win(d)["marks"]["front"], 1, [-1030.0, 200.0])),
+        ["shapes['window'].marks['front'] corner X2", "left of"],
     ),
     ("unknown-kind", _mut(lambda d: _set(_win(d), "kind", "circle")), ["shapes['window'].kind", "circle"]),
     (

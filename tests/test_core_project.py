@@ -103,8 +103,9 @@ def test_cyclic_corners_map_to_the_papers_order():
         (lambda d: d["photos"][0].update(size=[0, 768]), "photos['front'].size"),
         (lambda d: d["shapes"][1].update(kind="circle"), "shapes['window'].kind"),
         (lambda d: d["shapes"][1]["marks"].update(ghost=[[1, 1]] * 4), "shapes['window'].marks['ghost']"),
-        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [float("nan"), 3.0]), "shapes['window'].marks['front'][0]"),
-        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [2000.0, 3.0]), "shapes['window'].marks['front'][0]"),
+        # marks are named as the sidebar and the solver name them: corner X1, not the list's [0]
+        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [float("nan"), 3.0]), "shapes['window'].marks['front'] corner X1"),
+        (lambda d: d["shapes"][1]["marks"]["front"].__setitem__(0, [2100.0, 3.0]), "shapes['window'].marks['front'] corner X1"),
         (lambda d: d["shapes"][0]["marks"]["front"].pop("110"), None),  # 6 corners: still fine
     ],
 )

@@ -222,8 +222,8 @@ def test_unusable_axes_and_vanishing_points_are_refused_in_one_line():
     del state["controlPointsStateBase"]["origin"]
     refused(ff.pack(state, None), "controlPointsStateBase.origin", "missing")
     state = good_state()
-    state["controlPointsStateBase"]["origin"] = {"x": 1.4, "y": 0.5}
-    refused(ff.pack(state, None), "outside the image")
+    state["controlPointsStateBase"]["origin"] = {"x": 2.5, "y": 0.5}  # 1.5 widths out: no photo holds it
+    refused(ff.pack(state, None), "controlPointsStateBase.origin", "right of the 1024x768 image", "move the point")
     state = good_state()
     state["cameraParameters"] = None
     refused(ff.pack(state, None), "image size is unknown")
@@ -361,7 +361,7 @@ def test_the_frame_reads_and_writes_back_and_refuses_bad_fields():
         (lambda fr: fr["reference"].update(axis="w"), "frame.reference.axis"),
         (lambda fr: fr["reference"].update(handles=[[300.0, 280.0], [300.2, 280.0]]), "handles: the two handles coincide"),
         (lambda fr: fr["reference"].update(distance=-1), "frame.reference.distance"),
-        (lambda fr: fr.update(origin=[9000.0, 1.0]), "outside"),
+        (lambda fr: fr.update(origin=[9000.0, 1.0]), "right of the 640x480 image"),
     ):
         bad = copy.deepcopy(doc)
         change(bad["photos"][0]["frame"])

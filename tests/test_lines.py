@@ -204,7 +204,7 @@ def _set(doc, sid):
 def test_a_line_of_one_point_is_refused_naming_it():
     doc = _doc()
     _set(doc, "lines_y")["marks"]["p0"][1] = _set(doc, "lines_y")["marks"]["p0"][1][:1]
-    with pytest.raises(ProjectFormatError, match=r"shapes\['lines_y'\]\.marks\['p0'\]\[1\]: expected a line of two or more"):
+    with pytest.raises(ProjectFormatError, match=r"shapes\['lines_y'\]\.marks\['p0'\] line 2: expected a line of two or more"):
         core.parse_project(doc)
 
 
