@@ -110,12 +110,15 @@ def _segment_state(scene: Scene, pairs, rng) -> dict:
 
 
 def make_state(scene: Scene, *, mode="2vp", pp_mode="Default", quad=False, reference=None, seed=0,
-               sensor=(36.0, 24.0), stored=True) -> dict:
+               sensor=(36.0, 24.0), stored=True, camera_data=None) -> dict:
     """fSpy's saved state for `scene` (see the module docstring).
 
     mode "2vp" or "1vp"; pp_mode "Default", "Manual", "FromThirdVanishingPoint";
     reference None or (axis letter, handle offsets along the axis in world units, anchor (u, v) in the
-    reference plane): the 3D handles are anchor + h * axis.
+    reference plane): the 3D handles are anchor + h * axis;
+    sensor: the sensor (mm) fSpy's 1-VP solve used, which gives the absolute focal length;
+    camera_data: the state's cameraData as written (default: no preset, the custom sensor `sensor`), e.g. a
+    preset's id alone, as fSpy writes a file whose preset fSpy looks up in its list.
     """
     rng = np.random.default_rng(seed)
     (d1, s1), (d2, s2) = scene.axes
@@ -149,8 +152,8 @@ def make_state(scene: Scene, *, mode="2vp", pp_mode="Default", quad=False, refer
         "referenceDistanceAxis": None,
         "referenceDistance": 4,
         "referenceDistanceUnit": "Meters",
-        "cameraData": {"presetId": None, "presetData": None,
-                       "customSensorWidth": sensor[0], "customSensorHeight": sensor[1]},
+        "cameraData": camera_data if camera_data is not None else {
+            "presetId": None, "presetData": None, "customSensorWidth": sensor[0], "customSensorHeight": sensor[1]},
         "firstVanishingPointAxis": AXIS_NAME[(d1, s1)],
         "secondVanishingPointAxis": AXIS_NAME[(d2, s2)],
     }

@@ -170,3 +170,39 @@ def test_marked_shapes_share_their_marks_and_kept_fields_and_keep_their_own_fiel
         assert kind("c").marks == {}  # not one dict shared by every shape
     with pytest.raises(TypeError):
         pm.Lines("l", "z", {"p0": []})  # marks only by name: no kind's own field can be taken for them
+
+
+def test_messages_name_marks_from_1_as_the_sidebar_and_the_solver_do():
+    """Line i's point j is "point i.j" (the label of the sidebar, of mark_cov_px2 and of the solver's messages),
+    a trapezium's corners X1..X4, a box's its labels: not the file's list indices from 0."""
+    sc = syn.lines_scene(3, counts={"x": 3, "y": 2, "z": 2}, priors={"principal_point": "center"})
+    doc = json.loads(json.dumps(core.project_to_dict(sc.project()[0])))
+    lines_y = next(s for s in doc["shapes"] if s["id"] == "lines_y")
+    lines_y["marks"]["p0"][1][0] = [-3.0, lines_y["marks"]["p0"][1][0][1]]  # the file's [1][0]
+    project = core.parse_project(doc)
+    (warning,) = project.warnings
+    assert warning.startswith("shapes['lines_y'].marks['p0'] point 2.1: [-3, ")
+    labels, points = project.shape("lines_y").marked_points("p0")
+    assert labels[int(np.flatnonzero(points[:, 0] == -3.0)[0])] == "2.1"
+    lines_y["marks"]["p0"][1][1] = [lines_y["marks"]["p0"][1][0][0] + 0.2, lines_y["marks"]["p0"][1][0][1]]
+    with pytest.raises(core.DegenerateInputError, match=r"marks\['p0'\]: points 2\.1 and 2\.2 are at the same point"):
+        core.parse_project(doc)
+    d = _example()
+    d["shapes"][1]["marks"]["front"][3] = [d["shapes"][1]["marks"]["front"][3][0], 5000.0]
+    with pytest.raises(core.ProjectFormatError, match=r"shapes\['window'\]\.marks\['front'\] corner X4: \[519, 5000\]"):
+        core.parse_project(d)
+
+
+def test_a_lines_only_distortion_is_told_what_lines_need():
+    """Two-point lines leave an estimated distortion free: the refusal says what lines need (3+ points along
+    them, near the edges), not that four corners fit any distortion (there are none)."""
+    sc = syn.lines_scene(3, counts={"x": 3, "y": 3, "z": 3}, priors={"principal_point": "center", "distortion": None})
+    doc = json.loads(json.dumps(core.project_to_dict(sc.project()[0])))
+    for s in doc["shapes"]:
+        s["marks"] = {pid: [[line[0], line[-1]] for line in lines] for pid, lines in s["marks"].items()}
+    with pytest.raises(core.UnderdeterminedError) as e:
+        core.solve(core.parse_project(doc))
+    message = str(e.value)
+    assert "lens distortion (distortion null) is not measured" in message and "corners" not in message
+    assert "a line's two points fit a straight line under any distortion" in message
+    assert "mark 3 or more points along lines" in message and "near the image's edges" in message

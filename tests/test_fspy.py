@@ -411,7 +411,11 @@ def test_trapeze_reproduces_fspys_stored_camera(mode, axes):
     off_centre = kw.get("pp_mode") in ("Manual", "FromThirdVanishingPoint")
     sc = scene(axes=axes, pp=(540.0, 360.0) if off_centre else (512.0, 384.0),
                distance=7.3 if "reference" in kw else DEFAULT_FRAME_DEPTH)
-    imp = imported(sc, **kw)
+    assert_reproduces_fspy(imported(sc, **kw))
+
+
+def assert_reproduces_fspy(imp: fspy.Imported) -> core.Result:
+    """Trapeze's solve of an import is fSpy's stored camera to round-off, the frame's position included."""
     result = core.solve(core.parse_project(imp.document))
     got, fspys = result.photos[fspy.PHOTO_ID], imp.stored
     np.testing.assert_allclose(got.K, fspys.K, atol=1e-7)
@@ -419,6 +423,87 @@ def test_trapeze_reproduces_fspys_stored_camera(mode, axes):
     np.testing.assert_allclose(got.position, fspys.position, atol=1e-9 * np.linalg.norm(fspys.position))
     assert got.position_std is not None and all(s > 0 for s in got.position_std)
     assert result.groups[got.group]["frame_photo"] == fspy.PHOTO_ID
+    return result
+
+
+# --------------------------------------------------------------------------- files fSpy writes and opens
+
+
+def test_a_camera_preset_given_by_its_id_alone_is_fspys_preset():
+    """1-VP mode with cameraData {"presetId": "iphone_6s", ...} and no presetData (fSpy's solver reads the
+    preset's sensor from its own list by id; presetData is a copy for importers): the iPhone 6S's 4.8 x 3.6 mm
+    sensor gives the focal length, whatever the custom sensor says, and the solve is fSpy's camera."""
+    sc = scene(distance=7.3)
+    kw = dict(mode="1vp", sensor=(4.8, 3.6), reference=("z", (0.3, 1.3), np.array([1.0, 0.5, 0.0])),
+              camera_data={"presetId": "iphone_6s", "customSensorWidth": 36, "customSensorHeight": 24})
+    imp = imported(sc, **kw)
+    assert imp.document["cameras"][0]["focal_px"] == pytest.approx(sc.K[0, 0], rel=1e-12)
+    assert not imp.warnings
+    assert "on fSpy's iPhone 6S preset 4.8 x 3.6 mm sensor" in imp.description[0]
+    assert fspy.CAMERA_PRESETS["iphone_6s"] == ("iPhone 6S", 4.8, 3.6, 4.15)
+    assert_reproduces_fspy(imp)
+
+
+def test_an_unknown_camera_preset_falls_back_to_the_sensor_the_file_gives_with_a_warning():
+    """An id not in fSpy's list (a newer fSpy's): the sensor fSpy copied into presetData when there is one,
+    else the custom sensor; either way a warning says which."""
+    sc = scene()
+    truth = dict(mode="1vp", sensor=(6.17, 4.55))
+    imp = imported(sc, **truth, camera_data={"presetId": "phone_2031", "customSensorWidth": 6.17, "customSensorHeight": 4.55})
+    assert imp.document["cameras"][0]["focal_px"] == pytest.approx(sc.K[0, 0], rel=1e-12)
+    (warning,) = imp.warnings
+    assert "'phone_2031' is not one this Trapeze knows" in warning and "custom sensor size (6.17 x 4.55 mm)" in warning
+    assert_reproduces_fspy(imp)
+    copied = {"presetId": "phone_2031", "presetData": {"displayName": "Phone", "sensorWidth": 6.17, "sensorHeight": 4.55},
+              "customSensorWidth": 36, "customSensorHeight": 24}
+    imp = imported(sc, **truth, camera_data=copied)
+    assert imp.document["cameras"][0]["focal_px"] == pytest.approx(sc.K[0, 0], rel=1e-12)
+    assert "taken from the file's presetData (6.17 x 4.55 mm)" in imp.warnings[0]
+    state = ff.make_state(sc, **truth, camera_data={**copied, "presetId": {"id": 3}})
+    refused(ff.pack(state, None), "cameraData.presetId", "not a camera preset's id")
+
+
+def test_a_reference_handle_off_the_photo_is_used_where_it_is():
+    """fSpy's handles are points of the axis's line through the anchor, off the photo if dragged there: imported
+    as they are, without a word, and the scale they give is fSpy's."""
+    sc = scene(distance=7.3)
+    anchor = np.array([1.0, 0.5, 0.0])
+    top = sc.project(anchor + 4.0 * ff.UNIT["z"])
+    assert top[1] < -50  # the upper handle's point is well above the photo
+    imp = imported(sc, reference=("z", (0.3, 4.0), anchor))
+    assert not imp.warnings
+    ref = imp.document["photos"][0]["frame"]["reference"]
+    np.testing.assert_allclose(ref["handles"][1], top, atol=1e-7)
+    assert not core.parse_project(imp.document).warnings
+    assert_reproduces_fspy(imp)
+
+
+def test_a_handle_past_its_axiss_vanishing_point_is_imported_with_a_warning():
+    sc = scene(distance=7.3)
+    state = ff.make_state(sc, reference=("z", (0.3, 1.3), np.array([1.0, 0.5, 0.0])))
+    base = state["controlPointsStateBase"]
+    a = np.array([base["referenceDistanceAnchor"]["x"], base["referenceDistanceAnchor"]["y"]])
+    vp = sc.vanishing_point(ff.UNIT["z"]) / np.array(SIZE)
+    base["referenceDistanceHandleOffsets"][1] = 1.2 * float(np.linalg.norm(vp - a))
+    imp = fspy.import_fspy(fspy.read_fspy(ff.pack(state, None), "t.fspy"), "t.fspy")
+    (warning,) = imp.warnings
+    assert "handle 2 lies beyond the z axis's vanishing point" in warning and "means nothing" in warning
+
+
+def test_control_points_that_become_marks_follow_the_border_rule(tmp_path, capsys):
+    """A segment's end 0.2 px past the border: silent; 3 px: the project reader's warning names the mark it
+    became; past the image's own width: refused naming fSpy's field."""
+    for dx, warned in ((0.2, False), (3.0, True)):
+        state = good_state()
+        state["controlPointsStateBase"]["firstVanishingPoint"]["lineSegments"][0][0] = {"x": 1 + dx / SIZE[0], "y": 0.5}
+        src = tmp_path / "edge.fspy"
+        src.write_bytes(ff.pack(state, ff.png_bytes(*SIZE)))
+        assert run_cli(src, "-o", tmp_path / "edge.json") == 0
+        out = capsys.readouterr().out
+        assert ("warning: shapes['vanishing point 1'].marks['photo'] point 1." in out) == warned, out
+        assert ("lies 3 px outside the 1024x768 image" in out) == warned
+    state["controlPointsStateBase"]["firstVanishingPoint"]["lineSegments"][0][0] = {"x": 2.2, "y": 0.5}
+    refused(ff.pack(state, None), "controlPointsStateBase.firstVanishingPoint.lineSegments.0.0", "right of the 1024x768")
 
 
 def test_the_position_std_after_the_frame_is_honest():
