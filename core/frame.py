@@ -106,7 +106,7 @@ def _handle_points(ref: FrameReference, K, R, C, origin, where: str):
         M = np.column_stack([e, -ray_h])
         if np.linalg.cond(M) > 1e12:
             raise DegenerateInputError(
-                f"{where}.reference.handles[{i}]: its ray runs along the {ref.axis} axis: move the handle away "
+                f"{where}.reference handle {i + 1}: its ray runs along the {ref.axis} axis: move the handle away "
                 "from the axis's vanishing point"
             )
         s, _ = np.linalg.lstsq(M, C - A, rcond=None)[0]

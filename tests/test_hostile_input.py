@@ -63,7 +63,7 @@ def _mark_text(digits: str) -> str:
 
 @pytest.mark.parametrize("digits", ["9" * 400, "-" + "9" * 400, "9" * 5000, "1e999", "NaN", "-Infinity"])
 def test_a_mark_no_double_holds_names_the_mark(digits):
-    refused(_mark_text(digits), ["shapes['long'].marks['left'].000", "not numbers"])
+    refused(_mark_text(digits), ["shapes['long'].marks['left'] corner 000", "not numbers"])
 
 
 @pytest.mark.parametrize(
@@ -156,9 +156,9 @@ def test_a_python_tree_nested_thousands_deep_is_refused_without_recursion():
         (("shapes", 0, "known", "angles_deg"), False, "shapes['long'].known.angles_deg"),
         (("shapes", 0, "known", "lengths", "a"), True, "shapes['long'].known.lengths.a"),
         (("shapes", 0, "known", "lengths", "a"), "1.6", "shapes['long'].known.lengths.a"),
-        (("shapes", 0, "marks", "left", "000"), {"u": 1, "v": 2}, "shapes['long'].marks['left'].000"),
-        (("shapes", 0, "marks", "left", "000", 0), None, "shapes['long'].marks['left'].000"),
-        (("shapes", 0, "marks", "left", "000", 0), True, "shapes['long'].marks['left'].000"),
+        (("shapes", 0, "marks", "left", "000"), {"u": 1, "v": 2}, "shapes['long'].marks['left'] corner 000"),
+        (("shapes", 0, "marks", "left", "000", 0), None, "shapes['long'].marks['left'] corner 000"),
+        (("shapes", 0, "marks", "left", "000", 0), True, "shapes['long'].marks['left'] corner 000"),
         (("shapes", 0, "id"), {}, "shapes[0].id"),
         (("photos", 0, "id"), 7, "photos[0].id"),
         (("photos", 0, "camera"), ["camera"], "photos['left'].camera"),
@@ -401,8 +401,8 @@ def test_hostile_files_through_the_entry_point(tmp_path):
     each naming the field, no traceback, the batch goes on, exit 2."""
     d = example()
     cases = {
-        "int400": (_mark_text("9" * 400), "shapes['long'].marks['left'].000"),
-        "int5000": (_mark_text("9" * 5000), "shapes['long'].marks['left'].000"),
+        "int400": (_mark_text("9" * 400), "shapes['long'].marks['left'] corner 000"),
+        "int5000": (_mark_text("9" * 5000), "shapes['long'].marks['left'] corner 000"),
         "deep2000": (json.dumps(d)[:-1] + ', "x": ' + "[" * 2000 + "]" * 2000 + "}", "nested 2001 levels deep"),
         "kind": (json.dumps({**d, "shapes": [{**d["shapes"][0], "kind": {}}]}), "shapes['long'].kind"),
         "tall": (json.dumps({**d, "photos": [{**p, "size": [640, 2**63]} for p in d["photos"]]}), "photos['left'].size"),
