@@ -91,9 +91,10 @@ class CameraPreset(NamedTuple):
 
 
 #: fSpy's built-in camera presets by id, as fSpy's src/gui/solver/camera-presets.ts (stuffmatic/fSpy, commit
-#: 2a4707a86a34d9503f41b14876711ec6cf5a2161) lists them. fSpy's 1-VP solver takes a preset's sensor from this
-#: list by ``cameraData.presetId`` (its ``presetData`` is a copy it writes for importers and never reads) and
-#: the focal length from ``absoluteFocalLength``; a preset's own focal length only names its fixed lens.
+#: 2a4707a86a34d9503f41b14876711ec6cf5a2161) lists them. fSpy's 1-VP solver (solver.ts, solve1VP) takes a
+#: preset's sensor from this list by ``cameraData.presetId`` (``presetData`` is a copy fSpy writes for importers
+#: and never reads: reducers/calibration-settings-base.ts) and the focal length from ``absoluteFocalLength``,
+#: never from a preset's own (the fixed lens of a phone).
 CAMERA_PRESETS = {
     "aps-c": CameraPreset("APS-C DSLR", 22.3, 14.9),
     "canon_1d": CameraPreset("Canon 1D", 27.9, 18.6),
@@ -582,13 +583,13 @@ def _focal_1vp(st: _State, W: float, H: float) -> tuple[float, str]:
     elif preset_id and isinstance(st.get(f"{camera}.presetData", optional=True), dict):
         sw = st.number(f"{camera}.presetData.sensorWidth", positive=True)
         sh = st.number(f"{camera}.presetData.sensorHeight", positive=True)
-        whose = f"preset {preset_id!r}"
+        whose = f"preset {preset_id!r}, as the file's presetData gives it"
         st.warnings.append(f"fSpy camera preset {preset_id!r} is not one this Trapeze knows: its sensor is taken from "
                            f"the file's presetData ({sw:g} x {sh:g} mm)")
     else:
         sw = st.number(f"{camera}.customSensorWidth", positive=True)
         sh = st.number(f"{camera}.customSensorHeight", positive=True)
-        whose = "the custom"
+        whose = "the custom sensor"
         if preset_id:
             st.warnings.append(
                 f"fSpy camera preset {preset_id!r} is not one this Trapeze knows, and the file does not say its "
@@ -596,7 +597,7 @@ def _focal_1vp(st: _State, W: float, H: float) -> tuple[float, str]:
                 "as that size: check it, or choose the preset again in fSpy and save")
     # fSpy: relativeFocalLength = 2 f / (the sensor's long side), and f_px = relative * (the image's long side) / 2.
     sensor_long = sw if sw / sh > 1 else sh
-    return absolute / sensor_long * max(W, H), f"{absolute:g} mm on {whose} {sw:g} x {sh:g} mm sensor"
+    return absolute / sensor_long * max(W, H), f"{absolute:g} mm on a {sw:g} x {sh:g} mm sensor: {whose}"
 
 
 def _second_vanishing_point(v1, f, p, direction) -> np.ndarray | None:

@@ -75,15 +75,17 @@ class _Reader:
     def fail(self, where: str, what: str, fix: str) -> None:
         raise ProjectFormatError(f"{self.source}: {where}: {what}: {fix}", field=where)
 
-    def unknown(self, where: str, obj: dict, known: set[str]) -> dict:
-        """The fields of `obj` not in `known`: refused when the name is a misspelt known one, else kept
-        (written back as they came) with a warning. Called before the known fields are read, so that a
-        misspelt one is named before anything its absence leads to."""
+    def unknown(self, where: str, obj: dict, known: set[str], names: set[str] | None = None) -> dict:
+        """The fields of `obj` not in `known`: refused when the name is a misspelling of one of `names` (the
+        object's field names, `known` by default), else kept (written back as they came) with a warning.
+        Called before the known fields are read, so that a misspelt one is named before anything its absence
+        leads to."""
+        names = known if names is None else names
         extra = {k: v for k, v in obj.items() if k not in known}
         for k, v in extra.items():
-            meant = misspelt(k, known)
-            if meant is not None:
-                self.fail(f"{where}.{k}", f"is not a field of this object (its fields: {', '.join(sorted(known))})",
+            meant = misspelt(k, names)
+            if meant is not None and meant != k:
+                self.fail(f"{where}.{k}", f"is not a field of this object (its fields: {', '.join(sorted(names))})",
                           f"did you mean {meant!r}?")
             # Kept and written back as they came, so they must be valid JSON.
             check_json_tree(v, self.source, f"{where}.{k}")
@@ -284,6 +286,7 @@ def _items(rd: _Reader, value: Any, plural: str, what: str):
         yield where, item, iid
 
 
+#: The fields of a camera body object.
 CAMERA_FIELDS = {"id", "skew", "aspect", "principal_point", "focal_px", "distortion"}
 
 
@@ -536,7 +539,8 @@ def _read_point(rd, where, sid, item, photos) -> Point:
     on = item.get("on")
     if on is not None:
         on = rd.obj(f"{where}.on", on)
-        rd.unknown(f"{where}.on", on, {"point", "direction"} if "point" in on else {"shape", "face"})
+        rd.unknown(f"{where}.on", on, {"point", "direction"} if "point" in on else {"shape", "face"},
+                   {"point", "direction", "shape", "face"})
         if "point" in on:
             rd.string(f"{where}.on.point", on["point"])
             if on.get("direction") not in POINT_DIRECTIONS:

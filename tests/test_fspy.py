@@ -439,7 +439,7 @@ def test_a_camera_preset_given_by_its_id_alone_is_fspys_preset():
     imp = imported(sc, **kw)
     assert imp.document["cameras"][0]["focal_px"] == pytest.approx(sc.K[0, 0], rel=1e-12)
     assert not imp.warnings
-    assert "on fSpy's iPhone 6S preset 4.8 x 3.6 mm sensor" in imp.description[0]
+    assert "on a 4.8 x 3.6 mm sensor: fSpy's iPhone 6S preset)" in imp.description[0]
     assert fspy.CAMERA_PRESETS["iphone_6s"] == ("iPhone 6S", 4.8, 3.6, 4.15)
     assert_reproduces_fspy(imp)
 

@@ -170,3 +170,15 @@ def test_the_command_line_prints_the_warnings_then_the_refusal(tmp_path, capsys)
     assert lines[0] == "trapeze: warning: cameras['cam'].x_note: unknown field ignored"
     assert len(lines) == 2 and lines[1].startswith(f"trapeze: error: {path}: ") and "principal_point" in lines[1]
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_points_on_is_checked_against_both_of_its_forms():
+    """`on` is {"point", "direction"} or {"shape", "face"}: a misspelling of either form is refused; the other
+    form's field, where it does not belong, is ignored with a warning."""
+    doc = json.loads(json.dumps(core.project_to_dict(syn.house_scene(0).project()[0])))
+    top = next(s for s in doc["shapes"] if s["kind"] == "point" and "point" in (s.get("on") or {}))
+    top["on"]["pont"] = top["on"].pop("point")
+    assert _refusal(copy.deepcopy(doc)).endswith("did you mean 'point'?")
+    top["on"]["point"] = top["on"].pop("pont")
+    top["on"]["face"] = "k0"
+    assert f"shapes[{top['id']!r}].on.face: unknown field ignored" in core.parse_project(doc).warnings
