@@ -137,7 +137,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     tz = scene.trapeze
     photo = tz.active()
     out = {"lines": [], "extensions": [], "epipolar": [], "points": [], "labels": [], "magnifier": None, "photo": None}
-    if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
+    if (photo is None or camera_view.camera_missing(photo) or scene.camera != photo.object
+            or rv3d.view_perspective != "CAMERA"):  # a photo pointed at a mesh (a script) has no camera view
         return out
     out["photo"] = photo.name
     m = camera_view.image_region_map(scene, region, rv3d, photo)

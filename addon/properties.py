@@ -84,13 +84,20 @@ def json_get(pg, name: str, default=None):
 # ----------------------------------------------------------------------------- groups
 
 
+def _mark_changed(self, _context):
+    """A mark moved or relabelled (the marking tool, or a script)."""
+    invalidate(self.id_data.trapeze)
+
+
 class TRAPEZE_PG_mark(PropertyGroup):
     """One marked point of a shape in one photo, in the photo's pixels (the project file's)."""
 
-    photo: StringProperty(name="Photo", description="Id of the photo this mark is in")
-    label: StringProperty(name="Corner", description="X1..X4 (trapezium), 000..111 (box) or i.j (lines set: line i, point j)")
+    photo: StringProperty(name="Photo", description="Id of the photo this mark is in", update=_mark_changed)
+    label: StringProperty(name="Corner", description="X1..X4 (trapezium), 000..111 (box) or i.j (lines set: line i, point j)",
+                          update=_mark_changed)
     co: FloatVectorProperty(
-        name="Position", size=2, description="Image pixels from the top-left corner (u right, v down)"
+        name="Position", size=2, description="Image pixels from the top-left corner (u right, v down)",
+        update=_mark_changed,
     )
     exact: StringProperty(options={"HIDDEN"})
 
@@ -325,7 +332,8 @@ class TRAPEZE_PG_photo(PropertyGroup):
     object: PointerProperty(name="Camera object", type=bpy.types.Object)
     image: StringProperty(name="Image", description="Path as written in the project file (relative to it)")
     filepath: StringProperty(name="Image file", subtype="FILE_PATH", description="The image file, resolved")
-    size: IntVectorProperty(name="Size", size=2, min=1, default=(1, 1), description="Width, height in pixels")
+    size: IntVectorProperty(name="Size", size=2, min=1, default=(1, 1), description="Width, height in pixels",
+                            update=_prior_changed)
     camera: StringProperty(
         name="Camera body", description="Id of the camera body (intrinsics) of this photo", update=_prior_changed
     )
@@ -358,6 +366,8 @@ class TRAPEZE_PG_scene(PropertyGroup):
     extra: StringProperty(options={"HIDDEN"})
     result: StringProperty(options={"HIDDEN"}, description="The last solve (a trapeze.result document, JSON)")
     result_stale: BoolProperty(name="Result out of date", default=False)
+    result_project: StringProperty(
+        options={"HIDDEN"}, description="Fingerprint of the project the stored result answers (scene_io.fingerprint)")
     live_solve: BoolProperty(name="Live solve", default=False, description="Solve again while a mark is dragged")
     snap_marks: BoolProperty(
         name="Snap to corners", default=True,

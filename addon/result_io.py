@@ -18,6 +18,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import camera_conversion as cc
+from . import scene_io
 from .camera_view import activate_photo, camera_missing, set_render_for_photo
 from .scene_io import new_photo_object
 
@@ -54,7 +55,7 @@ def check_result_fits(scene, result, source: str | None = None) -> None:
     object was deleted is not refused: :func:`apply_result` makes it again.
     """
     # a result file (Load Result) or the solver's own answer (Solve, Build Scene)
-    fix = "solve the project again" if source else "check the priors and marks, and solve again"
+    fix = "solve the project again" if source else "check the priors (focal, aspect, lens) and the marks, and solve again"
     source = source or "the solution"
     tz = scene.trapeze
     missing = [pid for pid in result.photos if tz.photos.get(pid) is None]
@@ -73,8 +74,59 @@ def check_result_fits(scene, result, source: str | None = None) -> None:
             X = np.array([np.nan])
         # a point has one "corner" (its position), a face one per vertex
         want = {"parallelepiped": (8, 3), "point": (1, 3), "face": (max(len(sr.corners), 3), 3)}.get(sr.kind, (4, 3))
-        if X.shape != want or not np.all(np.isfinite(X)):
-            raise core.ProjectFormatError(f"{where}: expected {want[0]} finite 3D points: {fix}")
+        if X.shape != want or not _finite32(X):
+            raise core.ProjectFormatError(f"{where}: expected {want[0]} 3D points, finite in Blender's single "
+                                          f"precision (under 3.4e38): {fix}")
+
+
+def _finite32(a) -> bool:
+    """Finite as Blender keeps it: in single precision (1e300 is a double, but infinite in a float32)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.all(np.isfinite(np.asarray(a, float).astype(np.float32))))
+
+
+#: The kind a scene's shape has in a result (a lines set's result is in ``result.lines``).
+_RESULT_KIND = {"TRAPEZIUM": "trapezium", "PARALLELEPIPED": "parallelepiped", "POINT": "point", "FACE": "face",
+                "LINES": "lines"}
+
+
+def check_result_answers(result, project, source: str) -> None:
+    """Raise a TrapezeError unless ``result`` (a file: Load Result) is a solve of the scene's ``project``.
+
+    It must place a photo, and every shape and lines set it solved must be
+    the scene's, of the same kind, marked in each solved photo with the same
+    labels as the result measured (where it has residuals): a result of
+    another project that shares a photo id is refused, naming what differs (it would leave the other photos
+    unsolved, and Build would make meshes for shapes the scene does not have).
+    """
+    fix = "load the result of this scene's project, or import the project it was solved from first"
+    if not result.photos:
+        raise core.ProjectFormatError(f"{source}: the result places no photo, so it has nothing to apply: solve the "
+                                      "project again")
+    ours = {s.id: s for s in project.shapes}
+    solved = {sid: (sr.kind, sr.residuals_px) for sid, sr in result.shapes.items()}
+    solved.update({sid: ("lines", lr.residuals_px) for sid, lr in result.lines.items()})
+    for sid, (kind, residuals) in solved.items():
+        s = ours.get(sid)
+        if s is None:
+            raise core.ProjectFormatError(f"{source}: the result solved shape {sid!r}, which this scene does not "
+                                          f"have: {fix}")
+        if s.kind != kind:
+            raise core.ProjectFormatError(f"{source}: the result's shape {sid!r} is a {kind}, this scene's is a "
+                                          f"{s.kind}: {fix}")
+        if not residuals:  # a result written by hand (no residuals) gives nothing to compare the marks with
+            continue
+        for pid in sorted(set(residuals) | {p for p in s.marks if p in result.photos}):
+            theirs = sorted(residuals.get(pid, {}))
+            mine = sorted(s.marked_points(pid)[0]) if pid in s.marks else []
+            if theirs != mine:
+                raise core.ProjectFormatError(
+                    f"{source}: shape {sid!r} in photo {pid!r}: the result measured {_labels(theirs)}, this scene "
+                    f"marks {_labels(mine)}: {fix}")
+
+
+def _labels(labels) -> str:
+    return (" ".join(labels[:8]) + (" ..." if len(labels) > 8 else "")) if labels else "no marks"
 
 
 def _matrix(where: str, value, shape, fix: str) -> np.ndarray:
@@ -86,18 +138,24 @@ def _matrix(where: str, value, shape, fix: str) -> np.ndarray:
         raise core.ProjectFormatError(f"{where}: expected {'x'.join(map(str, shape))} numbers: {fix}")
     if not np.all(np.isfinite(a)):
         raise core.ProjectFormatError(f"{where}: holds a number that is not finite: {fix}")
+    if not _finite32(a):
+        raise core.ProjectFormatError(f"{where}: holds a number beyond Blender's single precision (3.4e38), where "
+                                      f"the camera would be at infinity: {fix}")
     return a
 
 
 def _check_photo_result(where: str, pr, size, fix: str) -> None:
     K = _matrix(f"{where}.K", pr.K, (3, 3), fix)
     R = _matrix(f"{where}.R", pr.R, (3, 3), fix)
-    _matrix(f"{where}.t", pr.t, (3,), fix)
+    t = _matrix(f"{where}.t", pr.t, (3,), fix)
     if not np.isfinite(pr.rms_px) or pr.rms_px < 0:
         raise core.ProjectFormatError(f"{where}.rms_px: is {pr.rms_px}: {fix}")
     for k, v in pr.std.items():  # shown in the sidebar: a std is a finite number >= 0, or null (unknown)
         if v is not None and not (np.isfinite(v) and v >= 0):
             raise core.ProjectFormatError(f"{where}.std.{k}: is {v}: {fix}")
+    if not _finite32(R.T @ t):
+        raise core.ProjectFormatError(f"{where}.t: the camera's position is beyond Blender's single precision "
+                                      f"(3.4e38): {fix}")
     # x_cam = R X + t needs a rotation: a reflection or a scale would mirror or shrink the scene
     off = float(np.max(np.abs(R @ R.T - np.eye(3))))
     det = float(np.linalg.det(R))
@@ -117,13 +175,13 @@ def _check_photo_result(where: str, pr, size, fix: str) -> None:
     if not 1.0 / MAX_PIXEL_ASPECT <= fv / fu <= MAX_PIXEL_ASPECT:
         raise core.ProjectFormatError(
             f"{where}.K: fv / fu = {fv / fu:.4g} is beyond Blender's pixel aspect (1/{MAX_PIXEL_ASPECT:g} to "
-            f"{MAX_PIXEL_ASPECT:g}): check the aspect prior and solve again"
+            f"{MAX_PIXEL_ASPECT:g}): {fix}"
         )
     # Blender's lens is at least 1 mm: with the 36 mm sensor that is fu >= W / 36 (a view over 173 degrees wide)
     if fu * cc.DEFAULT_SENSOR_WIDTH / size[0] < 1.0:
         raise core.ProjectFormatError(
             f"{where}.K: fu = {fu:g} px is a view wider than a Blender camera shows (at least {size[0] / 36:.3g} "
-            f"px for this {size[0]} px wide photo): check the focal prior and solve again"
+            f"px for this {size[0]} px wide photo): {fix}"
         )
 
 
@@ -174,14 +232,38 @@ def _set_camera(p, pr) -> None:
     ob.matrix_world = Matrix(bc.matrix_world.tolist())
 
 
-def apply_result(scene, result, *, store: bool = True) -> list:
+def restored_warning(pid: str) -> str:
+    """What Solve, Load Result and Build say of a photo whose deleted camera object they made again."""
+    return f"photo {pid!r}: its camera object was missing and was made again"
+
+
+def result_is_current(scene, doc: dict | None = None) -> bool:
+    """Whether the stored result answers the scene's project as it is now (``doc``: its document, when at hand).
+
+    Not only the ``result_stale`` flag, which the properties' update callbacks
+    set (a sidebar edit, the marking tool): a script can rename a shape, add
+    or remove marks, resize a photo, none of which calls back. So the result
+    also keeps the fingerprint of the project it answers
+    (``scene_io.fingerprint``), compared here with the scene's own.
+    """
+    tz = scene.trapeze
+    if not tz.result or tz.result_stale or not tz.result_project:
+        return False
+    return tz.result_project == scene_io.fingerprint(doc if doc is not None else scene_io.project_dict_from_scene(scene))
+
+
+def apply_result(scene, result, *, store: bool = True, fingerprint: str | None = None) -> list:
     """Set each solved photo's camera (lens, sensor, shift, pose) and pixel aspect from the result.
 
     Checks the whole result first (:func:`check_result_fits`), so a bad one
     moves no camera. A solved photo whose camera object was deleted gets a new
     one; returns the ids of those photos. Never touches the scene's units.
+    ``store``: keep the result in the scene, with ``fingerprint`` (of the
+    project it answers; default: the scene's project now).
     """
     check_result_fits(scene, result)
+    if store and fingerprint is None:  # before anything changes (it reads the whole project, which can refuse)
+        fingerprint = scene_io.fingerprint(scene_io.project_dict_from_scene(scene))
     tz = scene.trapeze
     restored = []
     for p in tz.photos:
@@ -194,6 +276,7 @@ def apply_result(scene, result, *, store: bool = True) -> list:
         if pr is not None:
             _set_camera(p, pr)
     if store:
+        tz.result_project = fingerprint
         tz.result = json.dumps(core.result_to_dict(result))
         tz.result_stale = False
     active = tz.active()

@@ -59,11 +59,14 @@ from .. import core
 from ..core import texturing as tx
 from ..core.undistort_image import undistort_image
 from . import camera_view, movie_clips, result_io, scene_io
+from .pixels import image_pixels, set_image_pixels  # the photos' pixels in one encoding (sRGB), whatever their format
 
 COLLECTION = "Trapeze"
 PROP = "trapeze_build"
 UV_NAME = "UVMap"
 NEUTRAL_NAME = "Trapeze Neutral"
+#: The side of a baked image, in pixels (at the largest, an object's atlas is 16384^2 x 4 floats while it bakes).
+MIN_BAKE_SIZE, MAX_BAKE_SIZE = 16, 16384
 
 
 @dataclass
@@ -132,20 +135,6 @@ def photo_image(p, load: bool = True):
     return img
 
 
-def image_pixels(img) -> np.ndarray:
-    """The image as an (H, W, 4) float array, row 0 at the TOP (Blender stores rows bottom-up)."""
-    w, h = img.size
-    a = np.empty(w * h * 4, np.float32)
-    img.pixels.foreach_get(a)
-    return a.reshape(h, w, 4)[::-1]
-
-
-def set_image_pixels(img, array: np.ndarray) -> None:
-    """Write an (H, W, 4) array (row 0 at the top) into an image of that size."""
-    a = np.ascontiguousarray(np.asarray(array, np.float32)[::-1]).ravel()
-    img.pixels.foreach_set(a)
-
-
 def undistorted_pixels(img, photo_result, size) -> np.ndarray:
     """The photo's pixels (H, W, 4, row 0 at the top) as its solved pinhole camera sees them: the lens
     distortion removed, same size and K (K scaled to the image where its size is not the project's)."""
@@ -168,15 +157,15 @@ def _undistorted_image(pid: str, array: np.ndarray, photo_result):
 # ----------------------------------------------------------------------------- plan
 
 
-def plan_build(scene, result=None, options: BuildOptions | None = None, progress=_noop) -> BuildPlan:
+def plan_build(scene, result=None, options: BuildOptions | None = None, progress=_noop, project=None) -> BuildPlan:
     """Everything the build needs, computed without changing the scene; raises core.TrapezeError.
 
-    ``result``: a core.Result (default: the scene's stored one).
+    ``result``: a core.Result (default: the scene's stored one); ``project``: the scene's (when at hand).
     """
     options = options or BuildOptions()
     t0 = time.perf_counter()
     tz = scene.trapeze
-    project = scene_io.project_from_scene(scene)
+    project = project or scene_io.project_from_scene(scene)
     if result is None:
         result = result_io.stored_result(scene)
         if result is None:
@@ -186,8 +175,8 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
         raise core.TrapezeError("the solution places no photo, so there is nothing to build: mark a box, a trapezium "
                                 "or lines in a photo and solve again")
     # A lines-only project (an imported fSpy file) places no shape: its build is the cameras with their photos.
-    if not 16 <= int(options.bake_size) <= 16384:
-        raise core.TrapezeError(f"bake size {options.bake_size}: use 16 to 16384 pixels")
+    if not MIN_BAKE_SIZE <= int(options.bake_size) <= MAX_BAKE_SIZE:
+        raise core.TrapezeError(f"bake size {options.bake_size}: use {MIN_BAKE_SIZE} to {MAX_BAKE_SIZE} pixels")
     for sid, s in result.shapes.items():
         if not np.all(np.isfinite(s.points())):
             raise core.TrapezeError(f"shape {sid!r}: the solution has non-finite corners: solve again")
@@ -284,10 +273,7 @@ def _new_material(name: str, tag: str):
 
 def _neutral_rgb():
     # the neutral colour is sRGB-encoded (like the photos' pixels); shader colours are linear
-    def lin(c):
-        return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
-
-    return tuple(lin(c) for c in tx.NEUTRAL_RGBA[:3]) + (1.0,)
+    return tuple(float(c) for c in tx.linear_from_srgb(tx.NEUTRAL_RGBA[:3])) + (1.0,)
 
 
 def neutral_material():
@@ -503,7 +489,7 @@ def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = Tru
             if p.name in plan.result.photos and camera_view.camera_missing(p):
                 result_io.restore_photo_camera(scene, p)
                 restored.append(p.name)
-    warnings += [f"photo {pid!r}: its camera object was missing and was made again" for pid in restored]
+    warnings += [result_io.restored_warning(pid) for pid in restored]
     coll = ensure_collection(scene)
     copies = {pid: _undistorted_image(pid, a, plan.result.photos[pid]) for pid, a in plan.undistorted.items()}
     clips = {pid: movie_clips.lens_clip(pid, tz.photos[pid], plan.result.photos[pid],

@@ -12,8 +12,10 @@ operator uses to change photos, shapes and marks.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 
 import bpy
 import numpy as np
@@ -48,6 +50,33 @@ TRAPEZIUM_LABELS = conventions.TRAPEZIUM_LABELS
 # ----------------------------------------------------------------------------- scene -> project
 
 
+def stored_json(pg, name: str, where: str, kind: type = dict, fix: str = ""):
+    """A JSON-in-a-string property (unknown fields, a frame, a face's corners) as the ``kind`` it must hold
+    (``''`` is the empty one). Anything else (not JSON, or JSON of another type: set from Python) is refused
+    with one line naming it, rather than dropped or left to fail further on."""
+    text = getattr(pg, name)
+    if not text:
+        return kind()
+    try:
+        value = json.loads(text)
+    except (ValueError, RecursionError):
+        value = _NOT_JSON
+    if not isinstance(value, kind):
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        what = "JSON" if value is _NOT_JSON else ("a JSON object" if kind is dict else "a JSON list")
+        raise core.ProjectFormatError(
+            f"scene: {where}: {shown!r} is not {what}: "
+            + (fix or "set it to a JSON object of the fields (or '' for none)"), field=where)
+    return value
+
+
+_NOT_JSON = object()
+
+
+def _extra(pg, where: str, name: str = "extra") -> dict:
+    return stored_json(pg, name, f"{where}.{name}")
+
+
 def _opt(pg, flag: str, name: str):
     return get_exact(pg, name) if getattr(pg, flag) else None
 
@@ -60,6 +89,7 @@ def _put_opt(pg, flag: str, name: str, value) -> None:
 
 
 def _body_from_scene(c) -> core.CameraBody:
+    where = f"cameras[{c.name!r}]"
     pp = {
         "CENTER": "center",
         "FREE": None,
@@ -68,7 +98,7 @@ def _body_from_scene(c) -> core.CameraBody:
     return core.CameraBody(
         id=c.name, skew=_opt(c, "skew_known", "skew"), aspect=_opt(c, "aspect_known", "aspect"),
         principal_point=pp, focal_px=_opt(c, "focal_known", "focal_px"), implicit=bool(c.implicit),
-        extra=json_get(c, "extra"),
+        extra=_extra(c, where),
     )
 
 
@@ -103,6 +133,7 @@ def project_model_from_scene(scene, export_dir: str | None = None) -> core.Proje
     implicit = {b.id for b in cameras if b.implicit}
     photos = []
     for p in tz.photos:
+        where = f"photos[{p.name!r}]"
         cam = renamed.get(p.camera, p.camera)
         if not cam or (cam.startswith(IMPLICIT_PREFIX) and cam not in implicit):
             # no body (or a lost implicit one): the photo's own camera at defaults, as the reader makes it
@@ -111,18 +142,28 @@ def project_model_from_scene(scene, export_dir: str | None = None) -> core.Proje
             implicit.add(cam)
         photos.append(core.Photo(
             id=p.name, size=(int(p.size[0]), int(p.size[1])), camera=cam,
-            image=_image_for_export(p, tz.project_dir, export_dir), extra=json_get(p, "extra"),
-            frame=_frame_from_file(json_get(p, "frame")),
+            image=_image_for_export(p, tz.project_dir, export_dir), extra=_extra(p, where),
+            frame=_frame_from_file(p, where),
         ))
-    shapes = [_shape_from_scene(s) for s in tz.shapes]
+    # a face not yet given its corners is an unmarked shape: it does not change the result, nor is it written
+    shapes = [_shape_from_scene(s) for s in tz.shapes if not is_unmarked_face(s)]
     # marking_sigma_px rides in the project's extra fields (see _prepare), in the place it always had
     return core.Project(photos=photos, cameras=cameras, shapes=shapes, units=tz.units or "m",
-                        extra=json_get(tz, "extra"), base_dir=tz.project_dir or None)
+                        extra=stored_json(tz, "extra", "scene.trapeze.extra"), base_dir=tz.project_dir or None)
 
 
 def project_dict_from_scene(scene, export_dir: str | None = None) -> dict:
     """The scene's Trapeze data as a project-file document, written by the core's one writer."""
     return core.project_to_dict(project_model_from_scene(scene, export_dir))
+
+
+def fingerprint(doc: dict) -> str:
+    """What a result answers, in a few bytes: a hash of the project document but for where the photos' images
+    are (a moved image changes no camera). Kept with the stored result (``result_project``) and compared
+    with the scene's at Build (``result_io.result_is_current``)."""
+    photos = [{k: v for k, v in p.items() if k != "image"} for p in doc.get("photos", ())]
+    text = json.dumps(dict(doc, photos=photos), sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()
 
 
 def _image_for_export(p, project_dir: str, export_dir: str | None):
@@ -139,18 +180,35 @@ def _image_for_export(p, project_dir: str, export_dir: str | None):
         return path
 
 
-def _frame_from_file(d: dict):
-    """A photo's frame from its file form as the scene keeps it (written by core's writer, so already checked)."""
+_FRAME_FIX = ("set it to '' (no frame) or to the file's form, {\"origin\": [u, v], \"reference\": ...}, or import "
+              "the project again")
+
+
+def _frame_from_file(p, where: str):
+    """A photo's frame from its file form as the scene keeps it (import writes it with core's writer; a script
+    may have set anything). Only its shape is checked here: core's reader checks the values when the project
+    is read back."""
+    d = stored_json(p, "frame", f"{where}.frame", fix=_FRAME_FIX)
     if not d:
         return None
-    ref = d.get("reference")
-    return Frame(
-        origin=np.array(d["origin"], float),
-        reference=None if ref is None else FrameReference(
-            axis=ref["axis"], anchor=np.array(ref["anchor"], float), handles=np.array(ref["handles"], float),
-            distance=float(ref["distance"])),
-        extra={k: v for k, v in d.items() if k not in ("origin", "reference")},
-    )
+    def points(value, shape):
+        a = np.array(value, float)
+        if a.shape != shape:
+            raise ValueError(value)
+        return a
+
+    try:
+        ref = d.get("reference")
+        return Frame(
+            origin=points(d["origin"], (2,)),
+            reference=None if ref is None else FrameReference(
+                axis=str(ref["axis"]), anchor=points(ref["anchor"], (2,)), handles=points(ref["handles"], (2, 2)),
+                distance=float(ref["distance"])),
+            extra={k: v for k, v in d.items() if k not in ("origin", "reference")},
+        )
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise core.ProjectFormatError(
+            f"scene: {where}.frame: {p.frame[:40]!r} is not a frame: {_FRAME_FIX}", field=f"{where}.frame") from None
 
 
 #: A lines set's direction in the scene <-> in the file (an edge: {"shape", "edge"}; free: null).
@@ -168,16 +226,22 @@ def line_label(line: int, point: int) -> str:
     return f"{line}.{point}"
 
 
-def parse_line_label(label: str) -> tuple[int, int]:
-    """(line, point) of an "i.j" label."""
-    i, j = label.split(".")
-    return int(i), int(j)
+_LINE_LABEL = re.compile(r"([1-9][0-9]*)\.([1-9][0-9]*)")
+
+
+def parse_line_label(label: str) -> tuple[int, int] | None:
+    """(line, point) of an "i.j" label (both from 1), or None for any other label (a corner's, say, of a box whose
+    kind a script switched to Lines: :func:`check_mark_labels` refuses it in a solve; drawing and the marking
+    tool pass it by)."""
+    m = _LINE_LABEL.fullmatch(label)
+    return (int(m.group(1)), int(m.group(2))) if m else None
 
 
 def lines_of_labels(labels) -> dict:
-    """{line number: [label, ...] in point order}, lines in order, of a lines set's "i.j" labels in one photo."""
+    """{line number: [label, ...] in point order}, lines in order, of a lines set's "i.j" labels in one photo
+    (labels that are not "i.j" left out)."""
     out: dict = {}
-    for lab in sorted(labels, key=parse_line_label):
+    for lab in sorted((lab for lab in labels if parse_line_label(lab)), key=parse_line_label):
         out.setdefault(parse_line_label(lab)[0], []).append(lab)
     return out
 
@@ -191,9 +255,30 @@ def lines_from_marks(marks: dict) -> list:
     return [np.array([marks[lab] for lab in labels], float).reshape(-1, 2) for labels in lines_of_labels(marks).values()]
 
 
+_FACE_FIX = 'set it to a JSON list of point ids and box corners in order round the face, as \'["p1", "house:011", "p2"]\''
+
+
 def face_points(s) -> list:
-    """A face's point ids and "box:ijk" corners, in order."""
-    return [str(r) for r in json_get(s, "face_points", [])]
+    """A face's point ids and "box:ijk" corners, in order, as the sidebar shows them (never raises: a malformed
+    list, set from a script, shows as none; :func:`checked_face_points` refuses it in a solve)."""
+    refs = json_get(s, "face_points", [])
+    return [r for r in refs if isinstance(r, str)] if isinstance(refs, list) else []
+
+
+def checked_face_points(s) -> list:
+    """A face's corners for the project: a JSON list of strings, or a one-line refusal naming the face."""
+    where = f"shapes[{s.name!r}].face_points"
+    refs = stored_json(s, "face_points", where, list, _FACE_FIX)
+    if not all(isinstance(r, str) for r in refs):
+        raise core.ProjectFormatError(f"scene: {where}: {s.face_points[:40]!r} holds a corner that is not a string: "
+                                      + _FACE_FIX, field=where)
+    return refs
+
+
+def is_unmarked_face(s) -> bool:
+    """A face given no corners yet (Add Shape makes one): left out of the solve and the file, as an unmarked
+    shape does not change the result."""
+    return s.kind == "FACE" and s.face_points in ("", "[]")
 
 
 def set_face_points(s, refs) -> None:
@@ -231,21 +316,61 @@ def _set_point_on(s, on) -> None:
         s.point_on, s.point_on_shape = "PLANE", on["shape"]
 
 
+#: The labels a mark of each kind may have (a lines set's: "i.j", checked by parse_line_label), and how to say so.
+_KIND_LABELS = {
+    "TRAPEZIUM": (set(TRAPEZIUM_LABELS), "a trapezium's corners are X1 to X4"),
+    "PARALLELEPIPED": (set(core.BOX_LABELS), "a box's corners are 000 to 111"),
+    "POINT": ({POINT_LABEL}, f"a point's one mark is {POINT_LABEL}"),
+    "LINES": (None, "a lines set's points are 'line.point', as 1.2"),
+}
+
+
+def check_mark_labels(s) -> None:
+    """Refuse a mark the shape's kind cannot use (a label '' or 'zzz', a box whose kind was switched to Lines,
+    two marks of one corner in a photo, a face with marks), which the project would otherwise drop in silence."""
+    where = f"shapes[{s.name!r}]"
+    if s.kind == "FACE":
+        if len(s.marks):
+            raise core.ProjectFormatError(
+                f"scene: {where}: a face has no marks of its own (its corners are points' and boxes'), but it has "
+                f"{len(s.marks)} (was its kind changed?): set its kind back, or remove the shape and make the face "
+                "again", field=f"{where}.marks")
+        return
+    labels, rule = _KIND_LABELS[s.kind]
+    seen = set()
+    for m in s.marks:
+        ok = parse_line_label(m.label) is not None if labels is None else m.label in labels
+        if not ok:
+            raise core.ProjectFormatError(
+                f"scene: {where}.marks[{m.photo!r}]: a mark is labelled {m.label!r}, but {rule} (was the shape's kind "
+                "changed, or the label set from a script?): give the mark a valid label, set the kind back, or clear "
+                "the shape's marks in that photo", field=f"{where}.marks")
+        if (m.photo, m.label) in seen:
+            raise core.ProjectFormatError(
+                f"scene: {where}.marks[{m.photo!r}]: {m.label} is marked twice: remove one of the two marks",
+                field=f"{where}.marks")
+        seen.add((m.photo, m.label))
+
+
 def _shape_from_scene(s):
+    check_mark_labels(s)
+    where = f"shapes[{s.name!r}]"
+    extra = _extra(s, where)
+    known_extra = _extra(s, where, "known_extra") if s.kind != "FACE" else {}
     marks: dict = {}
     for m in s.marks:
         marks.setdefault(m.photo, {})[m.label] = get_exact(m, "co")
     if s.kind == "FACE":
-        return Face(id=s.name, points=face_points(s), planar=bool(s.face_planar), extra=json_get(s, "extra"))
+        return Face(id=s.name, points=checked_face_points(s), planar=bool(s.face_planar), extra=extra)
     if s.kind == "POINT":
         return Point(id=s.name, position=np.array(get_exact(s, "position"), float) if s.use_position else None,
                      on=_point_on(s),
                      marks={pid: {POINT_LABEL: np.array(pts[POINT_LABEL], float)}
                             for pid, pts in marks.items() if POINT_LABEL in pts},
-                     extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
+                     extra=extra, known_extra=known_extra)
     if s.kind == "LINES":
         return Lines(id=s.name, direction=_line_direction(s), marks={pid: lines_from_marks(pts) for pid, pts in marks.items()},
-                     extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
+                     extra=extra, known_extra=known_extra)
     if s.kind == "TRAPEZIUM":
         return core.Trapezium(
             id=s.name, r=_opt(s, "use_r", "r"), angle_deg=_opt(s, "use_angle", "angle_deg"), t=_opt(s, "use_t", "t"),
@@ -253,9 +378,9 @@ def _shape_from_scene(s):
             # a photo with fewer than four corners is not yet marked there
             marks={pid: {k: np.array(pts[k], float) for k in TRAPEZIUM_LABELS}
                    for pid, pts in marks.items() if all(k in pts for k in TRAPEZIUM_LABELS)},
-            extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"),
+            extra=extra, known_extra=known_extra,
         )
-    box = core.Parallelepiped(id=s.name, extra=json_get(s, "extra"), known_extra=json_get(s, "known_extra"))
+    box = core.Parallelepiped(id=s.name, extra=extra, known_extra=known_extra)
     for (group, key), (flag, prop) in BOX_PRIORS.items():
         if getattr(s, flag):
             getattr(box, group)[key] = get_exact(s, prop)
@@ -265,10 +390,25 @@ def _shape_from_scene(s):
 
 def project_from_scene(scene) -> core.Project:
     """A validated Project from the scene (raises core.TrapezeError with the field named)."""
+    return project_and_document(scene)[0]
+
+
+def project_and_document(scene, export_dir: str | None = None):
+    """(validated Project, its project-file document) of the scene: what a solve takes and an export writes.
+
+    Validated by core's reader as a file is, and by the add-on's own import
+    checks (what Blender can hold), so whatever the add-on solves or exports
+    it can import again. Raises core.TrapezeError naming the field.
+    """
     tz = scene.trapeze
     if not len(tz.photos):
         raise core.ProjectFormatError("the scene has no Trapeze photos: add a photo or import a project first")
-    return core.parse_project(project_dict_from_scene(scene), source="scene", base_dir=tz.project_dir or None)
+    doc = project_dict_from_scene(scene, export_dir)
+    base = (tz.project_dir or None) if export_dir is None else export_dir
+    # a JSON round trip: the document as a file holds it (tuples as lists), so the reader sees what it will read
+    project = core.parse_project(json.loads(json.dumps(doc)), source="scene", base_dir=base)
+    prepare_project_for_scene(project, source="scene")
+    return project, doc
 
 
 # ----------------------------------------------------------------------------- project -> scene
@@ -286,6 +426,7 @@ def clear_scene_data(scene) -> None:
     tz.active_shape = -1
     tz["active_photo"] = -1  # no update callback: nothing to activate
     tz.result = ""
+    tz.result_project = ""
     tz.result_stale = False
     tz.extra = ""
 
@@ -356,6 +497,12 @@ def set_marks(s, photo_id: str, marks) -> None:
         set_exact(m, "co", (float(uv[0]), float(uv[1])))
 
 
+def line_of(mark) -> int | None:
+    """The number of the line a lines set's mark is a point of (None: its label is not "i.j")."""
+    n = parse_line_label(mark.label)
+    return None if n is None else n[0]
+
+
 def lines_in_photo(s, photo_id: str) -> dict:
     """{line number: [(u, v), ...] in point order} of a lines set's marks in one photo (the stored floats)."""
     marks = {m.label: (m.co[0], m.co[1]) for m in s.marks if m.photo == photo_id}
@@ -370,7 +517,8 @@ def _add_mark(s, photo_id: str, label: str, uv) -> None:
 
 def add_line(s, photo_id: str, points) -> int:
     """A new line of lines set ``s`` in one photo, through ``points`` in order; returns its number (from 1)."""
-    line = 1 + max((parse_line_label(m.label)[0] for m in s.marks if m.photo == photo_id), default=0)
+    numbers = (parse_line_label(m.label) for m in s.marks if m.photo == photo_id)
+    line = 1 + max((n[0] for n in numbers if n), default=0)
     for j, uv in enumerate(points):
         _add_mark(s, photo_id, line_label(line, j + 1), uv)
     invalidate(s.id_data.trapeze)
@@ -380,7 +528,7 @@ def add_line(s, photo_id: str, points) -> int:
 def add_line_point(s, photo_id: str, line: int, uv) -> str:
     """One more point on line ``line`` of ``s`` in a photo, put in order along the line (so its first and last
     points, which give the set's sign, keep their order); the points after it are renumbered. Returns its label."""
-    marks = sorted((m for m in s.marks if m.photo == photo_id and parse_line_label(m.label)[0] == line),
+    marks = sorted((m for m in s.marks if m.photo == photo_id and line_of(m) == line),
                    key=lambda m: parse_line_label(m.label)[1])
     at = marking.insert_along([get_exact(m, "co") for m in marks], uv)
     for j, m in enumerate(marks[at:], start=at + 2):  # relabelled in place: their exact doubles stay
@@ -453,13 +601,49 @@ def check_blender_text(where: str, text: str, fix: str) -> None:
         )
 
 
+#: How large a project the add-on takes in: each photo is a camera object with its image, each mark a
+#: property group, and the sidebar lists them all. Measured (2 cores, bpy 5.0): 1,000 photos import in 0.3 s,
+#: 8,000 in 5 s; 1,000 boxes (24,000 marks) in 11 s, mostly the project's validation. Beyond these, import
+#: is refused before the file is read further (docs/project-format.md, "Limits"); `trapeze solve` has no limit.
+MAX_PHOTOS, MAX_SHAPES, MAX_MARKS = 1000, 1000, 50_000
+
+
+def check_project_size(source: str, photos: int, shapes: int, marks: int | None = None) -> None:
+    """Refuse a project larger than the add-on takes in (:data:`MAX_PHOTOS`, ...): one line naming the count."""
+    for n, limit, what in ((photos, MAX_PHOTOS, "photos"), (shapes, MAX_SHAPES, "shapes"),
+                           (marks or 0, MAX_MARKS, "marked points")):
+        if n > limit:
+            raise core.ProjectFormatError(
+                f"{source}: {n:,} {what}, more than the {limit:,} the Blender add-on holds: split the project, or "
+                "solve it with `trapeze solve` on the command line", field=what.split()[-1])
+
+
+def check_document_size(doc, source: str) -> None:
+    """:func:`check_project_size` on a project document as read, before its (slower) validation: its photos' and
+    shapes' lists counted (anything else is left to the reader to refuse)."""
+    if isinstance(doc, dict):
+        count = [len(doc[k]) if isinstance(doc.get(k), list) else 0 for k in ("photos", "shapes")]
+        check_project_size(source, *count)
+
+
+def check_photo_size(where: str, size) -> None:
+    """Refuse a photo size Blender cannot render (it would clamp the render size, and the camera with it)."""
+    w, h = (int(x) for x in size)
+    if not (MIN_RESOLUTION <= w <= MAX_RESOLUTION and MIN_RESOLUTION <= h <= MAX_RESOLUTION):
+        raise core.ProjectFormatError(
+            f"{where}: {w}x{h} is outside what Blender renders ({MIN_RESOLUTION} to {MAX_RESOLUTION} "
+            "pixels a side): use a larger photo (or check the photo's size)", field=where)
+
+
 def _check_stored_number(where: str, group, prop: str, value: float) -> None:
     """A number kept in a (single precision) Blender property must fit its range, or Blender clamps it silently."""
     rna = group.bl_rna.properties[prop]
-    lo, hi = rna.hard_min, rna.hard_max
-    if not lo <= value <= hi:
+    lo, hi = rna.hard_min, rna.hard_max  # single-precision bounds, read back as doubles
+    with np.errstate(over="ignore"):
+        stored = float(np.float32(value))  # what the property would hold: the sidebar's own 179.999 is in range
+    if not lo <= stored <= hi:
         raise core.ProjectFormatError(
-            f"{where}: {value:g} is outside what the add-on can store ({lo:g} to {hi:g}): "
+            f"{where}: {value:.10g} is outside what the add-on can store ({lo:g} to {hi:g}): "
             + ("check the angle" if "angle" in prop else "check the value" if group.__name__ == "TRAPEZE_PG_camera"
                else "express the project in other units, or solve it with `trapeze solve` and load the result"),
             field=where,
@@ -506,6 +690,8 @@ def prepare_project_for_scene(project: core.Project, source: str = "project") ->
 
 
 def _prepare(project: core.Project) -> dict:
+    marks = sum(len(shape.marked_points(pid)[0]) for shape in project.shapes for pid in shape.marks)
+    check_project_size("the project", len(project.photos), len(project.shapes), marks)
     for shape in project.shapes:
         if shape.kind not in ("trapezium", "parallelepiped", "lines", "point", "face"):
             raise core.ProjectFormatError(
@@ -518,13 +704,7 @@ def _prepare(project: core.Project) -> dict:
     for photo in project.photos:
         where = f"photos[{photo.id!r}]"
         check_blender_text(f"{where}.id", photo.id, "rename the photo (and its marks' keys)")
-        w, h = photo.size
-        if not (MIN_RESOLUTION <= w <= MAX_RESOLUTION and MIN_RESOLUTION <= h <= MAX_RESOLUTION):
-            raise core.ProjectFormatError(
-                f"{where}.size: {w}x{h} is outside what Blender renders ({MIN_RESOLUTION} to {MAX_RESOLUTION} "
-                "pixels a side): check the photo's size",
-                field=f"{where}.size",
-            )
+        check_photo_size(f"{where}.size", photo.size)
         if photo.image is not None:
             check_blender_text(f"{where}.image", photo.image, "fix the image path")
             path = project.image_path(photo) or ""
@@ -613,6 +793,12 @@ def unique_id(base: str, taken) -> str:
     while f"{base}.{n}" in taken:
         n += 1
     return f"{base}.{n}"
+
+
+def default_shape_name(kind: str, preset: str = "NONE") -> str:
+    """The name Add Shape gives a new shape of ``kind``: what it is ("box", "point", "face", a trapezium's preset)."""
+    names = {"PARALLELEPIPED": "box", "LINES": "lines", "POINT": "point", "FACE": "face"}
+    return names.get(kind) or ("trapezium" if preset == "NONE" else preset.lower())
 
 
 def add_shape(tz, kind: str, name: str, preset: str = "NONE", direction: str = "X"):

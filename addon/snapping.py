@@ -17,7 +17,9 @@ import numpy as np
 from ..core import snap
 from ..core.conventions import MARK_COV_FIELD
 from ..core.snap_project import SHAPE_AWARE_KINDS, snap_shape_corner
+from .pixels import image_pixels
 from .properties import json_get
+from .scene_io import parse_line_label
 
 # Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
 # so that a drag (a snap every mouse move) reads an image once and not 60 times a
@@ -51,10 +53,9 @@ def photo_pixels(photo) -> snap.SnapImage | None:
     cached = _pixels.get(image.name)
     if cached is not None and cached[0] == key:
         return cached[1]
-    flat = np.empty(w * h * image.channels, dtype=np.float32)
-    image.pixels.foreach_get(flat)
-    # Blender's rows run bottom to top; image pixels (v down) top to bottom. Alpha is not an edge.
-    arr = snap.as_image(np.ascontiguousarray(flat.reshape(h, w, image.channels)[::-1, :, : min(image.channels, 3)]))
+    # top row first, sRGB-encoded whatever the file's format (a 16-bit photo snaps as its 8-bit export does).
+    # Alpha is not an edge.
+    arr = snap.as_image(np.ascontiguousarray(image_pixels(image)[..., :3]))
     if len(_pixels) >= _MAX_CACHED:
         _pixels.pop(next(iter(_pixels)))
     _pixels[image.name] = (key, arr)
@@ -121,8 +122,10 @@ def record_covariance(shape, photo_id: str, label: str, cov) -> None:
     tool places or moves without a snap loses its entry.
     """
     extra = json_get(shape, "extra")
-    covs = extra.get(MARK_COV_FIELD, {})
-    per_photo = covs.get(photo_id, {})
+    covs = extra.get(MARK_COV_FIELD, {}) if isinstance(extra, dict) else None
+    per_photo = covs.get(photo_id, {}) if isinstance(covs, dict) else None
+    if not isinstance(per_photo, dict):  # fields a script broke: left for Solve to name, not overwritten here
+        return
     if cov is None:
         per_photo.pop(label, None)
     else:
@@ -142,14 +145,15 @@ def shift_covariances(shape, photo_id: str, line: int, from_point: int) -> None:
     """A point was put into line `line` at number `from_point`: the covariances of the points numbered from there
     on follow their points' new labels (one number up), as ``scene_io.add_line_point`` renumbers them."""
     extra = json_get(shape, "extra")
-    per_photo = extra.get(MARK_COV_FIELD, {}).get(photo_id)
-    if not per_photo:
+    covs = extra.get(MARK_COV_FIELD) if isinstance(extra, dict) else None
+    per_photo = covs.get(photo_id) if isinstance(covs, dict) else None
+    if not per_photo or not isinstance(per_photo, dict):
         return
     moved = {}
     for lab in list(per_photo):
-        i, j = (int(k) for k in lab.split("."))
-        if i == line and j >= from_point:
-            moved[f"{i}.{j + 1}"] = per_photo.pop(lab)
+        numbers = parse_line_label(lab)
+        if numbers is not None and numbers[0] == line and numbers[1] >= from_point:
+            moved[f"{line}.{numbers[1] + 1}"] = per_photo.pop(lab)
     per_photo.update(moved)
     shape.extra = json.dumps(extra)
 

@@ -9,7 +9,17 @@ planar face, so however a renderer splits a quad into triangles the texture
 lands where the projection put it. :func:`bake_atlas` fills each texel with
 the chosen photo's colour at the texel's 3D point (bilinear, the photo's
 pixel centres at half-integers, as Blender's Linear interpolation samples),
-the neutral colour where the face has no photo or the point is outside it.
+the neutral colour where the face has no photo or the point is outside it,
+and the photo's colour over the neutral one by its alpha where it has one
+(as the projected material mixes them: an undistorted copy's transparent
+border bakes neutral, not black).
+
+Colours (:func:`srgb_from_linear`, :func:`linear_from_srgb`)
+-------------------------------------------------------------
+The bake's images hold sRGB-encoded values, as photos' 8-bit files do and
+the neutral colour is given. A float image (16-bit PNG, EXR) comes from
+Blender in linear light: the add-on encodes it with :func:`srgb_from_linear`
+before it is baked, so every format of one picture bakes the same texture.
 """
 
 from __future__ import annotations
@@ -24,6 +34,18 @@ from .meshes import Mesh, polygon_normal
 
 #: Neutral colour (sRGB-encoded, RGBA) of faces no photo sees.
 NEUTRAL_RGBA = (0.5, 0.5, 0.5, 1.0)
+
+
+def srgb_from_linear(c):
+    """Linear light (0..1, clipped there) to the sRGB encoding (IEC 61966-2-1's piecewise curve)."""
+    c = np.clip(np.asarray(c, np.float32), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(np.float32)
+
+
+def linear_from_srgb(c):
+    """The sRGB encoding (0..1) to linear light: :func:`srgb_from_linear`'s inverse."""
+    c = np.asarray(c, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, np.power((np.maximum(c, 0.0) + 0.055) / 1.055, 2.4))
 
 
 # --------------------------------------------------------------------------- baking
@@ -135,18 +157,34 @@ def sample_bilinear(image: np.ndarray, uv_px: np.ndarray, fill) -> np.ndarray:
     return out
 
 
+def premultiplied_rgba(image) -> np.ndarray:
+    """A grey, grey + alpha, RGB or RGBA image (H x W x C, straight alpha) as RGBA float32 with its colour
+    multiplied by its alpha (opaque where it has none): what bilinear sampling must blend, or a transparent
+    pixel's colour (black past an undistorted copy's edge) would darken its neighbours' edge."""
+    img = np.asarray(image, np.float32)
+    c = img.shape[2]
+    rgb = np.repeat(img[..., :1], 3, axis=2) if c <= 2 else img[..., :3]
+    if c not in (2, 4):
+        return np.concatenate([rgb, np.ones(img.shape[:2] + (1,), np.float32)], axis=2)
+    alpha = img[..., c - 1:c]
+    return np.concatenate([rgb * alpha, alpha], axis=2)
+
+
 def bake_atlas(mesh: Mesh, cells: list[FaceCell], size: int, face_photos, views, images,
                neutral=NEUTRAL_RGBA, margin_px: int = 4) -> np.ndarray:
-    """The object's atlas (size x size x 4, row 0 at the TOP, values as the photos' pixels).
+    """The object's atlas (size x size x 4 float32, row 0 at the TOP, values as the photos' pixels; opaque).
 
     ``face_photos``: per face, the photo id or None; ``views``: {id: View};
-    ``images``: {id: H x W x C array, row 0 at the top}. Each face fills its
+    ``images``: {id: H x W x C array, row 0 at the top: grey, grey and alpha,
+    RGB or RGBA with straight (not premultiplied) alpha}. Each face fills its
     cell grown by half the margin (texture filtering near a seam reads the
-    face's own colours).
+    face's own colours); a photo's alpha mixes its colour with the neutral one.
     """
-    atlas = np.empty((size, size, 4), float)
-    atlas[:] = np.asarray(neutral, float)
+    atlas = np.empty((size, size, 4), np.float32)  # float32: a 16384^2 atlas is 4 GiB so, 8 in doubles
+    fill = np.asarray(neutral, float)
+    atlas[:] = fill
     grow = margin_px / 2.0
+    premultiplied = {}  # photo id -> its pixels as bilinear sampling blends them, made once
     for f, cell in enumerate(cells):
         pid = face_photos[f]
         x0 = int(np.floor(cell.origin_px[0] - grow))
@@ -160,13 +198,10 @@ def bake_atlas(mesh: Mesh, cells: list[FaceCell], size: int, face_photos, views,
         X = cell.world(np.stack([xs, ys], axis=-1).reshape(-1, 2))
         uv, z = views[pid].project(X)
         uv = np.where((z > 1e-9)[:, None], uv, np.nan)
-        img = images[pid]
-        fill = np.asarray(neutral, float)
-        col = sample_bilinear(img, uv, fill)
-        if col.shape[1] == 3:
-            col = np.concatenate([col, np.ones((len(col), 1))], axis=1)
-        elif col.shape[1] == 1:
-            col = np.concatenate([np.repeat(col, 3, axis=1), np.ones((len(col), 1))], axis=1)
+        if pid not in premultiplied:
+            premultiplied[pid] = premultiplied_rgba(images[pid])
+        col = sample_bilinear(premultiplied[pid], uv, (0.0, 0.0, 0.0, 0.0))  # outside the photo: transparent
+        col[:, :3] += fill[:3] * (1.0 - col[:, 3:4])  # over the neutral colour, as the projected material mixes
         col[:, 3] = 1.0
         block = col.reshape(y1 - y0, x1 - x0, 4)
         # atlas rows: y up -> row index size - 1 - y

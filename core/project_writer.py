@@ -6,8 +6,20 @@ from typing import Any
 
 from .conventions import PROJECT_FORMAT as FORMAT
 from .conventions import PROJECT_VERSION as VERSION
+from .errors import ProjectFormatError
 from .jsonio import write_json_atomic
 from .project_model import NO_DISTORTION, CoHemline, Face, Lines, Point, Project, RadialDistortion, Trapezium, points_to_file
+
+
+def _add_extra(d: dict, extra: Any, where: str) -> None:
+    """Write an item's unknown fields back beside its own. They are an object of fields (the reader keeps them
+    so); anything else, set by a caller, is refused with the item named rather than failing inside ``update``."""
+    if not isinstance(extra, dict):
+        raise ProjectFormatError(
+            f"{where}: the unknown fields to write back are {type(extra).__name__} {extra!r:.40}, not an object of "
+            "fields: give a dict (or none)", field=f"{where}.extra")
+    d.update(extra)
+
 
 def distortion_to_file(distortion: RadialDistortion | None) -> dict | None:
     """A camera body's ``distortion`` as the file writes it (``None``: estimate it)."""
@@ -28,7 +40,7 @@ def project_to_dict(project: Project) -> dict:
         d["focal_px"] = c.focal_px
         if c.distortion != NO_DISTORTION:
             d["distortion"] = distortion_to_file(c.distortion)
-        d.update(c.extra)
+        _add_extra(d, c.extra, f"cameras[{c.id!r}]")
         cameras.append(d)
     implicit = {c.id for c in project.cameras if c.implicit}
     photos = []
@@ -40,32 +52,32 @@ def project_to_dict(project: Project) -> dict:
         if p.camera not in implicit:
             d["camera"] = p.camera
         if p.frame is not None:
-            d["frame"] = _frame_to_dict(p.frame)
-        d.update(p.extra)
+            d["frame"] = _frame_to_dict(p.frame, f"photos[{p.id!r}].frame")
+        _add_extra(d, p.extra, f"photos[{p.id!r}]")
         photos.append(d)
     shapes = []
     for s in project.shapes:
         if isinstance(s, Lines):
             d = {"id": s.id, "kind": s.kind, "direction": dict(s.direction) if isinstance(s.direction, dict) else s.direction,
                  "marks": {pid: [[[float(u), float(v)] for u, v in line] for line in lines] for pid, lines in s.marks.items()}}
-            d.update(s.extra)
+            _add_extra(d, s.extra, f"shapes[{s.id!r}]")
             shapes.append(d)
             continue
         if isinstance(s, Face):
             d = {"id": s.id, "kind": s.kind, "points": list(s.points)}
             if s.planar:
                 d["planar"] = True
-            d.update(s.extra)
+            _add_extra(d, s.extra, f"shapes[{s.id!r}]")
             shapes.append(d)
             continue
         if isinstance(s, Point):
             known = {"position": None if s.position is None else [float(v) for v in s.position]}
-            known.update(s.known_extra)
+            _add_extra(known, s.known_extra, f"shapes[{s.id!r}].known")
             d = {"id": s.id, "kind": s.kind, "known": known}
             if s.on is not None:
                 d["on"] = dict(s.on)
             d["marks"] = {pid: points_to_file(s.kind, pts) for pid, pts in s.marks.items()}
-            d.update(s.extra)
+            _add_extra(d, s.extra, f"shapes[{s.id!r}]")
             shapes.append(d)
             continue
         if isinstance(s, Trapezium):
@@ -77,25 +89,25 @@ def project_to_dict(project: Project) -> dict:
         else:
             known = {"angles_deg": dict(s.angles_deg), "lengths": dict(s.lengths), "ratios": dict(s.ratios)}
         marks = {pid: points_to_file(s.kind, pts) for pid, pts in s.marks.items()}
-        known.update(s.known_extra)
+        _add_extra(known, s.known_extra, f"shapes[{s.id!r}].known")
         d = {"id": s.id, "kind": s.kind, "known": known, "marks": marks}
-        d.update(s.extra)
+        _add_extra(d, s.extra, f"shapes[{s.id!r}]")
         shapes.append(d)
     out: dict[str, Any] = {"format": FORMAT, "version": VERSION, "units": project.units}
     if project.marking_sigma_px is not None:
         out["marking_sigma_px"] = project.marking_sigma_px
     out.update({"photos": photos, "cameras": cameras, "shapes": shapes})
-    out.update(project.extra)
+    _add_extra(out, project.extra, "project")
     return out
 
 
-def _frame_to_dict(frame) -> dict:
+def _frame_to_dict(frame, where: str) -> dict:
     d: dict[str, Any] = {"origin": [float(v) for v in frame.origin]}
     ref = frame.reference
     if ref is not None:
         d["reference"] = {"axis": ref.axis, "anchor": [float(v) for v in ref.anchor],
                           "handles": [[float(u), float(v)] for u, v in ref.handles], "distance": ref.distance}
-    d.update(frame.extra)
+    _add_extra(d, frame.extra, where)
     return d
 
 

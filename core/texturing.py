@@ -17,7 +17,8 @@ and the tests use: :mod:`.meshes` (the shapes as meshes), :mod:`.visibility`
 
 from __future__ import annotations
 
-from .atlas import NEUTRAL_RGBA, FaceCell, atlas_layout, bake_atlas, face_uvs, sample_bilinear
+from .atlas import NEUTRAL_RGBA, FaceCell, atlas_layout, bake_atlas, face_uvs, linear_from_srgb, sample_bilinear
+from .atlas import premultiplied_rgba, srgb_from_linear
 from .meshes import BOX_QUADS, Mesh, box_mesh, meshes_from_result, polygon_normal, trapezium_mesh, vertex_index
 from .visibility import CONTACT_TOLERANCE, HIDDEN_PENALTY, Assignment, FaceView, View, assign_faces, erode
 from .visibility import face_views, first_hits, masked_mean_abs_diff, mesh_triangles, pixel_rays, pixel_surface
@@ -26,7 +27,7 @@ from .visibility import projection_constants, quad_samples, ray_hits, texturing_
 __all__ = [
     "BOX_QUADS", "CONTACT_TOLERANCE", "HIDDEN_PENALTY", "NEUTRAL_RGBA", "Assignment", "FaceCell", "FaceView",
     "Mesh", "View", "assign_faces", "atlas_layout", "bake_atlas", "box_mesh", "erode", "face_uvs", "face_views",
-    "first_hits", "masked_mean_abs_diff", "mesh_triangles", "meshes_from_result", "pixel_rays", "pixel_surface",
-    "polygon_normal", "projection_constants", "quad_samples", "ray_hits", "sample_bilinear", "texturing_map",
-    "trapezium_mesh", "vertex_index", "views_from_result",
+    "first_hits", "linear_from_srgb", "masked_mean_abs_diff", "mesh_triangles", "meshes_from_result", "pixel_rays",
+    "pixel_surface", "polygon_normal", "premultiplied_rgba", "projection_constants", "quad_samples", "ray_hits",
+    "sample_bilinear", "srgb_from_linear", "texturing_map", "trapezium_mesh", "vertex_index", "views_from_result",
 ]

@@ -8,7 +8,7 @@ from bpy.props import BoolProperty, IntProperty
 from .. import core
 from ..addon import scene_builder
 from ..addon import result_io, scene_io
-from .common import poll_requires, reports_errors
+from .common import poll_requires, report_warnings, reports_errors
 
 
 def build_from_scene(scene, *, solve: bool = False, options=None, progress=None):
@@ -19,14 +19,14 @@ def build_from_scene(scene, *, solve: bool = False, options=None, progress=None)
     :class:`scene_builder.BuildReport` and whether a solve ran.
     """
     progress = progress or scene_builder._noop
-    tz = scene.trapeze
-    result = None if (solve or tz.result_stale) else result_io.stored_result(scene)
+    project, doc = scene_io.project_and_document(scene)
+    # the stored result only while it answers the project as it is now (a script's edits included)
+    result = None if solve or not result_io.result_is_current(scene, doc) else result_io.stored_result(scene)
     solved = result is None
     if solved:
         progress("solving", 1, 1, "")
-        project = scene_io.project_from_scene(scene)
         result = core.solve(project)
-    plan = scene_builder.plan_build(scene, result, options, progress)
+    plan = scene_builder.plan_build(scene, result, options, progress, project=project)
     report = scene_builder.apply_build(scene, plan, progress)
     if solved:
         report.warnings[:0] = list(result.warnings)
@@ -50,9 +50,9 @@ class TRAPEZE_OT_build_scene(bpy.types.Operator):
         description="Bake the projected photos into one image per object with ordinary UVs (for glTF/FBX export)",
         default=False,
     )
-    bake_size: IntProperty(
+    bake_size: IntProperty(  # the UI's range; a script's value outside it is refused, not clamped (plan_build)
         name="Bake size", description="Side of each object's baked image (pixels)",
-        default=1024, min=16, max=16384, subtype="PIXEL",
+        default=1024, soft_min=scene_builder.MIN_BAKE_SIZE, soft_max=scene_builder.MAX_BAKE_SIZE, subtype="PIXEL",
     )
 
     @classmethod
@@ -76,8 +76,7 @@ class TRAPEZE_OT_build_scene(bpy.types.Operator):
             report, solved = build_from_scene(context.scene, solve=self.solve, options=options, progress=progress)
         finally:
             wm.progress_end()
-        for w in report.warnings:
-            self.report({"WARNING"}, w)
+        report_warnings(self, report.warnings)
         n_neutral = sum(len(v) for v in report.neutral_faces.values())
         self.report(
             {"INFO"},

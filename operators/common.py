@@ -7,7 +7,10 @@ import functools
 import os
 import stat
 
+import bpy
+
 from .. import core
+from ..core.repeats import collapse_repeats
 
 #: Project and result files above this size are refused unread (a project of a thousand photos is a few MB).
 MAX_INPUT_BYTES = 64 * 2**20
@@ -36,6 +39,24 @@ def reports_errors(execute):
 
 def fail(message: str):
     raise core.TrapezeError(message)
+
+
+def report_warnings(op, warnings) -> None:
+    """Each warning as one WARNING report, repeats of one kind folded into one line with a count (a thousand
+    photos without marks say so once, not a thousand times)."""
+    for w in collapse_repeats(warnings):
+        op.report({"WARNING"}, w)
+
+
+def absolute_path(filepath: str, what: str = "a Trapeze file (.json)") -> str:
+    """The operator's file path made absolute as Blender does, refused when it cannot be: empty, or relative
+    to the .blend ("//name") while the .blend is not saved (it would land in Blender's working folder)."""
+    if not filepath:
+        fail(f"no file given: pick {what}")
+    if filepath.startswith("//") and not bpy.data.filepath:
+        fail(f"{filepath}: the path is relative to the .blend file, which is not saved yet: save the .blend "
+             "first, or give the full path")
+    return bpy.path.abspath(filepath)
 
 
 def check_input_file(path: str) -> None:

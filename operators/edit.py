@@ -8,9 +8,12 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
+from .. import core
 from ..addon import camera_view, result_io, scene_io
 from ..addon.properties import SHAPE_KINDS, TRAPEZIUM_PRESETS
-from .common import camera_or_active, fail, photo_or_active, poll_requires, reports_errors, shape_or_active, tz_of
+from .common import (
+    absolute_path, camera_or_active, fail, photo_or_active, poll_requires, reports_errors, shape_or_active, tz_of,
+)
 
 IMAGE_EXTS = "*.jpg;*.jpeg;*.png;*.tif;*.tiff;*.bmp;*.webp;*.exr;*.hdr;*.tga"
 
@@ -34,11 +37,15 @@ class TRAPEZE_OT_add_photo(bpy.types.Operator, ImportHelper):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        path = bpy.path.abspath(self.filepath)
-        if not path or not os.path.isfile(path):
-            fail(f"{path or 'no file'}: no such image file: pick a photo")
+        path = absolute_path(self.filepath, "a photo (an image file)")
+        if not os.path.isfile(path):
+            fail(f"{path}: no such image file: pick a photo")
         if self.camera and tz.cameras.get(self.camera) is None:
             fail(f"no camera body {self.camera!r}: add it first or leave the field empty")
+        wanted = self.photo_id or os.path.splitext(os.path.basename(path))[0]
+        if wanted.startswith("@"):  # reserved, as for camera bodies (a photo's own body is "@photo:<id>")
+            fail(f"photo id {wanted!r}: ids starting with '@' are reserved: give the photo another id")
+        scene_io.check_project_size("the scene", len(tz.photos) + 1, 0)
         try:
             img = bpy.data.images.load(path, check_existing=False)
         except RuntimeError:
@@ -47,6 +54,11 @@ class TRAPEZE_OT_add_photo(bpy.types.Operator, ImportHelper):
         if w <= 0 or h <= 0:
             bpy.data.images.remove(img)
             fail(f"{path}: Blender cannot read this image (no pixels: not a picture, or a format it does not know): use a JPEG, PNG or TIFF")
+        try:
+            scene_io.check_photo_size(path, (w, h))  # Blender would clamp its render size, and the export be refused
+        except core.TrapezeError:
+            bpy.data.images.remove(img)
+            raise
         body = tz.cameras.get(self.camera) if self.camera else None
         if body is not None:
             sizes = {tuple(p.size) for p in tz.photos if p.camera == body.name}
@@ -56,7 +68,7 @@ class TRAPEZE_OT_add_photo(bpy.types.Operator, ImportHelper):
                     f"camera body {body.name!r} is used by photos of size "
                     f"{'x'.join(map(str, next(iter(sizes))))}, this photo is {w}x{h}: give it its own body"
                 )
-        pid = scene_io.unique_id(self.photo_id or os.path.splitext(os.path.basename(path))[0], {p.name for p in tz.photos})
+        pid = scene_io.unique_id(wanted, {p.name for p in tz.photos})
         if body is None:
             body = tz.cameras.add()
             body.name = scene_io.unique_id(pid, {c.name for c in tz.cameras if c != body})
@@ -164,8 +176,8 @@ class TRAPEZE_OT_add_camera(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        if self.name.startswith(scene_io.IMPLICIT_PREFIX):
-            fail(f"camera ids may not start with {scene_io.IMPLICIT_PREFIX!r}: pick another id")
+        if self.name.strip().startswith("@"):  # reserved, as the core's reader says ("@photo:<id>" is a photo's own)
+            fail(f"camera id {self.name!r}: ids starting with '@' are reserved: pick another id")
         active = tz.active() if self.assign else None
         if self.assign and active is None:
             fail("no active photo to assign the body to: pick a photo first")
@@ -220,8 +232,8 @@ class TRAPEZE_OT_add_shape(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        base = self.name.strip() or {"PARALLELEPIPED": "box", "LINES": "lines"}.get(
-            self.kind, self.preset.lower().replace("none", "trapezium"))
+        scene_io.check_project_size("the scene", 0, len(tz.shapes) + 1)
+        base = self.name.strip() or scene_io.default_shape_name(self.kind, self.preset)
         scene_io.add_shape(tz, self.kind, base, self.preset)
         return {"FINISHED"}
 

@@ -23,7 +23,7 @@ from .. import core
 from ..addon import scene_io
 from ..core import fspy
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
-from .common import reading_input, reports_errors
+from .common import absolute_path, reading_input, report_warnings, reports_errors
 
 
 def photo_destination(blend_path: str, fspy_path: str, ext: str, image: bytes) -> tuple[str | None, str]:
@@ -63,10 +63,12 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        path = bpy.path.abspath(self.filepath)
+        path = absolute_path(self.filepath, "an fSpy project (.fspy)")
         with reading_input(path):
             data = read_file_bytes(path, "fSpy project", max_bytes=fspy.MAX_FSPY_BYTES, hint="the .fspy file in it")
             parsed = fspy.read_fspy(data, path)
+            if parsed.image_size is not None:  # before the mapping scales fSpy's points to a photo Blender cannot show
+                scene_io.check_photo_size(f"{path}: the embedded photo", parsed.image_size)
             folder, name = (photo_destination(bpy.data.filepath, path, parsed.image_ext, parsed.image)
                             if parsed.image is not None else (os.path.dirname(os.path.abspath(path)), None))
             imported = fspy.import_fspy(parsed, path, name)
@@ -91,8 +93,7 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
                 bgs = p.object.data.background_images if p.object is not None else ()
                 if len(bgs) and bgs[0].image is not None:
                     bgs[0].image.pack()
-        for w in warnings:
-            self.report({"WARNING"}, w)
+        report_warnings(self, warnings)
         for line in imported.description:
             self.report({"INFO"}, line)
         where = "" if image_path is None else (

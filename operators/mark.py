@@ -215,8 +215,11 @@ def start(op, context, event) -> set[str]:
     scene = _scene(context)
     tz = scene.trapeze
     p = tz.active()
-    if p is None or p.object is None:
+    if p is None:
         op.report({"ERROR"}, "no active photo: add a photo or pick one in the Trapeze sidebar")
+        return {"CANCELLED"}
+    if camera_view.camera_missing(p):
+        op.report({"ERROR"}, _lost_camera(p))
         return {"CANCELLED"}
     if op.shape and tz.shapes.get(op.shape) is None:
         op.report({"ERROR"}, f"no shape {op.shape!r} to mark: pick one in the sidebar")
@@ -248,6 +251,32 @@ def start(op, context, event) -> set[str]:
     context.window_manager.modal_handler_add(op)
     _set_header(context, session)
     return {"RUNNING_MODAL"}
+
+
+def _lost_camera(p) -> str:
+    what = ("its camera object was deleted" if p.object is None or not p.object.users_scene
+            else f"it shows through {p.object.name!r}, a {p.object.type.lower()}, not a camera")
+    return (f"photo {p.name!r}: {what}, so the Mark tool cannot map clicks onto it: press Restore Photo Camera in "
+            "the Trapeze sidebar (or point the photo at its camera)")
+
+
+def _check_session(op, context, session) -> bool:
+    """What a script or undo may have changed under the running tool, mended before the event is handled:
+    the photo's camera gone (the tool stops, saying why), the dragged mark's shape or the shape being marked
+    removed (that edit is dropped, saying so). False when the tool stopped."""
+    photo = _photo(context, session)
+    if photo is not None and camera_view.camera_missing(photo):
+        report = getattr(op, "report", None)
+        if report is not None:
+            report({"WARNING"}, _lost_camera(photo))
+        return False
+    if session.drag is not None and _dragged_mark(context, session) is None:
+        session.drag, session.state = None, "IDLE"
+        session.message = "the dragged mark's shape was removed"
+    if session.state == "MARK" and session.shape_id and _scene(context).trapeze.shapes.get(session.shape_id) is None:
+        session.marking, session.state, session.shape_id = None, "IDLE", ""
+        session.message = "the shape being marked was removed"
+    return True
 
 
 def finish(op, context) -> set[str]:
@@ -287,7 +316,7 @@ def handle(op, context, event) -> set[str]:
     etype, value = event.type, event.value
     if etype in NAVIGATION or etype.startswith("NDOF_"):
         return {"PASS_THROUGH"}
-    if _photo(context, session) is None:  # the photo was removed (e.g. by undo)
+    if _photo(context, session) is None or not _check_session(op, context, session):  # removed (undo), or no camera
         return finish(op, context)
     region = session.region or context.region
     xy = _event_xy(event, region)
@@ -418,7 +447,7 @@ def _commit_shape(context, session) -> None:
     mk = session.marking
     marks = mk.result()
     if session.shape_id:
-        s = tz.shapes[session.shape_id]
+        s = tz.shapes[session.shape_id]  # there: checked at each event
     else:
         kind = "PARALLELEPIPED" if session.tool_type == "BOX" else "TRAPEZIUM"
         s = scene_io.add_shape(tz, kind, mk.name, session.tool_type)
@@ -486,9 +515,21 @@ def _drag_start(context, session, hit, xy) -> None:
         "last_xy": xy,
         "orig_co": tuple(mk.co),
         "orig_exact": mk.exact,
+        # moving the mark marks the result stale: put back with the mark, unless a live solve replaced the result
+        "orig_stale": (_scene(context).trapeze.result_stale, _scene(context).trapeze.result_project),
         "snap": None,  # where a drop here would snap to (image pixels), or None
     }
     session.state = "DRAG"
+
+
+def _dragged_mark(context, session):
+    """(shape, mark) being dragged, or None when a script or undo removed them since the drag started."""
+    d = session.drag
+    shape = _scene(context).trapeze.shapes.get(d["shape"])
+    if shape is None or d["index"] >= len(shape.marks):
+        return None
+    mk = shape.marks[d["index"]]
+    return (shape, mk) if (mk.photo, mk.label) == (session.photo_id, d["label"]) else None
 
 
 def _drag_move(context, session, xy, precision: bool, free: bool = False) -> None:
@@ -497,8 +538,8 @@ def _drag_move(context, session, xy, precision: bool, free: bool = False) -> Non
     uv = m.dragged(d["uv"], d["last_xy"], xy, precision, get_prefs(context).precision_factor)
     uv = m.clamp(uv)
     d["uv"], d["last_xy"] = [float(uv[0]), float(uv[1])], xy
-    shape = _scene(context).trapeze.shapes[d["shape"]]
-    set_exact(shape.marks[d["index"]], "co", (d["uv"][0], d["uv"][1]))
+    shape, mk = _dragged_mark(context, session)  # there: checked at each event
+    set_exact(mk, "co", (d["uv"][0], d["uv"][1]))
     # Where the mark would land if dropped here (the magnifier shows it); under 5 ms, so every move.
     snap = _drop_snap(context, session, shape, d, free)
     d["snap"] = None if snap is None else (float(snap.uv[0]), float(snap.uv[1]))
@@ -517,15 +558,15 @@ def _live_solve(context, session) -> None:
 
 def _drag_commit(context, session, free: bool = False) -> None:
     d = session.drag
+    shape, mk = _dragged_mark(context, session)  # there: checked at each event
     session.drag, session.state = None, "IDLE"
-    shape = _scene(context).trapeze.shapes[d["shape"]]
     snapping.record_covariance(shape, session.photo_id, d["label"], None)
     scene_io.invalidate(_scene(context).trapeze)
     push_undo(f"Trapeze: move {d['label']} of {d['shape']}")
     # The drop first, then the snap as an undo step of its own (Ctrl+Z puts the mark back where it was dropped).
     snap = _drop_snap(context, session, shape, d, free)
     if snap is not None:
-        set_exact(shape.marks[d["index"]], "co", (float(snap.uv[0]), float(snap.uv[1])))
+        set_exact(mk, "co", (float(snap.uv[0]), float(snap.uv[1])))
         snapping.record_covariance(shape, session.photo_id, d["label"], snap.cov)
         scene_io.invalidate(_scene(context).trapeze)
         onto = "the edge" if shape.kind == "LINES" else "the corner"
@@ -539,7 +580,10 @@ def _drop_snap(context, session, shape, d, free: bool):
     scene, photo = _scene(context), _photo(context, session)
     if shape.kind != "LINES":  # along its edges toward the shape's other marks in the photo, when it has any
         return snapping.snapped(scene, photo, d["uv"], free, shape, session.photo_id, d["label"])
-    line, point = scene_io.parse_line_label(d["label"])
+    numbers = scene_io.parse_line_label(d["label"])
+    if numbers is None:  # not a line's point (a label a script set): Solve names it; no snap meanwhile
+        return None
+    line, point = numbers
     points = [list(p) for p in scene_io.lines_in_photo(shape, session.photo_id)[line]]
     points[point - 1] = d["uv"]
     return snapping.snapped_on_line(scene, photo, points, point - 1, free)
@@ -547,10 +591,17 @@ def _drop_snap(context, session, shape, d, free: bool):
 
 def _drag_cancel(context, session) -> None:
     d = session.drag
-    mk = _scene(context).trapeze.shapes[d["shape"]].marks[d["index"]]
+    found = _dragged_mark(context, session)
+    session.drag, session.state = None, "IDLE"
+    if found is None:  # removed meanwhile: nothing to put back
+        return
+    mk = found[1]
     mk.co = d["orig_co"]
     mk.exact = d["orig_exact"]
-    session.drag, session.state = None, "IDLE"
+    tz = _scene(context).trapeze
+    stale, answered = d["orig_stale"]
+    if tz.result_project == answered:  # the mark is back where the stored result had it
+        tz.result_stale = stale
     session.message = "put back"
 
 
@@ -632,7 +683,7 @@ def _snap_line_points(context, session, s, line: int, numbers, free: bool, messa
     scene_io.invalidate(_scene(context).trapeze)
     push_undo(undo)
     for mk in s.marks:
-        if mk.photo == session.photo_id and scene_io.parse_line_label(mk.label)[0] == line:
+        if mk.photo == session.photo_id and scene_io.line_of(mk) == line:
             r = snaps.get(scene_io.parse_line_label(mk.label)[1])
             if r is not None:
                 set_exact(mk, "co", (float(r.uv[0]), float(r.uv[1])))
@@ -789,8 +840,11 @@ class TRAPEZE_OT_mark(bpy.types.Operator):
             cls.poll_message_set("Works in a 3D view")
             return False
         p = context.scene.trapeze.active()
-        if p is None or p.object is None:
+        if p is None:
             cls.poll_message_set("Add a photo or pick one first")
+            return False
+        if camera_view.camera_missing(p):
+            cls.poll_message_set("The photo has lost its camera: press Restore Photo Camera first")
             return False
         return True
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 
 import bpy
@@ -11,7 +10,8 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
 from ..addon import result_io, scene_io
-from .common import check_input_file, fail, poll_requires, reading_input, reports_errors
+from ..core.jsonio import decode_json, read_text_file
+from .common import absolute_path, check_input_file, fail, poll_requires, reading_input, report_warnings, reports_errors
 
 
 class TrapezeJsonFile:
@@ -30,16 +30,17 @@ class TRAPEZE_OT_import_project(TrapezeJsonFile, bpy.types.Operator, ImportHelpe
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        path = bpy.path.abspath(self.filepath)
+        path = absolute_path(self.filepath)
         check_input_file(path)
         # Everything that can fail runs before the scene changes: reading, the
         # core's validation, and what Blender itself cannot hold.
         with reading_input(path):
-            project = core.load_project(path)
+            doc = decode_json(read_text_file(path, "project"), path)
+            scene_io.check_document_size(doc, path)  # a project too large for Blender: refused before validating it
+            project = core.parse_project(doc, source=path, base_dir=os.path.dirname(os.path.abspath(path)))
             prepared = scene_io.prepare_project_for_scene(project, source=path)
         warnings = scene_io.load_project_into_scene(context.scene, project, prepared)
-        for w in warnings:
-            self.report({"WARNING"}, w)
+        report_warnings(self, warnings)
         tz = context.scene.trapeze
         self.report(
             {"INFO"},
@@ -61,16 +62,20 @@ class TRAPEZE_OT_export_project(TrapezeJsonFile, bpy.types.Operator, ExportHelpe
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        path = bpy.path.abspath(self.filepath)
-        if not path or os.path.isdir(path):
-            fail(f"{path or 'no file'}: not a file name: give the project file's name")
+        path = absolute_path(self.filepath, "the project file's name")
+        if os.path.isdir(path):
+            fail(f"{path}: not a file name: give the project file's name")
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder):
             fail(f"{folder}: no such folder: create it or pick another")
-        doc = scene_io.project_dict_from_scene(context.scene, export_dir=folder)
-        # Validate with the core's reader so the file written is one it accepts.
-        core.parse_project(json.loads(json.dumps(doc)), source="scene", base_dir=folder)
-        core.write_json_atomic(path, doc)
+        # Validated by the core's reader and the add-on's own import checks: the file written is one both accept.
+        _project, doc = scene_io.project_and_document(context.scene, export_dir=folder)
+        try:
+            core.write_json_atomic(path, doc)
+        except OSError as e:  # its message names the hidden temporary file beside the target: name the target
+            fail(f"{path}: cannot be written ({e.strerror or e}): pick a folder you can write to")
+        report_warnings(self, [f"face {s.name!r} has no corners yet: not written (make it with the Face tool)"
+                               for s in context.scene.trapeze.shapes if scene_io.is_unmarked_face(s)])
         self.report({"INFO"}, f"wrote {path}")
         return {"FINISHED"}
 
@@ -89,15 +94,17 @@ class TRAPEZE_OT_load_result(TrapezeJsonFile, bpy.types.Operator, ImportHelper):
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        path = bpy.path.abspath(self.filepath)
+        path = absolute_path(self.filepath)
         check_input_file(path)
         with reading_input(path):
             result = core.load_result(path)  # size cap, nesting depth, numbers, K, R: all checked there
-        # The whole result is checked before any camera moves: applied all or nothing.
+        # The whole result is checked before any camera moves: applied all or nothing, and only to the project
+        # it answers (its photos and shapes are the scene's).
+        project, doc = scene_io.project_and_document(context.scene)
         result_io.check_result_fits(context.scene, result, source=path)
-        restored = result_io.apply_result(context.scene, result)
-        for pid in restored:
-            self.report({"WARNING"}, f"photo {pid!r}: its camera object was missing and was made again")
+        result_io.check_result_answers(result, project, source=path)
+        restored = result_io.apply_result(context.scene, result, fingerprint=scene_io.fingerprint(doc))
+        report_warnings(self, [result_io.restored_warning(pid) for pid in restored])
         self.report({"INFO"}, f"applied {os.path.basename(path)}: {len(result.photos)} cameras")
         return {"FINISHED"}
 

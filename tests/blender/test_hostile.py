@@ -153,14 +153,14 @@ def test_any_failure_of_the_reader_is_one_refusal_not_a_traceback(solved, bscene
 
     ext_core = sys.modules[f"{EXT}.core"]
 
-    def broken(path):
+    def broken(doc, **kw):
         raise ZeroDivisionError("float division by zero")
 
-    monkeypatch.setattr(ext_core, "load_project", broken)
+    monkeypatch.setattr(ext_core, "parse_project", broken)
     before = full_snapshot(bscene)
     with pytest.raises(RuntimeError, match=r"could not read .*p\.json: ZeroDivisionError: float division by zero"):
         bpy.ops.trapeze.import_project(filepath=_write(tmp_path, "p.json", {"format": "trapeze.project"}))
-    monkeypatch.setattr(ext_core, "load_project", lambda path: (_ for _ in ()).throw(RecursionError("deep")))
+    monkeypatch.setattr(ext_core, "parse_project", lambda doc, **kw: (_ for _ in ()).throw(RecursionError("deep")))
     with pytest.raises(RuntimeError, match="nested too deeply"):
         bpy.ops.trapeze.import_project(filepath=_write(tmp_path, "p.json", {"format": "trapeze.project"}))
     assert full_snapshot(bscene) == before
@@ -454,6 +454,7 @@ def test_an_implausible_solution_moves_no_camera(solved, bscene, monkeypatch):
     before = full_snapshot(bscene)
     for op in (bpy.ops.trapeze.solve, lambda: bpy.ops.trapeze.build_scene(solve=True)):
         with pytest.raises(RuntimeError, match=r"the solution: photos\['aniso'\]\.K: focal lengths .* must be "
-                                               r"positive: check the priors and marks, and solve again"):
+                                               r"positive: check the priors \(focal, aspect, lens\) and the marks, "
+                                               r"and solve again"):
             op()
         assert full_snapshot(bscene) == before
