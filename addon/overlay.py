@@ -153,7 +153,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             continue
         xy = {lab: m.image_to_region(uv) for lab, uv in pts.items()}
         width = 2.5 if s.name == active_shape else 1.5
-        if s.kind == "TRAPEZIUM" and len(xy) == 4:
+        if s.kind == "TRAPEZIUM" and all(k in xy for k in scene_io.TRAPEZIUM_LABELS):  # (a label a script broke)
             for p, q, kind in marking.trapezium_sides([xy[k] for k in scene_io.TRAPEZIUM_LABELS]):
                 out["lines"].append((p, q, COL_PARALLEL if kind == "parallel" else COL_LEG, width))
         elif s.kind == "PARALLELEPIPED":

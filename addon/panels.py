@@ -264,7 +264,7 @@ class TRAPEZE_PT_solve(TrapezePanel, Panel):
                 col.label(text=lines_heading(sid, lr), icon=SHAPE_ICONS["LINES"])
                 col.label(text=f"  {lines_direction(lr)}")
                 col.label(text=f"  {lines_counts(lr)}")
-        for w in data.warnings:
+        for w in result_io.stored_warnings(context.scene):
             layout.label(text=w, icon="ERROR")
 
 

@@ -18,6 +18,7 @@ from mathutils import Matrix
 
 from .. import core
 from ..core import camera_conversion as cc
+from ..core.repeats import collapse_repeats
 from . import scene_io
 from .camera_view import activate_photo, camera_missing, set_render_for_photo
 from .scene_io import new_photo_object
@@ -28,7 +29,7 @@ MAX_PIXEL_ASPECT = 200.0
 # The last stored text read and its Result: the sidebar and the overlay ask on
 # every redraw, and parsing (with its checks) is too slow for that. Keyed on the
 # text itself, so any change (a solve, undo, a reloaded file) is a new parse.
-_CACHE = {"text": None, "result": None}
+_CACHE = {"text": None, "result": None, "warnings": []}
 
 
 def stored_result(scene):
@@ -39,10 +40,17 @@ def stored_result(scene):
         if text:
             try:
                 result = core.result_from_dict(json.loads(text), source="scene result")
-            except (ValueError, core.TrapezeError):
+            except (ValueError, RecursionError, core.TrapezeError):
                 result = None
-        _CACHE["text"], _CACHE["result"] = text, result
+        warnings = collapse_repeats(result.warnings) if result is not None else []
+        _CACHE["text"], _CACHE["result"], _CACHE["warnings"] = text, result, warnings
     return _CACHE["result"]
+
+
+def stored_warnings(scene) -> list:
+    """The stored result's warnings as the sidebar lists them: repeats of one kind in one line with a count."""
+    stored_result(scene)
+    return _CACHE["warnings"]
 
 
 def check_result_fits(scene, result, source: str | None = None) -> None:

@@ -278,7 +278,7 @@ def checked_face_points(s) -> list:
 def is_unmarked_face(s) -> bool:
     """A face given no corners yet (Add Shape makes one): left out of the solve and the file, as an unmarked
     shape does not change the result."""
-    return s.kind == "FACE" and s.face_points in ("", "[]")
+    return s.kind == "FACE" and s.face_points in ("", "[]") and not len(s.marks)  # marks: a kind a script switched
 
 
 def set_face_points(s, refs) -> None:

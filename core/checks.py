@@ -121,7 +121,7 @@ def camera_plausibility(result, problem, name_of) -> Verdict:
         pp_fix = 'set principal_point to "center" (most photos are not cropped) for a firmer focal length'
         # (what, value, its std or None, plausible range, the value as shown, the fix when it is merely loose)
         checks = [
-            ("the focal length", fu, std.get("fu"), lo, hi, f"{fu:.4g} px ({fu / S:.3g} image sizes)",
+            ("the focal length", fu, std.get("fu"), lo, hi, f"fu = {fu:.4g} px ({fu / S:.3g} image sizes)",
              "give focal_px, or mark larger shapes or more photos"),
             ("the principal point's u0", u0, std.get("u0"), *(w * np.array(PRINCIPAL_POINT_RANGE)),
              f"u0 = {u0:.4g} px (the photo is {w} px wide)", pp_fix),

@@ -23,7 +23,7 @@ from .. import core
 from ..addon import scene_io
 from ..core import fspy
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
-from .common import absolute_path, reading_input, report_warnings, reports_errors
+from .common import absolute_path, fail, reading_input, report_warnings, reports_errors
 
 
 def photo_destination(blend_path: str, fspy_path: str, ext: str, image: bytes) -> tuple[str | None, str]:
@@ -68,6 +68,10 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
             data = read_file_bytes(path, "fSpy project", max_bytes=fspy.MAX_FSPY_BYTES, hint="the .fspy file in it")
             parsed = fspy.read_fspy(data, path)
             if parsed.image_size is not None:  # before the mapping scales fSpy's points to a photo Blender cannot show
+                if min(parsed.image_size) <= 0:
+                    fail(f"{path}: the embedded photo is damaged (its header says "
+                         f"{parsed.image_size[0]}x{parsed.image_size[1]} pixels): load the photo into the project in "
+                         "fSpy again and save")
                 scene_io.check_photo_size(f"{path}: the embedded photo", parsed.image_size)
             folder, name = (photo_destination(bpy.data.filepath, path, parsed.image_ext, parsed.image)
                             if parsed.image is not None else (os.path.dirname(os.path.abspath(path)), None))

@@ -254,8 +254,9 @@ def start(op, context, event) -> set[str]:
 
 
 def _lost_camera(p) -> str:
-    what = ("its camera object was deleted" if p.object is None or not p.object.users_scene
-            else f"it shows through {p.object.name!r}, a {p.object.type.lower()}, not a camera")
+    ob = p.object
+    what = ("its camera object was deleted" if ob is None or (ob.type == "CAMERA" and not ob.users_scene)
+            else f"it shows through {ob.name!r}, a {ob.type.lower()}, not a camera")
     return (f"photo {p.name!r}: {what}, so the Mark tool cannot map clicks onto it: press Restore Photo Camera in "
             "the Trapeze sidebar (or point the photo at its camera)")
 

@@ -135,3 +135,50 @@ def marks_of(doc: dict) -> dict:
 def load_json(path):
     with open(path, encoding="utf-8") as f:
         return json.load(f)
+
+
+def rna_dump(pg):
+    """Every property of a Blender property group (and of the groups in it) as plain data: what a refused
+    operator must leave as it was, readable however broken a script left the data."""
+    import bpy
+
+    out = {}
+    for prop in pg.bl_rna.properties:
+        k = prop.identifier
+        if k == "rna_type":
+            continue
+        v = getattr(pg, k)
+        if prop.type == "COLLECTION":
+            out[k] = [rna_dump(x) for x in v]
+        elif prop.type == "POINTER":
+            out[k] = rna_dump(v) if isinstance(v, bpy.types.PropertyGroup) else getattr(v, "name", None)
+        elif hasattr(v, "__len__") and not isinstance(v, str):
+            out[k] = list(v)
+        else:
+            out[k] = v
+    return out
+
+
+def full_snapshot(scene):
+    """Everything an operator could change, as plain data: the Trapeze data whole, every object (camera
+    lens, shift, pose, background image), the render settings, the counts of Blender's datablocks."""
+    import bpy
+
+    tz = scene.trapeze
+    cams = {}
+    for ob in bpy.data.objects:
+        d = [ob.name, [list(r) for r in ob.matrix_world], [c.name for c in ob.users_collection]]
+        if ob.type == "CAMERA":
+            c = ob.data
+            d += [c.lens, c.sensor_width, c.shift_x, c.shift_y, c.sensor_fit,
+                  [bg.image.name if bg.image else None for bg in c.background_images]]
+        cams[ob.name] = d
+    return {
+        "trapeze": rna_dump(tz),
+        "objects": cams,
+        "camera": scene.camera.name if scene.camera else None,
+        "render": (scene.render.resolution_x, scene.render.resolution_y,
+                   scene.render.pixel_aspect_x, scene.render.pixel_aspect_y),
+        "counts": {k: len(getattr(bpy.data, k)) for k in ("objects", "cameras", "images", "meshes", "materials",
+                                                          "collections")},
+    }

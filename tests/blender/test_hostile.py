@@ -20,41 +20,13 @@ import pytest
 import scenes
 from trapeze import core
 from trapeze.core import camera_conversion as cc
+from scenes import full_snapshot
 
 EXT = "bl_ext.user_default.trapeze"
 
 
 def _mod(name):
     return sys.modules[f"{EXT}.{name}"]
-
-
-def full_snapshot(scene):
-    """Everything Import or Load Result could change, as plain data."""
-    import bpy
-
-    tz = scene.trapeze
-    cams = {}
-    for ob in bpy.data.objects:
-        d = [ob.name, [list(r) for r in ob.matrix_world], [c.name for c in ob.users_collection]]
-        if ob.type == "CAMERA":
-            c = ob.data
-            d += [c.lens, c.sensor_width, c.shift_x, c.shift_y, c.sensor_fit,
-                  [bg.image.name if bg.image else None for bg in c.background_images]]
-        cams[ob.name] = d
-    return {
-        "doc": json.dumps(_mod("addon.scene_io").project_dict_from_scene(scene), sort_keys=True)
-        if len(tz.photos) else None,
-        "objects": cams,
-        "pixel_aspect": {p.name: tuple(p.pixel_aspect) for p in tz.photos},
-        "solved": {p.name: p.solved for p in tz.photos},
-        "active": (tz.active_photo, tz.active_shape, tz.active_camera),
-        "result": tz.result,
-        "stale": tz.result_stale,
-        "camera": scene.camera.name if scene.camera else None,
-        "render": (scene.render.resolution_x, scene.render.resolution_y,
-                   scene.render.pixel_aspect_x, scene.render.pixel_aspect_y),
-        "counts": {k: len(getattr(bpy.data, k)) for k in ("objects", "cameras", "images", "meshes")},
-    }
 
 
 @pytest.fixture

@@ -653,3 +653,110 @@ def json_extra(scene, name):
 
     raw = scene.trapeze.shapes[name].extra
     return json.loads(raw) if raw else {}
+
+
+# ----------------------------------------------------------------------------- a script changes the scene under the tool
+
+
+def _press_on(tool, shape, label, photo="land"):
+    """Start dragging mark ``label`` of ``shape`` (in the tool's photo); returns where the mouse is."""
+    mk = next(m for m in tool.ctx.scene.trapeze.shapes[shape].marks if m.photo == photo and m.label == label)
+    xy = tuple(tool.map().image_to_region(tuple(mk.co)))
+    tool.send("LEFTMOUSE", "PRESS", xy)
+    assert tool.session.state == "DRAG"
+    return xy
+
+
+@pytest.mark.parametrize("how", ["deleted", "unlinked", "a mesh"])
+def test_the_tool_stops_saying_why_when_its_photo_loses_its_camera(bscene, extmod, project, how):
+    """The photo's camera deleted (or unlinked, or the photo pointed at a mesh) while the tool runs, then a mouse
+    move or a drag: the tool ends with a warning naming the photo and the fix, the dragged mark put back."""
+    import bpy
+
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "EDIT")
+    mk = next(m for m in bscene.trapeze.shapes["house"].marks if m.photo == "land" and m.label == "100")
+    before = tuple(mk.co)
+    xy = _press_on(tool, "house", "100")
+    tool.send("MOUSEMOVE", "NOTHING", (xy[0] + 25, xy[1]))
+    assert tuple(mk.co) != before
+    p = bscene.trapeze.photos["land"]
+    if how == "deleted":
+        bpy.data.objects.remove(p.object)
+    elif how == "unlinked":
+        bscene.collection.objects.unlink(p.object)
+    else:
+        p.object = bpy.data.objects.new("not a camera", bpy.data.meshes.new("m"))
+    assert tool.send("MOUSEMOVE", "NOTHING", (xy[0] + 40, xy[1])) == {"CANCELLED"}
+    assert tuple(mk.co) == before  # the drag was put back, not left half-way
+    (kinds, msg), = tool.reports
+    assert kinds == {"WARNING"} and "photo 'land'" in msg and "Restore Photo Camera" in msg, msg
+    assert ("not a camera" in msg) == (how == "a mesh")
+    assert ctx.area.headers[-1] is None and extmod("addon.overlay").current_session() is None
+    # started again on that photo: refused in one line, nothing runs
+    again = Tool(extmod, ctx, "BOX")
+    assert again.last == {"CANCELLED"} and again.reports[0][0] == {"ERROR"} and "photo 'land'" in again.reports[0][1]
+
+
+def test_a_shape_removed_during_a_drag_ends_the_drag_not_the_tool(bscene, extmod, project):
+    import bpy
+
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, "EDIT")
+    xy = _press_on(tool, "window", "X2")
+    bpy.ops.trapeze.remove_shape(name="window")  # a script (or the sidebar's button, with the tool on)
+    for event in (("MOUSEMOVE", "NOTHING", (xy[0] + 10, xy[1])), ("LEFTMOUSE", "RELEASE", (xy[0] + 10, xy[1]))):
+        assert tool.send(*event) == {"RUNNING_MODAL"}
+    assert tool.session.state == "IDLE" and tool.session.drag is None
+    assert "the dragged mark's shape was removed" in ctx.area.headers[-1]
+    # the same with the marks cleared (the index now points at another mark, or at none)
+    xy = _press_on(tool, "house", "111")
+    bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
+    assert tool.send("LEFTMOUSE", "RELEASE", xy) == {"RUNNING_MODAL"} and tool.session.state == "IDLE"
+    assert all(m.photo != "land" for m in bscene.trapeze.shapes["house"].marks)
+    assert tool.send("ESC") in ({"FINISHED"}, {"CANCELLED"})
+
+
+def test_a_shape_removed_while_it_is_marked_cancels_its_marking(bscene, extmod, project):
+    import bpy
+
+    bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
+    ctx = make_context(bscene)
+    tool = Tool(extmod, ctx, shape="house")
+    want = project.shape("house").marks["land"]
+    tool.click_image(want["000"])
+    bpy.ops.trapeze.remove_shape(name="house")
+    for lab in ("100", "010", "001", "110", "101", "011"):
+        if lab in want:
+            tool.click_image(want[lab])
+    assert "house" not in bscene.trapeze.shapes and tool.session.state == "IDLE"
+    assert tool.undo_steps == []
+
+
+def test_a_cancelled_drag_leaves_the_result_current(bscene, extmod, project):
+    """Dragging a mark marks the result stale as it moves; putting it back (Esc) puts the flag back too."""
+    import bpy
+
+    tz = bscene.trapeze
+    assert bpy.ops.trapeze.solve() == {"FINISHED"} and not tz.result_stale
+    tool = Tool(extmod, make_context(bscene), "EDIT")
+    uv = tuple(tz.shapes["house"].marks[0].co)
+    xy = _press_on(tool, "house", tz.shapes["house"].marks[0].label, tz.shapes["house"].marks[0].photo)
+    tool.send("MOUSEMOVE", "NOTHING", (xy[0] + 20, xy[1] + 5))
+    assert tz.result_stale
+    tool.send("ESC")
+    assert not tz.result_stale and tuple(tz.shapes["house"].marks[0].co) == uv
+    assert extmod("addon.result_io").result_is_current(bscene)
+
+
+def test_a_mark_whose_label_is_not_a_lines_point_drags_without_a_traceback(bscene, extmod, project):
+    """A box switched to Lines by a script: its marks are drawn, dragged and dropped (not snapped: no line)."""
+    tz = bscene.trapeze
+    tz.shapes["house"].kind = "LINES"
+    tool = Tool(extmod, make_context(bscene), "LINES")
+    xy = _press_on(tool, "house", "100")
+    tool.send("MOUSEMOVE", "NOTHING", (xy[0] + 8, xy[1]))
+    tool.send("LEFTMOUSE", "RELEASE", (xy[0] + 8, xy[1]))
+    assert tool.session.state == "IDLE"
+    tool.send("LEFTMOUSE", "PRESS", (xy[0] + 200, xy[1] + 120), ctrl=True)  # Ctrl+click: a point on a line
+    assert tool.session.state == "IDLE"
