@@ -28,7 +28,10 @@ Data (all survive save and reopen; marks are in the project file's image pixels)
     ``units``, ``project_dir`` (image paths are relative to it)
     ``result``        the last solve as a trapeze.result JSON document
                       (``result_io.stored_result(scene)`` reads it, cached)
-    ``result_stale``  marks or priors changed since
+    ``result_project`` the fingerprint of the project it answers
+                      (``scene_io.fingerprint``; ``result_io.result_is_current``)
+    ``result_stale``  marks, sizes or priors changed since (the properties'
+                      update callbacks: the sidebar's warning)
     ``live_solve``, ``show_overlay``, ``show_residuals``, ``snap_marks``  UI toggles
 ``object.trapeze.photo_id``: the photo a camera object shows ('' otherwise).
 
@@ -43,7 +46,8 @@ Modules, each importing only those above it and core (operators/ sits on top):
 scene-change API every operator uses: ``add_shape``, ``remove_shape``,
 ``remove_photo``, ``set_marks``, ``invalidate``, ``unique_id``), ``result_io``
 (the stored result, typed and cached; a Result onto the photo cameras),
-``draw_gpu``/``overlay``, ``snapping`` (a photo's pixels for ``core.snap``),
+``draw_gpu``/``overlay``, ``pixels`` (an image's pixels sRGB-encoded whatever its format),
+``snapping`` (a photo's pixels for ``core.snap``),
 ``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,

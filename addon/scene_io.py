@@ -602,9 +602,10 @@ def check_blender_text(where: str, text: str, fix: str) -> None:
 
 
 #: How large a project the add-on takes in: each photo is a camera object with its image, each mark a
-#: property group, and the sidebar lists them all. Measured (2 cores, bpy 5.0): 1,000 photos import in 0.3 s,
-#: 8,000 in 5 s; 1,000 boxes (24,000 marks) in 11 s, mostly the project's validation. Beyond these, import
-#: is refused before the file is read further (docs/project-format.md, "Limits"); `trapeze solve` has no limit.
+#: property group, and the sidebar lists them all. Measured (2 cores, bpy 5.0): 1,000 photos import in 0.7 s,
+#: 8,000 in 5 s; 1,000 boxes (24,000 marks) in 4.3 s, mostly the project's validation. Beyond these, import is
+#: refused once the JSON is read, before its validation (docs/project-format.md, "Limits of the Blender
+#: add-on"); `trapeze solve` has no limit.
 MAX_PHOTOS, MAX_SHAPES, MAX_MARKS = 1000, 1000, 50_000
 
 

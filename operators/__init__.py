@@ -2,7 +2,9 @@
 
 Operators (all report a core.TrapezeError as one ERROR line and return
 CANCELLED with the scene unchanged; those that change the scene have
-``bl_options = {'REGISTER', 'UNDO'}``):
+``bl_options = {'REGISTER', 'UNDO'}``; repeated warnings of one kind come as
+one WARNING with a count; a file path "//name" in a .blend not yet saved is
+refused, not taken from Blender's working folder):
 
 ``trapeze.import_project(filepath)``    read a project file into the scene
                                         (replaces its Trapeze data; images
@@ -14,14 +16,19 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         with a NUL or a lone surrogate, a photo
                                         size outside Blender's 4 to 65536
                                         pixels, an image path over 1023 bytes, a
-                                        prior beyond its property's range. An id
+                                        prior beyond its property's range, more
+                                        than 1,000 photos, 1,000 shapes or 50,000
+                                        marks (``scene_io.MAX_PHOTOS``...). An id
                                         longer than a Blender name (63 bytes
                                         before 5.0, 255 since) is kept whole in
                                         the Trapeze data; only the object named
                                         after it is cut (a WARNING).
 ``trapeze.export_project(filepath)``    write the scene as a project file
                                         (lossless; image paths made relative to
-                                        the new file). Also in File > Export.
+                                        the new file; a face without corners yet
+                                        is left out, a WARNING). What it writes
+                                        passes the import's own checks, so it
+                                        imports again. Also in File > Export.
 ``trapeze.import_fspy(filepath)``      read an fSpy project (.fspy) into the scene
                                         (core.fspy's mapping: lines sets, priors,
                                         the photo's frame); the embedded photo is
@@ -31,9 +38,13 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         file changes nothing.
 ``trapeze.load_result(filepath)``       apply a trapeze.result file (e.g. from
                                         the command line) to the photo cameras:
-                                        all or nothing (finite numbers, R a
-                                        rotation to 1e-6, K upper triangular with
-                                        positive focal lengths, known photo ids)
+                                        all or nothing (numbers finite in single
+                                        precision, R a rotation to 1e-6, K upper
+                                        triangular with positive focal lengths),
+                                        and only a result of the scene's project:
+                                        it places a photo, its photos and the
+                                        shapes it solved are the scene's, of the
+                                        same kinds, marked with the same labels
 ``trapeze.add_photo(filepath, photo_id='', camera='')``
                                         a camera object named after the photo,
                                         the image as a STRETCH background,
@@ -50,8 +61,11 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         priors are kept. Solve, Load Result and
                                         Build Scene do this too (a WARNING).
 ``trapeze.add_camera(name='camera', assign=False)``, ``trapeze.remove_camera(name='')``
-``trapeze.add_shape(kind='PARALLELEPIPED'|'TRAPEZIUM', preset='NONE'|'RECTANGLE'|
-                    'PARALLELOGRAM'|'RHOMBUS'|'SQUARE', name='')``
+``trapeze.add_shape(kind='PARALLELEPIPED'|'TRAPEZIUM'|'LINES'|'POINT'|'FACE',
+                    preset='NONE'|'RECTANGLE'|'PARALLELOGRAM'|'RHOMBUS'|'SQUARE', name='')``
+                                        named "box", the preset ("trapezium",
+                                        "rectangle"...), "lines", "point", "face";
+                                        unmarked, it changes no result
 ``trapeze.remove_shape(name='')``, ``trapeze.clear_marks(name='', photo_id='')``
 ``trapeze.solve()``                     marks + priors -> core.solve -> every
                                         solved photo camera: lens, sensor
@@ -67,8 +81,12 @@ CANCELLED with the scene unchanged; those that change the scene have
                                         where none does); ``bake``: one image
                                         per object with UVs instead. Updates in
                                         place on a second run; solves first when
-                                        the scene has no up-to-date result; a
-                                        missing image is a WARNING. See
+                                        the stored result does not answer the
+                                        project as it is now (``result_io.
+                                        result_is_current``: a script's rename or
+                                        marks too); a missing image is a WARNING;
+                                        ``bake_size`` outside 16..16384 (from a
+                                        script) is refused, not clamped. See
                                         ``addon/scene_builder.py``.
 ``trapeze.mark(shape_type='BOX'|'TRAPEZIUM'|'RECTANGLE'|'PARALLELOGRAM'|'RHOMBUS'|
                'SQUARE'|'LINES'|'EDIT', shape='', line_direction='X'|'Y'|'Z'|'FREE')``

@@ -148,6 +148,19 @@ def test_a_broken_scene_is_refused_in_one_line_and_left_as_it_was(solved, bscene
         for name, op in ops.items():
             _refused(op, words, f"{name} after undo and redo")
         assert full_snapshot(bpy.context.scene) == before
+        # the operators that edit the scene without reading the project work on it (or refuse in one line)
+        for edit in (lambda: bpy.ops.trapeze.activate_photo(photo_id="port", view=False),
+                     lambda: bpy.ops.trapeze.restore_photo_camera(photo_id="port"),
+                     lambda: bpy.ops.trapeze.add_camera(name="spare"),
+                     lambda: bpy.ops.trapeze.add_shape(kind="POINT"),
+                     lambda: bpy.ops.trapeze.clear_marks(name="window", photo_id="aniso"),
+                     lambda: bpy.ops.trapeze.remove_shape(name="window"),
+                     lambda: bpy.ops.trapeze.remove_photo(photo_id="land")):
+            try:
+                assert edit() == {"FINISHED"}
+            except RuntimeError as err:
+                assert "Traceback" not in str(err) and str(err).strip().count("\n") == 0, str(err)
+            _draws(bpy.context.scene, extmod)
 
 
 # ----------------------------------------------------------------------------- values that must round-trip
