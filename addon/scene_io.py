@@ -609,14 +609,15 @@ def check_blender_text(where: str, text: str, fix: str) -> None:
 MAX_PHOTOS, MAX_SHAPES, MAX_MARKS = 1000, 1000, 50_000
 
 
-def check_project_size(source: str, photos: int, shapes: int, marks: int | None = None) -> None:
-    """Refuse a project larger than the add-on takes in (:data:`MAX_PHOTOS`, ...): one line naming the count."""
+def check_project_size(source: str | None, photos: int, shapes: int, marks: int | None = None) -> None:
+    """Refuse a project larger than the add-on takes in (:data:`MAX_PHOTOS`, ...): one line naming the count
+    (after ``source: `` when given)."""
     for n, limit, what in ((photos, MAX_PHOTOS, "photos"), (shapes, MAX_SHAPES, "shapes"),
                            (marks or 0, MAX_MARKS, "marked points")):
         if n > limit:
             raise core.ProjectFormatError(
-                f"{source}: {n:,} {what}, more than the {limit:,} the Blender add-on holds: split the project, or "
-                "solve it with `trapeze solve` on the command line", field=what.split()[-1])
+                f"{source + ': ' if source else ''}{n:,} {what}, more than the {limit:,} the Blender add-on holds: "
+                "split the project, or solve it with `trapeze solve` on the command line", field=what.split()[-1])
 
 
 def check_document_size(doc, source: str) -> None:
@@ -692,7 +693,7 @@ def prepare_project_for_scene(project: core.Project, source: str = "project") ->
 
 def _prepare(project: core.Project) -> dict:
     marks = sum(len(shape.marked_points(pid)[0]) for shape in project.shapes for pid in shape.marks)
-    check_project_size("the project", len(project.photos), len(project.shapes), marks)
+    check_project_size(None, len(project.photos), len(project.shapes), marks)
     for shape in project.shapes:
         if shape.kind not in ("trapezium", "parallelepiped", "lines", "point", "face"):
             raise core.ProjectFormatError(
