@@ -191,6 +191,7 @@ def _frame_from_file(p, where: str):
     d = stored_json(p, "frame", f"{where}.frame", fix=_FRAME_FIX)
     if not d:
         return None
+
     def points(value, shape):
         a = np.array(value, float)
         if a.shape != shape:
@@ -634,7 +635,7 @@ def check_photo_size(where: str, size) -> None:
     if not (MIN_RESOLUTION <= w <= MAX_RESOLUTION and MIN_RESOLUTION <= h <= MAX_RESOLUTION):
         raise core.ProjectFormatError(
             f"{where}: {w}x{h} is outside what Blender renders ({MIN_RESOLUTION} to {MAX_RESOLUTION} "
-            "pixels a side): use a larger photo (or check the photo's size)", field=where)
+            "pixels a side): use a photo of that size (or check the photo's size)", field=where)
 
 
 def _check_stored_number(where: str, group, prop: str, value: float) -> None:
