@@ -137,7 +137,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     tz = scene.trapeze
     photo = tz.active()
     out = {"lines": [], "extensions": [], "epipolar": [], "points": [], "labels": [], "magnifier": None, "photo": None}
-    if photo is None or photo.object is None or scene.camera != photo.object or rv3d.view_perspective != "CAMERA":
+    if (photo is None or camera_view.camera_missing(photo) or scene.camera != photo.object
+            or rv3d.view_perspective != "CAMERA"):  # a photo pointed at a mesh (a script) has no camera view
         return out
     out["photo"] = photo.name
     m = camera_view.image_region_map(scene, region, rv3d, photo)
@@ -152,7 +153,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             continue
         xy = {lab: m.image_to_region(uv) for lab, uv in pts.items()}
         width = 2.5 if s.name == active_shape else 1.5
-        if s.kind == "TRAPEZIUM" and len(xy) == 4:
+        if s.kind == "TRAPEZIUM" and all(k in xy for k in scene_io.TRAPEZIUM_LABELS):  # (a label a script broke)
             for p, q, kind in marking.trapezium_sides([xy[k] for k in scene_io.TRAPEZIUM_LABELS]):
                 out["lines"].append((p, q, COL_PARALLEL if kind == "parallel" else COL_LEG, width))
         elif s.kind == "PARALLELEPIPED":
