@@ -689,7 +689,9 @@ def prepare_project_for_scene(project: core.Project, source: str = "project") ->
     try:
         return _prepare(project)
     except core.ProjectFormatError as e:
-        raise core.ProjectFormatError(f"{source}: {e}", field=e.field) from None
+        err = core.ProjectFormatError(f"{source}: {e}", field=e.field)
+        err.warnings = list(e.warnings)
+        raise err from None
 
 
 def _prepare(project: core.Project) -> dict:

@@ -28,6 +28,8 @@ def reports_errors(execute):
         try:
             return execute(self, context, *args)
         except core.TrapezeError as err:
+            # the warnings gathered before the refusal first: one of them (a field ignored) is often its cause
+            report_warnings(self, err.warnings)
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
         except OSError as err:

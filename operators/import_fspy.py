@@ -97,7 +97,7 @@ class TRAPEZE_OT_import_fspy(bpy.types.Operator, ImportHelper):
                 bgs = p.object.data.background_images if p.object is not None else ()
                 if len(bgs) and bgs[0].image is not None:
                     bgs[0].image.pack()
-        report_warnings(self, warnings)
+        report_warnings(self, [*imported.warnings, *warnings])
         for line in imported.description:
             self.report({"INFO"}, line)
         where = "" if image_path is None else (

@@ -426,3 +426,43 @@ def test_a_solution_beyond_blender_s_camera_names_no_prior_the_scene_lacks(solve
     msg = _refused(lambda: bpy.ops.trapeze.solve(), ["wider than a Blender camera shows",
                                                      "check the priors (focal, aspect, lens) and the marks"], "solve")
     assert "focal prior" not in msg
+
+
+# ----------------------------------------------------------------------------- warnings said before a refusal
+
+
+def test_a_refusal_is_preceded_by_the_warnings_gathered_before_it(bscene, tmp_path, capfd):
+    """An unknown field is often the refusal's real cause: the add-on says it before the refusal, as the
+    command line does (the reader carries it on the error)."""
+    import bpy
+
+    path, _, _ = scenes.write_project(str(tmp_path), images=True)
+    doc = scenes.load_json(path)
+    doc["cameras"][0]["x_tool_note"] = "kept"
+    corner = next(iter(doc["shapes"][0]["marks"].values()))
+    corner[next(iter(corner))] = [5000.0, 10.0]  # farther out than the photo is wide: refused
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc), encoding="utf-8")
+    before = full_snapshot(bscene)
+    capfd.readouterr()
+    msg = _refused(lambda: bpy.ops.trapeze.import_project(filepath=str(bad)), ["5000"], "far mark")
+    said = capfd.readouterr().out
+    assert "x_tool_note: unknown field ignored" in said, said
+    assert said.index("x_tool_note") < said.index(msg.splitlines()[0].split(": ", 1)[-1][:40])
+    assert full_snapshot(bscene) == before
+
+
+def test_an_fspy_import_says_what_it_had_to_assume(bscene, tmp_path, capfd):
+    """A camera preset this Trapeze does not know: the custom sensor is used, and the import says so."""
+    import bpy
+
+    from bench import fspy_files as ff
+
+    K, R, t = ff.camera(f=900.0, pp=(512.0, 384.0), size=(1024, 768))
+    p = tmp_path / "preset.fspy"
+    p.write_bytes(ff.fspy_file(ff.Scene(K, R, t, (1024, 768)), mode="1vp", sensor=(6.17, 4.55),
+                               camera_data={"presetId": "phone_2031", "customSensorWidth": 6.17,
+                                            "customSensorHeight": 4.55}))
+    capfd.readouterr()
+    assert bpy.ops.trapeze.import_fspy(filepath=str(p)) == {"FINISHED"}
+    assert "Warning: fSpy camera preset 'phone_2031' is not one this Trapeze knows" in capfd.readouterr().out
