@@ -424,6 +424,12 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
 def _import(st: _State, fspy: FspyFile, image_name: str | None) -> Imported:
     source = st.source
     stored = stored_camera(fspy.state, source)
+    if fspy.image_size is not None and min(fspy.image_size) <= 0:
+        # a header of 0 x 0 is a damaged photo, not a missing one: the stored solution cannot stand in for it
+        raise ProjectFormatError(
+            f"{source}: the embedded photo is damaged (its header says {fspy.image_size[0]}x{fspy.image_size[1]} "
+            "pixels): load the photo into the project in fSpy again and save"
+        )
     size = fspy.image_size or (stored.size if stored else None)
     if size is None or min(size) <= 0 or max(size) > MAX_IMAGE_PX:
         raise ProjectFormatError(

@@ -597,3 +597,13 @@ def test_import_fspy_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, 
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1
         assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_a_photo_whose_header_says_zero_pixels_is_named_damaged_not_missing():
+    """A 0 x 0 header is a damaged photo; the file's stored solution is there, so "no stored fSpy solution"
+    would name the wrong cause."""
+    import struct
+
+    zero = ff.png_bytes(1, 1).replace(struct.pack(">II", 1, 1), struct.pack(">II", 0, 0), 1)
+    message = refused(ff.pack(ff.make_state(scene()), zero), "the embedded photo is damaged", "0x0", "in fSpy again")
+    assert "stored fSpy solution" not in message
