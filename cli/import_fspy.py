@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
@@ -21,8 +22,8 @@ Turn an fSpy project file (.fspy, version 1) into a Trapeze project:
   trapeze import-fspy FILE.fspy -o PROJECT.json
 
 writes PROJECT.json and the photo embedded in the .fspy beside it
-(PROJECT.png, PROJECT.jpg, ... after the image's type), then prints what it
-imported: fSpy's mode, the vanishing-point segments (as lines sets of the
+(PROJECT.png, PROJECT.jpg, ... after the image's type), then prints (on
+stderr, as the other commands do) what it imported: fSpy's mode, the vanishing-point segments (as lines sets of the
 axes fSpy assigned), the priors (principal point, focal length), the origin
 and reference distance (the photo's frame), and the camera fSpy stored, to
 compare with `trapeze solve PROJECT.json`, and a warning for what it had to
@@ -102,25 +103,30 @@ def run(args, parser) -> int:
     return guarded("importing", args.fspy, body)
 
 
+def say(line: str) -> None:
+    """What the import did goes to stderr, as solve's, snap's and build's summaries do (stdout stays for data)."""
+    print(line, file=sys.stderr)
+
+
 def _print_summary(args, image_path, imported: fspy.Imported, reader_warnings) -> None:
     also = f" and {image_path}" if image_path else " (the .fspy holds no photo)"
-    print(f"{args.fspy} -> {args.output}{also}")
+    say(f"{args.fspy} -> {args.output}{also}")
     for line in imported.description:
-        print(f"  {line}")
+        say(f"  {line}")
     _print_stored_camera(imported)
     for line in warning_lines(imported.warnings, reader_warnings):
-        print(f"  {line}")
+        say(f"  {line}")
 
 
 def _print_stored_camera(imported: fspy.Imported) -> None:
     cam = imported.stored
     if cam is None:
-        print("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")
+        say("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")
         return
     units = imported.document["units"]
     C = cam.position
     view = cam.R.T @ np.array([0.0, 0.0, 1.0])
-    print(
+    say(
         f"  fSpy's stored camera: f {cam.K[0, 0]:.6g} px, principal point ({cam.K[0, 2]:.6g}, {cam.K[1, 2]:.6g}) px, "
         f"position ({C[0]:.6g}, {C[1]:.6g}, {C[2]:.6g}) {units}, looking along ({view[0]:.4f}, {view[1]:.4f}, "
         f"{view[2]:.4f})"

@@ -499,7 +499,7 @@ def test_control_points_that_become_marks_follow_the_border_rule(tmp_path, capsy
         src = tmp_path / "edge.fspy"
         src.write_bytes(ff.pack(state, ff.png_bytes(*SIZE)))
         assert run_cli(src, "-o", tmp_path / "edge.json") == 0
-        out = capsys.readouterr().out
+        out = capsys.readouterr().err
         assert ("warning: shapes['vanishing point 1'].marks['photo'] point 1." in out) == warned, out
         assert ("lies 3 px outside the 1024x768 image" in out) == warned
     state["controlPointsStateBase"]["firstVanishingPoint"]["lineSegments"][0][0] = {"x": 2.2, "y": 0.5}
@@ -561,7 +561,9 @@ def test_import_fspy_writes_the_project_and_the_photo_and_prints_fspys_camera(tm
     project = core.load_project(str(out))
     assert project.photos[0].image == "room.png"
     assert (tmp_path / "out" / "room.png").read_bytes() == ff.png_bytes(*SIZE)
-    text = capsys.readouterr().out
+    said = capsys.readouterr()
+    text = said.err
+    assert said.out == ""  # the summary is on stderr, as solve's and snap's are
     assert "fSpy mode: 2 vanishing points (xPositive, yPositive), principal point Default" in text
     assert "vanishing point 1 (x): 2 segments" in text and "principal point the image centre" in text
     assert "fSpy's stored camera: f 900 px, principal point (512, 384) px" in text

@@ -50,7 +50,7 @@ def test_the_sample_is_what_its_script_writes():
 def _import_and_solve(tmp_path, capsys) -> tuple[str, str]:
     project = tmp_path / "house.json"
     assert cli.main(["import-fspy", SAMPLE, "-o", str(project)]) == 0
-    imported = capsys.readouterr().out
+    imported = capsys.readouterr().err
     assert sorted(os.listdir(tmp_path)) == ["house.json", "house.png"]
     result = tmp_path / "house.result.json"
     assert cli.main(["solve", str(project), "-o", str(result)]) == 0
