@@ -836,7 +836,7 @@ def _read_box(rd, where, sid, known, marks, photos) -> Parallelepiped:
         if len(labels) < 6 and not full_face:
             rd.fail(
                 w,
-                f"{len(labels)} corners marked ({' '.join(labels) or 'none'})",
+                f"{len(labels)} corner{'' if len(labels) == 1 else 's'} marked ({' '.join(labels) or 'none'})",
                 "mark at least six corners covering two adjacent faces (e.g. 000 100 010 110 001 101), "
                 "or the four corners of one face",
             )
