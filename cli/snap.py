@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import core
 from ..core import snap as snapping
-from ..core.snap_project import snap_project
+from ..core.snap_project import image_problem, snap_project
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 SNAP_DESCRIPTION = """\
@@ -21,10 +21,13 @@ across it only), and write the refined project to a new file:
   trapeze snap P.json -o P.snapped.json
 
 Each photo's `image` (relative to the project file) is read; a mark moves at
-most --max-move pixels. A table on stdout says how far each mark moved and
-how precisely its corner is known (a line's point: across its edge); a mark that stays where it was (no image,
-an unreadable image, an image of another size than the photo, no clear
-corner near it) gets one line saying why. The written project holds each
+most --max-move pixels. A line moves as a whole onto the one straight edge
+its points lie on, or stays (two parallel edges of a thin band in reach, no
+single straight edge); a photo's lines also stay when snapping them does not
+make each set's lines meet better at their vanishing point (they were on
+their edges already). A table on stdout says how far each mark moved and how
+precisely it is now known (a line's point: across its edge); a mark that
+stays where it was gets one line saying why. The written project holds each
 snapped mark's covariance in its shape's `mark_cov_px2` field.
 
 The project file is never changed, and -o may not name it. The output is
@@ -32,9 +35,13 @@ written under a temporary name and moved into place.
 
 Reading JPEG and PNG images needs Pillow (pip install pillow).
 
+A photo whose image cannot be used gets one line for all its marks, which
+stay. When no photo's image can be used nothing is snapped, and the command
+refuses (exit status 2) saying why for each photo.
+
 Exit status: 0 the project was written (marks that stayed are noted, not
-errors); 2 the project or the command line was refused (nothing written);
-70 an internal error (a bug in Trapeze).
+errors); 2 the project or the command line was refused, or no photo's image
+could be used (nothing written); 70 an internal error (a bug in Trapeze).
 """
 
 
@@ -91,6 +98,15 @@ def run(args, parser) -> int:
             if image_path is not None:
                 images[photo.id] = read_image(image_path)
         snapped, snaps = snap_project(project, images, radius_px=args.radius, max_move_px=args.max_move)
+        marked = {s.photo for s in snaps}
+        # Photos whose image cannot be used: one line each (their marks all stay, for that one reason).
+        blocked = {p.id: why for p in project.photos if p.id in marked
+                   for why in [image_problem(p, images.get(p.id))] if why is not None}
+        if marked and len(blocked) == len(marked):
+            refuse(f"{path}: nothing snapped: no photo's image could be used ("
+                   + "; ".join(f"photo {pid!r}: {why}" for pid, why in blocked.items())
+                   + f"); {out} was not written")
+            return EXIT_REFUSED
         data = core.project_to_dict(snapped)
         try:
             core.write_json_atomic(out, data)
@@ -99,7 +115,8 @@ def run(args, parser) -> int:
         if not args.quiet:
             order = {p.id: i for i, p in enumerate(project.photos)}
             try:
-                _print_table(sorted(snaps, key=lambda s: order[s.photo]))  # photo by photo, shapes in file order
+                # photo by photo, shapes in file order
+                _print_table(sorted(snaps, key=lambda s: order[s.photo]), blocked, [p.id for p in project.photos])
                 sys.stdout.flush()
             except BrokenPipeError:
                 # The reader went away (`| head`); the project is written all the same. Point stdout at
@@ -108,20 +125,31 @@ def run(args, parser) -> int:
         moved = [s.result.moved_px for s in snaps if s.result.ok]
         kept = len(snaps) - len(moved)
         median = f" (median move {np.median(moved):.2f} px)" if moved else ""
-        print(f"{path} -> {out}: {len(moved)} of {len(snaps)} marks snapped{median}, {kept} kept", file=sys.stderr)
+        unread = (f"; nothing snapped in {len(blocked)} photo{'s' if len(blocked) > 1 else ''} whose image could not "
+                  f"be used ({', '.join(blocked)})" if blocked else "")
+        print(f"{path} -> {out}: {len(moved)} of {len(snaps)} marks snapped{median}, {kept} kept{unread}",
+              file=sys.stderr)
         return EXIT_OK
 
     return guarded("snapping", path, body)
 
 
-def _print_table(snaps) -> None:
+def _print_table(snaps, blocked: dict, photo_ids: list) -> None:
+    """One row a mark, and one a photo in `blocked` (photo id -> why none of its marks could be snapped)."""
     rows = [("photo", "shape", "mark", "moved px", "sigma px", "")]
-    for s in snaps:
-        r = s.result
-        if r.ok:
-            rows.append((s.photo, s.shape, s.label, f"{r.moved_px:.2f}", f"{s.sigma_px:.2f}", ""))
-        else:
-            rows.append((s.photo, s.shape, s.label, "-", "-", f"kept: {r.note}"))
+    for pid in photo_ids:
+        if pid in blocked:
+            count = sum(1 for s in snaps if s.photo == pid)
+            rows.append((pid, "-", f"{count} marks", "-", "-", f"nothing snapped in this photo: {blocked[pid]}"))
+            continue
+        for s in snaps:
+            if s.photo != pid:
+                continue
+            r = s.result
+            if r.ok:
+                rows.append((s.photo, s.shape, s.label, f"{r.moved_px:.2f}", f"{s.sigma_px:.2f}", ""))
+            else:
+                rows.append((s.photo, s.shape, s.label, "-", "-", f"kept: {r.note}"))
     widths = [max(len(row[i]) for row in rows) for i in range(5)]
     for row in rows:
         print("  ".join(c.ljust(w) for c, w in zip(row[:5], widths)) + ("  " + row[5] if row[5] else ""))

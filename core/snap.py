@@ -165,6 +165,24 @@ class SnapResult:
         return float(math.sqrt(max(_eig2(self.cov[0, 0], self.cov[0, 1], self.cov[1, 1])[0][1], 0.0)))
 
 
+#: What a user can do about a mark that stays (the end of its note, :func:`_stays`).
+_BY_HAND = "move it onto the corner by hand if the photo shows one"
+_BY_EYE = "check by eye that it is on the corner"
+_ON_IT = "check that it is on the corner you meant"
+_NEARER = "click nearer the corner, or allow a longer move"
+_HIDDEN = "a hidden corner stays where you put it; otherwise check it by eye"
+
+
+def _stays(why: str, advice: str) -> str:
+    """A kept mark's note: why it stays, that it stays, and what to do."""
+    return f"{why}: it stays as marked; {advice}"
+
+
+def _too_far(uv: np.ndarray, moved: float, max_move_px: float) -> SnapResult:
+    return _kept(uv, _stays(f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may "
+                            "move", _NEARER))
+
+
 def _kept(uv: np.ndarray, note: str) -> SnapResult:
     return SnapResult(uv=uv.copy(), cov=None, moved_px=0.0, ok=False, note=note)
 
@@ -463,57 +481,60 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     uv = np.asarray(uv, dtype=float).reshape(2)
     H, W = img.shape[:2]
     if not (np.all(np.isfinite(uv)) and 0.0 <= uv[0] <= W and 0.0 <= uv[1] <= H):
-        return _kept(uv, f"outside the image ({W} x {H} px)")
+        return _kept(uv, f"the mark is outside the image ({W} x {H} px), where there is nothing to snap to: it stays "
+                         "as marked")
     if value_range <= 0.0:
-        return _kept(uv, "the image is blank: no edges to snap to")
+        return _kept(uv, "the image is blank (one colour), with no edges to snap to: it stays as marked")
     half = int(math.ceil(radius_px + max_move_px)) + 2
     # One set of gradients for the window and for the check along the edges (which reaches further).
     tensors = _tensor_images(img, uv, max(half, _LONG_HALF + int(math.ceil(max_move_px))))
     patch = _window(tensors, img.shape[:2], uv, half)
     strength = patch.J[:, 0] + patch.J[:, 2]
     if math.sqrt(float(strength.max()) / img.shape[2]) < MIN_CONTRAST * value_range:
-        return _kept(uv, "no edges near the mark (a flat part of the image)")
+        return _kept(uv, _stays("no edges near the mark (a flat part of the image)", _ON_IT))
     p0, A = _forstner(patch, uv, radius_px)
     if p0 is None:
-        return _kept(uv, "no corner near the mark (one edge only)")
+        return _kept(uv, _stays("no corner near the mark (one edge only)", _BY_HAND))
     ev = _eig2(A[0, 0], A[0, 1], A[1, 1])[0]
     if ev[0] < MIN_CORNERNESS * ev[1]:
-        return _kept(uv, "no corner near the mark (one edge only, or two meeting almost in a straight line)")
+        return _kept(uv, _stays("no corner near the mark (one edge only, or two meeting almost in a straight line)",
+                                _BY_HAND))
     if float(np.hypot(*(p0 - uv))) > max_move_px + radius_px / 2:
-        return _kept(uv, f"no corner within {max_move_px:g} px of the mark")
+        return _kept(uv, _stays(f"no corner within {max_move_px:g} px of the mark", _NEARER))
     p = p0
     lines: list[_Line] = []
     for _ in range(2):  # the second pass centres the window on the first pass's corner
         lines, edge_x, edge_J = _edge_lines(patch, p, radius_px)
         if len(lines) < 2:
-            return _kept(uv, "no corner near the mark (fewer than two straight edges meet there)")
+            return _kept(uv, _stays("no corner near the mark (fewer than two straight edges meet there)", _BY_HAND))
         q = _intersect(lines, p)
         if q is None:
-            return _kept(uv, "no corner near the mark (the edges found are nearly parallel)")
+            return _kept(uv, _stays("no corner near the mark (the edges found are nearly parallel)", _BY_HAND))
         if float(np.hypot(*(q - p))) > radius_px / 2:
-            return _kept(uv, "no corner near the mark (the edges found do not meet there)")
+            return _kept(uv, _stays("no corner near the mark (the edges found do not meet there)", _BY_HAND))
         p = q
     moved = float(np.hypot(*(p - uv)))
     if moved > max_move_px:
-        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+        return _too_far(uv, moved, max_move_px)
     # Two estimates of one corner must agree: the edges' intersection, and the
     # point where the gradients round it are orthogonal to (p - x). Where
     # texture or a hidden corner crowds the window they part.
     check, _ = _forstner(patch, p, radius_px, iterations=3)
     if check is None or float(np.hypot(*(check - p))) > MAX_DISAGREEMENT_PX:
-        return _kept(uv, "no clear corner near the mark (its edges and its gradients disagree: texture or clutter)")
+        return _kept(uv, _stays("no clear corner near the mark (its edges and its gradients disagree: texture or "
+                                "clutter)", _BY_EYE))
     used = np.unique(np.concatenate([ln.members for ln in lines]))
     cov = _corner_covariance(edge_J[used], _noise_variance(img, value_range, p, int(math.ceil(radius_px))))
     if cov is None:
-        return _kept(uv, "no corner near the mark (its edges are too short to measure)")
+        return _kept(uv, _stays("no corner near the mark (its edges are too short to measure)", _BY_EYE))
     # The same corner again, from each edge followed along its length: where they part, the window's fit was
     # texture's or clutter's. Both are estimates of one corner (the window's is the more precise on a clean
     # edge, the long one the more robust): the answer is their mean, and their difference is evidence of the
     # error beyond the image noise, so it goes into the covariance.
     along = _long_edges(tensors, p, lines)
     if along is None:
-        return _kept(uv, "no clear corner near the mark (its edges are not straight along their length: texture "
-                         "or clutter)")
+        return _kept(uv, _stays("no clear corner near the mark (its edges are not straight along their length: "
+                                "texture or clutter)", _BY_EYE))
     q, cov_along = along
     d = q - p
     # Under image noise the two part by chance too: allowed NOISE_DISAGREEMENT_SIGMAS std of the image noise's
@@ -522,12 +543,12 @@ def _snap_corner(img, value_range, uv, radius_px, max_move_px) -> SnapResult:
     both = 2.0 * (cov - MODEL_SIGMA_PX**2 * np.eye(2))  # (without the model floor: it is no noise)
     noise_px = math.sqrt(max(_eig2(both[0, 0], both[0, 1], both[1, 1])[0][1], 0.0))
     if float(np.hypot(*d)) > MAX_LONG_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * noise_px:
-        return _kept(uv, "no clear corner near the mark (its edges near it and along their length disagree: "
-                         "texture or clutter)")
+        return _kept(uv, _stays("no clear corner near the mark (its edges near it and along their length disagree: "
+                                "texture or clutter)", _BY_EYE))
     p = 0.5 * (p + q)
     moved = float(np.hypot(*(p - uv)))
     if moved > max_move_px:
-        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+        return _too_far(uv, moved, max_move_px)
     # The noise parts of two estimates averaged, and the disagreement as the evidence of their errors beyond
     # the noise (a mean of two independent errors has a quarter of their difference's square; doubled, as one
     # difference is often small by chance). Measured (bench/snapping.py): mean chi^2/2 0.2-0.5 on clean and
@@ -547,17 +568,22 @@ def _crop(img: np.ndarray, centre: np.ndarray, half: int):
     return img[i0:i1, j0:j1].astype(np.float64), i0, j0
 
 
+def _gradient_images(img: np.ndarray, centre: np.ndarray, half: int):
+    """(C, 2, h, w) Gaussian derivatives (d/du, d/dv) of each channel of the crop of `half` px round `centre`, and
+    the crop's first row and column."""
+    crop, i0, j0 = _crop(img, centre, half)
+    G = np.empty((crop.shape[2], 2) + crop.shape[:2])
+    for c in range(crop.shape[2]):
+        G[c, 0] = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
+        G[c, 1] = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(1, 0), mode="nearest")
+    return G, i0, j0
+
+
 def _tensor_images(img: np.ndarray, centre: np.ndarray, half: int):
     """(Jxx, Jxy, Jyy) images of the crop of `half` px round `centre` and the crop's first row and column."""
-    crop, i0, j0 = _crop(img, centre, half)
-    J = np.zeros((3,) + crop.shape[:2])
-    for c in range(crop.shape[2]):
-        gx = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(0, 1), mode="nearest")
-        gy = scipy.ndimage.gaussian_filter(crop[:, :, c], GRADIENT_SIGMA_PX, order=(1, 0), mode="nearest")
-        J[0] += gx * gx
-        J[1] += gx * gy
-        J[2] += gy * gy
-    return J, i0, j0
+    G, i0, j0 = _gradient_images(img, centre, half)
+    gx, gy = G[:, 0], G[:, 1]
+    return np.stack([(gx * gx).sum(0), (gx * gy).sum(0), (gy * gy).sum(0)]), i0, j0
 
 
 def _bilinear(J: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -622,54 +648,83 @@ def _straight_fit(s, y, ok):
 _LONG_HALF = int(math.ceil(LONG_EDGE_PX + LONG_EDGE_ACROSS_PX)) + 2
 
 
-def _long_edges(tensors, p, lines: list[_Line], iterations: int = 1):
+def _long_edges(tensors, p, lines: list[_Line]):
     """The corner again from its edges followed along their length (see LONG_EDGE_PX), and its covariance.
 
     Each edge of the window's fit is followed on the side(s) of p where it is (an X's lines on both): in each
-    slice across it, the centroid of the gradient energy along its normal; a robust straight line through
-    those, to where the edge ends (three slices in a row of no edge: the next corner); the corner is the
-    weighted least-squares intersection of the half-edges, its covariance from their scatter about their
-    lines. None when an edge is not one straight line along its length.
+    slice across it, the centroid of the gradient energy along its normal, along its arm (:func:`_arm`: to
+    where the edge ends); one robust straight line through the slices of both its arms where it has two (an
+    X's line runs through the corner: fitted across it, not extrapolated to it from each side), else through
+    its one arm; the corner is the weighted least-squares intersection of those lines, its covariance from
+    their scatter about them. None when an edge is not one straight line along its length.
     """
     J, i0, j0 = tensors  # (round the click: they reach _LONG_HALF round p, within max_move of it)
-    half_edges, slices = [], []
+    N, dvec, inv_var = [], [], []
     for ln in lines:
         n = ln.n / np.linalg.norm(ln.n)
         # Strong against the edge's own strength, whichever side it is on: beyond an L's corner the
         # line's continuation has only faint gradients, which must not count as an edge of their own.
         both = _edge_slices(J, i0, j0, p, n)
         ref = max(sl[3] for sl in both)
-        both = [(side, _strong(sl, ref)) for side, sl in zip((1, -1), both)]
-        sides = [(side, sl) for side, sl in both if sl[2].mean() >= 0.5]
+        sides = [(side, sl) for side, sl in zip((1, -1), (_strong(sl, ref) for sl in both)) if sl[2].mean() >= 0.5]
         if not sides:
             return None
-        half_edges += [(n, side, ref) for side, _ in sides]
-        slices += [sl for _, sl in sides]
-    q = p
-    for it in range(iterations):
-        N, dvec, inv_var = [], [], []
-        for k, (n, side, ref) in enumerate(half_edges):
-            s, offset, ok, *_ = slices[k] if it == 0 else _strong(_edge_slices(J, i0, j0, q, n, (side,))[0], ref)
-            first = int(np.argmax(ok))  # next to the corner a stronger edge may hide this one
-            gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
-            end = first + (int(np.argmax(gap)) if gap.any() else len(s) - first)
-            fit = _straight_fit(s[first:end], offset[first:end], ok[first:end])
+        arms = []
+        for side, (s, offset, ok, *_) in sides:
+            arm = _arm(s, ok)
+            if arm is None:
+                return None
+            arms.append((side * s[arm], offset[arm], ok[arm]))
+        fits = [_straight_fit(*arm) for arm in arms]
+        if len(fits) == 2 and None not in fits and _angle_deg(fits[0][1], fits[1][1]) <= LONG_EDGE_MAX_BEND_DEG:
+            # An X's line, straight through the corner: fitted across it, not extrapolated to it from each side.
+            fits = [_straight_fit(*(np.concatenate(x) for x in zip(*arms)))]
+        for fit in fits:
             if fit is None:
                 return None
             a, b, var_a = fit
-            t = side * np.array([-n[1], n[0]])
+            t = np.array([-n[1], n[0]])
             direction = (t + b * n) / math.hypot(1.0, b)
             normal = np.array([-direction[1], direction[0]])
             N.append(normal)
-            dvec.append(float(normal @ (q + a * n)))
+            dvec.append(float(normal @ (p + a * n)))
             inv_var.append(1.0 / max(var_a, 1e-8))
-        N, dvec, inv_var = np.array(N), np.array(dvec), np.array(inv_var)
-        A = (N.T * inv_var) @ N
-        if _cond2(A[0, 0], A[0, 1], A[1, 1]) > 1e6:
-            return None
-        cov = _inv2(A[0, 0], A[0, 1], A[1, 1])
-        q = cov @ ((N.T * inv_var) @ dvec)
-    return q, cov + MODEL_SIGMA_PX**2 * np.eye(2)
+    N, dvec, inv_var = np.array(N), np.array(dvec), np.array(inv_var)
+    A = (N.T * inv_var) @ N
+    if _cond2(A[0, 0], A[0, 1], A[1, 1]) > 1e6:
+        return None
+    cov = _inv2(A[0, 0], A[0, 1], A[1, 1])
+    return cov @ ((N.T * inv_var) @ dvec), cov + MODEL_SIGMA_PX**2 * np.eye(2)
+
+
+def _angle_deg(b1: float, b2: float) -> float:
+    """The angle (degrees) between two arms' directions from their slopes across (each against the signed s)."""
+    return abs(math.degrees(math.atan(b1) - math.atan(b2)))
+
+
+#: Two arms on either side of a corner, from one of the window's lines, are one straight line when their
+#: directions differ by at most this (degrees): a Y's two edges merged in the window (under MIN_EDGE_ANGLE_DEG
+#: apart) bend more, a lens's curve over an arm far less.
+LONG_EDGE_MAX_BEND_DEG = 4.0
+
+
+#: An arm of a junction (:func:`_arm`) that ends before LONG_EDGE_PX (the next corner, or a chessboard's outer
+#: squares meeting its white margin) loses its last LONG_EDGE_END_TRIM slices, where the edge turns into the
+#: square's own corner and its centroid is pulled; what is left must reach LONG_EDGE_MIN_ARM_PX from the corner.
+LONG_EDGE_END_TRIM = 2
+LONG_EDGE_MIN_ARM_PX = 8.0
+
+
+def _arm(s, ok) -> slice | None:
+    """The slices of one arm of a junction: from the first slice of edge (next to the corner a stronger edge may
+    hide this one) to where the edge ends (three slices in a row without it), trimmed where it ends (see
+    LONG_EDGE_END_TRIM); None when the arm is shorter than LONG_EDGE_MIN_ARM_PX."""
+    first = int(np.argmax(ok))
+    gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
+    end = first + int(np.argmax(gap)) - LONG_EDGE_END_TRIM if gap.any() else len(s)
+    if end <= first or s[end - 1] < LONG_EDGE_MIN_ARM_PX:
+        return None
+    return slice(first, end)
 
 
 def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):
@@ -717,167 +772,411 @@ def snap_corners(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
 # --------------------------------------------------------------------------- points on an edge
 
 
-def snap_line_points(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
-                     max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
-    """Move each point of one marked line ((N, 2) pixels, N >= 2) perpendicularly onto the edge it lies on.
+#: A marked line's edge is followed in slices across it, one a pixel along each piece between consecutive marked
+#: points, leaving out LINE_END_PX round each point (a segment ends where other edges meet it: a corner, a
+#: crossing, the next square of a chessboard), and reaching across as far as a point may move plus
+#: LINE_ACROSS_MARGIN_PX (the search window).
+LINE_END_PX = 3.0
+LINE_ACROSS_MARGIN_PX = 1.5
+#: A piece's edge is one straight line through at least LINE_MIN_SLICES of its slices and LINE_MIN_FRACTION of
+#: them, scattering about it by at most LINE_MAX_SCATTER_PX (robust std): else it is not one straight edge there.
+LINE_MIN_SLICES = 8
+LINE_MIN_FRACTION = 0.6
+LINE_MAX_SCATTER_PX = 0.5
+#: A second edge parallel to the one found, at least LINE_PARALLEL_SEPARATION_PX from it and within the window,
+#: whose gradient energy along the line is LINE_PARALLEL_RATIO of the first's or more: the line lies on a thin
+#: band (a window frame, a mullion, a kerb), and which of its edges was meant is not the snap's to guess.
+LINE_PARALLEL_SEPARATION_PX = 1.5
+LINE_PARALLEL_RATIO = 0.4
+LINE_FAINT_RATIO = 0.1
+LINE_BAND_RATIO = 0.25
+#: Two pieces that meet at a marked point must place it within this (px) plus NOISE_DISAGREEMENT_SIGMAS std of
+#: their fits: else the edge bends or breaks there.
+LINE_MAX_DISAGREEMENT_PX = 0.25
+#: The error of a line's points about the camera model on a real photo, beyond what its image shows (px, across):
+#: a lens's bend, an edge not quite straight or not quite parallel to its set, the edge's own profile. Measured
+#: on the 54 York Urban photos of bench/snapping.py (the scatter of the snapped lines about their vanishing
+#: points, 0.33 px, against the 0.12 px their images claimed); every snapped line point's variance includes it.
+LINE_MODEL_SIGMA_PX = 0.3
+#: The slices' positions across are sampled this finely (px).
+_ACROSS_STEP_PX = 0.25
 
-    The line through the points gives the edge's direction; around each point
-    the pixels whose gradient is across that direction are fitted by a
-    gradient-weighted line (as a corner's edges are), and the point moves to
-    its foot on that line, if that edge, followed slice by slice along the
-    line on either side beyond the window, is one straight edge through the
-    same place (:func:`_along_line`); else the point stays, with a note. The covariance is the fitted line's variance
-    across the edge; along the edge the point is where it was clicked (a
-    line's residual is its distance across, so that direction carries no
-    information), given 1 px^2 there.
+
+@dataclass(frozen=True)
+class _PieceEdge:
+    """The straight edge along one piece of a marked line, from p (s = 0) to q (s = length) along t, in offsets
+    across it along n: y(s) = a + b (s - s_mean), a and b independent with variances var_a and var_b."""
+
+    p: np.ndarray
+    t: np.ndarray
+    n: np.ndarray
+    a: float
+    b: float
+    s_mean: float
+    var_a: float
+    var_b: float
+
+    def foot(self, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        """Where the point x goes on the edge (across only), the variance of that place across, and the normal."""
+        s = float(self.t @ (x - self.p))
+        normal = (self.n - self.b * self.t) / math.hypot(1.0, self.b)
+        on = self.p + self.s_mean * self.t + self.a * self.n  # a point of the edge
+        return x - normal * float(normal @ (x - on)), self.var_a + (s - self.s_mean) ** 2 * self.var_b, normal
+
+    def coefficients(self, x: np.ndarray) -> tuple[float, float]:
+        """The weights of (a, b) in the edge's offset at the point x (for the points' joint covariance)."""
+        return 1.0, float(self.t @ (x - self.p)) - self.s_mean
+
+
+def snap_line_points(image, points, *, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
+    """Move the points of one marked line ((N, 2) pixels, N >= 2, in order along it) across onto the edge it lies on.
+
+    The line's edge is fitted as one straight line along each piece between consecutive points (its slices across,
+    :func:`_piece_edge`), both of a piece's ends together: a two-point segment is one fit, and a longer line's
+    pieces follow its curve (a lens's). Each point moves to its foot on its piece's edge (an inner point: the mean
+    of its two pieces', which must agree). The line snaps as a whole or not at all: where a piece shows no single
+    straight edge (none, or two parallel edges of a thin band within the window), where a point would move further
+    than `max_move_px` or off the photo, every point stays, with a note saying why. The covariance across the edge
+    is the fit's own (from the slices' scatter about it, never below the image noise's bound), scaled so that the
+    points, which share their pieces' fits, are not counted as more independent than they are; along the edge a
+    point is where it was clicked (a line's residual is its distance across), given 1 px^2 there.
     """
     image = as_image(image)
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
     n0, why = _line_normal(pts)
     if n0 is None:
         return [_kept(p, why) for p in pts]
-    return [_snap_line_point(image, p, n0, radius_px, max_move_px) for p in pts]
+    H, W = image.shape
+    if not np.all(np.isfinite(pts)):
+        return [_kept(p, "a point of the line is not a number: mark it again") for p in pts]
+    if image.value_range <= 0.0:
+        return [_kept(p, "the image is blank: there is no edge to snap to") for p in pts]
+    # Pieces between neighbours along the line (a line's points marked out of order still make one line).
+    order = np.argsort(pts @ np.array([-n0[1], n0[0]]), kind="stable")
+    pieces = []
+    for k in range(len(pts) - 1):
+        edge, why = _piece_edge(image, pts[order[k]], pts[order[k + 1]], max_move_px)
+        if edge is None:
+            i, j = sorted((int(order[k]) + 1, int(order[k + 1]) + 1))
+            where = "" if len(pts) == 2 else f" between its points {i} and {j}"
+            return [_kept(p, why.format(where=where)) for p in pts]
+        pieces.append(edge)
+    snapped = _line_feet(image, pts[order], pieces, max_move_px)
+    out = [snapped[0]] * len(pts)
+    for k, r in zip(order, snapped):
+        out[k] = r if r.ok else _kept(pts[k], r.note)
+    return out
 
 
-def snap_line_point(image, points, index: int, *, radius_px: float = DEFAULT_RADIUS_PX,
-                    max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
-    """Point `index` of a marked line through `points` snapped as :func:`snap_line_points` would, the others left
-    alone (the marking tool, as one point of a line is dragged)."""
-    image = as_image(image)
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    n0, why = _line_normal(pts)
-    if n0 is None:
-        return _kept(pts[index], why)
-    return _snap_line_point(image, pts[index], n0, radius_px, max_move_px)
+def snap_line_point(image, points, index: int, *, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
+    """Point `index` of a marked line through `points` snapped as :func:`snap_line_points` snaps the line (the
+    marking tool, as one point of a line is placed: the others are left where they are)."""
+    return snap_line_points(image, points, max_move_px=max_move_px)[index]
 
 
 def _line_normal(pts: np.ndarray):
     """(the unit normal of the line through the points, None) or (None, why there is no line)."""
     if len(pts) < 2:
-        return None, "a line needs two or more points"
+        return None, "a line needs two or more points: mark its other end"
     c = pts.mean(0)
     _, _, vt = np.linalg.svd(pts - c)
     direction = vt[0]
     if float(np.ptp((pts - c) @ direction)) < 2.0:
-        return None, "the line's points are too close together to give its direction"
+        return None, "the line's points are too close together to give its direction: mark them further apart"
     return np.array([-direction[1], direction[0]]), None
 
 
-def _snap_line_point(image: SnapImage, p, n0, radius_px, max_move_px) -> SnapResult:
-    img, rng = image.pixels, image.value_range
-    H, W = img.shape[:2]
-    if not (np.all(np.isfinite(p)) and 0.0 <= p[0] <= W and 0.0 <= p[1] <= H):
-        return _kept(p, f"outside the image ({W} x {H} px)")
-    if rng <= 0.0:
-        return _kept(p, "the image is blank: no edges to snap to")
-    return _snap_onto_edge(img, rng, p, n0, radius_px, max_move_px)
+def _line_feet(image: SnapImage, pts: np.ndarray, pieces: list, max_move_px: float) -> list[SnapResult]:
+    """Every point of a line on its pieces' edges (see snap_line_points), with covariances, or all of them kept."""
+    H, W = image.shape
+    feet, variances, normals = [], [], []
+    rows = np.zeros((len(pts), 2 * len(pieces)))  # each point's offset as a combination of the pieces' (a, b)
+    for i, x in enumerate(pts):
+        own = [k for k in (i - 1, i) if 0 <= k < len(pieces)]
+        got = [pieces[k].foot(x) for k in own]
+        if len(got) == 2:
+            (f1, v1, n1), (f2, v2, n2) = got
+            gap = float(abs(n1 @ (f1 - f2)))
+            if gap > LINE_MAX_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * math.sqrt(v1 + v2):
+                return [_kept(p, f"the edge bends or breaks at its point {i + 1} (the pieces either side of it "
+                                 f"place it {gap:.1f} px apart): add a point where it bends, or move this one")
+                        for p in pts]
+            w1, w2 = v2 / (v1 + v2), v1 / (v1 + v2)
+            got = [(w1 * f1 + w2 * f2, v1 * v2 / (v1 + v2), (n1 + n2) / np.linalg.norm(n1 + n2))]
+            weights = (w1, w2)
+        else:
+            weights = (1.0,)
+        foot, var, normal = got[0]
+        for k, w in zip(own, weights):
+            rows[i, 2 * k:2 * k + 2] = w * np.array(pieces[k].coefficients(x))
+        feet.append(foot)
+        variances.append(var)
+        normals.append(normal)
+    # The points share their pieces' fits: as independent marks (the solver's view) they would claim more than
+    # the fits know. Their variances are scaled until the diagonal covers the joint covariance.
+    piece_var = np.concatenate([[e.var_a, e.var_b] for e in pieces])
+    joint = (rows * piece_var) @ rows.T
+    d = 1.0 / np.sqrt(np.diag(joint))
+    scale = max(1.0, float(np.linalg.eigvalsh(joint * np.outer(d, d))[-1]))
+    out = []
+    for x, foot, var, normal in zip(pts, feet, variances, normals):
+        t = np.array([-normal[1], normal[0]])
+        # A foot off the photo slides along the edge onto its border (along the edge a line's point carries no
+        # information): a snapped mark is always in the photo.
+        foot = _slid_inside(foot, t, W, H)
+        moved = math.inf if foot is None else float(np.hypot(*(foot - x)))
+        if foot is None:
+            return [_kept(p, "the line's edge runs off the photo at one of its ends: it stays as marked") for p in pts]
+        if moved > max_move_px:
+            return [_kept(p, f"the line's edge is {moved:.1f} px from one of its points, more than the "
+                             f"{max_move_px:g} px a snap may move: it stays as marked") for p in pts]
+        cov = (scale * var + MODEL_SIGMA_PX**2 + LINE_MODEL_SIGMA_PX**2) * np.outer(normal, normal) + np.outer(t, t)
+        out.append(SnapResult(uv=foot, cov=cov, moved_px=moved, ok=True))
+    return out
 
 
-def _snap_onto_edge(img, value_range, p, n0, radius_px, max_move_px) -> SnapResult:
-    half = int(math.ceil(radius_px + max_move_px)) + 2
-    # One set of gradients for the window and for the check along the edge (which reaches further).
-    tensors = _tensor_images(img, p, max(half, _LONG_HALF + int(math.ceil(max_move_px))))
-    patch = _window(tensors, img.shape[:2], p, half)
-    # Pixels along the line near p, and across it as far as the point may move.
-    rel = patch.x - p
-    along = rel @ np.array([-n0[1], n0[0]])
-    across = rel @ n0
-    window = (np.abs(along) <= radius_px) & (np.abs(across) <= max_move_px + EDGE_BAND_PX)
-    J, x = patch.J[window], patch.x[window]
-    strength = J[:, 0] + J[:, 2]
-    if strength.size == 0 or math.sqrt(float(strength.max()) / img.shape[2]) < MIN_CONTRAST * value_range:
-        return _kept(p, "no edge near the point (a flat part of the image)")
-    theta = 0.5 * np.arctan2(2 * J[:, 1], J[:, 0] - J[:, 2])
-    t0 = math.atan2(n0[1], n0[0])
-    member = (strength >= MIN_EDGE_STRENGTH**2 * strength.max()) & (
-        _angle_between(theta, t0) <= math.radians(DIRECTION_TOLERANCE_DEG))
-    if np.count_nonzero(member) < 6:
-        return _kept(p, "no edge along the line near the point")
-    # Start from the strongest band of aligned gradients across the line, then fit.
-    xs, Js = x[member], J[member]
-    offsets = (xs - p) @ n0
-    bins = np.arange(-max_move_px - EDGE_BAND_PX, max_move_px + EDGE_BAND_PX + 1.0, 1.0)
-    hist, edges = np.histogram(offsets, bins=bins, weights=strength[member])
-    k = int(np.argmax(hist))
-    start = p + n0 * 0.5 * (edges[k] + edges[k + 1])
-    line = _fit_line(xs, Js, n0, start, radius_px, exclude=0.0)
-    if line is None:
-        return _kept(p, "no straight edge along the line near the point")
-    q = p - line.n * (line.n @ p - line.d)
-    moved = float(np.hypot(*(q - p)))
-    if moved > max_move_px:
-        return _kept(p, f"the nearest edge is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
-    # The variance across the edge as a corner's (_corner_covariance); along it the click stands, at 1 px^2.
-    Jm = Js[line.members]
-    n = line.n
-    nNn = float((Jm[:, 0] * n[0] ** 2 + 2 * Jm[:, 1] * n[0] * n[1] + Jm[:, 2] * n[1] ** 2).sum())
-    # The method's own floor as a corner's (MODEL_SIGMA_PX): without it a noise-free render claims 0.00 px.
-    var_across = _noise_variance(img, value_range, q, int(math.ceil(radius_px))) / nNn + MODEL_SIGMA_PX**2
-    # The same edge again, followed along the line beyond the window (_along_line): a texture's edge or a
-    # crossing edge near the point pulls the window's fit but is not one straight edge over that length.
-    along = _along_line(tensors, q, n)
-    if along is None:
-        return _kept(p, "no clear edge at the point (the edge there does not run straight along the line: texture "
-                        "or a crossing edge)")
-    d, _ = along
-    # Under image noise the two part by chance too: NOISE_DISAGREEMENT_SIGMAS std of the noise's share on top
-    # (the window's variance from the noise measured in the window, counted for both; not the along-edge fit's
-    # scatter, which a texture's edge in some of its slices inflates).
-    noise_px = math.sqrt(2.0 * max(var_across - MODEL_SIGMA_PX**2, 0.0))
-    if abs(d) > LINE_MAX_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * noise_px:
-        return _kept(p, "no clear edge at the point (the edge near it and along the line disagree by "
-                        f"{abs(d):.2f} px: texture or a crossing edge)")
-    # The window's estimate is kept (the more precise on a clean edge); the two's difference is evidence of
-    # its error beyond the noise, so it goes into the variance across.
-    var_across += d * d
-    t = np.array([-n[1], n[0]])
-    cov = var_across * np.outer(n, n) + 1.0 * np.outer(t, t)
-    return SnapResult(uv=q, cov=cov, moved_px=moved, ok=True)
-
-
-#: The check along a line's edge (:func:`_along_line`): the edge found in the window round a point, followed
-#: slice by slice along the line on both sides (LONG_EDGE_START_PX to LONG_EDGE_PX, as a corner's edges are),
-#: must be one straight edge whose position at the point agrees with the window's within this (px) plus
-#: NOISE_DISAGREEMENT_SIGMAS std of the noise (on the clean renders of bench/snapping.py they agree to
-#: under 0.05 px; a texture's edge or a crossing edge near the point parts them by a pixel or more).
-LINE_MAX_DISAGREEMENT_PX = 0.25
-#: ... and the slices on one straight line must number at least this many (of the two sides' 26).
-LINE_MIN_SLICES = 8
-
-
-def _along_line(tensors, q, n):
-    """The edge through q (normal n, from the window's fit) followed along the line on both sides of q.
-
-    Per slice across the edge, the centroid of the gradient energy along n (:func:`_edge_slices`); each side's
-    run from the first slice of edge to the first three in a row without one (the edge's end: a corner, or
-    where it leaves the photo's evidence); one robust straight line through both sides' runs. Returns (its
-    signed offset across at q from the window's line, its variance) or None when there is no straight edge
-    along the line there.
-    """
-    J, i0, j0 = tensors
-    both = _edge_slices(J, i0, j0, q, n)
-    ref = max(sl[3] for sl in both)
-    ss, ys, oks = [], [], []
-    for side, sl in zip((1, -1), both):
-        s, offset, ok, *_ = _strong(sl, ref)
-        if not ok.any():
+def _slid_inside(x: np.ndarray, t: np.ndarray, W: int, H: int) -> np.ndarray | None:
+    """x, or the point of the line through x along t nearest it inside [0, W] x [0, H] when that is at most
+    LINE_END_PX away; None when there is none that near."""
+    lo, hi = -LINE_END_PX, LINE_END_PX
+    for c, size in ((0, W), (1, H)):
+        if abs(t[c]) < 1e-12:
+            if not 0.0 <= x[c] <= size:
+                return None
             continue
-        first = int(np.argmax(ok))
-        gap = np.convolve(~ok[first:], np.ones(3), mode="valid") >= 3
-        end = first + (int(np.argmax(gap)) if gap.any() else len(s) - first)
-        ss.append(side * s[first:end])
-        ys.append(offset[first:end])
-        oks.append(ok[first:end])
-    if not ss:
+        a, b = (0.0 - x[c]) / t[c], (size - x[c]) / t[c]
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    if lo > hi:
         return None
-    s, y, ok = np.concatenate(ss), np.concatenate(ys), np.concatenate(oks)
-    if np.count_nonzero(ok) < LINE_MIN_SLICES:
-        return None
-    fit = _straight_fit(s, y, ok)
+    y = x + min(max(0.0, lo), hi) * t
+    return np.clip(y, 0.0, [W, H])  # (round-off at the border)
+
+
+def _strip_gradients(img, p, t, n, s, o) -> tuple[np.ndarray, np.ndarray]:
+    """At p + s t + o n: nJn, tJt and nJt ((3, len(s), len(o)), as :func:`_strip` samples them) and every channel's
+    signed derivative across (along n; (C, len(s), len(o))), from the gradient images of crops along the strip (one
+    crop for each _LINE_CHUNK px of it: a long diagonal line needs no crop of its whole bounding box)."""
+    C = img.shape[2]
+    tensors, across = np.zeros((3, len(s), len(o))), np.zeros((C, len(s), len(o)))
+    reach = float(np.max(np.abs(o))) + 2.0
+    for start in range(0, len(s), _LINE_CHUNK):
+        part = slice(start, start + _LINE_CHUNK)
+        sp = s[part]
+        centre = p + 0.5 * (sp[0] + sp[-1]) * t
+        G, i0, j0 = _gradient_images(img, centre, int(math.ceil(0.5 * (sp[-1] - sp[0]) + reach)) + 1)
+        gx, gy = G[:, 0], G[:, 1]
+        J = np.stack([(gx * gx).sum(0), (gx * gy).sum(0), (gy * gy).sum(0)])
+        tensors[:, part] = _strip(J, i0, j0, p, t, n, sp, o)
+        pts = p + sp[:, None, None] * t + o[None, :, None] * n
+        rows, cols = pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0
+        across[:, part] = _bilinear(gx * n[0] + gy * n[1], rows, cols)
+    return tensors, across
+
+
+#: Slices of a line's edge read from one crop's tensor images (px along the line).
+_LINE_CHUNK = 48
+
+
+def _piece_edge(image: SnapImage, p: np.ndarray, q: np.ndarray, max_move_px: float):
+    """The straight edge along the piece of a marked line from p to q, or the reason there is none.
+
+    1. Slices across the piece (one a pixel, LINE_END_PX clear of its ends, inside the photo); in each, the
+       anisotropic gradient energy across (n^T J n less t^T J t: an edge's gradients are all across it, a
+       texture's are not) at offsets up to the window's reach.
+    2. The search: the straight line, its two ends each within `max_move_px` of the marked ones, that most
+       slices vote for (each slice's energy normalised: one strong blob is one vote).
+    3. Thin bands: the energy along that line shifted parallel to itself across the window; a second peak
+       LINE_PARALLEL_SEPARATION_PX away or more, LINE_PARALLEL_RATIO as strong or stronger, is a second edge.
+    4. The fit: in each slice, the centroid of the energy within LONG_EDGE_CENTROID_PX of the line; a robust
+       straight line through them (:func:`_robust_line`), repeated round the new line.
+    5. Its variance: from the slices' scatter about it (neighbouring slices share pixels: counted as
+       1 / LONG_EDGE_CORRELATION independent ones), never below the image noise's bound (Cramér-Rao, as a
+       corner's, times EFFICIENCY_FACTOR).
+
+    Returns (_PieceEdge, None) or (None, why): `why` has a ``{where}`` for the caller to name the piece.
+    """
+    img, rng = image.pixels, image.value_range
+    H, W = image.shape
+    length = float(np.hypot(*(q - p)))
+    t = (q - p) / max(length, 1e-12)
+    n = np.array([-t[1], t[0]])
+    s = np.arange(LINE_END_PX, length - LINE_END_PX + 1e-9, 1.0)
+    reach = max_move_px + LINE_ACROSS_MARGIN_PX
+    o = np.arange(-reach - LONG_EDGE_CENTROID_PX, reach + LONG_EDGE_CENTROID_PX + 1e-9, _ACROSS_STEP_PX)
+    if len(s):
+        ends = [p + s[:, None] * t + sign * o[-1] * n for sign in (-1.0, 1.0)]
+        inside = np.all([(e[:, 0] >= 1.0) & (e[:, 0] <= W - 1.0) & (e[:, 1] >= 1.0) & (e[:, 1] <= H - 1.0)
+                         for e in ends], axis=0)
+        s = s[inside]
+    if len(s) < LINE_MIN_SLICES:
+        return None, ("the line{where} is too short inside the photo to follow its edge (it needs "
+                      f"{LINE_MIN_SLICES + 2 * LINE_END_PX:g} px or more): it stays as marked")
+    tensors, across = _strip_gradients(img, p, t, n, s, o)
+    nJn, tJt = tensors[0], tensors[1]
+    e = np.maximum(nJn - tJt, 0.0)
+    if math.sqrt(float(e.max()) / img.shape[2]) < MIN_CONTRAST * rng:
+        return None, "no edge near the line{where} (a flat part of the photo): it stays as marked"
+    a_end, b_end = _vote_ends(e, s, o, length, max_move_px)
+    y = a_end + (b_end - a_end) * s / length
+    second = _second_edge(e, across, s, o, y, a_end, b_end, max_move_px)
+    if second is not None:
+        return None, (f"the line{{where}} lies on a thin band ({second}: a frame, a mullion, a kerb), and the snap "
+                      "cannot tell which of its edges you meant: it stays as marked; zoom in and place it on that "
+                      "edge by hand if it is not there already")
+    fit = _fit_piece(tensors, s, o, y)
     if fit is None:
+        return None, ("no single straight edge along the line{where} (the edge there is broken, curved or "
+                      "textured): it stays as marked")
+    a, b, var_r, count, s_mean, sxx = fit
+    # The image noise's bound on the edge's offset: the energy within the edge's band over every slice.
+    band = np.abs(o[None, :] - (a + b * (s - s_mean))[:, None]) <= EDGE_BAND_PX
+    energy = float((nJn * band).sum()) * _ACROSS_STEP_PX
+    noise = _noise_variance(img, rng, p + 0.5 * length * t, int(math.ceil(DEFAULT_RADIUS_PX)))
+    var_slice = max(var_r, EFFICIENCY_FACTOR * noise * count / max(energy, 1e-300))
+    return _PieceEdge(p=p, t=t, n=n, a=a, b=b, s_mean=s_mean, var_a=var_slice / count, var_b=var_slice / sxx), None
+
+
+def _vote_ends(e, s, o, length, max_move_px):
+    """The offsets across at the piece's two ends (s = 0 and length) of the straight line most slices vote for."""
+    vote = e / np.maximum(e.max(1, keepdims=True), 1e-300)
+    grid = np.arange(-max_move_px, max_move_px + 1e-9, _ACROSS_STEP_PX)
+    frac = s / length
+    pos = (grid[:, None, None] * (1 - frac) + grid[None, :, None] * frac - o[0]) / _ACROSS_STEP_PX  # (na, nb, ns)
+    k0 = np.clip(np.floor(pos).astype(int), 0, len(o) - 2)
+    f = np.clip(pos - k0, 0.0, 1.0)
+    rows = np.arange(len(s))
+    score = ((1 - f) * vote[rows, k0] + f * vote[rows, k0 + 1]).sum(-1)
+    ia, ib = np.unravel_index(int(np.argmax(score)), score.shape)
+    return float(grid[ia]), float(grid[ib])
+
+
+def _second_edge(e, across, s, o, y, a_end, b_end, max_move_px) -> str | None:
+    """Why the line y(s) found is not the one edge in the window, or None.
+
+    Summed over the slices along the line shifted parallel to itself across the window, the edge energy `e` and
+    each channel's signed derivative across (`across`) are profiles across the band:
+    - a second peak of the energy LINE_PARALLEL_SEPARATION_PX away or more, of LINE_PARALLEL_RATIO of the line's
+      strength or more, or a fainter one (LINE_FAINT_RATIO) nearer the marked points than the line found (the
+      marks are on that edge: the snap must not take them to its stronger neighbour);
+    - in some channel, a rise and a fall both in the window, the smaller LINE_BAND_RATIO of the larger or more: a
+      thin band (a frame, a mullion) whose two edges lie too close together for the energy to show two peaks.
+    """
+    shifts = np.arange(-max_move_px - min(a_end, b_end), max_move_px - max(a_end, b_end) + 1e-9, _ACROSS_STEP_PX)
+    pos = (y[:, None] + shifts[None, :] - o[0]) / _ACROSS_STEP_PX
+    k0 = np.clip(np.floor(pos).astype(int), 0, len(o) - 2)
+    f = np.clip(pos - k0, 0.0, 1.0)
+    rows = np.arange(len(s))[:, None]
+    profile = ((1 - f) * e[rows, k0] + f * e[rows, k0 + 1]).sum(0)
+    at = int(np.argmin(np.abs(shifts)))
+    top = float(profile[max(at - 2, 0):at + 3].max())
+    found = abs(a_end) + abs(b_end)  # how far the line found lies from the marks (at the piece's ends)
+    for k in range(1, len(shifts) - 1):
+        if abs(shifts[k]) < LINE_PARALLEL_SEPARATION_PX or profile[k] < max(profile[k - 1], profile[k + 1]):
+            continue
+        nearer = abs(a_end + shifts[k]) + abs(b_end + shifts[k]) < found
+        if profile[k] >= (LINE_FAINT_RATIO if nearer else LINE_PARALLEL_RATIO) * top:
+            return f"two parallel edges {abs(float(shifts[k])):.1f} px apart"
+    signed = ((1 - f) * across[:, rows, k0] + f * across[:, rows, k0 + 1]).sum(1)  # (C, shifts)
+    rise, fall = np.maximum(signed.max(1), 0.0), np.maximum(-signed.min(1), 0.0)
+    c = int(np.argmax(np.maximum(rise, fall)))  # the channel of the strongest edge
+    if min(rise[c], fall[c]) >= LINE_BAND_RATIO * max(rise[c], fall[c]):
+        gap = abs(float(shifts[np.argmax(signed[c])] - shifts[np.argmin(signed[c])]))
+        return f"a rise and a fall of the brightness {gap:.1f} px apart"
+    return None
+
+
+def _fit_piece(tensors, s, o, y, iterations: int = 3):
+    """A robust straight line through the slices' edge positions near y(s) (see _piece_edge, step 4): (a, b, the
+    variance of one slice about it, the slices on it, their mean s, their sum of squares about it), or None when
+    the slices are not one straight edge.
+
+    A slice with a second edge beside its own (a local peak of LINE_CROWDED_RATIO of its energy or more, between
+    LINE_CROWDED_PX and twice LONG_EDGE_CENTROID_PX away: a texture's stripe along part of the line) is left out:
+    its centroid would be pulled. The variance of a slice is the larger of its scatter about the line (times
+    LONG_EDGE_CORRELATION) and what the scatter of runs of LINE_BLOCK slices says (a texture's edge beside a
+    stretch of the line shifts a run of neighbours together, which the slices' own scatter does not show).
+    The line must run as its gradients say (:func:`_turned_deg`): a straight fit through two stretches of
+    different edges (a step where the line passes from one to the other) is not one edge, though it may fit
+    their slices closely.
+    """
+    nJn, tJt = tensors[0], tensors[1]
+    rows = np.arange(len(s))
+    local_max = np.zeros(nJn.shape, bool)
+    local_max[:, 1:-1] = (nJn[:, 1:-1] >= nJn[:, :-2]) & (nJn[:, 1:-1] > nJn[:, 2:])
+    for _ in range(iterations):
+        near = np.abs(o[None, :] - y[:, None]) <= LONG_EDGE_CENTROID_PX
+        k = np.argmax(np.where(near, nJn, -1.0), axis=1)
+        gap = np.abs(o[None, :] - o[k][:, None])
+        window = gap <= LONG_EDGE_CENTROID_PX
+        wk = np.where(window, nJn, 0.0)
+        offset = (wk * o).sum(1) / np.maximum(wk.sum(1), 1e-300)
+        peak = nJn[rows, k]
+        beside = local_max & (gap >= LINE_CROWDED_PX) & (gap <= 2 * LONG_EDGE_CENTROID_PX + _ACROSS_STEP_PX)
+        crowded = (np.where(beside, nJn, 0.0).max(1) >= LINE_CROWDED_RATIO * peak)
+        aligned = peak >= math.cos(math.radians(LONG_EDGE_ALIGN_DEG)) ** 2 * (nJn + tJt)[rows, k]
+        strong = peak >= MIN_EDGE_STRENGTH**2 * float(np.median(peak))
+        ok = aligned & strong & ~crowded & (peak > 0)
+        fit = _robust_line(s, offset, ok, start=_consensus(s, offset, ok))
+        if fit is None:
+            return None
+        a0, b, _, keep, scatter = fit
+        y = a0 + b * s
+    count = int(np.count_nonzero(keep))
+    if count < max(LINE_MIN_SLICES, LINE_MIN_FRACTION * len(s)) or scatter > LINE_MAX_SCATTER_PX:
         return None
-    a, _, var_a = fit
-    return a, var_a
+    sk = s[keep]
+    s_mean = float(sk.mean())
+    sxx = float(((sk - s_mean) ** 2).sum())
+    r = offset[keep] - (a0 + b * sk)
+    var_r = LONG_EDGE_CORRELATION * float(r @ r) / max(count - 2, 1)
+    turned = _turned_deg(tensors[:, keep], o, y[keep], b)
+    if turned > LINE_MAX_TURN_DEG + NOISE_DISAGREEMENT_SIGMAS * math.degrees(math.sqrt(var_r / sxx)):
+        return None
+    blocks = count // LINE_BLOCK
+    if blocks >= 3:
+        means = r[:blocks * LINE_BLOCK].reshape(blocks, LINE_BLOCK).mean(1)
+        var_r = max(var_r, LINE_BLOCK * float(means @ means) / (blocks - 1))
+    return a0 + b * s_mean, b, var_r, count, s_mean, sxx
+
+
+def _consensus(s, y, ok, blocks: int = 6):
+    """The ok slices within LINE_CONSENSUS_PX of the straight line most of them lie on: the lines through every
+    two of `blocks` runs' medians tried (a straight fit through all of them would split the difference where
+    the line passes from one edge to a parallel one beside it, and fit neither)."""
+    idx = np.flatnonzero(ok)
+    if len(idx) < 2 * blocks:
+        return ok
+    runs = np.array_split(idx, blocks)
+    ms, my = np.array([np.median(s[r]) for r in runs]), np.array([np.median(y[r]) for r in runs])
+    best, best_count = ok, -1
+    for i in range(blocks):
+        for j in range(i + 1, blocks):
+            b = (my[j] - my[i]) / (ms[j] - ms[i])
+            near = ok & (np.abs(y - (my[i] + b * (s - ms[i]))) <= LINE_CONSENSUS_PX)
+            if np.count_nonzero(near) > best_count:
+                best, best_count = near, np.count_nonzero(near)
+    return best
+
+
+def _turned_deg(tensors, o, y, b) -> float:
+    """The angle (degrees) between the fitted edge o = y(s) (slope b across per px along) and the edge its slices'
+    gradients within EDGE_BAND_PX of it show (each slice's summed tensor's principal direction; their median, so
+    that a crossing edge in a few slices does not turn it)."""
+    band = np.abs(o[None, :] - y[:, None]) <= EDGE_BAND_PX
+    nn, tt, nt = ((c * band).sum(1) for c in tensors)
+    half_angle = float(np.median(0.5 * np.arctan2(2.0 * nt, nn - tt)))  # the gradients' turn from n toward t
+    return abs(math.degrees(math.atan(b) + half_angle))
+
+
+#: See :func:`_fit_piece`.
+LINE_CROWDED_PX = 1.25
+#: The slices' band about a candidate line in the consensus search (px): a clean edge's slices lie within it.
+LINE_CONSENSUS_PX = 0.3
+#: A fitted edge may run this far from its gradients' direction (degrees), plus NOISE_DISAGREEMENT_SIGMAS std of its
+#: slope.
+LINE_MAX_TURN_DEG = 1.0
+LINE_CROWDED_RATIO = 0.25
+LINE_BLOCK = 8
 
 
 # --------------------------------------------------------------------------- corners of a known shape
@@ -913,12 +1212,13 @@ HINT_MIN_CROSSING_DEG = 12.0
 
 
 def _strip(J, i0, j0, p, t, n, s, o):
-    """nJn and tJt of the tensor images at p + s t + o n (arrays (len(s), len(o)))."""
+    """nJn, tJt and nJt of the tensor images at p + s t + o n (arrays (len(s), len(o)))."""
     o = np.broadcast_to(o, (len(s),) + o.shape[-1:])
     pts = p + s[:, None, None] * t + o[..., None] * n
     Jxx, Jxy, Jyy = _bilinear(J, pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0)
     nJn = Jxx * n[0] ** 2 + 2 * Jxy * n[0] * n[1] + Jyy * n[1] ** 2
-    return nJn, Jxx + Jyy - nJn
+    nJt = (Jxx - Jyy) * n[0] * t[0] + Jxy * (n[0] * t[1] + n[1] * t[0])
+    return nJn, Jxx + Jyy - nJn, nJt
 
 
 def _spline_crop(img: np.ndarray, centre: np.ndarray, half: int):
@@ -992,7 +1292,7 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     slope_max = math.tan(math.atan(2 * HINT_CLICK_PX / length) + math.radians(1.0))
     reach = max_move_px + 1.0
     o = np.arange(-reach - slope_max * s1 - 1.0, reach + slope_max * s1 + 1.0 + 1e-9, 0.25)
-    nJn, tJt = _strip(J, i0, j0, p, t, n, s, o)
+    nJn, tJt, _ = _strip(J, i0, j0, p, t, n, s, o)
     e = np.maximum(nJn - tJt, 0.0)
     vote = e / np.maximum(e.max(1, keepdims=True), 1e-300)
     a_grid = np.arange(-reach, reach + 1e-9, 0.25)
@@ -1010,7 +1310,7 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     for _ in range(3):
         across, inside = _profile_peaks(spline, p, t, n, s, a + b * s)
         offset = a + b * s + across
-        nJn, tJt = _strip(J, i0, j0, p, t, n, s, offset[:, None])
+        nJn, tJt, _ = _strip(J, i0, j0, p, t, n, s, offset[:, None])
         nJn, tJt = nJn[:, 0], tJt[:, 0]
         peak = np.maximum(nJn - tJt, 0.0)
         aligned = nJn >= math.cos(math.radians(HINT_ALIGN_DEG)) ** 2 * (nJn + tJt)
@@ -1031,7 +1331,7 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     if scatter > HINT_MAX_SCATTER_PX:
         return None, "scatter"
     on = float(np.median(peak[inliers]))
-    nJn, tJt = _strip(J, i0, j0, p, t, n, s, (a + b * s)[:, None] + o2[None, np.abs(o2) >= 1.75])
+    nJn, tJt, _ = _strip(J, i0, j0, p, t, n, s, (a + b * s)[:, None] + o2[None, np.abs(o2) >= 1.75])
     beside = float(np.median(np.maximum(nJn - tJt, 0.0)))
     contrast = on / max(beside, 1e-300)
     if contrast < HINT_MIN_CONTRAST:
@@ -1041,10 +1341,10 @@ def _hinted_edge(tensors, spline, p, toward, max_move_px):
     return (normal, float(normal @ (p + a * n)), var_a), None
 
 
-def _robust_line(s, y, ok, iterations: int = 6):
+def _robust_line(s, y, ok, iterations: int = 6, start=None):
     """y = a + b s through the ok slices, outliers (over 3 robust std) left out: (a, b, var of a, inliers, scatter),
-    or None when fewer than 5 slices are left."""
-    keep = ok.copy()
+    or None when fewer than 5 slices are left. `start`: the slices of the first fit (default: every ok one)."""
+    keep = ok.copy() if start is None else ok & start
     for _ in range(iterations):
         if np.count_nonzero(keep) < 5:
             return None
@@ -1082,8 +1382,8 @@ def _snap_hinted(img, value_range, uv, neighbours, max_move_px):
         else:
             lines.append(edge)
     if len(lines) < 2:
-        return _kept(uv, "no corner near the mark (fewer than two of its shape's edges toward its neighbours are "
-                         f"clear straight edges in the photo: {', '.join(why)})")
+        return _kept(uv, _stays("no corner near the mark (fewer than two of its shape's edges toward its neighbours "
+                                f"are clear straight edges in the photo: {', '.join(why)})", _HIDDEN))
     N = np.array([ln[0] for ln in lines])
     dvec = np.array([ln[1] for ln in lines])
     inv_var = np.array([1.0 / max(ln[2], 1e-8) for ln in lines])
@@ -1091,14 +1391,16 @@ def _snap_hinted(img, value_range, uv, neighbours, max_move_px):
     crossing = max(float(_angle_between(math.atan2(*N[i][::-1]), math.atan2(*N[j][::-1])))
                    for i in range(len(N)) for j in range(i + 1, len(N)))
     if crossing < math.radians(HINT_MIN_CROSSING_DEG):
-        return _kept(uv, "no corner near the mark (its clear edges are nearly parallel)")
+        return _kept(uv, _stays("no corner near the mark (its clear edges are nearly parallel)", _BY_HAND))
     inv_A = _inv2(A[0, 0], A[0, 1], A[1, 1])
     p = inv_A @ ((N.T * inv_var) @ dvec)
     cov = inv_A + MODEL_SIGMA_PX**2 * np.eye(2)
     moved = float(np.hypot(*(p - uv)))
     if moved > max_move_px:
-        return _kept(uv, f"the nearest corner is {moved:.1f} px away, more than the {max_move_px:g} px a snap may move")
+        return _too_far(uv, moved, max_move_px)
     result = SnapResult(uv=p, cov=cov, moved_px=moved, ok=True)
     if result.sigma_px > HINT_MAX_SIGMA_PX:
-        return _kept(uv, f"no clear corner near the mark (its edges place it only to {result.sigma_px:.2f} px)")
+        return _kept(uv, _stays("no clear corner near the mark (its edges are faint, short or meet at a shallow "
+                                f"angle: they would place it only to {result.sigma_px:.2f} px, and a snap needs "
+                                f"{HINT_MAX_SIGMA_PX:g} px or better)", _BY_EYE))
     return result

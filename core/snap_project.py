@@ -18,15 +18,20 @@ snap perpendicularly onto the edge the line lies on
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .conventions import BOX_LABELS, MARK_COV_FIELD
+from .distortion_start import has_distortion
+from .mark_weights import scale_px
 from .project_model import Project
 from .snap import DEFAULT_MAX_MOVE_PX, DEFAULT_RADIUS_PX, SnapResult, as_image, snap_corner, snap_line_points
+from .snap_evidence import click_scale, line_evidence
 
-__all__ = ["MARK_COV_FIELD", "MarkSnap", "corner_neighbours", "set_mark", "snap_project", "snap_shape_corner"]
+__all__ = ["MARK_COV_FIELD", "MarkSnap", "corner_neighbours", "image_problem", "set_mark", "snap_project",
+           "snap_shape_corner"]
 
 #: The edges of each corner shape between its corner labels (a box's 12: labels differing in one digit; a
 #: trapezium's 4 sides, X1X2 and X3X4 the parallel ones; a co-hemline's two trapezia sharing X1X2).
@@ -102,9 +107,12 @@ def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_R
     a string in place of an array is the reason the image could not be had
     (unreadable, ...), noted on each of its marks; an image whose size is not
     the photo's keeps its marks too (their pixels would not be the image's).
+    A photo's snapped lines are then checked against the project's own
+    evidence (core.snap_evidence): they stay as marked where snapping them does
+    not clearly make each set's lines meet better, and are never weighted
+    above what that check supports.
     """
     out = copy.deepcopy(project)
-    snaps: list[MarkSnap] = []
     ready: dict = {}  # photo id -> its image prepared once (core.snap.as_image), or the reason there is none
 
     def image_of(photo_id):
@@ -113,11 +121,18 @@ def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_R
             ready[photo_id] = v if v is None or isinstance(v, str) else as_image(v)
         return ready[photo_id]
 
-    for shape in out.shapes:
-        covs = {}
+    found = {}  # (shape index, photo id) -> (labels, points, results)
+    for k, shape in enumerate(out.shapes):
         for photo_id in list(shape.marks):
             labels, points = shape.marked_points(photo_id)
-            results = _snap_photo(out, shape, photo_id, image_of(photo_id), points, radius_px, max_move_px)
+            found[(k, photo_id)] = (labels, points, _snap_photo(out, shape, photo_id, image_of(photo_id), points,
+                                                                radius_px, max_move_px))
+    _weigh_lines(out, found)
+    snaps: list[MarkSnap] = []
+    for k, shape in enumerate(out.shapes):
+        covs = {}
+        for photo_id in list(shape.marks):
+            labels, points, results = found[(k, photo_id)]
             for label, before, res in zip(labels, points, results):
                 snaps.append(MarkSnap(shape.id, photo_id, label, np.array(before, float), res, shape.kind == "lines"))
                 if res.ok:
@@ -132,23 +147,88 @@ def snap_project(project: Project, images: dict, *, radius_px: float = DEFAULT_R
     return out, snaps
 
 
+def _weigh_lines(project: Project, found: dict) -> None:
+    """Each photo's snapped lines weighed by the evidence (core.snap_evidence), in `found` (see snap_project):
+    kept as marked where the snap does not clearly make the lines meet better, else their covariances raised to
+    what the clicks' own error and the lines' scatter support."""
+    sigma0 = scale_px(project)
+    for photo_id, sets in _snapped_lines(project, found).items():
+        points = [(key, j) for key, whole in sets for idx in whole for j in idx]
+        claimed = {pt: _across(found[pt[0]][2][pt[1]]) for pt in points}
+        moves = [float(claimed[(key, j)][1] @ (found[key][2][j].uv - found[key][1][j])) ** 2 for key, j in points]
+        scale = click_scale(moves, sigma0)
+        evidence = None
+        if not has_distortion(project.camera(project.photo(photo_id).camera)):  # (a lens bends the lines)
+            evidence = line_evidence([[np.array([found[key][1][j] for j in idx], float) for idx in whole]
+                                      for key, whole in sets],
+                                     [[np.array([found[key][2][j].uv for j in idx]) for idx in whole]
+                                      for key, whole in sets])
+        if evidence is not None and not evidence.improved:
+            note = (f"snapped, this photo's lines would meet at their vanishing points not clearly better than as "
+                    f"marked ({math.sqrt(evidence.after):.2f} px of scatter against {math.sqrt(evidence.before):.2f} "
+                    "px): they were on their edges already, and the snap would shift the answer more than improve "
+                    "it; it stays as marked")
+            for key, j in points:
+                found[key][2][j] = SnapResult(uv=np.array(found[key][1][j], float), cov=None, moved_px=0.0, ok=False,
+                                              note=note)
+            continue
+        mean_claimed = float(np.mean([v for v, _ in claimed.values()]))
+        for (key, j), (var, normal) in claimed.items():
+            r = found[key][2][j]
+            raised = var * scale
+            if evidence is not None:
+                raised = max(raised, evidence.variance_across(var, mean_claimed, sigma0))
+            t = np.array([-normal[1], normal[0]])
+            cov = raised * np.outer(normal, normal) + float(t @ r.cov @ t) * np.outer(t, t)
+            found[key][2][j] = SnapResult(uv=r.uv, cov=cov, moved_px=r.moved_px, ok=True)
+
+
+def _snapped_lines(project: Project, found: dict) -> dict:
+    """photo id -> [((shape index, photo id), [each snapped line's indices into its results])] of the lines sets."""
+    out: dict = {}
+    for (k, photo_id), (labels, _, results) in found.items():
+        if project.shapes[k].kind != "lines":
+            continue
+        lines: dict = {}
+        for j, label in enumerate(labels):
+            lines.setdefault(label.split(".")[0], []).append(j)
+        whole = [idx for idx in lines.values() if all(results[j].ok for j in idx)]
+        if whole:
+            out.setdefault(photo_id, []).append(((k, photo_id), whole))
+    return out
+
+
+def _across(result: SnapResult) -> tuple[float, np.ndarray]:
+    """A line point's variance across its edge and the edge's normal (the covariance's smaller eigenpair)."""
+    w, V = np.linalg.eigh(result.cov)
+    return float(w[0]), V[:, 0]
+
+
+def image_problem(photo, image) -> str | None:
+    """Why no mark of `photo` can be snapped on `image` (as snap_project takes it: None, the reason it could not be
+    had, or its pixels), or None when they can."""
+    if image is None:
+        return "the photo has no image to snap to: give it an `image` (a file next to the project)"
+    if isinstance(image, str):
+        return image
+    h, w = as_image(image).shape
+    if (w, h) != tuple(photo.size):
+        return (f"the image is {w} x {h} px but the photo's size is {photo.width} x {photo.height}: check the "
+                "photo's size or its image")
+    return None
+
+
 def _snap_photo(project: Project, shape, photo_id: str, image, points, radius_px, max_move_px) -> list[SnapResult]:
     def kept(note: str) -> list[SnapResult]:
         return [SnapResult(uv=np.array(p, float), cov=None, moved_px=0.0, ok=False, note=note) for p in points]
 
-    photo = project.photo(photo_id)
-    if image is None:
-        return kept("the photo has no image to snap to")
-    if isinstance(image, str):
-        return kept(image)
+    problem = image_problem(project.photo(photo_id), image)
+    if problem is not None:
+        return kept(problem)
     img = as_image(image)
-    h, w = img.shape
-    if (w, h) != tuple(photo.size):
-        return kept(f"the image is {w} x {h} px but the photo's size is {photo.width} x {photo.height}: "
-                    "check the photo's size or its image")
     if shape.kind == "lines":  # each line onto its own edge, in the order marked_points lists them
         return [r for line in shape.marks[photo_id]
-                for r in snap_line_points(img, line, radius_px=radius_px, max_move_px=max_move_px)]
+                for r in snap_line_points(img, line, max_move_px=max_move_px)]
     # A corner of a shape snaps along the shape's edges toward its marked neighbours (the shape-aware snap);
     # one without marked neighbours by the window round it alone.
     marks = dict(zip(shape.marked_points(photo_id)[0], points))

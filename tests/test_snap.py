@@ -215,7 +215,7 @@ def _need_chessboard():
 
 
 def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
-    """Corners of grid rectangles moved up to 2.5 px from OpenCV's sub-pixel corners snap back to 0.25 px RMS."""
+    """Corners of grid rectangles moved up to 2.5 px from OpenCV's sub-pixel corners all snap back, to 0.25 px RMS."""
     _need_chessboard()
     raw = ds.chessboard_corners("raw")
     errors = []
@@ -226,11 +226,9 @@ def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
             for c, r in ((c0, r0), (c1, r0), (c1, r1), (c0, r1)):
                 uv = raw[pid][ds.chessboard_corner_index(c, r)]
                 res = snap.snap_corner(image, bs.click_near(rng, uv))
-                if res.ok:
-                    errors.append(np.hypot(*(res.uv - uv)))
-                else:  # the check along the edges may keep a click (measured: 7 of 2106 in bench/snapping.py)
-                    assert "along their length" in res.note, (pid, c, r, res.note)
-    assert len(errors) >= 0.98 * 13 * 24
+                assert res.ok, (pid, c, r, res.note)
+                errors.append(np.hypot(*(res.uv - uv)))
+    assert len(errors) == 13 * 24
     assert math.sqrt(np.mean(np.square(errors))) < 0.25
 
 
@@ -326,11 +324,11 @@ def test_line_points_move_across_onto_their_edge():
 @pytest.mark.parametrize("distractor", ["texture", "crossing"])
 def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor, monkeypatch):
     """A line's point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's edge crossing
-    it (bench.snapping.render_distracted_edge), either lands on the true edge within what its covariance claims
-    across (chi-square of one degree: each point under the 1 % family-wise bound, and on average at most 1 within
-    what the number of points allows) or stays where it was clicked, with a note. Most of them snap. The window's
-    fit alone (the check along the line switched off) lands texture-distracted points on the texture's edge, far
-    outside their covariance: the check is what keeps them."""
+    it (bench.snapping.render_distracted_edge), either lands on the true edge within what the image claims for it
+    across (its covariance less the real photos' floor, snap.LINE_MODEL_SIGMA_PX: chi-square of one degree, each
+    point under the 1 % family-wise bound, and on average at most 1 within what the number of points allows) or
+    stays where it was clicked, with a note; most of them snap. Without the slices crowded by a second edge left
+    out and the check for a second edge, the texture's stripe pulls the fit: the claims are no longer honest."""
     import scipy.stats
 
     def run():
@@ -346,7 +344,7 @@ def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distracto
                     kept += 1
                     continue
                 e = float(normal @ (r.uv - on_edge))
-                chi2.append(e * e / float(normal @ r.cov @ normal))
+                chi2.append(e * e / (float(normal @ r.cov @ normal) - snap.LINE_MODEL_SIGMA_PX**2))
         return np.array(chi2), kept, total
 
     chi2, kept, total = run()
@@ -354,9 +352,11 @@ def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distracto
     assert chi2.max() <= bound, (chi2.max(), bound)
     assert chi2.mean() <= 1 + 3 * math.sqrt(2 / len(chi2)), chi2.mean()
     assert len(chi2) >= total / 2, (len(chi2), kept)
-    if distractor == "texture":  # without the check the same points land on the texture's edge
-        monkeypatch.setattr(snap, "_along_line", lambda tensors, q, n: (0.0, 0.0))
-        assert np.count_nonzero(run()[0] > bound) >= 3
+    if distractor == "texture":  # without those checks the same points are pulled off the true edge
+        monkeypatch.setattr(snap, "_second_edge", lambda *args: None)
+        monkeypatch.setattr(snap, "LINE_CROWDED_RATIO", math.inf)
+        blind = run()[0]
+        assert blind.mean() > 1 + 3 * math.sqrt(2 / len(blind)), blind.mean()
 
 
 def test_line_points_need_a_line():
@@ -508,15 +508,16 @@ def test_snap_project_moves_line_points_across_onto_their_edges(views):
         n = np.array([-d[1], d[0]])
         assert np.all(np.abs((after - a) @ n) < 0.1)  # on the edge
         assert np.all(np.abs((after - before) @ d) < 0.05)  # moved across it only
-    for s in on_edge:  # the std that matters is across the edge, well under a pixel
-        assert s.sigma_px < 0.2 < s.result.sigma_px
+    for s in on_edge:  # the std that matters is across the edge: the real photos' floor and the image's claim
+        assert snap.LINE_MODEL_SIGMA_PX < s.sigma_px < snap.LINE_MODEL_SIGMA_PX + 0.05 < s.result.sigma_px
     data = core.project_to_dict(snapped)
     entry = next(sh for sh in data["shapes"] if sh["id"] == "edges")
     assert set(entry[MARK_COV_FIELD]["photo"]) == {s.label for s in on_edge}
     again = core.parse_project(json.loads(json.dumps(data)))
     assert again.warnings == [] and again.shape("edges").extra[MARK_COV_FIELD] == entry[MARK_COV_FIELD]
     weights = solve_full(again).bundle.line_w
-    assert weights is not None and np.all(weights > 5.0)  # known to under 0.2 px against 1 px clicks
+    # known to about LINE_MODEL_SIGMA_PX against 1 px clicks (1.2-2 px off their edges: the snap outweighs them)
+    assert weights is not None and np.all(weights > 1.0 / (snap.LINE_MODEL_SIGMA_PX + 0.05))
 
 
 def test_the_reader_refuses_a_line_covariance_for_a_point_not_marked(views):
@@ -561,15 +562,8 @@ def test_cli_snaps_a_project_and_prints_each_move(views, tmp_path, capsys):
     assert abs(f_snapped.photos["photo"].K[0, 0] - 700) < abs(f_clicks.photos["photo"].K[0, 0] - 700)
 
 
-@pytest.mark.parametrize("case, note", [
-    ("no image", "kept: the photo has no image to snap to"),
-    ("missing file", "does not exist"),
-    ("unreadable", "cannot be read"),
-    ("huge", "cannot be read (DecompressionBombError"),
-    ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
-])
-def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tmp_path, capsys, case, note):
-    doc, _ = _box_project(views[0], tmp_path)
+def _unusable_image(doc, tmp_path, case):
+    """Make `doc`'s first photo's image unusable in one of the ways `trapeze snap` names."""
     if case == "no image":
         del doc["photos"][0]["image"]
     elif case == "missing file":
@@ -594,14 +588,57 @@ def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tm
 
         Image.fromarray(np.zeros((48, 64), np.uint8)).save(tmp_path / "small.png")
         doc["photos"][0]["image"] = "small.png"
+
+
+UNUSABLE = [
+    ("no image", "the photo has no image to snap to"),
+    ("missing file", "does not exist"),
+    ("unreadable", "cannot be read"),
+    ("huge", "cannot be read (DecompressionBombError"),
+    ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
+]
+
+
+@pytest.mark.parametrize("case, note", UNUSABLE)
+def test_cli_refuses_when_no_photo_has_a_usable_image_and_writes_nothing(views, tmp_path, capsys, case, note):
+    """Nothing can be snapped: the command refuses (exit status 2) in one line that says why for the photo, and
+    writes nothing."""
+    doc, _ = _box_project(views[0], tmp_path)
+    _unusable_image(doc, tmp_path, case)
+    src, out = tmp_path / "p.json", tmp_path / "s.json"
+    src.write_text(json.dumps(doc))
+    assert main(["snap", str(src), "-o", str(out)]) == 2
+    printed = capsys.readouterr()
+    err = printed.err.strip().splitlines()
+    assert len(err) == 1 and "nothing snapped" in err[0] and "'photo'" in err[0] and note in err[0], err
+    assert printed.out == "" and not out.exists()
+
+
+@pytest.mark.parametrize("case, note", UNUSABLE)
+def test_cli_says_once_for_a_photo_without_a_usable_image_that_nothing_was_snapped_there(views, tmp_path, capsys,
+                                                                                         case, note):
+    """Two photos, one with an image that cannot be used: that photo gets one line saying nothing was snapped in it
+    and why (not one a mark), its marks stay, the other photo's marks snap, and the project is written (exit 0)."""
+    view = views[0]
+    doc, _ = _box_project(view, tmp_path)
+    doc["photos"].append(dict(doc["photos"][0], id="other"))  # the same photo again, with its image
+    for shape in doc["shapes"]:
+        shape["marks"]["other"] = json.loads(json.dumps(shape["marks"]["photo"]))
+    _unusable_image(doc, tmp_path, case)  # the first photo's
     src, out = tmp_path / "p.json", tmp_path / "s.json"
     src.write_text(json.dumps(doc))
     assert main(["snap", str(src), "-o", str(out)]) == 0
-    marks = capsys.readouterr().out.splitlines()[1:]
-    assert len(marks) == len(views[0].corners) + 4 and all(note in line for line in marks)
+    printed = capsys.readouterr()
+    rows = printed.out.splitlines()[1:]
+    n = len(view.corners) + 4
+    photo_rows = [row for row in rows if row.split()[0] == "photo"]
+    assert len(photo_rows) == 1 and "nothing snapped in this photo" in photo_rows[0] and note in photo_rows[0]
+    assert f"{n} marks" in photo_rows[0]
+    assert len(rows) == 1 + n and all("kept" not in row for row in rows if row.split()[0] == "other")
+    assert f"{n} of {2 * n} marks snapped" in printed.err and "nothing snapped in 1 photo" in printed.err
     written = core.project_to_dict(core.load_project(str(out)))["shapes"]
-    assert [s["marks"] for s in written] == [s["marks"] for s in doc["shapes"]]
-    assert all(MARK_COV_FIELD not in s for s in written)
+    assert [s["marks"]["photo"] for s in written] == [s["marks"]["photo"] for s in doc["shapes"]]
+    assert all("photo" not in s.get(MARK_COV_FIELD, {}) for s in written)
 
 
 def test_cli_refuses_to_overwrite_the_project_or_write_into_a_folder(views, tmp_path, capsys):
