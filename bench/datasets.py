@@ -575,6 +575,8 @@ def rotation_angle_deg(R) -> float:
 # --------------------------------------------------------------------------- York Urban (lines)
 
 YORK = "york-urban-subset"
+#: The database's training split less the subset's photos: 46 more photos of the same camera.
+YORK_TRAIN = "york-urban-train"
 YORK_SIZE = (640, 480)
 #: MATLAB pixels (centre of the top-left pixel at (1, 1)) to the project's ((0.5, 0.5)).
 YORK_SHIFT = -0.5
@@ -588,8 +590,23 @@ def _inside(p) -> bool:
     return 0.0 <= u <= YORK_SIZE[0] and 0.0 <= v <= YORK_SIZE[1]
 
 
-def york_ids() -> list[str]:
-    return sorted(d for d in os.listdir(os.path.join(dataset_dir(YORK), "YorkUrbanDB")) if d.startswith("P"))
+def york_ids(datasets=(YORK,)) -> list[str]:
+    """The photos of the York Urban `datasets` (folder names: YORK, YORK_TRAIN), sorted."""
+    return sorted(d for name in datasets for d in os.listdir(os.path.join(dataset_dir(name), "YorkUrbanDB"))
+                  if d.startswith("P"))
+
+
+def _york_dataset(pid: str) -> str:
+    """The York Urban folder that holds photo `pid` (the subset's first)."""
+    for name in (YORK, YORK_TRAIN):
+        if os.path.isdir(os.path.join(data_root(), name, "YorkUrbanDB", pid)):
+            return name
+    raise DataMissing(f"York Urban photo {pid!r} is in neither {YORK!r} nor {YORK_TRAIN!r} under {data_root()}")
+
+
+def york_image_path(pid: str) -> str:
+    """The JPEG of York Urban photo `pid`."""
+    return os.path.join(dataset_dir(_york_dataset(pid)), "YorkUrbanDB", pid, f"{pid}.jpg")
 
 
 def york_reference() -> np.ndarray:
@@ -612,7 +629,7 @@ def york_project(ids=None, principal_point=None, shared_body: bool = True) -> co
         if not shared_body or not cameras:
             cameras.append({"id": body, "skew": 0, "aspect": 1.0, "principal_point": pp, "focal_px": None})
         photos.append({"id": pid, "size": list(YORK_SIZE), "camera": body})
-        segs = _load(YORK, "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
+        segs = _load(_york_dataset(pid), "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
         for family, axis in enumerate(YORK_AXES, start=1):
             lines = [[[a + YORK_SHIFT for a in s["p0"]], [a + YORK_SHIFT for a in s["p1"]]] for s in segs
                      if s["vp"] == family and np.hypot(*np.subtract(s["p0"], s["p1"])) >= 2.0

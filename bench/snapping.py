@@ -11,15 +11,19 @@ the truth:
   or an L (two outline edges).
 - Lines: points of segments marked along the rendered boxes' edges, pushed
   up to 2 px off them, snapped back across (core.snap.snap_line_points);
-  and a line's point next to a short parallel texture edge or a crossing
-  shadow edge (render_distracted_edge), which lands on the true edge or
-  stays.
+  and a 25 px segment from a point next to a short parallel texture edge or
+  a crossing shadow edge (render_distracted_edge), which lands on the true
+  edge or stays.
 - The shipped synthetic example's Cycles renders (examples/synthetic/images:
   boxes under a random colour field on a checkered ground, some corners
   hidden behind the other box), against the exact projections of truth.json.
 - OpenCV's 13 left chessboard photos (raw JPEG, lens distortion and all)
   against OpenCV's own sub-pixel corners (findChessboardCorners +
   cornerSubPix, window 5), which are a measurement, not the truth.
+- York Urban's labelled segments on its 54 shared photos (subset and
+  training split), snapped as they are and moved like clicks, against the
+  database's calibrated camera: each photo's focal length with the principal
+  point known, and all photos' camera jointly.
 
 Then the solver's focal error before and after snapping the same moved marks
 (the snapped marks weighted by their covariances, and for comparison with
@@ -32,6 +36,7 @@ import copy
 import json
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -212,18 +217,21 @@ def read_image(path: str) -> np.ndarray:
 
 
 def _errors(image, truths: dict, rng, trials: int):
-    """(errors px, chi2 of each error under its covariance, notes of marks kept) over `trials` clicks per corner."""
-    errs, chi2, notes = [], [], []
+    """(errors px, chi2 of each error under its covariance, notes of marks kept, the kept clicks' errors px) over
+    `trials` clicks per corner."""
+    errs, chi2, notes, kept = [], [], [], []
     for _ in range(trials):
         for T in truths.values():
-            r = snap.snap_corner(image, click_near(rng, T))
+            click = click_near(rng, T)
+            r = snap.snap_corner(image, click)
             if r.ok:
                 e = r.uv - T
                 errs.append(float(np.hypot(*e)))
                 chi2.append(float(e @ np.linalg.solve(r.cov, e)))
             else:
                 notes.append(r.note)
-    return np.array(errs), np.array(chi2), notes
+                kept.append(float(np.hypot(*(click - T))))
+    return np.array(errs), np.array(chi2), notes, kept
 
 
 def boxes(cfg: Config, rep: Report) -> None:
@@ -235,7 +243,7 @@ def boxes(cfg: Config, rep: Report) -> None:
             errs, chi2, notes = [], [], []
             for view in box_views(noise=noise):
                 truths = {lab: uv for lab, uv in view.corners.items() if view.kind[lab] == kind}
-                e, c, n = _errors(view.image, truths, rng, trials)
+                e, c, n, _ = _errors(view.image, truths, rng, trials)
                 errs += list(e)
                 chi2 += list(c)
                 notes += n
@@ -277,57 +285,66 @@ def lines(cfg: Config, rep: Report) -> None:
     for name, what in distracted.items():
         for noise in (0.0, 0.02):
             rows.append(_lines_row(what, noise, *_distracted(name, noise, cfg.n(100, 20))))
-    # The same texture-distracted points with the check along the line switched off (the window's fit alone).
-    along = snap._along_line
+    # A segment that ends by the distraction (its other end 25 px along), with and without the crowded slices left
+    # out and the check for a second edge.
+    short = {name: [_distracted(name, noise, cfg.n(100, 20), points=2) for noise in (0.0, 0.02)] for name in distracted}
+    checks = snap._second_edge, snap.LINE_CROWDED_RATIO
     try:
-        snap._along_line = lambda tensors, q, n: (0.0, 0.0)
-        blind = [_distracted("texture", noise, cfg.n(100, 20)) for noise in (0.0, 0.02)]
+        snap._second_edge, snap.LINE_CROWDED_RATIO = (lambda *args: None), math.inf
+        blind = [_distracted("texture", noise, cfg.n(100, 20), points=2) for noise in (0.0, 0.02)]
     finally:
-        snap._along_line = along
-    blind_errs = np.concatenate([b[0] for b in blind])
-    blind_off = int(sum(np.count_nonzero(b[1] > CHI2_1_999) for b in blind))
+        snap._second_edge, snap.LINE_CROWDED_RATIO = checks
+
+    def pooled(runs):  # (points snapped, kept, RMS px, max px, mean chi2) over both noise levels
+        e, c = np.concatenate([r[0] for r in runs]), np.concatenate([r[1] for r in runs])
+        return len(e), sum(r[2] for r in runs), rms(e), float(e.max()), float(np.mean(c))
+
     rep.table(["edges", "noise", "points", "kept", "RMS across px", "95 % px", "max px", "mean χ² across"], rows,
               caption=f"Lines: three points on each seen edge of the 6 rendered boxes (30 px or longer), pushed up to "
                       f"2 px off it, {trials} times each, snapped back onto it (core.snap.snap_line_points); and a "
                       f"line's point by a distraction ({cfg.n(100, 20)} images each)")
     rep.text("The error is the distance across the edge (a line's residual); along it a point stays where it was. "
-             "χ² across is e² over the covariance across (nᵀ C n): 1 when it is right. The distractions "
-             "(bench.snapping.render_distracted_edge): a stripe 10-16 px long parallel to the edge, 2-3.5 px off it, "
-             "at least as strong as the edge; or a shadow's edge crossing it at 20-90 degrees within 3 px of the "
-             "point. A point snaps only when the edge found round it runs straight along the line (its slices from 4 "
-             "to 16 px either side, 8 or more of them on one straight line) and agrees there (core.snap, `_along_line`); "
-             "else it stays. With that check switched off, "
-             f"{blind_off} of {len(blind_errs)} texture-distracted points land outside their covariance (χ² over "
-             f"{CHI2_1_999:g}), up to {float(blind_errs.max()):.1f} px off the edge.")
+             "χ² across is e² over what the image claims across (nᵀ C n less the floor every snapped line point "
+             f"gets for real photos, core.snap.LINE_MODEL_SIGMA_PX = {snap.LINE_MODEL_SIGMA_PX:g} px, measured on "
+             "York Urban below): 1 when it is right. The distractions (bench.snapping.render_distracted_edge): a "
+             "stripe 10-16 px long parallel to the edge, 2-3.5 px off it, at least as strong as the edge; or a "
+             "shadow's edge crossing it at 20-90 degrees within 3 px of the point, which is the middle one of the "
+             "line's three (the others 25 px either side). A line is fitted as one straight edge from its first "
+             "point to its last (core.snap, `_piece_edge`), all its points together; a slice with a second edge "
+             "beside its own is left out, and the line stays where a second parallel edge is in reach. A 25 px "
+             "segment that ends at the distracted point is harder: "
+             + "; ".join(f"{distracted[name]} {n} snapped and {k} kept, {r:.3f} px RMS, max {m:.2f} px, mean χ² "
+                         f"{c:.2f}" for name, (n, k, r, m, c) in ((nm, pooled(runs)) for nm, runs in short.items()))
+             + "; with the crowded slices kept and no check for a second edge, the texture-distracted ones' "
+             + "{0} snapped and {1} kept, {2:.3f} px RMS, max {3:.2f} px, mean χ² {4:.2f}.".format(*pooled(blind)))
+    blind_chi2 = pooled(blind)[4]
     rep.point(f"snapping, lines: points up to 2 px off a rendered edge land {rows[0][4]:.3f} px RMS across it "
               f"(noise-free), {rows[2][4]:.3f} px at noise 0.03; beside a texture's edge "
               f"{rows[3][3] + rows[4][3]} of {rows[3][2] + rows[4][2]} stay, the others within "
-              f"{max(rows[3][6], rows[4][6]):.2f} px (without the check along the line {blind_off} land off the edge, "
-              f"up to {float(blind_errs.max()):.1f} px)")
+              f"{max(rows[3][6], rows[4][6]):.2f} px (a segment ending there without the checks for a second "
+              f"edge: mean χ² {blind_chi2:.2f})")
 
 
-#: chi-square of one degree of freedom, 99.9 %: an error beyond this is outside the covariance claimed.
-CHI2_1_999 = 10.83
-
-
-def _distracted(name: str, noise: float, trials: int):
-    """(errors across px, chi2 across, kept) of the distracted point of `trials` render_distracted_edge images."""
+def _distracted(name: str, noise: float, trials: int, points: int = 3):
+    """(errors across px, chi2 across, kept) of the distracted point of `trials` render_distracted_edge images, its
+    line of the first `points` of the image's three (2: a 25 px segment from the distracted point)."""
     rng = np.random.default_rng(5)
     errs, chi2, kept = [], [], 0
     for _ in range(trials):
         img, on_edge, normal, pts = render_distracted_edge(rng, name, noise=noise)
-        kept += _tally_across(snap.snap_line_points(img, pts)[0], on_edge, normal, errs, chi2)
+        kept += _tally_across(snap.snap_line_points(img, pts[:points])[0], on_edge, normal, errs, chi2)
     return np.array(errs), np.array(chi2), kept
 
 
 def _tally_across(r, on_edge, normal, errs: list, chi2: list) -> int:
     """Add a line point's snap `r` to `errs` (its distance across the edge through `on_edge` with unit `normal`)
-    and `chi2` (that distance squared over the covariance across); 1 when it was kept instead, else 0."""
+    and `chi2` (that distance squared over the image's claim across: the covariance across less the real photos'
+    floor, core.snap.LINE_MODEL_SIGMA_PX); 1 when it was kept instead, else 0."""
     if not r.ok:
         return 1
     e = float(normal @ (r.uv - on_edge))
     errs.append(abs(e))
-    chi2.append(e * e / float(normal @ r.cov @ normal))
+    chi2.append(e * e / (float(normal @ r.cov @ normal) - snap.LINE_MODEL_SIGMA_PX**2))
     return 0
 
 
@@ -438,19 +455,173 @@ def chessboard(cfg: Config, rep: Report) -> None:
     raw = ds.chessboard_corners("raw")
     rng = np.random.default_rng(3)
     trials = cfg.n(3, 1)
-    rows, all_err, all_notes = [], [], []
+    rows, all_err, all_notes, all_kept = [], [], [], []
     for pid in ds.chessboard_photo_ids():
         image = read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
-        e, _, n = _errors(image, dict(enumerate(raw[pid])), rng, trials)
+        e, _, n, kept = _errors(image, dict(enumerate(raw[pid])), rng, trials)
         all_err += list(e)
         all_notes += n
-        rows.append([pid, len(e) + len(n), len(n), rms(e), float(e.max()) if len(e) else None])
-    rows.append(["all", len(all_err) + len(all_notes), len(all_notes), rms(all_err), float(np.max(all_err))])
-    rep.table(["photo", "snaps", "kept", "RMS px", "max px"], rows,
+        all_kept += kept
+        rows.append([pid, len(e) + len(n), len(n), rms(e), float(e.max()) if len(e) else None, rms(list(e) + kept)])
+    everything = rms(all_err + all_kept)
+    rows.append(["all", len(all_err) + len(all_notes), len(all_notes), rms(all_err), float(np.max(all_err)),
+                 everything])
+    rep.table(["photo", "snaps", "kept", "RMS px", "max px", "RMS of every mark px"], rows,
               caption=f"OpenCV's chessboards: all 54 corners of each photo, {trials} clicks each, against OpenCV's "
                       "cornerSubPix corners")
+    rep.text("RMS px and max px are of the snapped marks; the RMS of every mark counts the kept ones too, where they "
+             "were clicked. The board's outermost inner corners, whose arms run one square and meet its white "
+             "margin, snap as the others do: each arm of the check along the edges ends where its edge does "
+             "(core.snap, `_arm`), and an X's line is fitted through both its arms.")
     rep.point(f"snapping, OpenCV chessboards: clicks up to {CLICK_ERROR_PX} px off snap to {rms(all_err):.3f} px RMS "
-              f"of OpenCV's sub-pixel corners ({len(all_notes)} of {len(all_err) + len(all_notes)} kept)")
+              f"of OpenCV's sub-pixel corners ({len(all_notes)} of {len(all_err) + len(all_notes)} kept; "
+              f"{everything:.3f} px RMS over every mark, the kept ones where clicked)")
+
+
+# --------------------------------------------------------------------------- York Urban's labelled segments
+
+
+#: How far (px, at most, uniform) the York clicks' row moves each labelled end across its line.
+YORK_CLICK_PX = 2.0
+
+
+def york_available() -> tuple[bool, str]:
+    """(True, "") when both York Urban folders are there, else (False, why)."""
+    for name in (ds.YORK, ds.YORK_TRAIN):
+        ok, why = ds.available(name)
+        if not ok:
+            return False, why
+    return True, ""
+
+
+def york_moved(project, rng, px: float):
+    """`project` with every line's points moved across the line by up to `px` (uniform, each on its own), kept in
+    the photo (a click on a labelled segment)."""
+    out = copy.deepcopy(project)
+    for shape in out.shapes:
+        for pid, lines in shape.marks.items():
+            for i, line in enumerate(lines):
+                d = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+                moved = line + rng.uniform(-px, px, (len(line), 1)) * np.array([-d[1], d[0]])
+                lines[i] = np.clip(moved, 0.0, ds.YORK_SIZE)
+    return out
+
+
+def york_snaps(click_px: float = 0.0, seed: int = 1, datasets=(ds.YORK, ds.YORK_TRAIN)):
+    """Every shared York photo's labelled segments (of `datasets`) as one project a photo (principal point known),
+    as labelled or moved by up to `click_px` across (:func:`york_moved`), and the same snapped (`trapeze snap`'s
+    snap_project): {photo: (marks, snapped, the snaps)}."""
+    pp = ds.york_reference()[:2, 2]
+    rng = np.random.default_rng(seed)
+    out = {}
+    for pid in ds.york_ids(datasets):
+        project = ds.york_project([pid], principal_point=pp)
+        if click_px:
+            project = york_moved(project, rng, click_px)
+        snapped, snaps = snap_project(project, {pid: read_image(ds.york_image_path(pid))})
+        out[pid] = (project, snapped, snaps)
+    return out
+
+
+def york_focal_errors(projects: dict) -> dict:
+    """{photo: |f / f_true - 1| in %} of each photo's own solve (NaN when refused)."""
+    f_true = ds.york_reference()[0, 0]
+    return {pid: 100 * abs(_focal(p, pid) / f_true - 1) for pid, p in projects.items()}
+
+
+def york_joint(projects: dict):
+    """One project of every photo's (a dict of one-photo projects), one camera, its principal point free."""
+    docs = [core.project_to_dict(p) for p in projects.values()]
+    camera = dict(docs[0]["cameras"][0], principal_point=None)
+    doc = dict(docs[0], photos=[ph for d in docs for ph in d["photos"]], cameras=[camera],
+               shapes=[sh for d in docs for sh in d["shapes"]])
+    return core.parse_project(doc)
+
+
+def york_joint_errors(project) -> tuple[float, float]:
+    """(|f / f_true - 1| in %, principal point error px) of the joint solve."""
+    K_true = ds.york_reference()
+    K = next(iter(core.solve(project, uncertainty=False).photos.values())).K
+    return 100 * abs(K[0, 0] / K_true[0, 0] - 1), float(np.hypot(*(K[:2, 2] - K_true[:2, 2])))
+
+
+def york_snapped_scatter(runs: dict) -> tuple[float, int]:
+    """The snapped lines' residuals over their claimed std, pooled over the photos of `runs` (york_snaps's), each
+    photo solved from its snapped lines alone (1 when the covariances are right), and its degrees of freedom."""
+    rss, dof = 0.0, 0
+    for pid, (_, snapped, _) in runs.items():
+        alone = copy.deepcopy(snapped)
+        for shape in alone.shapes:
+            covs = shape.extra.get(MARK_COV_FIELD, {}).get(pid, {})
+            keep = [i for i in range(len(shape.marks[pid])) if f"{i + 1}.1" in covs]
+            shape.extra[MARK_COV_FIELD] = {pid: {f"{k + 1}.{j + 1}": covs[f"{i + 1}.{j + 1}"]
+                                                 for k, i in enumerate(keep) for j in range(len(shape.marks[pid][i]))}}
+            shape.marks[pid] = [shape.marks[pid][i] for i in keep]
+        alone.shapes[:] = [s for s in alone.shapes if len(s.marks[pid]) >= 2]
+        try:
+            result = core.solve(core.parse_project(core.project_to_dict(alone)), uncertainty=False)
+        except core.TrapezeError:  # too few snapped lines left to solve the photo
+            continue
+        if result.sigma_residuals_px is not None:
+            rss += result.sigma_residuals_px**2 * result.dof
+            dof += result.dof
+    return math.sqrt(rss / dof) if dof else math.nan, dof
+
+
+def york(cfg: Config, rep: Report) -> None:
+    rows, runs = [], {}
+    for name, click_px in (("labelled", 0.0), (f"moved up to {YORK_CLICK_PX:g} px (clicks)", YORK_CLICK_PX)):
+        runs[name] = york_snaps(click_px)
+        rows += _york_rows(name, runs[name])
+    labelled = runs["labelled"]
+    before = york_focal_errors({pid: r[0] for pid, r in labelled.items()})
+    after = york_focal_errors({pid: r[1] for pid, r in labelled.items()})
+    changed = [(pid, before[pid], after[pid]) for pid in labelled if abs(after[pid] - before[pid]) > 0.005]
+    kept: dict = {}
+    for s in (s for r in labelled.values() for s in r[2] if s.label.endswith(".1") and not s.result.ok):
+        key = re.sub(r" [\d.]+ px", " N px", s.result.note.split(" (")[0].split(":")[0])
+        kept[key] = kept.get(key, 0) + 1
+    scatter, dof = york_snapped_scatter(runs[rows[2][0]])
+    rep.table(["marks", "", "photos", "median |Δf| %", "worse by > 1 point", "better by > 1 point", "lines snapped",
+               "joint |Δf| %", "joint principal point error px"], rows,
+              caption="York Urban's labelled segments on the 54 shared photos (york-urban-subset and york-urban-train): "
+                      "each photo alone with the principal point known, and all jointly (one camera, principal point "
+                      "free), before and after `trapeze snap`")
+    rep.text("Against York Urban's calibrated camera (f = 674.9 px). Worse or better: a photo's own focal error "
+             "after the snap against before, in percentage points. The labels are careful (their lines meet at their "
+             "vanishing points to about 0.3 px, as snapped ones do): where a photo's sets have enough lines, its "
+             "lines stay as marked unless snapping them at least halves their scatter about their vanishing points "
+             "(core.snap_evidence), and snapped points are weighed against the clicks by how far the snap moved "
+             "them. Labelled lines kept, by reason: "
+             + "; ".join(f"{k}: {v}" for k, v in sorted(kept.items(), key=lambda kv: -kv[1]))
+             + ". Photos whose answer changed: "
+             + ("; ".join(f"{pid} {b:.2f} % -> {a:.2f} %" for pid, b, a in changed) or "none")
+             + f". The clicks' rows move each labelled end across its line by up to {YORK_CLICK_PX:g} px (uniform, "
+               "seeded) and snap the moved marks; solved from its snapped lines alone, each photo's residuals over "
+               f"their claimed std are {scatter:.2f} (pooled over {dof} degrees of freedom; 1 when the covariances "
+               "are right, below 1 conservative): the floor core.snap.LINE_MODEL_SIGMA_PX in every snapped line "
+               "point's variance is this check's. Before issue 21 the snap took the labels from 1.81 % to 2.56 % "
+               "median, 21 photos worse by more than a point (line ends onto the neighbouring edge of a thin band, "
+               "each end on its own).")
+    rep.point(f"snapping, York Urban's labelled segments (54 photos, principal point known): median focal error "
+              f"{fmt(rows[0][3])} % as labelled, {fmt(rows[1][3])} % snapped, {rows[1][4]} photos worse by "
+              f"more than a point; jointly the principal point {rows[0][8]:.2f} -> {rows[1][8]:.2f} px off; snapped "
+              f"lines' residuals over their claimed std {scatter:.2f}")
+
+
+def _york_rows(name: str, runs: dict) -> list:
+    """The table's two rows for one kind of marks: as they are, and snapped."""
+    before = york_focal_errors({pid: r[0] for pid, r in runs.items()})
+    after = york_focal_errors({pid: r[1] for pid, r in runs.items()})
+    d = np.array([after[pid] - before[pid] for pid in runs])
+    lines = [s for r in runs.values() for s in r[2] if s.label.endswith(".1")]  # a line by its first point
+    rows = []
+    for snapped, errs in ((False, before), (True, after)):
+        jf, jpp = york_joint_errors(york_joint({pid: r[int(snapped)] for pid, r in runs.items()}))
+        rows.append([name, "snapped" if snapped else "as " + name.split(" (")[0], len(runs), median(list(errs.values())),
+                     int(np.sum(d > 1)) if snapped else "", int(np.sum(d < -1)) if snapped else "",
+                     f"{sum(s.result.ok for s in lines)} of {len(lines)}" if snapped else "", jf, jpp])
+    return rows
 
 
 def _snapped(doc: dict, images: dict):
@@ -519,7 +690,8 @@ def focal(cfg: Config, rep: Report) -> None:
                  _pct_median(before), _pct_median(after), _pct_median(plain), _pct_fail(before), _pct_fail(after)])
     raw = ds.chessboard_corners("raw")
     ref_doc = ds.chessboard_project_dict(corners="raw")
-    f_ref = core.solve(core.parse_project(ref_doc), uncertainty=False).photos["01"].K[0, 0]
+    ref = core.solve(core.parse_project(ref_doc)).photos["01"]
+    f_ref, f_ref_std = ref.K[0, 0], 100 * ref.std["fu"] / ref.K[0, 0]
     images = {pid: read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg"))
               for pid in raw}
     before, after, plain = [], [], []
@@ -542,7 +714,9 @@ def focal(cfg: Config, rep: Report) -> None:
     rep.text("Rendered boxes: against the true f = 700 px (principal point known: at the centre). The synthetic "
              "example: against its true f = 672 px (principal point free). Chessboards: "
              "against the focal length the same solver gets from OpenCV's own raw corners (a pinhole fit of "
-             "distorted corners, f about 555 px: the comparison isolates the marking error from the lens's).")
+             "distorted corners, f about 555 px: the comparison isolates the marking error from the lens's; that fit "
+             f"itself is known to {f_ref_std:.1f} % (its std: the lens's misfit, not the corners', dominates), so "
+             "differences well under that are the weighting of a misfit, not the snap's error).")
     rep.point(f"snapping, focal error (median |Δf|, clicks up to {CLICK_ERROR_PX} px off): "
               + "; ".join(f"{r[0]} {fmt(r[2])} % before, {fmt(r[3])} % after" for r in rows))
 
@@ -581,15 +755,16 @@ def speed(cfg: Config, rep: Report) -> None:
 def run(cfg: Config) -> Report:
     # The chessboards or nothing: a page without them would replace the
     # committed measurements of a machine that had the data.
-    ok, why = ds.available(ds.CHESSBOARD)
-    if not ok:
-        raise Skipped(why)
+    for ok, why in (ds.available(ds.CHESSBOARD), york_available()):
+        if not ok:
+            raise Skipped(why)
     rep = Report("snapping", "8. Sub-pixel snapping")
     rep.text(__doc__.split("\n\n", 1)[1])
     boxes(cfg, rep)
     lines(cfg, rep)
     example_renders(cfg, rep)
     chessboard(cfg, rep)
+    york(cfg, rep)
     focal(cfg, rep)
     speed(cfg, rep)
     return rep

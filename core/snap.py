@@ -68,7 +68,7 @@ strength is judged relative to the image's own range).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.ndimage
@@ -221,10 +221,25 @@ class SnapImage:
 
     pixels: np.ndarray
     value_range: float
+    _gradients: list = field(default_factory=list, compare=False, repr=False)  # the whole image's, once made
 
     @property
     def shape(self) -> tuple[int, int]:
         return self.pixels.shape[:2]
+
+    def gradients(self):
+        """The whole image's gradient and tensor images (:func:`_gradients_and_tensors`, made on first use and
+        kept) when it has at most WHOLE_GRADIENTS_PX pixels, else None (a big photo's are made crop by crop)."""
+        H, W = self.shape
+        if H * W > WHOLE_GRADIENTS_PX:
+            return None
+        if not self._gradients:
+            self._gradients.append(_gradients_and_tensors(self.pixels, np.array([W / 2, H / 2]), max(H, W)))
+        return self._gradients[0]
+
+
+#: A photo up to this many pixels has its gradients made once, whole (48 MB for 1 MP of RGB), for its lines.
+WHOLE_GRADIENTS_PX = 1_000_000
 
 
 def as_image(image) -> SnapImage:
@@ -831,12 +846,13 @@ class _PieceEdge:
 def snap_line_points(image, points, *, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
     """Move the points of one marked line ((N, 2) pixels, N >= 2, in order along it) across onto the edge it lies on.
 
-    The line's edge is fitted as one straight line along each piece between consecutive points (its slices across,
-    :func:`_piece_edge`), both of a piece's ends together: a two-point segment is one fit, and a longer line's
-    pieces follow its curve (a lens's). Each point moves to its foot on its piece's edge (an inner point: the mean
-    of its two pieces', which must agree). The line snaps as a whole or not at all: where a piece shows no single
-    straight edge (none, or two parallel edges of a thin band within the window), where a point would move further
-    than `max_move_px` or off the photo, every point stays, with a note saying why. The covariance across the edge
+    The line's edge is fitted as one straight line from its first point to its last (its slices across,
+    :func:`_piece_edge`), all its points together, and each point moves to its foot on it; a line of three or more
+    points whose pieces between them part from that straight line (a lens's curve) is fitted piece by piece
+    instead, each point to its foot on its pieces' edges (an inner point: the mean of its two pieces', which must
+    agree). The line snaps as a whole or not at all: where it shows no single straight edge (none, or two parallel
+    edges of a thin band within the window), where a point would move further than `max_move_px` or off the
+    photo, every point stays, with a note saying why. The covariance across the edge
     is the fit's own (from the slices' scatter about it, never below the image noise's bound), scaled so that the
     points, which share their pieces' fits, are not counted as more independent than they are; along the edge a
     point is where it was clicked (a line's residual is its distance across), given 1 px^2 there.
@@ -851,21 +867,47 @@ def snap_line_points(image, points, *, max_move_px: float = DEFAULT_MAX_MOVE_PX)
         return [_kept(p, "a point of the line is not a number: mark it again") for p in pts]
     if image.value_range <= 0.0:
         return [_kept(p, "the image is blank: there is no edge to snap to") for p in pts]
-    # Pieces between neighbours along the line (a line's points marked out of order still make one line).
+    # Along the line (a line's points marked out of order still make one line): one straight edge from its first
+    # point to its last, unless the line has more points and its pieces bend (a lens's curve): then each piece.
     order = np.argsort(pts @ np.array([-n0[1], n0[0]]), kind="stable")
-    pieces = []
-    for k in range(len(pts) - 1):
-        edge, why = _piece_edge(image, pts[order[k]], pts[order[k + 1]], max_move_px)
-        if edge is None:
-            i, j = sorted((int(order[k]) + 1, int(order[k + 1]) + 1))
-            where = "" if len(pts) == 2 else f" between its points {i} and {j}"
-            return [_kept(p, why.format(where=where)) for p in pts]
-        pieces.append(edge)
-    snapped = _line_feet(image, pts[order], pieces, max_move_px)
+    ordered = pts[order]
+    whole, why = _piece_edge(image, ordered[0], ordered[-1], max_move_px, inner=ordered[1:-1])
+    if whole is not None and not (len(pts) > 2 and _bends(image, ordered, whole, max_move_px)):
+        snapped = _line_feet(image, ordered, [whole], [[0]] * len(pts), max_move_px)
+    elif len(pts) == 2:
+        return [_kept(p, why.format(where="")) for p in pts]
+    else:
+        pieces = []
+        for k in range(len(pts) - 1):
+            edge, piece_why = _piece_edge(image, ordered[k], ordered[k + 1], max_move_px)
+            if edge is None:
+                i, j = sorted((int(order[k]) + 1, int(order[k + 1]) + 1))
+                note = (why if whole is None else piece_why).format(where=f" between its points {i} and {j}"
+                                                                    if whole is not None else "")
+                return [_kept(p, note) for p in pts]
+            pieces.append(edge)
+        owners = [[k for k in (i - 1, i) if 0 <= k < len(pieces)] for i in range(len(pts))]
+        snapped = _line_feet(image, ordered, pieces, owners, max_move_px)
     out = [snapped[0]] * len(pts)
     for k, r in zip(order, snapped):
         out[k] = r if r.ok else _kept(pts[k], r.note)
     return out
+
+
+def _bends(image: SnapImage, ordered: np.ndarray, whole, max_move_px: float) -> bool:
+    """Whether the line's points leave its one straight edge `whole` (fitted from its first point to its last): a
+    piece between two of them, long enough to fit on its own, whose edge parts from `whole` at one of its ends by
+    more than LINE_MAX_DISAGREEMENT_PX and NOISE_DISAGREEMENT_SIGMAS std (a lens bends the line, or its points
+    follow two edges)."""
+    for k in range(len(ordered) - 1):
+        piece, _ = _piece_edge(image, ordered[k], ordered[k + 1], max_move_px)
+        if piece is None:
+            continue
+        for x in ordered[k:k + 2]:
+            (f1, v1, n1), (f2, v2, _) = whole.foot(x), piece.foot(x)
+            if abs(n1 @ (f1 - f2)) > LINE_MAX_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * math.sqrt(v1 + v2):
+                return True
+    return False
 
 
 def snap_line_point(image, points, index: int, *, max_move_px: float = DEFAULT_MAX_MOVE_PX) -> SnapResult:
@@ -886,13 +928,14 @@ def _line_normal(pts: np.ndarray):
     return np.array([-direction[1], direction[0]]), None
 
 
-def _line_feet(image: SnapImage, pts: np.ndarray, pieces: list, max_move_px: float) -> list[SnapResult]:
-    """Every point of a line on its pieces' edges (see snap_line_points), with covariances, or all of them kept."""
+def _line_feet(image: SnapImage, pts: np.ndarray, pieces: list, owners: list, max_move_px: float) -> list[SnapResult]:
+    """Every point of a line on its pieces' edges (point i on those of `owners[i]`, one or two: see
+    snap_line_points), with covariances, or all of them kept."""
     H, W = image.shape
     feet, variances, normals = [], [], []
     rows = np.zeros((len(pts), 2 * len(pieces)))  # each point's offset as a combination of the pieces' (a, b)
     for i, x in enumerate(pts):
-        own = [k for k in (i - 1, i) if 0 <= k < len(pieces)]
+        own = owners[i]
         got = [pieces[k].foot(x) for k in own]
         if len(got) == 2:
             (f1, v1, n1), (f2, v2, n2) = got
@@ -952,24 +995,34 @@ def _slid_inside(x: np.ndarray, t: np.ndarray, W: int, H: int) -> np.ndarray | N
     return np.clip(y, 0.0, [W, H])  # (round-off at the border)
 
 
-def _strip_gradients(img, p, t, n, s, o) -> tuple[np.ndarray, np.ndarray]:
+def _gradients_and_tensors(img: np.ndarray, centre: np.ndarray, half: int):
+    """(G, J, i0, j0): the gradient images (:func:`_gradient_images`) of the crop round `centre`, its tensor images
+    (as :func:`_tensor_images`'s) and its first row and column."""
+    G, i0, j0 = _gradient_images(img, centre, half)
+    gx, gy = G[:, 0], G[:, 1]
+    return G, np.stack([(gx * gx).sum(0), (gx * gy).sum(0), (gy * gy).sum(0)]), i0, j0
+
+
+def _strip_gradients(image: SnapImage, p, t, n, s, o) -> tuple[np.ndarray, np.ndarray]:
     """At p + s t + o n: nJn, tJt and nJt ((3, len(s), len(o)), as :func:`_strip` samples them) and every channel's
-    signed derivative across (along n; (C, len(s), len(o))), from the gradient images of crops along the strip (one
-    crop for each _LINE_CHUNK px of it: a long diagonal line needs no crop of its whole bounding box)."""
-    C = img.shape[2]
+    signed derivative across (along n; (C, len(s), len(o))), from the image's gradients (SnapImage.gradients) or,
+    for a big photo, those of crops along the strip (one for each _LINE_CHUNK px of it: a long diagonal line needs
+    no crop of its whole bounding box)."""
+    C = image.pixels.shape[2]
     tensors, across = np.zeros((3, len(s), len(o))), np.zeros((C, len(s), len(o)))
     reach = float(np.max(np.abs(o))) + 2.0
-    for start in range(0, len(s), _LINE_CHUNK):
-        part = slice(start, start + _LINE_CHUNK)
+    whole = image.gradients()
+    chunk = len(s) if whole is not None else _LINE_CHUNK
+    for start in range(0, len(s), chunk):
+        part = slice(start, start + chunk)
         sp = s[part]
         centre = p + 0.5 * (sp[0] + sp[-1]) * t
-        G, i0, j0 = _gradient_images(img, centre, int(math.ceil(0.5 * (sp[-1] - sp[0]) + reach)) + 1)
-        gx, gy = G[:, 0], G[:, 1]
-        J = np.stack([(gx * gx).sum(0), (gx * gy).sum(0), (gy * gy).sum(0)])
+        half = int(math.ceil(0.5 * (sp[-1] - sp[0]) + reach)) + 1
+        G, J, i0, j0 = whole or _gradients_and_tensors(image.pixels, centre, half)
         tensors[:, part] = _strip(J, i0, j0, p, t, n, sp, o)
         pts = p + sp[:, None, None] * t + o[None, :, None] * n
-        rows, cols = pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0
-        across[:, part] = _bilinear(gx * n[0] + gy * n[1], rows, cols)
+        g = _bilinear(G.reshape(2 * C, *G.shape[2:]), pts[..., 1] - PIXEL_CENTRE - i0, pts[..., 0] - PIXEL_CENTRE - j0)
+        across[:, part] = g[0::2] * n[0] + g[1::2] * n[1]
     return tensors, across
 
 
@@ -977,7 +1030,7 @@ def _strip_gradients(img, p, t, n, s, o) -> tuple[np.ndarray, np.ndarray]:
 _LINE_CHUNK = 48
 
 
-def _piece_edge(image: SnapImage, p: np.ndarray, q: np.ndarray, max_move_px: float):
+def _piece_edge(image: SnapImage, p: np.ndarray, q: np.ndarray, max_move_px: float, inner=()):
     """The straight edge along the piece of a marked line from p to q, or the reason there is none.
 
     1. Slices across the piece (one a pixel, LINE_END_PX clear of its ends, inside the photo); in each, the
@@ -1001,6 +1054,8 @@ def _piece_edge(image: SnapImage, p: np.ndarray, q: np.ndarray, max_move_px: flo
     t = (q - p) / max(length, 1e-12)
     n = np.array([-t[1], t[0]])
     s = np.arange(LINE_END_PX, length - LINE_END_PX + 1e-9, 1.0)
+    for x in np.asarray(inner, float).reshape(-1, 2):  # the line's other marked points: corners, crossings too
+        s = s[np.abs(s - float(t @ (x - p))) > LINE_END_PX]
     reach = max_move_px + LINE_ACROSS_MARGIN_PX
     o = np.arange(-reach - LONG_EDGE_CENTROID_PX, reach + LONG_EDGE_CENTROID_PX + 1e-9, _ACROSS_STEP_PX)
     if len(s):
@@ -1011,7 +1066,7 @@ def _piece_edge(image: SnapImage, p: np.ndarray, q: np.ndarray, max_move_px: flo
     if len(s) < LINE_MIN_SLICES:
         return None, ("the line{where} is too short inside the photo to follow its edge (it needs "
                       f"{LINE_MIN_SLICES + 2 * LINE_END_PX:g} px or more): it stays as marked")
-    tensors, across = _strip_gradients(img, p, t, n, s, o)
+    tensors, across = _strip_gradients(image, p, t, n, s, o)
     nJn, tJt = tensors[0], tensors[1]
     e = np.maximum(nJn - tJt, 0.0)
     if math.sqrt(float(e.max()) / img.shape[2]) < MIN_CONTRAST * rng:

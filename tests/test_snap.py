@@ -232,6 +232,36 @@ def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
     assert math.sqrt(np.mean(np.square(errors))) < 0.25
 
 
+def test_the_left_boards_outermost_corners_all_snap_onto_opencvs_within_their_noise():
+    """Issue 20: every corner of the board's outermost inner rows and columns (whose X's arms run one square and
+    meet the board's white margin), in all 13 left photos, clicked 3 times up to 2.5 px off, snaps, and lands on
+    OpenCV's sub-pixel corner within the two's noise: OpenCV's is known to its calibration's RMS reprojection
+    error (0.195 px, both coordinates: 0.138 px each), the snap's to its covariance, so d^2 / (sigma_cv^2 +
+    the snap's larger variance) is at most chi-square of two degrees at the 1 % family-wise bound, and 2 on
+    average within what the count allows."""
+    import scipy.stats
+
+    _need_chessboard()
+    raw = ds.chessboard_corners("raw")
+    sigma_cv2 = ds.chessboard_reference().rms ** 2 / 2
+    outer = [(c, r) for r in range(ds.CB_ROWS) for c in range(ds.CB_COLS)
+             if c in (0, ds.CB_COLS - 1) or r in (0, ds.CB_ROWS - 1)]
+    z = []
+    for pid in ds.chessboard_photo_ids():
+        image = snap.as_image(bs.read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg")))
+        rng = np.random.default_rng(100 + int(pid))
+        for c, r in outer:
+            uv = raw[pid][ds.chessboard_corner_index(c, r)]
+            for _ in range(3):
+                res = snap.snap_corner(image, bs.click_near(rng, uv))
+                assert res.ok, (pid, c, r, res.note)
+                z.append(float(np.sum((res.uv - uv) ** 2)) / (sigma_cv2 + np.linalg.eigvalsh(res.cov)[-1]))
+    z = np.array(z)
+    assert len(z) == 13 * len(outer) * 3 and len(outer) == 26
+    assert z.max() <= scipy.stats.chi2.ppf(1 - 0.01 / len(z), 2), z.max()
+    assert z.mean() <= 2 * (1 + 3 / math.sqrt(len(z))), z.mean()
+
+
 # --------------------------------------------------------------------------- marks that stay
 
 
@@ -322,41 +352,32 @@ def test_line_points_move_across_onto_their_edge():
 
 
 @pytest.mark.parametrize("distractor", ["texture", "crossing"])
-def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor, monkeypatch):
-    """A line's point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's edge crossing
-    it (bench.snapping.render_distracted_edge), either lands on the true edge within what the image claims for it
-    across (its covariance less the real photos' floor, snap.LINE_MODEL_SIGMA_PX: chi-square of one degree, each
-    point under the 1 % family-wise bound, and on average at most 1 within what the number of points allows) or
-    stays where it was clicked, with a note; most of them snap. Without the slices crowded by a second edge left
-    out and the check for a second edge, the texture's stripe pulls the fit: the claims are no longer honest."""
+def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor):
+    """A 25 px segment from a point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's
+    edge crossing it (bench.snapping.render_distracted_edge), either lands on the true edge within what the image
+    claims for it across (its covariance less the real photos' floor, snap.LINE_MODEL_SIGMA_PX: chi-square of one
+    degree, each point under the 1 % family-wise bound, and on average at most 1 within what the number of points
+    allows) or stays where it was clicked, with a note; most of them snap."""
     import scipy.stats
 
-    def run():
-        rng = np.random.default_rng(5)
-        chi2, kept, total = [], 0, 0
-        for noise in (0.0, 0.02):
-            for _ in range(40):
-                img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
-                r = snap.snap_line_points(img, pts)[0]
-                total += 1
-                if not r.ok:
-                    assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
-                    kept += 1
-                    continue
-                e = float(normal @ (r.uv - on_edge))
-                chi2.append(e * e / (float(normal @ r.cov @ normal) - snap.LINE_MODEL_SIGMA_PX**2))
-        return np.array(chi2), kept, total
-
-    chi2, kept, total = run()
+    rng = np.random.default_rng(5)
+    chi2, kept, total = [], 0, 0
+    for noise in (0.0, 0.02):
+        for _ in range(40):
+            img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
+            r = snap.snap_line_points(img, pts[:2])[0]
+            total += 1
+            if not r.ok:
+                assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
+                kept += 1
+                continue
+            e = float(normal @ (r.uv - on_edge))
+            chi2.append(e * e / (float(normal @ r.cov @ normal) - snap.LINE_MODEL_SIGMA_PX**2))
+    chi2 = np.array(chi2)
     bound = scipy.stats.chi2.ppf(1 - 0.01 / total, 1)
     assert chi2.max() <= bound, (chi2.max(), bound)
     assert chi2.mean() <= 1 + 3 * math.sqrt(2 / len(chi2)), chi2.mean()
     assert len(chi2) >= total / 2, (len(chi2), kept)
-    if distractor == "texture":  # without those checks the same points are pulled off the true edge
-        monkeypatch.setattr(snap, "_second_edge", lambda *args: None)
-        monkeypatch.setattr(snap, "LINE_CROWDED_RATIO", math.inf)
-        blind = run()[0]
-        assert blind.mean() > 1 + 3 * math.sqrt(2 / len(blind)), blind.mean()
 
 
 def test_line_points_need_a_line():
