@@ -499,7 +499,7 @@ def york_moved(project, rng, px: float):
     the photo (a click on a labelled segment)."""
     out = copy.deepcopy(project)
     for shape in out.shapes:
-        for pid, lines in shape.marks.items():
+        for lines in shape.marks.values():
             for i, line in enumerate(lines):
                 d = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
                 moved = line + rng.uniform(-px, px, (len(line), 1)) * np.array([-d[1], d[0]])
@@ -618,7 +618,8 @@ def _york_rows(name: str, runs: dict) -> list:
     rows = []
     for snapped, errs in ((False, before), (True, after)):
         jf, jpp = york_joint_errors(york_joint({pid: r[int(snapped)] for pid, r in runs.items()}))
-        rows.append([name, "snapped" if snapped else "as " + name.split(" (")[0], len(runs), median(list(errs.values())),
+        what = "snapped" if snapped else "as " + name.split(" (")[0]
+        rows.append([name, what, len(runs), median(list(errs.values())),
                      int(np.sum(d > 1)) if snapped else "", int(np.sum(d < -1)) if snapped else "",
                      f"{sum(s.result.ok for s in lines)} of {len(lines)}" if snapped else "", jf, jpp])
     return rows

@@ -859,12 +859,11 @@ def snap_line_points(image, points, *, max_move_px: float = DEFAULT_MAX_MOVE_PX)
     """
     image = as_image(image)
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if not np.all(np.isfinite(pts)):
+        return [_kept(p, "a point of the line is not a number: mark it again") for p in pts]
     n0, why = _line_normal(pts)
     if n0 is None:
         return [_kept(p, why) for p in pts]
-    H, W = image.shape
-    if not np.all(np.isfinite(pts)):
-        return [_kept(p, "a point of the line is not a number: mark it again") for p in pts]
     if image.value_range <= 0.0:
         return [_kept(p, "the image is blank: there is no edge to snap to") for p in pts]
     # Along the line (a line's points marked out of order still make one line): one straight edge from its first
@@ -939,13 +938,16 @@ def _line_feet(image: SnapImage, pts: np.ndarray, pieces: list, owners: list, ma
         got = [pieces[k].foot(x) for k in own]
         if len(got) == 2:
             (f1, v1, n1), (f2, v2, n2) = got
+            # On a real photo two pieces part by more than their fits say (a piece's edge is biased by its
+            # polarity, LINE_MODEL_SIGMA_PX: a chessboard row's alternate): their parting is allowed that, and
+            # goes into the point's variance as the evidence of their errors.
             gap = float(abs(n1 @ (f1 - f2)))
-            if gap > LINE_MAX_DISAGREEMENT_PX + NOISE_DISAGREEMENT_SIGMAS * math.sqrt(v1 + v2):
+            if gap > NOISE_DISAGREEMENT_SIGMAS * math.sqrt(v1 + v2 + 2 * LINE_MODEL_SIGMA_PX**2):
                 return [_kept(p, f"the edge bends or breaks at its point {i + 1} (the pieces either side of it "
                                  f"place it {gap:.1f} px apart): add a point where it bends, or move this one")
                         for p in pts]
             w1, w2 = v2 / (v1 + v2), v1 / (v1 + v2)
-            got = [(w1 * f1 + w2 * f2, v1 * v2 / (v1 + v2), (n1 + n2) / np.linalg.norm(n1 + n2))]
+            got = [(w1 * f1 + w2 * f2, v1 * v2 / (v1 + v2) + 0.25 * gap * gap, (n1 + n2) / np.linalg.norm(n1 + n2))]
             weights = (w1, w2)
         else:
             weights = (1.0,)
@@ -1131,11 +1133,14 @@ def _second_edge(e, across, s, o, y, a_end, b_end, max_move_px) -> str | None:
         nearer = abs(a_end + shifts[k]) + abs(b_end + shifts[k]) < found
         if profile[k] >= (LINE_FAINT_RATIO if nearer else LINE_PARALLEL_RATIO) * top:
             return f"two parallel edges {abs(float(shifts[k])):.1f} px apart"
-    signed = ((1 - f) * across[:, rows, k0] + f * across[:, rows, k0 + 1]).sum(1)  # (C, shifts)
-    rise, fall = np.maximum(signed.max(1), 0.0), np.maximum(-signed.min(1), 0.0)
-    c = int(np.argmax(np.maximum(rise, fall)))  # the channel of the strongest edge
-    if min(rise[c], fall[c]) >= LINE_BAND_RATIO * max(rise[c], fall[c]):
-        gap = abs(float(shifts[np.argmax(signed[c])] - shifts[np.argmin(signed[c])]))
+    # Slice by slice (a chessboard's row changes from a rise to a fall at every square: summed, they would look
+    # like a band), each channel's largest rise and fall in the window; the band shows both in the same slices.
+    signed = (1 - f) * across[:, rows, k0] + f * across[:, rows, k0 + 1]  # (C, slices, shifts)
+    rise, fall = np.maximum(signed.max(2), 0.0), np.maximum(-signed.min(2), 0.0)
+    c = int(np.argmax(np.maximum(rise, fall).sum(1)))  # the channel of the strongest edge
+    if np.minimum(rise[c], fall[c]).sum() >= LINE_BAND_RATIO * np.maximum(rise[c], fall[c]).sum():
+        both = signed[c].sum(0) * np.sign(rise[c].sum() - fall[c].sum())
+        gap = abs(float(shifts[np.argmax(both)] - shifts[np.argmin(both)]))
         return f"a rise and a fall of the brightness {gap:.1f} px apart"
     return None
 

@@ -303,6 +303,31 @@ def test_a_corner_further_than_max_move_is_not_reached(views):
     assert near.ok and np.hypot(*(near.uv - uv)) < 0.3
 
 
+def test_every_kept_marks_note_says_why_that_it_stays_and_what_to_do(views, monkeypatch):
+    """Issue 21: a kept mark's note reads as a reason, not as a success: why, that the mark stays as marked, and (a
+    corner's) what to do about it; a corner whose edges are too loose to place it says so in those words."""
+    view = views[0]
+    lab, uv = next(iter(view.corners.items()))
+    flat = np.full((100, 100), 0.4)
+    flat[:, 80:] = 0.9
+    edge = bs.render_polygons((100, 100), [([(0, 0), (100, 0), (100, 47.3), (0, 52.1)], 0.9)])
+    corners = [snap.snap_corner(flat, (30.2, 40.7)), snap.snap_corner(edge, (50.0, 49.0)),
+               snap.snap_corner(np.zeros((50, 50)), (20.0, 20.0)), snap.snap_corner(np.zeros((100, 80)), (-0.5, 10.0)),
+               snap.snap_corner(view.image, uv + np.array([2.0, 1.5]), max_move_px=1.5)]
+    marked = ([(10.0, 10.0), (10.5, 10.2)], [(10.0, 10.0)], [(20.0, 30.0), (24.0, 30.0)], [(20.0, 30.0), (60.0, 31.0)])
+    lines = [snap.snap_line_points(flat, pts)[0] for pts in marked]
+    for r in corners + lines:
+        assert not r.ok and ("stays as marked" in r.note or "mark" in r.note.split(":")[-1]), r.note
+    for r in corners[:2] + corners[4:]:
+        assert r.note.split("stays as marked; ")[1], r.note  # what to do
+    # the shape-aware snap's loose corner (every corner loose, here): its std is named as too large for a snap
+    monkeypatch.setattr(snap, "HINT_MAX_SIGMA_PX", 0.0)
+    nbs = core.snap_project.corner_neighbours("parallelepiped", lab, view.corners)
+    loose = snap.snap_corner(view.image, uv + 0.5, neighbours=nbs)
+    assert not loose.ok and "would place it only to" in loose.note and "a snap needs 0 px or better" in loose.note
+    assert "it stays as marked; check by eye" in loose.note
+
+
 def test_snapping_never_moves_a_mark_further_than_max_move():
     """On pure noise (edges everywhere, corners nowhere in particular) every snap stays within max_move_px."""
     image = np.random.default_rng(0).uniform(size=(120, 120))

@@ -139,7 +139,7 @@ def _pencil_project(vp, offsets, seed=0):
     rng = np.random.default_rng(seed + 1)
     marks = []
     for ln in lines[1:-1]:  # the edges between two wedges
-        d, n = _normal(ln[0], ln[1])
+        _, n = _normal(ln[0], ln[1])
         marks.append([[float(c) for c in p + offsets(rng) * n] for p in ln])
     doc = {"format": "trapeze.project", "version": 1, "units": "m",
            "photos": [{"id": "p", "size": [W, H], "camera": "c"}],
@@ -160,7 +160,7 @@ def test_clicked_lines_snap_and_are_weighted_no_more_than_their_moves_support():
     """Marks 1-2 px off their edges (clicks): the lines snap onto their edges (within 0.1 px across), and each
     point's variance across is at least the real photos' floor, LINE_MODEL_SIGMA_PX^2."""
     project, image = _pencil_project((300.0, -900.0), lambda rng: rng.choice([-1, 1]) * rng.uniform(1.0, 2.0))
-    snapped, snaps = snap_project(project, {"p": image})
+    _, snaps = snap_project(project, {"p": image})
     assert snaps and all(s.result.ok for s in snaps), [s.result.note for s in snaps if not s.result.ok]
     vp = np.array([300.0, -900.0])
     for s in snaps:

@@ -11,7 +11,6 @@ covariances are no smaller than their scatter in the solve.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -19,16 +18,12 @@ import pytest
 from trapeze import core
 from bench import datasets as ds
 from bench import snapping as bs
-
-REQUIRE_ENV = "TRAPEZE_REQUIRE_SHARED_DATA"
+from test_real_data import _need  # tests/, on sys.path through tests/conftest.py
 
 
 def _need_york():
-    ok, why = bs.york_available()
-    if not ok:
-        if os.environ.get(REQUIRE_ENV):
-            pytest.fail(f"{why} ({REQUIRE_ENV} is set: the real-data tests must run here)")
-        pytest.skip(why)
+    for name in (ds.YORK, ds.YORK_TRAIN):
+        _need(name)
 
 
 @pytest.fixture(scope="module")
