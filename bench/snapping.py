@@ -11,9 +11,9 @@ the truth:
   or an L (two outline edges).
 - Lines: points of segments marked along the rendered boxes' edges, pushed
   up to 2 px off them, snapped back across (core.snap.snap_line_points);
-  and a 25 px segment from a point next to a short parallel texture edge or
-  a crossing shadow edge (render_distracted_edge), which lands on the true
-  edge or stays.
+  and a line whose middle point lies next to a short parallel texture edge
+  or a crossing shadow edge (render_distracted_edge), or a 25 px segment
+  that ends there, which lands on the true edge or stays.
 - The shipped synthetic example's Cycles renders (examples/synthetic/images:
   boxes under a random colour field on a checkered ground, some corners
   hidden behind the other box), against the exact projections of truth.json.
