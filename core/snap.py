@@ -4,11 +4,11 @@ A corner is where straight edges meet: two of them at an L (a box's outline
 against the background), three at a Y (three faces of a box), two crossing
 lines at an X (a chessboard, a window grid). :func:`snap_corner` finds those
 edges around the click and returns their least-squares intersection with its
-covariance; :func:`snap_line_points` moves the points of a marked segment
-perpendicularly onto the edge they lie on, when that edge runs straight along
-the line beyond the window round the point too (:func:`_along_line`: a
-texture's edge or a crossing edge next to the point pulls the window's fit
-but does not continue along the line; such a point stays, with a note).
+covariance; :func:`snap_line_points` moves the points of a marked line across onto the
+one straight edge they lie on, fitted along the line's whole length, all its
+points together (a line that bends, piece by piece); where two parallel edges
+are in reach (a thin band: a frame, a mullion), or no single straight edge is
+there, the line stays, with a note. The steps: :func:`_piece_edge`.
 
 The method, for one corner:
 
@@ -787,9 +787,9 @@ def snap_corners(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
 # --------------------------------------------------------------------------- points on an edge
 
 
-#: A marked line's edge is followed in slices across it, one a pixel along each piece between consecutive marked
-#: points, leaving out LINE_END_PX round each point (a segment ends where other edges meet it: a corner, a
-#: crossing, the next square of a chessboard), and reaching across as far as a point may move plus
+#: A marked line's edge is followed in slices across it, one a pixel along the line (or along each piece between
+#: two of its points), leaving out LINE_END_PX round each marked point (a segment ends where other edges meet it:
+#: a corner, a crossing, the next square of a chessboard), and reaching across as far as a point may move plus
 #: LINE_ACROSS_MARGIN_PX (the search window).
 LINE_END_PX = 3.0
 LINE_ACROSS_MARGIN_PX = 1.5
@@ -798,15 +798,17 @@ LINE_ACROSS_MARGIN_PX = 1.5
 LINE_MIN_SLICES = 8
 LINE_MIN_FRACTION = 0.6
 LINE_MAX_SCATTER_PX = 0.5
-#: A second edge parallel to the one found, at least LINE_PARALLEL_SEPARATION_PX from it and within the window,
-#: whose gradient energy along the line is LINE_PARALLEL_RATIO of the first's or more: the line lies on a thin
-#: band (a window frame, a mullion, a kerb), and which of its edges was meant is not the snap's to guess.
+#: A second edge in the window (:func:`_second_edge`): parallel to the one found, at least
+#: LINE_PARALLEL_SEPARATION_PX from it, with LINE_PARALLEL_RATIO of its energy or more (LINE_FAINT_RATIO when it
+#: lies nearer the marks), or a rise and a fall of the brightness in the same slices, the smaller LINE_BAND_RATIO
+#: of the larger: the line lies on a thin band (a window frame, a mullion, a kerb), and which of its edges was
+#: meant is not the snap's to guess.
 LINE_PARALLEL_SEPARATION_PX = 1.5
 LINE_PARALLEL_RATIO = 0.4
 LINE_FAINT_RATIO = 0.1
 LINE_BAND_RATIO = 0.25
-#: Two pieces that meet at a marked point must place it within this (px) plus NOISE_DISAGREEMENT_SIGMAS std of
-#: their fits: else the edge bends or breaks there.
+#: A piece between two of a line's points, fitted on its own, must agree with the line's one straight fit within
+#: this (px) plus NOISE_DISAGREEMENT_SIGMAS std of the two (:func:`_bends`), else the line is fitted piece by piece.
 LINE_MAX_DISAGREEMENT_PX = 0.25
 #: The error of a line's points about the camera model on a real photo, beyond what its image shows (px, across):
 #: a lens's bend, an edge not quite straight or not quite parallel to its set, the edge's own profile. Measured
@@ -879,10 +881,10 @@ def snap_line_points(image, points, *, max_move_px: float = DEFAULT_MAX_MOVE_PX)
         pieces = []
         for k in range(len(pts) - 1):
             edge, piece_why = _piece_edge(image, ordered[k], ordered[k + 1], max_move_px)
-            if edge is None:
+            if edge is None:  # (the whole line's reason where it had no straight edge, else this piece's)
                 i, j = sorted((int(order[k]) + 1, int(order[k + 1]) + 1))
-                note = (why if whole is None else piece_why).format(where=f" between its points {i} and {j}"
-                                                                    if whole is not None else "")
+                where = f" between its points {i} and {j}"
+                note = why.format(where="") if whole is None else piece_why.format(where=where)
                 return [_kept(p, note) for p in pts]
             pieces.append(edge)
         owners = [[k for k in (i - 1, i) if 0 <= k < len(pieces)] for i in range(len(pts))]
