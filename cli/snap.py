@@ -107,7 +107,7 @@ def run(args, parser) -> int:
                    + "; ".join(f"photo {pid!r}: {why}" for pid, why in blocked.items())
                    + f"); {out} was not written")
             return EXIT_REFUSED
-        data = core.project_to_dict(snapped)
+        data = core.project_to_dict(snapped, base_dir=os.path.dirname(os.path.abspath(out)))
         try:
             core.write_json_atomic(out, data)
         except OSError as e:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from typing import Any
 
 from .conventions import PROJECT_FORMAT as FORMAT
@@ -28,8 +30,22 @@ def distortion_to_file(distortion: RadialDistortion | None) -> dict | None:
     return dict({"model": distortion.model, "k1": distortion.k1, "k2": distortion.k2}, **distortion.extra)
 
 
-def project_to_dict(project: Project) -> dict:
-    """The project as the JSON object of the file format (implicit bodies omitted)."""
+def _image_relative_to(project: Project, photo, base_dir: str | None) -> str:
+    """The photo's image path as a file in `base_dir` names it (unchanged without a new folder or when absolute)."""
+    if base_dir is None or os.path.isabs(photo.image) or project.base_dir is None:
+        return photo.image
+    # forward slashes, as the format's paths are written on every platform
+    return os.path.relpath(project.image_path(photo), os.path.abspath(base_dir)).replace(os.sep, "/")
+
+
+def project_to_dict(project: Project, base_dir: str | None = None) -> dict:
+    """The project as the JSON object of the file format (implicit bodies omitted).
+
+    `base_dir`: the folder the file will be written in, when it is not the one the
+    project was read from: each photo's relative ``image`` is written relative to
+    it, so that a project written elsewhere (``trapeze snap -o other/p.json``) still
+    finds its photos.
+    """
     cameras = []
     for c in project.cameras:
         if c.implicit:
@@ -47,7 +63,7 @@ def project_to_dict(project: Project) -> dict:
     for p in project.photos:
         d = {"id": p.id}
         if p.image is not None:
-            d["image"] = p.image
+            d["image"] = _image_relative_to(project, p, base_dir)
         d["size"] = [p.width, p.height]
         if p.camera not in implicit:
             d["camera"] = p.camera
@@ -112,4 +128,5 @@ def _frame_to_dict(frame, where: str) -> dict:
 
 
 def save_project(project: Project, path: str) -> None:
-    write_json_atomic(path, project_to_dict(project))
+    """Write the project to `path`, its photos' relative image paths re-expressed from there."""
+    write_json_atomic(path, project_to_dict(project, base_dir=os.path.dirname(os.path.abspath(path))))

@@ -608,6 +608,21 @@ def test_cli_snaps_a_project_and_prints_each_move(views, tmp_path, capsys):
     assert abs(f_snapped.photos["photo"].K[0, 0] - 700) < abs(f_clicks.photos["photo"].K[0, 0] - 700)
 
 
+def test_a_snapped_project_written_in_another_folder_still_finds_its_photos(views, tmp_path):
+    """The photos' image paths are relative to the project file: written elsewhere, they are re-expressed
+    from there (they used to stay as they were, and the snapped project had lost its photos)."""
+    doc, _ = _box_project(views[0], tmp_path)
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(doc))
+    for out in (tmp_path / "deeper" / "snapped.json", tmp_path.parent / f"{tmp_path.name}-snapped.json"):
+        out.parent.mkdir(exist_ok=True)
+        assert main(["snap", str(src), "-o", str(out)]) == 0
+        written = json.loads(out.read_text())["photos"][0]["image"]
+        assert not os.path.isabs(written) and "\\" not in written
+        snapped = core.load_project(str(out))
+        assert os.path.samefile(snapped.image_path(snapped.photos[0]), tmp_path / doc["photos"][0]["image"])
+
+
 def _unusable_image(doc, tmp_path, case):
     """Make `doc`'s first photo's image unusable in one of the ways `trapeze snap` names."""
     if case == "no image":
