@@ -575,6 +575,8 @@ def rotation_angle_deg(R) -> float:
 # --------------------------------------------------------------------------- York Urban (lines)
 
 YORK = "york-urban-subset"
+#: The database's training split less the subset's photos: 46 more photos of the same camera.
+YORK_TRAIN = "york-urban-train"
 YORK_SIZE = (640, 480)
 #: MATLAB pixels (centre of the top-left pixel at (1, 1)) to the project's ((0.5, 0.5)).
 YORK_SHIFT = -0.5
@@ -588,20 +590,23 @@ def _inside(p) -> bool:
     return 0.0 <= u <= YORK_SIZE[0] and 0.0 <= v <= YORK_SIZE[1]
 
 
-#: the database's training split less the subset's photos: 46 more photos of the same camera
-YORK_TRAIN = "york-urban-train"
-
-
-def york_ids(name: str = YORK) -> list[str]:
-    return sorted(d for d in os.listdir(os.path.join(dataset_dir(name), "YorkUrbanDB")) if d.startswith("P"))
+def york_ids(datasets=(YORK,)) -> list[str]:
+    """The photos of the York Urban `datasets` (folder names: YORK, YORK_TRAIN), sorted."""
+    return sorted(d for name in datasets for d in os.listdir(os.path.join(dataset_dir(name), "YorkUrbanDB"))
+                  if d.startswith("P"))
 
 
 def _york_dataset(pid: str) -> str:
-    """The York folder that holds photo `pid` (the subset's, else the training split's)."""
+    """The York Urban folder that holds photo `pid` (the subset's first)."""
     for name in (YORK, YORK_TRAIN):
-        if available(name)[0] and os.path.isdir(os.path.join(dataset_dir(name), "YorkUrbanDB", pid)):
+        if os.path.isdir(os.path.join(data_root(), name, "YorkUrbanDB", pid)):
             return name
-    return YORK
+    raise DataMissing(f"York Urban photo {pid!r} is in neither {YORK!r} nor {YORK_TRAIN!r} under {data_root()}")
+
+
+def york_image_path(pid: str) -> str:
+    """The JPEG of York Urban photo `pid`."""
+    return os.path.join(dataset_dir(_york_dataset(pid)), "YorkUrbanDB", pid, f"{pid}.jpg")
 
 
 def york_reference() -> np.ndarray:

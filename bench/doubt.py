@@ -281,7 +281,7 @@ def york_table(quick: bool):
 
     if not ds.available(ds.YORK)[0]:
         return None
-    ids = ds.york_ids() + (ds.york_ids(ds.YORK_TRAIN) if ds.available(ds.YORK_TRAIN)[0] else [])
+    ids = ds.york_ids((ds.YORK, ds.YORK_TRAIN) if ds.available(ds.YORK_TRAIN)[0] else (ds.YORK,))
     ids = ids[:8] if quick else ids
     ref = ds.york_reference()
     rng = np.random.default_rng(0)

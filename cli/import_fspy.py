@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
 from .. import core
 from ..core import fspy
+from ..core.errors import carry_warnings
 from ..core.jsonio import read_file_bytes, write_bytes_atomic
+from ..core.summary import warning_lines
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
 
 MAX_FSPY_BYTES = fspy.MAX_FSPY_BYTES
@@ -19,11 +22,13 @@ Turn an fSpy project file (.fspy, version 1) into a Trapeze project:
   trapeze import-fspy FILE.fspy -o PROJECT.json
 
 writes PROJECT.json and the photo embedded in the .fspy beside it
-(PROJECT.png, PROJECT.jpg, ... after the image's type), then prints what it
-imported: fSpy's mode, the vanishing-point segments (as lines sets of the
+(PROJECT.png, PROJECT.jpg, ... after the image's type), then prints (on
+stderr, as the other commands do) what it imported: fSpy's mode, the vanishing-point segments (as lines sets of the
 axes fSpy assigned), the priors (principal point, focal length), the origin
 and reference distance (the photo's frame), and the camera fSpy stored, to
-compare with `trapeze solve PROJECT.json`.
+compare with `trapeze solve PROJECT.json`, and a warning for what it had to
+assume (a camera preset it does not know) or doubts (a mark more than a pixel
+off the photo, a reference handle past its axis's vanishing point).
 
 A file that is not an fSpy project, of another version, truncated, with a
 damaged state, or whose vanishing points or axes fSpy could not have used is
@@ -77,7 +82,8 @@ def run(args, parser) -> int:
         image_name = os.path.basename(image_path) if image_path else None
         imported = fspy.import_fspy(parsed, args.fspy, image_name)
         # The reader that `trapeze solve` uses checks the document before anything is written.
-        core.parse_project(imported.document, source=args.output)
+        with carry_warnings(imported.warnings):
+            project = core.parse_project(imported.document, source=args.output)
         existed = image_path is not None and os.path.exists(image_path)
         try:
             if image_path is not None:
@@ -91,25 +97,36 @@ def run(args, parser) -> int:
         except OSError as e:
             return cannot_write(args.fspy, args.output, e)
         if not args.quiet:
-            _print_summary(args, image_path, imported)
+            _print_summary(args, image_path, imported, project.warnings)
         return EXIT_OK
 
     return guarded("importing", args.fspy, body)
 
 
-def _print_summary(args, image_path, imported: fspy.Imported) -> None:
+def say(line: str) -> None:
+    """What the import did goes to stderr, as solve's, snap's and build's summaries do (stdout stays for data)."""
+    print(line, file=sys.stderr)
+
+
+def _print_summary(args, image_path, imported: fspy.Imported, reader_warnings) -> None:
     also = f" and {image_path}" if image_path else " (the .fspy holds no photo)"
-    print(f"{args.fspy} -> {args.output}{also}")
+    say(f"{args.fspy} -> {args.output}{also}")
     for line in imported.description:
-        print(f"  {line}")
+        say(f"  {line}")
+    _print_stored_camera(imported)
+    for line in warning_lines(imported.warnings, reader_warnings):
+        say(f"  {line}")
+
+
+def _print_stored_camera(imported: fspy.Imported) -> None:
     cam = imported.stored
     if cam is None:
-        print("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")
+        say("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")
         return
     units = imported.document["units"]
     C = cam.position
     view = cam.R.T @ np.array([0.0, 0.0, 1.0])
-    print(
+    say(
         f"  fSpy's stored camera: f {cam.K[0, 0]:.6g} px, principal point ({cam.K[0, 2]:.6g}, {cam.K[1, 2]:.6g}) px, "
         f"position ({C[0]:.6g}, {C[1]:.6g}, {C[2]:.6g}) {units}, looking along ({view[0]:.4f}, {view[1]:.4f}, "
         f"{view[2]:.4f})"

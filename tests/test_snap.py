@@ -215,7 +215,7 @@ def _need_chessboard():
 
 
 def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
-    """Corners of grid rectangles moved up to 2.5 px from OpenCV's sub-pixel corners snap back to 0.25 px RMS."""
+    """Corners of grid rectangles moved up to 2.5 px from OpenCV's sub-pixel corners all snap back, to 0.25 px RMS."""
     _need_chessboard()
     raw = ds.chessboard_corners("raw")
     errors = []
@@ -226,12 +226,40 @@ def test_chessboard_photos_snap_back_to_opencv_corners_within_0_25_px_rms():
             for c, r in ((c0, r0), (c1, r0), (c1, r1), (c0, r1)):
                 uv = raw[pid][ds.chessboard_corner_index(c, r)]
                 res = snap.snap_corner(image, bs.click_near(rng, uv))
-                if res.ok:
-                    errors.append(np.hypot(*(res.uv - uv)))
-                else:  # the check along the edges may keep a click (measured: 7 of 2106 in bench/snapping.py)
-                    assert "along their length" in res.note, (pid, c, r, res.note)
-    assert len(errors) >= 0.98 * 13 * 24
+                assert res.ok, (pid, c, r, res.note)
+                errors.append(np.hypot(*(res.uv - uv)))
+    assert len(errors) == 13 * 24
     assert math.sqrt(np.mean(np.square(errors))) < 0.25
+
+
+def test_the_left_boards_outermost_corners_all_snap_onto_opencvs_within_their_noise():
+    """Issue 20: every corner of the board's outermost inner rows and columns (whose X's arms run one square and
+    meet the board's white margin), in all 13 left photos, clicked 3 times up to 2.5 px off, snaps, and lands on
+    OpenCV's sub-pixel corner within the two's noise: OpenCV's is known to its calibration's RMS reprojection
+    error (0.195 px, both coordinates: 0.138 px each), the snap's to its covariance, so d^2 / (sigma_cv^2 +
+    the snap's larger variance) is at most chi-square of two degrees at the 1 % family-wise bound, and 2 on
+    average within what the count allows."""
+    import scipy.stats
+
+    _need_chessboard()
+    raw = ds.chessboard_corners("raw")
+    sigma_cv2 = ds.chessboard_reference().rms ** 2 / 2
+    outer = [(c, r) for r in range(ds.CB_ROWS) for c in range(ds.CB_COLS)
+             if c in (0, ds.CB_COLS - 1) or r in (0, ds.CB_ROWS - 1)]
+    z = []
+    for pid in ds.chessboard_photo_ids():
+        image = snap.as_image(bs.read_image(os.path.join(ds.dataset_dir(ds.CHESSBOARD), "images", f"left{pid}.jpg")))
+        rng = np.random.default_rng(100 + int(pid))
+        for c, r in outer:
+            uv = raw[pid][ds.chessboard_corner_index(c, r)]
+            for _ in range(3):
+                res = snap.snap_corner(image, bs.click_near(rng, uv))
+                assert res.ok, (pid, c, r, res.note)
+                z.append(float(np.sum((res.uv - uv) ** 2)) / (sigma_cv2 + np.linalg.eigvalsh(res.cov)[-1]))
+    z = np.array(z)
+    assert len(z) == 13 * len(outer) * 3 and len(outer) == 26
+    assert z.max() <= scipy.stats.chi2.ppf(1 - 0.01 / len(z), 2), z.max()
+    assert z.mean() <= 2 * (1 + 3 / math.sqrt(len(z))), z.mean()
 
 
 # --------------------------------------------------------------------------- marks that stay
@@ -273,6 +301,31 @@ def test_a_corner_further_than_max_move_is_not_reached(views):
     np.testing.assert_array_equal(far.uv, click)
     near = snap.snap_corner(view.image, click, max_move_px=3.0)
     assert near.ok and np.hypot(*(near.uv - uv)) < 0.3
+
+
+def test_every_kept_marks_note_says_why_that_it_stays_and_what_to_do(views, monkeypatch):
+    """Issue 21: a kept mark's note reads as a reason, not as a success: why, that the mark stays as marked, and (a
+    corner's) what to do about it; a corner whose edges are too loose to place it says so in those words."""
+    view = views[0]
+    lab, uv = next(iter(view.corners.items()))
+    flat = np.full((100, 100), 0.4)
+    flat[:, 80:] = 0.9
+    edge = bs.render_polygons((100, 100), [([(0, 0), (100, 0), (100, 47.3), (0, 52.1)], 0.9)])
+    corners = [snap.snap_corner(flat, (30.2, 40.7)), snap.snap_corner(edge, (50.0, 49.0)),
+               snap.snap_corner(np.zeros((50, 50)), (20.0, 20.0)), snap.snap_corner(np.zeros((100, 80)), (-0.5, 10.0)),
+               snap.snap_corner(view.image, uv + np.array([2.0, 1.5]), max_move_px=1.5)]
+    marked = ([(10.0, 10.0), (10.5, 10.2)], [(10.0, 10.0)], [(20.0, 30.0), (24.0, 30.0)], [(20.0, 30.0), (60.0, 31.0)])
+    lines = [snap.snap_line_points(flat, pts)[0] for pts in marked]
+    for r in corners + lines:
+        assert not r.ok and ("stays as marked" in r.note or "mark" in r.note.split(":")[-1]), r.note
+    for r in corners[:2] + corners[4:]:
+        assert r.note.split("stays as marked; ")[1], r.note  # what to do
+    # the shape-aware snap's loose corner (every corner loose, here): its std is named as too large for a snap
+    monkeypatch.setattr(snap, "HINT_MAX_SIGMA_PX", 0.0)
+    nbs = core.snap_project.corner_neighbours("parallelepiped", lab, view.corners)
+    loose = snap.snap_corner(view.image, uv + 0.5, neighbours=nbs)
+    assert not loose.ok and "would place it only to" in loose.note and "a snap needs 0 px or better" in loose.note
+    assert "it stays as marked; check by eye" in loose.note
 
 
 def test_snapping_never_moves_a_mark_further_than_max_move():
@@ -324,39 +377,32 @@ def test_line_points_move_across_onto_their_edge():
 
 
 @pytest.mark.parametrize("distractor", ["texture", "crossing"])
-def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor, monkeypatch):
-    """A line's point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's edge crossing
-    it (bench.snapping.render_distracted_edge), either lands on the true edge within what its covariance claims
-    across (chi-square of one degree: each point under the 1 % family-wise bound, and on average at most 1 within
-    what the number of points allows) or stays where it was clicked, with a note. Most of them snap. The window's
-    fit alone (the check along the line switched off) lands texture-distracted points on the texture's edge, far
-    outside their covariance: the check is what keeps them."""
+def test_a_line_point_by_a_distraction_lands_on_the_true_edge_or_stays(distractor):
+    """A 25 px segment from a point next to a short parallel texture edge 2-3.5 px off the true edge, or a shadow's
+    edge crossing it (bench.snapping.render_distracted_edge), either lands on the true edge within what the image
+    claims for it across (its covariance less the real photos' floor, snap.LINE_MODEL_SIGMA_PX: chi-square of one
+    degree, each point under the 1 % family-wise bound, and on average at most 1 within what the number of points
+    allows) or stays where it was clicked, with a note; most of them snap."""
     import scipy.stats
 
-    def run():
-        rng = np.random.default_rng(5)
-        chi2, kept, total = [], 0, 0
-        for noise in (0.0, 0.02):
-            for _ in range(40):
-                img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
-                r = snap.snap_line_points(img, pts)[0]
-                total += 1
-                if not r.ok:
-                    assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
-                    kept += 1
-                    continue
-                e = float(normal @ (r.uv - on_edge))
-                chi2.append(e * e / float(normal @ r.cov @ normal))
-        return np.array(chi2), kept, total
-
-    chi2, kept, total = run()
+    rng = np.random.default_rng(5)
+    chi2, kept, total = [], 0, 0
+    for noise in (0.0, 0.02):
+        for _ in range(40):
+            img, on_edge, normal, pts = bs.render_distracted_edge(rng, distractor, noise=noise)
+            r = snap.snap_line_points(img, pts[:2])[0]
+            total += 1
+            if not r.ok:
+                assert np.array_equal(r.uv, pts[0]) and r.note and r.cov is None
+                kept += 1
+                continue
+            e = float(normal @ (r.uv - on_edge))
+            chi2.append(e * e / (float(normal @ r.cov @ normal) - snap.LINE_MODEL_SIGMA_PX**2))
+    chi2 = np.array(chi2)
     bound = scipy.stats.chi2.ppf(1 - 0.01 / total, 1)
     assert chi2.max() <= bound, (chi2.max(), bound)
     assert chi2.mean() <= 1 + 3 * math.sqrt(2 / len(chi2)), chi2.mean()
     assert len(chi2) >= total / 2, (len(chi2), kept)
-    if distractor == "texture":  # without the check the same points land on the texture's edge
-        monkeypatch.setattr(snap, "_along_line", lambda tensors, q, n: (0.0, 0.0))
-        assert np.count_nonzero(run()[0] > bound) >= 3
 
 
 def test_line_points_need_a_line():
@@ -508,15 +554,16 @@ def test_snap_project_moves_line_points_across_onto_their_edges(views):
         n = np.array([-d[1], d[0]])
         assert np.all(np.abs((after - a) @ n) < 0.1)  # on the edge
         assert np.all(np.abs((after - before) @ d) < 0.05)  # moved across it only
-    for s in on_edge:  # the std that matters is across the edge, well under a pixel
-        assert s.sigma_px < 0.2 < s.result.sigma_px
+    for s in on_edge:  # the std that matters is across the edge: the real photos' floor and the image's claim
+        assert snap.LINE_MODEL_SIGMA_PX < s.sigma_px < snap.LINE_MODEL_SIGMA_PX + 0.05 < s.result.sigma_px
     data = core.project_to_dict(snapped)
     entry = next(sh for sh in data["shapes"] if sh["id"] == "edges")
     assert set(entry[MARK_COV_FIELD]["photo"]) == {s.label for s in on_edge}
     again = core.parse_project(json.loads(json.dumps(data)))
     assert again.warnings == [] and again.shape("edges").extra[MARK_COV_FIELD] == entry[MARK_COV_FIELD]
     weights = solve_full(again).bundle.line_w
-    assert weights is not None and np.all(weights > 5.0)  # known to under 0.2 px against 1 px clicks
+    # known to about LINE_MODEL_SIGMA_PX against 1 px clicks (1.2-2 px off their edges: the snap outweighs them)
+    assert weights is not None and np.all(weights > 1.0 / (snap.LINE_MODEL_SIGMA_PX + 0.05))
 
 
 def test_the_reader_refuses_a_line_covariance_for_a_point_not_marked(views):
@@ -561,15 +608,23 @@ def test_cli_snaps_a_project_and_prints_each_move(views, tmp_path, capsys):
     assert abs(f_snapped.photos["photo"].K[0, 0] - 700) < abs(f_clicks.photos["photo"].K[0, 0] - 700)
 
 
-@pytest.mark.parametrize("case, note", [
-    ("no image", "kept: the photo has no image to snap to"),
-    ("missing file", "does not exist"),
-    ("unreadable", "cannot be read"),
-    ("huge", "cannot be read (DecompressionBombError"),
-    ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
-])
-def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tmp_path, capsys, case, note):
+def test_a_snapped_project_written_in_another_folder_still_finds_its_photos(views, tmp_path):
+    """The photos' image paths are relative to the project file: written elsewhere, they are re-expressed
+    from there (they used to stay as they were, and the snapped project had lost its photos)."""
     doc, _ = _box_project(views[0], tmp_path)
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(doc))
+    for out in (tmp_path / "deeper" / "snapped.json", tmp_path.parent / f"{tmp_path.name}-snapped.json"):
+        out.parent.mkdir(exist_ok=True)
+        assert main(["snap", str(src), "-o", str(out)]) == 0
+        written = json.loads(out.read_text())["photos"][0]["image"]
+        assert not os.path.isabs(written) and "\\" not in written
+        snapped = core.load_project(str(out))
+        assert os.path.samefile(snapped.image_path(snapped.photos[0]), tmp_path / doc["photos"][0]["image"])
+
+
+def _unusable_image(doc, tmp_path, case):
+    """Make `doc`'s first photo's image unusable in one of the ways `trapeze snap` names."""
     if case == "no image":
         del doc["photos"][0]["image"]
     elif case == "missing file":
@@ -594,14 +649,57 @@ def test_cli_keeps_marks_of_photos_without_a_usable_image_and_says_why(views, tm
 
         Image.fromarray(np.zeros((48, 64), np.uint8)).save(tmp_path / "small.png")
         doc["photos"][0]["image"] = "small.png"
+
+
+UNUSABLE = [
+    ("no image", "the photo has no image to snap to"),
+    ("missing file", "does not exist"),
+    ("unreadable", "cannot be read"),
+    ("huge", "cannot be read (DecompressionBombError"),
+    ("other size", "the image is 64 x 48 px but the photo's size is 640 x 480"),
+]
+
+
+@pytest.mark.parametrize("case, note", UNUSABLE)
+def test_cli_refuses_when_no_photo_has_a_usable_image_and_writes_nothing(views, tmp_path, capsys, case, note):
+    """Nothing can be snapped: the command refuses (exit status 2) in one line that says why for the photo, and
+    writes nothing."""
+    doc, _ = _box_project(views[0], tmp_path)
+    _unusable_image(doc, tmp_path, case)
+    src, out = tmp_path / "p.json", tmp_path / "s.json"
+    src.write_text(json.dumps(doc))
+    assert main(["snap", str(src), "-o", str(out)]) == 2
+    printed = capsys.readouterr()
+    err = printed.err.strip().splitlines()
+    assert len(err) == 1 and "nothing snapped" in err[0] and "'photo'" in err[0] and note in err[0], err
+    assert printed.out == "" and not out.exists()
+
+
+@pytest.mark.parametrize("case, note", UNUSABLE)
+def test_cli_says_once_for_a_photo_without_a_usable_image_that_nothing_was_snapped_there(views, tmp_path, capsys,
+                                                                                         case, note):
+    """Two photos, one with an image that cannot be used: that photo gets one line saying nothing was snapped in it
+    and why (not one a mark), its marks stay, the other photo's marks snap, and the project is written (exit 0)."""
+    view = views[0]
+    doc, _ = _box_project(view, tmp_path)
+    doc["photos"].append(dict(doc["photos"][0], id="other"))  # the same photo again, with its image
+    for shape in doc["shapes"]:
+        shape["marks"]["other"] = json.loads(json.dumps(shape["marks"]["photo"]))
+    _unusable_image(doc, tmp_path, case)  # the first photo's
     src, out = tmp_path / "p.json", tmp_path / "s.json"
     src.write_text(json.dumps(doc))
     assert main(["snap", str(src), "-o", str(out)]) == 0
-    marks = capsys.readouterr().out.splitlines()[1:]
-    assert len(marks) == len(views[0].corners) + 4 and all(note in line for line in marks)
+    printed = capsys.readouterr()
+    rows = printed.out.splitlines()[1:]
+    n = len(view.corners) + 4
+    photo_rows = [row for row in rows if row.split()[0] == "photo"]
+    assert len(photo_rows) == 1 and "nothing snapped in this photo" in photo_rows[0] and note in photo_rows[0]
+    assert f"{n} marks" in photo_rows[0]
+    assert len(rows) == 1 + n and all("kept" not in row for row in rows if row.split()[0] == "other")
+    assert f"{n} of {2 * n} marks snapped" in printed.err and "nothing snapped in 1 photo" in printed.err
     written = core.project_to_dict(core.load_project(str(out)))["shapes"]
-    assert [s["marks"] for s in written] == [s["marks"] for s in doc["shapes"]]
-    assert all(MARK_COV_FIELD not in s for s in written)
+    assert [s["marks"]["photo"] for s in written] == [s["marks"]["photo"] for s in doc["shapes"]]
+    assert all("photo" not in s.get(MARK_COV_FIELD, {}) for s in written)
 
 
 def test_cli_refuses_to_overwrite_the_project_or_write_into_a_folder(views, tmp_path, capsys):

@@ -20,41 +20,13 @@ import pytest
 import scenes
 from trapeze import core
 from trapeze.core import camera_conversion as cc
+from scenes import full_snapshot
 
 EXT = "bl_ext.user_default.trapeze"
 
 
 def _mod(name):
     return sys.modules[f"{EXT}.{name}"]
-
-
-def full_snapshot(scene):
-    """Everything Import or Load Result could change, as plain data."""
-    import bpy
-
-    tz = scene.trapeze
-    cams = {}
-    for ob in bpy.data.objects:
-        d = [ob.name, [list(r) for r in ob.matrix_world], [c.name for c in ob.users_collection]]
-        if ob.type == "CAMERA":
-            c = ob.data
-            d += [c.lens, c.sensor_width, c.shift_x, c.shift_y, c.sensor_fit,
-                  [bg.image.name if bg.image else None for bg in c.background_images]]
-        cams[ob.name] = d
-    return {
-        "doc": json.dumps(_mod("addon.scene_io").project_dict_from_scene(scene), sort_keys=True)
-        if len(tz.photos) else None,
-        "objects": cams,
-        "pixel_aspect": {p.name: tuple(p.pixel_aspect) for p in tz.photos},
-        "solved": {p.name: p.solved for p in tz.photos},
-        "active": (tz.active_photo, tz.active_shape, tz.active_camera),
-        "result": tz.result,
-        "stale": tz.result_stale,
-        "camera": scene.camera.name if scene.camera else None,
-        "render": (scene.render.resolution_x, scene.render.resolution_y,
-                   scene.render.pixel_aspect_x, scene.render.pixel_aspect_y),
-        "counts": {k: len(getattr(bpy.data, k)) for k in ("objects", "cameras", "images", "meshes")},
-    }
 
 
 @pytest.fixture
@@ -153,14 +125,14 @@ def test_any_failure_of_the_reader_is_one_refusal_not_a_traceback(solved, bscene
 
     ext_core = sys.modules[f"{EXT}.core"]
 
-    def broken(path):
+    def broken(doc, **kw):
         raise ZeroDivisionError("float division by zero")
 
-    monkeypatch.setattr(ext_core, "load_project", broken)
+    monkeypatch.setattr(ext_core, "parse_project", broken)
     before = full_snapshot(bscene)
     with pytest.raises(RuntimeError, match=r"could not read .*p\.json: ZeroDivisionError: float division by zero"):
         bpy.ops.trapeze.import_project(filepath=_write(tmp_path, "p.json", {"format": "trapeze.project"}))
-    monkeypatch.setattr(ext_core, "load_project", lambda path: (_ for _ in ()).throw(RecursionError("deep")))
+    monkeypatch.setattr(ext_core, "parse_project", lambda doc, **kw: (_ for _ in ()).throw(RecursionError("deep")))
     with pytest.raises(RuntimeError, match="nested too deeply"):
         bpy.ops.trapeze.import_project(filepath=_write(tmp_path, "p.json", {"format": "trapeze.project"}))
     assert full_snapshot(bscene) == before
@@ -454,6 +426,7 @@ def test_an_implausible_solution_moves_no_camera(solved, bscene, monkeypatch):
     before = full_snapshot(bscene)
     for op in (bpy.ops.trapeze.solve, lambda: bpy.ops.trapeze.build_scene(solve=True)):
         with pytest.raises(RuntimeError, match=r"the solution: photos\['aniso'\]\.K: focal lengths .* must be "
-                                               r"positive: check the priors and marks, and solve again"):
+                                               r"positive: check the priors \(focal, aspect, lens\) and the marks, "
+                                               r"and solve again"):
             op()
         assert full_snapshot(bscene) == before
