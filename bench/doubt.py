@@ -44,7 +44,8 @@ if __package__ in (None, ""):  # run as a script (also against another checkout 
 from trapeze import core  # noqa: E402
 from trapeze.core import synthetic as syn  # noqa: E402
 
-CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew")
+CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew",
+                "contradict", "outside the photo", "barely fixed")
 HEAD = ["case", "solves", "quiet", "warned", "refused", "f in 2 std", "refusals say"]
 
 
@@ -144,7 +145,8 @@ def _reason(message: str) -> str:
         ("behind photo", "shape behind photo"),
         ("is not fixed", "something not fixed"),
         ("not positive definite", "omega indefinite"),
-        ("linear equations for", "too few equations"),
+        ("linear equations for", "too few equations"),  # the wording before issue 21
+        ("conditions the camera", "too few equations"),
         ("implausible", "implausible"),
     ):
         if key in message:
@@ -189,6 +191,160 @@ def markdown(rows: list[list[str]]) -> str:
     return "\n".join(out) + "\n"
 
 
+# --------------------------------------------------------------------------- marks and priors that do not fit
+
+#: Line ends moved across their line by these many pixels (York), corners by these many times the noise (synthetic).
+MOVES_PX = (3, 5, 8, 10, 15, 25)
+MOVES_SIGMA = (5, 10, 15, 20, 30)
+
+
+def moved_across(line, by: float) -> np.ndarray:
+    """A marked line with its last point moved `by` pixels across it (to the left of its marked direction)."""
+    out = np.array(line, float)
+    a, b = out[0], out[-1]
+    out[-1] = b + by * np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    return out
+
+
+def relabelled(project, pid: str, src: str = "z", dst: str = "y", k: int = 0):
+    """The project with line k of photo pid's `src` set moved to its `dst` set (a mislabelled segment); the moved
+    line's number in its new set (from 1, as the sidebar shows it)."""
+    project = copy.deepcopy(project)
+    moved = project.shape(f"{pid}_{src}").marks[pid].pop(k)
+    project.shape(f"{pid}_{dst}").marks[pid].append(moved)
+    return project, len(project.shape(f"{pid}_{dst}").marks[pid])
+
+
+def named_outliers(result) -> list[str]:
+    """The warnings (of a Result, or a list of them) that name marks not fitting the others."""
+    return [w for w in getattr(result, "warnings", result) if "not fit the others" in w]
+
+
+def _warnings_or_none(project):
+    """The solve's warnings, or None where it is refused (a photo whose lines fix no camera)."""
+    try:
+        return core.solve(project).warnings
+    except core.TrapezeError:
+        return None
+
+
+def _york_photo(pid, ref, rng):
+    """One York photo's row of counts: clean (principal point known / free) named anything; one line end moved by
+    each of MOVES_PX named that line; a z line labelled y named with the principal point's advice, and its time;
+    principal_point "center" or the reference's said to be contradicted. None where a solve is refused."""
+    from bench import datasets as ds
+
+    def named(warnings, words=None):
+        if warnings is None:
+            return None
+        found = named_outliers(warnings)
+        return any(words in w for w in found) if words else bool(found)
+
+    out = {}
+    known = ds.york_project([pid], principal_point=ref[:2, 2])
+    out["clean"] = named(_warnings_or_none(known))
+    out["clean free"] = named(_warnings_or_none(ds.york_project([pid])))
+    sets = [s for s in known.shapes if s.marks[pid]]
+    for by in MOVES_PX:
+        trial = copy.deepcopy(known)
+        s = trial.shape(sets[int(rng.integers(len(sets)))].id)
+        k = int(rng.integers(len(s.marks[pid])))
+        s.marks[pid][k] = moved_across(s.marks[pid][k], by)
+        out[by] = named(_warnings_or_none(trial), f"line {k + 1} of {s.id!r}")
+    if {f"{pid}_z", f"{pid}_y"} <= {s.id for s in sets}:
+        wrong, line = relabelled(ds.york_project([pid]), pid)
+        t = time.perf_counter()
+        try:
+            r = core.solve(wrong)
+            ph = r.photos[pid]
+            (width, height), std = ds.YORK_SIZE, ph.std or {}
+            doubtful = (not (0 <= ph.K[0, 2] <= width and 0 <= ph.K[1, 2] <= height)  # outside the photo, or loose
+                        or std.get("u0", 0) > 0.25 * width or std.get("v0", 0) > 0.25 * height)
+            out["relabel"] = (named(r.warnings, f"line {line} of '{pid}_y'"),
+                              doubtful and any("set principal_point to \"center\"" in w for w in r.warnings), doubtful)
+        except core.TrapezeError:
+            out["relabel"] = None
+        out["relabel s"] = time.perf_counter() - t
+    for name, pp in (("center", "center"), ("reference", ref[:2, 2])):
+        warnings = _warnings_or_none(ds.york_project([pid], principal_point=pp))
+        out[name] = None if warnings is None else any("the marks contradict principal_point" in w for w in warnings)
+    return out
+
+
+ROW_CENTRE = "principal_point \"center\" said to be contradicted"
+ROW_REFERENCE = "principal_point the reference's said to be contradicted"
+
+
+def york_table(quick: bool):
+    """Rows of the York table, or None when the photos are absent."""
+    from bench import datasets as ds
+
+    if not ds.available(ds.YORK)[0]:
+        return None
+    ids = ds.york_ids((ds.YORK, ds.YORK_TRAIN) if ds.available(ds.YORK_TRAIN)[0] else (ds.YORK,))
+    ids = ids[:8] if quick else ids
+    ref = ds.york_reference()
+    rng = np.random.default_rng(0)
+    per = [_york_photo(pid, ref, rng) for pid in ids]
+    n = len(per)
+
+    def share(key):
+        vals = [p[key] for p in per if key in p]
+        said = [v for v in vals if v is not None]
+        refused = f" ({len(vals) - len(said)} refused)" if len(said) < len(vals) else ""
+        return f"{sum(map(bool, said))}/{len(said)}{refused}"
+
+    rows = [["clean, principal point known", share("clean")], ["clean, principal point free", share("clean free")]]
+    rows += [[f"one line end moved {by} px (named that line)", share(by)] for by in MOVES_PX]
+    rel = [p["relabel"] for p in per if "relabel" in p]
+    solved = [r for r in rel if r is not None]
+    times = sorted(p["relabel s"] for p in per if "relabel s" in p)
+    rows += [["a z line labelled y: named that line", f"{sum(r[0] for r in solved)}/{len(solved)} "
+              f"({len(rel) - len(solved)} refused)"],
+             ["... principal point outside the photo or loose, with the advice",
+              f"{sum(r[1] for r in solved)}/{sum(r[2] for r in solved)}"],
+             ["... solve time, median / slowest (s)", f"{times[len(times) // 2]:.2f} / {times[-1]:.2f}"],
+             [ROW_CENTRE, share("center")], [ROW_REFERENCE, share("reference")]]
+    return rows, n
+
+
+def _synthetic_rows(quick: bool):
+    """Detection of a corner moved by k sigma, false alarms on clean trials; priors the same way."""
+    n = 8 if quick else 40
+    rows = []
+    for k in (0,) + MOVES_SIGMA:
+        named = 0
+        for trial in range(n):
+            proj = syn.box_scene(100 + trial, n_photos=3, n_boxes=2).project(noise_px=0.5, rng=trial)[0]
+            marks = proj.shape("box0").marks["photo0"]
+            label = sorted(marks)[trial % len(marks)]
+            marks[label] = marks[label] + 0.5 * k * np.array([math.cos(trial), math.sin(trial)])
+            warned = named_outliers(core.solve(proj))
+            named += bool(warned) and (k == 0 or f"corner {label} of 'box0' in photo 'photo0'" in warned[0])
+        rows.append([f"a corner moved {k} sigma" if k else "clean (a false alarm)", f"{named}/{n}"])
+    for dx in (0, 20, 40, 60):
+        said = 0
+        for trial in range(n):
+            K = syn.K_matrix(1126.4, u0=512 + dx, v0=384 - 0.75 * dx)
+            proj = syn.box_scene(600 + trial, n_photos=3, n_boxes=2, K=K, priors={"principal_point": "center"})
+            r = core.solve(proj.project(noise_px=0.5, rng=trial)[0])
+            said += any("contradict principal_point" in w for w in r.warnings)
+        what = f"principal point {1.25 * dx:g} px off the centre" if dx else "principal point at the centre (a false alarm)"
+        rows.append([f"principal_point \"center\", {what}", f"{said}/{n}"])
+    return rows
+
+
+MISFIT_TEXT = """**Marks and priors that do not fit.** Each mark is tested against the other marks' noise (its
+residual over the std its leverage leaves it, the noise estimated from the others: an externally studentized
+residual, `core.checks.mark_outliers`), named where a good mark would be that far off by chance in less than 1 %
+of projects (Bonferroni over its marks) and 10 sigma at least; each principal point or focal length given (and a
+known box angle or ratio) is freed one Gauss-Newton step from the solution and named where the marks put it
+further than chance allows (`core.contradiction`, 1 % a project). Synthetic: three photos of two boxes, 0.5 px
+of noise; a corner moved by k times the noise in a random direction; the true principal point moved (dx, -0.75 dx)
+off the centre. York: every photo of `../shared/data/` (subset and train), its labelled segments as lines sets;
+a line end moved across its line in a random line; the first z line put in the y set."""
+
+
 def run(cfg):
     from .common import REPO, Report
 
@@ -205,10 +361,46 @@ def run(cfg):
     rep.point(f"Hard input (section 7): {by['grazing'][4]} of {by['grazing'][1]} grazing-face photos refused; "
               f"telephoto f within 2 std in {by['telephoto'][5]}; tiny boxes within 2 std in {by['tiny-1'][5]} "
               f"(one photo) and {by['tiny-3'][5]} (three)")
+    rep.text(MISFIT_TEXT)
+    t0 = time.perf_counter()
+    rows = _synthetic_rows(cfg.quick)
+    rep.table(["synthetic case", "named"], rows, caption=f"Synthetic marks and priors ({time.perf_counter() - t0:.0f} s)")
+    t0 = time.perf_counter()
+    york = york_table(cfg.quick)
+    if york is not None:
+        rows, n = york
+        before = os.path.join(REPO, "docs", "bench", "doubt.york.before.md")
+        if os.path.exists(before):
+            with open(before, encoding="utf-8") as f:
+                rep.text("Before (the solver of commit b6d3a6b, York's subset of 8 photos, the same cases):\n\n" + f.read())
+        rep.table(["York case", "photos"], rows, caption=f"After: York Urban, {n} photos ({time.perf_counter() - t0:.0f} s)")
+        found = dict(rows)
+        centre, reference = found[ROW_CENTRE], found[ROW_REFERENCE]
+        rep.text(
+            f"On York a line end moved 15 px is named in {found['one line end moved 15 px (named that line)']} "
+            f"photos and 10 px in {found['one line end moved 10 px (named that line)']}, a clean photo in "
+            f"{found['clean, principal point known']}: the 10 sigma bar is set by York's clean labels (their "
+            "largest normalised residual reaches 8). The principal point's test says \"contradicted\" as often "
+            f"with the reference's principal point ({reference}) as with the centre ({centre}), 13 px from it: "
+            "the labels' errors are not independent noise (hand-drawn segments, no lens distortion modelled), so a "
+            "photo's principal point scatters by more than its std, and the test, right about the marks, cannot "
+            "tell a good prior from a wrong one there; on the synthetic scenes, whose noise is what the model says, "
+            "it names a centre 25 px off in most trials and a true one in none.")
+        rep.point(f"Marks that do not fit (section 7): a York line end moved 15 px is named in "
+                  f"{found['one line end moved 15 px (named that line)']} photos, a clean one in "
+                  f"{found['clean, principal point known']}; a relabelled line takes "
+                  f"{found['... solve time, median / slowest (s)']} s (median / slowest)")
     return rep
 
 
 if __name__ == "__main__":
+    if "--before-york" in sys.argv:  # the York table of the subset's 8 photos, on whatever solver is first on the path
+        rows, _ = york_table(quick=True)
+        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "bench",
+                            "doubt.york.before.md")
+        with open(path, "w", encoding="utf-8") as f:
+            f.write("| York case | photos |\n|---|---|\n" + "".join(f"| {a} | {b} |\n" for a, b in rows))
+        sys.exit(0)
     rows = table(quick="--quick" in sys.argv)
     text = markdown(rows)
     if "--before-table" in sys.argv:

@@ -38,7 +38,7 @@ import scipy.sparse.linalg
 from . import mark_weights
 from .distortion import distort_jacobian
 from .geometry import left_jacobian, rotvec_to_matrix, skew
-from .project_model import RadialDistortion
+from .project_model import POINT_LABEL, RadialDistortion
 from .linear import enforce_priors
 from .lines import LineTerms
 from .points import PointTerms
@@ -93,6 +93,17 @@ class Layout:
     photo_size: dict[str, int] = field(default_factory=dict)  # 6 (rotation, centre) or 3 (rotation: lines only)
     offsets: dict[tuple[str, str], int] = field(default_factory=dict)  # (block, id) -> first column
     n: int = 0
+
+
+@dataclass
+class MarkRows:
+    """One mark as the user placed it, and its rows of the residual vector (`Bundle.residuals`)."""
+
+    kind: str  # "corner", "point" (a point's mark) or "line" (a lines set's line, all its points)
+    shape: str
+    photo: str
+    label: str  # the corner's label, "P" for a point, the line's number from 1 (its points are "i.j")
+    rows: np.ndarray
 
 
 class Bundle:
@@ -424,6 +435,31 @@ class Bundle:
         corner, line = self._whiten(self.project_marks(x) - self.uv, self.lines.residuals(x))
         return np.concatenate([corner.ravel(), line])
 
+    def mark_rows(self) -> list[MarkRows]:
+        """Every mark with its rows: a corner's or a point's two (u, v), a line's one a point (its distances)."""
+        out = []
+        for o, sl in zip(self.observations, self.obs_slices):
+            out += [MarkRows("corner", o.shape.id, o.photo.id, lab, 2 * k + np.arange(2))
+                    for k, lab in zip(range(sl.start, sl.stop), o.labels)]
+        nc = self.n_corner_marks
+        for k, (pid, i) in enumerate(zip(self.points.mark_photo_id, self.points.mark_point)):
+            out.append(MarkRows("point", self.points.order[i].id, pid, POINT_LABEL, 2 * (nc + k) + np.arange(2)))
+        row0 = 2 * len(self.uv)
+        for o, sl in zip(self.lines.observations, self.lines.slices):
+            order = np.argsort(o.line_of_point, kind="stable")  # each line's points, in the order marked
+            ends = np.cumsum(np.bincount(o.line_of_point, minlength=len(o.fits)))[:-1]
+            out += [MarkRows("line", o.shape.id, o.photo.id, str(i + 1), rows)
+                    for i, rows in enumerate(np.split(row0 + sl.start + order, ends))]
+        return out
+
+    def unwhiten(self, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Whitened residual `values` of a mark's `rows` back in pixels (a snapped mark's weight undone)."""
+        values = np.asarray(values, float)
+        nc = 2 * len(self.uv)
+        if rows[0] < nc:  # a corner's or a point's two rows
+            return values if self.W is None else np.linalg.solve(self.W[rows[0] // 2], values)
+        return values if self.line_w is None else values / self.line_w[rows - nc]
+
     def depths(self, x) -> np.ndarray:
         return self._forward(x)[-1][:, 2]
 
@@ -527,16 +563,18 @@ class Bundle:
         return J
 
     # ------------------------------------------------------------------ solving
-    def solve(self, x0=None, max_nfev=None, tol=1e-10):
-        """Refine from x0; returns (x, info) with info nfev, status, message, cost."""
+    def solve(self, x0=None, max_nfev=None, tol=1e-10, max_iter=None):
+        """Refine from x0; returns (x, info) with info nfev, status, message, cost. `max_nfev` bounds the residual
+        evaluations of the dense solvers, `max_iter` the iterations of the sparse one (default: `max_nfev`, else
+        100): with an analytic Jacobian an iteration costs the same whatever the number of parameters."""
         x0 = self.x0() if x0 is None else x0
         n = self.layout.n
         if n == 0:
             return x0, {"nfev": 0, "status": 1, "message": "nothing to refine", "cost": 0.5 * float(self.residuals(x0) @ self.residuals(x0))}
         if n > self.dense_limit:
             return sparse_gauss_newton(
-                self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_nfev or 100, tol=tol
-            )
+                self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_iter or max_nfev or 100,
+                tol=tol)
         if self.m >= n:
             res = scipy.optimize.least_squares(
                 self.residuals,

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import checks, frame, profile
+from . import checks, contradiction, frame, frame_points, profile
 from .bundle import Bundle
 from .conventions import photo_of_implicit_body
 from .covariance import MarginalCovariance, SingularNormalMatrix
@@ -164,12 +164,14 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
             bundle, x = freed
             x, n_eval = _refine(bundle, x)
             iterations += n_eval
+    outliers, contradicted = None, []
     for attempt in range(2):
         result = progress.result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
         if refine:
             try:
-                cov = _covariance(bundle, _jacobian(bundle, x))
+                J = _jacobian(bundle, x)
+                cov = _covariance(bundle, J)
             except SingularNormalMatrix as e:
                 misfit = checks.fit_quality(result, _marking_sigma(result), problem.project)
                 if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
@@ -194,6 +196,9 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
             if uncertainty:
                 _uncertainty(bundle, x, cov, result)
                 better = _profile_focal(bundle, x, result)
+                if better is None:
+                    outliers = _outliers(bundle, x, J, cov, result)
+                    contradicted = _contradicted_priors(bundle, x, J, cov, result)
         if better is None or attempt:
             break
         # The profile met a better fit than the refinement's minimum: refine from there and judge it anew.
@@ -201,8 +206,9 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
         iterations += n_eval
     # A lines-only group's origin and scale (a photo's frame): a similarity, after everything the residuals decide.
     frame.apply_frames(bundle, x, result, cov if refine and uncertainty else None)
+    frame_points.place_framed_points(bundle, x, result, cov if refine and uncertainty else None)
     _check_distortions(problem, result)
-    _judge(problem, result)
+    _judge(problem, result, outliers, contradicted)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
 
 
@@ -335,14 +341,62 @@ def _check_distortions(problem: Problem, result: Result) -> None:
                 break
 
 
-def _judge(problem: Problem, result: Result) -> None:
-    """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`)."""
+def _judge(problem: Problem, result: Result, outliers: str | None = None, contradicted=()) -> None:
+    """Refuse a camera no real lens has; warn where the answer is doubtful (see `checks`). `outliers`: the warning
+    naming marks that do not fit the others (`_outliers`); `contradicted`: the priors the marks contradict."""
     verdict = checks.camera_plausibility(result, problem, _body_name)
     if verdict.refusal:
         raise NoSolutionError(verdict.refusal)
     result.warnings += verdict.warnings
-    # A misfit comes first: with a wrong mark, every other doubt follows from it.
-    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project)
+    # A misfit comes first: with a wrong mark or prior, every other doubt follows from it.
+    result.warnings[:0] = checks.fit_quality(result, _marking_sigma(result), problem.project, outliers) + list(contradicted)
+
+
+def _contradicted_priors(bundle: Bundle, x: np.ndarray, J, cov, result: Result) -> list[str]:
+    """A warning for each camera prior the marks contradict (`contradiction.test_priors`)."""
+    if result.dof <= 0 or not result.sigma_px:
+        return []
+    given = result.sigma_px if result.sigma_source == "given" else None
+
+    def sigma_of(rss, dof):
+        return marking_sigma(rss, dof, result.sigma_prior_px, given)[0]
+
+    size = {p.camera: p.size for p in bundle.problem.photos}
+    worst = None  # the prior the marks contradict most: freeing it may well explain the others
+    for t in contradiction.test_priors(bundle, x, J, cov, sigma_of):
+        if t.flagged and (worst is None or t.p < worst.p):
+            worst = t
+    return [] if worst is None else [contradiction.prior_words(worst, size.get(worst.owner.id), _body_name)]
+
+
+def _outliers(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result) -> str | None:
+    """The warning naming the marks whose residuals are far above the other marks' noise (`checks.mark_outliers`),
+    each as the sidebar names it, or None."""
+    if cov is None or result.dof <= 0:
+        return None
+    marks, tests = mark_tests(bundle, x, J, cov, result)
+    named = sorted((tests[k] for k in np.flatnonzero(tests.flagged)), key=lambda t: t.p)
+    for t in named:  # the miss in pixels: a snapped mark's whitened residual is in units of a clicked one
+        t.miss = float(np.linalg.norm(bundle.unwhiten(marks[t.index].rows, t.deleted)))
+    return checks.outlier_warning([(_mark_name(marks[t.index]), t) for t in named], len(tests))
+
+
+def mark_tests(bundle: Bundle, x: np.ndarray, J, cov: MarginalCovariance | None, result: Result):
+    """(every mark, the tests of those that can be tested against the others: `checks.mark_outliers`, indices into
+    the marks); J and cov: the Jacobian at x and its covariance (None: computed here)."""
+    J = _jacobian(bundle, x) if J is None else J
+    cov = _covariance(bundle, J) if cov is None else cov
+    marks = bundle.mark_rows()
+    r = bundle.residuals(x)
+    hats = cov.hat_blocks(J, [m.rows for m in marks])
+    given = result.sigma_px if result.sigma_source == "given" else None
+    return marks, checks.mark_outliers([r[m.rows] for m in marks], hats, float(r @ r), result.dof, given)
+
+
+def _mark_name(mark) -> str:
+    """A mark as the sidebar shows it: corner 010, a point's mark, line 3 (its points are 3.1, 3.2, ...)."""
+    what = {"corner": f"corner {mark.label} of", "point": "the mark of", "line": f"line {mark.label} of"}[mark.kind]
+    return f"{what} {mark.shape!r} in photo {mark.photo!r}"
 
 
 def _prior_hint_text(problem: Problem) -> str:
@@ -427,11 +481,19 @@ def _refuse_lines_only(problem: Problem, failed, cal) -> None:
     """A body seen through lines only has no sweep to fall back on: name the lines or prior it lacks."""
     for b in failed:
         pids = {p.id for p in problem.photos if p.camera == b.id}
-        if any(o.photo.id in pids for o in problem.observations) or "equations" not in cal.failures[b.id]:
+        if any(o.photo.id in pids for o in problem.observations) or b.id not in cal.too_few:
             continue  # corners too, or noise spoiled enough equations: the sweep may still find the camera
         obs = [o for o in problem.line_observations if o.photo.id in pids]
         raise UnderdeterminedError(
             f"camera {_body_name(b)}: {cal.failures[b.id]}: {refusal_for_body(b, obs, cal.failures[b.id])}")
+
+
+#: The sweep's short refinement of every start: 10 evaluations a parameter (the dense solver), or SHORT_ITERATIONS
+#: (the sparse one); the full one of the best three: 50 a parameter, or FULL_ITERATIONS. A line's own offset is not
+#: counted as a parameter there: it is one near-linear unknown that converges with the rest, and budgets that grew
+#: with the lines let every start creep along the degenerate valley of a mislabelled line for hundreds of
+#: evaluations (measured 45 s on a York photo with one z line labelled y, P1020833; 12 s on P1020839).
+SHORT_ITERATIONS, FULL_ITERATIONS = 15, 100
 
 
 def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
@@ -471,13 +533,13 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
                 # none exists, and a minimum that fits inexactly has a singular
                 # Jacobian (J^T r = 0 with J square). Every best fit is degenerate.
                 return "minimal"
-            x, info = bundle.solve(bundle.x0(), max_nfev=10 * (bundle.layout.n + 1))
+            x, info = bundle.solve(bundle.x0(), max_nfev=10 * (_sweep_parameters(bundle) + 1), max_iter=SHORT_ITERATIONS)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             continue
         trials.append((info["cost"], placement, bundle, x))
     best, best_cost = None, (True, np.inf)
     for _, placement, bundle, x in sorted(trials, key=lambda t: t[0])[:3]:  # ...then the best three in full
-        x, info = bundle.solve(x, max_nfev=50 * (bundle.layout.n + 1))
+        x, info = bundle.solve(x, max_nfev=50 * (_sweep_parameters(bundle) + 1), max_iter=FULL_ITERATIONS)
         x = _turn_negative_focal(bundle, x)
         if not np.all(bundle.depths(x) > 0):
             continue
@@ -488,6 +550,11 @@ def _fallback_start(problem: Problem, K: dict, failed, failures: dict):
         if rank < best_cost:
             best, best_cost = (placement, bundle, x), rank
     return best
+
+
+def _sweep_parameters(bundle: Bundle) -> int:
+    """The parameters the sweep's budgets count: all but the lines' offsets (see SHORT_ITERATIONS)."""
+    return bundle.layout.n - len(bundle.lines.l_col)
 
 
 def reduced_focal(problem: Problem, failed) -> float | None:

@@ -21,11 +21,12 @@ import scipy.stats
 from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
 from trapeze.core import synthetic as syn
+from trapeze.core import points
 from trapeze.core import texturing as tx
 from trapeze.core.errors import DegenerateInputError, ProjectFormatError
 from trapeze.core.meshes import meshes_from_result
 from trapeze.core.project import parse_project, project_to_dict
-from trapeze.core.project_model import Point
+from trapeze.core.project_model import Face, Frame, FrameReference, Point
 from trapeze.core.result import result_from_dict, result_to_dict
 from trapeze.core.solver import solve_full
 from trapeze.core.summary import summary_lines
@@ -33,6 +34,21 @@ from trapeze.core.summary import summary_lines
 
 def _house(seed=0, noise=0.0, rng=None, **kw):
     return syn.house_scene(seed, **kw).project(noise_px=noise, rng=rng)
+
+
+def _band(n, model=0.05, p=0.0027):
+    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
+            + model)
+
+
+def _assert_honest(z: dict, n: int) -> None:
+    """Each point's z-scores (error / std, one a trial) have an RMS inside the band of n trials, none beyond 5."""
+    lo, hi = _band(n)
+    for sid, scores in z.items():
+        rms = float(np.sqrt(np.mean(np.square(scores))))
+        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
+        assert lo <= rms <= hi, sid
+        assert np.abs(scores).max() < 5.0
 
 
 def _coplanarity(P: np.ndarray) -> float:
@@ -154,22 +170,132 @@ def test_a_point_on_a_trapeziums_plane_from_one_photo():
     assert min(handle.position_std) > 0  # the door is a shape of its own: its plane is solved, not the frame's
 
 
-def test_marks_in_photos_no_box_or_trapezium_places_are_left_out_with_a_warning():
+def test_points_marked_only_where_lines_alone_place_the_photos_are_left_out_with_one_warning_saying_what_to_add():
     sc = syn.lines_scene(5, counts={"x": 3, "y": 3}, n_photos=2, priors={"principal_point": "center"})
     project, _ = sc.project()
     project.shapes.append(Point(id="lamp", marks={"p0": {"P": np.array([500.0, 300.0])},
                                                                "p1": {"P": np.array([520.0, 310.0])}}))
+    project.shapes.append(Point(id="sign", marks={"p1": {"P": np.array([400.0, 200.0])}}))
     result = core.solve(project)
+    assert "lamp" not in result.shapes and "sign" not in result.shapes
+    said = [w for w in result.warnings if "marked only in photos that lines alone place" in w]
+    assert len(said) == 1 and said[0].startswith("points 'lamp', 'sign':") and "give photo 'p0' a frame" in said[0]
+    # with a frame on p1, they are told to mark the points there (p0's position is not measured)
+    project.photos[1].frame = Frame(origin=np.array([512.0, 384.0]))
+    project.shapes = [s for s in project.shapes if s.id != "sign"]
+    project.shape("lamp").marks.pop("p1")
+    said = [w for w in core.solve(project).warnings if "marked only in photos that lines alone place" in w]
+    assert len(said) == 1 and "mark them in photo 'p1', whose frame places its group" in said[0]
+
+
+#: Points of the framed lines photo (`_framed_lines`), in the world its lines and frame fix (the scene's own).
+FRAMED_POINTS = {"foot": (0.8, -0.6, 0.0), "top": (0.8, -0.6, 1.2), "beacon": (0.2, 0.3, 0.9), "lamp": (-0.5, 0.4, 0.7)}
+
+
+def _framed_lines(seed, noise=0.0, rng=None):
+    """One photo of lines along x, y, z (`synthetic.lines_scene`) with a frame: the origin at the scene's, 1 unit
+    up along z from (0.5, 0.5, 0) as the reference, so the world is the scene's. Three known points span the ground
+    (unmarked); a foot on it (a planar face with them), a top above the foot, a known beacon (a control point) and
+    a lamp with no form, each marked once, with `noise` px like every click of the frame."""
+    rng = np.random.default_rng(rng)
+    sc = syn.lines_scene(seed, counts={"x": 6, "y": 6, "z": 6})
+    project, _ = sc.project(noise_px=noise, rng=rng)
+
+    def click(X):
+        return sc.pixels(sc.photos[0], np.atleast_2d(np.asarray(X, float)))[0] + noise * rng.standard_normal(2)
+
+    A = np.array([0.5, 0.5, 0.0])
+    project.photos[0].frame = Frame(origin=click((0, 0, 0)), reference=FrameReference(
+        axis="z", anchor=click(A), handles=np.array([click(A), click(A + [0, 0, 1.0])]), distance=1.0))
+    for pid, X in (("o", (0, 0, 0)), ("ex", (1, 0, 0)), ("ey", (0, 1, 0))):
+        project.shapes.append(Point(id=pid, position=np.array(X, float), marks={}))
+    project.shapes.append(Point(id="foot", marks={"p0": {"P": click(FRAMED_POINTS["foot"])}}))
+    project.shapes.append(Point(id="top", on={"point": "foot", "direction": "z"},
+                                marks={"p0": {"P": click(FRAMED_POINTS["top"])}}))
+    project.shapes.append(Point(id="beacon", position=np.array(FRAMED_POINTS["beacon"]),
+                                marks={"p0": {"P": click(FRAMED_POINTS["beacon"])}}))
+    project.shapes.append(Point(id="lamp", marks={"p0": {"P": click(FRAMED_POINTS["lamp"])}}))
+    project.shapes.append(Face(id="ground", points=["o", "ex", "ey", "foot"], planar=True))
+    return project
+
+
+def test_points_of_a_framed_lines_photo_are_placed_exactly_from_it():
+    """The frame fixes the lines photo's camera; a point on the ground (a planar face through known points) and a
+    top above it are placed from one mark each, a known point's mark is its residual, and a point with nothing to
+    put it at a depth is named with what to add."""
+    result = core.solve(_framed_lines(0))
+    for sid in ("foot", "top", "beacon"):
+        assert np.abs(result.shapes[sid].position - FRAMED_POINTS[sid]).max() < 1e-6, sid
+    assert result.shapes["foot"].position_std[2] == 0.0 and result.shapes["beacon"].position_std == [0.0] * 3
+    assert np.abs(result.shapes["beacon"].residuals_px["p0"]["P"]).max() < 1e-6
+    assert list(result.shapes["ground"].corners) == ["o", "ex", "ey", "foot"]
     assert "lamp" not in result.shapes
-    assert any("point 'lamp': its marks in 'p0', 'p1' are not used" in w for w in result.warnings)
-    assert any("point 'lamp' is not marked in any placed photo" in w for w in result.warnings)
+    assert any(w.startswith("point 'lamp' in photo 'p0': a frame photo gives a point's ray") for w in result.warnings)
 
 
-def test_two_planar_faces_sharing_two_free_points_are_refused_naming_the_loop():
-    project, _ = _house(0)
-    project.shape("roof_n").planar = True
-    with pytest.raises(DegenerateInputError, match="placed from itself"):
-        core.solve(project)
+def test_the_std_of_points_placed_from_a_frame_photo_is_honest():
+    """With 0.5 px on every mark and click (the lines, the frame, the points), the errors of the foot's x and the
+    top's height over their std have an RMS within the band of 60 trials: the std carry the camera's uncertainty,
+    the frame's clicks and the points' own marks."""
+    n = 60
+    z = {"foot": [], "top": []}
+    for trial in range(n):
+        result = core.solve(_framed_lines(trial % 10, noise=0.5, rng=100 + trial))
+        for sid, axis in (("foot", 0), ("top", 2)):
+            r = result.shapes[sid]
+            z[sid].append((r.position[axis] - FRAMED_POINTS[sid][axis]) / r.position_std[axis])
+    _assert_honest(z, n)
+
+
+def _slopes(result):
+    return [np.array(list(result.shapes[f].corners.values())) for f in ("roof_s", "roof_n")]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_gable_roof_of_two_planar_slopes_sharing_the_ridge_is_solved_exactly(seed):
+    """Both roof slopes planar: they share the two ridge points. One spans both planes (three unknowns), the other
+    lies on the line where they meet (one unknown): both slopes are exactly planar and the ridge is in both."""
+    project, truth = _house(seed, gable=True)
+    sol = solve_full(project)
+    result = sol.result
+    assert result.rms_px < 1e-6
+    for sid, X in truth.points.items():
+        assert np.abs(result.shapes[sid].position - X).max() < 1e-6, sid
+    for roof in _slopes(result):
+        assert _coplanarity(roof) < 1e-12
+    specs = sol.bundle.points.specs
+    assert {specs["ridge_e"].mode, specs["ridge_w"].mode} == {"free", "crease"}
+    # against one planar slope, the second slope's plane leaves the ridge one unknown fewer
+    one_slope = solve_full(_house(seed)[0])
+    assert result.dof == one_slope.result.dof + 1  # ridge_e 3 + ridge_w 1 unknowns, against 3 + 2
+
+
+def test_a_gable_roof_stays_exact_with_noise_and_its_ridge_std_is_honest():
+    """With 0.5 px of noise both slopes stay exactly planar, and the ridge points' errors over their std have an
+    RMS within the band that 80 trials allow (one score a trial and point: the ridge's height at ridge_e, and
+    ridge_w's place along the ridge, its own unknown; the eaves run along x, so the ridge is level and both
+    points have the same height error)."""
+    n = 80
+    z = {"ridge_w": [], "ridge_e": []}
+    axis = {"ridge_w": 0, "ridge_e": 2}
+    for trial in range(n):
+        project, truth = _house(300 + trial, noise=0.5, rng=7000 + trial, gable=True)
+        result = core.solve(project)
+        if trial < 5:
+            for roof in _slopes(result):
+                assert _coplanarity(roof) < 1e-12
+        for sid in z:
+            r = result.shapes[sid]
+            z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
+    _assert_honest(z, n)
+
+
+def test_a_point_in_three_planar_faces_is_refused_naming_them():
+    doc = project_to_dict(_house(0, gable=True)[0])
+    doc["shapes"].append({"id": "dormer", "kind": "face", "planar": True,
+                          "points": ["house:000", "house:100", "house:110", "ridge_w"]})
+    with pytest.raises(DegenerateInputError, match="ridge_w' is in 3 planar faces"):
+        core.solve(parse_project(doc))
 
 
 def test_a_planar_face_with_more_than_three_fixed_points_off_one_plane_is_refused():
@@ -187,11 +313,6 @@ def test_a_planar_face_with_more_than_three_fixed_points_off_one_plane_is_refuse
 # --------------------------------------------------------------------------- honesty
 
 
-def _band(n, model=0.05, p=0.0027):
-    return (math.sqrt(scipy.stats.chi2.ppf(p / 2, n) / n) - model, math.sqrt(scipy.stats.chi2.ppf(1 - p / 2, n) / n)
-            + model)
-
-
 def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
     """One z-score per trial and point kind (the ridge's x, a window's z, the pole's height), so that the
     scores of one trial are not the same error counted twice."""
@@ -204,20 +325,15 @@ def test_with_half_a_pixel_of_noise_the_position_std_is_honest():
         for sid in z:
             r = result.shapes[sid]
             z[sid].append((r.position[axis[sid]] - truth.points[sid][axis[sid]]) / r.position_std[axis[sid]])
-    lo, hi = _band(n)
-    for sid, scores in z.items():
-        rms = float(np.sqrt(np.mean(np.square(scores))))
-        print(f"{sid}: RMS z {rms:.3f} (band {lo:.3f}-{hi:.3f})")
-        assert lo <= rms <= hi, sid
-        assert np.abs(scores).max() < 5.0
+    _assert_honest(z, n)
 
 
 # --------------------------------------------------------------------------- the bundle
 
 
-def test_the_analytic_jacobian_of_points_matches_finite_differences():
-    project, _ = _house(2, noise=0.3, rng=1)
-    project.shape("roof_n").planar = False
+@pytest.mark.parametrize("gable", [False, True])
+def test_the_analytic_jacobian_of_points_matches_finite_differences(gable):
+    project, _ = _house(2, noise=0.3, rng=1, gable=gable)
     sol = solve_full(project, uncertainty=False)
     b = sol.bundle
     x = sol.x + 1e-3 * np.random.default_rng(7).standard_normal(len(sol.x))
@@ -233,21 +349,42 @@ def test_the_analytic_jacobian_of_points_matches_finite_differences():
     assert np.all(scale > 0)
     assert np.all(np.abs(J - Jn) <= 1e-5 * scale[None, :] + 1e-7)
     assert np.array_equal(J, b.jacobian(x, sparse=True).toarray())
-    # the points' columns are there: three for a ridge point, two on a plane, one along an axis
+    # the points' columns are there: three for a ridge point, two on a plane (one on the gable's ridge), one along
+    # an axis
     n = {sid: b.points.specs[sid].n for sid in ("ridge_e", "ridge_w", "window1", "pole_top")}
-    assert n == {"ridge_e": 3, "ridge_w": 2, "window1": 2, "pole_top": 1}
+    assert n == {"ridge_e": 3, "ridge_w": 1 if gable else 2, "window1": 2, "pole_top": 1}
 
 
-def test_the_scale_column_moves_the_points_on_a_shape_with_it():
+def _crease_move(sol, sid):
+    """d X / d log(size of the house) of a point on the gable's ridge: the crease of the two slopes, their corners
+    scaled about the world origin (the house's), the other ridge point and the point's own parameter held."""
+    spec = sol.bundle.points.specs[sid]
+    h = sol.x[spec.col : spec.col + 1]
+    corners, shapes = sol.result.shapes["house"].corners, sol.result.shapes
+
+    def at(e):
+        A = [(1 + e) * corners[sol.bundle.models["house"].labels[r[2]]] if r[0] == "corner" else shapes[r[1]].position
+             for r in spec.anchors]
+        X0, E = points.affine_form(spec, A)
+        return X0 + E @ h
+
+    return (at(1e-6) - at(-1e-6)) / 2e-6
+
+
+@pytest.mark.parametrize("gable", [False, True])
+def test_the_scale_column_moves_the_points_on_a_shape_with_it(gable):
     """Scaling the house about its origin (the world origin) with every parameter held moves a point on its
-    face to (1 + e) X, a point above such a foot by the foot's move, and a triangulated point not at all."""
-    project, _ = _house(3)
+    face to (1 + e) X, a point above such a foot by the foot's move, a triangulated point not at all, and a point
+    on the gable's ridge (the crease of two slopes through the house's eaves) along the crease as it moves."""
+    project, _ = _house(3, gable=gable)
     sol = solve_full(project, uncertainty=False)
     b, x, result = sol.bundle, sol.x, sol.result
     g = b.scale_column(x, "house")
-    pos = {sid: result.shapes[sid].position for sid in ("window2", "pole_foot", "pole_top", "ridge_e")}
+    pos = {sid: result.shapes[sid].position for sid in ("window2", "pole_foot", "pole_top", "ridge_e", "ridge_w")}
     moves = {"window2": pos["window2"], "pole_foot": pos["pole_foot"], "pole_top": pos["pole_foot"],
              "ridge_e": np.zeros(3)}
+    if gable:  # the eaves run along x, so the crease stays the line through ridge_e along x: a sum of six
+        moves["ridge_w"] = _crease_move(sol, "ridge_w")  # anchors' moves that cancel
     e = 1e-6
     for k, (pid, sid) in enumerate(zip(b.points.mark_photo_id, [b.points.order[i].id for i in b.points.mark_point])):
         if sid not in moves:
