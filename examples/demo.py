@@ -129,8 +129,6 @@ def main() -> int:
 
 def _house(out: str, renders: str) -> tuple[list[str], int]:
     """3. the house: every point against the truth, then built and each photo rendered from its solved camera."""
-    import copy
-
     import bpy
 
     from trapeze import core
@@ -151,14 +149,11 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
                      "(" + ", ".join(f"{v:.3f}" for v in sh.position) + ")", std,
                      f"{1000 * max(abs(a - b) for a, b in zip(sh.position, X)):.1f}"))
     _table(rows, ("point", "true (m)", "solved (m)", "std x y z (m)", "max error (mm)"))
-    # The add-on keeps no points yet: the scene holds the photos and the box (its one loading path), and the
-    # build takes the points and faces from the solve of the whole project.
+    # The scene holds the whole project (photos, the box, its points and faces), as Import Project loads it.
     with quiet_stdout():
         bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
-    shapes_only = copy.deepcopy(project)
-    shapes_only.shapes = [s for s in project.shapes if s.kind not in ("point", "face")]
-    scene_io.load_project_into_scene(scene, shapes_only)
+    scene_io.load_project_into_scene(scene, project)
     report = scene_builder.build_scene(scene, result)
     batch.save_blend_atomic(os.path.join(out, "demo-house.blend"))
     # the alignment over what each photo sees textured from the others (as batch.build_project measures it)
