@@ -30,15 +30,13 @@ from .project import (
     write_json_atomic,
 )
 from .result import (
-    PhotoResult,
-    Result,
-    ShapeResult,
     load_result,
     result_from_dict,
     result_from_text,
     result_to_dict,
     result_to_json,
 )
+from .result_model import PhotoResult, Result, ShapeResult
 from .solver import solve
 
 __all__ = [

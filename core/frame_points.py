@@ -29,7 +29,7 @@ from . import frame as frame_mod
 from .distortion import distort_pixels
 from .points import AXES, PointSpec, affine_form, check_planes
 from .project_model import POINT_LABEL
-from .result import ShapeResult
+from .result_model import ShapeResult
 
 #: Gauss-Newton iterations of a point along an axis (one unknown, two coordinates): quadratic from its linear start.
 ITERATIONS = 8

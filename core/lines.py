@@ -29,7 +29,7 @@ shapes' and priors' equations of `linear`.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from .distortion import distort_jacobian, undistort  # (k1, k2 broadcast: one pa
 from .errors import UnderdeterminedError
 from .geometry import homogeneous, left_jacobian, nearest_rotation, skew, sym_row
 from .project_model import LINE_AXES, Lines, Photo
+from .result_model import LinesResult
 
 AXIS_VECTORS = dict(zip(LINE_AXES, np.eye(3)))
 #: The corners an edge runs between, per shape kind (indices into the shape model's labels).
@@ -809,19 +810,3 @@ class LineTerms:
             C = cov.block(idx)
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
             r.direction_std = np.where(std < 1e-12, 0.0, std)  # round-off where priors fix it (a right angle)
-
-
-@dataclass
-class LinesResult:
-    """A lines set after a solve. File form: `result.lines_to_dict`."""
-
-    direction: np.ndarray  # unit world direction (its sign: the marks' rule)
-    axis: object = None  # the project's direction: "x" | "y" | "z" | {"shape", "edge"} | None
-    direction_std: np.ndarray | None = None  # per-axis std of the unit direction (0: an axis of the frame)
-    vanishing_points: dict = field(default_factory=dict)  # photo -> (u, v) pixels, or None at infinity
-    image_directions: dict = field(default_factory=dict)  # photo -> unit image direction, where at infinity
-    line_normals: dict = field(default_factory=dict)  # photo -> n_lines x 2: each model line's unit normal
-    distances_px: dict = field(default_factory=dict)  # photo -> per line, the points' signed distances
-    residuals_px: dict = field(default_factory=dict)  # photo -> label "i.j" -> mark-to-line 2-vector
-    rms_px: float = 0.0
-    group: int = 0

@@ -38,7 +38,7 @@ from .poses import place
 from .shapes import has_known_length
 from .problem import Problem, build_problem
 from .project_model import DEFAULT_MARKING_SIGMA_PX, RadialDistortion
-from .result import PhotoResult, Result, ShapeResult
+from .result_model import PhotoResult, Result, ShapeResult
 
 
 PRIOR_ADVICE = (

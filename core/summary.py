@@ -8,7 +8,7 @@ standard deviation was computed. Pure Python: strings only, no printing, no bpy.
 
 from __future__ import annotations
 
-from .result import describe_sigma
+from .result_model import describe_sigma
 
 __all__ = ["contents", "describe_sigma", "distortion_text", "face_line", "headline", "KIND_WORDS", "lines_counts",
            "lines_direction", "lines_heading", "lines_line", "number", "one_line", "photo_line", "plural",

@@ -838,7 +838,7 @@ def test_the_minimal_example_recovers_the_rendered_camera_and_box(tmp_path, caps
 
 def _counted(kinds, photos=1, lines=0) -> core.Result:
     shapes = {f"s{i}": core.ShapeResult(kind=k, corners={}, lengths={}, angles_deg={}) for i, k in enumerate(kinds)}
-    line_sets = {f"l{i}": core.lines.LinesResult(direction=np.array([1.0, 0, 0]), axis="x") for i in range(lines)}
+    line_sets = {f"l{i}": core.result_model.LinesResult(direction=np.array([1.0, 0, 0]), axis="x") for i in range(lines)}
     return core.Result(photos={f"p{i}": fake_result().photos["front"] for i in range(photos)}, shapes=shapes,
                        lines=line_sets)
 

@@ -692,7 +692,7 @@ def test_the_sigma_fields_round_trip_and_old_results_still_read():
         del d[k]
     old = core.result_from_dict(d)
     assert old.sigma_source is None and old.sigma_px == res.sigma_px
-    assert "from the residuals" in core.result.describe_sigma(old)
+    assert "from the residuals" in core.result_model.describe_sigma(old)
 
 
 def test_the_command_line_summary_shows_the_dof_and_the_warning(tmp_path, capsys):
