@@ -27,6 +27,7 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+from ..core.project_model import BOX_QUADS, box_face_title
 from . import camera_view
 
 # ----------------------------------------------------------------------------- exact numbers
@@ -117,14 +118,11 @@ POINT_ON = [
     ("PLANE", "Trapezium's plane", "On the plane of a trapezium"),
     ("AXIS", "Along an axis", "On the line through another point along a world axis (a height from one photo)"),
 ]
-#: The six faces of a box as the build names them (core.meshes.BOX_QUADS).
+#: The six faces of a box as the build names them (core's BOX_QUADS: k0 is the face ab at the origin,
+#: the ground of a box standing on it).
 BOX_FACE_ITEMS = [
-    ("k0", "k0", "Face ab at the box's origin (the ground of a box standing on it)"),
-    ("k1", "k1", "Face ab opposite k0 (the top)"),
-    ("j0", "j0", "Face ac through the origin"),
-    ("j1", "j1", "Face ac opposite j0"),
-    ("i0", "i0", "Face bc through the origin"),
-    ("i1", "i1", "Face bc opposite i0"),
+    (name, name, f"Face {box_face_title(name)}, " + ("through the box's origin" if name[1] == "0" else f"opposite {name[0]}0"))
+    for name in BOX_QUADS
 ]
 POINT_AXIS_ITEMS = [
     ("x", "x", "Along the world's x axis from the other point"),

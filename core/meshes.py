@@ -17,19 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .conventions import BOX_LABELS, TRAPEZIUM_LABELS
-
-
-#: The six box faces as corner labels, wound so that the normal points OUT of
-#: a box whose edges (a, b, c) are right-handed (det [a b c] > 0); for a
-#: left-handed box :func:`box_mesh` reverses them.
-BOX_QUADS = {
-    "k0": ("000", "010", "110", "100"),  # face ab at the origin (bottom of a box standing on the ground)
-    "k1": ("001", "101", "111", "011"),  # face ab opposite (top)
-    "j0": ("000", "100", "101", "001"),  # face ac at the origin
-    "j1": ("010", "011", "111", "110"),
-    "i0": ("000", "001", "011", "010"),  # face bc at the origin
-    "i1": ("100", "110", "111", "101"),
-}
+from .project_model import BOX_QUADS
 
 
 def vertex_index(label: str) -> int:

@@ -40,8 +40,7 @@ import numpy as np
 from . import mark_weights
 from .errors import UnderdeterminedError, DegenerateInputError
 from .geometry import left_jacobian, skew
-from .meshes import BOX_QUADS
-from .project_model import POINT_LABEL, corner_reference
+from .project_model import BOX_QUADS, POINT_LABEL, corner_reference
 
 AXES = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 #: Parameters per form.

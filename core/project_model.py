@@ -20,15 +20,37 @@ from .conventions import PROJECT_VERSION as VERSION
 BOX_ANGLES = ("ab", "bc", "ca")
 BOX_LENGTHS = ("a", "b", "c")
 BOX_RATIOS = ("b/a", "c/a", "c/b")
-#: The six faces of a box, each as its four corner labels in cyclic order.
-BOX_FACES = {
-    "ab (k=0)": ("000", "100", "110", "010"),
-    "ab (k=1)": ("001", "101", "111", "011"),
-    "ac (j=0)": ("000", "100", "101", "001"),
-    "ac (j=1)": ("010", "110", "111", "011"),
-    "bc (i=0)": ("000", "010", "011", "001"),
-    "bc (i=1)": ("100", "110", "111", "101"),
+#: The six box faces, named by the axis across them and its side (``k0``: the face ab at the origin,
+#: the bottom of a box standing on the ground), each as its corner labels wound so that the normal
+#: points OUT of a box whose edges (a, b, c) are right-handed (det [a b c] > 0); for a left-handed
+#: box :func:`trapeze.core.meshes.box_mesh` reverses them. The one definition of the faces.
+BOX_QUADS = {
+    "k0": ("000", "010", "110", "100"),  # face ab at the origin (bottom of a box standing on the ground)
+    "k1": ("001", "101", "111", "011"),  # face ab opposite (top)
+    "j0": ("000", "100", "101", "001"),  # face ac at the origin
+    "j1": ("010", "011", "111", "110"),
+    "i0": ("000", "001", "011", "010"),  # face bc at the origin
+    "i1": ("100", "110", "111", "101"),
 }
+_FACE_EDGES = {"k": "ab", "j": "ac", "i": "bc"}  # the two box edges that span the face across each axis
+
+
+def box_face_title(name: str) -> str:
+    """A face of :data:`BOX_QUADS` as people read it: ``"k0"`` -> ``"ab (k=0)"``."""
+    return f"{_FACE_EDGES[name[0]]} ({name[0]}={name[1]})"
+
+
+def _ascending(quad: tuple[str, ...]) -> tuple[str, ...]:
+    """A quad's corners from its lowest corner, first towards the lower of its two neighbours."""
+    index = [int(lab[0]) + 2 * int(lab[1]) + 4 * int(lab[2]) for lab in quad]
+    s = index.index(min(index))
+    turned = quad[s:] + quad[:s]
+    return turned if index[(s + 1) % 4] < index[(s - 1) % 4] else (turned[0],) + turned[:0:-1]
+
+
+#: The six faces of a box by title (``"ab (k=0)"``), each as its four corner labels in cyclic order
+#: from the face's lowest corner (winding aside, the faces of :data:`BOX_QUADS`, in its order).
+BOX_FACES = {box_face_title(name): _ascending(quad) for name, quad in BOX_QUADS.items()}
 
 #: Marks closer than this (pixels) are the same point; a corner closer than
 #: this to the line through two others makes the three collinear.

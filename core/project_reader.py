@@ -23,6 +23,7 @@ from .image_border import SIZE_OR_CONVENTION, border_verdict
 from .jsonio import BadNumber, _kind, _short, check_json_tree, decode_json, read_text_file
 from .project_model import (
     BOX_ANGLES,
+    BOX_QUADS,
     BOX_FACES,
     BOX_LENGTHS,
     BOX_RATIOS,
@@ -51,7 +52,6 @@ from .project_model import (
     Trapezium,
     labelled,
 )
-from .meshes import BOX_QUADS
 from .shapes import make_model
 
 

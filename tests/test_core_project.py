@@ -206,3 +206,16 @@ def test_a_lines_only_distortion_is_told_what_lines_need():
     assert "lens distortion (distortion null) is not measured" in message and "corners" not in message
     assert "a line's two points fit a straight line under any distortion" in message
     assert "mark 3 or more points along lines" in message and "near the image's edges" in message
+
+
+def test_the_box_faces_are_defined_once():
+    """BOX_FACES (by title) holds BOX_QUADS's six faces, in its order, each a cycle round its face."""
+    from trapeze.core.project_model import BOX_FACES, BOX_QUADS
+
+    assert list(BOX_FACES) == ["ab (k=0)", "ab (k=1)", "ac (j=0)", "ac (j=1)", "bc (i=0)", "bc (i=1)"]
+    for (name, quad), face in zip(BOX_QUADS.items(), BOX_FACES.values()):
+        assert set(face) == set(quad)
+        axis = "ijk".index(name[0])
+        assert {lab[axis] for lab in quad} == {name[1]}  # the four corners with that index fixed
+        for cycle in (quad, face):  # neighbours differ in one index: an edge of the box, not a diagonal
+            assert all(sum(a != b for a, b in zip(cycle[n], cycle[(n + 1) % 4])) == 1 for n in range(4))
