@@ -47,7 +47,7 @@ scene-change API every operator uses: ``add_shape``, ``remove_shape``,
 ``remove_photo``, ``set_marks``, ``invalidate``, ``unique_id``), ``result_io``
 (the stored result, typed and cached; a Result onto the photo cameras),
 ``draw_gpu``/``overlay``, ``pixels`` (an image's pixels sRGB-encoded whatever its format),
-``snapping`` (a photo's pixels for ``core.snap``),
+``snapping`` (a photo's pixels for ``core.image.snap``),
 ``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,

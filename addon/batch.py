@@ -27,8 +27,8 @@ import bpy
 import numpy as np
 
 from .. import core
-from ..core import alignment
-from ..core import texturing as tx
+from ..core.image import alignment
+from ..core import scene as tx
 from . import result_io, scene_builder, scene_io, scene_render
 
 
@@ -38,7 +38,7 @@ class PhotoCheck:
     mad_255: float | None  # mean |render - photo| over the meshes' area (x 255), None without a photo
     coverage: float  # fraction of the image the meshes cover
     path: str
-    # How far the render's texture sits from the photo, in pixels, blind to exposure (core.alignment): the
+    # How far the render's texture sits from the photo, in pixels, blind to exposure (core.image.alignment): the
     # median and 95th percentile of the tiles' shifts, and how many textured tiles were measured (0: none,
     # then the two are None), over the pixels textured from OTHER photos when the build's plan is known (a
     # face textured from this photo gives its pixels back whatever the geometry: it would measure 0 px).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import marking
+from ..core.tool import marking
 from . import compat
 
 #: ID property of a build's undistorted copy of a photo: the lens removed from it, ``{"K": 9 floats (row-major,

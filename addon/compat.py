@@ -11,7 +11,7 @@ fits the render frame inside the region instead, by the render aspect
 ``BKE_camera_params_compute_viewplane`` uses ``BKE_camera_frame_size``;
 ``versioning_503.cc``'s ``do_versioning_camera_view_zoom`` converts older
 files to it). :func:`camera_view_fits_render_aspect` says which rule the
-running Blender uses; ``core.marking.camera_border`` implements both.
+running Blender uses; ``core.tool.marking.camera_border`` implements both.
 
 Exit of the bpy module (Blender 4.2 and 4.5). There, a Python function given
 to ``bpy.props`` as a callback (``update=``) keeps one reference that is never

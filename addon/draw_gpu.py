@@ -6,7 +6,7 @@ import blf
 import gpu
 from gpu_extras.batch import batch_for_shader
 
-from ..core import marking
+from ..core.tool import marking
 from .preferences import get_prefs
 
 

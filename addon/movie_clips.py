@@ -12,7 +12,7 @@ still gets the right one.
 
 Checked through Blender's own code (tests/blender/test_movie_clip_lens.py):
 with this clip, the compositor's Movie Distortion node undistorts a photo as
-``core.undistort_image`` does, and distorts the copy back, to 0.02 px on
+``core.image.undistort_image`` does, and distorts the copy back, to 0.02 px on
 average in Blender 4.2 to 5.3. From 4.5 on the node's output lands on the
 render canvas shifted by a few whole pixels (5.3: by half a pixel or
 none), depending on the lens: Blender's placement of the node's resized

@@ -11,7 +11,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core import marking
+from ..core.tool import marking
 from . import camera_view, result_io, scene_io
 
 # Module state, as Blender's draw handlers need it: the handler is added once, on register(), and

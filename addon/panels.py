@@ -5,8 +5,8 @@ from __future__ import annotations
 import bpy
 from bpy.types import Panel, UIList
 
-from ..core.camera_conversion import focal_mm
-from ..core.summary import describe_sigma, distortion_text, lines_counts, lines_direction, lines_heading, plus_minus
+from ..core.camera.camera_conversion import focal_mm
+from ..core.io.summary import describe_sigma, distortion_text, lines_counts, lines_direction, lines_heading, plus_minus
 from . import result_io, scene_io
 
 
@@ -17,7 +17,7 @@ class TrapezePanel:
 
 
 def _pm(value, std, fmt=".1f"):
-    """A value and its std as the command line writes them (core.summary), narrower lines for the sidebar."""
+    """A value and its std as the command line writes them (core.io.summary), narrower lines for the sidebar."""
     return plus_minus(value, std, fmt, ".2g")
 
 

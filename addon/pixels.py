@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.atlas import srgb_from_linear
+from ..core.scene.atlas import srgb_from_linear
 
 
 def image_pixels(img) -> np.ndarray:

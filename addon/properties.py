@@ -27,7 +27,7 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
-from ..core.project_model import BOX_QUADS, box_face_title
+from ..core.model.project_model import BOX_QUADS, box_face_title
 from . import camera_view
 
 # ----------------------------------------------------------------------------- exact numbers

@@ -17,8 +17,8 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
-from ..core import camera_conversion as cc
-from ..core.repeats import collapse_repeats
+from ..core.camera import camera_conversion as cc
+from ..core.base.repeats import collapse_repeats
 from . import scene_io
 from .camera_view import activate_photo, camera_missing, set_render_for_photo
 from .scene_io import new_photo_object

@@ -3,7 +3,7 @@
 The operator ``trapeze.build_scene`` and the batch command ``trapeze build``
 (:mod:`.batch`) both call :func:`plan_build` then :func:`apply_build`. The
 plan does everything that can fail (reading the result, the images, the
-geometry and which photo textures each face: ``core.texturing``) without
+geometry and which photo textures each face: ``core.scene``) without
 touching the scene; applying it only writes Blender data. So a refused build
 leaves the scene as it was.
 
@@ -20,15 +20,15 @@ duplicates; whatever else is in the collection or the file is left alone):
   ``"ijk"``) and 6 outward quads, trapezia one quad X1, X2, X4, X3;
 - materials ``Trapeze Photo <id>`` (``"photo:<id>"``): emission of the photo,
   projected in the shader from the photo's camera object (Texture Coordinate
-  node, ``object`` = the camera; ``core.texturing.projection_constants``),
+  node, ``object`` = the camera; ``core.scene.projection_constants``),
   transparent outside the photo's frame and behind the camera, where the
   neutral colour shows; ``Trapeze Neutral`` (``"neutral"``) for faces no photo
-  sees. Each face's material is the photo ``core.texturing.assign_faces``
+  sees. Each face's material is the photo ``core.scene.assign_faces``
   picks for it;
 - for a photo solved with lens distortion (``result.photos[id].distortion``):
   an image ``Trapeze Undistorted <id>`` (``"undistorted:<id>"``), the photo
   as the solved pinhole camera sees it (same size and K,
-  ``core.undistort_image``; black and transparent past the photo's edge),
+  ``core.image.undistort_image``; black and transparent past the photo's edge),
   packed into the .blend (it is derived: a saved .blend carries it, and
   nothing is written beside the photos). It is the photo camera's background
   and what that photo's projected material (or the bake) samples, so the
@@ -56,8 +56,8 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
-from ..core import texturing as tx
-from ..core.undistort_image import undistort_image
+from ..core import scene as tx
+from ..core.image.undistort_image import undistort_image
 from . import camera_view, movie_clips, result_io, scene_io
 from .pixels import image_pixels, set_image_pixels  # the photos' pixels in one encoding (sRGB), whatever their format
 
@@ -323,7 +323,7 @@ def _math(nt, op, a, b, c=None, loc=(0, 0)):
 
 
 def photo_material(pid: str, camera_ob, image, K, size):
-    """Emission of the photo, projected per pixel from ``camera_ob`` (see core.texturing.projection_constants)."""
+    """Emission of the photo, projected per pixel from ``camera_ob`` (see core.scene.projection_constants)."""
     mat = _new_material(f"Trapeze Photo {pid}", f"photo:{pid}")
     nt = mat.node_tree
     c = tx.projection_constants(K, size)

@@ -1,7 +1,7 @@
 """The scene's Trapeze data <-> a core.Project, and the one way operators change that data.
 
-No geometry here: the camera maths is ``core.camera_conversion``, the camera
-view maths ``core.marking``. :func:`project_from_scene` builds a
+No geometry here: the camera maths is ``core.camera.camera_conversion``, the camera
+view maths ``core.tool.marking``. :func:`project_from_scene` builds a
 :class:`core.Project` from ``scene.trapeze`` (written by the core's one
 writer, ``core.project_to_dict``, and read back by its reader, so the scene is
 validated as a file is); :func:`load_project_into_scene` puts a Project into
@@ -22,10 +22,11 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
-from ..core import camera_conversion as cc
-from ..core import conventions, marking
-from ..core.project_model import NO_DISTORTION, POINT_LABEL, Face, Frame, FrameReference, Lines, Point, corner_reference
-from ..core.project_writer import distortion_to_file
+from ..core.camera import camera_conversion as cc
+from ..core.base import conventions
+from ..core.tool import marking
+from ..core.model.project_model import NO_DISTORTION, POINT_LABEL, Face, Frame, FrameReference, Lines, Point, corner_reference
+from ..core.io.project_writer import distortion_to_file
 from .properties import (
     BOX_PRIORS,
     PRESET_VALUES,

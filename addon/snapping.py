@@ -1,10 +1,10 @@
-"""Snapping in Blender: the photo's pixels for ``core.snap``, and whether to snap.
+"""Snapping in Blender: the photo's pixels for ``core.image.snap``, and whether to snap.
 
 The marking tool snaps a click (or a dropped mark) to the corner near it,
 and a line's point across onto the edge the line lies on, when the
 sidebar's "Snap to corners" is on (``scene.trapeze.snap_marks``, the
 default) and the photo's image is loaded in its camera's background; Alt
-places a mark without snapping. The maths is ``core.snap``; this module
+places a mark without snapping. The maths is ``core.image.snap``; this module
 only turns a Blender image into the array it takes.
 """
 
@@ -14,14 +14,14 @@ import json
 
 import numpy as np
 
-from ..core import snap
-from ..core.conventions import MARK_COV_FIELD
-from ..core.snap_project import SHAPE_AWARE_KINDS, snap_shape_corner
+from ..core.image import snap
+from ..core.base.conventions import MARK_COV_FIELD
+from ..core.image.snap_project import SHAPE_AWARE_KINDS, snap_shape_corner
 from .pixels import image_pixels
 from .properties import json_get
 from .scene_io import parse_line_label
 
-# Module state: the last images snapped on, read and prepared once each (core.snap.SnapImage),
+# Module state: the last images snapped on, read and prepared once each (core.image.snap.SnapImage),
 # so that a drag (a snap every mouse move) reads an image once and not 60 times a
 # second. Keyed by the image's name, checked against its size and file path (an
 # image reloaded from another file, or resized, is read again).
@@ -67,7 +67,7 @@ def snapped(scene, photo, uv, free: bool = False, shape=None, photo_id: str = ""
     """`uv` snapped to the photo's corner near it, or None when snapping is off, `free` (Alt), or impossible.
 
     With the corner's `shape`, `photo_id` and `label` (a mark being moved), the shape's other marks there say where
-    the corner's edges go, and it snaps along them (core.snap.snap_corner's ``neighbours``); without them, or
+    the corner's edges go, and it snaps along them (core.image.snap.snap_corner's ``neighbours``); without them, or
     when none of its neighbours is marked there, by the window round it alone.
     """
     if free or not scene.trapeze.snap_marks:

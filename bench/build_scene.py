@@ -2,13 +2,13 @@
 
     .venv/bin/python bench/build_scene.py [--repeat 5] [--sizes 10x5,20x10,40x20]
 
-``core.synthetic.street_scene`` (boxes in a row, each photo seeing two of
+``devkit.synthetic.street_scene`` (boxes in a row, each photo seeing two of
 them; rows of 10 photos x 5 boxes, 20 x 10 - the target's - and 40 x 20),
 solved once; the photos are flat 1024 x 768 PNGs. Image loading is
 excluded: the images are read into memory before the clock starts (Blender
 loads an image's pixels the first time its size is asked for, which the build
 does). Timed: ``scene_builder.plan_build`` + ``apply_build`` as the operator
-runs them, i.e. which photo textures each face (``core.texturing``), the
+runs them, i.e. which photo textures each face (``core.scene``), the
 collection, cameras, one projection material per photo, the meshes. The
 first build creates everything; a rebuild updates it in place. Target: under
 2 s for 20 photos and 10 boxes. Reported per stage and per photo.
@@ -35,7 +35,7 @@ def write_project(folder, n_photos, n_boxes):
     from PIL import Image
 
     from trapeze import core
-    from trapeze.core import synthetic as syn
+    from devkit import synthetic as syn
 
     for seed in range(20):  # the first seed whose marks the project reader accepts (some put a face edge-on)
         project, _ = syn.street_scene(seed, n_photos=n_photos, n_boxes=n_boxes).project(noise_px=0.0)
@@ -97,7 +97,7 @@ def main(argv=None):
     folder = tempfile.mkdtemp(prefix="trapeze-bench-build-")
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
     rows = [bench(n, b, args.repeat, folder) for n, b in sizes]
-    print("build scene, core.synthetic.street_scene, flat 1024 x 768 photos; image loading excluded "
+    print("build scene, devkit.synthetic.street_scene, flat 1024 x 768 photos; image loading excluded "
           f"(reading them took {rows[-1]['load']:.2f} s for {rows[-1]['photos']} photos); seconds")
     head = f"{'photos':>6} {'boxes':>5} {'build':>6} {'per photo':>9} {'rebuild':>7} {'per photo':>9}  " + " ".join(
         f"{s:>10}" for s in STAGES) + "   ok"

@@ -22,7 +22,7 @@ the share of answered solves whose error is within twice the reported std.
   27 px off.
 
 The same script runs on any version of the solver (it uses only
-`core.solve`, `core.synthetic` and `TrapezeError`), so "before" is this file
+`core.solve`, `devkit.synthetic` and `TrapezeError`), so "before" is this file
 run on the solver before its hard-input handling (`docs/bench/doubt.before.md`, written by
 ``python bench/doubt.py --before-table`` with that commit's tree first on
 ``PYTHONPATH``).
@@ -42,7 +42,7 @@ if __package__ in (None, ""):  # run as a script (also against another checkout 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from trapeze import core  # noqa: E402
-from trapeze.core import synthetic as syn  # noqa: E402
+from devkit import synthetic as syn  # noqa: E402
 
 CAMERA_WORDS = ("camera", "marks do not fit", "mark does not fit", "edge-on", "poorly determined", "loosely", "skew",
                 "contradict", "outside the photo", "barely fixed")
@@ -336,10 +336,10 @@ def _synthetic_rows(quick: bool):
 
 MISFIT_TEXT = """**Marks and priors that do not fit.** Each mark is tested against the other marks' noise (its
 residual over the std its leverage leaves it, the noise estimated from the others: an externally studentized
-residual, `core.checks.mark_outliers`), named where a good mark would be that far off by chance in less than 1 %
+residual, `core.solving.checks.mark_outliers`), named where a good mark would be that far off by chance in less than 1 %
 of projects (Bonferroni over its marks) and 10 sigma at least; each principal point or focal length given (and a
 known box angle or ratio) is freed one Gauss-Newton step from the solution and named where the marks put it
-further than chance allows (`core.contradiction`, 1 % a project). Synthetic: three photos of two boxes, 0.5 px
+further than chance allows (`core.solving.contradiction`, 1 % a project). Synthetic: three photos of two boxes, 0.5 px
 of noise; a corner moved by k times the noise in a random direction; the true principal point moved (dx, -0.75 dx)
 off the centre. York: every photo of `../shared/data/` (subset and train), its labelled segments as lines sets;
 a line end moved across its line in a random line; the first z line put in the y set."""

@@ -13,7 +13,7 @@ the tables give that interval too.
 The same trials also check the reported standard deviation: the RMS of
 error / reported std, near 1 when the std is right. By default sigma is the
 residuals' estimate pooled with the a-priori marking noise of 1 px
-(``core.solver.marking_sigma``, section 6). With many residual degrees of
+(``core.solving.solver.marking_sigma``, section 6). With many residual degrees of
 freedom (three photos of two cuboids: about 50) the residuals decide and the
 RMS is about 1; with few (one photo of a box: 14 coordinates, 11 unknowns, 3
 left) the prior weighs in, and at 0.5 px of noise the std are cautious (RMS

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from trapeze.core.conventions import CV_TO_BLENDER
-from trapeze.core.geometry import rotvec_to_matrix
+from trapeze.core.base.conventions import CV_TO_BLENDER
+from trapeze.core.base.geometry import rotvec_to_matrix
 
 AXIS_NAME = {("x", 1): "xPositive", ("x", -1): "xNegative", ("y", 1): "yPositive", ("y", -1): "yNegative",
              ("z", 1): "zPositive", ("z", -1): "zNegative"}

@@ -3,7 +3,7 @@
 Parity: .fspy files written from known cameras (``bench/fspy_files.py``:
 the control points are projections of known axis segments, the stored
 solution is the known camera), in every fSpy mode and two axis assignments,
-imported by ``core.fspy`` and solved by ``core.solve``. fSpy's closed form is
+imported by ``core.io.fspy`` and solved by ``core.solve``. fSpy's closed form is
 exactly determined in each mode (two segments a vanishing point, as many
 coordinates as unknowns), so Trapeze must give fSpy's camera to round-off:
 the table shows the largest differences over the axis assignments (focal
@@ -11,7 +11,7 @@ length and principal point in pixels, rotation as the angle between the two
 rotations, position relative to the camera's distance from the origin) and
 the median time of one import plus solve.
 
-Beyond fSpy, at σ = 0.5 px on the marks (``core.synthetic.lines_scene``:
+Beyond fSpy, at σ = 0.5 px on the marks (``devkit.synthetic.lines_scene``:
 1024 x 768, f = 1000 px, principal point at the centre, a camera 7 units from
 lines of the x and y axes): fSpy's closed form takes exactly two segments a
 vanishing point in one photo; Trapeze takes the same two (and must agree), or
@@ -30,10 +30,10 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import fspy
-from trapeze.core.frame import DEFAULT_FRAME_DEPTH
-from trapeze.core.geometry import matrix_to_rotvec
-from trapeze.core.synthetic import lines_scene
+from trapeze.core.io import fspy
+from trapeze.core.solving.frame import DEFAULT_FRAME_DEPTH
+from trapeze.core.base.geometry import matrix_to_rotvec
+from devkit.synthetic import lines_scene
 
 from . import fspy_files as ff
 from .common import Config, Report, fmt, median, rms

@@ -34,8 +34,8 @@ import numpy as np
 import scipy.integrate
 import scipy.stats
 
-from trapeze.core.project import DEFAULT_MARKING_SIGMA_PX
-from trapeze.core.solver import PRIOR_DOF
+from trapeze.core.io import DEFAULT_MARKING_SIGMA_PX
+from trapeze.core.solving.solver import PRIOR_DOF
 
 from .common import Config, Report, fmt
 from .scenes import FEW_DOF, WELL_POSED, Trials, monte_carlo, scenes
@@ -143,7 +143,7 @@ WHY = """**The statistics, and why.** The std are sigma sqrt(diag (J^T J)^-1) at
 what changed is sigma. It is now
 sigma^2 = (nu0 sigma0^2 + RSS) / (nu0 + dof) with sigma0 the project's
 `marking_sigma_px` (default 1 px, careful hand clicks) and nu0 = 1
-(`core.solver.marking_sigma`): the posterior scale of sigma^2 under a scaled
+(`core.solving.solver.marking_sigma`): the posterior scale of sigma^2 under a scaled
 inverse chi-square prior worth nu0 residual degrees of freedom. It becomes
 RSS / dof as the dof grow, is sigma0 with no redundancy at all (so a minimal
 solve still gets a std, and a wildly uncertain one shows it: the paper's scene),

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 from .common import Config, Report, fmt, rms_ratio_interval
 

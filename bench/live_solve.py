@@ -27,7 +27,7 @@ TARGET_MS = 16.0
 
 
 def one_box_project():
-    from trapeze.core import synthetic as syn
+    from devkit import synthetic as syn
 
     sc = syn.Scene()
     sc.add_body("cam", syn.K_matrix(1100.0, u0=512.0, v0=384.0), (1024, 768), principal_point="center")

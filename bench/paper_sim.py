@@ -1,7 +1,7 @@
 """Section 1: the paper's simulation (Duan, Wu, Hu 2007, §3.1 and Fig. 3).
 
 K = (1000, 1000, 0, 512, 384), 1024 x 768; a cuboid with two random right
-trapezia on each of two adjacent faces (``core.synthetic.paper_simulation``,
+trapezia on each of two adjacent faces (``devkit.synthetic.paper_simulation``,
 one random scene per trial, the same scenes at every noise level); prior:
 zero skew only. Gaussian noise sigma = 0 ... 2 px on every corner. Methods on
 the same noisy marks:
@@ -32,7 +32,7 @@ import numpy as np
 
 from trapeze import core
 from . import baselines
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 from .common import Config, Report, fmt, pyplot, savefig
 from .scenes import noise_rng

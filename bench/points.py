@@ -1,6 +1,6 @@
 """Section 10: points and faces (kinds "point" and "face"): exact, honest, and what one photo gives.
 
-The scene is `core.synthetic.house_scene`: a 6 x 4 x 3 cuboid house (a = 6 known, right angles), its
+The scene is `devkit.synthetic.house_scene`: a 6 x 4 x 3 cuboid house (a = 6 known, right angles), its
 gable roof's two ridge points 1.5 above the top seen in three photos (ridge_e triangulated, ridge_w in the
 planar south roof's plane through the eaves and ridge_e), four window corners on the front wall (on face
 j0) and a pole 4 high on the ground in front (foot on face k0's plane, top along z above it), those seen
@@ -25,7 +25,7 @@ import numpy as np
 import scipy.stats
 
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 from .common import Config, Report, fmt, median
 

@@ -40,7 +40,8 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import distortion, texturing
+from trapeze.core.camera import distortion
+from trapeze.core import scene as texturing
 from . import baselines
 
 from . import datasets as ds
@@ -304,7 +305,7 @@ def _chessboard_floor(cfg, rep, cv2, ref, K_cv) -> None:
         "lighting, which differ between the photos and across the board. The example's build (`make demo`) "
         f"textures each rectangle from one photo ({sources}), so compare each render with the column of the "
         "photo that textures most of the board: the renders' MAD sits at that floor while their textures are a "
-        "fraction of a pixel from the photos (the alignment, `core.alignment`, over the pixels textured from the other "
+        "fraction of a pixel from the photos (the alignment, `core.image.alignment`, over the pixels textured from the other "
         "photos; 06 shows its own texture almost everywhere, so it has no such tiles). A MAD of 6/255 is out of "
         "reach for these photos whatever the geometry."
         if renders is not None else

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.project import BOX_LABELS
+from devkit import synthetic as syn
+from trapeze.core.io import BOX_LABELS
 
 RECT_T = 0.7  # the rectangle's known aspect |X1X3| / |X1X2|
 

@@ -1,4 +1,4 @@
-"""Section 8: sub-pixel snapping (core/snap.py, `trapeze snap`).
+"""Section 8: sub-pixel snapping (core/image/snap.py, `trapeze snap`).
 
 Marks are moved from the true corners by up to 2.5 px (a seeded random
 direction and distance, like a careful click), snapped, and compared with
@@ -10,7 +10,7 @@ the truth:
   corner is a Y (three edges meet: three faces, or two faces and the outline)
   or an L (two outline edges).
 - Lines: points of segments marked along the rendered boxes' edges, pushed
-  up to 2 px off them, snapped back across (core.snap.snap_line_points);
+  up to 2 px off them, snapped back across (core.image.snap.snap_line_points);
   and a line whose middle point lies next to a short parallel texture edge
   or a crossing shadow edge (render_distracted_edge), or a 25 px segment
   that ends there, which lands on the true edge or stays.
@@ -42,12 +42,12 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core import snap
-from trapeze.core.conventions import BOX_LABELS, MARK_COV_FIELD
-from trapeze.core.geometry import project as project_points
-from trapeze.core.project_model import BOX_FACES
-from trapeze.core.snap_project import corner_neighbours, snap_project
-from trapeze.core.synthetic import box_edges, look_at
+from trapeze.core.image import snap
+from trapeze.core.base.conventions import BOX_LABELS, MARK_COV_FIELD
+from trapeze.core.base.geometry import project as project_points
+from trapeze.core.model.project_model import BOX_FACES
+from trapeze.core.image.snap_project import corner_neighbours, snap_project
+from devkit.synthetic import box_edges, look_at
 
 from . import datasets as ds
 from .common import REPO, Config, Report, Skipped, fmt, median, rms
@@ -301,16 +301,16 @@ def lines(cfg: Config, rep: Report) -> None:
 
     rep.table(["edges", "noise", "points", "kept", "RMS across px", "95 % px", "max px", "mean χ² across"], rows,
               caption=f"Lines: three points on each seen edge of the 6 rendered boxes (30 px or longer), pushed up to "
-                      f"2 px off it, {trials} times each, snapped back onto it (core.snap.snap_line_points); and a "
+                      f"2 px off it, {trials} times each, snapped back onto it (core.image.snap.snap_line_points); and a "
                       f"line's point by a distraction ({cfg.n(100, 20)} images each)")
     rep.text("The error is the distance across the edge (a line's residual); along it a point stays where it was. "
              "χ² across is e² over what the image claims across (nᵀ C n less the floor every snapped line point "
-             f"gets for real photos, core.snap.LINE_MODEL_SIGMA_PX = {snap.LINE_MODEL_SIGMA_PX:g} px, measured on "
+             f"gets for real photos, core.image.snap.LINE_MODEL_SIGMA_PX = {snap.LINE_MODEL_SIGMA_PX:g} px, measured on "
              "York Urban below): 1 when it is right. The distractions (bench.snapping.render_distracted_edge): a "
              "stripe 10-16 px long parallel to the edge, 2-3.5 px off it, at least as strong as the edge; or a "
              "shadow's edge crossing it at 20-90 degrees within 3 px of the point, which is the middle one of the "
              "line's three (the others 25 px either side). A line is fitted as one straight edge from its first "
-             "point to its last (core.snap, `_piece_edge`), all its points together; a slice with a second edge "
+             "point to its last (core.image.snap, `_piece_edge`), all its points together; a slice with a second edge "
              "beside its own is left out, and the line stays where a second parallel edge is in reach. A 25 px "
              "segment that ends at the distracted point is harder: "
              + "; ".join(f"{distracted[name]} {n} snapped and {k} kept, {r:.3f} px RMS, max {m:.2f} px, mean χ² "
@@ -339,7 +339,7 @@ def _distracted(name: str, noise: float, trials: int, points: int = 3):
 def _tally_across(r, on_edge, normal, errs: list, chi2: list) -> int:
     """Add a line point's snap `r` to `errs` (its distance across the edge through `on_edge` with unit `normal`)
     and `chi2` (that distance squared over the image's claim across: the covariance across less the real photos'
-    floor, core.snap.LINE_MODEL_SIGMA_PX); 1 when it was kept instead, else 0."""
+    floor, core.image.snap.LINE_MODEL_SIGMA_PX); 1 when it was kept instead, else 0."""
     if not r.ok:
         return 1
     e = float(normal @ (r.uv - on_edge))
@@ -443,7 +443,7 @@ def example_renders(cfg: Config, rep: Report) -> None:
                "hardly show, and a Y of three faces has no edge to see), a checkered ground whose lines meet the "
                "boxes' bottom edges, Cycles' 1.5 px filter, and corners of the long box hidden behind the tall one "
                "(hidden: the other box is in front of the corner, from truth.json). The shape-aware snap fits each "
-               "edge toward a neighbouring mark along a strip up to 40 % of the way (core.snap, `neighbours`) and "
+               "edge toward a neighbouring mark along a strip up to 40 % of the way (core.image.snap, `neighbours`) and "
                "moves a corner only where two or more of those edges are clear straight edges from the corner on; "
                "a hidden corner's edges start further out, behind what hides it, and it stays where clicked.")
     rep.point(f"snapping, the synthetic example's Cycles renders (shape-aware): {summary[1]} of {summary[0]} clicks on "
@@ -472,7 +472,7 @@ def chessboard(cfg: Config, rep: Report) -> None:
     rep.text("RMS px and max px are of the snapped marks; the RMS of every mark counts the kept ones too, where they "
              "were clicked. The board's outermost inner corners, whose arms run one square and meet its white "
              "margin, snap as the others do: each arm of the check along the edges ends where its edge does "
-             "(core.snap, `_arm`), and an X's line is fitted through both its arms.")
+             "(core.image.snap, `_arm`), and an X's line is fitted through both its arms.")
     rep.point(f"snapping, OpenCV chessboards: clicks up to {CLICK_ERROR_PX} px off snap to {rms(all_err):.3f} px RMS "
               f"of OpenCV's sub-pixel corners ({len(all_notes)} of {len(all_err) + len(all_notes)} kept; "
               f"{everything:.3f} px RMS over every mark, the kept ones where clicked)")
@@ -591,7 +591,7 @@ def york(cfg: Config, rep: Report) -> None:
              "after the snap against before, in percentage points. The labels are careful (their lines meet at their "
              "vanishing points to about 0.3 px, as snapped ones do): where a photo's sets have enough lines, its "
              "lines stay as marked unless snapping them at least halves their scatter about their vanishing points "
-             "(core.snap_evidence), and snapped points are weighed against the clicks by how far the snap moved "
+             "(core.image.snap_evidence), and snapped points are weighed against the clicks by how far the snap moved "
              "them. Labelled lines kept, by reason: "
              + "; ".join(f"{k}: {v}" for k, v in sorted(kept.items(), key=lambda kv: -kv[1]))
              + ". Photos whose answer changed: "
@@ -599,7 +599,7 @@ def york(cfg: Config, rep: Report) -> None:
              + f". The clicks' rows move each labelled end across its line by up to {YORK_CLICK_PX:g} px (uniform, "
                "seeded) and snap the moved marks; solved from its snapped lines alone, each photo's residuals over "
                f"their claimed std are {scatter:.2f} (pooled over {dof} degrees of freedom; 1 when the covariances "
-               "are right, below 1 conservative): the floor core.snap.LINE_MODEL_SIGMA_PX in every snapped line "
+               "are right, below 1 conservative): the floor core.image.snap.LINE_MODEL_SIGMA_PX in every snapped line "
                "point's variance is this check's. Before issue 21 the snap took the labels from 1.81 % to 2.56 % "
                "median, 21 photos worse by more than a point (line ends onto the neighbouring edge of a thin band, "
                "each end on its own).")
@@ -749,7 +749,7 @@ def speed(cfg: Config, rep: Report) -> None:
                      (time.perf_counter() - wall) / len(clicks) * 1e3])
     ms = rows[0][2]
     rep.table(["image", "marks", "ms a mark (CPU)", "ms a mark (wall)"], rows,
-              caption="Speed of one snap (the image prepared once: core.snap.as_image)")
+              caption="Speed of one snap (the image prepared once: core.image.snap.as_image)")
     rep.point(f"snapping speed: {ms:.2f} ms a mark (CPU time) on a 640 x 480 image")
 
 

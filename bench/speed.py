@@ -2,20 +2,20 @@
 
 In-process wall time of ``core.solve`` (linear start, refinement and
 uncertainty), single process. Stages are timed by running the chain that
-``core.solver.solve_full`` runs, one call at a time:
+``core.solving.solver.solve_full`` runs, one call at a time:
 
-- *linear start*: ``build_problem`` (the marks' invariants), ``core.linear.calibrate``
-  (omega from every prior) and ``core.poses.place`` (poses and shapes), plus
-  building the ``core.bundle.Bundle``;
+- *linear start*: ``build_problem`` (the marks' invariants), ``core.solving.linear.calibrate``
+  (omega from every prior) and ``core.solving.poses.place`` (poses and shapes), plus
+  building the ``core.solving.bundle.Bundle``;
 - *refinement*: ``Bundle.solve`` from the linear start;
 - *uncertainty and result*: the Result, the covariance (Schur complement) and
   the standard deviations, through solve_full's own helpers.
 
-Scenes: ``core.synthetic.street_scene`` (boxes along a street, every photo
+Scenes: ``devkit.synthetic.street_scene`` (boxes along a street, every photo
 seeing two neighbouring boxes, one body, principal point prior at the centre)
 with n photos and n/2 boxes; 7 corners of each box marked per photo. Lines
 (issue 12): one photo of 600 segments along the three world axes, 2 to 5
-points each (`core.synthetic.lines_scene`, principal point free), solved with
+points each (`devkit.synthetic.lines_scene`, principal point free), solved with
 its uncertainty; and a drag: 20 segments, one end point moved, re-solved from
 the previous result (the live solve's warm start). Memory:
 the peak of Python allocations (``tracemalloc``) during one full solve. The
@@ -39,11 +39,11 @@ import tracemalloc
 import numpy as np
 
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.bundle import Bundle
-from trapeze.core.linear import calibrate
-from trapeze.core.poses import place
-from trapeze.core.problem import build_problem
+from devkit import synthetic as syn
+from trapeze.core.solving.bundle import Bundle
+from trapeze.core.solving.linear import calibrate
+from trapeze.core.solving.poses import place
+from trapeze.core.solving.problem import build_problem
 
 from .common import REPO, Config, Report, fmt, growth_exponent, machine, pyplot, savefig
 
@@ -70,7 +70,7 @@ def stage_times(project) -> dict[str, float]:
     # The result and uncertainty stages through solve_full's own (private) helpers; if their
     # signatures change, the stage is reported as the difference to a full solve instead.
     try:
-        from trapeze.core import solver
+        from trapeze.core.solving import solver
 
         result, J = solver._result(bundle, x, "linear+bundle", [], int(info["nfev"]))
         cov = solver._covariance(bundle, J)

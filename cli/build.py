@@ -11,7 +11,7 @@ import sys
 import time
 
 from .. import core
-from ..core.summary import contents, photo_line, plural, warning_lines
+from ..core.io.summary import contents, photo_line, plural, warning_lines
 from .common import EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 BUILD_DESCRIPTION = """\

@@ -19,7 +19,7 @@ import tempfile
 import traceback
 
 from .. import core
-from ..core.summary import one_line, warning_lines
+from ..core.io.summary import one_line, warning_lines
 
 PROG = "trapeze"
 

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 
 from .. import core
-from ..core import fspy
-from ..core.errors import carry_warnings
-from ..core.jsonio import read_file_bytes, write_bytes_atomic
-from ..core.summary import warning_lines
+from ..core.io import fspy
+from ..core.base.errors import carry_warnings
+from ..core.io.jsonio import read_file_bytes, write_bytes_atomic
+from ..core.io.summary import warning_lines
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, refuse, same_file
 
 MAX_FSPY_BYTES = fspy.MAX_FSPY_BYTES

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 
 from .. import core
-from ..core import snap as snapping
-from ..core.snap_project import image_problem, snap_project
+from ..core.image import snap as snapping
+from ..core.image.snap_project import image_problem, snap_project
 from .common import EXIT_OK, EXIT_REFUSED, add_subcommand, cannot_write, guarded, output_problem, refuse, same_file
 
 SNAP_DESCRIPTION = """\

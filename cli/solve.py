@@ -8,7 +8,7 @@ import sys
 import time
 
 from .. import core
-from ..core import summary
+from ..core.io import summary
 from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, add_subcommand, cannot_write, folder_problem, guarded, output_problem
 from .common import refuse, same_file
 

@@ -11,8 +11,8 @@ Everything here is importable without Blender; nothing here imports bpy,
 mathutils or gpu (a test checks it).
 """
 
-from .errors import DegenerateInputError, NoSolutionError, ProjectFormatError, TrapezeError, UnderdeterminedError
-from .project import (
+from .base.errors import DegenerateInputError, NoSolutionError, ProjectFormatError, TrapezeError, UnderdeterminedError
+from .io import (
     BOX_FACES,
     BOX_LABELS,
     CameraBody,
@@ -29,15 +29,15 @@ from .project import (
     trapezium_to_cyclic,
     write_json_atomic,
 )
-from .result import (
+from .io.result_file import (
     load_result,
     result_from_dict,
     result_from_text,
     result_to_dict,
     result_to_json,
 )
-from .result_model import PhotoResult, Result, ShapeResult
-from .solver import solve
+from .model.result_model import PhotoResult, Result, ShapeResult
+from .solving.solver import solve
 
 __all__ = [
     "BOX_FACES",

@@ -17,7 +17,7 @@ Each is built the way ``trapeze build --render`` builds it, writing
 camera, side by side), and the mean absolute difference between render and
 photo over the meshes is printed per photo, with the alignment (how many
 pixels the textures from the other photos sit from the photo, blind to
-exposure: ``core.alignment``). Needs the bpy module (the dev extra that
+exposure: ``core.image.alignment``). Needs the bpy module (the dev extra that
 ``make demo`` installs).
 """
 
@@ -28,7 +28,7 @@ import os
 import sys
 import time
 
-from trapeze.core.summary import contents
+from trapeze.core.io.summary import contents
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
@@ -112,7 +112,7 @@ def main() -> int:
     sources = "; ".join(f"{sid} from {', '.join(sorted(set(p for p in v if p)))}" for sid, v in rep2.face_photos.items())
     print(f"  marks: the raw corners on the raw photos; the build textures the meshes from undistorted copies\n"
           f"  ({sources}). Alignment: how far the textures from the other photos sit from each photo\n"
-          "  (core.alignment, blind to exposure; '-': the photo shows its own texture almost everywhere).\n"
+          "  (core.image.alignment, blind to exposure; '-': the photo shows its own texture almost everywhere).\n"
           "  The MAD stays high because the photos differ in exposure and in the light across the board, not in\n"
           "  geometry: photo 06's pixels warped exactly onto 03, 11 and 12 differ from them by 13-25/255 already\n"
           "  (the photometric floor, docs/bench/real.md).")
@@ -134,7 +134,7 @@ def _house(out: str, renders: str) -> tuple[list[str], int]:
     from trapeze import core
     from trapeze.addon import batch, scene_builder, scene_io
     from trapeze.addon.scene_render import quiet_stdout
-    from trapeze.core import texturing as tx
+    from trapeze.core import scene as tx
 
     project_path = os.path.join(HERE, "house", "project.json")
     truth = json.load(open(os.path.join(HERE, "house", "truth.json"), encoding="utf-8"))

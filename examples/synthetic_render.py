@@ -1,13 +1,13 @@
-"""Photos of a ``core.synthetic.Scene`` rendered with Cycles, for tests and the shipped example.
+"""Photos of a ``devkit.synthetic.Scene`` rendered with Cycles, for tests and the shipped example.
 
 Needs bpy (the Blender-as-a-module wheel, or Blender itself); it is not part of
-the extension. Each shape is a mesh (``core.texturing.box_mesh`` /
+the extension. Each shape is a mesh (``core.scene.box_mesh`` /
 ``trapezium_mesh``) under an emission material whose colour is a procedural
 texture of the 3D position: random-coloured Voronoi cells (about 0.2 units
 across) times a fine checker (about 0.05 units) - sharp edges a few pixels
 apart, so a misplaced camera or texture shows. An optional checkered ground
 plane at z = 0 and a flat sky stand around the shapes. The cameras are the
-scene's known K, R, t through ``core.camera_conversion`` (lens, shift, pixel
+scene's known K, R, t through ``core.camera.camera_conversion`` (lens, shift, pixel
 aspect, pose), rendered at 16 samples with Cycles' default 1.5 px filter, so
 edges are anti-aliased like a photo's.
 
@@ -37,17 +37,19 @@ try:
 except ImportError:  # run from a checkout without `pip install -e .`
     sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
     from trapeze import core  # noqa: E402
-from trapeze.core import camera_conversion as cc  # noqa: E402
-from trapeze.core.conventions import TRAPEZIUM_LABELS  # noqa: E402
-from trapeze.core import synthetic as syn  # noqa: E402
-from trapeze.core import texturing as tx  # noqa: E402
-from trapeze.core.meshes import face_mesh  # noqa: E402
+# devkit (the synthetic scenes: development code, not shipped) sits at the checkout's root
+sys.path.insert(0, os.path.dirname(HERE))
+from trapeze.core.camera import camera_conversion as cc  # noqa: E402
+from trapeze.core.base.conventions import TRAPEZIUM_LABELS  # noqa: E402
+from devkit import synthetic as syn  # noqa: E402
+from trapeze.core import scene as tx  # noqa: E402
+from trapeze.core.scene.meshes import face_mesh  # noqa: E402
 from trapeze.addon.scene_render import quiet_stdout, set_exact_render  # noqa: E402
 
 SKY = (0.55, 0.62, 0.70)
 #: The shipped example's marks: the true corners plus this much noise (pixels), like careful clicks.
 EXAMPLE_NOISE_PX = 0.3
-#: The seed of the shipped house example's cameras (core.synthetic.house_scene).
+#: The seed of the shipped house example's cameras (devkit.synthetic.house_scene).
 HOUSE_SEED = 2
 
 

@@ -30,7 +30,7 @@ refused, not taken from Blender's working folder):
                                         passes the import's own checks, so it
                                         imports again. Also in File > Export.
 ``trapeze.import_fspy(filepath)``      read an fSpy project (.fspy) into the scene
-                                        (core.fspy's mapping: lines sets, priors,
+                                        (core.io.fspy's mapping: lines sets, priors,
                                         the photo's frame); the embedded photo is
                                         written beside a saved .blend, else to a
                                         temporary folder and packed into the

@@ -10,7 +10,7 @@ import stat
 import bpy
 
 from .. import core
-from ..core.repeats import collapse_repeats
+from ..core.base.repeats import collapse_repeats
 
 #: Project and result files above this size are refused unread (a project of a thousand photos is a few MB).
 MAX_INPUT_BYTES = 64 * 2**20

@@ -1,6 +1,6 @@
 """File > Import > fSpy project (.fspy): an fSpy project as the scene's Trapeze project.
 
-The reading and the mapping are ``core.fspy``'s (what ``trapeze import-fspy``
+The reading and the mapping are ``core.io.fspy``'s (what ``trapeze import-fspy``
 uses); this operator decides where the photo embedded in the file goes and
 loads the project through ``scene_io``'s one load path. The photo goes beside
 the .blend when the .blend is saved (named after the .fspy; a different file
@@ -21,8 +21,8 @@ from bpy_extras.io_utils import ImportHelper
 
 from .. import core
 from ..addon import scene_io
-from ..core import fspy
-from ..core.jsonio import read_file_bytes, write_bytes_atomic
+from ..core.io import fspy
+from ..core.io.jsonio import read_file_bytes, write_bytes_atomic
 from .common import absolute_path, fail, reading_input, report_warnings, reports_errors
 
 

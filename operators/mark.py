@@ -2,7 +2,7 @@
 
 Everything here is plain logic on the scene's data, driven by events; the
 maths (camera view <-> image pixels, hit testing, which corner next, box
-guide) is ``core.marking`` and the drawing is ``addon.overlay`` /
+guide) is ``core.tool.marking`` and the drawing is ``addon.overlay`` /
 ``addon.draw_gpu``. The operator's ``invoke``/``modal``/``cancel`` only call
 :func:`start`, :func:`handle` and :func:`finish`, which take the operator
 (or any object with its properties), the context and the event, so tests
@@ -37,8 +37,8 @@ from .. import core
 from ..addon import camera_view, overlay, scene_io, snapping
 from ..addon.preferences import get_prefs
 from ..addon.properties import LINE_DIRECTIONS, get_exact, set_exact
-from ..core import marking
-from ..core.project_model import POINT_LABEL
+from ..core.tool import marking
+from ..core.model.project_model import POINT_LABEL
 from .solve import solve_scene
 
 #: Shape types the tool creates; EDIT only drags existing marks.

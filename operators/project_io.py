@@ -10,7 +10,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
 from ..addon import result_io, scene_io
-from ..core.jsonio import decode_json, read_text_file
+from ..core.io.jsonio import decode_json, read_text_file
 from .common import absolute_path, check_input_file, fail, poll_requires, reading_input, report_warnings, reports_errors
 
 

@@ -28,3 +28,21 @@ def find_cycle(graph: dict) -> list | None:
             if found:
                 return found
     return None
+
+
+def upward_imports(graph: dict, order: list) -> list:
+    """Imports against a layering, as "module -> imported" strings; [] when every import runs down.
+
+    ``graph``: {module: [imported modules]}, each named "layer.rest" ("solving.bundle"); ``order``: the layers,
+    lowest first. A module may import its own layer and the layers before it in ``order``; a module of a
+    layer not in ``order`` is a violation itself (a new layer must be placed).
+    """
+    rank = {layer: i for i, layer in enumerate(order)}
+    bad = []
+    for mod in sorted(graph):
+        here = rank.get(mod.split(".")[0])
+        for target in sorted(graph[mod]):
+            there = rank.get(target.split(".")[0])
+            if here is None or there is None or there > here:
+                bad.append(f"{mod} -> {target}")
+    return bad

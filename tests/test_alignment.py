@@ -1,4 +1,4 @@
-"""core.alignment: the photo's shift against a render, per textured tile, blind to gain and offset.
+"""core.image.alignment: the photo's shift against a render, per textured tile, blind to gain and offset.
 
 Ground truth: a smooth random texture (features of a few pixels, values in 0..1) is the "render"; the
 "photo" is that texture moved by a known sub-pixel shift (scipy.ndimage.shift, cubic splines) or a known
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from trapeze.core import alignment as al
+from trapeze.core.image import alignment as al
 
 NOISE = 0.01
 GAIN, OFFSET = 0.7, 0.12

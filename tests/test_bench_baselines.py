@@ -1,7 +1,7 @@
 """The benchmark baselines: normalised DLT, and fSpy's two-vanishing-point closed form.
 
 Synthetic cameras and scenes are generated here from seeded numpy Generators
-(small local helpers: the shared generator ``core/synthetic.py`` did not exist
+(small local helpers: the shared generator ``devkit/synthetic.py`` did not exist
 when these were written). Camera model: x_cam = R X + t, [u, v, 1] ~ K x_cam.
 """
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bench import baselines
-from trapeze.core.errors import DegenerateInputError, TrapezeError
+from trapeze.core.base.errors import DegenerateInputError, TrapezeError
 
 LABELS = [f"{i}{j}{k}" for i in (0, 1) for j in (0, 1) for k in (0, 1)]
 SEVEN = [lab for lab in LABELS if lab != "111"]  # the corners a camera above the box sees

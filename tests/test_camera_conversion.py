@@ -1,4 +1,4 @@
-"""OpenCV K, R, t <-> Blender camera settings (core/camera_conversion.py), no Blender needed.
+"""OpenCV K, R, t <-> Blender camera settings (core/camera/camera_conversion.py), no Blender needed.
 
 Ground truth: a camera (K, R, t) projects known world points; the Blender
 settings must project them to the same pixels through Blender's own view-plane
@@ -8,7 +8,7 @@ rules, and converting back must give K, R, t again.
 import numpy as np
 import pytest
 
-from trapeze.core import camera_conversion as cc
+from trapeze.core.camera import camera_conversion as cc
 
 
 def rot(rx, ry, rz):
@@ -127,13 +127,13 @@ def test_imports_no_blender():
     import subprocess
     import sys
 
-    code = "import sys, trapeze.core.camera_conversion, trapeze.core.marking; " "assert 'bpy' not in sys.modules and 'mathutils' not in sys.modules"
+    code = "import sys, trapeze.core.camera.camera_conversion, trapeze.core.tool.marking; " "assert 'bpy' not in sys.modules and 'mathutils' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_one_camera_dataclass_for_the_conversion_and_the_marking_view():
     """The marking tool's camera view reads the same dataclass the conversion writes."""
-    from trapeze.core import marking
+    from trapeze.core.tool import marking
 
     assert marking.CameraSettings is cc.BlenderCamera
     K = np.array([[1100.0, 0.0, 530.0], [0.0, 1177.0, 371.0], [0.0, 0.0, 1.0]])

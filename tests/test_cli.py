@@ -7,7 +7,7 @@ Three kinds of tests:
 * the same `main()` in-process, for each bad input and for the command line's
   own logic, with `core.solve` replaced by a stand-in where the solver's
   output is not the point;
-* validation gaps in `core/project.py`, as strict xfails.
+* validation gaps in `core/io/__init__.py`, as strict xfails.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from trapeze import cli, core
-from trapeze.core.errors import TrapezeError, UnderdeterminedError
+from trapeze.core.base.errors import TrapezeError, UnderdeterminedError
 
 NOT_WRITTEN = "the solver is not written yet"
 W, H = 1024, 768
@@ -730,7 +730,7 @@ def test_batch_with_the_real_solver_linear_only(tmp_path, real_solver, good_file
     assert "Traceback" not in proc.stderr
 
 
-# --------------------------------------------------------------------------- validation (once gaps in core/project.py)
+# --------------------------------------------------------------------------- validation (once gaps in core/io/__init__.py)
 
 
 def _load(d_or_text):
@@ -838,7 +838,7 @@ def test_the_minimal_example_recovers_the_rendered_camera_and_box(tmp_path, caps
 
 def _counted(kinds, photos=1, lines=0) -> core.Result:
     shapes = {f"s{i}": core.ShapeResult(kind=k, corners={}, lengths={}, angles_deg={}) for i, k in enumerate(kinds)}
-    line_sets = {f"l{i}": core.result_model.LinesResult(direction=np.array([1.0, 0, 0]), axis="x") for i in range(lines)}
+    line_sets = {f"l{i}": core.model.result_model.LinesResult(direction=np.array([1.0, 0, 0]), axis="x") for i in range(lines)}
     return core.Result(photos={f"p{i}": fake_result().photos["front"] for i in range(photos)}, shapes=shapes,
                        lines=line_sets)
 
@@ -855,18 +855,18 @@ def _counted(kinds, photos=1, lines=0) -> core.Result:
 ])
 def test_the_summary_counts_what_the_project_has_by_kind(kinds, photos, lines, said):
     result = _counted(kinds, photos, lines)
-    assert core.summary.contents(result) == said
-    assert core.summary.headline(result).startswith(said + ", linear+bundle, RMS ")
+    assert core.io.summary.contents(result) == said
+    assert core.io.summary.headline(result).startswith(said + ", linear+bundle, RMS ")
 
 
 def test_the_summary_writes_no_exponent_for_a_wide_std_and_says_a_known_principal_point():
     ph = copy.deepcopy(fake_result().photos["front"])
     ph.std.update(fu=102.4, fv=102.4, u0=0.0, v0=0.0)
-    assert core.summary.photo_line("p", ph) == (
+    assert core.io.summary.photo_line("p", ph) == (
         "photo p: f 1100.0 ± 100 px, principal point (520.0, 380.0) (known), RMS 0.25 px")
     ph.std.update(u0=130.0, v0=1.25)
-    assert "principal point (520.0, 380.0) ± (130, 1.2)" in core.summary.photo_line("p", ph)
-    assert core.summary.plus_minus(0.5, 0.012, ".4g", ".2g") == "0.5 ± 0.012"
+    assert "principal point (520.0, 380.0) ± (130, 1.2)" in core.io.summary.photo_line("p", ph)
+    assert core.io.summary.plus_minus(0.5, 0.012, ".4g", ".2g") == "0.5 ± 0.012"
 
 
 def _build_report(objects=(), photo_faces=None, renders=(), lines=2, kinds=(), warnings=()):

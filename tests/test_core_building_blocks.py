@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from trapeze.core.geometry import dlt
-from trapeze.core.unionfind import UnionFind
+from trapeze.core.base.geometry import dlt
+from trapeze.core.base.unionfind import UnionFind
 
 
 def _camera(rng):

@@ -7,9 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from trapeze import core
-from trapeze.core import geometry as G
-from trapeze.core import shapes
-from trapeze.core.synthetic import K_matrix, box_edges, random_rotation
+from trapeze.core.base import geometry as G
+from trapeze.core.model import shapes
+from devkit.synthetic import K_matrix, box_edges, random_rotation
 
 RNG = np.random.default_rng(7)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 
 def _text(d):
@@ -134,8 +134,8 @@ def test_too_few_box_corners_and_coincident_marks():
 
 
 def test_the_reader_and_writer_use_the_stated_conventions():
-    """The implicit body, the format's name and version and the corner labels come from core.conventions."""
-    from trapeze.core import conventions as cv
+    """The implicit body, the format's name and version and the corner labels come from core.base.conventions."""
+    from trapeze.core.base import conventions as cv
 
     p = core.parse_project(_example())
     side = p.photo("side")
@@ -157,7 +157,7 @@ def test_the_reader_and_writer_use_the_stated_conventions():
 def test_marked_shapes_share_their_marks_and_kept_fields_and_keep_their_own_fields_order():
     """Every marked kind takes marks, extra and known_extra from one base: keyword-only (a kind's own fields
     follow the id positionally, as they always did) and a fresh dict for each shape."""
-    from trapeze.core import project_model as pm
+    from trapeze.core.model import project_model as pm
 
     assert pm.Trapezium("t", 1.5, 80.0).r == 1.5 and pm.Trapezium("t", 1.5, 80.0).angle_deg == 80.0
     assert pm.CoHemline("c", 1.0, 2.0).r2 == 2.0 and pm.Lines("l", "z").direction == "z"
@@ -210,7 +210,7 @@ def test_a_lines_only_distortion_is_told_what_lines_need():
 
 def test_the_box_faces_are_defined_once():
     """BOX_FACES (by title) holds BOX_QUADS's six faces, in its order, each a cycle round its face."""
-    from trapeze.core.project_model import BOX_FACES, BOX_QUADS
+    from trapeze.core.model.project_model import BOX_FACES, BOX_QUADS
 
     assert list(BOX_FACES) == ["ab (k=0)", "ab (k=1)", "ac (j=0)", "ac (j=1)", "bc (i=0)", "bc (i=1)"]
     for (name, quad), face in zip(BOX_QUADS.items(), BOX_FACES.values()):

@@ -2,7 +2,7 @@
 
 Without noise every recovered quantity must match the truth to 1e-6 relative
 (the solver works in double precision; 1e-6 leaves room for the
-conditioning of each scene). The truth from `core.synthetic` is expressed in
+conditioning of each scene). The truth from `devkit.synthetic` is expressed in
 the format's frames, so results compare field by field.
 """
 
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.geometry import normalizer, omega_from_K
-from trapeze.core.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view
-from trapeze.core.problem import build_problem
+from devkit import synthetic as syn
+from trapeze.core.base.geometry import normalizer, omega_from_K
+from trapeze.core.solving.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view
+from trapeze.core.solving.problem import build_problem
 
 EXACT = 1e-6
 
@@ -400,7 +400,7 @@ def test_the_result_file_round_trips():
 
 
 def test_large_problems_take_the_sparse_path_and_agree_with_the_dense_one(monkeypatch):
-    from trapeze.core import bundle
+    from trapeze.core.solving import bundle
 
     proj, truth = syn.street_scene(1, n_photos=12, n_boxes=6).project(noise_px=0.5, rng=1)
     dense = core.solve(proj)
@@ -692,7 +692,7 @@ def test_the_sigma_fields_round_trip_and_old_results_still_read():
         del d[k]
     old = core.result_from_dict(d)
     assert old.sigma_source is None and old.sigma_px == res.sigma_px
-    assert "from the residuals" in core.result_model.describe_sigma(old)
+    assert "from the residuals" in core.model.result_model.describe_sigma(old)
 
 
 def test_the_command_line_summary_shows_the_dof_and_the_warning(tmp_path, capsys):

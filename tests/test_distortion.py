@@ -1,11 +1,11 @@
-"""core.distortion against ground truth: exact round trips, the fold, Jacobians, OpenCV's own model."""
+"""core.camera.distortion against ground truth: exact round trips, the fold, Jacobians, OpenCV's own model."""
 
 import cv2  # the bench extra's OpenCV: a reference in tests only, never in core
 import numpy as np
 import pytest
 
-from trapeze.core import distortion as dist
-from trapeze.core.errors import DistortionRangeError, TrapezeError
+from trapeze.core.camera import distortion as dist
+from trapeze.core.base.errors import DistortionRangeError, TrapezeError
 
 # k1 over the issue's range (-0.3 barrel to +0.1 pincushion), with and without k2.
 COEFFICIENTS = [(-0.3, 0.0), (-0.3, 0.1), (-0.2, 0.02), (-0.05, 0.0), (0.0, 0.0), (0.1, 0.0), (0.1, -0.02)]

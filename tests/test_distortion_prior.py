@@ -7,7 +7,7 @@ import pathlib
 import pytest
 
 from trapeze import core
-from trapeze.core.project import NO_DISTORTION, RadialDistortion
+from trapeze.core.io import NO_DISTORTION, RadialDistortion
 
 MINIMAL = pathlib.Path(__file__).resolve().parents[1] / "examples" / "minimal" / "project.json"
 

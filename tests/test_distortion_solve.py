@@ -1,6 +1,6 @@
 """Lens distortion in the solve: synthetic photos through a known radial distortion, the refusal, the result.
 
-Ground truth: `core.synthetic` scenes whose marks go through OpenCV's radial
+Ground truth: `devkit.synthetic` scenes whose marks go through OpenCV's radial
 model (the body's `lens`), solved with the prior ``distortion`` null
 (estimate it) or a value (known).
 
@@ -27,12 +27,12 @@ import pytest
 
 from bench import datasets as ds
 from trapeze import cli, core
-from trapeze.core import synthetic as syn
-from trapeze.core.distortion import distort_pixels, undistort_pixels
-from trapeze.core.distortion_start import DISTORTION_ADVICE
-from trapeze.core.errors import UnderdeterminedError
-from trapeze.core.project import RadialDistortion
-from trapeze.core.solver import _check_distortions, solve_full
+from devkit import synthetic as syn
+from trapeze.core.camera.distortion import distort_pixels, undistort_pixels
+from trapeze.core.solving.distortion_start import DISTORTION_ADVICE
+from trapeze.core.base.errors import UnderdeterminedError
+from trapeze.core.io import RadialDistortion
+from trapeze.core.solving.solver import _check_distortions, solve_full
 
 from test_real_data import _need  # skips (or fails, where CI requires the data) without the dataset
 
@@ -79,7 +79,7 @@ def test_a_known_distortion_is_applied_not_estimated():
     _assert_exact(sol.result, truth, -0.25, 0.04)
     p = next(iter(sol.result.photos.values()))
     assert p.std["k1"] == 0.0 and p.std["k2"] == 0.0  # known: "(known)" in the summary
-    assert "k1 -0.25 (known)" in core.summary.photo_line("p0", p)
+    assert "k1 -0.25 (known)" in core.io.summary.photo_line("p0", p)
 
 
 def test_the_same_marks_solved_as_a_pinhole_camera_are_biased():
@@ -150,7 +150,7 @@ def test_the_result_file_keeps_the_distortion_and_its_std():
     assert d["photos"]["p0"]["std"]["k1"] > 0 and d["photos"]["p0"]["std"]["k2"] > 0
     back = core.result_from_dict(d)
     assert back.photos["p0"].distortion == result.photos["p0"].distortion
-    line = core.summary.photo_line("p0", back.photos["p0"])
+    line = core.io.summary.photo_line("p0", back.photos["p0"])
     assert f"k1 {result.photos['p0'].distortion.k1:.4g} ± " in line and ", k2 " in line
     # A photo's projection is where it shows a point: through the lens.
     X = result.shapes["box"].points()

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import checks
-from trapeze.core import synthetic as syn
+from trapeze.core.solving import checks
+from devkit import synthetic as syn
 
 
 def _z(value, truth, std):
@@ -67,22 +67,22 @@ def test_a_negative_focal_length_is_refused():
     proj, _ = syn.box_scene(1, n_photos=1).project(noise_px=0.5, rng=1)
     r = core.solve(proj)
     r.photos["photo0"].K = r.photos["photo0"].K @ np.diag([-1.0, -1.0, 1.0])  # a mirrored camera
-    problem = core.solver.build_problem(proj)
-    verdict = checks.camera_plausibility(r, problem, core.solver._body_name)
+    problem = core.solving.solver.build_problem(proj)
+    verdict = checks.camera_plausibility(r, problem, core.solving.solver._body_name)
     assert verdict.refusal and "mirrors the photo" in verdict.refusal
 
 
 def test_an_implausible_focal_length_is_refused_unless_its_uncertainty_reaches_plausible_values():
     proj, _ = syn.box_scene(1, n_photos=1).project(noise_px=0.5, rng=1)
-    problem = core.solver.build_problem(proj)
+    problem = core.solving.solver.build_problem(proj)
     r = core.solve(proj)
     p = r.photos["photo0"]
     p.K = p.K.copy()
     p.K[0, 0] = p.K[1, 1] = 2e8
     p.std = dict(p.std, fu=1e6)
-    assert "no real camera has" in checks.camera_plausibility(r, problem, core.solver._body_name).refusal
+    assert "no real camera has" in checks.camera_plausibility(r, problem, core.solving.solver._body_name).refusal
     p.std = dict(p.std, fu=1e9)  # 2e8 +- 1e9 reaches 50 image sizes: loose, not impossible
-    v = checks.camera_plausibility(r, problem, core.solver._body_name)
+    v = checks.camera_plausibility(r, problem, core.solving.solver._body_name)
     assert v.refusal is None and any("focal length" in w and "loosely" in w for w in v.warnings)
 
 
@@ -184,7 +184,8 @@ def test_a_held_size_that_the_photos_determine_is_released(monkeypatch):
     """Issue 9: a size held fixed that the photos determine over-constrained the fit silently (rms 3.2 px on
     exact marks, f +5.7 %). Whatever the placement holds, a held size is tested at the solution: if scaling
     that shape is not a free direction of the fit, it becomes a parameter again and the fit is redone."""
-    from trapeze.core import poses, solver
+    from trapeze.core.solving import poses
+    from trapeze.core.solving import solver
 
     proj, truth = syn.box_scene(4, n_photos=2, n_boxes=2).project()
     real_place = poses.place
@@ -210,8 +211,8 @@ def test_a_held_size_that_the_photos_determine_is_released(monkeypatch):
 def test_sizes_the_photos_leave_free_stay_held():
     """box1 is seen from one photo only: its size is as free as the world's scale. Both held sizes pass the
     test (scaling either is a free direction of the fit), nothing is released, and the fit is exact."""
-    from trapeze.core import solver
-    from trapeze.core.poses import place
+    from trapeze.core.solving import solver
+    from trapeze.core.solving.poses import place
 
     sc = syn.box_scene(4, n_photos=2, n_boxes=2)
     sc.shapes[1].corners = {"photo1": sc.visible_labels(sc.photos[1], sc.shapes[1])}
@@ -274,8 +275,8 @@ def test_the_profile_leaves_a_well_determined_focal_length_alone():
 def test_a_camera_turned_upside_down_is_the_same_camera():
     """Both focal lengths negative is the camera turned half a turn about its axis: the same image. The
     solution is reported with positive focal lengths and the half-turned rotation, and reprojects the same."""
-    from trapeze.core import solver
-    from trapeze.core.poses import place
+    from trapeze.core.solving import solver
+    from trapeze.core.solving.poses import place
 
     proj, truth = syn.box_scene(2, n_photos=2).project()
     problem = solver.build_problem(proj)

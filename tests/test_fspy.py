@@ -21,12 +21,12 @@ import scipy.sparse
 from bench import fspy_files as ff
 from trapeze import core
 from trapeze.cli import main
-from trapeze.core.covariance import MarginalCovariance
-from trapeze.core import fspy
-from trapeze.core.errors import DegenerateInputError, ProjectFormatError
-from trapeze.core.frame import DEFAULT_FRAME_DEPTH, centre_covariance, frame_points, new_centre, similarity, with_points
-from trapeze.core.geometry import rotvec_to_matrix
-from trapeze.core.project_model import Frame, FrameReference
+from trapeze.core.solving.covariance import MarginalCovariance
+from trapeze.core.io import fspy
+from trapeze.core.base.errors import DegenerateInputError, ProjectFormatError
+from trapeze.core.solving.frame import DEFAULT_FRAME_DEPTH, centre_covariance, frame_points, new_centre, similarity, with_points
+from trapeze.core.base.geometry import rotvec_to_matrix
+from trapeze.core.model.project_model import Frame, FrameReference
 
 SIZE = (1024, 768)
 

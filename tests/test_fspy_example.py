@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from trapeze import cli, core
-from trapeze.core import fspy
+from trapeze.core.io import fspy
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOLDER = os.path.join(REPO, "examples", "fspy")

@@ -1,7 +1,7 @@
 """Hostile and malformed input: one line naming the field, never a traceback,
 a hang or a half-written file (issue 9, section 3).
 
-The contract (core/errors.py): load_project, parse_project(_text),
+The contract (core/base/errors.py): load_project, parse_project(_text),
 result_from_dict / result_from_text and solve raise nothing but TrapezeError
 for any input. The fuzz tests below hold the core to it by mutating the shipped
 examples field by field with deterministic seeds; the named cases are the
@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 
 from trapeze import cli, core
-from trapeze.core.errors import TrapezeError
-from trapeze.core.project import MAX_FILE_BYTES, MAX_JSON_DEPTH
+from trapeze.core.base.errors import TrapezeError
+from trapeze.core.io import MAX_FILE_BYTES, MAX_JSON_DEPTH
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 EXAMPLES = {name: os.path.join(HERE, "..", "examples", name, "project.json") for name in ("synthetic", "chessboard")}

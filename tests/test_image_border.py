@@ -1,4 +1,4 @@
-"""The border rule for marks (core.image_border): one rule for every kind of mark, and York Urban's labelled
+"""The border rule for marks (core.io.image_border): one rule for every kind of mark, and York Urban's labelled
 segments, whose ends lie on the border and a fraction of a pixel past it, solved as they are.
 
 The rule: within 1 px outside the image, used silently; further out, used with a warning naming the mark;
@@ -17,8 +17,8 @@ import pytest
 from bench import datasets as ds
 from test_real_data import _need
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.image_border import SILENT_PX, border_verdict
+from devkit import synthetic as syn
+from trapeze.core.io.image_border import SILENT_PX, border_verdict
 
 W, H = 640, 480
 

@@ -24,9 +24,9 @@ import math
 import numpy as np
 import pytest
 
-from trapeze.core.project import RadialDistortion
-from trapeze.core import synthetic as syn
-from trapeze.core.solver import solve_full
+from trapeze.core.io import RadialDistortion
+from devkit import synthetic as syn
+from trapeze.core.solving.solver import solve_full
 
 H = 1e-6
 RTOL, ATOL = 1e-6, 1e-6

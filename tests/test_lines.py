@@ -19,9 +19,9 @@ import scipy.stats
 
 from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
-from trapeze.core import synthetic as syn
-from trapeze.core.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
-from trapeze.core.solver import solve_full
+from devkit import synthetic as syn
+from trapeze.core.base.errors import DegenerateInputError, ProjectFormatError, UnderdeterminedError
+from trapeze.core.solving.solver import solve_full
 
 SIZE = (1024, 768)
 K_OFF_CENTRE = syn.K_matrix(1000.0, u0=530.0, v0=370.0)
@@ -185,7 +185,7 @@ def test_the_result_file_keeps_directions_vanishing_points_and_signed_distances(
             assert set(back.lines[sid].residuals_px[pid]) == set(res)
             for lab, r in res.items():
                 assert np.allclose(back.lines[sid].residuals_px[pid][lab], r, atol=1e-12)
-    text = "\n".join(core.summary.summary_lines(result, "m"))
+    text = "\n".join(core.io.summary.summary_lines(result, "m"))
     assert "lines free" in text and "lines lines_x" in text
 
 
@@ -375,7 +375,7 @@ def _fspy_two_vp(pp_mode, axes_index):
     """An exact fSpy 2-VP project (two segments a vanishing point, 0 residual dof), f = 900 px."""
     from bench import fspy_files as ff
     from bench.fspy_parity import AXES
-    from trapeze.core import fspy
+    from trapeze.core.io import fspy
 
     axes = AXES[axes_index]
     kw = {"pp_mode": pp_mode} if pp_mode else {}
@@ -447,7 +447,7 @@ def test_the_profile_of_a_third_vanishing_point_solve_takes_few_refits(axes_inde
     doubling step away wandered off (a 600-evaluation refit each, 0.5-1 s a solve) and, towards long
     lenses, followed the principal point thousands of image sizes out. Steps are capped, a wandering refit
     is cut short and retried closer, and the walk stops where the principal point leaves the photo."""
-    from trapeze.core import profile
+    from trapeze.core.solving import profile
 
     evaluations = []
     real = profile.scipy.optimize.least_squares

@@ -1,4 +1,4 @@
-"""Snapped marks weighted by their covariance in the bundle (core.mark_weights, issue 14).
+"""Snapped marks weighted by their covariance in the bundle (core.solving.mark_weights, issue 14).
 
 A synthetic scene with known cameras where some marks are "snapped" (a
 small, anisotropic covariance in ``mark_cov_px2``, noise drawn from it) and
@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import mark_weights
-from trapeze.core import synthetic as syn
-from trapeze.core.checks import fit_quality
-from trapeze.core.conventions import MARK_COV_FIELD
-from trapeze.core.solver import solve_full
+from trapeze.core.solving import mark_weights
+from devkit import synthetic as syn
+from trapeze.core.solving.checks import fit_quality
+from trapeze.core.base.conventions import MARK_COV_FIELD
+from trapeze.core.solving.solver import solve_full
 
 CLICK_SIGMA_PX = 1.0  # the default a-priori marking noise: the clicked marks are exactly that noisy
 TRIALS = 60
@@ -165,7 +165,7 @@ def test_the_fit_is_judged_by_the_whitened_residuals():
 def test_snapped_box_marks_beside_points_keep_the_house_exact():
     """Points' marks follow the corners' rows in the bundle: weighting the box's snapped marks must still
     line the rows up (points unweighted, as clicked marks), and the noise-free house stays exact."""
-    from trapeze.core.project_model import Parallelepiped
+    from trapeze.core.model.project_model import Parallelepiped
 
     project, truth = syn.house_scene(0).project(noise_px=0.0)
     rng = np.random.default_rng(3)
@@ -187,11 +187,11 @@ POINT_TRIALS = 60
 
 @pytest.fixture(scope="module")
 def house_trials():
-    """Over POINT_TRIALS noisy copies of the house (core.synthetic.house_scene: the box's corners snapped, each
+    """Over POINT_TRIALS noisy copies of the house (devkit.synthetic.house_scene: the box's corners snapped, each
     point's marks snapped or clicked at random, half and half): per trial the points' position errors / their
     reported std (every axis with a std), and per point the position error with the points' covariances used and
     with them dropped (the points' marks as clicks: how the bundle treated them before)."""
-    from trapeze.core.project_model import Point
+    from trapeze.core.model.project_model import Point
 
     project, truth = syn.house_scene(0).project(noise_px=0.0)
     rng = np.random.default_rng(11)
@@ -241,7 +241,7 @@ def test_a_points_covariance_alone_weights_the_bundle_and_sigma0_squared_changes
     """Only the points' marks snapped: the bundle weighs them (its W no longer None; the points' own Jacobian
     columns whitened alike, so the noise-free house stays exact); a covariance of sigma0^2 I on every point's
     mark gives the unweighted solution."""
-    from trapeze.core.project_model import Point
+    from trapeze.core.model.project_model import Point
 
     project, truth = syn.house_scene(0).project(noise_px=0.0)
     rng = np.random.default_rng(6)

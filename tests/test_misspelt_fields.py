@@ -11,8 +11,8 @@ import pytest
 
 from trapeze import core
 from trapeze.cli import main
-from trapeze.core import synthetic as syn
-from trapeze.core.project_reader import CAMERA_FIELDS, MISSPELLING_CUTOFF, SHAPE_FIELDS
+from devkit import synthetic as syn
+from trapeze.core.io.project_reader import CAMERA_FIELDS, MISSPELLING_CUTOFF, SHAPE_FIELDS
 
 
 def _lines_doc(principal_point=None):
@@ -92,7 +92,7 @@ NEAR_THE_CUTOFF = [
 
 @pytest.mark.parametrize("known, name, misspelt", NEAR_THE_CUTOFF)
 def test_both_sides_of_the_cutoff(known, name, misspelt):
-    from trapeze.core.project_reader import misspelt as meant
+    from trapeze.core.io.project_reader import misspelt as meant
 
     stems = {k.lower() for k in known} | {k.lower().rsplit("_", 1)[0] for k in known if k.endswith(("_deg", "_px", "_px2"))}
     best = max(difflib.SequenceMatcher(None, name.lower(), k).ratio() for k in stems)

@@ -22,12 +22,13 @@ from bench import datasets as ds
 from bench.doubt import moved_across, named_outliers, relabelled
 from test_real_data import _need  # tests/, on sys.path through tests/conftest.py
 from trapeze import core
-from trapeze.core import checks, contradiction
-from trapeze.core import lines as lines_mod
-from trapeze.core import synthetic as syn
-from trapeze.core.conventions import MARK_COV_FIELD
-from trapeze.core.geometry import normalizer
-from trapeze.core.solver import _covariance, _jacobian, marking_sigma, mark_tests, solve_full
+from trapeze.core.solving import checks
+from trapeze.core.solving import contradiction
+from trapeze.core.solving import lines as lines_mod
+from devkit import synthetic as syn
+from trapeze.core.base.conventions import MARK_COV_FIELD
+from trapeze.core.base.geometry import normalizer
+from trapeze.core.solving.solver import _covariance, _jacobian, marking_sigma, mark_tests, solve_full
 
 
 def _binomial_max(n: int, p: float, tail: float = 1e-3) -> int:

@@ -1,4 +1,4 @@
-"""core.plumbline against ground truth: distortion from straight lines alone."""
+"""core.solving.plumbline against ground truth: distortion from straight lines alone."""
 
 import os
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from bench import datasets as ds
-from trapeze.core import distortion as dist
-from trapeze.core.errors import UnderdeterminedError
-from trapeze.core.geometry import rotvec_to_matrix
-from trapeze.core.plumbline import plumb_line
+from trapeze.core.camera import distortion as dist
+from trapeze.core.base.errors import UnderdeterminedError
+from trapeze.core.base.geometry import rotvec_to_matrix
+from trapeze.core.solving.plumbline import plumb_line
 
 W, H = 1024, 768
 # f = 1000: the photo's corners lie 0.64 focal lengths out, inside k1 = -0.3's fold (0.70).

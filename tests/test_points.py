@@ -20,16 +20,16 @@ import scipy.stats
 
 from cli_checks import assert_solve_refuses  # tests/cli_checks.py, on sys.path through tests/conftest.py
 from trapeze import cli, core
-from trapeze.core import synthetic as syn
-from trapeze.core import points
-from trapeze.core import texturing as tx
-from trapeze.core.errors import DegenerateInputError, ProjectFormatError
-from trapeze.core.meshes import meshes_from_result
-from trapeze.core.project import parse_project, project_to_dict
-from trapeze.core.project_model import Face, Frame, FrameReference, Point
-from trapeze.core.result import result_from_dict, result_to_dict
-from trapeze.core.solver import solve_full
-from trapeze.core.summary import summary_lines
+from devkit import synthetic as syn
+from trapeze.core.solving import points
+from trapeze.core import scene as tx
+from trapeze.core.base.errors import DegenerateInputError, ProjectFormatError
+from trapeze.core.scene.meshes import meshes_from_result
+from trapeze.core.io import parse_project, project_to_dict
+from trapeze.core.model.project_model import Face, Frame, FrameReference, Point
+from trapeze.core.io.result_file import result_from_dict, result_to_dict
+from trapeze.core.solving.solver import solve_full
+from trapeze.core.io.summary import summary_lines
 
 
 def _house(seed=0, noise=0.0, rng=None, **kw):

@@ -1,4 +1,4 @@
-"""Sub-pixel snapping (core/snap.py, core/snap_project.py, `trapeze snap`) against known corners.
+"""Sub-pixel snapping (core/image/snap.py, core/image/snap_project.py, `trapeze snap`) against known corners.
 
 Ground truth: images drawn with numpy (bench/snapping.py: exact supersampled
 coverage, so every corner's true pixel is known), and OpenCV's sub-pixel
@@ -17,12 +17,12 @@ import pytest
 
 from trapeze import core
 from trapeze.cli import main
-from trapeze.core import snap
-from trapeze.core.conventions import MARK_COV_FIELD
-from trapeze.core.geometry import dlt_homography
-from trapeze.core.project_model import Lines
-from trapeze.core.snap_project import set_mark, snap_project
-from trapeze.core.solver import solve_full
+from trapeze.core.image import snap
+from trapeze.core.base.conventions import MARK_COV_FIELD
+from trapeze.core.base.geometry import dlt_homography
+from trapeze.core.model.project_model import Lines
+from trapeze.core.image.snap_project import set_mark, snap_project
+from trapeze.core.solving.solver import solve_full
 from bench import datasets as ds
 from bench import snapping as bs
 
@@ -82,7 +82,7 @@ def test_the_cycles_renders_corners_snap_within_0_3_px_or_stay():
         for shape in project.shapes:
             for lab in shape.marked_points(photo.id)[0]:
                 X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
-                uv = core.geometry.project(K, R, t, X[None])[0]
+                uv = core.base.geometry.project(K, R, t, X[None])[0]
                 for click in (bs.click_near(rng, uv) for _ in range(3)):
                     r = snap.snap_corner(image, click)
                     if r.ok:
@@ -126,7 +126,7 @@ def test_shape_aware_snapping_on_rendered_boxes_lands_on_the_truth():
         rng = np.random.default_rng(k)
         clicks = {lab: bs.click_near(rng, uv) for lab, uv in view.corners.items()}
         for lab, uv in view.corners.items():
-            nbs = core.snap_project.corner_neighbours("parallelepiped", lab, clicks)
+            nbs = core.image.snap_project.corner_neighbours("parallelepiped", lab, clicks)
             r = snap.snap_corner(view.image, clicks[lab], neighbours=nbs)
             if r.ok:
                 count += 1
@@ -141,14 +141,14 @@ def test_shape_aware_snapping_on_rendered_boxes_lands_on_the_truth():
 def test_corner_neighbours_follow_each_shapes_edges():
     """A box corner's neighbours are the three labels one digit away, a trapezium corner's its two sides' ends;
     only marked ones count, and a point has none."""
-    marks = {lab: (float(i), 0.0) for i, lab in enumerate(core.conventions.BOX_LABELS)}
-    got = core.snap_project.corner_neighbours("parallelepiped", "000", marks)
+    marks = {lab: (float(i), 0.0) for i, lab in enumerate(core.base.conventions.BOX_LABELS)}
+    got = core.image.snap_project.corner_neighbours("parallelepiped", "000", marks)
     assert sorted(float(p[0]) for p in got) == [1.0, 2.0, 4.0]  # 001, 010, 100
     trap = {"X1": (0.0, 0.0), "X2": (1.0, 0.0), "X3": (0.0, 1.0), "X4": (1.0, 1.0)}
-    assert sorted(tuple(p) for p in core.snap_project.corner_neighbours("trapezium", "X1", trap)) == [(0.0, 1.0), (1.0, 0.0)]
+    assert sorted(tuple(p) for p in core.image.snap_project.corner_neighbours("trapezium", "X1", trap)) == [(0.0, 1.0), (1.0, 0.0)]
     del trap["X3"]
-    assert len(core.snap_project.corner_neighbours("trapezium", "X1", trap)) == 1
-    assert core.snap_project.corner_neighbours("point", "P", {"P": (0.0, 0.0)}) == []
+    assert len(core.image.snap_project.corner_neighbours("trapezium", "X1", trap)) == 1
+    assert core.image.snap_project.corner_neighbours("point", "P", {"P": (0.0, 0.0)}) == []
 
 
 def test_covariance_matches_the_errors_under_image_noise():
@@ -322,7 +322,7 @@ def test_every_kept_marks_note_says_why_that_it_stays_and_what_to_do(views, monk
         assert r.note.split("stays as marked; ")[1], r.note  # what to do
     # the shape-aware snap's loose corner (every corner loose, here): its std is named as too large for a snap
     monkeypatch.setattr(snap, "HINT_MAX_SIGMA_PX", 0.0)
-    nbs = core.snap_project.corner_neighbours("parallelepiped", lab, view.corners)
+    nbs = core.image.snap_project.corner_neighbours("parallelepiped", lab, view.corners)
     loose = snap.snap_corner(view.image, uv + 0.5, neighbours=nbs)
     assert not loose.ok and "would place it only to" in loose.note and "a snap needs 0 px or better" in loose.note
     assert "it stays as marked; check by eye" in loose.note
@@ -442,8 +442,8 @@ def test_snap_project_writes_back_every_kind_and_leaves_the_input_alone(views):
     box, trap = snapped.shape("box"), snapped.shape("face")
     for lab, uv in view.corners.items():
         assert np.hypot(*(box.marks["photo"][lab] - uv)) < 0.3
-    for lab, uv in zip(core.conventions.TRAPEZIUM_LABELS, core.trapezium_from_cyclic([view.corners[f] for f in face])):
-        assert np.hypot(*(trap.marked_points("photo")[1][core.conventions.TRAPEZIUM_LABELS.index(lab)] - uv)) < 0.3
+    for lab, uv in zip(core.base.conventions.TRAPEZIUM_LABELS, core.trapezium_from_cyclic([view.corners[f] for f in face])):
+        assert np.hypot(*(trap.marked_points("photo")[1][core.base.conventions.TRAPEZIUM_LABELS.index(lab)] - uv)) < 0.3
     # the covariances go into the file and come back through the reader, without a warning
     data = core.project_to_dict(snapped)
     assert set(data["shapes"][0][MARK_COV_FIELD]["photo"]) == set(view.corners)
@@ -455,14 +455,14 @@ def test_snap_project_writes_back_every_kind_and_leaves_the_input_alone(views):
 def test_snap_project_snaps_a_points_mark_as_a_corner_and_the_file_keeps_its_covariance(views):
     """A point (kind "point", a control point at the box's corner) clicked near a corner of the rendered box snaps
     there by its window alone (a point has no shape edges), within 0.3 px of the truth; its covariance is written under the label "P", read back
-    without a warning, and whitens the mark as a corner's (core.mark_weights)."""
+    without a warning, and whitens the mark as a corner's (core.solving.mark_weights)."""
     view = views[0]
     doc, _ = _box_project(view)
     rng = np.random.default_rng(3)
     pins = [lab for lab in view.corners if view.kind[lab] == "L"][:1] + [lab for lab in view.corners
                                                                           if view.kind[lab] == "Y"][:1]
     for lab in pins:
-        X = np.array([int(c) for c in lab], float) @ core.synthetic.box_edges(view.lengths, (90.0, 90.0, 90.0))
+        X = np.array([int(c) for c in lab], float) @ devkit.synthetic.box_edges(view.lengths, (90.0, 90.0, 90.0))
         doc["shapes"].append({"id": f"pin{lab}", "kind": "point", "known": {"position": [float(c) for c in X]},
                               "marks": {"photo": [float(c) for c in bs.click_near(rng, view.corners[lab])]}})
     snapped, snaps = snap_project(core.parse_project(doc), {"photo": view.image})
@@ -481,13 +481,13 @@ def test_snap_project_snaps_a_points_mark_as_a_corner_and_the_file_keeps_its_cov
         assert np.hypot(*(uv - view.corners[lab])) < 0.3
         c = again.shape(f"pin{lab}").extra[MARK_COV_FIELD]["photo"]["P"]
         assert c == pytest.approx([s.result.cov[0, 0], s.result.cov[0, 1], s.result.cov[1, 1]])
-        W = core.mark_weights.corner_whiteners(again.shape(f"pin{lab}"), "photo", ["P"], 1.0)
+        W = core.solving.mark_weights.corner_whiteners(again.shape(f"pin{lab}"), "photo", ["P"], 1.0)
         assert W is not None and np.linalg.norm(W[0], 2) > 3  # a snapped mark counts many clicks
     assert moved >= 1
 
 
 def test_set_mark_moves_one_mark_of_any_kind():
-    tz = core.Trapezium(id="t", marks={"p": {lab: np.zeros(2) for lab in core.conventions.TRAPEZIUM_LABELS}})
+    tz = core.Trapezium(id="t", marks={"p": {lab: np.zeros(2) for lab in core.base.conventions.TRAPEZIUM_LABELS}})
     set_mark(tz, "p", "X3", (1.0, 2.0))
     labels, points = tz.marked_points("p")
     np.testing.assert_array_equal(points, [[0, 0], [0, 0], [1, 2], [0, 0]])

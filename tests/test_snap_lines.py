@@ -1,4 +1,4 @@
-"""Snapping marked lines (core.snap.snap_line_points, core.snap_evidence) against rendered edges of known place.
+"""Snapping marked lines (core.image.snap.snap_line_points, core.image.snap_evidence) against rendered edges of known place.
 
 Issue 21: a snapped line stays on the one straight edge its points lie on
 (fitted along its whole length, both ends together), stays as marked where a
@@ -16,8 +16,9 @@ import pytest
 import scipy.stats
 
 from trapeze import core
-from trapeze.core import snap, snap_evidence
-from trapeze.core.snap_project import snap_project
+from trapeze.core.image import snap
+from trapeze.core.image import snap_evidence
+from trapeze.core.image.snap_project import snap_project
 from bench import snapping as bs
 
 SIZE = (200, 120)
@@ -103,7 +104,7 @@ def test_a_snapped_line_never_leaves_the_photo():
 
 def _pencil(vp, count=8, length=120.0, seed=0):
     """`count` two-point segments on lines through the vanishing point `vp`, spread over a 640 x 480 photo (10 of
-    them marked: 8 residual degrees of freedom, enough for core.snap_evidence's check)."""
+    them marked: 8 residual degrees of freedom, enough for core.image.snap_evidence's check)."""
     rng = np.random.default_rng(seed)
     lines = []
     for k in range(count):

@@ -33,8 +33,8 @@ import scipy.stats
 from trapeze import core
 from bench.honesty import GOAL_COVERAGE, GOAL_RMS, pooled_z_moments, rescaled
 from bench.scenes import crb, monte_carlo, scenes
-from trapeze.core import synthetic as syn
-from trapeze.core.project import DEFAULT_MARKING_SIGMA_PX
+from devkit import synthetic as syn
+from trapeze.core.io import DEFAULT_MARKING_SIGMA_PX
 
 pytestmark = pytest.mark.slow
 

@@ -1,7 +1,7 @@
-"""core.texturing without Blender: meshes, the shader's projection, which photo textures a face, baking.
+"""core.scene without Blender: meshes, the shader's projection, which photo textures a face, baking.
 
 Ground truth comes from independent routes: the projection through
-``core.camera_conversion.project_blender`` (Blender's view plane), polygon
+``core.camera.camera_conversion.project_blender`` (Blender's view plane), polygon
 areas by the shoelace formula, and for baking a "photo" made by ray casting
 an analytic colour field, so the baked texel can be compared with the colour
 of the 3D point it stands for.
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import camera_conversion as cc
-from trapeze.core.conventions import TRAPEZIUM_LABELS
-from trapeze.core import synthetic as syn
-from trapeze.core import texturing as tx
-from trapeze.core import visibility as vis  # its private sampling helpers, shared with the reference
+from trapeze.core.camera import camera_conversion as cc
+from trapeze.core.base.conventions import TRAPEZIUM_LABELS
+from devkit import synthetic as syn
+from trapeze.core import scene as tx
+from trapeze.core.scene import visibility as vis  # its private sampling helpers, shared with the reference
 
 LABELS = core.BOX_LABELS
 
@@ -336,7 +336,7 @@ def test_texturing_map_names_the_photo_behind_each_pixel():
 
 
 def test_texturing_imports_no_blender():
-    code = "import sys, trapeze.core.texturing; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
+    code = "import sys, trapeze.core.scene; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

@@ -1,13 +1,13 @@
-"""core.undistort_image against ground truth: a pattern rendered through a known distortion comes back straight."""
+"""core.image.undistort_image against ground truth: a pattern rendered through a known distortion comes back straight."""
 
 import cv2  # the bench extra's OpenCV: a reference in tests only, never in core
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from trapeze.core import distortion as dist
-from trapeze.core.errors import TrapezeError
-from trapeze.core.undistort_image import source_coordinates, undistort_image
+from trapeze.core.camera import distortion as dist
+from trapeze.core.base.errors import TrapezeError
+from trapeze.core.image.undistort_image import source_coordinates, undistort_image
 
 W, H = 320, 240
 # f = 400: the corners lie 0.5 focal lengths out, inside k1 = -0.3's fold (0.70).

@@ -29,8 +29,8 @@ class LeftOut(NamedTuple):
 def render_left_out(tx, rn, scene, pid: str, meshes, views: dict) -> LeftOut:
     """Render photo ``pid`` of ``scene``, built with ``pid`` skipped, and compare it with the photo.
 
-    ``tx``, ``rn``: the extension's core.texturing and addon.scene_render; ``meshes``, ``views`` (by photo
-    id): the solve's, as core.texturing makes them.
+    ``tx``, ``rn``: the extension's core.scene and addon.scene_render; ``meshes``, ``views`` (by photo
+    id): the solve's, as core.scene makes them.
     """
     assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
                                           for v in views.values()])

@@ -1,4 +1,4 @@
-"""Synthetic projects with ground truth for the Blender tests (built on trapeze.core.synthetic).
+"""Synthetic projects with ground truth for the Blender tests (built on devkit.synthetic).
 
 The venv's ``trapeze.core`` builds inputs and ground truth only; the scene is
 then driven through ``bpy.ops.trapeze.*`` (the extension has its own copy of
@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 TARGET = (1.0, 0.75, 0.5)
 

@@ -26,9 +26,9 @@ import pytest
 
 import scenes
 from trapeze import core
-from trapeze.core.project_model import RadialDistortion
-from trapeze.core.texturing import linear_from_srgb
-from trapeze.core.undistort_image import undistort_image
+from trapeze.core.model.project_model import RadialDistortion
+from trapeze.core.scene import linear_from_srgb
+from trapeze.core.image.undistort_image import undistort_image
 
 W, H = scenes.PHOTOS["land"][1]
 BAKE = 96
@@ -164,7 +164,7 @@ def test_every_format_of_one_picture_bakes_the_picture_s_own_texture(bscene, ext
     # the texture computed from the picture's numbers, laid out and assigned as the build did
     builder = extmod("addon.scene_builder")
     plan = builder.plan_build(bscene, options=builder.BuildOptions(bake=True, bake_size=BAKE))
-    ext_tx = extmod("core.texturing")
+    ext_tx = extmod("core.scene")
     for m in plan.meshes:
         cells, _ = plan.baked[m.id]
         want = ext_tx.bake_atlas(m, cells, BAKE, plan.assignment.photos[m.id], plan.views, {"land": photo})
@@ -187,7 +187,7 @@ def test_transparent_pixels_bake_the_neutral_colour(bscene, extmod, tmp_path, fm
     project, truth = _scene(tmp_path, fmt, alpha8)
     _load(tmp_path, project, truth, None)
     assert bpy.ops.trapeze.build_scene(bake=True, bake_size=BAKE) == {"FINISHED"}
-    builder, ext_tx = extmod("addon.scene_builder"), extmod("core.texturing")
+    builder, ext_tx = extmod("addon.scene_builder"), extmod("core.scene")
     plan = builder.plan_build(bscene, options=builder.BuildOptions(bake=True, bake_size=BAKE))
     photo = expected_rgba(fmt, picture(), alpha8)
     neutral = np.array(ext_tx.NEUTRAL_RGBA[:3])

@@ -16,8 +16,8 @@ import pytest
 
 import scenes
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.undistort_image import undistort_image
+from devkit import synthetic as syn
+from trapeze.core.image.undistort_image import undistort_image
 
 PROP = "trapeze_build"
 
@@ -269,7 +269,7 @@ def test_bake_gives_uvs_one_image_per_object_and_exports(bscene, tmp_path):
 
 def test_a_photo_solved_with_lens_distortion_is_built_from_its_undistorted_copy(bscene, tmp_path):
     """The photos go through a barrel lens the solve estimates: each camera's background and its projected
-    material are a packed undistorted copy (core.undistort_image of the photo, same size and K); the photo's
+    material are a packed undistorted copy (core.image.undistort_image of the photo, same size and K); the photo's
     file stays the original, and a second build undistorts the original again, not the copy."""
     import bpy
 

@@ -60,12 +60,12 @@ def rendered_project(ext, tmp_path_factory):
 def mods(ext):
     base = "bl_ext.user_default.trapeze"
     return {name: importlib.import_module(f"{base}.{name}") for name in
-            ("addon.scene_builder", "addon.scene_render", "core.texturing", "addon.scene_io", "addon.result_io")}
+            ("addon.scene_builder", "addon.scene_render", "core.scene", "addon.scene_io", "addon.result_io")}
 
 
 def _compare(mods, scene, pid, meshes=None, assignment=None, view=None):
     """(MAD over the eroded mesh area, MAD over the pixels textured from other photos, their fraction)."""
-    rn, tx = mods["addon.scene_render"], mods["core.texturing"]
+    rn, tx = mods["addon.scene_render"], mods["core.scene"]
     p = scene.trapeze.photos[pid]
     render = rn.render_photo(scene, pid)
     photo = rn.photo_pixels(p)
@@ -81,7 +81,7 @@ def _compare(mods, scene, pid, meshes=None, assignment=None, view=None):
 
 
 def _plan(mods, scene):
-    tx, scene_io, result_io = mods["core.texturing"], mods["addon.scene_io"], mods["addon.result_io"]
+    tx, scene_io, result_io = mods["core.scene"], mods["addon.scene_io"], mods["addon.result_io"]
     result = result_io.stored_result(scene)
     project = scene_io.project_from_scene(scene)
     meshes = tx.meshes_from_result(result)
@@ -119,7 +119,7 @@ def test_leave_one_out_renders_match_the_photos(bscene, rendered_project, mods):
     """
     import bpy
 
-    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.texturing"]
+    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.scene"]
     path, project, truth = rendered_project
     assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
@@ -177,7 +177,7 @@ def _odd_cameras_scene():
     """One box, a photo with non-square pixels (fv = 1.2 fu) and an off-centre principal point, and a portrait one."""
     import math
 
-    from trapeze.core import synthetic as syn
+    from devkit import synthetic as syn
 
     sc = syn.Scene()
     sc.add_body("aniso", syn.K_matrix(400.0, fv=480.0, u0=172.0, v0=113.0), (320, 240), aspect=1.2, principal_point=None)
@@ -204,7 +204,7 @@ def test_non_square_pixels_shifted_principal_point_and_portrait(bscene, ext, mod
         sys.path.insert(0, EXAMPLES)
     import synthetic_render as sr
 
-    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.texturing"]
+    sb, rn, tx = mods["addon.scene_builder"], mods["addon.scene_render"], mods["core.scene"]
     path, project, truth = sr.write_synthetic_project(_odd_cameras_scene(), str(tmp_path), samples=16, detail=0.5)
     assert bpy.ops.trapeze.import_project(filepath=path) == {"FINISHED"}
     assert bpy.ops.trapeze.solve() == {"FINISHED"}

@@ -308,7 +308,7 @@ def test_an_fspy_photo_blender_cannot_show_is_named_so(bscene, tmp_path):
     import bpy
 
     from bench import fspy_files as ff
-    from trapeze.core import fspy
+    from trapeze.core.io import fspy
 
     K, R, t = ff.camera(f=900.0, pp=(512.0, 384.0), size=(1024, 768))
     state = fspy.read_fspy(ff.fspy_file(ff.Scene(K, R, t, (1024, 768)))).state
@@ -378,7 +378,7 @@ def test_repeated_warnings_are_said_once_with_a_count(bscene, tmp_path, capfd, e
 
 @pytest.mark.nobpy
 def test_collapse_repeats_keeps_one_of_each_kind_in_order():
-    from trapeze.core.repeats import collapse_repeats
+    from trapeze.core.base.repeats import collapse_repeats
 
     msgs = ["photo 'a' has no marks", "shape 'x' is not marked", "photo 'b' has no marks", "photos[3].k: unknown",
             "photos[4].k: unknown", "same", "same", "photo 'c' has no marks"]
@@ -402,7 +402,7 @@ def test_a_bake_size_from_a_script_is_refused_not_clamped(solved, bscene):
 @pytest.mark.nobpy
 def test_an_impossible_focal_length_is_named_in_the_refusal():
     """"the best fit has 684.1 px (...), which no real camera has": the value is named (fu = ...)."""
-    from trapeze.core import checks
+    from trapeze.core.solving import checks
 
     body = core.CameraBody(id="cam", principal_point="center", aspect=1.0, skew=0.0)
     photo = SimpleNamespace(id="p", camera="cam", size=(1000, 800))

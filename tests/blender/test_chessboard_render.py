@@ -45,7 +45,7 @@ CONTROL_PX = 1.5  # about the 95 % alignment bound
 def built(ext, tmp_path_factory):
     base = "bl_ext.user_default.trapeze"
     mods = {n: importlib.import_module(f"{base}.{n}") for n in ("addon.batch", "addon.scene_render", "core",
-                                                                  "core.texturing", "core.distortion")}
+                                                                  "core.scene", "core.camera.distortion")}
     out = tmp_path_factory.mktemp("chessboard")
     report = mods["addon.batch"].build_project(PROJECT, str(out / "chessboard.blend"), render_dir=str(out))
     return mods, report
@@ -95,7 +95,7 @@ def test_each_render_sits_at_the_photometric_floor_of_its_textures(built):
     import bpy
 
     mods, report = built
-    core, tx, rn, dist = mods["core"], mods["core.texturing"], mods["addon.scene_render"], mods["core.distortion"]
+    core, tx, rn, dist = mods["core"], mods["core.scene"], mods["addon.scene_render"], mods["core.camera.distortion"]
     result = report.result
     project = core.load_project(PROJECT)
     meshes = tx.meshes_from_result(result)

@@ -19,7 +19,7 @@ import pytest
 
 import scenes
 from trapeze import core
-from trapeze.core import camera_conversion as cc
+from trapeze.core.camera import camera_conversion as cc
 from scenes import full_snapshot
 
 EXT = "bl_ext.user_default.trapeze"

@@ -25,10 +25,12 @@ def _modules():
     """{'addon.scene_io': path, ...} for every module of the three packages (and the root __init__)."""
     out = {"": os.path.join(ROOT, "__init__.py")}
     for pkg in PACKAGES:
-        for name in sorted(os.listdir(os.path.join(ROOT, pkg))):
-            if name.endswith(".py"):
-                mod = pkg if name == "__init__.py" else f"{pkg}.{name[:-3]}"
-                out[mod] = os.path.join(ROOT, pkg, name)
+        for folder, dirs, files in sorted(os.walk(os.path.join(ROOT, pkg))):  # core's stages are subpackages
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            prefix = os.path.relpath(folder, ROOT).replace(os.sep, ".")
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    out[prefix if name == "__init__.py" else f"{prefix}.{name[:-3]}"] = os.path.join(folder, name)
     return out
 
 

@@ -16,7 +16,7 @@ from panel_layout import PanelLayout
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
 from test_operators import snapshot
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 #: Every kind of direction a set may have: the three axes, an edge of the box, a free one.
 ALL_DIRECTIONS = {"x": 3, "y": 3, "z": 3, None: 3, "b": 2}
@@ -38,7 +38,7 @@ def write_lines_project(folder, counts=ALL_DIRECTIONS, box=True, seed=3, n_photo
 def test_lines_round_trip_is_the_same_document(bscene, extmod, tmp_path):
     """A project with lines sets of every direction kind (and a photo frame) loads into the scene and exports as
     the same document, bit for bit: labels "i.j", the directions, the exact doubles."""
-    from trapeze.core.project_model import Frame, FrameReference
+    from trapeze.core.model.project_model import Frame, FrameReference
 
     frame = Frame(origin=np.array([400.25, 300.125]),
                   reference=FrameReference(axis="z", anchor=np.array([400.25, 300.125]),
@@ -129,7 +129,7 @@ def test_overlay_of_a_solved_lines_project(bscene, extmod, tmp_path):
     line_labels = [t for t in labels if "." in t.split()[-2]]  # "[set ]i.j residual": the lines' points
     assert len(line_labels) == n_points and all(t.endswith(" 0.00px") for t in line_labels)
     assert "lines_x 1.1 0.00px" in labels
-    good = extmod("core.marking").residual_colour(0.0)
+    good = extmod("core.tool.marking").residual_colour(0.0)
     assert sum(1 for _p, c, _s in items["points"] if c == good) == n_points + len(project.shape("box").marks["p0"])
     # a moved point makes the solve stale: no residuals, no extensions
     scene_io.set_marks(bscene.trapeze.shapes["lines_y"], "p0", {"1.1": (300.0, 300.0), "1.2": (400.0, 310.0)})
@@ -273,10 +273,10 @@ def test_lines_tool_ctrl_click_adds_a_point_in_order_and_points_drag(bscene, ext
 
 def test_sidebar_shows_each_set_with_its_direction_and_std(bscene, extmod, tmp_path):
     """The Solve panel: a heading, the direction (with its std, or "known axis") and the counts per set, the
-    texts of core.summary; the Shapes panel: the set's direction and its lines in the photo."""
+    texts of core.io.summary; the Shapes panel: the set's direction and its lines in the photo."""
     import bpy
 
-    panels, summary = extmod("addon.panels"), extmod("core.summary")
+    panels, summary = extmod("addon.panels"), extmod("core.io.summary")
     path, *_ = write_lines_project(tmp_path)
     scenes.import_project(path)
     assert bpy.ops.trapeze.solve() == {"FINISHED"}
@@ -329,7 +329,7 @@ def fspy_scene():
 def test_fspy_import_into_an_unsaved_blend_packs_the_photo_and_solves_to_fspys_camera(bscene, extmod, tmp_path):
     import bpy
 
-    from trapeze.core import fspy
+    from trapeze.core.io import fspy
 
     ff, sc = fspy_scene()
     src = tmp_path / "room.fspy"
@@ -406,8 +406,8 @@ def test_build_scene_of_an_imported_fspy_file_gives_fspys_camera_with_its_photo_
     second build updates it in place."""
     import bpy
 
-    from trapeze.core import camera_conversion as cc
-    from trapeze.core import fspy
+    from trapeze.core.camera import camera_conversion as cc
+    from trapeze.core.io import fspy
 
     ff, sc = fspy_scene()
     src = tmp_path / "room.fspy"
@@ -431,7 +431,7 @@ def test_build_scene_of_an_imported_fspy_file_gives_fspys_camera_with_its_photo_
 def test_trapeze_build_of_a_lines_only_project_writes_the_cameras(bscene, extmod, tmp_path):
     """`trapeze build` (its in-Blender code path, addon.batch) of a lines-only project: a .blend with a camera
     a photo at the solved pose (the true camera: lines fix its rotation, not its position), and no shape."""
-    from trapeze.core import camera_conversion as cc
+    from trapeze.core.camera import camera_conversion as cc
 
     path, project, truth = write_lines_project(tmp_path, counts={"x": 3, "y": 3, "z": 2}, box=False, n_photos=2,
                                                priors={"principal_point": "center"})

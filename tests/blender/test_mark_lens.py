@@ -3,7 +3,7 @@
 After a solve with lens distortion, Build Scene shows each such photo's undistorted copy in the camera
 view; a mark (photo pixels, the file's) is drawn where the copy has it, at undistort(mark), and a click or
 a drag on the copy is mapped back through distort before it is stored. The expected region pixels here are
-computed without the add-on's lens mapping: the plain frame map of core.distortion.undistort_pixels.
+computed without the add-on's lens mapping: the plain frame map of core.camera.distortion.undistort_pixels.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 import scenes
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401 (undo_log: the autouse fixture Tool needs)
 from trapeze import core
-from trapeze.core.distortion import undistort_pixels
+from trapeze.core.camera.distortion import undistort_pixels
 
 LENS = (-0.15, 0.02)
 
@@ -112,7 +112,7 @@ def test_line_extensions_run_straight_on_the_copy_to_the_vanishing_point(bscene,
     starts at its point nearest the vanishing point, undistorted, and runs straight towards it."""
     import bpy
 
-    from trapeze.core import synthetic as syn
+    from devkit import synthetic as syn
 
     sc = syn.lines_scene(5, counts={"x": 3, "c": 2, None: 2}, box=True, n_photos=3,
                          priors={"principal_point": None, "distortion": None}, K=syn.K_matrix(1000.0, u0=530, v0=370))

@@ -161,7 +161,7 @@ def test_mark_existing_box_in_photo(bscene, extmod, project):
     bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
     ctx = make_context(bscene)
     tool = Tool(extmod, ctx, shape="house")
-    order = extmod("core.marking").BOX_CLICK_ORDER
+    order = extmod("core.tool.marking").BOX_CLICK_ORDER
     for lab in order:
         header = ctx.area.headers[-1]
         assert f"click corner {lab}" in header, header
@@ -291,7 +291,7 @@ def _camera_view(bscene, extmod, photo, operator):
     """Camera view of ``photo`` in the file's 3D view after ``view3d.<operator>``: (settings, region size, border)."""
     import bpy
 
-    marking, camera_view, compat = extmod("core.marking"), extmod("addon.camera_view"), extmod("addon.compat")
+    marking, camera_view, compat = extmod("core.tool.marking"), extmod("addon.camera_view"), extmod("addon.compat")
     ui = view3d_override()
     rv3d = ui["area"].spaces.active.region_3d
     rv3d.view_perspective = "CAMERA"
@@ -310,7 +310,7 @@ def _camera_view(bscene, extmod, photo, operator):
 @pytest.mark.parametrize("photo", ["land", "port", "aniso"])
 def test_camera_view_border_matches_blender(bscene, extmod, project, photo):
     """Blender's view_center_camera zooms so the frame fills the region less 4 px: check our border maths."""
-    marking = extmod("core.marking")
+    marking = extmod("core.tool.marking")
     cs, size, (x0, y0, x1, y1), fit = _camera_view(bscene, extmod, photo, "view_center_camera")
     b1 = marking.camera_border(cs, size, marking.zoom_from_fac(1.0), (0, 0), fit)
     w1, h1 = b1[2] - b1[0], b1[3] - b1[1]
@@ -325,7 +325,7 @@ def test_camera_view_one_to_one_matches_blender(bscene, extmod, project, photo):
     """view3d.zoom_camera_1_to_1 zooms so that one render pixel is one region pixel (width-wise):
     the border we compute at Blender's resulting zoom is the render's width, and the other
     Blender rule (4.2 to 5.2 against 5.3) gives another width."""
-    marking = extmod("core.marking")
+    marking = extmod("core.tool.marking")
     cs, size, (x0, y0, x1, y1), fit = _camera_view(bscene, extmod, photo, "zoom_camera_1_to_1")
     # Blender clamps the zoom to RV3D_CAMZOOM_MIN..MAX; the photos here stay inside.
     assert x1 - x0 == pytest.approx(cs.resolution_x, rel=1e-5)
@@ -362,7 +362,7 @@ def test_messages_stay_until_the_next_action(bscene, extmod, project):
     bscene.trapeze.shapes.remove(bscene.trapeze.shapes.find("house"))
     tool.send("ESC")
     tool.send("N")
-    for lab in extmod("core.marking").BOX_CLICK_ORDER:
+    for lab in extmod("core.tool.marking").BOX_CLICK_ORDER:
         if tool.session.state != "MARK":
             break
         if lab in marks:
@@ -436,7 +436,7 @@ def _remark_house(bscene, extmod, clicks, alt=False):
 
     bpy.ops.trapeze.clear_marks(name="house", photo_id="land")
     tool = Tool(extmod, make_context(bscene), shape="house")
-    for lab in extmod("core.marking").BOX_CLICK_ORDER:
+    for lab in extmod("core.tool.marking").BOX_CLICK_ORDER:
         if tool.session.state != "MARK":
             break
         if lab in clicks:
@@ -521,8 +521,8 @@ def test_a_marked_box_snaps_along_its_edges_as_trapeze_snap_does(bscene, extmod)
     from bench.snapping import project_points, read_image
 
     core = extmod("core")
-    marking = extmod("core.marking")
-    snap_project = extmod("core.snap_project").snap_project
+    marking = extmod("core.tool.marking")
+    snap_project = extmod("core.image.snap_project").snap_project
     base = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                         "examples", "synthetic")
     bpy.ops.trapeze.import_project(filepath=os.path.join(base, "project.json"))

@@ -1,10 +1,11 @@
-"""core.marking without Blender: box guide, corner order, image <-> region maps."""
+"""core.tool.marking without Blender: box guide, corner order, image <-> region maps."""
 
 import numpy as np
 import pytest
 
-from trapeze.core import BOX_LABELS, marking
-from trapeze.core import synthetic as syn
+from trapeze.core import BOX_LABELS
+from trapeze.core.tool import marking
+from devkit import synthetic as syn
 
 pytestmark = pytest.mark.nobpy
 
@@ -167,7 +168,7 @@ def test_nearest_segment_and_insert_along():
 
 def test_region_map_through_a_shown_lens_round_trips_and_drags_with_the_cursor():
     """With an undistorted copy shown, photo pixels go through undistort to the region and back through distort."""
-    from trapeze.core.distortion import undistort_pixels
+    from trapeze.core.camera.distortion import undistort_pixels
 
     K = syn.K_matrix(900.0, u0=810, v0=590)
     lens = marking.ShownLens(K=K, k1=-0.3, k2=0.08)

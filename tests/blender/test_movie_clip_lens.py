@@ -9,7 +9,7 @@ positions of a regular grid of ideal pinhole pixels, loaded as a movie clip,
 given its tracking camera by ``movie_clips.lens_clip`` (a known K, k1, k2),
 and undistorted by the compositor's Movie Distortion node in a headless
 render. The dots of Blender's image are located (intensity centroids in the
-same windows) and compared with the dots of ``core.undistort_image``'s copy
+same windows) and compared with the dots of ``core.image.undistort_image``'s copy
 of the same photo, and the other direction too: Blender's "Distort" of that
 copy must give back the photo.
 
@@ -24,11 +24,11 @@ delta are told apart; the fit's own precision is about 0.003 px).
 
 - |delta| must be under 0.15 px. A mismatch in the pixel-centre convention (a
   mapping evaluated at pixel indices where ours uses centres at
-  core.conventions.PIXEL_CENTRE, 0.5) is exactly a principal point error of
+  core.base.conventions.PIXEL_CENTRE, 0.5) is exactly a principal point error of
   half a pixel each way (0.71 px), and a principal point measured from the
   other edge (Blender's y is up, the project's v down) an error of
   2 (v0 - H / 2), 16 to 17 px here. Measured: under 0.04 px against
-  core.undistort_image, under 0.07 px against the positions the lens predicts
+  core.image.undistort_image, under 0.07 px against the positions the lens predicts
   (the dots' own centroids move a little with the warp's change of scale).
 - s must be a multiple of half a pixel (within 0.02 px): it is where
   Blender's compositor puts the node's output on the render canvas, not a
@@ -81,8 +81,8 @@ import types
 import numpy as np
 import pytest
 
-from trapeze.core.distortion import distort_pixels, undistort_pixels
-from trapeze.core.undistort_image import undistort_image
+from trapeze.core.camera.distortion import distort_pixels, undistort_pixels
+from trapeze.core.image.undistort_image import undistort_image
 
 SIZE = (400, 300)
 SIGMA = 1.2  # dots' radius (px): smooth enough for any interpolation to keep their centroids
@@ -324,7 +324,7 @@ def test_blender_undistorts_the_photo_as_trapeze_does(bscene, lens_photo, tmp_pa
     photo_dots = centroids(photo, distort_pixels(ideal, K, k1, k2))
     sensitivity = principal_point_sensitivity(undistorting(k1, k2), photo_dots, K)
     ok, message = verdict(dots_blender, dots_ours, sensitivity)
-    assert ok, f"{name}: Blender's Undistort against core.undistort_image: {message}"
+    assert ok, f"{name}: Blender's Undistort against core.image.undistort_image: {message}"
 
 
 def test_blender_distorts_the_undistorted_copy_back_to_the_photo(bscene, lens_photo, tmp_path):

@@ -13,8 +13,8 @@ import scenes
 from panel_layout import PanelLayout
 from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
 from trapeze import core
-from trapeze.core import synthetic as syn
-from trapeze.core.project_model import Point
+from devkit import synthetic as syn
+from trapeze.core.model.project_model import Point
 
 
 def write_house(folder, seed=5):
@@ -74,7 +74,7 @@ def test_every_point_and_face_property_invalidates_the_result(bscene, extmod, tm
 
 def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
     """Import, Solve and Build Scene on the house: every point at the truth (1e-6, no noise), each face a mesh
-    through its points and corners as core.meshes.face_mesh gives (one polygon, vertices in order)."""
+    through its points and corners as core.scene.meshes.face_mesh gives (one polygon, vertices in order)."""
     import bpy
 
     path, project, truth = write_house(tmp_path)
@@ -85,7 +85,7 @@ def test_house_solves_and_builds_in_blender(bscene, extmod, tmp_path):
         if s.kind == "point":
             assert np.allclose(res.shapes[s.id].points()[0], truth.points[s.id], atol=1e-6), s.id
     assert bpy.ops.trapeze.build_scene() == {"FINISHED"}
-    meshes = extmod("core.meshes")
+    meshes = extmod("core.scene.meshes")
     for s in project.shapes:
         if s.kind != "face":
             continue
@@ -120,7 +120,7 @@ def _project(cam, X):
 def test_epipolar_line_passes_through_the_point_in_the_other_photo():
     """Each world point's image in photo 2 lies on the epipolar line of its image in photo 1 (to 1e-6 px), and
     the segment reaches the rectangle's edges; a different point's image is off the line."""
-    from trapeze.core import marking
+    from trapeze.core.tool import marking
 
     c1, c2 = _two_cameras()
     F = marking.fundamental_matrix(*c1, *c2)
@@ -142,7 +142,7 @@ def test_epipolar_line_passes_through_the_point_in_the_other_photo():
 
 @pytest.mark.nobpy
 def test_epipolar_line_outside_the_rectangle_is_none():
-    from trapeze.core import marking
+    from trapeze.core.tool import marking
 
     c1, c2 = _two_cameras()
     F = marking.fundamental_matrix(*c1, *c2)

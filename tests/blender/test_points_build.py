@@ -47,7 +47,7 @@ def house(bscene):
 
 def _leave_one_out(scene, project, result, pid):
     """(fraction of the meshes' area textured unhidden from other photos, its MAD, of it the faces' pixels)."""
-    sb, rn, tx = (_ext(n) for n in ("addon.scene_builder", "addon.scene_render", "core.texturing"))
+    sb, rn, tx = (_ext(n) for n in ("addon.scene_builder", "addon.scene_render", "core.scene"))
     meshes = tx.meshes_from_result(result)
     views = {v.id: v for v in tx.views_from_result(result, project)}
     sb.build_scene(scene, result, options=sb.BuildOptions(skip_photos=(pid,)))
@@ -58,7 +58,7 @@ def _leave_one_out(scene, project, result, pid):
 
 def test_the_built_house_with_its_roof_renders_like_its_photos(bscene, house):
     project, result = house
-    assert {m.id for m in _ext("core.texturing").meshes_from_result(result)} == {
+    assert {m.id for m in _ext("core.scene").meshes_from_result(result)} == {
         "house", "roof_s", "roof_n", "gable_w", "gable_e", "window"}
     lines, face_px = [], 0
     for pid in result.photos:

@@ -1,6 +1,6 @@
 """Solve and results in bpy: each photo camera must image the solved corners onto the marks.
 
-Ground truth: a synthetic project (core.synthetic) with a landscape photo, a
+Ground truth: a synthetic project (devkit.synthetic) with a landscape photo, a
 portrait photo and one with fv != fu (aspect 1.2). Check: for every photo,
 activate it (render size and pixel aspect follow), then
 ``bpy_extras.object_utils.world_to_camera_view`` of each solved corner, in

@@ -20,7 +20,7 @@ import pytest
 import scenes
 from scenes import full_snapshot
 from trapeze import core
-from trapeze.core import synthetic as syn
+from devkit import synthetic as syn
 
 
 @pytest.fixture

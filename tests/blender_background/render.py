@@ -2,8 +2,8 @@
 
     tools/blender_tier.py background tests/blender_background/render.py --zip build
 
-Inside a real Blender (``--background``), with the installed extension's own
-``core.synthetic`` (``bl_ext.user_default.trapeze.core``): two boxes on the
+Inside a real Blender (``--background``), with the checkout's ``devkit.synthetic`` on the installed
+extension's core (``bl_ext.user_default.trapeze.core``: the extension ships no development code): two boxes on the
 ground (``house``, 2 x 1.5 x 1 m with a window, the ``window`` trapezium, on
 its front; ``shed``, a smaller box turned 25 degrees) seen by three cameras,
 one photo each: ``land`` (1024 x 768, f 1100 px), ``port`` (768 x 1024,
@@ -12,7 +12,7 @@ non-square pixels). Each photo is rendered with Cycles on the CPU (8 samples) fr
 camera (emission shading, Standard view transform, so the colours are the
 textures' own): brick walls shaded per face, a slate roof, a dark window with
 a mullion, a checkered lawn and a plain sky. The cameras are set with
-``core.camera_conversion`` (K, R, t -> lens, shift, pixel aspect, pose), so
+``core.camera.camera_conversion`` (K, R, t -> lens, shift, pixel aspect, pose), so
 the photos show every corner where K [R | t] puts it (Cycles lands within
 0.11 px of that: ``../shared/design/blender-notes.md``).
 
@@ -70,9 +70,25 @@ def ext(name):
     return importlib.import_module(f"{MODULE}.{name}")
 
 
+def devkit_synthetic():
+    """The checkout's devkit.synthetic, importing the installed extension's core as ``trapeze.core``.
+
+    The extension ships no development code; aliasing its loaded modules (rather than loading the checkout's
+    core a second time) keeps one copy of each class, so the scene's project is the extension's own.
+    """
+    ext("core")
+    for name, module in list(sys.modules.items()):
+        if name == MODULE or name.startswith(MODULE + "."):
+            sys.modules.setdefault("trapeze" + name[len(MODULE):], module)
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if repo not in sys.path:
+        sys.path.insert(0, repo)
+    return importlib.import_module("devkit.synthetic")
+
+
 def define_scene():
-    """The core.synthetic scene (world frame: metres, z up, the lawn at z = 0)."""
-    syn = ext("core.synthetic")
+    """The devkit.synthetic scene (world frame: metres, z up, the lawn at z = 0)."""
+    syn = devkit_synthetic()
     sc = syn.Scene()
     for pid, (fu, fv, size, priors, centre, roll) in PHOTOS.items():
         W, H = size
@@ -246,7 +262,7 @@ def add_box_object(name, points, labels, faces, style, window_uv=None):
 
 
 def build_blender_scene(sc):
-    project = ext("core.project")
+    project = ext("core.io")
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
@@ -284,7 +300,7 @@ def build_blender_scene(sc):
 
 
 def render_photos(sc, scene, images_dir):
-    conv = ext("core.camera_conversion")
+    conv = ext("core.camera.camera_conversion")
     os.makedirs(images_dir, exist_ok=True)
     times = {}
     for photo in sc.photos:
@@ -316,7 +332,7 @@ def _list(a):
 
 
 def truth_document(sc, project, truth):
-    core_project = ext("core.project")
+    core_project = ext("core.io")
     doc = {"format": "trapeze.truth", "version": 1, "units": "m",
            "frame": "the project format's: the house's corner 000 at the origin, edges a, b, c along x, y, z",
            "photos": {}, "shapes": {}, "world": {"photos": {}, "shapes": {}}}

@@ -235,7 +235,7 @@ def scenario(ui):
           "the photo does not fit the viewport")
     clicked = {}
     shape_id = session().marking.name
-    order = ext("core.marking").BOX_CLICK_ORDER
+    order = ext("core.tool.marking").BOX_CLICK_ORDER
     overlay = ext("addon.overlay")
     for n, lab in enumerate(order):
         check(session().marking is not None and session().marking.next_corner() == lab,
