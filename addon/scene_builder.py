@@ -102,8 +102,8 @@ class BuildReport:
     timings: dict
 
 
-def _noop(*_args, **_kw):
-    pass
+def no_progress(*_args, **_kw):
+    """The progress callback of a build nobody watches (the operators pass theirs)."""
 
 
 # ----------------------------------------------------------------------------- images
@@ -157,7 +157,7 @@ def _undistorted_image(pid: str, array: np.ndarray, photo_result):
 # ----------------------------------------------------------------------------- plan
 
 
-def plan_build(scene, result=None, options: BuildOptions | None = None, progress=_noop, project=None) -> BuildPlan:
+def plan_build(scene, result=None, options: BuildOptions | None = None, progress=no_progress, project=None) -> BuildPlan:
     """Everything the build needs, computed without changing the scene; raises core.TrapezeError.
 
     ``result``: a core.Result (default: the scene's stored one); ``project``: the scene's (when at hand).
@@ -476,7 +476,7 @@ def _move_camera_into(coll, scene, ob) -> None:
         scene.collection.objects.unlink(ob)
 
 
-def apply_build(scene, plan: BuildPlan, progress=_noop, apply_result: bool = True) -> BuildReport:
+def apply_build(scene, plan: BuildPlan, progress=no_progress, apply_result: bool = True) -> BuildReport:
     """Write the planned build into the scene (see the module docstring)."""
     t0 = time.perf_counter()
     tz = scene.trapeze
@@ -587,7 +587,7 @@ def _remove_stale(coll, keep: set, photos_used: set) -> None:
             bpy.data.images.remove(img)
 
 
-def build_scene(scene, result=None, options: BuildOptions | None = None, progress=_noop) -> BuildReport:
+def build_scene(scene, result=None, options: BuildOptions | None = None, progress=no_progress) -> BuildReport:
     """Plan and apply in one call (the result is applied to the cameras first)."""
     plan = plan_build(scene, result, options, progress)
     return apply_build(scene, plan, progress)

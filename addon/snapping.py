@@ -156,8 +156,3 @@ def shift_covariances(shape, photo_id: str, line: int, from_point: int) -> None:
             moved[f"{line}.{numbers[1] + 1}"] = per_photo.pop(lab)
     per_photo.update(moved)
     shape.extra = json.dumps(extra)
-
-
-def forget_pixels() -> None:
-    """Drop the cached pixels (for a caller that changed an image in place)."""
-    _pixels.clear()

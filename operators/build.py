@@ -18,7 +18,7 @@ def build_from_scene(scene, *, solve: bool = False, options=None, progress=None)
     result's fit to the scene, the images, the geometry. Returns the
     :class:`scene_builder.BuildReport` and whether a solve ran.
     """
-    progress = progress or scene_builder._noop
+    progress = progress or scene_builder.no_progress
     project, doc = scene_io.project_and_document(scene)
     # the stored result only while it answers the project as it is now (a script's edits included)
     result = None if solve or not result_io.result_is_current(scene, doc) else result_io.stored_result(scene)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from trapeze.core.camera import camera_conversion as cc
+from devkit.oracles import project_blender
 
 
 def rot(rx, ry, rz):
@@ -63,7 +64,7 @@ def test_blender_projection_matches_K(camera):
     rng = np.random.default_rng(1)
     X = rng.uniform(-2, 2, size=(50, 3))
     bc = cc.blender_camera_from_opencv(K, R, t, size)
-    np.testing.assert_allclose(cc.project_blender(bc, X), project_K(K, R, t, X), atol=1e-9)
+    np.testing.assert_allclose(project_blender(bc, X), project_K(K, R, t, X), atol=1e-9)
 
 
 def test_notes_formulas_literally():
@@ -98,7 +99,7 @@ def test_reads_hand_made_cameras(fit, res):
     )
     K, R, t = cc.opencv_from_blender_camera(bc)
     X = np.random.default_rng(2).uniform(-1, 1, size=(20, 3))
-    np.testing.assert_allclose(project_K(K, R, t, X), cc.project_blender(bc, X), atol=1e-9)
+    np.testing.assert_allclose(project_K(K, R, t, X), project_blender(bc, X), atol=1e-9)
 
 
 def test_scaled_camera_object_keeps_pose():

@@ -10,6 +10,7 @@ from trapeze import core
 from trapeze.core.base import geometry as G
 from trapeze.core.model import shapes
 from devkit.synthetic import K_matrix, box_edges, random_rotation
+from devkit.oracles import omega_from_K
 
 RNG = np.random.default_rng(7)
 
@@ -37,8 +38,8 @@ def test_left_jacobian_gives_the_derivative_of_a_rotated_point(scale):
 
 def test_K_from_omega_inverts_omega_from_K_and_refuses_indefinite():
     K = K_matrix(1234.5, 1180.0, 500.2, 377.7, s=3.1)
-    assert np.abs(G.K_from_omega(5.0 * G.omega_from_K(K)) - K).max() < 1e-7
-    assert np.abs(G.K_from_omega(-5.0 * G.omega_from_K(K)) - K).max() < 1e-7  # either sign of the conic
+    assert np.abs(G.K_from_omega(5.0 * omega_from_K(K)) - K).max() < 1e-7
+    assert np.abs(G.K_from_omega(-5.0 * omega_from_K(K)) - K).max() < 1e-7  # either sign of the conic
     assert G.K_from_omega(np.diag([1.0, -1.0, 1.0])) is None
 
 

@@ -162,3 +162,40 @@ def test_every_late_import_states_its_reason():
                 if "# late import:" not in lines[node.lineno - 1]:
                     bad.append(f"{p.relative_to(CORE_DIR)}:{node.lineno}")
     assert bad == [], f"imports inside functions without a '# late import: <reason>' comment: {bad}"
+
+
+def _private_crossings(path: pathlib.Path) -> list:
+    """'file:line name' for each private name (``_x``) one module takes from another: imported or read off it."""
+    tree = ast.parse(path.read_text())
+    modules, bad = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+            for a in node.names:
+                modules.add(a.asname or a.name)
+                if a.name.startswith("_") and not a.name.startswith("__"):
+                    bad.append(f"{path.name}:{node.lineno} {a.name}")
+        elif isinstance(node, ast.Import):
+            modules.update((a.asname or a.name).split(".")[0] for a in node.names)
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules
+                and node.attr.startswith("_") and not node.attr.startswith("__") and node.value.id not in ("np", "sys")):
+            bad.append(f"{path.name}:{node.lineno} {node.value.id}.{node.attr}")
+    return bad
+
+
+def test_no_private_name_crosses_a_module():
+    """A name shared between modules is public: no ``from m import _x``, no ``m._x`` (core, addon, operators, cli)."""
+    assert _private_crossings_of("from .jsonio import BadNumber, _kind\nfrom . import shapes\nshapes._Lengths\n") == [
+        "x.py:1 _kind", "x.py:3 shapes._Lengths"]  # negative control
+    bad = [b for pkg in ("core", "addon", "operators", "cli") for p in sorted((ROOT / pkg).rglob("*.py"))
+           for b in _private_crossings(p)]
+    assert bad == [], f"private names used across modules: make them public where they are shared: {bad}"
+
+
+def _private_crossings_of(text: str) -> list:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        p = pathlib.Path(d) / "x.py"
+        p.write_text(text)
+        return _private_crossings(p)

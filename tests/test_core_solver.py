@@ -14,7 +14,8 @@ import pytest
 
 from trapeze import core
 from devkit import synthetic as syn
-from trapeze.core.base.geometry import normalizer, omega_from_K
+from trapeze.core.base.geometry import normalizer
+from devkit.oracles import omega_from_K
 from trapeze.core.solving.invariants import COHEMLINE_LABELS, box_view_dlt, cohemline_M, planar_view
 from trapeze.core.solving.problem import build_problem
 

@@ -20,6 +20,7 @@ from trapeze.cli import main
 from trapeze.core.image import snap
 from trapeze.core.base.conventions import MARK_COV_FIELD
 from trapeze.core.base.geometry import dlt_homography
+from devkit import synthetic as syn
 from trapeze.core.model.project_model import Lines
 from trapeze.core.image.snap_project import set_mark, snap_project
 from trapeze.core.solving.solver import solve_full
@@ -462,7 +463,7 @@ def test_snap_project_snaps_a_points_mark_as_a_corner_and_the_file_keeps_its_cov
     pins = [lab for lab in view.corners if view.kind[lab] == "L"][:1] + [lab for lab in view.corners
                                                                           if view.kind[lab] == "Y"][:1]
     for lab in pins:
-        X = np.array([int(c) for c in lab], float) @ devkit.synthetic.box_edges(view.lengths, (90.0, 90.0, 90.0))
+        X = np.array([int(c) for c in lab], float) @ syn.box_edges(view.lengths, (90.0, 90.0, 90.0))
         doc["shapes"].append({"id": f"pin{lab}", "kind": "point", "known": {"position": [float(c) for c in X]},
                               "marks": {"photo": [float(c) for c in bs.click_near(rng, view.corners[lab])]}})
     snapped, snaps = snap_project(core.parse_project(doc), {"photo": view.image})

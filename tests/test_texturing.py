@@ -1,7 +1,7 @@
 """core.scene without Blender: meshes, the shader's projection, which photo textures a face, baking.
 
 Ground truth comes from independent routes: the projection through
-``core.camera.camera_conversion.project_blender`` (Blender's view plane), polygon
+``devkit.oracles.project_blender`` (Blender's view plane), polygon
 areas by the shoelace formula, and for baking a "photo" made by ray casting
 an analytic colour field, so the baked texel can be compared with the colour
 of the 3D point it stands for.
@@ -21,6 +21,7 @@ from trapeze.core.base.conventions import TRAPEZIUM_LABELS
 from devkit import synthetic as syn
 from trapeze.core import scene as tx
 from trapeze.core.scene import visibility as vis  # its private sampling helpers, shared with the reference
+from devkit.oracles import project_blender, ray_hits
 
 LABELS = core.BOX_LABELS
 
@@ -109,7 +110,7 @@ def test_texture_uv_is_the_blender_cameras_pixel(K, size):
     R, t = syn.look_at((3.0, -4.0, 2.0), (0.2, 0.1, 0.4))
     bc = cc.blender_camera_from_opencv(K, R, t, size)
     X = rng.uniform(-1, 1, (50, 3))
-    uv_px = cc.project_blender(bc, X)  # Blender's route: matrix_world + view plane
+    uv_px = project_blender(bc, X)  # Blender's route: matrix_world + view plane
     M = np.linalg.inv(bc.matrix_world)
     local = X @ M[:3, :3].T + M[:3, 3]  # what the Texture Coordinate node's Object output gives
     UV = texture_uv(K, size, local)
@@ -223,10 +224,10 @@ def test_photos_texture_only_their_own_group():
 def test_ray_hits():
     tri = np.array([[[0, -1, -1], [0, 1, -1], [0, 0, 1]]], float)  # the plane x = 0
     O = np.array([-1.0, 0.0, 0.0])
-    assert tx.ray_hits(O, [[1.0, 0.0, 0.0]], tri).tolist() == [True]
-    assert tx.ray_hits(O, [[0.0, 0.0, 0.0]], tri).tolist() == [False]  # ends on the triangle: not hidden
-    assert tx.ray_hits(O, [[1.0, 5.0, 0.0]], tri).tolist() == [False]  # misses it
-    assert tx.ray_hits(O, [[-0.5, 0.0, 0.0]], tri).tolist() == [False]  # stops before it
+    assert ray_hits(O, [[1.0, 0.0, 0.0]], tri).tolist() == [True]
+    assert ray_hits(O, [[0.0, 0.0, 0.0]], tri).tolist() == [False]  # ends on the triangle: not hidden
+    assert ray_hits(O, [[1.0, 5.0, 0.0]], tri).tolist() == [False]  # misses it
+    assert ray_hits(O, [[-0.5, 0.0, 0.0]], tri).tolist() == [False]  # stops before it
 
 
 # --------------------------------------------------------------------------- baking
@@ -589,7 +590,7 @@ def test_segment_pair_hits_agree_with_every_segment_against_every_triangle():
     pr, pt = np.meshgrid(np.arange(len(targets)), np.arange(len(tris)), indexing="ij")
     got = vis.segment_pair_hits(O, targets, tris, pr.ravel(), pt.ravel())
     assert np.array_equal(got.reshape(dense.shape), dense)
-    assert np.array_equal(tx.ray_hits(O, targets, tris), dense.any(axis=1))
+    assert np.array_equal(ray_hits(O, targets, tris), dense.any(axis=1))
     some = rng.choice(pr.size, 500, replace=False)  # any subset of pairs, in any order
     assert np.array_equal(vis.segment_pair_hits(O, targets, tris, pr.ravel()[some], pt.ravel()[some]), dense.ravel()[some])
 

@@ -63,11 +63,6 @@ def omega_from_vec(w: np.ndarray) -> np.ndarray:
     return np.array([[w[0], w[1], w[2]], [w[1], w[3], w[4]], [w[2], w[4], w[5]]])
 
 
-def omega_from_K(K: np.ndarray) -> np.ndarray:
-    Ki = np.linalg.inv(K)
-    return Ki.T @ Ki
-
-
 def K_from_omega(omega: np.ndarray) -> np.ndarray | None:
     """K (upper triangular, K[2,2] = 1) with ``omega ~ K^-T K^-1``, or None.
 

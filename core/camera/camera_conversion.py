@@ -231,21 +231,3 @@ def opencv_from_blender_camera(cam: BlenderCamera) -> tuple[np.ndarray, np.ndarr
 def focal_mm(fu: float, width_px: int, sensor_width: float = DEFAULT_SENSOR_WIDTH) -> float:
     """Focal length in mm on a sensor ``sensor_width`` mm wide (Blender's ``lens``)."""
     return float(fu) * sensor_width / float(width_px)
-
-
-def project_blender(cam: BlenderCamera, X) -> np.ndarray:
-    """Pixels (N x 2, project convention) of world points through a Blender camera.
-
-    Independent of K: it goes through the view plane, as Blender's
-    ``world_to_camera_view`` does, so tests can compare the two routes.
-    """
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    M = np.asarray(cam.matrix_world, dtype=float)
-    Minv = np.linalg.inv(M)
-    local = (Minv[:3, :3] @ X.T).T + Minv[:3, 3]
-    xmin, xmax, ymin, ymax = cam.viewplane()
-    depth = -local[:, 2]
-    px, py = local[:, 0] / depth, local[:, 1] / depth
-    u = (px - xmin) / (xmax - xmin) * cam.resolution_x
-    v = (ymax - py) / (ymax - ymin) * cam.resolution_y
-    return np.stack([u, v], axis=1)

@@ -776,14 +776,6 @@ def _edge_lines(patch: _Patch, p: np.ndarray, radius_px: float):
     return lines, x, J
 
 
-def snap_corners(image, points, *, radius_px: float = DEFAULT_RADIUS_PX,
-                 max_move_px: float = DEFAULT_MAX_MOVE_PX) -> list[SnapResult]:
-    """:func:`snap_corner` for each of `points` ((N, 2) pixels) on one image (prepared once)."""
-    img = as_image(image)
-    return [_snap_corner(img.pixels, img.value_range, p, radius_px, max_move_px)
-            for p in np.asarray(points, float).reshape(-1, 2)]
-
-
 # --------------------------------------------------------------------------- points on an edge
 
 

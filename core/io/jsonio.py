@@ -183,7 +183,7 @@ def decode_json(text: str, source: str):
         )
     except _DuplicateKey as e:
         raise ProjectFormatError(
-            f"{source}: the key {_short(e.args[0])} appears twice in one object: keep only one of them"
+            f"{source}: the key {short_repr(e.args[0])} appears twice in one object: keep only one of them"
         ) from None
     except json.JSONDecodeError as e:
         raise ProjectFormatError(
@@ -252,24 +252,25 @@ def check_json_tree(data: Any, source: str, root: str = "project", *, numbers: b
 
 
 
-def _kind(value: Any) -> str:
+def json_kind(value: Any) -> str:
+    """What a JSON value is, for a message: "null", "a number", "an object", ... (shared by the file readers)."""
     if value is None:
         return "null"
     if isinstance(value, BadNumber):
         return value.describe()
     return {dict: "an object", list: "a list", str: "a string", bool: "a boolean"}.get(
-        type(value), f"{type(value).__name__} {_short(value)}"
+        type(value), f"{type(value).__name__} {short_repr(value)}"
     )
 
 
-def _short(value: Any, depth: int = 0) -> str:
+def short_repr(value: Any, depth: int = 0) -> str:
     """A value as it reads in the file, cut to 40 characters (only its first
     levels are looked at: a large tree is not rendered to be cut)."""
     small = depth < 2 and isinstance(value, (list, tuple, dict)) and len(value) <= 8
     if isinstance(value, dict):
-        s = "{" + ", ".join(f"{_short(k, 2)}: {_short(v, depth + 1)}" for k, v in value.items()) + "}" if small else "{...}"
+        s = "{" + ", ".join(f"{short_repr(k, 2)}: {short_repr(v, depth + 1)}" for k, v in value.items()) + "}" if small else "{...}"
     elif isinstance(value, (list, tuple)):
-        s = "[" + ", ".join(_short(x, depth + 1) for x in value) + "]" if small else "[...]"
+        s = "[" + ", ".join(short_repr(x, depth + 1) for x in value) + "]" if small else "[...]"
     elif isinstance(value, (float, BadNumber)):
         s = repr(value)
     elif isinstance(value, (str, int, type(None))):  # bool is an int

@@ -20,7 +20,7 @@ from ..base.conventions import PROJECT_VERSION as VERSION
 from ..camera.distortion import max_distorted_radius
 from ..base.errors import DegenerateInputError, ProjectFormatError, carry_warnings, printable
 from .image_border import SIZE_OR_CONVENTION, border_verdict
-from .jsonio import BadNumber, _kind, _short, check_json_tree, decode_json, read_text_file
+from .jsonio import BadNumber, check_json_tree, decode_json, json_kind, read_text_file, short_repr
 from ..model.project_model import (
     BOX_ANGLES,
     BOX_QUADS,
@@ -104,12 +104,12 @@ class _Reader:
 
     def obj(self, where: str, value: Any) -> dict:
         if not isinstance(value, dict):
-            self.fail(where, f"expected an object, got {_kind(value)}", "see the project format")
+            self.fail(where, f"expected an object, got {json_kind(value)}", "see the project format")
         return value
 
     def string(self, where: str, value: Any) -> str:
         if not isinstance(value, str) or not value:
-            self.fail(where, f"expected a non-empty string, got {_kind(value)}", "give it a name")
+            self.fail(where, f"expected a non-empty string, got {json_kind(value)}", "give it a name")
         _check_text(self, where, value)
         return value
 
@@ -121,7 +121,7 @@ class _Reader:
         if isinstance(value, BadNumber):
             self.fail(where, f"is {value.describe()}", "give a finite number")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(where, f"expected a number, got {_kind(value)}", "give a number or null")
+            self.fail(where, f"expected a number, got {json_kind(value)}", "give a number or null")
         value = float(value)  # ints past a double's range came as BadNumber
         if not math.isfinite(value):
             self.fail(where, f"is {value}", "give a finite number")
@@ -139,13 +139,13 @@ class _Reader:
         """[u, v] in pixels. A `mark` follows the border rule (core.io.image_border); a point that only lies on a
         line (a frame's handles) may be anywhere a prior may."""
         if not isinstance(value, (list, tuple)) or len(value) != 2 or any(isinstance(x, bool) for x in value):
-            self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
+            self.fail(where, f"expected a point [u, v], got {short_repr(value)}", "give two numbers in pixels")
         bad = [x for x in value if isinstance(x, BadNumber) or (isinstance(x, float) and not math.isfinite(x))]
         if bad:
             why = bad[0].describe() if isinstance(bad[0], BadNumber) else f"{bad[0]}, not a finite number"
-            self.fail(where, f"is {_short(value)} ({why})", "mark the point again: its coordinates are not numbers")
+            self.fail(where, f"is {short_repr(value)} ({why})", "mark the point again: its coordinates are not numbers")
         if not all(isinstance(x, (int, float)) for x in value):
-            self.fail(where, f"expected a point [u, v], got {_short(value)}", "give two numbers in pixels")
+            self.fail(where, f"expected a point [u, v], got {short_repr(value)}", "give two numbers in pixels")
         u, v = float(value[0]), float(value[1])
         if not mark:
             for x in (u, v):
@@ -199,13 +199,13 @@ MAX_PRIOR = 1e15
 def _check_text(rd: _Reader, where: str, value: str) -> None:
     """Refuse text that cannot be stored in a file name or a Blender name."""
     if "\0" in value:
-        rd.fail(where, f"{_short(value)} contains a NUL character", "remove it: names and paths cannot hold one")
+        rd.fail(where, f"{short_repr(value)} contains a NUL character", "remove it: names and paths cannot hold one")
     try:
         value.encode("utf-8")
     except UnicodeEncodeError:
         rd.fail(
             where,
-            f"{_short(value)} contains a lone surrogate (half of a UTF-16 pair), which is not text",
+            f"{short_repr(value)} contains a lone surrogate (half of a UTF-16 pair), which is not text",
             "retype it or re-export the project",
         )
 
@@ -233,17 +233,17 @@ def _parse_project(rd: _Reader, data: Any, base_dir: str | None) -> Project:
         rd.fail("format", "is missing", f'add "format": "{FORMAT}" (is this a Trapeze project file?)')
     fmt = top.get("format")
     if fmt != FORMAT:
-        rd.fail("format", f"is {_short(fmt)}, expected {FORMAT!r}", "is this a Trapeze project file?")
+        rd.fail("format", f"is {short_repr(fmt)}, expected {FORMAT!r}", "is this a Trapeze project file?")
     rd.misspelling_of("", top, "version")
     if "version" not in top:
         rd.fail("version", "is missing", f'add "version": {VERSION}')
     version = top.get("version")
     if isinstance(version, bool) or not isinstance(version, int):
-        rd.fail("version", f"expected an integer, got {_kind(version)}", f"set it to {VERSION}")
+        rd.fail("version", f"expected an integer, got {json_kind(version)}", f"set it to {VERSION}")
     if version > VERSION:
-        rd.fail("version", f"is {_short(version)}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
+        rd.fail("version", f"is {short_repr(version)}, newer than this Trapeze reads ({VERSION})", "update Trapeze")
     if version < 1:
-        rd.fail("version", f"is {_short(version)}", f"set it to {VERSION}")
+        rd.fail("version", f"is {short_repr(version)}", f"set it to {VERSION}")
     extra = rd.unknown("project", top, PROJECT_FIELDS)
     units = top.get("units", "m")
     units = rd.string("units", units)
@@ -292,7 +292,7 @@ CAMERA_FIELDS = {"id", "skew", "aspect", "principal_point", "focal_px", "distort
 
 def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
     if not isinstance(value, list):
-        rd.fail("cameras", f"expected a list, got {_kind(value)}", "give a list of camera bodies (or leave it out)")
+        rd.fail("cameras", f"expected a list, got {json_kind(value)}", "give a list of camera bodies (or leave it out)")
     bodies: list[CameraBody] = []
     for where, item, cid in _items(rd, value, "cameras", "camera body"):
         if cid.startswith("@"):
@@ -318,7 +318,7 @@ def _read_cameras(rd: _Reader, value: Any) -> list[CameraBody]:
             else:
                 rd.fail(
                     f"{where}.principal_point",
-                    f"is {_short(pp)}",
+                    f"is {short_repr(pp)}",
                     'use "center", [u0, v0] in pixels, or null (unknown)',
                 )
         if "distortion" in item:
@@ -332,12 +332,12 @@ def _read_distortion(rd: _Reader, where: str, value: Any) -> RadialDistortion | 
     if value is None:
         return None
     if not isinstance(value, dict):
-        rd.fail(where, f"expected an object or null, got {_kind(value)}",
+        rd.fail(where, f"expected an object or null, got {json_kind(value)}",
                 'give {"model": "radial", "k1": ..., "k2": ...}, null to estimate it, or leave it out for none')
     extra = rd.unknown(where, value, {"model", "k1", "k2"})
     model = value.get("model", DISTORTION_MODELS[0])
     if model not in DISTORTION_MODELS:
-        rd.fail(f"{where}.model", f"is {_short(model)}", f'use "radial" (OpenCV\'s k1, k2)')
+        rd.fail(f"{where}.model", f"is {short_repr(model)}", f'use "radial" (OpenCV\'s k1, k2)')
     if "k1" not in value:
         rd.fail(f"{where}.k1", "is missing", "give k1 (and k2), or make the whole distortion null to estimate it")
     coefficients = {}
@@ -374,7 +374,7 @@ def _check_distortion_reach(rd: _Reader, cameras: list[CameraBody], photos: list
 
 def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Photo]:
     if not isinstance(value, list) or not value:
-        rd.fail("photos", f"expected a non-empty list, got {_kind(value)}", "add at least one photo")
+        rd.fail("photos", f"expected a non-empty list, got {json_kind(value)}", "add at least one photo")
     bodies = {c.id: c for c in cameras}
     photos: list[Photo] = []
     for where, item, pid in _items(rd, value, "photos", "photo"):
@@ -386,16 +386,16 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
             or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in size)
             or any(not math.isfinite(x) or x <= 0 or x != int(x) for x in size)
         ):
-            rd.fail(f"{where}.size", f"is {_short(size)}", "give [width, height] in whole pixels")
+            rd.fail(f"{where}.size", f"is {short_repr(size)}", "give [width, height] in whole pixels")
         if max(size) > MAX_IMAGE_PX:
             rd.fail(
                 f"{where}.size",
-                f"is {_short(size)}, more than {MAX_IMAGE_PX} pixels on a side",
+                f"is {short_repr(size)}, more than {MAX_IMAGE_PX} pixels on a side",
                 "give the photo's real [width, height] in pixels",
             )
         image = item.get("image")
         if image is not None and not isinstance(image, str):
-            rd.fail(f"{where}.image", f"expected a path, got {_kind(image)}", "give the image path or leave it out")
+            rd.fail(f"{where}.image", f"expected a path, got {json_kind(image)}", "give the image path or leave it out")
         if image is not None:
             _check_text(rd, f"{where}.image", image)
         cam = item.get("camera")
@@ -409,7 +409,7 @@ def _read_photos(rd: _Reader, value: Any, cameras: list[CameraBody]) -> list[Pho
         elif not isinstance(cam, str) or cam not in bodies:
             rd.fail(
                 f"{where}.camera",
-                f"names camera {_short(cam)}, which `cameras` does not define",
+                f"names camera {short_repr(cam)}, which `cameras` does not define",
                 "add that camera body to `cameras` or remove the field",
             )
         photo = Photo(id=pid, size=(int(size[0]), int(size[1])), camera=cam, image=image, extra=extra)
@@ -448,13 +448,13 @@ def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> F
         rd.unknown(at, ref, {"axis", "anchor", "handles", "distance"})
         axis = ref.get("axis")
         if axis not in ("x", "y", "z"):
-            rd.fail(f"{at}.axis", f"is {_short(axis)}", 'give the axis the distance runs along: "x", "y" or "z"')
+            rd.fail(f"{at}.axis", f"is {short_repr(axis)}", 'give the axis the distance runs along: "x", "y" or "z"')
         for key in ("anchor", "handles", "distance"):
             if key not in ref:
                 rd.fail(f"{at}.{key}", "is missing", "give the anchor, the two handles and their distance")
         handles = ref["handles"]
         if not isinstance(handles, list) or len(handles) != 2:
-            rd.fail(f"{at}.handles", f"expected two points, got {_short(handles)}", "give [[u, v], [u, v]] in pixels")
+            rd.fail(f"{at}.handles", f"expected two points, got {short_repr(handles)}", "give [[u, v], [u, v]] in pixels")
         pts = np.array([rd.point(f"{at} handle {i + 1}", h, size, mark=False) for i, h in enumerate(handles)])
         if np.linalg.norm(pts[1] - pts[0]) < MIN_SEPARATION_PX:
             rd.fail(f"{at}.handles", "the two handles coincide", "place them at the two ends of the known distance")
@@ -466,13 +466,13 @@ def _read_frame(rd: _Reader, where: str, value: Any, size: tuple[int, int]) -> F
 
 def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shape]:
     if not isinstance(value, list):
-        rd.fail("shapes", f"expected a list, got {_kind(value)}", "give a list of shapes")
+        rd.fail("shapes", f"expected a list, got {json_kind(value)}", "give a list of shapes")
     shapes: list[Shape] = []
     for where, item, sid in _items(rd, value, "shapes", "shape"):
         rd.misspelling_of(where, item, "kind")
         kind = item.get("kind")
         if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-            rd.fail(f"{where}.kind", f"unknown kind {_short(kind)}",
+            rd.fail(f"{where}.kind", f"unknown kind {short_repr(kind)}",
                     "use 'trapezium', 'parallelepiped', 'cohemline', 'lines', 'point' or 'face'")
         extra = rd.unknown(where, item, SHAPE_FIELDS.get(kind, SHAPE_FIELDS[None]))
         if kind == "lines":
@@ -532,7 +532,7 @@ def _read_point(rd, where, sid, item, photos) -> Point:
     position = known.get("position")
     if position is not None:
         if not isinstance(position, list) or len(position) != 3:
-            rd.fail(f"{where}.known.position", f"expected [X, Y, Z], got {_short(position)}",
+            rd.fail(f"{where}.known.position", f"expected [X, Y, Z], got {short_repr(position)}",
                     "give the point's world position as three numbers, or null when it is unknown")
         pt.position = np.array([rd.number(f"{where}.known.position[{i}]", v, nullable=False)
                                 for i, v in enumerate(position)])
@@ -544,7 +544,7 @@ def _read_point(rd, where, sid, item, photos) -> Point:
         if "point" in on:
             rd.string(f"{where}.on.point", on["point"])
             if on.get("direction") not in POINT_DIRECTIONS:
-                rd.fail(f"{where}.on.direction", f"is {_short(on.get('direction'))}",
+                rd.fail(f"{where}.on.direction", f"is {short_repr(on.get('direction'))}",
                         'use "x", "y" or "z": the world axis along which the point lies from the other point')
             on = {"point": on["point"], "direction": on["direction"]}
         elif "shape" in on:
@@ -572,7 +572,7 @@ def _read_face(rd, where, sid, item) -> Face:
     """A face: three or more point ids and box corners ("box:ijk"), in order round it; optionally planar."""
     refs = item.get("points")
     if not isinstance(refs, list) or len(refs) < 3:
-        rd.fail(f"{where}.points", f"expected a list of three or more points, got {_short(refs)}",
+        rd.fail(f"{where}.points", f"expected a list of three or more points, got {short_repr(refs)}",
                 'list the face\'s points and box corners ("house:011") in order round it')
     refs = [rd.string(f"{where}.points[{i}]", r) for i, r in enumerate(refs)]
     if len(set(refs)) < len(refs):
@@ -580,7 +580,7 @@ def _read_face(rd, where, sid, item) -> Face:
         rd.fail(f"{where}.points", f"names {twice!r} twice", "list each corner of the face once")
     planar = item.get("planar", False)
     if not isinstance(planar, bool):
-        rd.fail(f"{where}.planar", f"expected true or false, got {_short(planar)}", "give true, false or leave it out")
+        rd.fail(f"{where}.planar", f"expected true or false, got {short_repr(planar)}", "give true, false or leave it out")
     return Face(id=sid, points=refs, planar=planar)
 
 
@@ -604,7 +604,7 @@ def _check_points_and_faces(rd, shapes) -> None:
                 rd.fail(f"{w}.shape", f"names {s.on['shape']!r}, which is {what}",
                         "name a box (with its face) or a trapezium of `shapes`")
             if target.kind == "parallelepiped" and s.on.get("face") not in BOX_QUADS:
-                rd.fail(f"{w}.face", f"is {_short(s.on.get('face'))}, not a face of box {target.id!r}",
+                rd.fail(f"{w}.face", f"is {short_repr(s.on.get('face'))}, not a face of box {target.id!r}",
                         f"use one of {', '.join(BOX_QUADS)} (k0: the face ab at the origin, k1 opposite, ...)")
             if target.kind == "trapezium" and "face" in s.on:
                 rd.fail(f"{w}.face", f"is given for trapezium {target.id!r}, which has one plane",
@@ -649,7 +649,7 @@ def _read_mark_cov(rd: _Reader, where: str, item: dict, shape: Shape) -> None:
             ok = isinstance(c, list) and len(c) == 3 and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in c)
             if not ok or not (c[0] > 0 and c[2] > 0 and c[0] * c[2] > c[1] * c[1]):
-                rd.fail(f"{w}.{lab}", f"is {_short(c)}, not a covariance [c_uu, c_uv, c_vv]",
+                rd.fail(f"{w}.{lab}", f"is {short_repr(c)}, not a covariance [c_uu, c_uv, c_vv]",
                         "give three numbers in px^2 with c_uu > 0, c_vv > 0 and c_uu c_vv > c_uv^2, or remove the entry")
             out[pid][lab] = [float(x) for x in c]
     shape.extra[MARK_COV_FIELD] = out
@@ -661,7 +661,7 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
     direction = item.get("direction")
     if isinstance(direction, str):
         if direction not in LINE_AXES:
-            rd.fail(f"{where}.direction", f"is {_short(direction)}",
+            rd.fail(f"{where}.direction", f"is {short_repr(direction)}",
                     'use "x", "y" or "z" (an axis of the world frame), {"shape": ID, "edge": E}, or null')
     elif isinstance(direction, dict):
         rd.unknown(f"{where}.direction", direction, {"shape", "edge"})
@@ -669,20 +669,20 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
         rd.string(f"{where}.direction.edge", direction.get("edge"))
         direction = {"shape": direction["shape"], "edge": direction["edge"]}
     elif direction is not None:
-        rd.fail(f"{where}.direction", f"expected a string, an object or null, got {_kind(direction)}",
+        rd.fail(f"{where}.direction", f"expected a string, an object or null, got {json_kind(direction)}",
                 'use "x", "y" or "z", {"shape": ID, "edge": E}, or null')
     ls.direction = direction
     marks = _marks_by_photo(rd, where, item, photos)
     for pid, lines in marks.items():
         w = f"{where}.marks[{pid!r}]"
         if not isinstance(lines, list) or not lines:
-            rd.fail(w, f"expected a list of lines, got {_short(lines)}", "give each line as a list of two or more points")
+            rd.fail(w, f"expected a list of lines, got {short_repr(lines)}", "give each line as a list of two or more points")
         arrs = []
         for i, line in enumerate(lines):
             # Lines and their points are named as the sidebar and the solver name them: "line 3", "point 3.2", from 1.
             wl = f"{w} line {i + 1}"
             if not isinstance(line, list) or len(line) < 2:
-                rd.fail(wl, f"expected a line of two or more points [u, v], got {_short(line)}",
+                rd.fail(wl, f"expected a line of two or more points [u, v], got {short_repr(line)}",
                         "mark both ends of the segment (and any points along it)")
             labels = [f"{i + 1}.{j + 1}" for j in range(len(line))]
             arr = np.array([rd.point(f"{w} point {lab}", p, photos[pid].size) for lab, p in zip(labels, line)])
@@ -707,7 +707,7 @@ def _check_line_directions(rd, shapes) -> None:
                     "name a box or trapezium of `shapes`, or give the direction as \"x\", \"y\", \"z\" or null")
         edges = LINE_EDGES[target.kind]
         if s.direction["edge"] not in edges:
-            rd.fail(f"{w}.edge", f"is {_short(s.direction['edge'])}, not an edge of {target.kind} {target.id!r}",
+            rd.fail(f"{w}.edge", f"is {short_repr(s.direction['edge'])}, not an edge of {target.kind} {target.id!r}",
                     f"use one of {', '.join(edges)}")
 
 
@@ -723,7 +723,7 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
     if iso is None:
         iso = False
     if not isinstance(iso, bool):
-        rd.fail(f"{where}.known.isosceles", f"is {_short(iso)}", "use true or false")
+        rd.fail(f"{where}.known.isosceles", f"is {short_repr(iso)}", "use true or false")
     tz.isosceles = iso
     tz.length = rd.number(f"{where}.known.length", known.get("length"), positive=True)
     if tz.r is None:
@@ -740,7 +740,7 @@ def _read_trapezium(rd, where, sid, known, marks, photos) -> Trapezium:
     for pid, pts in marks.items():
         w = f"{where}.marks[{pid!r}]"
         if not isinstance(pts, list) or len(pts) != 4:
-            rd.fail(w, f"expected 4 points X1, X2, X3, X4, got {_short(pts)}", "mark all four corners")
+            rd.fail(w, f"expected 4 points X1, X2, X3, X4, got {short_repr(pts)}", "mark all four corners")
         arr = np.array([rd.point(f"{w} corner {lab}", p, photos[pid].size) for lab, p in zip(TRAPEZIUM_LABELS, pts)])
         _check_separated(w, arr, list(TRAPEZIUM_LABELS))
         # Any three of the four corners on one line leave [-m1, m2, m3] singular.
@@ -803,7 +803,7 @@ def _read_cohemline(rd, where, sid, known, marks, photos) -> CoHemline:
     for pid, pts in marks.items():
         w = f"{where}.marks[{pid!r}]"
         if not isinstance(pts, list) or len(pts) != 6:
-            rd.fail(w, f"expected 6 points X1 ... X6, got {_short(pts)}", "mark all six corners")
+            rd.fail(w, f"expected 6 points X1 ... X6, got {short_repr(pts)}", "mark all six corners")
         arr = np.array([rd.point(f"{w} corner {lab}", p, photos[pid].size) for lab, p in zip(labels, pts)])
         _check_separated(w, arr, labels)
         for quad, name in (([0, 1, 3, 2], "X1 X2 X4 X3"), ([0, 1, 5, 4], "X1 X2 X6 X5")):

@@ -26,7 +26,7 @@ from .project_model import CoHemline, Parallelepiped, Trapezium
 _IJK = np.array([[int(c) for c in lab] for lab in BOX_LABELS], float)  # 8 x 3
 
 
-class _Lengths:
+class KnownLengths:
     """Lengths tied into classes by known ratios; a class is free or fixed.
 
     length[name] = coef[name] * base[class]. A class with a known member is
@@ -104,7 +104,7 @@ class BoxModel(ShapeModel):
     def __init__(self, shape: Parallelepiped):
         self.shape = shape
         self.where = f"shapes[{shape.id!r}].known"
-        self.len = _Lengths("abc", shape.lengths, shape.ratios, self.where)
+        self.len = KnownLengths("abc", shape.lengths, shape.ratios, self.where)
         self.known_angles = {k: math.radians(v) for k, v in shape.angles_deg.items()}
         self.hand = 1.0
         self._values = {"a": 1.0, "b": 1.0, "c": 1.0, "ab": math.pi / 2, "bc": math.pi / 2, "ca": math.pi / 2}

@@ -22,12 +22,12 @@ from .atlas import premultiplied_rgba, srgb_from_linear
 from .meshes import BOX_QUADS, Mesh, box_mesh, meshes_from_result, polygon_normal, trapezium_mesh, vertex_index
 from .visibility import CONTACT_TOLERANCE, HIDDEN_PENALTY, Assignment, FaceView, View, assign_faces, erode
 from .visibility import face_views, first_hits, masked_mean_abs_diff, mesh_triangles, pixel_rays, pixel_surface
-from .visibility import projection_constants, quad_samples, ray_hits, texturing_map, views_from_result
+from .visibility import projection_constants, quad_samples, texturing_map, views_from_result
 
 __all__ = [
     "BOX_QUADS", "CONTACT_TOLERANCE", "HIDDEN_PENALTY", "NEUTRAL_RGBA", "Assignment", "FaceCell", "FaceView",
     "Mesh", "View", "assign_faces", "atlas_layout", "bake_atlas", "box_mesh", "erode", "face_uvs", "face_views",
     "first_hits", "linear_from_srgb", "masked_mean_abs_diff", "mesh_triangles", "meshes_from_result", "pixel_rays",
-    "pixel_surface", "polygon_normal", "premultiplied_rgba", "projection_constants", "quad_samples", "ray_hits",
+    "pixel_surface", "polygon_normal", "premultiplied_rgba", "projection_constants", "quad_samples",
     "sample_bilinear", "srgb_from_linear", "texturing_map", "trapezium_mesh", "vertex_index", "views_from_result",
 ]

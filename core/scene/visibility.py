@@ -237,22 +237,6 @@ def segment_pair_hits(origin, targets, triangles, pair_target, pair_tri, t_max=R
     return hit
 
 
-def ray_hits(origin, targets, triangles, t_max=RAY_T_MAX, t_min=RAY_T_MIN) -> np.ndarray:
-    """For segments ``origin + s (target - origin)``: does any triangle cross them at
-    ``t_min < s < t_max``? (P,) bool. Möller-Trumbore, every segment against every triangle.
-
-    ``t_max`` just under 1 lets a point on a face not be hidden by the face
-    itself or by a coplanar shape lying on it (a window on a wall).
-    """
-    Tp = np.asarray(targets, float).reshape(-1, 3)
-    tri = np.asarray(triangles, float).reshape(-1, 3, 3)
-    pair_target = np.repeat(np.arange(len(Tp)), len(tri))
-    pair_tri = np.tile(np.arange(len(tri)), len(Tp))
-    hit = np.zeros(len(Tp), bool)
-    hit[pair_target[segment_pair_hits(origin, Tp, tri, pair_target, pair_tri, t_max, t_min)]] = True
-    return hit
-
-
 def first_hits(origin, directions, triangles, cull=None) -> tuple[np.ndarray, np.ndarray]:
     """Nearest triangle (index, or -1) and ray parameter along each ray ``origin + s d``.
 

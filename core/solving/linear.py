@@ -35,7 +35,7 @@ from .checks import ASPECT_RANGE, FOCAL_RANGE, PRINCIPAL_POINT_RANGE
 from ..base.geometry import K_from_omega, normalizer, omega_from_vec, sym_row
 from .problem import Observation, Problem
 from .lines import omega_rows
-from ..model.shapes import _Lengths
+from ..model.shapes import KnownLengths
 from ..base.unionfind import UnionFind
 
 E1, E2, E3 = np.eye(3)
@@ -60,7 +60,7 @@ def _det_normalised(M: np.ndarray) -> np.ndarray | None:
     return M / np.cbrt(d)
 
 
-def _known_ratio(lengths: _Lengths, x: str, y: str) -> float | None:
+def _known_ratio(lengths: KnownLengths, x: str, y: str) -> float | None:
     """|y| / |x| when the priors fix it."""
     if lengths.cls[x] == lengths.cls[y]:
         return lengths.coef[y] / lengths.coef[x]
@@ -98,7 +98,7 @@ def shape_rows(obs: Observation) -> list[np.ndarray]:
         if shape.isosceles and abs(shape.r - 1.0) > 1e-12:
             rows.append(sym_row(v13, v13) - sym_row(v24, v24))  # eq. (21)
         return rows
-    lengths = _Lengths("abc", shape.lengths, shape.ratios, f"shapes[{shape.id!r}].known")
+    lengths = KnownLengths("abc", shape.lengths, shape.ratios, f"shapes[{shape.id!r}].known")
     if obs.box is not None:
         cols = {"a": obs.box.M[:, 0], "b": obs.box.M[:, 1], "c": obs.box.M[:, 2]}
         pairs = _BOX_PAIRS

@@ -71,11 +71,6 @@ def zoom_to_fac(camzoom: float) -> float:
     return (math.sqrt(2.0) + camzoom / 50.0) ** 2 / 4.0
 
 
-def zoom_from_fac(fac: float) -> float:
-    """``BKE_screen_view3d_zoom_from_fac``."""
-    return (math.sqrt(4.0 * fac) - math.sqrt(2.0)) * 50.0
-
-
 #: The camera view depends on a Blender camera and the scene's render settings:
 #: :class:`~.camera_conversion.BlenderCamera` without its pose (the name the add-on uses).
 CameraSettings = BlenderCamera

@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from devkit.oracles import ray_hits  # the dense check: every segment against every triangle
+
 
 class LeftOut(NamedTuple):
     """Photo ``pid``'s render from a build it textures nothing of, over the meshes' area (``area``: the render's
@@ -46,7 +48,7 @@ def render_left_out(tx, rn, scene, pid: str, meshes, views: dict) -> LeftOut:
         sel = area & (texturing == q)
         for mi in np.unique(mesh[sel]):
             here = sel & (mesh == mi)
-            blocked = tx.ray_hits(views[q].center, X[here], tris[owner != mi])
+            blocked = ray_hits(views[q].center, X[here], tris[owner != mi])
             hidden[np.nonzero(here)] = blocked
             unhidden[np.nonzero(here)] = ~blocked
     mad = float(np.abs(render[..., :3] - photo[..., :3])[unhidden].mean())

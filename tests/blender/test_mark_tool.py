@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from devkit.oracles import zoom_from_fac
 
 import scenes
 from conftest import view3d_override
@@ -312,7 +313,7 @@ def test_camera_view_border_matches_blender(bscene, extmod, project, photo):
     """Blender's view_center_camera zooms so the frame fills the region less 4 px: check our border maths."""
     marking = extmod("core.tool.marking")
     cs, size, (x0, y0, x1, y1), fit = _camera_view(bscene, extmod, photo, "view_center_camera")
-    b1 = marking.camera_border(cs, size, marking.zoom_from_fac(1.0), (0, 0), fit)
+    b1 = marking.camera_border(cs, size, zoom_from_fac(1.0), (0, 0), fit)
     w1, h1 = b1[2] - b1[0], b1[3] - b1[1]
     fac = min(size[0] / (w1 + 4), size[1] / (h1 + 4))
     assert (x1 - x0, y1 - y0) == pytest.approx((w1 * fac, h1 * fac), rel=1e-4)

@@ -6,6 +6,7 @@ import pytest
 from trapeze.core import BOX_LABELS
 from trapeze.core.tool import marking
 from devkit import synthetic as syn
+from devkit.oracles import zoom_from_fac
 
 pytestmark = pytest.mark.nobpy
 
@@ -68,7 +69,7 @@ def test_region_map_round_trip_and_zoom():
     assert xy[0].tolist() == [100.0, 650.0] and xy[1].tolist() == [900.0, 50.0]  # v down, y up
     assert np.allclose(m.region_to_image(xy), uv)
     for z in (-30, 0, 17.5, 300):
-        assert marking.zoom_from_fac(marking.zoom_to_fac(z)) == pytest.approx(z)
+        assert zoom_from_fac(marking.zoom_to_fac(z)) == pytest.approx(z)
 
 
 def test_hit_and_drag():
@@ -93,12 +94,12 @@ def test_camera_border_blender_5_3_fits_the_render_frame(fit, render, aspect, re
     a = render[1] * aspect[1] / (render[0] * aspect[0])
     w = min(region[0], region[1] / a)
     for f in (1.0, 0.6, 2.5):
-        x0, y0, x1, y1 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (0, 0), fit_render_aspect=True)
+        x0, y0, x1, y1 = marking.camera_border(cam, region, zoom_from_fac(f), (0, 0), fit_render_aspect=True)
         assert (x1 - x0, y1 - y0) == pytest.approx((f * w, f * w * a), rel=1e-12)
         assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((region[0] / 2, region[1] / 2), abs=1e-9)
     # 4.2 to 5.2: at factor 1 the sensor spans the region's width or height (by the fit), so a
     # frame whose aspect is not the region's fills it only where the two fits agree.
-    x0, y0, x1, y1 = marking.camera_border(cam, region, marking.zoom_from_fac(1.0), (0, 0))
+    x0, y0, x1, y1 = marking.camera_border(cam, region, zoom_from_fac(1.0), (0, 0))
     old_fit = fit if fit != "AUTO" else ("HORIZONTAL" if region[0] >= region[1] else "VERTICAL")
     cam_fit = fit if fit != "AUTO" else ("HORIZONTAL" if render[0] * aspect[0] >= render[1] * aspect[1] else "VERTICAL")
     if old_fit == cam_fit == "HORIZONTAL":
@@ -115,8 +116,8 @@ def test_camera_border_offset_moves_the_frame_by_region_fractions():
                                  shift_x=0.0, shift_y=0.0, resolution_x=768, resolution_y=1024)
     region, f, (dx, dy) = (1574, 954), 1.7, (0.05, -0.02)
     for fitted in (False, True):
-        b0 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (0.0, 0.0), fitted)
-        b1 = marking.camera_border(cam, region, marking.zoom_from_fac(f), (dx, dy), fitted)
+        b0 = marking.camera_border(cam, region, zoom_from_fac(f), (0.0, 0.0), fitted)
+        b1 = marking.camera_border(cam, region, zoom_from_fac(f), (dx, dy), fitted)
         mx, my = -2 * dx * f * region[0], -2 * dy * f * region[1]
         assert np.allclose(np.subtract(b1, b0), [mx, my, mx, my], rtol=0, atol=1e-9)
 
