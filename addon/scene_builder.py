@@ -224,10 +224,7 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
             pixels[pid] = undistorted[pid] if pid in undistorted else image_pixels(images[pid])
         for i, m in enumerate(meshes):
             progress("baking", i + 1, len(meshes), m.id)
-            try:
-                cells = tx.atlas_layout(m, int(options.bake_size))
-            except ValueError as e:
-                raise core.TrapezeError(str(e)) from None
+            cells = tx.atlas_layout(m, int(options.bake_size))  # a TrapezeError where the bake is too small
             atlas = tx.bake_atlas(m, cells, int(options.bake_size), assignment.photos[m.id], plan.views, pixels)
             plan.baked[m.id] = (cells, atlas)
     plan.timings = {"images": t1 - t0, "visibility": t2 - t1, "bake": time.perf_counter() - t2}

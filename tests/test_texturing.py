@@ -620,3 +620,11 @@ def test_image_box_of_a_triangle_reaching_behind_the_camera_holds_its_part_in_fr
         if corner_z.min() >= z_near:  # wholly at that depth or more: the box of its corners' pixels
             assert np.allclose(b[:4], [*uv[:3].min(axis=0), *uv[:3].max(axis=0)], rtol=1e-12, atol=1e-9)
     assert crossing >= 50
+
+
+def test_a_bake_too_small_for_the_faces_is_a_trapeze_error_naming_the_fix():
+    """Six faces cannot share a 4 x 4 texture with their margins: core says so as a TrapezeError (one line)."""
+    m = tx.box_mesh("b", box_corners((1.2, 0.8, 1.0)))
+    with pytest.raises(core.TrapezeError, match="do not fit a 4x4 texture: use a larger bake size"):
+        tx.atlas_layout(m, 4)
+    assert len(tx.atlas_layout(m, 64)) == 6  # and a texture large enough holds them

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.conventions import PIXEL_CENTRE
+from ..base.errors import DegenerateInputError
 from .meshes import Mesh, polygon_normal
 
 
@@ -122,7 +123,7 @@ def atlas_layout(mesh: Mesh, size: int, margin_px: int = 4) -> list[FaceCell]:
         else:
             lo, best = mid, pos
     if best is None:  # more faces than pixels
-        raise ValueError(f"{mesh.id}: its faces do not fit a {size}x{size} texture: use a larger bake size")
+        raise DegenerateInputError(f"{mesh.id}: its faces do not fit a {size}x{size} texture: use a larger bake size")
     return [FaceCell(P0, e1, e2, qmin, qsize, best[i], lo) for i, (P0, e1, e2, qmin, qsize) in enumerate(frames)]
 
 

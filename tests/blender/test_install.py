@@ -149,7 +149,7 @@ def test_stage_copies_tracked_files_only(tmp_path):
     repo = tmp_path / "repo"
     (repo / "core").mkdir(parents=True)
     tracked = {"blender_manifest.toml": open(os.path.join(build_extension.ROOT, "blender_manifest.toml")).read(),
-               "__init__.py": "def register():\n    pass\n", "core/solving/solver.py": "X = 1\n"}
+               "__init__.py": "def register():\n    pass\n", "core/solver.py": "X = 1\n"}
     for rel, text in tracked.items():
         (repo / rel).write_text(text)
     (repo / "scene.blend").write_bytes(b"BLENDER")
