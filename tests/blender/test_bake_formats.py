@@ -65,10 +65,20 @@ def write_exr(path: str, srgb: np.ndarray) -> None:
     lin = linear_from_srgb(srgb / 255.0)
     rgba = np.concatenate([lin, np.ones(lin.shape[:2] + (1,))], axis=-1)
     img = bpy.data.images.new("exr", W, H, alpha=True, float_buffer=True)
+    if bpy.app.version < (5, 0, 0):
+        # Blender 4.x's Image.save() writes a float image through the display transform (0.2 linear lands in
+        # the file as 0.4845); numbers marked as data are written as they are. 5.x writes them as they are
+        # and would label the file Non-Color, so there the image stays a colour one.
+        img.colorspace_settings.is_data = True
     img.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).ravel())
     img.filepath_raw, img.file_format = path, "OPEN_EXR"
     img.save()
     bpy.data.images.remove(img)
+    back = bpy.data.images.load(path)  # the fixture itself: the file holds the picture's linear light
+    a = np.empty(W * H * 4, np.float32)
+    back.pixels.foreach_get(a)
+    bpy.data.images.remove(back)
+    assert np.max(np.abs(a.reshape(H, W, 4)[::-1] - rgba)) < 1e-4, "the EXR fixture does not hold linear light"
 
 
 def _with_alpha(a8: np.ndarray, alpha8: np.ndarray) -> np.ndarray:
