@@ -1,4 +1,4 @@
-"""OpenCV K, R, t <-> Blender camera settings (core/camera_conversion.py), no Blender needed.
+"""OpenCV K, R, t <-> Blender camera settings (core/camera/camera_conversion.py), no Blender needed.
 
 Ground truth: a camera (K, R, t) projects known world points; the Blender
 settings must project them to the same pixels through Blender's own view-plane
@@ -8,7 +8,8 @@ rules, and converting back must give K, R, t again.
 import numpy as np
 import pytest
 
-from trapeze.core import camera_conversion as cc
+from trapeze.core.camera import camera_conversion as cc
+from devkit.oracles import project_blender
 
 
 def rot(rx, ry, rz):
@@ -63,7 +64,7 @@ def test_blender_projection_matches_K(camera):
     rng = np.random.default_rng(1)
     X = rng.uniform(-2, 2, size=(50, 3))
     bc = cc.blender_camera_from_opencv(K, R, t, size)
-    np.testing.assert_allclose(cc.project_blender(bc, X), project_K(K, R, t, X), atol=1e-9)
+    np.testing.assert_allclose(project_blender(bc, X), project_K(K, R, t, X), atol=1e-9)
 
 
 def test_notes_formulas_literally():
@@ -98,7 +99,7 @@ def test_reads_hand_made_cameras(fit, res):
     )
     K, R, t = cc.opencv_from_blender_camera(bc)
     X = np.random.default_rng(2).uniform(-1, 1, size=(20, 3))
-    np.testing.assert_allclose(project_K(K, R, t, X), cc.project_blender(bc, X), atol=1e-9)
+    np.testing.assert_allclose(project_K(K, R, t, X), project_blender(bc, X), atol=1e-9)
 
 
 def test_scaled_camera_object_keeps_pose():
@@ -127,13 +128,13 @@ def test_imports_no_blender():
     import subprocess
     import sys
 
-    code = "import sys, trapeze.core.camera_conversion, trapeze.core.marking; " "assert 'bpy' not in sys.modules and 'mathutils' not in sys.modules"
+    code = "import sys, trapeze.core.camera.camera_conversion, trapeze.core.tool.marking; " "assert 'bpy' not in sys.modules and 'mathutils' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_one_camera_dataclass_for_the_conversion_and_the_marking_view():
     """The marking tool's camera view reads the same dataclass the conversion writes."""
-    from trapeze.core import marking
+    from trapeze.core.tool import marking
 
     assert marking.CameraSettings is cc.BlenderCamera
     K = np.array([[1100.0, 0.0, 530.0], [0.0, 1177.0, 371.0], [0.0, 0.0, 1.0]])

@@ -1,7 +1,7 @@
-"""core.texturing without Blender: meshes, the shader's projection, which photo textures a face, baking.
+"""core.scene without Blender: meshes, the shader's projection, which photo textures a face, baking.
 
 Ground truth comes from independent routes: the projection through
-``core.camera_conversion.project_blender`` (Blender's view plane), polygon
+``devkit.oracles.project_blender`` (Blender's view plane), polygon
 areas by the shoelace formula, and for baking a "photo" made by ray casting
 an analytic colour field, so the baked texel can be compared with the colour
 of the 3D point it stands for.
@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 
 from trapeze import core
-from trapeze.core import camera_conversion as cc
-from trapeze.core.conventions import TRAPEZIUM_LABELS
-from trapeze.core import synthetic as syn
-from trapeze.core import texturing as tx
-from trapeze.core import visibility as vis  # its private sampling helpers, shared with the reference
+from trapeze.core.camera import camera_conversion as cc
+from trapeze.core.base.conventions import TRAPEZIUM_LABELS
+from devkit import synthetic as syn
+from trapeze.core import scene as tx
+from trapeze.core.scene import visibility as vis  # its private sampling helpers, shared with the reference
+from devkit.oracles import project_blender, ray_hits
 
 LABELS = core.BOX_LABELS
 
@@ -109,7 +110,7 @@ def test_texture_uv_is_the_blender_cameras_pixel(K, size):
     R, t = syn.look_at((3.0, -4.0, 2.0), (0.2, 0.1, 0.4))
     bc = cc.blender_camera_from_opencv(K, R, t, size)
     X = rng.uniform(-1, 1, (50, 3))
-    uv_px = cc.project_blender(bc, X)  # Blender's route: matrix_world + view plane
+    uv_px = project_blender(bc, X)  # Blender's route: matrix_world + view plane
     M = np.linalg.inv(bc.matrix_world)
     local = X @ M[:3, :3].T + M[:3, 3]  # what the Texture Coordinate node's Object output gives
     UV = texture_uv(K, size, local)
@@ -223,10 +224,10 @@ def test_photos_texture_only_their_own_group():
 def test_ray_hits():
     tri = np.array([[[0, -1, -1], [0, 1, -1], [0, 0, 1]]], float)  # the plane x = 0
     O = np.array([-1.0, 0.0, 0.0])
-    assert tx.ray_hits(O, [[1.0, 0.0, 0.0]], tri).tolist() == [True]
-    assert tx.ray_hits(O, [[0.0, 0.0, 0.0]], tri).tolist() == [False]  # ends on the triangle: not hidden
-    assert tx.ray_hits(O, [[1.0, 5.0, 0.0]], tri).tolist() == [False]  # misses it
-    assert tx.ray_hits(O, [[-0.5, 0.0, 0.0]], tri).tolist() == [False]  # stops before it
+    assert ray_hits(O, [[1.0, 0.0, 0.0]], tri).tolist() == [True]
+    assert ray_hits(O, [[0.0, 0.0, 0.0]], tri).tolist() == [False]  # ends on the triangle: not hidden
+    assert ray_hits(O, [[1.0, 5.0, 0.0]], tri).tolist() == [False]  # misses it
+    assert ray_hits(O, [[-0.5, 0.0, 0.0]], tri).tolist() == [False]  # stops before it
 
 
 # --------------------------------------------------------------------------- baking
@@ -336,7 +337,7 @@ def test_texturing_map_names_the_photo_behind_each_pixel():
 
 
 def test_texturing_imports_no_blender():
-    code = "import sys, trapeze.core.texturing; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
+    code = "import sys, trapeze.core.scene; print(sorted(m for m in ('bpy', 'mathutils', 'gpu') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
@@ -589,7 +590,7 @@ def test_segment_pair_hits_agree_with_every_segment_against_every_triangle():
     pr, pt = np.meshgrid(np.arange(len(targets)), np.arange(len(tris)), indexing="ij")
     got = vis.segment_pair_hits(O, targets, tris, pr.ravel(), pt.ravel())
     assert np.array_equal(got.reshape(dense.shape), dense)
-    assert np.array_equal(tx.ray_hits(O, targets, tris), dense.any(axis=1))
+    assert np.array_equal(ray_hits(O, targets, tris), dense.any(axis=1))
     some = rng.choice(pr.size, 500, replace=False)  # any subset of pairs, in any order
     assert np.array_equal(vis.segment_pair_hits(O, targets, tris, pr.ravel()[some], pt.ravel()[some]), dense.ravel()[some])
 
@@ -619,3 +620,11 @@ def test_image_box_of_a_triangle_reaching_behind_the_camera_holds_its_part_in_fr
         if corner_z.min() >= z_near:  # wholly at that depth or more: the box of its corners' pixels
             assert np.allclose(b[:4], [*uv[:3].min(axis=0), *uv[:3].max(axis=0)], rtol=1e-12, atol=1e-9)
     assert crossing >= 50
+
+
+def test_a_bake_too_small_for_the_faces_is_a_trapeze_error_naming_the_fix():
+    """Six faces cannot share a 4 x 4 texture with their margins: core says so as a TrapezeError (one line)."""
+    m = tx.box_mesh("b", box_corners((1.2, 0.8, 1.0)))
+    with pytest.raises(core.TrapezeError, match="do not fit a 4x4 texture: use a larger bake size"):
+        tx.atlas_layout(m, 4)
+    assert len(tx.atlas_layout(m, 64)) == 6  # and a texture large enough holds them

@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from devkit.oracles import ray_hits  # the dense check: every segment against every triangle
+
 
 class LeftOut(NamedTuple):
     """Photo ``pid``'s render from a build it textures nothing of, over the meshes' area (``area``: the render's
@@ -29,8 +31,8 @@ class LeftOut(NamedTuple):
 def render_left_out(tx, rn, scene, pid: str, meshes, views: dict) -> LeftOut:
     """Render photo ``pid`` of ``scene``, built with ``pid`` skipped, and compare it with the photo.
 
-    ``tx``, ``rn``: the extension's core.texturing and addon.scene_render; ``meshes``, ``views`` (by photo
-    id): the solve's, as core.texturing makes them.
+    ``tx``, ``rn``: the extension's core.scene and addon.scene_render; ``meshes``, ``views`` (by photo
+    id): the solve's, as core.scene makes them.
     """
     assignment = tx.assign_faces(meshes, [tx.View(v.id, v.K, v.R, v.t, v.size, v.group, v.id != pid)
                                           for v in views.values()])
@@ -46,7 +48,7 @@ def render_left_out(tx, rn, scene, pid: str, meshes, views: dict) -> LeftOut:
         sel = area & (texturing == q)
         for mi in np.unique(mesh[sel]):
             here = sel & (mesh == mi)
-            blocked = tx.ray_hits(views[q].center, X[here], tris[owner != mi])
+            blocked = ray_hits(views[q].center, X[here], tris[owner != mi])
             hidden[np.nonzero(here)] = blocked
             unhidden[np.nonzero(here)] = ~blocked
     mad = float(np.abs(render[..., :3] - photo[..., :3])[unhidden].mean())
