@@ -217,33 +217,6 @@ _ROTATION_TOL = 1e-6
 
 def _check_result(data: Any, source: str) -> None:
     """Refuse a result dict that is not what :func:`result_to_dict` writes."""
-
-    def fail(where: str, what: str) -> None:
-        raise ProjectFormatError(f"{source}: {where}: {what}: solve the project again", field=where)
-
-    def obj(where, value) -> dict:
-        if not isinstance(value, dict):
-            fail(where, f"expected an object, got {_what(value)}")
-        return value
-
-    def number(where, value, *, nullable=False, minimum=None) -> None:
-        if value is None and nullable:
-            return
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(float(value)):
-            fail(where, f"expected a finite number, got {_what(value)}")
-        if minimum is not None and value < minimum:
-            fail(where, f"is {value:g}, less than {minimum:g}")
-
-    def integer(where, value) -> None:
-        if isinstance(value, bool) or not isinstance(value, int):
-            fail(where, f"expected an integer, got {_what(value)}")
-
-    def array(where, value, shape) -> np.ndarray:
-        arr, why = _nested_numbers(value, shape)
-        if arr is None:
-            fail(where, f"expected {' x '.join(map(str, shape))} finite numbers: {why}")
-        return arr
-
     if not isinstance(data, dict):
         raise ProjectFormatError(f"{source}: not a {FORMAT} file (expected an object): solve the project again")
     check_json_tree(data, source, "result", numbers=False)
@@ -254,139 +227,193 @@ def _check_result(data: Any, source: str) -> None:
         raise ProjectFormatError(
             f"{source}: version {_what(data.get('version'))} is not {VERSION}: solve again", field="version"
         )
+    c = _FieldChecks(source)
+    _check_totals(c, data)
+    _check_groups(c, data)
+    for pid, p in c.obj("photos", data.get("photos")).items():
+        _check_photo(c, f"photos[{pid!r}]", p)
+    for sid, sh in c.obj("shapes", data.get("shapes")).items():
+        _check_shape(c, f"shapes[{sid!r}]", sh)
+    for sid, lr in c.obj("lines", data.get("lines", {})).items():  # lines sets (`lines_to_dict`)
+        _check_lines_set(c, f"lines[{sid!r}]", lr)
+
+
+class _FieldChecks:
+    """The checks of a result file's fields: each refuses naming the field's path (``photos['a'].K``)."""
+
+    def __init__(self, source: str):
+        self.source = source
+        self.groups: list = []  # the file's groups, once read: a ``group`` index must name one
+
+    def fail(self, where: str, what: str) -> None:
+        raise ProjectFormatError(f"{self.source}: {where}: {what}: solve the project again", field=where)
+
+    def obj(self, where, value) -> dict:
+        if not isinstance(value, dict):
+            self.fail(where, f"expected an object, got {_what(value)}")
+        return value
+
+    def number(self, where, value, *, nullable=False, minimum=None) -> None:
+        if value is None and nullable:
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(float(value)):
+            self.fail(where, f"expected a finite number, got {_what(value)}")
+        if minimum is not None and value < minimum:
+            self.fail(where, f"is {value:g}, less than {minimum:g}")
+
+    def integer(self, where, value) -> None:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(where, f"expected an integer, got {_what(value)}")
+
+    def array(self, where, value, shape) -> np.ndarray:
+        arr, why = _nested_numbers(value, shape)
+        if arr is None:
+            self.fail(where, f"expected {' x '.join(map(str, shape))} finite numbers: {why}")
+        return arr
+
+    def group(self, where, value) -> None:
+        self.integer(where, value)
+        if self.groups and not 0 <= value < len(self.groups):
+            self.fail(where, f"is {value}, but there are {len(self.groups)} groups")
+
+
+def _check_totals(c: _FieldChecks, data: dict) -> None:
+    """The solve's own numbers: rms, sigma, dof, iterations, method, warnings."""
     for key in ("rms_px", "sigma_px"):
         if key in data:
-            number(key, data[key], nullable=key == "sigma_px", minimum=0.0)
+            c.number(key, data[key], nullable=key == "sigma_px", minimum=0.0)
     for key in ("dof", "iterations"):
         if key in data:
-            integer(key, data[key])
+            c.integer(key, data[key])
     if "method" in data and not isinstance(data["method"], str):
-        fail("method", f"expected a string, got {_what(data['method'])}")
+        c.fail("method", f"expected a string, got {_what(data['method'])}")
     warnings = data.get("warnings", [])
     if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
-        fail("warnings", f"expected a list of strings, got {_what(warnings)}")
+        c.fail("warnings", f"expected a list of strings, got {_what(warnings)}")
+
+
+def _check_groups(c: _FieldChecks, data: dict) -> None:
     groups = data.get("groups", [])
     if not isinstance(groups, list):
-        fail("groups", f"expected a list, got {_what(groups)}")
+        c.fail("groups", f"expected a list, got {_what(groups)}")
     for n, g in enumerate(groups):
-        g = obj(f"groups[{n}]", g)
+        g = c.obj(f"groups[{n}]", g)
         for key in ("photos", "shapes"):
             ids = g.get(key, [])
             if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
-                fail(f"groups[{n}].{key}", f"expected a list of ids, got {_what(ids)}")
+                c.fail(f"groups[{n}].{key}", f"expected a list of ids, got {_what(ids)}")
         if g.get("frame") is not None and not isinstance(g["frame"], str):
-            fail(f"groups[{n}].frame", f"expected a shape id, got {_what(g['frame'])}")
+            c.fail(f"groups[{n}].frame", f"expected a shape id, got {_what(g['frame'])}")
+    c.groups = groups
 
-    def group(where, value) -> None:
-        integer(where, value)
-        if groups and not 0 <= value < len(groups):
-            fail(where, f"is {value}, but there are {len(groups)} groups")
-    for pid, p in obj("photos", data.get("photos")).items():
-        w = f"photos[{pid!r}]"
-        p = obj(w, p)
-        K = array(f"{w}.K", p.get("K"), (3, 3))
-        if not (K[0, 0] > 0 and K[1, 1] > 0):
-            fail(f"{w}.K", f"the focal lengths are {K[0, 0]:g} and {K[1, 1]:g}, not positive")
-        lower = np.array([K[1, 0], K[2, 0], K[2, 1], K[2, 2] - 1.0])
-        if np.abs(lower).max() > _ROTATION_TOL * max(1.0, abs(K[0, 0])):
-            fail(f"{w}.K", "is not a camera matrix [[fu, s, u0], [0, fv, v0], [0, 0, 1]]")
-        R = array(f"{w}.R", p.get("R"), (3, 3))
-        # Entries past 1 cannot be a rotation's (and would overflow R R^T).
-        err = float(np.abs(R @ R.T - np.eye(3)).max()) if np.abs(R).max() <= 1.0 + _ROTATION_TOL else np.inf
-        if err > _ROTATION_TOL or np.linalg.det(R) <= 0:
-            if err <= _ROTATION_TOL:
-                why = "a reflection"
-            else:
-                why = "entries past 1" if err == np.inf else f"R R^T differs from I by {err:.2g}"
-            fail(f"{w}.R", f"is not a rotation ({why})")
-        array(f"{w}.t", p.get("t"), (3,))
-        if "rms_px" in p:
-            number(f"{w}.rms_px", p["rms_px"], minimum=0.0)
-        for k, v in obj(f"{w}.std", p.get("std", {})).items():
-            number(f"{w}.std.{k}", v, nullable=True, minimum=0.0)
-        if "group" in p:
-            group(f"{w}.group", p["group"])
-        if p.get("position_std") is not None:
-            array(f"{w}.position_std", p["position_std"], (3,))
-        if p.get("distortion") is not None:
-            d = obj(f"{w}.distortion", p["distortion"])
-            if d.get("model", "radial") != "radial":
-                fail(f"{w}.distortion.model", f'expected "radial", got {_what(d.get("model"))}')
-            for k in ("k1", "k2"):
-                number(f"{w}.distortion.{k}", d.get(k))
-    for sid, sh in obj("shapes", data.get("shapes")).items():
-        w = f"shapes[{sid!r}]"
-        sh = obj(w, sh)
-        kind = sh.get("kind")
-        if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-            fail(f"{w}.kind", f"unknown kind {_what(kind)}")
-        if kind == "face":
-            refs = sh.get("points")
-            if not isinstance(refs, list) or len(refs) < 3 or not all(isinstance(r, str) for r in refs):
-                fail(f"{w}.points", f"expected a list of three or more ids, got {_what(refs)}")
-            array(f"{w}.corners", sh.get("corners"), (len(refs), 3))
-            if "group" in sh:
-                group(f"{w}.group", sh["group"])
-            continue
-        if kind == "point":
-            array(f"{w}.corners", sh.get("corners"), (3,))
-            if sh.get("position_std") is not None:
-                array(f"{w}.position_std", sh["position_std"], (3,))
-            for pid, r in obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
-                array(f"{w}.residuals_px[{pid!r}]", r, (2,))
-            if "group" in sh:
-                group(f"{w}.group", sh["group"])
-            continue
-        labels = SHAPE_KINDS[kind].labels()
-        if kind in LABELLED_IN_FILES:
-            corners = obj(f"{w}.corners", sh.get("corners"))
-            for lab in labels:
-                array(f"{w}.corners.{lab}", corners.get(lab), (3,))
+
+def _check_photo(c: _FieldChecks, w: str, p: Any) -> None:
+    p = c.obj(w, p)
+    K = c.array(f"{w}.K", p.get("K"), (3, 3))
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        c.fail(f"{w}.K", f"the focal lengths are {K[0, 0]:g} and {K[1, 1]:g}, not positive")
+    lower = np.array([K[1, 0], K[2, 0], K[2, 1], K[2, 2] - 1.0])
+    if np.abs(lower).max() > _ROTATION_TOL * max(1.0, abs(K[0, 0])):
+        c.fail(f"{w}.K", "is not a camera matrix [[fu, s, u0], [0, fv, v0], [0, 0, 1]]")
+    R = c.array(f"{w}.R", p.get("R"), (3, 3))
+    # Entries past 1 cannot be a rotation's (and would overflow R R^T).
+    err = float(np.abs(R @ R.T - np.eye(3)).max()) if np.abs(R).max() <= 1.0 + _ROTATION_TOL else np.inf
+    if err > _ROTATION_TOL or np.linalg.det(R) <= 0:
+        if err <= _ROTATION_TOL:
+            why = "a reflection"
         else:
-            array(f"{w}.corners", sh.get("corners"), (len(labels), 3))
-        for key in ("lengths", "angles_deg"):
-            for k, v in obj(f"{w}.{key}", sh.get(key, {})).items():
-                number(f"{w}.{key}.{k}", v)
-        for key in ("r", "t", "angle_deg"):
-            if key in sh:
-                number(f"{w}.{key}", sh[key], nullable=True)
-        for key, sub in obj(f"{w}.std", sh.get("std", {})).items():
-            for k, v in obj(f"{w}.std.{key}", sub).items():
-                number(f"{w}.std.{key}.{k}", v, nullable=True, minimum=0.0)
-        for pid, r in obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
-            if kind in LABELLED_IN_FILES:
-                for lab, v in obj(f"{w}.residuals_px[{pid!r}]", r).items():
-                    if lab not in labels:
-                        fail(f"{w}.residuals_px[{pid!r}].{lab}", "is not a corner label")
-                    array(f"{w}.residuals_px[{pid!r}].{lab}", v, (2,))
-            else:
-                array(f"{w}.residuals_px[{pid!r}]", r, (len(labels), 2))
+            why = "entries past 1" if err == np.inf else f"R R^T differs from I by {err:.2g}"
+        c.fail(f"{w}.R", f"is not a rotation ({why})")
+    c.array(f"{w}.t", p.get("t"), (3,))
+    if "rms_px" in p:
+        c.number(f"{w}.rms_px", p["rms_px"], minimum=0.0)
+    for k, v in c.obj(f"{w}.std", p.get("std", {})).items():
+        c.number(f"{w}.std.{k}", v, nullable=True, minimum=0.0)
+    if "group" in p:
+        c.group(f"{w}.group", p["group"])
+    if p.get("position_std") is not None:
+        c.array(f"{w}.position_std", p["position_std"], (3,))
+    if p.get("distortion") is not None:
+        d = c.obj(f"{w}.distortion", p["distortion"])
+        if d.get("model", "radial") != "radial":
+            c.fail(f"{w}.distortion.model", f'expected "radial", got {_what(d.get("model"))}')
+        for k in ("k1", "k2"):
+            c.number(f"{w}.distortion.{k}", d.get(k))
+
+
+def _check_shape(c: _FieldChecks, w: str, sh: Any) -> None:
+    sh = c.obj(w, sh)
+    kind = sh.get("kind")
+    if not isinstance(kind, str) or kind not in SHAPE_KINDS:
+        c.fail(f"{w}.kind", f"unknown kind {_what(kind)}")
+    if kind == "face":
+        refs = sh.get("points")
+        if not isinstance(refs, list) or len(refs) < 3 or not all(isinstance(r, str) for r in refs):
+            c.fail(f"{w}.points", f"expected a list of three or more ids, got {_what(refs)}")
+        c.array(f"{w}.corners", sh.get("corners"), (len(refs), 3))
         if "group" in sh:
-            group(f"{w}.group", sh["group"])
-    for sid, lr in obj("lines", data.get("lines", {})).items():  # lines sets (`lines_to_dict`)
-        w = f"lines[{sid!r}]"
-        lr = obj(w, lr)
-        array(f"{w}.direction", lr.get("direction"), (3,))
-        if lr.get("direction_std") is not None:
-            array(f"{w}.direction_std", lr["direction_std"], (3,))
-        for pid, v in obj(f"{w}.vanishing_points", lr.get("vanishing_points", {})).items():
-            if v is not None:
-                array(f"{w}.vanishing_points[{pid!r}]", v, (2,))
-        for pid, v in obj(f"{w}.image_directions", lr.get("image_directions", {})).items():
-            array(f"{w}.image_directions[{pid!r}]", v, (2,))
-        normals = obj(f"{w}.line_normals", lr.get("line_normals", {}))
-        for pid, dists in obj(f"{w}.residuals_px", lr.get("residuals_px", {})).items():
-            if not isinstance(dists, list) or pid not in normals:
-                fail(f"{w}.residuals_px[{pid!r}]", "expected a list of lines with their line_normals")
-            array(f"{w}.line_normals[{pid!r}]", normals[pid], (len(dists), 2))
-            for i, d in enumerate(dists):
-                array(f"{w}.residuals_px[{pid!r}][{i}]", d, (len(d) if isinstance(d, list) else 1,))
-        if "group" in lr:
-            group(f"{w}.group", lr["group"])
-        axis = lr.get("axis")
-        if not (axis is None or axis in ("x", "y", "z") or (isinstance(axis, dict) and set(axis) == {"shape", "edge"}
-                                                             and all(isinstance(v, str) for v in axis.values()))):
-            fail(f"{w}.axis", f'expected "x", "y", "z", {{"shape", "edge"}} or null, got {_what(axis)}')
+            c.group(f"{w}.group", sh["group"])
+        return
+    if kind == "point":
+        c.array(f"{w}.corners", sh.get("corners"), (3,))
+        if sh.get("position_std") is not None:
+            c.array(f"{w}.position_std", sh["position_std"], (3,))
+        for pid, r in c.obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
+            c.array(f"{w}.residuals_px[{pid!r}]", r, (2,))
+        if "group" in sh:
+            c.group(f"{w}.group", sh["group"])
+        return
+    labels = SHAPE_KINDS[kind].labels()
+    if kind in LABELLED_IN_FILES:
+        corners = c.obj(f"{w}.corners", sh.get("corners"))
+        for lab in labels:
+            c.array(f"{w}.corners.{lab}", corners.get(lab), (3,))
+    else:
+        c.array(f"{w}.corners", sh.get("corners"), (len(labels), 3))
+    for key in ("lengths", "angles_deg"):
+        for k, v in c.obj(f"{w}.{key}", sh.get(key, {})).items():
+            c.number(f"{w}.{key}.{k}", v)
+    for key in ("r", "t", "angle_deg"):
+        if key in sh:
+            c.number(f"{w}.{key}", sh[key], nullable=True)
+    for key, sub in c.obj(f"{w}.std", sh.get("std", {})).items():
+        for k, v in c.obj(f"{w}.std.{key}", sub).items():
+            c.number(f"{w}.std.{key}.{k}", v, nullable=True, minimum=0.0)
+    for pid, r in c.obj(f"{w}.residuals_px", sh.get("residuals_px", {})).items():
+        if kind in LABELLED_IN_FILES:
+            for lab, v in c.obj(f"{w}.residuals_px[{pid!r}]", r).items():
+                if lab not in labels:
+                    c.fail(f"{w}.residuals_px[{pid!r}].{lab}", "is not a corner label")
+                c.array(f"{w}.residuals_px[{pid!r}].{lab}", v, (2,))
+        else:
+            c.array(f"{w}.residuals_px[{pid!r}]", r, (len(labels), 2))
+    if "group" in sh:
+        c.group(f"{w}.group", sh["group"])
+
+
+def _check_lines_set(c: _FieldChecks, w: str, lr: Any) -> None:
+    lr = c.obj(w, lr)
+    c.array(f"{w}.direction", lr.get("direction"), (3,))
+    if lr.get("direction_std") is not None:
+        c.array(f"{w}.direction_std", lr["direction_std"], (3,))
+    for pid, v in c.obj(f"{w}.vanishing_points", lr.get("vanishing_points", {})).items():
+        if v is not None:
+            c.array(f"{w}.vanishing_points[{pid!r}]", v, (2,))
+    for pid, v in c.obj(f"{w}.image_directions", lr.get("image_directions", {})).items():
+        c.array(f"{w}.image_directions[{pid!r}]", v, (2,))
+    normals = c.obj(f"{w}.line_normals", lr.get("line_normals", {}))
+    for pid, dists in c.obj(f"{w}.residuals_px", lr.get("residuals_px", {})).items():
+        if not isinstance(dists, list) or pid not in normals:
+            c.fail(f"{w}.residuals_px[{pid!r}]", "expected a list of lines with their line_normals")
+        c.array(f"{w}.line_normals[{pid!r}]", normals[pid], (len(dists), 2))
+        for i, d in enumerate(dists):
+            c.array(f"{w}.residuals_px[{pid!r}][{i}]", d, (len(d) if isinstance(d, list) else 1,))
+    if "group" in lr:
+        c.group(f"{w}.group", lr["group"])
+    axis = lr.get("axis")
+    if not (axis is None or axis in ("x", "y", "z") or (isinstance(axis, dict) and set(axis) == {"shape", "edge"}
+                                                         and all(isinstance(v, str) for v in axis.values()))):
+        c.fail(f"{w}.axis", f'expected "x", "y", "z", {{"shape", "edge"}} or null, got {_what(axis)}')
 
 
 def _nested_numbers(value: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:
