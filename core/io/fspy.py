@@ -422,107 +422,37 @@ def import_fspy(fspy: FspyFile, source: str = "fspy", image_name: str | None = N
 
 
 def _import(st: _State, fspy: FspyFile, image_name: str | None) -> Imported:
-    source = st.source
-    stored = stored_camera(fspy.state, source)
-    if fspy.image_size is not None and min(fspy.image_size) <= 0:
-        # a header of 0 x 0 is a damaged photo, not a missing one: the stored solution cannot stand in for it
-        raise ProjectFormatError(
-            f"{source}: the embedded photo is damaged (its header says {fspy.image_size[0]}x{fspy.image_size[1]} "
-            "pixels): load the photo into the project in fSpy again and save"
-        )
-    size = fspy.image_size or (stored.size if stored else None)
-    if size is None or min(size) <= 0 or max(size) > MAX_IMAGE_PX:
-        raise ProjectFormatError(
-            f"{source}: the image size is unknown (no readable image and no stored fSpy solution): "
-            "load the photo into the project in fSpy and save again"
-        )
+    stored = stored_camera(fspy.state, st.source)
+    size = _image_size(st.source, fspy, stored)
     W, H = size
     mode = st.choice("globalSettings.calibrationMode", ("OneVanishingPoint", "TwoVanishingPoints"))
     names = tuple(AXES)
     a1 = st.choice("calibrationSettingsBase.firstVanishingPointAxis", names)
     a2 = st.choice("calibrationSettingsBase.secondVanishingPointAxis", names)
-    (d1, s1), (d2, s2) = AXES[a1], AXES[a2]
-    if d1 == d2:
-        raise ProjectFormatError(
-            f"{source}: fSpy's two vanishing points both have the {d1} axis ({a1}, {a2}): "
-            "give them two different axes in fSpy and save again"
-        )
-    axis3 = np.cross(s1 * _UNIT_VECTORS[d1], s2 * _UNIT_VECTORS[d2])
-    d3 = "xyz"[int(np.argmax(np.abs(axis3)))]
-    s3 = int(round(axis3.max() + axis3.min()))  # the one non-zero entry, +1 or -1
+    (d1, s1), (d2, s2), (d3, s3) = _world_axes(st.source, a1, a2)
     scale = 1.0 / max(W, H)
-    centre = np.array([W / 2, H / 2])
     description = []
 
     seg1 = st.segments("controlPointsStateBase.firstVanishingPoint", size)
     v1 = _require_vp(st, seg1, scale, "the first vanishing point's")
     camera: dict[str, Any] = {"id": CAMERA_ID, "skew": 0.0, "aspect": 1.0}
-    sets = []
     if mode == "TwoVanishingPoints":
-        pp_mode = st.choice("calibrationSettings2VP.principalPointMode", ("Default", "Manual", "FromThirdVanishingPoint"))
-        quad = st.get("calibrationSettings2VP.quadModeEnabled") is True
-        if quad:
-            seg2 = [np.array([seg1[0][0], seg1[1][0]]), np.array([seg1[0][1], seg1[1][1]])]
-        else:
-            seg2 = st.segments("controlPointsState2VP.secondVanishingPoint", size)
-        v2 = _require_vp(st, seg2, scale, "the second vanishing point's")
-        if pp_mode == "Default":
-            p, camera["principal_point"] = centre, "center"
-        elif pp_mode == "Manual":
-            p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
-            camera["principal_point"] = [float(p[0]), float(p[1])]
-        else:
-            seg3 = st.segments("controlPointsState2VP.thirdVanishingPoint", size)
-            v3 = _require_vp(st, seg3, scale, "the third vanishing point's")
-            try:
-                p = _orthocentre(v1, v2, v3)
-            except np.linalg.LinAlgError:
-                raise ProjectFormatError(
-                    f"{source}: fSpy's three vanishing points are collinear: move the third vanishing point's "
-                    "segments in fSpy and save again"
-                ) from None
-            camera["principal_point"] = None
-        camera["focal_px"] = None
-        f = None
-        description.append(
-            f"fSpy mode: 2 vanishing points ({a1}, {a2}), principal point {pp_mode}" + (", quad mode" if quad else "")
-        )
+        seg2, v2, p, third, text = _two_vanishing_points(st, size, seg1, v1, camera)
+        description.append(f"fSpy mode: 2 vanishing points ({a1}, {a2}), {text}")
     else:
-        pp_mode = st.choice("calibrationSettings1VP.principalPointMode", ("Default", "Manual"))
-        if pp_mode == "Default":
-            p, camera["principal_point"] = centre, "center"
-        else:
-            p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
-            camera["principal_point"] = [float(p[0]), float(p[1])]
-        f, focal_source = _focal_1vp(st, W, H)
-        camera["focal_px"] = f
-        # only the horizon's direction is used: its points are no marks
-        horizon = np.array([st.point(f"controlPointsState1VP.horizon.{j}", size, mark=False) for j in (0, 1)])
-        direction = horizon[1] - horizon[0]
-        if np.linalg.norm(direction) < 1e-9 * max(W, H):
-            raise ProjectFormatError(
-                f"{source}: fSpy's horizon control points coincide, so the horizon has no direction: "
-                "move them apart in fSpy and save again"
-            )
-        v2 = _second_vanishing_point(v1, f, p, direction / np.linalg.norm(direction))
-        if v2 is None:
-            raise ProjectFormatError(
-                f"{source}: the first vanishing point is at the principal point or the horizon runs through it "
-                "at right angles, so fSpy's second vanishing point is undefined: move the segments or the horizon in fSpy"
-            )
-        seg2 = [_horizon_line(v2, centre, direction, min(W, H))]
-        description.append(
-            f"fSpy mode: 1 vanishing point ({a1}), principal point {pp_mode}, focal length {f:.6g} px ({focal_source}); "
-            f"the horizon as one {d2} line through fSpy's second vanishing point"
-        )
+        seg2, v2, p, text = _one_vanishing_point(st, size, v1, camera)
+        third = None
+        description.append(f"fSpy mode: 1 vanishing point ({a1}), {text}; "
+                            f"the horizon as one {d2} line through fSpy's second vanishing point")
 
     # Signs: the world axis fSpy assigns a vanishing point runs towards it (in front of the camera), so a
     # segment's points run towards the vanishing point when that axis is positive. K^-1 [v, 1] has a positive
     # depth for a finite v; the third axis a1 x a2 maps to the cross product of the first two directions, whose
     # depth has the sign of det[p, v1, v2] (K upper triangular, positive focal length).
-    sets.append(("vanishing point 1", d1, [_ordered(s, v1, s1 > 0) for s in seg1]))
-    sets.append(("vanishing point 2", d2, [_ordered(s, v2, s2 > 0) for s in seg2]))
-    if mode == "TwoVanishingPoints" and pp_mode == "FromThirdVanishingPoint":
+    sets = [("vanishing point 1", d1, [_ordered(s, v1, s1 > 0) for s in seg1]),
+            ("vanishing point 2", d2, [_ordered(s, v2, s2 > 0) for s in seg2])]
+    if third is not None:
+        v3, seg3 = third
         forward = np.linalg.det(np.array([[*p, 1.0], [*v1, 1.0], [*v2, 1.0]])) > 0
         sets.append(("vanishing point 3", d3, [_ordered(s, v3, forward == (s3 > 0)) for s in seg3]))
     else:
@@ -557,6 +487,101 @@ def _import(st: _State, fspy: FspyFile, image_name: str | None) -> Imported:
     }
     return Imported(document=document, image=fspy.image, image_ext=fspy.image_ext, stored=stored,
                     description=description, warnings=st.warnings)
+
+
+def _image_size(source: str, fspy: FspyFile, stored) -> tuple[int, int]:
+    """The photo's (W, H): its header's, else the stored solution's; refused where neither is usable."""
+    if fspy.image_size is not None and min(fspy.image_size) <= 0:
+        # a header of 0 x 0 is a damaged photo, not a missing one: the stored solution cannot stand in for it
+        raise ProjectFormatError(
+            f"{source}: the embedded photo is damaged (its header says {fspy.image_size[0]}x{fspy.image_size[1]} "
+            "pixels): load the photo into the project in fSpy again and save"
+        )
+    size = fspy.image_size or (stored.size if stored else None)
+    if size is None or min(size) <= 0 or max(size) > MAX_IMAGE_PX:
+        raise ProjectFormatError(
+            f"{source}: the image size is unknown (no readable image and no stored fSpy solution): "
+            "load the photo into the project in fSpy and save again"
+        )
+    return size
+
+
+def _world_axes(source: str, a1: str, a2: str) -> tuple:
+    """((d1, s1), (d2, s2), (d3, s3)): the world axis and sign of fSpy's axes `a1`, `a2` and of a1 x a2."""
+    (d1, s1), (d2, s2) = AXES[a1], AXES[a2]
+    if d1 == d2:
+        raise ProjectFormatError(
+            f"{source}: fSpy's two vanishing points both have the {d1} axis ({a1}, {a2}): "
+            "give them two different axes in fSpy and save again"
+        )
+    axis3 = np.cross(s1 * _UNIT_VECTORS[d1], s2 * _UNIT_VECTORS[d2])
+    d3 = "xyz"[int(np.argmax(np.abs(axis3)))]
+    s3 = int(round(axis3.max() + axis3.min()))  # the one non-zero entry, +1 or -1
+    return (d1, s1), (d2, s2), (d3, s3)
+
+
+def _two_vanishing_points(st: _State, size, seg1, v1: np.ndarray, camera: dict) -> tuple:
+    """fSpy's 2-VP mode: (seg2, v2, principal point, (v3, seg3) or None, description); sets `camera`'s priors."""
+    W, H = size
+    scale = 1.0 / max(W, H)
+    pp_mode = st.choice("calibrationSettings2VP.principalPointMode", ("Default", "Manual", "FromThirdVanishingPoint"))
+    quad = st.get("calibrationSettings2VP.quadModeEnabled") is True
+    if quad:
+        seg2 = [np.array([seg1[0][0], seg1[1][0]]), np.array([seg1[0][1], seg1[1][1]])]
+    else:
+        seg2 = st.segments("controlPointsState2VP.secondVanishingPoint", size)
+    v2 = _require_vp(st, seg2, scale, "the second vanishing point's")
+    third = None
+    if pp_mode == "Default":
+        p, camera["principal_point"] = np.array([W / 2, H / 2]), "center"
+    elif pp_mode == "Manual":
+        p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
+        camera["principal_point"] = [float(p[0]), float(p[1])]
+    else:
+        seg3 = st.segments("controlPointsState2VP.thirdVanishingPoint", size)
+        v3 = _require_vp(st, seg3, scale, "the third vanishing point's")
+        try:
+            p = _orthocentre(v1, v2, v3)
+        except np.linalg.LinAlgError:
+            raise ProjectFormatError(
+                f"{st.source}: fSpy's three vanishing points are collinear: move the third vanishing point's "
+                "segments in fSpy and save again"
+            ) from None
+        camera["principal_point"] = None
+        third = (v3, seg3)
+    camera["focal_px"] = None
+    return seg2, v2, p, third, f"principal point {pp_mode}" + (", quad mode" if quad else "")
+
+
+def _one_vanishing_point(st: _State, size, v1: np.ndarray, camera: dict) -> tuple:
+    """fSpy's 1-VP mode: (seg2, v2, principal point, description), the horizon as the one second-axis line;
+    sets `camera`'s priors (its focal length known)."""
+    W, H = size
+    centre = np.array([W / 2, H / 2])
+    pp_mode = st.choice("calibrationSettings1VP.principalPointMode", ("Default", "Manual"))
+    if pp_mode == "Default":
+        p, camera["principal_point"] = centre, "center"
+    else:
+        p = st.point("controlPointsStateBase.principalPoint", size, mark=False)  # a prior, not a mark
+        camera["principal_point"] = [float(p[0]), float(p[1])]
+    f, focal_source = _focal_1vp(st, W, H)
+    camera["focal_px"] = f
+    # only the horizon's direction is used: its points are no marks
+    horizon = np.array([st.point(f"controlPointsState1VP.horizon.{j}", size, mark=False) for j in (0, 1)])
+    direction = horizon[1] - horizon[0]
+    if np.linalg.norm(direction) < 1e-9 * max(W, H):
+        raise ProjectFormatError(
+            f"{st.source}: fSpy's horizon control points coincide, so the horizon has no direction: "
+            "move them apart in fSpy and save again"
+        )
+    v2 = _second_vanishing_point(v1, f, p, direction / np.linalg.norm(direction))
+    if v2 is None:
+        raise ProjectFormatError(
+            f"{st.source}: the first vanishing point is at the principal point or the horizon runs through it "
+            "at right angles, so fSpy's second vanishing point is undefined: move the segments or the horizon in fSpy"
+        )
+    seg2 = [_horizon_line(v2, centre, direction, min(W, H))]
+    return seg2, v2, p, f"principal point {pp_mode}, focal length {f:.6g} px ({focal_source})"
 
 
 def _require_vp(st: _State, segments, scale: float, which: str) -> np.ndarray:
