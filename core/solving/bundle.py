@@ -40,7 +40,7 @@ from ..camera.distortion import distort_jacobian
 from ..base.geometry import left_jacobian, rotvec_to_matrix, skew
 from ..model.project_model import POINT_LABEL, RadialDistortion
 from .linear import enforce_priors
-from .lines import LineTerms
+from .line_terms import LineTerms
 from .points import PointTerms
 from .poses import Placement
 from .problem import Problem
@@ -95,6 +95,53 @@ class Layout:
     n: int = 0
 
 
+def _layout(problem: Problem, K: dict[str, np.ndarray], placement: Placement, distortion) -> tuple[Layout, list]:
+    """The columns of the bundle's parameters (`Layout`), and the line observations it takes."""
+    photos = [p for p in problem.photos if p.id in placement.R_photo]
+    bodies = []
+    for b in problem.bodies:
+        ps = [p for p in photos if p.camera == b.id]
+        if ps:
+            bodies.append(_body_layout(b, ps[0].size, K[b.id], (distortion or {}).get(b.id)))
+    shapes = [s.id for s in problem.shapes if s.id in placement.R_shape]
+    fixed = {g.shapes[0].id for g in problem.groups if g.shapes}
+    L = Layout(bodies=bodies, photos=[p.id for p in photos], shapes=shapes, fixed_pose=fixed)
+    placed = set(L.photos)
+    point_photos = {o.photo.id for o in problem.observations if o.photo.id in placed and o.shape.id in shapes}
+    # Lines whose photo is placed and whose set has a direction (a set along an edge: of a shape solved here).
+    line_observations = [
+        o for o in problem.line_observations
+        if o.photo.id in placed and o.shape.id in placement.line_directions
+        and (not isinstance(o.shape.direction, dict) or o.shape.direction["shape"] in shapes)
+    ]
+    # A photo's block: its rotation, its centre when corners are marked in it (lines measure no position),
+    # then one parameter per line marked in it (see `eliminable_blocks` for how the covariance uses them).
+    L.photo_size = {pid: 6 if pid in point_photos else 3 for pid in L.photos}
+    n = 0
+    for b in bodies:
+        L.offsets[("body", b.id)] = n
+        n += len(b.free)
+    for pid in L.photos:
+        L.offsets[("photo", pid)] = n
+        n += L.photo_size[pid]
+        for o in line_observations:
+            if o.photo.id == pid:
+                L.offsets[("line", (pid, o.shape.id))] = n
+                n += len(o.fits)
+    for sid in shapes:
+        if sid not in fixed:
+            L.offsets[("pose", sid)] = n
+            n += 6
+        L.offsets[("form", sid)] = n
+        n += len(placement.models[sid].free)
+    for o in line_observations:
+        if o.shape.direction is None and ("direction", o.shape.id) not in L.offsets:
+            L.offsets[("direction", o.shape.id)] = n
+            n += 2
+    L.n = n
+    return L, line_observations
+
+
 @dataclass
 class MarkRows:
     """One mark as the user placed it, and its rows of the residual vector (`Bundle.residuals`)."""
@@ -115,48 +162,8 @@ class Bundle:
         self.problem = problem
         self.placement = placement
         self.models = placement.models
-        photos = [p for p in problem.photos if p.id in placement.R_photo]
-        bodies = []
-        for b in problem.bodies:
-            ps = [p for p in photos if p.camera == b.id]
-            if ps:
-                bodies.append(_body_layout(b, ps[0].size, K[b.id], (distortion or {}).get(b.id)))
-        shapes = [s.id for s in problem.shapes if s.id in placement.R_shape]
-        fixed = {g.shapes[0].id for g in problem.groups if g.shapes}
-        L = Layout(bodies=bodies, photos=[p.id for p in photos], shapes=shapes, fixed_pose=fixed)
-        placed = set(L.photos)
-        point_photos = {o.photo.id for o in problem.observations if o.photo.id in placed and o.shape.id in shapes}
-        # Lines whose photo is placed and whose set has a direction (a set along an edge: of a shape solved here).
-        self.line_observations = [
-            o for o in problem.line_observations
-            if o.photo.id in placed and o.shape.id in placement.line_directions
-            and (not isinstance(o.shape.direction, dict) or o.shape.direction["shape"] in shapes)
-        ]
-        # A photo's block: its rotation, its centre when corners are marked in it (lines measure no position),
-        # then one parameter per line marked in it (see `eliminable_blocks` for how the covariance uses them).
-        L.photo_size = {pid: 6 if pid in point_photos else 3 for pid in L.photos}
-        n = 0
-        for b in bodies:
-            L.offsets[("body", b.id)] = n
-            n += len(b.free)
-        for pid in L.photos:
-            L.offsets[("photo", pid)] = n
-            n += L.photo_size[pid]
-            for o in self.line_observations:
-                if o.photo.id == pid:
-                    L.offsets[("line", (pid, o.shape.id))] = n
-                    n += len(o.fits)
-        for sid in shapes:
-            if sid not in fixed:
-                L.offsets[("pose", sid)] = n
-                n += 6
-            L.offsets[("form", sid)] = n
-            n += len(self.models[sid].free)
-        for o in self.line_observations:
-            if o.shape.direction is None and ("direction", o.shape.id) not in L.offsets:
-                L.offsets[("direction", o.shape.id)] = n
-                n += 2
-        L.n = n
+        L, self.line_observations = _layout(problem, K, placement, distortion)
+        bodies, shapes, fixed = L.bodies, L.shapes, L.fixed_pose
         self.layout = L
         self.body_index = {b.id: i for i, b in enumerate(bodies)}
         #: whether any body has a lens distortion (else every projection is a pinhole's, as before distortion)
@@ -200,37 +207,10 @@ class Bundle:
         self.obs_slices = obs_slices
         self.lines = LineTerms(self, self.line_observations, placement.line_directions)
         self.m = 2 * len(self.uv) + self.lines.n_points
-        self._weigh_marks()
+        self.W, self.line_w = _mark_whitening(problem, self.observations, self.points, self.line_observations)
         self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
         self._columns()
-
-    def _weigh_marks(self) -> None:
-        """The marks' whitening (core.solving.mark_weights): ``self.W`` (nm, 2, 2) for the corners and ``self.line_w``
-        (one a point) for the lines, each None when no mark has a covariance (then nothing is weighted).
-
-        Every residual and Jacobian row goes through it, so the solve, its covariance and the marking noise
-        estimate all see residuals in units of a clicked mark; results report residuals in pixels.
-        """
-        sigma0 = mark_weights.scale_px(self.problem.project)
-        blocks = [mark_weights.corner_whiteners(o.shape, o.photo.id, o.labels, sigma0) for o in self.observations]
-        # The points' marks follow the corners' rows, weighted the same way (`PointTerms.mark_W`, which also
-        # whitens the points' own Jacobian columns).
-        points_W = self.points.mark_W
-        self.W = None
-        if any(b is not None for b in blocks) or points_W is not None:
-            self.W = np.concatenate([np.tile(np.eye(2), (len(o.labels), 1, 1)) if b is None else b
-                                     for o, b in zip(self.observations, blocks)]
-                                    + [np.tile(np.eye(2), (self.points.n_marks, 1, 1)) if points_W is None
-                                       else points_W])
-        # A line point's weight is across its marked line (the fit's normal: its model line's, to first order).
-        line_blocks = [mark_weights.line_weights(o.shape, o.photo.id, o.labels,
-                                                 [o.fits[i].normal for i in o.line_of_point], sigma0)
-                       for o in self.line_observations]
-        self.line_w = None
-        if any(b is not None for b in line_blocks):
-            self.line_w = np.concatenate([np.ones(len(o.labels)) if b is None else b
-                                          for o, b in zip(self.line_observations, line_blocks)])
 
     def _whiten(self, corner: np.ndarray, line: np.ndarray | None = None):
         """Corner rows (nm, 2, ...) and line rows (np, ...; None: none given) of residuals or Jacobian columns,
@@ -405,30 +385,7 @@ class Bundle:
         Jn[:, 0, 2], Jn[:, 1, 2] = -a / z, -b / z
         ab = np.column_stack([a, b])
         Jpi = K2 @ distort_jacobian(ab, kd[:, 0], kd[:, 1]) @ Jn  # (each point's own k1, k2 broadcast)
-        L = self.layout
-        maxb = max((len(bl.free) for bl in L.bodies), default=0)
-        Jb = np.zeros((n, 2, maxb))
-        for i, bl in enumerate(L.bodies):
-            sel = body == i
-            if not sel.any():
-                continue
-            for j, name in enumerate(bl.free):
-                if name == "f":
-                    Jb[sel, 0, j] = bl.S * ad[sel]
-                    if "fv" not in bl.free:
-                        Jb[sel, 1, j] = bl.S * bl.aspect * bd[sel]
-                elif name == "fv":
-                    Jb[sel, 1, j] = bl.S * bd[sel]
-                elif name == "s":
-                    Jb[sel, 0, j] = bl.S * bd[sel]
-                elif name == "u0":
-                    Jb[sel, 0, j] = bl.S
-                elif name == "v0":
-                    Jb[sel, 1, j] = bl.S
-                else:  # k1, k2: d x_d / d k = x r^2, x r^4, through K
-                    power = s2[sel] if name == "k1" else s2[sel] ** 2
-                    Jb[sel, :, j] = np.einsum("nij,nj->ni", K2[sel], ab[sel] * power[:, None])
-        return uv, Jpi, Jb
+        return uv, Jpi, _body_jacobian(self.layout.bodies, body, ad, bd, s2, ab, K2)
 
     def residuals(self, x) -> np.ndarray:
         """Corners: projected - marked (u, v per mark), then lines: signed distances (one per marked point)."""
@@ -575,33 +532,71 @@ class Bundle:
             return sparse_gauss_newton(
                 self.residuals, lambda x: self.jacobian(x, sparse=True), x0, max_iter=max_iter or max_nfev or 100,
                 tol=tol)
-        if self.m >= n:
-            res = scipy.optimize.least_squares(
-                self.residuals,
-                x0,
-                jac=lambda x: self.jacobian(x, sparse=False),
-                method="lm",
-                xtol=tol,
-                ftol=tol,
-                gtol=tol,
-                x_scale="jac",
-                max_nfev=max_nfev or 100 * (n + 1),
-            )
-        else:
-            res = scipy.optimize.least_squares(
-                self.residuals,
-                x0,
-                jac=lambda x: self.jacobian(x, sparse=False),
-                method="trf",
-                tr_solver="exact",
-                xtol=tol,
-                ftol=tol,
-                gtol=tol,
-                x_scale="jac",
-                max_nfev=max_nfev or 200,
-            )
+        # MINPACK's Levenberg-Marquardt where there are at least as many residuals as unknowns, else a trust region
+        dense = ({"method": "lm", "max_nfev": max_nfev or 100 * (n + 1)} if self.m >= n
+                 else {"method": "trf", "tr_solver": "exact", "max_nfev": max_nfev or 200})
+        res = scipy.optimize.least_squares(self.residuals, x0, jac=lambda x: self.jacobian(x, sparse=False),
+                                           xtol=tol, ftol=tol, gtol=tol, x_scale="jac", **dense)
         return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
 
+
+
+def _body_jacobian(bodies: list[BodyLayout], body, ad, bd, s2, ab, K2) -> np.ndarray:
+    """d uv / d each body's free parameters (n x 2 x the widest body's count), for
+    `Bundle.project_camera_points`: `ad`, `bd` the distorted normalised point, `s2` its undistorted r^2,
+    `ab` the undistorted point, `K2` K's 2 x 2 part per point."""
+    n = len(body)
+    maxb = max((len(bl.free) for bl in bodies), default=0)
+    Jb = np.zeros((n, 2, maxb))
+    for i, bl in enumerate(bodies):
+        sel = body == i
+        if not sel.any():
+            continue
+        for j, name in enumerate(bl.free):
+            if name == "f":
+                Jb[sel, 0, j] = bl.S * ad[sel]
+                if "fv" not in bl.free:
+                    Jb[sel, 1, j] = bl.S * bl.aspect * bd[sel]
+            elif name == "fv":
+                Jb[sel, 1, j] = bl.S * bd[sel]
+            elif name == "s":
+                Jb[sel, 0, j] = bl.S * bd[sel]
+            elif name == "u0":
+                Jb[sel, 0, j] = bl.S
+            elif name == "v0":
+                Jb[sel, 1, j] = bl.S
+            else:  # k1, k2: d x_d / d k = x r^2, x r^4, through K
+                power = s2[sel] if name == "k1" else s2[sel] ** 2
+                Jb[sel, :, j] = np.einsum("nij,nj->ni", K2[sel], ab[sel] * power[:, None])
+    return Jb
+
+
+def _mark_whitening(problem: Problem, observations, points: PointTerms, line_observations) -> tuple:
+    """The marks' whitening (core.solving.mark_weights): ``W`` (nm, 2, 2) for the corners and ``line_w``
+    (one a point) for the lines, each None when no mark has a covariance (then nothing is weighted).
+
+    Every residual and Jacobian row goes through it, so the solve, its covariance and the marking noise
+    estimate all see residuals in units of a clicked mark; results report residuals in pixels.
+    """
+    sigma0 = mark_weights.scale_px(problem.project)
+    blocks = [mark_weights.corner_whiteners(o.shape, o.photo.id, o.labels, sigma0) for o in observations]
+    # The points' marks follow the corners' rows, weighted the same way (`PointTerms.mark_W`, which also
+    # whitens the points' own Jacobian columns).
+    points_W = points.mark_W
+    W = None
+    if any(b is not None for b in blocks) or points_W is not None:
+        W = np.concatenate([np.tile(np.eye(2), (len(o.labels), 1, 1)) if b is None else b
+                            for o, b in zip(observations, blocks)]
+                           + [np.tile(np.eye(2), (points.n_marks, 1, 1)) if points_W is None else points_W])
+    # A line point's weight is across its marked line (the fit's normal: its model line's, to first order).
+    line_blocks = [mark_weights.line_weights(o.shape, o.photo.id, o.labels,
+                                             [o.fits[i].normal for i in o.line_of_point], sigma0)
+                   for o in line_observations]
+    line_w = None
+    if any(b is not None for b in line_blocks):
+        line_w = np.concatenate([np.ones(len(o.labels)) if b is None else b
+                                 for o, b in zip(line_observations, line_blocks)])
+    return W, line_w
 
 
 def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:

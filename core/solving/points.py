@@ -167,20 +167,8 @@ class PointTerms:
         self.mark_photo_id = [pid for s in self.order for pid, _ in s.marks]
         self.mark_uv = np.array([uv for s in self.order for _, uv in s.marks], float).reshape(-1, 2)
         self.n_marks = len(self.mark_uv)
-        self.mark_W = self._whiteners(problem)
+        self.mark_W = _mark_whiteners(problem, self.order)
         self.start = self._start(placement)
-
-    def _whiteners(self, problem) -> np.ndarray | None:
-        """(n_marks, 2, 2) whitening of the points' marks, in the order of ``mark_uv``, as a corner's
-        (core.solving.mark_weights: a snapped mark's ``mark_cov_px2`` under label "P", I for a clicked one), or None when
-        no mark of a point has a covariance (then nothing is weighted)."""
-        sigma0 = mark_weights.scale_px(problem.project)
-        point_of = {pt.id: pt for pt in problem.points}
-        blocks = [mark_weights.corner_whiteners(point_of[s.id], pid, [POINT_LABEL], sigma0)
-                  for s in self.order for pid, _ in s.marks]
-        if all(b is None for b in blocks):
-            return None
-        return np.concatenate([np.eye(2)[None] if b is None else b for b in blocks]).reshape(-1, 2, 2)
 
     def _warn(self, text: str) -> None:
         if text not in self.warnings:
@@ -494,6 +482,19 @@ class PointTerms:
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", M, C, M), 0.0, None))
             # round-off where the constraint fixes an axis (a point on a face of the frame's box: 0 across it)
             shapes[spec.id].position_std = [float(v) if v > 1e-9 * std.max() else 0.0 for v in std]
+
+
+def _mark_whiteners(problem, order: list[PointSpec]) -> np.ndarray | None:
+    """(n_marks, 2, 2) whitening of the marks of the points `order`, in the order of `PointTerms.mark_uv`,
+    as a corner's (core.solving.mark_weights: a snapped mark's ``mark_cov_px2`` under label "P", I for a
+    clicked one), or None when no mark of a point has a covariance (then nothing is weighted)."""
+    sigma0 = mark_weights.scale_px(problem.project)
+    point_of = {pt.id: pt for pt in problem.points}
+    blocks = [mark_weights.corner_whiteners(point_of[s.id], pid, [POINT_LABEL], sigma0)
+              for s in order for pid, _ in s.marks]
+    if all(b is None for b in blocks):
+        return None
+    return np.concatenate([np.eye(2)[None] if b is None else b for b in blocks]).reshape(-1, 2, 2)
 
 
 def _frame_photo(group) -> str | None:

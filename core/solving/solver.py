@@ -16,6 +16,7 @@ the parameter that is free and the prior or marks that would fix it.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass
 
@@ -108,37 +109,12 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
         start_problem, K, distortion0 = _distortion_start(problem, K)
     failed = [b for b in problem.bodies if b.id not in K]
     _refuse_lines_only(problem, failed, cal)
+    no_camera = functools.partial(_no_camera, problem, cal, failed)
     if failed and warm_start is None:
-
-        def no_camera(why: str, fix: str = PRIOR_ADVICE, error=UnderdeterminedError) -> TrapezeError:
-            b = failed[0]
-            hints = checks.prior_hints(b, next(p.size for p in problem.photos if p.camera == b.id))
-            if hints:  # a prior no camera has is the likelier cause than a missing one
-                fix = f"check the priors ({', '.join(hints)}); or {fix}"
-            return error(f"camera {_body_name(b)}: {cal.failures[b.id]}, and {why}: {fix}")
-
-        if not refine:
-            raise no_camera("the linear method has no other start", "solve with refinement (without --no-refine), or " + PRIOR_ADVICE)
-        start = _fallback_start(problem, K, failed, cal.failures)
-        if start == "minimal":
-            b = failed[0]
-            raise NoSolutionError(
-                f"camera {_body_name(b)}: no camera fits these marks: they give as many coordinates as there are "
-                f"unknowns, so only an exact fit would do, and none exists ({cal.failures[b.id]}): check the marks "
-                "(a swapped corner label, a misplaced corner) and the priors; marking more corners, shapes or "
-                "photos lets a best fit stand in for the exact one"
-            )
-        if start is None:
-            raise no_camera("no camera puts every shape in front of the photos", "check the marks and their labels, and the priors", NoSolutionError)
+        start = _sweep_start(problem, K, failed, cal, refine, no_camera)
         method = "sweep+bundle"
     if warm_start is not None:
-        for b in problem.bodies:
-            ps = [p for p in problem.photos if p.camera == b.id and p.id in warm_start.photos]
-            if ps:
-                K[b.id] = enforce_priors(warm_start.photos[ps[0].id].K, b, ps[0].size)
-                warm_k = warm_start.photos[ps[0].id].distortion
-                if b.distortion is None and warm_k is not None:
-                    distortion0[b.id] = (warm_k.k1, warm_k.k2)
+        _warm_intrinsics(problem, warm_start, K, distortion0)
     if method == "sweep+bundle":
         placement, bundle, x = start  # already refined
         refined = True
@@ -164,7 +140,7 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
             bundle, x = freed
             x, n_eval = _refine(bundle, x)
             iterations += n_eval
-    outliers, contradicted = None, []
+    outliers, contradicted, cov = None, [], None
     for attempt in range(2):
         result = progress.result = _summary(bundle, x, method, list(warnings), iterations, sigma_px)
         better = None
@@ -173,26 +149,7 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
                 J = _jacobian(bundle, x)
                 cov = _covariance(bundle, J)
             except SingularNormalMatrix as e:
-                misfit = checks.fit_quality(result, _marking_sigma(result), problem.project)
-                if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
-                    raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
-                _refuse_if_affine(bundle, x)
-                null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
-                if method == "sweep+bundle":
-                    # The linear method had no solution and the best fit is degenerate:
-                    # the marks and priors admit no good camera.
-                    worst = _worst_line_point(result)
-                    if worst is not None and diagnose:
-                        worst = _suspect_line(project, sigma_px) or worst
-                    if worst is not None:  # with lines, a misplaced point is the likelier cause than a prior
-                        raise no_camera(
-                            "no real camera puts the lines' vanishing points where they meet (the best fit "
-                            "degenerates)", f"the worst, {worst}: check that line's points (one end off its edge "
-                            "moves a vanishing point), mark more lines, or add priors (principal_point \"center\", "
-                            "aspect 1.0)", NoSolutionError) from None
-                    _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
-                    raise no_camera(f"the best fit leaves {subject} free") from None
-                _raise_underdetermined(bundle, x, null=null)
+                _refuse_singular(bundle, x, e, result, problem, project, method, sigma_px, diagnose, no_camera)
             if uncertainty:
                 _uncertainty(bundle, x, cov, result)
                 better = _profile_focal(bundle, x, result)
@@ -210,6 +167,73 @@ def _solve_full(project, progress: _Progress, refine, uncertainty, warm_start, s
     _check_distortions(problem, result)
     _judge(problem, result, outliers, contradicted)
     return Solution(problem=problem, bundle=bundle, x=x, result=result)
+
+
+def _no_camera(problem: Problem, cal, failed, why: str, fix: str = PRIOR_ADVICE,
+               error=UnderdeterminedError) -> TrapezeError:
+    """The refusal for the first body the linear method left without a camera (`failed`), `why` no start
+    stood in for it and `fix` what to do."""
+    b = failed[0]
+    hints = checks.prior_hints(b, next(p.size for p in problem.photos if p.camera == b.id))
+    if hints:  # a prior no camera has is the likelier cause than a missing one
+        fix = f"check the priors ({', '.join(hints)}); or {fix}"
+    return error(f"camera {_body_name(b)}: {cal.failures[b.id]}, and {why}: {fix}")
+
+
+def _sweep_start(problem: Problem, K: dict, failed, cal, refine: bool, no_camera):
+    """(placement, bundle, x), refined, from the focal sweep for the bodies the linear method failed;
+    refused where there is none."""
+    if not refine:
+        raise no_camera("the linear method has no other start", "solve with refinement (without --no-refine), or " + PRIOR_ADVICE)
+    start = _fallback_start(problem, K, failed, cal.failures)
+    if start == "minimal":
+        b = failed[0]
+        raise NoSolutionError(
+            f"camera {_body_name(b)}: no camera fits these marks: they give as many coordinates as there are "
+            f"unknowns, so only an exact fit would do, and none exists ({cal.failures[b.id]}): check the marks "
+            "(a swapped corner label, a misplaced corner) and the priors; marking more corners, shapes or "
+            "photos lets a best fit stand in for the exact one"
+        )
+    if start is None:
+        raise no_camera("no camera puts every shape in front of the photos", "check the marks and their labels, and the priors", NoSolutionError)
+    return start
+
+
+def _warm_intrinsics(problem: Problem, warm_start: Result, K: dict, distortion0: dict) -> None:
+    """Each body's K (and lens, where not given) from a previous result of the same project, in place."""
+    for b in problem.bodies:
+        ps = [p for p in problem.photos if p.camera == b.id and p.id in warm_start.photos]
+        if ps:
+            K[b.id] = enforce_priors(warm_start.photos[ps[0].id].K, b, ps[0].size)
+            warm_k = warm_start.photos[ps[0].id].distortion
+            if b.distortion is None and warm_k is not None:
+                distortion0[b.id] = (warm_k.k1, warm_k.k2)
+
+
+def _refuse_singular(bundle: Bundle, x: np.ndarray, e: SingularNormalMatrix, result: Result, problem: Problem,
+                     project, method: str, sigma_px, diagnose: bool, no_camera) -> None:
+    """Refuse a fit whose normal matrix is singular, naming the likeliest cause: a contradiction, an affine
+    view, a misplaced line point, or the parameter the marks leave free."""
+    misfit = checks.fit_quality(result, _marking_sigma(result), problem.project)
+    if misfit:  # a fit torn apart by contradictory input degenerates: name the contradiction
+        raise NoSolutionError(f"no consistent solution: {_prior_hint_text(problem)}{misfit[0]}") from None
+    _refuse_if_affine(bundle, x)
+    null = _null_space(bundle, x) if bundle.layout.n <= 3000 else e.null_vector[:, None]
+    if method == "sweep+bundle":
+        # The linear method had no solution and the best fit is degenerate:
+        # the marks and priors admit no good camera.
+        worst = _worst_line_point(result)
+        if worst is not None and diagnose:
+            worst = _suspect_line(project, sigma_px) or worst
+        if worst is not None:  # with lines, a misplaced point is the likelier cause than a prior
+            raise no_camera(
+                "no real camera puts the lines' vanishing points where they meet (the best fit "
+                "degenerates)", f"the worst, {worst}: check that line's points (one end off its edge "
+                "moves a vanishing point), mark more lines, or add priors (principal_point \"center\", "
+                "aspect 1.0)", NoSolutionError) from None
+        _, subject, _ = _describe_param(bundle, _most_free(bundle, null))
+        raise no_camera(f"the best fit leaves {subject} free") from None
+    _raise_underdetermined(bundle, x, null=null)
 
 
 #: The focal length is profiled when its linear std exceeds this fraction of it (below, the cost is
