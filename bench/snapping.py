@@ -42,7 +42,7 @@ import time
 import numpy as np
 
 from trapeze import core
-from trapeze.core.image import snap
+from trapeze.core.image import snap, snap_lines
 from trapeze.core.base.conventions import BOX_LABELS, MARK_COV_FIELD
 from trapeze.core.base.geometry import project as project_points
 from trapeze.core.model.project_model import BOX_FACES
@@ -288,12 +288,12 @@ def lines(cfg: Config, rep: Report) -> None:
     # A segment that ends by the distraction (its other end 25 px along), with and without the crowded slices left
     # out and the check for a second edge.
     short = {name: [_distracted(name, noise, cfg.n(100, 20), points=2) for noise in (0.0, 0.02)] for name in distracted}
-    checks = snap._second_edge, snap.LINE_CROWDED_RATIO
+    checks = snap_lines._second_edge, snap_lines.LINE_CROWDED_RATIO
     try:
-        snap._second_edge, snap.LINE_CROWDED_RATIO = (lambda *args: None), math.inf
+        snap_lines._second_edge, snap_lines.LINE_CROWDED_RATIO = (lambda *args: None), math.inf
         blind = [_distracted("texture", noise, cfg.n(100, 20), points=2) for noise in (0.0, 0.02)]
     finally:
-        snap._second_edge, snap.LINE_CROWDED_RATIO = checks
+        snap_lines._second_edge, snap_lines.LINE_CROWDED_RATIO = checks
 
     def pooled(runs):  # (points snapped, kept, RMS px, max px, mean chi2) over both noise levels
         e, c = np.concatenate([r[0] for r in runs]), np.concatenate([r[1] for r in runs])

@@ -17,7 +17,7 @@ import pytest
 
 from trapeze import core
 from trapeze.cli import main
-from trapeze.core.image import snap
+from trapeze.core.image import snap, snap_shape
 from trapeze.core.base.conventions import MARK_COV_FIELD
 from trapeze.core.base.geometry import dlt_homography
 from devkit import synthetic as syn
@@ -322,7 +322,7 @@ def test_every_kept_marks_note_says_why_that_it_stays_and_what_to_do(views, monk
     for r in corners[:2] + corners[4:]:
         assert r.note.split("stays as marked; ")[1], r.note  # what to do
     # the shape-aware snap's loose corner (every corner loose, here): its std is named as too large for a snap
-    monkeypatch.setattr(snap, "HINT_MAX_SIGMA_PX", 0.0)
+    monkeypatch.setattr(snap_shape, "HINT_MAX_SIGMA_PX", 0.0)
     nbs = core.image.snap_project.corner_neighbours("parallelepiped", lab, view.corners)
     loose = snap.snap_corner(view.image, uv + 0.5, neighbours=nbs)
     assert not loose.ok and "would place it only to" in loose.note and "a snap needs 0 px or better" in loose.note

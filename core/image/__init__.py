@@ -3,6 +3,7 @@ alignment, undistorting a photo. Automatic line detection belongs here. Imports 
 (base, camera, model, io, solving).
 """
 
-from . import alignment, snap, snap_evidence, snap_project, undistort_image
+from . import alignment, snap, snap_base, snap_evidence, snap_lines, snap_project, snap_shape, undistort_image
 
-__all__ = ['alignment', 'snap', 'snap_evidence', 'snap_project', 'undistort_image']
+__all__ = ['alignment', 'snap', 'snap_base', 'snap_evidence', 'snap_lines', 'snap_project', 'snap_shape',
+           'undistort_image']
