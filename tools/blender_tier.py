@@ -226,6 +226,11 @@ def run_script(mode: str, script: str | Path, zip_path: str | Path | None = None
     else:
         cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {SCREEN}",
                "blender", "--factory-startup", "--enable-event-simulate", *python]
+    if mode != "batch":
+        # Blender writes its crash report into the run's own /tmp, which goes with the run: print it into the
+        # log so that a crash can be read afterwards (the exit status stays Blender's).
+        cmd = ["sh", "-c", '"$@"; rc=$?; if [ -f /tmp/blender.crash.txt ]; then echo "--- /tmp/blender.crash.txt:";'
+               ' cat /tmp/blender.crash.txt; fi; exit $rc', "sh", *cmd]
     env = ["--env", "BLENDER_USER_RESOURCES=/tmp/blender-user", "--env", "HOME=/tmp/home"]
     LOGS.mkdir(parents=True, exist_ok=True)
     logfile = LOGS / f"{name}.log"

@@ -34,10 +34,10 @@ handled and the screen redrawn, before the next step runs. A step yields
 :func:`run` registers the scenario with ``bpy.app.timers`` and returns at
 once (the script must return for Blender to open its window). When the
 scenario ends it prints ``TRAPEZE-UI: PASS`` (or ``FAIL`` with the reasons)
-and exits Blender: with :func:`bpy.ops.wm.quit_blender` when it passed, so
-that Blender shuts down normally (add-ons are disabled, so errors there show
-in the log, which the host scans), or with ``os._exit(1)`` when it failed
-(``quit_blender`` always exits 0). A watchdog thread exits 124 if the
+and exits Blender: when it passed, after disabling Trapeze (so that errors
+in its unregister show in the log, which the host scans) with ``os._exit(0)``
+(Blender 4.3's own teardown under software GL crashed now and then after a
+pass), or with ``os._exit(1)`` when it failed. A watchdog thread exits 124 if the
 scenario hangs.
 
 Errors are collected from everywhere Python code runs: an exception in a step
@@ -565,14 +565,14 @@ def run(scenario: Callable[[UI], Iterator[Any]], out_dir: str | None = None,
             print(f"{RESULT_PREFIX} PASS ({took:.1f} s, {ui.steps} steps, {len(ui.screenshots)} screenshot(s))",
                   flush=True)
             if clean_quit:
-                # Exit after this timer returns; a shutdown that hangs still
-                # meets a fresh watchdog.
-                t = threading.Timer(60, lambda: hard_exit(125))
-                t.daemon = True
-                t.start()
-                with ui.override():
-                    bpy.ops.wm.quit_blender()
-                return
+                # Disable the add-ons first, so that an error in Trapeze's unregister() still shows in the log
+                # (which the host scans), then leave without Blender's own teardown: Debian's 4.3 under Xvfb's
+                # software GL crashed there (exit 139, after a PASS) in 1 of 6 runs of the same scenario.
+                import addon_utils
+
+                for mod in [m for m in bpy.context.preferences.addons.keys() if "trapeze" in m]:
+                    addon_utils.disable(mod, default_set=True, handle_error=lambda err: print(
+                        f"Error: disabling {mod}: {err!r}", flush=True))
             hard_exit(0)
         print(f"{RESULT_PREFIX} FAIL: {failure}", flush=True)
         try:  # what the screen showed when it failed
