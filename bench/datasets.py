@@ -618,6 +618,14 @@ def york_reference() -> np.ndarray:
     return K
 
 
+def york_labelled(pid: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p0, p1, family 1..3) of photo `pid`'s labelled segments, in the project's pixels."""
+    segs = _load(_york_dataset(pid), "YorkUrbanDB", pid, f"{pid}_lines.json")["segments"]
+    p0 = np.array([s["p0"] for s in segs], float) + YORK_SHIFT
+    p1 = np.array([s["p1"] for s in segs], float) + YORK_SHIFT
+    return p0, p1, np.array([s["vp"] for s in segs], int)
+
+
 def york_project(ids=None, principal_point=None, shared_body: bool = True) -> core.Project:
     """Lines sets of the labelled segments (end points), one set per VP family and photo; each photo its
     own group (no shape is seen twice), one camera body for all photos when `shared_body`."""

@@ -27,7 +27,7 @@ import sys
 if "numpy" not in sys.modules:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from . import build, import_fspy, snap, solve  # noqa: E402  (after the BLAS setting: they import numpy)
+from . import build, detect, import_fspy, snap, solve  # noqa: E402  (after the BLAS setting: they import numpy)
 from .common import EXIT_BUG, EXIT_OK, EXIT_REFUSED, PROG, internal_error  # noqa: E402
 
 __all__ = ["EXIT_BUG", "EXIT_OK", "EXIT_REFUSED", "SUBCOMMANDS", "blender_main", "build_parser", "main"]
@@ -61,9 +61,9 @@ def blender_main(argv: list[str] | None = None) -> int:
 # --------------------------------------------------------------------------- main
 
 #: One function per subcommand: adds its parser and sets ``run``.
-SUBCOMMANDS = (solve.add, build.add, snap.add, import_fspy.add)
+SUBCOMMANDS = (solve.add, build.add, snap.add, detect.add, import_fspy.add)
 #: Their names, as typed after ``trapeze``.
-COMMANDS = ("solve", "build", "snap", "import-fspy")
+COMMANDS = ("solve", "build", "snap", "detect", "import-fspy")
 
 
 def build_parser() -> argparse.ArgumentParser:

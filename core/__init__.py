@@ -11,7 +11,8 @@ Everything here is importable without Blender; nothing here imports bpy,
 mathutils or gpu (a test checks it).
 """
 
-from .base.errors import DegenerateInputError, NoSolutionError, ProjectFormatError, TrapezeError, UnderdeterminedError
+from .base.errors import (DegenerateInputError, DetectionCancelled, ImageRejected, NoSolutionError, NoStructure,
+                          ProjectFormatError, TrapezeError, UnderdeterminedError)
 from .io import (
     BOX_FACES,
     BOX_LABELS,
@@ -37,6 +38,8 @@ from .io.result_file import (
     result_to_json,
 )
 from .model.result_model import PhotoResult, Result, ShapeResult
+from .image.detection import Detection, detect_lines
+from .solving.robust import Robust, RobustReport
 from .solving.solver import solve
 
 __all__ = [
@@ -44,17 +47,24 @@ __all__ = [
     "BOX_LABELS",
     "CameraBody",
     "DegenerateInputError",
+    "Detection",
+    "DetectionCancelled",
+    "ImageRejected",
     "NoSolutionError",
+    "NoStructure",
     "Parallelepiped",
     "Photo",
     "PhotoResult",
     "Project",
     "ProjectFormatError",
     "Result",
+    "Robust",
+    "RobustReport",
     "ShapeResult",
     "Trapezium",
     "TrapezeError",
     "UnderdeterminedError",
+    "detect_lines",
     "load_project",
     "load_result",
     "parse_project",

@@ -101,3 +101,15 @@ def printable(text: str) -> str:
 class DistortionRangeError(TrapezeError):
     """A lens distortion that folds the photo over: beyond some radius it would bend straight lines back
     (d r_d / d r <= 0), so points there have no undistorted position; the message says which radius."""
+
+
+class ImageRejected(TrapezeError):
+    """A photo the line detector cannot take (too small, too large, not an image array); the message names the limit."""
+
+
+class NoStructure(TrapezeError):
+    """A photo in which the line detector found no two vanishing directions: nothing is written, no camera invented."""
+
+
+class DetectionCancelled(TrapezeError):
+    """The line detection was cancelled by its caller (its progress callback returned False)."""

@@ -1,8 +1,8 @@
 """Pixels: snapping marks to the photo's edges and corners (and the evidence for each), photo-to-render
-alignment, undistorting a photo. Automatic line detection belongs here. Imports the stages below it
+alignment, undistorting a photo, automatic line detection (`detection`). Imports the stages below it
 (base, camera, model, io, solving).
 """
 
-from . import alignment, snap, snap_evidence, snap_project, undistort_image
+from . import alignment, detection, snap, snap_evidence, snap_project, undistort_image
 
-__all__ = ['alignment', 'snap', 'snap_evidence', 'snap_project', 'undistort_image']
+__all__ = ['alignment', 'detection', 'snap', 'snap_evidence', 'snap_project', 'undistort_image']

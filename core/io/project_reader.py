@@ -29,6 +29,7 @@ from ..model.project_model import (
     BOX_RATIOS,
     DEFAULT_MARKING_SIGMA_PX,
     LINE_AXES,
+    LINE_SOURCES,
     LINE_EDGES,
     MARKING_SIGMA_RANGE,
     MIN_SEPARATION_PX,
@@ -493,7 +494,7 @@ def _read_shapes(rd: _Reader, value: Any, photos: dict[str, Photo]) -> list[Shap
 #: The fields of a shape object, by kind (None: the kinds with corners).
 SHAPE_FIELDS = {
     None: {"id", "kind", "known", "marks", MARK_COV_FIELD},
-    "lines": {"id", "kind", "direction", "marks", MARK_COV_FIELD},
+    "lines": {"id", "kind", "direction", "source", "marks", MARK_COV_FIELD},
     "point": {"id", "kind", "known", "on", "marks", MARK_COV_FIELD},
     "face": {"id", "kind", "points", "planar"},
 }
@@ -672,6 +673,7 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
         rd.fail(f"{where}.direction", f"expected a string, an object or null, got {json_kind(direction)}",
                 'use "x", "y" or "z", {"shape": ID, "edge": E}, or null')
     ls.direction = direction
+    ls.source = _read_line_source(rd, where, item)
     marks = _marks_by_photo(rd, where, item, photos)
     for pid, lines in marks.items():
         w = f"{where}.marks[{pid!r}]"
@@ -691,6 +693,15 @@ def _read_lines(rd, where, sid, item, photos) -> Lines:
         ls.marks[pid] = arrs
     _read_mark_cov(rd, where, item, ls)  # a snapped point's covariance, labelled "i.j" as its marked_points
     return ls
+
+
+def _read_line_source(rd, where, item) -> str | None:
+    """A lines set's `source` (who placed its lines): absent (by hand, as before the field) or one of LINE_SOURCES."""
+    source = item.get("source")
+    if source is not None and source not in LINE_SOURCES:
+        rd.fail(f"{where}.source", f"is {short_repr(source)}",
+                f"use {' or '.join(repr(s) for s in LINE_SOURCES)} (who placed the lines), or leave the field out")
+    return source
 
 
 def _check_line_directions(rd, shapes) -> None:

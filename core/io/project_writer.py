@@ -76,6 +76,8 @@ def project_to_dict(project: Project, base_dir: str | None = None) -> dict:
         if isinstance(s, Lines):
             d = {"id": s.id, "kind": s.kind, "direction": dict(s.direction) if isinstance(s.direction, dict) else s.direction,
                  "marks": {pid: [[[float(u), float(v)] for u, v in line] for line in lines] for pid, lines in s.marks.items()}}
+            if s.source is not None:
+                d["source"] = s.source
             _add_extra(d, s.extra, f"shapes[{s.id!r}]")
             shapes.append(d)
             continue

@@ -249,6 +249,8 @@ class Lines(MarkedShape):
     """
 
     direction: Union[str, dict, None] = None
+    #: Who placed the lines: None (the field absent: by hand, as every file before it) or one of LINE_SOURCES.
+    source: str | None = None
 
     kind = "lines"
 
@@ -320,6 +322,9 @@ MARKING_SIGMA_RANGE = (0.01, 100.0)
 
 SHAPE_KINDS = {"trapezium": Trapezium, "parallelepiped": Parallelepiped, "cohemline": CoHemline, "lines": Lines,
                "point": Point, "face": Face}
+#: The values of a lines set's `source`: "hand" (marked by a person), "detected" (found by core.detect_lines; the
+#: solver may drop such a set's lines that miss their direction, see core.solving.robust).
+LINE_SOURCES = ("hand", "detected")
 #: The directions a lines set may name by letter: the axes of its group's world frame.
 LINE_AXES = ("x", "y", "z")
 #: The edges a lines set may follow, by the kind of the shape it names.

@@ -97,6 +97,9 @@ class Result:
     iterations: int = 0
     groups: list[dict] = field(default_factory=list)  # {"photos": [...], "shapes": [...], "frame": id}
     lines: dict[str, LinesResult] = field(default_factory=dict)  # lines set id -> its result (`lines_to_dict`)
+    #: the robust mode's report (core.solving.robust.RobustReport: noise scale, lines dropped) when detected lines
+    #: were solved; None otherwise (not written to the result file)
+    robust: object | None = None
 
 
 def describe_sigma(result) -> str:

@@ -35,6 +35,7 @@ from ..base.geometry import matrix_to_rotvec, nearest_rotation, normalizer
 from .linear import calibrate, enforce_priors, plausible, principal_point_px, shape_rows
 from .lines import omega_rows, refusal_for_body
 from .poses import place
+from .robust import mode_for as robust_mode_for, solve_robust
 from ..model.shapes import has_known_length
 from .problem import Problem, build_problem
 from ..model.project_model import DEFAULT_MARKING_SIGMA_PX, RadialDistortion
@@ -58,7 +59,7 @@ class Solution:
 
 
 def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start: Result | None = None,
-          sigma_px: float | None = None) -> Result:
+          sigma_px: float | None = None, robust="auto") -> Result:
     """Cameras and shapes of a project. See the module docstring.
 
     Args:
@@ -70,7 +71,14 @@ def solve(project, *, refine: bool = True, uncertainty: bool = True, warm_start:
         sigma_px: the marking noise (pixels, per coordinate) if known; by
             default it is estimated from the residuals pooled with the
             project's a-priori `marking_sigma_px` (see `marking_sigma`).
+        robust: a `robust.Robust` (lines sets of its sources: outlying lines dropped, never refused), None
+            (every mark as marked), or "auto": `Robust()` when a lines set's `source` is "detected".
     """
+    mode = robust_mode_for(project, robust)
+    if mode is not None:
+        return solve_robust(project, mode, lambda trial: solve_full(
+            trial, refine=refine, uncertainty=uncertainty, warm_start=warm_start, sigma_px=sigma_px,
+            diagnose=False).result)
     return solve_full(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start, sigma_px=sigma_px).result
 
 

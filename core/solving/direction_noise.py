@@ -1,0 +1,145 @@
+"""Honest focal std for detected lines: the scene's own departure from parallel and orthogonal directions.
+
+The solver's std comes from the points' scatter about their lines. Hundreds of detected lines make it tiny,
+but what limits a photo's focal length is how far the scene's "x", "y", "z" edges are from being exactly
+parallel and orthogonal (a building that is not square, lines on a facade that is not quite plane, a lens's
+residual bend, labelled York Urban's own vanishing directions are 86.7-89.9 degrees apart): an error shared
+by every line of a set, which more lines do not average away.
+
+Model: set s's true direction is its axis turned by a random small rotation of std `sigma_dir` (radians, in
+the two directions across it). At the vanishing-point level (each axis set's vanishing point from its lines
+alone, a point u_s on the unit sphere through the solved K), the camera (rotation, f, and the principal
+point when free) is a generalised least-squares fit of the u_s with covariance
+Sigma_s = Sigma_lines,s + sigma_dir^2 I (tangent plane). Its focal variance with sigma_dir, less that
+without, is what the scene adds to the solver's own variance.
+
+sigma_dir: the a-priori SIGMA_DIR_DEG pooled with the photo's own misfit of its vanishing points (2 n_sets
+- unknowns degrees of freedom, none with two sets and the principal point known), weighted as PRIOR_DOF
+degrees of freedom, as the solver pools the marking noise.
+
+The solver would do this itself with two parameters per axis set (its direction's turn off the axis) and a
+prior residual (turn / sigma_dir) each: its covariance would then hold the term, and its estimate would
+weigh each set by its direction's model error instead of by its count of lines.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+#: A-priori angle (degrees) of a scene's axis edges off exact parallel/orthogonal directions: calibrated on the
+#: 54 York Urban training photos (RMS(focal error / std) 1.36, median |error / std| 0.75 against a normal's 0.67).
+#: A photo's own vanishing points cannot show it: f absorbs most of a non-orthogonality.
+SIGMA_DIR_DEG = 1.25
+#: How many degrees of freedom the prior counts for when pooled with a photo's own misfit.
+PRIOR_DOF = 3.0
+
+
+def _tangent(u):
+    """Two unit vectors across unit vector u."""
+    a = np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def _angle(a, b):
+    return np.arctan2(np.linalg.norm(np.cross(a, b, axis=-1), axis=-1), (a * b).sum(-1))
+
+
+def _vp_sphere(lines_px, var_px, Kinv, iterations=2):
+    """A set's vanishing direction from its lines alone (each (k, 2) points with their variance across),
+    as a unit vector through Kinv and its 2x2 covariance in its tangent plane.
+
+    A line's interpretation plane normal n = x_a x x_b (its first and last points on the sphere) misses the
+    direction u by n.u; an end moved by delta px across changes it by about delta / f times the other end's
+    angle to u over the line's own angle (the lever of a line pointing at u from afar)."""
+    f = 1.0 / Kinv[0, 0]
+    xa = np.array([Kinv @ [*pts[0], 1.0] for pts in lines_px])
+    xb = np.array([Kinv @ [*pts[-1], 1.0] for pts in lines_px])
+    xa /= np.linalg.norm(xa, axis=1, keepdims=True)
+    xb /= np.linalg.norm(xb, axis=1, keepdims=True)
+    va = np.array([v[0] for v in var_px])
+    vb = np.array([v[-1] for v in var_px])
+    n = np.cross(xa, xb)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    w = np.ones(len(n))
+    for _ in range(iterations + 1):
+        M = (n.T * w) @ n
+        u = np.linalg.eigh(M)[1][:, 0]
+        ab = np.maximum(_angle(xa, xb), 1e-9)
+        var = (va * (_angle(xb, u[None]) / ab) ** 2 + vb * (_angle(xa, u[None]) / ab) ** 2) / f**2
+        w = 1.0 / np.maximum(var, 1e-18)
+    e1, e2 = _tangent(u)
+    T = np.column_stack([e1, e2])
+    return u, np.linalg.inv(T.T @ ((n.T * w) @ n) @ T)
+
+
+def _model(theta, K0, R0, pp_free):
+    R = Rotation.from_rotvec(theta[:3]).as_matrix() @ R0
+    f = K0[0, 0] * np.exp(theta[3])
+    c = K0[:2, 2] + (theta[4:6] if pp_free else 0.0)
+    K = np.array([[f, 0, c[0]], [0, f, c[1]], [0, 0, 1.0]])
+    D = np.linalg.inv(K0) @ K @ R
+    return D / np.linalg.norm(D, axis=0)
+
+
+def set_covariances(sets, K):
+    """{axis: 2x2 tangent covariance (rad^2) of its vanishing direction from its lines alone}."""
+    Kinv = np.linalg.inv(K)
+    return {a: _vp_sphere(*sets[a], Kinv)[1] for a in sets if len(sets[a][0]) >= 2}
+
+
+def focal_std(sets, K, R, *, pp_free: bool, sigma_dir_deg: float = SIGMA_DIR_DEG, prior_dof: float = PRIOR_DOF):
+    """(extra focal variance px^2, sigma_dir used in degrees, dof) for one photo.
+
+    sets: {axis "x"|"y"|"z": (list of (k, 2) points arrays, list of (k,) variances across)}; K, R: the solve's.
+    """
+    Kinv = np.linalg.inv(K)
+    axes = [a for a in ("x", "y", "z") if a in sets and len(sets[a][0]) >= 2]
+    idx = {"x": 0, "y": 1, "z": 2}
+    meas = {a: _vp_sphere(*sets[a], Kinv) for a in axes}
+    npar = 6 if pp_free else 4
+    theta0 = np.zeros(npar)
+
+    def resid_and_jac():
+        D0 = _model(theta0, K, R, pp_free)
+        rows, J = [], []
+        for a in axes:
+            u, _ = meas[a]
+            d = D0[:, idx[a]]
+            d = d * np.sign(d @ u)
+            e1, e2 = _tangent(u)
+            rows.extend([e1 @ d, e2 @ d])
+            jr = []
+            for k in range(npar):
+                th = theta0.copy()
+                th[k] += 1e-6
+                dk = _model(th, K, R, pp_free)[:, idx[a]]
+                dk = dk * np.sign(dk @ u)
+                jr.append([(e1 @ dk - e1 @ d) / 1e-6, (e2 @ dk - e2 @ d) / 1e-6])
+            J.extend(np.array(jr).T.tolist())
+        return np.array(rows), np.array(J)
+
+    r, J = resid_and_jac()
+    dof = len(r) - npar
+    s0 = np.radians(sigma_dir_deg)
+    lines_var = np.concatenate([np.diag(meas[a][1]) for a in axes])
+    if dof > 0:
+        # pooled: prior_dof at the prior, plus the misfit beyond the lines' own noise (the GLS residual's
+        # sum of squares about the fit, its lines part taken off)
+        Jp = np.linalg.pinv(J)
+        res = r - J @ (Jp @ r)
+        excess = max(float(res @ res) - float(lines_var.sum()) * dof / len(r), 0.0)
+        s2 = (prior_dof * s0**2 + excess) / (prior_dof + dof)
+    else:
+        s2 = s0**2
+    def cov_f(sig2):
+        Sigma = np.zeros((len(r), len(r)))
+        for i, a in enumerate(axes):
+            Sigma[2 * i:2 * i + 2, 2 * i:2 * i + 2] = meas[a][1] + sig2 * np.eye(2)
+        Wm = np.linalg.inv(Sigma)
+        C = np.linalg.pinv(J.T @ Wm @ J)
+        return C[3, 3] * K[0, 0] ** 2  # theta[3] is log f
+    extra = max(cov_f(s2) - cov_f(0.0), 0.0)
+    return extra, float(np.degrees(np.sqrt(s2))), dof
