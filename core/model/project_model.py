@@ -250,7 +250,7 @@ class Lines(MarkedShape):
 
     direction: Union[str, dict, None] = None
     #: Who placed the lines: None (the field absent: by hand, as every file before it) or one of LINE_SOURCES.
-    source: str | None = None
+    source: str | None = field(default=None, kw_only=True)
 
     kind = "lines"
 
