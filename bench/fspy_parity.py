@@ -75,7 +75,7 @@ def parity() -> list[list]:
             st = imp.stored
             dK = max(dK, float(np.abs(got.K - st.K).max()))
             dR = max(dR, _angle_deg(got.R, st.R))
-            dC = max(dC, float(np.linalg.norm(got.position - st.position) / np.linalg.norm(st.position)))
+            dC = max(dC, float(np.linalg.norm(got.position - st.centre) / np.linalg.norm(st.centre)))
         rows.append([name, dK, dR, dC, 1e3 * median(times)])
     return rows
 

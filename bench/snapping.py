@@ -44,7 +44,7 @@ import numpy as np
 from trapeze import core
 from trapeze.core.image import snap
 from trapeze.core.base.conventions import BOX_LABELS, MARK_COV_FIELD
-from trapeze.core.base.geometry import project as project_points
+from trapeze.core.camera import Camera
 from trapeze.core.model.project_model import BOX_FACES
 from trapeze.core.image.snap_project import corner_neighbours, snap_project
 from devkit.synthetic import box_edges, look_at
@@ -156,7 +156,7 @@ class BoxView:
                 normal = -normal
             if normal @ (centre_cam - P.mean(0)) > 1e-9:
                 seen_faces.append(face)
-        uv = {lab: project_points(K, R, t, X[lab][None])[0] for lab in BOX_LABELS}
+        uv = {lab: Camera(K, R, t).project(X[lab]) for lab in BOX_LABELS}
         # One grey a seen face (at most three are seen), in BOX_FACES's order.
         polys = [([uv[lab] for lab in face], BOX_GREYS[k % 3]) for k, face in enumerate(seen_faces)]
         self.image = render_polygons(size, polys)
@@ -392,7 +392,7 @@ def example_corners():
             for lab in shape.marked_points(photo.id)[0]:
                 X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
                 hidden = any(hidden_by(X, -R.T @ t, truth["shapes"][o.id]["corners"]) for o in others)
-                corners[lab] = (project_points(K, R, t, X[None])[0], hidden)
+                corners[lab] = (Camera(K, R, t).project(X), hidden)
             out.append((photo.id, shape, image, corners))
     return out
 
@@ -682,7 +682,7 @@ def focal(cfg: Config, rep: Report) -> None:
                 K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
                 for lab in marks:
                     X = np.array(truth["shapes"][shape["id"]]["corners"][lab], float)
-                    marks[lab] = [float(c) for c in click_near(rng, project_points(K, R, t, X[None])[0])]
+                    marks[lab] = [float(c) for c in click_near(rng, Camera(K, R, t).project(X))]
         project, snapped = _snapped(doc, example_images)
         before.append(_focal(project, "front") / f_true - 1)
         after.append(_focal(snapped, "front") / f_true - 1)

@@ -124,7 +124,7 @@ def _print_stored_camera(imported: fspy.Imported) -> None:
         say("  fSpy's stored camera: none (fSpy had no solution when the project was saved)")
         return
     units = imported.document["units"]
-    C = cam.position
+    C = cam.centre
     view = cam.R.T @ np.array([0.0, 0.0, 1.0])
     say(
         f"  fSpy's stored camera: f {cam.K[0, 0]:.6g} px, principal point ({cam.K[0, 2]:.6g}, {cam.K[1, 2]:.6g}) px, "

@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trapeze.core.base.conventions import BOX_LABELS
-from trapeze.core.camera.distortion import distort_pixels
-from trapeze.core.base.geometry import project
+from trapeze.core.camera import Camera
 from trapeze.core.solving.problem import group_structure
 from trapeze.core.model.project_model import (POINT_LABEL, BOX_FACES, CameraBody, CoHemline, Face, Lines, Parallelepiped, Photo, Point,
                             Project, Trapezium)
@@ -252,8 +251,7 @@ class Scene:
     def pixels(self, photo: SynPhoto, X: np.ndarray) -> np.ndarray:
         """Where the photo shows world points X: the pinhole projection, through the body's lens distortion."""
         body = self.body(photo.body)
-        uv = project(body.K, photo.R, photo.t, X)
-        return uv if body.lens is None else distort_pixels(uv, body.K, *body.lens)
+        return Camera(body.K, photo.R, photo.t, *(body.lens or ())).project(X)
 
     def frames(self, photo: SynPhoto, points: np.ndarray, margin: float, shapes=None) -> bool:
         """Whether every point is in front of the camera and `margin` (a fraction of the width) inside the photo,

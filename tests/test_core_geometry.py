@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from trapeze import core
 from trapeze.core.base import geometry as G
+from trapeze.core.camera import Camera
 from trapeze.core.model import shapes
 from devkit.synthetic import K_matrix, box_edges, random_rotation
 from devkit.oracles import omega_from_K
@@ -58,7 +59,7 @@ def test_pose_from_points_is_exact_without_noise(coplanar):
     if coplanar:
         X[:, 2] = 0.0
     t = np.array([0.1, -0.2, 6.0]) - R @ X.mean(axis=0)
-    uv = G.project(K, R, t, X)
+    uv = Camera(K, R, t).project(X)
     R2, t2 = G.pose_from_points(K, X, uv)
     assert np.abs(R2 - R).max() < 1e-9 and np.abs(t2 - t).max() < 1e-8
 

@@ -420,7 +420,7 @@ def assert_reproduces_fspy(imp: fspy.Imported) -> core.Result:
     got, fspys = result.photos[fspy.PHOTO_ID], imp.stored
     np.testing.assert_allclose(got.K, fspys.K, atol=1e-7)
     np.testing.assert_allclose(got.R, fspys.R, atol=1e-10)
-    np.testing.assert_allclose(got.position, fspys.position, atol=1e-9 * np.linalg.norm(fspys.position))
+    np.testing.assert_allclose(got.position, fspys.centre, atol=1e-9 * np.linalg.norm(fspys.centre))
     assert got.position_std is not None and all(s > 0 for s in got.position_std)
     assert result.groups[got.group]["frame_photo"] == fspy.PHOTO_ID
     return result

@@ -83,7 +83,7 @@ def test_the_cycles_renders_corners_snap_within_0_3_px_or_stay():
         for shape in project.shapes:
             for lab in shape.marked_points(photo.id)[0]:
                 X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
-                uv = core.base.geometry.project(K, R, t, X[None])[0]
+                uv = core.camera.Camera(K, R, t).project(X)
                 for click in (bs.click_near(rng, uv) for _ in range(3)):
                     r = snap.snap_corner(image, click)
                     if r.ok:

@@ -604,7 +604,7 @@ def test_image_box_of_a_triangle_reaching_behind_the_camera_holds_its_part_in_fr
     bary = rng.dirichlet(np.ones(3), size=2000)
     crossing = 0
     for T, b in zip(tris, box):
-        corner_z = v.camera_points(T)[:, 2]
+        corner_z = v.camera.to_camera(T)[:, 2]
         if np.all(corner_z < z_near):
             assert b[0] > b[2] and b[4] == np.inf  # nothing at that depth or more: an empty box
             continue

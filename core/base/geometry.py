@@ -180,11 +180,10 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- cameras
 
 
-def project(K: np.ndarray, R: np.ndarray, t: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Pixels of N x 3 world points."""
-    x = X @ R.T + t
-    uvw = x @ K.T
-    return uvw[:, :2] / uvw[:, 2:3]
+def camera_centre(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The centre, in world coordinates, of a camera posed ``x_cam = R @ X + t``: ``-R^T t``. (Projection,
+    back-projection and the rest of the camera model: :class:`trapeze.core.camera.Camera`.)"""
+    return -np.asarray(R, float).T @ np.asarray(t, float)
 
 
 def dlt_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:

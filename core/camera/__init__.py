@@ -1,7 +1,9 @@
-"""The camera model beyond the pinhole: radial lens distortion (k1, k2) and Blender's camera (lens, sensor,
-shift, pixel aspect) to and from K, R, t. Imports only :mod:`..base`.
+"""The camera model: :class:`Camera` (K, R, t and the lens: project, back-project, centre, Blender's view
+plane), radial lens distortion (k1, k2) and Blender's camera (lens, sensor, shift, pixel aspect) to and
+from K, R, t. Imports only :mod:`..base`.
 """
 
-from . import camera_conversion, distortion
+from . import camera, camera_conversion, distortion
+from .camera import Camera
 
-__all__ = ['camera_conversion', 'distortion']
+__all__ = ['Camera', 'camera', 'camera_conversion', 'distortion']

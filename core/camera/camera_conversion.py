@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.conventions import CV_TO_BLENDER
+from ..base.geometry import camera_centre
 
 #: Sensor width Trapeze gives new cameras (mm); only ``lens / sensor_width``
 #: matters for the image, so any value is right.
@@ -67,16 +68,38 @@ class BlenderCamera:
     matrix_world: np.ndarray | None = None  # 4x4
     skew_dropped_px: float = 0.0  # largest image shift caused by ignoring K's skew
 
-    def viewplane(self, **view) -> tuple[float, float, float, float]:
-        """:func:`blender_viewplane` of this camera rendering its resolution; `view` overrides
-        any of its arguments (a 3D view's window, zoom and offset for the camera view)."""
-        args = dict(
-            lens=self.lens, sensor_width=self.sensor_width, sensor_height=self.sensor_height,
-            sensor_fit=self.sensor_fit, shift_x=self.shift_x, shift_y=self.shift_y,
-            winx=float(self.resolution_x), winy=float(self.resolution_y),
-            aspx=self.pixel_aspect_x, aspy=self.pixel_aspect_y,
-        )
-        return blender_viewplane(**(args | view))
+    @property
+    def render_window(self) -> "ViewWindow":
+        """The window a render is: the resolution with its pixel aspect, at zoom 1, no offset."""
+        return ViewWindow(float(self.resolution_x), float(self.resolution_y), self.pixel_aspect_x, self.pixel_aspect_y)
+
+    def viewplane(self, window: "ViewWindow | None" = None) -> tuple[float, float, float, float]:
+        """:func:`blender_viewplane` of this camera in `window` (default: rendering its resolution)."""
+        return blender_viewplane(self, window)
+
+
+@dataclass(frozen=True)
+class ViewWindow:
+    """What Blender shows a camera in: a window of ``width`` x ``height`` pixels (pixel aspect
+    ``aspect_x`` : ``aspect_y``), seen at clip distance ``clip_start``. A render is the resolution at
+    ``zoom_fac`` 1 with no offset (:attr:`BlenderCamera.render_window`); the 3D view's camera view is
+    the region (square pixels) at the zoom factor of ``rv3d.view_camera_zoom``
+    (``BKE_screen_view3d_zoom_to_fac``) and the offset ``rv3d.view_camera_offset``.
+
+    ``frame_aspect`` is Blender 5.3's ``aspect_override`` (height / width of the frame that the sensor
+    maps to, fitted inside the window by ``BKE_camera_frame_size``); Blender 5.3 sets it, to the render
+    aspect, only for the 3D view's camera view. ``None`` is the window's own aspect, which is every older
+    release's rule and 5.3's rule everywhere else.
+    """
+
+    width: float
+    height: float
+    aspect_x: float = 1.0
+    aspect_y: float = 1.0
+    zoom_fac: float = 1.0
+    offset: tuple[float, float] = (0.0, 0.0)
+    frame_aspect: float | None = None
+    clip_start: float = 1.0
 
 
 def pixel_aspect_from_ratio(fv_over_fu: float) -> tuple[float, float]:
@@ -95,7 +118,7 @@ def matrix_world_from_pose(R, t) -> np.ndarray:
     t = np.asarray(t, dtype=float).reshape(3)
     M = np.eye(4)
     M[:3, :3] = R.T @ CV_TO_BLENDER
-    M[:3, 3] = -R.T @ t
+    M[:3, 3] = camera_centre(R, t)
     return M
 
 
@@ -114,7 +137,7 @@ def pose_from_matrix_world(matrix_world) -> tuple[np.ndarray, np.ndarray]:
         rot = U @ Vt
     R = (rot @ CV_TO_BLENDER).T
     C = M[:3, 3]
-    return R, -R @ C
+    return R, -R @ C  # t from the centre C = -R^T t
 
 
 def blender_camera_from_opencv(K, R, t, size, sensor_width: float = DEFAULT_SENSOR_WIDTH) -> BlenderCamera:
@@ -157,49 +180,30 @@ def _sensor_size(fit: str, sensor_x: float, sensor_y: float) -> float:
     return sensor_y if fit == "VERTICAL" else sensor_x
 
 
-def blender_viewplane(
-    *,
-    lens: float,
-    sensor_width: float,
-    sensor_height: float,
-    sensor_fit: str,
-    shift_x: float,
-    shift_y: float,
-    winx: float,
-    winy: float,
-    aspx: float = 1.0,
-    aspy: float = 1.0,
-    zoom: float = 1.0,
-    offset_x: float = 0.0,
-    offset_y: float = 0.0,
-    clip_start: float = 1.0,
-    frame_aspect: float | None = None,
-) -> tuple[float, float, float, float]:
-    """Blender's view plane ``(xmin, xmax, ymin, ymax)`` at depth ``clip_start``.
+def blender_viewplane(cam: BlenderCamera, window: ViewWindow | None = None) -> tuple[float, float, float, float]:
+    """Blender's view plane ``(xmin, xmax, ymin, ymax)`` of camera `cam` shown in `window` (default: its
+    render), at depth ``window.clip_start``.
 
-    A transcription of ``BKE_camera_params_compute_viewplane``: the rectangle,
-    in camera coordinates on the plane ``z = -clip_start``, that the window of
-    ``winx`` x ``winy`` pixels (pixel aspect ``aspx`` : ``aspy``) shows.
-
-    ``frame_aspect`` is Blender 5.3's ``aspect_override`` (height / width of
-    the frame that the sensor maps to, fitted inside the window by
-    ``BKE_camera_frame_size``); Blender 5.3 sets it, to the render aspect, only
-    for the 3D view's camera view. ``None`` is the window's own aspect, which
-    is every older release's rule and 5.3's rule everywhere else.
+    A transcription of ``BKE_camera_params_compute_viewplane``, with the camera view's zoom and offset as
+    ``BKE_camera_params_from_view3d`` sets them (``RV3D_CAMOB``: the shift scaled by the zoom factor, the
+    offset twice the view offset times it): the rectangle, in camera coordinates on the plane
+    ``z = -clip_start``, that the window shows.
     """
-    ycor = aspy / aspx
-    size = _sensor_size(sensor_fit, sensor_width, sensor_height)
-    pixsize = size * clip_start / lens
-    if frame_aspect is None:
-        fit = _sensor_fit(sensor_fit, aspx * winx, aspy * winy)
+    w = cam.render_window if window is None else window
+    winx, winy, fac = w.width, w.height, w.zoom_fac
+    ycor = w.aspect_y / w.aspect_x
+    size = _sensor_size(cam.sensor_fit, cam.sensor_width, cam.sensor_height)
+    pixsize = size * w.clip_start / cam.lens
+    if w.frame_aspect is None:
+        fit = _sensor_fit(cam.sensor_fit, w.aspect_x * winx, w.aspect_y * winy)
         viewfac = winx if fit == "HORIZONTAL" else ycor * winy
     else:
-        frame_x = min(winx, ycor * winy / frame_aspect)
-        fit = _sensor_fit(sensor_fit, 1.0, frame_aspect)
-        viewfac = frame_x if fit == "HORIZONTAL" else frame_x * frame_aspect
-    pixsize = pixsize / viewfac * zoom
-    dx = shift_x * viewfac + winx * offset_x
-    dy = shift_y * viewfac + winy * offset_y
+        frame_x = min(winx, ycor * winy / w.frame_aspect)
+        fit = _sensor_fit(cam.sensor_fit, 1.0, w.frame_aspect)
+        viewfac = frame_x if fit == "HORIZONTAL" else frame_x * w.frame_aspect
+    pixsize = pixsize / viewfac * (1.0 / fac)
+    dx = cam.shift_x * fac * viewfac + winx * (2.0 * w.offset[0] * fac)
+    dy = cam.shift_y * fac * viewfac + winy * (2.0 * w.offset[1] * fac)
     xmin, xmax = -0.5 * winx + dx, 0.5 * winx + dx
     ymin, ymax = -0.5 * ycor * winy + dy, 0.5 * ycor * winy + dy
     return xmin * pixsize, xmax * pixsize, ymin * pixsize, ymax * pixsize

@@ -54,6 +54,7 @@ import numpy as np
 
 from ..base.conventions import CV_TO_BLENDER
 from ..base.errors import ProjectFormatError, carry_warnings
+from ..camera.camera import Camera
 from .image_border import border_verdict
 from .jsonio import BadNumber, decode_json
 from .project_reader import MAX_IMAGE_PX
@@ -141,27 +142,13 @@ class FspyFile:
 
 
 @dataclass
-class StoredCamera:
-    """fSpy's solution as stored in the file, in Trapeze's conventions (OpenCV K, R, t in pixels)."""
-
-    K: np.ndarray
-    R: np.ndarray  # camera_from_world
-    t: np.ndarray
-    size: tuple[int, int]
-
-    @property
-    def position(self) -> np.ndarray:
-        return -self.R.T @ self.t
-
-
-@dataclass
 class Imported:
     """A Trapeze project document made from an .fspy file, and what to say about it."""
 
     document: dict  # what core.parse_project takes
     image: bytes | None
     image_ext: str | None
-    stored: StoredCamera | None  # fSpy's own solution, when the file has one
+    stored: Camera | None  # fSpy's own solution, when the file has one
     description: list[str] = field(default_factory=list)  # one line each: mode, segments, priors, frame
     warnings: list[str] = field(default_factory=list)  # what the import had to assume, or a doubtful frame
 
@@ -342,7 +329,7 @@ class _State:
 # --------------------------------------------------------------------------- the stored camera
 
 
-def stored_camera(state: dict, source: str = "fspy") -> StoredCamera | None:
+def stored_camera(state: dict, source: str = "fspy") -> Camera | None:
     """fSpy's stored solution (``cameraParameters``) as OpenCV K, R, t in Trapeze's pixels; None when absent.
 
     fSpy's image plane is centred, y up, with the long side L spanning
@@ -365,7 +352,7 @@ def stored_camera(state: dict, source: str = "fspy") -> StoredCamera | None:
     K = np.array([[f, 0.0, W / 2 + px * half_long], [0.0, f, H / 2 - py * half_long], [0.0, 0.0, 1.0]])
     R = CV_TO_BLENDER @ V[:3, :3]
     t = CV_TO_BLENDER @ V[:3, 3]
-    return StoredCamera(K=K, R=R, t=t, size=(int(round(W)), int(round(H))))
+    return Camera(K, R, t, size=(int(round(W)), int(round(H))))
 
 
 # --------------------------------------------------------------------------- geometry in pixels

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera.distortion import distort_pixels
+from ..camera.camera import Camera
 from .project_model import RadialDistortion
 
 @dataclass
@@ -25,22 +25,23 @@ class PhotoResult:
     distortion: RadialDistortion | None = None
 
     @property
+    def camera(self) -> Camera:
+        """The photo's camera: K, R, t and its lens (a pinhole without distortion)."""
+        d = self.distortion
+        return Camera(self.K, self.R, self.t, *((d.k1, d.k2) if d is not None else ()))
+
+    @property
     def position(self) -> np.ndarray:
         """The camera centre in world coordinates."""
-        return -self.R.T @ self.t
+        return self.camera.centre
 
     def project(self, X: np.ndarray) -> np.ndarray:
         """Pixels where the photo shows world points X (N x 3): through its lens distortion, if any."""
-        uv = self.project_pinhole(X)
-        if self.distortion is None:
-            return uv
-        return distort_pixels(uv, self.K, self.distortion.k1, self.distortion.k2)
+        return self.camera.project(X)
 
     def project_pinhole(self, X: np.ndarray) -> np.ndarray:
         """Pixels of world points X (N x 3) in the ideal pinhole camera K (the photo's undistorted copy)."""
-        x = (self.R @ np.asarray(X, float).T).T + self.t
-        uvw = (self.K @ x.T).T
-        return uvw[:, :2] / uvw[:, 2:3]
+        return self.camera.project_pinhole(X)
 
 
 @dataclass

@@ -195,7 +195,7 @@ def bake_atlas(mesh: Mesh, cells: list[FaceCell], size: int, face_photos, views,
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, size), min(y1, size)
         if x1 <= x0 or y1 <= y0 or pid is None or pid not in images:
             continue
-        xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
+        xs, ys = np.meshgrid(np.arange(x0, x1) + PIXEL_CENTRE, np.arange(y0, y1) + PIXEL_CENTRE)  # atlas pixel centres
         X = cell.world(np.stack([xs, ys], axis=-1).reshape(-1, 2))
         uv, z = views[pid].project(X)
         uv = np.where((z > 1e-9)[:, None], uv, np.nan)

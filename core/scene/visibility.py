@@ -51,10 +51,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from ..base.conventions import PIXEL_CENTRE
+from ..camera.camera import Camera
 from .meshes import Mesh, polygon_normal
 
 
@@ -88,21 +90,18 @@ class View:
     group: int = 0
     usable: bool = True
 
+    @cached_property
+    def camera(self) -> Camera:
+        """The photo's camera as the scene sees it: a pinhole (a build textures from undistorted copies)."""
+        return Camera(self.K, self.R, self.t, size=tuple(self.size))
+
     @property
     def center(self) -> np.ndarray:
-        return -np.asarray(self.R, float).T @ np.asarray(self.t, float)
-
-    def camera_points(self, X: np.ndarray) -> np.ndarray:
-        return np.asarray(X, float) @ np.asarray(self.R, float).T + np.asarray(self.t, float)
+        return self.camera.centre
 
     def project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(pixels ... x 2, depth z ...) of world points ``X`` (... x 3)."""
-        x = self.camera_points(X)
-        z = x[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uvw = x @ np.asarray(self.K, float).T
-            uv = uvw[..., :2] / uvw[..., 2:3]
-        return uv, z
+        return self.camera.project_pinhole_with_depth(X)
 
 
 def views_from_result(result, project, usable=None) -> list[View]:
@@ -437,7 +436,7 @@ def _frame_candidates(v: View, faces: _GroupFaces):
     dist = np.linalg.norm(to_c, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         cos = np.where(dist > 0, np.abs(_dot(faces.normal, to_c)) / dist, 0.0)
-    h = v.camera_points(faces.corners) @ K.T  # (u z, v z, z) per corner
+    h = v.camera.to_camera(faces.corners) @ K.T  # (u z, v z, z) per corner
     # a margin of a billionth of the corner's size keeps a corner exactly on a plane inside
     tol = 1e-9 * np.abs(h).max(axis=1)
     z, hu, hv = h[:, 2], h[:, 0], h[:, 1]
@@ -598,12 +597,10 @@ def _image_boxes(view: View, tris: np.ndarray, z_near: float) -> np.ndarray:
     box[:, :2], box[:, 2:4], box[:, 4] = np.inf, -np.inf, np.inf  # empty
     if len(tris) == 0:
         return box
-    K = np.asarray(view.K, float)
-    x = view.camera_points(tris.reshape(-1, 3)).reshape(-1, 3, 3)
+    x = view.camera.to_camera(tris.reshape(-1, 3)).reshape(-1, 3, 3)
     z = x[..., 2]
     front = np.all(z >= z_near, axis=1)  # most: the box of the three corners
-    h = x[front] @ K.T
-    uv = h[..., :2] / h[..., 2:3]
+    uv = view.camera.pinhole_pixels(x[front])
     box[front, :2], box[front, 2:4], box[front, 4] = uv.min(axis=1), uv.max(axis=1), z[front].min(axis=1)
     cut = ~front & np.any(z >= z_near, axis=1)  # across the plane: clipped
     if cut.any():
@@ -615,8 +612,7 @@ def _image_boxes(view: View, tris: np.ndarray, z_near: float) -> np.ndarray:
             f = np.where(crosses, (z_near - zA) / (zB - zA), np.nan)
         pts = np.concatenate([np.where((zA >= z_near)[..., None], A, np.nan), A + f[..., None] * (B - A)], axis=1)
         pts[:, 3:, 2] = np.where(crosses, z_near, np.nan)  # on the plane exactly
-        h = pts @ K.T
-        uv = h[..., :2] / h[..., 2:3]
+        uv = view.camera.pinhole_pixels(pts)
         box[cut, :2], box[cut, 2:4], box[cut, 4] = np.nanmin(uv, axis=1), np.nanmax(uv, axis=1), z_near
     return box
 
@@ -704,12 +700,11 @@ def masked_mean_abs_diff(a: np.ndarray, b: np.ndarray, mask: np.ndarray, erode_p
 
 
 def pixel_rays(view: View) -> np.ndarray:
-    """World directions (H*W x 3, row-major from the top-left) through every pixel centre."""
+    """World directions (H*W x 3, row-major from the top-left) through every pixel centre, each of unit
+    depth (so ``center + s d`` is the point at depth s)."""
     W, H = view.size
     u, v = np.meshgrid(np.arange(W) + PIXEL_CENTRE, np.arange(H) + PIXEL_CENTRE)
-    m = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    d_cam = m @ np.linalg.inv(np.asarray(view.K, float)).T
-    return d_cam @ np.asarray(view.R, float)  # R^T d, as rows
+    return view.camera.ray_directions(np.stack([u.ravel(), v.ravel()], axis=1))
 
 
 def pixel_surface(view: View, meshes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -35,6 +35,7 @@ from typing import Callable
 import numpy as np
 
 from ..base.errors import DegenerateInputError
+from ..camera.camera import Camera
 from ..model.project_model import Frame, FrameReference
 
 #: Without a reference distance, the origin is this many units in front of the frame photo's camera
@@ -61,7 +62,7 @@ class Similarity:
 
 def _ray(K: np.ndarray, R: np.ndarray, uv) -> np.ndarray:
     """The world direction of a pixel's ray, scaled to unit depth."""
-    return R.T @ np.linalg.solve(K, [uv[0], uv[1], 1.0])
+    return Camera(K, R).ray_directions(np.asarray(uv, float))
 
 
 def similarity(frame: Frame, K: np.ndarray, R: np.ndarray, C: np.ndarray, where: str = "frame") -> Similarity:

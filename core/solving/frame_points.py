@@ -26,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import frame as frame_mod
-from ..camera.distortion import distort_pixels
+from ..base.geometry import camera_centre
+from ..camera.camera import Camera
 from .points import AXES, PointSpec, affine_form, check_planes
 from ..model.project_model import POINT_LABEL
 from ..model.result_model import ShapeResult
@@ -140,9 +141,7 @@ def _solve(order: list[PointSpec], known: dict, camera, marks: np.ndarray) -> di
 
 
 def _project(X, K, R, t, lens) -> np.ndarray:
-    x = R @ X + t
-    uv = (K @ x)[:2] / x[2]
-    return uv if lens is None else distort_pixels(uv[None], K, *lens)[0]
+    return Camera(K, R, t, *(lens or ())).project(X[None])[0]
 
 
 def _fit(X0, E, uv, K, R, t, lens) -> np.ndarray:
@@ -157,7 +156,7 @@ def _fit(X0, E, uv, K, R, t, lens) -> np.ndarray:
 
 
 def _gauss_newton(X0, E, uv, K, R, t, lens, y) -> np.ndarray:
-    scale = np.linalg.norm(X0 - (-R.T @ t)) + 1.0
+    scale = np.linalg.norm(X0 - camera_centre(R, t)) + 1.0
     for _ in range(ITERATIONS):
         r = _project(X0 + E @ y, K, R, t, lens) - uv
         h = 1e-7 * scale

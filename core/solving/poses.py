@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from ..base.geometry import nearest_rotation, pose_from_points
+from ..base.geometry import camera_centre, nearest_rotation, pose_from_points
 from .lines import place_lines
 from .problem import Group, Observation, Problem
 from ..model.shapes import BoxModel, has_known_length, make_model, reference_length
@@ -341,7 +341,7 @@ class _Placer:
     def _apply_scales(self, clusters: list[Cluster], factor: dict[int, float]) -> None:
         """Scale the clusters from the root down: each about its pivot photo's centre."""
         out, size = self.out, self.size
-        prov_pivot = {pid: -out.R_photo[pid].T @ out.t_photo[pid] for pid in out.R_photo if pid in self.photo_cluster}
+        prov_pivot = {pid: camera_centre(out.R_photo[pid], out.t_photo[pid]) for pid in out.R_photo if pid in self.photo_cluster}
         final_pivot: dict[str, np.ndarray] = {}
         for c in clusters:
             lam = factor[c.index]
@@ -507,11 +507,11 @@ def _merge_by_triangulation(sid, by_cluster, rel, size, photo_cluster, out: Plac
         (a, pa), (b, pb) = (b, pb), (a, pa)
     if out.clusters[b].pivot is None:
         return None
-    P_b = -out.R_photo[out.clusters[b].pivot].T @ out.t_photo[out.clusters[b].pivot]
+    P_b = camera_centre(out.R_photo[out.clusters[b].pivot], out.t_photo[out.clusters[b].pivot])
     rows, rhs = [], []
     for pid, in_b in [(p, False) for p in pa] + [(p, True) for p in pb]:
         R, t = out.R_photo[pid], out.t_photo[pid]
-        C = -R.T @ t
+        C = camera_centre(R, t)
         d = R.T @ rel[(pid, sid)].origin
         block = np.zeros((3, 5))
         block[:, :3] = np.eye(3)
@@ -537,7 +537,7 @@ def _merge_by_triangulation(sid, by_cluster, rel, size, photo_cluster, out: Plac
             size[s] *= mu
     for pid, c in photo_cluster.items():
         if c in moved and pid != out.clusters[b].pivot:
-            C = -out.R_photo[pid].T @ out.t_photo[pid]
+            C = camera_centre(out.R_photo[pid], out.t_photo[pid])
             out.t_photo[pid] = -out.R_photo[pid] @ (P_b + mu * (C - P_b))
     for pid, c in list(photo_cluster.items()):
         if c == b:
@@ -581,7 +581,7 @@ def _triangulate(sid, pids, rel, out: Placement):
     for pid in pids:
         R, t = out.R_photo[pid], out.t_photo[pid]
         r = rel[(pid, sid)]
-        C = -R.T @ t
+        C = camera_centre(R, t)
         d = R.T @ r.origin  # world direction to the origin, length = depth at unit size
         u = d / np.linalg.norm(d)
         P = np.eye(3) - np.outer(u, u)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera.camera_conversion import BlenderCamera
+from ..camera.camera_conversion import BlenderCamera, ViewWindow
 from ..base.conventions import BOX_LABELS, TRAPEZIUM_CYCLIC_LABELS, TRAPEZIUM_LABELS
 from ..camera.distortion import distort_pixels, undistort_pixels
 from ..base.geometry import dlt
@@ -91,20 +91,11 @@ def camera_border(cam: BlenderCamera, region_size, camzoom: float = 0.0, camoffs
     the region), else the rule of 4.2 to 5.2.
     """
     winx, winy = float(region_size[0]), float(region_size[1])
-    fac = zoom_to_fac(camzoom)
     # The region's view plane in camera view (BKE_camera_params_from_view3d, RV3D_CAMOB): square pixels.
-    vx0, vx1, vy0, vy1 = cam.viewplane(
-        shift_x=cam.shift_x * fac,
-        shift_y=cam.shift_y * fac,
-        winx=winx,
-        winy=winy,
-        aspx=1.0,
-        aspy=1.0,
-        zoom=1.0 / fac,
-        offset_x=2.0 * camoffset[0] * fac,
-        offset_y=2.0 * camoffset[1] * fac,
+    vx0, vx1, vy0, vy1 = cam.viewplane(ViewWindow(
+        winx, winy, zoom_fac=zoom_to_fac(camzoom), offset=(camoffset[0], camoffset[1]),
         frame_aspect=render_aspect(cam) if fit_render_aspect else None,
-    )
+    ))
     # The camera's own view plane for the render size.
     cx0, cx1, cy0, cy1 = cam.viewplane()
     sx, sy = vx1 - vx0, vy1 - vy0
