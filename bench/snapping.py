@@ -59,6 +59,11 @@ BOX_GREYS = (0.85, 0.35, 0.6)  # the three faces seen, lightest first
 BACKGROUND = 0.1
 
 
+def project_points(K, R, t, X) -> np.ndarray:
+    """Pixels (N x 2) of world points X (N x 3) through the pinhole camera K [R | t]."""
+    return Camera(K, R, t).project(X)
+
+
 # --------------------------------------------------------------------------- rendering
 
 
@@ -156,7 +161,7 @@ class BoxView:
                 normal = -normal
             if normal @ (centre_cam - P.mean(0)) > 1e-9:
                 seen_faces.append(face)
-        uv = {lab: Camera(K, R, t).project(X[lab]) for lab in BOX_LABELS}
+        uv = {lab: project_points(K, R, t, X[lab][None])[0] for lab in BOX_LABELS}
         # One grey a seen face (at most three are seen), in BOX_FACES's order.
         polys = [([uv[lab] for lab in face], BOX_GREYS[k % 3]) for k, face in enumerate(seen_faces)]
         self.image = render_polygons(size, polys)
@@ -392,7 +397,7 @@ def example_corners():
             for lab in shape.marked_points(photo.id)[0]:
                 X = np.array(truth["shapes"][shape.id]["corners"][lab], float)
                 hidden = any(hidden_by(X, -R.T @ t, truth["shapes"][o.id]["corners"]) for o in others)
-                corners[lab] = (Camera(K, R, t).project(X), hidden)
+                corners[lab] = (project_points(K, R, t, X[None])[0], hidden)
             out.append((photo.id, shape, image, corners))
     return out
 
@@ -682,7 +687,7 @@ def focal(cfg: Config, rep: Report) -> None:
                 K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
                 for lab in marks:
                     X = np.array(truth["shapes"][shape["id"]]["corners"][lab], float)
-                    marks[lab] = [float(c) for c in click_near(rng, Camera(K, R, t).project(X))]
+                    marks[lab] = [float(c) for c in click_near(rng, project_points(K, R, t, X[None])[0])]
         project, snapped = _snapped(doc, example_images)
         before.append(_focal(project, "front") / f_true - 1)
         after.append(_focal(snapped, "front") / f_true - 1)
