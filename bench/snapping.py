@@ -44,7 +44,7 @@ import numpy as np
 from trapeze import core
 from trapeze.core.image import snap, snap_lines
 from trapeze.core.base.conventions import BOX_LABELS, MARK_COV_FIELD
-from trapeze.core.base.geometry import project as project_points
+from trapeze.core.camera import Camera
 from trapeze.core.model.project_model import BOX_FACES
 from trapeze.core.image.snap_project import corner_neighbours, snap_project
 from devkit.synthetic import box_edges, look_at
@@ -57,6 +57,11 @@ CLICK_ERROR_PX = 2.5
 SIZE = (640, 480)
 BOX_GREYS = (0.85, 0.35, 0.6)  # the three faces seen, lightest first
 BACKGROUND = 0.1
+
+
+def project_points(K, R, t, X) -> np.ndarray:
+    """Pixels (N x 2) of world points X (N x 3) through the pinhole camera K [R | t]."""
+    return Camera(K, R, t).project(X)
 
 
 # --------------------------------------------------------------------------- rendering
