@@ -45,9 +45,10 @@ Modules, each importing only those above it and core (operators/ sits on top):
 ``properties``, ``preferences``, ``scene_io`` (scene <-> core.Project; the
 scene-change API every operator uses: ``add_shape``, ``remove_shape``,
 ``remove_photo``, ``set_marks``, ``invalidate``, ``unique_id``), ``result_io``
-(the stored result, typed and cached; a Result onto the photo cameras),
+(the stored result, typed and cached; a Result onto the photo cameras; ``solve_scene``),
 ``draw_gpu``/``overlay``, ``pixels`` (an image's pixels sRGB-encoded whatever its format),
-``snapping`` (a photo's pixels for ``core.image.snap``),
+``snapping`` (a photo's pixels for ``core.image.snap``), ``mark_edits``/``mark_tool``
+(the marking tool: each action's scene edits; its states and events),
 ``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,

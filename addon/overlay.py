@@ -17,7 +17,7 @@ from . import camera_view, result_io, scene_io
 # Module state, as Blender's draw handlers need it: the handler is added once, on register(), and
 # Blender calls it with no arguments of ours, so what it draws beyond the scene reaches it through
 # this module (the idiom of Blender's own templates and add-ons). Two things: the handler's handle,
-# to remove it on unregister, and the running marking tool's session (operators.mark.Session), whose
+# to remove it on unregister, and the running marking tool's session (addon.mark_tool.Session), whose
 # clicks and hover are drawn on top of the marks. The tool owns the session: begin_session when it
 # starts, end_session when it ends; current_session() is how the draw callback reads it.
 _handler = None

@@ -4,7 +4,8 @@
 document; :func:`stored_result` is the one reader of it (the panel, the
 overlay, the operators and the scene builder all use it), parsing it once per
 change of the stored text. :func:`apply_result` checks a whole result before
-it moves any camera.
+it moves any camera; :func:`solve_scene` is the whole round (the Solve
+operator's and the marking tool's live solve).
 """
 
 from __future__ import annotations
@@ -291,3 +292,15 @@ def apply_result(scene, result, *, store: bool = True, fingerprint: str | None =
     if active is not None:
         set_render_for_photo(scene, active)
     return restored
+
+
+def solve_scene(scene, *, refine: bool = True, uncertainty: bool = True, warm: bool = False):
+    """Solve the scene's project and apply the result; returns (result, the ids of the photos whose deleted
+    camera object was made again). Raises core.TrapezeError before changing anything when the project cannot
+    be solved."""
+    project, doc = scene_io.project_and_document(scene)
+    warm_start = stored_result(scene) if warm else None
+    result = core.solve(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start)
+    check_result_fits(scene, result)
+    restored = apply_result(scene, result, fingerprint=scene_io.fingerprint(doc))
+    return result, restored

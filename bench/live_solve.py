@@ -75,7 +75,8 @@ def bench_blender(steps):
     blender_env.enable()
     from trapeze import core
 
-    mark = sys.modules[blender_env.MODULE + ".operators.mark"]
+    tool = sys.modules[blender_env.MODULE + ".addon.mark_tool"]
+    edits = sys.modules[blender_env.MODULE + ".addon.mark_edits"]
     folder = tempfile.mkdtemp(prefix="trapeze-bench-")
     path = os.path.join(folder, "p.json")
     core.save_project(one_box_project(), path)
@@ -89,18 +90,18 @@ def bench_blender(steps):
                                                              view_camera_offset=(0.0, 0.0))),
         scene=scene, window_manager=None, preferences=bpy.context.preferences,
     )
-    session = mark.Session(scene, "photo", "EDIT")
+    session = tool.Session(scene, "photo", "EDIT")
     shape = scene.trapeze.shapes["box"]
     index = next(i for i, m in enumerate(shape.marks) if m.label == "111")
-    m = mark.region_map(ctx, session)
+    m = edits.region_map(ctx, session)
     xy0 = m.image_to_region(np.array(shape.marks[index].co))
-    mark._drag_start(ctx, session, ("box", index), tuple(xy0))
+    edits.drag_start(ctx, session, ("box", index), tuple(xy0))
     times = []
     sx, sy = m.scale
     for d in drag_path(steps)[1:]:
         xy = (xy0[0] + d[0] * sx, xy0[1] - d[1] * sy)
         t0 = time.perf_counter()
-        mark._drag_move(ctx, session, xy, False)
+        edits.drag_move(ctx, session, xy, False)
         times.append(1e3 * (time.perf_counter() - t0))
         if session.live_error:
             raise SystemExit(f"live solve failed: {session.live_error}")

@@ -4,21 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from .. import core
-from ..addon import result_io, scene_io
+from ..addon import result_io
 from .common import poll_requires, report_warnings, reports_errors
-
-
-def solve_scene(scene, *, refine: bool = True, uncertainty: bool = True, warm: bool = False):
-    """Solve the scene's project and apply the result; returns (result, the ids of the photos whose deleted
-    camera object was made again). Raises core.TrapezeError before changing anything when the project cannot
-    be solved."""
-    project, doc = scene_io.project_and_document(scene)
-    warm_start = result_io.stored_result(scene) if warm else None
-    result = core.solve(project, refine=refine, uncertainty=uncertainty, warm_start=warm_start)
-    result_io.check_result_fits(scene, result)
-    restored = result_io.apply_result(scene, result, fingerprint=scene_io.fingerprint(doc))
-    return result, restored
 
 
 class TRAPEZE_OT_solve(bpy.types.Operator):
@@ -36,7 +23,7 @@ class TRAPEZE_OT_solve(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        result, restored = solve_scene(context.scene)
+        result, restored = result_io.solve_scene(context.scene)
         report_warnings(self, [result_io.restored_warning(pid) for pid in restored]
                         + list(result.warnings))
         self.report(

@@ -69,11 +69,11 @@ def ev(type, value="PRESS", xy=(0.0, 0.0), shift=False, ctrl=False, alt=False):
 
 @pytest.fixture(autouse=True)
 def undo_log(request, monkeypatch):
-    """The undo steps the tool pushes, recorded by wrapping ``operators.mark.push_undo`` (Blender's own
+    """The undo steps the tool pushes, recorded by wrapping ``addon.mark_edits.push_undo`` (Blender's own
     undo stack has no window here to push to)."""
     log: list = []
     if "extmod" in request.fixturenames:
-        mod = request.getfixturevalue("extmod")("operators.mark")
+        mod = request.getfixturevalue("extmod")("addon.mark_edits")
         real = mod.push_undo
 
         def record(message):
@@ -90,11 +90,12 @@ class Tool:
 
     def __init__(self, extmod, ctx, shape_type="EDIT", shape="", line_direction="X"):
         self.mod = extmod("operators.mark")
+        self.edits = extmod("addon.mark_edits")
         self.ctx = ctx
         self.reports = []
         self.op = SimpleNamespace(shape_type=shape_type, shape=shape, line_direction=line_direction,
                                   report=lambda kinds, msg: self.reports.append((kinds, msg)))
-        self.log = self.mod.push_undo.log  # the undo_log fixture's recorder
+        self.log = self.edits.push_undo.log  # the undo_log fixture's recorder
         self.undo_before = len(self.log)
         self.last = self.mod.TRAPEZE_OT_mark.invoke(self.op, ctx, ev("MOUSEMOVE"))
 
@@ -107,7 +108,7 @@ class Tool:
         return self.log[self.undo_before:]
 
     def map(self):
-        return self.mod.region_map(self.ctx, self.session)
+        return self.edits.region_map(self.ctx, self.session)
 
     def send(self, *a, **k):
         self.last = self.mod.TRAPEZE_OT_mark.modal(self.op, self.ctx, ev(*a, **k))
@@ -417,7 +418,7 @@ def core_parse(doc):
 
 def _marks_at_each_undo_step(monkeypatch, extmod, scene, shape):
     """[(message, {label: (u, v)} of `shape` in 'land' when the step was pushed)]: what each undo restores."""
-    mod = extmod("operators.mark")
+    mod = extmod("addon.mark_edits")
     steps = []
     recorder = mod.push_undo
 
