@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..addon import result_io
+from ..addon.result_io import solve_scene  # the round lives in addon (the marking tool's live solve uses it too)
 from .common import poll_requires, report_warnings, reports_errors
 
 
@@ -23,7 +24,7 @@ class TRAPEZE_OT_solve(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context) -> set[str]:
-        result, restored = result_io.solve_scene(context.scene)
+        result, restored = solve_scene(context.scene)
         report_warnings(self, [result_io.restored_warning(pid) for pid in restored]
                         + list(result.warnings))
         self.report(
