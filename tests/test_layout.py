@@ -14,10 +14,10 @@ PRODUCT_DIRS = ("core", "addon", "operators", "cli")
 MAX_FUNCTION_LINES = 100
 MAX_CLASS_LINES = 400
 
-#: Long definitions being split elsewhere, as "path:qualified.name". operators/mark.py is helper P2-tool's
-#: (issue 23, pass 2: a thin marking operator, its logic moved to addon/); none of its functions is over
-#: the limits today (its longest, ``handle``, is 91 lines), so nothing is pending. The lead empties
-#: this set at merge; a name here that is no longer long fails the test, so it cannot go stale.
+#: Long definitions still to split, as "path:qualified.name" (each with the helper or issue that splits it).
+#: Empty: operators/mark.py, the last long module (helper P2-tool's, issue 23 pass 2), is thin since its tool
+#: logic moved to addon/mark_tool.py and addon/mark_edits.py. A name here that is no longer long fails the
+#: test, so the set cannot go stale.
 PENDING: set[str] = set()
 
 
