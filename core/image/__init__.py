@@ -3,6 +3,8 @@ alignment, undistorting a photo, automatic line detection (`detection`). Imports
 (base, camera, model, io, solving).
 """
 
-from . import alignment, detection, snap, snap_evidence, snap_project, undistort_image
+from . import (alignment, detection, snap, snap_base, snap_evidence, snap_lines, snap_project, snap_shape,
+               undistort_image)
 
-__all__ = ['alignment', 'detection', 'snap', 'snap_evidence', 'snap_project', 'undistort_image']
+__all__ = ['alignment', 'detection', 'snap', 'snap_base', 'snap_evidence', 'snap_lines', 'snap_project',
+           'snap_shape', 'undistort_image']
