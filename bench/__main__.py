@@ -13,7 +13,8 @@ honesty (whether the reported standard deviations match the errors), doubt
 snapping (sub-pixel snapping of marks to the photos' corners),
 fspy (parity with fSpy's stored cameras, and where Trapeze goes further),
 points (points and faces: exact, honest std, heights from one photo),
-lens (lens distortion estimated: focal, k1, k2 against the Cramér-Rao bound).
+lens (lens distortion estimated: focal, k1, k2 against the Cramér-Rao bound),
+detect (automatic lines: York from its pixels, our detector beside OpenCV's LSD).
 Each section writes its Markdown to ``<out>/bench/<section>.md`` and its
 plots beside it; ``<out>/benchmarks.md`` is then assembled from every
 section's latest fragment, so running one section refreshes only its part.
@@ -33,7 +34,7 @@ if __package__ in (None, ""):  # run as a script (python bench/__main__.py): mak
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = "bench"
 
-from . import doubt, efficiency, fspy_parity, honesty, lens, paper_sim, peers, points, real_photos, snapping, speed  # noqa: E402
+from . import detect, doubt, efficiency, fspy_parity, honesty, lens, paper_sim, peers, points, real_photos, snapping, speed  # noqa: E402
 from .common import REPO, Config, Skipped, machine  # noqa: E402
 
 SECTIONS = {
@@ -48,6 +49,7 @@ SECTIONS = {
     "fspy": fspy_parity,
     "points": points,
     "lens": lens,
+    "detect": detect,
 }
 
 INTRO = """# Benchmarks

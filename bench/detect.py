@@ -1,6 +1,7 @@
 """Automatic lines (issue 24): York Urban from the photos alone, the detector's recall, speed and memory.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m bench.detect [--every N] [--no-joint] [--no-memory]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m bench --section detect     (this section of docs/benchmarks.md)
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m bench.detect [--every N] [--no-joint] [--no-memory]   (printed only)
 
 Per York photo (54: the subset and the training split), the principal point known: core.detect_lines, then
 core.solve (its robust mode); the focal error against the database's calibration, the reported std.
@@ -27,6 +28,7 @@ if __package__ in (None, ""):
 from trapeze import core  # noqa: E402
 
 from . import datasets  # noqa: E402
+from .common import Config, Report, Skipped, fmt  # noqa: E402
 
 
 def covered_fraction(lab_p0, lab_p1, det_p0, det_p1, *, dist_px=1.5, angle_deg=2.0, spacing=0.5):
@@ -99,30 +101,57 @@ def memory_24mp(pid: str) -> float:
     return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()[-1])
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--every", type=int, default=1, help="every N-th York photo (1: all 54)")
-    ap.add_argument("--no-joint", action="store_true")
-    ap.add_argument("--no-memory", action="store_true")
-    args = ap.parse_args()
-    for name in (datasets.YORK, datasets.YORK_TRAIN):
-        ok, why = datasets.available(name)
-        if not ok:
-            raise SystemExit(why)
-    ids = datasets.york_ids((datasets.YORK, datasets.YORK_TRAIN))[:: args.every]
+def opencv_segments(image):
+    """OpenCV's LSD (a candidate, not a dependency) on the same reduced copy ours searches, its ends moved to the
+    project's pixel frame (OpenCV puts a pixel's centre at integer coordinates: +0.5), no points along them."""
+    import cv2  # late import: a benchmark candidate (bench extra), not a dependency of the product
+
+    from trapeze.core.image.detection.image import as_grey, reduce
+    from trapeze.core.image.detection.segments import SEARCH_SIDE
+    from trapeze.core.image.detection.segments_model import Segments
+
+    grey = as_grey(image)
+    small, factor = reduce(grey, SEARCH_SIDE)
+    lines = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD).detect(np.clip(small, 0, 255).astype(np.uint8))[0]
+    a = np.zeros((0, 4)) if lines is None else lines.reshape(-1, 4).astype(float)
+    return Segments.from_endpoints((a[:, :2] + 0.5) * factor, (a[:, 2:] + 0.5) * factor,
+                                   (grey.shape[1], grey.shape[0]), factor)
+
+
+def detect_with(segments, pid, principal_point):
+    """core.detect_lines' grouping and sets on another detector's segments (the search compared alone)."""
+    from trapeze.core.image.detection.inliers import vp_inliers
+    from trapeze.core.image.detection.pipeline import Detection
+    from trapeze.core.image.detection.project_sets import lines_sets
+    from trapeze.core.image.detection.vanishing import CameraPrior, NoDirections, find_directions
+
+    try:
+        dirs = find_directions(segments, CameraPrior(segments.size, tuple(map(float, principal_point)), None))
+    except NoDirections:
+        raise core.NoStructure(f"found no two vanishing directions in photo {pid!r}") from None
+    dirs, scale = vp_inliers(segments, dirs)
+    sets = lines_sets(segments, dirs, pid, scale=scale)
+    return Detection(pid, sets, len(segments), sum(len(x["marks"][pid]) for x in sets), float(dirs.focal_px),
+                     segments, dirs, scale)
+
+
+CANDIDATES = {
+    "ours (numpy/scipy)": lambda im, pid, pp: core.detect_lines(im, pid, principal_point=pp),
+    "OpenCV LSD 4.10": lambda im, pid, pp: detect_with(opencv_segments(im), pid, pp),
+}
+
+
+def measure(name, ids, joint=True) -> dict:
+    """One candidate over the York photos: recall, CPU times, focal errors, honesty, the joint solve."""
     K = datasets.york_reference()
     f0, pp0 = K[0, 0], K[:2, 2]
     cover, errs, z, t_det, t_all, dets, refused = [], [], [], [], [], [], []
     for pid in ids:
         im = york_image(pid)
         try:
-            d, c1 = timed(core.detect_lines, im, pid, principal_point=pp0)
-        except core.NoStructure:
-            refused.append(pid)
-            continue
-        doc = project([d], {pid: datasets.YORK_SIZE}, pp0.tolist(), False)
-        try:
-            r, c2 = timed(lambda: core.solve(core.parse_project(doc)))
+            d, c1 = timed(CANDIDATES[name], im, pid, pp0)
+            r, c2 = timed(lambda: core.solve(core.parse_project(project([d], {pid: datasets.YORK_SIZE},
+                                                                        pp0.tolist(), False))))
         except core.TrapezeError as e:
             refused.append(f"{pid} ({e})")
             continue
@@ -134,27 +163,67 @@ def main():
         errs.append(f / f0 - 1)
         z.append((f - f0) / s)
         dets.append(d)
-        print(f"{pid}: f {100 * (f / f0 - 1):+.2f} % +- {100 * s / f0:.2f} %, {r.robust.text()}", flush=True)
     e = np.abs(errs)
-    rows = {"photos": len(ids), "recall": 100 * float((np.concatenate(cover) >= 0.8).mean()),
-            "detect 640x480 (CPU s, median)": float(np.median(t_det)),
-            "detect+solve 640x480 (CPU s, median)": float(np.median(t_all)),
-            "median |focal error| %": 100 * float(np.median(e)), "within 5 %": 100 * float(np.mean(e <= 0.05)),
-            "refused": len(refused), "RMS(err/std)": float(np.sqrt(np.mean(np.square(z))))}
-    if not args.no_joint:
+    row = {"recall": 100 * float((np.concatenate(cover) >= 0.8).mean()), "detect": float(np.median(t_det)),
+           "all": float(np.median(t_all)), "median": 100 * float(np.median(e)), "within5": 100 * float(np.mean(e <= 0.05)),
+           "refused": refused, "rms_z": float(np.sqrt(np.mean(np.square(z)))), "n": len(ids)}
+    if joint:
         doc = project(dets, {d.photo_id: datasets.YORK_SIZE for d in dets}, None, True)
-        r, c = timed(lambda: core.solve(core.parse_project(doc)))
+        r, row["joint_s"] = timed(lambda: core.solve(core.parse_project(doc)))
         ph = r.photos[dets[0].photo_id]
-        rows["joint f %"] = 100 * float(ph.K[0, 0] / f0 - 1)
-        rows["joint pp off (px)"] = float(np.hypot(*(ph.K[:2, 2] - pp0)))
-        rows["joint solve (CPU s)"] = c
-    im12 = york_image(ids[0], (4000, 3000))
-    _, rows["detect+solve 12 MP (CPU s)"] = timed(detect_and_solve, im12, "p12", None)
-    if not args.no_memory:
-        rows["peak RSS 24 MP (MB)"] = memory_24mp(ids[0])
-    print(f"\nrefused: {refused}")
-    for k, v in rows.items():
-        print(f"{k}: {v:.3f}" if isinstance(v, float) else f"{k}: {v}")
+        row["joint_f"] = 100 * float(ph.K[0, 0] / f0 - 1)
+        row["joint_pp"] = float(np.hypot(*(ph.K[:2, 2] - pp0)))
+    return row
+
+
+HEAD = ["candidate", "recall", "detect 640x480", "detect+solve 640x480", "detect+solve 12 MP", "peak RSS 24 MP",
+        "zip added", "median abs focal err", "within 5 %", "refused", "RMS(err/std)", "joint f", "joint pp"]
+
+
+def run(cfg: Config) -> Report:
+    for name in (datasets.YORK, datasets.YORK_TRAIN):
+        ok, why = datasets.available(name)
+        if not ok:
+            raise Skipped(why)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    rep = Report("detect", "11. Automatic lines")
+    rep.text(__doc__.split("\n", 1)[1].split("\n\n", 1)[1] + (
+        "\nBoth candidates run here, in this process, on the same reduced copy, through the same grouping, "
+        "inlier test and solve: the search is what differs (OpenCV's segments have no points along them). "
+        "`lsdetect` (an LSD in Rust) was measured by the prototype only (round 2, before its refinement "
+        "changes): recall 34.1 %, median 3.62 %, 69 % within 5 %; it is not a dependency here."))
+    ids = datasets.york_ids((datasets.YORK, datasets.YORK_TRAIN))[:: 1 if not cfg.quick else 6]
+    big = york_image(ids[0], (4000, 3000))
+    zip_added = {"ours (numpy/scipy)": "0 (source)", "OpenCV LSD 4.10": "49.9/38.8/56.5/54.8 MB"}
+    rows, ours = [], None
+    for name in CANDIDATES:
+        m = measure(name, ids, joint=not cfg.quick)
+        _, t12 = timed(lambda: core.solve(core.parse_project(project(
+            [CANDIDATES[name](big, "p12", (2000.0, 1500.0))], {"p12": (4000, 3000)}, [2000.0, 1500.0], False))))
+        rss = memory_24mp(ids[0]) if name.startswith("ours") and not cfg.quick else float("nan")
+        rows.append([name, f"{m['recall']:.1f} %", f"{m['detect']:.3f} s", f"{m['all']:.3f} s", f"{t12:.2f} s",
+                     "-" if rss != rss else f"{rss:.0f} MB", zip_added[name], f"{m['median']:.2f} %",
+                     f"{m['within5']:.0f} %", str(len(m["refused"])), f"{m['rms_z']:.2f}",
+                     f"{m.get('joint_f', float('nan')):+.2f} %", f"{m.get('joint_pp', float('nan')):.1f} px"])
+        ours = ours or m
+    rep.table(HEAD, rows, caption=f"York Urban, {len(ids)} photos from their pixels alone (CPU seconds of one thread, "
+                                  "medians; 12 MP: one York photo upscaled to 4000 x 3000)")
+    rep.text(f"zip added: the extension's zips for linux-x64 / windows-x64 / macos-x64 / macos-arm64 carry scipy's "
+             f"wheels today (72.9 / 77.8 / 38.7 / 58.3 MB); ours adds none. The issue's per-photo target (median at most "
+             f"2 %) is not reached from one photo alone: York's lens is a barrel (k1 about -0.08 from the detected "
+             f"lines of 8 photos, in the prototype), which the per-photo pinhole solve cannot hold. The joint solve "
+             f"of all {ours['n']} photos took {fmt(ours.get('joint_s', float('nan')))} s CPU.")
+    rep.point(f"Automatic lines on York ({ours['n']} photos, principal point known): median focal error "
+              f"{ours['median']:.2f} %, {ours['within5']:.0f} % within 5 %, RMS(err/std) {ours['rms_z']:.2f}, "
+              f"{len(ours['refused'])} refused; detect + solve {ours['all']:.2f} s CPU at 640 x 480")
+    return rep
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    run(Config(quick=args.quick))
 
 
 if __name__ == "__main__":
