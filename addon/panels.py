@@ -110,6 +110,11 @@ class TRAPEZE_PT_photos(TrapezePanel, Panel):
         for t in ("POINT", "FACE"):
             op = row.operator("trapeze.mark", text=t.title(), icon=SHAPE_ICONS[t])
             op.shape_type = t
+        row = layout.row(align=True)
+        row.label(text="Detect Lines:", icon="VIEWZOOM")
+        for scope, text in (("ACTIVE", "This Photo"), ("ALL", "All Photos")):
+            row.operator("trapeze.detect_lines", text=text).scope = scope
+        row.operator("trapeze.clear_detected", text="", icon="X").scope = "ALL"
 
 
 class TRAPEZE_PT_cameras(TrapezePanel, Panel):

@@ -248,6 +248,11 @@ class TRAPEZE_PG_shape(PropertyGroup):
     line_direction: EnumProperty(name="Direction", items=LINE_DIRECTIONS, default="X", update=_prior_changed)
     line_edge_shape: StringProperty(name="Shape", description="The shape whose edge the lines follow", update=_prior_changed)
     line_edge: EnumProperty(name="Edge", items=LINE_EDGE_ITEMS, default="a", update=_prior_changed)
+    # who placed the set's lines: the file's `source` ("" while the file has none: by hand, as before the field)
+    line_source: StringProperty(
+        name="Source", options={"HIDDEN"}, update=_prior_changed,
+        description="Who placed the lines: 'detected' (Detect Lines), 'hand', or '' (by hand, no field in the file)",
+    )
 
     # point (one mark labelled "P" per photo): its constraint and its known position (a control point)
     point_on: EnumProperty(name="On", items=POINT_ON, default="NONE", update=_prior_changed)

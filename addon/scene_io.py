@@ -371,8 +371,10 @@ def _shape_from_scene(s):
                             for pid, pts in marks.items() if POINT_LABEL in pts},
                      extra=extra, known_extra=known_extra)
     if s.kind == "LINES":
-        return Lines(id=s.name, direction=_line_direction(s), marks={pid: lines_from_marks(pts) for pid, pts in marks.items()},
-                     extra=extra, known_extra=known_extra)
+        ls = Lines(id=s.name, direction=_line_direction(s), marks={pid: lines_from_marks(pts) for pid, pts in marks.items()},
+                   extra=extra, known_extra=known_extra)
+        ls.source = s.line_source or None  # the file's `source` (core's Lines.source, issue 24)
+        return ls
     if s.kind == "TRAPEZIUM":
         return core.Trapezium(
             id=s.name, r=_opt(s, "use_r", "r"), angle_deg=_opt(s, "use_angle", "angle_deg"), t=_opt(s, "use_t", "t"),
@@ -474,6 +476,7 @@ def set_shape_priors(s, shape) -> None:
             s.line_direction, s.line_edge_shape, s.line_edge = "EDGE", d["shape"], d["edge"]
         else:
             s.line_direction = {v: k for k, v in _AXIS_OF_DIRECTION.items()}.get(d, "FREE")
+        s.line_source = getattr(shape, "source", None) or ""  # a core without Lines.source reads every set as hand's
     elif shape.kind == "trapezium":
         s.kind = "TRAPEZIUM"
         _put_opt(s, "use_r", "r", shape.r)
@@ -774,17 +777,24 @@ def load_project_into_scene(scene, project: core.Project, prepared: dict | None 
             warnings.append(w)
         p.object = ob
     for shape in project.shapes:
-        s = tz.shapes.add()
-        s.name = shape.id
-        set_shape_priors(s, shape)
-        for pid in shape.marks:
-            labels, points = shape.marked_points(pid)  # every kind's marks as {label: uv} ("i.j" for lines)
-            set_marks(s, pid, dict(zip(labels, points)))
-        s.extra, s.known_extra = prepared["shapes"][shape.id]
+        add_project_shape(tz, shape, prepared["shapes"][shape.id])
     tz.active_shape = 0 if len(tz.shapes) else -1
     tz.active_camera = 0 if len(tz.cameras) else -1
     tz.active_photo = 0
     return warnings
+
+
+def add_project_shape(tz, shape, extras: tuple[str, str]):
+    """A shape of a read and prepared project (``prepared["shapes"][id]`` are its ``extras``) as a new scene
+    shape: its priors, its marks, its unknown fields. Returns it."""
+    s = tz.shapes.add()
+    s.name = shape.id
+    set_shape_priors(s, shape)
+    for pid in shape.marks:
+        labels, points = shape.marked_points(pid)  # every kind's marks as {label: uv} ("i.j" for lines)
+        set_marks(s, pid, dict(zip(labels, points)))
+    s.extra, s.known_extra = extras
+    return s
 
 
 # ----------------------------------------------------------------------------- the scene-change API

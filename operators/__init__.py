@@ -105,17 +105,34 @@ refused, not taken from Blender's working folder):
                                         it, N a new set. Each finished shape,
                                         segment, point or drag is one undo step.
 
+``trapeze.detect_lines(scope='ACTIVE'|'ALL')``
+                                        the photo's own straight edges grouped
+                                        into lines sets (``core.detect_lines``,
+                                        ``addon/detection.py``): the active
+                                        photo, or every photo with an image and
+                                        no hand-marked lines; a photo's earlier
+                                        detected lines are replaced. Modal from
+                                        the sidebar (progress, Esc cancels with
+                                        nothing changed), one undo step; then
+                                        the live solve. A photo without two
+                                        directions: "found no two vanishing
+                                        directions in photo 'x': mark lines by hand".
+``trapeze.clear_detected(scope='ALL'|'ACTIVE')``
+                                        remove the detected lines sets (the
+                                        file's ``"source": "detected"``); hand
+                                        marks stay
+
 Modules: ``common`` (reporting), ``project_io``, ``import_fspy``, ``edit``, ``solve``,
-``build``, ``mark`` (tool logic: ``start``, ``handle``, ``finish`` take the
+``build``, ``detect`` (start, handle, finish as ``mark``'s), ``mark`` (tool logic: ``start``, ``handle``, ``finish`` take the
 operator, context and event, so tests drive them with stand-ins). Operators
 only translate: the scene changes go through ``addon.scene_io`` and
 ``addon.result_io``; the maths is ``core``'s. Each module registers its own
 classes; this file only calls them in order and in reverse.
 """
 
-from . import build, edit, import_fspy, mark, project_io, solve
+from . import build, detect, edit, import_fspy, mark, project_io, solve
 
-_MODULES = (project_io, import_fspy, edit, solve, build, mark)
+_MODULES = (project_io, import_fspy, edit, solve, build, mark, detect)
 
 
 def register():
