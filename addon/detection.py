@@ -151,7 +151,8 @@ class DetectionRun:
         try:
             return ("ok", inp.detect(progress=self._progress))
         except core.TrapezeError as err:  # NoStructure, ImageRejected, DetectionCancelled: the photo's line
-            return ("failed", str(err))
+            text, where = str(err), f"photo {inp.photo_id!r}"
+            return ("failed", text if where in text else f"{where}: {text}")  # NoStructure names it already
         except Exception as err:  # a fault of the detector's, raised again in the main thread
             return ("error", err)
 

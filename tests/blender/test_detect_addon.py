@@ -359,7 +359,8 @@ def test_a_photo_too_small_for_the_real_detector_is_refused(bscene, extmod, tmp_
     Image.new("RGB", (12, 9), (120, 130, 140)).save(os.path.join(str(tmp_path), "images", "p0.png"))
     scenes.import_project(path)
     before = snapshot(bscene)
-    assert bpy.ops.trapeze.detect_lines(scope="ACTIVE") == {"CANCELLED"}
+    with pytest.raises(RuntimeError, match=r"^Error: photo 'p0': .*16 px[^\n]*$"):  # bpy.ops raises an ERROR report
+        bpy.ops.trapeze.detect_lines(scope="ACTIVE")
     assert snapshot(bscene) == before
 
 
