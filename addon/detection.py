@@ -28,7 +28,7 @@ import numpy as np
 from .. import core
 from ..core.base.conventions import MARK_COV_FIELD
 from .pixels import image_pixels
-from .properties import invalidate, json_get
+from .properties import get_exact, invalidate, json_get
 from .snapping import photo_image
 from . import scene_io
 
@@ -84,7 +84,17 @@ class PhotoInput:
                                  focal_px=self.focal_px, progress=progress)
 
 
-def photo_input(scene, project: core.Project, photo_id: str) -> PhotoInput:
+def body_priors(tz, photo) -> tuple:
+    """(principal point (u, v) or None, focal length or None) the photo's camera body knows: the detector's
+    priors. A principal point at the centre or free is None (the detector's centre)."""
+    c = tz.cameras.get(photo.camera)
+    if c is None:
+        return None, None
+    pp = tuple(get_exact(c, "principal_point_px")) if c.principal_point == "KNOWN" else None
+    return pp, (get_exact(c, "focal_px") if c.focal_known else None)
+
+
+def photo_input(scene, photo_id: str) -> PhotoInput:
     """The photo's pixels (row 0 at the top, RGB) and its body's priors; raises TrapezeError naming the photo
     when its image is not there or not the photo's size."""
     photo = scene.trapeze.photos[photo_id]
@@ -101,9 +111,7 @@ def photo_input(scene, project: core.Project, photo_id: str) -> PhotoInput:
     if w * h > MAX_PIXELS:
         fail(f"{where}: its image is {w} x {h} px ({w * h / 1e6:.0f} MP), over the detector's "
              f"{MAX_PIXELS // 1_000_000} MP: detect on a reduced copy of the photo")
-    body = project.camera(project.photo(photo_id).camera)
-    pp = body.principal_point if isinstance(body.principal_point, tuple) else None  # "center" / free: the centre
-    return PhotoInput(photo_id, image_pixels(image)[..., :3], pp, body.focal_px)
+    return PhotoInput(photo_id, image_pixels(image)[..., :3], *body_priors(scene.trapeze, photo))
 
 
 class DetectionRun:
@@ -122,7 +130,6 @@ class DetectionRun:
         self.scene_name = scene.name
         self.pending = list(photo_ids)
         self.total = len(self.pending)
-        self.project = scene_io.project_from_scene(scene)  # the priors; a scene that cannot be solved says so now
         self.detections: dict = {}
         self.failures: dict = {}
         self.current: str | None = None
@@ -169,7 +176,7 @@ class DetectionRun:
         """The next photo's input, or None when it cannot be read (recorded as its failure)."""
         pid = self.pending.pop(0)
         try:
-            return photo_input(scene, self.project, pid)
+            return photo_input(scene, pid)
         except core.TrapezeError as err:
             self.failures[pid] = str(err)
             return None
