@@ -23,7 +23,9 @@ Data (all survive save and reopen; marks are in the project file's image pixels)
                       ``use_angle_ab/angle_ab`` (bc, ca), ``use_length_a/length_a``
                       (b, c), ``use_ratio_b_a/ratio_b_a`` (c_a, c_b); ``marks``:
                       collection of TRAPEZE_PG_mark (``photo``, ``label`` X1..X4
-                      or 000..111, ``co`` = (u, v) image pixels)
+                      or 000..111, ``co`` = (u, v) image pixels); a lines
+                      set's ``line_source`` is the file's ``source`` ('' absent,
+                      'hand', 'detected': Detect Lines' sets)
     ``active_shape``  index
     ``units``, ``project_dir`` (image paths are relative to it)
     ``result``        the last solve as a trapeze.result JSON document
@@ -48,6 +50,7 @@ scene-change API every operator uses: ``add_shape``, ``remove_shape``,
 (the stored result, typed and cached; a Result onto the photo cameras),
 ``draw_gpu``/``overlay``, ``pixels`` (an image's pixels sRGB-encoded whatever its format),
 ``snapping`` (a photo's pixels for ``core.image.snap``),
+``detection`` (Detect Lines: a photo's pixels and priors to ``core.detect_lines``, its sets into the scene),
 ``panels``, ``scene_builder``/``scene_render``/``batch``.
 
 Sidebar (View3D > Sidebar > Trapeze): panels TRAPEZE_PT_photos, _cameras,

@@ -151,7 +151,10 @@ class TRAPEZE_OT_clear_detected(bpy.types.Operator):
     bl_label = "Clear Detected"
     bl_options = {"REGISTER", "UNDO"}
 
-    scope: EnumProperty(name="Photos", items=detection.SCOPES, default="ALL")
+    scope: EnumProperty(name="Photos", default="ALL", items=[
+        ("ALL", "All Photos", "Remove every photo's detected lines"),
+        ("ACTIVE", "Active Photo", "Remove the active photo's detected lines (a set marked in other photos keeps those)"),
+    ])
 
     @classmethod
     def poll(cls, context):
@@ -161,14 +164,9 @@ class TRAPEZE_OT_clear_detected(bpy.types.Operator):
     @reports_errors
     def execute(self, context) -> set[str]:
         tz = tz_of(context)
-        photos = None
-        if self.scope == "ACTIVE":
-            p = tz.active()
-            if p is None:
-                fail("no active photo: pick a photo in the Trapeze sidebar, or clear all photos")
-            photos = {p.name}
+        photos = set(detection.photos_to_detect(tz, "ACTIVE")) if self.scope == "ACTIVE" else None
         if not any(detection.is_detected(s) and (photos is None or photos & set(s.photos_marked())) for s in tz.shapes):
-            fail("no detected lines to clear" + (f" in photo {p.name!r}" if photos else "") + ": Detect Lines adds them")
+            fail("no detected lines to clear" + (f" in photo {min(photos)!r}" if photos else "") + ": Detect Lines adds them")
         removed = detection.clear_detected(tz, photos)
         self.report({"INFO"}, f"removed {removed} detected lines sets")
         return {"FINISHED"}
