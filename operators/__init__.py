@@ -123,8 +123,10 @@ refused, not taken from Blender's working folder):
                                         marks stay
 
 Modules: ``common`` (reporting), ``project_io``, ``import_fspy``, ``edit``, ``solve``,
-``build``, ``detect`` (start, handle, finish as ``mark``'s), ``mark`` (tool logic: ``start``, ``handle``, ``finish`` take the
-operator, context and event, so tests drive them with stand-ins). Operators
+``build``, ``detect`` (Detect Lines: its ``start``, ``handle``, ``finish`` take the operator, context and
+event, so tests drive them with stand-ins), ``mark`` (the marking tool's operator: its keymap turns events
+into ``addon.mark_tool``'s actions, whose ``start``, ``handle``, ``finish`` take the context and a session,
+so tests drive them with stand-ins). Operators
 only translate: the scene changes go through ``addon.scene_io`` and
 ``addon.result_io``; the maths is ``core``'s. Each module registers its own
 classes; this file only calls them in order and in reverse.
