@@ -39,7 +39,10 @@ sys.path.insert(0, os.path.join(REPO, "tests", "blender"))
 import build_extension  # noqa: E402  (the bundled scipy per Python lives there)
 
 #: Test tools every environment gets (the same pins as pyproject.toml's dev extra).
-COMMON = ["pytest==9.2.0", "pillow==12.0.0"]
+COMMON = ["pytest==9.2.0", "pytest-xdist==3.6.1", "execnet==2.1.2", "pillow==12.0.0"]
+#: Like `make test`: one pytest worker a core (the releases run one after another, each on both cores);
+#: loadgroup keeps the tests that share a costly module fixture (marked xdist_group) in one worker.
+PARALLEL = ["-n", "2", "--dist", "loadgroup"]
 #: What the core tests need besides (OpenCV, a reference in tests only: pyproject.toml's bench extra's pin).
 CORE_TESTS = ["opencv-python-headless==4.10.0.84"]
 
@@ -177,7 +180,8 @@ def run_release(rel: Release, pytest_args, log, timeout: float) -> dict:
         return row
     link_repo(venv)
     env = {k: v for k, v in os.environ.items() if k not in {"BLENDER_USER_RESOURCES", "PYTHONPATH", "VIRTUAL_ENV"}}
-    cmd = [venv_python(venv), "-m", "pytest", "-q", "-p", "no:cacheprovider", *rel.test_paths(), *pytest_args]
+    cmd = [venv_python(venv), "-m", "pytest", "-q", "-p", "no:cacheprovider", *PARALLEL, *rel.test_paths(),
+           *pytest_args]
     log(f"[{rel.name}] bpy {rel.bpy}, Python {rel.python}, numpy {rel.numpy}: {' '.join(cmd[1:])}")
     # Its own session, so that a hung run (a Blender that never exits) is ended whole.
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
