@@ -17,12 +17,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
 	@touch $@
 
-# On every core: pytest-xdist's workers, one a core (`make test JOBS=0` runs in one process). Under
-# --dist loadgroup the tests marked xdist_group(name) share a worker, so the costly module fixture they
-# share (a Monte-Carlo run, a render) is computed once, not once a worker.
+# On every core: pytest-xdist's workers, one a core (`make test JOBS=0` runs in one process). Each
+# worker imports bpy and computes a module's fixture again if it gets some of that module's tests.
 JOBS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup
+	$(PY) -m pytest -q -n $(JOBS)
 
 demo: $(STAMP)
 	$(PY) examples/demo.py

@@ -69,11 +69,9 @@ def two_cuboid_trials():
 
 
 @pytest.mark.parametrize("which", ["cuboid_trials", "two_cuboid_trials"])
-def test_focal_error_at_half_a_pixel_is_within_15_percent_of_the_cramer_rao_bound(which, cuboid_trials,
-                                                                                 two_cuboid_trials):
+def test_focal_error_at_half_a_pixel_is_within_15_percent_of_the_cramer_rao_bound(which, request):
     """Issue 2: the refinement is statistically efficient on the two well-posed scenes."""
-    # Both named as arguments (not looked up at run time): a parallel run then keeps their tests in one worker.
-    tr = {"cuboid_trials": cuboid_trials, "two_cuboid_trials": two_cuboid_trials}[which]
+    tr = request.getfixturevalue(which)
     assert tr.failures == 0, f"{tr.failures} of {tr.n} noisy solves failed"
     ratio = tr.ratio("fu")
     print(f"{which}: RMS fu error {tr.rms_err('fu'):.3f} px, bound {tr.rms_crb('fu'):.3f} px, ratio {ratio:.3f}")
@@ -81,9 +79,9 @@ def test_focal_error_at_half_a_pixel_is_within_15_percent_of_the_cramer_rao_boun
 
 
 @pytest.mark.parametrize("which", ["cuboid_trials", "two_cuboid_trials"])
-def test_every_intrinsic_and_length_is_efficient(which, cuboid_trials, two_cuboid_trials):
+def test_every_intrinsic_and_length_is_efficient(which, request):
     """Principal point and box lengths too, within the spread N trials allow (p = 0.27 %, + 5 % of inefficiency)."""
-    tr = {"cuboid_trials": cuboid_trials, "two_cuboid_trials": two_cuboid_trials}[which]
+    tr = request.getfixturevalue(which)
     assert len(tr.err["fu"]) == tr.n
     ratios = {k: tr.ratio(k) for k in tr.names}
     assert set(ratios) >= {"fu", "u0", "v0"}

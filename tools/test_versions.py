@@ -40,9 +40,8 @@ import build_extension  # noqa: E402  (the bundled scipy per Python lives there)
 
 #: Test tools every environment gets (the same pins as pyproject.toml's dev extra).
 COMMON = ["pytest==9.2.0", "pytest-xdist==3.6.1", "execnet==2.1.2", "pillow==12.0.0"]
-#: Like `make test`: one pytest worker a core (the releases run one after another, each on both cores);
-#: loadgroup keeps the tests that share a costly module fixture (marked xdist_group) in one worker.
-PARALLEL = ["-n", "2", "--dist", "loadgroup"]
+#: Like `make test`: one pytest worker a core (the releases run one after another, each on both cores).
+PARALLEL = ["-n", "2"]
 #: What the core tests need besides (OpenCV, a reference in tests only: pyproject.toml's bench extra's pin).
 CORE_TESTS = ["opencv-python-headless==4.10.0.84"]
 
