@@ -17,8 +17,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
 	@touch $@
 
+# On every core: pytest-xdist's workers, one a core (`make test JOBS=0` runs in one process). Each
+# worker imports bpy and computes a module's fixture again if it gets some of that module's tests.
+JOBS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(JOBS)
 
 demo: $(STAMP)
 	$(PY) examples/demo.py
