@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -48,13 +49,19 @@ def read_photo(path: str):
     try:
         # late import: Pillow is optional, needed only to read image files for `trapeze detect`
         from PIL import Image, UnidentifiedImageError
+        from PIL.Image import DecompressionBombError, DecompressionBombWarning
     except ImportError:
         raise core.ImageRejected("reading images needs Pillow, which is not installed: pip install pillow") from None
     if not os.path.isfile(path):
         raise core.ImageRejected(f"image {path} does not exist: check the path")
-    Image.MAX_IMAGE_PIXELS = None  # our own limit, below, names the size
+    too_big = (f"image {path} is over the detector's {MAX_PIXELS // 1_000_000} MP; detect on a reduced copy")
     try:
-        with Image.open(path) as im:
+        # Pillow's own guard (a warning past about 89 MP, an error past twice that) is left as it is, for every
+        # other reader in this process; its warning is ours to give (the limit below), its error is over ours.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
             W, H = im.size
             if W * H > MAX_PIXELS:
                 raise core.ImageRejected(f"image {path} is {W} x {H} px ({W * H / 1e6:.0f} MP): over the detector's "
@@ -63,6 +70,8 @@ def read_photo(path: str):
             im.load()
             grey = im.mode in ("1", "L", "LA", "I", "I;16", "F")
             arr = np.asarray(im.convert("F" if grey else "RGB"), dtype=np.float32 if grey else np.uint8)
+    except DecompressionBombError:
+        raise core.ImageRejected(too_big) from None
     except (OSError, UnidentifiedImageError, ValueError) as e:
         raise core.ImageRejected(f"image {path} cannot be read ({type(e).__name__}: {e}): give a PNG or JPEG file") from None
     if grey and arr.max(initial=0.0) > 1.0:  # 16-bit or 8-bit grey read as float: back to its own range

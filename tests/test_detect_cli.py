@@ -78,3 +78,16 @@ def test_over_100_megapixels_is_refused_from_the_header(tmp_path, capsys):
     out = tmp_path / "p.json"
     assert cli.main(["detect", str(path), "-o", str(out)]) == 2
     assert "100 MP" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_photo_past_pillows_own_guard_is_refused_with_our_limit_and_leaves_pillow_as_it_was(tmp_path, capsys):
+    """Past twice Pillow's guard (about 179 MP) Pillow itself refuses at open: the line still names our limit;
+    and reading photos never changes Pillow's guard for the other readers in the process (trapeze snap's)."""
+    guard = Image.MAX_IMAGE_PIXELS
+    path = tmp_path / "huger.png"
+    Image.new("1", (14000, 13000)).save(path)  # 182 MP, 1 bit a pixel
+    out = tmp_path / "p.json"
+    assert cli.main(["detect", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "100 MP" in err[0] and not out.exists()
+    assert Image.MAX_IMAGE_PIXELS == guard
