@@ -231,8 +231,11 @@ class LineTerms:
             h = np.linalg.norm(line[:, :2], axis=1)
             lp, hp, sp = line[o], h[o], sign[o]
             dist = np.einsum("pi,pi->p", self.m, lp)
+            # dist / hp^3 written so that a wild trial step of the optimiser (a line's |(a, b)| near 1e103, a
+            # detected York photo's) underflows to 0 instead of overflowing with a RuntimeWarning
+            dist_hp3 = dist / hp * (1.0 / hp) ** 2
             dr_dl = sp[:, None] * (self.m / hp[:, None]
-                                   - (dist / hp**3)[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
+                                   - dist_hp3[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
             dr_db = None
         dl_dv = -skew(p)[o]  # l = v x p
         dr_dv = np.einsum("pi,pij->pj", dr_dl, dl_dv)
