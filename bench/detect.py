@@ -176,6 +176,76 @@ def measure(name, ids, joint=True) -> dict:
     return row
 
 
+def with_lens(lens, pid, image, principal_point):
+    """core.detect_lines through `lens`, then core.solve with it known (the camera's distortion its k1, k2)."""
+    d = core.detect_lines(image, pid, principal_point=principal_point, lens=lens)
+    doc = project([d], {pid: datasets.YORK_SIZE}, [float(x) for x in principal_point], False)
+    doc["cameras"][0]["distortion"] = {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}
+    return d, core.solve(core.parse_project(doc))
+
+
+def measure_with_lens(ids, lens_ids, joint=True) -> dict:
+    """The York camera's lens solved once (core.lens_from_detections, principal point known) from the detected
+    lines of the photos `lens_ids` (core.LENS_POINTS points a segment), then every photo of `ids` per photo
+    through it and with it known: the columns of `measure`, and the lens."""
+    K = datasets.york_reference()
+    f0, pp0 = K[0, 0], K[:2, 2]
+    c = time.process_time()
+    dets = [core.detect_lines(york_image(p), p, principal_point=pp0, points=core.LENS_POINTS) for p in lens_ids]
+    lens = core.lens_from_detections(dets, datasets.YORK_SIZE, pp0)
+    row = {"lens_s": time.process_time() - c, "lens_photos": lens["photos"], "k1": lens["k1"], "k2": lens["k2"],
+           "std": lens["std"], "n": len(ids)}
+    cover, errs, z, t_det, t_all, done, refused = [], [], [], [], [], [], []
+    for pid in ids:
+        im = york_image(pid)
+        try:
+            (d, r), c2 = timed(with_lens, lens, pid, im, pp0)
+            _, c1 = timed(core.detect_lines, im, pid, principal_point=pp0, lens=lens)
+        except core.TrapezeError as e:
+            refused.append(f"{pid} ({e})")
+            continue
+        a, b, _ = datasets.york_labelled(pid)
+        cover.append(covered_fraction(a, b, d.segments.p0, d.segments.p1))
+        t_det.append(c1)
+        t_all.append(c2)
+        f = r.photos[pid].K[0, 0]
+        errs.append(f / f0 - 1)
+        z.append((f - f0) / r.photos[pid].std["fu"])
+        done.append(d)
+    e = np.abs(errs)
+    row.update(recall=100 * float((np.concatenate(cover) >= 0.8).mean()), detect=float(np.median(t_det)),
+               all=float(np.median(t_all)), median=100 * float(np.median(e)), within5=100 * float(np.mean(e <= 0.05)),
+               refused=refused, rms_z=float(np.sqrt(np.mean(np.square(z)))))
+    if joint:
+        doc = project(done, {d.photo_id: datasets.YORK_SIZE for d in done}, None, True)
+        doc["cameras"][0]["distortion"] = {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}
+        ph = core.solve(core.parse_project(doc)).photos[done[0].photo_id]
+        row["joint_f"] = 100 * float(ph.K[0, 0] / f0 - 1)
+        row["joint_pp"] = float(np.hypot(*(ph.K[:2, 2] - pp0)))
+    return row
+
+
+def _cells(name, m, t12, rss, zip_added) -> list:
+    """A row of the table from `measure`'s (or `measure_with_lens`') numbers."""
+    return [name, f"{m['recall']:.1f} %", f"{m['detect']:.3f} s", f"{m['all']:.3f} s", t12, rss, zip_added,
+            f"{m['median']:.2f} %", f"{m['within5']:.0f} %", str(len(m["refused"])), f"{m['rms_z']:.2f}",
+            f"{m.get('joint_f', float('nan')):+.2f} %", f"{m.get('joint_pp', float('nan')):.1f} px"]
+
+
+def _lens_text(lensed) -> str:
+    """What the lens rows are, with the lenses they found."""
+    lenses = "; ".join(f"from {m['lens_photos']} photos k1 {m['k1']:+.4f} +- {m['std'].get('k1', 0):.4f}, k2 "
+                       f"{m['k2']:+.4f} +- {m['std'].get('k2', 0):.4f} ({m['lens_s']:.1f} s CPU)" for m in lensed)
+    return ("The lens rows: York's camera is a barrel lens (the database models none). Its lens is solved once "
+            "(core.lens_from_detections: one body, `distortion: null`, principal point known) from the detected lines "
+            f"of some of its photos (core.lens_photos' rule, every 6th: {lensed[0]['lens_photos']}; and every 18th: "
+            f"{lensed[1]['lens_photos']}, the fewest `trapeze detect` solves a lens from, core.LENS_MIN_PHOTOS), then every "
+            "photo detected per photo through it (the grouping on undistorted segments) and solved with it known, "
+            f"principal point known; their detect columns are detection through the lens, their joint column the one "
+            f"camera with the lens known and the principal point free. The lenses: {lenses}. The lens photos are "
+            "among the 54 (the issue's tuning set).")
+
+
 HEAD = ["candidate", "recall", "detect 640x480", "detect+solve 640x480", "detect+solve 12 MP", "peak RSS 24 MP",
         "zip added", "median abs focal err", "within 5 %", "refused", "RMS(err/std)", "joint f", "joint pp"]
 
@@ -201,21 +271,27 @@ def run(cfg: Config) -> Report:
         _, t12 = timed(lambda: core.solve(core.parse_project(project(
             [CANDIDATES[name](big, "p12", (2000.0, 1500.0))], {"p12": (4000, 3000)}, [2000.0, 1500.0], False))))
         rss = memory_24mp(ids[0]) if name.startswith("ours") and not cfg.quick else float("nan")
-        rows.append([name, f"{m['recall']:.1f} %", f"{m['detect']:.3f} s", f"{m['all']:.3f} s", f"{t12:.2f} s",
-                     "-" if rss != rss else f"{rss:.0f} MB", zip_added[name], f"{m['median']:.2f} %",
-                     f"{m['within5']:.0f} %", str(len(m["refused"])), f"{m['rms_z']:.2f}",
-                     f"{m.get('joint_f', float('nan')):+.2f} %", f"{m.get('joint_pp', float('nan')):.1f} px"])
+        rows.append(_cells(name, m, f"{t12:.2f} s", "-" if rss != rss else f"{rss:.0f} MB", zip_added[name]))
         ours = ours or m
+    lensed = []
+    for lens_ids in (core.lens_photos(ids), ids[::18] if not cfg.quick else ids[::3]):
+        m = measure_with_lens(ids, lens_ids, joint=not cfg.quick)
+        lensed.append(m)
+        rows.append(_cells(f"ours, the body's lens from {m['lens_photos']} York photos first", m, "-", "-", "0 (source)"))
     rep.table(HEAD, rows, caption=f"York Urban, {len(ids)} photos from their pixels alone (CPU seconds of one thread, "
                                   "medians; 12 MP: one York photo upscaled to 4000 x 3000)")
     rep.text(f"zip added: the extension's zips for linux-x64 / windows-x64 / macos-x64 / macos-arm64 carry scipy's "
              f"wheels today (72.9 / 77.8 / 38.7 / 58.3 MB); ours adds none. The issue's per-photo target (median at most "
-             f"2 %) is not reached from one photo alone: York's lens is a barrel (k1 about -0.08 from the detected "
-             f"lines of 8 photos, in the prototype), which the per-photo pinhole solve cannot hold. The joint solve "
-             f"of all {ours['n']} photos took {fmt(ours.get('joint_s', float('nan')))} s CPU.")
+             f"2 %) is not reached from one photo alone: York's lens is a barrel, which the per-photo pinhole solve "
+             f"cannot hold. The joint solve of all {ours['n']} photos took {fmt(ours.get('joint_s', float('nan')))} s CPU.")
+    rep.text(_lens_text(lensed))
     rep.point(f"Automatic lines on York ({ours['n']} photos, principal point known): median focal error "
               f"{ours['median']:.2f} %, {ours['within5']:.0f} % within 5 %, RMS(err/std) {ours['rms_z']:.2f}, "
               f"{len(ours['refused'])} refused; detect + solve {ours['all']:.2f} s CPU at 640 x 480")
+    m = lensed[0]
+    rep.point(f"Automatic lines on York, the camera's lens first from {m['lens_photos']} of its photos: median focal "
+              f"error {m['median']:.2f} %, {m['within5']:.0f} % within 5 %, RMS(err/std) {m['rms_z']:.2f}, "
+              f"{len(m['refused'])} refused")
     return rep
 
 

@@ -82,14 +82,44 @@ def read_photo(path: str):
     return arr, key
 
 
-def _detect(pixels, pid, path, body=None):
-    """core.detect_lines with the body's priors; its refusals name the file."""
+def _priors(body):
+    """(principal point, focal px) of a camera body's priors where known, else None each."""
     pp = body.principal_point if body is not None and isinstance(body.principal_point, tuple) else None
-    f = body.focal_px if body is not None else None
+    return pp, (body.focal_px if body is not None else None)
+
+
+def _detect(pixels, pid, path, body=None, **extra):
+    """core.detect_lines with the body's priors (`extra`: lens, points); its refusals name the file."""
+    pp, f = _priors(body)
     try:
-        return core.detect_lines(pixels, pid, principal_point=pp, focal_px=f)
+        return core.detect_lines(pixels, pid, principal_point=pp, focal_px=f, **extra)
     except core.ImageRejected as e:
         raise core.ImageRejected(f"photo {pid!r} ({path}): {e}") from None
+
+
+def _lens_again(body_id: str, todo: list, body=None) -> dict:
+    """A body's photos [(pid, path)] detected again through the lens their detected lines fix, when there are
+    enough of them (core.LENS_MIN_PHOTOS): {pid: Detection}, or {} (too few photos; the first detections
+    stand). The lens serves the grouping only: the file keeps the body's `distortion: null`, and the sets
+    carry core.LENS_POINTS points a line, so that the user's solve measures the lens."""
+    if len(todo) < core.LENS_MIN_PHOTOS:
+        return {}
+    pp, _ = _priors(body)
+    chosen = core.lens_photos([pid for pid, _ in todo])
+    paths = dict(todo)
+    lens_dets = [_detect(read_photo(paths[pid])[0], pid, paths[pid], body, points=core.LENS_POINTS) for pid in chosen]
+    size = lens_dets[0].segments.size
+    try:
+        lens = core.lens_from_detections(lens_dets, size, pp)
+    except core.TrapezeError as e:  # no lens from them: the first detections stand, and the line says why
+        print(f"camera {body_id!r}: no lens from {len(chosen)} photos ({e}): photos grouped as pinhole")
+        return {}
+    s = lens["std"]
+    print(f"camera {body_id!r}: lens from {len(chosen)} photos: k1 {lens['k1']:+.4f} +- {s.get('k1', 0.0):.4f}, "
+          f"k2 {lens['k2']:+.4f} +- {s.get('k2', 0.0):.4f}; its {len(todo)} photos grouped through it "
+          f"(distortion stays null: the solve measures it)")
+    return {pid: _detect(read_photo(path)[0], pid, path, body, lens=lens, points=core.LENS_POINTS)
+            for pid, path in todo}
 
 
 def _unique(sets, taken: set) -> list:
@@ -111,20 +141,26 @@ def _from_project(path: str, out: str) -> dict:
     todo = [p for p in project.photos if p.image and p.id not in marked]
     if not todo:
         raise core.UnderdeterminedError(f"no photo of {path} has an image and no lines of its own: nothing to detect")
+    found = {}
     for p in todo:
         image_path = project.image_path(p)
         pixels, _ = read_photo(image_path)
         if (pixels.shape[1], pixels.shape[0]) != (p.width, p.height):
             raise core.ImageRejected(f"photo {p.id!r}: its image {image_path} is {pixels.shape[1]} x {pixels.shape[0]} "
                                      f"px, the project says {p.width} x {p.height}: fix the photo's size")
-        d = _detect(pixels, p.id, image_path, bodies.get(p.camera))
-        data["shapes"] += _unique(d.sets, taken)
-        print(d.summary())
+        found[p.id] = _detect(pixels, p.id, image_path, bodies.get(p.camera))
+        print(found[p.id].summary())
+    for b in project.cameras:  # a body whose distortion is unknown (null) and one photo size: its lens first
+        mine = [p for p in todo if p.camera == b.id]
+        if b.distortion is None and len({(p.width, p.height) for p in mine}) == 1:
+            found.update(_lens_again(b.id, [(p.id, project.image_path(p)) for p in mine], b))
+    for p in todo:
+        data["shapes"] += _unique(found[p.id].sets, taken)
     return data
 
 
 def _from_photos(paths, out: str) -> dict:
-    photos, cameras, shapes, bodies, taken = [], [], [], {}, set()
+    photos, cameras, found, bodies, taken = [], [], {}, {}, set()
     base = os.path.dirname(os.path.abspath(out))
     for path in paths:
         pixels, key = read_photo(path)
@@ -139,9 +175,18 @@ def _from_photos(paths, out: str) -> dict:
             cameras.append({"id": bodies[group], "skew": 0, "aspect": 1.0, "principal_point": "center",
                             "focal_px": None})
         photos.append({"id": pid, "image": os.path.relpath(os.path.abspath(path), base), "size": [W, H],
-                       "camera": bodies[group]})
-        shapes += _unique(d.sets, taken)
+                       "camera": bodies[group], "path": path})
+        found[pid] = d
         print(d.summary())
+    for cam in cameras:  # a body of several photos (one EXIF camera, one size): its lens first, distortion null
+        again = _lens_again(cam["id"], [(p["id"], p["path"]) for p in photos if p["camera"] == cam["id"]])
+        found.update(again)
+        if again:
+            cam["distortion"] = None
+    shapes = []
+    for p in photos:
+        del p["path"]
+        shapes += _unique(found[p["id"]].sets, taken)
     return {"format": "trapeze.project", "version": 1, "units": "m", "photos": photos, "cameras": cameras,
             "shapes": shapes}
 

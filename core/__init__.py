@@ -38,7 +38,7 @@ from .io.result_file import (
     result_to_json,
 )
 from .model.result_model import PhotoResult, Result, ShapeResult
-from .image.detection import Detection, detect_lines
+from .image.detection import LENS_MIN_PHOTOS, LENS_POINTS, Detection, detect_lines, lens_from_detections, lens_photos
 from .solving.robust import Robust, RobustReport
 from .solving.solver import solve
 
@@ -65,6 +65,10 @@ __all__ = [
     "TrapezeError",
     "UnderdeterminedError",
     "detect_lines",
+    "lens_from_detections",
+    "LENS_POINTS",
+    "LENS_MIN_PHOTOS",
+    "lens_photos",
     "load_project",
     "load_result",
     "parse_project",

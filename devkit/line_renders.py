@@ -94,3 +94,21 @@ def step_image(size=(200, 160), line=((20.3, 10.0), (180.7, 150.2)), lo=60.0, hi
     side = (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]) > 0
     img = np.where(side, hi, lo).reshape(H, SUPER, W, SUPER).mean(axis=(1, 3))
     return img
+
+
+def render_through_lens(K, R, t, k1, k2, size=(640, 480), margin=48, **kw):
+    """The scene as `render` draws it, seen through the radial lens k1, k2 (trapeze.core's model): a pinhole
+    render `margin` px wider on every side (the lens's undistorted view reaches past the photo), sampled at
+    each photo pixel's undistorted position (cubic spline)."""
+    from scipy.ndimage import map_coordinates
+
+    from trapeze.core.camera.distortion import undistort_pixels
+
+    W, H = size
+    Kw = np.array(K, float)
+    Kw[:2, 2] += margin
+    wide = render(Kw, R, t, (W + 2 * margin, H + 2 * margin), **kw).astype(float)
+    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    uv = undistort_pixels(np.column_stack([jj.ravel(), ii.ravel()]), np.asarray(K, float), k1, k2) + margin
+    img = map_coordinates(wide, [uv[:, 1] - 0.5, uv[:, 0] - 0.5], order=3, mode="nearest").reshape(H, W)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)

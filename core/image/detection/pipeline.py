@@ -47,19 +47,20 @@ def _ticker(progress):
     return tick
 
 
-def detect_lines(image, photo_id: str, *, principal_point=None, focal_px=None, lens=None,
+def detect_lines(image, photo_id: str, *, principal_point=None, focal_px=None, lens=None, points: int = 2,
                  progress=None) -> Detection:
     """The detected lines sets of one photo.
 
     image: (H, W) or (H, W, C) array, any real dtype (uint8, uint16, float 0..1), row 0 at the top.
     principal_point: (u, v) px or None (the centre stands in for it). focal_px: a known focal length or None.
     lens: a known lens {"K", "k1", "k2"}: the grouping sees the undistorted segments, the sets keep the
-    photo's own points. progress: None or callable(fraction 0..1) -> bool; False cancels (DetectionCancelled).
+    photo's own points. points: points a segment hands on (2 for a camera; `lens.LENS_POINTS` for a lens, whose
+    bend only points along a line show). progress: None or callable(fraction 0..1) -> bool; False cancels (DetectionCancelled).
     Raises ImageRejected (too small, over 100 MP, not an image) and NoStructure (no two directions).
     """
     tick = _ticker(progress)
     tick(0.0)
-    segs = detect_segments(image, tick=tick)
+    segs = detect_segments(image, points=points, tick=tick)
     seen = segs if lens is None else undistorted(segs, lens["K"], lens["k1"], lens["k2"])
     prior = CameraPrior(segs.size, "center" if principal_point is None else tuple(map(float, principal_point)),
                         None if focal_px is None else float(focal_px))
