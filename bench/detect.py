@@ -143,15 +143,29 @@ CANDIDATES = {
 
 def measure(name, ids, joint=True) -> dict:
     """One candidate over the York photos: recall, CPU times, focal errors, honesty, the joint solve."""
+    pp0 = datasets.york_reference()[:2, 2]
+    return over_photos(ids, lambda im, pid: CANDIDATES[name](im, pid, pp0), None, joint)
+
+
+def over_photos(ids, detect, distortion, joint: bool) -> dict:
+    """`detect(image, pid)` -> Detection on every York photo of `ids`, each solved alone (the principal point
+    known, the camera's `distortion` as given: None a pinhole): recall, CPU times, focal errors, honesty; `joint`:
+    all photos' sets in one project, one camera, the principal point free."""
     K = datasets.york_reference()
     f0, pp0 = K[0, 0], K[:2, 2]
     cover, errs, z, t_det, t_all, dets, refused = [], [], [], [], [], [], []
+
+    def doc_of(ds, pp, shared):
+        doc = project(ds, {d.photo_id: datasets.YORK_SIZE for d in ds}, pp, shared)
+        if distortion is not None:
+            doc["cameras"][0]["distortion"] = dict(distortion)
+        return doc
+
     for pid in ids:
         im = york_image(pid)
         try:
-            d, c1 = timed(CANDIDATES[name], im, pid, pp0)
-            r, c2 = timed(lambda: core.solve(core.parse_project(project([d], {pid: datasets.YORK_SIZE},
-                                                                        pp0.tolist(), False))))
+            d, c1 = timed(detect, im, pid)
+            r, c2 = timed(lambda: core.solve(core.parse_project(doc_of([d], pp0.tolist(), False))))
         except core.TrapezeError as e:
             refused.append(f"{pid} ({e})")
             continue
@@ -168,61 +182,25 @@ def measure(name, ids, joint=True) -> dict:
            "all": float(np.median(t_all)), "median": 100 * float(np.median(e)), "within5": 100 * float(np.mean(e <= 0.05)),
            "refused": refused, "rms_z": float(np.sqrt(np.mean(np.square(z)))), "n": len(ids)}
     if joint:
-        doc = project(dets, {d.photo_id: datasets.YORK_SIZE for d in dets}, None, True)
-        r, row["joint_s"] = timed(lambda: core.solve(core.parse_project(doc)))
+        r, row["joint_s"] = timed(lambda: core.solve(core.parse_project(doc_of(dets, None, True))))
         ph = r.photos[dets[0].photo_id]
         row["joint_f"] = 100 * float(ph.K[0, 0] / f0 - 1)
         row["joint_pp"] = float(np.hypot(*(ph.K[:2, 2] - pp0)))
     return row
 
 
-def with_lens(lens, pid, image, principal_point):
-    """core.detect_lines through `lens`, then core.solve with it known (the camera's distortion its k1, k2)."""
-    d = core.detect_lines(image, pid, principal_point=principal_point, lens=lens)
-    doc = project([d], {pid: datasets.YORK_SIZE}, [float(x) for x in principal_point], False)
-    doc["cameras"][0]["distortion"] = {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}
-    return d, core.solve(core.parse_project(doc))
-
-
 def measure_with_lens(ids, lens_ids, joint=True) -> dict:
     """The York camera's lens solved once (core.lens_from_detections, principal point known) from the detected
     lines of the photos `lens_ids` (core.LENS_POINTS points a segment), then every photo of `ids` per photo
     through it and with it known: the columns of `measure`, and the lens."""
-    K = datasets.york_reference()
-    f0, pp0 = K[0, 0], K[:2, 2]
+    pp0 = datasets.york_reference()[:2, 2]
     c = time.process_time()
     dets = [core.detect_lines(york_image(p), p, principal_point=pp0, points=core.LENS_POINTS) for p in lens_ids]
     lens = core.lens_from_detections(dets, datasets.YORK_SIZE, pp0)
     row = {"lens_s": time.process_time() - c, "lens_photos": lens["photos"], "k1": lens["k1"], "k2": lens["k2"],
-           "std": lens["std"], "n": len(ids)}
-    cover, errs, z, t_det, t_all, done, refused = [], [], [], [], [], [], []
-    for pid in ids:
-        im = york_image(pid)
-        try:
-            (d, r), c2 = timed(with_lens, lens, pid, im, pp0)
-            _, c1 = timed(core.detect_lines, im, pid, principal_point=pp0, lens=lens)
-        except core.TrapezeError as e:
-            refused.append(f"{pid} ({e})")
-            continue
-        a, b, _ = datasets.york_labelled(pid)
-        cover.append(covered_fraction(a, b, d.segments.p0, d.segments.p1))
-        t_det.append(c1)
-        t_all.append(c2)
-        f = r.photos[pid].K[0, 0]
-        errs.append(f / f0 - 1)
-        z.append((f - f0) / r.photos[pid].std["fu"])
-        done.append(d)
-    e = np.abs(errs)
-    row.update(recall=100 * float((np.concatenate(cover) >= 0.8).mean()), detect=float(np.median(t_det)),
-               all=float(np.median(t_all)), median=100 * float(np.median(e)), within5=100 * float(np.mean(e <= 0.05)),
-               refused=refused, rms_z=float(np.sqrt(np.mean(np.square(z)))))
-    if joint:
-        doc = project(done, {d.photo_id: datasets.YORK_SIZE for d in done}, None, True)
-        doc["cameras"][0]["distortion"] = {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}
-        ph = core.solve(core.parse_project(doc)).photos[done[0].photo_id]
-        row["joint_f"] = 100 * float(ph.K[0, 0] / f0 - 1)
-        row["joint_pp"] = float(np.hypot(*(ph.K[:2, 2] - pp0)))
-    return row
+           "std": lens["std"]}
+    return {**row, **over_photos(ids, lambda im, pid: core.detect_lines(im, pid, principal_point=pp0, lens=lens),
+                                 {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}, joint)}
 
 
 def _cells(name, m, t12, rss, zip_added) -> list:
