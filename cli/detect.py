@@ -26,6 +26,12 @@ of their own) and write them as lines sets marked "source": "detected":
       focal length share one camera body (a photo without EXIF has its own);
       principal point at the centre, skew 0, aspect 1, written in the file
 
+A camera body of 3 or more photos (one EXIF camera and size; in a project,
+a body whose distortion is null) has its lens solved first from the detected
+lines of up to 9 of them, and its photos are grouped again through it (one
+line says so: "lens from N photos: k1 ..., k2 ..."); the body's distortion
+is written null, for the solve to measure, and its lines carry 6 points.
+
 One line a photo on stdout: segments found, directions, inliers, and the
 focal length the grouping implies. The input is never changed, and -o may
 not name it. Reading JPEG and PNG images needs Pillow (pip install pillow).

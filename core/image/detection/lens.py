@@ -70,7 +70,8 @@ def _photo_sets(photo_id: str, segments: Segments, principal_point) -> list:
 
 def lens_from_detections(detections, size, principal_point=None) -> dict:
     """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
-    segment's points show its bend): {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}}, for
+    segment's points show its bend): {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how many
+    fixed it}, for
     `detect_lines(lens=...)`. `size`: (W, H) of the photos (one body: one size). `principal_point`: (u, v)
     known, or None (solved with the rest). Raises NoStructure when the photos fix no lens."""
     pp = None if principal_point is None else [float(x) for x in principal_point]
