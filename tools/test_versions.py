@@ -223,7 +223,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="comma-separated releases, e.g. 4.2,5.3 (default: all)")
     ap.add_argument("--timeout", type=float, default=1800.0,
-                    help="seconds one release's tests may take before they are ended (default 900)")
+                    help="seconds one release's tests may take before they are ended (default 1800)")
     ap.add_argument("pytest_args", nargs="*", help="after --: passed to pytest")
     args = ap.parse_args(argv)
     wanted = RELEASES
