@@ -27,6 +27,7 @@ import numpy as np
 
 from .. import core
 from ..core.base.conventions import MARK_COV_FIELD
+from ..core.image.detection.image import MAX_PIXELS as DETECTOR_MAX_PIXELS
 from .pixels import image_pixels
 from .properties import get_exact, invalidate, json_get
 from .snapping import photo_image
@@ -39,9 +40,9 @@ SCOPES = [
 ]
 #: The line_source of a detected set (the file's `source`).
 DETECTED = "detected"
-#: core.detect_lines' largest image (its contract: 100 MP), checked here before the pixels are read, since
-#: reading them takes 16 bytes a pixel.
-MAX_PIXELS = 100_000_000
+#: core.detect_lines' largest image, checked here before the pixels are read, since reading them takes 16
+#: bytes a pixel (the detector's own limit, not a copy of it).
+MAX_PIXELS = DETECTOR_MAX_PIXELS
 
 
 def fail(message: str):

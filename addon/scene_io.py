@@ -476,7 +476,7 @@ def set_shape_priors(s, shape) -> None:
             s.line_direction, s.line_edge_shape, s.line_edge = "EDGE", d["shape"], d["edge"]
         else:
             s.line_direction = {v: k for k, v in _AXIS_OF_DIRECTION.items()}.get(d, "FREE")
-        s.line_source = getattr(shape, "source", None) or ""  # a core without Lines.source reads every set as hand's
+        s.line_source = shape.source or ""  # no source in the file: a hand set
     elif shape.kind == "trapezium":
         s.kind = "TRAPEZIUM"
         _put_opt(s, "use_r", "r", shape.r)
