@@ -182,6 +182,10 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
             raise core.TrapezeError(f"shape {sid!r}: the solution has non-finite corners: solve again")
     warnings = []
     images = {}
+    meshes = tx.meshes_from_result(result)
+    # A lines-only project (an fSpy import, detected lines) builds no face: a missing image costs its camera's picture.
+    lost = ("the faces only it sees stay neutral" if any(len(m.faces) for m in meshes)
+            else "its camera shows no picture")
     n = len(tz.photos)
     for i, p in enumerate(tz.photos):
         progress("checking images", i + 1, n, p.name)
@@ -191,8 +195,8 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
         if img is None:
             where = bpy.path.abspath(p.filepath) if p.filepath else "(no image file given)"
             warnings.append(
-                f"photo {p.name!r}: image {where} is missing or unreadable: the faces only it sees stay neutral; "
-                "fix the path and build again"
+                f"photo {p.name!r}: image {where} is missing or unreadable: {lost}; fix the path and "
+                "build again"
             )
             continue
         if tuple(img.size) != tuple(p.size):
@@ -207,7 +211,6 @@ def plan_build(scene, result=None, options: BuildOptions | None = None, progress
         progress("undistorting photos", i + 1, len(lensed), pid)
         undistorted[pid] = undistorted_pixels(images[pid], result.photos[pid], tuple(tz.photos[pid].size))
     t1 = time.perf_counter()
-    meshes = tx.meshes_from_result(result)
     skip = set(options.skip_photos)
     views = tx.views_from_result(result, project, usable={pid: pid not in skip for pid in images})
     progress("choosing the photo for each face", 1, 1, "")

@@ -187,6 +187,7 @@ def test_missing_photo_leaves_its_faces_neutral(bscene, tmp_path, capfd):
     out = capfd.readouterr()
     text = out.out + out.err
     assert "photo 'back'" in text and "missing or unreadable" in text and "back.png" in text
+    assert "the faces only it sees stay neutral" in text
     now = {n: _face_photo(box, i) for i, n in enumerate(names)}
     assert now["j1"] == now["i1"] == ""  # only the missing photo saw them: neutral
     assert now["j0"] == now["i0"] == "front" and now["k1"] == "front"  # the top falls back to the other photo

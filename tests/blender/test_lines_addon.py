@@ -448,3 +448,21 @@ def test_trapeze_build_of_a_lines_only_project_writes_the_cameras(bscene, extmod
         np.testing.assert_allclose(np.array(ob.matrix_world), cc.matrix_world_from_pose(got.R, got.t), rtol=0, atol=1e-5)
         np.testing.assert_allclose(got.R, truth.R[pid], atol=1e-8)  # the axes are the lines' own
         assert ob.data.background_images[0].image is not None
+
+
+def test_a_missing_image_in_a_lines_only_build_speaks_of_the_camera_not_of_faces(bscene, extmod, tmp_path):
+    """A lines-only project builds no face: its missing image's warning says what is lost, the camera's picture
+    (not "faces stay neutral", which a face project's warning says: tests/blender/test_build.py)."""
+    path, project, truth = write_lines_project(tmp_path, counts={"x": 3, "y": 3, "z": 2}, box=False,
+                                               priors={"principal_point": "center"})
+    sb = importlib.import_module(extmod("addon").__name__ + ".scene_builder")
+    import bpy
+
+    assert bpy.ops.trapeze.import_project(filepath=str(path)) == {"FINISHED"}
+    p = bscene.trapeze.photos["p0"]
+    os.remove(bpy.path.abspath(p.filepath))
+    bpy.data.images[os.path.basename(p.filepath)].reload()
+    assert bpy.ops.trapeze.solve() == {"FINISHED"}
+    report = sb.build_scene(bscene)
+    missing = [w for w in report.warnings if "missing or unreadable" in w]
+    assert len(missing) == 1 and "its camera shows no picture" in missing[0] and "faces" not in missing[0], missing
