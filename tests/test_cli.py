@@ -959,3 +959,19 @@ def test_inside_blender_every_subcommand_is_taken_by_its_name(monkeypatch):
         assert cli.blender_main([command, "P.json"]) == 0 and seen[-1] == [command, "P.json"]
     cli.blender_main(["P.json", "-o", "S.blend"])
     assert seen[-1] == ["build", "P.json", "-o", "S.blend"]
+
+
+def test_repeated_warnings_are_folded_into_one_line_with_the_names(tmp_path, capsys):
+    """Five photos without marks give one warning line (the first photo's, then the count and the others'
+    names), not five: a thousand-photo project's warnings must not bury the rest."""
+    doc = good_project()
+    extra = [f"spare{i}" for i in range(5)]
+    doc["photos"] += [{"id": pid, "image": "front.jpg", "size": [W, H], "camera": "body"} for pid in extra]
+    path = tmp_path / "spares.json"
+    path.write_text(json.dumps(doc))
+    code, out, err = run_main(capsys, "solve", str(path))
+    assert code == 0, err
+    about = [line for line in _lines(err) if "has no marks" in line]
+    assert len(about) == 1, err
+    assert "photo 'spare0' has no marks" in about[0] and "4 more like it" in about[0], about
+    assert all(f"'{pid}'" in about[0] for pid in extra[1:]), about

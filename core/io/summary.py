@@ -8,6 +8,7 @@ standard deviation was computed. Pure Python: strings only, no printing, no bpy.
 
 from __future__ import annotations
 
+from ..base.repeats import collapse_repeats
 from ..model.result_model import describe_sigma
 
 __all__ = ["contents", "describe_sigma", "distortion_text", "face_line", "headline", "KIND_WORDS", "lines_counts",
@@ -164,8 +165,10 @@ def lines_line(sid: str, lr) -> str:
 
 
 def warning_lines(*warnings) -> list[str]:
-    """'warning: ...' for each warning of the given lists, in order, each once, each on one line."""
-    return [f"warning: {one_line(w)}" for w in dict.fromkeys(w for ws in warnings for w in ws)]
+    """'warning: ...' for each warning of the given lists, in order, each once, each on one line; repeats of one
+    kind (the same but for the photo or shape named) folded into their first, with a count and the names."""
+    unique = dict.fromkeys(w for ws in warnings for w in ws)
+    return [f"warning: {one_line(w)}" for w in collapse_repeats(unique)]
 
 
 def summary_lines(result, units: str, warnings=()) -> list[str]:
