@@ -12,7 +12,9 @@ named; the York photos check the real cases of the issue. Tolerances are binomia
 from __future__ import annotations
 
 import copy
+import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -25,6 +27,7 @@ from trapeze import core
 from trapeze.core.solving import checks
 from trapeze.core.solving import contradiction
 from trapeze.core.solving import lines as lines_mod
+from devkit import line_renders
 from devkit import synthetic as syn
 from trapeze.core.base.conventions import MARK_COV_FIELD
 from trapeze.core.base.geometry import normalizer
@@ -331,12 +334,88 @@ def test_york_a_z_line_labelled_y_is_named_with_the_principal_points_advice():
     assert any('set principal_point to "center"' in w for w in result.warnings), result.warnings
 
 
-def test_york_a_centred_principal_point_the_marks_contradict_is_named():
-    """P1080018's true principal point is 11 px below the centre, where its segments fix v0 to 2 px: with
-    principal_point "center" the warning names the prior, and the freed estimate is nearer the truth."""
-    project = _york("P1080018", "center")
-    sol = solve_full(project)
-    assert any('the marks contradict principal_point "center"' in w for w in sol.result.warnings), sol.result.warnings
-    pp = next(t for t in _prior_tests(sol) if t.prior == "principal_point")
-    ref = ds.york_reference()
-    assert abs(pp.freed[1] - ref[1, 2]) < abs(240.0 - ref[1, 2])
+#: How far the wrong principal point is put off the reference (px), in a random direction a photo.
+YORK_PP_OFF_PX = 80.0
+#: A photo is expected to name that prior when the offset is this many std of the freed estimate.
+YORK_PP_OFF_STDS = 4.0
+
+
+@pytest.fixture(scope="module")
+def york_pp_tests():
+    """Per York photo: (the true principal point's test, the test with it YORK_PP_OFF_PX off, the solver warned)."""
+    _need(ds.YORK)
+    ref = ds.york_reference()[:2, 2]
+    rng = np.random.default_rng(0)
+    out = []
+    for pid in ds.york_ids((ds.YORK, ds.YORK_TRAIN) if ds.available(ds.YORK_TRAIN)[0] else (ds.YORK,)):
+        a = rng.uniform(0.0, 2 * math.pi)
+        row = []
+        for off in (0.0, YORK_PP_OFF_PX):
+            try:
+                sol = solve_full(_york(pid, ref + off * np.array([math.cos(a), math.sin(a)])))
+            except core.TrapezeError:
+                row = None
+                break
+            t = next((t for t in _prior_tests(sol) if t.prior == "principal_point"), None)
+            row.append((t, any("the marks contradict principal_point" in w for w in sol.result.warnings)))
+        if row is not None and row[0][0] is not None:
+            out.append((row, YORK_PP_OFF_PX * np.array([math.cos(a), math.sin(a)])))
+    return out
+
+
+def test_york_the_true_principal_point_is_rarely_said_to_be_contradicted(york_pp_tests):
+    """Labelled York lines with the reference's principal point: the scene's own departure from orthogonal
+    directions is in the freed estimate's std (`direction_noise`), so the test names it in about ALPHA of the
+    photos (a binomial band; 25 of 54 without that term)."""
+    warned = sum(row[0][1] for row, _ in york_pp_tests)
+    assert len(york_pp_tests) >= 8
+    assert warned <= max(_binomial_max(len(york_pp_tests), contradiction.ALPHA), 3), warned
+
+
+def test_york_a_principal_point_80_px_off_is_named_at_least_as_often_as_its_std_says(york_pp_tests):
+    """Put 80 px off (a random direction a photo), the prior is named at least as often as the freed estimate's
+    covariance at the truth says: a photo is named with the chance a chi-square of 2 degrees of freedom and
+    noncentrality o^T C^-1 o passes the 1 % bar; the count at least the lower binomial band of that mean
+    (measured: named on 18 of 52, the std says 19.7). The
+    freed principal point's std on York is tens of px in v0 and hundreds in u0 (far vanishing points): 80 px is
+    under 4 std on every photo, so most photos cannot tell it."""
+    bar = scipy.stats.chi2.isf(contradiction.ALPHA, 2)
+    chance = [float(scipy.stats.ncx2.sf(bar, 2, o @ np.linalg.solve(row[0][0].cov, o))) for row, o in york_pp_tests]
+    named = sum(row[1][1] for row, _ in york_pp_tests)
+    n = len(york_pp_tests)
+    print(f"80 px off: named on {named} of {n}; the std says {sum(chance):.1f}")
+    assert sum(chance) >= 2
+    assert named >= scipy.stats.binom.ppf(1e-3, n, float(np.mean(chance)))
+
+
+# --------------------------------------------------------------------------- detected lines on renders
+
+
+EXAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "synthetic")
+
+
+def _render(name):
+    """(image, its true K): the devkit's render (clean, or 3 px of noise) or an example's Cycles render."""
+    if name.startswith("render"):
+        K, R, t = line_renders.camera()
+        return line_renders.render(K, R, t, **({"noise": 3.0, "seed": 2} if name == "render noisy" else {})), K
+    Image = pytest.importorskip("PIL.Image")
+    with open(os.path.join(EXAMPLE, "truth.json"), encoding="utf-8") as f:
+        K = np.array(json.load(f)["photos"][name]["K"])
+    return np.asarray(Image.open(os.path.join(EXAMPLE, "images", name + ".png")).convert("RGB")), K
+
+
+@pytest.mark.parametrize("name", ["render", "render noisy", "front", "left", "right"])
+def test_detected_lines_do_not_contradict_the_true_principal_point(name):
+    """Detected on renders of known cameras and solved with the true principal point given: no warning that the
+    marks contradict it (the scene's direction error is in the freed estimate's std; without it, 'left' was
+    named at 9.5 std and 'right' at 5.1)."""
+    img, K = _render(name)
+    d = core.detect_lines(img, "p", principal_point=K[:2, 2])
+    h, w = img.shape[:2]
+    project = core.parse_project({
+        "format": "trapeze.project", "version": 1, "photos": [{"id": "p", "size": [w, h], "camera": "c"}],
+        "cameras": [{"id": "c", "skew": 0, "aspect": 1.0, "principal_point": [float(v) for v in K[:2, 2]],
+                     "focal_px": None}], "shapes": d.sets})
+    result = core.solve(project)
+    assert not [x for x in result.warnings if "the marks contradict" in x], result.warnings

@@ -28,17 +28,23 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 
 import numpy as np
 import scipy.stats
 
 from ..model.shapes import BoxModel
+from . import mark_weights
+from .direction_noise import combine_photos, model_unknowns, scene_covariance
+from .robust import axis_sets
 
 #: The chance that a project whose every prior holds gets one named as contradicted (over all priors tested).
 ALPHA = 0.01
 #: The camera priors tested: the body's field, and the value that is not tested (what every digital camera has).
 CAMERA_PRIORS = (("principal_point", None), ("aspect", 1.0), ("skew", 0.0), ("focal_px", None))
+#: Each camera prior's unknowns at the vanishing-point level (`direction_noise.model_unknowns`'s names).
+VP_UNKNOWNS = {"principal_point": "pp", "aspect": "aspect", "skew": "skew", "focal_px": "f"}
 #: The finite-difference step of each kind of prior (pixels; fv / fu; degrees; a ratio, relative to its value).
 STEPS = {"pixels": 1e-3, "aspect": 1e-6, "angle": 1e-5, "ratio": 1e-6}
 
@@ -53,6 +59,7 @@ class PriorTest:
     p: float  # the chance of a distance this large when the prior is true
     freed: np.ndarray  # the freed estimate of the prior's values (pixels, a ratio, degrees)
     std: np.ndarray  # and its std
+    cov: np.ndarray | None = None  # its covariance (the marks' noise, and the scene's directions for lines sets)
     focal: float | None = None  # the focal length the step gives with the prior freed (camera priors), px
     flagged: bool = False
 
@@ -64,7 +71,9 @@ def test_priors(bundle, x: np.ndarray, J, cov, sigma_of, alpha: float = ALPHA) -
     r = bundle.residuals(x)
     tests = []
     for owner, prior, values, move in _candidates(bundle):
-        t = _test(bundle, x, J, cov, r, values, move, sigma_of, owner.id if hasattr(owner, "skew") else None)
+        camera = hasattr(owner, "skew")
+        scene = functools.partial(_scene_covariance, bundle, x, owner, prior) if camera else None
+        t = _test(bundle, x, J, cov, r, values, move, sigma_of, owner.id if camera else None, scene)
         if t is not None:
             tests.append(PriorTest(owner=owner, prior=prior, **t))
     for t in tests:
@@ -142,9 +151,10 @@ def _moving_ratio(bundle, model, num, den):
     return _moving(bundle, lambda: np.array([model.len.coef[num] / model.len.coef[den]]), put), "ratio"
 
 
-def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id) -> dict | None:
+def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id, scene=None) -> dict | None:
     """The freed estimate of a prior one Gauss-Newton step from the solution, its distance from the prior and that
-    distance's chance (module docstring), or None when the marks do not measure it."""
+    distance's chance (module docstring), or None when the marks do not measure it. `scene(sigma)`: the covariance
+    the scene's direction error adds to the freed estimate (None: none)."""
     mover, kind = move
     h = STEPS[kind] * (float(values[0]) if kind == "ratio" else 1.0)
     cols = []
@@ -166,11 +176,39 @@ def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id) -> dict | None:
         return None  # a step to no shape at all: the fit is too far from linear there to say anything
     drop = float(-g @ delta)
     sigma = sigma_of(max(float(r @ r) - drop, 0.0), bundle.m - bundle.layout.n - len(values))
+    C = sigma**2 * np.linalg.inv(M)  # the freed estimate's covariance from the marks' noise...
+    extra = scene(sigma) if scene is not None else None
     d2 = drop / sigma**2
-    std = sigma * np.sqrt(np.clip(np.diag(np.linalg.inv(M)), 0.0, None))
+    if extra is not None:  # ... and from the scene's own directions, which more lines do not average away
+        C = C + extra
+        d2 = float(delta @ np.linalg.solve(C, delta))
+    std = np.sqrt(np.clip(np.diag(C), 0.0, None))
     step = -CU @ delta  # every parameter's move with it (the camera's focal length among them)
     return {"d": math.sqrt(max(d2, 0.0)), "p": float(scipy.stats.chi2.sf(d2, len(values))), "freed": values + delta,
-            "std": std, "focal": _focal_after(bundle, x, step, body_id)}
+            "std": std, "cov": C, "focal": _focal_after(bundle, x, step, body_id)}
+
+
+def _scene_covariance(bundle, x, body, prior, sigma) -> np.ndarray | None:
+    """The covariance the scene's departure from parallel and orthogonal directions adds to the freed estimate of
+    a camera prior (its own units: px, or fv / fu), from every photo of the body with two axis lines sets or more
+    (`direction_noise.scene_covariance`, the camera's unknowns those of the fit with the prior freed), each
+    point's variance across its line the marking noise `sigma`'s; None without such photos."""
+    layout = next(b for b in bundle.layout.bodies if b.id == body.id)
+    free = model_unknowns(layout.free + [{"pp": "u0", "aspect": "fv", "skew": "s", "f": "f"}[VP_UNKNOWNS[prior]]])
+    project = bundle.problem.project
+    sigma0 = mark_weights.scale_px(project)
+    K = bundle.K(x, body.id)
+    _, Rp, _ = bundle.photo_poses(x)
+    unit = {"f": K[0, 0], "aspect": layout.aspect or 1.0}.get(VP_UNKNOWNS[prior], 1.0)  # log f, log aspect
+    extras = []
+    for pid, i in bundle.photo_index.items():
+        if project.photo(pid).camera != body.id:
+            continue
+        sets = axis_sets(project, pid, variance_scale=(sigma / sigma0) ** 2, absent=sigma0**2)
+        if len(sets) >= 2:
+            E, at, _, _ = scene_covariance(sets, K, Rp[i], free)
+            extras.append(E[at[VP_UNKNOWNS[prior]], at[VP_UNKNOWNS[prior]]] * unit**2)
+    return combine_photos(extras) if extras else None
 
 
 def _focal_after(bundle, x, step, body_id) -> float | None:

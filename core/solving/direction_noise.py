@@ -75,11 +75,41 @@ def _vp_sphere(lines_px, var_px, Kinv, iterations=2):
     return u, np.linalg.inv(T.T @ ((n.T * w) @ n) @ T)
 
 
-def _model(theta, K0, R0, pp_free):
+#: The camera's unknowns at the vanishing-point level, and how many each takes: the focal length (log fu), the
+#: aspect (log fv/fu), the skew (px) and the principal point (px); the rotation's three come first.
+_INTRINSICS = {"f": 1, "aspect": 1, "skew": 1, "pp": 2}
+#: The bundle layout's names of a body's free intrinsics, as the model's.
+_LAYOUT_NAMES = {"f": "f", "fv": "aspect", "s": "skew", "u0": "pp", "v0": "pp"}
+
+
+def model_unknowns(layout_free) -> tuple:
+    """The model's free intrinsics (in its order) for a body's free parameters (the bundle layout's names)."""
+    named = {_LAYOUT_NAMES[n] for n in layout_free if n in _LAYOUT_NAMES}
+    return tuple(n for n in _INTRINSICS if n in named)
+
+
+def _slices(free) -> dict:
+    """{intrinsic: its slice of theta} (the rotation is theta[:3])."""
+    out, o = {}, 3
+    for n in free:
+        out[n] = slice(o, o + _INTRINSICS[n])
+        o += _INTRINSICS[n]
+    return out
+
+
+def _model(theta, K0, R0, free):
+    """The world axes' directions (columns, unit) seen by the camera turned by theta[:3] off R0, its
+    intrinsics moved off K0 by the rest of theta (`free`'s order)."""
+    at = _slices(free)
     R = Rotation.from_rotvec(theta[:3]).as_matrix() @ R0
-    f = K0[0, 0] * np.exp(theta[3])
-    c = K0[:2, 2] + (theta[4:6] if pp_free else 0.0)
-    K = np.array([[f, 0, c[0]], [0, f, c[1]], [0, 0, 1.0]])
+    K = K0.copy()
+    scale = np.exp(theta[at["f"]][0]) if "f" in at else 1.0
+    K[0, 0] *= scale
+    K[1, 1] *= scale * (np.exp(theta[at["aspect"]][0]) if "aspect" in at else 1.0)
+    if "skew" in at:
+        K[0, 1] += theta[at["skew"]][0]
+    if "pp" in at:
+        K[:2, 2] += theta[at["pp"]]
     D = np.linalg.inv(K0) @ K @ R
     return D / np.linalg.norm(D, axis=0)
 
@@ -90,56 +120,77 @@ def set_covariances(sets, K):
     return {a: _vp_sphere(*sets[a], Kinv)[1] for a in sets if len(sets[a][0]) >= 2}
 
 
-def focal_std(sets, K, R, *, pp_free: bool, sigma_dir_deg: float = SIGMA_DIR_DEG, prior_dof: float = PRIOR_DOF):
-    """(extra focal variance px^2, sigma_dir used in degrees, dof) for one photo.
-
-    sets: {axis "x"|"y"|"z": (list of (k, 2) points arrays, list of (k,) variances across)}; K, R: the solve's.
-    """
+def _fit(sets, K, R, free):
+    """(residuals, Jacobian, the lines' tangent covariance of each axis set's vanishing direction): the camera
+    (`free`) at (K, R) against the sets' own vanishing directions, two residuals a set across its direction."""
     Kinv = np.linalg.inv(K)
     axes = [a for a in ("x", "y", "z") if a in sets and len(sets[a][0]) >= 2]
     idx = {"x": 0, "y": 1, "z": 2}
     meas = {a: _vp_sphere(*sets[a], Kinv) for a in axes}
-    npar = 6 if pp_free else 4
+    npar = 3 + sum(_INTRINSICS[n] for n in free)
     theta0 = np.zeros(npar)
+    D0 = _model(theta0, K, R, free)
+    Dk = [_model(theta0 + 1e-6 * np.eye(npar)[k], K, R, free) for k in range(npar)]
+    rows, J = [], []
+    for a in axes:
+        u, _ = meas[a]
+        d = D0[:, idx[a]]
+        d = d * np.sign(d @ u)
+        e1, e2 = _tangent(u)
+        rows.extend([e1 @ d, e2 @ d])
+        jr = []
+        for k in range(npar):
+            dk = Dk[k][:, idx[a]]
+            dk = dk * np.sign(dk @ u)
+            jr.append([(e1 @ dk - e1 @ d) / 1e-6, (e2 @ dk - e2 @ d) / 1e-6])
+        J.extend(np.array(jr).T.tolist())
+    return np.array(rows), np.array(J), [meas[a][1] for a in axes]
 
-    def resid_and_jac():
-        D0 = _model(theta0, K, R, pp_free)
-        rows, J = [], []
-        for a in axes:
-            u, _ = meas[a]
-            d = D0[:, idx[a]]
-            d = d * np.sign(d @ u)
-            e1, e2 = _tangent(u)
-            rows.extend([e1 @ d, e2 @ d])
-            jr = []
-            for k in range(npar):
-                th = theta0.copy()
-                th[k] += 1e-6
-                dk = _model(th, K, R, pp_free)[:, idx[a]]
-                dk = dk * np.sign(dk @ u)
-                jr.append([(e1 @ dk - e1 @ d) / 1e-6, (e2 @ dk - e2 @ d) / 1e-6])
-            J.extend(np.array(jr).T.tolist())
-        return np.array(rows), np.array(J)
 
-    r, J = resid_and_jac()
-    dof = len(r) - npar
+def _pooled_sigma2(r, J, lines_cov, sigma_dir_deg, prior_dof):
+    """(sigma_dir^2 in rad^2, dof): the a-priori angle pooled with the misfit of the vanishing directions beyond
+    their lines' own noise (the residual's sum of squares about the fit, its lines part taken off)."""
+    dof = len(r) - J.shape[1]
     s0 = np.radians(sigma_dir_deg)
-    lines_var = np.concatenate([np.diag(meas[a][1]) for a in axes])
-    if dof > 0:
-        # pooled: prior_dof at the prior, plus the misfit beyond the lines' own noise (the GLS residual's
-        # sum of squares about the fit, its lines part taken off)
-        Jp = np.linalg.pinv(J)
-        res = r - J @ (Jp @ r)
-        excess = max(float(res @ res) - float(lines_var.sum()) * dof / len(r), 0.0)
-        s2 = (prior_dof * s0**2 + excess) / (prior_dof + dof)
-    else:
-        s2 = s0**2
-    def cov_f(sig2):
-        Sigma = np.zeros((len(r), len(r)))
-        for i, a in enumerate(axes):
-            Sigma[2 * i:2 * i + 2, 2 * i:2 * i + 2] = meas[a][1] + sig2 * np.eye(2)
-        Wm = np.linalg.inv(Sigma)
-        C = np.linalg.pinv(J.T @ Wm @ J)
-        return C[3, 3] * K[0, 0] ** 2  # theta[3] is log f
-    extra = max(cov_f(s2) - cov_f(0.0), 0.0)
-    return extra, float(np.degrees(np.sqrt(s2))), dof
+    if dof <= 0:
+        return s0**2, dof
+    lines_var = np.concatenate([np.diag(c) for c in lines_cov])
+    res = r - J @ (np.linalg.pinv(J) @ r)
+    excess = max(float(res @ res) - float(lines_var.sum()) * dof / len(r), 0.0)
+    return (prior_dof * s0**2 + excess) / (prior_dof + dof), dof
+
+
+def _gls_covariance(J, lines_cov, sig2):
+    """The camera's covariance (theta) from vanishing directions of covariance lines + sig2 I each."""
+    Sigma = np.zeros((len(J), len(J)))
+    for i, c in enumerate(lines_cov):
+        Sigma[2 * i:2 * i + 2, 2 * i:2 * i + 2] = c + sig2 * np.eye(2)
+    return np.linalg.pinv(J.T @ np.linalg.inv(Sigma) @ J)
+
+
+def scene_covariance(sets, K, R, free, *, sigma_dir_deg: float = SIGMA_DIR_DEG, prior_dof: float = PRIOR_DOF):
+    """(what the direction error adds to the covariance of the camera's intrinsics, {intrinsic: slice of it},
+    sigma_dir used in degrees, dof) for one photo whose camera has `free` unknowns (`model_unknowns`).
+
+    Units: "f" and "aspect" are logarithms (relative), "skew" and "pp" pixels. sets: {axis "x"|"y"|"z": (list of
+    (k, 2) points arrays, list of (k,) variances across, px^2)}; K, R: the solve's."""
+    r, J, lines_cov = _fit(sets, K, R, free)
+    s2, dof = _pooled_sigma2(r, J, lines_cov, sigma_dir_deg, prior_dof)
+    extra = _gls_covariance(J, lines_cov, s2)[3:, 3:] - _gls_covariance(J, lines_cov, 0.0)[3:, 3:]
+    at = {n: slice(sl.start - 3, sl.stop - 3) for n, sl in _slices(free).items()}
+    return extra, at, float(np.degrees(np.sqrt(s2))), dof
+
+
+def focal_std(sets, K, R, *, pp_free: bool, sigma_dir_deg: float = SIGMA_DIR_DEG, prior_dof: float = PRIOR_DOF):
+    """(extra focal variance px^2, sigma_dir used in degrees, dof) for one photo (`scene_covariance`)."""
+    extra, at, sigma_deg, dof = scene_covariance(sets, K, R, ("f", "pp") if pp_free else ("f",),
+                                                 sigma_dir_deg=sigma_dir_deg, prior_dof=prior_dof)
+    return max(float(extra[at["f"], at["f"]][0, 0]) * K[0, 0] ** 2, 0.0), sigma_deg, dof
+
+
+def combine_photos(extras):
+    """The direction error's covariance of a body's intrinsic seen in several photos: their scenes' errors are
+    independent, so the information adds (each a matrix, or a variance)."""
+    info = sum(np.linalg.inv(np.atleast_2d(e) + 1e-12 * np.eye(np.atleast_2d(e).shape[0])) for e in extras)
+    out = np.linalg.inv(info)
+    return out if np.ndim(extras[0]) else float(out[0, 0])

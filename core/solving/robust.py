@@ -31,7 +31,7 @@ import numpy as np
 
 from ..base.conventions import MARK_COV_FIELD
 from ..base.errors import NoSolutionError, UnderdeterminedError
-from .direction_noise import focal_std
+from .direction_noise import combine_photos, focal_std
 
 #: Refusals worked round by dropping what they name, at most this many times a solve.
 MAX_RETRIES = 20
@@ -81,10 +81,10 @@ def robust_scale(z) -> float:
     return max(1.4826 * float(np.median(np.abs(z))), 1e-3) if z.size else 1.0
 
 
-def set_across_variances(lines, cov: dict, *, first: int = 1) -> list:
+def set_across_variances(lines, cov: dict, *, first: int = 1, absent: float = 1.0) -> list:
     """Each point's variance across its line (n^T C n, n the unit normal of the line's first-to-last chord)
     from a set's `mark_cov_px2` entries in one photo ({"i.j": [c_uu, c_uv, c_vv]}, lines numbered from
-    `first`); 1 px^2 for a point without one. A list of (k,) arrays, one a line."""
+    `first`); `absent` px^2 for a point without one. A list of (k,) arrays, one a line."""
     if not len(lines):
         return []
     counts = [len(line) for line in lines]
@@ -96,7 +96,7 @@ def set_across_variances(lines, cov: dict, *, first: int = 1) -> list:
     nan3 = (np.nan,) * 3
     c = np.array([cov.get(f"{li}.{j}", nan3) for li, k in enumerate(counts, start=first) for j in range(1, k + 1)], float)
     out = c[:, 0] * t[:, 1] ** 2 - 2 * c[:, 1] * t[:, 0] * t[:, 1] + c[:, 2] * t[:, 0] ** 2  # n = (-t_y, t_x)
-    return np.split(np.where(np.isnan(out), 1.0, out), ends[:-1])
+    return np.split(np.where(np.isnan(out), absent, out), ends[:-1])
 
 
 def _set_vanishing_point(lines, var) -> np.ndarray:
@@ -229,13 +229,16 @@ def solve_robust(project, robust: Robust, solve_once):
     return result
 
 
-def _axis_sets(project, robust, pid):
-    """{axis: (lines, variances across)} of the photo's robust-source sets along a world axis."""
+def axis_sets(project, pid, shapes=None, variance_scale: float = 1.0, absent: float = 1.0):
+    """{axis: (lines, variances across px^2)} of the photo's lines sets along a world axis (of `shapes`, default
+    every shape of `project`), each variance `set_across_variances`' (`absent` where a point has no covariance)
+    times `variance_scale`."""
     out = {}
-    for s in _robust_sets(project, robust):
-        if s.direction in ("x", "y", "z") and pid in s.marks and len(s.marks[pid]) >= 2:
+    for s in project.shapes if shapes is None else shapes:
+        if s.kind == "lines" and s.direction in ("x", "y", "z") and pid in s.marks and len(s.marks[pid]) >= 2:
             lines = [np.asarray(line, float) for line in s.marks[pid]]
-            out[s.direction] = (lines, set_across_variances(lines, s.extra.get(MARK_COV_FIELD, {}).get(pid, {})))
+            var = set_across_variances(lines, s.extra.get(MARK_COV_FIELD, {}).get(pid, {}), absent=absent)
+            out[s.direction] = (lines, var if variance_scale == 1.0 else [v * variance_scale for v in var])
     return out
 
 
@@ -246,7 +249,7 @@ def add_direction_noise(project, result, robust) -> None:
     extra_by_body: dict = {}
     for p in project.photos:
         ph = result.photos.get(p.id)
-        sets = _axis_sets(project, robust, p.id)
+        sets = axis_sets(project, p.id, _robust_sets(project, robust))
         if ph is None or len(sets) < 2:
             continue
         body = bodies.get(p.camera)
@@ -254,7 +257,7 @@ def add_direction_noise(project, result, robust) -> None:
         extra, _, _ = focal_std(sets, ph.K, ph.R, pp_free=pp_free)
         extra_by_body.setdefault(p.camera, []).append((p.id, extra))
     for items in extra_by_body.values():
-        comb = 1.0 / sum(1.0 / max(e, 1e-12) for _, e in items)
+        comb = combine_photos([e for _, e in items])
         for pid, _ in items:
             std = result.photos[pid].std
             for key in ("fu", "fv"):
