@@ -237,8 +237,7 @@ class LineTerms:
             dr_dl = sp[:, None] * (self.m / hp[:, None]
                                    - dist_hp3[:, None] * np.column_stack([lp[:, 0], lp[:, 1], np.zeros(len(o))]))
             dr_db = None
-        dl_dv = -skew(p)[o]  # l = v x p
-        dr_dv = np.einsum("pi,pij->pj", dr_dl, dl_dv)
+        dr_dv = np.cross(p[o], dr_dl)  # l = v x p: dr/dv = dr/dl (-[p]x) = p x dr/dl
         vals, cols = [], []
         # intrinsics: v = K w
         wl = w[o]
@@ -271,11 +270,11 @@ class LineTerms:
         # photo rotation: d(R d)/d rho = -[R d]x J_l(rho)
         dr_dw = np.einsum("pi,pij->pj", dr_dv, Kl[o])
         Jl = left_jacobian(rho)[self.l_photo[o]]
-        vals.append(np.einsum("pi,pij->pj", dr_dw, -skew(wl) @ Jl))
+        vals.append(np.einsum("pi,pij->pj", np.cross(wl, dr_dw), Jl))  # dr/dw (-[w]x) = w x dr/dw
         photo_off = np.array([L.offsets[("photo", pid)] for pid in L.photos], int)
         cols.append(photo_off[self.l_photo[o]][:, None] + np.arange(3))
         # phi: l = [v]x p, dp/dphi = (n, 0)
-        dl_dphi = np.einsum("pij,pj->pi", skew(v)[o], np.column_stack([self.n[o], np.zeros(len(o))]))
+        dl_dphi = np.cross(v[o], np.column_stack([self.n[o], np.zeros(len(o))]))
         vals.append(np.einsum("pi,pi->p", dr_dl, dl_dphi)[:, None])
         cols.append(self.l_col[o][:, None])
         # direction
@@ -343,8 +342,13 @@ class LineTerms:
                 r.vanishing_points[o.photo.id] = v[:2] / v[2]
             normals = lines[line0 : line0 + nl, :2]
             r.line_normals[o.photo.id] = normals
-            r.distances_px[o.photo.id] = [dist[sl][own == i] for i in range(nl)]
-            r.residuals_px[o.photo.id] = {lab: -d * normals[i] for lab, d, i in zip(o.labels, dist[sl], own)}
+            d = dist[sl]
+            if np.all(np.diff(own) >= 0):  # the points line by line, as the marks hold them: slices
+                ends = np.cumsum(np.bincount(own, minlength=nl)).tolist()
+                r.distances_px[o.photo.id] = [d[a:b] for a, b in zip([0] + ends[:-1], ends)]
+            else:
+                r.distances_px[o.photo.id] = [d[own == i] for i in range(nl)]
+            r.residuals_px[o.photo.id] = dict(zip(o.labels, -d[:, None] * normals[own]))
             line0 += nl
         for r in out.values():
             d = np.concatenate([np.concatenate(v) for v in r.distances_px.values()])

@@ -112,7 +112,8 @@ def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
     """
     if len(fits) < 2:
         return None
-    L = np.array([[f.normal[0], f.normal[1], -f.normal @ f.centroid] for f in fits]) @ np.linalg.inv(N)  # N^-T l
+    normal, C = np.array([f.normal for f in fits]), np.array([f.centroid for f in fits])
+    L = np.column_stack([normal, -np.einsum("li,li->l", normal, C)]) @ np.linalg.inv(N)  # N^-T l
     L /= np.linalg.norm(L, axis=1, keepdims=True)
     keep = np.ones(len(fits), bool)
     v = np.linalg.eigh(L.T @ L)[1][:, 0]  # the smallest singular vector of L (3 x 3 work for any count)
@@ -141,7 +142,7 @@ def _miss_px(fits: list[FittedLine], V: np.ndarray, N: np.ndarray) -> np.ndarray
     vp = np.linalg.solve(N, V.T).T  # to pixels
     C = np.array([f.centroid for f in fits])
     normal = np.array([f.normal for f in fits])
-    half = 0.5 * np.array([np.linalg.norm(f.points[-1] - f.points[0]) for f in fits])
+    half = 0.5 * np.hypot(*np.array([f.points[-1] - f.points[0] for f in fits]).T)
     towards = vp[:, None, :2] - C[None] * vp[:, None, 2:3]
     return half * np.abs(np.einsum("li,pli->pl", normal, towards)) / np.maximum(np.linalg.norm(towards, axis=2), 1e-300)
 
