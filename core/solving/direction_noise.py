@@ -55,8 +55,8 @@ def _vp_sphere(lines_px, var_px, Kinv, iterations=2):
     direction u by n.u; an end moved by delta px across changes it by about delta / f times the other end's
     angle to u over the line's own angle (the lever of a line pointing at u from afar)."""
     f = 1.0 / Kinv[0, 0]
-    xa = np.array([Kinv @ [*pts[0], 1.0] for pts in lines_px])
-    xb = np.array([Kinv @ [*pts[-1], 1.0] for pts in lines_px])
+    xa = np.array([[*pts[0], 1.0] for pts in lines_px]) @ Kinv.T
+    xb = np.array([[*pts[-1], 1.0] for pts in lines_px]) @ Kinv.T
     xa /= np.linalg.norm(xa, axis=1, keepdims=True)
     xb /= np.linalg.norm(xb, axis=1, keepdims=True)
     va = np.array([v[0] for v in var_px])

@@ -101,24 +101,21 @@ def set_across_variances(lines, cov: dict, *, first: int = 1, absent: float = 1.
 
 def _set_vanishing_point(lines, var) -> np.ndarray:
     """The homogeneous point nearest every line's chord, each chord weighted by its points' precision."""
-    rows = []
-    for pts, v in zip(lines, var):
-        a, b = np.append(pts[0], 1.0), np.append(pts[-1], 1.0)
-        ln = np.cross(a, b)
-        ln /= max(np.hypot(ln[0], ln[1]), 1e-300)
-        rows.append(ln / np.sqrt(np.mean(v)))
-    return np.linalg.svd(np.array(rows))[2][-1]
+    a = np.array([[*pts[0], 1.0] for pts in lines])
+    b = np.array([[*pts[-1], 1.0] for pts in lines])
+    ln = np.cross(a, b)
+    ln /= np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
+    rows = ln / np.sqrt([np.mean(v) for v in var])[:, None]
+    return np.linalg.svd(rows)[2][-1]
 
 
 def _whitened(lines, var, vp) -> list:
     """Per line: its points' distances across the line from their centroid towards `vp`, over their std."""
-    out = []
-    for pts, v in zip(lines, var):
-        m = pts.mean(axis=0)
-        w = vp[:2] - m * vp[2]
-        w = w / max(np.hypot(*w), 1e-300)
-        out.append(((pts - m) @ np.array([-w[1], w[0]])) / np.sqrt(v))
-    return out
+    m = np.array([pts.mean(axis=0) for pts in lines])
+    w = vp[:2] - m * vp[2]
+    w = w / np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-300)[:, None]
+    across = np.column_stack([-w[:, 1], w[:, 0]])
+    return [((pts - mk) @ ak) / np.sqrt(v) for pts, v, mk, ak in zip(lines, var, m, across)]
 
 
 def _robust_sets(project, robust):
