@@ -265,7 +265,10 @@ def _york_photo(pid, ref, rng):
         except core.TrapezeError:
             out["relabel"] = None
         out["relabel s"] = time.perf_counter() - t
-    for name, pp in (("center", "center"), ("reference", ref[:2, 2])):
+    a = np.random.default_rng(int(pid[1:])).uniform(0.0, 2 * math.pi)  # a direction of its own: rng's draws stay
+    off = np.array([math.cos(a), math.sin(a)])
+    for name, pp in (("center", "center"), ("reference", ref[:2, 2]),
+                     *((by, ref[:2, 2] + by * off) for by in PP_OFF_PX)):
         warnings = _warnings_or_none(ds.york_project([pid], principal_point=pp))
         out[name] = None if warnings is None else any("the marks contradict principal_point" in w for w in warnings)
     return out
@@ -273,6 +276,12 @@ def _york_photo(pid, ref, rng):
 
 ROW_CENTRE = "principal_point \"center\" said to be contradicted"
 ROW_REFERENCE = "principal_point the reference's said to be contradicted"
+#: The wrong principal points given on York: the reference's moved this far (px) in a random direction a photo.
+PP_OFF_PX = (40, 80)
+
+
+def row_off(by) -> str:
+    return f"principal_point {by} px off the reference's said to be contradicted"
 
 
 def york_table(quick: bool):
@@ -305,6 +314,7 @@ def york_table(quick: bool):
               f"{sum(r[1] for r in solved)}/{sum(r[2] for r in solved)}"],
              ["... solve time, median / slowest (s)", f"{times[len(times) // 2]:.2f} / {times[-1]:.2f}"],
              [ROW_CENTRE, share("center")], [ROW_REFERENCE, share("reference")]]
+    rows += [[row_off(by), share(by)] for by in PP_OFF_PX]
     return rows, n
 
 
@@ -380,12 +390,15 @@ def run(cfg):
             f"On York a line end moved 15 px is named in {found['one line end moved 15 px (named that line)']} "
             f"photos and 10 px in {found['one line end moved 10 px (named that line)']}, a clean photo in "
             f"{found['clean, principal point known']}: the 10 sigma bar is set by York's clean labels (their "
-            "largest normalised residual reaches 8). The principal point's test says \"contradicted\" as often "
-            f"with the reference's principal point ({reference}) as with the centre ({centre}), 13 px from it: "
-            "the labels' errors are not independent noise (hand-drawn segments, no lens distortion modelled), so a "
-            "photo's principal point scatters by more than its std, and the test, right about the marks, cannot "
-            "tell a good prior from a wrong one there; on the synthetic scenes, whose noise is what the model says, "
-            "it names a centre 25 px off in most trials and a true one in none.")
+            "largest normalised residual reaches 8). The principal point's test says \"contradicted\" with the "
+            f"reference's principal point on {reference} photos and with the centre (13 px from it) on {centre}: the "
+            "freed principal point's std holds the scene's own departure from parallel and orthogonal directions "
+            "(`core.solving.direction_noise`, the model that makes the detected focal std honest: 1.25 deg a set), "
+            "which more lines do not average away; without it the test named the reference's on 25/54. That std is "
+            "tens of px in v0 and hundreds in u0 on York (far vanishing points), so a wrong principal point is named "
+            f"on {found[row_off(40)]} photos 40 px off and {found[row_off(80)]} 80 px off (about what the std says: "
+            "tests/test_outliers.py); on the synthetic boxes, whose edges are one rigid shape's and keep the test "
+            "without that term, it names a centre 25 px off in most trials and a true one in none.")
         rep.point(f"Marks that do not fit (section 7): a York line end moved 15 px is named in "
                   f"{found['one line end moved 15 px (named that line)']} photos, a clean one in "
                   f"{found['clean, principal point known']}; a relabelled line takes "
