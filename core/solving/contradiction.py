@@ -17,6 +17,14 @@ probability is below ``ALPHA / n``, n the priors tested, so that a project
 whose priors all hold is told otherwise with a chance of ALPHA at most
 (measured on clean trials: tests/test_outliers.py).
 
+Lines sets: what limits a principal point or a focal length from lines is less the points' scatter than the
+scene's own departure from parallel and orthogonal directions, an error each set shares, which more lines do
+not average away (York Urban's true principal point was named on 25 of 54 photos without it). So for a camera
+prior the freed estimate's covariance is ``sigma^2 M^-1`` plus what that error adds to it
+(`direction_noise.scene_covariance`, the model the detected focal std takes, with the fit's unknowns those of
+the prior freed; photos of the body combined), and ``d^2 = delta^T C^-1 delta``. Boxes and trapezia, whose edges
+are one rigid shape's, keep ``sigma^2 M^-1`` alone.
+
 A prior the marks do not measure (a principal point from one rectangle:
 ``M`` = 0) is not tested: the marks cannot contradict what they do not see.
 Square pixels and no skew are what every digital camera has: marks that

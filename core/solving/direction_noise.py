@@ -17,6 +17,9 @@ sigma_dir: the a-priori SIGMA_DIR_DEG pooled with the photo's own misfit of its 
 - unknowns degrees of freedom, none with two sets and the principal point known), weighted as PRIOR_DOF
 degrees of freedom, as the solver pools the marking noise.
 
+The same model gives the prior test (`contradiction`) the covariance the scene adds to a freed principal
+point, aspect, skew or focal length (`scene_covariance`: any of them among the camera's unknowns).
+
 The solver would do this itself with two parameters per axis set (its direction's turn off the axis) and a
 prior residual (turn / sigma_dir) each: its covariance would then hold the term, and its estimate would
 weigh each set by its direction's model error instead of by its count of lines.
