@@ -48,110 +48,30 @@ header after Esc), ``marking-solved.png`` (the overlay with residuals after
 the solve), ``marking-sidebar.png`` (the sidebar scrolled to the results).
 """
 
-import json
 import math
 import os
 import sys
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-REPO = os.path.dirname(os.path.dirname(HERE))
-sys.path.insert(0, HERE)
-sys.path.insert(1, os.path.join(REPO, "tests", "blender_background"))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from bpy_extras.view3d_utils import location_3d_to_region_2d  # noqa: E402
 
-import truth as truth_file  # noqa: E402
 from harness import check, parse_args, run, until  # noqa: E402
+from trapeze_ui import (EXAMPLE, MODULE, ViewMap, dist, ext, image_of, layout_rects, leave_tool, marks_of, open_photo,  # noqa: E402
+                        rect_around, rendered_project, session, solved_result, start_tool, tz, undo)
 
 ARGS = parse_args(synthetic=dict(default=None, help="render.py's output folder (used without examples/synthetic)"))
-MODULE = "bl_ext.user_default.trapeze"
-EXAMPLE = os.path.join(REPO, "examples", "synthetic")
 
-
-def ext(name):
-    """A module of the installed extension (its own copy of the core)."""
-    import importlib
-
-    return importlib.import_module(f"{MODULE}.{name}")
-
-
-# -- the photo and its truth ---------------------------------------------------------
 
 def photo_set():
     """(folder, project document, truth, photo id, box id, image path)."""
-    folder = None
-    for cand in (EXAMPLE, ARGS.synthetic):
-        if cand and all(os.path.exists(os.path.join(cand, f)) for f in ("project.json", "truth.json")):
-            folder = cand
-            break
-    check(folder, f"no rendered synthetic project: neither {EXAMPLE} nor --synthetic {ARGS.synthetic} has "
-                  "project.json and truth.json (tools/blender_tier.py runs tests/blender_background/render.py)")
-    with open(os.path.join(folder, "project.json"), encoding="utf-8") as f:
-        doc = json.load(f)
-    truth = truth_file.load(os.path.join(folder, "truth.json"))
+    folder, doc, truth = rendered_project(EXAMPLE, ARGS.synthetic)
     photo = doc["photos"][0]
     boxes = [s for s in doc["shapes"] if s["kind"] == "parallelepiped" and photo["id"] in s["marks"]]
     check(boxes, f"no box is marked in photo {photo['id']} of {folder}")
     box = max(boxes, key=lambda s: len(s["marks"][photo["id"]]))
-    image = os.path.join(folder, photo["image"])
-    check(os.path.isfile(image), f"no photo {image}")
-    return folder, doc, truth, photo["id"], box["id"], image
-
-
-# -- an independent map: image pixels <-> region pixels -----------------------------
-
-class ViewMap:
-    """From Blender's own camera frame in the region (``view_frame`` projected
-    with ``location_3d_to_region_2d``), not from the add-on's maths."""
-
-    def __init__(self, ui, area, region, size):
-        scene = bpy.context.scene
-        cam = scene.camera
-        rv3d = ui.region_3d(area)
-        pts = [location_3d_to_region_2d(region, rv3d, cam.matrix_world @ v)
-               for v in cam.data.view_frame(scene=scene)]
-        xs, ys = [p.x for p in pts], [p.y for p in pts]
-        self.W, self.H = size
-        self.x0, self.x1, self.y0, self.y1 = min(xs), max(xs), min(ys), max(ys)
-        self.sx, self.sy = (self.x1 - self.x0) / self.W, (self.y1 - self.y0) / self.H  # region px per image px
-        self.region = region
-
-    def to_region(self, uv):
-        return self.x0 + uv[0] * self.sx, self.y1 - uv[1] * self.sy
-
-    def to_image(self, xy):
-        return (xy[0] - self.x0) / self.sx, (self.y1 - xy[1]) / self.sy
-
-    def window_pixel(self, uv):
-        """The window pixel a user would click for image point ``uv``, and the
-        image point that pixel is."""
-        x, y = self.to_region(uv)
-        wx, wy = self.region.x + round(x), self.region.y + round(y)
-        return (wx, wy), self.to_image((wx - self.region.x, wy - self.region.y))
-
-
-# -- reading the add-on's state --------------------------------------------------------
-
-def tz():
-    return bpy.context.scene.trapeze
-
-
-def session():
-    return ext("addon.overlay").current_session()
-
-
-def marks_of(shape_id, photo):
-    get_exact = ext("addon.properties").get_exact
-    s = tz().shapes.get(shape_id)
-    if s is None:
-        return {}
-    return {m.label: tuple(get_exact(m, "co")) for m in s.marks if m.photo == photo}
-
-
-def dist(a, b):
-    return math.hypot(a[0] - b[0], a[1] - b[1])
+    return folder, doc, truth, photo["id"], box["id"], image_of(folder, doc, photo["id"])
 
 
 def rotation_angle_deg(Ra, Rb):
@@ -174,7 +94,6 @@ def pose_in_box_frame(R, t, corners):
 
 
 def scenario(ui):
-    check(ARGS.zip, "this scenario needs --zip (the extension)")
     folder, doc, truth, PHOTO, BOX, image = photo_set()
     tp, tb = truth["photos"][PHOTO], truth["shapes"][BOX]
     true_uv = tb["uv"][PHOTO]
@@ -184,55 +103,26 @@ def scenario(ui):
     ui.log(f"photo {image} ({W}x{H}, truth fu {K[0, 0]:g} fv {K[1, 1]:g} u0 {K[0, 2]:g} v0 {K[1, 2]:g}); "
            f"box {BOX!r}, visible corners {sorted(visible)}")
 
-    yield from ui.close_splash()
-    bpy.context.preferences.system.use_region_overlap = False
-    ui.install_extension(ARGS.zip)
-    area, region = ui.view3d()
-    for ob in list(bpy.data.objects):  # the default cube, light and camera
-        bpy.data.objects.remove(ob)
-    with ui.override(area):
-        check(bpy.ops.trapeze.add_photo(filepath=image) == {"FINISHED"}, "add_photo failed")
-    check(tz().photos.get(PHOTO) is not None, f"no photo {PHOTO!r} after add_photo")
-    check(bpy.context.scene.camera == tz().photos[PHOTO].object, "the photo's camera is not the scene camera")
     # This scenario measures where a click lands through the real UI, so marks must stay where they
-    # are clicked: snapping (on by default once the photo is loaded) moves them onto the render's
-    # corners, and is tested headless in tests/blender/test_mark_tool.py.
-    check(tz().snap_marks, "snapping is not on by default with the photo loaded")
-    tz().snap_marks = False
+    # are clicked: snapping moves them onto the render's corners, and is tested headless in
+    # tests/blender/test_mark_tool.py.
+    area, region, sidebar = yield from open_photo(ui, ARGS.zip, image, snapping=False)
+    check(tz().photos.get(PHOTO) is not None, f"no photo {PHOTO!r} after add_photo")
     pp_free = abs(K[0, 2] - W / 2) > 1e-6 or abs(K[1, 2] - H / 2) > 1e-6
     if pp_free:
         body = tz().cameras[tz().photos[PHOTO].camera]
         body.principal_point = "FREE"
         ui.log(f"camera body {body.name!r}: principal point free (the truth's is not the image centre)")
-
-    # Camera view (numpad 0 over the viewport), the sidebar, Home: the camera framed.
-    yield from ui.press("NUMPAD_0", at=ui.center(region))
-    yield until(lambda: ui.region_3d(area).view_perspective == "CAMERA", what="camera view")
-    sidebar = yield from ui.sidebar(area, "Trapeze")
-    yield 0.3
-    region = ui.region(area)  # without region overlap the sidebar narrowed the viewport
-    zoom0 = ui.region_3d(area).view_camera_zoom
-    yield from ui.press("HOME", at=ui.center(region))
-    yield until(lambda: ui.region_3d(area).view_camera_zoom != zoom0, what="the camera framed (Home)")
-    yield 0.2
     # (The Box button is the first of a row of three: scan the left quarter.)
-    yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')", columns=(0.25, 0.12, 0.5))
-    yield until(lambda: session() is not None and session().state == "MARK", what="the Mark tool")
+    yield from start_tool(ui, area, sidebar, "bpy.ops.trapeze.mark(shape_type='BOX')", (0.25, 0.12, 0.5),
+                          state="MARK")
 
     # Where things are on the screenshots, for cropping them (make screenshots).
-    header = ui.region(area, "HEADER")
-    tool_header = [r for r in area.regions if r.type == "TOOL_HEADER" and r.height > 1]
-    layout = dict(area=ui.screenshot_rect(area), viewport=ui.screenshot_rect(region),
-                  viewport_header=ui.screenshot_rect(region, header, *tool_header),
-                  sidebar=ui.screenshot_rect(sidebar))
+    layout = layout_rects(ui, area, region, sidebar)
     ui.save_layout("marking-layout.json", **layout)
 
     # Click the visible corners in the tool's order; S skips a hidden one.
     vm = ViewMap(ui, area, region, (W, H))
-    ui.log(f"camera frame in the region: x {vm.x0:.2f}..{vm.x1:.2f}, y {vm.y0:.2f}..{vm.y1:.2f}; "
-           f"{vm.sx:.4f} region px per image px")
-    check(vm.x0 >= 0 and vm.x1 <= region.width and vm.y0 >= 0 and vm.y1 <= region.height,
-          "the photo does not fit the viewport")
     clicked = {}
     shape_id = session().marking.name
     order = ext("core.tool.marking").BOX_CLICK_ORDER
@@ -269,13 +159,7 @@ def scenario(ui):
     ui.log("mark - truth (image px): " + ", ".join(f"{k} {dist(marks[k], true_uv[k]):.3f}" for k in marks))
     check(max(errors.values()) < 0.5, f"a mark is {max(errors.values()):.3f} px from its click")
     # The box on the screenshots, with a margin for the labels ("marks" in the layout).
-    xy = [vm.to_region(uv) for uv in true_uv.values()]
-    vx, vy, vw, vh = layout["viewport"]
-    x0 = max(vx, int(vx + min(x for x, _ in xy)) - 70)
-    x1 = min(vx + vw, int(vx + max(x for x, _ in xy)) + 110)
-    y0 = max(vy, int(vy + vh - max(y for _, y in xy)) - 70)
-    y1 = min(vy + vh, int(vy + vh - min(y for _, y in xy)) + 50)
-    layout["marks"] = (x0, y0, x1 - x0, y1 - y0)
+    layout["marks"] = rect_around(layout, vm, true_uv.values())
     ui.save_layout("marking-layout.json", **layout)
     yield 0.3
     check(session().message.startswith(f"marked '{shape_id}'"),
@@ -331,20 +215,17 @@ def scenario(ui):
     ui.screenshot("marking-cancelled.png")
 
     # Esc again leaves the tool.
-    yield from ui.press("ESC")
-    yield until(lambda: session() is None, what="the tool left")
+    yield from leave_tool(ui, region)
 
     # Undo both drags, redo one, undo it again.
-    at = ui.center(region)
-    for key, shift, want_uv, what in [
-        ("Z", False, after1, "undo the Shift-drag"),
-        ("Z", False, before, "undo the drag"),
-        ("Z", True, after1, "redo the drag"),
-        ("Z", False, before, "undo the drag again"),
+    for redo, want_uv, what in [
+        (False, after1, "undo the Shift-drag"),
+        (False, before, "undo the drag"),
+        (True, after1, "redo the drag"),
+        (False, before, "undo the drag again"),
     ]:
-        yield from ui.press(key, ctrl=True, shift=shift, at=at)
-        yield until(lambda: dragged in marks_of(shape_id, PHOTO)
-                    and dist(marks_of(shape_id, PHOTO)[dragged], want_uv) < 1e-3, what=what)
+        yield from undo(ui, region, lambda: dragged in marks_of(shape_id, PHOTO)
+                        and dist(marks_of(shape_id, PHOTO)[dragged], want_uv) < 1e-3, what, redo=redo)
     marks = marks_of(shape_id, PHOTO)
     check(max(dist(marks[k], clicked[k]) for k in clicked) < 0.5, "the marks are not back at the clicks")
 
@@ -355,8 +236,7 @@ def scenario(ui):
     # (Solve may share its row with another button: scan the left quarter first.)
     yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.solve(", columns=(0.25, 0.12, 0.5))
     yield until(lambda: bool(tz().result) and not tz().result_stale, what="a solve result", timeout=60)
-    core = ext("core")
-    result = core.result_from_dict(json.loads(tz().result))
+    result = solved_result()
     ph = result.photos[PHOTO]
     fu, fv, u0, v0 = ph.K[0, 0], ph.K[1, 1], ph.K[0, 2], ph.K[1, 2]
     ui.log(f"solved: fu {fu:.2f} fv {fv:.2f} (truth {K[0, 0]:g}), principal point ({u0:.1f}, {v0:.1f}) "
