@@ -20,7 +20,8 @@ import numpy as np
 from .. import core
 from ..core.model.project_model import POINT_LABEL
 from ..core.tool import marking
-from . import camera_view, result_io, scene_io, snapping
+from . import camera_view, detected_sets, result_io, scene_io, snapping
+from .detection import is_detected
 from .preferences import get_prefs
 from .properties import get_exact, set_exact
 
@@ -269,7 +270,7 @@ def _lines_set(context, session):
     """The set the next segment goes to, made now when there is none."""
     tz = _scene(context).trapeze
     s = tz.shapes.get(session.lines_set) if session.lines_set else None
-    if s is None or s.kind != "LINES":
+    if s is None or s.kind != "LINES" or is_detected(s):  # hand segments never go into the detector's sets
         s = scene_io.add_shape(tz, "LINES", f"lines_{session.line_direction.lower()}", direction=session.line_direction)
         session.lines_set = s.name
     return s
@@ -281,7 +282,8 @@ def segment_start(context, session, xy) -> None:
     if not m.inside_image(uv):
         session.message = "start the segment inside the photo"
         return
-    session.segment = {"start": [float(uv[0]), float(uv[1])], "uv": [float(uv[0]), float(uv[1])], "last_xy": xy}
+    session.segment = {"start": [float(uv[0]), float(uv[1])], "uv": [float(uv[0]), float(uv[1])], "last_xy": xy,
+                       "press_xy": xy, "under": segment_at(context, session, xy)}
     session.state = "SEGMENT"
 
 
@@ -311,7 +313,72 @@ def segment_commit(context, session, free: bool = False) -> None:
     s = _lines_set(context, session)
     line = scene_io.add_line(s, session.photo_id, [seg["start"], seg["uv"]])
     message = f"marked line {line} of '{s.name}' in '{session.photo_id}'"
-    _snap_line_points(context, session, s, line, [1, 2], free, message, f"Trapeze: line {line} of {s.name}")
+    undo = f"Trapeze: line {line} of {s.name}"
+    tz = _scene(context).trapeze
+    under = None if free else detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
+    if under is None:
+        _snap_line_points(context, session, s, line, [1, 2], free, message, undo)
+        return
+    # The segment as drawn first, then (a step of its own: Ctrl+Z puts back the mouse's segment and the detected
+    # one) the detected segment's fit in its place.
+    name = s.name
+    scene_io.invalidate(tz)
+    push_undo(undo)
+    detected_sets.onto_detected(tz, session.photo_id, name, line, under)
+    _after_lines_edit(context, session, f"{message} (snapped onto detected segment {under[1]} of '{under[0]}')",
+                      f"Trapeze: snap line {line} of {name} onto detected segment")
+
+
+# ----------------------------------------------------------------------------- detected segments
+
+
+def segment_at(context, session, xy):
+    """(set name, line number, whether detected) of the marked line under region point ``xy`` (within the hit
+    radius of a piece between its points), or None."""
+    pieces = marked_lines_in_photo(context, session)
+    if not pieces:
+        return None
+    m = region_map(context, session)
+    i = marking.nearest_segment_within([m.image_to_region(pq) for _s, _l, pq in pieces], xy,
+                                       get_prefs(context).hit_radius_px)
+    if i is None:
+        return None
+    name, line, _ = pieces[i]
+    return name, line, is_detected(_scene(context).trapeze.shapes[name])
+
+
+def detected_in_photo(context, session) -> bool:
+    """Whether the session's photo has detected lines (the header then says how to edit them)."""
+    return session_photo(context, session) is not None and detected_sets.has_detected(_scene(context).trapeze,
+                                                                                      session.photo_id)
+
+
+def _still_there(context, session, name: str, line: int) -> bool:
+    s = _scene(context).trapeze.shapes.get(name)
+    return s is not None and is_detected(s) and line in scene_io.lines_in_photo(s, session.photo_id)
+
+
+def drop_segment(context, session, name: str, line: int) -> None:
+    """A click on a detected segment: it leaves its set (the set too when it has no lines left), one undo step."""
+    if not _still_there(context, session, name, line):
+        session.message = "that detected segment is gone"
+        return
+    gone = detected_sets.remove_line(_scene(context).trapeze, name, session.photo_id, line)
+    _after_lines_edit(context, session, f"dropped segment {line} of '{name}'" + (" (its set, now empty, removed)"
+                                                                                 if gone else ""),
+                      "Drop detected segment")
+
+
+def move_segment(context, session, name: str, line: int) -> None:
+    """A Shift+click on a detected segment: it moves to the detected set of the next direction (x, y, z, free, x),
+    one undo step."""
+    if not _still_there(context, session, name, line):
+        session.message = "that detected segment is gone"
+        return
+    to, new_line, direction = detected_sets.move_line(_scene(context).trapeze, name, session.photo_id, line)
+    d = direction.lower()
+    _after_lines_edit(context, session, f"moved segment {line} of '{name}' to {d}: line {new_line} of '{to}'",
+                      f"Move detected segment to {d}")
 
 
 def _snap_line_points(context, session, s, line: int, numbers, free: bool, message: str, undo: str) -> None:

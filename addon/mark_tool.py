@@ -27,14 +27,24 @@ A Lines segment's end points, a point added to a line and a dragged point
 of a line snap across onto the edge the line lies on (along its normal
 only: never to a corner), as their own undo step too; Alt places them where
 the mouse is.
+
+Detected lines (Detect Lines' sets) in the Lines tool: a click (press and
+release within ``core.tool.segments.CLICK_PX``) on a detected segment drops
+it, Shift+click moves it to the detected set of the next direction (x, y, z,
+free, x), each one undo step; a press on one that is then dragged draws a
+hand segment, and a press on one of its points drags the point. A hand
+segment drawn on a detected one (within 2 px and 2 degrees) takes its fit in
+place of the image snap, and the detected one leaves its set, as an undo step
+of its own after the segment's. Hand segments always go to a hand-marked set.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..core.tool import marking
+from ..core.tool import marking, segments
 from . import camera_view, mark_edits, overlay, scene_io
+from .detection import DETECTED
 
 #: The actions a :class:`ToolEvent` carries (the operator's keymap names them).
 MOVE, PRESS, RELEASE, CANCEL, FINISH, SKIP, BACK, NEW = (
@@ -68,6 +78,8 @@ class Session:
         self.covs: dict = {}  # label -> that snap's covariance
         self.free: set = set()  # labels of the shape being marked placed with Alt (never snapped)
         self.hover = None  # (shape id, mark index)
+        self.hover_segment = None  # the Lines tool: (set name, line number) of the detected segment under the mouse
+        self.detected_here = False  # the Lines tool: the photo has detected segments (the header says what to do)
         self.mouse = (0.0, 0.0)
         self.message = ""
         self.edits = 0
@@ -98,10 +110,12 @@ class Session:
     def _idle_header(self) -> str:
         if self.tool_type == "LINES":
             into = f"'{self.lines_set}'" if self.lines_set else "a new set"
+            detected = ("click a detected segment to drop it, Shift+click to change its direction (x, y, z, free); "
+                        if self.detected_here else "")
             return (
                 f"Lines {self.line_direction.lower()} into {into}, photo '{self.photo_id}': drag along an edge to mark "
                 "a segment (Shift: precision); Ctrl+click a marked line to add a point on it; drag a point to move "
-                "it; N new set; Esc/right-click leave"
+                f"it; {detected}N new set; Esc/right-click leave"
             )
         if self.tool_type == "FACE":
             return (
@@ -122,6 +136,8 @@ class Session:
 
 
 def _set_header(context, session) -> None:
+    if session.tool_type == "LINES":
+        session.detected_here = mark_edits.detected_in_photo(context, session)
     area = getattr(context, "area", None)
     if area is not None:
         area.header_text_set(session.header())
@@ -152,11 +168,15 @@ def _new_marking(context, session, tool_type: str, shape_id: str = ""):
 
 
 def _start_lines(session, tz, direction: str, set_name: str = "") -> None:
-    """The Lines tool: segments go to ``set_name``, else to the first set of ``direction`` (an axis), else to a
-    new one made at the first segment (a free direction: always a new set, as each free set is its own)."""
+    """The Lines tool: segments go to ``set_name``, else to the first hand-marked set of ``direction`` (an axis),
+    else to a new one made at the first segment (a free direction: always a new set, as each free set is its own).
+    A detected set is the detector's: started on one, the tool marks its direction into a hand-marked set."""
     session.tool_type, session.line_direction = "LINES", direction
+    hand = [s for s in tz.shapes if s.kind == "LINES" and s.line_source != DETECTED]
+    if set_name not in {s.name for s in hand}:
+        set_name = ""
     if not set_name and direction not in ("FREE", "EDGE"):
-        set_name = next((s.name for s in tz.shapes if s.kind == "LINES" and s.line_direction == direction), "")
+        set_name = next((s.name for s in hand if s.line_direction == direction), "")
     session.lines_set = set_name
 
 
@@ -327,6 +347,10 @@ def _on_move(context, session, event: ToolEvent) -> None:
         mark_edits.segment_move(context, session, event.xy, event.shift)
     else:
         session.hover = mark_edits.hit(context, session, event.xy) if session.state == "IDLE" else None
+        session.hover_segment = None
+        if session.hover is None and session.state == "IDLE" and session.tool_type == "LINES" and not event.ctrl:
+            under = mark_edits.segment_at(context, session, event.xy)
+            session.hover_segment = under[:2] if under is not None and under[2] else None  # what a click drops
 
 
 def _on_press(context, session, event: ToolEvent) -> None:
@@ -352,7 +376,27 @@ def _on_release(context, session, event: ToolEvent) -> None:
         mark_edits.drag_commit(context, session, event.alt)
     elif session.state == "SEGMENT":
         mark_edits.segment_move(context, session, event.xy, event.shift)
-        mark_edits.segment_commit(context, session, event.alt)
+        if not _on_segment_click(context, session, event):
+            mark_edits.segment_commit(context, session, event.alt)
+
+
+def _on_segment_click(context, session, event: ToolEvent) -> bool:
+    """A press and release in one place on a marked segment: a detected one is dropped (Shift: moved to the next
+    direction); a hand-marked one is the user's and stays, the header saying how to edit it. False when the
+    release ends a drawn segment instead."""
+    seg = session.segment
+    if seg["under"] is None or not segments.is_click(seg["press_xy"], event.xy):
+        return False
+    session.segment, session.state = None, "IDLE"
+    name, line, detected = seg["under"]
+    if not detected:
+        session.message = f"line {line} of '{name}' is hand-marked: Ctrl+click adds a point; drag a point to move it"
+    elif event.shift:
+        mark_edits.move_segment(context, session, name, line)
+    else:
+        mark_edits.drop_segment(context, session, name, line)
+    session.hover_segment = None
+    return True
 
 
 def _on_cancel(context, session, event: ToolEvent):

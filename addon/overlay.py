@@ -146,6 +146,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     res = _residuals(scene) if result is not None and tz.show_residuals else {}
     active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
     hover = session.hover if session is not None else None
+    hover_segment = getattr(session, "hover_segment", None)
     line_cols = lines_colours(tz.shapes)
     for s in tz.shapes:
         pts = {mk.label: (mk.co[0], mk.co[1]) for mk in s.marks if mk.photo == photo.name}
@@ -161,9 +162,11 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                 if a in xy and b in xy:
                     out["lines"].append((xy[a], xy[b], AXIS_COL[marking.BOX_EDGE_AXIS[(a, b)]], width))
         elif s.kind == "LINES":
-            for labels in scene_io.lines_of_labels(pts).values():
+            for line, labels in scene_io.lines_of_labels(pts).items():
+                hovered = hover_segment == (s.name, line)  # the detected segment a click would drop
                 for a, b in zip(labels, labels[1:]):
-                    out["lines"].append((xy[a], xy[b], line_cols[s.name], width))
+                    out["lines"].append((xy[a], xy[b], COL_HOVER if hovered else line_cols[s.name],
+                                         width + 2.0 if hovered else width))
             if result is not None and s.name in result.lines:
                 out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
         for i, mk in enumerate(s.marks):

@@ -1,8 +1,8 @@
 """The marking tool's mathematics (the add-on's interactive tool draws and handles events; the geometry is
-here, tested without Blender): the image region, click order, guides, epipolar lines. Imports base,
-camera and model.
+here, tested without Blender): the image region, click order, guides, epipolar lines (``marking``); a hand
+segment on a detected one (``segments``). Imports base, camera and model.
 """
 
-from . import marking
+from . import marking, segments
 
-__all__ = ['marking']
+__all__ = ['marking', 'segments']

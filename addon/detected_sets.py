@@ -1,0 +1,180 @@
+"""A photo's detected lines as the Lines tool edits them: one line taken out of its set, put into another, or
+given to a hand-drawn line (the marking tool's actions in ``addon.mark_edits`` call these).
+
+A line of a set in a photo is its marks "i.j" (line i, point j) with their snap covariances in the set's
+``mark_cov_px2`` (``MARK_COV_FIELD``) under the same labels. Every edit here keeps the two together and the
+numbering dense (lines 1..n, points 1..m, as docs/project-format.md has them), and keeps a set's sign: when
+its first line goes, the next one is turned, if need be, to run the way the first did (the format takes the
+set's positive direction from its first line).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from ..core.base.conventions import MARK_COV_FIELD
+from ..core.tool import segments
+from . import scene_io
+from .detection import DETECTED, is_detected
+from .properties import get_exact, invalidate, json_get, set_exact
+
+#: Where a Shift+click sends a detected line: the next direction of the cycle.
+NEXT_DIRECTION = {"X": "Y", "Y": "Z", "Z": "FREE", "FREE": "X", "EDGE": "X"}
+
+
+def _photo_covs(s, photo_id: str) -> dict:
+    """{label: [xx, xy, yy]} of the set's points in one photo (empty when it has none or a script broke them)."""
+    covs = json_get(s, "extra").get(MARK_COV_FIELD)
+    per_photo = covs.get(photo_id) if isinstance(covs, dict) else None
+    return dict(per_photo) if isinstance(per_photo, dict) else {}
+
+
+def _put_photo_covs(s, photo_id: str, per_photo: dict) -> None:
+    extra = json_get(s, "extra")
+    covs = extra.get(MARK_COV_FIELD)
+    if not isinstance(covs, dict):
+        if not per_photo:
+            return
+        covs = {}
+    if per_photo:
+        covs[photo_id] = per_photo
+    else:
+        covs.pop(photo_id, None)
+    if covs:
+        extra[MARK_COV_FIELD] = covs
+    else:
+        extra.pop(MARK_COV_FIELD, None)
+    s.extra = json.dumps(extra) if extra else ""
+
+
+def _line_marks(s, photo_id: str, line: int) -> list:
+    """The marks of line ``line`` of ``s`` in a photo, in point order."""
+    marks = [m for m in s.marks if m.photo == photo_id and scene_io.line_of(m) == line]
+    return sorted(marks, key=lambda m: scene_io.parse_line_label(m.label)[1])
+
+
+def line_points(s, photo_id: str, line: int) -> list:
+    """[((u, v) exact, covariance [xx, xy, yy] or None)] of the line's points in order."""
+    covs = _photo_covs(s, photo_id)
+    return [(tuple(get_exact(m, "co")), covs.get(m.label)) for m in _line_marks(s, photo_id, line)]
+
+
+def detected_lines(tz, photo_id: str) -> list:
+    """[(set name, line number, points n x 2)] of every detected line in the photo."""
+    out = []
+    for s in tz.shapes:
+        if is_detected(s):
+            out += [(s.name, line, np.asarray(pts, float)) for line, pts in scene_io.lines_in_photo(s, photo_id).items()]
+    return out
+
+
+def has_detected(tz, photo_id: str) -> bool:
+    return any(is_detected(s) and s.marks_in(photo_id) for s in tz.shapes)
+
+
+def _relabel(s, photo_id: str, mapping: dict) -> None:
+    """Marks (and covariances) of the photo renamed by ``mapping`` {old label: new label}, in place (their exact
+    doubles stay)."""
+    covs = _photo_covs(s, photo_id)
+    for m in s.marks:
+        if m.photo == photo_id and m.label in mapping:
+            m.label = mapping[m.label]
+    _put_photo_covs(s, photo_id, {mapping.get(lab, lab): c for lab, c in covs.items()})
+
+
+def _keep_sign(s, photo_id: str, first_direction) -> None:
+    """Line 1 turned to run along ``first_direction`` (the removed first line's) when it runs against it."""
+    pts = scene_io.lines_in_photo(s, photo_id).get(1)
+    if pts is None or (np.subtract(pts[-1], pts[0]) @ first_direction) >= 0:
+        return
+    n = len(pts)
+    _relabel(s, photo_id, {scene_io.line_label(1, j): scene_io.line_label(1, n + 1 - j) for j in range(1, n + 1)})
+
+
+def remove_line(tz, name: str, photo_id: str, line: int) -> bool:
+    """Line ``line`` of set ``name`` out of a photo, the later lines numbered down; the set removed when it has no
+    marks left. True when the set went."""
+    s = tz.shapes[name]
+    pts = scene_io.lines_in_photo(s, photo_id)
+    first_direction = np.subtract(pts[line][-1], pts[line][0]) if line == min(pts) else None
+    gone = {m.label for m in _line_marks(s, photo_id, line)}
+    for i in reversed(range(len(s.marks))):
+        if s.marks[i].photo == photo_id and s.marks[i].label in gone:
+            s.marks.remove(i)
+    _put_photo_covs(s, photo_id, {lab: c for lab, c in _photo_covs(s, photo_id).items() if lab not in gone})
+    later = sorted(n for n in pts if n != line)
+    _relabel(s, photo_id, {scene_io.line_label(old, j): scene_io.line_label(new, j)
+                           for new, old in enumerate(later, start=1) for j in range(1, len(pts[old]) + 1)})
+    if first_direction is not None:
+        _keep_sign(s, photo_id, first_direction)
+    invalidate(tz)
+    if not len(s.marks):
+        scene_io.remove_shape(tz, s)
+        return True
+    return False
+
+
+def append_line(s, photo_id: str, points) -> int:
+    """``points`` [(uv, covariance or None)] as a new last line of ``s`` in a photo; returns its number."""
+    line = scene_io.add_line(s, photo_id, [uv for uv, _ in points])
+    covs = _photo_covs(s, photo_id)
+    covs.update({scene_io.line_label(line, j): c for j, (_, c) in enumerate(points, start=1) if c is not None})
+    _put_photo_covs(s, photo_id, covs)
+    return line
+
+
+def target_set(tz, photo_id: str, direction: str):
+    """The detected set of ``direction`` in the photo a moved line goes to, made when there is none (FREE: always
+    a new one, as each free set is its own direction)."""
+    if direction != "FREE":
+        for s in tz.shapes:
+            if is_detected(s) and s.line_direction == direction and s.marks_in(photo_id):
+                return s
+    s = scene_io.add_shape(tz, "LINES", f"detected_{photo_id}_{direction.lower()}", direction=direction)
+    s.line_source = DETECTED
+    return s
+
+
+def move_line(tz, name: str, photo_id: str, line: int) -> tuple[str, int, str]:
+    """Detected line ``line`` of set ``name`` into the detected set of the next direction (``NEXT_DIRECTION``):
+    (the set it went to, its number there, that direction)."""
+    s = tz.shapes[name]
+    direction = NEXT_DIRECTION[s.line_direction]
+    points = line_points(s, photo_id, line)
+    to = target_set(tz, photo_id, direction)  # may move `s` in memory: found again by name below
+    to_name = to.name
+    new_line = append_line(to, photo_id, points)
+    remove_line(tz, name, photo_id, line)
+    return to_name, new_line, direction
+
+
+def under_hand_segment(tz, photo_id: str, p, q):
+    """(set name, line number, its points) of the detected line hand segment p-q lies on
+    (``core.tool.segments.segment_under``: within 2 px and 2 degrees), or None."""
+    lines = detected_lines(tz, photo_id)
+    i = segments.segment_under(p, q, [pts for _, _, pts in lines])
+    return None if i is None else lines[i]
+
+
+def onto_detected(tz, photo_id: str, hand_name: str, hand_line: int, under) -> None:
+    """Hand line ``hand_line`` of ``hand_name`` (two points) takes detected line ``under``'s fit: its ends moved
+    across onto the detected line, each with the covariance of the detected end nearest it; the detected line
+    leaves its set (one edge is not counted twice in the solve)."""
+    name, line, pts = under
+    fit = segments.fitted_line(pts)
+    ends = line_points(tz.shapes[name], photo_id, line)
+    s = tz.shapes[hand_name]
+    marks = _line_marks(s, photo_id, hand_line)
+    on = segments.project_across([get_exact(m, "co") for m in marks], fit)
+    covs = _photo_covs(s, photo_id)
+    for m, uv in zip(marks, on):
+        m_uv = (float(uv[0]), float(uv[1]))
+        set_exact(m, "co", m_uv)
+        nearest = min((ends[0], ends[-1]), key=lambda e: np.hypot(*np.subtract(e[0], m_uv)))[1]
+        covs.pop(m.label, None)
+        if nearest is not None:
+            covs[m.label] = nearest
+    _put_photo_covs(s, photo_id, covs)
+    remove_line(tz, name, photo_id, line)

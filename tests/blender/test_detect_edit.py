@@ -1,0 +1,297 @@
+"""Editing detected lines with the Lines tool (stand-in events, as test_mark_tool.py drives it): a click drops a
+detected segment, Shift+click moves it round the directions, a hand segment drawn on one takes its fit, a
+detected point drags; undo puts each back.
+
+The detected sets are known ones (a synthetic camera's x, y, z lines, no noise, with covariances), put in the
+scene by ``addon.detection.add_detected`` as Detect Lines puts the detector's: so every answer is checked
+against the truth, and the solve of exact lines gives the true camera.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import scenes
+from test_detect_addon import lines_project
+from test_lines_addon import draw_segment, line_marks
+from test_mark_tool import Tool, make_context, undo_log  # noqa: F401  (the fixture records the tool's undo steps)
+
+SETS = ("detected_p0_x", "detected_p0_y", "detected_p0_z")
+
+
+def _with_covariances(found):
+    """The detector's sets, each line three points (its ends and its middle, on it: the image of a straight line
+    is straight), given a distinct covariance for every point (as the detector writes them). Three points a line
+    whatever the synthetic scene drew, so that where the tests press is never a point's grab radius."""
+    k = 0
+    for sets in found.values():
+        for st in sets:
+            (pid, lines), = st["marks"].items()
+            lines[:] = [[line[0], list((np.add(line[0], line[-1]) / 2)), line[-1]] for line in lines]
+            lines[1] = lines[1][::-1]  # a detector's lines run either way: the second against the first
+            covs = {}
+            for i, line in enumerate(lines, start=1):
+                for j in range(1, len(line) + 1):
+                    k += 1
+                    covs[f"{i}.{j}"] = [1.0, 0.001 * k, 0.02 + 0.001 * k]
+            st["mark_cov_px2"] = {pid: covs}
+    return found
+
+
+@pytest.fixture
+def detected_scene(bscene, extmod, tmp_path):
+    """Photo p0 (1024 x 768, principal point at the centre) with detected sets x, y, z of 4 lines each: returns
+    (the sets as detected {name: set dict}, truth)."""
+    path, found, truth = lines_project(tmp_path)
+    scenes.import_project(path)
+    found = _with_covariances(found)
+    names = extmod("addon.detection").add_detected(bscene, {pid: SimpleNamespace(sets=sets) for pid, sets in found.items()})
+    assert sorted(names) == list(SETS)
+    tz = bscene.trapeze
+    tz.live_solve = True
+    tz.snap_marks = True
+    return {st["id"]: st for st in found["p0"]}, truth
+
+
+def _doc(scene, extmod):
+    return json.dumps(extmod("addon.scene_io").project_dict_from_scene(scene)["shapes"], sort_keys=True)
+
+
+def _covs(scene, name):
+    raw = scene.trapeze.shapes[name].extra
+    return json.loads(raw)["mark_cov_px2"]["p0"] if raw else {}
+
+
+def _lines(scene, name):
+    """{line number: n x 2 points} of a set in p0, the exact doubles (as the file has them)."""
+    import sys
+
+    scene_io = next(m for k, m in sys.modules.items() if k.endswith("trapeze.addon.scene_io"))
+    doc = scene_io.project_dict_from_scene(scene)
+    lines = next(s for s in doc["shapes"] if s["id"] == name)["marks"].get("p0", [])
+    return {i: np.array(p) for i, p in enumerate(lines, start=1)}
+
+
+def _on_line_clear(tool, points):
+    """Region point on a line (points in image pixels, in order) as far as can be from every mark of the photo
+    (out of their grab radius: a press there is on the line, not on a point)."""
+    m = tool.map()
+    marks = m.image_to_region([tuple(mk.co) for s in tool.ctx.scene.trapeze.shapes for mk in s.marks])
+    a, b = np.asarray(points[0], float), np.asarray(points[-1], float)
+    spots = m.image_to_region([a + t * (b - a) for t in np.linspace(0.05, 0.95, 91)])
+    clear = [np.hypot(*(marks - xy).T).min() for xy in spots]
+    assert max(clear) > 14.0  # the grab radius is 12 px
+    return tuple(spots[int(np.argmax(clear))])
+
+
+def _click(tool, xy, shift=False):
+    tool.send("MOUSEMOVE", "NOTHING", xy, shift=shift)
+    tool.send("LEFTMOUSE", "PRESS", xy, shift=shift)
+    return tool.send("LEFTMOUSE", "RELEASE", (xy[0] + 1.5, xy[1] + 1.5), shift=shift)  # a hand's click: 2 px
+
+
+def _solved(scene, extmod):
+    return extmod("addon.result_io").stored_result(scene).photos["p0"]
+
+
+def test_a_click_drops_that_detected_segment_the_solve_still_finds_the_camera_and_undo_restores_it(
+        bscene, extmod, detected_scene, ui):
+    """Dropping line 1 of the y set (the one that gives the set its sign): the later lines number down with
+    their covariances, the next line runs the way the first did, and the live solve gives the true camera
+    (rotation too: the set's sign flipped would turn it); Ctrl+Z gives back the marks and covariances exactly."""
+    import bpy
+
+    sets, truth = detected_scene
+    want = sets["detected_p0_y"]["marks"]["p0"]
+    covs0 = _covs(bscene, "detected_p0_y")
+    with bpy.context.temp_override(**ui):
+        bpy.ops.ed.undo_push(message="before the tool")
+        before = _doc(bscene, extmod)
+        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="X")
+        assert "click a detected segment to drop it" in tool.ctx.area.headers[-1]
+        xy = _on_line_clear(tool, want[0])
+        tool.send("MOUSEMOVE", "NOTHING", xy)
+        assert tool.session.hover_segment == ("detected_p0_y", 1)  # the overlay shows what a click drops
+        items = extmod("addon.overlay").overlay_items(bscene, tool.session.region, tool.ctx.space_data.region_3d,
+                                                      tool.session)
+        hover = extmod("addon.overlay").COL_HOVER
+        assert sum(col == hover for _p, _q, col, _w in items["lines"]) == len(want[0]) - 1  # its pieces
+        _click(tool, xy)
+        assert tool.undo_steps == ["Drop detected segment"]
+        assert "dropped segment 1 of 'detected_p0_y'" in tool.ctx.area.headers[-1]
+        got = _lines(bscene, "detected_p0_y")
+        assert sorted(got) == [1, 2, 3]
+        assert np.array_equal(got[1], np.array(want[1])[::-1])  # turned to run as the dropped first line did
+        for i, line in enumerate(want[2:], start=2):
+            assert np.array_equal(got[i], line)
+        # the covariances went with their points (line 2 is line 1 now, line 3 line 2...)
+        covs = _covs(bscene, "detected_p0_y")
+        assert [covs[f"1.{j}"] for j in (1, 2, 3)] == [covs0[f"2.{j}"] for j in (3, 2, 1)]
+        assert covs["2.1"] == covs0["3.1"] and not any(lab.startswith("4.") for lab in covs)
+        # the live solve: the true camera from the lines left
+        tz = bscene.trapeze
+        assert tool.session.live_error == "" and not tz.result_stale
+        ph = _solved(bscene, extmod)
+        assert ph.K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-6)
+        assert np.allclose(ph.R, truth.R["p0"], atol=1e-6)
+        assert tool.send("RET") == {"FINISHED"}
+        bpy.ops.ed.undo()
+        assert _doc(bpy.context.scene, extmod) == before
+
+
+def test_a_click_on_a_hand_segment_changes_nothing_and_a_drag_over_a_detected_one_draws(
+        bscene, extmod, detected_scene):
+    sets, _ = detected_scene
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Y")
+    z = sets["detected_p0_z"]["marks"]["p0"][3]  # a near-vertical line
+    start = np.array(_on_line_clear(tool, z))
+    # press on the detected segment, drag 80 px away from it: a hand segment, the detected one stays
+    tool.send("MOUSEMOVE", "NOTHING", tuple(start))
+    tool.send("LEFTMOUSE", "PRESS", tuple(start))
+    assert tool.session.state == "SEGMENT"
+    end = tuple(start + (80.0, 0.0))
+    tool.send("MOUSEMOVE", "NOTHING", end)
+    tool.send("LEFTMOUSE", "RELEASE", end)
+    hand = tool.session.lines_set
+    s = bscene.trapeze.shapes[hand]
+    assert s.line_source != "detected" and s.line_direction == "Y"
+    assert sorted(line_marks(bscene, hand)) == ["1.1", "1.2"]
+    assert len(_lines(bscene, "detected_p0_z")) == 4
+    # a click on that hand segment: nothing changes, the header says how to edit it
+    doc = _doc(bscene, extmod)
+    n = len(tool.undo_steps)
+    _click(tool, tuple(start + (40.0, 0.0)))
+    assert _doc(bscene, extmod) == doc and len(tool.undo_steps) == n
+    assert "Ctrl+click adds a point; drag a point to move it" in tool.ctx.area.headers[-1]
+    # a click on nothing: nothing either
+    _click(tool, (5.0, 5.0))
+    assert _doc(bscene, extmod) == doc
+
+
+def test_shift_click_cycles_a_detected_segment_x_y_z_free_x_and_undo_restores(bscene, extmod, detected_scene, ui):
+    """Line 2 of the y set, Shift+clicked four times: to z (the z set's line 5), to free (a new detected set of its
+    own), to x (line 5), to y (line 4: the last), its points and covariances with it each time."""
+    import bpy
+
+    sets, truth = detected_scene
+    line = np.array(sets["detected_p0_y"]["marks"]["p0"][1])
+    cov = [_covs(bscene, "detected_p0_y")[f"2.{j}"] for j in range(1, len(line) + 1)]
+    with bpy.context.temp_override(**ui):
+        bpy.ops.ed.undo_push(message="before the tool")
+        before = _doc(bscene, extmod)
+        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="X")
+        xy = _on_line_clear(tool, line)
+        steps = [("detected_p0_z", "z", 5), ("detected_p0_free", "free", 1), ("detected_p0_x", "x", 5),
+                 ("detected_p0_y", "y", 4)]
+        for k, (to, d, number) in enumerate(steps, start=1):
+            _click(tool, xy, shift=True)
+            assert tool.undo_steps[-1] == f"Move detected segment to {d}" and len(tool.undo_steps) == k
+            assert f"to {d}: line {number} of '{to}'" in tool.ctx.area.headers[-1]
+            s = bpy.context.scene.trapeze.shapes[to]
+            assert s.line_source == "detected" and s.line_direction == d.upper()
+            got = _lines(bscene, to)
+            assert sorted(got) == list(range(1, number + 1))  # dense numbering
+            assert np.array_equal(got[number], line)
+            assert [_covs(bscene, to)[f"{number}.{j}"] for j in range(1, len(line) + 1)] == cov
+        # the free set went when its only line left; the y set has its four lines (the moved one last)
+        names = {s.name for s in bscene.trapeze.shapes}
+        assert "detected_p0_free" not in names and len(_lines(bscene, "detected_p0_y")) == 4
+        assert len(_lines(bscene, "detected_p0_x")) == 4 and len(_lines(bscene, "detected_p0_z")) == 4
+        # the same lines in each direction as detected: the true camera
+        assert _solved(bscene, extmod).K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-6)
+        assert tool.send("RET") == {"FINISHED"}
+        for _ in steps:
+            bpy.ops.ed.undo()
+        assert _doc(bpy.context.scene, extmod) == before
+
+
+def _off_line(points, offsets, frac=(0.15, 0.85), turn_deg=0.0):
+    """Two points at fractions along a detected line, moved across it by `offsets` px (then turned by
+    `turn_deg` about their middle); and the line's fit (centre, direction, normal)."""
+    pts = np.asarray(points, float)
+    c = pts.mean(axis=0)
+    d = np.linalg.svd(pts - c)[2][0]
+    n = np.array([-d[1], d[0]])
+    a, b = pts[0], pts[-1]
+    ends = [a + f * (b - a) + o * n for f, o in zip(frac, offsets)]
+    if turn_deg:
+        mid = (ends[0] + ends[1]) / 2
+        r = np.radians(turn_deg)
+        rot = np.array([[np.cos(r), -np.sin(r)], [np.sin(r), np.cos(r)]])
+        ends = [mid + rot @ (e - mid) for e in ends]
+    return ends, (c, d, n)
+
+
+def test_a_hand_segment_drawn_on_a_detected_one_takes_its_fit_and_undo_puts_both_back(
+        bscene, extmod, detected_scene, ui):
+    import bpy
+
+    sets, truth = detected_scene
+    z = sets["detected_p0_z"]["marks"]["p0"][3]
+    ends_cov = [_covs(bscene, "detected_p0_z")[lab] for lab in ("4.1", f"4.{len(z)}")]
+    (p, q), (c, d, n) = _off_line(z, (1.0, 1.0))
+    with bpy.context.temp_override(**ui):
+        assert bpy.ops.trapeze.solve() == {"FINISHED"}
+        f_before = _solved(bscene, extmod).K[0, 0]
+        bpy.ops.ed.undo_push(message="before the tool")
+        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
+        draw_segment(tool, p, q)
+        hand = tool.session.lines_set
+        assert tool.undo_steps == [f"Trapeze: line 1 of {hand}", f"Trapeze: snap line 1 of {hand} onto detected segment"]
+        assert "snapped onto detected segment" in tool.ctx.area.headers[-1]
+        got = line_marks(bscene, hand)
+        for lab, drawn in (("1.1", p), ("1.2", q)):
+            at = np.array(got[lab]) - c
+            assert abs(at @ n) < 0.05  # on the line the detected points define
+            assert abs((np.array(got[lab]) - drawn) @ d) < 1e-3  # moved across only
+        assert [_covs(bscene, hand)[lab] for lab in ("1.1", "1.2")] == ends_cov  # the detected ends' covariances
+        assert len(_lines(bscene, "detected_p0_z")) == 3  # the edge is counted once
+        # the solve: one exact edge for another, the focal length as before (float32 display aside, exact doubles)
+        ph = _solved(bscene, extmod)
+        assert ph.K[0, 0] == pytest.approx(f_before, rel=1e-6)
+        assert ph.K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-6)
+        assert tool.send("RET") == {"FINISHED"}
+        bpy.ops.ed.undo()  # the snap: the mouse's segment and the detected segment back
+        scene = bpy.context.scene
+        got = line_marks(scene, hand)
+        assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
+        assert len(_lines(scene, "detected_p0_z")) == 4
+
+
+@pytest.mark.parametrize("offsets, turn", [((5.0, 5.0), 0.0), ((0.0, 0.0), 5.0)])
+def test_a_hand_segment_five_pixels_or_five_degrees_off_does_not_snap(bscene, extmod, detected_scene, offsets, turn):
+    """5 px off; or turned 5 degrees about the line with both ends still within 2 px of it (a 40 px segment)."""
+    sets, _ = detected_scene
+    z = sets["detected_p0_z"]["marks"]["p0"][3]
+    frac = (0.15, 0.85) if not turn else (0.3, 0.5)
+    (p, q), (c, d, n) = _off_line(z, offsets, frac, turn)
+    if turn:
+        assert max(abs((p - c) @ n), abs((q - c) @ n)) < 2.0 and np.hypot(*(q - p)) > 20.0
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
+    draw_segment(tool, p, q)
+    hand = tool.session.lines_set
+    assert len(tool.undo_steps) == 1 and "snapped" not in tool.ctx.area.headers[-1]
+    got = line_marks(bscene, hand)
+    assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
+    assert len(_lines(bscene, "detected_p0_z")) == 4
+
+
+def test_a_detected_point_drags_as_a_hand_one_in_one_undo_step(bscene, extmod, detected_scene):
+    sets, _ = detected_scene
+    x = sets["detected_p0_x"]["marks"]["p0"][1]
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="X")
+    xy = tool.map().image_to_region(x[0])
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy))
+    tool.send("LEFTMOUSE", "PRESS", tuple(xy))
+    assert tool.session.state == "DRAG" and tool.session.drag["shape"] == "detected_p0_x"
+    tool.send("MOUSEMOVE", "NOTHING", tuple(xy + (10.0, 0.0)))
+    tool.send("LEFTMOUSE", "RELEASE", tuple(xy + (10.0, 0.0)))
+    moved = line_marks(bscene, "detected_p0_x")["2.1"]
+    assert np.allclose(moved, np.add(x[0], (10.0 / tool.map().scale[0], 0.0)), atol=1e-3)
+    assert tool.undo_steps == ["Trapeze: move 2.1 of detected_p0_x"]
+    assert "2.1" not in _covs(bscene, "detected_p0_x")  # placed by hand now: its detected covariance goes
+    assert len(_lines(bscene, "detected_p0_x")) == 4  # nothing dropped
