@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.tool import marking
-from . import camera_view, result_io, scene_io
+from . import camera_view, detection, result_io, scene_io
 
 # Module state, as Blender's draw handlers need it: the handler is added once, on register(), and
 # Blender calls it with no arguments of ours, so what it draws beyond the scene reaches it through
@@ -169,6 +169,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                                          width + 2.0 if hovered else width))
             if result is not None and s.name in result.lines:
                 out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
+        detected = detection.is_detected(s)
         for i, mk in enumerate(s.marks):
             if mk.photo != photo.name:
                 continue
@@ -178,6 +179,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             if hover == (s.name, i):
                 col = COL_HOVER
             out["points"].append((p, col, 7.0))
+            if detected:  # hundreds of segments: their points unlabelled (the Shapes panel names the sets)
+                continue
             text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
             text = s.name if s.kind == "POINT" else text
             if r is not None:

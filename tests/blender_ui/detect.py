@@ -14,7 +14,7 @@ principal point (332.8, 232.8), two boxes on a chequered floor); its ``truth.jso
    x, a y and a z set marked "detected", each drawn in its axis colour, and each set's lines must run
    towards the truth's vanishing point of one world axis (median angle under 1 degree: a 30 px segment
    whose ends are 0.3 px off turns by 0.8 degrees), z towards the vertical's, x and y towards different
-   ones. Screenshot ``detect-lines.png``.
+   ones. Their points are drawn unlabelled. Screenshot ``detect-lines.png``.
 3. Starts the Lines tool (the sidebar's **Lines: X**) and clicks, without moving, on the middle of the
    longest detected x segment that no other segment and no point comes within the grab radius of: the
    segment is dropped (its set has one line fewer, the others unchanged; the header says "dropped
@@ -89,10 +89,14 @@ def check_directions(ui, truth_photo):
           f"the detected axes run towards the truth's {matched}")
 
 
-def check_colours(ui, area, region):
-    """Every line of each axis set drawn in that axis's colour."""
+def check_drawing(ui, area, region):
+    """Every line of each axis set drawn in that axis's colour, every point drawn, none labelled (the photo
+    only has detected sets: hundreds of labels would hide it)."""
     overlay = ext("addon.overlay")
     items = overlay.overlay_items(bpy.context.scene, region, ui.region_3d(area), session())
+    n_points = sum(len(pts) for name in detected_sets() for pts in lines_of(name, PHOTO).values())
+    check(len(items["points"]) == n_points and not items["labels"],
+          f"{len(items['points'])} points drawn for {n_points}, {len(items['labels'])} labels (none wanted)")
     for name, s in detected_sets().items():
         col = overlay.LINES_AXIS_COL.get(s.line_direction)
         if col is None:
@@ -162,7 +166,7 @@ def scenario(ui):
     ui.log("detected: " + ", ".join(f"{n} ({s.line_direction}, {len(lines_of(n, PHOTO))} lines)" for n, s in sets.items()))
     check_directions(ui, tp)
     vm = ViewMap(ui, area, region, (W, H))
-    check_colours(ui, area, region)
+    check_drawing(ui, area, region)
     ui.redraw()
     yield 0.5
     ui.screenshot("detect-lines.png")
