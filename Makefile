@@ -67,8 +67,8 @@ test-blender:
 	python3 tools/blender_tier.py all
 
 # --- README screenshots -------------------------------------------------------
-# `make screenshots`: runs the marking scenario of the Blender tier (needs root,
-# like test-blender) and crops its screenshots into docs/img/ (ImageMagick in
+# `make screenshots`: runs the marking, detect and tools scenarios of the Blender tier (needs root,
+# like test-blender) and crops their screenshots into docs/img/ (ImageMagick in
 # the Debian 13 root), the ones the README shows. Commit the result.
 .PHONY: screenshots
 screenshots:

@@ -17,8 +17,9 @@ repository is bound read-only at ``/trapeze/repo`` and ``out/`` read-write at
         xvfb-run -a -s "-screen 0 1280x800x24" blender --factory-startup
             --enable-event-simulate --python SCRIPT -- [--zip Z] [--out D] ARGS
     tools/blender_tier.py all                   what `make test-blender` runs
-    tools/blender_tier.py screenshots           what `make screenshots` runs: the marking
-                                                scenario, its shots cropped into docs/img/
+    tools/blender_tier.py screenshots           what `make screenshots` runs: the marking,
+                                                detect and tools scenarios, their shots
+                                                cropped into docs/img/
 
 A run passes when Blender exits 0, its output holds the script's PASS line
 (``TRAPEZE-BG: PASS`` / ``TRAPEZE-BATCH: PASS`` / ``TRAPEZE-UI: PASS``) and no line of the output
@@ -57,7 +58,7 @@ SCREEN = "1280x800x24"
 #: running user-level Blender command lines), then tests/blender_ui/ in the UI.
 BACKGROUND_SCRIPTS = ["smoke.py", "render.py"]
 BATCH_SCRIPTS = ["batch.py"]
-UI_SCRIPTS = ["demo.py", "marking.py"]
+UI_SCRIPTS = ["demo.py", "marking.py", "detect.py", "tools.py"]
 #: Scripts that use the rendered synthetic project (``--synthetic DIR``);
 #: run on their own, they get render.py run first when it is missing.
 NEEDS_SYNTHETIC = {"batch.py", "marking.py"}
@@ -65,14 +66,19 @@ SYNTHETIC = OUT / "blender" / "synthetic"
 MARKERS = {"background": "TRAPEZE-BG: PASS", "batch": "TRAPEZE-BATCH: PASS", "ui": "TRAPEZE-UI: PASS"}
 SKIP_PREFIX = "TRAPEZE-SKIP:"
 
-#: The README's screenshots (`make screenshots`): docs/img/NAME <- out/ui/SHOT
-#: (from tests/blender_ui/marking.py) cropped to a rectangle of
-#: out/ui/marking-layout.json, scaled (per cent), 256 colours.
+#: The README's screenshots (`make screenshots`): docs/img/SHOT <- out/ui/SHOT, made by the UI
+#: scenario tests/blender_ui/SCRIPT, cropped to a rectangle of the layout it saves
+#: (out/ui/<script's name>-layout.json), scaled (per cent), 256 colours.
 README_SHOTS = [
-    ("marking-guide.png", "marking-guide.png", "area", 70),
-    ("marking-magnifier.png", "marking-magnifier.png", "viewport", 70),
-    ("marking-solved.png", "marking-solved.png", "marks", 100),
-    ("marking-sidebar.png", "marking-sidebar.png", "sidebar", 100),
+    ("marking.py", "marking-guide.png", "area", 70),
+    ("marking.py", "marking-magnifier.png", "viewport", 70),
+    ("marking.py", "marking-solved.png", "marks", 100),
+    ("marking.py", "marking-sidebar.png", "sidebar", 100),
+    ("detect.py", "detect-lines.png", "area", 70),
+    ("detect.py", "detect-solved.png", "viewport", 70),
+    ("tools.py", "tools-lines.png", "marks", 100),
+    ("tools.py", "tools-point.png", "marks", 100),
+    ("tools.py", "tools-face.png", "marks", 100),
 ]
 DOCS_IMG = REPO / "docs" / "img"
 
@@ -305,36 +311,40 @@ def cmd_all() -> int:
 
 
 def cmd_screenshots() -> int:
-    """Run the marking scenario and crop its screenshots into docs/img/
-    (ImageMagick inside the root)."""
+    """Run the scenarios of README_SHOTS and crop their screenshots into
+    docs/img/ (ImageMagick inside the root)."""
     ensure_root()
     zip_path = build_zip()
-    marking = REPO / "tests" / "blender_ui" / "marking.py"
-    if not (REPO / "examples" / "synthetic" / "truth.json").exists() and not (SYNTHETIC / "truth.json").exists():
+    scripts = list(dict.fromkeys(script for script, *_ in README_SHOTS))
+    if NEEDS_SYNTHETIC & set(scripts) and not (REPO / "examples" / "synthetic" / "truth.json").exists() \
+            and not (SYNTHETIC / "truth.json").exists():
         first = run_script("background", REPO / "tests" / "blender_background" / "render.py", zip_path)
         report(first)
         if not first.ok:
             return 1
-    for stale in (OUT / "ui").glob("marking-*"):
-        stale.unlink()
-    result = run_script("ui", marking, zip_path)
-    report(result)
-    if not result.ok:
-        return 1
-    layout = json.loads((OUT / "ui" / "marking-layout.json").read_text())
+    layouts = {}
+    for script in scripts:
+        stem = Path(script).stem
+        for stale in (OUT / "ui").glob(f"{stem}-*"):
+            stale.unlink()
+        result = run_script("ui", REPO / "tests" / "blender_ui" / script, zip_path)
+        report(result)
+        if not result.ok:
+            return 1
+        layouts[script] = json.loads((OUT / "ui" / f"{stem}-layout.json").read_text())
     DOCS_IMG.mkdir(parents=True, exist_ok=True)
-    script = []
-    for name, shot, rect, scale in README_SHOTS:
-        x, y, w, h = layout["rects"][rect]
-        script.append(f"convert {GUEST_OUT}/ui/{shot} -crop {w}x{h}+{x}+{y} +repage -resize {scale}% "
-                      f"-strip +dither -colors 256 -define png:compression-level=9 PNG8:/trapeze/img/{name}")
+    commands = []
+    for script, shot, rect, scale in README_SHOTS:
+        x, y, w, h = layouts[script]["rects"][rect]
+        commands.append(f"convert {GUEST_OUT}/ui/{shot} -crop {w}x{h}+{x}+{y} +repage -resize {scale}% "
+                        f"-strip +dither -colors 256 -define png:compression-level=9 PNG8:/trapeze/img/{shot}")
     rc = root_sh("run", "--ro-bind", f"{REPO}:{GUEST_REPO}", "--bind", f"{OUT.resolve()}:{GUEST_OUT}",
-                 "--bind", f"{DOCS_IMG}:/trapeze/img", "--", "sh", "-ec", "\n".join(script)).returncode
+                 "--bind", f"{DOCS_IMG}:/trapeze/img", "--", "sh", "-ec", "\n".join(commands)).returncode
     if rc != 0:
         log(f"cropping the screenshots failed (exit {rc})")
         return 1
-    for name, *_ in README_SHOTS:
-        p = DOCS_IMG / name
+    for _script, shot, *_ in README_SHOTS:
+        p = DOCS_IMG / shot
         log(f"{p.relative_to(REPO)} ({p.stat().st_size / 1e3:.0f} kB)")
     return 0
 
@@ -352,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("root", help="build the Debian 13 root unless it is healthy")
     sub.add_parser("zip", help="build the extension zip and print its path")
     sub.add_parser("all", help="root, zip, background and UI smoke tests (make test-blender)")
-    sub.add_parser("screenshots", help="the marking scenario, its screenshots cropped into docs/img (make screenshots)")
+    sub.add_parser("screenshots", help="the UI scenarios of the README's screenshots, cropped into docs/img (make screenshots)")
     for mode in ("background", "batch", "ui"):
         p = sub.add_parser(mode, help=f"run a script in the root ({mode})")
         p.add_argument("script")
