@@ -70,6 +70,21 @@ def detected_lines(tz, photo_id: str) -> list:
     return out
 
 
+def inner_points(tz, photo_id: str) -> set:
+    """{(set name, mark index)} of the detected lines' points in the photo that are not a line's ends."""
+    out = set()
+    for s in tz.shapes:
+        if not is_detected(s):
+            continue
+        numbers = {i: scene_io.parse_line_label(m.label) for i, m in enumerate(s.marks) if m.photo == photo_id}
+        last = {}
+        for n in numbers.values():
+            if n is not None:
+                last[n[0]] = max(last.get(n[0], 0), n[1])
+        out |= {(s.name, i) for i, n in numbers.items() if n is not None and 1 < n[1] < last[n[0]]}
+    return out
+
+
 def has_detected(tz, photo_id: str) -> bool:
     return any(is_detected(s) and s.marks_in(photo_id) for s in tz.shapes)
 

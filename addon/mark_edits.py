@@ -154,8 +154,11 @@ def marks_in_photo(context, session):
 
 
 def hit(context, session, xy):
-    """``(shape id, mark index)`` of the mark under region point ``xy`` (within the hit radius), or None."""
-    items = marks_in_photo(context, session)
+    """``(shape id, mark index)`` of the mark under region point ``xy`` (within the hit radius), or None. A detected
+    line's points between its ends (the detector's, every few pixels) are not grabbed: a press there is on the
+    segment (a click drops it), its ends drag."""
+    inner = detected_sets.inner_points(_scene(context).trapeze, session.photo_id)
+    items = [it for it in marks_in_photo(context, session) if it[:2] not in inner]
     if not items:
         return None
     m = region_map(context, session)

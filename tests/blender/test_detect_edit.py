@@ -281,6 +281,8 @@ def test_a_hand_segment_five_pixels_or_five_degrees_off_does_not_snap(bscene, ex
 
 
 def test_a_detected_point_drags_as_a_hand_one_in_one_undo_step(bscene, extmod, detected_scene):
+    """A detected line's ends drag; its points between them (the detector's, every few pixels along long edges)
+    are not grabbed: a click on one is a click on the segment."""
     sets, _ = detected_scene
     x = sets["detected_p0_x"]["marks"]["p0"][1]
     tool = Tool(extmod, make_context(bscene), "LINES", line_direction="X")
@@ -295,3 +297,73 @@ def test_a_detected_point_drags_as_a_hand_one_in_one_undo_step(bscene, extmod, d
     assert tool.undo_steps == ["Trapeze: move 2.1 of detected_p0_x"]
     assert "2.1" not in _covs(bscene, "detected_p0_x")  # placed by hand now: its detected covariance goes
     assert len(_lines(bscene, "detected_p0_x")) == 4  # nothing dropped
+    # a press on line 3's middle point: not a drag; a click there drops the line
+    mid = tool.map().image_to_region(_lines(bscene, "detected_p0_x")[3][1])
+    assert extmod("addon.mark_edits").hit(tool.ctx, tool.session, tuple(mid)) is None
+    _click(tool, tuple(mid))
+    assert tool.undo_steps[-1] == "Drop detected segment" and len(_lines(bscene, "detected_p0_x")) == 3
+
+
+# ----------------------------------------------------------------------------- the real detector
+
+
+def test_on_the_real_detectors_lines_a_click_drops_and_a_hand_segment_snaps(bscene, extmod, tmp_path):
+    """examples/synthetic's Cycles render 'front' (f 672 px, principal point known), detected for real: a hand
+    segment drawn 1 px off the longest x line lands on its fit, and the focal length moves by less than its std (one
+    edge of some 200 replaced by the same edge); a click mid-line drops the next longest."""
+    import bpy
+
+    from test_detect_addon import REPO
+
+    ext_core = extmod("core")
+    if not hasattr(ext_core, "detect_lines"):
+        pytest.skip("core.detect_lines is not in this core")
+    src = f"{REPO}/examples/synthetic"
+    truth = json.load(open(f"{src}/truth.json"))
+    doc = json.load(open(f"{src}/project.json"))
+    doc["photos"] = [dict(p, image=f"{src}/{p['image']}") for p in doc["photos"] if p["id"] == "front"]
+    K = np.array(truth["photos"]["front"]["K"])
+    doc["cameras"] = [dict(doc["cameras"][0], principal_point=[K[0, 2], K[1, 2]])]
+    doc["shapes"] = []
+    path = tmp_path / "front.json"
+    path.write_text(json.dumps(doc))
+    scenes.import_project(str(path))
+    assert bpy.ops.trapeze.detect_lines(scope="ACTIVE") == {"FINISHED"}
+    ds = extmod("addon.detected_sets")
+    tz = bscene.trapeze
+    n_lines = len(ds.detected_lines(tz, "front"))
+    lines = sorted((t for t in ds.detected_lines(tz, "front") if tz.shapes[t[0]].line_direction == "X"),
+                   key=lambda t: -np.hypot(*(t[2][-1] - t[2][0])))
+    name, number, pts = lines[0]  # the longest of direction x: the hand segment is drawn as an x line
+    result, _ = extmod("addon.result_io").solve_scene(bscene)
+    f0, f_std = result.photos["front"].K[0, 0], result.photos["front"].std["fu"]
+    assert f0 == pytest.approx(K[0, 0], rel=0.005)
+    tool = Tool(extmod, make_context(bscene, zoom=20.0), "LINES", line_direction="X")
+    # a hand segment 1 px off the longest line: it takes the line's fit, the detected line goes
+    (p, q), (c, d, n) = _off_line(pts, (1.0, 1.0), frac=(0.2, 0.8))
+    draw_segment(tool, p, q)
+    hand = tool.session.lines_set
+    assert "snapped onto detected segment" in tool.ctx.area.headers[-1]
+    for lab in ("1.1", "1.2"):
+        assert abs((np.array(line_marks(bscene, hand, "front")[lab]) - c) @ n) < 0.05
+    assert len(ds.detected_lines(tz, "front")) == n_lines - 1
+    result, _ = extmod("addon.result_io").solve_scene(bscene)
+    assert abs(result.photos["front"].K[0, 0] - f0) < f_std
+    # a click in the middle of the next longest line (points all along it): that line is dropped
+    name2, number2, pts2 = next(t for t in ds.detected_lines(tz, "front")
+                                if np.allclose(t[2][0], lines[1][2][0]) and len(t[2]) == len(lines[1][2]))
+    xy = _on_line_clear_of_ends(tool, pts2)
+    tool.send("MOUSEMOVE", "NOTHING", xy)
+    assert tool.session.hover is None and tool.session.hover_segment == (name2, number2)
+    _click(tool, xy)
+    assert tool.undo_steps[-1] == "Drop detected segment"
+    assert len(ds.detected_lines(tz, "front")) == n_lines - 2
+    assert tool.session.live_error == ""
+
+
+def _on_line_clear_of_ends(tool, points):
+    """The region point in the middle of a line (its points are not grabbed there, only its ends are)."""
+    m = tool.map()
+    xy = m.image_to_region((np.asarray(points[0]) + np.asarray(points[-1])) / 2)
+    assert min(np.hypot(*(m.image_to_region(points[k]) - xy)) for k in (0, -1)) > 14.0
+    return tuple(xy)
