@@ -10,8 +10,6 @@ set's positive direction from its first line).
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from ..core.base.conventions import MARK_COV_FIELD
@@ -19,6 +17,7 @@ from ..core.tool import segments
 from . import scene_io
 from .detection import DETECTED, is_detected
 from .properties import get_exact, invalidate, json_get, set_exact
+from .snapping import put_photo_covariances
 
 #: Where a Shift+click sends a detected line: the next direction of the cycle.
 NEXT_DIRECTION = {"X": "Y", "Y": "Z", "Z": "FREE", "FREE": "X", "EDGE": "X"}
@@ -29,24 +28,6 @@ def _photo_covs(s, photo_id: str) -> dict:
     covs = json_get(s, "extra").get(MARK_COV_FIELD)
     per_photo = covs.get(photo_id) if isinstance(covs, dict) else None
     return dict(per_photo) if isinstance(per_photo, dict) else {}
-
-
-def _put_photo_covs(s, photo_id: str, per_photo: dict) -> None:
-    extra = json_get(s, "extra")
-    covs = extra.get(MARK_COV_FIELD)
-    if not isinstance(covs, dict):
-        if not per_photo:
-            return
-        covs = {}
-    if per_photo:
-        covs[photo_id] = per_photo
-    else:
-        covs.pop(photo_id, None)
-    if covs:
-        extra[MARK_COV_FIELD] = covs
-    else:
-        extra.pop(MARK_COV_FIELD, None)
-    s.extra = json.dumps(extra) if extra else ""
 
 
 def _line_marks(s, photo_id: str, line: int) -> list:
@@ -96,7 +77,7 @@ def _relabel(s, photo_id: str, mapping: dict) -> None:
     for m in s.marks:
         if m.photo == photo_id and m.label in mapping:
             m.label = mapping[m.label]
-    _put_photo_covs(s, photo_id, {mapping.get(lab, lab): c for lab, c in covs.items()})
+    put_photo_covariances(s, photo_id, {mapping.get(lab, lab): c for lab, c in covs.items()})
 
 
 def _keep_sign(s, photo_id: str, first_direction) -> None:
@@ -118,7 +99,7 @@ def remove_line(tz, name: str, photo_id: str, line: int) -> bool:
     for i in reversed(range(len(s.marks))):
         if s.marks[i].photo == photo_id and s.marks[i].label in gone:
             s.marks.remove(i)
-    _put_photo_covs(s, photo_id, {lab: c for lab, c in _photo_covs(s, photo_id).items() if lab not in gone})
+    put_photo_covariances(s, photo_id, {lab: c for lab, c in _photo_covs(s, photo_id).items() if lab not in gone})
     later = sorted(n for n in pts if n != line)
     _relabel(s, photo_id, {scene_io.line_label(old, j): scene_io.line_label(new, j)
                            for new, old in enumerate(later, start=1) for j in range(1, len(pts[old]) + 1)})
@@ -136,7 +117,7 @@ def append_line(s, photo_id: str, points) -> int:
     line = scene_io.add_line(s, photo_id, [uv for uv, _ in points])
     covs = _photo_covs(s, photo_id)
     covs.update({scene_io.line_label(line, j): c for j, (_, c) in enumerate(points, start=1) if c is not None})
-    _put_photo_covs(s, photo_id, covs)
+    put_photo_covariances(s, photo_id, covs)
     return line
 
 
@@ -167,10 +148,15 @@ def move_line(tz, name: str, photo_id: str, line: int) -> tuple[str, int, str]:
 
 def under_hand_segment(tz, photo_id: str, p, q):
     """(set name, line number, its points) of the detected line hand segment p-q lies on
-    (``core.tool.segments.segment_under``: within 2 px and 2 degrees), or None."""
+    (``core.tool.segments.segment_under``: within 2 px and 2 degrees), or None; None too when its ends would
+    land outside the photo (a segment drawn at the border: the file takes no mark outside)."""
     lines = detected_lines(tz, photo_id)
     i = segments.segment_under(p, q, [pts for _, _, pts in lines])
-    return None if i is None else lines[i]
+    if i is None:
+        return None
+    on = segments.project_across([p, q], segments.fitted_line(lines[i][2]))
+    w, h = tz.photos[photo_id].size
+    return lines[i] if ((on >= 0.0) & (on <= [w, h])).all() else None
 
 
 def onto_detected(tz, photo_id: str, hand_name: str, hand_line: int, under) -> None:
@@ -191,5 +177,5 @@ def onto_detected(tz, photo_id: str, hand_name: str, hand_line: int, under) -> N
         covs.pop(m.label, None)
         if nearest is not None:
             covs[m.label] = nearest
-    _put_photo_covs(s, photo_id, covs)
+    put_photo_covariances(s, photo_id, covs)
     remove_line(tz, name, photo_id, line)

@@ -130,6 +130,15 @@ def record_covariance(shape, photo_id: str, label: str, cov) -> None:
         per_photo.pop(label, None)
     else:
         per_photo[label] = [float(cov[0][0]), float(cov[0][1]), float(cov[1][1])]
+    put_photo_covariances(shape, photo_id, per_photo)
+
+
+def put_photo_covariances(shape, photo_id: str, per_photo: dict) -> None:
+    """The shape's covariances in one photo ({label: [xx, xy, yy]}) replaced; none: the photo's entry (and the
+    field, when it was the last) goes."""
+    extra = json_get(shape, "extra")
+    covs = extra.get(MARK_COV_FIELD)
+    covs = covs if isinstance(covs, dict) else {}
     if per_photo:
         covs[photo_id] = per_photo
     else:
