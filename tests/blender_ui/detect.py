@@ -16,7 +16,8 @@ principal point (332.8, 232.8), two boxes on a chequered floor); its ``truth.jso
    whose ends are 0.3 px off turns by 0.8 degrees), z towards the vertical's, x and y towards different
    ones. Their points are drawn unlabelled. Screenshot ``detect-lines.png``.
 3. Starts the Lines tool (the sidebar's **Lines: X**) and clicks, without moving, on the middle of the
-   longest detected x segment that no other segment and no point comes within the grab radius of: the
+   longest detected x segment that no other segment and no point comes within twice the grab radius of
+   (with the mouse over it, it is the tool's hovered segment: screenshot ``detect-hover.png``): the
    segment is dropped (its set has one line fewer, the others unchanged; the header says "dropped
    segment ..."). Esc leaves the tool; Ctrl+Z puts the segment back.
 4. Clicks **Solve**: the focal length within 0.5 % of the truth's (issue 24: detection alone on the
@@ -176,6 +177,10 @@ def scenario(ui):
     before = lines_of(x_set, PHOTO)
     yield from start_tool(ui, area, sidebar, "line_direction='X'", (0.35, 0.3, 0.4), tool_type="LINES")
     line, pts, pix = segment_to_drop(ui, vm, x_set)
+    yield from ui.move(*pix, steps=3)
+    yield until(lambda: session().hover_segment == (x_set, line), what="the segment under the mouse lit up")
+    yield 0.3
+    ui.screenshot("detect-hover.png")
     yield from ui.click(*pix)
     yield until(lambda: len(lines_of(x_set, PHOTO)) == len(before) - 1, what="the segment dropped")
     after = lines_of(x_set, PHOTO)
