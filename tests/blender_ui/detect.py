@@ -9,8 +9,9 @@ principal point (332.8, 232.8), two boxes on a chequered floor); its ``truth.jso
 1. Installs the extension, adds the photo (``trapeze.add_photo``), camera view, sidebar, Home (as
    marking.py does); the photo's camera body gets the truth's principal point as a known prior (what a
    user who knows it sets in the Camera Bodies panel; the focal length stays free).
-2. Clicks the sidebar's **Detect Lines: This Photo** button: the operator runs modal (it is in the
-   window's modal operators, its progress in the header) until it adds the detected sets. There must be an
+2. Clicks the sidebar's **Detect Lines: This Photo** button: the operator runs modal (the log says
+   whether it was seen among the window's modal operators: a photo this small may be done before the first
+   look) until it adds the detected sets; the scenario waits for the modal run's end. There must be an
    x, a y and a z set marked "detected", each drawn in its axis colour, and each set's lines must run
    towards the truth's vanishing point of one world axis (median angle under 1 degree: a 30 px segment
    whose ends are 0.3 px off turns by 0.8 degrees), z towards the vertical's, x and y towards different
@@ -162,6 +163,8 @@ def scenario(ui):
     yield from ui.click_button(area, sidebar, "bpy.ops.trapeze.detect_lines(scope='ACTIVE')",
                                columns=(0.45, 0.4, 0.5))
     yield until(lambda: modal_running() or detected_sets(), what="Detect Lines started")
+    # (A photo this small may be done before the first look: the modal run is then not seen, only its end.)
+    ui.log(f"Detect Lines running modal: {'seen' if modal_running() else 'already finished'}")
     yield until(lambda: not modal_running() and detected_sets(), timeout=60, what="Detect Lines finished")
     sets = detected_sets()
     ui.log("detected: " + ", ".join(f"{n} ({s.line_direction}, {len(lines_of(n, PHOTO))} lines)" for n, s in sets.items()))
