@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.tool import marking
-from . import camera_view, result_io, scene_io
+from . import camera_view, detection, result_io, scene_io
 
 # Module state, as Blender's draw handlers need it: the handler is added once, on register(), and
 # Blender calls it with no arguments of ours, so what it draws beyond the scene reaches it through
@@ -146,6 +146,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
     res = _residuals(scene) if result is not None and tz.show_residuals else {}
     active_shape = tz.shapes[tz.active_shape].name if 0 <= tz.active_shape < len(tz.shapes) else ""
     hover = session.hover if session is not None else None
+    hover_segment = getattr(session, "hover_segment", None)
     line_cols = lines_colours(tz.shapes)
     for s in tz.shapes:
         pts = {mk.label: (mk.co[0], mk.co[1]) for mk in s.marks if mk.photo == photo.name}
@@ -161,11 +162,14 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                 if a in xy and b in xy:
                     out["lines"].append((xy[a], xy[b], AXIS_COL[marking.BOX_EDGE_AXIS[(a, b)]], width))
         elif s.kind == "LINES":
-            for labels in scene_io.lines_of_labels(pts).values():
+            for line, labels in scene_io.lines_of_labels(pts).items():
+                hovered = hover_segment == (s.name, line)  # the detected segment a click would drop
                 for a, b in zip(labels, labels[1:]):
-                    out["lines"].append((xy[a], xy[b], line_cols[s.name], width))
+                    out["lines"].append((xy[a], xy[b], COL_HOVER if hovered else line_cols[s.name],
+                                         width + 2.0 if hovered else width))
             if result is not None and s.name in result.lines:
                 out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
+        detected = detection.is_detected(s)
         for i, mk in enumerate(s.marks):
             if mk.photo != photo.name:
                 continue
@@ -175,6 +179,8 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             if hover == (s.name, i):
                 col = COL_HOVER
             out["points"].append((p, col, 7.0))
+            if detected:  # hundreds of segments: their points unlabelled (the Shapes panel names the sets)
+                continue
             text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
             text = s.name if s.kind == "POINT" else text
             if r is not None:
