@@ -29,6 +29,8 @@ COL_GUIDE = (1.0, 1.0, 1.0, 0.5)
 COL_ACTIVE = (1.0, 1.0, 0.2, 1.0)
 COL_MARK = (1.0, 1.0, 1.0, 1.0)
 COL_HOVER = (1.0, 0.3, 1.0, 1.0)
+#: A detected segment's end point (pixels): small, as a photo holds hundreds of them.
+DETECTED_END_PX = 3.0
 COL_SNAP = (0.2, 1.0, 0.4, 1.0)  # where a dragged mark snaps to
 AXIS_COL = {"a": (1.0, 0.3, 0.3, 0.9), "b": (0.4, 1.0, 0.4, 0.9), "c": (0.4, 0.6, 1.0, 0.9)}
 #: Lines sets of the world axes in Blender's axis colours (x red, y green, z blue) ...
@@ -170,16 +172,20 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
             if result is not None and s.name in result.lines:
                 out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
         detected = detection.is_detected(s)
+        # Hundreds of detected segments: only their ends drawn (what a drag takes), small, and no labels (the
+        # Shapes panel names the sets); the points between are the detector's samples along the edge.
+        ends = ({lab for labels in scene_io.lines_of_labels(pts).values() for lab in (labels[0], labels[-1])}
+                if detected else None)
         for i, mk in enumerate(s.marks):
-            if mk.photo != photo.name:
+            if mk.photo != photo.name or (ends is not None and mk.label not in ends):
                 continue
             p = xy[mk.label]
             r = res.get((s.name, photo.name, mk.label))
             col = marking.residual_colour(r) if r is not None else COL_MARK
             if hover == (s.name, i):
                 col = COL_HOVER
-            out["points"].append((p, col, 7.0))
-            if detected:  # hundreds of segments: their points unlabelled (the Shapes panel names the sets)
+            out["points"].append((p, col, 7.0 if not detected or hover == (s.name, i) else DETECTED_END_PX))
+            if detected:
                 continue
             text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
             text = s.name if s.kind == "POINT" else text

@@ -120,6 +120,11 @@ def test_a_click_drops_that_detected_segment_the_solve_still_finds_the_camera_an
                                                       tool.session)
         hover = extmod("addon.overlay").COL_HOVER
         assert sum(col == hover for _p, _q, col, _w in items["lines"]) == len(want[0]) - 1  # its pieces
+        # a detected line's two ends drawn (small: a photo has hundreds), not the samples between, no label
+        n_lines = sum(len(sets[n]["marks"]["p0"]) for n in sets if n.startswith("detected_p0"))
+        small = extmod("addon.overlay").DETECTED_END_PX
+        assert sum(size == small for _p, _c, size in items["points"]) == 2 * n_lines
+        assert not items["labels"]
         _click(tool, xy)
         assert tool.undo_steps == ["Drop detected segment"]
         assert "dropped segment 1 of 'detected_p0_y'" in tool.ctx.area.headers[-1]

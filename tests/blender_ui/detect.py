@@ -92,13 +92,14 @@ def check_directions(ui, truth_photo):
 
 
 def check_drawing(ui, area, region):
-    """Every line of each axis set drawn in that axis's colour, every point drawn, none labelled (the photo
-    only has detected sets: hundreds of labels would hide it)."""
+    """Every line of each axis set drawn in that axis's colour, its two ends drawn small, none labelled (the
+    photo only has detected sets: hundreds of labels and squares would hide it)."""
     overlay = ext("addon.overlay")
     items = overlay.overlay_items(bpy.context.scene, region, ui.region_3d(area), session())
-    n_points = sum(len(pts) for name in detected_sets() for pts in lines_of(name, PHOTO).values())
-    check(len(items["points"]) == n_points and not items["labels"],
-          f"{len(items['points'])} points drawn for {n_points}, {len(items['labels'])} labels (none wanted)")
+    n_ends = sum(2 for name in detected_sets() for _ in lines_of(name, PHOTO).values())
+    check(len(items["points"]) == n_ends and not items["labels"],
+          f"{len(items['points'])} points drawn for {n_ends} ends, {len(items['labels'])} labels (none wanted)")
+    check(all(size == overlay.DETECTED_END_PX for _, _, size in items["points"]), "detected ends drawn large")
     for name, s in detected_sets().items():
         col = overlay.LINES_AXIS_COL.get(s.line_direction)
         if col is None:
