@@ -75,24 +75,29 @@ def photos_to_detect(tz, scope: str) -> list[str]:
 class PhotoInput:
     """What the detector takes for one photo, read from Blender in the main thread: pixels and priors."""
 
-    def __init__(self, photo_id: str, pixels: np.ndarray, principal_point, focal_px):
+    def __init__(self, photo_id: str, pixels: np.ndarray, principal_point, focal_px, lens=None):
         self.photo_id, self.pixels = photo_id, pixels
-        self.principal_point, self.focal_px = principal_point, focal_px
+        self.principal_point, self.focal_px, self.lens = principal_point, focal_px, lens
 
     def detect(self, progress=None):
         # core.detect_lines looked up at call time: the tests stand in for it
         return core.detect_lines(self.pixels, self.photo_id, principal_point=self.principal_point,
-                                 focal_px=self.focal_px, progress=progress)
+                                 focal_px=self.focal_px, lens=self.lens, progress=progress)
 
 
 def body_priors(tz, photo) -> tuple:
-    """(principal point (u, v) or None, focal length or None) the photo's camera body knows: the detector's
-    priors. A principal point at the centre or free is None (the detector's centre)."""
+    """(principal point (u, v) or None, focal length or None, lens {"k1", "k2"} or None) the photo's camera
+    body knows: the detector's priors. A principal point at the centre or free is None (the detector's centre).
+    The lens: a known distortion (the scene keeps it in the body's extra fields, as the file had it); an
+    unknown (null) or absent one is None, the photo's segments grouped as they are."""
     c = tz.cameras.get(photo.camera)
     if c is None:
-        return None, None
+        return None, None, None
     pp = tuple(get_exact(c, "principal_point_px")) if c.principal_point == "KNOWN" else None
-    return pp, (get_exact(c, "focal_px") if c.focal_known else None)
+    extra = json_get(c, "extra")
+    d = extra.get("distortion") if isinstance(extra, dict) else None
+    lens = {"k1": float(d["k1"]), "k2": float(d.get("k2", 0.0))} if isinstance(d, dict) and "k1" in d else None
+    return pp, (get_exact(c, "focal_px") if c.focal_known else None), lens
 
 
 def photo_input(scene, photo_id: str) -> PhotoInput:

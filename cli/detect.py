@@ -94,9 +94,18 @@ def _priors(body):
     return pp, (body.focal_px if body is not None else None)
 
 
+def known_lens(body):
+    """The body's known distortion as detect_lines' lens {"k1", "k2"} (its K left to the detector: the body's
+    focal, or the grouping's), or None (a pinhole body, or a distortion to be solved)."""
+    d = None if body is None else body.distortion
+    return {"k1": float(d.k1), "k2": float(d.k2)} if hasattr(d, "k1") else None  # a RadialDistortion
+
+
 def _detect(pixels, pid, path, body=None, **extra):
-    """core.detect_lines with the body's priors (`extra`: lens, points); its refusals name the file."""
+    """core.detect_lines with the body's priors (`extra`: lens, points; else the body's known lens, if any);
+    its refusals name the file."""
     pp, f = _priors(body)
+    extra.setdefault("lens", known_lens(body))
     try:
         return core.detect_lines(pixels, pid, principal_point=pp, focal_px=f, **extra)
     except core.ImageRejected as e:

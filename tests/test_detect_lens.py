@@ -145,3 +145,63 @@ def test_photos_of_one_exif_camera_get_the_lens_line_and_a_free_distortion(photo
     ph = r.photos["shot0"]
     assert abs(ph.K[0, 0] / 700.0 - 1) < 0.03  # the prior's principal point is the centre, the render's (330, 236)
     assert ph.distortion.k1 < 0
+
+
+# ----------------------------------------------------------------------------- a body's known lens
+
+STRONG_K1 = -0.25  # a strong barrel (the chessboard's camera is -0.28): 35 px at the corners of 640 x 480 at f = 700
+
+
+@pytest.fixture(scope="module")
+def strong_photos():
+    out = []
+    for eye in EYES:
+        K, R, t = render.camera(eye=eye)
+        out.append((K, render.render_through_lens(K, R, t, STRONG_K1, 0.0, SIZE)))
+    return out
+
+
+def _solved_focal(image, K, lens):
+    """The render detected (through `lens`, or pinhole), then solved with its true lens known: f / truth - 1, and
+    the grouping's own f / truth - 1."""
+    d = core.detect_lines(image, "p", principal_point=K[:2, 2], lens=lens)
+    cam = {"id": "c", "skew": 0, "aspect": 1.0, "principal_point": K[:2, 2].tolist(), "focal_px": None,
+           "distortion": {"model": "radial", "k1": STRONG_K1, "k2": 0.0}}
+    doc = {"format": "trapeze.project", "version": 1, "photos": [{"id": "p", "size": list(SIZE), "camera": "c"}],
+           "cameras": [cam], "shapes": d.sets}
+    f = core.solve(core.parse_project(doc)).photos["p"].K[0, 0]
+    return f / K[0, 0] - 1, d.focal_px / K[0, 0] - 1
+
+
+def test_a_known_lens_without_its_focal_groups_through_it(strong_photos):
+    """The format's k1 acts on coordinates normalised by the focal length, which the body need not know: the
+    detector then takes the focal its own grouping finds, and groups again through the lens until it settles."""
+    with_lens = [_solved_focal(img, K, {"k1": STRONG_K1, "k2": 0.0}) for K, img in strong_photos]
+    pinhole = [_solved_focal(img, K, None) for K, img in strong_photos]
+    # through the lens: the grouping's f within 0.5 % (measured 0.01 to 0.14 %), the solve's too (0.01 to 0.10 %)
+    assert all(abs(g) < 0.005 and abs(f) < 0.005 for f, g in with_lens), with_lens
+    # pinhole: the bend makes every grouping's f 9 to 16 % long, and one photo's solve 5.9 % off (measured)
+    assert all(g > 0.05 for _, g in pinhole), pinhole
+    assert max(abs(f) for f, _ in pinhole) > 0.03, pinhole
+
+
+def test_trapeze_detect_groups_a_project_through_its_bodys_known_lens(strong_photos, tmp_path):
+    import json
+
+    from PIL import Image
+
+    from trapeze import cli
+
+    K, img = strong_photos[2]  # the photo whose pinhole grouping misleads the solve (5.9 %)
+    Image.fromarray(img).save(tmp_path / "p.png")
+    lens = {"model": "radial", "k1": STRONG_K1, "k2": 0.0}
+    src, out = tmp_path / "in.json", tmp_path / "out.json"
+    src.write_text(json.dumps({"format": "trapeze.project", "version": 1, "shapes": [],
+                               "photos": [{"id": "p", "image": "p.png", "size": list(SIZE), "camera": "c"}],
+                               "cameras": [{"id": "c", "principal_point": K[:2, 2].tolist(), "focal_px": None,
+                                            "distortion": lens}]}))
+    assert cli.main(["detect", str(src), "-o", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["cameras"][0]["distortion"]["k1"] == STRONG_K1  # the body's lens, as it was
+    f = core.solve(core.parse_project(data, base_dir=str(tmp_path))).photos["p"].K[0, 0]
+    assert abs(f / K[0, 0] - 1) < 0.005  # measured -0.07 % (pinhole grouping: +5.9 %)

@@ -49,7 +49,7 @@ class StandIn:
 
     def __init__(self, ext_core, found, block=False, no_structure=()):
         self.core, self.found, self.block, self.no_structure = ext_core, found, block, set(no_structure)
-        self.calls = []
+        self.calls, self.lenses = [], []
         self.started = threading.Event()
 
     def error(self, name):
@@ -57,6 +57,7 @@ class StandIn:
 
     def __call__(self, image, photo_id, *, principal_point=None, focal_px=None, lens=None, progress=None):
         self.calls.append((photo_id, image.shape, image.dtype, principal_point, focal_px))
+        self.lenses.append(lens)
         self.started.set()
         while self.block:
             if progress is not None and progress(0.5) is False:
@@ -211,6 +212,23 @@ def test_all_photos_skips_those_with_hand_lines_and_passes_known_priors(bscene, 
     assert all(c[3] == (500.0, 380.0) and c[4] == 990.0 for c in fake.calls)
     assert_sets_are(bscene, {p: found[p] for p in ("p0", "p2")})
     assert tz.shapes["hand"].line_source == "" and len(tz.shapes["hand"].marks) == 2
+
+
+@pytest.mark.parametrize("distortion, lens", [({"model": "radial", "k1": -0.21, "k2": 0.03}, {"k1": -0.21, "k2": 0.03}),
+                                               ({"k1": -0.1}, {"k1": -0.1, "k2": 0.0}), (None, None)])
+def test_a_bodys_known_lens_is_passed_to_the_detector(bscene, extmod, stand_in, tmp_path, distortion, lens):
+    """A body whose distortion the file gives (the scene keeps it in the body's extra fields) is detected through
+    it; an unknown (null) one is not (its photos' segments grouped as they are)."""
+    import bpy
+
+    path, found, _ = lines_project(tmp_path)
+    doc = json.load(open(path))
+    doc["cameras"][0]["distortion"] = distortion
+    json.dump(doc, open(path, "w"))
+    scenes.import_project(path)
+    fake = stand_in(found)
+    assert bpy.ops.trapeze.detect_lines(scope="ACTIVE") == {"FINISHED"}
+    assert fake.lenses == [lens]
 
 
 # ----------------------------------------------------------------------------- modal run, Esc, undo

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from ...base.errors import DetectionCancelled, NoStructure
 from .inliers import vp_inliers
 from .project_sets import lines_sets
@@ -47,25 +49,60 @@ def _ticker(progress):
     return tick
 
 
+#: A known lens whose body's focal length is unknown: the grouping through it is repeated (the lens's K from
+#: the focal the last grouping found) until the focal moves by less than this fraction, at most LENS_PASSES
+#: times (measured on renders through k1 = -0.08: the second pass moves f by under 0.1 %).
+LENS_F_TOL = 0.002
+LENS_PASSES = 3
+
+
+def _lens_K(f: float, prior: CameraPrior) -> np.ndarray:
+    c = prior.centre()
+    return np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
+
+
+def _through_lens(segs, prior: CameraPrior, lens: dict):
+    """(undistorted segments, their grouping) through a known lens. The format's k1, k2 act on coordinates
+    normalised by the focal length, so a lens given without its K needs f: the body's, or else the pinhole
+    grouping's first and then each grouping's through the lens (a barrel makes the pinhole's f too long, which
+    undistorts too little: the passes close on the f the lens and the lines agree on)."""
+    if "K" in lens:
+        seen = undistorted(segs, lens["K"], lens["k1"], lens["k2"])
+        return seen, find_directions(seen, prior)
+    f = prior.focal_px
+    if f is not None:
+        seen = undistorted(segs, _lens_K(f, prior), lens["k1"], lens["k2"])
+        return seen, find_directions(seen, prior)
+    dirs = find_directions(segs, prior)
+    for _ in range(LENS_PASSES):
+        f = float(dirs.focal_px)
+        seen = undistorted(segs, _lens_K(f, prior), lens["k1"], lens["k2"])
+        dirs = find_directions(seen, prior)
+        if abs(dirs.focal_px / f - 1) < LENS_F_TOL:
+            break
+    return seen, dirs
+
+
 def detect_lines(image, photo_id: str, *, principal_point=None, focal_px=None, lens=None, points: int = 2,
                  progress=None) -> Detection:
     """The detected lines sets of one photo.
 
     image: (H, W) or (H, W, C) array, any real dtype (uint8, uint16, float 0..1), row 0 at the top.
     principal_point: (u, v) px or None (the centre stands in for it). focal_px: a known focal length or None.
-    lens: a known lens {"K", "k1", "k2"}: the grouping sees the undistorted segments, the sets keep the
-    photo's own points. points: points a segment hands on (2 for a camera; `lens.LENS_POINTS` for a lens, whose
-    bend only points along a line show). progress: None or callable(fraction 0..1) -> bool; False cancels (DetectionCancelled).
+    lens: a known lens {"k1", "k2"} (the format's radial model, on coordinates normalised by the focal length)
+    and optionally its "K": the grouping sees the undistorted segments, the sets keep the photo's own points.
+    Without "K" it is built from the principal point (or the centre) and `focal_px`, or, when the focal is
+    unknown too, from the focal length the grouping itself finds (`_through_lens`). points: points a segment
+    hands on (2 for a camera; `lens.LENS_POINTS` for a lens, whose bend only points along a line show). progress: None or callable(fraction 0..1) -> bool; False cancels (DetectionCancelled).
     Raises ImageRejected (too small, over 100 MP, not an image) and NoStructure (no two directions).
     """
     tick = _ticker(progress)
     tick(0.0)
     segs = detect_segments(image, points=points, tick=tick)
-    seen = segs if lens is None else undistorted(segs, lens["K"], lens["k1"], lens["k2"])
     prior = CameraPrior(segs.size, "center" if principal_point is None else tuple(map(float, principal_point)),
                         None if focal_px is None else float(focal_px))
     try:
-        dirs = find_directions(seen, prior)
+        seen, dirs = (segs, find_directions(segs, prior)) if lens is None else _through_lens(segs, prior, lens)
     except NoDirections:
         raise NoStructure(f"found no two vanishing directions in photo {photo_id!r}: mark lines by hand") from None
     tick(0.95)
