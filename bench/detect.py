@@ -203,6 +203,62 @@ def measure_with_lens(ids, lens_ids, joint=True) -> dict:
                                  {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}, joint)}
 
 
+def chessboard_lens() -> dict:
+    """The raw OpenCV chessboards (13 photos, `distortion: null`) from their detected edges alone, as `trapeze detect`
+    solves a body's lens: every photo detected (core.LENS_POINTS points a segment; a body whose principal point is
+    the centre or free: its lens solves it), core.lens_from_detections on core.lens_photos of them. Errors against
+    OpenCV's five-coefficient calibration of the corners (`default_5dist`)."""
+    from PIL import Image  # the benchmark reads files; core takes arrays
+
+    folder = os.path.join(datasets.dataset_dir(datasets.CHESSBOARD), "images")
+    ids = datasets.chessboard_photo_ids()
+    c = time.process_time()
+    dets = [core.detect_lines(np.asarray(Image.open(os.path.join(folder, f"left{pid}.jpg")).convert("L")), pid,
+                              points=core.LENS_POINTS) for pid in ids]
+    chosen = set(core.lens_photos(ids))
+    lens = core.lens_from_detections([d for d in dets if d.photo_id in chosen], datasets.CB_SIZE, None)
+    ref = datasets.chessboard_reference()
+    K, s = lens["K"], lens["std"]
+    return {"photos": lens["photos"], "cpu_s": time.process_time() - c, "f": K[0, 0], "f_ref": ref.K[0, 0],
+            "f_err": 100 * (K[0, 0] / ref.K[0, 0] - 1), "f_std": 100 * s.get("fu", np.nan) / ref.K[0, 0],
+            "pp_off": float(np.hypot(*(K[:2, 2] - ref.K[:2, 2]))), "k1": lens["k1"], "k1_std": s.get("k1", np.nan),
+            "k1_ref": float(ref.dist[0]), "k1_err": 100 * (lens["k1"] / ref.dist[0] - 1), "k2": lens["k2"],
+            "k2_std": s.get("k2", np.nan)}
+
+
+def _chessboard_rows(rep) -> None:
+    ok, why = datasets.available(datasets.CHESSBOARD)
+    if not ok:
+        rep.text(f"The chessboard row is left out: {why}")
+        return
+    m = chessboard_lens()
+    rep.table(["case", "photos", "focal err", "its std", "principal point off", "k1 (OpenCV's)", "k1 err", "k2",
+               "CPU"],
+              [["chessboard, lens from detected edges", str(m["photos"]), f"{m['f_err']:+.2f} %", f"{m['f_std']:.2f} %",
+                f"{m['pp_off']:.1f} px", f"{m['k1']:+.4f} +- {m['k1_std']:.4f} ({m['k1_ref']:+.4f})",
+                f"{m['k1_err']:+.1f} %", f"{m['k2']:+.4f} +- {m['k2_std']:.4f}", f"{m['cpu_s']:.0f} s"]],
+              caption="The raw OpenCV chessboards (13 photos, 640 x 480, one body, `distortion: null`) from their detected "
+                      "edges alone: the lens `trapeze detect` solves first (core.lens_from_detections, principal point "
+                      "free), against OpenCV's calibration of the corners")
+    rep.text(CHESSBOARD_TEXT)
+    rep.point(f"The raw chessboards' lens from detected edges alone: focal {m['f_err']:+.2f} % (issue's bar 1 %), "
+              f"k1 {m['k1_err']:+.1f} % of OpenCV's (bar 20 %)")
+
+
+CHESSBOARD_TEXT = (
+    "The chessboard row: a flat board has two orthogonal directions, so a photo's third axis, when it holds under "
+    "0.3 of the strongest axis's segments, is left a direction of its own (core/image/detection/lens.py "
+    "WEAK_AXIS_FRACTION); the board's rows, found square by square, are joined into whole lines (chains); and the "
+    "lens is solved again with every photo grouped through the last lens (REGROUP_PASSES, at most 3, until f moves "
+    "under 0.5 %): the pinhole grouping of so strong a barrel (k1 -0.28) is misled by the bent rows. Measured on the "
+    "same 7 photos: pinhole grouping alone f +42 %, k1 -25 %; the weak third axis freed f +23 %, k1 -5 %; then "
+    "regrouped once f +1.8 %, k1 +12 %, twice +1.2 %, +23 %, three times +0.9 %, +23 %. The reference's own "
+    "uncertainty: its corner window moves its f by 0.6 % (the data's NOTES), and its k1 is one of five "
+    "coefficients (k3 0.163): our two-coefficient model fitted to the corners themselves (tests/test_distortion_solve.py's "
+    "project) gives k1 -0.292 (+4 %), k2 0.114, f -0.05 %. The k1 std the lens reports does not cover its error "
+    "(k1 and k2 trade off along lines, and the 2-coefficient model is not OpenCV's 5): read it as the noise part only.")
+
+
 def _cells(name, m, t12, rss, zip_added) -> list:
     """A row of the table from `measure`'s (or `measure_with_lens`') numbers."""
     return [name, f"{m['recall']:.1f} %", f"{m['detect']:.3f} s", f"{m['all']:.3f} s", t12, rss, zip_added,
@@ -263,6 +319,7 @@ def run(cfg: Config) -> Report:
              f"2 %) is not reached from one photo alone: York's lens is a barrel, which the per-photo pinhole solve "
              f"cannot hold. The joint solve of all {ours['n']} photos took {fmt(ours.get('joint_s', float('nan')))} s CPU.")
     rep.text(_lens_text(lensed))
+    _chessboard_rows(rep)
     rep.point(f"Automatic lines on York ({ours['n']} photos, principal point known): median focal error "
               f"{ours['median']:.2f} %, {ours['within5']:.0f} % within 5 %, RMS(err/std) {ours['rms_z']:.2f}, "
               f"{len(ours['refused'])} refused; detect + solve {ours['all']:.2f} s CPU at 640 x 480")

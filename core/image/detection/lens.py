@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...base.errors import NoStructure
+from ...base.errors import DistortionRangeError, NoStructure
 from ...io import parse_project
 from ...solving.solver import solve
 from .chains import chains, merged_points
 from .project_sets import lines_sets
 from .segments_model import Segments
+from .undistort import undistorted
 from .vanishing import CameraPrior, NoDirections, find_directions
 
 #: Segments shorter than this (full-resolution px) are left out of the lens solve.
@@ -29,6 +30,12 @@ MIN_LENGTH_PX = 30.0
 LENS_MIN_PHOTOS = 3
 #: ... and the lens is solved from at most this many of them (every k-th: `lens_photos`).
 LENS_MAX_PHOTOS = 9
+#: An axis with fewer segments than this fraction of the strongest axis's is left free (`_weak_axes_freed`).
+WEAK_AXIS_FRACTION = 0.3
+#: The lens solved again this many times, every photo grouped through the last one (`lens_from_detections`).
+REGROUP_PASSES = 3
+#: ... or fewer, once a pass moves the focal length by less than this fraction.
+REGROUP_F_TOL = 0.005
 #: Points a segment hands on for the lens (`detect_lines(points=...)`): enough to show its bend.
 LENS_POINTS = 6
 
@@ -39,12 +46,13 @@ def lens_photos(photo_ids: list) -> list:
     return list(photo_ids)[::k]
 
 
-def _joined(segments: Segments, directions) -> tuple[Segments, object]:
-    """The segments of each direction's chains joined into one line each; the directions' members renumbered."""
+def _joined(segments: Segments, directions, seen: Segments) -> tuple[Segments, object]:
+    """The segments of each direction's chains (found on `seen`, the segments as the grouping saw them: through
+    the lens, straight) joined into one line each; the directions' members renumbered."""
     p0, p1, pts, var = [], [], [], []
     for d in directions.directions:
         members = []
-        for chain in chains(segments, d.members):
+        for chain in chains(seen, d.members):
             p, v = merged_points(segments, chain)
             if len(p) < 2:
                 continue
@@ -56,19 +64,49 @@ def _joined(segments: Segments, directions) -> tuple[Segments, object]:
     return joined, directions
 
 
-def _photo_sets(photo_id: str, segments: Segments, principal_point) -> list:
-    """The photo's long segments grouped (pinhole), joined, as lines sets; [] without two directions."""
+def _weak_axes_freed(directions) -> None:
+    """An axis direction holding under WEAK_AXIS_FRACTION of the strongest axis's segments made a direction of
+    its own (`direction: null`): a flat scene (a chessboard) has two orthogonal directions, and the grouping's
+    third, fixed orthogonal to them, is then a few stray edges that would pull the focal length."""
+    axes = sorted((d for d in directions.directions if d.axis is not None), key=lambda d: len(d.members))
+    if len(axes) == 3 and len(axes[0].members) < WEAK_AXIS_FRACTION * len(axes[-1].members):
+        axes[0].axis = None  # only the third: two axes stay, or the photo's rotation is not fixed
+
+
+def _photo_sets(photo_id: str, segments: Segments, principal_point, lens=None) -> list:
+    """The photo's long segments grouped (pinhole, or through `lens` {"K", "k1", "k2"}), joined, as lines sets
+    (the photo's own points); [] without two directions."""
     long = segments.subset(segments.length >= MIN_LENGTH_PX)
+    seen = long if lens is None else undistorted(long, lens["K"], lens["k1"], lens["k2"])
     try:
-        dirs = find_directions(long, CameraPrior(long.size, tuple(map(float, principal_point))
+        dirs = find_directions(seen, CameraPrior(long.size, tuple(map(float, principal_point))
                                                  if principal_point is not None else None))
     except NoDirections:
         return []
-    joined, dirs = _joined(long, dirs)
+    _weak_axes_freed(dirs)
+    joined, dirs = _joined(long, dirs, seen)
     return lines_sets(joined, dirs, photo_id, scale=1.0, prefix="lens")
 
 
-def lens_from_detections(detections, size, principal_point=None) -> dict:
+def lens_from_detections(detections, size, principal_point=None, passes=None) -> dict:
+    """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
+    segment's points show its bend), as `_lens_once`; then `passes` (default REGROUP_PASSES) more times with
+    every photo grouped again through the lens the last solve found (a strong barrel misleads the pinhole
+    grouping: its bent rows fit a wrong vanishing point, and the lens solved from them is biased)."""
+    lens = _lens_once(detections, size, principal_point, None)
+    for _ in range(REGROUP_PASSES if passes is None else passes):
+        try:
+            again = _lens_once(detections, size, principal_point, lens)
+        except (NoStructure, DistortionRangeError):  # the regrouping found less: the last lens stands
+            break
+        settled = abs(again["K"][0, 0] / lens["K"][0, 0] - 1) < REGROUP_F_TOL
+        lens = again
+        if settled:
+            break
+    return lens
+
+
+def _lens_once(detections, size, principal_point, through) -> dict:
     """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
     segment's points show its bend): {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how many
     fixed it}, for
@@ -77,7 +115,7 @@ def lens_from_detections(detections, size, principal_point=None) -> dict:
     pp = None if principal_point is None else [float(x) for x in principal_point]
     photos, shapes = [], []
     for d in detections:
-        sets = _photo_sets(d.photo_id, d.segments, pp)
+        sets = _photo_sets(d.photo_id, d.segments, pp, through)
         if sets:
             photos.append({"id": d.photo_id, "size": list(size), "camera": "lens"})
             shapes += sets
