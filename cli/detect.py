@@ -31,6 +31,8 @@ a body whose distortion is null) has its lens solved first from the detected
 lines of up to 9 of them, and its photos are grouped again through it (one
 line says so: "lens from N photos: k1 ..., k2 ..."); the body's distortion
 is written null, for the solve to measure, and its lines carry 6 points.
+A body whose distortion the project gives has its photos grouped through
+it (with its focal length, or else the one the grouping finds).
 
 One line a photo on stdout: segments found, directions, inliers, and the
 focal length the grouping implies. The input is never changed, and -o may
