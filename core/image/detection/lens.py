@@ -1,4 +1,4 @@
-"""A camera body's lens from its photos' detected lines: one body, `distortion: null`, solved once.
+"""A camera body's lens from its photos' detected lines: one body, `distortion: null`.
 
 A per-photo pinhole solve of hundreds of detected lines is biased by a lens (York's barrel, k1 about -0.08,
 moves the per-photo median focal error from 1.6 to 2.3 %): the lines' sub-pixel points resolve the bend
@@ -8,7 +8,10 @@ again with it known (`detect_lines(lens=...)`: the grouping on the undistorted s
 Here every photo's long segments (at least MIN_LENGTH_PX: a short one shows no bend and costs solve time)
 are grouped (pinhole: the bend is small in the middle, where most members are), each direction's collinear
 pieces joined into one line (`chains`), and all photos solved in one project, one body, `distortion: null`,
-the principal point as given (core.solve's robust mode drops the lines that do not fit).
+the principal point as given (core.solve's robust mode drops the lines that do not fit). A flat scene's
+weak third axis is left free (`_weak_axes_freed`), and the lens is solved again with every photo grouped
+through the last one (REGROUP_PASSES): a strong barrel (the OpenCV chessboards, k1 -0.28) misleads the
+pinhole grouping (there: f +42 % from it alone, +0.9 % after three passes; bench/detect.py).
 """
 
 from __future__ import annotations
@@ -107,9 +110,8 @@ def lens_from_detections(detections, size, principal_point=None, passes=None) ->
 
 
 def _lens_once(detections, size, principal_point, through) -> dict:
-    """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
-    segment's points show its bend): {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how many
-    fixed it}, for
+    """One solve of the lens, every photo grouped pinhole (`through` None) or through the lens `through`:
+    {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how many fixed it}, for
     `detect_lines(lens=...)`. `size`: (W, H) of the photos (one body: one size). `principal_point`: (u, v)
     known, or None (solved with the rest). Raises NoStructure when the photos fix no lens."""
     pp = None if principal_point is None else [float(x) for x in principal_point]
