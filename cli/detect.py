@@ -31,6 +31,8 @@ a body whose distortion is null) has its lens solved first from the detected
 lines of up to 9 of them, and its photos are grouped again through it (one
 line says so: "lens from N photos: k1 ..., k2 ..."); the body's distortion
 is written null, for the solve to measure, and its lines carry 6 points.
+A body whose distortion the project gives has its photos grouped through
+it (with its focal length, or else the one the grouping finds).
 
 One line a photo on stdout: segments found, directions, inliers, and the
 focal length the grouping implies. The input is never changed, and -o may
@@ -94,9 +96,18 @@ def _priors(body):
     return pp, (body.focal_px if body is not None else None)
 
 
+def known_lens(body):
+    """The body's known distortion as detect_lines' lens {"k1", "k2"} (its K left to the detector: the body's
+    focal, or the grouping's), or None (a pinhole body, or a distortion to be solved)."""
+    d = None if body is None else body.distortion
+    return {"k1": float(d.k1), "k2": float(d.k2)} if hasattr(d, "k1") else None  # a RadialDistortion
+
+
 def _detect(pixels, pid, path, body=None, **extra):
-    """core.detect_lines with the body's priors (`extra`: lens, points); its refusals name the file."""
+    """core.detect_lines with the body's priors (`extra`: lens, points; else the body's known lens, if any);
+    its refusals name the file."""
     pp, f = _priors(body)
+    extra.setdefault("lens", known_lens(body))
     try:
         return core.detect_lines(pixels, pid, principal_point=pp, focal_px=f, **extra)
     except core.ImageRejected as e:
