@@ -131,6 +131,31 @@ def epipolar_lines(scene, photo, m, point_id: str) -> list:
     return out
 
 
+def _mark_items(out: dict, s, photo_id: str, pts: dict, xy: dict, res: dict, hover) -> None:
+    """Shape ``s``'s marks in the photo as points (residual colours after a solve) and labels, into ``out``."""
+    detected = detection.is_detected(s)
+    # Hundreds of detected segments: only their ends drawn (what a drag takes), small, and no labels (the
+    # Shapes panel names the sets); the points between are the detector's samples along the edge.
+    ends = ({lab for labels in scene_io.lines_of_labels(pts).values() for lab in (labels[0], labels[-1])}
+            if detected else None)
+    for i, mk in enumerate(s.marks):
+        if mk.photo != photo_id or (ends is not None and mk.label not in ends):
+            continue
+        p = xy[mk.label]
+        r = res.get((s.name, photo_id, mk.label))
+        col = marking.residual_colour(r) if r is not None else COL_MARK
+        if hover == (s.name, i):
+            col = COL_HOVER
+        out["points"].append((p, col, 7.0 if not detected or hover == (s.name, i) else DETECTED_END_PX))
+        if detected:
+            continue
+        text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
+        text = s.name if s.kind == "POINT" else text
+        if r is not None:
+            text += f" {r:.2f}px"
+        out["labels"].append(((p[0] + 6, p[1] + 6), text, col))
+
+
 def overlay_items(scene, region, rv3d, session=None) -> dict:
     """Lines ``(p, q, rgba, width)``, points ``(p, rgba, size)`` and labels ``(p, text, rgba)``
     in region pixels for the active photo, plus the magnifier ``(mark uv, mouse xy, snapped uv or None)``
@@ -171,27 +196,7 @@ def overlay_items(scene, region, rv3d, session=None) -> dict:
                                          width + 2.0 if hovered else width))
             if result is not None and s.name in result.lines:
                 out["extensions"] += _extensions(result.lines[s.name], photo.name, pts, m, region, line_cols[s.name])
-        detected = detection.is_detected(s)
-        # Hundreds of detected segments: only their ends drawn (what a drag takes), small, and no labels (the
-        # Shapes panel names the sets); the points between are the detector's samples along the edge.
-        ends = ({lab for labels in scene_io.lines_of_labels(pts).values() for lab in (labels[0], labels[-1])}
-                if detected else None)
-        for i, mk in enumerate(s.marks):
-            if mk.photo != photo.name or (ends is not None and mk.label not in ends):
-                continue
-            p = xy[mk.label]
-            r = res.get((s.name, photo.name, mk.label))
-            col = marking.residual_colour(r) if r is not None else COL_MARK
-            if hover == (s.name, i):
-                col = COL_HOVER
-            out["points"].append((p, col, 7.0 if not detected or hover == (s.name, i) else DETECTED_END_PX))
-            if detected:
-                continue
-            text = f"{s.name} {mk.label}" if mk.label in ("000", "X1", "1.1") else mk.label
-            text = s.name if s.kind == "POINT" else text
-            if r is not None:
-                text += f" {r:.2f}px"
-            out["labels"].append(((p[0] + 6, p[1] + 6), text, col))
+        _mark_items(out, s, photo.name, pts, xy, res, hover)
     point_id = getattr(session, "point_id", "") or active_shape  # the Point tool's point, else the active one
     out["epipolar"] = epipolar_lines(scene, photo, m, point_id)
     if session is not None and session.state == "MARK" and session.marking is not None:
