@@ -1,5 +1,5 @@
 """A photo's detected lines as the Lines tool edits them: one line taken out of its set, put into another, or
-given to a hand-drawn line (the marking tool's actions in ``addon.mark_edits`` call these).
+replaced by a hand-drawn line (the marking tool's actions in ``addon.mark_edits`` call these).
 
 A line of a set in a photo is its marks "i.j" (line i, point j) with their snap covariances in the set's
 ``mark_cov_px2`` (``MARK_COV_FIELD``) under the same labels. Every edit here keeps the two together and the
@@ -159,10 +159,13 @@ def under_hand_segment(tz, photo_id: str, p, q):
     return lines[i] if ((on >= 0.0) & (on <= [w, h])).all() else None
 
 
-def onto_detected(tz, photo_id: str, hand_name: str, hand_line: int, under) -> None:
-    """Hand line ``hand_line`` of ``hand_name`` (two points) takes detected line ``under``'s fit: its ends moved
-    across onto the detected line, each with the covariance of the detected end nearest it; the detected line
-    leaves its set (one edge is not counted twice in the solve)."""
+def replace_detected(tz, photo_id: str, hand_name: str, hand_line: int, under, snaps: dict,
+                     onto_fit: bool = True) -> None:
+    """Hand line ``hand_line`` of ``hand_name`` (two points) replaces detected line ``under``, which leaves its set
+    (one edge is not counted twice in the solve). Each hand point in ``snaps`` {point number: the image snap's
+    result} goes where the image snap put it, with its covariance; the others, with ``onto_fit``, are moved across
+    onto the detected line's fit, each with the covariance of the detected end nearest it (the detector's measure
+    of that edge), else stay as drawn."""
     name, line, pts = under
     fit = segments.fitted_line(pts)
     ends = line_points(tz.shapes[name], photo_id, line)
@@ -171,11 +174,17 @@ def onto_detected(tz, photo_id: str, hand_name: str, hand_line: int, under) -> N
     on = segments.project_across([get_exact(m, "co") for m in marks], fit)
     covs = _photo_covs(s, photo_id)
     for m, uv in zip(marks, on):
-        m_uv = (float(uv[0]), float(uv[1]))
+        snap = snaps.get(scene_io.parse_line_label(m.label)[1])
+        if snap is None and not onto_fit:
+            continue
+        m_uv = (float(uv[0]), float(uv[1])) if snap is None else (float(snap.uv[0]), float(snap.uv[1]))
         set_exact(m, "co", m_uv)
-        nearest = min((ends[0], ends[-1]), key=lambda e: np.hypot(*np.subtract(e[0], m_uv)))[1]
+        if snap is None:
+            cov = min((ends[0], ends[-1]), key=lambda e: np.hypot(*np.subtract(e[0], m_uv)))[1]
+        else:
+            cov = [float(snap.cov[0][0]), float(snap.cov[0][1]), float(snap.cov[1][1])]
         covs.pop(m.label, None)
-        if nearest is not None:
-            covs[m.label] = nearest
+        if cov is not None:
+            covs[m.label] = cov
     put_photo_covariances(s, photo_id, covs)
     remove_line(tz, name, photo_id, line)

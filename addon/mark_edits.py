@@ -318,18 +318,21 @@ def segment_commit(context, session, free: bool = False) -> None:
     message = f"marked line {line} of '{s.name}' in '{session.photo_id}'"
     undo = f"Trapeze: line {line} of {s.name}"
     tz = _scene(context).trapeze
-    under = None if free else detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
+    under = detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
     if under is None:
         _snap_line_points(context, session, s, line, [1, 2], free, message, undo)
         return
-    # The segment as drawn first, then (a step of its own: Ctrl+Z puts back the mouse's segment and the detected
-    # one) the detected segment's fit in its place.
+    # A hand segment over a detected one replaces it (the edge counted once): the segment as drawn first, then (a
+    # step of its own: Ctrl+Z puts back the mouse's segment and the detected one) the replacement: its ends on the
+    # image's edge, or, where the image snap finds none, on the detected segment's fit; Alt: as drawn.
+    snaps = _line_snaps(context, session, s, line, [1, 2], free)
     name = s.name
     scene_io.invalidate(tz)
     push_undo(undo)
-    detected_sets.onto_detected(tz, session.photo_id, name, line, under)
-    _after_lines_edit(context, session, f"{message} (snapped onto detected segment {under[1]} of '{under[0]}')",
-                      f"Trapeze: snap line {line} of {name} onto detected segment")
+    detected_sets.replace_detected(tz, session.photo_id, name, line, under, snaps, onto_fit=not free)
+    how = " (snapped to the edge)" if snaps else "" if free else " (onto its fit)"
+    _after_lines_edit(context, session, f"{message}: replaces detected segment {under[1]} of '{under[0]}'{how}",
+                      f"Trapeze: line {line} of {name} replaces detected segment")
 
 
 # ----------------------------------------------------------------------------- detected segments
@@ -384,13 +387,19 @@ def move_segment(context, session, name: str, line: int) -> None:
                       f"Move detected segment to {d}")
 
 
-def _snap_line_points(context, session, s, line: int, numbers, free: bool, message: str, undo: str) -> None:
-    """Finish a lines edit: the points `numbers` of line `line` of `s` snapped across onto the line's edge, as an
-    undo step after the edit's own (Ctrl+Z puts them back where they were placed); each from the line as placed."""
+def _line_snaps(context, session, s, line: int, numbers, free: bool) -> dict:
+    """{point number: snap result} of the points `numbers` of line `line` of `s` the image snap puts on the line's
+    edge (none: no edge found, no pixels, snapping off or Alt)."""
     points = scene_io.lines_in_photo(s, session.photo_id)[line]
     snaps = {j: snapping.snapped_on_line(_scene(context), session_photo(context, session), points, j - 1, free)
              for j in numbers}
-    snaps = {j: r for j, r in snaps.items() if r is not None}
+    return {j: r for j, r in snaps.items() if r is not None}
+
+
+def _snap_line_points(context, session, s, line: int, numbers, free: bool, message: str, undo: str) -> None:
+    """Finish a lines edit: the points `numbers` of line `line` of `s` snapped across onto the line's edge, as an
+    undo step after the edit's own (Ctrl+Z puts them back where they were placed); each from the line as placed."""
+    snaps = _line_snaps(context, session, s, line, numbers, free)
     if not snaps:
         _after_lines_edit(context, session, message, undo)
         return

@@ -33,9 +33,12 @@ release within ``core.tool.segments.CLICK_PX``) on a detected segment drops
 it, Shift+click moves it to the detected set of the next direction (x, y, z,
 free, x), each one undo step; a press on one that is then dragged draws a
 hand segment, and a press on one of its points drags the point. A hand
-segment drawn on a detected one (within 2 px and 2 degrees) takes its fit in
-place of the image snap, and the detected one leaves its set, as an undo step
-of its own after the segment's. Hand segments always go to a hand-marked set.
+segment drawn on a detected one (within 2 px and 2 degrees) replaces it: it is
+snapped onto the image's edge as any segment, where the image snap finds no
+edge (or has no pixels) its ends go onto the detected one's fit, with Alt they
+stay where drawn; the detected one leaves its set (the edge counted once), as
+an undo step of its own after the segment's. Hand segments always go to a
+hand-marked set.
 """
 
 from __future__ import annotations

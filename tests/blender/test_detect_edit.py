@@ -1,10 +1,11 @@
 """Editing detected lines with the Lines tool (stand-in events, as test_mark_tool.py drives it): a click drops a
-detected segment, Shift+click moves it round the directions, a hand segment drawn on one takes its fit, a
-detected point drags; undo puts each back.
+detected segment, Shift+click moves it round the directions, a hand segment drawn on one replaces it (on the
+image's edge, or on the detected fit where the image shows none), a detected point drags; undo puts each back.
 
 The detected sets are known ones (a synthetic camera's x, y, z lines, no noise, with covariances), put in the
 scene by ``addon.detection.add_detected`` as Detect Lines puts the detector's: so every answer is checked
-against the truth, and the solve of exact lines gives the true camera.
+against the truth, and the solve of exact lines gives the true camera. Their photo is a plain image (no edge
+for the image snap to find): a hand segment over a detected one takes the detected fit.
 """
 
 from __future__ import annotations
@@ -226,8 +227,9 @@ def _off_line(points, offsets, frac=(0.15, 0.85), turn_deg=0.0):
     return ends, (c, d, n)
 
 
-def test_a_hand_segment_drawn_on_a_detected_one_takes_its_fit_and_undo_puts_both_back(
+def test_a_hand_segment_on_a_detected_one_where_the_image_shows_no_edge_takes_its_fit_and_undo_puts_both_back(
         bscene, extmod, detected_scene, ui):
+    """The photo is plain (the image snap finds no edge): the hand segment replaces the detected one on its fit."""
     import bpy
 
     sets, truth = detected_scene
@@ -241,8 +243,9 @@ def test_a_hand_segment_drawn_on_a_detected_one_takes_its_fit_and_undo_puts_both
         tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
         draw_segment(tool, p, q)
         hand = tool.session.lines_set
-        assert tool.undo_steps == [f"Trapeze: line 1 of {hand}", f"Trapeze: snap line 1 of {hand} onto detected segment"]
-        assert "snapped onto detected segment" in tool.ctx.area.headers[-1]
+        assert tool.undo_steps == [f"Trapeze: line 1 of {hand}", f"Trapeze: line 1 of {hand} replaces detected segment"]
+        assert "replaces detected segment 4 of 'detected_p0_z'" in tool.ctx.area.headers[-1]
+        assert "snapped to the edge" not in tool.ctx.area.headers[-1]
         got = line_marks(bscene, hand)
         for lab, drawn in (("1.1", p), ("1.2", q)):
             at = np.array(got[lab]) - c
@@ -255,11 +258,34 @@ def test_a_hand_segment_drawn_on_a_detected_one_takes_its_fit_and_undo_puts_both
         assert ph.K[0, 0] == pytest.approx(f_before, rel=1e-6)
         assert ph.K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-6)
         assert tool.send("RET") == {"FINISHED"}
-        bpy.ops.ed.undo()  # the snap: the mouse's segment and the detected segment back
+        bpy.ops.ed.undo()  # the replacement: the mouse's segment and the detected segment back
         scene = bpy.context.scene
         got = line_marks(scene, hand)
         assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
         assert len(_lines(scene, "detected_p0_z")) == 4
+        assert np.array_equal(_lines(scene, "detected_p0_z")[4], np.asarray(z, float))
+
+
+def test_with_alt_a_hand_segment_on_a_detected_one_stays_as_drawn_and_still_replaces_it(
+        bscene, extmod, detected_scene):
+    """Alt: no snap of any kind, the segment where the mouse drew it; the detected line goes all the same (the user
+    redrew that edge: it is counted once, as the hand line)."""
+    sets, _ = detected_scene
+    z = sets["detected_p0_z"]["marks"]["p0"][3]
+    (p, q), _ = _off_line(z, (1.0, -1.0))
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
+    m = tool.map()
+    xa, xb = tuple(m.image_to_region(p)), tuple(m.image_to_region(q))
+    tool.send("MOUSEMOVE", "NOTHING", xa)
+    tool.send("LEFTMOUSE", "PRESS", xa, alt=True)
+    tool.send("MOUSEMOVE", "NOTHING", xb, alt=True)
+    tool.send("LEFTMOUSE", "RELEASE", xb, alt=True)
+    hand = tool.session.lines_set
+    assert tool.undo_steps[-1] == f"Trapeze: line 1 of {hand} replaces detected segment"
+    got = line_marks(bscene, hand)
+    assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
+    assert _covs(bscene, hand) == {}  # placed by hand: no snap's covariance
+    assert len(_lines(bscene, "detected_p0_z")) == 3
 
 
 @pytest.mark.parametrize("offsets, turn", [((5.0, 5.0), 0.0), ((0.0, 0.0), 5.0)])
@@ -274,7 +300,7 @@ def test_a_hand_segment_five_pixels_or_five_degrees_off_does_not_snap(bscene, ex
     tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
     draw_segment(tool, p, q)
     hand = tool.session.lines_set
-    assert len(tool.undo_steps) == 1 and "snapped" not in tool.ctx.area.headers[-1]
+    assert len(tool.undo_steps) == 1 and "replaces" not in tool.ctx.area.headers[-1]
     got = line_marks(bscene, hand)
     assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
     assert len(_lines(bscene, "detected_p0_z")) == 4
@@ -307,10 +333,34 @@ def test_a_detected_point_drags_as_a_hand_one_in_one_undo_step(bscene, extmod, d
 # ----------------------------------------------------------------------------- the real detector
 
 
-def test_on_the_real_detectors_lines_a_click_drops_and_a_hand_segment_snaps(bscene, extmod, tmp_path):
+def _box_edges(truth, pid):
+    """[(p, q)] the true projections (image pixels) of every pair of corners of the example's boxes in photo pid:
+    their edges among them."""
+    P = truth["photos"][pid]
+    K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
+    out = []
+    for sh in truth["shapes"].values():
+        X = [np.array(v, float) for v in sh["corners"].values()]
+        for i, a in enumerate(X):
+            for b in X[i + 1:]:
+                uv = [K @ (R @ x + t) for x in (a, b)]
+                out.append(tuple(np.array(h[:2] / h[2]) for h in uv))
+    return out
+
+
+def _across(p, q, uv) -> float:
+    """Distance (px) of point uv from the line through p and q."""
+    d = np.subtract(q, p) / np.hypot(*np.subtract(q, p))
+    return float(abs(np.cross(d, np.subtract(uv, p))))
+
+
+def test_on_the_real_detectors_lines_a_hand_segment_replaces_one_on_the_images_edge_and_a_click_drops(
+        bscene, extmod, tmp_path):
     """examples/synthetic's Cycles render 'front' (f 672 px, principal point known), detected for real: a hand
-    segment drawn 1 px off the longest x line lands on its fit, and the focal length moves by less than its std (one
-    edge of some 200 replaced by the same edge); a click mid-line drops the next longest."""
+    segment drawn 1 px off the longest detected x line that lies on a box's edge replaces it, snapped onto the
+    image's edge: within the 0.3 px of the true edge the image snap is held to on these renders (test_snap.py), the
+    detected line gone, and the focal length moves by less than its std (one edge of some 200 for the same edge);
+    undo puts back both; a click mid-line drops the next longest."""
     import bpy
 
     from test_detect_addon import REPO
@@ -329,36 +379,60 @@ def test_on_the_real_detectors_lines_a_click_drops_and_a_hand_segment_snaps(bsce
     path.write_text(json.dumps(doc))
     scenes.import_project(str(path))
     assert bpy.ops.trapeze.detect_lines(scope="ACTIVE") == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="detected")
     ds = extmod("addon.detected_sets")
     tz = bscene.trapeze
     n_lines = len(ds.detected_lines(tz, "front"))
     lines = sorted((t for t in ds.detected_lines(tz, "front") if tz.shapes[t[0]].line_direction == "X"),
                    key=lambda t: -np.hypot(*(t[2][-1] - t[2][0])))
-    name, number, pts = lines[0]  # the longest of direction x: the hand segment is drawn as an x line
+    edges = _box_edges(truth, "front")
+    # the longest x line whose ends lie within 1 px of a box's true edge (others follow the ground's checks)
+    (name, number, pts), edge = next((t, e) for t in lines for e in edges
+                                     if max(_across(*e, t[2][0]), _across(*e, t[2][-1])) < 1.0)
     result, _ = extmod("addon.result_io").solve_scene(bscene)
     f0, f_std = result.photos["front"].K[0, 0], result.photos["front"].std["fu"]
     assert f0 == pytest.approx(K[0, 0], rel=0.005)
     tool = Tool(extmod, make_context(bscene, zoom=20.0), "LINES", line_direction="X")
-    # a hand segment 1 px off the longest line: it takes the line's fit, the detected line goes
-    (p, q), (c, d, n) = _off_line(pts, (1.0, 1.0), frac=(0.2, 0.8))
+    (p, q), _ = _off_line(pts, (1.0, 1.0), frac=(0.2, 0.8))
     draw_segment(tool, p, q)
     hand = tool.session.lines_set
-    assert "snapped onto detected segment" in tool.ctx.area.headers[-1]
-    for lab in ("1.1", "1.2"):
-        assert abs((np.array(line_marks(bscene, hand, "front")[lab]) - c) @ n) < 0.05
+    header = tool.ctx.area.headers[-1]
+    assert f"replaces detected segment {number} of '{name}'" in header and "snapped to the edge" in header
+    got = line_marks(bscene, hand, "front")
+    snap = extmod("addon.snapping")
+    photo = extmod("addon.mark_edits").session_photo(tool.ctx, tool.session)
+    for j, lab in enumerate(("1.1", "1.2")):
+        assert _across(*edge, got[lab]) < 0.3  # on the image's edge
+        assert np.allclose(got[lab], snap.snapped_on_line(bscene, photo, [p, q], j).uv, atol=1e-3)  # the image snap's
+    assert set(_covs_of(bscene, hand, "front")) == {"1.1", "1.2"}  # the image snap's covariances
     assert len(ds.detected_lines(tz, "front")) == n_lines - 1
+    assert not any(np.array_equal(t[2], pts) for t in ds.detected_lines(tz, "front"))
     result, _ = extmod("addon.result_io").solve_scene(bscene)
     assert abs(result.photos["front"].K[0, 0] - f0) < f_std
+    assert tool.send("RET") == {"FINISHED"}
+    bpy.ops.ed.undo()  # the replacement: the mouse's segment and the detected line back
+    tz = bpy.context.scene.trapeze
+    got = line_marks(bpy.context.scene, hand, "front")
+    assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
+    assert len(ds.detected_lines(tz, "front")) == n_lines
+    assert any(np.array_equal(t[2], pts) for t in ds.detected_lines(tz, "front"))
     # a click in the middle of the next longest line (points all along it): that line is dropped
+    tool = Tool(extmod, make_context(bpy.context.scene, zoom=20.0), "LINES", line_direction="X")
+    other = next(t for t in lines if not np.array_equal(t[2], pts))
     name2, number2, pts2 = next(t for t in ds.detected_lines(tz, "front")
-                                if np.allclose(t[2][0], lines[1][2][0]) and len(t[2]) == len(lines[1][2]))
+                                if np.allclose(t[2][0], other[2][0]) and len(t[2]) == len(other[2]))
     xy = _on_line_clear_of_ends(tool, pts2)
     tool.send("MOUSEMOVE", "NOTHING", xy)
     assert tool.session.hover is None and tool.session.hover_segment == (name2, number2)
     _click(tool, xy)
     assert tool.undo_steps[-1] == "Drop detected segment"
-    assert len(ds.detected_lines(tz, "front")) == n_lines - 2
+    assert len(ds.detected_lines(tz, "front")) == n_lines - 1
     assert tool.session.live_error == ""
+
+
+def _covs_of(scene, name, pid):
+    raw = scene.trapeze.shapes[name].extra
+    return json.loads(raw)["mark_cov_px2"][pid] if raw else {}
 
 
 def _on_line_clear_of_ends(tool, points):
