@@ -11,6 +11,7 @@ Cramér-Rao bound), peers (fSpy, OpenCV, the paper's linear method), real
 honesty (whether the reported standard deviations match the errors), doubt
 (hard input: valid marks solved, doubtful answers flagged, impossible ones refused),
 snapping (sub-pixel snapping of marks to the photos' corners),
+detected_snap (a hand line drawn over a detected one: it replaces it),
 fspy (parity with fSpy's stored cameras, and where Trapeze goes further),
 points (points and faces: exact, honest std, heights from one photo),
 lens (lens distortion estimated: focal, k1, k2 against the Cramér-Rao bound),
@@ -34,7 +35,7 @@ if __package__ in (None, ""):  # run as a script (python bench/__main__.py): mak
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = "bench"
 
-from . import detect, doubt, efficiency, fspy_parity, honesty, lens, paper_sim, peers, points, real_photos, snapping, speed  # noqa: E402
+from . import detect, detected_snap, doubt, efficiency, fspy_parity, honesty, lens, paper_sim, peers, points, real_photos, snapping, speed  # noqa: E402
 from .common import REPO, Config, Skipped, machine  # noqa: E402
 
 SECTIONS = {
@@ -46,6 +47,7 @@ SECTIONS = {
     "honesty": honesty,
     "doubt": doubt,
     "snapping": snapping,
+    "detected_snap": detected_snap,
     "fspy": fspy_parity,
     "points": points,
     "lens": lens,

@@ -228,19 +228,25 @@ HEAD = ["candidate", "recall", "detect 640x480", "detect+solve 640x480", "detect
         "zip added", "median abs focal err", "within 5 %", "refused", "RMS(err/std)", "joint f", "joint pp"]
 
 
-def run(cfg: Config) -> Report:
+def york_photos(cfg: Config) -> list:
+    """The York photos a section measures (the subset's and the training split's, every 6th with --quick), on one
+    BLAS thread (CPU seconds of one thread); Skipped where the data is absent."""
     for name in (datasets.YORK, datasets.YORK_TRAIN):
         ok, why = datasets.available(name)
         if not ok:
             raise Skipped(why)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    return datasets.york_ids((datasets.YORK, datasets.YORK_TRAIN))[:: 1 if not cfg.quick else 6]
+
+
+def run(cfg: Config) -> Report:
+    ids = york_photos(cfg)
     rep = Report("detect", "11. Automatic lines")
     rep.text(__doc__.split("\n", 1)[1].split("\n\n", 1)[1] + (
         "\nBoth candidates run here, in this process, on the same reduced copy, through the same grouping, "
         "inlier test and solve: the search is what differs (OpenCV's segments have no points along them). "
         "`lsdetect` (an LSD in Rust) was measured by the prototype only (round 2, before its refinement "
         "changes): recall 34.1 %, median 3.62 %, 69 % within 5 %; it is not a dependency here."))
-    ids = datasets.york_ids((datasets.YORK, datasets.YORK_TRAIN))[:: 1 if not cfg.quick else 6]
     big = york_image(ids[0], (4000, 3000))
     zip_added = {"ours (numpy/scipy)": "0 (source)", "OpenCV LSD 4.10": "49.9/38.8/56.5/54.8 MB"}
     rows, ours = [], None
