@@ -1,5 +1,5 @@
-"""A photo's detected lines as the Lines tool edits them: one line taken out of its set, put into another, or
-replaced by a hand-drawn line (the marking tool's actions in ``addon.mark_edits`` call these).
+"""A photo's detected lines as the Lines tool edits them: one line taken out of its set or put into another (the
+marking tool's actions in ``addon.mark_edits`` call these), and which one a hand-drawn segment lies on.
 
 A line of a set in a photo is its marks "i.j" (line i, point j) with their snap covariances in the set's
 ``mark_cov_px2`` (``MARK_COV_FIELD``) under the same labels. Every edit here keeps the two together and the
@@ -16,7 +16,7 @@ from ..core.base.conventions import MARK_COV_FIELD
 from ..core.tool import segments
 from . import scene_io
 from .detection import DETECTED, is_detected
-from .properties import get_exact, invalidate, json_get, set_exact
+from .properties import get_exact, invalidate, json_get
 from .snapping import put_photo_covariances
 
 #: Where a Shift+click sends a detected line: the next direction of the cycle.
@@ -133,11 +133,11 @@ def target_set(tz, photo_id: str, direction: str):
     return s
 
 
-def move_line(tz, name: str, photo_id: str, line: int) -> tuple[str, int, str]:
-    """Detected line ``line`` of set ``name`` into the detected set of the next direction (``NEXT_DIRECTION``):
-    (the set it went to, its number there, that direction)."""
+def move_line(tz, name: str, photo_id: str, line: int, direction: str | None = None) -> tuple[str, int, str]:
+    """Detected line ``line`` of set ``name`` into the detected set of ``direction`` (by default the next one,
+    ``NEXT_DIRECTION``): (the set it went to, its number there, that direction)."""
     s = tz.shapes[name]
-    direction = NEXT_DIRECTION[s.line_direction]
+    direction = direction or NEXT_DIRECTION[s.line_direction]
     points = line_points(s, photo_id, line)
     to = target_set(tz, photo_id, direction)  # may move `s` in memory: found again by name below
     to_name = to.name
@@ -157,34 +157,3 @@ def under_hand_segment(tz, photo_id: str, p, q):
     on = segments.project_across([p, q], segments.fitted_line(lines[i][2]))
     w, h = tz.photos[photo_id].size
     return lines[i] if ((on >= 0.0) & (on <= [w, h])).all() else None
-
-
-def replace_detected(tz, photo_id: str, hand_name: str, hand_line: int, under, snaps: dict,
-                     onto_fit: bool = True) -> None:
-    """Hand line ``hand_line`` of ``hand_name`` (two points) replaces detected line ``under``, which leaves its set
-    (one edge is not counted twice in the solve). Each hand point in ``snaps`` {point number: the image snap's
-    result} goes where the image snap put it, with its covariance; the others, with ``onto_fit``, are moved across
-    onto the detected line's fit, each with the covariance of the detected end nearest it (the detector's measure
-    of that edge), else stay as drawn."""
-    name, line, pts = under
-    fit = segments.fitted_line(pts)
-    ends = line_points(tz.shapes[name], photo_id, line)
-    s = tz.shapes[hand_name]
-    marks = _line_marks(s, photo_id, hand_line)
-    on = segments.project_across([get_exact(m, "co") for m in marks], fit)
-    covs = _photo_covs(s, photo_id)
-    for m, uv in zip(marks, on):
-        snap = snaps.get(scene_io.parse_line_label(m.label)[1])
-        if snap is None and not onto_fit:
-            continue
-        m_uv = (float(uv[0]), float(uv[1])) if snap is None else (float(snap.uv[0]), float(snap.uv[1]))
-        set_exact(m, "co", m_uv)
-        if snap is None:
-            cov = min((ends[0], ends[-1]), key=lambda e: np.hypot(*np.subtract(e[0], m_uv)))[1]
-        else:
-            cov = [float(snap.cov[0][0]), float(snap.cov[0][1]), float(snap.cov[1][1])]
-        covs.pop(m.label, None)
-        if cov is not None:
-            covs[m.label] = cov
-    put_photo_covariances(s, photo_id, covs)
-    remove_line(tz, name, photo_id, line)

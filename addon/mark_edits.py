@@ -313,26 +313,43 @@ def segment_commit(context, session, free: bool = False) -> None:
     if float(np.hypot(*(b - a))) < MIN_SEGMENT_PX:
         session.message = "drag from one end of the edge to the other to mark a segment"
         return
+    tz = _scene(context).trapeze
+    under = detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
+    if under is not None and not free:
+        _drawn_over_detected(context, session, under)
+        return
     s = _lines_set(context, session)
     line = scene_io.add_line(s, session.photo_id, [seg["start"], seg["uv"]])
     message = f"marked line {line} of '{s.name}' in '{session.photo_id}'"
     undo = f"Trapeze: line {line} of {s.name}"
-    tz = _scene(context).trapeze
-    under = detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
     if under is None:
         _snap_line_points(context, session, s, line, [1, 2], free, message, undo)
         return
-    # A hand segment over a detected one replaces it (the edge counted once): the segment as drawn first, then (a
-    # step of its own: Ctrl+Z puts back the mouse's segment and the detected one) the replacement: its ends on the
-    # image's edge, or, where the image snap finds none, on the detected segment's fit; Alt: as drawn.
-    snaps = _line_snaps(context, session, s, line, [1, 2], free)
+    # Alt over a detected segment: the hand segment as drawn replaces it (the user placed that edge by hand: counted
+    # once), a step of its own after the segment's (Ctrl+Z puts the detected segment back).
     name = s.name
     scene_io.invalidate(tz)
     push_undo(undo)
-    detected_sets.replace_detected(tz, session.photo_id, name, line, under, snaps, onto_fit=not free)
-    how = " (snapped to the edge)" if snaps else "" if free else " (onto its fit)"
-    _after_lines_edit(context, session, f"{message}: replaces detected segment {under[1]} of '{under[0]}'{how}",
+    detected_sets.remove_line(tz, under[0], session.photo_id, under[1])
+    _after_lines_edit(context, session, f"{message}: replaces detected segment {under[1]} of '{under[0]}'",
                       f"Trapeze: line {line} of {name} replaces detected segment")
+
+
+def _drawn_over_detected(context, session, under) -> None:
+    """A hand segment (no Alt) drawn over detected line ``under`` is not added: the edge is already measured, and
+    taking it out of its detected set into a hand one changes how the solve weighs it (bench/detected_snap.py: every
+    replacement measured worse on York). Drawn with another axis's Lines tool than the detected set's, the detected
+    line moves, points and covariances, to the detected set of that axis (one undo step); else nothing changes."""
+    name, line, _ = under
+    tz = _scene(context).trapeze
+    direction = session.line_direction
+    if direction not in ("X", "Y", "Z") or direction == tz.shapes[name].line_direction:
+        session.message = f"matches detected segment {line} of '{name}': kept (the edge is already measured)"
+        return
+    detected_sets.move_line(tz, name, session.photo_id, line, direction)
+    d = direction.lower()
+    _after_lines_edit(context, session, f"moved detected segment {line} of '{name}' to {d} (drawn over it with "
+                                        f"Lines {d})", f"Move detected segment to {d}")
 
 
 # ----------------------------------------------------------------------------- detected segments
@@ -387,19 +404,13 @@ def move_segment(context, session, name: str, line: int) -> None:
                       f"Move detected segment to {d}")
 
 
-def _line_snaps(context, session, s, line: int, numbers, free: bool) -> dict:
-    """{point number: snap result} of the points `numbers` of line `line` of `s` the image snap puts on the line's
-    edge (none: no edge found, no pixels, snapping off or Alt)."""
-    points = scene_io.lines_in_photo(s, session.photo_id)[line]
-    snaps = {j: snapping.snapped_on_line(_scene(context), session_photo(context, session), points, j - 1, free)
-             for j in numbers}
-    return {j: r for j, r in snaps.items() if r is not None}
-
-
 def _snap_line_points(context, session, s, line: int, numbers, free: bool, message: str, undo: str) -> None:
     """Finish a lines edit: the points `numbers` of line `line` of `s` snapped across onto the line's edge, as an
     undo step after the edit's own (Ctrl+Z puts them back where they were placed); each from the line as placed."""
-    snaps = _line_snaps(context, session, s, line, numbers, free)
+    points = scene_io.lines_in_photo(s, session.photo_id)[line]
+    snaps = {j: snapping.snapped_on_line(_scene(context), session_photo(context, session), points, j - 1, free)
+             for j in numbers}
+    snaps = {j: r for j, r in snaps.items() if r is not None}
     if not snaps:
         _after_lines_edit(context, session, message, undo)
         return

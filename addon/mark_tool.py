@@ -33,11 +33,12 @@ release within ``core.tool.segments.CLICK_PX``) on a detected segment drops
 it, Shift+click moves it to the detected set of the next direction (x, y, z,
 free, x), each one undo step; a press on one that is then dragged draws a
 hand segment, and a press on one of its points drags the point. A hand
-segment drawn on a detected one (within 2 px and 2 degrees) replaces it: it is
-snapped onto the image's edge as any segment, where the image snap finds no
-edge (or has no pixels) its ends go onto the detected one's fit, with Alt they
-stay where drawn; the detected one leaves its set (the edge counted once), as
-an undo step of its own after the segment's. Hand segments always go to a
+segment drawn on a detected one (within 2 px and 2 degrees) is not added: the
+detected one is kept as it is (drawn with the Lines tool of its set's
+direction, or free/edge: nothing changes), or moved, points and covariances,
+to the detected set of the tool's axis (one undo step). With Alt the segment
+goes in as drawn and the detected one leaves its set (the edge counted once),
+as an undo step of its own after the segment's. Hand segments always go to a
 hand-marked set.
 """
 

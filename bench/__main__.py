@@ -11,7 +11,7 @@ Cramér-Rao bound), peers (fSpy, OpenCV, the paper's linear method), real
 honesty (whether the reported standard deviations match the errors), doubt
 (hard input: valid marks solved, doubtful answers flagged, impossible ones refused),
 snapping (sub-pixel snapping of marks to the photos' corners),
-detected_snap (a hand line drawn over a detected one: it replaces it),
+detected_snap (a hand line drawn over a detected one: why it keeps it),
 fspy (parity with fSpy's stored cameras, and where Trapeze goes further),
 points (points and faces: exact, honest std, heights from one photo),
 lens (lens distortion estimated: focal, k1, k2 against the Cramér-Rao bound),

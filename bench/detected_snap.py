@@ -7,17 +7,24 @@ Each York photo of the subset and the training split (54 photos, 640 x 480, the 
 (``core.detect_lines``); a user then redraws by hand the 3 longest detected lines of each axis set, each end
 N(0, 1 px) off across the line. The focal error of each way the hand lines can enter the project, per photo:
 
-- ``detected only``: the detected sets alone, no hand line;
+- ``detected only``: the detected sets alone, no hand line: what the Lines tool does now with a hand line drawn
+  over a detected one (within 2 px and 2 degrees), by construction: it keeps the detected line and adds nothing (a
+  line drawn off any detected one is snapped and added as in ``today``);
 - ``today``: the hand lines snapped onto the image's edge (``core.image.snap_lines``, as the tool snaps a segment
   drawn where no detected segment lies), the detected lines kept: the edge counted twice;
-- ``replaced`` (the Lines tool now): a hand line within 2 px and 2 degrees of a detected one replaces it: each end
-  snapped onto the image's edge, an end the image snap cannot place taken across onto the detected line's fit
-  (with the detected end's covariance); the detected line leaves its set (the edge counted once);
-- controls: ``detected fit, removed`` (the branch's first version): the hand line's ends moved onto the detected
-  fit, the detected line removed; ``image snap, removed``: as ``replaced`` but a hand line the image snap cannot
-  place stays as drawn (no covariance) instead of taking the detected fit; ``image snap, else detected kept``: the
+- ``replaced`` (the branch's second version): a hand line within 2 px and 2 degrees of a detected one replaces
+  it: each end snapped onto the image's edge, an end the image snap cannot place taken across onto the detected
+  line's fit (with the detected end's covariance); the detected line leaves its set (the edge counted once);
+- ``detected fit, removed`` (the branch's first version): the hand line's ends moved onto the detected fit, the
+  detected line removed; ``image snap, removed``: as ``replaced`` but a hand line the image snap cannot place
+  stays as drawn (no covariance) instead of taking the detected fit; ``image snap, else detected kept``: the
   detected line replaced only where the image snap places the hand line, else the detected line kept as it is
   (all its points) and the hand line not added.
+
+The table is why the tool keeps the detected line: every way that removes it for the hand line makes photos'
+answers worse than the detected lines alone (its worse column), none with a lower median. The same edge moved
+from a detected set into a hand set is weighed differently by the solve (the two kinds of set are modelled
+differently), whatever its position.
 """
 
 from __future__ import annotations
@@ -62,8 +69,8 @@ def _without(st, pid, drop):
 
 
 def replaced_ends(snaps, fitted_ends, fitted_covs):
-    """The replacing hand line's ends and covariances: each end's image snap where it found the edge, else the end
-    taken across onto the detected fit with the detected end's covariance (``addon.detected_sets``' rule)."""
+    """The replacing hand line's ends and covariances (the ``replaced`` way): each end's image snap where it found
+    the edge, else the end taken across onto the detected fit with the detected end's covariance."""
     ends = [r.uv.tolist() if r.ok else list(f) for r, f in zip(snaps, fitted_ends)]
     covs = [_cov3(r) if r.ok else c for r, c in zip(snaps, fitted_covs)]
     return ends, covs
@@ -191,10 +198,13 @@ def run(cfg: Config) -> Report:
              f"Where the image snap finds no edge, the fallback onto the detected fit (median "
              f"{np.nanmedian(a[:, k]):.2f} %) does "
              f"{'worse' if np.nanmedian(a[:, k]) > np.nanmedian(a[:, i]) else 'better'} here than leaving the hand "
-             f"line as drawn ({np.nanmedian(a[:, i]):.2f} %).")
-    rep.point(f"A hand line over a detected one replaces it (image snap first, detected fit where it finds no "
-              f"edge): York median focal error {np.nanmedian(a[:, k]):.2f} % (detected only "
-              f"{np.nanmedian(a[:, d]):.2f} %, image snap with the detected line kept {np.nanmedian(a[:, t]):.2f} %)")
+             f"line as drawn ({np.nanmedian(a[:, i]):.2f} %). So the Lines tool keeps the detected line under a hand "
+             f"line (the detected only row).")
+    best = min(removing, key=lambda w: np.nanmedian(a[:, WAYS.index(w)]))
+    rep.point(f"A hand line over a detected one keeps the detected line: York median focal error "
+              f"{np.nanmedian(a[:, d]):.2f} % (replacing it: {np.nanmedian(a[:, k]):.2f} %, the best replacement "
+              f"{np.nanmedian(a[:, WAYS.index(best)]):.2f} %; image snap with the detected line kept "
+              f"{np.nanmedian(a[:, t]):.2f} %)")
     return rep
 
 

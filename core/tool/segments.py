@@ -1,9 +1,8 @@
 """The Lines tool's geometry of detected segments: which one lies under a hand-drawn segment, and where the
-hand segment's ends go on it. numpy only (the add-on's tool calls these; tests call them directly).
+hand segment's ends fall on it. numpy only (the add-on's tool calls these; tests call them directly).
 
 A detected segment is a line's points in image pixels, in order (two: its ends; more: points along a long
-edge). Its line is the total-least-squares fit through them (for two points, the line through both), so that
-a hand segment snapped onto it takes the detector's sub-pixel fit.
+edge). Its line is the total-least-squares fit through them (for two points, the line through both).
 """
 
 from __future__ import annotations
@@ -12,7 +11,7 @@ import numpy as np
 
 #: A press and release of the mouse this close (region pixels) is a click, not a drawn segment.
 CLICK_PX = 3.0
-#: A hand segment snaps onto a detected one when both its ends are this close to the detected line (pixels) ...
+#: A hand segment lies on a detected one when both its ends are this close to the detected line (pixels) ...
 SNAP_PX = 2.0
 #: ... and the two directions differ by at most this (degrees).
 SNAP_DEG = 2.0

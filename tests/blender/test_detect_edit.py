@@ -1,11 +1,12 @@
 """Editing detected lines with the Lines tool (stand-in events, as test_mark_tool.py drives it): a click drops a
-detected segment, Shift+click moves it round the directions, a hand segment drawn on one replaces it (on the
-image's edge, or on the detected fit where the image shows none), a detected point drags; undo puts each back.
+detected segment, Shift+click moves it round the directions, a hand segment drawn on one keeps it (drawn with
+another axis's Lines tool: moves it to that axis; Alt: the hand segment replaces it), a detected point drags;
+undo puts each back.
 
 The detected sets are known ones (a synthetic camera's x, y, z lines, no noise, with covariances), put in the
 scene by ``addon.detection.add_detected`` as Detect Lines puts the detector's: so every answer is checked
 against the truth, and the solve of exact lines gives the true camera. Their photo is a plain image (no edge
-for the image snap to find): a hand segment over a detected one takes the detected fit.
+for the image snap to find).
 """
 
 from __future__ import annotations
@@ -227,43 +228,49 @@ def _off_line(points, offsets, frac=(0.15, 0.85), turn_deg=0.0):
     return ends, (c, d, n)
 
 
-def test_a_hand_segment_on_a_detected_one_where_the_image_shows_no_edge_takes_its_fit_and_undo_puts_both_back(
+@pytest.mark.parametrize("direction", ["Z", "FREE"])
+def test_a_hand_segment_drawn_over_a_detected_one_in_its_direction_keeps_it_and_changes_nothing(
+        bscene, extmod, detected_scene, direction):
+    """Lines z (the detected set's direction) or Lines free over a detected z line: the edge is already measured,
+    nothing is made (no hand set, no line, no undo step), the document exactly as it was."""
+    sets, _ = detected_scene
+    z = sets["detected_p0_z"]["marks"]["p0"][3]
+    (p, q), _ = _off_line(z, (1.0, 1.0))
+    before = _doc(bscene, extmod)
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction=direction)
+    draw_segment(tool, p, q)
+    assert "matches detected segment 4 of 'detected_p0_z': kept (the edge is already measured)" in \
+        tool.ctx.area.headers[-1]
+    assert tool.undo_steps == [] and tool.session.edits == 0
+    assert _doc(bscene, extmod) == before
+
+
+def test_a_hand_segment_drawn_over_a_detected_one_with_another_axis_moves_it_there_and_undo_puts_it_back(
         bscene, extmod, detected_scene, ui):
-    """The photo is plain (the image snap finds no edge): the hand segment replaces the detected one on its fit."""
+    """Lines y over detected z line 4: that line, its exact points and covariances, becomes the y set's line 5 (one
+    undo step); no hand segment is made; Ctrl+Z gives back the document exactly."""
     import bpy
 
-    sets, truth = detected_scene
-    z = sets["detected_p0_z"]["marks"]["p0"][3]
-    ends_cov = [_covs(bscene, "detected_p0_z")[lab] for lab in ("4.1", f"4.{len(z)}")]
-    (p, q), (c, d, n) = _off_line(z, (1.0, 1.0))
+    sets, _ = detected_scene
+    z = np.asarray(sets["detected_p0_z"]["marks"]["p0"][3], float)
+    cov = [_covs(bscene, "detected_p0_z")[f"4.{j}"] for j in range(1, len(z) + 1)]
+    (p, q), _ = _off_line(z, (1.0, 1.0))
     with bpy.context.temp_override(**ui):
-        assert bpy.ops.trapeze.solve() == {"FINISHED"}
-        f_before = _solved(bscene, extmod).K[0, 0]
         bpy.ops.ed.undo_push(message="before the tool")
-        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
+        before = _doc(bscene, extmod)
+        tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Y")
         draw_segment(tool, p, q)
-        hand = tool.session.lines_set
-        assert tool.undo_steps == [f"Trapeze: line 1 of {hand}", f"Trapeze: line 1 of {hand} replaces detected segment"]
-        assert "replaces detected segment 4 of 'detected_p0_z'" in tool.ctx.area.headers[-1]
-        assert "snapped to the edge" not in tool.ctx.area.headers[-1]
-        got = line_marks(bscene, hand)
-        for lab, drawn in (("1.1", p), ("1.2", q)):
-            at = np.array(got[lab]) - c
-            assert abs(at @ n) < 0.05  # on the line the detected points define
-            assert abs((np.array(got[lab]) - drawn) @ d) < 1e-3  # moved across only
-        assert [_covs(bscene, hand)[lab] for lab in ("1.1", "1.2")] == ends_cov  # the detected ends' covariances
-        assert len(_lines(bscene, "detected_p0_z")) == 3  # the edge is counted once
-        # the solve: one exact edge for another, the focal length as before (float32 display aside, exact doubles)
-        ph = _solved(bscene, extmod)
-        assert ph.K[0, 0] == pytest.approx(f_before, rel=1e-6)
-        assert ph.K[0, 0] == pytest.approx(truth.K["p0"][0, 0], rel=1e-6)
+        assert tool.undo_steps == ["Move detected segment to y"]
+        assert "moved detected segment 4 of 'detected_p0_z' to y (drawn over it with Lines y)" in \
+            tool.ctx.area.headers[-1]
+        assert tool.session.lines_set == "" and all(s.line_source == "detected" for s in bscene.trapeze.shapes)
+        got = _lines(bscene, "detected_p0_y")
+        assert sorted(got) == [1, 2, 3, 4, 5] and np.array_equal(got[5], z)
+        assert [_covs(bscene, "detected_p0_y")[f"5.{j}"] for j in range(1, len(z) + 1)] == cov
+        assert len(_lines(bscene, "detected_p0_z")) == 3
         assert tool.send("RET") == {"FINISHED"}
-        bpy.ops.ed.undo()  # the replacement: the mouse's segment and the detected segment back
-        scene = bpy.context.scene
-        got = line_marks(scene, hand)
-        assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
-        assert len(_lines(scene, "detected_p0_z")) == 4
-        assert np.array_equal(_lines(scene, "detected_p0_z")[4], np.asarray(z, float))
+        bpy.ops.ed.undo()
+        assert _doc(bpy.context.scene, extmod) == before
 
 
 def test_with_alt_a_hand_segment_on_a_detected_one_stays_as_drawn_and_still_replaces_it(
@@ -333,34 +340,10 @@ def test_a_detected_point_drags_as_a_hand_one_in_one_undo_step(bscene, extmod, d
 # ----------------------------------------------------------------------------- the real detector
 
 
-def _box_edges(truth, pid):
-    """[(p, q)] the true projections (image pixels) of every pair of corners of the example's boxes in photo pid:
-    their edges among them."""
-    P = truth["photos"][pid]
-    K, R, t = (np.array(P[k], float) for k in ("K", "R", "t"))
-    out = []
-    for sh in truth["shapes"].values():
-        X = [np.array(v, float) for v in sh["corners"].values()]
-        for i, a in enumerate(X):
-            for b in X[i + 1:]:
-                uv = [K @ (R @ x + t) for x in (a, b)]
-                out.append(tuple(np.array(h[:2] / h[2]) for h in uv))
-    return out
-
-
-def _across(p, q, uv) -> float:
-    """Distance (px) of point uv from the line through p and q."""
-    d = np.subtract(q, p) / np.hypot(*np.subtract(q, p))
-    return float(abs(np.cross(d, np.subtract(uv, p))))
-
-
-def test_on_the_real_detectors_lines_a_hand_segment_replaces_one_on_the_images_edge_and_a_click_drops(
-        bscene, extmod, tmp_path):
-    """examples/synthetic's Cycles render 'front' (f 672 px, principal point known), detected for real: a hand
-    segment drawn 1 px off the longest detected x line that lies on a box's edge replaces it, snapped onto the
-    image's edge: within the 0.3 px of the true edge the image snap is held to on these renders (test_snap.py), the
-    detected line gone, and the focal length moves by less than its std (one edge of some 200 for the same edge);
-    undo puts back both; a click mid-line drops the next longest."""
+def test_on_the_real_detectors_lines_a_hand_segment_over_one_keeps_it_and_a_click_drops(bscene, extmod, tmp_path):
+    """examples/synthetic's Cycles render 'front' (f 672 px, principal point known), detected for real: a Lines x
+    segment drawn 1 px off the longest detected x line keeps that line (nothing made, the focal length exactly as
+    before: the edge counted once, as detected); a click mid-line then drops the next longest."""
     import bpy
 
     from test_detect_addon import REPO
@@ -379,48 +362,25 @@ def test_on_the_real_detectors_lines_a_hand_segment_replaces_one_on_the_images_e
     path.write_text(json.dumps(doc))
     scenes.import_project(str(path))
     assert bpy.ops.trapeze.detect_lines(scope="ACTIVE") == {"FINISHED"}
-    bpy.ops.ed.undo_push(message="detected")
     ds = extmod("addon.detected_sets")
     tz = bscene.trapeze
     n_lines = len(ds.detected_lines(tz, "front"))
     lines = sorted((t for t in ds.detected_lines(tz, "front") if tz.shapes[t[0]].line_direction == "X"),
                    key=lambda t: -np.hypot(*(t[2][-1] - t[2][0])))
-    edges = _box_edges(truth, "front")
-    # the longest x line whose ends lie within 1 px of a box's true edge (others follow the ground's checks)
-    (name, number, pts), edge = next((t, e) for t in lines for e in edges
-                                     if max(_across(*e, t[2][0]), _across(*e, t[2][-1])) < 1.0)
+    name, number, pts = lines[0]
     result, _ = extmod("addon.result_io").solve_scene(bscene)
-    f0, f_std = result.photos["front"].K[0, 0], result.photos["front"].std["fu"]
+    f0 = result.photos["front"].K[0, 0]
     assert f0 == pytest.approx(K[0, 0], rel=0.005)
+    before = _doc(bscene, extmod)
     tool = Tool(extmod, make_context(bscene, zoom=20.0), "LINES", line_direction="X")
     (p, q), _ = _off_line(pts, (1.0, 1.0), frac=(0.2, 0.8))
     draw_segment(tool, p, q)
-    hand = tool.session.lines_set
-    header = tool.ctx.area.headers[-1]
-    assert f"replaces detected segment {number} of '{name}'" in header and "snapped to the edge" in header
-    got = line_marks(bscene, hand, "front")
-    snap = extmod("addon.snapping")
-    photo = extmod("addon.mark_edits").session_photo(tool.ctx, tool.session)
-    for j, lab in enumerate(("1.1", "1.2")):
-        assert _across(*edge, got[lab]) < 0.3  # on the image's edge
-        assert np.allclose(got[lab], snap.snapped_on_line(bscene, photo, [p, q], j).uv, atol=1e-3)  # the image snap's
-    assert set(_covs_of(bscene, hand, "front")) == {"1.1", "1.2"}  # the image snap's covariances
-    assert len(ds.detected_lines(tz, "front")) == n_lines - 1
-    assert not any(np.array_equal(t[2], pts) for t in ds.detected_lines(tz, "front"))
+    assert f"matches detected segment {number} of '{name}': kept" in tool.ctx.area.headers[-1]
+    assert tool.undo_steps == [] and _doc(bscene, extmod) == before
     result, _ = extmod("addon.result_io").solve_scene(bscene)
-    assert abs(result.photos["front"].K[0, 0] - f0) < f_std
-    assert tool.send("RET") == {"FINISHED"}
-    bpy.ops.ed.undo()  # the replacement: the mouse's segment and the detected line back
-    tz = bpy.context.scene.trapeze
-    got = line_marks(bpy.context.scene, hand, "front")
-    assert np.allclose(got["1.1"], p, atol=1e-3) and np.allclose(got["1.2"], q, atol=1e-3)
-    assert len(ds.detected_lines(tz, "front")) == n_lines
-    assert any(np.array_equal(t[2], pts) for t in ds.detected_lines(tz, "front"))
+    assert result.photos["front"].K[0, 0] == f0
     # a click in the middle of the next longest line (points all along it): that line is dropped
-    tool = Tool(extmod, make_context(bpy.context.scene, zoom=20.0), "LINES", line_direction="X")
-    other = next(t for t in lines if not np.array_equal(t[2], pts))
-    name2, number2, pts2 = next(t for t in ds.detected_lines(tz, "front")
-                                if np.allclose(t[2][0], other[2][0]) and len(t[2]) == len(other[2]))
+    name2, number2, pts2 = lines[1]
     xy = _on_line_clear_of_ends(tool, pts2)
     tool.send("MOUSEMOVE", "NOTHING", xy)
     assert tool.session.hover is None and tool.session.hover_segment == (name2, number2)
@@ -428,11 +388,6 @@ def test_on_the_real_detectors_lines_a_hand_segment_replaces_one_on_the_images_e
     assert tool.undo_steps[-1] == "Drop detected segment"
     assert len(ds.detected_lines(tz, "front")) == n_lines - 1
     assert tool.session.live_error == ""
-
-
-def _covs_of(scene, name, pid):
-    raw = scene.trapeze.shapes[name].extra
-    return json.loads(raw)["mark_cov_px2"][pid] if raw else {}
 
 
 def _on_line_clear_of_ends(tool, points):
