@@ -313,23 +313,43 @@ def segment_commit(context, session, free: bool = False) -> None:
     if float(np.hypot(*(b - a))) < MIN_SEGMENT_PX:
         session.message = "drag from one end of the edge to the other to mark a segment"
         return
+    tz = _scene(context).trapeze
+    under = detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
+    if under is not None and not free:
+        _drawn_over_detected(context, session, under)
+        return
     s = _lines_set(context, session)
     line = scene_io.add_line(s, session.photo_id, [seg["start"], seg["uv"]])
     message = f"marked line {line} of '{s.name}' in '{session.photo_id}'"
     undo = f"Trapeze: line {line} of {s.name}"
-    tz = _scene(context).trapeze
-    under = None if free else detected_sets.under_hand_segment(tz, session.photo_id, seg["start"], seg["uv"])
     if under is None:
         _snap_line_points(context, session, s, line, [1, 2], free, message, undo)
         return
-    # The segment as drawn first, then (a step of its own: Ctrl+Z puts back the mouse's segment and the detected
-    # one) the detected segment's fit in its place.
+    # Alt over a detected segment: the hand segment as drawn replaces it (the user placed that edge by hand: counted
+    # once), a step of its own after the segment's (Ctrl+Z puts the detected segment back).
     name = s.name
     scene_io.invalidate(tz)
     push_undo(undo)
-    detected_sets.onto_detected(tz, session.photo_id, name, line, under)
-    _after_lines_edit(context, session, f"{message} (snapped onto detected segment {under[1]} of '{under[0]}')",
-                      f"Trapeze: snap line {line} of {name} onto detected segment")
+    detected_sets.remove_line(tz, under[0], session.photo_id, under[1])
+    _after_lines_edit(context, session, f"{message}: replaces detected segment {under[1]} of '{under[0]}'",
+                      f"Trapeze: line {line} of {name} replaces detected segment")
+
+
+def _drawn_over_detected(context, session, under) -> None:
+    """A hand segment (no Alt) drawn over detected line ``under`` is not added: the edge is already measured, and
+    taking it out of its detected set into a hand one changes how the solve weighs it (bench/detected_snap.py: every
+    replacement measured worse on York). Drawn with another axis's Lines tool than the detected set's, the detected
+    line moves, points and covariances, to the detected set of that axis (one undo step); else nothing changes."""
+    name, line, _ = under
+    tz = _scene(context).trapeze
+    direction = session.line_direction
+    if direction not in ("X", "Y", "Z") or direction == tz.shapes[name].line_direction:
+        session.message = f"matches detected segment {line} of '{name}': kept (the edge is already measured)"
+        return
+    detected_sets.move_line(tz, name, session.photo_id, line, direction)
+    d = direction.lower()
+    _after_lines_edit(context, session, f"moved detected segment {line} of '{name}' to {d} (drawn over it with "
+                                        f"Lines {d})", f"Move detected segment to {d}")
 
 
 # ----------------------------------------------------------------------------- detected segments
