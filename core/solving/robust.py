@@ -229,14 +229,16 @@ def solve_robust(project, robust: Robust, solve_once):
 def axis_sets(project, pid, shapes=None, variance_scale: float = 1.0, absent: float = 1.0):
     """{axis: (lines, variances across px^2)} of the photo's lines sets along a world axis (of `shapes`, default
     every shape of `project`), each variance `set_across_variances`' (`absent` where a point has no covariance)
-    times `variance_scale`."""
+    times `variance_scale`. Sets of one axis (a hand-marked one beside a detected one) are one axis's lines: the
+    scene's direction error is the axis's, shared by them all."""
     out = {}
     for s in project.shapes if shapes is None else shapes:
-        if s.kind == "lines" and s.direction in ("x", "y", "z") and pid in s.marks and len(s.marks[pid]) >= 2:
+        if s.kind == "lines" and s.direction in ("x", "y", "z") and pid in s.marks and s.marks[pid]:
             lines = [np.asarray(line, float) for line in s.marks[pid]]
             var = set_across_variances(lines, s.extra.get(MARK_COV_FIELD, {}).get(pid, {}), absent=absent)
-            out[s.direction] = (lines, var if variance_scale == 1.0 else [v * variance_scale for v in var])
-    return out
+            have_lines, have_var = out.get(s.direction, ([], []))
+            out[s.direction] = (have_lines + lines, have_var + [v * variance_scale for v in var])
+    return {axis: sets for axis, sets in out.items() if len(sets[0]) >= 2}
 
 
 def add_direction_noise(project, result, robust) -> None:
