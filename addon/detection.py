@@ -30,7 +30,7 @@ from ..core.base.conventions import MARK_COV_FIELD
 from ..core.image.detection.image import MAX_PIXELS as DETECTOR_MAX_PIXELS
 from .pixels import image_pixels
 from .properties import get_exact, invalidate, json_get
-from .snapping import photo_image
+from .snapping import photo_image, put_photo_covariances
 from . import scene_io
 
 #: What a Detect Lines run takes: (identifier, name, description), as the operator's enum.
@@ -268,10 +268,8 @@ def forget_photo(s, photo_id: str) -> None:
     scene_io.set_marks(s, photo_id, {})
     extra = json_get(s, "extra")
     covs = extra.get(MARK_COV_FIELD) if isinstance(extra, dict) else None
-    if isinstance(covs, dict) and covs.pop(photo_id, None) is not None:
-        if not covs:
-            extra.pop(MARK_COV_FIELD)
-        s.extra = json.dumps(extra) if extra else ""
+    if isinstance(covs, dict) and photo_id in covs:  # (a field a script broke is left for Solve to name)
+        put_photo_covariances(s, photo_id, {})
 
 
 def clear_detected(tz, photo_ids=None) -> int:

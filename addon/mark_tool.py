@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 from ..core.tool import marking, segments
 from . import camera_view, mark_edits, overlay, scene_io
-from .detection import DETECTED
+from .detection import is_detected
 
 #: The actions a :class:`ToolEvent` carries (the operator's keymap names them).
 MOVE, PRESS, RELEASE, CANCEL, FINISH, SKIP, BACK, NEW = (
@@ -176,7 +176,7 @@ def _start_lines(session, tz, direction: str, set_name: str = "") -> None:
     else to a new one made at the first segment (a free direction: always a new set, as each free set is its own).
     A detected set is the detector's: started on one, the tool marks its direction into a hand-marked set."""
     session.tool_type, session.line_direction = "LINES", direction
-    hand = [s for s in tz.shapes if s.kind == "LINES" and s.line_source != DETECTED]
+    hand = [s for s in tz.shapes if s.kind == "LINES" and not is_detected(s)]
     if set_name not in {s.name for s in hand}:
         set_name = ""
     if not set_name and direction not in ("FREE", "EDGE"):
