@@ -148,12 +148,8 @@ def move_line(tz, name: str, photo_id: str, line: int, direction: str | None = N
 
 def under_hand_segment(tz, photo_id: str, p, q):
     """(set name, line number, its points) of the detected line hand segment p-q lies on
-    (``core.tool.segments.segment_under``: within 2 px and 2 degrees), or None; None too when its ends would
-    land outside the photo (a segment drawn at the border: the file takes no mark outside)."""
+    (``core.tool.segments.segment_under``: within 2 px and 2 degrees), or None. A segment drawn at the photo's
+    border matches as any other: nothing is written from its ends moved onto the line (they may fall outside)."""
     lines = detected_lines(tz, photo_id)
     i = segments.segment_under(p, q, [pts for _, _, pts in lines])
-    if i is None:
-        return None
-    on = segments.project_across([p, q], segments.fitted_line(lines[i][2]))
-    w, h = tz.photos[photo_id].size
-    return lines[i] if ((on >= 0.0) & (on <= [w, h])).all() else None
+    return None if i is None else lines[i]

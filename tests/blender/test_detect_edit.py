@@ -401,3 +401,25 @@ def _on_line_clear_of_ends(tool, points):
     xy = m.image_to_region((np.asarray(points[0]) + np.asarray(points[-1])) / 2)
     assert min(np.hypot(*(m.image_to_region(points[k]) - xy)) for k in (0, -1)) > 14.0
     return tuple(xy)
+
+
+def test_a_hand_segment_from_the_border_over_a_detected_line_keeps_it(bscene, extmod, detected_scene):
+    """The user draws a whole edge up to the photo's top border over a detected z line that stops short of it: the
+    hand segment lies on the detected line (1 px off, its direction), so the edge is kept once. (Its ends moved onto
+    the line fall a fraction of a pixel above the photo: that used to refuse the match, and the hand line was added
+    beside the detected one, the edge counted twice.)"""
+    sets, _ = detected_scene
+    line = np.asarray(sets["detected_p0_z"]["marks"]["p0"][0], float)
+    a, b = (line[0], line[-1]) if line[0][1] < line[-1][1] else (line[-1], line[0])  # a: the upper end
+    d = (b - a) / np.hypot(*(b - a))
+    top = a - (a[1] / d[1]) * d  # where the line, carried on, meets v = 0
+    assert 0 < top[0] < 1024 and abs(d[0]) > 0.01 and a[1] > 50  # inside the photo's width, slanted, short of it
+    n = np.array([-d[1], d[0]]) * np.sign(d[0])  # the normal with n[1] > 0
+    p = top - 0.5 * n[1] / d[1] * d + n  # 1 px across the line, inside the photo; moved onto it, above v = 0
+    q = a + 0.85 * (b - a) + n
+    assert p[1] > 0 and (p - ((p - top) @ n) * n)[1] < 0
+    before = _doc(bscene, extmod)
+    tool = Tool(extmod, make_context(bscene), "LINES", line_direction="Z")
+    draw_segment(tool, p, q)
+    assert "matches detected segment 1 of 'detected_p0_z': kept" in tool.ctx.area.headers[-1]
+    assert tool.undo_steps == [] and _doc(bscene, extmod) == before
