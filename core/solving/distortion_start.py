@@ -96,32 +96,49 @@ def undistorted_project(project, K: dict, distortion: dict):
     """A copy of `project` with every mark of a photo of a body in `distortion` undistorted (K, k1, k2) and
     the bodies' distortion priors removed: what the pinhole linear method and the placement take. None when
     a mark lies beyond a distortion's fold (the start is then the distorted marks themselves)."""
-    photos = {p.id: p for p in project.photos}
-
-    def undistort(pid, uv):
-        body = photos[pid].camera
-        if body not in distortion or body not in K:
-            return np.asarray(uv, float)
-        return undistort_pixels(np.asarray(uv, float), K[body], *distortion[body])
-
+    body_of = {p.id: p.camera for p in project.photos}
+    # Every mark of a photo is undistorted in one call (a photo's detected lines are thousands of points): the
+    # marks are flattened into one array a body, undistorted, and cut back into their shapes' places.
+    pieces = {}  # body -> [(uv array, where it goes)]
     out = copy.copy(project)
     out.cameras = [copy.copy(c) for c in project.cameras]
     for c in out.cameras:
         c.distortion = NO_DISTORTION
     out.shapes = []
+    for shape in project.shapes:
+        s = copy.copy(shape)
+        s.marks = marks = {}
+        for pid, m in shape.marks.items():
+            body = body_of.get(pid)
+            # corners by label (a dict), lines (a list of point arrays), or one point
+            if isinstance(m, dict):
+                marks[pid], keys = dict(m), list(m)
+            elif isinstance(m, list):
+                marks[pid], keys = list(m), range(len(m))
+            else:
+                keys = [None]
+            for key in keys:
+                uv = np.asarray(m if key is None else m[key], float)
+                if body in distortion and body in K:
+                    pieces.setdefault(body, []).append((uv, (marks, pid, key)))
+                elif key is None:
+                    marks[pid] = uv
+                else:
+                    marks[pid][key] = uv
+        out.shapes.append(s)
     try:
-        for s in project.shapes:
-            s = copy.copy(s)
-            marks = {}
-            for pid, m in s.marks.items():
-                if isinstance(m, dict):  # corners by label
-                    marks[pid] = {lab: undistort(pid, uv) for lab, uv in m.items()}
-                elif isinstance(m, list):  # lines: a list of point arrays
-                    marks[pid] = [undistort(pid, points) for points in m]
-                else:  # one point
-                    marks[pid] = undistort(pid, m)
-            s.marks = marks
-            out.shapes.append(s)
+        for body, items in pieces.items():
+            flat = np.concatenate([uv.reshape(-1, 2) for uv, _ in items])
+            moved = undistort_pixels(flat, K[body], *distortion[body])
+            at = 0
+            for uv, (marks, pid, key) in items:
+                n = uv.size // 2
+                value = moved[at:at + n].reshape(uv.shape)
+                at += n
+                if key is None:
+                    marks[pid] = value
+                else:
+                    marks[pid][key] = value
     except DistortionRangeError:
         return None
     return out

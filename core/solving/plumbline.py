@@ -67,24 +67,45 @@ class PlumbLineFit:
     iterations: int
 
 
-def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total least squares: (centroid, unit normal) of a straight line through the points."""
-    centroid = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centroid, full_matrices=False)
-    return centroid, vt[1]
+class _Lines:
+    """Every line's points stacked into one array, so that one numpy call evaluates a model on all of them (a
+    photo's detected edges are hundreds of lines: a call a line made the fit minutes long)."""
 
+    def __init__(self, curves):
+        self.points = np.concatenate(curves)
+        self.count = np.array([len(c) for c in curves])
+        self.line = np.repeat(np.arange(len(curves)), self.count)
 
-def _reduced_rows(x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For one line's undistorted points x (N, 2) and their derivatives dx (N, 2, m) by the m
-    distortion coefficients: the residuals from the best straight line and their derivatives, with
-    the line's own two parameters (offset, direction) projected out."""
-    centroid, normal = _line_fit(x)
-    along = (x - centroid) @ np.array([-normal[1], normal[0]])
-    residual = (x - centroid) @ normal
-    jacobian = np.einsum("i,nim->nm", normal, dx)
-    # The line's offset and rotation about its centroid move the residuals by 1 and by `along`.
-    basis, _ = np.linalg.qr(np.column_stack([np.ones(len(x)), along]))
-    return residual - basis @ (basis.T @ residual), jacobian - basis @ (basis.T @ jacobian)
+    def mean(self, values: np.ndarray) -> np.ndarray:
+        """Each line's mean of ``values`` (one a point), one row a line."""
+        sums = np.stack([np.bincount(self.line, weights=v, minlength=len(self.count)) for v in values.T], axis=1)
+        return sums / self.count[:, None]
+
+    def reduced_rows(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For the undistorted points x (N, 2) and their derivatives dx (N, 2, m) by the m distortion
+        coefficients: the residuals from each line's best straight line and their derivatives, with each line's
+        own two parameters (offset, direction) projected out."""
+        centred = x - self.mean(x)[self.line]
+        # Total least squares: a line's normal is its scatter matrix's eigenvector of the smaller eigenvalue.
+        scatter = self.mean(np.stack([centred[:, 0] ** 2, centred[:, 0] * centred[:, 1], centred[:, 1] ** 2], 1))
+        matrices = scatter[:, [0, 1, 1, 2]].reshape(-1, 2, 2)
+        normal = np.linalg.eigh(matrices)[1][:, :, 0][self.line]
+        along = normal[:, 0] * centred[:, 1] - normal[:, 1] * centred[:, 0]  # along the line's direction
+        residual = np.sum(centred * normal, axis=1)
+        jacobian = np.einsum("ni,nim->nm", normal, dx)
+        # The line's offset and rotation about its centroid move the residuals by 1 and by `along` (orthogonal:
+        # `along` sums to zero over a line), so projecting them out is two per-line regressions.
+        along = along - self.mean(along[:, None])[self.line, 0]
+        spread = self.mean(along[:, None] ** 2)[self.line, 0]
+        spread = np.where(spread > 0, spread, np.inf)  # a line of coincident points: no rotation to take out
+
+        def project_out(values):
+            values = values.reshape(len(x), -1)
+            offset = self.mean(values)[self.line]
+            turn = self.mean(values * along[:, None])[self.line] / spread[:, None]
+            return values - offset - turn * along[:, None]
+
+        return project_out(residual)[:, 0], project_out(jacobian)
 
 
 def _inverse_model(x_d: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,18 +125,20 @@ def _forward_model(x_d: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return x, undistort_jacobians(x, k1, k2)[1][:, :, : len(k)]
 
 
-def _gauss_newton(curves, model, start: np.ndarray, advice: str):
+def _gauss_newton(curves: _Lines, model, start: np.ndarray, advice: str):
     """Minimise the lines' straightness residuals over the coefficients of `model` from `start`:
     (coefficients, final residuals, final (scaled Jacobian, column scales), iterations). Each step is one linear least-squares problem; a
     step that takes points beyond the model's fold (NaN) is halved."""
 
     def rows(theta):
-        evaluated = [model(x_d, theta) for x_d in curves]
-        parts = [_reduced_rows(x, dx) for x, dx in evaluated]
+        x, dx = model(curves.points, theta)
+        if not (np.isfinite(x).all() and np.isfinite(dx).all()):  # beyond the fold: the caller halves the step
+            return np.full(len(x), np.nan), (np.full((len(x), len(theta)), np.nan), np.ones(len(theta)))
+        residual, jacobian = curves.reduced_rows(x, dx)
         # How far the coefficients move the points at all: the scale the curvature they measure is judged by.
-        scale = np.sqrt(sum(np.sum(dx * dx, axis=(0, 1)) for _, dx in evaluated))
+        scale = np.sqrt(np.sum(dx * dx, axis=(0, 1)))
         scale = np.where(scale > 0, scale, np.inf)  # points all at the centre: nothing measured (a zero column)
-        return np.concatenate([r for r, _ in parts]), (np.concatenate([j for _, j in parts]) / scale, scale)
+        return residual, (jacobian / scale, scale)
 
     theta = start
     residual, jacobian = rows(theta)
@@ -170,9 +193,10 @@ def plumb_line(lines: Sequence[np.ndarray], K: np.ndarray, *, estimate_k2: bool 
     )
     if not curves:
         raise UnderdeterminedError(advice)
+    curves = _Lines(curves)
     # 1. The inverse model, linear in its coefficients: Gauss-Newton from no distortion.
     a, residual, jacobian, _ = _gauss_newton(curves, _inverse_model, np.zeros(n_coefficients), advice)
-    r_d_max = max(np.sqrt(np.sum(c * c, axis=1)).max() for c in curves)
+    r_d_max = float(np.sqrt(np.sum(curves.points**2, axis=1)).max())
     k = linear = _forward_from_inverse(a, r_d_max, n_coefficients)
     # 2. OpenCV's forward model itself from there (two terms of the inverse approximate the inverse of a
     #    strong k1 to a few percent only), unless that start already folds inside the points.
@@ -180,7 +204,7 @@ def plumb_line(lines: Sequence[np.ndarray], K: np.ndarray, *, estimate_k2: bool 
     if np.isfinite(_forward_model(np.array([[r_d_max, 0.0]]), k)[0]).all():
         k, residual, jacobian, iterations = _gauss_newton(curves, _forward_model, k, advice)
     # Each line's offset and direction are fitted too: two degrees of freedom a line.
-    dof = len(residual) - 2 * len(curves) - n_coefficients
+    dof = len(residual) - 2 * len(curves.count) - n_coefficients
     std = _standard_deviations(residual, jacobian, dof) if iterations else np.full(n_coefficients, np.nan)
     return PlumbLineFit(
         k1=float(k[0]),
