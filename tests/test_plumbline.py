@@ -160,3 +160,16 @@ def test_the_chessboards_rows_and_columns_give_opencvs_distortion(chessboard):
     assert np.sqrt(np.mean(difference**2)) < 0.5 and difference.max() < 3.0
     # negative control: no distortion misses OpenCV's model by the whole displacement
     assert np.sqrt(np.mean(displacement_ref**2)) > 5 * np.sqrt(np.mean(difference**2))
+
+
+@pytest.mark.parametrize("k1, k2", [(-0.35, 0.05), (-0.3, 0.1)])
+def test_a_step_beyond_the_fold_is_halved_not_a_crash(k1, k2):
+    """Gauss-Newton on OpenCV's model from no distortion towards a strong barrel: the first full steps fold the
+    model inside the points (no undistorted position: NaN); the step is halved until it does not, and the exact
+    lines give the exact k1, k2. (A per-line SVD of the NaN points raised LinAlgError, which a detected
+    chessboard's solve reported as an internal error.)"""
+    from trapeze.core.solving import plumbline as pl
+
+    curves = pl._Lines([dist.pixels_to_normalised(p, K) for p in _straight_lines(k1, k2)])
+    k, *_ = pl._gauss_newton(curves, pl._forward_model, np.zeros(2), "advice")
+    np.testing.assert_allclose(k, [k1, k2], atol=1e-9)
