@@ -126,6 +126,8 @@ def _lens_again(body_id: str, todo: list, body=None) -> dict:
     paths = dict(todo)
     lens_dets = [_detect(read_photo(paths[pid])[0], pid, paths[pid], body, points=core.LENS_POINTS) for pid in chosen]
     size = lens_dets[0].segments.size
+    if body is not None and body.principal_point == "center":  # the lens is solved with the body's own prior
+        pp = (size[0] / 2.0, size[1] / 2.0)
     try:
         lens = core.lens_from_detections(lens_dets, size, pp)
     except core.TrapezeError as e:  # no lens from them: the first detections stand, and the line says why

@@ -91,3 +91,27 @@ def test_a_photo_past_pillows_own_guard_is_refused_with_our_limit_and_leaves_pil
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "100 MP" in err[0] and not out.exists()
     assert Image.MAX_IMAGE_PIXELS == guard
+
+
+def test_a_body_with_its_principal_point_at_the_centre_solves_its_lens_with_it(tmp_path, capsys):
+    """Three raw chessboard photos (a flat board: two directions a photo, so a free principal point leaves the
+    lens camera one condition short) in one body with `principal_point: "center"`: the lens is solved with that
+    prior, a barrel as the lens is (k1 < 0). It used to be solved with the principal point free and refused,
+    telling the user to set the "center" the body already had."""
+    from bench import datasets as ds
+    from test_real_data import _need
+
+    _need(ds.CHESSBOARD)
+    import pathlib
+
+    photos = sorted(pathlib.Path(ds.dataset_dir(ds.CHESSBOARD)).glob("images/left*.jpg"))[:3]
+    doc = {"format": "trapeze.project", "version": 1,
+           "cameras": [{"id": "board", "skew": 0, "aspect": 1.0, "principal_point": "center", "focal_px": None,
+                        "distortion": None}],
+           "photos": [{"id": p.stem, "image": str(p), "size": [640, 480], "camera": "board"} for p in photos],
+           "shapes": []}
+    src = tmp_path / "board.json"
+    src.write_text(json.dumps(doc))
+    assert cli.main(["detect", str(src), "-o", str(tmp_path / "out.json")]) == 0
+    out = capsys.readouterr().out
+    assert "camera 'board': lens from 3 photos: k1 -" in out and "no lens" not in out
