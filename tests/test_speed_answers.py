@@ -1,10 +1,21 @@
-"""The speed work on the solver (issue: 600 segments under 50 ms) leaves its answers as they were.
+"""The speed work on the solver (issue 24: 600 segments under 50 ms) leaves its answers as they were.
 
-Fixed projects solved by the solver before that work (commit b09ebea) and now: every answer within 1e-9 relative
-(the work reorders floating-point sums only: cross products for 3x3 products with a skew matrix, arrays stacked
-at once instead of one at a time). The recorded values are that solver's answers, not ground truth (the accuracy
-tests hold those): a 600-segment photo (bench/speed.py's case), and a detected render with its principal point
-given and free (the robust mode, the direction noise on the focal std, the profile of a loose focal length).
+Fixed projects solved by the solver before that work (commit b09ebea) and now: a 600-segment photo (bench/speed.py's
+case), and a detected render with its principal point given and free (the robust mode, the direction noise on the
+focal std, the profile of a loose focal length). The recorded values are that solver's answers, not ground truth
+(the accuracy tests hold those).
+
+Why these tolerances, not bit-for-bit: the speed work reorders floating-point sums and may factorise the normal
+equations in another order, so the optimiser (the sparse Gauss-Newton, least_squares and the profile's refit all
+stop at xtol = ftol = 1e-10) stops at another point inside its own tolerance. Stopping when the cost falls by less
+than ftol of itself leaves the answer up to sqrt(2 ftol cost / sigma^2) = sqrt(ftol dof) of its std from the
+optimum (a cost excess of ftol cost in the quadratic form whose inverse is the covariance): 5e-4 std at this photo's
+~2,400 residual degrees of freedom; Gauss-Newton, converging quadratically, ends well inside that. So every value
+must equal the recorded one within STD_FRACTION (1e-4) of its own reported std, a change no user could see; and
+every value, std and sigma within REL (1e-6, 1e4 times the optimiser's 1e-10: the stds and sigma are functions of
+the answer, which moves 1e-4 std, i.e. at most ~1e-5 relative for the loosest focal here, times their relative
+slope, well under 0.1 per std). A given value (std 0) must be exact. A real change fails by far: weighting the
+marks differently, or another noise model, moves the focal by a percent of its std and the stds by 1e-3 or more.
 """
 
 import numpy as np
@@ -14,7 +25,10 @@ from bench.speed import lines_photo
 from devkit import line_renders as render
 from trapeze import core
 
-REL = 1e-9
+#: the tolerance of every value in units of its own reported std
+STD_FRACTION = 1e-4
+#: the relative tolerance of every value, std and sigma (1e4 times the optimiser's xtol = ftol = 1e-10)
+REL = 1e-6
 
 #: (fu, u0, v0, std fu, std u0, std v0, sigma px) as the solver of b09ebea gave them.
 BEFORE = {
@@ -44,10 +58,16 @@ def _project(case, detected):
         "shapes": d.sets}), "p"
 
 
-@pytest.mark.parametrize("case", list(BEFORE))
-def test_answers_are_those_of_the_solver_before_the_speed_work(case, detected):
+def answers_now(case, detected) -> np.ndarray:
     project, pid = _project(case, detected)
     r = core.solve(project)
     ph = r.photos[pid]
-    now = (ph.K[0, 0], ph.K[0, 2], ph.K[1, 2], ph.std["fu"], ph.std["u0"], ph.std["v0"], r.sigma_px)
-    np.testing.assert_allclose(now, BEFORE[case], rtol=REL, atol=0.0)
+    return np.array([ph.K[0, 0], ph.K[0, 2], ph.K[1, 2], ph.std["fu"], ph.std["u0"], ph.std["v0"], r.sigma_px])
+
+
+@pytest.mark.parametrize("case", list(BEFORE))
+def test_answers_are_those_of_the_solver_before_the_speed_work(case, detected):
+    now, before = answers_now(case, detected), np.array(BEFORE[case])
+    moved, allowed = np.abs(now[:3] - before[:3]), STD_FRACTION * before[3:6]  # a given value (std 0): exact
+    assert (moved <= allowed).all(), f"moved {moved} px, more than {STD_FRACTION} of the stds {before[3:6]}"
+    np.testing.assert_allclose(now, before, rtol=REL, atol=0.0)
