@@ -642,7 +642,7 @@ def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):
         accepted = False
         for _attempt in range(30):
             try:
-                lu = scipy.sparse.linalg.splu((As + max(lam, 1e-12) * eye).tocsc(), permc_spec="MMD_AT_PLUS_A")
+                lu = scipy.sparse.linalg.splu((As + max(lam, 1e-12) * eye).tocsc(), permc_spec="COLAMD")
                 step = -lu.solve(g / d) / d
             except RuntimeError:  # numerically singular: damp
                 lam = max(10 * lam, 1e-6)
