@@ -61,37 +61,24 @@ class MarginalCovariance:
         Dm = scipy.sparse.diags(self.d)
         As = (Dm @ A @ Dm).tocsr()
         self.eliminate = [np.asarray(b, int) for b in eliminate]
+        sizes = np.array([len(b) for b in self.eliminate], int)
         elim = np.concatenate(self.eliminate) if self.eliminate else np.zeros(0, int)
         self.rest = np.setdiff1d(np.arange(n), elim)
         self.pos_rest = -np.ones(n, int)
         self.pos_rest[self.rest] = np.arange(len(self.rest))
-        self.block_of = {}
-        for bi, blk in enumerate(self.eliminate):
-            for j, idx in enumerate(blk):
-                self.block_of[int(idx)] = (bi, j)
-        # Eliminated blocks, inverted all at once (photo blocks all have six entries).
-        self.inv_blocks = []
-        if self.eliminate:
-            A_ee = As[elim][:, elim].toarray()
-            starts = np.cumsum([0] + [len(b) for b in self.eliminate])
-            blocks = [A_ee[a:b, a:b] for a, b in zip(starts[:-1], starts[1:])]
-            sizes = {len(b) for b in blocks}
-            for size in sizes:
-                idx = [i for i, b in enumerate(blocks) if len(b) == size]
-                w, V = np.linalg.eigh(np.array([blocks[i] for i in idx]))
-                bad = w[:, 0] <= RCOND_SINGULAR * np.maximum(w[:, -1], 1e-300)
-                if bad.any():
-                    k = idx[int(np.argmax(bad))]
-                    v = np.zeros(n)
-                    v[self.eliminate[k]] = V[int(np.argmax(bad)), :, 0]
-                    raise SingularNormalMatrix(v)
-                inv = np.einsum("bij,bj,bkj->bik", V, 1.0 / w, V)
-                for j, i in enumerate(idx):
-                    blocks[i] = inv[j]
-            self.inv_blocks = blocks
+        # each eliminated column's block and place in it, and each block's first row among the eliminated ones
+        self.elim_start = np.cumsum(sizes) - sizes
+        self.block_index = -np.ones(n, int)
+        self.block_index[elim] = np.repeat(np.arange(len(sizes)), sizes)
+        self.block_local = -np.ones(n, int)
+        self.block_local[elim] = np.arange(len(elim)) - np.repeat(self.elim_start, sizes)
+        self.sizes = sizes
+        # the blocks' inverses, padded to the widest (nb x w x w), and each as a view of its own size
+        self.inv_dense = self._inverted_blocks(As, elim, sizes) if self.eliminate else np.zeros((0, 0, 0))
+        self.inv_blocks = [self.inv_dense[i, :k, :k] for i, k in enumerate(sizes)]
         A_rr = As[self.rest][:, self.rest].toarray()
         if len(elim):
-            Einv = _block_diagonal(self.inv_blocks)
+            self.Einv = Einv = _block_diagonal(self.inv_dense, sizes)
             A_er = As[elim][:, self.rest].tocsr()
             self.B = (Einv @ A_er).tocsr()  # inv(A_ee) A_er, sparse like A_er
             S = A_rr - (A_er.T @ self.B).toarray()
@@ -99,13 +86,32 @@ class MarginalCovariance:
             self.B = scipy.sparse.csr_matrix((0, len(self.rest)))
             S = A_rr
         S = 0.5 * (S + S.T)
-        self.elim_rows = {}
-        k = 0
-        for bi, blk in enumerate(self.eliminate):
-            self.elim_rows[bi] = np.arange(k, k + len(blk))
-            k += len(blk)
         self.Sigma_rr = self._spd_inverse(S) if len(self.rest) else np.zeros((0, 0))
         self.elim = elim
+
+    def _inverted_blocks(self, As, elim: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        """The inverses of As's eliminated diagonal blocks (photo poses: six; lines: one each), nb x w x w padded
+        with zeros to the widest, the blocks of one size at once; raises SingularNormalMatrix naming the first
+        singular one."""
+        # the blocks' entries gathered from As's rows at once (hundreds of one-entry blocks for the lines)
+        A_e = As[elim].tocoo()
+        blk = self.block_index[elim][A_e.row]
+        inside = self.block_index[A_e.col] == blk
+        width = int(sizes.max())
+        dense = np.zeros((len(sizes), width, width))
+        dense[blk[inside], self.block_local[elim][A_e.row[inside]], self.block_local[A_e.col[inside]]] = A_e.data[inside]
+        out = np.zeros_like(dense)
+        for size in np.unique(sizes):
+            idx = np.flatnonzero(sizes == size)
+            w, V = np.linalg.eigh(dense[idx, :size, :size])
+            bad = w[:, 0] <= RCOND_SINGULAR * np.maximum(w[:, -1], 1e-300)
+            if bad.any():
+                k = idx[int(np.argmax(bad))]
+                v = np.zeros(self.n)
+                v[self.eliminate[k]] = V[int(np.argmax(bad)), :, 0]
+                raise SingularNormalMatrix(v)
+            out[idx, :size, :size] = np.einsum("bij,bj,bkj->bik", V, 1.0 / w, V)
+        return out
 
     def _init_dense(self, A: np.ndarray) -> None:
         diag = np.diag(A).copy()
@@ -142,9 +148,9 @@ class MarginalCovariance:
             p = self.pos_rest[idx]
             S = self.Sigma_rr[np.ix_(p, p)]
         else:
-            bi, _ = self.block_of[int(idx[0])]
-            local = [self.block_of[int(i)][1] for i in idx]
-            Bj = self.B[self.elim_rows[bi]]  # a photo couples only to what it sees
+            bi = self.block_index[idx[0]]
+            local = self.block_local[idx]
+            Bj = self.B[self._elim_rows(bi)]  # a photo couples only to what it sees
             nz = np.unique(Bj.indices)
             Bd = Bj[:, nz].toarray()
             full = self.inv_blocks[bi] + Bd @ self.Sigma_rr[np.ix_(nz, nz)] @ Bd.T
@@ -162,12 +168,12 @@ class MarginalCovariance:
         in_rest = self.pos_rest[idx] >= 0
         if in_rest.all():
             return self.block(idx)
-        blocks = {self.block_of[int(i)][0] for i in idx[~in_rest]}
+        blocks = np.unique(self.block_index[idx[~in_rest]])
         if len(blocks) > 1:
             raise ValueError("joint_block takes indices of one eliminated block at most")
-        bi = blocks.pop()
-        Bj = self.B[self.elim_rows[bi]].toarray()
-        local = [self.block_of[int(i)][1] for i in idx[~in_rest]]
+        bi = int(blocks[0])
+        Bj = self.B[self._elim_rows(bi)].toarray()
+        local = self.block_local[idx[~in_rest]]
         pr = self.pos_rest[idx[in_rest]]
         ee = (self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T)[np.ix_(local, local)]
         er = -Bj[local] @ self.Sigma_rr[:, pr]
@@ -178,6 +184,10 @@ class MarginalCovariance:
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
 
+
+    def _elim_rows(self, bi: int) -> np.ndarray:
+        """Block bi's rows among the eliminated columns (of B)."""
+        return self.elim_start[bi] + np.arange(len(self.eliminate[bi]))
 
     def solve(self, V: np.ndarray) -> np.ndarray:
         """inv(A) V for a matrix V (n x k): with the scaled blocks, ``t = S (v_r - B^T v_e)``, then
@@ -190,11 +200,13 @@ class MarginalCovariance:
             ve = Vs[self.elim]
             t = self.Sigma_rr @ (Vs[self.rest] - self.B.T @ ve)
             out[self.rest] = t
-            out[self.elim] = _block_diagonal(self.inv_blocks) @ ve - self.B @ t
+            out[self.elim] = self.Einv @ ve - self.B @ t
         return self.d[:, None] * out
 
     #: rows of J whose hat blocks are formed together (their columns' union bounds the work)
     HAT_CHUNK = 256
+    #: up to this many entries the rest's columns of the Jacobian are formed dense whole (8 MiB), not in chunks
+    HAT_DENSE_ENTRIES = 2**20
 
     def hat_blocks(self, J, groups: list[np.ndarray]) -> list[np.ndarray]:
         """The diagonal blocks ``(J inv(A) J^T)[g][:, g]`` of the hat matrix, one for each group g of rows of J
@@ -229,7 +241,11 @@ class MarginalCovariance:
             vals = np.einsum("ij,ij->i", (W @ self.Sigma_rr)[ra], W[rb])
         else:
             vals = self._eliminated_part(Je, ra, rb) if len(self.elim) else np.zeros(len(ra))
-            vals += self._rest_part(W, sizes, gi, ii, jj, first, rows)
+            if W.shape[0] * W.shape[1] <= self.HAT_DENSE_ENTRIES:  # few columns left (a photo of lines): at once
+                Wd = W.toarray()
+                vals += np.einsum("ij,ij->i", (Wd @ self.Sigma_rr)[ra], Wd[rb])
+            else:
+                vals += self._rest_part(W, sizes, gi, ii, jj, first, rows)
         out = [None] * len(groups)
         starts = np.cumsum(squares) - squares
         for size in np.unique(sizes):  # the blocks of one size at once
@@ -265,19 +281,14 @@ class MarginalCovariance:
         """``je_a Einv je_b^T`` for the row pairs (ra, rb) of Je (the eliminated columns, in their blocks' order):
         each row touches one block at most, so each is a short dense vector in its block, and a pair in two blocks
         gives 0."""
-        sizes = np.array([len(b) for b in self.eliminate], int)
-        width = int(sizes.max())
-        block_of = np.repeat(np.arange(len(sizes)), sizes)
-        local_of = np.arange(len(block_of)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        width = self.inv_dense.shape[1]
+        block_of, local_of = self.block_index[self.elim], self.block_local[self.elim]
         row_of = np.repeat(np.arange(Je.shape[0]), np.diff(Je.indptr))
         dense = np.zeros((Je.shape[0], width))
         dense[row_of, local_of[Je.indices]] = Je.data
         row_block = -np.ones(Je.shape[0], int)
         row_block[row_of] = block_of[Je.indices]
-        inv = np.zeros((len(sizes), width, width))
-        for size in np.unique(sizes):
-            which = np.flatnonzero(sizes == size)
-            inv[which, :size, :size] = np.array([self.inv_blocks[k] for k in which])
+        inv = self.inv_dense
         same = (row_block[ra] == row_block[rb]) & (row_block[ra] >= 0)
         out = np.zeros(len(ra))
         a, b = ra[same], rb[same]
@@ -285,19 +296,15 @@ class MarginalCovariance:
         return out
 
 
-def _block_diagonal(blocks: list[np.ndarray]) -> scipy.sparse.csr_matrix:
-    """scipy.sparse.block_diag of square blocks, built at once (block_diag converts each block: slow for the
-    hundreds of one-parameter blocks that lines give)."""
-    sizes = np.array([len(b) for b in blocks])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    rows, cols, vals = [], [], []
-    for k in np.unique(sizes):
-        sel = np.flatnonzero(sizes == k)
-        B = np.array([blocks[i] for i in sel])  # nb x k x k
-        r = starts[sel][:, None, None] + np.arange(k)[None, :, None]
-        c = starts[sel][:, None, None] + np.arange(k)[None, None, :]
-        rows.append(np.broadcast_to(r, B.shape).ravel())
-        cols.append(np.broadcast_to(c, B.shape).ravel())
-        vals.append(B.ravel())
+def _block_diagonal(dense: np.ndarray, sizes: np.ndarray) -> scipy.sparse.csr_matrix:
+    """The block-diagonal matrix of square blocks, block i the top-left sizes[i] x sizes[i] of dense[i] (nb x w x w),
+    built at once (scipy.sparse.block_diag converts each block: slow for the hundreds of one-parameter blocks that
+    lines give)."""
+    nb, w = dense.shape[:2]
+    starts = np.cumsum(sizes) - sizes
+    i, j = np.arange(w)[None, :, None], np.arange(w)[None, None, :]
+    inside = np.broadcast_to((i < sizes[:, None, None]) & (j < sizes[:, None, None]), dense.shape)
+    rows = np.broadcast_to(starts[:, None, None] + i, dense.shape)[inside]
+    cols = np.broadcast_to(starts[:, None, None] + j, dense.shape)[inside]
     n = int(sizes.sum())
-    return scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    return scipy.sparse.csr_matrix((dense[inside], (rows, cols)), shape=(n, n))
