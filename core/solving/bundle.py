@@ -39,6 +39,7 @@ from . import mark_weights
 from ..camera.distortion import distort_jacobian
 from ..base.geometry import left_jacobian, rotvec_to_matrix, skew
 from ..model.project_model import POINT_LABEL, RadialDistortion
+from .covariance import scaled
 from .linear import enforce_priors
 from .line_terms import LineTerms
 from .points import PointTerms
@@ -460,6 +461,8 @@ class Bundle:
 
     def jacobian_blocks(self, x):
         """(values, rows, cols) of the non-zero entries."""
+        if not len(self.uv) and self.lines.n_points:  # lines alone (detected segments): no corner's or point's rows
+            return self._line_jacobian_blocks(x)
         L = self.layout
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
         nm = len(self.uv)
@@ -504,11 +507,17 @@ class Bundle:
         pv, pr, pc = self.points.jacobian_blocks(x, JR[nc:], 2 * nc)
         if not self.lines.n_points and not len(pv):
             return V[keep], rows[keep], Cb[keep]
-        lv, lr, lc = self.lines.jacobian_blocks(x, 2 * nm)
-        if self.line_w is not None:
-            lv = lv * self.line_w[lr - 2 * nm]
+        lv, lr, lc = self._line_jacobian_blocks(x)
         return (np.concatenate([V[keep], pv, lv]), np.concatenate([rows[keep], pr, lr]),
                 np.concatenate([Cb[keep], pc, lc]))
+
+    def _line_jacobian_blocks(self, x):
+        """(values, rows, cols) of the lines' rows (after the corners' and points'), weighted."""
+        row0 = 2 * len(self.uv)
+        lv, lr, lc = self.lines.jacobian_blocks(x, row0)
+        if self.line_w is not None:
+            lv = lv * self.line_w[lr - row0]
+        return lv, lr, lc
 
     def jacobian(self, x, sparse: bool | None = None):
         v, r, c = self.jacobian_blocks(x)
@@ -636,8 +645,7 @@ def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):
             status, message = 1, "the gradient vanished"
             break
         d = np.sqrt(D)
-        Dinv = scipy.sparse.diags(1.0 / d)
-        As = (Dinv @ A @ Dinv).tocsc()
+        As = scaled(A, 1.0 / d)
         eye = scipy.sparse.identity(len(x), format="csc")
         accepted = False
         for _attempt in range(30):

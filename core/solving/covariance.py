@@ -58,8 +58,7 @@ class MarginalCovariance:
         diag = A.diagonal().copy()
         diag[diag <= 0] = 1.0
         self.d = 1.0 / np.sqrt(diag)
-        Dm = scipy.sparse.diags(self.d)
-        As = (Dm @ A @ Dm).tocsr()
+        As = scaled(A, self.d)
         self.eliminate = [np.asarray(b, int) for b in eliminate]
         sizes = np.array([len(b) for b in self.eliminate], int)
         elim = np.concatenate(self.eliminate) if self.eliminate else np.zeros(0, int)
@@ -73,9 +72,8 @@ class MarginalCovariance:
         self.block_local = -np.ones(n, int)
         self.block_local[elim] = np.arange(len(elim)) - np.repeat(self.elim_start, sizes)
         self.sizes = sizes
-        # the blocks' inverses, padded to the widest (nb x w x w), and each as a view of its own size
+        # the blocks' inverses, padded to the widest (nb x w x w): block i is inv_dense[i, :k, :k], k = sizes[i]
         self.inv_dense = self._inverted_blocks(As, elim, sizes) if self.eliminate else np.zeros((0, 0, 0))
-        self.inv_blocks = [self.inv_dense[i, :k, :k] for i, k in enumerate(sizes)]
         A_rr = As[self.rest][:, self.rest].toarray()
         if len(elim):
             self.Einv = Einv = _block_diagonal(self.inv_dense, sizes)
@@ -153,7 +151,7 @@ class MarginalCovariance:
             Bj = self.B[self._elim_rows(bi)]  # a photo couples only to what it sees
             nz = np.unique(Bj.indices)
             Bd = Bj[:, nz].toarray()
-            full = self.inv_blocks[bi] + Bd @ self.Sigma_rr[np.ix_(nz, nz)] @ Bd.T
+            full = self._inv_block(bi) + Bd @ self.Sigma_rr[np.ix_(nz, nz)] @ Bd.T
             S = full[np.ix_(local, local)]
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
@@ -175,7 +173,7 @@ class MarginalCovariance:
         Bj = self.B[self._elim_rows(bi)].toarray()
         local = self.block_local[idx[~in_rest]]
         pr = self.pos_rest[idx[in_rest]]
-        ee = (self.inv_blocks[bi] + Bj @ self.Sigma_rr @ Bj.T)[np.ix_(local, local)]
+        ee = (self._inv_block(bi) + Bj @ self.Sigma_rr @ Bj.T)[np.ix_(local, local)]
         er = -Bj[local] @ self.Sigma_rr[:, pr]
         rr = self.Sigma_rr[np.ix_(pr, pr)]
         order = np.concatenate([np.flatnonzero(~in_rest), np.flatnonzero(in_rest)])
@@ -184,6 +182,11 @@ class MarginalCovariance:
         d = self.d[idx]
         return d[:, None] * S * d[None, :]
 
+
+    def _inv_block(self, bi: int) -> np.ndarray:
+        """The inverse of eliminated block bi of As."""
+        k = self.sizes[bi]
+        return self.inv_dense[bi, :k, :k]
 
     def _elim_rows(self, bi: int) -> np.ndarray:
         """Block bi's rows among the eliminated columns (of B)."""
@@ -294,6 +297,14 @@ class MarginalCovariance:
         a, b = ra[same], rb[same]
         out[same] = np.einsum("pi,pij,pj->p", dense[a], inv[row_block[a]], dense[b])
         return out
+
+
+def scaled(A, s: np.ndarray):
+    """diag(s) A diag(s) for a CSR or CSC matrix A, entry by entry, in A's format (two sparse products with
+    diagonal matrices cost several times as much)."""
+    out = A.copy()
+    out.data *= s[out.indices] * np.repeat(s, np.diff(out.indptr))
+    return out
 
 
 def _block_diagonal(dense: np.ndarray, sizes: np.ndarray) -> scipy.sparse.csr_matrix:

@@ -122,7 +122,9 @@ class LineTerms:
 
     def residuals(self, x) -> np.ndarray:
         """Signed distances (pixels) of the points to their lines (through the lens: `_through_lens`)."""
-        if self.bundle.distorted and self.n_points:
+        if not self.n_points:  # no lines marked (a box's project): nothing to compute
+            return np.zeros(0)
+        if self.bundle.distorted:
             return self._through_lens(x, *self._lines(x)[-2:])[0]
         lines = self.image_lines(x)
         return np.einsum("pi,pi->p", self.m, lines[self.owner])
@@ -244,24 +246,27 @@ class LineTerms:
         maxb = max((len(bl.free) for bl in L.bodies), default=0)
         Vb, Cb = np.zeros((len(o), maxb)), -np.ones((len(o), maxb), int)
         for i, bl in enumerate(L.bodies):
-            sel = self.l_body[o] == i
+            sel = slice(None) if len(L.bodies) == 1 else np.flatnonzero(self.l_body[o] == i)
             off = L.offsets[("body", bl.id)]
+            a, wb = dr_dv[sel], wl[sel]
             for j, name in enumerate(bl.free):
-                dv = np.zeros((sel.sum(), 3))
+                # dr/dv . dv/d(name), dv the vanishing point's move (k1, k2 do not move it, only where the marks'
+                # curve runs: dr_db alone)
                 if name == "f":
-                    dv[:, 0] = wl[sel, 0]
+                    dv = a[:, 0] * wb[:, 0]
                     if "fv" not in bl.free:
-                        dv[:, 1] = bl.aspect * wl[sel, 1]
+                        dv = dv + a[:, 1] * (bl.aspect * wb[:, 1])
                 elif name == "fv":
-                    dv[:, 1] = wl[sel, 1]
+                    dv = a[:, 1] * wb[:, 1]
                 elif name == "s":
-                    dv[:, 0] = wl[sel, 1]
+                    dv = a[:, 0] * wb[:, 1]
                 elif name == "u0":
-                    dv[:, 0] = wl[sel, 2]
+                    dv = a[:, 0] * wb[:, 2]
                 elif name == "v0":
-                    dv[:, 1] = wl[sel, 2]
-                # (k1, k2 do not move the vanishing point, only where the marks' curve runs)
-                Vb[sel, j] = bl.S * np.einsum("pi,pi->p", dr_dv[sel], dv)
+                    dv = a[:, 1] * wb[:, 2]
+                else:
+                    dv = 0.0
+                Vb[sel, j] = bl.S * dv
                 if dr_db is not None:
                     Vb[sel, j] += dr_db[sel, j]
                 Cb[sel, j] = off + j
@@ -277,7 +282,22 @@ class LineTerms:
         dl_dphi = np.cross(v[o], np.column_stack([self.n[o], np.zeros(len(o))]))
         vals.append(np.einsum("pi,pi->p", dr_dl, dl_dphi)[:, None])
         cols.append(self.l_col[o][:, None])
-        # direction
+        direction = self._direction_blocks(x, dr_dw, Rp, D)
+        if direction is not None:
+            vals.append(direction[0])
+            cols.append(direction[1])
+        V = np.concatenate(vals, axis=1)
+        C = np.concatenate(cols, axis=1)
+        rows = np.broadcast_to((row0 + np.arange(len(o)))[:, None], V.shape)
+        keep = C >= 0
+        return V[keep], rows[keep], C[keep]
+
+    def _direction_blocks(self, x, dr_dw, Rp, D):
+        """(values, columns) of each point's row for the sets' directions (-1: no column), or None when every set's
+        direction is fixed (the world axes')."""
+        if all(kind == "fixed" for _, kind, _ in self.sets):
+            return None
+        b, L, o = self.bundle, self.bundle.layout, self.owner
         dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[self.l_photo[o]])
         maxd = 2
         for _, kind, data in self.sets:
@@ -286,8 +306,10 @@ class LineTerms:
         Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
         pset = self.l_set[o]
         for k, (_, kind, data) in enumerate(self.sets):
+            if kind == "fixed":
+                continue
             sel = pset == k
-            if kind == "fixed" or not sel.any():
+            if not sel.any():
                 continue
             if kind == "free":
                 _, B, col = data
@@ -308,17 +330,13 @@ class LineTerms:
                 dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
                 Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
                 Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
-        vals.append(Vd)
-        cols.append(Cd)
-        V = np.concatenate(vals, axis=1)
-        C = np.concatenate(cols, axis=1)
-        rows = np.broadcast_to((row0 + np.arange(len(o)))[:, None], V.shape)
-        keep = C >= 0
-        return V[keep], rows[keep], C[keep]
+        return Vd, Cd
 
     # the result
     def results(self, x, group_of: dict[str, int]) -> dict:
         """A `LinesResult` per set: direction, vanishing points, residuals (std: `direction_std`)."""
+        if not self.sets:
+            return {}
         b = self.bundle
         D = self.directions(x)
         lines = self.image_lines(x)

@@ -69,10 +69,10 @@ def fit_lines(lines: list[np.ndarray]) -> list[FittedLine]:
     d = pts - np.repeat(c, counts, axis=0)
     scatter = np.add.reduceat((d[:, :, None] * d[:, None, :]).reshape(-1, 4), starts, axis=0).reshape(-1, 2, 2)
     normals = np.linalg.eigh(scatter)[1][:, :, 0]  # the smallest eigenvalue's vector: across the line
-    marked = np.array([p[-1] - p[0] for p in lines])
+    marked = pts[starts + counts - 1] - pts[starts]  # each line's first point to its last
     flip = np.einsum("li,li->l", normals, np.column_stack([-marked[:, 1], marked[:, 0]])) < 0
     normals[flip] *= -1
-    return [FittedLine(points=p, centroid=c[i], normal=normals[i]) for i, p in enumerate(lines)]
+    return [FittedLine(points=p, centroid=ci, normal=ni) for p, ci, ni in zip(lines, c, normals)]
 
 
 def homogeneous_line(fit: FittedLine, N: np.ndarray | None = None) -> np.ndarray:
@@ -117,17 +117,20 @@ def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
     L /= np.linalg.norm(L, axis=1, keepdims=True)
     keep = np.ones(len(fits), bool)
     v = np.linalg.eigh(L.T @ L)[1][:, 0]  # the smallest singular vector of L (3 x 3 work for any count)
-    if len(fits) < 5 or _miss_px(fits, v[None], N).max() <= VP_OUTLIER_PX:
+    if len(fits) < 5:
+        return v * direction_sign(v, fits[0], N)
+    lines = (C, normal, 0.5 * np.hypot(*np.array([f.points[-1] - f.points[0] for f in fits]).T))
+    if _miss_px(lines, v[None], N).max() <= VP_OUTLIER_PX:
         return v * direction_sign(v, fits[0], N)  # every line meets the point: none to leave out
     while keep.sum() >= 5 and (~keep).sum() < len(fits) // 4:
         idx = np.flatnonzero(keep)
         M = L[keep].T @ L[keep]
         V = np.linalg.eigh(M[None] - np.einsum("ni,nj->nij", L[idx], L[idx]))[1][:, :, 0]  # each line left out
-        miss = _miss_px(fits, V, N)[:, idx]  # (left out, line)
+        miss = _miss_px(lines, V, N)[:, idx]  # (left out, line)
         others = np.where(np.eye(len(idx), dtype=bool), np.nan, miss)
         typical = np.nanmedian(others, axis=1)
         best = int(np.argmin(typical))
-        now = np.median(_miss_px(fits, v[None], N)[0, idx])
+        now = np.median(_miss_px(lines, v[None], N)[0, idx])
         if not (typical[best] * VP_OUTLIER_GAIN < now
                 and miss[best, best] > max(VP_OUTLIER_FACTOR * 1.4826 * typical[best], VP_OUTLIER_PX)):
             break
@@ -136,13 +139,12 @@ def vanishing_point(fits: list[FittedLine], N: np.ndarray) -> np.ndarray | None:
     return v * direction_sign(v, fits[0], N)
 
 
-def _miss_px(fits: list[FittedLine], V: np.ndarray, N: np.ndarray) -> np.ndarray:
+def _miss_px(lines: tuple, V: np.ndarray, N: np.ndarray) -> np.ndarray:
     """(points, lines): how far each line's end points lie from the line through its centroid and each vanishing
-    point of V (rows, normalised coordinates): half its length times the sine of the angle between the two, px."""
+    point of V (rows, normalised coordinates): half its length times the sine of the angle between the two, px.
+    `lines`: the lines' (centroids, unit normals, half lengths), arrays of one row a line."""
     vp = np.linalg.solve(N, V.T).T  # to pixels
-    C = np.array([f.centroid for f in fits])
-    normal = np.array([f.normal for f in fits])
-    half = 0.5 * np.hypot(*np.array([f.points[-1] - f.points[0] for f in fits]).T)
+    C, normal, half = lines
     towards = vp[:, None, :2] - C[None] * vp[:, None, 2:3]
     return half * np.abs(np.einsum("li,pli->pl", normal, towards)) / np.maximum(np.linalg.norm(towards, axis=2), 1e-300)
 
@@ -168,8 +170,10 @@ class LineObservation:
 def line_observation(photo: Photo, shape: Lines, N: np.ndarray) -> LineObservation:
     lines = shape.marks[photo.id]
     labels, uv = shape.marked_points(photo.id)
-    fits = fit_lines([np.asarray(p, float) for p in lines])
-    owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(lines)])
+    counts = np.array([len(p) for p in lines])
+    uv = np.asarray(uv, float)
+    fits = fit_lines(np.split(uv, np.cumsum(counts)[:-1]))  # each line's points, views of uv
+    owner = np.repeat(np.arange(len(lines)), counts)
     return LineObservation(photo=photo, shape=shape, fits=fits, labels=labels, uv=uv, line_of_point=owner, N=N,
                            vp=vanishing_point(fits, N))
 
