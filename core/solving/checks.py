@@ -289,8 +289,10 @@ def mark_outliers(residuals: list[np.ndarray], hats: list[np.ndarray], rss: floa
 
 def _marks(result, project=None):
     """(residual vector, photo, shape, what the mark is, whitened residual) of every mark of the result (lines'
-    points too). The whitened residual is in units of a clicked mark (core.solving.mark_weights), as the solver fitted
-    it: the residual itself for a mark without a covariance, or when no project is given."""
+    points too). What the mark is: (its kind, its label or None), words only for the one a warning names
+    (`_mark_words`: a photo of detected lines has thousands of points). The whitened residual is in units of a
+    clicked mark (core.solving.mark_weights), as the solver fitted it: the residual itself for a mark without a
+    covariance, or when no project is given."""
     sigma0 = mark_weights.scale_px(project) if project is not None else 1.0
 
     def cov_of(sid, pid):
@@ -306,14 +308,20 @@ def _marks(result, project=None):
             covs = cov_of(sid, pid)
             for lab, r in res.items():  # a point's one mark is the point itself
                 r = np.asarray(r, float)
-                what = "the mark" if sr.kind == "point" else f"corner {lab}"
+                what = ("the mark", None) if sr.kind == "point" else ("corner", lab)
                 yield r, pid, sid, what, (mark_weights.whitened(sr.kind, covs[lab], r, sigma0) if lab in covs else r)
     for sid, lr in getattr(result, "lines", {}).items():
         for pid, res in lr.residuals_px.items():
             covs = cov_of(sid, pid)
             for lab, r in res.items():
                 r = np.asarray(r, float)
-                yield r, pid, sid, f"point {lab}", (mark_weights.whitened("lines", covs[lab], r, sigma0) if lab in covs else r)
+                yield r, pid, sid, ("point", lab), (mark_weights.whitened("lines", covs[lab], r, sigma0) if lab in covs else r)
+
+
+def _mark_words(what: tuple) -> str:
+    """"corner 010", "point 3.1", "the mark": what a mark is (`_marks`), as a warning names it."""
+    kind, label = what
+    return kind if label is None else f"{kind} {label}"
 
 
 def outlier_warning(named: list[tuple[str, MarkTest]], n_tested: int) -> str | None:
@@ -352,7 +360,8 @@ def fit_quality(result, marking_sigma_px: float, project=None, outliers: str | N
     w2 = np.einsum("ij,ij->i", *(np.array([m[4] for m in marks], float),) * 2)  # each whitened residual squared
     rss = float(w2.sum())
     sigma_hat = math.sqrt(rss / result.dof)
-    r, pid, sid, lab, w = marks[int(np.argmax(w2))]
+    r, pid, sid, what, w = marks[int(np.argmax(w2))]
+    lab = _mark_words(what)
     d = float(np.hypot(*r))
     snapped = not np.array_equal(w, r)
     where = f"{lab} of {sid!r} in photo {pid!r} is {d:.3g} px from where the solution puts it"

@@ -117,17 +117,18 @@ def _candidates(bundle):
                        _moving_ratio(bundle, model, num, den))
 
 
-def _moving(bundle, get, put):
+def _moving(bundle, get, put, shape_id=None):
+    """A context manager moving a prior by a step and back; `shape_id`: the shape whose model the prior is."""
     @contextlib.contextmanager
     def move(step):
         old = get()
         put(old + step)
-        bundle._memo = None
+        bundle.forget(shape_id)
         try:
             yield
         finally:
             put(old)
-            bundle._memo = None
+            bundle.forget(shape_id)
 
     return move
 
@@ -149,14 +150,15 @@ def _moving_angle(bundle, model, key):
     def put(v):
         model.known_angles[key] = math.radians(float(v[0]))
 
-    return _moving(bundle, lambda: np.array([math.degrees(model.known_angles[key])]), put), "angle"
+    return _moving(bundle, lambda: np.array([math.degrees(model.known_angles[key])]), put, model.shape.id), "angle"
 
 
 def _moving_ratio(bundle, model, num, den):
     def put(v):
         model.len.coef[num] = float(v[0]) * model.len.coef[den]
 
-    return _moving(bundle, lambda: np.array([model.len.coef[num] / model.len.coef[den]]), put), "ratio"
+    return (_moving(bundle, lambda: np.array([model.len.coef[num] / model.len.coef[den]]), put, model.shape.id),
+            "ratio")
 
 
 def _test(bundle, x, J, cov, r, values, move, sigma_of, body_id, scene=None) -> dict | None:
