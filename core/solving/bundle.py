@@ -211,7 +211,8 @@ class Bundle:
         self.W, self.line_w = _mark_whitening(problem, self.observations, self.points, self.line_observations)
         self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
-        self._shape_points = {}  # shape id -> (its form parameters, its local points): `local_points`
+        self._points = None  # (x, every shape's local points at x): `local_points`
+        self._moved_shapes = set()  # shapes whose model changed since (a prior moved): `forget`
         self._columns()
 
     def _whiten(self, corner: np.ndarray, line: np.ndarray | None = None):
@@ -329,26 +330,31 @@ class Bundle:
         return x[o : o + len(self.models[sid].free)]
 
     def local_points(self, x) -> np.ndarray:
+        """Every shape's points in its own frame, stacked (`point_offset`). Kept for the last x: the
+        contradicted-prior test moves one prior at a time at one x, and only the shape whose model it moved is
+        recomputed (100 boxes' points were recomputed for each of their 300 angles)."""
         if not self.layout.shapes:
             return np.zeros((0, 3))
-        return np.vstack([self._points_of(x, sid) for sid in self.layout.shapes])
-
-    def _points_of(self, x, sid: str) -> np.ndarray:
-        """A shape's local points at x, kept while its form parameters stay: the contradicted-prior test moves one
-        prior at a time at one x (100 boxes' points were recomputed for each of their 300 angles)."""
-        xf = self.form(x, sid)
-        kept = self._shape_points.get(sid)
-        if kept is not None and np.array_equal(kept[0], xf):
-            return kept[1]
-        P = self.models[sid].points(xf)
-        self._shape_points[sid] = (xf.copy(), P)
+        if self._points is not None and np.array_equal(self._points[0], x):
+            P = self._points[1]
+            if self._moved_shapes:
+                P = P.copy()  # (a caller may hold the old array)
+                for sid in self._moved_shapes:
+                    o = self.point_offset[sid]
+                    Ps = self.models[sid].points(self.form(x, sid))
+                    P[o : o + len(Ps)] = Ps
+        else:
+            P = np.vstack([self.models[sid].points(self.form(x, sid)) for sid in self.layout.shapes])
+        self._moved_shapes.clear()
+        self._points = (x.copy(), P)
         return P
 
     def forget(self, shape_id: str | None = None) -> None:
-        """Drop what was computed at the last x (after a change the parameters do not show: a prior moved), and the
-        kept points of shape `shape_id` when its model changed."""
+        """Drop what was computed at the last x after a change the parameters do not show (a prior moved);
+        `shape_id`: the shape whose model changed."""
         self._memo = None
-        self._shape_points.pop(shape_id, None)
+        if shape_id is not None:
+            self._moved_shapes.add(shape_id)
 
     # ------------------------------------------------------------------ model
     def _forward(self, x):
