@@ -349,6 +349,19 @@ class Bundle:
         self._points = (x.copy(), P)
         return P
 
+    @property
+    def _memo(self):
+        """(x, `_forward_uncached` at x) for the last x, or None."""
+        return self._forward_memo
+
+    @_memo.setter
+    def _memo(self, value) -> None:
+        # Whoever changes what x does not show (a prior, a photo's reference rotation) resets this: the lines'
+        # own memo goes with it.
+        self._forward_memo = value
+        if value is None and getattr(self, "lines", None) is not None:
+            self.lines.memo = None
+
     def forget(self, shape_id: str | None = None) -> None:
         """Drop what was computed at the last x after a change the parameters do not show (a prior moved);
         `shape_id`: the shape whose model changed."""

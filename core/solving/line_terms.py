@@ -29,6 +29,7 @@ class LineTerms:
     def __init__(self, bundle, observations: list[LineObservation], directions: dict[str, np.ndarray]):
         L = bundle.layout
         self.bundle = bundle
+        self.memo = None  # (x, what `_lines` computed at x)
         self.observations = observations
         self.sets = []  # (id, kind, data) with kind "fixed" (d), "free" (d0, B, column) or "edge" (shape, i, j)
         set_index = {}
@@ -94,6 +95,17 @@ class LineTerms:
         return D
 
     def _lines(self, x):
+        """(intrinsics, rho, photo rotations, directions, camera-frame directions, each line's K, vanishing
+        points, points on the lines, model lines, signs), kept for the last x: a result asks for the residuals,
+        lines and vanishing points at one x, the optimiser for the residuals and the Jacobian. The bundle drops
+        them with its own (`Bundle.forget`) when something x does not show changes."""
+        if self.memo is not None and np.array_equal(self.memo[0], x):
+            return self.memo[1]
+        out = self._lines_uncached(x)
+        self.memo = (np.array(x, copy=True), out)
+        return out
+
+    def _lines_uncached(self, x):
         b = self.bundle
         intr = b.intrinsics(x)
         rho, Rp, _ = b.photo_poses(x)
