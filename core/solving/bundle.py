@@ -211,8 +211,7 @@ class Bundle:
         self.W, self.line_w = _mark_whitening(problem, self.observations, self.points, self.line_observations)
         self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
-        self._points = None  # (x, every shape's local points at x): `local_points`
-        self._moved_shapes = set()  # shapes whose model changed since (a prior moved): `forget`
+        self._points = _LocalPoints(self)
         self._columns()
 
     def _whiten(self, corner: np.ndarray, line: np.ndarray | None = None):
@@ -329,45 +328,24 @@ class Bundle:
         o = self.layout.offsets[("form", sid)]
         return x[o : o + len(self.models[sid].free)]
 
-    def local_points(self, x) -> np.ndarray:
-        """Every shape's points in its own frame, stacked (`point_offset`). Kept for the last x: the
-        contradicted-prior test moves one prior at a time at one x, and only the shape whose model it moved is
-        recomputed (100 boxes' points were recomputed for each of their 300 angles)."""
-        if not self.layout.shapes:
-            return np.zeros((0, 3))
-        if self._points is not None and np.array_equal(self._points[0], x):
-            P = self._points[1]
-            if self._moved_shapes:
-                P = P.copy()  # (a caller may hold the old array)
-                for sid in self._moved_shapes:
-                    o = self.point_offset[sid]
-                    Ps = self.models[sid].points(self.form(x, sid))
-                    P[o : o + len(Ps)] = Ps
-        else:
-            P = np.vstack([self.models[sid].points(self.form(x, sid)) for sid in self.layout.shapes])
-        self._moved_shapes.clear()
-        self._points = (x.copy(), P)
-        return P
+    def local_points(self, x) -> np.ndarray:  # every shape's points in its own frame, stacked (`point_offset`)
+        return self._points.at(x) if self.layout.shapes else np.zeros((0, 3))
 
     @property
-    def _memo(self):
-        """(x, `_forward_uncached` at x) for the last x, or None."""
+    def _memo(self):  # (x, `_forward_uncached` at x) for the last x, or None
         return self._forward_memo
 
     @_memo.setter
-    def _memo(self, value) -> None:
-        # Whoever changes what x does not show (a prior, a photo's reference rotation) resets this: the lines'
-        # own memo goes with it.
+    def _memo(self, value) -> None:  # reset where what x does not show changed: the lines' memo goes with it
         self._forward_memo = value
         if value is None and getattr(self, "lines", None) is not None:
             self.lines.memo = None
 
     def forget(self, shape_id: str | None = None) -> None:
-        """Drop what was computed at the last x after a change the parameters do not show (a prior moved);
-        `shape_id`: the shape whose model changed."""
+        """Drop what the last x computed (a prior moved: x does not show it); `shape_id`: the shape it moved."""
         self._memo = None
         if shape_id is not None:
-            self._moved_shapes.add(shape_id)
+            self._points.moved.add(shape_id)
 
     # ------------------------------------------------------------------ model
     def _forward(self, x):
@@ -499,7 +477,7 @@ class Bundle:
     def jacobian_blocks(self, x):
         """(values, rows, cols) of the non-zero entries."""
         if not len(self.uv) and self.lines.n_points:  # lines alone (detected segments): no corner's or point's rows
-            return self._line_jacobian_blocks(x)
+            return _line_blocks(self, x)
         L = self.layout
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
         nm = len(self.uv)
@@ -544,17 +522,9 @@ class Bundle:
         pv, pr, pc = self.points.jacobian_blocks(x, JR[nc:], 2 * nc)
         if not self.lines.n_points and not len(pv):
             return V[keep], rows[keep], Cb[keep]
-        lv, lr, lc = self._line_jacobian_blocks(x)
+        lv, lr, lc = _line_blocks(self, x)
         return (np.concatenate([V[keep], pv, lv]), np.concatenate([rows[keep], pr, lr]),
                 np.concatenate([Cb[keep], pc, lc]))
-
-    def _line_jacobian_blocks(self, x):
-        """(values, rows, cols) of the lines' rows (after the corners' and points'), weighted."""
-        row0 = 2 * len(self.uv)
-        lv, lr, lc = self.lines.jacobian_blocks(x, row0)
-        if self.line_w is not None:
-            lv = lv * self.line_w[lr - row0]
-        return lv, lr, lc
 
     def jacobian(self, x, sparse: bool | None = None):
         v, r, c = self.jacobian_blocks(x)
@@ -585,6 +555,39 @@ class Bundle:
                                            xtol=tol, ftol=tol, gtol=tol, x_scale="jac", **dense)
         return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
 
+
+
+class _LocalPoints:
+    """A bundle's shapes' local points, stacked, kept for the last x: the contradicted-prior test moves one prior at
+    a time at one x, and only the shapes whose model it moved (`moved`, from `Bundle.forget`) are recomputed (100
+    boxes' points were recomputed for each of their 300 angles)."""
+
+    def __init__(self, bundle):
+        self.bundle, self.x, self.P, self.moved = bundle, None, None, set()
+
+    def at(self, x) -> np.ndarray:
+        b = self.bundle
+        if self.x is not None and np.array_equal(self.x, x):
+            P = self.P
+            if self.moved:
+                P = P.copy()  # (a caller may hold the old array)
+                for sid in self.moved:
+                    Ps = b.models[sid].points(b.form(x, sid))
+                    P[b.point_offset[sid] : b.point_offset[sid] + len(Ps)] = Ps
+        else:
+            P = np.vstack([b.models[sid].points(b.form(x, sid)) for sid in b.layout.shapes])
+        self.moved.clear()
+        self.x, self.P = np.array(x, copy=True), P
+        return P
+
+
+def _line_blocks(bundle, x):
+    """(values, rows, cols) of a bundle's lines' Jacobian rows (after the corners' and points'), weighted."""
+    row0 = 2 * len(bundle.uv)
+    lv, lr, lc = bundle.lines.jacobian_blocks(x, row0)
+    if bundle.line_w is not None:
+        lv = lv * bundle.line_w[lr - row0]
+    return lv, lr, lc
 
 
 def _body_jacobian(bodies: list[BodyLayout], body, ad, bd, s2, ab, K2) -> np.ndarray:

@@ -301,9 +301,13 @@ class MarginalCovariance:
 
 def scaled(A, s: np.ndarray):
     """diag(s) A diag(s) for a CSR or CSC matrix A, entry by entry, in A's format (two sparse products with
-    diagonal matrices cost several times as much)."""
+    diagonal matrices cost several times as much). Each entry is scaled by its row's s, then its column's, as
+    those products do: never s_i s_j at once, which overflows where an absurd photo's columns are tiny."""
     out = A.copy()
-    out.data *= s[out.indices] * np.repeat(s, np.diff(out.indptr))
+    major = np.repeat(s, np.diff(out.indptr))  # the row's (CSR) or the column's (CSC) of each entry
+    by_row, by_col = (major, s[out.indices]) if scipy.sparse.isspmatrix_csr(out) else (s[out.indices], major)
+    out.data *= by_row
+    out.data *= by_col
     return out
 
 

@@ -294,7 +294,7 @@ class LineTerms:
         dl_dphi = np.cross(v[o], np.column_stack([self.n[o], np.zeros(len(o))]))
         vals.append(np.einsum("pi,pi->p", dr_dl, dl_dphi)[:, None])
         cols.append(self.l_col[o][:, None])
-        direction = self._direction_blocks(x, dr_dw, Rp, D)
+        direction = _direction_blocks(self, x, dr_dw, Rp, D)
         if direction is not None:
             vals.append(direction[0])
             cols.append(direction[1])
@@ -303,46 +303,6 @@ class LineTerms:
         rows = np.broadcast_to((row0 + np.arange(len(o)))[:, None], V.shape)
         keep = C >= 0
         return V[keep], rows[keep], C[keep]
-
-    def _direction_blocks(self, x, dr_dw, Rp, D):
-        """(values, columns) of each point's row for the sets' directions (-1: no column), or None when every set's
-        direction is fixed (the world axes')."""
-        if all(kind == "fixed" for _, kind, _ in self.sets):
-            return None
-        b, L, o = self.bundle, self.bundle.layout, self.owner
-        dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[self.l_photo[o]])
-        maxd = 2
-        for _, kind, data in self.sets:
-            if kind == "edge":
-                maxd = max(maxd, 3 + len(b.models[data[0]].free))
-        Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
-        pset = self.l_set[o]
-        for k, (_, kind, data) in enumerate(self.sets):
-            if kind == "fixed":
-                continue
-            sel = pset == k
-            if not sel.any():
-                continue
-            if kind == "free":
-                _, B, col = data
-                Vd[sel, :2] = dr_dD[sel] @ B
-                Cd[sel, :2] = col + np.arange(2)
-                continue
-            sid, i, j = data
-            si = b.shape_index[sid]
-            delta, Rs, _ = b.shape_poses(x)
-            xf = b.form(x, sid)
-            nf = len(xf)
-            if sid not in L.fixed_pose:
-                dD = -skew(D[k]) @ left_jacobian(delta[si])
-                Vd[sel, :3] = dr_dD[sel] @ dD
-                Cd[sel, :3] = L.offsets[("pose", sid)] + np.arange(3)
-            if nf:
-                Jm = b.models[sid].jacobian(xf)
-                dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
-                Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
-                Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
-        return Vd, Cd
 
     # the result
     def results(self, x, group_of: dict[str, int]) -> dict:
@@ -419,3 +379,44 @@ class LineTerms:
             C = cov.block(idx)
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
             r.direction_std = np.where(std < 1e-12, 0.0, std)  # round-off where priors fix it (a right angle)
+
+
+def _direction_blocks(terms: LineTerms, x, dr_dw, Rp, D):
+    """(values, columns) of each point's row of `terms` for the sets' directions (-1: no column), or None when
+    every set's direction is fixed (the world axes')."""
+    if all(kind == "fixed" for _, kind, _ in terms.sets):
+        return None
+    b, L, o = terms.bundle, terms.bundle.layout, terms.owner
+    dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[terms.l_photo[o]])
+    maxd = 2
+    for _, kind, data in terms.sets:
+        if kind == "edge":
+            maxd = max(maxd, 3 + len(b.models[data[0]].free))
+    Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
+    pset = terms.l_set[o]
+    for k, (_, kind, data) in enumerate(terms.sets):
+        if kind == "fixed":
+            continue
+        sel = pset == k
+        if not sel.any():
+            continue
+        if kind == "free":
+            _, B, col = data
+            Vd[sel, :2] = dr_dD[sel] @ B
+            Cd[sel, :2] = col + np.arange(2)
+            continue
+        sid, i, j = data
+        si = b.shape_index[sid]
+        delta, Rs, _ = b.shape_poses(x)
+        xf = b.form(x, sid)
+        nf = len(xf)
+        if sid not in L.fixed_pose:
+            dD = -skew(D[k]) @ left_jacobian(delta[si])
+            Vd[sel, :3] = dr_dD[sel] @ dD
+            Cd[sel, :3] = L.offsets[("pose", sid)] + np.arange(3)
+        if nf:
+            Jm = b.models[sid].jacobian(xf)
+            dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
+            Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
+            Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
+    return Vd, Cd
