@@ -9,13 +9,14 @@ Why these tolerances, not bit-for-bit: the speed work reorders floating-point su
 equations in another order, so the optimiser (the sparse Gauss-Newton, least_squares and the profile's refit all
 stop at xtol = ftol = 1e-10) stops at another point inside its own tolerance. Stopping when the cost falls by less
 than ftol of itself leaves the answer up to sqrt(2 ftol cost / sigma^2) = sqrt(ftol dof) of its std from the
-optimum (a cost excess of ftol cost in the quadratic form whose inverse is the covariance): 5e-4 std at this photo's
-~2,400 residual degrees of freedom; Gauss-Newton, converging quadratically, ends well inside that. So every value
+optimum (a cost excess of ftol cost in the quadratic form whose inverse is the covariance): 4e-4 std at this photo's
+~1,500 residual degrees of freedom; Gauss-Newton, converging quadratically, ends well inside that. So every value
 must equal the recorded one within STD_FRACTION (1e-4) of its own reported std, a change no user could see; and
 every value, std and sigma within REL (1e-6, 1e4 times the optimiser's 1e-10: the stds and sigma are functions of
 the answer, which moves 1e-4 std, i.e. at most ~1e-5 relative for the loosest focal here, times their relative
-slope, well under 0.1 per std). A given value (std 0) must be exact. A real change fails by far: weighting the
-marks differently, or another noise model, moves the focal by a percent of its std and the stds by 1e-3 or more.
+slope, well under 0.1 per std). A given value (std 0) must be exact. A real change fails: the direction noise at
+1.26 degrees instead of 1.25 moves the detected render's focal std by 0.8 %; the a-priori marking noise weighed
+as 1.01 residual degrees of freedom instead of 1 moves sigma and the stds by 1e-5 relative.
 """
 
 import numpy as np
