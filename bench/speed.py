@@ -345,7 +345,8 @@ def build_benchmark(cfg: Config, rep: Report) -> None:
         return
     out = "\n".join(line for line in (p.stdout or "").splitlines() if not line.startswith("Info:"))
     if p.returncode != 0:
-        rep.text(f"`trapeze build`: `{cmd}` exited with status {p.returncode}:\n\n```\n{(p.stderr or out)[-2000:]}\n```")
+        err = (p.stderr or out).replace(REPO + os.sep, "")  # paths in the repository, not this machine's
+        rep.text(f"`trapeze build`: `{cmd}` exited with status {p.returncode}:\n\n```\n{err[-2000:]}\n```")
         return
     rep.text(f"`trapeze build` (Blender scene building: cameras, projection materials, meshes), measured by "
              f"`{cmd}` ({time.perf_counter() - t:.0f} s), its output:\n\n```\n{out.strip()}\n```")
