@@ -39,6 +39,7 @@ from . import mark_weights
 from ..camera.distortion import distort_jacobian
 from ..base.geometry import left_jacobian, rotvec_to_matrix, skew
 from ..model.project_model import POINT_LABEL, RadialDistortion
+from .covariance import scaled
 from .linear import enforce_priors
 from .line_terms import LineTerms
 from .points import PointTerms
@@ -210,6 +211,7 @@ class Bundle:
         self.W, self.line_w = _mark_whitening(problem, self.observations, self.points, self.line_observations)
         self.dense_limit = LINES_DENSE_LIMIT if self.lines.n_points else DENSE_LIMIT
         self._memo = None
+        self._points = _LocalPoints(self)
         self._columns()
 
     def _whiten(self, corner: np.ndarray, line: np.ndarray | None = None):
@@ -326,10 +328,24 @@ class Bundle:
         o = self.layout.offsets[("form", sid)]
         return x[o : o + len(self.models[sid].free)]
 
-    def local_points(self, x) -> np.ndarray:
-        if not self.layout.shapes:
-            return np.zeros((0, 3))
-        return np.vstack([self.models[sid].points(self.form(x, sid)) for sid in self.layout.shapes])
+    def local_points(self, x) -> np.ndarray:  # every shape's points in its own frame, stacked (`point_offset`)
+        return self._points.at(x) if self.layout.shapes else np.zeros((0, 3))
+
+    @property
+    def _memo(self):  # (x, `_forward_uncached` at x) for the last x, or None
+        return self._forward_memo
+
+    @_memo.setter
+    def _memo(self, value) -> None:  # reset where what x does not show changed: the lines' memo goes with it
+        self._forward_memo = value
+        if value is None and getattr(self, "lines", None) is not None:
+            self.lines.memo = None
+
+    def forget(self, shape_id: str | None = None) -> None:
+        """Drop what the last x computed (a prior moved: x does not show it); `shape_id`: the shape it moved."""
+        self._memo = None
+        if shape_id is not None:
+            self._points.moved.add(shape_id)
 
     # ------------------------------------------------------------------ model
     def _forward(self, x):
@@ -460,6 +476,8 @@ class Bundle:
 
     def jacobian_blocks(self, x):
         """(values, rows, cols) of the non-zero entries."""
+        if not len(self.uv) and self.lines.n_points:  # lines alone (detected segments): no corner's or point's rows
+            return _line_blocks(self, x)
         L = self.layout
         intr, rho, Rp, Cp, delta, Rs, P, q, Xw, xc = self._forward(x)
         nm = len(self.uv)
@@ -504,9 +522,7 @@ class Bundle:
         pv, pr, pc = self.points.jacobian_blocks(x, JR[nc:], 2 * nc)
         if not self.lines.n_points and not len(pv):
             return V[keep], rows[keep], Cb[keep]
-        lv, lr, lc = self.lines.jacobian_blocks(x, 2 * nm)
-        if self.line_w is not None:
-            lv = lv * self.line_w[lr - 2 * nm]
+        lv, lr, lc = _line_blocks(self, x)
         return (np.concatenate([V[keep], pv, lv]), np.concatenate([rows[keep], pr, lr]),
                 np.concatenate([Cb[keep], pc, lc]))
 
@@ -539,6 +555,39 @@ class Bundle:
                                            xtol=tol, ftol=tol, gtol=tol, x_scale="jac", **dense)
         return res.x, {"nfev": res.nfev, "status": res.status, "message": res.message, "cost": res.cost}
 
+
+
+class _LocalPoints:
+    """A bundle's shapes' local points, stacked, kept for the last x: the contradicted-prior test moves one prior at
+    a time at one x, and only the shapes whose model it moved (`moved`, from `Bundle.forget`) are recomputed (100
+    boxes' points were recomputed for each of their 300 angles)."""
+
+    def __init__(self, bundle):
+        self.bundle, self.x, self.P, self.moved = bundle, None, None, set()
+
+    def at(self, x) -> np.ndarray:
+        b = self.bundle
+        if self.x is not None and np.array_equal(self.x, x):
+            P = self.P
+            if self.moved:
+                P = P.copy()  # (a caller may hold the old array)
+                for sid in self.moved:
+                    Ps = b.models[sid].points(b.form(x, sid))
+                    P[b.point_offset[sid] : b.point_offset[sid] + len(Ps)] = Ps
+        else:
+            P = np.vstack([b.models[sid].points(b.form(x, sid)) for sid in b.layout.shapes])
+        self.moved.clear()
+        self.x, self.P = np.array(x, copy=True), P
+        return P
+
+
+def _line_blocks(bundle, x):
+    """(values, rows, cols) of a bundle's lines' Jacobian rows (after the corners' and points'), weighted."""
+    row0 = 2 * len(bundle.uv)
+    lv, lr, lc = bundle.lines.jacobian_blocks(x, row0)
+    if bundle.line_w is not None:
+        lv = lv * bundle.line_w[lr - row0]
+    return lv, lr, lc
 
 
 def _body_jacobian(bodies: list[BodyLayout], body, ad, bd, s2, ab, K2) -> np.ndarray:
@@ -636,13 +685,12 @@ def sparse_gauss_newton(fun, jac, x0, max_iter=100, tol=1e-10):
             status, message = 1, "the gradient vanished"
             break
         d = np.sqrt(D)
-        Dinv = scipy.sparse.diags(1.0 / d)
-        As = (Dinv @ A @ Dinv).tocsc()
+        As = scaled(A, 1.0 / d)
         eye = scipy.sparse.identity(len(x), format="csc")
         accepted = False
         for _attempt in range(30):
             try:
-                lu = scipy.sparse.linalg.splu((As + max(lam, 1e-12) * eye).tocsc(), permc_spec="MMD_AT_PLUS_A")
+                lu = scipy.sparse.linalg.splu((As + max(lam, 1e-12) * eye).tocsc(), permc_spec="COLAMD")
                 step = -lu.solve(g / d) / d
             except RuntimeError:  # numerically singular: damp
                 lam = max(10 * lam, 1e-6)

@@ -29,6 +29,7 @@ class LineTerms:
     def __init__(self, bundle, observations: list[LineObservation], directions: dict[str, np.ndarray]):
         L = bundle.layout
         self.bundle = bundle
+        self.memo = None  # (x, what `_lines` computed at x)
         self.observations = observations
         self.sets = []  # (id, kind, data) with kind "fixed" (d), "free" (d0, B, column) or "edge" (shape, i, j)
         set_index = {}
@@ -94,6 +95,17 @@ class LineTerms:
         return D
 
     def _lines(self, x):
+        """(intrinsics, rho, photo rotations, directions, camera-frame directions, each line's K, vanishing
+        points, points on the lines, model lines, signs), kept for the last x: a result asks for the residuals,
+        lines and vanishing points at one x, the optimiser for the residuals and the Jacobian. The bundle drops
+        them with its own (`Bundle.forget`) when something x does not show changes."""
+        if self.memo is not None and np.array_equal(self.memo[0], x):
+            return self.memo[1]
+        out = self._lines_uncached(x)
+        self.memo = (np.array(x, copy=True), out)
+        return out
+
+    def _lines_uncached(self, x):
         b = self.bundle
         intr = b.intrinsics(x)
         rho, Rp, _ = b.photo_poses(x)
@@ -122,7 +134,9 @@ class LineTerms:
 
     def residuals(self, x) -> np.ndarray:
         """Signed distances (pixels) of the points to their lines (through the lens: `_through_lens`)."""
-        if self.bundle.distorted and self.n_points:
+        if not self.n_points:  # no lines marked (a box's project): nothing to compute
+            return np.zeros(0)
+        if self.bundle.distorted:
             return self._through_lens(x, *self._lines(x)[-2:])[0]
         lines = self.image_lines(x)
         return np.einsum("pi,pi->p", self.m, lines[self.owner])
@@ -244,24 +258,27 @@ class LineTerms:
         maxb = max((len(bl.free) for bl in L.bodies), default=0)
         Vb, Cb = np.zeros((len(o), maxb)), -np.ones((len(o), maxb), int)
         for i, bl in enumerate(L.bodies):
-            sel = self.l_body[o] == i
+            sel = slice(None) if len(L.bodies) == 1 else np.flatnonzero(self.l_body[o] == i)
             off = L.offsets[("body", bl.id)]
+            a, wb = dr_dv[sel], wl[sel]
             for j, name in enumerate(bl.free):
-                dv = np.zeros((sel.sum(), 3))
+                # dr/dv . dv/d(name), dv the vanishing point's move (k1, k2 do not move it, only where the marks'
+                # curve runs: dr_db alone)
                 if name == "f":
-                    dv[:, 0] = wl[sel, 0]
+                    dv = a[:, 0] * wb[:, 0]
                     if "fv" not in bl.free:
-                        dv[:, 1] = bl.aspect * wl[sel, 1]
+                        dv = dv + a[:, 1] * (bl.aspect * wb[:, 1])
                 elif name == "fv":
-                    dv[:, 1] = wl[sel, 1]
+                    dv = a[:, 1] * wb[:, 1]
                 elif name == "s":
-                    dv[:, 0] = wl[sel, 1]
+                    dv = a[:, 0] * wb[:, 1]
                 elif name == "u0":
-                    dv[:, 0] = wl[sel, 2]
+                    dv = a[:, 0] * wb[:, 2]
                 elif name == "v0":
-                    dv[:, 1] = wl[sel, 2]
-                # (k1, k2 do not move the vanishing point, only where the marks' curve runs)
-                Vb[sel, j] = bl.S * np.einsum("pi,pi->p", dr_dv[sel], dv)
+                    dv = a[:, 1] * wb[:, 2]
+                else:
+                    dv = 0.0
+                Vb[sel, j] = bl.S * dv
                 if dr_db is not None:
                     Vb[sel, j] += dr_db[sel, j]
                 Cb[sel, j] = off + j
@@ -277,39 +294,10 @@ class LineTerms:
         dl_dphi = np.cross(v[o], np.column_stack([self.n[o], np.zeros(len(o))]))
         vals.append(np.einsum("pi,pi->p", dr_dl, dl_dphi)[:, None])
         cols.append(self.l_col[o][:, None])
-        # direction
-        dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[self.l_photo[o]])
-        maxd = 2
-        for _, kind, data in self.sets:
-            if kind == "edge":
-                maxd = max(maxd, 3 + len(b.models[data[0]].free))
-        Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
-        pset = self.l_set[o]
-        for k, (_, kind, data) in enumerate(self.sets):
-            sel = pset == k
-            if kind == "fixed" or not sel.any():
-                continue
-            if kind == "free":
-                _, B, col = data
-                Vd[sel, :2] = dr_dD[sel] @ B
-                Cd[sel, :2] = col + np.arange(2)
-                continue
-            sid, i, j = data
-            si = b.shape_index[sid]
-            delta, Rs, _ = b.shape_poses(x)
-            xf = b.form(x, sid)
-            nf = len(xf)
-            if sid not in L.fixed_pose:
-                dD = -skew(D[k]) @ left_jacobian(delta[si])
-                Vd[sel, :3] = dr_dD[sel] @ dD
-                Cd[sel, :3] = L.offsets[("pose", sid)] + np.arange(3)
-            if nf:
-                Jm = b.models[sid].jacobian(xf)
-                dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
-                Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
-                Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
-        vals.append(Vd)
-        cols.append(Cd)
+        direction = _direction_blocks(self, x, dr_dw, Rp, D)
+        if direction is not None:
+            vals.append(direction[0])
+            cols.append(direction[1])
         V = np.concatenate(vals, axis=1)
         C = np.concatenate(cols, axis=1)
         rows = np.broadcast_to((row0 + np.arange(len(o)))[:, None], V.shape)
@@ -319,6 +307,8 @@ class LineTerms:
     # the result
     def results(self, x, group_of: dict[str, int]) -> dict:
         """A `LinesResult` per set: direction, vanishing points, residuals (std: `direction_std`)."""
+        if not self.sets:
+            return {}
         b = self.bundle
         D = self.directions(x)
         lines = self.image_lines(x)
@@ -389,3 +379,44 @@ class LineTerms:
             C = cov.block(idx)
             std = sigma * np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0.0, None))
             r.direction_std = np.where(std < 1e-12, 0.0, std)  # round-off where priors fix it (a right angle)
+
+
+def _direction_blocks(terms: LineTerms, x, dr_dw, Rp, D):
+    """(values, columns) of each point's row of `terms` for the sets' directions (-1: no column), or None when
+    every set's direction is fixed (the world axes')."""
+    if all(kind == "fixed" for _, kind, _ in terms.sets):
+        return None
+    b, L, o = terms.bundle, terms.bundle.layout, terms.owner
+    dr_dD = np.einsum("pi,pij->pj", dr_dw, Rp[terms.l_photo[o]])
+    maxd = 2
+    for _, kind, data in terms.sets:
+        if kind == "edge":
+            maxd = max(maxd, 3 + len(b.models[data[0]].free))
+    Vd, Cd = np.zeros((len(o), maxd)), -np.ones((len(o), maxd), int)
+    pset = terms.l_set[o]
+    for k, (_, kind, data) in enumerate(terms.sets):
+        if kind == "fixed":
+            continue
+        sel = pset == k
+        if not sel.any():
+            continue
+        if kind == "free":
+            _, B, col = data
+            Vd[sel, :2] = dr_dD[sel] @ B
+            Cd[sel, :2] = col + np.arange(2)
+            continue
+        sid, i, j = data
+        si = b.shape_index[sid]
+        delta, Rs, _ = b.shape_poses(x)
+        xf = b.form(x, sid)
+        nf = len(xf)
+        if sid not in L.fixed_pose:
+            dD = -skew(D[k]) @ left_jacobian(delta[si])
+            Vd[sel, :3] = dr_dD[sel] @ dD
+            Cd[sel, :3] = L.offsets[("pose", sid)] + np.arange(3)
+        if nf:
+            Jm = b.models[sid].jacobian(xf)
+            dD = Rs[si] @ (Jm[j] - Jm[i])  # 3 x nf
+            Vd[sel, 3 : 3 + nf] = dr_dD[sel] @ dD
+            Cd[sel, 3 : 3 + nf] = L.offsets[("form", sid)] + np.arange(nf)
+    return Vd, Cd
