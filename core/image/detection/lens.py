@@ -41,12 +41,28 @@ REGROUP_PASSES = 3
 REGROUP_F_TOL = 0.005
 #: Points a segment hands on for the lens (`detect_lines(points=...)`): enough to show its bend.
 LENS_POINTS = 6
+#: A segment whose two ends lie within this many px (of the search copy: times its reduction factor) of one side
+#: of the image is the photo's frame (`frame_edges`), not the scene.
+FRAME_PX = 8.0
 
 
 def lens_photos(photo_ids: list) -> list:
     """The photos the lens is solved from: every k-th (in the order given), at most LENS_MAX_PHOTOS of them."""
     k = max(1, -(-len(photo_ids) // LENS_MAX_PHOTOS))
     return list(photo_ids)[::k]
+
+
+def frame_edges(segments: Segments) -> np.ndarray:
+    """(N,) bool: the segments along the image's own border, both ends within FRAME_PX of one side. A capture's
+    black band (the OpenCV chessboards: rows 0-4 and the last row and column) is an edge straight in the pixels,
+    which tells the lens solve there is no distortion at the border: with those three edges in, the chessboards'
+    k1 came out -0.346 (+23 % of OpenCV's), k2 +0.36 (the corners' own lines: +0.12)."""
+    W, H = segments.size
+    tol = FRAME_PX * max(segments.factor, 1)
+    ends = np.stack([segments.p0, segments.p1])  # (2, N, 2)
+    u, v = ends[..., 0], ends[..., 1]
+    sides = (u <= tol, u >= W - tol, v <= tol, v >= H - tol)
+    return np.any([s.all(axis=0) for s in sides], axis=0) if len(segments) else np.zeros(0, bool)
 
 
 def _joined(segments: Segments, directions, seen: Segments) -> tuple[Segments, object]:
@@ -79,7 +95,7 @@ def _weak_axes_freed(directions) -> None:
 def _photo_sets(photo_id: str, segments: Segments, principal_point, lens=None) -> list:
     """The photo's long segments grouped (pinhole, or through `lens` {"K", "k1", "k2"}), joined, as lines sets
     (the photo's own points); [] without two directions."""
-    long = segments.subset(segments.length >= MIN_LENGTH_PX)
+    long = segments.subset((segments.length >= MIN_LENGTH_PX) & ~frame_edges(segments))
     seen = long if lens is None else undistorted(long, lens["K"], lens["k1"], lens["k2"])
     try:
         dirs = find_directions(seen, CameraPrior(long.size, tuple(map(float, principal_point))
