@@ -203,11 +203,28 @@ def measure_with_lens(ids, lens_ids, joint=True) -> dict:
                                  {"model": "radial", "k1": lens["k1"], "k2": lens["k2"]}, joint)}
 
 
+def opencv_as_two_coefficients(ref, size=None, step: int = 4) -> tuple[float, float]:
+    """OpenCV's five-coefficient lens (`ref`: datasets.chessboard_reference()) as the format's two (k1, k2): the least
+    squares fit of its radial displacement r (k1 r^2 + k2 r^4 + k3 r^6) by r (k1' r^2 + k2' r^4) over the whole image
+    (a pixel every `step`, at its undistorted radius). The models differ, so OpenCV's own k1 is not ours: this is the
+    k1 a two-coefficient lens of the same bend over the photo has."""
+    W, H = datasets.CB_SIZE if size is None else size
+    K, (k1, k2, _, _, k3) = ref.K, ref.dist
+    u, v = np.meshgrid(np.arange(0.5, W, step), np.arange(0.5, H, step))
+    rd = np.hypot((u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]).ravel()
+    r = rd.copy()
+    for _ in range(50):  # the undistorted radius of each distorted one (fixed point; converges for this lens)
+        r = rd / (1 + k1 * r**2 + k2 * r**4 + k3 * r**6)
+    fit = np.linalg.lstsq(np.column_stack([r**3, r**5]), r * (k1 * r**2 + k2 * r**4 + k3 * r**6), rcond=None)[0]
+    return float(fit[0]), float(fit[1])
+
+
 def chessboard_lens() -> dict:
     """The raw OpenCV chessboards (13 photos, `distortion: null`) from their detected edges alone, as `trapeze detect`
     solves a body's lens: every photo detected (core.LENS_POINTS points a segment; a body whose principal point is
     the centre or free: its lens solves it), core.lens_from_detections on core.lens_photos of them. Errors against
-    OpenCV's five-coefficient calibration of the corners (`default_5dist`)."""
+    OpenCV's five-coefficient calibration of the corners (`default_5dist`), and k1, k2 against that lens as two
+    coefficients (`opencv_as_two_coefficients`)."""
     from PIL import Image  # the benchmark reads files; core takes arrays
 
     folder = os.path.join(datasets.dataset_dir(datasets.CHESSBOARD), "images")
@@ -219,11 +236,12 @@ def chessboard_lens() -> dict:
     lens = core.lens_from_detections([d for d in dets if d.photo_id in chosen], datasets.CB_SIZE, None)
     ref = datasets.chessboard_reference()
     K, s = lens["K"], lens["std"]
+    k1_two, k2_two = opencv_as_two_coefficients(ref)
     return {"photos": lens["photos"], "cpu_s": time.process_time() - c, "f": K[0, 0], "f_ref": ref.K[0, 0],
             "f_err": 100 * (K[0, 0] / ref.K[0, 0] - 1), "f_std": 100 * s.get("fu", np.nan) / ref.K[0, 0],
             "pp_off": float(np.hypot(*(K[:2, 2] - ref.K[:2, 2]))), "k1": lens["k1"], "k1_std": s.get("k1", np.nan),
             "k1_ref": float(ref.dist[0]), "k1_err": 100 * (lens["k1"] / ref.dist[0] - 1), "k2": lens["k2"],
-            "k2_std": s.get("k2", np.nan)}
+            "k2_std": s.get("k2", np.nan), "k1_two": k1_two, "k2_two": k2_two}
 
 
 def _chessboard_rows(rep) -> None:
@@ -232,31 +250,47 @@ def _chessboard_rows(rep) -> None:
         rep.text(f"The chessboard row is left out: {why}")
         return
     m = chessboard_lens()
-    rep.table(["case", "photos", "focal err", "its std", "principal point off", "k1 (OpenCV's)", "k1 err", "k2",
-               "CPU"],
+    rep.table(["case", "photos", "focal err", "its std", "principal point off", "k1 (OpenCV's)", "k1 err",
+               "OpenCV's as two: k1, k2", "k2", "CPU"],
               [["chessboard, lens from detected edges", str(m["photos"]), f"{m['f_err']:+.2f} %", f"{m['f_std']:.2f} %",
                 f"{m['pp_off']:.1f} px", f"{m['k1']:+.4f} +- {m['k1_std']:.4f} ({m['k1_ref']:+.4f})",
-                f"{m['k1_err']:+.1f} %", f"{m['k2']:+.4f} +- {m['k2_std']:.4f}", f"{m['cpu_s']:.0f} s"]],
+                f"{m['k1_err']:+.1f} %", f"{m['k1_two']:+.4f}, {m['k2_two']:+.4f}",
+                f"{m['k2']:+.4f} +- {m['k2_std']:.4f}", f"{m['cpu_s']:.0f} s"]],
               caption="The raw OpenCV chessboards (13 photos, 640 x 480, one body, `distortion: null`) from their detected "
                       "edges alone: the lens `trapeze detect` solves first (core.lens_from_detections, principal point "
                       "free), against OpenCV's calibration of the corners")
     rep.text(CHESSBOARD_TEXT)
     rep.point(f"The raw chessboards' lens from detected edges alone: focal {m['f_err']:+.2f} % (issue's bar 1 %), "
-              f"k1 {m['k1_err']:+.1f} % of OpenCV's (bar 20 %)")
+              f"k1 {m['k1_err']:+.1f} % of OpenCV's (bar 20 %); k1 {m['k1']:+.4f} +- {m['k1_std']:.4f} against "
+              f"OpenCV's lens as two coefficients {m['k1_two']:+.4f}")
 
 
 CHESSBOARD_TEXT = (
     "The chessboard row: a flat board has two orthogonal directions, so a photo's third axis, when it holds under "
     "0.3 of the strongest axis's segments, is left a direction of its own (core/image/detection/lens.py "
-    "WEAK_AXIS_FRACTION); the board's rows, found square by square, are joined into whole lines (chains); and the "
+    "WEAK_AXIS_FRACTION); the board's rows, found square by square, are joined into whole lines (chains); the "
     "lens is solved again with every photo grouped through the last lens (REGROUP_PASSES, at most 3, until f moves "
-    "under 0.5 %): the pinhole grouping of so strong a barrel (k1 -0.28) is misled by the bent rows. Measured on the "
-    "same 7 photos: pinhole grouping alone f +42 %, k1 -25 %; the weak third axis freed f +23 %, k1 -5 %; then "
-    "regrouped once f +1.8 %, k1 +12 %, twice +1.2 %, +23 %, three times +0.9 %, +23 %. The reference's own "
-    "uncertainty: its corner window moves its f by 0.6 % (the data's NOTES), and its k1 is one of five "
-    "coefficients (k3 0.163): our two-coefficient model fitted to the corners themselves (tests/test_distortion_solve.py's "
-    "project) gives k1 -0.292 (+4 %), k2 0.114, f -0.05 %. The k1 std the lens reports does not cover its error "
-    "(k1 and k2 trade off along lines, and the 2-coefficient model is not OpenCV's 5): read it as the noise part only.")
+    "under 0.5 %): the pinhole grouping of so strong a barrel (k1 -0.28) is misled by the bent rows. And the photos' "
+    "own frame is left out (lens.frame_edges: a segment within 8 px of a side and parallel to it within 1 px): these "
+    "photos have a black capture band (rows 0-4, the last row, the first and last columns) whose edges are straight "
+    "in the pixels and told the lens there is no bend at the border: with them k1 came out -0.346 (+23 %), k2 +0.36. "
+    "What else was measured (on the 7 photos, against the straight lines through OpenCV's own corners undistorted "
+    "by its lens): the detected points near a corner, where the edge flips polarity, are not biased (mean offset "
+    "-0.01 px within 2 px of a junction, RMS 0.39 against 0.23 px further away; leaving out the points within 5 px "
+    "of a junction moves k1 by 0.001); 30 points a segment instead of 6 move k1 by 0.002; the detected points on the "
+    "board's lines alone give k1 -0.316, and OpenCV's corners as lines (our model, rows and columns only) -0.306. "
+    "OpenCV's k1 is one of five coefficients (k3 +0.163): the same lens as our two over the whole image is k1 "
+    "-0.314, k2 +0.181 (`opencv_as_two_coefficients`; its published calibration, another corner window, gives "
+    "-0.314, +0.186 too), which is what our k1 can be compared with; OpenCV's own k1 (-0.281) only within the "
+    "bar's 20 %. The stds: a segment's points share its edge's error (their mean offset scatters 0.21 px where "
+    "independent points would give 0.07 px), so the solve's own std is too small (k1 +- 0.0026); the lens reports "
+    "the photos' jackknife where larger (core/image/detection/lens_std.py). The focal's std is the jackknife's: "
+    "the solve's (about 10 %) carries the scene's direction error computed photo by photo (core/solving/robust.py), "
+    "and with two directions a photo and the principal point free no one photo fixes a focal there. The "
+    "regrouping passes do not settle on these photos: allowed to go on, f goes 536, 536, 570, 538, 558 px and k1 "
+    "-0.33 to -0.35 (a photo's grouping flips); grouping through the last lens's focal too settles them (k1 -0.321, "
+    "f +0.53 % after 3 passes) but makes York's lens rows worse (median 1.57 %, 85 % within 5 %): not kept, and "
+    "the jackknife std covers that spread.")
 
 
 def _cells(name, m, t12, rss, zip_added) -> list:

@@ -209,9 +209,9 @@ def test_trapeze_detect_groups_a_project_through_its_bodys_known_lens(strong_pho
 
 def test_the_raw_chessboards_lens_from_detected_edges_alone():
     """Issue 24's bar: the raw OpenCV chessboards with `distortion: null`, from their detected edges alone, k1 within
-    20 % of OpenCV's and the focal within 1 %. The focal is reached (measured +0.89 %; the reference's own corner
-    window moves its f by 0.6 %); k1 is not (measured -0.346, +23 % of OpenCV's -0.281: OpenCV's is one of five
-    coefficients, and our two fitted to the corners themselves give -0.292). Asserted: what is reached."""
+    20 % of OpenCV's and the focal within 1 %: reached once the photos' black capture band is left out (lens.frame_edges;
+    with it k1 was -0.346, +23 %). And the stds are honest: they cover the error against OpenCV's lens (the reference's
+    corner window moves its f by 0.6 %; its k1 is one of five coefficients, the same lens as our two is k1 -0.314)."""
     from bench import datasets as ds
     from bench import detect as bd
     from test_real_data import _need
@@ -219,9 +219,62 @@ def test_the_raw_chessboards_lens_from_detected_edges_alone():
     _need(ds.CHESSBOARD)
     m = bd.chessboard_lens()
     assert m["photos"] == 7
-    assert abs(m["f_err"]) < 1.0  # the bar (measured +0.89 %, reported std 11.7 %: the board's flat views)
-    assert m["pp_off"] < 25.0  # measured 12.4 px (the image centre is 23.7 px off)
-    # k1: a barrel as strong as OpenCV's, within 25 % (measured +23.3 %): the bar's 20 % is not reached. Its reported
-    # std (0.0033) is the noise part only: the error is the model's (two coefficients for OpenCV's five) and k1-k2's
-    # trade-off along lines
-    assert m["k1"] < 0 and abs(m["k1_err"]) < 25.0
+    assert abs(m["f_err"]) < 1.0  # the bar (measured +0.61 %)
+    assert abs(m["k1_err"]) < 20.0  # the bar (measured +17.3 %: -0.3294 against -0.2809)
+    assert m["pp_off"] < 25.0  # measured 5.8 px (the image centre is 23.7 px off)
+    # 3 std, a two-sided 99.7 % band: the focal against OpenCV's with its own 0.6 % (measured 0.61 % +- 2.06 %), k1
+    # and k2 against OpenCV's lens as two coefficients (measured 1.0 and 1.2 std off; the solve's own std alone,
+    # 0.0026, left k1 6 std off)
+    assert abs(m["f_err"]) <= 3 * np.hypot(m["f_std"], 0.6)
+    assert abs(m["k1"] - m["k1_two"]) <= 3 * m["k1_std"]
+    assert abs(m["k2"] - m["k2_two"]) <= 3 * m["k2_std"]
+
+
+# ----------------------------------------------------------------------------- the photo's own frame
+
+def test_frame_edges_are_the_segments_along_a_side():
+    from trapeze.core.image.detection.lens import frame_edges
+    from trapeze.core.image.detection.segments_model import Segments
+
+    p0 = np.array([[20.0, 4.9], [639.0, 10.0], [1.0, 300.0], [100.0, 6.0], [100.0, 100.0], [20.0, 478.5]])
+    p1 = np.array([[600.0, 4.9], [639.0, 400.0], [1.2, 100.0], [300.0, 2.0], [300.0, 4.0], [600.0, 479.2]])
+    found = frame_edges(Segments.from_endpoints(p0, p1, SIZE))
+    # along the top, the right, the left and the bottom; not one that leans (4 px over 200) or leaves the side
+    assert found.tolist() == [True, True, True, False, False, True]
+    assert frame_edges(Segments.from_endpoints(np.zeros((0, 2)), np.zeros((0, 2)), SIZE)).shape == (0,)
+
+
+@pytest.fixture(scope="module")
+def framed_detections(strong_photos):
+    """The strong-barrel renders with a black band along their border (as the OpenCV chessboards have: 5 rows at the
+    top, one row and one column at the others), detected for a lens."""
+    out = []
+    for i, (K, img) in enumerate(strong_photos):
+        img = img.copy()
+        img[:5], img[-1:], img[:, :1], img[:, -1:] = 0, 0, 0, 0
+        out.append(core.detect_lines(img, f"p{i}", principal_point=K[:2, 2], points=core.LENS_POINTS))
+    return out
+
+
+def test_the_lens_leaves_the_photos_own_frame_out(framed_detections, strong_photos, monkeypatch):
+    from trapeze.core.image.detection import lens as lens_module
+
+    assert all(lens_module.frame_edges(d.segments).sum() >= 4 for d in framed_detections)  # measured 9 to 25
+    pp = strong_photos[0][0][:2, 2]
+    lens = core.lens_from_detections(framed_detections, SIZE, pp)
+    s = lens["std"]
+    # 3 std: a two-sided 99.7 % band (measured k1 -0.2451 +- 0.0018, k2 -0.0095 +- 0.0050, f 700.0 +- 0.3)
+    assert abs(lens["k1"] - STRONG_K1) <= 3 * s["k1"] and abs(lens["k2"]) <= 3 * s["k2"]
+    assert abs(lens["K"][0, 0] - 700.0) <= 3 * s["fu"]
+    # with the band's edges in (straight in the pixels: no bend at the border), k2 comes out +0.52 (measured)
+    monkeypatch.setattr(lens_module, "FRAME_PX", -1.0)
+    framed = core.lens_from_detections(framed_detections, SIZE, pp)
+    assert framed["k2"] > 0.2
+
+
+def test_the_lens_std_is_its_photos_jackknife_where_larger(lens):
+    """The solve counts a segment's points as independent; the spread over the photos (each left out in turn) does
+    not (lens_std.jackknife_std): the std reported is never under it, and it was measured over the four photos."""
+    assert lens["std"]["jackknife_photos"] == 4
+    assert all(lens["std"][key] > 0 for key in ("k1", "k2", "fu"))
+    assert lens["std"].get("u0", 0.0) == 0.0  # the principal point given: held, not spread

@@ -22,6 +22,7 @@ from ...base.errors import DistortionRangeError, NoStructure
 from ...io import parse_project
 from ...solving.solver import solve
 from .chains import chains, merged_points
+from .lens_std import jackknife_std
 from .project_sets import lines_sets
 from .segments_model import Segments
 from .undistort import undistorted
@@ -41,9 +42,12 @@ REGROUP_PASSES = 3
 REGROUP_F_TOL = 0.005
 #: Points a segment hands on for the lens (`detect_lines(points=...)`): enough to show its bend.
 LENS_POINTS = 6
-#: A segment whose two ends lie within this many px (of the search copy: times its reduction factor) of one side
-#: of the image is the photo's frame (`frame_edges`), not the scene.
+#: A segment whose two ends lie within FRAME_PX of one side of the image and within FRAME_PARALLEL_PX of the same
+#: distance from it (px of the search copy: times its reduction factor) is the photo's frame (`frame_edges`), not
+#: the scene: a capture's border is exactly along the side, a scene's edge near it hardly ever (York: of 13 long
+#: segments within 8 px of a side in its 11 lens photos, one is within 1 px of parallel).
 FRAME_PX = 8.0
+FRAME_PARALLEL_PX = 1.0
 
 
 def lens_photos(photo_ids: list) -> list:
@@ -53,16 +57,17 @@ def lens_photos(photo_ids: list) -> list:
 
 
 def frame_edges(segments: Segments) -> np.ndarray:
-    """(N,) bool: the segments along the image's own border, both ends within FRAME_PX of one side. A capture's
+    """(N,) bool: the segments along the image's own border (FRAME_PX, FRAME_PARALLEL_PX). A capture's
     black band (the OpenCV chessboards: rows 0-4 and the last row and column) is an edge straight in the pixels,
     which tells the lens solve there is no distortion at the border: with those three edges in, the chessboards'
     k1 came out -0.346 (+23 % of OpenCV's), k2 +0.36 (the corners' own lines: +0.12)."""
     W, H = segments.size
-    tol = FRAME_PX * max(segments.factor, 1)
+    scale = max(segments.factor, 1)
     ends = np.stack([segments.p0, segments.p1])  # (2, N, 2)
-    u, v = ends[..., 0], ends[..., 1]
-    sides = (u <= tol, u >= W - tol, v <= tol, v >= H - tol)
-    return np.any([s.all(axis=0) for s in sides], axis=0) if len(segments) else np.zeros(0, bool)
+    out = np.zeros(len(segments), bool)
+    for gap in (ends[..., 0], W - ends[..., 0], ends[..., 1], H - ends[..., 1]):  # each end's distance to a side
+        out |= (gap <= FRAME_PX * scale).all(axis=0) & (np.abs(gap[0] - gap[1]) <= FRAME_PARALLEL_PX * scale)
+    return out
 
 
 def _joined(segments: Segments, directions, seen: Segments) -> tuple[Segments, object]:
@@ -111,25 +116,35 @@ def lens_from_detections(detections, size, principal_point=None, passes=None) ->
     """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
     segment's points show its bend), as `_lens_once`; then `passes` (default REGROUP_PASSES) more times with
     every photo grouped again through the lens the last solve found (a strong barrel misleads the pinhole
-    grouping: its bent rows fit a wrong vanishing point, and the lens solved from them is biased)."""
-    lens = _lens_once(detections, size, principal_point, None)
+    grouping: its bent rows fit a wrong vanishing point, and the lens solved from them is biased). Its "std" is
+    the photos' jackknife where that is larger (`lens_std.jackknife_std`: the solve's own counts a segment's
+    points as independent, which they are not)."""
+    doc = _lens_doc(detections, size, principal_point, None)
+    lens = _solved(doc)
     for _ in range(REGROUP_PASSES if passes is None else passes):
         try:
-            again = _lens_once(detections, size, principal_point, lens)
+            again_doc = _lens_doc(detections, size, principal_point, lens)
+            again = _solved(again_doc)
         except (NoStructure, DistortionRangeError):  # the regrouping found less: the last lens stands
             break
         settled = abs(again["K"][0, 0] / lens["K"][0, 0] - 1) < REGROUP_F_TOL
-        lens = again
+        lens, doc = again, again_doc
         if settled:
             break
+    lens["std"] = jackknife_std(doc, lens, _solved)
     return lens
 
 
 def _lens_once(detections, size, principal_point, through) -> dict:
-    """One solve of the lens, every photo grouped pinhole (`through` None) or through the lens `through`:
-    {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how many fixed it}, for
-    `detect_lines(lens=...)`. `size`: (W, H) of the photos (one body: one size). `principal_point`: (u, v)
-    known, or None (solved with the rest). Raises NoStructure when the photos fix no lens."""
+    """One solve of the lens (`_lens_doc`, `_solved`)."""
+    return _solved(_lens_doc(detections, size, principal_point, through))
+
+
+def _lens_doc(detections, size, principal_point, through) -> dict:
+    """The project one solve of the lens takes, every photo grouped pinhole (`through` None) or through the lens
+    `through`: one body "lens", `distortion: null`. `size`: (W, H) of the photos (one body: one size).
+    `principal_point`: (u, v) known, or None (solved with the rest). Raises NoStructure when no photo has two
+    directions."""
     pp = None if principal_point is None else [float(x) for x in principal_point]
     photos, shapes = [], []
     for d in detections:
@@ -139,11 +154,16 @@ def _lens_once(detections, size, principal_point, through) -> dict:
             shapes += sets
     if not photos:
         raise NoStructure("found no two vanishing directions in the lens photos: give the lens, or mark lines by hand")
-    doc = {"format": "trapeze.project", "version": 1, "units": "m", "photos": photos, "shapes": shapes,
-           "cameras": [{"id": "lens", "skew": 0, "aspect": 1.0, "principal_point": pp, "focal_px": None,
-                        "distortion": None}]}
+    return {"format": "trapeze.project", "version": 1, "units": "m", "photos": photos, "shapes": shapes,
+            "cameras": [{"id": "lens", "skew": 0, "aspect": 1.0, "principal_point": pp, "focal_px": None,
+                         "distortion": None}]}
+
+
+def _solved(doc) -> dict:
+    """The lens `doc` (`_lens_doc`) solves: {"K": 3x3, "k1", "k2", "std": {"fu", "k1", "k2", ...}, "photos": how
+    many fixed it}, for `detect_lines(lens=...)`."""
     result = solve(parse_project(doc))
-    ph = result.photos[photos[0]["id"]]
+    ph = result.photos[doc["photos"][0]["id"]]
     k1, k2 = (0.0, 0.0) if ph.distortion is None else (ph.distortion.k1, ph.distortion.k2)
     return {"K": np.asarray(ph.K, float), "k1": float(k1), "k2": float(k2), "std": dict(ph.std),
-            "photos": len(photos)}
+            "photos": len(doc["photos"])}
