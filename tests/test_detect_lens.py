@@ -88,10 +88,10 @@ def test_york_per_photo_with_the_lens_from_nine_of_its_photos():
         _need(name)
     ids = ds.york_ids((ds.YORK, ds.YORK_TRAIN))
     row = bd.measure_with_lens(ids, core.lens_photos(ids), joint=False)
-    assert row["lens_photos"] == 9 and row["k1"] < 0  # a barrel lens (measured -0.051 +- 0.006; -0.064 before the passes)
+    assert row["lens_photos"] == 9 and row["k1"] < 0  # a barrel lens (measured -0.049 +- 0.025, the photos' jackknife)
     assert row["refused"] == []
-    assert row["median"] <= 2.0  # measured 1.40 % (1.56 % before the regrouping passes)
-    assert row["within5"] >= 80.0 and row["rms_z"] <= 1.5  # measured 89 %, 1.04
+    assert row["median"] <= 2.0  # measured 1.49 % (1.40 % with P1040812's bright first column in the lens)
+    assert row["within5"] >= 80.0 and row["rms_z"] <= 1.5  # measured 89 %, 1.01 (89 %, 1.04)
 
 
 def test_trapeze_detect_solves_a_bodys_lens_first_and_keeps_its_distortion_free(photos, tmp_path, capsys):
