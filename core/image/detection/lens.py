@@ -11,7 +11,10 @@ pieces joined into one line (`chains`), and all photos solved in one project, on
 the principal point as given (core.solve's robust mode drops the lines that do not fit). A flat scene's
 weak third axis is left free (`_weak_axes_freed`), and the lens is solved again with every photo grouped
 through the last one (REGROUP_PASSES): a strong barrel (the OpenCV chessboards, k1 -0.28) misleads the
-pinhole grouping (there: f +42 % from it alone, +0.9 % after three passes; bench/detect.py).
+pinhole grouping (there: f +42 % from it alone, +0.9 % after three passes; bench/detect.py). The photo's own
+frame is left out (`frame_edges`: a capture's black band is straight in the pixels and says there is no bend at
+the border: the chessboards' k1 +23 % of OpenCV's with it, +17 % without), and the lens's std is its photos'
+jackknife where that is larger (`lens_std`: a segment's points are not independent measurements).
 """
 
 from __future__ import annotations
