@@ -99,6 +99,12 @@ def assemble(cfg: Config) -> str:
                 parts.append(f.read())
         else:
             parts.append(f"## {key}\n\nNot run yet: `.venv/bin/python -m bench --section {key}`.\n")
+        # Hand-written notes on a section (profiles, what was tried and not taken) live beside its fragment:
+        # a run rewrites {key}.md, never {key}.notes.md.
+        notes = os.path.join(frag_dir, f"{key}.notes.md")
+        if os.path.exists(notes):
+            with open(notes, encoding="utf-8") as f:
+                parts.append(f.read())
     text = "\n".join(parts)
     os.makedirs(cfg.out_dir, exist_ok=True)
     path = os.path.join(cfg.out_dir, "benchmarks.md")
