@@ -26,6 +26,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
+sys.path.insert(0, ROOT)  # devkit/ (the synthetic scenes) sits at the root, not in the installed package
 
 TARGET_S = 2.0
 STAGES = ("images", "visibility", "cameras", "materials", "meshes", "cleanup")
