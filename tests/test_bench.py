@@ -24,3 +24,16 @@ def test_a_section_without_its_data_keeps_the_committed_page(tmp_path, monkeypat
     assert COMMITTED.strip() in page and "skipped" not in page
     assert "not measured here" in capsys.readouterr().out
     assert real_photos.ds is datasets  # the section asks the module patched above
+
+
+def test_a_sections_hand_written_notes_follow_its_generated_fragment(tmp_path):
+    """docs/bench/KEY.notes.md (written by hand; a run rewrites KEY.md only) is appended after section KEY."""
+    from bench.__main__ import SECTIONS, assemble
+    from bench.common import Config
+
+    key = next(iter(SECTIONS))
+    (tmp_path / f"{key}.md").write_text("## generated\n\nthe table\n")
+    (tmp_path / f"{key}.notes.md").write_text("a profile, by hand\n")
+    text = open(assemble(Config(out_dir=str(tmp_path), plot_dir=str(tmp_path))), encoding="utf-8").read()
+    assert text.index("the table") < text.index("a profile, by hand")
+    assert text.count("a profile, by hand") == 1
