@@ -173,3 +173,49 @@ def test_a_step_beyond_the_fold_is_halved_not_a_crash(k1, k2):
     curves = pl._Lines([dist.pixels_to_normalised(p, K) for p in _straight_lines(k1, k2)])
     k, *_ = pl._gauss_newton(curves, pl._forward_model, np.zeros(2), "advice")
     np.testing.assert_allclose(k, [k1, k2], atol=1e-9)
+
+
+def _bowed_segments(n=300, bow_px=0.15, seed=0):
+    """Short segments (24 px, 6 points) all over a 640 x 480 photo, each bowed towards the centre by `bow_px` in
+    its middle: a pincushion's curvature, as the short detected segments of a chessboard bias it (no lens does
+    this to segments that short)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c, a = rng.uniform([20, 20], [620, 460]), rng.uniform(0, np.pi)
+        d = np.array([np.cos(a), np.sin(a)])
+        normal = np.array([-d[1], d[0]])
+        t = np.linspace(-12, 12, 6)
+        towards = np.sign(normal @ (c - [320.0, 240.0])) or 1.0
+        out.append(c + t[:, None] * d - (towards * bow_px * (1 - (t / 12) ** 2))[:, None] * normal)
+    return out
+
+
+@pytest.mark.parametrize("case", ["bowed short segments", "a real barrel"])
+def test_the_solvers_start_takes_a_plumb_line_fit_only_when_it_is_a_lens(case):
+    """core.solving.distortion_start.plumb_line_start: the fit of short bowed segments is k1 ~ 28, k2 ~ 97 (each
+    term alone moves the photo's corner by 12 and 19 times its radius: no lens), and the start is then no
+    distortion; exact lines of a real barrel start from their own fit."""
+    from trapeze import core
+    from trapeze.core.solving.distortion_start import MAX_START_TERM, plumb_line_start
+    from trapeze.core.solving.problem import build_problem
+
+    if case == "a real barrel":
+        lines, size, Kc = _straight_lines(-0.2, 0.0), (W, H), K
+    else:
+        lines, size = _bowed_segments(), (640, 480)
+        Kc = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+    doc = {"format": "trapeze.project", "version": 1,
+           "cameras": [{"id": "c", "skew": 0, "aspect": 1.0, "principal_point": Kc[:2, 2].tolist(),
+                        "focal_px": float(Kc[0, 0]), "distortion": None}],
+           "photos": [{"id": "p", "size": list(size), "camera": "c"}],
+           "shapes": [{"id": "l", "kind": "lines", "direction": None, "marks": {"p": [p.tolist() for p in lines]}}]}
+    problem = build_problem(core.parse_project(doc))
+    fit = plumb_line(lines, Kc)
+    corner = (np.hypot(*np.subtract(size, Kc[:2, 2])) / Kc[0, 0]) ** 2
+    start = plumb_line_start(problem, {"c": Kc})["c"]
+    if case == "a real barrel":
+        assert start == (fit.k1, fit.k2) and fit.k1 == pytest.approx(-0.2, abs=1e-6)
+    else:
+        assert max(abs(fit.k1) * corner, abs(fit.k2) * corner**2) > 5 * MAX_START_TERM  # measured 12, 19
+        assert start == (0.0, 0.0)

@@ -29,7 +29,7 @@ import copy
 
 import numpy as np
 
-from ..camera.distortion import undistort_pixels
+from ..camera.distortion import image_radius, undistort_pixels
 from ..base.errors import DistortionRangeError, UnderdeterminedError
 from .plumbline import plumb_line
 from ..model.project_model import NO_DISTORTION, RadialDistortion
@@ -72,9 +72,16 @@ def _lines_of_body(problem, body_id: str) -> list[np.ndarray]:
             for points in o.shape.marks[o.photo.id] if len(points) >= 3]
 
 
+#: A plumb-line start whose k1 r^2 or k2 r^4 at the photo's corners exceeds this is no lens (each term alone would
+#: move the corner by more than its own radius, the two cancelling): the fit followed a bias, not a bend.
+MAX_START_TERM = 1.0
+
+
 def plumb_line_start(problem, K: dict) -> dict[str, tuple[float, float]]:
     """(k1, k2) per body with a distortion: a known one's values; an estimated one's plumb-line fit on the
-    pinhole K, or (0, 0) when its lines do not measure it (the bundle then finds it from the corners)."""
+    pinhole K, or (0, 0) when its lines do not measure it (the bundle then finds it from the corners) or the fit
+    is no lens (`MAX_START_TERM`: short detected segments' common curvature bias took it to k1 1e29, and the
+    marks undistorted with such a start were warped out of all their directions)."""
     start = {}
     for b in problem.bodies:
         if isinstance(b.distortion, RadialDistortion):
@@ -85,11 +92,17 @@ def plumb_line_start(problem, K: dict) -> dict[str, tuple[float, float]]:
             if lines and b.id in K:
                 try:
                     fit = plumb_line(lines, K[b.id])
-                    k = (fit.k1, fit.k2)
+                    k = (fit.k1, fit.k2) if _is_a_lens(fit, problem, b.id, K[b.id]) else k
                 except UnderdeterminedError:
                     pass  # lines through the centre, or too short: the corners' bundle decides
             start[b.id] = k
     return start
+
+
+def _is_a_lens(fit, problem, body_id: str, K: np.ndarray) -> bool:
+    s = max(image_radius(K, p.size) for p in problem.photos if p.camera == body_id) ** 2
+    return bool(np.isfinite([fit.k1, fit.k2]).all() and abs(fit.k1) * s <= MAX_START_TERM
+                and abs(fit.k2) * s * s <= MAX_START_TERM)
 
 
 def undistorted_project(project, K: dict, distortion: dict):

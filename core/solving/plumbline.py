@@ -128,7 +128,7 @@ def _forward_model(x_d: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def _gauss_newton(curves: _Lines, model, start: np.ndarray, advice: str):
     """Minimise the lines' straightness residuals over the coefficients of `model` from `start`:
     (coefficients, final residuals, final (scaled Jacobian, column scales), iterations). Each step is one linear least-squares problem; a
-    step that takes points beyond the model's fold (NaN) is halved."""
+    step that takes points beyond the model's fold (NaN), or leaves them less straight, is halved."""
 
     def rows(theta):
         x, dx = model(curves.points, theta)
@@ -151,13 +151,17 @@ def _gauss_newton(curves: _Lines, model, start: np.ndarray, advice: str):
         if not singular[-1] > _RANK_TOLERANCE:
             raise UnderdeterminedError(advice)
         step = np.linalg.lstsq(scaled, -residual, rcond=None)[0] / scale
+        cost = residual @ residual
         for _ in range(30):
             new_residual, new_jacobian = rows(theta + step)
-            if np.isfinite(new_residual).all() and np.isfinite(new_jacobian[0]).all():
+            # A step is taken when the model stays unfolded over the points and the lines come out straighter:
+            # Gauss-Newton's full step can overshoot far from the optimum (biased short lines took k1 to 1e29).
+            if (np.isfinite(new_residual).all() and np.isfinite(new_jacobian[0]).all()
+                    and new_residual @ new_residual <= cost * (1.0 + 1e-12)):
                 break
             step = step / 2
         else:
-            break  # every step towards the optimum folds the model inside the points: keep the last good one
+            break  # no step towards the optimum improves on the last good one, or every one folds the model
         theta = theta + step
         residual, jacobian = new_residual, new_jacobian
         if np.abs(step).max() < _STEP_TOLERANCE:
