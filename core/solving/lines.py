@@ -60,15 +60,22 @@ class FittedLine:
     normal: np.ndarray  # 2, unit: the marked direction (first -> last point) turned by +90 degrees
 
 
-def fit_lines(lines: list[np.ndarray]) -> list[FittedLine]:
-    """Total least squares, all lines at once: each through its centroid along its points' principal direction."""
-    counts = np.array([len(p) for p in lines])
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    pts = np.vstack(lines)
+def line_fits(pts: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total least squares of lines stacked in ``pts`` (n x 2: each line's points in turn, ``counts`` a line), all
+    at once: (centroids, unit normals across the lines, of either sign), one row a line."""
+    starts = np.cumsum(counts) - counts
     c = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
     d = pts - np.repeat(c, counts, axis=0)
     scatter = np.add.reduceat((d[:, :, None] * d[:, None, :]).reshape(-1, 4), starts, axis=0).reshape(-1, 2, 2)
-    normals = np.linalg.eigh(scatter)[1][:, :, 0]  # the smallest eigenvalue's vector: across the line
+    return c, np.linalg.eigh(scatter)[1][:, :, 0]  # the smallest eigenvalue's vector: across the line
+
+
+def fit_lines(lines: list[np.ndarray]) -> list[FittedLine]:
+    """Total least squares, all lines at once: each through its centroid along its points' principal direction."""
+    counts = np.array([len(p) for p in lines])
+    starts = np.cumsum(counts) - counts
+    pts = np.vstack(lines)
+    c, normals = line_fits(pts, counts)
     marked = pts[starts + counts - 1] - pts[starts]  # each line's first point to its last
     flip = np.einsum("li,li->l", normals, np.column_stack([-marked[:, 1], marked[:, 0]])) < 0
     normals[flip] *= -1

@@ -38,6 +38,7 @@ import numpy as np
 
 from ..camera.distortion import pixels_to_normalised, undistort, undistort_jacobians
 from ..base.errors import UnderdeterminedError
+from .lines import line_fits
 
 #: Gauss-Newton stops when a step changes (a1, a2) by less than this.
 _STEP_TOLERANCE = 1e-13
@@ -85,11 +86,8 @@ class _Lines:
         """For the undistorted points x (N, 2) and their derivatives dx (N, 2, m) by the m distortion
         coefficients: the residuals from each line's best straight line and their derivatives, with each line's
         own two parameters (offset, direction) projected out."""
-        centred = x - self.mean(x)[self.line]
-        # Total least squares: a line's normal is its scatter matrix's eigenvector of the smaller eigenvalue.
-        scatter = self.mean(np.stack([centred[:, 0] ** 2, centred[:, 0] * centred[:, 1], centred[:, 1] ** 2], 1))
-        matrices = scatter[:, [0, 1, 1, 2]].reshape(-1, 2, 2)
-        normal = np.linalg.eigh(matrices)[1][:, :, 0][self.line]
+        centroid, normal = line_fits(x, self.count)  # each line's total-least-squares fit
+        centred, normal = x - centroid[self.line], normal[self.line]
         along = normal[:, 0] * centred[:, 1] - normal[:, 1] * centred[:, 0]  # along the line's direction
         residual = np.sum(centred * normal, axis=1)
         jacobian = np.einsum("ni,nim->nm", normal, dx)
