@@ -117,11 +117,11 @@ def _photo_sets(photo_id: str, segments: Segments, principal_point, lens=None) -
 
 def lens_from_detections(detections, size, principal_point=None, passes=None) -> dict:
     """The lens of one camera body from its photos' detections (`detect_lines(..., points=LENS_POINTS)`: a
-    segment's points show its bend), as `_lens_once`; then `passes` (default REGROUP_PASSES) more times with
-    every photo grouped again through the lens the last solve found (a strong barrel misleads the pinhole
-    grouping: its bent rows fit a wrong vanishing point, and the lens solved from them is biased). Its "std" is
-    the photos' jackknife where that is larger (`lens_std.jackknife_std`: the solve's own counts a segment's
-    points as independent, which they are not)."""
+    segment's points show its bend), solved once (`_lens_doc`, `_solved`); then `passes` (default
+    REGROUP_PASSES) more times with every photo grouped again through the lens the last solve found (a strong
+    barrel misleads the pinhole grouping: its bent rows fit a wrong vanishing point, and the lens solved from
+    them is biased). Its "std" is the photos' jackknife where that is larger (`lens_std.jackknife_std`: the
+    solve's own counts a segment's points as independent, which they are not)."""
     doc = _lens_doc(detections, size, principal_point, None)
     lens = _solved(doc)
     for _ in range(REGROUP_PASSES if passes is None else passes):
@@ -136,11 +136,6 @@ def lens_from_detections(detections, size, principal_point=None, passes=None) ->
             break
     lens["std"] = jackknife_std(doc, lens, _solved)
     return lens
-
-
-def _lens_once(detections, size, principal_point, through) -> dict:
-    """One solve of the lens (`_lens_doc`, `_solved`)."""
-    return _solved(_lens_doc(detections, size, principal_point, through))
 
 
 def _lens_doc(detections, size, principal_point, through) -> dict:
